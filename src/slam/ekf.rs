@@ -1,0 +1,1343 @@
+//! Augmented-state EKF (the stochastic map).
+//!
+//! # State layout
+//! `x = [x_v (6) | p_1 (2) | p_2 (2) | …]`, `x_v = [x, y, ψ, ẋ, ẏ, ψ̇]` (world frame),
+//! `p_i = [x_i, y_i]` (world frame). The full target state of SPEC eq. 20 is
+//! `x_i = [x_i, y_i, s_i, φ1_i]`; the two features `(s_i, φ1_i)` are held beside the joint
+//! state, each target with its own 2×2 covariance.
+//!
+//! **Why the features live outside the joint covariance.** The features are observed
+//! directly (`h = s_i`, `h = φ1_i`), do not depend on the vehicle, and are initialised from
+//! the observation alone (`G_v` has zero feature rows). With an `R` that has no
+//! position–feature cross terms (the front end produces none; cross terms given in an
+//! [`Observation`](super::Observation)'s `R` are dropped), their cross-covariance with the
+//! vehicle and the other targets is zero at augmentation and stays zero under every
+//! prediction and update. Keeping them in `P` would only add exact zeros: the decoupled
+//! form is the same filter, with `P` of size `6 + 2N` instead of `6 + 4N` (4× less memory,
+//! ~4–8× less time per update on a 200-target map).
+//!
+//! # Update
+//! All associated observations of a frame are applied as one stacked update
+//! (`ν = z − h(x̂)`, `S = H P Hᵀ + R`, `W = P Hᵀ S⁻¹`). The covariance uses the Joseph form
+//! `P⁺ = (I − W H) P (I − W H)ᵀ + W R Wᵀ`, evaluated in `O(n² m)` through the identity
+//! `P⁺ = P + E Wᵀ + W Eᵀ`, `E = ½ W S − P Hᵀ`, which is symmetric by construction (only the
+//! lower triangle is computed, then mirrored). `S` is checked by Cholesky; `P`'s diagonal
+//! after every update, and the full `P` by Cholesky while `dim ≤ full_pd_check_max_dim`
+//! (or on demand via [`StochasticMap::check_positive_definite`]).
+#![allow(non_snake_case)]
+
+use super::{Observation, SlamError};
+use nalgebra::{DMatrix, DVector, Matrix2, Matrix3, Matrix4, Matrix6, Vector2, Vector4, Vector6};
+
+/// Vehicle state dimension `[x, y, ψ, ẋ, ẏ, ψ̇]`.
+pub const VEHICLE_DIM: usize = 6;
+/// Per-target dimension inside the joint state (world x, y).
+pub const TARGET_JOINT_DIM: usize = 2;
+/// Full per-target state dimension `[x, y, s, φ1]`.
+pub const TARGET_DIM: usize = 4;
+
+/// Stable target identifier (never reused within one map).
+pub type TargetId = u64;
+
+/// Wrap an angle to `(−π, π]`.
+pub fn wrap_angle(a: f64) -> f64 {
+    use std::f64::consts::PI;
+    if a > -PI && a <= PI {
+        return a;
+    }
+    let mut r = (a + PI).rem_euclid(2.0 * PI) - PI;
+    if r <= -PI {
+        r += 2.0 * PI;
+    }
+    r
+}
+
+/// Default measurement noise, used when an observation carries no `R`.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct MeasurementNoise {
+    /// Range standard deviation (m).
+    pub sigma_range: f64,
+    /// Bearing standard deviation (rad).
+    pub sigma_bearing: f64,
+    /// Floor added to both Cartesian axes (m), keeps `R` PD at zero range.
+    pub sigma_floor: f64,
+    /// Size standard deviation (m²).
+    pub sigma_size: f64,
+    /// First-moment standard deviation.
+    pub sigma_phi1: f64,
+}
+
+impl Default for MeasurementNoise {
+    fn default() -> Self {
+        MeasurementNoise {
+            sigma_range: 0.05,
+            sigma_bearing: 0.5f64.to_radians(),
+            sigma_floor: 0.01,
+            sigma_size: 0.05,
+            sigma_phi1: 0.02,
+        }
+    }
+}
+
+impl MeasurementNoise {
+    /// The 4×4 covariance over `(x, y, size, phi1)` of a return at `(x, y)`: polar noise
+    /// `diag(σ_r², σ_θ²)` mapped to Cartesian, plus the floor; features independent.
+    pub fn R(&self, x: f64, y: f64) -> Matrix4<f64> {
+        let r = x.hypot(y);
+        let th = y.atan2(x);
+        let (s, c) = th.sin_cos();
+        // J = ∂(x,y)/∂(r,θ)
+        let J = Matrix2::new(c, -r * s, s, r * c);
+        let D = Matrix2::new(self.sigma_range.powi(2), 0.0, 0.0, self.sigma_bearing.powi(2));
+        let Rxy = J * D * J.transpose() + Matrix2::identity() * self.sigma_floor.powi(2);
+        let mut R = Matrix4::zeros();
+        R.fixed_view_mut::<2, 2>(0, 0).copy_from(&Rxy);
+        R[(2, 2)] = self.sigma_size.powi(2);
+        R[(3, 3)] = self.sigma_phi1.powi(2);
+        R
+    }
+}
+
+/// Parameters of the stochastic map.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct MapParams {
+    /// Acceleration noise `σ_ẍ, σ_ÿ` (m/s²) and `σ_ψ̈` (rad/s²) of the constant-velocity
+    /// model: `Q = G diag(σ²) Gᵀ`.
+    pub sigma_acc: [f64; 3],
+    /// Default measurement noise.
+    pub noise: MeasurementNoise,
+    /// Variances given to a new target's size / φ1 when its first observation lacks them.
+    pub feature_prior_var: [f64; 2],
+    /// Full Cholesky check of `P` after each update while `dim ≤` this (0 = never).
+    pub full_pd_check_max_dim: usize,
+}
+
+impl Default for MapParams {
+    fn default() -> Self {
+        MapParams {
+            sigma_acc: [0.05, 0.05, 0.02],
+            noise: MeasurementNoise::default(),
+            feature_prior_var: [1.0e2, 1.0e2],
+            full_pd_check_max_dim: 64,
+        }
+    }
+}
+
+/// Odometry between two frames, in the vehicle frame at the earlier frame:
+/// displacement `(dx, dy)` (m) and heading change `dψ` (rad), with covariance `Q` (3×3).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Odometry {
+    pub dx: f64,
+    pub dy: f64,
+    pub dpsi: f64,
+    pub Q: Matrix3<f64>,
+}
+
+impl Odometry {
+    pub fn validate(&self) -> Result<(), SlamError> {
+        if !(self.dx.is_finite() && self.dy.is_finite() && self.dpsi.is_finite()) {
+            return Err(SlamError::NonFinite {
+                field: "odometry.(dx,dy,dpsi)".into(),
+            });
+        }
+        if self.Q.iter().any(|v| !v.is_finite()) {
+            return Err(SlamError::NonFinite {
+                field: "odometry.Q".into(),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Dead-reckoning measurements of one frame.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct DeadReckoning {
+    /// Velocity in the vehicle frame (forward, left) in m/s (e.g. a DVL), with its 2×2
+    /// covariance.
+    pub velocity: Option<(Vector2<f64>, Matrix2<f64>)>,
+    /// Heading ψ (rad, world frame) and its variance (e.g. a compass / integrated gyro).
+    pub heading: Option<(f64, f64)>,
+}
+
+impl DeadReckoning {
+    pub fn validate(&self) -> Result<(), SlamError> {
+        if let Some((v, R)) = &self.velocity {
+            if v.iter().chain(R.iter()).any(|a| !a.is_finite()) {
+                return Err(SlamError::NonFinite {
+                    field: "dead_reckoning.velocity".into(),
+                });
+            }
+        }
+        if let Some((h, r)) = self.heading {
+            if !(h.is_finite() && r.is_finite()) {
+                return Err(SlamError::NonFinite {
+                    field: "dead_reckoning.heading".into(),
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Feature part of a target: `(s, φ1)` and its 2×2 covariance.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Features {
+    f: Vector2<f64>,
+    Pf: Matrix2<f64>,
+}
+
+/// One target's estimate, `x = [x, y, s, φ1]` with its 4×4 marginal covariance (the
+/// position–feature block is zero, see the module docs).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TargetEstimate {
+    pub id: TargetId,
+    pub x: Vector4<f64>,
+    pub P: Matrix4<f64>,
+}
+
+/// Innovation of one observation against one target (or a free point), in the decoupled
+/// form: position part (2) and present features (0–2).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Innovation {
+    /// `ν_xy = z_xy − h_xy(x̂)`.
+    pub nu_xy: Vector2<f64>,
+    /// `S_xy = H P Hᵀ + R_xy`.
+    pub S_xy: Matrix2<f64>,
+    /// Feature innovations (entries of absent features are 0).
+    pub nu_f: Vector2<f64>,
+    /// Feature innovation variances (diagonal; absent features 1).
+    pub S_f: Vector2<f64>,
+    /// Which features are present.
+    pub mask: [bool; 2],
+    /// Predicted observation `h(x̂)` in the vehicle frame (x, y).
+    pub z_pred: Vector2<f64>,
+}
+
+impl Innovation {
+    /// Measurement dimension.
+    pub fn dim(&self) -> usize {
+        2 + self.mask[0] as usize + self.mask[1] as usize
+    }
+
+    /// Normalised innovation squared `νᵀ S⁻¹ ν` (`None` if `S_xy` is not PD).
+    pub fn d2(&self) -> Option<f64> {
+        let c = self.S_xy.cholesky()?;
+        let mut d2 = self.nu_xy.dot(&c.solve(&self.nu_xy));
+        for k in 0..2 {
+            if self.mask[k] {
+                d2 += self.nu_f[k] * self.nu_f[k] / self.S_f[k];
+            }
+        }
+        Some(d2)
+    }
+
+    /// `ln N(ν; 0, S)` (`None` if `S` is not PD).
+    pub fn log_likelihood(&self) -> Option<f64> {
+        let det = self.S_xy.determinant();
+        if !(det > 0.0) {
+            return None;
+        }
+        let mut logdet = det.ln();
+        for k in 0..2 {
+            if self.mask[k] {
+                logdet += self.S_f[k].ln();
+            }
+        }
+        let d2 = self.d2()?;
+        let m = self.dim() as f64;
+        Some(-0.5 * (d2 + logdet + m * (2.0 * std::f64::consts::PI).ln()))
+    }
+}
+
+/// Reusable buffers of the stacked update (grown, never shrunk).
+#[derive(Debug, Clone, Default)]
+struct Scratch {
+    C: Vec<f64>,  // n × m  (P Hᵀ)
+    L: Vec<f64>,  // n × 2m ([E W])
+    Rt: Vec<f64>, // 2m × n ([W E]ᵀ)
+}
+
+/// One row pair of the sparse observation matrix `H` (2 rows): columns `0..3` (pose)
+/// and the target's two columns at `col`.
+#[derive(Debug, Clone, Copy)]
+struct HBlock {
+    Hv: nalgebra::Matrix2x3<f64>,
+    Ht: Matrix2<f64>,
+    col: usize,
+}
+
+/// The stochastic map (see the module docs).
+#[derive(Debug, Clone)]
+pub struct StochasticMap {
+    params: MapParams,
+    x: DVector<f64>,
+    P: DMatrix<f64>,
+    ids: Vec<TargetId>,
+    features: Vec<Features>,
+    next_id: TargetId,
+    scratch: Scratch,
+}
+
+fn finite_m<const R: usize, const C: usize>(
+    m: &nalgebra::SMatrix<f64, R, C>,
+    field: &str,
+) -> Result<(), SlamError> {
+    if m.iter().all(|v| v.is_finite()) {
+        Ok(())
+    } else {
+        Err(SlamError::NonFinite {
+            field: field.into(),
+        })
+    }
+}
+
+impl StochasticMap {
+    /// A map with only the vehicle, state `x_v0` and covariance `P_v0`.
+    pub fn new(params: MapParams, x_v0: Vector6<f64>, P_v0: Matrix6<f64>) -> Result<Self, SlamError> {
+        finite_m(&x_v0, "x_v0")?;
+        finite_m(&P_v0, "P_v0")?;
+        for (k, s) in params.sigma_acc.iter().enumerate() {
+            if !(s.is_finite() && *s >= 0.0) {
+                return Err(SlamError::InvalidParameter {
+                    name: format!("sigma_acc[{k}]"),
+                    value: *s,
+                });
+            }
+        }
+        let Ps = 0.5 * (P_v0 + P_v0.transpose());
+        if Ps.cholesky().is_none() {
+            return Err(SlamError::NotPositiveDefinite {
+                stage: "initial P_vv".into(),
+            });
+        }
+        let mut x = DVector::zeros(VEHICLE_DIM);
+        x.copy_from(&x_v0);
+        x[2] = wrap_angle(x[2]);
+        let mut P = DMatrix::zeros(VEHICLE_DIM, VEHICLE_DIM);
+        P.copy_from(&Ps);
+        Ok(StochasticMap {
+            params,
+            x,
+            P,
+            ids: Vec::new(),
+            features: Vec::new(),
+            next_id: 0,
+            scratch: Scratch::default(),
+        })
+    }
+
+    pub fn params(&self) -> &MapParams {
+        &self.params
+    }
+
+    /// Joint state dimension `6 + 2N`.
+    pub fn dim(&self) -> usize {
+        self.x.len()
+    }
+
+    /// Number of targets `N`.
+    pub fn n_targets(&self) -> usize {
+        self.ids.len()
+    }
+
+    /// Target ids in state order.
+    pub fn ids(&self) -> &[TargetId] {
+        &self.ids
+    }
+
+    /// The joint state vector (vehicle + target positions).
+    pub fn state(&self) -> &DVector<f64> {
+        &self.x
+    }
+
+    /// The joint covariance `P` (vehicle + target positions).
+    pub fn covariance(&self) -> &DMatrix<f64> {
+        &self.P
+    }
+
+    /// Vehicle state `[x, y, ψ, ẋ, ẏ, ψ̇]`.
+    pub fn vehicle(&self) -> Vector6<f64> {
+        self.x.fixed_rows::<6>(0).into_owned()
+    }
+
+    /// Vehicle covariance `P_vv`.
+    pub fn P_vv(&self) -> Matrix6<f64> {
+        self.P.fixed_view::<6, 6>(0, 0).into_owned()
+    }
+
+    /// Vehicle pose `[x, y, ψ]` and its 3×3 covariance.
+    pub fn pose(&self) -> (nalgebra::Vector3<f64>, Matrix3<f64>) {
+        (
+            self.x.fixed_rows::<3>(0).into_owned(),
+            self.P.fixed_view::<3, 3>(0, 0).into_owned(),
+        )
+    }
+
+    /// Index of a target in state order.
+    pub fn index_of(&self, id: TargetId) -> Option<usize> {
+        self.ids.binary_search(&id).ok()
+    }
+
+    fn col_of(k: usize) -> usize {
+        VEHICLE_DIM + TARGET_JOINT_DIM * k
+    }
+
+    /// Target estimate `[x, y, s, φ1]` with its 4×4 covariance.
+    pub fn target(&self, id: TargetId) -> Option<TargetEstimate> {
+        let k = self.index_of(id)?;
+        Some(self.target_at(k))
+    }
+
+    /// Target estimate by state index.
+    pub fn target_at(&self, k: usize) -> TargetEstimate {
+        let c = Self::col_of(k);
+        let f = &self.features[k];
+        let mut P = Matrix4::zeros();
+        P.fixed_view_mut::<2, 2>(0, 0)
+            .copy_from(&self.P.fixed_view::<2, 2>(c, c));
+        P.fixed_view_mut::<2, 2>(2, 2).copy_from(&f.Pf);
+        TargetEstimate {
+            id: self.ids[k],
+            x: Vector4::new(self.x[c], self.x[c + 1], f.f[0], f.f[1]),
+            P,
+        }
+    }
+
+    /// All targets in state order.
+    pub fn targets(&self) -> impl Iterator<Item = TargetEstimate> + '_ {
+        (0..self.ids.len()).map(move |k| self.target_at(k))
+    }
+
+    /// Cross-covariance between the vehicle pose and target `k`'s position (3×2).
+    pub fn P_pose_target(&self, k: usize) -> nalgebra::Matrix3x2<f64> {
+        self.P.fixed_view::<3, 2>(0, Self::col_of(k)).into_owned()
+    }
+
+    /// Predicted observation of target `k` in the vehicle frame, without noise.
+    pub fn predict_xy(&self, k: usize) -> Vector2<f64> {
+        let c = Self::col_of(k);
+        let (s, co) = self.x[2].sin_cos();
+        let dx = self.x[c] - self.x[0];
+        let dy = self.x[c + 1] - self.x[1];
+        Vector2::new(co * dx + s * dy, -s * dx + co * dy)
+    }
+
+    /// Observation model and Jacobian blocks for target `k` (eq. 5).
+    fn hblock(&self, k: usize) -> (Vector2<f64>, HBlock) {
+        let c = Self::col_of(k);
+        let (s, co) = self.x[2].sin_cos();
+        let dx = self.x[c] - self.x[0];
+        let dy = self.x[c + 1] - self.x[1];
+        let hx = co * dx + s * dy;
+        let hy = -s * dx + co * dy;
+        // ∂h/∂(x_v, y_v) = −Rᵀ, ∂h/∂ψ = (h_y, −h_x), ∂h/∂p_i = Rᵀ
+        let Rt = Matrix2::new(co, s, -s, co);
+        let Hv = nalgebra::Matrix2x3::new(-co, -s, hy, s, -co, -hx);
+        (Vector2::new(hx, hy), HBlock { Hv, Ht: Rt, col: c })
+    }
+
+    /// Predicted observation `h_i(x̂)` of target `k` and `H P Hᵀ` (2×2, without `R`): the
+    /// position part of `S` is this plus the observation's `R_xy`.
+    pub fn predict_obs(&self, k: usize) -> (Vector2<f64>, Matrix2<f64>) {
+        let (h, hb) = self.hblock(k);
+        let c = hb.col;
+        let Pvv = self.P.fixed_view::<3, 3>(0, 0);
+        let Pvt = self.P.fixed_view::<3, 2>(0, c);
+        let Ptt = self.P.fixed_view::<2, 2>(c, c);
+        let A = hb.Hv * Pvt * hb.Ht.transpose();
+        let S = hb.Hv * Pvv * hb.Hv.transpose() + A + A.transpose() + hb.Ht * Ptt * hb.Ht.transpose();
+        (h, 0.5 * (S + S.transpose()))
+    }
+
+    /// Feature estimate `(s, φ1)` of target `k` and its 2×2 covariance.
+    pub fn features_at(&self, k: usize) -> (Vector2<f64>, Matrix2<f64>) {
+        (self.features[k].f, self.features[k].Pf)
+    }
+
+    /// `R` of an observation (own or default), position block and feature variances.
+    pub fn obs_R(&self, z: &Observation) -> (Matrix2<f64>, Vector2<f64>) {
+        let R = z.R.unwrap_or_else(|| self.params.noise.R(z.x, z.y));
+        (
+            R.fixed_view::<2, 2>(0, 0).into_owned(),
+            Vector2::new(R[(2, 2)], R[(3, 3)]),
+        )
+    }
+
+    fn feature_innovation(f: &Features, z: &Observation, Rf: &Vector2<f64>) -> (Vector2<f64>, Vector2<f64>, [bool; 2]) {
+        let mask = z.feature_mask();
+        let zf = [z.size.unwrap_or(0.0), z.phi1.unwrap_or(0.0)];
+        let mut nu = Vector2::zeros();
+        let mut S = Vector2::new(1.0, 1.0);
+        for k in 0..2 {
+            if mask[k] {
+                nu[k] = zf[k] - f.f[k];
+                S[k] = f.Pf[(k, k)] + Rf[k];
+            }
+        }
+        (nu, S, mask)
+    }
+
+    /// Innovation of observation `z` against target `id` (for gating and likelihoods).
+    pub fn innovation(&self, id: TargetId, z: &Observation) -> Result<Innovation, SlamError> {
+        let k = self.index_of(id).ok_or(SlamError::UnknownTarget(id))?;
+        Ok(self.innovation_at(k, z))
+    }
+
+    /// Innovation against the target at state index `k`.
+    pub fn innovation_at(&self, k: usize, z: &Observation) -> Innovation {
+        let (h, hb) = self.hblock(k);
+        let c = hb.col;
+        let Pvv = self.P.fixed_view::<3, 3>(0, 0);
+        let Pvt = self.P.fixed_view::<3, 2>(0, c);
+        let Ptt = self.P.fixed_view::<2, 2>(c, c);
+        let A = hb.Hv * Pvt * hb.Ht.transpose();
+        let (Rxy, Rf) = self.obs_R(z);
+        let S_xy = hb.Hv * Pvv * hb.Hv.transpose() + A + A.transpose() + hb.Ht * Ptt * hb.Ht.transpose() + Rxy;
+        let (nu_f, S_f, mask) = Self::feature_innovation(&self.features[k], z, &Rf);
+        Innovation {
+            nu_xy: Vector2::new(z.x, z.y) - h,
+            S_xy: 0.5 * (S_xy + S_xy.transpose()),
+            nu_f,
+            S_f,
+            mask,
+            z_pred: h,
+        }
+    }
+
+    /// Innovation of `z` against a free world point `p` (covariance `Pp`, uncorrelated with
+    /// the map) with features `f`/`Pf` — used for tentative tracks not yet in the map.
+    /// Also returns the Jacobian of `h` w.r.t. the point (`Rᵀ(ψ)`).
+    pub fn innovation_point(
+        &self,
+        p: &Vector2<f64>,
+        Pp: &Matrix2<f64>,
+        f: &Vector2<f64>,
+        Pf: &Matrix2<f64>,
+        z: &Observation,
+    ) -> (Innovation, Matrix2<f64>) {
+        let (s, co) = self.x[2].sin_cos();
+        let dx = p[0] - self.x[0];
+        let dy = p[1] - self.x[1];
+        let hx = co * dx + s * dy;
+        let hy = -s * dx + co * dy;
+        let Ht = Matrix2::new(co, s, -s, co);
+        let Hv = nalgebra::Matrix2x3::new(-co, -s, hy, s, -co, -hx);
+        let Pvv = self.P.fixed_view::<3, 3>(0, 0);
+        let (Rxy, Rf) = self.obs_R(z);
+        let S_xy = Hv * Pvv * Hv.transpose() + Ht * Pp * Ht.transpose() + Rxy;
+        let feats = Features { f: *f, Pf: *Pf };
+        let (nu_f, S_f, mask) = Self::feature_innovation(&feats, z, &Rf);
+        let h = Vector2::new(hx, hy);
+        (
+            Innovation {
+                nu_xy: Vector2::new(z.x, z.y) - h,
+                S_xy: 0.5 * (S_xy + S_xy.transpose()),
+                nu_f,
+                S_f,
+                mask,
+                z_pred: h,
+            },
+            Ht,
+        )
+    }
+
+    /// World position of a vehicle-frame point under the current pose estimate, and its
+    /// covariance (vehicle pose uncertainty + `R_xy`, no map correlation).
+    pub fn to_world(&self, z: &Observation) -> (Vector2<f64>, Matrix2<f64>) {
+        let (g, Gv, Gz) = self.g_jacobians(z);
+        let (Rxy, _) = self.obs_R(z);
+        let Pvv = self.P.fixed_view::<3, 3>(0, 0);
+        let Gp = Gv.fixed_view::<2, 3>(0, 0);
+        let P = Gp * Pvv * Gp.transpose() + Gz * Rxy * Gz.transpose();
+        (g, 0.5 * (P + P.transpose()))
+    }
+
+    // ---------------------------------------------------------------- prediction
+
+    /// Constant-velocity prediction over `dt` seconds (eqs. 15–19): `P_vv ← F P_vv Fᵀ + Q`,
+    /// `P_vi ← F P_vi`; targets are static. `dt = 0` is a no-op; `dt < 0` is an error.
+    pub fn predict(&mut self, dt: f64) -> Result<(), SlamError> {
+        if !(dt.is_finite() && dt >= 0.0) {
+            return Err(SlamError::InvalidParameter {
+                name: "dt".into(),
+                value: dt,
+            });
+        }
+        if dt == 0.0 {
+            return Ok(());
+        }
+        let n = self.dim();
+        // x_v ← F x_v
+        for a in 0..3 {
+            self.x[a] += dt * self.x[a + 3];
+        }
+        self.x[2] = wrap_angle(self.x[2]);
+        // P_v: ← F P_v: (rows 0..3 += dt · rows 3..6), then P_:v ← P_:v Fᵀ (cols likewise)
+        for j in 0..n {
+            for a in 0..3 {
+                let v = self.P[(a + 3, j)];
+                self.P[(a, j)] += dt * v;
+            }
+        }
+        for i in 0..n {
+            for a in 0..3 {
+                let v = self.P[(i, a + 3)];
+                self.P[(i, a)] += dt * v;
+            }
+        }
+        // Q = G diag(σ²) Gᵀ, G = [dt²/2 I; dt I]
+        let h = 0.5 * dt * dt;
+        for a in 0..3 {
+            let q = self.params.sigma_acc[a].powi(2);
+            self.P[(a, a)] += h * h * q;
+            self.P[(a, a + 3)] += h * dt * q;
+            self.P[(a + 3, a)] += h * dt * q;
+            self.P[(a + 3, a + 3)] += dt * dt * q;
+        }
+        self.check_diag("predict")
+    }
+
+    /// Odometry prediction: pose ← pose ⊕ (dx, dy, dψ) with Jacobians `J_v` (pose) and
+    /// `J_u` (odometry): `P_pp ← J_v P_pp J_vᵀ + J_u Q J_uᵀ`, `P_p: ← J_v P_p:`. Velocity
+    /// states are left unchanged.
+    pub fn predict_odometry(&mut self, odo: &Odometry) -> Result<(), SlamError> {
+        odo.validate()?;
+        let psi = self.x[2];
+        let (s, c) = psi.sin_cos();
+        let wx = c * odo.dx - s * odo.dy;
+        let wy = s * odo.dx + c * odo.dy;
+        let Jv = Matrix3::new(1.0, 0.0, -wy, 0.0, 1.0, wx, 0.0, 0.0, 1.0);
+        let Ju = Matrix3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0);
+        self.x[0] += wx;
+        self.x[1] += wy;
+        self.x[2] = wrap_angle(psi + odo.dpsi);
+        let n = self.dim();
+        // rows 0..3: P_p: ← J_v P_p: (J_v only mixes ψ into x, y)
+        for j in 0..n {
+            let p2 = self.P[(2, j)];
+            self.P[(0, j)] += -wy * p2;
+            self.P[(1, j)] += wx * p2;
+        }
+        for i in 0..n {
+            let p2 = self.P[(i, 2)];
+            self.P[(i, 0)] += -wy * p2;
+            self.P[(i, 1)] += wx * p2;
+        }
+        let _ = Jv;
+        let Qw = Ju * (0.5 * (odo.Q + odo.Q.transpose())) * Ju.transpose();
+        for a in 0..3 {
+            for b in 0..3 {
+                self.P[(a, b)] += Qw[(a, b)];
+            }
+        }
+        self.check_diag("predict_odometry")
+    }
+
+    // ---------------------------------------------------------------- updates
+
+    /// Update with one observation of target `id`; returns the (prior) innovation.
+    pub fn update(&mut self, id: TargetId, z: &Observation) -> Result<Innovation, SlamError> {
+        let mut out = self.update_batch(&[(id, *z)])?;
+        Ok(out.pop().expect("one innovation"))
+    }
+
+    /// Stacked update with several `(target, observation)` pairs (each target at most once),
+    /// eqs. 6–10 in Joseph form. Returns the prior innovations in input order. On error
+    /// (non-finite input, unknown id, `S` or `P` not PD) the map is unchanged for input
+    /// errors; a PD failure after the update is reported as an error value.
+    pub fn update_batch(&mut self, obs: &[(TargetId, Observation)]) -> Result<Vec<Innovation>, SlamError> {
+        if obs.is_empty() {
+            return Ok(Vec::new());
+        }
+        let mut ks = Vec::with_capacity(obs.len());
+        for (j, (id, z)) in obs.iter().enumerate() {
+            z.validate(&format!("update[{j}]"))?;
+            let k = self.index_of(*id).ok_or(SlamError::UnknownTarget(*id))?;
+            if ks.contains(&k) {
+                return Err(SlamError::InvalidParameter {
+                    name: format!("update[{j}]: target {id} observed twice"),
+                    value: *id as f64,
+                });
+            }
+            ks.push(k);
+        }
+        let innovations: Vec<Innovation> = obs
+            .iter()
+            .zip(&ks)
+            .map(|((_, z), &k)| self.innovation_at(k, z))
+            .collect();
+        // --- position part: stacked joint update
+        let m = 2 * obs.len();
+        let mut blocks = Vec::with_capacity(obs.len());
+        let mut nu = DVector::zeros(m);
+        let mut R = DMatrix::zeros(m, m);
+        for (b, ((_, z), &k)) in obs.iter().zip(&ks).enumerate() {
+            let (_, hb) = self.hblock(k);
+            blocks.push(hb);
+            nu.fixed_rows_mut::<2>(2 * b).copy_from(&innovations[b].nu_xy);
+            let (Rxy, _) = self.obs_R(z);
+            R.fixed_view_mut::<2, 2>(2 * b, 2 * b).copy_from(&Rxy);
+        }
+        self.joint_update_sparse(&blocks, &nu, &R, "update")?;
+        // --- feature part: independent per-target filters
+        for ((_, z), &k) in obs.iter().zip(&ks) {
+            let (_, Rf) = self.obs_R(z);
+            let mask = z.feature_mask();
+            let zf = [z.size.unwrap_or(0.0), z.phi1.unwrap_or(0.0)];
+            let f = &mut self.features[k];
+            for a in 0..2 {
+                if mask[a] {
+                    // scalar update of component a, Joseph form on the 2×2 block
+                    let S = f.Pf[(a, a)] + Rf[a];
+                    if !(S > 0.0) {
+                        return Err(SlamError::NotPositiveDefinite {
+                            stage: "feature S".into(),
+                        });
+                    }
+                    let Wv = f.Pf.column(a) / S;
+                    let nu_a = zf[a] - f.f[a];
+                    f.f += Wv * nu_a;
+                    let mut IKH = Matrix2::identity();
+                    IKH.set_column(a, &(IKH.column(a) - Wv));
+                    f.Pf = IKH * f.Pf * IKH.transpose() + Wv * Wv.transpose() * Rf[a];
+                    f.Pf = 0.5 * (f.Pf + f.Pf.transpose());
+                }
+            }
+        }
+        Ok(innovations)
+    }
+
+    /// Velocity / heading dead-reckoning updates (vehicle block only).
+    pub fn update_dead_reckoning(&mut self, dr: &DeadReckoning) -> Result<(), SlamError> {
+        dr.validate()?;
+        let n = self.dim();
+        if let Some((v, Rv)) = &dr.velocity {
+            // h = R(ψ)ᵀ [ẋ, ẏ]
+            let (s, c) = self.x[2].sin_cos();
+            let (vx, vy) = (self.x[3], self.x[4]);
+            let h = Vector2::new(c * vx + s * vy, -s * vx + c * vy);
+            let mut H = DMatrix::zeros(2, n);
+            H[(0, 2)] = h[1];
+            H[(1, 2)] = -h[0];
+            H[(0, 3)] = c;
+            H[(0, 4)] = s;
+            H[(1, 3)] = -s;
+            H[(1, 4)] = c;
+            let nu = DVector::from_column_slice((v - h).as_slice());
+            let R = DMatrix::from_column_slice(2, 2, (0.5 * (Rv + Rv.transpose())).as_slice());
+            self.joint_update_dense(&H, &nu, &R, "velocity update")?;
+        }
+        if let Some((psi, var)) = dr.heading {
+            let mut H = DMatrix::zeros(1, n);
+            H[(0, 2)] = 1.0;
+            let nu = DVector::from_element(1, wrap_angle(psi - self.x[2]));
+            let R = DMatrix::from_element(1, 1, var);
+            self.joint_update_dense(&H, &nu, &R, "heading update")?;
+        }
+        Ok(())
+    }
+
+    /// Joint update with a sparse `H` made of 2-row blocks (pose + one target each).
+    fn joint_update_sparse(&mut self, blocks: &[HBlock], nu: &DVector<f64>, R: &DMatrix<f64>, stage: &str) -> Result<(), SlamError> {
+        let n = self.dim();
+        let m = nu.len();
+        // C = P Hᵀ (n × m)
+        let mut C = std::mem::take(&mut self.scratch.C);
+        C.clear();
+        C.resize(n * m, 0.0);
+        {
+            let mut Cm = nalgebra::DMatrixViewMut::from_slice(&mut C, n, m);
+            for (b, hb) in blocks.iter().enumerate() {
+                for i in 0..n {
+                    let pv = [self.P[(i, 0)], self.P[(i, 1)], self.P[(i, 2)]];
+                    let pt = [self.P[(i, hb.col)], self.P[(i, hb.col + 1)]];
+                    for r in 0..2 {
+                        Cm[(i, 2 * b + r)] = hb.Hv[(r, 0)] * pv[0]
+                            + hb.Hv[(r, 1)] * pv[1]
+                            + hb.Hv[(r, 2)] * pv[2]
+                            + hb.Ht[(r, 0)] * pt[0]
+                            + hb.Ht[(r, 1)] * pt[1];
+                    }
+                }
+            }
+        }
+        // S = H C + R
+        let mut S = R.clone();
+        {
+            let Cm = nalgebra::DMatrixView::from_slice(&C, n, m);
+            for (b, hb) in blocks.iter().enumerate() {
+                for r in 0..2 {
+                    for j in 0..m {
+                        S[(2 * b + r, j)] += hb.Hv[(r, 0)] * Cm[(0, j)]
+                            + hb.Hv[(r, 1)] * Cm[(1, j)]
+                            + hb.Hv[(r, 2)] * Cm[(2, j)]
+                            + hb.Ht[(r, 0)] * Cm[(hb.col, j)]
+                            + hb.Ht[(r, 1)] * Cm[(hb.col + 1, j)];
+                    }
+                }
+            }
+        }
+        let res = self.apply_gain(&C, n, S, nu, stage);
+        self.scratch.C = C;
+        res
+    }
+
+    /// Joint update with a dense `H` (m × n); small m only (dead reckoning).
+    fn joint_update_dense(&mut self, H: &DMatrix<f64>, nu: &DVector<f64>, R: &DMatrix<f64>, stage: &str) -> Result<(), SlamError> {
+        let n = self.dim();
+        let Cm = &self.P * H.transpose();
+        let S = H * &Cm + R;
+        let C: Vec<f64> = Cm.as_slice().to_vec();
+        self.apply_gain(&C, n, S, nu, stage)
+    }
+
+    /// Given `C = P Hᵀ` (n × m, column-major), `S` and `ν`: `x += W ν` and the Joseph-form
+    /// covariance `P += E Wᵀ + W Eᵀ`, `E = ½ W S − C`, lower triangle then mirrored.
+    fn apply_gain(&mut self, C: &[f64], n: usize, S: DMatrix<f64>, nu: &DVector<f64>, stage: &str) -> Result<(), SlamError> {
+        let m = nu.len();
+        let S = 0.5 * (&S + S.transpose());
+        if S.iter().any(|v| !v.is_finite()) {
+            return Err(SlamError::NonFinite {
+                field: format!("{stage}: S"),
+            });
+        }
+        let chol = S.clone().cholesky().ok_or_else(|| SlamError::NotPositiveDefinite {
+            stage: format!("{stage}: innovation covariance S"),
+        })?;
+        let Cm = nalgebra::DMatrixView::from_slice(C, n, m);
+        // W = C S⁻¹  ⇔  S Wᵀ = Cᵀ
+        let Wt = chol.solve(&Cm.transpose()); // m × n
+        // x += W ν
+        let dx = Wt.transpose() * nu;
+        if dx.iter().any(|v| !v.is_finite()) {
+            return Err(SlamError::NonFinite {
+                field: format!("{stage}: gain"),
+            });
+        }
+        self.x += &dx;
+        self.x[2] = wrap_angle(self.x[2]);
+        // E = ½ W S − C  (n × m):  Eᵀ = ½ S Wᵀ − Cᵀ
+        let Et = 0.5 * (&S * &Wt) - Cm.transpose(); // m × n
+        // L = [E W] (n × 2m), Rt = [W E]ᵀ (2m × n) : P += L Rtᵀ... (L · Rt) = E Wᵀ + W Eᵀ
+        let mut L = std::mem::take(&mut self.scratch.L);
+        let mut Rt = std::mem::take(&mut self.scratch.Rt);
+        L.clear();
+        L.resize(n * 2 * m, 0.0);
+        Rt.clear();
+        Rt.resize(2 * m * n, 0.0);
+        {
+            let mut Lm = nalgebra::DMatrixViewMut::from_slice(&mut L, n, 2 * m);
+            Lm.columns_mut(0, m).tr_copy_from(&Et);
+            Lm.columns_mut(m, m).tr_copy_from(&Wt);
+            let mut Rm = nalgebra::DMatrixViewMut::from_slice(&mut Rt, 2 * m, n);
+            Rm.rows_mut(0, m).copy_from(&Wt);
+            Rm.rows_mut(m, m).copy_from(&Et);
+        }
+        {
+            let Lm = nalgebra::DMatrixView::from_slice(&L, n, 2 * m);
+            let Rm = nalgebra::DMatrixView::from_slice(&Rt, 2 * m, n);
+            // lower triangle by row blocks: P[r0..r1, 0..r1] += L[r0..r1, :] · Rt[:, 0..r1]
+            const BS: usize = 64;
+            let mut r0 = 0;
+            while r0 < n {
+                let r1 = (r0 + BS).min(n);
+                let mut Pb = self.P.view_mut((r0, 0), (r1 - r0, r1));
+                Pb.gemm(1.0, &Lm.rows(r0, r1 - r0), &Rm.columns(0, r1), 1.0);
+                r0 = r1;
+            }
+        }
+        // mirror lower → upper
+        for j in 0..n {
+            for i in (j + 1)..n {
+                let v = self.P[(i, j)];
+                self.P[(j, i)] = v;
+            }
+        }
+        self.scratch.L = L;
+        self.scratch.Rt = Rt;
+        self.check_diag(stage)?;
+        if n <= self.params.full_pd_check_max_dim {
+            self.check_positive_definite()?;
+        }
+        Ok(())
+    }
+
+    fn check_diag(&self, stage: &str) -> Result<(), SlamError> {
+        let n = self.dim();
+        for i in 0..n {
+            let d = self.P[(i, i)];
+            if !d.is_finite() || d <= 0.0 {
+                return Err(SlamError::NotPositiveDefinite {
+                    stage: format!("{stage}: P[{i},{i}] = {d}"),
+                });
+            }
+            if !self.x[i].is_finite() {
+                return Err(SlamError::NonFinite {
+                    field: format!("{stage}: x[{i}]"),
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Full Cholesky check of the joint covariance (`O(n³/3)`).
+    pub fn check_positive_definite(&self) -> Result<(), SlamError> {
+        if self.P.iter().any(|v| !v.is_finite()) {
+            return Err(SlamError::NonFinite {
+                field: "P".into(),
+            });
+        }
+        if self.P.clone().cholesky().is_none() {
+            return Err(SlamError::NotPositiveDefinite {
+                stage: format!("P ({}×{})", self.dim(), self.dim()),
+            });
+        }
+        Ok(())
+    }
+
+    // ---------------------------------------------------------------- augmentation
+
+    /// `g(x_v, z)` and its Jacobians `G_v` (2×6) and `G_z` (2×2) (eqs. 21–23).
+    fn g_jacobians(&self, z: &Observation) -> (Vector2<f64>, nalgebra::Matrix2x6<f64>, Matrix2<f64>) {
+        let (s, c) = self.x[2].sin_cos();
+        let g = Vector2::new(self.x[0] + c * z.x - s * z.y, self.x[1] + s * z.x + c * z.y);
+        let mut Gv = nalgebra::Matrix2x6::zeros();
+        Gv[(0, 0)] = 1.0;
+        Gv[(1, 1)] = 1.0;
+        Gv[(0, 2)] = -s * z.x - c * z.y;
+        Gv[(1, 2)] = c * z.x - s * z.y;
+        let Gz = Matrix2::new(c, -s, s, c);
+        (g, Gv, Gz)
+    }
+
+    /// Add a new target initialised from observation `z` (eqs. 21–23):
+    /// `P_nn = G_v P_vv G_vᵀ + G_z R G_zᵀ`, `P_n: = G_v P_v:`. Returns its id.
+    pub fn augment(&mut self, z: &Observation) -> Result<TargetId, SlamError> {
+        z.validate("augment")?;
+        let (g, Gv, Gz) = self.g_jacobians(z);
+        let (Rxy, Rf) = self.obs_R(z);
+        let n = self.dim();
+        let Gp = Gv.fixed_view::<2, 3>(0, 0).into_owned();
+        // P_n: = G_v P_v: (only pose rows matter: velocity columns of G_v are zero)
+        let Pn = Gp * self.P.rows(0, 3); // 2 × n
+        let Pvv = self.P.fixed_view::<3, 3>(0, 0);
+        let Pnn = Gp * Pvv * Gp.transpose() + Gz * Rxy * Gz.transpose();
+        let Pnn = 0.5 * (Pnn + Pnn.transpose());
+        if Pnn.iter().chain(Pn.iter()).any(|v| !v.is_finite()) || !(Pnn.determinant() > 0.0) {
+            return Err(SlamError::NotPositiveDefinite {
+                stage: "augment: P_nn".into(),
+            });
+        }
+        let x = std::mem::replace(&mut self.x, DVector::zeros(0));
+        let mut x = x.resize_vertically(n + 2, 0.0);
+        x[n] = g[0];
+        x[n + 1] = g[1];
+        self.x = x;
+        let P = std::mem::replace(&mut self.P, DMatrix::zeros(0, 0));
+        let mut P = P.resize(n + 2, n + 2, 0.0);
+        for j in 0..n {
+            P[(n, j)] = Pn[(0, j)];
+            P[(n + 1, j)] = Pn[(1, j)];
+            P[(j, n)] = Pn[(0, j)];
+            P[(j, n + 1)] = Pn[(1, j)];
+        }
+        P.fixed_view_mut::<2, 2>(n, n).copy_from(&Pnn);
+        self.P = P;
+        let mask = z.feature_mask();
+        let zf = [z.size.unwrap_or(0.0), z.phi1.unwrap_or(0.0)];
+        let mut f = Vector2::zeros();
+        let mut Pf = Matrix2::zeros();
+        for a in 0..2 {
+            if mask[a] {
+                f[a] = zf[a];
+                Pf[(a, a)] = Rf[a];
+            } else {
+                Pf[(a, a)] = self.params.feature_prior_var[a];
+            }
+        }
+        self.features.push(Features { f, Pf });
+        let id = self.next_id;
+        self.next_id += 1;
+        self.ids.push(id);
+        Ok(id)
+    }
+
+    /// Remove a target (its rows and columns).
+    pub fn remove(&mut self, id: TargetId) -> Result<(), SlamError> {
+        let k = self.index_of(id).ok_or(SlamError::UnknownTarget(id))?;
+        let c = Self::col_of(k);
+        let x = std::mem::replace(&mut self.x, DVector::zeros(0));
+        self.x = x.remove_rows(c, 2);
+        let P = std::mem::replace(&mut self.P, DMatrix::zeros(0, 0));
+        self.P = P.remove_rows(c, 2).remove_columns(c, 2);
+        self.ids.remove(k);
+        self.features.remove(k);
+        Ok(())
+    }
+
+    /// Overwrite the joint covariance (tests and tools). Must be `dim × dim`.
+    pub fn set_covariance(&mut self, P: DMatrix<f64>) -> Result<(), SlamError> {
+        if P.nrows() != self.dim() || P.ncols() != self.dim() {
+            return Err(SlamError::InvalidParameter {
+                name: "P dimension".into(),
+                value: P.nrows() as f64,
+            });
+        }
+        if P.iter().any(|v| !v.is_finite()) {
+            return Err(SlamError::NonFinite { field: "P".into() });
+        }
+        self.P = P;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::slam::{Observation, SlamError};
+    use approx_eq::close;
+
+    mod approx_eq {
+        pub fn close(a: f64, b: f64, tol: f64) -> bool {
+            (a - b).abs() <= tol * (1.0 + a.abs().max(b.abs()))
+        }
+    }
+
+    fn map0() -> StochasticMap {
+        let x0 = Vector6::new(1.0, 2.0, 0.3, 0.5, -0.2, 0.01);
+        let P0 = Matrix6::from_diagonal(&Vector6::new(0.01, 0.02, 0.001, 0.04, 0.05, 0.0001));
+        StochasticMap::new(MapParams::default(), x0, P0).unwrap()
+    }
+
+    fn obs(x: f64, y: f64) -> Observation {
+        let mut R = Matrix4::zeros();
+        R[(0, 0)] = 0.01;
+        R[(1, 1)] = 0.02;
+        R[(0, 1)] = 0.003;
+        R[(1, 0)] = 0.003;
+        R[(2, 2)] = 0.04;
+        R[(3, 3)] = 0.001;
+        Observation::xy(x, y).with_features(Some(0.3), Some(0.2)).with_R(R)
+    }
+
+    /// Dense reference EKF over the full `[x_v, x, y, s, φ]` state (features inside P).
+    fn dense_ref(map: &StochasticMap) -> (DVector<f64>, DMatrix<f64>) {
+        let n = map.dim();
+        let N = map.n_targets();
+        let nf = 6 + 4 * N;
+        let mut x = DVector::zeros(nf);
+        let mut P = DMatrix::zeros(nf, nf);
+        let idx = |i: usize| if i < 6 { i } else { 6 + 4 * ((i - 6) / 2) + (i - 6) % 2 };
+        for i in 0..n {
+            x[idx(i)] = map.x[i];
+            for j in 0..n {
+                P[(idx(i), idx(j))] = map.P[(i, j)];
+            }
+        }
+        for k in 0..N {
+            let b = 6 + 4 * k + 2;
+            x[b] = map.features[k].f[0];
+            x[b + 1] = map.features[k].f[1];
+            P.view_mut((b, b), (2, 2)).copy_from(&map.features[k].Pf);
+        }
+        (x, P)
+    }
+
+    #[test]
+    fn wrap() {
+        use std::f64::consts::PI;
+        assert!(close(wrap_angle(3.0 * PI), PI, 1e-12));
+        assert!(close(wrap_angle(-3.0 * PI / 2.0), PI / 2.0, 1e-12));
+        assert_eq!(wrap_angle(0.5), 0.5);
+        assert!(close(wrap_angle(-PI), PI, 1e-12));
+        assert!(wrap_angle(1e6).abs() <= PI);
+    }
+
+    #[test]
+    fn predict_matches_hand_computed() {
+        let mut m = map0();
+        let dt = 2.0;
+        let P_before = m.P_vv();
+        m.predict(dt).unwrap();
+        let v = m.vehicle();
+        assert!(close(v[0], 1.0 + 2.0 * 0.5, 1e-12));
+        assert!(close(v[1], 2.0 - 0.4, 1e-12));
+        assert!(close(v[2], 0.3 + 0.02, 1e-12));
+        let mut F = Matrix6::identity();
+        for a in 0..3 {
+            F[(a, a + 3)] = dt;
+        }
+        let mut G = nalgebra::Matrix6x3::zeros();
+        for a in 0..3 {
+            G[(a, a)] = dt * dt / 2.0;
+            G[(a + 3, a)] = dt;
+        }
+        let s = MapParams::default().sigma_acc;
+        let Q = G * Matrix3::from_diagonal(&nalgebra::Vector3::new(s[0] * s[0], s[1] * s[1], s[2] * s[2])) * G.transpose();
+        let want = F * P_before * F.transpose() + Q;
+        assert!((m.P_vv() - want).abs().max() < 1e-14);
+        assert!(m.predict(-1.0).is_err());
+        assert!(m.predict(f64::NAN).is_err());
+    }
+
+    #[test]
+    fn predict_cross_covariance_is_F_P_vi() {
+        let mut m = map0();
+        m.augment(&obs(3.0, 1.0)).unwrap();
+        let Pvi = m.P.fixed_view::<6, 2>(0, 6).into_owned();
+        m.predict(0.5).unwrap();
+        let mut F = Matrix6::identity();
+        for a in 0..3 {
+            F[(a, a + 3)] = 0.5;
+        }
+        assert!((m.P.fixed_view::<6, 2>(0, 6) - F * Pvi).abs().max() < 1e-14);
+        assert!((m.P.fixed_view::<2, 6>(6, 0) - (F * Pvi).transpose()).abs().max() < 1e-14);
+    }
+
+    #[test]
+    fn augment_matches_hand_computed() {
+        let mut m = map0();
+        let z = obs(3.0, 1.0);
+        let id = m.augment(&z).unwrap();
+        assert_eq!(id, 0);
+        let (s, c) = 0.3f64.sin_cos();
+        let t = m.target(id).unwrap();
+        assert!(close(t.x[0], 1.0 + c * 3.0 - s * 1.0, 1e-12));
+        assert!(close(t.x[1], 2.0 + s * 3.0 + c * 1.0, 1e-12));
+        assert!(close(t.x[2], 0.3, 1e-12) && close(t.x[3], 0.2, 1e-12));
+        // P_nn by hand: diag pose variances 0.01, 0.02, 0.001
+        let gpx = -s * 3.0 - c * 1.0;
+        let gpy = c * 3.0 - s * 1.0;
+        let Rz = Matrix2::new(0.01, 0.003, 0.003, 0.02);
+        let Gz = Matrix2::new(c, -s, s, c);
+        let GRG = Gz * Rz * Gz.transpose();
+        let p00 = 0.01 + gpx * gpx * 0.001 + GRG[(0, 0)];
+        let p11 = 0.02 + gpy * gpy * 0.001 + GRG[(1, 1)];
+        let p01 = gpx * gpy * 0.001 + GRG[(0, 1)];
+        assert!(close(t.P[(0, 0)], p00, 1e-12));
+        assert!(close(t.P[(1, 1)], p11, 1e-12));
+        assert!(close(t.P[(0, 1)], p01, 1e-12));
+        assert!(close(t.P[(2, 2)], 0.04, 1e-12));
+        // cross covariance with the vehicle: P_nv = G_v P_vv
+        assert!(close(m.P[(6, 0)], 0.01, 1e-12));
+        assert!(close(m.P[(6, 2)], gpx * 0.001, 1e-12));
+        assert!(close(m.P[(7, 2)], gpy * 0.001, 1e-12));
+        assert_eq!(m.P[(6, 3)], 0.0);
+        m.check_positive_definite().unwrap();
+        // a second target correlates with the first through the vehicle
+        let id2 = m.augment(&obs(-1.0, 2.0)).unwrap();
+        assert_eq!(id2, 1);
+        assert!(m.P[(8, 6)].abs() > 0.0);
+        assert!((m.P.clone() - m.P.transpose()).abs().max() == 0.0);
+    }
+
+    #[test]
+    fn observation_of_augmented_target_reproduces_z() {
+        let mut m = map0();
+        let z = obs(3.0, -1.5);
+        let id = m.augment(&z).unwrap();
+        let inn = m.innovation(id, &z).unwrap();
+        assert!(inn.nu_xy.norm() < 1e-12);
+        assert!(inn.nu_f.norm() < 1e-12);
+    }
+
+    #[test]
+    fn update_matches_dense_joseph_reference() {
+        let mut m = map0();
+        m.augment(&obs(3.0, 1.0)).unwrap();
+        m.augment(&obs(2.0, -2.0)).unwrap();
+        m.predict(1.0).unwrap();
+        let (x_ref, P_ref) = dense_ref(&m);
+        let zs = [(0u64, obs(2.9, 1.2)), (1u64, obs(2.1, -1.8))];
+        // dense reference EKF in the full 4-dim target layout, Joseph form, explicit H
+        let nf = x_ref.len();
+        let mut H = DMatrix::zeros(8, nf);
+        let mut nu = DVector::zeros(8);
+        let mut R = DMatrix::zeros(8, 8);
+        for (b, (id, z)) in zs.iter().enumerate() {
+            let k = m.index_of(*id).unwrap();
+            let (h, hb) = m.hblock(k);
+            let col = 6 + 4 * k;
+            for r in 0..2 {
+                for a in 0..3 {
+                    H[(4 * b + r, a)] = hb.Hv[(r, a)];
+                }
+                for a in 0..2 {
+                    H[(4 * b + r, col + a)] = hb.Ht[(r, a)];
+                }
+            }
+            H[(4 * b + 2, col + 2)] = 1.0;
+            H[(4 * b + 3, col + 3)] = 1.0;
+            nu[4 * b] = z.x - h[0];
+            nu[4 * b + 1] = z.y - h[1];
+            nu[4 * b + 2] = z.size.unwrap() - x_ref[col + 2];
+            nu[4 * b + 3] = z.phi1.unwrap() - x_ref[col + 3];
+            let mut Rz = z.R.unwrap();
+            Rz[(0, 2)] = 0.0; // the decoupled filter drops position-feature cross terms
+            R.view_mut((4 * b, 4 * b), (4, 4)).copy_from(&Rz);
+        }
+        let S = &H * &P_ref * H.transpose() + &R;
+        let W = &P_ref * H.transpose() * S.clone().try_inverse().unwrap();
+        let x_want = &x_ref + &W * &nu;
+        let IWH = DMatrix::identity(nf, nf) - &W * &H;
+        let P_want = &IWH * &P_ref * IWH.transpose() + &W * &R * W.transpose();
+        m.update_batch(&zs).unwrap();
+        let (x_got, P_got) = dense_ref(&m);
+        assert!((x_got - x_want).abs().max() < 1e-10);
+        assert!((P_got - P_want).abs().max() < 1e-10, "P differs");
+    }
+
+    #[test]
+    fn joseph_keeps_P_symmetric_psd_over_many_updates() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(7);
+        let mut m = map0();
+        for _ in 0..6 {
+            let z = obs(rng.gen_range(1.0..4.0), rng.gen_range(-2.0..2.0));
+            m.augment(&z).unwrap();
+        }
+        for _ in 0..200 {
+            m.predict(0.2).unwrap();
+            let ids: Vec<_> = m.ids().to_vec();
+            let zs: Vec<_> = ids
+                .iter()
+                .map(|&id| {
+                    let p = m.predict_xy(m.index_of(id).unwrap());
+                    (id, obs(p[0] + rng.gen_range(-0.05..0.05), p[1] + rng.gen_range(-0.05..0.05)))
+                })
+                .collect();
+            m.update_batch(&zs).unwrap();
+            assert_eq!(m.P, m.P.transpose());
+            m.check_positive_definite().unwrap();
+        }
+        let eig = m.P.clone().symmetric_eigen();
+        assert!(eig.eigenvalues.min() > 0.0);
+    }
+
+    #[test]
+    fn nan_observation_is_rejected_and_state_unchanged() {
+        let mut m = map0();
+        let id = m.augment(&obs(3.0, 1.0)).unwrap();
+        let (x0, P0) = (m.x.clone(), m.P.clone());
+        let bad = Observation::xy(f64::NAN, 1.0);
+        match m.update(id, &bad) {
+            Err(SlamError::NonFinite { field }) => assert!(field.contains(".x"), "{field}"),
+            other => panic!("expected NonFinite, got {other:?}"),
+        }
+        assert!(m.augment(&Observation::xy(1.0, f64::INFINITY)).is_err());
+        let mut badR = obs(1.0, 1.0);
+        badR.R.as_mut().unwrap()[(1, 1)] = f64::NAN;
+        assert!(m.update(id, &badR).is_err());
+        assert_eq!(m.x, x0);
+        assert_eq!(m.P, P0);
+        assert_eq!(m.n_targets(), 1);
+        assert!(matches!(m.update(99, &obs(1.0, 1.0)), Err(SlamError::UnknownTarget(99))));
+    }
+
+    #[test]
+    fn non_pd_covariance_is_an_error_not_nan() {
+        let mut m = map0();
+        m.augment(&obs(3.0, 1.0)).unwrap();
+        // make P indefinite: strong negative eigenvalue in the target block
+        let mut P = m.P.clone();
+        P[(6, 6)] = -5.0;
+        m.set_covariance(P).unwrap();
+        assert!(matches!(m.check_positive_definite(), Err(SlamError::NotPositiveDefinite { .. })));
+        let r = m.update(0, &obs(3.0, 1.0));
+        assert!(matches!(r, Err(SlamError::NotPositiveDefinite { .. })), "{r:?}");
+        assert!(m.x.iter().all(|v| v.is_finite()));
+        // a negative R is caught through S
+        let mut m = map0();
+        m.augment(&obs(3.0, 1.0)).unwrap();
+        let mut z = obs(3.0, 1.0);
+        z.R.as_mut().unwrap()[(0, 0)] = -10.0;
+        assert!(matches!(m.update(0, &z), Err(SlamError::NotPositiveDefinite { .. })));
+        assert!(StochasticMap::new(MapParams::default(), Vector6::zeros(), -Matrix6::identity()).is_err());
+    }
+
+    #[test]
+    fn heading_update_wraps_angle() {
+        use std::f64::consts::PI;
+        let x0 = Vector6::new(0.0, 0.0, PI - 0.01, 0.0, 0.0, 0.0);
+        let mut m = StochasticMap::new(MapParams::default(), x0, Matrix6::identity() * 0.1).unwrap();
+        // measured heading just across the ±π seam: innovation must be +0.02, not −2π + 0.02
+        m.update_dead_reckoning(&DeadReckoning {
+            heading: Some((-PI + 0.01, 0.1)),
+            velocity: None,
+        })
+        .unwrap();
+        let psi = m.vehicle()[2];
+        assert!(psi.abs() > PI - 0.011, "psi = {psi}");
+        // equal variances: the estimate lands on the seam (±π)
+        assert!(close(wrap_angle(psi - PI), 0.0, 1e-9));
+        // predict across the seam keeps ψ wrapped
+        let x0 = Vector6::new(0.0, 0.0, PI - 0.01, 0.0, 0.0, 0.1);
+        let mut m = StochasticMap::new(MapParams::default(), x0, Matrix6::identity() * 0.1).unwrap();
+        m.predict(1.0).unwrap();
+        assert!(close(m.vehicle()[2], -PI + 0.09, 1e-9));
+    }
+
+    #[test]
+    fn velocity_update_and_odometry() {
+        let mut m = map0();
+        let v_body = Vector2::new(0.4, 0.1);
+        m.update_dead_reckoning(&DeadReckoning {
+            velocity: Some((v_body, Matrix2::identity() * 1e-4)),
+            heading: None,
+        })
+        .unwrap();
+        let v = m.vehicle();
+        let (s, c) = v[2].sin_cos();
+        let body = Vector2::new(c * v[3] + s * v[4], -s * v[3] + c * v[4]);
+        assert!((body - v_body).norm() < 0.01);
+        // odometry: hand-computed pose composition
+        let mut m = map0();
+        m.augment(&obs(3.0, 1.0)).unwrap();
+        let odo = Odometry {
+            dx: 1.0,
+            dy: 0.5,
+            dpsi: 0.1,
+            Q: Matrix3::identity() * 1e-3,
+        };
+        let P0 = m.P.clone();
+        m.predict_odometry(&odo).unwrap();
+        let (s, c) = 0.3f64.sin_cos();
+        let v = m.vehicle();
+        assert!(close(v[0], 1.0 + c - 0.5 * s, 1e-12));
+        assert!(close(v[1], 2.0 + s + 0.5 * c, 1e-12));
+        assert!(close(v[2], 0.4, 1e-12));
+        let mut J = DMatrix::identity(m.dim(), m.dim());
+        J[(0, 2)] = -(s + 0.5 * c);
+        J[(1, 2)] = c - 0.5 * s;
+        let Ju = Matrix3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0);
+        let mut want = &J * P0 * J.transpose();
+        let add = Ju * Matrix3::identity() * 1e-3 * Ju.transpose();
+        for a in 0..3 {
+            for b in 0..3 {
+                want[(a, b)] += add[(a, b)];
+            }
+        }
+        assert!((&m.P - want).abs().max() < 1e-14);
+        let mut bad = odo;
+        bad.dx = f64::NAN;
+        assert!(m.predict_odometry(&bad).is_err());
+    }
+
+    #[test]
+    fn remove_deletes_rows_and_columns() {
+        let mut m = map0();
+        let a = m.augment(&obs(3.0, 1.0)).unwrap();
+        let b = m.augment(&obs(2.0, -1.0)).unwrap();
+        let c = m.augment(&obs(4.0, 0.0)).unwrap();
+        let tc = m.target(c).unwrap();
+        let Pac = m.P[(6, 10)];
+        m.remove(b).unwrap();
+        assert_eq!(m.dim(), 10);
+        assert_eq!(m.ids(), &[a, c]);
+        assert_eq!(m.target(c).unwrap(), tc);
+        assert_eq!(m.P[(6, 8)], Pac);
+        assert!(m.remove(b).is_err());
+        let d = m.augment(&obs(1.0, 1.0)).unwrap();
+        assert_eq!(d, 3, "ids are never reused");
+    }
+}

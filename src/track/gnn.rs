@@ -1,0 +1,48 @@
+//! Global nearest neighbour: the paper's planned comparison, behind the same
+//! [`Associator`] interface as [`Mht`](super::Mht).
+//!
+//! Each frame, one assignment of all observations is chosen — the minimum of the same
+//! cost matrix the MHT uses (`−ln P_D − ln N(ν; 0, S) + ln(1 − P_D)` inside the gates,
+//! `−ln β_NT` / `−ln β_FT` for new targets / clutter), solved by the Hungarian algorithm —
+//! and it is final at once: one hypothesis, no N-scan window, so the current and the
+//! committed map are the same. Tentative tracks and M-of-N confirmation / deletion are the
+//! same as the MHT's, so side-by-side runs differ only in the deferral of decisions.
+
+use super::mht::{Engine, Mode};
+use super::{Associator, FrameOutcome, TrackError, TrackerParams};
+use crate::slam::{ObservationFrame, StochasticMap};
+
+/// Global-nearest-neighbour associator (`max_hypotheses = 1`, `n_scan = 0` forced).
+#[derive(Debug, Clone)]
+pub struct Gnn {
+    engine: Engine,
+}
+
+impl Gnn {
+    pub fn new(map: StochasticMap, params: TrackerParams) -> Result<Self, TrackError> {
+        Ok(Gnn {
+            engine: Engine::new(map, params, Mode::Gnn)?,
+        })
+    }
+}
+
+impl Associator for Gnn {
+    fn name(&self) -> &'static str {
+        "gnn"
+    }
+    fn step(&mut self, frame: &ObservationFrame) -> Result<FrameOutcome, TrackError> {
+        self.engine.step(frame)
+    }
+    fn flush(&mut self) -> Result<FrameOutcome, TrackError> {
+        self.engine.flush()
+    }
+    fn map(&self) -> &StochasticMap {
+        self.engine.map()
+    }
+    fn committed_map(&self) -> &StochasticMap {
+        self.engine.committed_map()
+    }
+    fn params(&self) -> &TrackerParams {
+        self.engine.params()
+    }
+}

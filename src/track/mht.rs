@@ -1,0 +1,909 @@
+//! Reid's Multiple Hypothesis Tracking in the stochastic map (SPEC 1.3, paper §3.2, §4.3).
+//!
+//! # Hypotheses, clusters, superclusters
+//! Every observation is a return of a confirmed map target, of a tentative track, a new
+//! target or a false alarm. Observations and targets linked by χ² gates form a cluster;
+//! an observation (or a tentative track) in the gates of two earlier clusters merges them
+//! into a supercluster, whose hypothesis set is the product of theirs (truncated to the
+//! `max_hypotheses` best). Hypotheses are formed per cluster, independently.
+//!
+//! Each cluster hypothesis carries its cumulative log-probability, its tentative tracks
+//! (world position and features with covariance, detections, age) and its labels for the
+//! frames of the N-scan window. A new frame extends each parent hypothesis by the
+//! `max_hypotheses` best assignments of the cluster's observations (Murty's k-best on the
+//! cost matrix below), and the children are ranked and truncated. The score is eq. 13 in
+//! log space, Reid's Poisson form:
+//!
+//! ```text
+//! ln P(Θᵏ) = ln P(Θᵏ⁻¹) + Σ_FA ln β_FT + Σ_new ln β_NT
+//!          + Σ_assigned [ln P_D + ln N(ν; 0, S)] + Σ_missed-in-view ln(1 − P_D)   (+ const)
+//! ```
+//! Cost matrix of a cluster with `m` observations, `T` targets (confirmed + the parent's
+//! tentative tracks): `m × (T + 2m)`; column `t`: `−ln P_D − ln N(ν;0,S) + ln(1 − P_D)`
+//! for in-view targets inside the gate (`+∞` outside); columns `T + j` (new) and
+//! `T + m + j` (false alarm) only on the diagonal, `−ln β_NT`, `−ln β_FT`. Densities are
+//! divided by `feature_range` for every feature the observation carries.
+//!
+//! # Pruning and bounded cost
+//! * k-best: at most `max_hypotheses` children per parent and per cluster;
+//! * ratio pruning: hypotheses less probable than `min_ratio ×` the best are dropped;
+//! * N-scan: when a frame leaves the window (`n_scan` frames later), every hypothesis
+//!   that disagrees with the best one on that frame is dropped and its labels become final;
+//! * a cluster left with one hypothesis is dissolved (its tracks become singleton
+//!   clusters), so clusters stay local.
+//!
+//! Per frame the work is `O(G · K · k · c³)` for `G` clusters of at most `c` observations +
+//! targets, plus the EKF update `O(n² m)` — polynomial in the number of targets.
+//!
+//! # Delayed decisions and the map
+//! See [the module docs of `track`](super): committed map + window replay. The likelihoods
+//! of a new frame are computed against the current map (the best hypothesis's map) for
+//! every hypothesis, the usual single-map approximation of MHT-SLAM; tentative tracks use
+//! their own hypothesis-specific estimates.
+#![allow(non_snake_case)]
+
+use super::gate::Gate;
+use super::murty::{murty, CostMatrix};
+use super::{
+    Association, Associator, CommittedFrame, Diagnostics, FrameOutcome, TrackError, TrackKey,
+    TrackerParams,
+};
+use crate::slam::{
+    FieldOfView, Innovation, Observation, ObservationFrame, StochasticMap, TargetId,
+};
+use nalgebra::{Matrix2, Vector2};
+use std::collections::{HashMap, VecDeque};
+
+/// A tentative track: a possible new target not yet in the map.
+#[derive(Debug, Clone, PartialEq)]
+struct Track {
+    key: TrackKey,
+    p: Vector2<f64>,
+    Pp: Matrix2<f64>,
+    f: Vector2<f64>,
+    Pf: Matrix2<f64>,
+    /// Detections and age (frames since birth, birth included) along this hypothesis.
+    hits: usize,
+    age: usize,
+    /// The same counted over committed frames only.
+    c_hits: usize,
+    c_age: usize,
+}
+
+/// One hypothesis of a cluster.
+#[derive(Debug, Clone, PartialEq)]
+struct Hyp {
+    log_p: f64,
+    tracks: Vec<Track>,
+    /// Labels `(observation index, label)` of this cluster's observations, one entry per
+    /// window frame (oldest first).
+    hist: VecDeque<Vec<(u32, Association)>>,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+struct Cluster {
+    /// Sorted by `log_p`, best first; the best has `log_p = 0` (normalised).
+    hyps: Vec<Hyp>,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+struct WindowFrame {
+    index: u64,
+    frame: ObservationFrame,
+    dt: f64,
+    /// Final labels of observations whose cluster was dissolved.
+    settled: Vec<Option<Association>>,
+    /// Confirmed targets predicted in the field of view at this frame.
+    in_view: Vec<TargetId>,
+}
+
+/// Which behaviour the shared engine has.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Mode {
+    Mht,
+    Gnn,
+}
+
+/// Shared association engine of [`Mht`] and [`Gnn`](super::Gnn).
+#[derive(Debug, Clone)]
+pub(crate) struct Engine {
+    mode: Mode,
+    params: TrackerParams,
+    /// Hypotheses whose probability relative to the best is below this are dropped.
+    min_ratio: f64,
+    gate: Gate,
+    base: StochasticMap,
+    current: StochasticMap,
+    window: VecDeque<WindowFrame>,
+    clusters: Vec<Cluster>,
+    frame_count: u64,
+    last_t: Option<f64>,
+    key_to_target: HashMap<TrackKey, TargetId>,
+    miss_counts: HashMap<TargetId, usize>,
+    /// Labels applied to `current` for each window frame.
+    applied: Vec<Vec<Association>>,
+}
+
+/// Reid's MHT (see the module docs).
+#[derive(Debug, Clone)]
+pub struct Mht {
+    engine: Engine,
+}
+
+impl Mht {
+    /// An MHT driving `map` (usually holding only the vehicle at start).
+    pub fn new(map: StochasticMap, params: TrackerParams) -> Result<Self, TrackError> {
+        Ok(Mht {
+            engine: Engine::new(map, params, Mode::Mht)?,
+        })
+    }
+
+    /// Set the ratio-pruning threshold (default `1e-3`; 0 disables it).
+    pub fn with_min_ratio(mut self, r: f64) -> Self {
+        self.engine.min_ratio = r;
+        self
+    }
+}
+
+impl Associator for Mht {
+    fn name(&self) -> &'static str {
+        "mht"
+    }
+    fn step(&mut self, frame: &ObservationFrame) -> Result<FrameOutcome, TrackError> {
+        self.engine.step(frame)
+    }
+    fn flush(&mut self) -> Result<FrameOutcome, TrackError> {
+        self.engine.flush()
+    }
+    fn map(&self) -> &StochasticMap {
+        &self.engine.current
+    }
+    fn committed_map(&self) -> &StochasticMap {
+        &self.engine.base
+    }
+    fn params(&self) -> &TrackerParams {
+        &self.engine.params
+    }
+}
+
+/// A candidate target column of a cluster's cost matrix.
+#[derive(Debug, Clone, Copy)]
+enum Col {
+    Confirmed(usize),   // index into `cands`
+    Tentative(usize),   // index into the parent's tracks
+}
+
+/// Predicted observation of a confirmed target.
+#[derive(Debug, Clone, Copy)]
+struct Cand {
+    id: TargetId,
+    h: Vector2<f64>,
+    A: Matrix2<f64>,
+    f: Vector2<f64>,
+    Pf: Matrix2<f64>,
+    in_view: bool,
+}
+
+/// Union–find.
+struct Dsu(Vec<usize>);
+impl Dsu {
+    fn new(n: usize) -> Self {
+        Dsu((0..n).collect())
+    }
+    fn find(&mut self, a: usize) -> usize {
+        let mut r = a;
+        while self.0[r] != r {
+            r = self.0[r];
+        }
+        let mut a = a;
+        while self.0[a] != r {
+            let n = self.0[a];
+            self.0[a] = r;
+            a = n;
+        }
+        r
+    }
+    fn union(&mut self, a: usize, b: usize) {
+        let (ra, rb) = (self.find(a), self.find(b));
+        if ra != rb {
+            self.0[ra.max(rb)] = ra.min(rb);
+        }
+    }
+}
+
+fn strip_features(frame: &ObservationFrame) -> ObservationFrame {
+    let mut f = frame.clone();
+    for o in &mut f.observations {
+        o.size = None;
+        o.phi1 = None;
+    }
+    f
+}
+
+fn in_fov(fov: &Option<FieldOfView>, z: &Vector2<f64>) -> bool {
+    fov.as_ref().map_or(true, |f| f.contains(z[0], z[1]))
+}
+
+impl Engine {
+    pub(crate) fn new(map: StochasticMap, mut params: TrackerParams, mode: Mode) -> Result<Self, TrackError> {
+        params.validate()?;
+        if mode == Mode::Gnn {
+            params.max_hypotheses = 1;
+            params.n_scan = 0;
+        }
+        Ok(Engine {
+            mode,
+            gate: Gate::new(params.gate_probability),
+            params,
+            min_ratio: 1e-3,
+            current: map.clone(),
+            base: map,
+            window: VecDeque::new(),
+            clusters: Vec::new(),
+            frame_count: 0,
+            last_t: None,
+            key_to_target: HashMap::new(),
+            miss_counts: HashMap::new(),
+            applied: Vec::new(),
+        })
+    }
+
+    pub(crate) fn map(&self) -> &StochasticMap {
+        &self.current
+    }
+    pub(crate) fn committed_map(&self) -> &StochasticMap {
+        &self.base
+    }
+    pub(crate) fn params(&self) -> &TrackerParams {
+        &self.params
+    }
+
+    fn log_beta(&self, beta: f64, z: &Observation) -> f64 {
+        let mut b = beta.ln();
+        if z.size.is_some() {
+            b -= self.params.feature_range[0].ln();
+        }
+        if z.phi1.is_some() {
+            b -= self.params.feature_range[1].ln();
+        }
+        b
+    }
+
+    fn pair_innovation(&self, h: &Vector2<f64>, A: &Matrix2<f64>, f: &Vector2<f64>, Pf: &Matrix2<f64>, z: &Observation) -> Innovation {
+        let (Rxy, Rf) = self.current.obs_R(z);
+        let mask = z.feature_mask();
+        let zf = [z.size.unwrap_or(0.0), z.phi1.unwrap_or(0.0)];
+        let mut nu_f = Vector2::zeros();
+        let mut S_f = Vector2::new(1.0, 1.0);
+        for a in 0..2 {
+            if mask[a] {
+                nu_f[a] = zf[a] - f[a];
+                S_f[a] = Pf[(a, a)] + Rf[a];
+            }
+        }
+        Innovation {
+            nu_xy: Vector2::new(z.x, z.y) - h,
+            S_xy: A + Rxy,
+            nu_f,
+            S_f,
+            mask,
+            z_pred: *h,
+        }
+    }
+
+    /// Track prediction in the vehicle frame: `h` and `A = Hv Pvv Hvᵀ + Ht Pp Htᵀ`.
+    fn track_pred(&self, t: &Track) -> (Vector2<f64>, Matrix2<f64>) {
+        let zero = Observation {
+            x: 0.0,
+            y: 0.0,
+            size: None,
+            phi1: None,
+            R: Some(nalgebra::Matrix4::zeros()),
+        };
+        let (inn, _) = self.current.innovation_point(&t.p, &t.Pp, &t.f, &t.Pf, &zero);
+        (inn.z_pred, inn.S_xy)
+    }
+
+    /// Gate test with a cheap rejection first; returns `(log-likelihood, innovation)`.
+    fn gated(&self, inn: &Innovation) -> Option<(f64, Innovation)> {
+        let tr = inn.S_xy.trace();
+        if inn.nu_xy.norm_squared() > self.gate.gamma(4) * tr {
+            return None;
+        }
+        let d2 = inn.d2()?;
+        if !self.gate.accepts(d2, inn.dim()) {
+            return None;
+        }
+        Some((inn.log_likelihood()?, *inn))
+    }
+
+    fn new_track(&self, key: TrackKey, z: &Observation) -> Track {
+        let (p, Pp) = self.current.to_world(z);
+        let (_, Rf) = self.current.obs_R(z);
+        let mask = z.feature_mask();
+        let prior = self.current.params().feature_prior_var;
+        let zf = [z.size.unwrap_or(0.0), z.phi1.unwrap_or(0.0)];
+        let mut f = Vector2::zeros();
+        let mut Pf = Matrix2::zeros();
+        for a in 0..2 {
+            if mask[a] {
+                f[a] = zf[a];
+                Pf[(a, a)] = Rf[a];
+            } else {
+                Pf[(a, a)] = prior[a];
+            }
+        }
+        Track {
+            key,
+            p,
+            Pp,
+            f,
+            Pf,
+            hits: 1,
+            age: 1,
+            c_hits: 0,
+            c_age: 0,
+        }
+    }
+
+    /// KF update of a tentative track with observation `z` (vehicle uncertainty treated as
+    /// extra noise; the track is uncorrelated with the map).
+    fn update_track(&self, t: &mut Track, z: &Observation) {
+        let (inn, Ht) = self.current.innovation_point(&t.p, &t.Pp, &t.f, &t.Pf, z);
+        if let Some(c) = inn.S_xy.cholesky() {
+            // K = Pp Htᵀ S⁻¹
+            let PHt = t.Pp * Ht.transpose();
+            let K = c.solve(&PHt.transpose()).transpose();
+            t.p += K * inn.nu_xy;
+            let Pn = t.Pp - K * inn.S_xy * K.transpose();
+            let Pn = 0.5 * (Pn + Pn.transpose());
+            if Pn.determinant() > 0.0 && Pn[(0, 0)] > 0.0 {
+                t.Pp = Pn;
+            }
+        }
+        for a in 0..2 {
+            if inn.mask[a] {
+                let S = inn.S_f[a];
+                let k = t.Pf[(a, a)] / S;
+                t.f[a] += k * inn.nu_f[a];
+                t.Pf[(a, a)] *= 1.0 - k;
+            }
+        }
+    }
+
+    fn apply_frame(map: &mut StochasticMap, wf: &WindowFrame, labels: &[Association], resolve: &HashMap<TrackKey, TargetId>) -> Result<Vec<(usize, TargetId, Innovation)>, TrackError> {
+        if let Some(odo) = &wf.frame.odometry {
+            map.predict_odometry(odo)?;
+        } else {
+            map.predict(wf.dt)?;
+        }
+        if let Some(dr) = &wf.frame.dead_reckoning {
+            map.update_dead_reckoning(dr)?;
+        }
+        let mut pairs = Vec::new();
+        let mut idx = Vec::new();
+        for (j, l) in labels.iter().enumerate() {
+            let id = match l {
+                Association::Target(id) => Some(*id),
+                Association::Tentative(k) | Association::NewTarget(k) => resolve.get(k).copied(),
+                Association::FalseAlarm => None,
+            };
+            if let Some(id) = id {
+                if map.index_of(id).is_some() && !pairs.iter().any(|(i, _)| *i == id) {
+                    pairs.push((id, wf.frame.observations[j]));
+                    idx.push(j);
+                }
+            }
+        }
+        let inns = map.update_batch(&pairs)?;
+        Ok(idx
+            .into_iter()
+            .zip(pairs.iter().map(|p| p.0))
+            .zip(inns)
+            .map(|((j, id), inn)| (j, id, inn))
+            .collect())
+    }
+
+    /// Labels of window frame `w` along the best hypothesis.
+    fn best_labels(&self, w: usize) -> Vec<Association> {
+        let wf = &self.window[w];
+        let mut l: Vec<Association> = wf
+            .settled
+            .iter()
+            .map(|s| s.unwrap_or(Association::FalseAlarm))
+            .collect();
+        for c in &self.clusters {
+            for &(j, a) in &c.hyps[0].hist[w] {
+                l[j as usize] = a;
+            }
+        }
+        l
+    }
+
+    pub(crate) fn step(&mut self, frame_in: &ObservationFrame) -> Result<FrameOutcome, TrackError> {
+        frame_in.validate()?;
+        let k = self.frame_count;
+        if let Some(prev) = self.last_t {
+            if frame_in.t < prev {
+                return Err(TrackError::TimeOrder {
+                    frame: k,
+                    t: frame_in.t,
+                    previous: prev,
+                });
+            }
+        }
+        let frame = if self.params.use_features {
+            frame_in.clone()
+        } else {
+            strip_features(frame_in)
+        };
+        let dt = self.last_t.map_or(0.0, |p| frame.t - p);
+        let fov = frame.fov.or(self.params.fov);
+        let mut diag = Diagnostics::default();
+
+        // 1. predict the current map to the frame time
+        let wf_probe = WindowFrame {
+            index: k,
+            frame: frame.clone(),
+            dt,
+            settled: Vec::new(),
+            in_view: Vec::new(),
+        };
+        if let Some(odo) = &frame.odometry {
+            self.current.predict_odometry(odo)?;
+        } else {
+            self.current.predict(dt)?;
+        }
+        if let Some(dr) = &frame.dead_reckoning {
+            self.current.update_dead_reckoning(dr)?;
+        }
+        self.last_t = Some(frame.t);
+        self.frame_count += 1;
+        let obs = &frame.observations;
+        let m = obs.len();
+
+        // 2. confirmed-target predictions and gates
+        let mut cands: Vec<Cand> = Vec::new();
+        for q in 0..self.current.n_targets() {
+            let (h, A) = self.current.predict_obs(q);
+            let (f, Pf) = self.current.features_at(q);
+            let in_view = in_fov(&fov, &h);
+            let near = fov.as_ref().map_or(true, |fv| {
+                let mut big = *fv;
+                big.range_min = (fv.range_min - 1.0).max(0.0);
+                big.range_max = fv.range_max * 1.2 + 1.0;
+                big.half_span = (fv.half_span + 0.25).min(std::f64::consts::PI);
+                big.contains(h[0], h[1])
+            });
+            if near {
+                cands.push(Cand {
+                    id: self.current.ids()[q],
+                    h,
+                    A,
+                    f,
+                    Pf,
+                    in_view,
+                });
+            }
+        }
+        diag.targets_in_view = cands.iter().filter(|c| c.in_view).count();
+        // gate pairs obs × confirmed: (ll, innovation)
+        let mut conf_gate: Vec<Vec<(usize, f64, Innovation)>> = vec![Vec::new(); m]; // per obs: (cand, ll, inn)
+        for (j, z) in obs.iter().enumerate() {
+            for (ci, c) in cands.iter().enumerate() {
+                let inn = self.pair_innovation(&c.h, &c.A, &c.f, &c.Pf, z);
+                if let Some((ll, inn)) = self.gated(&inn) {
+                    conf_gate[j].push((ci, ll, inn));
+                }
+            }
+        }
+        // obs × live clusters (any track of any hypothesis)
+        let nc = self.clusters.len();
+        let mut clus_links: Vec<Vec<usize>> = vec![Vec::new(); m];
+        for (ci, c) in self.clusters.iter().enumerate() {
+            for h in &c.hyps {
+                for t in &h.tracks {
+                    let (hp, A) = self.track_pred(t);
+                    for (j, z) in obs.iter().enumerate() {
+                        if clus_links[j].last() == Some(&ci) {
+                            continue;
+                        }
+                        let inn = self.pair_innovation(&hp, &A, &t.f, &t.Pf, z);
+                        if self.gated(&inn).is_some() {
+                            clus_links[j].push(ci);
+                        }
+                    }
+                }
+            }
+        }
+        diag.gate_pairs = conf_gate.iter().map(|v| v.len()).sum();
+
+        // 3. clusters of this frame: union-find over obs (0..m), cands (m..m+nq), clusters
+        let nq = cands.len();
+        let mut dsu = Dsu::new(m + nq + nc);
+        for j in 0..m {
+            for &(ci, _, _) in &conf_gate[j] {
+                dsu.union(j, m + ci);
+            }
+            for &c in &clus_links[j] {
+                dsu.union(j, m + nq + c);
+            }
+        }
+        let mut groups: HashMap<usize, (Vec<usize>, Vec<usize>, Vec<usize>)> = HashMap::new();
+        for j in 0..m {
+            groups.entry(dsu.find(j)).or_default().0.push(j);
+        }
+        for ci in 0..nq {
+            let r = dsu.find(m + ci);
+            if let Some(g) = groups.get_mut(&r) {
+                g.1.push(ci);
+            }
+        }
+        for c in 0..nc {
+            groups.entry(dsu.find(m + nq + c)).or_default().2.push(c);
+        }
+        let mut groups: Vec<(Vec<usize>, Vec<usize>, Vec<usize>)> = groups.into_values().collect();
+        groups.sort_by_key(|g| (g.0.first().copied().unwrap_or(usize::MAX), g.2.first().copied().unwrap_or(usize::MAX)));
+        diag.clusters = groups.len();
+
+        let K = self.params.max_hypotheses;
+        let wlen = self.window.len();
+        let old_clusters = std::mem::take(&mut self.clusters);
+        let mut old: Vec<Option<Cluster>> = old_clusters.into_iter().map(Some).collect();
+        let mut new_clusters: Vec<Cluster> = Vec::with_capacity(groups.len());
+        let ln_pd = self.params.p_d.ln();
+        let ln_miss = (1.0 - self.params.p_d).ln();
+        let mut labels = vec![Association::FalseAlarm; m];
+
+        for (g_obs, g_cands, g_clus) in &groups {
+            // 4. parents: product of the merged clusters' hypotheses (supercluster)
+            if g_clus.len() >= 2 {
+                diag.superclusters += 1;
+            }
+            let mut parents: Vec<Hyp> = vec![Hyp {
+                log_p: 0.0,
+                tracks: Vec::new(),
+                hist: (0..wlen).map(|_| Vec::new()).collect(),
+            }];
+            for &c in g_clus {
+                let cl = old[c].take().expect("cluster used once");
+                let mut prod = Vec::with_capacity(parents.len() * cl.hyps.len());
+                for a in &parents {
+                    for b in &cl.hyps {
+                        let mut h = a.clone();
+                        h.log_p += b.log_p;
+                        h.tracks.extend(b.tracks.iter().cloned());
+                        for (w, v) in b.hist.iter().enumerate() {
+                            h.hist[w].extend_from_slice(v);
+                        }
+                        prod.push(h);
+                    }
+                }
+                prod.sort_by(|x, y| y.log_p.total_cmp(&x.log_p));
+                prod.truncate(K);
+                parents = prod;
+            }
+            // 5. children by k-best assignment per parent
+            let mg = g_obs.len();
+            let base_conf: f64 = g_cands.iter().filter(|&&c| cands[c].in_view).count() as f64 * ln_miss;
+            let mut children: Vec<(Hyp, f64)> = Vec::new();
+            for parent in &parents {
+                let mut cols: Vec<Col> = g_cands.iter().map(|&c| Col::Confirmed(c)).collect();
+                cols.extend((0..parent.tracks.len()).map(Col::Tentative));
+                let T = cols.len();
+                let track_pred: Vec<(Vector2<f64>, Matrix2<f64>)> = parent.tracks.iter().map(|t| self.track_pred(t)).collect();
+                let track_view: Vec<bool> = track_pred.iter().map(|(h, _)| in_fov(&fov, h)).collect();
+                let baseline = base_conf + track_view.iter().filter(|&&v| v).count() as f64 * ln_miss;
+                let mut C = CostMatrix::forbidden(mg, T + 2 * mg);
+                for (r, &j) in g_obs.iter().enumerate() {
+                    let z = &obs[j];
+                    for (ci, col) in cols.iter().enumerate() {
+                        let (ll, view) = match *col {
+                            Col::Confirmed(c) => match conf_gate[j].iter().find(|e| e.0 == c) {
+                                Some(e) => (Some(e.1), cands[c].in_view),
+                                None => (None, false),
+                            },
+                            Col::Tentative(ti) => {
+                                let t = &parent.tracks[ti];
+                                let (hp, A) = &track_pred[ti];
+                                let inn = self.pair_innovation(hp, A, &t.f, &t.Pf, z);
+                                (self.gated(&inn).map(|g| g.0), track_view[ti])
+                            }
+                        };
+                        if let Some(ll) = ll {
+                            let score = ln_pd + ll - if view { ln_miss } else { 0.0 };
+                            C.set(r, ci, -score);
+                        }
+                    }
+                    C.set(r, T + r, -self.log_beta(self.params.beta_nt, z));
+                    C.set(r, T + mg + r, -self.log_beta(self.params.beta_ft, z));
+                }
+                for (cost, a) in murty(&C, K) {
+                    let mut child = parent.clone();
+                    child.log_p = parent.log_p + baseline - cost;
+                    let mut hit = vec![false; parent.tracks.len()];
+                    let mut hl = Vec::with_capacity(mg);
+                    let mut born = Vec::new();
+                    for (r, &col) in a.iter().enumerate() {
+                        let j = g_obs[r];
+                        let lab = if col < T {
+                            match cols[col] {
+                                Col::Confirmed(c) => Association::Target(cands[c].id),
+                                Col::Tentative(ti) => {
+                                    hit[ti] = true;
+                                    self.update_track(&mut child.tracks[ti], &obs[j]);
+                                    Association::Tentative(parent.tracks[ti].key)
+                                }
+                            }
+                        } else if col < T + mg {
+                            let key = TrackKey { frame: k, obs: j as u32 };
+                            born.push(self.new_track(key, &obs[j]));
+                            Association::NewTarget(key)
+                        } else {
+                            Association::FalseAlarm
+                        };
+                        hl.push((j as u32, lab));
+                    }
+                    for (ti, t) in child.tracks.iter_mut().enumerate() {
+                        t.age += 1;
+                        if hit[ti] {
+                            t.hits += 1;
+                        }
+                    }
+                    let (cm, cn) = (self.params.confirm_m, self.params.confirm_n);
+                    child.tracks.retain(|t| !(t.age >= cn && t.hits < cm));
+                    child.tracks.extend(born);
+                    child.hist.push_back(hl);
+                    children.push((child, cost));
+                }
+            }
+            diag.max_cluster_candidates = diag.max_cluster_candidates.max(children.len());
+            children.sort_by(|x, y| y.0.log_p.total_cmp(&x.0.log_p));
+            children.truncate(K);
+            if children.is_empty() {
+                // cannot happen (the all-false-alarm assignment is always feasible), but
+                // keep the cluster alive with its best parent rather than panic
+                let mut p = parents.swap_remove(0);
+                p.hist.push_back(g_obs.iter().map(|&j| (j as u32, Association::FalseAlarm)).collect());
+                children.push((p, 0.0));
+            }
+            let best = children[0].0.log_p;
+            let thr = if self.min_ratio > 0.0 { self.min_ratio.ln() } else { f64::NEG_INFINITY };
+            let mut hyps: Vec<Hyp> = Vec::with_capacity(children.len());
+            for (mut h, _) in children {
+                h.log_p -= best;
+                if h.log_p >= thr || hyps.is_empty() {
+                    hyps.push(h);
+                }
+            }
+            diag.best_log_score += best - parents.first().map_or(0.0, |p| p.log_p);
+            for &(j, a) in hyps[0].hist.back().expect("frame labels") {
+                labels[j as usize] = a;
+            }
+            new_clusters.push(Cluster { hyps });
+        }
+        self.clusters = new_clusters;
+
+        // 6. record the frame in the window
+        let in_view: Vec<TargetId> = cands.iter().filter(|c| c.in_view).map(|c| c.id).collect();
+        self.window.push_back(WindowFrame {
+            settled: vec![None; m],
+            in_view,
+            ..wf_probe
+        });
+
+        // 7. does the best path still agree with what the current map has applied?
+        let mut replay = false;
+        for w in 0..self.applied.len() {
+            if self.best_labels(w) != self.applied[w] {
+                replay = true;
+                break;
+            }
+        }
+
+        // 8. commit frames that leave the window
+        let mut committed = Vec::new();
+        let mut confirmed = Vec::new();
+        let mut deleted = Vec::new();
+        let mut commit_innov = None;
+        while self.window.len() > self.params.n_scan {
+            let (cf, inn, conf, del) = self.commit_oldest()?;
+            replay |= !conf.is_empty() || !del.is_empty();
+            committed.push(cf);
+            confirmed.extend(conf);
+            deleted.extend(del);
+            commit_innov = Some(inn);
+        }
+        self.dissolve();
+
+        // 9. current map
+        let innovations;
+        if self.window.is_empty() {
+            self.current.clone_from(&self.base);
+            self.applied.clear();
+            innovations = commit_innov.unwrap_or_default();
+            diag.replayed = false;
+        } else if replay {
+            let mut cur = self.base.clone();
+            self.applied.clear();
+            let mut last = Vec::new();
+            for w in 0..self.window.len() {
+                let l = self.best_labels(w);
+                last = Self::apply_frame(&mut cur, &self.window[w], &l, &self.key_to_target)?;
+                self.applied.push(l);
+            }
+            self.current = cur;
+            innovations = last;
+            diag.replayed = true;
+        } else {
+            let w = self.window.len() - 1;
+            let l = self.best_labels(w);
+            // the prediction was already applied in step 1: only the target updates here
+            let mut wf = self.window[w].clone();
+            wf.dt = 0.0;
+            wf.frame.odometry = None;
+            wf.frame.dead_reckoning = None;
+            innovations = Self::apply_frame(&mut self.current, &wf, &l, &self.key_to_target)?;
+            self.applied.push(l);
+        }
+        diag.hypotheses = self.clusters.iter().map(|c| c.hyps.len()).sum();
+        diag.tentative_tracks = self.clusters.iter().flat_map(|c| &c.hyps).map(|h| h.tracks.len()).sum();
+        let _ = self.mode;
+        Ok(FrameOutcome {
+            frame: k,
+            labels,
+            committed,
+            confirmed,
+            deleted,
+            innovations,
+            diagnostics: diag,
+        })
+    }
+
+    /// N-scan commitment of the oldest window frame.
+    #[allow(clippy::type_complexity)]
+    fn commit_oldest(&mut self) -> Result<(CommittedFrame, Vec<(usize, TargetId, Innovation)>, Vec<(TrackKey, TargetId)>, Vec<TargetId>), TrackError> {
+        // prune hypotheses that disagree with the best on the oldest frame
+        for c in &mut self.clusters {
+            let best = c.hyps[0].hist[0].clone();
+            c.hyps.retain(|h| h.hist[0] == best);
+        }
+        let labels = self.best_labels(0);
+        let wf = self.window.pop_front().expect("window not empty");
+        for c in &mut self.clusters {
+            for h in &mut c.hyps {
+                h.hist.pop_front();
+            }
+        }
+        if !self.applied.is_empty() {
+            self.applied.remove(0);
+        }
+        let innov = Self::apply_frame(&mut self.base, &wf, &labels, &self.key_to_target)?;
+        // tentative tracks: committed detections / ages, confirmation, deletion
+        let (cm, cn) = (self.params.confirm_m, self.params.confirm_n);
+        let mut confirmed = Vec::new();
+        let mut final_labels = labels.clone();
+        for ci in 0..self.clusters.len() {
+            let mut to_confirm: Vec<(TrackKey, usize)> = Vec::new();
+            let mut to_drop: Vec<TrackKey> = Vec::new();
+            for h in &mut self.clusters[ci].hyps {
+                for t in &mut h.tracks {
+                    if t.key.frame > wf.index {
+                        continue;
+                    }
+                    t.c_age += 1;
+                    let det = labels.iter().position(|l| matches!(l, Association::Tentative(q) | Association::NewTarget(q) if *q == t.key));
+                    if det.is_some() {
+                        t.c_hits += 1;
+                    }
+                    if let Some(j) = det {
+                        if t.c_hits >= cm && t.c_age <= cn && !to_confirm.iter().any(|e| e.0 == t.key) {
+                            to_confirm.push((t.key, j));
+                        }
+                    }
+                    if t.c_age >= cn && t.c_hits < cm && !to_drop.contains(&t.key) {
+                        to_drop.push(t.key);
+                    }
+                }
+            }
+            for (key, j) in to_confirm {
+                let id = self.base.augment(&wf.frame.observations[j])?;
+                self.key_to_target.insert(key, id);
+                self.miss_counts.insert(id, 0);
+                confirmed.push((key, id));
+                final_labels[j] = Association::Target(id);
+                to_drop.push(key);
+            }
+            for h in &mut self.clusters[ci].hyps {
+                h.tracks.retain(|t| !to_drop.contains(&t.key));
+            }
+        }
+        for l in &mut final_labels {
+            if let Association::Tentative(q) | Association::NewTarget(q) = l {
+                if let Some(id) = self.key_to_target.get(q) {
+                    *l = Association::Target(*id);
+                }
+            }
+        }
+        // confirmed-target deletion after consecutive in-view misses
+        let mut deleted = Vec::new();
+        if self.params.delete_misses > 0 {
+            for id in &wf.in_view {
+                if self.base.index_of(*id).is_none() {
+                    continue;
+                }
+                let seen = final_labels.iter().any(|l| *l == Association::Target(*id));
+                let c = self.miss_counts.entry(*id).or_insert(0);
+                if seen {
+                    *c = 0;
+                } else {
+                    *c += 1;
+                    if *c >= self.params.delete_misses {
+                        self.base.remove(*id)?;
+                        self.miss_counts.remove(id);
+                        deleted.push(*id);
+                    }
+                }
+            }
+        }
+        Ok((
+            CommittedFrame {
+                frame: wf.index,
+                t: wf.frame.t,
+                labels: final_labels,
+            },
+            innov,
+            confirmed,
+            deleted,
+        ))
+    }
+
+    /// Clusters left with one hypothesis: labels become settled, tracks become singleton
+    /// clusters (exact: a single hypothesis factors).
+    fn dissolve(&mut self) {
+        let clusters = std::mem::take(&mut self.clusters);
+        for c in clusters {
+            if c.hyps.len() > 1 {
+                self.clusters.push(c);
+                continue;
+            }
+            let h = c.hyps.into_iter().next().expect("one hypothesis");
+            for (w, v) in h.hist.iter().enumerate() {
+                for &(j, a) in v {
+                    self.window[w].settled[j as usize] = Some(a);
+                }
+            }
+            for t in h.tracks {
+                self.clusters.push(Cluster {
+                    hyps: vec![Hyp {
+                        log_p: 0.0,
+                        tracks: vec![t],
+                        hist: (0..self.window.len()).map(|_| Vec::new()).collect(),
+                    }],
+                });
+            }
+        }
+    }
+
+    pub(crate) fn flush(&mut self) -> Result<FrameOutcome, TrackError> {
+        let mut out = FrameOutcome {
+            frame: self.frame_count.saturating_sub(1),
+            labels: Vec::new(),
+            committed: Vec::new(),
+            confirmed: Vec::new(),
+            deleted: Vec::new(),
+            innovations: Vec::new(),
+            diagnostics: Diagnostics::default(),
+        };
+        while !self.window.is_empty() {
+            let (cf, _, conf, del) = self.commit_oldest()?;
+            out.committed.push(cf);
+            out.confirmed.extend(conf);
+            out.deleted.extend(del);
+            self.dissolve();
+        }
+        self.applied.clear();
+        self.current.clone_from(&self.base);
+        Ok(out)
+    }
+}

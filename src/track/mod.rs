@@ -1,0 +1,265 @@
+//! Data association for the stochastic map: Reid's Multiple Hypothesis Tracking
+//! ([`Mht`]) and a global-nearest-neighbour associator ([`Gnn`]) behind one trait,
+//! [`Associator`]; χ² gates ([`gate`]), k-best assignment ([`murty`]) and the evaluation
+//! metrics NEES, NIS and OSPA ([`metrics`]).
+//!
+//! # How an associator is used
+//! ```
+//! use vigil::slam::{MapParams, Observation, ObservationFrame, StochasticMap};
+//! use vigil::track::{Associator, Mht, TrackerParams};
+//! use nalgebra::{Matrix6, Vector6};
+//!
+//! let map = StochasticMap::new(MapParams::default(), Vector6::zeros(),
+//!                              Matrix6::identity() * 1e-4).unwrap();
+//! let mut mht = Mht::new(map, TrackerParams::default()).unwrap();
+//! for k in 0..6 {
+//!     let frame = ObservationFrame::new(2.0 * k as f64,
+//!         vec![Observation::xy(3.0, 1.0), Observation::xy(2.5, -1.0)]);
+//!     let out = mht.step(&frame).unwrap();   // predict, associate, update, augment
+//!     assert_eq!(out.labels.len(), 2);      // one Association per observation
+//! }
+//! mht.flush().unwrap();                     // commit the frames still pending
+//! assert_eq!(mht.map().n_targets(), 2);     // both returns became map targets
+//! ```
+//!
+//! # Why the associator drives the map
+//! Reid's point is to defer decisions: the assignment of frame `k` is final only after
+//! `N` further frames (N-scan pruning). The map is a single EKF, so an associator owns two
+//! copies of it: the **committed map** (all decisions final up to frame `k − N`) and the
+//! **current map** (committed map + the frames of the window replayed with the labels of the
+//! currently most probable hypothesis). A frame step therefore predicts, associates,
+//! updates, augments and deletes; the caller only feeds frames. The current map is
+//! advanced incrementally while the best hypothesis extends the previous one, and replayed
+//! from the committed map (at most `N` frame updates) when the best hypothesis switches
+//! branch, or when a commit confirmed or deleted a target.
+//!
+//! New targets: an observation labelled [`Association::NewTarget`] starts a *tentative
+//! track* (held by the hypotheses, not in the map). When the frame in which such a track
+//! has its `M`-th detection within its first `N_c` frames is committed, the track is
+//! confirmed: the committed map is augmented with that frame's observation (the vehicle
+//! state of the committed map is exactly the one of that frame, so `G_v`, `G_z` are
+//! evaluated at the right point) and the window is replayed so its later detections update
+//! it. Tracks that cannot reach `M` detections are dropped. A confirmed target that is in
+//! the field of view but undetected in `delete_misses` consecutive committed frames is
+//! removed from the map.
+#![allow(non_snake_case)]
+
+pub mod gate;
+pub mod gnn;
+pub mod metrics;
+pub mod mht;
+pub mod murty;
+
+pub use gate::Gate;
+pub use gnn::Gnn;
+pub use mht::Mht;
+
+use crate::slam::{FieldOfView, Innovation, ObservationFrame, SlamError, StochasticMap, TargetId};
+
+/// Errors of the trackers.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TrackError {
+    /// The map rejected a step (non-finite input, covariance not PD, …).
+    #[error("stochastic map: {0}")]
+    Map(#[from] SlamError),
+    /// Frame times must not decrease.
+    #[error("frame {frame}: time {t} s is before the previous frame's {previous} s")]
+    TimeOrder { frame: u64, t: f64, previous: f64 },
+    /// A parameter is out of range.
+    #[error("invalid tracker parameter {name} = {value}")]
+    InvalidParameter { name: String, value: f64 },
+}
+
+/// Key of a tentative track: the frame and observation index that started it. Stable
+/// across hypotheses (every hypothesis that labels that observation a new target refers
+/// to the same track).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct TrackKey {
+    pub frame: u64,
+    pub obs: u32,
+}
+
+/// Origin of one observation under the most probable hypothesis.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Association {
+    /// Return of confirmed map target `id` (the map is updated with it).
+    Target(TargetId),
+    /// Return of a tentative track not yet in the map.
+    Tentative(TrackKey),
+    /// A new target: starts the tentative track with this key.
+    NewTarget(TrackKey),
+    /// Clutter.
+    FalseAlarm,
+}
+
+/// The final labels of one frame (after N-scan commitment).
+#[derive(Debug, Clone, PartialEq)]
+pub struct CommittedFrame {
+    /// Frame index (0-based, in the order frames were fed).
+    pub frame: u64,
+    /// Frame time (s).
+    pub t: f64,
+    /// One label per observation of that frame. A `Tentative`/`NewTarget` whose track was
+    /// confirmed later is reported as `Target(id)`.
+    pub labels: Vec<Association>,
+}
+
+/// Per-frame counters.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Diagnostics {
+    /// Live hypotheses summed over all clusters after pruning.
+    pub hypotheses: usize,
+    /// Clusters formed this frame (connected components of the gate graph that contain at
+    /// least one observation or tentative track).
+    pub clusters: usize,
+    /// Clusters of this frame that merged two or more earlier clusters (superclusters).
+    pub superclusters: usize,
+    /// Largest hypothesis count of one cluster before truncation to `max_hypotheses`.
+    pub max_cluster_candidates: usize,
+    /// Observation–target pairs inside the gate.
+    pub gate_pairs: usize,
+    /// Confirmed targets predicted inside the field of view.
+    pub targets_in_view: usize,
+    /// Tentative tracks over all hypotheses.
+    pub tentative_tracks: usize,
+    /// Whether the current map was replayed from the committed map this frame.
+    pub replayed: bool,
+    /// Sum over clusters of the best hypothesis's log-probability relative to the
+    /// cluster's all-clutter hypothesis (eq. 13 in log space, normalised).
+    pub best_log_score: f64,
+}
+
+/// Result of one frame step.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameOutcome {
+    /// Index of this frame.
+    pub frame: u64,
+    /// One label per observation, from the most probable hypothesis (provisional while
+    /// `n_scan > 0`: see `committed`).
+    pub labels: Vec<Association>,
+    /// Frames whose decisions became final in this step (oldest first; at most one per
+    /// step except after `flush`).
+    pub committed: Vec<CommittedFrame>,
+    /// Tracks that entered the map in this step.
+    pub confirmed: Vec<(TrackKey, TargetId)>,
+    /// Map targets deleted in this step.
+    pub deleted: Vec<TargetId>,
+    /// Prior innovations of this frame's observations against map targets, as used in the
+    /// current-map update: `(observation index, target, innovation)`. NIS = `ν S⁻¹ ν`.
+    pub innovations: Vec<(usize, TargetId, Innovation)>,
+    pub diagnostics: Diagnostics,
+}
+
+/// Parameters shared by [`Mht`] and [`Gnn`].
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TrackerParams {
+    /// Probability of detection `P_D` of a target in the field of view.
+    pub p_d: f64,
+    /// False-target density `β_FT` (expected false returns per unit measurement volume:
+    /// per m² for position-only observations, per m²·(feature range) with features).
+    pub beta_ft: f64,
+    /// New-target density `β_NT`, same units.
+    pub beta_nt: f64,
+    /// Gate probability: `γ` is the χ² quantile of this probability with the
+    /// observation's dimension (eq. 14).
+    pub gate_probability: f64,
+    /// Hypotheses kept per (super)cluster, and the `k` of Murty's k-best per parent.
+    pub max_hypotheses: usize,
+    /// N-scan window: decisions become final `n_scan` frames later (0 = immediately).
+    pub n_scan: usize,
+    /// Confirmation: `confirm_m` detections within the first `confirm_n` frames of a
+    /// tentative track.
+    pub confirm_m: usize,
+    pub confirm_n: usize,
+    /// Delete a confirmed target after this many consecutive in-view misses (0 = never).
+    pub delete_misses: usize,
+    /// Default field of view (frames may carry their own). `None`: everything in view.
+    pub fov: Option<FieldOfView>,
+    /// Ranges of size (m²) and φ1 over which false and new targets are spread uniformly;
+    /// the densities are divided by these for each feature an observation carries.
+    pub feature_range: [f64; 2],
+    /// Use size and φ1 (when present) in gating and likelihoods.
+    pub use_features: bool,
+}
+
+impl Default for TrackerParams {
+    fn default() -> Self {
+        TrackerParams {
+            p_d: 0.9,
+            beta_ft: 0.05,
+            beta_nt: 0.01,
+            gate_probability: 0.99,
+            max_hypotheses: 10,
+            n_scan: 3,
+            confirm_m: 2,
+            confirm_n: 3,
+            delete_misses: 5,
+            fov: None,
+            feature_range: [2.0, 1.0],
+            use_features: true,
+        }
+    }
+}
+
+impl TrackerParams {
+    /// Densities from expected counts per frame over a surveillance volume `V`
+    /// (m² of the sonar sector): `β = λ / V` (Poisson counts, the Reid form of eq. 13).
+    pub fn with_counts(mut self, false_per_frame: f64, new_per_frame: f64, V: f64) -> Self {
+        self.beta_ft = false_per_frame / V;
+        self.beta_nt = new_per_frame / V;
+        self
+    }
+
+    /// Check ranges; names the offending field.
+    pub fn validate(&self) -> Result<(), TrackError> {
+        let bad = |name: &str, value: f64| {
+            Err(TrackError::InvalidParameter {
+                name: name.into(),
+                value,
+            })
+        };
+        if !(self.p_d > 0.0 && self.p_d < 1.0) {
+            return bad("p_d", self.p_d);
+        }
+        if !(self.beta_ft > 0.0 && self.beta_ft.is_finite()) {
+            return bad("beta_ft", self.beta_ft);
+        }
+        if !(self.beta_nt > 0.0 && self.beta_nt.is_finite()) {
+            return bad("beta_nt", self.beta_nt);
+        }
+        if !(self.gate_probability > 0.0 && self.gate_probability < 1.0) {
+            return bad("gate_probability", self.gate_probability);
+        }
+        if self.max_hypotheses == 0 {
+            return bad("max_hypotheses", 0.0);
+        }
+        if self.confirm_m == 0 || self.confirm_m > self.confirm_n {
+            return bad("confirm_m", self.confirm_m as f64);
+        }
+        for (k, r) in self.feature_range.iter().enumerate() {
+            if !(*r > 0.0 && r.is_finite()) {
+                return bad(&format!("feature_range[{k}]"), *r);
+            }
+        }
+        Ok(())
+    }
+}
+
+/// A data-association back end that drives a [`StochasticMap`] frame by frame.
+pub trait Associator {
+    /// Short name ("mht", "gnn").
+    fn name(&self) -> &'static str;
+    /// Process one frame: predict the map to `frame.t` (constant velocity, or the frame's
+    /// odometry), apply its dead reckoning, associate its observations, update and augment
+    /// the map, prune. Errors leave the associator usable only if they are input errors
+    /// (`TimeOrder`, non-finite numbers); a covariance failure is fatal for the run.
+    fn step(&mut self, frame: &ObservationFrame) -> Result<FrameOutcome, TrackError>;
+    /// Commit every pending frame (end of a run). Returns the frames committed.
+    fn flush(&mut self) -> Result<FrameOutcome, TrackError>;
+    /// Current estimate: decisions of the most probable hypothesis through the last frame.
+    fn map(&self) -> &StochasticMap;
+    /// Map with only final decisions (up to `n_scan` frames behind).
+    fn committed_map(&self) -> &StochasticMap;
+    /// Parameters in use.
+    fn params(&self) -> &TrackerParams;
+}

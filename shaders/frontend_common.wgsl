@@ -1,0 +1,80 @@
+// Shared by median.wgsl, histogram.wgsl, threshold.wgsl and label.wgsl: the front end's
+// parameter block and bindings. Mirrors `FrameParams` in src/gpu/params.rs (same field
+// order, 16 u32 = 64 bytes; keep both in sync, a test checks the size).
+struct FrameParams {
+    width: u32,
+    height: u32,
+    stride: u32,          // u32 words per image row (4 pixels per word, rows padded)
+    median_k: u32,
+    low_mode: u32,        // 0 = absolute gray value, 1 = percentile in parts per million
+    low_value: u32,
+    high_mode: u32,
+    high_value: u32,
+    max_components: u32,
+    pad0: u32,
+    pad1: u32,
+    pad2: u32,
+    pad3: u32,
+    pad4: u32,
+    pad5: u32,
+    pad6: u32,
+}
+
+const NONE: u32 = 0xffffffffu;
+// Component record layout in `comps` (u32 words), after a 4-word header
+// [count, overflow, 0, 0]. Mirrors COMP_* in src/gpu/params.rs.
+const COMP_WORDS: u32 = 32u;
+const COMP_HEADER: u32 = 4u;
+// Levels live after the 256 histogram bins: hist[256] = low, hist[257] = high.
+const HIST_LOW: u32 = 256u;
+const HIST_HIGH: u32 = 257u;
+
+@group(0) @binding(0) var<uniform> P: FrameParams;
+@group(0) @binding(1) var<storage, read> src: array<u32>;
+@group(0) @binding(2) var<storage, read_write> filt: array<u32>;
+@group(0) @binding(3) var<storage, read_write> hist: array<atomic<u32>>;
+@group(0) @binding(4) var<storage, read_write> labels: array<atomic<u32>>;
+@group(0) @binding(5) var<storage, read_write> info: array<atomic<u32>>;
+@group(0) @binding(6) var<storage, read_write> comps: array<atomic<u32>>;
+
+fn src_at(x: u32, y: u32) -> u32 {
+    return (src[y * P.stride + (x >> 2u)] >> ((x & 3u) * 8u)) & 0xffu;
+}
+
+fn filt_at(x: u32, y: u32) -> u32 {
+    return (filt[y * P.stride + (x >> 2u)] >> ((x & 3u) * 8u)) & 0xffu;
+}
+
+// Full 32×32 → 64-bit product as (lo, hi).
+fn mul_wide(a: u32, b: u32) -> vec2<u32> {
+    let a0 = a & 0xffffu;
+    let a1 = a >> 16u;
+    let b0 = b & 0xffffu;
+    let b1 = b >> 16u;
+    let p00 = a0 * b0;
+    let p01 = a0 * b1;
+    let p10 = a1 * b0;
+    let p11 = a1 * b1;
+    let mid = (p00 >> 16u) + (p01 & 0xffffu) + (p10 & 0xffffu);
+    let lo = (p00 & 0xffffu) | (mid << 16u);
+    let hi = p11 + (p01 >> 16u) + (p10 >> 16u) + (mid >> 16u);
+    return vec2<u32>(lo, hi);
+}
+
+// a >= b for 64-bit (lo, hi) pairs.
+fn ge64(a: vec2<u32>, b: vec2<u32>) -> bool {
+    return a.y > b.y || (a.y == b.y && a.x >= b.x);
+}
+
+// Union-find root (labels only ever decrease; a root is its own label).
+fn find_root(i: u32) -> u32 {
+    var r = i;
+    loop {
+        let p = atomicLoad(&labels[r]);
+        if p == r {
+            break;
+        }
+        r = p;
+    }
+    return r;
+}

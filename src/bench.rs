@@ -1,0 +1,172 @@
+//! Stage timings for `vigil bench`: each stage's time and throughput on the current adapter.
+//!
+//! Every pipeline stage adds a function here returning [`BenchRow`]s; [`run_all`] calls them
+//! all. Times are wall time around submit + read-back (GPU) or the call (CPU), the median of
+//! `reps` runs after one warm-up, so they include upload and read-back where a stage has them.
+
+use crate::gpu::Exec;
+use std::time::Instant;
+
+/// One line of the bench table.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct BenchRow {
+    /// Stage name, e.g. `sonar.median` or `stereo.sad`.
+    pub stage: String,
+    /// Where it ran: adapter name or `CPU`.
+    pub device: String,
+    /// Frame or problem size, e.g. `640x480`.
+    pub size: String,
+    /// Parameters, e.g. `k=5`.
+    pub params: String,
+    /// Median time per call in milliseconds.
+    pub ms: f64,
+    /// Items per second (pixels, nodes, targets…) with its unit.
+    pub throughput: f64,
+    pub unit: String,
+}
+
+/// Benchmark settings.
+#[derive(Clone, Debug)]
+pub struct BenchConfig {
+    pub reps: usize,
+    pub width: usize,
+    pub height: usize,
+}
+
+impl Default for BenchConfig {
+    fn default() -> Self {
+        Self {
+            reps: 15,
+            width: 640,
+            height: 480,
+        }
+    }
+}
+
+/// Median wall time of `f` over `reps` runs after one warm-up, in ms.
+pub fn time_ms(reps: usize, mut f: impl FnMut()) -> f64 {
+    f();
+    let mut t: Vec<f64> = (0..reps.max(1))
+        .map(|_| {
+            let s = Instant::now();
+            f();
+            s.elapsed().as_secs_f64() * 1e3
+        })
+        .collect();
+    t.sort_by(|a, b| a.total_cmp(b));
+    t[t.len() / 2]
+}
+
+/// Device label for rows.
+pub fn device_name(exec: &Exec) -> String {
+    match exec {
+        Exec::Gpu(g) => g.info.name.clone(),
+        Exec::Cpu => "CPU".into(),
+    }
+}
+
+/// A deterministic sonar-like test frame: speckled background with bright blobs.
+pub fn synthetic_sonar(width: usize, height: usize, seed: u64) -> crate::image::Gray8 {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
+    let mut img = crate::image::Gray8::new(width, height).expect("bench size");
+    for v in img.data.iter_mut() {
+        // Rayleigh-like speckle.
+        let u: f64 = rng.gen_range(1e-6..1.0);
+        *v = ((-2.0 * u.ln()).sqrt() * 40.0).min(255.0) as u8;
+    }
+    for _ in 0..(width * height / 6000).max(3) {
+        let (cx, cy) = (
+            rng.gen_range(0..width) as i64,
+            rng.gen_range(0..height) as i64,
+        );
+        let r = rng.gen_range(2..9) as i64;
+        for y in cy - r..=cy + r {
+            for x in cx - r..=cx + r {
+                if (x - cx).pow(2) + (y - cy).pow(2) <= r * r
+                    && x >= 0
+                    && y >= 0
+                    && (x as usize) < width
+                    && (y as usize) < height
+                {
+                    let v = img.get(x as usize, y as usize);
+                    img.set(x as usize, y as usize, v.saturating_add(150));
+                }
+            }
+        }
+    }
+    img
+}
+
+/// Front-end stages: median 5×5 alone and the whole front end (upload → blob list).
+pub fn frontend_rows(exec: &Exec, cfg: &BenchConfig) -> Vec<BenchRow> {
+    use crate::frontend::{FrontEnd, FrontEndParams, Readback};
+    let img = synthetic_sonar(cfg.width, cfg.height, 1);
+    let px = (cfg.width * cfg.height) as f64;
+    let size = format!("{}x{}", cfg.width, cfg.height);
+    let mut rows = Vec::new();
+    let dev = device_name(exec);
+    let mut row = |stage: &str, params: String, ms: f64| {
+        rows.push(BenchRow {
+            stage: stage.into(),
+            device: dev.clone(),
+            size: size.clone(),
+            params,
+            ms,
+            throughput: px / (ms * 1e-3),
+            unit: "px/s".into(),
+        })
+    };
+    for k in [3u32, 5, 7] {
+        let p = FrontEndParams {
+            median: k,
+            ..Default::default()
+        };
+        let ms = match exec {
+            Exec::Gpu(g) => {
+                let mut fe = crate::gpu::kernels::frontend::GpuFrontEnd::new(g.clone());
+                let stages = crate::gpu::kernels::frontend::Stages::MedianOnly;
+                time_ms(cfg.reps, || {
+                    let _ = fe.run(&img, &p, Readback::default(), stages);
+                })
+            }
+            Exec::Cpu => time_ms(cfg.reps, || {
+                let _ = crate::cpu::median::median(&img, k);
+            }),
+        };
+        row("sonar.median", format!("k={k}, upload+read-back"), ms);
+    }
+    let p = FrontEndParams::default();
+    let mut fe = FrontEnd::new(exec);
+    let ms = time_ms(cfg.reps, || {
+        let _ = fe.run(&img, &p, Readback::default());
+    });
+    row(
+        "sonar.frontend",
+        format!("median k={} low=97% high=99%, upload→blob list", p.median),
+        ms,
+    );
+    rows
+}
+
+/// Every stage vigil has, in pipeline order.
+pub fn run_all(exec: &Exec, cfg: &BenchConfig) -> Vec<BenchRow> {
+    let mut rows = Vec::new();
+    rows.extend(frontend_rows(exec, cfg));
+    rows
+}
+
+/// The table as text.
+pub fn table(rows: &[BenchRow]) -> String {
+    let mut s = format!(
+        "{:<22} {:>10} {:>14}  {:<10} {:<30} {}\n",
+        "stage", "ms", "throughput", "size", "device", "params"
+    );
+    for r in rows {
+        s.push_str(&format!(
+            "{:<22} {:>10.3} {:>10.3e} {:<3}  {:<10} {:<30} {}\n",
+            r.stage, r.ms, r.throughput, r.unit, r.size, r.device, r.params
+        ));
+    }
+    s
+}

@@ -1,0 +1,43 @@
+//! `vigil demo [--out DIR]`: every pipeline that exists, on the bundled `assets/`.
+//! Each pipeline adds one step here; a failing step is reported and the others still run.
+
+use std::path::{Path, PathBuf};
+
+#[derive(clap::Args, Debug)]
+pub struct DemoArgs {
+    /// Output folder (created).
+    #[arg(long, default_value = "out/demo")]
+    pub out: PathBuf,
+    /// Folder holding the bundled sample data.
+    #[arg(long, default_value = "assets")]
+    pub assets: PathBuf,
+}
+
+type Step = (&'static str, fn(&Path, &Path) -> anyhow::Result<String>);
+
+/// The demo steps: (name, fn(assets, out) -> one-line result).
+fn steps() -> Vec<Step> {
+    vec![("sonar front end", super::bench::demo_frontend)]
+}
+
+pub fn run(a: DemoArgs) -> anyhow::Result<()> {
+    std::fs::create_dir_all(&a.out).map_err(|e| anyhow::anyhow!("{}: {e}", a.out.display()))?;
+    let mut failed = 0;
+    for (name, f) in steps() {
+        let dir = a.out.join(name.replace(' ', "_"));
+        std::fs::create_dir_all(&dir)?;
+        let t = std::time::Instant::now();
+        match f(&a.assets, &dir) {
+            Ok(msg) => println!("[ok] {name} ({:.2} s): {msg}", t.elapsed().as_secs_f64()),
+            Err(e) => {
+                failed += 1;
+                println!("[failed] {name}: {e:#}");
+            }
+        }
+    }
+    println!("demo outputs in {}", a.out.display());
+    if failed > 0 {
+        anyhow::bail!("{failed} demo step(s) failed");
+    }
+    Ok(())
+}

@@ -1,0 +1,127 @@
+//! The CLI layer: one file per command group. Each parses its arguments, calls the library,
+//! prints. Shared helpers: [`Summary`] (one-line summary + `--json FILE`) and [`progress`].
+
+pub mod bench;
+pub mod demo;
+pub mod info;
+
+use std::path::Path;
+
+#[allow(dead_code)] // used by the run/eval commands as they land
+/// A run/eval summary: printed as one line `name: k=v k=v …` and optionally written as a
+/// JSON object `{"command": name, k: v, …}` (keys documented in README.md).
+#[derive(Debug, Clone)]
+pub struct Summary {
+    name: String,
+    fields: Vec<(String, serde_json::Value)>,
+}
+
+#[allow(dead_code)]
+impl Summary {
+    pub fn new(name: &str) -> Self {
+        Self {
+            name: name.to_string(),
+            fields: Vec::new(),
+        }
+    }
+
+    /// Adds a field (any serialisable value; floats print with 4 significant decimals).
+    pub fn field(mut self, key: &str, v: impl serde::Serialize) -> Self {
+        let v = serde_json::to_value(v).unwrap_or(serde_json::Value::Null);
+        self.fields.push((key.to_string(), v));
+        self
+    }
+
+    /// Adds a field in place.
+    pub fn push(&mut self, key: &str, v: impl serde::Serialize) {
+        let v = serde_json::to_value(v).unwrap_or(serde_json::Value::Null);
+        self.fields.push((key.to_string(), v));
+    }
+
+    /// The one-line form.
+    pub fn line(&self) -> String {
+        let mut s = format!("{}:", self.name);
+        for (k, v) in &self.fields {
+            let vs = match v {
+                serde_json::Value::Number(n) if n.is_f64() => {
+                    let f = n.as_f64().unwrap_or(f64::NAN);
+                    if f.abs() >= 1000.0 || f == f.trunc() {
+                        format!("{f:.1}")
+                    } else {
+                        format!("{f:.4}")
+                    }
+                }
+                serde_json::Value::String(s) => s.clone(),
+                other => other.to_string(),
+            };
+            s.push_str(&format!(" {k}={vs}"));
+        }
+        s
+    }
+
+    /// The JSON form.
+    pub fn json(&self) -> serde_json::Value {
+        let mut m = serde_json::Map::new();
+        m.insert("command".into(), self.name.clone().into());
+        for (k, v) in &self.fields {
+            m.insert(k.clone(), v.clone());
+        }
+        serde_json::Value::Object(m)
+    }
+
+    /// Prints the line and writes the JSON file when asked.
+    pub fn emit(&self, json_path: Option<&Path>) -> anyhow::Result<()> {
+        println!("{}", self.line());
+        if let Some(p) = json_path {
+            let text = serde_json::to_string_pretty(&self.json())?;
+            std::fs::write(p, text + "\n")
+                .map_err(|e| anyhow::anyhow!("{}: cannot write summary: {e}", p.display()))?;
+        }
+        Ok(())
+    }
+}
+
+#[allow(dead_code)]
+/// A progress bar over `n` items on stderr, hidden for fewer than 4 items or when stderr is
+/// not a terminal and `VIGIL_PROGRESS` is unset.
+pub fn progress(n: u64, what: &str) -> indicatif::ProgressBar {
+    let show = n >= 4;
+    let pb = if show {
+        indicatif::ProgressBar::new(n)
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    pb.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{bar:40} {pos}/{len} {msg} ({elapsed}, eta {eta})",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    pb.set_message(what.to_string());
+    pb
+}
+
+/// Opens the execution backend and says on stderr when it fell back to the CPU.
+pub fn open_exec() -> anyhow::Result<vigil::gpu::Exec> {
+    let (exec, why) = vigil::gpu::Exec::auto()?;
+    if let Some(why) = why {
+        eprintln!("vigil: running the CPU reference kernels ({why})");
+    }
+    Ok(exec)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn summary_line_and_json() {
+        let s = Summary::new("x run")
+            .field("frames", 3)
+            .field("ms", 1.23456)
+            .field("name", "a");
+        assert_eq!(s.line(), "x run: frames=3 ms=1.2346 name=a");
+        assert_eq!(s.json()["frames"], 3);
+        assert_eq!(s.json()["command"], "x run");
+    }
+}

@@ -1,0 +1,60 @@
+//! Error types shared by the image and GPU layers.
+//!
+//! Each subsystem keeps its own `thiserror` enum (sonar, stereo, track, …); this file holds
+//! the ones every subsystem touches: image I/O and the GPU context.
+
+use std::path::PathBuf;
+
+/// Errors reading, writing or validating images.
+#[derive(Debug, thiserror::Error)]
+pub enum ImageError {
+    #[error("{path}: cannot read: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{path}: not a readable image ({reason})")]
+    Decode { path: PathBuf, reason: String },
+    #[error("{path}: cannot write image ({reason})")]
+    Encode { path: PathBuf, reason: String },
+    #[error("{what}: image size {width}x{height} is invalid ({reason})")]
+    Size {
+        what: String,
+        width: usize,
+        height: usize,
+        reason: String,
+    },
+    #[error("{what}: sizes differ: {a_w}x{a_h} vs {b_w}x{b_h}")]
+    Mismatch {
+        what: String,
+        a_w: usize,
+        a_h: usize,
+        b_w: usize,
+        b_h: usize,
+    },
+}
+
+/// Errors from the GPU layer.
+#[derive(Debug, thiserror::Error)]
+pub enum GpuError {
+    #[error("no GPU adapter found{0}")]
+    NoAdapter(String),
+    #[error("requesting the device failed: {0}")]
+    RequestDevice(String),
+    #[error("GPU buffer read-back failed: {0}")]
+    Readback(String),
+    #[error("GPU wait timed out after {0:?}")]
+    Timeout(std::time::Duration),
+    #[error("{what} needs {needed} bytes but the device limit {limit_name} is {limit}")]
+    Limit {
+        what: String,
+        needed: u64,
+        limit_name: &'static str,
+        limit: u64,
+    },
+    #[error("invalid kernel parameter {field}: {reason}")]
+    Param { field: &'static str, reason: String },
+    #[error(transparent)]
+    Image(#[from] ImageError),
+}

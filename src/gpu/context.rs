@@ -1,0 +1,335 @@
+//! The GPU context: instance → adapter → device/queue, or a host application's own
+//! Device + Queue. Pipelines are built once per (kernel, variant) and cached here.
+
+use crate::error::GpuError;
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+/// How long a read-back may wait before it is reported as a time-out.
+pub const POLL_TIMEOUT: Duration = Duration::from_secs(60);
+
+/// What is known about the adapter (or "host device" when wrapped).
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct GpuInfo {
+    pub name: String,
+    pub backend: String,
+    pub device_type: String,
+    pub driver: String,
+    pub driver_info: String,
+    pub max_storage_buffer_binding_size: u64,
+    pub max_buffer_size: u64,
+    pub max_compute_workgroup_storage_size: u32,
+    pub max_compute_invocations_per_workgroup: u32,
+    pub max_compute_workgroups_per_dimension: u32,
+    pub timestamp_query: bool,
+}
+
+/// A wgpu device and queue plus vigil's pipeline cache.
+pub struct Gpu {
+    pub device: wgpu::Device,
+    pub queue: wgpu::Queue,
+    pub info: GpuInfo,
+    pipelines: Mutex<HashMap<String, Arc<wgpu::ComputePipeline>>>,
+    layouts: Mutex<HashMap<String, Arc<KernelLayout>>>,
+}
+
+/// A bind-group layout and the pipeline layout made from it, shared by a kernel family.
+pub struct KernelLayout {
+    pub bind_group: wgpu::BindGroupLayout,
+    pub pipeline: wgpu::PipelineLayout,
+}
+
+impl std::fmt::Debug for Gpu {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Gpu").field("info", &self.info).finish()
+    }
+}
+
+impl Gpu {
+    /// Picks a Vulkan adapter (`VIGIL_ADAPTER=<substring>` chooses by name, case-insensitive)
+    /// and creates a device with the adapter's own limits.
+    pub fn new() -> Result<Self, GpuError> {
+        let filter = std::env::var("VIGIL_ADAPTER")
+            .ok()
+            .filter(|s| !s.is_empty());
+        Self::with_adapter_filter(filter.as_deref())
+    }
+
+    /// As [`Gpu::new`] with an explicit name filter.
+    pub fn with_adapter_filter(filter: Option<&str>) -> Result<Self, GpuError> {
+        let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
+        desc.backends = wgpu::Backends::VULKAN;
+        let instance = wgpu::Instance::new(desc);
+        let adapters = pollster::block_on(instance.enumerate_adapters(wgpu::Backends::VULKAN));
+        if adapters.is_empty() {
+            return Err(GpuError::NoAdapter(
+                " (no Vulkan driver; install lavapipe: apt-get install mesa-vulkan-drivers)".into(),
+            ));
+        }
+        let adapter = match filter {
+            Some(f) => {
+                let f = f.to_ascii_lowercase();
+                let names: Vec<String> = adapters.iter().map(|a| a.get_info().name).collect();
+                adapters
+                    .into_iter()
+                    .find(|a| a.get_info().name.to_ascii_lowercase().contains(&f))
+                    .ok_or_else(|| {
+                        GpuError::NoAdapter(format!(
+                            " matching VIGIL_ADAPTER='{f}' (available: {})",
+                            names.join(", ")
+                        ))
+                    })?
+            }
+            None => {
+                // Prefer a real GPU, then anything (lavapipe reports DeviceType::Cpu).
+                let rank = |a: &wgpu::Adapter| match a.get_info().device_type {
+                    wgpu::DeviceType::DiscreteGpu => 0,
+                    wgpu::DeviceType::IntegratedGpu => 1,
+                    wgpu::DeviceType::VirtualGpu => 2,
+                    wgpu::DeviceType::Cpu => 3,
+                    wgpu::DeviceType::Other => 4,
+                };
+                adapters.into_iter().min_by_key(rank).expect("non-empty")
+            }
+        };
+        let alimits = adapter.limits();
+        let features = adapter.features() & wgpu::Features::TIMESTAMP_QUERY;
+        // Ask for exactly what the adapter offers (lavapipe: 128 MiB storage bindings).
+        let limits = alimits;
+        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("vigil"),
+            required_features: features,
+            required_limits: limits,
+            experimental_features: wgpu::ExperimentalFeatures::disabled(),
+            memory_hints: wgpu::MemoryHints::Performance,
+            trace: wgpu::Trace::Off,
+        }))
+        .map_err(|e| GpuError::RequestDevice(e.to_string()))?;
+        let ai = adapter.get_info();
+        let info = GpuInfo {
+            name: ai.name,
+            backend: format!("{:?}", ai.backend),
+            device_type: format!("{:?}", ai.device_type),
+            driver: ai.driver,
+            driver_info: ai.driver_info,
+            ..info_from_device(&device)
+        };
+        Ok(Self::assemble(device, queue, info))
+    }
+
+    /// Wraps a Device + Queue created by a host application. vigil uses only the limits and
+    /// features the device already has.
+    pub fn from_device(device: wgpu::Device, queue: wgpu::Queue) -> Self {
+        let info = info_from_device(&device);
+        Self::assemble(device, queue, info)
+    }
+
+    fn assemble(device: wgpu::Device, queue: wgpu::Queue, info: GpuInfo) -> Self {
+        Self {
+            device,
+            queue,
+            info,
+            pipelines: Mutex::new(HashMap::new()),
+            layouts: Mutex::new(HashMap::new()),
+        }
+    }
+
+    /// A cached compute pipeline with an automatic layout: `key` names the kernel variant
+    /// (e.g. `vigil.median.k5`); `make_source` is called only the first time.
+    pub fn pipeline(
+        &self,
+        key: &str,
+        entry: &str,
+        make_source: impl FnOnce() -> String,
+    ) -> Arc<wgpu::ComputePipeline> {
+        self.pipeline_with_layout(key, entry, None, make_source)
+    }
+
+    /// As [`Gpu::pipeline`] with an explicit pipeline layout. The cache key must identify
+    /// the layout too (one kernel family uses one layout).
+    pub fn pipeline_with_layout(
+        &self,
+        key: &str,
+        entry: &str,
+        layout: Option<&wgpu::PipelineLayout>,
+        make_source: impl FnOnce() -> String,
+    ) -> Arc<wgpu::ComputePipeline> {
+        let full_key = format!("{key}::{entry}");
+        let mut cache = self.pipelines.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some(p) = cache.get(&full_key) {
+            return p.clone();
+        }
+        let module = self
+            .device
+            .create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some(key),
+                source: wgpu::ShaderSource::Wgsl(make_source().into()),
+            });
+        let p = Arc::new(
+            self.device
+                .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                    label: Some(&full_key),
+                    layout,
+                    module: &module,
+                    entry_point: Some(entry),
+                    compilation_options: Default::default(),
+                    cache: None,
+                }),
+        );
+        cache.insert(full_key, p.clone());
+        p
+    }
+
+    /// A cached layout for a kernel family: one bind group (group 0) with `entries`.
+    pub fn layout(&self, key: &str, entries: &[wgpu::BindGroupLayoutEntry]) -> Arc<KernelLayout> {
+        let mut cache = self.layouts.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some(l) = cache.get(key) {
+            return l.clone();
+        }
+        let bind_group = self
+            .device
+            .create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+                label: Some(key),
+                entries,
+            });
+        let pipeline = self
+            .device
+            .create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                label: Some(key),
+                bind_group_layouts: &[Some(&bind_group)],
+                immediate_size: 0,
+            });
+        let l = Arc::new(KernelLayout {
+            bind_group,
+            pipeline,
+        });
+        cache.insert(key.to_string(), l.clone());
+        l
+    }
+
+    /// Number of cached pipelines (tests check that repeated frames add none).
+    pub fn cached_pipelines(&self) -> usize {
+        self.pipelines.lock().map(|c| c.len()).unwrap_or(0)
+    }
+
+    /// Blocks until all submitted work is done (bounded by [`POLL_TIMEOUT`]).
+    pub fn wait(&self) -> Result<(), GpuError> {
+        self.device
+            .poll(wgpu::PollType::Wait {
+                submission_index: None,
+                timeout: Some(POLL_TIMEOUT),
+            })
+            .map(|_| ())
+            .map_err(|e| match e {
+                wgpu::PollError::Timeout => GpuError::Timeout(POLL_TIMEOUT),
+                other => GpuError::Readback(other.to_string()),
+            })
+    }
+
+    /// Maps `buf` (MAP_READ) and copies out its first `len` bytes.
+    pub fn read_buffer(&self, buf: &wgpu::Buffer, len: u64) -> Result<Vec<u8>, GpuError> {
+        let slice = buf.slice(..len);
+        let (tx, rx) = std::sync::mpsc::channel();
+        slice.map_async(wgpu::MapMode::Read, move |r| {
+            let _ = tx.send(r);
+        });
+        self.wait()?;
+        rx.recv()
+            .map_err(|e| GpuError::Readback(e.to_string()))?
+            .map_err(|e| GpuError::Readback(e.to_string()))?;
+        let out = {
+            let view = slice
+                .get_mapped_range()
+                .map_err(|e| GpuError::Readback(format!("{e:?}")))?;
+            view.to_vec()
+        };
+        buf.unmap();
+        Ok(out)
+    }
+
+    /// Checks that a storage binding of `bytes` fits the device.
+    pub fn check_binding(&self, what: &str, bytes: u64) -> Result<(), GpuError> {
+        if bytes > self.info.max_storage_buffer_binding_size {
+            return Err(GpuError::Limit {
+                what: what.into(),
+                needed: bytes,
+                limit_name: "max_storage_buffer_binding_size",
+                limit: self.info.max_storage_buffer_binding_size,
+            });
+        }
+        Ok(())
+    }
+}
+
+fn info_from_device(device: &wgpu::Device) -> GpuInfo {
+    let l = device.limits();
+    GpuInfo {
+        name: "host device".into(),
+        backend: "host".into(),
+        device_type: "host".into(),
+        driver: String::new(),
+        driver_info: String::new(),
+        max_storage_buffer_binding_size: l.max_storage_buffer_binding_size as u64,
+        max_buffer_size: l.max_buffer_size,
+        max_compute_workgroup_storage_size: l.max_compute_workgroup_storage_size,
+        max_compute_invocations_per_workgroup: l.max_compute_invocations_per_workgroup,
+        max_compute_workgroups_per_dimension: l.max_compute_workgroups_per_dimension,
+        timestamp_query: device.features().contains(wgpu::Features::TIMESTAMP_QUERY),
+    }
+}
+
+/// Where kernels run: on a GPU, or on the CPU reference kernels (same results).
+#[derive(Clone, Debug)]
+pub enum Exec {
+    Gpu(Arc<Gpu>),
+    Cpu,
+}
+
+impl Exec {
+    /// A GPU when one can be opened, else the CPU reference (and the reason why).
+    /// With `VIGIL_REQUIRE_GPU=1` a missing adapter is an error instead.
+    pub fn auto() -> Result<(Self, Option<String>), GpuError> {
+        if std::env::var("VIGIL_FORCE_CPU")
+            .map(|v| v == "1")
+            .unwrap_or(false)
+        {
+            return Ok((Exec::Cpu, Some("VIGIL_FORCE_CPU=1".into())));
+        }
+        match Gpu::new() {
+            Ok(g) => Ok((Exec::Gpu(Arc::new(g)), None)),
+            Err(e) if require_gpu() => Err(e),
+            Err(e) => Ok((Exec::Cpu, Some(e.to_string()))),
+        }
+    }
+
+    /// Wraps a host application's device.
+    pub fn from_device(device: wgpu::Device, queue: wgpu::Queue) -> Self {
+        Exec::Gpu(Arc::new(Gpu::from_device(device, queue)))
+    }
+
+    pub fn gpu(&self) -> Option<&Arc<Gpu>> {
+        match self {
+            Exec::Gpu(g) => Some(g),
+            Exec::Cpu => None,
+        }
+    }
+
+    /// "adapter name (backend)" or "CPU reference".
+    pub fn describe(&self) -> String {
+        match self {
+            Exec::Gpu(g) => format!(
+                "{} ({}, {})",
+                g.info.name, g.info.backend, g.info.device_type
+            ),
+            Exec::Cpu => "CPU reference".into(),
+        }
+    }
+}
+
+/// True when `VIGIL_REQUIRE_GPU=1`: tests and `Exec::auto` then fail without an adapter.
+pub fn require_gpu() -> bool {
+    std::env::var("VIGIL_REQUIRE_GPU")
+        .map(|v| v == "1")
+        .unwrap_or(false)
+}

@@ -1,0 +1,364 @@
+//! The sonar front end on the GPU: median → histogram → levels → threshold_init →
+//! label_merge → label_compress → threshold_seed → label_compact → label_stats
+//! (→ threshold_resolve), encoded in one command buffer with one read-back.
+//!
+//! One explicit bind-group layout serves every pass, so one bind group per frame size is made
+//! once and reused; buffers grow only when a larger frame arrives.
+
+use super::{median, with_common, HISTOGRAM_WGSL, LABEL_WGSL, THRESHOLD_WGSL};
+use crate::error::GpuError;
+use crate::frontend::{Component, FrontEndOutput, FrontEndParams, Readback};
+use crate::gpu::params::{
+    pack_rows, stride_words, unpack_rows, FrameParams, COMP_HEADER, COMP_WORDS, HIST_WORDS,
+};
+use crate::gpu::Gpu;
+use crate::image::Gray8;
+use std::sync::Arc;
+
+/// Which passes to run (benchmarks time stages separately).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Stages {
+    MedianOnly,
+    All,
+}
+
+struct Buffers {
+    width: usize,
+    height: usize,
+    max_components: usize,
+    params: wgpu::Buffer,
+    src: wgpu::Buffer,
+    filt: wgpu::Buffer,
+    hist: wgpu::Buffer,
+    labels: wgpu::Buffer,
+    info: wgpu::Buffer,
+    comps: wgpu::Buffer,
+    staging: wgpu::Buffer,
+    staging_len: u64,
+    bind: wgpu::BindGroup,
+}
+
+/// GPU front end. Holds scratch only: pipelines (via the [`Gpu`] cache) and buffers.
+pub struct GpuFrontEnd {
+    gpu: Arc<Gpu>,
+    layout: Arc<crate::gpu::context::KernelLayout>,
+    bufs: Option<Buffers>,
+    packed: Vec<u32>,
+}
+
+const WG: u32 = 64;
+
+impl GpuFrontEnd {
+    pub fn new(gpu: Arc<Gpu>) -> Self {
+        let storage = |binding: u32, read_only: bool| wgpu::BindGroupLayoutEntry {
+            binding,
+            visibility: wgpu::ShaderStages::COMPUTE,
+            ty: wgpu::BindingType::Buffer {
+                ty: wgpu::BufferBindingType::Storage { read_only },
+                has_dynamic_offset: false,
+                min_binding_size: None,
+            },
+            count: None,
+        };
+        let layout = gpu.layout(
+            "vigil.frontend.layout",
+            &[
+                wgpu::BindGroupLayoutEntry {
+                    binding: 0,
+                    visibility: wgpu::ShaderStages::COMPUTE,
+                    ty: wgpu::BindingType::Buffer {
+                        ty: wgpu::BufferBindingType::Uniform,
+                        has_dynamic_offset: false,
+                        min_binding_size: None,
+                    },
+                    count: None,
+                },
+                storage(1, true),
+                storage(2, false),
+                storage(3, false),
+                storage(4, false),
+                storage(5, false),
+                storage(6, false),
+            ],
+        );
+        Self {
+            gpu,
+            layout,
+            bufs: None,
+            packed: Vec::new(),
+        }
+    }
+
+    fn pipeline(
+        &self,
+        key: &str,
+        entry: &str,
+        src: impl FnOnce() -> String,
+    ) -> Arc<wgpu::ComputePipeline> {
+        self.gpu
+            .pipeline_with_layout(key, entry, Some(&self.layout.pipeline), src)
+    }
+
+    fn ensure_buffers(
+        &mut self,
+        width: usize,
+        height: usize,
+        max_components: usize,
+    ) -> Result<(), GpuError> {
+        if let Some(b) = &self.bufs {
+            if b.width == width && b.height == height && b.max_components == max_components {
+                return Ok(());
+            }
+        }
+        let words = (stride_words(width) * height) as u64 * 4;
+        let pixels = (width * height) as u64 * 4;
+        let comps = ((COMP_HEADER + COMP_WORDS * max_components) * 4) as u64;
+        self.gpu.check_binding("per-pixel label buffer", pixels)?;
+        self.gpu.check_binding("component buffer", comps)?;
+        let d = &self.gpu.device;
+        let mk = |label: &str, size: u64, usage: wgpu::BufferUsages| {
+            d.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(label),
+                size: size.max(16),
+                usage,
+                mapped_at_creation: false,
+            })
+        };
+        use wgpu::BufferUsages as U;
+        let st = U::STORAGE | U::COPY_DST | U::COPY_SRC;
+        let params = mk("vigil.frontend.params", 64, U::UNIFORM | U::COPY_DST);
+        let src = mk("vigil.frontend.src", words, st);
+        let filt = mk("vigil.frontend.filt", words, st);
+        let hist = mk("vigil.frontend.hist", (HIST_WORDS * 4) as u64, st);
+        let labels = mk("vigil.frontend.labels", pixels, st);
+        let info = mk("vigil.frontend.info", pixels, st);
+        let comps_buf = mk("vigil.frontend.comps", comps, st);
+        // Staging holds comps + hist + (optionally) filtered words + labels.
+        let staging_len = comps + (HIST_WORDS * 4) as u64 + words + pixels;
+        let staging = mk(
+            "vigil.frontend.staging",
+            staging_len,
+            U::MAP_READ | U::COPY_DST,
+        );
+        let bind = d.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("vigil.frontend.bind"),
+            layout: &self.layout.bind_group,
+            entries: &[
+                wgpu::BindGroupEntry {
+                    binding: 0,
+                    resource: params.as_entire_binding(),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 1,
+                    resource: src.as_entire_binding(),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 2,
+                    resource: filt.as_entire_binding(),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 3,
+                    resource: hist.as_entire_binding(),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 4,
+                    resource: labels.as_entire_binding(),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 5,
+                    resource: info.as_entire_binding(),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 6,
+                    resource: comps_buf.as_entire_binding(),
+                },
+            ],
+        });
+        self.bufs = Some(Buffers {
+            width,
+            height,
+            max_components,
+            params,
+            src,
+            filt,
+            hist,
+            labels,
+            info,
+            comps: comps_buf,
+            staging,
+            staging_len,
+            bind,
+        });
+        Ok(())
+    }
+
+    /// Runs one frame. Parameters must already be validated.
+    pub fn run(
+        &mut self,
+        img: &Gray8,
+        p: &FrontEndParams,
+        rb: Readback,
+        stages: Stages,
+    ) -> Result<FrontEndOutput, GpuError> {
+        let (w, h) = (img.width, img.height);
+        self.ensure_buffers(w, h, p.max_components as usize)?;
+        let k = p.median;
+        let med = self.pipeline(&format!("vigil.median.k{k}"), "median", || {
+            median::source(k)
+        });
+        let mut passes: Vec<Arc<wgpu::ComputePipeline>> = vec![med];
+        if stages == Stages::All {
+            let hs = || with_common(HISTOGRAM_WGSL);
+            let ts = || with_common(THRESHOLD_WGSL);
+            let ls = || with_common(LABEL_WGSL);
+            passes.push(self.pipeline("vigil.histogram", "histogram", hs));
+            passes.push(self.pipeline("vigil.histogram", "levels", hs));
+            passes.push(self.pipeline("vigil.threshold", "threshold_init", ts));
+            passes.push(self.pipeline("vigil.label", "label_merge", ls));
+            passes.push(self.pipeline("vigil.label", "label_compress", ls));
+            passes.push(self.pipeline("vigil.threshold", "threshold_seed", ts));
+            passes.push(self.pipeline("vigil.label", "label_compact", ls));
+            passes.push(self.pipeline("vigil.label", "label_stats", ls));
+            if rb.labels {
+                passes.push(self.pipeline("vigil.threshold", "threshold_resolve", ts));
+            }
+        }
+        let b = self.bufs.as_ref().expect("ensured");
+        let (low_mode, low_value) = p.low.encode();
+        let (high_mode, high_value) = p.high.encode();
+        let fp = FrameParams {
+            width: w as u32,
+            height: h as u32,
+            stride: stride_words(w) as u32,
+            median_k: k,
+            low_mode,
+            low_value,
+            high_mode,
+            high_value,
+            max_components: p.max_components,
+            pad: [0; 7],
+        };
+        let q = &self.gpu.queue;
+        q.write_buffer(&b.params, 0, bytemuck::bytes_of(&fp));
+        pack_rows(w, h, &img.data, &mut self.packed);
+        q.write_buffer(&b.src, 0, bytemuck::cast_slice(&self.packed));
+
+        let mut enc = self
+            .gpu
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("vigil.frontend"),
+            });
+        enc.clear_buffer(&b.hist, 0, None);
+        enc.clear_buffer(&b.info, 0, None);
+        enc.clear_buffer(&b.comps, 0, None);
+        let gx = (stride_words(w) as u32).div_ceil(WG);
+        for (i, pl) in passes.iter().enumerate() {
+            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("vigil.frontend.pass"),
+                timestamp_writes: None,
+            });
+            pass.set_pipeline(pl);
+            pass.set_bind_group(0, &b.bind, &[]);
+            // The `levels` pass (index 2) is a single invocation.
+            if stages == Stages::All && i == 2 {
+                pass.dispatch_workgroups(1, 1, 1);
+            } else {
+                pass.dispatch_workgroups(gx, h as u32, 1);
+            }
+        }
+        let comps_bytes = ((COMP_HEADER + COMP_WORDS * p.max_components as usize) * 4) as u64;
+        let hist_bytes = (HIST_WORDS * 4) as u64;
+        let words_bytes = (stride_words(w) * h * 4) as u64;
+        let label_bytes = (w * h * 4) as u64;
+        let mut off = 0u64;
+        let mut copy = |enc: &mut wgpu::CommandEncoder, src: &wgpu::Buffer, len: u64| {
+            enc.copy_buffer_to_buffer(src, 0, &b.staging, off, len);
+            let at = off;
+            off += len;
+            at
+        };
+        let (o_comps, o_hist) = if stages == Stages::All {
+            (
+                copy(&mut enc, &b.comps, comps_bytes),
+                copy(&mut enc, &b.hist, hist_bytes),
+            )
+        } else {
+            (0, 0)
+        };
+        let o_filt = (rb.filtered || stages == Stages::MedianOnly)
+            .then(|| copy(&mut enc, &b.filt, words_bytes));
+        let o_labels =
+            (rb.labels && stages == Stages::All).then(|| copy(&mut enc, &b.labels, label_bytes));
+        debug_assert!(off <= b.staging_len);
+        q.submit(Some(enc.finish()));
+        let bytes = self.gpu.read_buffer(&b.staging, off.max(4))?;
+        let words: &[u32] = bytemuck::cast_slice(&bytes);
+        let filtered = match o_filt {
+            Some(o) => {
+                let s = (o / 4) as usize;
+                Some(Gray8::from_vec(
+                    w,
+                    h,
+                    unpack_rows(w, h, &words[s..s + stride_words(w) * h]),
+                )?)
+            }
+            None => None,
+        };
+        if stages == Stages::MedianOnly {
+            return Ok(FrontEndOutput {
+                width: w,
+                height: h,
+                low: 0,
+                high: 0,
+                histogram: Vec::new(),
+                components: Vec::new(),
+                overflow: false,
+                filtered,
+                labels: None,
+            });
+        }
+        let c = &words[(o_comps / 4) as usize..];
+        let count = (c[0] as usize).min(p.max_components as usize);
+        let overflow = c[1] != 0;
+        let mut comps = Vec::with_capacity(count);
+        let u64_at = |r: &[u32], i: usize| r[i] as u64 | ((r[i + 1] as u64) << 32);
+        for id in 0..count {
+            let r = &c[COMP_HEADER + id * COMP_WORDS..COMP_HEADER + (id + 1) * COMP_WORDS];
+            comps.push(Component {
+                root: r[0],
+                area: r[1] as u64,
+                sx: u64_at(r, 2),
+                sy: u64_at(r, 4),
+                sxx: u64_at(r, 6),
+                syy: u64_at(r, 8),
+                sxy: u64_at(r, 10),
+                si: u64_at(r, 12),
+                six: u64_at(r, 14),
+                siy: u64_at(r, 16),
+                sixx: u64_at(r, 18),
+                siyy: u64_at(r, 20),
+                sixy: u64_at(r, 22),
+                min_x: r[24],
+                min_y: r[25],
+                max_x: r[26],
+                max_y: r[27],
+                max_i: r[28],
+            });
+        }
+        comps.sort_by_key(|c| c.root);
+        let hw = &words[(o_hist / 4) as usize..(o_hist / 4) as usize + HIST_WORDS];
+        let labels = o_labels.map(|o| words[(o / 4) as usize..(o / 4) as usize + w * h].to_vec());
+        Ok(FrontEndOutput {
+            width: w,
+            height: h,
+            low: hw[256] as u8,
+            high: hw[257] as u8,
+            histogram: hw[..256].to_vec(),
+            components: comps,
+            overflow,
+            filtered,
+            labels,
+        })
+    }
+}

@@ -1,0 +1,35 @@
+//! One module per WGSL kernel. Each builds its shader source (with generated parts where a
+//! table is shared with the CPU twin) and knows its entry points.
+
+pub mod frontend;
+pub mod median;
+
+/// shaders/frontend_common.wgsl: bindings and helpers shared by the front-end kernels.
+pub const FRONTEND_COMMON: &str = include_str!("../../../shaders/frontend_common.wgsl");
+pub const MEDIAN_WGSL: &str = include_str!("../../../shaders/median.wgsl");
+pub const HISTOGRAM_WGSL: &str = include_str!("../../../shaders/histogram.wgsl");
+pub const THRESHOLD_WGSL: &str = include_str!("../../../shaders/threshold.wgsl");
+pub const LABEL_WGSL: &str = include_str!("../../../shaders/label.wgsl");
+
+/// The full source of a front-end kernel file (common part prepended).
+pub fn with_common(body: &str) -> String {
+    format!("{FRONTEND_COMMON}\n{body}")
+}
+
+/// Every shader vigil builds, with the name it is validated under: the plain files and every
+/// generated variant. Used by tests/shader_validation.rs.
+pub fn all_sources() -> Vec<(String, String)> {
+    let mut v = vec![
+        ("histogram.wgsl".to_string(), with_common(HISTOGRAM_WGSL)),
+        ("threshold.wgsl".to_string(), with_common(THRESHOLD_WGSL)),
+        ("label.wgsl".to_string(), with_common(LABEL_WGSL)),
+        (
+            "median.wgsl (as written)".to_string(),
+            with_common(MEDIAN_WGSL),
+        ),
+    ];
+    for k in (1..=15).step_by(2) {
+        v.push((format!("median.wgsl k={k}"), median::source(k)));
+    }
+    v
+}

@@ -1,0 +1,39 @@
+//! The `vigil` command line: parses, calls the library, prints. No algorithm lives here.
+
+mod cli;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "vigil",
+    version,
+    about = "GPU perception pipelines: sonar CML and stereo VISTA, with MATRIX planning"
+)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Adapter, backend, driver and limits (or "CPU reference").
+    Info,
+    /// Run every pipeline on the bundled assets/ and write outputs and figures.
+    Demo(cli::demo::DemoArgs),
+    /// Time every stage on the current adapter.
+    Bench(cli::bench::BenchArgs),
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let r = match cli.cmd {
+        Command::Info => cli::info::run(),
+        Command::Demo(a) => cli::demo::run(a),
+        Command::Bench(a) => cli::bench::run(a),
+    };
+    if let Err(e) = r {
+        eprintln!("vigil: error: {e:#}");
+        std::process::exit(1);
+    }
+}

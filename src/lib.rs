@@ -38,5 +38,6 @@ pub mod error;
 pub mod frontend;
 pub mod gpu;
 pub mod image;
+pub mod matrix;
 pub mod slam;
 pub mod track;

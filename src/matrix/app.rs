@@ -1,0 +1,541 @@
+//! APP: autonomous path planning.
+//!
+//! [`plan_route`] turns a mission route (an ordered list of route points) into waypoints
+//! that keep every obstacle's safety region clear: each leg that the straight segment
+//! cannot fly is replaced by a detour from a [`PathPlanner`] (RRT-Connect or Voronoi),
+//! shortcut-smoothed. Planning uses the safety regions grown by a further `buffer` so
+//! that ATG has room to round the corners; the buffer is shrunk per obstacle where the
+//! start or a route point lies in it, never below the safety margin itself.
+//!
+//! Each output [`Waypoint`] carries its safe-set boundary: the radius of a disc around it
+//! that is free of every safety region (a lower bound on the distance to the nearest one).
+
+use super::rrt::RrtConnect;
+use super::v2;
+use super::voronoi::VoronoiPlanner;
+use super::{Ellipse2, MatrixError, ObstacleConstraint, SafetyRegion};
+
+/// Axis-aligned planning bounds in the horizontal plane.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Workspace {
+    pub min: [f64; 2],
+    pub max: [f64; 2],
+}
+
+impl Workspace {
+    pub fn contains(&self, p: [f64; 2]) -> bool {
+        p[0] >= self.min[0] && p[0] <= self.max[0] && p[1] >= self.min[1] && p[1] <= self.max[1]
+    }
+}
+
+/// Obstacles (horizontal ellipses) and bounds: the collision predicates planners use.
+#[derive(Clone, Debug)]
+pub struct CollisionWorld {
+    pub ellipses: Vec<Ellipse2>,
+    pub bounds: Workspace,
+}
+
+impl CollisionWorld {
+    pub fn point_free(&self, p: [f64; 2]) -> bool {
+        self.bounds.contains(p) && self.ellipses.iter().all(|e| !e.contains(p))
+    }
+    pub fn segment_free(&self, p: [f64; 2], q: [f64; 2]) -> bool {
+        self.bounds.contains(p)
+            && self.bounds.contains(q)
+            && self.ellipses.iter().all(|e| !e.segment_hits(p, q))
+    }
+    /// First ellipse that contains `p`.
+    pub fn inside(&self, p: [f64; 2]) -> Option<&Ellipse2> {
+        self.ellipses.iter().find(|e| e.contains(p))
+    }
+}
+
+/// One planning query: a collision-free polyline from `start` to `goal`.
+#[derive(Clone, Debug)]
+pub struct PlanProblem<'a> {
+    pub start: [f64; 2],
+    pub goal: [f64; 2],
+    pub world: &'a CollisionWorld,
+    pub seed: u64,
+}
+
+/// A 2-D path planner. Implementations return a polyline whose first point is `start`,
+/// last point is `goal`, and whose segments are all free in `world`.
+pub trait PathPlanner {
+    fn name(&self) -> &'static str;
+    fn plan(&self, problem: &PlanProblem) -> Result<Vec<[f64; 2]>, MatrixError>;
+}
+
+/// Which planner APP uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PlannerKind {
+    Rrt,
+    Voronoi,
+}
+
+impl PlannerKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            PlannerKind::Rrt => "rrt-connect",
+            PlannerKind::Voronoi => "voronoi",
+        }
+    }
+    pub fn planner(self) -> Box<dyn PathPlanner> {
+        match self {
+            PlannerKind::Rrt => Box::new(RrtConnect::default()),
+            PlannerKind::Voronoi => Box::new(VoronoiPlanner::default()),
+        }
+    }
+}
+
+impl std::str::FromStr for PlannerKind {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "rrt" | "rrt-connect" => Ok(PlannerKind::Rrt),
+            "voronoi" => Ok(PlannerKind::Voronoi),
+            _ => Err(format!("unknown planner {s:?} (rrt | voronoi)")),
+        }
+    }
+}
+
+/// Greedy shortcut smoothing: from each kept point jump to the farthest later point that
+/// is visible. Keeps the endpoints; the result's segments are free if the input's are.
+pub fn shortcut(path: &[[f64; 2]], world: &CollisionWorld) -> Vec<[f64; 2]> {
+    if path.len() <= 2 {
+        return path.to_vec();
+    }
+    let mut out = vec![path[0]];
+    let mut i = 0;
+    while i < path.len() - 1 {
+        let mut j = path.len() - 1;
+        while j > i + 1 && !world.segment_free(path[i], path[j]) {
+            j -= 1;
+        }
+        out.push(path[j]);
+        i = j;
+    }
+    out
+}
+
+/// APP settings.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AppConfig {
+    /// Safety margin around every obstacle (m).
+    pub margin: f64,
+    /// Extra inflation used while planning, room for ATG's corner rounding (m).
+    pub buffer: f64,
+    /// Centre uncertainty multiplier for the safety region.
+    pub n_sigma: f64,
+    pub planner: PlannerKind,
+    pub bounds: Workspace,
+}
+
+impl AppConfig {
+    pub fn validate(&self) -> Result<(), MatrixError> {
+        let chk = |field: &'static str, v: f64| {
+            if v.is_finite() && v >= 0.0 {
+                Ok(())
+            } else {
+                Err(MatrixError::InvalidConfig {
+                    field,
+                    reason: format!("{v} must be finite and ≥ 0"),
+                })
+            }
+        };
+        chk("margin", self.margin)?;
+        chk("buffer", self.buffer)?;
+        chk("n_sigma", self.n_sigma)?;
+        let b = self.bounds;
+        if !(b.min.iter().chain(b.max.iter()).all(|v| v.is_finite())
+            && b.min[0] < b.max[0]
+            && b.min[1] < b.max[1])
+        {
+            return Err(MatrixError::InvalidConfig {
+                field: "bounds",
+                reason: format!("{b:?} is empty or not finite"),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// A point of the mission route. `required` points must be reached (a goal); optional
+/// ones (loiter circle vertices) are skipped when they fall inside a safety region.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RoutePoint {
+    pub p: [f64; 3],
+    pub required: bool,
+    pub index: usize,
+}
+
+/// A waypoint with its safe-set boundary (radius of a disc free of all safety regions).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Waypoint {
+    pub p: [f64; 3],
+    pub safe_radius: f64,
+    /// Index of the route point this waypoint realises, if any.
+    pub route_index: Option<usize>,
+}
+
+/// APP output.
+#[derive(Clone, Debug)]
+pub struct Plan {
+    pub waypoints: Vec<Waypoint>,
+    pub planner: &'static str,
+    /// Legs that needed a detour.
+    pub detours: usize,
+    /// Route points skipped because they lay inside a safety region.
+    pub skipped: Vec<usize>,
+}
+
+/// Cap on the reported safe-set radius (m).
+pub const SAFE_RADIUS_CAP: f64 = 200.0;
+
+fn check_point(p: [f64; 3], index: usize, field: &'static str) -> Result<(), MatrixError> {
+    if p.iter().all(|v| v.is_finite()) {
+        Ok(())
+    } else {
+        Err(MatrixError::InvalidWaypoint {
+            index,
+            field,
+            reason: format!("{p:?} is not finite"),
+        })
+    }
+}
+
+/// Plans waypoints from `start` (optionally through a lead-in point `lead`, which keeps
+/// the current heading) along `route`, keeping out of every obstacle's safety region.
+pub fn plan_route(
+    start: [f64; 3],
+    lead: Option<[f64; 3]>,
+    route: &[RoutePoint],
+    obstacles: &[ObstacleConstraint],
+    cfg: &AppConfig,
+    seed: u64,
+) -> Result<Plan, MatrixError> {
+    cfg.validate()?;
+    check_point(start, 0, "start")?;
+    if let Some(l) = lead {
+        check_point(l, 0, "lead")?;
+    }
+    for (i, r) in route.iter().enumerate() {
+        check_point(r.p, i, "route")?;
+    }
+    if route.is_empty() {
+        return Err(MatrixError::TooFewWaypoints(1));
+    }
+    for (i, o) in obstacles.iter().enumerate() {
+        o.validate(i)?;
+    }
+    let zs = route
+        .iter()
+        .map(|r| r.p[2])
+        .chain([start[2]])
+        .chain(lead.map(|l| l[2]));
+    let (z0, z1) = zs.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), z| {
+        (a.min(z), b.max(z))
+    });
+    let safety: Vec<SafetyRegion> = obstacles
+        .iter()
+        .map(|o| o.safety_region(cfg.margin, cfg.n_sigma))
+        .filter(|s| s.overlaps_band(z0, z1))
+        .collect();
+    let s2 = v2::xy(start);
+    if !cfg.bounds.contains(s2) {
+        return Err(MatrixError::OutsideWorkspace { point: s2 });
+    }
+    if let Some(s) = safety.iter().find(|s| s.ellipse().contains(s2)) {
+        return Err(MatrixError::StartInObstacle { id: s.id, start });
+    }
+    // route points: required inside → error; optional inside → skipped
+    let mut kept: Vec<RoutePoint> = Vec::with_capacity(route.len());
+    let mut skipped = Vec::new();
+    for r in route {
+        let p = v2::xy(r.p);
+        let inside = safety.iter().find(|s| s.ellipse().contains(p));
+        if !cfg.bounds.contains(p) {
+            if r.required {
+                return Err(MatrixError::OutsideWorkspace { point: p });
+            }
+            skipped.push(r.index);
+        } else if let Some(s) = inside {
+            if r.required {
+                return Err(MatrixError::GoalInObstacle {
+                    id: s.id,
+                    goal: r.p,
+                });
+            }
+            skipped.push(r.index);
+        } else {
+            kept.push(*r);
+        }
+    }
+    if kept.is_empty() {
+        return Err(MatrixError::Infeasible(
+            "every route point lies inside a safety region".into(),
+        ));
+    }
+    let mut lead = lead.filter(|l| {
+        let l2 = v2::xy(*l);
+        cfg.bounds.contains(l2) && safety.iter().all(|s| !s.ellipse().segment_hits(s2, l2))
+    });
+    // per-obstacle planning inflation: margin + buffer, shrunk to keep the start, the
+    // lead-in and the kept route points outside (never below the safety region itself)
+    let mut anchors: Vec<[f64; 2]> = vec![s2];
+    if let Some(l) = lead {
+        anchors.push(v2::xy(l));
+    }
+    anchors.extend(kept.iter().map(|r| v2::xy(r.p)));
+    let plan_ellipses: Vec<Ellipse2> = safety
+        .iter()
+        .map(|s| {
+            let e = s.ellipse();
+            let mut g = cfg.buffer;
+            // largest g ≤ buffer with every anchor outside (bisection; ρ is monotone in g)
+            let ok = |g: f64| {
+                let eg = Ellipse2::new(e.id, e.c, e.a + g, e.b + g, e.yaw);
+                anchors.iter().all(|p| eg.rho(*p) > 1.0 + 1e-9)
+            };
+            if !ok(g) {
+                let (mut lo, mut hi) = (0.0, g);
+                for _ in 0..30 {
+                    let mid = 0.5 * (lo + hi);
+                    if ok(mid) {
+                        lo = mid;
+                    } else {
+                        hi = mid;
+                    }
+                }
+                g = lo * 0.95;
+            }
+            Ellipse2::new(e.id, e.c, e.a + g, e.b + g, e.yaw)
+        })
+        .collect();
+    let world = CollisionWorld {
+        ellipses: plan_ellipses,
+        bounds: cfg.bounds,
+    };
+    // the lead-in must also be free in the planning world (buffer may have shrunk)
+    if let Some(l) = lead {
+        if !world.segment_free(s2, v2::xy(l)) {
+            lead = None;
+        }
+    }
+    let planner = cfg.planner.planner();
+    let mut pts: Vec<([f64; 3], Option<usize>)> = vec![(start, None)];
+    if let Some(l) = lead {
+        pts.push((l, None));
+    }
+    let mut detours = 0;
+    for (k, r) in kept.iter().enumerate() {
+        let a3 = pts.last().unwrap().0;
+        let (a, b) = (v2::xy(a3), v2::xy(r.p));
+        if v2::dist(a, b) < 1e-6 {
+            // coincides with the previous point: keep one
+            pts.last_mut().unwrap().1 = Some(r.index);
+            continue;
+        }
+        if !world.segment_free(a, b) {
+            let prob = PlanProblem {
+                start: a,
+                goal: b,
+                world: &world,
+                seed: seed
+                    .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+                    .wrapping_add(k as u64),
+            };
+            let raw = planner.plan(&prob)?;
+            let det = shortcut(&raw, &world);
+            detours += 1;
+            let total: f64 = det.windows(2).map(|w| v2::dist(w[0], w[1])).sum();
+            let mut acc = 0.0;
+            for w in det.windows(2).take(det.len().saturating_sub(2)) {
+                acc += v2::dist(w[0], w[1]);
+                let f = if total > 0.0 { acc / total } else { 1.0 };
+                let q = w[1];
+                pts.push(([q[0], q[1], a3[2] + (r.p[2] - a3[2]) * f], None));
+            }
+        }
+        pts.push((r.p, Some(r.index)));
+    }
+    let safety_world: Vec<Ellipse2> = safety.iter().map(|s| s.ellipse()).collect();
+    let waypoints = pts
+        .into_iter()
+        .map(|(p, route_index)| {
+            let q = v2::xy(p);
+            let r = safety_world
+                .iter()
+                .map(|e| e.clearance_lb(q))
+                .fold(SAFE_RADIUS_CAP, f64::min);
+            Waypoint {
+                p,
+                safe_radius: r,
+                route_index,
+            }
+        })
+        .collect();
+    Ok(Plan {
+        waypoints,
+        planner: planner.name(),
+        detours,
+        skipped,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cfg(kind: PlannerKind) -> AppConfig {
+        AppConfig {
+            margin: 2.0,
+            buffer: 3.0,
+            n_sigma: 3.0,
+            planner: kind,
+            bounds: Workspace {
+                min: [-100.0, -100.0],
+                max: [100.0, 100.0],
+            },
+        }
+    }
+
+    fn wall() -> Vec<ObstacleConstraint> {
+        vec![
+            ObstacleConstraint::new(1, [0.0, 0.0, 20.0], [8.0, 30.0, 40.0]),
+            ObstacleConstraint::new(2, [30.0, 25.0, 20.0], [6.0, 6.0, 40.0]),
+        ]
+    }
+
+    fn check_plan(plan: &Plan, obs: &[ObstacleConstraint], margin: f64) {
+        for w in plan.waypoints.windows(2) {
+            for o in obs {
+                let e = o.safety_region(margin, 3.0).ellipse();
+                assert!(
+                    !e.segment_hits(v2::xy(w[0].p), v2::xy(w[1].p)),
+                    "segment {w:?} hits {}",
+                    o.id
+                );
+            }
+        }
+        for w in &plan.waypoints {
+            assert!(w.safe_radius >= 0.0);
+            for o in obs {
+                let e = o.safety_region(margin, 3.0).ellipse();
+                // safe disc really free (sampled)
+                for q in
+                    Ellipse2::new(0, v2::xy(w.p), w.safe_radius, w.safe_radius, 0.0).boundary(64)
+                {
+                    assert!(!e.contains(q));
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn both_planners_detour_around_a_wall() {
+        for kind in [PlannerKind::Rrt, PlannerKind::Voronoi] {
+            let route = [RoutePoint {
+                p: [60.0, 0.0, 30.0],
+                required: true,
+                index: 0,
+            }];
+            let plan =
+                plan_route([-60.0, 0.0, 20.0], None, &route, &wall(), &cfg(kind), 7).unwrap();
+            assert_eq!(plan.detours, 1, "{kind:?}");
+            assert!(plan.waypoints.len() >= 3, "{kind:?}: {:?}", plan.waypoints);
+            assert_eq!(plan.waypoints.last().unwrap().route_index, Some(0));
+            check_plan(&plan, &wall(), 2.0);
+            // altitude interpolated monotonically
+            for w in plan.waypoints.windows(2) {
+                assert!(w[1].p[2] >= w[0].p[2] - 1e-9);
+            }
+        }
+    }
+
+    #[test]
+    fn bad_input_is_an_error() {
+        let c = cfg(PlannerKind::Rrt);
+        let goal = [RoutePoint {
+            p: [60.0, 0.0, 30.0],
+            required: true,
+            index: 0,
+        }];
+        let e = plan_route([0.0, 0.0, 20.0], None, &goal, &wall(), &c, 1).unwrap_err();
+        assert!(
+            matches!(e, MatrixError::StartInObstacle { id: 1, .. }),
+            "{e}"
+        );
+        let inside = [RoutePoint {
+            p: [30.0, 25.0, 20.0],
+            required: true,
+            index: 0,
+        }];
+        let e = plan_route([-60.0, 0.0, 20.0], None, &inside, &wall(), &c, 1).unwrap_err();
+        assert!(
+            matches!(e, MatrixError::GoalInObstacle { id: 2, .. }),
+            "{e}"
+        );
+        let nan = [RoutePoint {
+            p: [f64::NAN, 0.0, 30.0],
+            required: true,
+            index: 0,
+        }];
+        let e = plan_route([-60.0, 0.0, 20.0], None, &nan, &wall(), &c, 1).unwrap_err();
+        assert!(e.to_string().contains("route"), "{e}");
+        // a goal enclosed by a ring of obstacles: unreachable
+        let ring: Vec<_> = (0..16)
+            .map(|k| {
+                let a = k as f64 / 16.0 * std::f64::consts::TAU;
+                ObstacleConstraint::new(
+                    k,
+                    [50.0 + 15.0 * a.cos(), 15.0 * a.sin(), 20.0],
+                    [5.0, 5.0, 40.0],
+                )
+            })
+            .collect();
+        let g = [RoutePoint {
+            p: [50.0, 0.0, 20.0],
+            required: true,
+            index: 0,
+        }];
+        for kind in [PlannerKind::Rrt, PlannerKind::Voronoi] {
+            let e = plan_route([-60.0, 0.0, 20.0], None, &g, &ring, &cfg(kind), 1).unwrap_err();
+            assert!(matches!(e, MatrixError::NoPath { .. }), "{kind:?}: {e}");
+        }
+        // optional points inside are skipped
+        let r = [
+            RoutePoint {
+                p: [30.0, 25.0, 20.0],
+                required: false,
+                index: 0,
+            },
+            RoutePoint {
+                p: [60.0, 60.0, 20.0],
+                required: false,
+                index: 1,
+            },
+        ];
+        let plan = plan_route([-60.0, 60.0, 20.0], None, &r, &wall(), &c, 1).unwrap();
+        assert_eq!(plan.skipped, vec![0]);
+    }
+
+    #[test]
+    fn shortcut_keeps_free_segments() {
+        let world = CollisionWorld {
+            ellipses: vec![Ellipse2::new(0, [0.0, 0.0], 5.0, 5.0, 0.0)],
+            bounds: cfg(PlannerKind::Rrt).bounds,
+        };
+        let path: Vec<[f64; 2]> = (0..=20)
+            .map(|k| {
+                let a = std::f64::consts::PI * (1.0 - k as f64 / 20.0);
+                [10.0 * a.cos(), 10.0 * a.sin()]
+            })
+            .collect();
+        let s = shortcut(&path, &world);
+        assert!(s.len() < path.len() && s.len() >= 3);
+        for w in s.windows(2) {
+            assert!(world.segment_free(w[0], w[1]));
+        }
+    }
+}

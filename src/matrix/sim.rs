@@ -1,0 +1,975 @@
+//! The closed loop: obstacle source → ADM/APP/ATG/ADP → tracking controller → kinematic UAV.
+//!
+//! **Vehicle.** A kinematic UAV: horizontal unicycle (position, heading ψ, speed v) plus
+//! altitude, driven by tangential acceleration, turn rate and climb rate commands, each
+//! saturated at the vehicle's *true* limits. A [`Failure`] lowers the true turn rate at a
+//! given time (the paper's rudder locked in place); the ADP layer is not told, it detects
+//! the saturation from commanded vs achieved turn rate.
+//!
+//! **Controller.** Trajectory tracking after Kanayama et al. (1990): with the errors in the
+//! body frame (e_x along, e_y across, e_ψ heading),
+//! `v_d = v_r cos e_ψ + k_x e_x`, `ω = ω_r + v_r (k_y e_y + k_ψ sin e_ψ)`,
+//! `a = a_r + k_v (v_d − v)`, `ż = ż_r + k_z (z_r − z)`; commands are clamped to the ADP
+//! limits (what the vehicle believes it can do).
+//!
+//! **Obstacles.** Through [`ObstacleSource`]. The fast shortcut [`GroundTruthSource`]
+//! feeds the true obstacles with noise: an obstacle "pops up" when its nearest horizontal
+//! extent is within `range` of the vehicle and its bearing within ±`fov_half` of the
+//! heading; its reported centre carries Gaussian noise of σ(r) = σ₀ + σ₁ (r / range)²
+//! (stereo-like growth with range), truncated at 3σ, and the covariance σ²·I. MATRIX keeps
+//! the latest report of every obstacle it has seen (by id).
+//!
+//! Planning is instantaneous in simulated time; its wall-clock latency is measured and
+//! reported.
+
+use super::adm::{Adm, AdmConfig, Decision, Mission};
+use super::adp::{Adp, AdpLimits};
+use super::app::{AppConfig, PlannerKind, Workspace};
+use super::atg::{AtgConfig, Trajectory};
+use super::{v2, wrap_angle, MatrixError, ObstacleConstraint, SafetyRegion};
+use crate::draw::{self, Axes, Canvas};
+use rand::{Rng, SeedableRng};
+use rand_distr::{Distribution, StandardNormal};
+use rand_pcg::Pcg64;
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Vehicle pose as the layers see it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Pose {
+    pub p: [f64; 3],
+    /// Heading (rad, from +x, CCW).
+    pub heading: f64,
+    /// Horizontal speed (m/s).
+    pub speed: f64,
+}
+
+/// Where collision obstacle hypotheses come from (ground truth + noise, or VISTA).
+pub trait ObstacleSource {
+    fn name(&self) -> &'static str;
+    /// Obstacles sensed from `pose` at time `t` (s).
+    fn sense(&mut self, pose: &Pose, t: f64) -> Vec<ObstacleConstraint>;
+}
+
+/// The documented shortcut: true obstacles with range-dependent noise (module docs).
+#[derive(Clone, Debug)]
+pub struct GroundTruthSource {
+    pub truth: Vec<ObstacleConstraint>,
+    pub range: f64,
+    pub fov_half: f64,
+    pub sigma0: f64,
+    pub sigma1: f64,
+    rng: Pcg64,
+}
+
+impl GroundTruthSource {
+    pub fn new(truth: Vec<ObstacleConstraint>, range: f64, seed: u64) -> Self {
+        Self {
+            truth,
+            range,
+            fov_half: 100f64.to_radians(),
+            sigma0: 0.2,
+            sigma1: 1.0,
+            rng: Pcg64::seed_from_u64(seed ^ 0x0B57_AC1E),
+        }
+    }
+}
+
+impl ObstacleSource for GroundTruthSource {
+    fn name(&self) -> &'static str {
+        "ground-truth+noise"
+    }
+
+    fn sense(&mut self, pose: &Pose, _t: f64) -> Vec<ObstacleConstraint> {
+        let mut out = Vec::new();
+        for o in &self.truth {
+            let d = v2::sub([o.centre[0], o.centre[1]], v2::xy(pose.p));
+            let r = (v2::norm(d) - o.axes[0].max(o.axes[1])).max(0.0);
+            let bearing = wrap_angle(d[1].atan2(d[0]) - pose.heading).abs();
+            if r > self.range || (bearing > self.fov_half && r > 0.2 * self.range) {
+                continue;
+            }
+            let sigma = self.sigma0 + self.sigma1 * (r / self.range).powi(2);
+            let mut n: [f64; 3] = [0.0; 3];
+            for x in n.iter_mut() {
+                *x = StandardNormal.sample(&mut self.rng);
+            }
+            let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+            let k = if len > 3.0 { 3.0 / len } else { 1.0 };
+            let var = sigma * sigma;
+            out.push(ObstacleConstraint {
+                centre: [
+                    o.centre[0] + sigma * n[0] * k,
+                    o.centre[1] + sigma * n[1] * k,
+                    o.centre[2] + sigma * n[2] * k,
+                ],
+                covariance: Some([[var, 0.0, 0.0], [0.0, var, 0.0], [0.0, 0.0, var]]),
+                ..*o
+            });
+        }
+        out
+    }
+}
+
+/// An injected failure: from time `t` the true turn rate limit is `turn_rate` (rad/s).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Failure {
+    pub t: f64,
+    pub turn_rate: f64,
+}
+
+/// Closed-loop settings.
+#[derive(Clone, Debug)]
+pub struct SimConfig {
+    pub dt: f64,
+    pub t_max: f64,
+    /// Obstacle sensing period (s); VISTA runs at 3–5 Hz.
+    pub sense_period: f64,
+    /// Sensing range of the ground-truth source (m).
+    pub sensing_range: f64,
+    /// Extra inflation for tracking error, added to the margin when planning (m).
+    pub tracking_allowance: f64,
+    pub app: AppConfig,
+    pub atg: AtgConfig,
+    pub adm: AdmConfig,
+    /// Nominal (true and initially believed) limits.
+    pub limits: AdpLimits,
+    pub failure: Option<Failure>,
+    pub seed: u64,
+}
+
+/// A scene: truth obstacles, start pose, mission.
+#[derive(Clone, Debug)]
+pub struct Scenario {
+    pub name: String,
+    pub obstacles: Vec<ObstacleConstraint>,
+    pub start: Pose,
+    pub mission: Mission,
+    pub config: SimConfig,
+}
+
+/// One logged control step (the trajectory CSV row).
+#[derive(Clone, Copy, Debug)]
+pub struct SimRow {
+    pub t: f64,
+    pub p: [f64; 3],
+    pub heading: f64,
+    pub speed: f64,
+    pub turn_rate: f64,
+    pub climb_rate: f64,
+    pub reference: [f64; 3],
+    pub tracking_error: f64,
+    pub adp_turn_rate_max: f64,
+    pub true_turn_rate_max: f64,
+    pub plan_id: usize,
+    /// Smallest scaled radius to any true obstacle's margin region (< 1: inside).
+    pub margin_ratio: f64,
+}
+
+/// An event of the loop.
+#[derive(Clone, Debug)]
+pub struct Event {
+    pub t: f64,
+    pub kind: &'static str,
+    pub detail: String,
+    /// APP + ATG wall time (ms) for planning events.
+    pub latency_ms: Option<f64>,
+    pub p: [f64; 3],
+}
+
+/// A fitted trajectory with the time it was put in force.
+#[derive(Clone, Debug)]
+pub struct PlanRecord {
+    pub t: f64,
+    pub reason: String,
+    pub traj: Trajectory,
+    pub braking: bool,
+}
+
+/// How the run ended.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Outcome {
+    Completed,
+    Aborted(String),
+    Timeout,
+}
+
+impl Outcome {
+    pub fn label(&self) -> &'static str {
+        match self {
+            Outcome::Completed => "completed",
+            Outcome::Aborted(_) => "aborted",
+            Outcome::Timeout => "timeout",
+        }
+    }
+}
+
+/// Everything a run produces.
+#[derive(Clone, Debug)]
+pub struct SimResult {
+    pub rows: Vec<SimRow>,
+    pub events: Vec<Event>,
+    pub plans: Vec<PlanRecord>,
+    pub outcome: Outcome,
+    pub source: &'static str,
+    /// Obstacles as last known to MATRIX.
+    pub known: Vec<ObstacleConstraint>,
+    pub final_mission: Mission,
+}
+
+impl SimResult {
+    pub fn min_margin_ratio(&self) -> f64 {
+        self.rows
+            .iter()
+            .map(|r| r.margin_ratio)
+            .fold(f64::INFINITY, f64::min)
+    }
+    pub fn latencies_ms(&self) -> Vec<f64> {
+        self.events.iter().filter_map(|e| e.latency_ms).collect()
+    }
+    pub fn count(&self, kind: &str) -> usize {
+        self.events.iter().filter(|e| e.kind == kind).count()
+    }
+    pub fn flown_length(&self) -> f64 {
+        self.rows
+            .windows(2)
+            .map(|w| v2::dist(v2::xy(w[0].p), v2::xy(w[1].p)))
+            .sum()
+    }
+    pub fn duration(&self) -> f64 {
+        self.rows.last().map_or(0.0, |r| r.t)
+    }
+}
+
+/// Tracking gains (see the module docs).
+const K_X: f64 = 0.6;
+const K_Y: f64 = 0.012;
+const K_PSI: f64 = 0.25;
+const K_V: f64 = 1.5;
+const K_Z: f64 = 1.0;
+
+impl SimConfig {
+    pub fn validate(&self) -> Result<(), MatrixError> {
+        for (f, v) in [
+            ("sim.dt", self.dt),
+            ("sim.t_max", self.t_max),
+            ("sim.sense_period", self.sense_period),
+            ("sim.sensing_range", self.sensing_range),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(MatrixError::InvalidConfig {
+                    field: f,
+                    reason: format!("{v} must be > 0"),
+                });
+            }
+        }
+        if !(self.tracking_allowance.is_finite() && self.tracking_allowance >= 0.0) {
+            return Err(MatrixError::InvalidConfig {
+                field: "sim.tracking_allowance",
+                reason: format!("{} must be ≥ 0", self.tracking_allowance),
+            });
+        }
+        if let Some(f) = self.failure {
+            if !(f.t.is_finite() && f.turn_rate.is_finite() && f.turn_rate > 0.0) {
+                return Err(MatrixError::InvalidConfig {
+                    field: "sim.failure",
+                    reason: format!("{f:?}: time and turn rate must be finite, turn rate > 0"),
+                });
+            }
+        }
+        self.app.validate()?;
+        self.limits.validate()
+    }
+}
+
+/// Runs the closed loop on `scn` with obstacles from `source`.
+pub fn run(scn: &Scenario, source: &mut dyn ObstacleSource) -> Result<SimResult, MatrixError> {
+    let cfg = &scn.config;
+    cfg.validate()?;
+    for (i, o) in scn.obstacles.iter().enumerate() {
+        o.validate(i)?;
+    }
+    if !(scn.start.p.iter().all(|v| v.is_finite())
+        && scn.start.heading.is_finite()
+        && scn.start.speed.is_finite())
+    {
+        return Err(MatrixError::InvalidConfig {
+            field: "start",
+            reason: format!("{:?} is not finite", scn.start),
+        });
+    }
+    let mut adp = Adp::new(cfg.limits)?;
+    let mut adm = Adm::new(scn.mission, cfg.adm, &scn.start)?;
+    let app_cfg = AppConfig {
+        margin: cfg.app.margin + cfg.tracking_allowance,
+        ..cfg.app
+    };
+    let truth_margin: Vec<SafetyRegion> = scn
+        .obstacles
+        .iter()
+        .map(|o| o.safety_region(cfg.app.margin, 0.0))
+        .collect();
+    let mut true_limits = cfg.limits;
+    let mut pose = scn.start;
+    let mut vz = 0.0;
+    let mut known: BTreeMap<u32, ObstacleConstraint> = BTreeMap::new();
+    let mut traj: Option<(Trajectory, f64)> = None; // (trajectory, start time)
+    let mut rows = Vec::new();
+    let mut events = Vec::new();
+    let mut plans: Vec<PlanRecord> = Vec::new();
+    let mut next_sense = 0.0;
+    let mut last_cmd = [0.0; 2];
+    let mut last_ach = [0.0; 2];
+    let mut limits_changed = false;
+    let mut aborted: Option<String> = None;
+    let mut failed = false;
+    let mut outcome = Outcome::Timeout;
+    let steps = (cfg.t_max / cfg.dt).ceil() as usize;
+    let mut plan_seed = cfg.seed;
+    let mut regions: Vec<SafetyRegion> = Vec::new();
+    for k in 0..=steps {
+        let t = k as f64 * cfg.dt;
+        // injected failure (the vehicle's truth; ADP must find out)
+        if let Some(f) = cfg.failure {
+            if !failed && t >= f.t {
+                failed = true;
+                true_limits.turn_rate_max = f.turn_rate.min(true_limits.turn_rate_max);
+                events.push(Event {
+                    t,
+                    kind: "failure",
+                    detail: format!(
+                        "rudder locked: true turn rate limit {:.3} rad/s",
+                        true_limits.turn_rate_max
+                    ),
+                    latency_ms: None,
+                    p: pose.p,
+                });
+            }
+        }
+        // sensing
+        if t + 1e-9 >= next_sense {
+            next_sense += cfg.sense_period;
+            let mut changed = false;
+            for (i, o) in source.sense(&pose, t).into_iter().enumerate() {
+                if let Err(e) = o.validate(i) {
+                    events.push(Event {
+                        t,
+                        kind: "bad-obstacle",
+                        detail: e.to_string(),
+                        latency_ms: None,
+                        p: pose.p,
+                    });
+                    continue;
+                }
+                if !known.contains_key(&o.id) {
+                    events.push(Event {
+                        t,
+                        kind: "popup",
+                        detail: format!(
+                            "obstacle {} sensed at ({:.1}, {:.1}), semi-axes ({:.1}, {:.1}, {:.1})",
+                            o.id, o.centre[0], o.centre[1], o.axes[0], o.axes[1], o.axes[2]
+                        ),
+                        latency_ms: None,
+                        p: pose.p,
+                    });
+                }
+                known.insert(o.id, o);
+                changed = true;
+            }
+            if changed {
+                regions = known
+                    .values()
+                    .map(|o| o.safety_region(app_cfg.margin, app_cfg.n_sigma))
+                    .collect();
+            }
+        }
+        // ADP
+        for u in adp.observe(last_cmd, last_ach) {
+            limits_changed = true;
+            events.push(Event {
+                t,
+                kind: "adp",
+                detail: format!("{} lowered {:.3} -> {:.3}", u.channel.field(), u.old, u.new),
+                latency_ms: None,
+                p: pose.p,
+            });
+        }
+        let limits = *adp.limits();
+        // ADM
+        if aborted.is_none() {
+            if let Some((tr, t0)) = &traj {
+                adm.update_progress(tr, t - t0);
+            }
+            if adm.route_done() {
+                if let Some((tr, t0)) = &traj {
+                    if t - t0 >= tr.duration() && pose.speed < 0.2 {
+                        outcome = Outcome::Completed;
+                        events.push(Event {
+                            t,
+                            kind: "complete",
+                            detail: "mission completed".into(),
+                            latency_ms: None,
+                            p: pose.p,
+                        });
+                        break;
+                    }
+                }
+            } else {
+                let dec = adm.decide(
+                    traj.as_ref().map(|(tr, t0)| (tr, t - t0)),
+                    &regions,
+                    &limits,
+                    limits_changed,
+                );
+                limits_changed = false;
+                let mut reason = None;
+                match dec {
+                    Decision::Continue => {}
+                    Decision::Replan(r) => reason = Some(("replan", r)),
+                    Decision::Retask { radius, reason: r } => {
+                        let old = match adm.mission {
+                            Mission::Loiter { radius, .. } => radius,
+                            _ => 0.0,
+                        };
+                        adm.retask(radius, &pose);
+                        events.push(Event {
+                            t,
+                            kind: "retask",
+                            detail: format!("{r}: circle radius {old:.0} -> {radius:.0} m"),
+                            latency_ms: None,
+                            p: pose.p,
+                        });
+                        reason = Some(("replan", format!("re-tasked to radius {radius:.0} m")));
+                    }
+                    Decision::Abort(r) => aborted = Some(r),
+                }
+                if let Some((kind, why)) = reason {
+                    let obstacles: Vec<ObstacleConstraint> = known.values().copied().collect();
+                    plan_seed = plan_seed.wrapping_add(1);
+                    let clock = Instant::now();
+                    let res = adm.plan(&pose, &obstacles, &limits, &app_cfg, &cfg.atg, plan_seed);
+                    let ms = clock.elapsed().as_secs_f64() * 1e3;
+                    match res {
+                        Ok((plan, tr)) => {
+                            let kind = if traj.is_none() { "plan" } else { kind };
+                            events.push(Event {
+                                t,
+                                kind,
+                                detail: format!(
+                                    "{why}; {} waypoints, {} detour(s) ({}), {:.0} m, {:.1} s",
+                                    plan.waypoints.len(),
+                                    plan.detours,
+                                    plan.planner,
+                                    tr.length(),
+                                    tr.duration()
+                                ),
+                                latency_ms: Some(ms),
+                                p: pose.p,
+                            });
+                            plans.push(PlanRecord {
+                                t,
+                                reason: why,
+                                traj: tr.clone(),
+                                braking: false,
+                            });
+                            traj = Some((tr, t));
+                        }
+                        Err(e) => aborted = Some(format!("{why}: no feasible plan: {e}")),
+                    }
+                }
+                if let Some(r) = &aborted {
+                    events.push(Event {
+                        t,
+                        kind: "abort",
+                        detail: r.clone(),
+                        latency_ms: None,
+                        p: pose.p,
+                    });
+                    if let Some((tr, t0)) = &traj {
+                        match tr.braking_from(t - t0, &limits, &cfg.atg) {
+                            Ok(br) => {
+                                plans.push(PlanRecord {
+                                    t,
+                                    reason: "abort: brake to hover".into(),
+                                    traj: br.clone(),
+                                    braking: true,
+                                });
+                                traj = Some((br, t));
+                            }
+                            Err(e) => events.push(Event {
+                                t,
+                                kind: "abort",
+                                detail: format!("braking trajectory failed: {e}"),
+                                latency_ms: None,
+                                p: pose.p,
+                            }),
+                        }
+                    }
+                }
+            }
+        } else if pose.speed < 0.05 && traj.as_ref().is_none_or(|(tr, t0)| t - t0 >= tr.duration())
+        {
+            outcome = Outcome::Aborted(aborted.clone().unwrap_or_default());
+            break;
+        }
+        // control: track the reference (hover in place without one)
+        let (cmd, reference) = match &traj {
+            Some((tr, t0)) => {
+                let r = tr.sample(t - t0);
+                (track(&pose, &r, &limits), r.p)
+            }
+            None => ([-pose.speed / cfg.dt, 0.0, 0.0], pose.p),
+        };
+        let a = cmd[0]
+            .clamp(-limits.a_max, limits.a_max)
+            .clamp(-true_limits.a_max, true_limits.a_max);
+        let om_cmd = cmd[1].clamp(-limits.turn_rate_max, limits.turn_rate_max);
+        let vz_cmd = cmd[2].clamp(-limits.climb_rate_max, limits.climb_rate_max);
+        let om = om_cmd.clamp(-true_limits.turn_rate_max, true_limits.turn_rate_max);
+        let vz_new = vz_cmd.clamp(-true_limits.climb_rate_max, true_limits.climb_rate_max);
+        last_cmd = [om_cmd, vz_cmd];
+        last_ach = [om, vz_new];
+        let margin_ratio = truth_margin
+            .iter()
+            .map(|r| r.scaled_radius(pose.p))
+            .fold(f64::INFINITY, f64::min);
+        let err = v2::dist(v2::xy(pose.p), v2::xy(reference));
+        rows.push(SimRow {
+            t,
+            p: pose.p,
+            heading: pose.heading,
+            speed: pose.speed,
+            turn_rate: om,
+            climb_rate: vz,
+            reference,
+            tracking_error: err,
+            adp_turn_rate_max: limits.turn_rate_max,
+            true_turn_rate_max: true_limits.turn_rate_max,
+            plan_id: plans.len(),
+            margin_ratio,
+        });
+        // integrate (exact for constant commands over dt)
+        let dt = cfg.dt;
+        let v0 = pose.speed;
+        let v1 = (v0 + a * dt).clamp(0.0, true_limits.v_max);
+        let vm = 0.5 * (v0 + v1);
+        let h_mid = pose.heading + 0.5 * om * dt;
+        let chord = if (om * dt).abs() > 1e-9 {
+            vm * dt * ((0.5 * om * dt).sin() / (0.5 * om * dt))
+        } else {
+            vm * dt
+        };
+        pose.p[0] += chord * h_mid.cos();
+        pose.p[1] += chord * h_mid.sin();
+        pose.p[2] += 0.5 * (vz + vz_new) * dt;
+        vz = vz_new;
+        pose.heading = wrap_angle(pose.heading + om * dt);
+        pose.speed = v1;
+    }
+    if outcome == Outcome::Timeout {
+        if let Some(r) = aborted {
+            outcome = Outcome::Aborted(r);
+        }
+    }
+    Ok(SimResult {
+        rows,
+        events,
+        plans,
+        outcome,
+        source: source.name(),
+        known: known.into_values().collect(),
+        final_mission: adm.mission,
+    })
+}
+
+/// Kanayama tracking law; returns [tangential accel, turn rate, climb rate].
+fn track(pose: &Pose, r: &super::atg::TrajState, lim: &AdpLimits) -> [f64; 3] {
+    let dx = r.p[0] - pose.p[0];
+    let dy = r.p[1] - pose.p[1];
+    let (s, c) = pose.heading.sin_cos();
+    let ex = c * dx + s * dy;
+    let ey = -s * dx + c * dy;
+    let epsi = wrap_angle(r.heading - pose.heading);
+    let vr = r.speed;
+    let vd = (vr * epsi.cos() + K_X * ex).clamp(0.0, lim.v_max);
+    let vg = vr.max(1.0);
+    let om = r.turn_rate + vg * (K_Y * ey + K_PSI * epsi.sin());
+    let a = r.accel + K_V * (vd - pose.speed);
+    let vz = r.climb_rate + K_Z * (r.p[2] - pose.p[2]);
+    [a, om, vz]
+}
+
+/// Default loop settings for a workspace.
+pub fn default_config(bounds: Workspace, planner: PlannerKind, seed: u64) -> SimConfig {
+    SimConfig {
+        dt: 0.1,
+        t_max: 150.0,
+        sense_period: 0.25,
+        sensing_range: 60.0,
+        tracking_allowance: 0.5,
+        app: AppConfig {
+            margin: 2.0,
+            buffer: 3.0,
+            n_sigma: 3.0,
+            planner,
+            bounds,
+        },
+        atg: AtgConfig::default(),
+        adm: AdmConfig::default(),
+        limits: AdpLimits::default(),
+        failure: None,
+        seed,
+    }
+}
+
+/// The paper's flight-test story: a loiter circle with a pop-up obstacle on it, then a
+/// rudder lock that lowers the turn rate, ADP detection, re-task to a larger circle.
+pub fn story_scenario(planner: PlannerKind) -> Scenario {
+    let bounds = Workspace {
+        min: [-200.0, -200.0],
+        max: [200.0, 200.0],
+    };
+    let mut config = default_config(bounds, planner, 2004);
+    config.dt = 0.05;
+    config.t_max = 400.0;
+    config.failure = Some(Failure {
+        t: 70.0,
+        turn_rate: 0.15,
+    });
+    let radius = 50.0;
+    Scenario {
+        name: "story".into(),
+        // a pole on the circle's north side, a tree inside, a building off the circle
+        obstacles: vec![
+            ObstacleConstraint {
+                yaw: 0.3,
+                ..ObstacleConstraint::new(1, [-8.0, 51.0, 15.0], [5.0, 4.0, 30.0])
+            },
+            ObstacleConstraint::new(2, [10.0, -5.0, 10.0], [6.0, 6.0, 25.0]),
+            ObstacleConstraint {
+                yaw: -0.4,
+                ..ObstacleConstraint::new(3, [120.0, -110.0, 15.0], [15.0, 8.0, 30.0])
+            },
+        ],
+        start: Pose {
+            p: [-160.0, -60.0, 30.0],
+            heading: 0.0,
+            speed: 0.0,
+        },
+        mission: Mission::Loiter {
+            centre: [0.0, 0.0, 30.0],
+            radius,
+            laps: 2.0,
+            speed: 8.0,
+        },
+        config,
+    }
+}
+
+/// A seeded random point-to-point scene with `k` obstacles (pop-up, unknown in advance).
+pub fn random_scenario(seed: u64, k: usize, planner: PlannerKind) -> Scenario {
+    let mut rng = Pcg64::seed_from_u64(seed);
+    let bounds = Workspace {
+        min: [-150.0, -150.0],
+        max: [150.0, 150.0],
+    };
+    let mut config = default_config(bounds, planner, seed);
+    config.t_max = 150.0;
+    let start: [f64; 3] = [-130.0, rng.gen_range(-60.0..60.0), 20.0];
+    let goal: [f64; 3] = [130.0, rng.gen_range(-60.0..60.0), rng.gen_range(20.0..40.0)];
+    let heading = (goal[1] - start[1]).atan2(goal[0] - start[0]);
+    let mut obstacles = Vec::with_capacity(k);
+    let mut tries = 0;
+    while obstacles.len() < k && tries < 1000 {
+        tries += 1;
+        let tall = rng.gen_bool(0.85);
+        let (cz, az) = if tall {
+            (rng.gen_range(10.0..25.0), rng.gen_range(25.0..40.0))
+        } else {
+            (rng.gen_range(0.0..4.0), rng.gen_range(3.0..8.0))
+        };
+        // most obstacles near the straight line, so they matter
+        let f = rng.gen_range(0.15..0.85);
+        let off = rng.gen_range(-40.0..40.0);
+        let cx = start[0] + f * (goal[0] - start[0]);
+        let cy = start[1] + f * (goal[1] - start[1]) + off;
+        let o = ObstacleConstraint {
+            id: obstacles.len() as u32 + 1,
+            centre: [cx, cy, cz],
+            axes: [rng.gen_range(3.0..14.0), rng.gen_range(3.0..14.0), az],
+            yaw: rng.gen_range(-1.5..1.5),
+            covariance: None,
+        };
+        let e = o.safety_region(config.app.margin + 12.0, 0.0).ellipse();
+        if e.contains(v2::xy(start)) || e.contains(v2::xy(goal)) {
+            continue;
+        }
+        obstacles.push(o);
+    }
+    Scenario {
+        name: format!("random-{seed}"),
+        obstacles,
+        start: Pose {
+            p: start,
+            heading,
+            speed: 0.0,
+        },
+        mission: Mission::GoTo { goal },
+        config,
+    }
+}
+
+/// Runs `scn` with the ground-truth shortcut source.
+pub fn run_ground_truth(scn: &Scenario) -> Result<SimResult, MatrixError> {
+    let mut src = GroundTruthSource::new(
+        scn.obstacles.clone(),
+        scn.config.sensing_range,
+        scn.config.seed,
+    );
+    run(scn, &mut src)
+}
+
+fn io_err(path: &Path) -> impl Fn(std::io::Error) -> MatrixError + '_ {
+    move |source| MatrixError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+/// Trajectory CSV columns (see README "MATRIX planning").
+pub const TRAJECTORY_COLUMNS: &str = "t,x,y,z,heading,speed,turn_rate,climb_rate,ref_x,ref_y,ref_z,tracking_error,adp_turn_rate_max,true_turn_rate_max,plan_id,margin_ratio";
+
+pub fn write_trajectory_csv(path: &Path, rows: &[SimRow]) -> Result<(), MatrixError> {
+    let e = io_err(path);
+    let mut f = std::io::BufWriter::new(std::fs::File::create(path).map_err(&e)?);
+    writeln!(f, "{TRAJECTORY_COLUMNS}").map_err(&e)?;
+    for r in rows {
+        writeln!(
+            f,
+            "{:.3},{:.3},{:.3},{:.3},{:.5},{:.4},{:.5},{:.4},{:.3},{:.3},{:.3},{:.4},{:.5},{:.5},{},{:.4}",
+            r.t,
+            r.p[0],
+            r.p[1],
+            r.p[2],
+            r.heading,
+            r.speed,
+            r.turn_rate,
+            r.climb_rate,
+            r.reference[0],
+            r.reference[1],
+            r.reference[2],
+            r.tracking_error,
+            r.adp_turn_rate_max,
+            r.true_turn_rate_max,
+            r.plan_id,
+            r.margin_ratio.min(999.0)
+        )
+        .map_err(&e)?;
+    }
+    f.flush().map_err(&e)
+}
+
+pub fn write_events_csv(path: &Path, events: &[Event]) -> Result<(), MatrixError> {
+    let e = io_err(path);
+    let mut f = std::io::BufWriter::new(std::fs::File::create(path).map_err(&e)?);
+    writeln!(f, "t,kind,x,y,latency_ms,detail").map_err(&e)?;
+    for ev in events {
+        writeln!(
+            f,
+            "{:.2},{},{:.2},{:.2},{},\"{}\"",
+            ev.t,
+            ev.kind,
+            ev.p[0],
+            ev.p[1],
+            ev.latency_ms.map(|m| format!("{m:.3}")).unwrap_or_default(),
+            ev.detail.replace('"', "'")
+        )
+        .map_err(&e)?;
+    }
+    f.flush().map_err(&e)
+}
+
+/// Top view: true obstacles (black) with margins (grey), obstacles as last sensed (orange),
+/// every fitted plan (thin, palette colours), the flown path (thick blue), planning events
+/// (red rings, numbered), ADP/failure events (magenta squares).
+pub fn plot_top_view(scn: &Scenario, res: &SimResult, path: &Path) -> Result<(), MatrixError> {
+    let b = scn.config.app.bounds;
+    let (w, h) = (900usize, 900usize);
+    let ax = Axes::new(w, h, b.min[0], b.max[0], b.min[1], b.max[1]).equal();
+    let mut c = Canvas::new(w, h, draw::WHITE);
+    let sc = ax.scale();
+    let draw_ell = |c: &mut Canvas, r: &SafetyRegion, col| {
+        c.ellipse(
+            ax.px(r.centre[0]),
+            ax.py(r.centre[1]),
+            r.axes[0] * sc,
+            r.axes[1] * sc,
+            -r.yaw,
+            col,
+        )
+    };
+    for o in &scn.obstacles {
+        draw_ell(&mut c, &o.safety_region(0.0, 0.0), draw::BLACK);
+        draw_ell(
+            &mut c,
+            &o.safety_region(0.0, 0.0).grown(scn.config.app.margin),
+            draw::GRAY,
+        );
+    }
+    for o in &res.known {
+        draw_ell(
+            &mut c,
+            &o.safety_region(
+                scn.config.app.margin + scn.config.tracking_allowance,
+                scn.config.app.n_sigma,
+            ),
+            draw::ORANGE,
+        );
+    }
+    for (i, pr) in res.plans.iter().enumerate() {
+        let col = if pr.braking {
+            draw::RED
+        } else {
+            draw::palette(i + 2)
+        };
+        let pts: Vec<(f64, f64)> = pr
+            .traj
+            .polyline(1.0)
+            .iter()
+            .map(|p| (ax.px(p[0]), ax.py(p[1])))
+            .collect();
+        c.polyline(&pts, col);
+        for wp in &pr.traj.waypoints {
+            c.fill_rect(
+                ax.px(wp.p[0]) as i64 - 1,
+                ax.py(wp.p[1]) as i64 - 1,
+                ax.px(wp.p[0]) as i64 + 1,
+                ax.py(wp.p[1]) as i64 + 1,
+                col,
+            );
+        }
+    }
+    let flown: Vec<(f64, f64)> = res
+        .rows
+        .iter()
+        .map(|r| (ax.px(r.p[0]), ax.py(r.p[1])))
+        .collect();
+    for d in [-1.0, 0.0, 1.0] {
+        let shifted: Vec<(f64, f64)> = flown.iter().map(|&(x, y)| (x + d, y)).collect();
+        c.polyline(&shifted, draw::BLUE);
+    }
+    let mut n = 0;
+    for ev in &res.events {
+        let (x, y) = (ax.px(ev.p[0]), ax.py(ev.p[1]));
+        match ev.kind {
+            "plan" | "replan" | "abort" => {
+                n += 1;
+                c.circle(x, y, 6.0, draw::RED);
+                c.text(x as i64 + 7, y as i64 - 10, &n.to_string(), 1, draw::RED);
+            }
+            "retask" | "adp" | "failure" => {
+                c.rect(x - 5.0, y - 5.0, x + 5.0, y + 5.0, draw::MAGENTA);
+            }
+            _ => {}
+        }
+    }
+    if let Mission::GoTo { goal } = scn.mission {
+        c.circle(ax.px(goal[0]), ax.py(goal[1]), 5.0, draw::GREEN);
+        c.fill_circle(ax.px(goal[0]), ax.py(goal[1]), 3.0, draw::GREEN);
+    }
+    c.fill_circle(
+        ax.px(scn.start.p[0]),
+        ax.py(scn.start.p[1]),
+        4.0,
+        draw::GREEN,
+    );
+    ax.draw_frame(
+        &mut c,
+        "x east (m)",
+        "y north (m)",
+        &format!(
+            "MATRIX {}: {} ({} plans)",
+            scn.name,
+            res.outcome.label(),
+            res.plans.len()
+        ),
+    );
+    let legend = [
+        ("flown", draw::BLUE),
+        ("plans", draw::palette(2)),
+        ("obstacle / margin", draw::BLACK),
+        ("sensed safety region", draw::ORANGE),
+        ("plan event (n)", draw::RED),
+        ("adp / retask", draw::MAGENTA),
+    ];
+    for (i, (s, col)) in legend.iter().enumerate() {
+        let y = 30 + 12 * i as i64;
+        c.fill_rect(60, y, 68, y + 6, *col);
+        c.text(72, y, s, 1, draw::BLACK);
+    }
+    c.save_png(path)?;
+    Ok(())
+}
+
+/// Paths written by [`write_outputs`].
+#[derive(Clone, Debug)]
+pub struct OutputFiles {
+    pub trajectory_csv: PathBuf,
+    pub events_csv: PathBuf,
+    pub plot_png: PathBuf,
+}
+
+/// Writes `trajectory.csv`, `events.csv` and `top_view.png` into `dir`.
+pub fn write_outputs(
+    scn: &Scenario,
+    res: &SimResult,
+    dir: &Path,
+) -> Result<OutputFiles, MatrixError> {
+    std::fs::create_dir_all(dir).map_err(io_err(dir))?;
+    let out = OutputFiles {
+        trajectory_csv: dir.join("trajectory.csv"),
+        events_csv: dir.join("events.csv"),
+        plot_png: dir.join("top_view.png"),
+    };
+    write_trajectory_csv(&out.trajectory_csv, &res.rows)?;
+    write_events_csv(&out.events_csv, &res.events)?;
+    plot_top_view(scn, res, &out.plot_png)?;
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::matrix::atg::measure;
+
+    #[test]
+    fn story_runs_end_to_end() {
+        let scn = story_scenario(PlannerKind::Rrt);
+        let res = run_ground_truth(&scn).unwrap();
+        let kinds: Vec<&str> = res.events.iter().map(|e| e.kind).collect();
+        for e in &res.events {
+            eprintln!("{:7.2} {:8} {}", e.t, e.kind, e.detail);
+        }
+        assert_eq!(res.outcome, Outcome::Completed, "{kinds:?}");
+        assert!(
+            res.count("popup") >= 1 && res.count("replan") >= 2,
+            "{kinds:?}"
+        );
+        assert_eq!(res.count("adp"), 1, "{kinds:?}");
+        assert_eq!(res.count("retask"), 1, "{kinds:?}");
+        let i_fail = kinds.iter().position(|k| *k == "failure").unwrap();
+        let i_adp = kinds.iter().position(|k| *k == "adp").unwrap();
+        let i_retask = kinds.iter().position(|k| *k == "retask").unwrap();
+        assert!(i_fail < i_adp && i_adp < i_retask);
+        match res.final_mission {
+            Mission::Loiter { radius, .. } => assert!(radius > 50.0),
+            m => panic!("{m:?}"),
+        }
+        assert!(res.min_margin_ratio() > 1.0, "{}", res.min_margin_ratio());
+        for p in &res.plans {
+            measure(&p.traj, 0.05).check(&p.traj.limits, 1e-3).unwrap();
+        }
+    }
+}

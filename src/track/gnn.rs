@@ -4,7 +4,8 @@
 //! Each frame, one assignment of all observations is chosen — the minimum of the same
 //! cost matrix the MHT uses (`−ln P_D − ln N(ν; 0, S) + ln(1 − P_D)` inside the gates,
 //! `−ln β_NT` / `−ln β_FT` for new targets / clutter), solved by the Hungarian algorithm —
-//! and it is final at once: one hypothesis, no N-scan window, so the current and the
+//! except that a return assigned to no target always starts a tentative track (the usual
+//! GNN track initiation; clutter tracks die in M-of-N confirmation) — and it is final at once: one hypothesis, no N-scan window, so the current and the
 //! committed map are the same. Tentative tracks and M-of-N confirmation / deletion are the
 //! same as the MHT's, so side-by-side runs differ only in the deferral of decisions.
 

@@ -25,7 +25,11 @@ pub fn pose_nees(map: &StochasticMap, truth: &Vector3<f64>) -> Option<f64> {
 /// Joint NEES of the vehicle position (x, y) and the positions of the given map targets,
 /// `truth = [(target id, true world position)]` (targets not in the map are skipped).
 /// Returns `(nees, degrees of freedom)`.
-pub fn map_nees(map: &StochasticMap, truth_vehicle_xy: [f64; 2], truth: &[(TargetId, [f64; 2])]) -> Option<(f64, usize)> {
+pub fn map_nees(
+    map: &StochasticMap,
+    truth_vehicle_xy: [f64; 2],
+    truth: &[(TargetId, [f64; 2])],
+) -> Option<(f64, usize)> {
     let mut idx = vec![0usize, 1];
     let mut tv = vec![truth_vehicle_xy[0], truth_vehicle_xy[1]];
     for (id, p) in truth {
@@ -70,7 +74,11 @@ pub fn ospa(estimate: &[[f64; 2]], truth: &[[f64; 2]], c: f64, p: f64) -> (f64, 
     if m == 0 || n == 0 {
         return (c, 0.0, c);
     }
-    let (small, large) = if m <= n { (estimate, truth) } else { (truth, estimate) };
+    let (small, large) = if m <= n {
+        (estimate, truth)
+    } else {
+        (truth, estimate)
+    };
     let (ms, nl) = (small.len(), large.len());
     let mut C = CostMatrix::forbidden(ms, nl);
     for i in 0..ms {
@@ -83,7 +91,11 @@ pub fn ospa(estimate: &[[f64; 2]], truth: &[[f64; 2]], c: f64, p: f64) -> (f64, 
     let card_sum = c.powf(p) * (nl - ms) as f64;
     let nlf = nl as f64;
     let total = ((loc_sum + card_sum) / nlf).powf(1.0 / p);
-    (total, (loc_sum / nlf).powf(1.0 / p), (card_sum / nlf).powf(1.0 / p))
+    (
+        total,
+        (loc_sum / nlf).powf(1.0 / p),
+        (card_sum / nlf).powf(1.0 / p),
+    )
 }
 
 #[cfg(test)]

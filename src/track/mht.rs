@@ -169,8 +169,8 @@ impl Associator for Mht {
 /// A candidate target column of a cluster's cost matrix.
 #[derive(Debug, Clone, Copy)]
 enum Col {
-    Confirmed(usize),   // index into `cands`
-    Tentative(usize),   // index into the parent's tracks
+    Confirmed(usize), // index into `cands`
+    Tentative(usize), // index into the parent's tracks
 }
 
 /// Predicted observation of a confirmed target.
@@ -225,7 +225,11 @@ fn in_fov(fov: &Option<FieldOfView>, z: &Vector2<f64>) -> bool {
 }
 
 impl Engine {
-    pub(crate) fn new(map: StochasticMap, mut params: TrackerParams, mode: Mode) -> Result<Self, TrackError> {
+    pub(crate) fn new(
+        map: StochasticMap,
+        mut params: TrackerParams,
+        mode: Mode,
+    ) -> Result<Self, TrackError> {
         params.validate()?;
         if mode == Mode::Gnn {
             params.max_hypotheses = 1;
@@ -269,7 +273,14 @@ impl Engine {
         b
     }
 
-    fn pair_innovation(&self, h: &Vector2<f64>, A: &Matrix2<f64>, f: &Vector2<f64>, Pf: &Matrix2<f64>, z: &Observation) -> Innovation {
+    fn pair_innovation(
+        &self,
+        h: &Vector2<f64>,
+        A: &Matrix2<f64>,
+        f: &Vector2<f64>,
+        Pf: &Matrix2<f64>,
+        z: &Observation,
+    ) -> Innovation {
         let (Rxy, Rf) = self.current.obs_R(z);
         let mask = z.feature_mask();
         let zf = [z.size.unwrap_or(0.0), z.phi1.unwrap_or(0.0)];
@@ -300,7 +311,9 @@ impl Engine {
             phi1: None,
             R: Some(nalgebra::Matrix4::zeros()),
         };
-        let (inn, _) = self.current.innovation_point(&t.p, &t.Pp, &t.f, &t.Pf, &zero);
+        let (inn, _) = self
+            .current
+            .innovation_point(&t.p, &t.Pp, &t.f, &t.Pf, &zero);
         (inn.z_pred, inn.S_xy)
     }
 
@@ -371,7 +384,12 @@ impl Engine {
         }
     }
 
-    fn apply_frame(map: &mut StochasticMap, wf: &WindowFrame, labels: &[Association], resolve: &HashMap<TrackKey, TargetId>) -> Result<Vec<(usize, TargetId, Innovation)>, TrackError> {
+    fn apply_frame(
+        map: &mut StochasticMap,
+        wf: &WindowFrame,
+        labels: &[Association],
+        resolve: &HashMap<TrackKey, TargetId>,
+    ) -> Result<Vec<(usize, TargetId, Innovation)>, TrackError> {
         if let Some(odo) = &wf.frame.odometry {
             map.predict_odometry(odo)?;
         } else {
@@ -543,7 +561,12 @@ impl Engine {
             groups.entry(dsu.find(m + nq + c)).or_default().2.push(c);
         }
         let mut groups: Vec<(Vec<usize>, Vec<usize>, Vec<usize>)> = groups.into_values().collect();
-        groups.sort_by_key(|g| (g.0.first().copied().unwrap_or(usize::MAX), g.2.first().copied().unwrap_or(usize::MAX)));
+        groups.sort_by_key(|g| {
+            (
+                g.0.first().copied().unwrap_or(usize::MAX),
+                g.2.first().copied().unwrap_or(usize::MAX),
+            )
+        });
         diag.clusters = groups.len();
 
         let K = self.params.max_hypotheses;
@@ -557,7 +580,7 @@ impl Engine {
 
         for (g_obs, g_cands, g_clus) in &groups {
             // 4. parents: product of the merged clusters' hypotheses (supercluster)
-            if g_clus.len() >= 2 {
+            if g_clus.len() + g_cands.len() >= 2 {
                 diag.superclusters += 1;
             }
             let mut parents: Vec<Hyp> = vec![Hyp {
@@ -585,15 +608,19 @@ impl Engine {
             }
             // 5. children by k-best assignment per parent
             let mg = g_obs.len();
-            let base_conf: f64 = g_cands.iter().filter(|&&c| cands[c].in_view).count() as f64 * ln_miss;
+            let base_conf: f64 =
+                g_cands.iter().filter(|&&c| cands[c].in_view).count() as f64 * ln_miss;
             let mut children: Vec<(Hyp, f64)> = Vec::new();
             for parent in &parents {
                 let mut cols: Vec<Col> = g_cands.iter().map(|&c| Col::Confirmed(c)).collect();
                 cols.extend((0..parent.tracks.len()).map(Col::Tentative));
                 let T = cols.len();
-                let track_pred: Vec<(Vector2<f64>, Matrix2<f64>)> = parent.tracks.iter().map(|t| self.track_pred(t)).collect();
-                let track_view: Vec<bool> = track_pred.iter().map(|(h, _)| in_fov(&fov, h)).collect();
-                let baseline = base_conf + track_view.iter().filter(|&&v| v).count() as f64 * ln_miss;
+                let track_pred: Vec<(Vector2<f64>, Matrix2<f64>)> =
+                    parent.tracks.iter().map(|t| self.track_pred(t)).collect();
+                let track_view: Vec<bool> =
+                    track_pred.iter().map(|(h, _)| in_fov(&fov, h)).collect();
+                let baseline =
+                    base_conf + track_view.iter().filter(|&&v| v).count() as f64 * ln_miss;
                 let mut C = CostMatrix::forbidden(mg, T + 2 * mg);
                 for (r, &j) in g_obs.iter().enumerate() {
                     let z = &obs[j];
@@ -615,8 +642,14 @@ impl Engine {
                             C.set(r, ci, -score);
                         }
                     }
-                    C.set(r, T + r, -self.log_beta(self.params.beta_nt, z));
-                    C.set(r, T + mg + r, -self.log_beta(self.params.beta_ft, z));
+                    if self.mode == Mode::Gnn {
+                        // GNN track initiation: every unassigned return starts a tentative
+                        // track (M-of-N confirmation removes clutter)
+                        C.set(r, T + r, -self.log_beta(self.params.beta_nt + self.params.beta_ft, z));
+                    } else {
+                        C.set(r, T + r, -self.log_beta(self.params.beta_nt, z));
+                        C.set(r, T + mg + r, -self.log_beta(self.params.beta_ft, z));
+                    }
                 }
                 for (cost, a) in murty(&C, K) {
                     let mut child = parent.clone();
@@ -636,7 +669,10 @@ impl Engine {
                                 }
                             }
                         } else if col < T + mg {
-                            let key = TrackKey { frame: k, obs: j as u32 };
+                            let key = TrackKey {
+                                frame: k,
+                                obs: j as u32,
+                            };
                             born.push(self.new_track(key, &obs[j]));
                             Association::NewTarget(key)
                         } else {
@@ -664,11 +700,20 @@ impl Engine {
                 // cannot happen (the all-false-alarm assignment is always feasible), but
                 // keep the cluster alive with its best parent rather than panic
                 let mut p = parents.swap_remove(0);
-                p.hist.push_back(g_obs.iter().map(|&j| (j as u32, Association::FalseAlarm)).collect());
+                p.hist.push_back(
+                    g_obs
+                        .iter()
+                        .map(|&j| (j as u32, Association::FalseAlarm))
+                        .collect(),
+                );
                 children.push((p, 0.0));
             }
             let best = children[0].0.log_p;
-            let thr = if self.min_ratio > 0.0 { self.min_ratio.ln() } else { f64::NEG_INFINITY };
+            let thr = if self.min_ratio > 0.0 {
+                self.min_ratio.ln()
+            } else {
+                f64::NEG_INFINITY
+            };
             let mut hyps: Vec<Hyp> = Vec::with_capacity(children.len());
             for (mut h, _) in children {
                 h.log_p -= best;
@@ -747,8 +792,12 @@ impl Engine {
             self.applied.push(l);
         }
         diag.hypotheses = self.clusters.iter().map(|c| c.hyps.len()).sum();
-        diag.tentative_tracks = self.clusters.iter().flat_map(|c| &c.hyps).map(|h| h.tracks.len()).sum();
-        let _ = self.mode;
+        diag.tentative_tracks = self
+            .clusters
+            .iter()
+            .flat_map(|c| &c.hyps)
+            .map(|h| h.tracks.len())
+            .sum();
         Ok(FrameOutcome {
             frame: k,
             labels,
@@ -762,7 +811,17 @@ impl Engine {
 
     /// N-scan commitment of the oldest window frame.
     #[allow(clippy::type_complexity)]
-    fn commit_oldest(&mut self) -> Result<(CommittedFrame, Vec<(usize, TargetId, Innovation)>, Vec<(TrackKey, TargetId)>, Vec<TargetId>), TrackError> {
+    fn commit_oldest(
+        &mut self,
+    ) -> Result<
+        (
+            CommittedFrame,
+            Vec<(usize, TargetId, Innovation)>,
+            Vec<(TrackKey, TargetId)>,
+            Vec<TargetId>,
+        ),
+        TrackError,
+    > {
         // prune hypotheses that disagree with the best on the oldest frame
         for c in &mut self.clusters {
             let best = c.hyps[0].hist[0].clone();
@@ -797,7 +856,10 @@ impl Engine {
                         t.c_hits += 1;
                     }
                     if let Some(j) = det {
-                        if t.c_hits >= cm && t.c_age <= cn && !to_confirm.iter().any(|e| e.0 == t.key) {
+                        if t.c_hits >= cm
+                            && t.c_age <= cn
+                            && !to_confirm.iter().any(|e| e.0 == t.key)
+                        {
                             to_confirm.push((t.key, j));
                         }
                     }
@@ -905,5 +967,297 @@ impl Engine {
         self.applied.clear();
         self.current.clone_from(&self.base);
         Ok(out)
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use crate::slam::{MapParams, Observation, ObservationFrame};
+    use crate::track::testsim::Sim;
+    use crate::track::Gnn;
+    use nalgebra::{Matrix6, Vector6};
+
+    /// Association statistics of one run.
+    #[derive(Debug, Default)]
+    pub struct Stats {
+        pub true_returns: usize,
+        pub correct: usize,
+        pub clutter: usize,
+        pub clutter_ok: usize,
+        pub map_targets: usize,
+        pub false_targets: usize,
+        pub found: usize,
+    }
+
+    /// Run an associator over `frames` frames of `sim`, committing at the end; label
+    /// decisions are scored against the truth after resolving track keys.
+    pub fn run<A: Associator>(a: &mut A, sim: &mut Sim, frames: usize, dt: f64) -> Stats {
+        let mut truths = Vec::new();
+        let mut committed = Vec::new();
+        let mut key_map: HashMap<TrackKey, TargetId> = HashMap::new();
+        for k in 0..frames {
+            if k > 0 {
+                sim.advance(dt);
+            }
+            let (f, truth) = sim.frame();
+            truths.push(truth);
+            let out = a.step(&f).unwrap();
+            key_map.extend(out.confirmed.iter().copied());
+            committed.extend(out.committed);
+        }
+        let out = a.flush().unwrap();
+        key_map.extend(out.confirmed.iter().copied());
+        committed.extend(out.committed);
+        assert_eq!(committed.len(), frames);
+        // map target → truth index (nearest within 0.5 m)
+        let map = a.map();
+        let mut owner: HashMap<TargetId, Option<usize>> = HashMap::new();
+        let mut st = Stats::default();
+        let mut found = vec![false; sim.targets.len()];
+        for t in map.targets() {
+            let best = sim
+                .targets
+                .iter()
+                .enumerate()
+                .map(|(i, p)| (i, (p[0] - t.x[0]).hypot(p[1] - t.x[1])))
+                .min_by(|a, b| a.1.total_cmp(&b.1));
+            let o = best.filter(|b| b.1 < 0.5).map(|b| b.0);
+            if let Some(i) = o {
+                found[i] = true;
+            } else {
+                st.false_targets += 1;
+            }
+            owner.insert(t.id, o);
+        }
+        st.map_targets = map.n_targets();
+        st.found = found.iter().filter(|&&f| f).count();
+        for cf in &committed {
+            let truth = &truths[cf.frame as usize];
+            for (l, tr) in cf.labels.iter().zip(truth) {
+                let id = match l {
+                    Association::Target(id) => Some(*id),
+                    Association::Tentative(q) | Association::NewTarget(q) => key_map.get(q).copied(),
+                    Association::FalseAlarm => None,
+                };
+                match tr {
+                    Some(i) => {
+                        st.true_returns += 1;
+                        if id.and_then(|id| owner.get(&id).copied().flatten()) == Some(*i) {
+                            st.correct += 1;
+                        }
+                    }
+                    None => {
+                        st.clutter += 1;
+                        if id.is_none() {
+                            st.clutter_ok += 1;
+                        }
+                    }
+                }
+            }
+        }
+        st
+    }
+
+    fn v0() -> Vector6<f64> {
+        Vector6::new(0.0, 0.0, 0.0, 0.15, 0.02, 0.005)
+    }
+
+    #[test]
+    fn clean_two_targets_build_the_map() {
+        let mut sim = Sim::new(1, vec![[4.0, 1.0], [5.0, -1.5]], v0());
+        let mut mht = Mht::new(sim.map(), TrackerParams::default()).unwrap();
+        let st = run(&mut mht, &mut sim, 15, 1.0);
+        assert_eq!(st.map_targets, 2, "{st:?}");
+        assert_eq!(st.found, 2);
+        assert_eq!(st.correct, st.true_returns, "{st:?}");
+        // estimates within 3σ of the truth
+        for t in mht.map().targets() {
+            let e = sim.targets.iter().map(|p| (p[0] - t.x[0]).hypot(p[1] - t.x[1])).fold(f64::MAX, f64::min);
+            assert!(e < 3.0 * (t.P[(0, 0)] + t.P[(1, 1)]).sqrt() + 1e-3, "error {e}");
+        }
+    }
+
+    #[test]
+    fn near_targets_with_clutter_and_misses() {
+        // two targets 0.4 m apart, four others; P_D = 0.9, 3 clutter returns per frame
+        let targets = vec![[4.0, 1.0], [4.4, 1.0], [5.0, -1.5], [6.0, 0.5], [7.0, -2.0], [3.0, -0.5]];
+        let mut sim = Sim::new(5, targets, v0());
+        sim.p_d = 0.9;
+        sim.clutter = 3;
+        let params = TrackerParams {
+            fov: Some(sim.fov),
+            ..TrackerParams::default()
+        }
+        .with_counts(3.0, 0.05, sim.fov.area());
+        let mut mht = Mht::new(sim.map(), params).unwrap();
+        let st = run(&mut mht, &mut sim, 40, 0.5);
+        let acc = st.correct as f64 / st.true_returns as f64;
+        eprintln!("near_targets: {st:?}");
+        assert!(acc >= 0.97, "association accuracy {acc}: {st:?}");
+        assert_eq!(st.found, 6, "{st:?}");
+        assert!(st.false_targets <= 1, "{st:?}");
+        assert!(st.clutter_ok as f64 >= 0.9 * st.clutter as f64, "{st:?}");
+    }
+
+    #[test]
+    fn clusters_and_superclusters() {
+        let mut map = Sim::new(0, vec![], Vector6::zeros()).map();
+        let a = map.augment(&Observation::xy(4.0, 1.0)).unwrap();
+        let b = map.augment(&Observation::xy(4.0, 1.12)).unwrap();
+        let c = map.augment(&Observation::xy(6.0, -2.0)).unwrap();
+        let mut mht = Mht::new(map, TrackerParams::default()).unwrap();
+        // obs 0 lies between a and b (in both gates), obs 1 on c, obs 2 far from everything
+        let f = ObservationFrame::new(0.0, vec![Observation::xy(4.0, 1.06), Observation::xy(6.01, -2.0), Observation::xy(1.0, 3.0)]);
+        let out = mht.step(&f).unwrap();
+        assert_eq!(out.diagnostics.clusters, 3);
+        assert_eq!(out.diagnostics.superclusters, 1);
+        assert!(out.diagnostics.gate_pairs >= 3);
+        assert!(matches!(out.labels[0], Association::Target(id) if id == a || id == b));
+        assert_eq!(out.labels[1], Association::Target(c));
+        assert!(matches!(out.labels[2], Association::NewTarget(_) | Association::FalseAlarm));
+        // the ambiguous cluster keeps both alternatives (a and b) alive
+        let amb = mht.engine.clusters.iter().find(|cl| cl.hyps.iter().any(|h| h.hist.back().unwrap().iter().any(|e| e.0 == 0))).unwrap();
+        let alts: Vec<_> = amb.hyps.iter().map(|h| h.hist.back().unwrap()[0].1).collect();
+        assert!(alts.contains(&Association::Target(a)) && alts.contains(&Association::Target(b)), "{alts:?}");
+    }
+
+    #[test]
+    fn pruning_bounds_hypotheses_under_heavy_clutter() {
+        let mut sim = Sim::new(9, vec![[4.0, 1.0], [4.3, 1.2], [5.0, -1.5]], v0());
+        sim.p_d = 0.8;
+        sim.clutter = 15;
+        let K = 4;
+        let params = TrackerParams {
+            max_hypotheses: K,
+            fov: Some(sim.fov),
+            ..TrackerParams::default()
+        }
+        .with_counts(15.0, 0.05, sim.fov.area());
+        let mut mht = Mht::new(sim.map(), params).unwrap();
+        for k in 0..25 {
+            if k > 0 {
+                sim.advance(0.5);
+            }
+            let (f, _) = sim.frame();
+            let out = mht.step(&f).unwrap();
+            for c in &mht.engine.clusters {
+                assert!(c.hyps.len() <= K);
+                assert!(c.hyps[0].log_p == 0.0);
+                assert!(c.hyps.iter().all(|h| h.log_p <= 0.0 && h.log_p >= 1e-3f64.ln() - 1e-9));
+                assert!(c.hyps.iter().all(|h| h.hist.len() == mht.engine.window.len()));
+            }
+            assert!(out.diagnostics.hypotheses <= K * mht.engine.clusters.len());
+            // window never longer than n_scan after a step
+            assert!(mht.engine.window.len() <= mht.params().n_scan);
+        }
+    }
+
+    #[test]
+    fn decisions_commit_n_scan_frames_later_and_flush_commits_the_rest() {
+        let mut sim = Sim::new(2, vec![[4.0, 1.0], [5.0, -1.0]], v0());
+        let params = TrackerParams {
+            n_scan: 2,
+            ..TrackerParams::default()
+        };
+        let mut mht = Mht::new(sim.map(), params).unwrap();
+        for k in 0..6u64 {
+            if k > 0 {
+                sim.advance(1.0);
+            }
+            let (f, _) = sim.frame();
+            let out = mht.step(&f).unwrap();
+            let idx: Vec<u64> = out.committed.iter().map(|c| c.frame).collect();
+            if k < 2 {
+                assert!(idx.is_empty());
+            } else {
+                assert_eq!(idx, vec![k - 2]);
+            }
+        }
+        let out = mht.flush().unwrap();
+        assert_eq!(out.committed.iter().map(|c| c.frame).collect::<Vec<_>>(), vec![4, 5]);
+        assert_eq!(mht.map().dim(), mht.committed_map().dim());
+        assert_eq!(mht.map().state(), mht.committed_map().state());
+    }
+
+    #[test]
+    fn bad_frames_are_errors_and_empty_frames_are_fine() {
+        let sim = Sim::new(3, vec![], Vector6::zeros());
+        let mut mht = Mht::new(sim.map(), TrackerParams::default()).unwrap();
+        mht.step(&ObservationFrame::new(1.0, vec![Observation::xy(3.0, 0.0)])).unwrap();
+        let e = mht.step(&ObservationFrame::new(0.5, vec![])).unwrap_err();
+        assert!(matches!(e, TrackError::TimeOrder { frame: 1, .. }), "{e}");
+        let e = mht.step(&ObservationFrame::new(2.0, vec![Observation::xy(f64::NAN, 0.0)])).unwrap_err();
+        assert!(e.to_string().contains("observation[0].x"), "{e}");
+        assert!(mht.map().state().iter().all(|v| v.is_finite()));
+        let out = mht.step(&ObservationFrame::new(2.0, vec![])).unwrap();
+        assert!(out.labels.is_empty());
+        let bad = TrackerParams {
+            p_d: 1.5,
+            ..TrackerParams::default()
+        };
+        assert!(matches!(Mht::new(sim.map(), bad), Err(TrackError::InvalidParameter { .. })));
+    }
+
+    #[test]
+    fn false_confirmed_target_is_deleted_after_misses() {
+        let mut map = Sim::new(0, vec![], Vector6::zeros()).map();
+        let ghost = map.augment(&Observation::xy(4.0, 0.0)).unwrap();
+        let params = TrackerParams {
+            delete_misses: 3,
+            n_scan: 1,
+            fov: Some(crate::slam::FieldOfView::sector(0.3, 10.0, 1.5)),
+            ..TrackerParams::default()
+        };
+        let mut mht = Mht::new(map, params).unwrap();
+        let mut deleted = Vec::new();
+        for k in 0..6 {
+            let out = mht.step(&ObservationFrame::new(k as f64, vec![])).unwrap();
+            deleted.extend(out.deleted);
+        }
+        assert_eq!(deleted, vec![ghost]);
+        assert_eq!(mht.map().n_targets(), 0);
+    }
+
+    /// Monte-Carlo consistency: 2 targets, 20 frames, 20 seeds; the average NEES of the
+    /// final vehicle pose lies in the 95 % χ² interval.
+    #[test]
+    fn monte_carlo_pose_nees_is_consistent() {
+        use crate::track::metrics::{chi2_interval, pose_nees};
+        let runs = 20;
+        let mut sum = 0.0;
+        for seed in 0..runs {
+            let mut sim = Sim::new(100 + seed, vec![[4.0, 1.0], [5.0, -1.5]], v0());
+            sim.params = MapParams {
+                sigma_acc: [0.02, 0.02, 0.005],
+                ..MapParams::default()
+            };
+            let mut mht = Mht::new(sim.map(), TrackerParams::default()).unwrap();
+            for k in 0..20 {
+                if k > 0 {
+                    sim.advance(1.0);
+                }
+                let (f, _) = sim.frame();
+                mht.step(&f).unwrap();
+            }
+            mht.flush().unwrap();
+            let truth = nalgebra::Vector3::new(sim.v[0], sim.v[1], sim.v[2]);
+            sum += pose_nees(mht.map(), &truth).unwrap();
+        }
+        let avg = sum / runs as f64;
+        let (lo, hi) = chi2_interval(3, runs as usize, 0.05);
+        assert!(avg >= lo && avg <= hi, "average pose NEES {avg} outside [{lo}, {hi}]");
+    }
+
+    #[test]
+    fn gnn_builds_the_same_clean_map() {
+        let mut sim = Sim::new(1, vec![[4.0, 1.0], [5.0, -1.5]], v0());
+        let mut gnn = Gnn::new(sim.map(), TrackerParams::default()).unwrap();
+        let st = run(&mut gnn, &mut sim, 15, 1.0);
+        assert_eq!(st.map_targets, 2);
+        assert_eq!(st.correct, st.true_returns, "{st:?}");
+        assert_eq!(gnn.params().n_scan, 0);
+        assert_eq!(gnn.params().max_hypotheses, 1);
+        let _ = Matrix6::<f64>::identity();
     }
 }

@@ -49,6 +49,8 @@ pub mod gnn;
 pub mod metrics;
 pub mod mht;
 pub mod murty;
+#[cfg(test)]
+pub(crate) mod testsim;
 
 pub use gate::Gate;
 pub use gnn::Gnn;
@@ -112,7 +114,9 @@ pub struct Diagnostics {
     /// Clusters formed this frame (connected components of the gate graph that contain at
     /// least one observation or tentative track).
     pub clusters: usize,
-    /// Clusters of this frame that merged two or more earlier clusters (superclusters).
+    /// Clusters of this frame that hold two or more targets — confirmed targets plus
+    /// earlier clusters (which carry tentative tracks) — joined by shared observations:
+    /// Reid's superclusters.
     pub superclusters: usize,
     /// Largest hypothesis count of one cluster before truncation to `max_hypotheses`.
     pub max_cluster_candidates: usize,

@@ -250,7 +250,11 @@ mod tests {
 
     #[test]
     fn hungarian_small_known() {
-        let c = CostMatrix::from_rows(&[vec![4.0, 1.0, 3.0], vec![2.0, 0.0, 5.0], vec![3.0, 2.0, 2.0]]);
+        let c = CostMatrix::from_rows(&[
+            vec![4.0, 1.0, 3.0],
+            vec![2.0, 0.0, 5.0],
+            vec![3.0, 2.0, 2.0],
+        ]);
         let (cost, a) = hungarian(&c).unwrap();
         assert_eq!(cost, 5.0);
         assert_eq!(a, vec![1, 0, 2]);
@@ -278,7 +282,11 @@ mod tests {
             let got = murty(&c, k);
             assert_eq!(got.len(), all.len().min(k), "trial {trial}");
             for (r, (cost, a)) in got.iter().enumerate() {
-                assert!((cost - all[r]).abs() < 1e-9, "trial {trial} rank {r}: {cost} vs {}", all[r]);
+                assert!(
+                    (cost - all[r]).abs() < 1e-9,
+                    "trial {trial} rank {r}: {cost} vs {}",
+                    all[r]
+                );
                 assert!((c.cost(a) - cost).abs() < 1e-9);
                 let mut cols = a.clone();
                 cols.sort();

@@ -88,7 +88,12 @@ impl MeasurementNoise {
         let (s, c) = th.sin_cos();
         // J = ∂(x,y)/∂(r,θ)
         let J = Matrix2::new(c, -r * s, s, r * c);
-        let D = Matrix2::new(self.sigma_range.powi(2), 0.0, 0.0, self.sigma_bearing.powi(2));
+        let D = Matrix2::new(
+            self.sigma_range.powi(2),
+            0.0,
+            0.0,
+            self.sigma_bearing.powi(2),
+        );
         let Rxy = J * D * J.transpose() + Matrix2::identity() * self.sigma_floor.powi(2);
         let mut R = Matrix4::zeros();
         R.fixed_view_mut::<2, 2>(0, 0).copy_from(&Rxy);
@@ -293,7 +298,11 @@ fn finite_m<const R: usize, const C: usize>(
 
 impl StochasticMap {
     /// A map with only the vehicle, state `x_v0` and covariance `P_v0`.
-    pub fn new(params: MapParams, x_v0: Vector6<f64>, P_v0: Matrix6<f64>) -> Result<Self, SlamError> {
+    pub fn new(
+        params: MapParams,
+        x_v0: Vector6<f64>,
+        P_v0: Matrix6<f64>,
+    ) -> Result<Self, SlamError> {
         finite_m(&x_v0, "x_v0")?;
         finite_m(&P_v0, "P_v0")?;
         for (k, s) in params.sigma_acc.iter().enumerate() {
@@ -445,7 +454,8 @@ impl StochasticMap {
         let Pvt = self.P.fixed_view::<3, 2>(0, c);
         let Ptt = self.P.fixed_view::<2, 2>(c, c);
         let A = hb.Hv * Pvt * hb.Ht.transpose();
-        let S = hb.Hv * Pvv * hb.Hv.transpose() + A + A.transpose() + hb.Ht * Ptt * hb.Ht.transpose();
+        let S =
+            hb.Hv * Pvv * hb.Hv.transpose() + A + A.transpose() + hb.Ht * Ptt * hb.Ht.transpose();
         (h, 0.5 * (S + S.transpose()))
     }
 
@@ -463,7 +473,11 @@ impl StochasticMap {
         )
     }
 
-    fn feature_innovation(f: &Features, z: &Observation, Rf: &Vector2<f64>) -> (Vector2<f64>, Vector2<f64>, [bool; 2]) {
+    fn feature_innovation(
+        f: &Features,
+        z: &Observation,
+        Rf: &Vector2<f64>,
+    ) -> (Vector2<f64>, Vector2<f64>, [bool; 2]) {
         let mask = z.feature_mask();
         let zf = [z.size.unwrap_or(0.0), z.phi1.unwrap_or(0.0)];
         let mut nu = Vector2::zeros();
@@ -492,7 +506,11 @@ impl StochasticMap {
         let Ptt = self.P.fixed_view::<2, 2>(c, c);
         let A = hb.Hv * Pvt * hb.Ht.transpose();
         let (Rxy, Rf) = self.obs_R(z);
-        let S_xy = hb.Hv * Pvv * hb.Hv.transpose() + A + A.transpose() + hb.Ht * Ptt * hb.Ht.transpose() + Rxy;
+        let S_xy = hb.Hv * Pvv * hb.Hv.transpose()
+            + A
+            + A.transpose()
+            + hb.Ht * Ptt * hb.Ht.transpose()
+            + Rxy;
         let (nu_f, S_f, mask) = Self::feature_innovation(&self.features[k], z, &Rf);
         Innovation {
             nu_xy: Vector2::new(z.x, z.y) - h,
@@ -645,7 +663,10 @@ impl StochasticMap {
     /// eqs. 6–10 in Joseph form. Returns the prior innovations in input order. On error
     /// (non-finite input, unknown id, `S` or `P` not PD) the map is unchanged for input
     /// errors; a PD failure after the update is reported as an error value.
-    pub fn update_batch(&mut self, obs: &[(TargetId, Observation)]) -> Result<Vec<Innovation>, SlamError> {
+    pub fn update_batch(
+        &mut self,
+        obs: &[(TargetId, Observation)],
+    ) -> Result<Vec<Innovation>, SlamError> {
         if obs.is_empty() {
             return Ok(Vec::new());
         }
@@ -674,7 +695,8 @@ impl StochasticMap {
         for (b, ((_, z), &k)) in obs.iter().zip(&ks).enumerate() {
             let (_, hb) = self.hblock(k);
             blocks.push(hb);
-            nu.fixed_rows_mut::<2>(2 * b).copy_from(&innovations[b].nu_xy);
+            nu.fixed_rows_mut::<2>(2 * b)
+                .copy_from(&innovations[b].nu_xy);
             let (Rxy, _) = self.obs_R(z);
             R.fixed_view_mut::<2, 2>(2 * b, 2 * b).copy_from(&Rxy);
         }
@@ -738,7 +760,13 @@ impl StochasticMap {
     }
 
     /// Joint update with a sparse `H` made of 2-row blocks (pose + one target each).
-    fn joint_update_sparse(&mut self, blocks: &[HBlock], nu: &DVector<f64>, R: &DMatrix<f64>, stage: &str) -> Result<(), SlamError> {
+    fn joint_update_sparse(
+        &mut self,
+        blocks: &[HBlock],
+        nu: &DVector<f64>,
+        R: &DMatrix<f64>,
+        stage: &str,
+    ) -> Result<(), SlamError> {
         let n = self.dim();
         let m = nu.len();
         // C = P Hᵀ (n × m)
@@ -783,7 +811,13 @@ impl StochasticMap {
     }
 
     /// Joint update with a dense `H` (m × n); small m only (dead reckoning).
-    fn joint_update_dense(&mut self, H: &DMatrix<f64>, nu: &DVector<f64>, R: &DMatrix<f64>, stage: &str) -> Result<(), SlamError> {
+    fn joint_update_dense(
+        &mut self,
+        H: &DMatrix<f64>,
+        nu: &DVector<f64>,
+        R: &DMatrix<f64>,
+        stage: &str,
+    ) -> Result<(), SlamError> {
         let n = self.dim();
         let Cm = &self.P * H.transpose();
         let S = H * &Cm + R;
@@ -793,7 +827,14 @@ impl StochasticMap {
 
     /// Given `C = P Hᵀ` (n × m, column-major), `S` and `ν`: `x += W ν` and the Joseph-form
     /// covariance `P += E Wᵀ + W Eᵀ`, `E = ½ W S − C`, lower triangle then mirrored.
-    fn apply_gain(&mut self, C: &[f64], n: usize, S: DMatrix<f64>, nu: &DVector<f64>, stage: &str) -> Result<(), SlamError> {
+    fn apply_gain(
+        &mut self,
+        C: &[f64],
+        n: usize,
+        S: DMatrix<f64>,
+        nu: &DVector<f64>,
+        stage: &str,
+    ) -> Result<(), SlamError> {
         let m = nu.len();
         let S = 0.5 * (&S + S.transpose());
         if S.iter().any(|v| !v.is_finite()) {
@@ -801,13 +842,16 @@ impl StochasticMap {
                 field: format!("{stage}: S"),
             });
         }
-        let chol = S.clone().cholesky().ok_or_else(|| SlamError::NotPositiveDefinite {
-            stage: format!("{stage}: innovation covariance S"),
-        })?;
+        let chol = S
+            .clone()
+            .cholesky()
+            .ok_or_else(|| SlamError::NotPositiveDefinite {
+                stage: format!("{stage}: innovation covariance S"),
+            })?;
         let Cm = nalgebra::DMatrixView::from_slice(C, n, m);
         // W = C S⁻¹  ⇔  S Wᵀ = Cᵀ
         let Wt = chol.solve(&Cm.transpose()); // m × n
-        // x += W ν
+                                              // x += W ν
         let dx = Wt.transpose() * nu;
         if dx.iter().any(|v| !v.is_finite()) {
             return Err(SlamError::NonFinite {
@@ -818,7 +862,7 @@ impl StochasticMap {
         self.x[2] = wrap_angle(self.x[2]);
         // E = ½ W S − C  (n × m):  Eᵀ = ½ S Wᵀ − Cᵀ
         let Et = 0.5 * (&S * &Wt) - Cm.transpose(); // m × n
-        // L = [E W] (n × 2m), Rt = [W E]ᵀ (2m × n) : P += L Rtᵀ... (L · Rt) = E Wᵀ + W Eᵀ
+                                                    // L = [E W] (n × 2m), Rt = [W E]ᵀ (2m × n) : P += L Rtᵀ... (L · Rt) = E Wᵀ + W Eᵀ
         let mut L = std::mem::take(&mut self.scratch.L);
         let mut Rt = std::mem::take(&mut self.scratch.Rt);
         L.clear();
@@ -883,9 +927,7 @@ impl StochasticMap {
     /// Full Cholesky check of the joint covariance (`O(n³/3)`).
     pub fn check_positive_definite(&self) -> Result<(), SlamError> {
         if self.P.iter().any(|v| !v.is_finite()) {
-            return Err(SlamError::NonFinite {
-                field: "P".into(),
-            });
+            return Err(SlamError::NonFinite { field: "P".into() });
         }
         if self.P.clone().cholesky().is_none() {
             return Err(SlamError::NotPositiveDefinite {
@@ -898,7 +940,10 @@ impl StochasticMap {
     // ---------------------------------------------------------------- augmentation
 
     /// `g(x_v, z)` and its Jacobians `G_v` (2×6) and `G_z` (2×2) (eqs. 21–23).
-    fn g_jacobians(&self, z: &Observation) -> (Vector2<f64>, nalgebra::Matrix2x6<f64>, Matrix2<f64>) {
+    fn g_jacobians(
+        &self,
+        z: &Observation,
+    ) -> (Vector2<f64>, nalgebra::Matrix2x6<f64>, Matrix2<f64>) {
         let (s, c) = self.x[2].sin_cos();
         let g = Vector2::new(self.x[0] + c * z.x - s * z.y, self.x[1] + s * z.x + c * z.y);
         let mut Gv = nalgebra::Matrix2x6::zeros();
@@ -1017,7 +1062,9 @@ mod tests {
         R[(1, 0)] = 0.003;
         R[(2, 2)] = 0.04;
         R[(3, 3)] = 0.001;
-        Observation::xy(x, y).with_features(Some(0.3), Some(0.2)).with_R(R)
+        Observation::xy(x, y)
+            .with_features(Some(0.3), Some(0.2))
+            .with_R(R)
     }
 
     /// Dense reference EKF over the full `[x_v, x, y, s, φ]` state (features inside P).
@@ -1027,7 +1074,13 @@ mod tests {
         let nf = 6 + 4 * N;
         let mut x = DVector::zeros(nf);
         let mut P = DMatrix::zeros(nf, nf);
-        let idx = |i: usize| if i < 6 { i } else { 6 + 4 * ((i - 6) / 2) + (i - 6) % 2 };
+        let idx = |i: usize| {
+            if i < 6 {
+                i
+            } else {
+                6 + 4 * ((i - 6) / 2) + (i - 6) % 2
+            }
+        };
         for i in 0..n {
             x[idx(i)] = map.x[i];
             for j in 0..n {
@@ -1073,7 +1126,12 @@ mod tests {
             G[(a + 3, a)] = dt;
         }
         let s = MapParams::default().sigma_acc;
-        let Q = G * Matrix3::from_diagonal(&nalgebra::Vector3::new(s[0] * s[0], s[1] * s[1], s[2] * s[2])) * G.transpose();
+        let Q =
+            G * Matrix3::from_diagonal(&nalgebra::Vector3::new(
+                s[0] * s[0],
+                s[1] * s[1],
+                s[2] * s[2],
+            )) * G.transpose();
         let want = F * P_before * F.transpose() + Q;
         assert!((m.P_vv() - want).abs().max() < 1e-14);
         assert!(m.predict(-1.0).is_err());
@@ -1091,7 +1149,12 @@ mod tests {
             F[(a, a + 3)] = 0.5;
         }
         assert!((m.P.fixed_view::<6, 2>(0, 6) - F * Pvi).abs().max() < 1e-14);
-        assert!((m.P.fixed_view::<2, 6>(6, 0) - (F * Pvi).transpose()).abs().max() < 1e-14);
+        assert!(
+            (m.P.fixed_view::<2, 6>(6, 0) - (F * Pvi).transpose())
+                .abs()
+                .max()
+                < 1e-14
+        );
     }
 
     #[test]
@@ -1203,7 +1266,13 @@ mod tests {
                 .iter()
                 .map(|&id| {
                     let p = m.predict_xy(m.index_of(id).unwrap());
-                    (id, obs(p[0] + rng.gen_range(-0.05..0.05), p[1] + rng.gen_range(-0.05..0.05)))
+                    (
+                        id,
+                        obs(
+                            p[0] + rng.gen_range(-0.05..0.05),
+                            p[1] + rng.gen_range(-0.05..0.05),
+                        ),
+                    )
                 })
                 .collect();
             m.update_batch(&zs).unwrap();
@@ -1231,7 +1300,10 @@ mod tests {
         assert_eq!(m.x, x0);
         assert_eq!(m.P, P0);
         assert_eq!(m.n_targets(), 1);
-        assert!(matches!(m.update(99, &obs(1.0, 1.0)), Err(SlamError::UnknownTarget(99))));
+        assert!(matches!(
+            m.update(99, &obs(1.0, 1.0)),
+            Err(SlamError::UnknownTarget(99))
+        ));
     }
 
     #[test]
@@ -1242,24 +1314,37 @@ mod tests {
         let mut P = m.P.clone();
         P[(6, 6)] = -5.0;
         m.set_covariance(P).unwrap();
-        assert!(matches!(m.check_positive_definite(), Err(SlamError::NotPositiveDefinite { .. })));
+        assert!(matches!(
+            m.check_positive_definite(),
+            Err(SlamError::NotPositiveDefinite { .. })
+        ));
         let r = m.update(0, &obs(3.0, 1.0));
-        assert!(matches!(r, Err(SlamError::NotPositiveDefinite { .. })), "{r:?}");
+        assert!(
+            matches!(r, Err(SlamError::NotPositiveDefinite { .. })),
+            "{r:?}"
+        );
         assert!(m.x.iter().all(|v| v.is_finite()));
         // a negative R is caught through S
         let mut m = map0();
         m.augment(&obs(3.0, 1.0)).unwrap();
         let mut z = obs(3.0, 1.0);
         z.R.as_mut().unwrap()[(0, 0)] = -10.0;
-        assert!(matches!(m.update(0, &z), Err(SlamError::NotPositiveDefinite { .. })));
-        assert!(StochasticMap::new(MapParams::default(), Vector6::zeros(), -Matrix6::identity()).is_err());
+        assert!(matches!(
+            m.update(0, &z),
+            Err(SlamError::NotPositiveDefinite { .. })
+        ));
+        assert!(
+            StochasticMap::new(MapParams::default(), Vector6::zeros(), -Matrix6::identity())
+                .is_err()
+        );
     }
 
     #[test]
     fn heading_update_wraps_angle() {
         use std::f64::consts::PI;
         let x0 = Vector6::new(0.0, 0.0, PI - 0.01, 0.0, 0.0, 0.0);
-        let mut m = StochasticMap::new(MapParams::default(), x0, Matrix6::identity() * 0.1).unwrap();
+        let mut m =
+            StochasticMap::new(MapParams::default(), x0, Matrix6::identity() * 0.1).unwrap();
         // measured heading just across the ±π seam: innovation must be +0.02, not −2π + 0.02
         m.update_dead_reckoning(&DeadReckoning {
             heading: Some((-PI + 0.01, 0.1)),
@@ -1272,7 +1357,8 @@ mod tests {
         assert!(close(wrap_angle(psi - PI), 0.0, 1e-9));
         // predict across the seam keeps ψ wrapped
         let x0 = Vector6::new(0.0, 0.0, PI - 0.01, 0.0, 0.0, 0.1);
-        let mut m = StochasticMap::new(MapParams::default(), x0, Matrix6::identity() * 0.1).unwrap();
+        let mut m =
+            StochasticMap::new(MapParams::default(), x0, Matrix6::identity() * 0.1).unwrap();
         m.predict(1.0).unwrap();
         assert!(close(m.vehicle()[2], -PI + 0.09, 1e-9));
     }

@@ -17,8 +17,8 @@
 pub mod ekf;
 
 pub use ekf::{
-    wrap_angle, DeadReckoning, Innovation, MapParams, MeasurementNoise, Odometry,
-    StochasticMap, TargetEstimate, TargetId, TARGET_DIM, TARGET_JOINT_DIM, VEHICLE_DIM,
+    wrap_angle, DeadReckoning, Innovation, MapParams, MeasurementNoise, Odometry, StochasticMap,
+    TargetEstimate, TargetId, TARGET_DIM, TARGET_JOINT_DIM, VEHICLE_DIM,
 };
 
 use nalgebra::Matrix4;

@@ -41,3 +41,4 @@ pub mod image;
 pub mod matrix;
 pub mod slam;
 pub mod track;
+pub mod vista;

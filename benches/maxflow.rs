@@ -1,0 +1,127 @@
+//! Max-flow and k-partition benchmarks (CPU).
+//!
+//! * `bk_grid/HxW`: Boykov–Kolmogorov on the `random_grid_network` instance (4-connected
+//!   grid, U(0,1) n-links and t-links, seed 1); includes resetting the residuals.
+//! * `dinic_grid/HxW`: the Dinic oracle on the same instance (includes building its
+//!   extended network).
+//! * `partition_fast_size/HxW`: fast-mode partition of `random_grid_graph` (U(0,1)
+//!   weights, seed 1) into k = 16 regions, min_region = 16.
+//! * `partition_fast_k/k`: the 64×128 grid into k = 2 … 32 regions.
+//! * `partition_fast_logpolar/64x128`: a synthetic foveated scene (64 rings × 128
+//!   wedges, 12 obstacles) through the affinity graph, k = 16, min_region = 16
+//!   (partition only; the graph build is timed separately as `affinity_build`).
+//! * `partition_exact/HxW`: Gomory–Hu (Gusfield, n − 1 BK solves) + lightest-edge
+//!   removal, k = 16 on small grids.
+//!
+//! Throughput is in nodes.
+
+use criterion::{black_box, criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
+use std::time::Duration;
+use vigil::vista::dinic::Dinic;
+use vigil::vista::graph::{random_grid_graph, synthetic_sectors, AffinityGraph, AffinityParams};
+use vigil::vista::maxflow::{random_grid_network, BkSolver};
+use vigil::vista::partition::{PartitionMode, PartitionParams, Partitioner};
+
+const SIZES: [(usize, usize); 3] = [(32, 64), (64, 128), (128, 256)];
+
+fn fast(k: usize) -> PartitionParams {
+    PartitionParams {
+        k: Some(k),
+        max_cut: None,
+        min_region: 16,
+        mode: PartitionMode::Fast,
+    }
+}
+
+fn maxflow(c: &mut Criterion) {
+    let mut g = c.benchmark_group("bk_grid");
+    for (h, w) in SIZES {
+        let net = random_grid_network(1, h, w);
+        let mut bk = BkSolver::new();
+        g.throughput(Throughput::Elements((h * w) as u64));
+        g.bench_with_input(BenchmarkId::from_parameter(format!("{h}x{w}")), &net, |b, net| {
+            b.iter(|| black_box(bk.maxflow(net)))
+        });
+    }
+    g.finish();
+
+    let mut g = c.benchmark_group("dinic_grid");
+    for (h, w) in SIZES {
+        let net = random_grid_network(1, h, w);
+        let mut d = Dinic::new();
+        g.throughput(Throughput::Elements((h * w) as u64));
+        g.bench_with_input(BenchmarkId::from_parameter(format!("{h}x{w}")), &net, |b, net| {
+            b.iter(|| black_box(d.maxflow(net)))
+        });
+    }
+    g.finish();
+}
+
+fn partition(c: &mut Criterion) {
+    let mut g = c.benchmark_group("partition_fast_size");
+    for (h, w) in SIZES {
+        let graph = random_grid_graph(1, h, w);
+        let mut p = Partitioner::new();
+        g.throughput(Throughput::Elements((h * w) as u64));
+        g.bench_with_input(BenchmarkId::from_parameter(format!("{h}x{w}")), &graph, |b, graph| {
+            b.iter(|| black_box(p.run(graph, &fast(16)).unwrap()))
+        });
+    }
+    g.finish();
+
+    let mut g = c.benchmark_group("partition_fast_k");
+    let graph = random_grid_graph(1, 64, 128);
+    g.throughput(Throughput::Elements(64 * 128));
+    for k in [2usize, 4, 8, 16, 32] {
+        let mut p = Partitioner::new();
+        g.bench_with_input(BenchmarkId::from_parameter(k), &k, |b, &k| {
+            b.iter(|| black_box(p.run(&graph, &fast(k)).unwrap()))
+        });
+    }
+    g.finish();
+
+    let mut g = c.benchmark_group("partition_fast_logpolar");
+    let (i, d) = synthetic_sectors(64, 128, 12, 3);
+    let ap = AffinityParams::default();
+    g.throughput(Throughput::Elements(64 * 128));
+    g.bench_function("affinity_build/64x128", |b| {
+        b.iter(|| black_box(AffinityGraph::build(64, 128, &i, &d, &ap).unwrap()))
+    });
+    let ag = AffinityGraph::build(64, 128, &i, &d, &ap).unwrap();
+    let mut p = Partitioner::new();
+    g.bench_function("64x128", |b| {
+        b.iter(|| black_box(p.run(&ag.graph, &fast(16)).unwrap()))
+    });
+    g.finish();
+
+    let mut g = c.benchmark_group("partition_exact");
+    for (h, w) in [(8usize, 16usize), (16, 32)] {
+        let graph = random_grid_graph(1, h, w);
+        let mut p = Partitioner::new();
+        let params = PartitionParams {
+            k: Some(16),
+            max_cut: None,
+            min_region: 1,
+            mode: PartitionMode::Exact,
+        };
+        g.throughput(Throughput::Elements((h * w) as u64));
+        g.bench_with_input(BenchmarkId::from_parameter(format!("{h}x{w}")), &graph, |b, graph| {
+            b.iter(|| black_box(p.run(graph, &params).unwrap()))
+        });
+    }
+    g.finish();
+}
+
+fn config() -> Criterion {
+    Criterion::default()
+        .sample_size(20)
+        .warm_up_time(Duration::from_millis(500))
+        .measurement_time(Duration::from_secs(2))
+}
+
+criterion_group! {
+    name = benches;
+    config = config();
+    targets = maxflow, partition
+}
+criterion_main!(benches);

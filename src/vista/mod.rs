@@ -1,0 +1,6 @@
+//! VISTA stereo obstacle detection: fovea graph, max-flow, partition, obstacles, tracker.
+
+pub mod dinic;
+pub mod graph;
+pub mod maxflow;
+pub mod partition;

@@ -1,0 +1,1078 @@
+//! k-partition of an affinity graph by recursive minimum cut (Wu & Leahy 1993).
+//!
+//! Wu–Leahy: among all partitions into `k` parts, choose one that minimises the largest
+//! max-flow `λ(u, v)` between nodes of different parts. With a Gomory–Hu tree (`λ(u, v)`
+//! = lightest edge on the tree path) the optimum is obtained by removing the `k − 1`
+//! lightest tree edges.
+//!
+//! # Modes
+//! * [`PartitionMode::Exact`]: Gomory–Hu tree by Gusfield's algorithm (`n − 1`
+//!   Boykov–Kolmogorov max-flows on the whole graph, no contraction), then tree edges are
+//!   removed lightest first. Optimal for the Wu–Leahy criterion when `min_region ≤ 1`;
+//!   cost grows like `n` max-flows, so it is meant for small graphs and as the oracle.
+//! * [`PartitionMode::Fast`]: recursive bipartition. Every region carries a candidate
+//!   split; the region whose candidate is cheapest is split next (the same
+//!   lightest-first order as the exact mode). A region's candidate is a minimum s–t cut
+//!   inside the region, with s and t chosen as follows:
+//!   1. zero-cost split first: if the region falls apart into several components (edges
+//!      of weight 0 do not connect), the components are split off at cost 0;
+//!   2. otherwise the **farthest pair** in the dissimilarity metric `ℓ(e) = 1 / w_e`
+//!      (so crossing a weak edge is long, moving through similar sectors is one unit per
+//!      hop), found by a double sweep of Dijkstra: the farthest node `a` from the
+//!      region's first node, then the farthest node `b` from `a`;
+//!   3. **seed balls** enforce `min_region`: the `min_region` nodes nearest to `a` are
+//!      tied to the source and the `min_region` nodes nearest to `b` (not already in a's
+//!      ball; topped up with the nodes farthest from `a` if the ball cannot grow) to the
+//!      sink by infinite t-links. Every cut then leaves at least `min_region` nodes on
+//!      each side, so the minimum cut cannot slice off a tiny region.
+//!
+//! # Stopping rule
+//! Splitting stops at the first of: `k` regions reached (`k` given); the cheapest
+//! remaining cut exceeds `max_cut` (given); no region can be split without a part below
+//! `min_region` nodes (or every region is a single node). At least one of `k` and
+//! `max_cut` must be given. In exact mode a tree edge whose removal would leave a part
+//! below `min_region` is skipped (it can never become admissible later, as parts only
+//! shrink) and the next lightest is tried.
+
+use std::cmp::Ordering;
+use std::collections::BinaryHeap;
+
+use crate::vista::graph::{GraphError, WeightedGraph};
+use crate::vista::maxflow::{BkSolver, FlowNetwork};
+
+const NONE: u32 = u32::MAX;
+
+/// Which algorithm partitions the graph.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum PartitionMode {
+    /// Gomory–Hu tree (Gusfield) + lightest-edge removal: optimal, `n − 1` max-flows.
+    Exact,
+    /// Recursive bipartition with farthest-pair s/t and seed balls: real time.
+    #[default]
+    Fast,
+}
+
+/// Partition request.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PartitionParams {
+    /// Number of regions wanted (`1 ≤ k ≤ n`), or `None` to rely on `max_cut`.
+    pub k: Option<usize>,
+    /// Do not make a cut whose value exceeds this (finite, ≥ 0), or `None`.
+    pub max_cut: Option<f64>,
+    /// Minimum number of nodes per region (0 is treated as 1).
+    pub min_region: usize,
+    /// Algorithm.
+    pub mode: PartitionMode,
+}
+
+impl Default for PartitionParams {
+    /// `k = 8`, no threshold, `min_region = 8`, fast mode.
+    fn default() -> Self {
+        Self {
+            k: Some(8),
+            max_cut: None,
+            min_region: 8,
+            mode: PartitionMode::Fast,
+        }
+    }
+}
+
+/// Why the partition stopped.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum StopReason {
+    /// `k` regions were reached.
+    ReachedK,
+    /// The cheapest remaining cut (`next_cut`) exceeds `max_cut`.
+    MaxCutExceeded {
+        /// Value of the cut that was not made.
+        next_cut: f64,
+    },
+    /// Every remaining split would leave a part below `min_region` nodes.
+    MinRegion,
+    /// Every region is a single node.
+    Exhausted,
+}
+
+/// One cut that was made.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CutRecord {
+    /// Cut value: the Gomory–Hu edge weight `λ(s, t)` (exact) or the s–t cut inside
+    /// the region that was split (fast). Non-decreasing in exact mode.
+    pub value: f64,
+    /// A node on one side (exact: tree edge endpoint; fast: the source seed `a`).
+    pub s: u32,
+    /// A node on the other side.
+    pub t: u32,
+    /// Sizes of the two parts the cut created (at the time of the cut).
+    pub sizes: (usize, usize),
+}
+
+/// Graph-level summary of one region.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct RegionInfo {
+    /// Number of nodes.
+    pub size: usize,
+    /// Smallest node index in the region (regions are numbered in increasing order of it).
+    pub first_node: u32,
+    /// Total weight of edges inside the region.
+    pub internal_weight: f64,
+    /// Total weight of edges leaving the region.
+    pub boundary_weight: f64,
+}
+
+/// Result of a partition.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Partition {
+    /// Region label per node, `0..regions.len()`, numbered by smallest node index.
+    pub labels: Vec<u32>,
+    /// Per-region summary.
+    pub regions: Vec<RegionInfo>,
+    /// The cuts made, in order.
+    pub cuts: Vec<CutRecord>,
+    /// Why it stopped.
+    pub stop: StopReason,
+}
+
+impl Partition {
+    /// Number of regions.
+    pub fn num_regions(&self) -> usize {
+        self.regions.len()
+    }
+
+    /// Largest cut value made (0 with a single region): the Wu–Leahy cost in exact mode.
+    pub fn max_cut_value(&self) -> f64 {
+        self.cuts.iter().map(|c| c.value).fold(0.0, f64::max)
+    }
+}
+
+/// Intensity and disparity statistics of one region.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct RegionStats {
+    /// Number of sectors.
+    pub size: usize,
+    /// Mean intensity.
+    pub mean_intensity: f64,
+    /// Sectors with a valid (non-NaN) disparity.
+    pub disparity_count: usize,
+    /// Mean of the valid disparities (NaN when there are none).
+    pub disparity_mean: f64,
+    /// Standard deviation (population) of the valid disparities (NaN when none).
+    pub disparity_std: f64,
+    /// Smallest valid disparity (NaN when none).
+    pub disparity_min: f64,
+    /// Largest valid disparity (NaN when none).
+    pub disparity_max: f64,
+}
+
+/// Per-region intensity/disparity statistics for `labels` (as in [`Partition::labels`]).
+/// `intensity` must be finite; `disparity` NaN = no valid disparity.
+pub fn region_stats(
+    labels: &[u32],
+    intensity: &[f32],
+    disparity: &[f32],
+) -> Result<Vec<RegionStats>, GraphError> {
+    let n = labels.len();
+    for (field, s) in [("intensity", intensity), ("disparity", disparity)] {
+        if s.len() != n {
+            return Err(GraphError::LengthMismatch {
+                field,
+                len: s.len(),
+                expected: n,
+            });
+        }
+    }
+    let r = labels.iter().map(|&l| l as usize + 1).max().unwrap_or(0);
+    let mut acc = vec![(0usize, 0.0f64, 0usize, 0.0f64, 0.0f64, f64::INFINITY, f64::NEG_INFINITY); r];
+    for i in 0..n {
+        let a = &mut acc[labels[i] as usize];
+        let v = intensity[i] as f64;
+        if !v.is_finite() {
+            return Err(GraphError::NonFinite {
+                field: "intensity",
+                index: i,
+                value: v,
+            });
+        }
+        a.0 += 1;
+        a.1 += v;
+        let d = disparity[i] as f64;
+        if !d.is_nan() {
+            if d.is_infinite() {
+                return Err(GraphError::NonFinite {
+                    field: "disparity",
+                    index: i,
+                    value: d,
+                });
+            }
+            a.2 += 1;
+            a.3 += d;
+            a.4 += d * d;
+            a.5 = a.5.min(d);
+            a.6 = a.6.max(d);
+        }
+    }
+    Ok(acc
+        .into_iter()
+        .map(|(size, si, dc, sd, sdd, dmin, dmax)| {
+            let (mean, std, lo, hi) = if dc > 0 {
+                let m = sd / dc as f64;
+                ((m), (sdd / dc as f64 - m * m).max(0.0).sqrt(), dmin, dmax)
+            } else {
+                (f64::NAN, f64::NAN, f64::NAN, f64::NAN)
+            };
+            RegionStats {
+                size,
+                mean_intensity: if size > 0 { si / size as f64 } else { f64::NAN },
+                disparity_count: dc,
+                disparity_mean: mean,
+                disparity_std: std,
+                disparity_min: lo,
+                disparity_max: hi,
+            }
+        })
+        .collect())
+}
+
+/// A Gomory–Hu (cut) tree: node `i ≠ 0` hangs below `parent[i]` with edge weight
+/// `weight[i]` = `λ(i, parent[i])`, and removing that edge splits the nodes into the two
+/// sides of a minimum `i`–`parent[i]` cut of the graph. Node 0 is the root.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GomoryHuTree {
+    /// Parent of each node (`u32::MAX` for the root 0).
+    pub parent: Vec<u32>,
+    /// Weight of the edge to the parent (0 for the root).
+    pub weight: Vec<f64>,
+}
+
+impl GomoryHuTree {
+    /// Gusfield's algorithm (1990): `n − 1` minimum cuts on the original graph, here by
+    /// Boykov–Kolmogorov.
+    pub fn build(g: &WeightedGraph) -> Self {
+        let n = g.n();
+        let net = FlowNetwork::from_undirected(g);
+        let mut bk = BkSolver::new();
+        let mut parent = vec![0u32; n];
+        let mut weight = vec![0.0f64; n];
+        if n > 0 {
+            parent[0] = NONE;
+        }
+        let mut side = Vec::with_capacity(n);
+        for s in 1..n {
+            let t = parent[s] as usize;
+            let f = bk
+                .min_cut(&net, s, t)
+                .expect("s != t and both in range by construction");
+            bk.source_side(&mut side);
+            weight[s] = f;
+            for i in 0..n {
+                if i != s && side[i] && parent[i] as usize == t {
+                    parent[i] = s as u32;
+                }
+            }
+            let pt = parent[t];
+            if pt != NONE && side[pt as usize] {
+                parent[s] = pt;
+                parent[t] = s as u32;
+                weight[s] = weight[t];
+                weight[t] = f;
+            }
+        }
+        // The root may have moved away from node 0; re-root the tree at 0.
+        let mut tree = Self { parent, weight };
+        tree.reroot(0);
+        tree
+    }
+
+    fn reroot(&mut self, r: usize) {
+        // Reverse the path from r to the current root.
+        let mut prev = NONE;
+        let mut prev_w = 0.0;
+        let mut x = r as u32;
+        while x != NONE {
+            let next = self.parent[x as usize];
+            let w = self.weight[x as usize];
+            self.parent[x as usize] = prev;
+            self.weight[x as usize] = prev_w;
+            prev = x;
+            prev_w = w;
+            x = next;
+        }
+    }
+
+    /// Number of nodes.
+    pub fn n(&self) -> usize {
+        self.parent.len()
+    }
+
+    /// `λ(u, v)`: the lightest edge on the tree path (∞ when `u == v`).
+    pub fn min_cut_value(&self, u: usize, v: usize) -> f64 {
+        // Mark the ancestors of u with the running minimum.
+        let n = self.n();
+        let mut best_u = vec![f64::NAN; n];
+        let mut m = f64::INFINITY;
+        let mut x = u as u32;
+        while x != NONE {
+            best_u[x as usize] = m;
+            m = m.min(self.weight[x as usize]);
+            x = self.parent[x as usize];
+        }
+        let mut m = f64::INFINITY;
+        let mut x = v as u32;
+        while x != NONE {
+            if !best_u[x as usize].is_nan() {
+                return m.min(best_u[x as usize]);
+            }
+            m = m.min(self.weight[x as usize]);
+            x = self.parent[x as usize];
+        }
+        unreachable!("a tree is connected")
+    }
+}
+
+/// Partition `g` (see the module docs). Convenience wrapper around [`Partitioner`].
+pub fn partition(g: &WeightedGraph, params: &PartitionParams) -> Result<Partition, GraphError> {
+    Partitioner::new().run(g, params)
+}
+
+/// Reusable scratch for repeated partitions (one per pipeline, reused across frames).
+#[derive(Debug, Default)]
+pub struct Partitioner {
+    local: Vec<u32>,
+    net: FlowNetwork,
+    bk: BkSolver,
+    dist: Vec<f64>,
+    settled: Vec<bool>,
+    order: Vec<u32>,
+    order_a: Vec<u32>,
+    heap: BinaryHeap<HeapItem>,
+    in_ball: Vec<bool>,
+    seeds_s: Vec<u32>,
+    seeds_t: Vec<u32>,
+    side: Vec<bool>,
+    stack: Vec<u32>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct HeapItem {
+    d: f64,
+    node: u32,
+}
+impl Eq for HeapItem {}
+impl Ord for HeapItem {
+    fn cmp(&self, o: &Self) -> Ordering {
+        // Min-heap on distance, then on node index.
+        o.d.total_cmp(&self.d).then(o.node.cmp(&self.node))
+    }
+}
+impl PartialOrd for HeapItem {
+    fn partial_cmp(&self, o: &Self) -> Option<Ordering> {
+        Some(self.cmp(o))
+    }
+}
+
+/// A candidate split of one region: nodes (global ids) of the source side.
+#[derive(Debug, Clone)]
+struct Split {
+    value: f64,
+    s: u32,
+    t: u32,
+    side_a: Vec<u32>,
+}
+
+fn validate(g: &WeightedGraph, p: &PartitionParams) -> Result<(), GraphError> {
+    let n = g.n();
+    if n == 0 {
+        return Err(GraphError::Empty {
+            what: "partition of a graph with 0 nodes".into(),
+        });
+    }
+    if p.k.is_none() && p.max_cut.is_none() {
+        return Err(GraphError::NoStoppingRule);
+    }
+    if let Some(k) = p.k {
+        if k == 0 {
+            return Err(GraphError::InvalidParameter {
+                field: "k",
+                value: 0.0,
+                reason: "must be at least 1",
+            });
+        }
+        if k > n {
+            return Err(GraphError::TooManyRegions { k, n });
+        }
+    }
+    if let Some(c) = p.max_cut {
+        if !(c.is_finite() && c >= 0.0) {
+            return Err(GraphError::InvalidParameter {
+                field: "max_cut",
+                value: c,
+                reason: "must be finite and ≥ 0",
+            });
+        }
+    }
+    Ok(())
+}
+
+/// Label per node → renumbered labels (by first node) + region summaries.
+fn finish(g: &WeightedGraph, raw: &[u32], cuts: Vec<CutRecord>, stop: StopReason) -> Partition {
+    let n = g.n();
+    let mut map = vec![NONE; n];
+    let mut labels = vec![0u32; n];
+    let mut regions: Vec<RegionInfo> = Vec::new();
+    for i in 0..n {
+        let r = raw[i] as usize;
+        if map[r] == NONE {
+            map[r] = regions.len() as u32;
+            regions.push(RegionInfo {
+                first_node: i as u32,
+                ..Default::default()
+            });
+        }
+        labels[i] = map[r];
+        regions[map[r] as usize].size += 1;
+    }
+    for e in g.edges() {
+        let (a, b) = (labels[e.u as usize] as usize, labels[e.v as usize] as usize);
+        if a == b {
+            regions[a].internal_weight += e.w;
+        } else {
+            regions[a].boundary_weight += e.w;
+            regions[b].boundary_weight += e.w;
+        }
+    }
+    Partition {
+        labels,
+        regions,
+        cuts,
+        stop,
+    }
+}
+
+impl Partitioner {
+    /// Empty scratch.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Partition `g` according to `params`.
+    pub fn run(&mut self, g: &WeightedGraph, params: &PartitionParams) -> Result<Partition, GraphError> {
+        validate(g, params)?;
+        match params.mode {
+            PartitionMode::Exact => Ok(self.exact(g, params)),
+            PartitionMode::Fast => Ok(self.fast(g, params)),
+        }
+    }
+
+    fn exact(&mut self, g: &WeightedGraph, p: &PartitionParams) -> Partition {
+        let n = g.n();
+        let tree = GomoryHuTree::build(g);
+        let min_region = p.min_region.max(1);
+        // Tree adjacency.
+        let mut tadj: Vec<Vec<(u32, u32)>> = vec![Vec::new(); n]; // (neighbour, tree edge id = child)
+        for i in 1..n {
+            let q = tree.parent[i] as usize;
+            tadj[i].push((q as u32, i as u32));
+            tadj[q].push((i as u32, i as u32));
+        }
+        let mut order: Vec<usize> = (1..n).collect();
+        order.sort_by(|&a, &b| tree.weight[a].total_cmp(&tree.weight[b]).then(a.cmp(&b)));
+        let mut removed = vec![false; n];
+        let mut cuts = Vec::new();
+        let mut regions = 1usize;
+        let mut skipped = false;
+        let mut stop = StopReason::Exhausted;
+        let mut mark = vec![false; n];
+        for &c in &order {
+            if p.k.is_some_and(|k| regions >= k) {
+                stop = StopReason::ReachedK;
+                break;
+            }
+            let w = tree.weight[c];
+            if let Some(mc) = p.max_cut {
+                if w > mc {
+                    stop = StopReason::MaxCutExceeded { next_cut: w };
+                    break;
+                }
+            }
+            // Sizes of the two sides if edge (c, parent c) is removed.
+            let q = tree.parent[c] as usize;
+            removed[c] = true;
+            let sa = self.tree_component(&tadj, &removed, c, &mut mark);
+            let sb = self.tree_component(&tadj, &removed, q, &mut mark);
+            if sa >= min_region && sb >= min_region {
+                regions += 1;
+                cuts.push(CutRecord {
+                    value: w,
+                    s: c as u32,
+                    t: q as u32,
+                    sizes: (sa, sb),
+                });
+            } else {
+                removed[c] = false;
+                skipped = true;
+            }
+        }
+        if stop == StopReason::Exhausted {
+            if p.k.is_some_and(|k| regions >= k) {
+                stop = StopReason::ReachedK;
+            } else if skipped {
+                stop = StopReason::MinRegion;
+            }
+        }
+        // Components of the forest.
+        let mut raw = vec![NONE; n];
+        for r in 0..n {
+            if raw[r] != NONE {
+                continue;
+            }
+            raw[r] = r as u32;
+            self.stack.clear();
+            self.stack.push(r as u32);
+            while let Some(x) = self.stack.pop() {
+                for &(y, e) in &tadj[x as usize] {
+                    if !removed[e as usize] && raw[y as usize] == NONE {
+                        raw[y as usize] = r as u32;
+                        self.stack.push(y);
+                    }
+                }
+            }
+        }
+        finish(g, &raw, cuts, stop)
+    }
+
+    /// Size of the tree component of `start` (ignoring removed edges). `mark` is left
+    /// all-false afterwards.
+    fn tree_component(
+        &mut self,
+        tadj: &[Vec<(u32, u32)>],
+        removed: &[bool],
+        start: usize,
+        mark: &mut [bool],
+    ) -> usize {
+        self.stack.clear();
+        self.order.clear();
+        self.stack.push(start as u32);
+        mark[start] = true;
+        while let Some(x) = self.stack.pop() {
+            self.order.push(x);
+            for &(y, e) in &tadj[x as usize] {
+                if !removed[e as usize] && !mark[y as usize] {
+                    mark[y as usize] = true;
+                    self.stack.push(y);
+                }
+            }
+        }
+        for &x in &self.order {
+            mark[x as usize] = false;
+        }
+        self.order.len()
+    }
+
+    fn fast(&mut self, g: &WeightedGraph, p: &PartitionParams) -> Partition {
+        let n = g.n();
+        let min_region = p.min_region.max(1);
+        self.local.clear();
+        self.local.resize(n, NONE);
+        let mut regions: Vec<Vec<u32>> = vec![(0..n as u32).collect()];
+        let mut cand: Vec<Option<Split>> = vec![self.candidate(g, &regions[0], min_region)];
+        let mut cuts = Vec::new();
+        let stop;
+        loop {
+            if p.k.is_some_and(|k| regions.len() >= k) {
+                stop = StopReason::ReachedK;
+                break;
+            }
+            let best = cand
+                .iter()
+                .enumerate()
+                .filter_map(|(i, c)| c.as_ref().map(|c| (i, c.value)))
+                .min_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
+            let Some((r, value)) = best else {
+                stop = if regions.iter().all(|r| r.len() == 1) {
+                    StopReason::Exhausted
+                } else {
+                    StopReason::MinRegion
+                };
+                break;
+            };
+            if let Some(mc) = p.max_cut {
+                if value > mc {
+                    stop = StopReason::MaxCutExceeded { next_cut: value };
+                    break;
+                }
+            }
+            let split = cand[r].take().expect("chosen candidate exists");
+            // Side A = split.side_a; side B = the rest of region r.
+            let nodes = std::mem::take(&mut regions[r]);
+            for &x in &split.side_a {
+                self.local[x as usize] = 0;
+            }
+            let b: Vec<u32> = nodes
+                .iter()
+                .copied()
+                .filter(|&x| self.local[x as usize] == NONE)
+                .collect();
+            for &x in &split.side_a {
+                self.local[x as usize] = NONE;
+            }
+            let mut a = split.side_a;
+            a.sort_unstable();
+            cuts.push(CutRecord {
+                value: split.value,
+                s: split.s,
+                t: split.t,
+                sizes: (a.len(), b.len()),
+            });
+            cand[r] = self.candidate(g, &a, min_region);
+            regions[r] = a;
+            cand.push(self.candidate(g, &b, min_region));
+            regions.push(b);
+        }
+        let mut raw = vec![0u32; n];
+        for (r, nodes) in regions.iter().enumerate() {
+            for &x in nodes {
+                raw[x as usize] = r as u32;
+            }
+        }
+        // Regions are numbered by first node in `finish`; make raw labels consistent.
+        finish(g, &raw, cuts, stop)
+    }
+
+    /// The candidate split of a region (nodes sorted ascending, global ids), or None if
+    /// no split leaves `min_region` nodes on both sides.
+    fn candidate(&mut self, g: &WeightedGraph, nodes: &[u32], min_region: usize) -> Option<Split> {
+        let nr = nodes.len();
+        if nr < 2 * min_region || nr < 2 {
+            return None;
+        }
+        for (li, &x) in nodes.iter().enumerate() {
+            self.local[x as usize] = li as u32;
+        }
+        let out = self.candidate_inner(g, nodes, min_region);
+        for &x in nodes {
+            self.local[x as usize] = NONE;
+        }
+        out
+    }
+
+    fn candidate_inner(&mut self, g: &WeightedGraph, nodes: &[u32], min_region: usize) -> Option<Split> {
+        let nr = nodes.len();
+        // 1. Components over positive-weight edges (zero-cost split).
+        if let Some(side) = self.zero_cost_split(g, nodes, min_region) {
+            return Some(side);
+        }
+        // 2. Double sweep for the farthest pair (a, b): the last settled node of a
+        //    Dijkstra run is a farthest one (ties: highest index).
+        self.dijkstra(g, nodes, 0, false);
+        let a = *self.order.last().expect("the source is settled");
+        self.dijkstra(g, nodes, a, false);
+        let b = *self.order.last().expect("the source is settled");
+        if a == b {
+            return None;
+        }
+        // Seed ball of a: the first `min_region` settled nodes from a.
+        self.in_ball.clear();
+        self.in_ball.resize(nr, false);
+        self.seeds_s.clear();
+        for &x in self.order.iter().take(min_region) {
+            self.in_ball[x as usize] = true;
+            self.seeds_s.push(x);
+        }
+        if self.in_ball[b as usize] {
+            return None; // a's component holds at most min_region nodes
+        }
+        std::mem::swap(&mut self.order, &mut self.order_a);
+        // Seed ball of b avoiding a's ball, topped up with the nodes farthest from a.
+        self.dijkstra(g, nodes, b, true);
+        self.seeds_t.clear();
+        for &x in self.order.iter().take(min_region) {
+            self.seeds_t.push(x);
+        }
+        for &x in &self.seeds_t {
+            self.in_ball[x as usize] = true;
+        }
+        for &x in self.order_a.iter().rev() {
+            if self.seeds_t.len() >= min_region {
+                break;
+            }
+            if !self.in_ball[x as usize] {
+                self.in_ball[x as usize] = true;
+                self.seeds_t.push(x);
+            }
+        }
+        // 3. Minimum cut between the balls on the region's subgraph.
+        let local = &self.local;
+        let edges = nodes.iter().enumerate().flat_map(move |(li, &x)| {
+            g.neighbours(x as usize).iter().filter_map(move |ad| {
+                let lj = local[ad.node as usize];
+                (lj != NONE && (li as u32) < lj).then_some((li as u32, lj, ad.w))
+            })
+        });
+        self.net.rebuild_undirected(nr, edges);
+        let value = self
+            .bk
+            .min_cut_sets(&self.net, &self.seeds_s, &self.seeds_t)
+            .expect("seed sets are non-empty, disjoint and in range");
+        self.bk.source_side(&mut self.side);
+        let na = self.side.iter().filter(|&&x| x).count();
+        if na < min_region || nr - na < min_region {
+            return None; // only possible when a disconnected region starves a seed ball
+        }
+        let side_a = (0..nr)
+            .filter(|&li| self.side[li])
+            .map(|li| nodes[li])
+            .collect();
+        Some(Split {
+            value,
+            s: nodes[a as usize],
+            t: nodes[b as usize],
+            side_a,
+        })
+    }
+
+    /// If the region is disconnected (over edges with w > 0), a zero-cost split with
+    /// both sides ≥ `min_region`: side A = whole components in discovery order until A
+    /// reaches `min_region`.
+    fn zero_cost_split(&mut self, g: &WeightedGraph, nodes: &[u32], min_region: usize) -> Option<Split> {
+        let nr = nodes.len();
+        self.settled.clear();
+        self.settled.resize(nr, false);
+        let mut a_nodes: Vec<u32> = Vec::new();
+        let mut comps = 0;
+        let mut first_other = NONE;
+        for start in 0..nr {
+            if self.settled[start] {
+                continue;
+            }
+            comps += 1;
+            if a_nodes.len() >= min_region {
+                // A is complete; the remaining nodes form B.
+                first_other = start as u32;
+                break;
+            }
+            self.stack.clear();
+            self.stack.push(start as u32);
+            self.settled[start] = true;
+            while let Some(x) = self.stack.pop() {
+                a_nodes.push(x);
+                for ad in g.neighbours(nodes[x as usize] as usize) {
+                    let lj = self.local[ad.node as usize];
+                    if lj != NONE && ad.w > 0.0 && !self.settled[lj as usize] {
+                        self.settled[lj as usize] = true;
+                        self.stack.push(lj);
+                    }
+                }
+            }
+        }
+        if comps < 2 || first_other == NONE || nr - a_nodes.len() < min_region {
+            return None;
+        }
+        let s = a_nodes[0];
+        Some(Split {
+            value: 0.0,
+            s: nodes[s as usize],
+            t: nodes[first_other as usize],
+            side_a: a_nodes.iter().map(|&li| nodes[li as usize]).collect(),
+        })
+    }
+
+    /// Dijkstra over the region (local indices) from `src` with ℓ(e) = 1 / w (edges with
+    /// w = 0 are absent). With `avoid`, nodes in `in_ball` are not entered. Fills
+    /// `order` with the settled nodes in order of non-decreasing distance.
+    fn dijkstra(&mut self, g: &WeightedGraph, nodes: &[u32], src: u32, avoid: bool) {
+        let nr = nodes.len();
+        self.dist.clear();
+        self.dist.resize(nr, f64::INFINITY);
+        self.settled.clear();
+        self.settled.resize(nr, false);
+        self.order.clear();
+        self.heap.clear();
+        self.dist[src as usize] = 0.0;
+        self.heap.push(HeapItem { d: 0.0, node: src });
+        while let Some(HeapItem { d, node }) = self.heap.pop() {
+            let u = node as usize;
+            if self.settled[u] {
+                continue;
+            }
+            self.settled[u] = true;
+            self.order.push(node);
+            for ad in g.neighbours(nodes[u] as usize) {
+                let lj = self.local[ad.node as usize];
+                if lj == NONE || ad.w <= 0.0 {
+                    continue;
+                }
+                let v = lj as usize;
+                if self.settled[v] || (avoid && self.in_ball[v]) {
+                    continue;
+                }
+                let nd = d + 1.0 / ad.w.max(1e-12);
+                if nd < self.dist[v] {
+                    self.dist[v] = nd;
+                    self.heap.push(HeapItem { d: nd, node: lj });
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::vista::graph::{AffinityGraph, AffinityParams};
+    use proptest::prelude::*;
+    use rand::{Rng, SeedableRng};
+    use rand_pcg::Pcg64;
+
+    fn random_graph(seed: u64, n: usize, m: usize) -> WeightedGraph {
+        let mut rng = Pcg64::seed_from_u64(seed);
+        let mut t = Vec::new();
+        // A spanning path keeps most graphs connected; extra random edges.
+        for i in 1..n {
+            if rng.gen_bool(0.9) {
+                t.push((i - 1, i, rng.gen_range(1..10) as f64));
+            }
+        }
+        for _ in 0..m {
+            let u = rng.gen_range(0..n);
+            let v = rng.gen_range(0..n);
+            if u != v {
+                t.push((u, v, rng.gen_range(0..10) as f64));
+            }
+        }
+        WeightedGraph::from_triples(n, &t).unwrap()
+    }
+
+    /// λ(u, v) for all pairs by enumerating every subset (tiny graphs only).
+    fn brute_lambda(g: &WeightedGraph) -> Vec<Vec<f64>> {
+        let n = g.n();
+        let mut lam = vec![vec![f64::INFINITY; n]; n];
+        let mut side = vec![false; n];
+        for mask in 1u32..(1 << n) - 1 {
+            for (i, s) in side.iter_mut().enumerate() {
+                *s = mask >> i & 1 == 1;
+            }
+            let c = g.cut_weight_bool(&side);
+            for u in 0..n {
+                for v in 0..n {
+                    if side[u] && !side[v] && c < lam[u][v] {
+                        lam[u][v] = c;
+                        lam[v][u] = c;
+                    }
+                }
+            }
+        }
+        lam
+    }
+
+    /// Wu–Leahy cost of a labelling: max λ over node pairs in different parts.
+    fn cost(lam: &[Vec<f64>], labels: &[u32]) -> f64 {
+        let n = labels.len();
+        let mut c: f64 = 0.0;
+        for u in 0..n {
+            for v in 0..n {
+                if labels[u] != labels[v] {
+                    c = c.max(lam[u][v]);
+                }
+            }
+        }
+        c
+    }
+
+    /// Minimum cost over all partitions into exactly k parts (restricted growth strings).
+    fn brute_opt(lam: &[Vec<f64>], n: usize, k: usize) -> f64 {
+        fn rec(i: usize, n: usize, k: usize, used: u32, lab: &mut Vec<u32>, lam: &[Vec<f64>], best: &mut f64) {
+            if i == n {
+                if used as usize == k {
+                    *best = best.min(cost(lam, lab));
+                }
+                return;
+            }
+            if (used as usize) + (n - i) < k {
+                return;
+            }
+            for l in 0..=used.min(k as u32 - 1) {
+                lab[i] = l;
+                rec(i + 1, n, k, used.max(l + 1), lab, lam, best);
+            }
+        }
+        let mut best = f64::INFINITY;
+        let mut lab = vec![0u32; n];
+        rec(0, n, k, 0, &mut lab, lam, &mut best);
+        best
+    }
+
+    fn exact(k: usize) -> PartitionParams {
+        PartitionParams {
+            k: Some(k),
+            max_cut: None,
+            min_region: 1,
+            mode: PartitionMode::Exact,
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(48))]
+
+        #[test]
+        fn gomory_hu_is_a_cut_tree(seed in any::<u64>(), n in 2usize..8, m in 0usize..12) {
+            let g = random_graph(seed, n, m);
+            let lam = brute_lambda(&g);
+            let tree = GomoryHuTree::build(&g);
+            prop_assert_eq!(tree.parent[0], NONE);
+            for u in 0..n {
+                for v in 0..n {
+                    if u != v {
+                        prop_assert_eq!(tree.min_cut_value(u, v), lam[u][v], "pair {} {}", u, v);
+                    }
+                }
+            }
+            // Cut property: removing tree edge (i, parent i) gives a cut of that weight.
+            for i in 1..n {
+                let mut side = vec![false; n];
+                for (x, s) in side.iter_mut().enumerate() {
+                    // x is below i if i is on x's path to the root.
+                    let mut y = x as u32;
+                    while y != NONE { if y as usize == i { *s = true; break; } y = tree.parent[y as usize]; }
+                }
+                prop_assert_eq!(g.cut_weight_bool(&side), tree.weight[i]);
+            }
+        }
+
+        #[test]
+        fn exact_partition_is_optimal(seed in any::<u64>(), n in 2usize..8, m in 0usize..12, k in 1usize..6) {
+            let g = random_graph(seed, n, m);
+            let k = k.min(n);
+            let lam = brute_lambda(&g);
+            let p = partition(&g, &exact(k)).unwrap();
+            prop_assert_eq!(p.num_regions(), k);
+            prop_assert_eq!(p.stop, StopReason::ReachedK);
+            let opt = brute_opt(&lam, n, k);
+            prop_assert_eq!(cost(&lam, &p.labels), opt);
+            if k > 1 { prop_assert_eq!(p.max_cut_value(), opt); }
+            // Cut values are the non-decreasing lightest tree edges.
+            for w in p.cuts.windows(2) { prop_assert!(w[0].value <= w[1].value); }
+        }
+
+        #[test]
+        fn fast_respects_rules(seed in any::<u64>(), n in 2usize..60, m in 0usize..120,
+                               k in 1usize..10, min_region in 1usize..6) {
+            let g = random_graph(seed, n, m);
+            let k = k.min(n);
+            let p = partition(&g, &PartitionParams { k: Some(k), max_cut: None, min_region, mode: PartitionMode::Fast }).unwrap();
+            prop_assert!(p.num_regions() <= k);
+            prop_assert_eq!(p.cuts.len() + 1, p.num_regions());
+            if p.num_regions() > 1 {
+                for r in &p.regions { prop_assert!(r.size >= min_region, "region of {} < {}", r.size, min_region); }
+            }
+            if p.num_regions() < k { prop_assert_eq!(p.stop, StopReason::MinRegion); }
+            let total: usize = p.regions.iter().map(|r| r.size).sum();
+            prop_assert_eq!(total, n);
+            // Each recorded cut value equals the weight between its two parts at the time,
+            // so the sum of all cuts is the total boundary weight of the final partition.
+            let cut_sum: f64 = p.cuts.iter().map(|c| c.value).sum();
+            prop_assert!((cut_sum - g.cut_weight(&p.labels)).abs() < 1e-9);
+            // Exact mode is optimal: the fast partition cannot beat it.
+            if n <= 12 && p.num_regions() > 1 && min_region == 1 {
+                let tree = GomoryHuTree::build(&g);
+                let ex = partition(&g, &exact(p.num_regions())).unwrap();
+                let mut fc: f64 = 0.0;
+                for u in 0..n { for v in 0..n { if p.labels[u] != p.labels[v] { fc = fc.max(tree.min_cut_value(u, v)); } } }
+                prop_assert!(fc >= ex.max_cut_value() - 1e-12);
+            }
+        }
+    }
+
+    /// Four blocks of distinct intensity on a 16 × 32 log-polar grid.
+    fn blocks() -> (AffinityGraph, Vec<u32>, Vec<f32>, Vec<f32>) {
+        let (rings, wedges) = (16, 32);
+        let mut i = vec![0f32; rings * wedges];
+        let mut d = vec![f32::NAN; rings * wedges];
+        let mut truth = vec![0u32; rings * wedges];
+        let mut rng = Pcg64::seed_from_u64(5);
+        for r in 0..rings {
+            for w in 0..wedges {
+                let b = (r >= 8) as u32 * 2 + (w >= 16) as u32;
+                truth[r * wedges + w] = b;
+                i[r * wedges + w] = 40.0 + 60.0 * b as f32 + rng.gen_range(-3.0..3.0);
+                d[r * wedges + w] = if rng.gen_bool(0.8) { 4.0 + 3.0 * b as f32 } else { f32::NAN };
+            }
+        }
+        let g = AffinityGraph::build(rings, wedges, &i, &d, &AffinityParams::default()).unwrap();
+        (g, truth, i, d)
+    }
+
+    #[test]
+    fn fast_recovers_blocks() {
+        let (g, truth, i, d) = blocks();
+        let p = partition(
+            &g.graph,
+            &PartitionParams { k: Some(4), max_cut: None, min_region: 8, mode: PartitionMode::Fast },
+        )
+        .unwrap();
+        assert_eq!(p.num_regions(), 4);
+        // Same partition as the truth up to renaming.
+        let mut map = [NONE; 4];
+        for (x, &l) in p.labels.iter().enumerate() {
+            let t = truth[x] as usize;
+            if map[t] == NONE {
+                map[t] = l;
+            }
+            assert_eq!(map[t], l, "node {x}");
+        }
+        let stats = region_stats(&p.labels, &i, &d).unwrap();
+        for s in &stats {
+            assert_eq!(s.size, 128);
+            assert!(s.disparity_count > 80 && s.disparity_std < 1e-6);
+        }
+        // The max_cut rule: a threshold below every block boundary (the weakest, between
+        // blocks 120 grey levels apart, is ≈ 1e-23) gives one region.
+        let one = partition(
+            &g.graph,
+            &PartitionParams { k: None, max_cut: Some(1e-30), min_region: 8, mode: PartitionMode::Fast },
+        )
+        .unwrap();
+        assert_eq!(one.num_regions(), 1);
+        assert!(matches!(one.stop, StopReason::MaxCutExceeded { .. }));
+        // A threshold above the block boundaries but below cutting inside a block: 4.
+        let four = partition(
+            &g.graph,
+            &PartitionParams { k: None, max_cut: Some(0.5), min_region: 8, mode: PartitionMode::Fast },
+        )
+        .unwrap();
+        assert_eq!(four.num_regions(), 4, "{:?}", four.cuts);
+    }
+
+    #[test]
+    fn min_region_stops_tiny_slices() {
+        // A grid whose corner node is weakly attached: plain min cut isolates it.
+        let (g, ..) = blocks();
+        let mut t: Vec<(usize, usize, f64)> =
+            g.graph.edges().iter().map(|e| (e.u as usize, e.v as usize, e.w)).collect();
+        for e in &mut t {
+            if e.0 == 0 || e.1 == 0 {
+                e.2 = 1e-40;
+            }
+        }
+        let gw = WeightedGraph::from_triples(g.graph.n(), &t).unwrap();
+        let p1 = partition(&gw, &PartitionParams { k: Some(2), max_cut: None, min_region: 1, mode: PartitionMode::Exact }).unwrap();
+        assert_eq!(p1.regions.iter().map(|r| r.size).min(), Some(1));
+        let p2 = partition(&gw, &PartitionParams { k: Some(2), max_cut: None, min_region: 16, mode: PartitionMode::Fast }).unwrap();
+        assert!(p2.regions.iter().all(|r| r.size >= 16));
+        let p3 = partition(&gw, &PartitionParams { k: Some(2), max_cut: None, min_region: 16, mode: PartitionMode::Exact }).unwrap();
+        assert!(p3.regions.iter().all(|r| r.size >= 16));
+    }
+
+    #[test]
+    fn bad_params() {
+        let g = random_graph(1, 5, 5);
+        let p = |k, max_cut| PartitionParams { k, max_cut, min_region: 1, mode: PartitionMode::Fast };
+        assert!(matches!(partition(&g, &p(Some(6), None)), Err(GraphError::TooManyRegions { k: 6, n: 5 })));
+        assert!(matches!(partition(&g, &p(None, None)), Err(GraphError::NoStoppingRule)));
+        assert!(matches!(partition(&g, &p(Some(0), None)), Err(GraphError::InvalidParameter { field: "k", .. })));
+        assert!(matches!(partition(&g, &p(None, Some(f64::NAN))), Err(GraphError::InvalidParameter { field: "max_cut", .. })));
+        assert!(matches!(region_stats(&[0, 0], &[1.0], &[1.0, 1.0]), Err(GraphError::LengthMismatch { field: "intensity", .. })));
+        // k = n splits to singletons.
+        let all = partition(&g, &PartitionParams { k: Some(5), max_cut: None, min_region: 1, mode: PartitionMode::Exact }).unwrap();
+        assert_eq!(all.num_regions(), 5);
+    }
+}

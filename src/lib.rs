@@ -40,5 +40,6 @@ pub mod gpu;
 pub mod image;
 pub mod matrix;
 pub mod slam;
+pub mod sonar;
 pub mod track;
 pub mod vista;

@@ -23,6 +23,9 @@ enum Command {
     Demo(cli::demo::DemoArgs),
     /// Time every stage on the current adapter.
     Bench(cli::bench::BenchArgs),
+    /// Sonar frame tools: segment frames into blobs.
+    #[command(subcommand)]
+    Sonar(cli::sonar::SonarCmd),
 }
 
 fn main() {
@@ -31,6 +34,7 @@ fn main() {
         Command::Info => cli::info::run(),
         Command::Demo(a) => cli::demo::run(a),
         Command::Bench(a) => cli::bench::run(a),
+        Command::Sonar(c) => cli::sonar::run(c),
     };
     if let Err(e) = r {
         eprintln!("vigil: error: {e:#}");

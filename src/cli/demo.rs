@@ -17,7 +17,10 @@ type Step = (&'static str, fn(&Path, &Path) -> anyhow::Result<String>);
 
 /// The demo steps: (name, fn(assets, out) -> one-line result).
 fn steps() -> Vec<Step> {
-    vec![("sonar front end", super::bench::demo_frontend)]
+    vec![
+        ("sonar front end", super::bench::demo_frontend),
+        ("matrix story", super::matrix::demo),
+    ]
 }
 
 pub fn run(a: DemoArgs) -> anyhow::Result<()> {

@@ -4,6 +4,7 @@
 pub mod bench;
 pub mod demo;
 pub mod info;
+pub mod sonar;
 
 use std::path::Path;
 

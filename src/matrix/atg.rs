@@ -90,6 +90,11 @@ fn bez_eval(p: &[[f64; 2]; 4], u: f64) -> ([f64; 2], [f64; 2], [f64; 2]) {
     (pos, d1, d2)
 }
 
+fn simpson(p: &[[f64; 2]; 4], u0: f64, u1: f64) -> f64 {
+    let sp = |u: f64| v2::norm(bez_eval(p, u).1);
+    (u1 - u0) / 6.0 * (sp(u0) + 4.0 * sp(0.5 * (u0 + u1)) + sp(u1))
+}
+
 fn bez_kappa(d1: [f64; 2], d2: [f64; 2]) -> f64 {
     let n = v2::norm(d1);
     if n < 1e-12 {
@@ -100,15 +105,14 @@ fn bez_kappa(d1: [f64; 2], d2: [f64; 2]) -> f64 {
 
 impl Piece {
     fn bezier(p: [[f64; 2]; 4]) -> Self {
+        // arc length at the knots by Simpson's rule on |B'(u)| (smooth s ↔ u map)
         let mut table = Vec::with_capacity(BEZ_TABLE + 1);
         let mut acc = 0.0;
-        let mut prev = p[0];
         table.push(0.0);
-        for k in 1..=BEZ_TABLE {
-            let (q, _, _) = bez_eval(&p, k as f64 / BEZ_TABLE as f64);
-            acc += v2::dist(prev, q);
+        let h = 1.0 / BEZ_TABLE as f64;
+        for k in 0..BEZ_TABLE {
+            acc += simpson(&p, k as f64 * h, (k + 1) as f64 * h);
             table.push(acc);
-            prev = q;
         }
         Piece::Bezier { p, table }
     }
@@ -137,7 +141,18 @@ impl Piece {
                 let k = table.partition_point(|&x| x <= s).clamp(1, BEZ_TABLE) - 1;
                 let seg = table[k + 1] - table[k];
                 let f = if seg > 0.0 { (s - table[k]) / seg } else { 0.0 };
-                let u = (k as f64 + f) / BEZ_TABLE as f64;
+                let h = 1.0 / BEZ_TABLE as f64;
+                let uk = k as f64 * h;
+                let mut u = uk + f * h;
+                // Newton on L(u) = s with Simpson sub-integrals: arc-length exact to O(h⁵)
+                for _ in 0..3 {
+                    let l = table[k] + simpson(p, uk, u);
+                    let sp = v2::norm(bez_eval(p, u).1);
+                    if sp < 1e-12 {
+                        break;
+                    }
+                    u = (u - (l - s) / sp).clamp(uk, uk + h);
+                }
                 let (pos, d1, d2) = bez_eval(p, u);
                 (pos, d1[1].atan2(d1[0]), bez_kappa(d1, d2))
             }

@@ -8,7 +8,9 @@
 //!
 //! **Controller.** Trajectory tracking after Kanayama et al. (1990): with the errors in the
 //! body frame (e_x along, e_y across, e_ψ heading),
-//! `v_d = v_r cos e_ψ + k_x e_x`, `ω = ω_r + v_r (k_y e_y + k_ψ sin e_ψ)`,
+//! `v_d = v_r cos e_ψ + k_x e_x` (capped so that `v_d·κ_r` stays within the turn-rate
+//! limit), `ω = v κ_r + v_r (k_y e_y + k_ψ sin e_ψ)` (curvature feedforward at the vehicle's
+//! own speed),
 //! `a = a_r + k_v (v_d − v)`, `ż = ż_r + k_z (z_r − z)`; commands are clamped to the ADP
 //! limits (what the vehicle believes it can do).
 //!
@@ -240,6 +242,70 @@ impl SimResult {
     }
     pub fn duration(&self) -> f64 {
         self.rows.last().map_or(0.0, |r| r.t)
+    }
+}
+
+/// Headline numbers of a run (the CLI summary / JSON keys).
+#[derive(Clone, Debug, PartialEq)]
+pub struct SimStats {
+    pub outcome: &'static str,
+    pub duration_s: f64,
+    pub flown_m: f64,
+    pub plans: usize,
+    pub replans: usize,
+    pub retasks: usize,
+    pub adp_updates: usize,
+    pub aborts: usize,
+    pub popups: usize,
+    pub min_margin_ratio: f64,
+    pub max_tracking_error_m: f64,
+    pub latency_ms_max: f64,
+    pub latency_ms_mean: f64,
+    /// Fitted trajectories whose sampled rates exceed the limits they were fitted under.
+    pub limit_violations: usize,
+    /// Loiter radius at the end (0 for point-to-point missions).
+    pub final_radius_m: f64,
+}
+
+impl SimResult {
+    pub fn stats(&self) -> SimStats {
+        let lat = self.latencies_ms();
+        SimStats {
+            outcome: self.outcome.label(),
+            duration_s: self.duration(),
+            flown_m: self.flown_length(),
+            plans: self.plans.iter().filter(|p| !p.braking).count(),
+            replans: self.count("replan"),
+            retasks: self.count("retask"),
+            adp_updates: self.count("adp"),
+            aborts: self.count("abort"),
+            popups: self.count("popup"),
+            min_margin_ratio: self.min_margin_ratio(),
+            max_tracking_error_m: self
+                .rows
+                .iter()
+                .map(|r| r.tracking_error)
+                .fold(0.0, f64::max),
+            latency_ms_max: lat.iter().copied().fold(0.0, f64::max),
+            latency_ms_mean: if lat.is_empty() {
+                0.0
+            } else {
+                lat.iter().sum::<f64>() / lat.len() as f64
+            },
+            limit_violations: self
+                .plans
+                .iter()
+                .filter(|p| {
+                    super::atg::measure(&p.traj, 0.05)
+                        .check(&p.traj.limits, 1e-3)
+                        .is_err()
+                })
+                .count(),
+            final_radius_m: match self.final_mission {
+                Mission::Loiter { radius, .. } => radius,
+                Mission::GoTo { .. } => 0.0,
+            },
+        }
     }
 }
 
@@ -593,9 +659,14 @@ fn track(pose: &Pose, r: &super::atg::TrajState, lim: &AdpLimits) -> [f64; 3] {
     let ey = -s * dx + c * dy;
     let epsi = wrap_angle(r.heading - pose.heading);
     let vr = r.speed;
-    let vd = (vr * epsi.cos() + K_X * ex).clamp(0.0, lim.v_max);
+    let mut vd = (vr * epsi.cos() + K_X * ex).clamp(0.0, lim.v_max);
+    // never catch up faster than the path's curvature allows at the turn-rate limit
+    if r.kappa.abs() > 1e-9 {
+        vd = vd.min((0.95 * lim.turn_rate_max / r.kappa.abs()).max(vr));
+    }
     let vg = vr.max(1.0);
-    let om = r.turn_rate + vg * (K_Y * ey + K_PSI * epsi.sin());
+    // feedforward on the vehicle's own speed (path following), feedback as Kanayama
+    let om = pose.speed * r.kappa + vg * (K_Y * ey + K_PSI * epsi.sin());
     let a = r.accel + K_V * (vd - pose.speed);
     let vz = r.climb_rate + K_Z * (r.p[2] - pose.p[2]);
     [a, om, vz]
@@ -635,7 +706,7 @@ pub fn story_scenario(planner: PlannerKind) -> Scenario {
     config.dt = 0.05;
     config.t_max = 400.0;
     config.failure = Some(Failure {
-        t: 70.0,
+        t: 90.0,
         turn_rate: 0.15,
     });
     let radius = 50.0;

@@ -1,0 +1,122 @@
+//! `vigil sonar …`: sonar frame tools. `segment` runs the front end (median → double
+//! threshold → components) on frames or images and writes one blob CSV and one overlay PNG
+//! per frame.
+
+use super::{open_exec, progress, Summary};
+use std::collections::HashSet;
+use std::path::PathBuf;
+use vigil::frontend::{FrontEnd, FrontEndParams, Level, Readback};
+use vigil::sonar::segment::{expand_inputs, segment_file, write_outputs};
+use vigil::sonar::BlobOptions;
+
+#[derive(clap::Subcommand, Debug)]
+pub enum SonarCmd {
+    /// Segment sonar frames into blobs: one CSV of blobs and one overlay PNG per frame.
+    Segment(SegmentArgs),
+}
+
+#[derive(clap::Args, Debug)]
+pub struct SegmentArgs {
+    /// Frames: sidecars (*.toml), images with a sidecar beside them, bare images (pixel
+    /// units), or folders of those.
+    #[arg(required = true)]
+    pub inputs: Vec<PathBuf>,
+    /// Output folder (created).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Median window (odd, 1 = off, 3..15).
+    #[arg(long, default_value_t = 5)]
+    pub median: u32,
+    /// Low hysteresis level: a percentile like 97% or a gray value 0..255.
+    #[arg(long, default_value = "97%", value_parser = Level::parse)]
+    pub low: Level,
+    /// High hysteresis level (seeds): a percentile like 99% or a gray value 0..255.
+    #[arg(long, default_value = "99%", value_parser = Level::parse)]
+    pub high: Level,
+    /// Drop blobs smaller than this many pixels.
+    #[arg(long, default_value_t = 1)]
+    pub min_area: u64,
+    /// Keep blobs touching the image border (dropped by default: their centre is biased).
+    #[arg(long)]
+    pub keep_border: bool,
+    /// Write the run summary as JSON.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+pub fn run(cmd: SonarCmd) -> anyhow::Result<()> {
+    match cmd {
+        SonarCmd::Segment(a) => segment(a),
+    }
+}
+
+fn segment(a: SegmentArgs) -> anyhow::Result<()> {
+    let params = FrontEndParams {
+        median: a.median,
+        low: a.low,
+        high: a.high,
+        ..Default::default()
+    };
+    params.validate().map_err(|e| anyhow::anyhow!("--median/--low/--high: {e}"))?;
+    std::fs::create_dir_all(&a.out).map_err(|e| anyhow::anyhow!("{}: cannot create: {e}", a.out.display()))?;
+    let exec = open_exec()?;
+    let mut fe = FrontEnd::new(&exec);
+    let opts = BlobOptions {
+        drop_border: !a.keep_border,
+        min_area: a.min_area,
+    };
+    let inputs = expand_inputs(&a.inputs);
+    if inputs.is_empty() {
+        anyhow::bail!("no frames found in the inputs");
+    }
+    let pb = progress(inputs.len() as u64, "frames");
+    let rb = Readback {
+        filtered: false,
+        labels: true,
+    };
+    let mut stems = HashSet::new();
+    let (mut ok, mut blobs, mut bare) = (0usize, 0usize, 0usize);
+    let mut failures: Vec<String> = Vec::new();
+    let t0 = std::time::Instant::now();
+    for p in &inputs {
+        let r = segment_file(p, opts, |img| fe.run(img, &params, rb)).and_then(|s| {
+            let base = p.file_stem().and_then(|s| s.to_str()).unwrap_or("frame").to_string();
+            let mut stem = base.clone();
+            let mut k = 2;
+            while !stems.insert(stem.clone()) {
+                stem = format!("{base}_{k}");
+                k += 1;
+            }
+            write_outputs(&s, &a.out, &stem).map(|_| s)
+        });
+        match r {
+            Ok(s) => {
+                ok += 1;
+                blobs += s.blobs.len();
+                bare += s.bare as usize;
+            }
+            Err(e) => {
+                pb.suspend(|| eprintln!("vigil: error: {e}"));
+                failures.push(e.to_string());
+            }
+        }
+        pb.inc(1);
+    }
+    pb.finish_and_clear();
+    let secs = t0.elapsed().as_secs_f64();
+    Summary::new("sonar segment")
+        .field("frames", inputs.len())
+        .field("ok", ok)
+        .field("failed", failures.len())
+        .field("blobs", blobs)
+        .field("bare_images", bare)
+        .field("backend", if fe.on_gpu() { "gpu" } else { "cpu" })
+        .field("ms_per_frame", 1000.0 * secs / inputs.len() as f64)
+        .field("out", a.out.display().to_string())
+        .field("errors", &failures)
+        .emit(a.json.as_deref())?;
+    if !failures.is_empty() {
+        anyhow::bail!("{} of {} frame(s) failed", failures.len(), inputs.len());
+    }
+    Ok(())
+}

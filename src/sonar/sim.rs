@@ -1,0 +1,1 @@
+//! Sonar simulator (issue 6) — in progress.

@@ -849,20 +849,9 @@ impl StochasticMap {
                 stage: format!("{stage}: innovation covariance S"),
             })?;
         let Cm = nalgebra::DMatrixView::from_slice(C, n, m);
-        // W = C S⁻¹  ⇔  S Wᵀ = Cᵀ
-        let Wt = chol.solve(&Cm.transpose()); // m × n
-                                              // x += W ν
-        let dx = Wt.transpose() * nu;
-        if dx.iter().any(|v| !v.is_finite()) {
-            return Err(SlamError::NonFinite {
-                field: format!("{stage}: gain"),
-            });
-        }
-        self.x += &dx;
-        self.x[2] = wrap_angle(self.x[2]);
-        // E = ½ W S − C  (n × m):  Eᵀ = ½ S Wᵀ − Cᵀ
-        let Et = 0.5 * (&S * &Wt) - Cm.transpose(); // m × n
-                                                    // L = [E W] (n × 2m), Rt = [W E]ᵀ (2m × n) : P += L Rtᵀ... (L · Rt) = E Wᵀ + W Eᵀ
+        let Sinv = chol.inverse();
+        // L = [E W] (n × 2m) with W = C S⁻¹ and E = ½ W S − C;  Rt = [W E]ᵀ (2m × n),
+        // so that L · Rt = E Wᵀ + W Eᵀ
         let mut L = std::mem::take(&mut self.scratch.L);
         let mut Rt = std::mem::take(&mut self.scratch.Rt);
         L.clear();
@@ -871,11 +860,27 @@ impl StochasticMap {
         Rt.resize(2 * m * n, 0.0);
         {
             let mut Lm = nalgebra::DMatrixViewMut::from_slice(&mut L, n, 2 * m);
-            Lm.columns_mut(0, m).tr_copy_from(&Et);
-            Lm.columns_mut(m, m).tr_copy_from(&Wt);
+            let (mut E, mut W) = Lm.columns_range_pair_mut(0..m, m..2 * m);
+            W.gemm(1.0, &Cm, &Sinv, 0.0);
+            E.copy_from(&Cm);
+            E.gemm(0.5, &W, &S, -1.0);
+        }
+        let Lm = nalgebra::DMatrixView::from_slice(&L, n, 2 * m);
+        // x += W ν
+        let dx = Lm.columns(m, m) * nu;
+        if dx.iter().any(|v| !v.is_finite()) {
+            self.scratch.L = L;
+            self.scratch.Rt = Rt;
+            return Err(SlamError::NonFinite {
+                field: format!("{stage}: gain"),
+            });
+        }
+        self.x += &dx;
+        self.x[2] = wrap_angle(self.x[2]);
+        {
             let mut Rm = nalgebra::DMatrixViewMut::from_slice(&mut Rt, 2 * m, n);
-            Rm.rows_mut(0, m).copy_from(&Wt);
-            Rm.rows_mut(m, m).copy_from(&Et);
+            Rm.rows_mut(0, m).tr_copy_from(&Lm.columns(m, m));
+            Rm.rows_mut(m, m).tr_copy_from(&Lm.columns(0, m));
         }
         {
             let Lm = nalgebra::DMatrixView::from_slice(&L, n, 2 * m);
@@ -890,11 +895,22 @@ impl StochasticMap {
                 r0 = r1;
             }
         }
-        // mirror lower → upper
-        for j in 0..n {
-            for i in (j + 1)..n {
-                let v = self.P[(i, j)];
-                self.P[(j, i)] = v;
+        // mirror lower → upper, in tiles (column-major storage)
+        {
+            const T: usize = 32;
+            let data = self.P.as_mut_slice();
+            let mut jb = 0;
+            while jb < n {
+                let mut ib = jb;
+                while ib < n {
+                    for j in jb..(jb + T).min(n) {
+                        for i in ib.max(j + 1)..(ib + T).min(n) {
+                            data[i * n + j] = data[j * n + i];
+                        }
+                    }
+                    ib += T;
+                }
+                jb += T;
             }
         }
         self.scratch.L = L;

@@ -112,7 +112,9 @@ pub(crate) struct Engine {
     /// Hypotheses whose probability relative to the best is below this are dropped.
     min_ratio: f64,
     gate: Gate,
-    base: StochasticMap,
+    /// `snaps[w]`: the map after every frame before window frame `w` (so `snaps[0]` is the
+    /// committed map); empty when `n_scan = 0`.
+    snaps: VecDeque<StochasticMap>,
     current: StochasticMap,
     window: VecDeque<WindowFrame>,
     clusters: Vec<Cluster>,
@@ -159,7 +161,7 @@ impl Associator for Mht {
         &self.engine.current
     }
     fn committed_map(&self) -> &StochasticMap {
-        &self.engine.base
+        self.engine.committed_map()
     }
     fn params(&self) -> &TrackerParams {
         &self.engine.params
@@ -240,8 +242,8 @@ impl Engine {
             gate: Gate::new(params.gate_probability),
             params,
             min_ratio: 1e-3,
-            current: map.clone(),
-            base: map,
+            current: map,
+            snaps: VecDeque::new(),
             window: VecDeque::new(),
             clusters: Vec::new(),
             frame_count: 0,
@@ -256,7 +258,7 @@ impl Engine {
         &self.current
     }
     pub(crate) fn committed_map(&self) -> &StochasticMap {
-        &self.base
+        self.snaps.front().unwrap_or(&self.current)
     }
     pub(crate) fn params(&self) -> &TrackerParams {
         &self.params
@@ -459,6 +461,10 @@ impl Engine {
         let fov = frame.fov.or(self.params.fov);
         let mut diag = Diagnostics::default();
 
+        // 0. snapshot of the map before this frame (for replays and the committed map)
+        if self.params.n_scan > 0 {
+            self.snaps.push_back(self.current.clone());
+        }
         // 1. predict the current map to the frame time
         let wf_probe = WindowFrame {
             index: k,
@@ -737,49 +743,12 @@ impl Engine {
             ..wf_probe
         });
 
-        // 7. does the best path still agree with what the current map has applied?
-        let mut replay = false;
-        for w in 0..self.applied.len() {
-            if self.best_labels(w) != self.applied[w] {
-                replay = true;
-                break;
-            }
-        }
-
-        // 8. commit frames that leave the window
-        let mut committed = Vec::new();
-        let mut confirmed = Vec::new();
-        let mut deleted = Vec::new();
-        let mut commit_innov = None;
-        while self.window.len() > self.params.n_scan {
-            let (cf, inn, conf, del) = self.commit_oldest()?;
-            replay |= !conf.is_empty() || !del.is_empty();
-            committed.push(cf);
-            confirmed.extend(conf);
-            deleted.extend(del);
-            commit_innov = Some(inn);
-        }
-        self.dissolve();
-
-        // 9. current map
-        let innovations;
-        if self.window.is_empty() {
-            self.current.clone_from(&self.base);
-            self.applied.clear();
-            innovations = commit_innov.unwrap_or_default();
-            diag.replayed = false;
-        } else if replay {
-            let mut cur = self.base.clone();
-            self.applied.clear();
-            let mut last = Vec::new();
-            for w in 0..self.window.len() {
-                let l = self.best_labels(w);
-                last = Self::apply_frame(&mut cur, &self.window[w], &l, &self.key_to_target)?;
-                self.applied.push(l);
-            }
-            self.current = cur;
-            innovations = last;
+        // 7. current map: incremental while the best path agrees with what was applied,
+        //    else replay from the snapshot before the first frame that differs
+        let first_diff = (0..self.applied.len()).find(|&w| self.best_labels(w) != self.applied[w]);
+        let mut innovations = if let Some(w) = first_diff {
             diag.replayed = true;
+            self.replay_from(w)?
         } else {
             let w = self.window.len() - 1;
             let l = self.best_labels(w);
@@ -788,9 +757,28 @@ impl Engine {
             wf.dt = 0.0;
             wf.frame.odometry = None;
             wf.frame.dead_reckoning = None;
-            innovations = Self::apply_frame(&mut self.current, &wf, &l, &self.key_to_target)?;
+            let inn = Self::apply_frame(&mut self.current, &wf, &l, &self.key_to_target)?;
             self.applied.push(l);
+            inn
+        };
+
+        // 8. commit frames that leave the window
+        let mut committed = Vec::new();
+        let mut confirmed = Vec::new();
+        let mut deleted = Vec::new();
+        while self.window.len() > self.params.n_scan {
+            let (cf, conf, del) = self.commit_oldest()?;
+            let changed = !conf.is_empty() || !del.is_empty();
+            committed.push(cf);
+            confirmed.extend(conf);
+            deleted.extend(del);
+            if changed && !self.window.is_empty() {
+                diag.replayed = true;
+                innovations = self.replay_from(0)?;
+            }
         }
+        self.dissolve();
+
         diag.hypotheses = self.clusters.iter().map(|c| c.hyps.len()).sum();
         diag.tentative_tracks = self
             .clusters
@@ -809,19 +797,31 @@ impl Engine {
         })
     }
 
-    /// N-scan commitment of the oldest window frame.
+    /// Rebuild the current map from the snapshot before window frame `w`, re-applying
+    /// frames `w..` with the best path's labels (and refreshing the later snapshots).
+    /// Returns the innovations of the last frame.
+    fn replay_from(&mut self, w: usize) -> Result<Vec<(usize, TargetId, Innovation)>, TrackError> {
+        self.current.clone_from(&self.snaps[w]);
+        self.applied.truncate(w);
+        let mut last = Vec::new();
+        for v in w..self.window.len() {
+            if v > w {
+                self.snaps[v].clone_from(&self.current);
+            }
+            let l = self.best_labels(v);
+            last = Self::apply_frame(&mut self.current, &self.window[v], &l, &self.key_to_target)?;
+            self.applied.push(l);
+        }
+        Ok(last)
+    }
+
+    /// N-scan commitment of the oldest window frame. Confirmations and deletions are
+    /// applied to the map state right after that frame (the next snapshot, or the current
+    /// map when it was the last window frame); the caller replays if anything changed.
     #[allow(clippy::type_complexity)]
     fn commit_oldest(
         &mut self,
-    ) -> Result<
-        (
-            CommittedFrame,
-            Vec<(usize, TargetId, Innovation)>,
-            Vec<(TrackKey, TargetId)>,
-            Vec<TargetId>,
-        ),
-        TrackError,
-    > {
+    ) -> Result<(CommittedFrame, Vec<(TrackKey, TargetId)>, Vec<TargetId>), TrackError> {
         // prune hypotheses that disagree with the best on the oldest frame
         for c in &mut self.clusters {
             let best = c.hyps[0].hist[0].clone();
@@ -829,6 +829,9 @@ impl Engine {
         }
         let labels = self.best_labels(0);
         let wf = self.window.pop_front().expect("window not empty");
+        if !self.snaps.is_empty() {
+            self.snaps.pop_front();
+        }
         for c in &mut self.clusters {
             for h in &mut c.hyps {
                 h.hist.pop_front();
@@ -837,15 +840,20 @@ impl Engine {
         if !self.applied.is_empty() {
             self.applied.remove(0);
         }
-        let innov = Self::apply_frame(&mut self.base, &wf, &labels, &self.key_to_target)?;
+        // the map right after the committed frame
+        let post: &mut StochasticMap = if self.window.is_empty() {
+            &mut self.current
+        } else {
+            &mut self.snaps[0]
+        };
         // tentative tracks: committed detections / ages, confirmation, deletion
         let (cm, cn) = (self.params.confirm_m, self.params.confirm_n);
         let mut confirmed = Vec::new();
         let mut final_labels = labels.clone();
-        for ci in 0..self.clusters.len() {
+        for cl in self.clusters.iter_mut() {
             let mut to_confirm: Vec<(TrackKey, usize)> = Vec::new();
             let mut to_drop: Vec<TrackKey> = Vec::new();
-            for h in &mut self.clusters[ci].hyps {
+            for h in &mut cl.hyps {
                 for t in &mut h.tracks {
                     if t.key.frame > wf.index {
                         continue;
@@ -869,14 +877,14 @@ impl Engine {
                 }
             }
             for (key, j) in to_confirm {
-                let id = self.base.augment(&wf.frame.observations[j])?;
+                let id = post.augment(&wf.frame.observations[j])?;
                 self.key_to_target.insert(key, id);
                 self.miss_counts.insert(id, 0);
                 confirmed.push((key, id));
                 final_labels[j] = Association::Target(id);
                 to_drop.push(key);
             }
-            for h in &mut self.clusters[ci].hyps {
+            for h in &mut cl.hyps {
                 h.tracks.retain(|t| !to_drop.contains(&t.key));
             }
         }
@@ -891,7 +899,7 @@ impl Engine {
         let mut deleted = Vec::new();
         if self.params.delete_misses > 0 {
             for id in &wf.in_view {
-                if self.base.index_of(*id).is_none() {
+                if post.index_of(*id).is_none() {
                     continue;
                 }
                 let seen = final_labels.iter().any(|l| *l == Association::Target(*id));
@@ -901,7 +909,7 @@ impl Engine {
                 } else {
                     *c += 1;
                     if *c >= self.params.delete_misses {
-                        self.base.remove(*id)?;
+                        post.remove(*id)?;
                         self.miss_counts.remove(id);
                         deleted.push(*id);
                     }
@@ -914,7 +922,6 @@ impl Engine {
                 t: wf.frame.t,
                 labels: final_labels,
             },
-            innov,
             confirmed,
             deleted,
         ))
@@ -958,14 +965,18 @@ impl Engine {
             diagnostics: Diagnostics::default(),
         };
         while !self.window.is_empty() {
-            let (cf, _, conf, del) = self.commit_oldest()?;
+            let (cf, conf, del) = self.commit_oldest()?;
+            let changed = !conf.is_empty() || !del.is_empty();
             out.committed.push(cf);
             out.confirmed.extend(conf);
             out.deleted.extend(del);
+            if changed && !self.window.is_empty() {
+                out.diagnostics.replayed = true;
+                out.innovations = self.replay_from(0)?;
+            }
             self.dissolve();
         }
         self.applied.clear();
-        self.current.clone_from(&self.base);
         Ok(out)
     }
 }
@@ -974,7 +985,7 @@ impl Engine {
 pub(crate) mod tests {
     use super::*;
     use crate::slam::{MapParams, Observation, ObservationFrame};
-    use crate::track::testsim::Sim;
+    use crate::track::scenario::Sim;
     use crate::track::Gnn;
     use nalgebra::{Matrix6, Vector6};
 

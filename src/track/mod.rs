@@ -49,8 +49,7 @@ pub mod gnn;
 pub mod metrics;
 pub mod mht;
 pub mod murty;
-#[cfg(test)]
-pub(crate) mod testsim;
+pub mod scenario;
 
 pub use gate::Gate;
 pub use gnn::Gnn;

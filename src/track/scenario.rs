@@ -1,7 +1,8 @@
-//! A tiny seeded scenario generator for the unit tests of this module (not the sonar
-//! simulator): a vehicle on the constant-velocity model of the filter, static point
-//! targets, Gaussian returns with the map's default noise, missed detections and uniform
-//! clutter in the field of view.
+//! A small seeded observation-level scenario generator for the estimator tests and
+//! benchmarks (not the sonar simulator, which renders images): a vehicle on the filter's
+//! constant-velocity model, static point targets, Gaussian returns with the map's default
+//! noise, missed detections and uniform clutter in the field of view. Returns are
+//! position-only.
 #![allow(non_snake_case)]
 
 use crate::slam::{FieldOfView, MapParams, Observation, ObservationFrame, StochasticMap};
@@ -9,6 +10,7 @@ use nalgebra::{Matrix6, Vector2, Vector6};
 use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
 
+/// Scenario state (truth).
 pub struct Sim {
     pub rng: rand_pcg::Pcg64,
     pub v: Vector6<f64>,
@@ -21,6 +23,8 @@ pub struct Sim {
 }
 
 impl Sim {
+    /// Truth with targets `targets` (world) and vehicle state `v0`; P_D = 1, no clutter,
+    /// a 90° sector from 0.3 to 10 m.
     pub fn new(seed: u64, targets: Vec<[f64; 2]>, v0: Vector6<f64>) -> Self {
         Sim {
             rng: rand_pcg::Pcg64::seed_from_u64(seed),
@@ -34,6 +38,7 @@ impl Sim {
         }
     }
 
+    /// A map holding only the vehicle at its true initial state (tight covariance).
     pub fn map(&self) -> StochasticMap {
         let P0 = Matrix6::from_diagonal(&Vector6::new(1e-6, 1e-6, 1e-8, 1e-4, 1e-4, 1e-6));
         StochasticMap::new(self.params, self.v, P0).unwrap()
@@ -87,4 +92,53 @@ impl Sim {
         f.fov = Some(self.fov);
         (f, truth)
     }
+}
+
+/// Benchmark fixture: a map of `n_map` targets of which `n_in_view` lie in the field of
+/// view (the rest behind the vehicle), already augmented into the map at their true
+/// positions, and `frames` frames of returns (P_D = 1) plus `clutter` false returns each.
+/// The vehicle creeps forward at 0.05 m/s, frames are 0.2 s apart.
+pub fn steady_state(
+    seed: u64,
+    n_map: usize,
+    n_in_view: usize,
+    clutter: usize,
+    frames: usize,
+) -> (StochasticMap, Vec<ObservationFrame>, FieldOfView) {
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(seed ^ 0x5eed);
+    let n_in_view = n_in_view.min(n_map);
+    let mut targets: Vec<[f64; 2]> = Vec::with_capacity(n_map);
+    // in view: a jittered polar grid in 2–9 m, ±38°, at least ~0.7 m apart
+    let cols = 5usize;
+    let rows = n_in_view.div_ceil(cols).max(1);
+    for k in 0..n_in_view {
+        let (i, j) = (k / cols, k % cols);
+        let r = 2.0 + 7.0 * (i as f64 + 0.5) / rows as f64 + rng.gen_range(-0.1..0.1);
+        let b = (-38.0 + 76.0 * (j as f64 + 0.5) / cols as f64 + rng.gen_range(-2.0..2.0)).to_radians();
+        targets.push([r * b.cos(), r * b.sin()]);
+    }
+    // out of view: behind the vehicle on a grid, 1 m spacing
+    let mut k = 0usize;
+    while targets.len() < n_map {
+        let side = 25usize;
+        targets.push([-2.0 - (k / side) as f64, -12.0 + (k % side) as f64]);
+        k += 1;
+    }
+    let v0 = Vector6::new(0.0, 0.0, 0.0, 0.05, 0.0, 0.0);
+    let mut sim = Sim::new(seed, targets.clone(), v0);
+    sim.clutter = clutter;
+    let mut map = sim.map();
+    let (s, c) = (0.0f64).sin_cos();
+    for p in &targets {
+        let z = Observation::xy(c * p[0] + s * p[1], -s * p[0] + c * p[1]);
+        map.augment(&z).expect("augment");
+    }
+    let mut out = Vec::with_capacity(frames);
+    for k in 0..frames {
+        if k > 0 {
+            sim.advance(0.2);
+        }
+        out.push(sim.frame().0);
+    }
+    (map, out, sim.fov)
 }

@@ -5,5 +5,6 @@
 pub mod frontend;
 pub mod histogram;
 pub mod label;
+pub mod logpolar;
 pub mod median;
 pub mod threshold;

@@ -2,6 +2,7 @@
 //! table is shared with the CPU twin) and knows its entry points.
 
 pub mod frontend;
+pub mod logpolar;
 pub mod median;
 
 /// shaders/frontend_common.wgsl: bindings and helpers shared by the front-end kernels.
@@ -28,6 +29,7 @@ pub fn all_sources() -> Vec<(String, String)> {
             with_common(MEDIAN_WGSL),
         ),
     ];
+    v.push(("logpolar.wgsl".to_string(), logpolar::source()));
     for k in (1..=15).step_by(2) {
         v.push((format!("median.wgsl k={k}"), median::source(k)));
     }

@@ -1,0 +1,211 @@
+//! CPU twin of shaders/logpolar.wgsl: one loop iteration per sector, the same table walk,
+//! disparity code and bitwise radix select, returning the same 4-word records
+//! (see [`crate::gpu::kernels::logpolar`] for the layout).
+
+use crate::gpu::kernels::logpolar::{DISP_LIMIT, DISP_SCALE, MODE_MEAN, RECORD_WORDS};
+
+/// The shader's `disp_code`: 0 = invalid (negative, NaN, ±inf, ≥ [`DISP_LIMIT`]), else
+/// `round_even(d · 16) + 1`; `-0.0` is 0 px.
+#[inline]
+pub fn disp_code(d: f32) -> u32 {
+    let b = d.to_bits();
+    if b == 0x8000_0000 {
+        return 1;
+    }
+    if b >= DISP_LIMIT.to_bits() {
+        return 0;
+    }
+    (d * DISP_SCALE).round_ties_even() as u32 + 1
+}
+
+/// Disparity (pixels) of a code > 0.
+#[inline]
+pub fn code_to_disparity(q: u32) -> f32 {
+    (q - 1) as f32 / DISP_SCALE
+}
+
+#[inline]
+fn intensity_at(image: &[u8], p: u32) -> u32 {
+    image[p as usize] as u32
+}
+
+#[inline]
+fn bit_len(x: u32) -> u32 {
+    32 - x.leading_zeros()
+}
+
+#[inline]
+fn common_prefix(lo: u32, nb: u32) -> u32 {
+    if nb >= 32 {
+        0
+    } else {
+        lo & !((1u32 << nb) - 1)
+    }
+}
+
+/// Runs the kernel over every sector of the CSR table (`offsets`: sectors + 1 entries).
+/// `image` and `disparity` hold one value per pixel. Returns `RECORD_WORDS` per sector.
+pub fn logpolar(
+    offsets: &[u32],
+    pixels: &[u32],
+    image: &[u8],
+    disparity: &[f32],
+    mode: u32,
+) -> Vec<u32> {
+    let sectors = offsets.len().saturating_sub(1);
+    let mut out = vec![0u32; sectors * RECORD_WORDS];
+    for s in 0..sectors {
+        let (a, b) = (offsets[s] as usize, offsets[s + 1] as usize);
+        let o = s * RECORD_WORDS;
+        let n = (b - a) as u32;
+        if n == 0 {
+            continue;
+        }
+        let list = &pixels[a..b];
+        let code = |p: u32| disp_code(disparity[p as usize]);
+        // Pass 0: sums, ranges, valid count.
+        let (mut n_valid, mut lo_i, mut hi_i, mut lo_q, mut hi_q) =
+            (0u32, 255u32, 0u32, u32::MAX, 0u32);
+        let (mut sum_i, mut sum_q_lo, mut sum_q_hi) = (0u32, 0u32, 0u32);
+        for &p in list {
+            let v = intensity_at(image, p);
+            sum_i = sum_i.wrapping_add(v);
+            lo_i = lo_i.min(v);
+            hi_i = hi_i.max(v);
+            let q = code(p);
+            if q != 0 {
+                n_valid += 1;
+                lo_q = lo_q.min(q);
+                hi_q = hi_q.max(q);
+                let t = sum_q_lo.wrapping_add(q);
+                if t < q {
+                    sum_q_hi += 1;
+                }
+                sum_q_lo = t;
+            }
+        }
+        if mode == MODE_MEAN {
+            out[o..o + 4].copy_from_slice(&[sum_i, sum_q_lo, sum_q_hi, n_valid]);
+            continue;
+        }
+        // Lower medians by bitwise radix select, both streams in the same passes.
+        let k_i = (n - 1) / 2;
+        let nb_i = bit_len(lo_i ^ hi_i);
+        let mut pre_i = common_prefix(lo_i, nb_i);
+        let (mut k_q, mut nb_q, mut pre_q) = (0, 0, 0);
+        if n_valid > 0 {
+            k_q = (n_valid - 1) / 2;
+            nb_q = bit_len(lo_q ^ hi_q);
+            pre_q = common_prefix(lo_q, nb_q);
+        }
+        let nb = nb_i.max(nb_q);
+        for bit in (1..=nb).rev() {
+            let m = 1u32 << (bit - 1);
+            let (do_i, do_q) = (bit <= nb_i, bit <= nb_q);
+            let (cand_i, cand_q) = (pre_i | m, pre_q | m);
+            let (mut c_i, mut c_q) = (0u32, 0u32);
+            for &p in list {
+                if do_i {
+                    c_i += (intensity_at(image, p) < cand_i) as u32;
+                }
+                if do_q {
+                    let q = code(p);
+                    c_q += (q != 0 && q < cand_q) as u32;
+                }
+            }
+            if do_i && c_i <= k_i {
+                pre_i = cand_i;
+            }
+            if do_q && c_q <= k_q {
+                pre_q = cand_q;
+            }
+        }
+        let med_q = if n_valid > 0 { pre_q } else { 0 };
+        out[o..o + 4].copy_from_slice(&[pre_i, med_q, 0, n_valid]);
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::gpu::kernels::logpolar::MODE_MEDIAN;
+
+    #[test]
+    fn disparity_codes() {
+        assert_eq!(disp_code(f32::NAN), 0);
+        assert_eq!(disp_code(f32::INFINITY), 0);
+        assert_eq!(disp_code(f32::NEG_INFINITY), 0);
+        assert_eq!(disp_code(-1.0), 0);
+        assert_eq!(disp_code(-1e-30), 0);
+        assert_eq!(disp_code(65536.0), 0);
+        assert_eq!(disp_code(0.0), 1);
+        assert_eq!(disp_code(-0.0), 1);
+        assert_eq!(disp_code(1.0), 17);
+        // Ties go to even: 0.03125 · 16 = 0.5 → 0, 0.09375 · 16 = 1.5 → 2.
+        assert_eq!(disp_code(0.03125), 1);
+        assert_eq!(disp_code(0.09375), 3);
+        assert_eq!(code_to_disparity(disp_code(12.25)), 12.25);
+    }
+
+    /// The radix select equals sorting for random lists with ties and invalid entries.
+    #[test]
+    fn medians_equal_sorting() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(7);
+        for case in 0..200 {
+            let n = rng.gen_range(1..60usize);
+            let image: Vec<u8> = (0..n)
+                .map(|_| {
+                    if case % 3 == 0 {
+                        rng.gen_range(100..104)
+                    } else {
+                        rng.gen()
+                    }
+                })
+                .collect();
+            let disparity: Vec<f32> = (0..n)
+                .map(|_| match rng.gen_range(0..5) {
+                    0 => f32::NAN,
+                    1 => -1.0,
+                    _ => rng.gen_range(0.0..70.0f32),
+                })
+                .collect();
+            let pixels: Vec<u32> = (0..n as u32).collect();
+            let offsets = [0, n as u32];
+            let r = logpolar(&offsets, &pixels, &image, &disparity, MODE_MEDIAN);
+            let mut iv: Vec<u32> = image.iter().map(|&v| v as u32).collect();
+            iv.sort();
+            assert_eq!(r[0], iv[(n - 1) / 2], "case {case}");
+            let mut qv: Vec<u32> = disparity
+                .iter()
+                .map(|&d| disp_code(d))
+                .filter(|&q| q > 0)
+                .collect();
+            qv.sort();
+            assert_eq!(r[3] as usize, qv.len());
+            let want = if qv.is_empty() {
+                0
+            } else {
+                qv[(qv.len() - 1) / 2]
+            };
+            assert_eq!(r[1], want, "case {case}");
+            let m = logpolar(&offsets, &pixels, &image, &disparity, MODE_MEAN);
+            assert_eq!(m[0], iv.iter().sum::<u32>());
+            let sq: u64 = qv.iter().map(|&q| q as u64).sum();
+            assert_eq!(m[1] as u64 | (m[2] as u64) << 32, sq);
+        }
+    }
+
+    #[test]
+    fn code_sum_carries_into_the_high_word() {
+        let n = 5000usize;
+        let image = vec![0u8; n];
+        let disparity = vec![60000.0f32; n];
+        let pixels: Vec<u32> = (0..n as u32).collect();
+        let m = logpolar(&[0, n as u32], &pixels, &image, &disparity, MODE_MEAN);
+        let q = disp_code(60000.0) as u64;
+        assert_eq!(m[1] as u64 | (m[2] as u64) << 32, q * n as u64);
+        assert!(m[2] > 0);
+    }
+}

@@ -1,0 +1,435 @@
+//! `vigil.logpolar`: log-polar foveation on the GPU (shaders/logpolar.wgsl).
+//!
+//! The kernel knows nothing of geometry: it gets a sector → pixel table in CSR form
+//! (`offsets`, `pixels`; built once per geometry by [`crate::vista::fovea`]) and, per frame,
+//! an 8-bit image and an f32 disparity map. It returns one raw 4-word record per sector
+//! (layout in the shader header and [`crate::cpu::logpolar`], its CPU twin, which returns
+//! the same words).
+//!
+//! Buffers: the tables are uploaded once per geometry ([`GpuLogPolar::set_tables`]); the
+//! frame buffers (image, disparity, output, staging) are allocated once per image size and
+//! reused. One submit and one read-back per frame.
+
+use crate::error::GpuError;
+use crate::gpu::context::KernelLayout;
+use crate::gpu::Gpu;
+use bytemuck::{Pod, Zeroable};
+use std::sync::Arc;
+use std::time::Instant;
+
+/// shaders/logpolar.wgsl as written (constants at `@consts` replaced by [`source`]).
+pub const LOGPOLAR_WGSL: &str = include_str!("../../../shaders/logpolar.wgsl");
+
+/// Disparity fixed point: codes are `round_even(d · DISP_SCALE) + 1` (1/16 px).
+pub const DISP_SCALE: f32 = 16.0;
+/// Disparities at or above this (2^16 px) are invalid; its f32 bit pattern is the shader's
+/// `DISP_LIMIT_BITS`.
+pub const DISP_LIMIT: f32 = 65536.0;
+/// Invocations per workgroup (one sector each).
+pub const WG: u32 = 64;
+/// Words per output record.
+pub const RECORD_WORDS: usize = 4;
+
+/// Statistic mode passed to the kernel.
+pub const MODE_MEDIAN: u32 = 0;
+/// Sums (for means) instead of medians.
+pub const MODE_MEAN: u32 = 1;
+
+/// Mirrors `LogPolarParams` in shaders/logpolar.wgsl (4 × u32 = 16 bytes).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq, Eq)]
+pub struct LogPolarParams {
+    pub sectors: u32,
+    /// [`MODE_MEDIAN`] or [`MODE_MEAN`].
+    pub mode: u32,
+    pub pad0: u32,
+    pub pad1: u32,
+}
+
+/// WGSL source with the shared constants emitted from the Rust ones above.
+pub fn source() -> String {
+    let consts = format!(
+        "const DISP_SCALE: f32 = {DISP_SCALE:.1};\nconst DISP_LIMIT_BITS: u32 = {:#x}u;\nconst WG: u32 = {WG}u;\n",
+        DISP_LIMIT.to_bits()
+    );
+    let start = LOGPOLAR_WGSL.find("// @consts\n").expect("@consts marker") + 11;
+    let end = LOGPOLAR_WGSL.find("// @end\n").expect("@end marker");
+    format!(
+        "{}{}{}",
+        &LOGPOLAR_WGSL[..start],
+        consts,
+        &LOGPOLAR_WGSL[end..]
+    )
+}
+
+/// Wall-time split of one profiled frame (each phase submitted and waited for on its own).
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct LogPolarTiming {
+    /// Queue writes of image + disparity and their completion.
+    pub upload_ms: f64,
+    /// The compute pass alone.
+    pub kernel_ms: f64,
+    /// Copy of the records to the staging buffer, map and copy out.
+    pub readback_ms: f64,
+}
+
+struct TableBufs {
+    id: u64,
+    n_pixels: usize,
+    sectors: usize,
+    offsets: wgpu::Buffer,
+    pixels: wgpu::Buffer,
+}
+
+struct FrameBufs {
+    n_pixels: usize,
+    sectors: usize,
+    params: wgpu::Buffer,
+    image: wgpu::Buffer,
+    disp: wgpu::Buffer,
+    out: wgpu::Buffer,
+    staging: wgpu::Buffer,
+    bind: wgpu::BindGroup,
+    table_id: u64,
+}
+
+/// GPU log-polar kernel. Holds scratch only: pipeline (via the [`Gpu`] cache) and buffers.
+pub struct GpuLogPolar {
+    gpu: Arc<Gpu>,
+    layout: Arc<KernelLayout>,
+    tables: Option<TableBufs>,
+    frame: Option<FrameBufs>,
+    padded: Vec<u8>,
+}
+
+impl GpuLogPolar {
+    pub fn new(gpu: Arc<Gpu>) -> Self {
+        let storage = |binding: u32, read_only: bool| wgpu::BindGroupLayoutEntry {
+            binding,
+            visibility: wgpu::ShaderStages::COMPUTE,
+            ty: wgpu::BindingType::Buffer {
+                ty: wgpu::BufferBindingType::Storage { read_only },
+                has_dynamic_offset: false,
+                min_binding_size: None,
+            },
+            count: None,
+        };
+        let layout = gpu.layout(
+            "vigil.logpolar.layout",
+            &[
+                wgpu::BindGroupLayoutEntry {
+                    binding: 0,
+                    visibility: wgpu::ShaderStages::COMPUTE,
+                    ty: wgpu::BindingType::Buffer {
+                        ty: wgpu::BufferBindingType::Uniform,
+                        has_dynamic_offset: false,
+                        min_binding_size: None,
+                    },
+                    count: None,
+                },
+                storage(1, true),
+                storage(2, true),
+                storage(3, true),
+                storage(4, true),
+                storage(5, false),
+            ],
+        );
+        Self {
+            gpu,
+            layout,
+            tables: None,
+            frame: None,
+            padded: Vec::new(),
+        }
+    }
+
+    /// The id of the tables currently on the GPU (as given to [`Self::set_tables`]).
+    pub fn table_id(&self) -> Option<u64> {
+        self.tables.as_ref().map(|t| t.id)
+    }
+
+    /// Uploads a sector → pixel table for images of `n_pixels` pixels. `offsets` has
+    /// `sectors + 1` entries (non-decreasing, last = `pixels.len()`), every pixel index is
+    /// `< n_pixels`. `id` names the table; uploading the same id again is a no-op.
+    pub fn set_tables(
+        &mut self,
+        id: u64,
+        n_pixels: usize,
+        offsets: &[u32],
+        pixels: &[u32],
+    ) -> Result<(), GpuError> {
+        if self.tables.as_ref().is_some_and(|t| t.id == id) {
+            return Ok(());
+        }
+        let sectors = offsets.len().checked_sub(1).ok_or(GpuError::Param {
+            field: "offsets",
+            reason: "needs at least one entry".into(),
+        })?;
+        if offsets.last().copied() != Some(pixels.len() as u32) {
+            return Err(GpuError::Param {
+                field: "offsets",
+                reason: format!(
+                    "last offset {:?} != pixel table length {}",
+                    offsets.last(),
+                    pixels.len()
+                ),
+            });
+        }
+        if sectors as u64 > (self.gpu.info.max_compute_workgroups_per_dimension as u64) * WG as u64
+        {
+            return Err(GpuError::Param {
+                field: "sectors",
+                reason: format!("{sectors} sectors exceed one dispatch dimension"),
+            });
+        }
+        self.gpu
+            .check_binding("log-polar pixel table", pixels.len() as u64 * 4)?;
+        self.gpu
+            .check_binding("log-polar disparity buffer", n_pixels as u64 * 4)?;
+        let d = &self.gpu.device;
+        use wgpu::BufferUsages as U;
+        let mk = |label: &str, data: &[u32]| {
+            let b = d.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(label),
+                size: (data.len() as u64 * 4).max(16),
+                usage: U::STORAGE | U::COPY_DST,
+                mapped_at_creation: false,
+            });
+            if !data.is_empty() {
+                self.gpu
+                    .queue
+                    .write_buffer(&b, 0, bytemuck::cast_slice(data));
+            }
+            b
+        };
+        let offsets_buf = mk("vigil.logpolar.offsets", offsets);
+        let pixels_buf = mk("vigil.logpolar.pixels", pixels);
+        self.tables = Some(TableBufs {
+            id,
+            n_pixels,
+            sectors,
+            offsets: offsets_buf,
+            pixels: pixels_buf,
+        });
+        Ok(())
+    }
+
+    fn ensure_frame(&mut self) -> Result<(), GpuError> {
+        let t = self.tables.as_ref().ok_or(GpuError::Param {
+            field: "tables",
+            reason: "set_tables was not called".into(),
+        })?;
+        if let Some(f) = &self.frame {
+            if f.table_id == t.id && f.n_pixels == t.n_pixels && f.sectors == t.sectors {
+                return Ok(());
+            }
+        }
+        let d = &self.gpu.device;
+        use wgpu::BufferUsages as U;
+        let mk = |label: &str, size: u64, usage: wgpu::BufferUsages| {
+            d.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(label),
+                size: size.max(16),
+                usage,
+                mapped_at_creation: false,
+            })
+        };
+        // Reuse same-sized frame buffers when only the tables changed.
+        let (params, image, disp, out, staging) = match self.frame.take() {
+            Some(f) if f.n_pixels == t.n_pixels && f.sectors == t.sectors => {
+                (f.params, f.image, f.disp, f.out, f.staging)
+            }
+            _ => {
+                let rec = (t.sectors * RECORD_WORDS * 4) as u64;
+                (
+                    mk("vigil.logpolar.params", 16, U::UNIFORM | U::COPY_DST),
+                    mk(
+                        "vigil.logpolar.image",
+                        t.n_pixels.div_ceil(4) as u64 * 4,
+                        U::STORAGE | U::COPY_DST,
+                    ),
+                    mk(
+                        "vigil.logpolar.disp",
+                        t.n_pixels as u64 * 4,
+                        U::STORAGE | U::COPY_DST,
+                    ),
+                    mk("vigil.logpolar.out", rec, U::STORAGE | U::COPY_SRC),
+                    mk("vigil.logpolar.staging", rec, U::MAP_READ | U::COPY_DST),
+                )
+            }
+        };
+        fn entry(binding: u32, b: &wgpu::Buffer) -> wgpu::BindGroupEntry<'_> {
+            wgpu::BindGroupEntry {
+                binding,
+                resource: b.as_entire_binding(),
+            }
+        }
+        let bind = d.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("vigil.logpolar.bind"),
+            layout: &self.layout.bind_group,
+            entries: &[
+                entry(0, &params),
+                entry(1, &t.offsets),
+                entry(2, &t.pixels),
+                entry(3, &image),
+                entry(4, &disp),
+                entry(5, &out),
+            ],
+        });
+        self.frame = Some(FrameBufs {
+            n_pixels: t.n_pixels,
+            sectors: t.sectors,
+            params,
+            image,
+            disp,
+            out,
+            staging,
+            bind,
+            table_id: t.id,
+        });
+        Ok(())
+    }
+
+    fn upload(&mut self, image: &[u8], disparity: &[f32], mode: u32) -> Result<(), GpuError> {
+        self.ensure_frame()?;
+        let f = self.frame.as_ref().expect("ensured");
+        if image.len() != f.n_pixels || disparity.len() != f.n_pixels {
+            return Err(GpuError::Param {
+                field: "image/disparity",
+                reason: format!(
+                    "{} intensities and {} disparities for a table over {} pixels",
+                    image.len(),
+                    disparity.len(),
+                    f.n_pixels
+                ),
+            });
+        }
+        let p = LogPolarParams {
+            sectors: f.sectors as u32,
+            mode,
+            pad0: 0,
+            pad1: 0,
+        };
+        let q = &self.gpu.queue;
+        q.write_buffer(&f.params, 0, bytemuck::bytes_of(&p));
+        if image.len() % 4 == 0 {
+            q.write_buffer(&f.image, 0, image);
+        } else {
+            self.padded.clear();
+            self.padded.extend_from_slice(image);
+            self.padded.resize(image.len().div_ceil(4) * 4, 0);
+            q.write_buffer(&f.image, 0, &self.padded);
+        }
+        q.write_buffer(&f.disp, 0, bytemuck::cast_slice(disparity));
+        Ok(())
+    }
+
+    fn encode_pass(&self, enc: &mut wgpu::CommandEncoder) {
+        let f = self.frame.as_ref().expect("ensured");
+        let pl = self.gpu.pipeline_with_layout(
+            "vigil.logpolar",
+            "logpolar",
+            Some(&self.layout.pipeline),
+            source,
+        );
+        let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: Some("vigil.logpolar"),
+            timestamp_writes: None,
+        });
+        pass.set_pipeline(&pl);
+        pass.set_bind_group(0, &f.bind, &[]);
+        pass.dispatch_workgroups((f.sectors as u32).div_ceil(WG).max(1), 1, 1);
+    }
+
+    fn encode_copy(&self, enc: &mut wgpu::CommandEncoder) -> u64 {
+        let f = self.frame.as_ref().expect("ensured");
+        let len = (f.sectors * RECORD_WORDS * 4) as u64;
+        if len > 0 {
+            enc.copy_buffer_to_buffer(&f.out, 0, &f.staging, 0, len);
+        }
+        len
+    }
+
+    fn read(&self, len: u64) -> Result<Vec<u32>, GpuError> {
+        if len == 0 {
+            return Ok(Vec::new());
+        }
+        let f = self.frame.as_ref().expect("ensured");
+        let bytes = self.gpu.read_buffer(&f.staging, len)?;
+        Ok(bytemuck::pod_collect_to_vec(&bytes))
+    }
+
+    fn encoder(&self) -> wgpu::CommandEncoder {
+        self.gpu
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("vigil.logpolar"),
+            })
+    }
+
+    /// One frame: upload, one pass, one read-back. Returns `RECORD_WORDS` words per sector.
+    /// `image` and `disparity` hold one value per pixel, in the pixel order of the table.
+    pub fn run(
+        &mut self,
+        image: &[u8],
+        disparity: &[f32],
+        mode: u32,
+    ) -> Result<Vec<u32>, GpuError> {
+        self.upload(image, disparity, mode)?;
+        let mut enc = self.encoder();
+        self.encode_pass(&mut enc);
+        let len = self.encode_copy(&mut enc);
+        self.gpu.queue.submit(Some(enc.finish()));
+        self.read(len)
+    }
+
+    /// As [`Self::run`], with each phase submitted and waited for separately and timed.
+    pub fn run_profiled(
+        &mut self,
+        image: &[u8],
+        disparity: &[f32],
+        mode: u32,
+    ) -> Result<(Vec<u32>, LogPolarTiming), GpuError> {
+        let t0 = Instant::now();
+        self.upload(image, disparity, mode)?;
+        self.gpu.queue.submit(None);
+        self.gpu.wait()?;
+        let t1 = Instant::now();
+        let mut enc = self.encoder();
+        self.encode_pass(&mut enc);
+        self.gpu.queue.submit(Some(enc.finish()));
+        self.gpu.wait()?;
+        let t2 = Instant::now();
+        let mut enc = self.encoder();
+        let len = self.encode_copy(&mut enc);
+        self.gpu.queue.submit(Some(enc.finish()));
+        let words = self.read(len)?;
+        let t3 = Instant::now();
+        let ms = |a: Instant, b: Instant| (b - a).as_secs_f64() * 1e3;
+        Ok((
+            words,
+            LogPolarTiming {
+                upload_ms: ms(t0, t1),
+                kernel_ms: ms(t1, t2),
+                readback_ms: ms(t2, t3),
+            },
+        ))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn constants_are_emitted() {
+        let s = source();
+        assert!(
+            s.contains("const DISP_LIMIT_BITS: u32 = 0x47800000u;"),
+            "{s}"
+        );
+        assert!(s.contains("const DISP_SCALE: f32 = 16.0;"));
+        assert!(s.contains("@workgroup_size(WG, 1, 1)"));
+        assert_eq!(std::mem::size_of::<LogPolarParams>(), 16);
+    }
+}

@@ -1,0 +1,757 @@
+//! Log-polar foveation (SPEC 2.2): an image and its disparity map resampled onto a
+//! `rings × wedges` log-polar grid, each sector represented by the median (or mean) of its
+//! pixels' intensities and of their valid disparities.
+//!
+//! # Geometry
+//! Image coordinates are continuous, pixel `(x, y)` covering `[x, x+1) × [y, y+1)`, so a
+//! pixel's centre is `(x + ½, y + ½)`. Around the centre `c` (default: the image centre
+//! `(w/2, h/2)`), with `ρ₀` = [`LogPolarGeometry::fovea_radius`] and
+//! `R` = [`LogPolarGeometry::max_radius`] (default: the distance from `c` to the nearest
+//! image edge, so every sector lies inside the image), a pixel at distance `r` and angle
+//! `θ = atan2(y − c_y, x − c_x)` falls into
+//! ```text
+//! ring  = 0                                          if r < ρ₀       (the fovea disc)
+//!       = 1 + ⌊(rings − 1) · ln(r/ρ₀) / ln(R/ρ₀)⌋      if ρ₀ ≤ r < R   (log-spaced rings)
+//!       = none                                       if r ≥ R        (not sampled)
+//! wedge = ⌊wedges · θ / 2π⌋,  θ ∈ [0, 2π)
+//! sector = ring · wedges + wedge                     (ring-major, as the affinity graph)
+//! ```
+//! **[choice]** Ring 0 is the fovea disc, split into the wedges like every ring (a pie);
+//! rings `1 … rings−1` grow geometrically by `q = (R/ρ₀)^(1/(rings−1))`, ring `k ≥ 1`
+//! spanning `[ρ₀ q^(k−1), ρ₀ q^k)`. Wedge 0 starts on the +x axis; on screen (y down)
+//! wedges run clockwise. Near the centre a sector can be smaller than a pixel and hold no
+//! pixel at all: such a sector is **sampled** at the pixel nearest its centre point
+//! (`counts = 0` marks it), so the inner rings are read at full image resolution and
+//! every sector has a value. The default fovea radius `wedges / 2π` makes the first log
+//! ring's arc about one pixel wide. With `R` beyond the nearest edge (up to the farthest
+//! corner) sectors outside the image are sampled at the nearest in-image pixel (border
+//! replicate).
+//!
+//! # Tables
+//! [`LogPolarTables`] are computed once per (image size, geometry) in `f64` on the CPU:
+//! `sector_of_pixel` (the inverse map, for display), and the sector → pixel lists in CSR
+//! form (`offsets`, `pixels`, pixels of a sector in raster order) that the GPU kernel and
+//! its CPU twin both walk, so they see the same pixels. [`Foveator`] caches them and
+//! uploads them to the GPU once.
+//!
+//! # Statistics
+//! Intensity: lower median (rank ⌊(n−1)/2⌋) of the sector's 8-bit values, or their mean.
+//! Disparity: input `f32` pixels; a disparity is **valid** when it is finite, ≥ 0 and
+//! < 65536 px (NaN, ±∞ and negative values, e.g. `-1`, mark invalid pixels; 0 is valid).
+//! Valid values are quantised to 1/16 px (`round_ties_even(16 d)`), and the sector takes
+//! the lower median of the quantised values (or their mean); a sector with no valid
+//! disparity gets `NaN`. The medians are exact on both backends (integer arithmetic).
+
+use crate::cpu::logpolar::code_to_disparity;
+use crate::error::{GpuError, ImageError};
+use crate::gpu::kernels::logpolar::{
+    GpuLogPolar, LogPolarTiming, DISP_SCALE, MODE_MEAN, MODE_MEDIAN, RECORD_WORDS,
+};
+use crate::gpu::Exec;
+use crate::image::{Gray8, GrayF32};
+use std::f64::consts::TAU;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+
+/// Largest grid accepted (sectors).
+pub const MAX_SECTORS: usize = 1 << 22;
+/// Largest sector accepted (pixels), so that 8-bit sums fit 32 bits.
+pub const MAX_SECTOR_PIXELS: usize = 1 << 24;
+/// `sector_of_pixel` value of a pixel outside `max_radius`.
+pub const NO_SECTOR: u32 = u32::MAX;
+
+/// Errors of the foveation.
+#[derive(Debug, thiserror::Error)]
+pub enum FoveaError {
+    #[error("log-polar geometry: {field} = {value}: {reason}")]
+    Geometry {
+        field: &'static str,
+        value: f64,
+        reason: String,
+    },
+    #[error(transparent)]
+    Image(#[from] ImageError),
+    #[error(transparent)]
+    Gpu(#[from] GpuError),
+}
+
+fn geo_err(field: &'static str, value: f64, reason: impl Into<String>) -> FoveaError {
+    FoveaError::Geometry {
+        field,
+        value,
+        reason: reason.into(),
+    }
+}
+
+/// Parameters of the log-polar grid (see the module docs for the mapping).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct LogPolarGeometry {
+    /// Number of rings (≥ 1), ring 0 being the fovea disc.
+    pub rings: usize,
+    /// Number of wedges (≥ 1).
+    pub wedges: usize,
+    /// Radius ρ₀ of the fovea disc in pixels (> 0, < max radius).
+    pub fovea_radius: f64,
+    /// Centre `(x, y)` in continuous image coordinates; `None` = image centre.
+    pub centre: Option<(f64, f64)>,
+    /// Outer radius R in pixels; `None` = distance from the centre to the nearest edge.
+    pub max_radius: Option<f64>,
+}
+
+impl LogPolarGeometry {
+    /// `rings × wedges` with the default fovea radius `wedges / 2π` (at least 1 px), the
+    /// image centre and the inscribed radius.
+    pub fn new(rings: usize, wedges: usize) -> Self {
+        Self {
+            rings,
+            wedges,
+            fovea_radius: (wedges as f64 / TAU).max(1.0),
+            centre: None,
+            max_radius: None,
+        }
+    }
+
+    /// Number of sectors.
+    pub fn sectors(&self) -> usize {
+        self.rings.saturating_mul(self.wedges)
+    }
+
+    /// Checks the geometry against a `width × height` image and returns
+    /// `(centre x, centre y, ρ₀, R)`.
+    pub fn resolve(&self, width: usize, height: usize) -> Result<(f64, f64, f64, f64), FoveaError> {
+        crate::image::check_size("log-polar image", width, height)?;
+        let (w, h) = (width as f64, height as f64);
+        if self.rings == 0 {
+            return Err(geo_err("rings", 0.0, "must be at least 1"));
+        }
+        if self.wedges == 0 {
+            return Err(geo_err("wedges", 0.0, "must be at least 1"));
+        }
+        if self
+            .rings
+            .checked_mul(self.wedges)
+            .map_or(true, |s| s > MAX_SECTORS)
+        {
+            return Err(geo_err(
+                "rings * wedges",
+                self.rings as f64 * self.wedges as f64,
+                format!("at most {MAX_SECTORS} sectors"),
+            ));
+        }
+        let (cx, cy) = self.centre.unwrap_or((w / 2.0, h / 2.0));
+        if !(cx.is_finite() && (0.0..=w).contains(&cx)) {
+            return Err(geo_err(
+                "centre.x",
+                cx,
+                format!("centre outside the image (x must lie in [0, {w}])"),
+            ));
+        }
+        if !(cy.is_finite() && (0.0..=h).contains(&cy)) {
+            return Err(geo_err(
+                "centre.y",
+                cy,
+                format!("centre outside the image (y must lie in [0, {h}])"),
+            ));
+        }
+        let rho0 = self.fovea_radius;
+        if !(rho0.is_finite() && rho0 > 0.0) {
+            return Err(geo_err("fovea_radius", rho0, "must be finite and > 0"));
+        }
+        let far = cx.max(w - cx).hypot(cy.max(h - cy));
+        let r = match self.max_radius {
+            Some(r) => {
+                if !(r.is_finite() && r > 0.0) {
+                    return Err(geo_err("max_radius", r, "must be finite and > 0"));
+                }
+                if r > far + 1e-9 {
+                    return Err(geo_err(
+                        "max_radius",
+                        r,
+                        format!("beyond the farthest image corner ({far:.2} px from the centre)"),
+                    ));
+                }
+                r
+            }
+            None => cx.min(w - cx).min(cy).min(h - cy),
+        };
+        if rho0 >= r {
+            return Err(geo_err(
+                "fovea_radius",
+                rho0,
+                format!(
+                    "larger than the image: must be below the max radius {r:.2} px{}",
+                    if self.max_radius.is_none() {
+                        " (distance from the centre to the nearest edge; set max_radius)"
+                    } else {
+                        ""
+                    }
+                ),
+            ));
+        }
+        Ok((cx, cy, rho0, r))
+    }
+}
+
+impl Default for LogPolarGeometry {
+    /// 64 rings × 128 wedges, fovea radius 128/2π ≈ 20.4 px.
+    fn default() -> Self {
+        Self::new(64, 128)
+    }
+}
+
+/// Sector ↔ pixel tables of one (image size, geometry). See the module docs.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LogPolarTables {
+    pub width: usize,
+    pub height: usize,
+    pub rings: usize,
+    pub wedges: usize,
+    /// Resolved centre `(x, y)`.
+    pub centre: (f64, f64),
+    /// ρ₀ (px).
+    pub fovea_radius: f64,
+    /// R (px).
+    pub max_radius: f64,
+    /// Ring growth factor `q` (1 with a single ring).
+    pub ring_ratio: f64,
+    /// Sector of each pixel (row-major), [`NO_SECTOR`] outside R. The inverse map.
+    pub sector_of_pixel: Vec<u32>,
+    /// CSR offsets into `pixels`, `sectors + 1` entries.
+    pub offsets: Vec<u32>,
+    /// Pixel indices (`y · width + x`) of each sector in raster order; an empty sector
+    /// holds the one pixel nearest its centre point.
+    pub pixels: Vec<u32>,
+    /// Pixels that map to each sector (0 = sampled at the nearest pixel).
+    pub counts: Vec<u32>,
+    /// Unique id of this table (the GPU copy is keyed by it).
+    pub id: u64,
+}
+
+static NEXT_TABLE_ID: AtomicU64 = AtomicU64::new(1);
+
+impl LogPolarTables {
+    /// Builds the tables for a `width × height` image.
+    pub fn build(width: usize, height: usize, g: &LogPolarGeometry) -> Result<Self, FoveaError> {
+        let (cx, cy, rho0, rmax) = g.resolve(width, height)?;
+        let (rings, wedges) = (g.rings, g.wedges);
+        let sectors = rings * wedges;
+        let log_span = (rmax / rho0).ln();
+        let ring_ratio = if rings > 1 {
+            (log_span / (rings - 1) as f64).exp()
+        } else {
+            1.0
+        };
+        let mut sector_of_pixel = vec![NO_SECTOR; width * height];
+        let mut counts = vec![0u32; sectors];
+        for y in 0..height {
+            let dy = y as f64 + 0.5 - cy;
+            for x in 0..width {
+                let dx = x as f64 + 0.5 - cx;
+                let r = dx.hypot(dy);
+                let ring = if r < rho0 {
+                    0
+                } else if r < rmax && rings > 1 {
+                    let k = ((rings - 1) as f64 * (r / rho0).ln() / log_span).floor() as usize;
+                    1 + k.min(rings - 2)
+                } else {
+                    continue;
+                };
+                let mut t = dy.atan2(dx) / TAU;
+                if t < 0.0 {
+                    t += 1.0;
+                }
+                let wedge = ((t * wedges as f64).floor() as usize).min(wedges - 1);
+                let s = ring * wedges + wedge;
+                sector_of_pixel[y * width + x] = s as u32;
+                counts[s] += 1;
+            }
+        }
+        if let Some(&big) = counts.iter().max() {
+            if big as usize > MAX_SECTOR_PIXELS {
+                return Err(geo_err(
+                    "rings * wedges",
+                    sectors as f64,
+                    format!("a sector holds {big} pixels (at most {MAX_SECTOR_PIXELS}); use more sectors"),
+                ));
+            }
+        }
+        let mut offsets = Vec::with_capacity(sectors + 1);
+        offsets.push(0u32);
+        let mut total = 0u32;
+        for &c in &counts {
+            total += c.max(1);
+            offsets.push(total);
+        }
+        let mut pixels = vec![0u32; total as usize];
+        let mut fill: Vec<u32> = offsets[..sectors].to_vec();
+        for (p, &s) in sector_of_pixel.iter().enumerate() {
+            if s != NO_SECTOR {
+                pixels[fill[s as usize] as usize] = p as u32;
+                fill[s as usize] += 1;
+            }
+        }
+        let mut t = Self {
+            width,
+            height,
+            rings,
+            wedges,
+            centre: (cx, cy),
+            fovea_radius: rho0,
+            max_radius: rmax,
+            ring_ratio,
+            sector_of_pixel,
+            offsets,
+            pixels,
+            counts,
+            id: NEXT_TABLE_ID.fetch_add(1, Ordering::Relaxed),
+        };
+        for s in 0..sectors {
+            if t.counts[s] == 0 {
+                let (x, y) = t.sector_centre(s);
+                let px = (x.floor().max(0.0) as usize).min(width - 1);
+                let py = (y.floor().max(0.0) as usize).min(height - 1);
+                t.pixels[t.offsets[s] as usize] = (py * width + px) as u32;
+            }
+        }
+        Ok(t)
+    }
+
+    /// Number of sectors.
+    pub fn sectors(&self) -> usize {
+        self.rings * self.wedges
+    }
+
+    /// `[inner, outer)` radius of ring `ring` in pixels.
+    pub fn ring_radii(&self, ring: usize) -> (f64, f64) {
+        if ring == 0 {
+            (0.0, self.fovea_radius)
+        } else {
+            let q = self.ring_ratio;
+            (
+                self.fovea_radius * q.powi(ring as i32 - 1),
+                self.fovea_radius * q.powi(ring as i32),
+            )
+        }
+    }
+
+    /// Centre point of sector `s` in image coordinates: radius `ρ₀/2` in the fovea disc,
+    /// the geometric mean of the ring's radii elsewhere; the wedge's middle angle.
+    pub fn sector_centre(&self, s: usize) -> (f64, f64) {
+        let (ring, wedge) = (s / self.wedges, s % self.wedges);
+        let (r0, r1) = self.ring_radii(ring);
+        let r = if ring == 0 {
+            r1 / 2.0
+        } else {
+            (r0 * r1).sqrt()
+        };
+        let a = (wedge as f64 + 0.5) * TAU / self.wedges as f64;
+        (self.centre.0 + r * a.cos(), self.centre.1 + r * a.sin())
+    }
+
+    /// The inverse mapping: one value per image pixel, the value of its sector, or
+    /// `background` outside R.
+    pub fn inverse<T: Copy>(&self, values: &[T], background: T) -> Vec<T> {
+        self.sector_of_pixel
+            .iter()
+            .map(|&s| {
+                if s == NO_SECTOR {
+                    background
+                } else {
+                    values[s as usize]
+                }
+            })
+            .collect()
+    }
+}
+
+/// Which statistic represents a sector.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+pub enum Stat {
+    /// Lower median (exact on both backends).
+    #[default]
+    Median,
+    /// Arithmetic mean.
+    Mean,
+}
+
+/// The foveated image: one value per sector, ring-major (`ring · wedges + wedge`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Fovea {
+    pub rings: usize,
+    pub wedges: usize,
+    pub stat: Stat,
+    /// Sector intensity (grey levels).
+    pub intensity: Vec<f32>,
+    /// Sector disparity (px); `NaN` = no valid disparity in the sector.
+    pub disparity: Vec<f32>,
+    /// Pixels mapped to each sector (0 = sampled at the pixel nearest its centre).
+    pub counts: Vec<u32>,
+    /// Pixels with a valid disparity among those the sector was computed from.
+    pub valid: Vec<u32>,
+}
+
+impl Fovea {
+    /// Builds the fovea from the kernel's raw records (shared by both backends).
+    pub fn from_records(records: &[u32], tables: &LogPolarTables, stat: Stat) -> Self {
+        let n = tables.sectors();
+        let (mut intensity, mut disparity, mut valid) = (
+            Vec::with_capacity(n),
+            Vec::with_capacity(n),
+            Vec::with_capacity(n),
+        );
+        for s in 0..n {
+            let r = &records[s * RECORD_WORDS..(s + 1) * RECORD_WORDS];
+            let len = (tables.offsets[s + 1] - tables.offsets[s]) as f64;
+            let nv = r[3];
+            valid.push(nv);
+            match stat {
+                Stat::Median => {
+                    intensity.push(r[0] as f32);
+                    disparity.push(if nv == 0 {
+                        f32::NAN
+                    } else {
+                        code_to_disparity(r[1])
+                    });
+                }
+                Stat::Mean => {
+                    intensity.push((r[0] as f64 / len) as f32);
+                    let sum = r[1] as u64 | (r[2] as u64) << 32;
+                    disparity.push(if nv == 0 {
+                        f32::NAN
+                    } else {
+                        ((sum - nv as u64) as f64 / (nv as f64 * DISP_SCALE as f64)) as f32
+                    });
+                }
+            }
+        }
+        Self {
+            rings: tables.rings,
+            wedges: tables.wedges,
+            stat,
+            intensity,
+            disparity,
+            counts: tables.counts.clone(),
+            valid,
+        }
+    }
+
+    /// Intensity mapped back to the image (rounded; 0 outside R).
+    pub fn intensity_image(&self, tables: &LogPolarTables) -> Gray8 {
+        let v: Vec<u8> = self
+            .intensity
+            .iter()
+            .map(|&i| i.round().clamp(0.0, 255.0) as u8)
+            .collect();
+        Gray8 {
+            width: tables.width,
+            height: tables.height,
+            data: tables.inverse(&v, 0),
+        }
+    }
+
+    /// Disparity mapped back to the image, scaled so that `d_max` is 255 (`None`: the
+    /// largest sector disparity); no valid disparity and outside R are 0.
+    pub fn disparity_image(&self, tables: &LogPolarTables, d_max: Option<f32>) -> Gray8 {
+        let top = d_max
+            .unwrap_or_else(|| {
+                self.disparity
+                    .iter()
+                    .copied()
+                    .filter(|d| !d.is_nan())
+                    .fold(0.0, f32::max)
+            })
+            .max(1e-6);
+        let v: Vec<u8> = self
+            .disparity
+            .iter()
+            .map(|&d| {
+                if d.is_nan() {
+                    0
+                } else {
+                    (d / top * 255.0).round().clamp(0.0, 255.0) as u8
+                }
+            })
+            .collect();
+        Gray8 {
+            width: tables.width,
+            height: tables.height,
+            data: tables.inverse(&v, 0),
+        }
+    }
+
+    /// The cortical (log-polar) image: one row per ring, one column per wedge.
+    pub fn cortical_image(&self) -> Gray8 {
+        Gray8 {
+            width: self.wedges,
+            height: self.rings,
+            data: self
+                .intensity
+                .iter()
+                .map(|&i| i.round().clamp(0.0, 255.0) as u8)
+                .collect(),
+        }
+    }
+}
+
+/// Foveates images on the GPU or with the CPU twin. Holds scratch only: the tables of the
+/// last geometry and the GPU buffers.
+pub struct Foveator {
+    exec: Exec,
+    tables: Option<(LogPolarGeometry, Arc<LogPolarTables>)>,
+    gpu: Option<GpuLogPolar>,
+}
+
+impl Foveator {
+    pub fn new(exec: &Exec) -> Self {
+        Self {
+            exec: exec.clone(),
+            tables: None,
+            gpu: exec.gpu().map(|g| GpuLogPolar::new(g.clone())),
+        }
+    }
+
+    /// Where the kernel runs ("adapter (backend, type)" or "CPU reference").
+    pub fn describe(&self) -> String {
+        self.exec.describe()
+    }
+
+    /// The tables for this image size and geometry (built on first use, then cached).
+    pub fn tables(
+        &mut self,
+        width: usize,
+        height: usize,
+        g: &LogPolarGeometry,
+    ) -> Result<Arc<LogPolarTables>, FoveaError> {
+        if let Some((cg, t)) = &self.tables {
+            if cg == g && t.width == width && t.height == height {
+                return Ok(t.clone());
+            }
+        }
+        let t = Arc::new(LogPolarTables::build(width, height, g)?);
+        self.tables = Some((*g, t.clone()));
+        Ok(t)
+    }
+
+    fn prepare(
+        &mut self,
+        image: &Gray8,
+        disparity: &GrayF32,
+        g: &LogPolarGeometry,
+    ) -> Result<Arc<LogPolarTables>, FoveaError> {
+        image.same_size(disparity, "foveation: image vs disparity map")?;
+        let t = self.tables(image.width, image.height, g)?;
+        if let Some(k) = &mut self.gpu {
+            k.set_tables(t.id, t.width * t.height, &t.offsets, &t.pixels)?;
+        }
+        Ok(t)
+    }
+
+    /// The kernel's raw 4-word records per sector (the GPU-vs-CPU comparison point).
+    pub fn records(
+        &mut self,
+        image: &Gray8,
+        disparity: &GrayF32,
+        g: &LogPolarGeometry,
+        stat: Stat,
+    ) -> Result<Vec<u32>, FoveaError> {
+        let t = self.prepare(image, disparity, g)?;
+        let mode = mode_of(stat);
+        Ok(match &mut self.gpu {
+            Some(k) => k.run(&image.data, &disparity.data, mode)?,
+            None => crate::cpu::logpolar::logpolar(
+                &t.offsets,
+                &t.pixels,
+                &image.data,
+                &disparity.data,
+                mode,
+            ),
+        })
+    }
+
+    /// Foveates `image` and `disparity` (same size) onto the grid `g`.
+    pub fn foveate(
+        &mut self,
+        image: &Gray8,
+        disparity: &GrayF32,
+        g: &LogPolarGeometry,
+        stat: Stat,
+    ) -> Result<Fovea, FoveaError> {
+        let rec = self.records(image, disparity, g, stat)?;
+        let t = self.tables(image.width, image.height, g)?;
+        Ok(Fovea::from_records(&rec, &t, stat))
+    }
+
+    /// As [`Self::foveate`], with the GPU cost split into upload / kernel / read-back
+    /// (`None` on the CPU backend). Slower than `foveate` (three submits and waits).
+    pub fn foveate_profiled(
+        &mut self,
+        image: &Gray8,
+        disparity: &GrayF32,
+        g: &LogPolarGeometry,
+        stat: Stat,
+    ) -> Result<(Fovea, Option<LogPolarTiming>), FoveaError> {
+        let t = self.prepare(image, disparity, g)?;
+        let mode = mode_of(stat);
+        let (rec, timing) = match &mut self.gpu {
+            Some(k) => {
+                let (r, tm) = k.run_profiled(&image.data, &disparity.data, mode)?;
+                (r, Some(tm))
+            }
+            None => (
+                crate::cpu::logpolar::logpolar(
+                    &t.offsets,
+                    &t.pixels,
+                    &image.data,
+                    &disparity.data,
+                    mode,
+                ),
+                None,
+            ),
+        };
+        Ok((Fovea::from_records(&rec, &t, stat), timing))
+    }
+}
+
+fn mode_of(stat: Stat) -> u32 {
+    match stat {
+        Stat::Median => MODE_MEDIAN,
+        Stat::Mean => MODE_MEAN,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_pixel_inside_r_has_one_sector_and_lists_agree() {
+        let g = LogPolarGeometry::new(16, 32);
+        let t = LogPolarTables::build(97, 61, &g).unwrap();
+        assert_eq!(t.offsets.len(), t.sectors() + 1);
+        let mut seen = vec![0u32; 97 * 61];
+        for s in 0..t.sectors() {
+            let list = &t.pixels[t.offsets[s] as usize..t.offsets[s + 1] as usize];
+            assert!(!list.is_empty(), "sector {s} empty");
+            if t.counts[s] > 0 {
+                assert_eq!(list.len(), t.counts[s] as usize);
+                for &p in list {
+                    assert_eq!(t.sector_of_pixel[p as usize], s as u32);
+                    seen[p as usize] += 1;
+                }
+            }
+        }
+        for (p, &s) in t.sector_of_pixel.iter().enumerate() {
+            assert_eq!(seen[p], (s != NO_SECTOR) as u32, "pixel {p}");
+        }
+        // Default R is the inscribed radius: the corners are outside.
+        assert_eq!(t.sector_of_pixel[0], NO_SECTOR);
+        assert!((t.max_radius - 30.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn rings_are_logarithmic() {
+        let g = LogPolarGeometry {
+            rings: 5,
+            wedges: 4,
+            fovea_radius: 4.0,
+            centre: Some((100.0, 100.0)),
+            max_radius: Some(64.0),
+        };
+        let t = LogPolarTables::build(200, 200, &g).unwrap();
+        assert!((t.ring_ratio - 2.0).abs() < 1e-12);
+        assert_eq!(t.ring_radii(3), (16.0, 32.0));
+        // Pixel centre at distance 20.5 to the right: ring 3 (16..32), wedge 0.
+        let p = 100 * 200 + 120;
+        assert_eq!(t.sector_of_pixel[p], 3 * 4);
+        // Inside the fovea: ring 0. Straight down on screen (+y): wedge 1 (90°..180°).
+        assert_eq!(t.sector_of_pixel[102 * 200 + 99], 1);
+        // Beyond R: none.
+        assert_eq!(t.sector_of_pixel[100 * 200 + 170], NO_SECTOR);
+    }
+
+    #[test]
+    fn bad_geometries_are_errors() {
+        let ok = LogPolarGeometry::new(8, 16);
+        let cases = [
+            (LogPolarGeometry { rings: 0, ..ok }, "rings"),
+            (LogPolarGeometry { wedges: 0, ..ok }, "wedges"),
+            (
+                LogPolarGeometry {
+                    fovea_radius: 500.0,
+                    ..ok
+                },
+                "larger than the image",
+            ),
+            (
+                LogPolarGeometry {
+                    fovea_radius: f64::NAN,
+                    ..ok
+                },
+                "fovea_radius",
+            ),
+            (
+                LogPolarGeometry {
+                    fovea_radius: -1.0,
+                    ..ok
+                },
+                "fovea_radius",
+            ),
+            (
+                LogPolarGeometry {
+                    centre: Some((-1.0, 5.0)),
+                    ..ok
+                },
+                "centre outside",
+            ),
+            (
+                LogPolarGeometry {
+                    centre: Some((5.0, 1e9)),
+                    ..ok
+                },
+                "centre.y",
+            ),
+            (
+                LogPolarGeometry {
+                    max_radius: Some(1e6),
+                    ..ok
+                },
+                "farthest image corner",
+            ),
+            (
+                LogPolarGeometry {
+                    max_radius: Some(2.0),
+                    ..ok
+                },
+                "fovea_radius",
+            ),
+            (
+                LogPolarGeometry {
+                    rings: 1 << 12,
+                    wedges: 1 << 12,
+                    ..ok
+                },
+                "sectors",
+            ),
+        ];
+        for (g, want) in cases {
+            let e = LogPolarTables::build(64, 48, &g).unwrap_err().to_string();
+            assert!(e.contains(want), "{g:?}: {e}");
+        }
+        // The centre on the edge leaves no inscribed radius unless max_radius is given.
+        let edge = LogPolarGeometry {
+            centre: Some((0.0, 24.0)),
+            ..ok
+        };
+        assert!(LogPolarTables::build(64, 48, &edge).is_err());
+        let t = LogPolarTables::build(
+            64,
+            48,
+            &LogPolarGeometry {
+                max_radius: Some(60.0),
+                ..edge
+            },
+        )
+        .unwrap();
+        assert!(t.counts.iter().sum::<u32>() > 0);
+    }
+}

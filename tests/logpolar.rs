@@ -1,0 +1,227 @@
+//! Log-polar foveation: GPU records equal the CPU twin's exactly (medians and sums), the
+//! statistics are right on images with known answers, and bad input is a clear error.
+
+mod common;
+
+use rand::{Rng, SeedableRng};
+use vigil::gpu::Exec;
+use vigil::image::{Gray8, GrayF32};
+use vigil::vista::fovea::{Foveator, LogPolarGeometry, LogPolarTables, Stat, NO_SECTOR};
+
+fn random_pair(w: usize, h: usize, seed: u64) -> (Gray8, GrayF32) {
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
+    let img = Gray8::from_vec(w, h, (0..w * h).map(|_| rng.gen()).collect()).unwrap();
+    let disp = GrayF32::from_vec(
+        w,
+        h,
+        (0..w * h)
+            .map(|_| match rng.gen_range(0..10) {
+                0 => f32::NAN,
+                1 => -1.0,
+                2 => f32::INFINITY,
+                3 => rng.gen_range(0..64) as f32, // integers: many ties
+                4 => rng.gen_range(0..128) as f32 / 32.0, // exact ties for round-half-even
+                _ => rng.gen_range(0.0..64.0f32),
+            })
+            .collect(),
+    )
+    .unwrap();
+    (img, disp)
+}
+
+fn geometries() -> Vec<(usize, usize, LogPolarGeometry)> {
+    let g = LogPolarGeometry::new;
+    vec![
+        (640, 480, g(64, 128)),
+        (97, 61, g(16, 32)),
+        (
+            101,
+            77,
+            LogPolarGeometry {
+                centre: Some((30.2, 50.7)),
+                max_radius: Some(80.0), // beyond the edges: border-sampled sectors
+                ..g(20, 48)
+            },
+        ),
+        (
+            64,
+            64,
+            LogPolarGeometry {
+                fovea_radius: 0.7, // tiny fovea: many empty, sampled sectors
+                ..g(24, 64)
+            },
+        ),
+        (33, 17, g(1, 5)),
+        (40, 40, g(6, 1)),
+    ]
+}
+
+#[test]
+fn gpu_records_equal_cpu_exactly() {
+    let Some(gpu) = common::gpu() else { return };
+    let mut fg = Foveator::new(&Exec::Gpu(gpu));
+    let mut fc = Foveator::new(&Exec::Cpu);
+    for (i, (w, h, geo)) in geometries().into_iter().enumerate() {
+        let (img, disp) = random_pair(w, h, i as u64 + 3);
+        for stat in [Stat::Median, Stat::Mean] {
+            let a = fg.records(&img, &disp, &geo, stat).unwrap();
+            let b = fc.records(&img, &disp, &geo, stat).unwrap();
+            assert_eq!(a.len(), geo.sectors() * 4);
+            let bad = a.iter().zip(&b).position(|(x, y)| x != y);
+            assert!(
+                bad.is_none(),
+                "{w}x{h} {geo:?} {stat:?}: first difference at word {bad:?}"
+            );
+            let fa = fg.foveate(&img, &disp, &geo, stat).unwrap();
+            let fb = fc.foveate(&img, &disp, &geo, stat).unwrap();
+            // NaN ≠ NaN: compare bit patterns.
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&fa.intensity), bits(&fb.intensity));
+            assert_eq!(bits(&fa.disparity), bits(&fb.disparity));
+        }
+    }
+}
+
+#[test]
+fn repeated_frames_reuse_pipeline_and_tables() {
+    let Some(gpu) = common::gpu() else { return };
+    let mut f = Foveator::new(&Exec::Gpu(gpu.clone()));
+    let geo = LogPolarGeometry::new(8, 16);
+    let (img, disp) = random_pair(50, 40, 1);
+    f.foveate(&img, &disp, &geo, Stat::Median).unwrap();
+    let t1 = f.tables(50, 40, &geo).unwrap();
+    let pipelines = gpu.cached_pipelines();
+    for s in 0..3 {
+        let (img, disp) = random_pair(50, 40, 10 + s);
+        f.foveate(&img, &disp, &geo, Stat::Median).unwrap();
+    }
+    assert_eq!(gpu.cached_pipelines(), pipelines);
+    assert_eq!(f.tables(50, 40, &geo).unwrap().id, t1.id);
+}
+
+/// Known answers, on whichever backend this machine has (and always on the CPU).
+#[test]
+fn statistics_on_known_images() {
+    let mut execs = vec![Exec::Cpu];
+    if let Some(g) = common::gpu() {
+        execs.push(Exec::Gpu(g));
+    }
+    let (w, h) = (120, 90);
+    let geo = LogPolarGeometry::new(10, 24);
+    let t = LogPolarTables::build(w, h, &geo).unwrap();
+    // Intensity: left half 40, right half 200; disparity: 7.25 above the centre row,
+    // invalid (NaN) below it; sectors straddling the vertical axis get mixed lists.
+    let mut img = Gray8::new(w, h).unwrap();
+    let mut disp = GrayF32::new(w, h).unwrap();
+    for y in 0..h {
+        for x in 0..w {
+            img.set(x, y, if x < w / 2 { 40 } else { 200 });
+            disp.set(x, y, if y < h / 2 { 7.25 } else { f32::NAN });
+        }
+    }
+    for exec in &execs {
+        let mut f = Foveator::new(exec);
+        let med = f.foveate(&img, &disp, &geo, Stat::Median).unwrap();
+        let mean = f.foveate(&img, &disp, &geo, Stat::Mean).unwrap();
+        for s in 0..t.sectors() {
+            let list = &t.pixels[t.offsets[s] as usize..t.offsets[s + 1] as usize];
+            let mut iv: Vec<u8> = list.iter().map(|&p| img.data[p as usize]).collect();
+            iv.sort();
+            assert_eq!(
+                med.intensity[s],
+                iv[(iv.len() - 1) / 2] as f32,
+                "sector {s}"
+            );
+            let sum: f64 = iv.iter().map(|&v| v as f64).sum();
+            assert_eq!(mean.intensity[s], (sum / iv.len() as f64) as f32);
+            let valid = list
+                .iter()
+                .filter(|&&p| !disp.data[p as usize].is_nan())
+                .count();
+            assert_eq!(med.valid[s] as usize, valid);
+            if valid == 0 {
+                assert!(med.disparity[s].is_nan() && mean.disparity[s].is_nan());
+            } else {
+                assert_eq!(med.disparity[s], 7.25);
+                assert_eq!(mean.disparity[s], 7.25);
+            }
+        }
+        // The inverse map paints each pixel with its sector's value.
+        let back = med.intensity_image(&t);
+        for (p, &s) in t.sector_of_pixel.iter().enumerate() {
+            if s == NO_SECTOR {
+                assert_eq!(back.data[p], 0);
+            } else {
+                assert_eq!(back.data[p] as f32, med.intensity[s as usize]);
+            }
+        }
+        let dimg = med.disparity_image(&t, Some(7.25));
+        assert_eq!(dimg.data[(h / 4) * w + w / 2], 255);
+        assert_eq!(dimg.data[(3 * h / 4) * w + w / 2], 0);
+    }
+}
+
+#[test]
+fn mismatched_sizes_and_bad_geometry_are_errors() {
+    let mut execs = vec![Exec::Cpu];
+    if let Some(g) = common::gpu() {
+        execs.push(Exec::Gpu(g));
+    }
+    for exec in &execs {
+        let mut f = Foveator::new(exec);
+        let img = Gray8::new(40, 30).unwrap();
+        let disp = GrayF32::new(40, 31).unwrap();
+        let e = f
+            .foveate(&img, &disp, &LogPolarGeometry::new(4, 8), Stat::Median)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("disparity") && e.contains("40x31"), "{e}");
+        let disp = GrayF32::new(40, 30).unwrap();
+        for (g, want) in [
+            (LogPolarGeometry::new(0, 8), "rings"),
+            (LogPolarGeometry::new(4, 0), "wedges"),
+            (
+                LogPolarGeometry {
+                    fovea_radius: 16.0,
+                    ..LogPolarGeometry::new(4, 8)
+                },
+                "larger than the image",
+            ),
+            (
+                LogPolarGeometry {
+                    centre: Some((41.0, 10.0)),
+                    ..LogPolarGeometry::new(4, 8)
+                },
+                "centre outside the image",
+            ),
+        ] {
+            let e = f
+                .foveate(&img, &disp, &g, Stat::Median)
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(want), "{g:?}: {e}");
+        }
+    }
+}
+
+#[test]
+fn params_size_matches_wgsl() {
+    use naga::valid::{Capabilities, ValidationFlags, Validator};
+    let src = vigil::gpu::kernels::logpolar::source();
+    let module = naga::front::wgsl::parse_str(&src).unwrap();
+    Validator::new(ValidationFlags::all(), Capabilities::all())
+        .validate(&module)
+        .unwrap();
+    let ty = module
+        .types
+        .iter()
+        .find(|(_, t)| t.name.as_deref() == Some("LogPolarParams"))
+        .map(|(h, _)| h)
+        .expect("LogPolarParams in WGSL");
+    let mut layouter = naga::proc::Layouter::default();
+    layouter.update(module.to_ctx()).unwrap();
+    assert_eq!(
+        layouter[ty].size as usize,
+        std::mem::size_of::<vigil::gpu::kernels::logpolar::LogPolarParams>()
+    );
+}

@@ -153,7 +153,25 @@ pub fn frontend_rows(exec: &Exec, cfg: &BenchConfig) -> Vec<BenchRow> {
 pub fn run_all(exec: &Exec, cfg: &BenchConfig) -> Vec<BenchRow> {
     let mut rows = Vec::new();
     rows.extend(frontend_rows(exec, cfg));
+    rows.extend(cml_rows(cfg.reps));
     rows
+}
+
+/// CML back-end rows: one MHT / GNN frame step with the EKF update (CPU), see
+/// [`crate::track::scenario::bench_timings`].
+pub fn cml_rows(reps: usize) -> Vec<BenchRow> {
+    crate::track::scenario::bench_timings(reps)
+        .into_iter()
+        .map(|t| BenchRow {
+            stage: t.stage,
+            device: "CPU".into(),
+            size: t.size,
+            params: t.params,
+            ms: t.ms,
+            throughput: t.per_s,
+            unit: "returns/s".into(),
+        })
+        .collect()
 }
 
 /// The table as text.

@@ -142,3 +142,65 @@ pub fn steady_state(
     }
     (map, out, sim.fov)
 }
+
+/// One timing of [`bench_timings`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct BenchTiming {
+    /// `cml.mht` or `cml.gnn`.
+    pub stage: String,
+    /// e.g. `map200/view20/ret40`.
+    pub size: String,
+    pub params: String,
+    /// Median time of one frame step (ms).
+    pub ms: f64,
+    /// Returns processed per second.
+    pub per_s: f64,
+}
+
+/// Frame-step timings of the MHT and the GNN (prediction + association + EKF update) on
+/// the [`steady_state`] fixture with 20 targets in view, 20 clutter returns, maps of 20
+/// and 200 targets: the median over `frames.max(10)` consecutive frames after 5 warm-up
+/// frames. Used by `vigil bench`; the criterion version is `benches/cml.rs`.
+pub fn bench_timings(frames: usize) -> Vec<BenchTiming> {
+    use crate::track::{Associator, Gnn, Mht, TrackerParams};
+    use std::time::Instant;
+    let frames = frames.max(10);
+    let mut out = Vec::new();
+    for n_map in [20usize, 200] {
+        let (map, seq, fov) = steady_state(1, n_map, 20, 20, 5 + frames);
+        let p = TrackerParams {
+            fov: Some(fov),
+            ..TrackerParams::default()
+        }
+        .with_counts(20.0, 0.05, fov.area());
+        let assocs: Vec<Box<dyn Associator>> = vec![
+            Box::new(Mht::new(map.clone(), p).expect("params")),
+            Box::new(Gnn::new(map, p).expect("params")),
+        ];
+        for mut a in assocs {
+            let mut t = Vec::with_capacity(frames);
+            for (k, f) in seq.iter().enumerate() {
+                let s = Instant::now();
+                if a.step(f).is_err() {
+                    break;
+                }
+                if k >= 5 {
+                    t.push(s.elapsed().as_secs_f64() * 1e3);
+                }
+            }
+            if t.is_empty() {
+                continue;
+            }
+            t.sort_by(f64::total_cmp);
+            let ms = t[t.len() / 2];
+            out.push(BenchTiming {
+                stage: format!("cml.{}", a.name()),
+                size: format!("map{n_map}/view20/ret40"),
+                params: format!("K={} N={} P_D=0.9 gate=0.99", a.params().max_hypotheses, a.params().n_scan),
+                ms,
+                per_s: 40.0 / (ms * 1e-3),
+            });
+        }
+    }
+    out
+}

@@ -4,4 +4,7 @@ pub mod dinic;
 pub mod fovea;
 pub mod graph;
 pub mod maxflow;
+pub mod obstacles;
 pub mod partition;
+pub mod sim;
+pub mod tracker;

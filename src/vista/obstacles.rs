@@ -1,0 +1,919 @@
+//! Obstacle detection (SPEC 2.4): boundary statistics per region, the edge-consistency
+//! check, 3-D reconstruction from boundary disparity, a bounding ellipse per region with
+//! its covariance, and the tracking / collision volumes along the flight path.
+//!
+//! # Input
+//! A k-partition of a log-polar grid ([`SectorGrid`] + one label per sector) with the
+//! foveated intensity and disparity per sector (NaN = no valid disparity). Sector
+//! `p = ring * wedges + wedge`; neighbours are the ring and wedge neighbours (wedges wrap),
+//! the same adjacency the affinity graph uses.
+//!
+//! # Boundary statistics
+//! A region's *boundary sectors* are its sectors with a neighbour of another label. Only
+//! their disparities are used: the interior of a low-contrast region has unreliable
+//! stereo and is ignored. Per region: count of boundary sectors, count with a valid
+//! disparity, their median, mean and variance. A region fails when it has fewer than
+//! `min_boundary_valid` valid boundary disparities, when the valid fraction is below
+//! `min_valid_fraction`, or when the variance exceeds `max_boundary_var` (the edge-
+//! consistency check: disparity along an intensity edge must vary smoothly).
+//!
+//! # Reconstruction **[choice]**
+//! A passing region is summarised by a 3-D ellipsoid in the camera frame:
+//! * image ellipse from the area-weighted second moments of the region's sectors
+//!   (semi-axes `2σ`, the bounding ellipse of a uniform ellipse);
+//! * range `Z = b·f / d̃` from the median boundary disparity `d̃`; centre
+//!   `X = (ū − c_x)·Z/f`, `Y = (v̄ − c_y)·Z/f`;
+//! * semi-axes: the image semi-axes times `Z/f` (width, height) and a depth semi-axis from
+//!   the spread of the boundary ranges (at least `min_depth_axis`);
+//! * covariance of the centre by first-order propagation of `σ_u = σ_v` (centroid) and
+//!   `σ_d² = var/n + σ_q²` (`σ_q`: disparity quantisation) through `(u, v, d) ↦ (X, Y, Z)`,
+//!   then rotated into the inertial frame with the camera pose.
+//!
+//! # Volumes
+//! Volumes are boxes in the *flight frame* of the current pose: `s` along the horizontal
+//! heading, `l` to the right, `h` up, all relative to the camera centre. The lateral
+//! half-width grows with `s` as `half_width + s·spread` (spread 0 = box, > 0 = a wedge
+//! like the field of view). A region whose centroid lies inside the tracking volume is a
+//! measurement for the tracker; a confirmed track inside the collision volume is a
+//! collision obstacle hypothesis; the closest of those (range from the camera) is the
+//! nearest collision obstacle.
+
+#![allow(non_snake_case)]
+
+use nalgebra::{Matrix3, Vector3};
+
+/// Errors of the obstacle stage and the tracker.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ObstacleError {
+    #[error("{what}: length {got}, expected {expected}")]
+    Length {
+        what: &'static str,
+        got: usize,
+        expected: usize,
+    },
+    #[error("invalid parameter {field}: {reason}")]
+    Param { field: &'static str, reason: String },
+    #[error("camera pose field {field} is not finite")]
+    Pose { field: &'static str },
+    #[error("track {id}: covariance is not positive definite ({what})")]
+    NotPositiveDefinite { id: u64, what: String },
+}
+
+/// Left camera pose in the inertial frame (x east, y north, z up). Camera frame: x right,
+/// y down, z forward. Heading is the compass heading (0 = north, 90 = east), pitch nose up
+/// positive, roll right wing down positive.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct CameraPose {
+    pub position: [f64; 3],
+    pub heading_deg: f64,
+    pub pitch_deg: f64,
+    pub roll_deg: f64,
+}
+
+impl CameraPose {
+    /// Errors if a field is not finite.
+    pub fn validate(&self) -> Result<(), ObstacleError> {
+        for (i, v) in self.position.iter().enumerate() {
+            if !v.is_finite() {
+                return Err(ObstacleError::Pose {
+                    field: ["x", "y", "z"][i],
+                });
+            }
+        }
+        for (f, v) in [
+            ("heading_deg", self.heading_deg),
+            ("pitch_deg", self.pitch_deg),
+            ("roll_deg", self.roll_deg),
+        ] {
+            if !v.is_finite() {
+                return Err(ObstacleError::Pose { field: f });
+            }
+        }
+        Ok(())
+    }
+
+    /// Camera axes in the world frame: (right, down, forward).
+    pub fn axes(&self) -> ([f64; 3], [f64; 3], [f64; 3]) {
+        let (sp, cp) = self.heading_deg.to_radians().sin_cos();
+        let (st, ct) = self.pitch_deg.to_radians().sin_cos();
+        let (sr, cr) = self.roll_deg.to_radians().sin_cos();
+        let fwd = Vector3::new(sp * ct, cp * ct, st);
+        let right0 = Vector3::new(cp, -sp, 0.0);
+        let down0 = fwd.cross(&right0);
+        let right = right0 * cr + down0 * sr;
+        let down = down0 * cr - right0 * sr;
+        (
+            [right.x, right.y, right.z],
+            [down.x, down.y, down.z],
+            [fwd.x, fwd.y, fwd.z],
+        )
+    }
+
+    /// World-from-camera rotation (columns right, down, forward).
+    pub fn R_wc(&self) -> Matrix3<f64> {
+        let (r, d, f) = self.axes();
+        Matrix3::from_columns(&[Vector3::from(r), Vector3::from(d), Vector3::from(f)])
+    }
+
+    pub fn centre(&self) -> Vector3<f64> {
+        Vector3::from(self.position)
+    }
+
+    pub fn cam_to_world(&self, pc: &Vector3<f64>) -> Vector3<f64> {
+        self.R_wc() * pc + self.centre()
+    }
+
+    pub fn world_to_cam(&self, pw: &Vector3<f64>) -> Vector3<f64> {
+        self.R_wc().transpose() * (pw - self.centre())
+    }
+
+    /// Flight-frame coordinates `(s, l, h)` of a world point: along the horizontal
+    /// heading, to the right, up; relative to the camera centre.
+    pub fn flight_frame(&self, pw: &Vector3<f64>) -> (f64, f64, f64) {
+        let (sp, cp) = self.heading_deg.to_radians().sin_cos();
+        let d = pw - self.centre();
+        (d.x * sp + d.y * cp, d.x * cp - d.y * sp, d.z)
+    }
+}
+
+/// Pinhole intrinsics of the rectified left image and the stereo baseline.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct StereoGeometry {
+    /// Focal length (pixels).
+    pub f: f64,
+    pub cx: f64,
+    pub cy: f64,
+    /// Baseline (m).
+    pub baseline: f64,
+}
+
+impl StereoGeometry {
+    pub fn bf(&self) -> f64 {
+        self.f * self.baseline
+    }
+    /// Range resolution Δr(r) = r²/(b·f).
+    pub fn delta_r(&self, r: f64) -> f64 {
+        r * r / self.bf()
+    }
+    /// Projects a camera-frame point to pixels.
+    pub fn project(&self, pc: &Vector3<f64>) -> Option<(f64, f64)> {
+        if pc.z <= 1e-6 {
+            return None;
+        }
+        Some((
+            self.f * pc.x / pc.z + self.cx,
+            self.f * pc.y / pc.z + self.cy,
+        ))
+    }
+    fn validate(&self) -> Result<(), ObstacleError> {
+        for (field, v) in [
+            ("f", self.f),
+            ("baseline", self.baseline),
+            ("cx", self.cx.abs() + 1.0),
+            ("cy", self.cy.abs() + 1.0),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(ObstacleError::Param {
+                    field,
+                    reason: format!("must be finite and > 0, got {v}"),
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Log-polar sector layout: image centroid and pixel area of each sector.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SectorGrid {
+    pub rings: usize,
+    pub wedges: usize,
+    /// Sector centroid `(u, v)` in left-image pixels, `rings * wedges` long.
+    pub centres: Vec<[f32; 2]>,
+    /// Pixels mapped to each sector (0 = sector outside the image).
+    pub areas: Vec<f32>,
+}
+
+impl SectorGrid {
+    pub fn len(&self) -> usize {
+        self.rings * self.wedges
+    }
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    /// Neighbours of sector `p` (ring and wedge neighbours; wedges wrap).
+    pub fn neighbours(&self, p: usize, out: &mut Vec<usize>) {
+        out.clear();
+        let (r, w) = (p / self.wedges, p % self.wedges);
+        if self.wedges > 1 {
+            out.push(r * self.wedges + (w + 1) % self.wedges);
+            if self.wedges > 2 {
+                out.push(r * self.wedges + (w + self.wedges - 1) % self.wedges);
+            }
+        }
+        if r > 0 {
+            out.push(p - self.wedges);
+        }
+        if r + 1 < self.rings {
+            out.push(p + self.wedges);
+        }
+    }
+    fn check(&self) -> Result<(), ObstacleError> {
+        let n = self.len();
+        if n == 0 {
+            return Err(ObstacleError::Param {
+                field: "rings/wedges",
+                reason: "empty grid".into(),
+            });
+        }
+        if self.centres.len() != n {
+            return Err(ObstacleError::Length {
+                what: "sector centres",
+                got: self.centres.len(),
+                expected: n,
+            });
+        }
+        if self.areas.len() != n {
+            return Err(ObstacleError::Length {
+                what: "sector areas",
+                got: self.areas.len(),
+                expected: n,
+            });
+        }
+        Ok(())
+    }
+}
+
+/// One foveated, segmented frame: what the obstacle stage consumes.
+#[derive(Clone, Copy, Debug)]
+pub struct SegmentedFrame<'a> {
+    pub grid: &'a SectorGrid,
+    /// Region label per sector.
+    pub labels: &'a [u32],
+    /// Median intensity per sector.
+    pub intensity: &'a [f32],
+    /// Median valid disparity per sector (pixels), NaN where none.
+    pub disparity: &'a [f32],
+}
+
+/// A flight-frame box (see the module docs).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Volume {
+    /// Along-track range `[s_min, s_max]` (m).
+    pub s_min: f64,
+    pub s_max: f64,
+    /// Lateral half-width at `s = 0` (m) and its growth per metre of `s`.
+    pub half_width: f64,
+    pub spread: f64,
+    /// Vertical extent relative to the camera (m): `[h_min, h_max]`.
+    pub h_min: f64,
+    pub h_max: f64,
+}
+
+impl Volume {
+    /// Whether the flight-frame point `(s, l, h)` lies inside.
+    pub fn contains(&self, s: f64, l: f64, h: f64) -> bool {
+        s >= self.s_min
+            && s <= self.s_max
+            && l.abs() <= self.half_width + s.max(0.0) * self.spread
+            && h >= self.h_min
+            && h <= self.h_max
+    }
+    fn validate(&self, field: &'static str) -> Result<(), ObstacleError> {
+        let ok = [
+            self.s_min,
+            self.s_max,
+            self.half_width,
+            self.spread,
+            self.h_min,
+            self.h_max,
+        ]
+        .iter()
+        .all(|v| v.is_finite())
+            && self.s_min < self.s_max
+            && self.h_min < self.h_max
+            && self.half_width >= 0.0
+            && self.spread >= 0.0;
+        if ok {
+            Ok(())
+        } else {
+            Err(ObstacleError::Param {
+                field,
+                reason: format!("not a valid volume: {self:?}"),
+            })
+        }
+    }
+}
+
+/// Parameters of the obstacle stage.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ObstacleParams {
+    /// Fewest valid boundary disparities for a region to be reconstructed.
+    pub min_boundary_valid: usize,
+    /// Lowest fraction of boundary sectors with a valid disparity.
+    pub min_valid_fraction: f64,
+    /// Edge-consistency threshold: largest boundary disparity variance (px²).
+    pub max_boundary_var: f64,
+    /// Smallest boundary disparity accepted (px); below it the range is unbounded.
+    pub min_disparity: f64,
+    /// Regions larger than this fraction of the grid's sectors are background.
+    pub max_region_fraction: f64,
+    /// Disparity quantisation σ_q (px) added to the disparity variance.
+    pub sigma_quant: f64,
+    /// Lower bound on the centroid σ in pixels.
+    pub sigma_uv: f64,
+    /// Smallest depth semi-axis (m).
+    pub min_depth_axis: f64,
+    pub tracking: Volume,
+    pub collision: Volume,
+}
+
+impl Default for ObstacleParams {
+    fn default() -> Self {
+        Self {
+            min_boundary_valid: 3,
+            min_valid_fraction: 0.3,
+            max_boundary_var: 1.0,
+            min_disparity: 1.5,
+            max_region_fraction: 0.35,
+            sigma_quant: 0.35,
+            sigma_uv: 1.0,
+            min_depth_axis: 0.25,
+            tracking: Volume {
+                s_min: 2.0,
+                s_max: 80.0,
+                half_width: 5.0,
+                spread: 0.6,
+                h_min: -30.0,
+                h_max: 30.0,
+            },
+            collision: Volume {
+                s_min: 2.0,
+                s_max: 60.0,
+                half_width: 3.0,
+                spread: 0.0,
+                h_min: -3.0,
+                h_max: 3.0,
+            },
+        }
+    }
+}
+
+impl ObstacleParams {
+    pub fn validate(&self) -> Result<(), ObstacleError> {
+        let chk = |field: &'static str, ok: bool, v: f64| {
+            if ok {
+                Ok(())
+            } else {
+                Err(ObstacleError::Param {
+                    field,
+                    reason: format!("out of range: {v}"),
+                })
+            }
+        };
+        chk(
+            "min_valid_fraction",
+            (0.0..=1.0).contains(&self.min_valid_fraction),
+            self.min_valid_fraction,
+        )?;
+        chk(
+            "max_boundary_var",
+            self.max_boundary_var >= 0.0,
+            self.max_boundary_var,
+        )?;
+        chk(
+            "min_disparity",
+            self.min_disparity > 0.0 && self.min_disparity.is_finite(),
+            self.min_disparity,
+        )?;
+        chk(
+            "max_region_fraction",
+            self.max_region_fraction > 0.0 && self.max_region_fraction <= 1.0,
+            self.max_region_fraction,
+        )?;
+        chk(
+            "sigma_quant",
+            self.sigma_quant > 0.0 && self.sigma_quant.is_finite(),
+            self.sigma_quant,
+        )?;
+        chk(
+            "sigma_uv",
+            self.sigma_uv > 0.0 && self.sigma_uv.is_finite(),
+            self.sigma_uv,
+        )?;
+        chk(
+            "min_depth_axis",
+            self.min_depth_axis > 0.0 && self.min_depth_axis.is_finite(),
+            self.min_depth_axis,
+        )?;
+        self.tracking.validate("tracking")?;
+        self.collision.validate("collision")
+    }
+}
+
+/// Why a region was not turned into a measurement.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Verdict {
+    /// Reconstructed and inside the tracking volume.
+    Measurement,
+    /// Too few valid boundary disparities.
+    FewBoundary,
+    /// Boundary disparity variance above the threshold (edge consistency violated).
+    EdgeInconsistent,
+    /// Boundary disparity below `min_disparity` (too far).
+    TooFar,
+    /// Region covers too much of the grid (background).
+    TooLarge,
+    /// Centroid outside the tracking volume.
+    OutsideTracking,
+}
+
+/// Boundary statistics of one region.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct RegionStats {
+    pub label: u32,
+    pub sectors: usize,
+    pub boundary: usize,
+    pub boundary_valid: usize,
+    /// Median, mean, variance of the valid boundary disparities (NaN when none).
+    pub d_median: f64,
+    pub d_mean: f64,
+    pub d_var: f64,
+    /// Area-weighted mean intensity over the whole region.
+    pub intensity: f64,
+    /// Area-weighted image centroid and second moments (pixels).
+    pub u: f64,
+    pub v: f64,
+    pub cov_uv: [[f64; 2]; 2],
+    pub area: f64,
+    pub verdict: Verdict,
+}
+
+/// A reconstructed region: the measurement the tracker consumes.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct Ellipsoid {
+    pub label: u32,
+    /// Centre in the inertial frame (m).
+    pub centre: [f64; 3],
+    /// Covariance of the centre, inertial frame (m²).
+    pub cov: [[f64; 3]; 3],
+    /// Semi-axes (m): width (camera x), height (camera y), depth (camera z).
+    pub axes: [f64; 3],
+    /// Range from the camera (m) and the boundary disparity used (px).
+    pub range: f64,
+    pub disparity: f64,
+    pub intensity: f64,
+    /// Image ellipse: centre, semi-axes (pixels) and angle (radians).
+    pub image: [f64; 5],
+}
+
+/// Boundary statistics of every region of a frame, in ascending label order.
+pub fn region_stats(
+    frame: &SegmentedFrame<'_>,
+    params: &ObstacleParams,
+) -> Result<Vec<RegionStats>, ObstacleError> {
+    let grid = frame.grid;
+    grid.check()?;
+    let n = grid.len();
+    for (what, len) in [
+        ("labels", frame.labels.len()),
+        ("intensity", frame.intensity.len()),
+        ("disparity", frame.disparity.len()),
+    ] {
+        if len != n {
+            return Err(ObstacleError::Length {
+                what,
+                got: len,
+                expected: n,
+            });
+        }
+    }
+    let mut labels: Vec<u32> = frame.labels.to_vec();
+    labels.sort_unstable();
+    labels.dedup();
+    let idx = |l: u32| labels.binary_search(&l).unwrap_or(0);
+    let k = labels.len();
+    #[derive(Default, Clone)]
+    struct Acc {
+        sectors: usize,
+        boundary: usize,
+        d: Vec<f64>,
+        w: f64,
+        i: f64,
+        u: f64,
+        v: f64,
+        uu: f64,
+        uv: f64,
+        vv: f64,
+    }
+    let mut acc = vec![Acc::default(); k];
+    let mut nb = Vec::with_capacity(4);
+    for p in 0..n {
+        let a = &mut acc[idx(frame.labels[p])];
+        a.sectors += 1;
+        let w = grid.areas[p] as f64;
+        if w > 0.0 {
+            let [u, v] = grid.centres[p];
+            let (u, v) = (u as f64, v as f64);
+            let ip = frame.intensity[p] as f64;
+            a.w += w;
+            if ip.is_finite() {
+                a.i += w * ip;
+            }
+            a.u += w * u;
+            a.v += w * v;
+            a.uu += w * u * u;
+            a.uv += w * u * v;
+            a.vv += w * v * v;
+        }
+        grid.neighbours(p, &mut nb);
+        let on_boundary = nb.iter().any(|&q| frame.labels[q] != frame.labels[p]);
+        if on_boundary && w > 0.0 {
+            a.boundary += 1;
+            let d = frame.disparity[p] as f64;
+            if d.is_finite() && d > 0.0 {
+                a.d.push(d);
+            }
+        }
+    }
+    let mut out = Vec::with_capacity(k);
+    for (li, a) in acc.into_iter().enumerate() {
+        let mut d = a.d;
+        let nv = d.len();
+        let (med, mean, var) = if nv == 0 {
+            (f64::NAN, f64::NAN, f64::NAN)
+        } else {
+            d.sort_by(|x, y| x.total_cmp(y));
+            let med = if nv % 2 == 1 {
+                d[nv / 2]
+            } else {
+                0.5 * (d[nv / 2 - 1] + d[nv / 2])
+            };
+            let mean = d.iter().sum::<f64>() / nv as f64;
+            let var = d.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / nv as f64;
+            (med, mean, var)
+        };
+        let w = a.w.max(1e-12);
+        let (u, v) = (a.u / w, a.v / w);
+        let cov_uv = [
+            [a.uu / w - u * u, a.uv / w - u * v],
+            [a.uv / w - u * v, a.vv / w - v * v],
+        ];
+        let verdict = if (a.sectors as f64) > params.max_region_fraction * n as f64 {
+            Verdict::TooLarge
+        } else if nv < params.min_boundary_valid
+            || (nv as f64) < params.min_valid_fraction * a.boundary as f64
+        {
+            Verdict::FewBoundary
+        } else if var > params.max_boundary_var {
+            Verdict::EdgeInconsistent
+        } else if med < params.min_disparity {
+            Verdict::TooFar
+        } else {
+            Verdict::Measurement
+        };
+        out.push(RegionStats {
+            label: labels[li],
+            sectors: a.sectors,
+            boundary: a.boundary,
+            boundary_valid: nv,
+            d_median: med,
+            d_mean: mean,
+            d_var: var,
+            intensity: a.i / w,
+            u,
+            v,
+            cov_uv,
+            area: a.w,
+            verdict,
+        });
+    }
+    Ok(out)
+}
+
+/// Reconstructs a region that passed the boundary tests as an ellipsoid in the inertial
+/// frame. Returns `None` when the reconstruction is degenerate.
+pub fn reconstruct(
+    st: &RegionStats,
+    geo: &StereoGeometry,
+    pose: &CameraPose,
+    params: &ObstacleParams,
+) -> Option<Ellipsoid> {
+    let d = st.d_median;
+    if !(d.is_finite() && d > 0.0 && st.area > 0.0) {
+        return None;
+    }
+    let bf = geo.bf();
+    let Z = bf / d;
+    let X = (st.u - geo.cx) * Z / geo.f;
+    let Y = (st.v - geo.cy) * Z / geo.f;
+    // Image ellipse (semi-axes 2σ, at least half a pixel).
+    let (s1, s2, ang) = crate::draw::cov_axes(st.cov_uv);
+    let (a_px, b_px) = ((2.0 * s1).max(0.5), (2.0 * s2).max(0.5));
+    // Width/height semi-axes along camera x/y: project the ellipse onto the axes.
+    let (sn, cs) = ang.sin_cos();
+    let half_u = ((a_px * cs).powi(2) + (b_px * sn).powi(2)).sqrt();
+    let half_v = ((a_px * sn).powi(2) + (b_px * cs).powi(2)).sqrt();
+    let sd = if st.d_var.is_finite() {
+        st.d_var.sqrt()
+    } else {
+        0.0
+    };
+    let z_near = bf / (d + sd);
+    let z_far = if d - sd > 0.05 {
+        bf / (d - sd)
+    } else {
+        Z * 2.0
+    };
+    let depth = (0.5 * (z_far - z_near)).max(params.min_depth_axis);
+    let axes = [half_u * Z / geo.f, half_v * Z / geo.f, depth];
+    // Covariance of the centre.
+    let n = st.boundary_valid.max(1) as f64;
+    let var_d = if st.d_var.is_finite() {
+        st.d_var / n
+    } else {
+        0.0
+    } + params.sigma_quant.powi(2);
+    let sig_uv = params.sigma_uv.max((st.area / n).sqrt() * 0.25);
+    let J = Matrix3::new(
+        Z / geo.f,
+        0.0,
+        -X / d,
+        0.0,
+        Z / geo.f,
+        -Y / d,
+        0.0,
+        0.0,
+        -Z / d,
+    );
+    let S = Matrix3::from_diagonal(&Vector3::new(sig_uv * sig_uv, sig_uv * sig_uv, var_d));
+    let C_cam = J * S * J.transpose();
+    let R = pose.R_wc();
+    let C = R * C_cam * R.transpose();
+    let C = (C + C.transpose()) * 0.5;
+    let pw = pose.cam_to_world(&Vector3::new(X, Y, Z));
+    if !(pw.iter().all(|v| v.is_finite()) && C.iter().all(|v| v.is_finite())) {
+        return None;
+    }
+    let mut cov = [[0.0; 3]; 3];
+    for (i, row) in cov.iter_mut().enumerate() {
+        for (j, c) in row.iter_mut().enumerate() {
+            *c = C[(i, j)];
+        }
+    }
+    Some(Ellipsoid {
+        label: st.label,
+        centre: [pw.x, pw.y, pw.z],
+        cov,
+        axes,
+        range: (pw - pose.centre()).norm(),
+        disparity: d,
+        intensity: st.intensity,
+        image: [st.u, st.v, a_px, b_px, ang],
+    })
+}
+
+/// Result of the obstacle stage on one frame.
+#[derive(Clone, Debug, Default)]
+pub struct Detections {
+    /// Boundary statistics of every region (with its verdict).
+    pub regions: Vec<RegionStats>,
+    /// Reconstructed regions inside the tracking volume: the tracker's measurements.
+    pub measurements: Vec<Ellipsoid>,
+}
+
+/// Runs boundary statistics, the edge-consistency check, reconstruction and the
+/// tracking-volume test on one segmented frame.
+pub fn detect(
+    frame: &SegmentedFrame<'_>,
+    geo: &StereoGeometry,
+    pose: &CameraPose,
+    params: &ObstacleParams,
+) -> Result<Detections, ObstacleError> {
+    params.validate()?;
+    geo.validate()?;
+    pose.validate()?;
+    let mut regions = region_stats(frame, params)?;
+    let mut measurements = Vec::new();
+    for st in regions.iter_mut() {
+        if st.verdict != Verdict::Measurement {
+            continue;
+        }
+        match reconstruct(st, geo, pose, params) {
+            Some(e) => {
+                let (s, l, h) = pose.flight_frame(&Vector3::from(e.centre));
+                if params.tracking.contains(s, l, h) {
+                    measurements.push(e);
+                } else {
+                    st.verdict = Verdict::OutsideTracking;
+                }
+            }
+            None => st.verdict = Verdict::FewBoundary,
+        }
+    }
+    Ok(Detections {
+        regions,
+        measurements,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A grid whose sectors sit on a regular `wedges × rings` pixel lattice (cell 4 px),
+    /// centred on the principal point: enough to test the statistics.
+    fn lattice(rings: usize, wedges: usize) -> SectorGrid {
+        let mut centres = Vec::new();
+        for r in 0..rings {
+            for w in 0..wedges {
+                centres.push([
+                    100.0 + 4.0 * w as f32 - 2.0 * wedges as f32,
+                    100.0 + 4.0 * r as f32 - 2.0 * rings as f32,
+                ]);
+            }
+        }
+        SectorGrid {
+            rings,
+            wedges,
+            centres,
+            areas: vec![16.0; rings * wedges],
+        }
+    }
+
+    fn geo() -> StereoGeometry {
+        StereoGeometry {
+            f: 635.0,
+            cx: 100.0,
+            cy: 100.0,
+            baseline: 0.2,
+        }
+    }
+
+    fn pose() -> CameraPose {
+        CameraPose {
+            position: [0.0, -30.0, 6.0],
+            heading_deg: 0.0,
+            pitch_deg: 0.0,
+            roll_deg: 0.0,
+        }
+    }
+
+    #[test]
+    fn pose_axes_and_round_trip() {
+        let p = CameraPose {
+            position: [1.0, 2.0, 3.0],
+            heading_deg: 90.0,
+            pitch_deg: 0.0,
+            roll_deg: 0.0,
+        };
+        let (r, d, f) = p.axes();
+        assert!((f[0] - 1.0).abs() < 1e-12 && f[1].abs() < 1e-12);
+        assert!((r[1] + 1.0).abs() < 1e-12);
+        assert!((d[2] + 1.0).abs() < 1e-12);
+        let q = CameraPose {
+            heading_deg: 33.0,
+            pitch_deg: 7.0,
+            roll_deg: -4.0,
+            ..p
+        };
+        let w = Vector3::new(5.0, -3.0, 8.0);
+        let back = q.cam_to_world(&q.world_to_cam(&w));
+        assert!((back - w).norm() < 1e-12);
+        let (s, l, h) = p.flight_frame(&Vector3::new(11.0, 2.0, 3.0));
+        assert!((s - 10.0).abs() < 1e-12 && l.abs() < 1e-12 && h.abs() < 1e-12);
+    }
+
+    /// A 6×8 block region with disparity `d` on its boundary and noise inside, on a
+    /// background without disparity.
+    fn frame_with_block(d: f32, boundary_noise: f32) -> (SectorGrid, Vec<u32>, Vec<f32>, Vec<f32>) {
+        let (rings, wedges) = (20, 24);
+        let g = lattice(rings, wedges);
+        let mut labels = vec![0u32; rings * wedges];
+        let mut disp = vec![f32::NAN; rings * wedges];
+        let mut inten = vec![80.0f32; rings * wedges];
+        for r in 7..13 {
+            for w in 8..16 {
+                let p = r * wedges + w;
+                labels[p] = 1;
+                inten[p] = 220.0;
+                let edge = r == 7 || r == 12 || w == 8 || w == 15;
+                disp[p] = if edge {
+                    d + boundary_noise * if (r + w) % 2 == 0 { 1.0 } else { -1.0 }
+                } else {
+                    // Interior of a low-contrast region: garbage that must be ignored.
+                    25.0 * ((r * 7 + w * 3) % 5) as f32
+                };
+            }
+        }
+        (g, labels, inten, disp)
+    }
+
+    #[test]
+    fn boundary_statistics_ignore_interior() {
+        let (g, labels, inten, disp) = frame_with_block(8.0, 0.2);
+        let f = SegmentedFrame {
+            grid: &g,
+            labels: &labels,
+            intensity: &inten,
+            disparity: &disp,
+        };
+        let st = region_stats(&f, &ObstacleParams::default()).unwrap();
+        assert_eq!(st.len(), 2);
+        let r = &st[1];
+        assert_eq!(r.sectors, 48);
+        assert_eq!(r.boundary, 24);
+        assert_eq!(r.boundary_valid, 24);
+        assert!((r.d_median - 8.0).abs() < 0.21);
+        assert!((r.d_var - 0.04).abs() < 1e-6, "{}", r.d_var);
+        assert_eq!(r.verdict, Verdict::Measurement);
+        assert!((r.intensity - 220.0).abs() < 1e-9);
+        // Background: no valid disparity anywhere.
+        assert_eq!(st[0].verdict, Verdict::TooLarge);
+    }
+
+    #[test]
+    fn edge_consistency_rejects_noisy_boundary() {
+        let (g, labels, inten, disp) = frame_with_block(8.0, 2.0);
+        let f = SegmentedFrame {
+            grid: &g,
+            labels: &labels,
+            intensity: &inten,
+            disparity: &disp,
+        };
+        let st = region_stats(&f, &ObstacleParams::default()).unwrap();
+        assert_eq!(st[1].verdict, Verdict::EdgeInconsistent);
+        let loose = ObstacleParams {
+            max_boundary_var: 5.0,
+            ..ObstacleParams::default()
+        };
+        assert_eq!(
+            region_stats(&f, &loose).unwrap()[1].verdict,
+            Verdict::Measurement
+        );
+    }
+
+    #[test]
+    fn reconstruction_matches_stereo_geometry() {
+        let (g, labels, inten, disp) = frame_with_block(8.0, 0.0);
+        let f = SegmentedFrame {
+            grid: &g,
+            labels: &labels,
+            intensity: &inten,
+            disparity: &disp,
+        };
+        let det = detect(&f, &geo(), &pose(), &ObstacleParams::default()).unwrap();
+        assert_eq!(det.measurements.len(), 1);
+        let e = &det.measurements[0];
+        let Z = 127.0 / 8.0;
+        // Block centroid: wedges 8..16 → u = 100 + 4·11.5 − 48 = 98, rings 7..13 → v = 100 + 4·9.5 − 40 = 98.
+        let X = (98.0 - 100.0) * Z / 635.0;
+        let Y = (98.0 - 100.0) * Z / 635.0;
+        // Heading north: camera x = east, y = down, z = north.
+        assert!((e.centre[0] - X).abs() < 1e-9);
+        assert!((e.centre[1] - (-30.0 + Z)).abs() < 1e-9);
+        assert!((e.centre[2] - (6.0 - Y)).abs() < 1e-9);
+        // Range variance dominated by the disparity quantisation: σ_Z = Z²/bf · σ_q.
+        let sz = e.cov[1][1].sqrt();
+        let expect = Z * Z / 127.0 * 0.35;
+        assert!((sz - expect).abs() / expect < 0.02, "{sz} vs {expect}");
+        // Width semi-axis ≈ half the block width (8 wedges × 4 px) in metres.
+        let half_w = e.axes[0] * 635.0 / Z;
+        assert!(half_w > 13.0 && half_w < 20.0, "{half_w}");
+        assert!(e.axes[1] < e.axes[0]);
+    }
+
+    #[test]
+    fn tracking_volume_and_errors() {
+        let (g, labels, inten, disp) = frame_with_block(1.0, 0.0);
+        let f = SegmentedFrame {
+            grid: &g,
+            labels: &labels,
+            intensity: &inten,
+            disparity: &disp,
+        };
+        let det = detect(&f, &geo(), &pose(), &ObstacleParams::default()).unwrap();
+        assert!(det.measurements.is_empty());
+        assert_eq!(det.regions[1].verdict, Verdict::TooFar);
+        let short = &labels[..10];
+        let bad = SegmentedFrame { labels: short, ..f };
+        let e = detect(&bad, &geo(), &pose(), &ObstacleParams::default()).unwrap_err();
+        assert!(e.to_string().contains("labels"), "{e}");
+        let mut p = pose();
+        p.position[1] = f64::NAN;
+        assert!(detect(&f, &geo(), &p, &ObstacleParams::default()).is_err());
+    }
+
+    #[test]
+    fn volumes() {
+        let v = ObstacleParams::default().collision;
+        assert!(v.contains(20.0, 2.9, -2.9));
+        assert!(!v.contains(20.0, 3.1, 0.0));
+        assert!(!v.contains(61.0, 0.0, 0.0));
+        assert!(!v.contains(1.0, 0.0, 0.0));
+        let t = ObstacleParams::default().tracking;
+        assert!(t.contains(50.0, 30.0, 0.0));
+        assert!(!t.contains(50.0, 40.0, 0.0));
+    }
+}

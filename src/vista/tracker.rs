@@ -1,0 +1,586 @@
+//! Obstacle tracking (SPEC 2.4): one Kalman filter per obstacle in the inertial frame.
+//!
+//! # Filter **[choice]**
+//! Obstacles are static in the inertial frame, so each track is a random walk over its
+//! bounding ellipsoid: state `x = [p_x, p_y, p_z, a_w, a_h, a_d]` (centre in metres,
+//! semi-axes width / height / depth in metres), `F = I₆`,
+//! `Q = diag(q_pos·Δt ×3, q_axes·Δt ×3)`. The measurement is a reconstructed region
+//! ([`Ellipsoid`]): `z = [centre, axes]`, `H = I₆`,
+//! `R = blockdiag(Σ_centre, diag(σ_a²))` with `σ_a = axes_rel·a + axes_abs`. Updates use
+//! the Joseph form and are symmetrised; a covariance that stops being positive definite
+//! is an error, never a NaN downstream.
+//!
+//! # Association
+//! Gating: a measurement is a candidate for a track when the Mahalanobis distance of the
+//! centre innovation `ν_pᵀ S_pp⁻¹ ν_p` is below `gate` (χ²₃, default 99.9 %) and the mean
+//! intensities differ by at most `max_intensity_diff`. Among the candidates, pairs are
+//! assigned greedily by ascending cost `νᵀ S⁻¹ ν + w_I·((I_z − I_track)/σ_I)²`: the minimum
+//! error in ellipse parameters and the closest mean intensity.
+//!
+//! # Life cycle
+//! Confidence `c` is an exponentially weighted hit rate: `c ← λ·c + (1 − λ)` on a hit,
+//! `c ← λ·c` on a miss, `c = 1 − λ` at spawn. A measurement left unassigned spawns a
+//! track (it is inside the tracking volume by construction). A track is *confirmed* (an
+//! obstacle hypothesis) once `c ≥ promote` and stays so; it is destroyed when `c` drops
+//! below `delete` or its centre leaves the tracking volume.
+
+#![allow(non_snake_case)]
+
+use crate::vista::obstacles::{CameraPose, Ellipsoid, ObstacleError, ObstacleParams};
+use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
+
+type V6 = SVector<f64, 6>;
+type M6 = SMatrix<f64, 6, 6>;
+
+/// Tracker parameters.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TrackerParams {
+    /// Position random-walk intensity (m²/s).
+    pub q_pos: f64,
+    /// Semi-axis random-walk intensity (m²/s).
+    pub q_axes: f64,
+    /// Measurement σ of a semi-axis: `axes_rel·a + axes_abs` (m).
+    pub axes_rel: f64,
+    pub axes_abs: f64,
+    /// χ² gate on the centre innovation (3 degrees of freedom).
+    pub gate: f64,
+    /// Intensity σ (gray levels) and weight in the assignment cost.
+    pub sigma_intensity: f64,
+    pub w_intensity: f64,
+    /// Largest intensity difference for a candidate pair (gray levels).
+    pub max_intensity_diff: f64,
+    /// Confidence memory λ.
+    pub lambda: f64,
+    /// Confidence for promotion to an obstacle hypothesis.
+    pub promote: f64,
+    /// Confidence below which a track is destroyed.
+    pub delete: f64,
+}
+
+impl Default for TrackerParams {
+    fn default() -> Self {
+        Self {
+            q_pos: 0.05,
+            q_axes: 0.05,
+            axes_rel: 0.3,
+            axes_abs: 0.1,
+            gate: 16.27,
+            sigma_intensity: 20.0,
+            w_intensity: 1.0,
+            max_intensity_diff: 60.0,
+            lambda: 0.6,
+            promote: 0.6,
+            delete: 0.1,
+        }
+    }
+}
+
+impl TrackerParams {
+    pub fn validate(&self) -> Result<(), ObstacleError> {
+        let checks: [(&'static str, f64, bool); 11] = [
+            ("q_pos", self.q_pos, self.q_pos >= 0.0),
+            ("q_axes", self.q_axes, self.q_axes >= 0.0),
+            ("axes_rel", self.axes_rel, self.axes_rel >= 0.0),
+            ("axes_abs", self.axes_abs, self.axes_abs > 0.0),
+            ("gate", self.gate, self.gate > 0.0),
+            (
+                "sigma_intensity",
+                self.sigma_intensity,
+                self.sigma_intensity > 0.0,
+            ),
+            ("w_intensity", self.w_intensity, self.w_intensity >= 0.0),
+            (
+                "max_intensity_diff",
+                self.max_intensity_diff,
+                self.max_intensity_diff > 0.0,
+            ),
+            (
+                "lambda",
+                self.lambda,
+                self.lambda > 0.0 && self.lambda < 1.0,
+            ),
+            (
+                "promote",
+                self.promote,
+                self.promote > 0.0 && self.promote <= 1.0,
+            ),
+            (
+                "delete",
+                self.delete,
+                self.delete >= 0.0 && self.delete < self.promote,
+            ),
+        ];
+        for (field, v, ok) in checks {
+            if !(ok && v.is_finite()) {
+                return Err(ObstacleError::Param {
+                    field,
+                    reason: format!("out of range: {v}"),
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// One tracked obstacle.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Track {
+    pub id: u64,
+    /// `[p_x, p_y, p_z, a_w, a_h, a_d]` (inertial frame, m).
+    pub x: V6,
+    pub P: M6,
+    pub intensity: f64,
+    pub confidence: f64,
+    pub confirmed: bool,
+    pub hits: usize,
+    pub misses: usize,
+    /// Frames since spawn.
+    pub age: usize,
+    /// Index of the measurement assigned in the last step.
+    pub assigned: Option<usize>,
+}
+
+impl Track {
+    pub fn position(&self) -> Vector3<f64> {
+        Vector3::new(self.x[0], self.x[1], self.x[2])
+    }
+    pub fn axes(&self) -> [f64; 3] {
+        [self.x[3], self.x[4], self.x[5]]
+    }
+    /// Covariance of the centre.
+    pub fn cov_position(&self) -> Matrix3<f64> {
+        self.P.fixed_view::<3, 3>(0, 0).into_owned()
+    }
+}
+
+/// What one step did.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct StepReport {
+    pub assigned: usize,
+    pub spawned: usize,
+    pub destroyed: usize,
+    /// Track id per measurement (`None`: none — cannot happen after spawning, kept for
+    /// measurements rejected as invalid).
+    pub measurement_track: Vec<Option<u64>>,
+}
+
+/// The tracks: persistent state passed into the pipeline each frame.
+#[derive(Clone, Debug, Default)]
+pub struct Tracker {
+    pub params: TrackerParams,
+    pub tracks: Vec<Track>,
+    next_id: u64,
+    last_t: Option<f64>,
+}
+
+fn meas_vec(e: &Ellipsoid) -> V6 {
+    V6::from_column_slice(&[
+        e.centre[0],
+        e.centre[1],
+        e.centre[2],
+        e.axes[0],
+        e.axes[1],
+        e.axes[2],
+    ])
+}
+
+fn meas_cov(e: &Ellipsoid, p: &TrackerParams) -> M6 {
+    let mut R = M6::zeros();
+    for i in 0..3 {
+        for j in 0..3 {
+            R[(i, j)] = e.cov[i][j];
+        }
+        let s = p.axes_rel * e.axes[i].abs() + p.axes_abs;
+        R[(3 + i, 3 + i)] = s * s;
+    }
+    R
+}
+
+fn valid(e: &Ellipsoid) -> bool {
+    e.centre.iter().all(|v| v.is_finite())
+        && e.axes.iter().all(|v| v.is_finite() && *v >= 0.0)
+        && e.cov.iter().flatten().all(|v| v.is_finite())
+        && e.intensity.is_finite()
+}
+
+impl Tracker {
+    pub fn new(params: TrackerParams) -> Result<Self, ObstacleError> {
+        params.validate()?;
+        Ok(Self {
+            params,
+            ..Self::default()
+        })
+    }
+
+    /// Confirmed tracks (obstacle hypotheses).
+    pub fn hypotheses(&self) -> impl Iterator<Item = &Track> {
+        self.tracks.iter().filter(|t| t.confirmed)
+    }
+
+    /// One frame at time `t` (s) from the camera `pose`: predict, gate, assign, update,
+    /// destroy, spawn, promote. `measurements` are the frame's reconstructed regions
+    /// inside the tracking volume; `volumes` supplies the tracking volume for exits.
+    pub fn step(
+        &mut self,
+        t: f64,
+        pose: &CameraPose,
+        measurements: &[Ellipsoid],
+        volumes: &ObstacleParams,
+    ) -> Result<StepReport, ObstacleError> {
+        if !t.is_finite() {
+            return Err(ObstacleError::Param {
+                field: "t",
+                reason: "time is not finite".into(),
+            });
+        }
+        pose.validate()?;
+        let p = self.params;
+        let dt = match self.last_t {
+            Some(t0) => (t - t0).max(0.0),
+            None => 0.0,
+        };
+        self.last_t = Some(t);
+        // Predict.
+        let mut Q = M6::zeros();
+        for i in 0..3 {
+            Q[(i, i)] = p.q_pos * dt;
+            Q[(3 + i, 3 + i)] = p.q_axes * dt;
+        }
+        for tr in self.tracks.iter_mut() {
+            tr.P += Q;
+            tr.assigned = None;
+            tr.age += 1;
+        }
+        // Candidate pairs.
+        let ok: Vec<bool> = measurements.iter().map(valid).collect();
+        let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
+        for (ti, tr) in self.tracks.iter().enumerate() {
+            for (mi, m) in measurements.iter().enumerate() {
+                if !ok[mi] {
+                    continue;
+                }
+                let dI = m.intensity - tr.intensity;
+                if dI.abs() > p.max_intensity_diff {
+                    continue;
+                }
+                let S = tr.P + meas_cov(m, &p);
+                let nu = meas_vec(m) - tr.x;
+                let Spp: Matrix3<f64> = S.fixed_view::<3, 3>(0, 0).into_owned();
+                let Some(Spp_inv) = Spp.try_inverse() else {
+                    continue;
+                };
+                let nup = Vector3::new(nu[0], nu[1], nu[2]);
+                let d2 = (nup.transpose() * Spp_inv * nup)[(0, 0)];
+                if !(d2.is_finite() && d2 <= p.gate) {
+                    continue;
+                }
+                let Some(S_inv) = S.try_inverse() else {
+                    continue;
+                };
+                let cost = (nu.transpose() * S_inv * nu)[(0, 0)]
+                    + p.w_intensity * (dI / p.sigma_intensity).powi(2);
+                if cost.is_finite() {
+                    pairs.push((cost, ti, mi));
+                }
+            }
+        }
+        pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let mut meas_used = vec![false; measurements.len()];
+        let mut report = StepReport {
+            measurement_track: vec![None; measurements.len()],
+            ..StepReport::default()
+        };
+        for &(_, ti, mi) in &pairs {
+            if meas_used[mi] || self.tracks[ti].assigned.is_some() {
+                continue;
+            }
+            meas_used[mi] = true;
+            self.tracks[ti].assigned = Some(mi);
+        }
+        // Update.
+        for tr in self.tracks.iter_mut() {
+            match tr.assigned {
+                Some(mi) => {
+                    let m = &measurements[mi];
+                    let R = meas_cov(m, &p);
+                    let S = tr.P + R;
+                    let S_inv = S.try_inverse().ok_or(ObstacleError::NotPositiveDefinite {
+                        id: tr.id,
+                        what: "innovation covariance".into(),
+                    })?;
+                    let K = tr.P * S_inv;
+                    let nu = meas_vec(m) - tr.x;
+                    let IK = M6::identity() - K;
+                    let P = IK * tr.P * IK.transpose() + K * R * K.transpose();
+                    let P = (P + P.transpose()) * 0.5;
+                    if P.cholesky().is_none() {
+                        return Err(ObstacleError::NotPositiveDefinite {
+                            id: tr.id,
+                            what: "updated state covariance".into(),
+                        });
+                    }
+                    tr.x += K * nu;
+                    for i in 3..6 {
+                        tr.x[i] = tr.x[i].max(0.0);
+                    }
+                    tr.P = P;
+                    tr.intensity = 0.7 * tr.intensity + 0.3 * m.intensity;
+                    tr.confidence = p.lambda * tr.confidence + (1.0 - p.lambda);
+                    tr.hits += 1;
+                    report.assigned += 1;
+                    report.measurement_track[mi] = Some(tr.id);
+                }
+                None => {
+                    tr.confidence *= p.lambda;
+                    tr.misses += 1;
+                }
+            }
+            if tr.confidence >= p.promote {
+                tr.confirmed = true;
+            }
+        }
+        // Destroy: low confidence, or left the tracking volume.
+        let before = self.tracks.len();
+        self.tracks.retain(|tr| {
+            let (s, l, h) = pose.flight_frame(&tr.position());
+            tr.confidence >= p.delete && volumes.tracking.contains(s, l, h)
+        });
+        report.destroyed = before - self.tracks.len();
+        // Spawn.
+        for (mi, m) in measurements.iter().enumerate() {
+            if meas_used[mi] || !ok[mi] {
+                continue;
+            }
+            let R = meas_cov(m, &p);
+            if R.cholesky().is_none() {
+                continue;
+            }
+            let id = self.next_id;
+            self.next_id += 1;
+            let confidence = 1.0 - p.lambda;
+            self.tracks.push(Track {
+                id,
+                x: meas_vec(m),
+                P: R,
+                intensity: m.intensity,
+                confidence,
+                confirmed: confidence >= p.promote,
+                hits: 1,
+                misses: 0,
+                age: 0,
+                assigned: Some(mi),
+            });
+            report.spawned += 1;
+            report.measurement_track[mi] = Some(id);
+        }
+        Ok(report)
+    }
+}
+
+/// One obstacle hypothesis as reported per frame.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct ObstacleReport {
+    pub id: u64,
+    /// Centre (inertial frame, m), semi-axes (m), centre covariance (m²).
+    pub position: [f64; 3],
+    pub axes: [f64; 3],
+    pub cov: [[f64; 3]; 3],
+    /// Range from the camera (m).
+    pub range: f64,
+    pub confidence: f64,
+    /// Inside the collision volume.
+    pub collision: bool,
+    /// The nearest collision obstacle.
+    pub nearest: bool,
+    /// Measured this frame.
+    pub measured: bool,
+}
+
+/// Obstacle hypotheses (confirmed tracks) of the current frame, with the collision and
+/// nearest flags; sorted by range.
+pub fn classify(
+    tracker: &Tracker,
+    pose: &CameraPose,
+    params: &ObstacleParams,
+) -> Vec<ObstacleReport> {
+    let mut out: Vec<ObstacleReport> = tracker
+        .hypotheses()
+        .map(|tr| {
+            let pw = tr.position();
+            let (s, l, h) = pose.flight_frame(&pw);
+            let C = tr.cov_position();
+            let mut cov = [[0.0; 3]; 3];
+            for (i, row) in cov.iter_mut().enumerate() {
+                for (j, c) in row.iter_mut().enumerate() {
+                    *c = C[(i, j)];
+                }
+            }
+            ObstacleReport {
+                id: tr.id,
+                position: [pw.x, pw.y, pw.z],
+                axes: tr.axes(),
+                cov,
+                range: (pw - pose.centre()).norm(),
+                confidence: tr.confidence,
+                collision: params.collision.contains(s, l, h),
+                nearest: false,
+                measured: tr.assigned.is_some(),
+            }
+        })
+        .collect();
+    out.sort_by(|a, b| a.range.total_cmp(&b.range));
+    if let Some(o) = out.iter_mut().find(|o| o.collision) {
+        o.nearest = true;
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, Normal};
+
+    fn pose(y: f64) -> CameraPose {
+        CameraPose {
+            position: [0.0, y, 6.0],
+            heading_deg: 0.0,
+            pitch_deg: 0.0,
+            roll_deg: 0.0,
+        }
+    }
+
+    fn meas(c: [f64; 3], sigma: [f64; 3], intensity: f64) -> Ellipsoid {
+        let mut cov = [[0.0; 3]; 3];
+        for i in 0..3 {
+            cov[i][i] = sigma[i] * sigma[i];
+        }
+        Ellipsoid {
+            label: 0,
+            centre: c,
+            cov,
+            axes: [0.5, 0.4, 0.25],
+            range: 0.0,
+            disparity: 0.0,
+            intensity,
+            image: [0.0; 5],
+        }
+    }
+
+    #[test]
+    fn static_obstacle_converges_and_is_promoted() {
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(3);
+        let truth = [0.5, 0.0, 6.0];
+        let vol = ObstacleParams::default();
+        let mut tr = Tracker::new(TrackerParams::default()).unwrap();
+        let mut errs = Vec::new();
+        for k in 0..30 {
+            let y = -50.0 + k as f64;
+            let r = -y;
+            // Range σ grows with r² like stereo; lateral/vertical small.
+            let sr = r * r / 127.0 * 0.35;
+            let n = |s: f64, rng: &mut rand_pcg::Pcg64| Normal::new(0.0, s).unwrap().sample(rng);
+            let m = meas(
+                [
+                    truth[0] + n(0.05, &mut rng),
+                    truth[1] + n(sr, &mut rng),
+                    truth[2] + n(0.05, &mut rng),
+                ],
+                [0.05, sr, 0.05],
+                200.0,
+            );
+            // A clutter measurement far to the side.
+            let c = meas([12.0, 10.0, 1.0], [0.1, 2.0, 0.1], 90.0);
+            let rep = tr.step(k as f64 * 0.2, &pose(y), &[m, c], &vol).unwrap();
+            assert_eq!(rep.measurement_track.len(), 2);
+            let obs = classify(&tr, &pose(y), &vol);
+            if k >= 1 {
+                assert_eq!(obs.len(), 2, "frame {k}");
+                let near: Vec<_> = obs.iter().filter(|o| o.nearest).collect();
+                assert_eq!(near.len(), 1);
+                let e = ((near[0].position[0] - truth[0]).powi(2)
+                    + (near[0].position[1] - truth[1]).powi(2)
+                    + (near[0].position[2] - truth[2]).powi(2))
+                .sqrt();
+                errs.push((e, sr));
+                // The side clutter is tracked but is no collision obstacle.
+                assert!(obs.iter().any(|o| !o.collision));
+            }
+        }
+        assert_eq!(tr.tracks.len(), 2, "one track per obstacle");
+        // Filtered error beats a single measurement's σ at the end.
+        let (e, sr) = *errs.last().unwrap();
+        assert!(e < sr, "final error {e} vs measurement σ {sr}");
+    }
+
+    #[test]
+    fn spawn_on_entry_destroy_on_exit_and_misses() {
+        let vol = ObstacleParams::default();
+        let mut tr = Tracker::new(TrackerParams::default()).unwrap();
+        let m = meas([0.0, 0.0, 6.0], [0.1, 1.0, 0.1], 200.0);
+        tr.step(0.0, &pose(-20.0), std::slice::from_ref(&m), &vol)
+            .unwrap();
+        assert_eq!(tr.tracks.len(), 1);
+        assert!(!tr.tracks[0].confirmed);
+        tr.step(0.2, &pose(-19.0), std::slice::from_ref(&m), &vol)
+            .unwrap();
+        assert!(tr.tracks[0].confirmed);
+        // Misses: coasts, then is destroyed when its confidence decays.
+        let mut k = 2;
+        while !tr.tracks.is_empty() {
+            tr.step(0.2 * k as f64, &pose(-19.0), &[], &vol).unwrap();
+            k += 1;
+            assert!(k < 20);
+        }
+        assert!(k > 4, "coasted only {} frames", k - 2);
+        // Exit: the camera passes the obstacle.
+        tr.step(10.0, &pose(-20.0), std::slice::from_ref(&m), &vol)
+            .unwrap();
+        assert_eq!(tr.tracks.len(), 1);
+        let rep = tr.step(10.2, &pose(1.0), &[], &vol).unwrap();
+        assert_eq!(rep.destroyed, 1);
+        assert!(tr.tracks.is_empty());
+    }
+
+    #[test]
+    fn assignment_prefers_closest_intensity_and_gates() {
+        let vol = ObstacleParams::default();
+        let mut tr = Tracker::new(TrackerParams::default()).unwrap();
+        let a = meas([0.0, 0.0, 6.0], [0.2, 1.0, 0.2], 200.0);
+        tr.step(0.0, &pose(-20.0), std::slice::from_ref(&a), &vol)
+            .unwrap();
+        let id = tr.tracks[0].id;
+        // Two candidates at the same place: the one with the track's intensity wins.
+        let b = meas([0.1, 0.0, 6.0], [0.2, 1.0, 0.2], 120.0);
+        let c = meas([0.1, 0.0, 6.0], [0.2, 1.0, 0.2], 195.0);
+        let rep = tr.step(0.2, &pose(-20.0), &[b, c], &vol).unwrap();
+        assert_eq!(rep.measurement_track[1], Some(id));
+        assert_ne!(rep.measurement_track[0], Some(id));
+        // Far outside the gate: spawns a new track instead.
+        let far = meas([2.0, 0.0, 6.0], [0.05, 0.05, 0.05], 200.0);
+        let n0 = tr.tracks.len();
+        let rep = tr.step(0.4, &pose(-20.0), &[far], &vol).unwrap();
+        assert_eq!(rep.spawned, 1);
+        assert_eq!(tr.tracks.len(), n0 + 1);
+    }
+
+    #[test]
+    fn rejects_nan_and_bad_params() {
+        let vol = ObstacleParams::default();
+        let mut tr = Tracker::new(TrackerParams::default()).unwrap();
+        let mut m = meas([0.0, 0.0, 6.0], [0.1, 1.0, 0.1], 200.0);
+        m.centre[1] = f64::NAN;
+        let rep = tr.step(0.0, &pose(-20.0), &[m], &vol).unwrap();
+        assert_eq!(rep.spawned, 0);
+        assert!(tr.tracks.is_empty());
+        assert!(tr.step(f64::NAN, &pose(-20.0), &[], &vol).is_err());
+        let bad = TrackerParams {
+            lambda: 1.5,
+            ..TrackerParams::default()
+        };
+        assert!(Tracker::new(bad)
+            .unwrap_err()
+            .to_string()
+            .contains("lambda"));
+    }
+}

@@ -149,10 +149,18 @@ pub fn frontend_rows(exec: &Exec, cfg: &BenchConfig) -> Vec<BenchRow> {
     rows
 }
 
+/// Stereo SAD rows (implemented in [`crate::stereo::bench`]).
+pub fn stereo_rows(exec: &Exec, reps: usize) -> Vec<BenchRow> {
+    crate::stereo::bench::rows(exec, reps)
+}
+
+pub use crate::stereo::bench::synthetic_pair as synthetic_stereo;
+
 /// Every stage vigil has, in pipeline order.
 pub fn run_all(exec: &Exec, cfg: &BenchConfig) -> Vec<BenchRow> {
     let mut rows = Vec::new();
     rows.extend(frontend_rows(exec, cfg));
+    rows.extend(stereo_rows(exec, cfg.reps));
     rows.extend(cml_rows(cfg.reps));
     rows
 }

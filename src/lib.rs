@@ -41,5 +41,6 @@ pub mod image;
 pub mod matrix;
 pub mod slam;
 pub mod sonar;
+pub mod stereo;
 pub mod track;
 pub mod vista;

@@ -26,6 +26,9 @@ enum Command {
     /// Sonar frame tools: segment frames into blobs.
     #[command(subcommand)]
     Sonar(cli::sonar::SonarCmd),
+    /// Stereo: SAD disparity (optionally rectified from a calibration) and evaluation.
+    #[command(subcommand)]
+    Stereo(cli::stereo::StereoCmd),
 }
 
 fn main() {
@@ -35,6 +38,7 @@ fn main() {
         Command::Demo(a) => cli::demo::run(a),
         Command::Bench(a) => cli::bench::run(a),
         Command::Sonar(c) => cli::sonar::run(c),
+        Command::Stereo(c) => cli::stereo::run(c),
     };
     if let Err(e) = r {
         eprintln!("vigil: error: {e:#}");

@@ -20,6 +20,7 @@ fn steps() -> Vec<Step> {
     vec![
         ("sonar front end", super::bench::demo_frontend),
         ("matrix story", super::matrix::demo),
+        ("stereo disparity", super::stereo::demo),
     ]
 }
 

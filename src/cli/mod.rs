@@ -5,6 +5,7 @@ pub mod bench;
 pub mod demo;
 pub mod info;
 pub mod sonar;
+pub mod stereo;
 
 use std::path::Path;
 

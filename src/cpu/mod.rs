@@ -7,4 +7,6 @@ pub mod histogram;
 pub mod label;
 pub mod logpolar;
 pub mod median;
+pub mod rectify;
+pub mod sad;
 pub mod threshold;

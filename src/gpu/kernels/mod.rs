@@ -4,6 +4,8 @@
 pub mod frontend;
 pub mod logpolar;
 pub mod median;
+pub mod rectify;
+pub mod sad;
 
 /// shaders/frontend_common.wgsl: bindings and helpers shared by the front-end kernels.
 pub const FRONTEND_COMMON: &str = include_str!("../../../shaders/frontend_common.wgsl");
@@ -11,6 +13,8 @@ pub const MEDIAN_WGSL: &str = include_str!("../../../shaders/median.wgsl");
 pub const HISTOGRAM_WGSL: &str = include_str!("../../../shaders/histogram.wgsl");
 pub const THRESHOLD_WGSL: &str = include_str!("../../../shaders/threshold.wgsl");
 pub const LABEL_WGSL: &str = include_str!("../../../shaders/label.wgsl");
+pub const SAD_WGSL: &str = include_str!("../../../shaders/sad.wgsl");
+pub const RECTIFY_WGSL: &str = include_str!("../../../shaders/rectify.wgsl");
 
 /// The full source of a front-end kernel file (common part prepended).
 pub fn with_common(body: &str) -> String {
@@ -30,6 +34,10 @@ pub fn all_sources() -> Vec<(String, String)> {
         ),
     ];
     v.push(("logpolar.wgsl".to_string(), logpolar::source()));
+    v.push(("rectify.wgsl".to_string(), rectify::source()));
+    for (nd1, tw) in [(33, 64), (2, 64), (65, 64), (257, 24)] {
+        v.push((format!("sad.wgsl nd1={nd1} tw={tw}"), sad::source(nd1, tw)));
+    }
     for k in (1..=15).step_by(2) {
         v.push((format!("median.wgsl k={k}"), median::source(k)));
     }

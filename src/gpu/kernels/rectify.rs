@@ -1,0 +1,176 @@
+//! `vigil.rectify`: undistort + rectify both views on the GPU (shaders/rectify.wgsl) from
+//! the remap tables of a [`Rectification`], uploaded once. The pass is recorded into the
+//! matcher's command encoder and writes the matcher's input planes, so the rectified pair
+//! never leaves the GPU.
+
+use crate::error::GpuError;
+use crate::gpu::params::{pack_rows, stride_words};
+use crate::gpu::Gpu;
+use crate::image::Gray8;
+use crate::stereo::calib::Rectification;
+use bytemuck::{Pod, Zeroable};
+use std::sync::Arc;
+
+/// Mirrors `RectUniform` in shaders/rectify.wgsl (8 × u32 = 32 bytes).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq, Eq)]
+pub struct RectUniform {
+    pub width: u32,
+    pub height: u32,
+    pub stride: u32,
+    pub plane: u32,
+    pub pad: [u32; 4],
+}
+
+pub fn source() -> String {
+    super::RECTIFY_WGSL.to_string()
+}
+
+/// GPU rectifier for one calibration: remap tables and the raw-input buffer.
+pub struct GpuRectify {
+    gpu: Arc<Gpu>,
+    layout: Arc<crate::gpu::context::KernelLayout>,
+    width: usize,
+    height: usize,
+    params: wgpu::Buffer,
+    raw: wgpu::Buffer,
+    maps: wgpu::Buffer,
+    bind: Option<(wgpu::Buffer, wgpu::BindGroup)>,
+    packed: Vec<u32>,
+}
+
+impl GpuRectify {
+    /// Uploads the tables of `r` (once).
+    pub fn new(gpu: Arc<Gpu>, r: &Rectification) -> Result<Self, GpuError> {
+        let entry = |binding: u32, ty: wgpu::BufferBindingType| wgpu::BindGroupLayoutEntry {
+            binding,
+            visibility: wgpu::ShaderStages::COMPUTE,
+            ty: wgpu::BindingType::Buffer {
+                ty,
+                has_dynamic_offset: false,
+                min_binding_size: None,
+            },
+            count: None,
+        };
+        use wgpu::BufferBindingType as B;
+        let layout = gpu.layout(
+            "vigil.rectify.layout",
+            &[
+                entry(0, B::Uniform),
+                entry(1, B::Storage { read_only: true }),
+                entry(2, B::Storage { read_only: true }),
+                entry(3, B::Storage { read_only: false }),
+            ],
+        );
+        let (w, h) = (r.width, r.height);
+        let map_bytes = (w * h * 4 * 4) as u64;
+        let plane = (stride_words(w) * h * 4) as u64;
+        gpu.check_binding("rectification tables", map_bytes)?;
+        gpu.check_binding("rectification input planes", plane * 2)?;
+        let d = &gpu.device;
+        use wgpu::BufferUsages as U;
+        let mk = |label: &str, size: u64, usage: wgpu::BufferUsages| {
+            d.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(label),
+                size: size.max(16),
+                usage,
+                mapped_at_creation: false,
+            })
+        };
+        let params = mk("vigil.rectify.params", 32, U::UNIFORM | U::COPY_DST);
+        let raw = mk("vigil.rectify.raw", plane * 2, U::STORAGE | U::COPY_DST);
+        let maps = mk("vigil.rectify.maps", map_bytes, U::STORAGE | U::COPY_DST);
+        for (k, m) in r.maps.iter().enumerate() {
+            gpu.queue
+                .write_buffer(&maps, (k * w * h * 4) as u64, bytemuck::cast_slice(m));
+        }
+        let ru = RectUniform {
+            width: w as u32,
+            height: h as u32,
+            stride: stride_words(w) as u32,
+            plane: (stride_words(w) * h) as u32,
+            pad: [0; 4],
+        };
+        gpu.queue.write_buffer(&params, 0, bytemuck::bytes_of(&ru));
+        Ok(Self {
+            gpu,
+            layout,
+            width: w,
+            height: h,
+            params,
+            raw,
+            maps,
+            bind: None,
+            packed: Vec::new(),
+        })
+    }
+
+    /// Queues the raw pair for upload (sizes already checked against the calibration).
+    pub fn upload(&mut self, left: &Gray8, right: &Gray8) -> Result<(), GpuError> {
+        let (w, h) = (self.width, self.height);
+        let plane = (stride_words(w) * h * 4) as u64;
+        pack_rows(w, h, &left.data, &mut self.packed);
+        self.gpu
+            .queue
+            .write_buffer(&self.raw, 0, bytemuck::cast_slice(&self.packed));
+        pack_rows(w, h, &right.data, &mut self.packed);
+        self.gpu
+            .queue
+            .write_buffer(&self.raw, plane, bytemuck::cast_slice(&self.packed));
+        Ok(())
+    }
+
+    /// Records the rectify pass writing both packed planes of `dst`.
+    pub fn record(&mut self, enc: &mut wgpu::CommandEncoder, dst: &wgpu::Buffer) {
+        let stale = match &self.bind {
+            Some((b, _)) => b != dst,
+            None => true,
+        };
+        if stale {
+            let bind = self
+                .gpu
+                .device
+                .create_bind_group(&wgpu::BindGroupDescriptor {
+                    label: Some("vigil.rectify.bind"),
+                    layout: &self.layout.bind_group,
+                    entries: &[
+                        wgpu::BindGroupEntry {
+                            binding: 0,
+                            resource: self.params.as_entire_binding(),
+                        },
+                        wgpu::BindGroupEntry {
+                            binding: 1,
+                            resource: self.raw.as_entire_binding(),
+                        },
+                        wgpu::BindGroupEntry {
+                            binding: 2,
+                            resource: self.maps.as_entire_binding(),
+                        },
+                        wgpu::BindGroupEntry {
+                            binding: 3,
+                            resource: dst.as_entire_binding(),
+                        },
+                    ],
+                });
+            self.bind = Some((dst.clone(), bind));
+        }
+        let pl = self.gpu.pipeline_with_layout(
+            "vigil.rectify",
+            "rectify",
+            Some(&self.layout.pipeline),
+            source,
+        );
+        let (_, bind) = self.bind.as_ref().expect("set");
+        let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: Some("vigil.rectify.pass"),
+            timestamp_writes: None,
+        });
+        pass.set_pipeline(&pl);
+        pass.set_bind_group(0, bind, &[]);
+        pass.dispatch_workgroups(
+            (stride_words(self.width) as u32).div_ceil(64),
+            self.height as u32,
+            2,
+        );
+    }
+}

@@ -1,0 +1,542 @@
+//! Stereo calibration files (vigil TOML or OpenCV FileStorage YAML) and Bouguet
+//! rectification: rotations R1, R2 that make the image planes coplanar and the rows
+//! aligned, a common focal length and principal point, and the fixed-point remap tables
+//! (computed once per calibration) that the `vigil.rectify` kernel and its CPU twin run.
+//!
+//! Conventions (as OpenCV `stereoCalibrate`): a point X_l in the left camera frame is
+//! X_r = R · X_l + T in the right camera frame; T in metres; pinhole
+//! K = [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]; distortion (k1, k2, p1, p2, k3).
+
+use super::StereoError;
+use glam::{DMat3, DQuat, DVec3};
+use std::path::{Path, PathBuf};
+
+/// One camera's intrinsics and distortion.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Camera {
+    pub fx: f64,
+    pub fy: f64,
+    pub cx: f64,
+    pub cy: f64,
+    /// k1, k2, p1, p2, k3.
+    pub dist: [f64; 5],
+}
+
+impl Camera {
+    /// Distorted normalised coordinates of an ideal normalised point.
+    pub fn distort(&self, x: f64, y: f64) -> (f64, f64) {
+        let [k1, k2, p1, p2, k3] = self.dist;
+        let r2 = x * x + y * y;
+        let radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
+        (
+            x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x),
+            y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y,
+        )
+    }
+
+    /// Ideal normalised coordinates of a pixel (iterative inversion of the distortion).
+    pub fn undistort_pixel(&self, u: f64, v: f64) -> (f64, f64) {
+        let (xd, yd) = ((u - self.cx) / self.fx, (v - self.cy) / self.fy);
+        let (mut x, mut y) = (xd, yd);
+        for _ in 0..20 {
+            let (dx, dy) = self.distort(x, y);
+            x -= dx - xd;
+            y -= dy - yd;
+        }
+        (x, y)
+    }
+}
+
+/// A stereo calibration as read from a file.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Calibration {
+    pub width: usize,
+    pub height: usize,
+    pub left: Camera,
+    pub right: Camera,
+    /// Rotation left → right camera (row-major).
+    pub R: [[f64; 3]; 3],
+    /// Translation left → right camera, metres.
+    pub T: [f64; 3],
+}
+
+/// Fixed-point fraction bits of the remap tables (1/32 px, as OpenCV's INTER_BITS).
+pub const MAP_BITS: u32 = 5;
+
+/// The rectification of a calibration: rotations, the common rectified camera and the remap
+/// tables (per output pixel, source x and y in 1/32 px, left then right).
+#[derive(Clone, Debug)]
+pub struct Rectification {
+    pub width: usize,
+    pub height: usize,
+    pub R1: [[f64; 3]; 3],
+    pub R2: [[f64; 3]; 3],
+    /// Rectified focal length (pixels) and principal point, shared by both views.
+    pub f: f64,
+    pub cx: f64,
+    pub cy: f64,
+    /// Baseline |Tx| of the rectified pair, metres.
+    pub baseline: f64,
+    /// `[left x, left y, right x, right y]` tables of `width * height` i32 each.
+    pub maps: [Vec<i32>; 4],
+}
+
+fn m3(a: &[[f64; 3]; 3]) -> DMat3 {
+    DMat3::from_cols_array_2d(a).transpose()
+}
+
+fn rows(m: DMat3) -> [[f64; 3]; 3] {
+    m.transpose().to_cols_array_2d()
+}
+
+/// Rotation vector (axis · angle) of a rotation matrix, and back (Rodrigues).
+fn rodrigues_vec(m: DMat3) -> DVec3 {
+    let (axis, angle) = DQuat::from_mat3(&m).normalize().to_axis_angle();
+    axis * angle
+}
+
+fn rodrigues_mat(v: DVec3) -> DMat3 {
+    let a = v.length();
+    if a < 1e-15 {
+        DMat3::IDENTITY
+    } else {
+        DMat3::from_axis_angle(v / a, a)
+    }
+}
+
+impl Calibration {
+    /// Reads a `.toml` (vigil) or `.yml` / `.yaml` (OpenCV FileStorage) calibration.
+    pub fn load(path: impl AsRef<Path>) -> Result<Self, StereoError> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path).map_err(|source| StereoError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let ext = path
+            .extension()
+            .and_then(|e| e.to_str())
+            .unwrap_or("")
+            .to_ascii_lowercase();
+        if ext == "yml" || ext == "yaml" || text.starts_with("%YAML") {
+            Self::from_opencv_yaml(&text, path)
+        } else {
+            Self::from_toml(&text, path)
+        }
+    }
+
+    /// Parses the vigil TOML format (see README "Stereo").
+    pub fn from_toml(text: &str, path: &Path) -> Result<Self, StereoError> {
+        let err = |field: &str, reason: String| StereoError::Calib {
+            path: path.to_path_buf(),
+            field: field.to_string(),
+            reason,
+        };
+        let v: toml::Value = text
+            .parse()
+            .map_err(|e: toml::de::Error| err("(file)", e.message().to_string()))?;
+        let num = |x: &toml::Value, field: &str| -> Result<f64, StereoError> {
+            match x {
+                toml::Value::Float(f) => Ok(*f),
+                toml::Value::Integer(i) => Ok(*i as f64),
+                other => Err(err(field, format!("expected a number, found {other}"))),
+            }
+        };
+        let get =
+            |table: &toml::Value, key: &str, field: &str| -> Result<toml::Value, StereoError> {
+                table
+                    .get(key)
+                    .cloned()
+                    .ok_or_else(|| err(field, "missing".into()))
+            };
+        let list = |x: &toml::Value, n: usize, field: &str| -> Result<Vec<f64>, StereoError> {
+            let a = x
+                .as_array()
+                .ok_or_else(|| err(field, format!("expected an array of {n} numbers")))?;
+            if a.len() != n {
+                return Err(err(
+                    field,
+                    format!("expected {n} numbers, found {}", a.len()),
+                ));
+            }
+            a.iter().map(|e| num(e, field)).collect()
+        };
+        let size = list(&get(&v, "image_size", "image_size")?, 2, "image_size")?;
+        let camera = |name: &str| -> Result<Camera, StereoError> {
+            let t = get(&v, name, name)?;
+            let f = |k: &str| -> Result<f64, StereoError> {
+                let field = format!("{name}.{k}");
+                num(&get(&t, k, &field)?, &field)
+            };
+            let mut dist = [0.0; 5];
+            if let Some(d) = t.get("dist") {
+                let field = format!("{name}.dist");
+                let a = d
+                    .as_array()
+                    .ok_or_else(|| err(&field, "expected [k1, k2, p1, p2, k3]".into()))?;
+                if a.is_empty() || a.len() > 5 {
+                    return Err(err(
+                        &field,
+                        format!("expected 1 to 5 numbers, found {}", a.len()),
+                    ));
+                }
+                for (i, e) in a.iter().enumerate() {
+                    dist[i] = num(e, &field)?;
+                }
+            }
+            Ok(Camera {
+                fx: f("fx")?,
+                fy: f("fy")?,
+                cx: f("cx")?,
+                cy: f("cy")?,
+                dist,
+            })
+        };
+        let left = camera("left")?;
+        let right = camera("right")?;
+        let st = get(&v, "stereo", "stereo")?;
+        let rv = get(&st, "R", "stereo.R")?;
+        let ra = rv
+            .as_array()
+            .ok_or_else(|| err("stereo.R", "expected 3 rows of 3 numbers".into()))?;
+        if ra.len() != 3 {
+            return Err(err(
+                "stereo.R",
+                format!("expected 3 rows, found {}", ra.len()),
+            ));
+        }
+        let mut R = [[0.0; 3]; 3];
+        for (i, row) in ra.iter().enumerate() {
+            let r = list(row, 3, &format!("stereo.R[{i}]"))?;
+            R[i] = [r[0], r[1], r[2]];
+        }
+        let t = list(&get(&st, "T", "stereo.T")?, 3, "stereo.T")?;
+        let c = Calibration {
+            width: size[0] as usize,
+            height: size[1] as usize,
+            left,
+            right,
+            R,
+            T: [t[0], t[1], t[2]],
+        };
+        if size[0] != size[0].trunc() || size[1] != size[1].trunc() {
+            return Err(err("image_size", "expected whole numbers of pixels".into()));
+        }
+        c.validate(path)?;
+        Ok(c)
+    }
+
+    /// Parses OpenCV FileStorage YAML: `M1`/`K1`, `D1`, `M2`/`K2`, `D2`, `R`, `T` as
+    /// `!!opencv-matrix` and `image_width` + `image_height` (or `image_size: [w, h]`).
+    pub fn from_opencv_yaml(text: &str, path: &Path) -> Result<Self, StereoError> {
+        let err = |field: &str, reason: String| StereoError::Calib {
+            path: path.to_path_buf(),
+            field: field.to_string(),
+            reason,
+        };
+        let mat = |names: &[&str], n: Option<usize>| -> Result<Vec<f64>, StereoError> {
+            for name in names {
+                if let Some(v) = yaml_matrix(text, name) {
+                    let v = v.map_err(|r| err(name, r))?;
+                    if let Some(n) = n {
+                        if v.len() != n {
+                            return Err(err(
+                                name,
+                                format!("expected {n} numbers, found {}", v.len()),
+                            ));
+                        }
+                    }
+                    return Ok(v);
+                }
+            }
+            Err(err(names[0], "missing".into()))
+        };
+        let (w, h) = match (
+            yaml_scalar(text, "image_width"),
+            yaml_scalar(text, "image_height"),
+        ) {
+            (Some(w), Some(h)) => (w, h),
+            _ => match yaml_inline_list(text, "image_size") {
+                Some(v) if v.len() == 2 => (v[0], v[1]),
+                _ => return Err(err("image_width", "missing (or image_size: [w, h])".into())),
+            },
+        };
+        let cam = |k: &[&str], d: &[&str]| -> Result<Camera, StereoError> {
+            let m = mat(k, Some(9))?;
+            let dv = mat(d, None)?;
+            if dv.is_empty() || dv.len() > 14 {
+                return Err(err(
+                    d[0],
+                    format!("expected 1 to 14 coefficients, found {}", dv.len()),
+                ));
+            }
+            let mut dist = [0.0; 5];
+            for (i, x) in dv.iter().take(5).enumerate() {
+                dist[i] = *x;
+            }
+            Ok(Camera {
+                fx: m[0],
+                fy: m[4],
+                cx: m[2],
+                cy: m[5],
+                dist,
+            })
+        };
+        let left = cam(&["M1", "K1", "cameraMatrix1"], &["D1", "distCoeffs1"])?;
+        let right = cam(&["M2", "K2", "cameraMatrix2"], &["D2", "distCoeffs2"])?;
+        let r = mat(&["R"], Some(9))?;
+        let t = mat(&["T"], Some(3))?;
+        let c = Calibration {
+            width: w as usize,
+            height: h as usize,
+            left,
+            right,
+            R: [[r[0], r[1], r[2]], [r[3], r[4], r[5]], [r[6], r[7], r[8]]],
+            T: [t[0], t[1], t[2]],
+        };
+        c.validate(path)?;
+        Ok(c)
+    }
+
+    /// Checks values: positive focal lengths, finite numbers, a rotation matrix, a
+    /// non-zero baseline, a sane image size.
+    pub fn validate(&self, path: &Path) -> Result<(), StereoError> {
+        let err = |field: &str, reason: String| StereoError::Calib {
+            path: path.to_path_buf(),
+            field: field.to_string(),
+            reason,
+        };
+        if self.width == 0
+            || self.height == 0
+            || self.width > crate::image::MAX_SIDE
+            || self.height > crate::image::MAX_SIDE
+        {
+            return Err(err(
+                "image_size",
+                format!("{}x{} is not a valid image size", self.width, self.height),
+            ));
+        }
+        for (name, c) in [("left", &self.left), ("right", &self.right)] {
+            for (k, v) in [("fx", c.fx), ("fy", c.fy)] {
+                if !(v.is_finite() && v > 0.0) {
+                    return Err(err(
+                        &format!("{name}.{k}"),
+                        format!("focal length must be positive, found {v}"),
+                    ));
+                }
+            }
+            for (k, v) in [("cx", c.cx), ("cy", c.cy)] {
+                if !v.is_finite() {
+                    return Err(err(
+                        &format!("{name}.{k}"),
+                        format!("must be finite, found {v}"),
+                    ));
+                }
+            }
+            if c.dist.iter().any(|d| !d.is_finite()) {
+                return Err(err(
+                    &format!("{name}.dist"),
+                    "coefficients must be finite".into(),
+                ));
+            }
+        }
+        let R = m3(&self.R);
+        if !R.is_finite()
+            || (R * R.transpose() - DMat3::IDENTITY)
+                .to_cols_array()
+                .iter()
+                .any(|e| e.abs() > 1e-3)
+            || (R.determinant() - 1.0).abs() > 1e-3
+        {
+            return Err(err(
+                "stereo.R",
+                "not a rotation matrix (R·Rᵀ ≠ I or det ≠ 1)".into(),
+            ));
+        }
+        let T = DVec3::from_array(self.T);
+        if !T.is_finite() || T.length() <= 0.0 {
+            return Err(err(
+                "stereo.T",
+                "baseline must be non-zero and finite".into(),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Bouguet rectification (as OpenCV `stereoRectify` with CALIB_ZERO_DISPARITY and
+    /// alpha = −1, horizontal or vertical pairs) and the remap tables.
+    pub fn rectify(&self) -> Rectification {
+        let R = m3(&self.R);
+        let T = DVec3::from_array(self.T);
+        // Half rotation each, so both cameras end up with the same orientation.
+        let om = rodrigues_vec(R);
+        let r_r = rodrigues_mat(om * -0.5);
+        let t = r_r * T;
+        let idx = if t.x.abs() > t.y.abs() { 0 } else { 1 };
+        let c = t[idx];
+        let mut uu = DVec3::ZERO;
+        uu[idx] = if c > 0.0 { 1.0 } else { -1.0 };
+        // Rotate the baseline onto the x (or y) axis.
+        let ww = t.cross(uu);
+        let nw = ww.length();
+        let ww = if nw > 0.0 {
+            ww * ((c.abs() / t.length()).acos() / nw)
+        } else {
+            ww
+        };
+        let wR = rodrigues_mat(ww);
+        let R1 = wR * r_r.transpose();
+        let R2 = wR * r_r;
+        let t2 = R2 * T;
+        let (nx, ny) = (self.width as f64, self.height as f64);
+        // Common focal length: the smaller one, shrunk for barrel distortion (as OpenCV).
+        let mut f = f64::MAX;
+        for c in [&self.left, &self.right] {
+            let mut fc = if idx == 0 { c.fy } else { c.fx };
+            let dk1 = c.dist[0];
+            if dk1 < 0.0 {
+                fc *= 1.0 + dk1 * (nx * nx + ny * ny) / (4.0 * fc * fc);
+            }
+            f = f.min(fc);
+        }
+        // Principal points that keep each image's corner centroid at the image centre.
+        let corners = [
+            (0.0, 0.0),
+            (nx - 1.0, 0.0),
+            (0.0, ny - 1.0),
+            (nx - 1.0, ny - 1.0),
+        ];
+        let mut cc = [(0.0, 0.0); 2];
+        for (k, (cam, Rk)) in [(&self.left, R1), (&self.right, R2)]
+            .into_iter()
+            .enumerate()
+        {
+            let (mut sx, mut sy) = (0.0, 0.0);
+            for &(u, v) in &corners {
+                let (x, y) = cam.undistort_pixel(u, v);
+                let X = Rk * DVec3::new(x, y, 1.0);
+                sx += f * X.x / X.z;
+                sy += f * X.y / X.z;
+            }
+            cc[k] = ((nx - 1.0) / 2.0 - sx / 4.0, (ny - 1.0) / 2.0 - sy / 4.0);
+        }
+        let cx = (cc[0].0 + cc[1].0) * 0.5;
+        let cy = (cc[0].1 + cc[1].1) * 0.5;
+        let n = self.width * self.height;
+        let mut maps = [vec![0i32; n], vec![0i32; n], vec![0i32; n], vec![0i32; n]];
+        let scale = (1 << MAP_BITS) as f64;
+        for (k, (cam, Rk)) in [(&self.left, R1), (&self.right, R2)]
+            .into_iter()
+            .enumerate()
+        {
+            let Rt = Rk.transpose();
+            for v in 0..self.height {
+                for u in 0..self.width {
+                    let ray = DVec3::new((u as f64 - cx) / f, (v as f64 - cy) / f, 1.0);
+                    let X = Rt * ray;
+                    let (mx, my) = if X.z > 1e-12 {
+                        let (xd, yd) = cam.distort(X.x / X.z, X.y / X.z);
+                        (cam.fx * xd + cam.cx, cam.fy * yd + cam.cy)
+                    } else {
+                        (-1e6, -1e6)
+                    };
+                    let i = v * self.width + u;
+                    maps[2 * k][i] = (mx * scale).round().clamp(-1e9, 1e9) as i32;
+                    maps[2 * k + 1][i] = (my * scale).round().clamp(-1e9, 1e9) as i32;
+                }
+            }
+        }
+        Rectification {
+            width: self.width,
+            height: self.height,
+            R1: rows(R1),
+            R2: rows(R2),
+            f,
+            cx,
+            cy,
+            baseline: if idx == 0 { t2.x.abs() } else { t2.y.abs() },
+            maps,
+        }
+    }
+}
+
+/// `name: !!opencv-matrix … data: [ … ]` → the data numbers (None when absent).
+fn yaml_matrix(text: &str, name: &str) -> Option<Result<Vec<f64>, String>> {
+    let key = format!("{name}:");
+    let start = text
+        .lines()
+        .scan(0usize, |off, l| {
+            let o = *off;
+            *off += l.len() + 1;
+            Some((o, l))
+        })
+        .find(|(_, l)| l.trim_start().starts_with(&key))
+        .map(|(o, _)| o)?;
+    let rest = &text[start..];
+    let d = match rest.find("data:") {
+        Some(d) => d,
+        None => return Some(Err("no `data:` list".into())),
+    };
+    let rest = &rest[d + 5..];
+    let (open, close) = match (rest.find('['), rest.find(']')) {
+        (Some(o), Some(c)) if o < c => (o, c),
+        _ => return Some(Err("`data:` is not a [ … ] list".into())),
+    };
+    Some(parse_numbers(&rest[open + 1..close]))
+}
+
+fn parse_numbers(s: &str) -> Result<Vec<f64>, String> {
+    s.split(',')
+        .map(|x| x.trim())
+        .filter(|x| !x.is_empty())
+        .map(|x| {
+            x.parse::<f64>()
+                .map_err(|_| format!("`{x}` is not a number"))
+        })
+        .collect()
+}
+
+fn yaml_scalar(text: &str, name: &str) -> Option<f64> {
+    text.lines().find_map(|l| {
+        let l = l.trim();
+        l.strip_prefix(name)?
+            .trim_start()
+            .strip_prefix(':')?
+            .trim()
+            .parse()
+            .ok()
+    })
+}
+
+fn yaml_inline_list(text: &str, name: &str) -> Option<Vec<f64>> {
+    text.lines().find_map(|l| {
+        let l = l.trim();
+        let r = l.strip_prefix(name)?.trim_start().strip_prefix(':')?.trim();
+        let r = r.strip_prefix('[')?.strip_suffix(']')?;
+        parse_numbers(r).ok()
+    })
+}
+
+/// Writes a calibration in the vigil TOML format.
+pub fn to_toml(c: &Calibration) -> String {
+    let cam = |name: &str, k: &Camera| {
+        format!(
+            "[{name}]\nfx = {:?}\nfy = {:?}\ncx = {:?}\ncy = {:?}\ndist = [{:?}, {:?}, {:?}, {:?}, {:?}]\n\n",
+            k.fx, k.fy, k.cx, k.cy, k.dist[0], k.dist[1], k.dist[2], k.dist[3], k.dist[4]
+        )
+    };
+    let r = &c.R;
+    format!(
+        "# vigil stereo calibration: X_right = R * X_left + T (metres)\nimage_size = [{}, {}]\n\n{}{}[stereo]\nR = [[{:?}, {:?}, {:?}], [{:?}, {:?}, {:?}], [{:?}, {:?}, {:?}]]\nT = [{:?}, {:?}, {:?}]\n",
+        c.width,
+        c.height,
+        cam("left", &c.left),
+        cam("right", &c.right),
+        r[0][0], r[0][1], r[0][2], r[1][0], r[1][1], r[1][2], r[2][0], r[2][1], r[2][2],
+        c.T[0], c.T[1], c.T[2]
+    )
+}
+
+/// A path for error messages of in-memory calibrations.
+pub fn memory_path() -> PathBuf {
+    PathBuf::from("(calibration)")
+}

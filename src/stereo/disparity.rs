@@ -1,0 +1,251 @@
+//! The library API of the matcher: [`SadParams`], [`Disparity`] and [`StereoMatcher`],
+//! which runs the GPU kernels (`vigil.rectify`, `vigil.sad`) or their CPU twins.
+
+use super::calib::Rectification;
+use super::StereoError;
+use crate::gpu::kernels::rectify::GpuRectify;
+use crate::gpu::kernels::sad::{self, GpuSad, SadUniform, INVALID_BITS};
+use crate::gpu::params::stride_words;
+use crate::gpu::Exec;
+use crate::image::Gray8;
+
+/// Block-matching parameters (defaults tuned on the Middlebury Aloe pair, see README).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
+pub struct SadParams {
+    /// Smallest disparity searched (may be negative).
+    pub min_disp: i32,
+    /// Number of disparities searched, 1..=256: `min_disp ..= min_disp + num_disp − 1`.
+    pub num_disp: u32,
+    /// Odd block side, 3..=31.
+    pub block: u32,
+    /// Left/right check tolerance in pixels; `None` = no check.
+    pub lr_tol: Option<u32>,
+    /// Largest accepted block SAD (sum over the block); `None` = no threshold.
+    pub sad_max: Option<u32>,
+    /// Uniqueness ratio in percent: the best cost must beat every cost outside best ± 1 by
+    /// this margin; 0 = off.
+    pub uniqueness: u32,
+    /// Smallest accepted block sum of min(|x-Sobel(left)|, cap); 0 = off.
+    pub texture: u32,
+    /// x-Sobel prefilter clamped to ± cap (as StereoBM); `None` = match raw intensities.
+    pub prefilter_cap: Option<u32>,
+    /// Parabola sub-pixel fit.
+    pub subpixel: bool,
+}
+
+impl Default for SadParams {
+    fn default() -> Self {
+        Self {
+            min_disp: 0,
+            num_disp: 64,
+            block: 9,
+            lr_tol: Some(1),
+            sad_max: None,
+            uniqueness: 5,
+            texture: 0,
+            prefilter_cap: Some(31),
+            subpixel: true,
+        }
+    }
+}
+
+impl SadParams {
+    /// Checks the parameters against an image of `width` columns.
+    pub fn validate(&self, width: usize) -> Result<(), StereoError> {
+        let bad = |field: &'static str, reason: String| Err(StereoError::Param { field, reason });
+        if self.block % 2 == 0 || !(3..=31).contains(&self.block) {
+            return bad(
+                "block",
+                format!("{} must be odd and between 3 and 31", self.block),
+            );
+        }
+        if !(1..=256).contains(&self.num_disp) {
+            return bad(
+                "max_disp",
+                format!("{} disparities: must be between 1 and 256", self.num_disp),
+            );
+        }
+        let hi = self.min_disp as i64 + self.num_disp as i64 - 1;
+        if hi >= width as i64 || (self.min_disp as i64) <= -(width as i64) {
+            return bad(
+                "max_disp",
+                format!(
+                    "disparity range {}..={hi} is wider than the image ({width} columns)",
+                    self.min_disp
+                ),
+            );
+        }
+        if let Some(c) = self.prefilter_cap {
+            if !(1..=63).contains(&c) {
+                return bad("prefilter_cap", format!("{c} must be between 1 and 63"));
+            }
+        }
+        if self.uniqueness > 1000 {
+            return bad("uniqueness", format!("{}% is above 1000%", self.uniqueness));
+        }
+        if let Some(t) = self.lr_tol {
+            if t > 255 {
+                return bad("lr_tol", format!("{t} is above 255"));
+            }
+        }
+        Ok(())
+    }
+
+    /// The kernel parameter block for a `width`×`height` frame.
+    pub fn uniform(&self, width: usize, height: usize) -> SadUniform {
+        let stride = stride_words(width) as u32;
+        SadUniform {
+            width: width as u32,
+            height: height as u32,
+            stride,
+            plane: stride * height as u32,
+            num_disp: self.num_disp,
+            min_disp: self.min_disp,
+            radius: self.block / 2,
+            strip_h: STRIP_H,
+            lr_tol: self.lr_tol.map(|t| t as i32).unwrap_or(-1),
+            sad_max: self.sad_max.unwrap_or(0),
+            uniqueness: self.uniqueness,
+            texture: self.texture,
+            subpixel: self.subpixel as u32,
+            prefilter: self.prefilter_cap.is_some() as u32,
+            cap: self.prefilter_cap.unwrap_or(31),
+            pad: [0; 5],
+        }
+    }
+}
+
+/// Rows per workgroup strip of the match kernel (results do not depend on it).
+pub const STRIP_H: u32 = 48;
+
+/// A disparity map of the left view: f32 pixels, `f32::INFINITY` = invalid (the PFM
+/// convention), and a confidence in [0, 1] per pixel (0 where invalid).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Disparity {
+    pub width: usize,
+    pub height: usize,
+    pub data: Vec<f32>,
+    pub confidence: Vec<f32>,
+}
+
+impl Disparity {
+    #[inline]
+    pub fn get(&self, x: usize, y: usize) -> f32 {
+        self.data[y * self.width + x]
+    }
+
+    /// A valid disparity is finite.
+    #[inline]
+    pub fn is_valid(v: f32) -> bool {
+        v.is_finite()
+    }
+
+    /// Fraction of pixels with a valid disparity.
+    pub fn density(&self) -> f64 {
+        let n = self.data.iter().filter(|v| v.is_finite()).count();
+        n as f64 / self.data.len().max(1) as f64
+    }
+}
+
+/// Runs rectification (when a calibration is set) and SAD matching on the GPU, or on the CPU
+/// twins when the [`Exec`] is the CPU reference. Holds scratch only.
+pub struct StereoMatcher {
+    exec: Exec,
+    gpu: Option<GpuSad>,
+    rect: Option<Rectification>,
+    gpu_rect: Option<GpuRectify>,
+}
+
+impl StereoMatcher {
+    pub fn new(exec: &Exec) -> Self {
+        let gpu = exec.gpu().map(|g| GpuSad::new(g.clone()));
+        Self {
+            exec: exec.clone(),
+            gpu,
+            rect: None,
+            gpu_rect: None,
+        }
+    }
+
+    /// Undistort + rectify every pair with `rect` before matching (maps uploaded once).
+    pub fn set_rectification(&mut self, rect: Option<Rectification>) {
+        self.gpu_rect = None;
+        self.rect = rect;
+    }
+
+    pub fn rectification(&self) -> Option<&Rectification> {
+        self.rect.as_ref()
+    }
+
+    /// "adapter (backend, type)" or "CPU reference".
+    pub fn backend(&self) -> String {
+        self.exec.describe()
+    }
+
+    /// Disparity of the left view of a pair (raw when a rectification is set, else already
+    /// rectified).
+    pub fn compute(
+        &mut self,
+        left: &Gray8,
+        right: &Gray8,
+        p: &SadParams,
+    ) -> Result<Disparity, StereoError> {
+        if left.width != right.width || left.height != right.height {
+            return Err(StereoError::SizeMismatch {
+                lw: left.width,
+                lh: left.height,
+                rw: right.width,
+                rh: right.height,
+            });
+        }
+        if let Some(r) = &self.rect {
+            if (left.width, left.height) != (r.width, r.height) {
+                return Err(StereoError::Param {
+                    field: "image_size",
+                    reason: format!(
+                        "images are {}x{} but the calibration is for {}x{}",
+                        left.width, left.height, r.width, r.height
+                    ),
+                });
+            }
+        }
+        p.validate(left.width)?;
+        let (w, h) = (left.width, left.height);
+        let u = p.uniform(w, h);
+        let (disp, conf) = match self.gpu.as_mut() {
+            Some(g) => {
+                let out = match &self.rect {
+                    None => g.run(left, right, &u)?,
+                    Some(r) => {
+                        if self.gpu_rect.is_none() {
+                            self.gpu_rect = Some(GpuRectify::new(g.gpu().clone(), r)?);
+                        }
+                        let gr = self.gpu_rect.as_mut().expect("set");
+                        gr.upload(left, right)?;
+                        let dst = g.src_buffer(w, h)?.clone();
+                        g.run_with(w, h, &u, |enc| gr.record(enc, &dst))?
+                    }
+                };
+                (out.disp, out.conf)
+            }
+            None => {
+                let (l, r) = match &self.rect {
+                    None => (left.clone(), right.clone()),
+                    Some(rc) => crate::cpu::rectify::rectify_pair(rc, left, right)?,
+                };
+                let tw = sad::tile_width(p.num_disp, sad::WG_BUDGET)?;
+                let o = crate::cpu::sad::sad(&l.data, &r.data, &u, tw);
+                let disp = o.disp.iter().map(|&b| f32::from_bits(b)).collect();
+                (disp, o.conf)
+            }
+        };
+        debug_assert_eq!(INVALID_BITS, f32::INFINITY.to_bits());
+        Ok(Disparity {
+            width: w,
+            height: h,
+            data: disp,
+            confidence: conf,
+        })
+    }
+}

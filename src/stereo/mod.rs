@@ -1,0 +1,67 @@
+//! Stereo (VISTA stage 1, SPEC Part 2.1): calibration file → Bouguet rectification maps →
+//! GPU undistort + rectify → SAD block matching with left/right check → disparity (f32,
+//! +inf = invalid, with a per-pixel confidence) → depth, 3-D points, PLY; PFM / 16-bit PNG
+//! / preview output and Middlebury-style evaluation.
+//!
+//! ```
+//! use vigil::gpu::Exec;
+//! use vigil::image::Gray8;
+//! use vigil::stereo::{SadParams, StereoMatcher};
+//!
+//! # fn main() -> Result<(), Box<dyn std::error::Error>> {
+//! // A textured left image and a right image shifted by 5 px.
+//! let mut left = Gray8::new(64, 24)?;
+//! for y in 0..24 { for x in 0..64 { left.set(x, y, ((x * 37 + y * 11) % 251) as u8 ^ (x as u8 * 5)); } }
+//! let mut right = Gray8::new(64, 24)?;
+//! for y in 0..24 { for x in 0..59 { right.set(x, y, left.get(x + 5, y)); } }
+//! let mut m = StereoMatcher::new(&Exec::Cpu);
+//! let p = SadParams { num_disp: 16, block: 5, ..Default::default() };
+//! let d = m.compute(&left, &right, &p)?;
+//! assert_eq!(d.get(32, 12).round(), 5.0);
+//! # Ok(()) }
+//! ```
+#![allow(non_snake_case)]
+
+pub mod bench;
+pub mod calib;
+pub mod disparity;
+pub mod eval;
+pub mod io;
+pub mod reconstruct;
+
+pub use calib::{Calibration, Camera, Rectification};
+pub use disparity::{Disparity, SadParams, StereoMatcher};
+
+use std::path::PathBuf;
+
+/// Errors of the stereo subsystem.
+#[derive(Debug, thiserror::Error)]
+pub enum StereoError {
+    #[error("{path}: cannot read: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{path}: field `{field}`: {reason}")]
+    Calib {
+        path: PathBuf,
+        field: String,
+        reason: String,
+    },
+    #[error("{path}: {reason}")]
+    Format { path: PathBuf, reason: String },
+    #[error("stereo parameter {field}: {reason}")]
+    Param { field: &'static str, reason: String },
+    #[error("left and right images differ in size: left {lw}x{lh}, right {rw}x{rh}")]
+    SizeMismatch {
+        lw: usize,
+        lh: usize,
+        rw: usize,
+        rh: usize,
+    },
+    #[error(transparent)]
+    Gpu(#[from] crate::error::GpuError),
+    #[error(transparent)]
+    Image(#[from] crate::error::ImageError),
+}

@@ -1,17 +1,24 @@
 // vigil.logpolar — log-polar foveation: per sector, the median (or the sums for a mean) of
 // the intensities of its pixels and of its valid quantised disparities.
 //
-// One invocation per sector. The sector → pixel table (CSR: `offsets`, `pixels`) is built
-// once per geometry on the CPU (src/vista/fovea.rs) and shared verbatim with the CPU twin
-// (src/cpu/logpolar.rs), so both sides visit the same pixels. Every sector's list holds at
-// least one pixel (an empty sector holds the pixel nearest its centre).
+// The sector → pixel table (CSR: `offsets`, `pixels`) is built once per geometry on the CPU
+// (src/vista/fovea.rs) and shared verbatim with the CPU twin (src/cpu/logpolar.rs), so both
+// sides visit the same pixels. Every sector's list holds at least one pixel (an empty
+// sector holds the pixel nearest its centre).
 //
-// Disparity code (shared with the CPU twin; constants generated from Rust at `@consts`):
+// Two entry points, one submit:
+//   gather    one invocation per table entry j: vals[j] = code(pixels[j]) << 8 | intensity,
+//             so each sector's values lie contiguous (pixel-parallel, balanced)
+//   logpolar  one invocation per sector: pass 0 (sums, ranges, valid count), then a
+//             radix-16 select: each pass fixes one hex digit of both lower medians
+//             (rank ⌊(n−1)/2⌋) by counting, for the 15 candidates prefix + j·16^shift,
+//             the values below them; passes start at the highest digit in which the
+//             sector's minimum and maximum differ.
+//
+// Disparity code (constants generated from Rust at `@consts`):
 //   0                        invalid: negative, NaN, ±inf, or ≥ 2^16 px
 //   round_even(d·16) + 1     otherwise (1/16 px fixed point; -0.0 counts as 0 px)
-// Medians are lower medians (rank ⌊(n−1)/2⌋), selected by a bitwise radix select that
-// counts values below a candidate, starting at the highest bit in which the sector's
-// minimum and maximum differ. All integer arithmetic: the CPU twin matches exactly.
+// All selection arithmetic is integer: the CPU twin matches exactly.
 //
 // Output record per sector, 4 × u32 at out[4·s]:
 //   median mode (P.mode = 0): [median intensity, median code (0 if none valid), 0, n_valid]
@@ -28,8 +35,10 @@ struct LogPolarParams {
     sectors: u32,
     // 0 = median, 1 = mean
     mode: u32,
-    pad0: u32,
-    pad1: u32,
+    // table entries (length of `pixels` and `vals`)
+    entries: u32,
+    // workgroups along x of the gather dispatch (it may be 2-D)
+    gather_groups_x: u32,
 }
 
 @group(0) @binding(0) var<uniform> P: LogPolarParams;
@@ -40,6 +49,8 @@ struct LogPolarParams {
 // f32 disparities as raw bits, one per pixel.
 @group(0) @binding(4) var<storage, read> disp: array<u32>;
 @group(0) @binding(5) var<storage, read_write> out: array<u32>;
+// Gathered values, table order: code << 8 | intensity.
+@group(0) @binding(6) var<storage, read_write> vals: array<u32>;
 
 fn intensity_at(p: u32) -> u32 {
     return (image[p >> 2u] >> ((p & 3u) * 8u)) & 255u;
@@ -70,6 +81,39 @@ fn common_prefix(lo: u32, nb: u32) -> u32 {
 }
 
 @compute @workgroup_size(WG, 1, 1)
+fn gather(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let j = gid.y * (P.gather_groups_x * WG) + gid.x;
+    if j >= P.entries {
+        return;
+    }
+    let p = pixels[j];
+    vals[j] = (disp_code(p) << 8u) | intensity_at(p);
+}
+
+// Hex digits needed for values whose min and max differ in the low `nb` bits.
+fn digits(nb: u32) -> u32 {
+    return (nb + 3u) / 4u;
+}
+
+// Digit of v in the window [pre, pre + 16·2^sh): 0 below it, 16 above it.
+fn digit(v: u32, pre: u32, sh: u32) -> u32 {
+    if v < pre {
+        return 0u;
+    }
+    return min((v - pre) >> sh, 16u);
+}
+
+// The next digit: how many of the candidates j = 1..15 have at most k values below them.
+fn next_digit(c0: vec4<u32>, c1: vec4<u32>, c2: vec4<u32>, c3: vec4<u32>, k: u32) -> u32 {
+    let kk = vec4<u32>(k);
+    let one = vec4<u32>(1u);
+    let zero = vec4<u32>(0u);
+    let t = select(zero, one, c0 <= kk) + select(zero, one, c1 <= kk) + select(zero, one, c2 <= kk)
+        + select(zero, one, c3 <= kk);
+    return t.x + t.y + t.z + t.w;
+}
+
+@compute @workgroup_size(WG, 1, 1)
 fn logpolar(@builtin(global_invocation_id) gid: vec3<u32>) {
     let s = gid.x;
     if s >= P.sectors {
@@ -96,12 +140,12 @@ fn logpolar(@builtin(global_invocation_id) gid: vec3<u32>) {
     var sum_q_lo = 0u;
     var sum_q_hi = 0u;
     for (var j = a; j < b; j++) {
-        let p = pixels[j];
-        let v = intensity_at(p);
+        let g = vals[j];
+        let v = g & 255u;
+        let q = g >> 8u;
         sum_i += v;
         lo_i = min(lo_i, v);
         hi_i = max(hi_i, v);
-        let q = disp_code(p);
         if q != 0u {
             n_valid += 1u;
             lo_q = min(lo_q, q);
@@ -120,42 +164,62 @@ fn logpolar(@builtin(global_invocation_id) gid: vec3<u32>) {
         out[o + 3u] = n_valid;
         return;
     }
-    // Lower medians by bitwise radix select, both streams in the same passes.
+    // Lower medians, both streams in the same passes.
     let k_i = (n - 1u) / 2u;
-    let nb_i = bit_len(lo_i ^ hi_i);
-    var pre_i = common_prefix(lo_i, nb_i);
+    let d_i = digits(bit_len(lo_i ^ hi_i));
+    var pre_i = common_prefix(lo_i, 4u * d_i);
     var k_q = 0u;
-    var nb_q = 0u;
+    var d_q = 0u;
     var pre_q = 0u;
     if n_valid > 0u {
         k_q = (n_valid - 1u) / 2u;
-        nb_q = bit_len(lo_q ^ hi_q);
-        pre_q = common_prefix(lo_q, nb_q);
+        d_q = digits(bit_len(lo_q ^ hi_q));
+        pre_q = common_prefix(lo_q, 4u * d_q);
     }
-    let nb = max(nb_i, nb_q);
-    for (var bit = nb; bit > 0u; bit--) {
-        let m = 1u << (bit - 1u);
-        let do_i = bit <= nb_i;
-        let do_q = bit <= nb_q;
-        let cand_i = pre_i | m;
-        let cand_q = pre_q | m;
-        var c_i = 0u;
-        var c_q = 0u;
+    let J0 = vec4<u32>(1u, 2u, 3u, 4u);
+    let J1 = vec4<u32>(5u, 6u, 7u, 8u);
+    let J2 = vec4<u32>(9u, 10u, 11u, 12u);
+    let J3 = vec4<u32>(13u, 14u, 15u, 16u);
+    let zero = vec4<u32>(0u);
+    let one = vec4<u32>(1u);
+    let passes = max(d_i, d_q);
+    for (var t = 0u; t < passes; t++) {
+        let do_i = t < d_i;
+        let do_q = t < d_q;
+        // Shifts of the digit each stream fixes in this pass (unused when inactive).
+        let sh_i = 4u * (d_i - 1u - min(t, d_i - 1u));
+        let sh_q = 4u * (d_q - 1u - min(t, d_q - 1u));
+        var ci0 = zero;
+        var ci1 = zero;
+        var ci2 = zero;
+        var ci3 = zero;
+        var cq0 = zero;
+        var cq1 = zero;
+        var cq2 = zero;
+        var cq3 = zero;
         for (var j = a; j < b; j++) {
-            let p = pixels[j];
+            let g = vals[j];
             if do_i {
-                c_i += select(0u, 1u, intensity_at(p) < cand_i);
+                let e = vec4<u32>(digit(g & 255u, pre_i, sh_i));
+                ci0 += select(zero, one, e < J0);
+                ci1 += select(zero, one, e < J1);
+                ci2 += select(zero, one, e < J2);
+                ci3 += select(zero, one, e < J3);
             }
             if do_q {
-                let q = disp_code(p);
-                c_q += select(0u, 1u, q != 0u && q < cand_q);
+                let q = g >> 8u;
+                let e = vec4<u32>(select(16u, digit(q, pre_q, sh_q), q != 0u));
+                cq0 += select(zero, one, e < J0);
+                cq1 += select(zero, one, e < J1);
+                cq2 += select(zero, one, e < J2);
+                cq3 += select(zero, one, e < J3);
             }
         }
-        if do_i && c_i <= k_i {
-            pre_i = cand_i;
+        if do_i {
+            pre_i += next_digit(ci0, ci1, ci2, ci3, k_i) << sh_i;
         }
-        if do_q && c_q <= k_q {
-            pre_q = cand_q;
+        if do_q {
+            pre_q += next_digit(cq0, cq1, cq2, cq3, k_q) << sh_q;
         }
     }
     out[o] = pre_i;

@@ -1,5 +1,5 @@
-//! CPU twin of shaders/logpolar.wgsl: one loop iteration per sector, the same table walk,
-//! disparity code and bitwise radix select, returning the same 4-word records
+//! CPU twin of shaders/logpolar.wgsl: the same gather pass, then one loop iteration per
+//! sector with the same disparity code and radix-16 select, returning the same 4-word records
 //! (see [`crate::gpu::kernels::logpolar`] for the layout).
 
 use crate::gpu::kernels::logpolar::{DISP_LIMIT, DISP_SCALE, MODE_MEAN, RECORD_WORDS};
@@ -43,6 +43,38 @@ fn common_prefix(lo: u32, nb: u32) -> u32 {
     }
 }
 
+/// Hex digits needed for values whose min and max differ in the low `nb` bits.
+#[inline]
+fn digits(nb: u32) -> u32 {
+    nb.div_ceil(4)
+}
+
+/// Digit of `v` in the window `[pre, pre + 16·2^sh)`: 0 below it, 16 above it.
+#[inline]
+fn digit(v: u32, pre: u32, sh: u32) -> u32 {
+    if v < pre {
+        0
+    } else {
+        ((v - pre) >> sh).min(16)
+    }
+}
+
+/// How many of the candidates `j = 1..15` have at most `k` values below them.
+#[inline]
+fn next_digit(c: &[u32; 16], k: u32) -> u32 {
+    c.iter().map(|&x| (x <= k) as u32).sum()
+}
+
+/// The shader's `gather` pass: `vals[j] = code(pixels[j]) << 8 | intensity`.
+pub fn gather(pixels: &[u32], image: &[u8], disparity: &[f32], vals: &mut Vec<u32>) {
+    vals.clear();
+    vals.extend(
+        pixels
+            .iter()
+            .map(|&p| disp_code(disparity[p as usize]) << 8 | intensity_at(image, p)),
+    );
+}
+
 /// Runs the kernel over every sector of the CSR table (`offsets`: sectors + 1 entries).
 /// `image` and `disparity` hold one value per pixel. Returns `RECORD_WORDS` per sector.
 pub fn logpolar(
@@ -52,6 +84,13 @@ pub fn logpolar(
     disparity: &[f32],
     mode: u32,
 ) -> Vec<u32> {
+    let mut vals = Vec::new();
+    gather(pixels, image, disparity, &mut vals);
+    select(offsets, &vals, mode)
+}
+
+/// The shader's `logpolar` pass over gathered values.
+pub fn select(offsets: &[u32], vals: &[u32], mode: u32) -> Vec<u32> {
     let sectors = offsets.len().saturating_sub(1);
     let mut out = vec![0u32; sectors * RECORD_WORDS];
     for s in 0..sectors {
@@ -61,18 +100,16 @@ pub fn logpolar(
         if n == 0 {
             continue;
         }
-        let list = &pixels[a..b];
-        let code = |p: u32| disp_code(disparity[p as usize]);
+        let list = &vals[a..b];
         // Pass 0: sums, ranges, valid count.
         let (mut n_valid, mut lo_i, mut hi_i, mut lo_q, mut hi_q) =
             (0u32, 255u32, 0u32, u32::MAX, 0u32);
         let (mut sum_i, mut sum_q_lo, mut sum_q_hi) = (0u32, 0u32, 0u32);
-        for &p in list {
-            let v = intensity_at(image, p);
+        for &g in list {
+            let (v, q) = (g & 255, g >> 8);
             sum_i = sum_i.wrapping_add(v);
             lo_i = lo_i.min(v);
             hi_i = hi_i.max(v);
-            let q = code(p);
             if q != 0 {
                 n_valid += 1;
                 lo_q = lo_q.min(q);
@@ -88,36 +125,42 @@ pub fn logpolar(
             out[o..o + 4].copy_from_slice(&[sum_i, sum_q_lo, sum_q_hi, n_valid]);
             continue;
         }
-        // Lower medians by bitwise radix select, both streams in the same passes.
+        // Lower medians, both streams in the same passes.
         let k_i = (n - 1) / 2;
-        let nb_i = bit_len(lo_i ^ hi_i);
-        let mut pre_i = common_prefix(lo_i, nb_i);
-        let (mut k_q, mut nb_q, mut pre_q) = (0, 0, 0);
+        let d_i = digits(bit_len(lo_i ^ hi_i));
+        let mut pre_i = common_prefix(lo_i, 4 * d_i);
+        let (mut k_q, mut d_q, mut pre_q) = (0, 0, 0);
         if n_valid > 0 {
             k_q = (n_valid - 1) / 2;
-            nb_q = bit_len(lo_q ^ hi_q);
-            pre_q = common_prefix(lo_q, nb_q);
+            d_q = digits(bit_len(lo_q ^ hi_q));
+            pre_q = common_prefix(lo_q, 4 * d_q);
         }
-        let nb = nb_i.max(nb_q);
-        for bit in (1..=nb).rev() {
-            let m = 1u32 << (bit - 1);
-            let (do_i, do_q) = (bit <= nb_i, bit <= nb_q);
-            let (cand_i, cand_q) = (pre_i | m, pre_q | m);
-            let (mut c_i, mut c_q) = (0u32, 0u32);
-            for &p in list {
+        for t in 0..d_i.max(d_q) {
+            let (do_i, do_q) = (t < d_i, t < d_q);
+            let sh_i = 4 * (d_i.saturating_sub(1) - t.min(d_i.saturating_sub(1)));
+            let sh_q = 4 * (d_q.saturating_sub(1) - t.min(d_q.saturating_sub(1)));
+            // c[j - 1] counts the values with digit < j, j = 1..16.
+            let (mut ci, mut cq) = ([0u32; 16], [0u32; 16]);
+            for &g in list {
                 if do_i {
-                    c_i += (intensity_at(image, p) < cand_i) as u32;
+                    let e = digit(g & 255, pre_i, sh_i);
+                    for (j, c) in ci.iter_mut().enumerate() {
+                        *c += (e < j as u32 + 1) as u32;
+                    }
                 }
                 if do_q {
-                    let q = code(p);
-                    c_q += (q != 0 && q < cand_q) as u32;
+                    let q = g >> 8;
+                    let e = if q != 0 { digit(q, pre_q, sh_q) } else { 16 };
+                    for (j, c) in cq.iter_mut().enumerate() {
+                        *c += (e < j as u32 + 1) as u32;
+                    }
                 }
             }
-            if do_i && c_i <= k_i {
-                pre_i = cand_i;
+            if do_i {
+                pre_i += next_digit(&ci, k_i) << sh_i;
             }
-            if do_q && c_q <= k_q {
-                pre_q = cand_q;
+            if do_q {
+                pre_q += next_digit(&cq, k_q) << sh_q;
             }
         }
         let med_q = if n_valid > 0 { pre_q } else { 0 };

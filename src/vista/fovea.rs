@@ -612,6 +612,70 @@ impl Foveator {
     }
 }
 
+/// A deterministic synthetic stereo scene for tests, benches and the demo fallback:
+/// a textured ground plane whose disparity grows towards the bottom of the image
+/// (`2 + 30·y/h` px below the horizon at `h/3`, invalid sky above it), and `obstacles`
+/// rectangles of constant disparity (8 … 40 px) and their own brightness; 5 % of the
+/// pixels are invalid (`NaN`) as a stereo matcher's rejected matches would be.
+pub fn synthetic_scene(
+    width: usize,
+    height: usize,
+    obstacles: usize,
+    seed: u64,
+) -> (Gray8, GrayF32) {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
+    let (w, h) = (width, height);
+    let horizon = h / 3;
+    let mut img = vec![0u8; w * h];
+    let mut disp = vec![f32::NAN; w * h];
+    for y in 0..h {
+        for x in 0..w {
+            let p = y * w + x;
+            if y < horizon {
+                img[p] = 200u8.saturating_add(rng.gen_range(0..8));
+            } else {
+                img[p] = 90 + rng.gen_range(0..24);
+                disp[p] = 2.0 + 30.0 * y as f32 / h as f32;
+            }
+        }
+    }
+    for _ in 0..obstacles {
+        let (ow, oh) = (
+            rng.gen_range(w / 16..w / 5 + 2),
+            rng.gen_range(h / 10..h / 3 + 2),
+        );
+        let (x0, y0) = (
+            rng.gen_range(0..w.saturating_sub(ow).max(1)),
+            rng.gen_range(horizon / 2..h.saturating_sub(oh).max(horizon / 2 + 1)),
+        );
+        let (v, d) = (rng.gen_range(0..80u8), rng.gen_range(8.0..40.0f32));
+        for y in y0..(y0 + oh).min(h) {
+            for x in x0..(x0 + ow).min(w) {
+                img[y * w + x] = v + rng.gen_range(0..16);
+                disp[y * w + x] = d;
+            }
+        }
+    }
+    for p in 0..w * h {
+        if rng.gen_range(0..20) == 0 {
+            disp[p] = f32::NAN;
+        }
+    }
+    (
+        Gray8 {
+            width: w,
+            height: h,
+            data: img,
+        },
+        GrayF32 {
+            width: w,
+            height: h,
+            data: disp,
+        },
+    )
+}
+
 fn mode_of(stat: Stat) -> u32 {
     match stat {
         Stat::Median => MODE_MEDIAN,

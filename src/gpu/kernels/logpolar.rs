@@ -42,8 +42,10 @@ pub struct LogPolarParams {
     pub sectors: u32,
     /// [`MODE_MEDIAN`] or [`MODE_MEAN`].
     pub mode: u32,
-    pub pad0: u32,
-    pub pad1: u32,
+    /// Table entries (length of `pixels`).
+    pub entries: u32,
+    /// Workgroups along x of the `gather` dispatch (2-D beyond the dimension limit).
+    pub gather_groups_x: u32,
 }
 
 /// WGSL source with the shared constants emitted from the Rust ones above.
@@ -77,8 +79,10 @@ struct TableBufs {
     id: u64,
     n_pixels: usize,
     sectors: usize,
+    entries: usize,
     offsets: wgpu::Buffer,
     pixels: wgpu::Buffer,
+    vals: wgpu::Buffer,
 }
 
 struct FrameBufs {
@@ -132,6 +136,7 @@ impl GpuLogPolar {
                 storage(3, true),
                 storage(4, true),
                 storage(5, false),
+                storage(6, false),
             ],
         );
         Self {
@@ -176,10 +181,14 @@ impl GpuLogPolar {
             });
         }
         if sectors as u64 > (self.gpu.info.max_compute_workgroups_per_dimension as u64) * WG as u64
+            || pixels.len() > u32::MAX as usize
         {
             return Err(GpuError::Param {
                 field: "sectors",
-                reason: format!("{sectors} sectors exceed one dispatch dimension"),
+                reason: format!(
+                    "{sectors} sectors or {} table entries exceed a dispatch",
+                    pixels.len()
+                ),
             });
         }
         self.gpu
@@ -204,12 +213,20 @@ impl GpuLogPolar {
         };
         let offsets_buf = mk("vigil.logpolar.offsets", offsets);
         let pixels_buf = mk("vigil.logpolar.pixels", pixels);
+        let vals = d.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("vigil.logpolar.vals"),
+            size: (pixels.len() as u64 * 4).max(16),
+            usage: U::STORAGE,
+            mapped_at_creation: false,
+        });
         self.tables = Some(TableBufs {
             id,
             n_pixels,
             sectors,
+            entries: pixels.len(),
             offsets: offsets_buf,
             pixels: pixels_buf,
+            vals,
         });
         Ok(())
     }
@@ -274,6 +291,7 @@ impl GpuLogPolar {
                 entry(3, &image),
                 entry(4, &disp),
                 entry(5, &out),
+                entry(6, &t.vals),
             ],
         });
         self.frame = Some(FrameBufs {
@@ -304,11 +322,13 @@ impl GpuLogPolar {
                 ),
             });
         }
+        let entries = self.tables.as_ref().map_or(0, |t| t.entries);
+        let (gx, _) = self.gather_grid(entries);
         let p = LogPolarParams {
             sectors: f.sectors as u32,
             mode,
-            pad0: 0,
-            pad1: 0,
+            entries: entries as u32,
+            gather_groups_x: gx,
         };
         let q = &self.gpu.queue;
         q.write_buffer(&f.params, 0, bytemuck::bytes_of(&p));
@@ -324,21 +344,37 @@ impl GpuLogPolar {
         Ok(())
     }
 
+    /// Workgroups `(x, y)` of the gather dispatch over `entries` table entries.
+    fn gather_grid(&self, entries: usize) -> (u32, u32) {
+        let groups = (entries as u64).div_ceil(WG as u64).max(1);
+        let max = self.gpu.info.max_compute_workgroups_per_dimension.max(1) as u64;
+        let gx = groups.min(max);
+        (gx as u32, groups.div_ceil(gx) as u32)
+    }
+
     fn encode_pass(&self, enc: &mut wgpu::CommandEncoder) {
         let f = self.frame.as_ref().expect("ensured");
-        let pl = self.gpu.pipeline_with_layout(
-            "vigil.logpolar",
-            "logpolar",
-            Some(&self.layout.pipeline),
-            source,
-        );
-        let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
-            label: Some("vigil.logpolar"),
-            timestamp_writes: None,
-        });
-        pass.set_pipeline(&pl);
-        pass.set_bind_group(0, &f.bind, &[]);
-        pass.dispatch_workgroups((f.sectors as u32).div_ceil(WG).max(1), 1, 1);
+        let entries = self.tables.as_ref().map_or(0, |t| t.entries);
+        let pipe = |entry: &str| {
+            self.gpu.pipeline_with_layout(
+                "vigil.logpolar",
+                entry,
+                Some(&self.layout.pipeline),
+                source,
+            )
+        };
+        let (gather, select) = (pipe("gather"), pipe("logpolar"));
+        let (gx, gy) = self.gather_grid(entries);
+        let sectors_x = (f.sectors as u32).div_ceil(WG).max(1);
+        for (pl, x, y) in [(&gather, gx, gy), (&select, sectors_x, 1)] {
+            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("vigil.logpolar"),
+                timestamp_writes: None,
+            });
+            pass.set_bind_group(0, &f.bind, &[]);
+            pass.set_pipeline(pl);
+            pass.dispatch_workgroups(x, y, 1);
+        }
     }
 
     fn encode_copy(&self, enc: &mut wgpu::CommandEncoder) -> u64 {

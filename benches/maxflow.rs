@@ -39,9 +39,11 @@ fn maxflow(c: &mut Criterion) {
         let net = random_grid_network(1, h, w);
         let mut bk = BkSolver::new();
         g.throughput(Throughput::Elements((h * w) as u64));
-        g.bench_with_input(BenchmarkId::from_parameter(format!("{h}x{w}")), &net, |b, net| {
-            b.iter(|| black_box(bk.maxflow(net)))
-        });
+        g.bench_with_input(
+            BenchmarkId::from_parameter(format!("{h}x{w}")),
+            &net,
+            |b, net| b.iter(|| black_box(bk.maxflow(net))),
+        );
     }
     g.finish();
 
@@ -50,9 +52,11 @@ fn maxflow(c: &mut Criterion) {
         let net = random_grid_network(1, h, w);
         let mut d = Dinic::new();
         g.throughput(Throughput::Elements((h * w) as u64));
-        g.bench_with_input(BenchmarkId::from_parameter(format!("{h}x{w}")), &net, |b, net| {
-            b.iter(|| black_box(d.maxflow(net)))
-        });
+        g.bench_with_input(
+            BenchmarkId::from_parameter(format!("{h}x{w}")),
+            &net,
+            |b, net| b.iter(|| black_box(d.maxflow(net))),
+        );
     }
     g.finish();
 }
@@ -63,9 +67,11 @@ fn partition(c: &mut Criterion) {
         let graph = random_grid_graph(1, h, w);
         let mut p = Partitioner::new();
         g.throughput(Throughput::Elements((h * w) as u64));
-        g.bench_with_input(BenchmarkId::from_parameter(format!("{h}x{w}")), &graph, |b, graph| {
-            b.iter(|| black_box(p.run(graph, &fast(16)).unwrap()))
-        });
+        g.bench_with_input(
+            BenchmarkId::from_parameter(format!("{h}x{w}")),
+            &graph,
+            |b, graph| b.iter(|| black_box(p.run(graph, &fast(16)).unwrap())),
+        );
     }
     g.finish();
 
@@ -105,9 +111,11 @@ fn partition(c: &mut Criterion) {
             mode: PartitionMode::Exact,
         };
         g.throughput(Throughput::Elements((h * w) as u64));
-        g.bench_with_input(BenchmarkId::from_parameter(format!("{h}x{w}")), &graph, |b, graph| {
-            b.iter(|| black_box(p.run(graph, &params).unwrap()))
-        });
+        g.bench_with_input(
+            BenchmarkId::from_parameter(format!("{h}x{w}")),
+            &graph,
+            |b, graph| b.iter(|| black_box(p.run(graph, &params).unwrap())),
+        );
     }
     g.finish();
 }

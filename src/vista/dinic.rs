@@ -96,11 +96,13 @@ impl Dinic {
         let n2 = self.net.n();
         let (s, t) = (n2 - 2, n2 - 1);
         self.rcap.clear();
-        self.rcap.extend((0..self.net.num_arcs()).map(|a| self.net.cap(a)));
+        self.rcap
+            .extend((0..self.net.num_arcs()).map(|a| self.net.cap(a)));
         let mut flow = 0.0;
         while self.bfs(s, t) {
             self.it.clear();
-            self.it.extend((0..n2).map(|i| self.net.arcs(i).start as u32));
+            self.it
+                .extend((0..n2).map(|i| self.net.arcs(i).start as u32));
             // Blocking flow.
             'phase: loop {
                 self.stack.clear();

@@ -465,10 +465,18 @@ pub fn random_grid_graph(seed: u64, h: usize, w: usize) -> WeightedGraph {
         for x in 0..w {
             let p = (y * w + x) as u32;
             if x + 1 < w {
-                edges.push(Edge { u: p, v: p + 1, w: rng.gen() });
+                edges.push(Edge {
+                    u: p,
+                    v: p + 1,
+                    w: rng.gen(),
+                });
             }
             if y + 1 < h {
-                edges.push(Edge { u: p, v: p + w as u32, w: rng.gen() });
+                edges.push(Edge {
+                    u: p,
+                    v: p + w as u32,
+                    w: rng.gen(),
+                });
             }
         }
     }
@@ -480,7 +488,12 @@ pub fn random_grid_graph(seed: u64, h: usize, w: usize) -> WeightedGraph {
 /// intensity varying slowly with the wedge) with `blobs` obstacles: patches of rings ×
 /// wedges with their own intensity and a larger disparity; grey-level noise ±4,
 /// disparity noise ±0.2 px, 15 % of sectors without valid disparity (NaN).
-pub fn synthetic_sectors(rings: usize, wedges: usize, blobs: usize, seed: u64) -> (Vec<f32>, Vec<f32>) {
+pub fn synthetic_sectors(
+    rings: usize,
+    wedges: usize,
+    blobs: usize,
+    seed: u64,
+) -> (Vec<f32>, Vec<f32>) {
     use rand::{Rng, SeedableRng};
     let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
     let n = rings * wedges;
@@ -509,7 +522,11 @@ pub fn synthetic_sectors(rings: usize, wedges: usize, blobs: usize, seed: u64) -
     }
     for p in 0..n {
         i[p] = (i[p] + rng.gen_range(-4.0..4.0f32)).clamp(0.0, 255.0);
-        d[p] = if rng.gen_bool(0.15) { f32::NAN } else { d[p] + rng.gen_range(-0.2..0.2f32) };
+        d[p] = if rng.gen_bool(0.15) {
+            f32::NAN
+        } else {
+            d[p] + rng.gen_range(-0.2..0.2f32)
+        };
     }
     (i, d)
 }
@@ -529,12 +546,20 @@ mod tests {
         assert_eq!(g.graph.edges().len(), 15 + 10);
         // Wrap-around: wedge 4 and wedge 0 of ring 1 are neighbours.
         let p = g.node(1, 4);
-        assert!(g.graph.neighbours(p).iter().any(|a| a.node as usize == g.node(1, 0)));
+        assert!(g
+            .graph
+            .neighbours(p)
+            .iter()
+            .any(|a| a.node as usize == g.node(1, 0)));
         // Inner ring node has 3 neighbours, middle ring 4.
         assert_eq!(g.graph.neighbours(g.node(0, 2)).len(), 3);
         assert_eq!(g.graph.neighbours(g.node(1, 2)).len(), 4);
         // No ring wrap: ring 0 and ring 2 are not neighbours.
-        assert!(!g.graph.neighbours(g.node(0, 0)).iter().any(|a| a.node as usize == g.node(2, 0)));
+        assert!(!g
+            .graph
+            .neighbours(g.node(0, 0))
+            .iter()
+            .any(|a| a.node as usize == g.node(2, 0)));
         for e in g.graph.edges() {
             assert!((e.w - 1.0).abs() < 1e-12);
         }
@@ -596,13 +621,13 @@ mod tests {
                 ..
             })
         ));
-        let bad = AffinityParams {
-            sigma_i: 0.0,
-            ..p
-        };
+        let bad = AffinityParams { sigma_i: 0.0, ..p };
         assert!(matches!(
             AffinityGraph::build(2, 2, &[0.0; 4], &[0.0; 4], &bad),
-            Err(GraphError::InvalidParameter { field: "sigma_i", .. })
+            Err(GraphError::InvalidParameter {
+                field: "sigma_i",
+                ..
+            })
         ));
         assert!(matches!(
             WeightedGraph::from_triples(3, &[(0, 1, 1.0), (1, 2, -1.0)]),
@@ -620,7 +645,10 @@ mod tests {
             WeightedGraph::from_triples(3, &[(1, 1, 1.0)]),
             Err(GraphError::SelfLoop { node: 1, .. })
         ));
-        assert!(matches!(WeightedGraph::new(0, vec![]), Err(GraphError::Empty { .. })));
+        assert!(matches!(
+            WeightedGraph::new(0, vec![]),
+            Err(GraphError::Empty { .. })
+        ));
         // The message names the edge.
         let msg = WeightedGraph::from_triples(3, &[(0, 1, 1.0), (1, 2, -1.0)])
             .unwrap_err()

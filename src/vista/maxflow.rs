@@ -6,8 +6,15 @@
 //! from the terminals along non-saturated residual arcs (*growth*); when they touch,
 //! the path is *augmented* by its bottleneck, which saturates arcs and turns some tree
 //! nodes into *orphans*; the *adoption* stage finds each orphan a new parent in the same
-//! tree whose origin is a terminal, or frees it. The algorithm ends when no active
-//! node is left; the S tree is then the source side of a minimum cut.
+//! tree whose origin is a terminal, or frees it. The paper's algorithm ends when no
+//! active node is left; the S tree is then the source side of a minimum cut.
+//!
+//! **[beyond]** Early termination: a tree without active nodes is already closed in the
+//! residual network (no residual arc leaves S / enters T, every t-link with residual
+//! capacity is inside its tree), so the flow is maximal and that tree is one side of a
+//! minimum cut. The solver stops as soon as either tree has no active node. This
+//! matters for the partition, where a small seed ball closes long before the other
+//! tree has covered the region.
 //!
 //! Implementation notes (the paper's section 3.3 heuristics):
 //! * active nodes are kept in a FIFO; the node whose growth found a path stays the
@@ -168,12 +175,12 @@ impl FlowNetwork {
         self.edge_arc.clear();
         let mut cursor = std::mem::take(&mut self.cursor);
         cursor.clear();
-        cursor.extend_from_slice(&self.first[..n]);
+        cursor.extend_from_slice(&self.first[1..=n]);
         for (u, v, cuv, cvu) in edges {
+            cursor[u as usize] -= 1;
             let a = cursor[u as usize];
-            cursor[u as usize] += 1;
+            cursor[v as usize] -= 1;
             let b = cursor[v as usize];
-            cursor[v as usize] += 1;
             self.head[a as usize] = v;
             self.sister[a as usize] = b;
             self.cap[a as usize] = cuv;
@@ -342,6 +349,42 @@ pub fn random_grid_network(seed: u64, h: usize, w: usize) -> FlowNetwork {
     b.build()
 }
 
+/// A vector indexed without bounds checks in release builds (checked by
+/// `debug_assert!` in debug and test builds).
+///
+/// Soundness: it is private to this module and indexed only with node ids `< n` and
+/// arc ids `< 2m` taken from a [`FlowNetwork`] built by `fill` (whose heads and sisters
+/// are in range by construction: `fill` itself indexes with bounds checks) or validated
+/// by the public entry points (`min_cut_sets` checks its node ids); both buffers are
+/// resized to the network's `n` and `2m` in `reset` before any access.
+#[derive(Debug, Clone)]
+struct Buf<T>(Vec<T>);
+
+impl<T> Default for Buf<T> {
+    fn default() -> Self {
+        Self(Vec::new())
+    }
+}
+
+impl<T> std::ops::Index<usize> for Buf<T> {
+    type Output = T;
+    #[inline(always)]
+    fn index(&self, i: usize) -> &T {
+        debug_assert!(i < self.0.len());
+        // SAFETY: see the type's documentation; every index is in range.
+        unsafe { self.0.get_unchecked(i) }
+    }
+}
+
+impl<T> std::ops::IndexMut<usize> for Buf<T> {
+    #[inline(always)]
+    fn index_mut(&mut self, i: usize) -> &mut T {
+        debug_assert!(i < self.0.len());
+        // SAFETY: see the type's documentation; every index is in range.
+        unsafe { self.0.get_unchecked_mut(i) }
+    }
+}
+
 /// Arc data packed for one cache access per arc: head, sister, residual capacity.
 #[derive(Debug, Clone, Copy)]
 struct ArcState {
@@ -378,13 +421,18 @@ const FREE_NODE: NodeState = NodeState {
 /// Boykov–Kolmogorov max-flow solver with reusable buffers.
 #[derive(Debug, Clone, Default)]
 pub struct BkSolver {
-    arcs: Vec<ArcState>,
-    nodes: Vec<NodeState>,
+    arcs: Buf<ArcState>,
+    nodes: Buf<NodeState>,
     queue: VecDeque<u32>,
     orphans: VecDeque<u32>,
     time: u32,
     flow: f64,
     n: usize,
+    /// Active nodes still in the S (`[0]`) and T (`[1]`) trees.
+    n_active: [usize; 2],
+    /// The solve ended because the T tree closed: the source side is everything
+    /// outside T.
+    sink_closed: bool,
 }
 
 impl BkSolver {
@@ -397,7 +445,7 @@ impl BkSolver {
     pub fn maxflow(&mut self, net: &FlowNetwork) -> f64 {
         self.reset(net);
         let mut flow = 0.0;
-        for (i, nd) in self.nodes.iter_mut().enumerate() {
+        for (i, nd) in self.nodes.0.iter_mut().enumerate() {
             let (s, t) = (net.source[i], net.sink[i]);
             flow += s.min(t);
             nd.tr = s - t;
@@ -468,13 +516,18 @@ impl BkSolver {
         self.flow
     }
 
-    /// After a solve: is node `i` on the source side of the minimum cut? The source side
-    /// is the S tree, i.e. the nodes reachable from the source in the residual network;
-    /// free nodes count as sink side.
+    /// After a solve: is node `i` on the source side of the minimum cut? When the S tree
+    /// closed first (or both), the source side is the S tree: the nodes reachable from
+    /// the source in the residual network, free nodes on the sink side. When the T tree
+    /// closed first, the sink side is the T tree and every other node is source side.
     #[inline]
     pub fn is_source_side(&self, i: usize) -> bool {
         let nd = &self.nodes[i];
-        nd.parent != NONE && !nd.is_sink
+        if self.sink_closed {
+            !(nd.parent != NONE && nd.is_sink)
+        } else {
+            nd.parent != NONE && !nd.is_sink
+        }
     }
 
     /// Write the source side of the last cut into `side` (resized to `n`).
@@ -491,17 +544,19 @@ impl BkSolver {
 
     fn reset(&mut self, net: &FlowNetwork) {
         self.n = net.n;
-        self.arcs.clear();
-        self.arcs.extend((0..net.head.len()).map(|a| ArcState {
+        self.arcs.0.clear();
+        self.arcs.0.extend((0..net.head.len()).map(|a| ArcState {
             head: net.head[a],
             sister: net.sister[a],
             rcap: net.cap[a],
         }));
-        self.nodes.clear();
-        self.nodes.resize(net.n, FREE_NODE);
+        self.nodes.0.clear();
+        self.nodes.0.resize(net.n, FREE_NODE);
         self.queue.clear();
         self.orphans.clear();
         self.time = 0;
+        self.n_active = [0, 0];
+        self.sink_closed = false;
     }
 
     fn seed_trees(&mut self) {
@@ -513,6 +568,7 @@ impl BkSolver {
                 nd.ts = 0;
                 nd.dist = 1;
                 nd.active = true;
+                self.n_active[nd.is_sink as usize] += 1;
                 self.queue.push_back(i as u32);
             }
         }
@@ -520,9 +576,11 @@ impl BkSolver {
 
     #[inline]
     fn activate(&mut self, j: u32) {
+        // j is in a tree here; counted(j) ⟺ active && parent != NONE.
         let nd = &mut self.nodes[j as usize];
         if !nd.active {
             nd.active = true;
+            self.n_active[nd.is_sink as usize] += 1;
             self.queue.push_back(j);
         }
     }
@@ -534,6 +592,7 @@ impl BkSolver {
             let nd = &mut self.nodes[i as usize];
             nd.active = false;
             if nd.parent != NONE {
+                self.n_active[nd.is_sink as usize] -= 1;
                 return Some(i);
             }
         }
@@ -544,9 +603,27 @@ impl BkSolver {
         let first = &net.first[..];
         let mut current: u32 = NONE;
         loop {
+            if current != NONE {
+                // The current node carried the active flag only to keep it out of the
+                // queue during the adoption.
+                let nc = &mut self.nodes[current as usize];
+                nc.active = false;
+                if nc.parent != NONE {
+                    self.n_active[nc.is_sink as usize] -= 1;
+                }
+            }
             let i = if current != NONE && self.nodes[current as usize].parent != NONE {
                 current
             } else {
+                // Early termination: a tree without active nodes is closed in the
+                // residual network, so it is one side of a minimum cut already.
+                if self.n_active[0] == 0 {
+                    break;
+                }
+                if self.n_active[1] == 0 {
+                    self.sink_closed = true;
+                    break;
+                }
                 match self.next_active() {
                     Some(i) => i,
                     None => break,
@@ -576,7 +653,12 @@ impl BkSolver {
                     nj.parent = arc.sister;
                     nj.ts = i_ts;
                     nj.dist = i_dist + 1;
-                    self.activate(j);
+                    // A free node may still sit in the queue (flag set, uncounted).
+                    self.n_active[i_sink as usize] += 1;
+                    if !nj.active {
+                        nj.active = true;
+                        self.queue.push_back(j);
+                    }
                 } else if nj.is_sink != i_sink {
                     meet = ra as u32;
                     break;
@@ -589,6 +671,8 @@ impl BkSolver {
             if meet != NONE {
                 self.time += 1;
                 current = i;
+                self.nodes[iu].active = true;
+                self.n_active[i_sink as usize] += 1;
                 self.augment(meet as usize);
                 self.adopt(net);
             }
@@ -669,8 +753,17 @@ impl BkSolver {
         self.flow += b;
     }
 
+    /// Orphan created by an augmentation: processed next (front of the queue).
     #[inline]
     fn make_orphan(&mut self, x: usize) {
+        self.nodes[x].parent = ORPHAN;
+        self.orphans.push_front(x as u32);
+    }
+
+    /// Orphan created by freeing its parent during adoption: processed after the
+    /// current ones (rear of the queue).
+    #[inline]
+    fn make_orphan_rear(&mut self, x: usize) {
         self.nodes[x].parent = ORPHAN;
         self.orphans.push_back(x as u32);
     }
@@ -689,7 +782,11 @@ impl BkSolver {
         for a0 in net.arcs(x) {
             // Residual arc from the candidate parent j into x along the flow direction:
             // j → x in S, x → j in T.
-            let ra = if x_sink { a0 } else { self.arcs[a0].sister as usize };
+            let ra = if x_sink {
+                a0
+            } else {
+                self.arcs[a0].sister as usize
+            };
             if self.arcs[ra].rcap <= 0.0 {
                 continue;
             }
@@ -754,16 +851,26 @@ impl BkSolver {
             if nj.parent == NONE || nj.is_sink != x_sink {
                 continue;
             }
-            let ra = if x_sink { a0 } else { self.arcs[a0].sister as usize };
+            let ra = if x_sink {
+                a0
+            } else {
+                self.arcs[a0].sister as usize
+            };
             if self.arcs[ra].rcap > 0.0 {
                 self.activate(j as u32);
             }
-            if nj.parent != TERMINAL && nj.parent != ORPHAN && self.arcs[nj.parent as usize].head as usize == x
+            if nj.parent != TERMINAL
+                && nj.parent != ORPHAN
+                && self.arcs[nj.parent as usize].head as usize == x
             {
-                self.make_orphan(j);
+                self.make_orphan_rear(j);
             }
         }
-        self.nodes[x].parent = NONE;
+        let nx = &mut self.nodes[x];
+        if nx.active {
+            self.n_active[nx.is_sink as usize] -= 1;
+        }
+        nx.parent = NONE;
     }
 }
 
@@ -823,7 +930,10 @@ pub(crate) mod tests {
         let mut side = Vec::new();
         bk.source_side(&mut side);
         let c = net.cut_capacity(&side);
-        assert!((c - flow).abs() <= tol * (1.0 + flow), "cut {c} vs flow {flow}");
+        assert!(
+            (c - flow).abs() <= tol * (1.0 + flow),
+            "cut {c} vs flow {flow}"
+        );
         // Flow conservation and capacity constraints on the residuals.
         for a in 0..net.num_arcs() {
             assert!(bk.residual(a) >= -1e-9);
@@ -854,12 +964,25 @@ pub(crate) mod tests {
         let net = grid_network(7, 16, 24);
         let mut bk = BkSolver::new();
         let f1 = bk.maxflow(&net);
-        let ptrs = (bk.arcs.as_ptr(), bk.nodes.as_ptr(), bk.arcs.capacity(), bk.nodes.capacity());
+        let ptrs = (
+            bk.arcs.0.as_ptr(),
+            bk.nodes.0.as_ptr(),
+            bk.arcs.0.capacity(),
+            bk.nodes.0.capacity(),
+        );
         let qcap = (bk.queue.capacity(), bk.orphans.capacity());
         let f2 = bk.maxflow(&net);
         assert_eq!(f1, f2);
         // Same buffers, no regrowth on the second solve.
-        assert_eq!(ptrs, (bk.arcs.as_ptr(), bk.nodes.as_ptr(), bk.arcs.capacity(), bk.nodes.capacity()));
+        assert_eq!(
+            ptrs,
+            (
+                bk.arcs.0.as_ptr(),
+                bk.nodes.0.as_ptr(),
+                bk.arcs.0.capacity(),
+                bk.nodes.0.capacity()
+            )
+        );
         assert_eq!(qcap, (bk.queue.capacity(), bk.orphans.capacity()));
         let d = Dinic::new().maxflow(&net);
         assert!((f1 - d).abs() < 1e-9 * (1.0 + d), "bk {f1} dinic {d}");
@@ -887,7 +1010,10 @@ pub(crate) mod tests {
             }
         }
         assert!((c - f).abs() < 1e-9);
-        assert!(matches!(bk.min_cut(&net, 4, 4), Err(GraphError::SameTerminal { node: 4 })));
+        assert!(matches!(
+            bk.min_cut(&net, 4, 4),
+            Err(GraphError::SameTerminal { node: 4 })
+        ));
         assert!(matches!(
             bk.min_cut(&net, 0, 36),
             Err(GraphError::NodeOutOfRange { node: 36, .. })
@@ -903,10 +1029,20 @@ pub(crate) mod tests {
         ));
         assert!(matches!(
             b.add_terminal(2, f64::NAN, 0.0),
-            Err(GraphError::InvalidTerminal { node: 2, which: "source", .. })
+            Err(GraphError::InvalidTerminal {
+                node: 2,
+                which: "source",
+                ..
+            })
         ));
-        assert!(matches!(b.add_edge(1, 1, 1.0, 1.0), Err(GraphError::SelfLoop { .. })));
-        assert!(matches!(b.add_edge(1, 3, 1.0, 1.0), Err(GraphError::NodeOutOfRange { .. })));
+        assert!(matches!(
+            b.add_edge(1, 1, 1.0, 1.0),
+            Err(GraphError::SelfLoop { .. })
+        ));
+        assert!(matches!(
+            b.add_edge(1, 3, 1.0, 1.0),
+            Err(GraphError::NodeOutOfRange { .. })
+        ));
     }
 
     #[test]

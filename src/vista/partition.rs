@@ -182,7 +182,18 @@ pub fn region_stats(
         }
     }
     let r = labels.iter().map(|&l| l as usize + 1).max().unwrap_or(0);
-    let mut acc = vec![(0usize, 0.0f64, 0usize, 0.0f64, 0.0f64, f64::INFINITY, f64::NEG_INFINITY); r];
+    let mut acc = vec![
+        (
+            0usize,
+            0.0f64,
+            0usize,
+            0.0f64,
+            0.0f64,
+            f64::INFINITY,
+            f64::NEG_INFINITY
+        );
+        r
+    ];
     for i in 0..n {
         let a = &mut acc[labels[i] as usize];
         let v = intensity[i] as f64;
@@ -354,14 +365,15 @@ pub struct Partitioner {
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct HeapItem {
-    d: f64,
+    /// Bits of a non-negative f64 distance: their integer order is the numeric order.
+    key: u64,
     node: u32,
 }
 impl Eq for HeapItem {}
 impl Ord for HeapItem {
     fn cmp(&self, o: &Self) -> Ordering {
         // Min-heap on distance, then on node index.
-        o.d.total_cmp(&self.d).then(o.node.cmp(&self.node))
+        o.key.cmp(&self.key).then(o.node.cmp(&self.node))
     }
 }
 impl PartialOrd for HeapItem {
@@ -455,7 +467,11 @@ impl Partitioner {
     }
 
     /// Partition `g` according to `params`.
-    pub fn run(&mut self, g: &WeightedGraph, params: &PartitionParams) -> Result<Partition, GraphError> {
+    pub fn run(
+        &mut self,
+        g: &WeightedGraph,
+        params: &PartitionParams,
+    ) -> Result<Partition, GraphError> {
         validate(g, params)?;
         match params.mode {
             PartitionMode::Exact => Ok(self.exact(g, params)),
@@ -574,7 +590,7 @@ impl Partitioner {
         self.local.clear();
         self.local.resize(n, NONE);
         let mut regions: Vec<Vec<u32>> = vec![(0..n as u32).collect()];
-        let mut cand: Vec<Option<Split>> = vec![self.candidate(g, &regions[0], min_region)];
+        let mut cand: Vec<Option<Split>> = vec![self.candidate(g, &regions[0], min_region, None)];
         let mut cuts = Vec::new();
         let stop;
         loop {
@@ -623,9 +639,20 @@ impl Partitioner {
                 t: split.t,
                 sizes: (a.len(), b.len()),
             });
-            cand[r] = self.candidate(g, &a, min_region);
+            // Children inherit their far endpoint as the start of their own sweep; no
+            // candidates are needed once k regions exist.
+            let done = p.k.is_some_and(|k| regions.len() + 1 >= k);
+            cand[r] = if done {
+                None
+            } else {
+                self.candidate(g, &a, min_region, Some(split.s))
+            };
             regions[r] = a;
-            cand.push(self.candidate(g, &b, min_region));
+            cand.push(if done {
+                None
+            } else {
+                self.candidate(g, &b, min_region, Some(split.t))
+            });
             regions.push(b);
         }
         let mut raw = vec![0u32; n];
@@ -640,7 +667,13 @@ impl Partitioner {
 
     /// The candidate split of a region (nodes sorted ascending, global ids), or None if
     /// no split leaves `min_region` nodes on both sides.
-    fn candidate(&mut self, g: &WeightedGraph, nodes: &[u32], min_region: usize) -> Option<Split> {
+    fn candidate(
+        &mut self,
+        g: &WeightedGraph,
+        nodes: &[u32],
+        min_region: usize,
+        start: Option<u32>,
+    ) -> Option<Split> {
         let nr = nodes.len();
         if nr < 2 * min_region || nr < 2 {
             return None;
@@ -648,24 +681,37 @@ impl Partitioner {
         for (li, &x) in nodes.iter().enumerate() {
             self.local[x as usize] = li as u32;
         }
-        let out = self.candidate_inner(g, nodes, min_region);
+        let start = start.map(|x| self.local[x as usize]).filter(|&l| l != NONE);
+        let out = self.candidate_inner(g, nodes, min_region, start);
         for &x in nodes {
             self.local[x as usize] = NONE;
         }
         out
     }
 
-    fn candidate_inner(&mut self, g: &WeightedGraph, nodes: &[u32], min_region: usize) -> Option<Split> {
+    fn candidate_inner(
+        &mut self,
+        g: &WeightedGraph,
+        nodes: &[u32],
+        min_region: usize,
+        start: Option<u32>,
+    ) -> Option<Split> {
         let nr = nodes.len();
         // 1. Components over positive-weight edges (zero-cost split).
         if let Some(side) = self.zero_cost_split(g, nodes, min_region) {
             return Some(side);
         }
         // 2. Double sweep for the farthest pair (a, b): the last settled node of a
-        //    Dijkstra run is a farthest one (ties: highest index).
-        self.dijkstra(g, nodes, 0, false);
-        let a = *self.order.last().expect("the source is settled");
-        self.dijkstra(g, nodes, a, false);
+        //    Dijkstra run is a farthest one (ties: highest index). A child region
+        //    starts from the endpoint it inherited (already peripheral): one sweep.
+        let a = match start {
+            Some(a) => a,
+            None => {
+                self.dijkstra(g, nodes, 0, false, usize::MAX);
+                *self.order.last().expect("the source is settled")
+            }
+        };
+        self.dijkstra(g, nodes, a, false, usize::MAX);
         let b = *self.order.last().expect("the source is settled");
         if a == b {
             return None;
@@ -683,7 +729,7 @@ impl Partitioner {
         }
         std::mem::swap(&mut self.order, &mut self.order_a);
         // Seed ball of b avoiding a's ball, topped up with the nodes farthest from a.
-        self.dijkstra(g, nodes, b, true);
+        self.dijkstra(g, nodes, b, true, min_region);
         self.seeds_t.clear();
         for &x in self.order.iter().take(min_region) {
             self.seeds_t.push(x);
@@ -733,7 +779,12 @@ impl Partitioner {
     /// If the region is disconnected (over edges with w > 0), a zero-cost split with
     /// both sides ≥ `min_region`: side A = whole components in discovery order until A
     /// reaches `min_region`.
-    fn zero_cost_split(&mut self, g: &WeightedGraph, nodes: &[u32], min_region: usize) -> Option<Split> {
+    fn zero_cost_split(
+        &mut self,
+        g: &WeightedGraph,
+        nodes: &[u32],
+        min_region: usize,
+    ) -> Option<Split> {
         let nr = nodes.len();
         self.settled.clear();
         self.settled.resize(nr, false);
@@ -778,8 +829,9 @@ impl Partitioner {
 
     /// Dijkstra over the region (local indices) from `src` with ℓ(e) = 1 / w (edges with
     /// w = 0 are absent). With `avoid`, nodes in `in_ball` are not entered. Fills
-    /// `order` with the settled nodes in order of non-decreasing distance.
-    fn dijkstra(&mut self, g: &WeightedGraph, nodes: &[u32], src: u32, avoid: bool) {
+    /// `order` with the settled nodes in order of non-decreasing distance; stops after
+    /// `limit` nodes.
+    fn dijkstra(&mut self, g: &WeightedGraph, nodes: &[u32], src: u32, avoid: bool, limit: usize) {
         let nr = nodes.len();
         self.dist.clear();
         self.dist.resize(nr, f64::INFINITY);
@@ -788,14 +840,18 @@ impl Partitioner {
         self.order.clear();
         self.heap.clear();
         self.dist[src as usize] = 0.0;
-        self.heap.push(HeapItem { d: 0.0, node: src });
-        while let Some(HeapItem { d, node }) = self.heap.pop() {
+        self.heap.push(HeapItem { key: 0, node: src });
+        while let Some(HeapItem { key, node }) = self.heap.pop() {
             let u = node as usize;
             if self.settled[u] {
                 continue;
             }
             self.settled[u] = true;
             self.order.push(node);
+            if self.order.len() >= limit {
+                break;
+            }
+            let d = f64::from_bits(key);
             for ad in g.neighbours(nodes[u] as usize) {
                 let lj = self.local[ad.node as usize];
                 if lj == NONE || ad.w <= 0.0 {
@@ -808,7 +864,10 @@ impl Partitioner {
                 let nd = d + 1.0 / ad.w.max(1e-12);
                 if nd < self.dist[v] {
                     self.dist[v] = nd;
-                    self.heap.push(HeapItem { d: nd, node: lj });
+                    self.heap.push(HeapItem {
+                        key: nd.to_bits(),
+                        node: lj,
+                    });
                 }
             }
         }
@@ -880,7 +939,15 @@ mod tests {
 
     /// Minimum cost over all partitions into exactly k parts (restricted growth strings).
     fn brute_opt(lam: &[Vec<f64>], n: usize, k: usize) -> f64 {
-        fn rec(i: usize, n: usize, k: usize, used: u32, lab: &mut Vec<u32>, lam: &[Vec<f64>], best: &mut f64) {
+        fn rec(
+            i: usize,
+            n: usize,
+            k: usize,
+            used: u32,
+            lab: &mut Vec<u32>,
+            lam: &[Vec<f64>],
+            best: &mut f64,
+        ) {
             if i == n {
                 if used as usize == k {
                     *best = best.min(cost(lam, lab));
@@ -994,7 +1061,11 @@ mod tests {
                 let b = (r >= 8) as u32 * 2 + (w >= 16) as u32;
                 truth[r * wedges + w] = b;
                 i[r * wedges + w] = 40.0 + 60.0 * b as f32 + rng.gen_range(-3.0..3.0);
-                d[r * wedges + w] = if rng.gen_bool(0.8) { 4.0 + 3.0 * b as f32 } else { f32::NAN };
+                d[r * wedges + w] = if rng.gen_bool(0.8) {
+                    4.0 + 3.0 * b as f32
+                } else {
+                    f32::NAN
+                };
             }
         }
         let g = AffinityGraph::build(rings, wedges, &i, &d, &AffinityParams::default()).unwrap();
@@ -1006,7 +1077,12 @@ mod tests {
         let (g, truth, i, d) = blocks();
         let p = partition(
             &g.graph,
-            &PartitionParams { k: Some(4), max_cut: None, min_region: 8, mode: PartitionMode::Fast },
+            &PartitionParams {
+                k: Some(4),
+                max_cut: None,
+                min_region: 8,
+                mode: PartitionMode::Fast,
+            },
         )
         .unwrap();
         assert_eq!(p.num_regions(), 4);
@@ -1028,7 +1104,12 @@ mod tests {
         // blocks 120 grey levels apart, is ≈ 1e-23) gives one region.
         let one = partition(
             &g.graph,
-            &PartitionParams { k: None, max_cut: Some(1e-30), min_region: 8, mode: PartitionMode::Fast },
+            &PartitionParams {
+                k: None,
+                max_cut: Some(1e-30),
+                min_region: 8,
+                mode: PartitionMode::Fast,
+            },
         )
         .unwrap();
         assert_eq!(one.num_regions(), 1);
@@ -1036,7 +1117,12 @@ mod tests {
         // A threshold above the block boundaries but below cutting inside a block: 4.
         let four = partition(
             &g.graph,
-            &PartitionParams { k: None, max_cut: Some(0.5), min_region: 8, mode: PartitionMode::Fast },
+            &PartitionParams {
+                k: None,
+                max_cut: Some(0.5),
+                min_region: 8,
+                mode: PartitionMode::Fast,
+            },
         )
         .unwrap();
         assert_eq!(four.num_regions(), 4, "{:?}", four.cuts);
@@ -1046,33 +1132,99 @@ mod tests {
     fn min_region_stops_tiny_slices() {
         // A grid whose corner node is weakly attached: plain min cut isolates it.
         let (g, ..) = blocks();
-        let mut t: Vec<(usize, usize, f64)> =
-            g.graph.edges().iter().map(|e| (e.u as usize, e.v as usize, e.w)).collect();
+        let mut t: Vec<(usize, usize, f64)> = g
+            .graph
+            .edges()
+            .iter()
+            .map(|e| (e.u as usize, e.v as usize, e.w))
+            .collect();
         for e in &mut t {
             if e.0 == 0 || e.1 == 0 {
                 e.2 = 1e-40;
             }
         }
         let gw = WeightedGraph::from_triples(g.graph.n(), &t).unwrap();
-        let p1 = partition(&gw, &PartitionParams { k: Some(2), max_cut: None, min_region: 1, mode: PartitionMode::Exact }).unwrap();
+        let p1 = partition(
+            &gw,
+            &PartitionParams {
+                k: Some(2),
+                max_cut: None,
+                min_region: 1,
+                mode: PartitionMode::Exact,
+            },
+        )
+        .unwrap();
         assert_eq!(p1.regions.iter().map(|r| r.size).min(), Some(1));
-        let p2 = partition(&gw, &PartitionParams { k: Some(2), max_cut: None, min_region: 16, mode: PartitionMode::Fast }).unwrap();
+        let p2 = partition(
+            &gw,
+            &PartitionParams {
+                k: Some(2),
+                max_cut: None,
+                min_region: 16,
+                mode: PartitionMode::Fast,
+            },
+        )
+        .unwrap();
         assert!(p2.regions.iter().all(|r| r.size >= 16));
-        let p3 = partition(&gw, &PartitionParams { k: Some(2), max_cut: None, min_region: 16, mode: PartitionMode::Exact }).unwrap();
+        let p3 = partition(
+            &gw,
+            &PartitionParams {
+                k: Some(2),
+                max_cut: None,
+                min_region: 16,
+                mode: PartitionMode::Exact,
+            },
+        )
+        .unwrap();
         assert!(p3.regions.iter().all(|r| r.size >= 16));
     }
 
     #[test]
     fn bad_params() {
         let g = random_graph(1, 5, 5);
-        let p = |k, max_cut| PartitionParams { k, max_cut, min_region: 1, mode: PartitionMode::Fast };
-        assert!(matches!(partition(&g, &p(Some(6), None)), Err(GraphError::TooManyRegions { k: 6, n: 5 })));
-        assert!(matches!(partition(&g, &p(None, None)), Err(GraphError::NoStoppingRule)));
-        assert!(matches!(partition(&g, &p(Some(0), None)), Err(GraphError::InvalidParameter { field: "k", .. })));
-        assert!(matches!(partition(&g, &p(None, Some(f64::NAN))), Err(GraphError::InvalidParameter { field: "max_cut", .. })));
-        assert!(matches!(region_stats(&[0, 0], &[1.0], &[1.0, 1.0]), Err(GraphError::LengthMismatch { field: "intensity", .. })));
+        let p = |k, max_cut| PartitionParams {
+            k,
+            max_cut,
+            min_region: 1,
+            mode: PartitionMode::Fast,
+        };
+        assert!(matches!(
+            partition(&g, &p(Some(6), None)),
+            Err(GraphError::TooManyRegions { k: 6, n: 5 })
+        ));
+        assert!(matches!(
+            partition(&g, &p(None, None)),
+            Err(GraphError::NoStoppingRule)
+        ));
+        assert!(matches!(
+            partition(&g, &p(Some(0), None)),
+            Err(GraphError::InvalidParameter { field: "k", .. })
+        ));
+        assert!(matches!(
+            partition(&g, &p(None, Some(f64::NAN))),
+            Err(GraphError::InvalidParameter {
+                field: "max_cut",
+                ..
+            })
+        ));
+        assert!(matches!(
+            region_stats(&[0, 0], &[1.0], &[1.0, 1.0]),
+            Err(GraphError::LengthMismatch {
+                field: "intensity",
+                ..
+            })
+        ));
         // k = n splits to singletons.
-        let all = partition(&g, &PartitionParams { k: Some(5), max_cut: None, min_region: 1, mode: PartitionMode::Exact }).unwrap();
+        let all = partition(
+            &g,
+            &PartitionParams {
+                k: Some(5),
+                max_cut: None,
+                min_region: 1,
+                mode: PartitionMode::Exact,
+            },
+        )
+        .unwrap();
         assert_eq!(all.num_regions(), 5);
     }
 }

@@ -120,3 +120,33 @@ fn segment(a: SegmentArgs) -> anyhow::Result<()> {
     }
     Ok(())
 }
+
+/// Demo step: `sonar segment` on the bundled real side-scan crop.
+pub fn demo(assets: &std::path::Path, out: &std::path::Path) -> anyhow::Result<String> {
+    let frame = assets.join("sonar/b002_crop.toml");
+    let params = FrontEndParams {
+        median: 7,
+        low: Level::Percentile(98.0),
+        high: Level::Percentile(99.7),
+        ..Default::default()
+    };
+    let exec = open_exec()?;
+    let mut fe = FrontEnd::new(&exec);
+    let opts = BlobOptions {
+        drop_border: true,
+        min_area: 6,
+    };
+    let rb = Readback {
+        filtered: false,
+        labels: true,
+    };
+    let s = segment_file(&frame, opts, |img| fe.run(img, &params, rb))?;
+    let (csv, png) = write_outputs(&s, out, "b002_crop")?;
+    Ok(format!(
+        "{} blobs on the real B002 crop ({}): {} and {}",
+        s.blobs.len(),
+        if fe.on_gpu() { "gpu" } else { "cpu" },
+        csv.display(),
+        png.display()
+    ))
+}

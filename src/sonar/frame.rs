@@ -48,9 +48,10 @@
 //!
 //! # Sequence
 //!
-//! A folder holding frames (every `*.toml` file in it is a sidecar; frames are taken in file
-//! name order and their times must strictly increase) and optionally `truth.json`
-//! (see [`Truth`]).
+//! A folder holding frames (every `*.toml` file in it except `sequence.toml` is a sidecar;
+//! frames are taken in file name order and their times must strictly increase), optionally
+//! `truth.json` (see [`Truth`]) and `sequence.toml` (recommended pipeline settings, see
+//! [`crate::sonar::sim::SequenceSettings`]).
 
 use crate::error::ImageError;
 use crate::image::Gray8;
@@ -644,6 +645,12 @@ pub struct Frame {
     pub image_path: PathBuf,
 }
 
+/// True for `*.toml` files other than the sequence settings `sequence.toml`.
+pub fn is_sidecar_path(p: &Path) -> bool {
+    p.extension().and_then(|e| e.to_str()) == Some("toml")
+        && p.file_name().and_then(|n| n.to_str()) != Some("sequence.toml")
+}
+
 const IMAGE_EXTS: [&str; 4] = ["png", "pgm", "jpg", "jpeg"];
 
 fn is_image_path(p: &Path) -> bool {
@@ -870,7 +877,7 @@ impl Sequence {
         })?;
         let mut paths: Vec<PathBuf> = rd
             .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| p.extension().and_then(|e| e.to_str()) == Some("toml"))
+            .filter(|p| is_sidecar_path(p))
             .collect();
         paths.sort();
         if paths.is_empty() {

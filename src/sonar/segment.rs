@@ -63,7 +63,7 @@ pub fn expand_inputs(inputs: &[PathBuf]) -> Vec<PathBuf> {
             files.sort();
             let sidecars: Vec<PathBuf> = files
                 .iter()
-                .filter(|f| f.extension().and_then(|e| e.to_str()) == Some("toml"))
+                .filter(|f| crate::sonar::frame::is_sidecar_path(f))
                 .cloned()
                 .collect();
             if sidecars.is_empty() {

@@ -1,0 +1,84 @@
+//! `vigil sim …`: simulators that write sequences with ground truth. `sonar` renders a
+//! seeded sonar sequence (tank or field scenario) in vigil's sonar frame format.
+
+use super::Summary;
+use std::path::PathBuf;
+use vigil::sonar::sim::{write_sequence, SimConfig};
+
+#[derive(clap::Subcommand, Debug)]
+pub enum SimCmd {
+    /// Sonar sequence: frames (PNG + TOML sidecar), truth.json, sequence.toml.
+    Sonar(SimSonarArgs),
+}
+
+#[derive(clap::Args, Debug)]
+pub struct SimSonarArgs {
+    /// Scenario: `tank` (two cylinders, mechanical head, 5 m, a frame per 2 s) or `field`
+    /// (pier legs, multibeam 60 beams / 90°, 10 m, 5 frames/s).
+    #[arg(long, default_value = "tank")]
+    pub scenario: String,
+    /// Output folder (created).
+    #[arg(long)]
+    pub out: PathBuf,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Number of frames (default: the scenario's, 48 tank / 150 field).
+    #[arg(long)]
+    pub frames: Option<usize>,
+    /// Probability of detection per target and frame.
+    #[arg(long)]
+    pub p_d: Option<f64>,
+    /// Mean clutter returns per frame.
+    #[arg(long)]
+    pub clutter: Option<f64>,
+    /// Disable speckle.
+    #[arg(long)]
+    pub no_speckle: bool,
+    /// Write the run summary as JSON.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+pub fn run(cmd: SimCmd) -> anyhow::Result<()> {
+    match cmd {
+        SimCmd::Sonar(a) => sonar(a),
+    }
+}
+
+/// The scenario named on the command line.
+pub fn scenario(name: &str, seed: u64) -> anyhow::Result<SimConfig> {
+    match name {
+        "tank" => Ok(SimConfig::tank(seed)),
+        "field" => Ok(SimConfig::field(seed)),
+        other => anyhow::bail!("--scenario: unknown scenario '{other}' (expected tank or field)"),
+    }
+}
+
+fn sonar(a: SimSonarArgs) -> anyhow::Result<()> {
+    let mut cfg = scenario(&a.scenario, a.seed)?;
+    if let Some(n) = a.frames {
+        cfg.frames = n;
+    }
+    if let Some(p) = a.p_d {
+        cfg.p_d = p;
+    }
+    if let Some(c) = a.clutter {
+        cfg.clutter_per_frame = c;
+    }
+    cfg.speckle = !a.no_speckle;
+    cfg.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
+    let t = std::time::Instant::now();
+    let seq = write_sequence(&cfg, &a.out)?;
+    let clutter: usize = seq.frames.iter().map(|f| f.2.clutter.len()).sum();
+    let returns: usize = seq.frames.iter().map(|f| f.2.detected.len()).sum();
+    Summary::new("sim sonar")
+        .field("scenario", cfg.name.as_str())
+        .field("seed", cfg.seed)
+        .field("frames", cfg.frames)
+        .field("targets", cfg.targets.len())
+        .field("target_echoes", returns)
+        .field("clutter_echoes", clutter)
+        .field("seconds", t.elapsed().as_secs_f64())
+        .field("out", a.out.display().to_string())
+        .emit(a.json.as_deref())
+}

@@ -1,0 +1,1450 @@
+//! The CML pipeline (SPEC Part 1, issue 6): sonar frames → front end → blob features →
+//! data association (Reid MHT or GNN, [`crate::track`]) → stochastic map
+//! ([`crate::slam`]) → map, trajectory, metrics and the paper's plots.
+//!
+//! Two entry points feed the same back end:
+//! - [`run_sequence`]: a folder of vigil sonar frames; the caller passes its front end (GPU
+//!   or CPU) as a closure, so this module holds no GPU state.
+//! - [`run_observations`]: observation frames from another front end, read from CSV with
+//!   [`read_observations_csv`] / [`read_odometry_csv`].
+//!
+//! Handling of awkward input: frames must be in time order (a sequence whose times go back
+//! is an error naming the file); gaps (an interval > 3× the median) are reported and the
+//! filter predicts across them; frames with no returns still predict the vehicle and count
+//! as misses for targets in view; non-finite numbers are rejected before they reach the
+//! filter, naming the file, line and column.
+#![allow(non_snake_case)]
+
+use crate::draw::{self, palette, Axes, Canvas, BLACK, BLUE, GRAY, GREEN, RED, WHITE};
+use crate::frontend::{FrontEndOutput, FrontEndParams};
+use crate::image::Gray8;
+use crate::slam::{
+    FieldOfView, MapParams, MeasurementNoise, Observation, ObservationFrame, Odometry, SlamError,
+    StochasticMap, TargetId,
+};
+use crate::sonar::features::{blob_features, BlobOptions};
+use crate::sonar::frame::{wrap_pi, Geometry, Sequence, SonarError, Truth};
+use crate::sonar::sim::{to_head, SequenceSettings, SimReturn};
+use crate::track::{
+    metrics, Association, Associator, CommittedFrame, Gnn, Mht, TrackError, TrackKey, TrackerParams,
+};
+use nalgebra::{Matrix3, Matrix4, Matrix6, Vector6};
+use serde::Serialize;
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Errors of the CML pipeline; each names the file (and line / field) at fault.
+#[derive(Debug, thiserror::Error)]
+pub enum CmlError {
+    #[error(transparent)]
+    Sonar(#[from] SonarError),
+    #[error("{path}: front end failed: {reason}")]
+    FrontEnd { path: PathBuf, reason: String },
+    #[error("{path}:{line}: column `{column}`: {reason}")]
+    Csv {
+        path: PathBuf,
+        line: usize,
+        column: String,
+        reason: String,
+    },
+    #[error("{path}: missing column `{column}` (header: {header})")]
+    MissingColumn {
+        path: PathBuf,
+        column: &'static str,
+        header: String,
+    },
+    #[error("{path}: {reason}")]
+    Input { path: PathBuf, reason: String },
+    #[error("frame {frame} (t = {t} s): {source}")]
+    Track {
+        frame: usize,
+        t: f64,
+        #[source]
+        source: TrackError,
+    },
+    #[error("invalid parameter: {0}")]
+    Param(String),
+    #[error(transparent)]
+    Map(#[from] SlamError),
+    #[error("{path}: cannot write: {reason}")]
+    Write { path: PathBuf, reason: String },
+}
+
+/// Which associator drives the map.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+pub enum AssociatorKind {
+    Mht,
+    Gnn,
+}
+
+impl AssociatorKind {
+    pub fn parse(s: &str) -> Result<Self, String> {
+        match s.to_ascii_lowercase().as_str() {
+            "mht" => Ok(Self::Mht),
+            "gnn" | "nn" => Ok(Self::Gnn),
+            _ => Err(format!("unknown associator '{s}' (expected mht or gnn)")),
+        }
+    }
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Mht => "mht",
+            Self::Gnn => "gnn",
+        }
+    }
+}
+
+/// Pipeline parameters.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CmlParams {
+    pub frontend: FrontEndParams,
+    pub blobs: BlobOptions,
+    pub tracker: TrackerParams,
+    pub map: MapParams,
+    pub associator: AssociatorKind,
+    /// Compensate the sweep skew of mechanically scanned heads with the filter's velocity.
+    pub skew: bool,
+    /// Pass blob size and φ1 to the map (else position-only observations).
+    pub use_features: bool,
+    /// Initial vehicle state [x, y, ψ, ẋ, ẏ, ψ̇] and its 1σ.
+    pub v0: [f64; 6],
+    pub v0_sigma: [f64; 6],
+    /// Largest head-frame distance (m) beyond a true target's radius at which a blob counts
+    /// as that target's return (association scoring against ground truth).
+    pub truth_gate: f64,
+    /// Target whose innovation is plotted (default: the first confirmed).
+    pub innovation_target: Option<TargetId>,
+    /// Field of view for observation-CSV runs (frames from images use their geometry).
+    pub fov: Option<FieldOfView>,
+}
+
+impl Default for CmlParams {
+    fn default() -> Self {
+        Self {
+            frontend: FrontEndParams::default(),
+            blobs: BlobOptions {
+                drop_border: true,
+                min_area: 3,
+            },
+            tracker: TrackerParams::default(),
+            map: MapParams::default(),
+            associator: AssociatorKind::Mht,
+            skew: true,
+            use_features: true,
+            v0: [0.0; 6],
+            v0_sigma: [1e-3, 1e-3, 1e-4, 0.3, 0.3, 0.05],
+            truth_gate: 0.3,
+            innovation_target: None,
+            fov: None,
+        }
+    }
+}
+
+impl CmlParams {
+    /// Applies a sequence's recommended settings (front-end levels, noise, initial state);
+    /// `Err` names the field that does not parse.
+    pub fn apply_settings(&mut self, s: &SequenceSettings) -> Result<(), String> {
+        if let Some(m) = s.median {
+            self.frontend.median = m;
+        }
+        if let Some(l) = &s.low {
+            self.frontend.low = crate::frontend::Level::parse(l).map_err(|e| format!("low: {e}"))?;
+        }
+        if let Some(h) = &s.high {
+            self.frontend.high = crate::frontend::Level::parse(h).map_err(|e| format!("high: {e}"))?;
+        }
+        if let Some(a) = s.min_area {
+            self.blobs.min_area = a;
+        }
+        let n = &mut self.map.noise;
+        if let Some(v) = s.sigma_range {
+            n.sigma_range = v;
+        }
+        if let Some(v) = s.sigma_bearing {
+            n.sigma_bearing = v;
+        }
+        if let Some(v) = s.sigma_floor {
+            n.sigma_floor = v;
+        }
+        if let Some(v) = s.sigma_size {
+            n.sigma_size = v;
+        }
+        if let Some(v) = s.sigma_phi1 {
+            n.sigma_phi1 = v;
+        }
+        if let Some(v) = s.sigma_acc {
+            self.map.sigma_acc = v;
+        }
+        if let Some(v) = s.p_d {
+            if v > 0.0 && v < 1.0 {
+                self.tracker.p_d = v;
+            }
+        }
+        if let Some(v) = s.v0 {
+            // Pose defines the map frame; the velocity is left to the filter (prior 0 ± σ).
+            self.v0[..3].copy_from_slice(&v[..3]);
+        }
+        if let Some(v) = s.v0_sigma {
+            if v.iter().all(|x| x.is_finite() && *x > 0.0) {
+                self.v0_sigma = v;
+            } else {
+                return Err(format!("v0_sigma: {v:?} must be finite and > 0"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Per-stage wall time (s).
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct StageTiming {
+    pub load: f64,
+    pub frontend: f64,
+    pub features: f64,
+    pub track: f64,
+    pub total: f64,
+}
+
+/// One frame's record.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FrameRecord {
+    pub index: usize,
+    pub t: f64,
+    /// Observations fed to the associator (head frame, after skew compensation).
+    pub obs: Vec<Observation>,
+    /// Ground-truth origin of each observation (true target index), when known.
+    pub truth_labels: Vec<Option<usize>>,
+    /// Provisional labels of the most probable hypothesis at this frame.
+    pub labels: Vec<Association>,
+    /// Vehicle estimate after the frame: [x, y, ψ, ẋ, ẏ, ψ̇] and pose covariance.
+    pub state: [f64; 6],
+    pub pose_cov: [[f64; 3]; 3],
+    pub truth_pose: Option<[f64; 3]>,
+    pub pose_nees: Option<f64>,
+    /// Frame follows a gap.
+    pub gap: bool,
+    pub hypotheses: usize,
+    pub targets: usize,
+}
+
+/// Innovation of one observation against a map target.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct InnovationRecord {
+    pub frame: usize,
+    pub t: f64,
+    pub target: TargetId,
+    pub nu: [f64; 2],
+    /// 1σ of the innovation (√ of S's diagonal).
+    pub sigma: [f64; 2],
+    pub nis: f64,
+}
+
+/// Association accuracy against ground truth (final, committed labels).
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct AssocScore {
+    /// Returns of true targets, and how many got the map target of that true target.
+    pub true_returns: usize,
+    pub correct: usize,
+    pub accuracy: f64,
+    /// Clutter returns, and how many were not put on a confirmed target.
+    pub clutter_returns: usize,
+    pub clutter_rejected: usize,
+    /// Map target id → true target index (majority of its returns).
+    pub id_to_truth: Vec<(TargetId, usize)>,
+}
+
+/// Everything a run produced.
+#[derive(Clone, Debug)]
+pub struct CmlResult {
+    pub associator: &'static str,
+    pub frames: Vec<FrameRecord>,
+    pub committed: Vec<CommittedFrame>,
+    pub innovations: Vec<InnovationRecord>,
+    pub map: StochasticMap,
+    pub timing: StageTiming,
+    pub gaps: Vec<usize>,
+    pub empty_frames: usize,
+    pub truth: Option<Truth>,
+    pub score: Option<AssocScore>,
+    /// Final vehicle-position + mapped-target NEES and its degrees of freedom.
+    pub map_nees: Option<(f64, usize)>,
+    /// OSPA (c = 1 m, p = 2) of the final map positions against the true targets that had at
+    /// least two returns.
+    pub ospa: Option<f64>,
+    /// Frames kept for plots (index, geometry, image, pose used to place it).
+    pub images: Vec<(usize, Geometry, Gray8, [f64; 3])>,
+}
+
+impl CmlResult {
+    /// Final position error (m) and the filter's 1σ of x and y.
+    pub fn final_position_error(&self) -> Option<([f64; 2], [f64; 2])> {
+        let f = self.frames.last()?;
+        let t = f.truth_pose?;
+        Some((
+            [f.state[0] - t[0], f.state[1] - t[1]],
+            [f.pose_cov[0][0].sqrt(), f.pose_cov[1][1].sqrt()],
+        ))
+    }
+
+    /// Mean NIS of all recorded innovations, and their count.
+    pub fn mean_nis(&self) -> Option<(f64, usize)> {
+        if self.innovations.is_empty() {
+            return None;
+        }
+        let n = self.innovations.len();
+        Some((self.innovations.iter().map(|i| i.nis).sum::<f64>() / n as f64, n))
+    }
+}
+
+/// One frame handed to the back end.
+struct FrameInput {
+    t: f64,
+    obs: Vec<Observation>,
+    truth_labels: Vec<Option<usize>>,
+    fov: Option<FieldOfView>,
+    odometry: Option<Odometry>,
+}
+
+/// The back end: associator + records.
+struct Backend {
+    assoc: Box<dyn Associator>,
+    frames: Vec<FrameRecord>,
+    committed: Vec<CommittedFrame>,
+    innovations: Vec<InnovationRecord>,
+    truth: Option<Truth>,
+    track_s: f64,
+    empty: usize,
+    /// Tentative track → map target it became.
+    confirmed: HashMap<TrackKey, TargetId>,
+}
+
+impl Backend {
+    fn new(p: &CmlParams, truth: Option<Truth>) -> Result<Self, CmlError> {
+        let x0 = Vector6::from_column_slice(&p.v0);
+        let P0 = Matrix6::from_diagonal(&Vector6::from_fn(|i, _| p.v0_sigma[i].powi(2)));
+        let map = StochasticMap::new(p.map, x0, P0)?;
+        let mut tp = p.tracker;
+        tp.use_features = p.use_features && tp.use_features;
+        tp.validate().map_err(|e| CmlError::Param(e.to_string()))?;
+        let assoc: Box<dyn Associator> = match p.associator {
+            AssociatorKind::Mht => Box::new(Mht::new(map, tp).map_err(|e| CmlError::Param(e.to_string()))?),
+            AssociatorKind::Gnn => Box::new(Gnn::new(map, tp).map_err(|e| CmlError::Param(e.to_string()))?),
+        };
+        Ok(Self {
+            assoc,
+            frames: Vec::new(),
+            committed: Vec::new(),
+            innovations: Vec::new(),
+            truth,
+            track_s: 0.0,
+            empty: 0,
+            confirmed: HashMap::new(),
+        })
+    }
+
+    fn vehicle(&self) -> [f64; 6] {
+        let v = self.assoc.map().vehicle();
+        [v[0], v[1], v[2], v[3], v[4], v[5]]
+    }
+
+    fn step(&mut self, f: FrameInput, gap: bool) -> Result<(), CmlError> {
+        let index = self.frames.len();
+        let mut of = ObservationFrame::new(f.t, f.obs.clone());
+        of.fov = f.fov;
+        of.odometry = f.odometry;
+        if f.obs.is_empty() {
+            self.empty += 1;
+        }
+        let t0 = Instant::now();
+        let out = self.assoc.step(&of).map_err(|source| CmlError::Track {
+            frame: index,
+            t: f.t,
+            source,
+        })?;
+        self.track_s += t0.elapsed().as_secs_f64();
+        self.committed.extend(out.committed.iter().cloned());
+        self.confirmed.extend(out.confirmed.iter().copied());
+        for (_, id, inn) in &out.innovations {
+            if let Some(nis) = inn.d2() {
+                self.innovations.push(InnovationRecord {
+                    frame: index,
+                    t: f.t,
+                    target: *id,
+                    nu: [inn.nu_xy[0], inn.nu_xy[1]],
+                    sigma: [inn.S_xy[(0, 0)].sqrt(), inn.S_xy[(1, 1)].sqrt()],
+                    nis,
+                });
+            }
+        }
+        let map = self.assoc.map();
+        let (pose, Pp) = map.pose();
+        let v = map.vehicle();
+        let truth_pose = self.truth.as_ref().and_then(|t| t.pose_at(f.t)).map(|p| [p.x, p.y, p.psi]);
+        let pose_nees = truth_pose.and_then(|tp| metrics::pose_nees(map, &nalgebra::Vector3::new(tp[0], tp[1], tp[2])));
+        let mut pose_cov = [[0.0; 3]; 3];
+        for (r, row) in pose_cov.iter_mut().enumerate() {
+            for (c, v) in row.iter_mut().enumerate() {
+                *v = Pp[(r, c)];
+            }
+        }
+        self.frames.push(FrameRecord {
+            index,
+            t: f.t,
+            obs: f.obs,
+            truth_labels: f.truth_labels,
+            labels: out.labels,
+            state: [pose[0], pose[1], pose[2], v[3], v[4], v[5]],
+            pose_cov,
+            truth_pose,
+            pose_nees,
+            gap,
+            hypotheses: out.diagnostics.hypotheses,
+            targets: map.n_targets(),
+        });
+        Ok(())
+    }
+
+    fn finish(mut self, p: &CmlParams) -> Result<CmlResult, CmlError> {
+        let t0 = Instant::now();
+        let n = self.frames.len();
+        let out = self.assoc.flush().map_err(|source| CmlError::Track {
+            frame: n,
+            t: self.frames.last().map(|f| f.t).unwrap_or(0.0),
+            source,
+        })?;
+        self.track_s += t0.elapsed().as_secs_f64();
+        self.committed.extend(out.committed);
+        self.confirmed.extend(out.confirmed.iter().copied());
+        self.committed.sort_by_key(|c| c.frame);
+        self.committed.dedup_by_key(|c| c.frame);
+        let map = self.assoc.map().clone();
+        let score = score(&self.frames, &self.committed, &self.confirmed);
+        let (map_nees, ospa) = match (&self.truth, &score) {
+            (Some(t), Some(s)) => {
+                let last = self.frames.last();
+                let nees = last.and_then(|f| f.truth_pose).and_then(|tp| {
+                    let pairs: Vec<(TargetId, [f64; 2])> = s
+                        .id_to_truth
+                        .iter()
+                        .filter_map(|&(id, ti)| t.targets.get(ti).map(|tt| (id, [tt.x, tt.y])))
+                        .collect();
+                    metrics::map_nees(&map, [tp[0], tp[1]], &pairs)
+                });
+                let est: Vec<[f64; 2]> = map.targets().map(|e| [e.x[0], e.x[1]]).collect();
+                // Truth = targets with at least 2 true returns (the others were never seen).
+                let mut seen = vec![0usize; t.targets.len()];
+                for f in &self.frames {
+                    for ti in f.truth_labels.iter().flatten() {
+                        if let Some(c) = seen.get_mut(*ti) {
+                            *c += 1;
+                        }
+                    }
+                }
+                let tru: Vec<[f64; 2]> = t
+                    .targets
+                    .iter()
+                    .zip(&seen)
+                    .filter(|(_, &n)| n >= 2)
+                    .map(|(tt, _)| [tt.x, tt.y])
+                    .collect();
+                (nees, Some(metrics::ospa(&est, &tru, 1.0, 2.0).0))
+            }
+            _ => (None, None),
+        };
+        let _ = p;
+        Ok(CmlResult {
+            associator: self.assoc.name(),
+            frames: self.frames,
+            committed: self.committed,
+            innovations: self.innovations,
+            map,
+            timing: StageTiming {
+                track: self.track_s,
+                ..Default::default()
+            },
+            gaps: Vec::new(),
+            empty_frames: self.empty,
+            truth: self.truth,
+            score,
+            map_nees,
+            ospa,
+            images: Vec::new(),
+        })
+    }
+}
+
+/// Association accuracy from the committed labels (needs per-observation truth labels).
+///
+/// A return labelled as the start (or a tentative detection) of a track that was later
+/// confirmed counts as a return of the target that track became: "new target" is the right
+/// origin for a target's first return.
+fn score(
+    frames: &[FrameRecord],
+    committed: &[CommittedFrame],
+    confirmed: &HashMap<TrackKey, TargetId>,
+) -> Option<AssocScore> {
+    if frames.iter().all(|f| f.truth_labels.iter().all(|l| l.is_none())) {
+        return None;
+    }
+    let by_frame: HashMap<u64, &CommittedFrame> = committed.iter().map(|c| (c.frame, c)).collect();
+    let labels_of = |f: &FrameRecord| -> Vec<Association> {
+        by_frame
+            .get(&(f.index as u64))
+            .map(|c| c.labels.clone())
+            .unwrap_or_else(|| f.labels.clone())
+            .into_iter()
+            .map(|l| match l {
+                Association::NewTarget(k) | Association::Tentative(k) => {
+                    confirmed.get(&k).map(|&id| Association::Target(id)).unwrap_or(l)
+                }
+                other => other,
+            })
+            .collect()
+    };
+    // Majority vote: map id → true target.
+    let mut votes: HashMap<(TargetId, usize), usize> = HashMap::new();
+    for f in frames {
+        for (l, t) in labels_of(f).iter().zip(&f.truth_labels) {
+            if let (Association::Target(id), Some(ti)) = (l, t) {
+                *votes.entry((*id, *ti)).or_default() += 1;
+            }
+        }
+    }
+    let mut best: HashMap<TargetId, (usize, usize)> = HashMap::new();
+    for (&(id, ti), &n) in &votes {
+        let e = best.entry(id).or_insert((ti, 0));
+        if n > e.1 || (n == e.1 && ti < e.0) {
+            *e = (ti, n);
+        }
+    }
+    let mut s = AssocScore::default();
+    for f in frames {
+        for (l, t) in labels_of(f).iter().zip(&f.truth_labels) {
+            match t {
+                Some(ti) => {
+                    s.true_returns += 1;
+                    if let Association::Target(id) = l {
+                        if best.get(id).map(|b| b.0) == Some(*ti) {
+                            s.correct += 1;
+                        }
+                    }
+                }
+                None => {
+                    s.clutter_returns += 1;
+                    if !matches!(l, Association::Target(_)) {
+                        s.clutter_rejected += 1;
+                    }
+                }
+            }
+        }
+    }
+    s.accuracy = if s.true_returns > 0 {
+        s.correct as f64 / s.true_returns as f64
+    } else {
+        1.0
+    };
+    let mut ids: Vec<(TargetId, usize)> = best.into_iter().map(|(id, (ti, _))| (id, ti)).collect();
+    ids.sort();
+    s.id_to_truth = ids;
+    Some(s)
+}
+
+/// Field of view of a frame geometry (a polar sector; side-scan: a box approximated by its
+/// bearing range ±90° and ground range).
+pub fn fov_of(g: &Geometry) -> FieldOfView {
+    match g {
+        Geometry::Polar(p) => FieldOfView {
+            range_min: p.range_min,
+            range_max: p.range_max,
+            bearing_centre: 0.5 * (p.bearing_start + p.bearing_end),
+            half_span: 0.5 * (p.bearing_end - p.bearing_start).abs(),
+        },
+        Geometry::SideScan(_) => FieldOfView {
+            range_min: 0.0,
+            range_max: g.max_range(),
+            bearing_centre: 0.0,
+            half_span: std::f64::consts::PI,
+        },
+    }
+}
+
+/// Observation of a blob: position, optional features, `R` from the map's noise model.
+fn observation(x: f64, y: f64, size: f64, phi1: f64, use_features: bool) -> Observation {
+    let o = Observation::xy(x, y);
+    if use_features {
+        o.with_features(Some(size), Some(phi1))
+    } else {
+        o
+    }
+}
+
+/// Runs the pipeline over a sequence folder. `fe` is the front end (e.g.
+/// `|img| front_end.run(img, &params.frontend, Readback::default())`), `progress` is called
+/// after each frame with the frame index.
+pub fn run_sequence<E: std::fmt::Display>(
+    seq: &Sequence,
+    params: &CmlParams,
+    mut fe: impl FnMut(&Gray8) -> Result<FrontEndOutput, E>,
+    mut progress: impl FnMut(usize),
+) -> Result<CmlResult, CmlError> {
+    let t_all = Instant::now();
+    params.frontend.validate().map_err(|e| CmlError::Param(e.to_string()))?;
+    let mut be = Backend::new(params, seq.truth.clone())?;
+    let gaps = seq.gaps();
+    let mut timing = StageTiming::default();
+    let mut images = Vec::new();
+    let stride = seq.len().div_ceil(200).max(1);
+    for i in 0..seq.len() {
+        let t0 = Instant::now();
+        let frame = seq.frame(i)?;
+        timing.load += t0.elapsed().as_secs_f64();
+        let t1 = Instant::now();
+        let out = fe(&frame.image).map_err(|e| CmlError::FrontEnd {
+            path: frame.path.clone(),
+            reason: e.to_string(),
+        })?;
+        timing.frontend += t1.elapsed().as_secs_f64();
+        let t2 = Instant::now();
+        let m = &frame.meta;
+        let g = m.geometry;
+        let blobs = blob_features(&out.components, &g, params.blobs);
+        let t_ref = m.time + 0.5 * m.scan_duration;
+        let v = be.vehicle();
+        let mut obs = Vec::with_capacity(blobs.len());
+        let mut truth_labels = Vec::with_capacity(blobs.len());
+        for b in &blobs {
+            let t_col = m.column_time(b.centroid_px[0]);
+            let [mut x, mut y] = b.pos;
+            if params.skew && m.scan_duration > 0.0 {
+                // Head at t_col relative to the head at t_ref: z_ref = R(Δψ) z + R(ψ)ᵀ v Δt.
+                let dt = t_col - t_ref;
+                let (s, c) = (v[5] * dt).sin_cos();
+                let (xr, yr) = (c * x - s * y, s * x + c * y);
+                let (sp, cp) = v[2].sin_cos();
+                let (dx, dy) = (v[3] * dt, v[4] * dt);
+                x = xr + cp * dx + sp * dy;
+                y = yr - sp * dx + cp * dy;
+            }
+            obs.push(observation(x, y, b.area_m2, b.phi1, params.use_features));
+            truth_labels.push(seq.truth.as_ref().and_then(|t| {
+                let pose = t.pose_at(t_col)?;
+                let mut best: Option<(usize, f64)> = None;
+                for (ti, tt) in t.targets.iter().enumerate() {
+                    let [hx, hy] = to_head([pose.x, pose.y, pose.psi], [tt.x, tt.y]);
+                    let d = (hx - b.pos[0]).hypot(hy - b.pos[1]) - tt.radius;
+                    if d < params.truth_gate && best.map_or(true, |(_, bd)| d < bd) {
+                        best = Some((ti, d));
+                    }
+                }
+                best.map(|b| b.0)
+            }));
+        }
+        timing.features += t2.elapsed().as_secs_f64();
+        be.step(
+            FrameInput {
+                t: t_ref,
+                obs,
+                truth_labels,
+                fov: Some(fov_of(&g)),
+                odometry: None,
+            },
+            gaps.contains(&i),
+        )?;
+        if i % stride == 0 || i + 1 == seq.len() {
+            let s = be.frames[i].state;
+            images.push((i, g, frame.image, [s[0], s[1], s[2]]));
+        }
+        progress(i);
+    }
+    let mut r = be.finish(params)?;
+    timing.track = r.timing.track;
+    timing.total = t_all.elapsed().as_secs_f64();
+    r.timing = timing;
+    r.gaps = gaps;
+    r.images = images;
+    Ok(r)
+}
+
+/// Runs the back end on observation frames (from CSV or another front end). `truth`
+/// enables the error plots and metrics; per-observation truth labels go in `truth_labels`
+/// (same shape as the frames, or empty).
+pub fn run_observations(
+    frames: &[ObservationFrame],
+    truth_labels: &[Vec<Option<usize>>],
+    truth: Option<Truth>,
+    params: &CmlParams,
+    mut progress: impl FnMut(usize),
+) -> Result<CmlResult, CmlError> {
+    let t_all = Instant::now();
+    let mut be = Backend::new(params, truth)?;
+    let mut prev_t: Option<f64> = None;
+    let mut dts = Vec::new();
+    for (i, f) in frames.iter().enumerate() {
+        if let Some(p) = prev_t {
+            if f.t <= p {
+                return Err(CmlError::Input {
+                    path: PathBuf::from("observations"),
+                    reason: format!("frame {i}: time {} s is not after {} s (frames must be in time order)", f.t, p),
+                });
+            }
+            dts.push(f.t - p);
+        }
+        prev_t = Some(f.t);
+    }
+    let gaps = gaps_of(&dts);
+    for (i, f) in frames.iter().enumerate() {
+        f.validate().map_err(|e| CmlError::Input {
+            path: PathBuf::from("observations"),
+            reason: format!("frame {i}: {e}"),
+        })?;
+        let labels = truth_labels.get(i).cloned().unwrap_or_else(|| vec![None; f.observations.len()]);
+        be.step(
+            FrameInput {
+                t: f.t,
+                obs: f.observations.clone(),
+                truth_labels: labels,
+                fov: f.fov.or(params.fov),
+                odometry: f.odometry,
+            },
+            gaps.contains(&i),
+        )?;
+        progress(i);
+    }
+    let mut r = be.finish(params)?;
+    r.timing.total = t_all.elapsed().as_secs_f64();
+    r.gaps = gaps;
+    Ok(r)
+}
+
+fn gaps_of(dts: &[f64]) -> Vec<usize> {
+    if dts.len() < 2 {
+        return Vec::new();
+    }
+    let mut s = dts.to_vec();
+    s.sort_by(|a, b| a.total_cmp(b));
+    let med = s[s.len() / 2];
+    dts.iter().enumerate().filter(|(_, &d)| d > 3.0 * med).map(|(i, _)| i + 1).collect()
+}
+
+/// Observation frames of the simulator's observation-level mode, with truth labels.
+pub fn frames_from_sim(
+    frames: &[(f64, Vec<SimReturn>)],
+    fov: FieldOfView,
+    use_features: bool,
+) -> (Vec<ObservationFrame>, Vec<Vec<Option<usize>>>) {
+    let mut out = Vec::with_capacity(frames.len());
+    let mut labels = Vec::with_capacity(frames.len());
+    for (t, rets) in frames {
+        let obs = rets.iter().map(|r| observation(r.x, r.y, r.size, r.phi1, use_features)).collect();
+        let mut f = ObservationFrame::new(*t, obs);
+        f.fov = Some(fov);
+        out.push(f);
+        labels.push(rets.iter().map(|r| r.target).collect());
+    }
+    (out, labels)
+}
+
+// ------------------------------------------------------------------------------- CSV input
+
+struct Csv {
+    path: PathBuf,
+    header: Vec<String>,
+    rows: Vec<(usize, Vec<String>)>,
+}
+
+fn read_csv(path: &Path) -> Result<Csv, CmlError> {
+    let text = std::fs::read_to_string(path).map_err(|e| CmlError::Input {
+        path: path.into(),
+        reason: format!("cannot read: {e}"),
+    })?;
+    let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty() && !l.trim_start().starts_with('#'));
+    let header: Vec<String> = lines
+        .next()
+        .ok_or_else(|| CmlError::Input {
+            path: path.into(),
+            reason: "file is empty (expected a header line)".into(),
+        })?
+        .1
+        .split(',')
+        .map(|s| s.trim().to_ascii_lowercase())
+        .collect();
+    let rows = lines
+        .map(|(i, l)| (i + 1, l.split(',').map(|s| s.trim().to_string()).collect()))
+        .collect();
+    Ok(Csv {
+        path: path.into(),
+        header,
+        rows,
+    })
+}
+
+impl Csv {
+    fn col(&self, name: &'static str, required: bool) -> Result<Option<usize>, CmlError> {
+        match self.header.iter().position(|h| h == name) {
+            Some(i) => Ok(Some(i)),
+            None if required => Err(CmlError::MissingColumn {
+                path: self.path.clone(),
+                column: name,
+                header: self.header.join(","),
+            }),
+            None => Ok(None),
+        }
+    }
+
+    /// Value of column `c` in `row` (None when empty or absent); NaN/∞/garbage is an error.
+    fn num(&self, line: usize, row: &[String], c: Option<usize>, name: &str) -> Result<Option<f64>, CmlError> {
+        let Some(c) = c else { return Ok(None) };
+        let s = row.get(c).map(|s| s.as_str()).unwrap_or("");
+        if s.is_empty() {
+            return Ok(None);
+        }
+        let err = |reason: String| CmlError::Csv {
+            path: self.path.clone(),
+            line,
+            column: name.into(),
+            reason,
+        };
+        let v: f64 = s.parse().map_err(|_| err(format!("'{s}' is not a number")))?;
+        if !v.is_finite() {
+            return Err(err(format!("{v} is not finite")));
+        }
+        Ok(Some(v))
+    }
+}
+
+/// Reads observation frames from CSV (format in the README, "CML pipeline"):
+/// header with `time,x,y` and optionally `size,phi1,r_xx,r_xy,r_yy,r_size,r_phi1,target`;
+/// one row per return; rows with the same time form one frame; a row with a time and empty
+/// `x`,`y` is a frame without returns. Times must not decrease. Returns the frames and the
+/// per-observation truth labels (`target` column; empty or negative = clutter/unknown).
+pub fn read_observations_csv(
+    path: &Path,
+    use_features: bool,
+) -> Result<(Vec<ObservationFrame>, Vec<Vec<Option<usize>>>), CmlError> {
+    let csv = read_csv(path)?;
+    let ct = csv.col("time", true)?;
+    let cx = csv.col("x", true)?;
+    let cy = csv.col("y", true)?;
+    let cs = csv.col("size", false)?;
+    let cp = csv.col("phi1", false)?;
+    let rxx = csv.col("r_xx", false)?;
+    let rxy = csv.col("r_xy", false)?;
+    let ryy = csv.col("r_yy", false)?;
+    let rs = csv.col("r_size", false)?;
+    let rp = csv.col("r_phi1", false)?;
+    let ctg = csv.col("target", false)?;
+    let mut frames: Vec<ObservationFrame> = Vec::new();
+    let mut labels: Vec<Vec<Option<usize>>> = Vec::new();
+    for (line, row) in &csv.rows {
+        let line = *line;
+        let t = csv.num(line, row, ct, "time")?.ok_or_else(|| CmlError::Csv {
+            path: csv.path.clone(),
+            line,
+            column: "time".into(),
+            reason: "empty".into(),
+        })?;
+        let new_frame = match frames.last() {
+            None => true,
+            Some(f) if t > f.t => true,
+            Some(f) if t == f.t => false,
+            Some(f) => {
+                return Err(CmlError::Csv {
+                    path: csv.path.clone(),
+                    line,
+                    column: "time".into(),
+                    reason: format!("{t} s is before the previous frame's {} s (rows must be in time order)", f.t),
+                })
+            }
+        };
+        if new_frame {
+            frames.push(ObservationFrame::new(t, Vec::new()));
+            labels.push(Vec::new());
+        }
+        let x = csv.num(line, row, cx, "x")?;
+        let y = csv.num(line, row, cy, "y")?;
+        let (x, y) = match (x, y) {
+            (None, None) => continue, // a frame without returns
+            (Some(x), Some(y)) => (x, y),
+            (None, _) | (_, None) => {
+                return Err(CmlError::Csv {
+                    path: csv.path.clone(),
+                    line,
+                    column: if x.is_none() { "x" } else { "y" }.into(),
+                    reason: "empty while the other coordinate is set".into(),
+                })
+            }
+        };
+        let mut o = Observation::xy(x, y);
+        if use_features {
+            o = o.with_features(csv.num(line, row, cs, "size")?, csv.num(line, row, cp, "phi1")?);
+        }
+        let (a, b, d) = (
+            csv.num(line, row, rxx, "r_xx")?,
+            csv.num(line, row, rxy, "r_xy")?,
+            csv.num(line, row, ryy, "r_yy")?,
+        );
+        if let (Some(a), Some(d)) = (a, d) {
+            let b = b.unwrap_or(0.0);
+            if !(a > 0.0 && d > 0.0 && a * d - b * b > 0.0) {
+                return Err(CmlError::Csv {
+                    path: csv.path.clone(),
+                    line,
+                    column: "r_xx".into(),
+                    reason: format!("covariance [[{a}, {b}], [{b}, {d}]] is not positive definite"),
+                });
+            }
+            let mut R = Matrix4::zeros();
+            R[(0, 0)] = a;
+            R[(0, 1)] = b;
+            R[(1, 0)] = b;
+            R[(1, 1)] = d;
+            R[(2, 2)] = csv.num(line, row, rs, "r_size")?.unwrap_or(0.05f64.powi(2));
+            R[(3, 3)] = csv.num(line, row, rp, "r_phi1")?.unwrap_or(0.02f64.powi(2));
+            o = o.with_R(R);
+        }
+        let tl = csv.num(line, row, ctg, "target")?.filter(|v| *v >= 0.0).map(|v| v as usize);
+        let k = frames.len() - 1;
+        frames[k].observations.push(o);
+        labels[k].push(tl);
+    }
+    if frames.is_empty() {
+        return Err(CmlError::Input {
+            path: csv.path,
+            reason: "no observation rows".into(),
+        });
+    }
+    Ok((frames, labels))
+}
+
+/// Reads odometry (`time,dx,dy,dpsi` and optionally `q_xx,q_yy,q_psi` variances): the motion
+/// from the previous frame to the frame at `time`, in the vehicle frame of the previous
+/// frame; attached to the observation frame with that time (|Δt| < 1 ms) — a row with no
+/// matching frame is an error.
+pub fn read_odometry_csv(path: &Path, frames: &mut [ObservationFrame]) -> Result<usize, CmlError> {
+    let csv = read_csv(path)?;
+    let ct = csv.col("time", true)?;
+    let cdx = csv.col("dx", true)?;
+    let cdy = csv.col("dy", true)?;
+    let cdp = csv.col("dpsi", true)?;
+    let qx = csv.col("q_xx", false)?;
+    let qy = csv.col("q_yy", false)?;
+    let qp = csv.col("q_psi", false)?;
+    let mut n = 0;
+    for (line, row) in &csv.rows {
+        let line = *line;
+        let need = |c, name: &str| -> Result<f64, CmlError> {
+            csv.num(line, row, c, name)?.ok_or_else(|| CmlError::Csv {
+                path: csv.path.clone(),
+                line,
+                column: name.into(),
+                reason: "empty".into(),
+            })
+        };
+        let t = need(ct, "time")?;
+        let odo = Odometry {
+            dx: need(cdx, "dx")?,
+            dy: need(cdy, "dy")?,
+            dpsi: need(cdp, "dpsi")?,
+            Q: Matrix3::from_diagonal(&nalgebra::Vector3::new(
+                csv.num(line, row, qx, "q_xx")?.unwrap_or(1e-4),
+                csv.num(line, row, qy, "q_yy")?.unwrap_or(1e-4),
+                csv.num(line, row, qp, "q_psi")?.unwrap_or(1e-5),
+            )),
+        };
+        let f = frames.iter_mut().find(|f| (f.t - t).abs() < 1e-3).ok_or_else(|| CmlError::Csv {
+            path: csv.path.clone(),
+            line,
+            column: "time".into(),
+            reason: format!("no observation frame at {t} s"),
+        })?;
+        f.odometry = Some(odo);
+        n += 1;
+    }
+    Ok(n)
+}
+
+// ---------------------------------------------------------------------------- outputs
+
+#[derive(Serialize)]
+struct MapJsonTarget {
+    id: TargetId,
+    x: f64,
+    y: f64,
+    size: f64,
+    phi1: f64,
+    /// 4×4 covariance over (x, y, size, phi1), row-major.
+    cov: [[f64; 4]; 4],
+    truth: Option<usize>,
+}
+
+#[derive(Serialize)]
+struct MapJson {
+    associator: &'static str,
+    frames: usize,
+    time: f64,
+    vehicle: [f64; 6],
+    vehicle_cov: Vec<Vec<f64>>,
+    targets: Vec<MapJsonTarget>,
+}
+
+/// Map as JSON (keys in the README): vehicle state + 6×6 covariance, targets with 4×4
+/// covariances.
+pub fn map_json(r: &CmlResult) -> String {
+    let m = &r.map;
+    let v = m.vehicle();
+    let Pvv = m.P_vv();
+    let id_truth: HashMap<TargetId, usize> = r.score.as_ref().map(|s| s.id_to_truth.iter().copied().collect()).unwrap_or_default();
+    let targets = m
+        .targets()
+        .map(|e| {
+            let mut cov = [[0.0; 4]; 4];
+            for (i, row) in cov.iter_mut().enumerate() {
+                for (j, c) in row.iter_mut().enumerate() {
+                    *c = e.P[(i, j)];
+                }
+            }
+            MapJsonTarget {
+                id: e.id,
+                x: e.x[0],
+                y: e.x[1],
+                size: e.x[2],
+                phi1: e.x[3],
+                cov,
+                truth: id_truth.get(&e.id).copied(),
+            }
+        })
+        .collect();
+    let j = MapJson {
+        associator: r.associator,
+        frames: r.frames.len(),
+        time: r.frames.last().map(|f| f.t).unwrap_or(0.0),
+        vehicle: [v[0], v[1], v[2], v[3], v[4], v[5]],
+        vehicle_cov: (0..6).map(|i| (0..6).map(|k| Pvv[(i, k)]).collect()).collect(),
+        targets,
+    };
+    serde_json::to_string_pretty(&j).unwrap_or_default()
+}
+
+/// Trajectory CSV header (documented in the README).
+pub const TRAJECTORY_HEADER: &str = "frame,time,x,y,psi,vx,vy,psi_rate,sigma_x,sigma_y,sigma_psi,observations,targets,hypotheses,gap,true_x,true_y,true_psi,err_x,err_y,err_psi,pose_nees";
+
+pub fn trajectory_csv(r: &CmlResult) -> String {
+    let mut s = String::from(TRAJECTORY_HEADER);
+    s.push('\n');
+    for f in &r.frames {
+        let st = f.state;
+        s.push_str(&format!(
+            "{},{:.4},{:.5},{:.5},{:.6},{:.5},{:.5},{:.6},{:.5},{:.5},{:.6},{},{},{},{}",
+            f.index,
+            f.t,
+            st[0],
+            st[1],
+            st[2],
+            st[3],
+            st[4],
+            st[5],
+            f.pose_cov[0][0].sqrt(),
+            f.pose_cov[1][1].sqrt(),
+            f.pose_cov[2][2].sqrt(),
+            f.obs.len(),
+            f.targets,
+            f.hypotheses,
+            f.gap as u8
+        ));
+        match f.truth_pose {
+            Some(t) => s.push_str(&format!(
+                ",{:.5},{:.5},{:.6},{:.5},{:.5},{:.6},{}\n",
+                t[0],
+                t[1],
+                t[2],
+                st[0] - t[0],
+                st[1] - t[1],
+                wrap_pi(st[2] - t[2]),
+                f.pose_nees.map(|v| format!("{v:.4}")).unwrap_or_default()
+            )),
+            None => s.push_str(",,,,,,,\n"),
+        }
+    }
+    s
+}
+
+/// Innovation CSV (`frame,time,target,nu_x,nu_y,sigma_x,sigma_y,nis`).
+pub fn innovations_csv(r: &CmlResult) -> String {
+    let mut s = String::from("frame,time,target,nu_x,nu_y,sigma_x,sigma_y,nis\n");
+    for i in &r.innovations {
+        s.push_str(&format!(
+            "{},{:.4},{},{:.5},{:.5},{:.5},{:.5},{:.4}\n",
+            i.frame, i.t, i.target, i.nu[0], i.nu[1], i.sigma[0], i.sigma[1], i.nis
+        ));
+    }
+    s
+}
+
+fn write(path: &Path, text: &str) -> Result<(), CmlError> {
+    std::fs::write(path, text).map_err(|e| CmlError::Write {
+        path: path.into(),
+        reason: e.to_string(),
+    })
+}
+
+fn save(c: &Canvas, path: &Path) -> Result<(), CmlError> {
+    c.save_png(path).map_err(|e| CmlError::Write {
+        path: path.into(),
+        reason: e.to_string(),
+    })
+}
+
+/// Writes `map.json`, `trajectory.csv`, `innovations.csv` and the plots `map.png`,
+/// `error_xy.png` (with ground truth), `innovation.png`, `mosaic.png` (from frames) into
+/// `dir`. Returns the paths written.
+pub fn write_outputs(r: &CmlResult, dir: &Path, params: &CmlParams) -> Result<Vec<PathBuf>, CmlError> {
+    std::fs::create_dir_all(dir).map_err(|e| CmlError::Write {
+        path: dir.into(),
+        reason: e.to_string(),
+    })?;
+    let mut out = Vec::new();
+    let p = dir.join("map.json");
+    write(&p, &map_json(r))?;
+    out.push(p);
+    let p = dir.join("trajectory.csv");
+    write(&p, &trajectory_csv(r))?;
+    out.push(p);
+    let p = dir.join("innovations.csv");
+    write(&p, &innovations_csv(r))?;
+    out.push(p);
+    let p = dir.join("map.png");
+    save(&plot_map(r), &p)?;
+    out.push(p);
+    if r.frames.iter().any(|f| f.truth_pose.is_some()) {
+        let p = dir.join("error_xy.png");
+        save(&plot_errors(r), &p)?;
+        out.push(p);
+    }
+    if let Some(c) = plot_innovation(r, params.innovation_target) {
+        let p = dir.join("innovation.png");
+        save(&c, &p)?;
+        out.push(p);
+    }
+    if !r.images.is_empty() {
+        let p = dir.join("mosaic.png");
+        save(&plot_mosaic(r), &p)?;
+        out.push(p);
+    }
+    Ok(out)
+}
+
+/// World-space bounds of the trajectory, the map and the last frame's footprint.
+fn bounds(r: &CmlResult) -> (f64, f64, f64, f64) {
+    let mut b = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    let mut add = |x: f64, y: f64| {
+        if x.is_finite() && y.is_finite() {
+            b.0 = b.0.min(x);
+            b.1 = b.1.max(x);
+            b.2 = b.2.min(y);
+            b.3 = b.3.max(y);
+        }
+    };
+    for f in &r.frames {
+        add(f.state[0], f.state[1]);
+    }
+    for e in r.map.targets() {
+        add(e.x[0], e.x[1]);
+    }
+    if let Some(t) = &r.truth {
+        for tt in &t.targets {
+            add(tt.x, tt.y);
+        }
+    }
+    if let Some((_, g, _, pose)) = r.images.last() {
+        for (px, py) in [(0.0, 0.0), (g.width() as f64, 0.0), (0.0, g.height() as f64), (g.width() as f64, g.height() as f64)] {
+            let z = g.pixel_to_head(px - 0.5, py - 0.5);
+            let w = crate::sonar::sim::to_world(*pose, z);
+            add(w[0], w[1]);
+        }
+    }
+    if !b.0.is_finite() {
+        return (-1.0, 1.0, -1.0, 1.0);
+    }
+    let m = 0.5;
+    (b.0 - m, b.1 + m, b.2 - m, b.3 + m)
+}
+
+/// Paints frame `img` (geometry `g`, head pose `pose`) into the canvas through the axes
+/// (inverse mapping: every canvas pixel inside the footprint samples the frame).
+fn paint_frame(c: &mut Canvas, ax: &Axes, g: &Geometry, img: &Gray8, pose: [f64; 3], max_blend: bool) {
+    let (x0, x1) = (ax.left as i64, (ax.left + ax.w) as i64);
+    let (y0, y1) = (ax.top as i64, (ax.top + ax.h) as i64);
+    for cy in y0..y1 {
+        for cx in x0..x1 {
+            let wx = ax.x0 + (cx as f64 + 0.5 - ax.left) / ax.w * (ax.x1 - ax.x0);
+            let wy = ax.y1 - (cy as f64 + 0.5 - ax.top) / ax.h * (ax.y1 - ax.y0);
+            let z = to_head(pose, [wx, wy]);
+            if let Some([px, py]) = g.head_to_pixel(z[0], z[1]) {
+                let v = img.get_clamped(px.round() as i64, py.round() as i64);
+                let i = (cy as usize * c.width + cx as usize) * 3;
+                if i + 2 < c.rgb.len() {
+                    let old = c.rgb[i];
+                    let nv = if max_blend { old.max(v) } else { v };
+                    c.rgb[i..i + 3].copy_from_slice(&[nv, nv, nv]);
+                }
+            }
+        }
+    }
+}
+
+/// Map plot (paper fig. 2/6): the last frame placed by the final pose, estimated (and true)
+/// trajectory, numbered targets with 2σ ellipses, true targets as crosses.
+pub fn plot_map(r: &CmlResult) -> Canvas {
+    let (w, h) = (720, 640);
+    let (a, b, c0, d) = bounds(r);
+    let ax = Axes::new(w, h, a, b, c0, d).equal();
+    let mut c = Canvas::new(w, h, WHITE);
+    // dark plot area so the sonar frame reads as in the paper
+    c.fill_rect(ax.left as i64, ax.top as i64, (ax.left + ax.w) as i64, (ax.top + ax.h) as i64, [20, 20, 30]);
+    if let Some((_, g, img, _)) = r.images.last() {
+        let s = r.map.vehicle();
+        paint_frame(&mut c, &ax, g, img, [s[0], s[1], s[2]], false);
+    }
+    if r.frames.iter().any(|f| f.truth_pose.is_some()) {
+        let tr: Vec<(f64, f64)> = r.frames.iter().filter_map(|f| f.truth_pose).map(|t| (ax.px(t[0]), ax.py(t[1]))).collect();
+        c.polyline(&tr, GREEN);
+    }
+    let est: Vec<(f64, f64)> = r.frames.iter().map(|f| (ax.px(f.state[0]), ax.py(f.state[1]))).collect();
+    c.polyline(&est, draw::YELLOW);
+    if let Some(t) = &r.truth {
+        for tt in &t.targets {
+            let (x, y) = (ax.px(tt.x), ax.py(tt.y));
+            c.line(x - 4.0, y, x + 4.0, y, GREEN);
+            c.line(x, y - 4.0, x, y + 4.0, GREEN);
+        }
+    }
+    for (k, e) in r.map.targets().enumerate() {
+        let cov = [[e.P[(0, 0)], e.P[(0, 1)]], [e.P[(1, 0)], e.P[(1, 1)]]];
+        let (x, y) = (ax.px(e.x[0]), ax.py(e.x[1]));
+        let (sa, sb, ang) = draw::cov_axes(cov);
+        // y axis flips in image space: negate the angle; at least 3 px so it is visible
+        let sc = ax.scale();
+        c.ellipse(x, y, (2.0 * sa * sc).max(3.0), (2.0 * sb * sc).max(3.0), -ang, palette(k));
+        c.text(x as i64 + 5, y as i64 - 10, &e.id.to_string(), 1, palette(k));
+    }
+    if let Some(f) = r.frames.last() {
+        let (x, y, psi) = (ax.px(f.state[0]), ax.py(f.state[1]), f.state[2]);
+        c.fill_circle(x, y, 3.0, RED);
+        c.line(x, y, x + 15.0 * psi.cos(), y - 15.0 * psi.sin(), RED);
+        let cov = [[f.pose_cov[0][0], f.pose_cov[0][1]], [f.pose_cov[1][0], f.pose_cov[1][1]]];
+        let (sa, sb, ang) = draw::cov_axes(cov);
+        let sc = ax.scale();
+        c.ellipse(x, y, (2.0 * sa * sc).max(2.0), (2.0 * sb * sc).max(2.0), -ang, RED);
+    }
+    ax.draw_frame(&mut c, "x (m)", "y (m)", &format!("CML map ({}): targets with 2 sigma, trajectory", r.associator));
+    c
+}
+
+fn series_plot(title: &str, ylabel: &str, t: &[f64], v: &[f64], sig: &[f64], w: usize, h: usize) -> Canvas {
+    let mut c = Canvas::new(w, h, WHITE);
+    let lim = v
+        .iter()
+        .zip(sig)
+        .map(|(a, s)| a.abs().max(*s))
+        .filter(|x| x.is_finite())
+        .fold(1e-6, f64::max)
+        * 1.15;
+    let (t0, t1) = (t.first().copied().unwrap_or(0.0), t.last().copied().unwrap_or(1.0));
+    let ax = Axes::new(w, h, t0, t1, -lim, lim);
+    c.line(ax.px(t0), ax.py(0.0), ax.px(t1), ax.py(0.0), GRAY);
+    let up: Vec<(f64, f64)> = t.iter().zip(sig).map(|(a, s)| (ax.px(*a), ax.py(*s))).collect();
+    let dn: Vec<(f64, f64)> = t.iter().zip(sig).map(|(a, s)| (ax.px(*a), ax.py(-*s))).collect();
+    c.polyline(&up, RED);
+    c.polyline(&dn, RED);
+    let line: Vec<(f64, f64)> = t.iter().zip(v).map(|(a, b)| (ax.px(*a), ax.py(*b))).collect();
+    if line.len() > 150 {
+        c.polyline(&line, BLUE);
+    } else {
+        for (x, y) in &line {
+            c.fill_circle(*x, *y, 1.5, BLUE);
+        }
+        c.polyline(&line, BLUE);
+    }
+    ax.draw_frame(&mut c, "time (s)", ylabel, title);
+    c
+}
+
+fn stack(a: &Canvas, b: &Canvas) -> Canvas {
+    let mut c = Canvas::new(a.width.max(b.width), a.height + b.height, WHITE);
+    for y in 0..a.height {
+        for x in 0..a.width {
+            c.put(x as i64, y as i64, a.get(x, y));
+        }
+    }
+    for y in 0..b.height {
+        for x in 0..b.width {
+            c.put(x as i64, (y + a.height) as i64, b.get(x, y));
+        }
+    }
+    c
+}
+
+/// X and Y error against ground truth with ±1σ bounds (paper fig. 3).
+pub fn plot_errors(r: &CmlResult) -> Canvas {
+    let fs: Vec<&FrameRecord> = r.frames.iter().filter(|f| f.truth_pose.is_some()).collect();
+    let t: Vec<f64> = fs.iter().map(|f| f.t).collect();
+    let mk = |k: usize| -> (Vec<f64>, Vec<f64>) {
+        (
+            fs.iter().map(|f| f.state[k] - f.truth_pose.map(|p| p[k]).unwrap_or(0.0)).collect(),
+            fs.iter().map(|f| f.pose_cov[k][k].sqrt()).collect(),
+        )
+    };
+    let (ex, sx) = mk(0);
+    let (ey, sy) = mk(1);
+    let a = series_plot("X error (blue) and +-1 sigma (red)", "m", &t, &ex, &sx, 720, 300);
+    let b = series_plot("Y error (blue) and +-1 sigma (red)", "m", &t, &ey, &sy, 720, 300);
+    stack(&a, &b)
+}
+
+/// Innovation of one target with ±1σ (paper fig. 5); `None` when no target was updated.
+pub fn plot_innovation(r: &CmlResult, target: Option<TargetId>) -> Option<Canvas> {
+    let id = target.or_else(|| {
+        // default: the target with the most innovations
+        let mut n: HashMap<TargetId, usize> = HashMap::new();
+        for i in &r.innovations {
+            *n.entry(i.target).or_default() += 1;
+        }
+        n.into_iter().max_by_key(|&(id, k)| (k, std::cmp::Reverse(id))).map(|(id, _)| id)
+    })?;
+    let is: Vec<&InnovationRecord> = r.innovations.iter().filter(|i| i.target == id).collect();
+    if is.is_empty() {
+        return None;
+    }
+    let t: Vec<f64> = is.iter().map(|i| i.t).collect();
+    let a = series_plot(
+        &format!("target {id}: innovation x (blue), +-1 sigma (red)"),
+        "m",
+        &t,
+        &is.iter().map(|i| i.nu[0]).collect::<Vec<_>>(),
+        &is.iter().map(|i| i.sigma[0]).collect::<Vec<_>>(),
+        720,
+        300,
+    );
+    let b = series_plot(
+        &format!("target {id}: innovation y (blue), +-1 sigma (red)"),
+        "m",
+        &t,
+        &is.iter().map(|i| i.nu[1]).collect::<Vec<_>>(),
+        &is.iter().map(|i| i.sigma[1]).collect::<Vec<_>>(),
+        720,
+        300,
+    );
+    Some(stack(&a, &b))
+}
+
+/// Mosaic: the kept frames placed by the filter's pose at each frame (brightest wins), with
+/// the estimated trajectory and the final map targets.
+pub fn plot_mosaic(r: &CmlResult) -> Canvas {
+    let (w, h) = (720, 640);
+    let (mut a, mut b, mut c0, mut d) = bounds(r);
+    for (_, g, _, pose) in &r.images {
+        for (px, py) in [(0.0, 0.0), (g.width() as f64, g.height() as f64), (0.0, g.height() as f64), (g.width() as f64, 0.0)] {
+            let wpt = crate::sonar::sim::to_world(*pose, g.pixel_to_head(px - 0.5, py - 0.5));
+            a = a.min(wpt[0]);
+            b = b.max(wpt[0]);
+            c0 = c0.min(wpt[1]);
+            d = d.max(wpt[1]);
+        }
+    }
+    let ax = Axes::new(w, h, a, b, c0, d).equal();
+    let mut c = Canvas::new(w, h, WHITE);
+    c.fill_rect(ax.left as i64, ax.top as i64, (ax.left + ax.w) as i64, (ax.top + ax.h) as i64, BLACK);
+    for (_, g, img, pose) in &r.images {
+        paint_frame(&mut c, &ax, g, img, *pose, true);
+    }
+    let est: Vec<(f64, f64)> = r.frames.iter().map(|f| (ax.px(f.state[0]), ax.py(f.state[1]))).collect();
+    c.polyline(&est, draw::YELLOW);
+    for (k, e) in r.map.targets().enumerate() {
+        let (x, y) = (ax.px(e.x[0]), ax.py(e.x[1]));
+        c.circle(x, y, 4.0, palette(k));
+    }
+    ax.draw_frame(&mut c, "x (m)", "y (m)", &format!("mosaic of {} frames placed by the estimated poses", r.images.len()));
+    c
+}
+
+/// Default measurement noise (re-exported for the CLI's flags).
+pub fn default_noise() -> MeasurementNoise {
+    MeasurementNoise::default()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sonar::sim::{observe, SimConfig};
+
+    fn tmp(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("vigil-cml-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    #[test]
+    fn csv_errors_name_file_line_and_column() {
+        let d = tmp("csv");
+        let p = d.join("obs.csv");
+        std::fs::write(&p, "time,y\n0,1\n").unwrap();
+        let e = read_observations_csv(&p, true).unwrap_err().to_string();
+        assert!(e.contains("obs.csv") && e.contains("`x`"), "{e}");
+        std::fs::write(&p, "time,x,y\n0,1,2\n0.5,NaN,2\n").unwrap();
+        let e = read_observations_csv(&p, true).unwrap_err().to_string();
+        assert!(e.contains("obs.csv:3") && e.contains("`x`") && e.contains("not finite"), "{e}");
+        std::fs::write(&p, "time,x,y\n1,1,2\n0.5,1,2\n").unwrap();
+        let e = read_observations_csv(&p, true).unwrap_err().to_string();
+        assert!(e.contains("obs.csv:3") && e.contains("time order"), "{e}");
+        std::fs::write(&p, "time,x,y\n0,1,2\n0,3,4\n0.5,,\n1.0,1,2\n").unwrap();
+        let (f, l) = read_observations_csv(&p, true).unwrap();
+        assert_eq!(f.len(), 3);
+        assert_eq!(f[0].observations.len(), 2);
+        assert!(f[1].observations.is_empty(), "empty frame kept");
+        assert_eq!(l[2], vec![None]);
+        let o = d.join("odo.csv");
+        std::fs::write(&o, "time,dx,dy\n0.5,1,2\n").unwrap();
+        let mut f2 = f.clone();
+        let e = read_odometry_csv(&o, &mut f2).unwrap_err().to_string();
+        assert!(e.contains("odo.csv") && e.contains("dpsi"), "{e}");
+        std::fs::write(&o, "time,dx,dy,dpsi\n0.5,0.1,0,0\n7,0,0,0\n").unwrap();
+        let e = read_odometry_csv(&o, &mut f2).unwrap_err().to_string();
+        assert!(e.contains("odo.csv:3") && e.contains("no observation frame"), "{e}");
+    }
+
+    #[test]
+    fn observation_level_tank_run_tracks_both_cylinders() {
+        let cfg = SimConfig::tank(11);
+        let (frames, truth) = observe(&cfg).unwrap();
+        let mut p = CmlParams::default();
+        p.map.sigma_acc = cfg.sigma_acc;
+        p.map.noise.sigma_range = cfg.sigma_range;
+        p.map.noise.sigma_bearing = cfg.sigma_bearing;
+        p.map.noise.sigma_floor = cfg.sigma_floor;
+        p.map.noise.sigma_size = 0.004;
+        p.map.noise.sigma_phi1 = 0.01;
+        let fov = fov_of(&Geometry::Polar(cfg.polar));
+        let (of, labels) = frames_from_sim(&frames, fov, true);
+        let r = run_observations(&of, &labels, Some(truth), &p, |_| {}).unwrap();
+        assert_eq!(r.map.n_targets(), 2);
+        let s = r.score.as_ref().unwrap();
+        assert!(s.accuracy > 0.95, "{s:?}");
+        let (e, sig) = r.final_position_error().unwrap();
+        assert!(e[0].abs() < 3.0 * sig[0] + 1e-3 && e[1].abs() < 3.0 * sig[1] + 1e-3, "{e:?} {sig:?}");
+        // Outputs render.
+        let d = tmp("out");
+        let files = write_outputs(&r, &d, &p).unwrap();
+        assert!(files.iter().any(|f| f.ends_with("error_xy.png")));
+        let js: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("map.json")).unwrap()).unwrap();
+        assert_eq!(js["targets"].as_array().unwrap().len(), 2);
+        assert_eq!(js["vehicle_cov"].as_array().unwrap().len(), 6);
+    }
+
+    #[test]
+    fn out_of_order_frames_are_an_error() {
+        let f = vec![ObservationFrame::new(1.0, vec![]), ObservationFrame::new(0.5, vec![])];
+        let e = run_observations(&f, &[], None, &CmlParams::default(), |_| {}).unwrap_err().to_string();
+        assert!(e.contains("time order"), "{e}");
+    }
+}

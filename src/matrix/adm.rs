@@ -374,8 +374,14 @@ impl Adm {
         let v0 = pose.speed.min(lim.v_max);
         let dir = [pose.heading.cos(), pose.heading.sin()];
         let leads: Vec<Option<f64>> = {
+            // the lead-in keeps the heading continuous; without one the new path may start
+            // in another direction, acceptable only when (nearly) hovering
             let l = (v0 * self.cfg.lead_time).max(3.0);
-            vec![Some(1.5 * l), Some(l), Some(0.5 * l), None]
+            let mut v = vec![Some(1.5 * l), Some(l), Some(0.5 * l), Some(0.25 * l)];
+            if v0 < 1.0 {
+                v.push(None);
+            }
+            v
         };
         let mut last_err = None;
         let mut best: Option<(Plan, Trajectory)> = None;
@@ -396,7 +402,8 @@ impl Adm {
                         continue;
                     }
                 };
-                match fit(&plan.waypoints, &lim, v0, lim.v_min, &regions, atg) {
+                let fr = fit(&plan.waypoints, &lim, v0, lim.v_min, &regions, atg);
+                match fr {
                     Ok(tr) => {
                         // accept when the plan can start at the current speed
                         let ok = tr.sample(0.0).speed >= v0 - 0.5;

@@ -276,10 +276,14 @@ pub fn plan_route(
             "every route point lies inside a safety region".into(),
         ));
     }
-    let mut lead = lead.filter(|l| {
-        let l2 = v2::xy(*l);
-        cfg.bounds.contains(l2) && safety.iter().all(|s| !s.ellipse().segment_hits(s2, l2))
-    });
+    if let Some(l) = lead {
+        let l2 = v2::xy(l);
+        if !(cfg.bounds.contains(l2) && safety.iter().all(|s| !s.ellipse().segment_hits(s2, l2))) {
+            return Err(MatrixError::Infeasible(format!(
+                "lead-in to {l2:?} along the heading is blocked"
+            )));
+        }
+    }
     // per-obstacle planning inflation: margin + buffer, shrunk to keep the start, the
     // lead-in and the kept route points outside (never below the safety region itself)
     let mut anchors: Vec<[f64; 2]> = vec![s2];
@@ -319,7 +323,10 @@ pub fn plan_route(
     // the lead-in must also be free in the planning world (buffer may have shrunk)
     if let Some(l) = lead {
         if !world.segment_free(s2, v2::xy(l)) {
-            lead = None;
+            return Err(MatrixError::Infeasible(format!(
+                "lead-in to {:?} along the heading is blocked",
+                v2::xy(l)
+            )));
         }
     }
     let planner = cfg.planner.planner();

@@ -556,6 +556,17 @@ pub fn run(scn: &Scenario, source: &mut dyn ObstacleSource) -> Result<SimResult,
                     if let Some((tr, t0)) = &traj {
                         match tr.braking_from(t - t0, &limits, &cfg.atg) {
                             Ok(br) => {
+                                if let Some((id, s)) = br.first_conflict(0.0, &regions) {
+                                    events.push(Event {
+                                        t,
+                                        kind: "warning",
+                                        detail: format!(
+                                            "braking path meets obstacle {id} at s = {s:.1} m"
+                                        ),
+                                        latency_ms: None,
+                                        p: pose.p,
+                                    });
+                                }
                                 plans.push(PlanRecord {
                                     t,
                                     reason: "abort: brake to hover".into(),

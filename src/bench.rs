@@ -162,7 +162,25 @@ pub fn run_all(exec: &Exec, cfg: &BenchConfig) -> Vec<BenchRow> {
     rows.extend(frontend_rows(exec, cfg));
     rows.extend(stereo_rows(exec, cfg.reps));
     rows.extend(cml_rows(cfg.reps));
+    rows.extend(matrix_rows(cfg.reps));
     rows
+}
+
+/// MATRIX rows (CPU): re-planning latency, APP + ATG for 10 known obstacles, see
+/// [`crate::matrix::sim::bench_timings`].
+pub fn matrix_rows(reps: usize) -> Vec<BenchRow> {
+    crate::matrix::sim::bench_timings(reps)
+        .into_iter()
+        .map(|t| BenchRow {
+            stage: t.stage,
+            device: "CPU".into(),
+            size: t.size,
+            params: t.params,
+            ms: t.ms,
+            throughput: 10.0 / (t.ms * 1e-3),
+            unit: "obstacles/s".into(),
+        })
+        .collect()
 }
 
 /// CML back-end rows: one MHT / GNN frame step with the EKF update (CPU), see

@@ -1021,6 +1021,108 @@ pub fn write_outputs(
     Ok(out)
 }
 
+/// The re-planning benchmark fixture: a random 10-obstacle scene (all obstacles known,
+/// centre σ = 0.3 m), the vehicle at the start at full speed heading to the goal, at least
+/// one leg needing a detour.
+#[derive(Clone, Debug)]
+pub struct ReplanCase {
+    pub adm: Adm,
+    pub pose: Pose,
+    pub obstacles: Vec<ObstacleConstraint>,
+    pub limits: AdpLimits,
+    pub app: AppConfig,
+    pub atg: AtgConfig,
+}
+
+impl ReplanCase {
+    pub fn new(k: usize, planner: PlannerKind) -> Self {
+        let mut seed = 40;
+        loop {
+            let scn = random_scenario(seed, k, planner);
+            let var = 0.09;
+            let obstacles: Vec<ObstacleConstraint> = scn
+                .obstacles
+                .iter()
+                .map(|o| ObstacleConstraint {
+                    covariance: Some([[var, 0.0, 0.0], [0.0, var, 0.0], [0.0, 0.0, var]]),
+                    ..*o
+                })
+                .collect();
+            let pose = Pose {
+                speed: scn.config.limits.v_max,
+                ..scn.start
+            };
+            let app = AppConfig {
+                margin: scn.config.app.margin + scn.config.tracking_allowance,
+                ..scn.config.app
+            };
+            let case = Self {
+                adm: Adm::new(scn.mission, scn.config.adm, &pose).expect("valid mission"),
+                pose,
+                obstacles,
+                limits: scn.config.limits,
+                app,
+                atg: scn.config.atg,
+            };
+            if case.obstacles.len() == k {
+                if let Ok((plan, _)) = case.replan() {
+                    if plan.detours > 0 {
+                        return case;
+                    }
+                }
+            }
+            seed += 1;
+        }
+    }
+
+    /// APP + ATG with ADM's conflict resolution (what a re-plan costs in the loop).
+    pub fn replan(&self) -> Result<(super::app::Plan, Trajectory), MatrixError> {
+        self.adm.plan(
+            &self.pose,
+            &self.obstacles,
+            &self.limits,
+            &self.app,
+            &self.atg,
+            7,
+        )
+    }
+}
+
+/// One timing of [`bench_timings`].
+#[derive(Clone, Debug)]
+pub struct BenchTiming {
+    pub stage: String,
+    pub size: String,
+    pub params: String,
+    pub ms: f64,
+}
+
+/// Median re-planning latency (APP + ATG, ms) for 10 known obstacles, both planners.
+pub fn bench_timings(reps: usize) -> Vec<BenchTiming> {
+    let mut out = Vec::new();
+    for planner in [PlannerKind::Rrt, PlannerKind::Voronoi] {
+        let case = ReplanCase::new(10, planner);
+        let mut t: Vec<f64> = (0..reps.max(1) + 1)
+            .map(|_| {
+                let c = Instant::now();
+                let r = case.replan();
+                std::hint::black_box(&r);
+                c.elapsed().as_secs_f64() * 1e3
+            })
+            .skip(1)
+            .collect();
+        t.sort_by(|a, b| a.total_cmp(b));
+        let len = case.replan().map(|(_, tr)| tr.length()).unwrap_or(0.0);
+        out.push(BenchTiming {
+            stage: format!("matrix.replan.{}", planner.name()),
+            size: "10 obstacles".into(),
+            params: format!("path {len:.0} m, ds {} m", case.atg.ds),
+            ms: t[t.len() / 2],
+        });
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

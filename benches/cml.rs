@@ -35,7 +35,11 @@ fn params(fov: vigil::slam::FieldOfView, clutter: usize) -> TrackerParams {
 
 /// Time `frames[WARMUP..]` steps of a warmed-up associator, restarting from the warm
 /// state when the sequence runs out.
-fn bench_assoc<A: Associator + Clone>(warm: &A, frames: &[ObservationFrame], iters: u64) -> Duration {
+fn bench_assoc<A: Associator + Clone>(
+    warm: &A,
+    frames: &[ObservationFrame],
+    iters: u64,
+) -> Duration {
     let mut total = Duration::ZERO;
     let mut done = 0u64;
     while done < iters {
@@ -75,7 +79,9 @@ fn fixtures(c: &mut Criterion) {
         let p = params(fov, 20);
         let warm = warm_mht(map.clone(), &frames, p);
         g.throughput(Throughput::Elements(40));
-        g.bench_function(name, |b| b.iter_custom(|it| bench_assoc(&warm, &frames[WARMUP..], it)));
+        g.bench_function(name, |b| {
+            b.iter_custom(|it| bench_assoc(&warm, &frames[WARMUP..], it))
+        });
     }
     g.finish();
     let mut g = c.benchmark_group("gnn_frame");
@@ -85,7 +91,9 @@ fn fixtures(c: &mut Criterion) {
         let p = params(fov, 20);
         let warm = warm_gnn(map, &frames, p);
         g.throughput(Throughput::Elements(40));
-        g.bench_function(name, |b| b.iter_custom(|it| bench_assoc(&warm, &frames[WARMUP..], it)));
+        g.bench_function(name, |b| {
+            b.iter_custom(|it| bench_assoc(&warm, &frames[WARMUP..], it))
+        });
     }
     g.finish();
 }

@@ -239,7 +239,7 @@ impl Innovation {
     /// `ln N(ν; 0, S)` (`None` if `S` is not PD).
     pub fn log_likelihood(&self) -> Option<f64> {
         let det = self.S_xy.determinant();
-        if !(det > 0.0) {
+        if det.is_nan() || det <= 0.0 {
             return None;
         }
         let mut logdet = det.ln();
@@ -711,7 +711,7 @@ impl StochasticMap {
                 if mask[a] {
                     // scalar update of component a, Joseph form on the 2×2 block
                     let S = f.Pf[(a, a)] + Rf[a];
-                    if !(S > 0.0) {
+                    if S.is_nan() || S <= 0.0 {
                         return Err(SlamError::NotPositiveDefinite {
                             stage: "feature S".into(),
                         });
@@ -984,7 +984,10 @@ impl StochasticMap {
         let Pvv = self.P.fixed_view::<3, 3>(0, 0);
         let Pnn = Gp * Pvv * Gp.transpose() + Gz * Rxy * Gz.transpose();
         let Pnn = 0.5 * (Pnn + Pnn.transpose());
-        if Pnn.iter().chain(Pn.iter()).any(|v| !v.is_finite()) || !(Pnn.determinant() > 0.0) {
+        if Pnn.iter().chain(Pn.iter()).any(|v| !v.is_finite())
+            || Pnn.determinant().is_nan()
+            || Pnn.determinant() <= 0.0
+        {
             return Err(SlamError::NotPositiveDefinite {
                 stage: "augment: P_nn".into(),
             });

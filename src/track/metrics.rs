@@ -81,9 +81,9 @@ pub fn ospa(estimate: &[[f64; 2]], truth: &[[f64; 2]], c: f64, p: f64) -> (f64, 
     };
     let (ms, nl) = (small.len(), large.len());
     let mut C = CostMatrix::forbidden(ms, nl);
-    for i in 0..ms {
-        for j in 0..nl {
-            let d = (small[i][0] - large[j][0]).hypot(small[i][1] - large[j][1]);
+    for (i, a) in small.iter().enumerate() {
+        for (j, b) in large.iter().enumerate() {
+            let d = (a[0] - b[0]).hypot(a[1] - b[1]);
             C.set(i, j, d.min(c).powf(p));
         }
     }

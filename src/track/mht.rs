@@ -186,6 +186,9 @@ struct Cand {
     in_view: bool,
 }
 
+/// A cluster of this frame: observation indices, confirmed candidates, earlier clusters.
+type Group = (Vec<usize>, Vec<usize>, Vec<usize>);
+
 /// Union–find.
 struct Dsu(Vec<usize>);
 impl Dsu {
@@ -553,7 +556,7 @@ impl Engine {
                 dsu.union(j, m + nq + c);
             }
         }
-        let mut groups: HashMap<usize, (Vec<usize>, Vec<usize>, Vec<usize>)> = HashMap::new();
+        let mut groups: HashMap<usize, Group> = HashMap::new();
         for j in 0..m {
             groups.entry(dsu.find(j)).or_default().0.push(j);
         }
@@ -566,7 +569,7 @@ impl Engine {
         for c in 0..nc {
             groups.entry(dsu.find(m + nq + c)).or_default().2.push(c);
         }
-        let mut groups: Vec<(Vec<usize>, Vec<usize>, Vec<usize>)> = groups.into_values().collect();
+        let mut groups: Vec<Group> = groups.into_values().collect();
         groups.sort_by_key(|g| {
             (
                 g.0.first().copied().unwrap_or(usize::MAX),
@@ -651,7 +654,11 @@ impl Engine {
                     if self.mode == Mode::Gnn {
                         // GNN track initiation: every unassigned return starts a tentative
                         // track (M-of-N confirmation removes clutter)
-                        C.set(r, T + r, -self.log_beta(self.params.beta_nt + self.params.beta_ft, z));
+                        C.set(
+                            r,
+                            T + r,
+                            -self.log_beta(self.params.beta_nt + self.params.beta_ft, z),
+                        );
                     } else {
                         C.set(r, T + r, -self.log_beta(self.params.beta_nt, z));
                         C.set(r, T + mg + r, -self.log_beta(self.params.beta_ft, z));
@@ -902,7 +909,7 @@ impl Engine {
                 if post.index_of(*id).is_none() {
                     continue;
                 }
-                let seen = final_labels.iter().any(|l| *l == Association::Target(*id));
+                let seen = final_labels.contains(&Association::Target(*id));
                 let c = self.miss_counts.entry(*id).or_insert(0);
                 if seen {
                     *c = 0;
@@ -1048,7 +1055,9 @@ pub(crate) mod tests {
             for (l, tr) in cf.labels.iter().zip(truth) {
                 let id = match l {
                     Association::Target(id) => Some(*id),
-                    Association::Tentative(q) | Association::NewTarget(q) => key_map.get(q).copied(),
+                    Association::Tentative(q) | Association::NewTarget(q) => {
+                        key_map.get(q).copied()
+                    }
                     Association::FalseAlarm => None,
                 };
                 match tr {
@@ -1084,15 +1093,29 @@ pub(crate) mod tests {
         assert_eq!(st.correct, st.true_returns, "{st:?}");
         // estimates within 3σ of the truth
         for t in mht.map().targets() {
-            let e = sim.targets.iter().map(|p| (p[0] - t.x[0]).hypot(p[1] - t.x[1])).fold(f64::MAX, f64::min);
-            assert!(e < 3.0 * (t.P[(0, 0)] + t.P[(1, 1)]).sqrt() + 1e-3, "error {e}");
+            let e = sim
+                .targets
+                .iter()
+                .map(|p| (p[0] - t.x[0]).hypot(p[1] - t.x[1]))
+                .fold(f64::MAX, f64::min);
+            assert!(
+                e < 3.0 * (t.P[(0, 0)] + t.P[(1, 1)]).sqrt() + 1e-3,
+                "error {e}"
+            );
         }
     }
 
     #[test]
     fn near_targets_with_clutter_and_misses() {
         // two targets 0.4 m apart, four others; P_D = 0.9, 3 clutter returns per frame
-        let targets = vec![[4.0, 1.0], [4.4, 1.0], [5.0, -1.5], [6.0, 0.5], [7.0, -2.0], [3.0, -0.5]];
+        let targets = vec![
+            [4.0, 1.0],
+            [4.4, 1.0],
+            [5.0, -1.5],
+            [6.0, 0.5],
+            [7.0, -2.0],
+            [3.0, -0.5],
+        ];
         let mut sim = Sim::new(5, targets, v0());
         sim.p_d = 0.9;
         sim.clutter = 3;
@@ -1119,18 +1142,44 @@ pub(crate) mod tests {
         let c = map.augment(&Observation::xy(6.0, -2.0)).unwrap();
         let mut mht = Mht::new(map, TrackerParams::default()).unwrap();
         // obs 0 lies between a and b (in both gates), obs 1 on c, obs 2 far from everything
-        let f = ObservationFrame::new(0.0, vec![Observation::xy(4.0, 1.06), Observation::xy(6.01, -2.0), Observation::xy(1.0, 3.0)]);
+        let f = ObservationFrame::new(
+            0.0,
+            vec![
+                Observation::xy(4.0, 1.06),
+                Observation::xy(6.01, -2.0),
+                Observation::xy(1.0, 3.0),
+            ],
+        );
         let out = mht.step(&f).unwrap();
         assert_eq!(out.diagnostics.clusters, 3);
         assert_eq!(out.diagnostics.superclusters, 1);
         assert!(out.diagnostics.gate_pairs >= 3);
         assert!(matches!(out.labels[0], Association::Target(id) if id == a || id == b));
         assert_eq!(out.labels[1], Association::Target(c));
-        assert!(matches!(out.labels[2], Association::NewTarget(_) | Association::FalseAlarm));
+        assert!(matches!(
+            out.labels[2],
+            Association::NewTarget(_) | Association::FalseAlarm
+        ));
         // the ambiguous cluster keeps both alternatives (a and b) alive
-        let amb = mht.engine.clusters.iter().find(|cl| cl.hyps.iter().any(|h| h.hist.back().unwrap().iter().any(|e| e.0 == 0))).unwrap();
-        let alts: Vec<_> = amb.hyps.iter().map(|h| h.hist.back().unwrap()[0].1).collect();
-        assert!(alts.contains(&Association::Target(a)) && alts.contains(&Association::Target(b)), "{alts:?}");
+        let amb = mht
+            .engine
+            .clusters
+            .iter()
+            .find(|cl| {
+                cl.hyps
+                    .iter()
+                    .any(|h| h.hist.back().unwrap().iter().any(|e| e.0 == 0))
+            })
+            .unwrap();
+        let alts: Vec<_> = amb
+            .hyps
+            .iter()
+            .map(|h| h.hist.back().unwrap()[0].1)
+            .collect();
+        assert!(
+            alts.contains(&Association::Target(a)) && alts.contains(&Association::Target(b)),
+            "{alts:?}"
+        );
     }
 
     #[test]
@@ -1155,8 +1204,14 @@ pub(crate) mod tests {
             for c in &mht.engine.clusters {
                 assert!(c.hyps.len() <= K);
                 assert!(c.hyps[0].log_p == 0.0);
-                assert!(c.hyps.iter().all(|h| h.log_p <= 0.0 && h.log_p >= 1e-3f64.ln() - 1e-9));
-                assert!(c.hyps.iter().all(|h| h.hist.len() == mht.engine.window.len()));
+                assert!(c
+                    .hyps
+                    .iter()
+                    .all(|h| h.log_p <= 0.0 && h.log_p >= 1e-3f64.ln() - 1e-9));
+                assert!(c
+                    .hyps
+                    .iter()
+                    .all(|h| h.hist.len() == mht.engine.window.len()));
             }
             assert!(out.diagnostics.hypotheses <= K * mht.engine.clusters.len());
             // window never longer than n_scan after a step
@@ -1186,7 +1241,10 @@ pub(crate) mod tests {
             }
         }
         let out = mht.flush().unwrap();
-        assert_eq!(out.committed.iter().map(|c| c.frame).collect::<Vec<_>>(), vec![4, 5]);
+        assert_eq!(
+            out.committed.iter().map(|c| c.frame).collect::<Vec<_>>(),
+            vec![4, 5]
+        );
         assert_eq!(mht.map().dim(), mht.committed_map().dim());
         assert_eq!(mht.map().state(), mht.committed_map().state());
     }
@@ -1195,10 +1253,16 @@ pub(crate) mod tests {
     fn bad_frames_are_errors_and_empty_frames_are_fine() {
         let sim = Sim::new(3, vec![], Vector6::zeros());
         let mut mht = Mht::new(sim.map(), TrackerParams::default()).unwrap();
-        mht.step(&ObservationFrame::new(1.0, vec![Observation::xy(3.0, 0.0)])).unwrap();
+        mht.step(&ObservationFrame::new(1.0, vec![Observation::xy(3.0, 0.0)]))
+            .unwrap();
         let e = mht.step(&ObservationFrame::new(0.5, vec![])).unwrap_err();
         assert!(matches!(e, TrackError::TimeOrder { frame: 1, .. }), "{e}");
-        let e = mht.step(&ObservationFrame::new(2.0, vec![Observation::xy(f64::NAN, 0.0)])).unwrap_err();
+        let e = mht
+            .step(&ObservationFrame::new(
+                2.0,
+                vec![Observation::xy(f64::NAN, 0.0)],
+            ))
+            .unwrap_err();
         assert!(e.to_string().contains("observation[0].x"), "{e}");
         assert!(mht.map().state().iter().all(|v| v.is_finite()));
         let out = mht.step(&ObservationFrame::new(2.0, vec![])).unwrap();
@@ -1207,7 +1271,10 @@ pub(crate) mod tests {
             p_d: 1.5,
             ..TrackerParams::default()
         };
-        assert!(matches!(Mht::new(sim.map(), bad), Err(TrackError::InvalidParameter { .. })));
+        assert!(matches!(
+            Mht::new(sim.map(), bad),
+            Err(TrackError::InvalidParameter { .. })
+        ));
     }
 
     #[test]
@@ -1257,7 +1324,10 @@ pub(crate) mod tests {
         }
         let avg = sum / runs as f64;
         let (lo, hi) = chi2_interval(3, runs as usize, 0.05);
-        assert!(avg >= lo && avg <= hi, "average pose NEES {avg} outside [{lo}, {hi}]");
+        assert!(
+            avg >= lo && avg <= hi,
+            "average pose NEES {avg} outside [{lo}, {hi}]"
+        );
     }
 
     #[test]

@@ -65,13 +65,21 @@ impl Sim {
         let mut obs = Vec::new();
         let mut truth = Vec::new();
         for i in 0..self.targets.len() {
-            let d = Vector2::new(self.targets[i][0] - self.v[0], self.targets[i][1] - self.v[1]);
+            let d = Vector2::new(
+                self.targets[i][0] - self.v[0],
+                self.targets[i][1] - self.v[1],
+            );
             let z = Vector2::new(c * d[0] + s * d[1], -s * d[0] + c * d[1]);
             if !self.fov.contains(z[0], z[1]) || !self.rng.gen_bool(self.p_d) {
                 continue;
             }
             let R = self.params.noise.R(z[0], z[1]);
-            let L = R.fixed_view::<2, 2>(0, 0).into_owned().cholesky().unwrap().l();
+            let L = R
+                .fixed_view::<2, 2>(0, 0)
+                .into_owned()
+                .cholesky()
+                .unwrap()
+                .l();
             let e = L * Vector2::new(self.n(1.0), self.n(1.0));
             obs.push(Observation::xy(z[0] + e[0], z[1] + e[1]));
             truth.push(Some(i));
@@ -114,7 +122,8 @@ pub fn steady_state(
     for k in 0..n_in_view {
         let (i, j) = (k / cols, k % cols);
         let r = 2.0 + 7.0 * (i as f64 + 0.5) / rows as f64 + rng.gen_range(-0.1..0.1);
-        let b = (-38.0 + 76.0 * (j as f64 + 0.5) / cols as f64 + rng.gen_range(-2.0..2.0)).to_radians();
+        let b =
+            (-38.0 + 76.0 * (j as f64 + 0.5) / cols as f64 + rng.gen_range(-2.0..2.0)).to_radians();
         targets.push([r * b.cos(), r * b.sin()]);
     }
     // out of view: behind the vehicle on a grid, 1 m spacing
@@ -196,7 +205,11 @@ pub fn bench_timings(frames: usize) -> Vec<BenchTiming> {
             out.push(BenchTiming {
                 stage: format!("cml.{}", a.name()),
                 size: format!("map{n_map}/view20/ret40"),
-                params: format!("K={} N={} P_D=0.9 gate=0.99", a.params().max_hypotheses, a.params().n_scan),
+                params: format!(
+                    "K={} N={} P_D=0.9 gate=0.99",
+                    a.params().max_hypotheses,
+                    a.params().n_scan
+                ),
                 ms,
                 per_s: 40.0 / (ms * 1e-3),
             });

@@ -1224,6 +1224,58 @@ mod tests {
     }
 
     #[test]
+    fn jacobians_match_finite_differences() {
+        let mut m = map0();
+        let id = m.augment(&obs(3.0, 1.0)).unwrap();
+        let k = m.index_of(id).unwrap();
+        let (h0, hb) = m.hblock(k);
+        let eps = 1e-6;
+        // H w.r.t. pose (cols 0..3) and target (cols 6, 7)
+        for (col, dcol) in [
+            (0usize, None),
+            (1, None),
+            (2, None),
+            (6, Some(0usize)),
+            (7, Some(1)),
+        ] {
+            let mut mp = m.clone();
+            mp.x[col] += eps;
+            let (h1, _) = mp.hblock(k);
+            let num = (h1 - h0) / eps;
+            let ana = match dcol {
+                None => hb.Hv.column(col).into_owned(),
+                Some(c) => hb.Ht.column(c).into_owned(),
+            };
+            assert!((num - ana).norm() < 1e-5, "H column {col}: {num} vs {ana}");
+        }
+        // G_v and G_z of the augmentation
+        let z = obs(2.0, -0.7);
+        let (g0, Gv, Gz) = m.g_jacobians(&z);
+        for col in 0..3 {
+            let mut mp = m.clone();
+            mp.x[col] += eps;
+            let (g1, _, _) = mp.g_jacobians(&z);
+            assert!(
+                ((g1 - g0) / eps - Gv.column(col)).norm() < 1e-5,
+                "G_v column {col}"
+            );
+        }
+        for c in 0..2 {
+            let mut zp = z;
+            if c == 0 {
+                zp.x += eps
+            } else {
+                zp.y += eps
+            }
+            let (g1, _, _) = m.g_jacobians(&zp);
+            assert!(
+                ((g1 - g0) / eps - Gz.column(c)).norm() < 1e-5,
+                "G_z column {c}"
+            );
+        }
+    }
+
+    #[test]
     fn update_matches_dense_joseph_reference() {
         let mut m = map0();
         m.augment(&obs(3.0, 1.0)).unwrap();

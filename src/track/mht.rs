@@ -1127,7 +1127,14 @@ pub(crate) mod tests {
         let mut mht = Mht::new(sim.map(), params).unwrap();
         let st = run(&mut mht, &mut sim, 40, 0.5);
         let acc = st.correct as f64 / st.true_returns as f64;
-        eprintln!("near_targets: {st:?}");
+        // the same run with GNN, for comparison
+        let mut sim2 = Sim::new(5, sim.targets.clone(), v0());
+        sim2.p_d = 0.9;
+        sim2.clutter = 3;
+        let mut gnn = Gnn::new(sim2.map(), params).unwrap();
+        let sg = run(&mut gnn, &mut sim2, 40, 0.5);
+        eprintln!("near_targets: MHT {st:?}\nnear_targets: GNN {sg:?}");
+        assert!(st.correct >= sg.correct, "MHT {st:?} vs GNN {sg:?}");
         assert!(acc >= 0.97, "association accuracy {acc}: {st:?}");
         assert_eq!(st.found, 6, "{st:?}");
         assert!(st.false_targets <= 1, "{st:?}");
@@ -1302,8 +1309,11 @@ pub(crate) mod tests {
     #[test]
     fn monte_carlo_pose_nees_is_consistent() {
         use crate::track::metrics::{chi2_interval, pose_nees};
+        use crate::track::metrics::{map_nees, nis};
         let runs = 20;
         let mut sum = 0.0;
+        let (mut map_sum, mut map_dof) = (0.0, 0);
+        let (mut nis_sum, mut nis_n) = (0.0, 0usize);
         for seed in 0..runs {
             let mut sim = Sim::new(100 + seed, vec![[4.0, 1.0], [5.0, -1.5]], v0());
             sim.params = MapParams {
@@ -1316,17 +1326,51 @@ pub(crate) mod tests {
                     sim.advance(1.0);
                 }
                 let (f, _) = sim.frame();
-                mht.step(&f).unwrap();
+                let out = mht.step(&f).unwrap();
+                for (_, _, inn) in &out.innovations {
+                    nis_sum += nis(inn).unwrap();
+                    nis_n += 1;
+                }
             }
             mht.flush().unwrap();
             let truth = nalgebra::Vector3::new(sim.v[0], sim.v[1], sim.v[2]);
             sum += pose_nees(mht.map(), &truth).unwrap();
+            // map NEES: vehicle position + both targets (matched to the nearest truth)
+            let pairs: Vec<(TargetId, [f64; 2])> = mht
+                .map()
+                .targets()
+                .map(|t| {
+                    let d = |p: &[f64; 2]| (p[0] - t.x[0]).hypot(p[1] - t.x[1]);
+                    let p = sim.targets.iter().min_by(|a, b| d(a).total_cmp(&d(b)));
+                    (t.id, *p.unwrap())
+                })
+                .collect();
+            assert_eq!(pairs.len(), 2);
+            let (v, d) = map_nees(mht.map(), [sim.v[0], sim.v[1]], &pairs).unwrap();
+            map_sum += v;
+            map_dof = d;
         }
         let avg = sum / runs as f64;
         let (lo, hi) = chi2_interval(3, runs as usize, 0.05);
+        eprintln!("MC: pose NEES {avg} in [{lo}, {hi}]");
         assert!(
             avg >= lo && avg <= hi,
             "average pose NEES {avg} outside [{lo}, {hi}]"
+        );
+        let avg = map_sum / runs as f64;
+        let (lo, hi) = chi2_interval(map_dof, runs as usize, 0.05);
+        eprintln!("MC: map NEES {avg} in [{lo}, {hi}] dof {map_dof}");
+        assert!(
+            avg >= lo && avg <= hi,
+            "average map NEES {avg} outside [{lo}, {hi}] (dof {map_dof})"
+        );
+        // NIS of the position part (2 dof) over all map updates of all runs
+        let avg = nis_sum / nis_n as f64;
+        let (lo, hi) = chi2_interval(2, nis_n, 0.05);
+        eprintln!("MC: NIS {avg} in [{lo}, {hi}] n {nis_n}");
+        assert!(
+            avg >= lo && avg <= hi,
+            "average NIS {avg} outside [{lo}, {hi}] ({nis_n} updates)"
         );
     }
 

@@ -11,7 +11,7 @@ struct FrameParams {
     high_mode: u32,
     high_value: u32,
     max_components: u32,
-    pad0: u32,
+    src_stride: u32,      // u32 words per row of the padded median input
     pad1: u32,
     pad2: u32,
     pad3: u32,
@@ -21,6 +21,8 @@ struct FrameParams {
 }
 
 const NONE: u32 = 0xffffffffu;
+// `labels` holds (root raster index + 1) for pixels >= low and 0 for background, so a
+// cleared buffer is all background and only foreground pixels are ever written.
 // Component record layout in `comps` (u32 words), after a 4-word header
 // [count, overflow, 0, 0]. Mirrors COMP_* in src/gpu/params.rs.
 const COMP_WORDS: u32 = 32u;
@@ -36,6 +38,9 @@ const HIST_HIGH: u32 = 257u;
 @group(0) @binding(4) var<storage, read_write> labels: array<atomic<u32>>;
 @group(0) @binding(5) var<storage, read_write> info: array<atomic<u32>>;
 @group(0) @binding(6) var<storage, read_write> comps: array<atomic<u32>>;
+// Final labels (root + 1, 0 = background) written by label_compress with plain stores, so
+// the passes after it read them without atomics.
+@group(0) @binding(7) var<storage, read_write> roots: array<u32>;
 
 fn src_at(x: u32, y: u32) -> u32 {
     return (src[y * P.stride + (x >> 2u)] >> ((x & 3u) * 8u)) & 0xffu;
@@ -66,15 +71,34 @@ fn ge64(a: vec2<u32>, b: vec2<u32>) -> bool {
     return a.y > b.y || (a.y == b.y && a.x >= b.x);
 }
 
-// Union-find root (labels only ever decrease; a root is its own label).
+// Union-find root of foreground pixel i (labels only ever decrease; a root's label is
+// its own index + 1).
 fn find_root(i: u32) -> u32 {
     var r = i;
     loop {
-        let p = atomicLoad(&labels[r]);
+        let p = atomicLoad(&labels[r]) - 1u;
         if p == r {
             break;
         }
         r = p;
     }
     return r;
+}
+
+// Row segments: the labelling passes give each invocation SEG words (4·SEG pixels) of one
+// row and walk them left to right, so a horizontal run of foreground pixels is handled once.
+// Mirrors SEG_WORDS in src/gpu/params.rs.
+const SEG: u32 = 8u;
+
+// (y, x0, x1) of segment g; y >= P.height when g is past the end.
+fn segment(g: u32) -> vec3<u32> {
+    let per_row = (P.stride + SEG - 1u) / SEG;
+    let y = g / per_row;
+    let x0 = (g % per_row) * SEG * 4u;
+    return vec3<u32>(y, x0, min(x0 + SEG * 4u, P.width));
+}
+
+// True if any of the 4 packed bytes is >= t.
+fn any_ge(word: u32, t: u32) -> bool {
+    return ((word & 0xffu) >= t) || (((word >> 8u) & 0xffu) >= t) || (((word >> 16u) & 0xffu) >= t) || ((word >> 24u) >= t);
 }

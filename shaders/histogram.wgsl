@@ -2,6 +2,9 @@
 // low/high levels from it (percentile or absolute), written to hist[256], hist[257].
 // CPU twin: src/cpu/histogram.rs. Prepended: frontend_common.wgsl.
 
+// Rows per workgroup; mirrors HIST_ROWS in src/gpu/kernels/frontend.rs.
+const HIST_ROWS: u32 = 16u;
+
 var<workgroup> local_hist: array<atomic<u32>, 256>;
 
 @compute @workgroup_size(64, 1, 1)
@@ -11,12 +14,15 @@ fn histogram(@builtin(global_invocation_id) gid: vec3<u32>,
         atomicStore(&local_hist[b], 0u);
     }
     workgroupBarrier();
+    // Each workgroup covers HIST_ROWS rows, so few local histograms are flushed.
     let wx = gid.x;
-    let y = gid.y;
-    if wx < P.stride && y < P.height {
-        let word = filt[y * P.stride + wx];
-        for (var p = 0u; p < 4u; p++) {
-            if wx * 4u + p < P.width {
+    if wx < P.stride {
+        let y0 = gid.y * HIST_ROWS;
+        let y1 = min(y0 + HIST_ROWS, P.height);
+        let valid = min(P.width - wx * 4u, 4u);
+        for (var y = y0; y < y1; y++) {
+            let word = filt[y * P.stride + wx];
+            for (var p = 0u; p < valid; p++) {
                 atomicAdd(&local_hist[(word >> (8u * p)) & 0xffu], 1u);
             }
         }

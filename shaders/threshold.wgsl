@@ -1,63 +1,81 @@
 // vigil.threshold — double threshold with 8-connected hysteresis, resolved through the
-// labelling in label.wgsl: `threshold_init` starts a union-find forest on pixels >= low,
-// `threshold_seed` flags the components that hold a pixel >= high, `threshold_resolve`
-// clears the labels of unseeded components (the hysteresis mask = labels != NONE).
+// labelling in label.wgsl. Labels are cleared to 0 (= background) before the passes.
+// `threshold_init` starts the union-find forest on pixels >= low: each horizontal run of a
+// row segment points at its first pixel. `threshold_seed` flags the components that hold a
+// pixel >= high (once per run). `threshold_resolve` clears the labels of unseeded
+// components (the hysteresis mask = roots != 0).
 // CPU twin: src/cpu/threshold.rs. Prepended: frontend_common.wgsl.
 
 @compute @workgroup_size(64, 1, 1)
 fn threshold_init(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let wx = gid.x;
-    let y = gid.y;
-    if wx >= P.stride || y >= P.height {
+    let s = segment(gid.x);
+    if s.x >= P.height {
         return;
     }
     let low = atomicLoad(&hist[HIST_LOW]);
-    let word = filt[y * P.stride + wx];
-    for (var p = 0u; p < 4u; p++) {
-        let x = wx * 4u + p;
-        if x < P.width {
-            let i = y * P.width + x;
-            let v = (word >> (8u * p)) & 0xffu;
-            atomicStore(&labels[i], select(NONE, i, v >= low));
+    var start = NONE;
+    for (var x = s.y; x < s.z; x++) {
+        let i = s.x * P.width + x;
+        if filt_at(x, s.x) >= low {
+            if start == NONE {
+                start = i;
+            }
+            atomicStore(&labels[i], start + 1u);
+        } else {
+            start = NONE;
         }
     }
 }
 
 @compute @workgroup_size(64, 1, 1)
 fn threshold_seed(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let wx = gid.x;
-    let y = gid.y;
-    if wx >= P.stride || y >= P.height {
+    let s = segment(gid.x);
+    if s.x >= P.height {
         return;
     }
+    let low = atomicLoad(&hist[HIST_LOW]);
     let high = atomicLoad(&hist[HIST_HIGH]);
-    let word = filt[y * P.stride + wx];
-    for (var p = 0u; p < 4u; p++) {
-        let x = wx * 4u + p;
-        if x < P.width && ((word >> (8u * p)) & 0xffu) >= high {
-            let r = atomicLoad(&labels[y * P.width + x]);
-            if r != NONE {
-                atomicOr(&info[r], 1u);
+    var seeded = false;
+    var root = NONE;
+    for (var x = s.y; x < s.z; x++) {
+        let v = filt_at(x, s.x);
+        if v >= low {
+            // Labels are compressed: every pixel of a run holds the same root.
+            root = roots[s.x * P.width + x] - 1u;
+            seeded = seeded || v >= high;
+        } else {
+            if seeded {
+                atomicOr(&info[root], 1u);
             }
+            seeded = false;
         }
+    }
+    if seeded {
+        atomicOr(&info[root], 1u);
     }
 }
 
 @compute @workgroup_size(64, 1, 1)
 fn threshold_resolve(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let wx = gid.x;
-    let y = gid.y;
-    if wx >= P.stride || y >= P.height {
+    let s = segment(gid.x);
+    if s.x >= P.height {
         return;
     }
-    for (var p = 0u; p < 4u; p++) {
-        let x = wx * 4u + p;
-        if x < P.width {
-            let i = y * P.width + x;
-            let r = atomicLoad(&labels[i]);
-            if r != NONE && (atomicLoad(&info[r]) >> 1u) == 0u {
-                atomicStore(&labels[i], NONE);
+    let low = atomicLoad(&hist[HIST_LOW]);
+    var keep = false;
+    var in_run = false;
+    for (var x = s.y; x < s.z; x++) {
+        if filt_at(x, s.x) >= low {
+            let i = s.x * P.width + x;
+            if !in_run {
+                keep = (atomicLoad(&info[roots[i] - 1u]) >> 1u) != 0u;
+                in_run = true;
             }
+            if !keep {
+                roots[i] = 0u;
+            }
+        } else {
+            in_run = false;
         }
     }
 }

@@ -26,12 +26,6 @@ enum Command {
     /// Sonar frame tools: segment frames into blobs.
     #[command(subcommand)]
     Sonar(cli::sonar::SonarCmd),
-    /// Simulators writing sequences with ground truth.
-    #[command(subcommand)]
-    Sim(cli::sim::SimCmd),
-    /// Sonar Concurrent Mapping and Localisation: MHT + stochastic map.
-    #[command(subcommand)]
-    Cml(cli::cml::CmlCmd),
     /// Stereo: SAD disparity (optionally rectified from a calibration) and evaluation.
     #[command(subcommand)]
     Stereo(cli::stereo::StereoCmd),
@@ -44,8 +38,6 @@ fn main() {
         Command::Demo(a) => cli::demo::run(a),
         Command::Bench(a) => cli::bench::run(a),
         Command::Sonar(c) => cli::sonar::run(c),
-        Command::Sim(c) => cli::sim::run(c),
-        Command::Cml(c) => cli::cml::run(c),
         Command::Stereo(c) => cli::stereo::run(c),
     };
     if let Err(e) = r {

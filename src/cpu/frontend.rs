@@ -15,19 +15,22 @@ pub fn run(
     let filtered = median::median(img, params.median);
     let hist = histogram::histogram(&filtered);
     let (low, high) = histogram::levels(&hist, (w * h) as u32, params.low, params.high);
+    let f = &filtered.data;
     let mut labels = vec![0u32; w * h];
-    threshold::threshold_init(&filtered.data, low, &mut labels);
-    label::label_merge(w, h, &mut labels);
-    label::label_compress(&mut labels);
+    threshold::threshold_init(f, low, &mut labels);
+    label::label_merge(w, h, f, low, &mut labels);
+    let mut roots = vec![0u32; w * h];
+    label::label_compress(f, low, &labels, &mut roots);
     let mut info = vec![0u32; w * h];
-    threshold::threshold_seed(&filtered.data, high, &labels, &mut info);
+    threshold::threshold_seed(f, high, &roots, &mut info);
     let (mut comps, overflow) =
-        label::label_compact(&labels, &mut info, params.max_components as usize);
-    label::label_stats(w, &filtered.data, &labels, &info, &mut comps);
+        label::label_compact(f, low, &roots, &mut info, params.max_components as usize);
+    label::label_stats(w, f, low, &roots, &info, &mut comps);
     comps.sort_by_key(|c| c.root);
+    // Stored as root + 1 (0 = background); returned as root (u32::MAX = background).
     let labels = if rb.labels {
-        threshold::threshold_resolve(&mut labels, &info);
-        Some(labels)
+        threshold::threshold_resolve(f, low, &mut roots, &info);
+        Some(roots.iter().map(|&l| l.wrapping_sub(1)).collect())
     } else {
         None
     };

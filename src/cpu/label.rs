@@ -1,13 +1,13 @@
 //! CPU twin of shaders/label.wgsl: union-find with "smaller index wins", compression,
-//! compaction of seeded roots and per-component sums.
+//! compaction of seeded roots and per-component sums. Labels are root + 1 (0 = background)
+//! and foreground is read from the filtered bytes, as in the shader.
 
-use super::threshold::NONE;
 use crate::frontend::Component;
 
 fn find_root(labels: &[u32], i: u32) -> u32 {
     let mut r = i;
-    while labels[r as usize] != r {
-        r = labels[r as usize];
+    while labels[r as usize] - 1 != r {
+        r = labels[r as usize] - 1;
     }
     r
 }
@@ -16,58 +16,64 @@ fn union_sets(labels: &mut [u32], a: u32, b: u32) {
     let (ra, rb) = (find_root(labels, a), find_root(labels, b));
     if ra != rb {
         let (lo, hi) = if ra < rb { (ra, rb) } else { (rb, ra) };
-        labels[hi as usize] = lo;
+        labels[hi as usize] = lo + 1;
     }
 }
 
-/// `label_merge` over W, NW, N, NE neighbours.
-pub fn label_merge(width: usize, height: usize, labels: &mut [u32]) {
-    let fg = |l: &[u32], x: i64, y: i64| {
+/// `label_merge` over W, NW, N, NE neighbours of every pixel ≥ low.
+pub fn label_merge(width: usize, height: usize, filtered: &[u8], low: u8, labels: &mut [u32]) {
+    let fg = |x: i64, y: i64| {
         x >= 0
             && y >= 0
             && (x as usize) < width
             && (y as usize) < height
-            && l[y as usize * width + x as usize] != NONE
+            && filtered[y as usize * width + x as usize] >= low
     };
+    let w = width as u32;
     for y in 0..height as i64 {
         for x in 0..width as i64 {
             let i = (y as usize * width + x as usize) as u32;
-            if labels[i as usize] == NONE {
+            if filtered[i as usize] < low {
                 continue;
             }
-            let w = width as u32;
-            if fg(labels, x - 1, y) {
+            if fg(x - 1, y) {
                 union_sets(labels, i, i - 1);
             }
-            if fg(labels, x - 1, y - 1) {
+            if fg(x - 1, y - 1) {
                 union_sets(labels, i, i - w - 1);
             }
-            if fg(labels, x, y - 1) {
+            if fg(x, y - 1) {
                 union_sets(labels, i, i - w);
             }
-            if fg(labels, x + 1, y - 1) {
+            if fg(x + 1, y - 1) {
                 union_sets(labels, i, i - w + 1);
             }
         }
     }
 }
 
-/// `label_compress`: every foreground label becomes its root.
-pub fn label_compress(labels: &mut [u32]) {
+/// `label_compress`: roots[i] = root + 1 for every foreground pixel.
+pub fn label_compress(filtered: &[u8], low: u8, labels: &[u32], roots: &mut [u32]) {
     for i in 0..labels.len() {
-        if labels[i] != NONE {
-            labels[i] = find_root(labels, i as u32);
+        if filtered[i] >= low {
+            roots[i] = find_root(labels, i as u32) + 1;
         }
     }
 }
 
 /// `label_compact`: seeded roots get ids in raster order (the GPU's order differs; both are
 /// sorted by root afterwards). Returns (component records, overflow).
-pub fn label_compact(labels: &[u32], info: &mut [u32], max: usize) -> (Vec<Component>, bool) {
+pub fn label_compact(
+    filtered: &[u8],
+    low: u8,
+    roots: &[u32],
+    info: &mut [u32],
+    max: usize,
+) -> (Vec<Component>, bool) {
     let mut comps = Vec::new();
     let mut overflow = false;
-    for i in 0..labels.len() {
-        if labels[i] == i as u32 && info[i] & 1 == 1 {
+    for i in 0..roots.len() {
+        if filtered[i] >= low && roots[i] == i as u32 + 1 && info[i] & 1 == 1 {
             if comps.len() < max {
                 info[i] = (((comps.len() + 1) as u32) << 1) | 1;
                 comps.push(Component {
@@ -88,15 +94,16 @@ pub fn label_compact(labels: &[u32], info: &mut [u32], max: usize) -> (Vec<Compo
 pub fn label_stats(
     width: usize,
     filtered: &[u8],
-    labels: &[u32],
+    low: u8,
+    roots: &[u32],
     info: &[u32],
     comps: &mut [Component],
 ) {
-    for (i, &r) in labels.iter().enumerate() {
-        if r == NONE {
+    for (i, &l) in roots.iter().enumerate() {
+        if filtered[i] < low {
             continue;
         }
-        let id1 = info[r as usize] >> 1;
+        let id1 = info[l as usize - 1] >> 1;
         if id1 == 0 {
             continue;
         }
@@ -127,22 +134,25 @@ pub fn label_stats(
 mod tests {
     use super::*;
 
+    fn labels_of(w: usize, h: usize, m: &[u8]) -> Vec<u32> {
+        let mut labels = vec![0; w * h];
+        super::super::threshold::threshold_init(m, 1, &mut labels);
+        label_merge(w, h, m, 1, &mut labels);
+        let mut roots = vec![0; w * h];
+        label_compress(m, 1, &labels, &mut roots);
+        roots.iter().map(|&l| l.wrapping_sub(1)).collect()
+    }
+
     #[test]
     fn eight_connected_diagonals_join_and_roots_are_minimal() {
         // 1 0 0 1
         // 0 1 0 1
         // 0 0 0 1      two components: the diagonal (root 0) and the right column (root 3)
         let m = [1, 0, 0, 1, 0, 1, 0, 1, 0, 0, 0, 1];
-        let mut labels: Vec<u32> = m
-            .iter()
-            .enumerate()
-            .map(|(i, &v)| if v == 1 { i as u32 } else { NONE })
-            .collect();
-        label_merge(4, 3, &mut labels);
-        label_compress(&mut labels);
+        let n = u32::MAX;
         assert_eq!(
-            labels,
-            vec![0, NONE, NONE, 3, NONE, 0, NONE, 3, NONE, NONE, NONE, 3]
+            labels_of(4, 3, &m),
+            vec![0, n, n, 3, n, 0, n, 3, n, n, n, 3]
         );
     }
 
@@ -158,13 +168,6 @@ mod tests {
         for x in 0..w {
             m[(h - 1) * w + x] = 1;
         }
-        let mut labels: Vec<u32> = m
-            .iter()
-            .enumerate()
-            .map(|(i, &v)| if v == 1 { i as u32 } else { NONE })
-            .collect();
-        label_merge(w, h, &mut labels);
-        label_compress(&mut labels);
-        assert!(labels.iter().all(|&l| l == NONE || l == 0));
+        assert!(labels_of(w, h, &m).iter().all(|&l| l == u32::MAX || l == 0));
     }
 }

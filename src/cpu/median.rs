@@ -21,8 +21,9 @@ pub enum Selection {
     Radix,
 }
 
-/// Largest window that uses a network (beyond it the radix select is cheaper).
-pub const NETWORK_MAX_K: u32 = 5;
+/// Largest window that uses a network (beyond it the radix select is cheaper and the
+/// generated shader stays small).
+pub const NETWORK_MAX_K: u32 = 9;
 
 /// The selection for window `k`.
 pub fn selection(k: u32) -> Selection {

@@ -17,7 +17,9 @@ pub struct FrameParams {
     pub high_mode: u32,
     pub high_value: u32,
     pub max_components: u32,
-    pub pad: [u32; 7],
+    /// u32 words per row of the padded median input (see [`pack_padded`]).
+    pub src_stride: u32,
+    pub pad: [u32; 6],
 }
 
 /// Words in one component record of the `comps` buffer (see label.wgsl).
@@ -26,6 +28,9 @@ pub const COMP_WORDS: usize = 32;
 pub const COMP_HEADER: usize = 4;
 /// Histogram buffer: 256 bins, then low and high levels, padded to 260 words.
 pub const HIST_WORDS: usize = 260;
+
+/// Words per row segment of the labelling passes (mirrors SEG in frontend_common.wgsl).
+pub const SEG_WORDS: usize = 8;
 
 /// Words per padded row of packed 8-bit pixels.
 pub fn stride_words(width: usize) -> usize {
@@ -59,4 +64,34 @@ pub fn unpack_rows(width: usize, height: usize, words: &[u32]) -> Vec<u8> {
         }
     }
     out
+}
+
+/// Packs an 8-bit image with `pad` replicated pixels on every side for the median kernel:
+/// `height + 2·pad` rows of `src_stride` words, where `src_stride` covers every window read
+/// by the output words (`stride_words(width) + window_words - 1`). Returns `src_stride`.
+pub fn pack_padded(
+    width: usize,
+    height: usize,
+    data: &[u8],
+    pad: usize,
+    window_words: usize,
+    out: &mut Vec<u32>,
+) -> usize {
+    let src_stride = stride_words(width) + window_words - 1;
+    let pw = src_stride * 4;
+    out.clear();
+    out.resize(src_stride * (height + 2 * pad), 0);
+    let bytes: &mut [u8] = bytemuck::cast_slice_mut(out.as_mut_slice());
+    for py in 0..height + 2 * pad {
+        let y = py.saturating_sub(pad).min(height - 1);
+        let row = &data[y * width..(y + 1) * width];
+        let dst = &mut bytes[py * pw..(py + 1) * pw];
+        for (px, d) in dst.iter_mut().enumerate() {
+            *d = row[px.saturating_sub(pad).min(width - 1)];
+        }
+    }
+    // The byte view above is little-endian on every platform wgpu runs on here; words are
+    // read back as (word >> 8·i) & 0xff, which assumes that order.
+    debug_assert!(cfg!(target_endian = "little"));
+    src_stride
 }

@@ -9,7 +9,8 @@ use super::{median, with_common, HISTOGRAM_WGSL, LABEL_WGSL, THRESHOLD_WGSL};
 use crate::error::GpuError;
 use crate::frontend::{Component, FrontEndOutput, FrontEndParams, Readback};
 use crate::gpu::params::{
-    pack_rows, stride_words, unpack_rows, FrameParams, COMP_HEADER, COMP_WORDS, HIST_WORDS,
+    pack_padded, stride_words, unpack_rows, FrameParams, COMP_HEADER, COMP_WORDS, HIST_WORDS,
+    SEG_WORDS,
 };
 use crate::gpu::Gpu;
 use crate::image::Gray8;
@@ -20,6 +21,8 @@ use std::sync::Arc;
 pub enum Stages {
     MedianOnly,
     All,
+    /// The first `n` passes of the full chain, then the full read-back (profiling only).
+    Prefix(usize),
 }
 
 struct Buffers {
@@ -33,6 +36,7 @@ struct Buffers {
     labels: wgpu::Buffer,
     info: wgpu::Buffer,
     comps: wgpu::Buffer,
+    roots: wgpu::Buffer,
     staging: wgpu::Buffer,
     staging_len: u64,
     bind: wgpu::BindGroup,
@@ -47,6 +51,8 @@ pub struct GpuFrontEnd {
 }
 
 const WG: u32 = 64;
+/// Rows per histogram workgroup; mirrors HIST_ROWS in shaders/histogram.wgsl.
+const HIST_ROWS: u32 = 16;
 
 impl GpuFrontEnd {
     pub fn new(gpu: Arc<Gpu>) -> Self {
@@ -79,6 +85,7 @@ impl GpuFrontEnd {
                 storage(4, false),
                 storage(5, false),
                 storage(6, false),
+                storage(7, false),
             ],
         );
         Self {
@@ -111,6 +118,9 @@ impl GpuFrontEnd {
             }
         }
         let words = (stride_words(width) * height) as u64 * 4;
+        // Padded median input for the largest window (R = 7).
+        let src_words =
+            ((stride_words(width) + median::window_words(15) as usize) * (height + 14)) as u64 * 4;
         let pixels = (width * height) as u64 * 4;
         let comps = ((COMP_HEADER + COMP_WORDS * max_components) * 4) as u64;
         self.gpu.check_binding("per-pixel label buffer", pixels)?;
@@ -127,10 +137,11 @@ impl GpuFrontEnd {
         use wgpu::BufferUsages as U;
         let st = U::STORAGE | U::COPY_DST | U::COPY_SRC;
         let params = mk("vigil.frontend.params", 64, U::UNIFORM | U::COPY_DST);
-        let src = mk("vigil.frontend.src", words, st);
+        let src = mk("vigil.frontend.src", src_words, st);
         let filt = mk("vigil.frontend.filt", words, st);
         let hist = mk("vigil.frontend.hist", (HIST_WORDS * 4) as u64, st);
         let labels = mk("vigil.frontend.labels", pixels, st);
+        let roots = mk("vigil.frontend.roots", pixels, st);
         let info = mk("vigil.frontend.info", pixels, st);
         let comps_buf = mk("vigil.frontend.comps", comps, st);
         // Staging holds comps + hist + (optionally) filtered words + labels.
@@ -172,6 +183,10 @@ impl GpuFrontEnd {
                     binding: 6,
                     resource: comps_buf.as_entire_binding(),
                 },
+                wgpu::BindGroupEntry {
+                    binding: 7,
+                    resource: roots.as_entire_binding(),
+                },
             ],
         });
         self.bufs = Some(Buffers {
@@ -185,6 +200,7 @@ impl GpuFrontEnd {
             labels,
             info,
             comps: comps_buf,
+            roots,
             staging,
             staging_len,
             bind,
@@ -207,7 +223,7 @@ impl GpuFrontEnd {
             median::source(k)
         });
         let mut passes: Vec<Arc<wgpu::ComputePipeline>> = vec![med];
-        if stages == Stages::All {
+        if stages != Stages::MedianOnly {
             let hs = || with_common(HISTOGRAM_WGSL);
             let ts = || with_common(THRESHOLD_WGSL);
             let ls = || with_common(LABEL_WGSL);
@@ -223,7 +239,18 @@ impl GpuFrontEnd {
                 passes.push(self.pipeline("vigil.threshold", "threshold_resolve", ts));
             }
         }
+        if let Stages::Prefix(n) = stages {
+            passes.truncate(n.max(1));
+        }
         let b = self.bufs.as_ref().expect("ensured");
+        let src_stride = pack_padded(
+            w,
+            h,
+            &img.data,
+            (k / 2) as usize,
+            median::window_words(k) as usize,
+            &mut self.packed,
+        ) as u32;
         let (low_mode, low_value) = p.low.encode();
         let (high_mode, high_value) = p.high.encode();
         let fp = FrameParams {
@@ -236,11 +263,11 @@ impl GpuFrontEnd {
             high_mode,
             high_value,
             max_components: p.max_components,
-            pad: [0; 7],
+            src_stride,
+            pad: [0; 6],
         };
         let q = &self.gpu.queue;
         q.write_buffer(&b.params, 0, bytemuck::bytes_of(&fp));
-        pack_rows(w, h, &img.data, &mut self.packed);
         q.write_buffer(&b.src, 0, bytemuck::cast_slice(&self.packed));
 
         let mut enc = self
@@ -251,6 +278,10 @@ impl GpuFrontEnd {
             });
         enc.clear_buffer(&b.hist, 0, None);
         enc.clear_buffer(&b.info, 0, None);
+        enc.clear_buffer(&b.labels, 0, None);
+        if rb.labels {
+            enc.clear_buffer(&b.roots, 0, None);
+        }
         enc.clear_buffer(&b.comps, 0, None);
         let gx = (stride_words(w) as u32).div_ceil(WG);
         for (i, pl) in passes.iter().enumerate() {
@@ -260,9 +291,16 @@ impl GpuFrontEnd {
             });
             pass.set_pipeline(pl);
             pass.set_bind_group(0, &b.bind, &[]);
-            // The `levels` pass (index 2) is a single invocation.
-            if stages == Stages::All && i == 2 {
+            // The `levels` pass (index 2) is a single invocation; `histogram` (index 1)
+            // covers HIST_ROWS rows per workgroup.
+            if stages != Stages::MedianOnly && i == 2 {
                 pass.dispatch_workgroups(1, 1, 1);
+            } else if stages != Stages::MedianOnly && i == 1 {
+                pass.dispatch_workgroups(gx, (h as u32).div_ceil(HIST_ROWS), 1);
+            } else if i >= 3 {
+                // Labelling passes: one invocation per row segment of SEG_WORDS words.
+                let segs = (stride_words(w).div_ceil(SEG_WORDS) * h) as u32;
+                pass.dispatch_workgroups(segs.div_ceil(WG), 1, 1);
             } else {
                 pass.dispatch_workgroups(gx, h as u32, 1);
             }
@@ -278,7 +316,7 @@ impl GpuFrontEnd {
             off += len;
             at
         };
-        let (o_comps, o_hist) = if stages == Stages::All {
+        let (o_comps, o_hist) = if stages != Stages::MedianOnly {
             (
                 copy(&mut enc, &b.comps, comps_bytes),
                 copy(&mut enc, &b.hist, hist_bytes),
@@ -288,8 +326,8 @@ impl GpuFrontEnd {
         };
         let o_filt = (rb.filtered || stages == Stages::MedianOnly)
             .then(|| copy(&mut enc, &b.filt, words_bytes));
-        let o_labels =
-            (rb.labels && stages == Stages::All).then(|| copy(&mut enc, &b.labels, label_bytes));
+        let o_labels = (rb.labels && stages != Stages::MedianOnly)
+            .then(|| copy(&mut enc, &b.roots, label_bytes));
         debug_assert!(off <= b.staging_len);
         q.submit(Some(enc.finish()));
         let bytes = self.gpu.read_buffer(&b.staging, off.max(4))?;
@@ -348,7 +386,13 @@ impl GpuFrontEnd {
         }
         comps.sort_by_key(|c| c.root);
         let hw = &words[(o_hist / 4) as usize..(o_hist / 4) as usize + HIST_WORDS];
-        let labels = o_labels.map(|o| words[(o / 4) as usize..(o / 4) as usize + w * h].to_vec());
+        // Stored as root + 1 (0 = background); returned as root (u32::MAX = background).
+        let labels = o_labels.map(|o| {
+            words[(o / 4) as usize..(o / 4) as usize + w * h]
+                .iter()
+                .map(|&l| l.wrapping_sub(1))
+                .collect()
+        });
         Ok(FrontEndOutput {
             width: w,
             height: h,

@@ -2,31 +2,84 @@
 //! in [`crate::cpu::median`], so the GPU and CPU run the same comparisons.
 
 use crate::cpu::median::{selection, Selection};
+use std::fmt::Write;
+
+/// u32 words per padded window row for window `k` (4 outputs share K+3 columns).
+pub fn window_words(k: u32) -> u32 {
+    (k + 3).div_ceil(4)
+}
 
 /// WGSL source of the median kernel for window `k` (odd, 1..=15), common part included.
 pub fn source(k: u32) -> String {
-    let body =
-        super::MEDIAN_WGSL.replace("const K: u32 = 3u; // @K", &format!("const K: u32 = {k}u;"));
-    let mut code = String::new();
-    match selection(k) {
-        Selection::Network(net) => {
-            for c in net {
-                let (a, b) = (c.a, c.b);
-                match (c.keep_min, c.keep_max) {
-                    (true, true) => code.push_str(&format!(
-                        "    {{ let t = min((*v)[{a}], (*v)[{b}]); (*v)[{b}] = max((*v)[{a}], (*v)[{b}]); (*v)[{a}] = t; }}\n"
-                    )),
-                    (true, false) => code.push_str(&format!("    (*v)[{a}] = min((*v)[{a}], (*v)[{b}]);\n")),
-                    (false, true) => code.push_str(&format!("    (*v)[{b}] = max((*v)[{a}], (*v)[{b}]);\n")),
-                    (false, false) => {}
-                }
-            }
+    let ku = k as usize;
+    let wc = ku + 3;
+    let nw = window_words(k) as usize;
+    let mut c = String::new();
+    // Loads: words of each padded row, then the K+3 bytes of the row.
+    for r in 0..ku {
+        for j in 0..nw {
+            let _ = writeln!(
+                c,
+                "    let w{r}_{j} = src[base + {}u * P.src_stride + {j}u];",
+                r
+            );
         }
-        Selection::Radix => {
-            code.push_str(
-                "    var prefix = 0u;\n    for (var bit = 7i; bit >= 0i; bit--) {\n        let cand = prefix | (1u << u32(bit));\n        var c = 0u;\n        for (var i = 0u; i < N; i++) {\n            c += select(0u, 1u, (*v)[i] < cand);\n        }\n        if c <= MID {\n            prefix = cand;\n        }\n    }\n    return prefix;\n",
+        for x in 0..wc {
+            let _ = writeln!(
+                c,
+                "    let b{r}_{x} = (w{r}_{} >> {}u) & 0xffu;",
+                x / 4,
+                (x % 4) * 8
             );
         }
     }
-    super::with_common(&body.replace("    // @select\n", &code))
+    let sel = selection(k);
+    for p in 0..4 {
+        // v[i] for pixel p = byte (row i / K, column i % K + p).
+        let mut cur: Vec<String> = (0..ku * ku)
+            .map(|i| format!("b{}_{}", i / ku, i % ku + p))
+            .collect();
+        let med = match &sel {
+            Selection::Network(net) => {
+                for (n, cmp) in net.iter().enumerate() {
+                    let (a, b) = (cur[cmp.a].clone(), cur[cmp.b].clone());
+                    if cmp.keep_min {
+                        let _ = writeln!(c, "    let m{p}_{n} = min({a}, {b});");
+                        cur[cmp.a] = format!("m{p}_{n}");
+                    }
+                    if cmp.keep_max {
+                        let _ = writeln!(c, "    let x{p}_{n} = max({a}, {b});");
+                        cur[cmp.b] = format!("x{p}_{n}");
+                    }
+                }
+                cur[ku * ku / 2].clone()
+            }
+            Selection::Radix => {
+                let mid = ku * ku / 2;
+                let _ = writeln!(c, "    var pre{p} = 0u;");
+                for bit in (0..8).rev() {
+                    let _ = writeln!(c, "    {{\n        let cand = pre{p} | {}u;", 1u32 << bit);
+                    let terms: Vec<String> =
+                        cur.iter().map(|v| format!("u32({v} < cand)")).collect();
+                    for (ci, chunk) in terms.chunks(16).enumerate() {
+                        let _ = writeln!(c, "        let c{ci} = {};", chunk.join(" + "));
+                    }
+                    let sum: Vec<String> = (0..terms.len().div_ceil(16))
+                        .map(|ci| format!("c{ci}"))
+                        .collect();
+                    let _ = writeln!(
+                        c,
+                        "        if {} <= {mid}u {{ pre{p} = cand; }}\n    }}",
+                        sum.join(" + ")
+                    );
+                }
+                format!("pre{p}")
+            }
+        };
+        let _ = writeln!(c, "    out |= {med} << {}u;", p * 8);
+    }
+    let body = super::MEDIAN_WGSL
+        .replace("const K: u32 = 3u; // @K", &format!("const K: u32 = {k}u;"))
+        .replace("    // @body\n", &c);
+    super::with_common(&body)
 }

@@ -39,6 +39,7 @@ pub mod frontend;
 pub mod gpu;
 pub mod image;
 pub mod matrix;
+pub mod pipeline;
 pub mod slam;
 pub mod sonar;
 pub mod stereo;

@@ -23,9 +23,18 @@ enum Command {
     Demo(cli::demo::DemoArgs),
     /// Time every stage on the current adapter.
     Bench(cli::bench::BenchArgs),
+    /// MATRIX planning layers: closed-loop simulation.
+    #[command(subcommand)]
+    Matrix(cli::matrix::MatrixCmd),
     /// Sonar frame tools: segment frames into blobs.
     #[command(subcommand)]
     Sonar(cli::sonar::SonarCmd),
+    /// Simulators writing sequences with ground truth.
+    #[command(subcommand)]
+    Sim(cli::sim::SimCmd),
+    /// Sonar Concurrent Mapping and Localisation: MHT + stochastic map.
+    #[command(subcommand)]
+    Cml(cli::cml::CmlCmd),
     /// Stereo: SAD disparity (optionally rectified from a calibration) and evaluation.
     #[command(subcommand)]
     Stereo(cli::stereo::StereoCmd),
@@ -37,7 +46,10 @@ fn main() {
         Command::Info => cli::info::run(),
         Command::Demo(a) => cli::demo::run(a),
         Command::Bench(a) => cli::bench::run(a),
+        Command::Matrix(c) => cli::matrix::run(c),
         Command::Sonar(c) => cli::sonar::run(c),
+        Command::Sim(c) => cli::sim::run(c),
+        Command::Cml(c) => cli::cml::run(c),
         Command::Stereo(c) => cli::stereo::run(c),
     };
     if let Err(e) = r {

@@ -19,6 +19,8 @@ type Step = (&'static str, fn(&Path, &Path) -> anyhow::Result<String>);
 fn steps() -> Vec<Step> {
     vec![
         ("sonar front end", super::bench::demo_frontend),
+        ("sonar segment", super::sonar::demo),
+        ("cml", super::cml::demo),
         ("matrix story", super::matrix::demo),
         ("stereo disparity", super::stereo::demo),
     ]

@@ -2,8 +2,11 @@
 //! prints. Shared helpers: [`Summary`] (one-line summary + `--json FILE`) and [`progress`].
 
 pub mod bench;
+pub mod cml;
 pub mod demo;
 pub mod info;
+pub mod sim;
+pub mod matrix;
 pub mod sonar;
 pub mod stereo;
 

@@ -1,0 +1,3 @@
+//! Pipelines: stage order and scratch buffers; persistent state (maps, tracks) is passed in.
+
+pub mod cml;

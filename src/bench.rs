@@ -162,8 +162,26 @@ pub fn run_all(exec: &Exec, cfg: &BenchConfig) -> Vec<BenchRow> {
     rows.extend(frontend_rows(exec, cfg));
     rows.extend(stereo_rows(exec, cfg.reps));
     rows.extend(cml_rows(cfg.reps));
+    rows.extend(segment_rows(cfg.reps));
     rows.extend(matrix_rows(cfg.reps));
     rows
+}
+
+/// Segmentation rows (CPU): BK max-flow and fast k-partition on 64×128 graphs, see
+/// [`crate::vista::partition::bench_timings`].
+pub fn segment_rows(reps: usize) -> Vec<BenchRow> {
+    crate::vista::partition::bench_timings(reps)
+        .into_iter()
+        .map(|t| BenchRow {
+            stage: t.stage,
+            device: "CPU".into(),
+            size: t.size,
+            params: t.params,
+            ms: t.ms,
+            throughput: t.per_s,
+            unit: "nodes/s".into(),
+        })
+        .collect()
 }
 
 /// MATRIX rows (CPU): re-planning latency, APP + ATG for 10 known obstacles, see

@@ -874,7 +874,82 @@ impl Partitioner {
     }
 }
 
+/// One timing for `vigil bench` (see `crate::bench::segment_rows`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct BenchTiming {
+    /// Stage name (`segment.bk`, `segment.partition`).
+    pub stage: String,
+    /// Graph size.
+    pub size: String,
+    /// Parameters and instance.
+    pub params: String,
+    /// Median milliseconds per call (after one warm-up).
+    pub ms: f64,
+    /// Nodes per second.
+    pub per_s: f64,
+}
+
+/// Median-of-`reps` timings of BK on the 64×128 random grid
+/// ([`crate::vista::maxflow::random_grid_network`], seed 1), the fast partition of the
+/// 64×128 random grid graph ([`crate::vista::graph::random_grid_graph`], seed 1) and of
+/// a synthetic 64 × 128 log-polar scene ([`crate::vista::graph::synthetic_sectors`]),
+/// both k = 16, min_region = 16.
+pub fn bench_timings(reps: usize) -> Vec<BenchTiming> {
+    use crate::vista::graph::{
+        random_grid_graph, synthetic_sectors, AffinityGraph, AffinityParams,
+    };
+    use crate::vista::maxflow::random_grid_network;
+    fn median_ms(reps: usize, mut f: impl FnMut()) -> f64 {
+        f();
+        let mut t: Vec<f64> = (0..reps.max(1))
+            .map(|_| {
+                let s = std::time::Instant::now();
+                f();
+                s.elapsed().as_secs_f64() * 1e3
+            })
+            .collect();
+        t.sort_by(|a, b| a.total_cmp(b));
+        t[t.len() / 2]
+    }
+    let n = 64 * 128;
+    let row = |stage: &str, params: &str, ms: f64| BenchTiming {
+        stage: stage.into(),
+        size: "64x128".into(),
+        params: params.into(),
+        ms,
+        per_s: n as f64 / (ms * 1e-3),
+    };
+    let mut out = Vec::new();
+    let net = random_grid_network(1, 64, 128);
+    let mut bk = BkSolver::new();
+    let ms = median_ms(reps, || {
+        std::hint::black_box(bk.maxflow(&net));
+    });
+    out.push(row("segment.bk", "random grid, 4-conn", ms));
+    let params = PartitionParams {
+        k: Some(16),
+        max_cut: None,
+        min_region: 16,
+        mode: PartitionMode::Fast,
+    };
+    let mut p = Partitioner::new();
+    let g = random_grid_graph(1, 64, 128);
+    let ms = median_ms(reps, || {
+        std::hint::black_box(p.run(&g, &params).expect("valid benchmark graph"));
+    });
+    out.push(row("segment.partition", "fast k=16 random grid", ms));
+    let (i, d) = synthetic_sectors(64, 128, 12, 3);
+    let ag = AffinityGraph::build(64, 128, &i, &d, &AffinityParams::default())
+        .expect("valid synthetic scene");
+    let ms = median_ms(reps, || {
+        std::hint::black_box(p.run(&ag.graph, &params).expect("valid benchmark graph"));
+    });
+    out.push(row("segment.partition", "fast k=16 log-polar scene", ms));
+    out
+}
+
 #[cfg(test)]
+#[allow(clippy::needless_range_loop)] // pairwise loops over node indices read clearer
 mod tests {
     use super::*;
     use crate::vista::graph::{AffinityGraph, AffinityParams};

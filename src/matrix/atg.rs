@@ -533,7 +533,7 @@ fn validate_waypoints(wps: &[Waypoint]) -> Result<(), MatrixError> {
                 reason: format!("{:?} is not finite", w.p),
             });
         }
-        if !(w.safe_radius >= 0.0) {
+        if w.safe_radius.is_nan() || w.safe_radius < 0.0 {
             return Err(MatrixError::InvalidWaypoint {
                 index: i,
                 field: "safe_radius",

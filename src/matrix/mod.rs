@@ -118,6 +118,7 @@ impl ObstacleConstraint {
     }
 
     /// Checks every field; `index` names the obstacle in the error.
+    #[allow(clippy::needless_range_loop)]
     pub fn validate(&self, index: usize) -> Result<(), MatrixError> {
         let bad = |field: &'static str, reason: String| MatrixError::InvalidObstacle {
             index,

@@ -586,7 +586,10 @@ pub fn run(scn: &Scenario, source: &mut dyn ObstacleSource) -> Result<SimResult,
                     }
                 }
             }
-        } else if pose.speed < 0.05 && traj.as_ref().is_none_or(|(tr, t0)| t - t0 >= tr.duration())
+        } else if pose.speed < 0.05
+            && traj
+                .as_ref()
+                .map_or(true, |(tr, t0)| t - t0 >= tr.duration())
         {
             outcome = Outcome::Aborted(aborted.clone().unwrap_or_default());
             break;

@@ -189,7 +189,7 @@ impl VoronoiPlanner {
     /// Builds the roadmap for `prob.world` (exposed for plots and tests).
     pub fn roadmap(&self, prob: &PlanProblem) -> Roadmap {
         let w = prob.world;
-        let mut rng = Pcg64::seed_from_u64(prob.seed ^ 0x5EED_0F_F00D);
+        let mut rng = Pcg64::seed_from_u64(prob.seed ^ 0x5EED_F00D);
         let jitter = 1e-6 * (w.bounds.max[0] - w.bounds.min[0]).abs().max(1.0);
         let mut sites: Vec<[f64; 2]> = Vec::new();
         let mut owner: Vec<usize> = Vec::new(); // object index; usize::MAX = workspace boundary

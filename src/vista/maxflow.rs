@@ -451,6 +451,7 @@ impl BkSolver {
             nd.tr = s - t;
         }
         self.flow = flow;
+        self.pre_augment(net);
         self.seed_trees();
         self.run(net);
         self.flow
@@ -506,6 +507,7 @@ impl BkSolver {
             self.nodes[x as usize].tr = f64::NEG_INFINITY;
         }
         self.flow = 0.0;
+        self.pre_augment(net);
         self.seed_trees();
         self.run(net);
         Ok(self.flow)
@@ -557,6 +559,72 @@ impl BkSolver {
         self.time = 0;
         self.n_active = [0, 0];
         self.sink_closed = false;
+    }
+
+    /// Pre-augmentation **[beyond]**: one linear pass pushes flow along every direct
+    /// path source → i → j → sink (an arc between a node with residual source capacity
+    /// and one with residual sink capacity). These are the most common augmenting paths
+    /// in vision graphs; pushing them here skips the tree bookkeeping (orphans,
+    /// adoption) they would otherwise cost. Any valid flow is a correct start for BK.
+    fn pre_augment(&mut self, net: &FlowNetwork) {
+        let first = &net.first[..];
+        for i in 0..self.n {
+            if self.nodes[i].tr <= 0.0 {
+                continue;
+            }
+            for a in first[i] as usize..first[i + 1] as usize {
+                let arc = self.arcs[a];
+                let j = arc.head as usize;
+                let tj = self.nodes[j].tr;
+                if tj >= 0.0 || arc.rcap <= 0.0 {
+                    continue;
+                }
+                let b = self.nodes[i].tr.min(arc.rcap).min(-tj);
+                self.arcs[a].rcap -= b;
+                self.arcs[arc.sister as usize].rcap += b;
+                self.nodes[i].tr -= b;
+                self.nodes[j].tr += b;
+                self.flow += b;
+                if self.nodes[i].tr <= 0.0 {
+                    break;
+                }
+            }
+        }
+        // Paths of two arcs through a node without residual t-link: i → x → j.
+        for x in 0..self.n {
+            if self.nodes[x].tr != 0.0 {
+                continue;
+            }
+            let arcs = first[x] as usize..first[x + 1] as usize;
+            for a_in in arcs.clone() {
+                // a_in: x → i; its sister i → x carries the flow in.
+                let ai = self.arcs[a_in];
+                let i = ai.head as usize;
+                if self.nodes[i].tr <= 0.0 || self.arcs[ai.sister as usize].rcap <= 0.0 {
+                    continue;
+                }
+                for a_out in arcs.clone() {
+                    let ao = self.arcs[a_out];
+                    let j = ao.head as usize;
+                    let tj = self.nodes[j].tr;
+                    if tj >= 0.0 || ao.rcap <= 0.0 {
+                        continue;
+                    }
+                    let r_in = self.arcs[ai.sister as usize].rcap;
+                    let b = self.nodes[i].tr.min(r_in).min(ao.rcap).min(-tj);
+                    self.arcs[ai.sister as usize].rcap -= b;
+                    self.arcs[a_in].rcap += b;
+                    self.arcs[a_out].rcap -= b;
+                    self.arcs[ao.sister as usize].rcap += b;
+                    self.nodes[i].tr -= b;
+                    self.nodes[j].tr += b;
+                    self.flow += b;
+                    if self.nodes[i].tr <= 0.0 || self.arcs[ai.sister as usize].rcap <= 0.0 {
+                        break;
+                    }
+                }
+            }
+        }
     }
 
     fn seed_trees(&mut self) {
@@ -637,37 +705,12 @@ impl BkSolver {
             };
             // Growth: scan the arcs of i for a free node to adopt or a node of the
             // other tree (a path).
-            let mut meet = NONE;
-            for a in first[iu] as usize..first[iu + 1] as usize {
-                // Residual arc along the direction of flow: i → j in S, j → i in T.
-                let arc = self.arcs[a];
-                let ra = if i_sink { arc.sister as usize } else { a };
-                let r = if i_sink { self.arcs[ra].rcap } else { arc.rcap };
-                if r <= 0.0 {
-                    continue;
-                }
-                let j = arc.head;
-                let nj = &mut self.nodes[j as usize];
-                if nj.parent == NONE {
-                    nj.is_sink = i_sink;
-                    nj.parent = arc.sister;
-                    nj.ts = i_ts;
-                    nj.dist = i_dist + 1;
-                    // A free node may still sit in the queue (flag set, uncounted).
-                    self.n_active[i_sink as usize] += 1;
-                    if !nj.active {
-                        nj.active = true;
-                        self.queue.push_back(j);
-                    }
-                } else if nj.is_sink != i_sink {
-                    meet = ra as u32;
-                    break;
-                } else if nj.ts <= i_ts && nj.dist > i_dist {
-                    nj.parent = arc.sister;
-                    nj.ts = i_ts;
-                    nj.dist = i_dist + 1;
-                }
-            }
+            let range = first[iu] as usize..first[iu + 1] as usize;
+            let meet = if i_sink {
+                self.grow::<true>(range, i_ts, i_dist)
+            } else {
+                self.grow::<false>(range, i_ts, i_dist)
+            };
             if meet != NONE {
                 self.time += 1;
                 current = i;
@@ -677,6 +720,48 @@ impl BkSolver {
                 self.adopt(net);
             }
         }
+    }
+
+    /// Growth from an active node of the S (`SINK = false`) or T tree whose arcs are
+    /// `arcs`: adopt free neighbours, re-parent closer ones, and return the arc S → T
+    /// where the trees touch (or NONE).
+    #[inline(always)]
+    fn grow<const SINK: bool>(
+        &mut self,
+        arcs: std::ops::Range<usize>,
+        i_ts: u32,
+        i_dist: u32,
+    ) -> u32 {
+        for a in arcs {
+            // Residual arc along the direction of flow: i → j in S, j → i in T.
+            let arc = self.arcs[a];
+            let ra = if SINK { arc.sister as usize } else { a };
+            let r = if SINK { self.arcs[ra].rcap } else { arc.rcap };
+            if r <= 0.0 {
+                continue;
+            }
+            let j = arc.head;
+            let nj = &mut self.nodes[j as usize];
+            if nj.parent == NONE {
+                nj.is_sink = SINK;
+                nj.parent = arc.sister;
+                nj.ts = i_ts;
+                nj.dist = i_dist + 1;
+                // A free node may still sit in the queue (flag set, uncounted).
+                self.n_active[SINK as usize] += 1;
+                if !nj.active {
+                    nj.active = true;
+                    self.queue.push_back(j);
+                }
+            } else if nj.is_sink != SINK {
+                return ra as u32;
+            } else if nj.ts <= i_ts && nj.dist > i_dist {
+                nj.parent = arc.sister;
+                nj.ts = i_ts;
+                nj.dist = i_dist + 1;
+            }
+        }
+        NONE
     }
 
     /// Augment along the path source → … → tail(a) → head(a) → … → sink, where `a` is

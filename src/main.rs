@@ -38,6 +38,9 @@ enum Command {
     /// Stereo: SAD disparity (optionally rectified from a calibration) and evaluation.
     #[command(subcommand)]
     Stereo(cli::stereo::StereoCmd),
+    /// VISTA stereo obstacle detection: the whole pipeline over a stereo sequence.
+    #[command(subcommand)]
+    Vista(cli::vista::VistaCmd),
 }
 
 fn main() {
@@ -51,6 +54,7 @@ fn main() {
         Command::Sim(c) => cli::sim::run(c),
         Command::Cml(c) => cli::cml::run(c),
         Command::Stereo(c) => cli::stereo::run(c),
+        Command::Vista(c) => cli::vista::run(c),
     };
     if let Err(e) = r {
         eprintln!("vigil: error: {e:#}");

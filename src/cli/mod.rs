@@ -9,6 +9,7 @@ pub mod sim;
 pub mod matrix;
 pub mod sonar;
 pub mod stereo;
+pub mod vista;
 
 use std::path::Path;
 

@@ -9,6 +9,8 @@ use vigil::sonar::sim::{write_sequence, SimConfig};
 pub enum SimCmd {
     /// Sonar sequence: frames (PNG + TOML sidecar), truth.json, sequence.toml.
     Sonar(SimSonarArgs),
+    /// Stereo flight (VISTA): left/ right/ PNG pairs, calib.toml, poses.csv, truth.json.
+    Stereo(super::vista::SimStereoArgs),
 }
 
 #[derive(clap::Args, Debug)]
@@ -42,6 +44,7 @@ pub struct SimSonarArgs {
 pub fn run(cmd: SimCmd) -> anyhow::Result<()> {
     match cmd {
         SimCmd::Sonar(a) => sonar(a),
+        SimCmd::Stereo(a) => super::vista::sim_stereo(a),
     }
 }
 

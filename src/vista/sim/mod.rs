@@ -154,7 +154,7 @@ impl Default for FlightParams {
             pitch_deg: 0.0,
             seed: 1,
             brightness: 1.0,
-            noise: 1.5,
+            noise: 1.0,
             baseline: 0.20,
             focal: 635.0,
             width: 640,
@@ -436,8 +436,10 @@ impl Flight {
         let yaw = (fwd.y.atan2(fwd.x)) as f32; // box local x along the flight direction
 
         // Lighting.
-        let sun_az: f64 = rng.gen_range(0.0..std::f64::consts::TAU);
-        let sun_el: f64 = rng.gen_range(25f64..65.0).to_radians();
+        // The sun is behind the UAV (within ±50° of its back), so the obstacle's face is
+        // lit as in the paper's daylight flights.
+        let sun_az: f64 = psi + std::f64::consts::PI + rng.gen_range(-50f64..50.0).to_radians();
+        let sun_el: f64 = rng.gen_range(25f64..60.0).to_radians();
         let sun = DVec3::new(
             sun_az.sin() * sun_el.cos(),
             sun_az.cos() * sun_el.cos(),
@@ -449,8 +451,8 @@ impl Flight {
             sun_strength: rng.gen_range(0.45..0.7),
             ambient: rng.gen_range(0.3..0.45),
             exposure: 255.0 * b,
-            sky_horizon: rng.gen_range(140.0..175.0) * b,
-            sky_zenith: rng.gen_range(105.0..145.0) * b,
+            sky_horizon: rng.gen_range(110.0..140.0) * b,
+            sky_zenith: rng.gen_range(85.0..115.0) * b,
             clouds: rng.gen_range(3.0..10.0) * b,
             haze: 1500.0,
         };

@@ -1,7 +1,7 @@
 //! The stereo sequence folder that `vigil sim stereo` writes and `vigil vista run` reads.
 //!
 //! ```text
-//! <dir>/calib.toml            stereo calibration (rectified; see `write_calib`)
+//! <dir>/calib.toml            stereo calibration, the stereo subsystem's TOML format
 //! <dir>/left/000000.png …     left images, 8-bit gray
 //! <dir>/right/000000.png …    right images
 //! <dir>/poses.csv             frame,t,x,y,z,heading_deg,pitch_deg,roll_deg   (left camera)
@@ -14,6 +14,7 @@
 
 use super::{Flight, FrameTruth, SceneObject, SimCalib, SimError};
 use crate::image::Gray8;
+use crate::stereo::{Calibration, Camera, Rectification};
 use crate::vista::obstacles::CameraPose;
 use std::path::{Path, PathBuf};
 
@@ -42,72 +43,78 @@ fn write(path: &Path, text: &str) -> Result<(), SimError> {
     std::fs::write(path, text).map_err(|e| io(path, format!("cannot write: {e}")))
 }
 
-/// The calibration file: a TOML table `[stereo]` with width, height, f (px), cx, cy,
-/// baseline (m); rectified, no distortion.
-pub fn write_calib(path: &Path, c: &SimCalib) -> Result<(), SimError> {
-    let text = format!(
-        "# vigil stereo calibration (rectified, no distortion); written by vigil sim stereo\n\
-         [stereo]\nwidth = {}\nheight = {}\nf = {}\ncx = {}\ncy = {}\nbaseline = {}\n",
-        c.width, c.height, c.f, c.cx, c.cy, c.baseline
-    );
-    write(path, &text)
+/// The stereo calibration of a simulated pair in the stereo subsystem's format
+/// ([`crate::stereo::calib`]): identical pinhole cameras without distortion, `R = I`,
+/// `T = [−b, 0, 0]` (the right camera sits `b` along the left camera's x axis).
+pub fn calibration(c: &SimCalib) -> Calibration {
+    let cam = Camera {
+        fx: c.f,
+        fy: c.f,
+        cx: c.cx,
+        cy: c.cy,
+        dist: [0.0; 5],
+    };
+    Calibration {
+        width: c.width,
+        height: c.height,
+        left: cam.clone(),
+        right: cam,
+        R: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+        T: [-c.baseline, 0.0, 0.0],
+    }
 }
 
-/// Reads [`write_calib`]'s format.
-pub fn read_calib(path: &Path) -> Result<SimCalib, SimError> {
-    let text = std::fs::read_to_string(path).map_err(|e| io(path, format!("cannot read: {e}")))?;
-    let v: toml::Value = text.parse().map_err(|e| SimError::Parse {
-        path: path.into(),
-        field: "(file)".into(),
-        reason: format!("not TOML: {e}"),
+/// Writes `calib.toml` in the stereo subsystem's TOML format.
+pub fn write_calib(path: &Path, c: &SimCalib) -> Result<(), SimError> {
+    write(path, &crate::stereo::calib::to_toml(&calibration(c)))
+}
+
+/// Whether a calibration describes an already rectified, distortion-free pair (then no
+/// rectification pass is needed): equal intrinsics, zero distortion, `R = I`, `T ∥ x`.
+pub fn is_rectified(c: &Calibration) -> bool {
+    let eye = c.R.iter().enumerate().all(|(i, row)| {
+        row.iter()
+            .enumerate()
+            .all(|(j, &v)| (v - if i == j { 1.0 } else { 0.0 }).abs() < 1e-9)
+    });
+    eye && c.left == c.right
+        && c.left.dist.iter().all(|&d| d == 0.0)
+        && (c.left.fx - c.left.fy).abs() < 1e-9
+        && c.T[1].abs() < 1e-9
+        && c.T[2].abs() < 1e-9
+        && c.T[0] < 0.0
+}
+
+/// Reads a calibration file (stereo TOML or OpenCV YAML) and returns it with the
+/// rectified geometry: for a rectified pair the left camera itself, otherwise the
+/// Bouguet rectification (then returned too, for the matcher to apply).
+pub fn read_calib(path: &Path) -> Result<(Calibration, SimCalib, Option<Rectification>), SimError> {
+    let c = Calibration::load(path).map_err(|e| SimError::Io {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
     })?;
-    let tab = v.get("stereo").ok_or_else(|| SimError::Parse {
-        path: path.into(),
-        field: "stereo".into(),
-        reason: "missing table".into(),
-    })?;
-    let num = |k: &str| -> Result<f64, SimError> {
-        let x = tab.get(k).ok_or_else(|| SimError::Parse {
-            path: path.into(),
-            field: format!("stereo.{k}"),
-            reason: "missing".into(),
-        })?;
-        let f = x
-            .as_float()
-            .or_else(|| x.as_integer().map(|i| i as f64))
-            .ok_or_else(|| SimError::Parse {
-                path: path.into(),
-                field: format!("stereo.{k}"),
-                reason: format!("not a number: {x}"),
-            })?;
-        if !f.is_finite() {
-            return Err(SimError::Parse {
-                path: path.into(),
-                field: format!("stereo.{k}"),
-                reason: "not finite".into(),
-            });
-        }
-        Ok(f)
-    };
-    let pos = |k: &str| -> Result<f64, SimError> {
-        let f = num(k)?;
-        if f <= 0.0 {
-            return Err(SimError::Parse {
-                path: path.into(),
-                field: format!("stereo.{k}"),
-                reason: format!("must be > 0, got {f}"),
-            });
-        }
-        Ok(f)
-    };
-    Ok(SimCalib {
-        width: pos("width")? as usize,
-        height: pos("height")? as usize,
-        f: pos("f")?,
-        cx: num("cx")?,
-        cy: num("cy")?,
-        baseline: pos("baseline")?,
-    })
+    if is_rectified(&c) {
+        let g = SimCalib {
+            width: c.width,
+            height: c.height,
+            f: c.left.fx,
+            cx: c.left.cx,
+            cy: c.left.cy,
+            baseline: -c.T[0],
+        };
+        Ok((c, g, None))
+    } else {
+        let r = c.rectify();
+        let g = SimCalib {
+            width: r.width,
+            height: r.height,
+            f: r.f,
+            cx: r.cx,
+            cy: r.cy,
+            baseline: r.baseline,
+        };
+        Ok((c, g, Some(r)))
+    }
 }
 
 /// Writes `poses.csv`.
@@ -292,7 +299,12 @@ pub fn write_flight(
 #[derive(Clone, Debug)]
 pub struct Sequence {
     pub dir: PathBuf,
+    /// The calibration as read.
+    pub calibration: Calibration,
+    /// The rectified geometry the pipeline works in.
     pub calib: SimCalib,
+    /// `Some` when the pair still has to be rectified.
+    pub rectification: Option<Rectification>,
     pub poses: Vec<(f64, CameraPose)>,
     pub truth: Option<Truth>,
 }
@@ -303,7 +315,7 @@ impl Sequence {
         if !dir.is_dir() {
             return Err(io(dir, "not a sequence folder"));
         }
-        let calib = read_calib(&dir.join("calib.toml"))?;
+        let (calibration, calib, rectification) = read_calib(&dir.join("calib.toml"))?;
         let poses = read_poses(&dir.join("poses.csv"))?;
         let tp = dir.join("truth.json");
         let truth = if tp.exists() {
@@ -321,7 +333,9 @@ impl Sequence {
         };
         Ok(Self {
             dir: dir.to_path_buf(),
+            calibration,
             calib,
+            rectification,
             poses,
             truth,
         })
@@ -377,6 +391,7 @@ mod tests {
         let seq = Sequence::open(&dir).unwrap();
         assert_eq!(seq.len(), 2);
         assert_eq!(seq.calib, f.calib);
+        assert!(seq.rectification.is_none());
         assert_eq!(seq.poses[1].1, f.pose(1));
         let (l, _) = seq.pair(1).unwrap();
         assert_eq!(l, f.render(1).0);

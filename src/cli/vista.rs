@@ -1,0 +1,240 @@
+//! `vigil vista run` (the VISTA pipeline over a stereo sequence) and `vigil sim stereo`
+//! (the stereo flight simulator). Parsing and printing only; the work is in
+//! `vigil::pipeline::vista` and `vigil::vista::sim`.
+
+use super::Summary;
+use std::path::{Path, PathBuf};
+use vigil::pipeline::vista::{run_sequence, RunOptions, RunResult, VistaParams};
+use vigil::vista::sim::sequence::{write_flight, Sequence};
+use vigil::vista::sim::{Flight, FlightParams, ObstacleKind};
+
+#[derive(clap::Subcommand, Debug)]
+pub enum VistaCmd {
+    /// Run the VISTA pipeline over a stereo sequence folder (as `vigil sim stereo` writes).
+    Run(VistaRunArgs),
+}
+
+#[derive(clap::Args, Debug)]
+pub struct VistaRunArgs {
+    /// Sequence folder: calib.toml, left/, right/, poses.csv [, truth.json].
+    pub sequence: PathBuf,
+    /// Output folder (created).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Regions per frame (k of the k-partition).
+    #[arg(long)]
+    pub k: Option<usize>,
+    /// Disparities searched (the paper: 32).
+    #[arg(long)]
+    pub disparities: Option<u32>,
+    /// Write a figure-7 panel every N frames (0 = none).
+    #[arg(long, default_value_t = 1)]
+    pub panel_every: usize,
+    /// Process at most this many frames.
+    #[arg(long)]
+    pub frames: Option<usize>,
+    /// Write the run summary as JSON.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+pub fn run(cmd: VistaCmd) -> anyhow::Result<()> {
+    match cmd {
+        VistaCmd::Run(a) => vista_run(a),
+    }
+}
+
+fn params_for(seq_dir: &Path, k: Option<usize>, nd: Option<u32>) -> anyhow::Result<VistaParams> {
+    let seq = Sequence::open(seq_dir)?;
+    let mut p = VistaParams::for_width(seq.calib.width);
+    if let Some(k) = k {
+        anyhow::ensure!(k >= 1, "--k: must be at least 1");
+        p.partition.k = Some(k);
+    }
+    if let Some(nd) = nd {
+        p.sad.num_disp = nd;
+    }
+    Ok(p)
+}
+
+/// Adds the run's fields to a summary.
+fn summarise(mut s: Summary, r: &RunResult) -> Summary {
+    s.push("frames", r.frames);
+    s.push("backend", r.backend.as_str());
+    s.push("mean_k", r.mean_k);
+    s.push("alarm_frames", r.alarm_frames);
+    if let Some(sc) = &r.score {
+        s.push("first_detection", sc.first_detection);
+        s.push("after_first", sc.after_first);
+        s.push("nearest_correct", sc.nearest_correct);
+        s.push("within_bound", sc.within_bound);
+        s.push("within_fraction", sc.within_fraction());
+        s.push("false_alarms", sc.false_alarms);
+        s.push("range_50ft_m", sc.range_50ft);
+        s.push("error_50ft_m", sc.error_50ft);
+        s.push("bound_50ft_m", sc.bound_50ft);
+    }
+    let t = &r.timing;
+    s.push("stereo_ms", t.stereo);
+    s.push("fovea_ms", t.fovea);
+    s.push("graph_ms", t.graph);
+    s.push("partition_ms", t.partition);
+    s.push("obstacles_ms", t.obstacles);
+    s.push("tracking_ms", t.tracking);
+    s.push("total_ms", t.total);
+    s.push("hz", 1e3 / t.total.max(1e-9));
+    s
+}
+
+fn vista_run(a: VistaRunArgs) -> anyhow::Result<()> {
+    let exec = super::open_exec()?;
+    let params = params_for(&a.sequence, a.k, a.disparities)?;
+    let opts = RunOptions {
+        panel_every: a.panel_every,
+        max_frames: a.frames,
+    };
+    let pb = std::cell::RefCell::new(None::<indicatif::ProgressBar>);
+    let r = run_sequence(&exec, &a.sequence, &a.out, &params, &opts, |k, n| {
+        let mut b = pb.borrow_mut();
+        let bar = b.get_or_insert_with(|| super::progress(n as u64, "frames"));
+        bar.set_position(k as u64 + 1);
+    })?;
+    if let Some(b) = pb.borrow().as_ref() {
+        b.finish_and_clear();
+    }
+    let s = summarise(Summary::new("vista run"), &r);
+    s.emit(a.json.as_deref())
+}
+
+#[derive(clap::Args, Debug)]
+pub struct SimStereoArgs {
+    /// Output folder (created).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Obstacle in the flight path: sign, pole or none.
+    #[arg(long, default_value = "sign")]
+    pub obstacle: ObstacleKind,
+    /// Compass heading (degrees).
+    #[arg(long, default_value_t = 0.0)]
+    pub heading: f64,
+    /// Ground speed (m/s).
+    #[arg(long, default_value_t = 4.0)]
+    pub speed: f64,
+    /// Frame rate (Hz).
+    #[arg(long, default_value_t = 5.0)]
+    pub fps: f64,
+    /// Camera altitude (m); default: the obstacle's centre height (6.02 m).
+    #[arg(long)]
+    pub altitude: Option<f64>,
+    /// Distance to the obstacle at the first frame (m).
+    #[arg(long, default_value_t = 60.0)]
+    pub start_range: f64,
+    /// Distance at the last frame (m); 15.24 = 50 ft.
+    #[arg(long, default_value_t = 15.24)]
+    pub end_range: f64,
+    /// Number of frames (overrides --end-range).
+    #[arg(long)]
+    pub frames: Option<usize>,
+    /// Seed for layout, lighting and textures.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Scene brightness factor.
+    #[arg(long, default_value_t = 1.0)]
+    pub brightness: f64,
+    /// Image noise σ (gray levels).
+    #[arg(long, default_value_t = 1.0)]
+    pub noise: f64,
+    /// Baseline (m); default 0.20 at 640 px, scaled with the width to keep b·f.
+    #[arg(long)]
+    pub baseline: Option<f64>,
+    /// Focal length (px); default 635 at 640 px, scaled with the width.
+    #[arg(long)]
+    pub focal: Option<f64>,
+    #[arg(long, default_value_t = 640)]
+    pub width: usize,
+    #[arg(long, default_value_t = 480)]
+    pub height: usize,
+    /// Clutter objects beside the corridor.
+    #[arg(long, default_value_t = 24)]
+    pub clutter: usize,
+    /// Supersampling per axis (1..=4).
+    #[arg(long, default_value_t = 1)]
+    pub supersample: usize,
+    /// Write the run summary as JSON.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+/// The flight parameters of the command line.
+pub fn flight_params(a: &SimStereoArgs) -> FlightParams {
+    let mut p = FlightParams {
+        obstacle: a.obstacle,
+        heading_deg: a.heading,
+        speed: a.speed,
+        fps: a.fps,
+        start_range: a.start_range,
+        end_range: a.end_range,
+        frames: a.frames,
+        seed: a.seed,
+        brightness: a.brightness,
+        noise: a.noise,
+        clutter: a.clutter,
+        supersample: a.supersample,
+        ..FlightParams::default()
+    }
+    .scaled(a.width, a.height);
+    if let Some(h) = a.altitude {
+        p.altitude = h;
+    }
+    if let Some(b) = a.baseline {
+        p.baseline = b;
+    }
+    if let Some(f) = a.focal {
+        p.focal = f;
+    }
+    p
+}
+
+pub fn sim_stereo(a: SimStereoArgs) -> anyhow::Result<()> {
+    let p = flight_params(&a);
+    let flight = Flight::new(p.clone())?;
+    let n = flight.len();
+    let pb = super::progress(n as u64, "frames");
+    let w = write_flight(&flight, &a.out, |k| pb.set_position(k as u64 + 1))?;
+    pb.finish_and_clear();
+    let r0 = flight.truth(0).target.map(|t| t.range);
+    Summary::new("sim stereo")
+        .field("out", a.out.display().to_string())
+        .field("obstacle", p.obstacle.name())
+        .field("frames", n)
+        .field("width", p.width)
+        .field("height", p.height)
+        .field("f_px", p.focal)
+        .field("baseline_m", p.baseline)
+        .field("bf", p.bf())
+        .field("delta_r_50ft_m", p.delta_r(15.24))
+        .field("start_range_m", r0)
+        .field("objects", flight.objects.len())
+        .field("render_ms", w.render_ms)
+        .field("bytes", w.bytes)
+        .emit(a.json.as_deref())
+}
+
+/// `vigil demo` step: runs the pipeline over the bundled simulated flight.
+pub fn demo(assets: &Path, out: &Path) -> anyhow::Result<String> {
+    let seq = assets.join("vista").join("flight_sign");
+    let exec = super::open_exec()?;
+    let params = params_for(&seq, None, None)?;
+    let r = run_sequence(&exec, &seq, out, &params, &RunOptions::default(), |_, _| {})?;
+    let sc = r.score.clone().unwrap_or_default();
+    Ok(format!(
+        "{} frames, first detection {:?}, {}/{} frames within 2·Δr, {} false alarms, {:.0} ms/frame ({})",
+        r.frames,
+        sc.first_detection,
+        sc.within_bound,
+        sc.after_first,
+        sc.false_alarms,
+        r.timing.total,
+        r.backend
+    ))
+}

@@ -1,0 +1,781 @@
+//! The VISTA pipeline (SPEC Part 2): rectified stereo pair → SAD disparity (GPU) →
+//! log-polar fovea of intensity and disparity (GPU) → affinity graph → k-partition by
+//! recursive minimum cut → boundary statistics, edge-consistency check, 3-D ellipsoids →
+//! one Kalman filter per obstacle → obstacle hypotheses, collision obstacle hypotheses,
+//! nearest collision obstacle.
+//!
+//! [`VistaPipeline`] holds scratch only (matcher, foveator, partitioner, sector grid);
+//! the tracks ([`Tracker`]) are passed in. [`run_sequence`] is the library side of
+//! `vigil vista run`: it reads a sequence folder ([`crate::vista::sim::sequence`]),
+//! writes per-frame obstacle CSVs and figure-7 panels, and evaluates against the ground
+//! truth when there is one ([`evaluate`]).
+
+#![allow(non_snake_case)]
+
+use crate::draw::{Axes, Canvas};
+use crate::gpu::Exec;
+use crate::image::{Gray8, GrayF32};
+use crate::stereo::{Disparity, SadParams, StereoError, StereoMatcher};
+use crate::vista::fovea::{Fovea, FoveaError, Foveator, LogPolarGeometry, LogPolarTables, Stat};
+use crate::vista::graph::{AffinityGraph, AffinityParams, GraphError};
+use crate::vista::obstacles::{
+    self, CameraPose, Detections, ObstacleError, ObstacleParams, SectorGrid, SegmentedFrame,
+    StereoGeometry,
+};
+use crate::vista::partition::{PartitionMode, PartitionParams, Partitioner};
+use crate::vista::sim::sequence::Sequence;
+use crate::vista::sim::{FrameTruth, SimError};
+use crate::vista::tracker::{classify, ObstacleReport, Tracker, TrackerParams};
+use nalgebra::Vector3;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+/// Errors of the VISTA pipeline.
+#[derive(Debug, thiserror::Error)]
+pub enum VistaError {
+    #[error("stereo: {0}")]
+    Stereo(#[from] StereoError),
+    #[error("foveation: {0}")]
+    Fovea(#[from] FoveaError),
+    #[error("segmentation: {0}")]
+    Graph(#[from] GraphError),
+    #[error("obstacles: {0}")]
+    Obstacle(#[from] ObstacleError),
+    #[error(transparent)]
+    Sequence(#[from] SimError),
+    #[error(transparent)]
+    Image(#[from] crate::error::ImageError),
+    #[error("{path}: {reason}")]
+    Io { path: PathBuf, reason: String },
+}
+
+/// Every parameter of the pipeline.
+#[derive(Clone, Debug, PartialEq)]
+pub struct VistaParams {
+    pub sad: SadParams,
+    pub fovea: LogPolarGeometry,
+    pub stat: Stat,
+    pub affinity: AffinityParams,
+    pub partition: PartitionParams,
+    pub obstacles: ObstacleParams,
+    pub tracker: TrackerParams,
+}
+
+impl Default for VistaParams {
+    /// The paper's stereo (32 disparities, 9×9 SAD, L/R check) plus sub-pixel; a
+    /// 32-ring × 64-wedge fovea with a 2 px fovea disc; k = 12 regions (fast mode).
+    fn default() -> Self {
+        Self {
+            sad: SadParams {
+                num_disp: 32,
+                block: 9,
+                lr_tol: Some(1),
+                uniqueness: 10,
+                texture: 450,
+                subpixel: true,
+                ..SadParams::default()
+            },
+            fovea: LogPolarGeometry {
+                fovea_radius: 2.0,
+                ..LogPolarGeometry::new(32, 64)
+            },
+            stat: Stat::Median,
+            affinity: AffinityParams::default(),
+            partition: PartitionParams {
+                k: Some(12),
+                max_cut: None,
+                min_region: 32,
+                mode: PartitionMode::Fast,
+            },
+            obstacles: ObstacleParams::default(),
+            tracker: TrackerParams::default(),
+        }
+    }
+}
+
+impl VistaParams {
+    /// Parameters for an image of `width` pixels: the fovea disc scales with the width
+    /// (2 px at 640), the rest is unchanged.
+    pub fn for_width(width: usize) -> Self {
+        let mut p = Self::default();
+        p.fovea.fovea_radius = (2.0 * width as f64 / 640.0).max(1.0);
+        p
+    }
+}
+
+/// Wall time of each stage of one frame (ms).
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct StageTiming {
+    pub stereo: f64,
+    pub fovea: f64,
+    pub graph: f64,
+    pub partition: f64,
+    pub obstacles: f64,
+    pub tracking: f64,
+    pub total: f64,
+}
+
+impl StageTiming {
+    fn add(&mut self, o: &StageTiming) {
+        self.stereo += o.stereo;
+        self.fovea += o.fovea;
+        self.graph += o.graph;
+        self.partition += o.partition;
+        self.obstacles += o.obstacles;
+        self.tracking += o.tracking;
+        self.total += o.total;
+    }
+    fn scale(&mut self, s: f64) {
+        self.stereo *= s;
+        self.fovea *= s;
+        self.graph *= s;
+        self.partition *= s;
+        self.obstacles *= s;
+        self.tracking *= s;
+        self.total *= s;
+    }
+}
+
+/// Everything one frame produced.
+#[derive(Clone, Debug)]
+pub struct FrameOutput {
+    pub disparity: Disparity,
+    pub fovea: Fovea,
+    /// Region label per sector.
+    pub labels: Vec<u32>,
+    /// Number of regions k.
+    pub k: usize,
+    pub detections: Detections,
+    /// Obstacle hypotheses after tracking (sorted by range, with the collision and nearest
+    /// flags).
+    pub obstacles: Vec<ObstacleReport>,
+    pub timing: StageTiming,
+}
+
+impl FrameOutput {
+    /// The nearest collision obstacle.
+    pub fn nearest(&self) -> Option<&ObstacleReport> {
+        self.obstacles.iter().find(|o| o.nearest)
+    }
+}
+
+/// The pipeline's scratch: GPU matcher and foveator, partitioner, sector grid.
+pub struct VistaPipeline {
+    matcher: StereoMatcher,
+    foveator: Foveator,
+    partitioner: Partitioner,
+    grid: Option<(u64, SectorGrid)>,
+}
+
+/// The sector grid of log-polar tables: centres in pixel-index coordinates (tables use
+/// pixel centres at `+½`) and the geometric area of each sector.
+pub fn sector_grid(t: &LogPolarTables) -> SectorGrid {
+    let n = t.sectors();
+    let mut centres = Vec::with_capacity(n);
+    let mut areas = Vec::with_capacity(n);
+    for s in 0..n {
+        let (x, y) = t.sector_centre(s);
+        centres.push([(x - 0.5) as f32, (y - 0.5) as f32]);
+        let (r0, r1) = t.ring_radii(s / t.wedges);
+        areas.push((std::f64::consts::PI * (r1 * r1 - r0 * r0) / t.wedges as f64) as f32);
+    }
+    SectorGrid {
+        rings: t.rings,
+        wedges: t.wedges,
+        centres,
+        areas,
+    }
+}
+
+impl VistaPipeline {
+    pub fn new(exec: &Exec) -> Self {
+        Self {
+            matcher: StereoMatcher::new(exec),
+            foveator: Foveator::new(exec),
+            partitioner: Partitioner::new(),
+            grid: None,
+        }
+    }
+
+    /// Where the GPU stages run.
+    pub fn backend(&self) -> String {
+        self.matcher.backend()
+    }
+
+    /// Sets the rectification the matcher applies before matching (`None`: the pair is
+    /// already rectified).
+    pub fn set_rectification(&mut self, r: Option<crate::stereo::Rectification>) {
+        self.matcher.set_rectification(r);
+    }
+
+    /// The log-polar tables of the last frame.
+    pub fn tables(
+        &mut self,
+        width: usize,
+        height: usize,
+        g: &LogPolarGeometry,
+    ) -> Result<Arc<LogPolarTables>, VistaError> {
+        Ok(self.foveator.tables(width, height, g)?)
+    }
+
+    /// Runs every stage on one stereo pair taken at time `t` from `pose`, updating
+    /// `tracker`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn process(
+        &mut self,
+        left: &Gray8,
+        right: &Gray8,
+        geo: &StereoGeometry,
+        pose: &CameraPose,
+        t: f64,
+        params: &VistaParams,
+        tracker: &mut Tracker,
+    ) -> Result<FrameOutput, VistaError> {
+        let t_all = Instant::now();
+        let mut tm = StageTiming::default();
+        let ms = |s: Instant| s.elapsed().as_secs_f64() * 1e3;
+
+        let s = Instant::now();
+        let disparity = self.matcher.compute(left, right, &params.sad)?;
+        tm.stereo = ms(s);
+
+        let s = Instant::now();
+        let dmap = GrayF32::from_vec(disparity.width, disparity.height, disparity.data.clone())?;
+        let fovea = self
+            .foveator
+            .foveate(left, &dmap, &params.fovea, params.stat)?;
+        tm.fovea = ms(s);
+
+        let s = Instant::now();
+        let graph = AffinityGraph::build(
+            fovea.rings,
+            fovea.wedges,
+            &fovea.intensity,
+            &fovea.disparity,
+            &params.affinity,
+        )?;
+        tm.graph = ms(s);
+
+        let s = Instant::now();
+        let part = self.partitioner.run(&graph.graph, &params.partition)?;
+        tm.partition = ms(s);
+
+        let s = Instant::now();
+        let tables = self
+            .foveator
+            .tables(left.width, left.height, &params.fovea)?;
+        if self.grid.as_ref().map(|(id, _)| *id) != Some(tables.id) {
+            self.grid = Some((tables.id, sector_grid(&tables)));
+        }
+        let grid = &self.grid.as_ref().expect("grid set above").1;
+        let frame = SegmentedFrame {
+            grid,
+            labels: &part.labels,
+            intensity: &fovea.intensity,
+            disparity: &fovea.disparity,
+        };
+        let detections = obstacles::detect(&frame, geo, pose, &params.obstacles)?;
+        tm.obstacles = ms(s);
+
+        let s = Instant::now();
+        tracker.step(t, pose, &detections.measurements, &params.obstacles)?;
+        let obstacles = classify(tracker, pose, &params.obstacles);
+        tm.tracking = ms(s);
+        tm.total = ms(t_all);
+        Ok(FrameOutput {
+            disparity,
+            fovea,
+            k: part.num_regions(),
+            labels: part.labels,
+            detections,
+            obstacles,
+            timing: tm,
+        })
+    }
+}
+
+/// Evaluation of one frame against the ground truth (SPEC 2.5).
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct EvalRow {
+    pub frame: usize,
+    pub t: f64,
+    /// r_k = |p − p_k| (m).
+    pub range: f64,
+    /// A nearest collision obstacle exists this frame.
+    pub detected: bool,
+    /// It is the true obstacle: its centre projects inside the obstacle's image box
+    /// (grown by half its size, at least 3 px).
+    pub is_target: bool,
+    /// e_k = |p − p̂_k| (m); NaN when nothing was detected.
+    pub error: f64,
+    /// 2·Δr(r_k) (m).
+    pub bound: f64,
+    pub within: bool,
+}
+
+/// Compares the nearest collision obstacle of a frame with its ground truth.
+pub fn evaluate(
+    truth: &FrameTruth,
+    nearest: Option<&ObstacleReport>,
+    geo: &StereoGeometry,
+) -> Option<EvalRow> {
+    let tt = truth.target.as_ref()?;
+    let p = Vector3::from(tt.centre);
+    let (error, is_target) = match nearest {
+        Some(o) => {
+            let ph = Vector3::from(o.position);
+            let e = (p - ph).norm();
+            let pc = truth.pose.world_to_cam(&ph);
+            let ok = match geo.project(&pc) {
+                Some((u, v)) => {
+                    let [u0, v0, u1, v1] = tt.bbox;
+                    let m = (0.5 * (u1 - u0).max(v1 - v0)).max(3.0);
+                    u >= u0 - m && u <= u1 + m && v >= v0 - m && v <= v1 + m
+                }
+                None => false,
+            };
+            (e, ok)
+        }
+        None => (f64::NAN, false),
+    };
+    let bound = 2.0 * geo.delta_r(tt.range);
+    Some(EvalRow {
+        frame: truth.frame,
+        t: truth.t,
+        range: tt.range,
+        detected: nearest.is_some(),
+        is_target,
+        error,
+        bound,
+        within: error <= bound,
+    })
+}
+
+/// Summary of an evaluated flight.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct FlightScore {
+    pub frames: usize,
+    /// First frame with a nearest collision obstacle.
+    pub first_detection: Option<usize>,
+    /// Frames from the first detection on.
+    pub after_first: usize,
+    /// Of those, frames whose nearest collision obstacle is the true obstacle.
+    pub nearest_correct: usize,
+    /// Of those, frames with e_k ≤ 2·Δr(r_k) (and the right obstacle).
+    pub within_bound: usize,
+    /// Frames with a nearest collision obstacle that is not the true one (on an
+    /// obstacle-free flight: every frame with a collision obstacle).
+    pub false_alarms: usize,
+    /// Error and bound at the frame closest to 50 ft (15.24 m).
+    pub range_50ft: f64,
+    pub error_50ft: f64,
+    pub bound_50ft: f64,
+    /// Mean error over the last quarter of the frames after first detection (m).
+    pub mean_error_late: f64,
+}
+
+impl FlightScore {
+    pub fn within_fraction(&self) -> f64 {
+        self.within_bound as f64 / self.after_first.max(1) as f64
+    }
+}
+
+/// Scores a flight from its per-frame rows; `alarms` counts, for an obstacle-free
+/// flight (no rows), the frames that had a nearest collision obstacle.
+pub fn score(rows: &[EvalRow], frames: usize, alarms_without_truth: usize) -> FlightScore {
+    let mut s = FlightScore {
+        frames,
+        false_alarms: alarms_without_truth,
+        range_50ft: f64::NAN,
+        error_50ft: f64::NAN,
+        bound_50ft: f64::NAN,
+        mean_error_late: f64::NAN,
+        ..FlightScore::default()
+    };
+    let first = rows.iter().position(|r| r.detected);
+    s.first_detection = first.map(|i| rows[i].frame);
+    if let Some(f) = first {
+        let after = &rows[f..];
+        s.after_first = after.len();
+        s.nearest_correct = after.iter().filter(|r| r.is_target).count();
+        s.within_bound = after.iter().filter(|r| r.is_target && r.within).count();
+        s.false_alarms += after.iter().filter(|r| r.detected && !r.is_target).count();
+        if let Some(r) = after
+            .iter()
+            .min_by(|a, b| (a.range - 15.24).abs().total_cmp(&(b.range - 15.24).abs()))
+        {
+            s.range_50ft = r.range;
+            s.error_50ft = r.error;
+            s.bound_50ft = r.bound;
+        }
+        let q = (after.len() / 4).max(1);
+        let late: Vec<f64> = after[after.len() - q..]
+            .iter()
+            .filter(|r| r.error.is_finite())
+            .map(|r| r.error)
+            .collect();
+        if !late.is_empty() {
+            s.mean_error_late = late.iter().sum::<f64>() / late.len() as f64;
+        }
+    }
+    s
+}
+
+/// Options of [`run_sequence`].
+#[derive(Clone, Debug)]
+pub struct RunOptions {
+    /// Write a figure-7 panel every `panel_every` frames (0 = never; the last frame is
+    /// always written when > 0).
+    pub panel_every: usize,
+    /// Stop after this many frames.
+    pub max_frames: Option<usize>,
+}
+
+impl Default for RunOptions {
+    fn default() -> Self {
+        Self {
+            panel_every: 1,
+            max_frames: None,
+        }
+    }
+}
+
+/// What [`run_sequence`] did.
+#[derive(Clone, Debug)]
+pub struct RunResult {
+    pub frames: usize,
+    pub backend: String,
+    /// Mean stage times (ms).
+    pub timing: StageTiming,
+    pub mean_k: f64,
+    /// Evaluation rows (empty without ground truth).
+    pub rows: Vec<EvalRow>,
+    pub score: Option<FlightScore>,
+    /// Frames with a nearest collision obstacle.
+    pub alarm_frames: usize,
+}
+
+fn io(path: &Path, e: impl std::fmt::Display) -> VistaError {
+    VistaError::Io {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    }
+}
+
+/// Geometry of a sequence.
+pub fn geometry(seq: &Sequence) -> StereoGeometry {
+    StereoGeometry {
+        f: seq.calib.f,
+        cx: seq.calib.cx,
+        cy: seq.calib.cy,
+        baseline: seq.calib.baseline,
+    }
+}
+
+/// Header of the per-frame obstacle CSV.
+pub const OBSTACLE_CSV_HEADER: &str = "frame,id,x,y,z,axis_w,axis_h,axis_d,cov_xx,cov_xy,cov_xz,cov_yy,cov_yz,cov_zz,range,confidence,collision,nearest,measured";
+
+/// CSV rows of one frame's obstacle hypotheses.
+pub fn obstacle_csv_rows(frame: usize, obs: &[ObstacleReport]) -> String {
+    let mut s = String::new();
+    for o in obs {
+        let c = &o.cov;
+        s.push_str(&format!(
+            "{frame},{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.4},{:.4},{},{},{}\n",
+            o.id,
+            o.position[0],
+            o.position[1],
+            o.position[2],
+            o.axes[0],
+            o.axes[1],
+            o.axes[2],
+            c[0][0],
+            c[0][1],
+            c[0][2],
+            c[1][1],
+            c[1][2],
+            c[2][2],
+            o.range,
+            o.confidence,
+            o.collision as u8,
+            o.nearest as u8,
+            o.measured as u8
+        ));
+    }
+    s
+}
+
+/// Draws the obstacle hypotheses over the left image (figure 7, row 4): tracked
+/// obstacles yellow, the nearest collision obstacle green with its distance.
+pub fn draw_detections(
+    c: &mut Canvas,
+    obs: &[ObstacleReport],
+    pose: &CameraPose,
+    geo: &StereoGeometry,
+    scale: f64,
+) {
+    for o in obs.iter().rev() {
+        let pc = pose.world_to_cam(&Vector3::from(o.position));
+        let Some((u, v)) = geo.project(&pc) else {
+            continue;
+        };
+        let a = (o.axes[0] * geo.f / pc.z).max(2.0) * scale;
+        let b = (o.axes[1] * geo.f / pc.z).max(2.0) * scale;
+        let (x, y) = (u * scale, v * scale);
+        let col = if o.nearest {
+            crate::draw::GREEN
+        } else {
+            crate::draw::YELLOW
+        };
+        c.ellipse(x, y, a, b, 0.0, col);
+        c.ellipse(x, y, a + 1.0, b + 1.0, 0.0, col);
+        if o.nearest {
+            let txt = format!("{:.1} M", o.range);
+            c.text(
+                (x - Canvas::text_width(&txt, 1) as f64 / 2.0) as i64,
+                (y + b + 4.0) as i64,
+                &txt,
+                1,
+                crate::draw::GREEN,
+            );
+        }
+    }
+}
+
+/// The figure-7 panel of one frame: left image, foveated disparity, segmentation,
+/// detection (2×2, each at the image size).
+pub fn figure7_panel(
+    left: &Gray8,
+    out: &FrameOutput,
+    tables: &LogPolarTables,
+    pose: &CameraPose,
+    geo: &StereoGeometry,
+    d_max: f32,
+) -> Canvas {
+    let (w, h) = (left.width, left.height);
+    let mut c = Canvas::new(2 * w, 2 * h, crate::draw::WHITE);
+    let blit = |img: &Canvas, ox: usize, oy: usize, c: &mut Canvas| {
+        for y in 0..h {
+            for x in 0..w {
+                let i = (y * w + x) * 3;
+                let j = ((oy + y) * 2 * w + ox + x) * 3;
+                c.rgb[j..j + 3].copy_from_slice(&img.rgb[i..i + 3]);
+            }
+        }
+    };
+    let gray = Canvas::from_gray(w, h, &left.data);
+    blit(&gray, 0, 0, &mut c);
+    // Foveated disparity: dark = far, light = close, white = undefined.
+    let mut disp = Canvas::new(w, h, crate::draw::WHITE);
+    let mut seg = Canvas::new(w, h, crate::draw::BLACK);
+    for (i, &s) in tables.sector_of_pixel.iter().enumerate() {
+        if s == crate::vista::fovea::NO_SECTOR {
+            continue;
+        }
+        let d = out.fovea.disparity[s as usize];
+        let col = if d.is_nan() {
+            crate::draw::WHITE
+        } else {
+            let g = (40.0 + 200.0 * (d / d_max).clamp(0.0, 1.0)) as u8;
+            [g, g, g]
+        };
+        disp.rgb[i * 3..i * 3 + 3].copy_from_slice(&col);
+        let lc = crate::draw::palette(out.labels[s as usize] as usize);
+        seg.rgb[i * 3..i * 3 + 3].copy_from_slice(&lc);
+    }
+    blit(&disp, w, 0, &mut c);
+    blit(&seg, 0, h, &mut c);
+    let mut det = gray;
+    draw_detections(&mut det, &out.obstacles, pose, geo, 1.0);
+    blit(&det, w, h, &mut c);
+    c.text(4, 4, "LEFT IMAGE", 1, crate::draw::RED);
+    c.text(w as i64 + 4, 4, "FOVEATED DISPARITY", 1, crate::draw::RED);
+    c.text(
+        4,
+        h as i64 + 4,
+        &format!("K-PARTITION K={}", out.k),
+        1,
+        crate::draw::RED,
+    );
+    c.text(w as i64 + 4, h as i64 + 4, "OBSTACLES", 1, crate::draw::RED);
+    c
+}
+
+/// The detection-performance plot (figure 7, row 5): e_k (blue) and 2·Δr(r_k) (red)
+/// against the frame index, from the first detection on.
+pub fn plot_eval(rows: &[EvalRow], title: &str) -> Canvas {
+    let mut c = Canvas::new(640, 400, crate::draw::WHITE);
+    let first = rows.iter().position(|r| r.detected).unwrap_or(0);
+    let rs = &rows[first.min(rows.len())..];
+    if rs.is_empty() {
+        c.text(20, 20, "NO DETECTIONS", 2, crate::draw::RED);
+        return c;
+    }
+    let x0 = rs[0].frame as f64;
+    let x1 = rs[rs.len() - 1].frame as f64;
+    let ymax = rs
+        .iter()
+        .flat_map(|r| [r.bound, if r.error.is_finite() { r.error } else { 0.0 }])
+        .fold(1.0, f64::max)
+        * 1.05;
+    let ax = Axes::new(640, 400, x0, x1.max(x0 + 1.0), 0.0, ymax);
+    ax.draw_frame(&mut c, "FRAME", "ERROR (M)", title);
+    let bound: Vec<(f64, f64)> = rs
+        .iter()
+        .map(|r| (ax.px(r.frame as f64), ax.py(r.bound)))
+        .collect();
+    c.polyline(&bound, crate::draw::RED);
+    let mut seg: Vec<(f64, f64)> = Vec::new();
+    for r in rs {
+        if r.error.is_finite() {
+            seg.push((ax.px(r.frame as f64), ax.py(r.error)));
+        } else {
+            c.polyline(&seg, crate::draw::BLUE);
+            seg.clear();
+        }
+    }
+    c.polyline(&seg, crate::draw::BLUE);
+    for r in rs {
+        if r.error.is_finite() {
+            c.fill_circle(
+                ax.px(r.frame as f64),
+                ax.py(r.error),
+                2.0,
+                crate::draw::BLUE,
+            );
+        }
+    }
+    c.text(
+        ax.left as i64 + 8,
+        ax.top as i64 + 6,
+        "E_K",
+        1,
+        crate::draw::BLUE,
+    );
+    c.text(
+        ax.left as i64 + 8,
+        ax.top as i64 + 16,
+        "2 DR(R_K)",
+        1,
+        crate::draw::RED,
+    );
+    c
+}
+
+/// Runs the pipeline over a sequence folder, writing into `out`:
+/// `obstacles.csv` (all frames, [`OBSTACLE_CSV_HEADER`]), `frames.csv` (per-frame k,
+/// counts and stage times), `fig7_NNNNNN.png` panels, and with ground truth `eval.csv`
+/// and `eval.png`. `progress` is called after each frame.
+pub fn run_sequence(
+    exec: &Exec,
+    seq_dir: &Path,
+    out: &Path,
+    params: &VistaParams,
+    opts: &RunOptions,
+    mut progress: impl FnMut(usize, usize),
+) -> Result<RunResult, VistaError> {
+    let seq = Sequence::open(seq_dir)?;
+    std::fs::create_dir_all(out).map_err(|e| io(out, format!("cannot create: {e}")))?;
+    let geo = geometry(&seq);
+    let mut pipe = VistaPipeline::new(exec);
+    pipe.set_rectification(seq.rectification.clone());
+    let mut tracker = Tracker::new(params.tracker)?;
+    let n = opts.max_frames.map_or(seq.len(), |m| m.min(seq.len()));
+    let mut csv = String::from(OBSTACLE_CSV_HEADER);
+    csv.push('\n');
+    let mut frames_csv = String::from(
+        "frame,k,regions_measured,obstacles,collision,stereo_ms,fovea_ms,graph_ms,partition_ms,obstacles_ms,tracking_ms,total_ms\n",
+    );
+    let mut rows = Vec::new();
+    let mut timing = StageTiming::default();
+    let mut k_sum = 0usize;
+    let mut alarms = 0usize;
+    let d_max = params.sad.num_disp as f32;
+    for k in 0..n {
+        let (l, r) = seq.pair(k)?;
+        let (t, pose) = seq.poses[k];
+        let fo = pipe.process(&l, &r, &geo, &pose, t, params, &mut tracker)?;
+        csv.push_str(&obstacle_csv_rows(k, &fo.obstacles));
+        let tm = fo.timing;
+        frames_csv.push_str(&format!(
+            "{k},{},{},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3}\n",
+            fo.k,
+            fo.detections.measurements.len(),
+            fo.obstacles.len(),
+            fo.obstacles.iter().filter(|o| o.collision).count(),
+            tm.stereo,
+            tm.fovea,
+            tm.graph,
+            tm.partition,
+            tm.obstacles,
+            tm.tracking,
+            tm.total
+        ));
+        timing.add(&tm);
+        k_sum += fo.k;
+        if fo.nearest().is_some() {
+            alarms += 1;
+        }
+        if let Some(truth) = &seq.truth {
+            if let Some(row) = evaluate(&truth.frames[k], fo.nearest(), &geo) {
+                rows.push(row);
+            }
+        }
+        if opts.panel_every > 0 && (k % opts.panel_every == 0 || k + 1 == n) {
+            let tables = pipe.tables(l.width, l.height, &params.fovea)?;
+            let panel = figure7_panel(&l, &fo, &tables, &pose, &geo, d_max);
+            panel.save_png(&out.join(format!("fig7_{k:06}.png")))?;
+        }
+        progress(k, n);
+    }
+    let write = |name: &str, text: &str| -> Result<(), VistaError> {
+        let p = out.join(name);
+        std::fs::write(&p, text).map_err(|e| io(&p, format!("cannot write: {e}")))
+    };
+    write("obstacles.csv", &csv)?;
+    write("frames.csv", &frames_csv)?;
+    timing.scale(1.0 / n.max(1) as f64);
+    let score = if let Some(truth) = &seq.truth {
+        let mut e = String::from("frame,t,range,detected,is_target,error,bound,within\n");
+        for r in &rows {
+            e.push_str(&format!(
+                "{},{:.4},{:.4},{},{},{:.4},{:.4},{}\n",
+                r.frame,
+                r.t,
+                r.range,
+                r.detected as u8,
+                r.is_target as u8,
+                r.error,
+                r.bound,
+                r.within as u8
+            ));
+        }
+        write("eval.csv", &e)?;
+        let has_target = truth.frames.iter().any(|f| f.target.is_some());
+        let sc = if has_target {
+            score(&rows, n, 0)
+        } else {
+            score(&[], n, alarms)
+        };
+        let title = format!(
+            "{} FLIGHT: {}/{} WITHIN 2DR",
+            truth.params.obstacle.name().to_uppercase(),
+            sc.within_bound,
+            sc.after_first
+        );
+        plot_eval(&rows, &title).save_png(&out.join("eval.png"))?;
+        Some(sc)
+    } else {
+        None
+    };
+    Ok(RunResult {
+        frames: n,
+        backend: pipe.backend(),
+        timing,
+        mean_k: k_sum as f64 / n.max(1) as f64,
+        rows,
+        score,
+        alarm_frames: alarms,
+    })
+}

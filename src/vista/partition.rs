@@ -15,7 +15,9 @@
 //!   lightest-first order as the exact mode). A region's candidate is a minimum s–t cut
 //!   inside the region, with s and t chosen as follows:
 //!   1. zero-cost split first: if the region falls apart into several components (edges
-//!      of weight 0 do not connect), the components are split off at cost 0;
+//!      of weight ≤ 10⁻¹² × the heaviest edge do not connect: affinities that underflowed),
+//!      whole components are split off by one traversal; the recorded value is the exact
+//!      (zero or negligible) crossing weight;
 //!   2. otherwise the **farthest pair** in the dissimilarity metric `ℓ(e) = 1 / w_e`
 //!      (so crossing a weak edge is long, moving through similar sectors is one unit per
 //!      hop), found by a double sweep of Dijkstra: the farthest node `a` from the
@@ -361,6 +363,8 @@ pub struct Partitioner {
     seeds_t: Vec<u32>,
     side: Vec<bool>,
     stack: Vec<u32>,
+    /// Edges at or below this weight do not connect (component test).
+    zero_eps: f64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -587,6 +591,7 @@ impl Partitioner {
     fn fast(&mut self, g: &WeightedGraph, p: &PartitionParams) -> Partition {
         let n = g.n();
         let min_region = p.min_region.max(1);
+        self.zero_eps = 1e-12 * g.edges().iter().map(|e| e.w).fold(0.0, f64::max);
         self.local.clear();
         self.local.resize(n, NONE);
         let mut regions: Vec<Vec<u32>> = vec![(0..n as u32).collect()];
@@ -697,7 +702,7 @@ impl Partitioner {
         start: Option<u32>,
     ) -> Option<Split> {
         let nr = nodes.len();
-        // 1. Components over positive-weight edges (zero-cost split).
+        // 1. Components over non-negligible edges (zero-cost split).
         if let Some(side) = self.zero_cost_split(g, nodes, min_region) {
             return Some(side);
         }
@@ -776,9 +781,11 @@ impl Partitioner {
         })
     }
 
-    /// If the region is disconnected (over edges with w > 0), a zero-cost split with
-    /// both sides ≥ `min_region`: side A = whole components in discovery order until A
-    /// reaches `min_region`.
+    /// If the region is disconnected over edges with `w > zero_eps` (10⁻¹² of the
+    /// heaviest edge: affinities that underflowed to nothing), a split along the
+    /// components with both sides ≥ `min_region`: side A = whole components in discovery
+    /// order until A reaches `min_region`. Its value is the exact weight crossing (0 or
+    /// negligible), and it costs one traversal instead of Dijkstra + max-flow.
     fn zero_cost_split(
         &mut self,
         g: &WeightedGraph,
@@ -808,7 +815,7 @@ impl Partitioner {
                 a_nodes.push(x);
                 for ad in g.neighbours(nodes[x as usize] as usize) {
                     let lj = self.local[ad.node as usize];
-                    if lj != NONE && ad.w > 0.0 && !self.settled[lj as usize] {
+                    if lj != NONE && ad.w > self.zero_eps && !self.settled[lj as usize] {
                         self.settled[lj as usize] = true;
                         self.stack.push(lj);
                     }
@@ -819,8 +826,24 @@ impl Partitioner {
             return None;
         }
         let s = a_nodes[0];
+        // Exact crossing weight: A's nodes are the `settled` ones reached before
+        // `first_other` (discovery stopped there).
+        let mut value = 0.0;
+        self.in_ball.clear();
+        self.in_ball.resize(nr, false);
+        for &li in &a_nodes {
+            self.in_ball[li as usize] = true;
+        }
+        for &li in &a_nodes {
+            for ad in g.neighbours(nodes[li as usize] as usize) {
+                let lj = self.local[ad.node as usize];
+                if lj != NONE && !self.in_ball[lj as usize] {
+                    value += ad.w;
+                }
+            }
+        }
         Some(Split {
-            value: 0.0,
+            value,
             s: nodes[s as usize],
             t: nodes[first_other as usize],
             side_a: a_nodes.iter().map(|&li| nodes[li as usize]).collect(),

@@ -7,7 +7,7 @@
 //! * `logpolar_tables/WxH/RxW`: building the sector ↔ pixel tables (once per geometry).
 //!
 //! Throughput is in pixels. The upload / kernel / read-back split is printed once per
-//! GPU case (median of 15 profiled frames).
+//! GPU case (median and minimum of 31 profiled frames).
 
 use criterion::{black_box, criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use std::time::Duration;
@@ -17,9 +17,10 @@ use vigil::vista::fovea::{synthetic_scene, Foveator, LogPolarGeometry, LogPolarT
 const CASES: [(usize, usize, usize, usize); 3] =
     [(640, 480, 64, 128), (640, 480, 32, 64), (320, 240, 64, 128)];
 
-fn median(mut v: Vec<f64>) -> f64 {
+/// "median (min)" of a sample of times in ms.
+fn median(mut v: Vec<f64>) -> String {
     v.sort_by(|a, b| a.total_cmp(b));
-    v[v.len() / 2]
+    format!("{:.3} ({:.3})", v[v.len() / 2], v[0])
 }
 
 fn bench(c: &mut Criterion) {
@@ -43,8 +44,9 @@ fn bench(c: &mut Criterion) {
                 let mut f = Foveator::new(&exec);
                 f.foveate(&img, &disp, &geo, stat).expect("foveate");
                 if matches!(exec, Exec::Gpu(_)) {
-                    let (mut u, mut k, mut r) = (vec![], vec![], vec![]);
-                    for _ in 0..15 {
+                    let (mut u, mut k, mut r, mut ga, mut se) =
+                        (vec![], vec![], vec![], vec![], vec![]);
+                    for _ in 0..31 {
                         let (_, t) = f
                             .foveate_profiled(&img, &disp, &geo, stat)
                             .expect("profiled");
@@ -52,12 +54,16 @@ fn bench(c: &mut Criterion) {
                         u.push(t.upload_ms);
                         k.push(t.kernel_ms);
                         r.push(t.readback_ms);
+                        ga.push(t.gather_ms);
+                        se.push(t.select_ms);
                     }
                     eprintln!(
-                        "{group}/{stat:?}/{w}x{h}/{rings}x{wedges} on {}: upload {:.3} ms, kernel {:.3} ms, read-back {:.3} ms",
+                        "{group}/{stat:?}/{w}x{h}/{rings}x{wedges} on {}: upload {} ms, kernel {} ms (gather {} + select {}), read-back {} ms",
                         exec.describe(),
                         median(u),
                         median(k),
+                        median(ga),
+                        median(se),
                         median(r)
                     );
                 }

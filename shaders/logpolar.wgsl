@@ -7,7 +7,7 @@
 // sector holds the pixel nearest its centre).
 //
 // Two entry points, one submit:
-//   gather    one invocation per table entry j: vals[j] = code(pixels[j]) << 8 | intensity,
+//   gather    a few table entries j per invocation: vals[j] = code(pixels[j]) << 8 | intensity,
 //             so each sector's values lie contiguous (pixel-parallel, balanced)
 //   logpolar  one invocation per sector: pass 0 (sums, ranges, valid count), then a
 //             radix-16 select: each pass fixes one hex digit of both lower medians
@@ -17,7 +17,8 @@
 //
 // Disparity code (constants generated from Rust at `@consts`):
 //   0                        invalid: negative, NaN, ±inf, or ≥ 2^16 px
-//   round_even(d·16) + 1     otherwise (1/16 px fixed point; -0.0 counts as 0 px)
+//   round_even(d·16) + 1     otherwise (1/16 px fixed point, computed from the f32 bits
+//                            with integer ops; -0.0 and subnormals count as 0 px)
 // All selection arithmetic is integer: the CPU twin matches exactly.
 //
 // Output record per sector, 4 × u32 at out[4·s]:
@@ -28,6 +29,7 @@
 const DISP_SCALE: f32 = 16.0;
 const DISP_LIMIT_BITS: u32 = 0x47800000u;
 const WG: u32 = 64u;
+const GATHER_PER_INVOCATION: u32 = 32u;
 // @end
 
 // Mirrors LogPolarParams in src/gpu/kernels/logpolar.rs (4 × u32 = 16 bytes).
@@ -37,8 +39,8 @@ struct LogPolarParams {
     mode: u32,
     // table entries (length of `pixels` and `vals`)
     entries: u32,
-    // workgroups along x of the gather dispatch (it may be 2-D)
-    gather_groups_x: u32,
+    // invocations of the gather dispatch (its stride)
+    gather_stride: u32,
 }
 
 @group(0) @binding(0) var<uniform> P: LogPolarParams;
@@ -64,7 +66,21 @@ fn disp_code(p: u32) -> u32 {
     if b >= DISP_LIMIT_BITS {
         return 0u;
     }
-    return u32(round(bitcast<f32>(b) * DISP_SCALE)) + 1u;
+    // round_even(d · 16) in integers: d = M · 2^(e − 150) with the 24-bit significand M,
+    // so d · 16 = M >> (146 − e); e ≤ 142 below the limit, so the shift is ≥ 4.
+    let e = b >> 23u;
+    let sh = 146u - e;
+    if e == 0u || sh > 24u {
+        return 1u;
+    }
+    let m = (b & 0x7fffffu) | 0x800000u;
+    var r = m >> sh;
+    let rem = m & ((1u << sh) - 1u);
+    let half = 1u << (sh - 1u);
+    if rem > half || (rem == half && (r & 1u) == 1u) {
+        r += 1u;
+    }
+    return r + 1u;
 }
 
 // Number of significant bits of x (0 for x = 0).
@@ -82,12 +98,16 @@ fn common_prefix(lo: u32, nb: u32) -> u32 {
 
 @compute @workgroup_size(WG, 1, 1)
 fn gather(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let j = gid.y * (P.gather_groups_x * WG) + gid.x;
-    if j >= P.entries {
-        return;
+    // GATHER_PER_INVOCATION entries each, strided by the number of invocations so that
+    // neighbouring invocations touch neighbouring entries.
+    for (var i = 0u; i < GATHER_PER_INVOCATION; i++) {
+        let j = gid.x + i * P.gather_stride;
+        if j >= P.entries {
+            return;
+        }
+        let p = pixels[j];
+        vals[j] = (disp_code(p) << 8u) | intensity_at(p);
     }
-    let p = pixels[j];
-    vals[j] = (disp_code(p) << 8u) | intensity_at(p);
 }
 
 // Hex digits needed for values whose min and max differ in the low `nb` bits.

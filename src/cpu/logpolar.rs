@@ -5,7 +5,8 @@
 use crate::gpu::kernels::logpolar::{DISP_LIMIT, DISP_SCALE, MODE_MEAN, RECORD_WORDS};
 
 /// The shader's `disp_code`: 0 = invalid (negative, NaN, ±inf, ≥ [`DISP_LIMIT`]), else
-/// `round_even(d · 16) + 1`; `-0.0` is 0 px.
+/// `round_ties_even(d · 16) + 1` computed from the f32 bits with integer operations
+/// (`-0.0` and subnormals are 0 px).
 #[inline]
 pub fn disp_code(d: f32) -> u32 {
     let b = d.to_bits();
@@ -15,7 +16,20 @@ pub fn disp_code(d: f32) -> u32 {
     if b >= DISP_LIMIT.to_bits() {
         return 0;
     }
-    (d * DISP_SCALE).round_ties_even() as u32 + 1
+    // d = M · 2^(e − 150) with the 24-bit significand M, so d · 16 = M >> (146 − e).
+    let e = b >> 23;
+    let sh = 146 - e;
+    if e == 0 || sh > 24 {
+        return 1;
+    }
+    let m = (b & 0x7f_ffff) | 0x80_0000;
+    let mut r = m >> sh;
+    let rem = m & ((1u32 << sh) - 1);
+    let half = 1u32 << (sh - 1);
+    if rem > half || (rem == half && r & 1 == 1) {
+        r += 1;
+    }
+    r + 1
 }
 
 /// Disparity (pixels) of a code > 0.
@@ -189,6 +203,29 @@ mod tests {
         assert_eq!(disp_code(0.03125), 1);
         assert_eq!(disp_code(0.09375), 3);
         assert_eq!(code_to_disparity(disp_code(12.25)), 12.25);
+        assert_eq!(disp_code(f32::from_bits(1)), 1); // subnormal
+        assert_eq!(disp_code(65535.99), 65535 * 16 + 16 + 1);
+    }
+
+    /// The integer code equals the float formula `round_ties_even(16 d) + 1` for every
+    /// valid f32 of a dense sample (all exponents, random significands, exact ties).
+    #[test]
+    fn integer_code_equals_float_rounding() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(11);
+        let limit = DISP_LIMIT.to_bits();
+        let check = |b: u32| {
+            let d = f32::from_bits(b);
+            let want = (d as f64 * DISP_SCALE as f64).round_ties_even() as u32 + 1;
+            assert_eq!(disp_code(d), want, "d = {d:e} (bits {b:#x})");
+        };
+        for _ in 0..200_000 {
+            check(rng.gen_range(0x0080_0000..limit));
+        }
+        for k in 0..(1u32 << 16) {
+            check((k as f32 / 32.0).to_bits()); // ties at x.5 / 16
+            check((k as f32 / 32.0 + 1.0 / 4096.0).to_bits());
+        }
     }
 
     /// The radix select equals sorting for random lists with ties and invalid entries.

@@ -27,6 +27,9 @@ pub const DISP_SCALE: f32 = 16.0;
 pub const DISP_LIMIT: f32 = 65536.0;
 /// Invocations per workgroup (one sector each).
 pub const WG: u32 = 64;
+/// Table entries per invocation of the `gather` pass (fewer, fatter workgroups: lavapipe
+/// pays per workgroup).
+pub const GATHER_PER_INVOCATION: u32 = 32;
 /// Words per output record.
 pub const RECORD_WORDS: usize = 4;
 
@@ -44,14 +47,14 @@ pub struct LogPolarParams {
     pub mode: u32,
     /// Table entries (length of `pixels`).
     pub entries: u32,
-    /// Workgroups along x of the `gather` dispatch (2-D beyond the dimension limit).
-    pub gather_groups_x: u32,
+    /// Invocations of the `gather` dispatch (the stride between an invocation's entries).
+    pub gather_stride: u32,
 }
 
 /// WGSL source with the shared constants emitted from the Rust ones above.
 pub fn source() -> String {
     let consts = format!(
-        "const DISP_SCALE: f32 = {DISP_SCALE:.1};\nconst DISP_LIMIT_BITS: u32 = {:#x}u;\nconst WG: u32 = {WG}u;\n",
+        "const DISP_SCALE: f32 = {DISP_SCALE:.1};\nconst DISP_LIMIT_BITS: u32 = {:#x}u;\nconst WG: u32 = {WG}u;\nconst GATHER_PER_INVOCATION: u32 = {GATHER_PER_INVOCATION}u;\n",
         DISP_LIMIT.to_bits()
     );
     let start = LOGPOLAR_WGSL.find("// @consts\n").expect("@consts marker") + 11;
@@ -69,8 +72,12 @@ pub fn source() -> String {
 pub struct LogPolarTiming {
     /// Queue writes of image + disparity and their completion.
     pub upload_ms: f64,
-    /// The compute pass alone.
+    /// The compute passes (`gather_ms + select_ms`).
     pub kernel_ms: f64,
+    /// The gather pass alone.
+    pub gather_ms: f64,
+    /// The per-sector select pass alone.
+    pub select_ms: f64,
     /// Copy of the records to the staging buffer, map and copy out.
     pub readback_ms: f64,
 }
@@ -180,8 +187,9 @@ impl GpuLogPolar {
                 ),
             });
         }
-        if sectors as u64 > (self.gpu.info.max_compute_workgroups_per_dimension as u64) * WG as u64
-            || pixels.len() > u32::MAX as usize
+        let max_groups = self.gpu.info.max_compute_workgroups_per_dimension as u64;
+        if sectors as u64 > max_groups * WG as u64
+            || pixels.len() as u64 > max_groups * (WG * GATHER_PER_INVOCATION) as u64
         {
             return Err(GpuError::Param {
                 field: "sectors",
@@ -323,12 +331,12 @@ impl GpuLogPolar {
             });
         }
         let entries = self.tables.as_ref().map_or(0, |t| t.entries);
-        let (gx, _) = self.gather_grid(entries);
+        let gx = self.gather_groups(entries);
         let p = LogPolarParams {
             sectors: f.sectors as u32,
             mode,
             entries: entries as u32,
-            gather_groups_x: gx,
+            gather_stride: gx * WG,
         };
         let q = &self.gpu.queue;
         q.write_buffer(&f.params, 0, bytemuck::bytes_of(&p));
@@ -344,15 +352,18 @@ impl GpuLogPolar {
         Ok(())
     }
 
-    /// Workgroups `(x, y)` of the gather dispatch over `entries` table entries.
-    fn gather_grid(&self, entries: usize) -> (u32, u32) {
-        let groups = (entries as u64).div_ceil(WG as u64).max(1);
-        let max = self.gpu.info.max_compute_workgroups_per_dimension.max(1) as u64;
-        let gx = groups.min(max);
-        (gx as u32, groups.div_ceil(gx) as u32)
+    /// Workgroups of the gather dispatch over `entries` table entries.
+    fn gather_groups(&self, entries: usize) -> u32 {
+        (entries as u64)
+            .div_ceil((WG * GATHER_PER_INVOCATION) as u64)
+            .max(1) as u32
     }
 
     fn encode_pass(&self, enc: &mut wgpu::CommandEncoder) {
+        self.encode_passes(enc, true, true);
+    }
+
+    fn encode_passes(&self, enc: &mut wgpu::CommandEncoder, do_gather: bool, do_select: bool) {
         let f = self.frame.as_ref().expect("ensured");
         let entries = self.tables.as_ref().map_or(0, |t| t.entries);
         let pipe = |entry: &str| {
@@ -364,9 +375,15 @@ impl GpuLogPolar {
             )
         };
         let (gather, select) = (pipe("gather"), pipe("logpolar"));
-        let (gx, gy) = self.gather_grid(entries);
+        let (gx, gy) = (self.gather_groups(entries), 1);
         let sectors_x = (f.sectors as u32).div_ceil(WG).max(1);
-        for (pl, x, y) in [(&gather, gx, gy), (&select, sectors_x, 1)] {
+        for (pl, x, y, on) in [
+            (&gather, gx, gy, do_gather),
+            (&select, sectors_x, 1, do_select),
+        ] {
+            if !on {
+                continue;
+            }
             let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
                 label: Some("vigil.logpolar"),
                 timestamp_writes: None,
@@ -432,7 +449,12 @@ impl GpuLogPolar {
         self.gpu.wait()?;
         let t1 = Instant::now();
         let mut enc = self.encoder();
-        self.encode_pass(&mut enc);
+        self.encode_passes(&mut enc, true, false);
+        self.gpu.queue.submit(Some(enc.finish()));
+        self.gpu.wait()?;
+        let tg = Instant::now();
+        let mut enc = self.encoder();
+        self.encode_passes(&mut enc, false, true);
         self.gpu.queue.submit(Some(enc.finish()));
         self.gpu.wait()?;
         let t2 = Instant::now();
@@ -447,6 +469,8 @@ impl GpuLogPolar {
             LogPolarTiming {
                 upload_ms: ms(t0, t1),
                 kernel_ms: ms(t1, t2),
+                gather_ms: ms(t1, tg),
+                select_ms: ms(tg, t2),
                 readback_ms: ms(t2, t3),
             },
         ))

@@ -39,7 +39,7 @@
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
 
-use crate::vista::graph::{GraphError, WeightedGraph};
+use crate::vista::graph::{AffinityGraph, AffinityParams, GraphError, WeightedGraph};
 use crate::vista::maxflow::{BkSolver, FlowNetwork};
 
 const NONE: u32 = u32::MAX;
@@ -897,6 +897,52 @@ impl Partitioner {
     }
 }
 
+/// A segmented log-polar grid: the affinity graph, its partition and per-region
+/// intensity/disparity statistics (`stats[r]` describes region `r` of
+/// `partition.labels`).
+#[derive(Debug, Clone)]
+pub struct Segmentation {
+    /// The affinity graph.
+    pub graph: AffinityGraph,
+    /// The partition.
+    pub partition: Partition,
+    /// Statistics per region.
+    pub stats: Vec<RegionStats>,
+}
+
+/// Build the affinity graph of a log-polar grid, partition it and compute region
+/// statistics: the whole segmentation step in one call (see
+/// [`AffinityGraph::build`], [`partition`], [`region_stats`]).
+///
+/// ```
+/// use vigil::vista::graph::AffinityParams;
+/// use vigil::vista::partition::{segment, PartitionMode, PartitionParams};
+/// // 4 rings × 8 wedges: a dark half and a bright half.
+/// let intensity: Vec<f32> = (0..32).map(|p| if p % 8 < 4 { 20.0 } else { 200.0 }).collect();
+/// let disparity = vec![f32::NAN; 32];
+/// let params = PartitionParams { k: Some(2), max_cut: None, min_region: 4, mode: PartitionMode::Fast };
+/// let s = segment(4, 8, &intensity, &disparity, &AffinityParams::default(), &params).unwrap();
+/// assert_eq!(s.partition.num_regions(), 2);
+/// assert!(s.stats.iter().all(|r| r.size == 16));
+/// ```
+pub fn segment(
+    rings: usize,
+    wedges: usize,
+    intensity: &[f32],
+    disparity: &[f32],
+    affinity: &AffinityParams,
+    params: &PartitionParams,
+) -> Result<Segmentation, GraphError> {
+    let graph = AffinityGraph::build(rings, wedges, intensity, disparity, affinity)?;
+    let partition = partition(&graph.graph, params)?;
+    let stats = region_stats(&partition.labels, intensity, disparity)?;
+    Ok(Segmentation {
+        graph,
+        partition,
+        stats,
+    })
+}
+
 /// One timing for `vigil bench` (see `crate::bench::segment_rows`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct BenchTiming {
@@ -918,9 +964,7 @@ pub struct BenchTiming {
 /// a synthetic 64 × 128 log-polar scene ([`crate::vista::graph::synthetic_sectors`]),
 /// both k = 16, min_region = 16.
 pub fn bench_timings(reps: usize) -> Vec<BenchTiming> {
-    use crate::vista::graph::{
-        random_grid_graph, synthetic_sectors, AffinityGraph, AffinityParams,
-    };
+    use crate::vista::graph::{random_grid_graph, synthetic_sectors};
     use crate::vista::maxflow::random_grid_network;
     fn median_ms(reps: usize, mut f: impl FnMut()) -> f64 {
         f();
@@ -975,7 +1019,6 @@ pub fn bench_timings(reps: usize) -> Vec<BenchTiming> {
 #[allow(clippy::needless_range_loop)] // pairwise loops over node indices read clearer
 mod tests {
     use super::*;
-    use crate::vista::graph::{AffinityGraph, AffinityParams};
     use proptest::prelude::*;
     use rand::{Rng, SeedableRng};
     use rand_pcg::Pcg64;

@@ -271,8 +271,9 @@ struct HBlock {
     col: usize,
 }
 
-/// The stochastic map (see the module docs).
-#[derive(Debug, Clone)]
+/// The stochastic map (see the module docs). `clone_from` reuses the target's buffers
+/// when the dimensions agree (no allocation for per-frame snapshots).
+#[derive(Debug)]
 pub struct StochasticMap {
     params: MapParams,
     x: DVector<f64>,
@@ -281,6 +282,34 @@ pub struct StochasticMap {
     features: Vec<Features>,
     next_id: TargetId,
     scratch: Scratch,
+}
+
+impl Clone for StochasticMap {
+    fn clone(&self) -> Self {
+        StochasticMap {
+            params: self.params,
+            x: self.x.clone(),
+            P: self.P.clone(),
+            ids: self.ids.clone(),
+            features: self.features.clone(),
+            next_id: self.next_id,
+            scratch: Scratch::default(),
+        }
+    }
+
+    fn clone_from(&mut self, src: &Self) {
+        self.params = src.params;
+        if self.x.len() == src.x.len() {
+            self.x.copy_from(&src.x);
+            self.P.copy_from(&src.P);
+        } else {
+            self.x = src.x.clone();
+            self.P = src.P.clone();
+        }
+        self.ids.clone_from(&src.ids);
+        self.features.clone_from(&src.features);
+        self.next_id = src.next_id;
+    }
 }
 
 fn finite_m<const R: usize, const C: usize>(
@@ -1478,6 +1507,28 @@ mod tests {
         let mut bad = odo;
         bad.dx = f64::NAN;
         assert!(m.predict_odometry(&bad).is_err());
+    }
+
+    #[test]
+    fn clone_from_copies_everything() {
+        let mut a = map0();
+        a.augment(&obs(3.0, 1.0)).unwrap();
+        let mut b = map0();
+        b.clone_from(&a); // different dimension: reallocates
+        assert_eq!(
+            (b.x.clone(), b.P.clone(), b.ids.clone()),
+            (a.x.clone(), a.P.clone(), a.ids.clone())
+        );
+        a.predict(1.0).unwrap();
+        a.update(0, &obs(3.1, 1.0)).unwrap();
+        b.clone_from(&a); // same dimension: copies in place
+        assert_eq!(b.x, a.x);
+        assert_eq!(b.P, a.P);
+        assert_eq!(b.target(0), a.target(0));
+        assert_eq!(
+            b.augment(&obs(1.0, 1.0)).unwrap(),
+            a.clone().augment(&obs(1.0, 1.0)).unwrap()
+        );
     }
 
     #[test]

@@ -115,6 +115,8 @@ pub(crate) struct Engine {
     /// `snaps[w]`: the map after every frame before window frame `w` (so `snaps[0]` is the
     /// committed map); empty when `n_scan = 0`.
     snaps: VecDeque<StochasticMap>,
+    /// Retired snapshots, reused to avoid allocating one per frame.
+    spare: Vec<StochasticMap>,
     current: StochasticMap,
     window: VecDeque<WindowFrame>,
     clusters: Vec<Cluster>,
@@ -247,6 +249,7 @@ impl Engine {
             min_ratio: 1e-3,
             current: map,
             snaps: VecDeque::new(),
+            spare: Vec::new(),
             window: VecDeque::new(),
             clusters: Vec::new(),
             frame_count: 0,
@@ -466,7 +469,14 @@ impl Engine {
 
         // 0. snapshot of the map before this frame (for replays and the committed map)
         if self.params.n_scan > 0 {
-            self.snaps.push_back(self.current.clone());
+            let snap = match self.spare.pop() {
+                Some(mut m) => {
+                    m.clone_from(&self.current);
+                    m
+                }
+                None => self.current.clone(),
+            };
+            self.snaps.push_back(snap);
         }
         // 1. predict the current map to the frame time
         let wf_probe = WindowFrame {
@@ -837,7 +847,9 @@ impl Engine {
         let labels = self.best_labels(0);
         let wf = self.window.pop_front().expect("window not empty");
         if !self.snaps.is_empty() {
-            self.snaps.pop_front();
+            if let Some(m) = self.snaps.pop_front() {
+                self.spare.push(m);
+            }
         }
         for c in &mut self.clusters {
             for h in &mut c.hyps {

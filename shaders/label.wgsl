@@ -1,6 +1,7 @@
 // vigil.label — 8-connected component labelling by lock-free union-find (Playne & Hawick
 // 2018: unions by atomicMin, so every root is its component's smallest raster index), then
-// compaction of the seeded roots and per-component sums with 64-bit atomic adds.
+// one pass that compresses labels, seeds (hysteresis) and numbers the seeded components,
+// and one that adds per-run sums to them with 64-bit atomic adds.
 // Labels are stored as index + 1 (0 = background, see frontend_common.wgsl); foreground is
 // read from the filtered bytes, so background pixels never touch an atomic.
 // CPU twin: src/cpu/label.rs. Prepended: frontend_common.wgsl.
@@ -76,7 +77,27 @@ fn label_merge(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
 }
 
-// roots[i] = root + 1 for every foreground pixel, one find per run.
+// Gives component `root` its compact id when it is seeded for the first time: the first
+// atomicOr on info[root] sees 0 and appends the component record; later seeds see 1.
+fn seed(root: u32) {
+    let old = atomicOr(&info[root], 1u);
+    if old != 0u {
+        return;
+    }
+    let id = atomicAdd(&comps[0], 1u);
+    if id < P.max_components {
+        atomicStore(&info[root], ((id + 1u) << 1u) | 1u);
+        let base = COMP_HEADER + id * COMP_WORDS;
+        atomicStore(&comps[base], root);
+        atomicStore(&comps[base + 24u], NONE);
+        atomicStore(&comps[base + 25u], NONE);
+    } else {
+        atomicStore(&comps[1], 1u);
+    }
+}
+
+// One find per run: roots[i] = root + 1 for every foreground pixel; a run holding a pixel
+// >= high seeds its component (the hysteresis decision) and gives it a compact id.
 @compute @workgroup_size(64, 1, 1)
 fn label_compress(@builtin(global_invocation_id) gid: vec3<u32>) {
     let s = segment(gid.x);
@@ -84,45 +105,29 @@ fn label_compress(@builtin(global_invocation_id) gid: vec3<u32>) {
         return;
     }
     let low = atomicLoad(&hist[HIST_LOW]);
+    let high = atomicLoad(&hist[HIST_HIGH]);
     var root = NONE;
+    var seeded = false;
     for (var x = s.y; x < s.z; x++) {
         let i = s.x * P.width + x;
-        if filt_at(x, s.x) >= low {
+        let v = filt_at(x, s.x);
+        if v >= low {
             if root == NONE {
                 root = find_root(i);
+                seeded = false;
             }
             roots[i] = root + 1u;
+            seeded = seeded || v >= high;
         } else {
-            root = NONE;
-        }
-    }
-}
-
-// Seeded roots get a compact id (roots are always the first pixel of a run).
-@compute @workgroup_size(64, 1, 1)
-fn label_compact(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let s = segment(gid.x);
-    if s.x >= P.height {
-        return;
-    }
-    let low = atomicLoad(&hist[HIST_LOW]);
-    for (var x = s.y; x < s.z; x++) {
-        if filt_at(x, s.x) < low {
-            continue;
-        }
-        let i = s.x * P.width + x;
-        if roots[i] == i + 1u && (atomicLoad(&info[i]) & 1u) == 1u {
-            let id = atomicAdd(&comps[0], 1u);
-            if id < P.max_components {
-                atomicStore(&info[i], ((id + 1u) << 1u) | 1u);
-                let base = COMP_HEADER + id * COMP_WORDS;
-                atomicStore(&comps[base], i);
-                atomicStore(&comps[base + 24u], NONE);
-                atomicStore(&comps[base + 25u], NONE);
-            } else {
-                atomicStore(&comps[1], 1u);
+            if seeded {
+                seed(root);
             }
+            root = NONE;
+            seeded = false;
         }
+    }
+    if seeded {
+        seed(root);
     }
 }
 
@@ -141,52 +146,35 @@ fn acc(a: vec2<u32>, v: vec2<u32>) -> vec2<u32> {
     return vec2<u32>(lo, a.y + v.y + select(0u, 1u, lo < a.x));
 }
 
-// Per-run sums in registers, flushed with one set of atomics per run.
-struct RunSums {
-    n: u32,
-    sx: vec2<u32>,
-    sy: vec2<u32>,
-    sxx: vec2<u32>,
-    syy: vec2<u32>,
-    sxy: vec2<u32>,
-    si: vec2<u32>,
-    six: vec2<u32>,
-    siy: vec2<u32>,
-    sixx: vec2<u32>,
-    siyy: vec2<u32>,
-    sixy: vec2<u32>,
-    min_x: u32,
-    max_x: u32,
-    max_i: u32,
-}
-
-fn empty_run() -> RunSums {
-    let z = vec2<u32>(0u, 0u);
-    return RunSums(0u, z, z, z, z, z, z, z, z, z, z, z, NONE, 0u, 0u);
-}
-
-fn flush(id1: u32, y: u32, r: RunSums) {
-    if id1 == 0u || r.n == 0u {
+// Adds the sums of one run (row y, columns x0 .. x0+n-1) to component id1 - 1. Per pixel
+// the run keeps only small u32 sums relative to its start (d = x - x0 < 4·SEG):
+// sv = Σv, svd = Σv·d, svdd = Σv·d²; the 64-bit moments follow exactly from them.
+fn flush(id1: u32, y: u32, x0: u32, n: u32, sv: u32, svd: u32, svdd: u32, max_i: u32) {
+    if id1 == 0u || n == 0u {
         return;
     }
     let b = COMP_HEADER + (id1 - 1u) * COMP_WORDS;
-    atomicAdd(&comps[b + 1u], r.n);
-    add64(b + 2u, r.sx);
-    add64(b + 4u, r.sy);
-    add64(b + 6u, r.sxx);
-    add64(b + 8u, r.syy);
-    add64(b + 10u, r.sxy);
-    add64(b + 12u, r.si);
-    add64(b + 14u, r.six);
-    add64(b + 16u, r.siy);
-    add64(b + 18u, r.sixx);
-    add64(b + 20u, r.siyy);
-    add64(b + 22u, r.sixy);
-    atomicMin(&comps[b + 24u], r.min_x);
+    let sd = n * (n - 1u) / 2u;
+    let sdd = (n - 1u) * n * (2u * n - 1u) / 6u;
+    let sx = n * x0 + sd;
+    let six = x0 * sv + svd;
+    atomicAdd(&comps[b + 1u], n);
+    add64(b + 2u, vec2<u32>(sx, 0u));
+    add64(b + 4u, vec2<u32>(n * y, 0u));
+    add64(b + 6u, acc(acc(mul_wide(x0 * x0, n), mul_wide(2u * x0, sd)), vec2<u32>(sdd, 0u)));
+    add64(b + 8u, mul_wide(y * y, n));
+    add64(b + 10u, mul_wide(y, sx));
+    add64(b + 12u, vec2<u32>(sv, 0u));
+    add64(b + 14u, vec2<u32>(six, 0u));
+    add64(b + 16u, mul_wide(y, sv));
+    add64(b + 18u, acc(acc(mul_wide(x0 * x0, sv), mul_wide(2u * x0, svd)), vec2<u32>(svdd, 0u)));
+    add64(b + 20u, mul_wide(y * y, sv));
+    add64(b + 22u, mul_wide(y, six));
+    atomicMin(&comps[b + 24u], x0);
     atomicMin(&comps[b + 25u], y);
-    atomicMax(&comps[b + 26u], r.max_x);
+    atomicMax(&comps[b + 26u], x0 + n - 1u);
     atomicMax(&comps[b + 27u], y);
-    atomicMax(&comps[b + 28u], r.max_i);
+    atomicMax(&comps[b + 28u], max_i);
 }
 
 @compute @workgroup_size(64, 1, 1)
@@ -198,34 +186,37 @@ fn label_stats(@builtin(global_invocation_id) gid: vec3<u32>) {
     let low = atomicLoad(&hist[HIST_LOW]);
     let y = s.x;
     var id1 = 0u;
-    var r = empty_run();
+    var x0 = 0u;
+    var n = 0u;
+    var sv = 0u;
+    var svd = 0u;
+    var svdd = 0u;
+    var max_i = 0u;
     for (var x = s.y; x < s.z; x++) {
         let v = filt_at(x, y);
         if v < low {
-            flush(id1, y, r);
-            r = empty_run();
-            id1 = 0u;
+            if n != 0u {
+                flush(id1, y, x0, n, sv, svd, svdd, max_i);
+                n = 0u;
+            }
             continue;
         }
-        if r.n == 0u {
-            let root = roots[y * P.width + x] - 1u;
-            id1 = atomicLoad(&info[root]) >> 1u;
+        if n == 0u {
+            id1 = atomicLoad(&info[roots[y * P.width + x] - 1u]) >> 1u;
+            x0 = x;
+            sv = 0u;
+            svd = 0u;
+            svdd = 0u;
+            max_i = 0u;
         }
-        r.n += 1u;
-        r.sx = acc(r.sx, vec2<u32>(x, 0u));
-        r.sy = acc(r.sy, vec2<u32>(y, 0u));
-        r.sxx = acc(r.sxx, mul_wide(x, x));
-        r.syy = acc(r.syy, mul_wide(y, y));
-        r.sxy = acc(r.sxy, mul_wide(x, y));
-        r.si = acc(r.si, vec2<u32>(v, 0u));
-        r.six = acc(r.six, vec2<u32>(v * x, 0u));
-        r.siy = acc(r.siy, vec2<u32>(v * y, 0u));
-        r.sixx = acc(r.sixx, mul_wide(v * x, x));
-        r.siyy = acc(r.siyy, mul_wide(v * y, y));
-        r.sixy = acc(r.sixy, mul_wide(v * x, y));
-        r.min_x = min(r.min_x, x);
-        r.max_x = max(r.max_x, x);
-        r.max_i = max(r.max_i, v);
+        let d = x - x0;
+        n += 1u;
+        sv += v;
+        svd += v * d;
+        svdd += v * d * d;
+        max_i = max(max_i, v);
     }
-    flush(id1, y, r);
+    if n != 0u {
+        flush(id1, y, x0, n, sv, svd, svdd, max_i);
+    }
 }

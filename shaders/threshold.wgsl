@@ -1,8 +1,8 @@
 // vigil.threshold — double threshold with 8-connected hysteresis, resolved through the
 // labelling in label.wgsl. Labels are cleared to 0 (= background) before the passes.
 // `threshold_init` starts the union-find forest on pixels >= low: each horizontal run of a
-// row segment points at its first pixel. `threshold_seed` flags the components that hold a
-// pixel >= high (once per run). `threshold_resolve` clears the labels of unseeded
+// row segment points at its first pixel. The seeds (pixels >= high) are applied per run in
+// `label_compress` (label.wgsl). `threshold_resolve` clears the labels of unseeded
 // components (the hysteresis mask = roots != 0).
 // CPU twin: src/cpu/threshold.rs. Prepended: frontend_common.wgsl.
 
@@ -24,34 +24,6 @@ fn threshold_init(@builtin(global_invocation_id) gid: vec3<u32>) {
         } else {
             start = NONE;
         }
-    }
-}
-
-@compute @workgroup_size(64, 1, 1)
-fn threshold_seed(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let s = segment(gid.x);
-    if s.x >= P.height {
-        return;
-    }
-    let low = atomicLoad(&hist[HIST_LOW]);
-    let high = atomicLoad(&hist[HIST_HIGH]);
-    var seeded = false;
-    var root = NONE;
-    for (var x = s.y; x < s.z; x++) {
-        let v = filt_at(x, s.x);
-        if v >= low {
-            // Labels are compressed: every pixel of a run holds the same root.
-            root = roots[s.x * P.width + x] - 1u;
-            seeded = seeded || v >= high;
-        } else {
-            if seeded {
-                atomicOr(&info[root], 1u);
-            }
-            seeded = false;
-        }
-    }
-    if seeded {
-        atomicOr(&info[root], 1u);
     }
 }
 

@@ -146,15 +146,42 @@ pub fn frontend_rows(exec: &Exec, cfg: &BenchConfig) -> Vec<BenchRow> {
         format!("median k={} low=97% high=99%, upload→blob list", p.median),
         ms,
     );
+    // Per-pass GPU time from timestamp queries, where the adapter has them.
+    if let Exec::Gpu(g) = exec {
+        let mut fe = crate::gpu::kernels::frontend::GpuFrontEnd::new(g.clone());
+        if fe.enable_timing() {
+            let mut per_pass: Vec<(&'static str, Vec<f64>)> = Vec::new();
+            for _ in 0..cfg.reps.max(1) + 1 {
+                if fe
+                    .run(
+                        &img,
+                        &p,
+                        Readback::default(),
+                        crate::gpu::kernels::frontend::Stages::All,
+                    )
+                    .is_err()
+                {
+                    break;
+                }
+                for (i, (name, ms)) in fe.last_pass_ms.iter().enumerate() {
+                    if per_pass.len() <= i {
+                        per_pass.push((name, Vec::new()));
+                    }
+                    per_pass[i].1.push(*ms);
+                }
+            }
+            let mut total = 0.0;
+            for (name, mut v) in per_pass {
+                v.sort_by(|a, b| a.total_cmp(b));
+                let ms = v[v.len() / 2];
+                total += ms;
+                row(&format!("sonar.{name}"), "GPU timestamps, k=5".into(), ms);
+            }
+            row("sonar.passes_total", "sum of GPU pass times".into(), total);
+        }
+    }
     rows
 }
-
-/// Stereo SAD rows (implemented in [`crate::stereo::bench`]).
-pub fn stereo_rows(exec: &Exec, reps: usize) -> Vec<BenchRow> {
-    crate::stereo::bench::rows(exec, reps)
-}
-
-pub use crate::stereo::bench::synthetic_pair as synthetic_stereo;
 
 /// Every stage vigil has, in pipeline order.
 pub fn run_all(exec: &Exec, cfg: &BenchConfig) -> Vec<BenchRow> {
@@ -217,6 +244,13 @@ pub fn cml_rows(reps: usize) -> Vec<BenchRow> {
         })
         .collect()
 }
+
+/// Stereo SAD rows (implemented in [`crate::stereo::bench`]).
+pub fn stereo_rows(exec: &Exec, reps: usize) -> Vec<BenchRow> {
+    crate::stereo::bench::rows(exec, reps)
+}
+
+pub use crate::stereo::bench::synthetic_pair as synthetic_stereo;
 
 /// The table as text.
 pub fn table(rows: &[BenchRow]) -> String {

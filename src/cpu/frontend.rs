@@ -17,14 +17,23 @@ pub fn run(
     let (low, high) = histogram::levels(&hist, (w * h) as u32, params.low, params.high);
     let f = &filtered.data;
     let mut labels = vec![0u32; w * h];
-    threshold::threshold_init(f, low, &mut labels);
+    threshold::threshold_init(w, f, low, &mut labels);
     label::label_merge(w, h, f, low, &mut labels);
     let mut roots = vec![0u32; w * h];
-    label::label_compress(f, low, &labels, &mut roots);
     let mut info = vec![0u32; w * h];
-    threshold::threshold_seed(f, high, &roots, &mut info);
-    let (mut comps, overflow) =
-        label::label_compact(f, low, &roots, &mut info, params.max_components as usize);
+    let label::Compressed {
+        mut comps,
+        overflow,
+    } = label::label_compress(
+        w,
+        f,
+        low,
+        high,
+        &labels,
+        &mut roots,
+        &mut info,
+        params.max_components as usize,
+    );
     label::label_stats(w, f, low, &roots, &info, &mut comps);
     comps.sort_by_key(|c| c.root);
     // Stored as root + 1 (0 = background); returned as root (u32::MAX = background).

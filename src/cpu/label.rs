@@ -2,6 +2,7 @@
 //! compaction of seeded roots and per-component sums. Labels are root + 1 (0 = background)
 //! and foreground is read from the filtered bytes, as in the shader.
 
+use super::threshold::for_each_segment;
 use crate::frontend::Component;
 
 fn find_root(labels: &[u32], i: u32) -> u32 {
@@ -20,7 +21,8 @@ fn union_sets(labels: &mut [u32], a: u32, b: u32) {
     }
 }
 
-/// `label_merge` over W, NW, N, NE neighbours of every pixel ≥ low.
+/// `label_merge`: per row segment, a run's first pixel joins W (previous segment), NW, N,
+/// NE; a later pixel joins NE only where N is background.
 pub fn label_merge(width: usize, height: usize, filtered: &[u8], low: u8, labels: &mut [u32]) {
     let fg = |x: i64, y: i64| {
         x >= 0
@@ -30,67 +32,108 @@ pub fn label_merge(width: usize, height: usize, filtered: &[u8], low: u8, labels
             && filtered[y as usize * width + x as usize] >= low
     };
     let w = width as u32;
-    for y in 0..height as i64 {
-        for x in 0..width as i64 {
-            let i = (y as usize * width + x as usize) as u32;
-            if filtered[i as usize] < low {
+    for_each_segment(width, height, |y, x0, x1| {
+        let y = y as i64;
+        let mut prev_fg = false;
+        for x in x0 as i64..x1 as i64 {
+            if !fg(x, y) {
+                prev_fg = false;
                 continue;
             }
-            if fg(x - 1, y) {
-                union_sets(labels, i, i - 1);
-            }
-            if fg(x - 1, y - 1) {
-                union_sets(labels, i, i - w - 1);
-            }
-            if fg(x, y - 1) {
-                union_sets(labels, i, i - w);
-            }
-            if fg(x + 1, y - 1) {
+            let i = (y as usize * width + x as usize) as u32;
+            if !prev_fg {
+                if fg(x - 1, y) {
+                    union_sets(labels, i, i - 1);
+                }
+                if fg(x - 1, y - 1) {
+                    union_sets(labels, i, i - w - 1);
+                }
+                if fg(x, y - 1) {
+                    union_sets(labels, i, i - w);
+                }
+                if fg(x + 1, y - 1) {
+                    union_sets(labels, i, i - w + 1);
+                }
+            } else if fg(x + 1, y - 1) && !fg(x, y - 1) {
                 union_sets(labels, i, i - w + 1);
             }
+            prev_fg = true;
         }
+    });
+}
+
+/// Result of `label_compress`: the component records (root set, sums zero) and overflow.
+pub struct Compressed {
+    pub comps: Vec<Component>,
+    pub overflow: bool,
+}
+
+fn seed(root: u32, info: &mut [u32], c: &mut Compressed, max: usize) {
+    if info[root as usize] != 0 {
+        return;
+    }
+    info[root as usize] = 1;
+    if c.comps.len() < max {
+        info[root as usize] = (((c.comps.len() + 1) as u32) << 1) | 1;
+        c.comps.push(Component {
+            root,
+            min_x: u32::MAX,
+            min_y: u32::MAX,
+            ..Default::default()
+        });
+    } else {
+        c.overflow = true;
     }
 }
 
-/// `label_compress`: roots[i] = root + 1 for every foreground pixel.
-pub fn label_compress(filtered: &[u8], low: u8, labels: &[u32], roots: &mut [u32]) {
-    for i in 0..labels.len() {
-        if filtered[i] >= low {
-            roots[i] = find_root(labels, i as u32) + 1;
-        }
-    }
-}
-
-/// `label_compact`: seeded roots get ids in raster order (the GPU's order differs; both are
-/// sorted by root afterwards). Returns (component records, overflow).
-pub fn label_compact(
+/// `label_compress`: one find per run, roots[i] = root + 1; a run holding a pixel ≥ high
+/// seeds its component, whose first seed gives it the next compact id.
+#[allow(clippy::too_many_arguments)]
+pub fn label_compress(
+    width: usize,
     filtered: &[u8],
     low: u8,
-    roots: &[u32],
+    high: u8,
+    labels: &[u32],
+    roots: &mut [u32],
     info: &mut [u32],
     max: usize,
-) -> (Vec<Component>, bool) {
-    let mut comps = Vec::new();
-    let mut overflow = false;
-    for i in 0..roots.len() {
-        if filtered[i] >= low && roots[i] == i as u32 + 1 && info[i] & 1 == 1 {
-            if comps.len() < max {
-                info[i] = (((comps.len() + 1) as u32) << 1) | 1;
-                comps.push(Component {
-                    root: i as u32,
-                    min_x: u32::MAX,
-                    min_y: u32::MAX,
-                    ..Default::default()
+) -> Compressed {
+    let mut c = Compressed {
+        comps: Vec::new(),
+        overflow: false,
+    };
+    let height = filtered.len() / width.max(1);
+    for_each_segment(width, height, |y, x0, x1| {
+        let mut root: Option<u32> = None;
+        let mut seeded = false;
+        for x in x0..x1 {
+            let i = y * width + x;
+            let v = filtered[i];
+            if v >= low {
+                let r = *root.get_or_insert_with(|| {
+                    seeded = false;
+                    find_root(labels, i as u32)
                 });
+                roots[i] = r + 1;
+                seeded |= v >= high;
             } else {
-                overflow = true;
+                if let (true, Some(r)) = (seeded, root) {
+                    seed(r, info, &mut c, max);
+                }
+                root = None;
+                seeded = false;
             }
         }
-    }
-    (comps, overflow)
+        if let (true, Some(r)) = (seeded, root) {
+            seed(r, info, &mut c, max);
+        }
+    });
+    c
 }
 
-/// `label_stats`: exact 64-bit sums per component.
+/// `label_stats`: exact 64-bit sums per component (the shader sums each run relative to
+/// its first pixel; the totals are the same integers).
 pub fn label_stats(
     width: usize,
     filtered: &[u8],
@@ -136,10 +179,11 @@ mod tests {
 
     fn labels_of(w: usize, h: usize, m: &[u8]) -> Vec<u32> {
         let mut labels = vec![0; w * h];
-        super::super::threshold::threshold_init(m, 1, &mut labels);
+        super::super::threshold::threshold_init(w, m, 1, &mut labels);
         label_merge(w, h, m, 1, &mut labels);
         let mut roots = vec![0; w * h];
-        label_compress(m, 1, &labels, &mut roots);
+        let mut info = vec![0; w * h];
+        label_compress(w, m, 1, 1, &labels, &mut roots, &mut info, 16);
         roots.iter().map(|&l| l.wrapping_sub(1)).collect()
     }
 
@@ -169,5 +213,12 @@ mod tests {
             m[(h - 1) * w + x] = 1;
         }
         assert!(labels_of(w, h, &m).iter().all(|&l| l == u32::MAX || l == 0));
+    }
+
+    #[test]
+    fn runs_across_segments_join() {
+        // One 100-pixel row crosses several 32-pixel segments: a single component, root 0.
+        let m = vec![1u8; 100];
+        assert!(labels_of(100, 1, &m).iter().all(|&l| l == 0));
     }
 }

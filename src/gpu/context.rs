@@ -270,7 +270,7 @@ fn info_from_device(device: &wgpu::Device) -> GpuInfo {
         device_type: "host".into(),
         driver: String::new(),
         driver_info: String::new(),
-        max_storage_buffer_binding_size: l.max_storage_buffer_binding_size as u64,
+        max_storage_buffer_binding_size: l.max_storage_buffer_binding_size,
         max_buffer_size: l.max_buffer_size,
         max_compute_workgroup_storage_size: l.max_compute_workgroup_storage_size,
         max_compute_invocations_per_workgroup: l.max_compute_invocations_per_workgroup,

@@ -90,8 +90,10 @@ pub fn pack_padded(
             *d = row[px.saturating_sub(pad).min(width - 1)];
         }
     }
-    // The byte view above is little-endian on every platform wgpu runs on here; words are
-    // read back as (word >> 8·i) & 0xff, which assumes that order.
-    debug_assert!(cfg!(target_endian = "little"));
+    // The byte view above puts pixel x at bits 8·(x % 4) only on little-endian hosts, the
+    // order the shaders read; see the compile-time check below.
     src_stride
 }
+
+#[cfg(not(target_endian = "little"))]
+compile_error!("vigil packs 8-bit pixels through a byte view of u32 words: little-endian only");

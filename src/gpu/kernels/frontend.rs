@@ -1,5 +1,5 @@
 //! The sonar front end on the GPU: median → histogram → levels → threshold_init →
-//! label_merge → label_compress → threshold_seed → label_compact → label_stats
+//! label_merge → label_compress (roots, seeds, component ids) → label_stats
 //! (→ threshold_resolve), encoded in one command buffer with one read-back.
 //!
 //! One explicit bind-group layout serves every pass, so one bind group per frame size is made
@@ -48,7 +48,19 @@ pub struct GpuFrontEnd {
     layout: Arc<crate::gpu::context::KernelLayout>,
     bufs: Option<Buffers>,
     packed: Vec<u32>,
+    timing: Option<Timing>,
+    /// GPU time of each pass of the last frame (ms), when timing is enabled.
+    pub last_pass_ms: Vec<(&'static str, f64)>,
 }
+
+/// Timestamp queries around every pass (adapters with `TIMESTAMP_QUERY`).
+struct Timing {
+    set: wgpu::QuerySet,
+    resolve: wgpu::Buffer,
+    read: wgpu::Buffer,
+}
+
+const MAX_PASSES: u32 = 16;
 
 const WG: u32 = 64;
 /// Rows per histogram workgroup; mirrors HIST_ROWS in shaders/histogram.wgsl.
@@ -93,7 +105,41 @@ impl GpuFrontEnd {
             layout,
             bufs: None,
             packed: Vec::new(),
+            timing: None,
+            last_pass_ms: Vec::new(),
         }
+    }
+
+    /// Records the GPU time of every pass in [`Self::last_pass_ms`] (one extra read-back
+    /// per frame). Returns false when the adapter has no timestamp queries.
+    pub fn enable_timing(&mut self) -> bool {
+        if !self.gpu.info.timestamp_query {
+            return false;
+        }
+        if self.timing.is_none() {
+            let d = &self.gpu.device;
+            let bytes = MAX_PASSES as u64 * 2 * 8;
+            self.timing = Some(Timing {
+                set: d.create_query_set(&wgpu::QuerySetDescriptor {
+                    label: Some("vigil.frontend.timestamps"),
+                    ty: wgpu::QueryType::Timestamp,
+                    count: MAX_PASSES * 2,
+                }),
+                resolve: d.create_buffer(&wgpu::BufferDescriptor {
+                    label: Some("vigil.frontend.timestamps.resolve"),
+                    size: bytes,
+                    usage: wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
+                    mapped_at_creation: false,
+                }),
+                read: d.create_buffer(&wgpu::BufferDescriptor {
+                    label: Some("vigil.frontend.timestamps.read"),
+                    size: bytes,
+                    usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                    mapped_at_creation: false,
+                }),
+            });
+        }
+        true
     }
 
     fn pipeline(
@@ -223,6 +269,16 @@ impl GpuFrontEnd {
             median::source(k)
         });
         let mut passes: Vec<Arc<wgpu::ComputePipeline>> = vec![med];
+        let names = [
+            "median",
+            "histogram",
+            "levels",
+            "threshold_init",
+            "label_merge",
+            "label_compress",
+            "label_stats",
+            "threshold_resolve",
+        ];
         if stages != Stages::MedianOnly {
             let hs = || with_common(HISTOGRAM_WGSL);
             let ts = || with_common(THRESHOLD_WGSL);
@@ -232,8 +288,6 @@ impl GpuFrontEnd {
             passes.push(self.pipeline("vigil.threshold", "threshold_init", ts));
             passes.push(self.pipeline("vigil.label", "label_merge", ls));
             passes.push(self.pipeline("vigil.label", "label_compress", ls));
-            passes.push(self.pipeline("vigil.threshold", "threshold_seed", ts));
-            passes.push(self.pipeline("vigil.label", "label_compact", ls));
             passes.push(self.pipeline("vigil.label", "label_stats", ls));
             if rb.labels {
                 passes.push(self.pipeline("vigil.threshold", "threshold_resolve", ts));
@@ -285,9 +339,17 @@ impl GpuFrontEnd {
         enc.clear_buffer(&b.comps, 0, None);
         let gx = (stride_words(w) as u32).div_ceil(WG);
         for (i, pl) in passes.iter().enumerate() {
+            let tw = self
+                .timing
+                .as_ref()
+                .map(|t| wgpu::ComputePassTimestampWrites {
+                    query_set: &t.set,
+                    beginning_of_pass_write_index: Some(2 * i as u32),
+                    end_of_pass_write_index: Some(2 * i as u32 + 1),
+                });
             let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                label: Some("vigil.frontend.pass"),
-                timestamp_writes: None,
+                label: Some(names[i]),
+                timestamp_writes: tw,
             });
             pass.set_pipeline(pl);
             pass.set_bind_group(0, &b.bind, &[]);
@@ -329,8 +391,26 @@ impl GpuFrontEnd {
         let o_labels = (rb.labels && stages != Stages::MedianOnly)
             .then(|| copy(&mut enc, &b.roots, label_bytes));
         debug_assert!(off <= b.staging_len);
+        let n_ts = 2 * passes.len() as u32;
+        if let Some(t) = &self.timing {
+            enc.resolve_query_set(&t.set, 0..n_ts, &t.resolve, 0);
+            enc.copy_buffer_to_buffer(&t.resolve, 0, &t.read, 0, n_ts as u64 * 8);
+        }
         q.submit(Some(enc.finish()));
         let bytes = self.gpu.read_buffer(&b.staging, off.max(4))?;
+        if let Some(t) = &self.timing {
+            let ts = self.gpu.read_buffer(&t.read, n_ts as u64 * 8)?;
+            let ts: &[u64] = bytemuck::cast_slice(&ts);
+            let period = self.gpu.queue.get_timestamp_period() as f64;
+            self.last_pass_ms = (0..passes.len())
+                .map(|i| {
+                    (
+                        names[i],
+                        ts[2 * i + 1].saturating_sub(ts[2 * i]) as f64 * period * 1e-6,
+                    )
+                })
+                .collect();
+        }
         let words: &[u32] = bytemuck::cast_slice(&bytes);
         let filtered = match o_filt {
             Some(o) => {

@@ -6,5 +6,6 @@ pub mod graph;
 pub mod maxflow;
 pub mod obstacles;
 pub mod partition;
+pub mod segment;
 pub mod sim;
 pub mod tracker;

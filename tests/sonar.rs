@@ -50,24 +50,43 @@ fn segment_cli_on_real_crop() {
         out.join("summary.json").to_str().unwrap(),
     ]);
     let stdout = String::from_utf8_lossy(&o.stdout);
-    assert!(o.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        o.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     assert!(stdout.starts_with("sonar segment:"), "{stdout}");
     let csv = std::fs::read_to_string(out.join("b002_crop.csv")).unwrap();
     let mut lines = csv.lines();
-    assert_eq!(lines.next().unwrap(), vigil::sonar::features::BLOB_CSV_HEADER);
-    let rows: Vec<Vec<f64>> = lines.map(|l| l.split(',').map(|v| v.parse::<f64>().unwrap()).collect()).collect();
-    assert!(rows.len() >= 3, "expected several rock returns, got {}", rows.len());
+    assert_eq!(
+        lines.next().unwrap(),
+        vigil::sonar::features::BLOB_CSV_HEADER
+    );
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|v| v.parse::<f64>().unwrap()).collect())
+        .collect();
+    assert!(
+        rows.len() >= 3,
+        "expected several rock returns, got {}",
+        rows.len()
+    );
     for r in &rows {
         // Port side-scan: y > 0, beyond the 4 m range offset; x within 36 pings × 0.1 m.
         assert!(r[2] > 4.0 && r[2] < 4.0 + 480.0 * 0.05, "y {}", r[2]);
         assert!(r[1] >= 0.0 && r[1] < 36.0, "x {}", r[1]);
         // area_m2 = area_px × 0.05 × 0.1 on a flat side-scan.
-        assert!((r[8] - r[7] * 0.005).abs() < 1e-6, "area {} vs {}", r[8], r[7]);
+        assert!(
+            (r[8] - r[7] * 0.005).abs() < 1e-6,
+            "area {} vs {}",
+            r[8],
+            r[7]
+        );
         assert!(r[7] >= 6.0);
     }
     let ov = Gray8::load(out.join("b002_crop_overlay.png")).unwrap();
     assert_eq!((ov.width, ov.height), (480, 360));
-    let js: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let js: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     assert_eq!(js["blobs"].as_u64().unwrap() as usize, rows.len());
     assert_eq!(js["failed"], 0);
 }
@@ -126,10 +145,18 @@ fn polar_frame_blobs_land_on_targets_in_metres() {
             })
             .unwrap();
         // Within a cell: Δr = 0.05 m, r·Δθ ≤ 10·π/240 ≈ 0.13 m.
-        assert!((b.pos[0] - t[0]).hypot(b.pos[1] - t[1]) < 0.08, "{:?} vs {t:?}", b.pos);
+        assert!(
+            (b.pos[0] - t[0]).hypot(b.pos[1] - t[1]) < 0.08,
+            "{:?} vs {t:?}",
+            b.pos
+        );
         let a = std::f64::consts::PI * 0.35 * 0.35;
         assert!((b.area_m2 - a).abs() / a < 0.2, "area {} vs {a}", b.area_m2);
-        assert!((b.phi1 - 1.0 / std::f64::consts::TAU).abs() < 0.03, "φ1 {}", b.phi1);
+        assert!(
+            (b.phi1 - 1.0 / std::f64::consts::TAU).abs() < 0.03,
+            "φ1 {}",
+            b.phi1
+        );
     }
 }
 
@@ -140,10 +167,26 @@ fn segment_batch_continues_past_bad_files_and_fails() {
     let text = std::fs::read_to_string(&good).unwrap();
     // Bad sidecars: negative range, NaN, unknown sensor, size mismatch.
     let bad = [
-        ("neg", text.replace("range_min = 0.0", "range_min = -2.0"), "geometry.range_min"),
-        ("nan", text.replace("range_max = 10.0", "range_max = nan"), "geometry.range_max"),
-        ("laser", text.replace("\"multibeam\"", "\"laser\""), "unknown sensor kind"),
-        ("size", text.replace("beams = 120", "beams = 121"), "geometry.beams"),
+        (
+            "neg",
+            text.replace("range_min = 0.0", "range_min = -2.0"),
+            "geometry.range_min",
+        ),
+        (
+            "nan",
+            text.replace("range_max = 10.0", "range_max = nan"),
+            "geometry.range_max",
+        ),
+        (
+            "laser",
+            text.replace("\"multibeam\"", "\"laser\""),
+            "unknown sensor kind",
+        ),
+        (
+            "size",
+            text.replace("beams = 120", "beams = 121"),
+            "geometry.beams",
+        ),
     ];
     let mut args: Vec<String> = vec!["sonar".into(), "segment".into(), good.display().to_string()];
     for (name, t, _) in &bad {
@@ -158,7 +201,14 @@ fn segment_batch_continues_past_bad_files_and_fails() {
     args.push(d.join("notes.pgm").display().to_string());
     let out = d.join("out");
     args.extend(["--out".into(), out.display().to_string()]);
-    args.extend(["--median".into(), "3".into(), "--low".into(), "120".into(), "--high".into(), "200".into()]);
+    args.extend([
+        "--median".into(),
+        "3".into(),
+        "--low".into(),
+        "120".into(),
+        "--high".into(),
+        "200".into(),
+    ]);
     let refs: Vec<&str> = args.iter().map(|s| s.as_str()).collect();
     let o = vigil(&refs);
     let stderr = String::from_utf8_lossy(&o.stderr);
@@ -171,8 +221,14 @@ fn segment_batch_continues_past_bad_files_and_fails() {
             .unwrap_or_else(|| panic!("no error for {name}: {stderr}"));
         assert!(line.contains(field), "{line}");
     }
-    assert!(stderr.contains("trunc.png") && stderr.contains("notes.pgm"), "{stderr}");
-    assert!(stdout.contains("ok=1") && stdout.contains("failed=6"), "{stdout}");
+    assert!(
+        stderr.contains("trunc.png") && stderr.contains("notes.pgm"),
+        "{stderr}"
+    );
+    assert!(
+        stdout.contains("ok=1") && stdout.contains("failed=6"),
+        "{stdout}"
+    );
     // The good frame was still processed.
     assert!(out.join("polar.csv").exists() && out.join("polar_overlay.png").exists());
 }

@@ -5,8 +5,8 @@ use super::{open_exec, progress, Summary};
 use std::path::{Path, PathBuf};
 use vigil::frontend::{FrontEnd, Level, Readback};
 use vigil::pipeline::cml::{
-    fov_of, read_observations_csv, read_odometry_csv, run_observations, run_sequence, write_outputs,
-    AssociatorKind, CmlParams, CmlResult,
+    fov_of, read_observations_csv, read_odometry_csv, run_observations, run_sequence,
+    write_outputs, AssociatorKind, CmlParams, CmlResult,
 };
 use vigil::slam::FieldOfView;
 use vigil::sonar::sim::SequenceSettings;
@@ -88,7 +88,8 @@ pub fn run(cmd: CmlCmd) -> anyhow::Result<()> {
 fn params_from(a: &CmlRunArgs, settings: Option<&SequenceSettings>) -> anyhow::Result<CmlParams> {
     let mut p = CmlParams::default();
     if let Some(s) = settings {
-        p.apply_settings(s).map_err(|e| anyhow::anyhow!("sequence.toml: {e}"))?;
+        p.apply_settings(s)
+            .map_err(|e| anyhow::anyhow!("sequence.toml: {e}"))?;
     }
     if let Some(m) = a.median {
         p.frontend.median = m;
@@ -102,7 +103,9 @@ fn params_from(a: &CmlRunArgs, settings: Option<&SequenceSettings>) -> anyhow::R
     if let Some(m) = a.min_area {
         p.blobs.min_area = m;
     }
-    p.frontend.validate().map_err(|e| anyhow::anyhow!("--median/--low/--high: {e}"))?;
+    p.frontend
+        .validate()
+        .map_err(|e| anyhow::anyhow!("--median/--low/--high: {e}"))?;
     p.associator = a.associator;
     p.use_features = !a.no_features;
     p.skew = !a.no_skew;
@@ -115,9 +118,17 @@ fn params_from(a: &CmlRunArgs, settings: Option<&SequenceSettings>) -> anyhow::R
         p.map.noise.sigma_bearing = v.to_radians();
     }
     if let Some(s) = &a.sigma_acc {
-        let v: Vec<f64> = s.split(',').map(|x| x.trim().parse::<f64>()).collect::<Result<_, _>>()
-            .map_err(|_| anyhow::anyhow!("--sigma-acc: '{s}' is not three numbers like 0.01,0.01,0.005"))?;
-        anyhow::ensure!(v.len() == 3 && v.iter().all(|x| x.is_finite() && *x >= 0.0), "--sigma-acc: need three values ≥ 0");
+        let v: Vec<f64> = s
+            .split(',')
+            .map(|x| x.trim().parse::<f64>())
+            .collect::<Result<_, _>>()
+            .map_err(|_| {
+                anyhow::anyhow!("--sigma-acc: '{s}' is not three numbers like 0.01,0.01,0.005")
+            })?;
+        anyhow::ensure!(
+            v.len() == 3 && v.iter().all(|x| x.is_finite() && *x >= 0.0),
+            "--sigma-acc: need three values ≥ 0"
+        );
         p.map.sigma_acc = [v[0], v[1], v[2]];
     }
     if let Some(n) = a.n_scan {
@@ -132,7 +143,9 @@ fn params_from(a: &CmlRunArgs, settings: Option<&SequenceSettings>) -> anyhow::R
 
 fn cml_run(a: CmlRunArgs) -> anyhow::Result<()> {
     let (r, p, backend) = match (&a.sequence, &a.observations) {
-        (Some(_), Some(_)) => anyhow::bail!("give either a sequence folder or --observations, not both"),
+        (Some(_), Some(_)) => {
+            anyhow::bail!("give either a sequence folder or --observations, not both")
+        }
         (None, None) => anyhow::bail!("give a sequence folder or --observations FILE"),
         (Some(dir), None) => {
             anyhow::ensure!(a.odometry.is_none(), "--odometry needs --observations");
@@ -144,14 +157,26 @@ fn cml_run(a: CmlRunArgs) -> anyhow::Result<()> {
             let backend = if fe.on_gpu() { "gpu" } else { "cpu" };
             let pb = progress(seq.len() as u64, "frames");
             let fp = p.frontend;
-            let r = run_sequence(&seq, &p, |img| fe.run(img, &fp, Readback::default()), |_| pb.inc(1))?;
+            let r = run_sequence(
+                &seq,
+                &p,
+                |img| fe.run(img, &fp, Readback::default()),
+                |_| pb.inc(1),
+            )?;
             pb.finish_and_clear();
             (r, p, backend)
         }
         (None, Some(obs)) => {
             let mut p = params_from(&a, None)?;
-            anyhow::ensure!(a.fov_range > 0.0 && a.fov_span > 0.0 && a.fov_span <= 360.0, "--fov-range/--fov-span out of range");
-            p.fov = Some(FieldOfView::sector(0.0, a.fov_range, a.fov_span.to_radians()));
+            anyhow::ensure!(
+                a.fov_range > 0.0 && a.fov_span > 0.0 && a.fov_span <= 360.0,
+                "--fov-range/--fov-span out of range"
+            );
+            p.fov = Some(FieldOfView::sector(
+                0.0,
+                a.fov_range,
+                a.fov_span.to_radians(),
+            ));
             let (mut frames, labels) = read_observations_csv(obs, p.use_features)?;
             if let Some(o) = &a.odometry {
                 read_odometry_csv(o, &mut frames)?;
@@ -220,14 +245,22 @@ pub fn demo(assets: &Path, out: &Path) -> anyhow::Result<String> {
     let settings = SequenceSettings::load(&dir)?;
     let mut p = CmlParams::default();
     if let Some(s) = &settings {
-        p.apply_settings(s).map_err(|e| anyhow::anyhow!("sequence.toml: {e}"))?;
+        p.apply_settings(s)
+            .map_err(|e| anyhow::anyhow!("sequence.toml: {e}"))?;
     }
     let exec = open_exec()?;
     let mut fe = FrontEnd::new(&exec);
     let fp = p.frontend;
-    let r = run_sequence(&seq, &p, |img| fe.run(img, &fp, Readback::default()), |_| {})?;
+    let r = run_sequence(
+        &seq,
+        &p,
+        |img| fe.run(img, &fp, Readback::default()),
+        |_| {},
+    )?;
     write_outputs(&r, out, &p)?;
-    let (e, sig) = r.final_position_error().unwrap_or(([f64::NAN; 2], [f64::NAN; 2]));
+    let (e, sig) = r
+        .final_position_error()
+        .unwrap_or(([f64::NAN; 2], [f64::NAN; 2]));
     Ok(format!(
         "{} frames, {} targets, final error ({:.3}, {:.3}) m vs 1σ ({:.3}, {:.3}), association {:.1} %; map.png, mosaic.png in {}",
         r.frames.len(),

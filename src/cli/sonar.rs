@@ -57,8 +57,11 @@ fn segment(a: SegmentArgs) -> anyhow::Result<()> {
         high: a.high,
         ..Default::default()
     };
-    params.validate().map_err(|e| anyhow::anyhow!("--median/--low/--high: {e}"))?;
-    std::fs::create_dir_all(&a.out).map_err(|e| anyhow::anyhow!("{}: cannot create: {e}", a.out.display()))?;
+    params
+        .validate()
+        .map_err(|e| anyhow::anyhow!("--median/--low/--high: {e}"))?;
+    std::fs::create_dir_all(&a.out)
+        .map_err(|e| anyhow::anyhow!("{}: cannot create: {e}", a.out.display()))?;
     let exec = open_exec()?;
     let mut fe = FrontEnd::new(&exec);
     let opts = BlobOptions {
@@ -80,7 +83,11 @@ fn segment(a: SegmentArgs) -> anyhow::Result<()> {
     let t0 = std::time::Instant::now();
     for p in &inputs {
         let r = segment_file(p, opts, |img| fe.run(img, &params, rb)).and_then(|s| {
-            let base = p.file_stem().and_then(|s| s.to_str()).unwrap_or("frame").to_string();
+            let base = p
+                .file_stem()
+                .and_then(|s| s.to_str())
+                .unwrap_or("frame")
+                .to_string();
             let mut stem = base.clone();
             let mut k = 2;
             while !stems.insert(stem.clone()) {

@@ -148,10 +148,12 @@ impl CmlParams {
             self.frontend.median = m;
         }
         if let Some(l) = &s.low {
-            self.frontend.low = crate::frontend::Level::parse(l).map_err(|e| format!("low: {e}"))?;
+            self.frontend.low =
+                crate::frontend::Level::parse(l).map_err(|e| format!("low: {e}"))?;
         }
         if let Some(h) = &s.high {
-            self.frontend.high = crate::frontend::Level::parse(h).map_err(|e| format!("high: {e}"))?;
+            self.frontend.high =
+                crate::frontend::Level::parse(h).map_err(|e| format!("high: {e}"))?;
         }
         if let Some(a) = s.min_area {
             self.blobs.min_area = a;
@@ -292,7 +294,10 @@ impl CmlResult {
             return None;
         }
         let n = self.innovations.len();
-        Some((self.innovations.iter().map(|i| i.nis).sum::<f64>() / n as f64, n))
+        Some((
+            self.innovations.iter().map(|i| i.nis).sum::<f64>() / n as f64,
+            n,
+        ))
     }
 }
 
@@ -327,8 +332,12 @@ impl Backend {
         tp.use_features = p.use_features && tp.use_features;
         tp.validate().map_err(|e| CmlError::Param(e.to_string()))?;
         let assoc: Box<dyn Associator> = match p.associator {
-            AssociatorKind::Mht => Box::new(Mht::new(map, tp).map_err(|e| CmlError::Param(e.to_string()))?),
-            AssociatorKind::Gnn => Box::new(Gnn::new(map, tp).map_err(|e| CmlError::Param(e.to_string()))?),
+            AssociatorKind::Mht => {
+                Box::new(Mht::new(map, tp).map_err(|e| CmlError::Param(e.to_string()))?)
+            }
+            AssociatorKind::Gnn => {
+                Box::new(Gnn::new(map, tp).map_err(|e| CmlError::Param(e.to_string()))?)
+            }
         };
         Ok(Self {
             assoc,
@@ -379,8 +388,13 @@ impl Backend {
         let map = self.assoc.map();
         let (pose, Pp) = map.pose();
         let v = map.vehicle();
-        let truth_pose = self.truth.as_ref().and_then(|t| t.pose_at(f.t)).map(|p| [p.x, p.y, p.psi]);
-        let pose_nees = truth_pose.and_then(|tp| metrics::pose_nees(map, &nalgebra::Vector3::new(tp[0], tp[1], tp[2])));
+        let truth_pose = self
+            .truth
+            .as_ref()
+            .and_then(|t| t.pose_at(f.t))
+            .map(|p| [p.x, p.y, p.psi]);
+        let pose_nees = truth_pose
+            .and_then(|tp| metrics::pose_nees(map, &nalgebra::Vector3::new(tp[0], tp[1], tp[2])));
         let mut pose_cov = [[0.0; 3]; 3];
         for (r, row) in pose_cov.iter_mut().enumerate() {
             for (c, v) in row.iter_mut().enumerate() {
@@ -483,7 +497,10 @@ fn score(
     committed: &[CommittedFrame],
     confirmed: &HashMap<TrackKey, TargetId>,
 ) -> Option<AssocScore> {
-    if frames.iter().all(|f| f.truth_labels.iter().all(|l| l.is_none())) {
+    if frames
+        .iter()
+        .all(|f| f.truth_labels.iter().all(|l| l.is_none()))
+    {
         return None;
     }
     let by_frame: HashMap<u64, &CommittedFrame> = committed.iter().map(|c| (c.frame, c)).collect();
@@ -494,9 +511,10 @@ fn score(
             .unwrap_or_else(|| f.labels.clone())
             .into_iter()
             .map(|l| match l {
-                Association::NewTarget(k) | Association::Tentative(k) => {
-                    confirmed.get(&k).map(|&id| Association::Target(id)).unwrap_or(l)
-                }
+                Association::NewTarget(k) | Association::Tentative(k) => confirmed
+                    .get(&k)
+                    .map(|&id| Association::Target(id))
+                    .unwrap_or(l),
                 other => other,
             })
             .collect()
@@ -588,7 +606,10 @@ pub fn run_sequence<E: std::fmt::Display>(
     mut progress: impl FnMut(usize),
 ) -> Result<CmlResult, CmlError> {
     let t_all = Instant::now();
-    params.frontend.validate().map_err(|e| CmlError::Param(e.to_string()))?;
+    params
+        .frontend
+        .validate()
+        .map_err(|e| CmlError::Param(e.to_string()))?;
     let mut be = Backend::new(params, seq.truth.clone())?;
     let gaps = seq.gaps();
     let mut timing = StageTiming::default();
@@ -684,7 +705,10 @@ pub fn run_observations(
             if f.t <= p {
                 return Err(CmlError::Input {
                     path: PathBuf::from("observations"),
-                    reason: format!("frame {i}: time {} s is not after {} s (frames must be in time order)", f.t, p),
+                    reason: format!(
+                        "frame {i}: time {} s is not after {} s (frames must be in time order)",
+                        f.t, p
+                    ),
                 });
             }
             dts.push(f.t - p);
@@ -697,7 +721,10 @@ pub fn run_observations(
             path: PathBuf::from("observations"),
             reason: format!("frame {i}: {e}"),
         })?;
-        let labels = truth_labels.get(i).cloned().unwrap_or_else(|| vec![None; f.observations.len()]);
+        let labels = truth_labels
+            .get(i)
+            .cloned()
+            .unwrap_or_else(|| vec![None; f.observations.len()]);
         be.step(
             FrameInput {
                 t: f.t,
@@ -723,7 +750,11 @@ fn gaps_of(dts: &[f64]) -> Vec<usize> {
     let mut s = dts.to_vec();
     s.sort_by(|a, b| a.total_cmp(b));
     let med = s[s.len() / 2];
-    dts.iter().enumerate().filter(|(_, &d)| d > 3.0 * med).map(|(i, _)| i + 1).collect()
+    dts.iter()
+        .enumerate()
+        .filter(|(_, &d)| d > 3.0 * med)
+        .map(|(i, _)| i + 1)
+        .collect()
 }
 
 /// Observation frames of the simulator's observation-level mode, with truth labels.
@@ -735,7 +766,10 @@ pub fn frames_from_sim(
     let mut out = Vec::with_capacity(frames.len());
     let mut labels = Vec::with_capacity(frames.len());
     for (t, rets) in frames {
-        let obs = rets.iter().map(|r| observation(r.x, r.y, r.size, r.phi1, use_features)).collect();
+        let obs = rets
+            .iter()
+            .map(|r| observation(r.x, r.y, r.size, r.phi1, use_features))
+            .collect();
         let mut f = ObservationFrame::new(*t, obs);
         f.fov = Some(fov);
         out.push(f);
@@ -757,7 +791,10 @@ fn read_csv(path: &Path) -> Result<Csv, CmlError> {
         path: path.into(),
         reason: format!("cannot read: {e}"),
     })?;
-    let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty() && !l.trim_start().starts_with('#'));
+    let mut lines = text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty() && !l.trim_start().starts_with('#'));
     let header: Vec<String> = lines
         .next()
         .ok_or_else(|| CmlError::Input {
@@ -792,7 +829,13 @@ impl Csv {
     }
 
     /// Value of column `c` in `row` (None when empty or absent); NaN/∞/garbage is an error.
-    fn num(&self, line: usize, row: &[String], c: Option<usize>, name: &str) -> Result<Option<f64>, CmlError> {
+    fn num(
+        &self,
+        line: usize,
+        row: &[String],
+        c: Option<usize>,
+        name: &str,
+    ) -> Result<Option<f64>, CmlError> {
         let Some(c) = c else { return Ok(None) };
         let s = row.get(c).map(|s| s.as_str()).unwrap_or("");
         if s.is_empty() {
@@ -804,7 +847,9 @@ impl Csv {
             column: name.into(),
             reason,
         };
-        let v: f64 = s.parse().map_err(|_| err(format!("'{s}' is not a number")))?;
+        let v: f64 = s
+            .parse()
+            .map_err(|_| err(format!("'{s}' is not a number")))?;
         if !v.is_finite() {
             return Err(err(format!("{v} is not finite")));
         }
@@ -837,25 +882,29 @@ pub fn read_observations_csv(
     let mut labels: Vec<Vec<Option<usize>>> = Vec::new();
     for (line, row) in &csv.rows {
         let line = *line;
-        let t = csv.num(line, row, ct, "time")?.ok_or_else(|| CmlError::Csv {
-            path: csv.path.clone(),
-            line,
-            column: "time".into(),
-            reason: "empty".into(),
-        })?;
-        let new_frame = match frames.last() {
-            None => true,
-            Some(f) if t > f.t => true,
-            Some(f) if t == f.t => false,
-            Some(f) => {
-                return Err(CmlError::Csv {
+        let t = csv
+            .num(line, row, ct, "time")?
+            .ok_or_else(|| CmlError::Csv {
+                path: csv.path.clone(),
+                line,
+                column: "time".into(),
+                reason: "empty".into(),
+            })?;
+        let new_frame =
+            match frames.last() {
+                None => true,
+                Some(f) if t > f.t => true,
+                Some(f) if t == f.t => false,
+                Some(f) => return Err(CmlError::Csv {
                     path: csv.path.clone(),
                     line,
                     column: "time".into(),
-                    reason: format!("{t} s is before the previous frame's {} s (rows must be in time order)", f.t),
-                })
-            }
-        };
+                    reason: format!(
+                        "{t} s is before the previous frame's {} s (rows must be in time order)",
+                        f.t
+                    ),
+                }),
+            };
         if new_frame {
             frames.push(ObservationFrame::new(t, Vec::new()));
             labels.push(Vec::new());
@@ -876,7 +925,10 @@ pub fn read_observations_csv(
         };
         let mut o = Observation::xy(x, y);
         if use_features {
-            o = o.with_features(csv.num(line, row, cs, "size")?, csv.num(line, row, cp, "phi1")?);
+            o = o.with_features(
+                csv.num(line, row, cs, "size")?,
+                csv.num(line, row, cp, "phi1")?,
+            );
         }
         let (a, b, d) = (
             csv.num(line, row, rxx, "r_xx")?,
@@ -902,7 +954,10 @@ pub fn read_observations_csv(
             R[(3, 3)] = csv.num(line, row, rp, "r_phi1")?.unwrap_or(0.02f64.powi(2));
             o = o.with_R(R);
         }
-        let tl = csv.num(line, row, ctg, "target")?.filter(|v| *v >= 0.0).map(|v| v as usize);
+        let tl = csv
+            .num(line, row, ctg, "target")?
+            .filter(|v| *v >= 0.0)
+            .map(|v| v as usize);
         let k = frames.len() - 1;
         frames[k].observations.push(o);
         labels[k].push(tl);
@@ -951,12 +1006,15 @@ pub fn read_odometry_csv(path: &Path, frames: &mut [ObservationFrame]) -> Result
                 csv.num(line, row, qp, "q_psi")?.unwrap_or(1e-5),
             )),
         };
-        let f = frames.iter_mut().find(|f| (f.t - t).abs() < 1e-3).ok_or_else(|| CmlError::Csv {
-            path: csv.path.clone(),
-            line,
-            column: "time".into(),
-            reason: format!("no observation frame at {t} s"),
-        })?;
+        let f = frames
+            .iter_mut()
+            .find(|f| (f.t - t).abs() < 1e-3)
+            .ok_or_else(|| CmlError::Csv {
+                path: csv.path.clone(),
+                line,
+                column: "time".into(),
+                reason: format!("no observation frame at {t} s"),
+            })?;
         f.odometry = Some(odo);
         n += 1;
     }
@@ -993,7 +1051,11 @@ pub fn map_json(r: &CmlResult) -> String {
     let m = &r.map;
     let v = m.vehicle();
     let Pvv = m.P_vv();
-    let id_truth: HashMap<TargetId, usize> = r.score.as_ref().map(|s| s.id_to_truth.iter().copied().collect()).unwrap_or_default();
+    let id_truth: HashMap<TargetId, usize> = r
+        .score
+        .as_ref()
+        .map(|s| s.id_to_truth.iter().copied().collect())
+        .unwrap_or_default();
     let targets = m
         .targets()
         .map(|e| {
@@ -1019,7 +1081,9 @@ pub fn map_json(r: &CmlResult) -> String {
         frames: r.frames.len(),
         time: r.frames.last().map(|f| f.t).unwrap_or(0.0),
         vehicle: [v[0], v[1], v[2], v[3], v[4], v[5]],
-        vehicle_cov: (0..6).map(|i| (0..6).map(|k| Pvv[(i, k)]).collect()).collect(),
+        vehicle_cov: (0..6)
+            .map(|i| (0..6).map(|k| Pvv[(i, k)]).collect())
+            .collect(),
         targets,
     };
     serde_json::to_string_pretty(&j).unwrap_or_default()
@@ -1097,7 +1161,11 @@ fn save(c: &Canvas, path: &Path) -> Result<(), CmlError> {
 /// Writes `map.json`, `trajectory.csv`, `innovations.csv` and the plots `map.png`,
 /// `error_xy.png` (with ground truth), `innovation.png`, `mosaic.png` (from frames) into
 /// `dir`. Returns the paths written.
-pub fn write_outputs(r: &CmlResult, dir: &Path, params: &CmlParams) -> Result<Vec<PathBuf>, CmlError> {
+pub fn write_outputs(
+    r: &CmlResult,
+    dir: &Path,
+    params: &CmlParams,
+) -> Result<Vec<PathBuf>, CmlError> {
     std::fs::create_dir_all(dir).map_err(|e| CmlError::Write {
         path: dir.into(),
         reason: e.to_string(),
@@ -1135,7 +1203,12 @@ pub fn write_outputs(r: &CmlResult, dir: &Path, params: &CmlParams) -> Result<Ve
 
 /// World-space bounds of the trajectory, the map and the last frame's footprint.
 fn bounds(r: &CmlResult) -> (f64, f64, f64, f64) {
-    let mut b = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    let mut b = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
     let mut add = |x: f64, y: f64| {
         if x.is_finite() && y.is_finite() {
             b.0 = b.0.min(x);
@@ -1156,7 +1229,12 @@ fn bounds(r: &CmlResult) -> (f64, f64, f64, f64) {
         }
     }
     if let Some((_, g, _, pose)) = r.images.last() {
-        for (px, py) in [(0.0, 0.0), (g.width() as f64, 0.0), (0.0, g.height() as f64), (g.width() as f64, g.height() as f64)] {
+        for (px, py) in [
+            (0.0, 0.0),
+            (g.width() as f64, 0.0),
+            (0.0, g.height() as f64),
+            (g.width() as f64, g.height() as f64),
+        ] {
             let z = g.pixel_to_head(px - 0.5, py - 0.5);
             let w = crate::sonar::sim::to_world(*pose, z);
             add(w[0], w[1]);
@@ -1171,7 +1249,14 @@ fn bounds(r: &CmlResult) -> (f64, f64, f64, f64) {
 
 /// Paints frame `img` (geometry `g`, head pose `pose`) into the canvas through the axes
 /// (inverse mapping: every canvas pixel inside the footprint samples the frame).
-fn paint_frame(c: &mut Canvas, ax: &Axes, g: &Geometry, img: &Gray8, pose: [f64; 3], max_blend: bool) {
+fn paint_frame(
+    c: &mut Canvas,
+    ax: &Axes,
+    g: &Geometry,
+    img: &Gray8,
+    pose: [f64; 3],
+    max_blend: bool,
+) {
     let (x0, x1) = (ax.left as i64, (ax.left + ax.w) as i64);
     let (y0, y1) = (ax.top as i64, (ax.top + ax.h) as i64);
     for cy in y0..y1 {
@@ -1200,16 +1285,31 @@ pub fn plot_map(r: &CmlResult) -> Canvas {
     let ax = Axes::new(w, h, a, b, c0, d).equal();
     let mut c = Canvas::new(w, h, WHITE);
     // dark plot area so the sonar frame reads as in the paper
-    c.fill_rect(ax.left as i64, ax.top as i64, (ax.left + ax.w) as i64, (ax.top + ax.h) as i64, [20, 20, 30]);
+    c.fill_rect(
+        ax.left as i64,
+        ax.top as i64,
+        (ax.left + ax.w) as i64,
+        (ax.top + ax.h) as i64,
+        [20, 20, 30],
+    );
     if let Some((_, g, img, _)) = r.images.last() {
         let s = r.map.vehicle();
         paint_frame(&mut c, &ax, g, img, [s[0], s[1], s[2]], false);
     }
     if r.frames.iter().any(|f| f.truth_pose.is_some()) {
-        let tr: Vec<(f64, f64)> = r.frames.iter().filter_map(|f| f.truth_pose).map(|t| (ax.px(t[0]), ax.py(t[1]))).collect();
+        let tr: Vec<(f64, f64)> = r
+            .frames
+            .iter()
+            .filter_map(|f| f.truth_pose)
+            .map(|t| (ax.px(t[0]), ax.py(t[1])))
+            .collect();
         c.polyline(&tr, GREEN);
     }
-    let est: Vec<(f64, f64)> = r.frames.iter().map(|f| (ax.px(f.state[0]), ax.py(f.state[1]))).collect();
+    let est: Vec<(f64, f64)> = r
+        .frames
+        .iter()
+        .map(|f| (ax.px(f.state[0]), ax.py(f.state[1])))
+        .collect();
     c.polyline(&est, draw::YELLOW);
     if let Some(t) = &r.truth {
         for tt in &t.targets {
@@ -1224,23 +1324,62 @@ pub fn plot_map(r: &CmlResult) -> Canvas {
         let (sa, sb, ang) = draw::cov_axes(cov);
         // y axis flips in image space: negate the angle; at least 3 px so it is visible
         let sc = ax.scale();
-        c.ellipse(x, y, (2.0 * sa * sc).max(3.0), (2.0 * sb * sc).max(3.0), -ang, palette(k));
-        c.text(x as i64 + 5, y as i64 - 10, &e.id.to_string(), 1, palette(k));
+        c.ellipse(
+            x,
+            y,
+            (2.0 * sa * sc).max(3.0),
+            (2.0 * sb * sc).max(3.0),
+            -ang,
+            palette(k),
+        );
+        c.text(
+            x as i64 + 5,
+            y as i64 - 10,
+            &e.id.to_string(),
+            1,
+            palette(k),
+        );
     }
     if let Some(f) = r.frames.last() {
         let (x, y, psi) = (ax.px(f.state[0]), ax.py(f.state[1]), f.state[2]);
         c.fill_circle(x, y, 3.0, RED);
         c.line(x, y, x + 15.0 * psi.cos(), y - 15.0 * psi.sin(), RED);
-        let cov = [[f.pose_cov[0][0], f.pose_cov[0][1]], [f.pose_cov[1][0], f.pose_cov[1][1]]];
+        let cov = [
+            [f.pose_cov[0][0], f.pose_cov[0][1]],
+            [f.pose_cov[1][0], f.pose_cov[1][1]],
+        ];
         let (sa, sb, ang) = draw::cov_axes(cov);
         let sc = ax.scale();
-        c.ellipse(x, y, (2.0 * sa * sc).max(2.0), (2.0 * sb * sc).max(2.0), -ang, RED);
+        c.ellipse(
+            x,
+            y,
+            (2.0 * sa * sc).max(2.0),
+            (2.0 * sb * sc).max(2.0),
+            -ang,
+            RED,
+        );
     }
-    ax.draw_frame(&mut c, "x (m)", "y (m)", &format!("CML map ({}): targets with 2 sigma, trajectory", r.associator));
+    ax.draw_frame(
+        &mut c,
+        "x (m)",
+        "y (m)",
+        &format!(
+            "CML map ({}): targets with 2 sigma, trajectory",
+            r.associator
+        ),
+    );
     c
 }
 
-fn series_plot(title: &str, ylabel: &str, t: &[f64], v: &[f64], sig: &[f64], w: usize, h: usize) -> Canvas {
+fn series_plot(
+    title: &str,
+    ylabel: &str,
+    t: &[f64],
+    v: &[f64],
+    sig: &[f64],
+    w: usize,
+    h: usize,
+) -> Canvas {
     let mut c = Canvas::new(w, h, WHITE);
     let lim = v
         .iter()
@@ -1249,14 +1388,29 @@ fn series_plot(title: &str, ylabel: &str, t: &[f64], v: &[f64], sig: &[f64], w: 
         .filter(|x| x.is_finite())
         .fold(1e-6, f64::max)
         * 1.15;
-    let (t0, t1) = (t.first().copied().unwrap_or(0.0), t.last().copied().unwrap_or(1.0));
+    let (t0, t1) = (
+        t.first().copied().unwrap_or(0.0),
+        t.last().copied().unwrap_or(1.0),
+    );
     let ax = Axes::new(w, h, t0, t1, -lim, lim);
     c.line(ax.px(t0), ax.py(0.0), ax.px(t1), ax.py(0.0), GRAY);
-    let up: Vec<(f64, f64)> = t.iter().zip(sig).map(|(a, s)| (ax.px(*a), ax.py(*s))).collect();
-    let dn: Vec<(f64, f64)> = t.iter().zip(sig).map(|(a, s)| (ax.px(*a), ax.py(-*s))).collect();
+    let up: Vec<(f64, f64)> = t
+        .iter()
+        .zip(sig)
+        .map(|(a, s)| (ax.px(*a), ax.py(*s)))
+        .collect();
+    let dn: Vec<(f64, f64)> = t
+        .iter()
+        .zip(sig)
+        .map(|(a, s)| (ax.px(*a), ax.py(-*s)))
+        .collect();
     c.polyline(&up, RED);
     c.polyline(&dn, RED);
-    let line: Vec<(f64, f64)> = t.iter().zip(v).map(|(a, b)| (ax.px(*a), ax.py(*b))).collect();
+    let line: Vec<(f64, f64)> = t
+        .iter()
+        .zip(v)
+        .map(|(a, b)| (ax.px(*a), ax.py(*b)))
+        .collect();
     if line.len() > 150 {
         c.polyline(&line, BLUE);
     } else {
@@ -1290,14 +1444,32 @@ pub fn plot_errors(r: &CmlResult) -> Canvas {
     let t: Vec<f64> = fs.iter().map(|f| f.t).collect();
     let mk = |k: usize| -> (Vec<f64>, Vec<f64>) {
         (
-            fs.iter().map(|f| f.state[k] - f.truth_pose.map(|p| p[k]).unwrap_or(0.0)).collect(),
+            fs.iter()
+                .map(|f| f.state[k] - f.truth_pose.map(|p| p[k]).unwrap_or(0.0))
+                .collect(),
             fs.iter().map(|f| f.pose_cov[k][k].sqrt()).collect(),
         )
     };
     let (ex, sx) = mk(0);
     let (ey, sy) = mk(1);
-    let a = series_plot("X error (blue) and +-1 sigma (red)", "m", &t, &ex, &sx, 720, 300);
-    let b = series_plot("Y error (blue) and +-1 sigma (red)", "m", &t, &ey, &sy, 720, 300);
+    let a = series_plot(
+        "X error (blue) and +-1 sigma (red)",
+        "m",
+        &t,
+        &ex,
+        &sx,
+        720,
+        300,
+    );
+    let b = series_plot(
+        "Y error (blue) and +-1 sigma (red)",
+        "m",
+        &t,
+        &ey,
+        &sy,
+        720,
+        300,
+    );
     stack(&a, &b)
 }
 
@@ -1309,7 +1481,9 @@ pub fn plot_innovation(r: &CmlResult, target: Option<TargetId>) -> Option<Canvas
         for i in &r.innovations {
             *n.entry(i.target).or_default() += 1;
         }
-        n.into_iter().max_by_key(|&(id, k)| (k, std::cmp::Reverse(id))).map(|(id, _)| id)
+        n.into_iter()
+            .max_by_key(|&(id, k)| (k, std::cmp::Reverse(id)))
+            .map(|(id, _)| id)
     })?;
     let is: Vec<&InnovationRecord> = r.innovations.iter().filter(|i| i.target == id).collect();
     if is.is_empty() {
@@ -1343,7 +1517,12 @@ pub fn plot_mosaic(r: &CmlResult) -> Canvas {
     let (w, h) = (720, 640);
     let (mut a, mut b, mut c0, mut d) = bounds(r);
     for (_, g, _, pose) in &r.images {
-        for (px, py) in [(0.0, 0.0), (g.width() as f64, g.height() as f64), (0.0, g.height() as f64), (g.width() as f64, 0.0)] {
+        for (px, py) in [
+            (0.0, 0.0),
+            (g.width() as f64, g.height() as f64),
+            (0.0, g.height() as f64),
+            (g.width() as f64, 0.0),
+        ] {
             let wpt = crate::sonar::sim::to_world(*pose, g.pixel_to_head(px - 0.5, py - 0.5));
             a = a.min(wpt[0]);
             b = b.max(wpt[0]);
@@ -1353,17 +1532,35 @@ pub fn plot_mosaic(r: &CmlResult) -> Canvas {
     }
     let ax = Axes::new(w, h, a, b, c0, d).equal();
     let mut c = Canvas::new(w, h, WHITE);
-    c.fill_rect(ax.left as i64, ax.top as i64, (ax.left + ax.w) as i64, (ax.top + ax.h) as i64, BLACK);
+    c.fill_rect(
+        ax.left as i64,
+        ax.top as i64,
+        (ax.left + ax.w) as i64,
+        (ax.top + ax.h) as i64,
+        BLACK,
+    );
     for (_, g, img, pose) in &r.images {
         paint_frame(&mut c, &ax, g, img, *pose, true);
     }
-    let est: Vec<(f64, f64)> = r.frames.iter().map(|f| (ax.px(f.state[0]), ax.py(f.state[1]))).collect();
+    let est: Vec<(f64, f64)> = r
+        .frames
+        .iter()
+        .map(|f| (ax.px(f.state[0]), ax.py(f.state[1])))
+        .collect();
     c.polyline(&est, draw::YELLOW);
     for (k, e) in r.map.targets().enumerate() {
         let (x, y) = (ax.px(e.x[0]), ax.py(e.x[1]));
         c.circle(x, y, 4.0, palette(k));
     }
-    ax.draw_frame(&mut c, "x (m)", "y (m)", &format!("mosaic of {} frames placed by the estimated poses", r.images.len()));
+    ax.draw_frame(
+        &mut c,
+        "x (m)",
+        "y (m)",
+        &format!(
+            "mosaic of {} frames placed by the estimated poses",
+            r.images.len()
+        ),
+    );
     c
 }
 
@@ -1393,7 +1590,10 @@ mod tests {
         assert!(e.contains("obs.csv") && e.contains("`x`"), "{e}");
         std::fs::write(&p, "time,x,y\n0,1,2\n0.5,NaN,2\n").unwrap();
         let e = read_observations_csv(&p, true).unwrap_err().to_string();
-        assert!(e.contains("obs.csv:3") && e.contains("`x`") && e.contains("not finite"), "{e}");
+        assert!(
+            e.contains("obs.csv:3") && e.contains("`x`") && e.contains("not finite"),
+            "{e}"
+        );
         std::fs::write(&p, "time,x,y\n1,1,2\n0.5,1,2\n").unwrap();
         let e = read_observations_csv(&p, true).unwrap_err().to_string();
         assert!(e.contains("obs.csv:3") && e.contains("time order"), "{e}");
@@ -1410,7 +1610,10 @@ mod tests {
         assert!(e.contains("odo.csv") && e.contains("dpsi"), "{e}");
         std::fs::write(&o, "time,dx,dy,dpsi\n0.5,0.1,0,0\n7,0,0,0\n").unwrap();
         let e = read_odometry_csv(&o, &mut f2).unwrap_err().to_string();
-        assert!(e.contains("odo.csv:3") && e.contains("no observation frame"), "{e}");
+        assert!(
+            e.contains("odo.csv:3") && e.contains("no observation frame"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -1431,20 +1634,29 @@ mod tests {
         let s = r.score.as_ref().unwrap();
         assert!(s.accuracy > 0.95, "{s:?}");
         let (e, sig) = r.final_position_error().unwrap();
-        assert!(e[0].abs() < 3.0 * sig[0] + 1e-3 && e[1].abs() < 3.0 * sig[1] + 1e-3, "{e:?} {sig:?}");
+        assert!(
+            e[0].abs() < 3.0 * sig[0] + 1e-3 && e[1].abs() < 3.0 * sig[1] + 1e-3,
+            "{e:?} {sig:?}"
+        );
         // Outputs render.
         let d = tmp("out");
         let files = write_outputs(&r, &d, &p).unwrap();
         assert!(files.iter().any(|f| f.ends_with("error_xy.png")));
-        let js: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("map.json")).unwrap()).unwrap();
+        let js: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(d.join("map.json")).unwrap()).unwrap();
         assert_eq!(js["targets"].as_array().unwrap().len(), 2);
         assert_eq!(js["vehicle_cov"].as_array().unwrap().len(), 6);
     }
 
     #[test]
     fn out_of_order_frames_are_an_error() {
-        let f = vec![ObservationFrame::new(1.0, vec![]), ObservationFrame::new(0.5, vec![])];
-        let e = run_observations(&f, &[], None, &CmlParams::default(), |_| {}).unwrap_err().to_string();
+        let f = vec![
+            ObservationFrame::new(1.0, vec![]),
+            ObservationFrame::new(0.5, vec![]),
+        ];
+        let e = run_observations(&f, &[], None, &CmlParams::default(), |_| {})
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("time order"), "{e}");
     }
 }

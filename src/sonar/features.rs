@@ -252,7 +252,10 @@ mod tests {
         assert_eq!(b.centroid_px, [11.0, 20.5]);
         // μ20 = 2·(1+0+1) = 4, μ02 = 3·(¼+¼) = 1.5; φ1 = (4 + 1.5)/36.
         assert!((b.phi1_px - 5.5 / 36.0).abs() < 1e-15, "{}", b.phi1_px);
-        assert!((b.phi1 - b.phi1_px).abs() < 1e-12, "metric φ1 on a unit grid equals pixel φ1");
+        assert!(
+            (b.phi1 - b.phi1_px).abs() < 1e-12,
+            "metric φ1 on a unit grid equals pixel φ1"
+        );
         assert!((b.area_m2 - 6.0).abs() < 1e-12);
         assert_eq!(b.bbox, [10, 20, 12, 21]);
         assert_eq!(b.root, 20 * 64 + 10);
@@ -294,10 +297,18 @@ mod tests {
             }
             let c = component_from_pixels(&px, p.beams);
             let b = blob_of(&c, &g).unwrap();
-            assert!((b.pos[0] - cx).abs() < 0.03 && (b.pos[1] - cy).abs() < 0.03, "{:?}", b.pos);
+            assert!(
+                (b.pos[0] - cx).abs() < 0.03 && (b.pos[1] - cy).abs() < 0.03,
+                "{:?}",
+                b.pos
+            );
             // Area ≈ π·0.09 within a few % (pixel discretisation).
             let a = std::f64::consts::PI * 0.09;
-            assert!((b.area_m2 - a).abs() / a < 0.08, "area {} vs {a}", b.area_m2);
+            assert!(
+                (b.area_m2 - a).abs() / a < 0.08,
+                "area {} vs {a}",
+                b.area_m2
+            );
             phis.push(b.phi1);
             phis_px.push(b.phi1_px);
         }
@@ -305,7 +316,10 @@ mod tests {
         for &f in &phis {
             assert!((f - target).abs() < 0.02, "{phis:?}");
         }
-        assert!((phis_px[0] - phis_px[1]).abs() > 0.02, "pixel φ1 is range dependent: {phis_px:?}");
+        assert!(
+            (phis_px[0] - phis_px[1]).abs() > 0.02,
+            "pixel φ1 is range dependent: {phis_px:?}"
+        );
     }
 
     #[test]
@@ -315,18 +329,25 @@ mod tests {
         let px = rect_pixels(4, 10, 5, 7, 50);
         let c = component_from_pixels(&px, 30);
         let b = blob_of(&c, &g).unwrap();
-        let direct: f64 = px.iter().map(|&(x, y, _)| g.cell_area(x as f64, y as f64)).sum();
-        assert!((b.area_m2 - direct).abs() < 1e-12, "{} vs {direct}", b.area_m2);
+        let direct: f64 = px
+            .iter()
+            .map(|&(x, y, _)| g.cell_area(x as f64, y as f64))
+            .sum();
+        assert!(
+            (b.area_m2 - direct).abs() < 1e-12,
+            "{} vs {direct}",
+            b.area_m2
+        );
     }
 
     #[test]
     fn border_components_are_dropped_and_ids_renumbered() {
         let g = Geometry::pixels(16, 16);
         let cs = vec![
-            component_from_pixels(&rect_pixels(0, 3, 2, 2, 9), 16),   // left border
-            component_from_pixels(&rect_pixels(5, 5, 2, 2, 9), 16),   // inside
+            component_from_pixels(&rect_pixels(0, 3, 2, 2, 9), 16), // left border
+            component_from_pixels(&rect_pixels(5, 5, 2, 2, 9), 16), // inside
             component_from_pixels(&rect_pixels(14, 14, 2, 2, 9), 16), // bottom-right border
-            component_from_pixels(&rect_pixels(9, 1, 1, 1, 9), 16),   // inside, 1 px
+            component_from_pixels(&rect_pixels(9, 1, 1, 1, 9), 16), // inside, 1 px
         ];
         let bs = blob_features(&cs, &g, BlobOptions::default());
         assert_eq!(bs.len(), 2);
@@ -341,7 +362,10 @@ mod tests {
             },
         );
         assert_eq!(keep.len(), 3);
-        assert_eq!(blob_csv_row(&bs[0]).split(',').count(), BLOB_CSV_HEADER.split(',').count());
+        assert_eq!(
+            blob_csv_row(&bs[0]).split(',').count(),
+            BLOB_CSV_HEADER.split(',').count()
+        );
     }
 
     #[test]

@@ -80,7 +80,9 @@ pub enum SonarError {
     },
     #[error("{path}: field `sensor`: unknown sensor kind '{value}' (expected mechanical, multibeam or sidescan)")]
     UnknownSensor { path: PathBuf, value: String },
-    #[error("{path}: field `geometry.kind`: unknown geometry '{value}' (expected polar or sidescan)")]
+    #[error(
+        "{path}: field `geometry.kind`: unknown geometry '{value}' (expected polar or sidescan)"
+    )]
     UnknownGeometry { path: PathBuf, value: String },
     #[error("{path}: image {image} is {width}x{height} but the sidecar says {field} = {expected}")]
     SizeMismatch {
@@ -187,7 +189,13 @@ pub enum Geometry {
 
 impl Polar {
     /// A sector of `span` radians centred on the heading.
-    pub fn sector(range_min: f64, range_max: f64, span: f64, beams: usize, range_bins: usize) -> Self {
+    pub fn sector(
+        range_min: f64,
+        range_max: f64,
+        span: f64,
+        beams: usize,
+        range_bins: usize,
+    ) -> Self {
         Self {
             range_min,
             range_max,
@@ -326,7 +334,11 @@ impl Geometry {
             Geometry::SideScan(s) => {
                 let slant = s.range_offset + (px + 0.5) * s.sample_spacing;
                 let g = ground(slant, s.altitude);
-                let dg = if g > 0.0 { slant / g * s.sample_spacing } else { 0.0 };
+                let dg = if g > 0.0 {
+                    slant / g * s.sample_spacing
+                } else {
+                    0.0
+                };
                 let dy = match s.side {
                     Side::Port => dg,
                     Side::Starboard => -dg,
@@ -353,7 +365,10 @@ impl Geometry {
     pub fn max_range(&self) -> f64 {
         match self {
             Geometry::Polar(p) => p.range_max,
-            Geometry::SideScan(s) => ground(s.range_offset + s.samples as f64 * s.sample_spacing, s.altitude),
+            Geometry::SideScan(s) => ground(
+                s.range_offset + s.samples as f64 * s.sample_spacing,
+                s.altitude,
+            ),
         }
     }
 }
@@ -446,21 +461,33 @@ impl FrameMeta {
         };
         if let Some(v) = raw.version {
             if v != 1 {
-                return Err(field("version", format!("version {v} is not supported (expected 1)")));
+                return Err(field(
+                    "version",
+                    format!("version {v} is not supported (expected 1)"),
+                ));
             }
         }
-        let time = raw.time.ok_or(SonarError::Missing { path: p(), field: "time" })?;
+        let time = raw.time.ok_or(SonarError::Missing {
+            path: p(),
+            field: "time",
+        })?;
         if !time.is_finite() {
             return Err(field("time", format!("{time} is not a finite number")));
         }
-        let sensor_s = raw.sensor.ok_or(SonarError::Missing { path: p(), field: "sensor" })?;
+        let sensor_s = raw.sensor.ok_or(SonarError::Missing {
+            path: p(),
+            field: "sensor",
+        })?;
         let sensor = Sensor::parse(&sensor_s).ok_or(SonarError::UnknownSensor {
             path: p(),
             value: sensor_s.clone(),
         })?;
         let scan_duration = raw.scan_duration.unwrap_or(0.0);
         if !(scan_duration.is_finite() && scan_duration >= 0.0) {
-            return Err(field("scan_duration", format!("{scan_duration} must be a finite number ≥ 0")));
+            return Err(field(
+                "scan_duration",
+                format!("{scan_duration} must be a finite number ≥ 0"),
+            ));
         }
         let g = raw.geometry.ok_or(SonarError::Missing {
             path: p(),
@@ -471,7 +498,10 @@ impl FrameMeta {
             field: "geometry.kind",
         })?;
         let req_f = |v: Option<f64>, name: &'static str| -> Result<f64, SonarError> {
-            let v = v.ok_or(SonarError::Missing { path: p(), field: name })?;
+            let v = v.ok_or(SonarError::Missing {
+                path: p(),
+                field: name,
+            })?;
             if !v.is_finite() {
                 return Err(field(name, format!("{v} is not a finite number")));
             }
@@ -485,9 +515,15 @@ impl FrameMeta {
             }
         };
         let req_n = |v: Option<i64>, name: &'static str| -> Result<usize, SonarError> {
-            let v = v.ok_or(SonarError::Missing { path: p(), field: name })?;
+            let v = v.ok_or(SonarError::Missing {
+                path: p(),
+                field: name,
+            })?;
             if v < 1 || v as usize > crate::image::MAX_SIDE {
-                return Err(field(name, format!("{v} must be between 1 and {}", crate::image::MAX_SIDE)));
+                return Err(field(
+                    name,
+                    format!("{v} must be between 1 and {}", crate::image::MAX_SIDE),
+                ));
             }
             Ok(v as usize)
         };
@@ -496,7 +532,10 @@ impl FrameMeta {
                 let range_min = req_f(g.range_min, "geometry.range_min")?;
                 let range_max = req_f(g.range_max, "geometry.range_max")?;
                 if range_min < 0.0 {
-                    return Err(field("geometry.range_min", format!("{range_min} m is negative")));
+                    return Err(field(
+                        "geometry.range_min",
+                        format!("{range_min} m is negative"),
+                    ));
                 }
                 if range_max <= range_min {
                     return Err(field(
@@ -525,26 +564,41 @@ impl FrameMeta {
             "sidescan" | "side-scan" | "side_scan" => {
                 let sample_spacing = req_f(g.sample_spacing, "geometry.sample_spacing")?;
                 if sample_spacing <= 0.0 {
-                    return Err(field("geometry.sample_spacing", format!("{sample_spacing} m must be > 0")));
+                    return Err(field(
+                        "geometry.sample_spacing",
+                        format!("{sample_spacing} m must be > 0"),
+                    ));
                 }
                 let ping_spacing = req_f(g.ping_spacing, "geometry.ping_spacing")?;
                 if ping_spacing <= 0.0 {
-                    return Err(field("geometry.ping_spacing", format!("{ping_spacing} m must be > 0")));
+                    return Err(field(
+                        "geometry.ping_spacing",
+                        format!("{ping_spacing} m must be > 0"),
+                    ));
                 }
                 let range_offset = opt_f(g.range_offset, "geometry.range_offset", 0.0)?;
                 if range_offset < 0.0 {
-                    return Err(field("geometry.range_offset", format!("{range_offset} m is negative")));
+                    return Err(field(
+                        "geometry.range_offset",
+                        format!("{range_offset} m is negative"),
+                    ));
                 }
                 let altitude = opt_f(g.altitude, "geometry.altitude", 0.0)?;
                 if altitude < 0.0 {
-                    return Err(field("geometry.altitude", format!("{altitude} m is negative")));
+                    return Err(field(
+                        "geometry.altitude",
+                        format!("{altitude} m is negative"),
+                    ));
                 }
                 let side = match g.side.as_deref().map(|s| s.trim().to_ascii_lowercase()) {
                     None => Side::Port,
                     Some(s) if s == "port" => Side::Port,
                     Some(s) if s == "starboard" => Side::Starboard,
                     Some(s) => {
-                        return Err(field("geometry.side", format!("'{s}' is neither port nor starboard")))
+                        return Err(field(
+                            "geometry.side",
+                            format!("'{s}' is neither port nor starboard"),
+                        ))
                     }
                 };
                 Geometry::SideScan(SideScan {
@@ -557,7 +611,12 @@ impl FrameMeta {
                     side,
                 })
             }
-            _ => return Err(SonarError::UnknownGeometry { path: p(), value: kind }),
+            _ => {
+                return Err(SonarError::UnknownGeometry {
+                    path: p(),
+                    value: kind,
+                })
+            }
         };
         let needs_polar = sensor != Sensor::SideScan;
         if needs_polar != matches!(geometry, Geometry::Polar(_)) {
@@ -683,7 +742,10 @@ impl Frame {
         } else if let Some(name) = &meta.image {
             dir.join(name)
         } else {
-            let found = IMAGE_EXTS.iter().map(|e| sidecar.with_extension(e)).find(|p| p.exists());
+            let found = IMAGE_EXTS
+                .iter()
+                .map(|e| sidecar.with_extension(e))
+                .find(|p| p.exists());
             found.ok_or_else(|| SonarError::NoImage {
                 path: sidecar.clone(),
                 tried: IMAGE_EXTS.map(|e| format!("*.{e}")).join(", "),
@@ -724,7 +786,12 @@ impl Frame {
         Ok((Self::load(path)?, false))
     }
 
-    fn check_size(meta: &FrameMeta, image: &Gray8, sidecar: &Path, image_path: &Path) -> Result<(), SonarError> {
+    fn check_size(
+        meta: &FrameMeta,
+        image: &Gray8,
+        sidecar: &Path,
+        image_path: &Path,
+    ) -> Result<(), SonarError> {
         let (fw, fh) = match meta.geometry {
             Geometry::Polar(_) => ("geometry.beams", "geometry.range_bins"),
             Geometry::SideScan(_) => ("geometry.samples", "geometry.pings"),
@@ -747,7 +814,12 @@ impl Frame {
     }
 
     /// Writes `<dir>/<stem>.png` and `<dir>/<stem>.toml` (the sidecar's `image` field is set).
-    pub fn save(meta: &FrameMeta, image: &Gray8, dir: &Path, stem: &str) -> Result<PathBuf, SonarError> {
+    pub fn save(
+        meta: &FrameMeta,
+        image: &Gray8,
+        dir: &Path,
+        stem: &str,
+    ) -> Result<PathBuf, SonarError> {
         let png = format!("{stem}.png");
         image.save(dir.join(&png))?;
         let mut m = meta.clone();
@@ -815,7 +887,10 @@ impl Truth {
             }
         }
         for (i, p) in t.targets.iter().enumerate() {
-            if ![p.x, p.y, p.size, p.phi1, p.radius].iter().all(|v| v.is_finite()) {
+            if ![p.x, p.y, p.size, p.phi1, p.radius]
+                .iter()
+                .all(|v| v.is_finite())
+            {
                 return Err(SonarError::Truth {
                     path: path.into(),
                     reason: format!("targets[{i}] has a non-finite value"),
@@ -842,12 +917,18 @@ impl Truth {
         if ps.is_empty() || time < ps[0].time - 1e-9 || time > ps[ps.len() - 1].time + 1e-9 {
             return None;
         }
-        let k = ps.partition_point(|p| p.time <= time).clamp(1, ps.len().max(1));
+        let k = ps
+            .partition_point(|p| p.time <= time)
+            .clamp(1, ps.len().max(1));
         if ps.len() == 1 || k >= ps.len() {
             return Some(ps[ps.len() - 1]);
         }
         let (a, b) = (ps[k - 1], ps[k]);
-        let u = if b.time > a.time { (time - a.time) / (b.time - a.time) } else { 0.0 };
+        let u = if b.time > a.time {
+            (time - a.time) / (b.time - a.time)
+        } else {
+            0.0
+        };
         Some(TruthPose {
             time,
             x: a.x + u * (b.x - a.x),
@@ -899,7 +980,11 @@ impl Sequence {
             frames.push((p, m));
         }
         let tp = dir.join("truth.json");
-        let truth = if tp.exists() { Some(Truth::load(&tp)?) } else { None };
+        let truth = if tp.exists() {
+            Some(Truth::load(&tp)?)
+        } else {
+            None
+        };
         Ok(Self {
             dir: dir.into(),
             frames,
@@ -926,7 +1011,11 @@ impl Sequence {
         if self.frames.len() < 3 {
             return Vec::new();
         }
-        let mut dts: Vec<f64> = self.frames.windows(2).map(|w| w[1].1.time - w[0].1.time).collect();
+        let mut dts: Vec<f64> = self
+            .frames
+            .windows(2)
+            .map(|w| w[1].1.time - w[0].1.time)
+            .collect();
         let orig = dts.clone();
         dts.sort_by(|a, b| a.total_cmp(b));
         let med = dts[dts.len() / 2];
@@ -975,18 +1064,24 @@ range_bins = 100
         for &(px, py) in &[(0.0, 0.0), (12.3, 45.6), (59.0, 99.0)] {
             let [x, y] = g.pixel_to_head(px, py);
             let q = g.head_to_pixel(x, y).unwrap();
-            assert!((q[0] - px).abs() < 1e-9 && (q[1] - py).abs() < 1e-9, "{q:?}");
+            assert!(
+                (q[0] - px).abs() < 1e-9 && (q[1] - py).abs() < 1e-9,
+                "{q:?}"
+            );
         }
         assert!(g.head_to_pixel(-1.0, 0.0).is_none()); // behind
         assert!(g.head_to_pixel(11.0, 0.0).is_none()); // beyond range
-        // Cell area r·Δr·Δθ, and the cells tile the sector: Σ = ½ Δθ_total (R² − r²).
+                                                       // Cell area r·Δr·Δθ, and the cells tile the sector: Σ = ½ Δθ_total (R² − r²).
         let a = g.cell_area(0.0, 49.0);
         assert!((a - 4.95 * 0.1 * (std::f64::consts::FRAC_PI_2 / 60.0)).abs() < 1e-12);
         let mut total = 0.0;
         for j in 0..100 {
             total += 60.0 * g.cell_area(0.0, j as f64);
         }
-        assert!((total - 0.5 * std::f64::consts::FRAC_PI_2 * 100.0).abs() < 1e-9, "{total}");
+        assert!(
+            (total - 0.5 * std::f64::consts::FRAC_PI_2 * 100.0).abs() < 1e-9,
+            "{total}"
+        );
         // Jacobian against finite differences.
         let jac = g.jacobian(20.0, 30.0);
         let h = 1e-6;
@@ -1015,34 +1110,63 @@ side = "starboard"
         let m = FrameMeta::parse(t, Path::new("s.toml")).unwrap();
         let g = m.geometry;
         let [x, y] = g.pixel_to_head(9.0, 10.0);
-        assert!((x - 2.0).abs() < 1e-12 && (y + 0.95).abs() < 1e-12, "{x} {y}");
+        assert!(
+            (x - 2.0).abs() < 1e-12 && (y + 0.95).abs() < 1e-12,
+            "{x} {y}"
+        );
         assert!((g.cell_area(3.0, 7.0) - 0.02).abs() < 1e-12);
         let q = g.head_to_pixel(x, y).unwrap();
         assert!((q[0] - 9.0).abs() < 1e-9 && (q[1] - 10.0).abs() < 1e-9);
         assert!(g.head_to_pixel(2.0, 0.5).is_none()); // port side of a starboard channel
-        // Round trip through the writer.
+                                                      // Round trip through the writer.
         let back = FrameMeta::parse(&m.to_toml(), Path::new("s2.toml")).unwrap();
         assert_eq!(back, m);
     }
 
     fn expect_err(text: &str, needle: &str) {
-        let e = FrameMeta::parse(text, Path::new("bad/frame_7.toml")).unwrap_err().to_string();
+        let e = FrameMeta::parse(text, Path::new("bad/frame_7.toml"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("frame_7.toml"), "{e}");
         assert!(e.contains(needle), "expected '{needle}' in: {e}");
     }
 
     #[test]
     fn bad_sidecars_name_file_and_field() {
-        expect_err(&POLAR.replace("range_min = 0.0", "range_min = -1.0"), "geometry.range_min");
-        expect_err(&POLAR.replace("range_max = 10.0", "range_max = nan"), "geometry.range_max");
+        expect_err(
+            &POLAR.replace("range_min = 0.0", "range_min = -1.0"),
+            "geometry.range_min",
+        );
+        expect_err(
+            &POLAR.replace("range_max = 10.0", "range_max = nan"),
+            "geometry.range_max",
+        );
         expect_err(&POLAR.replace("time = 2.0", "time = nan"), "`time`");
         expect_err(&POLAR.replace("time = 2.0\n", ""), "`time` is missing");
-        expect_err(&POLAR.replace("\"multibeam\"", "\"laser\""), "unknown sensor kind 'laser'");
-        expect_err(&POLAR.replace("\"multibeam\"", "\"sidescan\""), "geometry.kind");
+        expect_err(
+            &POLAR.replace("\"multibeam\"", "\"laser\""),
+            "unknown sensor kind 'laser'",
+        );
+        expect_err(
+            &POLAR.replace("\"multibeam\"", "\"sidescan\""),
+            "geometry.kind",
+        );
         expect_err(&POLAR.replace("beams = 60", "beams = 0"), "geometry.beams");
-        expect_err(&POLAR.replace("beams = 60", "beams = \"many\""), "frame_7.toml");
-        expect_err(&POLAR.replace("bearing_end = -0.7853981633974483", "bearing_end = 0.7853981633974483"), "bearing span");
-        expect_err(&POLAR.replace("kind = \"polar\"", "kind = \"conic\""), "geometry.kind");
+        expect_err(
+            &POLAR.replace("beams = 60", "beams = \"many\""),
+            "frame_7.toml",
+        );
+        expect_err(
+            &POLAR.replace(
+                "bearing_end = -0.7853981633974483",
+                "bearing_end = 0.7853981633974483",
+            ),
+            "bearing span",
+        );
+        expect_err(
+            &POLAR.replace("kind = \"polar\"", "kind = \"conic\""),
+            "geometry.kind",
+        );
         expect_err(&format!("{POLAR}\ncolour = 3\n"), "frame_7.toml");
         expect_err("this is = = not toml", "frame_7.toml");
     }
@@ -1053,7 +1177,10 @@ side = "starboard"
         let meta = FrameMeta::parse(POLAR, Path::new("x")).unwrap();
         let img = Gray8::new(60, 100).unwrap();
         for (i, t) in [0.0, 0.2, 0.4, 2.0].iter().enumerate() {
-            let m = FrameMeta { time: *t, ..meta.clone() };
+            let m = FrameMeta {
+                time: *t,
+                ..meta.clone()
+            };
             Frame::save(&m, &img, &d, &format!("f{i:03}")).unwrap();
         }
         let s = Sequence::open(&d).unwrap();
@@ -1063,15 +1190,24 @@ side = "starboard"
         assert_eq!(f.meta.time, 0.4);
         assert_eq!(Frame::load(&d.join("f002.png")).unwrap().meta.time, 0.4);
         // Image that does not match the sidecar.
-        Gray8::new(61, 100).unwrap().save(d.join("f001.png")).unwrap();
+        Gray8::new(61, 100)
+            .unwrap()
+            .save(d.join("f001.png"))
+            .unwrap();
         let e = Frame::load(&d.join("f001.toml")).unwrap_err().to_string();
-        assert!(e.contains("f001.toml") && e.contains("geometry.beams") && e.contains("61x100"), "{e}");
+        assert!(
+            e.contains("f001.toml") && e.contains("geometry.beams") && e.contains("61x100"),
+            "{e}"
+        );
         // Truncated image.
         std::fs::write(d.join("f000.png"), b"\x89PNG\r\n").unwrap();
         let e = Frame::load(&d.join("f000.toml")).unwrap_err().to_string();
         assert!(e.contains("f000.png"), "{e}");
         // Out of time order.
-        let m = FrameMeta { time: 0.1, ..meta.clone() };
+        let m = FrameMeta {
+            time: 0.1,
+            ..meta.clone()
+        };
         Frame::save(&m, &img, &d, "f004").unwrap();
         let e = Sequence::open(&d).unwrap_err().to_string();
         assert!(e.contains("f004.toml") && e.contains("time order"), "{e}");
@@ -1084,8 +1220,18 @@ side = "starboard"
     fn truth_interpolates_poses() {
         let t = Truth {
             poses: vec![
-                TruthPose { time: 0.0, x: 0.0, y: 0.0, psi: 3.0 },
-                TruthPose { time: 1.0, x: 1.0, y: 2.0, psi: -3.0 },
+                TruthPose {
+                    time: 0.0,
+                    x: 0.0,
+                    y: 0.0,
+                    psi: 3.0,
+                },
+                TruthPose {
+                    time: 1.0,
+                    x: 1.0,
+                    y: 2.0,
+                    psi: -3.0,
+                },
             ],
             targets: vec![],
         };

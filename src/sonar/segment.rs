@@ -43,7 +43,11 @@ pub fn segment_file<E: std::fmt::Display>(
 }
 
 /// Writes `<dir>/<stem>.csv` and `<dir>/<stem>_overlay.png`; returns both paths.
-pub fn write_outputs(s: &Segmented, dir: &Path, stem: &str) -> Result<(PathBuf, PathBuf), SonarError> {
+pub fn write_outputs(
+    s: &Segmented,
+    dir: &Path,
+    stem: &str,
+) -> Result<(PathBuf, PathBuf), SonarError> {
     let csv = dir.join(format!("{stem}.csv"));
     write_csv(&csv, &s.blobs)?;
     let png = dir.join(format!("{stem}_overlay.png"));
@@ -69,7 +73,10 @@ pub fn expand_inputs(inputs: &[PathBuf]) -> Vec<PathBuf> {
             if sidecars.is_empty() {
                 out.extend(files.into_iter().filter(|f| {
                     matches!(
-                        f.extension().and_then(|e| e.to_str()).map(|e| e.to_ascii_lowercase()).as_deref(),
+                        f.extension()
+                            .and_then(|e| e.to_str())
+                            .map(|e| e.to_ascii_lowercase())
+                            .as_deref(),
                         Some("png" | "pgm" | "jpg" | "jpeg")
                     )
                 }));
@@ -85,7 +92,12 @@ pub fn expand_inputs(inputs: &[PathBuf]) -> Vec<PathBuf> {
 
 /// Blobs of a front-end output on a frame of geometry `g`. Errors when the output's size
 /// differs from the geometry's (which would misplace every blob).
-pub fn blobs(out: &FrontEndOutput, g: &Geometry, opts: BlobOptions, path: &Path) -> Result<Vec<Blob>, SonarError> {
+pub fn blobs(
+    out: &FrontEndOutput,
+    g: &Geometry,
+    opts: BlobOptions,
+    path: &Path,
+) -> Result<Vec<Blob>, SonarError> {
     if out.width != g.width() || out.height != g.height() {
         return Err(SonarError::SizeMismatch {
             path: path.into(),
@@ -132,11 +144,19 @@ pub fn overlay(img: &Gray8, out: &FrontEndOutput, blobs: &[Blob]) -> Canvas {
             for y in 0..h {
                 for x in 0..w {
                     let l = labels[y * w + x];
-                    let Some(&bi) = root_to_blob.get(&l) else { continue };
-                    let edge = [(-1i64, 0i64), (1, 0), (0, -1), (0, 1)].iter().any(|&(dx, dy)| {
-                        let (nx, ny) = (x as i64 + dx, y as i64 + dy);
-                        nx < 0 || ny < 0 || nx >= w as i64 || ny >= h as i64 || labels[ny as usize * w + nx as usize] != l
-                    });
+                    let Some(&bi) = root_to_blob.get(&l) else {
+                        continue;
+                    };
+                    let edge = [(-1i64, 0i64), (1, 0), (0, -1), (0, 1)]
+                        .iter()
+                        .any(|&(dx, dy)| {
+                            let (nx, ny) = (x as i64 + dx, y as i64 + dy);
+                            nx < 0
+                                || ny < 0
+                                || nx >= w as i64
+                                || ny >= h as i64
+                                || labels[ny as usize * w + nx as usize] != l
+                        });
                     if edge {
                         c.put(x as i64, y as i64, palette(bi));
                     }
@@ -203,7 +223,10 @@ mod tests {
         let g = Geometry::pixels(80, 60);
         let bs = blobs(&out, &g, BlobOptions::default(), Path::new("t.png")).unwrap();
         assert_eq!(bs.len(), 2);
-        assert!((bs[0].centroid_px[0] - 20.0).abs() < 0.01 && (bs[0].centroid_px[1] - 20.0).abs() < 0.01);
+        assert!(
+            (bs[0].centroid_px[0] - 20.0).abs() < 0.01
+                && (bs[0].centroid_px[1] - 20.0).abs() < 0.01
+        );
         let ov = overlay(&img, &out, &bs);
         // An outline pixel of blob 1 has its palette colour (the 3×3 median keeps corners
         // of a 7×7 square except the extreme corner pixel).

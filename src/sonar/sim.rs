@@ -20,7 +20,9 @@
 //! head-frame positions plus polar Gaussian noise, for fast Monte-Carlo runs.
 
 use crate::image::Gray8;
-use crate::sonar::frame::{wrap_pi, Frame, FrameMeta, Geometry, Polar, Sensor, SonarError, Truth, TruthPose, TruthTarget};
+use crate::sonar::frame::{
+    wrap_pi, Frame, FrameMeta, Geometry, Polar, Sensor, SonarError, Truth, TruthPose, TruthTarget,
+};
 use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal, Poisson};
 use serde::{Deserialize, Serialize};
@@ -178,7 +180,10 @@ impl SimConfig {
             return Err(format!("p_d = {} must be in [0, 1]", self.p_d));
         }
         if !(self.clutter_per_frame.is_finite() && self.clutter_per_frame >= 0.0) {
-            return Err(format!("clutter_per_frame = {} must be ≥ 0", self.clutter_per_frame));
+            return Err(format!(
+                "clutter_per_frame = {} must be ≥ 0",
+                self.clutter_per_frame
+            ));
         }
         if self.sensor == Sensor::SideScan {
             return Err("the simulator renders polar sensors only (mechanical, multibeam)".into());
@@ -206,7 +211,9 @@ pub fn trajectory(cfg: &SimConfig, rng: &mut rand_pcg::Pcg64) -> Vec<[f64; 6]> {
     for _ in 0..cfg.frames {
         for a in 0..3 {
             let acc = if cfg.sigma_acc[a] > 0.0 {
-                Normal::new(0.0, cfg.sigma_acc[a]).map(|n| n.sample(rng)).unwrap_or(0.0)
+                Normal::new(0.0, cfg.sigma_acc[a])
+                    .map(|n| n.sample(rng))
+                    .unwrap_or(0.0)
             } else {
                 0.0
             };
@@ -272,12 +279,17 @@ fn unit_rayleigh(rng: &mut rand_pcg::Pcg64) -> f64 {
 
 fn random_clutter(cfg: &SimConfig, rng: &mut rand_pcg::Pcg64) -> Vec<Echo> {
     let n = if cfg.clutter_per_frame > 0.0 {
-        Poisson::new(cfg.clutter_per_frame).map(|p| p.sample(rng) as usize).unwrap_or(0)
+        Poisson::new(cfg.clutter_per_frame)
+            .map(|p| p.sample(rng) as usize)
+            .unwrap_or(0)
     } else {
         0
     };
     let p = cfg.polar;
-    let (lo, hi) = (p.bearing_start.min(p.bearing_end), p.bearing_start.max(p.bearing_end));
+    let (lo, hi) = (
+        p.bearing_start.min(p.bearing_end),
+        p.bearing_start.max(p.bearing_end),
+    );
     let rmin = p.range_min.max(0.5);
     (0..n)
         .map(|_| {
@@ -294,7 +306,12 @@ fn random_clutter(cfg: &SimConfig, rng: &mut rand_pcg::Pcg64) -> Vec<Echo> {
 }
 
 /// Renders frame `k` (its sidecar metadata, image and what it contains).
-fn render(cfg: &SimConfig, traj: &[[f64; 6]], k: usize, rng: &mut rand_pcg::Pcg64) -> (FrameMeta, Gray8, FrameTruth) {
+fn render(
+    cfg: &SimConfig,
+    traj: &[[f64; 6]],
+    k: usize,
+    rng: &mut rand_pcg::Pcg64,
+) -> (FrameMeta, Gray8, FrameTruth) {
     let p = cfg.polar;
     let g = Geometry::Polar(p);
     let meta = FrameMeta {
@@ -304,7 +321,9 @@ fn render(cfg: &SimConfig, traj: &[[f64; 6]], k: usize, rng: &mut rand_pcg::Pcg6
         image: None,
         scan_duration: cfg.scan_duration(),
     };
-    let detected: Vec<usize> = (0..cfg.targets.len()).filter(|_| rng.gen_bool(cfg.p_d)).collect();
+    let detected: Vec<usize> = (0..cfg.targets.len())
+        .filter(|_| rng.gen_bool(cfg.p_d))
+        .collect();
     let clutter = random_clutter(cfg, rng);
     let (w, h) = (p.beams, p.range_bins);
     let mut img = Gray8::new(w, h).expect("simulator frame size");
@@ -428,7 +447,9 @@ pub fn simulate(cfg: &SimConfig) -> Result<SimSequence, String> {
     cfg.validate()?;
     let mut rng = rand_pcg::Pcg64::seed_from_u64(cfg.seed);
     let traj = trajectory(cfg, &mut rng);
-    let frames = (0..cfg.frames).map(|k| render(cfg, &traj, k, &mut rng)).collect();
+    let frames = (0..cfg.frames)
+        .map(|k| render(cfg, &traj, k, &mut rng))
+        .collect();
     Ok(SimSequence {
         frames,
         truth: truth_of(cfg, &traj),
@@ -492,7 +513,11 @@ impl SequenceSettings {
     pub fn for_sim(cfg: &SimConfig) -> Self {
         Self {
             name: cfg.name.clone(),
-            median: Some(if cfg.sensor == Sensor::Mechanical { 5 } else { 3 }),
+            median: Some(if cfg.sensor == Sensor::Mechanical {
+                5
+            } else {
+                3
+            }),
             low: Some("100".into()),
             high: Some("140".into()),
             min_area: Some(3),
@@ -501,9 +526,18 @@ impl SequenceSettings {
             sigma_floor: Some(cfg.sigma_floor),
             // Rendered blobs are the disc widened by the beam blur; their size varies with
             // range by about half the disc area.
-            sigma_size: Some(0.5 * cfg.targets.iter().map(|t| PI * t.radius * t.radius).fold(0.01, f64::max)),
+            sigma_size: Some(
+                0.5 * cfg
+                    .targets
+                    .iter()
+                    .map(|t| PI * t.radius * t.radius)
+                    .fold(0.01, f64::max),
+            ),
             sigma_phi1: Some(0.03),
-            sigma_acc: Some(cfg.sigma_acc),
+            // Stabilising noise: the EKF map is over-confident with the exact process
+            // noise (linearisation; map NEES ≈ 6.6–6.9 for 6 dof over 500 tank runs), so
+            // the recommended σ_acc is twice the simulator's (Q × 4).
+            sigma_acc: Some(cfg.sigma_acc.map(|a| 2.0 * a)),
             p_d: Some(cfg.p_d),
             clutter_per_frame: Some(cfg.clutter_per_frame),
             v0: Some(cfg.v0),
@@ -574,7 +608,8 @@ pub fn observe(cfg: &SimConfig) -> Result<(Vec<(f64, Vec<SimReturn>)>, Truth), S
         for (i, tg) in cfg.targets.iter().enumerate() {
             let [x, y] = to_head(pose, [tg.x, tg.y]);
             let (r, b) = (x.hypot(y), y.atan2(x));
-            let inside = r > p.range_min + 0.2 && r < p.range_max - 0.2 && wrap_pi(b - mid).abs() < half;
+            let inside =
+                r > p.range_min + 0.2 && r < p.range_max - 0.2 && wrap_pi(b - mid).abs() < half;
             if !inside || !rng.gen_bool(cfg.p_d) {
                 continue;
             }
@@ -648,7 +683,11 @@ mod tests {
                     sum += img.get_clamped(px.round() as i64 + dx, py.round() as i64 + dy) as f64;
                 }
             }
-            assert!(sum / 9.0 > 120.0, "target at ({px},{py}) mean {}", sum / 9.0);
+            assert!(
+                sum / 9.0 > 120.0,
+                "target at ({px},{py}) mean {}",
+                sum / 9.0
+            );
         }
         // Background is dark on average.
         let mean = img.data.iter().map(|&v| v as f64).sum::<f64>() / img.data.len() as f64;
@@ -704,6 +743,9 @@ mod tests {
         }
         assert!(n > 200, "{n}");
         let sr = (se_r / n as f64).sqrt();
-        assert!((sr - cfg.sigma_range).abs() < 0.15 * cfg.sigma_range, "{sr}");
+        assert!(
+            (sr - cfg.sigma_range).abs() < 0.15 * cfg.sigma_range,
+            "{sr}"
+        );
     }
 }

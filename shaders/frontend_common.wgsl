@@ -24,9 +24,11 @@ const NONE: u32 = 0xffffffffu;
 // `labels` holds (root raster index + 1) for pixels >= low and 0 for background, so a
 // cleared buffer is all background and only foreground pixels are ever written.
 // Component record layout in `comps` (u32 words), after a 4-word header
-// [count, overflow, 0, 0]. Mirrors COMP_* in src/gpu/params.rs.
+// [count, overflow, run count, 0]. Mirrors COMP_* and RUN_WORDS in src/gpu/params.rs.
 const COMP_WORDS: u32 = 32u;
 const COMP_HEADER: u32 = 4u;
+const COMP_HEAD: u32 = 29u;   // word of a record holding (first run index + 1) of its list
+const RUN_WORDS: u32 = 7u;
 // Levels live after the 256 histogram bins: hist[256] = low, hist[257] = high.
 const HIST_LOW: u32 = 256u;
 const HIST_HIGH: u32 = 257u;
@@ -41,6 +43,8 @@ const HIST_HIGH: u32 = 257u;
 // Final labels (root + 1, 0 = background) written by label_compress with plain stores, so
 // the passes after it read them without atomics.
 @group(0) @binding(7) var<storage, read_write> roots: array<u32>;
+// Run records appended by label_stats, RUN_WORDS words each (see label.wgsl).
+@group(0) @binding(8) var<storage, read_write> runs: array<u32>;
 
 fn src_at(x: u32, y: u32) -> u32 {
     return (src[y * P.stride + (x >> 2u)] >> ((x & 3u) * 8u)) & 0xffu;

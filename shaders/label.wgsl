@@ -1,7 +1,8 @@
 // vigil.label — 8-connected component labelling by lock-free union-find (Playne & Hawick
 // 2018: unions by atomicMin, so every root is its component's smallest raster index), then
 // one pass that compresses labels, seeds (hysteresis) and numbers the seeded components,
-// and one that adds per-run sums to them with 64-bit atomic adds.
+// one that appends every run of a kept component to that component's linked list (two
+// atomics per run), and one invocation per component that sums its list in registers.
 // Labels are stored as index + 1 (0 = background, see frontend_common.wgsl); foreground is
 // read from the filtered bytes, so background pixels never touch an atomic.
 // CPU twin: src/cpu/label.rs. Prepended: frontend_common.wgsl.
@@ -39,8 +40,10 @@ fn is_fg(x: i32, y: i32, low: u32) -> bool {
 }
 
 // Unions along the 8-neighbour edges that runs need: a run's first pixel joins its W
-// neighbour (previous segment) and NW, N, NE; a later pixel joins NE only where N is
-// background (otherwise NE is in the run above that an earlier pixel already joined).
+// neighbour (previous segment) and N, or NW and NE when N is background; a later pixel
+// joins NE only where N is background (otherwise NE is in the run above that an earlier
+// pixel already joined). Pixels of a run above that are adjacent are always connected,
+// within a segment by threshold_init and across segments by that row's own W union.
 @compute @workgroup_size(64, 1, 1)
 fn label_merge(@builtin(global_invocation_id) gid: vec3<u32>) {
     let s = segment(gid.x);
@@ -61,14 +64,16 @@ fn label_merge(@builtin(global_invocation_id) gid: vec3<u32>) {
             if is_fg(xi - 1, y, low) {
                 union_sets(i, i - 1u);
             }
-            if is_fg(xi - 1, y - 1, low) {
-                union_sets(i, i - P.width - 1u);
-            }
             if is_fg(xi, y - 1, low) {
+                // NW and NE, when foreground, touch N: same run above (or joined to it).
                 union_sets(i, i - P.width);
-            }
-            if is_fg(xi + 1, y - 1, low) {
-                union_sets(i, i - P.width + 1u);
+            } else {
+                if is_fg(xi - 1, y - 1, low) {
+                    union_sets(i, i - P.width - 1u);
+                }
+                if is_fg(xi + 1, y - 1, low) {
+                    union_sets(i, i - P.width + 1u);
+                }
             }
         } else if is_fg(xi + 1, y - 1, low) && !is_fg(xi, y - 1, low) {
             union_sets(i, i - P.width + 1u);
@@ -89,8 +94,6 @@ fn seed(root: u32) {
         atomicStore(&info[root], ((id + 1u) << 1u) | 1u);
         let base = COMP_HEADER + id * COMP_WORDS;
         atomicStore(&comps[base], root);
-        atomicStore(&comps[base + 24u], NONE);
-        atomicStore(&comps[base + 25u], NONE);
     } else {
         atomicStore(&comps[1], 1u);
     }
@@ -131,50 +134,30 @@ fn label_compress(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
 }
 
-fn add64(at: u32, v: vec2<u32>) {
-    let old = atomicAdd(&comps[at], v.x);
-    let carry = select(0u, 1u, old + v.x < old);
-    let hi = v.y + carry;
-    if hi != 0u {
-        atomicAdd(&comps[at + 1u], hi);
-    }
-}
-
 // 64-bit add in registers.
 fn acc(a: vec2<u32>, v: vec2<u32>) -> vec2<u32> {
     let lo = a.x + v.x;
     return vec2<u32>(lo, a.y + v.y + select(0u, 1u, lo < a.x));
 }
 
-// Adds the sums of one run (row y, columns x0 .. x0+n-1) to component id1 - 1. Per pixel
-// the run keeps only small u32 sums relative to its start (d = x - x0 < 4·SEG):
-// sv = Σv, svd = Σv·d, svdd = Σv·d²; the 64-bit moments follow exactly from them.
-fn flush(id1: u32, y: u32, x0: u32, n: u32, sv: u32, svd: u32, svdd: u32, max_i: u32) {
+// Appends one run (row y, columns x0 .. x0+n-1) of component id1 - 1 to that component's
+// list: two atomics per run. Per pixel the run keeps only small u32 sums relative to its
+// start (d = x - x0 < 4·SEG): sv = Σv, svd = Σv·d, svdd = Σv·d².
+// Record: [id1, y << 16 | x0, n << 8 | max_i, sv, svd, svdd, next + 1].
+fn push_run(id1: u32, y: u32, x0: u32, n: u32, sv: u32, svd: u32, svdd: u32, max_i: u32) {
     if id1 == 0u || n == 0u {
         return;
     }
+    let r = atomicAdd(&comps[2], 1u);
+    let at = r * RUN_WORDS;
+    runs[at] = id1;
+    runs[at + 1u] = (y << 16u) | x0;
+    runs[at + 2u] = (n << 8u) | max_i;
+    runs[at + 3u] = sv;
+    runs[at + 4u] = svd;
+    runs[at + 5u] = svdd;
     let b = COMP_HEADER + (id1 - 1u) * COMP_WORDS;
-    let sd = n * (n - 1u) / 2u;
-    let sdd = (n - 1u) * n * (2u * n - 1u) / 6u;
-    let sx = n * x0 + sd;
-    let six = x0 * sv + svd;
-    atomicAdd(&comps[b + 1u], n);
-    add64(b + 2u, vec2<u32>(sx, 0u));
-    add64(b + 4u, vec2<u32>(n * y, 0u));
-    add64(b + 6u, acc(acc(mul_wide(x0 * x0, n), mul_wide(2u * x0, sd)), vec2<u32>(sdd, 0u)));
-    add64(b + 8u, mul_wide(y * y, n));
-    add64(b + 10u, mul_wide(y, sx));
-    add64(b + 12u, vec2<u32>(sv, 0u));
-    add64(b + 14u, vec2<u32>(six, 0u));
-    add64(b + 16u, mul_wide(y, sv));
-    add64(b + 18u, acc(acc(mul_wide(x0 * x0, sv), mul_wide(2u * x0, svd)), vec2<u32>(svdd, 0u)));
-    add64(b + 20u, mul_wide(y * y, sv));
-    add64(b + 22u, mul_wide(y, six));
-    atomicMin(&comps[b + 24u], x0);
-    atomicMin(&comps[b + 25u], y);
-    atomicMax(&comps[b + 26u], x0 + n - 1u);
-    atomicMax(&comps[b + 27u], y);
-    atomicMax(&comps[b + 28u], max_i);
+    runs[at + 6u] = atomicExchange(&comps[b + COMP_HEAD], r + 1u);
 }
 
 @compute @workgroup_size(64, 1, 1)
@@ -196,7 +179,7 @@ fn label_stats(@builtin(global_invocation_id) gid: vec3<u32>) {
         let v = filt_at(x, y);
         if v < low {
             if n != 0u {
-                flush(id1, y, x0, n, sv, svd, svdd, max_i);
+                push_run(id1, y, x0, n, sv, svd, svdd, max_i);
                 n = 0u;
             }
             continue;
@@ -217,6 +200,88 @@ fn label_stats(@builtin(global_invocation_id) gid: vec3<u32>) {
         max_i = max(max_i, v);
     }
     if n != 0u {
-        flush(id1, y, x0, n, sv, svd, svdd, max_i);
+        push_run(id1, y, x0, n, sv, svd, svdd, max_i);
     }
+}
+
+fn store64(at: u32, v: vec2<u32>) {
+    atomicStore(&comps[at], v.x);
+    atomicStore(&comps[at + 1u], v.y);
+}
+
+// One invocation per component: walks its run list and writes the exact 64-bit moments.
+@compute @workgroup_size(64, 1, 1)
+fn label_reduce(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let id = gid.x;
+    if id >= min(atomicLoad(&comps[0]), P.max_components) {
+        return;
+    }
+    let b = COMP_HEADER + id * COMP_WORDS;
+    let z = vec2<u32>(0u, 0u);
+    var area = 0u;
+    var sx = z;
+    var sy = z;
+    var sxx = z;
+    var syy = z;
+    var sxy = z;
+    var si = z;
+    var six = z;
+    var siy = z;
+    var sixx = z;
+    var siyy = z;
+    var sixy = z;
+    var min_x = NONE;
+    var min_y = NONE;
+    var max_x = 0u;
+    var max_y = 0u;
+    var max_i = 0u;
+    var r = atomicLoad(&comps[b + COMP_HEAD]);
+    while r != 0u {
+        let at = (r - 1u) * RUN_WORDS;
+        let y = runs[at + 1u] >> 16u;
+        let x0 = runs[at + 1u] & 0xffffu;
+        let n = runs[at + 2u] >> 8u;
+        let sv = runs[at + 3u];
+        let svd = runs[at + 4u];
+        let svdd = runs[at + 5u];
+        let sd = n * (n - 1u) / 2u;
+        let sdd = (n - 1u) * n * (2u * n - 1u) / 6u;
+        let rsx = n * x0 + sd;
+        let rsix = x0 * sv + svd;
+        area += n;
+        sx = acc(sx, vec2<u32>(rsx, 0u));
+        sy = acc(sy, vec2<u32>(n * y, 0u));
+        sxx = acc(sxx, acc(acc(mul_wide(x0 * x0, n), mul_wide(2u * x0, sd)), vec2<u32>(sdd, 0u)));
+        syy = acc(syy, mul_wide(y * y, n));
+        sxy = acc(sxy, mul_wide(y, rsx));
+        si = acc(si, vec2<u32>(sv, 0u));
+        six = acc(six, vec2<u32>(rsix, 0u));
+        siy = acc(siy, mul_wide(y, sv));
+        sixx = acc(sixx, acc(acc(mul_wide(x0 * x0, sv), mul_wide(2u * x0, svd)), vec2<u32>(svdd, 0u)));
+        siyy = acc(siyy, mul_wide(y * y, sv));
+        sixy = acc(sixy, mul_wide(y, rsix));
+        min_x = min(min_x, x0);
+        min_y = min(min_y, y);
+        max_x = max(max_x, x0 + n - 1u);
+        max_y = max(max_y, y);
+        max_i = max(max_i, runs[at + 2u] & 0xffu);
+        r = runs[at + 6u];
+    }
+    atomicStore(&comps[b + 1u], area);
+    store64(b + 2u, sx);
+    store64(b + 4u, sy);
+    store64(b + 6u, sxx);
+    store64(b + 8u, syy);
+    store64(b + 10u, sxy);
+    store64(b + 12u, si);
+    store64(b + 14u, six);
+    store64(b + 16u, siy);
+    store64(b + 18u, sixx);
+    store64(b + 20u, siyy);
+    store64(b + 22u, sixy);
+    atomicStore(&comps[b + 24u], min_x);
+    atomicStore(&comps[b + 25u], min_y);
+    atomicStore(&comps[b + 26u], max_x);
+    atomicStore(&comps[b + 27u], max_y);
+    atomicStore(&comps[b + 28u], max_i);
 }

@@ -34,7 +34,9 @@ pub fn run(
         &mut info,
         params.max_components as usize,
     );
-    label::label_stats(w, f, low, &roots, &info, &mut comps);
+    let mut heads = vec![0u32; comps.len()];
+    let runs = label::label_stats(w, f, low, &roots, &info, &mut heads);
+    label::label_reduce(&runs, &heads, &mut comps);
     comps.sort_by_key(|c| c.root);
     // Stored as root + 1 (0 = background); returned as root (u32::MAX = background).
     let labels = if rb.labels {

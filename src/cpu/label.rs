@@ -132,44 +132,109 @@ pub fn label_compress(
     c
 }
 
-/// `label_stats`: exact 64-bit sums per component (the shader sums each run relative to
-/// its first pixel; the totals are the same integers).
+/// One run record of `label_stats`: row `y`, columns `x0 .. x0+n`, sums relative to `x0`.
+#[derive(Clone, Copy, Debug)]
+pub struct Run {
+    pub y: u32,
+    pub x0: u32,
+    pub n: u32,
+    pub max_i: u32,
+    pub sv: u32,
+    pub svd: u32,
+    pub svdd: u32,
+    /// Index + 1 of the next run of the same component (0 = end).
+    pub next: u32,
+}
+
+/// `label_stats`: appends every run of a kept component to that component's list
+/// (`heads[id]` = first run index + 1).
 pub fn label_stats(
     width: usize,
     filtered: &[u8],
     low: u8,
     roots: &[u32],
     info: &[u32],
-    comps: &mut [Component],
-) {
-    for (i, &l) in roots.iter().enumerate() {
-        if filtered[i] < low {
-            continue;
+    heads: &mut [u32],
+) -> Vec<Run> {
+    let mut runs = Vec::new();
+    let height = filtered.len() / width.max(1);
+    for_each_segment(width, height, |y, x0s, x1s| {
+        let mut cur: Option<(u32, Run)> = None;
+        let mut push = |c: Option<(u32, Run)>, runs: &mut Vec<Run>| {
+            if let Some((id1, mut r)) = c {
+                if id1 != 0 {
+                    r.next = heads[id1 as usize - 1];
+                    runs.push(r);
+                    heads[id1 as usize - 1] = runs.len() as u32;
+                }
+            }
+        };
+        for x in x0s..x1s {
+            let i = y * width + x;
+            let v = filtered[i] as u32;
+            if v < low as u32 {
+                push(cur.take(), &mut runs);
+                continue;
+            }
+            let (_, r) = cur.get_or_insert_with(|| {
+                let id1 = info[roots[i] as usize - 1] >> 1;
+                (
+                    id1,
+                    Run {
+                        y: y as u32,
+                        x0: x as u32,
+                        n: 0,
+                        max_i: 0,
+                        sv: 0,
+                        svd: 0,
+                        svdd: 0,
+                        next: 0,
+                    },
+                )
+            });
+            let d = x as u32 - r.x0;
+            r.n += 1;
+            r.sv += v;
+            r.svd += v * d;
+            r.svdd += v * d * d;
+            r.max_i = r.max_i.max(v);
         }
-        let id1 = info[l as usize - 1] >> 1;
-        if id1 == 0 {
-            continue;
+        push(cur.take(), &mut runs);
+    });
+    runs
+}
+
+/// `label_reduce`: walks each component's run list and writes its exact 64-bit moments.
+pub fn label_reduce(runs: &[Run], heads: &[u32], comps: &mut [Component]) {
+    for (c, &head) in comps.iter_mut().zip(heads) {
+        let mut r = head;
+        while r != 0 {
+            let run = runs[r as usize - 1];
+            let (y, x0, n) = (run.y as u64, run.x0 as u64, run.n as u64);
+            let (sv, svd, svdd) = (run.sv as u64, run.svd as u64, run.svdd as u64);
+            let sd = n * (n - 1) / 2;
+            let sdd = (n - 1) * n * (2 * n - 1) / 6;
+            let rsx = n * x0 + sd;
+            let rsix = x0 * sv + svd;
+            c.area += n;
+            c.sx += rsx;
+            c.sy += n * y;
+            c.sxx += x0 * x0 * n + 2 * x0 * sd + sdd;
+            c.syy += y * y * n;
+            c.sxy += y * rsx;
+            c.si += sv;
+            c.six += rsix;
+            c.siy += y * sv;
+            c.sixx += x0 * x0 * sv + 2 * x0 * svd + svdd;
+            c.siyy += y * y * sv;
+            c.sixy += y * rsix;
+            c.min_x = c.min_x.min(run.x0);
+            c.min_y = c.min_y.min(run.y);
+            c.max_x = c.max_x.max(run.x0 + run.n - 1);
+            c.max_y = c.max_y.max(run.y);
+            c.max_i = c.max_i.max(run.max_i);
+            r = run.next;
         }
-        let c = &mut comps[id1 as usize - 1];
-        let (x, y) = ((i % width) as u64, (i / width) as u64);
-        let v = filtered[i] as u64;
-        c.area += 1;
-        c.sx += x;
-        c.sy += y;
-        c.sxx += x * x;
-        c.syy += y * y;
-        c.sxy += x * y;
-        c.si += v;
-        c.six += v * x;
-        c.siy += v * y;
-        c.sixx += v * x * x;
-        c.siyy += v * y * y;
-        c.sixy += v * x * y;
-        c.min_x = c.min_x.min(x as u32);
-        c.min_y = c.min_y.min(y as u32);
-        c.max_x = c.max_x.max(x as u32);
-        c.max_y = c.max_y.max(y as u32);
-        c.max_i = c.max_i.max(v as u32);
     }
 }
 

@@ -24,7 +24,9 @@ pub struct FrameParams {
 
 /// Words in one component record of the `comps` buffer (see label.wgsl).
 pub const COMP_WORDS: usize = 32;
-/// Header words before the first record: `[count, overflow, 0, 0]`.
+/// Words of one run record appended by `label_stats` (see label.wgsl).
+pub const RUN_WORDS: usize = 7;
+/// Header words before the first record: `[count, overflow, run count, 0]`.
 pub const COMP_HEADER: usize = 4;
 /// Histogram buffer: 256 bins, then low and high levels, padded to 260 words.
 pub const HIST_WORDS: usize = 260;

@@ -10,7 +10,7 @@ use crate::error::GpuError;
 use crate::frontend::{Component, FrontEndOutput, FrontEndParams, Readback};
 use crate::gpu::params::{
     pack_padded, stride_words, unpack_rows, FrameParams, COMP_HEADER, COMP_WORDS, HIST_WORDS,
-    SEG_WORDS,
+    RUN_WORDS, SEG_WORDS,
 };
 use crate::gpu::Gpu;
 use crate::image::Gray8;
@@ -37,6 +37,7 @@ struct Buffers {
     info: wgpu::Buffer,
     comps: wgpu::Buffer,
     roots: wgpu::Buffer,
+    _runs: wgpu::Buffer,
     staging: wgpu::Buffer,
     staging_len: u64,
     bind: wgpu::BindGroup,
@@ -98,6 +99,7 @@ impl GpuFrontEnd {
                 storage(5, false),
                 storage(6, false),
                 storage(7, false),
+                storage(8, false),
             ],
         );
         Self {
@@ -188,6 +190,10 @@ impl GpuFrontEnd {
         let hist = mk("vigil.frontend.hist", (HIST_WORDS * 4) as u64, st);
         let labels = mk("vigil.frontend.labels", pixels, st);
         let roots = mk("vigil.frontend.roots", pixels, st);
+        // At most ceil(w/2) runs per row.
+        let run_bytes = (width.div_ceil(2) * height * RUN_WORDS * 4) as u64;
+        self.gpu.check_binding("run list buffer", run_bytes)?;
+        let runs = mk("vigil.frontend.runs", run_bytes, U::STORAGE);
         let info = mk("vigil.frontend.info", pixels, st);
         let comps_buf = mk("vigil.frontend.comps", comps, st);
         // Staging holds comps + hist + (optionally) filtered words + labels.
@@ -233,6 +239,10 @@ impl GpuFrontEnd {
                     binding: 7,
                     resource: roots.as_entire_binding(),
                 },
+                wgpu::BindGroupEntry {
+                    binding: 8,
+                    resource: runs.as_entire_binding(),
+                },
             ],
         });
         self.bufs = Some(Buffers {
@@ -247,6 +257,7 @@ impl GpuFrontEnd {
             info,
             comps: comps_buf,
             roots,
+            _runs: runs,
             staging,
             staging_len,
             bind,
@@ -277,6 +288,7 @@ impl GpuFrontEnd {
             "label_merge",
             "label_compress",
             "label_stats",
+            "label_reduce",
             "threshold_resolve",
         ];
         if stages != Stages::MedianOnly {
@@ -289,6 +301,7 @@ impl GpuFrontEnd {
             passes.push(self.pipeline("vigil.label", "label_merge", ls));
             passes.push(self.pipeline("vigil.label", "label_compress", ls));
             passes.push(self.pipeline("vigil.label", "label_stats", ls));
+            passes.push(self.pipeline("vigil.label", "label_reduce", ls));
             if rb.labels {
                 passes.push(self.pipeline("vigil.threshold", "threshold_resolve", ts));
             }
@@ -359,6 +372,8 @@ impl GpuFrontEnd {
                 pass.dispatch_workgroups(1, 1, 1);
             } else if stages != Stages::MedianOnly && i == 1 {
                 pass.dispatch_workgroups(gx, (h as u32).div_ceil(HIST_ROWS), 1);
+            } else if names[i] == "label_reduce" {
+                pass.dispatch_workgroups(p.max_components.div_ceil(WG), 1, 1);
             } else if i >= 3 {
                 // Labelling passes: one invocation per row segment of SEG_WORDS words.
                 let segs = (stride_words(w).div_ceil(SEG_WORDS) * h) as u32;

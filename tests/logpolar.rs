@@ -225,3 +225,79 @@ fn params_size_matches_wgsl() {
         std::mem::size_of::<vigil::gpu::kernels::logpolar::LogPolarParams>()
     );
 }
+
+/// `vigil stereo segment` end to end on a synthetic scene (precomputed disparity, CPU
+/// reference so it runs everywhere), and its bad-input errors.
+#[test]
+fn cli_stereo_segment_writes_outputs_and_rejects_bad_input() {
+    let dir = std::env::temp_dir().join(format!("vigil-cli-segment-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (img, disp) = vigil::vista::fovea::synthetic_scene(160, 120, 4, 5);
+    let left = dir.join("left.png");
+    img.save(&left).unwrap();
+    let dfile = dir.join("disp.pfm");
+    vigil::stereo::io::write_pfm(&dfile, 160, 120, &disp.data).unwrap();
+    let run = |extra: &[&str]| {
+        let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_vigil"));
+        c.env("VIGIL_FORCE_CPU", "1")
+            .args(["stereo", "segment", "--left"])
+            .arg(&left);
+        c.arg("--disp")
+            .arg(&dfile)
+            .args(["--rings", "16", "--wedges", "32"]);
+        c.args(extra);
+        c.output().unwrap()
+    };
+    let out = dir.join("out");
+    let json = dir.join("summary.json");
+    let o = run(&[
+        "--k",
+        "4",
+        "--min-region",
+        "8",
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let line = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        line.starts_with("stereo segment:") && line.contains("regions=4"),
+        "{line}"
+    );
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(j["regions"], 4);
+    let csv = std::fs::read_to_string(out.join("regions.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 5);
+    assert!(csv.starts_with(vigil::vista::segment::CSV_HEADER));
+    let sectors: usize = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(1).unwrap().parse::<usize>().unwrap())
+        .sum();
+    assert_eq!(sectors, 16 * 32);
+    for f in [
+        "fovea_intensity.png",
+        "fovea_disparity.png",
+        "regions.png",
+        "cortical.png",
+    ] {
+        let g = Gray8::load(out.join(f)).unwrap();
+        assert!(g.width > 0, "{f}");
+    }
+    // k larger than the node count, a fovea larger than the image, zero rings.
+    for (extra, want) in [
+        (vec!["--k", "600"], "600 regions requested"),
+        (vec!["--fovea", "100"], "larger than the image"),
+        (vec!["--rings", "0"], "rings"),
+    ] {
+        let mut a = extra.clone();
+        a.extend(["--out", out.to_str().unwrap()]);
+        let o = run(&a);
+        assert!(!o.status.success());
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(want), "{extra:?}: {err}");
+    }
+}

@@ -23,6 +23,7 @@ fn steps() -> Vec<Step> {
         ("cml", super::cml::demo),
         ("matrix story", super::matrix::demo),
         ("stereo disparity", super::stereo::demo),
+        ("stereo segment", super::segment::demo),
     ]
 }
 

@@ -5,6 +5,7 @@ pub mod bench;
 pub mod cml;
 pub mod demo;
 pub mod info;
+pub mod segment;
 pub mod sim;
 pub mod matrix;
 pub mod sonar;

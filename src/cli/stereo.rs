@@ -11,6 +11,8 @@ pub enum StereoCmd {
     Disparity(DisparityArgs),
     /// Compare a disparity map with ground truth: invalid fraction, bad-1, bad-2.
     Eval(EvalArgs),
+    /// Log-polar fovea + min-cut segmentation: foveated images, region map, region CSV.
+    Segment(super::segment::SegmentArgs),
 }
 
 #[derive(clap::Args, Debug)]
@@ -95,6 +97,7 @@ pub fn run(cmd: StereoCmd) -> anyhow::Result<()> {
     match cmd {
         StereoCmd::Disparity(a) => disparity(a),
         StereoCmd::Eval(a) => evaluate(a),
+        StereoCmd::Segment(a) => super::segment::run(a),
     }
 }
 

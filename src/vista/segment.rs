@@ -51,17 +51,22 @@ pub struct SegmentParams {
 }
 
 impl Default for SegmentParams {
-    /// 64 × 128 fovea (median), default affinity σ, k = 8 regions of at least 16 sectors,
-    /// fast mode.
+    /// 64 × 128 fovea (median), affinity σ_I = 10 grey levels and σ_d = 1 px, k = 8
+    /// regions of at least 64 sectors, fast mode (on the Aloe pair these follow the
+    /// leaves; smaller minimum sizes let the cut slice off slivers).
     fn default() -> Self {
         Self {
             geometry: LogPolarGeometry::default(),
             stat: Stat::Median,
-            affinity: AffinityParams::default(),
+            affinity: AffinityParams {
+                sigma_i: 10.0,
+                sigma_d: 1.0,
+                ..AffinityParams::default()
+            },
             partition: PartitionParams {
                 k: Some(8),
                 max_cut: None,
-                min_region: 16,
+                min_region: 64,
                 mode: PartitionMode::Fast,
             },
         }

@@ -73,7 +73,7 @@ impl Default for FrontEndParams {
             median: 5,
             low: Level::Percentile(97.0),
             high: Level::Percentile(99.0),
-            max_components: 4096,
+            max_components: 1024,
         }
     }
 }

@@ -84,13 +84,14 @@ pub fn pack_padded(
     out.clear();
     out.resize(src_stride * (height + 2 * pad), 0);
     let bytes: &mut [u8] = bytemuck::cast_slice_mut(out.as_mut_slice());
-    for py in 0..height + 2 * pad {
+    for (py, dst) in bytes.chunks_exact_mut(pw).enumerate() {
         let y = py.saturating_sub(pad).min(height - 1);
         let row = &data[y * width..(y + 1) * width];
-        let dst = &mut bytes[py * pw..(py + 1) * pw];
-        for (px, d) in dst.iter_mut().enumerate() {
-            *d = row[px.saturating_sub(pad).min(width - 1)];
-        }
+        let (left, rest) = dst.split_at_mut(pad);
+        left.fill(row[0]);
+        let (mid, right) = rest.split_at_mut(width);
+        mid.copy_from_slice(row);
+        right.fill(row[width - 1]);
     }
     // The byte view above puts pixel x at bits 8·(x % 4) only on little-endian hosts, the
     // order the shaders read; see the compile-time check below.

@@ -34,6 +34,9 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+/// Observation frames and, per observation, its true target (when known).
+pub type LabelledFrames = (Vec<ObservationFrame>, Vec<Vec<Option<usize>>>);
+
 /// Errors of the CML pipeline; each names the file (and line / field) at fault.
 #[derive(Debug, thiserror::Error)]
 pub enum CmlError {
@@ -116,6 +119,10 @@ pub struct CmlParams {
     pub innovation_target: Option<TargetId>,
     /// Field of view for observation-CSV runs (frames from images use their geometry).
     pub fov: Option<FieldOfView>,
+    /// Margins (bearing rad, range m) by which a frame's sector is shrunk for the
+    /// associator's "expected to be detected" test: blobs cut by the image border are
+    /// dropped, so targets at the sector edge are not counted as misses (and not deleted).
+    pub fov_margin: [f64; 2],
 }
 
 impl Default for CmlParams {
@@ -136,6 +143,7 @@ impl Default for CmlParams {
             truth_gate: 0.3,
             innovation_target: None,
             fov: None,
+            fov_margin: [6f64.to_radians(), 0.3],
         }
     }
 }
@@ -586,6 +594,19 @@ pub fn fov_of(g: &Geometry) -> FieldOfView {
     }
 }
 
+/// The sector shrunk by `[bearing, range]` margins (never below a 1° half span / 0.1 m depth).
+pub fn shrink(f: FieldOfView, m: [f64; 2]) -> FieldOfView {
+    let half_span = (f.half_span - m[0]).max(1f64.to_radians().min(f.half_span));
+    let range_min = f.range_min + m[1];
+    let range_max = (f.range_max - m[1]).max(range_min + 0.1);
+    FieldOfView {
+        range_min,
+        range_max,
+        bearing_centre: f.bearing_centre,
+        half_span,
+    }
+}
+
 /// Observation of a blob: position, optional features, `R` from the map's noise model.
 fn observation(x: f64, y: f64, size: f64, phi1: f64, use_features: bool) -> Observation {
     let o = Observation::xy(x, y);
@@ -653,7 +674,7 @@ pub fn run_sequence<E: std::fmt::Display>(
                 for (ti, tt) in t.targets.iter().enumerate() {
                     let [hx, hy] = to_head([pose.x, pose.y, pose.psi], [tt.x, tt.y]);
                     let d = (hx - b.pos[0]).hypot(hy - b.pos[1]) - tt.radius;
-                    if d < params.truth_gate && best.map_or(true, |(_, bd)| d < bd) {
+                    if d < params.truth_gate && !matches!(best, Some((_, bd)) if d >= bd) {
                         best = Some((ti, d));
                     }
                 }
@@ -666,7 +687,7 @@ pub fn run_sequence<E: std::fmt::Display>(
                 t: t_ref,
                 obs,
                 truth_labels,
-                fov: Some(fov_of(&g)),
+                fov: Some(shrink(fov_of(&g), params.fov_margin)),
                 odometry: None,
             },
             gaps.contains(&i),
@@ -762,7 +783,7 @@ pub fn frames_from_sim(
     frames: &[(f64, Vec<SimReturn>)],
     fov: FieldOfView,
     use_features: bool,
-) -> (Vec<ObservationFrame>, Vec<Vec<Option<usize>>>) {
+) -> LabelledFrames {
     let mut out = Vec::with_capacity(frames.len());
     let mut labels = Vec::with_capacity(frames.len());
     for (t, rets) in frames {
@@ -862,10 +883,7 @@ impl Csv {
 /// one row per return; rows with the same time form one frame; a row with a time and empty
 /// `x`,`y` is a frame without returns. Times must not decrease. Returns the frames and the
 /// per-observation truth labels (`target` column; empty or negative = clutter/unknown).
-pub fn read_observations_csv(
-    path: &Path,
-    use_features: bool,
-) -> Result<(Vec<ObservationFrame>, Vec<Vec<Option<usize>>>), CmlError> {
+pub fn read_observations_csv(path: &Path, use_features: bool) -> Result<LabelledFrames, CmlError> {
     let csv = read_csv(path)?;
     let ct = csv.col("time", true)?;
     let cx = csv.col("x", true)?;
@@ -890,12 +908,12 @@ pub fn read_observations_csv(
                 column: "time".into(),
                 reason: "empty".into(),
             })?;
-        let new_frame =
-            match frames.last() {
-                None => true,
-                Some(f) if t > f.t => true,
-                Some(f) if t == f.t => false,
-                Some(f) => return Err(CmlError::Csv {
+        let new_frame = match frames.last() {
+            None => true,
+            Some(f) if t > f.t => true,
+            Some(f) if t == f.t => false,
+            Some(f) => {
+                return Err(CmlError::Csv {
                     path: csv.path.clone(),
                     line,
                     column: "time".into(),
@@ -903,8 +921,9 @@ pub fn read_observations_csv(
                         "{t} s is before the previous frame's {} s (rows must be in time order)",
                         f.t
                     ),
-                }),
-            };
+                })
+            }
+        };
         if new_frame {
             frames.push(ObservationFrame::new(t, Vec::new()));
             labels.push(Vec::new());

@@ -577,6 +577,9 @@ impl SequenceSettings {
     }
 }
 
+/// Observation-level frames: `(reference time, returns)` per frame.
+pub type SimFrames = Vec<(f64, Vec<SimReturn>)>;
+
 /// One observation-level return (head frame at the frame's reference time).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SimReturn {
@@ -592,7 +595,7 @@ pub struct SimReturn {
 /// truth. Targets inside the sector (shrunk by one beam width and 0.2 m of range) are
 /// detected with `P_D`; positions get polar Gaussian noise (σ_r, σ_θ) plus an isotropic
 /// floor; sizes and φ1 get 10 % and 0.01 noise.
-pub fn observe(cfg: &SimConfig) -> Result<(Vec<(f64, Vec<SimReturn>)>, Truth), String> {
+pub fn observe(cfg: &SimConfig) -> Result<(SimFrames, Truth), String> {
     cfg.validate()?;
     let mut rng = rand_pcg::Pcg64::seed_from_u64(cfg.seed);
     let traj = trajectory(cfg, &mut rng);

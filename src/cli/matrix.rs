@@ -26,6 +26,13 @@ pub struct SimArgs {
     /// Path planner: `rrt` (RRT-Connect + shortcut) or `voronoi`.
     #[arg(long, default_value = "rrt")]
     pub planner: PlannerKind,
+    /// Obstacle source: `truth` (ground truth + noise, fast) or `vista` (render the stereo
+    /// pair and run the VISTA pipeline every sensing step; slow).
+    #[arg(long, default_value = "truth")]
+    pub source: String,
+    /// Camera width for `--source vista` (height = 3/4 of it).
+    #[arg(long, default_value_t = 320)]
+    pub vista_width: usize,
     /// Output folder: trajectory.csv, events.csv, top_view.png.
     #[arg(long, default_value = "out/matrix")]
     pub out: PathBuf,
@@ -83,7 +90,23 @@ fn summary(name: &str, scn: &Scenario, res: &SimResult, a: &SimArgs, out: &Path)
 
 fn run_sim(a: &SimArgs) -> anyhow::Result<()> {
     let scn = scenario(a)?;
-    let res = sim::run_ground_truth(&scn)?;
+    let res = match a.source.as_str() {
+        "truth" => sim::run_ground_truth(&scn)?,
+        "vista" => {
+            let exec = super::open_exec()?;
+            let (w, h) = (a.vista_width, a.vista_width * 3 / 4);
+            let mut src =
+                vigil::matrix::vista_source::VistaSource::new(&scn.obstacles, &exec, w, h)
+                    .map_err(|e| anyhow::anyhow!("--source vista: {e}"))?;
+            let res = sim::run(&scn, &mut src)?;
+            eprintln!(
+                "VISTA: {} frames, {:.1} ms per frame",
+                src.frames, src.mean_ms
+            );
+            res
+        }
+        s => anyhow::bail!("--source {s:?}: expected truth or vista"),
+    };
     let files = sim::write_outputs(&scn, &res, &a.out)?;
     summary("matrix sim", &scn, &res, a, &a.out).emit(a.json.as_deref())?;
     eprintln!(

@@ -30,6 +30,7 @@ pub mod app;
 pub mod atg;
 pub mod rrt;
 pub mod sim;
+pub mod vista_source;
 pub mod voronoi;
 
 use std::path::PathBuf;

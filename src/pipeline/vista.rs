@@ -146,6 +146,8 @@ pub struct FrameOutput {
     pub labels: Vec<u32>,
     /// Number of regions k.
     pub k: usize,
+    /// Values of the cuts the partition made, in order.
+    pub cuts: Vec<f64>,
     pub detections: Detections,
     /// Obstacle hypotheses after tracking (sorted by range, with the collision and nearest
     /// flags).
@@ -287,6 +289,7 @@ impl VistaPipeline {
             disparity,
             fovea,
             k: part.num_regions(),
+            cuts: part.cuts.iter().map(|c| c.value).collect(),
             labels: part.labels,
             detections,
             obstacles,

@@ -9,13 +9,21 @@
 //! the same adjacency the affinity graph uses.
 //!
 //! # Boundary statistics
-//! A region's *boundary sectors* are its sectors with a neighbour of another label. Only
-//! their disparities are used: the interior of a low-contrast region has unreliable
-//! stereo and is ignored. Per region: count of boundary sectors, count with a valid
-//! disparity, their median, mean and variance. A region fails when it has fewer than
-//! `min_boundary_valid` valid boundary disparities, when the valid fraction is below
-//! `min_valid_fraction`, or when the variance exceeds `max_boundary_var` (the edge-
-//! consistency check: disparity along an intensity edge must vary smoothly).
+//! A region's *boundary sectors* are its sectors within `boundary_band` neighbour hops of
+//! a sector of another label (band 1 = the sectors touching another region). Only their
+//! disparities are used: the interior of a low-contrast region has unreliable stereo and
+//! is ignored. **[choice]** The band is measured in sector hops, so in the log-polar grid
+//! its width is proportional to the radius; a band of a few hops catches the intensity
+//! edge even when the matcher's left/right check empties the outermost ring. Per region:
+//! count of boundary sectors, count with a valid disparity, their median, mean and
+//! variance. The variance is taken over the *inliers* — values within
+//! `max(3·1.4826·MAD, 0.5 px)` of the median — so a few gross mismatches (periodic
+//! texture, occlusion) do not mask a consistent edge, while the inlier fraction must
+//! reach `min_inlier_fraction`. A region fails when it has fewer than
+//! `min_boundary_valid` valid inlier boundary disparities, when the valid fraction is
+//! below `min_valid_fraction`, when the inlier fraction is too low, or when the inlier
+//! variance exceeds `max_boundary_var` (the edge-consistency check: disparity along an
+//! intensity edge must vary smoothly).
 //!
 //! # Reconstruction **[choice]**
 //! A passing region is summarised by a 3-D ellipsoid in the camera frame:
@@ -308,8 +316,12 @@ impl Volume {
 /// Parameters of the obstacle stage.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ObstacleParams {
+    /// Width of the boundary band (sector hops, ≥ 1).
+    pub boundary_band: usize,
     /// Fewest valid boundary disparities for a region to be reconstructed.
     pub min_boundary_valid: usize,
+    /// Lowest fraction of the valid boundary disparities that are inliers.
+    pub min_inlier_fraction: f64,
     /// Lowest fraction of boundary sectors with a valid disparity.
     pub min_valid_fraction: f64,
     /// Edge-consistency threshold: largest boundary disparity variance (px²).
@@ -331,11 +343,13 @@ pub struct ObstacleParams {
 impl Default for ObstacleParams {
     fn default() -> Self {
         Self {
-            min_boundary_valid: 3,
-            min_valid_fraction: 0.3,
+            boundary_band: 3,
+            min_boundary_valid: 4,
+            min_inlier_fraction: 0.6,
+            min_valid_fraction: 0.15,
             max_boundary_var: 1.0,
             min_disparity: 1.5,
-            max_region_fraction: 0.35,
+            max_region_fraction: 0.75,
             sigma_quant: 0.35,
             sigma_uv: 1.0,
             min_depth_axis: 0.25,
@@ -375,6 +389,16 @@ impl ObstacleParams {
             "min_valid_fraction",
             (0.0..=1.0).contains(&self.min_valid_fraction),
             self.min_valid_fraction,
+        )?;
+        chk(
+            "boundary_band",
+            self.boundary_band >= 1,
+            self.boundary_band as f64,
+        )?;
+        chk(
+            "min_inlier_fraction",
+            (0.0..=1.0).contains(&self.min_inlier_fraction),
+            self.min_inlier_fraction,
         )?;
         chk(
             "max_boundary_var",
@@ -436,7 +460,10 @@ pub struct RegionStats {
     pub sectors: usize,
     pub boundary: usize,
     pub boundary_valid: usize,
-    /// Median, mean, variance of the valid boundary disparities (NaN when none).
+    /// Valid boundary disparities within the inlier band around the median.
+    pub boundary_inliers: usize,
+    /// Median of the valid boundary disparities; mean and variance of the inliers (NaN
+    /// when none).
     pub d_median: f64,
     pub d_mean: f64,
     pub d_var: f64,
@@ -527,32 +554,64 @@ pub fn region_stats(
             a.uv += w * u * v;
             a.vv += w * v * v;
         }
+    }
+    // Boundary band: multi-source BFS inside each region from the sectors that touch
+    // another label, up to `boundary_band` hops.
+    let mut depth = vec![u32::MAX; n];
+    let mut queue = std::collections::VecDeque::new();
+    for p in 0..n {
         grid.neighbours(p, &mut nb);
-        let on_boundary = nb.iter().any(|&q| frame.labels[q] != frame.labels[p]);
-        if on_boundary && w > 0.0 {
-            a.boundary += 1;
-            let d = frame.disparity[p] as f64;
-            if d.is_finite() && d > 0.0 {
-                a.d.push(d);
+        if nb.iter().any(|&q| frame.labels[q] != frame.labels[p]) {
+            depth[p] = 0;
+            queue.push_back(p);
+        }
+    }
+    let band = params.boundary_band.max(1) as u32;
+    while let Some(p) = queue.pop_front() {
+        if depth[p] + 1 >= band {
+            continue;
+        }
+        grid.neighbours(p, &mut nb);
+        for &q in &nb {
+            if frame.labels[q] == frame.labels[p] && depth[q] == u32::MAX {
+                depth[q] = depth[p] + 1;
+                queue.push_back(q);
             }
+        }
+    }
+    for p in 0..n {
+        if depth[p] == u32::MAX || grid.areas[p] <= 0.0 {
+            continue;
+        }
+        let a = &mut acc[idx(frame.labels[p])];
+        a.boundary += 1;
+        let d = frame.disparity[p] as f64;
+        if d.is_finite() && d >= 0.0 {
+            a.d.push(d);
         }
     }
     let mut out = Vec::with_capacity(k);
     for (li, a) in acc.into_iter().enumerate() {
         let mut d = a.d;
         let nv = d.len();
-        let (med, mean, var) = if nv == 0 {
-            (f64::NAN, f64::NAN, f64::NAN)
+        let (med, mean, var, ni) = if nv == 0 {
+            (f64::NAN, f64::NAN, f64::NAN, 0)
         } else {
             d.sort_by(|x, y| x.total_cmp(y));
-            let med = if nv % 2 == 1 {
-                d[nv / 2]
-            } else {
-                0.5 * (d[nv / 2 - 1] + d[nv / 2])
-            };
-            let mean = d.iter().sum::<f64>() / nv as f64;
-            let var = d.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / nv as f64;
-            (med, mean, var)
+            let med = median_sorted(&d);
+            let mut dev: Vec<f64> = d.iter().map(|x| (x - med).abs()).collect();
+            dev.sort_by(|x, y| x.total_cmp(y));
+            let mad = median_sorted(&dev);
+            let tol = (3.0 * 1.4826 * mad).max(0.5);
+            let inl: Vec<f64> = d
+                .iter()
+                .copied()
+                .filter(|x| (x - med).abs() <= tol)
+                .collect();
+            let ni = inl.len();
+            let mean = inl.iter().sum::<f64>() / ni.max(1) as f64;
+            let var = inl.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / ni.max(1) as f64;
+            (med, mean, var, ni)
         };
         let w = a.w.max(1e-12);
         let (u, v) = (a.u / w, a.v / w);
@@ -562,8 +621,9 @@ pub fn region_stats(
         ];
         let verdict = if (a.sectors as f64) > params.max_region_fraction * n as f64 {
             Verdict::TooLarge
-        } else if nv < params.min_boundary_valid
+        } else if ni < params.min_boundary_valid
             || (nv as f64) < params.min_valid_fraction * a.boundary as f64
+            || (ni as f64) < params.min_inlier_fraction * nv as f64
         {
             Verdict::FewBoundary
         } else if var > params.max_boundary_var {
@@ -578,6 +638,7 @@ pub fn region_stats(
             sectors: a.sectors,
             boundary: a.boundary,
             boundary_valid: nv,
+            boundary_inliers: ni,
             d_median: med,
             d_mean: mean,
             d_var: var,
@@ -590,6 +651,15 @@ pub fn region_stats(
         });
     }
     Ok(out)
+}
+
+fn median_sorted(d: &[f64]) -> f64 {
+    let n = d.len();
+    if n % 2 == 1 {
+        d[n / 2]
+    } else {
+        0.5 * (d[n / 2 - 1] + d[n / 2])
+    }
 }
 
 /// Reconstructs a region that passed the boundary tests as an ellipsoid in the inertial
@@ -629,7 +699,7 @@ pub fn reconstruct(
     let depth = (0.5 * (z_far - z_near)).max(params.min_depth_axis);
     let axes = [half_u * Z / geo.f, half_v * Z / geo.f, depth];
     // Covariance of the centre.
-    let n = st.boundary_valid.max(1) as f64;
+    let n = st.boundary_inliers.max(1) as f64;
     let var_d = if st.d_var.is_finite() {
         st.d_var / n
     } else {
@@ -742,6 +812,14 @@ mod tests {
         }
     }
 
+    /// Band 1: only the sectors touching another region.
+    fn p1() -> ObstacleParams {
+        ObstacleParams {
+            boundary_band: 1,
+            ..ObstacleParams::default()
+        }
+    }
+
     fn geo() -> StereoGeometry {
         StereoGeometry {
             f: 635.0,
@@ -819,7 +897,7 @@ mod tests {
             intensity: &inten,
             disparity: &disp,
         };
-        let st = region_stats(&f, &ObstacleParams::default()).unwrap();
+        let st = region_stats(&f, &p1()).unwrap();
         assert_eq!(st.len(), 2);
         let r = &st[1];
         assert_eq!(r.sectors, 48);
@@ -834,6 +912,64 @@ mod tests {
     }
 
     #[test]
+    fn band_and_robust_variance() {
+        let (g, labels, inten, mut disp) = frame_with_block(8.0, 0.1);
+        // The outermost ring of the block loses its disparity (left/right check), the
+        // second ring has the right one, and two gross mismatches sit on the boundary.
+        let wedges = 24;
+        for r in 7..13 {
+            for w in 8..16 {
+                let p = r * wedges + w;
+                let edge = r == 7 || r == 12 || w == 8 || w == 15;
+                let second = !edge && (r == 8 || r == 11 || w == 9 || w == 14);
+                if edge {
+                    disp[p] = f32::NAN;
+                } else if second {
+                    disp[p] = 8.0;
+                }
+            }
+        }
+        disp[8 * wedges + 10] = 19.3;
+        disp[8 * wedges + 11] = 0.2;
+        let f = SegmentedFrame {
+            grid: &g,
+            labels: &labels,
+            intensity: &inten,
+            disparity: &disp,
+        };
+        // Band 1 sees no valid disparity; band 2 sees the second ring.
+        assert_eq!(
+            region_stats(&f, &p1()).unwrap()[1].verdict,
+            Verdict::FewBoundary
+        );
+        let p2 = ObstacleParams {
+            boundary_band: 2,
+            ..ObstacleParams::default()
+        };
+        let st = &region_stats(&f, &p2).unwrap()[1];
+        assert_eq!(st.boundary, 24 + 16);
+        assert_eq!(st.boundary_valid, 16);
+        assert_eq!(st.boundary_inliers, 14);
+        assert!(st.d_var < 1e-9 && (st.d_median - 8.0).abs() < 1e-9);
+        assert_eq!(st.verdict, Verdict::Measurement);
+        // Widely scattered boundary disparities: the edge-consistency check fails.
+        for w in 9..15 {
+            disp[8 * wedges + w] = if w % 2 == 0 { 19.0 } else { 1.0 };
+            disp[11 * wedges + w] = if w % 2 == 0 { 25.0 } else { 2.0 };
+        }
+        let f = SegmentedFrame {
+            grid: &g,
+            labels: &labels,
+            intensity: &inten,
+            disparity: &disp,
+        };
+        assert_eq!(
+            region_stats(&f, &p2).unwrap()[1].verdict,
+            Verdict::EdgeInconsistent
+        );
+    }
+
+    #[test]
     fn edge_consistency_rejects_noisy_boundary() {
         let (g, labels, inten, disp) = frame_with_block(8.0, 2.0);
         let f = SegmentedFrame {
@@ -842,11 +978,11 @@ mod tests {
             intensity: &inten,
             disparity: &disp,
         };
-        let st = region_stats(&f, &ObstacleParams::default()).unwrap();
+        let st = region_stats(&f, &p1()).unwrap();
         assert_eq!(st[1].verdict, Verdict::EdgeInconsistent);
         let loose = ObstacleParams {
             max_boundary_var: 5.0,
-            ..ObstacleParams::default()
+            ..p1()
         };
         assert_eq!(
             region_stats(&f, &loose).unwrap()[1].verdict,
@@ -863,7 +999,7 @@ mod tests {
             intensity: &inten,
             disparity: &disp,
         };
-        let det = detect(&f, &geo(), &pose(), &ObstacleParams::default()).unwrap();
+        let det = detect(&f, &geo(), &pose(), &p1()).unwrap();
         assert_eq!(det.measurements.len(), 1);
         let e = &det.measurements[0];
         let Z = 127.0 / 8.0;
@@ -893,16 +1029,16 @@ mod tests {
             intensity: &inten,
             disparity: &disp,
         };
-        let det = detect(&f, &geo(), &pose(), &ObstacleParams::default()).unwrap();
+        let det = detect(&f, &geo(), &pose(), &p1()).unwrap();
         assert!(det.measurements.is_empty());
         assert_eq!(det.regions[1].verdict, Verdict::TooFar);
         let short = &labels[..10];
         let bad = SegmentedFrame { labels: short, ..f };
-        let e = detect(&bad, &geo(), &pose(), &ObstacleParams::default()).unwrap_err();
+        let e = detect(&bad, &geo(), &pose(), &p1()).unwrap_err();
         assert!(e.to_string().contains("labels"), "{e}");
         let mut p = pose();
         p.position[1] = f64::NAN;
-        assert!(detect(&f, &geo(), &p, &ObstacleParams::default()).is_err());
+        assert!(detect(&f, &geo(), &p, &p1()).is_err());
     }
 
     #[test]

@@ -189,6 +189,7 @@ pub fn run_all(exec: &Exec, cfg: &BenchConfig) -> Vec<BenchRow> {
     rows.extend(frontend_rows(exec, cfg));
     rows.extend(stereo_rows(exec, cfg.reps));
     rows.extend(cml_rows(cfg.reps));
+    rows.extend(crate::vista::fovea::logpolar_rows(exec, cfg));
     rows.extend(segment_rows(cfg.reps));
     rows.extend(matrix_rows(cfg.reps));
     rows

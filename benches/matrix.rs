@@ -5,7 +5,7 @@
 //! at 10 m/s, at least one leg needing a detour. Target (issue 7): ≤ 50 ms.
 //!
 //! * `replan/<planner>`  — `Adm::plan`: APP (`plan_route`, detours + shortcut, safe sets)
-//!   + ATG (`fit`: Bézier corners, speed profile, post-fit obstacle check), with ADM's
+//!   and ATG (`fit`: Bézier corners, speed profile, post-fit obstacle check), with ADM's
 //!   lead-in / attempt logic, exactly as the closed loop calls it
 //! * `app/<planner>`     — `plan_route` alone
 //! * `atg/fit`           — `fit` alone on the RRT plan's waypoints

@@ -49,9 +49,9 @@ fn fly(p: FlightParams, exec: &Exec, verbose: bool) -> FlightScore {
             let panel =
                 vigil::pipeline::vista::figure7_panel(&l, &out, &tables, &truth.pose, &geo, 32.0);
             panel
-                .save_png(std::path::Path::new(&format!("/tmp/vx_{k}.png")))
+                .save_png(&std::env::temp_dir().join(format!("vista_fig7_{k}.png")))
                 .unwrap();
-            if k == 6 {
+            if std::env::var("VIGIL_VISTA_DUMP").is_ok() && k == 6 {
                 for y in 110..131 {
                     let mut line = String::new();
                     for x in 148..173 {
@@ -72,7 +72,7 @@ fn fly(p: FlightParams, exec: &Exec, verbose: bool) -> FlightScore {
             }
             for st in &out.detections.regions {
                 println!(
-                    "   reg {} n={} b={} bv={} dmed={:.2} var={:.2} I={:.0} uv=({:.0},{:.0}) {:?}",
+                    "   reg {} n={} b={} bv={} dmed={:.2} var={:.2} I={:.0} uv=({:.0},{:.0}) {:?} area={:.0}",
                     st.label,
                     st.sectors,
                     st.boundary,
@@ -82,7 +82,7 @@ fn fly(p: FlightParams, exec: &Exec, verbose: bool) -> FlightScore {
                     st.intensity,
                     st.u,
                     st.v,
-                    st.verdict
+                    st.verdict, st.area
                 );
             }
             for m in &out.detections.measurements {

@@ -95,11 +95,16 @@ impl Default for VistaParams {
 }
 
 impl VistaParams {
-    /// Parameters for an image of `width` pixels: the fovea disc scales with the width
-    /// (2 px at 640), the rest is unchanged.
+    /// Parameters for an image of `width` pixels: the fovea disc (2 px at 640) and the
+    /// SAD block (9 at 640, odd, at least 5) scale with the width, the texture threshold
+    /// with the block area; the rest is unchanged.
     pub fn for_width(width: usize) -> Self {
         let mut p = Self::default();
-        p.fovea.fovea_radius = (2.0 * width as f64 / 640.0).max(1.0);
+        let s = width as f64 / 640.0;
+        p.fovea.fovea_radius = (2.0 * s).max(1.0);
+        let b = ((9.0 * s / 2.0).floor() as u32 * 2 + 1).clamp(5, 31);
+        p.sad.texture = (p.sad.texture as f64 * (b * b) as f64 / 81.0).round() as u32;
+        p.sad.block = b;
         p
     }
 }
@@ -277,7 +282,9 @@ impl VistaPipeline {
             intensity: &fovea.intensity,
             disparity: &fovea.disparity,
         };
-        let detections = obstacles::detect(&frame, geo, pose, &params.obstacles)?;
+        let mut op = params.obstacles;
+        op.min_thickness_px = op.min_thickness_px.max(params.sad.block as f64);
+        let detections = obstacles::detect(&frame, geo, pose, &op)?;
         tm.obstacles = ms(s);
 
         let s = Instant::now();

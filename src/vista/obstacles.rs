@@ -23,7 +23,10 @@
 //! `min_boundary_valid` valid inlier boundary disparities, when the valid fraction is
 //! below `min_valid_fraction`, when the inlier fraction is too low, or when the inlier
 //! variance exceeds `max_boundary_var` (the edge-consistency check: disparity along an
-//! intensity edge must vary smoothly).
+//! intensity edge must vary smoothly). Band sectors whose intensity differs from the
+//! region's mean by more than `max_intensity_dev` are left out: the partition can hand a
+//! region a fringe of background sectors (around a small object in the fovea), and their
+//! disparity is the background's.
 //!
 //! # Reconstruction **[choice]**
 //! A passing region is summarised by a 3-D ellipsoid in the camera frame:
@@ -322,6 +325,9 @@ pub struct ObstacleParams {
     pub min_boundary_valid: usize,
     /// Lowest fraction of the valid boundary disparities that are inliers.
     pub min_inlier_fraction: f64,
+    /// Boundary sectors whose intensity differs from the region's mean by more than this
+    /// (gray levels) are mis-segmented background and left out of the statistics.
+    pub max_intensity_dev: f64,
     /// Lowest fraction of boundary sectors with a valid disparity.
     pub min_valid_fraction: f64,
     /// Edge-consistency threshold: largest boundary disparity variance (px²).
@@ -330,6 +336,11 @@ pub struct ObstacleParams {
     pub min_disparity: f64,
     /// Regions larger than this fraction of the grid's sectors are background.
     pub max_region_fraction: f64,
+    /// Smallest image thickness (twice the minor semi-axis of the image ellipse, px) of a
+    /// region. A region thinner than the matcher's block lies entirely inside the band
+    /// where block matching copies the disparity of the nearer neighbour (foreground
+    /// fattening), so its disparity is not its own. The pipeline sets it to the SAD block.
+    pub min_thickness_px: f64,
     /// Disparity quantisation σ_q (px) added to the disparity variance.
     pub sigma_quant: f64,
     /// Lower bound on the centroid σ in pixels.
@@ -346,10 +357,12 @@ impl Default for ObstacleParams {
             boundary_band: 3,
             min_boundary_valid: 4,
             min_inlier_fraction: 0.6,
+            max_intensity_dev: 25.0,
             min_valid_fraction: 0.15,
             max_boundary_var: 1.0,
             min_disparity: 1.5,
             max_region_fraction: 0.75,
+            min_thickness_px: 0.0,
             sigma_quant: 0.35,
             sigma_uv: 1.0,
             min_depth_axis: 0.25,
@@ -401,6 +414,16 @@ impl ObstacleParams {
             self.min_inlier_fraction,
         )?;
         chk(
+            "min_thickness_px",
+            self.min_thickness_px >= 0.0 && self.min_thickness_px.is_finite(),
+            self.min_thickness_px,
+        )?;
+        chk(
+            "max_intensity_dev",
+            self.max_intensity_dev > 0.0,
+            self.max_intensity_dev,
+        )?;
+        chk(
             "max_boundary_var",
             self.max_boundary_var >= 0.0,
             self.max_boundary_var,
@@ -449,6 +472,8 @@ pub enum Verdict {
     TooFar,
     /// Region covers too much of the grid (background).
     TooLarge,
+    /// Region thinner than the matcher's block (its disparity is a neighbour's).
+    TooThin,
     /// Centroid outside the tracking volume.
     OutsideTracking,
 }
@@ -579,11 +604,18 @@ pub fn region_stats(
             }
         }
     }
+    // Area-weighted mean intensity per region (for the mis-segmentation test below).
+    let mean_i: Vec<f64> = acc.iter().map(|a| a.i / a.w.max(1e-12)).collect();
     for p in 0..n {
         if depth[p] == u32::MAX || grid.areas[p] <= 0.0 {
             continue;
         }
-        let a = &mut acc[idx(frame.labels[p])];
+        let li = idx(frame.labels[p]);
+        let ip = frame.intensity[p] as f64;
+        if !(ip.is_finite() && (ip - mean_i[li]).abs() <= params.max_intensity_dev) {
+            continue;
+        }
+        let a = &mut acc[li];
         a.boundary += 1;
         let d = frame.disparity[p] as f64;
         if d.is_finite() && d >= 0.0 {
@@ -619,8 +651,11 @@ pub fn region_stats(
             [a.uu / w - u * u, a.uv / w - u * v],
             [a.uv / w - u * v, a.vv / w - v * v],
         ];
+        let thickness = 4.0 * crate::draw::cov_axes(cov_uv).1;
         let verdict = if (a.sectors as f64) > params.max_region_fraction * n as f64 {
             Verdict::TooLarge
+        } else if thickness < params.min_thickness_px {
+            Verdict::TooThin
         } else if ni < params.min_boundary_valid
             || (nv as f64) < params.min_valid_fraction * a.boundary as f64
             || (ni as f64) < params.min_inlier_fraction * nv as f64

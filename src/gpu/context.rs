@@ -208,6 +208,58 @@ impl Gpu {
         l
     }
 
+    /// A cached layout whose group-0 entries are buffers bound at 0, 1, 2, … with the
+    /// given binding types (uniform / read-only storage / read-write storage).
+    pub fn buffer_layout(&self, key: &str, types: &[wgpu::BufferBindingType]) -> Arc<KernelLayout> {
+        let entries: Vec<wgpu::BindGroupLayoutEntry> = types
+            .iter()
+            .enumerate()
+            .map(|(i, &ty)| wgpu::BindGroupLayoutEntry {
+                binding: i as u32,
+                visibility: wgpu::ShaderStages::COMPUTE,
+                ty: wgpu::BindingType::Buffer {
+                    ty,
+                    has_dynamic_offset: false,
+                    min_binding_size: None,
+                },
+                count: None,
+            })
+            .collect();
+        self.layout(key, &entries)
+    }
+
+    /// A buffer of at least 16 bytes (wgpu rejects empty bindings).
+    pub fn buffer(&self, label: &str, size: u64, usage: wgpu::BufferUsages) -> wgpu::Buffer {
+        self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some(label),
+            size: size.max(16),
+            usage,
+            mapped_at_creation: false,
+        })
+    }
+
+    /// A bind group binding `buffers[i]` whole at binding `i`.
+    pub fn bind_buffers(
+        &self,
+        label: &str,
+        layout: &KernelLayout,
+        buffers: &[&wgpu::Buffer],
+    ) -> wgpu::BindGroup {
+        let entries: Vec<wgpu::BindGroupEntry> = buffers
+            .iter()
+            .enumerate()
+            .map(|(i, b)| wgpu::BindGroupEntry {
+                binding: i as u32,
+                resource: b.as_entire_binding(),
+            })
+            .collect();
+        self.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some(label),
+            layout: &layout.bind_group,
+            entries: &entries,
+        })
+    }
+
     /// Number of cached pipelines (tests check that repeated frames add none).
     pub fn cached_pipelines(&self) -> usize {
         self.pipelines.lock().map(|c| c.len()).unwrap_or(0)

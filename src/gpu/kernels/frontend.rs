@@ -69,38 +69,15 @@ const HIST_ROWS: u32 = 16;
 
 impl GpuFrontEnd {
     pub fn new(gpu: Arc<Gpu>) -> Self {
-        let storage = |binding: u32, read_only: bool| wgpu::BindGroupLayoutEntry {
-            binding,
-            visibility: wgpu::ShaderStages::COMPUTE,
-            ty: wgpu::BindingType::Buffer {
-                ty: wgpu::BufferBindingType::Storage { read_only },
-                has_dynamic_offset: false,
-                min_binding_size: None,
-            },
-            count: None,
-        };
-        let layout = gpu.layout(
+        use wgpu::BufferBindingType as B;
+        let (ro, rw) = (
+            B::Storage { read_only: true },
+            B::Storage { read_only: false },
+        );
+        // 0 params, 1 src, 2 filt, 3 hist, 4 labels, 5 info, 6 comps, 7 roots, 8 runs
+        let layout = gpu.buffer_layout(
             "vigil.frontend.layout",
-            &[
-                wgpu::BindGroupLayoutEntry {
-                    binding: 0,
-                    visibility: wgpu::ShaderStages::COMPUTE,
-                    ty: wgpu::BindingType::Buffer {
-                        ty: wgpu::BufferBindingType::Uniform,
-                        has_dynamic_offset: false,
-                        min_binding_size: None,
-                    },
-                    count: None,
-                },
-                storage(1, true),
-                storage(2, false),
-                storage(3, false),
-                storage(4, false),
-                storage(5, false),
-                storage(6, false),
-                storage(7, false),
-                storage(8, false),
-            ],
+            &[B::Uniform, ro, rw, rw, rw, rw, rw, rw, rw],
         );
         Self {
             gpu,
@@ -173,15 +150,8 @@ impl GpuFrontEnd {
         let comps = ((COMP_HEADER + COMP_WORDS * max_components) * 4) as u64;
         self.gpu.check_binding("per-pixel label buffer", pixels)?;
         self.gpu.check_binding("component buffer", comps)?;
-        let d = &self.gpu.device;
-        let mk = |label: &str, size: u64, usage: wgpu::BufferUsages| {
-            d.create_buffer(&wgpu::BufferDescriptor {
-                label: Some(label),
-                size: size.max(16),
-                usage,
-                mapped_at_creation: false,
-            })
-        };
+        let g = &self.gpu;
+        let mk = |label: &str, size: u64, usage: wgpu::BufferUsages| g.buffer(label, size, usage);
         use wgpu::BufferUsages as U;
         let st = U::STORAGE | U::COPY_DST | U::COPY_SRC;
         let params = mk("vigil.frontend.params", 64, U::UNIFORM | U::COPY_DST);
@@ -203,48 +173,13 @@ impl GpuFrontEnd {
             staging_len,
             U::MAP_READ | U::COPY_DST,
         );
-        let bind = d.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("vigil.frontend.bind"),
-            layout: &self.layout.bind_group,
-            entries: &[
-                wgpu::BindGroupEntry {
-                    binding: 0,
-                    resource: params.as_entire_binding(),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 1,
-                    resource: src.as_entire_binding(),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 2,
-                    resource: filt.as_entire_binding(),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 3,
-                    resource: hist.as_entire_binding(),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 4,
-                    resource: labels.as_entire_binding(),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 5,
-                    resource: info.as_entire_binding(),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 6,
-                    resource: comps_buf.as_entire_binding(),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 7,
-                    resource: roots.as_entire_binding(),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 8,
-                    resource: runs.as_entire_binding(),
-                },
+        let bind = g.bind_buffers(
+            "vigil.frontend.bind",
+            &self.layout,
+            &[
+                &params, &src, &filt, &hist, &labels, &info, &comps_buf, &roots, &runs,
             ],
-        });
+        );
         self.bufs = Some(Buffers {
             width,
             height,

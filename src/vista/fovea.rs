@@ -657,9 +657,9 @@ pub fn synthetic_scene(
             }
         }
     }
-    for p in 0..w * h {
+    for d in disp.iter_mut() {
         if rng.gen_range(0..20) == 0 {
-            disp[p] = f32::NAN;
+            *d = f32::NAN;
         }
     }
     (
@@ -831,7 +831,11 @@ mod tests {
         let stages: Vec<&str> = rows.iter().map(|r| r.stage.as_str()).collect();
         assert_eq!(
             stages,
-            ["stereo.logpolar", "stereo.logpolar", "stereo.logpolar.tables"]
+            [
+                "stereo.logpolar",
+                "stereo.logpolar",
+                "stereo.logpolar.tables"
+            ]
         );
         assert!(rows.iter().all(|r| r.ms > 0.0 && r.size == "160x120"));
     }

@@ -70,13 +70,13 @@ fn feasible(scn: &Scenario, grow: f64) -> bool {
     false
 }
 
-fn random_scenes(kind: PlannerKind, seeds: std::ops::Range<u64>) {
+fn random_scenes(kind: PlannerKind, seeds: std::ops::Range<u64>, k_of: fn(u64) -> usize) {
     let mut n_feasible = 0;
     let mut n_done = 0;
     let mut n_plans = 0;
     let mut worst = f64::INFINITY;
     for seed in seeds.clone() {
-        let k = 1 + (seed % 10) as usize;
+        let k = k_of(seed);
         let scn = random_scenario(seed, k, kind);
         assert_eq!(scn.obstacles.len(), k);
         let res = run_ground_truth(&scn).unwrap();
@@ -110,17 +110,27 @@ fn random_scenes(kind: PlannerKind, seeds: std::ops::Range<u64>) {
         "{kind:?}: {n_done}/{n_feasible} feasible scenes completed ({} scenes), {n_plans} trajectories, worst margin ratio {worst:.3}",
         seeds.end - seeds.start
     );
-    assert!(n_feasible >= 90, "too few feasible scenes: {n_feasible}");
+    let n = (seeds.end - seeds.start) as usize;
+    assert!(
+        n_feasible * 10 >= n * 9,
+        "too few feasible scenes: {n_feasible} of {n}"
+    );
 }
 
 #[test]
 fn random_scenes_rrt_are_safe_and_within_limits() {
-    random_scenes(PlannerKind::Rrt, 0..100);
+    random_scenes(PlannerKind::Rrt, 0..100, |s| 1 + (s % 10) as usize);
 }
 
 #[test]
 fn random_scenes_voronoi_are_safe_and_within_limits() {
-    random_scenes(PlannerKind::Voronoi, 0..100);
+    random_scenes(PlannerKind::Voronoi, 0..100, |s| 1 + (s % 10) as usize);
+}
+
+/// Denser scenes (10–30 obstacles): narrow gaps, sharp corners, long detours.
+#[test]
+fn dense_random_scenes_are_safe_and_within_limits() {
+    random_scenes(PlannerKind::Rrt, 1000..1030, |s| 10 + (s % 21) as usize);
 }
 
 #[test]

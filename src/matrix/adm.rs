@@ -6,8 +6,8 @@
 //!    move to the smallest larger circle that can (rounded up to `radius_step`). If that
 //!    circle does not fit in `max_radius`, **abort**.
 //! 2. **Re-plan** — the limits changed otherwise (the trajectory must be refitted), there is
-//!    no trajectory yet, or a collision obstacle's safety region meets the remaining
-//!    trajectory.
+//!    no trajectory yet, the vehicle is more than `max_off_track` from its trajectory, or a
+//!    collision obstacle's safety region meets the remaining trajectory.
 //! 3. Otherwise continue.
 //!
 //! Planning ([`Adm::plan`]) is conflict resolution: APP + ATG from the vehicle's current
@@ -85,6 +85,8 @@ pub struct AdmConfig {
     pub max_radius: f64,
     /// Lead-in along the current heading, in seconds of flight at the current speed.
     pub lead_time: f64,
+    /// Re-plan from the current pose when the vehicle is this far off its trajectory (m).
+    pub max_off_track: f64,
 }
 
 impl Default for AdmConfig {
@@ -95,6 +97,7 @@ impl Default for AdmConfig {
             radius_step: 5.0,
             max_radius: 140.0,
             lead_time: 2.0,
+            max_off_track: 3.0,
         }
     }
 }
@@ -209,6 +212,7 @@ impl Adm {
             ("adm.radius_step", cfg.radius_step),
             ("adm.max_radius", cfg.max_radius),
             ("adm.lead_time", cfg.lead_time),
+            ("adm.max_off_track", cfg.max_off_track),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(MatrixError::InvalidConfig {
@@ -277,6 +281,7 @@ impl Adm {
         regions: &[SafetyRegion],
         limits: &AdpLimits,
         limits_changed: bool,
+        off_track: f64,
     ) -> Decision {
         if limits_changed {
             if let Mission::Loiter { radius, speed, .. } = self.mission {
@@ -304,6 +309,9 @@ impl Adm {
         let Some((tr, t)) = traj else {
             return Decision::Replan("initial plan".into());
         };
+        if off_track > self.cfg.max_off_track {
+            return Decision::Replan(format!("{off_track:.1} m off the trajectory"));
+        }
         if let Some((id, s)) = tr.first_conflict(t, regions) {
             return Decision::Replan(format!("obstacle {id} on the path at s = {s:.0} m"));
         }
@@ -509,14 +517,14 @@ mod tests {
         let p = pose(50.0, 0.0, PI / 2.0, 8.0);
         let adm = Adm::new(m, AdmConfig::default(), &p).unwrap();
         assert_eq!(
-            adm.decide(None, &[], &l, false),
+            adm.decide(None, &[], &l, false, 0.0),
             Decision::Replan("initial plan".into())
         );
         let low = AdpLimits {
             turn_rate_max: 0.15,
             ..l
         };
-        match adm.decide(None, &[], &low, true) {
+        match adm.decide(None, &[], &low, true, 0.0) {
             Decision::Retask { radius, .. } => {
                 assert!(radius > 50.0 && radius % 5.0 == 0.0);
                 assert!(radius >= required_radius(8.0, &low, 16));
@@ -528,7 +536,7 @@ mod tests {
             ..l
         };
         assert!(matches!(
-            adm.decide(None, &[], &crippled, true),
+            adm.decide(None, &[], &crippled, true, 0.0),
             Decision::Abort(_)
         ));
         // goto: obstacle appearing on the path triggers a re-plan
@@ -553,11 +561,11 @@ mod tests {
         let obs = ObstacleConstraint::new(4, [0.0, 0.0, 30.0], [5.0, 5.0, 30.0]);
         let reg = [obs.safety_region(2.0, 3.0)];
         assert!(matches!(
-            g.decide(Some((&tr, 1.0)), &reg, &l, false),
+            g.decide(Some((&tr, 1.0)), &reg, &l, false, 0.0),
             Decision::Replan(_)
         ));
         assert_eq!(
-            g.decide(Some((&tr, 1.0)), &[], &l, false),
+            g.decide(Some((&tr, 1.0)), &[], &l, false, 0.0),
             Decision::Continue
         );
         let (plan, tr2) = g

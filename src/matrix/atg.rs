@@ -200,7 +200,13 @@ pub struct Geometry {
     pub zknots: Vec<(f64, f64)>,
     /// Arc position of each input waypoint (corner midpoint for interior ones).
     pub waypoint_s: Vec<f64>,
+    /// Dense (s from the piece start, |κ|) samples of each Bézier piece (empty for lines),
+    /// so that narrow curvature peaks are never missed by the profile grid.
+    ktab: Vec<Vec<(f64, f64)>>,
 }
+
+/// Samples per Bézier piece in [`Geometry`]'s curvature table.
+const KTAB: usize = 1024;
 
 /// A geometric sample of the path.
 #[derive(Clone, Copy, Debug)]
@@ -213,6 +219,45 @@ pub struct GeomSample {
 }
 
 impl Geometry {
+    /// Bounds on |κ| over `[s0, s1]` from the dense curvature tables, and on |z'|, |z''|
+    /// over altitude segments shorter than `short` that overlap it (grid sampling could
+    /// miss their peaks).
+    fn feature_bounds(&self, s0: f64, s1: f64, short: f64) -> (f64, f64, f64) {
+        let (mut k, mut zp, mut zpp) = (0.0f64, 0.0f64, 0.0f64);
+        let i0 = self.starts.partition_point(|&x| x <= s0).max(1) - 1;
+        for i in i0..self.pieces.len() {
+            let a = self.starts[i];
+            if a > s1 {
+                break;
+            }
+            let tab = &self.ktab[i];
+            if tab.is_empty() {
+                continue;
+            }
+            let step = tab.last().unwrap().0 / KTAB as f64;
+            let lo = s0 - a - step;
+            let hi = s1 - a + step;
+            let j0 = tab.partition_point(|e| e.0 < lo);
+            for e in &tab[j0..] {
+                if e.0 > hi {
+                    break;
+                }
+                k = k.max(e.1);
+            }
+        }
+        for w in self.zknots.windows(2) {
+            let ((a, z0), (b, z1)) = (w[0], w[1]);
+            let l = b - a;
+            if b < s0 || a > s1 || l <= 0.0 || l >= short {
+                continue;
+            }
+            let dz = (z1 - z0).abs();
+            zp = zp.max(1.875 * dz / l);
+            zpp = zpp.max(5.7735 * dz / (l * l));
+        }
+        (k * 1.01, zp, zpp)
+    }
+
     pub fn sample(&self, s: f64) -> GeomSample {
         let s = s.clamp(0.0, self.length);
         let i = self
@@ -410,12 +455,31 @@ fn build_geometry(
         acc += pc.len();
     }
     let zknots = (0..n).map(|i| (waypoint_s[i], wps[i].p[2])).collect();
+    let ktab = pieces
+        .iter()
+        .map(|pc| match pc {
+            Piece::Line { .. } => Vec::new(),
+            Piece::Bezier { p, .. } => {
+                let mut out = Vec::with_capacity(KTAB + 1);
+                let mut prev = p[0];
+                let mut s = 0.0;
+                for k in 0..=KTAB {
+                    let (q, d1, d2) = bez_eval(p, k as f64 / KTAB as f64);
+                    s += v2::dist(prev, q);
+                    prev = q;
+                    out.push((s, bez_kappa(d1, d2).abs()));
+                }
+                out
+            }
+        })
+        .collect();
     Ok(Geometry {
         pieces,
         starts,
         length: acc,
         zknots,
         waypoint_s,
+        ktab,
     })
 }
 
@@ -438,9 +502,20 @@ fn cell_limits(geom: &Geometry, s: &[f64], lim: &AdpLimits) -> CellLimits {
     for w in s.windows(2) {
         let mid = geom.sample(0.5 * (w[0] + w[1]));
         let end = geom.sample(w[1]);
-        let k = prev.kappa.abs().max(mid.kappa.abs()).max(end.kappa.abs());
-        let zp = prev.dz.abs().max(mid.dz.abs()).max(end.dz.abs());
-        let zpp = prev.ddz.abs().max(mid.ddz.abs()).max(end.ddz.abs());
+        let (ks, zps, zpps) = geom.feature_bounds(w[0], w[1], 8.0 * (w[1] - w[0]));
+        let k = prev
+            .kappa
+            .abs()
+            .max(mid.kappa.abs())
+            .max(end.kappa.abs())
+            .max(ks);
+        let zp = prev.dz.abs().max(mid.dz.abs()).max(end.dz.abs()).max(zps);
+        let zpp = prev
+            .ddz
+            .abs()
+            .max(mid.ddz.abs())
+            .max(end.ddz.abs())
+            .max(zpps);
         let mut v = vm;
         if k > 0.0 {
             v = v.min(om / k).min((alat / k).sqrt());

@@ -483,11 +483,15 @@ pub fn run(scn: &Scenario, source: &mut dyn ObstacleSource) -> Result<SimResult,
                     }
                 }
             } else {
+                let off_track = traj.as_ref().map_or(0.0, |(tr, t0)| {
+                    v2::dist(v2::xy(tr.sample(t - t0).p), v2::xy(pose.p))
+                });
                 let dec = adm.decide(
                     traj.as_ref().map(|(tr, t0)| (tr, t - t0)),
                     &regions,
                     &limits,
                     limits_changed,
+                    off_track,
                 );
                 limits_changed = false;
                 let mut reason = None;

@@ -32,11 +32,12 @@ fn union_sets(a0: u32, b0: u32) {
     }
 }
 
+// Branch-free: the load is clamped inside the image and masked by `inside`.
 fn is_fg(x: i32, y: i32, low: u32) -> bool {
-    if x < 0 || y < 0 || x >= i32(P.width) || y >= i32(P.height) {
-        return false;
-    }
-    return filt_at(u32(x), u32(y)) >= low;
+    let inside = x >= 0 && y >= 0 && x < i32(P.width) && y < i32(P.height);
+    let xc = u32(clamp(x, 0, i32(P.width) - 1));
+    let yc = u32(clamp(y, 0, i32(P.height) - 1));
+    return inside && filt_at(xc, yc) >= low;
 }
 
 // Unions along the 8-neighbour edges that runs need: a run's first pixel joins its W
@@ -55,30 +56,37 @@ fn label_merge(@builtin(global_invocation_id) gid: vec3<u32>) {
     var prev_fg = false;
     for (var x = s.y; x < s.z; x++) {
         let xi = i32(x);
-        if !is_fg(xi, y, low) {
-            prev_fg = false;
-            continue;
-        }
+        let fg = filt_at(x, s.x) >= low;
+        // Up to three neighbours to join, collected first so union_sets is inlined once.
+        var t = vec3<u32>(NONE, NONE, NONE);
         let i = s.x * P.width + x;
-        if !prev_fg {
-            if is_fg(xi - 1, y, low) {
-                union_sets(i, i - 1u);
-            }
-            if is_fg(xi, y - 1, low) {
-                // NW and NE, when foreground, touch N: same run above (or joined to it).
-                union_sets(i, i - P.width);
-            } else {
-                if is_fg(xi - 1, y - 1, low) {
-                    union_sets(i, i - P.width - 1u);
+        if fg {
+            let n_fg = is_fg(xi, y - 1, low);
+            if !prev_fg {
+                if is_fg(xi - 1, y, low) {
+                    t.x = i - 1u;
                 }
-                if is_fg(xi + 1, y - 1, low) {
-                    union_sets(i, i - P.width + 1u);
+                if n_fg {
+                    // NW and NE, when foreground, touch N: same run above (or joined to it).
+                    t.y = i - P.width;
+                } else {
+                    if is_fg(xi - 1, y - 1, low) {
+                        t.y = i - P.width - 1u;
+                    }
+                    if is_fg(xi + 1, y - 1, low) {
+                        t.z = i - P.width + 1u;
+                    }
                 }
+            } else if !n_fg && is_fg(xi + 1, y - 1, low) {
+                t.z = i - P.width + 1u;
             }
-        } else if is_fg(xi + 1, y - 1, low) && !is_fg(xi, y - 1, low) {
-            union_sets(i, i - P.width + 1u);
         }
-        prev_fg = true;
+        for (var k = 0u; k < 3u; k++) {
+            if t[k] != NONE {
+                union_sets(i, t[k]);
+            }
+        }
+        prev_fg = fg;
     }
 }
 

@@ -192,6 +192,54 @@ pub fn run_all(exec: &Exec, cfg: &BenchConfig) -> Vec<BenchRow> {
     rows.extend(crate::vista::fovea::logpolar_rows(exec, cfg));
     rows.extend(segment_rows(cfg.reps));
     rows.extend(matrix_rows(cfg.reps));
+    rows.extend(vista_rows(exec, cfg));
+    rows
+}
+
+/// VISTA rows: every stage of the whole pipeline on a simulated frame (32 disparities)
+/// at k = 12, and the total for k = 4 … 24, see [`crate::pipeline::vista::bench_timings`].
+pub fn vista_rows(exec: &Exec, cfg: &BenchConfig) -> Vec<BenchRow> {
+    let dev = device_name(exec);
+    let size = format!("{}x{}", cfg.width, cfg.height);
+    let ks = [4, 8, 12, 16, 24];
+    let Ok(ts) = crate::pipeline::vista::bench_timings(exec, cfg.width, cfg.height, &ks, cfg.reps)
+    else {
+        return Vec::new();
+    };
+    let mut rows = Vec::new();
+    let row = |stage: &str, params: String, ms: f64| BenchRow {
+        stage: stage.into(),
+        device: dev.clone(),
+        size: size.clone(),
+        params,
+        ms,
+        throughput: 1e3 / ms.max(1e-9),
+        unit: "frames/s".into(),
+    };
+    if let Some(t) = ts.iter().find(|t| t.k == 12) {
+        let s = &t.timing;
+        for (name, ms) in [
+            ("vista.stereo", s.stereo),
+            ("vista.fovea", s.fovea),
+            ("vista.graph", s.graph),
+            ("vista.partition", s.partition),
+            ("vista.obstacles", s.obstacles),
+            ("vista.tracking", s.tracking),
+        ] {
+            rows.push(row(
+                name,
+                format!("k=12 nd=32 share={:.0}%", 100.0 * ms / s.total.max(1e-9)),
+                ms,
+            ));
+        }
+    }
+    for t in &ts {
+        rows.push(row(
+            "vista.total",
+            format!("k={} nd=32", t.k),
+            t.timing.total,
+        ));
+    }
     rows
 }
 

@@ -45,7 +45,7 @@ fn fly(p: FlightParams, exec: &Exec, verbose: bool) -> FlightScore {
                     .map(|c| (c * 100.0).round() / 100.0)
                     .collect::<Vec<_>>()
             );
-            let tables = pipe.tables(l.width, l.height, &params.fovea).unwrap();
+            let tables = pipe.tables().unwrap();
             let panel =
                 vigil::pipeline::vista::figure7_panel(&l, &out, &tables, &truth.pose, &geo, 32.0);
             panel

@@ -24,6 +24,7 @@ fn steps() -> Vec<Step> {
         ("matrix story", super::matrix::demo),
         ("stereo disparity", super::stereo::demo),
         ("stereo segment", super::segment::demo),
+        ("vista", super::vista::demo),
     ]
 }
 

@@ -16,13 +16,14 @@ use crate::draw::{Axes, Canvas};
 use crate::gpu::Exec;
 use crate::image::{Gray8, GrayF32};
 use crate::stereo::{Disparity, SadParams, StereoError, StereoMatcher};
-use crate::vista::fovea::{Fovea, FoveaError, Foveator, LogPolarGeometry, LogPolarTables, Stat};
-use crate::vista::graph::{AffinityGraph, AffinityParams, GraphError};
+use crate::vista::fovea::{Fovea, FoveaError, LogPolarGeometry, LogPolarTables, Stat};
+use crate::vista::graph::{AffinityParams, GraphError};
 use crate::vista::obstacles::{
     self, CameraPose, Detections, ObstacleError, ObstacleParams, SectorGrid, SegmentedFrame,
     StereoGeometry,
 };
-use crate::vista::partition::{PartitionMode, PartitionParams, Partitioner};
+use crate::vista::partition::{PartitionMode, PartitionParams};
+use crate::vista::segment::{SegmentError, SegmentParams, Segmenter};
 use crate::vista::sim::sequence::Sequence;
 use crate::vista::sim::{FrameTruth, SimError};
 use crate::vista::tracker::{classify, ObstacleReport, Tracker, TrackerParams};
@@ -40,6 +41,8 @@ pub enum VistaError {
     Fovea(#[from] FoveaError),
     #[error("segmentation: {0}")]
     Graph(#[from] GraphError),
+    #[error("segmentation: {0}")]
+    Segment(#[from] SegmentError),
     #[error("obstacles: {0}")]
     Obstacle(#[from] ObstacleError),
     #[error(transparent)]
@@ -167,11 +170,11 @@ impl FrameOutput {
     }
 }
 
-/// The pipeline's scratch: GPU matcher and foveator, partitioner, sector grid.
+/// The pipeline's scratch: GPU matcher, segmenter (foveator + partitioner), sector grid.
 pub struct VistaPipeline {
     matcher: StereoMatcher,
-    foveator: Foveator,
-    partitioner: Partitioner,
+    segmenter: Segmenter,
+    tables: Option<Arc<LogPolarTables>>,
     grid: Option<(u64, SectorGrid)>,
 }
 
@@ -199,8 +202,8 @@ impl VistaPipeline {
     pub fn new(exec: &Exec) -> Self {
         Self {
             matcher: StereoMatcher::new(exec),
-            foveator: Foveator::new(exec),
-            partitioner: Partitioner::new(),
+            segmenter: Segmenter::new(exec),
+            tables: None,
             grid: None,
         }
     }
@@ -217,13 +220,8 @@ impl VistaPipeline {
     }
 
     /// The log-polar tables of the last frame.
-    pub fn tables(
-        &mut self,
-        width: usize,
-        height: usize,
-        g: &LogPolarGeometry,
-    ) -> Result<Arc<LogPolarTables>, VistaError> {
-        Ok(self.foveator.tables(width, height, g)?)
+    pub fn tables(&self) -> Option<Arc<LogPolarTables>> {
+        self.tables.clone()
     }
 
     /// Runs every stage on one stereo pair taken at time `t` from `pose`, updating
@@ -247,34 +245,26 @@ impl VistaPipeline {
         let disparity = self.matcher.compute(left, right, &params.sad)?;
         tm.stereo = ms(s);
 
-        let s = Instant::now();
         let dmap = GrayF32::from_vec(disparity.width, disparity.height, disparity.data.clone())?;
-        let fovea = self
-            .foveator
-            .foveate(left, &dmap, &params.fovea, params.stat)?;
-        tm.fovea = ms(s);
+        let sp = SegmentParams {
+            geometry: params.fovea,
+            stat: params.stat,
+            affinity: params.affinity,
+            partition: params.partition,
+        };
+        let seg = self.segmenter.segment(left, &dmap, &sp)?;
+        tm.fovea = seg.timing.fovea_ms;
+        tm.graph = seg.timing.graph_ms;
+        tm.partition = seg.timing.partition_ms + seg.timing.stats_ms;
+        let part = seg.partition;
+        let fovea = seg.fovea;
+        let tables = seg.tables;
 
         let s = Instant::now();
-        let graph = AffinityGraph::build(
-            fovea.rings,
-            fovea.wedges,
-            &fovea.intensity,
-            &fovea.disparity,
-            &params.affinity,
-        )?;
-        tm.graph = ms(s);
-
-        let s = Instant::now();
-        let part = self.partitioner.run(&graph.graph, &params.partition)?;
-        tm.partition = ms(s);
-
-        let s = Instant::now();
-        let tables = self
-            .foveator
-            .tables(left.width, left.height, &params.fovea)?;
         if self.grid.as_ref().map(|(id, _)| *id) != Some(tables.id) {
             self.grid = Some((tables.id, sector_grid(&tables)));
         }
+        self.tables = Some(tables);
         let grid = &self.grid.as_ref().expect("grid set above").1;
         let frame = SegmentedFrame {
             grid,
@@ -456,7 +446,7 @@ impl Default for RunOptions {
 pub struct RunResult {
     pub frames: usize,
     pub backend: String,
-    /// Mean stage times (ms).
+    /// Mean stage times (ms), the first (warm-up) frame left out when there are more.
     pub timing: StageTiming,
     pub mean_k: f64,
     /// Evaluation rows (empty without ground truth).
@@ -722,7 +712,11 @@ pub fn run_sequence(
             tm.tracking,
             tm.total
         ));
-        timing.add(&tm);
+        // The first frame pays for shader compilation and table uploads: the mean stage
+        // times leave it out (unless it is the only frame).
+        if k > 0 || n == 1 {
+            timing.add(&tm);
+        }
         k_sum += fo.k;
         if fo.nearest().is_some() {
             alarms += 1;
@@ -733,9 +727,10 @@ pub fn run_sequence(
             }
         }
         if opts.panel_every > 0 && (k % opts.panel_every == 0 || k + 1 == n) {
-            let tables = pipe.tables(l.width, l.height, &params.fovea)?;
-            let panel = figure7_panel(&l, &fo, &tables, &pose, &geo, d_max);
-            panel.save_png(&out.join(format!("fig7_{k:06}.png")))?;
+            if let Some(tables) = pipe.tables() {
+                let panel = figure7_panel(&l, &fo, &tables, &pose, &geo, d_max);
+                panel.save_png(&out.join(format!("fig7_{k:06}.png")))?;
+            }
         }
         progress(k, n);
     }
@@ -745,7 +740,7 @@ pub fn run_sequence(
     };
     write("obstacles.csv", &csv)?;
     write("frames.csv", &frames_csv)?;
-    timing.scale(1.0 / n.max(1) as f64);
+    timing.scale(1.0 / if n > 1 { n - 1 } else { 1 } as f64);
     let score = if let Some(truth) = &seq.truth {
         let mut e = String::from("frame,t,range,detected,is_target,error,bound,within\n");
         for r in &rows {
@@ -788,4 +783,82 @@ pub fn run_sequence(
         score,
         alarm_frames: alarms,
     })
+}
+
+/// One benchmark measurement of the whole pipeline on one frame.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct BenchTiming {
+    /// Regions k of the partition.
+    pub k: usize,
+    /// Median stage times over the repetitions (ms).
+    pub timing: StageTiming,
+    /// Regions actually produced and measurements passed to the tracker.
+    pub regions: usize,
+    pub measurements: usize,
+}
+
+/// Benchmarks the pipeline on a simulated `width × height` frame (the sign at 25 m, the
+/// paper's geometry, 32 disparities) for each `k`: one warm-up, then the median of `reps`
+/// runs per stage. Tracks are reset for every run, so each run is a first sighting.
+pub fn bench_timings(
+    exec: &Exec,
+    width: usize,
+    height: usize,
+    ks: &[usize],
+    reps: usize,
+) -> Result<Vec<BenchTiming>, VistaError> {
+    use crate::vista::sim::{Flight, FlightParams};
+    let fp = FlightParams {
+        start_range: 25.0,
+        frames: Some(1),
+        ..FlightParams::default()
+    }
+    .scaled(width, height);
+    let flight = Flight::new(fp)?;
+    let (l, r) = flight.render(0);
+    let truth = flight.truth(0);
+    let geo = StereoGeometry {
+        f: flight.calib.f,
+        cx: flight.calib.cx,
+        cy: flight.calib.cy,
+        baseline: flight.calib.baseline,
+    };
+    let mut pipe = VistaPipeline::new(exec);
+    let mut out = Vec::new();
+    for &k in ks {
+        let mut p = VistaParams::for_width(width);
+        p.partition.k = Some(k);
+        let mut runs: Vec<StageTiming> = Vec::new();
+        let mut last = None;
+        for i in 0..=reps.max(1) {
+            let mut tracker = Tracker::new(p.tracker)?;
+            let fo = pipe.process(&l, &r, &geo, &truth.pose, 0.0, &p, &mut tracker)?;
+            if i > 0 {
+                runs.push(fo.timing);
+            }
+            last = Some((fo.k, fo.detections.measurements.len()));
+        }
+        let med = |f: fn(&StageTiming) -> f64| {
+            let mut v: Vec<f64> = runs.iter().map(f).collect();
+            v.sort_by(|a, b| a.total_cmp(b));
+            v[v.len() / 2]
+        };
+        let timing = StageTiming {
+            stereo: med(|t| t.stereo),
+            fovea: med(|t| t.fovea),
+            graph: med(|t| t.graph),
+            partition: med(|t| t.partition),
+            obstacles: med(|t| t.obstacles),
+            tracking: med(|t| t.tracking),
+            total: med(|t| t.total),
+        };
+        let (regions, measurements) = last.unwrap_or((0, 0));
+        out.push(BenchTiming {
+            k,
+            timing,
+            regions,
+            measurements,
+        });
+    }
+    Ok(out)
 }

@@ -584,10 +584,10 @@ pub fn region_stats(
     // another label, up to `boundary_band` hops.
     let mut depth = vec![u32::MAX; n];
     let mut queue = std::collections::VecDeque::new();
-    for p in 0..n {
+    for (p, dp) in depth.iter_mut().enumerate() {
         grid.neighbours(p, &mut nb);
         if nb.iter().any(|&q| frame.labels[q] != frame.labels[p]) {
-            depth[p] = 0;
+            *dp = 0;
             queue.push_back(p);
         }
     }
@@ -606,8 +606,8 @@ pub fn region_stats(
     }
     // Area-weighted mean intensity per region (for the mis-segmentation test below).
     let mean_i: Vec<f64> = acc.iter().map(|a| a.i / a.w.max(1e-12)).collect();
-    for p in 0..n {
-        if depth[p] == u32::MAX || grid.areas[p] <= 0.0 {
+    for (p, &dp) in depth.iter().enumerate() {
+        if dp == u32::MAX || grid.areas[p] <= 0.0 {
             continue;
         }
         let li = idx(frame.labels[p]);

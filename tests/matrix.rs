@@ -172,6 +172,28 @@ fn flight_test_story_and_outputs() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+/// The rudder may lock at any point of the story, also in the middle of the avoidance
+/// manoeuvre next to the pole: ADP, the re-task and the new plan must keep the margins.
+#[test]
+fn failure_at_any_time_is_survived() {
+    for (i, t_fail) in [40.0, 55.0, 65.0, 70.0, 85.0, 110.0]
+        .into_iter()
+        .enumerate()
+    {
+        let mut scn = story_scenario(PlannerKind::Rrt);
+        scn.config.seed = 100 + i as u64;
+        scn.config.failure.as_mut().unwrap().t = t_fail;
+        let st = run_ground_truth(&scn).unwrap().stats();
+        assert_eq!(st.outcome, "completed", "failure at {t_fail} s: {st:?}");
+        assert_eq!(
+            (st.adp_updates, st.retasks, st.limit_violations),
+            (1, 1, 0),
+            "{t_fail} s: {st:?}"
+        );
+        assert!(st.min_margin_ratio >= 1.0, "failure at {t_fail} s: {st:?}");
+    }
+}
+
 #[test]
 fn start_inside_an_obstacle_aborts() {
     let mut scn = random_scenario(5, 3, PlannerKind::Rrt);

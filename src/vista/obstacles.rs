@@ -336,6 +336,9 @@ pub struct ObstacleParams {
     pub min_disparity: f64,
     /// Regions larger than this fraction of the grid's sectors are background.
     pub max_region_fraction: f64,
+    /// Adjacent passing regions whose boundary disparities differ by at most
+    /// `max(merge_tol, 0.15·d)` px are merged into one obstacle (0 = never).
+    pub merge_tol: f64,
     /// Smallest image thickness (twice the minor semi-axis of the image ellipse, px) of a
     /// region. A region thinner than the matcher's block lies entirely inside the band
     /// where block matching copies the disparity of the nearer neighbour (foreground
@@ -363,6 +366,7 @@ impl Default for ObstacleParams {
             min_disparity: 1.5,
             max_region_fraction: 0.75,
             min_thickness_px: 0.0,
+            merge_tol: 0.75,
             sigma_quant: 0.35,
             sigma_uv: 1.0,
             min_depth_axis: 0.25,
@@ -412,6 +416,11 @@ impl ObstacleParams {
             "min_inlier_fraction",
             (0.0..=1.0).contains(&self.min_inlier_fraction),
             self.min_inlier_fraction,
+        )?;
+        chk(
+            "merge_tol",
+            self.merge_tol >= 0.0 && self.merge_tol.is_finite(),
+            self.merge_tol,
         )?;
         chk(
             "min_thickness_px",
@@ -525,6 +534,16 @@ pub fn region_stats(
     frame: &SegmentedFrame<'_>,
     params: &ObstacleParams,
 ) -> Result<Vec<RegionStats>, ObstacleError> {
+    region_stats_with(frame, params, frame.labels)
+}
+
+/// As [`region_stats`]; the band's intensity test compares each sector with the mean of
+/// its region under `intensity_labels` (the labelling before a merge).
+fn region_stats_with(
+    frame: &SegmentedFrame<'_>,
+    params: &ObstacleParams,
+    intensity_labels: &[u32],
+) -> Result<Vec<RegionStats>, ObstacleError> {
     let grid = frame.grid;
     grid.check()?;
     let n = grid.len();
@@ -604,15 +623,30 @@ pub fn region_stats(
             }
         }
     }
-    // Area-weighted mean intensity per region (for the mis-segmentation test below).
-    let mean_i: Vec<f64> = acc.iter().map(|a| a.i / a.w.max(1e-12)).collect();
+    // Area-weighted mean intensity per region of `intensity_labels` (for the
+    // mis-segmentation test below).
+    let mut ilabels: Vec<u32> = intensity_labels.to_vec();
+    ilabels.sort_unstable();
+    ilabels.dedup();
+    let iidx = |l: u32| ilabels.binary_search(&l).unwrap_or(0);
+    let mut isum = vec![(0.0f64, 0.0f64); ilabels.len()];
+    for p in 0..n {
+        let (w, ip) = (grid.areas[p] as f64, frame.intensity[p] as f64);
+        if w > 0.0 && ip.is_finite() {
+            let e = &mut isum[iidx(intensity_labels[p])];
+            e.0 += w * ip;
+            e.1 += w;
+        }
+    }
+    let mean_i: Vec<f64> = isum.iter().map(|(s, w)| s / w.max(1e-12)).collect();
     for (p, &dp) in depth.iter().enumerate() {
         if dp == u32::MAX || grid.areas[p] <= 0.0 {
             continue;
         }
         let li = idx(frame.labels[p]);
         let ip = frame.intensity[p] as f64;
-        if !(ip.is_finite() && (ip - mean_i[li]).abs() <= params.max_intensity_dev) {
+        let mi = mean_i[iidx(intensity_labels[p])];
+        if !(ip.is_finite() && (ip - mi).abs() <= params.max_intensity_dev) {
             continue;
         }
         let a = &mut acc[li];
@@ -788,8 +822,78 @@ pub struct Detections {
     pub measurements: Vec<Ellipsoid>,
 }
 
-/// Runs boundary statistics, the edge-consistency check, reconstruction and the
-/// tracking-volume test on one segmented frame.
+/// Merges adjacent regions that both passed the boundary tests with compatible boundary
+/// disparities (`|d̃_a − d̃_b| ≤ max(merge_tol, 0.15·d̃)`): the partition can split one
+/// surface into pieces of different intensity, and block matching gives a textureless
+/// neighbour (sky) the disparity of the object it touches. Returns the statistics of the
+/// merged labelling, or `None` when nothing merges.
+fn merge_adjacent(
+    frame: &SegmentedFrame<'_>,
+    regions: &[RegionStats],
+    params: &ObstacleParams,
+) -> Result<Option<Vec<RegionStats>>, ObstacleError> {
+    let idx = |l: u32| regions.binary_search_by_key(&l, |r| r.label).ok();
+    let k = regions.len();
+    let mut parent: Vec<usize> = (0..k).collect();
+    fn find(p: &mut [usize], mut i: usize) -> usize {
+        while p[i] != i {
+            p[i] = p[p[i]];
+            i = p[i];
+        }
+        i
+    }
+    let ok = |r: &RegionStats| r.verdict == Verdict::Measurement && r.d_median.is_finite();
+    let mut nb = Vec::with_capacity(4);
+    let mut any = false;
+    let grid = frame.grid;
+    for pidx in 0..grid.len() {
+        let (Some(a), lp) = (idx(frame.labels[pidx]), frame.labels[pidx]) else {
+            continue;
+        };
+        if !ok(&regions[a]) {
+            continue;
+        }
+        grid.neighbours(pidx, &mut nb);
+        for &q in &nb {
+            let lq = frame.labels[q];
+            if lq == lp {
+                continue;
+            }
+            let Some(b) = idx(lq) else { continue };
+            if !ok(&regions[b]) {
+                continue;
+            }
+            let (da, db) = (regions[a].d_median, regions[b].d_median);
+            if (da - db).abs() <= params.merge_tol.max(0.15 * da.min(db)) {
+                let (ra, rb) = (find(&mut parent, a), find(&mut parent, b));
+                if ra != rb {
+                    parent[rb] = ra;
+                    any = true;
+                }
+            }
+        }
+    }
+    if !any {
+        return Ok(None);
+    }
+    let labels: Vec<u32> = frame
+        .labels
+        .iter()
+        .map(|&l| match idx(l) {
+            Some(i) => regions[find(&mut parent, i)].label,
+            None => l,
+        })
+        .collect();
+    let merged = SegmentedFrame {
+        labels: &labels,
+        ..*frame
+    };
+    region_stats_with(&merged, params, frame.labels).map(Some)
+}
+
+/// Runs boundary statistics, the edge-consistency check, the merge of adjacent
+/// compatible regions, reconstruction and the tracking-volume test on one segmented
+/// frame.
 pub fn detect(
     frame: &SegmentedFrame<'_>,
     geo: &StereoGeometry,
@@ -800,6 +904,11 @@ pub fn detect(
     geo.validate()?;
     pose.validate()?;
     let mut regions = region_stats(frame, params)?;
+    if params.merge_tol > 0.0 {
+        if let Some(merged) = merge_adjacent(frame, &regions, params)? {
+            regions = merged;
+        }
+    }
     let mut measurements = Vec::new();
     for st in regions.iter_mut() {
         if st.verdict != Verdict::Measurement {
@@ -1001,6 +1110,63 @@ mod tests {
         assert_eq!(
             region_stats(&f, &p2).unwrap()[1].verdict,
             Verdict::EdgeInconsistent
+        );
+    }
+
+    #[test]
+    fn adjacent_compatible_regions_merge() {
+        // Two blocks side by side (wedges 8..16 and 16..24), different intensity.
+        let two = |d2: f32| {
+            let (rings, wedges) = (20, 32);
+            let g = lattice(rings, wedges);
+            let mut labels = vec![0u32; rings * wedges];
+            let mut disp = vec![f32::NAN; rings * wedges];
+            let mut inten = vec![80.0f32; rings * wedges];
+            for r in 7..13 {
+                for w in 8..24 {
+                    let p = r * wedges + w;
+                    let right = w >= 16;
+                    labels[p] = if right { 2 } else { 1 };
+                    inten[p] = if right { 140.0 } else { 220.0 };
+                    disp[p] = if right { d2 } else { 8.0 };
+                }
+            }
+            (g, labels, inten, disp)
+        };
+        let run = |d2: f32| {
+            let (g, labels, inten, disp) = two(d2);
+            let f = SegmentedFrame {
+                grid: &g,
+                labels: &labels,
+                intensity: &inten,
+                disparity: &disp,
+            };
+            detect(&f, &geo(), &pose(), &p1()).unwrap()
+        };
+        let same = run(8.2);
+        assert_eq!(same.measurements.len(), 1, "{:?}", same.regions);
+        // The merged ellipse spans both blocks: 16 wedges × 4 px wide.
+        let e = &same.measurements[0];
+        assert!(e.image[2] > 25.0, "{:?}", e.image);
+        let apart = run(3.0);
+        assert_eq!(apart.measurements.len(), 2);
+        let never = ObstacleParams {
+            merge_tol: 0.0,
+            ..p1()
+        };
+        let (g, labels, inten, disp) = two(8.2);
+        let f = SegmentedFrame {
+            grid: &g,
+            labels: &labels,
+            intensity: &inten,
+            disparity: &disp,
+        };
+        assert_eq!(
+            detect(&f, &geo(), &pose(), &never)
+                .unwrap()
+                .measurements
+                .len(),
+            2
         );
     }
 

@@ -11,8 +11,8 @@
 //             so each sector's values lie contiguous (pixel-parallel, balanced)
 //   logpolar  one invocation per sector: pass 0 (sums, ranges, valid count), then a
 //             radix-16 select: each pass fixes one hex digit of both lower medians
-//             (rank ⌊(n−1)/2⌋) by counting, for the 15 candidates prefix + j·16^shift,
-//             the values below them; passes start at the highest digit in which the
+//             (rank ⌊(n−1)/2⌋) from a 16-bin histogram of that digit (values below the
+//             window in bin 0, above it in none); passes start at the highest digit in which the
 //             sector's minimum and maximum differ.
 //
 // Disparity code (constants generated from Rust at `@consts`):
@@ -123,14 +123,42 @@ fn digit(v: u32, pre: u32, sh: u32) -> u32 {
     return min((v - pre) >> sh, 16u);
 }
 
-// The next digit: how many of the candidates j = 1..15 have at most k values below them.
-fn next_digit(c0: vec4<u32>, c1: vec4<u32>, c2: vec4<u32>, c3: vec4<u32>, k: u32) -> u32 {
-    let kk = vec4<u32>(k);
-    let one = vec4<u32>(1u);
-    let zero = vec4<u32>(0u);
-    let t = select(zero, one, c0 <= kk) + select(zero, one, c1 <= kk) + select(zero, one, c2 <= kk)
-        + select(zero, one, c3 <= kk);
-    return t.x + t.y + t.z + t.w;
+// Loops over a sector's values run in chunks of CHUNK: llvmpipe stops any loop after 65535
+// iterations, and the packed 16-bit bins below must not overflow.
+const CHUNK: u32 = 32768u;
+
+// Digit histogram: bins 0..15 as 16-bit halves of two vec4<u32> (bin 2w in the low half of
+// word w, bin 2w+1 in the high half; words 0..3 in h[0], 4..7 in h[1]). Digit 16 (above
+// the window) lands in no bin.
+
+fn bin_add(h: ptr<function, array<vec4<u32>, 2>>, e: u32) {
+    let inc = vec4<u32>(1u << ((e & 1u) * 16u));
+    let w = vec4<u32>(e >> 1u);
+    (*h)[0] += select(vec4<u32>(0u), inc, w == vec4<u32>(0u, 1u, 2u, 3u));
+    (*h)[1] += select(vec4<u32>(0u), inc, w == vec4<u32>(4u, 5u, 6u, 7u));
+}
+
+// Adds the packed chunk histogram into the 16 bin totals.
+fn bin_flush(h: ptr<function, array<vec4<u32>, 2>>, tot: ptr<function, array<u32, 16>>) {
+    for (var w = 0u; w < 8u; w++) {
+        let x = (*h)[w / 4u][w % 4u];
+        (*tot)[2u * w] += x & 0xffffu;
+        (*tot)[2u * w + 1u] += x >> 16u;
+    }
+    (*h)[0] = vec4<u32>(0u);
+    (*h)[1] = vec4<u32>(0u);
+}
+
+// The next digit: how many of the candidates j = 1..15 have at most k values below them
+// (values below candidate j: bins 0..j−1).
+fn next_digit(tot: ptr<function, array<u32, 16>>, k: u32) -> u32 {
+    var c = 0u;
+    var d = 0u;
+    for (var j = 0u; j < 15u; j++) {
+        c += (*tot)[j];
+        d += select(0u, 1u, c <= k);
+    }
+    return d;
 }
 
 @compute @workgroup_size(WG, 1, 1)
@@ -159,22 +187,25 @@ fn logpolar(@builtin(global_invocation_id) gid: vec3<u32>) {
     var sum_i = 0u;
     var sum_q_lo = 0u;
     var sum_q_hi = 0u;
-    for (var j = a; j < b; j++) {
-        let g = vals[j];
-        let v = g & 255u;
-        let q = g >> 8u;
-        sum_i += v;
-        lo_i = min(lo_i, v);
-        hi_i = max(hi_i, v);
-        if q != 0u {
-            n_valid += 1u;
-            lo_q = min(lo_q, q);
-            hi_q = max(hi_q, q);
-            let t = sum_q_lo + q;
-            if t < q {
-                sum_q_hi += 1u;
+    for (var c = a; c < b; c += CHUNK) {
+        let ce = min(b, c + CHUNK);
+        for (var j = c; j < ce; j++) {
+            let g = vals[j];
+            let v = g & 255u;
+            let q = g >> 8u;
+            sum_i += v;
+            lo_i = min(lo_i, v);
+            hi_i = max(hi_i, v);
+            if q != 0u {
+                n_valid += 1u;
+                lo_q = min(lo_q, q);
+                hi_q = max(hi_q, q);
+                let t = sum_q_lo + q;
+                if t < q {
+                    sum_q_hi += 1u;
+                }
+                sum_q_lo = t;
             }
-            sum_q_lo = t;
         }
     }
     if P.mode == 1u {
@@ -196,12 +227,6 @@ fn logpolar(@builtin(global_invocation_id) gid: vec3<u32>) {
         d_q = digits(bit_len(lo_q ^ hi_q));
         pre_q = common_prefix(lo_q, 4u * d_q);
     }
-    let J0 = vec4<u32>(1u, 2u, 3u, 4u);
-    let J1 = vec4<u32>(5u, 6u, 7u, 8u);
-    let J2 = vec4<u32>(9u, 10u, 11u, 12u);
-    let J3 = vec4<u32>(13u, 14u, 15u, 16u);
-    let zero = vec4<u32>(0u);
-    let one = vec4<u32>(1u);
     let passes = max(d_i, d_q);
     for (var t = 0u; t < passes; t++) {
         let do_i = t < d_i;
@@ -209,37 +234,30 @@ fn logpolar(@builtin(global_invocation_id) gid: vec3<u32>) {
         // Shifts of the digit each stream fixes in this pass (unused when inactive).
         let sh_i = 4u * (d_i - 1u - min(t, d_i - 1u));
         let sh_q = 4u * (d_q - 1u - min(t, d_q - 1u));
-        var ci0 = zero;
-        var ci1 = zero;
-        var ci2 = zero;
-        var ci3 = zero;
-        var cq0 = zero;
-        var cq1 = zero;
-        var cq2 = zero;
-        var cq3 = zero;
-        for (var j = a; j < b; j++) {
-            let g = vals[j];
-            if do_i {
-                let e = vec4<u32>(digit(g & 255u, pre_i, sh_i));
-                ci0 += select(zero, one, e < J0);
-                ci1 += select(zero, one, e < J1);
-                ci2 += select(zero, one, e < J2);
-                ci3 += select(zero, one, e < J3);
+        var hi: array<vec4<u32>, 2>;
+        var hq: array<vec4<u32>, 2>;
+        var ti: array<u32, 16>;
+        var tq: array<u32, 16>;
+        for (var c = a; c < b; c += CHUNK) {
+            let ce = min(b, c + CHUNK);
+            for (var j = c; j < ce; j++) {
+                let g = vals[j];
+                if do_i {
+                    bin_add(&hi, digit(g & 255u, pre_i, sh_i));
+                }
+                if do_q {
+                    let q = g >> 8u;
+                    bin_add(&hq, select(16u, digit(q, pre_q, sh_q), q != 0u));
+                }
             }
-            if do_q {
-                let q = g >> 8u;
-                let e = vec4<u32>(select(16u, digit(q, pre_q, sh_q), q != 0u));
-                cq0 += select(zero, one, e < J0);
-                cq1 += select(zero, one, e < J1);
-                cq2 += select(zero, one, e < J2);
-                cq3 += select(zero, one, e < J3);
-            }
+            bin_flush(&hi, &ti);
+            bin_flush(&hq, &tq);
         }
         if do_i {
-            pre_i += next_digit(ci0, ci1, ci2, ci3, k_i) << sh_i;
+            pre_i += next_digit(&ti, k_i) << sh_i;
         }
         if do_q {
-            pre_q += next_digit(cq0, cq1, cq2, cq3, k_q) << sh_q;
+            pre_q += next_digit(&tq, k_q) << sh_q;
         }
     }
     out[o] = pre_i;

@@ -82,6 +82,49 @@ fn gpu_records_equal_cpu_exactly() {
     }
 }
 
+fn dominant_bin_pair(w: usize, h: usize) -> (Gray8, GrayF32) {
+    let mut img = Gray8::new(w, h).unwrap();
+    let mut disp = GrayF32::new(w, h).unwrap();
+    for p in 0..w * h {
+        let odd = p % 97 == 0;
+        img.data[p] = if odd { 255 } else { 0 };
+        disp.data[p] = if odd { 40.0 } else { 5.0 };
+    }
+    (img, disp)
+}
+
+/// Large sectors whose values nearly all fall into one digit bin. Up to the llvmpipe limit
+/// the GPU runs them exactly; above it (~70 k pixels in one sector, where the shader's
+/// 16-bit packed bins must be flushed in chunks) llvmpipe's loop limiter would cut the
+/// loops short, so the Foveator says so and runs the CPU twin; other adapters run it.
+#[test]
+fn large_sectors_and_the_llvmpipe_loop_limit() {
+    let Some(gpu) = common::gpu() else { return };
+    for (w, r, wedges) in [(200, 99.0, 4), (300, 149.0, 1)] {
+        let geo = LogPolarGeometry {
+            fovea_radius: r,
+            ..LogPolarGeometry::new(1, wedges)
+        };
+        let (img, disp) = dominant_bin_pair(w, w);
+        let t = LogPolarTables::build(w, w, &geo).unwrap();
+        let big = *t.counts.iter().max().unwrap() as usize;
+        let mut fg = Foveator::new(&Exec::Gpu(gpu.clone()));
+        let why = fg.cpu_fallback(w, w, &geo).unwrap();
+        let llvmpipe = gpu.info.device_type == "Cpu";
+        let limit = vigil::gpu::kernels::logpolar::LLVMPIPE_MAX_SECTOR;
+        assert_eq!(why.is_some(), llvmpipe && big > limit, "{big} px: {why:?}");
+        for stat in [Stat::Median, Stat::Mean] {
+            let a = fg.records(&img, &disp, &geo, stat).unwrap();
+            let b = Foveator::new(&Exec::Cpu)
+                .records(&img, &disp, &geo, stat)
+                .unwrap();
+            assert_eq!(a, b, "{big} px {stat:?}");
+        }
+        let f = fg.foveate(&img, &disp, &geo, Stat::Median).unwrap();
+        assert_eq!((f.intensity[0], f.disparity[0]), (0.0, 5.0));
+    }
+}
+
 #[test]
 fn repeated_frames_reuse_pipeline_and_tables() {
     let Some(gpu) = common::gpu() else { return };

@@ -1,5 +1,5 @@
 //! CPU twin of shaders/logpolar.wgsl: the same gather pass, then one loop iteration per
-//! sector with the same disparity code and radix-16 select, returning the same 4-word records
+//! sector with the same disparity code and radix-16 (digit histogram) select, returning the same 4-word records
 //! (see [`crate::gpu::kernels::logpolar`] for the layout).
 
 use crate::gpu::kernels::logpolar::{DISP_LIMIT, DISP_SCALE, MODE_MEAN, RECORD_WORDS};
@@ -73,10 +73,27 @@ fn digit(v: u32, pre: u32, sh: u32) -> u32 {
     }
 }
 
-/// How many of the candidates `j = 1..15` have at most `k` values below them.
+/// How many of the candidates `j = 1..15` have at most `k` values below them (values
+/// below candidate `j`: bins `0..j`).
 #[inline]
-fn next_digit(c: &[u32; 16], k: u32) -> u32 {
-    c.iter().map(|&x| (x <= k) as u32).sum()
+fn next_digit(bins: &[u32; 16], k: u32) -> u32 {
+    let mut c = 0;
+    let mut d = 0;
+    for &b in &bins[..15] {
+        c += b;
+        d += (c <= k) as u32;
+    }
+    d
+}
+
+/// Adds digit `e` to the histogram (digit 16, above the window, lands in no bin). The
+/// shader packs the bins into 16-bit halves and flushes every `CHUNK` values; counting
+/// them directly gives the same totals.
+#[inline]
+fn bin_add(bins: &mut [u32; 16], e: u32) {
+    if e < 16 {
+        bins[e as usize] += 1;
+    }
 }
 
 /// The shader's `gather` pass: `vals[j] = code(pixels[j]) << 8 | intensity`.
@@ -153,28 +170,21 @@ pub fn select(offsets: &[u32], vals: &[u32], mode: u32) -> Vec<u32> {
             let (do_i, do_q) = (t < d_i, t < d_q);
             let sh_i = 4 * (d_i.saturating_sub(1) - t.min(d_i.saturating_sub(1)));
             let sh_q = 4 * (d_q.saturating_sub(1) - t.min(d_q.saturating_sub(1)));
-            // c[j - 1] counts the values with digit < j, j = 1..16.
-            let (mut ci, mut cq) = ([0u32; 16], [0u32; 16]);
+            let (mut bi, mut bq) = ([0u32; 16], [0u32; 16]);
             for &g in list {
                 if do_i {
-                    let e = digit(g & 255, pre_i, sh_i);
-                    for (j, c) in ci.iter_mut().enumerate() {
-                        *c += (e < j as u32 + 1) as u32;
-                    }
+                    bin_add(&mut bi, digit(g & 255, pre_i, sh_i));
                 }
                 if do_q {
                     let q = g >> 8;
-                    let e = if q != 0 { digit(q, pre_q, sh_q) } else { 16 };
-                    for (j, c) in cq.iter_mut().enumerate() {
-                        *c += (e < j as u32 + 1) as u32;
-                    }
+                    bin_add(&mut bq, if q != 0 { digit(q, pre_q, sh_q) } else { 16 });
                 }
             }
             if do_i {
-                pre_i += next_digit(&ci, k_i) << sh_i;
+                pre_i += next_digit(&bi, k_i) << sh_i;
             }
             if do_q {
-                pre_q += next_digit(&cq, k_q) << sh_q;
+                pre_q += next_digit(&bq, k_q) << sh_q;
             }
         }
         let med_q = if n_valid > 0 { pre_q } else { 0 };

@@ -532,18 +532,43 @@ impl Foveator {
         Ok(t)
     }
 
+    /// Why the GPU kernel is not used for this image size and geometry (`None`: it is,
+    /// or there is no GPU): on llvmpipe a sector above
+    /// [`crate::gpu::kernels::logpolar::LLVMPIPE_MAX_SECTOR`] pixels runs on the CPU twin
+    /// (identical results), as the driver cuts long shader loops short.
+    pub fn cpu_fallback(
+        &mut self,
+        width: usize,
+        height: usize,
+        g: &LogPolarGeometry,
+    ) -> Result<Option<String>, FoveaError> {
+        let limit = match &self.gpu {
+            Some(k) => k.sector_limit(),
+            None => return Ok(None),
+        };
+        let t = self.tables(width, height, g)?;
+        let big = t.counts.iter().copied().max().unwrap_or(0) as usize;
+        Ok(limit.filter(|&l| big > l).map(|l| {
+            format!("a sector holds {big} pixels, above this adapter's loop limit of {l}")
+        }))
+    }
+
+    /// The tables, uploaded to the GPU unless the CPU twin must run (then `false`).
     fn prepare(
         &mut self,
         image: &Gray8,
         disparity: &GrayF32,
         g: &LogPolarGeometry,
-    ) -> Result<Arc<LogPolarTables>, FoveaError> {
+    ) -> Result<(Arc<LogPolarTables>, bool), FoveaError> {
         image.same_size(disparity, "foveation: image vs disparity map")?;
         let t = self.tables(image.width, image.height, g)?;
-        if let Some(k) = &mut self.gpu {
-            k.set_tables(t.id, t.width * t.height, &t.offsets, &t.pixels)?;
+        let on_gpu = self.gpu.is_some() && self.cpu_fallback(t.width, t.height, g)?.is_none();
+        if on_gpu {
+            if let Some(k) = &mut self.gpu {
+                k.set_tables(t.id, t.width * t.height, &t.offsets, &t.pixels)?;
+            }
         }
-        Ok(t)
+        Ok((t, on_gpu))
     }
 
     /// The kernel's raw 4-word records per sector (the GPU-vs-CPU comparison point).
@@ -554,11 +579,11 @@ impl Foveator {
         g: &LogPolarGeometry,
         stat: Stat,
     ) -> Result<Vec<u32>, FoveaError> {
-        let t = self.prepare(image, disparity, g)?;
+        let (t, on_gpu) = self.prepare(image, disparity, g)?;
         let mode = mode_of(stat);
         Ok(match &mut self.gpu {
-            Some(k) => k.run(&image.data, &disparity.data, mode)?,
-            None => crate::cpu::logpolar::logpolar(
+            Some(k) if on_gpu => k.run(&image.data, &disparity.data, mode)?,
+            _ => crate::cpu::logpolar::logpolar(
                 &t.offsets,
                 &t.pixels,
                 &image.data,
@@ -590,14 +615,14 @@ impl Foveator {
         g: &LogPolarGeometry,
         stat: Stat,
     ) -> Result<(Fovea, Option<LogPolarTiming>), FoveaError> {
-        let t = self.prepare(image, disparity, g)?;
+        let (t, on_gpu) = self.prepare(image, disparity, g)?;
         let mode = mode_of(stat);
         let (rec, timing) = match &mut self.gpu {
-            Some(k) => {
+            Some(k) if on_gpu => {
                 let (r, tm) = k.run_profiled(&image.data, &disparity.data, mode)?;
                 (r, Some(tm))
             }
-            None => (
+            _ => (
                 crate::cpu::logpolar::logpolar(
                     &t.offsets,
                     &t.pixels,

@@ -30,6 +30,8 @@ pub const WG: u32 = 64;
 /// Table entries per invocation of the `gather` pass (fewer, fatter workgroups: lavapipe
 /// pays per workgroup).
 pub const GATHER_PER_INVOCATION: u32 = 32;
+/// Largest sector on llvmpipe (see [`GpuLogPolar::sector_limit`]).
+pub const LLVMPIPE_MAX_SECTOR: usize = 8192;
 /// Words per output record.
 pub const RECORD_WORDS: usize = 4;
 
@@ -153,6 +155,16 @@ impl GpuLogPolar {
             frame: None,
             padded: Vec::new(),
         }
+    }
+
+    /// Largest sector (pixels) this adapter foveates exactly, or `None` for no limit.
+    /// llvmpipe (lavapipe) ends every shader invocation's loops after 65535 iterations in
+    /// total (its loop limiter); one sector costs up to `(1 + 6 passes) · n` iterations
+    /// plus ~300 for the small loops, so sectors above [`LLVMPIPE_MAX_SECTOR`] pixels must
+    /// run elsewhere (the [`crate::vista::fovea::Foveator`] uses the CPU twin for them).
+    pub fn sector_limit(&self) -> Option<usize> {
+        (self.gpu.info.device_type == "Cpu" || self.gpu.info.name.contains("llvmpipe"))
+            .then_some(LLVMPIPE_MAX_SECTOR)
     }
 
     /// The id of the tables currently on the GPU (as given to [`Self::set_tables`]).

@@ -5,7 +5,7 @@
 mod common;
 
 use rand::{Rng, SeedableRng};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use vigil::cpu::sad as csad;
 use vigil::gpu::kernels::sad::{self as gsad, GpuSad, SadUniform};
 use vigil::gpu::Exec;
@@ -198,4 +198,404 @@ fn gpu_equals_cpu_on_aloe_crop_and_recovers_shift() {
         assert!((d.get(x, 5) - 7.0).abs() < 0.5, "x={x}: {}", d.get(x, 5));
     }
     assert!((d.get(60, 20) - 14.0).abs() < 0.5, "box: {}", d.get(60, 20));
+}
+
+/// Recorded on the bundled Aloe pair (320×277, GT ×16 PNG) with `SadParams::default()`
+/// (64 disparities, 9×9, L/R 1 px, uniqueness 15 %, x-Sobel cap 31, sub-pixel):
+/// invalid 0.2404, bad-2 0.0357 over valid pixels. OpenCV StereoBM with the same block,
+/// range and disp12MaxDiff = 1 (uniqueness 15, texture 10): invalid 0.4039, bad-2 0.0513.
+const ALOE_INVALID_MAX: f64 = 0.2405;
+const ALOE_BAD2_MAX: f64 = 0.0358;
+
+#[test]
+fn aloe_accuracy_no_worse_than_recorded() {
+    let (l, r, gt) = aloe();
+    let d = StereoMatcher::new(&Exec::Cpu)
+        .compute(&l, &r, &SadParams::default())
+        .unwrap();
+    let e = eval::evaluate(&d.data, &gt).unwrap();
+    eprintln!("aloe: {e:?}");
+    assert!(e.invalid <= ALOE_INVALID_MAX, "invalid {}", e.invalid);
+    assert!(e.bad2 <= ALOE_BAD2_MAX, "bad-2 {}", e.bad2);
+    assert!(e.bad1 >= e.bad2 && e.bad2_all >= e.bad2);
+    if let Some(g) = common::gpu() {
+        let dg = StereoMatcher::new(&Exec::Gpu(g))
+            .compute(&l, &r, &SadParams::default())
+            .unwrap();
+        assert_same(&dg.data, &d.data, "aloe full frame");
+    }
+}
+
+#[test]
+fn thresholds_invalidate_what_they_should() {
+    // Right half of the left image is flat: no texture there.
+    let (mut l, r) = noise_pair(96, 32, 4, 11);
+    for y in 0..32 {
+        for x in 60..96 {
+            l.set(x, y, 128);
+        }
+    }
+    let mut m = StereoMatcher::new(&Exec::Cpu);
+    let base = SadParams {
+        num_disp: 16,
+        block: 5,
+        lr_tol: None,
+        uniqueness: 0,
+        ..Default::default()
+    };
+    let d = m.compute(&l, &r, &base).unwrap();
+    assert!(
+        d.get(80, 16).is_finite(),
+        "no threshold: every pixel has a match"
+    );
+    let t = m
+        .compute(
+            &l,
+            &r,
+            &SadParams {
+                texture: 100,
+                ..base.clone()
+            },
+        )
+        .unwrap();
+    assert!(
+        t.get(80, 16).is_infinite(),
+        "flat region must fail the texture test"
+    );
+    assert!(t.get(20, 16).is_finite(), "textured region passes");
+    let s = m
+        .compute(
+            &l,
+            &r,
+            &SadParams {
+                sad_max: Some(1),
+                ..base.clone()
+            },
+        )
+        .unwrap();
+    assert!(s.density() < d.density());
+    let lr = m
+        .compute(
+            &l,
+            &r,
+            &SadParams {
+                lr_tol: Some(0),
+                ..base.clone()
+            },
+        )
+        .unwrap();
+    assert!(lr.density() < d.density() && lr.get(20, 16).is_finite());
+    // Confidence: zero exactly where invalid, in [0, 1] elsewhere.
+    for (v, c) in lr.data.iter().zip(&lr.confidence) {
+        assert!(if v.is_finite() {
+            (0.0..=1.0).contains(c)
+        } else {
+            *c == 0.0
+        });
+    }
+}
+
+#[test]
+fn bad_input_is_a_clear_error() {
+    let (l, r) = noise_pair(64, 20, 3, 1);
+    let mut m = StereoMatcher::new(&Exec::Cpu);
+    let small = r.crop(0, 0, 60, 20).unwrap();
+    let e = m.compute(&l, &small, &SadParams::default()).unwrap_err();
+    assert!(matches!(e, StereoError::SizeMismatch { .. }), "{e}");
+    assert!(
+        e.to_string().contains("64x20") && e.to_string().contains("60x20"),
+        "{e}"
+    );
+    let cases: [(SadParams, &str); 5] = [
+        (
+            SadParams {
+                block: 8,
+                ..Default::default()
+            },
+            "block",
+        ),
+        (
+            SadParams {
+                block: 33,
+                ..Default::default()
+            },
+            "block",
+        ),
+        (
+            SadParams {
+                num_disp: 0,
+                ..Default::default()
+            },
+            "max_disp",
+        ),
+        (
+            SadParams {
+                num_disp: 257,
+                ..Default::default()
+            },
+            "max_disp",
+        ),
+        // Disparities 0..=99 on a 64-column image: wider than the image.
+        (
+            SadParams {
+                num_disp: 100,
+                ..Default::default()
+            },
+            "wider than the image",
+        ),
+    ];
+    for (p, want) in cases {
+        let e = m.compute(&l, &r, &p).unwrap_err();
+        assert!(e.to_string().contains(want), "{e} (wanted {want})");
+    }
+    // Device limits: a frame too big for the storage binding names the limit.
+    let mut info = vigil::gpu::GpuInfo {
+        name: "test".into(),
+        backend: "test".into(),
+        device_type: "test".into(),
+        driver: String::new(),
+        driver_info: String::new(),
+        max_storage_buffer_binding_size: 128 << 20,
+        max_buffer_size: 256 << 20,
+        max_compute_workgroup_storage_size: 32768,
+        max_compute_invocations_per_workgroup: 1024,
+        max_compute_workgroups_per_dimension: 65535,
+        timestamp_query: false,
+    };
+    assert!(gsad::plan(&info, 1280, 960, 256).is_ok());
+    let e = gsad::plan(&info, 8192, 8192, 64).unwrap_err();
+    assert!(
+        e.to_string().contains("max_storage_buffer_binding_size"),
+        "{e}"
+    );
+    info.max_compute_workgroup_storage_size = 8192;
+    let e = gsad::plan(&info, 640, 480, 64).unwrap_err();
+    assert!(
+        e.to_string().contains("max_compute_workgroup_storage_size"),
+        "{e}"
+    );
+}
+
+#[allow(non_snake_case)]
+fn calibration() -> Calibration {
+    let R = glam::DMat3::from_axis_angle(glam::DVec3::new(0.3, -1.0, 0.2).normalize(), 0.02);
+    let Rr = R.transpose().to_cols_array_2d(); // rows
+    Calibration {
+        width: 160,
+        height: 120,
+        left: vigil::stereo::Camera {
+            fx: 200.0,
+            fy: 201.0,
+            cx: 80.0,
+            cy: 60.0,
+            dist: [-0.05, 0.01, 0.0005, -0.0003, 0.0],
+        },
+        right: vigil::stereo::Camera {
+            fx: 205.0,
+            fy: 204.0,
+            cx: 82.0,
+            cy: 59.0,
+            dist: [0.02, 0.0, 0.0, 0.0, 0.0],
+        },
+        R: Rr,
+        T: [-0.12, 0.002, 0.001],
+    }
+}
+
+fn write(name: &str, text: &str) -> PathBuf {
+    let p = tmp(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+#[allow(non_snake_case)]
+#[test]
+fn rectification_aligns_rows_and_maps_hit_the_raw_pixels() {
+    use glam::{DMat3, DVec3};
+    let c0 = calibration();
+    let c = Calibration::load(write("c.toml", &vigil::stereo::calib::to_toml(&c0))).unwrap();
+    assert_eq!(c, c0, "TOML round trip");
+    let rc = c.rectify();
+    let m3 = |a: &[[f64; 3]; 3]| DMat3::from_cols_array_2d(a).transpose();
+    let (R, R1, R2) = (m3(&c.R), m3(&rc.R1), m3(&rc.R2));
+    let T = DVec3::from_array(c.T);
+    assert!(
+        (rc.baseline - T.length()).abs() < 1e-9,
+        "baseline {}",
+        rc.baseline
+    );
+    for &(u, v, z) in &[(40.0, 30.0, 2.0), (100.0, 70.0, 5.0), (150.0, 110.0, 1.5)] {
+        // A point seen at rectified left pixel (u, v) at depth z.
+        let X1 = DVec3::new((u - rc.cx) * z / rc.f, (v - rc.cy) * z / rc.f, z);
+        let X = R1.transpose() * X1;
+        let X2 = R2 * (R * X + T);
+        let (u2, v2) = (rc.f * X2.x / X2.z + rc.cx, rc.f * X2.y / X2.z + rc.cy);
+        assert!((v2 - v).abs() < 1e-6, "rows differ: {v} vs {v2}");
+        assert!((X2.z - z).abs() < 1e-9);
+        assert!(
+            ((u - u2) - rc.f * rc.baseline / z).abs() < 1e-6,
+            "disparity"
+        );
+        // The left table at (u, v) points at the distorted raw projection of X.
+        let (xd, yd) = c.left.distort(X.x / X.z, X.y / X.z);
+        let (ru, rv) = (c.left.fx * xd + c.left.cx, c.left.fy * yd + c.left.cy);
+        let i = v as usize * rc.width + u as usize;
+        let s = 32.0;
+        assert!(
+            (rc.maps[0][i] as f64 / s - ru).abs() < 0.02,
+            "map x {} vs {ru}",
+            rc.maps[0][i] as f64 / s
+        );
+        assert!((rc.maps[1][i] as f64 / s - rv).abs() < 0.02, "map y");
+    }
+    // Undistortion inverts distortion.
+    let (x, y) = c.left.undistort_pixel(10.0, 100.0);
+    let (xd, yd) = c.left.distort(x, y);
+    assert!(
+        (c.left.fx * xd + c.left.cx - 10.0).abs() < 1e-6
+            && (c.left.fy * yd + c.left.cy - 100.0).abs() < 1e-6
+    );
+    // GPU remap + SAD equals the CPU twins on a rectified pair.
+    let (l, r) = noise_pair(160, 120, 6, 21);
+    let p = SadParams {
+        num_disp: 24,
+        block: 7,
+        ..Default::default()
+    };
+    let mut mc = StereoMatcher::new(&Exec::Cpu);
+    mc.set_rectification(Some(rc.clone()));
+    let dc = mc.compute(&l, &r, &p).unwrap();
+    let (rl, _) = vigil::cpu::rectify::rectify_pair(&rc, &l, &r).unwrap();
+    assert_ne!(rl, l, "rectification changes the image");
+    if let Some(g) = common::gpu() {
+        let mut mg = StereoMatcher::new(&Exec::Gpu(g));
+        mg.set_rectification(Some(rc.clone()));
+        let dg = mg.compute(&l, &r, &p).unwrap();
+        assert_same(&dg.data, &dc.data, "rectified pair");
+        // Second frame reuses tables and buffers.
+        let dg2 = mg.compute(&l, &r, &p).unwrap();
+        assert_eq!(dg2, dg);
+    }
+    let e = mc
+        .compute(
+            &l.crop(0, 0, 100, 120).unwrap(),
+            &r.crop(0, 0, 100, 120).unwrap(),
+            &p,
+        )
+        .unwrap_err();
+    assert!(e.to_string().contains("calibration"), "{e}");
+}
+
+#[test]
+fn calibration_errors_name_file_and_field() {
+    let good = vigil::stereo::calib::to_toml(&calibration());
+    let zero = good.replacen("fx = 200.0", "fx = 0.0", 1);
+    let p = write("zero.toml", &zero);
+    let e = Calibration::load(&p).unwrap_err().to_string();
+    assert!(
+        e.contains("zero.toml") && e.contains("left.fx") && e.contains("positive"),
+        "{e}"
+    );
+    let missing = good.replacen("cy = 59.0\n", "", 1);
+    let e = Calibration::load(write("missing.toml", &missing))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("missing.toml") && e.contains("right.cy") && e.contains("missing"),
+        "{e}"
+    );
+    let no_t = good.replacen("T = [", "Tx = [", 1);
+    let e = Calibration::load(write("no_t.toml", &no_t))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("stereo.T"), "{e}");
+    let e = Calibration::load(write("bad.toml", "image_size = [10, "))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("bad.toml"), "{e}");
+    let e = Calibration::load(tmp("nope.toml")).unwrap_err().to_string();
+    assert!(e.contains("nope.toml"), "{e}");
+    let not_rot = good.replacen("R = [[", "R = [[2.0, 0.0, 0.0], [", 1);
+    assert!(Calibration::load(write("rot.toml", &not_rot)).is_err());
+    // OpenCV FileStorage YAML with the same numbers.
+    let c = calibration();
+    let m = |k: &vigil::stereo::Camera| {
+        format!(
+            "[ {}, 0., {}, 0., {}, {}, 0., 0., 1. ]",
+            k.fx, k.cx, k.fy, k.cy
+        )
+    };
+    let d = |k: &vigil::stereo::Camera| {
+        format!(
+            "[ {}, {}, {}, {}, {} ]",
+            k.dist[0], k.dist[1], k.dist[2], k.dist[3], k.dist[4]
+        )
+    };
+    let r = c.R;
+    let yaml = format!(
+        "%YAML:1.0\n---\nimage_width: 160\nimage_height: 120\nM1: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: {}\nD1: !!opencv-matrix\n   rows: 1\n   cols: 5\n   dt: d\n   data: {}\nM2: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: {}\nD2: !!opencv-matrix\n   rows: 1\n   cols: 5\n   dt: d\n   data: {}\nR: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ {}, {}, {},\n       {}, {}, {},\n       {}, {}, {} ]\nT: !!opencv-matrix\n   rows: 3\n   cols: 1\n   dt: d\n   data: [ -0.12, 0.002, 0.001 ]\n",
+        m(&c.left), d(&c.left), m(&c.right), d(&c.right),
+        r[0][0], r[0][1], r[0][2], r[1][0], r[1][1], r[1][2], r[2][0], r[2][1], r[2][2]
+    );
+    let y = Calibration::load(write("calib.yml", &yaml)).unwrap();
+    assert_eq!(y, c);
+    let e = Calibration::load(write("nod2.yml", &yaml.replace("D2:", "X2:")))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("nod2.yml") && e.contains("D1") == false && e.contains("D2"),
+        "{e}"
+    );
+}
+
+#[test]
+fn disparity_files_keep_invalid() {
+    let inf = f32::INFINITY;
+    let d = vigil::stereo::Disparity {
+        width: 3,
+        height: 2,
+        data: vec![1.5, inf, 0.0, 63.25, 2.0, inf],
+        confidence: vec![1.0; 6],
+    };
+    let pfm = tmp("d.pfm");
+    io::save(&pfm, &d).unwrap();
+    let (w, h, v) = io::load(&pfm, 16.0, true).unwrap();
+    assert_eq!((w, h), (3, 2));
+    assert_eq!(v, d.data, "PFM keeps values and inf exactly");
+    // Middlebury order: the file's first row is the bottom image row.
+    let bytes = std::fs::read(&pfm).unwrap();
+    let hdr = b"Pf\n3 2\n-1.0\n".len();
+    assert_eq!(
+        f32::from_le_bytes(bytes[hdr..hdr + 4].try_into().unwrap()),
+        63.25
+    );
+    let png = tmp("d.png");
+    io::save(&png, &d).unwrap();
+    let (_, _, v) = io::load(&png, 16.0, true).unwrap();
+    assert_eq!(
+        v,
+        vec![1.5, inf, 1.0 / 16.0, 63.25, 2.0, inf],
+        "16-bit PNG: x16, 0 = invalid"
+    );
+    let neg = vigil::stereo::Disparity {
+        data: vec![-1.0; 6],
+        ..d.clone()
+    };
+    assert!(io::save(&png, &neg)
+        .unwrap_err()
+        .to_string()
+        .contains("pfm"));
+    io::save_preview(&tmp("p.png"), &d, None).unwrap();
+    assert!(io::load(&write("x.pfm", "P5\n1 1\n255\n"), 1.0, false).is_err());
+    assert!(io::save(&tmp("d.txt"), &d).is_err());
+    // Reconstruction: Z = f b / d.
+    let g = vigil::stereo::reconstruct::StereoGeometry::new(100.0, 1.0, 0.5, 0.2).unwrap();
+    let pts = vigil::stereo::reconstruct::points(&d, &g, None);
+    assert_eq!(pts.len(), 3, "invalid and zero disparities give no point");
+    assert!((pts[0].p[2] - 100.0 * 0.2 / 1.5).abs() < 1e-9);
+    let ply = tmp("p.ply");
+    vigil::stereo::reconstruct::write_ply(&ply, &pts).unwrap();
+    let text = std::fs::read_to_string(&ply).unwrap();
+    assert!(text.starts_with("ply\n") && text.contains("element vertex 3"));
+    assert_eq!(text.lines().count(), 11 + 3);
 }

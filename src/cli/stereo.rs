@@ -43,7 +43,7 @@ pub struct DisparityArgs {
     #[arg(long, default_value_t = 0)]
     pub sad_max: u32,
     /// Uniqueness ratio in percent; 0 disables.
-    #[arg(long, default_value_t = 5)]
+    #[arg(long, default_value_t = 15)]
     pub uniqueness: u32,
     /// Texture threshold (block sum of min(|x-Sobel|, cap)); 0 disables.
     #[arg(long, default_value_t = 0)]

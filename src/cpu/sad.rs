@@ -1,8 +1,10 @@
-//! CPU twin of shaders/sad.wgsl: the same three passes (prefilter, match over tiles of TW
-//! columns × strip_h rows with vertical column sums slid down the strip and a horizontal
-//! running sum, check), the same border rule (replicate), integer costs and tie rule (the
-//! smallest disparity index wins), and the same f32 sub-pixel and confidence formulas.
-//! Integer disparities equal the GPU's exactly.
+//! CPU twin of shaders/sad.wgsl: the same three passes (prefilter, match, check), the same
+//! border rule (replicate), integer block costs and tie rule (the smallest disparity index
+//! wins), and the same f32 sub-pixel and confidence formulas, so integer disparities equal
+//! the GPU's exactly. The match runs the same running sums with its loops ordered for a
+//! CPU: tiles of `tw` columns × strip_h rows, vertical column sums slid down the strip, a
+//! horizontal running sum, and a two-pass reduction per pixel whose result (best, second
+//! best outside best ± 1, neighbours) equals the shader's streaming minimum.
 
 use crate::gpu::kernels::sad::{SadUniform, INVALID_BITS, RMAX};
 

@@ -70,7 +70,7 @@ pub fn rows(exec: &Exec, reps: usize) -> Vec<BenchRow> {
             device: dev.clone(),
             size: format!("{w}x{h}"),
             params: format!(
-                "nd={nd} block=9 lr_tol=1 xsobel cap=31 uniq=5% subpixel, upload+read-back"
+                "nd={nd} block=9 lr_tol=1 xsobel cap=31 uniq=15% subpixel, upload+read-back"
             ),
             ms,
             throughput: (w * h) as f64 * nd as f64 / (ms * 1e-3),

@@ -42,7 +42,7 @@ impl Default for SadParams {
             block: 9,
             lr_tol: Some(1),
             sad_max: None,
-            uniqueness: 5,
+            uniqueness: 15,
             texture: 0,
             prefilter_cap: Some(31),
             subpixel: true,

@@ -1,6 +1,6 @@
 //! `vigil.sad`: SAD block matching on the GPU (shaders/sad.wgsl). Three passes — prefilter,
-//! match (running sums in workgroup memory, no cost volume in device memory), left/right
-//! check — in one command buffer with one read-back. Buffers are allocated once per frame
+//! match (generated, see [`match_kernel`]: running sums in registers and workgroup memory,
+//! no cost volume anywhere), left/right check — in one command buffer with one read-back. Buffers are allocated once per frame
 //! size and reused; pipelines are cached per (disparity count, tile width) variant.
 
 use crate::error::GpuError;
@@ -44,24 +44,198 @@ pub struct SadUniform {
 pub const INVALID_BITS: u32 = 0x7f80_0000;
 /// Largest block radius the shader's private column-sum array holds (block 31).
 pub const RMAX: u32 = 15;
-/// Workgroup memory the match kernel may use (bytes); lavapipe offers 32 KiB.
+/// Workgroup memory budget of the CPU twin's cost tile (bytes), as lavapipe's 32 KiB.
 pub const WG_BUDGET: u32 = 32 * 1024;
 
-/// Shader source of the match kernel for `nd1` invocations (disparities + 1) and tile `tw`.
-pub fn source(nd1: u32, tw: u32) -> String {
-    super::SAD_WGSL
-        .replace(
-            "const ND1: u32 = 33u; // @ND1",
-            &format!("const ND1: u32 = {nd1}u; //"),
-        )
-        .replace(
-            "const TW: u32 = 64u; // @TW",
-            &format!("const TW: u32 = {tw}u; //"),
-        )
+/// Columns per invocation of the generated match kernel for `num_disp` disparities: the
+/// private box-sum array (run × disparities) is kept at 512 words or less.
+pub fn run_width(num_disp: u32) -> u32 {
+    (512 / num_disp.max(1)).clamp(2, 8)
 }
 
-/// Tile width for `num_disp` disparities on a device offering `wg_bytes` of workgroup
-/// memory: the `cost` tile (tw × (num_disp + 1) u32) must fit.
+/// Shader source: shaders/sad.wgsl with the match kernel generated for `radius`,
+/// `num_disp`, texture sums and right view on or off (see [`match_kernel`]).
+pub fn source(radius: u32, num_disp: u32, tex: bool, lr: bool) -> String {
+    super::SAD_WGSL.replace(
+        "// @match",
+        &match_kernel(run_width(num_disp), radius, num_disp, tex, lr),
+    )
+}
+
+/// Generates the `sad_match` kernel for runs of `s` columns, block radius `r`, `nd`
+/// disparities, with or without the texture sums (`tex`) and the right view (`lr`).
+/// One invocation owns the `s` columns of one run and one strip of rows; it walks the rows
+/// entering the vertical window (`e`; the first 2r only fill the window), and for every
+/// disparity (loop `k`) keeps the `s + 2r` window columns of |L − R| of the entering and
+/// leaving rows in registers (the right-image window slides one pixel per disparity), turns
+/// them into horizontal block sums with a running sum, slides the vertical box sums `bx`
+/// (private memory, `s × nd` words) and updates the per-pixel streaming minimum (best,
+/// second best outside best ± 1, parabola neighbours) and the right view's sliding window of
+/// minima, all in registers. No cost volume is stored anywhere.
+pub fn match_kernel(s: u32, r: u32, nd: u32, tex: bool, lr: bool) -> String {
+    let nc = s + 2 * r;
+    let b = 2 * r + 1;
+    let mut o = String::new();
+    let sum = |p: &str| {
+        (0..b)
+            .map(|c| format!("{p}{c}"))
+            .collect::<Vec<_>>()
+            .join(" + ")
+    };
+    macro_rules! l {
+        ($($t:tt)*) => {{ o.push_str(&format!($($t)*)); o.push('\n'); }};
+    }
+    l!("// generated: S = {s} columns per run, R = {r}, ND = {nd}, texture = {tex}, lr = {lr}");
+    l!("const S: u32 = {s}u;");
+    l!("const ND: u32 = {nd}u;");
+    l!("fn absd(a: u32, b: u32) -> u32 {{ return select(b - a, a - b, a > b); }}");
+    l!("// Vertical box sums of the 8 invocations: bx[lane * S * ND + i * ND + k].");
+    l!("var<workgroup> bx: array<u32, 8u * S * ND>;");
+    l!("@compute @workgroup_size(8, 1, 1)");
+    l!("fn sad_match(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(local_invocation_index) lane: u32) {{");
+    l!("    let xs = i32(gid.x * S);");
+    l!("    let w = i32(P.width);");
+    l!("    let y0 = i32(gid.y * P.strip_h);");
+    l!("    if xs >= w || y0 >= i32(P.height) {{ return; }}");
+    l!("    let y1 = min(y0 + i32(P.strip_h), i32(P.height));");
+    l!("    let nd = P.num_disp;");
+    l!("    let bo = lane * S * ND;");
+    l!("    for (var q = 0u; q < S * ND; q++) {{ bx[bo + q] = 0u; }}");
+    for i in 0..s {
+        l!("    var tb{i} = 0u;");
+    }
+    for streaming in [false, true] {
+        if streaming {
+            l!("    for (var e = y0 + {r}; e < y1 + {r}; e++) {{");
+            l!("        let eo = e - {b};");
+            l!("        let has_old = eo >= y0 - {r};");
+            l!("        let y = e - {r};");
+        } else {
+            l!("    for (var e = y0 - {r}; e < y0 + {r}; e++) {{");
+        }
+        for c in 0..nc {
+            l!("        let ln{c} = pre_at(0u, xs - {r} + {c}, e);");
+            l!("        var rn{c} = pre_at(1u, xs - {r} + {c} - P.min_disp, e);");
+            if streaming {
+                l!("        let lo{c} = pre_at(0u, xs - {r} + {c}, eo);");
+                l!("        var ro{c} = pre_at(1u, xs - {r} + {c} - P.min_disp, eo);");
+            }
+            if tex {
+                l!("        let tn{c} = pre_at(2u, xs - {r} + {c}, e);");
+                if streaming {
+                    l!("        let to{c} = pre_at(2u, xs - {r} + {c}, eo);");
+                }
+            }
+        }
+        if tex {
+            l!("        var th = {};", sum("tn"));
+            if streaming {
+                l!("        var tho = {};", sum("to"));
+            }
+            for i in 0..s {
+                if i > 0 {
+                    l!("        th = th + tn{} - tn{};", i + b - 1, i - 1);
+                    if streaming {
+                        l!("        tho = tho + to{} - to{};", i + b - 1, i - 1);
+                    }
+                }
+                if streaming {
+                    l!("        tb{i} = tb{i} + th - select(0u, tho, has_old);");
+                } else {
+                    l!("        tb{i} = tb{i} + th;");
+                }
+            }
+        }
+        if streaming {
+            for i in 0..s {
+                if lr {
+                    l!("        var rb{i} = INF;");
+                }
+                l!("        var c1_{i} = INF; var k1_{i} = 0u; var c2_{i} = INF; var cm{i} = INF; var cp{i} = INF; var lag{i} = INF; var p1_{i} = INF; var p2_{i} = INF;");
+            }
+        }
+        l!("        for (var k = 0u; k < nd; k++) {{");
+        l!("            let d = P.min_disp + i32(k);");
+        for c in 0..nc {
+            l!("            let an{c} = absd(ln{c}, rn{c});");
+            if streaming {
+                l!("            let ao{c} = absd(lo{c}, ro{c});");
+            }
+        }
+        l!("            var hn = {};", sum("an"));
+        if streaming {
+            l!("            var ho = {};", sum("ao"));
+        }
+        for i in 0..s {
+            if i > 0 {
+                l!("            hn = hn + an{} - an{};", i + b - 1, i - 1);
+                if streaming {
+                    l!("            ho = ho + ao{} - ao{};", i + b - 1, i - 1);
+                }
+            }
+            if !streaming {
+                l!("            bx[bo + {i}u * ND + k] += hn;");
+                continue;
+            }
+            l!("            let v{i} = bx[bo + {i}u * ND + k] + hn - select(0u, ho, has_old);");
+            l!("            bx[bo + {i}u * ND + k] = v{i};");
+            l!("            let xd{i} = xs + {i} - d;");
+            l!("            let c{i} = select(v{i}, INF, xd{i} < 0 || xd{i} >= w || xs + {i} >= w);");
+            // Streaming minimum (exact: c2 = min over k ∉ [k1 − 1, k1 + 1]).
+            l!("            lag{i} = min(lag{i}, p2_{i});");
+            l!("            let nb{i} = c{i} < c1_{i};");
+            l!("            let adj{i} = k == k1_{i} + 1u;");
+            l!("            c2_{i} = select(select(min(c2_{i}, c{i}), c2_{i}, adj{i}), lag{i}, nb{i});");
+            l!("            cp{i} = select(select(cp{i}, c{i}, adj{i}), INF, nb{i});");
+            l!("            cm{i} = select(cm{i}, p1_{i}, nb{i});");
+            l!("            k1_{i} = select(k1_{i}, k, nb{i});");
+            l!("            c1_{i} = select(c1_{i}, c{i}, nb{i});");
+            l!("            p2_{i} = p1_{i}; p1_{i} = c{i};");
+            if lr {
+                // rb_i <-> right pixel xs + i - d.
+                l!("            rb{i} = min(rb{i}, select((c{i} << 8u) | k, INF, c{i} == INF));");
+            }
+        }
+        if streaming && lr {
+            l!(
+                "            emit_right(xs + {} - d, y, rb{});",
+                s - 1,
+                s - 1
+            );
+            for i in (1..s).rev() {
+                l!("            rb{i} = rb{};", i - 1);
+            }
+            l!("            rb0 = INF;");
+        }
+        for c in (1..nc).rev() {
+            l!("            rn{c} = rn{};", c - 1);
+            if streaming {
+                l!("            ro{c} = ro{};", c - 1);
+            }
+        }
+        l!("            rn0 = pre_at(1u, xs - {r} - d - 1, e);");
+        if streaming {
+            l!("            ro0 = pre_at(1u, xs - {r} - d - 1, eo);");
+        }
+        l!("        }}");
+        if streaming {
+            l!("        let dend = P.min_disp + i32(nd);");
+            for i in 0..s {
+                let t = if tex { format!("tb{i}") } else { "0u".into() };
+                l!("        finish(xs + {i}, y, c1_{i}, k1_{i}, c2_{i}, cm{i}, cp{i}, {t});");
+                if lr && i > 0 {
+                    l!("        emit_right(xs + {i} - dend, y, rb{i});");
+                }
+            }
+        }
+        l!("    }}");
+    }
+    l!("}}");
+    o
+}
+
+/// Tile width of the CPU twin's cost tile for `num_disp` disparities within `wg_bytes`
+/// (tw × (num_disp + 1) u32). Results do not depend on it.
 pub fn tile_width(num_disp: u32, wg_bytes: u32) -> Result<u32, GpuError> {
     let nd1 = num_disp + 1;
     let fit = (wg_bytes.min(WG_BUDGET) / 4) / nd1;
@@ -77,15 +251,22 @@ pub fn tile_width(num_disp: u32, wg_bytes: u32) -> Result<u32, GpuError> {
     Ok(tw)
 }
 
-/// Checks a frame against the device limits and returns the tile width.
+/// Workgroup memory of the match kernel for `num_disp` disparities (bytes): the vertical box
+/// sums of 8 invocations × run width × disparities.
+pub fn workgroup_bytes(num_disp: u32) -> u32 {
+    8 * run_width(num_disp) * num_disp * 4
+}
+
+/// Checks a frame against the device limits (storage binding size, workgroup memory,
+/// dispatch size) and returns the run width.
 pub fn plan(info: &GpuInfo, width: usize, height: usize, num_disp: u32) -> Result<u32, GpuError> {
-    let tw = tile_width(num_disp, info.max_compute_workgroup_storage_size)?;
-    if num_disp + 1 > info.max_compute_invocations_per_workgroup {
+    let wg = workgroup_bytes(num_disp);
+    if wg > info.max_compute_workgroup_storage_size {
         return Err(GpuError::Limit {
-            what: format!("SAD workgroup of {} invocations", num_disp + 1),
-            needed: num_disp as u64 + 1,
-            limit_name: "max_compute_invocations_per_workgroup",
-            limit: info.max_compute_invocations_per_workgroup as u64,
+            what: format!("SAD box sums for {num_disp} disparities"),
+            needed: wg as u64,
+            limit_name: "max_compute_workgroup_storage_size",
+            limit: info.max_compute_workgroup_storage_size as u64,
         });
     }
     let px = (width * height) as u64 * 4;
@@ -100,7 +281,8 @@ pub fn plan(info: &GpuInfo, width: usize, height: usize, num_disp: u32) -> Resul
             });
         }
     }
-    let gx = (width as u64).div_ceil(tw as u64);
+    let s = run_width(num_disp) as u64;
+    let gx = (width as u64).div_ceil(s).div_ceil(8);
     let gy = (height as u64).div_ceil(16);
     let lim = info.max_compute_workgroups_per_dimension as u64;
     if gx > lim || gy > lim || (width as u64).div_ceil(256) > lim {
@@ -111,7 +293,7 @@ pub fn plan(info: &GpuInfo, width: usize, height: usize, num_disp: u32) -> Resul
             limit: lim,
         });
     }
-    Ok(tw)
+    Ok(s as u32)
 }
 
 #[allow(dead_code)] // `pre`, `dint`: device-only scratch kept alive by the bind group
@@ -279,20 +461,24 @@ impl GpuSad {
         u: &SadUniform,
         record: impl FnOnce(&mut wgpu::CommandEncoder),
     ) -> Result<SadOutput, GpuError> {
-        let tw = plan(&self.gpu.info, w, h, u.num_disp)?;
+        let tw = plan(&self.gpu.info, w, h, u.num_disp)?; // run width
         self.ensure_buffers(w, h)?;
-        let nd1 = u.num_disp + 1;
-        let key = format!("vigil.sad.nd{nd1}.tw{tw}");
+        let (r, nd) = (u.radius, u.num_disp);
+        debug_assert_eq!(tw, run_width(nd));
+        let (tex, lr) = (u.texture > 0, u.lr_tol >= 0);
+        let key = format!("vigil.sad.r{r}.nd{nd}.t{}.lr{}", tex as u8, lr as u8);
         let lay = Some(&self.layout.pipeline);
         let pre_p = self
             .gpu
-            .pipeline_with_layout("vigil.sad", "sad_prefilter", lay, || source(33, 64));
+            .pipeline_with_layout("vigil.sad", "sad_prefilter", lay, || {
+                source(1, 1, false, false)
+            });
         let chk_p = self
             .gpu
-            .pipeline_with_layout("vigil.sad", "sad_check", lay, || source(33, 64));
+            .pipeline_with_layout("vigil.sad", "sad_check", lay, || source(1, 1, false, false));
         let mat_p = self
             .gpu
-            .pipeline_with_layout(&key, "sad_match", lay, || source(nd1, tw));
+            .pipeline_with_layout(&key, "sad_match", lay, || source(r, nd, tex, lr));
         let b = self.bufs.as_ref().expect("ensured");
         let q = &self.gpu.queue;
         q.write_buffer(&b.params, 0, bytemuck::bytes_of(u));
@@ -325,7 +511,7 @@ impl GpuSad {
         dispatch(
             &mut enc,
             &mat_p,
-            (w as u32).div_ceil(tw),
+            (w as u32).div_ceil(run_width(nd)).div_ceil(8),
             (h as u32).div_ceil(u.strip_h),
         );
         if u.lr_tol >= 0 {

@@ -826,7 +826,8 @@ pub struct Detections {
 /// disparities (`|d̃_a − d̃_b| ≤ max(merge_tol, 0.15·d̃)`): the partition can split one
 /// surface into pieces of different intensity, and block matching gives a textureless
 /// neighbour (sky) the disparity of the object it touches. Returns the statistics of the
-/// merged labelling, or `None` when nothing merges.
+/// merged labelling, or `None` when nothing merges. A merged region that fails the
+/// boundary tests is split back into its parts.
 fn merge_adjacent(
     frame: &SegmentedFrame<'_>,
     regions: &[RegionStats],
@@ -888,7 +889,22 @@ fn merge_adjacent(
         labels: &labels,
         ..*frame
     };
-    region_stats_with(&merged, params, frame.labels).map(Some)
+    let merged_stats = region_stats_with(&merged, params, frame.labels)?;
+    // A merge that fails the boundary tests is undone: its parts keep their own verdicts.
+    let root_of: Vec<u32> = (0..k)
+        .map(|i| regions[find(&mut parent, i)].label)
+        .collect();
+    let mut out = Vec::with_capacity(k);
+    for m in merged_stats {
+        let parts: Vec<usize> = (0..k).filter(|&i| root_of[i] == m.label).collect();
+        if parts.len() <= 1 || m.verdict == Verdict::Measurement {
+            out.push(m);
+        } else {
+            out.extend(parts.into_iter().map(|i| regions[i].clone()));
+        }
+    }
+    out.sort_by_key(|r| r.label);
+    Ok(Some(out))
 }
 
 /// Runs boundary statistics, the edge-consistency check, the merge of adjacent
@@ -1168,6 +1184,13 @@ mod tests {
                 .len(),
             2
         );
+        // A merge that fails a test (here: too large) is undone.
+        let small = ObstacleParams {
+            max_region_fraction: 0.1,
+            ..p1()
+        };
+        let d = detect(&f, &geo(), &pose(), &small).unwrap();
+        assert_eq!(d.measurements.len(), 2);
     }
 
     #[test]

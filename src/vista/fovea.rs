@@ -32,7 +32,10 @@
 //! `sector_of_pixel` (the inverse map, for display), and the sector → pixel lists in CSR
 //! form (`offsets`, `pixels`, pixels of a sector in raster order) that the GPU kernel and
 //! its CPU twin both walk, so they see the same pixels. [`Foveator`] caches them and
-//! uploads them to the GPU once.
+//! uploads them to the GPU once. On llvmpipe, whose loop limiter ends a shader
+//! invocation's loops after 65535 iterations in total, a geometry with a sector above
+//! [`crate::gpu::kernels::logpolar::LLVMPIPE_MAX_SECTOR`] pixels runs on the CPU twin
+//! instead ([`Foveator::cpu_fallback`] says so).
 //!
 //! # Statistics
 //! Intensity: lower median (rank ⌊(n−1)/2⌋) of the sector's 8-bit values, or their mean.

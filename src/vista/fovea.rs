@@ -44,6 +44,32 @@
 //! Valid values are quantised to 1/16 px (`round_ties_even(16 d)`), and the sector takes
 //! the lower median of the quantised values (or their mean); a sector with no valid
 //! disparity gets `NaN`. The medians are exact on both backends (integer arithmetic).
+//!
+//! ```
+//! use vigil::gpu::Exec;
+//! use vigil::image::{Gray8, GrayF32};
+//! use vigil::vista::fovea::{Foveator, LogPolarGeometry, LogPolarTables, Stat};
+//!
+//! # fn main() -> Result<(), Box<dyn std::error::Error>> {
+//! let mut img = Gray8::new(64, 48)?;
+//! let mut disp = GrayF32::new(64, 48)?;
+//! for y in 0..48 {
+//!     for x in 0..64 {
+//!         img.set(x, y, if x < 32 { 50 } else { 200 });
+//!         disp.set(x, y, if y < 24 { 8.5 } else { f32::INFINITY }); // +inf = invalid
+//!     }
+//! }
+//! let g = LogPolarGeometry::new(8, 16); // fovea radius 16/2π ≈ 2.5 px, R = 24 px
+//! let mut f = Foveator::new(&Exec::Cpu); // or the Exec from Exec::auto()
+//! let fovea = f.foveate(&img, &disp, &g, Stat::Median)?;
+//! let t = LogPolarTables::build(64, 48, &g)?;
+//! let s = t.sector_of_pixel[10 * 64 + 50] as usize; // upper right of the centre
+//! assert_eq!((fovea.intensity[s], fovea.disparity[s]), (200.0, 8.5));
+//! let s = t.sector_of_pixel[40 * 64 + 20] as usize; // lower left: no valid disparity
+//! assert_eq!(fovea.intensity[s], 50.0);
+//! assert!(fovea.disparity[s].is_nan());
+//! # Ok(()) }
+//! ```
 
 use crate::cpu::logpolar::code_to_disparity;
 use crate::error::{GpuError, ImageError};

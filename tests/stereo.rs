@@ -543,7 +543,7 @@ fn calibration_errors_name_file_and_field() {
         .unwrap_err()
         .to_string();
     assert!(
-        e.contains("nod2.yml") && e.contains("D1") == false && e.contains("D2"),
+        e.contains("nod2.yml") && !e.contains("D1") && e.contains("D2"),
         "{e}"
     );
 }

@@ -165,7 +165,7 @@ pub fn sad_match(pl: &Planes, p: &SadUniform, tw: u32) -> MatchOut {
                         if xr < 0 || xr >= w {
                             continue;
                         }
-                        let klo = if j < nd - 1 { nd - 1 - j } else { 0 };
+                        let klo = (nd - 1).saturating_sub(j);
                         let khi = (nd - 1).min(tw + nd - 2 - j);
                         let mut best = INF;
                         for k in klo..=khi {

@@ -188,3 +188,54 @@ fn obstacle_free_flight_has_no_alarm() {
     );
     assert_eq!(s.false_alarms, 0, "{s:?}");
 }
+
+/// `vigil vista run` on the bundled flight: the files it writes and the evaluation.
+#[test]
+fn run_sequence_on_bundled_flight() {
+    use vigil::pipeline::vista::{run_sequence, RunOptions, OBSTACLE_CSV_HEADER};
+    let seq = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/vista/flight_sign");
+    let out = std::env::temp_dir().join(format!("vigil_vista_run_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let params = VistaParams::for_width(320);
+    let opts = RunOptions {
+        panel_every: 2,
+        max_frames: None,
+    };
+    let r = run_sequence(&Exec::Cpu, &seq, &out, &params, &opts, |_, _| {}).unwrap();
+    assert_eq!(r.frames, 5);
+    let sc = r.score.unwrap();
+    assert_eq!(sc.first_detection, Some(1), "{sc:?}");
+    assert_eq!(sc.nearest_correct, sc.after_first);
+    assert_eq!(sc.within_bound, sc.after_first);
+    assert!(sc.error_50ft < sc.bound_50ft);
+    let csv = std::fs::read_to_string(out.join("obstacles.csv")).unwrap();
+    assert!(csv.starts_with(OBSTACLE_CSV_HEADER));
+    // One nearest collision obstacle per frame from the first detection on.
+    let nearest = csv
+        .lines()
+        .skip(1)
+        .filter(|l| l.split(',').nth(17) == Some("1"))
+        .count();
+    assert_eq!(nearest, 4);
+    let eval = std::fs::read_to_string(out.join("eval.csv")).unwrap();
+    assert_eq!(eval.lines().count(), 6);
+    for f in [
+        "frames.csv",
+        "eval.png",
+        "fig7_000000.png",
+        "fig7_000002.png",
+        "fig7_000004.png",
+    ] {
+        assert!(out.join(f).exists(), "{f} missing");
+    }
+    // A missing pose file is an error naming the file.
+    let bad = out.join("bad_seq");
+    std::fs::create_dir_all(&bad).unwrap();
+    std::fs::copy(seq.join("calib.toml"), bad.join("calib.toml")).unwrap();
+    let e = run_sequence(&Exec::Cpu, &bad, &out.join("o2"), &params, &opts, |_, _| {})
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("poses.csv"), "{e}");
+    let _ = std::fs::remove_dir_all(&out);
+}

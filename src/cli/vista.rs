@@ -27,6 +27,18 @@ pub struct VistaRunArgs {
     /// Disparities searched (the paper: 32).
     #[arg(long)]
     pub disparities: Option<u32>,
+    /// Collision volume: how far ahead (m).
+    #[arg(long)]
+    pub collision_range: Option<f64>,
+    /// Collision volume: lateral half-width (m).
+    #[arg(long)]
+    pub collision_half_width: Option<f64>,
+    /// Collision volume: vertical half-height around the flight altitude (m).
+    #[arg(long)]
+    pub collision_half_height: Option<f64>,
+    /// Tracking volume: how far ahead (m).
+    #[arg(long)]
+    pub tracking_range: Option<f64>,
     /// Write a figure-7 panel every N frames (0 = none).
     #[arg(long, default_value_t = 1)]
     pub panel_every: usize,
@@ -45,6 +57,17 @@ pub fn run(cmd: VistaCmd) -> anyhow::Result<()> {
 }
 
 fn params_for(seq_dir: &Path, k: Option<usize>, nd: Option<u32>) -> anyhow::Result<VistaParams> {
+    params_with(seq_dir, k, nd, [None; 4])
+}
+
+/// Parameters for a sequence; `vol` = collision range, half-width, half-height, tracking
+/// range (each optional).
+fn params_with(
+    seq_dir: &Path,
+    k: Option<usize>,
+    nd: Option<u32>,
+    vol: [Option<f64>; 4],
+) -> anyhow::Result<VistaParams> {
     let seq = Sequence::open(seq_dir)?;
     let mut p = VistaParams::for_width(seq.calib.width);
     if let Some(k) = k {
@@ -54,6 +77,23 @@ fn params_for(seq_dir: &Path, k: Option<usize>, nd: Option<u32>) -> anyhow::Resu
     if let Some(nd) = nd {
         p.sad.num_disp = nd;
     }
+    let (c, t) = (&mut p.obstacles.collision, &mut p.obstacles.tracking);
+    if let Some(r) = vol[0] {
+        c.s_max = r;
+    }
+    if let Some(w) = vol[1] {
+        c.half_width = w;
+    }
+    if let Some(h) = vol[2] {
+        c.h_min = -h;
+        c.h_max = h;
+    }
+    if let Some(r) = vol[3] {
+        t.s_max = r;
+    }
+    p.obstacles
+        .validate()
+        .map_err(|e| anyhow::anyhow!("--collision-*/--tracking-range: {e}"))?;
     Ok(p)
 }
 
@@ -88,7 +128,17 @@ fn summarise(mut s: Summary, r: &RunResult) -> Summary {
 
 fn vista_run(a: VistaRunArgs) -> anyhow::Result<()> {
     let exec = super::open_exec()?;
-    let params = params_for(&a.sequence, a.k, a.disparities)?;
+    let params = params_with(
+        &a.sequence,
+        a.k,
+        a.disparities,
+        [
+            a.collision_range,
+            a.collision_half_width,
+            a.collision_half_height,
+            a.tracking_range,
+        ],
+    )?;
     let opts = RunOptions {
         panel_every: a.panel_every,
         max_frames: a.frames,

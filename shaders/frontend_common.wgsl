@@ -24,7 +24,7 @@ const NONE: u32 = 0xffffffffu;
 // `labels` holds (root raster index + 1) for pixels >= low and 0 for background, so a
 // cleared buffer is all background and only foreground pixels are ever written.
 // Component record layout in `comps` (u32 words), after a 4-word header
-// [count, overflow, run count, 0]. Mirrors COMP_* and RUN_WORDS in src/gpu/params.rs.
+// [count, overflow, run count, reduce incomplete]. Mirrors COMP_* and RUN_WORDS in src/gpu/params.rs.
 const COMP_WORDS: u32 = 32u;
 const COMP_HEADER: u32 = 4u;
 const COMP_HEAD: u32 = 29u;   // word of a record holding (first run index + 1) of its list

@@ -217,6 +217,8 @@ fn store64(at: u32, v: vec2<u32>) {
     atomicStore(&comps[at + 1u], v.y);
 }
 
+const REDUCE_MAX_STEPS: u32 = 60000u;
+
 // One invocation per component: walks its run list and writes the exact 64-bit moments.
 @compute @workgroup_size(64, 1, 1)
 fn label_reduce(@builtin(global_invocation_id) gid: vec3<u32>) {
@@ -244,7 +246,11 @@ fn label_reduce(@builtin(global_invocation_id) gid: vec3<u32>) {
     var max_y = 0u;
     var max_i = 0u;
     var r = atomicLoad(&comps[b + COMP_HEAD]);
-    while r != 0u {
+    // llvmpipe silently ends an invocation's loops after 65535 iterations in all; a longer
+    // list raises header word 3 and the host recomputes the frame on the CPU.
+    var steps = 0u;
+    while r != 0u && steps < REDUCE_MAX_STEPS {
+        steps += 1u;
         let at = (r - 1u) * RUN_WORDS;
         let y = runs[at + 1u] >> 16u;
         let x0 = runs[at + 1u] & 0xffffu;
@@ -274,6 +280,9 @@ fn label_reduce(@builtin(global_invocation_id) gid: vec3<u32>) {
         max_y = max(max_y, y);
         max_i = max(max_i, runs[at + 2u] & 0xffu);
         r = runs[at + 6u];
+    }
+    if r != 0u {
+        atomicStore(&comps[3], 1u);
     }
     atomicStore(&comps[b + 1u], area);
     store64(b + 2u, sx);

@@ -220,3 +220,32 @@ fn bad_parameters_are_errors() {
         assert!(e.contains(needle), "{e}");
     }
 }
+
+#[test]
+fn component_longer_than_the_driver_loop_limit_is_exact() {
+    // A comb: one bottom row joins 320 one-pixel teeth, 200 rows high: a single component
+    // of ~64 000 runs, more than llvmpipe's 65 535-iteration budget allows one invocation
+    // to walk together with its other loops.
+    let (w, h) = (640, 201);
+    let mut img = Gray8::new(w, h).unwrap();
+    for y in 0..h {
+        for x in 0..w {
+            if y == h - 2 || (x % 2 == 1 && y >= 1 && x < w - 1) {
+                img.set(x, y, 200);
+            }
+        }
+    }
+    let p = FrontEndParams {
+        median: 1,
+        low: Level::Absolute(100),
+        high: Level::Absolute(150),
+        max_components: 16,
+    };
+    let cpu = vigil::cpu::frontend::run(&img, &p, Readback::default()).unwrap();
+    assert_eq!(cpu.components.len(), 1);
+    let Some(g) = common::gpu() else { return };
+    let gpu = GpuFrontEnd::new(g)
+        .run(&img, &p, Readback::default(), Stages::All)
+        .unwrap();
+    assert_eq!(gpu, cpu);
+}

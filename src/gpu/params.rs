@@ -26,7 +26,7 @@ pub struct FrameParams {
 pub const COMP_WORDS: usize = 32;
 /// Words of one run record appended by `label_stats` (see label.wgsl).
 pub const RUN_WORDS: usize = 7;
-/// Header words before the first record: `[count, overflow, run count, 0]`.
+/// Header words before the first record: `[count, overflow, run count, reduce incomplete]`.
 pub const COMP_HEADER: usize = 4;
 /// Histogram buffer: 256 bins, then low and high levels, padded to 260 words.
 pub const HIST_WORDS: usize = 260;

@@ -387,6 +387,14 @@ impl GpuFrontEnd {
             });
         }
         let c = &words[(o_comps / 4) as usize..];
+        if c[3] != 0 {
+            // A component's run list was longer than the driver's loop limit (label.wgsl):
+            // this frame is recomputed by the CPU twin, which gives the identical result.
+            return crate::cpu::frontend::run(img, p, rb).map_err(|e| GpuError::Param {
+                field: "front end parameters",
+                reason: e.to_string(),
+            });
+        }
         let count = (c[0] as usize).min(p.max_components as usize);
         let overflow = c[1] != 0;
         let mut comps = Vec::with_capacity(count);

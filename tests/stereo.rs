@@ -75,10 +75,25 @@ fn running_sums_equal_brute_force() {
         let u = p.uniform(w, h);
         let pl = csad::prefilter(&l, &r, &u);
         let brute = csad::brute_force_index(&pl, &u);
+        let u2 = SadUniform { strip_h: 7, ..u };
         for tw in [8u32, 24, 64] {
-            let u2 = SadUniform { strip_h: 7, ..u };
-            let o = csad::sad_match(&pl, &u2, tw);
+            let o = csad::sad_match_tiled(&pl, &u2, tw);
             assert_eq!(o.dint, brute, "case {i} tile {tw}");
+        }
+        // The shader-shaped loop order (runs of S columns, streaming minimum) agrees with
+        // the tiled two-pass one in every output, right view included.
+        let lr = SadUniform {
+            lr_tol: 1,
+            uniqueness: 10,
+            subpixel: 1,
+            ..u2
+        };
+        let t = csad::sad_match_tiled(&pl, &lr, 16);
+        for s in [2u32, 3, 8] {
+            let o = csad::sad_match(&pl, &lr, s);
+            assert_eq!(o.dint, t.dint, "case {i} run {s}");
+            assert_eq!(o.disp, t.disp, "case {i} run {s}");
+            assert_eq!(o.rbest, t.rbest, "case {i} run {s}");
         }
     }
 }
@@ -155,8 +170,7 @@ fn gpu_equals_cpu_on_random_pairs() {
         p.validate(*w).unwrap();
         let u = p.uniform(*w, *h);
         let gout = sad.run(&l, &r, &u).unwrap();
-        let tw = gsad::tile_width(p.num_disp, gsad::WG_BUDGET).unwrap();
-        let c = csad::sad(&l.data, &r.data, &u, tw);
+        let c = csad::sad(&l.data, &r.data, &u);
         let cdisp: Vec<f32> = c.disp.iter().map(|&b| f32::from_bits(b)).collect();
         // Integer disparities exactly (subpixel off: bit-identical).
         if !p.subpixel {

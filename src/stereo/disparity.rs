@@ -4,7 +4,7 @@
 use super::calib::Rectification;
 use super::StereoError;
 use crate::gpu::kernels::rectify::GpuRectify;
-use crate::gpu::kernels::sad::{self, GpuSad, SadUniform, INVALID_BITS};
+use crate::gpu::kernels::sad::{GpuSad, SadUniform, INVALID_BITS};
 use crate::gpu::params::stride_words;
 use crate::gpu::Exec;
 use crate::image::Gray8;
@@ -234,8 +234,7 @@ impl StereoMatcher {
                     None => (left.clone(), right.clone()),
                     Some(rc) => crate::cpu::rectify::rectify_pair(rc, left, right)?,
                 };
-                let tw = sad::tile_width(p.num_disp, sad::WG_BUDGET)?;
-                let o = crate::cpu::sad::sad(&l.data, &r.data, &u, tw);
+                let o = crate::cpu::sad::sad(&l.data, &r.data, &u);
                 let disp = o.disp.iter().map(|&b| f32::from_bits(b)).collect();
                 (disp, o.conf)
             }

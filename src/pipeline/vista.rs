@@ -862,3 +862,83 @@ pub fn bench_timings(
     }
     Ok(out)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(frame: usize, detected: bool, is_target: bool, error: f64, bound: f64) -> EvalRow {
+        EvalRow {
+            frame,
+            t: frame as f64,
+            range: 40.0 - 6.2 * frame as f64,
+            detected,
+            is_target,
+            error,
+            bound,
+            within: error <= bound,
+        }
+    }
+
+    #[test]
+    fn score_counts_from_first_detection() {
+        let rows = vec![
+            row(0, false, false, f64::NAN, 20.0),
+            row(1, true, true, 3.0, 15.0),
+            row(2, true, false, 9.0, 10.0),
+            row(3, true, true, 6.0, 5.0),
+            row(4, true, true, 1.0, 3.6),
+            row(5, false, false, f64::NAN, 3.0),
+        ];
+        let s = score(&rows, 6, 0);
+        assert_eq!(s.first_detection, Some(1));
+        assert_eq!(s.after_first, 5);
+        assert_eq!(s.nearest_correct, 3);
+        assert_eq!(s.within_bound, 2);
+        assert_eq!(s.false_alarms, 1);
+        // Frame 4 (15.2 m) is the closest to 50 ft.
+        assert_eq!(s.error_50ft, 1.0);
+        assert!((s.within_fraction() - 0.4).abs() < 1e-12);
+        let none = score(&[], 10, 2);
+        assert_eq!(none.first_detection, None);
+        assert_eq!(none.false_alarms, 2);
+    }
+
+    #[test]
+    fn evaluate_checks_identity_and_bound() {
+        use crate::vista::sim::{Flight, FlightParams};
+        let f = Flight::new(FlightParams {
+            frames: Some(1),
+            ..FlightParams::default()
+        })
+        .unwrap();
+        let truth = f.truth(0);
+        let geo = StereoGeometry {
+            f: f.calib.f,
+            cx: f.calib.cx,
+            cy: f.calib.cy,
+            baseline: f.calib.baseline,
+        };
+        let t = truth.target.clone().unwrap();
+        let mk = |p: [f64; 3]| ObstacleReport {
+            id: 0,
+            position: p,
+            axes: [0.5, 0.4, 0.3],
+            cov: [[0.0; 3]; 3],
+            range: 0.0,
+            confidence: 1.0,
+            collision: true,
+            nearest: true,
+            measured: true,
+        };
+        // 10 m short along the line of sight: the right obstacle, within 2Δr(60 m) = 57 m.
+        let near = mk([t.centre[0], t.centre[1] - 10.0, t.centre[2]]);
+        let r = evaluate(&truth, Some(&near), &geo).unwrap();
+        assert!(r.is_target && r.within && (r.error - 10.0).abs() < 1e-9);
+        // 5 m to the side: another obstacle.
+        let side = mk([t.centre[0] + 5.0, t.centre[1], t.centre[2]]);
+        assert!(!evaluate(&truth, Some(&side), &geo).unwrap().is_target);
+        let miss = evaluate(&truth, None, &geo).unwrap();
+        assert!(!miss.detected && !miss.within);
+    }
+}

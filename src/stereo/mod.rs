@@ -9,15 +9,13 @@
 //! use vigil::stereo::{SadParams, StereoMatcher};
 //!
 //! # fn main() -> Result<(), Box<dyn std::error::Error>> {
-//! // A textured left image and a right image shifted by 5 px.
-//! let mut left = Gray8::new(64, 24)?;
-//! for y in 0..24 { for x in 0..64 { left.set(x, y, ((x * 37 + y * 11) % 251) as u8 ^ (x as u8 * 5)); } }
-//! let mut right = Gray8::new(64, 24)?;
-//! for y in 0..24 { for x in 0..59 { right.set(x, y, left.get(x + 5, y)); } }
+//! // A textured pair: background at disparity 5, a nearer box (disparity 10) in the middle.
+//! let (left, right): (Gray8, Gray8) = vigil::bench::synthetic_stereo(64, 24, 5, 1);
 //! let mut m = StereoMatcher::new(&Exec::Cpu);
 //! let p = SadParams { num_disp: 16, block: 5, ..Default::default() };
 //! let d = m.compute(&left, &right, &p)?;
-//! assert_eq!(d.get(32, 12).round(), 5.0);
+//! assert_eq!(d.get(50, 3).round(), 5.0);
+//! assert_eq!(d.get(32, 12).round(), 10.0);
 //! # Ok(()) }
 //! ```
 #![allow(non_snake_case)]

@@ -183,13 +183,6 @@ pub fn frontend_rows(exec: &Exec, cfg: &BenchConfig) -> Vec<BenchRow> {
     rows
 }
 
-/// Stereo SAD rows (implemented in [`crate::stereo::bench`]).
-pub fn stereo_rows(exec: &Exec, reps: usize) -> Vec<BenchRow> {
-    crate::stereo::bench::rows(exec, reps)
-}
-
-pub use crate::stereo::bench::synthetic_pair as synthetic_stereo;
-
 /// Every stage vigil has, in pipeline order.
 pub fn run_all(exec: &Exec, cfg: &BenchConfig) -> Vec<BenchRow> {
     let mut rows = Vec::new();

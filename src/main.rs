@@ -29,9 +29,6 @@ enum Command {
     /// Sonar frame tools: segment frames into blobs.
     #[command(subcommand)]
     Sonar(cli::sonar::SonarCmd),
-    /// Stereo: SAD disparity (optionally rectified from a calibration) and evaluation.
-    #[command(subcommand)]
-    Stereo(cli::stereo::StereoCmd),
     /// Simulators writing sequences with ground truth.
     #[command(subcommand)]
     Sim(cli::sim::SimCmd),
@@ -54,7 +51,6 @@ fn main() {
         Command::Bench(a) => cli::bench::run(a),
         Command::Matrix(c) => cli::matrix::run(c),
         Command::Sonar(c) => cli::sonar::run(c),
-        Command::Stereo(c) => cli::stereo::run(c),
         Command::Sim(c) => cli::sim::run(c),
         Command::Cml(c) => cli::cml::run(c),
         Command::Stereo(c) => cli::stereo::run(c),

@@ -35,13 +35,13 @@ pub fn all_sources() -> Vec<(String, String)> {
     ];
     v.push(("logpolar.wgsl".to_string(), logpolar::source()));
     v.push(("rectify.wgsl".to_string(), rectify::source()));
-    for (r, nd, t, lr) in [(4, 32, false, true), (1, 1, true, false), (15, 64, true, true)] {
+    for (r, nd, t, lr) in [
+        (4, 32, false, true),
+        (1, 1, true, false),
+        (15, 64, true, true),
+    ] {
         let name = format!("sad.wgsl r={r} nd={nd} texture={t} lr={lr}");
         v.push((name, sad::source(r, nd, t, lr)));
-    }
-    v.push(("rectify.wgsl".to_string(), rectify::source()));
-    for (nd1, tw) in [(33, 64), (2, 64), (65, 64), (257, 24)] {
-        v.push((format!("sad.wgsl nd1={nd1} tw={tw}"), sad::source(nd1, tw)));
     }
     for k in (1..=15).step_by(2) {
         v.push((format!("median.wgsl k={k}"), median::source(k)));

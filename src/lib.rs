@@ -15,7 +15,7 @@
 //! Headless use of the sonar front end:
 //!
 //! ```
-//! use vigil::frontend::{FrontEnd, FrontEndParams, Readback};
+//! use vigil::frontend::{FrontEnd, FrontEndParams, Level, Readback};
 //! use vigil::gpu::Exec;
 //! use vigil::image::Gray8;
 //!
@@ -25,9 +25,11 @@
 //! let mut img = Gray8::new(64, 48)?;
 //! for y in 20..26 { for x in 30..36 { img.set(x, y, 250); } }
 //! let mut fe = FrontEnd::new(&exec);
-//! let out = fe.run(&img, &FrontEndParams::default(), Readback::default())?;
+//! // Percentile levels (the default) suit sonar frames; this toy frame uses absolute ones.
+//! let params = FrontEndParams { low: Level::Absolute(100), high: Level::Absolute(200), ..Default::default() };
+//! let out = fe.run(&img, &params, Readback::default())?;
 //! assert_eq!(out.components.len(), 1);
-//! assert_eq!(out.components[0].area, 36 - 4); // the 5x5 median rounds the corners
+//! assert_eq!(out.components[0].area, 36 - 4 * 3); // the 5x5 median rounds each corner
 //! # Ok(()) }
 //! ```
 

@@ -349,14 +349,9 @@ pub fn random_grid_network(seed: u64, h: usize, w: usize) -> FlowNetwork {
     b.build()
 }
 
-/// A vector indexed without bounds checks in release builds (checked by
-/// `debug_assert!` in debug and test builds).
-///
-/// Soundness: it is private to this module and indexed only with node ids `< n` and
-/// arc ids `< 2m` taken from a [`FlowNetwork`] built by `fill` (whose heads and sisters
-/// are in range by construction: `fill` itself indexes with bounds checks) or validated
-/// by the public entry points (`min_cut_sets` checks its node ids); both buffers are
-/// resized to the network's `n` and `2m` in `reset` before any access.
+/// The solver's hot buffers. Indices are node ids `< n` and arc ids `< 2m` from a
+/// [`FlowNetwork`]; indexing stays bounds-checked (an unchecked variant measured only ~4 %
+/// faster, not worth `unsafe`).
 #[derive(Debug, Clone)]
 struct Buf<T>(Vec<T>);
 
@@ -370,18 +365,14 @@ impl<T> std::ops::Index<usize> for Buf<T> {
     type Output = T;
     #[inline(always)]
     fn index(&self, i: usize) -> &T {
-        debug_assert!(i < self.0.len());
-        // SAFETY: see the type's documentation; every index is in range.
-        unsafe { self.0.get_unchecked(i) }
+        &self.0[i]
     }
 }
 
 impl<T> std::ops::IndexMut<usize> for Buf<T> {
     #[inline(always)]
     fn index_mut(&mut self, i: usize) -> &mut T {
-        debug_assert!(i < self.0.len());
-        // SAFETY: see the type's documentation; every index is in range.
-        unsafe { self.0.get_unchecked_mut(i) }
+        &mut self.0[i]
     }
 }
 

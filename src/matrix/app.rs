@@ -59,6 +59,27 @@ pub struct PlanProblem<'a> {
     pub seed: u64,
 }
 
+impl PlanProblem<'_> {
+    /// The checks every planner starts with: start and goal must be free (else
+    /// `NoPath` from `planner`); when the straight segment is free it is the answer.
+    pub fn endpoints_or_direct(
+        &self,
+        planner: &'static str,
+    ) -> Result<Option<Vec<[f64; 2]>>, MatrixError> {
+        let fail = |reason: String| MatrixError::NoPath { planner, reason };
+        if !self.world.point_free(self.start) {
+            return Err(fail(format!("start {:?} is not free", self.start)));
+        }
+        if !self.world.point_free(self.goal) {
+            return Err(fail(format!("goal {:?} is not free", self.goal)));
+        }
+        if self.world.segment_free(self.start, self.goal) {
+            return Ok(Some(vec![self.start, self.goal]));
+        }
+        Ok(None)
+    }
+}
+
 /// A 2-D path planner. Implementations return a polyline whose first point is `start`,
 /// last point is `goal`, and whose segments are all free in `world`.
 pub trait PathPlanner {

@@ -117,14 +117,8 @@ impl PathPlanner for RrtConnect {
         if !(self.step.is_finite() && self.step > 0.0) {
             return Err(fail(format!("step {} must be > 0", self.step)));
         }
-        if !w.point_free(prob.start) {
-            return Err(fail(format!("start {:?} is not free", prob.start)));
-        }
-        if !w.point_free(prob.goal) {
-            return Err(fail(format!("goal {:?} is not free", prob.goal)));
-        }
-        if w.segment_free(prob.start, prob.goal) {
-            return Ok(vec![prob.start, prob.goal]);
+        if let Some(direct) = prob.endpoints_or_direct("rrt-connect")? {
+            return Ok(direct);
         }
         let mut rng = Pcg64::seed_from_u64(prob.seed);
         let mut a = Tree::new(prob.start);

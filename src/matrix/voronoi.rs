@@ -271,14 +271,8 @@ impl PathPlanner for VoronoiPlanner {
         if !(self.spacing.is_finite() && self.spacing > 0.0) {
             return Err(fail(format!("spacing {} must be > 0", self.spacing)));
         }
-        if !w.point_free(prob.start) {
-            return Err(fail(format!("start {:?} is not free", prob.start)));
-        }
-        if !w.point_free(prob.goal) {
-            return Err(fail(format!("goal {:?} is not free", prob.goal)));
-        }
-        if w.segment_free(prob.start, prob.goal) {
-            return Ok(vec![prob.start, prob.goal]);
+        if let Some(direct) = prob.endpoints_or_direct("voronoi")? {
+            return Ok(direct);
         }
         let mut rm = self.roadmap(prob);
         let nv = rm.vertices.len();

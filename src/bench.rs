@@ -43,6 +43,26 @@ impl Default for BenchConfig {
     }
 }
 
+/// A row for a stage timed on the CPU.
+pub fn cpu_row(
+    stage: String,
+    size: String,
+    params: String,
+    ms: f64,
+    throughput: f64,
+    unit: &str,
+) -> BenchRow {
+    BenchRow {
+        stage,
+        device: "CPU".into(),
+        size,
+        params,
+        ms,
+        throughput,
+        unit: unit.into(),
+    }
+}
+
 /// Median wall time of `f` over `reps` runs after one warm-up, in ms.
 pub fn time_ms(reps: usize, mut f: impl FnMut()) -> f64 {
     f();
@@ -248,15 +268,7 @@ pub fn vista_rows(exec: &Exec, cfg: &BenchConfig) -> Vec<BenchRow> {
 pub fn segment_rows(reps: usize) -> Vec<BenchRow> {
     crate::vista::partition::bench_timings(reps)
         .into_iter()
-        .map(|t| BenchRow {
-            stage: t.stage,
-            device: "CPU".into(),
-            size: t.size,
-            params: t.params,
-            ms: t.ms,
-            throughput: t.per_s,
-            unit: "nodes/s".into(),
-        })
+        .map(|t| cpu_row(t.stage, t.size, t.params, t.ms, t.per_s, "nodes/s"))
         .collect()
 }
 
@@ -265,14 +277,15 @@ pub fn segment_rows(reps: usize) -> Vec<BenchRow> {
 pub fn matrix_rows(reps: usize) -> Vec<BenchRow> {
     crate::matrix::sim::bench_timings(reps)
         .into_iter()
-        .map(|t| BenchRow {
-            stage: t.stage,
-            device: "CPU".into(),
-            size: t.size,
-            params: t.params,
-            ms: t.ms,
-            throughput: 10.0 / (t.ms * 1e-3),
-            unit: "obstacles/s".into(),
+        .map(|t| {
+            cpu_row(
+                t.stage,
+                t.size,
+                t.params,
+                t.ms,
+                10.0 / (t.ms * 1e-3),
+                "obstacles/s",
+            )
         })
         .collect()
 }
@@ -282,15 +295,7 @@ pub fn matrix_rows(reps: usize) -> Vec<BenchRow> {
 pub fn cml_rows(reps: usize) -> Vec<BenchRow> {
     crate::track::scenario::bench_timings(reps)
         .into_iter()
-        .map(|t| BenchRow {
-            stage: t.stage,
-            device: "CPU".into(),
-            size: t.size,
-            params: t.params,
-            ms: t.ms,
-            throughput: t.per_s,
-            unit: "returns/s".into(),
-        })
+        .map(|t| cpu_row(t.stage, t.size, t.params, t.ms, t.per_s, "returns/s"))
         .collect()
 }
 

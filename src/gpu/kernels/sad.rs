@@ -327,28 +327,18 @@ pub struct SadOutput {
 
 impl GpuSad {
     pub fn new(gpu: Arc<Gpu>) -> Self {
-        let entry = |binding: u32, ty: wgpu::BufferBindingType| wgpu::BindGroupLayoutEntry {
-            binding,
-            visibility: wgpu::ShaderStages::COMPUTE,
-            ty: wgpu::BindingType::Buffer {
-                ty,
-                has_dynamic_offset: false,
-                min_binding_size: None,
-            },
-            count: None,
-        };
         use wgpu::BufferBindingType as B;
         let rw = B::Storage { read_only: false };
-        let layout = gpu.layout(
+        let layout = gpu.buffer_layout(
             "vigil.sad.layout",
             &[
-                entry(0, B::Uniform),
-                entry(1, B::Storage { read_only: true }),
-                entry(2, rw),
-                entry(3, rw),
-                entry(4, rw),
-                entry(5, rw),
-                entry(6, rw),
+                B::Uniform,
+                B::Storage { read_only: true },
+                rw,
+                rw,
+                rw,
+                rw,
+                rw,
             ],
         );
         Self {
@@ -379,15 +369,8 @@ impl GpuSad {
         let px = (width * height) as u64 * 4;
         self.gpu.check_binding("SAD image planes", plane * 3)?;
         self.gpu.check_binding("SAD per-pixel buffer", px)?;
-        let d = &self.gpu.device;
-        let mk = |label: &str, size: u64, usage: wgpu::BufferUsages| {
-            d.create_buffer(&wgpu::BufferDescriptor {
-                label: Some(label),
-                size: size.max(16),
-                usage,
-                mapped_at_creation: false,
-            })
-        };
+        let g = &self.gpu;
+        let mk = |label: &str, size: u64, usage: wgpu::BufferUsages| g.buffer(label, size, usage);
         use wgpu::BufferUsages as U;
         let st = U::STORAGE | U::COPY_DST | U::COPY_SRC;
         let params = mk("vigil.sad.params", 80, U::UNIFORM | U::COPY_DST);
@@ -398,20 +381,11 @@ impl GpuSad {
         let dint = mk("vigil.sad.dint", px, st);
         let rbest = mk("vigil.sad.rbest", px, st);
         let staging = mk("vigil.sad.staging", px * 2, U::MAP_READ | U::COPY_DST);
-        let bufs = [&params, &src, &pre, &disp, &conf, &dint, &rbest];
-        let entries: Vec<wgpu::BindGroupEntry> = bufs
-            .iter()
-            .enumerate()
-            .map(|(i, b)| wgpu::BindGroupEntry {
-                binding: i as u32,
-                resource: b.as_entire_binding(),
-            })
-            .collect();
-        let bind = d.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("vigil.sad.bind"),
-            layout: &self.layout.bind_group,
-            entries: &entries,
-        });
+        let bind = g.bind_buffers(
+            "vigil.sad.bind",
+            &self.layout,
+            &[&params, &src, &pre, &disp, &conf, &dint, &rbest],
+        );
         self.bufs = Some(Buffers {
             width,
             height,

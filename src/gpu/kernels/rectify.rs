@@ -42,41 +42,19 @@ pub struct GpuRectify {
 impl GpuRectify {
     /// Uploads the tables of `r` (once).
     pub fn new(gpu: Arc<Gpu>, r: &Rectification) -> Result<Self, GpuError> {
-        let entry = |binding: u32, ty: wgpu::BufferBindingType| wgpu::BindGroupLayoutEntry {
-            binding,
-            visibility: wgpu::ShaderStages::COMPUTE,
-            ty: wgpu::BindingType::Buffer {
-                ty,
-                has_dynamic_offset: false,
-                min_binding_size: None,
-            },
-            count: None,
-        };
         use wgpu::BufferBindingType as B;
-        let layout = gpu.layout(
+        let ro = B::Storage { read_only: true };
+        let layout = gpu.buffer_layout(
             "vigil.rectify.layout",
-            &[
-                entry(0, B::Uniform),
-                entry(1, B::Storage { read_only: true }),
-                entry(2, B::Storage { read_only: true }),
-                entry(3, B::Storage { read_only: false }),
-            ],
+            &[B::Uniform, ro, ro, B::Storage { read_only: false }],
         );
         let (w, h) = (r.width, r.height);
         let map_bytes = (w * h * 4 * 4) as u64;
         let plane = (stride_words(w) * h * 4) as u64;
         gpu.check_binding("rectification tables", map_bytes)?;
         gpu.check_binding("rectification input planes", plane * 2)?;
-        let d = &gpu.device;
         use wgpu::BufferUsages as U;
-        let mk = |label: &str, size: u64, usage: wgpu::BufferUsages| {
-            d.create_buffer(&wgpu::BufferDescriptor {
-                label: Some(label),
-                size: size.max(16),
-                usage,
-                mapped_at_creation: false,
-            })
-        };
+        let mk = |label: &str, size: u64, usage: wgpu::BufferUsages| gpu.buffer(label, size, usage);
         let params = mk("vigil.rectify.params", 32, U::UNIFORM | U::COPY_DST);
         let raw = mk("vigil.rectify.raw", plane * 2, U::STORAGE | U::COPY_DST);
         let maps = mk("vigil.rectify.maps", map_bytes, U::STORAGE | U::COPY_DST);
@@ -127,31 +105,11 @@ impl GpuRectify {
             None => true,
         };
         if stale {
-            let bind = self
-                .gpu
-                .device
-                .create_bind_group(&wgpu::BindGroupDescriptor {
-                    label: Some("vigil.rectify.bind"),
-                    layout: &self.layout.bind_group,
-                    entries: &[
-                        wgpu::BindGroupEntry {
-                            binding: 0,
-                            resource: self.params.as_entire_binding(),
-                        },
-                        wgpu::BindGroupEntry {
-                            binding: 1,
-                            resource: self.raw.as_entire_binding(),
-                        },
-                        wgpu::BindGroupEntry {
-                            binding: 2,
-                            resource: self.maps.as_entire_binding(),
-                        },
-                        wgpu::BindGroupEntry {
-                            binding: 3,
-                            resource: dst.as_entire_binding(),
-                        },
-                    ],
-                });
+            let bind = self.gpu.bind_buffers(
+                "vigil.rectify.bind",
+                &self.layout,
+                &[&self.params, &self.raw, &self.maps, dst],
+            );
             self.bind = Some((dst.clone(), bind));
         }
         let pl = self.gpu.pipeline_with_layout(

@@ -117,36 +117,15 @@ pub struct GpuLogPolar {
 
 impl GpuLogPolar {
     pub fn new(gpu: Arc<Gpu>) -> Self {
-        let storage = |binding: u32, read_only: bool| wgpu::BindGroupLayoutEntry {
-            binding,
-            visibility: wgpu::ShaderStages::COMPUTE,
-            ty: wgpu::BindingType::Buffer {
-                ty: wgpu::BufferBindingType::Storage { read_only },
-                has_dynamic_offset: false,
-                min_binding_size: None,
-            },
-            count: None,
-        };
-        let layout = gpu.layout(
+        use wgpu::BufferBindingType as B;
+        let (ro, rw) = (
+            B::Storage { read_only: true },
+            B::Storage { read_only: false },
+        );
+        // 0 params, 1 offsets, 2 pixels, 3 image, 4 disp, 5 out, 6 vals
+        let layout = gpu.buffer_layout(
             "vigil.logpolar.layout",
-            &[
-                wgpu::BindGroupLayoutEntry {
-                    binding: 0,
-                    visibility: wgpu::ShaderStages::COMPUTE,
-                    ty: wgpu::BindingType::Buffer {
-                        ty: wgpu::BufferBindingType::Uniform,
-                        has_dynamic_offset: false,
-                        min_binding_size: None,
-                    },
-                    count: None,
-                },
-                storage(1, true),
-                storage(2, true),
-                storage(3, true),
-                storage(4, true),
-                storage(5, false),
-                storage(6, false),
-            ],
+            &[B::Uniform, ro, ro, ro, ro, rw, rw],
         );
         Self {
             gpu,
@@ -261,16 +240,9 @@ impl GpuLogPolar {
                 return Ok(());
             }
         }
-        let d = &self.gpu.device;
+        let g = &self.gpu;
         use wgpu::BufferUsages as U;
-        let mk = |label: &str, size: u64, usage: wgpu::BufferUsages| {
-            d.create_buffer(&wgpu::BufferDescriptor {
-                label: Some(label),
-                size: size.max(16),
-                usage,
-                mapped_at_creation: false,
-            })
-        };
+        let mk = |label: &str, size: u64, usage: wgpu::BufferUsages| g.buffer(label, size, usage);
         // Reuse same-sized frame buffers when only the tables changed.
         let (params, image, disp, out, staging) = match self.frame.take() {
             Some(f) if f.n_pixels == t.n_pixels && f.sectors == t.sectors => {
@@ -295,25 +267,11 @@ impl GpuLogPolar {
                 )
             }
         };
-        fn entry(binding: u32, b: &wgpu::Buffer) -> wgpu::BindGroupEntry<'_> {
-            wgpu::BindGroupEntry {
-                binding,
-                resource: b.as_entire_binding(),
-            }
-        }
-        let bind = d.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("vigil.logpolar.bind"),
-            layout: &self.layout.bind_group,
-            entries: &[
-                entry(0, &params),
-                entry(1, &t.offsets),
-                entry(2, &t.pixels),
-                entry(3, &image),
-                entry(4, &disp),
-                entry(5, &out),
-                entry(6, &t.vals),
-            ],
-        });
+        let bind = g.bind_buffers(
+            "vigil.logpolar.bind",
+            &self.layout,
+            &[&params, &t.offsets, &t.pixels, &image, &disp, &out, &t.vals],
+        );
         self.frame = Some(FrameBufs {
             n_pixels: t.n_pixels,
             sectors: t.sectors,

@@ -21,9 +21,20 @@ use std::sync::Arc;
 pub enum Stages {
     MedianOnly,
     All,
-    /// The first `n` passes of the full chain, then the full read-back (profiling only).
-    Prefix(usize),
 }
+
+/// Pass names in chain order; `passes` caches the matching pipelines.
+const PASS_NAMES: [&str; 9] = [
+    "median",
+    "histogram",
+    "levels",
+    "threshold_init",
+    "label_merge",
+    "label_compress",
+    "label_stats",
+    "label_reduce",
+    "threshold_resolve",
+];
 
 struct Buffers {
     width: usize,
@@ -50,6 +61,8 @@ pub struct GpuFrontEnd {
     bufs: Option<Buffers>,
     packed: Vec<u32>,
     timing: Option<Timing>,
+    /// The pipelines of every pass for one median window, in `PASS_NAMES` order.
+    passes: Option<(u32, Vec<Arc<wgpu::ComputePipeline>>)>,
     /// GPU time of each pass of the last frame (ms), when timing is enabled.
     pub last_pass_ms: Vec<(&'static str, f64)>,
 }
@@ -85,6 +98,7 @@ impl GpuFrontEnd {
             bufs: None,
             packed: Vec::new(),
             timing: None,
+            passes: None,
             last_pass_ms: Vec::new(),
         }
     }
@@ -211,39 +225,32 @@ impl GpuFrontEnd {
         let (w, h) = (img.width, img.height);
         self.ensure_buffers(w, h, p.max_components as usize)?;
         let k = p.median;
-        let med = self.pipeline(&format!("vigil.median.k{k}"), "median", || {
-            median::source(k)
-        });
-        let mut passes: Vec<Arc<wgpu::ComputePipeline>> = vec![med];
-        let names = [
-            "median",
-            "histogram",
-            "levels",
-            "threshold_init",
-            "label_merge",
-            "label_compress",
-            "label_stats",
-            "label_reduce",
-            "threshold_resolve",
-        ];
-        if stages != Stages::MedianOnly {
+        if self.passes.as_ref().map(|(pk, _)| *pk) != Some(k) {
             let hs = || with_common(HISTOGRAM_WGSL);
             let ts = || with_common(THRESHOLD_WGSL);
             let ls = || with_common(LABEL_WGSL);
-            passes.push(self.pipeline("vigil.histogram", "histogram", hs));
-            passes.push(self.pipeline("vigil.histogram", "levels", hs));
-            passes.push(self.pipeline("vigil.threshold", "threshold_init", ts));
-            passes.push(self.pipeline("vigil.label", "label_merge", ls));
-            passes.push(self.pipeline("vigil.label", "label_compress", ls));
-            passes.push(self.pipeline("vigil.label", "label_stats", ls));
-            passes.push(self.pipeline("vigil.label", "label_reduce", ls));
-            if rb.labels {
-                passes.push(self.pipeline("vigil.threshold", "threshold_resolve", ts));
-            }
+            let all = vec![
+                self.pipeline(&format!("vigil.median.k{k}"), "median", || {
+                    median::source(k)
+                }),
+                self.pipeline("vigil.histogram", "histogram", hs),
+                self.pipeline("vigil.histogram", "levels", hs),
+                self.pipeline("vigil.threshold", "threshold_init", ts),
+                self.pipeline("vigil.label", "label_merge", ls),
+                self.pipeline("vigil.label", "label_compress", ls),
+                self.pipeline("vigil.label", "label_stats", ls),
+                self.pipeline("vigil.label", "label_reduce", ls),
+                self.pipeline("vigil.threshold", "threshold_resolve", ts),
+            ];
+            self.passes = Some((k, all));
         }
-        if let Stages::Prefix(n) = stages {
-            passes.truncate(n.max(1));
-        }
+        let n_passes = match stages {
+            Stages::MedianOnly => 1,
+            Stages::All if rb.labels => PASS_NAMES.len(),
+            Stages::All => PASS_NAMES.len() - 1,
+        };
+        let passes = &self.passes.as_ref().expect("built above").1[..n_passes];
+        let names = &PASS_NAMES[..n_passes];
         let b = self.bufs.as_ref().expect("ensured");
         let src_stride = pack_padded(
             w,
@@ -301,20 +308,18 @@ impl GpuFrontEnd {
             });
             pass.set_pipeline(pl);
             pass.set_bind_group(0, &b.bind, &[]);
-            // The `levels` pass (index 2) is a single invocation; `histogram` (index 1)
-            // covers HIST_ROWS rows per workgroup.
-            if stages != Stages::MedianOnly && i == 2 {
-                pass.dispatch_workgroups(1, 1, 1);
-            } else if stages != Stages::MedianOnly && i == 1 {
-                pass.dispatch_workgroups(gx, (h as u32).div_ceil(HIST_ROWS), 1);
-            } else if names[i] == "label_reduce" {
-                pass.dispatch_workgroups(p.max_components.div_ceil(WG), 1, 1);
-            } else if i >= 3 {
+            match names[i] {
+                // One word of 4 pixels per invocation.
+                "median" => pass.dispatch_workgroups(gx, h as u32, 1),
+                "histogram" => pass.dispatch_workgroups(gx, (h as u32).div_ceil(HIST_ROWS), 1),
+                "levels" => pass.dispatch_workgroups(1, 1, 1),
+                // One invocation per component.
+                "label_reduce" => pass.dispatch_workgroups(p.max_components.div_ceil(WG), 1, 1),
                 // Labelling passes: one invocation per row segment of SEG_WORDS words.
-                let segs = (stride_words(w).div_ceil(SEG_WORDS) * h) as u32;
-                pass.dispatch_workgroups(segs.div_ceil(WG), 1, 1);
-            } else {
-                pass.dispatch_workgroups(gx, h as u32, 1);
+                _ => {
+                    let segs = (stride_words(w).div_ceil(SEG_WORDS) * h) as u32;
+                    pass.dispatch_workgroups(segs.div_ceil(WG), 1, 1);
+                }
             }
         }
         let comps_bytes = ((COMP_HEADER + COMP_WORDS * p.max_components as usize) * 4) as u64;

@@ -1,0 +1,232 @@
+#!/usr/bin/env python3
+"""Same-run speed ratios of vigil against the CPU libraries users would pick instead.
+
+Optional: needs numpy, opencv-python-headless, scipy, scikit-image and PyMaxflow
+(``pip install numpy opencv-python-headless scipy scikit-image PyMaxflow``). It is never a
+dependency of the crate or of its tests.
+
+Usage::
+
+    cargo build --release
+    python3 benches/peers.py [--vigil target/release/vigil] [--rounds 3] [--reps 15] [--json OUT]
+
+Each round runs ``vigil bench --json`` once and then every peer, so vigil and the peers are
+interleaved (vigil, peers, vigil, peers, ...) on the same machine state. The ratio reported
+per stage is the median over rounds of (vigil ms / peer ms) — > 1 means vigil is slower.
+Peers run in memory with ``cv2.setNumThreads(2)``; vigil's rows include upload and
+read-back where the stage has them (see README "Benchmarks").
+"""
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import time
+
+
+def need(mod):
+    try:
+        return __import__(mod)
+    except ImportError:
+        sys.exit(f"peers.py: Python module '{mod}' is missing (pip install {mod})")
+
+
+np = need("numpy")
+cv2 = need("cv2")
+need("scipy")
+from scipy import ndimage  # noqa: E402
+
+cv2.setNumThreads(2)
+
+
+def time_ms(reps, f):
+    f()
+    t = []
+    for _ in range(max(1, reps)):
+        s = time.perf_counter()
+        f()
+        t.append((time.perf_counter() - s) * 1e3)
+    return statistics.median(t)
+
+
+def sonar_frame(w, h, seed=1):
+    """Speckle background plus bright discs, like vigil's bench frame (same size, similar
+    component count; the content differs, which matters little to these stages)."""
+    rng = np.random.default_rng(seed)
+    img = rng.rayleigh(25.0, size=(h, w)).clip(0, 255).astype(np.uint8)
+    yy, xx = np.mgrid[0:h, 0:w]
+    for _ in range(40):
+        cx, cy, r = rng.integers(0, w), rng.integers(0, h), rng.integers(2, 9)
+        m = (xx - cx) ** 2 + (yy - cy) ** 2 <= r * r
+        img[m] = np.minimum(img[m].astype(np.int32) + 150, 255).astype(np.uint8)
+    return img
+
+
+def stereo_pair(w, h, seed=1):
+    rng = np.random.default_rng(seed)
+    tex = cv2.GaussianBlur(rng.integers(0, 256, size=(h, w + 64)).astype(np.uint8), (3, 3), 0)
+    left = tex[:, 32 : 32 + w].copy()
+    right = tex[:, 26 : 26 + w].copy()  # 6 px disparity background
+    return left, right
+
+
+def peer_frontend(img):
+    f = cv2.medianBlur(img, 5)
+    hist = cv2.calcHist([f], [0], None, [256], [0, 256]).ravel()
+    c = np.cumsum(hist) / hist.sum()
+    low = int(np.searchsorted(c, 0.97))
+    high = int(np.searchsorted(c, 0.99))
+    n, lab, stats, cent = cv2.connectedComponentsWithStats(
+        (f >= low).astype(np.uint8), connectivity=8
+    )
+    seeded = np.zeros(n, bool)
+    seeded[np.unique(lab[f >= high])] = True
+    seeded[0] = False
+    return stats[seeded], cent[seeded]
+
+
+def logpolar_labels(w, h, rings=64, wedges=128):
+    cx, cy = w / 2.0, h / 2.0
+    rmax = min(cx, cy)
+    rho0 = max(1.0, wedges / (2 * np.pi))
+    yy, xx = np.mgrid[0:h, 0:w]
+    dx, dy = xx + 0.5 - cx, yy + 0.5 - cy
+    r = np.hypot(dx, dy)
+    th = (np.arctan2(dy, dx) % (2 * np.pi)) / (2 * np.pi)
+    ring = np.where(
+        r < rho0, 0, 1 + np.floor((rings - 1) * np.log(np.maximum(r, rho0) / rho0) / np.log(rmax / rho0))
+    )
+    wedge = np.floor(th * wedges) % wedges
+    lab = (ring * wedges + wedge + 1).astype(np.int32)
+    lab[r >= rmax] = 0
+    return lab
+
+
+def peers(reps):
+    out = {}
+    img = sonar_frame(640, 480)
+    out["median5"] = time_ms(reps, lambda: cv2.medianBlur(img, 5))
+    out["frontend"] = time_ms(reps, lambda: peer_frontend(img))
+    left, right = stereo_pair(640, 480)
+    for nd in (32, 64):
+        bm = cv2.StereoBM_create(numDisparities=nd, blockSize=9)
+        bm.setDisp12MaxDiff(1)
+        bm.setUniquenessRatio(15)
+        out[f"sad{nd}"] = time_ms(reps, lambda: bm.compute(left, right))
+    lab = logpolar_labels(640, 480)
+    idx = np.arange(1, 64 * 128 + 1)
+    out["fovea"] = time_ms(reps, lambda: ndimage.median(img, lab, idx))
+    try:
+        import maxflow
+
+        rng = np.random.default_rng(1)
+        h, w = 64, 128
+        right_w = rng.random((h, w))
+        down_w = rng.random((h, w))
+        src = rng.random((h, w))
+        snk = rng.random((h, w))
+
+        def solve():
+            g = maxflow.Graph[float]()
+            ids = g.add_grid_nodes((h, w))
+            g.add_grid_edges(ids, weights=right_w, structure=np.array([[0, 0, 0], [0, 0, 1], [0, 0, 0]]), symmetric=True)
+            g.add_grid_edges(ids, weights=down_w, structure=np.array([[0, 0, 0], [0, 0, 0], [0, 1, 0]]), symmetric=True)
+            g.add_grid_tedges(ids, src, snk)
+            return g.maxflow()
+
+        out["maxflow"] = time_ms(reps, solve)
+    except ImportError:
+        print("peers.py: PyMaxflow missing, max-flow row skipped", file=sys.stderr)
+    return out
+
+
+def vigil_rows(binary, reps):
+    r = subprocess.run([binary, "bench", "--json", "--reps", str(reps)], capture_output=True, text=True)
+    if r.returncode != 0:
+        sys.exit(f"peers.py: '{binary} bench --json' failed ({r.returncode}): {r.stderr.strip()}")
+    doc = json.loads(r.stdout)
+    rows = doc["rows"]
+
+    def pick(stage, size=None, params=None):
+        for row in rows:
+            if row["stage"] == stage and (size is None or row["size"] == size) and (
+                params is None or params in row["params"]
+            ):
+                return row["ms"]
+        return None
+
+    return doc.get("adapter", "?"), {
+        "median5": pick("sonar.median", params="k=5"),
+        "frontend": pick("sonar.frontend"),
+        "sad32": pick("stereo.sad", "640x480", "nd=32 "),
+        "sad64": pick("stereo.sad", "640x480", "nd=64 "),
+        "fovea": pick("stereo.logpolar", params="median"),
+        "maxflow": pick("segment.bk"),
+        "vista_k12": pick("vista.total", params="k=12 "),
+        "partition_k16": pick("segment.partition", params="random grid"),
+    }
+
+
+LABELS = {
+    "median5": ("median 5×5 (upload + read-back)", "cv2.medianBlur"),
+    "frontend": ("sonar front end → blob list", "medianBlur + calcHist + connectedComponentsWithStats"),
+    "sad32": ("SAD D=32, 9×9, L/R, uniq 15", "cv2.StereoBM disp12MaxDiff=1"),
+    "sad64": ("SAD D=64", "cv2.StereoBM disp12MaxDiff=1"),
+    "fovea": ("fovea 64×128 sector medians", "scipy.ndimage.median"),
+    "maxflow": ("max-flow 64×128 grid", "PyMaxflow"),
+}
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--vigil", default=os.path.join("target", "release", "vigil"))
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--reps", type=int, default=15)
+    ap.add_argument("--json", help="write the table as JSON to this file")
+    a = ap.parse_args()
+    if not os.path.exists(a.vigil):
+        sys.exit(f"peers.py: no vigil binary at {a.vigil} (cargo build --release)")
+    ratios, vig, peer = {}, {}, {}
+    adapter = "?"
+    for k in range(a.rounds):
+        adapter, v = vigil_rows(a.vigil, a.reps)
+        p = peers(a.reps)
+        for key, ms in v.items():
+            if ms is not None:
+                vig.setdefault(key, []).append(ms)
+            if ms is not None and key in p:
+                ratios.setdefault(key, []).append(ms / p[key])
+        for key, ms in p.items():
+            peer.setdefault(key, []).append(ms)
+        print(f"round {k + 1}/{a.rounds} done", file=sys.stderr)
+    load = os.getloadavg()[0]
+    print(f"adapter: {adapter}; rounds: {a.rounds}; reps: {a.reps}; load: {load:.2f}")
+    print(f"{'stage':<36} {'vigil ms':>9} {'peer ms':>9} {'ratio':>6}  peer")
+    table = []
+    for key, (label, who) in LABELS.items():
+        if key not in ratios:
+            continue
+        row = {
+            "stage": label,
+            "peer": who,
+            "vigil_ms": statistics.median(vig[key]),
+            "peer_ms": statistics.median(peer[key]),
+            "ratio": statistics.median(ratios[key]),
+            "ratio_range": [min(ratios[key]), max(ratios[key])],
+        }
+        table.append(row)
+        print(f"{label:<36} {row['vigil_ms']:9.2f} {row['peer_ms']:9.2f} {row['ratio']:6.2f}  {who}")
+    for key, label in (("vista_k12", "whole VISTA frame k=12 D=32"), ("partition_k16", "fast partition k=16 random grid")):
+        if key in vig:
+            ms = statistics.median(vig[key])
+            table.append({"stage": label, "vigil_ms": ms})
+            print(f"{label:<36} {ms:9.2f} {'':>9} {'':>6}  ({1e3 / ms:.1f} Hz)" if key == "vista_k12" else f"{label:<36} {ms:9.2f}")
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump({"adapter": adapter, "load": load, "rounds": a.rounds, "rows": table}, f, indent=2)
+
+
+if __name__ == "__main__":
+    main()

@@ -18,6 +18,7 @@ use crate::image::{Gray8, GrayF32};
 use crate::stereo::{Disparity, SadParams, StereoError, StereoMatcher};
 use crate::vista::fovea::{Fovea, FoveaError, LogPolarGeometry, LogPolarTables, Stat};
 use crate::vista::graph::{AffinityParams, GraphError};
+use crate::vista::ground::{self, GroundParams, GroundResult};
 use crate::vista::obstacles::{
     self, CameraPose, Detections, ObstacleError, ObstacleParams, SectorGrid, SegmentedFrame,
     StereoGeometry,
@@ -63,6 +64,57 @@ pub struct VistaParams {
     pub partition: PartitionParams,
     pub obstacles: ObstacleParams,
     pub tracker: TrackerParams,
+    /// Ground plane and ground/obstacle separation ([`crate::vista::ground`]).
+    pub ground: GroundParams,
+    /// Where the fovea is centred ([`FocusParams`]).
+    pub focus: FocusParams,
+}
+
+/// Where the fovea looks (issue 11, item 2). **[choice]** The paper aligns the fovea
+/// with the heading: the centre is the projection of the camera's velocity (from the
+/// last two poses) into the left image, which differs from the image centre under
+/// pitch, crab or a climb. When the nearest confirmed collision track projects more than
+/// `recentre_fraction · R` (R: the outer radius) from that point, the fovea is re-centred
+/// on the track, so an obstacle off the flight line is seen at full resolution. The
+/// centre is rounded to `quantum_px` so a slowly moving centre reuses cached tables;
+/// within `min_shift_px` of the image centre the image centre is kept. The outer radius
+/// stays the image centre's inscribed radius; sectors off the image carry no disparity
+/// and no area.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct FocusParams {
+    pub follow_velocity: bool,
+    pub recentre_on_tracks: bool,
+    pub recentre_fraction: f64,
+    pub quantum_px: f64,
+    pub min_shift_px: f64,
+    /// Slowest speed whose direction is trusted (m/s).
+    pub min_speed: f64,
+}
+
+impl Default for FocusParams {
+    fn default() -> Self {
+        Self {
+            follow_velocity: true,
+            recentre_on_tracks: true,
+            recentre_fraction: 0.2,
+            quantum_px: 4.0,
+            min_shift_px: 2.0,
+            min_speed: 0.5,
+        }
+    }
+}
+
+/// Why the fovea is where it is.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FocusSource {
+    /// Image centre (no velocity yet, or the velocity points there).
+    #[default]
+    ImageCentre,
+    /// The projection of the velocity vector.
+    Velocity,
+    /// A confirmed collision track off the velocity point.
+    Track,
 }
 
 impl Default for VistaParams {
@@ -93,6 +145,8 @@ impl Default for VistaParams {
             },
             obstacles: ObstacleParams::default(),
             tracker: TrackerParams::default(),
+            ground: GroundParams::default(),
+            focus: FocusParams::default(),
         }
     }
 }
@@ -121,6 +175,8 @@ pub struct StageTiming {
     pub partition: f64,
     pub obstacles: f64,
     pub tracking: f64,
+    /// Ground plane fit and ground/obstacle separation.
+    pub ground: f64,
     pub total: f64,
 }
 
@@ -132,6 +188,7 @@ impl StageTiming {
         self.partition += o.partition;
         self.obstacles += o.obstacles;
         self.tracking += o.tracking;
+        self.ground += o.ground;
         self.total += o.total;
     }
     fn scale(&mut self, s: f64) {
@@ -141,6 +198,7 @@ impl StageTiming {
         self.partition *= s;
         self.obstacles *= s;
         self.tracking *= s;
+        self.ground *= s;
         self.total *= s;
     }
 }
@@ -150,8 +208,13 @@ impl StageTiming {
 pub struct FrameOutput {
     pub disparity: Disparity,
     pub fovea: Fovea,
-    /// Region label per sector.
+    /// Region label per sector (after the ground separation).
     pub labels: Vec<u32>,
+    /// The ground plane and what the separation did.
+    pub ground: GroundResult,
+    /// Fovea centre (continuous image coordinates) and why it is there.
+    pub fovea_centre: (f64, f64),
+    pub focus: FocusSource,
     /// Number of regions k.
     pub k: usize,
     /// Values of the cuts the partition made, in order.
@@ -179,7 +242,8 @@ pub struct VistaPipeline {
 }
 
 /// The sector grid of log-polar tables: centres in pixel-index coordinates (tables use
-/// pixel centres at `+½`) and the geometric area of each sector.
+/// pixel centres at `+½`) and the geometric area of each sector (0 for a sector whose
+/// centre lies off the image, as with a fovea moved off the image centre).
 pub fn sector_grid(t: &LogPolarTables) -> SectorGrid {
     let n = t.sectors();
     let mut centres = Vec::with_capacity(n);
@@ -188,7 +252,12 @@ pub fn sector_grid(t: &LogPolarTables) -> SectorGrid {
         let (x, y) = t.sector_centre(s);
         centres.push([(x - 0.5) as f32, (y - 0.5) as f32]);
         let (r0, r1) = t.ring_radii(s / t.wedges);
-        areas.push((std::f64::consts::PI * (r1 * r1 - r0 * r0) / t.wedges as f64) as f32);
+        let inside = x >= 0.0 && y >= 0.0 && x <= t.width as f64 && y <= t.height as f64;
+        areas.push(if inside {
+            (std::f64::consts::PI * (r1 * r1 - r0 * r0) / t.wedges as f64) as f32
+        } else {
+            0.0
+        });
     }
     SectorGrid {
         rings: t.rings,
@@ -196,6 +265,78 @@ pub fn sector_grid(t: &LogPolarTables) -> SectorGrid {
         centres,
         areas,
     }
+}
+
+/// The fovea geometry of a frame (see [`FocusParams`]): the velocity point, or the
+/// nearest confirmed collision track when it lies off it. Returns the geometry, its
+/// centre (continuous image coordinates) and why.
+pub fn focus_geometry(
+    width: usize,
+    height: usize,
+    geo: &StereoGeometry,
+    pose: &CameraPose,
+    t: f64,
+    tracker: &Tracker,
+    params: &VistaParams,
+) -> (LogPolarGeometry, (f64, f64), FocusSource) {
+    let mut g = params.fovea;
+    let (w, h) = (width as f64, height as f64);
+    let c0 = g.centre.unwrap_or((w / 2.0, h / 2.0));
+    if g.centre.is_some() {
+        return (g, c0, FocusSource::ImageCentre);
+    }
+    let r_out = g
+        .max_radius
+        .unwrap_or(c0.0.min(w - c0.0).min(c0.1).min(h - c0.1));
+    let fp = &params.focus;
+    let dist = |a: (f64, f64), b: (f64, f64)| (a.0 - b.0).hypot(a.1 - b.1);
+    let (mut c, mut src) = (c0, FocusSource::ImageCentre);
+    if fp.follow_velocity {
+        if let Some(v) = tracker.velocity(t, pose) {
+            let vc = pose.R_wc().transpose() * v;
+            if v.norm() >= fp.min_speed && vc.z > 0.2 * v.norm() {
+                c = (
+                    geo.f * vc.x / vc.z + geo.cx + 0.5,
+                    geo.f * vc.y / vc.z + geo.cy + 0.5,
+                );
+                src = FocusSource::Velocity;
+            }
+        }
+    }
+    if fp.recentre_on_tracks {
+        let mut best: Option<(f64, (f64, f64))> = None;
+        for tr in tracker.hypotheses() {
+            let pw = tr.position();
+            let (s, l, hh) = pose.flight_frame(&pw);
+            if !params.obstacles.collision.contains(s, l, hh) {
+                continue;
+            }
+            if let Some((u, v)) = geo.project(&pose.world_to_cam(&pw)) {
+                let r = (pw - pose.centre()).norm();
+                if best.map_or(true, |(br, _)| r < br) {
+                    best = Some((r, (u + 0.5, v + 0.5)));
+                }
+            }
+        }
+        if let Some((_, tc)) = best {
+            if dist(tc, c) > fp.recentre_fraction * r_out {
+                c = tc;
+                src = FocusSource::Track;
+            }
+        }
+    }
+    if src == FocusSource::ImageCentre {
+        return (g, c0, src);
+    }
+    let q = fp.quantum_px.max(1.0);
+    c = ((c.0 / q).round() * q, (c.1 / q).round() * q);
+    c = (c.0.clamp(1.0, w - 1.0), c.1.clamp(1.0, h - 1.0));
+    if !(c.0.is_finite() && c.1.is_finite()) || dist(c, c0) <= fp.min_shift_px {
+        return (g, c0, FocusSource::ImageCentre);
+    }
+    g.centre = Some(c);
+    g.max_radius = Some(r_out);
+    (g, c, src)
 }
 
 impl VistaPipeline {
@@ -245,9 +386,11 @@ impl VistaPipeline {
         let disparity = self.matcher.compute(left, right, &params.sad)?;
         tm.stereo = ms(s);
 
+        let (geometry, fovea_centre, focus) =
+            focus_geometry(left.width, left.height, geo, pose, t, tracker, params);
         let dmap = GrayF32::from_vec(disparity.width, disparity.height, disparity.data.clone())?;
         let sp = SegmentParams {
-            geometry: params.fovea,
+            geometry,
             stat: params.stat,
             affinity: params.affinity,
             partition: params.partition,
@@ -266,28 +409,58 @@ impl VistaPipeline {
         }
         self.tables = Some(tables);
         let grid = &self.grid.as_ref().expect("grid set above").1;
+        let t_obst = ms(s);
+
+        let s = Instant::now();
+        let mut labels = part.labels;
+        let mut ground_res = GroundResult::default();
+        if let Some(plane) = ground::fit(
+            &disparity.data,
+            disparity.width,
+            disparity.height,
+            geo,
+            pose,
+            &params.ground,
+        ) {
+            let cls = ground::classify(&plane, grid, &fovea.disparity, &params.ground);
+            ground_res = ground::separate(&mut labels, &cls, grid, &params.ground);
+            ground_res.plane = Some(plane);
+        }
+        tm.ground = ms(s);
+
+        let s = Instant::now();
         let frame = SegmentedFrame {
             grid,
-            labels: &part.labels,
+            labels: &labels,
             intensity: &fovea.intensity,
             disparity: &fovea.disparity,
         };
         let mut op = params.obstacles;
         op.min_thickness_px = op.min_thickness_px.max(params.sad.block as f64);
-        let detections = obstacles::detect(&frame, geo, pose, &op)?;
-        tm.obstacles = ms(s);
+        let detections =
+            obstacles::detect_with_ground(&frame, geo, pose, &op, ground_res.ground_label)?;
+        tm.obstacles = t_obst + ms(s);
 
         let s = Instant::now();
         tracker.step(t, pose, &detections.measurements, &params.obstacles)?;
         let obstacles = classify(tracker, pose, &params.obstacles);
         tm.tracking = ms(s);
         tm.total = ms(t_all);
+        let k = {
+            let mut l = labels.clone();
+            l.sort_unstable();
+            l.dedup();
+            l.len()
+        };
         Ok(FrameOutput {
             disparity,
             fovea,
-            k: part.num_regions(),
+            k,
             cuts: part.cuts.iter().map(|c| c.value).collect(),
-            labels: part.labels,
+            labels,
+            ground: ground_res,
+            fovea_centre,
+            focus,
             detections,
             obstacles,
             timing: tm,
@@ -474,7 +647,7 @@ pub fn geometry(seq: &Sequence) -> StereoGeometry {
 }
 
 /// Header of the per-frame obstacle CSV.
-pub const OBSTACLE_CSV_HEADER: &str = "frame,id,x,y,z,axis_w,axis_h,axis_d,cov_xx,cov_xy,cov_xz,cov_yy,cov_yz,cov_zz,range,confidence,collision,nearest,measured";
+pub const OBSTACLE_CSV_HEADER: &str = "frame,id,x,y,z,axis_w,axis_h,axis_d,cov_xx,cov_xy,cov_xz,cov_yy,cov_yz,cov_zz,range,confidence,collision,nearest,measured,misses";
 
 /// CSV rows of one frame's obstacle hypotheses.
 pub fn obstacle_csv_rows(frame: usize, obs: &[ObstacleReport]) -> String {
@@ -482,7 +655,7 @@ pub fn obstacle_csv_rows(frame: usize, obs: &[ObstacleReport]) -> String {
     for o in obs {
         let c = &o.cov;
         s.push_str(&format!(
-            "{frame},{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.4},{:.4},{},{},{}\n",
+            "{frame},{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.4},{:.4},{},{},{},{}\n",
             o.id,
             o.position[0],
             o.position[1],
@@ -500,7 +673,8 @@ pub fn obstacle_csv_rows(frame: usize, obs: &[ObstacleReport]) -> String {
             o.confidence,
             o.collision as u8,
             o.nearest as u8,
-            o.measured as u8
+            o.measured as u8,
+            o.misses_in_a_row
         ));
     }
     s
@@ -850,6 +1024,7 @@ pub fn bench_timings(
             partition: med(|t| t.partition),
             obstacles: med(|t| t.obstacles),
             tracking: med(|t| t.tracking),
+            ground: med(|t| t.ground),
             total: med(|t| t.total),
         };
         let (regions, measurements) = last.unwrap_or((0, 0));
@@ -930,6 +1105,7 @@ mod tests {
             collision: true,
             nearest: true,
             measured: true,
+            misses_in_a_row: 0,
         };
         // 10 m short along the line of sight: the right obstacle, within 2Δr(60 m) = 57 m.
         let near = mk([t.centre[0], t.centre[1] - 10.0, t.centre[2]]);

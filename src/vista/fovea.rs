@@ -522,11 +522,16 @@ impl Fovea {
     }
 }
 
+/// Tables kept by a [`Foveator`].
+pub const TABLE_CACHE: usize = 4;
+
 /// Foveates images on the GPU or with the CPU twin. Holds scratch only: the tables of the
 /// last geometry and the GPU buffers.
 pub struct Foveator {
     exec: Exec,
-    tables: Option<(LogPolarGeometry, Arc<LogPolarTables>)>,
+    /// The last [`TABLE_CACHE`] geometries' tables, most recent first (a fovea that
+    /// follows the heading or a track switches between a few centres).
+    tables: Vec<(LogPolarGeometry, Arc<LogPolarTables>)>,
     gpu: Option<GpuLogPolar>,
 }
 
@@ -534,7 +539,7 @@ impl Foveator {
     pub fn new(exec: &Exec) -> Self {
         Self {
             exec: exec.clone(),
-            tables: None,
+            tables: Vec::new(),
             gpu: exec.gpu().map(|g| GpuLogPolar::new(g.clone())),
         }
     }
@@ -551,13 +556,19 @@ impl Foveator {
         height: usize,
         g: &LogPolarGeometry,
     ) -> Result<Arc<LogPolarTables>, FoveaError> {
-        if let Some((cg, t)) = &self.tables {
-            if cg == g && t.width == width && t.height == height {
-                return Ok(t.clone());
-            }
+        if let Some(i) = self
+            .tables
+            .iter()
+            .position(|(cg, t)| cg == g && t.width == width && t.height == height)
+        {
+            let e = self.tables.remove(i);
+            let t = e.1.clone();
+            self.tables.insert(0, e);
+            return Ok(t);
         }
         let t = Arc::new(LogPolarTables::build(width, height, g)?);
-        self.tables = Some((*g, t.clone()));
+        self.tables.insert(0, (*g, t.clone()));
+        self.tables.truncate(TABLE_CACHE);
         Ok(t)
     }
 
@@ -891,7 +902,22 @@ mod tests {
                 "stereo.logpolar.tables"
             ]
         );
-        assert!(rows.iter().all(|r| r.ms > 0.0 && r.size == "160x120"));
+        // Each row is one measurement of this size: a finite time, and a throughput
+        // that is the image's pixels per that time (not a default or a copy).
+        for r in &rows {
+            assert_eq!(r.size, "160x120");
+            assert!(r.ms.is_finite() && r.ms > 0.0, "{}: {} ms", r.stage, r.ms);
+            let px = r.throughput * r.ms * 1e-3;
+            assert!((px - 160.0 * 120.0).abs() < 1e-6 * px, "{}: {px} px", r.stage);
+            assert_eq!(r.unit, "px/s");
+        }
+        // The rows say what they timed: median, then mean, then the table build.
+        assert!(rows[0].params.contains("median"), "{}", rows[0].params);
+        assert!(rows[1].params.contains("mean"), "{}", rows[1].params);
+        assert_eq!(rows[2].device, "CPU");
+        // Foveating a 160×120 pair on the CPU takes far less than a second; a stuck or
+        // mis-scaled timer (seconds reported as ms) would not.
+        assert!(rows.iter().all(|r| r.ms < 5_000.0));
     }
 
     #[test]

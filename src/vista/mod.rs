@@ -3,6 +3,7 @@
 pub mod dinic;
 pub mod fovea;
 pub mod graph;
+pub mod ground;
 pub mod maxflow;
 pub mod obstacles;
 pub mod partition;

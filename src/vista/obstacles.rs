@@ -485,6 +485,11 @@ pub enum Verdict {
     TooThin,
     /// Centroid outside the tracking volume.
     OutsideTracking,
+    /// The ground label of the ground stage ([`crate::vista::ground`]).
+    Ground,
+    /// Background (sky, a tree line) whose boundary disparity is that of the nearer
+    /// region it touches (foreground fattening), not its own.
+    Background,
 }
 
 /// Boundary statistics of one region.
@@ -822,6 +827,74 @@ pub struct Detections {
     pub measurements: Vec<Ellipsoid>,
 }
 
+/// Whether region `x` itself carries the disparity `d_y` of its neighbour `y` (issue 11,
+/// item 4). Block matching gives the sectors of `x` along an edge with a nearer surface
+/// that surface's disparity (foreground fattening), so the sectors of `x` within
+/// `boundary_band` hops of `ys` — `y` and every other region of `y`'s disparity — are no
+/// evidence. When at least `MERGE_EVIDENCE` of the others have a valid disparity, their
+/// median must agree with `d_y` (within `max(2·merge_tol, 0.3·d_y)`): a tree line or
+/// the ground far behind a sign has a much smaller one. When `x` extends beyond the band
+/// (`4·MERGE_EVIDENCE` sectors or more) with fewer valid ones than that (sky, a
+/// textureless background), its disparity is undefined and it is not merged either.
+/// A sliver lying along the edge carries no evidence against the merge.
+fn supports(
+    frame: &SegmentedFrame<'_>,
+    x: u32,
+    ys: &[u32],
+    d_y: f64,
+    params: &ObstacleParams,
+) -> bool {
+    const MERGE_EVIDENCE: usize = 3;
+    let grid = frame.grid;
+    let n = grid.len();
+    let band = params.boundary_band.max(1) as u32;
+    let mut depth = vec![u32::MAX; n];
+    let mut queue = std::collections::VecDeque::new();
+    let mut nb = Vec::with_capacity(4);
+    for p in 0..n {
+        if frame.labels[p] != x {
+            continue;
+        }
+        grid.neighbours(p, &mut nb);
+        if nb.iter().any(|&q| ys.contains(&frame.labels[q])) {
+            depth[p] = 0;
+            queue.push_back(p);
+        }
+    }
+    while let Some(p) = queue.pop_front() {
+        if depth[p] + 1 >= band {
+            continue;
+        }
+        grid.neighbours(p, &mut nb);
+        for &q in &nb {
+            if frame.labels[q] == x && depth[q] == u32::MAX {
+                depth[q] = depth[p] + 1;
+                queue.push_back(q);
+            }
+        }
+    }
+    let mut away = 0usize;
+    let mut d: Vec<f64> = Vec::new();
+    for p in 0..n {
+        if frame.labels[p] != x || depth[p] != u32::MAX || grid.areas[p] <= 0.0 {
+            continue;
+        }
+        away += 1;
+        let v = frame.disparity[p] as f64;
+        if v.is_finite() && v >= 0.0 {
+            d.push(v);
+        }
+    }
+    if d.len() >= MERGE_EVIDENCE {
+        d.sort_by(|a, b| a.total_cmp(b));
+        let m = median_sorted(&d);
+        return (m - d_y).abs() <= (2.0 * params.merge_tol).max(0.3 * d_y);
+    }
+    // Few valid sectors away from the edge: a sliver along it, or (when it extends
+    // that far) a region without a disparity of its own.
+    away < 4 * MERGE_EVIDENCE
+}
+
 /// Merges adjacent regions that both passed the boundary tests with compatible boundary
 /// disparities (`|d̃_a − d̃_b| ≤ max(merge_tol, 0.15·d̃)`): the partition can split one
 /// surface into pieces of different intensity, and block matching gives a textureless
@@ -847,6 +920,7 @@ fn merge_adjacent(
     let mut nb = Vec::with_capacity(4);
     let mut any = false;
     let grid = frame.grid;
+    let mut candidates = std::collections::BTreeSet::new();
     for pidx in 0..grid.len() {
         let (Some(a), lp) = (idx(frame.labels[pidx]), frame.labels[pidx]) else {
             continue;
@@ -861,21 +935,75 @@ fn merge_adjacent(
                 continue;
             }
             let Some(b) = idx(lq) else { continue };
-            if !ok(&regions[b]) {
+            // A region thinner than the block (the lower part of a pole split off the
+            // ground, one side of a sign) may join a passing neighbour; the merged
+            // region is tested again below.
+            let thin = regions[b].verdict == Verdict::TooThin && regions[b].d_median.is_finite();
+            if !(ok(&regions[b]) || thin) {
                 continue;
             }
             let (da, db) = (regions[a].d_median, regions[b].d_median);
             if (da - db).abs() <= params.merge_tol.max(0.15 * da.min(db)) {
-                let (ra, rb) = (find(&mut parent, a), find(&mut parent, b));
-                if ra != rb {
-                    parent[rb] = ra;
-                    any = true;
-                }
+                candidates.insert((a.min(b), a.max(b)));
             }
         }
     }
+    // Regions of a disparity compatible with `d` (other than `not`): the surfaces that
+    // may have fattened into a neighbour.
+    let like = |d: f64, not: usize| -> Vec<u32> {
+        regions
+            .iter()
+            .enumerate()
+            .filter(|(i, r)| {
+                *i != not
+                    && r.d_median.is_finite()
+                    && (r.d_median - d).abs() <= params.merge_tol.max(0.15 * d.min(r.d_median))
+            })
+            .map(|(_, r)| r.label)
+            .collect()
+    };
+    let mut accepted = Vec::new();
+    let mut background = std::collections::BTreeSet::new();
+    for &(a, b) in &candidates {
+        let (la, lb) = (regions[a].label, regions[b].label);
+        let (da, db) = (regions[a].d_median, regions[b].d_median);
+        let sa = supports(frame, la, &like(db, a), db, params);
+        let sb = supports(frame, lb, &like(da, b), da, params);
+        if sa && sb {
+            accepted.push((a, b));
+            continue;
+        }
+        // Not one surface: the region that does not carry the shared disparity is the
+        // background it was copied into (the larger one when neither does).
+        let bg = match (sa, sb) {
+            (true, false) => b,
+            (false, true) => a,
+            _ if regions[a].sectors >= regions[b].sectors => a,
+            _ => b,
+        };
+        if regions[bg].verdict == Verdict::Measurement {
+            background.insert(bg);
+        }
+    }
+    for &(a, b) in &accepted {
+        if background.contains(&a) || background.contains(&b) {
+            continue;
+        }
+        let (ra, rb) = (find(&mut parent, a), find(&mut parent, b));
+        if ra != rb {
+            parent[rb] = ra;
+            any = true;
+        }
+    }
     if !any {
-        return Ok(None);
+        if background.is_empty() {
+            return Ok(None);
+        }
+        let mut out = regions.to_vec();
+        for &i in &background {
+            out[i].verdict = Verdict::Background;
+        }
+        return Ok(Some(out));
     }
     let labels: Vec<u32> = frame
         .labels
@@ -895,12 +1023,21 @@ fn merge_adjacent(
         .map(|i| regions[find(&mut parent, i)].label)
         .collect();
     let mut out = Vec::with_capacity(k);
-    for m in merged_stats {
+    for mut m in merged_stats {
         let parts: Vec<usize> = (0..k).filter(|&i| root_of[i] == m.label).collect();
         if parts.len() <= 1 || m.verdict == Verdict::Measurement {
+            if parts.len() == 1 && background.contains(&parts[0]) {
+                m.verdict = Verdict::Background;
+            }
             out.push(m);
         } else {
-            out.extend(parts.into_iter().map(|i| regions[i].clone()));
+            out.extend(parts.into_iter().map(|i| {
+                let mut r = regions[i].clone();
+                if background.contains(&i) {
+                    r.verdict = Verdict::Background;
+                }
+                r
+            }));
         }
     }
     out.sort_by_key(|r| r.label);
@@ -916,13 +1053,35 @@ pub fn detect(
     pose: &CameraPose,
     params: &ObstacleParams,
 ) -> Result<Detections, ObstacleError> {
+    detect_with_ground(frame, geo, pose, params, None)
+}
+
+/// As [`detect`]; the region labelled `ground` (the ground stage's label) is never an
+/// obstacle nor a merge partner (verdict [`Verdict::Ground`]).
+pub fn detect_with_ground(
+    frame: &SegmentedFrame<'_>,
+    geo: &StereoGeometry,
+    pose: &CameraPose,
+    params: &ObstacleParams,
+    ground: Option<u32>,
+) -> Result<Detections, ObstacleError> {
     params.validate()?;
     geo.validate()?;
     pose.validate()?;
     let mut regions = region_stats(frame, params)?;
+    if let Some(g) = ground {
+        for r in regions.iter_mut().filter(|r| r.label == g) {
+            r.verdict = Verdict::Ground;
+        }
+    }
     if params.merge_tol > 0.0 {
         if let Some(merged) = merge_adjacent(frame, &regions, params)? {
             regions = merged;
+            if let Some(g) = ground {
+                for r in regions.iter_mut().filter(|r| r.label == g) {
+                    r.verdict = Verdict::Ground;
+                }
+            }
         }
     }
     let mut measurements = Vec::new();
@@ -1191,6 +1350,85 @@ mod tests {
         };
         let d = detect(&f, &geo(), &pose(), &small).unwrap();
         assert_eq!(d.measurements.len(), 2);
+    }
+
+    /// A sign (label 1, d = 8) inside a sky region (label 3) whose sectors along the
+    /// sign carry the sign's disparity (foreground fattening) and are otherwise empty,
+    /// or (`trees`) hold a far tree line (d = 0.8) along its top; a second half of the
+    /// sign (label 2) beside it.
+    fn sign_in_sky(trees: bool) -> (SectorGrid, Vec<u32>, Vec<f32>, Vec<f32>) {
+        let (rings, wedges) = (20, 32);
+        let g = lattice(rings, wedges);
+        let mut labels = vec![0u32; rings * wedges];
+        let mut disp = vec![f32::NAN; rings * wedges];
+        let mut inten = vec![80.0f32; rings * wedges];
+        for r in 3..17 {
+            for w in 4..28 {
+                let p = r * wedges + w;
+                labels[p] = 3;
+                inten[p] = 130.0;
+                if trees && r < 6 {
+                    disp[p] = 0.8;
+                }
+            }
+        }
+        for r in 8..12 {
+            for w in 12..20 {
+                let p = r * wedges + w;
+                labels[p] = if w < 16 { 1 } else { 2 };
+                inten[p] = if w < 16 { 220.0 } else { 200.0 };
+                disp[p] = 8.0;
+            }
+        }
+        // Fattening: sky sectors touching the sign get its disparity.
+        let mut nb = Vec::new();
+        let l0 = labels.clone();
+        for p in 0..rings * wedges {
+            if l0[p] != 3 {
+                continue;
+            }
+            g.neighbours(p, &mut nb);
+            if nb.iter().any(|&q| l0[q] == 1 || l0[q] == 2) {
+                disp[p] = 8.1;
+            }
+        }
+        (g, labels, inten, disp)
+    }
+
+    #[test]
+    fn sign_is_not_merged_with_sky_or_tree_line() {
+        for trees in [false, true] {
+            let (g, labels, inten, disp) = sign_in_sky(trees);
+            let f = SegmentedFrame {
+                grid: &g,
+                labels: &labels,
+                intensity: &inten,
+                disparity: &disp,
+            };
+            let p = p1();
+            // The sky's disparity away from the sign is undefined (or the tree line's
+            // 0.8 px): it does not carry the sign's 8 px.
+            assert!(!supports(&f, 3, &[1, 2], 8.0, &p), "trees {trees}");
+            // The sign's does; its halves carry each other's.
+            assert!(supports(&f, 1, &[3], 8.1, &p));
+            assert!(supports(&f, 1, &[2], 8.0, &p) && supports(&f, 2, &[1], 8.0, &p));
+            let det = detect(&f, &geo(), &pose(), &p).unwrap();
+            // One obstacle: the two halves merged, the sky not.
+            let st = |l: u32| det.regions.iter().find(|r| r.label == l);
+            assert!(st(2).is_none(), "halves not merged: {:?}", det.regions);
+            let sign = st(1).unwrap();
+            assert_eq!(sign.verdict, Verdict::Measurement);
+            assert_eq!(sign.sectors, 32, "sign region grew: {sign:?}");
+            // The sky took the sign's disparity only along the sign: background, no
+            // second obstacle at the sign's range with the sky's centroid.
+            let sky = st(3).unwrap().verdict;
+            assert_ne!(sky, Verdict::Measurement, "trees {trees}");
+            if !trees {
+                // It passed the boundary tests on the copied disparity alone.
+                assert_eq!(sky, Verdict::Background);
+            }
+            assert_eq!(det.measurements.len(), 1);
+        }
     }
 
     #[test]

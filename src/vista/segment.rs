@@ -318,12 +318,23 @@ impl Segmenter {
     ) -> Result<Segmentation, SegmentError> {
         let ms = |t: Instant| t.elapsed().as_secs_f64() * 1e3;
         let t0 = Instant::now();
-        let fovea = self
+        let mut fovea = self
             .foveator
             .foveate(image, disparity, &p.geometry, p.stat)?;
         let tables = self
             .foveator
             .tables(image.width, image.height, &p.geometry)?;
+        // A fovea moved off the image centre has sectors off the image, sampled at the
+        // border pixel: their disparity is not theirs.
+        let (w, h) = (image.width as f64, image.height as f64);
+        for (s, d) in fovea.disparity.iter_mut().enumerate() {
+            if fovea.counts[s] == 0 {
+                let (x, y) = tables.sector_centre(s);
+                if !(x >= 0.0 && y >= 0.0 && x <= w && y <= h) {
+                    *d = f32::NAN;
+                }
+            }
+        }
         let fovea_ms = ms(t0);
         let t1 = Instant::now();
         let graph = AffinityGraph::build(

@@ -21,8 +21,18 @@
 //! Confidence `c` is an exponentially weighted hit rate: `c ← λ·c + (1 − λ)` on a hit,
 //! `c ← λ·c` on a miss, `c = 1 − λ` at spawn. A measurement left unassigned spawns a
 //! track (it is inside the tracking volume by construction). A track is *confirmed* (an
-//! obstacle hypothesis) once `c ≥ promote` and stays so; it is destroyed when `c` drops
-//! below `delete` or its centre leaves the tracking volume.
+//! obstacle hypothesis) once `c ≥ promote` and stays so; it is destroyed when its centre
+//! leaves the tracking volume, or when `c` drops below `delete` — for a confirmed track
+//! only after more than `coast_frames` consecutive misses, so a confirmed obstacle
+//! survives `coast_frames` missed frames on its prediction whatever its confidence.
+//!
+//! # Coasting **[choice]**
+//! Obstacles are static, so the prediction of a missed track is its last state; what a
+//! miss loses is the evidence that the state is still right (pose drift, a region that
+//! comes back with a different extent). Each miss therefore adds
+//! `(coast_sigma_rel · r)²` (r: the track's range) to the variance of each centre
+//! coordinate, which widens the gate the track is re-acquired in. `misses_in_a_row`
+//! is reported per frame with the confidence ([`ObstacleReport`]).
 
 #![allow(non_snake_case)]
 
@@ -55,6 +65,10 @@ pub struct TrackerParams {
     pub promote: f64,
     /// Confidence below which a track is destroyed.
     pub delete: f64,
+    /// Consecutive misses a confirmed track survives whatever its confidence.
+    pub coast_frames: usize,
+    /// Centre σ added per missed frame, relative to the track's range.
+    pub coast_sigma_rel: f64,
 }
 
 impl Default for TrackerParams {
@@ -71,13 +85,15 @@ impl Default for TrackerParams {
             lambda: 0.6,
             promote: 0.6,
             delete: 0.1,
+            coast_frames: 3,
+            coast_sigma_rel: 0.02,
         }
     }
 }
 
 impl TrackerParams {
     pub fn validate(&self) -> Result<(), ObstacleError> {
-        let checks: [(&'static str, f64, bool); 11] = [
+        let checks: [(&'static str, f64, bool); 12] = [
             ("q_pos", self.q_pos, self.q_pos >= 0.0),
             ("q_axes", self.q_axes, self.q_axes >= 0.0),
             ("axes_rel", self.axes_rel, self.axes_rel >= 0.0),
@@ -109,6 +125,11 @@ impl TrackerParams {
                 self.delete,
                 self.delete >= 0.0 && self.delete < self.promote,
             ),
+            (
+                "coast_sigma_rel",
+                self.coast_sigma_rel,
+                (0.0..1.0).contains(&self.coast_sigma_rel),
+            ),
         ];
         for (field, v, ok) in checks {
             if !(ok && v.is_finite()) {
@@ -134,6 +155,8 @@ pub struct Track {
     pub confirmed: bool,
     pub hits: usize,
     pub misses: usize,
+    /// Consecutive misses up to this frame (0 when measured).
+    pub misses_in_a_row: usize,
     /// Frames since spawn.
     pub age: usize,
     /// Index of the measurement assigned in the last step.
@@ -171,6 +194,7 @@ pub struct Tracker {
     pub tracks: Vec<Track>,
     next_id: u64,
     last_t: Option<f64>,
+    last_position: Option<[f64; 3]>,
 }
 
 fn meas_vec(e: &Ellipsoid) -> V6 {
@@ -212,6 +236,18 @@ impl Tracker {
         })
     }
 
+    /// The camera velocity (inertial frame, m/s) between the last step and a frame at
+    /// time `t` from `pose`; `None` before the first step or when no time passed.
+    pub fn velocity(&self, t: f64, pose: &CameraPose) -> Option<Vector3<f64>> {
+        let (t0, p0) = (self.last_t?, self.last_position?);
+        let dt = t - t0;
+        if !(dt.is_finite() && dt > 1e-6) {
+            return None;
+        }
+        let v = (pose.centre() - Vector3::from(p0)) / dt;
+        v.iter().all(|x| x.is_finite()).then_some(v)
+    }
+
     /// Confirmed tracks (obstacle hypotheses).
     pub fn hypotheses(&self) -> impl Iterator<Item = &Track> {
         self.tracks.iter().filter(|t| t.confirmed)
@@ -240,6 +276,7 @@ impl Tracker {
             None => 0.0,
         };
         self.last_t = Some(t);
+        self.last_position = Some(pose.position);
         // Predict.
         let mut Q = M6::zeros();
         for i in 0..3 {
@@ -327,12 +364,19 @@ impl Tracker {
                     tr.intensity = 0.7 * tr.intensity + 0.3 * m.intensity;
                     tr.confidence = p.lambda * tr.confidence + (1.0 - p.lambda);
                     tr.hits += 1;
+                    tr.misses_in_a_row = 0;
                     report.assigned += 1;
                     report.measurement_track[mi] = Some(tr.id);
                 }
                 None => {
                     tr.confidence *= p.lambda;
                     tr.misses += 1;
+                    tr.misses_in_a_row += 1;
+                    let r = (tr.position() - pose.centre()).norm();
+                    let g = (p.coast_sigma_rel * r).powi(2);
+                    for i in 0..3 {
+                        tr.P[(i, i)] += g;
+                    }
                 }
             }
             if tr.confidence >= p.promote {
@@ -343,7 +387,8 @@ impl Tracker {
         let before = self.tracks.len();
         self.tracks.retain(|tr| {
             let (s, l, h) = pose.flight_frame(&tr.position());
-            tr.confidence >= p.delete && volumes.tracking.contains(s, l, h)
+            let coasting = tr.confirmed && tr.misses_in_a_row <= p.coast_frames;
+            (coasting || tr.confidence >= p.delete) && volumes.tracking.contains(s, l, h)
         });
         report.destroyed = before - self.tracks.len();
         // Spawn.
@@ -367,6 +412,7 @@ impl Tracker {
                 confirmed: confidence >= p.promote,
                 hits: 1,
                 misses: 0,
+                misses_in_a_row: 0,
                 age: 0,
                 assigned: Some(mi),
             });
@@ -394,6 +440,8 @@ pub struct ObstacleReport {
     pub nearest: bool,
     /// Measured this frame.
     pub measured: bool,
+    /// Consecutive frames without a measurement (coasting on the prediction).
+    pub misses_in_a_row: usize,
 }
 
 /// Obstacle hypotheses (confirmed tracks) of the current frame, with the collision and
@@ -425,6 +473,7 @@ pub fn classify(
                 collision: params.collision.contains(s, l, h),
                 nearest: false,
                 measured: tr.assigned.is_some(),
+                misses_in_a_row: tr.misses_in_a_row,
             }
         })
         .collect();
@@ -540,6 +589,94 @@ mod tests {
         let rep = tr.step(10.2, &pose(1.0), &[], &vol).unwrap();
         assert_eq!(rep.destroyed, 1);
         assert!(tr.tracks.is_empty());
+    }
+
+    #[test]
+    fn confirmed_track_coasts_three_misses_and_is_reacquired_in_its_gate() {
+        let vol = ObstacleParams::default();
+        // λ = 0.5: three misses take a just-confirmed track (0.75) to 0.094, below
+        // `delete`.
+        let p = TrackerParams {
+            lambda: 0.5,
+            ..TrackerParams::default()
+        };
+        let mut tr = Tracker::new(p).unwrap();
+        // Range σ 1 m along y at 20 m.
+        let m = meas([0.0, 0.0, 6.0], [0.1, 1.0, 0.1], 200.0);
+        let mut t = 0.0;
+        let mut y = -20.0;
+        for _ in 0..2 {
+            tr.step(t, &pose(y), std::slice::from_ref(&m), &vol).unwrap();
+            t += 0.2;
+            y += 0.8;
+        }
+        assert!(tr.tracks[0].confirmed);
+        let id = tr.tracks[0].id;
+        let c_before = tr.tracks[0].confidence;
+        // Three missed frames: still reported, coasting, confidence decaying.
+        let mut last_c = c_before;
+        let mut last_var = tr.tracks[0].P[(0, 0)];
+        for miss in 1..=p.coast_frames {
+            tr.step(t, &pose(y), &[], &vol).unwrap();
+            t += 0.2;
+            y += 0.8;
+            let obs = classify(&tr, &pose(y), &vol);
+            assert_eq!(obs.len(), 1, "miss {miss}: track dropped");
+            let o = &obs[0];
+            assert_eq!(o.id, id);
+            assert!(!o.measured && o.misses_in_a_row == miss);
+            assert!(o.collision, "miss {miss}: collision status lost");
+            assert!(o.confidence < last_c);
+            last_c = o.confidence;
+            // The gate widens while coasting.
+            assert!(tr.tracks[0].P[(0, 0)] > last_var);
+            last_var = tr.tracks[0].P[(0, 0)];
+        }
+        // Without the coasting rule the confidence alone would have dropped it.
+        assert!(last_c < p.delete, "confidence {last_c}");
+        // Re-acquired: a measurement 0.8 m to the side (outside the gate of the fresh
+        // track's covariance, inside the widened one) goes to the same track.
+        let m2 = meas([0.8, 0.3, 6.0], [0.1, 1.0, 0.1], 205.0);
+        let fresh = {
+            let mut f = Tracker::new(p).unwrap();
+            f.step(0.0, &pose(-20.0), std::slice::from_ref(&m), &vol).unwrap();
+            let rep = f.step(0.2, &pose(-19.2), std::slice::from_ref(&m2), &vol).unwrap();
+            rep.spawned
+        };
+        assert_eq!(fresh, 1, "0.8 m is outside a fresh track's gate");
+        let rep = tr.step(t, &pose(y), std::slice::from_ref(&m2), &vol).unwrap();
+        assert_eq!(rep.measurement_track[0], Some(id));
+        assert_eq!(rep.spawned, 0);
+        assert_eq!(tr.tracks[0].misses_in_a_row, 0);
+        // An unconfirmed track is not coasted: spawned at 0.5, then 0.25, 0.125,
+        // 0.0625 < delete.
+        let mut u = Tracker::new(p).unwrap();
+        u.step(0.0, &pose(-20.0), std::slice::from_ref(&m), &vol).unwrap();
+        let mut k = 0;
+        while !u.tracks.is_empty() {
+            k += 1;
+            u.step(0.2 * k as f64, &pose(-20.0), &[], &vol).unwrap();
+        }
+        assert_eq!(k, 3);
+        // A confirmed track dies after more than coast_frames misses.
+        let mut n = 0;
+        while !tr.tracks.is_empty() {
+            n += 1;
+            tr.step(t + 0.2 * n as f64, &pose(y), &[], &vol).unwrap();
+            assert!(n < 20);
+        }
+        assert!(n > p.coast_frames, "dropped after {n} misses");
+    }
+
+    #[test]
+    fn velocity_from_the_last_step() {
+        let vol = ObstacleParams::default();
+        let mut tr = Tracker::new(TrackerParams::default()).unwrap();
+        assert!(tr.velocity(0.0, &pose(-20.0)).is_none());
+        tr.step(0.0, &pose(-20.0), &[], &vol).unwrap();
+        let v = tr.velocity(0.5, &pose(-18.0)).unwrap();
+        assert!((v - Vector3::new(0.0, 4.0, 0.0)).norm() < 1e-12);
+        assert!(tr.velocity(0.0, &pose(-18.0)).is_none());
     }
 
     #[test]

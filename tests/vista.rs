@@ -300,6 +300,16 @@ mod scenes {
         }
     }
 
+    fn mat_r(
+        rng: &mut rand_pcg::Pcg64,
+        albedo: std::ops::Range<f32>,
+        contrast: f32,
+        scale: f32,
+    ) -> Material {
+        let a = rng.gen_range(albedo);
+        mat(rng, a, contrast, scale)
+    }
+
     impl Scene {
         /// `above`: obstacle centre height minus flight altitude (m); `lateral`: offset
         /// of the obstacle from the flight line (m, right positive).
@@ -342,7 +352,7 @@ mod scenes {
                                 h: Vec3::new(0.01, (w / 2.0) as f32, (h / 2.0) as f32),
                                 yaw: fwd.y.atan2(fwd.x) as f32,
                             },
-                            mat: mat(&mut rng, rng.gen_range(0.75..0.95), 0.04, 0.2),
+                            mat: mat_r(&mut rng, 0.75..0.95, 0.04, 0.2),
                         });
                         objects.push(Object {
                             shape: Shape::Cylinder {
@@ -366,7 +376,7 @@ mod scenes {
                             r: r as f32,
                             len: top as f32,
                         },
-                        mat: mat(&mut rng, rng.gen_range(0.1..0.3), 0.25, 0.15),
+                        mat: mat_r(&mut rng, 0.1..0.3, 0.25, 0.15),
                     });
                     let c = o + DVec3::Z * (top / 2.0);
                     (c, DVec3::new(r, top / 2.0, r), 0.0)
@@ -375,7 +385,7 @@ mod scenes {
             let _ = corners_z;
             // Tree line: right behind the sign (25–40 m) or far (120–200 m).
             let near_trees = kind == Kind::SignTrees;
-            let mut l = -120.0;
+            let mut l: f64 = -120.0;
             while l < 120.0 {
                 let s = if near_trees && l.abs() < 40.0 {
                     rng.gen_range(25.0..40.0)
@@ -399,7 +409,7 @@ mod scenes {
                         c: v3(base + DVec3::Z * (th + cr * 0.9)),
                         r: Vec3::new(cr as f32, cr as f32, (cr * 1.2) as f32),
                     },
-                    mat: mat(&mut rng, rng.gen_range(0.15..0.3), 0.7, 0.3),
+                    mat: mat_r(&mut rng, 0.15..0.3, 0.7, 0.3),
                 });
                 l += rng.gen_range(5.0..10.0);
             }

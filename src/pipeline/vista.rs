@@ -423,7 +423,15 @@ impl VistaPipeline {
             &params.ground,
         ) {
             let cls = ground::classify(&plane, grid, &fovea.disparity, &params.ground);
-            ground_res = ground::separate(&mut labels, &cls, grid, &params.ground);
+            ground_res =
+                ground::separate(
+                &mut labels,
+                &cls,
+                &fovea.disparity,
+                grid,
+                &plane,
+                &params.ground,
+            );
             ground_res.plane = Some(plane);
         }
         tm.ground = ms(s);

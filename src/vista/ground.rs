@@ -33,8 +33,14 @@
 //! partition whose valid sectors are at least `ground_fraction` ground is a *ground
 //! region*: its ground and disparity-less sectors go to one ground label, and the
 //! sectors of it that stand above the ground are split off, one new label per
-//! 4-connected component (components of fewer than `min_component` sectors go to the
-//! ground). Any other region gives its ground sectors to the ground label and keeps the
+//! 4-connected component. A component goes to the ground instead when it has fewer than
+//! `min_component` sectors, when its disparities are not at one range (under
+//! `component_inliers` of them within the sector tolerance of its median: scattered
+//! mismatches), or when it is nearer than any ground in view (its disparity above the
+//! plane's largest over the grid) and anchored to nothing at its range — neither a
+//! ground neighbour at its disparity (its foot) nor a neighbouring non-ground region of
+//! that median disparity (the rest of the object): a coherent mismatch hanging in front
+//! of the ground is not an object standing on it. Any other region gives its ground sectors to the ground label and keeps the
 //! rest. So the lower part of a pole that the partition cut together with the ground
 //! becomes a region of its own, which the obstacle stage then merges with the pole's
 //! upper part (compatible disparities), and no ground sector is left inside an
@@ -68,13 +74,17 @@ pub struct GroundParams {
     pub ground_fraction: f64,
     /// Smallest above-ground component split off a ground region (sectors).
     pub min_component: usize,
+    /// Fraction of a component's disparities within `max(sector_tol_px,
+    /// sector_tol_rel·d̃)` of its median d̃ for it to be split off (a standing object is
+    /// at one range; scattered mismatches are not).
+    pub component_inliers: f64,
     pub seed: u64,
 }
 
 impl Default for GroundParams {
     fn default() -> Self {
         Self {
-            enabled: true,
+            enabled: std::env::var("VIGIL_NO_GROUND").is_err(),
             step: 0,
             iterations: 200,
             tol_px: 0.35,
@@ -86,7 +96,8 @@ impl Default for GroundParams {
             sector_tol_px: 0.6,
             sector_tol_rel: 0.08,
             ground_fraction: 0.5,
-            min_component: 2,
+            min_component: 4,
+            component_inliers: 0.7,
             seed: 0x6a0d,
         }
     }
@@ -321,12 +332,14 @@ pub fn classify(plane: &GroundPlane, grid: &SectorGrid, disparity: &[f32], p: &G
 pub fn separate(
     labels: &mut [u32],
     classes: &[SectorClass],
+    disparity: &[f32],
     grid: &SectorGrid,
+    plane: &GroundPlane,
     p: &GroundParams,
 ) -> GroundResult {
     let n = grid.len();
     let mut res = GroundResult::default();
-    if labels.len() != n || classes.len() != n || n == 0 {
+    if labels.len() != n || classes.len() != n || disparity.len() != n || n == 0 {
         return res;
     }
     let max_label = labels.iter().copied().max().unwrap_or(0);
@@ -348,6 +361,27 @@ pub fn separate(
         v > 0 && g as f64 >= p.ground_fraction * v as f64
     };
     let orig: Vec<u32> = labels.to_vec();
+    // The nearest ground in view (largest plane disparity over the grid): an object
+    // nearer than that stands on ground out of view only if it is anchored.
+    let d_ground_max = (0..n)
+        .filter(|&s| grid.areas[s] > 0.0)
+        .map(|s| plane.disparity_at(grid.centres[s][0] as f64, grid.centres[s][1] as f64))
+        .fold(f64::NEG_INFINITY, f64::max);
+    // Median valid disparity per region.
+    let mut per: std::collections::BTreeMap<u32, Vec<f64>> = Default::default();
+    for (s, &l) in orig.iter().enumerate() {
+        let d = disparity[s] as f64;
+        if d.is_finite() && d >= 0.0 {
+            per.entry(l).or_default().push(d);
+        }
+    }
+    let region_median: std::collections::BTreeMap<u32, f64> = per
+        .into_iter()
+        .map(|(l, mut v)| {
+            v.sort_by(|a, b| a.total_cmp(b));
+            (l, v[v.len() / 2])
+        })
+        .collect();
     // Above-ground sectors of ground regions: components.
     let mut seen = vec![false; n];
     let mut nb = Vec::with_capacity(4);
@@ -383,7 +417,30 @@ pub fn separate(
                 }
             }
         }
-        if comp.len() < p.min_component {
+        let mut d: Vec<f64> = comp.iter().map(|&q| disparity[q] as f64).collect();
+        d.sort_by(|a, b| a.total_cmp(b));
+        let med = d[d.len() / 2];
+        let t = tol(med, p.sector_tol_px, p.sector_tol_rel);
+        let inl = d.iter().filter(|x| (*x - med).abs() <= t).count();
+        // Standing on the ground (a ground neighbour at its range: the foot) or part of
+        // a neighbouring obstacle region at its range (the pole's upper part).
+        let anchored = comp.iter().any(|&q| {
+            grid.neighbours(q, &mut nb);
+            nb.iter().any(|&r| {
+                let dr = disparity[r] as f64;
+                let near = dr.is_finite() && (dr - med).abs() <= t;
+                let other = orig[r] != l && !is_ground_region(orig[r]);
+                let region_near = other
+                    && region_median
+                        .get(&orig[r])
+                        .is_some_and(|m| (m - med).abs() <= t);
+                (classes[r] == SectorClass::Ground && near) || region_near
+            })
+        });
+        if comp.len() < p.min_component
+            || (inl as f64) < p.component_inliers * d.len() as f64
+            || !(anchored || med <= d_ground_max)
+        {
             for &q in &comp {
                 labels[q] = ground;
                 res.ground_sectors += 1;
@@ -540,7 +597,7 @@ mod tests {
         assert_eq!(cls[14 * cols + 4], SectorClass::Ground, "the pole's foot");
         assert_eq!(cls[11 * cols + 4], SectorClass::Above);
         let mut l2 = labels.clone();
-        let res = separate(&mut l2, &cls, &grid, &p);
+        let res = separate(&mut l2, &cls, &disp, &grid, &plane, &p);
         let g = res.ground_label.unwrap();
         assert_eq!(res.split_regions, 1);
         // Rows 10..14 of the pole: one new region, neither ground nor the old labels.

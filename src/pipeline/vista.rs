@@ -423,8 +423,7 @@ impl VistaPipeline {
             &params.ground,
         ) {
             let cls = ground::classify(&plane, grid, &fovea.disparity, &params.ground);
-            ground_res =
-                ground::separate(
+            ground_res = ground::separate(
                 &mut labels,
                 &cls,
                 &fovea.disparity,

@@ -908,7 +908,11 @@ mod tests {
             assert_eq!(r.size, "160x120");
             assert!(r.ms.is_finite() && r.ms > 0.0, "{}: {} ms", r.stage, r.ms);
             let px = r.throughput * r.ms * 1e-3;
-            assert!((px - 160.0 * 120.0).abs() < 1e-6 * px, "{}: {px} px", r.stage);
+            assert!(
+                (px - 160.0 * 120.0).abs() < 1e-6 * px,
+                "{}: {px} px",
+                r.stage
+            );
             assert_eq!(r.unit, "px/s");
         }
         // The rows say what they timed: median, then mean, then the table build.

@@ -91,7 +91,7 @@ impl Default for GroundParams {
             tol_rel: 0.04,
             min_inliers: 60,
             min_inlier_fraction: 0.15,
-            max_tilt_deg: 20.0,
+            max_tilt_deg: 6.0,
             min_height: 0.3,
             sector_tol_px: 0.6,
             sector_tol_rel: 0.08,
@@ -229,7 +229,9 @@ pub fn fit(
         y += step;
     }
     let n = pts.len();
-    let need = p.min_inliers.max((p.min_inlier_fraction * n as f64).ceil() as usize);
+    let need = p
+        .min_inliers
+        .max((p.min_inlier_fraction * n as f64).ceil() as usize);
     if n < 3 || n < need {
         return None;
     }
@@ -304,7 +306,12 @@ pub fn fit(
 }
 
 /// Classifies each sector against the plane (`centres` in pixel-index coordinates).
-pub fn classify(plane: &GroundPlane, grid: &SectorGrid, disparity: &[f32], p: &GroundParams) -> Vec<SectorClass> {
+pub fn classify(
+    plane: &GroundPlane,
+    grid: &SectorGrid,
+    disparity: &[f32],
+    p: &GroundParams,
+) -> Vec<SectorClass> {
     (0..grid.len())
         .map(|s| {
             let d = disparity[s] as f64;
@@ -522,7 +529,11 @@ mod tests {
             let d = scene(&ps, Some((140, 60, 180, 200, 9.0)));
             let g = fit(&d, 320, 240, &geo(), &ps, &GroundParams::default())
                 .unwrap_or_else(|| panic!("no plane at pitch {pitch} roll {roll}"));
-            assert!((g.height - 5.0).abs() < 0.25, "height {} at {pitch}/{roll}", g.height);
+            assert!(
+                (g.height - 5.0).abs() < 0.25,
+                "height {} at {pitch}/{roll}",
+                g.height
+            );
             assert!(g.tilt_deg < 2.0, "tilt {} at {pitch}/{roll}", g.tilt_deg);
         }
     }
@@ -543,7 +554,15 @@ mod tests {
         assert!(fit(&wall, 320, 240, &geo(), &ps, &GroundParams::default()).is_none());
         // A ground seen with the wrong attitude (pose says 30° roll) is rejected.
         let d = scene(&pose(0.0, 0.0), None);
-        assert!(fit(&d, 320, 240, &geo(), &pose(0.0, 30.0), &GroundParams::default()).is_none());
+        assert!(fit(
+            &d,
+            320,
+            240,
+            &geo(),
+            &pose(0.0, 30.0),
+            &GroundParams::default()
+        )
+        .is_none());
     }
 
     #[test]

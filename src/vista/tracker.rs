@@ -606,7 +606,8 @@ mod tests {
         let mut t = 0.0;
         let mut y = -20.0;
         for _ in 0..2 {
-            tr.step(t, &pose(y), std::slice::from_ref(&m), &vol).unwrap();
+            tr.step(t, &pose(y), std::slice::from_ref(&m), &vol)
+                .unwrap();
             t += 0.2;
             y += 0.8;
         }
@@ -639,19 +640,25 @@ mod tests {
         let m2 = meas([0.8, 0.3, 6.0], [0.1, 1.0, 0.1], 205.0);
         let fresh = {
             let mut f = Tracker::new(p).unwrap();
-            f.step(0.0, &pose(-20.0), std::slice::from_ref(&m), &vol).unwrap();
-            let rep = f.step(0.2, &pose(-19.2), std::slice::from_ref(&m2), &vol).unwrap();
+            f.step(0.0, &pose(-20.0), std::slice::from_ref(&m), &vol)
+                .unwrap();
+            let rep = f
+                .step(0.2, &pose(-19.2), std::slice::from_ref(&m2), &vol)
+                .unwrap();
             rep.spawned
         };
         assert_eq!(fresh, 1, "0.8 m is outside a fresh track's gate");
-        let rep = tr.step(t, &pose(y), std::slice::from_ref(&m2), &vol).unwrap();
+        let rep = tr
+            .step(t, &pose(y), std::slice::from_ref(&m2), &vol)
+            .unwrap();
         assert_eq!(rep.measurement_track[0], Some(id));
         assert_eq!(rep.spawned, 0);
         assert_eq!(tr.tracks[0].misses_in_a_row, 0);
         // An unconfirmed track is not coasted: spawned at 0.5, then 0.25, 0.125,
         // 0.0625 < delete.
         let mut u = Tracker::new(p).unwrap();
-        u.step(0.0, &pose(-20.0), std::slice::from_ref(&m), &vol).unwrap();
+        u.step(0.0, &pose(-20.0), std::slice::from_ref(&m), &vol)
+            .unwrap();
         let mut k = 0;
         while !u.tracks.is_empty() {
             k += 1;

@@ -851,13 +851,13 @@ fn supports(
     let mut depth = vec![u32::MAX; n];
     let mut queue = std::collections::VecDeque::new();
     let mut nb = Vec::with_capacity(4);
-    for p in 0..n {
+    for (p, dp) in depth.iter_mut().enumerate() {
         if frame.labels[p] != x {
             continue;
         }
         grid.neighbours(p, &mut nb);
         if nb.iter().any(|&q| ys.contains(&frame.labels[q])) {
-            depth[p] = 0;
+            *dp = 0;
             queue.push_back(p);
         }
     }
@@ -875,8 +875,8 @@ fn supports(
     }
     let mut away = 0usize;
     let mut d: Vec<f64> = Vec::new();
-    for p in 0..n {
-        if frame.labels[p] != x || depth[p] != u32::MAX || grid.areas[p] <= 0.0 {
+    for (p, &dp) in depth.iter().enumerate() {
+        if frame.labels[p] != x || dp != u32::MAX || grid.areas[p] <= 0.0 {
             continue;
         }
         away += 1;

@@ -84,7 +84,7 @@ pub struct GroundParams {
 impl Default for GroundParams {
     fn default() -> Self {
         Self {
-            enabled: std::env::var("VIGIL_NO_GROUND").is_err(),
+            enabled: true,
             step: 0,
             iterations: 200,
             tol_px: 0.35,

@@ -883,6 +883,12 @@ fn focus_and_ground_cost_at_640x480() {
             }
             run.planes += out.ground.plane.is_some() as usize;
             run.moved += (out.focus != FocusSource::ImageCentre) as usize;
+            if verbose() {
+                println!(
+                    "   k={k} focus {:?} {:?} fovea {:.1} ms",
+                    out.focus, out.fovea_centre, out.timing.fovea
+                );
+            }
         }
     }
     let med = |v: &[f64]| {
@@ -915,6 +921,15 @@ fn focus_and_ground_cost_at_640x480() {
         }
         rows.push((name, t));
     }
+    // A re-centred fovea needs its tables (cached per centre): their build time.
+    let mut g = base.fovea;
+    g.centre = Some((352.0, 208.0));
+    g.max_radius = Some(240.0);
+    let t = std::time::Instant::now();
+    let tab = vigil::vista::fovea::LogPolarTables::build(640, 480, &g).unwrap();
+    let build_ms = t.elapsed().as_secs_f64() * 1e3;
+    assert_eq!(tab.centre, (352.0, 208.0));
+    println!("cost table build (640x480, off-centre): {build_ms:.1} ms");
     let t0 = rows[0].1;
     for (name, t) in &rows {
         println!("cost ratio {name}/off: {:.3}", t / t0);

@@ -77,6 +77,40 @@ pub fn time_ms(reps: usize, mut f: impl FnMut()) -> f64 {
     t[t.len() / 2]
 }
 
+/// As [`time_ms`] for a fallible stage: the first error ends the timing and is returned
+/// (a failing call returns at once, and timing it would report a fake 0 ms).
+pub fn time_ms_try<E: std::fmt::Display>(
+    reps: usize,
+    mut f: impl FnMut() -> Result<(), E>,
+) -> Result<f64, String> {
+    let mut err = None;
+    let ms = time_ms(reps, || {
+        if err.is_none() {
+            if let Err(e) = f() {
+                err = Some(e.to_string());
+            }
+        }
+    });
+    match err {
+        Some(e) => Err(e),
+        None => Ok(ms),
+    }
+}
+
+/// A row for a stage that failed: `ms` and `throughput` are NaN (`null` in JSON, `failed`
+/// in the table) and `params` holds the error.
+pub fn failed_row(stage: &str, device: &str, size: &str, err: &str) -> BenchRow {
+    BenchRow {
+        stage: stage.into(),
+        device: device.into(),
+        size: size.into(),
+        params: format!("FAILED: {err}"),
+        ms: f64::NAN,
+        throughput: f64::NAN,
+        unit: String::new(),
+    }
+}
+
 /// Device label for rows.
 pub fn device_name(exec: &Exec) -> String {
     match exec {
@@ -126,15 +160,18 @@ pub fn frontend_rows(exec: &Exec, cfg: &BenchConfig) -> Vec<BenchRow> {
     let size = format!("{}x{}", cfg.width, cfg.height);
     let mut rows = Vec::new();
     let dev = device_name(exec);
-    let mut row = |stage: &str, params: String, ms: f64| {
-        rows.push(BenchRow {
-            stage: stage.into(),
-            device: dev.clone(),
-            size: size.clone(),
-            params,
-            ms,
-            throughput: px / (ms * 1e-3),
-            unit: "px/s".into(),
+    let mut row = |stage: &str, params: String, ms: Result<f64, String>| {
+        rows.push(match ms {
+            Ok(ms) => BenchRow {
+                stage: stage.into(),
+                device: dev.clone(),
+                size: size.clone(),
+                params,
+                ms,
+                throughput: px / (ms.max(1e-9) * 1e-3),
+                unit: "px/s".into(),
+            },
+            Err(e) => failed_row(stage, &dev, &size, &e),
         })
     };
     for k in [3u32, 5, 7] {
@@ -146,20 +183,20 @@ pub fn frontend_rows(exec: &Exec, cfg: &BenchConfig) -> Vec<BenchRow> {
             Exec::Gpu(g) => {
                 let mut fe = crate::gpu::kernels::frontend::GpuFrontEnd::new(g.clone());
                 let stages = crate::gpu::kernels::frontend::Stages::MedianOnly;
-                time_ms(cfg.reps, || {
-                    let _ = fe.run(&img, &p, Readback::default(), stages);
+                time_ms_try(cfg.reps, || {
+                    fe.run(&img, &p, Readback::default(), stages).map(|_| ())
                 })
             }
-            Exec::Cpu => time_ms(cfg.reps, || {
+            Exec::Cpu => Ok(time_ms(cfg.reps, || {
                 let _ = crate::cpu::median::median(&img, k);
-            }),
+            })),
         };
         row("sonar.median", format!("k={k}, upload+read-back"), ms);
     }
     let p = FrontEndParams::default();
     let mut fe = FrontEnd::new(exec);
-    let ms = time_ms(cfg.reps, || {
-        let _ = fe.run(&img, &p, Readback::default());
+    let ms = time_ms_try(cfg.reps, || {
+        fe.run(&img, &p, Readback::default()).map(|_| ())
     });
     row(
         "sonar.frontend",
@@ -195,9 +232,19 @@ pub fn frontend_rows(exec: &Exec, cfg: &BenchConfig) -> Vec<BenchRow> {
                 v.sort_by(|a, b| a.total_cmp(b));
                 let ms = v[v.len() / 2];
                 total += ms;
-                row(&format!("sonar.{name}"), "GPU timestamps, k=5".into(), ms);
+                row(
+                    &format!("sonar.{name}"),
+                    "GPU timestamps, k=5".into(),
+                    Ok(ms),
+                );
             }
-            row("sonar.passes_total", "sum of GPU pass times".into(), total);
+            if total > 0.0 {
+                row(
+                    "sonar.passes_total",
+                    "sum of GPU pass times".into(),
+                    Ok(total),
+                );
+            }
         }
     }
     rows
@@ -313,6 +360,13 @@ pub fn table(rows: &[BenchRow]) -> String {
         "stage", "ms", "throughput", "size", "device", "params"
     );
     for r in rows {
+        if r.ms.is_nan() {
+            s.push_str(&format!(
+                "{:<22} {:>10} {:>14}  {:<10} {:<30} {}\n",
+                r.stage, "failed", "-", r.size, r.device, r.params
+            ));
+            continue;
+        }
         s.push_str(&format!(
             "{:<22} {:>10.3} {:>10.3e} {:<3}  {:<10} {:<30} {}\n",
             r.stage, r.ms, r.throughput, r.unit, r.size, r.device, r.params

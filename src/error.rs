@@ -25,6 +25,8 @@ pub enum ImageError {
         height: usize,
         reason: String,
     },
+    #[error(transparent)]
+    Output(#[from] crate::output::OutputError),
     #[error("{what}: sizes differ: {a_w}x{a_h} vs {b_w}x{b_h}")]
     Mismatch {
         what: String,
@@ -57,4 +59,40 @@ pub enum GpuError {
     Param { field: &'static str, reason: String },
     #[error(transparent)]
     Image(#[from] ImageError),
+}
+
+/// One line for a TOML error: `line N, key `k`: message` (the key whose value is wrong,
+/// taken from the line the parser points at), instead of the parser's multi-line snippet.
+pub fn toml_error(text: &str, e: &toml::de::Error) -> String {
+    let msg = e.message().trim().to_string();
+    let Some(span) = e.span() else {
+        return msg;
+    };
+    let start = span.start.min(text.len());
+    let line_no = text[..start].matches('\n').count() + 1;
+    let line_start = text[..start].rfind('\n').map_or(0, |i| i + 1);
+    let line = text[line_start..].lines().next().unwrap_or("");
+    match line.split_once('=') {
+        Some((k, _)) if !k.trim().is_empty() && !k.trim().starts_with('[') => {
+            format!("line {line_no}, key `{}`: {msg}", k.trim())
+        }
+        _ => format!("line {line_no}: {msg}"),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn toml_type_error_names_the_key() {
+        #[derive(serde::Deserialize, Debug)]
+        #[allow(dead_code)]
+        struct S {
+            a: f64,
+            b: f64,
+        }
+        let text = "a = 1.0\nb = \"x\"\n";
+        let e = toml::from_str::<S>(text).unwrap_err();
+        let m = super::toml_error(text, &e);
+        assert!(m.contains("line 2") && m.contains("`b`"), "{m}");
+    }
 }

@@ -217,6 +217,8 @@ pub enum FrontEndError {
 /// of frames: GPU buffers are allocated once per frame size.
 pub struct FrontEnd {
     gpu: Option<crate::gpu::kernels::frontend::GpuFrontEnd>,
+    said_fallback: bool,
+    cpu_frames: usize,
 }
 
 impl FrontEnd {
@@ -225,6 +227,8 @@ impl FrontEnd {
             gpu: exec
                 .gpu()
                 .map(|g| crate::gpu::kernels::frontend::GpuFrontEnd::new(g.clone())),
+            said_fallback: false,
+            cpu_frames: 0,
         }
     }
 
@@ -242,8 +246,33 @@ impl FrontEnd {
     ) -> Result<FrontEndOutput, FrontEndError> {
         params.validate()?;
         match &mut self.gpu {
-            Some(g) => Ok(g.run(img, params, rb, crate::gpu::kernels::frontend::Stages::All)?),
+            Some(g) => match g.run(img, params, rb, crate::gpu::kernels::frontend::Stages::All) {
+                // A frame beyond a device limit runs on the CPU twin (identical result);
+                // said once per front end, on stderr.
+                Err(crate::error::GpuError::Limit {
+                    what,
+                    needed,
+                    limit_name,
+                    limit,
+                }) => {
+                    if !self.said_fallback {
+                        self.said_fallback = true;
+                        eprintln!(
+                            "vigil: {}x{} frame: {what} needs {needed} bytes > {limit_name} = {limit}; running the front end on the CPU for such frames",
+                            img.width, img.height
+                        );
+                    }
+                    self.cpu_frames += 1;
+                    Ok(crate::cpu::frontend::run(img, params, rb)?)
+                }
+                r => Ok(r?),
+            },
             None => Ok(crate::cpu::frontend::run(img, params, rb)?),
         }
+    }
+
+    /// Frames that exceeded a device limit and ran on the CPU twin instead.
+    pub fn cpu_fallback_frames(&self) -> usize {
+        self.cpu_frames
     }
 }

@@ -165,14 +165,26 @@ impl Gray8 {
         if ext == "pgm" {
             let mut out = format!("P5\n{} {}\n255\n", self.width, self.height).into_bytes();
             out.extend_from_slice(&self.data);
-            return std::fs::write(path, out).map_err(|e| enc_err(e.to_string()));
+            return Ok(crate::output::write_bytes(path, &out)?);
         }
         let buf =
             image::GrayImage::from_raw(self.width as u32, self.height as u32, self.data.clone())
                 .ok_or_else(|| enc_err("buffer size".into()))?;
-        buf.save_with_format(path, image::ImageFormat::Png)
-            .map_err(|e| enc_err(e.to_string()))
+        write_png(path, |w| buf.write_to(w, image::ImageFormat::Png))
     }
+}
+
+/// Encodes a PNG in memory through `encode` and writes it atomically ([`crate::output`]).
+fn write_png(
+    path: &Path,
+    encode: impl FnOnce(&mut std::io::Cursor<Vec<u8>>) -> image::ImageResult<()>,
+) -> Result<(), ImageError> {
+    let mut bytes = std::io::Cursor::new(Vec::new());
+    encode(&mut bytes).map_err(|e| ImageError::Encode {
+        path: path.into(),
+        reason: e.to_string(),
+    })?;
+    Ok(crate::output::write_bytes(path, bytes.get_ref())?)
 }
 
 /// Saves an RGB8 buffer (`width*height*3`) as PNG.
@@ -184,11 +196,7 @@ pub fn save_rgb(path: &Path, width: usize, height: usize, rgb: &[u8]) -> Result<
                 reason: "RGB buffer has the wrong length".into(),
             }
         })?;
-    buf.save_with_format(path, image::ImageFormat::Png)
-        .map_err(|e| ImageError::Encode {
-            path: path.into(),
-            reason: e.to_string(),
-        })
+    write_png(path, |w| buf.write_to(w, image::ImageFormat::Png))
 }
 
 /// Saves a 16-bit gray PNG.
@@ -205,11 +213,35 @@ pub fn save_gray16(
                 reason: "16-bit buffer has the wrong length".into(),
             },
         )?;
-    buf.save_with_format(path, image::ImageFormat::Png)
-        .map_err(|e| ImageError::Encode {
+    write_png(path, |w| buf.write_to(w, image::ImageFormat::Png))
+}
+
+/// Bits per channel of an image file (8, 16 or 32), read from its header.
+pub fn png_bit_depth(path: &Path) -> Result<u32, ImageError> {
+    let bytes = std::fs::read(path).map_err(|source| ImageError::Io {
+        path: path.into(),
+        source,
+    })?;
+    let dec = image::ImageReader::new(std::io::Cursor::new(&bytes))
+        .with_guessed_format()
+        .map_err(|e| ImageError::Decode {
             path: path.into(),
             reason: e.to_string(),
-        })
+        })?
+        .into_decoder()
+        .map_err(|e| ImageError::Decode {
+            path: path.into(),
+            reason: e.to_string(),
+        })?;
+    use image::ImageDecoder;
+    Ok(match dec.color_type() {
+        image::ColorType::L16
+        | image::ColorType::La16
+        | image::ColorType::Rgb16
+        | image::ColorType::Rgba16 => 16,
+        image::ColorType::Rgb32F | image::ColorType::Rgba32F => 32,
+        _ => 8,
+    })
 }
 
 /// Loads any PNG as 16-bit gray (8-bit inputs are returned unscaled, 0..255).

@@ -57,7 +57,40 @@ fn main() {
         Command::Vista(c) => cli::vista::run(c),
     };
     if let Err(e) = r {
-        eprintln!("vigil: error: {e:#}");
+        eprintln!("vigil: error: {}", error_line(&e));
         std::process::exit(1);
+    }
+}
+
+/// One line for an error chain: each cause is appended only when its text is not already
+/// part of the line (`cannot read X: No such file…` is not followed by the same cause again).
+fn error_line(e: &anyhow::Error) -> String {
+    let mut line = String::new();
+    for cause in e.chain() {
+        let s = cause.to_string();
+        if s.is_empty() || line.contains(&s) {
+            continue;
+        }
+        if !line.is_empty() {
+            line.push_str(": ");
+        }
+        line.push_str(&s);
+    }
+    line
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn error_chain_is_not_repeated() {
+        let io = std::io::Error::new(std::io::ErrorKind::NotFound, "No such file or directory");
+        let e = anyhow::Error::new(vigil::stereo::StereoError::Io {
+            path: "x.pfm".into(),
+            source: io,
+        });
+        let l = super::error_line(&e);
+        assert_eq!(l, "x.pfm: cannot read: No such file or directory");
+        let e = anyhow::anyhow!("inner cause").context("outer");
+        assert_eq!(super::error_line(&e), "outer: inner cause");
     }
 }

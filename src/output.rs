@@ -64,6 +64,14 @@ pub enum OutputError {
 }
 
 impl OutputError {
+    /// The reason alone (without the path), for callers that name the path themselves.
+    pub fn reason(&self) -> String {
+        match self {
+            OutputError::Write { reason, .. } => reason.clone(),
+            other => other.to_string(),
+        }
+    }
+
     fn write(path: &Path, reason: impl std::fmt::Display) -> Self {
         OutputError::Write {
             path: path.to_path_buf(),

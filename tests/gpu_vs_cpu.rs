@@ -249,3 +249,53 @@ fn component_longer_than_the_driver_loop_limit_is_exact() {
         .unwrap();
     assert_eq!(gpu, cpu);
 }
+
+#[test]
+fn more_than_the_component_cap_keeps_the_same_set_on_gpu_and_cpu() {
+    // A 641×479 noise frame with ~3,000 seeded components against the default cap of 1,024.
+    // Before: the GPU kept whichever components won the atomics (961–980 blobs over six
+    // runs, three different CSVs) and nobody checked `overflow`.
+    let img = noise(641, 479, 77);
+    let p = FrontEndParams {
+        median: 1,
+        low: Level::Absolute(180),
+        high: Level::Absolute(250),
+        max_components: 1024,
+    };
+    let cpu = vigil::cpu::frontend::run(&img, &p, ALL).unwrap();
+    let all = vigil::cpu::frontend::run(
+        &img,
+        &FrontEndParams {
+            max_components: u32::MAX,
+            ..p
+        },
+        ALL,
+    )
+    .unwrap();
+    assert!(all.components.len() > 1024, "{}", all.components.len());
+    assert!(!all.overflow);
+    assert!(cpu.overflow);
+    assert_eq!(cpu.components.len(), 1024);
+    // The kept set: the 1,024 smallest roots, sums untouched.
+    assert_eq!(cpu.components[..], all.components[..1024]);
+    let labels = cpu.labels.as_ref().unwrap();
+    let last = cpu.components[1023].root;
+    assert!(labels.iter().all(|&l| l == u32::MAX || l <= last));
+    let Some(g) = common::gpu() else { return };
+    let mut fe = GpuFrontEnd::new(g);
+    for run in 0..3 {
+        let gpu = fe.run(&img, &p, ALL, Stages::All).unwrap();
+        assert!(gpu.overflow, "run {run}");
+        assert_eq!(gpu.components, cpu.components, "run {run}");
+        assert_eq!(gpu.labels, cpu.labels, "run {run}");
+        assert_eq!(gpu.filtered, cpu.filtered, "run {run}");
+    }
+    // Below the cap nothing changes and overflow stays false.
+    let small = FrontEndParams {
+        max_components: 100_000,
+        ..p
+    };
+    let gpu = fe.run(&img, &small, ALL, Stages::All).unwrap();
+    assert!(!gpu.overflow);
+    assert_eq!(gpu.components, all.components);
+}

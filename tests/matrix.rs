@@ -296,14 +296,14 @@ fn bad_limits_and_waypoints_are_errors() {
         fn name(&self) -> &'static str {
             "broken"
         }
-        fn sense(&mut self, pose: &Pose, t: f64) -> Vec<ObstacleConstraint> {
-            let mut v = self.0.sense(pose, t);
+        fn sense(&mut self, pose: &Pose, t: f64) -> Result<Vec<ObstacleConstraint>, String> {
+            let mut v = self.0.sense(pose, t)?;
             v.push(ObstacleConstraint::new(
                 500,
                 [f64::NAN, 0.0, 0.0],
                 [1.0, 1.0, 1.0],
             ));
-            v
+            Ok(v)
         }
     }
     let scn = random_scenario(2, 4, PlannerKind::Rrt);

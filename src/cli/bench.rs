@@ -26,13 +26,28 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
         height: a.height,
     };
     vigil::image::check_size("bench frame", cfg.width, cfg.height)?;
+    let mpx = (cfg.width * cfg.height) as f64 / 1e6;
+    if mpx > 4.0 {
+        eprintln!(
+            "vigil bench: {}x{} ({mpx:.0} Mpx) frames, {} repetitions per stage: this takes minutes on a CPU device",
+            cfg.width, cfg.height, cfg.reps
+        );
+    }
     let rows = vigil::bench::run_all(&exec, &cfg);
     if a.json {
         let v = serde_json::json!({ "adapter": exec.describe(), "rows": rows });
-        println!("{}", serde_json::to_string_pretty(&v)?);
+        super::say(serde_json::to_string_pretty(&v)?);
     } else {
-        println!("adapter: {}", exec.describe());
-        print!("{}", vigil::bench::table(&rows));
+        super::say(format!("adapter: {}", exec.describe()));
+        super::say(vigil::bench::table(&rows).trim_end());
+    }
+    let failed: Vec<&str> = rows
+        .iter()
+        .filter(|r| r.ms.is_nan())
+        .map(|r| r.stage.as_str())
+        .collect();
+    if !failed.is_empty() {
+        anyhow::bail!("{} stage(s) failed: {}", failed.len(), failed.join(", "));
     }
     Ok(())
 }

@@ -29,21 +29,27 @@ fn steps() -> Vec<Step> {
 }
 
 pub fn run(a: DemoArgs) -> anyhow::Result<()> {
-    std::fs::create_dir_all(&a.out).map_err(|e| anyhow::anyhow!("{}: {e}", a.out.display()))?;
+    let mut plan = vigil::output::OutputPlan::new();
+    plan.input_dir(&a.assets, "--assets");
+    plan.dir(&a.out, "--out")?;
+    plan.create_dirs()?;
     let mut failed = 0;
     for (name, f) in steps() {
         let dir = a.out.join(name.replace(' ', "_"));
-        std::fs::create_dir_all(&dir)?;
+        std::fs::create_dir_all(&dir).map_err(|e| vigil::output::OutputError::Write {
+            path: dir.clone(),
+            reason: e.to_string(),
+        })?;
         let t = std::time::Instant::now();
         match f(&a.assets, &dir) {
-            Ok(msg) => println!("[ok] {name} ({:.2} s): {msg}", t.elapsed().as_secs_f64()),
+            Ok(msg) => sayln!("[ok] {name} ({:.2} s): {msg}", t.elapsed().as_secs_f64()),
             Err(e) => {
                 failed += 1;
-                println!("[failed] {name}: {e:#}");
+                sayln!("[failed] {name}: {e:#}");
             }
         }
     }
-    println!("demo outputs in {}", a.out.display());
+    sayln!("demo outputs in {}", a.out.display());
     if failed > 0 {
         anyhow::bail!("{failed} demo step(s) failed");
     }

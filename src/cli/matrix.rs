@@ -79,6 +79,7 @@ fn summary(name: &str, scn: &Scenario, res: &SimResult, a: &SimArgs, out: &Path)
         .field("adp_updates", st.adp_updates)
         .field("aborts", st.aborts)
         .field("popups", st.popups)
+        .field("sensor_failures", st.sensor_failures)
         .field("min_margin_ratio", st.min_margin_ratio)
         .field("max_tracking_error_m", st.max_tracking_error_m)
         .field("latency_ms_max", st.latency_ms_max)
@@ -90,6 +91,21 @@ fn summary(name: &str, scn: &Scenario, res: &SimResult, a: &SimArgs, out: &Path)
 
 fn run_sim(a: &SimArgs) -> anyhow::Result<()> {
     let scn = scenario(a)?;
+    // Every output path is checked before the (possibly long) flight.
+    let mut plan = vigil::output::OutputPlan::new();
+    plan.dir(&a.out, "--out")?;
+    for (name, what) in [
+        ("trajectory.csv", "trajectory CSV"),
+        ("events.csv", "events CSV"),
+        ("top_view.png", "top-view plot"),
+    ] {
+        plan.file_in(&a.out, name, what)?;
+    }
+    if let Some(j) = &a.json {
+        plan.file(j, "--json")?;
+    }
+    plan.create_dirs()?;
+    let mut sensor_note = None;
     let res = match a.source.as_str() {
         "truth" => sim::run_ground_truth(&scn)?,
         "vista" => {
@@ -100,14 +116,18 @@ fn run_sim(a: &SimArgs) -> anyhow::Result<()> {
                     .map_err(|e| anyhow::anyhow!("--source vista: {e}"))?;
             let res = sim::run(&scn, &mut src)?;
             eprintln!(
-                "VISTA: {} frames, {:.1} ms per frame",
-                src.frames, src.mean_ms
+                "VISTA: {} frames, {} failed, {:.1} ms per frame",
+                src.frames, src.failures, src.mean_ms
             );
+            if let Some(e) = &src.last_error {
+                sensor_note = Some(e.clone());
+            }
             res
         }
         s => anyhow::bail!("--source {s:?}: expected truth or vista"),
     };
     let files = sim::write_outputs(&scn, &res, &a.out)?;
+    let st = res.stats();
     summary("matrix sim", &scn, &res, a, &a.out).emit(a.json.as_deref())?;
     eprintln!(
         "wrote {}, {}, {}",
@@ -115,6 +135,14 @@ fn run_sim(a: &SimArgs) -> anyhow::Result<()> {
         files.events_csv.display(),
         files.plot_png.display()
     );
+    if st.sensor_failures > 0 {
+        anyhow::bail!(
+            "{} sensing step(s) failed, so ADM aborted the mission (outcome {}); last failure: {}",
+            st.sensor_failures,
+            st.outcome,
+            sensor_note.unwrap_or_default()
+        );
+    }
     Ok(())
 }
 

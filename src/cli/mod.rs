@@ -1,6 +1,13 @@
 //! The CLI layer: one file per command group. Each parses its arguments, calls the library,
 //! prints. Shared helpers: [`Summary`] (one-line summary + `--json FILE`) and [`progress`].
 
+/// `println!` that survives a closed stdout: see [`say`].
+macro_rules! sayln {
+    ($($t:tt)*) => {
+        $crate::cli::say(format!($($t)*))
+    };
+}
+
 pub mod bench;
 pub mod cml;
 pub mod demo;
@@ -76,14 +83,14 @@ impl Summary {
         serde_json::Value::Object(m)
     }
 
-    /// Prints the line and writes the JSON file when asked.
+    /// Writes the JSON file when asked (atomically, first: a closed stdout cannot lose it),
+    /// then prints the line.
     pub fn emit(&self, json_path: Option<&Path>) -> anyhow::Result<()> {
-        println!("{}", self.line());
         if let Some(p) = json_path {
             let text = serde_json::to_string_pretty(&self.json())?;
-            std::fs::write(p, text + "\n")
-                .map_err(|e| anyhow::anyhow!("{}: cannot write summary: {e}", p.display()))?;
+            vigil::output::write_bytes(p, (text + "\n").as_bytes())?;
         }
+        say(self.line());
         Ok(())
     }
 }
@@ -108,13 +115,35 @@ pub fn progress(n: u64, what: &str) -> indicatif::ProgressBar {
     pb
 }
 
-/// Opens the execution backend and says on stderr when it fell back to the CPU.
+/// Opens the execution backend and says on stderr when it fell back to the CPU (once per
+/// process, however many steps open it).
 pub fn open_exec() -> anyhow::Result<vigil::gpu::Exec> {
+    static SAID: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
     let (exec, why) = vigil::gpu::Exec::auto()?;
     if let Some(why) = why {
-        eprintln!("vigil: running the CPU reference kernels ({why})");
+        if !SAID.swap(true, std::sync::atomic::Ordering::Relaxed) {
+            eprintln!("vigil: running the CPU reference kernels ({why})");
+        }
     }
     Ok(exec)
+}
+
+/// Prints one line on stdout. A closed stdout (`vigil … | head`) is not an error: the rest
+/// of the line(s) is dropped silently and the command goes on writing its files (where
+/// `println!` would panic with exit 101).
+pub fn say(line: impl std::fmt::Display) {
+    use std::io::Write;
+    static CLOSED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+    if CLOSED.load(std::sync::atomic::Ordering::Relaxed) {
+        return;
+    }
+    let mut out = std::io::stdout().lock();
+    if let Err(e) = writeln!(out, "{line}").and_then(|_| out.flush()) {
+        CLOSED.store(true, std::sync::atomic::Ordering::Relaxed);
+        if e.kind() != std::io::ErrorKind::BrokenPipe {
+            eprintln!("vigil: warning: cannot write to stdout: {e}");
+        }
+    }
 }
 
 #[cfg(test)]

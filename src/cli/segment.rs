@@ -113,7 +113,48 @@ pub fn params(a: &SegmentArgs) -> SegmentParams {
     p
 }
 
+/// Most sectors `--mode exact` accepts: it runs n − 1 max-flows on the n-sector graph
+/// (Gusfield), so its time grows as n²; the default 64 × 128 geometry is the limit.
+pub const EXACT_MAX_SECTORS: usize = 64 * 128;
+
+/// Files `write_outputs` writes into `--out`.
+const OUTPUT_FILES: [&str; 5] = [
+    "fovea_intensity.png",
+    "fovea_disparity.png",
+    "cortical.png",
+    "regions.png",
+    "regions.csv",
+];
+
 pub fn run(a: SegmentArgs) -> anyhow::Result<()> {
+    let sectors = a.rings.saturating_mul(a.wedges);
+    if a.mode == ModeArg::Exact && sectors > EXACT_MAX_SECTORS {
+        anyhow::bail!(
+            "--mode exact with --rings {} --wedges {} ({sectors} sectors) would run {} max-flows (minutes to hours); use at most {EXACT_MAX_SECTORS} sectors or --mode fast",
+            a.rings,
+            a.wedges,
+            sectors - 1
+        );
+    }
+    let mut plan = vigil::output::OutputPlan::new();
+    plan.input_file(&a.left, "--left");
+    for (p, what) in [
+        (&a.right, "--right"),
+        (&a.calib, "--calib"),
+        (&a.disp, "--disp"),
+    ] {
+        if let Some(p) = p {
+            plan.input_file(p, what);
+        }
+    }
+    plan.dir(&a.out, "--out")?;
+    for f in OUTPUT_FILES {
+        plan.file_in(&a.out, f, f)?;
+    }
+    if let Some(j) = &a.json {
+        plan.file(j, "--json")?;
+    }
+    plan.create_dirs()?;
     let left = Gray8::load(&a.left)?;
     let exec = super::open_exec()?;
     let rect = match &a.calib {
@@ -123,7 +164,7 @@ pub fn run(a: SegmentArgs) -> anyhow::Result<()> {
     let t = std::time::Instant::now();
     let (image, disparity, stereo) = match (&a.disp, &a.right) {
         (Some(d), _) => {
-            let (w, h, data) = io::load(d, 16.0, true)?;
+            let (w, h, data) = io::load_disparity(d)?;
             let image = match &rect {
                 Some(r) => vigil::cpu::rectify::rectify_pair(r, &left, &left)?.0,
                 None => left,

@@ -44,7 +44,11 @@ pub struct SimSonarArgs {
 pub fn run(cmd: SimCmd) -> anyhow::Result<()> {
     match cmd {
         SimCmd::Sonar(a) => sonar(a),
-        SimCmd::Stereo(a) => super::vista::sim_stereo(a),
+        SimCmd::Stereo(a) => {
+            // Checked here so a zero size is not reported as the baseline it scales.
+            vigil::image::check_size("sim stereo --width/--height", a.width, a.height)?;
+            super::vista::sim_stereo(a)
+        }
     }
 }
 
@@ -70,6 +74,14 @@ fn sonar(a: SimSonarArgs) -> anyhow::Result<()> {
     }
     cfg.speckle = !a.no_speckle;
     cfg.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
+    check_sim_bounds(&cfg)?;
+    let mut plan = vigil::output::OutputPlan::new();
+    plan.dir(&a.out, "--out")?;
+    plan.file_in(&a.out, "truth.json", "truth.json")?;
+    plan.file_in(&a.out, "sequence.toml", "sequence.toml")?;
+    if let Some(j) = &a.json {
+        plan.file(j, "--json")?;
+    }
     let t = std::time::Instant::now();
     let seq = write_sequence(&cfg, &a.out)?;
     let clutter: usize = seq.frames.iter().map(|f| f.2.clutter.len()).sum();
@@ -84,4 +96,41 @@ fn sonar(a: SimSonarArgs) -> anyhow::Result<()> {
         .field("seconds", t.elapsed().as_secs_f64())
         .field("out", a.out.display().to_string())
         .emit(a.json.as_deref())
+}
+
+/// Most clutter returns per frame `sim sonar` renders (each is a blob in every frame).
+pub const MAX_CLUTTER_PER_FRAME: f64 = 10_000.0;
+/// Most frames of one simulated sequence.
+pub const MAX_SIM_FRAMES: usize = 100_000;
+/// Most memory the simulated frames may take (they are held until written).
+pub const MAX_SIM_BYTES: u64 = 4 << 30;
+
+/// Rejects runs that cannot finish (an allocation abort, hours of rendering) before they
+/// start, with the estimate that was too large.
+fn check_sim_bounds(cfg: &SimConfig) -> anyhow::Result<()> {
+    if cfg.clutter_per_frame > MAX_CLUTTER_PER_FRAME {
+        anyhow::bail!(
+            "--clutter {}: at most {MAX_CLUTTER_PER_FRAME} clutter returns per frame",
+            cfg.clutter_per_frame
+        );
+    }
+    if cfg.frames > MAX_SIM_FRAMES {
+        anyhow::bail!(
+            "--frames {}: at most {MAX_SIM_FRAMES} frames per sequence (split longer runs)",
+            cfg.frames
+        );
+    }
+    let px = cfg.polar.beams as u64 * cfg.polar.range_bins as u64;
+    let bytes = px.saturating_mul(cfg.frames as u64);
+    if bytes > MAX_SIM_BYTES {
+        anyhow::bail!(
+            "--frames {}: the sequence would hold {:.1} GiB of {}x{} frames in memory (limit {} GiB)",
+            cfg.frames,
+            bytes as f64 / (1u64 << 30) as f64,
+            cfg.polar.beams,
+            cfg.polar.range_bins,
+            MAX_SIM_BYTES >> 30
+        );
+    }
+    Ok(())
 }

@@ -60,47 +60,86 @@ fn segment(a: SegmentArgs) -> anyhow::Result<()> {
     params
         .validate()
         .map_err(|e| anyhow::anyhow!("--median/--low/--high: {e}"))?;
-    std::fs::create_dir_all(&a.out)
-        .map_err(|e| anyhow::anyhow!("{}: cannot create: {e}", a.out.display()))?;
+    let inputs = expand_inputs(&a.inputs);
+    if inputs.is_empty() {
+        anyhow::bail!("no frames found in the inputs");
+    }
+    // Output names (deduplicated stems) and every path, checked before any frame is read.
+    let mut plan = vigil::output::OutputPlan::new();
+    for p in &a.inputs {
+        if p.is_dir() {
+            plan.input_dir(p, "input folder");
+        }
+    }
+    for p in &inputs {
+        plan.input_file(p, "input frame");
+    }
+    plan.dir(&a.out, "--out")?;
+    let mut stems = HashSet::new();
+    let mut names = Vec::with_capacity(inputs.len());
+    for p in &inputs {
+        let base = p
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .unwrap_or("frame")
+            .to_string();
+        let mut stem = base.clone();
+        let mut k = 2;
+        while !stems.insert(stem.clone()) {
+            stem = format!("{base}_{k}");
+            k += 1;
+        }
+        plan.file_in(
+            &a.out,
+            &format!("{stem}.csv"),
+            &format!("blob CSV of {}", p.display()),
+        )?;
+        plan.file_in(
+            &a.out,
+            &format!("{stem}_overlay.png"),
+            &format!("overlay of {}", p.display()),
+        )?;
+        names.push(stem);
+    }
+    if let Some(j) = &a.json {
+        plan.file(j, "--json")?;
+    }
+    plan.create_dirs()?;
     let exec = open_exec()?;
     let mut fe = FrontEnd::new(&exec);
     let opts = BlobOptions {
         drop_border: !a.keep_border,
         min_area: a.min_area,
     };
-    let inputs = expand_inputs(&a.inputs);
-    if inputs.is_empty() {
-        anyhow::bail!("no frames found in the inputs");
-    }
     let pb = progress(inputs.len() as u64, "frames");
     let rb = Readback {
         filtered: false,
         labels: true,
     };
-    let mut stems = HashSet::new();
     let (mut ok, mut blobs, mut bare) = (0usize, 0usize, 0usize);
     let mut failures: Vec<String> = Vec::new();
+    let mut overflowed: Vec<String> = Vec::new();
     let t0 = std::time::Instant::now();
-    for p in &inputs {
-        let r = segment_file(p, opts, |img| fe.run(img, &params, rb)).and_then(|s| {
-            let base = p
-                .file_stem()
-                .and_then(|s| s.to_str())
-                .unwrap_or("frame")
-                .to_string();
-            let mut stem = base.clone();
-            let mut k = 2;
-            while !stems.insert(stem.clone()) {
-                stem = format!("{base}_{k}");
-                k += 1;
-            }
-            write_outputs(&s, &a.out, &stem).map(|_| s)
-        });
+    for (p, stem) in inputs.iter().zip(&names) {
+        let r = segment_file(p, opts, |img| fe.run(img, &params, rb))
+            .and_then(|s| write_outputs(&s, &a.out, stem).map(|_| s));
         match r {
             Ok(s) => {
                 ok += 1;
                 blobs += s.blobs.len();
                 bare += s.bare as usize;
+                if s.output.overflow {
+                    pb.suspend(|| {
+                        eprintln!(
+                            "vigil: warning: {}: more than {} components; kept the {} with the \
+                             smallest roots (raise the levels or the median window)",
+                            p.display(),
+                            params.max_components,
+                            params.max_components
+                        )
+                    });
+                    overflowed.push(p.display().to_string());
+                }
             }
             Err(e) => {
                 pb.suspend(|| eprintln!("vigil: error: {e}"));
@@ -117,6 +156,9 @@ fn segment(a: SegmentArgs) -> anyhow::Result<()> {
         .field("failed", failures.len())
         .field("blobs", blobs)
         .field("bare_images", bare)
+        .field("overflow", !overflowed.is_empty())
+        .field("overflow_frames", &overflowed)
+        .field("max_components", params.max_components)
         .field("backend", if fe.on_gpu() { "gpu" } else { "cpu" })
         .field("ms_per_frame", 1000.0 * secs / inputs.len() as f64)
         .field("out", a.out.display().to_string())

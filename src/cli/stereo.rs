@@ -125,6 +125,24 @@ fn preview_path(out: &Path) -> PathBuf {
 }
 
 fn disparity(a: DisparityArgs) -> anyhow::Result<()> {
+    // Every output path is checked before any work: no output may be an input or another
+    // output (`--json` naming the PFM, `--preview` naming the left image, …).
+    let preview = a.preview.clone().unwrap_or_else(|| preview_path(&a.out));
+    let mut plan = vigil::output::OutputPlan::new();
+    plan.input_file(&a.left, "--left")
+        .input_file(&a.right, "--right");
+    if let Some(c) = &a.calib {
+        plan.input_file(c, "--calib");
+    }
+    plan.file(&a.out, "--out")?;
+    plan.file(&preview, "--preview")?;
+    if let Some(p) = &a.ply {
+        plan.file(p, "--ply")?;
+    }
+    if let Some(j) = &a.json {
+        plan.file(j, "--json")?;
+    }
+    plan.create_dirs()?;
     let left = Gray8::load(&a.left)?;
     let right = Gray8::load(&a.right)?;
     let p = params(&a);
@@ -152,7 +170,6 @@ fn disparity(a: DisparityArgs) -> anyhow::Result<()> {
     let d = m.compute(&left, &right, &p)?;
     let ms = t.elapsed().as_secs_f64() * 1e3;
     io::save(&a.out, &d)?;
-    let preview = a.preview.clone().unwrap_or_else(|| preview_path(&a.out));
     let hi = (p.min_disp + p.num_disp as i32 - 1) as f32;
     io::save_preview(&preview, &d, Some((p.min_disp as f32, hi)))?;
     let mut s = super::Summary::new("stereo disparity")
@@ -176,7 +193,12 @@ fn disparity(a: DisparityArgs) -> anyhow::Result<()> {
 }
 
 fn evaluate(a: EvalArgs) -> anyhow::Result<()> {
-    let (w, h, d) = io::load(&a.disp, 16.0, true)?;
+    if let Some(j) = &a.json {
+        let mut plan = vigil::output::OutputPlan::new();
+        plan.input_file(&a.disp, "--disp").input_file(&a.gt, "--gt");
+        plan.file(j, "--json")?;
+    }
+    let (w, h, d) = io::load_disparity(&a.disp)?;
     let (gw, gh, g) = io::load(&a.gt, a.gt_scale, a.gt_zero_invalid)?;
     if (w, h) != (gw, gh) {
         anyhow::bail!(

@@ -132,6 +132,31 @@ pub fn label_compress(
     c
 }
 
+/// The component cap, applied the same way after the GPU and the CPU front ends: keeps the
+/// `max` components with the smallest roots (raster order of their first pixel), clears
+/// the labels of the others to background, and returns whether any was dropped. `comps`
+/// must hold every seeded component, sorted by root.
+pub fn keep_smallest_roots(
+    comps: &mut Vec<Component>,
+    labels: Option<&mut Vec<u32>>,
+    max: usize,
+) -> bool {
+    if comps.len() <= max {
+        return false;
+    }
+    let dropped: Vec<u32> = comps[max..].iter().map(|c| c.root).collect();
+    comps.truncate(max);
+    if let Some(l) = labels {
+        // `dropped` is sorted (comps were); labels hold roots, NONE = background.
+        for v in l.iter_mut() {
+            if *v != super::threshold::NONE && dropped.binary_search(v).is_ok() {
+                *v = super::threshold::NONE;
+            }
+        }
+    }
+    true
+}
+
 /// One run record of `label_stats`: row `y`, columns `x0 .. x0+n`, sums relative to `x0`.
 #[derive(Clone, Copy, Debug)]
 pub struct Run {

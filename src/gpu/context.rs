@@ -9,7 +9,8 @@ use std::time::Duration;
 /// How long a read-back may wait before it is reported as a time-out.
 pub const POLL_TIMEOUT: Duration = Duration::from_secs(60);
 
-/// What is known about the adapter (or "host device" when wrapped).
+/// What is known about the adapter (also for a wrapped host device: wgpu keeps its adapter
+/// description).
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct GpuInfo {
     pub name: String,
@@ -58,6 +59,7 @@ impl Gpu {
 
     /// As [`Gpu::new`] with an explicit name filter.
     pub fn with_adapter_filter(filter: Option<&str>) -> Result<Self, GpuError> {
+        quiet_window_system();
         let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
         desc.backends = wgpu::Backends::VULKAN;
         let instance = wgpu::Instance::new(desc);
@@ -314,14 +316,46 @@ impl Gpu {
     }
 }
 
+/// vigil is headless, but Mesa's Vulkan device-select layer opens a Wayland connection
+/// while the instance is created, and libwayland prints `error: XDG_RUNTIME_DIR is invalid
+/// or not set in the environment.` (twice) when that variable is unset or not absolute.
+/// When it is, point it at a private, empty folder (`$TMPDIR/vigil-xdg-$USER`, mode 0700):
+/// the connection then fails quietly (no socket there) and nothing else changes. A valid
+/// `XDG_RUNTIME_DIR` is left alone.
+fn quiet_window_system() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        let valid = std::env::var_os("XDG_RUNTIME_DIR")
+            .map(|d| std::path::Path::new(&d).is_absolute())
+            .unwrap_or(false);
+        if valid {
+            return;
+        }
+        // One folder per user, reused by every run (nothing is ever written into it).
+        let user = std::env::var("USER").unwrap_or_else(|_| "user".into());
+        let dir = std::env::temp_dir().join(format!("vigil-xdg-{user}"));
+        if std::fs::create_dir_all(&dir).is_ok() {
+            #[cfg(unix)]
+            {
+                use std::os::unix::fs::PermissionsExt;
+                let _ = std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700));
+            }
+            std::env::set_var("XDG_RUNTIME_DIR", &dir);
+        }
+    });
+}
+
+/// Limits and features of `device`, plus the adapter description wgpu keeps for it (so a
+/// wrapped host device on llvmpipe is still recognised by the loop-limit guards).
 fn info_from_device(device: &wgpu::Device) -> GpuInfo {
     let l = device.limits();
+    let ai = device.adapter_info();
     GpuInfo {
-        name: "host device".into(),
-        backend: "host".into(),
-        device_type: "host".into(),
-        driver: String::new(),
-        driver_info: String::new(),
+        name: ai.name,
+        backend: format!("{:?}", ai.backend),
+        device_type: format!("{:?}", ai.device_type),
+        driver: ai.driver,
+        driver_info: ai.driver_info,
         max_storage_buffer_binding_size: l.max_storage_buffer_binding_size,
         max_buffer_size: l.max_buffer_size,
         max_compute_workgroup_storage_size: l.max_compute_workgroup_storage_size,

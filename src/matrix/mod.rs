@@ -86,6 +86,8 @@ pub enum MatrixError {
     },
     #[error(transparent)]
     Image(#[from] crate::error::ImageError),
+    #[error(transparent)]
+    Output(#[from] crate::output::OutputError),
 }
 
 /// A collision obstacle hypothesis, the input MATRIX takes from VISTA (or from the

@@ -51,8 +51,12 @@ pub struct Pose {
 /// Where collision obstacle hypotheses come from (ground truth + noise, or VISTA).
 pub trait ObstacleSource {
     fn name(&self) -> &'static str;
-    /// Obstacles sensed from `pose` at time `t` (s).
-    fn sense(&mut self, pose: &Pose, t: f64) -> Vec<ObstacleConstraint>;
+    /// Obstacles sensed from `pose` at time `t` (s), or why the sensor failed this step.
+    ///
+    /// A failure is never "no obstacles": [`run`] counts it (`sensor_failures`), logs a
+    /// `sensor-failure` event and ADM aborts the mission (brake to hover), since flying on
+    /// without obstacle information is unsafe.
+    fn sense(&mut self, pose: &Pose, t: f64) -> Result<Vec<ObstacleConstraint>, String>;
 }
 
 /// The documented shortcut: true obstacles with range-dependent noise (module docs).
@@ -84,7 +88,7 @@ impl ObstacleSource for GroundTruthSource {
         "ground-truth+noise"
     }
 
-    fn sense(&mut self, pose: &Pose, _t: f64) -> Vec<ObstacleConstraint> {
+    fn sense(&mut self, pose: &Pose, _t: f64) -> Result<Vec<ObstacleConstraint>, String> {
         let mut out = Vec::new();
         for o in &self.truth {
             let d = v2::sub([o.centre[0], o.centre[1]], v2::xy(pose.p));
@@ -111,7 +115,7 @@ impl ObstacleSource for GroundTruthSource {
                 ..*o
             });
         }
-        out
+        Ok(out)
     }
 }
 
@@ -257,6 +261,8 @@ pub struct SimStats {
     pub adp_updates: usize,
     pub aborts: usize,
     pub popups: usize,
+    /// Sensing steps whose obstacle source failed (each makes ADM abort).
+    pub sensor_failures: usize,
     pub min_margin_ratio: f64,
     pub max_tracking_error_m: f64,
     pub latency_ms_max: f64,
@@ -280,6 +286,7 @@ impl SimResult {
             adp_updates: self.count("adp"),
             aborts: self.count("abort"),
             popups: self.count("popup"),
+            sensor_failures: self.count("sensor-failure"),
             min_margin_ratio: self.min_margin_ratio(),
             max_tracking_error_m: self
                 .rows
@@ -390,6 +397,7 @@ pub fn run(scn: &Scenario, source: &mut dyn ObstacleSource) -> Result<SimResult,
     let mut last_ach = [0.0; 2];
     let mut limits_changed = false;
     let mut aborted: Option<String> = None;
+    let mut sensor_abort: Option<String> = None;
     let mut failed = false;
     let mut outcome = Outcome::Timeout;
     let steps = (cfg.t_max / cfg.dt).ceil() as usize;
@@ -418,7 +426,26 @@ pub fn run(scn: &Scenario, source: &mut dyn ObstacleSource) -> Result<SimResult,
         if t + 1e-9 >= next_sense {
             next_sense += cfg.sense_period;
             let mut changed = false;
-            for (i, o) in source.sense(&pose, t).into_iter().enumerate() {
+            let sensed = match source.sense(&pose, t) {
+                Ok(v) => v,
+                Err(e) => {
+                    events.push(Event {
+                        t,
+                        kind: "sensor-failure",
+                        detail: format!("{} failed: {e}", source.name()),
+                        latency_ms: None,
+                        p: pose.p,
+                    });
+                    if aborted.is_none() && sensor_abort.is_none() {
+                        sensor_abort = Some(format!(
+                            "sensor failure ({}): {e}; no obstacle information",
+                            source.name()
+                        ));
+                    }
+                    Vec::new()
+                }
+            };
+            for (i, o) in sensed.into_iter().enumerate() {
                 if let Err(e) = o.validate(i) {
                     events.push(Event {
                         t,
@@ -468,7 +495,9 @@ pub fn run(scn: &Scenario, source: &mut dyn ObstacleSource) -> Result<SimResult,
             if let Some((tr, t0)) = &traj {
                 adm.update_progress(tr, t - t0);
             }
-            if adm.route_done() {
+            if let Some(r) = sensor_abort.take() {
+                aborted = Some(r);
+            } else if adm.route_done() {
                 if let Some((tr, t0)) = &traj {
                     if t - t0 >= tr.duration() && pose.speed < 0.2 {
                         outcome = Outcome::Completed;
@@ -549,44 +578,44 @@ pub fn run(scn: &Scenario, source: &mut dyn ObstacleSource) -> Result<SimResult,
                         Err(e) => aborted = Some(format!("{why}: no feasible plan: {e}")),
                     }
                 }
-                if let Some(r) = &aborted {
-                    events.push(Event {
-                        t,
-                        kind: "abort",
-                        detail: r.clone(),
-                        latency_ms: None,
-                        p: pose.p,
-                    });
-                    if let Some((tr, t0)) = &traj {
-                        match tr.braking_from(t - t0, &limits, &cfg.atg) {
-                            Ok(br) => {
-                                if let Some((id, s)) = br.first_conflict(0.0, &regions) {
-                                    events.push(Event {
-                                        t,
-                                        kind: "warning",
-                                        detail: format!(
-                                            "braking path meets obstacle {id} at s = {s:.1} m"
-                                        ),
-                                        latency_ms: None,
-                                        p: pose.p,
-                                    });
-                                }
-                                plans.push(PlanRecord {
+            }
+            if let Some(r) = &aborted {
+                events.push(Event {
+                    t,
+                    kind: "abort",
+                    detail: r.clone(),
+                    latency_ms: None,
+                    p: pose.p,
+                });
+                if let Some((tr, t0)) = &traj {
+                    match tr.braking_from(t - t0, &limits, &cfg.atg) {
+                        Ok(br) => {
+                            if let Some((id, s)) = br.first_conflict(0.0, &regions) {
+                                events.push(Event {
                                     t,
-                                    reason: "abort: brake to hover".into(),
-                                    traj: br.clone(),
-                                    braking: true,
+                                    kind: "warning",
+                                    detail: format!(
+                                        "braking path meets obstacle {id} at s = {s:.1} m"
+                                    ),
+                                    latency_ms: None,
+                                    p: pose.p,
                                 });
-                                traj = Some((br, t));
                             }
-                            Err(e) => events.push(Event {
+                            plans.push(PlanRecord {
                                 t,
-                                kind: "abort",
-                                detail: format!("braking trajectory failed: {e}"),
-                                latency_ms: None,
-                                p: pose.p,
-                            }),
+                                reason: "abort: brake to hover".into(),
+                                traj: br.clone(),
+                                braking: true,
+                            });
+                            traj = Some((br, t));
                         }
+                        Err(e) => events.push(Event {
+                            t,
+                            kind: "abort",
+                            detail: format!("braking trajectory failed: {e}"),
+                            latency_ms: None,
+                            p: pose.p,
+                        }),
                     }
                 }
             }
@@ -820,20 +849,17 @@ pub fn run_ground_truth(scn: &Scenario) -> Result<SimResult, MatrixError> {
     run(scn, &mut src)
 }
 
-fn io_err(path: &Path) -> impl Fn(std::io::Error) -> MatrixError + '_ {
-    move |source| MatrixError::Io {
-        path: path.to_path_buf(),
-        source,
-    }
-}
-
 /// Trajectory CSV columns (see README "MATRIX planning").
 pub const TRAJECTORY_COLUMNS: &str = "t,x,y,z,heading,speed,turn_rate,climb_rate,ref_x,ref_y,ref_z,tracking_error,adp_turn_rate_max,true_turn_rate_max,plan_id,margin_ratio";
 
 pub fn write_trajectory_csv(path: &Path, rows: &[SimRow]) -> Result<(), MatrixError> {
-    let e = io_err(path);
-    let mut f = std::io::BufWriter::new(std::fs::File::create(path).map_err(&e)?);
-    writeln!(f, "{TRAJECTORY_COLUMNS}").map_err(&e)?;
+    Ok(crate::output::write_with(path, |f| {
+        write_trajectory_rows(f, rows)
+    })?)
+}
+
+fn write_trajectory_rows(f: &mut impl Write, rows: &[SimRow]) -> std::io::Result<()> {
+    writeln!(f, "{TRAJECTORY_COLUMNS}")?;
     for r in rows {
         writeln!(
             f,
@@ -854,16 +880,19 @@ pub fn write_trajectory_csv(path: &Path, rows: &[SimRow]) -> Result<(), MatrixEr
             r.true_turn_rate_max,
             r.plan_id,
             r.margin_ratio.min(999.0)
-        )
-        .map_err(&e)?;
+        )?;
     }
-    f.flush().map_err(&e)
+    Ok(())
 }
 
 pub fn write_events_csv(path: &Path, events: &[Event]) -> Result<(), MatrixError> {
-    let e = io_err(path);
-    let mut f = std::io::BufWriter::new(std::fs::File::create(path).map_err(&e)?);
-    writeln!(f, "t,kind,x,y,latency_ms,detail").map_err(&e)?;
+    Ok(crate::output::write_with(path, |f| {
+        write_event_rows(f, events)
+    })?)
+}
+
+fn write_event_rows(f: &mut impl Write, events: &[Event]) -> std::io::Result<()> {
+    writeln!(f, "t,kind,x,y,latency_ms,detail")?;
     for ev in events {
         writeln!(
             f,
@@ -874,10 +903,9 @@ pub fn write_events_csv(path: &Path, events: &[Event]) -> Result<(), MatrixError
             ev.p[1],
             ev.latency_ms.map(|m| format!("{m:.3}")).unwrap_or_default(),
             ev.detail.replace('"', "'")
-        )
-        .map_err(&e)?;
+        )?;
     }
-    f.flush().map_err(&e)
+    Ok(())
 }
 
 /// Top view: true obstacles (black) with margins (grey), obstacles as last sensed (orange),
@@ -1016,7 +1044,10 @@ pub fn write_outputs(
     res: &SimResult,
     dir: &Path,
 ) -> Result<OutputFiles, MatrixError> {
-    std::fs::create_dir_all(dir).map_err(io_err(dir))?;
+    std::fs::create_dir_all(dir).map_err(|e| crate::output::OutputError::Write {
+        path: dir.to_path_buf(),
+        reason: e.to_string(),
+    })?;
     let out = OutputFiles {
         trajectory_csv: dir.join("trajectory.csv"),
         events_csv: dir.join("events.csv"),

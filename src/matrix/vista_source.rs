@@ -44,8 +44,10 @@ pub struct VistaSource {
     pub frames: usize,
     /// Mean VISTA time per frame (ms), rendering excluded.
     pub mean_ms: f64,
-    /// Last pipeline error (the source then reports nothing for that frame).
+    /// Last pipeline error (that sensing step fails: see [`ObstacleSource::sense`]).
     pub last_error: Option<String>,
+    /// Frames whose pipeline failed.
+    pub failures: usize,
     /// Hypotheses farther than this (m) are not handed over (range error ∝ r²).
     pub max_range: f64,
     /// Hand over only collision obstacle hypotheses (inside VISTA's collision volume), as
@@ -121,6 +123,7 @@ impl VistaSource {
             frames: 0,
             mean_ms: 0.0,
             last_error: None,
+            failures: 0,
             max_range: 35.0,
             collision_only: true,
         })
@@ -173,7 +176,7 @@ impl ObstacleSource for VistaSource {
         "vista"
     }
 
-    fn sense(&mut self, pose: &Pose, t: f64) -> Vec<ObstacleConstraint> {
+    fn sense(&mut self, pose: &Pose, t: f64) -> Result<Vec<ObstacleConstraint>, String> {
         let cam = Self::camera(pose);
         let left = self.render(&cam, 0.0);
         let right = self.render(&cam, self.geo.baseline);
@@ -193,7 +196,8 @@ impl ObstacleSource for VistaSource {
         match out {
             Ok(fo) => {
                 self.last_error = None;
-                fo.obstacles
+                Ok(fo
+                    .obstacles
                     .iter()
                     .filter(|o| {
                         (o.collision || !self.collision_only)
@@ -214,11 +218,12 @@ impl ObstacleSource for VistaSource {
                             covariance: Some(o.cov),
                         }
                     })
-                    .collect()
+                    .collect())
             }
             Err(e) => {
+                self.failures += 1;
                 self.last_error = Some(e.to_string());
-                Vec::new()
+                Err(format!("VISTA frame {} at t = {t:.1} s: {e}", self.frames))
             }
         }
     }
@@ -264,6 +269,36 @@ mod tests {
         assert!(res.count("popup") >= 1, "VISTA reported no obstacle");
         assert!(res.count("replan") >= 1);
         assert_eq!(res.outcome, Outcome::Completed);
+        assert_eq!(res.stats().sensor_failures, 0);
         assert!(res.min_margin_ratio() >= 1.0, "{}", res.min_margin_ratio());
+    }
+
+    #[test]
+    fn failed_vista_frames_abort_the_mission_and_are_counted() {
+        // 16×12 cameras: every VISTA frame fails (too small for the SAD window / fovea).
+        // Before: each failure became "no obstacles" and the run reported `completed`.
+        let mut scn = random_scenario(1, 1, PlannerKind::Rrt);
+        scn.start.p = [-30.0, 0.0, 6.0];
+        scn.start.heading = 0.0;
+        scn.mission = Mission::GoTo {
+            goal: [40.0, 0.0, 6.0],
+        };
+        scn.obstacles = vec![ObstacleConstraint::new(
+            1,
+            [10.0, 0.0, 5.0],
+            [1.0, 1.0, 5.0],
+        )];
+        scn.config.sense_period = 1.0;
+        scn.config.t_max = 40.0;
+        let mut src = VistaSource::new(&scn.obstacles, &Exec::Cpu, 16, 12).unwrap();
+        let res = run(&scn, &mut src).unwrap();
+        let st = res.stats();
+        assert!(src.failures >= 1 && src.last_error.is_some());
+        assert_eq!(st.sensor_failures, src.failures);
+        assert!(matches!(res.outcome, Outcome::Aborted(ref r) if r.contains("sensor failure")));
+        assert_ne!(st.outcome, "completed");
+        assert!(res.count("abort") >= 1);
+        // It aborted at the first sensing step: the vehicle never flew towards the pole.
+        assert!(res.flown_length() < 1.0, "{}", res.flown_length());
     }
 }

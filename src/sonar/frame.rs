@@ -112,7 +112,12 @@ pub enum SonarError {
     Truth { path: PathBuf, reason: String },
     #[error("{path}: front end failed: {reason}")]
     FrontEnd { path: PathBuf, reason: String },
+    #[error(transparent)]
+    Output(#[from] crate::output::OutputError),
 }
+
+/// Largest magnitude of a sidecar geometry number (metres or radians): 100 km.
+pub const MAX_GEOMETRY_VALUE: f64 = 1e5;
 
 /// Sensor kind.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -451,7 +456,7 @@ impl FrameMeta {
     pub fn parse(text: &str, path: &Path) -> Result<Self, SonarError> {
         let raw: RawSidecar = toml::from_str(text).map_err(|e| SonarError::Parse {
             path: path.into(),
-            reason: e.message().to_string(),
+            reason: crate::error::toml_error(text, &e),
         })?;
         let p = || path.to_path_buf();
         let field = |field: &'static str, reason: String| SonarError::Field {
@@ -497,6 +502,8 @@ impl FrameMeta {
             path: p(),
             field: "geometry.kind",
         })?;
+        // Every geometry number is a distance (m) or an angle (rad): a magnitude above
+        // MAX_GEOMETRY_VALUE is a unit or typing error and would overflow later (1e300² = inf).
         let req_f = |v: Option<f64>, name: &'static str| -> Result<f64, SonarError> {
             let v = v.ok_or(SonarError::Missing {
                 path: p(),
@@ -505,13 +512,18 @@ impl FrameMeta {
             if !v.is_finite() {
                 return Err(field(name, format!("{v} is not a finite number")));
             }
+            if v.abs() > MAX_GEOMETRY_VALUE {
+                return Err(field(
+                    name,
+                    format!("{v} is out of range (|value| ≤ {MAX_GEOMETRY_VALUE})"),
+                ));
+            }
             Ok(v)
         };
         let opt_f = |v: Option<f64>, name: &'static str, default: f64| -> Result<f64, SonarError> {
             match v {
                 None => Ok(default),
-                Some(v) if v.is_finite() => Ok(v),
-                Some(v) => Err(field(name, format!("{v} is not a finite number"))),
+                Some(v) => req_f(Some(v), name),
             }
         };
         let req_n = |v: Option<i64>, name: &'static str| -> Result<usize, SonarError> {
@@ -601,8 +613,18 @@ impl FrameMeta {
                         ))
                     }
                 };
+                let samples = req_n(g.samples, "geometry.samples")?;
+                let far = range_offset + samples as f64 * sample_spacing;
+                if altitude >= far {
+                    return Err(field(
+                        "geometry.altitude",
+                        format!(
+                            "{altitude} m is not below the farthest slant range {far} m (range_offset + samples × sample_spacing): every return would collapse to ground range 0"
+                        ),
+                    ));
+                }
                 Geometry::SideScan(SideScan {
-                    samples: req_n(g.samples, "geometry.samples")?,
+                    samples,
                     pings: req_n(g.pings, "geometry.pings")?,
                     sample_spacing,
                     ping_spacing,
@@ -825,10 +847,7 @@ impl Frame {
         let mut m = meta.clone();
         m.image = Some(png);
         let sidecar = dir.join(format!("{stem}.toml"));
-        std::fs::write(&sidecar, m.to_toml()).map_err(|source| SonarError::Io {
-            path: sidecar.clone(),
-            source,
-        })?;
+        crate::output::write_bytes(&sidecar, m.to_toml().as_bytes())?;
         Ok(sidecar)
     }
 }
@@ -905,10 +924,7 @@ impl Truth {
             path: path.into(),
             reason: e.to_string(),
         })?;
-        std::fs::write(path, text).map_err(|source| SonarError::Io {
-            path: path.into(),
-            source,
-        })
+        Ok(crate::output::write_bytes(path, text.as_bytes())?)
     }
 
     /// Pose at `time` (linear interpolation; heading along the shorter arc), `None` outside.

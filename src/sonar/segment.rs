@@ -120,10 +120,7 @@ pub fn write_csv(path: &Path, blobs: &[Blob]) -> Result<(), SonarError> {
         s.push_str(&blob_csv_row(b));
         s.push('\n');
     }
-    std::fs::write(path, s).map_err(|source| SonarError::Io {
-        path: path.into(),
-        source,
-    })
+    Ok(crate::output::write_bytes(path, s.as_bytes())?)
 }
 
 /// Overlay: the frame image in gray, each blob's outline (its boundary pixels when labels

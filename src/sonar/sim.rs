@@ -475,7 +475,7 @@ pub fn write_sequence(cfg: &SimConfig, dir: &Path) -> Result<SimSequence, SonarE
     let settings = SequenceSettings::for_sim(cfg);
     let text = settings.to_toml();
     let p = dir.join(SEQUENCE_SETTINGS);
-    std::fs::write(&p, text).map_err(|source| SonarError::Io { path: p, source })?;
+    crate::output::write_bytes(&p, text.as_bytes())?;
     Ok(seq)
 }
 

@@ -133,7 +133,7 @@ impl Calibration {
         };
         let v: toml::Value = text
             .parse()
-            .map_err(|e: toml::de::Error| err("(file)", e.message().to_string()))?;
+            .map_err(|e: toml::de::Error| err("(file)", crate::error::toml_error(text, &e)))?;
         let num = |x: &toml::Value, field: &str| -> Result<f64, StereoError> {
             match x {
                 toml::Value::Float(f) => Ok(*f),
@@ -262,11 +262,44 @@ impl Calibration {
         };
         let cam = |k: &[&str], d: &[&str]| -> Result<Camera, StereoError> {
             let m = mat(k, Some(9))?;
+            let name = k
+                .iter()
+                .find(|n| yaml_matrix(text, n).is_some())
+                .unwrap_or(&k[0]);
+            if m[1] != 0.0 {
+                return Err(err(
+                    name,
+                    format!(
+                        "skew {} is not supported (vigil's camera model has none)",
+                        m[1]
+                    ),
+                ));
+            }
+            if m[3] != 0.0 || m[6] != 0.0 || m[7] != 0.0 || m[8] != 1.0 {
+                return Err(err(
+                    name,
+                    format!(
+                        "not a camera matrix: the bottom two rows must be [0, fy, cy] and [0, 0, 1], found [{}, {}, {}] and [{}, {}, {}]",
+                        m[3], m[4], m[5], m[6], m[7], m[8]
+                    ),
+                ));
+            }
             let dv = mat(d, None)?;
-            if dv.is_empty() || dv.len() > 14 {
+            if ![4, 5, 8, 12, 14].contains(&dv.len()) {
                 return Err(err(
                     d[0],
-                    format!("expected 1 to 14 coefficients, found {}", dv.len()),
+                    format!(
+                        "expected 4, 5, 8, 12 or 14 coefficients (OpenCV), found {}",
+                        dv.len()
+                    ),
+                ));
+            }
+            if let Some((i, x)) = dv.iter().enumerate().skip(5).find(|(_, x)| **x != 0.0) {
+                return Err(err(
+                    d[0],
+                    format!(
+                        "coefficient {i} is {x}: only k1, k2, p1, p2, k3 are supported (the rational, thin-prism and tilt terms must be 0)"
+                    ),
                 ));
             }
             let mut dist = [0.0; 5];
@@ -281,6 +314,18 @@ impl Calibration {
                 dist,
             })
         };
+        if !(w.is_finite()
+            && h.is_finite()
+            && w == w.trunc()
+            && h == h.trunc()
+            && w >= 1.0
+            && h >= 1.0)
+        {
+            return Err(err(
+                "image_width",
+                format!("{w}x{h} is not a whole, positive image size"),
+            ));
+        }
         let left = cam(&["M1", "K1", "cameraMatrix1"], &["D1", "distCoeffs1"])?;
         let right = cam(&["M2", "K2", "cameraMatrix2"], &["D2", "distCoeffs2"])?;
         let r = mat(&["R"], Some(9))?;
@@ -357,6 +402,27 @@ impl Calibration {
             return Err(err(
                 "stereo.T",
                 "baseline must be non-zero and finite".into(),
+            ));
+        }
+        // The matcher searches along rows with the right camera to the right of the left
+        // one (X_right = R·X_left + T, so T.x < 0): a vertical pair or swapped cameras would
+        // give rectified images whose disparities are meaningless.
+        if T.x.abs() < T.y.abs().max(T.z.abs()) {
+            return Err(err(
+                "stereo.T",
+                format!(
+                    "baseline {:?} is not mainly along x: vigil needs a horizontal stereo pair",
+                    self.T
+                ),
+            ));
+        }
+        if T.x > 0.0 {
+            return Err(err(
+                "stereo.T",
+                format!(
+                    "T.x = {} > 0: the right camera is to the left of the left camera (swap the cameras); X_right = R·X_left + T needs T.x < 0",
+                    T.x
+                ),
             ));
         }
         Ok(())
@@ -476,12 +542,41 @@ fn yaml_matrix(text: &str, name: &str) -> Option<Result<Vec<f64>, String>> {
         Some(d) => d,
         None => return Some(Err("no `data:` list".into())),
     };
+    let header = &rest[..d];
     let rest = &rest[d + 5..];
     let (open, close) = match (rest.find('['), rest.find(']')) {
         (Some(o), Some(c)) if o < c => (o, c),
         _ => return Some(Err("`data:` is not a [ … ] list".into())),
     };
-    Some(parse_numbers(&rest[open + 1..close]))
+    let data = match parse_numbers(&rest[open + 1..close]) {
+        Ok(v) => v,
+        Err(e) => return Some(Err(e)),
+    };
+    // rows × cols (when given) must match the data.
+    let dim = |k: &str| -> Option<Result<usize, String>> {
+        let v = header.lines().find_map(|l| {
+            l.trim()
+                .strip_prefix(k)?
+                .trim_start()
+                .strip_prefix(':')
+                .map(|v| v.trim().to_string())
+        })?;
+        Some(
+            v.parse::<usize>()
+                .map_err(|_| format!("`{k}: {v}` is not a whole number")),
+        )
+    };
+    match (dim("rows"), dim("cols")) {
+        (Some(Err(e)), _) | (_, Some(Err(e))) => return Some(Err(e)),
+        (Some(Ok(r)), Some(Ok(c))) if r.checked_mul(c) != Some(data.len()) => {
+            return Some(Err(format!(
+                "rows: {r} × cols: {c} does not match the {} numbers in `data:`",
+                data.len()
+            )))
+        }
+        _ => {}
+    }
+    Some(Ok(data))
 }
 
 fn parse_numbers(s: &str) -> Result<Vec<f64>, String> {

@@ -68,8 +68,16 @@ impl SadParams {
         }
         let hi = self.min_disp as i64 + self.num_disp as i64 - 1;
         if hi >= width as i64 || (self.min_disp as i64) <= -(width as i64) {
+            // Blame the option that is out of range on its own.
+            let field = if (self.min_disp as i64) <= -(width as i64)
+                || self.min_disp as i64 >= width as i64
+            {
+                "min_disp"
+            } else {
+                "max_disp"
+            };
             return bad(
-                "max_disp",
+                field,
                 format!(
                     "disparity range {}..={hi} is wider than the image ({width} columns)",
                     self.min_disp

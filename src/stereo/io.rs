@@ -25,10 +25,7 @@ pub fn write_pfm(
             out.extend_from_slice(&v.to_le_bytes());
         }
     }
-    std::fs::write(path, out).map_err(|source| StereoError::Io {
-        path: path.to_path_buf(),
-        source,
-    })
+    Ok(crate::output::write_bytes(path, &out)?)
 }
 
 /// Reads a single-channel PFM (either byte order); returns (width, height, top-row-first data).
@@ -66,6 +63,13 @@ pub fn read_pfm(path: &Path) -> Result<(usize, usize, Vec<f32>), StereoError> {
     let w: usize = tokens[1].parse().map_err(|_| bad("bad width"))?;
     let h: usize = tokens[2].parse().map_err(|_| bad("bad height"))?;
     let scale: f32 = tokens[3].parse().map_err(|_| bad("bad scale"))?;
+    if !(scale.is_finite() && scale != 0.0) {
+        // The sign gives the byte order; 0 (or NaN) gives none.
+        return Err(bad(&format!(
+            "scale {} must be a non-zero number (negative = little-endian)",
+            tokens[3]
+        )));
+    }
     crate::image::check_size(&path.display().to_string(), w, h)?;
     if bytes.len() < pos + w * h * 4 {
         return Err(bad(&format!(
@@ -190,6 +194,24 @@ fn ramp(t: f32) -> [u8; 3] {
         c[k] = ((stops[i][k] * (1.0 - f) + stops[i + 1][k] * f) * 255.0).round() as u8;
     }
     c
+}
+
+/// Reads a disparity map given as `--disp`: PFM (non-finite = invalid) or a 16-bit PNG
+/// holding 16·d (0 = invalid). An 8-bit PNG is refused: it is an image, not vigil's
+/// disparity format, and reading it as 16·d would silently divide it by 16.
+pub fn load_disparity(path: &Path) -> Result<(usize, usize, Vec<f32>), StereoError> {
+    if ext(path) == "png" {
+        let depth = crate::image::png_bit_depth(path)?;
+        if depth != 16 {
+            return Err(StereoError::Format {
+                path: path.to_path_buf(),
+                reason: format!(
+                    "a {depth}-bit PNG is not a disparity map (expected a 16-bit PNG of 16·d with 0 = invalid, or a .pfm)"
+                ),
+            });
+        }
+    }
+    load(path, 16.0, true)
 }
 
 /// A colourised preview: near (large d) red, far blue, invalid black; the range is

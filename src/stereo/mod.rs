@@ -62,4 +62,6 @@ pub enum StereoError {
     Gpu(#[from] crate::error::GpuError),
     #[error(transparent)]
     Image(#[from] crate::error::ImageError),
+    #[error(transparent)]
+    Output(#[from] crate::output::OutputError),
 }

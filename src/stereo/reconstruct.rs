@@ -96,30 +96,24 @@ pub fn points(
 
 /// Writes an ASCII PLY (x y z as float, red green blue as uchar).
 pub fn write_ply(path: &Path, pts: &[Point]) -> Result<(), StereoError> {
-    let err = |e: std::io::Error| StereoError::Io {
-        path: path.to_path_buf(),
-        source: e,
-    };
-    let f = std::fs::File::create(path).map_err(err)?;
-    let mut w = std::io::BufWriter::new(f);
-    write!(
-        w,
-        "ply\nformat ascii 1.0\ncomment vigil stereo: rectified left camera frame, metres\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\nproperty uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n",
-        pts.len()
-    )
-    .map_err(err)?;
-    for q in pts {
-        writeln!(
+    Ok(crate::output::write_with(path, |w| {
+        write!(
             w,
-            "{} {} {} {g} {g} {g}",
-            q.p[0] as f32,
-            q.p[1] as f32,
-            q.p[2] as f32,
-            g = q.gray
-        )
-        .map_err(err)?;
-    }
-    w.flush().map_err(err)
+            "ply\nformat ascii 1.0\ncomment vigil stereo: rectified left camera frame, metres\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\nproperty uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n",
+            pts.len()
+        )?;
+        for q in pts {
+            writeln!(
+                w,
+                "{} {} {} {g} {g} {g}",
+                q.p[0] as f32,
+                q.p[1] as f32,
+                q.p[2] as f32,
+                g = q.gray
+            )?;
+        }
+        Ok(())
+    })?)
 }
 
 #[cfg(test)]

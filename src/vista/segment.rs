@@ -208,7 +208,7 @@ impl Segmentation {
             .map_err(|e| werr(&p, &e))?;
         out.push(p);
         let p = dir.join("regions.csv");
-        std::fs::write(&p, self.csv()).map_err(|e| werr(&p, &e))?;
+        crate::output::write_bytes(&p, self.csv().as_bytes()).map_err(|e| werr(&p, &e.reason()))?;
         out.push(p);
         Ok(out)
     }

@@ -4,21 +4,27 @@
 use std::sync::{Arc, OnceLock};
 use vigil::gpu::Gpu;
 
-/// The test GPU, opened once per test binary. `None` (with a note on stderr) when no adapter
-/// exists, unless `VIGIL_REQUIRE_GPU=1`, which turns a missing adapter into a failure.
+/// The test GPU, opened once per test binary. Without an adapter every caller gets `None`
+/// and prints `<test>: SKIPPED (no GPU adapter …)` on stderr, unless `VIGIL_REQUIRE_GPU=1`,
+/// which makes every caller (every GPU test) fail instead.
 pub fn gpu() -> Option<Arc<Gpu>> {
-    static G: OnceLock<Option<Arc<Gpu>>> = OnceLock::new();
-    G.get_or_init(|| match Gpu::new() {
-        Ok(g) => Some(Arc::new(g)),
+    static G: OnceLock<Result<Arc<Gpu>, String>> = OnceLock::new();
+    match G.get_or_init(|| Gpu::new().map(Arc::new).map_err(|e| e.to_string())) {
+        Ok(g) => Some(g.clone()),
         Err(e) => {
+            let test = std::thread::current()
+                .name()
+                .unwrap_or("a GPU test")
+                .to_string();
             if vigil::gpu::context::require_gpu() {
-                panic!("VIGIL_REQUIRE_GPU=1 but no adapter: {e}");
+                panic!("{test}: VIGIL_REQUIRE_GPU=1 but no GPU adapter: {e}");
             }
-            eprintln!("skipping GPU checks: {e} (set VIGIL_REQUIRE_GPU=1 to fail instead)");
+            eprintln!(
+                "{test}: SKIPPED its GPU checks (no GPU adapter: {e}; set VIGIL_REQUIRE_GPU=1 to fail instead)"
+            );
             None
         }
-    })
-    .clone()
+    }
 }
 
 /// Path of a bundled asset.

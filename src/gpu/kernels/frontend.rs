@@ -152,7 +152,8 @@ impl GpuFrontEnd {
         max_components: usize,
     ) -> Result<(), GpuError> {
         if let Some(b) = &self.bufs {
-            if b.width == width && b.height == height && b.max_components == max_components {
+            // A component buffer grown for an overflowing frame is kept for later frames.
+            if b.width == width && b.height == height && b.max_components >= max_components {
                 return Ok(());
             }
         }
@@ -400,8 +401,30 @@ impl GpuFrontEnd {
                 reason: e.to_string(),
             });
         }
-        let count = (c[0] as usize).min(p.max_components as usize);
-        let overflow = c[1] != 0;
+        if c[0] > p.max_components {
+            // More seeded components than the cap: the first pass kept whichever won the
+            // atomics. Recount with room for all of them (the count is exact), then keep the
+            // smallest roots as the CPU twin does; where that buffer would exceed a device
+            // limit, the CPU twin computes the frame (identical result).
+            let mut all = *p;
+            all.max_components = c[0];
+            let need = ((COMP_HEADER + COMP_WORDS * c[0] as usize) * 4) as u64;
+            if self.gpu.check_binding("component buffer", need).is_err() {
+                return crate::cpu::frontend::run(img, p, rb).map_err(|e| GpuError::Param {
+                    field: "front end parameters",
+                    reason: e.to_string(),
+                });
+            }
+            let mut out = self.run(img, &all, rb, stages)?;
+            out.overflow = crate::cpu::label::keep_smallest_roots(
+                &mut out.components,
+                out.labels.as_mut(),
+                p.max_components as usize,
+            );
+            return Ok(out);
+        }
+        let count = c[0] as usize;
+        let overflow = false;
         let mut comps = Vec::with_capacity(count);
         let u64_at = |r: &[u32], i: usize| r[i] as u64 | ((r[i + 1] as u64) << 32);
         for id in 0..count {

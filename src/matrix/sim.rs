@@ -316,6 +316,9 @@ impl SimResult {
     }
 }
 
+/// Most simulation steps one run may take (t_max / dt): ~3 h of flight at dt = 1 ms.
+pub const MAX_STEPS: usize = 10_000_000;
+
 /// Tracking gains (see the module docs).
 const K_X: f64 = 0.6;
 const K_Y: f64 = 0.012;
@@ -337,6 +340,16 @@ impl SimConfig {
                     reason: format!("{v} must be > 0"),
                 });
             }
+        }
+        let steps = self.t_max / self.dt;
+        if steps > MAX_STEPS as f64 {
+            return Err(MatrixError::InvalidConfig {
+                field: "sim.t_max",
+                reason: format!(
+                    "t_max / dt = {} / {} = {steps:.3e} steps: at most {MAX_STEPS}",
+                    self.t_max, self.dt
+                ),
+            });
         }
         if !(self.tracking_allowance.is_finite() && self.tracking_allowance >= 0.0) {
             return Err(MatrixError::InvalidConfig {

@@ -383,6 +383,49 @@ impl Calibration {
                     "coefficients must be finite".into(),
                 ));
             }
+            // Rectification inverts the distortion at the image corners and edge midpoints:
+            // it must converge there (round trip within 0.05 px), else the rectified
+            // principal point and every remap entry are NaN or garbage.
+            let (w, h) = (self.width as f64 - 1.0, self.height as f64 - 1.0);
+            for (u, v) in [
+                (0.0, 0.0),
+                (w, 0.0),
+                (0.0, h),
+                (w, h),
+                (w / 2.0, 0.0),
+                (0.0, h / 2.0),
+                (w, h / 2.0),
+                (w / 2.0, h),
+            ] {
+                let (x, y) = c.undistort_pixel(u, v);
+                let (xd, yd) = c.distort(x, y);
+                let (ub, vb) = (c.fx * xd + c.cx, c.fy * yd + c.cy);
+                let ok = x.is_finite()
+                    && y.is_finite()
+                    && (ub - u).abs() < 0.05
+                    && (vb - v).abs() < 0.05;
+                if !ok {
+                    return Err(err(
+                        &format!("{name}.dist"),
+                        format!(
+                            "{:?} cannot be inverted at pixel ({u}, {v}) of the {}x{} image (coefficients out of range)",
+                            c.dist, self.width, self.height
+                        ),
+                    ));
+                }
+            }
+            let (nx, ny) = (self.width as f64, self.height as f64);
+            let shrink =
+                1.0 + c.dist[0].min(0.0) * (nx * nx + ny * ny) / (4.0 * c.fx.min(c.fy).powi(2));
+            if shrink < 0.1 {
+                return Err(err(
+                    &format!("{name}.dist"),
+                    format!(
+                        "k1 = {} is so strongly barrel that the rectified focal length would vanish",
+                        c.dist[0]
+                    ),
+                ));
+            }
         }
         let R = m3(&self.R);
         if !R.is_finite()

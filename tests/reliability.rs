@@ -583,3 +583,52 @@ fn probe_gpu_tests_fail_or_say_skipped_without_an_adapter() {
     let all = format!("{}{}", stderr(&lax), String::from_utf8_lossy(&lax.stdout));
     assert!(all.contains("gpu_helper_child: SKIPPED"), "{all}");
 }
+
+// ---- 2. the component cap ------------------------------------------------------------------
+
+#[test]
+fn probe_component_overflow_is_reported_and_deterministic() {
+    use rand::{Rng, SeedableRng};
+    let d = tmp("cap");
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(9);
+    let img = Gray8::from_vec(641, 479, (0..641 * 479).map(|_| rng.gen()).collect()).unwrap();
+    let p = d.join("noise.png");
+    img.save(&p).unwrap();
+    let mut csvs = Vec::new();
+    for run in 0..2 {
+        let out = d.join(format!("out{run}"));
+        let json = d.join(format!("s{run}.json"));
+        let o = vigil()
+            .args([
+                "sonar",
+                "segment",
+                "--median",
+                "1",
+                "--low",
+                "180",
+                "--high",
+                "250",
+                "--keep-border",
+            ])
+            .arg(&p)
+            .arg("--out")
+            .arg(&out)
+            .arg("--json")
+            .arg(&json)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", stderr(&o));
+        assert!(
+            stderr(&o).contains("more than 1024 components"),
+            "{}",
+            stderr(&o)
+        );
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        assert_eq!(v["overflow"], true);
+        assert_eq!(v["overflow_frames"].as_array().unwrap().len(), 1);
+        csvs.push(std::fs::read(out.join("noise.csv")).unwrap());
+    }
+    assert_eq!(csvs[0], csvs[1], "the kept blob set changed between runs");
+    std::fs::remove_dir_all(&d).ok();
+}

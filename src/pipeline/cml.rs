@@ -1164,16 +1164,19 @@ pub fn innovations_csv(r: &CmlResult) -> String {
 }
 
 fn write(path: &Path, text: &str) -> Result<(), CmlError> {
-    std::fs::write(path, text).map_err(|e| CmlError::Write {
+    crate::output::write_bytes(path, text.as_bytes()).map_err(|e| CmlError::Write {
         path: path.into(),
-        reason: e.to_string(),
+        reason: e.reason(),
     })
 }
 
 fn save(c: &Canvas, path: &Path) -> Result<(), CmlError> {
     c.save_png(path).map_err(|e| CmlError::Write {
         path: path.into(),
-        reason: e.to_string(),
+        reason: match e {
+            crate::error::ImageError::Output(o) => o.reason(),
+            other => other.to_string(),
+        },
     })
 }
 

@@ -736,7 +736,8 @@ pub fn run_sequence(
     }
     let write = |name: &str, text: &str| -> Result<(), VistaError> {
         let p = out.join(name);
-        std::fs::write(&p, text).map_err(|e| io(&p, format!("cannot write: {e}")))
+        crate::output::write_bytes(&p, text.as_bytes())
+            .map_err(|e| io(&p, format!("cannot write: {}", e.reason())))
     };
     write("obstacles.csv", &csv)?;
     write("frames.csv", &frames_csv)?;

@@ -40,7 +40,8 @@ fn io(path: &Path, e: impl std::fmt::Display) -> SimError {
 }
 
 fn write(path: &Path, text: &str) -> Result<(), SimError> {
-    std::fs::write(path, text).map_err(|e| io(path, format!("cannot write: {e}")))
+    crate::output::write_bytes(path, text.as_bytes())
+        .map_err(|e| io(path, format!("cannot write: {}", e.reason())))
 }
 
 /// The stereo calibration of a simulated pair in the stereo subsystem's format

@@ -269,9 +269,11 @@ pub fn vista_rows(exec: &Exec, cfg: &BenchConfig) -> Vec<BenchRow> {
     let dev = device_name(exec);
     let size = format!("{}x{}", cfg.width, cfg.height);
     let ks = [4, 8, 12, 16, 24];
-    let Ok(ts) = crate::pipeline::vista::bench_timings(exec, cfg.width, cfg.height, &ks, cfg.reps)
-    else {
-        return Vec::new();
+    let ts = match crate::pipeline::vista::bench_timings(exec, cfg.width, cfg.height, &ks, cfg.reps)
+    {
+        Ok(ts) => ts,
+        // Reported, not dropped: a missing row would read as "no VISTA stage".
+        Err(e) => return vec![failed_row("vista.total", &dev, &size, &e.to_string())],
     };
     let mut rows = Vec::new();
     let row = |stage: &str, params: String, ms: f64| BenchRow {

@@ -632,3 +632,26 @@ fn probe_component_overflow_is_reported_and_deterministic() {
     assert_eq!(csvs[0], csvs[1], "the kept blob set changed between runs");
     std::fs::remove_dir_all(&d).ok();
 }
+
+#[test]
+fn probe_cpu_fallback_is_said_once() {
+    let d = tmp("demo");
+    let o = vigil()
+        .args(["demo", "--assets"])
+        .arg(common::asset(""))
+        .arg("--out")
+        .arg(d.join("out"))
+        .env("VK_ICD_FILENAMES", "/nonexistent/icd.json")
+        .env("VK_DRIVER_FILES", "/nonexistent/icd.json")
+        .env_remove("VIGIL_REQUIRE_GPU")
+        .output()
+        .unwrap();
+    no_crash(&o);
+    let e = stderr(&o);
+    assert_eq!(
+        e.matches("running the CPU reference kernels").count(),
+        1,
+        "{e}"
+    );
+    std::fs::remove_dir_all(&d).ok();
+}

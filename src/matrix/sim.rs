@@ -316,6 +316,9 @@ impl SimResult {
     }
 }
 
+/// Largest simulation step (s).
+pub const MAX_DT: f64 = 1.0;
+
 /// Most simulation steps one run may take (t_max / dt): ~3 h of flight at dt = 1 ms.
 pub const MAX_STEPS: usize = 10_000_000;
 
@@ -340,6 +343,14 @@ impl SimConfig {
                     reason: format!("{v} must be > 0"),
                 });
             }
+        }
+        if self.dt > MAX_DT {
+            // One step integrates the vehicle over dt: beyond a second the kinematics (and
+            // with dt = 1e300 the positions) are meaningless.
+            return Err(MatrixError::InvalidConfig {
+                field: "sim.dt",
+                reason: format!("{} s is above the largest step {MAX_DT} s", self.dt),
+            });
         }
         let steps = self.t_max / self.dt;
         if steps > MAX_STEPS as f64 {

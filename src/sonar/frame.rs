@@ -68,7 +68,7 @@ pub enum SonarError {
         #[source]
         source: std::io::Error,
     },
-    #[error("{path}: sidecar is not valid TOML or has a field of the wrong type: {reason}")]
+    #[error("{path}: not valid TOML or a field of the wrong type: {reason}")]
     Parse { path: PathBuf, reason: String },
     #[error("{path}: field `{field}` is missing")]
     Missing { path: PathBuf, field: &'static str },

@@ -571,7 +571,7 @@ impl SequenceSettings {
         })?;
         let s: Self = toml::from_str(&text).map_err(|e| SonarError::Parse {
             path: p.clone(),
-            reason: e.message().to_string(),
+            reason: crate::error::toml_error(&text, &e),
         })?;
         Ok(Some(s))
     }

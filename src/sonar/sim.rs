@@ -475,7 +475,7 @@ pub fn write_sequence(cfg: &SimConfig, dir: &Path) -> Result<SimSequence, SonarE
     let settings = SequenceSettings::for_sim(cfg);
     let text = settings.to_toml();
     let p = dir.join(SEQUENCE_SETTINGS);
-    std::fs::write(&p, text).map_err(|source| SonarError::Io { path: p, source })?;
+    crate::output::write_bytes(&p, text.as_bytes())?;
     Ok(seq)
 }
 
@@ -571,7 +571,7 @@ impl SequenceSettings {
         })?;
         let s: Self = toml::from_str(&text).map_err(|e| SonarError::Parse {
             path: p.clone(),
-            reason: e.message().to_string(),
+            reason: crate::error::toml_error(&text, &e),
         })?;
         Ok(Some(s))
     }

@@ -4,8 +4,10 @@
 
 use super::Summary;
 use std::path::{Path, PathBuf};
-use vigil::pipeline::vista::{run_sequence, RunOptions, RunResult, VistaParams};
-use vigil::vista::sim::sequence::{write_flight, Sequence};
+use vigil::pipeline::vista::{
+    disparities_for, run_opened, run_sequence, RunOptions, RunResult, VistaParams,
+};
+use vigil::vista::sim::sequence::{write_flight, OpenOptions, Sequence};
 use vigil::vista::sim::{Flight, FlightParams, ObstacleKind};
 
 #[derive(clap::Subcommand, Debug)]
@@ -24,9 +26,17 @@ pub struct VistaRunArgs {
     /// Regions per frame (k of the k-partition).
     #[arg(long)]
     pub k: Option<usize>,
-    /// Disparities searched (the paper: 32).
+    /// Disparities searched; default ⌈b·f / r_min⌉ + 4 from the calibration, r_min the
+    /// near end of the collision volume.
     #[arg(long)]
     pub disparities: Option<u32>,
+    /// Calibration file (stereo TOML or OpenCV YAML); default SEQUENCE/calib.toml.
+    #[arg(long)]
+    pub calib: Option<PathBuf>,
+    /// Generic ground-truth file to score against (README: VISTA inputs); default
+    /// SEQUENCE/truth_obstacles.csv, else the simulator's SEQUENCE/truth.json.
+    #[arg(long)]
+    pub truth: Option<PathBuf>,
     /// Collision volume: how far ahead (m).
     #[arg(long)]
     pub collision_range: Option<f64>,
@@ -57,25 +67,22 @@ pub fn run(cmd: VistaCmd) -> anyhow::Result<()> {
 }
 
 fn params_for(seq_dir: &Path, k: Option<usize>, nd: Option<u32>) -> anyhow::Result<VistaParams> {
-    params_with(seq_dir, k, nd, [None; 4])
+    let seq = Sequence::open(seq_dir)?;
+    Ok(params_with(&seq, k, nd, [None; 4])?.0)
 }
 
 /// Parameters for a sequence; `vol` = collision range, half-width, half-height, tracking
-/// range (each optional).
+/// range (each optional). Also says where the disparity count came from.
 fn params_with(
-    seq_dir: &Path,
+    seq: &Sequence,
     k: Option<usize>,
     nd: Option<u32>,
     vol: [Option<f64>; 4],
-) -> anyhow::Result<VistaParams> {
-    let seq = Sequence::open(seq_dir)?;
+) -> anyhow::Result<(VistaParams, &'static str)> {
     let mut p = VistaParams::for_width(seq.calib.width);
     if let Some(k) = k {
         anyhow::ensure!(k >= 1, "--k: must be at least 1");
         p.partition.k = Some(k);
-    }
-    if let Some(nd) = nd {
-        p.sad.num_disp = nd;
     }
     let (c, t) = (&mut p.obstacles.collision, &mut p.obstacles.tracking);
     if let Some(r) = vol[0] {
@@ -94,7 +101,20 @@ fn params_with(
     p.obstacles
         .validate()
         .map_err(|e| anyhow::anyhow!("--collision-*/--tracking-range: {e}"))?;
-    Ok(p)
+    let from = if let Some(nd) = nd {
+        anyhow::ensure!(
+            (1..=256).contains(&nd) && (nd as usize) < seq.calib.width,
+            "--disparities: {nd} must be between 1 and 256 and below the image width {}",
+            seq.calib.width
+        );
+        p.sad.num_disp = nd;
+        "flag"
+    } else {
+        p.sad.num_disp =
+            disparities_for(seq.calib.bf(), p.obstacles.collision.s_min, seq.calib.width);
+        "calibration"
+    };
+    Ok((p, from))
 }
 
 /// Adds the run's fields to a summary.
@@ -103,8 +123,19 @@ fn summarise(mut s: Summary, r: &RunResult) -> Summary {
     s.push("backend", r.backend.as_str());
     s.push("mean_k", r.mean_k);
     s.push("alarm_frames", r.alarm_frames);
+    s.push("disparities", r.disparities);
+    s.push("skipped_frames", r.skipped.len());
+    s.push(
+        "skipped",
+        r.skipped.iter().map(|f| f.frame).collect::<Vec<usize>>(),
+    );
+    if let Some(p) = &r.truth_path {
+        s.push("truth", p.display().to_string());
+    }
     if let Some(sc) = &r.score {
         s.push("first_detection", sc.first_detection);
+        s.push("first_detection_range_m", sc.first_detection_range);
+        s.push("wrong_nearest", sc.wrong_nearest);
         s.push("after_first", sc.after_first);
         s.push("nearest_correct", sc.nearest_correct);
         s.push("within_bound", sc.within_bound);
@@ -127,9 +158,15 @@ fn summarise(mut s: Summary, r: &RunResult) -> Summary {
 }
 
 fn vista_run(a: VistaRunArgs) -> anyhow::Result<()> {
-    let exec = super::open_exec()?;
-    let params = params_with(
+    let seq = Sequence::open_with(
         &a.sequence,
+        &OpenOptions {
+            calib: a.calib.clone(),
+            truth: a.truth.clone(),
+        },
+    )?;
+    let (params, d_from) = params_with(
+        &seq,
         a.k,
         a.disparities,
         [
@@ -139,12 +176,13 @@ fn vista_run(a: VistaRunArgs) -> anyhow::Result<()> {
             a.tracking_range,
         ],
     )?;
+    let exec = super::open_exec()?;
     let opts = RunOptions {
         panel_every: a.panel_every,
         max_frames: a.frames,
     };
     let pb = std::cell::RefCell::new(None::<indicatif::ProgressBar>);
-    let r = run_sequence(&exec, &a.sequence, &a.out, &params, &opts, |k, n| {
+    let r = run_opened(&exec, &seq, &a.out, &params, &opts, |k, n| {
         let mut b = pb.borrow_mut();
         let bar = b.get_or_insert_with(|| super::progress(n as u64, "frames"));
         bar.set_position(k as u64 + 1);
@@ -152,8 +190,28 @@ fn vista_run(a: VistaRunArgs) -> anyhow::Result<()> {
     if let Some(b) = pb.borrow().as_ref() {
         b.finish_and_clear();
     }
-    let s = summarise(Summary::new("vista run"), &r);
-    s.emit(a.json.as_deref())
+    let mut s = summarise(Summary::new("vista run"), &r);
+    s.push("disparities_from", d_from);
+    s.push("calib", seq.calib_path.display().to_string());
+    s.push("poses", format!("{:?}", seq.pose_convention));
+    s.push(
+        "skipped_reasons",
+        r.skipped
+            .iter()
+            .map(|f| format!("frame {}: {}", f.frame, f.reason))
+            .collect::<Vec<String>>(),
+    );
+    s.emit(a.json.as_deref())?;
+    for f in &r.skipped {
+        eprintln!("vigil: skipped frame {}: {}", f.frame, f.reason);
+    }
+    anyhow::ensure!(
+        r.skipped.is_empty(),
+        "{} of {} frames skipped (listed in the summary); everything else was written",
+        r.skipped.len(),
+        r.frames
+    );
+    Ok(())
 }
 
 #[derive(clap::Args, Debug)]

@@ -16,6 +16,7 @@ use crate::draw::{Axes, Canvas};
 use crate::gpu::Exec;
 use crate::image::{Gray8, GrayF32};
 use crate::stereo::{Disparity, SadParams, StereoError, StereoMatcher};
+use crate::vista::eval::{evaluate_frame, EvalContext};
 use crate::vista::fovea::{Fovea, FoveaError, LogPolarGeometry, LogPolarTables, Stat};
 use crate::vista::graph::{AffinityParams, GraphError};
 use crate::vista::obstacles::{
@@ -24,7 +25,7 @@ use crate::vista::obstacles::{
 };
 use crate::vista::partition::{PartitionMode, PartitionParams};
 use crate::vista::segment::{SegmentError, SegmentParams, Segmenter};
-use crate::vista::sim::sequence::Sequence;
+use crate::vista::sim::sequence::{sim_truth_obstacles, Sequence};
 use crate::vista::sim::{FrameTruth, SimError};
 use crate::vista::tracker::{classify, ObstacleReport, Tracker, TrackerParams};
 use nalgebra::Vector3;
@@ -295,132 +296,47 @@ impl VistaPipeline {
     }
 }
 
-/// Evaluation of one frame against the ground truth (SPEC 2.5).
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
-pub struct EvalRow {
-    pub frame: usize,
-    pub t: f64,
-    /// r_k = |p − p_k| (m).
-    pub range: f64,
-    /// A nearest collision obstacle exists this frame.
-    pub detected: bool,
-    /// It is the true obstacle: its centre projects inside the obstacle's image box
-    /// (grown by half its size, at least 3 px).
-    pub is_target: bool,
-    /// e_k = |p − p̂_k| (m); NaN when nothing was detected.
-    pub error: f64,
-    /// 2·Δr(r_k) (m).
-    pub bound: f64,
-    pub within: bool,
-}
+pub use crate::vista::eval::{score, EvalRow, FlightScore};
 
-/// Compares the nearest collision obstacle of a frame with its ground truth.
+/// Scores the nearest collision obstacle of a frame of vigil's simulator against its
+/// truth ([`crate::vista::eval`]): the target panel is the only scored obstacle, the image
+/// is `2·c_x + 1` × `2·c_y + 1` pixels (the simulator centres the principal point) and the
+/// collision volume is the default one. `None` on an obstacle-free frame.
 pub fn evaluate(
     truth: &FrameTruth,
     nearest: Option<&ObstacleReport>,
     geo: &StereoGeometry,
 ) -> Option<EvalRow> {
-    let tt = truth.target.as_ref()?;
-    let p = Vector3::from(tt.centre);
-    let (error, is_target) = match nearest {
-        Some(o) => {
-            let ph = Vector3::from(o.position);
-            let e = (p - ph).norm();
-            let pc = truth.pose.world_to_cam(&ph);
-            let ok = match geo.project(&pc) {
-                Some((u, v)) => {
-                    let [u0, v0, u1, v1] = tt.bbox;
-                    let m = (0.5 * (u1 - u0).max(v1 - v0)).max(3.0);
-                    u >= u0 - m && u <= u1 + m && v >= v0 - m && v <= v1 + m
-                }
-                None => false,
-            };
-            (e, ok)
-        }
-        None => (f64::NAN, false),
+    truth.target.as_ref()?;
+    let ctx = EvalContext {
+        geo: *geo,
+        width: (2.0 * geo.cx + 1.0).round().max(1.0) as usize,
+        height: (2.0 * geo.cy + 1.0).round().max(1.0) as usize,
+        collision: ObstacleParams::default().collision,
     };
-    let bound = 2.0 * geo.delta_r(tt.range);
-    Some(EvalRow {
-        frame: truth.frame,
-        t: truth.t,
-        range: tt.range,
-        detected: nearest.is_some(),
-        is_target,
-        error,
-        bound,
-        within: error <= bound,
-    })
+    let obs = sim_truth_obstacles(truth, &[]);
+    Some(evaluate_frame(
+        truth.frame,
+        truth.t,
+        &truth.pose,
+        &obs,
+        nearest,
+        &ctx,
+    ))
 }
 
-/// Summary of an evaluated flight.
-#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
-pub struct FlightScore {
-    pub frames: usize,
-    /// First frame with a nearest collision obstacle.
-    pub first_detection: Option<usize>,
-    /// Frames from the first detection on.
-    pub after_first: usize,
-    /// Of those, frames whose nearest collision obstacle is the true obstacle.
-    pub nearest_correct: usize,
-    /// Of those, frames with e_k ≤ 2·Δr(r_k) (and the right obstacle).
-    pub within_bound: usize,
-    /// Frames with a nearest collision obstacle that is not the true one (on an
-    /// obstacle-free flight: every frame with a collision obstacle).
-    pub false_alarms: usize,
-    /// Error and bound at the frame closest to 50 ft (15.24 m).
-    pub range_50ft: f64,
-    pub error_50ft: f64,
-    pub bound_50ft: f64,
-    /// Mean error over the last quarter of the frames after first detection (m).
-    pub mean_error_late: f64,
+/// The disparity range that covers the collision volume: `⌈b·f / r_min⌉ + margin`, where
+/// `r_min` is the near end of the collision volume (its `s_min`) and the margin
+/// ([`DISPARITY_MARGIN`]) leaves room for the sub-pixel fit and the L/R check; at least
+/// 16, at most 256 and below the image width.
+pub fn disparities_for(bf: f64, r_min: f64, width: usize) -> u32 {
+    let d = (bf / r_min.max(1e-3)).ceil() + DISPARITY_MARGIN as f64;
+    let hi = 256.min(width.saturating_sub(1)).max(1) as f64;
+    d.clamp(16f64.min(hi), hi) as u32
 }
 
-impl FlightScore {
-    pub fn within_fraction(&self) -> f64 {
-        self.within_bound as f64 / self.after_first.max(1) as f64
-    }
-}
-
-/// Scores a flight from its per-frame rows; `alarms` counts, for an obstacle-free
-/// flight (no rows), the frames that had a nearest collision obstacle.
-pub fn score(rows: &[EvalRow], frames: usize, alarms_without_truth: usize) -> FlightScore {
-    let mut s = FlightScore {
-        frames,
-        false_alarms: alarms_without_truth,
-        range_50ft: f64::NAN,
-        error_50ft: f64::NAN,
-        bound_50ft: f64::NAN,
-        mean_error_late: f64::NAN,
-        ..FlightScore::default()
-    };
-    let first = rows.iter().position(|r| r.detected);
-    s.first_detection = first.map(|i| rows[i].frame);
-    if let Some(f) = first {
-        let after = &rows[f..];
-        s.after_first = after.len();
-        s.nearest_correct = after.iter().filter(|r| r.is_target).count();
-        s.within_bound = after.iter().filter(|r| r.is_target && r.within).count();
-        s.false_alarms += after.iter().filter(|r| r.detected && !r.is_target).count();
-        if let Some(r) = after
-            .iter()
-            .min_by(|a, b| (a.range - 15.24).abs().total_cmp(&(b.range - 15.24).abs()))
-        {
-            s.range_50ft = r.range;
-            s.error_50ft = r.error;
-            s.bound_50ft = r.bound;
-        }
-        let q = (after.len() / 4).max(1);
-        let late: Vec<f64> = after[after.len() - q..]
-            .iter()
-            .filter(|r| r.error.is_finite())
-            .map(|r| r.error)
-            .collect();
-        if !late.is_empty() {
-            s.mean_error_late = late.iter().sum::<f64>() / late.len() as f64;
-        }
-    }
-    s
-}
+/// Disparities added above `⌈b·f / r_min⌉` by [`disparities_for`].
+pub const DISPARITY_MARGIN: u32 = 4;
 
 /// Options of [`run_sequence`].
 #[derive(Clone, Debug)]
@@ -454,6 +370,19 @@ pub struct RunResult {
     pub score: Option<FlightScore>,
     /// Frames with a nearest collision obstacle.
     pub alarm_frames: usize,
+    /// Frames that could not be read (missing, corrupt, resized), in order.
+    pub skipped: Vec<SkippedFrame>,
+    /// Disparities searched.
+    pub disparities: u32,
+    /// The ground truth scored against, if any.
+    pub truth_path: Option<PathBuf>,
+}
+
+/// A frame [`run_opened`] skipped, and why.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct SkippedFrame {
+    pub frame: usize,
+    pub reason: String,
 }
 
 fn io(path: &Path, e: impl std::fmt::Display) -> VistaError {
@@ -606,8 +535,11 @@ pub fn figure7_panel(
 /// against the frame index, from the first detection on.
 pub fn plot_eval(rows: &[EvalRow], title: &str) -> Canvas {
     let mut c = Canvas::new(640, 400, crate::draw::WHITE);
-    let first = rows.iter().position(|r| r.detected).unwrap_or(0);
-    let rs = &rows[first.min(rows.len())..];
+    let first = rows.iter().position(|r| r.is_target).unwrap_or(rows.len());
+    let rs: Vec<&EvalRow> = rows[first..]
+        .iter()
+        .filter(|r| r.bound.is_finite())
+        .collect();
     if rs.is_empty() {
         c.text(20, 20, "NO DETECTIONS", 2, crate::draw::RED);
         return c;
@@ -627,7 +559,7 @@ pub fn plot_eval(rows: &[EvalRow], title: &str) -> Canvas {
         .collect();
     c.polyline(&bound, crate::draw::RED);
     let mut seg: Vec<(f64, f64)> = Vec::new();
-    for r in rs {
+    for r in &rs {
         if r.error.is_finite() {
             seg.push((ax.px(r.frame as f64), ax.py(r.error)));
         } else {
@@ -636,7 +568,7 @@ pub fn plot_eval(rows: &[EvalRow], title: &str) -> Canvas {
         }
     }
     c.polyline(&seg, crate::draw::BLUE);
-    for r in rs {
+    for r in &rs {
         if r.error.is_finite() {
             c.fill_circle(
                 ax.px(r.frame as f64),
@@ -666,18 +598,44 @@ pub fn plot_eval(rows: &[EvalRow], title: &str) -> Canvas {
 /// Runs the pipeline over a sequence folder, writing into `out`:
 /// `obstacles.csv` (all frames, [`OBSTACLE_CSV_HEADER`]), `frames.csv` (per-frame k,
 /// counts and stage times), `fig7_NNNNNN.png` panels, and with ground truth `eval.csv`
-/// and `eval.png`. `progress` is called after each frame.
+/// and `eval.png`. `progress` is called after each frame. See [`run_opened`].
 pub fn run_sequence(
     exec: &Exec,
     seq_dir: &Path,
     out: &Path,
     params: &VistaParams,
     opts: &RunOptions,
-    mut progress: impl FnMut(usize, usize),
+    progress: impl FnMut(usize, usize),
 ) -> Result<RunResult, VistaError> {
     let seq = Sequence::open(seq_dir)?;
+    run_opened(exec, &seq, out, params, opts, progress)
+}
+
+/// Header of `eval.csv`.
+pub const EVAL_CSV_HEADER: &str =
+    "frame,t,range,detected,is_target,error,bound,within,target,target_kind,matched,false_alarm,skipped";
+
+/// [`run_sequence`] on an opened sequence. A frame whose images are missing, unreadable,
+/// corrupt or of the wrong size is skipped: the tracker predicts across the gap (it is
+/// not stepped, so the next frame's prediction spans it), the frame is listed in
+/// [`RunResult::skipped`] and `frames.csv` (`skipped=1`), and it is scored as a frame
+/// without a detection. Everything else is written.
+pub fn run_opened(
+    exec: &Exec,
+    seq: &Sequence,
+    out: &Path,
+    params: &VistaParams,
+    opts: &RunOptions,
+    mut progress: impl FnMut(usize, usize),
+) -> Result<RunResult, VistaError> {
     std::fs::create_dir_all(out).map_err(|e| io(out, format!("cannot create: {e}")))?;
-    let geo = geometry(&seq);
+    let geo = geometry(seq);
+    let ctx = EvalContext {
+        geo,
+        width: seq.calib.width,
+        height: seq.calib.height,
+        collision: params.obstacles.collision,
+    };
     let mut pipe = VistaPipeline::new(exec);
     pipe.set_rectification(seq.rectification.clone());
     let mut tracker = Tracker::new(params.tracker)?;
@@ -685,21 +643,39 @@ pub fn run_sequence(
     let mut csv = String::from(OBSTACLE_CSV_HEADER);
     csv.push('\n');
     let mut frames_csv = String::from(
-        "frame,k,regions_measured,obstacles,collision,stereo_ms,fovea_ms,graph_ms,partition_ms,obstacles_ms,tracking_ms,total_ms\n",
+        "frame,k,regions_measured,obstacles,collision,stereo_ms,fovea_ms,graph_ms,partition_ms,obstacles_ms,tracking_ms,total_ms,skipped\n",
     );
     let mut rows = Vec::new();
     let mut timing = StageTiming::default();
+    let mut first_timing = StageTiming::default();
+    let mut timed = 0usize;
+    let mut processed = 0usize;
     let mut k_sum = 0usize;
     let mut alarms = 0usize;
+    let mut skipped = Vec::new();
     let d_max = params.sad.num_disp as f32;
     for k in 0..n {
-        let (l, r) = seq.pair(k)?;
         let (t, pose) = seq.poses[k];
+        let (l, r) = match seq.pair(k) {
+            Ok(p) => p,
+            Err(e) => {
+                skipped.push(SkippedFrame {
+                    frame: k,
+                    reason: e.to_string(),
+                });
+                frames_csv.push_str(&format!("{k},,,,,,,,,,,,1\n"));
+                if let Some(g) = &seq.ground_truth {
+                    rows.push(evaluate_frame(k, t, &pose, &g[k], None, &ctx));
+                }
+                progress(k, n);
+                continue;
+            }
+        };
         let fo = pipe.process(&l, &r, &geo, &pose, t, params, &mut tracker)?;
         csv.push_str(&obstacle_csv_rows(k, &fo.obstacles));
         let tm = fo.timing;
         frames_csv.push_str(&format!(
-            "{k},{},{},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3}\n",
+            "{k},{},{},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},0\n",
             fo.k,
             fo.detections.measurements.len(),
             fo.obstacles.len(),
@@ -712,19 +688,21 @@ pub fn run_sequence(
             tm.tracking,
             tm.total
         ));
-        // The first frame pays for shader compilation and table uploads: the mean stage
-        // times leave it out (unless it is the only frame).
-        if k > 0 || n == 1 {
+        // The first processed frame pays for shader compilation and table uploads: the
+        // mean stage times leave it out (unless it is the only one).
+        if processed > 0 {
             timing.add(&tm);
+            timed += 1;
+        } else {
+            first_timing = tm;
         }
+        processed += 1;
         k_sum += fo.k;
         if fo.nearest().is_some() {
             alarms += 1;
         }
-        if let Some(truth) = &seq.truth {
-            if let Some(row) = evaluate(&truth.frames[k], fo.nearest(), &geo) {
-                rows.push(row);
-            }
+        if let Some(g) = &seq.ground_truth {
+            rows.push(evaluate_frame(k, t, &pose, &g[k], fo.nearest(), &ctx));
         }
         if opts.panel_every > 0 && (k % opts.panel_every == 0 || k + 1 == n) {
             if let Some(tables) = pipe.tables() {
@@ -740,12 +718,19 @@ pub fn run_sequence(
     };
     write("obstacles.csv", &csv)?;
     write("frames.csv", &frames_csv)?;
-    timing.scale(1.0 / if n > 1 { n - 1 } else { 1 } as f64);
-    let score = if let Some(truth) = &seq.truth {
-        let mut e = String::from("frame,t,range,detected,is_target,error,bound,within\n");
+    let timing = if timed > 0 {
+        timing.scale(1.0 / timed as f64);
+        timing
+    } else {
+        first_timing
+    };
+    let score = if seq.ground_truth.is_some() {
+        let mut e = format!("{EVAL_CSV_HEADER}\n");
+        let opt = |v: Option<usize>| v.map_or(String::new(), |v| v.to_string());
         for r in &rows {
+            let sk = skipped.iter().any(|s: &SkippedFrame| s.frame == r.frame);
             e.push_str(&format!(
-                "{},{:.4},{:.4},{},{},{:.4},{:.4},{}\n",
+                "{},{:.4},{:.4},{},{},{:.4},{:.4},{},{},{},{},{},{}\n",
                 r.frame,
                 r.t,
                 r.range,
@@ -753,21 +738,25 @@ pub fn run_sequence(
                 r.is_target as u8,
                 r.error,
                 r.bound,
-                r.within as u8
+                r.within as u8,
+                opt(r.target),
+                r.target_kind,
+                opt(r.matched),
+                r.false_alarm as u8,
+                sk as u8
             ));
         }
         write("eval.csv", &e)?;
-        let has_target = truth.frames.iter().any(|f| f.target.is_some());
-        let sc = if has_target {
-            score(&rows, n, 0)
-        } else {
-            score(&[], n, alarms)
-        };
+        let sc = score(&rows, n, 0);
+        let kind = rows
+            .iter()
+            .find(|r| r.target.is_some())
+            .map_or("OBSTACLE-FREE".to_string(), |r| {
+                r.target_kind.to_uppercase()
+            });
         let title = format!(
-            "{} FLIGHT: {}/{} WITHIN 2DR",
-            truth.params.obstacle.name().to_uppercase(),
-            sc.within_bound,
-            sc.after_first
+            "{kind} FLIGHT: {}/{} WITHIN 2DR",
+            sc.within_bound, sc.after_first
         );
         plot_eval(&rows, &title).save_png(&out.join("eval.png"))?;
         Some(sc)
@@ -778,10 +767,13 @@ pub fn run_sequence(
         frames: n,
         backend: pipe.backend(),
         timing,
-        mean_k: k_sum as f64 / n.max(1) as f64,
+        mean_k: k_sum as f64 / processed.max(1) as f64,
         rows,
         score,
         alarm_frames: alarms,
+        skipped,
+        disparities: params.sad.num_disp,
+        truth_path: seq.truth_path.clone(),
     })
 }
 
@@ -861,84 +853,4 @@ pub fn bench_timings(
         });
     }
     Ok(out)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn row(frame: usize, detected: bool, is_target: bool, error: f64, bound: f64) -> EvalRow {
-        EvalRow {
-            frame,
-            t: frame as f64,
-            range: 40.0 - 6.2 * frame as f64,
-            detected,
-            is_target,
-            error,
-            bound,
-            within: error <= bound,
-        }
-    }
-
-    #[test]
-    fn score_counts_from_first_detection() {
-        let rows = vec![
-            row(0, false, false, f64::NAN, 20.0),
-            row(1, true, true, 3.0, 15.0),
-            row(2, true, false, 9.0, 10.0),
-            row(3, true, true, 6.0, 5.0),
-            row(4, true, true, 1.0, 3.6),
-            row(5, false, false, f64::NAN, 3.0),
-        ];
-        let s = score(&rows, 6, 0);
-        assert_eq!(s.first_detection, Some(1));
-        assert_eq!(s.after_first, 5);
-        assert_eq!(s.nearest_correct, 3);
-        assert_eq!(s.within_bound, 2);
-        assert_eq!(s.false_alarms, 1);
-        // Frame 4 (15.2 m) is the closest to 50 ft.
-        assert_eq!(s.error_50ft, 1.0);
-        assert!((s.within_fraction() - 0.4).abs() < 1e-12);
-        let none = score(&[], 10, 2);
-        assert_eq!(none.first_detection, None);
-        assert_eq!(none.false_alarms, 2);
-    }
-
-    #[test]
-    fn evaluate_checks_identity_and_bound() {
-        use crate::vista::sim::{Flight, FlightParams};
-        let f = Flight::new(FlightParams {
-            frames: Some(1),
-            ..FlightParams::default()
-        })
-        .unwrap();
-        let truth = f.truth(0);
-        let geo = StereoGeometry {
-            f: f.calib.f,
-            cx: f.calib.cx,
-            cy: f.calib.cy,
-            baseline: f.calib.baseline,
-        };
-        let t = truth.target.clone().unwrap();
-        let mk = |p: [f64; 3]| ObstacleReport {
-            id: 0,
-            position: p,
-            axes: [0.5, 0.4, 0.3],
-            cov: [[0.0; 3]; 3],
-            range: 0.0,
-            confidence: 1.0,
-            collision: true,
-            nearest: true,
-            measured: true,
-        };
-        // 10 m short along the line of sight: the right obstacle, within 2Δr(60 m) = 57 m.
-        let near = mk([t.centre[0], t.centre[1] - 10.0, t.centre[2]]);
-        let r = evaluate(&truth, Some(&near), &geo).unwrap();
-        assert!(r.is_target && r.within && (r.error - 10.0).abs() < 1e-9);
-        // 5 m to the side: another obstacle.
-        let side = mk([t.centre[0] + 5.0, t.centre[1], t.centre[2]]);
-        assert!(!evaluate(&truth, Some(&side), &geo).unwrap().is_target);
-        let miss = evaluate(&truth, None, &geo).unwrap();
-        assert!(!miss.detected && !miss.within);
-    }
 }

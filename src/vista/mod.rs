@@ -1,6 +1,7 @@
 //! VISTA stereo obstacle detection: fovea graph, max-flow, partition, obstacles, tracker.
 
 pub mod dinic;
+pub mod eval;
 pub mod fovea;
 pub mod graph;
 pub mod maxflow;

@@ -15,6 +15,7 @@
 use super::{Flight, FrameTruth, SceneObject, SimCalib, SimError};
 use crate::image::Gray8;
 use crate::stereo::{Calibration, Camera, Rectification};
+use crate::vista::eval::TruthObstacle;
 use crate::vista::obstacles::CameraPose;
 use std::path::{Path, PathBuf};
 
@@ -129,77 +130,309 @@ pub fn write_poses(path: &Path, poses: &[(f64, CameraPose)]) -> Result<(), SimEr
     write(path, &s)
 }
 
-/// Reads `poses.csv`: (t, pose) per frame, in frame order. Errors name the line and column.
+/// The rotation conventions a pose file may use (see [`read_poses`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PoseConvention {
+    /// `heading_deg,pitch_deg,roll_deg`.
+    HeadingPitchRoll,
+    /// `r11 … r33`, the world-from-camera rotation matrix.
+    Matrix,
+    /// `qw,qx,qy,qz`, the world-from-camera rotation as a unit quaternion.
+    Quaternion,
+}
+
+const HPR_COLS: [&str; 3] = ["heading_deg", "pitch_deg", "roll_deg"];
+const MAT_COLS: [&str; 9] = [
+    "r11", "r12", "r13", "r21", "r22", "r23", "r31", "r32", "r33",
+];
+const QUAT_COLS: [&str; 4] = ["qw", "qx", "qy", "qz"];
+
+/// Heading/pitch/roll of a world-from-camera rotation `R` (columns: camera right, down,
+/// forward in the world frame), the inverse of [`CameraPose::R_wc`]. Errors when the
+/// forward axis is within 0.5° of vertical (the heading is undefined there).
+pub fn hpr_from_matrix(r: &[[f64; 3]; 3]) -> Result<(f64, f64, f64), String> {
+    let fwd = [r[0][2], r[1][2], r[2][2]];
+    let right = [r[0][0], r[1][0], r[2][0]];
+    if fwd[2].abs() > (89.5f64).to_radians().sin() {
+        return Err(format!(
+            "the camera looks within 0.5° of vertical (forward axis z = {:.5}): heading undefined",
+            fwd[2]
+        ));
+    }
+    let pitch = fwd[2].clamp(-1.0, 1.0).asin();
+    let heading = fwd[0].atan2(fwd[1]);
+    let (sp, cp) = heading.sin_cos();
+    let right0 = [cp, -sp, 0.0];
+    // down0 = fwd × right0
+    let down0 = [
+        fwd[1] * right0[2] - fwd[2] * right0[1],
+        fwd[2] * right0[0] - fwd[0] * right0[2],
+        fwd[0] * right0[1] - fwd[1] * right0[0],
+    ];
+    let dot = |a: [f64; 3], b: [f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+    let roll = dot(right, down0).atan2(dot(right, right0));
+    let mut h = heading.to_degrees();
+    if h < 0.0 {
+        h += 360.0;
+    }
+    Ok((h, pitch.to_degrees(), roll.to_degrees()))
+}
+
+/// The world-from-camera rotation of a unit quaternion `(w, x, y, z)`.
+pub fn matrix_from_quaternion(q: [f64; 4]) -> [[f64; 3]; 3] {
+    let [w, x, y, z] = q;
+    [
+        [
+            1.0 - 2.0 * (y * y + z * z),
+            2.0 * (x * y - w * z),
+            2.0 * (x * z + w * y),
+        ],
+        [
+            2.0 * (x * y + w * z),
+            1.0 - 2.0 * (x * x + z * z),
+            2.0 * (y * z - w * x),
+        ],
+        [
+            2.0 * (x * z - w * y),
+            2.0 * (y * z + w * x),
+            1.0 - 2.0 * (x * x + y * y),
+        ],
+    ]
+}
+
+/// Checks that `r` is a rotation (orthonormal within 1e-3, determinant +1); the error
+/// names the offending column(s) of the pose file.
+fn check_rotation(r: &[[f64; 3]; 3]) -> Result<(), (String, String)> {
+    let col = |j: usize| [r[0][j], r[1][j], r[2][j]];
+    let names = |j: usize| format!("r1{0},r2{0},r3{0}", j + 1);
+    let dot = |a: [f64; 3], b: [f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+    for j in 0..3 {
+        let n = dot(col(j), col(j)).sqrt();
+        if (n - 1.0).abs() > 1e-3 {
+            return Err((
+                names(j),
+                format!("not orthonormal: column {} has length {n:.6}", j + 1),
+            ));
+        }
+    }
+    for (a, b) in [(0, 1), (0, 2), (1, 2)] {
+        let d = dot(col(a), col(b));
+        if d.abs() > 1e-3 {
+            return Err((
+                format!("{} and {}", names(a), names(b)),
+                format!(
+                    "not orthonormal: columns {} and {} have dot product {d:.6}",
+                    a + 1,
+                    b + 1
+                ),
+            ));
+        }
+    }
+    let c0 = col(0);
+    let c1 = col(1);
+    let cr = [
+        c0[1] * c1[2] - c0[2] * c1[1],
+        c0[2] * c1[0] - c0[0] * c1[2],
+        c0[0] * c1[1] - c0[1] * c1[0],
+    ];
+    let det = dot(cr, col(2));
+    if det < 0.0 {
+        return Err((
+            "r11…r33".into(),
+            format!("determinant {det:.6}: a reflection, not a rotation"),
+        ));
+    }
+    Ok(())
+}
+
+/// Reads a pose file: `(t, pose)` per frame, in frame order. Errors name the file, the
+/// line and the column.
+///
+/// Columns (any order, header required): `t`, `x`, `y`, `z` (the left camera centre in
+/// the world frame: x east, y north, z up, metres), an optional `frame` (then 0, 1, 2, …)
+/// and exactly one rotation convention:
+/// * `heading_deg,pitch_deg,roll_deg` — see [`CameraPose::axes`];
+/// * `r11 … r33` — the world-from-camera rotation matrix `R` (row i, column j), whose
+///   columns are the camera's right, down and forward axes in the world frame:
+///   `p_world = R·p_cam + [x, y, z]`; it must be orthonormal (1e-3) with det +1;
+/// * `qw,qx,qy,qz` — the same rotation as a quaternion (normalised here; zero rejected).
+///
+/// A header naming columns of two conventions is an error.
 pub fn read_poses(path: &Path) -> Result<Vec<(f64, CameraPose)>, SimError> {
+    read_poses_with(path).map(|(p, _)| p)
+}
+
+/// [`read_poses`], also returning the convention the file uses.
+pub fn read_poses_with(path: &Path) -> Result<(Vec<(f64, CameraPose)>, PoseConvention), SimError> {
     let text = std::fs::read_to_string(path).map_err(|e| io(path, format!("cannot read: {e}")))?;
+    let perr = |field: String, reason: String| SimError::Parse {
+        path: path.into(),
+        field,
+        reason,
+    };
     let mut lines = text.lines();
     let header = lines.next().unwrap_or("");
     let cols: Vec<&str> = header.split(',').map(str::trim).collect();
-    let want = [
-        "frame",
-        "t",
-        "x",
-        "y",
-        "z",
-        "heading_deg",
-        "pitch_deg",
-        "roll_deg",
-    ];
-    let mut idx = [0usize; 8];
-    for (i, w) in want.iter().enumerate() {
-        idx[i] = cols
+    let find = |w: &str| cols.iter().position(|c| *c == w);
+    let present = |set: &[&str]| set.iter().filter(|c| find(c).is_some()).count();
+    let (nh, nm, nq) = (present(&HPR_COLS), present(&MAT_COLS), present(&QUAT_COLS));
+    let used: Vec<(&str, &[&str])> = [
+        ("heading/pitch/roll", &HPR_COLS[..], nh),
+        ("rotation matrix r11…r33", &MAT_COLS[..], nm),
+        ("quaternion qw,qx,qy,qz", &QUAT_COLS[..], nq),
+    ]
+    .into_iter()
+    .filter(|(_, _, n)| *n > 0)
+    .map(|(name, set, _)| (name, set))
+    .collect();
+    if used.len() > 1 {
+        let col = used[1]
+            .1
             .iter()
-            .position(|c| c == w)
-            .ok_or_else(|| SimError::Parse {
-                path: path.into(),
-                field: (*w).into(),
-                reason: format!("column missing from header '{header}'"),
-            })?;
+            .find(|c| find(c).is_some())
+            .copied()
+            .unwrap_or("");
+        return Err(perr(
+            format!("column {col}"),
+            format!(
+                "the header mixes rotation conventions ({} and {}); use exactly one",
+                used[0].0, used[1].0
+            ),
+        ));
     }
+    let (conv, rot_cols): (PoseConvention, &[&str]) = match used.first() {
+        None => {
+            return Err(perr(
+                "(header)".into(),
+                format!(
+                    "no rotation columns in '{header}': give heading_deg,pitch_deg,roll_deg or r11…r33 or qw,qx,qy,qz"
+                ),
+            ))
+        }
+        Some((_, set)) if set.len() == 3 => (PoseConvention::HeadingPitchRoll, *set),
+        Some((_, set)) if set.len() == 9 => (PoseConvention::Matrix, *set),
+        Some((_, set)) => (PoseConvention::Quaternion, *set),
+    };
+    let mut want: Vec<&str> = vec!["t", "x", "y", "z"];
+    want.extend_from_slice(rot_cols);
+    let mut idx = Vec::with_capacity(want.len());
+    for w in &want {
+        idx.push(find(w).ok_or_else(|| {
+            perr(
+                format!("column {w}"),
+                format!("missing from header '{header}'"),
+            )
+        })?);
+    }
+    let frame_col = find("frame");
     let mut out = Vec::new();
     for (ln, line) in lines.enumerate() {
         if line.trim().is_empty() {
             continue;
         }
+        let lno = ln + 2;
         let f: Vec<&str> = line.split(',').map(str::trim).collect();
-        let mut v = [0.0f64; 8];
-        for (i, w) in want.iter().enumerate() {
-            let s = f.get(idx[i]).copied().unwrap_or("");
-            v[i] = s
-                .parse::<f64>()
+        let num = |i: usize, w: &str| -> Result<f64, SimError> {
+            let s = f.get(i).copied().unwrap_or("");
+            s.parse::<f64>()
                 .ok()
                 .filter(|x| x.is_finite())
-                .ok_or_else(|| SimError::Parse {
-                    path: path.into(),
-                    field: format!("line {} column {w}", ln + 2),
-                    reason: format!("not a finite number: '{s}'"),
-                })?;
+                .ok_or_else(|| {
+                    perr(
+                        format!("line {lno} column {w}"),
+                        format!("not a finite number: '{s}'"),
+                    )
+                })
+        };
+        if let Some(fc) = frame_col {
+            let v = num(fc, "frame")?;
+            if v != out.len() as f64 {
+                return Err(perr(
+                    format!("line {lno} column frame"),
+                    format!("expected frame {}, got {v}", out.len()),
+                ));
+            }
         }
-        if v[0] as usize != out.len() {
-            return Err(SimError::Parse {
-                path: path.into(),
-                field: format!("line {} column frame", ln + 2),
-                reason: format!("expected frame {}, got {}", out.len(), v[0]),
-            });
+        let mut v = Vec::with_capacity(want.len());
+        for (i, w) in want.iter().enumerate() {
+            v.push(num(idx[i], w)?);
         }
+        let (heading_deg, pitch_deg, roll_deg) = match conv {
+            PoseConvention::HeadingPitchRoll => (v[4], v[5], v[6]),
+            PoseConvention::Matrix | PoseConvention::Quaternion => {
+                let r = if conv == PoseConvention::Matrix {
+                    [
+                        [v[4], v[5], v[6]],
+                        [v[7], v[8], v[9]],
+                        [v[10], v[11], v[12]],
+                    ]
+                } else {
+                    let q = [v[4], v[5], v[6], v[7]];
+                    let n = q.iter().map(|a| a * a).sum::<f64>().sqrt();
+                    if n < 1e-9 {
+                        return Err(perr(
+                            format!("line {lno} columns qw,qx,qy,qz"),
+                            "zero quaternion".into(),
+                        ));
+                    }
+                    matrix_from_quaternion([q[0] / n, q[1] / n, q[2] / n, q[3] / n])
+                };
+                check_rotation(&r)
+                    .map_err(|(c, why)| perr(format!("line {lno} columns {c}"), why))?;
+                hpr_from_matrix(&r)
+                    .map_err(|why| perr(format!("line {lno} columns r13,r23,r33"), why))?
+            }
+        };
         out.push((
-            v[1],
+            v[0],
             CameraPose {
-                position: [v[2], v[3], v[4]],
-                heading_deg: v[5],
-                pitch_deg: v[6],
-                roll_deg: v[7],
+                position: [v[1], v[2], v[3]],
+                heading_deg,
+                pitch_deg,
+                roll_deg,
             },
         ));
     }
     if out.is_empty() {
-        return Err(SimError::Parse {
-            path: path.into(),
-            field: "(rows)".into(),
-            reason: "no frames".into(),
-        });
+        return Err(perr("(rows)".into(), "no frames".into()));
     }
-    Ok(out)
+    Ok((out, conv))
+}
+
+/// Writes a pose file in the given convention (the rotation of [`CameraPose::R_wc`]).
+pub fn write_poses_as(
+    path: &Path,
+    poses: &[(f64, CameraPose)],
+    conv: PoseConvention,
+) -> Result<(), SimError> {
+    let mut s = String::from("frame,t,x,y,z,");
+    s.push_str(&match conv {
+        PoseConvention::HeadingPitchRoll => HPR_COLS.join(","),
+        PoseConvention::Matrix => MAT_COLS.join(","),
+        PoseConvention::Quaternion => QUAT_COLS.join(","),
+    });
+    s.push('\n');
+    for (k, (t, p)) in poses.iter().enumerate() {
+        s.push_str(&format!(
+            "{k},{t},{},{},{}",
+            p.position[0], p.position[1], p.position[2]
+        ));
+        let r = p.R_wc();
+        let vals: Vec<f64> = match conv {
+            PoseConvention::HeadingPitchRoll => vec![p.heading_deg, p.pitch_deg, p.roll_deg],
+            PoseConvention::Matrix => (0..9).map(|i| r[(i / 3, i % 3)]).collect(),
+            PoseConvention::Quaternion => {
+                let q = nalgebra::UnitQuaternion::from_matrix(&r);
+                vec![q.w, q.i, q.j, q.k]
+            }
+        };
+        for v in vals {
+            s.push_str(&format!(",{v}"));
+        }
+        s.push('\n');
+    }
+    write(path, &s)
 }
 
 /// Reads `truth.json`.
@@ -295,30 +528,386 @@ pub fn write_flight(
     })
 }
 
+/// Name of the generic truth file a sequence folder may hold (see [`read_truth_csv`]).
+pub const GENERIC_TRUTH: &str = "truth_obstacles.csv";
+
+/// Header of the generic truth file.
+pub const GENERIC_TRUTH_HEADER: &str = "frame,id,kind,x,y,z,size_x,size_y,size_z,yaw_deg";
+
+/// Reads a generic truth file for a sequence of `frames` frames: the obstacles of every
+/// frame, in the world frame of the poses.
+///
+/// CSV with a header; columns `id,kind,x,y,z,size_x,size_y,size_z` required, `frame` and
+/// `yaw_deg` optional; lines starting with `#` are comments. One row per obstacle: `x,y,z`
+/// is the centre of its box (m), `size_*` the box extent along its own axes (m; z is
+/// vertical), `yaw_deg` the box's rotation about the vertical (counter-clockwise from
+/// east, default 0), `kind` free text (`sign`, `pole`, …). A row whose `frame` is empty or
+/// `*` (or a file without the column) is a static obstacle present in every frame;
+/// otherwise the row gives the obstacle in that frame only (moving obstacles: one row per
+/// frame). An id may not be both static and per frame.
+pub fn read_truth_csv(path: &Path, frames: usize) -> Result<Vec<Vec<TruthObstacle>>, SimError> {
+    let text = std::fs::read_to_string(path).map_err(|e| io(path, format!("cannot read: {e}")))?;
+    let perr = |field: String, reason: String| SimError::Parse {
+        path: path.into(),
+        field,
+        reason,
+    };
+    let mut lines = text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty() && !l.trim_start().starts_with('#'));
+    let (_, header) = lines
+        .next()
+        .ok_or_else(|| perr("(header)".into(), "empty file".into()))?;
+    let cols: Vec<&str> = header.split(',').map(str::trim).collect();
+    let find = |w: &str| cols.iter().position(|c| *c == w);
+    let req = ["id", "kind", "x", "y", "z", "size_x", "size_y", "size_z"];
+    let mut idx = [0usize; 8];
+    for (i, w) in req.iter().enumerate() {
+        idx[i] = find(w).ok_or_else(|| {
+            perr(
+                format!("column {w}"),
+                format!("missing from header '{header}' (expected {GENERIC_TRUTH_HEADER})"),
+            )
+        })?;
+    }
+    let (fcol, ycol) = (find("frame"), find("yaw_deg"));
+    let mut out: Vec<Vec<TruthObstacle>> = vec![Vec::new(); frames];
+    let mut statics: Vec<usize> = Vec::new();
+    let mut moving: Vec<usize> = Vec::new();
+    for (ln, line) in lines {
+        let lno = ln + 1;
+        let f: Vec<&str> = line.split(',').map(str::trim).collect();
+        let get = |i: usize| f.get(i).copied().unwrap_or("");
+        let num = |i: usize, w: &str| -> Result<f64, SimError> {
+            let s = get(i);
+            s.parse::<f64>()
+                .ok()
+                .filter(|x| x.is_finite())
+                .ok_or_else(|| {
+                    perr(
+                        format!("line {lno} column {w}"),
+                        format!("not a finite number: '{s}'"),
+                    )
+                })
+        };
+        let id_s = get(idx[0]);
+        let id: usize = id_s.parse().map_err(|_| {
+            perr(
+                format!("line {lno} column id"),
+                format!("not a non-negative integer: '{id_s}'"),
+            )
+        })?;
+        let kind = get(idx[1]).to_string();
+        if kind.is_empty() {
+            return Err(perr(format!("line {lno} column kind"), "empty".into()));
+        }
+        let mut v = [0.0; 6];
+        for (j, w) in req[2..].iter().enumerate() {
+            v[j] = num(idx[j + 2], w)?;
+        }
+        for (j, w) in ["size_x", "size_y", "size_z"].iter().enumerate() {
+            if v[3 + j] <= 0.0 {
+                return Err(perr(
+                    format!("line {lno} column {w}"),
+                    format!("must be > 0, got {}", v[3 + j]),
+                ));
+            }
+        }
+        let yaw_deg = match ycol {
+            Some(c) if !get(c).is_empty() => num(c, "yaw_deg")?,
+            _ => 0.0,
+        };
+        let ob = TruthObstacle {
+            id,
+            kind,
+            centre: [v[0], v[1], v[2]],
+            size: [v[3], v[4], v[5]],
+            yaw_deg,
+        };
+        let fr = fcol.map(get).unwrap_or("");
+        if fr.is_empty() || fr == "*" {
+            if moving.contains(&id) || statics.contains(&id) {
+                return Err(perr(
+                    format!("line {lno} column id"),
+                    format!("obstacle {id} is already given (a static obstacle has one row)"),
+                ));
+            }
+            statics.push(id);
+            for fo in out.iter_mut() {
+                fo.push(ob.clone());
+            }
+        } else {
+            let k: usize = fr.parse().map_err(|_| {
+                perr(
+                    format!("line {lno} column frame"),
+                    format!("not a frame number or '*': '{fr}'"),
+                )
+            })?;
+            if k >= frames {
+                return Err(perr(
+                    format!("line {lno} column frame"),
+                    format!("frame {k} but the sequence has {frames} frames"),
+                ));
+            }
+            if statics.contains(&id) || out[k].iter().any(|o| o.id == id) {
+                return Err(perr(
+                    format!("line {lno} column id"),
+                    format!("obstacle {id} is already given for frame {k}"),
+                ));
+            }
+            moving.push(id);
+            out[k].push(ob);
+        }
+    }
+    Ok(out)
+}
+
+/// Writes a generic truth file: `statics` in every frame, `per_frame` as `(frame, obstacle)`.
+pub fn write_truth_csv(
+    path: &Path,
+    statics: &[TruthObstacle],
+    per_frame: &[(usize, TruthObstacle)],
+) -> Result<(), SimError> {
+    let mut s = format!("{GENERIC_TRUTH_HEADER}\n");
+    let row = |fr: String, o: &TruthObstacle| {
+        format!(
+            "{fr},{},{},{},{},{},{},{},{},{}\n",
+            o.id,
+            o.kind,
+            o.centre[0],
+            o.centre[1],
+            o.centre[2],
+            o.size[0],
+            o.size[1],
+            o.size[2],
+            o.yaw_deg
+        )
+    };
+    for o in statics {
+        s.push_str(&row("*".into(), o));
+    }
+    for (k, o) in per_frame {
+        s.push_str(&row(k.to_string(), o));
+    }
+    write(path, &s)
+}
+
+/// The scored obstacles of a frame of vigil's simulator: the target panel as a box
+/// (width along the camera's right axis, thickness along the flight, height vertical).
+pub fn sim_truth_obstacles(ft: &FrameTruth, objects: &[SceneObject]) -> Vec<TruthObstacle> {
+    ft.target
+        .iter()
+        .map(|t| TruthObstacle {
+            id: t.id,
+            kind: objects
+                .iter()
+                .find(|o| o.id == t.id)
+                .map_or_else(|| "target".to_string(), |o| o.kind.clone()),
+            centre: t.centre,
+            size: [t.size[0], t.size[2], t.size[1]],
+            yaw_deg: -ft.pose.heading_deg,
+        })
+        .collect()
+}
+
+/// Image files of a folder (png, pgm, ppm, pnm, jpg, jpeg, bmp, tif, tiff), in natural
+/// order (digit runs compared by value, so `img_9` < `img_10`).
+pub fn list_images(dir: &Path) -> Result<Vec<PathBuf>, SimError> {
+    let rd = std::fs::read_dir(dir).map_err(|e| io(dir, format!("cannot list images: {e}")))?;
+    let mut v = Vec::new();
+    for e in rd {
+        let p = e
+            .map_err(|e| io(dir, format!("cannot list images: {e}")))?
+            .path();
+        let ext = p
+            .extension()
+            .and_then(|e| e.to_str())
+            .map(|e| e.to_ascii_lowercase())
+            .unwrap_or_default();
+        if p.is_file()
+            && [
+                "png", "pgm", "ppm", "pnm", "jpg", "jpeg", "bmp", "tif", "tiff",
+            ]
+            .contains(&ext.as_str())
+        {
+            v.push(p);
+        }
+    }
+    v.sort_by(|a, b| natural_cmp(&file_name(a), &file_name(b)));
+    Ok(v)
+}
+
+fn file_name(p: &Path) -> String {
+    p.file_name()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default()
+}
+
+/// Compares names with digit runs by value (then by length, so `01` < `1` is stable).
+pub fn natural_cmp(a: &str, b: &str) -> std::cmp::Ordering {
+    fn runs(s: &str) -> Vec<(bool, String)> {
+        let mut v: Vec<(bool, String)> = Vec::new();
+        for c in s.chars() {
+            let d = c.is_ascii_digit();
+            match v.last_mut() {
+                Some((ld, run)) if *ld == d => run.push(c),
+                _ => v.push((d, c.to_string())),
+            }
+        }
+        v
+    }
+    let (ra, rb) = (runs(a), runs(b));
+    for (x, y) in ra.iter().zip(rb.iter()) {
+        let o = match (x.0, y.0) {
+            (true, true) => {
+                let (tx, ty) = (x.1.trim_start_matches('0'), y.1.trim_start_matches('0'));
+                tx.len()
+                    .cmp(&ty.len())
+                    .then_with(|| tx.cmp(ty))
+                    .then_with(|| x.1.len().cmp(&y.1.len()))
+            }
+            _ => x.1.cmp(&y.1),
+        };
+        if o != std::cmp::Ordering::Equal {
+            return o;
+        }
+    }
+    ra.len().cmp(&rb.len())
+}
+
+/// The value of the last digit run of a file stem (`None`: no digits, or too many).
+fn name_number(p: &Path) -> Option<u64> {
+    let stem = p.file_stem()?.to_string_lossy().into_owned();
+    let digits: String = stem
+        .chars()
+        .rev()
+        .skip_while(|c| !c.is_ascii_digit())
+        .take_while(|c| c.is_ascii_digit())
+        .collect::<Vec<char>>()
+        .into_iter()
+        .rev()
+        .collect();
+    if digits.is_empty() || digits.len() > 18 {
+        None
+    } else {
+        digits.parse().ok()
+    }
+}
+
+/// Pairs the images of `left/` and `right/` with the `n` pose rows.
+///
+/// Both folders must hold the same number of images (else an error naming both folders
+/// and the counts). Images are paired by natural order of their file names. When every
+/// name carries a number, left and right numbers agree pair by pair and all are pose frame
+/// indices (`0 … n−1`, as vigil writes them), frame `k` is the pair numbered `k` and a
+/// pose row without a pair is a *missing frame* (`None`, skipped by `vista run`);
+/// otherwise there must be exactly one pair per pose row.
+pub fn pair_images(
+    left_dir: &Path,
+    right_dir: &Path,
+    n: usize,
+    poses_path: &Path,
+) -> Result<Vec<Option<(PathBuf, PathBuf)>>, SimError> {
+    let l = list_images(left_dir)?;
+    let r = list_images(right_dir)?;
+    if l.len() != r.len() {
+        return Err(io(
+            left_dir,
+            format!(
+                "{} images in {} but {} in {}: left and right images are paired by sorted file name, so the counts must agree",
+                l.len(),
+                left_dir.display(),
+                r.len(),
+                right_dir.display()
+            ),
+        ));
+    }
+    let nl: Vec<Option<u64>> = l.iter().map(|p| name_number(p)).collect();
+    let nr: Vec<Option<u64>> = r.iter().map(|p| name_number(p)).collect();
+    let keyed = !l.is_empty()
+        && nl.iter().zip(&nr).all(|(a, b)| a.is_some() && a == b)
+        && nl.iter().all(|a| a.is_some_and(|v| (v as usize) < n))
+        && nl.windows(2).all(|w| w[0] != w[1]);
+    if keyed {
+        let mut out = vec![None; n];
+        for ((a, b), k) in l.into_iter().zip(r).zip(nl) {
+            out[k.unwrap_or(0) as usize] = Some((a, b));
+        }
+        return Ok(out);
+    }
+    if l.len() != n {
+        return Err(io(
+            left_dir,
+            format!(
+                "{} image pairs in {} and {}, but {} has {n} pose rows",
+                l.len(),
+                left_dir.display(),
+                right_dir.display(),
+                poses_path.display()
+            ),
+        ));
+    }
+    Ok(l.into_iter().zip(r).map(Some).collect())
+}
+
+/// Where [`Sequence::open_with`] reads from; `None` fields take the folder's defaults.
+#[derive(Clone, Debug, Default)]
+pub struct OpenOptions {
+    /// Calibration file (default `<dir>/calib.toml`).
+    pub calib: Option<PathBuf>,
+    /// Generic truth file (default `<dir>/truth_obstacles.csv` when present, else the
+    /// simulator's `<dir>/truth.json` when present).
+    pub truth: Option<PathBuf>,
+}
+
 /// A sequence folder opened for reading.
 #[derive(Clone, Debug)]
 pub struct Sequence {
     pub dir: PathBuf,
-    /// The calibration as read.
+    /// The calibration as read, and the file it came from.
     pub calibration: Calibration,
+    pub calib_path: PathBuf,
     /// The rectified geometry the pipeline works in.
     pub calib: SimCalib,
     /// `Some` when the pair still has to be rectified.
     pub rectification: Option<Rectification>,
     pub poses: Vec<(f64, CameraPose)>,
+    pub pose_convention: PoseConvention,
+    /// Image pair per frame; `None`: missing (see [`pair_images`]).
+    pub images: Vec<Option<(PathBuf, PathBuf)>>,
+    /// The simulator's ground truth (`truth.json`), when read.
     pub truth: Option<Truth>,
+    /// The obstacles to score against, per frame, and the file they came from.
+    pub ground_truth: Option<Vec<Vec<TruthObstacle>>>,
+    pub truth_path: Option<PathBuf>,
 }
 
 impl Sequence {
     /// Opens `dir`: calibration and poses are required, ground truth optional.
     pub fn open(dir: &Path) -> Result<Self, SimError> {
+        Self::open_with(dir, &OpenOptions::default())
+    }
+
+    /// Opens `dir` with the files `opts` names.
+    pub fn open_with(dir: &Path, opts: &OpenOptions) -> Result<Self, SimError> {
         if !dir.is_dir() {
             return Err(io(dir, "not a sequence folder"));
         }
-        let (calibration, calib, rectification) = read_calib(&dir.join("calib.toml"))?;
-        let poses = read_poses(&dir.join("poses.csv"))?;
+        let calib_path = opts.calib.clone().unwrap_or_else(|| dir.join("calib.toml"));
+        let (calibration, calib, rectification) = read_calib(&calib_path)?;
+        let pp = dir.join("poses.csv");
+        let (poses, pose_convention) = read_poses_with(&pp)?;
+        let images = pair_images(&dir.join("left"), &dir.join("right"), poses.len(), &pp)?;
         let tp = dir.join("truth.json");
-        let truth = if tp.exists() {
+        let mut truth = None;
+        let generic = opts
+            .truth
+            .clone()
+            .or_else(|| Some(dir.join(GENERIC_TRUTH)).filter(|p| p.exists()));
+        let (ground_truth, truth_path) = if let Some(g) = generic {
+            (Some(read_truth_csv(&g, poses.len())?), Some(g))
+        } else if tp.exists() {
             let t = read_truth(&tp)?;
             if t.frames.len() != poses.len() {
                 return Err(SimError::Parse {
@@ -327,17 +916,28 @@ impl Sequence {
                     reason: format!("{} frames, poses.csv has {}", t.frames.len(), poses.len()),
                 });
             }
-            Some(t)
+            let g = t
+                .frames
+                .iter()
+                .map(|f| sim_truth_obstacles(f, &t.objects))
+                .collect();
+            truth = Some(t);
+            (Some(g), Some(tp))
         } else {
-            None
+            (None, None)
         };
         Ok(Self {
             dir: dir.to_path_buf(),
             calibration,
+            calib_path,
             calib,
             rectification,
             poses,
+            pose_convention,
+            images,
             truth,
+            ground_truth,
+            truth_path,
         })
     }
 
@@ -351,12 +951,18 @@ impl Sequence {
 
     /// Loads the stereo pair of frame `k`, checking its size against the calibration.
     pub fn pair(&self, k: usize) -> Result<(Gray8, Gray8), SimError> {
-        let l = Gray8::load(image_path(&self.dir, "left", k))?;
-        let r = Gray8::load(image_path(&self.dir, "right", k))?;
-        for (img, side) in [(&l, "left"), (&r, "right")] {
+        let Some((lp, rp)) = self.images.get(k).cloned().flatten() else {
+            return Err(io(
+                &self.dir,
+                format!("frame {k}: no image pair in left/ and right/ (missing frame)"),
+            ));
+        };
+        let l = Gray8::load(&lp)?;
+        let r = Gray8::load(&rp)?;
+        for (img, p) in [(&l, &lp), (&r, &rp)] {
             if img.width != self.calib.width || img.height != self.calib.height {
                 return Err(SimError::Parse {
-                    path: image_path(&self.dir, side, k),
+                    path: p.clone(),
                     field: "size".into(),
                     reason: format!(
                         "{}x{}, calibration says {}x{}",

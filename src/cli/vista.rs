@@ -6,6 +6,7 @@ use super::Summary;
 use std::path::{Path, PathBuf};
 use vigil::pipeline::vista::{
     disparities_for, run_opened, run_sequence, RunOptions, RunResult, VistaParams,
+    DEFAULT_MIN_RANGE,
 };
 use vigil::vista::sim::sequence::{write_flight, OpenOptions, Sequence};
 use vigil::vista::sim::{Flight, FlightParams, ObstacleKind};
@@ -26,8 +27,8 @@ pub struct VistaRunArgs {
     /// Regions per frame (k of the k-partition).
     #[arg(long)]
     pub k: Option<usize>,
-    /// Disparities searched; default ⌈b·f / r_min⌉ + 4 from the calibration, r_min the
-    /// near end of the collision volume.
+    /// Disparities searched; default max(32, ⌈b·f / r_min⌉ + 4) from the calibration
+    /// (r_min: --min-range).
     #[arg(long)]
     pub disparities: Option<u32>,
     /// Calibration file (stereo TOML or OpenCV YAML); default SEQUENCE/calib.toml.
@@ -40,6 +41,10 @@ pub struct VistaRunArgs {
     /// Collision volume: how far ahead (m).
     #[arg(long)]
     pub collision_range: Option<f64>,
+    /// Nearest range the matcher must still measure, r_min (m, default 8): the default
+    /// disparities are max(32, ⌈b·f / r_min⌉ + 4).
+    #[arg(long)]
+    pub min_range: Option<f64>,
     /// Collision volume: lateral half-width (m).
     #[arg(long)]
     pub collision_half_width: Option<f64>,
@@ -68,16 +73,17 @@ pub fn run(cmd: VistaCmd) -> anyhow::Result<()> {
 
 fn params_for(seq_dir: &Path, k: Option<usize>, nd: Option<u32>) -> anyhow::Result<VistaParams> {
     let seq = Sequence::open(seq_dir)?;
-    Ok(params_with(&seq, k, nd, [None; 4])?.0)
+    Ok(params_with(&seq, k, nd, [None; 5])?.0)
 }
 
 /// Parameters for a sequence; `vol` = collision range, half-width, half-height, tracking
-/// range (each optional). Also says where the disparity count came from.
+/// range, collision near end (each optional). Also says where the disparity count came
+/// from.
 fn params_with(
     seq: &Sequence,
     k: Option<usize>,
     nd: Option<u32>,
-    vol: [Option<f64>; 4],
+    vol: [Option<f64>; 5],
 ) -> anyhow::Result<(VistaParams, &'static str)> {
     let mut p = VistaParams::for_width(seq.calib.width);
     if let Some(k) = k {
@@ -98,6 +104,11 @@ fn params_with(
     if let Some(r) = vol[3] {
         t.s_max = r;
     }
+    let r_min = vol[4].unwrap_or(DEFAULT_MIN_RANGE);
+    anyhow::ensure!(
+        r_min.is_finite() && r_min > 0.0,
+        "--min-range: must be a positive number of metres, got {r_min}"
+    );
     p.obstacles
         .validate()
         .map_err(|e| anyhow::anyhow!("--collision-*/--tracking-range: {e}"))?;
@@ -110,8 +121,7 @@ fn params_with(
         p.sad.num_disp = nd;
         "flag"
     } else {
-        p.sad.num_disp =
-            disparities_for(seq.calib.bf(), p.obstacles.collision.s_min, seq.calib.width);
+        p.sad.num_disp = disparities_for(seq.calib.bf(), r_min, seq.calib.width);
         "calibration"
     };
     Ok((p, from))
@@ -174,6 +184,7 @@ fn vista_run(a: VistaRunArgs) -> anyhow::Result<()> {
             a.collision_half_width,
             a.collision_half_height,
             a.tracking_range,
+            a.min_range,
         ],
     )?;
     let exec = super::open_exec()?;

@@ -325,15 +325,25 @@ pub fn evaluate(
     ))
 }
 
-/// The disparity range that covers the collision volume: `⌈b·f / r_min⌉ + margin`, where
-/// `r_min` is the near end of the collision volume (its `s_min`) and the margin
-/// ([`DISPARITY_MARGIN`]) leaves room for the sub-pixel fit and the L/R check; at least
-/// 16, at most 256 and below the image width.
+/// The disparity range for a calibration: `max(32, ⌈b·f / r_min⌉ + margin)`, where
+/// `r_min` is the nearest range at which an obstacle must still be measured
+/// ([`DEFAULT_MIN_RANGE`] unless given) and the margin ([`DISPARITY_MARGIN`]) leaves room
+/// for the sub-pixel fit and the L/R check; never below the paper's 32, at most 256 and
+/// below the image width.
+///
+/// **[choice]** `r_min` is not the collision volume's near end (2 m): with b·f = 252 m·px
+/// that gives 130 disparities, whose search leaves the left 130 columns of every frame
+/// without disparity and costs 4× the matching time; on vigil's own flights (b·f = 127,
+/// 68 disparities) it turned 100 % within 2·Δr into misses and false alarms (README).
 pub fn disparities_for(bf: f64, r_min: f64, width: usize) -> u32 {
-    let d = (bf / r_min.max(1e-3)).ceil() + DISPARITY_MARGIN as f64;
+    let d = ((bf / r_min.max(1e-3)).ceil() + DISPARITY_MARGIN as f64).max(32.0);
     let hi = 256.min(width.saturating_sub(1)).max(1) as f64;
-    d.clamp(16f64.min(hi), hi) as u32
+    d.min(hi) as u32
 }
+
+/// Default nearest measured range r_min of [`disparities_for`] (m): the end of the
+/// approach, where the UAV must already have turned away.
+pub const DEFAULT_MIN_RANGE: f64 = 8.0;
 
 /// Disparities added above `⌈b·f / r_min⌉` by [`disparities_for`].
 pub const DISPARITY_MARGIN: u32 = 4;

@@ -1,6 +1,8 @@
 //! Helpers shared by the integration tests.
 #![allow(dead_code)]
 
+pub mod flight_indep;
+
 use std::sync::{Arc, OnceLock};
 use vigil::gpu::Gpu;
 

@@ -1015,4 +1015,196 @@ mod tests {
         assert!(e.contains("line 2 column y"), "{e}");
         let _ = std::fs::remove_dir_all(&dir);
     }
+
+    fn tmp(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("vigil_seq_{name}_{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    fn poses() -> Vec<(f64, CameraPose)> {
+        [
+            (0.0, 30.0, -4.0, 7.0),
+            (0.2, 200.0, 3.5, -12.0),
+            (0.4, 359.0, -60.0, 170.0),
+        ]
+        .iter()
+        .map(|&(t, h, p, r)| {
+            (
+                t,
+                CameraPose {
+                    position: [1.0, 2.0 + t, 5.0],
+                    heading_deg: h,
+                    pitch_deg: p,
+                    roll_deg: r,
+                },
+            )
+        })
+        .collect()
+    }
+
+    #[test]
+    fn pose_conventions_round_trip() {
+        let d = tmp("conv");
+        let want = poses();
+        for conv in [
+            PoseConvention::HeadingPitchRoll,
+            PoseConvention::Matrix,
+            PoseConvention::Quaternion,
+        ] {
+            let p = d.join("poses.csv");
+            write_poses_as(&p, &want, conv).unwrap();
+            let (got, c) = read_poses_with(&p).unwrap();
+            assert_eq!(c, conv);
+            for ((t0, a), (t1, b)) in want.iter().zip(&got) {
+                assert_eq!(t0, t1);
+                let (ra, rb) = (a.R_wc(), b.R_wc());
+                assert!((ra - rb).abs().max() < 1e-9, "{conv:?}: {a:?} vs {b:?}");
+                assert_eq!(a.position, b.position);
+            }
+        }
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn pose_errors_name_file_line_and_column() {
+        let d = tmp("poserr");
+        let p = d.join("poses.csv");
+        let err = |text: &str| {
+            std::fs::write(&p, text).unwrap();
+            read_poses(&p).unwrap_err().to_string()
+        };
+        // Mixed conventions.
+        let e = err("t,x,y,z,heading_deg,pitch_deg,roll_deg,qw,qx,qy,qz\n0,0,0,0,0,0,0,1,0,0,0\n");
+        assert!(
+            e.contains("poses.csv") && e.contains("column qw") && e.contains("mixes"),
+            "{e}"
+        );
+        // A matrix that is not orthonormal: the third column is scaled.
+        let e = err("t,x,y,z,r11,r12,r13,r21,r22,r23,r31,r32,r33\n0,0,0,0,1,0,0,0,0,1.2,0,-1,0\n");
+        assert!(
+            e.contains("line 2 columns r13,r23,r33") && e.contains("orthonormal"),
+            "{e}"
+        );
+        // A reflection.
+        let e = err("t,x,y,z,r11,r12,r13,r21,r22,r23,r31,r32,r33\n0,0,0,0,-1,0,0,0,0,1,0,-1,0\n");
+        assert!(e.contains("determinant"), "{e}");
+        // Zero quaternion; a non-unit one is normalised.
+        let e = err("t,x,y,z,qw,qx,qy,qz\n0,0,0,0,0,0,0,0\n");
+        assert!(
+            e.contains("line 2 columns qw,qx,qy,qz") && e.contains("zero"),
+            "{e}"
+        );
+        // Camera looking north, level: R = [right=(1,0,0), down=(0,0,-1), fwd=(0,1,0)];
+        // as a quaternion scaled by 3.
+        std::fs::write(
+            &p,
+            "t,x,y,z,r11,r12,r13,r21,r22,r23,r31,r32,r33\n0,0,0,0,1,0,0,0,0,1,0,-1,0\n",
+        )
+        .unwrap();
+        let m = read_poses(&p).unwrap()[0].1;
+        assert!(
+            m.heading_deg.abs() < 1e-9 && m.pitch_deg.abs() < 1e-9 && m.roll_deg.abs() < 1e-9,
+            "{m:?}"
+        );
+        let s = 3.0 / 2f64.sqrt();
+        std::fs::write(&p, format!("t,x,y,z,qw,qx,qy,qz\n0,0,0,0,{s},{},0,0\n", -s)).unwrap();
+        let q = read_poses(&p).unwrap()[0].1;
+        assert!((q.R_wc() - m.R_wc()).abs().max() < 1e-9, "{q:?}");
+        // No rotation columns at all.
+        let e = err("t,x,y,z\n0,0,0,0\n");
+        assert!(e.contains("no rotation columns"), "{e}");
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn images_pair_by_natural_name_order() {
+        let d = tmp("pairs");
+        let (l, r) = (d.join("left"), d.join("right"));
+        std::fs::create_dir_all(&l).unwrap();
+        std::fs::create_dir_all(&r).unwrap();
+        let img = Gray8::new(4, 4).unwrap();
+        for k in [1, 2, 10] {
+            img.save(l.join(format!("L{k}.png"))).unwrap();
+            img.save(r.join(format!("R_{k}.pgm"))).unwrap();
+        }
+        std::fs::write(l.join("notes.txt"), "not an image").unwrap();
+        let pp = d.join("poses.csv");
+        // Numbers 1, 2, 10 are not all frame indices of 3 poses: paired by order.
+        let p = pair_images(&l, &r, 3, &pp).unwrap();
+        let names: Vec<String> = p
+            .iter()
+            .map(|x| file_name(&x.as_ref().unwrap().0))
+            .collect();
+        assert_eq!(names, ["L1.png", "L2.png", "L10.png"]);
+        // Four poses for three pairs: an error naming the counts.
+        let e = pair_images(&l, &r, 4, &pp).unwrap_err().to_string();
+        assert!(
+            e.contains("3 image pairs") && e.contains("4 pose rows"),
+            "{e}"
+        );
+        // With 11 poses the numbers are frame indices: frames 0 and 3–9 are missing.
+        let p = pair_images(&l, &r, 11, &pp).unwrap();
+        assert_eq!(p.iter().filter(|x| x.is_some()).count(), 3);
+        assert!(p[10].is_some() && p[0].is_none());
+        // Unequal counts: an error naming both folders and both counts.
+        img.save(r.join("R_11.pgm")).unwrap();
+        let e = pair_images(&l, &r, 3, &pp).unwrap_err().to_string();
+        assert!(
+            e.contains("3 images in") && e.contains("but 4 in") && e.contains("right"),
+            "{e}"
+        );
+        assert_eq!(natural_cmp("a9", "a10"), std::cmp::Ordering::Less);
+        assert_eq!(
+            natural_cmp("frame-010", "frame-9"),
+            std::cmp::Ordering::Greater
+        );
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn generic_truth_file() {
+        let d = tmp("truth");
+        let p = d.join(GENERIC_TRUTH);
+        let st = TruthObstacle {
+            id: 1,
+            kind: "mast".into(),
+            centre: [1.0, 2.0, 6.0],
+            size: [0.2, 0.2, 12.0],
+            yaw_deg: 0.0,
+        };
+        let mv = TruthObstacle {
+            id: 2,
+            kind: "sign".into(),
+            centre: [0.0, 30.0, 5.0],
+            size: [1.0, 0.05, 0.8],
+            yaw_deg: 15.0,
+        };
+        write_truth_csv(&p, std::slice::from_ref(&st), &[(1, mv.clone())]).unwrap();
+        let g = read_truth_csv(&p, 3).unwrap();
+        assert_eq!(g[0], vec![st.clone()]);
+        assert_eq!(g[1], vec![st.clone(), mv]);
+        assert_eq!(g[2].len(), 1);
+        let err = |text: &str, frames: usize| {
+            std::fs::write(&p, text).unwrap();
+            read_truth_csv(&p, frames).unwrap_err().to_string()
+        };
+        let h = "id,kind,x,y,z,size_x,size_y,size_z,frame\n";
+        let e = err(&format!("{h}1,pole,0,0,5,0.3,0.3,-10,*\n"), 2);
+        assert!(
+            e.contains("line 2 column size_z") && e.contains("> 0"),
+            "{e}"
+        );
+        let e = err(&format!("{h}1,pole,0,0,5,0.3,0.3,10,7\n"), 2);
+        assert!(e.contains("column frame") && e.contains("2 frames"), "{e}");
+        let e = err(
+            &format!("{h}1,pole,0,0,5,0.3,0.3,10,*\n1,pole,0,0,5,0.3,0.3,10,1\n"),
+            2,
+        );
+        assert!(e.contains("line 3 column id"), "{e}");
+        let e = err("id,kind,x,y,z\n", 2);
+        assert!(e.contains("column size_x"), "{e}");
+        let _ = std::fs::remove_dir_all(&d);
+    }
 }

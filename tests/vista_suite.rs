@@ -1,0 +1,576 @@
+//! VISTA acceptance suite on flights from the independent renderer
+//! (`tests/common/flight_indep.rs`), run through `vigil vista run`'s library path with its
+//! defaults (disparities from the calibration), scored by `vigil::vista::eval` against the
+//! generic truth file.
+//!
+//! `cargo test` runs a small fixed subset (3 flights). `VIGIL_FULL_SUITE=1` runs all 48
+//! flights plus vigil's own five simulated flights and checks every acceptance target;
+//! `VIGIL_SUITE_FLIGHTS=a,b,…` picks flights by index; `VIGIL_SUITE_HALF=tuning|held_out`
+//! one half. The report (per flight and distributions) is printed and written as JSON to
+//! `$TMPDIR/vigil_vista_suite/report.json`.
+
+mod common;
+
+use common::flight_indep::{self, FlightSpec, Kind, Scene};
+use std::path::{Path, PathBuf};
+use vigil::gpu::Exec;
+use vigil::pipeline::vista::{
+    disparities_for, run_opened, RunOptions, RunResult, VistaParams, DEFAULT_MIN_RANGE,
+};
+use vigil::vista::eval::median_and_p10;
+use vigil::vista::sim::sequence::Sequence;
+
+/// The parameters `vigil vista run` uses by default for a sequence.
+fn cli_defaults(seq: &Sequence) -> VistaParams {
+    let mut p = VistaParams::for_width(seq.calib.width);
+    p.sad.num_disp = disparities_for(seq.calib.bf(), DEFAULT_MIN_RANGE, seq.calib.width);
+    p
+}
+
+#[derive(Debug, Clone, serde::Serialize)]
+struct FlightResult {
+    name: String,
+    kind: String,
+    held_out: bool,
+    frames: usize,
+    bf: f64,
+    disparities: u32,
+    offset_lateral_m: f64,
+    offset_vertical_m: f64,
+    obstacles: usize,
+    background: String,
+    poses: String,
+    target_frames: usize,
+    first_detection_range_m: f64,
+    /// Primary obstacle's first correct detection range (0 = never).
+    primary_first_m: f64,
+    within: usize,
+    after_first: usize,
+    within_fraction: f64,
+    false_alarms: usize,
+    wrong_nearest: usize,
+    ms_per_frame: f64,
+    render_s: f64,
+}
+
+fn root() -> PathBuf {
+    std::env::temp_dir().join("vigil_vista_suite")
+}
+
+/// The GPU (lavapipe in CI) when there is one, else the CPU reference kernels.
+fn exec() -> Exec {
+    common::gpu().map_or(Exec::Cpu, Exec::Gpu)
+}
+
+fn run_one(spec: &FlightSpec, exec: &Exec, max: Option<usize>) -> FlightResult {
+    let scene = Scene::new(spec);
+    let dir = root().join(&spec.name);
+    let w = flight_indep::write_flight(&scene, &dir, max);
+    let seq = Sequence::open(&dir).unwrap_or_else(|e| panic!("{}: {e}", spec.name));
+    assert_eq!(seq.len(), w.frames);
+    let params = cli_defaults(&seq);
+    let opts = RunOptions {
+        panel_every: 0,
+        max_frames: None,
+    };
+    let r: RunResult = run_opened(exec, &seq, &dir.join("out"), &params, &opts, |_, _| {})
+        .unwrap_or_else(|e| panic!("{}: {e}", spec.name));
+    assert!(
+        r.skipped.is_empty(),
+        "{}: skipped {:?}",
+        spec.name,
+        r.skipped
+    );
+    let sc = r.score.clone().expect("the flight has a truth file");
+    let primary = sc
+        .detections
+        .iter()
+        .find(|d| d.id == 1)
+        .map_or(0.0, |d| d.range);
+    let res = FlightResult {
+        name: spec.name.clone(),
+        kind: spec.kind.name().into(),
+        held_out: spec.held_out,
+        frames: r.frames,
+        bf: seq.calib.bf(),
+        disparities: r.disparities,
+        offset_lateral_m: scene.offset.0,
+        offset_vertical_m: scene.offset.1,
+        obstacles: scene.obstacles,
+        background: format!("{:?}", scene.background),
+        poses: w.poses.into(),
+        target_frames: sc.target_frames,
+        first_detection_range_m: sc.first_detection_range,
+        primary_first_m: primary,
+        within: sc.within_bound,
+        after_first: sc.after_first,
+        within_fraction: sc.within_fraction(),
+        false_alarms: sc.false_alarms,
+        wrong_nearest: sc.wrong_nearest,
+        ms_per_frame: r.timing.total,
+        render_s: w.render_s,
+    };
+    println!(
+        "{:<10} {:>3}{} fr={:>2} bf={:>5.0} D={:>3} off=({:+.1},{:+.1}) n={} bg={:<9} poses={:<10} tgt={:>2} first={:>5.1} m primary={:>5.1} m within {:>2}/{:<2} ({:>5.1} %) FA={} wrong={} {:.0} ms/frame",
+        res.name,
+        "",
+        if res.held_out { "H" } else { "T" },
+        res.frames,
+        res.bf,
+        res.disparities,
+        res.offset_lateral_m,
+        res.offset_vertical_m,
+        res.obstacles,
+        res.background,
+        res.poses,
+        res.target_frames,
+        res.first_detection_range_m,
+        res.primary_first_m,
+        res.within,
+        res.after_first,
+        100.0 * res.within_fraction,
+        res.false_alarms,
+        res.wrong_nearest,
+        res.ms_per_frame
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+    res
+}
+
+#[derive(Debug, Clone, serde::Serialize)]
+struct Summary {
+    flights: usize,
+    obstacle_flights_scored: usize,
+    within_median: f64,
+    within_p10: f64,
+    sign_first_median_m: f64,
+    pole_first_median_m: f64,
+    first_median_by_kind: Vec<(String, f64, usize)>,
+    free_flights: usize,
+    free_frames: usize,
+    free_false_alarms: usize,
+    target_frames: usize,
+    wrong_nearest: usize,
+    wrong_nearest_fraction: f64,
+    ms_per_frame_median: f64,
+}
+
+fn summarise(rs: &[FlightResult]) -> Summary {
+    let obs: Vec<&FlightResult> = rs
+        .iter()
+        .filter(|r| r.kind != "free" && r.target_frames > 0)
+        .collect();
+    let (within_median, within_p10) =
+        median_and_p10(&obs.iter().map(|r| r.within_fraction).collect::<Vec<_>>());
+    let first = |k: &str| {
+        let v: Vec<f64> = rs
+            .iter()
+            .filter(|r| r.kind == k)
+            .map(|r| r.primary_first_m)
+            .collect();
+        (median_and_p10(&v).0, v.len())
+    };
+    let free: Vec<&FlightResult> = rs.iter().filter(|r| r.kind == "free").collect();
+    let target_frames: usize = rs.iter().map(|r| r.target_frames).sum();
+    let wrong: usize = rs.iter().map(|r| r.wrong_nearest).sum();
+    Summary {
+        flights: rs.len(),
+        obstacle_flights_scored: obs.len(),
+        within_median,
+        within_p10,
+        sign_first_median_m: first("sign").0,
+        pole_first_median_m: first("pole").0,
+        first_median_by_kind: ["sign", "pole", "mast", "tower", "tree", "wall"]
+            .iter()
+            .map(|k| {
+                let (m, n) = first(k);
+                (k.to_string(), m, n)
+            })
+            .filter(|(_, _, n)| *n > 0)
+            .collect(),
+        free_flights: free.len(),
+        free_frames: free.iter().map(|r| r.frames).sum(),
+        free_false_alarms: free.iter().map(|r| r.false_alarms).sum(),
+        target_frames,
+        wrong_nearest: wrong,
+        wrong_nearest_fraction: wrong as f64 / target_frames.max(1) as f64,
+        ms_per_frame_median: median_and_p10(&rs.iter().map(|r| r.ms_per_frame).collect::<Vec<_>>())
+            .0,
+    }
+}
+
+fn print_summary(label: &str, s: &Summary) {
+    println!(
+        "[{label}] {} flights ({} scored obstacle flights): within 2Δr median {:.1} %, worst 10 % {:.1} %; first correct detection median: sign {:.1} m, pole {:.1} m; by kind {:?}; obstacle-free: {} flights, {} frames, {} false alarms; wrong nearest {}/{} target frames ({:.2} %); median {:.0} ms/frame",
+        s.flights,
+        s.obstacle_flights_scored,
+        100.0 * s.within_median,
+        100.0 * s.within_p10,
+        s.sign_first_median_m,
+        s.pole_first_median_m,
+        s.first_median_by_kind,
+        s.free_flights,
+        s.free_frames,
+        s.free_false_alarms,
+        s.wrong_nearest,
+        s.target_frames,
+        100.0 * s.wrong_nearest_fraction,
+        s.ms_per_frame_median
+    );
+}
+
+/// vigil's own simulated flights (as `tests/vista.rs` flies them) written as sequences and
+/// run with `vista run`'s defaults: every frame after the first detection correct and
+/// within 2·Δr.
+fn own_flights(exec: &Exec) -> Vec<(String, f64, usize, usize)> {
+    use vigil::vista::sim::sequence::write_flight;
+    use vigil::vista::sim::{Flight, FlightParams, ObstacleKind};
+    let mut out = Vec::new();
+    for (i, (kind, heading, speed, seed, bright)) in [
+        (ObstacleKind::Sign, 0.0, 4.0, 1, 1.0),
+        (ObstacleKind::Pole, 90.0, 5.0, 2, 0.8),
+        (ObstacleKind::Pole, 180.0, 3.0, 3, 1.1),
+        (ObstacleKind::Sign, 270.0, 6.0, 4, 0.7),
+        (ObstacleKind::Sign, 45.0, 4.5, 5, 0.9),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let frames = 13;
+        let step = (45.0 - 15.24) / (frames - 1) as f64;
+        let p = FlightParams {
+            obstacle: kind,
+            heading_deg: heading,
+            speed,
+            fps: speed / step,
+            start_range: 45.0,
+            frames: Some(frames),
+            seed,
+            brightness: bright,
+            ..FlightParams::default()
+        }
+        .scaled(320, 240);
+        let dir = root().join(format!("own_{i}"));
+        let _ = std::fs::remove_dir_all(&dir);
+        write_flight(&Flight::new(p).unwrap(), &dir, |_| {}).unwrap();
+        let seq = Sequence::open(&dir).unwrap();
+        let params = cli_defaults(&seq);
+        let opts = RunOptions {
+            panel_every: 0,
+            max_frames: None,
+        };
+        let r = run_opened(exec, &seq, &dir.join("out"), &params, &opts, |_, _| {}).unwrap();
+        let sc = r.score.unwrap();
+        println!(
+            "own flight {i} ({}, D={}): first detection {:?}, within {}/{}, false alarms {}",
+            kind.name(),
+            r.disparities,
+            sc.first_detection,
+            sc.within_bound,
+            sc.after_first,
+            sc.false_alarms
+        );
+        out.push((
+            format!("own_{i}_{}", kind.name()),
+            sc.within_fraction(),
+            sc.false_alarms,
+            sc.after_first,
+        ));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+    out
+}
+
+fn write_report(path: &Path, v: &serde_json::Value) {
+    std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+    std::fs::write(path, serde_json::to_string_pretty(v).unwrap()).unwrap();
+    println!("report: {}", path.display());
+}
+
+/// The fixed `cargo test` subset: the first 8 frames (40 m → about 25 m) of a sign flight
+/// and of an obstacle-free flight, both from the tuning half.
+const SUBSET: [usize; 2] = [0, 36];
+
+#[test]
+fn suite_is_randomised_as_specified() {
+    let specs = flight_indep::suite();
+    assert!(specs.iter().filter(|s| s.kind != Kind::Free).count() >= 30);
+    assert!(specs.iter().filter(|s| s.kind == Kind::Free).count() >= 10);
+    let mut free_frames = 0;
+    let mut n_obs = [0usize; 4];
+    let (mut lat, mut vert) = (Vec::new(), Vec::new());
+    let mut bf = Vec::new();
+    for s in &specs {
+        let sc = Scene::new(s);
+        bf.push(sc.f * sc.baseline);
+        if s.kind == Kind::Free {
+            free_frames += sc.frames;
+            continue;
+        }
+        n_obs[sc.obstacles] += 1;
+        lat.push(sc.offset.0);
+        vert.push(sc.offset.1);
+        // The primary obstacle is the first truth box and reaches into the collision
+        // volume (±3 m around the flight line, ±3 m laterally).
+        let t = &sc.truth[0];
+        assert!(
+            t.centre.z - t.size.z / 2.0 <= sc.altitude + 3.0,
+            "{}",
+            s.name
+        );
+        assert!(
+            t.centre.z + t.size.z / 2.0 >= sc.altitude - 3.0,
+            "{}",
+            s.name
+        );
+    }
+    assert!(free_frames >= 200, "{free_frames} obstacle-free frames");
+    assert!(n_obs[1] > 0 && n_obs[2] > 0 && n_obs[3] > 0, "{n_obs:?}");
+    let span = |v: &[f64]| {
+        v.iter().cloned().fold(f64::MIN, f64::max) - v.iter().cloned().fold(f64::MAX, f64::min)
+    };
+    assert!(span(&lat) > 4.0 && span(&vert) > 4.0, "offsets not spread");
+    assert!(span(&bf) > 80.0, "b·f not spread");
+}
+
+#[test]
+fn independent_suite_subset() {
+    let exec = exec();
+    let specs = flight_indep::suite();
+    let rs: Vec<FlightResult> = SUBSET
+        .iter()
+        .map(|&i| run_one(&specs[i], &exec, Some(8)))
+        .collect();
+    let s = summarise(&rs);
+    print_summary("subset", &s);
+    write_report(
+        &root().join("report_subset.json"),
+        &serde_json::json!({"flights": rs, "summary": s}),
+    );
+    // The disparity range follows the calibration: max(32, ⌈b·f / 8 m⌉ + 4).
+    for r in &rs {
+        assert_eq!(
+            r.disparities,
+            ((r.bf / 8.0).ceil() as u32 + 4).max(32),
+            "{}",
+            r.name
+        );
+    }
+    // Targets the subset meets today (the full suite checks every acceptance target).
+    let free = rs.iter().find(|r| r.kind == "free").unwrap();
+    assert_eq!(free.false_alarms, 0, "{free:?}");
+    assert_eq!(free.frames, 8);
+    // The sign is first found correctly before 30 m (its within fraction and wrong nearest
+    // obstacles are printed above; the full suite checks those targets).
+    let sign = rs.iter().find(|r| r.kind == "sign").unwrap();
+    assert!(sign.first_detection_range_m >= 30.0, "{sign:?}");
+    assert!(sign.after_first > 0 && sign.target_frames == 8, "{sign:?}");
+}
+
+#[test]
+fn full_suite() {
+    if std::env::var("VIGIL_FULL_SUITE")
+        .map(|v| v != "1")
+        .unwrap_or(true)
+    {
+        println!("set VIGIL_FULL_SUITE=1 to run the full suite");
+        return;
+    }
+    let exec = exec();
+    let specs = flight_indep::suite();
+    let pick: Option<Vec<usize>> = std::env::var("VIGIL_SUITE_FLIGHTS")
+        .ok()
+        .map(|v| v.split(',').filter_map(|x| x.trim().parse().ok()).collect());
+    let half = std::env::var("VIGIL_SUITE_HALF").ok();
+    // VIGIL_SUITE_FLIGHTS runs the listed flights in the listed order.
+    let chosen: Vec<&FlightSpec> = match &pick {
+        Some(p) => p.iter().filter_map(|&i| specs.get(i)).collect::<Vec<_>>(),
+        None => specs.iter().collect::<Vec<_>>(),
+    }
+    .into_iter()
+    .filter(|s| match half.as_deref() {
+        Some("tuning") => !s.held_out,
+        Some("held_out") => s.held_out,
+        _ => true,
+    })
+    .collect();
+    let own = if half.is_none() {
+        own_flights(&exec)
+    } else {
+        Vec::new()
+    };
+    let rs: Vec<FlightResult> = chosen.iter().map(|s| run_one(s, &exec, None)).collect();
+    let all = summarise(&rs);
+    let tuning: Vec<FlightResult> = rs.iter().filter(|r| !r.held_out).cloned().collect();
+    let held: Vec<FlightResult> = rs.iter().filter(|r| r.held_out).cloned().collect();
+    let (st, sh) = (summarise(&tuning), summarise(&held));
+    print_summary("tuning half", &st);
+    print_summary("held-out half", &sh);
+    print_summary("all", &all);
+    write_report(
+        &root().join("report.json"),
+        &serde_json::json!({"flights": rs, "summary": all, "tuning": st, "held_out": sh, "own": own}),
+    );
+    let mut missed = Vec::new();
+    let mut check = |name: &str, ok: bool, v: String| {
+        println!("target {name}: {v} {}", if ok { "met" } else { "MISSED" });
+        if !ok {
+            missed.push(format!("{name}: {v}"));
+        }
+    };
+    check(
+        "within median >= 90 %",
+        all.within_median >= 0.9,
+        format!("{:.1} %", 100.0 * all.within_median),
+    );
+    check(
+        "within worst 10 % >= 80 %",
+        all.within_p10 >= 0.8,
+        format!("{:.1} %", 100.0 * all.within_p10),
+    );
+    check(
+        "sign first detection median >= 30 m",
+        all.sign_first_median_m >= 30.0,
+        format!("{:.1} m", all.sign_first_median_m),
+    );
+    check(
+        "pole first detection median >= 25 m",
+        all.pole_first_median_m >= 25.0,
+        format!("{:.1} m", all.pole_first_median_m),
+    );
+    check(
+        "0 false alarms on obstacle-free flights",
+        all.free_false_alarms == 0,
+        format!("{} in {} frames", all.free_false_alarms, all.free_frames),
+    );
+    check(
+        "wrong nearest <= 2 % of frames",
+        all.wrong_nearest_fraction <= 0.02,
+        format!("{:.2} %", 100.0 * all.wrong_nearest_fraction),
+    );
+    for (name, wf, fa, after) in &own {
+        check(
+            &format!("{name} 100 %"),
+            *wf == 1.0 && *fa == 0 && *after > 0,
+            format!("within {:.0} %, {fa} false alarms", 100.0 * wf),
+        );
+    }
+    assert!(missed.is_empty(), "acceptance targets missed: {missed:#?}");
+}
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let p = e.unwrap().path();
+        let q = to.join(p.file_name().unwrap());
+        if p.is_dir() {
+            copy_dir(&p, &q);
+        } else {
+            std::fs::copy(&p, &q).unwrap();
+        }
+    }
+}
+
+/// `vigil vista run` on the bundled flight with a corrupt and a resized frame, the
+/// calibration elsewhere (`--calib`), a generic truth file (`--truth`): the bad frames are
+/// skipped and named, everything else is written, the exit status is 1; the summary says
+/// which disparity count was used and why.
+#[test]
+fn vista_run_skips_bad_frames_and_reports_inputs() {
+    let src = common::asset("vista/flight_sign");
+    let d = root().join(format!("badframes_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    let seq = d.join("seq");
+    copy_dir(&src, &seq);
+    // The calibration moves out of the folder.
+    std::fs::rename(seq.join("calib.toml"), d.join("cam.toml")).unwrap();
+    // The simulator truth is replaced by a generic truth file.
+    let t = vigil::vista::sim::sequence::read_truth(&seq.join("truth.json")).unwrap();
+    let obs = vigil::vista::sim::sequence::sim_truth_obstacles(&t.frames[0], &t.objects);
+    std::fs::remove_file(seq.join("truth.json")).unwrap();
+    vigil::vista::sim::sequence::write_truth_csv(&d.join("truth.csv"), &obs, &[]).unwrap();
+    // Frame 2: corrupt; frame 3: resized.
+    std::fs::write(seq.join("left/000002.png"), b"\x89PNG garbage").unwrap();
+    let small = vigil::image::Gray8::new(100, 80).unwrap();
+    small.save(seq.join("right/000003.png")).unwrap();
+    let out = d.join("out");
+    let json = d.join("summary.json");
+    let st = std::process::Command::new(env!("CARGO_BIN_EXE_vigil"))
+        .args(["vista", "run"])
+        .arg(&seq)
+        .arg("--out")
+        .arg(&out)
+        .arg("--calib")
+        .arg(d.join("cam.toml"))
+        .arg("--truth")
+        .arg(d.join("truth.csv"))
+        .arg("--json")
+        .arg(&json)
+        .env("VIGIL_FORCE_CPU", "1")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&st.stderr);
+    assert_eq!(st.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("2 of 5 frames skipped"), "{stderr}");
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(s["skipped"], serde_json::json!([2, 3]), "{s}");
+    assert_eq!(s["skipped_frames"], 2);
+    let reasons = s["skipped_reasons"].to_string();
+    assert!(
+        reasons.contains("000002.png") && reasons.contains("000003.png"),
+        "{reasons}"
+    );
+    // b·f = 127 m·px, r_min = 8 m: ⌈15.9⌉ + 4 = 20, raised to 32.
+    assert_eq!(s["disparities"], 32, "{s}");
+    assert_eq!(s["disparities_from"], "calibration");
+    assert!(s["truth"].as_str().unwrap().ends_with("truth.csv"));
+    assert_eq!(s["frames"], 5);
+    // Everything else is written: 3 frames of obstacles, 5 rows of frames.csv and eval.csv.
+    let frames = std::fs::read_to_string(out.join("frames.csv")).unwrap();
+    assert_eq!(frames.lines().count(), 6);
+    assert!(frames.lines().nth(3).unwrap().ends_with(",1"));
+    let eval = std::fs::read_to_string(out.join("eval.csv")).unwrap();
+    assert_eq!(eval.lines().count(), 6);
+    for f in ["obstacles.csv", "eval.png", "fig7_000004.png"] {
+        assert!(out.join(f).exists(), "{f} missing");
+    }
+    // --disparities overrides, and the summary says so.
+    std::fs::copy(src.join("left/000002.png"), seq.join("left/000002.png")).unwrap();
+    std::fs::copy(src.join("right/000003.png"), seq.join("right/000003.png")).unwrap();
+    let st = std::process::Command::new(env!("CARGO_BIN_EXE_vigil"))
+        .args(["vista", "run"])
+        .arg(&seq)
+        .arg("--out")
+        .arg(d.join("out2"))
+        .arg("--calib")
+        .arg(d.join("cam.toml"))
+        .args(["--disparities", "40", "--panel-every", "0", "--json"])
+        .arg(&json)
+        .env("VIGIL_FORCE_CPU", "1")
+        .output()
+        .unwrap();
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(
+        (s["disparities"].clone(), s["disparities_from"].clone()),
+        (40.into(), "flag".into())
+    );
+    assert_eq!(s["skipped_frames"], 0);
+    // Without --calib the folder has no calib.toml: an error naming it.
+    let st = std::process::Command::new(env!("CARGO_BIN_EXE_vigil"))
+        .args(["vista", "run"])
+        .arg(&seq)
+        .arg("--out")
+        .arg(d.join("out3"))
+        .output()
+        .unwrap();
+    assert_eq!(st.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&st.stderr).contains("calib.toml"));
+    let _ = std::fs::remove_dir_all(&d);
+}

@@ -320,7 +320,7 @@ pub fn evaluate(
         truth.t,
         &truth.pose,
         &obs,
-        nearest,
+        nearest.map(|o| o.position),
         &ctx,
     ))
 }
@@ -712,7 +712,14 @@ pub fn run_opened(
             alarms += 1;
         }
         if let Some(g) = &seq.ground_truth {
-            rows.push(evaluate_frame(k, t, &pose, &g[k], fo.nearest(), &ctx));
+            rows.push(evaluate_frame(
+                k,
+                t,
+                &pose,
+                &g[k],
+                fo.nearest().map(|o| o.position),
+                &ctx,
+            ));
         }
         if opts.panel_every > 0 && (k % opts.panel_every == 0 || k + 1 == n) {
             if let Some(tables) = pipe.tables() {

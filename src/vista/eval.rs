@@ -28,7 +28,6 @@
 //!   whose target is visible but undetected counts as not within).
 
 use crate::vista::obstacles::{CameraPose, StereoGeometry, Volume};
-use crate::vista::tracker::ObstacleReport;
 use nalgebra::Vector3;
 
 /// One ground-truth obstacle in the inertial frame.
@@ -202,13 +201,14 @@ pub struct EvalRow {
     pub false_alarm: bool,
 }
 
-/// Scores the nearest collision obstacle of one frame against the frame's truth.
+/// Scores the nearest collision obstacle of one frame (its centre, world frame; `None`:
+/// none reported) against the frame's truth.
 pub fn evaluate_frame(
     frame: usize,
     t: f64,
     pose: &CameraPose,
     obstacles: &[TruthObstacle],
-    nearest: Option<&ObstacleReport>,
+    nearest: Option<[f64; 3]>,
     ctx: &EvalContext,
 ) -> EvalRow {
     let seen = seen(obstacles, pose, ctx);
@@ -216,7 +216,7 @@ pub fn evaluate_frame(
         .iter()
         .filter(|o| o.collision)
         .min_by(|a, b| a.range.total_cmp(&b.range));
-    let matched = nearest.and_then(|o| match_obstacle(&seen, &o.position, pose, &ctx.geo));
+    let matched = nearest.and_then(|p| match_obstacle(&seen, &p, pose, &ctx.geo));
     let is_target = match (target, matched) {
         (Some(a), Some(b)) => a.id == b.id,
         _ => false,
@@ -226,9 +226,7 @@ pub fn evaluate_frame(
         None => (f64::NAN, f64::NAN),
     };
     let error = match (target, nearest) {
-        (Some(o), Some(n)) if is_target => {
-            (Vector3::from(o.centre) - Vector3::from(n.position)).norm()
-        }
+        (Some(o), Some(n)) if is_target => (Vector3::from(o.centre) - Vector3::from(n)).norm(),
         _ => f64::NAN,
     };
     EvalRow {
@@ -425,20 +423,6 @@ mod tests {
         }
     }
 
-    fn report(p: [f64; 3]) -> ObstacleReport {
-        ObstacleReport {
-            id: 0,
-            position: p,
-            axes: [0.5, 0.4, 0.3],
-            cov: [[0.0; 3]; 3],
-            range: 0.0,
-            confidence: 1.0,
-            collision: true,
-            nearest: true,
-            measured: true,
-        }
-    }
-
     fn row(frame: usize, target: bool, detected: bool, ok: bool, e: f64, b: f64) -> EvalRow {
         EvalRow {
             frame,
@@ -470,47 +454,19 @@ mod tests {
         let c = ctx();
         // Reported on the mast, 2.06 m from the sign's centre, under 2Δr(20 m) = 3.17 m:
         // close, but the wrong obstacle: not within, a false alarm.
-        let r = evaluate_frame(
-            0,
-            0.0,
-            &pose(0.0),
-            &obs,
-            Some(&report([2.0, 20.5, 5.5])),
-            &c,
-        );
+        let r = evaluate_frame(0, 0.0, &pose(0.0), &obs, Some([2.0, 20.5, 5.5]), &c);
         assert_eq!(r.target, Some(1));
         assert_eq!(r.matched, Some(2));
         assert!(!r.is_target && !r.within && r.false_alarm, "{r:?}");
         // On the sign, 0.5 m short: correct and within.
-        let r = evaluate_frame(
-            0,
-            0.0,
-            &pose(0.0),
-            &obs,
-            Some(&report([0.0, 19.5, 5.5])),
-            &c,
-        );
+        let r = evaluate_frame(0, 0.0, &pose(0.0), &obs, Some([0.0, 19.5, 5.5]), &c);
         assert!(r.is_target && r.within && !r.false_alarm, "{r:?}");
         assert!((r.error - 0.5).abs() < 1e-9);
         // On the sign but 4 m off in range: correct, not within.
-        let r = evaluate_frame(
-            0,
-            0.0,
-            &pose(0.0),
-            &obs,
-            Some(&report([0.0, 16.0, 5.5])),
-            &c,
-        );
+        let r = evaluate_frame(0, 0.0, &pose(0.0), &obs, Some([0.0, 16.0, 5.5]), &c);
         assert!(r.is_target && !r.within && !r.false_alarm, "{r:?}");
         // On empty sky: a false alarm.
-        let r = evaluate_frame(
-            0,
-            0.0,
-            &pose(0.0),
-            &obs,
-            Some(&report([-5.0, 20.0, 8.0])),
-            &c,
-        );
+        let r = evaluate_frame(0, 0.0, &pose(0.0), &obs, Some([-5.0, 20.0, 8.0]), &c);
         assert!(r.matched.is_none() && r.false_alarm);
         // Nothing reported: no alarm, not within.
         let r = evaluate_frame(0, 0.0, &pose(0.0), &obs, None, &c);

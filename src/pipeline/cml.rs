@@ -18,6 +18,7 @@
 use crate::draw::{self, palette, Axes, Canvas, BLACK, BLUE, GRAY, GREEN, RED, WHITE};
 use crate::frontend::{FrontEndOutput, FrontEndParams};
 use crate::image::Gray8;
+use crate::slam::health::{self, HealthFrame, HealthParams, HealthReport, HealthState};
 use crate::slam::{
     FieldOfView, MapParams, MeasurementNoise, Observation, ObservationFrame, Odometry, SlamError,
     StochasticMap, TargetId,
@@ -120,9 +121,20 @@ pub struct CmlParams {
     /// Field of view for observation-CSV runs (frames from images use their geometry).
     pub fov: Option<FieldOfView>,
     /// Margins (bearing rad, range m) by which a frame's sector is shrunk for the
-    /// associator's "expected to be detected" test: blobs cut by the image border are
-    /// dropped, so targets at the sector edge are not counted as misses (and not deleted).
+    /// associator's "expected to be detected" test (the sensor model): a target at the
+    /// sector edge is not counted as missed (and not deleted). The field of view does not
+    /// limit which targets a return may be associated with.
     pub fov_margin: [f64; 2],
+    /// Blobs cut by the sector border are kept as *truncated* detections: position-only,
+    /// with `R` inflated by `truncated_noise ×` the blob's spatial covariance.
+    pub keep_truncated: bool,
+    pub truncated_noise: f64,
+    /// Expected clutter and new-target returns per frame; when set they give `β_FT`, `β_NT`
+    /// over the area of the field of view (`β = λ / V`), else the densities of `tracker`.
+    pub clutter_per_frame: Option<f64>,
+    pub new_targets_per_frame: Option<f64>,
+    /// Thresholds of the health monitor.
+    pub health: HealthParams,
 }
 
 impl Default for CmlParams {
@@ -130,7 +142,7 @@ impl Default for CmlParams {
         Self {
             frontend: FrontEndParams::default(),
             blobs: BlobOptions {
-                drop_border: true,
+                drop_border: false,
                 min_area: 3,
             },
             tracker: TrackerParams::default(),
@@ -143,54 +155,86 @@ impl Default for CmlParams {
             truth_gate: 0.3,
             innovation_target: None,
             fov: None,
-            fov_margin: [6f64.to_radians(), 0.3],
+            fov_margin: [2f64.to_radians(), 0.2],
+            keep_truncated: true,
+            truncated_noise: 4.0,
+            clutter_per_frame: None,
+            new_targets_per_frame: None,
+            health: HealthParams::default(),
         }
     }
 }
 
 impl CmlParams {
     /// Applies a sequence's recommended settings (front-end levels, noise, initial state);
-    /// `Err` names the field that does not parse.
+    /// every value is checked, and `Err` names the key and the value.
     pub fn apply_settings(&mut self, s: &SequenceSettings) -> Result<(), String> {
+        fn pos(v: f64, k: &str) -> Result<f64, String> {
+            if v.is_finite() && v > 0.0 {
+                Ok(v)
+            } else {
+                Err(format!("{k} = {v}: must be a finite number > 0"))
+            }
+        }
+        fn nonneg(v: f64, k: &str) -> Result<f64, String> {
+            if v.is_finite() && v >= 0.0 {
+                Ok(v)
+            } else {
+                Err(format!("{k} = {v}: must be a finite number ≥ 0"))
+            }
+        }
         if let Some(m) = s.median {
             self.frontend.median = m;
         }
         if let Some(l) = &s.low {
             self.frontend.low =
-                crate::frontend::Level::parse(l).map_err(|e| format!("low: {e}"))?;
+                crate::frontend::Level::parse(l).map_err(|e| format!("low = {l:?}: {e}"))?;
         }
         if let Some(h) = &s.high {
             self.frontend.high =
-                crate::frontend::Level::parse(h).map_err(|e| format!("high: {e}"))?;
+                crate::frontend::Level::parse(h).map_err(|e| format!("high = {h:?}: {e}"))?;
         }
         if let Some(a) = s.min_area {
             self.blobs.min_area = a;
         }
         let n = &mut self.map.noise;
         if let Some(v) = s.sigma_range {
-            n.sigma_range = v;
+            n.sigma_range = pos(v, "sigma_range")?;
         }
         if let Some(v) = s.sigma_bearing {
-            n.sigma_bearing = v;
+            n.sigma_bearing = pos(v, "sigma_bearing")?;
         }
         if let Some(v) = s.sigma_floor {
-            n.sigma_floor = v;
+            n.sigma_floor = nonneg(v, "sigma_floor")?;
         }
         if let Some(v) = s.sigma_size {
-            n.sigma_size = v;
+            n.sigma_size = pos(v, "sigma_size")?;
         }
         if let Some(v) = s.sigma_phi1 {
-            n.sigma_phi1 = v;
+            n.sigma_phi1 = pos(v, "sigma_phi1")?;
         }
         if let Some(v) = s.sigma_acc {
+            for (k, a) in v.iter().enumerate() {
+                nonneg(*a, &format!("sigma_acc[{k}]"))?;
+            }
             self.map.sigma_acc = v;
         }
         if let Some(v) = s.p_d {
-            if v > 0.0 && v < 1.0 {
-                self.tracker.p_d = v;
+            if !(v > 0.0 && v <= 1.0) {
+                return Err(format!("p_d = {v}: must be in (0, 1]"));
             }
+            self.tracker.p_d = v;
+        }
+        if let Some(v) = s.clutter_per_frame {
+            // the stated clutter rate of the sensor; 0 is kept as a small positive rate
+            self.clutter_per_frame = Some(nonneg(v, "clutter_per_frame")?.max(0.05));
         }
         if let Some(v) = s.v0 {
+            for (k, a) in v.iter().enumerate() {
+                if !a.is_finite() {
+                    return Err(format!("v0[{k}] = {a}: must be finite"));
+                }
+            }
             // Pose defines the map frame; the velocity is left to the filter (prior 0 ± σ).
             self.v0[..3].copy_from_slice(&v[..3]);
         }
@@ -198,11 +242,332 @@ impl CmlParams {
             if v.iter().all(|x| x.is_finite() && *x > 0.0) {
                 self.v0_sigma = v;
             } else {
-                return Err(format!("v0_sigma: {v:?} must be finite and > 0"));
+                return Err(format!("v0_sigma = {v:?}: must be finite and > 0"));
             }
         }
         Ok(())
     }
+
+    /// Applies a `[tracker]` / `[sensor]` / `[health]` configuration; `Err` names the
+    /// table, the key and the value.
+    pub fn apply_config(&mut self, c: &CmlConfig) -> Result<(), String> {
+        if let Some(t) = &c.tracker {
+            t.apply(self).map_err(|e| format!("[tracker] {e}"))?;
+        }
+        if let Some(f) = &c.sensor {
+            f.apply(self).map_err(|e| format!("[sensor] {e}"))?;
+        }
+        if let Some(h) = &c.health {
+            h.validate().map_err(|e| format!("[health] {e}"))?;
+            self.health = *h;
+        }
+        Ok(())
+    }
+
+    /// Checks the whole parameter set (after every source was applied); `Err` names the key.
+    pub fn validate(&self) -> Result<(), String> {
+        self.tracker
+            .validate()
+            .map_err(|e| format!("tracker: {e}"))?;
+        let n = &self.map.noise;
+        for (v, k) in [
+            (n.sigma_range, "sigma_range"),
+            (n.sigma_bearing, "sigma_bearing"),
+            (n.sigma_size, "sigma_size"),
+            (n.sigma_phi1, "sigma_phi1"),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("{k} = {v}: must be a finite number > 0"));
+            }
+        }
+        for (v, k) in [
+            (self.fov_margin[0], "margin_deg"),
+            (self.fov_margin[1], "margin_range"),
+            (self.truncated_noise, "truncated_noise"),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("{k} = {v}: must be a finite number ≥ 0"));
+            }
+        }
+        for (v, k) in [
+            (self.clutter_per_frame, "clutter_per_frame"),
+            (self.new_targets_per_frame, "new_targets_per_frame"),
+        ] {
+            if let Some(v) = v {
+                if !(v.is_finite() && v > 0.0) {
+                    return Err(format!("{k} = {v}: must be a finite number > 0"));
+                }
+            }
+        }
+        if let Some(f) = &self.fov {
+            check_fov(f)?;
+        }
+        self.health.validate()
+    }
+
+    /// `tracker` with the densities resolved from the per-frame counts over the area of
+    /// `fov` (when counts were given).
+    pub fn resolved_tracker(&self, fov: Option<&FieldOfView>) -> TrackerParams {
+        let mut t = self.tracker;
+        if let Some(v) = fov.map(|f| f.area()).filter(|a| *a > 0.0 && a.is_finite()) {
+            if let Some(c) = self.clutter_per_frame {
+                t.beta_ft = c / v;
+            }
+            if let Some(c) = self.new_targets_per_frame {
+                t.beta_nt = c / v;
+            }
+        }
+        t
+    }
+}
+
+fn check_fov(f: &FieldOfView) -> Result<(), String> {
+    if !(f.range_min.is_finite() && f.range_min >= 0.0) {
+        return Err(format!("range_min = {}: must be ≥ 0", f.range_min));
+    }
+    if !(f.range_max.is_finite() && f.range_max > f.range_min) {
+        return Err(format!(
+            "range_max = {}: must be finite and > range_min = {}",
+            f.range_max, f.range_min
+        ));
+    }
+    if !(f.half_span > 0.0 && f.half_span <= std::f64::consts::PI) {
+        return Err(format!(
+            "span_deg = {}: must be in (0, 360]",
+            2.0 * f.half_span.to_degrees()
+        ));
+    }
+    Ok(())
+}
+
+/// The `[tracker]` table of a CML configuration (`sequence.toml` or `--config FILE`);
+/// every key optional (README, "Track management").
+#[derive(Clone, Debug, Default, PartialEq, serde::Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrackerConfig {
+    /// Probability of detection of a target in the field of view, (0, 1].
+    pub p_d: Option<f64>,
+    /// Clutter: expected false returns per frame (over the field of view) or a density per
+    /// m² (per m²·feature range with features); give one of the two.
+    pub clutter_per_frame: Option<f64>,
+    pub clutter_density: Option<f64>,
+    /// New targets: expected per frame, or a density (same units as the clutter density).
+    pub new_targets_per_frame: Option<f64>,
+    pub new_target_density: Option<f64>,
+    /// Gate probability (0, 1).
+    pub gate_probability: Option<f64>,
+    /// M-of-N confirmation: `confirm_m` detections within the first `confirm_n` frames.
+    pub confirm_m: Option<usize>,
+    pub confirm_n: Option<usize>,
+    /// Deletion: consecutive in-view misses of a confirmed target (0 = never).
+    pub delete_misses: Option<usize>,
+    /// N-scan window (0 = decide at once) and K hypotheses per cluster.
+    pub n_scan: Option<usize>,
+    pub max_hypotheses: Option<usize>,
+    /// Use blob size and φ1 in gating and likelihoods.
+    pub use_features: Option<bool>,
+}
+
+impl TrackerConfig {
+    fn apply(&self, p: &mut CmlParams) -> Result<(), String> {
+        let fin = |v: f64, k: &str| -> Result<f64, String> {
+            if v.is_finite() && v > 0.0 {
+                Ok(v)
+            } else {
+                Err(format!("{k} = {v}: must be a finite number > 0"))
+            }
+        };
+        if let Some(v) = self.p_d {
+            if !(v > 0.0 && v <= 1.0) {
+                return Err(format!("p_d = {v}: must be in (0, 1]"));
+            }
+            p.tracker.p_d = v;
+        }
+        if self.clutter_per_frame.is_some() && self.clutter_density.is_some() {
+            return Err("clutter_per_frame and clutter_density: give one of the two".into());
+        }
+        if self.new_targets_per_frame.is_some() && self.new_target_density.is_some() {
+            return Err(
+                "new_targets_per_frame and new_target_density: give one of the two".into(),
+            );
+        }
+        if let Some(v) = self.clutter_per_frame {
+            p.clutter_per_frame = Some(fin(v, "clutter_per_frame")?);
+        }
+        if let Some(v) = self.clutter_density {
+            p.tracker.beta_ft = fin(v, "clutter_density")?;
+            p.clutter_per_frame = None;
+        }
+        if let Some(v) = self.new_targets_per_frame {
+            p.new_targets_per_frame = Some(fin(v, "new_targets_per_frame")?);
+        }
+        if let Some(v) = self.new_target_density {
+            p.tracker.beta_nt = fin(v, "new_target_density")?;
+            p.new_targets_per_frame = None;
+        }
+        if let Some(v) = self.gate_probability {
+            if !(v > 0.0 && v < 1.0) {
+                return Err(format!("gate_probability = {v}: must be in (0, 1)"));
+            }
+            p.tracker.gate_probability = v;
+        }
+        if let Some(v) = self.confirm_m {
+            if v == 0 {
+                return Err("confirm_m = 0: must be ≥ 1".into());
+            }
+            p.tracker.confirm_m = v;
+        }
+        if let Some(v) = self.confirm_n {
+            if v == 0 {
+                return Err("confirm_n = 0: must be ≥ 1".into());
+            }
+            p.tracker.confirm_n = v;
+        }
+        if p.tracker.confirm_m > p.tracker.confirm_n {
+            return Err(format!(
+                "confirm_m = {} > confirm_n = {}: need M ≤ N",
+                p.tracker.confirm_m, p.tracker.confirm_n
+            ));
+        }
+        if let Some(v) = self.delete_misses {
+            p.tracker.delete_misses = v;
+        }
+        if let Some(v) = self.n_scan {
+            p.tracker.n_scan = v;
+        }
+        if let Some(v) = self.max_hypotheses {
+            if v == 0 {
+                return Err("max_hypotheses = 0: must be ≥ 1".into());
+            }
+            p.tracker.max_hypotheses = v;
+        }
+        if let Some(v) = self.use_features {
+            p.use_features = v;
+        }
+        Ok(())
+    }
+}
+
+/// The `[sensor]` table: the sensor model (field of view for the "expected to be detected"
+/// test, and border handling), apart from the association gate.
+#[derive(Clone, Debug, Default, PartialEq, serde::Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct SensorConfig {
+    /// Field of view of `--observations` runs (frames use their own geometry).
+    pub range_min: Option<f64>,
+    pub range_max: Option<f64>,
+    pub span_deg: Option<f64>,
+    /// Margins by which the sector is shrunk for the in-view test.
+    pub margin_deg: Option<f64>,
+    pub margin_range: Option<f64>,
+    /// Keep blobs cut by the sector border as truncated detections, and the factor on the
+    /// blob's spatial covariance added to their `R`.
+    pub keep_truncated: Option<bool>,
+    pub truncated_noise: Option<f64>,
+}
+
+impl SensorConfig {
+    fn apply(&self, p: &mut CmlParams) -> Result<(), String> {
+        let nonneg = |v: f64, k: &str| -> Result<f64, String> {
+            if v.is_finite() && v >= 0.0 {
+                Ok(v)
+            } else {
+                Err(format!("{k} = {v}: must be a finite number ≥ 0"))
+            }
+        };
+        if self.range_min.is_some() || self.range_max.is_some() || self.span_deg.is_some() {
+            let mut f = p.fov.unwrap_or(FieldOfView::sector(0.0, 10.0, 90f64.to_radians()));
+            if let Some(v) = self.range_min {
+                f.range_min = nonneg(v, "range_min")?;
+            }
+            if let Some(v) = self.range_max {
+                f.range_max = v;
+            }
+            if let Some(v) = self.span_deg {
+                if !(v > 0.0 && v <= 360.0) {
+                    return Err(format!("span_deg = {v}: must be in (0, 360]"));
+                }
+                f.half_span = 0.5 * v.to_radians();
+            }
+            check_fov(&f)?;
+            p.fov = Some(f);
+        }
+        if let Some(v) = self.margin_deg {
+            p.fov_margin[0] = nonneg(v, "margin_deg")?.to_radians();
+        }
+        if let Some(v) = self.margin_range {
+            p.fov_margin[1] = nonneg(v, "margin_range")?;
+        }
+        if let Some(v) = self.keep_truncated {
+            p.keep_truncated = v;
+        }
+        if let Some(v) = self.truncated_noise {
+            p.truncated_noise = nonneg(v, "truncated_noise")?;
+        }
+        Ok(())
+    }
+}
+
+/// A CML configuration file: `[tracker]`, `[sensor]` and `[health]` tables (the same tables
+/// may sit in a sequence's `sequence.toml`).
+#[derive(Clone, Debug, Default, PartialEq, serde::Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct CmlConfig {
+    pub tracker: Option<TrackerConfig>,
+    pub sensor: Option<SensorConfig>,
+    pub health: Option<HealthParams>,
+}
+
+impl CmlConfig {
+    /// Parses a configuration; errors name the file, the line and the key.
+    pub fn parse(text: &str, path: &Path) -> Result<Self, CmlError> {
+        toml::from_str(text).map_err(|e| CmlError::Input {
+            path: path.into(),
+            reason: e.to_string().trim().replace('\n', " "),
+        })
+    }
+
+    /// Reads `--config FILE`.
+    pub fn load(path: &Path) -> Result<Self, CmlError> {
+        let text = std::fs::read_to_string(path).map_err(|e| CmlError::Input {
+            path: path.into(),
+            reason: format!("cannot read: {e}"),
+        })?;
+        Self::parse(&text, path)
+    }
+}
+
+/// Reads `dir/sequence.toml` when present: the sequence settings and the `[tracker]`,
+/// `[sensor]`, `[health]` tables; errors name the file and the key.
+pub fn load_sequence_config(
+    dir: &Path,
+) -> Result<(Option<SequenceSettings>, CmlConfig), CmlError> {
+    let p = dir.join(crate::sonar::sim::SEQUENCE_SETTINGS);
+    if !p.exists() {
+        return Ok((None, CmlConfig::default()));
+    }
+    let text = std::fs::read_to_string(&p).map_err(|e| CmlError::Input {
+        path: p.clone(),
+        reason: format!("cannot read: {e}"),
+    })?;
+    let bad = |e: String| CmlError::Input {
+        path: p.clone(),
+        reason: e.trim().replace('\n', " "),
+    };
+    let mut table: toml::Table = toml::from_str(&text).map_err(|e| bad(e.to_string()))?;
+    let mut cfg = toml::Table::new();
+    for k in ["tracker", "sensor", "health"] {
+        if let Some(v) = table.remove(k) {
+            cfg.insert(k.into(), v);
+        }
+    }
+    let settings: SequenceSettings = toml::Value::Table(table)
+        .try_into()
+        .map_err(|e: toml::de::Error| bad(e.to_string()))?;
+    let config: CmlConfig = toml::Value::Table(cfg)
+        .try_into()
+        .map_err(|e: toml::de::Error| bad(e.to_string()))?;
+    Ok((Some(settings), config))
 }
 
 /// Per-stage wall time (s).
@@ -231,10 +596,40 @@ pub struct FrameRecord {
     pub pose_cov: [[f64; 3]; 3],
     pub truth_pose: Option<[f64; 3]>,
     pub pose_nees: Option<f64>,
-    /// Frame follows a gap.
+    /// Frame follows a gap (or a skipped frame).
     pub gap: bool,
     pub hypotheses: usize,
     pub targets: usize,
+    /// Odometry that predicted this frame (observation runs).
+    pub odometry: Option<Odometry>,
+    /// Full vehicle covariance (6×6) after the frame.
+    pub P_vv: Matrix6<f64>,
+    /// Labelled map updates of this frame refused by the gate on replay.
+    pub rejected: usize,
+}
+
+/// A frame that could not be used (corrupt, missing or resized image, front-end failure):
+/// the filter predicts across it as a gap.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SkippedFrame {
+    /// Position in the sequence.
+    pub index: usize,
+    pub path: PathBuf,
+    pub reason: String,
+}
+
+/// Map-level scores against the true targets.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct MapScore {
+    /// True targets with at least 5 true returns, and how many of them have their own map
+    /// target within 0.5 m (one-to-one matching).
+    pub targets_seen5: usize,
+    pub mapped_within_0_5m: usize,
+    /// Map targets matched to no true target within 0.5 m.
+    pub spurious: usize,
+    /// GOSPA (c = 1 m, p = 2, α = 2) of the final map against the true targets with ≥ 2
+    /// true returns.
+    pub gospa: f64,
 }
 
 /// Innovation of one observation against a map target.
@@ -247,9 +642,15 @@ pub struct InnovationRecord {
     /// 1σ of the innovation (√ of S's diagonal).
     pub sigma: [f64; 2],
     pub nis: f64,
+    /// Degrees of freedom of the NIS (2 + features present).
+    pub dof: usize,
 }
 
-/// Association accuracy against ground truth (final, committed labels).
+/// Association accuracy against ground truth (final, committed labels), strict: each true
+/// target is stood for by at most one map target (the one-to-one matching of map targets
+/// to true targets that maximises the returns they share); a return of a true target is
+/// correct iff it went to that map target. Returns that went to a duplicate, to another
+/// target, to clutter or to a track that was never confirmed are wrong.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct AssocScore {
     /// Returns of true targets, and how many got the map target of that true target.
@@ -259,8 +660,11 @@ pub struct AssocScore {
     /// Clutter returns, and how many were not put on a confirmed target.
     pub clutter_returns: usize,
     pub clutter_rejected: usize,
-    /// Map target id → true target index (majority of its returns).
+    /// Map target id → the true target it stands for (one-to-one).
     pub id_to_truth: Vec<(TargetId, usize)>,
+    /// Returns of true targets that went to a map target standing for another true target
+    /// or for none (duplicates).
+    pub to_wrong_target: usize,
 }
 
 /// Everything a run produced.
@@ -276,11 +680,21 @@ pub struct CmlResult {
     pub empty_frames: usize,
     pub truth: Option<Truth>,
     pub score: Option<AssocScore>,
+    /// Map-level scores (with ground truth).
+    pub map_score: Option<MapScore>,
+    /// Health of the run.
+    pub health: HealthReport,
+    /// Frames skipped (corrupt, missing, resized): predicted across as gaps.
+    pub skipped: Vec<SkippedFrame>,
+    /// Labelled map updates refused by the gate: (frame, observation, target, NIS).
+    pub rejected: Vec<(usize, usize, TargetId, f64)>,
     /// Final vehicle-position + mapped-target NEES and its degrees of freedom.
     pub map_nees: Option<(f64, usize)>,
     /// OSPA (c = 1 m, p = 2) of the final map positions against the true targets that had at
     /// least two returns.
     pub ospa: Option<f64>,
+    /// Truncated detections (blobs cut by the sector border) fed to the associator.
+    pub truncated: usize,
     /// Frames kept for plots (index, geometry, image, pose used to place it).
     pub images: Vec<(usize, Geometry, Gray8, [f64; 3])>,
 }
@@ -311,6 +725,8 @@ impl CmlResult {
 
 /// One frame handed to the back end.
 struct FrameInput {
+    /// Observations that are truncated detections (cut by the sector border).
+    truncated: usize,
     t: f64,
     obs: Vec<Observation>,
     truth_labels: Vec<Option<usize>>,
@@ -329,14 +745,22 @@ struct Backend {
     empty: usize,
     /// Tentative track → map target it became.
     confirmed: HashMap<TrackKey, TargetId>,
+    truncated: usize,
+    health: HealthParams,
+    map_params: MapParams,
 }
 
 impl Backend {
-    fn new(p: &CmlParams, truth: Option<Truth>) -> Result<Self, CmlError> {
+    fn new(
+        p: &CmlParams,
+        truth: Option<Truth>,
+        fov: Option<&FieldOfView>,
+    ) -> Result<Self, CmlError> {
+        p.validate().map_err(CmlError::Param)?;
         let x0 = Vector6::from_column_slice(&p.v0);
         let P0 = Matrix6::from_diagonal(&Vector6::from_fn(|i, _| p.v0_sigma[i].powi(2)));
         let map = StochasticMap::new(p.map, x0, P0)?;
-        let mut tp = p.tracker;
+        let mut tp = p.resolved_tracker(fov);
         tp.use_features = p.use_features && tp.use_features;
         tp.validate().map_err(|e| CmlError::Param(e.to_string()))?;
         let assoc: Box<dyn Associator> = match p.associator {
@@ -356,6 +780,9 @@ impl Backend {
             track_s: 0.0,
             empty: 0,
             confirmed: HashMap::new(),
+            truncated: 0,
+            health: p.health,
+            map_params: p.map,
         })
     }
 
@@ -372,6 +799,7 @@ impl Backend {
         if f.obs.is_empty() {
             self.empty += 1;
         }
+        self.truncated += f.truncated;
         let t0 = Instant::now();
         let out = self.assoc.step(&of).map_err(|source| CmlError::Track {
             frame: index,
@@ -390,6 +818,7 @@ impl Backend {
                     nu: [inn.nu_xy[0], inn.nu_xy[1]],
                     sigma: [inn.S_xy[(0, 0)].sqrt(), inn.S_xy[(1, 1)].sqrt()],
                     nis,
+                    dof: inn.dim(),
                 });
             }
         }
@@ -422,6 +851,9 @@ impl Backend {
             gap,
             hypotheses: out.diagnostics.hypotheses,
             targets: map.n_targets(),
+            odometry: f.odometry,
+            P_vv: map.P_vv(),
+            rejected: 0,
         });
         Ok(())
     }
@@ -440,8 +872,59 @@ impl Backend {
         self.committed.sort_by_key(|c| c.frame);
         self.committed.dedup_by_key(|c| c.frame);
         let map = self.assoc.map().clone();
+        // The trajectory reports the committed estimate of each frame (final decisions), so
+        // its last row, the summary and map.json agree whatever the N-scan window.
+        let mut rejected = Vec::new();
+        for c in &self.committed {
+            let Some(f) = self.frames.get_mut(c.frame as usize) else {
+                continue;
+            };
+            f.state = c.vehicle;
+            f.P_vv = c.P_vv;
+            for r in 0..3 {
+                for k in 0..3 {
+                    f.pose_cov[r][k] = c.P_vv[(r, k)];
+                }
+            }
+            f.targets = c.targets;
+            f.rejected = c.rejected.len();
+            f.pose_nees = f.truth_pose.and_then(|tp| {
+                let e = nalgebra::Vector3::new(
+                    c.vehicle[0] - tp[0],
+                    c.vehicle[1] - tp[1],
+                    wrap_pi(c.vehicle[2] - tp[2]),
+                );
+                let P = c.P_vv.fixed_view::<3, 3>(0, 0).into_owned();
+                P.cholesky().map(|ch| e.dot(&ch.solve(&e)))
+            });
+            for r in &c.rejected {
+                rejected.push((c.frame as usize, r.obs, r.target, r.nis));
+            }
+        }
+        let mut per_frame: Vec<Vec<(f64, usize)>> = vec![Vec::new(); n];
+        for i in &self.innovations {
+            if let Some(v) = per_frame.get_mut(i.frame) {
+                v.push((i.nis, i.dof));
+            }
+        }
+        let hf: Vec<HealthFrame> = self
+            .frames
+            .iter()
+            .zip(per_frame)
+            .map(|(f, nis)| HealthFrame {
+                index: f.index,
+                t: f.t,
+                vehicle: f.state,
+                P_vv: f.P_vv,
+                odometry: f.odometry,
+                updates: nis.len(),
+                nis,
+                rejected: f.rejected,
+            })
+            .collect();
+        let health = health::assess(&hf, &self.map_params, &self.health);
         let score = score(&self.frames, &self.committed, &self.confirmed);
-        let (map_nees, ospa) = match (&self.truth, &score) {
+        let (map_nees, ospa, map_score) = match (&self.truth, &score) {
             (Some(t), Some(s)) => {
                 let last = self.frames.last();
                 let nees = last.and_then(|f| f.truth_pose).and_then(|tp| {
@@ -453,7 +936,6 @@ impl Backend {
                     metrics::map_nees(&map, [tp[0], tp[1]], &pairs)
                 });
                 let est: Vec<[f64; 2]> = map.targets().map(|e| [e.x[0], e.x[1]]).collect();
-                // Truth = targets with at least 2 true returns (the others were never seen).
                 let mut seen = vec![0usize; t.targets.len()];
                 for f in &self.frames {
                     for ti in f.truth_labels.iter().flatten() {
@@ -462,6 +944,7 @@ impl Backend {
                         }
                     }
                 }
+                // Truth = targets with at least 2 true returns (the others were never seen).
                 let tru: Vec<[f64; 2]> = t
                     .targets
                     .iter()
@@ -469,9 +952,28 @@ impl Backend {
                     .filter(|(_, &n)| n >= 2)
                     .map(|(tt, _)| [tt.x, tt.y])
                     .collect();
-                (nees, Some(metrics::ospa(&est, &tru, 1.0, 2.0).0))
+                let all: Vec<[f64; 2]> = t.targets.iter().map(|tt| [tt.x, tt.y]).collect();
+                let matched = metrics::match_within(&est, &all, 0.5);
+                let mut ms = MapScore {
+                    gospa: metrics::gospa(&est, &tru, 1.0, 2.0),
+                    spurious: est.len() - matched.iter().filter(|m| m.is_some()).count(),
+                    ..Default::default()
+                };
+                for (ti, &k) in seen.iter().enumerate() {
+                    if k >= 5 {
+                        ms.targets_seen5 += 1;
+                        if matched.contains(&Some(ti)) {
+                            ms.mapped_within_0_5m += 1;
+                        }
+                    }
+                }
+                (
+                    nees,
+                    Some(metrics::ospa(&est, &tru, 1.0, 2.0).0),
+                    Some(ms),
+                )
             }
-            _ => (None, None),
+            _ => (None, None, None),
         };
         let _ = p;
         Ok(CmlResult {
@@ -488,6 +990,11 @@ impl Backend {
             empty_frames: self.empty,
             truth: self.truth,
             score,
+            map_score,
+            health,
+            skipped: Vec::new(),
+            rejected,
+            truncated: self.truncated,
             map_nees,
             ospa,
             images: Vec::new(),
@@ -495,7 +1002,35 @@ impl Backend {
     }
 }
 
-/// Association accuracy from the committed labels (needs per-observation truth labels).
+/// Committed labels of every frame, with confirmed tracks resolved to their map target.
+fn final_labels(
+    frames: &[FrameRecord],
+    committed: &[CommittedFrame],
+    confirmed: &HashMap<TrackKey, TargetId>,
+) -> Vec<Vec<Association>> {
+    let by_frame: HashMap<u64, &CommittedFrame> = committed.iter().map(|c| (c.frame, c)).collect();
+    frames
+        .iter()
+        .map(|f| {
+            by_frame
+                .get(&(f.index as u64))
+                .map(|c| c.labels.clone())
+                .unwrap_or_else(|| f.labels.clone())
+                .into_iter()
+                .map(|l| match l {
+                    Association::NewTarget(k) | Association::Tentative(k) => confirmed
+                        .get(&k)
+                        .map(|&id| Association::Target(id))
+                        .unwrap_or(l),
+                    other => other,
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// Strict association accuracy from the committed labels (needs per-observation truth
+/// labels); see [`AssocScore`].
 ///
 /// A return labelled as the start (or a tentative detection) of a track that was later
 /// confirmed counts as a return of the target that track became: "new target" is the right
@@ -511,47 +1046,51 @@ fn score(
     {
         return None;
     }
-    let by_frame: HashMap<u64, &CommittedFrame> = committed.iter().map(|c| (c.frame, c)).collect();
-    let labels_of = |f: &FrameRecord| -> Vec<Association> {
-        by_frame
-            .get(&(f.index as u64))
-            .map(|c| c.labels.clone())
-            .unwrap_or_else(|| f.labels.clone())
-            .into_iter()
-            .map(|l| match l {
-                Association::NewTarget(k) | Association::Tentative(k) => confirmed
-                    .get(&k)
-                    .map(|&id| Association::Target(id))
-                    .unwrap_or(l),
-                other => other,
-            })
-            .collect()
-    };
-    // Majority vote: map id → true target.
+    let labels = final_labels(frames, committed, confirmed);
     let mut votes: HashMap<(TargetId, usize), usize> = HashMap::new();
-    for f in frames {
-        for (l, t) in labels_of(f).iter().zip(&f.truth_labels) {
+    for (f, ls) in frames.iter().zip(&labels) {
+        for (l, t) in ls.iter().zip(&f.truth_labels) {
             if let (Association::Target(id), Some(ti)) = (l, t) {
                 *votes.entry((*id, *ti)).or_default() += 1;
             }
         }
     }
-    let mut best: HashMap<TargetId, (usize, usize)> = HashMap::new();
-    for (&(id, ti), &n) in &votes {
-        let e = best.entry(id).or_insert((ti, 0));
-        if n > e.1 || (n == e.1 && ti < e.0) {
-            *e = (ti, n);
+    // One-to-one: map targets × true targets, maximising the shared returns.
+    let mut ids: Vec<TargetId> = votes.keys().map(|k| k.0).collect();
+    ids.sort();
+    ids.dedup();
+    let mut tis: Vec<usize> = votes.keys().map(|k| k.1).collect();
+    tis.sort();
+    tis.dedup();
+    let mut rep: HashMap<TargetId, usize> = HashMap::new();
+    if !ids.is_empty() {
+        let (r, c) = (ids.len(), tis.len() + ids.len());
+        let mut C = crate::track::murty::CostMatrix::forbidden(r, c);
+        for (a, id) in ids.iter().enumerate() {
+            for (b, ti) in tis.iter().enumerate() {
+                C.set(a, b, -(votes.get(&(*id, *ti)).copied().unwrap_or(0) as f64));
+            }
+            C.set(a, tis.len() + a, 0.0);
+        }
+        if let Some((_, cols)) = crate::track::murty::hungarian(&C) {
+            for (a, &b) in cols.iter().enumerate() {
+                if b < tis.len() && votes.get(&(ids[a], tis[b])).copied().unwrap_or(0) > 0 {
+                    rep.insert(ids[a], tis[b]);
+                }
+            }
         }
     }
     let mut s = AssocScore::default();
-    for f in frames {
-        for (l, t) in labels_of(f).iter().zip(&f.truth_labels) {
+    for (f, ls) in frames.iter().zip(&labels) {
+        for (l, t) in ls.iter().zip(&f.truth_labels) {
             match t {
                 Some(ti) => {
                     s.true_returns += 1;
                     if let Association::Target(id) = l {
-                        if best.get(id).map(|b| b.0) == Some(*ti) {
+                        if rep.get(id) == Some(ti) {
                             s.correct += 1;
+                        } else {
+                            s.to_wrong_target += 1;
                         }
                     }
                 }
@@ -569,7 +1108,7 @@ fn score(
     } else {
         1.0
     };
-    let mut ids: Vec<(TargetId, usize)> = best.into_iter().map(|(id, (ti, _))| (id, ti)).collect();
+    let mut ids: Vec<(TargetId, usize)> = rep.into_iter().collect();
     ids.sort();
     s.id_to_truth = ids;
     Some(s)
@@ -631,20 +1170,43 @@ pub fn run_sequence<E: std::fmt::Display>(
         .frontend
         .validate()
         .map_err(|e| CmlError::Param(e.to_string()))?;
-    let mut be = Backend::new(params, seq.truth.clone())?;
+    let fov0 = seq.frames.first().map(|(_, m)| fov_of(&m.geometry));
+    let mut be = Backend::new(params, seq.truth.clone(), fov0.as_ref())?;
     let gaps = seq.gaps();
     let mut timing = StageTiming::default();
     let mut images = Vec::new();
+    let mut skipped: Vec<SkippedFrame> = Vec::new();
     let stride = seq.len().div_ceil(200).max(1);
     for i in 0..seq.len() {
         let t0 = Instant::now();
-        let frame = seq.frame(i)?;
+        // A frame that cannot be read, or whose front end fails, is skipped: the next frame
+        // predicts across it as a gap, and the run reports it (exit 1 in the CLI).
+        let frame = match seq.frame(i) {
+            Ok(f) => f,
+            Err(e) => {
+                skipped.push(SkippedFrame {
+                    index: i,
+                    path: seq.frames[i].0.clone(),
+                    reason: e.to_string(),
+                });
+                progress(i);
+                continue;
+            }
+        };
         timing.load += t0.elapsed().as_secs_f64();
         let t1 = Instant::now();
-        let out = fe(&frame.image).map_err(|e| CmlError::FrontEnd {
-            path: frame.path.clone(),
-            reason: e.to_string(),
-        })?;
+        let out = match fe(&frame.image) {
+            Ok(o) => o,
+            Err(e) => {
+                skipped.push(SkippedFrame {
+                    index: i,
+                    path: frame.path.clone(),
+                    reason: format!("front end failed: {e}"),
+                });
+                progress(i);
+                continue;
+            }
+        };
         timing.frontend += t1.elapsed().as_secs_f64();
         let t2 = Instant::now();
         let m = &frame.meta;
@@ -654,7 +1216,11 @@ pub fn run_sequence<E: std::fmt::Display>(
         let v = be.vehicle();
         let mut obs = Vec::with_capacity(blobs.len());
         let mut truth_labels = Vec::with_capacity(blobs.len());
+        let mut truncated = 0;
         for b in &blobs {
+            if b.truncated && !params.keep_truncated {
+                continue;
+            }
             let t_col = m.column_time(b.centroid_px[0]);
             let [mut x, mut y] = b.pos;
             if params.skew && m.scan_duration > 0.0 {
@@ -667,7 +1233,20 @@ pub fn run_sequence<E: std::fmt::Display>(
                 x = xr + cp * dx + sp * dy;
                 y = yr - sp * dx + cp * dy;
             }
-            obs.push(observation(x, y, b.area_m2, b.phi1, params.use_features));
+            if b.truncated {
+                // Cut by the sector border: the centroid is biased towards the inside by up
+                // to the blob's extent, and size / φ1 describe only the visible part.
+                truncated += 1;
+                let mut R = params.map.noise.R(x, y);
+                for r in 0..2 {
+                    for c in 0..2 {
+                        R[(r, c)] += params.truncated_noise * b.cov_m[r][c];
+                    }
+                }
+                obs.push(Observation::xy(x, y).with_R(R));
+            } else {
+                obs.push(observation(x, y, b.area_m2, b.phi1, params.use_features));
+            }
             truth_labels.push(seq.truth.as_ref().and_then(|t| {
                 let pose = t.pose_at(t_col)?;
                 let mut best: Option<(usize, f64)> = None;
@@ -682,28 +1261,38 @@ pub fn run_sequence<E: std::fmt::Display>(
             }));
         }
         timing.features += t2.elapsed().as_secs_f64();
+        let after_skip = skipped.last().is_some_and(|s| s.index + 1 == i);
         be.step(
             FrameInput {
+                truncated,
                 t: t_ref,
                 obs,
                 truth_labels,
                 fov: Some(shrink(fov_of(&g), params.fov_margin)),
                 odometry: None,
             },
-            gaps.contains(&i),
+            gaps.contains(&i) || after_skip,
         )?;
         if i % stride == 0 || i + 1 == seq.len() {
-            let s = be.frames[i].state;
-            images.push((i, g, frame.image, [s[0], s[1], s[2]]));
+            let k = be.frames.len() - 1;
+            let s = be.frames[k].state;
+            images.push((k, g, frame.image, [s[0], s[1], s[2]]));
         }
         progress(i);
     }
     let mut r = be.finish(params)?;
+    // plot poses: the committed estimates of the kept frames
+    for (k, _, _, pose) in &mut images {
+        if let Some(f) = r.frames.get(*k) {
+            *pose = [f.state[0], f.state[1], f.state[2]];
+        }
+    }
     timing.track = r.timing.track;
     timing.total = t_all.elapsed().as_secs_f64();
     r.timing = timing;
     r.gaps = gaps;
     r.images = images;
+    r.skipped = skipped;
     Ok(r)
 }
 
@@ -718,7 +1307,8 @@ pub fn run_observations(
     mut progress: impl FnMut(usize),
 ) -> Result<CmlResult, CmlError> {
     let t_all = Instant::now();
-    let mut be = Backend::new(params, truth)?;
+    let fov0 = frames.first().and_then(|f| f.fov).or(params.fov);
+    let mut be = Backend::new(params, truth, fov0.as_ref())?;
     let mut prev_t: Option<f64> = None;
     let mut dts = Vec::new();
     for (i, f) in frames.iter().enumerate() {
@@ -748,6 +1338,7 @@ pub fn run_observations(
             .unwrap_or_else(|| vec![None; f.observations.len()]);
         be.step(
             FrameInput {
+                truncated: 0,
                 t: f.t,
                 obs: f.observations.clone(),
                 truth_labels: labels,

@@ -15,6 +15,7 @@
 #![allow(non_snake_case)]
 
 pub mod ekf;
+pub mod health;
 
 pub use ekf::{
     wrap_angle, DeadReckoning, Innovation, MapParams, MeasurementNoise, Odometry, StochasticMap,

@@ -11,7 +11,10 @@
 //!   `phi1_px` for a 1 m-per-pixel grid, and independent of range on a polar frame),
 //! - bounding box, mean and maximum intensity.
 //!
-//! Components touching the image border are dropped (their centre of mass is biased).
+//! Components touching the image border (the sector's first/last beam, minimum/maximum
+//! range) are flagged `truncated`: their centre of mass is biased and their size / φ1 only
+//! describe the visible part. [`BlobOptions::drop_border`] drops them; the CML pipeline keeps
+//! them as truncated detections with inflated noise.
 
 use crate::frontend::Component;
 use crate::sonar::frame::Geometry;
@@ -65,6 +68,8 @@ pub struct Blob {
     pub max_intensity: u32,
     /// Inclusive bounding box [min_x, min_y, max_x, max_y] (pixels).
     pub bbox: [u32; 4],
+    /// The component touches the image border (cut by the sector edge).
+    pub truncated: bool,
 }
 
 /// Exact central second moments × n (n·μ20, n·μ02, n·μ11) of binary sums, in i128.
@@ -141,6 +146,7 @@ pub fn blob_of(c: &Component, g: &Geometry) -> Option<Blob> {
         mean_intensity: c.si as f64 / n,
         max_intensity: c.max_i,
         bbox: [c.min_x, c.min_y, c.max_x, c.max_y],
+        truncated: c.touches_border(g.width(), g.height()),
     })
 }
 
@@ -195,12 +201,12 @@ pub fn component_from_pixels(pixels: &[(u32, u32, u8)], width: usize) -> Compone
 }
 
 /// CSV header of [`blob_csv_row`] (documented in the README, "vigil sonar segment").
-pub const BLOB_CSV_HEADER: &str = "id,x_m,y_m,x_bin_m,y_bin_m,range_m,bearing_rad,area_px,area_m2,phi1,phi1_px,mean_intensity,max_intensity,col,row,col_bin,row_bin,bbox_x0,bbox_y0,bbox_x1,bbox_y1,root";
+pub const BLOB_CSV_HEADER: &str = "id,x_m,y_m,x_bin_m,y_bin_m,range_m,bearing_rad,area_px,area_m2,phi1,phi1_px,mean_intensity,max_intensity,col,row,col_bin,row_bin,bbox_x0,bbox_y0,bbox_x1,bbox_y1,root,truncated";
 
 /// One CSV row for a blob, matching [`BLOB_CSV_HEADER`].
 pub fn blob_csv_row(b: &Blob) -> String {
     format!(
-        "{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.5},{},{:.6},{:.6},{:.6},{:.2},{},{:.3},{:.3},{:.3},{:.3},{},{},{},{},{}",
+        "{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.5},{},{:.6},{:.6},{:.6},{:.2},{},{:.3},{:.3},{:.3},{:.3},{},{},{},{},{},{}",
         b.id,
         b.pos[0],
         b.pos[1],
@@ -222,7 +228,8 @@ pub fn blob_csv_row(b: &Blob) -> String {
         b.bbox[1],
         b.bbox[2],
         b.bbox[3],
-        b.root
+        b.root,
+        b.truncated as u8
     )
 }
 
@@ -362,6 +369,12 @@ mod tests {
             },
         );
         assert_eq!(keep.len(), 3);
+        // kept border blobs are flagged truncated, inner ones are not
+        assert_eq!(
+            keep.iter().map(|b| b.truncated).collect::<Vec<_>>(),
+            vec![true, false, true]
+        );
+        assert!(!bs[0].truncated && !bs[1].truncated);
         assert_eq!(
             blob_csv_row(&bs[0]).split(',').count(),
             BLOB_CSV_HEADER.split(',').count()

@@ -98,9 +98,78 @@ pub fn ospa(estimate: &[[f64; 2]], truth: &[[f64; 2]], c: f64, p: f64) -> (f64, 
     )
 }
 
+/// One-to-one matching of `estimate` to `truth` points minimising the summed distance
+/// among pairs closer than `d_max`; per estimate, the truth index it matched (or `None`).
+pub fn match_within(estimate: &[[f64; 2]], truth: &[[f64; 2]], d_max: f64) -> Vec<Option<usize>> {
+    let (m, n) = (estimate.len(), truth.len());
+    if m == 0 {
+        return Vec::new();
+    }
+    // columns: the truths, then one "unmatched" column per estimate (cost d_max)
+    let mut C = CostMatrix::forbidden(m, n + m);
+    for (i, a) in estimate.iter().enumerate() {
+        for (j, b) in truth.iter().enumerate() {
+            let d = (a[0] - b[0]).hypot(a[1] - b[1]);
+            if d < d_max {
+                C.set(i, j, d);
+            }
+        }
+        C.set(i, n + i, d_max);
+    }
+    match hungarian(&C) {
+        Some((_, cols)) => cols
+            .into_iter()
+            .map(|j| if j < n { Some(j) } else { None })
+            .collect(),
+        None => vec![None; m],
+    }
+}
+
+/// GOSPA (Rahmathullah, García-Fernández & Svensson 2017) with `α = 2`, cut-off `c` and
+/// order `p`: `(min over assignments Σ d^p + c^p/2 · (#unassigned))^(1/p)`, not normalised
+/// by the set sizes (so each missed or false target costs `c^p / 2`).
+pub fn gospa(estimate: &[[f64; 2]], truth: &[[f64; 2]], c: f64, p: f64) -> f64 {
+    let (m, n) = (estimate.len(), truth.len());
+    if m == 0 || n == 0 {
+        return (0.5 * c.powf(p) * (m + n) as f64).powf(1.0 / p);
+    }
+    let (small, large) = if m <= n {
+        (estimate, truth)
+    } else {
+        (truth, estimate)
+    };
+    let mut C = CostMatrix::forbidden(small.len(), large.len());
+    for (i, a) in small.iter().enumerate() {
+        for (j, b) in large.iter().enumerate() {
+            let d = (a[0] - b[0]).hypot(a[1] - b[1]);
+            // a pair at ≥ c is worth as much as leaving both unassigned (2 · c^p / 2)
+            C.set(i, j, d.min(c).powf(p));
+        }
+    }
+    let (sum, _) = hungarian(&C).expect("finite costs");
+    let extra = 0.5 * c.powf(p) * (large.len() - small.len()) as f64;
+    (sum + extra).powf(1.0 / p)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn gospa_and_matching_known_values() {
+        let t = [[0.0, 0.0], [5.0, 0.0]];
+        // exact map: 0; one missing target: sqrt(c²/2)
+        assert!(gospa(&t, &t, 1.0, 2.0).abs() < 1e-12);
+        assert!((gospa(&t[..1], &t, 1.0, 2.0) - 0.5f64.sqrt()).abs() < 1e-12);
+        // one estimate 0.3 m off and a far false one: sqrt(0.09 + 1/2 + 1/2·0)… with the
+        // false one far from the second truth: both cut at c → 0.09 + 1
+        let e = [[0.3, 0.0], [50.0, 0.0]];
+        assert!((gospa(&e, &t, 1.0, 2.0) - 1.09f64.sqrt()).abs() < 1e-12);
+        // matching within 0.5 m: a duplicate gets nothing
+        let e = [[0.1, 0.0], [0.2, 0.0], [5.4, 0.0], [9.0, 9.0]];
+        let m = match_within(&e, &t, 0.5);
+        assert_eq!(m, vec![Some(0), None, Some(1), None]);
+    }
 
     #[test]
     fn ospa_known_values() {

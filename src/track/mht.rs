@@ -45,8 +45,8 @@
 use super::gate::Gate;
 use super::murty::{murty, CostMatrix};
 use super::{
-    Association, Associator, CommittedFrame, Diagnostics, FrameOutcome, TrackError, TrackKey,
-    TrackerParams,
+    Association, Associator, CommittedFrame, Diagnostics, FrameOutcome, Rejection, TrackError,
+    TrackKey, TrackerParams,
 };
 use crate::slam::{
     FieldOfView, Innovation, Observation, ObservationFrame, StochasticMap, TargetId,
@@ -126,6 +126,8 @@ pub(crate) struct Engine {
     miss_counts: HashMap<TargetId, usize>,
     /// Labels applied to `current` for each window frame.
     applied: Vec<Vec<Association>>,
+    /// Pairs the gate refused when each window frame was (last) applied.
+    applied_rej: Vec<Vec<Rejection>>,
 }
 
 /// Reid's MHT (see the module docs).
@@ -257,6 +259,7 @@ impl Engine {
             key_to_target: HashMap::new(),
             miss_counts: HashMap::new(),
             applied: Vec::new(),
+            applied_rej: Vec::new(),
         })
     }
 
@@ -288,8 +291,9 @@ impl Engine {
         f: &Vector2<f64>,
         Pf: &Matrix2<f64>,
         z: &Observation,
+        R: &(Matrix2<f64>, Vector2<f64>),
     ) -> Innovation {
-        let (Rxy, Rf) = self.current.obs_R(z);
+        let (Rxy, Rf) = *R;
         let mask = z.feature_mask();
         let zf = [z.size.unwrap_or(0.0), z.phi1.unwrap_or(0.0)];
         let mut nu_f = Vector2::zeros();
@@ -392,12 +396,19 @@ impl Engine {
         }
     }
 
+    /// Predict `map` over window frame `wf` and update it with the labelled observations.
+    /// **Every** update is gated against `map` as it is now (eq. 14), so a replay after a
+    /// confirmation, deletion or branch switch cannot fuse an observation that was gated
+    /// against a different estimate (a tentative track, an older map): such pairs are
+    /// skipped and returned as rejections `(observation index, target, NIS)`.
+    #[allow(clippy::type_complexity)]
     fn apply_frame(
         map: &mut StochasticMap,
         wf: &WindowFrame,
         labels: &[Association],
         resolve: &HashMap<TrackKey, TargetId>,
-    ) -> Result<Vec<(usize, TargetId, Innovation)>, TrackError> {
+        gate: &Gate,
+    ) -> Result<(Vec<(usize, TargetId, Innovation)>, Vec<Rejection>), TrackError> {
         if let Some(odo) = &wf.frame.odometry {
             map.predict_odometry(odo)?;
         } else {
@@ -408,6 +419,7 @@ impl Engine {
         }
         let mut pairs = Vec::new();
         let mut idx = Vec::new();
+        let mut rejected = Vec::new();
         for (j, l) in labels.iter().enumerate() {
             let id = match l {
                 Association::Target(id) => Some(*id),
@@ -416,18 +428,31 @@ impl Engine {
             };
             if let Some(id) = id {
                 if map.index_of(id).is_some() && !pairs.iter().any(|(i, _)| *i == id) {
-                    pairs.push((id, wf.frame.observations[j]));
-                    idx.push(j);
+                    let z = wf.frame.observations[j];
+                    let inn = map.innovation(id, &z)?;
+                    match inn.d2() {
+                        Some(d2) if gate.accepts(d2, inn.dim()) => {
+                            pairs.push((id, z));
+                            idx.push(j);
+                        }
+                        d2 => rejected.push(Rejection {
+                            obs: j,
+                            target: id,
+                            nis: d2.unwrap_or(f64::INFINITY),
+                        }),
+                    }
                 }
             }
         }
         let inns = map.update_batch(&pairs)?;
-        Ok(idx
-            .into_iter()
-            .zip(pairs.iter().map(|p| p.0))
-            .zip(inns)
-            .map(|((j, id), inn)| (j, id, inn))
-            .collect())
+        Ok((
+            idx.into_iter()
+                .zip(pairs.iter().map(|p| p.0))
+                .zip(inns)
+                .map(|((j, id), inn)| (j, id, inn))
+                .collect(),
+            rejected,
+        ))
     }
 
     /// Labels of window frame `w` along the best hypothesis.
@@ -499,20 +524,24 @@ impl Engine {
         let obs = &frame.observations;
         let m = obs.len();
 
-        // 2. confirmed-target predictions and gates
+        // 2. confirmed-target predictions and gates. The field of view only says which
+        //    targets were expected to be detected (miss terms, deletion); any target that
+        //    gates with a return is a candidate, in view or not (a sighting beyond the
+        //    nominal range still matches its target).
+        let obs_R: Vec<(Matrix2<f64>, Vector2<f64>)> =
+            obs.iter().map(|z| self.current.obs_R(z)).collect();
+        let g4 = self.gate.gamma(4);
         let mut cands: Vec<Cand> = Vec::new();
         for q in 0..self.current.n_targets() {
             let (h, A) = self.current.predict_obs(q);
-            let (f, Pf) = self.current.features_at(q);
             let in_view = in_fov(&fov, &h);
-            let near = fov.as_ref().map_or(true, |fv| {
-                let mut big = *fv;
-                big.range_min = (fv.range_min - 1.0).max(0.0);
-                big.range_max = fv.range_max * 1.2 + 1.0;
-                big.half_span = (fv.half_span + 0.25).min(std::f64::consts::PI);
-                big.contains(h[0], h[1])
-            });
+            let trA = A.trace();
+            let near = in_view
+                || obs.iter().zip(&obs_R).any(|(z, R)| {
+                    (z.x - h[0]).powi(2) + (z.y - h[1]).powi(2) <= g4 * (trA + R.0.trace())
+                });
             if near {
+                let (f, Pf) = self.current.features_at(q);
                 cands.push(Cand {
                     id: self.current.ids()[q],
                     h,
@@ -528,7 +557,7 @@ impl Engine {
         let mut conf_gate: Vec<Vec<(usize, f64, Innovation)>> = vec![Vec::new(); m]; // per obs: (cand, ll, inn)
         for (j, z) in obs.iter().enumerate() {
             for (ci, c) in cands.iter().enumerate() {
-                let inn = self.pair_innovation(&c.h, &c.A, &c.f, &c.Pf, z);
+                let inn = self.pair_innovation(&c.h, &c.A, &c.f, &c.Pf, z, &obs_R[j]);
                 if let Some((ll, inn)) = self.gated(&inn) {
                     conf_gate[j].push((ci, ll, inn));
                 }
@@ -545,7 +574,7 @@ impl Engine {
                         if clus_links[j].last() == Some(&ci) {
                             continue;
                         }
-                        let inn = self.pair_innovation(&hp, &A, &t.f, &t.Pf, z);
+                        let inn = self.pair_innovation(&hp, &A, &t.f, &t.Pf, z, &obs_R[j]);
                         if self.gated(&inn).is_some() {
                             clus_links[j].push(ci);
                         }
@@ -594,7 +623,8 @@ impl Engine {
         let mut old: Vec<Option<Cluster>> = old_clusters.into_iter().map(Some).collect();
         let mut new_clusters: Vec<Cluster> = Vec::with_capacity(groups.len());
         let ln_pd = self.params.p_d.ln();
-        let ln_miss = (1.0 - self.params.p_d).ln();
+        // P_D = 1 is allowed: a miss is then (nearly) impossible rather than −∞
+        let ln_miss = (1.0 - self.params.p_d).max(1e-9).ln();
         let mut labels = vec![Association::FalseAlarm; m];
 
         for (g_obs, g_cands, g_clus) in &groups {
@@ -652,7 +682,7 @@ impl Engine {
                             Col::Tentative(ti) => {
                                 let t = &parent.tracks[ti];
                                 let (hp, A) = &track_pred[ti];
-                                let inn = self.pair_innovation(hp, A, &t.f, &t.Pf, z);
+                                let inn = self.pair_innovation(hp, A, &t.f, &t.Pf, z, &obs_R[j]);
                                 (self.gated(&inn).map(|g| g.0), track_view[ti])
                             }
                         };
@@ -661,9 +691,12 @@ impl Engine {
                             C.set(r, ci, -score);
                         }
                     }
-                    if self.mode == Mode::Gnn {
+                    if self.mode == Mode::Gnn || self.params.n_scan == 0 {
                         // GNN track initiation: every unassigned return starts a tentative
-                        // track (M-of-N confirmation removes clutter)
+                        // track (M-of-N confirmation removes clutter). Also the MHT with
+                        // N = 0: without a window the "new target" branch of a lone return
+                        // would be pruned at once whenever β_FT > β_NT, and no target
+                        // could ever be born.
                         C.set(
                             r,
                             T + r,
@@ -774,8 +807,10 @@ impl Engine {
             wf.dt = 0.0;
             wf.frame.odometry = None;
             wf.frame.dead_reckoning = None;
-            let inn = Self::apply_frame(&mut self.current, &wf, &l, &self.key_to_target)?;
+            let (inn, rej) =
+                Self::apply_frame(&mut self.current, &wf, &l, &self.key_to_target, &self.gate)?;
             self.applied.push(l);
+            self.applied_rej.push(rej);
             inn
         };
 
@@ -820,14 +855,23 @@ impl Engine {
     fn replay_from(&mut self, w: usize) -> Result<Vec<(usize, TargetId, Innovation)>, TrackError> {
         self.current.clone_from(&self.snaps[w]);
         self.applied.truncate(w);
+        self.applied_rej.truncate(w);
         let mut last = Vec::new();
         for v in w..self.window.len() {
             if v > w {
                 self.snaps[v].clone_from(&self.current);
             }
             let l = self.best_labels(v);
-            last = Self::apply_frame(&mut self.current, &self.window[v], &l, &self.key_to_target)?;
+            let (inn, rej) = Self::apply_frame(
+                &mut self.current,
+                &self.window[v],
+                &l,
+                &self.key_to_target,
+                &self.gate,
+            )?;
+            last = inn;
             self.applied.push(l);
+            self.applied_rej.push(rej);
         }
         Ok(last)
     }
@@ -859,6 +903,11 @@ impl Engine {
         if !self.applied.is_empty() {
             self.applied.remove(0);
         }
+        let rejected = if self.applied_rej.is_empty() {
+            Vec::new()
+        } else {
+            self.applied_rej.remove(0)
+        };
         // the map right after the committed frame
         let post: &mut StochasticMap = if self.window.is_empty() {
             &mut self.current
@@ -914,6 +963,12 @@ impl Engine {
                 }
             }
         }
+        // a pair the gate refused did not update the map: it is not a return of that target
+        for r in &rejected {
+            if let Some(l) = final_labels.get_mut(r.obs) {
+                *l = Association::FalseAlarm;
+            }
+        }
         // confirmed-target deletion after consecutive in-view misses
         let mut deleted = Vec::new();
         if self.params.delete_misses > 0 {
@@ -935,11 +990,16 @@ impl Engine {
                 }
             }
         }
+        let v = post.vehicle();
         Ok((
             CommittedFrame {
                 frame: wf.index,
                 t: wf.frame.t,
                 labels: final_labels,
+                rejected,
+                vehicle: [v[0], v[1], v[2], v[3], v[4], v[5]],
+                P_vv: post.P_vv(),
+                targets: post.n_targets(),
             },
             confirmed,
             deleted,
@@ -996,6 +1056,7 @@ impl Engine {
             self.dissolve();
         }
         self.applied.clear();
+        self.applied_rej.clear();
         Ok(out)
     }
 }

@@ -101,8 +101,28 @@ pub struct CommittedFrame {
     /// Frame time (s).
     pub t: f64,
     /// One label per observation of that frame. A `Tentative`/`NewTarget` whose track was
-    /// confirmed later is reported as `Target(id)`.
+    /// confirmed later is reported as `Target(id)`; a pair refused by the gate when the
+    /// frame was last applied to the map is reported as `FalseAlarm` (and in `rejected`).
     pub labels: Vec<Association>,
+    /// Map updates of this frame that the gate refused when the frame was applied to the
+    /// map for the last time (replay after a confirmation, deletion or branch switch).
+    pub rejected: Vec<Rejection>,
+    /// Vehicle state `[x, y, ψ, ẋ, ẏ, ψ̇]` and covariance right after this frame, with the
+    /// final decisions through this frame (the committed map), and its target count.
+    pub vehicle: [f64; 6],
+    pub P_vv: nalgebra::Matrix6<f64>,
+    pub targets: usize,
+}
+
+/// A labelled map update that the χ² gate refused (it was not fused).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Rejection {
+    /// Observation index in its frame.
+    pub obs: usize,
+    /// The map target it was labelled with.
+    pub target: TargetId,
+    /// Its NIS against the map at the time it was applied (∞ if `S` was not PD).
+    pub nis: f64,
 }
 
 /// Per-frame counters.
@@ -221,7 +241,7 @@ impl TrackerParams {
                 value,
             })
         };
-        if !(self.p_d > 0.0 && self.p_d < 1.0) {
+        if !(self.p_d > 0.0 && self.p_d <= 1.0) {
             return bad("p_d", self.p_d);
         }
         if !(self.beta_ft > 0.0 && self.beta_ft.is_finite()) {

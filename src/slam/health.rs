@@ -1,0 +1,422 @@
+//! Health monitor of a CML run: says when the filter stopped being believable.
+//!
+//! A run is `ok`, `degraded` or `diverged`; the first frame and the reason of the worst state
+//! are kept. Checks, per frame (see [`HealthParams`] for the thresholds):
+//!
+//! * **Windowed NIS.** The sum of the NIS of the map updates over the last `window` frames
+//!   against the χ² quantile of their summed degrees of freedom: above the `nis_prob`
+//!   quantile → degraded; a mean NIS per degree of freedom above `nis_diverged` → diverged.
+//! * **Unexplained pose steps.** The committed pose of frame `k` against the prediction of
+//!   frame `k − 1`'s committed pose and covariance by the motion model (constant velocity
+//!   over `dt`, or the frame's odometry): a consistent update moves the pose by `W ν` with
+//!   covariance `P⁻ − P⁺ ≤ P⁻`, so `d² = Δᵀ P⁻⁻¹ Δ` (3 dof) above the `jump_prob` quantile
+//!   → degraded; above `jump_diverged`, or a heading step of more than `heading_diverged`
+//!   rad → diverged.
+//! * **Pose covariance growth.** The position 1σ above `max_sigma_xy` m or the heading 1σ
+//!   above `max_sigma_psi` rad → degraded (the map no longer constrains the vehicle).
+//! * **Refused map updates.** Labelled updates that the gate refused on replay, more than
+//!   `max_rejected_fraction` of all updates (and at least 3) → degraded.
+#![allow(non_snake_case)]
+
+use super::{wrap_angle, MapParams, Odometry, StochasticMap};
+use crate::track::gate::chi2_quantile;
+use nalgebra::{Matrix3, Matrix6, Vector6};
+use serde::{Deserialize, Serialize};
+
+/// Overall state of a run (ordered: `Ok < Degraded < Diverged`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum HealthState {
+    Ok,
+    Degraded,
+    Diverged,
+}
+
+impl HealthState {
+    pub fn name(self) -> &'static str {
+        match self {
+            HealthState::Ok => "ok",
+            HealthState::Degraded => "degraded",
+            HealthState::Diverged => "diverged",
+        }
+    }
+}
+
+/// Thresholds of the monitor (the `[health]` table of a CML config).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct HealthParams {
+    /// Frames in the NIS window.
+    pub window: usize,
+    /// χ² probability of the windowed NIS bound.
+    pub nis_prob: f64,
+    /// Mean NIS per degree of freedom over the window that counts as divergence.
+    pub nis_diverged: f64,
+    /// χ² (3 dof) probability of the pose-step bound.
+    pub jump_prob: f64,
+    /// Pose-step `d²` that counts as divergence.
+    pub jump_diverged: f64,
+    /// Heading step (rad) that counts as divergence when the model does not explain it.
+    pub heading_diverged: f64,
+    /// Position 1σ (m) and heading 1σ (rad) above which the run is degraded.
+    pub max_sigma_xy: f64,
+    pub max_sigma_psi: f64,
+    /// Fraction of refused map updates above which the run is degraded.
+    pub max_rejected_fraction: f64,
+}
+
+impl Default for HealthParams {
+    fn default() -> Self {
+        HealthParams {
+            window: 10,
+            nis_prob: 0.999,
+            nis_diverged: 10.0,
+            jump_prob: 0.9999,
+            jump_diverged: 400.0,
+            heading_diverged: 0.5,
+            max_sigma_xy: 2.0,
+            max_sigma_psi: 0.35,
+            max_rejected_fraction: 0.05,
+        }
+    }
+}
+
+impl HealthParams {
+    /// Checks every value; the error names the key.
+    pub fn validate(&self) -> Result<(), String> {
+        let prob = |v: f64, k: &str| {
+            if v > 0.0 && v < 1.0 {
+                Ok(())
+            } else {
+                Err(format!("{k} = {v} must be in (0, 1)"))
+            }
+        };
+        let pos = |v: f64, k: &str| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(format!("{k} = {v} must be a finite number > 0"))
+            }
+        };
+        if self.window == 0 {
+            return Err("window = 0 must be ≥ 1".into());
+        }
+        prob(self.nis_prob, "nis_prob")?;
+        prob(self.jump_prob, "jump_prob")?;
+        pos(self.nis_diverged, "nis_diverged")?;
+        pos(self.jump_diverged, "jump_diverged")?;
+        pos(self.heading_diverged, "heading_diverged")?;
+        pos(self.max_sigma_xy, "max_sigma_xy")?;
+        pos(self.max_sigma_psi, "max_sigma_psi")?;
+        if !(self.max_rejected_fraction.is_finite() && self.max_rejected_fraction >= 0.0) {
+            return Err(format!(
+                "max_rejected_fraction = {} must be ≥ 0",
+                self.max_rejected_fraction
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// What the monitor sees of one frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct HealthFrame {
+    pub index: usize,
+    pub t: f64,
+    /// Committed vehicle state and covariance after the frame.
+    pub vehicle: [f64; 6],
+    pub P_vv: Matrix6<f64>,
+    /// Odometry that predicted this frame (else constant velocity over the time step).
+    pub odometry: Option<Odometry>,
+    /// NIS and degrees of freedom of the map updates of this frame.
+    pub nis: Vec<(f64, usize)>,
+    /// Map updates of this frame, and how many of them the gate refused.
+    pub updates: usize,
+    pub rejected: usize,
+}
+
+/// One finding.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct HealthEvent {
+    pub frame: usize,
+    pub state: HealthState,
+    pub reason: String,
+}
+
+/// Result of the monitor.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct HealthReport {
+    pub state: HealthState,
+    /// First frame at which the final state was reached, and why.
+    pub frame: Option<usize>,
+    pub reason: Option<String>,
+    /// First event of each check (NIS, pose step, covariance, refused updates).
+    pub events: Vec<HealthEvent>,
+    /// Largest windowed mean NIS per dof and largest pose-step d² seen.
+    pub max_window_nis: f64,
+    pub max_pose_step_d2: f64,
+    pub rejected_updates: usize,
+    pub updates: usize,
+}
+
+impl HealthReport {
+    /// The stderr line.
+    pub fn line(&self) -> String {
+        match (&self.frame, &self.reason) {
+            (Some(f), Some(r)) => format!("health: {} from frame {f}: {r}", self.state.name()),
+            _ => format!("health: {}", self.state.name()),
+        }
+    }
+}
+
+/// Runs every check over the frames of a run (in order).
+pub fn assess(frames: &[HealthFrame], map: &MapParams, p: &HealthParams) -> HealthReport {
+    let mut events: Vec<HealthEvent> = Vec::new();
+    let note = |kind: usize, ev: HealthEvent, events: &mut Vec<HealthEvent>| {
+        // keep the first event of each kind, and the first divergence of each kind
+        let dup = events
+            .iter()
+            .any(|e| e.reason.starts_with(KINDS[kind]) && e.state >= ev.state);
+        if !dup {
+            events.push(ev);
+        }
+    };
+    let (mut max_nis, mut max_d2) = (0.0f64, 0.0f64);
+    let (mut rejected, mut updates) = (0usize, 0usize);
+    let jump_deg = chi2_quantile(p.jump_prob, 3.0);
+    for (k, f) in frames.iter().enumerate() {
+        rejected += f.rejected;
+        updates += f.updates;
+        // windowed NIS
+        let w0 = (k + 1).saturating_sub(p.window);
+        let (mut s, mut dof) = (0.0, 0usize);
+        for g in &frames[w0..=k] {
+            for &(v, d) in &g.nis {
+                s += v;
+                dof += d;
+            }
+        }
+        if dof >= 4 {
+            let mean = s / dof as f64;
+            max_nis = max_nis.max(mean);
+            let bound = chi2_quantile(p.nis_prob, dof as f64);
+            if mean > p.nis_diverged {
+                note(
+                    0,
+                    HealthEvent {
+                        frame: f.index,
+                        state: HealthState::Diverged,
+                        reason: format!(
+                            "{}: mean {mean:.2} per dof over frames {}..={} (limit {})",
+                            KINDS[0], frames[w0].index, f.index, p.nis_diverged
+                        ),
+                    },
+                    &mut events,
+                );
+            } else if s > bound {
+                note(
+                    0,
+                    HealthEvent {
+                        frame: f.index,
+                        state: HealthState::Degraded,
+                        reason: format!(
+                            "{}: {s:.1} over {dof} dof in frames {}..={} (χ² {} bound {bound:.1})",
+                            KINDS[0], frames[w0].index, f.index, p.nis_prob
+                        ),
+                    },
+                    &mut events,
+                );
+            }
+        }
+        // pose step against the motion model
+        if k > 0 {
+            let g = &frames[k - 1];
+            if let Some((d2, dpsi)) = pose_step(g, f, map) {
+                max_d2 = max_d2.max(d2);
+                let big_turn = dpsi.abs() > p.heading_diverged;
+                if d2 > p.jump_diverged || (big_turn && d2 > jump_deg) {
+                    note(
+                        1,
+                        HealthEvent {
+                            frame: f.index,
+                            state: HealthState::Diverged,
+                            reason: format!(
+                                "{}: d² {d2:.1}, heading step {:.1}° that the motion model does not explain",
+                                KINDS[1],
+                                dpsi.to_degrees()
+                            ),
+                        },
+                        &mut events,
+                    );
+                } else if d2 > jump_deg {
+                    note(
+                        1,
+                        HealthEvent {
+                            frame: f.index,
+                            state: HealthState::Degraded,
+                            reason: format!(
+                                "{}: d² {d2:.1} > χ²₃({}) = {jump_deg:.1}, heading step {:.2}°",
+                                KINDS[1],
+                                p.jump_prob,
+                                dpsi.to_degrees()
+                            ),
+                        },
+                        &mut events,
+                    );
+                }
+            }
+        }
+        // covariance growth
+        let sxy = (f.P_vv[(0, 0)] + f.P_vv[(1, 1)]).max(0.0).sqrt();
+        let spsi = f.P_vv[(2, 2)].max(0.0).sqrt();
+        if sxy > p.max_sigma_xy || spsi > p.max_sigma_psi || !sxy.is_finite() {
+            note(
+                2,
+                HealthEvent {
+                    frame: f.index,
+                    state: HealthState::Degraded,
+                    reason: format!(
+                        "{}: position 1σ {sxy:.3} m (limit {}), heading 1σ {:.2}° (limit {:.2}°)",
+                        KINDS[2],
+                        p.max_sigma_xy,
+                        spsi.to_degrees(),
+                        p.max_sigma_psi.to_degrees()
+                    ),
+                },
+                &mut events,
+            );
+        }
+        if rejected >= 3 && rejected as f64 > p.max_rejected_fraction * updates.max(1) as f64 {
+            note(
+                3,
+                HealthEvent {
+                    frame: f.index,
+                    state: HealthState::Degraded,
+                    reason: format!(
+                        "{}: {rejected} of {} labelled map updates refused by the gate",
+                        KINDS[3],
+                        updates + rejected
+                    ),
+                },
+                &mut events,
+            );
+        }
+    }
+    let state = events
+        .iter()
+        .map(|e| e.state)
+        .max()
+        .unwrap_or(HealthState::Ok);
+    let first = events
+        .iter()
+        .filter(|e| e.state == state)
+        .min_by_key(|e| e.frame);
+    HealthReport {
+        state,
+        frame: first.map(|e| e.frame),
+        reason: first.map(|e| e.reason.clone()),
+        events,
+        max_window_nis: max_nis,
+        max_pose_step_d2: max_d2,
+        rejected_updates: rejected,
+        updates,
+    }
+}
+
+const KINDS: [&str; 4] = [
+    "windowed NIS",
+    "pose step",
+    "pose covariance",
+    "refused updates",
+];
+
+/// `d²` of frame `b`'s pose against the prediction from frame `a`, and the heading step.
+fn pose_step(a: &HealthFrame, b: &HealthFrame, map: &MapParams) -> Option<(f64, f64)> {
+    let x0 = Vector6::from_column_slice(&a.vehicle);
+    let P0 = 0.5 * (a.P_vv + a.P_vv.transpose());
+    let mut m = StochasticMap::new(*map, x0, P0).ok()?;
+    match &b.odometry {
+        Some(o) => m.predict_odometry(o).ok()?,
+        None => m.predict((b.t - a.t).max(0.0)).ok()?,
+    }
+    let (xp, Pp) = m.pose();
+    let d = nalgebra::Vector3::new(
+        b.vehicle[0] - xp[0],
+        b.vehicle[1] - xp[1],
+        wrap_angle(b.vehicle[2] - xp[2]),
+    );
+    let P: Matrix3<f64> = 0.5 * (Pp + Pp.transpose());
+    let c = P.cholesky()?;
+    Some((d.dot(&c.solve(&d)), d[2]))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn frames(n: usize, jump_at: Option<usize>) -> Vec<HealthFrame> {
+        let P = Matrix6::from_diagonal(&Vector6::new(1e-4, 1e-4, 1e-5, 1e-4, 1e-4, 1e-6));
+        (0..n)
+            .map(|k| {
+                let mut v = [0.1 * k as f64, 0.0, 0.0, 0.1, 0.0, 0.0];
+                if jump_at.is_some_and(|j| k >= j) {
+                    v[2] = 3.0; // heading flipped
+                }
+                HealthFrame {
+                    index: k,
+                    t: k as f64,
+                    vehicle: v,
+                    P_vv: P,
+                    odometry: None,
+                    nis: vec![(2.0, 2)],
+                    updates: 1,
+                    rejected: 0,
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn steady_run_is_ok_and_a_heading_flip_diverges() {
+        let mp = MapParams::default();
+        let hp = HealthParams::default();
+        let r = assess(&frames(30, None), &mp, &hp);
+        assert_eq!(r.state, HealthState::Ok, "{r:?}");
+        let r = assess(&frames(30, Some(12)), &mp, &hp);
+        assert_eq!(r.state, HealthState::Diverged, "{r:?}");
+        assert_eq!(r.frame, Some(12));
+        assert!(r.line().contains("diverged from frame 12"), "{}", r.line());
+    }
+
+    #[test]
+    fn high_nis_window_is_flagged() {
+        let mp = MapParams::default();
+        let hp = HealthParams::default();
+        let mut f = frames(30, None);
+        for g in &mut f[20..] {
+            g.nis = vec![(9.0, 2)];
+        }
+        let r = assess(&f, &mp, &hp);
+        assert_eq!(r.state, HealthState::Degraded, "{r:?}");
+        assert!(r.reason.as_ref().unwrap().contains("NIS"), "{r:?}");
+        assert!(r.frame.unwrap() >= 20);
+        for g in &mut f[20..] {
+            g.nis = vec![(60.0, 2)];
+        }
+        assert_eq!(assess(&f, &mp, &hp).state, HealthState::Diverged);
+    }
+
+    #[test]
+    fn params_are_validated_by_key() {
+        let p = HealthParams {
+            nis_prob: 1.5,
+            ..HealthParams::default()
+        };
+        assert!(p.validate().unwrap_err().contains("nis_prob"));
+        let p = HealthParams {
+            max_sigma_xy: f64::NAN,
+            ..HealthParams::default()
+        };
+        assert!(p.validate().unwrap_err().contains("max_sigma_xy"));
+    }
+}

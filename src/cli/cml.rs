@@ -5,9 +5,10 @@ use super::{open_exec, progress, Summary};
 use std::path::{Path, PathBuf};
 use vigil::frontend::{FrontEnd, Level, Readback};
 use vigil::pipeline::cml::{
-    fov_of, read_observations_csv, read_odometry_csv, run_observations, run_sequence,
-    write_outputs, AssociatorKind, CmlParams, CmlResult,
+    load_sequence_config, read_observations_csv, read_odometry_csv, run_observations,
+    run_sequence, write_outputs, AssociatorKind, CmlConfig, CmlParams, CmlResult,
 };
+use vigil::slam::health::HealthState;
 use vigil::slam::FieldOfView;
 use vigil::sonar::sim::SequenceSettings;
 use vigil::sonar::{Sequence, Truth};
@@ -34,11 +35,38 @@ pub struct CmlRunArgs {
     /// Ground truth (truth.json) for --observations runs.
     #[arg(long)]
     pub truth: Option<PathBuf>,
-    /// Field of view of --observations runs: maximum range (m) and sector span (degrees).
-    #[arg(long, default_value_t = 10.0)]
-    pub fov_range: f64,
-    #[arg(long, default_value_t = 90.0)]
-    pub fov_span: f64,
+    /// Field of view of --observations runs: maximum range (m) and sector span (degrees);
+    /// default: the [sensor] table, else 10 m and 90°. It only decides which targets were
+    /// expected to be detected (misses, deletion), not which ones a sighting may match.
+    #[arg(long)]
+    pub fov_range: Option<f64>,
+    #[arg(long)]
+    pub fov_span: Option<f64>,
+    /// Minimum range (m) of the --observations field of view (default 0).
+    #[arg(long)]
+    pub fov_min_range: Option<f64>,
+    /// CML configuration TOML with [tracker], [sensor] and [health] tables (README); applied
+    /// after the sequence's sequence.toml, before the flags.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Track management (override the config): probability of detection, expected clutter
+    /// and new-target returns per frame, gate probability, M-of-N confirmation ("2/3"),
+    /// deletion after this many consecutive in-view misses (0 = never).
+    #[arg(long)]
+    pub p_d: Option<f64>,
+    #[arg(long)]
+    pub clutter: Option<f64>,
+    #[arg(long)]
+    pub new_targets: Option<f64>,
+    #[arg(long)]
+    pub gate_probability: Option<f64>,
+    #[arg(long)]
+    pub confirm: Option<String>,
+    #[arg(long)]
+    pub delete_misses: Option<usize>,
+    /// Exit non-zero unless the health monitor says ok.
+    #[arg(long)]
+    pub strict: bool,
     /// Associator: mht (Reid) or gnn (global nearest neighbour).
     #[arg(long, default_value = "mht", value_parser = AssociatorKind::parse)]
     pub associator: AssociatorKind,
@@ -85,11 +113,26 @@ pub fn run(cmd: CmlCmd) -> anyhow::Result<()> {
     }
 }
 
-fn params_from(a: &CmlRunArgs, settings: Option<&SequenceSettings>) -> anyhow::Result<CmlParams> {
+/// Parameters from, in order: defaults, the sequence settings, the sequence's config
+/// tables, `--config FILE`, the flags.
+fn params_from(
+    a: &CmlRunArgs,
+    settings: Option<(&SequenceSettings, &Path)>,
+    seq_config: Option<(&CmlConfig, &Path)>,
+) -> anyhow::Result<CmlParams> {
     let mut p = CmlParams::default();
-    if let Some(s) = settings {
+    if let Some((s, path)) = settings {
         p.apply_settings(s)
-            .map_err(|e| anyhow::anyhow!("sequence.toml: {e}"))?;
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    }
+    if let Some((c, path)) = seq_config {
+        p.apply_config(c)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    }
+    if let Some(path) = &a.config {
+        let c = CmlConfig::load(path)?;
+        p.apply_config(&c)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     }
     if let Some(m) = a.median {
         p.frontend.median = m;
@@ -107,14 +150,16 @@ fn params_from(a: &CmlRunArgs, settings: Option<&SequenceSettings>) -> anyhow::R
         .validate()
         .map_err(|e| anyhow::anyhow!("--median/--low/--high: {e}"))?;
     p.associator = a.associator;
-    p.use_features = !a.no_features;
+    if a.no_features {
+        p.use_features = false;
+    }
     p.skew = !a.no_skew;
     if let Some(v) = a.sigma_range {
-        anyhow::ensure!(v.is_finite() && v > 0.0, "--sigma-range must be > 0");
+        anyhow::ensure!(v.is_finite() && v > 0.0, "--sigma-range {v}: must be > 0");
         p.map.noise.sigma_range = v;
     }
     if let Some(v) = a.sigma_bearing {
-        anyhow::ensure!(v.is_finite() && v > 0.0, "--sigma-bearing must be > 0");
+        anyhow::ensure!(v.is_finite() && v > 0.0, "--sigma-bearing {v}: must be > 0");
         p.map.noise.sigma_bearing = v.to_radians();
     }
     if let Some(s) = &a.sigma_acc {
@@ -131,13 +176,50 @@ fn params_from(a: &CmlRunArgs, settings: Option<&SequenceSettings>) -> anyhow::R
         );
         p.map.sigma_acc = [v[0], v[1], v[2]];
     }
+    if let Some(v) = a.p_d {
+        anyhow::ensure!(v > 0.0 && v <= 1.0, "--p-d {v}: must be in (0, 1]");
+        p.tracker.p_d = v;
+    }
+    if let Some(v) = a.clutter {
+        anyhow::ensure!(v.is_finite() && v > 0.0, "--clutter {v}: must be > 0");
+        p.clutter_per_frame = Some(v);
+    }
+    if let Some(v) = a.new_targets {
+        anyhow::ensure!(v.is_finite() && v > 0.0, "--new-targets {v}: must be > 0");
+        p.new_targets_per_frame = Some(v);
+    }
+    if let Some(v) = a.gate_probability {
+        anyhow::ensure!(
+            v > 0.0 && v < 1.0,
+            "--gate-probability {v}: must be in (0, 1)"
+        );
+        p.tracker.gate_probability = v;
+    }
+    if let Some(c) = &a.confirm {
+        let mn: Vec<usize> = c
+            .split('/')
+            .map(|x| x.trim().parse::<usize>())
+            .collect::<Result<_, _>>()
+            .map_err(|_| anyhow::anyhow!("--confirm '{c}': expected M/N like 2/3"))?;
+        anyhow::ensure!(
+            mn.len() == 2 && mn[0] >= 1 && mn[0] <= mn[1],
+            "--confirm '{c}': expected M/N with 1 ≤ M ≤ N"
+        );
+        p.tracker.confirm_m = mn[0];
+        p.tracker.confirm_n = mn[1];
+    }
+    if let Some(n) = a.delete_misses {
+        p.tracker.delete_misses = n;
+    }
     if let Some(n) = a.n_scan {
         p.tracker.n_scan = n;
     }
     if let Some(n) = a.max_hypotheses {
+        anyhow::ensure!(n >= 1, "--max-hypotheses 0: must be ≥ 1");
         p.tracker.max_hypotheses = n;
     }
     p.innovation_target = a.target;
+    p.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
     Ok(p)
 }
 
@@ -150,8 +232,13 @@ fn cml_run(a: CmlRunArgs) -> anyhow::Result<()> {
         (Some(dir), None) => {
             anyhow::ensure!(a.odometry.is_none(), "--odometry needs --observations");
             let seq = Sequence::open(dir)?;
-            let settings = SequenceSettings::load(dir)?;
-            let p = params_from(&a, settings.as_ref())?;
+            let (settings, cfg) = load_sequence_config(dir)?;
+            let sp = dir.join(vigil::sonar::sim::SEQUENCE_SETTINGS);
+            let p = params_from(
+                &a,
+                settings.as_ref().map(|s| (s, sp.as_path())),
+                Some((&cfg, sp.as_path())),
+            )?;
             let exec = open_exec()?;
             let mut fe = FrontEnd::new(&exec);
             let backend = if fe.on_gpu() { "gpu" } else { "cpu" };
@@ -167,16 +254,44 @@ fn cml_run(a: CmlRunArgs) -> anyhow::Result<()> {
             (r, p, backend)
         }
         (None, Some(obs)) => {
-            let mut p = params_from(&a, None)?;
+            // sequence.toml beside the observation CSV, when there is one
+            let dir = obs
+                .parent()
+                .filter(|d| !d.as_os_str().is_empty())
+                .unwrap_or(Path::new("."));
+            let (settings, cfg) = load_sequence_config(dir)?;
+            let sp = dir.join(vigil::sonar::sim::SEQUENCE_SETTINGS);
+            let mut p = params_from(
+                &a,
+                settings.as_ref().map(|s| (s, sp.as_path())),
+                Some((&cfg, sp.as_path())),
+            )?;
+            let mut fov = p
+                .fov
+                .unwrap_or(FieldOfView::sector(0.0, 10.0, 90f64.to_radians()));
+            if let Some(v) = a.fov_range {
+                fov.range_max = v;
+            }
+            if let Some(v) = a.fov_span {
+                anyhow::ensure!(
+                    v > 0.0 && v <= 360.0,
+                    "--fov-span {v}: must be in (0, 360] degrees"
+                );
+                fov.half_span = 0.5 * v.to_radians();
+            }
+            if let Some(v) = a.fov_min_range {
+                fov.range_min = v;
+            }
             anyhow::ensure!(
-                a.fov_range > 0.0 && a.fov_span > 0.0 && a.fov_span <= 360.0,
-                "--fov-range/--fov-span out of range"
+                fov.range_min.is_finite()
+                    && fov.range_min >= 0.0
+                    && fov.range_max.is_finite()
+                    && fov.range_max > fov.range_min,
+                "--fov-range/--fov-min-range: need 0 ≤ min < max (got {} .. {})",
+                fov.range_min,
+                fov.range_max
             );
-            p.fov = Some(FieldOfView::sector(
-                0.0,
-                a.fov_range,
-                a.fov_span.to_radians(),
-            ));
+            p.fov = Some(fov);
             let (mut frames, labels) = read_observations_csv(obs, p.use_features)?;
             if let Some(o) = &a.odometry {
                 read_odometry_csv(o, &mut frames)?;
@@ -189,7 +304,35 @@ fn cml_run(a: CmlRunArgs) -> anyhow::Result<()> {
         }
     };
     let files = write_outputs(&r, &a.out, &p)?;
-    summary(&r, backend, &a.out, files.len()).emit(a.json.as_deref())
+    let summary = summary(&r, backend, &a.out, files.len());
+    for s in &r.skipped {
+        eprintln!(
+            "vigil: skipped frame {} ({}): {}",
+            s.index,
+            s.path.display(),
+            s.reason
+        );
+    }
+    if !r.rejected.is_empty() {
+        eprintln!(
+            "vigil: {} labelled map update(s) refused by the gate (listed in associations.csv as rejected)",
+            r.rejected.len()
+        );
+    }
+    eprintln!("vigil: {}", r.health.line());
+    summary.emit(a.json.as_deref())?;
+    if !r.skipped.is_empty() {
+        anyhow::bail!(
+            "{} frame(s) skipped (first: {}); everything else was written to {}",
+            r.skipped.len(),
+            r.skipped[0].path.display(),
+            a.out.display()
+        );
+    }
+    if a.strict && r.health.state != HealthState::Ok {
+        anyhow::bail!("--strict: {}", r.health.line());
+    }
+    Ok(())
 }
 
 /// The summary line / JSON of a run (keys documented in the README).
@@ -208,11 +351,38 @@ fn summary(r: &CmlResult, backend: &str, out: &Path, files: usize) -> Summary {
         s.push("sigma_x", sig[0]);
         s.push("sigma_y", sig[1]);
     }
+    s.push("health", r.health.state.name());
+    if let Some(f) = r.health.frame {
+        s.push("health_frame", f);
+    }
+    if let Some(why) = &r.health.reason {
+        s.push("health_reason", why.clone());
+    }
+    s.push("skipped_frames", r.skipped.len());
+    if !r.skipped.is_empty() {
+        s.push(
+            "skipped",
+            r.skipped
+                .iter()
+                .map(|k| format!("{}:{}", k.index, k.path.display()))
+                .collect::<Vec<_>>(),
+        );
+    }
+    s.push("rejected_updates", r.rejected.len());
+    s.push("truncated_detections", r.truncated);
     if let Some(sc) = &r.score {
         s.push("assoc_accuracy", sc.accuracy);
+        s.push("assoc_correct", sc.correct);
         s.push("true_returns", sc.true_returns);
+        s.push("to_wrong_target", sc.to_wrong_target);
         s.push("clutter_rejected", sc.clutter_rejected);
         s.push("clutter_returns", sc.clutter_returns);
+    }
+    if let Some(ms) = &r.map_score {
+        s.push("targets_seen5", ms.targets_seen5);
+        s.push("mapped_within_0_5m", ms.mapped_within_0_5m);
+        s.push("spurious_targets", ms.spurious);
+        s.push("gospa", ms.gospa);
     }
     if let Some((nis, k)) = r.mean_nis() {
         s.push("mean_nis", nis);
@@ -234,7 +404,6 @@ fn summary(r: &CmlResult, backend: &str, out: &Path, files: usize) -> Summary {
     s.push("ms_per_frame", 1e3 * t.total / n);
     s.push("files", files);
     s.push("out", out.display().to_string());
-    let _ = fov_of;
     s
 }
 
@@ -242,12 +411,14 @@ fn summary(r: &CmlResult, backend: &str, out: &Path, files: usize) -> Summary {
 pub fn demo(assets: &Path, out: &Path) -> anyhow::Result<String> {
     let dir = assets.join("sonar/sim_tank");
     let seq = Sequence::open(&dir)?;
-    let settings = SequenceSettings::load(&dir)?;
+    let (settings, cfg) = load_sequence_config(&dir)?;
     let mut p = CmlParams::default();
     if let Some(s) = &settings {
         p.apply_settings(s)
             .map_err(|e| anyhow::anyhow!("sequence.toml: {e}"))?;
     }
+    p.apply_config(&cfg)
+        .map_err(|e| anyhow::anyhow!("sequence.toml: {e}"))?;
     let exec = open_exec()?;
     let mut fe = FrontEnd::new(&exec);
     let fp = p.frontend;

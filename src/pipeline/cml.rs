@@ -18,7 +18,7 @@
 use crate::draw::{self, palette, Axes, Canvas, BLACK, BLUE, GRAY, GREEN, RED, WHITE};
 use crate::frontend::{FrontEndOutput, FrontEndParams};
 use crate::image::Gray8;
-use crate::slam::health::{self, HealthFrame, HealthParams, HealthReport, HealthState};
+use crate::slam::health::{self, HealthFrame, HealthParams, HealthReport};
 use crate::slam::{
     FieldOfView, MapParams, MeasurementNoise, Observation, ObservationFrame, Odometry, SlamError,
     StochasticMap, TargetId,
@@ -113,6 +113,11 @@ pub struct CmlParams {
     /// Initial vehicle state [x, y, ψ, ẋ, ẏ, ψ̇] and its 1σ.
     pub v0: [f64; 6],
     pub v0_sigma: [f64; 6],
+    /// Time (s) at which `v0` holds. Frames from images: default the first frame's
+    /// acquisition time (its reference time is half a sweep later for a mechanical head,
+    /// and the filter predicts across that half sweep); observation runs: default the first
+    /// frame's time.
+    pub start_time: Option<f64>,
     /// Largest head-frame distance (m) beyond a true target's radius at which a blob counts
     /// as that target's return (association scoring against ground truth).
     pub truth_gate: f64,
@@ -152,6 +157,7 @@ impl Default for CmlParams {
             use_features: true,
             v0: [0.0; 6],
             v0_sigma: [1e-3, 1e-3, 1e-4, 0.3, 0.3, 0.05],
+            start_time: None,
             truth_gate: 0.3,
             innovation_target: None,
             fov: None,
@@ -606,6 +612,8 @@ pub struct FrameRecord {
     pub P_vv: Matrix6<f64>,
     /// Labelled map updates of this frame refused by the gate on replay.
     pub rejected: usize,
+    /// Map targets predicted in the field of view.
+    pub in_view: usize,
 }
 
 /// A frame that could not be used (corrupt, missing or resized image, front-end failure):
@@ -695,6 +703,8 @@ pub struct CmlResult {
     pub ospa: Option<f64>,
     /// Truncated detections (blobs cut by the sector border) fed to the associator.
     pub truncated: usize,
+    /// Tentative track → the map target it became.
+    pub confirmed_keys: HashMap<TrackKey, TargetId>,
     /// Frames kept for plots (index, geometry, image, pose used to place it).
     pub images: Vec<(usize, Geometry, Gray8, [f64; 3])>,
 }
@@ -748,6 +758,7 @@ struct Backend {
     truncated: usize,
     health: HealthParams,
     map_params: MapParams,
+    p_d: f64,
 }
 
 impl Backend {
@@ -755,11 +766,20 @@ impl Backend {
         p: &CmlParams,
         truth: Option<Truth>,
         fov: Option<&FieldOfView>,
+        dt0: f64,
     ) -> Result<Self, CmlError> {
         p.validate().map_err(CmlError::Param)?;
         let x0 = Vector6::from_column_slice(&p.v0);
         let P0 = Matrix6::from_diagonal(&Vector6::from_fn(|i, _| p.v0_sigma[i].powi(2)));
-        let map = StochasticMap::new(p.map, x0, P0)?;
+        let mut map = StochasticMap::new(p.map, x0, P0)?;
+        if dt0 < 0.0 {
+            return Err(CmlError::Param(format!(
+                "start_time is {} s after the first frame",
+                -dt0
+            )));
+        }
+        // the prior holds at the start time: predict it to the first frame
+        map.predict(dt0)?;
         let mut tp = p.resolved_tracker(fov);
         tp.use_features = p.use_features && tp.use_features;
         tp.validate().map_err(|e| CmlError::Param(e.to_string()))?;
@@ -783,6 +803,7 @@ impl Backend {
             truncated: 0,
             health: p.health,
             map_params: p.map,
+            p_d: p.tracker.p_d,
         })
     }
 
@@ -854,6 +875,7 @@ impl Backend {
             odometry: f.odometry,
             P_vv: map.P_vv(),
             rejected: 0,
+            in_view: out.diagnostics.targets_in_view,
         });
         Ok(())
     }
@@ -920,6 +942,9 @@ impl Backend {
                 updates: nis.len(),
                 nis,
                 rejected: f.rejected,
+                returns: f.obs.len(),
+                in_view: f.in_view,
+                miss_all_prob: (1.0 - self.p_d).max(0.0).powi(f.in_view as i32),
             })
             .collect();
         let health = health::assess(&hf, &self.map_params, &self.health);
@@ -995,6 +1020,7 @@ impl Backend {
             skipped: Vec::new(),
             rejected,
             truncated: self.truncated,
+            confirmed_keys: self.confirmed,
             map_nees,
             ospa,
             images: Vec::new(),
@@ -1146,6 +1172,24 @@ pub fn shrink(f: FieldOfView, m: [f64; 2]) -> FieldOfView {
     }
 }
 
+/// A truncated blob touching the minimum-range rows of a polar frame, or in the first tenth
+/// of its range span: the transducer's near field (ringing, which moves with the head), not
+/// a target cut by the sector. Dropped.
+fn near_field(b: &crate::sonar::Blob, g: &Geometry) -> bool {
+    match g {
+        Geometry::Polar(p) => {
+            let r0 = p
+                .range_of_row(b.bbox[1] as f64)
+                .min(p.range_of_row(b.bbox[3] as f64));
+            // also the first tenth of the range span, where the sector is so narrow that
+            // near-field speckle touches the side borders
+            r0 <= p.range_min + 1.5 * p.dr()
+                || b.range < p.range_min + 0.1 * (p.range_max - p.range_min)
+        }
+        Geometry::SideScan(_) => false,
+    }
+}
+
 /// Observation of a blob: position, optional features, `R` from the map's noise model.
 fn observation(x: f64, y: f64, size: f64, phi1: f64, use_features: bool) -> Observation {
     let o = Observation::xy(x, y);
@@ -1171,7 +1215,10 @@ pub fn run_sequence<E: std::fmt::Display>(
         .validate()
         .map_err(|e| CmlError::Param(e.to_string()))?;
     let fov0 = seq.frames.first().map(|(_, m)| fov_of(&m.geometry));
-    let mut be = Backend::new(params, seq.truth.clone(), fov0.as_ref())?;
+    let dt0 = seq.frames.first().map_or(0.0, |(_, m)| {
+        m.time + 0.5 * m.scan_duration - params.start_time.unwrap_or(m.time)
+    });
+    let mut be = Backend::new(params, seq.truth.clone(), fov0.as_ref(), dt0)?;
     let gaps = seq.gaps();
     let mut timing = StageTiming::default();
     let mut images = Vec::new();
@@ -1218,7 +1265,7 @@ pub fn run_sequence<E: std::fmt::Display>(
         let mut truth_labels = Vec::with_capacity(blobs.len());
         let mut truncated = 0;
         for b in &blobs {
-            if b.truncated && !params.keep_truncated {
+            if b.truncated && (!params.keep_truncated || near_field(b, &g)) {
                 continue;
             }
             let t_col = m.column_time(b.centroid_px[0]);
@@ -1308,7 +1355,10 @@ pub fn run_observations(
 ) -> Result<CmlResult, CmlError> {
     let t_all = Instant::now();
     let fov0 = frames.first().and_then(|f| f.fov).or(params.fov);
-    let mut be = Backend::new(params, truth, fov0.as_ref())?;
+    let dt0 = frames
+        .first()
+        .map_or(0.0, |f| f.t - params.start_time.unwrap_or(f.t));
+    let mut be = Backend::new(params, truth, fov0.as_ref(), dt0)?;
     let mut prev_t: Option<f64> = None;
     let mut dts = Vec::new();
     for (i, f) in frames.iter().enumerate() {
@@ -1342,7 +1392,7 @@ pub fn run_observations(
                 t: f.t,
                 obs: f.observations.clone(),
                 truth_labels: labels,
-                fov: f.fov.or(params.fov),
+                fov: f.fov.or(params.fov).map(|v| shrink(v, params.fov_margin)),
                 odometry: f.odometry,
             },
             gaps.contains(&i),
@@ -1754,10 +1804,73 @@ pub fn innovations_csv(r: &CmlResult) -> String {
     s
 }
 
+/// Per-return associations CSV header (README, "CML outputs").
+pub const ASSOCIATIONS_HEADER: &str = "frame,time,return,x,y,assigned,truth";
+
+/// One row per return: frame, time, return index, head-frame position (after skew
+/// compensation), the final assignment — a map target id, `clutter`, `tentative` (a track
+/// that was never confirmed) or `rejected` (labelled with a target, refused by the gate) —
+/// and the true target when known.
+pub fn associations_csv(r: &CmlResult) -> String {
+    let mut s = String::from(ASSOCIATIONS_HEADER);
+    s.push('\n');
+    let by_frame: HashMap<u64, &CommittedFrame> =
+        r.committed.iter().map(|c| (c.frame, c)).collect();
+    for f in &r.frames {
+        let c = by_frame.get(&(f.index as u64));
+        for (j, o) in f.obs.iter().enumerate() {
+            let label = c
+                .and_then(|c| c.labels.get(j).copied())
+                .or_else(|| f.labels.get(j).copied());
+            let rejected = c.is_some_and(|c| c.rejected.iter().any(|x| x.obs == j));
+            let assigned = if rejected {
+                "rejected".to_string()
+            } else {
+                match label {
+                    Some(Association::Target(id)) => id.to_string(),
+                    Some(Association::Tentative(k)) | Some(Association::NewTarget(k)) => r
+                        .confirmed_keys
+                        .get(&k)
+                        .map(|id| id.to_string())
+                        .unwrap_or_else(|| "tentative".into()),
+                    _ => "clutter".into(),
+                }
+            };
+            let truth = f
+                .truth_labels
+                .get(j)
+                .copied()
+                .flatten()
+                .map(|t| t.to_string())
+                .unwrap_or_default();
+            s.push_str(&format!(
+                "{},{:.4},{},{:.5},{:.5},{},{}\n",
+                f.index, f.t, j, o.x, o.y, assigned, truth
+            ));
+        }
+    }
+    s
+}
+
+/// Writes `text` to a temporary name beside `path`, then renames it over `path` (no
+/// truncated file is left behind on a failed write).
 fn write(path: &Path, text: &str) -> Result<(), CmlError> {
-    std::fs::write(path, text).map_err(|e| CmlError::Write {
+    let err = |e: std::io::Error| CmlError::Write {
         path: path.into(),
         reason: e.to_string(),
+    };
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = path.with_file_name(format!(".{name}.tmp{}", std::process::id()));
+    std::fs::write(&tmp, text).map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        err(e)
+    })?;
+    std::fs::rename(&tmp, path).map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        err(e)
     })
 }
 
@@ -1789,6 +1902,9 @@ pub fn write_outputs(
     out.push(p);
     let p = dir.join("innovations.csv");
     write(&p, &innovations_csv(r))?;
+    out.push(p);
+    let p = dir.join("associations.csv");
+    write(&p, &associations_csv(r))?;
     out.push(p);
     let p = dir.join("map.png");
     save(&plot_map(r), &p)?;

@@ -115,6 +115,16 @@ pub struct MapParams {
     pub feature_prior_var: [f64; 2],
     /// Full Cholesky check of `P` after each update while `dim ≤` this (0 = never).
     pub full_pd_check_max_dim: usize,
+    /// First-estimates Jacobian (Huang, Mourikis & Roumeliotis 2008): the heading column of
+    /// the observation Jacobian, `∂h/∂ψ`, is evaluated at each target's *first* position
+    /// estimate instead of its current one. The standard EKF re-linearises at estimates that
+    /// each update moves, which gives the filter heading information that the data do not
+    /// hold (the global rotation is unobservable), and the map becomes over-confident; with
+    /// first estimates the linearised system keeps the unobservable rotation.
+    /// Off by default: on the tank Monte-Carlo (exact noise, 50 runs) it changes the map
+    /// NEES by < 0.01; the over-confidence there came from the initial-time offset.
+    #[serde(default)]
+    pub first_estimates_jacobian: bool,
 }
 
 impl Default for MapParams {
@@ -124,6 +134,7 @@ impl Default for MapParams {
             noise: MeasurementNoise::default(),
             feature_prior_var: [1.0e2, 1.0e2],
             full_pd_check_max_dim: 64,
+            first_estimates_jacobian: false,
         }
     }
 }
@@ -280,6 +291,9 @@ pub struct StochasticMap {
     P: DMatrix<f64>,
     ids: Vec<TargetId>,
     features: Vec<Features>,
+    /// First estimate of each target's position (its augmentation), for the
+    /// first-estimates Jacobian (see [`MapParams::first_estimates_jacobian`]).
+    first: Vec<Vector2<f64>>,
     next_id: TargetId,
     scratch: Scratch,
 }
@@ -292,6 +306,7 @@ impl Clone for StochasticMap {
             P: self.P.clone(),
             ids: self.ids.clone(),
             features: self.features.clone(),
+            first: self.first.clone(),
             next_id: self.next_id,
             scratch: Scratch::default(),
         }
@@ -308,6 +323,7 @@ impl Clone for StochasticMap {
         }
         self.ids.clone_from(&src.ids);
         self.features.clone_from(&src.features);
+        self.first.clone_from(&src.first);
         self.next_id = src.next_id;
     }
 }
@@ -359,6 +375,7 @@ impl StochasticMap {
             P,
             ids: Vec::new(),
             features: Vec::new(),
+            first: Vec::new(),
             next_id: 0,
             scratch: Scratch::default(),
         })
@@ -468,9 +485,17 @@ impl StochasticMap {
         let dy = self.x[c + 1] - self.x[1];
         let hx = co * dx + s * dy;
         let hy = -s * dx + co * dy;
-        // ∂h/∂(x_v, y_v) = −Rᵀ, ∂h/∂ψ = (h_y, −h_x), ∂h/∂p_i = Rᵀ
+        // ∂h/∂(x_v, y_v) = −Rᵀ, ∂h/∂ψ = (h_y, −h_x), ∂h/∂p_i = Rᵀ; with first estimates,
+        // ∂h/∂ψ is taken at the target's first position estimate
+        let (jx, jy) = if self.params.first_estimates_jacobian {
+            let p0 = self.first[k];
+            let (ex, ey) = (p0[0] - self.x[0], p0[1] - self.x[1]);
+            (co * ex + s * ey, -s * ex + co * ey)
+        } else {
+            (hx, hy)
+        };
         let Rt = Matrix2::new(co, s, -s, co);
-        let Hv = nalgebra::Matrix2x3::new(-co, -s, hy, s, -co, -hx);
+        let Hv = nalgebra::Matrix2x3::new(-co, -s, jy, s, -co, -jx);
         (Vector2::new(hx, hy), HBlock { Hv, Ht: Rt, col: c })
     }
 
@@ -1049,6 +1074,7 @@ impl StochasticMap {
             }
         }
         self.features.push(Features { f, Pf });
+        self.first.push(g);
         let id = self.next_id;
         self.next_id += 1;
         self.ids.push(id);
@@ -1065,6 +1091,7 @@ impl StochasticMap {
         self.P = P.remove_rows(c, 2).remove_columns(c, 2);
         self.ids.remove(k);
         self.features.remove(k);
+        self.first.remove(k);
         Ok(())
     }
 

@@ -14,6 +14,10 @@
 //!   rad → diverged.
 //! * **Pose covariance growth.** The position 1σ above `max_sigma_xy` m or the heading 1σ
 //!   above `max_sigma_psi` rad → degraded (the map no longer constrains the vehicle).
+//! * **Map lost.** A run of frames with returns and map targets predicted in view but not
+//!   one map update, whose probability under the sensor model (`Π (1 − P_D)^{in view}`)
+//!   falls below `lost_prob` → degraded (the vehicle no longer sees its map where it
+//!   believes it is).
 //! * **Refused map updates.** Labelled updates that the gate refused on replay, more than
 //!   `max_rejected_fraction` of all updates (and at least 3) → degraded.
 #![allow(non_snake_case)]
@@ -63,6 +67,9 @@ pub struct HealthParams {
     pub max_sigma_psi: f64,
     /// Fraction of refused map updates above which the run is degraded.
     pub max_rejected_fraction: f64,
+    /// Probability of a run of frames in which every in-view target was missed below
+    /// which the map counts as lost.
+    pub lost_prob: f64,
 }
 
 impl Default for HealthParams {
@@ -77,6 +84,7 @@ impl Default for HealthParams {
             max_sigma_xy: 2.0,
             max_sigma_psi: 0.35,
             max_rejected_fraction: 0.05,
+            lost_prob: 1e-4,
         }
     }
 }
@@ -101,8 +109,10 @@ impl HealthParams {
         if self.window == 0 {
             return Err("window = 0 must be ≥ 1".into());
         }
+
         prob(self.nis_prob, "nis_prob")?;
         prob(self.jump_prob, "jump_prob")?;
+        prob(self.lost_prob, "lost_prob")?;
         pos(self.nis_diverged, "nis_diverged")?;
         pos(self.jump_diverged, "jump_diverged")?;
         pos(self.heading_diverged, "heading_diverged")?;
@@ -133,6 +143,11 @@ pub struct HealthFrame {
     /// Map updates of this frame, and how many of them the gate refused.
     pub updates: usize,
     pub rejected: usize,
+    /// Returns of the frame, map targets predicted in the field of view, and the
+    /// probability that all of them are missed (`(1 − P_D)^{in_view}`).
+    pub returns: usize,
+    pub in_view: usize,
+    pub miss_all_prob: f64,
 }
 
 /// One finding.
@@ -184,7 +199,29 @@ pub fn assess(frames: &[HealthFrame], map: &MapParams, p: &HealthParams) -> Heal
     let (mut max_nis, mut max_d2) = (0.0f64, 0.0f64);
     let (mut rejected, mut updates) = (0usize, 0usize);
     let jump_deg = chi2_quantile(p.jump_prob, 3.0);
+    let (mut blind, mut blind_lp) = (0usize, 0.0f64);
     for (k, f) in frames.iter().enumerate() {
+        if f.returns > 0 && f.in_view > 0 && f.updates == 0 {
+            blind += 1;
+            blind_lp += f.miss_all_prob.max(1e-300).ln();
+        } else if f.updates > 0 {
+            blind = 0;
+            blind_lp = 0.0;
+        }
+        if blind > 0 && blind_lp < p.lost_prob.ln() {
+            note(
+                4,
+                HealthEvent {
+                    frame: f.index,
+                    state: HealthState::Degraded,
+                    reason: format!(
+                        "{}: {blind} frames with returns and {} targets in view but no map update (probability {:.1e})",
+                        KINDS[4], f.in_view, blind_lp.exp()
+                    ),
+                },
+                &mut events,
+            );
+        }
         rejected += f.rejected;
         updates += f.updates;
         // windowed NIS
@@ -323,11 +360,12 @@ pub fn assess(frames: &[HealthFrame], map: &MapParams, p: &HealthParams) -> Heal
     }
 }
 
-const KINDS: [&str; 4] = [
+const KINDS: [&str; 5] = [
     "windowed NIS",
     "pose step",
     "pose covariance",
     "refused updates",
+    "map lost",
 ];
 
 /// `d²` of frame `b`'s pose against the prediction from frame `a`, and the heading step.
@@ -371,6 +409,9 @@ mod tests {
                     nis: vec![(2.0, 2)],
                     updates: 1,
                     rejected: 0,
+                    returns: 2,
+                    in_view: 1,
+                    miss_all_prob: 0.1,
                 }
             })
             .collect()
@@ -404,6 +445,17 @@ mod tests {
             g.nis = vec![(60.0, 2)];
         }
         assert_eq!(assess(&f, &mp, &hp).state, HealthState::Diverged);
+        // returns and targets in view, but no update for 6 frames: map lost
+        let mut f = frames(30, None);
+        for g in &mut f[10..16] {
+            g.nis.clear();
+            g.updates = 0;
+        }
+        let r = assess(&f, &mp, &hp);
+        assert_eq!(r.state, HealthState::Degraded, "{r:?}");
+        // 0.1 per frame: below 1e-4 at the 5th blind frame
+        assert_eq!(r.frame, Some(14));
+        assert!(r.reason.unwrap().contains("map lost"));
     }
 
     #[test]

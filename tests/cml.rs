@@ -87,12 +87,13 @@ fn tank_run_final_position_within_two_sigma_and_healthy() {
 }
 
 /// Exact-noise NEES: the filter gets the simulator's own process and measurement noise
-/// (σ_acc, σ_r, σ_θ, floor, size 10 %, φ1 0.01). With the standard EKF Jacobian the map is
-/// over-confident (reported); the first-estimates Jacobian (the default) is consistent.
+/// (σ_acc, σ_r, σ_θ, floor, size 10 %, φ1 0.01) and the prior at its true time (t = 0,
+/// half a sweep before the first frame's reference time). Also reported: the
+/// first-estimates Jacobian, and the old behaviour (prior taken at the first frame time).
 #[test]
 fn tank_map_nees_over_50_monte_carlo_runs_with_exact_simulator_noise() {
     let runs = 50;
-    let (mut sum, mut sum_std, mut dof) = (0.0, 0.0, 0);
+    let (mut sum, mut sum_std, mut sum_late, mut dof) = (0.0, 0.0, 0.0, 0);
     for k in 0..runs {
         let cfg = SimConfig::tank(1000 + k as u64);
         let (frames, truth) = observe(&cfg).unwrap();
@@ -111,15 +112,22 @@ fn tank_map_nees_over_50_monte_carlo_runs_with_exact_simulator_noise() {
         assert_eq!(d, 6, "run {k}: vehicle + 2 targets");
         sum += n;
         dof = d;
-        p.map.first_estimates_jacobian = false;
-        let r = run_observations(&of, &labels, Some(truth), &p, |_| {}).unwrap();
+        p.map.first_estimates_jacobian = true;
+        let r = run_observations(&of, &labels, Some(truth.clone()), &p, |_| {}).unwrap();
         sum_std += r.map_nees.unwrap().0;
+        // and without the start time (the prior taken at the first reference time, half a
+        // sweep late): the cause of the over-confidence reported in issue 10
+        p.map.first_estimates_jacobian = false;
+        p.start_time = None;
+        let r = run_observations(&of, &labels, Some(truth), &p, |_| {}).unwrap();
+        sum_late += r.map_nees.unwrap().0;
     }
     let mean = sum / runs as f64;
     let (lo, hi) = chi2_interval(dof, runs, 0.05);
     println!(
-        "tank NEES over {runs} runs, exact noise: {mean:.3} (first-estimates Jacobian), {:.3} (standard EKF Jacobian); 95 % interval [{lo:.3}, {hi:.3}] for {dof} dof",
-        sum_std / runs as f64
+        "tank NEES over {runs} runs, exact noise: {mean:.3} (standard EKF), {:.3} (first-estimates Jacobian), {:.3} (prior not predicted to the first frame); 95 % interval [{lo:.3}, {hi:.3}] for {dof} dof",
+        sum_std / runs as f64,
+        sum_late / runs as f64
     );
     assert!(
         mean >= lo && mean <= hi,
@@ -491,6 +499,28 @@ fn cli_runs_on_bundled_sequence_and_observation_csv() {
     ] {
         assert!(out.join(f).exists(), "{f} missing");
     }
+    // --strict: a run the monitor calls degraded (here: an absurdly tight covariance limit)
+    // exits 1 after writing everything
+    let strict_cfg = out.join("strict.toml");
+    std::fs::write(&strict_cfg, "[health]\nmax_sigma_xy = 0.0001\n").unwrap();
+    let so = out.join("strict_out");
+    let o = vigil(&[
+        "cml",
+        "run",
+        assets.to_str().unwrap(),
+        "--out",
+        so.to_str().unwrap(),
+        "--config",
+        strict_cfg.to_str().unwrap(),
+        "--strict",
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("health: degraded") && err.contains("pose covariance"),
+        "{err}"
+    );
+    assert!(so.join("map.json").exists());
     let js: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("s.json")).unwrap()).unwrap();
     assert_eq!(js["frames"], 16);

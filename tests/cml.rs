@@ -214,9 +214,9 @@ fn randomised_multibeam_suite_strict_association_and_map() {
         p.associator = AssociatorKind::Gnn;
         let g = run_observations(&of, &labels, Some(truth), &p, |_| {}).unwrap();
         println!(
-            "multibeam seed {seed}: P_D {:.2} clutter {:.2} σ_r×{ks:.2}: MHT strict {:.4}, GNN {:.4}; mapped {}/{}, spurious {}, final error {err:.3} m, health {}",
+            "multibeam seed {seed}: P_D {:.2} clutter {:.2} σ_r×{ks:.2}: MHT strict {:.4}, GNN {:.4}; mapped {}/{}, spurious {}, final error {err:.3} m, {}",
             cfg.p_d, cfg.clutter_per_frame, sc.accuracy, g.score.as_ref().unwrap().accuracy,
-            ms.mapped_within_0_5m, ms.targets_seen5, ms.spurious, r.health.state.name()
+            ms.mapped_within_0_5m, ms.targets_seen5, ms.spurious, r.health.line()
         );
         acc.push(sc.accuracy);
         acc_gnn.push(g.score.as_ref().unwrap().accuracy);
@@ -308,8 +308,7 @@ fn n_scan_zero_and_n_scan_beyond_the_run_agree_with_map_json() {
         let s: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(&js).unwrap()).unwrap();
         let m: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(out.join("map.json")).unwrap())
-                .unwrap();
+            serde_json::from_str(&std::fs::read_to_string(out.join("map.json")).unwrap()).unwrap();
         let traj = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
         let last: Vec<&str> = traj.lines().last().unwrap().split(',').collect();
         let col = |name: &str| {
@@ -375,7 +374,10 @@ fn tracker_config_from_sequence_toml_and_config_file_with_validation() {
     let o = run(&["--config", c.to_str().unwrap()], "o2");
     let so = String::from_utf8_lossy(&o.stdout);
     assert!(o.status.success() && so.contains(" targets=2 "), "{so}");
-    let o = run(&["--config", c.to_str().unwrap(), "--confirm", "12/12"], "o3");
+    let o = run(
+        &["--config", c.to_str().unwrap(), "--confirm", "12/12"],
+        "o3",
+    );
     let so = String::from_utf8_lossy(&o.stdout);
     assert!(o.status.success() && so.contains(" targets=0 "), "{so}");
     // validation: file and key named
@@ -457,8 +459,11 @@ fn tracker_config_from_sequence_toml_and_config_file_with_validation() {
     let o = orun(&["--config", c.to_str().unwrap()]);
     let so = String::from_utf8_lossy(&o.stdout);
     assert!(o.status.success() && so.contains(" targets=0 "), "{so}");
-    std::fs::write(od.join("sequence.toml"), "[tracker]\nconfirm_m = 13\nconfirm_n = 13\n")
-        .unwrap();
+    std::fs::write(
+        od.join("sequence.toml"),
+        "[tracker]\nconfirm_m = 13\nconfirm_n = 13\n",
+    )
+    .unwrap();
     let o = orun(&[]);
     let so = String::from_utf8_lossy(&o.stdout);
     assert!(o.status.success() && so.contains(" targets=0 "), "{so}");

@@ -16,7 +16,7 @@ use vigil::sonar::{Sequence, Truth};
 #[derive(clap::Subcommand, Debug)]
 pub enum CmlCmd {
     /// Run CML: map JSON, trajectory CSV, plots (map, X/Y error, innovation, mosaic).
-    Run(CmlRunArgs),
+    Run(Box<CmlRunArgs>),
 }
 
 #[derive(clap::Args, Debug)]
@@ -109,7 +109,7 @@ pub struct CmlRunArgs {
 
 pub fn run(cmd: CmlCmd) -> anyhow::Result<()> {
     match cmd {
-        CmlCmd::Run(a) => cml_run(a),
+        CmlCmd::Run(a) => cml_run(*a),
     }
 }
 
@@ -313,9 +313,14 @@ fn cml_run(a: CmlRunArgs) -> anyhow::Result<()> {
             s.reason
         );
     }
+    for (f, j, id, nis) in r.rejected.iter().take(20) {
+        eprintln!(
+            "vigil: frame {f}: return {j} → target {id} refused by the gate on replay (NIS {nis:.1})"
+        );
+    }
     if !r.rejected.is_empty() {
         eprintln!(
-            "vigil: {} labelled map update(s) refused by the gate (listed in associations.csv as rejected)",
+            "vigil: {} labelled map update(s) refused by the gate (associations.csv: rejected)",
             r.rejected.len()
         );
     }

@@ -901,9 +901,9 @@ impl Backend {
             };
             f.state = c.vehicle;
             f.P_vv = c.P_vv;
-            for r in 0..3 {
-                for k in 0..3 {
-                    f.pose_cov[r][k] = c.P_vv[(r, k)];
+            for (r, row) in f.pose_cov.iter_mut().enumerate() {
+                for (k, v) in row.iter_mut().enumerate() {
+                    *v = c.P_vv[(r, k)];
                 }
             }
             f.targets = c.targets;
@@ -1279,9 +1279,9 @@ pub fn run_sequence<E: std::fmt::Display>(
                 // to the blob's extent, and size / φ1 describe only the visible part.
                 truncated += 1;
                 let mut R = params.map.noise.R(x, y);
-                for r in 0..2 {
-                    for c in 0..2 {
-                        R[(r, c)] += params.truncated_noise * b.cov_m[r][c];
+                for (r, row) in b.cov_m.iter().enumerate() {
+                    for (c, v) in row.iter().enumerate() {
+                        R[(r, c)] += params.truncated_noise * v;
                     }
                 }
                 obs.push(Observation::xy(x, y).with_R(R));

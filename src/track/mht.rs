@@ -1447,6 +1447,57 @@ pub(crate) mod tests {
         );
     }
 
+    /// Every map update is gated, replays included: a labelled pair far outside the map
+    /// target's gate is refused (returned, not fused); a consistent one is applied.
+    #[test]
+    fn apply_frame_refuses_updates_outside_the_gate() {
+        let mut map = Sim::new(0, vec![], Vector6::zeros()).map();
+        let id = map.augment(&Observation::xy(4.0, 1.0)).unwrap();
+        let wf = WindowFrame {
+            index: 7,
+            frame: ObservationFrame::new(
+                0.0,
+                vec![Observation::xy(6.0, -1.0), Observation::xy(4.01, 1.0)],
+            ),
+            dt: 0.0,
+            settled: vec![None, None],
+            in_view: vec![id],
+        };
+        let gate = Gate::new(0.99);
+        let before = map.clone();
+        // the far return labelled with the target: refused, the map untouched
+        let labels = [Association::Target(id), Association::FalseAlarm];
+        let (inn, rej) =
+            Engine::apply_frame(&mut map, &wf, &labels, &HashMap::new(), &gate).unwrap();
+        assert!(inn.is_empty());
+        assert_eq!(rej.len(), 1);
+        assert_eq!((rej[0].obs, rej[0].target), (0, id));
+        assert!(rej[0].nis > gate.gamma(2), "{:?}", rej[0]);
+        assert_eq!(map.state(), before.state());
+        // the consistent return: applied
+        let labels = [Association::FalseAlarm, Association::Target(id)];
+        let (inn, rej) =
+            Engine::apply_frame(&mut map, &wf, &labels, &HashMap::new(), &gate).unwrap();
+        assert_eq!(inn.len(), 1);
+        assert!(rej.is_empty());
+        assert_ne!(map.state(), before.state());
+    }
+
+    /// With N = 0 the MHT still builds the map (every unassigned return starts a tentative
+    /// track, as in GNN): the `--n-scan 0` empty-map bug.
+    #[test]
+    fn mht_with_n_scan_zero_builds_the_map() {
+        let mut sim = Sim::new(1, vec![[4.0, 1.0], [5.0, -1.5]], v0());
+        let params = TrackerParams {
+            n_scan: 0,
+            ..TrackerParams::default()
+        };
+        let mut mht = Mht::new(sim.map(), params).unwrap();
+        let st = run(&mut mht, &mut sim, 15, 1.0);
+        assert_eq!(st.map_targets, 2, "{st:?}");
+        assert_eq!(st.found, 2, "{st:?}");
+    }
+
     #[test]
     fn gnn_builds_the_same_clean_map() {
         let mut sim = Sim::new(1, vec![[4.0, 1.0], [5.0, -1.5]], v0());

@@ -1846,25 +1846,15 @@ pub fn associations_csv(r: &CmlResult) -> String {
     s
 }
 
-/// Writes `text` to a temporary name beside `path`, then renames it over `path` (no
-/// truncated file is left behind on a failed write).
+/// Writes `text` atomically ([`crate::output::write_bytes`]: temporary name, then rename;
+/// no truncated file is left behind on a failed write).
 fn write(path: &Path, text: &str) -> Result<(), CmlError> {
-    let err = |e: std::io::Error| CmlError::Write {
+    crate::output::write_bytes(path, text.as_bytes()).map_err(|e| CmlError::Write {
         path: path.into(),
-        reason: e.to_string(),
-    };
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = path.with_file_name(format!(".{name}.tmp{}", std::process::id()));
-    std::fs::write(&tmp, text).map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        err(e)
-    })?;
-    std::fs::rename(&tmp, path).map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        err(e)
+        reason: match e {
+            crate::output::OutputError::Write { reason, .. } => reason,
+            other => other.to_string(),
+        },
     })
 }
 

@@ -1,6 +1,6 @@
 // Shared by median.wgsl, histogram.wgsl, threshold.wgsl and label.wgsl: the front end's
 // parameter block and bindings. Mirrors `FrameParams` in src/gpu/params.rs (same field
-// order, 16 u32 = 64 bytes; keep both in sync, a test checks the size).
+// order, 24 u32 = 96 bytes; keep both in sync, a test checks the size).
 struct FrameParams {
     width: u32,
     height: u32,
@@ -12,12 +12,20 @@ struct FrameParams {
     high_value: u32,
     max_components: u32,
     src_stride: u32,      // u32 words per row of the padded median input
+    detect_mode: u32,     // 0 = global levels (paper), 1 = range-normalised (per band)
+    band_axis: u32,       // 0 = range along rows (polar), 1 = along columns (side-scan)
+    bands: u32,           // range bands (1..=MAX_BANDS)
+    band_size: u32,       // pixels of range per band
+    band_chunks: u32,     // histogram workgroups per band (rows axis)
+    noise_ppm: u32,       // range mode: noise percentile, parts per million
+    low_factor: u32,      // range mode: low level = noise * low_factor / 1000 (rounded)
+    high_factor: u32,     // range mode: high level = noise * high_factor / 1000 (rounded)
+    level_floor: u32,     // range mode: smallest level (>= 1)
     pad1: u32,
     pad2: u32,
     pad3: u32,
     pad4: u32,
     pad5: u32,
-    pad6: u32,
 }
 
 const NONE: u32 = 0xffffffffu;
@@ -32,6 +40,25 @@ const RUN_WORDS: u32 = 7u;
 // Levels live after the 256 histogram bins: hist[256] = low, hist[257] = high.
 const HIST_LOW: u32 = 256u;
 const HIST_HIGH: u32 = 257u;
+// Range bands (mirrors MAX_BANDS, HIST_BAND_LEVELS, HIST_BAND_BINS in src/gpu/params.rs):
+// band b's (low, high) at HIST_BAND_LEVELS + 2b; its bins at 0 (b = 0) or
+// HIST_BAND_BINS + 256 (b - 1).
+const MAX_BANDS: u32 = 64u;
+const HIST_BAND_LEVELS: u32 = 260u;
+const HIST_BAND_BINS: u32 = 388u;
+
+fn band_bins_at(b: u32) -> u32 {
+    if b == 0u {
+        return 0u;
+    }
+    return HIST_BAND_BINS + 256u * (b - 1u);
+}
+
+// Range band of pixel (x, y).
+fn band_of(x: u32, y: u32) -> u32 {
+    let r = select(y, x, P.band_axis == 1u);
+    return min(r / P.band_size, P.bands - 1u);
+}
 
 @group(0) @binding(0) var<uniform> P: FrameParams;
 @group(0) @binding(1) var<storage, read> src: array<u32>;

@@ -1,5 +1,11 @@
-// vigil.histogram — 256-bin histogram of the filtered image (pad pixels excluded), then the
-// low/high levels from it (percentile or absolute), written to hist[256], hist[257].
+// vigil.histogram — 256-bin histograms of the filtered image (pad pixels excluded), one per
+// range band (one band covering the image in the global mode), then the levels from them:
+//   global mode (the paper's): low/high = percentile or absolute level of the whole image;
+//   range mode: per band b, noise n_b = the `noise_ppm` percentile of the band,
+//     low_b = max(floor, round(n_b * low_factor / 1000)), high_b likewise, both <= 255,
+//     low_b <= high_b; the labelling passes then see low = 1 (threshold_init masks pixels
+//     below their band's low to 0) and high = 256 (seeds come from threshold_seed).
+// Levels: band b at hist[HIST_BAND_LEVELS + 2b ..]; the labelling levels at hist[256], hist[257].
 // CPU twin: src/cpu/histogram.rs. Prepended: frontend_common.wgsl.
 
 // Rows per workgroup; mirrors HIST_ROWS in src/gpu/kernels/frontend.rs.
@@ -7,41 +13,57 @@ const HIST_ROWS: u32 = 16u;
 
 var<workgroup> local_hist: array<atomic<u32>, 256>;
 
+// Rows axis (and the global mode, one band): workgroup (x, y) covers 64 words of HIST_ROWS
+// rows inside band y / band_chunks, so it flushes one local histogram. Columns axis: the
+// band changes along the row, so pixels go straight to their band's global bins.
 @compute @workgroup_size(64, 1, 1)
 fn histogram(@builtin(global_invocation_id) gid: vec3<u32>,
-             @builtin(local_invocation_index) li: u32) {
+             @builtin(local_invocation_index) li: u32,
+             @builtin(workgroup_id) wid: vec3<u32>) {
     for (var b = li; b < 256u; b += 64u) {
         atomicStore(&local_hist[b], 0u);
     }
     workgroupBarrier();
-    // Each workgroup covers HIST_ROWS rows, so few local histograms are flushed.
     let wx = gid.x;
+    let rows = P.band_axis == 0u;
+    let band = select(0u, wid.y / P.band_chunks, rows);
     if wx < P.stride {
-        let y0 = gid.y * HIST_ROWS;
-        let y1 = min(y0 + HIST_ROWS, P.height);
+        var y0 = wid.y * HIST_ROWS;
+        var y1 = min(y0 + HIST_ROWS, P.height);
+        if rows {
+            let start = band * P.band_size;
+            y0 = start + (wid.y % P.band_chunks) * HIST_ROWS;
+            y1 = min(min(y0 + HIST_ROWS, start + P.band_size), P.height);
+        }
         let valid = min(P.width - wx * 4u, 4u);
         for (var y = y0; y < y1; y++) {
             let word = filt[y * P.stride + wx];
             for (var p = 0u; p < valid; p++) {
-                atomicAdd(&local_hist[(word >> (8u * p)) & 0xffu], 1u);
+                let v = (word >> (8u * p)) & 0xffu;
+                if rows {
+                    atomicAdd(&local_hist[v], 1u);
+                } else {
+                    atomicAdd(&hist[band_bins_at(band_of(wx * 4u + p, y)) + v], 1u);
+                }
             }
         }
     }
     workgroupBarrier();
+    let base = band_bins_at(band);
     for (var b = li; b < 256u; b += 64u) {
         let c = atomicLoad(&local_hist[b]);
         if c != 0u {
-            atomicAdd(&hist[b], c);
+            atomicAdd(&hist[base + b], c);
         }
     }
 }
 
-// Smallest v with count(<= v) * 1e6 >= ppm * N.
-fn percentile_level(ppm: u32, n: u32) -> u32 {
+// Smallest v with count(<= v) * 1e6 >= ppm * N over the bins at `base`.
+fn percentile_level(base: u32, ppm: u32, n: u32) -> u32 {
     let need = mul_wide(ppm, n);
     var cum = 0u;
     for (var v = 0u; v < 256u; v++) {
-        cum += atomicLoad(&hist[v]);
+        cum += atomicLoad(&hist[base + v]);
         if ge64(mul_wide(cum, 1000000u), need) {
             return v;
         }
@@ -49,18 +71,49 @@ fn percentile_level(ppm: u32, n: u32) -> u32 {
     return 255u;
 }
 
-fn resolve_level(mode: u32, value: u32, n: u32) -> u32 {
+fn resolve_level(base: u32, mode: u32, value: u32, n: u32) -> u32 {
     if mode == 0u {
         return min(value, 255u);
     }
-    return percentile_level(value, n);
+    return percentile_level(base, value, n);
 }
 
-@compute @workgroup_size(1, 1, 1)
-fn levels() {
-    let n = P.width * P.height;
-    let high = resolve_level(P.high_mode, P.high_value, n);
-    let low = min(resolve_level(P.low_mode, P.low_value, n), high);
-    atomicStore(&hist[HIST_LOW], low);
-    atomicStore(&hist[HIST_HIGH], high);
+// round(noise * factor / 1000), at least the floor, at most 255.
+fn scaled_level(noise: u32, factor: u32) -> u32 {
+    return min(max((noise * factor + 500u) / 1000u, P.level_floor), 255u);
+}
+
+// One invocation per band.
+@compute @workgroup_size(64, 1, 1)
+fn levels(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let b = gid.x;
+    if b >= P.bands {
+        return;
+    }
+    let base = band_bins_at(b);
+    var n = 0u;
+    for (var v = 0u; v < 256u; v++) {
+        n += atomicLoad(&hist[base + v]);
+    }
+    var low = 0u;
+    var high = 0u;
+    if P.detect_mode == 0u {
+        high = resolve_level(base, P.high_mode, P.high_value, n);
+        low = min(resolve_level(base, P.low_mode, P.low_value, n), high);
+    } else {
+        let noise = percentile_level(base, P.noise_ppm, n);
+        high = scaled_level(noise, P.high_factor);
+        low = min(scaled_level(noise, P.low_factor), high);
+    }
+    atomicStore(&hist[HIST_BAND_LEVELS + 2u * b], low);
+    atomicStore(&hist[HIST_BAND_LEVELS + 2u * b + 1u], high);
+    if b == 0u {
+        if P.detect_mode == 0u {
+            atomicStore(&hist[HIST_LOW], low);
+            atomicStore(&hist[HIST_HIGH], high);
+        } else {
+            atomicStore(&hist[HIST_LOW], 1u);
+            atomicStore(&hist[HIST_HIGH], 256u);
+        }
+    }
 }

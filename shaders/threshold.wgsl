@@ -1,16 +1,43 @@
 // vigil.threshold — double threshold with 8-connected hysteresis, resolved through the
 // labelling in label.wgsl. Labels are cleared to 0 (= background) before the passes.
 // `threshold_init` starts the union-find forest on pixels >= low: each horizontal run of a
-// row segment points at its first pixel. The seeds (pixels >= high) are applied per run in
-// `label_compress` (label.wgsl). `threshold_resolve` clears the labels of unseeded
-// components (the hysteresis mask = roots != 0).
+// row segment points at its first pixel. In the range-normalised mode it first masks every
+// pixel below its band's low level to 0 in `filt` (the labelling passes then use low = 1,
+// and the kept pixels keep their gray values for the moments). Seeds (pixels >= high) are
+// applied per run in `label_compress` (label.wgsl) in the global mode, and per run with the
+// band's high level in `threshold_seed` (range mode; label_compress then sees high = 256).
+// `threshold_resolve` clears the labels of unseeded components (the hysteresis mask =
+// roots != 0).
 // CPU twin: src/cpu/threshold.rs. Prepended: frontend_common.wgsl.
+
+// Low level of the band of pixel (x, y) (range mode).
+fn band_low(x: u32, y: u32) -> u32 {
+    return atomicLoad(&hist[HIST_BAND_LEVELS + 2u * band_of(x, y)]);
+}
+
+fn band_high(x: u32, y: u32) -> u32 {
+    return atomicLoad(&hist[HIST_BAND_LEVELS + 2u * band_of(x, y) + 1u]);
+}
 
 @compute @workgroup_size(64, 1, 1)
 fn threshold_init(@builtin(global_invocation_id) gid: vec3<u32>) {
     let s = segment(gid.x);
     if s.x >= P.height {
         return;
+    }
+    if P.detect_mode == 1u {
+        // Segments are whole words (x0 is a multiple of 4·SEG): this invocation owns them.
+        for (var wx = s.y / 4u; wx * 4u < s.z; wx++) {
+            let at = s.x * P.stride + wx;
+            var word = filt[at];
+            for (var p = 0u; p < 4u; p++) {
+                let x = wx * 4u + p;
+                if x < P.width && ((word >> (8u * p)) & 0xffu) < band_low(x, s.x) {
+                    word = word & ~(0xffu << (8u * p));
+                }
+            }
+            filt[at] = word;
+        }
     }
     let low = atomicLoad(&hist[HIST_LOW]);
     var start = NONE;
@@ -24,6 +51,54 @@ fn threshold_init(@builtin(global_invocation_id) gid: vec3<u32>) {
         } else {
             start = NONE;
         }
+    }
+}
+
+// Range mode: gives component `root` its compact id when it is seeded for the first time,
+// exactly as `seed` in label.wgsl (first atomicOr on info[root] sees 0).
+fn seed_band(root: u32) {
+    let old = atomicOr(&info[root], 1u);
+    if old != 0u {
+        return;
+    }
+    let id = atomicAdd(&comps[0], 1u);
+    if id < P.max_components {
+        atomicStore(&info[root], ((id + 1u) << 1u) | 1u);
+        let base = COMP_HEADER + id * COMP_WORDS;
+        atomicStore(&comps[base], root);
+    } else {
+        atomicStore(&comps[1], 1u);
+    }
+}
+
+// Range mode, after label_merge: a run (of the masked image, pixels >= 1) holding a pixel
+// >= its band's high level seeds its component (one find per seeded run).
+@compute @workgroup_size(64, 1, 1)
+fn threshold_seed(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let s = segment(gid.x);
+    if s.x >= P.height {
+        return;
+    }
+    var start = NONE;
+    var seeded = false;
+    for (var x = s.y; x < s.z; x++) {
+        let v = filt_at(x, s.x);
+        if v >= 1u {
+            if start == NONE {
+                start = s.x * P.width + x;
+                seeded = false;
+            }
+            seeded = seeded || v >= band_high(x, s.x);
+        } else {
+            if seeded {
+                seed_band(find_root(start));
+            }
+            start = NONE;
+            seeded = false;
+        }
+    }
+    if seeded {
+        seed_band(find_root(start));
     }
 }
 

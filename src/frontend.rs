@@ -55,6 +55,191 @@ impl Level {
     }
 }
 
+/// Which image axis holds range: rows for polar frames (near → far), columns for side-scan.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RangeAxis {
+    #[default]
+    Rows,
+    Columns,
+}
+
+impl RangeAxis {
+    /// The range axis of a frame geometry.
+    pub fn of(g: &crate::sonar::frame::Geometry) -> Self {
+        match g {
+            crate::sonar::frame::Geometry::Polar(_) => Self::Rows,
+            crate::sonar::frame::Geometry::SideScan(_) => Self::Columns,
+        }
+    }
+}
+
+/// Range-normalised levels (an order-statistic CFAR per range band): the range axis is cut
+/// into `bands` equal bands; in band b the noise level n_b is the `noise` percentile of the
+/// band's filtered pixels and `low_b = max(floor, round(low_factor · n_b))`,
+/// `high_b = max(floor, round(high_factor · n_b))`, both ≤ 255 and low_b ≤ high_b. A
+/// range-dependent gain (TVG or spreading loss) scales n_b with the targets, so the levels
+/// follow it where a global percentile floods the bright bands and misses the dark ones.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RangeLevels {
+    /// Range bands, 1..=64 (at most one per range row/column).
+    pub bands: u32,
+    /// Noise percentile of each band, in [0, 100].
+    pub noise: f64,
+    /// Level factors over the band's noise level, 0 < low_factor ≤ high_factor ≤ 50.
+    pub low_factor: f64,
+    pub high_factor: f64,
+    /// Smallest level, 1..=255 (keeps black bands from turning every pixel into a return).
+    pub floor: u8,
+    /// Set by the caller from the frame geometry ([`RangeAxis::of`]).
+    pub axis: RangeAxis,
+}
+
+impl Default for RangeLevels {
+    fn default() -> Self {
+        Self {
+            bands: 16,
+            noise: 50.0,
+            low_factor: 2.0,
+            high_factor: 3.0,
+            floor: 16,
+            axis: RangeAxis::Rows,
+        }
+    }
+}
+
+/// How the double-threshold levels are found.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub enum Detection {
+    /// The paper's: `low` and `high` from the histogram of the whole filtered image.
+    #[default]
+    Global,
+    /// Levels per range band, see [`RangeLevels`] (`low`/`high` are not used).
+    Range(RangeLevels),
+}
+
+impl Detection {
+    /// Parses `global`, `range` (the defaults of [`RangeLevels`]) or
+    /// `range:bands=16,noise=50,low=2.0,high=3.0,floor=16` (any subset of the keys).
+    pub fn parse(s: &str) -> Result<Self, String> {
+        let t = s.trim();
+        if t.eq_ignore_ascii_case("global") {
+            return Ok(Self::Global);
+        }
+        let (head, rest) = t.split_once(':').unwrap_or((t, ""));
+        if !head.trim().eq_ignore_ascii_case("range") {
+            return Err(format!(
+                "'{s}' is not a detection mode (expected global, range or range:bands=N,noise=P,low=F,high=F,floor=G)"
+            ));
+        }
+        let mut r = RangeLevels::default();
+        for kv in rest.split(',').map(str::trim).filter(|kv| !kv.is_empty()) {
+            let (k, v) = kv
+                .split_once('=')
+                .ok_or_else(|| format!("'{kv}' in '{s}' is not key=value"))?;
+            let (k, v) = (k.trim(), v.trim());
+            let num = |what: &str| -> Result<f64, String> {
+                v.trim_end_matches('%')
+                    .parse::<f64>()
+                    .ok()
+                    .filter(|x| x.is_finite())
+                    .ok_or_else(|| format!("{what} '{v}' is not a finite number"))
+            };
+            match k {
+                "bands" => {
+                    r.bands = v
+                        .parse()
+                        .map_err(|_| format!("bands '{v}' is not a whole number"))?
+                }
+                "noise" => r.noise = num("noise")?,
+                "low" => r.low_factor = num("low")?,
+                "high" => r.high_factor = num("high")?,
+                "floor" => {
+                    r.floor = v
+                        .parse()
+                        .map_err(|_| format!("floor '{v}' is not a gray level 1..255"))?
+                }
+                _ => {
+                    return Err(format!(
+                        "unknown key '{k}' in '{s}' (expected bands, noise, low, high, floor)"
+                    ))
+                }
+            }
+        }
+        let d = Self::Range(r);
+        d.validate().map_err(|e| e.to_string())?;
+        Ok(d)
+    }
+
+    /// The same detection with the range axis of geometry `g`.
+    pub fn for_geometry(self, g: &crate::sonar::frame::Geometry) -> Self {
+        match self {
+            Self::Range(mut r) => {
+                r.axis = RangeAxis::of(g);
+                Self::Range(r)
+            }
+            d => d,
+        }
+    }
+
+    fn validate(&self) -> Result<(), ParamError> {
+        let Self::Range(r) = self else { return Ok(()) };
+        let bad = |field: &'static str, value: String| Err(ParamError::Detection { field, value });
+        if !(1..=crate::gpu::params::MAX_BANDS as u32).contains(&r.bands) {
+            return bad("bands", format!("{} (must be 1..=64)", r.bands));
+        }
+        if !(0.0..=100.0).contains(&r.noise) {
+            return bad(
+                "noise",
+                format!("{} (must be a percentile in 0..100)", r.noise),
+            );
+        }
+        if !(r.low_factor > 0.0 && r.low_factor <= 50.0) {
+            return bad("low", format!("{} (must be in (0, 50])", r.low_factor));
+        }
+        if !(r.high_factor >= r.low_factor && r.high_factor <= 50.0) {
+            return bad(
+                "high",
+                format!(
+                    "{} (must be in [low = {}, 50])",
+                    r.high_factor, r.low_factor
+                ),
+            );
+        }
+        if r.floor == 0 {
+            return bad("floor", "0 (must be 1..255)".into());
+        }
+        Ok(())
+    }
+}
+
+/// Band layout of a `width` × `height` frame: (bands, pixels of range per band). The global
+/// mode is one band of all rows.
+pub fn band_layout(d: &Detection, width: usize, height: usize) -> (usize, usize) {
+    match d {
+        Detection::Global => (1, height.max(1)),
+        Detection::Range(r) => {
+            let len = match r.axis {
+                RangeAxis::Rows => height,
+                RangeAxis::Columns => width,
+            }
+            .max(1);
+            let size = len.div_ceil((r.bands as usize).clamp(1, len));
+            (len.div_ceil(size), size)
+        }
+    }
+}
+
+/// Range-mode constants as the shader reads them: (noise ppm, low ‰, high ‰, floor).
+pub fn range_encoding(r: &RangeLevels) -> (u32, u32, u32, u32) {
+    (
+        (r.noise.clamp(0.0, 100.0) * 10_000.0).round() as u32,
+        (r.low_factor * 1000.0).round() as u32,
+        (r.high_factor * 1000.0).round() as u32,
+        r.floor.max(1) as u32,
+    )
+}
+
 /// Front-end parameters.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct FrontEndParams {
@@ -65,6 +250,8 @@ pub struct FrontEndParams {
     /// Most components kept per frame (the largest by root order beyond this are dropped and
     /// `overflow` is set).
     pub max_components: u32,
+    /// Global levels (`low`, `high`) or range-normalised levels.
+    pub detection: Detection,
 }
 
 impl Default for FrontEndParams {
@@ -74,6 +261,7 @@ impl Default for FrontEndParams {
             low: Level::Percentile(97.0),
             high: Level::Percentile(99.0),
             max_components: 1024,
+            detection: Detection::Global,
         }
     }
 }
@@ -89,9 +277,19 @@ pub enum ParamError {
     Percentile(f64),
     #[error("max_components must be at least 1")]
     MaxComponents,
+    #[error("range detection: {field} = {value}")]
+    Detection { field: &'static str, value: String },
 }
 
 impl FrontEndParams {
+    /// The same parameters with the range axis of geometry `g` (range-normalised levels).
+    pub fn for_geometry(&self, g: &crate::sonar::frame::Geometry) -> Self {
+        Self {
+            detection: self.detection.for_geometry(g),
+            ..*self
+        }
+    }
+
     pub fn validate(&self) -> Result<(), ParamError> {
         if self.median % 2 == 0 || self.median > 15 {
             return Err(ParamError::Median(self.median));
@@ -117,7 +315,7 @@ impl FrontEndParams {
         if self.max_components == 0 {
             return Err(ParamError::MaxComponents);
         }
-        Ok(())
+        self.detection.validate()
     }
 }
 
@@ -167,10 +365,12 @@ impl Component {
 pub struct FrontEndOutput {
     pub width: usize,
     pub height: usize,
-    /// Resolved levels (gray values).
+    /// Resolved levels (gray values); in the range mode the lowest of the band levels.
     pub low: u8,
     pub high: u8,
-    /// Histogram of the filtered image.
+    /// (low, high) of every range band, near → far (one entry in the global mode).
+    pub band_levels: Vec<(u8, u8)>,
+    /// Histogram of the filtered image (all bands).
     pub histogram: Vec<u32>,
     /// Components sorted by `root` (canonical order).
     pub components: Vec<Component>,

@@ -5,7 +5,7 @@
 mod common;
 
 use rand::{Rng, SeedableRng};
-use vigil::frontend::{FrontEndParams, Level, Readback};
+use vigil::frontend::{Detection, FrontEndParams, Level, RangeAxis, RangeLevels, Readback};
 use vigil::gpu::kernels::frontend::{GpuFrontEnd, Stages};
 use vigil::image::Gray8;
 
@@ -73,6 +73,7 @@ fn front_end_matches_cpu_on_random_frames() {
             low,
             high,
             max_components: 4096,
+            ..Default::default()
         };
         let gpu = fe.run(&img, &p, ALL, Stages::All).unwrap();
         let cpu = vigil::cpu::frontend::run(&img, &p, ALL).unwrap();
@@ -103,6 +104,7 @@ fn dense_noise_labels_match() {
         low: Level::Absolute(128),
         high: Level::Absolute(250),
         max_components: 4096,
+        ..Default::default()
     };
     let gpu = fe.run(&img, &p, ALL, Stages::All).unwrap();
     let cpu = vigil::cpu::frontend::run(&img, &p, ALL).unwrap();
@@ -151,6 +153,7 @@ fn hysteresis_keeps_only_seeded_components() {
         low: Level::Absolute(90),
         high: Level::Absolute(200),
         max_components: 16,
+        ..Default::default()
     };
     let cpu = vigil::cpu::frontend::run(&img, &p, ALL).unwrap();
     assert_eq!(cpu.components.len(), 1);
@@ -240,6 +243,7 @@ fn component_longer_than_the_driver_loop_limit_is_exact() {
         low: Level::Absolute(100),
         high: Level::Absolute(150),
         max_components: 16,
+        ..Default::default()
     };
     let cpu = vigil::cpu::frontend::run(&img, &p, Readback::default()).unwrap();
     assert_eq!(cpu.components.len(), 1);
@@ -248,4 +252,192 @@ fn component_longer_than_the_driver_loop_limit_is_exact() {
         .run(&img, &p, Readback::default(), Stages::All)
         .unwrap();
     assert_eq!(gpu, cpu);
+}
+
+/// Range-normalised levels: every band layout (1 band, bands not dividing the axis, one
+/// band per row, both axes), every output (filtered image before masking, per-band
+/// histograms summed, band levels, labels, components) identical on GPU and CPU.
+#[test]
+fn range_levels_match_cpu_on_random_frames() {
+    let Some(g) = common::gpu() else { return };
+    let mut fe = GpuFrontEnd::new(g);
+    let cases = [
+        (97, 61, 3u32, 1u32, RangeAxis::Rows, 50.0, 1.5, 2.2, 8u8),
+        (160, 120, 5, 7, RangeAxis::Rows, 40.0, 1.8, 2.5, 16),
+        (90, 100, 5, 64, RangeAxis::Rows, 50.0, 2.0, 3.0, 12),
+        (201, 99, 3, 13, RangeAxis::Columns, 60.0, 1.4, 1.9, 20),
+        (37, 23, 1, 64, RangeAxis::Columns, 50.0, 1.2, 1.6, 1),
+    ];
+    for (seed, &(w, h, k, bands, axis, noise, lo, hi, floor)) in cases.iter().enumerate() {
+        let img = random_image(w, h, seed as u64 + 40);
+        let p = FrontEndParams {
+            median: k,
+            max_components: 4096,
+            detection: Detection::Range(RangeLevels {
+                bands,
+                noise,
+                low_factor: lo,
+                high_factor: hi,
+                floor,
+                axis,
+            }),
+            ..Default::default()
+        };
+        let gpu = fe.run(&img, &p, ALL, Stages::All).unwrap();
+        let cpu = vigil::cpu::frontend::run(&img, &p, ALL).unwrap();
+        assert!(
+            !cpu.components.is_empty(),
+            "case {seed} has no components: a useless case"
+        );
+        assert!(
+            cpu.band_levels.len() > 1 || bands == 1,
+            "case {seed}: {:?}",
+            cpu.band_levels
+        );
+        assert_eq!(gpu.filtered, cpu.filtered, "filtered case {seed}");
+        assert_eq!(gpu.histogram, cpu.histogram, "histogram case {seed}");
+        assert_eq!(gpu.band_levels, cpu.band_levels, "levels case {seed}");
+        assert_eq!(gpu.labels, cpu.labels, "labels case {seed}");
+        assert_eq!(gpu.components, cpu.components, "components case {seed}");
+        assert_eq!(gpu, cpu, "case {seed}");
+        // The same frame in the global mode right after: no state leaks between modes.
+        let pg = FrontEndParams {
+            detection: Detection::Global,
+            ..p
+        };
+        assert_eq!(
+            fe.run(&img, &pg, ALL, Stages::All).unwrap(),
+            vigil::cpu::frontend::run(&img, &pg, ALL).unwrap(),
+            "global after range, case {seed}"
+        );
+    }
+}
+
+#[test]
+fn range_levels_match_cpu_on_the_real_crop() {
+    let img = Gray8::load(common::asset("sonar/b002_crop.png")).unwrap();
+    let p = FrontEndParams {
+        median: 7,
+        // The crop is a log-compressed display (gray 85..220, band medians 130..190): the
+        // defaults (2 and 3 × the band median) find nothing there; 1.1 and 1.2 do.
+        detection: Detection::Range(RangeLevels {
+            axis: RangeAxis::Columns,
+            low_factor: 1.1,
+            high_factor: 1.2,
+            ..Default::default()
+        }),
+        ..Default::default()
+    };
+    let cpu = vigil::cpu::frontend::run(&img, &p, ALL).unwrap();
+    assert_eq!(cpu.band_levels.len(), 16);
+    assert!(
+        !cpu.components.is_empty(),
+        "levels {:?}, histogram {:?}",
+        cpu.band_levels,
+        cpu.histogram
+    );
+    let Some(g) = common::gpu() else { return };
+    let gpu = GpuFrontEnd::new(g).run(&img, &p, ALL, Stages::All).unwrap();
+    assert_eq!(gpu, cpu);
+}
+
+/// The CPU twin's range mode against a direct definition: a pixel is foreground iff it is
+/// ≥ its own band's low level; an 8-connected foreground component is kept iff one of its
+/// pixels is ≥ its own band's high level (flood fill, no shared code).
+#[test]
+fn range_levels_hysteresis_matches_a_flood_fill() {
+    for (seed, axis) in [(5u64, RangeAxis::Rows), (6, RangeAxis::Columns)] {
+        let img = random_image(120, 90, seed);
+        let r = RangeLevels {
+            bands: 9,
+            noise: 50.0,
+            low_factor: 1.3,
+            high_factor: 1.8,
+            floor: 10,
+            axis,
+        };
+        let p = FrontEndParams {
+            median: 3,
+            max_components: 4096,
+            detection: Detection::Range(r),
+            ..Default::default()
+        };
+        let out = vigil::cpu::frontend::run(&img, &p, ALL).unwrap();
+        let f = out.filtered.as_ref().unwrap();
+        let (w, h) = (f.width, f.height);
+        let len = if axis == RangeAxis::Rows { h } else { w };
+        let size = len.div_ceil(9);
+        // Levels from the definition: percentile of each band, times the factors.
+        let mut lv = Vec::new();
+        for b in 0..len.div_ceil(size) {
+            let mut v: Vec<u8> = Vec::new();
+            for y in 0..h {
+                for x in 0..w {
+                    let rr = if axis == RangeAxis::Rows { y } else { x };
+                    if rr / size == b {
+                        v.push(f.data[y * w + x]);
+                    }
+                }
+            }
+            v.sort();
+            let noise = v[(v.len() - 1) / 2] as f64; // the 50 % order statistic
+            let hi = (noise * 1.8).round().clamp(10.0, 255.0) as u8;
+            let lo = ((noise * 1.3).round().clamp(10.0, 255.0) as u8).min(hi);
+            lv.push((lo, hi));
+        }
+        assert_eq!(out.band_levels, lv, "seed {seed}");
+        let band = |x: usize, y: usize| (if axis == RangeAxis::Rows { y } else { x }) / size;
+        let fg = |x: usize, y: usize| f.data[y * w + x] >= lv[band(x, y)].0;
+        let mut keep = vec![false; w * h];
+        let mut seen = vec![false; w * h];
+        let mut kept_components = 0;
+        for s in 0..w * h {
+            if seen[s] || !fg(s % w, s / w) {
+                continue;
+            }
+            let (mut stack, mut comp, mut seeded) = (vec![s], Vec::new(), false);
+            seen[s] = true;
+            while let Some(i) = stack.pop() {
+                let (x, y) = (i % w, i / w);
+                comp.push(i);
+                seeded |= f.data[i] >= lv[band(x, y)].1;
+                for dy in -1i64..=1 {
+                    for dx in -1i64..=1 {
+                        let (nx, ny) = (x as i64 + dx, y as i64 + dy);
+                        if nx < 0 || ny < 0 || nx >= w as i64 || ny >= h as i64 {
+                            continue;
+                        }
+                        let j = ny as usize * w + nx as usize;
+                        if !seen[j] && fg(nx as usize, ny as usize) {
+                            seen[j] = true;
+                            stack.push(j);
+                        }
+                    }
+                }
+            }
+            if seeded {
+                kept_components += 1;
+                for i in comp {
+                    keep[i] = true;
+                }
+            }
+        }
+        let mask: Vec<bool> = out
+            .labels
+            .as_ref()
+            .unwrap()
+            .iter()
+            .map(|&l| l != u32::MAX)
+            .collect();
+        assert_eq!(mask, keep, "seed {seed}");
+        assert_eq!(out.components.len(), kept_components, "seed {seed}");
+        assert!(kept_components > 3, "seed {seed}: a useless case");
+        // Kept pixels keep their gray values in the moments.
+        let si: u64 = out.components.iter().map(|c| c.si).sum();
+        let direct: u64 = (0..w * h)
+            .filter(|&i| keep[i])
+            .map(|i| f.data[i] as u64)
+            .sum();
+        assert_eq!(si, direct, "seed {seed}");
+    }
 }

@@ -12,12 +12,72 @@ fn validate(name: &str, src: &str) -> naga::Module {
     module
 }
 
+/// The exact list of shaders and generated variants vigil builds: a shader or variant
+/// added without being validated here (or dropped) fails this test.
+const EXPECTED: [&str; 17] = [
+    "histogram.wgsl",
+    "threshold.wgsl",
+    "label.wgsl",
+    "median.wgsl (as written)",
+    "logpolar.wgsl",
+    "rectify.wgsl",
+    "sad.wgsl r=4 nd=32 texture=false lr=true",
+    "sad.wgsl r=1 nd=1 texture=true lr=false",
+    "sad.wgsl r=15 nd=64 texture=true lr=true",
+    "median.wgsl k=1",
+    "median.wgsl k=3",
+    "median.wgsl k=5",
+    "median.wgsl k=7",
+    "median.wgsl k=9",
+    "median.wgsl k=11",
+    "median.wgsl k=13",
+    "median.wgsl k=15",
+];
+
 #[test]
 fn every_shader_validates() {
     let sources = vigil::gpu::kernels::all_sources();
-    assert!(sources.len() >= 12);
+    let names: Vec<&str> = sources.iter().map(|(n, _)| n.as_str()).collect();
+    assert_eq!(names, EXPECTED);
     for (name, src) in &sources {
         validate(name, src);
+    }
+}
+
+/// Every entry point the front end dispatches exists, as a compute entry point, in the
+/// validated module it is built from.
+#[test]
+fn front_end_entry_points_exist() {
+    let sources = vigil::gpu::kernels::all_sources();
+    let module = |file: &str| {
+        let (n, src) = sources.iter().find(|(n, _)| n == file).expect(file);
+        validate(n, src)
+    };
+    for (file, entries) in [
+        ("histogram.wgsl", &["histogram", "levels"][..]),
+        (
+            "threshold.wgsl",
+            &["threshold_init", "threshold_seed", "threshold_resolve"][..],
+        ),
+        (
+            "label.wgsl",
+            &[
+                "label_merge",
+                "label_compress",
+                "label_stats",
+                "label_reduce",
+            ][..],
+        ),
+    ] {
+        let m = module(file);
+        for e in entries {
+            assert!(
+                m.entry_points
+                    .iter()
+                    .any(|ep| ep.name == *e && ep.stage == naga::ShaderStage::Compute),
+                "{file} has no compute entry point {e}"
+            );
+        }
     }
 }
 

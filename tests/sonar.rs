@@ -65,10 +65,42 @@ fn segment_cli_on_real_crop() {
     let rows: Vec<Vec<f64>> = lines
         .map(|l| l.split(',').map(|v| v.parse::<f64>().unwrap()).collect())
         .collect();
+    // The strong returns, derived here without vigil's front end: a brute-force 7×7
+    // median (edges replicated), the 98 % / 99.7 % levels from their definition, 8-connected
+    // flood fill, hysteresis, area ≥ 6, not touching the image border.
+    let img = Gray8::load(assets().join("b002_crop.png")).unwrap();
+    let expected = reference_blobs(&img, 7, 98.0, 99.7, 6);
     assert!(
-        rows.len() >= 3,
-        "expected several rock returns, got {}",
-        rows.len()
+        expected.len() >= 5,
+        "the reference finds only {} returns",
+        expected.len()
+    );
+    let found: Vec<[u64; 5]> = rows
+        .iter()
+        .map(|r| {
+            [
+                r[17] as u64,
+                r[18] as u64,
+                r[19] as u64,
+                r[20] as u64,
+                r[7] as u64,
+            ]
+        })
+        .filter(|b| b[0] > 0 && b[1] > 0 && b[2] + 1 < 480 && b[3] + 1 < 360)
+        .collect();
+    let mut exp_sorted = expected.clone();
+    exp_sorted.sort();
+    let mut found_sorted = found.clone();
+    found_sorted.sort();
+    assert_eq!(
+        found_sorted, exp_sorted,
+        "blobs (bbox x0, y0, x1, y1, area) against the reference"
+    );
+    // The brightest reference return (largest area) is among them with its exact box.
+    let biggest = expected.iter().max_by_key(|b| b[4]).unwrap();
+    assert!(
+        found.contains(biggest),
+        "largest return {biggest:?} missing"
     );
     for r in &rows {
         // Port side-scan: y > 0, beyond the 4 m range offset; x within 36 pings × 0.1 m.
@@ -115,6 +147,7 @@ fn polar_frame(dir: &Path) -> (PathBuf, Vec<[f64; 2]>) {
         geometry: g,
         image: None,
         scan_duration: 0.0,
+        sweep: vigil::sonar::frame::Sweep::LeftToRight,
     };
     (Frame::save(&meta, &img, dir, "polar").unwrap(), targets)
 }
@@ -129,7 +162,7 @@ fn polar_frame_blobs_land_on_targets_in_metres() {
         high: Level::Absolute(200),
         ..Default::default()
     };
-    let s = segment_file(&sidecar, BlobOptions::default(), |img| {
+    let s = segment_file(&sidecar, BlobOptions::default(), |img, _| {
         vigil::cpu::frontend::run(img, &params, Readback::default())
     })
     .unwrap();
@@ -252,4 +285,121 @@ fn bad_parameters_are_rejected_with_the_flag_named() {
         let err = String::from_utf8_lossy(&r.stderr);
         assert!(err.contains(needle), "{args:?}: {err}");
     }
+}
+
+/// Reference double threshold written from the definitions (no vigil code): returns
+/// `[x0, y0, x1, y1, area]` of every kept component that does not touch the border.
+fn reference_blobs(img: &Gray8, k: usize, low_p: f64, high_p: f64, min_area: u64) -> Vec<[u64; 5]> {
+    let (w, h) = (img.width, img.height);
+    let r = (k / 2) as i64;
+    let mut f = vec![0u8; w * h];
+    let mut win = Vec::with_capacity(k * k);
+    for y in 0..h as i64 {
+        for x in 0..w as i64 {
+            win.clear();
+            for dy in -r..=r {
+                for dx in -r..=r {
+                    let xx = (x + dx).clamp(0, w as i64 - 1) as usize;
+                    let yy = (y + dy).clamp(0, h as i64 - 1) as usize;
+                    win.push(img.data[yy * w + xx]);
+                }
+            }
+            win.sort_unstable();
+            f[y as usize * w + x as usize] = win[win.len() / 2];
+        }
+    }
+    let mut sorted = f.clone();
+    sorted.sort_unstable();
+    // Smallest v with count(≤ v) ≥ p/100 · N.
+    let level = |p: f64| {
+        let need = (p / 100.0 * (w * h) as f64).ceil() as usize;
+        sorted[need.max(1) - 1]
+    };
+    let (hi, lo) = (level(high_p), level(low_p));
+    let lo = lo.min(hi);
+    let mut seen = vec![false; w * h];
+    let mut out = Vec::new();
+    for s in 0..w * h {
+        if seen[s] || f[s] < lo {
+            continue;
+        }
+        seen[s] = true;
+        let mut stack = vec![s];
+        let (mut b, mut area, mut seeded) = ([u64::MAX, u64::MAX, 0, 0], 0u64, false);
+        while let Some(i) = stack.pop() {
+            let (x, y) = ((i % w) as i64, (i / w) as i64);
+            area += 1;
+            seeded |= f[i] >= hi;
+            b = [
+                b[0].min(x as u64),
+                b[1].min(y as u64),
+                b[2].max(x as u64),
+                b[3].max(y as u64),
+            ];
+            for dy in -1..=1 {
+                for dx in -1..=1 {
+                    let (nx, ny) = (x + dx, y + dy);
+                    if nx < 0 || ny < 0 || nx >= w as i64 || ny >= h as i64 {
+                        continue;
+                    }
+                    let j = ny as usize * w + nx as usize;
+                    if !seen[j] && f[j] >= lo {
+                        seen[j] = true;
+                        stack.push(j);
+                    }
+                }
+            }
+        }
+        let border = b[0] == 0 || b[1] == 0 || b[2] as usize + 1 >= w || b[3] as usize + 1 >= h;
+        if seeded && !border && area >= min_area {
+            out.push([b[0], b[1], b[2], b[3], area]);
+        }
+    }
+    out
+}
+
+#[test]
+fn sweep_direction_is_read_validated_and_written() {
+    let p = Path::new("frame_0001.toml");
+    let base = "time = 2.0\nsensor = \"mechanical\"\nscan_duration = 2.0\n{sweep}\n[geometry]\nkind = \"polar\"\nrange_min = 0.0\nrange_max = 5.0\nbearing_start = 0.7854\nbearing_end = -0.7854\nbeams = 90\nrange_bins = 100\n";
+    let parse = |sweep: &str| FrameMeta::parse(&base.replace("{sweep}", sweep), p);
+    use vigil::sonar::frame::Sweep;
+    let l2r = parse("").unwrap();
+    assert_eq!(l2r.sweep, Sweep::LeftToRight);
+    let r2l = parse("sweep = \"right_to_left\"").unwrap();
+    assert_eq!(r2l.sweep, Sweep::RightToLeft);
+    assert_eq!(
+        parse("sweep = \"left_to_right\"").unwrap().sweep,
+        Sweep::LeftToRight
+    );
+    // Column 0 is acquired first left→right and last right→left.
+    assert!((l2r.column_time(0.0) - (2.0 + 2.0 * 0.5 / 90.0)).abs() < 1e-12);
+    assert!((r2l.column_time(0.0) - (2.0 + 2.0 * 89.5 / 90.0)).abs() < 1e-12);
+    assert!((r2l.column_time(89.0) - (2.0 + 2.0 * 0.5 / 90.0)).abs() < 1e-12);
+    // Round trip through the sidecar text.
+    let again = FrameMeta::parse(&r2l.to_toml(), p).unwrap();
+    assert_eq!(again, r2l);
+    assert_eq!(FrameMeta::parse(&l2r.to_toml(), p).unwrap(), l2r);
+    // Anything else is an error naming the file, the key and the value.
+    for bad in ["sweep = \"up\"", "sweep = \"\"", "sweep = \"leftright\""] {
+        let e = parse(bad).unwrap_err().to_string();
+        assert!(
+            e.contains("frame_0001.toml") && e.contains("`sweep`") && e.contains("right_to_left"),
+            "{bad}: {e}"
+        );
+    }
+    let e = parse("sweep = 1").unwrap_err().to_string();
+    assert!(e.contains("frame_0001.toml") && e.contains("sweep"), "{e}");
+    // A negative scan duration is rejected and points at the sweep key.
+    let neg = base
+        .replace("scan_duration = 2.0", "scan_duration = -2.0")
+        .replace("{sweep}", "");
+    let e = FrameMeta::parse(&neg, p).unwrap_err().to_string();
+    assert!(
+        e.contains("frame_0001.toml")
+            && e.contains("`scan_duration`")
+            && e.contains("-2")
+            && e.contains("right_to_left"),
+        "{e}"
+    );
 }

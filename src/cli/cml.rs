@@ -50,6 +50,11 @@ pub struct CmlRunArgs {
     pub low: Option<Level>,
     #[arg(long, value_parser = Level::parse)]
     pub high: Option<Level>,
+    /// Detection levels: `global` (histogram double threshold with --low/--high) or
+    /// range-normalised `range[:bands=16,noise=50,low=2,high=3,floor=16]`. Default: the
+    /// sequence's `detection` key, else global.
+    #[arg(long, value_parser = vigil::frontend::Detection::parse)]
+    pub detection: Option<vigil::frontend::Detection>,
     #[arg(long)]
     pub min_area: Option<u64>,
     /// Position-only observations (ignore blob size and φ1).
@@ -100,12 +105,15 @@ fn params_from(a: &CmlRunArgs, settings: Option<&SequenceSettings>) -> anyhow::R
     if let Some(h) = a.high {
         p.frontend.high = h;
     }
+    if let Some(d) = a.detection {
+        p.frontend.detection = d;
+    }
     if let Some(m) = a.min_area {
         p.blobs.min_area = m;
     }
     p.frontend
         .validate()
-        .map_err(|e| anyhow::anyhow!("--median/--low/--high: {e}"))?;
+        .map_err(|e| anyhow::anyhow!("--median/--low/--high/--detection: {e}"))?;
     p.associator = a.associator;
     p.use_features = !a.no_features;
     p.skew = !a.no_skew;

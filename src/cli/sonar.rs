@@ -5,7 +5,7 @@
 use super::{open_exec, progress, Summary};
 use std::collections::HashSet;
 use std::path::PathBuf;
-use vigil::frontend::{FrontEnd, FrontEndParams, Level, Readback};
+use vigil::frontend::{Detection, FrontEnd, FrontEndParams, Level, Readback};
 use vigil::sonar::segment::{expand_inputs, segment_file, write_outputs};
 use vigil::sonar::BlobOptions;
 
@@ -33,6 +33,11 @@ pub struct SegmentArgs {
     /// High hysteresis level (seeds): a percentile like 99% or a gray value 0..255.
     #[arg(long, default_value = "99%", value_parser = Level::parse)]
     pub high: Level,
+    /// Detection levels: `global` (the paper's histogram double threshold with --low/--high)
+    /// or range-normalised `range[:bands=16,noise=50,low=2,high=3,floor=16]` (per range band:
+    /// levels = factors × the band's noise percentile; --low/--high are then unused).
+    #[arg(long, default_value = "global", value_parser = Detection::parse)]
+    pub detection: Detection,
     /// Drop blobs smaller than this many pixels.
     #[arg(long, default_value_t = 1)]
     pub min_area: u64,
@@ -55,11 +60,12 @@ fn segment(a: SegmentArgs) -> anyhow::Result<()> {
         median: a.median,
         low: a.low,
         high: a.high,
+        detection: a.detection,
         ..Default::default()
     };
     params
         .validate()
-        .map_err(|e| anyhow::anyhow!("--median/--low/--high: {e}"))?;
+        .map_err(|e| anyhow::anyhow!("--median/--low/--high/--detection: {e}"))?;
     std::fs::create_dir_all(&a.out)
         .map_err(|e| anyhow::anyhow!("{}: cannot create: {e}", a.out.display()))?;
     let exec = open_exec()?;
@@ -82,20 +88,22 @@ fn segment(a: SegmentArgs) -> anyhow::Result<()> {
     let mut failures: Vec<String> = Vec::new();
     let t0 = std::time::Instant::now();
     for p in &inputs {
-        let r = segment_file(p, opts, |img| fe.run(img, &params, rb)).and_then(|s| {
-            let base = p
-                .file_stem()
-                .and_then(|s| s.to_str())
-                .unwrap_or("frame")
-                .to_string();
-            let mut stem = base.clone();
-            let mut k = 2;
-            while !stems.insert(stem.clone()) {
-                stem = format!("{base}_{k}");
-                k += 1;
-            }
-            write_outputs(&s, &a.out, &stem).map(|_| s)
-        });
+        let r = segment_file(p, opts, |img, g| fe.run(img, &params.for_geometry(g), rb)).and_then(
+            |s| {
+                let base = p
+                    .file_stem()
+                    .and_then(|s| s.to_str())
+                    .unwrap_or("frame")
+                    .to_string();
+                let mut stem = base.clone();
+                let mut k = 2;
+                while !stems.insert(stem.clone()) {
+                    stem = format!("{base}_{k}");
+                    k += 1;
+                }
+                write_outputs(&s, &a.out, &stem).map(|_| s)
+            },
+        );
         match r {
             Ok(s) => {
                 ok += 1;
@@ -147,7 +155,9 @@ pub fn demo(assets: &std::path::Path, out: &std::path::Path) -> anyhow::Result<S
         filtered: false,
         labels: true,
     };
-    let s = segment_file(&frame, opts, |img| fe.run(img, &params, rb))?;
+    let s = segment_file(&frame, opts, |img, g| {
+        fe.run(img, &params.for_geometry(g), rb)
+    })?;
     let (csv, png) = write_outputs(&s, out, "b002_crop")?;
     Ok(format!(
         "{} blobs on the real B002 crop ({}): {} and {}",

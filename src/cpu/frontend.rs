@@ -1,7 +1,9 @@
 //! The whole front end on the CPU, stage by stage as the GPU runs it.
 
 use super::{histogram, label, median, threshold};
-use crate::frontend::{FrontEndOutput, FrontEndParams, ParamError, Readback};
+use crate::frontend::{
+    band_layout, Detection, FrontEndOutput, FrontEndParams, ParamError, Readback,
+};
 use crate::image::Gray8;
 
 /// Runs median → histogram → levels → threshold/label → stats on the CPU.
@@ -13,9 +15,34 @@ pub fn run(
     params.validate()?;
     let (w, h) = (img.width, img.height);
     let filtered = median::median(img, params.median);
-    let hist = histogram::histogram(&filtered);
-    let (low, high) = histogram::levels(&hist, (w * h) as u32, params.low, params.high);
-    let f = &filtered.data;
+    let d = &params.detection;
+    let band_hists = histogram::band_histograms(&filtered, d);
+    let band_levels = histogram::band_levels(&band_hists, d, params.low, params.high);
+    let mut hist = vec![0u32; 256];
+    for bh in &band_hists {
+        for (t, &c) in hist.iter_mut().zip(bh) {
+            *t += c;
+        }
+    }
+    let range = matches!(d, Detection::Range(_));
+    let max = params.max_components as usize;
+    // Range mode: the labelling passes see the masked image with low = 1; seeds come from
+    // threshold_seed, and label_compress gets an image with no pixel ≥ its high (as the
+    // shader's high = 256).
+    let (low, high) = if range { (1, 255) } else { band_levels[0] };
+    let (out_low, out_high) = band_levels
+        .iter()
+        .fold((255u8, 255u8), |a, &(l, hi)| (a.0.min(l), a.1.min(hi)));
+    let mut masked = filtered.data.clone();
+    let bands = threshold::Bands {
+        axis: histogram::axis_of(d),
+        size: band_layout(d, w, h).1,
+        levels: &band_levels,
+    };
+    if range {
+        threshold::threshold_mask(w, &mut masked, bands);
+    }
+    let f = &masked;
     let mut labels = vec![0u32; w * h];
     threshold::threshold_init(w, f, low, &mut labels);
     label::label_merge(w, h, f, low, &mut labels);
@@ -24,16 +51,27 @@ pub fn run(
     let label::Compressed {
         mut comps,
         overflow,
-    } = label::label_compress(
-        w,
-        f,
-        low,
-        high,
-        &labels,
-        &mut roots,
-        &mut info,
-        params.max_components as usize,
-    );
+    } = if range {
+        let seeded = threshold::threshold_seed(w, f, bands, &labels, &mut info, max);
+        let unseedable: Vec<u8> = f.iter().map(|&v| v.min(254)).collect();
+        let none = label::label_compress(
+            w,
+            &unseedable,
+            low,
+            high,
+            &labels,
+            &mut roots,
+            &mut info,
+            max,
+        );
+        debug_assert!(none.comps.is_empty());
+        label::Compressed {
+            comps: seeded.comps,
+            overflow: seeded.overflow || none.overflow,
+        }
+    } else {
+        label::label_compress(w, f, low, high, &labels, &mut roots, &mut info, max)
+    };
     let mut heads = vec![0u32; comps.len()];
     let runs = label::label_stats(w, f, low, &roots, &info, &mut heads);
     label::label_reduce(&runs, &heads, &mut comps);
@@ -48,8 +86,9 @@ pub fn run(
     Ok(FrontEndOutput {
         width: w,
         height: h,
-        low,
-        high,
+        low: out_low,
+        high: out_high,
+        band_levels,
         histogram: hist,
         components: comps,
         overflow,

@@ -1,6 +1,7 @@
-//! CPU twin of shaders/histogram.wgsl: histogram and percentile / absolute levels.
+//! CPU twin of shaders/histogram.wgsl: histogram and percentile / absolute levels, per range
+//! band in the range-normalised mode.
 
-use crate::frontend::Level;
+use crate::frontend::{band_layout, range_encoding, Detection, Level, RangeAxis};
 use crate::image::Gray8;
 
 pub fn histogram(img: &Gray8) -> Vec<u32> {
@@ -38,6 +39,62 @@ pub fn levels(hist: &[u32], n: u32, low: Level, high: Level) -> (u8, u8) {
     let hi = resolve(high, hist, n);
     let lo = resolve(low, hist, n).min(hi);
     (lo as u8, hi as u8)
+}
+
+/// Band of pixel (x, y) for `bands` bands of `size` pixels along `axis` (`band_of` in
+/// frontend_common.wgsl).
+pub fn band_of(axis: RangeAxis, bands: usize, size: usize, x: usize, y: usize) -> usize {
+    let r = match axis {
+        RangeAxis::Rows => y,
+        RangeAxis::Columns => x,
+    };
+    (r / size).min(bands - 1)
+}
+
+/// The range axis the shaders use for `d` (the global mode is one band of rows).
+pub fn axis_of(d: &Detection) -> RangeAxis {
+    match d {
+        Detection::Global => RangeAxis::Rows,
+        Detection::Range(r) => r.axis,
+    }
+}
+
+/// One 256-bin histogram per band (`histogram` entry point).
+pub fn band_histograms(img: &Gray8, d: &Detection) -> Vec<Vec<u32>> {
+    let (nb, size) = band_layout(d, img.width, img.height);
+    let axis = axis_of(d);
+    let mut h = vec![vec![0u32; 256]; nb];
+    for y in 0..img.height {
+        for x in 0..img.width {
+            h[band_of(axis, nb, size, x, y)][img.data[y * img.width + x] as usize] += 1;
+        }
+    }
+    h
+}
+
+/// round(noise · factor / 1000), at least `floor`, at most 255 (`scaled_level`).
+fn scaled_level(noise: u32, factor: u32, floor: u32) -> u32 {
+    ((noise * factor + 500) / 1000).max(floor).min(255)
+}
+
+/// (low, high) of every band (`levels` entry point, one invocation per band).
+pub fn band_levels(hists: &[Vec<u32>], d: &Detection, low: Level, high: Level) -> Vec<(u8, u8)> {
+    hists
+        .iter()
+        .map(|h| {
+            let n: u32 = h.iter().sum();
+            match d {
+                Detection::Global => levels(h, n, low, high),
+                Detection::Range(r) => {
+                    let (ppm, lf, hf, floor) = range_encoding(r);
+                    let noise = percentile_level(h, ppm, n);
+                    let hi = scaled_level(noise, hf, floor);
+                    let lo = scaled_level(noise, lf, floor).min(hi);
+                    (lo as u8, hi as u8)
+                }
+            }
+        })
+        .collect()
 }
 
 #[cfg(test)]

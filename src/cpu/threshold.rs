@@ -1,5 +1,12 @@
 //! CPU twin of shaders/threshold.wgsl: start the forest on pixels ≥ low (runs point at their
-//! first pixel), clear unseeded labels; seeding happens per run in `label_compress`. Labels are stored as root index + 1; 0 is background.
+//! first pixel), clear unseeded labels; seeding happens per run in `label_compress` (global
+//! levels) or in `threshold_seed` (range-normalised levels, after `threshold_mask` set every
+//! pixel below its band's low level to 0). Labels are stored as root index + 1; 0 is
+//! background.
+
+use super::histogram::band_of;
+use super::label::Compressed;
+use crate::frontend::{Component, RangeAxis};
 
 /// Background in the label image returned to callers (stored labels use 0).
 pub const NONE: u32 = u32::MAX;
@@ -42,4 +49,96 @@ pub fn threshold_resolve(filtered: &[u8], low: u8, roots: &mut [u32], info: &[u3
             *l = 0;
         }
     }
+}
+
+/// Band levels of a range-mode frame as the shaders index them.
+#[derive(Clone, Copy, Debug)]
+pub struct Bands<'a> {
+    pub axis: RangeAxis,
+    pub size: usize,
+    pub levels: &'a [(u8, u8)],
+}
+
+impl Bands<'_> {
+    fn at(&self, x: usize, y: usize) -> (u8, u8) {
+        self.levels[band_of(self.axis, self.levels.len(), self.size, x, y)]
+    }
+}
+
+/// Range mode, first half of `threshold_init`: pixels below their band's low level become 0.
+pub fn threshold_mask(width: usize, filtered: &mut [u8], bands: Bands) {
+    for (i, v) in filtered.iter_mut().enumerate() {
+        if *v < bands.at(i % width, i / width).0 {
+            *v = 0;
+        }
+    }
+}
+
+fn find_root(labels: &[u32], i: u32) -> u32 {
+    let mut r = i;
+    while labels[r as usize] - 1 != r {
+        r = labels[r as usize] - 1;
+    }
+    r
+}
+
+/// `seed_band`: the first seed of a component gives it the next compact id.
+fn seed_band(root: u32, info: &mut [u32], c: &mut Compressed, max: usize) {
+    if info[root as usize] != 0 {
+        return;
+    }
+    info[root as usize] = 1;
+    if c.comps.len() < max {
+        info[root as usize] = (((c.comps.len() + 1) as u32) << 1) | 1;
+        c.comps.push(Component {
+            root,
+            min_x: u32::MAX,
+            min_y: u32::MAX,
+            ..Default::default()
+        });
+    } else {
+        c.overflow = true;
+    }
+}
+
+/// `threshold_seed` (range mode, after `label_merge` on the masked image): a run of pixels
+/// ≥ 1 holding a pixel ≥ its band's high level seeds its component.
+pub fn threshold_seed(
+    width: usize,
+    masked: &[u8],
+    bands: Bands,
+    labels: &[u32],
+    info: &mut [u32],
+    max: usize,
+) -> Compressed {
+    let mut c = Compressed {
+        comps: Vec::new(),
+        overflow: false,
+    };
+    let height = masked.len() / width.max(1);
+    for_each_segment(width, height, |y, x0, x1| {
+        let mut start: Option<u32> = None;
+        let mut seeded = false;
+        for x in x0..x1 {
+            let i = y * width + x;
+            let v = masked[i];
+            if v >= 1 {
+                if start.is_none() {
+                    start = Some(i as u32);
+                    seeded = false;
+                }
+                seeded |= v >= bands.at(x, y).1;
+            } else {
+                if let (true, Some(s)) = (seeded, start) {
+                    seed_band(find_root(labels, s), info, &mut c, max);
+                }
+                start = None;
+                seeded = false;
+            }
+        }
+        if let (true, Some(s)) = (seeded, start) {
+            seed_band(find_root(labels, s), info, &mut c, max);
+        }
+    });
+    c
 }

@@ -3,7 +3,7 @@
 
 use bytemuck::{Pod, Zeroable};
 
-/// Mirrors `FrameParams` in shaders/frontend_common.wgsl (16 × u32 = 64 bytes).
+/// Mirrors `FrameParams` in shaders/frontend_common.wgsl (24 × u32 = 96 bytes).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq, Eq)]
 pub struct FrameParams {
@@ -19,7 +19,22 @@ pub struct FrameParams {
     pub max_components: u32,
     /// u32 words per row of the padded median input (see [`pack_padded`]).
     pub src_stride: u32,
-    pub pad: [u32; 6],
+    /// Detection levels: 0 = global histogram double threshold (the paper's), 1 = range
+    /// normalised (per range band: noise percentile × factors, see [`crate::frontend::Detection`]).
+    pub detect_mode: u32,
+    /// Range axis of the bands: 0 = rows (polar frames), 1 = columns (side-scan).
+    pub band_axis: u32,
+    /// Number of range bands (1..=MAX_BANDS) and pixels of range per band.
+    pub bands: u32,
+    pub band_size: u32,
+    /// Histogram workgroups per band along the rows (rows axis: ceil(band_size / HIST_ROWS)).
+    pub band_chunks: u32,
+    /// Range mode: noise percentile (parts per million), low/high factors (1/1000), floor.
+    pub noise_ppm: u32,
+    pub low_factor: u32,
+    pub high_factor: u32,
+    pub level_floor: u32,
+    pub pad: [u32; 5],
 }
 
 /// Words in one component record of the `comps` buffer (see label.wgsl).
@@ -28,8 +43,24 @@ pub const COMP_WORDS: usize = 32;
 pub const RUN_WORDS: usize = 7;
 /// Header words before the first record: `[count, overflow, run count, reduce incomplete]`.
 pub const COMP_HEADER: usize = 4;
-/// Histogram buffer: 256 bins, then low and high levels, padded to 260 words.
-pub const HIST_WORDS: usize = 260;
+/// Most range bands of the range-normalised detection (mirrors MAX_BANDS in
+/// frontend_common.wgsl).
+pub const MAX_BANDS: usize = 64;
+/// Histogram buffer: band 0's 256 bins, the low and high levels the labelling passes use
+/// (words 256, 257), 2 pad words, per-band (low, high) at `HIST_BAND_LEVELS + 2·b`, then the
+/// 256 bins of bands 1.. at `HIST_BAND_BINS + 256·(b − 1)` (mirrors frontend_common.wgsl).
+pub const HIST_BAND_LEVELS: usize = 260;
+pub const HIST_BAND_BINS: usize = HIST_BAND_LEVELS + 2 * MAX_BANDS;
+pub const HIST_WORDS: usize = HIST_BAND_BINS + 256 * (MAX_BANDS - 1);
+
+/// Word of bin 0 of band `b`'s histogram in the histogram buffer.
+pub fn band_bins_at(b: usize) -> usize {
+    if b == 0 {
+        0
+    } else {
+        HIST_BAND_BINS + 256 * (b - 1)
+    }
+}
 
 /// Words per row segment of the labelling passes (mirrors SEG in frontend_common.wgsl).
 pub const SEG_WORDS: usize = 8;

@@ -163,6 +163,10 @@ impl CmlParams {
             self.frontend.high =
                 crate::frontend::Level::parse(h).map_err(|e| format!("high: {e}"))?;
         }
+        if let Some(d) = &s.detection {
+            self.frontend.detection =
+                crate::frontend::Detection::parse(d).map_err(|e| format!("detection: {e}"))?;
+        }
         if let Some(a) = s.min_area {
             self.blobs.min_area = a;
         }

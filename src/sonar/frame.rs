@@ -8,7 +8,9 @@
 //! time = 12.0                 # seconds, finite; strictly increasing within a sequence
 //! sensor = "mechanical"       # "mechanical" | "multibeam" | "sidescan"
 //! image = "frame_0006.png"    # optional; default: the sidecar's stem + .png/.pgm/.jpg
-//! scan_duration = 2.0         # optional, s: time to sweep column 0 → last (mechanical heads)
+//! scan_duration = 2.0         # optional, s, ≥ 0: time to sweep the sector (mechanical heads)
+//! sweep = "left_to_right"     # optional: "left_to_right" (column 0 first, default) |
+//!                             # "right_to_left" (last column first; alternating heads)
 //!
 //! [geometry]                  # polar sector (mechanical, multibeam)
 //! kind = "polar"
@@ -398,6 +400,36 @@ pub struct FrameMeta {
     pub image: Option<String>,
     /// Sweep time across the columns (mechanical heads; 0 = instantaneous).
     pub scan_duration: f64,
+    /// Which column the sweep acquires first.
+    pub sweep: Sweep,
+}
+
+/// Sweep direction of a mechanical head within one frame.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Sweep {
+    /// Column 0 (bearing_start) first.
+    #[default]
+    LeftToRight,
+    /// The last column (bearing_end) first.
+    RightToLeft,
+}
+
+impl Sweep {
+    /// `left_to_right` / `right_to_left` (also with hyphens); anything else is `None`.
+    pub fn parse(s: &str) -> Option<Self> {
+        match s.trim().to_ascii_lowercase().replace('-', "_").as_str() {
+            "left_to_right" => Some(Self::LeftToRight),
+            "right_to_left" => Some(Self::RightToLeft),
+            _ => None,
+        }
+    }
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::LeftToRight => "left_to_right",
+            Self::RightToLeft => "right_to_left",
+        }
+    }
 }
 
 #[derive(Deserialize, Serialize, Default)]
@@ -411,6 +443,8 @@ struct RawSidecar {
     image: Option<String>,
     #[serde(skip_serializing_if = "Option::is_none")]
     scan_duration: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    sweep: Option<toml::Value>,
     geometry: Option<RawGeometry>,
 }
 
@@ -486,9 +520,25 @@ impl FrameMeta {
         if !(scan_duration.is_finite() && scan_duration >= 0.0) {
             return Err(field(
                 "scan_duration",
-                format!("{scan_duration} must be a finite number ≥ 0"),
+                if scan_duration < 0.0 {
+                    format!(
+                        "{scan_duration} must be a finite number ≥ 0 (a negative duration is not \
+                         a direction: state right-to-left sweeps with sweep = \"right_to_left\")"
+                    )
+                } else {
+                    format!("{scan_duration} must be a finite number ≥ 0")
+                },
             ));
         }
+        let sweep = match &raw.sweep {
+            None => Sweep::LeftToRight,
+            Some(v) => v.as_str().and_then(Sweep::parse).ok_or_else(|| {
+                field(
+                    "sweep",
+                    format!("{v} is not a sweep direction (expected \"left_to_right\" or \"right_to_left\")"),
+                )
+            })?,
+        };
         let g = raw.geometry.ok_or(SonarError::Missing {
             path: p(),
             field: "geometry",
@@ -635,6 +685,7 @@ impl FrameMeta {
             geometry,
             image: raw.image,
             scan_duration,
+            sweep,
         })
     }
 
@@ -681,15 +732,23 @@ impl FrameMeta {
             sensor: Some(self.sensor.name().into()),
             image: self.image.clone(),
             scan_duration: (self.scan_duration > 0.0).then_some(self.scan_duration),
+            sweep: (self.sweep != Sweep::LeftToRight)
+                .then(|| toml::Value::String(self.sweep.name().to_string())),
             geometry: Some(g),
         };
         toml::to_string(&raw).unwrap_or_default()
     }
 
-    /// Time at which column `px` was acquired (mechanical heads sweep the columns).
+    /// Time at which column `px` was acquired (mechanical heads sweep the columns, from
+    /// column 0 or from the last one as `sweep` says).
     pub fn column_time(&self, px: f64) -> f64 {
         let w = self.geometry.width() as f64;
-        self.time + self.scan_duration * ((px + 0.5) / w).clamp(0.0, 1.0)
+        let f = ((px + 0.5) / w).clamp(0.0, 1.0);
+        let f = match self.sweep {
+            Sweep::LeftToRight => f,
+            Sweep::RightToLeft => 1.0 - f,
+        };
+        self.time + self.scan_duration * f
     }
 }
 
@@ -772,6 +831,7 @@ impl Frame {
                 geometry: Geometry::pixels(image.width, image.height),
                 image: None,
                 scan_duration: 0.0,
+                sweep: Sweep::LeftToRight,
             };
             return Ok((
                 Self {

@@ -21,15 +21,16 @@ pub struct Segmented {
 }
 
 /// Loads a frame (sidecar, image with sidecar, or bare image), runs the front end `fe` on
-/// its image and extracts the blobs. `fe` is the caller's front end (GPU or CPU), e.g.
-/// `|img| front_end.run(img, &params, readback)`.
+/// its image and extracts the blobs. `fe` is the caller's front end (GPU or CPU), given the
+/// image and the frame geometry (for the range axis of range-normalised levels), e.g.
+/// `|img, g| front_end.run(img, &params.for_geometry(g), readback)`.
 pub fn segment_file<E: std::fmt::Display>(
     path: &Path,
     opts: BlobOptions,
-    mut fe: impl FnMut(&Gray8) -> Result<FrontEndOutput, E>,
+    mut fe: impl FnMut(&Gray8, &Geometry) -> Result<FrontEndOutput, E>,
 ) -> Result<Segmented, SonarError> {
     let (frame, bare) = Frame::load_or_bare(path)?;
-    let output = fe(&frame.image).map_err(|e| SonarError::FrontEnd {
+    let output = fe(&frame.image, &frame.meta.geometry).map_err(|e| SonarError::FrontEnd {
         path: path.into(),
         reason: e.to_string(),
     })?;

@@ -320,6 +320,7 @@ fn render(
         geometry: g,
         image: None,
         scan_duration: cfg.scan_duration(),
+        sweep: crate::sonar::frame::Sweep::LeftToRight,
     };
     let detected: Vec<usize> = (0..cfg.targets.len())
         .filter(|_| rng.gen_bool(cfg.p_d))
@@ -493,6 +494,10 @@ pub struct SequenceSettings {
     /// Gray value or percentile ("97%").
     pub low: Option<String>,
     pub high: Option<String>,
+    /// Detection levels: "global" or "range[:bands=…,noise=…,low=…,high=…,floor=…]"
+    /// (see [`crate::frontend::Detection::parse`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub detection: Option<String>,
     pub min_area: Option<u64>,
     pub sigma_range: Option<f64>,
     pub sigma_bearing: Option<f64>,
@@ -520,6 +525,7 @@ impl SequenceSettings {
             }),
             low: Some("100".into()),
             high: Some("140".into()),
+            detection: None,
             min_area: Some(3),
             sigma_range: Some(cfg.sigma_range),
             sigma_bearing: Some(cfg.sigma_bearing),
@@ -573,6 +579,13 @@ impl SequenceSettings {
             path: p.clone(),
             reason: e.message().to_string(),
         })?;
+        if let Some(d) = &s.detection {
+            crate::frontend::Detection::parse(d).map_err(|reason| SonarError::Field {
+                path: p.clone(),
+                field: "detection",
+                reason,
+            })?;
+        }
         Ok(Some(s))
     }
 }

@@ -27,3 +27,4 @@ pub fn asset(rel: &str) -> std::path::PathBuf {
         .join("assets")
         .join(rel)
 }
+pub mod sonar_indep;

@@ -7,10 +7,13 @@
 
 use super::{median, with_common, HISTOGRAM_WGSL, LABEL_WGSL, THRESHOLD_WGSL};
 use crate::error::GpuError;
-use crate::frontend::{Component, FrontEndOutput, FrontEndParams, Readback};
+use crate::frontend::{
+    band_layout, range_encoding, Component, Detection, FrontEndOutput, FrontEndParams, RangeAxis,
+    Readback,
+};
 use crate::gpu::params::{
-    pack_padded, stride_words, unpack_rows, FrameParams, COMP_HEADER, COMP_WORDS, HIST_WORDS,
-    RUN_WORDS, SEG_WORDS,
+    band_bins_at, pack_padded, stride_words, unpack_rows, FrameParams, COMP_HEADER, COMP_WORDS,
+    HIST_BAND_LEVELS, HIST_WORDS, RUN_WORDS, SEG_WORDS,
 };
 use crate::gpu::Gpu;
 use crate::image::Gray8;
@@ -23,13 +26,15 @@ pub enum Stages {
     All,
 }
 
-/// Pass names in chain order; `passes` caches the matching pipelines.
-const PASS_NAMES: [&str; 9] = [
+/// Pass names in chain order; `passes` caches the matching pipelines. `threshold_seed`
+/// runs only with range-normalised levels.
+const PASS_NAMES: [&str; 10] = [
     "median",
     "histogram",
     "levels",
     "threshold_init",
     "label_merge",
+    "threshold_seed",
     "label_compress",
     "label_stats",
     "label_reduce",
@@ -168,7 +173,11 @@ impl GpuFrontEnd {
         let mk = |label: &str, size: u64, usage: wgpu::BufferUsages| g.buffer(label, size, usage);
         use wgpu::BufferUsages as U;
         let st = U::STORAGE | U::COPY_DST | U::COPY_SRC;
-        let params = mk("vigil.frontend.params", 64, U::UNIFORM | U::COPY_DST);
+        let params = mk(
+            "vigil.frontend.params",
+            std::mem::size_of::<FrameParams>() as u64,
+            U::UNIFORM | U::COPY_DST,
+        );
         let src = mk("vigil.frontend.src", src_words, st);
         let filt = mk("vigil.frontend.filt", words, st);
         let hist = mk("vigil.frontend.hist", (HIST_WORDS * 4) as u64, st);
@@ -237,6 +246,7 @@ impl GpuFrontEnd {
                 self.pipeline("vigil.histogram", "levels", hs),
                 self.pipeline("vigil.threshold", "threshold_init", ts),
                 self.pipeline("vigil.label", "label_merge", ls),
+                self.pipeline("vigil.threshold", "threshold_seed", ts),
                 self.pipeline("vigil.label", "label_compress", ls),
                 self.pipeline("vigil.label", "label_stats", ls),
                 self.pipeline("vigil.label", "label_reduce", ls),
@@ -249,8 +259,17 @@ impl GpuFrontEnd {
             Stages::All if rb.labels => PASS_NAMES.len(),
             Stages::All => PASS_NAMES.len() - 1,
         };
-        let passes = &self.passes.as_ref().expect("built above").1[..n_passes];
-        let names = &PASS_NAMES[..n_passes];
+        let range = matches!(p.detection, Detection::Range(_));
+        let (passes, names): (Vec<&Arc<wgpu::ComputePipeline>>, Vec<&'static str>) = self
+            .passes
+            .as_ref()
+            .expect("built above")
+            .1
+            .iter()
+            .zip(PASS_NAMES)
+            .take(n_passes)
+            .filter(|(_, n)| range || *n != "threshold_seed")
+            .unzip();
         let b = self.bufs.as_ref().expect("ensured");
         let src_stride = pack_padded(
             w,
@@ -262,6 +281,18 @@ impl GpuFrontEnd {
         ) as u32;
         let (low_mode, low_value) = p.low.encode();
         let (high_mode, high_value) = p.high.encode();
+        let (bands, band_size) = band_layout(&p.detection, w, h);
+        let (detect_mode, band_axis, (noise_ppm, low_factor, high_factor, level_floor)) = match &p
+            .detection
+        {
+            Detection::Global => (0, 0, (0, 0, 0, 1)),
+            Detection::Range(r) => (1, (r.axis == RangeAxis::Columns) as u32, range_encoding(r)),
+        };
+        let band_chunks = if band_axis == 0 {
+            (band_size as u32).div_ceil(HIST_ROWS)
+        } else {
+            1
+        };
         let fp = FrameParams {
             width: w as u32,
             height: h as u32,
@@ -273,7 +304,16 @@ impl GpuFrontEnd {
             high_value,
             max_components: p.max_components,
             src_stride,
-            pad: [0; 6],
+            detect_mode,
+            band_axis,
+            bands: bands as u32,
+            band_size: band_size as u32,
+            band_chunks,
+            noise_ppm,
+            low_factor,
+            high_factor,
+            level_floor,
+            pad: [0; 5],
         };
         let q = &self.gpu.queue;
         q.write_buffer(&b.params, 0, bytemuck::bytes_of(&fp));
@@ -293,6 +333,34 @@ impl GpuFrontEnd {
         }
         enc.clear_buffer(&b.comps, 0, None);
         let gx = (stride_words(w) as u32).div_ceil(WG);
+        let comps_bytes = ((COMP_HEADER + COMP_WORDS * p.max_components as usize) * 4) as u64;
+        // Band 0's bins and the levels always; the other bands' bins when there are several.
+        let hist_words = if bands > 1 {
+            band_bins_at(bands - 1) + 256
+        } else {
+            HIST_BAND_LEVELS + 2
+        };
+        let hist_bytes = (hist_words.min(HIST_WORDS) * 4) as u64;
+        let words_bytes = (stride_words(w) * h * 4) as u64;
+        let label_bytes = (w * h * 4) as u64;
+        // Staging layout: comps, hist, filtered words, labels (only what was asked for).
+        let all = stages != Stages::MedianOnly;
+        let (o_comps, o_hist) = (0u64, comps_bytes);
+        let mut off = if all { comps_bytes + hist_bytes } else { 0 };
+        let o_filt = (rb.filtered || !all).then(|| {
+            let at = off;
+            off += words_bytes;
+            at
+        });
+        let o_labels = (rb.labels && all).then(|| {
+            let at = off;
+            off += label_bytes;
+            at
+        });
+        debug_assert!(off <= b.staging_len);
+        // The filtered image is copied out before threshold_init (which masks it in the
+        // range mode): after `levels`, or after `median` when only the median runs.
+        let filt_after = if all { "levels" } else { "median" };
         for (i, pl) in passes.iter().enumerate() {
             let tw = self
                 .timing
@@ -311,8 +379,12 @@ impl GpuFrontEnd {
             match names[i] {
                 // One word of 4 pixels per invocation.
                 "median" => pass.dispatch_workgroups(gx, h as u32, 1),
+                "histogram" if band_axis == 0 => {
+                    pass.dispatch_workgroups(gx, bands as u32 * band_chunks, 1)
+                }
                 "histogram" => pass.dispatch_workgroups(gx, (h as u32).div_ceil(HIST_ROWS), 1),
-                "levels" => pass.dispatch_workgroups(1, 1, 1),
+                // One invocation per band.
+                "levels" => pass.dispatch_workgroups((bands as u32).div_ceil(WG), 1, 1),
                 // One invocation per component.
                 "label_reduce" => pass.dispatch_workgroups(p.max_components.div_ceil(WG), 1, 1),
                 // Labelling passes: one invocation per row segment of SEG_WORDS words.
@@ -321,31 +393,20 @@ impl GpuFrontEnd {
                     pass.dispatch_workgroups(segs.div_ceil(WG), 1, 1);
                 }
             }
+            drop(pass);
+            if names[i] == filt_after {
+                if let Some(o) = o_filt {
+                    enc.copy_buffer_to_buffer(&b.filt, 0, &b.staging, o, words_bytes);
+                }
+            }
         }
-        let comps_bytes = ((COMP_HEADER + COMP_WORDS * p.max_components as usize) * 4) as u64;
-        let hist_bytes = (HIST_WORDS * 4) as u64;
-        let words_bytes = (stride_words(w) * h * 4) as u64;
-        let label_bytes = (w * h * 4) as u64;
-        let mut off = 0u64;
-        let mut copy = |enc: &mut wgpu::CommandEncoder, src: &wgpu::Buffer, len: u64| {
-            enc.copy_buffer_to_buffer(src, 0, &b.staging, off, len);
-            let at = off;
-            off += len;
-            at
-        };
-        let (o_comps, o_hist) = if stages != Stages::MedianOnly {
-            (
-                copy(&mut enc, &b.comps, comps_bytes),
-                copy(&mut enc, &b.hist, hist_bytes),
-            )
-        } else {
-            (0, 0)
-        };
-        let o_filt = (rb.filtered || stages == Stages::MedianOnly)
-            .then(|| copy(&mut enc, &b.filt, words_bytes));
-        let o_labels = (rb.labels && stages != Stages::MedianOnly)
-            .then(|| copy(&mut enc, &b.roots, label_bytes));
-        debug_assert!(off <= b.staging_len);
+        if all {
+            enc.copy_buffer_to_buffer(&b.comps, 0, &b.staging, o_comps, comps_bytes);
+            enc.copy_buffer_to_buffer(&b.hist, 0, &b.staging, o_hist, hist_bytes);
+        }
+        if let Some(o) = o_labels {
+            enc.copy_buffer_to_buffer(&b.roots, 0, &b.staging, o, label_bytes);
+        }
         let n_ts = 2 * passes.len() as u32;
         if let Some(t) = &self.timing {
             enc.resolve_query_set(&t.set, 0..n_ts, &t.resolve, 0);
@@ -384,6 +445,7 @@ impl GpuFrontEnd {
                 height: h,
                 low: 0,
                 high: 0,
+                band_levels: Vec::new(),
                 histogram: Vec::new(),
                 components: Vec::new(),
                 overflow: false,
@@ -428,7 +490,25 @@ impl GpuFrontEnd {
             });
         }
         comps.sort_by_key(|c| c.root);
-        let hw = &words[(o_hist / 4) as usize..(o_hist / 4) as usize + HIST_WORDS];
+        let hw = &words[(o_hist / 4) as usize..(o_hist / 4) as usize + hist_words];
+        let band_levels: Vec<(u8, u8)> = (0..bands)
+            .map(|k| {
+                (
+                    hw[HIST_BAND_LEVELS + 2 * k] as u8,
+                    hw[HIST_BAND_LEVELS + 2 * k + 1] as u8,
+                )
+            })
+            .collect();
+        let mut histogram = vec![0u32; 256];
+        for k in 0..bands {
+            let at = band_bins_at(k);
+            for (t, &c) in histogram.iter_mut().zip(&hw[at..at + 256]) {
+                *t += c;
+            }
+        }
+        let (low, high) = band_levels
+            .iter()
+            .fold((255u8, 255u8), |a, &(l, hi)| (a.0.min(l), a.1.min(hi)));
         // Stored as root + 1 (0 = background); returned as root (u32::MAX = background).
         let labels = o_labels.map(|o| {
             words[(o / 4) as usize..(o / 4) as usize + w * h]
@@ -439,9 +519,10 @@ impl GpuFrontEnd {
         Ok(FrontEndOutput {
             width: w,
             height: h,
-            low: hw[256] as u8,
-            high: hw[257] as u8,
-            histogram: hw[..256].to_vec(),
+            low,
+            high,
+            band_levels,
+            histogram,
             components: comps,
             overflow,
             filtered,

@@ -1,0 +1,498 @@
+//! CML acceptance suites (issue 10) on sequences from an independent image simulator
+//! (tests/common/sonar_indep.rs: TVG gain against spreading loss, Rician targets on
+//! Rayleigh speckle, shadows, world-fixed seabed texture, alternating mechanical sweeps,
+//! near-face cylinder echoes), run through the whole chain from the PNG frames.
+//!
+//! `cargo test` runs a fixed subset of seeds; `VIGIL_FULL_SUITE=1` runs all 20 seeds per
+//! suite. Seeds 0–9 were used while choosing defaults; seeds 10–19 were held out (never
+//! looked at before the final run). Numbers are printed (`-- --nocapture`).
+
+mod common;
+
+use common::sonar_indep::{self, IndepConfig};
+use std::collections::HashMap;
+use std::path::PathBuf;
+use vigil::frontend::{Detection, Readback};
+use vigil::pipeline::cml::{run_sequence, CmlParams, CmlResult};
+use vigil::sonar::sim::SequenceSettings;
+use vigil::sonar::Sequence;
+use vigil::track::Association;
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("vigil-tests-accept-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn full() -> bool {
+    std::env::var("VIGIL_FULL_SUITE").is_ok_and(|v| v == "1")
+}
+
+/// Seeds of a suite: all 20 with VIGIL_FULL_SUITE=1, else `subset`.
+fn seeds(subset: &[u64]) -> Vec<u64> {
+    if full() {
+        (0..20).collect()
+    } else {
+        subset.to_vec()
+    }
+}
+
+/// Scores of one run, computed here from the run's records and the simulator's truth
+/// (not from vigil's self-reported score).
+#[derive(Clone, Debug)]
+struct Outcome {
+    seed: u64,
+    travelled: f64,
+    final_error: f64,
+    heading_error: f64,
+    /// Strict association: a true return is correct iff its committed label is the one map
+    /// target that stands for its true target (most returns of it; one map target stands
+    /// for at most one true target, so duplicates and merges count as wrong).
+    association: f64,
+    /// Of the true targets with ≥ 5 returns, the fraction with a final map target within
+    /// 0.5 m (one-to-one, nearest first).
+    mapped: f64,
+    seen5: usize,
+    /// Final map targets not matched to a true target within 0.5 m.
+    spurious: usize,
+    returns: usize,
+    clutter_returns: usize,
+}
+
+fn strict_association(r: &CmlResult) -> (f64, usize) {
+    let by_frame: HashMap<u64, &Vec<Association>> =
+        r.committed.iter().map(|c| (c.frame, &c.labels)).collect();
+    let labels = |i: usize| -> Vec<Association> {
+        by_frame
+            .get(&(i as u64))
+            .map(|l| (*l).clone())
+            .unwrap_or_else(|| r.frames[i].labels.clone())
+    };
+    let mut votes: HashMap<(usize, u64), usize> = HashMap::new();
+    let mut total = 0;
+    for (i, f) in r.frames.iter().enumerate() {
+        for (l, t) in labels(i).iter().zip(&f.truth_labels) {
+            if let Some(ti) = t {
+                total += 1;
+                if let Association::Target(id) = l {
+                    *votes.entry((*ti, *id)).or_default() += 1;
+                }
+            }
+        }
+    }
+    // One-to-one: the largest vote counts first.
+    let mut v: Vec<((usize, u64), usize)> = votes.into_iter().collect();
+    v.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
+    let (mut rep, mut used) = (HashMap::new(), std::collections::HashSet::new());
+    for ((ti, id), _) in v {
+        if !rep.contains_key(&ti) && !used.contains(&id) {
+            rep.insert(ti, id);
+            used.insert(id);
+        }
+    }
+    let mut correct = 0;
+    for (i, f) in r.frames.iter().enumerate() {
+        for (l, t) in labels(i).iter().zip(&f.truth_labels) {
+            if let (Some(ti), Association::Target(id)) = (t, l) {
+                if rep.get(ti) == Some(id) {
+                    correct += 1;
+                }
+            }
+        }
+    }
+    (
+        if total > 0 {
+            correct as f64 / total as f64
+        } else {
+            1.0
+        },
+        total,
+    )
+}
+
+fn score(seed: u64, r: &CmlResult, travelled: f64) -> Outcome {
+    let truth = r.truth.as_ref().expect("truth");
+    let last = r.frames.last().expect("frames");
+    let tp = last.truth_pose.expect("truth pose");
+    let final_error = (last.state[0] - tp[0]).hypot(last.state[1] - tp[1]);
+    let heading_error = vigil::sonar::frame::wrap_pi(last.state[2] - tp[2]).abs();
+    let (association, returns) = strict_association(r);
+    let mut counts = vec![0usize; truth.targets.len()];
+    let mut clutter_returns = 0;
+    for f in &r.frames {
+        for t in &f.truth_labels {
+            match t {
+                Some(ti) => counts[*ti] += 1,
+                None => clutter_returns += 1,
+            }
+        }
+    }
+    let est: Vec<[f64; 2]> = r.map.targets().map(|t| [t.x[0], t.x[1]]).collect();
+    let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
+    for (ti, t) in truth.targets.iter().enumerate() {
+        for (k, e) in est.iter().enumerate() {
+            let d = (e[0] - t.x).hypot(e[1] - t.y);
+            if d <= 0.5 {
+                pairs.push((d, ti, k));
+            }
+        }
+    }
+    pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let (mut t_used, mut e_used) = (vec![false; truth.targets.len()], vec![false; est.len()]);
+    for (_, ti, k) in pairs {
+        if !t_used[ti] && !e_used[k] {
+            t_used[ti] = true;
+            e_used[k] = true;
+        }
+    }
+    let seen5: Vec<usize> = (0..counts.len()).filter(|&i| counts[i] >= 5).collect();
+    let mapped = if seen5.is_empty() {
+        1.0
+    } else {
+        seen5.iter().filter(|&&i| t_used[i]).count() as f64 / seen5.len() as f64
+    };
+    Outcome {
+        seed,
+        travelled,
+        final_error,
+        heading_error,
+        association,
+        mapped,
+        seen5: seen5.len(),
+        spurious: e_used.iter().filter(|u| !**u).count(),
+        returns,
+        clutter_returns,
+    }
+}
+
+/// Runs one independent sequence through the whole chain (CPU front end: identical to
+/// the GPU one, see tests/gpu_vs_cpu.rs) with the sequence's settings.
+fn run_indep(cfg: &IndepConfig, name: &str, extra: &str) -> (CmlResult, f64) {
+    let dir = tmp(name);
+    let seq_sim = sonar_indep::write(cfg, &dir, extra);
+    let seq = Sequence::open(&dir).unwrap();
+    let mut p = CmlParams::default();
+    p.apply_settings(&SequenceSettings::load(&dir).unwrap().unwrap())
+        .unwrap();
+    let fp = p.frontend;
+    let r = run_sequence(
+        &seq,
+        &p,
+        |img| vigil::cpu::frontend::run(img, &fp, Readback::default()),
+        |_| {},
+    )
+    .unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+    (r, seq_sim.travelled)
+}
+
+fn quantile(v: &[f64], q: f64) -> f64 {
+    let mut s = v.to_vec();
+    s.sort_by(|a, b| a.total_cmp(b));
+    let k = ((s.len() as f64 - 1.0) * q).round() as usize;
+    s[k.min(s.len() - 1)]
+}
+
+/// The range-normalised detection these suites use (`detection` key of sequence.toml).
+const DETECTION: &str = "detection = \"range\"";
+
+#[test]
+fn detection_key_of_sequence_toml_reaches_the_front_end() {
+    let d = tmp("key");
+    let mut c = IndepConfig::multibeam(3);
+    c.frames = 2;
+    sonar_indep::write(
+        &c,
+        &d,
+        "detection = \"range:bands=8,noise=40,low=2.5,high=3.5,floor=20\"",
+    );
+    let s = SequenceSettings::load(&d).unwrap().unwrap();
+    let mut p = CmlParams::default();
+    p.apply_settings(&s).unwrap();
+    match p.frontend.detection {
+        Detection::Range(r) => {
+            assert_eq!(r.bands, 8);
+            assert_eq!(r.noise, 40.0);
+            assert_eq!(r.low_factor, 2.5);
+            assert_eq!(r.high_factor, 3.5);
+            assert_eq!(r.floor, 20);
+        }
+        other => panic!("detection = {other:?}"),
+    }
+    // A bad value names the file and the key.
+    std::fs::write(d.join("sequence.toml"), "detection = \"range:bands=0\"\n").unwrap();
+    let e = SequenceSettings::load(&d).unwrap_err().to_string();
+    assert!(
+        e.contains("sequence.toml") && e.contains("detection") && e.contains("bands"),
+        "{e}"
+    );
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn mechanical_alternating_sweeps_final_error_within_5_percent_of_distance() {
+    let mut out = Vec::new();
+    for s in seeds(&[0, 1, 12]) {
+        let cfg = IndepConfig::mechanical(s);
+        let (r, travelled) = run_indep(&cfg, &format!("mech{s}"), DETECTION);
+        let o = score(s, &r, travelled);
+        println!(
+            "mechanical seed {s}: travelled {:.2} m, final error {:.3} m ({:.1} %), heading error {:.2}°, strict association {:.3} ({} returns, {} clutter), map {} targets (mapped {:.2} of {} seen ≥ 5×, spurious {})",
+            o.travelled, o.final_error, 100.0 * o.final_error / o.travelled, o.heading_error.to_degrees(),
+            o.association, o.returns, o.clutter_returns, r.map.n_targets(), o.mapped, o.seen5, o.spurious
+        );
+        out.push(o);
+    }
+    let rel: Vec<f64> = out.iter().map(|o| o.final_error / o.travelled).collect();
+    let (med, worst) = (quantile(&rel, 0.5), quantile(&rel, 0.9));
+    println!(
+        "mechanical suite ({} seeds): final error / distance median {:.2} %, worst 10 % {:.2} %",
+        rel.len(),
+        100.0 * med,
+        100.0 * worst
+    );
+    assert!(
+        med <= 0.05,
+        "median final error {:.2} % of the distance",
+        100.0 * med
+    );
+    assert!(
+        worst <= 0.10,
+        "worst 10 % final error {:.2} % of the distance",
+        100.0 * worst
+    );
+}
+
+#[test]
+fn multibeam_pier_strict_association_mapping_and_spurious_targets() {
+    let mut out = Vec::new();
+    for s in seeds(&[0, 11]) {
+        let cfg = IndepConfig::multibeam(s);
+        let (r, travelled) = run_indep(&cfg, &format!("mb{s}"), DETECTION);
+        let o = score(s, &r, travelled);
+        println!(
+            "multibeam seed {s}: strict association {:.3} ({} returns, {} clutter), mapped {:.2} of {} seen ≥ 5×, spurious {}, final error {:.3} m over {:.1} m",
+            o.association, o.returns, o.clutter_returns, o.mapped, o.seen5, o.spurious, o.final_error, o.travelled
+        );
+        out.push(o);
+    }
+    let a: Vec<f64> = out.iter().map(|o| o.association).collect();
+    let m: Vec<f64> = out.iter().map(|o| o.mapped).collect();
+    let sp: Vec<f64> = out.iter().map(|o| o.spurious as f64).collect();
+    println!(
+        "multibeam suite ({} seeds): strict association median {:.3} worst 10 % {:.3}; mapped median {:.3} worst 10 % {:.3}; spurious median {} worst 10 % {}",
+        a.len(),
+        quantile(&a, 0.5),
+        quantile(&a, 0.1),
+        quantile(&m, 0.5),
+        quantile(&m, 0.1),
+        quantile(&sp, 0.5),
+        quantile(&sp, 0.9)
+    );
+    assert!(
+        quantile(&a, 0.5) >= 0.95,
+        "median strict association {:.3}",
+        quantile(&a, 0.5)
+    );
+    assert!(
+        quantile(&m, 0.5) >= 0.90,
+        "median mapped fraction {:.3}",
+        quantile(&m, 0.5)
+    );
+    assert!(
+        quantile(&sp, 0.5) <= 2.0,
+        "median spurious {}",
+        quantile(&sp, 0.5)
+    );
+}
+
+/// Mean distance between the skew-compensated returns of true targets and the targets'
+/// true head-frame positions at the frame reference time (frames 8.., once the filter's
+/// velocity has settled).
+fn skew_residual(r: &CmlResult) -> f64 {
+    let truth = r.truth.as_ref().unwrap();
+    let (mut sum, mut n) = (0.0, 0usize);
+    for f in r.frames.iter().skip(8) {
+        let Some(p) = truth.pose_at(f.t) else {
+            continue;
+        };
+        for (o, t) in f.obs.iter().zip(&f.truth_labels) {
+            if let Some(ti) = t {
+                let tt = truth.targets[*ti];
+                let h = vigil::sonar::sim::to_head([p.x, p.y, p.psi], [tt.x, tt.y]);
+                sum += (o.x - h[0]).hypot(o.y - h[1]);
+                n += 1;
+            }
+        }
+    }
+    assert!(n > 20, "only {n} returns");
+    sum / n as f64
+}
+
+#[test]
+fn stated_sweep_direction_is_used_by_skew_compensation() {
+    // A faster, turning vehicle so the sweep skew is large (≈ 0.3 m and 2.3° per sweep).
+    let mut cfg = IndepConfig::mechanical(4);
+    cfg.speed = 0.15;
+    cfg.speed_mod = 0.0;
+    cfg.yaw_rate = 0.02;
+    cfg.period = 1e6;
+    cfg.frames = 24;
+    cfg.p_d = 1.0;
+    cfg.clutter_per_frame = 0.0;
+    let dir = tmp("sweep");
+    sonar_indep::write(&cfg, &dir, DETECTION);
+    let run = || {
+        let seq = Sequence::open(&dir).unwrap();
+        let mut p = CmlParams::default();
+        p.apply_settings(&SequenceSettings::load(&dir).unwrap().unwrap())
+            .unwrap();
+        let fp = p.frontend;
+        run_sequence(
+            &seq,
+            &p,
+            |img| vigil::cpu::frontend::run(img, &fp, Readback::default()),
+            |_| {},
+        )
+        .unwrap()
+    };
+    let stated = skew_residual(&run());
+    // The same frames with the `sweep` keys removed: every sweep is read as left→right.
+    let mut rewritten = 0;
+    for e in std::fs::read_dir(&dir).unwrap() {
+        let p = e.unwrap().path();
+        if p.extension().is_some_and(|x| x == "toml") && !p.ends_with("sequence.toml") {
+            let t = std::fs::read_to_string(&p).unwrap();
+            if t.contains("sweep") {
+                rewritten += 1;
+            }
+            let kept: String = t
+                .lines()
+                .filter(|l| !l.trim_start().starts_with("sweep"))
+                .map(|l| format!("{l}\n"))
+                .collect();
+            std::fs::write(&p, kept).unwrap();
+        }
+    }
+    assert_eq!(rewritten, 12, "every second frame sweeps right to left");
+    let unstated = run_residual_or(&dir, run);
+    println!(
+        "skew residual: sweep stated {:.3} m, sweep ignored {:.3} m",
+        stated, unstated
+    );
+    assert!(
+        stated < 0.8 * unstated,
+        "stated {stated:.3} m vs ignored {unstated:.3} m"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+fn run_residual_or(_dir: &std::path::Path, run: impl Fn() -> CmlResult) -> f64 {
+    skew_residual(&run())
+}
+
+/// Detection under two gain laws the front end was not tuned to (TVG 15·log r: targets
+/// fall as r^−1.25; TVG 35·log r: the seabed brightens with range): false returns per
+/// frame and the detection rate of far targets (beyond 60 % of the range), for the paper's
+/// global levels (97 % / 99 %), absolute levels (100 / 140) and range-normalised levels.
+#[test]
+fn range_levels_survive_a_different_gain_law() {
+    use vigil::frontend::{FrontEndParams, Level};
+    use vigil::sonar::{blob_features, BlobOptions};
+    let modes: [(&str, FrontEndParams); 3] = [
+        (
+            "global 97%/99%",
+            FrontEndParams {
+                median: 3,
+                ..Default::default()
+            },
+        ),
+        (
+            "global 100/140",
+            FrontEndParams {
+                median: 3,
+                low: Level::Absolute(100),
+                high: Level::Absolute(140),
+                ..Default::default()
+            },
+        ),
+        (
+            "range (default)",
+            FrontEndParams {
+                median: 3,
+                detection: Detection::parse("range").unwrap(),
+                ..Default::default()
+            },
+        ),
+    ];
+    let mut results = HashMap::new();
+    for tvg in [15.0, 35.0] {
+        for seed in [21u64, 22] {
+            let mut c = IndepConfig::multibeam(seed);
+            c.tvg_k = tvg;
+            c.frames = 12;
+            c.clutter_per_frame = 0.0;
+            let seq = sonar_indep::simulate(&c);
+            let g = vigil::sonar::Geometry::Polar(c.polar());
+            let motion = sonar_indep::Motion::new(&c);
+            for (name, p) in &modes {
+                let e = results
+                    .entry((tvg as i64, *name))
+                    .or_insert((0usize, 0usize, 0usize, 0usize));
+                for (meta, img, info) in &seq.frames {
+                    let out = vigil::cpu::frontend::run(img, p, Readback::default()).unwrap();
+                    let blobs = blob_features(
+                        &out.components,
+                        &g,
+                        BlobOptions {
+                            drop_border: true,
+                            min_area: 3,
+                        },
+                    );
+                    let pose = motion.at(meta.time);
+                    let heads: Vec<([f64; 2], f64)> = c
+                        .cylinders
+                        .iter()
+                        .map(|cy| (vigil::sonar::sim::to_head(pose, [cy.x, cy.y]), cy.radius))
+                        .collect();
+                    let near = |b: [f64; 2], h: [f64; 2], r: f64| {
+                        (b[0] - h[0]).hypot(b[1] - h[1]) <= r + 0.4
+                    };
+                    e.0 += blobs
+                        .iter()
+                        .filter(|b| !heads.iter().any(|(h, r)| near(b.pos, *h, *r)))
+                        .count();
+                    for &ci in &info.detected {
+                        let (h, r) = heads[ci];
+                        let (rng, brg) = (h[0].hypot(h[1]), h[1].atan2(h[0]));
+                        if rng > 0.6 * c.range_max
+                            && rng < c.range_max - 0.5
+                            && brg.abs() < 0.5 * c.span - 4f64.to_radians()
+                        {
+                            e.2 += 1;
+                            if blobs.iter().any(|b| near(b.pos, h, r)) {
+                                e.3 += 1;
+                            }
+                        }
+                    }
+                    e.1 += 1;
+                }
+            }
+        }
+    }
+    let mut keys: Vec<_> = results.keys().cloned().collect();
+    keys.sort();
+    for k in &keys {
+        let (fa, frames, far, far_hit) = results[k];
+        println!(
+            "TVG {}·log r, {}: {:.2} false returns/frame, far targets detected {}/{} ({:.2})",
+            k.0,
+            k.1,
+            fa as f64 / frames as f64,
+            far_hit,
+            far,
+            far_hit as f64 / far.max(1) as f64
+        );
+    }
+}

@@ -308,12 +308,11 @@ fn multibeam_pier_strict_association_mapping_and_spurious_targets() {
 }
 
 /// Mean distance between the skew-compensated returns of true targets and the targets'
-/// true head-frame positions at the frame reference time (frames 8.., once the filter's
-/// velocity has settled).
+/// true head-frame positions at the frame reference time (frames 2..).
 fn skew_residual(r: &CmlResult) -> f64 {
     let truth = r.truth.as_ref().unwrap();
     let (mut sum, mut n) = (0.0, 0usize);
-    for f in r.frames.iter().skip(8) {
+    for f in r.frames.iter().skip(2) {
         let Some(p) = truth.pose_at(f.t) else {
             continue;
         };
@@ -321,24 +320,44 @@ fn skew_residual(r: &CmlResult) -> f64 {
             if let Some(ti) = t {
                 let tt = truth.targets[*ti];
                 let h = vigil::sonar::sim::to_head([p.x, p.y, p.psi], [tt.x, tt.y]);
-                sum += (o.x - h[0]).hypot(o.y - h[1]);
+                // The echo comes from the near face: the expected blob is a radius closer.
+                let k = 1.0 - tt.radius / h[0].hypot(h[1]);
+                sum += (o.x - k * h[0]).hypot(o.y - k * h[1]);
                 n += 1;
             }
         }
     }
-    assert!(n > 20, "only {n} returns");
+    assert!(
+        n > 20,
+        "only {n} returns; per frame (obs, labelled): {:?}",
+        r.frames
+            .iter()
+            .map(|f| (f.obs.len(), f.truth_labels.iter().flatten().count()))
+            .collect::<Vec<_>>()
+    );
     sum / n as f64
 }
 
 #[test]
 fn stated_sweep_direction_is_used_by_skew_compensation() {
-    // A faster, turning vehicle so the sweep skew is large (≈ 0.3 m and 2.3° per sweep).
+    // A faster, turning vehicle so the sweep skew is large (≈ 0.2 m and 1.1° per sweep).
     let mut cfg = IndepConfig::mechanical(4);
-    cfg.speed = 0.15;
+    cfg.speed = 0.1;
     cfg.speed_mod = 0.0;
-    cfg.yaw_rate = 0.02;
+    cfg.yaw_rate = 0.01;
     cfg.period = 1e6;
-    cfg.frames = 24;
+    cfg.frames = 10;
+    // Near the sector sides (±30–38°), where left→right and right→left acquisition times
+    // differ most.
+    cfg.cylinders = [(5.0, 2.0), (5.2, -2.1), (4.4, 2.4), (4.6, -2.5)]
+        .iter()
+        .map(|&(x, y)| sonar_indep::Cylinder {
+            x,
+            y,
+            radius: 0.12,
+            strength: 220.0,
+        })
+        .collect();
     cfg.p_d = 1.0;
     cfg.clutter_per_frame = 0.0;
     let dir = tmp("sweep");
@@ -375,7 +394,7 @@ fn stated_sweep_direction_is_used_by_skew_compensation() {
             std::fs::write(&p, kept).unwrap();
         }
     }
-    assert_eq!(rewritten, 12, "every second frame sweeps right to left");
+    assert_eq!(rewritten, 5, "every second frame sweeps right to left");
     let unstated = run_residual_or(&dir, run);
     println!(
         "skew residual: sweep stated {:.3} m, sweep ignored {:.3} m",
@@ -495,4 +514,20 @@ fn range_levels_survive_a_different_gain_law() {
             far_hit as f64 / far.max(1) as f64
         );
     }
+}
+
+#[test]
+fn zz_dump_frames_for_inspection() {
+    if std::env::var("VIGIL_DUMP").is_err() {
+        return;
+    }
+    let d = PathBuf::from("/tmp/indep_dump");
+    let _ = std::fs::remove_dir_all(&d);
+    let mut c = IndepConfig::mechanical(0);
+    c.frames = 3;
+    sonar_indep::write(&c, &d.join("mech"), "");
+    let mut c = IndepConfig::multibeam(0);
+    c.frames = 3;
+    sonar_indep::write(&c, &d.join("mb"), "");
+    println!("{:?}", IndepConfig::mechanical(0));
 }

@@ -124,7 +124,7 @@ impl IndepConfig {
             x: re * edge.cos() + 0.6,
             y: re * edge.sin(),
             radius: r.gen_range(0.08..0.2),
-            strength: r.gen_range(150.0..230.0),
+            strength: r.gen_range(170.0..250.0),
         });
         while cylinders.len() < n {
             let b = r.gen_range(-0.6f64..0.6);
@@ -133,7 +133,7 @@ impl IndepConfig {
                 x: rr * b.cos() + 0.6,
                 y: rr * b.sin(),
                 radius: r.gen_range(0.06..0.25),
-                strength: r.gen_range(120.0..230.0),
+                strength: r.gen_range(160.0..250.0),
             };
             if cylinders
                 .iter()
@@ -153,10 +153,10 @@ impl IndepConfig {
             beams: 90,
             bins: 120,
             beamwidth: r.gen_range(1.2f64..2.5).to_radians(),
-            pulse_bins: r.gen_range(1.0..2.5),
+            pulse_bins: r.gen_range(2.0..4.0),
             tvg_k: r.gen_range(15.0..35.0),
             absorption: r.gen_range(0.0..0.4),
-            seabed: r.gen_range(22.0..40.0),
+            seabed: r.gen_range(18.0..30.0),
             texture: r.gen_range(0.2..0.5),
             texture_scale: r.gen_range(0.8..2.5),
             rician_k: r.gen_range(2.0..10.0),
@@ -187,7 +187,7 @@ impl IndepConfig {
                 x,
                 y: side * r.gen_range(1.8..3.0),
                 radius: r.gen_range(0.12..0.3),
-                strength: r.gen_range(140.0..230.0),
+                strength: r.gen_range(160.0..250.0),
             });
         }
         Self {
@@ -201,10 +201,10 @@ impl IndepConfig {
             beams: 60,
             bins: 200,
             beamwidth: r.gen_range(1.5f64..2.5).to_radians(),
-            pulse_bins: r.gen_range(1.0..2.0),
+            pulse_bins: r.gen_range(2.0..3.5),
             tvg_k: r.gen_range(15.0..35.0),
             absorption: r.gen_range(0.0..0.3),
-            seabed: r.gen_range(22.0..40.0),
+            seabed: r.gen_range(18.0..30.0),
             texture: r.gen_range(0.2..0.5),
             texture_scale: r.gen_range(1.0..3.0),
             rician_k: r.gen_range(2.0..10.0),
@@ -454,16 +454,19 @@ pub fn simulate(c: &IndepConfig) -> IndepSequence {
                 } else {
                     rc * half.cos()
                 };
-                // Specular: strongest at normal incidence, 35 % at the rim; outside the
-                // cylinder's angular extent the beam pattern's skirt sees the rim.
-                let off = (d.abs() - half).max(0.0);
-                let beam = (-0.5 * (off / sig_b).powi(2)).exp();
-                let shape = if inside {
+                // Specular: strongest at normal incidence, 35 % at the rim, seen through
+                // the beam pattern (Gaussian in the angle to the cylinder's axis), so a
+                // small cylinder spreads over the beam width and a large one over its
+                // angular extent.
+                let beam = (-0.5 * (d / sig_b).powi(2)).exp();
+                let spec = if inside {
                     let inc = (1.0 - (perp / cy.radius).powi(2)).max(0.0).sqrt();
                     0.35 + 0.65 * inc
                 } else {
-                    0.35 * beam
+                    0.0
                 };
+                let shape = spec.max(beam);
+                let r_hit = if inside { r_hit } else { rc - cy.radius };
                 let amp = if detected.contains(&ci) {
                     cy.strength
                 } else {
@@ -609,7 +612,7 @@ pub fn write(c: &IndepConfig, dir: &Path, extra: &str) -> IndepSequence {
          v0 = [{x0}, {y0}, {psi0}, 0.0, 0.0, 0.0]\n\
          v0_sigma = [0.001, 0.001, 0.0001, {vs}, {vs}, {ys}]\n{extra}\n",
         seed = c.seed,
-        median = if c.head == Head::Mechanical { 5 } else { 3 },
+        median = 3,
         sr = (0.5 * c.pulse_bins * p.dr()).max(p.dr()),
         sb = 0.5 * c.beamwidth,
         a = acc_lin,

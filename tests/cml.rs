@@ -300,8 +300,7 @@ fn n_scan_zero_and_n_scan_beyond_the_run_agree_with_map_json() {
         let s: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(&js).unwrap()).unwrap();
         let m: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(out.join("map.json")).unwrap())
-                .unwrap();
+            serde_json::from_str(&std::fs::read_to_string(out.join("map.json")).unwrap()).unwrap();
         let traj = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
         let last: Vec<&str> = traj.lines().last().unwrap().split(',').collect();
         let col = |name: &str| {
@@ -367,7 +366,10 @@ fn tracker_config_from_sequence_toml_and_config_file_with_validation() {
     let o = run(&["--config", c.to_str().unwrap()], "o2");
     let so = String::from_utf8_lossy(&o.stdout);
     assert!(o.status.success() && so.contains(" targets=2 "), "{so}");
-    let o = run(&["--config", c.to_str().unwrap(), "--confirm", "12/12"], "o3");
+    let o = run(
+        &["--config", c.to_str().unwrap(), "--confirm", "12/12"],
+        "o3",
+    );
     let so = String::from_utf8_lossy(&o.stdout);
     assert!(o.status.success() && so.contains(" targets=0 "), "{so}");
     // validation: file and key named
@@ -449,8 +451,11 @@ fn tracker_config_from_sequence_toml_and_config_file_with_validation() {
     let o = orun(&["--config", c.to_str().unwrap()]);
     let so = String::from_utf8_lossy(&o.stdout);
     assert!(o.status.success() && so.contains(" targets=0 "), "{so}");
-    std::fs::write(od.join("sequence.toml"), "[tracker]\nconfirm_m = 13\nconfirm_n = 13\n")
-        .unwrap();
+    std::fs::write(
+        od.join("sequence.toml"),
+        "[tracker]\nconfirm_m = 13\nconfirm_n = 13\n",
+    )
+    .unwrap();
     let o = orun(&[]);
     let so = String::from_utf8_lossy(&o.stdout);
     assert!(o.status.success() && so.contains(" targets=0 "), "{so}");

@@ -5,8 +5,8 @@ use super::{open_exec, progress, Summary};
 use std::path::{Path, PathBuf};
 use vigil::frontend::{FrontEnd, Level, Readback};
 use vigil::pipeline::cml::{
-    load_sequence_config, read_observations_csv, read_odometry_csv, run_observations,
-    run_sequence, write_outputs, AssociatorKind, CmlConfig, CmlParams, CmlResult,
+    load_sequence_config, read_observations_csv, read_odometry_csv, run_observations, run_sequence,
+    write_outputs, AssociatorKind, CmlConfig, CmlParams, CmlResult,
 };
 use vigil::slam::health::HealthState;
 use vigil::slam::FieldOfView;

@@ -397,9 +397,7 @@ impl TrackerConfig {
             return Err("clutter_per_frame and clutter_density: give one of the two".into());
         }
         if self.new_targets_per_frame.is_some() && self.new_target_density.is_some() {
-            return Err(
-                "new_targets_per_frame and new_target_density: give one of the two".into(),
-            );
+            return Err("new_targets_per_frame and new_target_density: give one of the two".into());
         }
         if let Some(v) = self.clutter_per_frame {
             p.clutter_per_frame = Some(fin(v, "clutter_per_frame")?);
@@ -486,7 +484,9 @@ impl SensorConfig {
             }
         };
         if self.range_min.is_some() || self.range_max.is_some() || self.span_deg.is_some() {
-            let mut f = p.fov.unwrap_or(FieldOfView::sector(0.0, 10.0, 90f64.to_radians()));
+            let mut f = p
+                .fov
+                .unwrap_or(FieldOfView::sector(0.0, 10.0, 90f64.to_radians()));
             if let Some(v) = self.range_min {
                 f.range_min = nonneg(v, "range_min")?;
             }
@@ -549,9 +549,7 @@ impl CmlConfig {
 
 /// Reads `dir/sequence.toml` when present: the sequence settings and the `[tracker]`,
 /// `[sensor]`, `[health]` tables; errors name the file and the key.
-pub fn load_sequence_config(
-    dir: &Path,
-) -> Result<(Option<SequenceSettings>, CmlConfig), CmlError> {
+pub fn load_sequence_config(dir: &Path) -> Result<(Option<SequenceSettings>, CmlConfig), CmlError> {
     let p = dir.join(crate::sonar::sim::SEQUENCE_SETTINGS);
     if !p.exists() {
         return Ok((None, CmlConfig::default()));
@@ -996,11 +994,7 @@ impl Backend {
                         }
                     }
                 }
-                (
-                    nees,
-                    Some(metrics::ospa(&est, &tru, 1.0, 2.0).0),
-                    Some(ms),
-                )
+                (nees, Some(metrics::ospa(&est, &tru, 1.0, 2.0).0), Some(ms))
             }
             _ => (None, None, None),
         };

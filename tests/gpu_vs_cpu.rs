@@ -336,6 +336,27 @@ fn range_levels_match_cpu_on_the_real_crop() {
         cpu.band_levels,
         cpu.histogram
     );
+    let global = FrontEndParams {
+        median: 7,
+        low: Level::Percentile(98.0),
+        high: Level::Percentile(99.7),
+        ..Default::default()
+    };
+    let cg = vigil::cpu::frontend::run(&img, &global, ALL).unwrap();
+    let big = |o: &vigil::frontend::FrontEndOutput| {
+        o.components
+            .iter()
+            .filter(|c| c.area >= 6 && !c.touches_border(o.width, o.height))
+            .count()
+    };
+    println!(
+        "b002 crop: range levels (16 bands of columns, 1.1/1.2 × median): {} components ({} of ≥ 6 px off the border), band levels {:?}; global 98 %/99.7 %: {} components ({})",
+        cpu.components.len(),
+        big(&cpu),
+        cpu.band_levels,
+        cg.components.len(),
+        big(&cg)
+    );
     let Some(g) = common::gpu() else { return };
     let gpu = GpuFrontEnd::new(g).run(&img, &p, ALL, Stages::All).unwrap();
     assert_eq!(gpu, cpu);

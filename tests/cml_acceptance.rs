@@ -65,6 +65,9 @@ struct Outcome {
     clutter_returns: usize,
     /// vigil's health verdict (`ok`, `degraded`, `diverged`).
     health: String,
+    /// True returns beyond the first of the same target in the same frame (split echoes):
+    /// at most one per target and frame can be correct under the strict definition.
+    duplicates: usize,
 }
 
 impl Outcome {
@@ -138,7 +141,13 @@ fn score(seed: u64, r: &CmlResult, travelled: f64) -> Outcome {
     let (association, returns) = strict_association(r);
     let mut counts = vec![0usize; truth.targets.len()];
     let mut clutter_returns = 0;
+    let mut duplicates = 0;
     for f in &r.frames {
+        let mut per = vec![0usize; truth.targets.len()];
+        for t in f.truth_labels.iter().flatten() {
+            per[*t] += 1;
+        }
+        duplicates += per.iter().map(|&c| c.saturating_sub(1)).sum::<usize>();
         for t in &f.truth_labels {
             match t {
                 Some(ti) => counts[*ti] += 1,
@@ -182,6 +191,7 @@ fn score(seed: u64, r: &CmlResult, travelled: f64) -> Outcome {
         returns,
         clutter_returns,
         health: r.health.state.name().to_string(),
+        duplicates,
     }
 }
 
@@ -321,8 +331,8 @@ fn multibeam_pier_strict_association_mapping_and_spurious_targets() {
         let (r, travelled) = run_indep(&cfg, &format!("mb{s}"), DETECTION);
         let o = score(s, &r, travelled);
         println!(
-            "multibeam seed {s}: strict association {:.3} ({} returns, {} clutter; vigil's own strict score {:.3}), mapped {:.2} of {} seen ≥ 5×, spurious {}, final error {:.3} m over {:.1} m, health {}",
-            o.association, o.returns, o.clutter_returns,
+            "multibeam seed {s}: strict association {:.3} ({} returns, {} duplicates, {} clutter; vigil's own strict score {:.3}), mapped {:.2} of {} seen ≥ 5×, spurious {}, final error {:.3} m over {:.1} m, health {}",
+            o.association, o.returns, o.duplicates, o.clutter_returns,
             r.score.as_ref().map_or(f64::NAN, |s| s.accuracy),
             o.mapped, o.seen5, o.spurious, o.final_error, o.travelled, o.health
         );

@@ -277,6 +277,12 @@ fn bad_parameters_are_rejected_with_the_flag_named() {
         (vec!["--median", "17"], "median"),
         (vec!["--low", "99%", "--high", "97%"], "low"),
         (vec!["--low", "300"], "255"),
+        (vec!["--detection", "cfar"], "--detection"),
+        (vec!["--detection", "range:bands=0"], "bands"),
+        (vec!["--detection", "range:low=3,high=2"], "high"),
+        (vec!["--detection", "range:noise=NaN"], "noise"),
+        (vec!["--detection", "range:floor=0"], "floor"),
+        (vec!["--detection", "range:width=3"], "width"),
     ] {
         let mut a = vec!["sonar", "segment", g.as_str(), "--out", o.as_str()];
         a.extend(args.iter().copied());
@@ -402,4 +408,56 @@ fn sweep_direction_is_read_validated_and_written() {
             && e.contains("right_to_left"),
         "{e}"
     );
+}
+
+#[test]
+fn segment_cli_range_detection_on_real_crop() {
+    // Range-normalised levels on the side-scan crop: bands run along the columns (the
+    // slant range), so the per-band levels differ across the swath.
+    let out = tmp("crop-range");
+    let frame = assets().join("b002_crop.toml");
+    let o = vigil(&[
+        "sonar",
+        "segment",
+        frame.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--median",
+        "7",
+        "--detection",
+        "range:bands=16,noise=50,low=1.1,high=1.2",
+        "--min-area",
+        "6",
+        "--json",
+        out.join("summary.json").to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let js: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let n = js["blobs"].as_u64().unwrap();
+    // The CPU twin with the columns axis gives the same blobs as the CLI (which takes the
+    // axis from the side-scan geometry).
+    let img = Gray8::load(assets().join("b002_crop.png")).unwrap();
+    let p = FrontEndParams {
+        median: 7,
+        detection: vigil::frontend::Detection::parse("range:bands=16,noise=50,low=1.1,high=1.2")
+            .unwrap()
+            .for_geometry(&Frame::load(&frame).unwrap().meta.geometry),
+        ..Default::default()
+    };
+    let cpu = vigil::cpu::frontend::run(&img, &p, Readback::default()).unwrap();
+    let expect = cpu
+        .components
+        .iter()
+        .filter(|c| c.area >= 6 && !c.touches_border(480, 360))
+        .count() as u64;
+    assert_eq!(n, expect);
+    assert!(n >= 10, "{n} blobs");
+    let lv = &cpu.band_levels;
+    assert_eq!(lv.len(), 16);
+    let (lo, hi) = (
+        lv.iter().map(|l| l.0).min().unwrap(),
+        lv.iter().map(|l| l.0).max().unwrap(),
+    );
+    assert!(hi - lo > 30, "band levels barely vary: {lv:?}");
 }

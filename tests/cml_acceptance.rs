@@ -113,14 +113,27 @@ fn strict_association(r: &CmlResult) -> (f64, usize) {
         }
     }
     let mut correct = 0;
+    // Where the true returns went: [correct, another map target, tentative/new, clutter].
+    let mut went = [0usize; 4];
     for (i, f) in r.frames.iter().enumerate() {
         for (l, t) in labels(i).iter().zip(&f.truth_labels) {
-            if let (Some(ti), Association::Target(id)) = (t, l) {
-                if rep.get(ti) == Some(id) {
+            let Some(ti) = t else { continue };
+            match l {
+                Association::Target(id) if rep.get(ti) == Some(id) => {
                     correct += 1;
+                    went[0] += 1;
                 }
+                Association::Target(_) => went[1] += 1,
+                Association::Tentative(_) | Association::NewTarget(_) => went[2] += 1,
+                Association::FalseAlarm => went[3] += 1,
             }
         }
+    }
+    if std::env::var("VIGIL_SUITE_DETAIL").is_ok() {
+        println!(
+            "  true returns: correct {}, other map target {}, tentative/new {}, clutter {}",
+            went[0], went[1], went[2], went[3]
+        );
     }
     (
         if total > 0 {

@@ -15,8 +15,6 @@ struct Cli {
     cmd: Command,
 }
 
-// Parsed once per run: the size of the largest variant (`vigil cml run`'s flags) is harmless.
-#[allow(clippy::large_enum_variant)]
 #[derive(Subcommand, Debug)]
 enum Command {
     /// Adapter, backend, driver and limits (or "CPU reference").

@@ -11,6 +11,38 @@ pub enum SimCmd {
     Sonar(SimSonarArgs),
     /// Stereo flight (VISTA): left/ right/ PNG pairs, calib.toml, poses.csv, truth.json.
     Stereo(super::vista::SimStereoArgs),
+    /// Landmark log: a vehicle driving loops through a park of point landmarks;
+    /// observations.csv (range–bearing), odometry.csv, truth.json, landmark_sim.json.
+    Landmarks(SimLandmarksArgs),
+}
+
+#[derive(clap::Args, Debug)]
+pub struct SimLandmarksArgs {
+    /// Output folder (created).
+    #[arg(long)]
+    pub out: PathBuf,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Odometry steps (0.1 s each).
+    #[arg(long, default_value_t = 7000)]
+    pub steps: usize,
+    /// Number of landmarks (default: 150–200 drawn from the seed).
+    #[arg(long)]
+    pub landmarks: Option<usize>,
+    /// Mean clutter sightings per scan (default: 0.3–2 drawn from the seed).
+    #[arg(long)]
+    pub clutter: Option<f64>,
+    /// Sensor range (m) and span (degrees).
+    #[arg(long, default_value_t = 30.0)]
+    pub range: f64,
+    #[arg(long, default_value_t = 180.0)]
+    pub span: f64,
+    /// A scan every this many odometry steps.
+    #[arg(long, default_value_t = 1)]
+    pub scan_every: usize,
+    /// Write the run summary as JSON.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
 }
 
 #[derive(clap::Args, Debug)]
@@ -45,7 +77,51 @@ pub fn run(cmd: SimCmd) -> anyhow::Result<()> {
     match cmd {
         SimCmd::Sonar(a) => sonar(a),
         SimCmd::Stereo(a) => super::vista::sim_stereo(a),
+        SimCmd::Landmarks(a) => landmarks(a),
     }
+}
+
+fn landmarks(a: SimLandmarksArgs) -> anyhow::Result<()> {
+    use vigil::track::landmark_sim::{LandmarkSimConfig, LandmarkWorld};
+    anyhow::ensure!(
+        a.span.is_finite() && a.span > 0.0 && a.span <= 360.0,
+        "--span: {} degrees (expected 0 < span ≤ 360)",
+        a.span
+    );
+    let cfg = LandmarkSimConfig {
+        seed: a.seed,
+        steps: a.steps,
+        landmarks: a.landmarks,
+        clutter: a.clutter,
+        range_max: a.range,
+        span: a.span.to_radians(),
+        scan_every: a.scan_every,
+        ..LandmarkSimConfig::default()
+    };
+    cfg.validate()
+        .map_err(|e| anyhow::anyhow!("sim landmarks: {e}"))?;
+    let t = std::time::Instant::now();
+    let w = LandmarkWorld::generate(&cfg).map_err(|e| anyhow::anyhow!("sim landmarks: {e}"))?;
+    w.write(&a.out).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let s = w.summary();
+    Summary::new("sim landmarks")
+        .field("seed", cfg.seed)
+        .field("steps", s.steps)
+        .field("frames", s.frames)
+        .field("landmarks", s.landmarks)
+        .field("landmarks_seen", s.landmarks_seen)
+        .field("sightings", s.sightings)
+        .field("clutter_sightings", s.clutter_sightings)
+        .field("distance_m", s.distance_m)
+        .field(
+            "dead_reckoning_final_error_m",
+            s.dead_reckoning_final_error_m,
+        )
+        .field("dead_reckoning_max_error_m", s.dead_reckoning_max_error_m)
+        .field("v0", format!("{:?}", &w.v0()[..3]))
+        .field("seconds", t.elapsed().as_secs_f64())
+        .field("out", a.out.display().to_string())
+        .emit(a.json.as_deref())
 }
 
 /// The scenario named on the command line.

@@ -74,25 +74,34 @@ pub enum CmlError {
     Write { path: PathBuf, reason: String },
 }
 
+/// χ² probability beyond which the nearest-neighbour baseline starts a new landmark.
+pub const NN_NEW_LANDMARK_PROBABILITY: f64 = 0.9999;
+
 /// Which associator drives the map.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 pub enum AssociatorKind {
     Mht,
     Gnn,
+    /// Plain nearest-neighbour EKF baseline ([`crate::track::NearestNeighbour`]).
+    Nn,
 }
 
 impl AssociatorKind {
     pub fn parse(s: &str) -> Result<Self, String> {
         match s.to_ascii_lowercase().as_str() {
             "mht" => Ok(Self::Mht),
-            "gnn" | "nn" => Ok(Self::Gnn),
-            _ => Err(format!("unknown associator '{s}' (expected mht or gnn)")),
+            "gnn" => Ok(Self::Gnn),
+            "nn" => Ok(Self::Nn),
+            _ => Err(format!(
+                "unknown associator '{s}' (expected mht, gnn or nn)"
+            )),
         }
     }
     pub fn name(self) -> &'static str {
         match self {
             Self::Mht => "mht",
             Self::Gnn => "gnn",
+            Self::Nn => "nn",
         }
     }
 }
@@ -123,6 +132,9 @@ pub struct CmlParams {
     /// associator's "expected to be detected" test: blobs cut by the image border are
     /// dropped, so targets at the sector edge are not counted as misses (and not deleted).
     pub fov_margin: [f64; 2],
+    /// Joint-compatibility (JCBB) check of each frame's landmark pairs in the MHT / GNN:
+    /// node budget per frame (`None`: off).
+    pub jcbb: Option<usize>,
 }
 
 impl Default for CmlParams {
@@ -144,6 +156,7 @@ impl Default for CmlParams {
             innovation_target: None,
             fov: None,
             fov_margin: [6f64.to_radians(), 0.3],
+            jcbb: None,
         }
     }
 }
@@ -341,11 +354,23 @@ impl Backend {
         tp.validate().map_err(|e| CmlError::Param(e.to_string()))?;
         let assoc: Box<dyn Associator> = match p.associator {
             AssociatorKind::Mht => {
-                Box::new(Mht::new(map, tp).map_err(|e| CmlError::Param(e.to_string()))?)
+                let m = Mht::new(map, tp).map_err(|e| CmlError::Param(e.to_string()))?;
+                Box::new(match p.jcbb {
+                    Some(n) => m.with_jcbb(n),
+                    None => m,
+                })
             }
             AssociatorKind::Gnn => {
-                Box::new(Gnn::new(map, tp).map_err(|e| CmlError::Param(e.to_string()))?)
+                let g = Gnn::new(map, tp).map_err(|e| CmlError::Param(e.to_string()))?;
+                Box::new(match p.jcbb {
+                    Some(n) => g.with_jcbb(n),
+                    None => g,
+                })
             }
+            AssociatorKind::Nn => Box::new(
+                crate::track::NearestNeighbour::new(map, tp, NN_NEW_LANDMARK_PROBABILITY)
+                    .map_err(|e| CmlError::Param(e.to_string()))?,
+            ),
         };
         Ok(Self {
             assoc,
@@ -878,21 +903,56 @@ impl Csv {
     }
 }
 
-/// Reads observation frames from CSV (format in the README, "CML pipeline"):
-/// header with `time,x,y` and optionally `size,phi1,r_xx,r_xy,r_yy,r_size,r_phi1,target`;
-/// one row per return; rows with the same time form one frame; a row with a time and empty
-/// `x`,`y` is a frame without returns. Times must not decrease. Returns the frames and the
-/// per-observation truth labels (`target` column; empty or negative = clutter/unknown).
+/// Reads observation frames from CSV (format in the README, "Landmark logs"): one row per
+/// sighting, rows with the same `time` form one frame (frames only where there are
+/// sightings; a row with a time and no coordinates is a frame without returns).
+///
+/// Columns (header names, any order; `#` comments): `time` (s) required; the position as
+/// `x,y` (m, vehicle frame, x forward, y left) or `range,bearing` (m, rad, bearing positive
+/// to the left of forward), chosen per row (one pair set, the other empty); optional full
+/// covariance per row, either `r_xx,r_xy,r_yy` (m²) or `r_rr,r_rb,r_bb` (m², m·rad, rad²;
+/// mapped to x–y at the sighting by `J D Jᵀ`), whichever parametrisation the row's
+/// position uses; without one the map's range/bearing noise model applies. Optional
+/// `size` (m², ≥ 0), `phi1` (≥ 0), `r_size`, `r_phi1` (variances > 0), `target` (true
+/// target index for scoring: a non-negative integer; empty or `-1` = clutter/unknown).
+///
+/// Errors name the file, line and column: non-numbers, NaN/∞, time going back, a pair
+/// half set, both pairs set, a negative range, a bearing outside ±2π (degrees given?), a
+/// negative size or φ1, a target that is not an integer ≥ −1, a negative or zero variance,
+/// a covariance half given or not positive definite.
 pub fn read_observations_csv(path: &Path, use_features: bool) -> Result<LabelledFrames, CmlError> {
     let csv = read_csv(path)?;
     let ct = csv.col("time", true)?;
-    let cx = csv.col("x", true)?;
-    let cy = csv.col("y", true)?;
+    let (cx, cy) = (csv.col("x", false)?, csv.col("y", false)?);
+    let (cr, cb) = (csv.col("range", false)?, csv.col("bearing", false)?);
+    if cx.is_none() && cr.is_none() {
+        return Err(CmlError::MissingColumn {
+            path: csv.path.clone(),
+            column: "x (or range)",
+            header: csv.header.join(","),
+        });
+    }
+    for (a, b, na, nb) in [(cx, cy, "x", "y"), (cr, cb, "range", "bearing")] {
+        if a.is_some() != b.is_some() {
+            return Err(CmlError::MissingColumn {
+                path: csv.path.clone(),
+                column: if a.is_none() { na } else { nb },
+                header: csv.header.join(","),
+            });
+        }
+    }
     let cs = csv.col("size", false)?;
     let cp = csv.col("phi1", false)?;
-    let rxx = csv.col("r_xx", false)?;
-    let rxy = csv.col("r_xy", false)?;
-    let ryy = csv.col("r_yy", false)?;
+    let cov_xy = [
+        csv.col("r_xx", false)?,
+        csv.col("r_xy", false)?,
+        csv.col("r_yy", false)?,
+    ];
+    let cov_rb = [
+        csv.col("r_rr", false)?,
+        csv.col("r_rb", false)?,
+        csv.col("r_bb", false)?,
+    ];
     let rs = csv.col("r_size", false)?;
     let rp = csv.col("r_phi1", false)?;
     let ctg = csv.col("target", false)?;
@@ -900,83 +960,180 @@ pub fn read_observations_csv(path: &Path, use_features: bool) -> Result<Labelled
     let mut labels: Vec<Vec<Option<usize>>> = Vec::new();
     for (line, row) in &csv.rows {
         let line = *line;
+        let err = |column: &str, reason: String| CmlError::Csv {
+            path: csv.path.clone(),
+            line,
+            column: column.into(),
+            reason,
+        };
         let t = csv
             .num(line, row, ct, "time")?
-            .ok_or_else(|| CmlError::Csv {
-                path: csv.path.clone(),
-                line,
-                column: "time".into(),
-                reason: "empty".into(),
-            })?;
+            .ok_or_else(|| err("time", "empty".into()))?;
         let new_frame = match frames.last() {
             None => true,
             Some(f) if t > f.t => true,
             Some(f) if t == f.t => false,
             Some(f) => {
-                return Err(CmlError::Csv {
-                    path: csv.path.clone(),
-                    line,
-                    column: "time".into(),
-                    reason: format!(
+                return Err(err(
+                    "time",
+                    format!(
                         "{t} s is before the previous frame's {} s (rows must be in time order)",
                         f.t
                     ),
-                })
+                ))
             }
         };
         if new_frame {
             frames.push(ObservationFrame::new(t, Vec::new()));
             labels.push(Vec::new());
         }
-        let x = csv.num(line, row, cx, "x")?;
-        let y = csv.num(line, row, cy, "y")?;
-        let (x, y) = match (x, y) {
+        let pair = |a: Option<usize>, b: Option<usize>, na: &str, nb: &str| {
+            let (va, vb) = (csv.num(line, row, a, na)?, csv.num(line, row, b, nb)?);
+            match (va, vb) {
+                (None, None) => Ok(None),
+                (Some(u), Some(v)) => Ok(Some((u, v))),
+                (None, _) => Err(err(na, format!("empty while `{nb}` is set"))),
+                (_, None) => Err(err(nb, format!("empty while `{na}` is set"))),
+            }
+        };
+        let xy = pair(cx, cy, "x", "y")?;
+        let rb = pair(cr, cb, "range", "bearing")?;
+        let (x, y, polar) = match (xy, rb) {
             (None, None) => continue, // a frame without returns
-            (Some(x), Some(y)) => (x, y),
-            (None, _) | (_, None) => {
-                return Err(CmlError::Csv {
-                    path: csv.path.clone(),
-                    line,
-                    column: if x.is_none() { "x" } else { "y" }.into(),
-                    reason: "empty while the other coordinate is set".into(),
-                })
+            (Some(_), Some(_)) => {
+                return Err(err(
+                    "range",
+                    "both x,y and range,bearing are set (give one)".into(),
+                ))
+            }
+            (Some((x, y)), None) => (x, y, None),
+            (None, Some((r, b))) => {
+                if r < 0.0 {
+                    return Err(err("range", format!("{r} is negative")));
+                }
+                if b.abs() > 2.0 * std::f64::consts::PI {
+                    return Err(err(
+                        "bearing",
+                        format!("{b} is outside ±2π (bearing is in radians)"),
+                    ));
+                }
+                (r * b.cos(), r * b.sin(), Some((r, b)))
             }
         };
         let mut o = Observation::xy(x, y);
         if use_features {
-            o = o.with_features(
-                csv.num(line, row, cs, "size")?,
-                csv.num(line, row, cp, "phi1")?,
-            );
-        }
-        let (a, b, d) = (
-            csv.num(line, row, rxx, "r_xx")?,
-            csv.num(line, row, rxy, "r_xy")?,
-            csv.num(line, row, ryy, "r_yy")?,
-        );
-        if let (Some(a), Some(d)) = (a, d) {
-            let b = b.unwrap_or(0.0);
-            if !(a > 0.0 && d > 0.0 && a * d - b * b > 0.0) {
-                return Err(CmlError::Csv {
-                    path: csv.path.clone(),
-                    line,
-                    column: "r_xx".into(),
-                    reason: format!("covariance [[{a}, {b}], [{b}, {d}]] is not positive definite"),
-                });
+            let size = csv.num(line, row, cs, "size")?;
+            let phi1 = csv.num(line, row, cp, "phi1")?;
+            if let Some(s) = size.filter(|s| *s < 0.0) {
+                return Err(err("size", format!("{s} is negative (blob area, m²)")));
             }
-            let mut R = Matrix4::zeros();
-            R[(0, 0)] = a;
-            R[(0, 1)] = b;
-            R[(1, 0)] = b;
-            R[(1, 1)] = d;
-            R[(2, 2)] = csv.num(line, row, rs, "r_size")?.unwrap_or(0.05f64.powi(2));
-            R[(3, 3)] = csv.num(line, row, rp, "r_phi1")?.unwrap_or(0.02f64.powi(2));
-            o = o.with_R(R);
+            if let Some(s) = phi1.filter(|s| *s < 0.0) {
+                return Err(err("phi1", format!("{s} is negative")));
+            }
+            o = o.with_features(size, phi1);
         }
-        let tl = csv
-            .num(line, row, ctg, "target")?
-            .filter(|v| *v >= 0.0)
-            .map(|v| v as usize);
+        // covariance: one parametrisation, complete, with positive variances, PD
+        let read3 =
+            |cols: &[Option<usize>; 3], names: [&str; 3]| -> Result<Option<[f64; 3]>, CmlError> {
+                let v = [
+                    csv.num(line, row, cols[0], names[0])?,
+                    csv.num(line, row, cols[1], names[1])?,
+                    csv.num(line, row, cols[2], names[2])?,
+                ];
+                if v.iter().all(|a| a.is_none()) {
+                    return Ok(None);
+                }
+                for k in [0, 2] {
+                    match v[k] {
+                        None => {
+                            return Err(err(
+                                names[k],
+                                format!(
+                                    "empty while other covariance columns of the row are set ({})",
+                                    names.join(",")
+                                ),
+                            ))
+                        }
+                        Some(a) if a <= 0.0 => {
+                            return Err(err(names[k], format!("variance {a} is not > 0")))
+                        }
+                        _ => {}
+                    }
+                }
+                let (a, b, d) = (
+                    v[0].unwrap_or(0.0),
+                    v[1].unwrap_or(0.0),
+                    v[2].unwrap_or(0.0),
+                );
+                if a * d - b * b <= 0.0 {
+                    return Err(err(
+                        names[1],
+                        format!("covariance [[{a}, {b}], [{b}, {d}]] is not positive definite"),
+                    ));
+                }
+                Ok(Some([a, b, d]))
+            };
+        let cxy = read3(&cov_xy, ["r_xx", "r_xy", "r_yy"])?;
+        let crb = read3(&cov_rb, ["r_rr", "r_rb", "r_bb"])?;
+        let Rxy = match (cxy, crb) {
+            (Some(_), Some(_)) => {
+                return Err(err(
+                    "r_rr",
+                    "both r_xx.. and r_rr.. covariances are set (give one)".into(),
+                ))
+            }
+            (Some([a, b, d]), None) => Some(nalgebra::Matrix2::new(a, b, b, d)),
+            (None, Some([a, b, d])) => {
+                let D = nalgebra::Matrix2::new(a, b, b, d);
+                let (r, th) = polar.unwrap_or((x.hypot(y), y.atan2(x)));
+                let (_, _, R) = crate::track::odometry::polar_to_xy(r, th, &D);
+                if R.cholesky().is_none() {
+                    return Err(err(
+                        "r_rr",
+                        format!("range–bearing covariance is singular in x–y at range {r} m"),
+                    ));
+                }
+                Some(R)
+            }
+            (None, None) => None,
+        };
+        if let Some(Rxy) = Rxy {
+            let mut R = Matrix4::zeros();
+            R.fixed_view_mut::<2, 2>(0, 0).copy_from(&Rxy);
+            let var = |c, name: &str, default: f64| -> Result<f64, CmlError> {
+                match csv.num(line, row, c, name)? {
+                    Some(v) if v <= 0.0 => Err(err(name, format!("variance {v} is not > 0"))),
+                    Some(v) => Ok(v),
+                    None => Ok(default),
+                }
+            };
+            R[(2, 2)] = var(rs, "r_size", 0.05f64.powi(2))?;
+            R[(3, 3)] = var(rp, "r_phi1", 0.02f64.powi(2))?;
+            o = o.with_R(R);
+        } else {
+            for (c, name) in [(rs, "r_size"), (rp, "r_phi1")] {
+                if csv.num(line, row, c, name)?.is_some() {
+                    return Err(err(
+                        name,
+                        "feature variance given without a position covariance (r_xx.. or r_rr..)"
+                            .into(),
+                    ));
+                }
+            }
+        }
+        let tl = match csv.num(line, row, ctg, "target")? {
+            None => None,
+            Some(v) if v == -1.0 => None,
+            Some(v) if v >= 0.0 && v.fract() == 0.0 && v < 1e9 => Some(v as usize),
+            Some(v) => {
+                return Err(err(
+                    "target",
+                    format!(
+                        "{v} is not a target index (an integer ≥ 0, or -1 / empty for clutter)"
+                    ),
+                ))
+            }
+        };
         let k = frames.len() - 1;
         frames[k].observations.push(o);
         labels[k].push(tl);
@@ -990,54 +1147,191 @@ pub fn read_observations_csv(path: &Path, use_features: bool) -> Result<Labelled
     Ok((frames, labels))
 }
 
-/// Reads odometry (`time,dx,dy,dpsi` and optionally `q_xx,q_yy,q_psi` variances): the motion
-/// from the previous frame to the frame at `time`, in the vehicle frame of the previous
-/// frame; attached to the observation frame with that time (|Δt| < 1 ms) — a row with no
-/// matching frame is an error.
-pub fn read_odometry_csv(path: &Path, frames: &mut [ObservationFrame]) -> Result<usize, CmlError> {
+/// What [`read_odometry_csv`] did with the rows.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct OdometryStats {
+    /// Data rows read.
+    pub rows: usize,
+    /// Frames that received odometry (composed from one or more rows).
+    pub frames_with_odometry: usize,
+    /// Rows whose interval contained a frame time and was split there.
+    pub split_rows: usize,
+    /// Rows after the last frame (their motion is not used).
+    pub rows_after_last_frame: usize,
+    /// Frames after the last odometry row (they use the constant-velocity model).
+    pub frames_without_odometry: usize,
+}
+
+/// Reads odometry and attaches it to the observation frames.
+///
+/// Each row `time,dx,dy,dpsi` is the motion over the interval from the previous row's time
+/// to `time`, in the vehicle frame at the start of the interval (m, rad). The first row's
+/// interval starts at the latest frame time before it (so a file with one row per frame
+/// reads as "motion since the previous frame"), or is a point if no frame precedes it.
+/// Optional full 3×3 covariance per row: variances `q_xx,q_yy,q_psi` (defaults 1e-4 m²,
+/// 1e-4 m², 1e-5 rad²) and covariances `q_xy,q_xpsi,q_ypsi` (default 0); it must be
+/// symmetric positive semi-definite.
+///
+/// Frame `f` gets the composition (`⊕`, covariances propagated to first order, see
+/// [`crate::track::odometry`]) of the motion between frame `f − 1` and frame `f`; rows at
+/// or before the first frame go to the first frame. A row whose interval contains a frame
+/// time is split there with a constant twist. Frames after the last row keep no odometry
+/// (constant-velocity prediction) and are counted in the returned [`OdometryStats`].
+///
+/// Errors name the file, line and column: non-numbers, NaN/∞, a time that is not after the
+/// previous row's (duplicate times included), a negative variance, a covariance that is
+/// not positive semi-definite.
+pub fn read_odometry_csv(
+    path: &Path,
+    frames: &mut [ObservationFrame],
+) -> Result<OdometryStats, CmlError> {
+    use crate::track::odometry::{compose, identity, split};
     let csv = read_csv(path)?;
     let ct = csv.col("time", true)?;
     let cdx = csv.col("dx", true)?;
     let cdy = csv.col("dy", true)?;
     let cdp = csv.col("dpsi", true)?;
-    let qx = csv.col("q_xx", false)?;
-    let qy = csv.col("q_yy", false)?;
-    let qp = csv.col("q_psi", false)?;
-    let mut n = 0;
+    let q = [
+        csv.col("q_xx", false)?,
+        csv.col("q_xy", false)?,
+        csv.col("q_xpsi", false)?,
+        csv.col("q_yy", false)?,
+        csv.col("q_ypsi", false)?,
+        csv.col("q_psi", false)?,
+    ];
+    let qn = ["q_xx", "q_xy", "q_xpsi", "q_yy", "q_ypsi", "q_psi"];
+    let qdef = [1e-4, 0.0, 0.0, 1e-4, 0.0, 1e-5];
+    let mut rows: Vec<(f64, Odometry)> = Vec::with_capacity(csv.rows.len());
     for (line, row) in &csv.rows {
         let line = *line;
+        let err = |column: &str, reason: String| CmlError::Csv {
+            path: csv.path.clone(),
+            line,
+            column: column.into(),
+            reason,
+        };
         let need = |c, name: &str| -> Result<f64, CmlError> {
-            csv.num(line, row, c, name)?.ok_or_else(|| CmlError::Csv {
-                path: csv.path.clone(),
-                line,
-                column: name.into(),
-                reason: "empty".into(),
-            })
+            csv.num(line, row, c, name)?
+                .ok_or_else(|| err(name, "empty".into()))
         };
         let t = need(ct, "time")?;
+        if let Some((tp, _)) = rows.last() {
+            if t <= *tp {
+                return Err(err(
+                    "time",
+                    if t == *tp {
+                        format!("duplicate time {t} s (each row is the motion up to its time)")
+                    } else {
+                        format!("{t} s is before the previous row's {tp} s (rows must be in time order)")
+                    },
+                ));
+            }
+        }
+        let mut v = [0.0; 6];
+        for k in 0..6 {
+            v[k] = csv.num(line, row, q[k], qn[k])?.unwrap_or(qdef[k]);
+            if [0, 3, 5].contains(&k) && v[k] < 0.0 {
+                return Err(err(qn[k], format!("variance {} is negative", v[k])));
+            }
+        }
+        let Q = Matrix3::new(v[0], v[1], v[2], v[1], v[3], v[4], v[2], v[4], v[5]);
+        let ev = Q.symmetric_eigenvalues();
+        let tol = 1e-12 * v[0].max(v[3]).max(v[5]).max(1e-300);
+        if ev.iter().any(|e| *e < -tol) {
+            return Err(err(
+                "q_xy",
+                format!(
+                    "covariance [[{}, {}, {}], [{}, {}, {}], [{}, {}, {}]] is not positive semi-definite (eigenvalue {:.3e})",
+                    v[0], v[1], v[2], v[1], v[3], v[4], v[2], v[4], v[5], ev.min()
+                ),
+            ));
+        }
         let odo = Odometry {
             dx: need(cdx, "dx")?,
             dy: need(cdy, "dy")?,
             dpsi: need(cdp, "dpsi")?,
-            Q: Matrix3::from_diagonal(&nalgebra::Vector3::new(
-                csv.num(line, row, qx, "q_xx")?.unwrap_or(1e-4),
-                csv.num(line, row, qy, "q_yy")?.unwrap_or(1e-4),
-                csv.num(line, row, qp, "q_psi")?.unwrap_or(1e-5),
-            )),
+            Q,
         };
-        let f = frames
-            .iter_mut()
-            .find(|f| (f.t - t).abs() < 1e-3)
-            .ok_or_else(|| CmlError::Csv {
-                path: csv.path.clone(),
-                line,
-                column: "time".into(),
-                reason: format!("no observation frame at {t} s"),
-            })?;
-        f.odometry = Some(odo);
-        n += 1;
+        rows.push((t, odo));
     }
-    Ok(n)
+    let mut st = OdometryStats {
+        rows: rows.len(),
+        ..Default::default()
+    };
+    if frames.is_empty() {
+        return Ok(st);
+    }
+    let times: Vec<f64> = frames.iter().map(|f| f.t).collect();
+    // accumulated motion per frame
+    let mut acc: Vec<Option<Odometry>> = vec![None; frames.len()];
+    let add = |acc: &mut Vec<Option<Odometry>>, f: usize, m: &Odometry| {
+        acc[f] = Some(compose(&acc[f].unwrap_or_else(identity), m));
+    };
+    let mut prev_t: Option<f64> = None;
+    let mut first_start = f64::NEG_INFINITY;
+    for (t, m) in &rows {
+        let t = *t;
+        // interval (t0, t]
+        let t0 = prev_t.unwrap_or_else(|| {
+            let k = times.partition_point(|&ft| ft < t);
+            if k == 0 {
+                t
+            } else {
+                times[k - 1]
+            }
+        });
+        if prev_t.is_none() {
+            first_start = t0;
+        }
+        prev_t = Some(t);
+        if t > times[times.len() - 1] && t0 >= times[times.len() - 1] {
+            st.rows_after_last_frame += 1;
+            continue;
+        }
+        // frames with t0 < ft < t split the row
+        let mut rest = *m;
+        let mut start = t0;
+        // first frame after the interval start (a point interval: at or after it)
+        let mut k = if t0 == t {
+            times.partition_point(|&ft| ft < t)
+        } else {
+            times.partition_point(|&ft| ft <= t0)
+        };
+        let mut split_here = false;
+        while k < times.len() && times[k] < t {
+            let alpha = (times[k] - start) / (t - start);
+            let (a, b) = split(&rest, alpha);
+            add(&mut acc, k, &a);
+            rest = b;
+            start = times[k];
+            k += 1;
+            split_here = true;
+        }
+        if split_here {
+            st.split_rows += 1;
+        }
+        if k < times.len() {
+            // the frame at or after t (rows before the first frame go to frame 0)
+            add(&mut acc, k, &rest);
+        } else {
+            st.rows_after_last_frame += 1;
+        }
+    }
+    let last_row_t = rows.last().map(|r| r.0).unwrap_or(f64::NEG_INFINITY);
+    for (f, a) in frames.iter_mut().zip(acc) {
+        if let Some(a) = a {
+            f.odometry = Some(a);
+            st.frames_with_odometry += 1;
+        } else if f.t > last_row_t || f.t <= first_start {
+            st.frames_without_odometry += 1;
+        } else {
+            // covered by the odometry but no motion fell in its interval (t equal to the
+            // previous frame's): identity motion
+            f.odometry = Some(identity());
+            st.frames_with_odometry += 1;
+        }
+    }
+    Ok(st)
 }
 
 // ---------------------------------------------------------------------------- outputs
@@ -1628,11 +1922,163 @@ mod tests {
         let e = read_odometry_csv(&o, &mut f2).unwrap_err().to_string();
         assert!(e.contains("odo.csv") && e.contains("dpsi"), "{e}");
         std::fs::write(&o, "time,dx,dy,dpsi\n0.5,0.1,0,0\n7,0,0,0\n").unwrap();
-        let e = read_odometry_csv(&o, &mut f2).unwrap_err().to_string();
-        assert!(
-            e.contains("odo.csv:3") && e.contains("no observation frame"),
-            "{e}"
+        let st = read_odometry_csv(&o, &mut f2).unwrap();
+        assert_eq!(st.rows_after_last_frame, 1, "{st:?}");
+        assert_eq!(
+            st.frames_without_odometry, 1,
+            "frame 0 precedes the odometry: {st:?}"
         );
+    }
+
+    #[test]
+    fn landmark_csv_range_bearing_and_full_covariance() {
+        let d = tmp("lmcsv");
+        let p = d.join("obs.csv");
+        std::fs::write(
+            &p,
+            "time,x,y,range,bearing,r_xx,r_xy,r_yy,r_rr,r_rb,r_bb,target\n\
+             0,1,2,,,0.04,0.01,0.09,,,,3\n\
+             0,,,10,0.5,,,,0.01,0.0,0.0004,-1\n\
+             1,,,5,-0.2,,,,,,,\n",
+        )
+        .unwrap();
+        let (f, l) = read_observations_csv(&p, false).unwrap();
+        assert_eq!(f.len(), 2);
+        assert_eq!(l[0], vec![Some(3), None]);
+        let a = f[0].observations[0];
+        let R = a.R.unwrap();
+        assert_eq!((R[(0, 0)], R[(0, 1)], R[(1, 1)]), (0.04, 0.01, 0.09));
+        let b = f[0].observations[1];
+        assert!(
+            (b.x - 10.0 * 0.5f64.cos()).abs() < 1e-12 && (b.y - 10.0 * 0.5f64.sin()).abs() < 1e-12
+        );
+        let R = b.R.unwrap();
+        // J D Jᵀ: along-range variance 0.01, cross-range (10 m · 0.02 rad)² = 0.04
+        let (s, c) = 0.5f64.sin_cos();
+        let along = c * c * R[(0, 0)] + 2.0 * s * c * R[(0, 1)] + s * s * R[(1, 1)];
+        let cross = s * s * R[(0, 0)] - 2.0 * s * c * R[(0, 1)] + c * c * R[(1, 1)];
+        assert!(
+            (along - 0.01).abs() < 1e-12 && (cross - 0.04).abs() < 1e-12,
+            "{along} {cross}"
+        );
+        assert!(
+            f[1].observations[0].R.is_none(),
+            "no covariance: noise model"
+        );
+        // every bad value names file, line and column
+        let cases: &[(&str, &str, &str)] = &[
+            ("time,x,y\n0,NaN,1\n", ":2", "`x`"),
+            ("time,x,y,target\n0,1,1,1.5\n", ":2", "`target`"),
+            ("time,x,y,size\n0,1,1,-5\n", ":2", "`size`"),
+            ("time,x,y,r_xx,r_yy\n0,1,1,-0.1,0.1\n", ":2", "`r_xx`"),
+            (
+                "time,x,y,r_xx,r_xy,r_yy\n0,1,1,0.1,0.5,0.1\n",
+                ":2",
+                "`r_xy`",
+            ),
+            ("time,x,y,r_xx,r_yy\n0,1,1,0.1,\n", ":2", "`r_yy`"),
+            ("time,range,bearing\n0,-3,0.1\n", ":2", "`range`"),
+            ("time,range,bearing\n0,3,45\n", ":2", "`bearing`"),
+            (
+                "time,range,bearing,r_rr,r_bb\n0,3,0.1,0.01,0\n",
+                ":2",
+                "`r_bb`",
+            ),
+            ("time,x,y,range,bearing\n0,1,1,3,0.1\n", ":2", "`range`"),
+            (
+                "time,x,y,r_xx,r_yy,r_rr,r_bb\n0,1,1,0.1,0.1,0.1,0.1\n",
+                ":2",
+                "`r_rr`",
+            ),
+            ("time,range\n0,3\n", "", "`bearing`"),
+        ];
+        for (text, line, col) in cases {
+            std::fs::write(&p, text).unwrap();
+            let e = read_observations_csv(&p, true).unwrap_err().to_string();
+            assert!(
+                e.contains(&format!("obs.csv{line}")) && e.contains(col),
+                "{text:?}: {e}"
+            );
+        }
+    }
+
+    #[test]
+    fn odometry_rows_are_composed_between_sightings_and_validated() {
+        use crate::track::odometry::compose;
+        let d = tmp("lmodo");
+        let o = d.join("odo.csv");
+        // frames at 0.3 and 0.6; odometry every 0.1 s with a full covariance
+        let mut frames = vec![
+            ObservationFrame::new(0.3, vec![Observation::xy(1.0, 0.0)]),
+            ObservationFrame::new(0.6, vec![Observation::xy(1.0, 0.0)]),
+        ];
+        let mut text = String::from("time,dx,dy,dpsi,q_xx,q_xy,q_xpsi,q_yy,q_ypsi,q_psi\n");
+        let mut steps = Vec::new();
+        for k in 1..=6 {
+            let m = Odometry {
+                dx: 0.2 + 0.01 * k as f64,
+                dy: 0.005,
+                dpsi: 0.03,
+                Q: Matrix3::new(1e-4, 1e-6, 2e-6, 1e-6, 4e-5, 1e-6, 2e-6, 1e-6, 1e-5),
+            };
+            text.push_str(&format!(
+                "{:.1},{},{},{},1e-4,1e-6,2e-6,4e-5,1e-6,1e-5\n",
+                0.1 * k as f64,
+                m.dx,
+                m.dy,
+                m.dpsi
+            ));
+            steps.push(m);
+        }
+        std::fs::write(&o, &text).unwrap();
+        let st = read_odometry_csv(&o, &mut frames).unwrap();
+        assert_eq!((st.rows, st.frames_with_odometry, st.split_rows), (6, 2, 0));
+        let c0 = compose(&compose(&steps[0], &steps[1]), &steps[2]);
+        let c1 = compose(&compose(&steps[3], &steps[4]), &steps[5]);
+        for (f, c) in frames.iter().zip([c0, c1]) {
+            let g = f.odometry.unwrap();
+            assert!((g.dx - c.dx).abs() < 1e-12 && (g.dy - c.dy).abs() < 1e-12);
+            assert!((g.Q - c.Q).amax() < 1e-15, "covariance composed");
+            assert!(g.Q[(0, 2)] != 0.0, "cross terms kept");
+        }
+        // a frame inside a row's interval splits it
+        let mut fr = vec![
+            ObservationFrame::new(0.0, vec![]),
+            ObservationFrame::new(0.05, vec![]),
+            ObservationFrame::new(0.1, vec![]),
+        ];
+        std::fs::write(&o, "time,dx,dy,dpsi\n0,0,0,0\n0.1,1.0,0,0.2\n").unwrap();
+        let st = read_odometry_csv(&o, &mut fr).unwrap();
+        assert_eq!(st.split_rows, 1, "{st:?}");
+        let (a, b) = (fr[1].odometry.unwrap(), fr[2].odometry.unwrap());
+        assert!((a.dpsi - 0.1).abs() < 1e-12 && (b.dpsi - 0.1).abs() < 1e-12);
+        let c = compose(&a, &b);
+        assert!((c.dx - 1.0).abs() < 1e-12 && c.dy.abs() < 1e-12);
+        // validation: duplicate time, negative variance, non-PSD, NaN
+        let cases: &[(&str, &str, &str)] = &[
+            ("time,dx,dy,dpsi\n0.1,1,0,0\n0.1,1,0,0\n", ":3", "duplicate"),
+            (
+                "time,dx,dy,dpsi\n0.2,1,0,0\n0.1,1,0,0\n",
+                ":3",
+                "time order",
+            ),
+            ("time,dx,dy,dpsi,q_yy\n0.1,1,0,0,-1e-4\n", ":2", "`q_yy`"),
+            (
+                "time,dx,dy,dpsi,q_xx,q_xy,q_yy\n0.1,1,0,0,1e-4,1e-3,1e-4\n",
+                ":2",
+                "semi-definite",
+            ),
+            ("time,dx,dy,dpsi\n0.1,nan,0,0\n", ":2", "`dx`"),
+        ];
+        for (text, line, what) in cases {
+            std::fs::write(&o, text).unwrap();
+            let mut f2 = frames.clone();
+            let e = read_odometry_csv(&o, &mut f2).unwrap_err().to_string();
+            assert!(
+                e.contains(&format!("odo.csv{line}")) && e.contains(what),
+                "{text:?}: {e}"
+            );
+        }
     }
 
     #[test]

@@ -25,6 +25,20 @@ impl Gnn {
             engine: Engine::new(map, params, Mode::Gnn)?,
         })
     }
+
+    /// Joint-compatibility check of each frame's landmark pairs (see
+    /// [`Mht::with_jcbb`](super::Mht::with_jcbb)).
+    pub fn with_jcbb(mut self, max_nodes: usize) -> Self {
+        self.engine.set_jcbb(Some(max_nodes));
+        self
+    }
+
+    /// No new tracks from returns near a confirmed target (see
+    /// [`Mht::with_new_track_exclusion`](super::Mht::with_new_track_exclusion)).
+    pub fn with_new_track_exclusion(mut self, probability: f64) -> Self {
+        self.engine.set_new_track_exclusion(Some(probability));
+        self
+    }
 }
 
 impl Associator for Gnn {

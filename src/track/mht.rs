@@ -126,6 +126,12 @@ pub(crate) struct Engine {
     miss_counts: HashMap<TargetId, usize>,
     /// Labels applied to `current` for each window frame.
     applied: Vec<Vec<Association>>,
+    /// Joint-compatibility (JCBB) check of the confirmed-target pairs: node budget per
+    /// frame (`None`: off). See [`super::jcbb`].
+    jcbb_nodes: Option<usize>,
+    /// χ² quantile (2 dof) inside which an observation of a confirmed target cannot start
+    /// a new track (`None`: off). See [`Mht::with_new_track_exclusion`].
+    new_exclusion_gamma: Option<f64>,
 }
 
 /// Reid's MHT (see the module docs).
@@ -145,6 +151,22 @@ impl Mht {
     /// Set the ratio-pruning threshold (default `1e-3`; 0 disables it).
     pub fn with_min_ratio(mut self, r: f64) -> Self {
         self.engine.min_ratio = r;
+        self
+    }
+
+    /// Cut each frame's observation–landmark candidates to the jointly compatible
+    /// hypothesis found by JCBB (at most `max_nodes` search nodes per frame).
+    pub fn with_jcbb(mut self, max_nodes: usize) -> Self {
+        self.engine.jcbb_nodes = Some(max_nodes.max(1));
+        self
+    }
+
+    /// An observation whose Mahalanobis distance to a confirmed target is inside the χ²
+    /// quantile of `probability` (position, 2 dof) may be that target's return or clutter,
+    /// but never starts a new track (the new-landmark gap of landmark SLAM: a return just
+    /// outside a landmark's gate is a heavy-tailed return of it, not a second landmark).
+    pub fn with_new_track_exclusion(mut self, probability: f64) -> Self {
+        self.engine.set_new_track_exclusion(Some(probability));
         self
     }
 }
@@ -257,7 +279,46 @@ impl Engine {
             key_to_target: HashMap::new(),
             miss_counts: HashMap::new(),
             applied: Vec::new(),
+            jcbb_nodes: None,
+            new_exclusion_gamma: None,
         })
+    }
+
+    pub(crate) fn set_jcbb(&mut self, max_nodes: Option<usize>) {
+        self.jcbb_nodes = max_nodes.map(|n| n.max(1));
+    }
+
+    pub(crate) fn set_new_track_exclusion(&mut self, probability: Option<f64>) {
+        self.new_exclusion_gamma = probability
+            .filter(|p| *p > 0.0 && *p < 1.0)
+            .map(|p| Gate::new(p).gamma(2));
+    }
+
+    /// JCBB over the confirmed-target gate pairs of a frame: keep, per observation, only
+    /// the pair of the jointly compatible hypothesis (none if JCBB leaves it unpaired).
+    fn jcbb_filter(
+        &self,
+        obs: &[Observation],
+        cands: &[Cand],
+        conf_gate: &mut [Vec<(usize, f64, Innovation)>],
+        max_nodes: usize,
+    ) {
+        if conf_gate.iter().all(|g| g.is_empty()) {
+            return;
+        }
+        let idx: Vec<Vec<usize>> = conf_gate
+            .iter()
+            .map(|g| {
+                g.iter()
+                    .filter_map(|e| self.current.index_of(cands[e.0].id))
+                    .collect()
+            })
+            .collect();
+        let r = super::jcbb::jcbb(&self.current, obs, &idx, &self.gate, max_nodes);
+        for (j, g) in conf_gate.iter_mut().enumerate() {
+            let keep = r.pairs[j].map(|q| self.current.ids()[q]);
+            g.retain(|e| Some(cands[e.0].id) == keep);
+        }
     }
 
     pub(crate) fn map(&self) -> &StochasticMap {
@@ -553,6 +614,28 @@ impl Engine {
                 }
             }
         }
+        // observations too close to a confirmed target to start a track
+        let no_new: Vec<bool> = match self.new_exclusion_gamma {
+            Some(g) => obs
+                .iter()
+                .map(|z| {
+                    let zp = Observation {
+                        size: None,
+                        phi1: None,
+                        ..*z
+                    };
+                    cands.iter().any(|c| {
+                        let inn = self.pair_innovation(&c.h, &c.A, &c.f, &c.Pf, &zp);
+                        inn.nu_xy.norm_squared() <= g * 4.0 * inn.S_xy.trace()
+                            && inn.d2().is_some_and(|d2| d2 < g)
+                    })
+                })
+                .collect(),
+            None => vec![false; m],
+        };
+        if let Some(nodes) = self.jcbb_nodes {
+            self.jcbb_filter(obs, &cands, &mut conf_gate, nodes);
+        }
         diag.gate_pairs = conf_gate.iter().map(|v| v.len()).sum();
 
         // 3. clusters of this frame: union-find over obs (0..m), cands (m..m+nq), clusters
@@ -661,7 +744,9 @@ impl Engine {
                             C.set(r, ci, -score);
                         }
                     }
-                    if self.mode == Mode::Gnn {
+                    if no_new[j] {
+                        C.set(r, T + mg + r, -self.log_beta(self.params.beta_ft, z));
+                    } else if self.mode == Mode::Gnn {
                         // GNN track initiation: every unassigned return starts a tentative
                         // track (M-of-N confirmation removes clutter)
                         C.set(

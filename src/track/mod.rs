@@ -46,14 +46,19 @@
 
 pub mod gate;
 pub mod gnn;
+pub mod jcbb;
+pub mod landmark_sim;
 pub mod metrics;
 pub mod mht;
 pub mod murty;
+pub mod nn;
+pub mod odometry;
 pub mod scenario;
 
 pub use gate::Gate;
 pub use gnn::Gnn;
 pub use mht::Mht;
+pub use nn::NearestNeighbour;
 
 use crate::slam::{FieldOfView, Innovation, ObservationFrame, SlamError, StochasticMap, TargetId};
 

@@ -1,0 +1,311 @@
+//! Landmark-world acceptance suite (issue 10, item 8): `vigil sim landmarks` worlds — 150+
+//! trunks, 7,000 odometry steps, biased heavy-tailed odometry, range-dependent P_D,
+//! occlusion, clutter, sparse revisits — run through the MHT, GNN, the plain
+//! nearest-neighbour EKF and the same EKF given the true associations, scored strictly.
+//!
+//! Targets per seed: association ≥ 95 % (strict: duplicates count as wrong); landmark RMSE
+//! ≤ 1.2 × the known-association EKF's (over the landmarks both mapped); final pose error
+//! ≤ 1/5 of dead reckoning's; association MHT ≥ GNN ≥ NN.
+//!
+//! Seeds: 1–4 were used while choosing the settings of `LandmarkRunParams::for_world`;
+//! seeds 5–20 were held out (never looked at before the settings were fixed).
+//! `cargo test` runs seeds 1 and 7 (one tuned, one held out); `VIGIL_FULL_SUITE=1` runs
+//! all 20 and prints medians and the worst 10 %.
+
+use vigil::pipeline::cml::{read_observations_csv, read_odometry_csv};
+use vigil::track::landmark_sim::{
+    common_rmse, run_and_score, LandmarkEstimator, LandmarkRunParams, LandmarkScore,
+    LandmarkSimConfig, LandmarkWorld,
+};
+
+struct SeedResult {
+    seed: u64,
+    mht: LandmarkScore,
+    gnn: LandmarkScore,
+    nn: LandmarkScore,
+    known: LandmarkScore,
+    /// MHT RMSE / known RMSE over the common set.
+    rmse_ratio: f64,
+    common: usize,
+    distance: f64,
+}
+
+fn run_seed(seed: u64) -> SeedResult {
+    // VIGIL_LM_STEPS shortens the worlds for exploration (the suite's numbers use 7,000)
+    let steps = std::env::var("VIGIL_LM_STEPS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(7000);
+    let cfg = LandmarkSimConfig {
+        seed,
+        steps,
+        ..LandmarkSimConfig::default()
+    };
+    let w = LandmarkWorld::generate(&cfg).unwrap();
+    let p = LandmarkRunParams::for_world(&cfg);
+    let mht = run_and_score(&w, LandmarkEstimator::Mht, &p).unwrap();
+    let gnn = run_and_score(&w, LandmarkEstimator::Gnn, &p).unwrap();
+    let nn = run_and_score(&w, LandmarkEstimator::Nn, &p).unwrap();
+    let known = run_and_score(&w, LandmarkEstimator::Known, &p).unwrap();
+    let (rm, common) = common_rmse(&w, &mht, &known);
+    let (rk, _) = common_rmse(&w, &known, &mht);
+    let s = w.summary();
+    let r = SeedResult {
+        seed,
+        rmse_ratio: rm / rk,
+        common,
+        distance: s.distance_m,
+        mht,
+        gnn,
+        nn,
+        known,
+    };
+    eprintln!(
+        "seed {:2}: {} lm, {} frames, {:.0} m, DR {:.1} m | assoc MHT {:.4} GNN {:.4} NN {:.4} | \
+         final MHT {:.2} m GNN {:.2} NN {:.2} known {:.2} | RMSE MHT {:.3} known {:.3} (ratio {:.3} over {}) | \
+         mapped {}/{} spurious {} | wrong MHT target/none {}/{} GNN {}/{} NN {}/{} | {:.2} s MHT, {:.2} s known",
+        seed,
+        w.landmarks.len(),
+        r.mht.frames,
+        r.distance,
+        r.mht.dead_reckoning_error,
+        r.mht.accuracy,
+        r.gnn.accuracy,
+        r.nn.accuracy,
+        r.mht.final_error,
+        r.gnn.final_error,
+        r.nn.final_error,
+        r.known.final_error,
+        r.mht.landmark_rmse,
+        r.known.landmark_rmse,
+        r.rmse_ratio,
+        r.common,
+        r.mht.mapped_landmarks,
+        r.mht.seen_landmarks,
+        r.mht.spurious,
+        r.mht.wrong_target,
+        r.mht.wrong_none,
+        r.gnn.wrong_target,
+        r.gnn.wrong_none,
+        r.nn.wrong_target,
+        r.nn.wrong_none,
+        r.mht.seconds,
+        r.known.seconds
+    );
+    r
+}
+
+/// Median and the value at the worst-10 % boundary (the 90th percentile of "badness").
+fn med_worst(mut v: Vec<f64>, higher_is_better: bool) -> (f64, f64) {
+    v.sort_by(|a, b| a.total_cmp(b));
+    if higher_is_better {
+        v.reverse();
+    }
+    let n = v.len();
+    let med = if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    };
+    let k = ((0.9 * n as f64).ceil() as usize).clamp(1, n) - 1;
+    (med, v[k])
+}
+
+fn check(rs: &[SeedResult]) -> Vec<String> {
+    let mut fails = Vec::new();
+    for r in rs {
+        if r.mht.accuracy < 0.95 {
+            fails.push(format!(
+                "seed {}: MHT association {:.4} < 0.95",
+                r.seed, r.mht.accuracy
+            ));
+        }
+        if !(r.rmse_ratio <= 1.2) {
+            fails.push(format!(
+                "seed {}: RMSE ratio {:.3} > 1.2",
+                r.seed, r.rmse_ratio
+            ));
+        }
+        if !(r.mht.final_error <= r.mht.dead_reckoning_error / 5.0) {
+            fails.push(format!(
+                "seed {}: final error {:.2} m > DR {:.2} m / 5",
+                r.seed, r.mht.final_error, r.mht.dead_reckoning_error
+            ));
+        }
+        if r.mht.accuracy < r.gnn.accuracy {
+            fails.push(format!(
+                "seed {}: MHT {:.4} < GNN {:.4}",
+                r.seed, r.mht.accuracy, r.gnn.accuracy
+            ));
+        }
+        if r.gnn.accuracy < r.nn.accuracy {
+            fails.push(format!(
+                "seed {}: GNN {:.4} < NN {:.4}",
+                r.seed, r.gnn.accuracy, r.nn.accuracy
+            ));
+        }
+    }
+    fails
+}
+
+fn report(rs: &[SeedResult]) {
+    let col =
+        |f: &dyn Fn(&SeedResult) -> f64, hib: bool| med_worst(rs.iter().map(f).collect(), hib);
+    let rows: [(&str, Box<dyn Fn(&SeedResult) -> f64>, bool); 11] = [
+        ("assoc MHT", Box::new(|r| r.mht.accuracy), true),
+        ("assoc GNN", Box::new(|r| r.gnn.accuracy), true),
+        ("assoc NN", Box::new(|r| r.nn.accuracy), true),
+        ("RMSE ratio MHT/known", Box::new(|r| r.rmse_ratio), false),
+        ("RMSE MHT (m)", Box::new(|r| r.mht.landmark_rmse), false),
+        ("final err MHT (m)", Box::new(|r| r.mht.final_error), false),
+        (
+            "final err / DR",
+            Box::new(|r| r.mht.final_error / r.mht.dead_reckoning_error),
+            false,
+        ),
+        (
+            "DR final err (m)",
+            Box::new(|r| r.mht.dead_reckoning_error),
+            true,
+        ),
+        ("spurious MHT", Box::new(|r| r.mht.spurious as f64), false),
+        (
+            "unmapped seen MHT",
+            Box::new(|r| (r.mht.seen_landmarks - r.mht.mapped_landmarks) as f64),
+            false,
+        ),
+        ("seconds MHT", Box::new(|r| r.mht.seconds), false),
+    ];
+    eprintln!("{} seeds: metric, median, worst 10 %", rs.len());
+    for (name, f, hib) in &rows {
+        let (m, w) = col(f.as_ref(), *hib);
+        eprintln!("  {name:24} {m:10.4} {w:10.4}");
+    }
+}
+
+#[test]
+fn landmark_world_acceptance_subset() {
+    let seeds: Vec<u64> = if std::env::var("VIGIL_FULL_SUITE").is_ok_and(|v| v == "1") {
+        (1..=20).collect()
+    } else {
+        vec![1, 7]
+    };
+    let seeds: Vec<u64> = match std::env::var("VIGIL_LM_SEEDS") {
+        Ok(v) => v.split(',').filter_map(|s| s.trim().parse().ok()).collect(),
+        Err(_) => seeds,
+    };
+    let rs: Vec<SeedResult> = seeds.iter().map(|&s| run_seed(s)).collect();
+    report(&rs);
+    let fails = check(&rs);
+    assert!(
+        fails.is_empty(),
+        "landmark acceptance misses:\n{}",
+        fails.join("\n")
+    );
+}
+
+#[test]
+fn simulated_world_has_the_documented_properties() {
+    for seed in [2u64, 11] {
+        let cfg = LandmarkSimConfig {
+            seed,
+            ..LandmarkSimConfig::default()
+        };
+        let w = LandmarkWorld::generate(&cfg).unwrap();
+        let s = w.summary();
+        eprintln!("seed {seed}: {s:?}");
+        assert!(s.landmarks >= 150, "{s:?}");
+        assert!(
+            s.landmarks_seen as f64 >= 0.95 * s.landmarks as f64,
+            "{s:?}"
+        );
+        assert!(s.dead_reckoning_max_error_m >= 100.0, "drift {s:?}");
+        assert!(s.distance_m > 1000.0, "{s:?}");
+        assert!(s.clutter_sightings > 0);
+        // sightings reach ~30 m and span ~180°
+        let (mut rmax, mut bmin, mut bmax) = (0.0f64, 0.0f64, 0.0f64);
+        for (_, sc) in &w.scans {
+            for x in sc.iter().filter(|x| x.target.is_some()) {
+                rmax = rmax.max(x.range);
+                bmin = bmin.min(x.bearing);
+                bmax = bmax.max(x.bearing);
+            }
+        }
+        assert!(
+            rmax > 28.0 && bmin < -1.4 && bmax > 1.4,
+            "{rmax} {bmin} {bmax}"
+        );
+        // revisits: some landmark seen in scans more than 60 s apart
+        let mut first: Vec<Option<usize>> = vec![None; s.landmarks];
+        let mut revisit = 0;
+        for (k, sc) in &w.scans {
+            for x in sc {
+                if let Some(t) = x.target {
+                    match first[t] {
+                        None => first[t] = Some(*k),
+                        Some(f) if k - f > 600 => revisit += 1,
+                        _ => {}
+                    }
+                }
+            }
+        }
+        assert!(revisit > 100, "revisits {revisit}");
+    }
+    // the noise model is drawn per seed
+    let a = LandmarkWorld::generate(&LandmarkSimConfig {
+        seed: 3,
+        ..Default::default()
+    })
+    .unwrap();
+    let b = LandmarkWorld::generate(&LandmarkSimConfig {
+        seed: 4,
+        ..Default::default()
+    })
+    .unwrap();
+    assert_ne!(a.noise, b.noise);
+    let a2 = LandmarkWorld::generate(&LandmarkSimConfig {
+        seed: 3,
+        ..Default::default()
+    })
+    .unwrap();
+    assert_eq!(a.scans, a2.scans, "deterministic in the seed");
+}
+
+#[test]
+fn written_files_read_back_as_the_in_memory_frames() {
+    let cfg = LandmarkSimConfig {
+        seed: 5,
+        steps: 600,
+        scan_every: 2,
+        ..LandmarkSimConfig::default()
+    };
+    let w = LandmarkWorld::generate(&cfg).unwrap();
+    let dir = std::env::temp_dir().join(format!("vigil-lm-{}", std::process::id()));
+    let files = w.write(&dir).unwrap();
+    assert_eq!(files.len(), 4);
+    let (mut frames, labels) = read_observations_csv(&dir.join("observations.csv"), false).unwrap();
+    let st = read_odometry_csv(&dir.join("odometry.csv"), &mut frames).unwrap();
+    let (mf, ml) = w.frames();
+    assert_eq!(frames.len(), mf.len());
+    assert_eq!(labels, ml);
+    assert_eq!(st.rows, 600);
+    assert_eq!(st.split_rows, 0);
+    assert_eq!(st.frames_with_odometry, frames.len());
+    for (a, b) in frames.iter().zip(&mf) {
+        assert!((a.t - b.t).abs() < 1e-9);
+        for (p, q) in a.observations.iter().zip(&b.observations) {
+            assert!((p.x - q.x).abs() < 1e-3 && (p.y - q.y).abs() < 1e-3);
+            let (rp, rq) = (p.R.unwrap(), q.R.unwrap());
+            for k in 0..2 {
+                assert!((rp[(k, k)] - rq[(k, k)]).abs() <= 1e-3 * rq[(k, k)]);
+            }
+        }
+        let (oa, ob) = (a.odometry.unwrap(), b.odometry.unwrap());
+        assert!((oa.dx - ob.dx).abs() < 1e-4 && (oa.dpsi - ob.dpsi).abs() < 1e-5);
+        assert!((oa.Q - ob.Q).amax() < 1e-6 * ob.Q.amax().max(1e-12));
+    }
+    let truth = vigil::sonar::Truth::load(&dir.join("truth.json")).unwrap();
+    assert_eq!(truth.targets.len(), w.landmarks.len());
+    assert_eq!(truth.poses.len(), 601);
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -925,13 +925,6 @@ pub fn read_observations_csv(path: &Path, use_features: bool) -> Result<Labelled
     let ct = csv.col("time", true)?;
     let (cx, cy) = (csv.col("x", false)?, csv.col("y", false)?);
     let (cr, cb) = (csv.col("range", false)?, csv.col("bearing", false)?);
-    if cx.is_none() && cr.is_none() {
-        return Err(CmlError::MissingColumn {
-            path: csv.path.clone(),
-            column: "x (or range)",
-            header: csv.header.join(","),
-        });
-    }
     for (a, b, na, nb) in [(cx, cy, "x", "y"), (cr, cb, "range", "bearing")] {
         if a.is_some() != b.is_some() {
             return Err(CmlError::MissingColumn {
@@ -940,6 +933,13 @@ pub fn read_observations_csv(path: &Path, use_features: bool) -> Result<Labelled
                 header: csv.header.join(","),
             });
         }
+    }
+    if cx.is_none() && cr.is_none() {
+        return Err(CmlError::MissingColumn {
+            path: csv.path.clone(),
+            column: "x (or range)",
+            header: csv.header.join(","),
+        });
     }
     let cs = csv.col("size", false)?;
     let cp = csv.col("phi1", false)?;
@@ -1123,7 +1123,7 @@ pub fn read_observations_csv(path: &Path, use_features: bool) -> Result<Labelled
         }
         let tl = match csv.num(line, row, ctg, "target")? {
             None => None,
-            Some(v) if v == -1.0 => None,
+            Some(-1.0) => None,
             Some(v) if v >= 0.0 && v.fract() == 0.0 && v < 1e9 => Some(v as usize),
             Some(v) => {
                 return Err(err(

@@ -305,6 +305,21 @@ impl LandmarkWorld {
         let radii: Vec<f64> = (0..landmarks.len())
             .map(|_| rng.gen_range(0.1..0.4))
             .collect();
+        // the map frame is the start pose: the vehicle starts at (0, 0) heading 0, so the
+        // default `v0` of `vigil cml run` is the true start
+        let s0 = poses[0];
+        let (ss, cs) = s0[2].sin_cos();
+        let to_start = |x: f64, y: f64| {
+            let (dx, dy) = (x - s0[0], y - s0[1]);
+            [cs * dx + ss * dy, -ss * dx + cs * dy]
+        };
+        for p in poses.iter_mut() {
+            let q = to_start(p[0], p[1]);
+            *p = [q[0], q[1], wrap_angle(p[2] - s0[2])];
+        }
+        for l in landmarks.iter_mut() {
+            *l = to_start(l[0], l[1]);
+        }
         // odometry
         let q = noise.reported_q_factor;
         let mut odometry = Vec::with_capacity(cfg.steps);
@@ -493,7 +508,8 @@ impl LandmarkWorld {
         out
     }
 
-    /// Initial vehicle state `[x, y, ψ, 0, 0, 0]` (the true start; it defines the map frame).
+    /// Initial vehicle state `[x, y, ψ, 0, 0, 0]`: the true start, `[0, 0, 0, …]` (the world
+    /// is expressed in the start frame).
     pub fn v0(&self) -> [f64; 6] {
         let p = self.poses[0];
         [p[0], p[1], p[2], 0.0, 0.0, 0.0]
@@ -641,7 +657,9 @@ impl LandmarkRunParams {
     /// The settings used for landmark logs (README "Landmark logs"): sensor sector as the
     /// field of view, P_D 0.8, 1 clutter and 0.05 new landmarks per scan over the sector,
     /// 2-of-3 confirmation, N-scan 3, no deletion (occluded trunks are "missed" often),
-    /// position-only observations, JCBB with 2,000 nodes per frame.
+    /// position-only observations, gate 0.9999 (heavy-tailed sightings), no new tracks
+    /// inside the 0.999999 region of a landmark, JCBB off (it lowered the association on
+    /// the tuning seeds; `VIGIL_LM_JCBB=1` turns it on with 2,000 nodes per frame).
     pub fn for_world(cfg: &LandmarkSimConfig) -> Self {
         let fov = crate::slam::FieldOfView::sector(0.0, cfg.range_max, cfg.span);
         let tracker = super::TrackerParams {
@@ -663,10 +681,10 @@ impl LandmarkRunParams {
                 full_pd_check_max_dim: 0,
                 ..Default::default()
             },
-            jcbb: if std::env::var("VIGIL_LM_NOJCBB").is_ok() {
-                None
-            } else {
+            jcbb: if std::env::var("VIGIL_LM_JCBB").is_ok() {
                 Some(2000)
+            } else {
+                None
             },
             v0_sigma: [1e-3, 1e-3, 1e-4],
             new_track_exclusion: if std::env::var("VIGIL_LM_NOEXCL").is_ok() {
@@ -822,16 +840,13 @@ pub fn run_and_score(
     let mut seen = vec![false; world.landmarks.len()];
     for (ids, tl) in final_ids.iter().zip(&labels) {
         for (id, t) in ids.iter().zip(tl) {
-            match t {
-                Some(t) => {
-                    seen[*t] = true;
-                    if let Some(id) = id {
-                        if final_map.index_of(*id).is_some() {
-                            *counts.entry((*id, *t)).or_default() += 1;
-                        }
+            if let Some(t) = t {
+                seen[*t] = true;
+                if let Some(id) = id {
+                    if final_map.index_of(*id).is_some() {
+                        *counts.entry((*id, *t)).or_default() += 1;
                     }
                 }
-                None => {}
             }
         }
     }

@@ -184,3 +184,64 @@ impl Search<'_> {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::slam::{MapParams, Odometry};
+    use nalgebra::{Matrix3, Matrix6, Vector6};
+
+    /// Three landmarks 1 m apart, the pose uncertain by ~1 m after a drift: every
+    /// observation is individually compatible with its neighbours too, but only one
+    /// rigid correction explains them all.
+    fn drifted_map() -> StochasticMap {
+        let mut m = StochasticMap::new(
+            MapParams::default(),
+            Vector6::zeros(),
+            Matrix6::identity() * 1e-6,
+        )
+        .unwrap();
+        for y in [-1.0, 0.0, 1.0] {
+            m.augment(&Observation::xy(5.0, y)).unwrap();
+        }
+        m.predict_odometry(&Odometry {
+            dx: 0.0,
+            dy: 0.0,
+            dpsi: 0.0,
+            Q: Matrix3::from_diagonal(&nalgebra::Vector3::new(1.0, 1.0, 1e-6)),
+        })
+        .unwrap();
+        m
+    }
+
+    #[test]
+    fn picks_the_jointly_compatible_hypothesis() {
+        let m = drifted_map();
+        let gate = Gate::new(0.99);
+        // the vehicle is 0.5 m to the left of its estimate: every landmark appears 0.5 m right
+        let obs = [
+            Observation::xy(5.0, -1.5),
+            Observation::xy(5.0, -0.5),
+            Observation::xy(5.0, 0.5),
+        ];
+        let all = vec![vec![0, 1, 2]; 3];
+        let r = jcbb(&m, &obs, &all, &gate, 10_000);
+        assert_eq!(r.pairs, vec![Some(0), Some(1), Some(2)], "{r:?}");
+        assert!(!r.exhausted && r.joint_nis < gate.gamma(6));
+        // a mixed hypothesis: individually compatible, jointly not (2 m relative error)
+        let mixed = vec![vec![1], vec![0], vec![]];
+        for (j, q) in [(0usize, 1usize), (1, 0)] {
+            let d2 = m.innovation_at(q, &obs[j]).d2().unwrap();
+            assert!(
+                gate.accepts(d2, 2),
+                "pair ({j}, {q}) individually gated: {d2}"
+            );
+        }
+        let r = jcbb(&m, &obs, &mixed, &gate, 10_000);
+        assert_eq!(r.pairs.iter().filter(|p| p.is_some()).count(), 1, "{r:?}");
+        // the node budget is honoured
+        let full = jcbb(&m, &obs, &all, &gate, 10_000).nodes;
+        let r = jcbb(&m, &obs, &all, &gate, 2);
+        assert!(r.exhausted && r.nodes < full, "{r:?} vs {full} nodes");
+    }
+}

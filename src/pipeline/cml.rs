@@ -1885,10 +1885,25 @@ pub fn read_odometry_csv(
                 ),
             ));
         }
+        // Bounds that keep every composition finite: one row is at most 10⁶ m and 10³ rad
+        // of motion, and its variances at most 10¹² (a larger value is a unit or file
+        // error, and composing it overflows to ∞).
+        let bounded = |c, name: &str, max: f64| -> Result<f64, CmlError> {
+            let x = need(c, name)?;
+            if x.abs() > max {
+                return Err(err(name, format!("{x} is beyond ±{max:e}")));
+            }
+            Ok(x)
+        };
+        for k in 0..6 {
+            if v[k].abs() > 1e12 {
+                return Err(err(qn[k], format!("{} is beyond ±1e12", v[k])));
+            }
+        }
         let odo = Odometry {
-            dx: need(cdx, "dx")?,
-            dy: need(cdy, "dy")?,
-            dpsi: need(cdp, "dpsi")?,
+            dx: bounded(cdx, "dx", 1e6)?,
+            dy: bounded(cdy, "dy", 1e6)?,
+            dpsi: bounded(cdp, "dpsi", 1e3)?,
             Q,
         };
         rows.push((t, odo));

@@ -133,3 +133,20 @@ fn segment(g: u32) -> vec3<u32> {
 fn any_ge(word: u32, t: u32) -> bool {
     return ((word & 0xffu) >= t) || (((word >> 8u) & 0xffu) >= t) || (((word >> 16u) & 0xffu) >= t) || ((word >> 24u) >= t);
 }
+
+// Gives component `root` its compact id when it is seeded for the first time: the first
+// atomicOr on info[root] sees 0 and appends the component record; later seeds see 1.
+fn seed(root: u32) {
+    let old = atomicOr(&info[root], 1u);
+    if old != 0u {
+        return;
+    }
+    let id = atomicAdd(&comps[0], 1u);
+    if id < P.max_components {
+        atomicStore(&info[root], ((id + 1u) << 1u) | 1u);
+        let base = COMP_HEADER + id * COMP_WORDS;
+        atomicStore(&comps[base], root);
+    } else {
+        atomicStore(&comps[1], 1u);
+    }
+}

@@ -90,23 +90,6 @@ fn label_merge(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
 }
 
-// Gives component `root` its compact id when it is seeded for the first time: the first
-// atomicOr on info[root] sees 0 and appends the component record; later seeds see 1.
-fn seed(root: u32) {
-    let old = atomicOr(&info[root], 1u);
-    if old != 0u {
-        return;
-    }
-    let id = atomicAdd(&comps[0], 1u);
-    if id < P.max_components {
-        atomicStore(&info[root], ((id + 1u) << 1u) | 1u);
-        let base = COMP_HEADER + id * COMP_WORDS;
-        atomicStore(&comps[base], root);
-    } else {
-        atomicStore(&comps[1], 1u);
-    }
-}
-
 // One find per run: roots[i] = root + 1 for every foreground pixel; a run holding a pixel
 // >= high seeds its component (the hysteresis decision) and gives it a compact id.
 @compute @workgroup_size(64, 1, 1)

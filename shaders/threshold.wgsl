@@ -54,23 +54,6 @@ fn threshold_init(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
 }
 
-// Range mode: gives component `root` its compact id when it is seeded for the first time,
-// exactly as `seed` in label.wgsl (first atomicOr on info[root] sees 0).
-fn seed_band(root: u32) {
-    let old = atomicOr(&info[root], 1u);
-    if old != 0u {
-        return;
-    }
-    let id = atomicAdd(&comps[0], 1u);
-    if id < P.max_components {
-        atomicStore(&info[root], ((id + 1u) << 1u) | 1u);
-        let base = COMP_HEADER + id * COMP_WORDS;
-        atomicStore(&comps[base], root);
-    } else {
-        atomicStore(&comps[1], 1u);
-    }
-}
-
 // Range mode, after label_merge: a run (of the masked image, pixels >= 1) holding a pixel
 // >= its band's high level seeds its component (one find per seeded run).
 @compute @workgroup_size(64, 1, 1)
@@ -91,14 +74,14 @@ fn threshold_seed(@builtin(global_invocation_id) gid: vec3<u32>) {
             seeded = seeded || v >= band_high(x, s.x);
         } else {
             if seeded {
-                seed_band(find_root(start));
+                seed(find_root(start));
             }
             start = NONE;
             seeded = false;
         }
     }
     if seeded {
-        seed_band(find_root(start));
+        seed(find_root(start));
     }
 }
 

@@ -68,7 +68,9 @@ pub struct Compressed {
     pub overflow: bool,
 }
 
-fn seed(root: u32, info: &mut [u32], c: &mut Compressed, max: usize) {
+/// `seed` (frontend_common.wgsl): the first seed of a component gives it the next compact
+/// id; used by `label_compress` and, in range mode, `threshold::threshold_seed`.
+pub(crate) fn seed(root: u32, info: &mut [u32], c: &mut Compressed, max: usize) {
     if info[root as usize] != 0 {
         return;
     }

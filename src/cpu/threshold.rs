@@ -82,25 +82,6 @@ fn find_root(labels: &[u32], i: u32) -> u32 {
     r
 }
 
-/// `seed_band`: the first seed of a component gives it the next compact id.
-fn seed_band(root: u32, info: &mut [u32], c: &mut Compressed, max: usize) {
-    if info[root as usize] != 0 {
-        return;
-    }
-    info[root as usize] = 1;
-    if c.comps.len() < max {
-        info[root as usize] = (((c.comps.len() + 1) as u32) << 1) | 1;
-        c.comps.push(Component {
-            root,
-            min_x: u32::MAX,
-            min_y: u32::MAX,
-            ..Default::default()
-        });
-    } else {
-        c.overflow = true;
-    }
-}
-
 /// `threshold_seed` (range mode, after `label_merge` on the masked image): a run of pixels
 /// ≥ 1 holding a pixel ≥ its band's high level seeds its component.
 pub fn threshold_seed(
@@ -130,14 +111,14 @@ pub fn threshold_seed(
                 seeded |= v >= bands.at(x, y).1;
             } else {
                 if let (true, Some(s)) = (seeded, start) {
-                    seed_band(find_root(labels, s), info, &mut c, max);
+                    super::label::seed(find_root(labels, s), info, &mut c, max);
                 }
                 start = None;
                 seeded = false;
             }
         }
         if let (true, Some(s)) = (seeded, start) {
-            seed_band(find_root(labels, s), info, &mut c, max);
+            super::label::seed(find_root(labels, s), info, &mut c, max);
         }
     });
     c

@@ -566,13 +566,18 @@ fn fuzz_odometry_csv() {
         ],
         run: Box::new(move |p| {
             let mut f = frames.clone();
-            let n =
+            let st =
                 vigil::pipeline::cml::read_odometry_csv(p, &mut f).map_err(|e| e.to_string())?;
-            // Duplicate odometry times are accepted today (the later row wins, issue 12
-            // item 6, owned by the CML landmarks work), so `n` can exceed the frame count.
-            // The cases showing it are in tests/fuzz/pending/odometry_csv; once duplicates
-            // are rejected, restore `assert!(n <= f.len())` and move them into the corpus.
-            let _ = n;
+            // Each frame takes at most one (composed) odometry: duplicate times are rejected
+            // by the reader (issue 12 item 6), so more attached than frames is a defect. The
+            // cases that showed it are in tests/fuzz/odometry_csv.
+            let attached = f.iter().filter(|o| o.odometry.is_some()).count();
+            assert_eq!(st.frames_with_odometry, attached, "{st:?}");
+            assert!(
+                st.frames_with_odometry + st.frames_without_odometry <= f.len(),
+                "odometry attached to more than the {} frames: {st:?}",
+                f.len()
+            );
             finite_debug("odometry", &format!("{f:?}"));
             Ok(())
         }),

@@ -1840,7 +1840,7 @@ pub fn read_odometry_csv(
     ];
     let qn = ["q_xx", "q_xy", "q_xpsi", "q_yy", "q_ypsi", "q_psi"];
     let qdef = [1e-4, 0.0, 0.0, 1e-4, 0.0, 1e-5];
-    let mut rows: Vec<(f64, Odometry)> = Vec::with_capacity(csv.rows.len());
+    let mut rows: Vec<(f64, Odometry, usize)> = Vec::with_capacity(csv.rows.len());
     for (line, row) in &csv.rows {
         let line = *line;
         let err = |column: &str, reason: String| CmlError::Csv {
@@ -1854,7 +1854,7 @@ pub fn read_odometry_csv(
                 .ok_or_else(|| err(name, "empty".into()))
         };
         let t = need(ct, "time")?;
-        if let Some((tp, _)) = rows.last() {
+        if let Some((tp, _, _)) = rows.last() {
             if t <= *tp {
                 return Err(err(
                     "time",
@@ -1891,7 +1891,7 @@ pub fn read_odometry_csv(
             dpsi: need(cdp, "dpsi")?,
             Q,
         };
-        rows.push((t, odo));
+        rows.push((t, odo, line));
     }
     let mut st = OdometryStats {
         rows: rows.len(),
@@ -1903,13 +1903,16 @@ pub fn read_odometry_csv(
     let times: Vec<f64> = frames.iter().map(|f| f.t).collect();
     // accumulated motion per frame
     let mut acc: Vec<Option<Odometry>> = vec![None; frames.len()];
-    let add = |acc: &mut Vec<Option<Odometry>>, f: usize, m: &Odometry| {
+    // the line of the last row composed into each frame (named if the result overflows)
+    let mut acc_line: Vec<usize> = vec![0; frames.len()];
+    let mut add = |acc: &mut Vec<Option<Odometry>>, f: usize, m: &Odometry, line: usize| {
         acc[f] = Some(compose(&acc[f].unwrap_or_else(identity), m));
+        acc_line[f] = line;
     };
     let mut prev_t: Option<f64> = None;
     let mut first_start = f64::NEG_INFINITY;
-    for (t, m) in &rows {
-        let t = *t;
+    for (t, m, line) in &rows {
+        let (t, line) = (*t, *line);
         // interval (t0, t]
         let t0 = prev_t.unwrap_or_else(|| {
             let k = times.partition_point(|&ft| ft < t);
@@ -1940,7 +1943,7 @@ pub fn read_odometry_csv(
         while k < times.len() && times[k] < t {
             let alpha = (times[k] - start) / (t - start);
             let (a, b) = split(&rest, alpha);
-            add(&mut acc, k, &a);
+            add(&mut acc, k, &a, line);
             rest = b;
             start = times[k];
             k += 1;
@@ -1951,9 +1954,30 @@ pub fn read_odometry_csv(
         }
         if k < times.len() {
             // the frame at or after t (rows before the first frame go to frame 0)
-            add(&mut acc, k, &rest);
+            add(&mut acc, k, &rest, line);
         } else {
             st.rows_after_last_frame += 1;
+        }
+    }
+    // Finite rows can compose (or split) into an infinite motion or covariance
+    // (1e300 m): an error naming the row, never an ∞ reaching the filter.
+    for (f, a) in acc.iter().enumerate() {
+        if let Some(a) = a {
+            let finite = a.dx.is_finite()
+                && a.dy.is_finite()
+                && a.dpsi.is_finite()
+                && a.Q.iter().all(|v| v.is_finite());
+            if !finite {
+                return Err(CmlError::Csv {
+                    path: csv.path.clone(),
+                    line: acc_line[f],
+                    column: "dx".into(),
+                    reason: format!(
+                        "the motion composed for the frame at t = {} s is not finite (dx {}, dy {}, dpsi {}; values too large)",
+                        times[f], a.dx, a.dy, a.dpsi
+                    ),
+                });
+            }
         }
     }
     let last_row_t = rows.last().map(|r| r.0).unwrap_or(f64::NEG_INFINITY);
@@ -2764,6 +2788,12 @@ mod tests {
                 "semi-definite",
             ),
             ("time,dx,dy,dpsi\n0.1,nan,0,0\n", ":2", "`dx`"),
+            // finite rows whose composition overflows (fuzz case crash-5eedf022-4169)
+            (
+                "time,dx,dy,dpsi\n-1,1e9,0,0\n0.1,1e300,0.01,0.02\n",
+                ":3",
+                "not finite",
+            ),
         ];
         for (text, line, what) in cases {
             std::fs::write(&o, text).unwrap();

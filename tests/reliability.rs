@@ -219,6 +219,128 @@ fn probe_out_equal_to_the_input_folder_is_rejected() {
     std::fs::remove_dir_all(&d).ok();
 }
 
+/// `cml run`, `vista run` and `sim stereo` plan every output before any work: `--json`
+/// naming another output and `--out` equal to or inside the input folder are refused, and
+/// nothing is written.
+#[test]
+fn probe_cml_vista_sim_outputs_are_planned_before_any_work() {
+    let d = tmp("plan3");
+    let count = |p: &Path| std::fs::read_dir(p).map(|r| r.count()).unwrap_or(0);
+    // cml run: a two-frame copy of the simulated tank
+    let seq = d.join("tank");
+    std::fs::create_dir_all(&seq).unwrap();
+    for f in [
+        "frame_0000.png",
+        "frame_0000.toml",
+        "frame_0001.png",
+        "frame_0001.toml",
+    ] {
+        std::fs::copy(common::asset(&format!("sonar/sim_tank/{f}")), seq.join(f)).unwrap();
+    }
+    let out = d.join("cml");
+    for (o_dir, json, needle) in [
+        (out.clone(), Some(out.join("map.json")), "used both as"),
+        (
+            out.clone(),
+            Some(out.join("./obstacles/../trajectory.csv")),
+            "used both as",
+        ),
+        (seq.clone(), None, "would overwrite"),
+        (seq.join("out"), None, "would overwrite"),
+    ] {
+        let mut c = vigil();
+        c.args(["cml", "run"]).arg(&seq).arg("--out").arg(&o_dir);
+        if let Some(j) = &json {
+            c.arg("--json").arg(j);
+        }
+        let o = c.output().unwrap();
+        no_crash(&o);
+        assert_eq!(
+            o.status.code(),
+            Some(1),
+            "{o_dir:?} {json:?}: {}",
+            stderr(&o)
+        );
+        assert!(stderr(&o).contains(needle), "{}", stderr(&o));
+        assert_eq!(count(&out), 0, "cml run wrote before rejecting");
+        assert_eq!(count(&seq), 4, "cml run wrote into its input folder");
+    }
+    // sim stereo: a tiny flight; `--json` naming poses.csv or a frame is refused unrendered.
+    let flight = d.join("flight");
+    for name in ["poses.csv", "left/000001.png"] {
+        let o = vigil()
+            .args([
+                "sim", "stereo", "--width", "64", "--height", "48", "--frames", "2",
+            ])
+            .arg("--out")
+            .arg(&flight)
+            .arg("--json")
+            .arg(flight.join(name))
+            .output()
+            .unwrap();
+        no_crash(&o);
+        assert_eq!(o.status.code(), Some(1), "{name}: {}", stderr(&o));
+        assert!(stderr(&o).contains("used both as"), "{}", stderr(&o));
+        assert!(!flight.join("poses.csv").exists() && !flight.join("left/000000.png").exists());
+    }
+    let o = vigil()
+        .args([
+            "sim", "stereo", "--width", "64", "--height", "48", "--frames", "2",
+        ])
+        .args(["--clutter", "2", "--out"])
+        .arg(&flight)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let files = count(&flight);
+    // vista run: --json naming obstacles.csv or a panel, --out equal to / inside the sequence
+    let vout = d.join("vista");
+    for (o_dir, json, needle) in [
+        (
+            vout.clone(),
+            Some(vout.join("obstacles.csv")),
+            "used both as",
+        ),
+        (
+            vout.clone(),
+            Some(vout.join("fig7_000001.png")),
+            "used both as",
+        ),
+        (
+            vout.clone(),
+            Some(flight.join("poses.csv")),
+            "would overwrite",
+        ),
+        (flight.clone(), None, "would overwrite"),
+        (flight.join("left"), None, "would overwrite"),
+    ] {
+        let mut c = vigil();
+        c.args(["vista", "run"])
+            .arg(&flight)
+            .arg("--out")
+            .arg(&o_dir);
+        if let Some(j) = &json {
+            c.arg("--json").arg(j);
+        }
+        let o = c.output().unwrap();
+        no_crash(&o);
+        assert_eq!(
+            o.status.code(),
+            Some(1),
+            "{o_dir:?} {json:?}: {}",
+            stderr(&o)
+        );
+        assert!(stderr(&o).contains(needle), "{}", stderr(&o));
+        assert_eq!(count(&vout), 0, "vista run wrote before rejecting");
+        assert_eq!(
+            count(&flight),
+            files,
+            "vista run wrote into its input folder"
+        );
+    }
+    std::fs::remove_dir_all(&d).ok();
+}
+
 #[cfg(unix)]
 #[test]
 fn probe_disk_full_is_a_clean_write_error_without_truncated_files() {

@@ -231,12 +231,56 @@ fn params_from(
     Ok(p)
 }
 
+/// Checks every output path against the inputs and each other before any work, and
+/// creates the output folder: `--out` equal to or inside the sequence folder, or `--json`
+/// naming `map.json` (any of [`vigil::pipeline::cml::OUTPUT_FILES`]) or an input, is refused.
+fn plan_outputs(a: &CmlRunArgs) -> anyhow::Result<()> {
+    let mut plan = vigil::output::OutputPlan::new();
+    if let Some(d) = &a.sequence {
+        plan.input_dir(d, "the sequence folder");
+    }
+    for (p, what) in [
+        (&a.observations, "--observations"),
+        (&a.odometry, "--odometry"),
+        (&a.truth, "--truth"),
+        (&a.config, "--config"),
+    ] {
+        if let Some(p) = p {
+            plan.input_file(p, what);
+        }
+    }
+    if let Some(obs) = &a.observations {
+        let dir = obs
+            .parent()
+            .filter(|d| !d.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
+        plan.input_file(
+            &dir.join(vigil::sonar::sim::SEQUENCE_SETTINGS),
+            "sequence settings",
+        );
+    }
+    plan.dir(&a.out, "--out")?;
+    for name in vigil::pipeline::cml::OUTPUT_FILES {
+        plan.file_in(&a.out, name, name)?;
+    }
+    if let Some(j) = &a.json {
+        plan.file(j, "--json")?;
+    }
+    plan.create_dirs()?;
+    Ok(())
+}
+
 fn cml_run(a: CmlRunArgs) -> anyhow::Result<()> {
-    let (r, p, backend) = match (&a.sequence, &a.observations) {
+    match (&a.sequence, &a.observations) {
         (Some(_), Some(_)) => {
             anyhow::bail!("give either a sequence folder or --observations, not both")
         }
         (None, None) => anyhow::bail!("give a sequence folder or --observations FILE"),
+        _ => {}
+    }
+    plan_outputs(&a)?;
+    let (r, p, backend) = match (&a.sequence, &a.observations) {
+        (Some(_), Some(_)) | (None, None) => unreachable!("checked above"),
         (Some(dir), None) => {
             anyhow::ensure!(a.odometry.is_none(), "--odometry needs --observations");
             let seq = Sequence::open(dir)?;

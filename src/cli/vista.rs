@@ -187,11 +187,34 @@ fn vista_run(a: VistaRunArgs) -> anyhow::Result<()> {
             a.min_range,
         ],
     )?;
-    let exec = super::open_exec()?;
     let opts = RunOptions {
         panel_every: a.panel_every,
         max_frames: a.frames,
     };
+    // Every output path, checked before any frame is processed: `--out` equal to or inside
+    // the sequence folder, or `--json` naming `obstacles.csv`, a panel or an input, is refused.
+    let mut plan = vigil::output::OutputPlan::new();
+    plan.input_dir(&a.sequence, "the sequence folder");
+    plan.input_file(&seq.calib_path, "the calibration");
+    if let Some(t) = &a.truth {
+        plan.input_file(t, "--truth");
+    }
+    plan.dir(&a.out, "--out")?;
+    for name in ["obstacles.csv", "frames.csv", "eval.csv", "eval.png"] {
+        plan.file_in(&a.out, name, name)?;
+    }
+    let n = opts.max_frames.map_or(seq.len(), |m| m.min(seq.len()));
+    if opts.panel_every > 0 {
+        for k in (0..n).filter(|k| k % opts.panel_every == 0 || k + 1 == n) {
+            let name = format!("fig7_{k:06}.png");
+            plan.file_in(&a.out, &name, &name)?;
+        }
+    }
+    if let Some(j) = &a.json {
+        plan.file(j, "--json")?;
+    }
+    plan.create_dirs()?;
+    let exec = super::open_exec()?;
     let pb = std::cell::RefCell::new(None::<indicatif::ProgressBar>);
     let r = run_opened(&exec, &seq, &a.out, &params, &opts, |k, n| {
         let mut b = pb.borrow_mut();
@@ -318,6 +341,24 @@ pub fn sim_stereo(a: SimStereoArgs) -> anyhow::Result<()> {
     let p = flight_params(&a);
     let flight = Flight::new(p.clone())?;
     let n = flight.len();
+    // Every output path, checked before rendering: `--json` naming `poses.csv`, a frame or
+    // another output is refused.
+    let mut plan = vigil::output::OutputPlan::new();
+    plan.dir(&a.out, "--out")?;
+    for name in ["calib.toml", "poses.csv", "truth.json", "truth.csv"] {
+        plan.file_in(&a.out, name, name)?;
+    }
+    for side in ["left", "right"] {
+        plan.dir(&a.out.join(side), side)?;
+        for k in 0..n {
+            let name = format!("{side}/{k:06}.png");
+            plan.file_in(&a.out, &name, &name)?;
+        }
+    }
+    if let Some(j) = &a.json {
+        plan.file(j, "--json")?;
+    }
+    plan.create_dirs()?;
     let pb = super::progress(n as u64, "frames");
     let w = write_flight(&flight, &a.out, |k| pb.set_position(k as u64 + 1))?;
     pb.finish_and_clear();

@@ -2187,6 +2187,19 @@ fn save(c: &Canvas, path: &Path) -> Result<(), CmlError> {
     })
 }
 
+/// Every file [`write_outputs`] may write into its folder (for output plans: a `--json`
+/// naming one of them is refused before any work).
+pub const OUTPUT_FILES: &[&str] = &[
+    "map.json",
+    "trajectory.csv",
+    "innovations.csv",
+    "associations.csv",
+    "map.png",
+    "error_xy.png",
+    "innovation.png",
+    "mosaic.png",
+];
+
 /// Writes `map.json`, `trajectory.csv`, `innovations.csv` and the plots `map.png`,
 /// `error_xy.png` (with ground truth), `innovation.png`, `mosaic.png` (from frames) into
 /// `dir`. Returns the paths written.

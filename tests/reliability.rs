@@ -442,6 +442,37 @@ fn probe_error_chains_are_not_repeated() {
     assert_eq!(e.lines().count(), 1, "{e}");
 }
 
+/// An EKF (stochastic map) error wrapped by the tracker and the CML pipeline, and a
+/// foveation error wrapped by the segmentation and VISTA: a chain printer (`{:#}`, as
+/// `vigil demo` uses) says each cause once (it said the map's message three times).
+#[test]
+fn probe_ekf_and_vista_error_chains_say_each_cause_once() {
+    use vigil::pipeline::cml::CmlError;
+    use vigil::slam::SlamError;
+    use vigil::track::TrackError;
+    let e = CmlError::Track {
+        frame: 3,
+        t: 0.3,
+        error: TrackError::from(SlamError::NonFinite {
+            field: "observation x".into(),
+        }),
+    };
+    let s = format!("{:#}", anyhow::Error::new(e));
+    assert_eq!(
+        s, "frame 3 (t = 0.3 s): stochastic map: non-finite value in observation x",
+        "{s}"
+    );
+    let e = vigil::pipeline::vista::VistaError::from(vigil::vista::segment::SegmentError::from(
+        vigil::vista::fovea::FoveaError::Geometry {
+            field: "rings",
+            value: 0.0,
+            reason: "must be ≥ 1".into(),
+        },
+    ));
+    let s = format!("{:#}", anyhow::Error::new(e));
+    assert_eq!(s.matches("must be ≥ 1").count(), 1, "{s}");
+}
+
 #[test]
 fn probe_headless_gpu_commands_print_no_wayland_noise() {
     let o = vigil()

@@ -60,12 +60,13 @@ pub enum CmlError {
     },
     #[error("{path}: {reason}")]
     Input { path: PathBuf, reason: String },
-    #[error("frame {frame} (t = {t} s): {source}")]
+    /// The tracker's message is part of this one and not a separate cause, so a chain
+    /// printer (`{:#}`) says it once.
+    #[error("frame {frame} (t = {t} s): {error}")]
     Track {
         frame: usize,
         t: f64,
-        #[source]
-        source: TrackError,
+        error: TrackError,
     },
     #[error("invalid parameter: {0}")]
     Param(String),
@@ -849,10 +850,10 @@ impl Backend {
         }
         self.truncated += f.truncated;
         let t0 = Instant::now();
-        let out = self.assoc.step(&of).map_err(|source| CmlError::Track {
+        let out = self.assoc.step(&of).map_err(|error| CmlError::Track {
             frame: index,
             t: f.t,
-            source,
+            error,
         })?;
         self.track_s += t0.elapsed().as_secs_f64();
         self.committed.extend(out.committed.iter().cloned());
@@ -910,10 +911,10 @@ impl Backend {
     fn finish(mut self, p: &CmlParams) -> Result<CmlResult, CmlError> {
         let t0 = Instant::now();
         let n = self.frames.len();
-        let out = self.assoc.flush().map_err(|source| CmlError::Track {
+        let out = self.assoc.flush().map_err(|error| CmlError::Track {
             frame: n,
             t: self.frames.last().map(|f| f.t).unwrap_or(0.0),
-            source,
+            error,
         })?;
         self.track_s += t0.elapsed().as_secs_f64();
         self.committed.extend(out.committed);

@@ -34,25 +34,56 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 
-/// Errors of the VISTA pipeline.
+/// Errors of the VISTA pipeline. A stage's message is part of this one (`stereo: …`), not
+/// a separate cause, so a chain printer says it once.
 #[derive(Debug, thiserror::Error)]
 pub enum VistaError {
     #[error("stereo: {0}")]
-    Stereo(#[from] StereoError),
+    Stereo(StereoError),
     #[error("foveation: {0}")]
-    Fovea(#[from] FoveaError),
+    Fovea(FoveaError),
     #[error("segmentation: {0}")]
-    Graph(#[from] GraphError),
+    Graph(GraphError),
     #[error("segmentation: {0}")]
-    Segment(#[from] SegmentError),
+    Segment(SegmentError),
     #[error("obstacles: {0}")]
-    Obstacle(#[from] ObstacleError),
+    Obstacle(ObstacleError),
     #[error(transparent)]
     Sequence(#[from] SimError),
     #[error(transparent)]
     Image(#[from] crate::error::ImageError),
     #[error("{path}: {reason}")]
     Io { path: PathBuf, reason: String },
+}
+
+impl From<StereoError> for VistaError {
+    fn from(e: StereoError) -> Self {
+        VistaError::Stereo(e)
+    }
+}
+
+impl From<FoveaError> for VistaError {
+    fn from(e: FoveaError) -> Self {
+        VistaError::Fovea(e)
+    }
+}
+
+impl From<GraphError> for VistaError {
+    fn from(e: GraphError) -> Self {
+        VistaError::Graph(e)
+    }
+}
+
+impl From<SegmentError> for VistaError {
+    fn from(e: SegmentError) -> Self {
+        VistaError::Segment(e)
+    }
+}
+
+impl From<ObstacleError> for VistaError {
+    fn from(e: ObstacleError) -> Self {
+        VistaError::Obstacle(e)
+    }
 }
 
 /// Every parameter of the pipeline.

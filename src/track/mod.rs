@@ -65,15 +65,22 @@ use crate::slam::{FieldOfView, Innovation, ObservationFrame, SlamError, Stochast
 /// Errors of the trackers.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum TrackError {
-    /// The map rejected a step (non-finite input, covariance not PD, …).
+    /// The map rejected a step (non-finite input, covariance not PD, …). The map's message
+    /// is part of this one, not a separate cause (no `source`), so it is printed once.
     #[error("stochastic map: {0}")]
-    Map(#[from] SlamError),
+    Map(SlamError),
     /// Frame times must not decrease.
     #[error("frame {frame}: time {t} s is before the previous frame's {previous} s")]
     TimeOrder { frame: u64, t: f64, previous: f64 },
     /// A parameter is out of range.
     #[error("invalid tracker parameter {name} = {value}")]
     InvalidParameter { name: String, value: f64 },
+}
+
+impl From<SlamError> for TrackError {
+    fn from(e: SlamError) -> Self {
+        TrackError::Map(e)
+    }
 }
 
 /// Key of a tentative track: the frame and observation index that started it. Stable

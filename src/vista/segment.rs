@@ -34,11 +34,23 @@ use std::time::Instant;
 #[derive(Debug, thiserror::Error)]
 pub enum SegmentError {
     #[error("foveation: {0}")]
-    Fovea(#[from] FoveaError),
+    Fovea(FoveaError),
     #[error("segmentation graph: {0}")]
-    Graph(#[from] GraphError),
+    Graph(GraphError),
     #[error("{path}: cannot write: {reason}")]
     Write { path: PathBuf, reason: String },
+}
+
+impl From<FoveaError> for SegmentError {
+    fn from(e: FoveaError) -> Self {
+        SegmentError::Fovea(e)
+    }
+}
+
+impl From<GraphError> for SegmentError {
+    fn from(e: GraphError) -> Self {
+        SegmentError::Graph(e)
+    }
 }
 
 /// Everything that shapes a segmentation.

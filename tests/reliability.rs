@@ -693,6 +693,46 @@ fn probe_frame_beyond_a_device_limit_runs_on_the_cpu() {
     assert_eq!(fe.cpu_fallback_frames(), 1);
 }
 
+#[test]
+fn probe_stereo_pair_beyond_a_device_limit_runs_on_the_cpu() {
+    use vigil::stereo::disparity::{SadParams, StereoMatcher};
+    let Some(g) = small_limit_gpu() else { return };
+    let exec = vigil::gpu::Exec::Gpu(std::sync::Arc::new(g));
+    // 640×480: the 1.2 MB SAD per-pixel buffer exceeds the 1 MiB binding limit
+    let (w, h) = (640, 480);
+    let mut l = Gray8::new(w, h).unwrap();
+    let mut r = Gray8::new(w, h).unwrap();
+    for y in 0..h {
+        for x in 0..w {
+            let v =
+                |x: usize| ((x * 37 + y * 91) % 251) as u8 ^ (((x / 3 + y / 2) * 17) % 256) as u8;
+            l.set(x, y, v(x));
+            r.set(x, y, v(x + 7));
+        }
+    }
+    let p = SadParams::default();
+    let mut m = StereoMatcher::new(&exec);
+    let got = m.compute(&l, &r, &p).unwrap();
+    let cpu = StereoMatcher::new(&vigil::gpu::Exec::Cpu)
+        .compute(&l, &r, &p)
+        .unwrap();
+    let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<u32>>();
+    assert_eq!(bits(&got.data), bits(&cpu.data));
+    assert_eq!(bits(&got.confidence), bits(&cpu.confidence));
+    assert_eq!(m.cpu_fallback_frames(), 1);
+    // a small pair still runs on the GPU
+    let (ls, rs) = (
+        l.crop(0, 0, 256, 128).unwrap(),
+        r.crop(0, 0, 256, 128).unwrap(),
+    );
+    let small = m.compute(&ls, &rs, &p).unwrap();
+    assert_eq!(m.cpu_fallback_frames(), 1);
+    let cpu_small = StereoMatcher::new(&vigil::gpu::Exec::Cpu)
+        .compute(&ls, &rs, &p)
+        .unwrap();
+    assert_eq!(bits(&small.data), bits(&cpu_small.data));
+}
+
 // ---- GPU test helpers ------------------------------------------------------------------------
 
 /// Run by `probe_gpu_tests_fail_or_say_skipped` in a child process with no Vulkan driver.

@@ -163,6 +163,8 @@ pub struct StereoMatcher {
     gpu: Option<GpuSad>,
     rect: Option<Rectification>,
     gpu_rect: Option<GpuRectify>,
+    said_fallback: bool,
+    cpu_frames: usize,
 }
 
 impl StereoMatcher {
@@ -173,7 +175,14 @@ impl StereoMatcher {
             gpu,
             rect: None,
             gpu_rect: None,
+            said_fallback: false,
+            cpu_frames: 0,
         }
+    }
+
+    /// Pairs that exceeded a device limit and were matched by the CPU twin instead.
+    pub fn cpu_fallback_frames(&self) -> usize {
+        self.cpu_frames
     }
 
     /// Undistort + rectify every pair with `rect` before matching (maps uploaded once).
@@ -221,31 +230,54 @@ impl StereoMatcher {
         p.validate(left.width)?;
         let (w, h) = (left.width, left.height);
         let u = p.uniform(w, h);
+        let cpu = |rect: &Option<Rectification>| -> Result<(Vec<f32>, Vec<f32>), StereoError> {
+            let (l, r) = match rect {
+                None => (left.clone(), right.clone()),
+                Some(rc) => crate::cpu::rectify::rectify_pair(rc, left, right)?,
+            };
+            let o = crate::cpu::sad::sad(&l.data, &r.data, &u);
+            let disp = o.disp.iter().map(|&b| f32::from_bits(b)).collect();
+            Ok((disp, o.conf))
+        };
         let (disp, conf) = match self.gpu.as_mut() {
             Some(g) => {
-                let out = match &self.rect {
-                    None => g.run(left, right, &u)?,
-                    Some(r) => {
-                        if self.gpu_rect.is_none() {
-                            self.gpu_rect = Some(GpuRectify::new(g.gpu().clone(), r)?);
+                let run = |g: &mut GpuSad, gpu_rect: &mut Option<GpuRectify>| {
+                    let out = match &self.rect {
+                        None => g.run(left, right, &u)?,
+                        Some(r) => {
+                            if gpu_rect.is_none() {
+                                *gpu_rect = Some(GpuRectify::new(g.gpu().clone(), r)?);
+                            }
+                            let gr = gpu_rect.as_mut().expect("set");
+                            gr.upload(left, right)?;
+                            let dst = g.src_buffer(w, h)?.clone();
+                            g.run_with(w, h, &u, |enc| gr.record(enc, &dst))?
                         }
-                        let gr = self.gpu_rect.as_mut().expect("set");
-                        gr.upload(left, right)?;
-                        let dst = g.src_buffer(w, h)?.clone();
-                        g.run_with(w, h, &u, |enc| gr.record(enc, &dst))?
+                    };
+                    Ok::<_, StereoError>((out.disp, out.conf))
+                };
+                match run(g, &mut self.gpu_rect) {
+                    // A pair beyond a device limit is matched by the CPU twin (identical
+                    // result); said once per matcher, on stderr.
+                    Err(StereoError::Gpu(crate::error::GpuError::Limit {
+                        what,
+                        needed,
+                        limit_name,
+                        limit,
+                    })) => {
+                        if !self.said_fallback {
+                            self.said_fallback = true;
+                            eprintln!(
+                                "vigil: {w}x{h} pair: {what} needs {needed} bytes > {limit_name} = {limit}; running the SAD matcher on the CPU for such pairs"
+                            );
+                        }
+                        self.cpu_frames += 1;
+                        cpu(&self.rect)?
                     }
-                };
-                (out.disp, out.conf)
+                    r => r?,
+                }
             }
-            None => {
-                let (l, r) = match &self.rect {
-                    None => (left.clone(), right.clone()),
-                    Some(rc) => crate::cpu::rectify::rectify_pair(rc, left, right)?,
-                };
-                let o = crate::cpu::sad::sad(&l.data, &r.data, &u);
-                let disp = o.disp.iter().map(|&b| f32::from_bits(b)).collect();
-                (disp, o.conf)
-            }
+            None => cpu(&self.rect)?,
         };
         debug_assert_eq!(INVALID_BITS, f32::INFINITY.to_bits());
         Ok(Disparity {

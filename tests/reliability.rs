@@ -733,6 +733,31 @@ fn probe_stereo_pair_beyond_a_device_limit_runs_on_the_cpu() {
     assert_eq!(bits(&small.data), bits(&cpu_small.data));
 }
 
+#[test]
+fn probe_fovea_frame_beyond_a_device_limit_runs_on_the_cpu() {
+    use vigil::vista::fovea::{Foveator, LogPolarGeometry, Stat};
+    let Some(g) = small_limit_gpu() else { return };
+    let exec = vigil::gpu::Exec::Gpu(std::sync::Arc::new(g));
+    // 640×480: the 1.2 MB disparity buffer exceeds the 1 MiB binding limit
+    let (w, h) = (640, 480);
+    let mut img = Gray8::new(w, h).unwrap();
+    let mut disp = vigil::image::GrayF32::new(w, h).unwrap();
+    for y in 0..h {
+        for x in 0..w {
+            img.set(x, y, ((x * 31 + y * 17) % 256) as u8);
+            disp.set(x, y, ((x * 7 + y * 3) % 64) as f32 * 0.5);
+        }
+    }
+    let geo = LogPolarGeometry::new(64, 128);
+    let mut f = Foveator::new(&exec);
+    let got = f.records(&img, &disp, &geo, Stat::Median).unwrap();
+    let cpu = Foveator::new(&vigil::gpu::Exec::Cpu)
+        .records(&img, &disp, &geo, Stat::Median)
+        .unwrap();
+    assert_eq!(got, cpu);
+    assert_eq!(f.cpu_fallback_frames(), 1);
+}
+
 // ---- GPU test helpers ------------------------------------------------------------------------
 
 /// Run by `probe_gpu_tests_fail_or_say_skipped` in a child process with no Vulkan driver.

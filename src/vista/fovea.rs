@@ -533,6 +533,8 @@ pub struct Foveator {
     /// follows the heading or a track switches between a few centres).
     tables: Vec<(LogPolarGeometry, Arc<LogPolarTables>)>,
     gpu: Option<GpuLogPolar>,
+    said_fallback: bool,
+    cpu_frames: usize,
 }
 
 impl Foveator {
@@ -541,7 +543,15 @@ impl Foveator {
             exec: exec.clone(),
             tables: Vec::new(),
             gpu: exec.gpu().map(|g| GpuLogPolar::new(g.clone())),
+            said_fallback: false,
+            cpu_frames: 0,
         }
+    }
+
+    /// Frames whose tables or buffers exceeded a device limit and were foveated by the
+    /// CPU twin instead.
+    pub fn cpu_fallback_frames(&self) -> usize {
+        self.cpu_frames
     }
 
     /// Where the kernel runs ("adapter (backend, type)" or "CPU reference").
@@ -605,7 +615,27 @@ impl Foveator {
         let on_gpu = self.gpu.is_some() && self.cpu_fallback(t.width, t.height, g)?.is_none();
         if on_gpu {
             if let Some(k) = &mut self.gpu {
-                k.set_tables(t.id, t.width * t.height, &t.offsets, &t.pixels)?;
+                match k.set_tables(t.id, t.width * t.height, &t.offsets, &t.pixels) {
+                    // A frame beyond a device limit runs on the CPU twin (identical
+                    // records); said once per foveator, on stderr.
+                    Err(crate::error::GpuError::Limit {
+                        what,
+                        needed,
+                        limit_name,
+                        limit,
+                    }) => {
+                        if !self.said_fallback {
+                            self.said_fallback = true;
+                            eprintln!(
+                                "vigil: {}x{} frame: {what} needs {needed} bytes > {limit_name} = {limit}; foveating on the CPU for such frames",
+                                t.width, t.height
+                            );
+                        }
+                        self.cpu_frames += 1;
+                        return Ok((t, false));
+                    }
+                    r => r?,
+                }
             }
         }
         Ok((t, on_gpu))

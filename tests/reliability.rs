@@ -219,6 +219,128 @@ fn probe_out_equal_to_the_input_folder_is_rejected() {
     std::fs::remove_dir_all(&d).ok();
 }
 
+/// `cml run`, `vista run` and `sim stereo` plan every output before any work: `--json`
+/// naming another output and `--out` equal to or inside the input folder are refused, and
+/// nothing is written.
+#[test]
+fn probe_cml_vista_sim_outputs_are_planned_before_any_work() {
+    let d = tmp("plan3");
+    let count = |p: &Path| std::fs::read_dir(p).map(|r| r.count()).unwrap_or(0);
+    // cml run: a two-frame copy of the simulated tank
+    let seq = d.join("tank");
+    std::fs::create_dir_all(&seq).unwrap();
+    for f in [
+        "frame_0000.png",
+        "frame_0000.toml",
+        "frame_0001.png",
+        "frame_0001.toml",
+    ] {
+        std::fs::copy(common::asset(&format!("sonar/sim_tank/{f}")), seq.join(f)).unwrap();
+    }
+    let out = d.join("cml");
+    for (o_dir, json, needle) in [
+        (out.clone(), Some(out.join("map.json")), "used both as"),
+        (
+            out.clone(),
+            Some(out.join("./obstacles/../trajectory.csv")),
+            "used both as",
+        ),
+        (seq.clone(), None, "would overwrite"),
+        (seq.join("out"), None, "would overwrite"),
+    ] {
+        let mut c = vigil();
+        c.args(["cml", "run"]).arg(&seq).arg("--out").arg(&o_dir);
+        if let Some(j) = &json {
+            c.arg("--json").arg(j);
+        }
+        let o = c.output().unwrap();
+        no_crash(&o);
+        assert_eq!(
+            o.status.code(),
+            Some(1),
+            "{o_dir:?} {json:?}: {}",
+            stderr(&o)
+        );
+        assert!(stderr(&o).contains(needle), "{}", stderr(&o));
+        assert_eq!(count(&out), 0, "cml run wrote before rejecting");
+        assert_eq!(count(&seq), 4, "cml run wrote into its input folder");
+    }
+    // sim stereo: a tiny flight; `--json` naming poses.csv or a frame is refused unrendered.
+    let flight = d.join("flight");
+    for name in ["poses.csv", "left/000001.png"] {
+        let o = vigil()
+            .args([
+                "sim", "stereo", "--width", "64", "--height", "48", "--frames", "2",
+            ])
+            .arg("--out")
+            .arg(&flight)
+            .arg("--json")
+            .arg(flight.join(name))
+            .output()
+            .unwrap();
+        no_crash(&o);
+        assert_eq!(o.status.code(), Some(1), "{name}: {}", stderr(&o));
+        assert!(stderr(&o).contains("used both as"), "{}", stderr(&o));
+        assert!(!flight.join("poses.csv").exists() && !flight.join("left/000000.png").exists());
+    }
+    let o = vigil()
+        .args([
+            "sim", "stereo", "--width", "64", "--height", "48", "--frames", "2",
+        ])
+        .args(["--clutter", "2", "--out"])
+        .arg(&flight)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let files = count(&flight);
+    // vista run: --json naming obstacles.csv or a panel, --out equal to / inside the sequence
+    let vout = d.join("vista");
+    for (o_dir, json, needle) in [
+        (
+            vout.clone(),
+            Some(vout.join("obstacles.csv")),
+            "used both as",
+        ),
+        (
+            vout.clone(),
+            Some(vout.join("fig7_000001.png")),
+            "used both as",
+        ),
+        (
+            vout.clone(),
+            Some(flight.join("poses.csv")),
+            "would overwrite",
+        ),
+        (flight.clone(), None, "would overwrite"),
+        (flight.join("left"), None, "would overwrite"),
+    ] {
+        let mut c = vigil();
+        c.args(["vista", "run"])
+            .arg(&flight)
+            .arg("--out")
+            .arg(&o_dir);
+        if let Some(j) = &json {
+            c.arg("--json").arg(j);
+        }
+        let o = c.output().unwrap();
+        no_crash(&o);
+        assert_eq!(
+            o.status.code(),
+            Some(1),
+            "{o_dir:?} {json:?}: {}",
+            stderr(&o)
+        );
+        assert!(stderr(&o).contains(needle), "{}", stderr(&o));
+        assert_eq!(count(&vout), 0, "vista run wrote before rejecting");
+        assert_eq!(
+            count(&flight),
+            files,
+            "vista run wrote into its input folder"
+        );
+    }
+    std::fs::remove_dir_all(&d).ok();
+}
+
 #[cfg(unix)]
 #[test]
 fn probe_disk_full_is_a_clean_write_error_without_truncated_files() {
@@ -318,6 +440,37 @@ fn probe_error_chains_are_not_repeated() {
     let e = stderr(&o);
     assert_eq!(e.matches("No such file").count(), 1, "{e}");
     assert_eq!(e.lines().count(), 1, "{e}");
+}
+
+/// An EKF (stochastic map) error wrapped by the tracker and the CML pipeline, and a
+/// foveation error wrapped by the segmentation and VISTA: a chain printer (`{:#}`, as
+/// `vigil demo` uses) says each cause once (it said the map's message three times).
+#[test]
+fn probe_ekf_and_vista_error_chains_say_each_cause_once() {
+    use vigil::pipeline::cml::CmlError;
+    use vigil::slam::SlamError;
+    use vigil::track::TrackError;
+    let e = CmlError::Track {
+        frame: 3,
+        t: 0.3,
+        error: TrackError::from(SlamError::NonFinite {
+            field: "observation x".into(),
+        }),
+    };
+    let s = format!("{:#}", anyhow::Error::new(e));
+    assert_eq!(
+        s, "frame 3 (t = 0.3 s): stochastic map: non-finite value in observation x",
+        "{s}"
+    );
+    let e = vigil::pipeline::vista::VistaError::from(vigil::vista::segment::SegmentError::from(
+        vigil::vista::fovea::FoveaError::Geometry {
+            field: "rings",
+            value: 0.0,
+            reason: "must be ≥ 1".into(),
+        },
+    ));
+    let s = format!("{:#}", anyhow::Error::new(e));
+    assert_eq!(s.matches("must be ≥ 1").count(), 1, "{s}");
 }
 
 #[test]
@@ -538,6 +691,71 @@ fn probe_frame_beyond_a_device_limit_runs_on_the_cpu() {
     assert_eq!(out.components, cpu.components);
     assert_eq!(out.labels, cpu.labels);
     assert_eq!(fe.cpu_fallback_frames(), 1);
+}
+
+#[test]
+fn probe_stereo_pair_beyond_a_device_limit_runs_on_the_cpu() {
+    use vigil::stereo::disparity::{SadParams, StereoMatcher};
+    let Some(g) = small_limit_gpu() else { return };
+    let exec = vigil::gpu::Exec::Gpu(std::sync::Arc::new(g));
+    // 640×480: the 1.2 MB SAD per-pixel buffer exceeds the 1 MiB binding limit
+    let (w, h) = (640, 480);
+    let mut l = Gray8::new(w, h).unwrap();
+    let mut r = Gray8::new(w, h).unwrap();
+    for y in 0..h {
+        for x in 0..w {
+            let v =
+                |x: usize| ((x * 37 + y * 91) % 251) as u8 ^ (((x / 3 + y / 2) * 17) % 256) as u8;
+            l.set(x, y, v(x));
+            r.set(x, y, v(x + 7));
+        }
+    }
+    let p = SadParams::default();
+    let mut m = StereoMatcher::new(&exec);
+    let got = m.compute(&l, &r, &p).unwrap();
+    let cpu = StereoMatcher::new(&vigil::gpu::Exec::Cpu)
+        .compute(&l, &r, &p)
+        .unwrap();
+    let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<u32>>();
+    assert_eq!(bits(&got.data), bits(&cpu.data));
+    assert_eq!(bits(&got.confidence), bits(&cpu.confidence));
+    assert_eq!(m.cpu_fallback_frames(), 1);
+    // a small pair still runs on the GPU
+    let (ls, rs) = (
+        l.crop(0, 0, 256, 128).unwrap(),
+        r.crop(0, 0, 256, 128).unwrap(),
+    );
+    let small = m.compute(&ls, &rs, &p).unwrap();
+    assert_eq!(m.cpu_fallback_frames(), 1);
+    let cpu_small = StereoMatcher::new(&vigil::gpu::Exec::Cpu)
+        .compute(&ls, &rs, &p)
+        .unwrap();
+    assert_eq!(bits(&small.data), bits(&cpu_small.data));
+}
+
+#[test]
+fn probe_fovea_frame_beyond_a_device_limit_runs_on_the_cpu() {
+    use vigil::vista::fovea::{Foveator, LogPolarGeometry, Stat};
+    let Some(g) = small_limit_gpu() else { return };
+    let exec = vigil::gpu::Exec::Gpu(std::sync::Arc::new(g));
+    // 640×480: the 1.2 MB disparity buffer exceeds the 1 MiB binding limit
+    let (w, h) = (640, 480);
+    let mut img = Gray8::new(w, h).unwrap();
+    let mut disp = vigil::image::GrayF32::new(w, h).unwrap();
+    for y in 0..h {
+        for x in 0..w {
+            img.set(x, y, ((x * 31 + y * 17) % 256) as u8);
+            disp.set(x, y, ((x * 7 + y * 3) % 64) as f32 * 0.5);
+        }
+    }
+    let geo = LogPolarGeometry::new(64, 128);
+    let mut f = Foveator::new(&exec);
+    let got = f.records(&img, &disp, &geo, Stat::Median).unwrap();
+    let cpu = Foveator::new(&vigil::gpu::Exec::Cpu)
+        .records(&img, &disp, &geo, Stat::Median)
+        .unwrap();
+    assert_eq!(got, cpu);
+    assert_eq!(f.cpu_fallback_frames(), 1);
 }
 
 // ---- GPU test helpers ------------------------------------------------------------------------

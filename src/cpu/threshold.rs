@@ -6,7 +6,7 @@
 
 use super::histogram::band_of;
 use super::label::Compressed;
-use crate::frontend::{Component, RangeAxis};
+use crate::frontend::RangeAxis;
 
 /// Background in the label image returned to callers (stored labels use 0).
 pub const NONE: u32 = u32::MAX;

@@ -2817,12 +2817,15 @@ mod tests {
                 "semi-definite",
             ),
             ("time,dx,dy,dpsi\n0.1,nan,0,0\n", ":2", "`dx`"),
-            // finite rows whose composition overflows (fuzz case crash-5eedf022-4169)
+            // finite rows whose composition overflowed (fuzz case crash-5eedf022-4169):
+            // the per-row bound (10⁶ m) refuses the first one; the composition check stays
+            // as a second guard
             (
                 "time,dx,dy,dpsi\n-1,1e9,0,0\n0.1,1e300,0.01,0.02\n",
-                ":3",
-                "not finite",
+                ":2",
+                "beyond",
             ),
+            ("time,dx,dy,dpsi\n0.1,0,0,2e3\n", ":2", "`dpsi`"),
         ];
         for (text, line, what) in cases {
             std::fs::write(&o, text).unwrap();

@@ -490,7 +490,7 @@ pub fn demo(assets: &Path, out: &Path) -> anyhow::Result<String> {
         .final_position_error()
         .unwrap_or(([f64::NAN; 2], [f64::NAN; 2]));
     Ok(format!(
-        "{} frames, {} targets, final error ({:.3}, {:.3}) m vs 1σ ({:.3}, {:.3}), association {:.1} %; map.png, mosaic.png in {}",
+        "{} frames, {} targets, final error ({:.3}, {:.3}) m vs 1σ ({:.3}, {:.3}), association {:.1} %, {}; map.png, mosaic.png in {}",
         r.frames.len(),
         r.map.n_targets(),
         e[0],
@@ -498,6 +498,7 @@ pub fn demo(assets: &Path, out: &Path) -> anyhow::Result<String> {
         sig[0],
         sig[1],
         100.0 * r.score.as_ref().map(|s| s.accuracy).unwrap_or(f64::NAN),
+        r.health.line(),
         out.display()
     ))
 }

@@ -417,8 +417,7 @@ pub enum FrontEndError {
 /// of frames: GPU buffers are allocated once per frame size.
 pub struct FrontEnd {
     gpu: Option<crate::gpu::kernels::frontend::GpuFrontEnd>,
-    said_fallback: bool,
-    cpu_frames: usize,
+    fallback: crate::gpu::CpuFallback,
 }
 
 impl FrontEnd {
@@ -427,8 +426,7 @@ impl FrontEnd {
             gpu: exec
                 .gpu()
                 .map(|g| crate::gpu::kernels::frontend::GpuFrontEnd::new(g.clone())),
-            said_fallback: false,
-            cpu_frames: 0,
+            fallback: Default::default(),
         }
     }
 
@@ -449,20 +447,11 @@ impl FrontEnd {
             Some(g) => match g.run(img, params, rb, crate::gpu::kernels::frontend::Stages::All) {
                 // A frame beyond a device limit runs on the CPU twin (identical result);
                 // said once per front end, on stderr.
-                Err(crate::error::GpuError::Limit {
-                    what,
-                    needed,
-                    limit_name,
-                    limit,
-                }) => {
-                    if !self.said_fallback {
-                        self.said_fallback = true;
-                        eprintln!(
-                            "vigil: {}x{} frame: {what} needs {needed} bytes > {limit_name} = {limit}; running the front end on the CPU for such frames",
-                            img.width, img.height
-                        );
-                    }
-                    self.cpu_frames += 1;
+                Err(e)
+                    if self
+                        .fallback
+                        .take(&e, img.width, img.height, "the front end") =>
+                {
                     Ok(crate::cpu::frontend::run(img, params, rb)?)
                 }
                 r => Ok(r?),
@@ -473,6 +462,6 @@ impl FrontEnd {
 
     /// Frames that exceeded a device limit and ran on the CPU twin instead.
     pub fn cpu_fallback_frames(&self) -> usize {
-        self.cpu_frames
+        self.fallback.frames()
     }
 }

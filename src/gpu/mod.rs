@@ -6,3 +6,40 @@ pub mod kernels;
 pub mod params;
 
 pub use context::{Exec, Gpu, GpuInfo};
+
+/// Frames a GPU stage handed to its CPU twin because they exceed a device limit: counts
+/// them and says so once, on stderr (the front end, the SAD matcher and the foveator share it).
+#[derive(Debug, Default, Clone)]
+pub struct CpuFallback {
+    said: bool,
+    frames: usize,
+}
+
+impl CpuFallback {
+    /// If `e` is a device-limit error, notes one frame of `w × h` handed to the CPU (said
+    /// the first time, naming `stage`) and returns true; any other error returns false.
+    pub fn take(&mut self, e: &crate::error::GpuError, w: usize, h: usize, stage: &str) -> bool {
+        let crate::error::GpuError::Limit {
+            what,
+            needed,
+            limit_name,
+            limit,
+        } = e
+        else {
+            return false;
+        };
+        if !self.said {
+            self.said = true;
+            eprintln!(
+                "vigil: {w}x{h} frame: {what} needs {needed} bytes > {limit_name} = {limit}; running {stage} on the CPU for such frames"
+            );
+        }
+        self.frames += 1;
+        true
+    }
+
+    /// Frames handed to the CPU so far.
+    pub fn frames(&self) -> usize {
+        self.frames
+    }
+}

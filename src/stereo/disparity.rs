@@ -163,8 +163,7 @@ pub struct StereoMatcher {
     gpu: Option<GpuSad>,
     rect: Option<Rectification>,
     gpu_rect: Option<GpuRectify>,
-    said_fallback: bool,
-    cpu_frames: usize,
+    fallback: crate::gpu::CpuFallback,
 }
 
 impl StereoMatcher {
@@ -175,14 +174,13 @@ impl StereoMatcher {
             gpu,
             rect: None,
             gpu_rect: None,
-            said_fallback: false,
-            cpu_frames: 0,
+            fallback: Default::default(),
         }
     }
 
     /// Pairs that exceeded a device limit and were matched by the CPU twin instead.
     pub fn cpu_fallback_frames(&self) -> usize {
-        self.cpu_frames
+        self.fallback.frames()
     }
 
     /// Undistort + rectify every pair with `rect` before matching (maps uploaded once).
@@ -259,19 +257,7 @@ impl StereoMatcher {
                 match run(g, &mut self.gpu_rect) {
                     // A pair beyond a device limit is matched by the CPU twin (identical
                     // result); said once per matcher, on stderr.
-                    Err(StereoError::Gpu(crate::error::GpuError::Limit {
-                        what,
-                        needed,
-                        limit_name,
-                        limit,
-                    })) => {
-                        if !self.said_fallback {
-                            self.said_fallback = true;
-                            eprintln!(
-                                "vigil: {w}x{h} pair: {what} needs {needed} bytes > {limit_name} = {limit}; running the SAD matcher on the CPU for such pairs"
-                            );
-                        }
-                        self.cpu_frames += 1;
+                    Err(StereoError::Gpu(e)) if self.fallback.take(&e, w, h, "the SAD matcher") => {
                         cpu(&self.rect)?
                     }
                     r => r?,

@@ -533,8 +533,7 @@ pub struct Foveator {
     /// follows the heading or a track switches between a few centres).
     tables: Vec<(LogPolarGeometry, Arc<LogPolarTables>)>,
     gpu: Option<GpuLogPolar>,
-    said_fallback: bool,
-    cpu_frames: usize,
+    fallback: crate::gpu::CpuFallback,
 }
 
 impl Foveator {
@@ -543,15 +542,14 @@ impl Foveator {
             exec: exec.clone(),
             tables: Vec::new(),
             gpu: exec.gpu().map(|g| GpuLogPolar::new(g.clone())),
-            said_fallback: false,
-            cpu_frames: 0,
+            fallback: Default::default(),
         }
     }
 
     /// Frames whose tables or buffers exceeded a device limit and were foveated by the
     /// CPU twin instead.
     pub fn cpu_fallback_frames(&self) -> usize {
-        self.cpu_frames
+        self.fallback.frames()
     }
 
     /// Where the kernel runs ("adapter (backend, type)" or "CPU reference").
@@ -618,20 +616,7 @@ impl Foveator {
                 match k.set_tables(t.id, t.width * t.height, &t.offsets, &t.pixels) {
                     // A frame beyond a device limit runs on the CPU twin (identical
                     // records); said once per foveator, on stderr.
-                    Err(crate::error::GpuError::Limit {
-                        what,
-                        needed,
-                        limit_name,
-                        limit,
-                    }) => {
-                        if !self.said_fallback {
-                            self.said_fallback = true;
-                            eprintln!(
-                                "vigil: {}x{} frame: {what} needs {needed} bytes > {limit_name} = {limit}; foveating on the CPU for such frames",
-                                t.width, t.height
-                            );
-                        }
-                        self.cpu_frames += 1;
+                    Err(e) if self.fallback.take(&e, t.width, t.height, "the foveation") => {
                         return Ok((t, false));
                     }
                     r => r?,

@@ -120,7 +120,7 @@ pub fn run(cmd: CmlCmd) -> anyhow::Result<()> {
 
 /// Parameters from, in order: defaults, the sequence settings, the sequence's config
 /// tables, `--config FILE`, the flags.
-fn params_from(
+pub fn params_from(
     a: &CmlRunArgs,
     settings: Option<(&SequenceSettings, &Path)>,
     seq_config: Option<(&CmlConfig, &Path)>,
@@ -393,7 +393,7 @@ fn cml_run(a: CmlRunArgs) -> anyhow::Result<()> {
 }
 
 /// The summary line / JSON of a run (keys documented in the README).
-fn summary(r: &CmlResult, backend: &str, out: &Path, files: usize) -> Summary {
+pub fn summary(r: &CmlResult, backend: &str, out: &Path, files: usize) -> Summary {
     let n = r.frames.len().max(1) as f64;
     let mut s = Summary::new("cml run")
         .field("frames", r.frames.len())

@@ -118,6 +118,9 @@ pub fn progress(n: u64, what: &str) -> indicatif::ProgressBar {
 /// Opens the execution backend and says on stderr when it fell back to the CPU (once per
 /// process, however many steps open it).
 pub fn open_exec() -> anyhow::Result<vigil::gpu::Exec> {
+    if let Some(e) = HOST.with(|h| h.borrow().as_ref().map(|h| h.exec.clone())) {
+        return Ok(e);
+    }
     static SAID: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
     let (exec, why) = vigil::gpu::Exec::auto()?;
     if let Some(why) = why {
@@ -133,6 +136,9 @@ pub fn open_exec() -> anyhow::Result<vigil::gpu::Exec> {
 /// `println!` would panic with exit 101).
 pub fn say(line: impl std::fmt::Display) {
     use std::io::Write;
+    if HOST.with(|h| h.borrow().is_some()) {
+        return;
+    }
     static CLOSED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
     if CLOSED.load(std::sync::atomic::Ordering::Relaxed) {
         return;
@@ -144,6 +150,32 @@ pub fn say(line: impl std::fmt::Display) {
             eprintln!("vigil: warning: cannot write to stdout: {e}");
         }
     }
+}
+
+/// A host embedding these commands (the Python module, `src/python.rs`): its execution
+/// backend is used instead of opening one, and nothing is printed on stdout (the summary
+/// comes back through `--json`). The `vigil` binary never sets it.
+#[allow(dead_code)]
+pub struct Host {
+    pub exec: vigil::gpu::Exec,
+}
+
+thread_local! {
+    static HOST: std::cell::RefCell<Option<Host>> = const { std::cell::RefCell::new(None) };
+}
+
+/// Runs `f` with `host` installed on this thread (removed afterwards, also on error).
+#[allow(dead_code)]
+pub fn with_host<T>(host: Host, f: impl FnOnce() -> T) -> T {
+    struct Reset;
+    impl Drop for Reset {
+        fn drop(&mut self) {
+            HOST.with(|h| h.borrow_mut().take());
+        }
+    }
+    HOST.with(|h| *h.borrow_mut() = Some(host));
+    let _reset = Reset;
+    f()
 }
 
 #[cfg(test)]

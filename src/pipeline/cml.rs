@@ -2882,3 +2882,7 @@ mod tests {
         assert!(e.contains("time order"), "{e}");
     }
 }
+
+/// The streaming form (one frame per call): [`stream::CmlStream`].
+#[path = "cml_stream.rs"]
+pub mod stream;

@@ -48,3 +48,15 @@ pub mod sonar;
 pub mod stereo;
 pub mod track;
 pub mod vista;
+
+// The Python extension (`pip install .`, feature `python`). It drives the CLI commands
+// themselves (so results and messages are the CLI's): the binary's `cli` module is compiled
+// into the library under this feature, and refers to the library as `vigil::`.
+#[cfg(feature = "python")]
+extern crate self as vigil;
+#[cfg(feature = "python")]
+#[allow(dead_code)]
+#[path = "cli/mod.rs"]
+mod cli;
+#[cfg(feature = "python")]
+pub mod python;

@@ -93,6 +93,11 @@ impl CmlStream {
         self.times.is_empty()
     }
 
+    /// Time of the last frame stepped.
+    pub fn last_time(&self) -> Option<f64> {
+        self.times.last().copied()
+    }
+
     /// The current map (the most probable hypothesis; `None` before the first frame).
     pub fn map(&self) -> Option<&StochasticMap> {
         self.be.as_ref().map(|b| b.assoc.map())

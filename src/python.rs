@@ -149,10 +149,7 @@ fn path_str(p: &Path) -> String {
 
 /// `json.loads(text)`.
 fn json_to_py(py: Python<'_>, text: &str) -> PyResult<Py<PyAny>> {
-    Ok(py
-        .import("json")?
-        .call_method1("loads", (text,))?
-        .unbind())
+    Ok(py.import("json")?.call_method1("loads", (text,))?.unbind())
 }
 
 // ----------------------------------------------------------------------------- the context
@@ -212,7 +209,11 @@ impl PyGpu {
                 m.insert("backend".into(), "gpu".into());
                 if let Ok(serde_json::Value::Object(i)) = serde_json::to_value(&g.info) {
                     for (k, v) in i {
-                        let k = if k == "name" { "adapter".to_string() } else { k };
+                        let k = if k == "name" {
+                            "adapter".to_string()
+                        } else {
+                            k
+                        };
                         let k = if k == "backend" { "api".to_string() } else { k };
                         m.insert(k, v);
                     }
@@ -319,7 +320,8 @@ fn to_2d<'py, T: numpy::Element>(
     w: usize,
     v: Vec<T>,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let a = Array2::from_shape_vec((h, w), v).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+    let a =
+        Array2::from_shape_vec((h, w), v).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
     Ok(a.into_pyarray(py).into_any())
 }
 
@@ -687,7 +689,10 @@ fn fovea<'py>(
     if let Some(w) = wedges {
         argv.extend([s("--wedges"), w.str()?.to_string()]);
     }
-    argv.extend(flags_of(flags, &["left", "right", "disp", "out", "json", "calib"])?);
+    argv.extend(flags_of(
+        flags,
+        &["left", "right", "disp", "out", "json", "calib"],
+    )?);
     let crate::cli::stereo::StereoCmd::Segment(a) = parse::<W>(&argv)?.cmd else {
         return Err(PyRuntimeError::new_err("parsed the wrong command"));
     };
@@ -771,9 +776,7 @@ fn run_command(
     argv.push(s("--json"));
     argv.push(path_str(&json));
     let exec = g.exec.clone();
-    let r = py.detach(|| {
-        crate::cli::with_host(crate::cli::Host { exec }, || run(argv))
-    });
+    let r = py.detach(|| crate::cli::with_host(crate::cli::Host { exec }, || run(argv)));
     let text = std::fs::read_to_string(&json).ok();
     if let Some(d) = tmp {
         let _ = std::fs::remove_dir_all(d);
@@ -784,7 +787,10 @@ fn run_command(
     };
     match r {
         Ok(()) => summary.ok_or_else(|| {
-            PyRuntimeError::new_err(format!("the command wrote no summary to {}", json.display()))
+            PyRuntimeError::new_err(format!(
+                "the command wrote no summary to {}",
+                json.display()
+            ))
         }),
         Err(e) => {
             let err = py_err(e);
@@ -832,7 +838,10 @@ fn cml_run(
         path_str(&out_dir),
     ];
     let uj = user_json(config)?;
-    argv.extend(flags_of(without_json(config)?.as_ref(), &["out", "sequence"])?);
+    argv.extend(flags_of(
+        without_json(config)?.as_ref(),
+        &["out", "sequence"],
+    )?);
     let g = gpu_or_default(py, gpu)?;
     run_command(py, g.get(), argv, uj, |argv| {
         #[derive(Parser)]
@@ -872,7 +881,10 @@ fn vista_run(
         path_str(&out_dir),
     ];
     let uj = user_json(config)?;
-    argv.extend(flags_of(without_json(config)?.as_ref(), &["out", "sequence"])?);
+    argv.extend(flags_of(
+        without_json(config)?.as_ref(),
+        &["out", "sequence"],
+    )?);
     let g = gpu_or_default(py, gpu)?;
     run_command(py, g.get(), argv, uj, |argv| {
         #[derive(Parser)]
@@ -967,13 +979,20 @@ pub struct PyCml {
     fe: FrontEndParams,
 }
 
-fn map_dict(py: Python<'_>, m: &crate::slam::StochasticMap, frames: usize, time: f64) -> PyResult<Py<PyAny>> {
+fn map_dict(
+    py: Python<'_>,
+    m: &crate::slam::StochasticMap,
+    frames: usize,
+    time: f64,
+) -> PyResult<Py<PyAny>> {
     let v = m.vehicle();
     let p = m.P_vv();
     let targets: Vec<serde_json::Value> = m
         .targets()
         .map(|e| {
-            let cov: Vec<Vec<f64>> = (0..4).map(|i| (0..4).map(|j| e.P[(i, j)]).collect()).collect();
+            let cov: Vec<Vec<f64>> = (0..4)
+                .map(|i| (0..4).map(|j| e.P[(i, j)]).collect())
+                .collect();
             serde_json::json!({
                 "id": e.id, "x": e.x[0], "y": e.x[1], "size": e.x[2], "phi1": e.x[3], "cov": cov,
             })
@@ -1067,7 +1086,11 @@ impl PyCml {
     /// `median`, `config`, …).
     #[new]
     #[pyo3(signature = (config = None, *, gpu = None))]
-    fn new(py: Python<'_>, config: Option<&Bound<'_, PyDict>>, gpu: Option<Py<PyGpu>>) -> PyResult<Self> {
+    fn new(
+        py: Python<'_>,
+        config: Option<&Bound<'_, PyDict>>,
+        gpu: Option<Py<PyGpu>>,
+    ) -> PyResult<Self> {
         let c = match config {
             Some(c) => c.copy()?,
             None => PyDict::new(py),
@@ -1080,14 +1103,26 @@ impl PyCml {
                 _ => Ok(None),
             }
         };
-        let sidecar = take("sidecar")?
-            .ok_or_else(|| value_err("Cml config: 'sidecar' (a frame sidecar .toml giving the geometry) is required"))?;
+        let sidecar = take("sidecar")?.ok_or_else(|| {
+            value_err(
+                "Cml config: 'sidecar' (a frame sidecar .toml giving the geometry) is required",
+            )
+        })?;
         let seq_dir = take("sequence")?;
         let truth_path = take("truth")?;
         let mut argv = vec![s("vigil cml"), s("run"), s("--out"), s("<stream>")];
         argv.extend(flags_of(
             Some(&c),
-            &["out", "json", "observations", "odometry", "strict", "fov_range", "fov_span", "fov_min_range"],
+            &[
+                "out",
+                "json",
+                "observations",
+                "odometry",
+                "strict",
+                "fov_range",
+                "fov_span",
+                "fov_min_range",
+            ],
         )?);
         #[derive(Parser)]
         #[command(name = "vigil cml")]
@@ -1168,7 +1203,9 @@ impl PyCml {
     fn map(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
         let guard = self.lock()?;
         let Some(st) = guard.as_ref() else {
-            return Err(value_err("Cml: finish() was called; the final map is in its summary/out_dir"));
+            return Err(value_err(
+                "Cml: finish() was called; the final map is in its summary/out_dir",
+            ));
         };
         let st = &st.0;
         match st.map() {
@@ -1203,7 +1240,12 @@ impl PyCml {
                             plan.file_in(d, name, name)?;
                         }
                         plan.create_dirs()?;
-                        (write_outputs(&r, d, &p).map_err(|e: CmlError| anyhow::anyhow!(e))?.len(), d.clone())
+                        (
+                            write_outputs(&r, d, &p)
+                                .map_err(|e: CmlError| anyhow::anyhow!(e))?
+                                .len(),
+                            d.clone(),
+                        )
                     }
                     None => (0, PathBuf::new()),
                 };

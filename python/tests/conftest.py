@@ -128,11 +128,28 @@ def tree(d) -> dict:
     return {str(p.relative_to(d)): p.read_bytes() for p in sorted(d.rglob("*")) if p.is_file()}
 
 
+# Files whose columns named *_ms are wall-clock timings (`vigil vista run`'s frames.csv):
+# no two runs agree there, CLI or not, so those columns are compared for shape only.
+TIMED_CSV = {"frames.csv"}
+
+
+def _without_timings(text: bytes) -> list:
+    rows = [r.split(",") for r in text.decode().splitlines()]
+    keep = [j for j, c in enumerate(rows[0]) if not c.endswith("_ms")]
+    assert len(keep) < len(rows[0])  # the timing columns are where we expect them
+    return [[r[j] for j in keep] + [len(r)] for r in rows]
+
+
 def assert_same_tree(a, b):
+    """Every file under a and b byte for byte (timing columns of TIMED_CSV excepted)."""
     ta, tb = tree(a), tree(b)
     assert sorted(ta) == sorted(tb), (sorted(ta), sorted(tb))
+    assert ta, f"{a} is empty"
     for k in ta:
-        assert ta[k] == tb[k], f"{k} differs between {a} and {b}"
+        if Path(k).name in TIMED_CSV:
+            assert _without_timings(ta[k]) == _without_timings(tb[k]), f"{k} differs between {a} and {b}"
+        else:
+            assert ta[k] == tb[k], f"{k} differs between {a} and {b}"
 
 
 @pytest.fixture

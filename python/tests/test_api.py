@@ -161,7 +161,7 @@ def test_cml_run_matches_cli_bytes(tmp_path):
     s = vigil.cml_run(seq, tmp_path / "py")
     assert_same_tree(tmp_path / "cli", tmp_path / "py")
     _same_summary(s, tmp_path / "cli.json")
-    assert s["frames"] == 17 and s["command"] == "cml run"
+    assert s["frames"] == len(list(seq.glob("frame_*.toml"))) > 10 and s["command"] == "cml run"
     # flags as keyword arguments
     cli("cml", "run", seq, "--out", tmp_path / "cli2", "--associator", "gnn", "--p-d", 0.9,
         "--no-skew", "--sigma-acc", "0.002,0.002,0.001")
@@ -301,3 +301,17 @@ def test_gil_is_released_during_work(aloe):
     # the counting thread ran while the calls worked (with the GIL held it would get ~0
     # ticks: a sleep(1 ms) loop manages well over 10 per 100 ms when it can run)
     assert len(ticks) > 10 * dt / 0.1 * 0.3, (len(ticks), dt)
+
+
+def test_docstring_examples_run():
+    import doctest
+
+    import vigil._vigil as native
+
+    r = doctest.testmod(vigil)
+    assert r.failed == 0 and r.attempted >= 20, r
+    runner = doctest.DocTestRunner()
+    for obj in (native.Gpu, native.Cml):
+        for t in doctest.DocTestFinder().find(obj):
+            runner.run(t)
+    assert runner.failures == 0 and runner.tries >= 3, (runner.failures, runner.tries)

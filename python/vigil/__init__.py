@@ -95,8 +95,8 @@ def sonar_segment(
     >>> import numpy as np, vigil
     >>> img = np.full((64, 64), 10, np.uint8); img[20:30, 30:40] = 250
     >>> b = vigil.sonar_segment(img, low=100, high=200)
-    >>> int(b["area_px"][0]), list(b)[:3]
-    (96, ['id', 'x_m', 'y_m'])
+    >>> int(b["area_px"][0]), list(b)[:3]      # the 5x5 median rounds each corner
+    (88, ['id', 'x_m', 'y_m'])
     """
     return _vigil.sonar_segment(
         img, median, low, high, min_area, out=out, name=name, gpu=gpu, **flags

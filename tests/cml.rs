@@ -99,7 +99,10 @@ fn tank_map_nees_over_50_monte_carlo_runs_with_exact_simulator_noise() {
         let (frames, truth) = observe(&cfg).unwrap();
         let (of, labels) = frames_from_sim(&frames, fov_of(&Geometry::Polar(cfg.polar)), true);
         let mut p = CmlParams::default();
-        p.apply_settings(&SequenceSettings::for_sim(&cfg)).unwrap();
+        let settings = SequenceSettings::for_sim(&cfg);
+        // what `vigil sim sonar` writes to sequence.toml: the exact process noise
+        assert_eq!(settings.sigma_acc, Some(cfg.sigma_acc));
+        p.apply_settings(&settings).unwrap();
         p.map.sigma_acc = cfg.sigma_acc; // exact process noise
         p.map.noise.sigma_range = cfg.sigma_range;
         p.map.noise.sigma_bearing = cfg.sigma_bearing;
@@ -693,6 +696,45 @@ fn bad_input_is_reported_not_panicked() {
     for f in ["map.json", "trajectory.csv", "associations.csv", "map.png"] {
         assert!(d.join("o2b").join(f).exists(), "{f} missing");
     }
+    // A corrupt sidecar (a wrong-typed `time`): skipped and reported with the file and the
+    // key, not an abort at Sequence::open; exit 1, everything else written.
+    let p4 = seq.join("frame_0001.toml");
+    let t4 = std::fs::read_to_string(&p4).unwrap();
+    let bad = t4
+        .lines()
+        .map(|l| {
+            if l.trim_start().starts_with("time") {
+                "time = \"soon\"".to_string()
+            } else {
+                l.to_string()
+            }
+        })
+        .collect::<Vec<_>>()
+        .join("\n");
+    std::fs::write(&p4, bad).unwrap();
+    let js = d.join("o2c.json");
+    let o = vigil(&[
+        "cml",
+        "run",
+        seq.to_str().unwrap(),
+        "--out",
+        d.join("o2c").to_str().unwrap(),
+        "--json",
+        js.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(1), "{stdout} {err}");
+    assert!(
+        err.contains("frame_0001.toml") && err.contains("time") && err.contains("skipped"),
+        "{err}"
+    );
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&js).unwrap()).unwrap();
+    assert_eq!(s["skipped_frames"], 3, "{s}");
+    assert_eq!(s["frames"], 2, "{s}");
+    assert!(d.join("o2c").join("trajectory.csv").exists());
+    std::fs::write(&p4, t4).unwrap();
     // Out of time order: frame 7 claims an earlier time.
     let p7 = seq.join("frame_0007.toml");
     let t7 = std::fs::read_to_string(&p7)

@@ -1247,6 +1247,18 @@ pub fn run_sequence<E: std::fmt::Display>(
     let mut timing = StageTiming::default();
     let mut images = Vec::new();
     let mut skipped: Vec<SkippedFrame> = Vec::new();
+    // Sidecars Sequence::open could not parse: reported as skipped (their index is the
+    // position they would have had), and the frame after each counts as a gap.
+    let mut after_unreadable = std::collections::HashSet::new();
+    let mut unreadable = Vec::new();
+    for (i, path, reason) in &seq.unreadable {
+        unreadable.push(SkippedFrame {
+            index: *i,
+            path: path.clone(),
+            reason: format!("unreadable sidecar: {reason}"),
+        });
+        after_unreadable.insert(*i);
+    }
     let stride = seq.len().div_ceil(200).max(1);
     for i in 0..seq.len() {
         let t0 = Instant::now();
@@ -1332,7 +1344,8 @@ pub fn run_sequence<E: std::fmt::Display>(
             }));
         }
         timing.features += t2.elapsed().as_secs_f64();
-        let after_skip = skipped.last().is_some_and(|s| s.index + 1 == i);
+        let after_skip =
+            skipped.last().is_some_and(|s| s.index + 1 == i) || after_unreadable.contains(&i);
         be.step(
             FrameInput {
                 truncated,
@@ -1363,6 +1376,8 @@ pub fn run_sequence<E: std::fmt::Display>(
     r.timing = timing;
     r.gaps = gaps;
     r.images = images;
+    skipped.extend(unreadable);
+    skipped.sort_by_key(|s| s.index);
     r.skipped = skipped;
     Ok(r)
 }

@@ -13,7 +13,15 @@
 //!   → degraded; above `jump_diverged`, or a heading step of more than `heading_diverged`
 //!   rad → diverged.
 //! * **Pose covariance growth.** The position 1σ above `max_sigma_xy` m or the heading 1σ
-//!   above `max_sigma_psi` rad → degraded (the map no longer constrains the vehicle).
+//!   above `max_sigma_psi` rad at any frame → degraded (the map no longer constrains the
+//!   vehicle). The default heading limit, 5°, is a 2σ bound of 10°: a run whose heading was
+//!   not known to 10° cannot vouch for its map's orientation.
+//! * **Drift budget.** At the last frame, the position 1σ above `max_drift_fraction` × the
+//!   distance travelled (the length of the estimated path) → degraded: the map does not hold
+//!   the vehicle to within twice that fraction of its path at 2σ. These two checks use the
+//!   filter's own covariance; they flag runs that *might* be wrong as well as those that are.
+//!   A filter that is confidently wrong (small covariance, large error) is left to the NIS
+//!   and pose-step checks.
 //! * **Map lost.** A run of frames with returns and map targets predicted in view but not
 //!   one map update, whose probability under the sensor model (`Π (1 − P_D)^{in view}`)
 //!   falls below `lost_prob` → degraded (the vehicle no longer sees its map where it
@@ -65,6 +73,9 @@ pub struct HealthParams {
     /// Position 1σ (m) and heading 1σ (rad) above which the run is degraded.
     pub max_sigma_xy: f64,
     pub max_sigma_psi: f64,
+    /// Final position 1σ, as a fraction of the distance travelled, above which the run is
+    /// degraded.
+    pub max_drift_fraction: f64,
     /// Fraction of refused map updates above which the run is degraded.
     pub max_rejected_fraction: f64,
     /// Probability of a run of frames in which every in-view target was missed below
@@ -82,7 +93,8 @@ impl Default for HealthParams {
             jump_diverged: 400.0,
             heading_diverged: 0.5,
             max_sigma_xy: 2.0,
-            max_sigma_psi: 0.35,
+            max_sigma_psi: 5.0 * std::f64::consts::PI / 180.0,
+            max_drift_fraction: 0.05,
             max_rejected_fraction: 0.05,
             lost_prob: 1e-4,
         }
@@ -118,6 +130,7 @@ impl HealthParams {
         pos(self.heading_diverged, "heading_diverged")?;
         pos(self.max_sigma_xy, "max_sigma_xy")?;
         pos(self.max_sigma_psi, "max_sigma_psi")?;
+        pos(self.max_drift_fraction, "max_drift_fraction")?;
         if !(self.max_rejected_fraction.is_finite() && self.max_rejected_fraction >= 0.0) {
             return Err(format!(
                 "max_rejected_fraction = {} must be ≥ 0",
@@ -200,7 +213,15 @@ pub fn assess(frames: &[HealthFrame], map: &MapParams, p: &HealthParams) -> Heal
     let (mut rejected, mut updates) = (0usize, 0usize);
     let jump_deg = chi2_quantile(p.jump_prob, 3.0);
     let (mut blind, mut blind_lp) = (0usize, 0.0f64);
+    let mut travelled = 0.0f64;
     for (k, f) in frames.iter().enumerate() {
+        if k > 0 {
+            let g = &frames[k - 1];
+            let step = (f.vehicle[0] - g.vehicle[0]).hypot(f.vehicle[1] - g.vehicle[1]);
+            if step.is_finite() {
+                travelled += step;
+            }
+        }
         if f.returns > 0 && f.in_view > 0 && f.updates == 0 {
             blind += 1;
             blind_lp += f.miss_all_prob.max(1e-300).ln();
@@ -323,6 +344,22 @@ pub fn assess(frames: &[HealthFrame], map: &MapParams, p: &HealthParams) -> Heal
                 &mut events,
             );
         }
+        if k + 1 == frames.len() && travelled > 0.0 && sxy > p.max_drift_fraction * travelled {
+            note(
+                5,
+                HealthEvent {
+                    frame: f.index,
+                    state: HealthState::Degraded,
+                    reason: format!(
+                        "{}: final position 1σ {sxy:.3} m is {:.1} % of the {travelled:.2} m travelled (limit {:.1} %)",
+                        KINDS[5],
+                        100.0 * sxy / travelled,
+                        100.0 * p.max_drift_fraction
+                    ),
+                },
+                &mut events,
+            );
+        }
         if rejected >= 3 && rejected as f64 > p.max_rejected_fraction * updates.max(1) as f64 {
             note(
                 3,
@@ -360,12 +397,13 @@ pub fn assess(frames: &[HealthFrame], map: &MapParams, p: &HealthParams) -> Heal
     }
 }
 
-const KINDS: [&str; 5] = [
+const KINDS: [&str; 6] = [
     "windowed NIS",
     "pose step",
     "pose covariance",
     "refused updates",
     "map lost",
+    "drift budget",
 ];
 
 /// `d²` of frame `b`'s pose against the prediction from frame `a`, and the heading step.
@@ -459,6 +497,40 @@ mod tests {
     }
 
     #[test]
+    fn heading_not_known_to_10_degrees_at_2_sigma_and_a_blown_drift_budget_are_flagged() {
+        let mp = MapParams::default();
+        let hp = HealthParams::default();
+        // heading 1σ 6° at frames 10..15, then back to small: degraded from frame 10
+        let mut f = frames(30, None);
+        for g in &mut f[10..15] {
+            g.P_vv[(2, 2)] = 6f64.to_radians().powi(2);
+        }
+        let r = assess(&f, &mp, &hp);
+        assert_eq!(r.state, HealthState::Degraded, "{r:?}");
+        assert_eq!(r.frame, Some(10));
+        assert!(r.reason.unwrap().contains("pose covariance"));
+        // 4.5° stays ok
+        let mut f = frames(30, None);
+        for g in &mut f[10..15] {
+            g.P_vv[(2, 2)] = 4.5f64.to_radians().powi(2);
+        }
+        assert_eq!(assess(&f, &mp, &hp).state, HealthState::Ok);
+        // final position 1σ 0.2 m after 2.9 m travelled (6.9 % > 5 %): degraded at the
+        // last frame; 0.12 m (4.1 %) is ok
+        for (s, want) in [(0.2, HealthState::Degraded), (0.12, HealthState::Ok)] {
+            let mut f = frames(30, None);
+            f[29].P_vv[(0, 0)] = 0.5 * s * s;
+            f[29].P_vv[(1, 1)] = 0.5 * s * s;
+            let r = assess(&f, &mp, &hp);
+            assert_eq!(r.state, want, "{r:?}");
+            if want == HealthState::Degraded {
+                assert_eq!(r.frame, Some(29));
+                assert!(r.reason.unwrap().contains("drift budget"));
+            }
+        }
+    }
+
+    #[test]
     fn params_are_validated_by_key() {
         let p = HealthParams {
             nis_prob: 1.5,
@@ -470,5 +542,10 @@ mod tests {
             ..HealthParams::default()
         };
         assert!(p.validate().unwrap_err().contains("max_sigma_xy"));
+        let p = HealthParams {
+            max_drift_fraction: -0.1,
+            ..HealthParams::default()
+        };
+        assert!(p.validate().unwrap_err().contains("max_drift_fraction"));
     }
 }

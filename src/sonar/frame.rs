@@ -1022,11 +1022,18 @@ pub struct Sequence {
     /// Sidecar paths and their parsed metadata, in time order.
     pub frames: Vec<(PathBuf, FrameMeta)>,
     pub truth: Option<Truth>,
+    /// Sidecars that could not be read or parsed, skipped: (number of readable frames before
+    /// it in file-name order, path, error naming the file and the key). A run reports them as
+    /// skipped frames; nothing is dropped silently.
+    pub unreadable: Vec<(usize, PathBuf, String)>,
 }
 
 impl Sequence {
-    /// Opens a sequence folder: parses every sidecar (errors name the file), checks time
-    /// order, reads `truth.json` if present.
+    /// Opens a sequence folder: parses every sidecar, checks time order, reads `truth.json`
+    /// if present. A sidecar that cannot be read or parsed (corrupt TOML, a bad key) is kept
+    /// in `unreadable` with its error (file and key) and skipped, so one bad file does not
+    /// abort a long sequence; a folder in which no sidecar can be read is an error (the
+    /// first one's).
     pub fn open(dir: &Path) -> Result<Self, SonarError> {
         let rd = std::fs::read_dir(dir).map_err(|source| SonarError::Io {
             path: dir.into(),
@@ -1041,8 +1048,17 @@ impl Sequence {
             return Err(SonarError::EmptySequence { path: dir.into() });
         }
         let mut frames: Vec<(PathBuf, FrameMeta)> = Vec::with_capacity(paths.len());
+        let mut unreadable = Vec::new();
+        let mut first_error = None;
         for p in paths {
-            let m = FrameMeta::load(&p)?;
+            let m = match FrameMeta::load(&p) {
+                Ok(m) => m,
+                Err(e) => {
+                    unreadable.push((frames.len(), p.clone(), e.to_string()));
+                    first_error.get_or_insert(e);
+                    continue;
+                }
+            };
             if let Some((pp, pm)) = frames.last() {
                 if m.time <= pm.time {
                     return Err(SonarError::TimeOrder {
@@ -1055,6 +1071,11 @@ impl Sequence {
             }
             frames.push((p, m));
         }
+        if frames.is_empty() {
+            if let Some(e) = first_error {
+                return Err(e);
+            }
+        }
         let tp = dir.join("truth.json");
         let truth = if tp.exists() {
             Some(Truth::load(&tp)?)
@@ -1065,6 +1086,7 @@ impl Sequence {
             dir: dir.into(),
             frames,
             truth,
+            unreadable,
         })
     }
 

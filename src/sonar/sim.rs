@@ -540,10 +540,10 @@ impl SequenceSettings {
                     .fold(0.01, f64::max),
             ),
             sigma_phi1: Some(0.03),
-            // Stabilising noise: the EKF map is over-confident with the exact process
-            // noise (linearisation; map NEES ≈ 6.6–6.9 for 6 dof over 500 tank runs), so
-            // the recommended σ_acc is twice the simulator's (Q × 4).
-            sigma_acc: Some(cfg.sigma_acc.map(|a| 2.0 * a)),
+            // The simulator's exact process noise: the map is consistent with it (exact-noise
+            // NEES inside the 95 % interval since the prior is predicted to the first
+            // frame's reference time; see the README).
+            sigma_acc: Some(cfg.sigma_acc),
             p_d: Some(cfg.p_d),
             clutter_per_frame: Some(cfg.clutter_per_frame),
             v0: Some(cfg.v0),

@@ -17,7 +17,8 @@
 //!   vehicle). The default heading limit, 5°, is a 2σ bound of 10°: a run whose heading was
 //!   not known to 10° cannot vouch for its map's orientation.
 //! * **Drift budget.** At the last frame, the position 1σ above `max_drift_fraction` × the
-//!   distance travelled (the length of the estimated path) → degraded: the map does not hold
+//!   distance travelled (the length of the estimated path) and above `drift_floor` m →
+//!   degraded: the map does not hold
 //!   the vehicle to within twice that fraction of its path at 2σ. These two checks use the
 //!   filter's own covariance; they flag runs that *might* be wrong as well as those that are.
 //!   A filter that is confidently wrong (small covariance, large error) is left to the NIS
@@ -76,6 +77,9 @@ pub struct HealthParams {
     /// Final position 1σ, as a fraction of the distance travelled, above which the run is
     /// degraded.
     pub max_drift_fraction: f64,
+    /// Position 1σ (m) that never counts against the drift budget (short runs, where the
+    /// initial uncertainty dominates).
+    pub drift_floor: f64,
     /// Fraction of refused map updates above which the run is degraded.
     pub max_rejected_fraction: f64,
     /// Probability of a run of frames in which every in-view target was missed below
@@ -95,6 +99,7 @@ impl Default for HealthParams {
             max_sigma_xy: 2.0,
             max_sigma_psi: 5.0 * std::f64::consts::PI / 180.0,
             max_drift_fraction: 0.05,
+            drift_floor: 0.1,
             max_rejected_fraction: 0.05,
             lost_prob: 1e-4,
         }
@@ -131,6 +136,9 @@ impl HealthParams {
         pos(self.max_sigma_xy, "max_sigma_xy")?;
         pos(self.max_sigma_psi, "max_sigma_psi")?;
         pos(self.max_drift_fraction, "max_drift_fraction")?;
+        if !(self.drift_floor.is_finite() && self.drift_floor >= 0.0) {
+            return Err(format!("drift_floor = {} must be ≥ 0", self.drift_floor));
+        }
         if !(self.max_rejected_fraction.is_finite() && self.max_rejected_fraction >= 0.0) {
             return Err(format!(
                 "max_rejected_fraction = {} must be ≥ 0",
@@ -344,7 +352,11 @@ pub fn assess(frames: &[HealthFrame], map: &MapParams, p: &HealthParams) -> Heal
                 &mut events,
             );
         }
-        if k + 1 == frames.len() && travelled > 0.0 && sxy > p.max_drift_fraction * travelled {
+        if k + 1 == frames.len()
+            && travelled > 0.0
+            && sxy > p.drift_floor
+            && sxy > p.max_drift_fraction * travelled
+        {
             note(
                 5,
                 HealthEvent {
@@ -516,15 +528,20 @@ mod tests {
         }
         assert_eq!(assess(&f, &mp, &hp).state, HealthState::Ok);
         // final position 1σ 0.2 m after 2.9 m travelled (6.9 % > 5 %): degraded at the
-        // last frame; 0.12 m (4.1 %) is ok
-        for (s, want) in [(0.2, HealthState::Degraded), (0.12, HealthState::Ok)] {
-            let mut f = frames(30, None);
-            f[29].P_vv[(0, 0)] = 0.5 * s * s;
-            f[29].P_vv[(1, 1)] = 0.5 * s * s;
+        // last frame; 0.12 m (4.1 %) is ok; 0.09 m after 0.9 m travelled (10 %) is below
+        // the 0.1 m floor
+        for (s, n, want) in [
+            (0.2, 30, HealthState::Degraded),
+            (0.12, 30, HealthState::Ok),
+            (0.09, 10, HealthState::Ok),
+        ] {
+            let mut f = frames(n, None);
+            f[n - 1].P_vv[(0, 0)] = 0.5 * s * s;
+            f[n - 1].P_vv[(1, 1)] = 0.5 * s * s;
             let r = assess(&f, &mp, &hp);
             assert_eq!(r.state, want, "{r:?}");
             if want == HealthState::Degraded {
-                assert_eq!(r.frame, Some(29));
+                assert_eq!(r.frame, Some(n - 1));
                 assert!(r.reason.unwrap().contains("drift budget"));
             }
         }

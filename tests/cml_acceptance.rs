@@ -11,6 +11,12 @@
 //! filter). Seeds 3–19 were held out until the final full run (mechanical 12 and multibeam
 //! 11 were run once during development, nothing was changed after). Numbers are printed
 //! (`-- --nocapture`).
+//!
+//! A later round (the health drift/heading checks, `CmlParams::for_images`: σ_φ1, deletion
+//! after 10 misses, new-track exclusion and duplicate merge) was chosen looking at all 20
+//! seeds of both suites, so seeds 0–19 are no longer held out. Seeds 20–29 were never run
+//! before that round was fixed and are the held-out check now:
+//! `VIGIL_SUITE_SEEDS=20-29 VIGIL_FULL_SUITE=1 cargo test --test cml_acceptance`.
 
 mod common;
 
@@ -34,8 +40,19 @@ fn full() -> bool {
     std::env::var("VIGIL_FULL_SUITE").is_ok_and(|v| v == "1")
 }
 
-/// Seeds of a suite: all 20 with VIGIL_FULL_SUITE=1, else `subset`.
+/// Seeds of a suite: all 20 with VIGIL_FULL_SUITE=1, else `subset`; `VIGIL_SUITE_SEEDS=a-b`
+/// runs seeds a..=b instead (the held-out seeds 20–29, see the module docs).
 fn seeds(subset: &[u64]) -> Vec<u64> {
+    if let Some((a, b)) = std::env::var("VIGIL_SUITE_SEEDS")
+        .ok()
+        .and_then(|v| {
+            v.split_once('-')
+                .map(|(a, b)| (a.parse().ok(), b.parse().ok()))
+        })
+        .and_then(|(a, b)| Some((a?, b?)))
+    {
+        return (a..=b).collect();
+    }
     if full() {
         (0..20).collect()
     } else {
@@ -214,7 +231,8 @@ fn run_indep(cfg: &IndepConfig, name: &str, extra: &str) -> (CmlResult, f64) {
     let dir = tmp(name);
     let seq_sim = sonar_indep::write(cfg, &dir, extra);
     let seq = Sequence::open(&dir).unwrap();
-    let mut p = CmlParams::default();
+    // what `vigil cml run DIR` starts from
+    let mut p = CmlParams::for_images();
     p.apply_settings(&SequenceSettings::load(&dir).unwrap().unwrap())
         .unwrap();
     let fp = p.frontend;
@@ -299,10 +317,19 @@ fn mechanical_alternating_sweeps_final_error_within_5_percent_of_distance() {
         .filter(|o| o.diverged() && !o.flagged())
         .map(|o| o.seed)
         .collect();
+    let good: Vec<&Outcome> = out.iter().filter(|o| !o.diverged()).collect();
+    let false_flags: Vec<u64> = good
+        .iter()
+        .filter(|o| o.flagged())
+        .map(|o| o.seed)
+        .collect();
     println!(
-        "mechanical suite: {} diverged (error > 10 % of distance or heading > 10°), unflagged: {:?}",
+        "mechanical suite: {} diverged (error > 10 % of distance or heading > 10°), unflagged: {:?}; {} of {} good runs flagged (seeds {:?})",
         out.iter().filter(|o| o.diverged()).count(),
-        unflagged
+        unflagged,
+        false_flags.len(),
+        good.len(),
+        false_flags
     );
     assert!(
         unflagged.is_empty(),
@@ -321,7 +348,7 @@ fn mechanical_alternating_sweeps_final_error_within_5_percent_of_distance() {
             100.0 * worst
         );
     } else {
-        // Regression guards on seeds 0–2 (measured 1.9 %, 2.4 %, 4.0 %; seed 1's 16° heading
+        // Regression guards on seeds 0–2 (measured 1.9 %, 2.2 %, 4.0 %; seed 1's 16° heading
         // error is flagged `degraded`).
         assert!(
             med <= 0.05,
@@ -364,6 +391,22 @@ fn multibeam_pier_strict_association_mapping_and_spurious_targets() {
         quantile(&sp, 0.5),
         quantile(&sp, 0.9)
     );
+    let unflagged: Vec<u64> = out
+        .iter()
+        .filter(|o| o.diverged() && !o.flagged())
+        .map(|o| o.seed)
+        .collect();
+    println!(
+        "multibeam suite: {} diverged, unflagged: {:?}; {} of {} good runs flagged",
+        out.iter().filter(|o| o.diverged()).count(),
+        unflagged,
+        out.iter().filter(|o| !o.diverged() && o.flagged()).count(),
+        out.iter().filter(|o| !o.diverged()).count()
+    );
+    assert!(
+        unflagged.is_empty(),
+        "diverged without a health flag: seeds {unflagged:?}"
+    );
     let (am, mm, sm) = (quantile(&a, 0.5), quantile(&m, 0.5), quantile(&sp, 0.5));
     if full() {
         // The targets.
@@ -371,12 +414,12 @@ fn multibeam_pier_strict_association_mapping_and_spurious_targets() {
         assert!(mm >= 0.90, "median mapped fraction {mm:.3}");
         assert!(sm <= 2.0, "median spurious {sm}");
     } else {
-        // Regression guards on seeds 0–2 (measured: strict association 0.724, 0.685,
-        // 0.711; mapped 0.90, 0.88, 1.00; spurious 6, 1, 7). The mapped guard is the
+        // Regression guards on seeds 0–2 (measured: strict association 0.945, 0.969,
+        // 0.927; mapped 1.00, 1.00, 1.00; spurious 6, 0, 3). The mapped guard is the
         // issue's target.
-        assert!(am >= 0.68, "median strict association {am:.3}");
+        assert!(am >= 0.92, "median strict association {am:.3}");
         assert!(mm >= 0.90, "median mapped fraction {mm:.3}");
-        assert!(sm <= 6.0, "median spurious {sm}");
+        assert!(sm <= 4.0, "median spurious {sm}");
     }
 }
 

@@ -125,7 +125,11 @@ fn params_from(
     settings: Option<(&SequenceSettings, &Path)>,
     seq_config: Option<(&CmlConfig, &Path)>,
 ) -> anyhow::Result<CmlParams> {
-    let mut p = CmlParams::default();
+    let mut p = if a.observations.is_some() {
+        CmlParams::default()
+    } else {
+        CmlParams::for_images()
+    };
     if let Some((s, path)) = settings {
         p.apply_settings(s)
             .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;

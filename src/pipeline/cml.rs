@@ -144,6 +144,10 @@ pub struct CmlParams {
     /// with `R` inflated by `truncated_noise ×` the blob's spatial covariance.
     pub keep_truncated: bool,
     pub truncated_noise: f64,
+    /// Every blob's `R` is inflated by `extent_noise ×` its spatial covariance: the echo of
+    /// an extended target (a cylinder's near face) moves over the target with aspect, by
+    /// about the blob's extent.
+    pub extent_noise: f64,
     /// Expected clutter and new-target returns per frame; when set they give `β_FT`, `β_NT`
     /// over the area of the field of view (`β = λ / V`), else the densities of `tracker`.
     pub clutter_per_frame: Option<f64>,
@@ -153,6 +157,32 @@ pub struct CmlParams {
     /// Joint-compatibility (JCBB) check of each frame's landmark pairs in the MHT / GNN:
     /// node budget per frame (`None`: off).
     pub jcbb: Option<usize>,
+    /// An observation inside the χ² (2 dof) quantile of this probability around a confirmed
+    /// map target never starts a new track (it is that target's return or clutter), and (MHT)
+    /// a track confirmed inside it is merged into that target: no duplicate targets from
+    /// echoes whose position moves with aspect (`None`: off).
+    pub new_track_exclusion: Option<f64>,
+}
+
+impl CmlParams {
+    /// Defaults for runs on sonar *images* (`vigil cml run DIR`; the default for
+    /// `--observations` runs is [`CmlParams::default`]):
+    ///
+    /// * σ_φ1 = 0.1 (not 0.02): the blob φ1 (a moment invariant) of echoes on Rician
+    ///   speckle varies far more, and with 0.02 returns of mapped targets fall outside the
+    ///   4-dof gate (independent multibeam suite: strict association 0.73 → 0.94);
+    /// * 10 consecutive in-view misses before deletion (not 5): a pier leg passing at the
+    ///   side of a multibeam is missed for several frames in a row (shadows, the near-face
+    ///   echo leaving the gate), then re-created as a new target;
+    /// * `new_track_exclusion = 0.9999` (with duplicate merge in the MHT): no second map
+    ///   target from an echo whose position moves over the target with aspect.
+    pub fn for_images() -> Self {
+        let mut p = Self::default();
+        p.map.noise.sigma_phi1 = 0.1;
+        p.tracker.delete_misses = 10;
+        p.new_track_exclusion = Some(0.9999);
+        p
+    }
 }
 
 impl Default for CmlParams {
@@ -177,10 +207,12 @@ impl Default for CmlParams {
             fov_margin: [2f64.to_radians(), 0.2],
             keep_truncated: true,
             truncated_noise: 4.0,
+            extent_noise: 0.0,
             clutter_per_frame: None,
             new_targets_per_frame: None,
             health: HealthParams::default(),
             jcbb: None,
+            new_track_exclusion: None,
         }
     }
 }
@@ -308,6 +340,7 @@ impl CmlParams {
             (self.fov_margin[0], "margin_deg"),
             (self.fov_margin[1], "margin_range"),
             (self.truncated_noise, "truncated_noise"),
+            (self.extent_noise, "extent_noise"),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(format!("{k} = {v}: must be a finite number ≥ 0"));
@@ -325,6 +358,11 @@ impl CmlParams {
         }
         if let Some(f) = &self.fov {
             check_fov(f)?;
+        }
+        if let Some(v) = self.new_track_exclusion {
+            if !(v > 0.0 && v < 1.0) {
+                return Err(format!("new_track_exclusion = {v}: must be in (0, 1)"));
+            }
         }
         self.health.validate()
     }
@@ -390,6 +428,9 @@ pub struct TrackerConfig {
     pub max_hypotheses: Option<usize>,
     /// Use blob size and φ1 in gating and likelihoods.
     pub use_features: Option<bool>,
+    /// χ² probability (0, 1) of the region around a confirmed target in which a return
+    /// never starts a new track; `0` turns it off.
+    pub new_track_exclusion: Option<f64>,
 }
 
 impl TrackerConfig {
@@ -466,6 +507,17 @@ impl TrackerConfig {
         if let Some(v) = self.use_features {
             p.use_features = v;
         }
+        if let Some(v) = self.new_track_exclusion {
+            if v == 0.0 {
+                p.new_track_exclusion = None;
+            } else if v > 0.0 && v < 1.0 {
+                p.new_track_exclusion = Some(v);
+            } else {
+                return Err(format!(
+                    "new_track_exclusion = {v}: must be in (0, 1), or 0 for off"
+                ));
+            }
+        }
         Ok(())
     }
 }
@@ -486,6 +538,8 @@ pub struct SensorConfig {
     /// blob's spatial covariance added to their `R`.
     pub keep_truncated: Option<bool>,
     pub truncated_noise: Option<f64>,
+    /// Factor on every blob's spatial covariance added to its `R` (extended targets).
+    pub extent_noise: Option<f64>,
 }
 
 impl SensorConfig {
@@ -527,6 +581,9 @@ impl SensorConfig {
         }
         if let Some(v) = self.truncated_noise {
             p.truncated_noise = nonneg(v, "truncated_noise")?;
+        }
+        if let Some(v) = self.extent_noise {
+            p.extent_noise = nonneg(v, "extent_noise")?;
         }
         Ok(())
     }
@@ -802,6 +859,10 @@ impl Backend {
         let assoc: Box<dyn Associator> = match p.associator {
             AssociatorKind::Mht => {
                 let m = Mht::new(map, tp).map_err(|e| CmlError::Param(e.to_string()))?;
+                let m = match p.new_track_exclusion {
+                    Some(e) => m.with_new_track_exclusion(e).with_duplicate_merge(e),
+                    None => m,
+                };
                 Box::new(match p.jcbb {
                     Some(n) => m.with_jcbb(n),
                     None => m,
@@ -809,6 +870,10 @@ impl Backend {
             }
             AssociatorKind::Gnn => {
                 let g = Gnn::new(map, tp).map_err(|e| CmlError::Param(e.to_string()))?;
+                let g = match p.new_track_exclusion {
+                    Some(e) => g.with_new_track_exclusion(e),
+                    None => g,
+                };
                 Box::new(match p.jcbb {
                     Some(n) => g.with_jcbb(n),
                     None => g,
@@ -1327,6 +1392,14 @@ pub fn run_sequence<E: std::fmt::Display>(
                     }
                 }
                 obs.push(Observation::xy(x, y).with_R(R));
+            } else if params.extent_noise > 0.0 {
+                let mut R = params.map.noise.R(x, y);
+                for (r, row) in b.cov_m.iter().enumerate() {
+                    for (c, v) in row.iter().enumerate() {
+                        R[(r, c)] += params.extent_noise * v;
+                    }
+                }
+                obs.push(observation(x, y, b.area_m2, b.phi1, params.use_features).with_R(R));
             } else {
                 obs.push(observation(x, y, b.area_m2, b.phi1, params.use_features));
             }

@@ -134,6 +134,9 @@ pub(crate) struct Engine {
     /// χ² quantile (2 dof) inside which an observation of a confirmed target cannot start
     /// a new track (`None`: off). See [`Mht::with_new_track_exclusion`].
     new_exclusion_gamma: Option<f64>,
+    /// χ² quantile (2 dof) inside which a track being confirmed is taken for a duplicate of
+    /// a confirmed target and merged into it (`None`: off). See [`Mht::with_duplicate_merge`].
+    merge_gamma: Option<f64>,
 }
 
 /// Reid's MHT (see the module docs).
@@ -169,6 +172,15 @@ impl Mht {
     /// outside a landmark's gate is a heavy-tailed return of it, not a second landmark).
     pub fn with_new_track_exclusion(mut self, probability: f64) -> Self {
         self.engine.set_new_track_exclusion(Some(probability));
+        self
+    }
+
+    /// A tentative track whose confirming detection lies inside the χ² quantile of
+    /// `probability` (position, 2 dof) of a confirmed target is a second track on that
+    /// target (two tracks born before either was confirmed): it is merged into the target
+    /// (its detections become that target's returns) instead of becoming a duplicate.
+    pub fn with_duplicate_merge(mut self, probability: f64) -> Self {
+        self.engine.set_duplicate_merge(Some(probability));
         self
     }
 }
@@ -284,11 +296,18 @@ impl Engine {
             applied_rej: Vec::new(),
             jcbb_nodes: None,
             new_exclusion_gamma: None,
+            merge_gamma: None,
         })
     }
 
     pub(crate) fn set_jcbb(&mut self, max_nodes: Option<usize>) {
         self.jcbb_nodes = max_nodes.map(|n| n.max(1));
+    }
+
+    pub(crate) fn set_duplicate_merge(&mut self, probability: Option<f64>) {
+        self.merge_gamma = probability
+            .filter(|p| *p > 0.0 && *p < 1.0)
+            .map(|p| Gate::new(p).gamma(2));
     }
 
     pub(crate) fn set_new_track_exclusion(&mut self, probability: Option<f64>) {
@@ -1031,7 +1050,26 @@ impl Engine {
                 }
             }
             for (key, j) in to_confirm {
-                let id = post.augment(&wf.frame.observations[j])?;
+                let z = wf.frame.observations[j];
+                let dup = self.merge_gamma.and_then(|g| {
+                    let zp = Observation {
+                        size: None,
+                        phi1: None,
+                        ..z
+                    };
+                    post.ids()
+                        .iter()
+                        .filter_map(|&id| {
+                            let d2 = post.innovation(id, &zp).ok()?.d2()?;
+                            (d2 < g).then_some((d2, id))
+                        })
+                        .min_by(|a, b| a.0.total_cmp(&b.0))
+                        .map(|(_, id)| id)
+                });
+                let id = match dup {
+                    Some(id) => id,
+                    None => post.augment(&z)?,
+                };
                 self.key_to_target.insert(key, id);
                 self.miss_counts.insert(id, 0);
                 confirmed.push((key, id));

@@ -393,6 +393,12 @@ fn tracker_config_from_sequence_toml_and_config_file_with_validation() {
         ("[tracker]\nbogus = 1\n", "bogus"),
         ("[sensor]\nspan_deg = 400.0\n", "span_deg"),
         ("[health]\nnis_prob = 0.0\n", "nis_prob"),
+        ("[health]\nmax_drift_fraction = nan\n", "max_drift_fraction"),
+        (
+            "[tracker]\nnew_track_exclusion = 1.5\n",
+            "new_track_exclusion",
+        ),
+        ("[sensor]\nextent_noise = -1.0\n", "extent_noise"),
     ] {
         std::fs::write(&c, text).unwrap();
         let o = run(&["--config", c.to_str().unwrap()], "o4");

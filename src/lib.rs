@@ -41,6 +41,7 @@ pub mod frontend;
 pub mod gpu;
 pub mod image;
 pub mod matrix;
+pub mod mcap;
 pub mod output;
 pub mod pipeline;
 pub mod slam;

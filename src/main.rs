@@ -38,6 +38,9 @@ enum Command {
     /// Stereo: SAD disparity (optionally rectified from a calibration) and evaluation.
     #[command(subcommand)]
     Stereo(cli::stereo::StereoCmd),
+    /// Robot logs (MCAP, ROS 2 bags): list what vigil can read.
+    #[command(subcommand)]
+    Mcap(cli::mcap::McapCmd),
     /// VISTA stereo obstacle detection: the whole pipeline over a stereo sequence.
     #[command(subcommand)]
     Vista(cli::vista::VistaCmd),
@@ -55,6 +58,7 @@ fn main() {
         Command::Cml(c) => cli::cml::run(c),
         Command::Stereo(c) => cli::stereo::run(c),
         Command::Vista(c) => cli::vista::run(c),
+        Command::Mcap(c) => cli::mcap::run(c),
     };
     if let Err(e) = r {
         eprintln!("vigil: error: {}", error_line(&e));

@@ -110,6 +110,9 @@ pub struct CmlRunArgs {
     /// Write the run summary as JSON.
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// Robot log input / Foxglove output (README: MCAP).
+    #[command(flatten)]
+    pub mcap_in: super::mcap::CmlMcapArgs,
 }
 
 pub fn run(cmd: CmlCmd) -> anyhow::Result<()> {
@@ -239,6 +242,19 @@ fn plan_outputs(a: &CmlRunArgs) -> anyhow::Result<()> {
     if let Some(d) = &a.sequence {
         plan.input_dir(d, "the sequence folder");
     }
+    let m = &a.mcap_in;
+    for (p, what) in [
+        (&m.mcap, "--mcap"),
+        (&m.sonar_sidecar, "--sonar-sidecar"),
+        (&m.settings, "--settings"),
+    ] {
+        if let Some(p) = p {
+            plan.input_file(p, what);
+        }
+    }
+    if let Some(p) = &m.mcap_out {
+        plan.file(p, "--mcap-out")?;
+    }
     for (p, what) in [
         (&a.observations, "--observations"),
         (&a.odometry, "--odometry"),
@@ -275,17 +291,35 @@ fn cml_run(a: CmlRunArgs) -> anyhow::Result<()> {
         (Some(_), Some(_)) => {
             anyhow::bail!("give either a sequence folder or --observations, not both")
         }
-        (None, None) => anyhow::bail!("give a sequence folder or --observations FILE"),
+        (None, None) if a.mcap_in.mcap.is_some() => {}
+        (None, None) => {
+            anyhow::bail!("give a sequence folder, --observations FILE or --mcap FILE")
+        }
         _ => {}
     }
+    let log = match a.mcap_in.source(a.truth.clone()) {
+        Some(src) => Some(vigil::mcap::sonar::open(&src)?),
+        None => None,
+    };
     plan_outputs(&a)?;
     let (r, p, backend) = match (&a.sequence, &a.observations) {
-        (Some(_), Some(_)) | (None, None) => unreachable!("checked above"),
-        (Some(dir), None) => {
+        (Some(_), Some(_)) => unreachable!("checked above"),
+        (Some(_), None) | (None, None) => {
             anyhow::ensure!(a.odometry.is_none(), "--odometry needs --observations");
-            let seq = Sequence::open(dir)?;
-            let (settings, cfg) = load_sequence_config(dir)?;
-            let sp = dir.join(vigil::sonar::sim::SEQUENCE_SETTINGS);
+            let (seq, settings, cfg, sp) = match (&log, &a.sequence) {
+                (Some(l), _) => (
+                    l.sequence.clone(),
+                    l.settings.clone(),
+                    l.config.clone(),
+                    l.settings_path.clone().unwrap_or_default(),
+                ),
+                (None, Some(dir)) => {
+                    let (settings, cfg) = load_sequence_config(dir)?;
+                    let sp = dir.join(vigil::sonar::sim::SEQUENCE_SETTINGS);
+                    (Sequence::open(dir)?, settings, cfg, sp)
+                }
+                (None, None) => unreachable!("checked above"),
+            };
             let p = params_from(
                 &a,
                 settings.as_ref().map(|s| (s, sp.as_path())),
@@ -356,7 +390,17 @@ fn cml_run(a: CmlRunArgs) -> anyhow::Result<()> {
         }
     };
     let files = write_outputs(&r, &a.out, &p)?;
-    let summary = summary(&r, backend, &a.out, files.len());
+    let mut summary = summary(&r, backend, &a.out, files.len());
+    if let Some(l) = &log {
+        summary.push("mcap", l.sequence.dir.display().to_string());
+        summary.push("sidecar", l.sidecar_from.display().to_string());
+        summary.push("undecodable_images", l.undecodable_images);
+        if let Some(path) = &a.mcap_in.mcap_out {
+            let c = super::mcap::write_cml(path, l, &r)?;
+            summary.push("mcap_out", path.display().to_string());
+            summary.push("mcap_out_messages", c);
+        }
+    }
     for s in &r.skipped {
         eprintln!(
             "vigil: skipped frame {} ({}): {}",

@@ -13,6 +13,7 @@ pub mod cml;
 pub mod demo;
 pub mod info;
 pub mod matrix;
+pub mod mcap;
 pub mod segment;
 pub mod sim;
 pub mod sonar;

@@ -5,8 +5,8 @@
 use super::Summary;
 use std::path::{Path, PathBuf};
 use vigil::pipeline::vista::{
-    disparities_for, run_opened, run_sequence, RunOptions, RunResult, VistaParams,
-    DEFAULT_MIN_RANGE,
+    disparities_for, run_opened, run_opened_with as run_with, run_sequence, RunOptions,
+    RunResult, VistaParams, DEFAULT_MIN_RANGE,
 };
 use vigil::vista::sim::sequence::{write_flight, OpenOptions, Sequence};
 use vigil::vista::sim::{Flight, FlightParams, ObstacleKind};
@@ -19,8 +19,9 @@ pub enum VistaCmd {
 
 #[derive(clap::Args, Debug)]
 pub struct VistaRunArgs {
-    /// Sequence folder: calib.toml, left/, right/, poses.csv [, truth.json].
-    pub sequence: PathBuf,
+    /// Sequence folder: calib.toml, left/, right/, poses.csv [, truth.json]. Omit with --mcap.
+    #[arg(required_unless_present = "mcap")]
+    pub sequence: Option<PathBuf>,
     /// Output folder (created).
     #[arg(long)]
     pub out: PathBuf,
@@ -63,6 +64,9 @@ pub struct VistaRunArgs {
     /// Write the run summary as JSON.
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// Robot log input / Foxglove output (README: MCAP).
+    #[command(flatten)]
+    pub mcap: super::mcap::VistaMcapArgs,
 }
 
 pub fn run(cmd: VistaCmd) -> anyhow::Result<()> {
@@ -168,13 +172,21 @@ fn summarise(mut s: Summary, r: &RunResult) -> Summary {
 }
 
 fn vista_run(a: VistaRunArgs) -> anyhow::Result<()> {
-    let seq = Sequence::open_with(
-        &a.sequence,
-        &OpenOptions {
-            calib: a.calib.clone(),
-            truth: a.truth.clone(),
-        },
-    )?;
+    let log = match a.mcap.source(a.calib.clone(), a.truth.clone()) {
+        Some(src) => Some(vigil::mcap::vista::open(&src)?),
+        None => None,
+    };
+    let seq = match (&log, &a.sequence) {
+        (Some(l), _) => l.sequence.clone(),
+        (None, Some(dir)) => Sequence::open_with(
+            dir,
+            &OpenOptions {
+                calib: a.calib.clone(),
+                truth: a.truth.clone(),
+            },
+        )?,
+        (None, None) => anyhow::bail!("give a sequence folder or --mcap FILE"),
+    };
     let (params, d_from) = params_with(
         &seq,
         a.k,
@@ -194,7 +206,10 @@ fn vista_run(a: VistaRunArgs) -> anyhow::Result<()> {
     // Every output path, checked before any frame is processed: `--out` equal to or inside
     // the sequence folder, or `--json` naming `obstacles.csv`, a panel or an input, is refused.
     let mut plan = vigil::output::OutputPlan::new();
-    plan.input_dir(&a.sequence, "the sequence folder");
+    match &a.sequence {
+        Some(d) => plan.input_dir(d, "the sequence folder"),
+        None => plan.input_file(&seq.dir, "--mcap"),
+    };
     plan.input_file(&seq.calib_path, "the calibration");
     if let Some(t) = &a.truth {
         plan.input_file(t, "--truth");
@@ -213,14 +228,37 @@ fn vista_run(a: VistaRunArgs) -> anyhow::Result<()> {
     if let Some(j) = &a.json {
         plan.file(j, "--json")?;
     }
+    if let Some(m) = &a.mcap.mcap_out {
+        plan.file(m, "--mcap-out")?;
+    }
     plan.create_dirs()?;
     let exec = super::open_exec()?;
     let pb = std::cell::RefCell::new(None::<indicatif::ProgressBar>);
-    let r = run_opened(&exec, &seq, &a.out, &params, &opts, |k, n| {
+    let progress = |k: usize, n: usize| {
         let mut b = pb.borrow_mut();
         let bar = b.get_or_insert_with(|| super::progress(n as u64, "frames"));
         bar.set_position(k as u64 + 1);
-    })?;
+    };
+    let mut fox_counts = None;
+    let r = match (&a.mcap.mcap_out, &log) {
+        (Some(path), Some(log)) => {
+            let mut out = super::mcap::FoxOut::create(path)?;
+            let mut w = out.writer()?;
+            let werr = |e: ::mcap::McapError| vigil::pipeline::vista::VistaError::Io {
+                path: path.clone(),
+                reason: format!("cannot write MCAP: {e}"),
+            };
+            let r = run_with(&exec, &seq, &a.out, &params, &opts, progress, |k, fo| {
+                super::mcap::vista_frame(&mut w, log, k, fo).map_err(werr)
+            })?;
+            super::mcap::vista_trajectory(&mut w, log, r.frames).map_err(werr)?;
+            fox_counts = Some(w.finish().map_err(werr)?);
+            out.commit()?;
+            r
+        }
+        (Some(_), None) => anyhow::bail!("--mcap-out needs --mcap (a robot log input)"),
+        _ => run_opened(&exec, &seq, &a.out, &params, &opts, progress)?,
+    };
     if let Some(b) = pb.borrow().as_ref() {
         b.finish_and_clear();
     }
@@ -228,6 +266,14 @@ fn vista_run(a: VistaRunArgs) -> anyhow::Result<()> {
     s.push("disparities_from", d_from);
     s.push("calib", seq.calib_path.display().to_string());
     s.push("poses", format!("{:?}", seq.pose_convention));
+    if let Some(l) = &log {
+        super::mcap::vista_summary(&mut s, l);
+        super::mcap::vista_warn(l, a.mcap.stamp_tolerance);
+    }
+    if let (Some(p), Some(c)) = (&a.mcap.mcap_out, &fox_counts) {
+        s.push("mcap_out", p.display().to_string());
+        s.push("mcap_out_messages", c);
+    }
     s.push(
         "skipped_reasons",
         r.skipped

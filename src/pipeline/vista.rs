@@ -848,7 +848,22 @@ pub fn run_opened(
     out: &Path,
     params: &VistaParams,
     opts: &RunOptions,
+    progress: impl FnMut(usize, usize),
+) -> Result<RunResult, VistaError> {
+    run_opened_with(exec, seq, out, params, opts, progress, |_, _| Ok(()))
+}
+
+/// [`run_opened`], also handing each processed frame's output to `on_frame` (frame index,
+/// output), e.g. to write it into a robot log ([`crate::mcap::foxglove`]); an error from it
+/// stops the run.
+pub fn run_opened_with(
+    exec: &Exec,
+    seq: &Sequence,
+    out: &Path,
+    params: &VistaParams,
+    opts: &RunOptions,
     mut progress: impl FnMut(usize, usize),
+    mut on_frame: impl FnMut(usize, &FrameOutput) -> Result<(), VistaError>,
 ) -> Result<RunResult, VistaError> {
     std::fs::create_dir_all(out).map_err(|e| io(out, format!("cannot create: {e}")))?;
     let geo = geometry(seq);
@@ -894,6 +909,7 @@ pub fn run_opened(
             }
         };
         let fo = pipe.process(&l, &r, &geo, &pose, t, params, &mut tracker)?;
+        on_frame(k, &fo)?;
         csv.push_str(&obstacle_csv_rows(k, &fo.obstacles));
         let tm = fo.timing;
         frames_csv.push_str(&format!(

@@ -1022,6 +1022,10 @@ pub struct Sequence {
     /// Sidecar paths and their parsed metadata, in time order.
     pub frames: Vec<(PathBuf, FrameMeta)>,
     pub truth: Option<Truth>,
+    /// Images held in memory (robot logs: [`crate::mcap`]), one per frame: when set,
+    /// [`Sequence::frame`] takes the image from here (the frame's path then only names it);
+    /// `Err` says why that image could not be decoded.
+    pub memory: Option<std::sync::Arc<Vec<Result<Gray8, String>>>>,
 }
 
 impl Sequence {
@@ -1065,6 +1069,7 @@ impl Sequence {
             dir: dir.into(),
             frames,
             truth,
+            memory: None,
         })
     }
 
@@ -1078,6 +1083,31 @@ impl Sequence {
 
     /// Loads frame `i` (image included).
     pub fn frame(&self, i: usize) -> Result<Frame, SonarError> {
+        if let Some(m) = &self.memory {
+            let (path, meta) = &self.frames[i];
+            let image = match m.get(i) {
+                Some(Ok(g)) => g.clone(),
+                Some(Err(why)) => {
+                    return Err(SonarError::Image(ImageError::Decode {
+                        path: path.clone(),
+                        reason: why.clone(),
+                    }))
+                }
+                None => {
+                    return Err(SonarError::Image(ImageError::Decode {
+                        path: path.clone(),
+                        reason: format!("frame {i}: no image"),
+                    }))
+                }
+            };
+            Frame::check_size(meta, &image, path, path)?;
+            return Ok(Frame {
+                meta: meta.clone(),
+                image,
+                path: path.clone(),
+                image_path: path.clone(),
+            });
+        }
         Frame::load(&self.frames[i].0)
     }
 

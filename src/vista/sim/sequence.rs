@@ -95,7 +95,14 @@ pub fn read_calib(path: &Path) -> Result<(Calibration, SimCalib, Option<Rectific
         path: path.to_path_buf(),
         reason: e.to_string(),
     })?;
-    if is_rectified(&c) {
+    let (g, r) = rectified_geometry(&c);
+    Ok((c, g, r))
+}
+
+/// The rectified geometry of a calibration ([`read_calib`] without the file): for a
+/// rectified pair the left camera itself, otherwise the Bouguet rectification.
+pub fn rectified_geometry(c: &Calibration) -> (SimCalib, Option<Rectification>) {
+    if is_rectified(c) {
         let g = SimCalib {
             width: c.width,
             height: c.height,
@@ -104,7 +111,7 @@ pub fn read_calib(path: &Path) -> Result<(Calibration, SimCalib, Option<Rectific
             cy: c.left.cy,
             baseline: -c.T[0],
         };
-        Ok((c, g, None))
+        (g, None)
     } else {
         let r = c.rectify();
         let g = SimCalib {
@@ -115,7 +122,7 @@ pub fn read_calib(path: &Path) -> Result<(Calibration, SimCalib, Option<Rectific
             cy: r.cy,
             baseline: r.baseline,
         };
-        Ok((c, g, Some(r)))
+        (g, Some(r))
     }
 }
 
@@ -882,7 +889,14 @@ pub struct Sequence {
     /// The obstacles to score against, per frame, and the file they came from.
     pub ground_truth: Option<Vec<Vec<TruthObstacle>>>,
     pub truth_path: Option<PathBuf>,
+    /// Image pairs held in memory (robot logs: [`crate::mcap`]): when set, [`Sequence::pair`]
+    /// takes frame `k` from here instead of reading `images` (which then only name the
+    /// frames); `Err` says why that pair could not be decoded.
+    pub memory: Option<MemoryPairs>,
 }
+
+/// In-memory image pairs of a [`Sequence`], one per frame.
+pub type MemoryPairs = std::sync::Arc<Vec<Result<(Gray8, Gray8), String>>>;
 
 impl Sequence {
     /// Opens `dir`: calibration and poses are required, ground truth optional.
@@ -939,6 +953,7 @@ impl Sequence {
             truth,
             ground_truth,
             truth_path,
+            memory: None,
         })
     }
 
@@ -952,6 +967,9 @@ impl Sequence {
 
     /// Loads the stereo pair of frame `k`, checking its size against the calibration.
     pub fn pair(&self, k: usize) -> Result<(Gray8, Gray8), SimError> {
+        if let Some(m) = &self.memory {
+            return self.memory_pair(m, k);
+        }
         let Some((lp, rp)) = self.images.get(k).cloned().flatten() else {
             return Err(io(
                 &self.dir,
@@ -960,6 +978,33 @@ impl Sequence {
         };
         let l = Gray8::load(&lp)?;
         let r = Gray8::load(&rp)?;
+        for (img, p) in [(&l, &lp), (&r, &rp)] {
+            if img.width != self.calib.width || img.height != self.calib.height {
+                return Err(SimError::Parse {
+                    path: p.clone(),
+                    field: "size".into(),
+                    reason: format!(
+                        "{}x{}, calibration says {}x{}",
+                        img.width, img.height, self.calib.width, self.calib.height
+                    ),
+                });
+            }
+        }
+        Ok((l, r))
+    }
+}
+
+impl Sequence {
+    /// [`Sequence::pair`] for in-memory pairs: the same size check, the errors naming the
+    /// frame's entry in `images`.
+    fn memory_pair(&self, m: &MemoryPairs, k: usize) -> Result<(Gray8, Gray8), SimError> {
+        let names = self.images.get(k).cloned().flatten();
+        let (l, r) = match m.get(k) {
+            Some(Ok(p)) => p.clone(),
+            Some(Err(why)) => return Err(io(&self.dir, format!("frame {k}: {why}"))),
+            None => return Err(io(&self.dir, format!("frame {k}: no image pair"))),
+        };
+        let (lp, rp) = names.unwrap_or_else(|| (self.dir.clone(), self.dir.clone()));
         for (img, p) in [(&l, &lp), (&r, &rp)] {
             if img.width != self.calib.width || img.height != self.calib.height {
                 return Err(SimError::Parse {

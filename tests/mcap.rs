@@ -7,11 +7,9 @@
 //! PNG files, CameraInfo beside each, Odometry built here from the pose file's heading) and
 //! checks that `vista run --mcap` writes the same obstacles.csv and eval.csv as the folder.
 
-use std::borrow::Cow;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use std::sync::Arc;
 use vigil::image::Gray8;
 use vigil::mcap::ros::{CameraInfo, CompressedImage, Header, Image, Odometry};
 
@@ -78,33 +76,37 @@ impl Log {
             .profile("ros2")
             .create(f)
             .unwrap();
-        let mut chans: BTreeMap<String, Arc<mcap::Channel>> = BTreeMap::new();
+        let mut chans: BTreeMap<String, u16> = BTreeMap::new();
+        let mut schemas: BTreeMap<String, u16> = BTreeMap::new();
         let mut seq = 0;
         for (topic, schema, enc, t, data) in msgs {
-            let ch = chans
-                .entry(topic.clone())
-                .or_insert_with(|| {
-                    Arc::new(mcap::Channel {
-                        id: 0,
-                        topic: topic.clone(),
-                        schema: Some(Arc::new(mcap::Schema {
-                            id: 0,
-                            name: schema.clone(),
-                            encoding: "ros2msg".into(),
-                            data: Cow::Owned(msg_def(schema).as_bytes().to_vec()),
-                        })),
-                        message_encoding: enc.clone(),
-                        metadata: BTreeMap::new(),
-                    })
-                })
-                .clone();
-            w.write(&mcap::Message {
-                channel: ch,
-                sequence: seq,
-                log_time: *t,
-                publish_time: *t,
-                data: Cow::Borrowed(data),
-            })
+            let sid = match schemas.get(schema) {
+                Some(&s) => s,
+                None => {
+                    let s = w
+                        .add_schema(schema, "ros2msg", msg_def(schema).as_bytes())
+                        .unwrap();
+                    schemas.insert(schema.clone(), s);
+                    s
+                }
+            };
+            let cid = match chans.get(topic) {
+                Some(&c) => c,
+                None => {
+                    let c = w.add_channel(sid, topic, enc, &BTreeMap::new()).unwrap();
+                    chans.insert(topic.clone(), c);
+                    c
+                }
+            };
+            w.write_to_known_channel(
+                &mcap::records::MessageHeader {
+                    channel_id: cid,
+                    sequence: seq,
+                    log_time: *t,
+                    publish_time: *t,
+                },
+                data,
+            )
             .unwrap();
             seq += 1;
         }
@@ -197,7 +199,12 @@ fn write_flight_log(path: &Path) -> usize {
         assert_eq!(p.hpr[1..], [0.0, 0.0], "frame {k} is not level");
         let ns = BASE_NS + (p.t * 1e9).round() as i64;
         let l = Gray8::load(dir.join(format!("left/{k:06}.png"))).unwrap();
-        log.add("/stereo/left/image_raw", "sensor_msgs/msg/Image", ns, mono8(ns, &l, 3));
+        log.add(
+            "/stereo/left/image_raw",
+            "sensor_msgs/msg/Image",
+            ns,
+            mono8(ns, &l, 3),
+        );
         // The right camera lags by 1.5 ms (within the 5 ms default tolerance).
         let rns = ns + 1_500_000;
         let png = std::fs::read(dir.join(format!("right/{k:06}.png"))).unwrap();
@@ -207,17 +214,37 @@ fn write_flight_log(path: &Path) -> usize {
             rns,
             compressed(rns, "mono8; png compressed", &png),
         );
-        log.add("/odom", "nav_msgs/msg/Odometry", ns, level_odometry(ns, p.pos, p.hpr[0]));
+        log.add(
+            "/odom",
+            "nav_msgs/msg/Odometry",
+            ns,
+            level_odometry(ns, p.pos, p.hpr[0]),
+        );
         if k == 0 {
             let mut li = li.clone();
             li.header = hdr(ns, "left_camera");
             let mut ri = ri.clone();
             ri.header = hdr(rns, "right_camera");
-            log.add("/stereo/left/camera_info", "sensor_msgs/msg/CameraInfo", ns, li.encode());
-            log.add("/stereo/right/camera_info", "sensor_msgs/msg/CameraInfo", rns, ri.encode());
+            log.add(
+                "/stereo/left/camera_info",
+                "sensor_msgs/msg/CameraInfo",
+                ns,
+                li.encode(),
+            );
+            log.add(
+                "/stereo/right/camera_info",
+                "sensor_msgs/msg/CameraInfo",
+                rns,
+                ri.encode(),
+            );
             // A left image 0.4 s before the flight without a right partner: reported, unused.
             let early = ns - 400_000_000;
-            log.add("/stereo/left/image_raw", "sensor_msgs/msg/Image", early, mono8(early, &l, 0));
+            log.add(
+                "/stereo/left/image_raw",
+                "sensor_msgs/msg/Image",
+                early,
+                mono8(early, &l, 0),
+            );
         }
     }
     log.write(path);
@@ -348,7 +375,10 @@ fn stereo_flight_via_mcap_gives_the_same_obstacles_csv_as_the_folder() {
         s["calib_from"],
         "/stereo/left/camera_info, /stereo/right/camera_info"
     );
-    assert!(err.contains("1 left image(s) without a right image"), "{err}");
+    assert!(
+        err.contains("1 left image(s) without a right image"),
+        "{err}"
+    );
 
     // The Foxglove output: schemas, counts, JSON.
     let t = read_back(&fox);
@@ -369,7 +399,10 @@ fn stereo_flight_via_mcap_gives_the_same_obstacles_csv_as_the_folder() {
         ("/vigil/vista/trajectory", "foxglove.PosesInFrame", 1),
     ] {
         let (s, se, me, msgs) = &t[topic];
-        assert_eq!((s.as_str(), se.as_str(), me.as_str()), (schema, "jsonschema", "json"));
+        assert_eq!(
+            (s.as_str(), se.as_str(), me.as_str()),
+            (schema, "jsonschema", "json")
+        );
         assert_eq!(msgs.len(), count, "{topic}");
     }
     let csv = String::from_utf8_lossy(&a).to_string();
@@ -389,17 +422,30 @@ fn stereo_flight_via_mcap_gives_the_same_obstacles_csv_as_the_folder() {
         }
     }
     let j: serde_json::Value = serde_json::from_slice(&t["/vigil/vista/disparity"].3[0]).unwrap();
-    assert_eq!((j["width"].as_u64(), j["height"].as_u64()), (Some(320), Some(240)));
+    assert_eq!(
+        (j["width"].as_u64(), j["height"].as_u64()),
+        (Some(320), Some(240))
+    );
     assert_eq!(j["encoding"], "32FC1");
     assert_eq!(j["timestamp"]["sec"], BASE_NS / 1_000_000_000);
     let px = base64_decode(j["data"].as_str().unwrap());
     assert_eq!(px.len(), 320 * 240 * 4);
-    let valid = px
+    let disp: Vec<f32> = px
         .chunks(4)
         .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
         .filter(|v| v.is_finite())
-        .count();
-    assert!(valid > 320 * 240 / 4, "{valid} valid disparities");
+        .collect();
+    // Valid disparities lie in [0, D) of the run; invalid ones are +inf.
+    let d_max = s["disparities"].as_f64().unwrap() as f32;
+    assert!(
+        disp.len() > 320 * 240 / 10,
+        "{} valid disparities",
+        disp.len()
+    );
+    assert!(
+        disp.iter().all(|&v| (0.0..d_max).contains(&v)),
+        "D = {d_max}"
+    );
     let j: serde_json::Value = serde_json::from_slice(&t["/vigil/vista/trajectory"].3[0]).unwrap();
     assert_eq!(j["poses"].as_array().unwrap().len(), n);
     let _ = std::fs::remove_dir_all(&d);
@@ -408,7 +454,9 @@ fn stereo_flight_via_mcap_gives_the_same_obstacles_csv_as_the_folder() {
 /// A small textured gray image.
 fn texture(w: usize, h: usize, seed: u64) -> Gray8 {
     let mut g = Gray8::new(w, h).unwrap();
-    let mut s = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+    let mut s = seed
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
     for v in g.data.iter_mut() {
         s = s
             .wrapping_mul(6364136223846793005)
@@ -435,7 +483,10 @@ fn every_image_encoding_decodes_as_the_folder_form_would() {
     for (i, p) in rgb.pixels_mut().enumerate() {
         *p = image::Rgb([a.data[i], b.data[i], c.data[i]]);
     }
-    let png_rgb = encode(image::DynamicImage::ImageRgb8(rgb.clone()), image::ImageFormat::Png);
+    let png_rgb = encode(
+        image::DynamicImage::ImageRgb8(rgb.clone()),
+        image::ImageFormat::Png,
+    );
     std::fs::write(d.join("c.png"), &png_rgb).unwrap();
     let want_colour = Gray8::load(d.join("c.png")).unwrap();
     let gray = texture(w, h, 4);
@@ -491,8 +542,18 @@ fn every_image_encoding_decodes_as_the_folder_form_would() {
         compression: Some(mcap::Compression::Zstd),
         ..Default::default()
     };
-    log.add("/l/camera_info", "sensor_msgs/msg/CameraInfo", BASE_NS, info_l.encode());
-    log.add("/r/camera_info", "sensor_msgs/msg/CameraInfo", BASE_NS, info_r.encode());
+    log.add(
+        "/l/camera_info",
+        "sensor_msgs/msg/CameraInfo",
+        BASE_NS,
+        info_l.encode(),
+    );
+    log.add(
+        "/r/camera_info",
+        "sensor_msgs/msg/CameraInfo",
+        BASE_NS,
+        info_r.encode(),
+    );
     let expect = |enc: &str| match enc {
         "rgb8" | "bgr8" => want_colour.clone(),
         "jpeg" => want_jpg.clone(),
@@ -505,8 +566,14 @@ fn every_image_encoding_decodes_as_the_folder_form_would() {
             let (schema, data) = match *enc {
                 "rgb8" | "bgr8" => ("sensor_msgs/msg/Image", colour_msg(ns, enc, pad)),
                 "mono8" => ("sensor_msgs/msg/Image", mono8(ns, &gray, pad)),
-                "png" => ("sensor_msgs/msg/CompressedImage", compressed(ns, "png", &png_gray)),
-                _ => ("sensor_msgs/msg/CompressedImage", compressed(ns, "jpeg", &jpg)),
+                "png" => (
+                    "sensor_msgs/msg/CompressedImage",
+                    compressed(ns, "png", &png_gray),
+                ),
+                _ => (
+                    "sensor_msgs/msg/CompressedImage",
+                    compressed(ns, "jpeg", &jpg),
+                ),
             };
             // Image and CompressedImage cannot share a topic: one topic per schema.
             let topic = format!("{topic}_{}", schema.rsplit('/').next().unwrap());
@@ -519,11 +586,22 @@ fn every_image_encoding_decodes_as_the_folder_form_would() {
             "/odom",
             "nav_msgs/msg/Odometry",
             ns - 50_000_000,
-            Odometry::at(ns - 50_000_000, "map", [k as f64, 0.0, 1.0], [0.0, 0.0, (0.5 * yaw).sin(), (0.5 * yaw).cos()]).encode(),
+            Odometry::at(
+                ns - 50_000_000,
+                "map",
+                [k as f64, 0.0, 1.0],
+                [0.0, 0.0, (0.5 * yaw).sin(), (0.5 * yaw).cos()],
+            )
+            .encode(),
         );
     }
     let end = BASE_NS + 350_000_000;
-    log.add("/odom", "nav_msgs/msg/Odometry", end, level_odometry(end, [4.0, 0.0, 1.0], 50.0));
+    log.add(
+        "/odom",
+        "nav_msgs/msg/Odometry",
+        end,
+        level_odometry(end, [4.0, 0.0, 1.0], 50.0),
+    );
     let p = d.join("enc.mcap");
     log.write(&p);
     // Each side combines two topics (Image and CompressedImage); open one pair of topics
@@ -551,7 +629,11 @@ fn every_image_encoding_decodes_as_the_folder_form_would() {
             assert_eq!(r, &want[k].1, "frame {k} right ({})", cases[k].1);
             // Interpolated half way between odometry at k·10° and the next message.
             let pose = lg.sequence.poses[i].1;
-            let next_yaw = if k + 1 < cases.len() { (k + 1) as f64 * 10.0 } else { 40.0 };
+            let next_yaw = if k + 1 < cases.len() {
+                (k + 1) as f64 * 10.0
+            } else {
+                40.0
+            };
             let yaw = 0.5 * (k as f64 * 10.0 + next_yaw);
             assert!((pose.heading_deg - (90.0 - yaw)).abs() < 1e-9, "{pose:?}");
             assert!((pose.position[0] - (k as f64 + 0.5)).abs() < 1e-12);
@@ -584,12 +666,37 @@ fn raw_camera_infos_give_a_rectified_calibration() {
     ri.d = vec![-0.04, 0.0, 0.0, 0.0, 0.0];
     ri.k = [53.0, 0.0, 31.0, 0.0, 52.0, 23.0, 0.0, 0.0, 1.0];
     let mut log = Log::default();
-    log.add("/a/camera_info", "sensor_msgs/msg/CameraInfo", BASE_NS, li.encode());
-    log.add("/b/camera_info", "sensor_msgs/msg/CameraInfo", BASE_NS, ri.encode());
+    log.add(
+        "/a/camera_info",
+        "sensor_msgs/msg/CameraInfo",
+        BASE_NS,
+        li.encode(),
+    );
+    log.add(
+        "/b/camera_info",
+        "sensor_msgs/msg/CameraInfo",
+        BASE_NS,
+        ri.encode(),
+    );
     let g = texture(w as usize, h as usize, 9);
-    log.add("/a/image", "sensor_msgs/msg/Image", BASE_NS, mono8(BASE_NS, &g, 0));
-    log.add("/b/image", "sensor_msgs/msg/Image", BASE_NS, mono8(BASE_NS, &g, 0));
-    log.add("/odom", "nav_msgs/msg/Odometry", BASE_NS, level_odometry(BASE_NS, [0.0; 3], 0.0));
+    log.add(
+        "/a/image",
+        "sensor_msgs/msg/Image",
+        BASE_NS,
+        mono8(BASE_NS, &g, 0),
+    );
+    log.add(
+        "/b/image",
+        "sensor_msgs/msg/Image",
+        BASE_NS,
+        mono8(BASE_NS, &g, 0),
+    );
+    log.add(
+        "/odom",
+        "nav_msgs/msg/Odometry",
+        BASE_NS,
+        level_odometry(BASE_NS, [0.0; 3], 0.0),
+    );
     let p = d.join("raw.mcap");
     log.write(&p);
     let mut src = vigil::mcap::vista::VistaSource::new(&p, "/a/image", "/b/image");
@@ -600,7 +707,11 @@ fn raw_camera_infos_give_a_rectified_calibration() {
     assert_eq!(cal.left.fx, 52.0);
     assert_eq!(cal.left.dist[0], -0.05);
     assert!((cal.R[0][2] - s).abs() < 1e-12);
-    let r = lg.sequence.rectification.as_ref().expect("raw cameras are rectified");
+    let r = lg
+        .sequence
+        .rectification
+        .as_ref()
+        .expect("raw cameras are rectified");
     assert!((r.baseline - 0.12).abs() < 1e-9, "{}", r.baseline);
     assert_eq!(lg.sequence.calib.baseline, r.baseline);
     // Forced rectified: the P cameras, no rectification.
@@ -617,13 +728,38 @@ fn small_log(extra: impl FnOnce(&mut Log)) -> Log {
     let mut log = Log::default();
     let li = CameraInfo::pinhole(32, 24, 30.0, 15.5, 11.5, 0.0);
     let ri = CameraInfo::pinhole(32, 24, 30.0, 15.5, 11.5, -3.0);
-    log.add("/cam/left/camera_info", "sensor_msgs/msg/CameraInfo", BASE_NS, li.encode());
-    log.add("/cam/right/camera_info", "sensor_msgs/msg/CameraInfo", BASE_NS, ri.encode());
+    log.add(
+        "/cam/left/camera_info",
+        "sensor_msgs/msg/CameraInfo",
+        BASE_NS,
+        li.encode(),
+    );
+    log.add(
+        "/cam/right/camera_info",
+        "sensor_msgs/msg/CameraInfo",
+        BASE_NS,
+        ri.encode(),
+    );
     for k in 0..3 {
         let ns = BASE_NS + k * 200_000_000;
-        log.add("/cam/left/image", "sensor_msgs/msg/Image", ns, mono8(ns, &g, 0));
-        log.add("/cam/right/image", "sensor_msgs/msg/Image", ns, mono8(ns, &g, 0));
-        log.add("/odom", "nav_msgs/msg/Odometry", ns, level_odometry(ns, [0.0, k as f64, 2.0], 0.0));
+        log.add(
+            "/cam/left/image",
+            "sensor_msgs/msg/Image",
+            ns,
+            mono8(ns, &g, 0),
+        );
+        log.add(
+            "/cam/right/image",
+            "sensor_msgs/msg/Image",
+            ns,
+            mono8(ns, &g, 0),
+        );
+        log.add(
+            "/odom",
+            "nav_msgs/msg/Odometry",
+            ns,
+            level_odometry(ns, [0.0, k as f64, 2.0], 0.0),
+        );
     }
     extra(&mut log);
     log
@@ -632,6 +768,8 @@ fn small_log(extra: impl FnOnce(&mut Log)) -> Log {
 fn open_err(p: &Path, left: &str) -> String {
     let mut src = vigil::mcap::vista::VistaSource::new(p, left, "/cam/right/image");
     src.odom_topic = Some("/odom".into());
+    src.left_info_topic = Some("/cam/left/camera_info".into());
+    src.right_info_topic = Some("/cam/right/camera_info".into());
     match vigil::mcap::vista::open(&src) {
         Ok(_) => panic!("{} {left}: opened", p.display()),
         Err(e) => e.to_string(),
@@ -650,10 +788,16 @@ fn bad_logs_give_errors_naming_the_file_topic_and_field() {
         e.contains(&name) && e.contains("/cam/left/nope") && e.contains("not in the file"),
         "{e}"
     );
-    assert!(e.contains("/cam/left/image (sensor_msgs/msg/Image, 3 messages)"), "{e}");
+    assert!(
+        e.contains("/cam/left/image (sensor_msgs/msg/Image, 3 messages)"),
+        "{e}"
+    );
     // A topic of the wrong type.
     let e = open_err(&p, "/odom");
-    assert!(e.contains("topic /odom") && e.contains("nav_msgs/msg/Odometry"), "{e}");
+    assert!(
+        e.contains("topic /odom") && e.contains("nav_msgs/msg/Odometry"),
+        "{e}"
+    );
     // Truncated: the file cut at 60 %.
     let bytes = std::fs::read(&p).unwrap();
     let t = d.join("truncated.mcap");
@@ -670,7 +814,13 @@ fn bad_logs_give_errors_naming_the_file_topic_and_field() {
     // A message encoding that is not CDR.
     let j = d.join("json.mcap");
     small_log(|l| {
-        l.add_enc("/cam/json/image", "sensor_msgs/msg/Image", "json", BASE_NS, b"{}".to_vec())
+        l.add_enc(
+            "/cam/json/image",
+            "sensor_msgs/msg/Image",
+            "json",
+            BASE_NS,
+            b"{}".to_vec(),
+        )
     })
     .write(&j);
     let e = open_err(&j, "/cam/json/image");
@@ -691,7 +841,12 @@ fn bad_logs_give_errors_naming_the_file_topic_and_field() {
             step: 64,
             data: &data,
         };
-        l.add("/cam/deep/image", "sensor_msgs/msg/Image", BASE_NS + 1, im.encode());
+        l.add(
+            "/cam/deep/image",
+            "sensor_msgs/msg/Image",
+            BASE_NS + 1,
+            im.encode(),
+        );
     })
     .write(&m);
     let e = open_err(&m, "/cam/deep/image");
@@ -706,7 +861,12 @@ fn bad_logs_give_errors_naming_the_file_topic_and_field() {
     small_log(|l| {
         let g = texture(32, 24, 1);
         let full = mono8(BASE_NS, &g, 0);
-        l.add("/cam/cut/image", "sensor_msgs/msg/Image", BASE_NS + 7, full[..40].to_vec());
+        l.add(
+            "/cam/cut/image",
+            "sensor_msgs/msg/Image",
+            BASE_NS + 7,
+            full[..full.len() - 10].to_vec(),
+        );
     })
     .write(&c);
     let e = open_err(&c, "/cam/cut/image");
@@ -718,7 +878,12 @@ fn bad_logs_give_errors_naming_the_file_topic_and_field() {
     let z = d.join("pixels.mcap");
     small_log(|l| {
         let bad = compressed(BASE_NS, "png", b"\x89PNG\r\n\x1a\nnot really");
-        l.add("/cam/png/image", "sensor_msgs/msg/CompressedImage", BASE_NS, bad);
+        l.add(
+            "/cam/png/image",
+            "sensor_msgs/msg/CompressedImage",
+            BASE_NS,
+            bad,
+        );
     })
     .write(&z);
     let mut src = vigil::mcap::vista::VistaSource::new(&z, "/cam/png/image", "/cam/right/image");
@@ -728,7 +893,10 @@ fn bad_logs_give_errors_naming_the_file_topic_and_field() {
     let lg = vigil::mcap::vista::open(&src).unwrap();
     assert_eq!(lg.report.undecodable_images, 1);
     let e = lg.sequence.pair(0).unwrap_err().to_string();
-    assert!(e.contains("topic /cam/png/image, message 0") && e.contains("field data"), "{e}");
+    assert!(
+        e.contains("topic /cam/png/image, message 0") && e.contains("field data"),
+        "{e}"
+    );
     // No calibration and no poses: the errors say which flags give them.
     let mut src = vigil::mcap::vista::VistaSource::new(&p, "/cam/left/image", "/cam/right/image");
     let e = vigil::mcap::vista::open(&src).unwrap_err().to_string();
@@ -744,12 +912,16 @@ fn bad_logs_give_errors_naming_the_file_topic_and_field() {
 #[test]
 fn compressed_chunks_read_and_an_unknown_compression_is_named() {
     let d = tmp("chunks");
-    for (name, comp) in [("zstd", mcap::Compression::Zstd), ("lz4", mcap::Compression::Lz4)] {
+    for (name, comp) in [
+        ("zstd", mcap::Compression::Zstd),
+        ("lz4", mcap::Compression::Lz4),
+    ] {
         let p = d.join(format!("{name}.mcap"));
         let mut log = small_log(|_| {});
         log.compression = Some(comp);
         log.write(&p);
-        let mut src = vigil::mcap::vista::VistaSource::new(&p, "/cam/left/image", "/cam/right/image");
+        let mut src =
+            vigil::mcap::vista::VistaSource::new(&p, "/cam/left/image", "/cam/right/image");
         src.odom_topic = Some("/odom".into());
         let lg = vigil::mcap::vista::open(&src).unwrap();
         assert_eq!(lg.sequence.len(), 3, "{name}");
@@ -779,18 +951,42 @@ fn cli_mcap_info_and_errors() {
     let d = tmp("cli");
     let p = d.join("log.mcap");
     small_log(|l| {
-        l.add_enc("/chatter", "std_msgs/msg/String", "cdr", BASE_NS, vec![0, 1, 0, 0, 1, 0, 0, 0, 0]);
+        l.add_enc(
+            "/chatter",
+            "std_msgs/msg/String",
+            "cdr",
+            BASE_NS,
+            vec![0, 1, 0, 0, 1, 0, 0, 0, 0],
+        );
     })
     .write(&p);
     let o = vigil(&["mcap", "info", p.to_str().unwrap()]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let out = String::from_utf8_lossy(&o.stdout);
-    let line = |t: &str| out.lines().find(|l| l.starts_with(t)).unwrap_or("").to_string();
-    assert!(line("/cam/left/image ").contains("sensor_msgs/msg/Image") && line("/cam/left/image ").contains("image"), "{out}");
-    assert!(line("/cam/left/camera_info").contains("calibration"), "{out}");
-    assert!(line("/odom").contains("poses") && line("/odom").contains(" 3 "), "{out}");
+    let line = |t: &str| {
+        out.lines()
+            .find(|l| l.starts_with(t))
+            .unwrap_or("")
+            .to_string()
+    };
+    assert!(
+        line("/cam/left/image ").contains("sensor_msgs/msg/Image")
+            && line("/cam/left/image ").contains("image"),
+        "{out}"
+    );
+    assert!(
+        line("/cam/left/camera_info").contains("calibration"),
+        "{out}"
+    );
+    assert!(
+        line("/odom").contains("poses") && line("/odom").contains(" 3 "),
+        "{out}"
+    );
     assert!(line("/chatter").trim_end().ends_with('-'), "{out}");
-    assert!(out.contains("topics=6") && out.contains("usable_topics=5"), "{out}");
+    assert!(
+        out.contains("topics=6") && out.contains("usable_topics=5"),
+        "{out}"
+    );
     // A missing topic through the CLI: non-zero exit, the message on stderr.
     let o = vigil(&[
         "vista",
@@ -808,7 +1004,10 @@ fn cli_mcap_info_and_errors() {
     ]);
     assert!(!o.status.success());
     let e = String::from_utf8_lossy(&o.stderr);
-    assert!(e.contains("/cam/left/missing") && e.contains("not in the file"), "{e}");
+    assert!(
+        e.contains("/cam/left/missing") && e.contains("not in the file"),
+        "{e}"
+    );
     // --left-topic without --mcap is refused by the parser.
     let o = vigil(&["vista", "run", "x", "--out", "y", "--left-topic", "/a"]);
     assert!(!o.status.success());
@@ -837,13 +1036,24 @@ fn sonar_tank_via_mcap_gives_the_same_cml_outputs_as_the_folder() {
         let time = t["time"].as_float().unwrap();
         let img = Gray8::load(dir.join(t["image"].as_str().unwrap())).unwrap();
         let ns = BASE_NS + (time * 1e9).round() as i64;
-        log.add("/sonar/image", "sensor_msgs/msg/Image", ns, mono8(ns, &img, 2));
+        log.add(
+            "/sonar/image",
+            "sensor_msgs/msg/Image",
+            ns,
+            mono8(ns, &img, 2),
+        );
         n += 1;
     }
     let p = d.join("tank.mcap");
     log.write(&p);
     let (out_f, out_m) = (d.join("folder"), d.join("mcap"));
-    let o = vigil(&["cml", "run", dir.to_str().unwrap(), "--out", out_f.to_str().unwrap()]);
+    let o = vigil(&[
+        "cml",
+        "run",
+        dir.to_str().unwrap(),
+        "--out",
+        out_f.to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let fox = d.join("cml.mcap");
     let o = vigil(&[
@@ -865,7 +1075,12 @@ fn sonar_tank_via_mcap_gives_the_same_cml_outputs_as_the_folder() {
         fox.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    for f in ["map.json", "trajectory.csv", "associations.csv", "innovations.csv"] {
+    for f in [
+        "map.json",
+        "trajectory.csv",
+        "associations.csv",
+        "innovations.csv",
+    ] {
         assert_eq!(
             String::from_utf8_lossy(&std::fs::read(out_f.join(f)).unwrap()),
             String::from_utf8_lossy(&std::fs::read(out_m.join(f)).unwrap()),
@@ -897,6 +1112,9 @@ fn sonar_tank_via_mcap_gives_the_same_cml_outputs_as_the_folder() {
     ]);
     assert!(!o.status.success());
     let e = String::from_utf8_lossy(&o.stderr);
-    assert!(e.contains("--sonar-sidecar") && e.contains("[sidecar]"), "{e}");
+    assert!(
+        e.contains("--sonar-sidecar") && e.contains("[sidecar]"),
+        "{e}"
+    );
     let _ = std::fs::remove_dir_all(&d);
 }

@@ -35,8 +35,18 @@ pub fn run(cmd: McapCmd) -> anyhow::Result<()> {
 fn info(a: InfoArgs) -> anyhow::Result<()> {
     let f = McapFile::open(&a.file)?;
     let topics = f.topics()?;
-    let w = topics.iter().map(|t| t.topic.len()).max().unwrap_or(5).max(5);
-    let ws = topics.iter().map(|t| t.schema.len()).max().unwrap_or(4).max(4);
+    let w = topics
+        .iter()
+        .map(|t| t.topic.len())
+        .max()
+        .unwrap_or(5)
+        .max(5);
+    let ws = topics
+        .iter()
+        .map(|t| t.schema.len())
+        .max()
+        .unwrap_or(4)
+        .max(4);
     super::say(format!(
         "{:<w$}  {:<ws$}  {:<8}  {:>8}  vigil",
         "topic", "type", "encoding", "messages"
@@ -125,7 +135,11 @@ fn parse_calib_source(s: &str) -> Result<CalibSource, String> {
 
 impl VistaMcapArgs {
     /// The log source, when `--mcap` is given.
-    pub fn source(&self, calib: Option<PathBuf>, truth: Option<PathBuf>) -> Option<vista::VistaSource> {
+    pub fn source(
+        &self,
+        calib: Option<PathBuf>,
+        truth: Option<PathBuf>,
+    ) -> Option<vista::VistaSource> {
         let m = self.mcap.as_ref()?;
         let mut s = vista::VistaSource::new(
             m,
@@ -200,7 +214,9 @@ impl FoxOut {
     }
 
     /// The writer, borrowing the file until it is finished.
-    pub fn writer(&mut self) -> anyhow::Result<FoxgloveWriter<&mut std::io::BufWriter<std::fs::File>>> {
+    pub fn writer(
+        &mut self,
+    ) -> anyhow::Result<FoxgloveWriter<&mut std::io::BufWriter<std::fs::File>>> {
         let p = self.file.path().to_path_buf();
         FoxgloveWriter::new(self.file.writer())
             .map_err(|e| anyhow::anyhow!("{}: cannot write MCAP: {e}", p.display()))
@@ -311,11 +327,16 @@ impl CmlMcapArgs {
 }
 
 /// Writes the CML results: the vehicle pose per frame, the trajectory and the final map.
-pub fn write_cml(path: &Path, log: &sonar::SonarLog, r: &vigil::pipeline::cml::CmlResult) -> anyhow::Result<std::collections::BTreeMap<String, u32>> {
+pub fn write_cml(
+    path: &Path,
+    log: &sonar::SonarLog,
+    r: &vigil::pipeline::cml::CmlResult,
+) -> anyhow::Result<std::collections::BTreeMap<String, u32>> {
     let mut out = FoxOut::create(path)?;
     let counts = {
         let mut w = out.writer()?;
-        let err = |e: ::mcap::McapError| anyhow::anyhow!("{}: cannot write MCAP: {e}", path.display());
+        let err =
+            |e: ::mcap::McapError| anyhow::anyhow!("{}: cannot write MCAP: {e}", path.display());
         let frame = if log.frame_id.is_empty() {
             "world".to_string()
         } else {
@@ -325,7 +346,10 @@ pub fn write_cml(path: &Path, log: &sonar::SonarLog, r: &vigil::pipeline::cml::C
         let mut poses = Vec::new();
         for fr in &r.frames {
             let ns = stamp(fr.index);
-            let p = foxglove::pose([fr.state[0], fr.state[1], 0.0], foxglove::yaw_quaternion(fr.state[2]));
+            let p = foxglove::pose(
+                [fr.state[0], fr.state[1], 0.0],
+                foxglove::yaw_quaternion(fr.state[2]),
+            );
             w.write(
                 "/vigil/cml/pose",
                 Schema::PoseInFrame,
@@ -347,7 +371,10 @@ pub fn write_cml(path: &Path, log: &sonar::SonarLog, r: &vigil::pipeline::cml::C
             .map
             .targets()
             .map(|e| {
-                let (d, ang) = foxglove::ellipse_2sigma([[e.P[(0, 0)], e.P[(0, 1)]], [e.P[(1, 0)], e.P[(1, 1)]]]);
+                let (d, ang) = foxglove::ellipse_2sigma([
+                    [e.P[(0, 0)], e.P[(0, 1)]],
+                    [e.P[(1, 0)], e.P[(1, 1)]],
+                ]);
                 foxglove::sphere_entity(
                     last,
                     &frame,
@@ -364,8 +391,13 @@ pub fn write_cml(path: &Path, log: &sonar::SonarLog, r: &vigil::pipeline::cml::C
                 )
             })
             .collect();
-        w.write("/vigil/cml/map", Schema::SceneUpdate, last, &foxglove::scene_update(last, ents))
-            .map_err(err)?;
+        w.write(
+            "/vigil/cml/map",
+            Schema::SceneUpdate,
+            last,
+            &foxglove::scene_update(last, ents),
+        )
+        .map_err(err)?;
         w.finish().map_err(err)?
     };
     out.commit()?;

@@ -5,8 +5,8 @@
 use super::Summary;
 use std::path::{Path, PathBuf};
 use vigil::pipeline::vista::{
-    disparities_for, run_opened, run_opened_with as run_with, run_sequence, RunOptions,
-    RunResult, VistaParams, DEFAULT_MIN_RANGE,
+    disparities_for, run_opened, run_opened_with as run_with, run_sequence, RunOptions, RunResult,
+    VistaParams, DEFAULT_MIN_RANGE,
 };
 use vigil::vista::sim::sequence::{write_flight, OpenOptions, Sequence};
 use vigil::vista::sim::{Flight, FlightParams, ObstacleKind};

@@ -440,7 +440,10 @@ mod tests {
             .string("encoding")
             .unwrap_err()
             .to_string();
-        assert!(e.contains("encoding") && e.contains("length 4294967295"), "{e}");
+        assert!(
+            e.contains("encoding") && e.contains("length 4294967295"),
+            "{e}"
+        );
         // No NUL terminator.
         let b = [0u8, 1, 0, 0, 2, 0, 0, 0, b'a', b'b'];
         let e = CdrReader::new(&b).unwrap().string("frame_id").unwrap_err();

@@ -104,7 +104,9 @@ impl Schema {
             Self::PosesInFrame => stamped(
                 "foxglove.PosesInFrame",
                 "An array of timestamped poses in a named coordinate frame",
-                obj(json!({"poses": {"type": "array", "items": pose_schema("Pose"), "description": "Poses"}})),
+                obj(
+                    json!({"poses": {"type": "array", "items": pose_schema("Pose"), "description": "Poses"}}),
+                ),
             ),
             Self::SceneUpdate => {
                 let color = json!({
@@ -192,11 +194,21 @@ pub fn base64(b: &[u8]) -> String {
     const A: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
     let mut s = String::with_capacity(b.len().div_ceil(3) * 4);
     for c in b.chunks(3) {
-        let n = (c[0] as u32) << 16 | (*c.get(1).unwrap_or(&0) as u32) << 8 | *c.get(2).unwrap_or(&0) as u32;
+        let n = (c[0] as u32) << 16
+            | (*c.get(1).unwrap_or(&0) as u32) << 8
+            | *c.get(2).unwrap_or(&0) as u32;
         s.push(A[(n >> 18) as usize & 63] as char);
         s.push(A[(n >> 12) as usize & 63] as char);
-        s.push(if c.len() > 1 { A[(n >> 6) as usize & 63] as char } else { '=' });
-        s.push(if c.len() > 2 { A[n as usize & 63] as char } else { '=' });
+        s.push(if c.len() > 1 {
+            A[(n >> 6) as usize & 63] as char
+        } else {
+            '='
+        });
+        s.push(if c.len() > 2 {
+            A[n as usize & 63] as char
+        } else {
+            '='
+        });
     }
     s
 }
@@ -248,7 +260,12 @@ pub fn scene_update(ns: i64, entities: Vec<Value>) -> Value {
 /// (width along the camera's horizontal right axis, depth along its horizontal forward
 /// axis, height vertical), red for the nearest collision obstacle, orange for other
 /// collision obstacles, blue otherwise.
-pub fn obstacles_update(ns: i64, frame_id: &str, cam: &CameraPose, obs: &[ObstacleReport]) -> Value {
+pub fn obstacles_update(
+    ns: i64,
+    frame_id: &str,
+    cam: &CameraPose,
+    obs: &[ObstacleReport],
+) -> Value {
     let q = yaw_quaternion(-cam.heading_deg.to_radians());
     let ents = obs
         .iter()
@@ -314,12 +331,20 @@ impl<W: Write + Seek> FoxgloveWriter<W> {
     }
 
     /// Writes `msg` on `topic` (registered with `schema` on first use) at log time `ns`.
-    pub fn write(&mut self, topic: &str, schema: Schema, ns: i64, msg: &Value) -> ::mcap::McapResult<()> {
+    pub fn write(
+        &mut self,
+        topic: &str,
+        schema: Schema,
+        ns: i64,
+        msg: &Value,
+    ) -> ::mcap::McapResult<()> {
         let sid = match self.schemas.get(&schema) {
             Some(&s) => s,
             None => {
                 let text = serde_json::to_string_pretty(&schema.json_schema()).unwrap_or_default();
-                let s = self.w.add_schema(schema.name(), "jsonschema", text.as_bytes())?;
+                let s = self
+                    .w
+                    .add_schema(schema.name(), "jsonschema", text.as_bytes())?;
                 self.schemas.insert(schema, s);
                 s
             }
@@ -389,7 +414,10 @@ mod tests {
             [(l1 - l2) * s * c, l1 * s * s + l2 * c * c],
         ];
         let (d, ang) = ellipse_2sigma(cov);
-        assert!((d[0] - 8.0).abs() < 1e-12 && (d[1] - 4.0).abs() < 1e-12, "{d:?}");
+        assert!(
+            (d[0] - 8.0).abs() < 1e-12 && (d[1] - 4.0).abs() < 1e-12,
+            "{d:?}"
+        );
         assert!((ang - a).abs() < 1e-12, "{ang}");
     }
 
@@ -405,9 +433,11 @@ mod tests {
             assert_eq!(j["title"], s.name());
             assert_eq!(j["type"], "object");
         }
-        assert!(Schema::SceneUpdate.json_schema()["properties"]["entities"]["items"]["properties"]
-            ["spheres"]
-            .is_object());
+        assert!(
+            Schema::SceneUpdate.json_schema()["properties"]["entities"]["items"]["properties"]
+                ["spheres"]
+                .is_object()
+        );
         assert_eq!(time(1_500_000_000), json!({"sec": 1, "nsec": 500_000_000}));
     }
 }

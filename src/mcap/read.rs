@@ -117,7 +117,8 @@ impl McapFile {
     /// Every channel with its message count, in channel-id order. Reads the whole file, so a
     /// truncated or damaged file is reported here.
     pub fn topics(&self) -> Result<Vec<TopicInfo>, McapError> {
-        let stream = ::mcap::MessageStream::new(&self.bytes).map_err(|e| self.stream_error(e, 0))?;
+        let stream =
+            ::mcap::MessageStream::new(&self.bytes).map_err(|e| self.stream_error(e, 0))?;
         let mut by_id: BTreeMap<u16, TopicInfo> = BTreeMap::new();
         let mut n = 0usize;
         for m in stream {
@@ -228,7 +229,8 @@ impl McapFile {
         topics: &[&str],
         mut f: impl FnMut(&Msg) -> Result<(), McapError>,
     ) -> Result<(), McapError> {
-        let stream = ::mcap::MessageStream::new(&self.bytes).map_err(|e| self.stream_error(e, 0))?;
+        let stream =
+            ::mcap::MessageStream::new(&self.bytes).map_err(|e| self.stream_error(e, 0))?;
         let mut counts = vec![0usize; topics.len()];
         let mut n = 0usize;
         for m in stream {
@@ -325,6 +327,9 @@ mod tests {
         assert_eq!(parse_duration_ns("7ns").unwrap(), 7);
         assert!(parse_duration_ns("-1ms").is_err());
         assert!(parse_duration_ns("fast").unwrap_err().contains("fast"));
-        assert_eq!(seconds(1_700_000_000_200_000_000, 1_700_000_000_000_000_000), 0.2);
+        assert_eq!(
+            seconds(1_700_000_000_200_000_000, 1_700_000_000_000_000_000),
+            0.2
+        );
     }
 }

@@ -361,7 +361,8 @@ impl CameraInfo {
             }
         }
         let [x0, y0, h, w] = self.roi;
-        let full = (x0, y0) == (0, 0) && (h == 0 || h == self.height) && (w == 0 || w == self.width);
+        let full =
+            (x0, y0) == (0, 0) && (h == 0 || h == self.height) && (w == 0 || w == self.width);
         if !full {
             return Err((
                 "roi".into(),
@@ -392,7 +393,10 @@ impl CameraInfo {
         if !n_ok {
             return Err((
                 "d".into(),
-                format!("{} coefficients do not fit the {m} model vigil reads (k1, k2, p1, p2, k3)", self.d.len()),
+                format!(
+                    "{} coefficients do not fit the {m} model vigil reads (k1, k2, p1, p2, k3)",
+                    self.d.len()
+                ),
             ));
         }
         let mut d = [0.0; 5];
@@ -407,8 +411,8 @@ impl CameraInfo {
     pub fn is_rectified(&self) -> bool {
         let eye = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
         let pk = [
-            self.p[0], self.p[1], self.p[2], self.p[4], self.p[5], self.p[6], self.p[8],
-            self.p[9], self.p[10],
+            self.p[0], self.p[1], self.p[2], self.p[4], self.p[5], self.p[6], self.p[8], self.p[9],
+            self.p[10],
         ];
         self.d.iter().all(|&v| v == 0.0) && self.r == eye && self.k == pk
     }
@@ -741,9 +745,19 @@ mod tests {
         let g = m.to_gray().unwrap();
         assert_eq!(g.data, vec![1, 2, 3, 4, 5, 6]);
         // Errors name the field.
-        let e = Image { step: 2, ..m.clone() }.to_gray().unwrap_err();
+        let e = Image {
+            step: 2,
+            ..m.clone()
+        }
+        .to_gray()
+        .unwrap_err();
         assert_eq!(e.field, "step");
-        let e = Image { height: 3, ..m.clone() }.to_gray().unwrap_err();
+        let e = Image {
+            height: 3,
+            ..m.clone()
+        }
+        .to_gray()
+        .unwrap_err();
         assert_eq!(e.field, "data");
         let e = Image {
             encoding: "mono16".into(),
@@ -870,7 +884,12 @@ mod tests {
         let want = Gray8::decode(&jpg, std::path::Path::new("x")).unwrap();
         assert_eq!(j.to_gray().unwrap(), want);
         // Declared jpeg, payload png: refused.
-        let e = CompressedImage { data: &png, ..j.clone() }.to_gray().unwrap_err();
+        let e = CompressedImage {
+            data: &png,
+            ..j.clone()
+        }
+        .to_gray()
+        .unwrap_err();
         assert!(e.field == "data" && e.reason.contains("Png"), "{e}");
         let e = CompressedImage {
             format: "tiff".into(),

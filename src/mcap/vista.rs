@@ -161,7 +161,10 @@ pub fn pair_stamps(left: &[i64], right: &[i64], tol: i64) -> Vec<(usize, usize)>
     let mut cand: Vec<(i64, usize, usize)> = Vec::new();
     for (i, &s) in left.iter().enumerate() {
         let lo = rs.partition_point(|&(r, _)| r < s.saturating_sub(tol));
-        for &(r, j) in rs[lo..].iter().take_while(|&&(r, _)| r <= s.saturating_add(tol)) {
+        for &(r, j) in rs[lo..]
+            .iter()
+            .take_while(|&&(r, _)| r <= s.saturating_add(tol))
+        {
             cand.push(((r - s).abs(), i, j));
         }
     }
@@ -375,8 +378,14 @@ pub fn open(src: &VistaSource) -> Result<VistaLog, McapError> {
         used[0][i] = true;
         used[1][j] = true;
     }
-    report.unmatched_left = (0..ls.len()).filter(|&i| !used[0][i]).map(|i| ls[i]).collect();
-    report.unmatched_right = (0..rs.len()).filter(|&j| !used[1][j]).map(|j| rs[j]).collect();
+    report.unmatched_left = (0..ls.len())
+        .filter(|&i| !used[0][i])
+        .map(|i| ls[i])
+        .collect();
+    report.unmatched_right = (0..rs.len())
+        .filter(|&j| !used[1][j])
+        .map(|j| rs[j])
+        .collect();
 
     // Poses.
     let mut frames: Vec<(usize, usize, CameraPose)> = Vec::new();
@@ -445,13 +454,18 @@ pub fn open(src: &VistaSource) -> Result<VistaLog, McapError> {
         let (Some(li), Some(ri)) = (&infos[0], &infos[1]) else {
             return Err(input("calibration", "no camera info message".into()));
         };
-        let cal: Calibration = ros::stereo_calibration(li, ri, src.calib_source).map_err(
-            |(field, why)| McapError::Topic {
-                path: f.path.clone(),
-                topic: if field.starts_with("left") { lt.clone() } else { rt.clone() },
-                reason: format!("camera info field {field}: {why}"),
-            },
-        )?;
+        let cal: Calibration =
+            ros::stereo_calibration(li, ri, src.calib_source).map_err(|(field, why)| {
+                McapError::Topic {
+                    path: f.path.clone(),
+                    topic: if field.starts_with("left") {
+                        lt.clone()
+                    } else {
+                        rt.clone()
+                    },
+                    reason: format!("camera info field {field}: {why}"),
+                }
+            })?;
         let p = PathBuf::from(format!("{}#{lt},{rt}", f.path.display()));
         cal.validate(&p)
             .map_err(|e| input("camera info", e.to_string()))?;
@@ -462,12 +476,15 @@ pub fn open(src: &VistaSource) -> Result<VistaLog, McapError> {
 
     // Frames.
     let t0 = ls[frames[0].0];
-    let name = |topic: &str, idx: usize| PathBuf::from(format!("{}#{topic}[{idx}]", f.path.display()));
+    let name =
+        |topic: &str, idx: usize| PathBuf::from(format!("{}#{topic}[{idx}]", f.path.display()));
     let mut poses = Vec::with_capacity(frames.len());
     let mut images = Vec::with_capacity(frames.len());
     let mut memory = Vec::with_capacity(frames.len());
     let mut stamps_ns = Vec::with_capacity(frames.len());
-    let camera_frame = sides[0].first().map_or(String::new(), |m| m.frame_id.clone());
+    let camera_frame = sides[0]
+        .first()
+        .map_or(String::new(), |m| m.frame_id.clone());
     let mut sides = sides.map(|v| v.into_iter().map(Some).collect::<Vec<_>>());
     for &(i, j, pose) in &frames {
         let (Some(l), Some(r)) = (sides[0][i].take(), sides[1][j].take()) else {
@@ -502,7 +519,11 @@ pub fn open(src: &VistaSource) -> Result<VistaLog, McapError> {
             if t.frames.len() != n {
                 return Err(input(
                     "--truth",
-                    format!("{} has {} frames, the log gives {n}", p.display(), t.frames.len()),
+                    format!(
+                        "{} has {} frames, the log gives {n}",
+                        p.display(),
+                        t.frames.len()
+                    ),
                 ));
             }
             let g = t

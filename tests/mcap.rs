@@ -78,8 +78,7 @@ impl Log {
             .unwrap();
         let mut chans: BTreeMap<String, u16> = BTreeMap::new();
         let mut schemas: BTreeMap<String, u16> = BTreeMap::new();
-        let mut seq = 0;
-        for (topic, schema, enc, t, data) in msgs {
+        for (seq, (topic, schema, enc, t, data)) in msgs.into_iter().enumerate() {
             let sid = match schemas.get(schema) {
                 Some(&s) => s,
                 None => {
@@ -101,14 +100,13 @@ impl Log {
             w.write_to_known_channel(
                 &mcap::records::MessageHeader {
                     channel_id: cid,
-                    sequence: seq,
+                    sequence: seq as u32,
                     log_time: *t,
                     publish_time: *t,
                 },
                 data,
             )
             .unwrap();
-            seq += 1;
         }
         w.finish().unwrap();
     }

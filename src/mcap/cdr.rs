@@ -212,7 +212,7 @@ impl<'a> CdrReader<'a> {
         let at = self.offset();
         let n = self.u32(field)? as usize;
         // Elements of 8 bytes may be preceded by up to 7 bytes of padding.
-        let need = n.checked_mul(elem).unwrap_or(usize::MAX);
+        let need = n.saturating_mul(elem);
         if need > self.remaining() {
             return Err(CdrError {
                 field: field.into(),

@@ -120,10 +120,8 @@ impl McapFile {
         let stream =
             ::mcap::MessageStream::new(&self.bytes).map_err(|e| self.stream_error(e, 0))?;
         let mut by_id: BTreeMap<u16, TopicInfo> = BTreeMap::new();
-        let mut n = 0usize;
-        for m in stream {
+        for (n, m) in stream.enumerate() {
             let m = m.map_err(|e| self.stream_error(e, n))?;
-            n += 1;
             let c = &m.channel;
             let t = by_id.entry(c.id).or_insert_with(|| TopicInfo {
                 topic: c.topic.clone(),
@@ -232,10 +230,8 @@ impl McapFile {
         let stream =
             ::mcap::MessageStream::new(&self.bytes).map_err(|e| self.stream_error(e, 0))?;
         let mut counts = vec![0usize; topics.len()];
-        let mut n = 0usize;
-        for m in stream {
+        for (n, m) in stream.enumerate() {
             let m = m.map_err(|e| self.stream_error(e, n))?;
-            n += 1;
             if let Some(ti) = topics.iter().position(|t| *t == m.channel.topic) {
                 let msg = Msg {
                     topic: ti,
@@ -302,7 +298,7 @@ pub fn parse_duration_ns(s: &str) -> Result<i64, String> {
         .parse()
         .map_err(|_| format!("'{s}' is not a duration like 5ms, 0.005s or 0.005"))?;
     let ns = v * scale;
-    if !(ns.is_finite() && ns >= 0.0 && ns < 1e18) {
+    if !(0.0..1e18).contains(&ns) {
         return Err(format!("'{s}' must be a duration ≥ 0"));
     }
     Ok(ns.round() as i64)

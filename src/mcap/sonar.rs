@@ -166,7 +166,9 @@ pub fn open(src: &SonarSource) -> Result<SonarLog, McapError> {
         }
     };
     let topic = src.topic.as_str();
-    let mut msgs: Vec<(i64, usize, u64, String, Result<Gray8, String>)> = Vec::new();
+    // (stamp, index on the topic, log time, frame id, image)
+    type SonarMsg = (i64, usize, u64, String, Result<Gray8, String>);
+    let mut msgs: Vec<SonarMsg> = Vec::new();
     f.for_each(&[topic], |m| {
         let (stamp, frame_id, img) = super::vista::decode_image(&f, topic, kind, m, src.stamps)?;
         msgs.push((stamp, m.index, m.log_time, frame_id, img));

@@ -1026,6 +1026,10 @@ pub struct Sequence {
     /// it in file-name order, path, error naming the file and the key). A run reports them as
     /// skipped frames; nothing is dropped silently.
     pub unreadable: Vec<(usize, PathBuf, String)>,
+    /// Images held in memory (robot logs: [`crate::mcap`]), one per frame: when set,
+    /// [`Sequence::frame`] takes the image from here (the frame's path then only names it);
+    /// `Err` says why that image could not be decoded.
+    pub memory: Option<std::sync::Arc<Vec<Result<Gray8, String>>>>,
 }
 
 impl Sequence {
@@ -1087,6 +1091,7 @@ impl Sequence {
             frames,
             truth,
             unreadable,
+            memory: None,
         })
     }
 
@@ -1100,6 +1105,31 @@ impl Sequence {
 
     /// Loads frame `i` (image included).
     pub fn frame(&self, i: usize) -> Result<Frame, SonarError> {
+        if let Some(m) = &self.memory {
+            let (path, meta) = &self.frames[i];
+            let image = match m.get(i) {
+                Some(Ok(g)) => g.clone(),
+                Some(Err(why)) => {
+                    return Err(SonarError::Image(ImageError::Decode {
+                        path: path.clone(),
+                        reason: why.clone(),
+                    }))
+                }
+                None => {
+                    return Err(SonarError::Image(ImageError::Decode {
+                        path: path.clone(),
+                        reason: format!("frame {i}: no image"),
+                    }))
+                }
+            };
+            Frame::check_size(meta, &image, path, path)?;
+            return Ok(Frame {
+                meta: meta.clone(),
+                image,
+                path: path.clone(),
+                image_path: path.clone(),
+            });
+        }
         Frame::load(&self.frames[i].0)
     }
 

@@ -125,6 +125,32 @@ pub struct MapParams {
     /// NEES by < 0.01; the over-confidence there came from the initial-time offset.
     #[serde(default)]
     pub first_estimates_jacobian: bool,
+    /// Local-submap (compressed) EKF for large maps (`None`: the dense EKF). See
+    /// [`LocalSubmap`].
+    #[serde(default)]
+    pub local_submap: Option<LocalSubmap>,
+}
+
+/// Settings of the local-submap (compressed) EKF (Guivant & Nebot 2001): updates touch only
+/// an *active* set `A` (the vehicle and the targets near it), `O(|A|²)` each; the effect on
+/// the rest `B` is accumulated exactly in `φ` (`|A| × |A₀|`) and `ψ` (`|A₀| × |A₀|`) and
+/// folded into the full covariance when the active set changes (`O(|B|² |A₀|)`):
+/// `P_AB = φ P⁰_{A₀B}`, `P_BB = P⁰_BB − P⁰_{BA₀} ψ P⁰_{A₀B}`, and `x_B += P⁰_{BA₀} φᵀ Hᵀ S⁻¹ ν`
+/// at every update. The same filter as the dense EKF up to rounding.
+///
+/// A target is *possibly reachable* when `d − 7 σ < reach`, `d` the distance of its mean to
+/// the vehicle's, `σ² = σ²_pose + d² σ²_ψ + tr P_tt` (its covariance at the last fold, an
+/// upper bound since covariances only shrink between folds). The active set is refolded as
+/// soon as a target outside it is possibly reachable, and then holds every target possibly
+/// reachable within `reach + margin`. Associators may skip targets outside the active set
+/// ([`StochasticMap::is_active`]): with `reach` ≥ the sensor range (plus the observation
+/// noise), such a target is out of view and outside every gate.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct LocalSubmap {
+    /// Distance (m) within which targets must be active.
+    pub reach: f64,
+    /// Extra distance (m) of the active set chosen at a fold (hysteresis).
+    pub margin: f64,
 }
 
 impl Default for MapParams {
@@ -135,6 +161,7 @@ impl Default for MapParams {
             feature_prior_var: [1.0e2, 1.0e2],
             full_pd_check_max_dim: 64,
             first_estimates_jacobian: false,
+            local_submap: None,
         }
     }
 }
@@ -296,6 +323,149 @@ pub struct StochasticMap {
     first: Vec<Vector2<f64>>,
     next_id: TargetId,
     scratch: Scratch,
+    /// Local-submap state (`None`: dense mode, `P` is the joint covariance; `Some`: `P` is
+    /// empty and the covariance is held here, see [`LocalSubmap`]).
+    local: Option<Local>,
+}
+
+/// "Not in the active set" in [`Local::pos`].
+const OUT: usize = usize::MAX;
+
+/// One row of a sparse observation matrix over the active set: `n` entries
+/// `(position in A, value)`.
+#[derive(Debug, Clone, Copy)]
+struct SRow {
+    n: usize,
+    c: [usize; 6],
+    v: [f64; 6],
+}
+
+impl SRow {
+    fn new(entries: &[(usize, f64)]) -> Self {
+        let mut r = SRow {
+            n: entries.len(),
+            c: [0; 6],
+            v: [0.0; 6],
+        };
+        for (t, &(c, v)) in entries.iter().enumerate() {
+            r.c[t] = c;
+            r.v[t] = v;
+        }
+        r
+    }
+}
+
+/// Covariance of the local-submap EKF (see [`LocalSubmap`]).
+#[derive(Debug, Clone)]
+struct Local {
+    cfg: LocalSubmap,
+    /// Joint covariance at the last fold (`n₀ × n₀`), shared by clones (snapshots).
+    P0: std::sync::Arc<DMatrix<f64>>,
+    /// State indices of the active set A, ascending (the vehicle's `0..6` first).
+    idx: Vec<usize>,
+    /// Position in `idx` of every state index (`OUT`: in B).
+    pos: Vec<usize>,
+    /// The active set at the last fold (the columns of `phi`).
+    a0: Vec<usize>,
+    /// State indices of B (fixed between folds, all `< n₀`).
+    b: Vec<usize>,
+    /// Current `P_AA`.
+    Paa: DMatrix<f64>,
+    /// `P_AB = phi · P⁰[a0, B]`.
+    phi: DMatrix<f64>,
+    /// `P_BB = P⁰_BB − P⁰[B, a0] · psi · P⁰[a0, B]`.
+    psi: DMatrix<f64>,
+    /// `tr P_tt` of every target at the last fold (at birth for later ones).
+    tr0: Vec<f64>,
+}
+
+impl Local {
+    /// Covariance entry `(i, j)` of the joint state (`O(|A₀|²)` when both are in B).
+    fn entry(&self, i: usize, j: usize) -> f64 {
+        let (pi, pj) = (self.pos[i], self.pos[j]);
+        let k0 = self.a0.len();
+        match (pi != OUT, pj != OUT) {
+            (true, true) => self.Paa[(pi, pj)],
+            (true, false) => (0..k0)
+                .map(|c| self.phi[(pi, c)] * self.P0[(self.a0[c], j)])
+                .sum(),
+            (false, true) => (0..k0)
+                .map(|c| self.phi[(pj, c)] * self.P0[(self.a0[c], i)])
+                .sum(),
+            (false, false) => {
+                let mut s = self.P0[(i, j)];
+                for c in 0..k0 {
+                    let pic = self.P0[(i, self.a0[c])];
+                    if pic == 0.0 {
+                        continue;
+                    }
+                    let t: f64 = (0..k0)
+                        .map(|d| self.psi[(c, d)] * self.P0[(self.a0[d], j)])
+                        .sum();
+                    s -= pic * t;
+                }
+                s
+            }
+        }
+    }
+
+    /// The joint covariance (`n × n`), `O(|B|² |A₀|)`.
+    fn materialize(&self, n: usize) -> DMatrix<f64> {
+        let n0 = self.P0.nrows();
+        let mut P = DMatrix::zeros(n, n);
+        P.view_mut((0, 0), (n0, n0)).copy_from(&*self.P0);
+        let (k0, nb) = (self.a0.len(), self.b.len());
+        if nb > 0 {
+            let MB = DMatrix::from_fn(k0, nb, |c, j| self.P0[(self.a0[c], self.b[j])]);
+            let T = &self.phi * &MB;
+            let U = &self.psi * &MB;
+            let D = MB.tr_mul(&U);
+            for (jj, &j) in self.b.iter().enumerate() {
+                for (ii, &i) in self.b.iter().enumerate() {
+                    P[(i, j)] -= 0.5 * (D[(ii, jj)] + D[(jj, ii)]);
+                }
+            }
+            for (p, &i) in self.idx.iter().enumerate() {
+                for (jj, &j) in self.b.iter().enumerate() {
+                    P[(i, j)] = T[(p, jj)];
+                    P[(j, i)] = T[(p, jj)];
+                }
+            }
+        }
+        for (q, &j) in self.idx.iter().enumerate() {
+            for (p, &i) in self.idx.iter().enumerate() {
+                P[(i, j)] = self.Paa[(p, q)];
+            }
+        }
+        P
+    }
+
+    /// Copy `src` into `self`, reusing buffers when the shapes agree.
+    fn assign(&mut self, src: &Local) {
+        self.cfg = src.cfg;
+        self.P0 = src.P0.clone();
+        self.idx.clone_from(&src.idx);
+        self.pos.clone_from(&src.pos);
+        self.a0.clone_from(&src.a0);
+        self.b.clone_from(&src.b);
+        for (d, s) in [
+            (&mut self.Paa, &src.Paa),
+            (&mut self.phi, &src.phi),
+            (&mut self.psi, &src.psi),
+        ] {
+            if d.shape() == s.shape() {
+                d.copy_from(s);
+            } else {
+                *d = s.clone();
+            }
+        }
+        self.tr0.clone_from(&src.tr0);
+    }
+}
+
+/// `d − 7σ < reach` with `σ² = σ²_pose + d² σ²_ψ + tr P_tt` (see [`LocalSubmap`]).
+fn possibly_reachable(d: f64, pose_var: f64, psi_var: f64, tr: f64, reach: f64) -> bool {
+    d - 7.0 * (pose_var + d * d * psi_var + tr).max(0.0).sqrt() < reach
 }
 
 impl Clone for StochasticMap {
@@ -309,6 +479,7 @@ impl Clone for StochasticMap {
             first: self.first.clone(),
             next_id: self.next_id,
             scratch: Scratch::default(),
+            local: self.local.clone(),
         }
     }
 
@@ -325,6 +496,10 @@ impl Clone for StochasticMap {
         self.features.clone_from(&src.features);
         self.first.clone_from(&src.first);
         self.next_id = src.next_id;
+        match (&mut self.local, &src.local) {
+            (Some(d), Some(s)) => d.assign(s),
+            (d, s) => *d = s.clone(),
+        }
     }
 }
 
@@ -369,7 +544,17 @@ impl StochasticMap {
         x[2] = wrap_angle(x[2]);
         let mut P = DMatrix::zeros(VEHICLE_DIM, VEHICLE_DIM);
         P.copy_from(&Ps);
-        Ok(StochasticMap {
+        if let Some(ls) = &params.local_submap {
+            for (name, v) in [("local_submap.reach", ls.reach), ("local_submap.margin", ls.margin)] {
+                if !(v.is_finite() && v >= 0.0) {
+                    return Err(SlamError::InvalidParameter {
+                        name: name.into(),
+                        value: v,
+                    });
+                }
+            }
+        }
+        let mut m = StochasticMap {
             params,
             x,
             P,
@@ -378,7 +563,246 @@ impl StochasticMap {
             first: Vec::new(),
             next_id: 0,
             scratch: Scratch::default(),
-        })
+            local: None,
+        };
+        if m.params.local_submap.is_some() {
+            let P = std::mem::replace(&mut m.P, DMatrix::zeros(0, 0));
+            m.init_local(P, &[]);
+        }
+        Ok(m)
+    }
+
+    // ---------------------------------------------------------------- local submap
+
+    /// Whether target `k` is in the active set (always in dense mode). Associators may skip
+    /// the others (see [`LocalSubmap`]).
+    pub fn is_active(&self, k: usize) -> bool {
+        match &self.local {
+            None => true,
+            Some(l) => l.pos[Self::col_of(k)] != OUT,
+        }
+    }
+
+    /// Number of targets in the active set (all in dense mode).
+    pub fn active_targets(&self) -> usize {
+        match &self.local {
+            None => self.n_targets(),
+            Some(l) => (l.idx.len() - VEHICLE_DIM) / TARGET_JOINT_DIM,
+        }
+    }
+
+    /// Covariance entry `(i, j)` of the joint state.
+    pub fn cov_entry(&self, i: usize, j: usize) -> f64 {
+        match &self.local {
+            None => self.P[(i, j)],
+            Some(l) => l.entry(i, j),
+        }
+    }
+
+    /// The joint covariance restricted to the state indices `idx`.
+    pub fn cov_sub(&self, idx: &[usize]) -> DMatrix<f64> {
+        DMatrix::from_fn(idx.len(), idx.len(), |a, b| self.cov_entry(idx[a], idx[b]))
+    }
+
+    /// Start the local submap from the joint covariance `P`: the active set is the
+    /// vehicle, every target possibly reachable within `reach + margin`, and `force`.
+    fn init_local(&mut self, P: DMatrix<f64>, force: &[usize]) {
+        let cfg = self.params.local_submap.expect("local submap configured");
+        let n = P.nrows();
+        let pose_var = P[(0, 0)] + P[(1, 1)];
+        let psi_var = P[(2, 2)];
+        let mut idx: Vec<usize> = (0..VEHICLE_DIM).collect();
+        let mut b = Vec::new();
+        let mut tr0 = Vec::with_capacity(self.ids.len());
+        for k in 0..self.ids.len() {
+            let c = Self::col_of(k);
+            let tr = P[(c, c)] + P[(c + 1, c + 1)];
+            tr0.push(tr);
+            let d = (self.x[c] - self.x[0]).hypot(self.x[c + 1] - self.x[1]);
+            if force.contains(&k)
+                || possibly_reachable(d, pose_var, psi_var, tr, cfg.reach + cfg.margin)
+            {
+                idx.extend([c, c + 1]);
+            } else {
+                b.extend([c, c + 1]);
+            }
+        }
+        let mut pos = vec![OUT; n];
+        for (p, &i) in idx.iter().enumerate() {
+            pos[i] = p;
+        }
+        let na = idx.len();
+        let Paa = DMatrix::from_fn(na, na, |p, q| P[(idx[p], idx[q])]);
+        self.local = Some(Local {
+            cfg,
+            P0: std::sync::Arc::new(P),
+            a0: idx.clone(),
+            idx,
+            pos,
+            b,
+            Paa,
+            phi: DMatrix::identity(na, na),
+            psi: DMatrix::zeros(na, na),
+            tr0,
+        });
+    }
+
+    /// Fold the accumulated updates into the joint covariance and choose the active set
+    /// again (with the targets `force` in it).
+    fn fold(&mut self, force: &[usize]) {
+        let l = self.local.take().expect("local mode");
+        let P = l.materialize(self.dim());
+        self.init_local(P, force);
+    }
+
+    /// After a prediction: fold when a target outside the active set is possibly reachable.
+    fn refold_if_needed(&mut self) {
+        let Some(l) = &self.local else { return };
+        let pose_var = l.Paa[(0, 0)] + l.Paa[(1, 1)];
+        let psi_var = l.Paa[(2, 2)];
+        let dist = |c: usize| (self.x[c] - self.x[0]).hypot(self.x[c + 1] - self.x[1]);
+        let need = l.b.iter().step_by(2).any(|&c| {
+            let k = (c - VEHICLE_DIM) / TARGET_JOINT_DIM;
+            possibly_reachable(dist(c), pose_var, psi_var, l.tr0[k], l.cfg.reach)
+        });
+        // ... or when a third of the active targets (at least 4) are out of reach + margin
+        // (the vehicle has left them behind)
+        let stale = || {
+            let active = (l.idx.len() - VEHICLE_DIM) / TARGET_JOINT_DIM;
+            let out = l.idx[VEHICLE_DIM..]
+                .iter()
+                .step_by(2)
+                .filter(|&&c| {
+                    let p = l.pos[c];
+                    let tr = l.Paa[(p, p)] + l.Paa[(p + 1, p + 1)];
+                    let reach = l.cfg.reach + l.cfg.margin;
+                    !possibly_reachable(dist(c), pose_var, psi_var, tr, reach)
+                })
+                .count();
+            out >= 4 && 3 * out >= active
+        };
+        if need || stale() {
+            self.fold(&[]);
+        }
+    }
+
+    /// Covariance blocks `P_vv` (pose 3×3), `P_vt` (3×2) and `P_tt` (2×2) of the target
+    /// whose columns start at `c`.
+    fn pose_target_blocks(&self, c: usize) -> (Matrix3<f64>, nalgebra::Matrix3x2<f64>, Matrix2<f64>) {
+        match &self.local {
+            None => (
+                self.P.fixed_view::<3, 3>(0, 0).into_owned(),
+                self.P.fixed_view::<3, 2>(0, c).into_owned(),
+                self.P.fixed_view::<2, 2>(c, c).into_owned(),
+            ),
+            Some(l) => (
+                l.Paa.fixed_view::<3, 3>(0, 0).into_owned(),
+                nalgebra::Matrix3x2::from_fn(|i, j| l.entry(i, c + j)),
+                Matrix2::from_fn(|i, j| l.entry(c + i, c + j)),
+            ),
+        }
+    }
+
+    /// Pose covariance (3×3).
+    fn pose_cov(&self) -> Matrix3<f64> {
+        match &self.local {
+            None => self.P.fixed_view::<3, 3>(0, 0).into_owned(),
+            Some(l) => l.Paa.fixed_view::<3, 3>(0, 0).into_owned(),
+        }
+    }
+
+    /// Stacked update on the active set (local mode): `rows` of `H` over A.
+    fn local_update(
+        &mut self,
+        rows: &[SRow],
+        nu: &DVector<f64>,
+        R: &DMatrix<f64>,
+        stage: &str,
+    ) -> Result<(), SlamError> {
+        let l = self.local.as_mut().expect("local mode");
+        let na = l.idx.len();
+        let m = nu.len();
+        // C = P_AA Hᵀ (na × m), S = H C + R
+        let mut C = DMatrix::zeros(na, m);
+        for (r, row) in rows.iter().enumerate() {
+            for t in 0..row.n {
+                C.column_mut(r).axpy(row.v[t], &l.Paa.column(row.c[t]), 1.0);
+            }
+        }
+        let mut S = R.clone();
+        for (r, row) in rows.iter().enumerate() {
+            for j in 0..m {
+                let mut v = 0.0;
+                for t in 0..row.n {
+                    v += row.v[t] * C[(row.c[t], j)];
+                }
+                S[(r, j)] += v;
+            }
+        }
+        let S = 0.5 * (&S + S.transpose());
+        if S.iter().any(|v| !v.is_finite()) {
+            return Err(SlamError::NonFinite {
+                field: format!("{stage}: S"),
+            });
+        }
+        let chol = S
+            .clone()
+            .cholesky()
+            .ok_or_else(|| SlamError::NotPositiveDefinite {
+                stage: format!("{stage}: innovation covariance S"),
+            })?;
+        let Sinv = chol.inverse();
+        let W = &C * &Sinv;
+        let dxa = &W * nu;
+        if dxa.iter().any(|v| !v.is_finite()) {
+            return Err(SlamError::NonFinite {
+                field: format!("{stage}: gain"),
+            });
+        }
+        if !l.b.is_empty() {
+            // HF = H φ (m × k0); x_B += P⁰[B, a0] HFᵀ S⁻¹ ν; φ ← φ − W HF; ψ += HFᵀ S⁻¹ HF
+            let k0 = l.a0.len();
+            let mut HF = DMatrix::zeros(m, k0);
+            for (r, row) in rows.iter().enumerate() {
+                for t in 0..row.n {
+                    let (v, c) = (row.v[t], row.c[t]);
+                    for j in 0..k0 {
+                        HF[(r, j)] += v * l.phi[(c, j)];
+                    }
+                }
+            }
+            let y = HF.tr_mul(&(&Sinv * nu));
+            for (c, &a) in l.a0.iter().enumerate() {
+                let yc = y[c];
+                if yc == 0.0 {
+                    continue;
+                }
+                let col = l.P0.column(a);
+                for &i in &l.b {
+                    self.x[i] += col[i] * yc;
+                }
+            }
+            l.phi.gemm(-1.0, &W, &HF, 1.0);
+            let G = &Sinv * &HF;
+            l.psi.gemm_tr(1.0, &HF, &G, 1.0);
+        }
+        for (p, &i) in l.idx.iter().enumerate() {
+            self.x[i] += dxa[p];
+        }
+        self.x[2] = wrap_angle(self.x[2]);
+        // P_AA += E Wᵀ + W Eᵀ, E = ½ W S − C (lower triangle mirrored)
+        let mut E = C;
+        E.gemm(0.5, &W, &S, -1.0);
+        l.Paa.gemm(1.0, &E, &W.transpose(), 1.0);
+        l.Paa.gemm(1.0, &W, &E.transpose(), 1.0);
+        for j in 0..na {
+            for i in (j + 1)..na {
+                let v = 0.5 * (l.Paa[(i, j)] + l.Paa[(j, i)]);
+                l.Paa[(i, j)] = v;
+                l.Paa[(j, i)] = v;
+            }
+        }
+        self.check_diag(stage)
     }
 
     pub fn params(&self) -> &MapParams {
@@ -405,9 +829,13 @@ impl StochasticMap {
         &self.x
     }
 
-    /// The joint covariance `P` (vehicle + target positions).
-    pub fn covariance(&self) -> &DMatrix<f64> {
-        &self.P
+    /// The joint covariance `P` (vehicle + target positions); in local-submap mode it is
+    /// assembled (`O(n² |A₀|)`).
+    pub fn covariance(&self) -> std::borrow::Cow<'_, DMatrix<f64>> {
+        match &self.local {
+            None => std::borrow::Cow::Borrowed(&self.P),
+            Some(l) => std::borrow::Cow::Owned(l.materialize(self.dim())),
+        }
     }
 
     /// Vehicle state `[x, y, ψ, ẋ, ẏ, ψ̇]`.
@@ -417,15 +845,15 @@ impl StochasticMap {
 
     /// Vehicle covariance `P_vv`.
     pub fn P_vv(&self) -> Matrix6<f64> {
-        self.P.fixed_view::<6, 6>(0, 0).into_owned()
+        match &self.local {
+            None => self.P.fixed_view::<6, 6>(0, 0).into_owned(),
+            Some(l) => l.Paa.fixed_view::<6, 6>(0, 0).into_owned(),
+        }
     }
 
     /// Vehicle pose `[x, y, ψ]` and its 3×3 covariance.
     pub fn pose(&self) -> (nalgebra::Vector3<f64>, Matrix3<f64>) {
-        (
-            self.x.fixed_rows::<3>(0).into_owned(),
-            self.P.fixed_view::<3, 3>(0, 0).into_owned(),
-        )
+        (self.x.fixed_rows::<3>(0).into_owned(), self.pose_cov())
     }
 
     /// Index of a target in state order.
@@ -448,8 +876,11 @@ impl StochasticMap {
         let c = Self::col_of(k);
         let f = &self.features[k];
         let mut P = Matrix4::zeros();
-        P.fixed_view_mut::<2, 2>(0, 0)
-            .copy_from(&self.P.fixed_view::<2, 2>(c, c));
+        let Ptt = match &self.local {
+            None => self.P.fixed_view::<2, 2>(c, c).into_owned(),
+            Some(l) => Matrix2::from_fn(|i, j| l.entry(c + i, c + j)),
+        };
+        P.fixed_view_mut::<2, 2>(0, 0).copy_from(&Ptt);
         P.fixed_view_mut::<2, 2>(2, 2).copy_from(&f.Pf);
         TargetEstimate {
             id: self.ids[k],
@@ -465,7 +896,7 @@ impl StochasticMap {
 
     /// Cross-covariance between the vehicle pose and target `k`'s position (3×2).
     pub fn P_pose_target(&self, k: usize) -> nalgebra::Matrix3x2<f64> {
-        self.P.fixed_view::<3, 2>(0, Self::col_of(k)).into_owned()
+        self.pose_target_blocks(Self::col_of(k)).1
     }
 
     /// Predicted observation of target `k` in the vehicle frame, without noise.
@@ -503,10 +934,7 @@ impl StochasticMap {
     /// position part of `S` is this plus the observation's `R_xy`.
     pub fn predict_obs(&self, k: usize) -> (Vector2<f64>, Matrix2<f64>) {
         let (h, hb) = self.hblock(k);
-        let c = hb.col;
-        let Pvv = self.P.fixed_view::<3, 3>(0, 0);
-        let Pvt = self.P.fixed_view::<3, 2>(0, c);
-        let Ptt = self.P.fixed_view::<2, 2>(c, c);
+        let (Pvv, Pvt, Ptt) = self.pose_target_blocks(hb.col);
         let A = hb.Hv * Pvt * hb.Ht.transpose();
         let S =
             hb.Hv * Pvv * hb.Hv.transpose() + A + A.transpose() + hb.Ht * Ptt * hb.Ht.transpose();
@@ -554,10 +982,7 @@ impl StochasticMap {
     /// Innovation against the target at state index `k`.
     pub fn innovation_at(&self, k: usize, z: &Observation) -> Innovation {
         let (h, hb) = self.hblock(k);
-        let c = hb.col;
-        let Pvv = self.P.fixed_view::<3, 3>(0, 0);
-        let Pvt = self.P.fixed_view::<3, 2>(0, c);
-        let Ptt = self.P.fixed_view::<2, 2>(c, c);
+        let (Pvv, Pvt, Ptt) = self.pose_target_blocks(hb.col);
         let A = hb.Hv * Pvt * hb.Ht.transpose();
         let (Rxy, Rf) = self.obs_R(z);
         let S_xy = hb.Hv * Pvv * hb.Hv.transpose()
@@ -594,7 +1019,7 @@ impl StochasticMap {
         let hy = -s * dx + co * dy;
         let Ht = Matrix2::new(co, s, -s, co);
         let Hv = nalgebra::Matrix2x3::new(-co, -s, hy, s, -co, -hx);
-        let Pvv = self.P.fixed_view::<3, 3>(0, 0);
+        let Pvv = self.pose_cov();
         let (Rxy, Rf) = self.obs_R(z);
         let S_xy = Hv * Pvv * Hv.transpose() + Ht * Pp * Ht.transpose() + Rxy;
         let feats = Features { f: *f, Pf: *Pf };
@@ -618,7 +1043,7 @@ impl StochasticMap {
     pub fn to_world(&self, z: &Observation) -> (Vector2<f64>, Matrix2<f64>) {
         let (g, Gv, Gz) = self.g_jacobians(z);
         let (Rxy, _) = self.obs_R(z);
-        let Pvv = self.P.fixed_view::<3, 3>(0, 0);
+        let Pvv = self.pose_cov();
         let Gp = Gv.fixed_view::<2, 3>(0, 0);
         let P = Gp * Pvv * Gp.transpose() + Gz * Rxy * Gz.transpose();
         (g, 0.5 * (P + P.transpose()))
@@ -644,6 +1069,38 @@ impl StochasticMap {
             self.x[a] += dt * self.x[a + 3];
         }
         self.x[2] = wrap_angle(self.x[2]);
+        if let Some(l) = &mut self.local {
+            // the same on P_AA and on the vehicle rows of φ (P_vB = φ_v P⁰_{A₀B})
+            let na = l.idx.len();
+            for j in 0..na {
+                for a in 0..3 {
+                    let v = l.Paa[(a + 3, j)];
+                    l.Paa[(a, j)] += dt * v;
+                }
+            }
+            for i in 0..na {
+                for a in 0..3 {
+                    let v = l.Paa[(i, a + 3)];
+                    l.Paa[(i, a)] += dt * v;
+                }
+            }
+            for j in 0..l.phi.ncols() {
+                for a in 0..3 {
+                    let v = l.phi[(a + 3, j)];
+                    l.phi[(a, j)] += dt * v;
+                }
+            }
+            let h = 0.5 * dt * dt;
+            for a in 0..3 {
+                let q = self.params.sigma_acc[a].powi(2);
+                l.Paa[(a, a)] += h * h * q;
+                l.Paa[(a, a + 3)] += h * dt * q;
+                l.Paa[(a + 3, a)] += h * dt * q;
+                l.Paa[(a + 3, a + 3)] += dt * dt * q;
+            }
+            self.refold_if_needed();
+            return self.check_diag("predict");
+        }
         // P_v: ← F P_v: (rows 0..3 += dt · rows 3..6), then P_:v ← P_:v Fᵀ (cols likewise)
         for j in 0..n {
             for a in 0..3 {
@@ -683,6 +1140,32 @@ impl StochasticMap {
         self.x[0] += wx;
         self.x[1] += wy;
         self.x[2] = wrap_angle(psi + odo.dpsi);
+        if let Some(l) = &mut self.local {
+            let na = l.idx.len();
+            for j in 0..na {
+                let p2 = l.Paa[(2, j)];
+                l.Paa[(0, j)] += -wy * p2;
+                l.Paa[(1, j)] += wx * p2;
+            }
+            for i in 0..na {
+                let p2 = l.Paa[(i, 2)];
+                l.Paa[(i, 0)] += -wy * p2;
+                l.Paa[(i, 1)] += wx * p2;
+            }
+            for j in 0..l.phi.ncols() {
+                let p2 = l.phi[(2, j)];
+                l.phi[(0, j)] += -wy * p2;
+                l.phi[(1, j)] += wx * p2;
+            }
+            let Qw = Ju * (0.5 * (odo.Q + odo.Q.transpose())) * Ju.transpose();
+            for a in 0..3 {
+                for b in 0..3 {
+                    l.Paa[(a, b)] += Qw[(a, b)];
+                }
+            }
+            self.refold_if_needed();
+            return self.check_diag("predict_odometry");
+        }
         let n = self.dim();
         // rows 0..3: P_p: ← J_v P_p: (J_v only mixes ψ into x, y)
         for j in 0..n {
@@ -741,6 +1224,10 @@ impl StochasticMap {
             .zip(&ks)
             .map(|((_, z), &k)| self.innovation_at(k, z))
             .collect();
+        if ks.iter().any(|&k| !self.is_active(k)) {
+            // an update of a target outside the active set: fold with it inside
+            self.fold(&ks);
+        }
         // --- position part: stacked joint update
         let m = 2 * obs.len();
         let mut blocks = Vec::with_capacity(obs.len());
@@ -754,7 +1241,24 @@ impl StochasticMap {
             let (Rxy, _) = self.obs_R(z);
             R.fixed_view_mut::<2, 2>(2 * b, 2 * b).copy_from(&Rxy);
         }
-        self.joint_update_sparse(&blocks, &nu, &R, "update")?;
+        if let Some(l) = &self.local {
+            let mut rows = Vec::with_capacity(m);
+            for hb in &blocks {
+                let (p0, p1) = (l.pos[hb.col], l.pos[hb.col + 1]);
+                for r in 0..2 {
+                    rows.push(SRow::new(&[
+                        (0, hb.Hv[(r, 0)]),
+                        (1, hb.Hv[(r, 1)]),
+                        (2, hb.Hv[(r, 2)]),
+                        (p0, hb.Ht[(r, 0)]),
+                        (p1, hb.Ht[(r, 1)]),
+                    ]));
+                }
+            }
+            self.local_update(&rows, &nu, &R, "update")?;
+        } else {
+            self.joint_update_sparse(&blocks, &nu, &R, "update")?;
+        }
         // --- feature part: independent per-target filters
         for ((_, z), &k) in obs.iter().zip(&ks) {
             let (_, Rf) = self.obs_R(z);
@@ -801,14 +1305,26 @@ impl StochasticMap {
             H[(1, 4)] = c;
             let nu = DVector::from_column_slice((v - h).as_slice());
             let R = DMatrix::from_column_slice(2, 2, (0.5 * (Rv + Rv.transpose())).as_slice());
-            self.joint_update_dense(&H, &nu, &R, "velocity update")?;
+            if self.local.is_some() {
+                let rows = [
+                    SRow::new(&[(2, h[1]), (3, c), (4, s)]),
+                    SRow::new(&[(2, -h[0]), (3, -s), (4, c)]),
+                ];
+                self.local_update(&rows, &nu, &R, "velocity update")?;
+            } else {
+                self.joint_update_dense(&H, &nu, &R, "velocity update")?;
+            }
         }
         if let Some((psi, var)) = dr.heading {
             let mut H = DMatrix::zeros(1, n);
             H[(0, 2)] = 1.0;
             let nu = DVector::from_element(1, wrap_angle(psi - self.x[2]));
             let R = DMatrix::from_element(1, 1, var);
-            self.joint_update_dense(&H, &nu, &R, "heading update")?;
+            if self.local.is_some() {
+                self.local_update(&[SRow::new(&[(2, 1.0)])], &nu, &R, "heading update")?;
+            } else {
+                self.joint_update_dense(&H, &nu, &R, "heading update")?;
+            }
         }
         Ok(())
     }
@@ -978,6 +1494,22 @@ impl StochasticMap {
 
     fn check_diag(&self, stage: &str) -> Result<(), SlamError> {
         let n = self.dim();
+        if let Some(l) = &self.local {
+            for (p, &i) in l.idx.iter().enumerate() {
+                let d = l.Paa[(p, p)];
+                if !d.is_finite() || d <= 0.0 {
+                    return Err(SlamError::NotPositiveDefinite {
+                        stage: format!("{stage}: P[{i},{i}] = {d}"),
+                    });
+                }
+            }
+            if let Some(i) = (0..n).find(|&i| !self.x[i].is_finite()) {
+                return Err(SlamError::NonFinite {
+                    field: format!("{stage}: x[{i}]"),
+                });
+            }
+            return Ok(());
+        }
         for i in 0..n {
             let d = self.P[(i, i)];
             if !d.is_finite() || d <= 0.0 {
@@ -996,10 +1528,11 @@ impl StochasticMap {
 
     /// Full Cholesky check of the joint covariance (`O(n³/3)`).
     pub fn check_positive_definite(&self) -> Result<(), SlamError> {
-        if self.P.iter().any(|v| !v.is_finite()) {
+        let P = self.covariance();
+        if P.iter().any(|v| !v.is_finite()) {
             return Err(SlamError::NonFinite { field: "P".into() });
         }
-        if self.P.clone().cholesky().is_none() {
+        if P.into_owned().cholesky().is_none() {
             return Err(SlamError::NotPositiveDefinite {
                 stage: format!("P ({}×{})", self.dim(), self.dim()),
             });
@@ -1033,9 +1566,13 @@ impl StochasticMap {
         let (Rxy, Rf) = self.obs_R(z);
         let n = self.dim();
         let Gp = Gv.fixed_view::<2, 3>(0, 0).into_owned();
-        // P_n: = G_v P_v: (only pose rows matter: velocity columns of G_v are zero)
-        let Pn = Gp * self.P.rows(0, 3); // 2 × n
-        let Pvv = self.P.fixed_view::<3, 3>(0, 0);
+        // P_n: = G_v P_v: (only pose rows matter: velocity columns of G_v are zero); in
+        // local mode over A, and the new rows of φ are G_v φ_v
+        let Pn = match &self.local {
+            None => Gp * self.P.rows(0, 3), // 2 × n
+            Some(l) => Gp * l.Paa.rows(0, 3), // 2 × |A|
+        };
+        let Pvv = self.pose_cov();
         let Pnn = Gp * Pvv * Gp.transpose() + Gz * Rxy * Gz.transpose();
         let Pnn = 0.5 * (Pnn + Pnn.transpose());
         if Pnn.iter().chain(Pn.iter()).any(|v| !v.is_finite())
@@ -1051,6 +1588,31 @@ impl StochasticMap {
         x[n] = g[0];
         x[n + 1] = g[1];
         self.x = x;
+        if let Some(l) = &mut self.local {
+            let na = l.idx.len();
+            let Paa = std::mem::replace(&mut l.Paa, DMatrix::zeros(0, 0));
+            let mut Paa = Paa.resize(na + 2, na + 2, 0.0);
+            for j in 0..na {
+                for r in 0..2 {
+                    Paa[(na + r, j)] = Pn[(r, j)];
+                    Paa[(j, na + r)] = Pn[(r, j)];
+                }
+            }
+            Paa.fixed_view_mut::<2, 2>(na, na).copy_from(&Pnn);
+            l.Paa = Paa;
+            let phin = Gp * l.phi.rows(0, 3);
+            let k0 = l.phi.ncols();
+            let phi = std::mem::replace(&mut l.phi, DMatrix::zeros(0, 0));
+            let mut phi = phi.resize_vertically(na + 2, 0.0);
+            for c in 0..k0 {
+                phi[(na, c)] = phin[(0, c)];
+                phi[(na + 1, c)] = phin[(1, c)];
+            }
+            l.phi = phi;
+            l.idx.extend([n, n + 1]);
+            l.pos.extend([na, na + 1]);
+            l.tr0.push(Pnn.trace());
+        } else {
         let P = std::mem::replace(&mut self.P, DMatrix::zeros(0, 0));
         let mut P = P.resize(n + 2, n + 2, 0.0);
         for j in 0..n {
@@ -1061,6 +1623,7 @@ impl StochasticMap {
         }
         P.fixed_view_mut::<2, 2>(n, n).copy_from(&Pnn);
         self.P = P;
+        }
         let mask = z.feature_mask();
         let zf = [z.size.unwrap_or(0.0), z.phi1.unwrap_or(0.0)];
         let mut f = Vector2::zeros();
@@ -1085,6 +1648,9 @@ impl StochasticMap {
     pub fn remove(&mut self, id: TargetId) -> Result<(), SlamError> {
         let k = self.index_of(id).ok_or(SlamError::UnknownTarget(id))?;
         let c = Self::col_of(k);
+        if let Some(l) = self.local.take() {
+            self.P = l.materialize(self.dim());
+        }
         let x = std::mem::replace(&mut self.x, DVector::zeros(0));
         self.x = x.remove_rows(c, 2);
         let P = std::mem::replace(&mut self.P, DMatrix::zeros(0, 0));
@@ -1092,6 +1658,10 @@ impl StochasticMap {
         self.ids.remove(k);
         self.features.remove(k);
         self.first.remove(k);
+        if self.params.local_submap.is_some() {
+            let P = std::mem::replace(&mut self.P, DMatrix::zeros(0, 0));
+            self.init_local(P, &[]);
+        }
         Ok(())
     }
 
@@ -1106,7 +1676,11 @@ impl StochasticMap {
         if P.iter().any(|v| !v.is_finite()) {
             return Err(SlamError::NonFinite { field: "P".into() });
         }
-        self.P = P;
+        if self.params.local_submap.is_some() {
+            self.init_local(P, &[]);
+        } else {
+            self.P = P;
+        }
         Ok(())
     }
 }
@@ -1556,6 +2130,129 @@ mod tests {
             b.augment(&obs(1.0, 1.0)).unwrap(),
             a.clone().augment(&obs(1.0, 1.0)).unwrap()
         );
+    }
+
+    /// The local-submap EKF is the dense EKF up to rounding: a vehicle driving a 60 m line
+    /// past 40 targets (folds as targets come into and leave reach), with odometry,
+    /// constant-velocity steps, dead reckoning, stacked updates (also of a target outside
+    /// the active set), augmentations and a removal.
+    #[test]
+    fn local_submap_matches_the_dense_filter() {
+        let x0 = Vector6::new(0.0, 0.0, 0.05, 0.0, 0.0, 0.0);
+        let P0 = Matrix6::from_diagonal(&Vector6::new(1e-4, 1e-4, 1e-5, 1e-4, 1e-4, 1e-6));
+        let pl = MapParams {
+            local_submap: Some(LocalSubmap {
+                reach: 6.0,
+                margin: 2.0,
+            }),
+            full_pd_check_max_dim: 0,
+            ..MapParams::default()
+        };
+        let pd = MapParams {
+            full_pd_check_max_dim: 0,
+            ..MapParams::default()
+        };
+        let mut d = StochasticMap::new(pd, x0, P0).unwrap();
+        let mut l = StochasticMap::new(pl, x0, P0).unwrap();
+        let q = Matrix3::from_diagonal(&nalgebra::Vector3::new(4e-4, 1e-4, 2e-5));
+        let mut folds = 0;
+        let mut max_b = 0;
+        let mut removed = false;
+        for k in 0..120 {
+            let odo = Odometry {
+                dx: 0.5,
+                dy: 0.01 * (k as f64 * 0.7).sin(),
+                dpsi: 0.004 * (k as f64 * 0.3).cos(),
+                Q: q,
+            };
+            let b_before = l.local.as_ref().unwrap().b.clone();
+            if k % 7 == 3 {
+                d.predict(0.1).unwrap();
+                l.predict(0.1).unwrap();
+            } else {
+                d.predict_odometry(&odo).unwrap();
+                l.predict_odometry(&odo).unwrap();
+            }
+            if l.local.as_ref().unwrap().b != b_before {
+                folds += 1;
+            }
+            max_b = max_b.max(l.local.as_ref().unwrap().b.len());
+            if k % 3 == 0 {
+                let z = obs(1.5 + (k % 5) as f64 * 0.4, if k % 2 == 0 { 1.0 } else { -1.2 });
+                d.augment(&z).unwrap();
+                l.augment(&z).unwrap();
+            }
+            if k % 10 == 5 {
+                let dr = DeadReckoning {
+                    velocity: Some((Vector2::new(0.4, 0.0), Matrix2::identity() * 0.01)),
+                    heading: Some((d.vehicle()[2] + 0.001, 1e-4)),
+                };
+                d.update_dead_reckoning(&dr).unwrap();
+                l.update_dead_reckoning(&dr).unwrap();
+            }
+            // update the targets within 4 m (predicted), plus every 25 steps the first
+            // target (far behind: outside the active set)
+            let mut batch = Vec::new();
+            for t in 0..d.n_targets() {
+                let h = d.predict_xy(t);
+                if h.norm() < 4.0 {
+                    let zz = obs(h[0] + 0.02, h[1] - 0.01);
+                    batch.push((d.ids()[t], zz));
+                }
+            }
+            if k % 25 == 24 && k >= 49 && !batch.iter().any(|b| b.0 == d.ids()[0]) {
+                assert!(!l.is_active(0), "target 0 far behind");
+                let h = d.predict_xy(0);
+                batch.push((d.ids()[0], obs(h[0] - 0.05, h[1] + 0.03)));
+            }
+            if !batch.is_empty() {
+                let a = d.update_batch(&batch).unwrap();
+                let b = l.update_batch(&batch).unwrap();
+                for (ia, ib) in a.iter().zip(&b) {
+                    assert!((ia.nu_xy - ib.nu_xy).amax() < 1e-9);
+                    assert!((ia.S_xy - ib.S_xy).amax() < 1e-9);
+                }
+            }
+            if k == 80 && !removed {
+                let id = d.ids()[3];
+                d.remove(id).unwrap();
+                l.remove(id).unwrap();
+                removed = true;
+            }
+            // every query agrees
+            assert_eq!(d.dim(), l.dim());
+            let dx = (d.state() - l.state()).amax();
+            assert!(dx < 1e-9, "step {k}: state differs by {dx}");
+            assert!((d.P_vv() - l.P_vv()).amax() < 1e-12, "step {k}");
+            for t in 0..d.n_targets() {
+                let (a, b) = (d.target_at(t), l.target_at(t));
+                assert!((a.P - b.P).amax() < 1e-12, "step {k} target {t}");
+                assert!((d.P_pose_target(t) - l.P_pose_target(t)).amax() < 1e-12);
+                let (_, sa) = d.predict_obs(t);
+                let (_, sb) = l.predict_obs(t);
+                assert!((sa - sb).amax() < 1e-12);
+            }
+        }
+        let dP = (&*d.covariance() - &*l.covariance()).amax();
+        assert!(dP < 1e-12, "covariance differs by {dP}");
+        l.check_positive_definite().unwrap();
+        assert!(folds >= 5, "{folds} folds");
+        assert!(max_b >= 20, "B held up to {max_b} states");
+        assert!(l.active_targets() < l.n_targets());
+        // a clone (snapshot) continues identically
+        let mut l2 = StochasticMap::new(pl, x0, P0).unwrap();
+        l2.clone_from(&l);
+        assert_eq!(l2.state(), l.state());
+        assert_eq!(*l2.covariance(), *l.covariance());
+        // bad settings are refused
+        let bad = MapParams {
+            local_submap: Some(LocalSubmap {
+                reach: f64::NAN,
+                margin: 1.0,
+            }),
+            ..MapParams::default()
+        };
+        assert!(StochasticMap::new(bad, x0, P0).is_err());
     }
 
     #[test]

@@ -103,15 +103,26 @@ pub fn jcbb(
     gate: &Gate,
     max_nodes: usize,
 ) -> JcbbResult {
-    let models: Vec<Vec<(usize, PairModel)>> = obs
+    let mut models: Vec<Vec<(usize, PairModel)>> = obs
         .iter()
         .zip(cands)
         .map(|(z, cs)| cs.iter().map(|&q| (q, pair_model(map, q, z))).collect())
         .collect();
-    let P = map.covariance();
+    // the covariance over the pose and the candidate landmarks only (the models' `col`
+    // re-indexed into it): O(c²) instead of the whole map's
+    let mut idx: Vec<usize> = vec![0, 1, 2];
+    let mut at: std::collections::HashMap<usize, usize> = Default::default();
+    for m in models.iter_mut().flatten() {
+        let c = m.1.col;
+        m.1.col = *at.entry(c).or_insert_with(|| {
+            idx.extend([c, c + 1]);
+            idx.len() - 2
+        });
+    }
+    let P = map.cov_sub(&idx);
     let mut s = Search {
         models: &models,
-        P,
+        P: &P,
         gate,
         best: (0, 0.0, vec![None; obs.len()]),
         nodes: 0,

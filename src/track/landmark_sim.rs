@@ -679,6 +679,17 @@ impl LandmarkRunParams {
             tracker,
             map: crate::slam::MapParams {
                 full_pd_check_max_dim: 0,
+                // the local-submap EKF: updates touch the vehicle and the landmarks within
+                // reach (sensor range + 5 m, plus 7σ), 15 m hysteresis; `VIGIL_LM_DENSE=1`
+                // runs the dense EKF (the same filter up to rounding, for timing)
+                local_submap: if std::env::var("VIGIL_LM_DENSE").is_ok() {
+                    None
+                } else {
+                    Some(crate::slam::ekf::LocalSubmap {
+                        reach: cfg.range_max + 5.0,
+                        margin: env_f64("VIGIL_LM_MARGIN").unwrap_or(15.0),
+                    })
+                },
                 ..Default::default()
             },
             jcbb: if std::env::var("VIGIL_LM_JCBB").is_ok() {

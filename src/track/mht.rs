@@ -594,6 +594,9 @@ impl Engine {
         let g4 = self.gate.gamma(4);
         let mut cands: Vec<Cand> = Vec::new();
         for q in 0..self.current.n_targets() {
+            if !self.current.is_active(q) {
+                continue; // outside the local submap: out of reach (slam::LocalSubmap)
+            }
             let (h, A) = self.current.predict_obs(q);
             let in_view = in_fov(&fov, &h);
             let trA = A.trace();

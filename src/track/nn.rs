@@ -107,6 +107,9 @@ impl Associator for NearestNeighbour {
         let mut pairs_gated = 0;
         for (j, z) in obs.iter().enumerate() {
             for q in 0..n {
+                if !self.map.is_active(q) {
+                    continue; // outside the local submap: out of reach (slam::LocalSubmap)
+                }
                 let inn = self.map.innovation_at(q, z);
                 if inn.nu_xy.norm_squared() > 4.0 * self.new_gamma * inn.S_xy.trace() {
                     continue;

@@ -147,7 +147,7 @@ mod tests {
         m2.predict_odometry(&c).unwrap();
         let d = (m1.state() - m2.state()).amax();
         assert!(d < 1e-12, "state differs by {d}");
-        let d = (m1.covariance() - m2.covariance()).amax();
+        let d = (&*m1.covariance() - &*m2.covariance()).amax();
         assert!(d < 1e-12, "covariance differs by {d}");
     }
 

@@ -43,10 +43,24 @@ fn run_seed(seed: u64, default_steps: usize) -> SeedResult {
     };
     let w = LandmarkWorld::generate(&cfg).unwrap();
     let p = LandmarkRunParams::for_world(&cfg);
-    let mht = run_and_score(&w, LandmarkEstimator::Mht, &p).unwrap();
-    let gnn = run_and_score(&w, LandmarkEstimator::Gnn, &p).unwrap();
-    let nn = run_and_score(&w, LandmarkEstimator::Nn, &p).unwrap();
-    let known = run_and_score(&w, LandmarkEstimator::Known, &p).unwrap();
+    let run = |e: LandmarkEstimator| {
+        let r = run_and_score(&w, e, &p).unwrap();
+        eprintln!(
+            "  seed {seed} {e:?}: assoc {:.4}, final {:.2} m (DR {:.1}), RMSE {:.3}, {} targets ({} spurious), {:.2} s",
+            r.accuracy,
+            r.final_error,
+            r.dead_reckoning_error,
+            r.landmark_rmse,
+            r.map_targets,
+            r.spurious,
+            r.seconds
+        );
+        r
+    };
+    let known = run(LandmarkEstimator::Known);
+    let mht = run(LandmarkEstimator::Mht);
+    let gnn = run(LandmarkEstimator::Gnn);
+    let nn = run(LandmarkEstimator::Nn);
     let (rm, common) = common_rmse(&w, &mht, &known);
     let (rk, _) = common_rmse(&w, &known, &mht);
     let s = w.summary();

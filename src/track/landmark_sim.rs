@@ -426,6 +426,14 @@ impl LandmarkWorld {
     /// The observation frames the CSV reader yields for this world (x–y from range–bearing
     /// with the stated covariance, odometry composed between frames), and the truth labels.
     pub fn frames(&self) -> crate::pipeline::cml::LabelledFrames {
+        self.frames_inflated(0.0, 0.0)
+    }
+
+    /// [`frames`](Self::frames) with every odometry step's covariance inflated by
+    /// `diag((σ_s d)², (σ_s d)², (σ_g Δt)²)` (`d` the step's length, `Δt` its duration)
+    /// before composition: the filter's allowance for the unmodelled scale error and gyro
+    /// bias (see [`LandmarkRunParams::odometry_inflation`]).
+    pub fn frames_inflated(&self, sigma_s: f64, sigma_g: f64) -> crate::pipeline::cml::LabelledFrames {
         let D = Matrix2::new(
             self.noise.sigma_range.powi(2),
             0.0,
@@ -438,7 +446,12 @@ impl LandmarkWorld {
         for (k, sights) in &self.scans {
             let mut acc = identity();
             for m in &self.odometry[last..*k] {
-                acc = compose(&acc, m);
+                let mut m = *m;
+                let d2 = m.dx * m.dx + m.dy * m.dy;
+                m.Q[(0, 0)] += sigma_s * sigma_s * d2;
+                m.Q[(1, 1)] += sigma_s * sigma_s * d2;
+                m.Q[(2, 2)] += (sigma_g * self.config.dt).powi(2);
+                acc = compose(&acc, &m);
             }
             last = *k;
             let obs = sights
@@ -651,6 +664,11 @@ pub struct LandmarkRunParams {
     /// Returns inside this χ² probability region of a confirmed landmark never start a
     /// track in MHT / GNN (`None`: off); the plain NN uses the same gap.
     pub new_track_exclusion: Option<f64>,
+    /// `(σ_s, σ_g)`: every odometry step's covariance is inflated by
+    /// `diag((σ_s d)², (σ_s d)², (σ_g Δt)²)` for every estimator (the CSV variances leave
+    /// out the scale error and the gyro bias, and a filter that trusts them is
+    /// over-confident by ~10× and cannot close the loop); `(0, 0)`: the CSV's.
+    pub odometry_inflation: (f64, f64),
 }
 
 impl LandmarkRunParams {
@@ -698,6 +716,10 @@ impl LandmarkRunParams {
                 None
             },
             v0_sigma: [1e-3, 1e-3, 1e-4],
+            odometry_inflation: (
+                env_f64("VIGIL_LM_QS").unwrap_or(0.0),
+                env_f64("VIGIL_LM_QG").unwrap_or(0.0),
+            ),
             new_track_exclusion: if std::env::var("VIGIL_LM_NOEXCL").is_ok() {
                 None
             } else {
@@ -757,7 +779,7 @@ pub fn run_and_score(
     use crate::slam::{StochasticMap, TargetId};
     use nalgebra::{Matrix6, Vector6};
     use std::collections::HashMap;
-    let (frames, labels) = world.frames();
+    let (frames, labels) = world.frames_inflated(p.odometry_inflation.0, p.odometry_inflation.1);
     let v0 = world.v0();
     let mut sig = [1e-3; 6];
     sig[..3].copy_from_slice(&p.v0_sigma);

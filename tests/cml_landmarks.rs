@@ -46,14 +46,15 @@ fn run_seed(seed: u64, default_steps: usize) -> SeedResult {
     let run = |e: LandmarkEstimator| {
         let r = run_and_score(&w, e, &p).unwrap();
         eprintln!(
-            "  seed {seed} {e:?}: assoc {:.4}, final {:.2} m (DR {:.1}), RMSE {:.3}, {} targets ({} spurious), {:.2} s",
+            "  seed {seed} {e:?}: assoc {:.4}, final {:.2} m (DR {:.1}), RMSE {:.3}, {} targets ({} spurious), {:.2} s wall, {:.2} s CPU",
             r.accuracy,
             r.final_error,
             r.dead_reckoning_error,
             r.landmark_rmse,
             r.map_targets,
             r.spurious,
-            r.seconds
+            r.seconds,
+            r.cpu_seconds
         );
         r
     };
@@ -168,7 +169,7 @@ fn report(rs: &[SeedResult]) {
     let col =
         |f: &dyn Fn(&SeedResult) -> f64, hib: bool| med_worst(rs.iter().map(f).collect(), hib);
     type Metric = Box<dyn Fn(&SeedResult) -> f64>;
-    let rows: [(&str, Metric, bool); 11] = [
+    let rows: [(&str, Metric, bool); 12] = [
         ("assoc MHT", Box::new(|r| r.mht.accuracy), true),
         ("assoc GNN", Box::new(|r| r.gnn.accuracy), true),
         ("assoc NN", Box::new(|r| r.nn.accuracy), true),
@@ -192,6 +193,7 @@ fn report(rs: &[SeedResult]) {
             false,
         ),
         ("seconds MHT", Box::new(|r| r.mht.seconds), false),
+        ("CPU seconds MHT", Box::new(|r| r.mht.cpu_seconds), false),
     ];
     eprintln!("{} seeds: metric, median, worst 10 %", rs.len());
     for (name, f, hib) in &rows {

@@ -377,6 +377,8 @@ struct Local {
     psi: DMatrix<f64>,
     /// `tr P_tt` of every target at the last fold (at birth for later ones).
     tr0: Vec<f64>,
+    /// Estimated work wasted on left-behind active targets since the last fold (flops).
+    waste: f64,
 }
 
 impl Local {
@@ -414,27 +416,31 @@ impl Local {
         let n0 = self.P0.nrows();
         let mut P = DMatrix::zeros(n, n);
         P.view_mut((0, 0), (n0, n0)).copy_from(&*self.P0);
-        let (k0, nb) = (self.a0.len(), self.b.len());
+        let (k0, nb, na) = (self.a0.len(), self.b.len(), self.idx.len());
+        let ps = P.as_mut_slice();
         if nb > 0 {
             let MB = DMatrix::from_fn(k0, nb, |c, j| self.P0[(self.a0[c], self.b[j])]);
             let T = &self.phi * &MB;
-            let U = &self.psi * &MB;
+            let psi = 0.5 * (&self.psi + self.psi.transpose());
+            let U = &psi * &MB;
             let D = MB.tr_mul(&U);
+            let (ds, ts) = (D.as_slice(), T.as_slice());
             for (jj, &j) in self.b.iter().enumerate() {
+                let (dcol, pcol) = (&ds[jj * nb..(jj + 1) * nb], j * n);
                 for (ii, &i) in self.b.iter().enumerate() {
-                    P[(i, j)] -= 0.5 * (D[(ii, jj)] + D[(jj, ii)]);
+                    ps[pcol + i] -= dcol[ii];
                 }
-            }
-            for (p, &i) in self.idx.iter().enumerate() {
-                for (jj, &j) in self.b.iter().enumerate() {
-                    P[(i, j)] = T[(p, jj)];
-                    P[(j, i)] = T[(p, jj)];
+                let tcol = &ts[jj * na..(jj + 1) * na];
+                for (p, &i) in self.idx.iter().enumerate() {
+                    ps[pcol + i] = tcol[p];
+                    ps[i * n + j] = tcol[p];
                 }
             }
         }
+        let pa = self.Paa.as_slice();
         for (q, &j) in self.idx.iter().enumerate() {
             for (p, &i) in self.idx.iter().enumerate() {
-                P[(i, j)] = self.Paa[(p, q)];
+                ps[j * n + i] = pa[q * na + p];
             }
         }
         P
@@ -460,6 +466,7 @@ impl Local {
             }
         }
         self.tr0.clone_from(&src.tr0);
+        self.waste = src.waste;
     }
 }
 
@@ -644,6 +651,7 @@ impl StochasticMap {
             phi: DMatrix::identity(na, na),
             psi: DMatrix::zeros(na, na),
             tr0,
+            waste: 0.0,
         });
     }
 
@@ -665,10 +673,10 @@ impl StochasticMap {
             let k = (c - VEHICLE_DIM) / TARGET_JOINT_DIM;
             possibly_reachable(dist(c), pose_var, psi_var, l.tr0[k], l.cfg.reach)
         });
-        // ... or when a third of the active targets (at least 4) are out of reach + margin
-        // (the vehicle has left them behind)
+        // ... or when the active targets out of reach + margin (left behind) have cost the
+        // updates since the last fold (~4m·(|A|² − |A − stale|²) per frame, m ≈ 10) about
+        // what a fold costs (|B|² |A₀| + 2n²)
         let stale = || {
-            let active = (l.idx.len() - VEHICLE_DIM) / TARGET_JOINT_DIM;
             let out = l.idx[VEHICLE_DIM..]
                 .iter()
                 .step_by(2)
@@ -679,9 +687,15 @@ impl StochasticMap {
                     !possibly_reachable(dist(c), pose_var, psi_var, tr, reach)
                 })
                 .count();
-            out >= 4 && 3 * out >= active
+            let na = l.idx.len() as f64;
+            let kept = na - (TARGET_JOINT_DIM * out) as f64;
+            40.0 * (na * na - kept * kept)
         };
-        if need || stale() {
+        let w = if need { 0.0 } else { stale() };
+        let l = self.local.as_mut().expect("local mode");
+        l.waste += w;
+        let (nb, k0, n) = (l.b.len() as f64, l.a0.len() as f64, self.x.len() as f64);
+        if need || l.waste > nb * nb * k0 + 2.0 * n * n {
             self.fold(&[]);
         }
     }
@@ -766,20 +780,25 @@ impl StochasticMap {
             for (r, row) in rows.iter().enumerate() {
                 for t in 0..row.n {
                     let (v, c) = (row.v[t], row.c[t]);
+                    let nphi = l.phi.nrows();
+                    let ph = l.phi.as_slice();
+                    let hf = HF.as_mut_slice();
                     for j in 0..k0 {
-                        HF[(r, j)] += v * l.phi[(c, j)];
+                        hf[j * m + r] += v * ph[j * nphi + c];
                     }
                 }
             }
             let y = HF.tr_mul(&(&Sinv * nu));
+            let n0 = l.P0.nrows();
+            let (p0s, xs) = (l.P0.as_slice(), self.x.as_mut_slice());
             for (c, &a) in l.a0.iter().enumerate() {
                 let yc = y[c];
                 if yc == 0.0 {
                     continue;
                 }
-                let col = l.P0.column(a);
+                let col = &p0s[a * n0..(a + 1) * n0];
                 for &i in &l.b {
-                    self.x[i] += col[i] * yc;
+                    xs[i] += col[i] * yc;
                 }
             }
             l.phi.gemm(-1.0, &W, &HF, 1.0);
@@ -795,11 +814,12 @@ impl StochasticMap {
         E.gemm(0.5, &W, &S, -1.0);
         l.Paa.gemm(1.0, &E, &W.transpose(), 1.0);
         l.Paa.gemm(1.0, &W, &E.transpose(), 1.0);
+        let pa = l.Paa.as_mut_slice();
         for j in 0..na {
             for i in (j + 1)..na {
-                let v = 0.5 * (l.Paa[(i, j)] + l.Paa[(j, i)]);
-                l.Paa[(i, j)] = v;
-                l.Paa[(j, i)] = v;
+                let v = 0.5 * (pa[j * na + i] + pa[i * na + j]);
+                pa[j * na + i] = v;
+                pa[i * na + j] = v;
             }
         }
         self.check_diag(stage)

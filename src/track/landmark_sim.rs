@@ -648,6 +648,18 @@ pub enum LandmarkEstimator {
     Known,
 }
 
+/// CPU time (s) of the calling thread (`/proc/thread-self/stat` utime + stime), `None`
+/// where unavailable.
+pub fn thread_cpu_seconds() -> Option<f64> {
+    let s = std::fs::read_to_string("/proc/thread-self/stat").ok()?;
+    // fields after the parenthesised command name: state is field 3, utime 14, stime 15
+    let rest = &s[s.rfind(')')? + 2..];
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ut: f64 = f.get(11)?.parse().ok()?;
+    let st: f64 = f.get(12)?.parse().ok()?;
+    Some((ut + st) / 100.0)
+}
+
 fn env_f64(k: &str) -> Option<f64> {
     std::env::var(k).ok().and_then(|v| v.parse().ok())
 }
@@ -763,6 +775,9 @@ pub struct LandmarkScore {
     pub max_error: f64,
     /// Wall time of the association + map (s).
     pub seconds: f64,
+    /// CPU time of the same (s, this thread, from `/proc/thread-self/stat` at 10 ms
+    /// resolution; NaN where unavailable): independent of the machine's load.
+    pub cpu_seconds: f64,
     /// Per true landmark index: the map position of its representative (for RMSE
     /// comparisons over a common set).
     #[serde(skip)]
@@ -786,6 +801,7 @@ pub fn run_and_score(
     let P0 = Matrix6::from_diagonal(&Vector6::from_fn(|i, _| sig[i] * sig[i]));
     let map = StochasticMap::new(p.map, Vector6::from_column_slice(&v0), P0)?;
     let t0 = std::time::Instant::now();
+    let c0 = thread_cpu_seconds();
     // per-frame resolved labels (map target id per observation) and pose after the frame
     let mut final_ids: Vec<Vec<Option<TargetId>>> = Vec::with_capacity(frames.len());
     let mut poses: Vec<[f64; 3]> = Vec::with_capacity(frames.len());
@@ -823,11 +839,14 @@ pub fn run_and_score(
                 }
                 Box::new(g)
             }
-            _ => Box::new(NearestNeighbour::new(
-                map,
-                p.tracker,
-                crate::pipeline::cml::NN_NEW_LANDMARK_PROBABILITY,
-            )?),
+            _ => Box::new(
+                NearestNeighbour::new(
+                    map,
+                    p.tracker,
+                    crate::pipeline::cml::NN_NEW_LANDMARK_PROBABILITY,
+                )?
+                .with_confirmation(p.tracker.confirm_m, p.tracker.confirm_n),
+            ),
         };
         let mut committed: HashMap<u64, Vec<Association>> = HashMap::new();
         let mut keys: HashMap<TrackKey, TargetId> = HashMap::new();
@@ -862,12 +881,17 @@ pub fn run_and_score(
         final_map = a.map().clone();
     }
     let seconds = t0.elapsed().as_secs_f64();
+    let cpu_seconds = match (c0, thread_cpu_seconds()) {
+        (Some(a), Some(b)) => b - a,
+        _ => f64::NAN,
+    };
     // one-to-one representatives
     let mut counts: HashMap<(TargetId, usize), usize> = HashMap::new();
     let mut s = LandmarkScore {
         estimator: format!("{est:?}").to_lowercase(),
         frames: frames.len(),
         seconds,
+        cpu_seconds,
         ..Default::default()
     };
     let mut seen = vec![false; world.landmarks.len()];

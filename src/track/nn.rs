@@ -30,6 +30,19 @@ pub struct NearestNeighbour {
     new_gamma: f64,
     frame: u64,
     last_t: Option<f64>,
+    /// M-of-N confirmation of new landmarks (`None`: a landmark per unmatched return).
+    confirm: Option<(usize, usize)>,
+    /// Tentative landmarks (outside the map): world point, covariance, hits, age.
+    tentative: Vec<Tentative>,
+}
+
+#[derive(Debug, Clone)]
+struct Tentative {
+    key: TrackKey,
+    p: nalgebra::Vector2<f64>,
+    P: nalgebra::Matrix2<f64>,
+    hits: usize,
+    age: usize,
 }
 
 impl NearestNeighbour {
@@ -59,7 +72,19 @@ impl NearestNeighbour {
             params,
             frame: 0,
             last_t: None,
+            confirm: None,
+            tentative: Vec::new(),
         })
+    }
+
+    /// M-of-N birth: a return beyond every landmark's gate starts (or extends, inside its
+    /// gate) a *tentative* landmark held outside the map, which enters the map on its
+    /// `m`-th return within `n` frames and is forgotten otherwise (so clutter does not grow
+    /// the EKF). The returns of a tentative landmark are labelled `Tentative(key)` and the
+    /// key is reported in `confirmed` when it enters the map. `m ≤ 1`: off.
+    pub fn with_confirmation(mut self, m: usize, n: usize) -> Self {
+        self.confirm = (m > 1).then_some((m, n.max(m)));
+        self
     }
 }
 
@@ -152,8 +177,78 @@ impl Associator for NearestNeighbour {
             innovations.push((*j, *id, inn));
         }
         let mut confirmed = Vec::new();
+        if let Some((cm, cn)) = self.confirm {
+            let mut hit = vec![false; self.tentative.len()];
+            let mut born = Vec::new();
+            let mut done = Vec::new();
+            for (j, b) in best.iter().enumerate() {
+                if !b.map_or(true, |b| b.1 > self.new_gamma) {
+                    continue;
+                }
+                let (g, Pg) = self.map.to_world(&obs[j]);
+                let near = self
+                    .tentative
+                    .iter()
+                    .enumerate()
+                    .filter(|(t, _)| !hit[*t])
+                    .filter_map(|(t, tr)| {
+                        let e = g - tr.p;
+                        let S = Pg + tr.P;
+                        let d2 = e.dot(&S.cholesky()?.solve(&e));
+                        (d2 < gamma).then_some((t, d2))
+                    })
+                    .min_by(|a, b| a.1.total_cmp(&b.1));
+                match near {
+                    Some((t, _)) => {
+                        hit[t] = true;
+                        let tr = &mut self.tentative[t];
+                        let S = Pg + tr.P;
+                        if let Some(Si) = S.try_inverse() {
+                            let K = tr.P * Si;
+                            tr.p += K * (g - tr.p);
+                            tr.P = (nalgebra::Matrix2::identity() - K) * tr.P;
+                            tr.P = 0.5 * (tr.P + tr.P.transpose());
+                        }
+                        tr.hits += 1;
+                        if tr.hits >= cm {
+                            let id = self.map.augment(&obs[j])?;
+                            confirmed.push((tr.key, id));
+                            labels[j] = Association::Target(id);
+                            done.push(t);
+                        } else {
+                            labels[j] = Association::Tentative(tr.key);
+                        }
+                    }
+                    None => {
+                        let key = TrackKey {
+                            frame: k,
+                            obs: j as u32,
+                        };
+                        born.push(Tentative {
+                            key,
+                            p: g,
+                            P: Pg,
+                            hits: 1,
+                            age: 0,
+                        });
+                        labels[j] = Association::NewTarget(key);
+                    }
+                }
+            }
+            let mut t = 0;
+            self.tentative.retain(|_| {
+                let keep = !done.contains(&t);
+                t += 1;
+                keep
+            });
+            for tr in &mut self.tentative {
+                tr.age += 1;
+            }
+            self.tentative.retain(|tr| !(tr.age >= cn && tr.hits < cm));
+            self.tentative.extend(born);
+        }
         for (j, b) in best.iter().enumerate() {
-            if b.map_or(true, |b| b.1 > self.new_gamma) {
+            if self.confirm.is_none() && b.map_or(true, |b| b.1 > self.new_gamma) {
                 let id = self.map.augment(&obs[j])?;
                 let key = TrackKey {
                     frame: k,

@@ -204,10 +204,10 @@ fn report(rs: &[SeedResult]) {
 
 /// `cargo test`: seeds 1 (tuned) and 7 (held out) on 1,500-step worlds (~350 m, the first
 /// part of the loop). Asserted: association ≥ 95 % strict and final error ≤ DR / 5 (the
-/// targets); the landmark RMSE ratio ≤ 2.5 and MHT ≥ GNN − 0.01 ≥ NN − 0.02 — weaker than
-/// the targets (1.2 and a strict order), which are MISSED: ratio 1.93 on seed 1, and on
-/// seed 7 MHT 0.9826 < GNN 0.9844 < NN 0.9878 (README numbers). The bounds checked are
-/// the ones met, so a regression still fails.
+/// targets); the landmark RMSE ratio ≤ 2.5 and MHT ≥ GNN − 0.01 ≥ NN − 0.01 — weaker than
+/// the targets (1.2 and a strict order): the ratio is met on these two (0.52, 1.10) but
+/// the order is MISSED on seed 7 (MHT 0.9832 < GNN 0.9844 < NN 0.9879; README numbers).
+/// The bounds checked are the ones met, so a regression still fails.
 #[test]
 fn landmark_world_subset_association_and_pose_targets() {
     let seeds: Vec<u64> = match std::env::var("VIGIL_LM_SEEDS") {

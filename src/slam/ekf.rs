@@ -552,7 +552,10 @@ impl StochasticMap {
         let mut P = DMatrix::zeros(VEHICLE_DIM, VEHICLE_DIM);
         P.copy_from(&Ps);
         if let Some(ls) = &params.local_submap {
-            for (name, v) in [("local_submap.reach", ls.reach), ("local_submap.margin", ls.margin)] {
+            for (name, v) in [
+                ("local_submap.reach", ls.reach),
+                ("local_submap.margin", ls.margin),
+            ] {
                 if !(v.is_finite() && v >= 0.0) {
                     return Err(SlamError::InvalidParameter {
                         name: name.into(),
@@ -702,7 +705,10 @@ impl StochasticMap {
 
     /// Covariance blocks `P_vv` (pose 3×3), `P_vt` (3×2) and `P_tt` (2×2) of the target
     /// whose columns start at `c`.
-    fn pose_target_blocks(&self, c: usize) -> (Matrix3<f64>, nalgebra::Matrix3x2<f64>, Matrix2<f64>) {
+    fn pose_target_blocks(
+        &self,
+        c: usize,
+    ) -> (Matrix3<f64>, nalgebra::Matrix3x2<f64>, Matrix2<f64>) {
         match &self.local {
             None => (
                 self.P.fixed_view::<3, 3>(0, 0).into_owned(),
@@ -1589,7 +1595,7 @@ impl StochasticMap {
         // P_n: = G_v P_v: (only pose rows matter: velocity columns of G_v are zero); in
         // local mode over A, and the new rows of φ are G_v φ_v
         let Pn = match &self.local {
-            None => Gp * self.P.rows(0, 3), // 2 × n
+            None => Gp * self.P.rows(0, 3),   // 2 × n
             Some(l) => Gp * l.Paa.rows(0, 3), // 2 × |A|
         };
         let Pvv = self.pose_cov();
@@ -1633,16 +1639,16 @@ impl StochasticMap {
             l.pos.extend([na, na + 1]);
             l.tr0.push(Pnn.trace());
         } else {
-        let P = std::mem::replace(&mut self.P, DMatrix::zeros(0, 0));
-        let mut P = P.resize(n + 2, n + 2, 0.0);
-        for j in 0..n {
-            P[(n, j)] = Pn[(0, j)];
-            P[(n + 1, j)] = Pn[(1, j)];
-            P[(j, n)] = Pn[(0, j)];
-            P[(j, n + 1)] = Pn[(1, j)];
-        }
-        P.fixed_view_mut::<2, 2>(n, n).copy_from(&Pnn);
-        self.P = P;
+            let P = std::mem::replace(&mut self.P, DMatrix::zeros(0, 0));
+            let mut P = P.resize(n + 2, n + 2, 0.0);
+            for j in 0..n {
+                P[(n, j)] = Pn[(0, j)];
+                P[(n + 1, j)] = Pn[(1, j)];
+                P[(j, n)] = Pn[(0, j)];
+                P[(j, n + 1)] = Pn[(1, j)];
+            }
+            P.fixed_view_mut::<2, 2>(n, n).copy_from(&Pnn);
+            self.P = P;
         }
         let mask = z.feature_mask();
         let zf = [z.size.unwrap_or(0.0), z.phi1.unwrap_or(0.0)];
@@ -2198,7 +2204,10 @@ mod tests {
             }
             max_b = max_b.max(l.local.as_ref().unwrap().b.len());
             if k % 3 == 0 {
-                let z = obs(1.5 + (k % 5) as f64 * 0.4, if k % 2 == 0 { 1.0 } else { -1.2 });
+                let z = obs(
+                    1.5 + (k % 5) as f64 * 0.4,
+                    if k % 2 == 0 { 1.0 } else { -1.2 },
+                );
                 d.augment(&z).unwrap();
                 l.augment(&z).unwrap();
             }

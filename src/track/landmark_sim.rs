@@ -433,7 +433,11 @@ impl LandmarkWorld {
     /// `diag((σ_s d)², (σ_s d)², (σ_g Δt)²)` (`d` the step's length, `Δt` its duration)
     /// before composition: the filter's allowance for the unmodelled scale error and gyro
     /// bias (see [`LandmarkRunParams::odometry_inflation`]).
-    pub fn frames_inflated(&self, sigma_s: f64, sigma_g: f64) -> crate::pipeline::cml::LabelledFrames {
+    pub fn frames_inflated(
+        &self,
+        sigma_s: f64,
+        sigma_g: f64,
+    ) -> crate::pipeline::cml::LabelledFrames {
         let D = Matrix2::new(
             self.noise.sigma_range.powi(2),
             0.0,

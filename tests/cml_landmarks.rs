@@ -43,10 +43,25 @@ fn run_seed(seed: u64, default_steps: usize) -> SeedResult {
     };
     let w = LandmarkWorld::generate(&cfg).unwrap();
     let p = LandmarkRunParams::for_world(&cfg);
-    let mht = run_and_score(&w, LandmarkEstimator::Mht, &p).unwrap();
-    let gnn = run_and_score(&w, LandmarkEstimator::Gnn, &p).unwrap();
-    let nn = run_and_score(&w, LandmarkEstimator::Nn, &p).unwrap();
-    let known = run_and_score(&w, LandmarkEstimator::Known, &p).unwrap();
+    let run = |e: LandmarkEstimator| {
+        let r = run_and_score(&w, e, &p).unwrap();
+        eprintln!(
+            "  seed {seed} {e:?}: assoc {:.4}, final {:.2} m (DR {:.1}), RMSE {:.3}, {} targets ({} spurious), {:.2} s wall, {:.2} s CPU",
+            r.accuracy,
+            r.final_error,
+            r.dead_reckoning_error,
+            r.landmark_rmse,
+            r.map_targets,
+            r.spurious,
+            r.seconds,
+            r.cpu_seconds
+        );
+        r
+    };
+    let known = run(LandmarkEstimator::Known);
+    let mht = run(LandmarkEstimator::Mht);
+    let gnn = run(LandmarkEstimator::Gnn);
+    let nn = run(LandmarkEstimator::Nn);
     let (rm, common) = common_rmse(&w, &mht, &known);
     let (rk, _) = common_rmse(&w, &known, &mht);
     let s = w.summary();
@@ -154,7 +169,7 @@ fn report(rs: &[SeedResult]) {
     let col =
         |f: &dyn Fn(&SeedResult) -> f64, hib: bool| med_worst(rs.iter().map(f).collect(), hib);
     type Metric = Box<dyn Fn(&SeedResult) -> f64>;
-    let rows: [(&str, Metric, bool); 11] = [
+    let rows: [(&str, Metric, bool); 12] = [
         ("assoc MHT", Box::new(|r| r.mht.accuracy), true),
         ("assoc GNN", Box::new(|r| r.gnn.accuracy), true),
         ("assoc NN", Box::new(|r| r.nn.accuracy), true),
@@ -178,6 +193,7 @@ fn report(rs: &[SeedResult]) {
             false,
         ),
         ("seconds MHT", Box::new(|r| r.mht.seconds), false),
+        ("CPU seconds MHT", Box::new(|r| r.mht.cpu_seconds), false),
     ];
     eprintln!("{} seeds: metric, median, worst 10 %", rs.len());
     for (name, f, hib) in &rows {
@@ -188,10 +204,10 @@ fn report(rs: &[SeedResult]) {
 
 /// `cargo test`: seeds 1 (tuned) and 7 (held out) on 1,500-step worlds (~350 m, the first
 /// part of the loop). Asserted: association ≥ 95 % strict and final error ≤ DR / 5 (the
-/// targets); the landmark RMSE ratio ≤ 2.5 and MHT ≥ GNN − 0.01 ≥ NN − 0.02 — weaker than
-/// the targets (1.2 and a strict order), which are MISSED: ratio 1.93 on seed 1, and on
-/// seed 7 MHT 0.9826 < GNN 0.9844 < NN 0.9878 (README numbers). The bounds checked are
-/// the ones met, so a regression still fails.
+/// targets); the landmark RMSE ratio ≤ 2.5 and MHT ≥ GNN − 0.01 ≥ NN − 0.01 — weaker than
+/// the targets (1.2 and a strict order): the ratio is met on these two (0.52, 1.10) but
+/// the order is MISSED on seed 7 (MHT 0.9832 < GNN 0.9844 < NN 0.9879; README numbers).
+/// The bounds checked are the ones met, so a regression still fails.
 #[test]
 fn landmark_world_subset_association_and_pose_targets() {
     let seeds: Vec<u64> = match std::env::var("VIGIL_LM_SEEDS") {

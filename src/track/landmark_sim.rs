@@ -426,6 +426,18 @@ impl LandmarkWorld {
     /// The observation frames the CSV reader yields for this world (x–y from range–bearing
     /// with the stated covariance, odometry composed between frames), and the truth labels.
     pub fn frames(&self) -> crate::pipeline::cml::LabelledFrames {
+        self.frames_inflated(0.0, 0.0)
+    }
+
+    /// [`frames`](Self::frames) with every odometry step's covariance inflated by
+    /// `diag((σ_s d)², (σ_s d)², (σ_g Δt)²)` (`d` the step's length, `Δt` its duration)
+    /// before composition: the filter's allowance for the unmodelled scale error and gyro
+    /// bias (see [`LandmarkRunParams::odometry_inflation`]).
+    pub fn frames_inflated(
+        &self,
+        sigma_s: f64,
+        sigma_g: f64,
+    ) -> crate::pipeline::cml::LabelledFrames {
         let D = Matrix2::new(
             self.noise.sigma_range.powi(2),
             0.0,
@@ -438,7 +450,12 @@ impl LandmarkWorld {
         for (k, sights) in &self.scans {
             let mut acc = identity();
             for m in &self.odometry[last..*k] {
-                acc = compose(&acc, m);
+                let mut m = *m;
+                let d2 = m.dx * m.dx + m.dy * m.dy;
+                m.Q[(0, 0)] += sigma_s * sigma_s * d2;
+                m.Q[(1, 1)] += sigma_s * sigma_s * d2;
+                m.Q[(2, 2)] += (sigma_g * self.config.dt).powi(2);
+                acc = compose(&acc, &m);
             }
             last = *k;
             let obs = sights
@@ -635,6 +652,18 @@ pub enum LandmarkEstimator {
     Known,
 }
 
+/// CPU time (s) of the calling thread (`/proc/thread-self/stat` utime + stime), `None`
+/// where unavailable.
+pub fn thread_cpu_seconds() -> Option<f64> {
+    let s = std::fs::read_to_string("/proc/thread-self/stat").ok()?;
+    // fields after the parenthesised command name: state is field 3, utime 14, stime 15
+    let rest = &s[s.rfind(')')? + 2..];
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ut: f64 = f.get(11)?.parse().ok()?;
+    let st: f64 = f.get(12)?.parse().ok()?;
+    Some((ut + st) / 100.0)
+}
+
 fn env_f64(k: &str) -> Option<f64> {
     std::env::var(k).ok().and_then(|v| v.parse().ok())
 }
@@ -651,6 +680,11 @@ pub struct LandmarkRunParams {
     /// Returns inside this χ² probability region of a confirmed landmark never start a
     /// track in MHT / GNN (`None`: off); the plain NN uses the same gap.
     pub new_track_exclusion: Option<f64>,
+    /// `(σ_s, σ_g)`: every odometry step's covariance is inflated by
+    /// `diag((σ_s d)², (σ_s d)², (σ_g Δt)²)` for every estimator (the CSV variances leave
+    /// out the scale error and the gyro bias, and a filter that trusts them is
+    /// over-confident by ~10× and cannot close the loop); `(0, 0)`: the CSV's.
+    pub odometry_inflation: (f64, f64),
 }
 
 impl LandmarkRunParams {
@@ -679,6 +713,17 @@ impl LandmarkRunParams {
             tracker,
             map: crate::slam::MapParams {
                 full_pd_check_max_dim: 0,
+                // the local-submap EKF: updates touch the vehicle and the landmarks within
+                // reach (sensor range + 5 m, plus 7σ), 15 m hysteresis; `VIGIL_LM_DENSE=1`
+                // runs the dense EKF (the same filter up to rounding, for timing)
+                local_submap: if std::env::var("VIGIL_LM_DENSE").is_ok() {
+                    None
+                } else {
+                    Some(crate::slam::ekf::LocalSubmap {
+                        reach: cfg.range_max + 5.0,
+                        margin: env_f64("VIGIL_LM_MARGIN").unwrap_or(15.0),
+                    })
+                },
                 ..Default::default()
             },
             jcbb: if std::env::var("VIGIL_LM_JCBB").is_ok() {
@@ -687,6 +732,10 @@ impl LandmarkRunParams {
                 None
             },
             v0_sigma: [1e-3, 1e-3, 1e-4],
+            odometry_inflation: (
+                env_f64("VIGIL_LM_QS").unwrap_or(0.0),
+                env_f64("VIGIL_LM_QG").unwrap_or(0.0),
+            ),
             new_track_exclusion: if std::env::var("VIGIL_LM_NOEXCL").is_ok() {
                 None
             } else {
@@ -730,6 +779,9 @@ pub struct LandmarkScore {
     pub max_error: f64,
     /// Wall time of the association + map (s).
     pub seconds: f64,
+    /// CPU time of the same (s, this thread, from `/proc/thread-self/stat` at 10 ms
+    /// resolution; NaN where unavailable): independent of the machine's load.
+    pub cpu_seconds: f64,
     /// Per true landmark index: the map position of its representative (for RMSE
     /// comparisons over a common set).
     #[serde(skip)]
@@ -746,13 +798,14 @@ pub fn run_and_score(
     use crate::slam::{StochasticMap, TargetId};
     use nalgebra::{Matrix6, Vector6};
     use std::collections::HashMap;
-    let (frames, labels) = world.frames();
+    let (frames, labels) = world.frames_inflated(p.odometry_inflation.0, p.odometry_inflation.1);
     let v0 = world.v0();
     let mut sig = [1e-3; 6];
     sig[..3].copy_from_slice(&p.v0_sigma);
     let P0 = Matrix6::from_diagonal(&Vector6::from_fn(|i, _| sig[i] * sig[i]));
     let map = StochasticMap::new(p.map, Vector6::from_column_slice(&v0), P0)?;
     let t0 = std::time::Instant::now();
+    let c0 = thread_cpu_seconds();
     // per-frame resolved labels (map target id per observation) and pose after the frame
     let mut final_ids: Vec<Vec<Option<TargetId>>> = Vec::with_capacity(frames.len());
     let mut poses: Vec<[f64; 3]> = Vec::with_capacity(frames.len());
@@ -790,11 +843,14 @@ pub fn run_and_score(
                 }
                 Box::new(g)
             }
-            _ => Box::new(NearestNeighbour::new(
-                map,
-                p.tracker,
-                crate::pipeline::cml::NN_NEW_LANDMARK_PROBABILITY,
-            )?),
+            _ => Box::new(
+                NearestNeighbour::new(
+                    map,
+                    p.tracker,
+                    crate::pipeline::cml::NN_NEW_LANDMARK_PROBABILITY,
+                )?
+                .with_confirmation(p.tracker.confirm_m, p.tracker.confirm_n),
+            ),
         };
         let mut committed: HashMap<u64, Vec<Association>> = HashMap::new();
         let mut keys: HashMap<TrackKey, TargetId> = HashMap::new();
@@ -829,12 +885,17 @@ pub fn run_and_score(
         final_map = a.map().clone();
     }
     let seconds = t0.elapsed().as_secs_f64();
+    let cpu_seconds = match (c0, thread_cpu_seconds()) {
+        (Some(a), Some(b)) => b - a,
+        _ => f64::NAN,
+    };
     // one-to-one representatives
     let mut counts: HashMap<(TargetId, usize), usize> = HashMap::new();
     let mut s = LandmarkScore {
         estimator: format!("{est:?}").to_lowercase(),
         frames: frames.len(),
         seconds,
+        cpu_seconds,
         ..Default::default()
     };
     let mut seen = vec![false; world.landmarks.len()];

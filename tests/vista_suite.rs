@@ -50,6 +50,8 @@ struct FlightResult {
     false_alarms: usize,
     wrong_nearest: usize,
     ms_per_frame: f64,
+    /// Mean ground-model time per frame (fit + separation), ms.
+    ground_ms: f64,
     render_s: f64,
 }
 
@@ -108,6 +110,7 @@ fn run_one(spec: &FlightSpec, exec: &Exec, max: Option<usize>) -> FlightResult {
         false_alarms: sc.false_alarms,
         wrong_nearest: sc.wrong_nearest,
         ms_per_frame: r.timing.total,
+        ground_ms: r.timing.ground,
         render_s: w.render_s,
     };
     println!(
@@ -153,6 +156,7 @@ struct Summary {
     wrong_nearest: usize,
     wrong_nearest_fraction: f64,
     ms_per_frame_median: f64,
+    ground_ms_median: f64,
 }
 
 fn summarise(rs: &[FlightResult]) -> Summary {
@@ -196,12 +200,13 @@ fn summarise(rs: &[FlightResult]) -> Summary {
         wrong_nearest_fraction: wrong as f64 / target_frames.max(1) as f64,
         ms_per_frame_median: median_and_p10(&rs.iter().map(|r| r.ms_per_frame).collect::<Vec<_>>())
             .0,
+        ground_ms_median: median_and_p10(&rs.iter().map(|r| r.ground_ms).collect::<Vec<_>>()).0,
     }
 }
 
 fn print_summary(label: &str, s: &Summary) {
     println!(
-        "[{label}] {} flights ({} scored obstacle flights): within 2Δr median {:.1} %, worst 10 % {:.1} %; first correct detection median: sign {:.1} m, pole {:.1} m; by kind {:?}; obstacle-free: {} flights, {} frames, {} false alarms; wrong nearest {}/{} target frames ({:.2} %); median {:.0} ms/frame",
+        "[{label}] {} flights ({} scored obstacle flights): within 2Δr median {:.1} %, worst 10 % {:.1} %; first correct detection median: sign {:.1} m, pole {:.1} m; by kind {:?}; obstacle-free: {} flights, {} frames, {} false alarms; wrong nearest {}/{} target frames ({:.2} %); median {:.0} ms/frame (ground model {:.1} ms)",
         s.flights,
         s.obstacle_flights_scored,
         100.0 * s.within_median,
@@ -215,7 +220,8 @@ fn print_summary(label: &str, s: &Summary) {
         s.wrong_nearest,
         s.target_frames,
         100.0 * s.wrong_nearest_fraction,
-        s.ms_per_frame_median
+        s.ms_per_frame_median,
+        s.ground_ms_median
     );
 }
 
@@ -573,4 +579,274 @@ fn vista_run_skips_bad_frames_and_reports_inputs() {
     assert_eq!(st.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&st.stderr).contains("calib.toml"));
     let _ = std::fs::remove_dir_all(&d);
+}
+
+/// Per-frame diagnosis of where the chain loses the target (`VIGIL_SUITE_DIAG=a,b,…`
+/// flight indices; nothing runs without it). For the frame's target it prints the
+/// stage at which it is first lost: `sad` (under 30 % of its box's pixels carry a
+/// disparity within max(1 px, 15 %) of the truth), `fovea` (fewer than 4 sectors in its
+/// box with a disparity near the truth), `region:<verdict>` (no measurement matches it:
+/// the verdict of the region holding most of its sectors), `track` (measured, no
+/// confirmed track on it), `collision` (confirmed, outside the collision volume),
+/// `nearest` (another report is the nearest collision obstacle), `error` (nearest, but
+/// off by more than 2·Δr) or `ok`. Rendered flights are kept in `$TMPDIR` for reruns.
+#[test]
+fn suite_diagnose() {
+    use vigil::pipeline::vista::{geometry, VistaPipeline};
+    use vigil::vista::eval::{evaluate_frame, match_obstacle, seen, EvalContext};
+    use vigil::vista::tracker::Tracker;
+    let Ok(list) = std::env::var("VIGIL_SUITE_DIAG") else {
+        println!("set VIGIL_SUITE_DIAG=i,j,… to diagnose flights");
+        return;
+    };
+    let exec = exec();
+    let specs = flight_indep::suite();
+    let mut losses: std::collections::BTreeMap<String, usize> = Default::default();
+    for i in list
+        .split(',')
+        .filter_map(|x| x.trim().parse::<usize>().ok())
+    {
+        let spec = &specs[i];
+        let scene = Scene::new(spec);
+        let dir = root().join(format!("diag_{}", spec.name));
+        if !dir.join("poses.csv").exists() {
+            flight_indep::write_flight(&scene, &dir, None);
+        }
+        let seq = Sequence::open(&dir).unwrap();
+        let mut params = cli_defaults(&seq);
+        let env = |k: &str| std::env::var(k).ok().and_then(|v| v.parse::<f64>().ok());
+        if let Some(k) = env("VIGIL_DIAG_K") {
+            params.partition.k = Some(k as usize);
+        }
+        if let Some(g) = env("VIGIL_DIAG_SEG") {
+            params.obstacles.sigma_seg_rel = g;
+        }
+        if let Some(g) = env("VIGIL_DIAG_PROMOTE") {
+            params.tracker.promote = g;
+        }
+        if let Some(g) = env("VIGIL_DIAG_EXTENT") {
+            params.obstacles.collision_extent = g;
+        }
+        if let Some(g) = env("VIGIL_DIAG_SPLIT_AREA") {
+            params.obstacles.split_min_area_px = g;
+        }
+        if let Some(g) = env("VIGIL_DIAG_SPLIT_TOL") {
+            params.obstacles.split_tol = g;
+        }
+        if let Some(g) = env("VIGIL_DIAG_GATE") {
+            params.tracker.gate = g;
+        }
+        if let Some(g) = env("VIGIL_DIAG_IDIFF") {
+            params.tracker.max_intensity_diff = g;
+        }
+        if let Some(m) = env("VIGIL_DIAG_SPLIT") {
+            params.obstacles.split_min_sectors = m as usize;
+        }
+        let geo = geometry(&seq);
+        let ctx = EvalContext {
+            geo,
+            width: seq.calib.width,
+            height: seq.calib.height,
+            collision: params.obstacles.collision,
+        };
+        let mut pipe = VistaPipeline::new(&exec);
+        pipe.set_rectification(seq.rectification.clone());
+        let mut tracker = Tracker::new(params.tracker).unwrap();
+        let truth = seq.ground_truth.clone().unwrap();
+        println!(
+            "== {} bf={:.0} D={} off=({:+.1},{:+.1}) bg={:?}",
+            spec.name,
+            seq.calib.bf(),
+            params.sad.num_disp,
+            scene.offset.0,
+            scene.offset.1,
+            scene.background
+        );
+        for k in 0..seq.len() {
+            let (t, pose) = seq.poses[k];
+            let (l, r) = seq.pair(k).unwrap();
+            let fo = pipe
+                .process(&l, &r, &geo, &pose, t, &params, &mut tracker)
+                .unwrap();
+            let row = evaluate_frame(
+                k,
+                t,
+                &pose,
+                &truth[k],
+                fo.nearest().map(|o| o.position),
+                &ctx,
+            );
+            let sn = seen(&truth[k], &pose, &ctx);
+            let Some(tid) = row.target else {
+                let ms: Vec<String> = fo
+                    .detections
+                    .measurements
+                    .iter()
+                    .map(|e| {
+                        let r = fo.detections.regions.iter().find(|r| r.label == e.label);
+                        format!(
+                            "{:.1}m d={:.1} L{} n={} im=({:.0},{:.0}) ax=({:.1},{:.1},{:.1})",
+                            e.range,
+                            e.disparity,
+                            e.label,
+                            r.map_or(0, |r| r.sectors),
+                            e.image[0],
+                            e.image[1],
+                            e.axes[0],
+                            e.axes[1],
+                            e.axes[2]
+                        )
+                    })
+                    .collect();
+                println!(
+                    "  {k:>2} no target; nearest {:?} meas {ms:?}",
+                    fo.nearest().map(|o| (o.range, o.position))
+                );
+                continue;
+            };
+            let tg = sn.iter().find(|o| o.id == tid).unwrap();
+            let zc = pose
+                .world_to_cam(&nalgebra::Vector3::from(tg.centre))
+                .z
+                .max(0.1);
+            let d_true = geo.bf() / zc;
+            let tol = (1.0f64).max(0.15 * d_true);
+            let [u0, v0, u1, v1] = tg.bbox;
+            // SAD pixels in the box.
+            let (mut npx, mut nvalid, mut ngood) = (0usize, 0usize, 0usize);
+            let dm = &fo.disparity;
+            for y in
+                (v0.ceil().max(0.0) as usize)..=(v1.floor().min(dm.height as f64 - 1.0) as usize)
+            {
+                for x in
+                    (u0.ceil().max(0.0) as usize)..=(u1.floor().min(dm.width as f64 - 1.0) as usize)
+                {
+                    npx += 1;
+                    let d = dm.data[y * dm.width + x] as f64;
+                    if d.is_finite() && d >= 0.0 {
+                        nvalid += 1;
+                        if (d - d_true).abs() <= tol {
+                            ngood += 1;
+                        }
+                    }
+                }
+            }
+            // Fovea sectors in the box.
+            let tables = pipe.tables().unwrap();
+            let mut sect = Vec::new();
+            for s in 0..tables.sectors() {
+                let (x, y) = tables.sector_centre(s);
+                let (x, y) = (x - 0.5, y - 0.5);
+                if x >= u0 && x <= u1 && y >= v0 && y <= v1 {
+                    sect.push(s);
+                }
+            }
+            let sgood = sect
+                .iter()
+                .filter(|&&s| {
+                    let d = fo.fovea.disparity[s] as f64;
+                    d.is_finite() && (d - d_true).abs() <= tol
+                })
+                .count();
+            let mut lab: std::collections::BTreeMap<u32, usize> = Default::default();
+            let labels = fo.detections.labels.as_ref().unwrap_or(&fo.labels);
+            for &s in &sect {
+                *lab.entry(labels[s]).or_default() += 1;
+            }
+            let mut labs: Vec<(u32, usize)> = lab.into_iter().collect();
+            labs.sort_by_key(|x| std::cmp::Reverse(x.1));
+            let lab_desc: Vec<String> = labs
+                .iter()
+                .take(3)
+                .map(
+                    |&(lb, n)| match fo.detections.regions.iter().find(|r| r.label == lb) {
+                        Some(r) => format!(
+                            "L{lb}:{n}/{}s {:?} d={:.1} bv={}/{} var={:.2}",
+                            r.sectors, r.verdict, r.d_median, r.boundary_valid, r.boundary, r.d_var
+                        ),
+                        None if Some(lb) == fo.ground.ground_label => format!("L{lb}:{n} GROUND"),
+                        None => format!("L{lb}:{n} merged"),
+                    },
+                )
+                .collect();
+            let meas =
+                fo.detections.measurements.iter().find(|e| {
+                    match_obstacle(&sn, &e.centre, &pose, &geo).map(|o| o.id) == Some(tid)
+                });
+            let conf = fo
+                .obstacles
+                .iter()
+                .find(|o| match_obstacle(&sn, &o.position, &pose, &geo).map(|o| o.id) == Some(tid));
+            let trk: Vec<String> = tracker
+                .tracks
+                .iter()
+                .filter(|t| {
+                    let q = t.position();
+                    match_obstacle(&sn, &[q.x, q.y, q.z], &pose, &geo).map(|o| o.id) == Some(tid)
+                })
+                .map(|t| {
+                    format!(
+                        "#{}:{:.2}/h{}/a{}{}",
+                        t.id,
+                        t.confidence,
+                        t.hits,
+                        t.age,
+                        if t.assigned.is_some() { "" } else { "-" }
+                    )
+                })
+                .collect();
+            let nmeas = fo
+                .detections
+                .measurements
+                .iter()
+                .filter(|e| match_obstacle(&sn, &e.centre, &pose, &geo).map(|o| o.id) == Some(tid))
+                .map(|e| format!("{:.1}", e.range))
+                .collect::<Vec<_>>()
+                .join(",");
+            let loss = if (ngood as f64) < 0.3 * npx as f64 {
+                "sad".to_string()
+            } else if sgood < 4 {
+                "fovea".to_string()
+            } else if meas.is_none() && conf.is_none() {
+                let v = labs
+                    .first()
+                    .and_then(|&(lb, _)| fo.detections.regions.iter().find(|r| r.label == lb))
+                    .map_or("merged/ground".to_string(), |r| format!("{:?}", r.verdict));
+                format!("region:{v}")
+            } else if conf.is_none() {
+                "track".into()
+            } else if !conf.unwrap().collision {
+                "collision".into()
+            } else if !row.is_target {
+                "nearest".into()
+            } else if !row.within {
+                "error".into()
+            } else {
+                "ok".into()
+            };
+            *losses
+                .entry(format!("{}:{}", spec.kind.name(), loss))
+                .or_default() += 1;
+            println!(
+                "  {k:>2} r={:>5.1} d*={:>5.1} box={:.0}x{:.0} sad {}/{}/{} fov {}/{} [{}] meas={} [{nmeas}] trk={trk:?} conf={} near={:?} err={:.2}/{:.2} focus={:?} -> {loss}",
+                tg.range,
+                d_true,
+                u1 - u0,
+                v1 - v0,
+                ngood,
+                nvalid,
+                npx,
+                sgood,
+                sect.len(),
+                lab_desc.join("; "),
+                meas.map_or("-".into(), |e| format!("{:.1}m", e.range)),
+                conf.map_or("-".into(), |o| format!("{:.1}m c{}", o.range, o.collision as u8)),
+                row.matched,
+                row.error,
+                row.bound,
+                fo.focus
+            );
+        }
+    }
+    println!("losses: {losses:?}");
 }

@@ -162,6 +162,7 @@ fn summarise(mut s: Summary, r: &RunResult) -> Summary {
     s.push("partition_ms", t.partition);
     s.push("obstacles_ms", t.obstacles);
     s.push("tracking_ms", t.tracking);
+    s.push("ground_ms", t.ground);
     s.push("total_ms", t.total);
     s.push("hz", 1e3 / t.total.max(1e-9));
     s

@@ -340,7 +340,8 @@ pub fn focus_geometry(
         for tr in tracker.hypotheses() {
             let pw = tr.position();
             let (s, l, hh) = pose.flight_frame(&pw);
-            if !params.obstacles.collision.contains(s, l, hh) {
+            let ext = crate::vista::tracker::collision_extent(&tr.axes(), &params.obstacles);
+            if !params.obstacles.collision.reaches(s, l, hh, ext) {
                 continue;
             }
             if let Some((u, v)) = geo.project(&pose.world_to_cam(&pw)) {

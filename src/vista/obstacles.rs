@@ -290,6 +290,18 @@ impl Volume {
             && h >= self.h_min
             && h <= self.h_max
     }
+    /// Whether a box of half extents `ext = (along, lateral, vertical)` centred on the
+    /// flight-frame point `(s, l, h)` reaches into the volume (the centre's along-track
+    /// range still has to lie inside `[s_min, s_max]`).
+    pub fn reaches(&self, s: f64, l: f64, h: f64, ext: [f64; 3]) -> bool {
+        let e = |v: f64| if v.is_finite() { v.max(0.0) } else { 0.0 };
+        let (_, el, eh) = (e(ext[0]), e(ext[1]), e(ext[2]));
+        s >= self.s_min
+            && s <= self.s_max
+            && (l.abs() - el).max(0.0) <= self.half_width + s.max(0.0) * self.spread
+            && h + eh >= self.h_min
+            && h - eh <= self.h_max
+    }
     fn validate(&self, field: &'static str) -> Result<(), ObstacleError> {
         let ok = [
             self.s_min,
@@ -348,8 +360,25 @@ pub struct ObstacleParams {
     pub sigma_quant: f64,
     /// Lower bound on the centroid σ in pixels.
     pub sigma_uv: f64,
+    /// Centroid σ along each image axis as a fraction of the region's image semi-axis
+    /// along it (segmentation uncertainty; 0 = none).
+    pub sigma_seg_rel: f64,
     /// Smallest depth semi-axis (m).
     pub min_depth_axis: f64,
+    /// Smallest part (sectors) an edge-inconsistent region is split into by disparity
+    /// (0 = never split; see [`Detections::labels`]).
+    pub split_min_sectors: usize,
+    /// Smallest image area (px²) of such a part: block matching gives a patch of a few
+    /// blocks a consistent but arbitrary disparity where the texture is weak (the
+    /// horizon), so a part must span several blocks.
+    pub split_min_area_px: f64,
+    /// Disparity step (px) that still joins two neighbouring sectors in that split (at
+    /// least 10 % of the disparity).
+    pub split_tol: f64,
+    /// Fraction of a track's semi-axes that may reach into the collision volume for it to
+    /// be a collision obstacle (0: its centre must lie inside; 1: any part of its
+    /// ellipsoid's bounding box, as the evaluation's truth boxes).
+    pub collision_extent: f64,
     pub tracking: Volume,
     pub collision: Volume,
 }
@@ -369,7 +398,12 @@ impl Default for ObstacleParams {
             merge_tol: 0.75,
             sigma_quant: 0.35,
             sigma_uv: 1.0,
+            sigma_seg_rel: 0.25,
             min_depth_axis: 0.25,
+            collision_extent: 0.5,
+            split_min_sectors: 8,
+            split_min_area_px: 400.0,
+            split_tol: 0.5,
             tracking: Volume {
                 s_min: 2.0,
                 s_max: 80.0,
@@ -456,6 +490,26 @@ impl ObstacleParams {
             "sigma_uv",
             self.sigma_uv > 0.0 && self.sigma_uv.is_finite(),
             self.sigma_uv,
+        )?;
+        chk(
+            "sigma_seg_rel",
+            self.sigma_seg_rel >= 0.0 && self.sigma_seg_rel.is_finite(),
+            self.sigma_seg_rel,
+        )?;
+        chk(
+            "collision_extent",
+            (0.0..=1.0).contains(&self.collision_extent),
+            self.collision_extent,
+        )?;
+        chk(
+            "split_min_area_px",
+            self.split_min_area_px >= 0.0 && self.split_min_area_px.is_finite(),
+            self.split_min_area_px,
+        )?;
+        chk(
+            "split_tol",
+            self.split_tol >= 0.0 && self.split_tol.is_finite(),
+            self.split_tol,
         )?;
         chk(
             "min_depth_axis",
@@ -791,7 +845,12 @@ pub fn reconstruct(
         0.0,
         -Z / d,
     );
-    let S = Matrix3::from_diagonal(&Vector3::new(sig_uv * sig_uv, sig_uv * sig_uv, var_d));
+    // Segmentation uncertainty: which part of an object a region covers changes from
+    // frame to frame (a pole cut at another height), so the centroid is uncertain by a
+    // fraction of the region's extent along each image axis.
+    let sig_u = sig_uv.max(params.sigma_seg_rel * half_u);
+    let sig_v = sig_uv.max(params.sigma_seg_rel * half_v);
+    let S = Matrix3::from_diagonal(&Vector3::new(sig_u * sig_u, sig_v * sig_v, var_d));
     let C_cam = J * S * J.transpose();
     let R = pose.R_wc();
     let C = R * C_cam * R.transpose();
@@ -825,6 +884,122 @@ pub struct Detections {
     pub regions: Vec<RegionStats>,
     /// Reconstructed regions inside the tracking volume: the tracker's measurements.
     pub measurements: Vec<Ellipsoid>,
+    /// The labelling after the split of edge-inconsistent regions into their
+    /// disparity-consistent parts (`None`: nothing was split; the input labels hold).
+    pub labels: Option<Vec<u32>>,
+}
+
+/// Splits every region that failed as [`Verdict::EdgeInconsistent`] or
+/// [`Verdict::TooLarge`] into the connected parts of consistent disparity (issue 11): the
+/// k-partition cuts by intensity *and* disparity, and a small obstacle (a pole, a sign
+/// off the flight line) often ends up in one region with the tree line or the ground
+/// behind it, whose boundary then mixes two ranges. Neighbouring sectors of the region
+/// with valid disparities within `max(split_tol, 0.1·d)` px are joined; sectors without
+/// a disparity join the part they touch first (breadth first, so a textureless panel
+/// goes with its own edges); parts of fewer than `split_min_sectors` sectors stay
+/// with the largest part. Returns the new labelling, or `None` when nothing split.
+fn split_by_disparity(
+    frame: &SegmentedFrame<'_>,
+    regions: &[RegionStats],
+    params: &ObstacleParams,
+) -> Option<Vec<u32>> {
+    let grid = frame.grid;
+    let n = grid.len();
+    let split: Vec<u32> = regions
+        .iter()
+        .filter(|r| matches!(r.verdict, Verdict::EdgeInconsistent | Verdict::TooLarge))
+        .map(|r| r.label)
+        .collect();
+    if split.is_empty() {
+        return None;
+    }
+    let mut next = frame.labels.iter().copied().max().unwrap_or(0) + 1;
+    let mut labels = frame.labels.to_vec();
+    let valid = |p: usize| {
+        let d = frame.disparity[p];
+        d.is_finite() && d >= 0.0
+    };
+    let mut comp = vec![u32::MAX; n];
+    let mut nb = Vec::with_capacity(4);
+    let mut queue = std::collections::VecDeque::new();
+    let mut any = false;
+    for &l in &split {
+        let members: Vec<usize> = (0..n).filter(|&p| frame.labels[p] == l).collect();
+        // Connected parts of the valid sectors.
+        let mut sizes: Vec<usize> = Vec::new();
+        for &p in &members {
+            if comp[p] != u32::MAX || !valid(p) {
+                continue;
+            }
+            let c = sizes.len() as u32;
+            sizes.push(0);
+            comp[p] = c;
+            queue.push_back(p);
+            while let Some(a) = queue.pop_front() {
+                sizes[c as usize] += 1;
+                grid.neighbours(a, &mut nb);
+                let da = frame.disparity[a] as f64;
+                for &b in &nb {
+                    if frame.labels[b] != l || comp[b] != u32::MAX || !valid(b) {
+                        continue;
+                    }
+                    let db = frame.disparity[b] as f64;
+                    if (da - db).abs() <= params.split_tol.max(0.1 * da.min(db)) {
+                        comp[b] = c;
+                        queue.push_back(b);
+                    }
+                }
+            }
+        }
+        if sizes.len() < 2 {
+            for &p in &members {
+                comp[p] = u32::MAX;
+            }
+            continue;
+        }
+        // Sectors without a disparity join the part they reach first.
+        for &p in &members {
+            if comp[p] != u32::MAX {
+                queue.push_back(p);
+            }
+        }
+        while let Some(a) = queue.pop_front() {
+            grid.neighbours(a, &mut nb);
+            for &b in &nb {
+                if frame.labels[b] == l && comp[b] == u32::MAX {
+                    comp[b] = comp[a];
+                    queue.push_back(b);
+                }
+            }
+        }
+        let mut full = vec![0usize; sizes.len()];
+        let mut area = vec![0.0f64; sizes.len()];
+        for &p in &members {
+            if comp[p] != u32::MAX {
+                full[comp[p] as usize] += 1;
+                area[comp[p] as usize] += grid.areas[p] as f64;
+            }
+        }
+        let largest = (0..full.len()).max_by_key(|&c| full[c]).unwrap_or(0);
+        let mut new_label = vec![l; full.len()];
+        for c in 0..full.len() {
+            if c != largest
+                && full[c] >= params.split_min_sectors
+                && area[c] >= params.split_min_area_px
+            {
+                new_label[c] = next;
+                next += 1;
+                any = true;
+            }
+        }
+        for &p in &members {
+            if comp[p] != u32::MAX {
+                labels[p] = new_label[comp[p] as usize];
+            }
+            comp[p] = u32::MAX;
+        }
+    }
+    any.then_some(labels)
 }
 
 /// Whether region `x` itself carries the disparity `d_y` of its neighbour `y` (issue 11,
@@ -1074,6 +1249,30 @@ pub fn detect_with_ground(
             r.verdict = Verdict::Ground;
         }
     }
+    // Regions that fail the edge-consistency test because the partition joined surfaces
+    // at different ranges are split into their disparity-consistent parts and tested again.
+    let split_labels = if params.split_min_sectors > 0 {
+        split_by_disparity(frame, &regions, params)
+    } else {
+        None
+    };
+    let split_frame;
+    let frame = match &split_labels {
+        Some(l) => {
+            split_frame = SegmentedFrame {
+                labels: l,
+                ..*frame
+            };
+            regions = region_stats(&split_frame, params)?;
+            if let Some(g) = ground {
+                for r in regions.iter_mut().filter(|r| r.label == g) {
+                    r.verdict = Verdict::Ground;
+                }
+            }
+            &split_frame
+        }
+        None => frame,
+    };
     if params.merge_tol > 0.0 {
         if let Some(merged) = merge_adjacent(frame, &regions, params)? {
             regions = merged;
@@ -1104,6 +1303,7 @@ pub fn detect_with_ground(
     Ok(Detections {
         regions,
         measurements,
+        labels: split_labels,
     })
 }
 

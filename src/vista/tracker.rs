@@ -444,6 +444,13 @@ pub struct ObstacleReport {
     pub misses_in_a_row: usize,
 }
 
+/// The half extents `(along, lateral, vertical)` of a track's semi-axes `[w, h, d]`
+/// (camera x, y, z) that count for the collision test ([`ObstacleParams::collision_extent`]).
+pub fn collision_extent(axes: &[f64; 3], params: &ObstacleParams) -> [f64; 3] {
+    let f = params.collision_extent;
+    [f * axes[2], f * axes[0], f * axes[1]]
+}
+
 /// Obstacle hypotheses (confirmed tracks) of the current frame, with the collision and
 /// nearest flags; sorted by range.
 pub fn classify(
@@ -470,7 +477,9 @@ pub fn classify(
                 cov,
                 range: (pw - pose.centre()).norm(),
                 confidence: tr.confidence,
-                collision: params.collision.contains(s, l, h),
+                collision: params
+                    .collision
+                    .reaches(s, l, h, collision_extent(&tr.axes(), params)),
                 nearest: false,
                 measured: tr.assigned.is_some(),
                 misses_in_a_row: tr.misses_in_a_row,

@@ -662,21 +662,14 @@ fn suite_diagnose() {
             scene.offset.1,
             scene.background
         );
-        for k in 0..seq.len() {
+        for (k, truth_k) in truth.iter().enumerate().take(seq.len()) {
             let (t, pose) = seq.poses[k];
             let (l, r) = seq.pair(k).unwrap();
             let fo = pipe
                 .process(&l, &r, &geo, &pose, t, &params, &mut tracker)
                 .unwrap();
-            let row = evaluate_frame(
-                k,
-                t,
-                &pose,
-                &truth[k],
-                fo.nearest().map(|o| o.position),
-                &ctx,
-            );
-            let sn = seen(&truth[k], &pose, &ctx);
+            let row = evaluate_frame(k, t, &pose, truth_k, fo.nearest().map(|o| o.position), &ctx);
+            let sn = seen(truth_k, &pose, &ctx);
             let Some(tid) = row.target else {
                 let ms: Vec<String> = fo
                     .detections
@@ -828,7 +821,7 @@ fn suite_diagnose() {
                 .entry(format!("{}:{}", spec.kind.name(), loss))
                 .or_default() += 1;
             println!(
-                "  {k:>2} r={:>5.1} d*={:>5.1} box={:.0}x{:.0} sad {}/{}/{} fov {}/{} [{}] meas={} [{nmeas}] trk={trk:?} conf={} near={:?} err={:.2}/{:.2} focus={:?} -> {loss}",
+                "  {k:>2} r={:>5.1} d*={:>5.1} box={:.0}x{:.0} sad {}/{}/{} fov {}/{} [{}] meas={} [{nmeas}] trk={trk:?} conf={} near={:?} {} err={:.2}/{:.2} focus={:?} -> {loss}",
                 tg.range,
                 d_true,
                 u1 - u0,
@@ -842,6 +835,13 @@ fn suite_diagnose() {
                 meas.map_or("-".into(), |e| format!("{:.1}m", e.range)),
                 conf.map_or("-".into(), |o| format!("{:.1}m c{}", o.range, o.collision as u8)),
                 row.matched,
+                fo.nearest().map_or(String::new(), |o| {
+                    let (s_, l_, h_) = pose.flight_frame(&nalgebra::Vector3::from(o.position));
+                    format!(
+                        "nearest@(s{s_:.1},l{l_:.1},h{h_:.1}) ax=({:.1},{:.1},{:.1}) c={:.2} m{}",
+                        o.axes[0], o.axes[1], o.axes[2], o.confidence, o.misses_in_a_row
+                    )
+                }),
                 row.error,
                 row.bound,
                 fo.focus

@@ -1703,6 +1703,84 @@ mod tests {
         assert!(detect(&f, &geo(), &p, &p1()).is_err());
     }
 
+    /// A region the partition drew over a near surface (8 px) and the tree line behind
+    /// it (2 px), next to the sky: edge-inconsistent as one region; split by disparity,
+    /// the near part is measured on its own at its own disparity.
+    #[test]
+    fn inconsistent_region_splits_into_its_ranges() {
+        let (rings, wedges) = (16, 32);
+        let g = lattice(rings, wedges);
+        let n = rings * wedges;
+        let mut labels = vec![0u32; n];
+        let mut disp = vec![f32::NAN; n];
+        for r in 2..14 {
+            for w in 4..28 {
+                labels[r * wedges + w] = 1;
+                disp[r * wedges + w] = if w < 12 { 8.0 } else { 2.0 };
+            }
+        }
+        let inten = vec![100.0f32; n];
+        let f = SegmentedFrame {
+            grid: &g,
+            labels: &labels,
+            intensity: &inten,
+            disparity: &disp,
+        };
+        let never = ObstacleParams {
+            split_min_sectors: 0,
+            ..p1()
+        };
+        let det = detect(&f, &geo(), &pose(), &never).unwrap();
+        assert!(det.labels.is_none());
+        assert_eq!(det.regions[1].verdict, Verdict::EdgeInconsistent);
+        assert!(det
+            .measurements
+            .iter()
+            .all(|e| (e.disparity - 8.0).abs() > 1.0));
+        let det = detect(&f, &geo(), &pose(), &p1()).unwrap();
+        let l = det.labels.as_ref().expect("split");
+        let near: Vec<&Ellipsoid> = det
+            .measurements
+            .iter()
+            .filter(|e| (e.disparity - 8.0).abs() < 1e-9)
+            .collect();
+        assert_eq!(near.len(), 1, "{:?}", det.regions);
+        let part = near[0].label;
+        assert_ne!(part, 1);
+        assert_eq!(l.iter().filter(|&&x| x == part).count(), 12 * 8);
+        // The far part keeps the label and is consistent now too.
+        let far = det.regions.iter().find(|r| r.label == 1).unwrap();
+        assert_eq!(far.verdict, Verdict::Measurement);
+        assert!((far.d_median - 2.0).abs() < 1e-9);
+        // A part smaller than the area floor stays where it was.
+        let tiny = ObstacleParams {
+            split_min_area_px: 12.0 * 8.0 * 16.0 + 1.0,
+            ..p1()
+        };
+        assert!(detect(&f, &geo(), &pose(), &tiny).unwrap().labels.is_none());
+    }
+
+    #[test]
+    fn collision_test_with_extent() {
+        let v = ObstacleParams::default().collision;
+        // Centre 0.5 m below the volume: in with a vertical half extent of 1 m, not without.
+        assert!(!v.contains(20.0, 0.0, -3.5));
+        assert!(v.reaches(20.0, 0.0, -3.5, [0.0, 0.0, 1.0]));
+        assert!(!v.reaches(20.0, 0.0, -4.5, [0.0, 0.0, 1.0]));
+        assert!(v.reaches(20.0, -3.4, 0.0, [0.0, 0.5, 0.0]));
+        assert!(!v.reaches(20.0, -3.6, 0.0, [0.0, 0.5, 0.0]));
+        // The along-track range is the centre's.
+        assert!(!v.reaches(61.0, 0.0, 0.0, [5.0, 0.0, 0.0]));
+        // Non-finite extents count as none.
+        assert!(!v.reaches(20.0, 0.0, -3.5, [0.0, 0.0, f64::NAN]));
+        let p = ObstacleParams {
+            collision_extent: 0.5,
+            ..ObstacleParams::default()
+        };
+        let e = crate::vista::tracker::collision_extent(&[1.0, 2.0, 3.0], &p);
+        assert_eq!(e, [1.5, 0.5, 1.0]);
+    }
+
     #[test]
     fn volumes() {
         let v = ObstacleParams::default().collision;

@@ -1716,7 +1716,8 @@ mod tests {
         for r in 2..14 {
             for w in 4..28 {
                 labels[r * wedges + w] = 1;
-                disp[r * wedges + w] = if w < 12 { 8.0 } else { 2.0 };
+                // Equal boundary shares: the median falls between the two ranges.
+                disp[r * wedges + w] = if w < 16 { 8.0 } else { 2.0 };
             }
         }
         let inten = vec![100.0f32; n];
@@ -1746,15 +1747,20 @@ mod tests {
             .collect();
         assert_eq!(near.len(), 1, "{:?}", det.regions);
         let part = near[0].label;
-        assert_ne!(part, 1);
-        assert_eq!(l.iter().filter(|&&x| x == part).count(), 12 * 8);
-        // The far part keeps the label and is consistent now too.
-        let far = det.regions.iter().find(|r| r.label == 1).unwrap();
-        assert_eq!(far.verdict, Verdict::Measurement);
-        assert!((far.d_median - 2.0).abs() < 1e-9);
+        assert_eq!(l.iter().filter(|&&x| x == part).count(), 12 * 12);
+        // The far part is a region of its own and consistent now too.
+        let far: Vec<&RegionStats> = det
+            .regions
+            .iter()
+            .filter(|r| (r.d_median - 2.0).abs() < 1e-9)
+            .collect();
+        assert_eq!(far.len(), 1, "{:?}", det.regions);
+        assert_eq!(far[0].verdict, Verdict::Measurement);
+        assert_ne!(far[0].label, part);
+        assert_eq!(far[0].sectors, 12 * 12);
         // A part smaller than the area floor stays where it was.
         let tiny = ObstacleParams {
-            split_min_area_px: 12.0 * 8.0 * 16.0 + 1.0,
+            split_min_area_px: 12.0 * 12.0 * 16.0 + 1.0,
             ..p1()
         };
         assert!(detect(&f, &geo(), &pose(), &tiny).unwrap().labels.is_none());

@@ -400,7 +400,7 @@ impl Default for ObstacleParams {
             sigma_uv: 1.0,
             sigma_seg_rel: 0.25,
             min_depth_axis: 0.25,
-            collision_extent: 0.5,
+            collision_extent: 0.0,
             split_min_sectors: 8,
             split_min_area_px: 400.0,
             split_tol: 0.5,

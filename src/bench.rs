@@ -260,7 +260,140 @@ pub fn run_all(exec: &Exec, cfg: &BenchConfig) -> Vec<BenchRow> {
     rows.extend(segment_rows(cfg.reps));
     rows.extend(matrix_rows(cfg.reps));
     rows.extend(vista_rows(exec, cfg));
+    rows.extend(throughput_rows(exec, cfg));
     rows
+}
+
+/// Frames in a throughput sequence: 100, or `VIGIL_BENCH_SEQ` (≥ 1) when set.
+pub fn seq_frames() -> usize {
+    std::env::var("VIGIL_BENCH_SEQ")
+        .ok()
+        .and_then(|v| v.parse::<usize>().ok())
+        .filter(|&n| n >= 1)
+        .unwrap_or(100)
+}
+
+/// Throughput rows (`*.seq`): frames/s over a sequence of [`seq_frames`] distinct
+/// frames (prepared before the clock starts), run back to back through one reused
+/// pipeline, beside the latency rows (median of single calls). Sonar front end
+/// (synthetic sonar frames, seeds 1…N), SAD D = 32 (synthetic pairs, seeds 1…N) and the
+/// whole VISTA frame at k = 12 (a simulated flight of N frames, one tracker). `ms` is
+/// the mean time per frame (total / N). A failing frame ends the sequence and the row
+/// reads `failed`.
+pub fn throughput_rows(exec: &Exec, cfg: &BenchConfig) -> Vec<BenchRow> {
+    use crate::frontend::{FrontEnd, FrontEndParams, Readback};
+    let n = seq_frames();
+    let dev = device_name(exec);
+    let size = format!("{}x{}", cfg.width, cfg.height);
+    let mut rows = Vec::new();
+    let mut row = |stage: &str, params: String, total_ms: Result<f64, String>| {
+        rows.push(match total_ms {
+            Ok(t) => BenchRow {
+                stage: stage.into(),
+                device: dev.clone(),
+                size: size.clone(),
+                params,
+                ms: t / n as f64,
+                throughput: n as f64 / (t.max(1e-9) * 1e-3),
+                unit: "frames/s".into(),
+            },
+            Err(e) => failed_row(stage, &dev, &size, &e),
+        })
+    };
+    let timed = |f: &mut dyn FnMut(usize) -> Result<(), String>| -> Result<f64, String> {
+        f(0)?; // warm-up (pipelines, buffers) on the first frame
+        let s = Instant::now();
+        for i in 0..n {
+            f(i)?;
+        }
+        Ok(s.elapsed().as_secs_f64() * 1e3)
+    };
+    // Sonar front end.
+    let frames: Vec<_> = (0..n)
+        .map(|i| synthetic_sonar(cfg.width, cfg.height, 1 + i as u64))
+        .collect();
+    let p = FrontEndParams::default();
+    let mut fe = FrontEnd::new(exec);
+    let t = timed(&mut |i| {
+        fe.run(&frames[i], &p, Readback::default())
+            .map(|_| ())
+            .map_err(|e| e.to_string())
+    });
+    row(
+        "sonar.frontend.seq",
+        format!("{n} frames, median k={}, upload→blob list", p.median),
+        t,
+    );
+    drop(frames);
+    // SAD D = 32.
+    let pairs: Vec<_> = (0..n)
+        .map(|i| synthetic_stereo(cfg.width, cfg.height, 6, 1 + i as u64))
+        .collect();
+    let sp = crate::stereo::SadParams {
+        num_disp: 32,
+        block: 9,
+        ..Default::default()
+    };
+    let mut m = crate::stereo::StereoMatcher::new(exec);
+    let t = timed(&mut |i| {
+        m.compute(&pairs[i].0, &pairs[i].1, &sp)
+            .map(|_| ())
+            .map_err(|e| e.to_string())
+    });
+    row(
+        "stereo.sad.seq",
+        format!("{n} frames, nd=32 block=9, upload+read-back"),
+        t,
+    );
+    drop(pairs);
+    // Whole VISTA frame, k = 12, on a simulated flight.
+    let t = vista_seq_ms(exec, cfg, n);
+    row(
+        "vista.total.seq",
+        format!("{n} frames, k=12 nd=32, one tracker"),
+        t,
+    );
+    rows
+}
+
+fn vista_seq_ms(exec: &Exec, cfg: &BenchConfig, n: usize) -> Result<f64, String> {
+    use crate::pipeline::vista::{VistaParams, VistaPipeline};
+    use crate::vista::obstacles::StereoGeometry;
+    use crate::vista::sim::{Flight, FlightParams};
+    use crate::vista::tracker::Tracker;
+    let fp = FlightParams {
+        start_range: 25.0,
+        frames: Some(n),
+        ..FlightParams::default()
+    }
+    .scaled(cfg.width, cfg.height);
+    let flight = Flight::new(fp).map_err(|e| e.to_string())?;
+    let frames: Vec<_> = (0..n)
+        .map(|k| (flight.render(k), flight.truth(k)))
+        .collect();
+    let geo = StereoGeometry {
+        f: flight.calib.f,
+        cx: flight.calib.cx,
+        cy: flight.calib.cy,
+        baseline: flight.calib.baseline,
+    };
+    let mut p = VistaParams::for_width(cfg.width);
+    p.partition.k = Some(12);
+    let mut pipe = VistaPipeline::new(exec);
+    let mut run = |tracker: &mut Tracker, k: usize| -> Result<(), String> {
+        let ((l, r), truth) = &frames[k];
+        pipe.process(l, r, &geo, &truth.pose, truth.t, &p, tracker)
+            .map(|_| ())
+            .map_err(|e| e.to_string())
+    };
+    let mut warm = Tracker::new(p.tracker).map_err(|e| e.to_string())?;
+    run(&mut warm, 0)?;
+    let mut tracker = Tracker::new(p.tracker).map_err(|e| e.to_string())?;
+    let s = Instant::now();
+    for k in 0..n {
+        run(&mut tracker, k)?;
+    }
+    Ok(s.elapsed().as_secs_f64() * 1e3)
 }
 
 /// VISTA rows: every stage of the whole pipeline on a simulated frame (32 disparities)

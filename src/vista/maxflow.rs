@@ -472,6 +472,128 @@ impl BkSolver {
         sources: &[u32],
         sinks: &[u32],
     ) -> Result<f64, GraphError> {
+        self.check_sets(net, sources, sinks)?;
+        self.reset(net);
+        self.set_seeds(sources, sinks)?;
+        self.flow = 0.0;
+        self.pre_augment(net);
+        self.seed_trees();
+        self.run(net);
+        Ok(self.flow)
+    }
+
+    /// **[beyond]** Warm start (the Kohli–Torr reparametrisation): the minimum cut
+    /// separating `sources` from `sinks`, as [`Self::min_cut_sets`], starting from an
+    /// existing flow given by its residual arc capacities `rcap` (one per arc of `net`,
+    /// each in `[0, cap(a) + cap(sister a)]` with `rcap(a) + rcap(sister a) = cap(a) +
+    /// cap(sister a)`: e.g. the residuals of an earlier solve on a related network).
+    ///
+    /// The flow need not be conserved: a node other than a seed whose inflow exceeds its
+    /// outflow by `e` gets a source t-link of capacity `e`, one short by `d` a sink t-link
+    /// of `d`. For every cut `S` (sources in `S`, sinks outside) the capacity in that
+    /// network is the original capacity minus one constant (the flow the start already
+    /// delivers into the sinks), so its minimum cuts are exactly the original's; only
+    /// the flow that still has to be pushed is searched for. Imbalances below 10⁻¹² of a
+    /// node's arc capacity (rounding) are dropped. The return value is the flow pushed by
+    /// this solve, not the cut value: use [`FlowNetwork::cut_capacity`] or the caller's
+    /// own sum for that. Which minimum cut is returned when several exist may differ from
+    /// a cold solve; [`Self::min_cut_is_unique`] tells.
+    pub fn min_cut_sets_warm(
+        &mut self,
+        net: &FlowNetwork,
+        sources: &[u32],
+        sinks: &[u32],
+        rcap: &[f64],
+    ) -> Result<f64, GraphError> {
+        if rcap.len() != net.num_arcs() {
+            return Err(GraphError::InvalidParameter {
+                field: "rcap",
+                value: rcap.len() as f64,
+                reason: "warm start needs one residual capacity per arc",
+            });
+        }
+        self.check_sets(net, sources, sinks)?;
+        self.reset(net);
+        for (st, &r) in self.arcs.0.iter_mut().zip(rcap) {
+            st.rcap = r;
+        }
+        for i in 0..net.n {
+            let mut out = 0.0;
+            let mut scale = 0.0;
+            for a in net.arcs(i) {
+                out += net.cap[a] - self.arcs[a].rcap;
+                scale += net.cap[a];
+            }
+            self.nodes[i].tr = if out.abs() <= 1e-12 * scale {
+                0.0
+            } else {
+                -out
+            };
+        }
+        self.set_seeds(sources, sinks)?;
+        self.flow = 0.0;
+        self.pre_augment(net);
+        self.seed_trees();
+        self.run(net);
+        Ok(self.flow)
+    }
+
+    /// After a solve: is the minimum cut unique? True when every node is either
+    /// reachable from the source or can reach the sink in the residual network (the
+    /// smallest and the largest source sides coincide). `net` must be the solved network.
+    pub fn min_cut_is_unique(&self, net: &FlowNetwork) -> bool {
+        let n = self.n;
+        let mut mark = vec![0u8; n];
+        let mut stack: Vec<u32> = Vec::new();
+        for i in 0..n {
+            if self.nodes[i].tr > 0.0 {
+                mark[i] = 1;
+                stack.push(i as u32);
+            }
+        }
+        while let Some(x) = stack.pop() {
+            for a in net.arcs(x as usize) {
+                let j = self.arcs[a].head as usize;
+                if mark[j] == 0 && self.arcs[a].rcap > 0.0 {
+                    mark[j] = 1;
+                    stack.push(j as u32);
+                }
+            }
+        }
+        for i in 0..n {
+            if self.nodes[i].tr < 0.0 {
+                if mark[i] != 0 {
+                    return false; // not a maximum flow
+                }
+                mark[i] = 2;
+                stack.push(i as u32);
+            }
+        }
+        while let Some(y) = stack.pop() {
+            for a in net.arcs(y as usize) {
+                // x → y has residual capacity: x reaches the sink through y.
+                let x = self.arcs[a].head as usize;
+                if self.arcs[self.arcs[a].sister as usize].rcap > 0.0 {
+                    match mark[x] {
+                        0 => {
+                            mark[x] = 2;
+                            stack.push(x as u32);
+                        }
+                        1 => return false, // an augmenting path is left
+                        _ => {}
+                    }
+                }
+            }
+        }
+        mark.iter().all(|&m| m != 0)
+    }
+
+    fn check_sets(
+        &self,
+        net: &FlowNetwork,
+        sources: &[u32],
+        sinks: &[u32],
+    ) -> Result<(), GraphError> {
         let n = net.n;
         if n == 0 || sources.is_empty() || sinks.is_empty() {
             return Err(GraphError::Empty {
@@ -487,21 +609,23 @@ impl BkSolver {
                 });
             }
         }
-        self.reset(net);
+        Ok(())
+    }
+
+    /// Infinite t-links of the seed sets (after `reset`).
+    fn set_seeds(&mut self, sources: &[u32], sinks: &[u32]) -> Result<(), GraphError> {
         for &x in sources {
             self.nodes[x as usize].tr = f64::INFINITY;
         }
         for &x in sinks {
-            if self.nodes[x as usize].tr > 0.0 {
+            if self.nodes[x as usize].tr == f64::INFINITY {
                 return Err(GraphError::SameTerminal { node: x as usize });
             }
+        }
+        for &x in sinks {
             self.nodes[x as usize].tr = f64::NEG_INFINITY;
         }
-        self.flow = 0.0;
-        self.pre_augment(net);
-        self.seed_trees();
-        self.run(net);
-        Ok(self.flow)
+        Ok(())
     }
 
     /// Flow value of the last solve.
@@ -1122,6 +1246,33 @@ pub(crate) mod tests {
     }
 
     #[test]
+    fn warm_start_rejects_bad_input_and_reports_non_unique_cuts() {
+        // A path 0 - 1 - 2 with equal weights: cutting either edge is minimal.
+        let g = WeightedGraph::from_triples(3, &[(0, 1, 1.0), (1, 2, 1.0)]).unwrap();
+        let net = FlowNetwork::from_undirected(&g);
+        let mut bk = BkSolver::new();
+        assert!(bk.min_cut_sets_warm(&net, &[0], &[2], &[1.0]).is_err());
+        let zero: Vec<f64> = (0..net.num_arcs()).map(|a| net.cap(a)).collect();
+        bk.min_cut_sets_warm(&net, &[0], &[2], &zero).unwrap();
+        assert!(!bk.min_cut_is_unique(&net));
+        let mut side = Vec::new();
+        bk.source_side(&mut side);
+        assert_eq!(net.cut_capacity(&side), 1.0);
+        // Weights 1 and 2: only the light edge is a minimum cut.
+        let g = WeightedGraph::from_triples(3, &[(0, 1, 1.0), (1, 2, 2.0)]).unwrap();
+        let net = FlowNetwork::from_undirected(&g);
+        let zero: Vec<f64> = (0..net.num_arcs()).map(|a| net.cap(a)).collect();
+        bk.min_cut_sets_warm(&net, &[0], &[2], &zero).unwrap();
+        assert!(bk.min_cut_is_unique(&net));
+        bk.source_side(&mut side);
+        assert_eq!(side, vec![true, false, false]);
+        assert!(matches!(
+            bk.min_cut_sets_warm(&net, &[0], &[0], &zero),
+            Err(GraphError::SameTerminal { node: 0 })
+        ));
+    }
+
+    #[test]
     fn disconnected_and_trivial() {
         // No path: flow 0, source side = nodes with source links.
         let mut b = FlowNetworkBuilder::new(4);
@@ -1165,6 +1316,49 @@ pub(crate) mod tests {
             let mut side = Vec::new();
             bk.source_side(&mut side);
             prop_assert!((net.cut_capacity(&side) - f).abs() <= 1e-9 * (1.0 + f));
+        }
+
+        #[test]
+        fn warm_start_finds_the_minimum_cut(seed in any::<u64>(), n in 3usize..40,
+                                            dens in 1usize..4, int in any::<bool>(),
+                                            s1 in 0usize..1000, t1 in 0usize..1000,
+                                            s2 in 0usize..1000, t2 in 0usize..1000) {
+            // Residuals of one cut warm-start another (other seeds): the cut found has
+            // Dinic's value, and when it is unique it is the cut of a cold solve.
+            let net = random_network(seed, n, n * dens, int);
+            let pick = |s: usize, t: usize| {
+                let (s, mut t) = (s % n, t % n);
+                if s == t { t = (t + 1) % n; }
+                (s, t)
+            };
+            let (s1, t1) = pick(s1, t1);
+            let (s2, t2) = pick(s2, t2);
+            let mut bk = BkSolver::new();
+            bk.min_cut(&net, s1, t1).unwrap();
+            let rcap: Vec<f64> = (0..net.num_arcs()).map(|a| bk.residual(a)).collect();
+            bk.min_cut_sets_warm(&net, &[s2 as u32], &[t2 as u32], &rcap).unwrap();
+            let mut side = Vec::new();
+            bk.source_side(&mut side);
+            prop_assert!(side[s2] && !side[t2]);
+            let (d, _) = Dinic::new().min_cut(&net, s2, t2).unwrap();
+            let mut c = 0.0;
+            for i in 0..n {
+                if side[i] {
+                    for a in net.arcs(i) {
+                        if !side[net.head(a)] { c += net.cap(a); }
+                    }
+                }
+            }
+            prop_assert!((c - d).abs() <= 1e-9 * d.abs().max(1.0), "warm cut {} vs Dinic {}", c, d);
+            let unique = bk.min_cut_is_unique(&net);
+            let mut cold = BkSolver::new();
+            cold.min_cut(&net, s2, t2).unwrap();
+            let mut cside = Vec::new();
+            cold.source_side(&mut cside);
+            prop_assert_eq!(unique, cold.min_cut_is_unique(&net));
+            if unique {
+                prop_assert_eq!(side, cside);
+            }
         }
 
         #[test]

@@ -365,6 +365,59 @@ pub struct Partitioner {
     stack: Vec<u32>,
     /// Edges at or below this weight do not connect (component test).
     zero_eps: f64,
+    /// Copy of `local` for the network-builder thread.
+    local_copy: Vec<u32>,
+    /// Global node → local id in the region being split (warm starts).
+    ploc: Vec<u32>,
+    /// Warm-start residuals of the region being cut.
+    w_rcap: Vec<f64>,
+    /// Warm starts off (every cut solved from zero flow, as before).
+    cold: bool,
+    /// Warm starts whose cut was not unique, solved again from zero flow.
+    fallbacks: usize,
+    /// Warm starts whose unique cut was taken.
+    warm_used: usize,
+}
+
+/// Regions of at least this many nodes keep the flow of their candidate cut, and their
+/// children start their own cut from it (see [`Partitioner::set_warm_start`]).
+const WARM_MIN_NODES: usize = 1024;
+
+/// The maximum flow of a region's candidate cut (its network and residuals), kept for
+/// warm-starting the children's cuts.
+#[derive(Debug, Clone)]
+struct WarmFlow {
+    net: FlowNetwork,
+    rcap: Vec<f64>,
+}
+
+/// Regions of at least this many nodes build their flow network on a second thread
+/// while the Dijkstra sweeps run (below it, a thread costs more than it saves).
+const OVERLAP_MIN_NODES: usize = 1024;
+
+/// Threads the partition may use: `std::thread::available_parallelism`, or
+/// `VIGIL_PARTITION_THREADS` (1 = never spawn) when set. Read once.
+fn parallel_threads() -> usize {
+    static N: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
+    *N.get_or_init(|| {
+        std::env::var("VIGIL_PARTITION_THREADS")
+            .ok()
+            .and_then(|v| v.parse::<usize>().ok())
+            .filter(|&n| n >= 1)
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+    })
+}
+
+/// The flow network of a region's induced subgraph (local ids from `local`, each
+/// undirected edge once, in the order of `nodes` and their adjacency).
+fn build_region_network(net: &mut FlowNetwork, g: &WeightedGraph, nodes: &[u32], local: &[u32]) {
+    let edges = nodes.iter().enumerate().flat_map(move |(li, &x)| {
+        g.neighbours(x as usize).iter().filter_map(move |ad| {
+            let lj = local[ad.node as usize];
+            (lj != NONE && (li as u32) < lj).then_some((li as u32, lj, ad.w))
+        })
+    });
+    net.rebuild_undirected(nodes.len(), edges);
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -393,6 +446,8 @@ struct Split {
     s: u32,
     t: u32,
     side_a: Vec<u32>,
+    /// The cut's flow, for regions of at least [`WARM_MIN_NODES`] nodes.
+    flow: Option<Box<WarmFlow>>,
 }
 
 fn validate(g: &WeightedGraph, p: &PartitionParams) -> Result<(), GraphError> {
@@ -468,6 +523,19 @@ impl Partitioner {
     /// Empty scratch.
     pub fn new() -> Self {
         Self::default()
+    }
+
+    /// Warm starts on (the default) or off. On, a region's candidate cut starts from
+    /// the maximum flow of its parent's cut (regions of ≥ 1024 nodes; the cut is kept
+    /// only when it is the unique minimum cut, else solved again from zero flow), so the
+    /// partitions are those of cold solves; off, every cut starts from zero flow.
+    pub fn set_warm_start(&mut self, on: bool) {
+        self.cold = !on;
+    }
+
+    /// Warm-started cuts taken and warm starts solved again (cut not unique) so far.
+    pub fn warm_counts(&self) -> (usize, usize) {
+        (self.warm_used, self.fallbacks)
     }
 
     /// Partition `g` according to `params`.
@@ -594,8 +662,11 @@ impl Partitioner {
         self.zero_eps = 1e-12 * g.edges().iter().map(|e| e.w).fold(0.0, f64::max);
         self.local.clear();
         self.local.resize(n, NONE);
+        self.ploc.clear();
+        self.ploc.resize(n, NONE);
         let mut regions: Vec<Vec<u32>> = vec![(0..n as u32).collect()];
-        let mut cand: Vec<Option<Split>> = vec![self.candidate(g, &regions[0], min_region, None)];
+        let mut cand: Vec<Option<Split>> =
+            vec![self.candidate(g, &regions[0], min_region, None, None)];
         let mut cuts = Vec::new();
         let stop;
         loop {
@@ -622,7 +693,8 @@ impl Partitioner {
                     break;
                 }
             }
-            let split = cand[r].take().expect("chosen candidate exists");
+            let mut split = cand[r].take().expect("chosen candidate exists");
+            let flow = split.flow.take();
             // Side A = split.side_a; side B = the rest of region r.
             let nodes = std::mem::take(&mut regions[r]);
             for &x in &split.side_a {
@@ -647,17 +719,32 @@ impl Partitioner {
             // Children inherit their far endpoint as the start of their own sweep; no
             // candidates are needed once k regions exist.
             let done = p.k.is_some_and(|k| regions.len() + 1 >= k);
+            // The parent's flow warm-starts each child's cut: as it is on the source
+            // side, reversed on the sink side (so the child's source ball, inherited
+            // from the parent's seed on that side, is where the flow comes from).
+            if flow.is_some() {
+                for (li, &x) in nodes.iter().enumerate() {
+                    self.ploc[x as usize] = li as u32;
+                }
+            }
+            let fl = flow.as_deref();
             cand[r] = if done {
                 None
             } else {
-                self.candidate(g, &a, min_region, Some(split.s))
+                self.candidate(g, &a, min_region, Some(split.s), fl.map(|f| (f, false)))
             };
-            regions[r] = a;
-            cand.push(if done {
+            let cb = if done {
                 None
             } else {
-                self.candidate(g, &b, min_region, Some(split.t))
-            });
+                self.candidate(g, &b, min_region, Some(split.t), fl.map(|f| (f, true)))
+            };
+            if flow.is_some() {
+                for &x in &nodes {
+                    self.ploc[x as usize] = NONE;
+                }
+            }
+            regions[r] = a;
+            cand.push(cb);
             regions.push(b);
         }
         let mut raw = vec![0u32; n];
@@ -678,6 +765,7 @@ impl Partitioner {
         nodes: &[u32],
         min_region: usize,
         start: Option<u32>,
+        warm: Option<(&WarmFlow, bool)>,
     ) -> Option<Split> {
         let nr = nodes.len();
         if nr < 2 * min_region || nr < 2 {
@@ -687,7 +775,8 @@ impl Partitioner {
             self.local[x as usize] = li as u32;
         }
         let start = start.map(|x| self.local[x as usize]).filter(|&l| l != NONE);
-        let out = self.candidate_inner(g, nodes, min_region, start);
+        let warm = warm.filter(|_| !self.cold && nr >= WARM_MIN_NODES);
+        let out = self.candidate_inner(g, nodes, min_region, start, warm);
         for &x in nodes {
             self.local[x as usize] = NONE;
         }
@@ -700,12 +789,65 @@ impl Partitioner {
         nodes: &[u32],
         min_region: usize,
         start: Option<u32>,
+        warm: Option<(&WarmFlow, bool)>,
     ) -> Option<Split> {
         let nr = nodes.len();
         // 1. Components over non-negligible edges (zero-cost split).
         if let Some(side) = self.zero_cost_split(g, nodes, min_region) {
             return Some(side);
         }
+        // The region's flow network does not depend on the seeds: on a large region it
+        // is built on a second thread while the sweeps run (same network either way).
+        let overlap = nr >= OVERLAP_MIN_NODES && parallel_threads() > 1;
+        if !overlap {
+            return self.candidate_sweeps(g, nodes, min_region, start, warm);
+        }
+        let mut net = std::mem::take(&mut self.net);
+        let mut local = std::mem::take(&mut self.local_copy);
+        local.clear();
+        local.extend_from_slice(&self.local);
+        let (out, net, local) = std::thread::scope(|sc| {
+            let h = sc.spawn(move || {
+                build_region_network(&mut net, g, nodes, &local);
+                (net, local)
+            });
+            // The sweeps only; the cut waits for the network.
+            let pre = self.sweeps(g, nodes, min_region, start);
+            let (net, local) = h.join().expect("network builder thread");
+            (pre, net, local)
+        });
+        self.net = net;
+        self.local_copy = local;
+        let (a, b) = out?;
+        self.cut_between_balls(g, nodes, min_region, a, b, warm)
+    }
+
+    /// [`Self::candidate_inner`] after the zero-cost test, on one thread: the sweeps,
+    /// the network, the cut.
+    fn candidate_sweeps(
+        &mut self,
+        g: &WeightedGraph,
+        nodes: &[u32],
+        min_region: usize,
+        start: Option<u32>,
+        warm: Option<(&WarmFlow, bool)>,
+    ) -> Option<Split> {
+        let (a, b) = self.sweeps(g, nodes, min_region, start)?;
+        build_region_network(&mut self.net, g, nodes, &self.local);
+        self.cut_between_balls(g, nodes, min_region, a, b, warm)
+    }
+
+    /// Steps 2 (farthest pair) and the seed balls of step 3: fills `seeds_s`,
+    /// `seeds_t`; returns the pair (a, b) in local ids, or None when the region cannot
+    /// be split.
+    fn sweeps(
+        &mut self,
+        g: &WeightedGraph,
+        nodes: &[u32],
+        min_region: usize,
+        start: Option<u32>,
+    ) -> Option<(u32, u32)> {
+        let nr = nodes.len();
         // 2. Double sweep for the farthest pair (a, b): the last settled node of a
         //    Dijkstra run is a farthest one (ties: highest index). A child region
         //    starts from the endpoint it inherited (already peripheral): one sweep.
@@ -751,34 +893,111 @@ impl Partitioner {
                 self.seeds_t.push(x);
             }
         }
-        // 3. Minimum cut between the balls on the region's subgraph.
-        let local = &self.local;
-        let edges = nodes.iter().enumerate().flat_map(move |(li, &x)| {
-            g.neighbours(x as usize).iter().filter_map(move |ad| {
-                let lj = local[ad.node as usize];
-                (lj != NONE && (li as u32) < lj).then_some((li as u32, lj, ad.w))
-            })
-        });
-        self.net.rebuild_undirected(nr, edges);
-        let value = self
-            .bk
-            .min_cut_sets(&self.net, &self.seeds_s, &self.seeds_t)
-            .expect("seed sets are non-empty, disjoint and in range");
+        Some((a, b))
+    }
+
+    /// Step 3: the minimum cut between the seed balls on the region's network (built
+    /// into `net`).
+    ///
+    /// With `warm` (the parent region's flow, reversed or not) the solve starts from
+    /// that flow ([`BkSolver::min_cut_sets_warm`]); its cut is taken only when the
+    /// minimum cut is unique, which makes it the cut a solve from zero flow returns.
+    /// Otherwise the cut is solved again from zero flow. The value is the weight of
+    /// the region's edges crossing the cut, summed in node order (the same for both).
+    fn cut_between_balls(
+        &mut self,
+        g: &WeightedGraph,
+        nodes: &[u32],
+        min_region: usize,
+        a: u32,
+        b: u32,
+        warm: Option<(&WarmFlow, bool)>,
+    ) -> Option<Split> {
+        let nr = nodes.len();
+        let mut solved = false;
+        if let Some((wf, reverse)) = warm {
+            self.warm_residuals(nodes, wf, reverse);
+            self.bk
+                .min_cut_sets_warm(&self.net, &self.seeds_s, &self.seeds_t, &self.w_rcap)
+                .expect("seed sets are non-empty, disjoint and in range");
+            solved = self.bk.min_cut_is_unique(&self.net);
+            if solved {
+                self.warm_used += 1;
+            } else {
+                self.fallbacks += 1;
+            }
+        }
+        if !solved {
+            self.bk
+                .min_cut_sets(&self.net, &self.seeds_s, &self.seeds_t)
+                .expect("seed sets are non-empty, disjoint and in range");
+        }
         self.bk.source_side(&mut self.side);
         let na = self.side.iter().filter(|&&x| x).count();
         if na < min_region || nr - na < min_region {
             return None; // only possible when a disconnected region starves a seed ball
         }
+        let mut value = 0.0;
+        for (li, &x) in nodes.iter().enumerate() {
+            if !self.side[li] {
+                continue;
+            }
+            for ad in g.neighbours(x as usize) {
+                let lj = self.local[ad.node as usize];
+                if lj != NONE && !self.side[lj as usize] {
+                    value += ad.w;
+                }
+            }
+        }
         let side_a = (0..nr)
             .filter(|&li| self.side[li])
             .map(|li| nodes[li])
             .collect();
+        let flow = (!self.cold && nr >= WARM_MIN_NODES).then(|| {
+            Box::new(WarmFlow {
+                net: self.net.clone(),
+                rcap: (0..self.net.num_arcs())
+                    .map(|a| self.bk.residual(a))
+                    .collect(),
+            })
+        });
         Some(Split {
             value,
             s: nodes[a as usize],
             t: nodes[b as usize],
             side_a,
+            flow,
         })
+    }
+
+    /// Residuals of `self.net` (the child region `nodes`) from the parent's flow `wf`
+    /// (parent local ids in `ploc`), reversed when `reverse`. Each child arc takes the
+    /// parent arc between the same two nodes (the first one, with parallel edges); the
+    /// pair (arc, sister) is kept consistent and within capacity, so it is a flow.
+    fn warm_residuals(&mut self, nodes: &[u32], wf: &WarmFlow, reverse: bool) {
+        let net = &self.net;
+        self.w_rcap.clear();
+        self.w_rcap.resize(net.num_arcs(), 0.0);
+        for (lc, &x) in nodes.iter().enumerate() {
+            let pl = self.ploc[x as usize] as usize;
+            for ac in net.arcs(lc) {
+                let sc = net.sister(ac);
+                if sc < ac {
+                    continue; // set with its sister
+                }
+                let py = self.ploc[nodes[net.head(ac)] as usize] as usize;
+                let total = net.cap(ac) + net.cap(sc);
+                let found = wf.net.arcs(pl).find(|&ap| wf.net.head(ap) == py);
+                let r = match found {
+                    Some(ap) if reverse => wf.rcap[wf.net.sister(ap)],
+                    Some(ap) => wf.rcap[ap],
+                    None => net.cap(ac),
+                };
+                let r = r.clamp(0.0, total);
+                self.w_rcap[ac] = r;
+                self.w_rcap[sc] = total - r;
+            }
+        }
     }
 
     /// If the region is disconnected over edges with `w > zero_eps` (10⁻¹² of the
@@ -847,6 +1066,7 @@ impl Partitioner {
             s: nodes[s as usize],
             t: nodes[first_other as usize],
             side_a: a_nodes.iter().map(|&li| nodes[li as usize]).collect(),
+            flow: None,
         })
     }
 
@@ -1211,6 +1431,45 @@ mod tests {
         }
         let g = AffinityGraph::build(rings, wedges, &i, &d, &AffinityParams::default()).unwrap();
         (g, truth, i, d)
+    }
+
+    #[test]
+    fn warm_started_cuts_give_the_cold_partitions() {
+        // Random grids (no structure: every cut is a full-region solve) and log-polar
+        // scenes (equal weights inside patches), ≥ 1024 nodes so warm starts happen.
+        use crate::vista::graph::{random_grid_graph, synthetic_sectors};
+        let mut graphs: Vec<WeightedGraph> =
+            (1..=3).map(|s| random_grid_graph(s, 32, 64)).collect();
+        for seed in [3, 7] {
+            let (i, d) = synthetic_sectors(32, 64, 6, seed);
+            graphs.push(
+                AffinityGraph::build(32, 64, &i, &d, &AffinityParams::default())
+                    .unwrap()
+                    .graph,
+            );
+        }
+        let mut used = 0;
+        for (gi, g) in graphs.iter().enumerate() {
+            for k in [6, 12] {
+                let p = PartitionParams {
+                    k: Some(k),
+                    max_cut: None,
+                    min_region: 8,
+                    mode: PartitionMode::Fast,
+                };
+                let mut cold = Partitioner::new();
+                cold.set_warm_start(false);
+                let want = cold.run(g, &p).unwrap();
+                assert_eq!(cold.warm_counts(), (0, 0));
+                let mut warm = Partitioner::new();
+                let got = warm.run(g, &p).unwrap();
+                assert_eq!(got.labels, want.labels, "graph {gi} k {k}");
+                assert_eq!(got.cuts, want.cuts, "graph {gi} k {k}");
+                assert_eq!(got.stop, want.stop);
+                used += warm.warm_counts().0;
+            }
+        }
+        assert!(used > 0, "no cut was warm-started");
     }
 
     #[test]

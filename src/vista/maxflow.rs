@@ -424,6 +424,9 @@ pub struct BkSolver {
     /// The solve ended because the T tree closed: the source side is everything
     /// outside T.
     sink_closed: bool,
+    /// Scratch of [`Self::min_cut_is_unique`].
+    mark: Vec<u8>,
+    stack: Vec<u32>,
 }
 
 impl BkSolver {
@@ -541,10 +544,21 @@ impl BkSolver {
     /// After a solve: is the minimum cut unique? True when every node is either
     /// reachable from the source or can reach the sink in the residual network (the
     /// smallest and the largest source sides coincide). `net` must be the solved network.
-    pub fn min_cut_is_unique(&self, net: &FlowNetwork) -> bool {
+    pub fn min_cut_is_unique(&mut self, net: &FlowNetwork) -> bool {
         let n = self.n;
-        let mut mark = vec![0u8; n];
-        let mut stack: Vec<u32> = Vec::new();
+        let mut mark = std::mem::take(&mut self.mark);
+        let mut stack = std::mem::take(&mut self.stack);
+        mark.clear();
+        mark.resize(n, 0);
+        stack.clear();
+        let unique = self.unique_with(net, &mut mark, &mut stack);
+        self.mark = mark;
+        self.stack = stack;
+        unique
+    }
+
+    fn unique_with(&self, net: &FlowNetwork, mark: &mut [u8], stack: &mut Vec<u32>) -> bool {
+        let n = self.n;
         for i in 0..n {
             if self.nodes[i].tr > 0.0 {
                 mark[i] = 1;

@@ -36,9 +36,6 @@
 //! below `min_region` is skipped (it can never become admissible later, as parts only
 //! shrink) and the next lightest is tried.
 
-use std::cmp::Ordering;
-use std::collections::BinaryHeap;
-
 use crate::vista::graph::{AffinityGraph, AffinityParams, GraphError, WeightedGraph};
 use crate::vista::maxflow::{BkSolver, FlowNetwork};
 
@@ -357,7 +354,7 @@ pub struct Partitioner {
     settled: Vec<bool>,
     order: Vec<u32>,
     order_a: Vec<u32>,
-    heap: BinaryHeap<HeapItem>,
+    heap: NodeHeap,
     in_ball: Vec<bool>,
     seeds_s: Vec<u32>,
     seeds_t: Vec<u32>,
@@ -367,50 +364,69 @@ pub struct Partitioner {
     zero_eps: f64,
     /// Copy of `local` for the network-builder thread.
     local_copy: Vec<u32>,
-    /// Global node → local id in the region being split (warm starts).
-    ploc: Vec<u32>,
     /// Warm-start residuals of the region being cut.
     w_rcap: Vec<f64>,
+    /// Flow of each graph edge (from `u` to `v`) in the last cut of the region holding
+    /// it (regions are disjoint, so one array serves every kept flow).
+    gflow: Vec<f64>,
+    /// Graph edge of each edge of `net` (in insertion order); the high bit marks an
+    /// edge inserted as `v → u`.
+    edge_ids: Vec<u32>,
+    /// `edge_ids` for the network-builder thread.
+    edge_ids_copy: Vec<u32>,
     /// Warm starts off (every cut solved from zero flow, as before).
     cold: bool,
     /// Warm starts whose cut was not unique, solved again from zero flow.
     fallbacks: usize,
     /// Warm starts whose unique cut was taken.
     warm_used: usize,
+    /// Threads (None: `VIGIL_PARTITION_THREADS`, see [`parallel_threads`]).
+    threads: Option<usize>,
 }
 
 /// Regions of at least this many nodes keep the flow of their candidate cut, and their
 /// children start their own cut from it (see [`Partitioner::set_warm_start`]).
 const WARM_MIN_NODES: usize = 1024;
 
-/// The maximum flow of a region's candidate cut (its network and residuals), kept for
-/// warm-starting the children's cuts.
-#[derive(Debug, Clone)]
-struct WarmFlow {
-    net: FlowNetwork,
-    rcap: Vec<f64>,
-}
+/// Marks a candidate whose maximum flow is kept in `Partitioner::gflow` (its region's
+/// edges) for warm-starting the children's cuts.
+#[derive(Debug, Clone, Copy)]
+struct WarmFlow;
+
+/// High bit of an `edge_ids` entry: the network edge runs `v → u` of the graph edge.
+const REVERSED: u32 = 1 << 31;
 
 /// Regions of at least this many nodes build their flow network on a second thread
 /// while the Dijkstra sweeps run (below it, a thread costs more than it saves).
 const OVERLAP_MIN_NODES: usize = 1024;
 
-/// Threads the partition may use: `std::thread::available_parallelism`, or
-/// `VIGIL_PARTITION_THREADS` (1 = never spawn) when set. Read once.
+/// Threads the partition may use: 1 (never spawn), or `VIGIL_PARTITION_THREADS` when
+/// set (≥ 2 builds large regions' networks beside the sweeps; capped by
+/// `std::thread::available_parallelism`). Read once. Off by default: on the shared
+/// 2-core bench machine (load 8–12) the second thread made the random-grid partition
+/// 15–30 % slower, not faster; the results are the same either way.
 fn parallel_threads() -> usize {
     static N: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
     *N.get_or_init(|| {
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
         std::env::var("VIGIL_PARTITION_THREADS")
             .ok()
             .and_then(|v| v.parse::<usize>().ok())
             .filter(|&n| n >= 1)
-            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+            .map_or(1, |n| n.min(cores))
     })
 }
 
 /// The flow network of a region's induced subgraph (local ids from `local`, each
-/// undirected edge once, in the order of `nodes` and their adjacency).
-fn build_region_network(net: &mut FlowNetwork, g: &WeightedGraph, nodes: &[u32], local: &[u32]) {
+/// undirected edge once, in the order of `nodes` and their adjacency), and the graph
+/// edge of each network edge in `edge_ids` (see [`REVERSED`]).
+fn build_region_network(
+    net: &mut FlowNetwork,
+    edge_ids: &mut Vec<u32>,
+    g: &WeightedGraph,
+    nodes: &[u32],
+    local: &[u32],
+) {
     let edges = nodes.iter().enumerate().flat_map(move |(li, &x)| {
         g.neighbours(x as usize).iter().filter_map(move |ad| {
             let lj = local[ad.node as usize];
@@ -418,24 +434,107 @@ fn build_region_network(net: &mut FlowNetwork, g: &WeightedGraph, nodes: &[u32],
         })
     });
     net.rebuild_undirected(nodes.len(), edges);
-}
-
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct HeapItem {
-    /// Bits of a non-negative f64 distance: their integer order is the numeric order.
-    key: u64,
-    node: u32,
-}
-impl Eq for HeapItem {}
-impl Ord for HeapItem {
-    fn cmp(&self, o: &Self) -> Ordering {
-        // Min-heap on distance, then on node index.
-        o.key.cmp(&self.key).then(o.node.cmp(&self.node))
+    edge_ids.clear();
+    let ge = g.edges();
+    for (li, &x) in nodes.iter().enumerate() {
+        for ad in g.neighbours(x as usize) {
+            let lj = local[ad.node as usize];
+            if lj != NONE && (li as u32) < lj {
+                let rev = if ge[ad.edge as usize].u == x {
+                    0
+                } else {
+                    REVERSED
+                };
+                edge_ids.push(ad.edge | rev);
+            }
+        }
     }
 }
-impl PartialOrd for HeapItem {
-    fn partial_cmp(&self, o: &Self) -> Option<Ordering> {
-        Some(self.cmp(o))
+
+/// Indexed 4-ary min-heap of nodes keyed by `(distance bits, node)` as one `u128`
+/// (bits of a non-negative f64 keep the numeric order), with decrease-key: each node is
+/// in the heap at most once, so a sweep pops every node once. Pops come in the same
+/// `(distance, node)` order as a lazy binary heap's valid entries.
+#[derive(Debug, Default)]
+struct NodeHeap {
+    items: Vec<u128>,
+    /// Node → index in `items`, or NONE.
+    pos: Vec<u32>,
+}
+
+impl NodeHeap {
+    fn reset(&mut self, n: usize) {
+        for &it in &self.items {
+            self.pos[(it as u32) as usize] = NONE;
+        }
+        self.items.clear();
+        if self.pos.len() < n {
+            self.pos.resize(n, NONE);
+        }
+    }
+
+    #[inline]
+    fn key(dist: f64, node: u32) -> u128 {
+        ((dist.to_bits() as u128) << 32) | node as u128
+    }
+
+    /// Insert `node` or lower its key (the new key must not be larger).
+    #[inline]
+    fn push_or_decrease(&mut self, dist: f64, node: u32) {
+        let k = Self::key(dist, node);
+        let mut i = match self.pos[node as usize] {
+            NONE => {
+                self.items.push(k);
+                self.items.len() - 1
+            }
+            p => p as usize,
+        };
+        while i > 0 {
+            let parent = (i - 1) / 4;
+            let pk = self.items[parent];
+            if pk <= k {
+                break;
+            }
+            self.items[i] = pk;
+            self.pos[(pk as u32) as usize] = i as u32;
+            i = parent;
+        }
+        self.items[i] = k;
+        self.pos[node as usize] = i as u32;
+    }
+
+    #[inline]
+    fn pop(&mut self) -> Option<(f64, u32)> {
+        let top = *self.items.first()?;
+        self.pos[(top as u32) as usize] = NONE;
+        let last = self.items.pop().expect("non-empty");
+        let n = self.items.len();
+        if n > 0 {
+            let mut i = 0;
+            loop {
+                let c = 4 * i + 1;
+                if c >= n {
+                    break;
+                }
+                let mut best = c;
+                let mut bk = self.items[c];
+                for j in c + 1..(c + 4).min(n) {
+                    if self.items[j] < bk {
+                        bk = self.items[j];
+                        best = j;
+                    }
+                }
+                if bk >= last {
+                    break;
+                }
+                self.items[i] = bk;
+                self.pos[(bk as u32) as usize] = i as u32;
+                i = best;
+            }
+            self.items[i] = last;
+            self.pos[(last as u32) as usize] = i as u32;
+        }
+        Some((f64::from_bits((top >> 32) as u64), top as u32))
     }
 }
 
@@ -531,6 +630,13 @@ impl Partitioner {
     /// partitions are those of cold solves; off, every cut starts from zero flow.
     pub fn set_warm_start(&mut self, on: bool) {
         self.cold = !on;
+    }
+
+    /// Threads to use (1: one thread; 2: large regions build their flow network on a
+    /// second thread while the sweeps run). Default: `VIGIL_PARTITION_THREADS`, else 1.
+    /// The partitions do not depend on it.
+    pub fn set_threads(&mut self, n: usize) {
+        self.threads = Some(n.max(1));
     }
 
     /// Warm-started cuts taken and warm starts solved again (cut not unique) so far.
@@ -662,8 +768,10 @@ impl Partitioner {
         self.zero_eps = 1e-12 * g.edges().iter().map(|e| e.w).fold(0.0, f64::max);
         self.local.clear();
         self.local.resize(n, NONE);
-        self.ploc.clear();
-        self.ploc.resize(n, NONE);
+        if !self.cold {
+            self.gflow.clear();
+            self.gflow.resize(g.edges().len(), 0.0);
+        }
         let mut regions: Vec<Vec<u32>> = vec![(0..n as u32).collect()];
         let mut cand: Vec<Option<Split>> =
             vec![self.candidate(g, &regions[0], min_region, None, None)];
@@ -722,27 +830,25 @@ impl Partitioner {
             // The parent's flow warm-starts each child's cut: as it is on the source
             // side, reversed on the sink side (so the child's source ball, inherited
             // from the parent's seed on that side, is where the flow comes from).
-            if flow.is_some() {
-                for (li, &x) in nodes.iter().enumerate() {
-                    self.ploc[x as usize] = li as u32;
-                }
-            }
+            // Only a child that keeps most of its parent (a small piece cut off, as on
+            // unstructured graphs) gains: the flow is then nearly a maximum flow for
+            // it. After a split into two large parts the excess left along the long
+            // old cut costs more to move than a cold solve (measured on log-polar
+            // scenes), so those children start from zero flow.
+            let keeps_most = |c: &[u32]| 8 * c.len() >= 7 * nodes.len();
             let fl = flow.as_deref();
+            let fa = fl.filter(|_| keeps_most(&a)).map(|f| (f, false));
+            let fb = fl.filter(|_| keeps_most(&b)).map(|f| (f, true));
             cand[r] = if done {
                 None
             } else {
-                self.candidate(g, &a, min_region, Some(split.s), fl.map(|f| (f, false)))
+                self.candidate(g, &a, min_region, Some(split.s), fa)
             };
             let cb = if done {
                 None
             } else {
-                self.candidate(g, &b, min_region, Some(split.t), fl.map(|f| (f, true)))
+                self.candidate(g, &b, min_region, Some(split.t), fb)
             };
-            if flow.is_some() {
-                for &x in &nodes {
-                    self.ploc[x as usize] = NONE;
-                }
-            }
             regions[r] = a;
             cand.push(cb);
             regions.push(b);
@@ -798,26 +904,29 @@ impl Partitioner {
         }
         // The region's flow network does not depend on the seeds: on a large region it
         // is built on a second thread while the sweeps run (same network either way).
-        let overlap = nr >= OVERLAP_MIN_NODES && parallel_threads() > 1;
+        let threads = self.threads.unwrap_or_else(parallel_threads);
+        let overlap = nr >= OVERLAP_MIN_NODES && threads > 1;
         if !overlap {
             return self.candidate_sweeps(g, nodes, min_region, start, warm);
         }
         let mut net = std::mem::take(&mut self.net);
+        let mut ids = std::mem::take(&mut self.edge_ids_copy);
         let mut local = std::mem::take(&mut self.local_copy);
         local.clear();
         local.extend_from_slice(&self.local);
-        let (out, net, local) = std::thread::scope(|sc| {
+        let (out, net, local, ids) = std::thread::scope(|sc| {
             let h = sc.spawn(move || {
-                build_region_network(&mut net, g, nodes, &local);
-                (net, local)
+                build_region_network(&mut net, &mut ids, g, nodes, &local);
+                (net, local, ids)
             });
             // The sweeps only; the cut waits for the network.
             let pre = self.sweeps(g, nodes, min_region, start);
-            let (net, local) = h.join().expect("network builder thread");
-            (pre, net, local)
+            let (net, local, ids) = h.join().expect("network builder thread");
+            (pre, net, local, ids)
         });
         self.net = net;
         self.local_copy = local;
+        self.edge_ids_copy = std::mem::replace(&mut self.edge_ids, ids);
         let (a, b) = out?;
         self.cut_between_balls(g, nodes, min_region, a, b, warm)
     }
@@ -833,7 +942,7 @@ impl Partitioner {
         warm: Option<(&WarmFlow, bool)>,
     ) -> Option<Split> {
         let (a, b) = self.sweeps(g, nodes, min_region, start)?;
-        build_region_network(&mut self.net, g, nodes, &self.local);
+        build_region_network(&mut self.net, &mut self.edge_ids, g, nodes, &self.local);
         self.cut_between_balls(g, nodes, min_region, a, b, warm)
     }
 
@@ -915,8 +1024,8 @@ impl Partitioner {
     ) -> Option<Split> {
         let nr = nodes.len();
         let mut solved = false;
-        if let Some((wf, reverse)) = warm {
-            self.warm_residuals(nodes, wf, reverse);
+        if let Some((_, reverse)) = warm {
+            self.warm_residuals(reverse);
             self.bk
                 .min_cut_sets_warm(&self.net, &self.seeds_s, &self.seeds_t, &self.w_rcap)
                 .expect("seed sets are non-empty, disjoint and in range");
@@ -954,12 +1063,12 @@ impl Partitioner {
             .map(|li| nodes[li])
             .collect();
         let flow = (!self.cold && nr >= WARM_MIN_NODES).then(|| {
-            Box::new(WarmFlow {
-                net: self.net.clone(),
-                rcap: (0..self.net.num_arcs())
-                    .map(|a| self.bk.residual(a))
-                    .collect(),
-            })
+            for (k, &id) in self.edge_ids.iter().enumerate() {
+                let a = self.net.edge_arc(k);
+                let f = self.net.cap(a) - self.bk.residual(a);
+                self.gflow[(id & !REVERSED) as usize] = if id & REVERSED == 0 { f } else { -f };
+            }
+            Box::new(WarmFlow)
         });
         Some(Split {
             value,
@@ -970,33 +1079,26 @@ impl Partitioner {
         })
     }
 
-    /// Residuals of `self.net` (the child region `nodes`) from the parent's flow `wf`
-    /// (parent local ids in `ploc`), reversed when `reverse`. Each child arc takes the
-    /// parent arc between the same two nodes (the first one, with parallel edges); the
-    /// pair (arc, sister) is kept consistent and within capacity, so it is a flow.
-    fn warm_residuals(&mut self, nodes: &[u32], wf: &WarmFlow, reverse: bool) {
+    /// Residuals of `self.net` from the parent's flow kept in `gflow` (reversed when
+    /// `reverse`); each pair (arc, sister) stays consistent and within capacity, so it
+    /// is a flow.
+    fn warm_residuals(&mut self, reverse: bool) {
         let net = &self.net;
         self.w_rcap.clear();
         self.w_rcap.resize(net.num_arcs(), 0.0);
-        for (lc, &x) in nodes.iter().enumerate() {
-            let pl = self.ploc[x as usize] as usize;
-            for ac in net.arcs(lc) {
-                let sc = net.sister(ac);
-                if sc < ac {
-                    continue; // set with its sister
-                }
-                let py = self.ploc[nodes[net.head(ac)] as usize] as usize;
-                let total = net.cap(ac) + net.cap(sc);
-                let found = wf.net.arcs(pl).find(|&ap| wf.net.head(ap) == py);
-                let r = match found {
-                    Some(ap) if reverse => wf.rcap[wf.net.sister(ap)],
-                    Some(ap) => wf.rcap[ap],
-                    None => net.cap(ac),
-                };
-                let r = r.clamp(0.0, total);
-                self.w_rcap[ac] = r;
-                self.w_rcap[sc] = total - r;
-            }
+        for (k, &id) in self.edge_ids.iter().enumerate() {
+            let a = net.edge_arc(k);
+            let sa = net.sister(a);
+            let f = self.gflow[(id & !REVERSED) as usize];
+            let f = if (id & REVERSED != 0) != reverse {
+                -f
+            } else {
+                f
+            };
+            let total = net.cap(a) + net.cap(sa);
+            let r = (net.cap(a) - f).clamp(0.0, total);
+            self.w_rcap[a] = r;
+            self.w_rcap[sa] = total - r;
         }
     }
 
@@ -1081,20 +1183,16 @@ impl Partitioner {
         self.settled.clear();
         self.settled.resize(nr, false);
         self.order.clear();
-        self.heap.clear();
+        self.heap.reset(nr);
         self.dist[src as usize] = 0.0;
-        self.heap.push(HeapItem { key: 0, node: src });
-        while let Some(HeapItem { key, node }) = self.heap.pop() {
+        self.heap.push_or_decrease(0.0, src);
+        while let Some((d, node)) = self.heap.pop() {
             let u = node as usize;
-            if self.settled[u] {
-                continue;
-            }
             self.settled[u] = true;
             self.order.push(node);
             if self.order.len() >= limit {
                 break;
             }
-            let d = f64::from_bits(key);
             for ad in g.neighbours(nodes[u] as usize) {
                 let lj = self.local[ad.node as usize];
                 if lj == NONE || ad.w <= 0.0 {
@@ -1107,10 +1205,7 @@ impl Partitioner {
                 let nd = d + 1.0 / ad.w.max(1e-12);
                 if nd < self.dist[v] {
                     self.dist[v] = nd;
-                    self.heap.push(HeapItem {
-                        key: nd.to_bits(),
-                        node: lj,
-                    });
+                    self.heap.push_or_decrease(nd, lj);
                 }
             }
         }
@@ -1434,7 +1529,7 @@ mod tests {
     }
 
     #[test]
-    fn warm_started_cuts_give_the_cold_partitions() {
+    fn warm_started_and_threaded_cuts_give_the_cold_partitions() {
         // Random grids (no structure: every cut is a full-region solve) and log-polar
         // scenes (equal weights inside patches), ≥ 1024 nodes so warm starts happen.
         use crate::vista::graph::{random_grid_graph, synthetic_sectors};
@@ -1461,12 +1556,18 @@ mod tests {
                 cold.set_warm_start(false);
                 let want = cold.run(g, &p).unwrap();
                 assert_eq!(cold.warm_counts(), (0, 0));
-                let mut warm = Partitioner::new();
-                let got = warm.run(g, &p).unwrap();
-                assert_eq!(got.labels, want.labels, "graph {gi} k {k}");
-                assert_eq!(got.cuts, want.cuts, "graph {gi} k {k}");
-                assert_eq!(got.stop, want.stop);
-                used += warm.warm_counts().0;
+                for threads in [1, 2] {
+                    let mut warm = Partitioner::new();
+                    warm.set_threads(threads);
+                    let got = warm.run(g, &p).unwrap();
+                    assert_eq!(
+                        got.labels, want.labels,
+                        "graph {gi} k {k} threads {threads}"
+                    );
+                    assert_eq!(got.cuts, want.cuts, "graph {gi} k {k} threads {threads}");
+                    assert_eq!(got.stop, want.stop);
+                    used += warm.warm_counts().0;
+                }
             }
         }
         assert!(used > 0, "no cut was warm-started");

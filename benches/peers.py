@@ -142,12 +142,16 @@ def peers(reps):
     return out
 
 
+LAST_ROWS = []  # every row of the last `vigil bench --json` (pass-level breakdown)
+
+
 def vigil_rows(binary, reps):
     r = subprocess.run([binary, "bench", "--json", "--reps", str(reps)], capture_output=True, text=True)
     if r.returncode != 0:
         sys.exit(f"peers.py: '{binary} bench --json' failed ({r.returncode}): {r.stderr.strip()}")
     doc = json.loads(r.stdout)
     rows = doc["rows"]
+    LAST_ROWS[:] = rows
 
     def pick(stage, size=None, params=None):
         for row in rows:
@@ -166,6 +170,9 @@ def vigil_rows(binary, reps):
         "maxflow": pick("segment.bk"),
         "vista_k12": pick("vista.total", params="k=12 "),
         "partition_k16": pick("segment.partition", params="random grid"),
+        "frontend_seq": pick("sonar.frontend.seq"),
+        "sad32_seq": pick("stereo.sad.seq"),
+        "vista_seq": pick("vista.total.seq"),
     }
 
 
@@ -223,9 +230,22 @@ def main():
             ms = statistics.median(vig[key])
             table.append({"stage": label, "vigil_ms": ms})
             print(f"{label:<36} {ms:9.2f} {'':>9} {'':>6}  ({1e3 / ms:.1f} Hz)" if key == "vista_k12" else f"{label:<36} {ms:9.2f}")
+    for key, label in (
+        ("frontend_seq", "throughput: sonar front end"),
+        ("sad32_seq", "throughput: SAD D=32"),
+        ("vista_seq", "throughput: whole VISTA frame k=12"),
+    ):
+        if key in vig:
+            ms = statistics.median(vig[key])
+            table.append({"stage": label, "vigil_ms_per_frame": ms, "frames_per_s": 1e3 / ms})
+            print(f"{label:<36} {ms:9.2f} {'':>9} {'':>6}  ({1e3 / ms:.1f} frames/s over the sequence)")
     if a.json:
         with open(a.json, "w") as f:
-            json.dump({"adapter": adapter, "load": load, "rounds": a.rounds, "rows": table}, f, indent=2)
+            json.dump(
+                {"adapter": adapter, "load": load, "rounds": a.rounds, "rows": table, "vigil_last_round": LAST_ROWS},
+                f,
+                indent=2,
+            )
 
 
 if __name__ == "__main__":

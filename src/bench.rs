@@ -277,7 +277,8 @@ pub fn seq_frames() -> usize {
 /// frames (prepared before the clock starts), run back to back through one reused
 /// pipeline, beside the latency rows (median of single calls). Sonar front end
 /// (synthetic sonar frames, seeds 1…N), SAD D = 32 (synthetic pairs, seeds 1…N) and the
-/// whole VISTA frame at k = 12 (a simulated flight of N frames, one tracker). `ms` is
+/// whole VISTA frame at k = 12 (a simulated approach from 60 m to 20 m in N frames,
+/// one tracker). `ms` is
 /// the mean time per frame (total / N). A failing frame ends the sequence and the row
 /// reads `failed`.
 pub fn throughput_rows(exec: &Exec, cfg: &BenchConfig) -> Vec<BenchRow> {
@@ -361,10 +362,13 @@ fn vista_seq_ms(exec: &Exec, cfg: &BenchConfig, n: usize) -> Result<f64, String>
     use crate::vista::obstacles::StereoGeometry;
     use crate::vista::sim::{Flight, FlightParams};
     use crate::vista::tracker::Tracker;
+    // The approach from 60 m to 20 m in n frames (the frame rate follows).
+    let d = FlightParams::default();
     let fp = FlightParams {
-        start_range: 25.0,
+        start_range: 60.0,
+        fps: d.speed * n as f64 / 40.0,
         frames: Some(n),
-        ..FlightParams::default()
+        ..d
     }
     .scaled(cfg.width, cfg.height);
     let flight = Flight::new(fp).map_err(|e| e.to_string())?;

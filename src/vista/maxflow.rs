@@ -558,10 +558,9 @@ impl BkSolver {
     }
 
     fn unique_with(&self, net: &FlowNetwork, mark: &mut [u8], stack: &mut Vec<u32>) -> bool {
-        let n = self.n;
-        for i in 0..n {
+        for (i, m) in mark.iter_mut().enumerate() {
             if self.nodes[i].tr > 0.0 {
-                mark[i] = 1;
+                *m = 1;
                 stack.push(i as u32);
             }
         }
@@ -574,12 +573,12 @@ impl BkSolver {
                 }
             }
         }
-        for i in 0..n {
+        for (i, m) in mark.iter_mut().enumerate() {
             if self.nodes[i].tr < 0.0 {
-                if mark[i] != 0 {
+                if *m != 0 {
                     return false; // not a maximum flow
                 }
-                mark[i] = 2;
+                *m = 2;
                 stack.push(i as u32);
             }
         }

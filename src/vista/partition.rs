@@ -35,6 +35,23 @@
 //! `max_cut` must be given. In exact mode a tree edge whose removal would leave a part
 //! below `min_region` is skipped (it can never become admissible later, as parts only
 //! shrink) and the next lightest is tried.
+//!
+//! # Speed **[beyond]**
+//! * Warm-started cuts (Kohli–Torr): a region of ≥ 1024 nodes keeps the maximum flow of
+//!   its candidate cut (per graph edge); a child that keeps ≥ 7/8 of it starts its own
+//!   cut from that flow (reversed on the sink side), with the flow's imbalances as
+//!   t-links ([`BkSolver::min_cut_sets_warm`]: the same minimum cuts). The warm cut is
+//!   taken only when the minimum cut is unique ([`BkSolver::min_cut_is_unique`]), else
+//!   the cut is solved again from zero flow, so the partitions are those of cold solves
+//!   (tested against [`Partitioner::set_warm_start`]`(false)`). On the random grid,
+//!   where each cut slices a small piece off a ~8000-node region, this halves the time.
+//! * A candidate's value is the weight of the region's edges crossing its cut, summed in
+//!   node order (not the solver's flow sum, which differs in the last bits between a
+//!   warm and a cold solve).
+//! * Dijkstra sweeps use an indexed 4-ary heap with decrease-key (same settle order).
+//! * Optionally ([`Partitioner::set_threads`], `VIGIL_PARTITION_THREADS=2`) a large
+//!   region's flow network is built on a second thread while the sweeps run; off by
+//!   default, as it was slower on the shared 2-core bench machine.
 
 use crate::vista::graph::{AffinityGraph, AffinityParams, GraphError, WeightedGraph};
 use crate::vista::maxflow::{BkSolver, FlowNetwork};

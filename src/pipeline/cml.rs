@@ -1261,6 +1261,78 @@ pub fn shrink(f: FieldOfView, m: [f64; 2]) -> FieldOfView {
     }
 }
 
+/// One frame's blobs as map observations: each position is skew-compensated from its column
+/// time to the mid-sweep time with the vehicle state `v`, blobs cut by the sector border become
+/// position-only returns with inflated noise (near-field ones are dropped), and each return
+/// gets its true target when the truth is known. `run_sequence` and the streaming
+/// [`stream::CmlStream`] both call it, so the two forms cannot drift apart.
+/// Returns (observations, true-target labels, number of truncated returns).
+pub(super) fn frame_observations(
+    blobs: &[crate::sonar::Blob],
+    m: &crate::sonar::frame::FrameMeta,
+    v: &[f64; 6],
+    truth: Option<&Truth>,
+    params: &CmlParams,
+) -> (Vec<Observation>, Vec<Option<usize>>, usize) {
+    let g = m.geometry;
+    let t_ref = m.time + 0.5 * m.scan_duration;
+    let mut obs = Vec::with_capacity(blobs.len());
+    let mut truth_labels = Vec::with_capacity(blobs.len());
+    let mut truncated = 0;
+    for b in blobs {
+        if b.truncated && (!params.keep_truncated || near_field(b, &g)) {
+            continue;
+        }
+        let t_col = m.column_time(b.centroid_px[0]);
+        let [mut x, mut y] = b.pos;
+        if params.skew && m.scan_duration > 0.0 {
+            // Head at t_col relative to the head at t_ref: z_ref = R(Δψ) z + R(ψ)ᵀ v Δt.
+            let dt = t_col - t_ref;
+            let (s, c) = (v[5] * dt).sin_cos();
+            let (xr, yr) = (c * x - s * y, s * x + c * y);
+            let (sp, cp) = v[2].sin_cos();
+            let (dx, dy) = (v[3] * dt, v[4] * dt);
+            x = xr + cp * dx + sp * dy;
+            y = yr - sp * dx + cp * dy;
+        }
+        if b.truncated {
+            // Cut by the sector border: the centroid is biased towards the inside by up
+            // to the blob's extent, and size / φ1 describe only the visible part.
+            truncated += 1;
+            let mut R = params.map.noise.R(x, y);
+            for (r, row) in b.cov_m.iter().enumerate() {
+                for (c, v) in row.iter().enumerate() {
+                    R[(r, c)] += params.truncated_noise * v;
+                }
+            }
+            obs.push(Observation::xy(x, y).with_R(R));
+        } else if params.extent_noise > 0.0 {
+            let mut R = params.map.noise.R(x, y);
+            for (r, row) in b.cov_m.iter().enumerate() {
+                for (c, v) in row.iter().enumerate() {
+                    R[(r, c)] += params.extent_noise * v;
+                }
+            }
+            obs.push(observation(x, y, b.area_m2, b.phi1, params.use_features).with_R(R));
+        } else {
+            obs.push(observation(x, y, b.area_m2, b.phi1, params.use_features));
+        }
+        truth_labels.push(truth.and_then(|t| {
+            let pose = t.pose_at(t_col)?;
+            let mut best: Option<(usize, f64)> = None;
+            for (ti, tt) in t.targets.iter().enumerate() {
+                let [hx, hy] = to_head([pose.x, pose.y, pose.psi], [tt.x, tt.y]);
+                let d = (hx - b.pos[0]).hypot(hy - b.pos[1]) - tt.radius;
+                if d < params.truth_gate && !matches!(best, Some((_, bd)) if d >= bd) {
+                    best = Some((ti, d));
+                }
+            }
+            best.map(|b| b.0)
+        }));
+    }
+    (obs, truth_labels, truncated)
+}
+
 /// A truncated blob touching the minimum-range rows of a polar frame, or in the first tenth
 /// of its range span: the transducer's near field (ringing, which moves with the head), not
 /// a target cut by the sector. Dropped.
@@ -1361,61 +1433,8 @@ pub fn run_sequence<E: std::fmt::Display>(
         let g = m.geometry;
         let blobs = blob_features(&out.components, &g, params.blobs);
         let t_ref = m.time + 0.5 * m.scan_duration;
-        let v = be.vehicle();
-        let mut obs = Vec::with_capacity(blobs.len());
-        let mut truth_labels = Vec::with_capacity(blobs.len());
-        let mut truncated = 0;
-        for b in &blobs {
-            if b.truncated && (!params.keep_truncated || near_field(b, &g)) {
-                continue;
-            }
-            let t_col = m.column_time(b.centroid_px[0]);
-            let [mut x, mut y] = b.pos;
-            if params.skew && m.scan_duration > 0.0 {
-                // Head at t_col relative to the head at t_ref: z_ref = R(Δψ) z + R(ψ)ᵀ v Δt.
-                let dt = t_col - t_ref;
-                let (s, c) = (v[5] * dt).sin_cos();
-                let (xr, yr) = (c * x - s * y, s * x + c * y);
-                let (sp, cp) = v[2].sin_cos();
-                let (dx, dy) = (v[3] * dt, v[4] * dt);
-                x = xr + cp * dx + sp * dy;
-                y = yr - sp * dx + cp * dy;
-            }
-            if b.truncated {
-                // Cut by the sector border: the centroid is biased towards the inside by up
-                // to the blob's extent, and size / φ1 describe only the visible part.
-                truncated += 1;
-                let mut R = params.map.noise.R(x, y);
-                for (r, row) in b.cov_m.iter().enumerate() {
-                    for (c, v) in row.iter().enumerate() {
-                        R[(r, c)] += params.truncated_noise * v;
-                    }
-                }
-                obs.push(Observation::xy(x, y).with_R(R));
-            } else if params.extent_noise > 0.0 {
-                let mut R = params.map.noise.R(x, y);
-                for (r, row) in b.cov_m.iter().enumerate() {
-                    for (c, v) in row.iter().enumerate() {
-                        R[(r, c)] += params.extent_noise * v;
-                    }
-                }
-                obs.push(observation(x, y, b.area_m2, b.phi1, params.use_features).with_R(R));
-            } else {
-                obs.push(observation(x, y, b.area_m2, b.phi1, params.use_features));
-            }
-            truth_labels.push(seq.truth.as_ref().and_then(|t| {
-                let pose = t.pose_at(t_col)?;
-                let mut best: Option<(usize, f64)> = None;
-                for (ti, tt) in t.targets.iter().enumerate() {
-                    let [hx, hy] = to_head([pose.x, pose.y, pose.psi], [tt.x, tt.y]);
-                    let d = (hx - b.pos[0]).hypot(hy - b.pos[1]) - tt.radius;
-                    if d < params.truth_gate && !matches!(best, Some((_, bd)) if d >= bd) {
-                        best = Some((ti, d));
-                    }
-                }
-                best.map(|b| b.0)
-            }));
-        }
+        let (obs, truth_labels, truncated) =
+            frame_observations(&blobs, m, &be.vehicle(), seq.truth.as_ref(), params);
         timing.features += t2.elapsed().as_secs_f64();
         let after_skip =
             skipped.last().is_some_and(|s| s.index + 1 == i) || after_unreadable.contains(&i);

@@ -19,14 +19,13 @@
 //! GPU state.
 
 use super::{
-    blob_features, fov_of, near_field, observation, shrink, Backend, CmlError, CmlParams,
-    CmlResult, FrameInput, FrameRecord, SkippedFrame, StageTiming,
+    blob_features, fov_of, frame_observations, shrink, Backend, CmlError, CmlParams, CmlResult,
+    FrameInput, FrameRecord, SkippedFrame, StageTiming,
 };
 use crate::frontend::FrontEndOutput;
 use crate::image::Gray8;
-use crate::slam::{Observation, Odometry, StochasticMap};
+use crate::slam::{Odometry, StochasticMap};
 use crate::sonar::frame::{FrameMeta, Geometry, Truth};
-use crate::sonar::sim::to_head;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -181,50 +180,8 @@ impl CmlStream {
         // As in run_sequence, frame by frame.
         let blobs = blob_features(&out.components, &g, params.blobs);
         let t_ref = m.time + 0.5 * m.scan_duration;
-        let v = be.vehicle();
-        let mut obs: Vec<Observation> = Vec::with_capacity(blobs.len());
-        let mut truth_labels = Vec::with_capacity(blobs.len());
-        let mut truncated = 0;
-        for b in &blobs {
-            if b.truncated && (!params.keep_truncated || near_field(b, &g)) {
-                continue;
-            }
-            let t_col = m.column_time(b.centroid_px[0]);
-            let [mut x, mut y] = b.pos;
-            if params.skew && m.scan_duration > 0.0 {
-                let dt = t_col - t_ref;
-                let (s, c) = (v[5] * dt).sin_cos();
-                let (xr, yr) = (c * x - s * y, s * x + c * y);
-                let (sp, cp) = v[2].sin_cos();
-                let (dx, dy) = (v[3] * dt, v[4] * dt);
-                x = xr + cp * dx + sp * dy;
-                y = yr - sp * dx + cp * dy;
-            }
-            if b.truncated {
-                truncated += 1;
-                let mut R = params.map.noise.R(x, y);
-                for (r, row) in b.cov_m.iter().enumerate() {
-                    for (c, v) in row.iter().enumerate() {
-                        R[(r, c)] += params.truncated_noise * v;
-                    }
-                }
-                obs.push(Observation::xy(x, y).with_R(R));
-            } else {
-                obs.push(observation(x, y, b.area_m2, b.phi1, params.use_features));
-            }
-            truth_labels.push(self.truth.as_ref().and_then(|t| {
-                let pose = t.pose_at(t_col)?;
-                let mut best: Option<(usize, f64)> = None;
-                for (ti, tt) in t.targets.iter().enumerate() {
-                    let [hx, hy] = to_head([pose.x, pose.y, pose.psi], [tt.x, tt.y]);
-                    let d = (hx - b.pos[0]).hypot(hy - b.pos[1]) - tt.radius;
-                    if d < params.truth_gate && !matches!(best, Some((_, bd)) if d >= bd) {
-                        best = Some((ti, d));
-                    }
-                }
-                best.map(|b| b.0)
-            }));
-        }
+        let (obs, truth_labels, truncated) =
+            frame_observations(&blobs, &m, &be.vehicle(), self.truth.as_ref(), params);
         self.timing.features += t2.elapsed().as_secs_f64();
         be.step(
             FrameInput {

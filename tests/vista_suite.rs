@@ -7,7 +7,7 @@
 //! flights plus vigil's own five simulated flights and checks every acceptance target;
 //! `VIGIL_SUITE_FLIGHTS=a,b,…` picks flights by index; `VIGIL_SUITE_HALF=tuning|held_out`
 //! one half. The report (per flight and distributions) is printed and written as JSON to
-//! `$TMPDIR/vigil_vista_suite/report.json`.
+//! `$TMPDIR/vigil_vista_suite-<pid>/report.json`.
 
 mod common;
 
@@ -55,8 +55,10 @@ struct FlightResult {
     render_s: f64,
 }
 
+/// One folder per test process, so two suite runs at once (two engineers, or CI beside a
+/// developer) never delete each other's flights.
 fn root() -> PathBuf {
-    std::env::temp_dir().join("vigil_vista_suite")
+    std::env::temp_dir().join(format!("vigil_vista_suite-{}", std::process::id()))
 }
 
 /// The GPU (lavapipe in CI) when there is one, else the CPU reference kernels.

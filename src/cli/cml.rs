@@ -512,12 +512,13 @@ pub fn summary(r: &CmlResult, backend: &str, out: &Path, files: usize) -> Summar
     s
 }
 
-/// Demo step: CML on the bundled simulated tank sequence (assets/sonar/sim_tank).
+/// Demo step: CML on the bundled simulated tank sequence (assets/sonar/sim_tank), with the
+/// image-run defaults `vigil cml run DIR` uses.
 pub fn demo(assets: &Path, out: &Path) -> anyhow::Result<String> {
     let dir = assets.join("sonar/sim_tank");
     let seq = Sequence::open(&dir)?;
     let (settings, cfg) = load_sequence_config(&dir)?;
-    let mut p = CmlParams::default();
+    let mut p = CmlParams::for_images();
     if let Some(s) = &settings {
         p.apply_settings(s)
             .map_err(|e| anyhow::anyhow!("sequence.toml: {e}"))?;

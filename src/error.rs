@@ -5,6 +5,24 @@
 
 use std::path::PathBuf;
 
+/// The CLI's one-line form of an error chain, as `vigil: error: …` prints it (and the Python
+/// binding raises it): each cause is appended only when its text is not already part of the
+/// line, so `cannot read X: No such file…` is not followed by the same cause again.
+pub fn error_line(e: &anyhow::Error) -> String {
+    let mut line = String::new();
+    for cause in e.chain() {
+        let s = cause.to_string();
+        if s.is_empty() || line.contains(&s) {
+            continue;
+        }
+        if !line.is_empty() {
+            line.push_str(": ");
+        }
+        line.push_str(&s);
+    }
+    line
+}
+
 /// Errors reading, writing or validating images.
 #[derive(Debug, thiserror::Error)]
 pub enum ImageError {

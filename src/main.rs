@@ -3,6 +3,7 @@
 mod cli;
 
 use clap::{Parser, Subcommand};
+use vigil::error::error_line;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -64,23 +65,6 @@ fn main() {
         eprintln!("vigil: error: {}", error_line(&e));
         std::process::exit(1);
     }
-}
-
-/// One line for an error chain: each cause is appended only when its text is not already
-/// part of the line (`cannot read X: No such file…` is not followed by the same cause again).
-fn error_line(e: &anyhow::Error) -> String {
-    let mut line = String::new();
-    for cause in e.chain() {
-        let s = cause.to_string();
-        if s.is_empty() || line.contains(&s) {
-            continue;
-        }
-        if !line.is_empty() {
-            line.push_str(": ");
-        }
-        line.push_str(&s);
-    }
-    line
 }
 
 #[cfg(test)]

@@ -18,7 +18,7 @@
 //! `vigil: error: …` line without its prefix. The GIL is released (`Python::detach`) while
 //! vigil works.
 
-use crate::error::GpuError;
+use crate::error::{error_line, GpuError};
 use crate::frontend::{FrontEnd, FrontEndError, FrontEndParams, Readback};
 use crate::gpu::Exec;
 use crate::image::{Gray8, GrayF32};
@@ -39,23 +39,6 @@ use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
 // ------------------------------------------------------------------------------- errors
-
-/// The CLI's one-line form of an error chain (as `vigil: error: …` prints it, see
-/// `src/main.rs`): each cause is appended when its text is not already in the line.
-fn error_line(e: &anyhow::Error) -> String {
-    let mut line = String::new();
-    for cause in e.chain() {
-        let s = cause.to_string();
-        if s.is_empty() || line.contains(&s) {
-            continue;
-        }
-        if !line.is_empty() {
-            line.push_str(": ");
-        }
-        line.push_str(&s);
-    }
-    line
-}
 
 /// A device failure somewhere in the chain (a kernel-parameter error is bad input).
 fn is_device(e: &anyhow::Error) -> bool {

@@ -558,8 +558,18 @@ impl BkSolver {
     }
 
     fn unique_with(&self, net: &FlowNetwork, mark: &mut [u8], stack: &mut Vec<u32>) -> bool {
+        // Residuals at rounding level count as saturated: a warm and a cold solve reach the
+        // same flow by different sums, and an exact `> 0` then flips the verdict on a tie
+        // (found by the warm-start proptest on real capacities). Treating them as zero can
+        // only make the answer "not unique", which costs a cold solve, never a wrong cut.
+        let scale = (0..net.num_arcs())
+            .map(|a| net.cap(a).abs())
+            .chain((0..self.n).map(|i| self.nodes[i].tr.abs()))
+            .filter(|c| c.is_finite()) // seeds of a source/sink set hold infinite t-links
+            .fold(0.0f64, f64::max);
+        let tol = 1e-9 * scale;
         for (i, m) in mark.iter_mut().enumerate() {
-            if self.nodes[i].tr > 0.0 {
+            if self.nodes[i].tr > tol {
                 *m = 1;
                 stack.push(i as u32);
             }
@@ -567,14 +577,14 @@ impl BkSolver {
         while let Some(x) = stack.pop() {
             for a in net.arcs(x as usize) {
                 let j = self.arcs[a].head as usize;
-                if mark[j] == 0 && self.arcs[a].rcap > 0.0 {
+                if mark[j] == 0 && self.arcs[a].rcap > tol {
                     mark[j] = 1;
                     stack.push(j as u32);
                 }
             }
         }
         for (i, m) in mark.iter_mut().enumerate() {
-            if self.nodes[i].tr < 0.0 {
+            if self.nodes[i].tr < -tol {
                 if *m != 0 {
                     return false; // not a maximum flow
                 }
@@ -586,7 +596,7 @@ impl BkSolver {
             for a in net.arcs(y as usize) {
                 // x → y has residual capacity: x reaches the sink through y.
                 let x = self.arcs[a].head as usize;
-                if self.arcs[self.arcs[a].sister as usize].rcap > 0.0 {
+                if self.arcs[self.arcs[a].sister as usize].rcap > tol {
                     match mark[x] {
                         0 => {
                             mark[x] = 2;

@@ -813,18 +813,7 @@ fn cml_run(
     gpu: Option<Py<PyGpu>>,
     config: Option<&Bound<'_, PyDict>>,
 ) -> PyResult<Py<PyAny>> {
-    let mut argv = vec![
-        s("vigil cml"),
-        s("run"),
-        path_str(&seq_dir),
-        s("--out"),
-        path_str(&out_dir),
-    ];
-    let uj = user_json(config)?;
-    argv.extend(flags_of(
-        without_json(config)?.as_ref(),
-        &["out", "sequence"],
-    )?);
+    let (argv, uj) = run_argv("vigil cml", &seq_dir, &out_dir, config)?;
     let g = gpu_or_default(py, gpu)?;
     run_command(py, g.get(), argv, uj, |argv| {
         #[derive(Parser)]
@@ -836,6 +825,28 @@ fn cml_run(
         let w = W::try_parse_from(&argv).map_err(|e| anyhow::anyhow!(first_line(&e)))?;
         crate::cli::cml::run(w.cmd)
     })
+}
+
+/// `PROG run SEQ --out OUT` plus the keyword arguments as flags (`json` taken apart: the
+/// caller's own `--json FILE`, if any), as `cml_run` and `vista_run` pass them to the CLI.
+fn run_argv(
+    prog: &str,
+    seq_dir: &Path,
+    out_dir: &Path,
+    config: Option<&Bound<'_, PyDict>>,
+) -> PyResult<(Vec<String>, Option<PathBuf>)> {
+    let mut argv = vec![
+        s(prog),
+        s("run"),
+        path_str(seq_dir),
+        s("--out"),
+        path_str(out_dir),
+    ];
+    argv.extend(flags_of(
+        without_json(config)?.as_ref(),
+        &["out", "sequence"],
+    )?);
+    Ok((argv, user_json(config)?))
 }
 
 fn first_line(e: &clap::Error) -> String {
@@ -856,18 +867,7 @@ fn vista_run(
     gpu: Option<Py<PyGpu>>,
     config: Option<&Bound<'_, PyDict>>,
 ) -> PyResult<Py<PyAny>> {
-    let mut argv = vec![
-        s("vigil vista"),
-        s("run"),
-        path_str(&seq_dir),
-        s("--out"),
-        path_str(&out_dir),
-    ];
-    let uj = user_json(config)?;
-    argv.extend(flags_of(
-        without_json(config)?.as_ref(),
-        &["out", "sequence"],
-    )?);
+    let (argv, uj) = run_argv("vigil vista", &seq_dir, &out_dir, config)?;
     let g = gpu_or_default(py, gpu)?;
     run_command(py, g.get(), argv, uj, |argv| {
         #[derive(Parser)]

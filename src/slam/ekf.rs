@@ -759,19 +759,7 @@ impl StochasticMap {
                 S[(r, j)] += v;
             }
         }
-        let S = 0.5 * (&S + S.transpose());
-        if S.iter().any(|v| !v.is_finite()) {
-            return Err(SlamError::NonFinite {
-                field: format!("{stage}: S"),
-            });
-        }
-        let chol = S
-            .clone()
-            .cholesky()
-            .ok_or_else(|| SlamError::NotPositiveDefinite {
-                stage: format!("{stage}: innovation covariance S"),
-            })?;
-        let Sinv = chol.inverse();
+        let (S, Sinv) = symmetric_inverse(S, stage)?;
         let W = &C * &Sinv;
         let dxa = &W * nu;
         if dxa.iter().any(|v| !v.is_finite()) {
@@ -1432,20 +1420,8 @@ impl StochasticMap {
         stage: &str,
     ) -> Result<(), SlamError> {
         let m = nu.len();
-        let S = 0.5 * (&S + S.transpose());
-        if S.iter().any(|v| !v.is_finite()) {
-            return Err(SlamError::NonFinite {
-                field: format!("{stage}: S"),
-            });
-        }
-        let chol = S
-            .clone()
-            .cholesky()
-            .ok_or_else(|| SlamError::NotPositiveDefinite {
-                stage: format!("{stage}: innovation covariance S"),
-            })?;
+        let (S, Sinv) = symmetric_inverse(S, stage)?;
         let Cm = nalgebra::DMatrixView::from_slice(C, n, m);
-        let Sinv = chol.inverse();
         // L = [E W] (n × 2m) with W = C S⁻¹ and E = ½ W S − C;  Rt = [W E]ᵀ (2m × n),
         // so that L · Rt = E Wᵀ + W Eᵀ
         let mut L = std::mem::take(&mut self.scratch.L);
@@ -1709,6 +1685,27 @@ impl StochasticMap {
         }
         Ok(())
     }
+}
+
+/// The innovation covariance symmetrised, checked finite and positive definite, and its
+/// inverse (Cholesky): the one guard the dense and the local-submap updates share.
+fn symmetric_inverse(
+    S: DMatrix<f64>,
+    stage: &str,
+) -> Result<(DMatrix<f64>, DMatrix<f64>), SlamError> {
+    let S = 0.5 * (&S + S.transpose());
+    if S.iter().any(|v| !v.is_finite()) {
+        return Err(SlamError::NonFinite {
+            field: format!("{stage}: S"),
+        });
+    }
+    let chol = S
+        .clone()
+        .cholesky()
+        .ok_or_else(|| SlamError::NotPositiveDefinite {
+            stage: format!("{stage}: innovation covariance S"),
+        })?;
+    Ok((S, chol.inverse()))
 }
 
 #[cfg(test)]

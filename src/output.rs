@@ -310,9 +310,92 @@ where
     a.commit()
 }
 
+// ------------------------------------------------------------------------ CSV tables
+
+/// A float written with exactly `N` decimals (`format!("{:.N}")`), so that a CSV row type
+/// derived with serde keeps the fixed-precision columns of the file formats.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Fixed<const N: usize>(pub f64);
+
+impl<const N: usize> serde::Serialize for Fixed<N> {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_str(&format_args!("{:.*}", N, self.0))
+    }
+}
+
+/// The CSV writer every table of vigil goes through (`csv` crate: `\n` line ends, fields
+/// quoted only where needed).
+fn csv_writer() -> csv::Writer<Vec<u8>> {
+    csv::WriterBuilder::new()
+        .terminator(csv::Terminator::Any(b'\n'))
+        .from_writer(Vec::new())
+}
+
+/// The header line (without the line end) of the CSV table of row type `T`: its serde
+/// field names in declaration order.
+pub fn csv_header<T: serde::Serialize + Default>() -> String {
+    let mut w = csv_writer();
+    // A flat row of numbers, strings and options always serializes.
+    w.serialize(T::default())
+        .expect("a CSV row type is a flat struct (checked by its tests)");
+    let b = w.into_inner().unwrap_or_default();
+    let text = String::from_utf8_lossy(&b);
+    text.lines().next().unwrap_or("").to_string()
+}
+
+/// A CSV table: the header from `T`'s field names (also for no rows), then one line per
+/// row. `T` is a flat struct (numbers, strings, options, [`Fixed`]); a nested type is a
+/// programming error caught by the row type's tests.
+pub fn csv_text<T: serde::Serialize + Default>(rows: impl IntoIterator<Item = T>) -> String {
+    let mut w = csv_writer();
+    let mut any = false;
+    for r in rows {
+        w.serialize(r)
+            .expect("a CSV row type is a flat struct (checked by its tests)");
+        any = true;
+    }
+    if !any {
+        return csv_header::<T>() + "\n";
+    }
+    let b = w.into_inner().unwrap_or_default();
+    String::from_utf8(b).unwrap_or_default()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[derive(serde::Serialize, Default)]
+    struct Row {
+        frame: usize,
+        t: Fixed<3>,
+        name: String,
+        nees: Option<Fixed<2>>,
+    }
+
+    #[test]
+    fn csv_tables_keep_fixed_precision_and_quote_only_where_needed() {
+        let rows = [
+            Row {
+                frame: 0,
+                t: Fixed(0.5),
+                name: "a".into(),
+                nees: Some(Fixed(1.0 / 3.0)),
+            },
+            Row {
+                frame: 1,
+                t: Fixed(-2.0),
+                name: "b, \"c\"".into(),
+                nees: None,
+            },
+        ];
+        assert_eq!(
+            csv_text(rows),
+            "frame,t,name,nees\n0,0.500,a,0.33\n1,-2.000,\"b, \"\"c\"\"\",\n"
+        );
+        assert_eq!(csv_text(Vec::<Row>::new()), "frame,t,name,nees\n");
+        assert_eq!(csv_header::<Row>(), "frame,t,name,nees");
+    }
 
     fn tmpdir(tag: &str) -> PathBuf {
         let d = std::env::temp_dir().join(format!(

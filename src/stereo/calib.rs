@@ -60,6 +60,77 @@ pub struct Calibration {
     pub T: [f64; 3],
 }
 
+/// The vigil calibration TOML (README "Stereo"), as serde reads it.
+#[derive(serde::Deserialize)]
+struct TomlCalibration {
+    /// `[width, height]` in pixels (whole numbers).
+    image_size: [f64; 2],
+    left: TomlCamera,
+    right: TomlCamera,
+    stereo: TomlStereo,
+}
+
+#[derive(serde::Deserialize)]
+struct TomlCamera {
+    fx: f64,
+    fy: f64,
+    cx: f64,
+    cy: f64,
+    /// k1, k2, p1, p2, k3 (1 to 5 given; the rest are 0).
+    #[serde(default = "no_distortion")]
+    dist: Vec<f64>,
+}
+
+fn no_distortion() -> Vec<f64> {
+    vec![0.0; 5]
+}
+
+#[derive(serde::Deserialize)]
+#[allow(non_snake_case)]
+struct TomlStereo {
+    R: [[f64; 3]; 3],
+    T: [f64; 3],
+}
+
+/// The dotted field (`left.fx`, `stereo.R`) a TOML deserialization error is about: the
+/// table of the nearest `[table]` header above the error and the key of its line (or the
+/// key a "missing field" message names).
+fn toml_field(text: &str, e: &toml::de::Error) -> String {
+    let missing = e
+        .message()
+        .strip_prefix("missing field `")
+        .and_then(|r| r.split('`').next())
+        .map(str::to_string);
+    let Some(span) = e.span() else {
+        return missing.unwrap_or_else(|| "(file)".into());
+    };
+    let mut start = span.start.min(text.len());
+    while !text.is_char_boundary(start) {
+        start -= 1;
+    }
+    let line_end = text[start..].find('\n').map_or(text.len(), |i| start + i);
+    let line_start = text[..start].rfind('\n').map_or(0, |i| i + 1);
+    let header = |l: &str| -> Option<String> {
+        let t = l.trim();
+        let name = t.strip_prefix('[')?.split(']').next()?.trim();
+        let ident = |c: char| c.is_alphanumeric() || "_-.".contains(c);
+        (!name.is_empty() && name.chars().all(ident)).then(|| name.to_string())
+    };
+    let table = text[..line_end].lines().rev().find_map(header);
+    let line = &text[line_start..line_end];
+    let key = missing.or_else(|| {
+        line.split_once('=')
+            .map(|(k, _)| k.trim().to_string())
+            .filter(|k| !k.is_empty() && !k.starts_with('['))
+    });
+    match (table, key) {
+        (Some(t), Some(k)) => format!("{t}.{k}"),
+        (None, Some(k)) => k,
+        (Some(t), None) => t,
+        (None, None) => "(file)".into(),
+    }
+}
+
 /// Fixed-point fraction bits of the remap tables (1/32 px, as OpenCV's INTER_BITS).
 pub const MAP_BITS: u32 = 5;
 
@@ -124,103 +195,47 @@ impl Calibration {
         }
     }
 
-    /// Parses the vigil TOML format (see README "Stereo").
+    /// Parses the vigil TOML format (see README "Stereo"): serde derive over
+    /// [`TomlCalibration`]; a missing key or a value of the wrong type or length is an
+    /// error naming the dotted field (`right.cy`, `stereo.R`) and its line.
     pub fn from_toml(text: &str, path: &Path) -> Result<Self, StereoError> {
         let err = |field: &str, reason: String| StereoError::Calib {
             path: path.to_path_buf(),
             field: field.to_string(),
             reason,
         };
-        let v: toml::Value = text
-            .parse()
-            .map_err(|e: toml::de::Error| err("(file)", crate::error::toml_error(text, &e)))?;
-        let num = |x: &toml::Value, field: &str| -> Result<f64, StereoError> {
-            match x {
-                toml::Value::Float(f) => Ok(*f),
-                toml::Value::Integer(i) => Ok(*i as f64),
-                other => Err(err(field, format!("expected a number, found {other}"))),
-            }
-        };
-        let get =
-            |table: &toml::Value, key: &str, field: &str| -> Result<toml::Value, StereoError> {
-                table
-                    .get(key)
-                    .cloned()
-                    .ok_or_else(|| err(field, "missing".into()))
-            };
-        let list = |x: &toml::Value, n: usize, field: &str| -> Result<Vec<f64>, StereoError> {
-            let a = x
-                .as_array()
-                .ok_or_else(|| err(field, format!("expected an array of {n} numbers")))?;
-            if a.len() != n {
+        let raw: TomlCalibration = toml::from_str(text).map_err(|e: toml::de::Error| {
+            err(&toml_field(text, &e), crate::error::toml_error(text, &e))
+        })?;
+        let [w, h] = raw.image_size;
+        if w != w.trunc() || h != h.trunc() {
+            return Err(err("image_size", "expected whole numbers of pixels".into()));
+        }
+        let camera = |name: &str, k: TomlCamera| -> Result<Camera, StereoError> {
+            if k.dist.is_empty() || k.dist.len() > 5 {
                 return Err(err(
-                    field,
-                    format!("expected {n} numbers, found {}", a.len()),
+                    &format!("{name}.dist"),
+                    format!("expected 1 to 5 numbers, found {}", k.dist.len()),
                 ));
             }
-            a.iter().map(|e| num(e, field)).collect()
-        };
-        let size = list(&get(&v, "image_size", "image_size")?, 2, "image_size")?;
-        let camera = |name: &str| -> Result<Camera, StereoError> {
-            let t = get(&v, name, name)?;
-            let f = |k: &str| -> Result<f64, StereoError> {
-                let field = format!("{name}.{k}");
-                num(&get(&t, k, &field)?, &field)
-            };
             let mut dist = [0.0; 5];
-            if let Some(d) = t.get("dist") {
-                let field = format!("{name}.dist");
-                let a = d
-                    .as_array()
-                    .ok_or_else(|| err(&field, "expected [k1, k2, p1, p2, k3]".into()))?;
-                if a.is_empty() || a.len() > 5 {
-                    return Err(err(
-                        &field,
-                        format!("expected 1 to 5 numbers, found {}", a.len()),
-                    ));
-                }
-                for (i, e) in a.iter().enumerate() {
-                    dist[i] = num(e, &field)?;
-                }
-            }
+            dist[..k.dist.len()].copy_from_slice(&k.dist);
             Ok(Camera {
-                fx: f("fx")?,
-                fy: f("fy")?,
-                cx: f("cx")?,
-                cy: f("cy")?,
+                fx: k.fx,
+                fy: k.fy,
+                cx: k.cx,
+                cy: k.cy,
                 dist,
             })
         };
-        let left = camera("left")?;
-        let right = camera("right")?;
-        let st = get(&v, "stereo", "stereo")?;
-        let rv = get(&st, "R", "stereo.R")?;
-        let ra = rv
-            .as_array()
-            .ok_or_else(|| err("stereo.R", "expected 3 rows of 3 numbers".into()))?;
-        if ra.len() != 3 {
-            return Err(err(
-                "stereo.R",
-                format!("expected 3 rows, found {}", ra.len()),
-            ));
-        }
-        let mut R = [[0.0; 3]; 3];
-        for (i, row) in ra.iter().enumerate() {
-            let r = list(row, 3, &format!("stereo.R[{i}]"))?;
-            R[i] = [r[0], r[1], r[2]];
-        }
-        let t = list(&get(&st, "T", "stereo.T")?, 3, "stereo.T")?;
         let c = Calibration {
-            width: size[0] as usize,
-            height: size[1] as usize,
-            left,
-            right,
-            R,
-            T: [t[0], t[1], t[2]],
+            width: w as usize,
+            height: h as usize,
+            left: camera("left", raw.left)?,
+            right: camera("right", raw.right)?,
+            R: raw.stereo.R,
+            T: raw.stereo.T,
         };
-        if size[0] != size[0].trunc() || size[1] != size[1].trunc() {
-            return Err(err("image_size", "expected whole numbers of pixels".into()));
-        }
         c.validate(path)?;
         Ok(c)
     }
@@ -361,72 +376,85 @@ impl Calibration {
             ));
         }
         for (name, c) in [("left", &self.left), ("right", &self.right)] {
-            for (k, v) in [("fx", c.fx), ("fy", c.fy)] {
-                if !(v.is_finite() && v > 0.0) {
-                    return Err(err(
-                        &format!("{name}.{k}"),
-                        format!("focal length must be positive, found {v}"),
-                    ));
-                }
-            }
-            for (k, v) in [("cx", c.cx), ("cy", c.cy)] {
-                if !v.is_finite() {
-                    return Err(err(
-                        &format!("{name}.{k}"),
-                        format!("must be finite, found {v}"),
-                    ));
-                }
-            }
-            if c.dist.iter().any(|d| !d.is_finite()) {
+            self.validate_camera(name, c)
+                .map_err(|(field, reason)| err(&field, reason))?;
+        }
+        self.validate_extrinsics()
+            .map_err(|(field, reason)| err(field, reason))
+    }
+
+    /// One camera's intrinsics and distortion: `(field, reason)` of the first problem.
+    fn validate_camera(&self, name: &str, c: &Camera) -> Result<(), (String, String)> {
+        let err = |field: &str, reason: String| (field.to_string(), reason);
+        for (k, v) in [("fx", c.fx), ("fy", c.fy)] {
+            if !(v.is_finite() && v > 0.0) {
                 return Err(err(
-                    &format!("{name}.dist"),
-                    "coefficients must be finite".into(),
+                    &format!("{name}.{k}"),
+                    format!("focal length must be positive, found {v}"),
                 ));
             }
-            // Rectification inverts the distortion at the image corners and edge midpoints:
-            // it must converge there (round trip within 0.05 px), else the rectified
-            // principal point and every remap entry are NaN or garbage.
-            let (w, h) = (self.width as f64 - 1.0, self.height as f64 - 1.0);
-            for (u, v) in [
-                (0.0, 0.0),
-                (w, 0.0),
-                (0.0, h),
-                (w, h),
-                (w / 2.0, 0.0),
-                (0.0, h / 2.0),
-                (w, h / 2.0),
-                (w / 2.0, h),
-            ] {
-                let (x, y) = c.undistort_pixel(u, v);
-                let (xd, yd) = c.distort(x, y);
-                let (ub, vb) = (c.fx * xd + c.cx, c.fy * yd + c.cy);
-                let ok = x.is_finite()
-                    && y.is_finite()
-                    && (ub - u).abs() < 0.05
-                    && (vb - v).abs() < 0.05;
-                if !ok {
-                    return Err(err(
-                        &format!("{name}.dist"),
-                        format!(
-                            "{:?} cannot be inverted at pixel ({u}, {v}) of the {}x{} image (coefficients out of range)",
-                            c.dist, self.width, self.height
-                        ),
-                    ));
-                }
+        }
+        for (k, v) in [("cx", c.cx), ("cy", c.cy)] {
+            if !v.is_finite() {
+                return Err(err(
+                    &format!("{name}.{k}"),
+                    format!("must be finite, found {v}"),
+                ));
             }
-            let (nx, ny) = (self.width as f64, self.height as f64);
-            let shrink =
-                1.0 + c.dist[0].min(0.0) * (nx * nx + ny * ny) / (4.0 * c.fx.min(c.fy).powi(2));
-            if shrink < 0.1 {
+        }
+        if c.dist.iter().any(|d| !d.is_finite()) {
+            return Err(err(
+                &format!("{name}.dist"),
+                "coefficients must be finite".into(),
+            ));
+        }
+        // Rectification inverts the distortion at the image corners and edge midpoints:
+        // it must converge there (round trip within 0.05 px), else the rectified
+        // principal point and every remap entry are NaN or garbage.
+        let (w, h) = (self.width as f64 - 1.0, self.height as f64 - 1.0);
+        for (u, v) in [
+            (0.0, 0.0),
+            (w, 0.0),
+            (0.0, h),
+            (w, h),
+            (w / 2.0, 0.0),
+            (0.0, h / 2.0),
+            (w, h / 2.0),
+            (w / 2.0, h),
+        ] {
+            let (x, y) = c.undistort_pixel(u, v);
+            let (xd, yd) = c.distort(x, y);
+            let (ub, vb) = (c.fx * xd + c.cx, c.fy * yd + c.cy);
+            let ok =
+                x.is_finite() && y.is_finite() && (ub - u).abs() < 0.05 && (vb - v).abs() < 0.05;
+            if !ok {
                 return Err(err(
                     &format!("{name}.dist"),
                     format!(
-                        "k1 = {} is so strongly barrel that the rectified focal length would vanish",
-                        c.dist[0]
+                        "{:?} cannot be inverted at pixel ({u}, {v}) of the {}x{} image (coefficients out of range)",
+                        c.dist, self.width, self.height
                     ),
                 ));
             }
         }
+        let (nx, ny) = (self.width as f64, self.height as f64);
+        let shrink =
+            1.0 + c.dist[0].min(0.0) * (nx * nx + ny * ny) / (4.0 * c.fx.min(c.fy).powi(2));
+        if shrink < 0.1 {
+            return Err(err(
+                &format!("{name}.dist"),
+                format!(
+                    "k1 = {} is so strongly barrel that the rectified focal length would vanish",
+                    c.dist[0]
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The extrinsics: a rotation, a horizontal baseline with the right camera on the right.
+    fn validate_extrinsics(&self) -> Result<(), (&'static str, String)> {
+        let err = |field: &'static str, reason: String| (field, reason);
         let R = m3(&self.R);
         if !R.is_finite()
             || (R * R.transpose() - DMat3::IDENTITY)

@@ -485,6 +485,181 @@ struct RawGeometry {
     side: Option<String>,
 }
 
+/// The field checks of one sidecar: every error names the file and the field.
+struct Fields<'a> {
+    path: &'a Path,
+}
+
+impl Fields<'_> {
+    fn field(&self, field: &'static str, reason: String) -> SonarError {
+        SonarError::Field {
+            path: self.path.into(),
+            field,
+            reason,
+        }
+    }
+
+    fn missing(&self, field: &'static str) -> SonarError {
+        SonarError::Missing {
+            path: self.path.into(),
+            field,
+        }
+    }
+
+    /// A required geometry number. Every geometry number is a distance (m) or an angle
+    /// (rad): a magnitude above [`MAX_GEOMETRY_VALUE`] is a unit or typing error and would
+    /// overflow later (1e300² = inf).
+    fn req_f(&self, v: Option<f64>, name: &'static str) -> Result<f64, SonarError> {
+        let v = v.ok_or_else(|| self.missing(name))?;
+        if !v.is_finite() {
+            return Err(self.field(name, format!("{v} is not a finite number")));
+        }
+        if v.abs() > MAX_GEOMETRY_VALUE {
+            return Err(self.field(
+                name,
+                format!("{v} is out of range (|value| ≤ {MAX_GEOMETRY_VALUE})"),
+            ));
+        }
+        Ok(v)
+    }
+
+    /// An optional geometry number that is not negative (`default` when absent).
+    fn opt_nonneg(
+        &self,
+        v: Option<f64>,
+        name: &'static str,
+        default: f64,
+    ) -> Result<f64, SonarError> {
+        let v = match v {
+            None => default,
+            Some(v) => self.req_f(Some(v), name)?,
+        };
+        if v < 0.0 {
+            return Err(self.field(name, format!("{v} m is negative")));
+        }
+        Ok(v)
+    }
+
+    /// A required positive geometry number.
+    fn positive(&self, v: Option<f64>, name: &'static str) -> Result<f64, SonarError> {
+        let v = self.req_f(v, name)?;
+        if v <= 0.0 {
+            return Err(self.field(name, format!("{v} m must be > 0")));
+        }
+        Ok(v)
+    }
+
+    /// A required count between 1 and [`crate::image::MAX_SIDE`].
+    fn req_n(&self, v: Option<i64>, name: &'static str) -> Result<usize, SonarError> {
+        let v = v.ok_or_else(|| self.missing(name))?;
+        if v < 1 || v as usize > crate::image::MAX_SIDE {
+            return Err(self.field(
+                name,
+                format!("{v} must be between 1 and {}", crate::image::MAX_SIDE),
+            ));
+        }
+        Ok(v as usize)
+    }
+
+    fn polar(&self, g: &RawGeometry) -> Result<Geometry, SonarError> {
+        let range_min = self.req_f(g.range_min, "geometry.range_min")?;
+        let range_max = self.req_f(g.range_max, "geometry.range_max")?;
+        if range_min < 0.0 {
+            return Err(self.field("geometry.range_min", format!("{range_min} m is negative")));
+        }
+        if range_max <= range_min {
+            return Err(self.field(
+                "geometry.range_max",
+                format!("{range_max} m is not above range_min = {range_min} m"),
+            ));
+        }
+        let bearing_start = self.req_f(g.bearing_start, "geometry.bearing_start")?;
+        let bearing_end = self.req_f(g.bearing_end, "geometry.bearing_end")?;
+        let span = (bearing_end - bearing_start).abs();
+        if span == 0.0 || span > TAU + 1e-9 {
+            return Err(self.field(
+                "geometry.bearing_end",
+                format!("bearing span {span} rad must be in (0, 2π]"),
+            ));
+        }
+        Ok(Geometry::Polar(Polar {
+            range_min,
+            range_max,
+            bearing_start,
+            bearing_end,
+            beams: self.req_n(g.beams, "geometry.beams")?,
+            range_bins: self.req_n(g.range_bins, "geometry.range_bins")?,
+        }))
+    }
+
+    fn sidescan(&self, g: &RawGeometry) -> Result<Geometry, SonarError> {
+        let sample_spacing = self.positive(g.sample_spacing, "geometry.sample_spacing")?;
+        let ping_spacing = self.positive(g.ping_spacing, "geometry.ping_spacing")?;
+        let range_offset = self.opt_nonneg(g.range_offset, "geometry.range_offset", 0.0)?;
+        let altitude = self.opt_nonneg(g.altitude, "geometry.altitude", 0.0)?;
+        let side = match g.side.as_deref().map(|s| s.trim().to_ascii_lowercase()) {
+            None => Side::Port,
+            Some(s) if s == "port" => Side::Port,
+            Some(s) if s == "starboard" => Side::Starboard,
+            Some(s) => {
+                return Err(self.field(
+                    "geometry.side",
+                    format!("'{s}' is neither port nor starboard"),
+                ))
+            }
+        };
+        let samples = self.req_n(g.samples, "geometry.samples")?;
+        let far = range_offset + samples as f64 * sample_spacing;
+        if altitude >= far {
+            return Err(self.field(
+                "geometry.altitude",
+                format!(
+                    "{altitude} m is not below the farthest slant range {far} m (range_offset + samples × sample_spacing): every return would collapse to ground range 0"
+                ),
+            ));
+        }
+        Ok(Geometry::SideScan(SideScan {
+            samples,
+            pings: self.req_n(g.pings, "geometry.pings")?,
+            sample_spacing,
+            ping_spacing,
+            range_offset,
+            altitude,
+            side,
+        }))
+    }
+
+    fn scan_duration(&self, v: Option<f64>) -> Result<f64, SonarError> {
+        let d = v.unwrap_or(0.0);
+        if d.is_finite() && d >= 0.0 {
+            return Ok(d);
+        }
+        Err(self.field(
+            "scan_duration",
+            if d < 0.0 {
+                format!(
+                    "{d} must be a finite number ≥ 0 (a negative duration is not \
+                     a direction: state right-to-left sweeps with sweep = \"right_to_left\")"
+                )
+            } else {
+                format!("{d} must be a finite number ≥ 0")
+            },
+        ))
+    }
+
+    fn sweep(&self, v: Option<&toml::Value>) -> Result<Sweep, SonarError> {
+        match v {
+            None => Ok(Sweep::LeftToRight),
+            Some(v) => v.as_str().and_then(Sweep::parse).ok_or_else(|| {
+                self.field(
+                    "sweep",
+                    format!("{v} is not a sweep direction (expected \"left_to_right\" or \"right_to_left\")"),
+                )
+            }),
+        }
+    }
+}
+
 impl FrameMeta {
     /// Parses and validates sidecar text; `path` is used in error messages.
     pub fn parse(text: &str, path: &Path) -> Result<Self, SonarError> {
@@ -492,207 +667,39 @@ impl FrameMeta {
             path: path.into(),
             reason: crate::error::toml_error(text, &e),
         })?;
-        let p = || path.to_path_buf();
-        let field = |field: &'static str, reason: String| SonarError::Field {
-            path: path.into(),
-            field,
-            reason,
-        };
-        if let Some(v) = raw.version {
-            if v != 1 {
-                return Err(field(
-                    "version",
-                    format!("version {v} is not supported (expected 1)"),
-                ));
-            }
-        }
-        let time = raw.time.ok_or(SonarError::Missing {
-            path: p(),
-            field: "time",
-        })?;
-        if !time.is_finite() {
-            return Err(field("time", format!("{time} is not a finite number")));
-        }
-        let sensor_s = raw.sensor.ok_or(SonarError::Missing {
-            path: p(),
-            field: "sensor",
-        })?;
-        let sensor = Sensor::parse(&sensor_s).ok_or(SonarError::UnknownSensor {
-            path: p(),
-            value: sensor_s.clone(),
-        })?;
-        let scan_duration = raw.scan_duration.unwrap_or(0.0);
-        if !(scan_duration.is_finite() && scan_duration >= 0.0) {
-            return Err(field(
-                "scan_duration",
-                if scan_duration < 0.0 {
-                    format!(
-                        "{scan_duration} must be a finite number ≥ 0 (a negative duration is not \
-                         a direction: state right-to-left sweeps with sweep = \"right_to_left\")"
-                    )
-                } else {
-                    format!("{scan_duration} must be a finite number ≥ 0")
-                },
+        let f = Fields { path };
+        if let Some(v) = raw.version.filter(|v| *v != 1) {
+            return Err(f.field(
+                "version",
+                format!("version {v} is not supported (expected 1)"),
             ));
         }
-        let sweep = match &raw.sweep {
-            None => Sweep::LeftToRight,
-            Some(v) => v.as_str().and_then(Sweep::parse).ok_or_else(|| {
-                field(
-                    "sweep",
-                    format!("{v} is not a sweep direction (expected \"left_to_right\" or \"right_to_left\")"),
-                )
-            })?,
-        };
-        let g = raw.geometry.ok_or(SonarError::Missing {
-            path: p(),
-            field: "geometry",
+        let time = raw.time.ok_or_else(|| f.missing("time"))?;
+        if !time.is_finite() {
+            return Err(f.field("time", format!("{time} is not a finite number")));
+        }
+        let sensor_s = raw.sensor.ok_or_else(|| f.missing("sensor"))?;
+        let sensor = Sensor::parse(&sensor_s).ok_or(SonarError::UnknownSensor {
+            path: path.into(),
+            value: sensor_s.clone(),
         })?;
-        let kind = g.kind.clone().ok_or(SonarError::Missing {
-            path: p(),
-            field: "geometry.kind",
-        })?;
-        // Every geometry number is a distance (m) or an angle (rad): a magnitude above
-        // MAX_GEOMETRY_VALUE is a unit or typing error and would overflow later (1e300² = inf).
-        let req_f = |v: Option<f64>, name: &'static str| -> Result<f64, SonarError> {
-            let v = v.ok_or(SonarError::Missing {
-                path: p(),
-                field: name,
-            })?;
-            if !v.is_finite() {
-                return Err(field(name, format!("{v} is not a finite number")));
-            }
-            if v.abs() > MAX_GEOMETRY_VALUE {
-                return Err(field(
-                    name,
-                    format!("{v} is out of range (|value| ≤ {MAX_GEOMETRY_VALUE})"),
-                ));
-            }
-            Ok(v)
-        };
-        let opt_f = |v: Option<f64>, name: &'static str, default: f64| -> Result<f64, SonarError> {
-            match v {
-                None => Ok(default),
-                Some(v) => req_f(Some(v), name),
-            }
-        };
-        let req_n = |v: Option<i64>, name: &'static str| -> Result<usize, SonarError> {
-            let v = v.ok_or(SonarError::Missing {
-                path: p(),
-                field: name,
-            })?;
-            if v < 1 || v as usize > crate::image::MAX_SIDE {
-                return Err(field(
-                    name,
-                    format!("{v} must be between 1 and {}", crate::image::MAX_SIDE),
-                ));
-            }
-            Ok(v as usize)
-        };
+        let scan_duration = f.scan_duration(raw.scan_duration)?;
+        let sweep = f.sweep(raw.sweep.as_ref())?;
+        let g = raw.geometry.ok_or_else(|| f.missing("geometry"))?;
+        let kind = g.kind.clone().ok_or_else(|| f.missing("geometry.kind"))?;
         let geometry = match kind.trim().to_ascii_lowercase().as_str() {
-            "polar" => {
-                let range_min = req_f(g.range_min, "geometry.range_min")?;
-                let range_max = req_f(g.range_max, "geometry.range_max")?;
-                if range_min < 0.0 {
-                    return Err(field(
-                        "geometry.range_min",
-                        format!("{range_min} m is negative"),
-                    ));
-                }
-                if range_max <= range_min {
-                    return Err(field(
-                        "geometry.range_max",
-                        format!("{range_max} m is not above range_min = {range_min} m"),
-                    ));
-                }
-                let bearing_start = req_f(g.bearing_start, "geometry.bearing_start")?;
-                let bearing_end = req_f(g.bearing_end, "geometry.bearing_end")?;
-                let span = (bearing_end - bearing_start).abs();
-                if span == 0.0 || span > TAU + 1e-9 {
-                    return Err(field(
-                        "geometry.bearing_end",
-                        format!("bearing span {span} rad must be in (0, 2π]"),
-                    ));
-                }
-                Geometry::Polar(Polar {
-                    range_min,
-                    range_max,
-                    bearing_start,
-                    bearing_end,
-                    beams: req_n(g.beams, "geometry.beams")?,
-                    range_bins: req_n(g.range_bins, "geometry.range_bins")?,
-                })
-            }
-            "sidescan" | "side-scan" | "side_scan" => {
-                let sample_spacing = req_f(g.sample_spacing, "geometry.sample_spacing")?;
-                if sample_spacing <= 0.0 {
-                    return Err(field(
-                        "geometry.sample_spacing",
-                        format!("{sample_spacing} m must be > 0"),
-                    ));
-                }
-                let ping_spacing = req_f(g.ping_spacing, "geometry.ping_spacing")?;
-                if ping_spacing <= 0.0 {
-                    return Err(field(
-                        "geometry.ping_spacing",
-                        format!("{ping_spacing} m must be > 0"),
-                    ));
-                }
-                let range_offset = opt_f(g.range_offset, "geometry.range_offset", 0.0)?;
-                if range_offset < 0.0 {
-                    return Err(field(
-                        "geometry.range_offset",
-                        format!("{range_offset} m is negative"),
-                    ));
-                }
-                let altitude = opt_f(g.altitude, "geometry.altitude", 0.0)?;
-                if altitude < 0.0 {
-                    return Err(field(
-                        "geometry.altitude",
-                        format!("{altitude} m is negative"),
-                    ));
-                }
-                let side = match g.side.as_deref().map(|s| s.trim().to_ascii_lowercase()) {
-                    None => Side::Port,
-                    Some(s) if s == "port" => Side::Port,
-                    Some(s) if s == "starboard" => Side::Starboard,
-                    Some(s) => {
-                        return Err(field(
-                            "geometry.side",
-                            format!("'{s}' is neither port nor starboard"),
-                        ))
-                    }
-                };
-                let samples = req_n(g.samples, "geometry.samples")?;
-                let far = range_offset + samples as f64 * sample_spacing;
-                if altitude >= far {
-                    return Err(field(
-                        "geometry.altitude",
-                        format!(
-                            "{altitude} m is not below the farthest slant range {far} m (range_offset + samples × sample_spacing): every return would collapse to ground range 0"
-                        ),
-                    ));
-                }
-                Geometry::SideScan(SideScan {
-                    samples,
-                    pings: req_n(g.pings, "geometry.pings")?,
-                    sample_spacing,
-                    ping_spacing,
-                    range_offset,
-                    altitude,
-                    side,
-                })
-            }
+            "polar" => f.polar(&g)?,
+            "sidescan" | "side-scan" | "side_scan" => f.sidescan(&g)?,
             _ => {
                 return Err(SonarError::UnknownGeometry {
-                    path: p(),
+                    path: path.into(),
                     value: kind,
                 })
             }
         };
         let needs_polar = sensor != Sensor::SideScan;
         if needs_polar != matches!(geometry, Geometry::Polar(_)) {
-            return Err(field(
+            return Err(f.field(
                 "geometry.kind",
                 format!(
                     "a {} sensor needs a {} geometry",

@@ -2,8 +2,6 @@
 //!
 //! * `bk_grid/HxW`: Boykov–Kolmogorov on the `random_grid_network` instance (4-connected
 //!   grid, U(0,1) n-links and t-links, seed 1); includes resetting the residuals.
-//! * `dinic_grid/HxW`: the Dinic oracle on the same instance (includes building its
-//!   extended network).
 //! * `partition_fast_size/HxW`: fast-mode partition of `random_grid_graph` (U(0,1)
 //!   weights, seed 1) into k = 16 regions, min_region = 16.
 //! * `partition_fast_k/k`: the 64×128 grid into k = 2 … 32 regions.
@@ -17,7 +15,6 @@
 
 use criterion::{black_box, criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use std::time::Duration;
-use vigil::vista::dinic::Dinic;
 use vigil::vista::graph::{random_grid_graph, synthetic_sectors, AffinityGraph, AffinityParams};
 use vigil::vista::maxflow::{random_grid_network, BkSolver};
 use vigil::vista::partition::{PartitionMode, PartitionParams, Partitioner};
@@ -43,19 +40,6 @@ fn maxflow(c: &mut Criterion) {
             BenchmarkId::from_parameter(format!("{h}x{w}")),
             &net,
             |b, net| b.iter(|| black_box(bk.maxflow(net))),
-        );
-    }
-    g.finish();
-
-    let mut g = c.benchmark_group("dinic_grid");
-    for (h, w) in SIZES {
-        let net = random_grid_network(1, h, w);
-        let mut d = Dinic::new();
-        g.throughput(Throughput::Elements((h * w) as u64));
-        g.bench_with_input(
-            BenchmarkId::from_parameter(format!("{h}x{w}")),
-            &net,
-            |b, net| b.iter(|| black_box(d.maxflow(net))),
         );
     }
     g.finish();

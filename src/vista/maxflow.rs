@@ -30,7 +30,8 @@
 //! of the same edge). Each edge `u → v` with capacities `(c_uv, c_vu)` becomes two
 //! sister arcs. Terminal capacities (t-links to source and sink) are stored per node,
 //! as in the paper. Capacities and residuals are `f64`: flows on 10⁴–10⁵-node graphs
-//! sum many terms and the property tests compare against the Dinic oracle.
+//! sum many terms and the property tests compare against an independent oracle
+//! (`pathfinding`'s Edmonds–Karp, a dev-dependency).
 //!
 //! [`BkSolver`] holds every working buffer (residuals, tree state, queues). Repeated
 //! solves on networks of the same (or smaller) size allocate nothing.
@@ -1100,7 +1101,7 @@ impl BkSolver {
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
-    use crate::vista::dinic::Dinic;
+    use crate::vista::flow_oracle;
     use proptest::prelude::*;
     use rand::{Rng, SeedableRng};
     use rand_pcg::Pcg64;
@@ -1183,7 +1184,7 @@ pub(crate) mod tests {
     }
 
     #[test]
-    fn grid_matches_dinic_and_reuses_buffers() {
+    fn grid_matches_the_oracle_and_reuses_buffers() {
         let net = grid_network(7, 16, 24);
         let mut bk = BkSolver::new();
         let f1 = bk.maxflow(&net);
@@ -1207,8 +1208,8 @@ pub(crate) mod tests {
             )
         );
         assert_eq!(qcap, (bk.queue.capacity(), bk.orphans.capacity()));
-        let d = Dinic::new().maxflow(&net);
-        assert!((f1 - d).abs() < 1e-9 * (1.0 + d), "bk {f1} dinic {d}");
+        let d = flow_oracle::maxflow(&net);
+        assert!((f1 - d).abs() < 1e-9 * (1.0 + d), "bk {f1} oracle {d}");
         check_cut(&net, &bk, f1, 1e-9);
     }
 
@@ -1218,7 +1219,7 @@ pub(crate) mod tests {
         let mut bk = BkSolver::new();
         let f = bk.min_cut(&net, 0, 35).unwrap();
         assert!(bk.is_source_side(0) && !bk.is_source_side(35));
-        let (fd, side) = Dinic::new().min_cut(&net, 0, 35).unwrap();
+        let (fd, side) = flow_oracle::min_cut(&net, 0, 35).unwrap();
         assert!((f - fd).abs() < 1e-9);
         assert!(side[0] && !side[35]);
         // The cut capacity counts only n-links (terminals are the seeds).
@@ -1318,11 +1319,11 @@ pub(crate) mod tests {
         #![proptest_config(ProptestConfig::with_cases(96))]
 
         #[test]
-        fn bk_equals_dinic_integer(seed in any::<u64>(), n in 2usize..40, dens in 1usize..5) {
+        fn bk_equals_edmonds_karp_integer(seed in any::<u64>(), n in 2usize..40, dens in 1usize..5) {
             let net = random_network(seed, n, n * dens, true);
             let mut bk = BkSolver::new();
             let f = bk.maxflow(&net);
-            let d = Dinic::new().maxflow(&net);
+            let d = flow_oracle::maxflow(&net);
             prop_assert_eq!(f, d);
             let mut side = Vec::new();
             bk.source_side(&mut side);
@@ -1330,12 +1331,12 @@ pub(crate) mod tests {
         }
 
         #[test]
-        fn bk_equals_dinic_real(seed in any::<u64>(), n in 2usize..60, dens in 1usize..5) {
+        fn bk_equals_edmonds_karp_real(seed in any::<u64>(), n in 2usize..60, dens in 1usize..5) {
             let net = random_network(seed, n, n * dens, false);
             let mut bk = BkSolver::new();
             let f = bk.maxflow(&net);
-            let d = Dinic::new().maxflow(&net);
-            prop_assert!((f - d).abs() <= 1e-9 * (1.0 + d), "bk {} dinic {}", f, d);
+            let d = flow_oracle::maxflow(&net);
+            prop_assert!((f - d).abs() <= 1e-9 * (1.0 + d), "bk {} oracle {}", f, d);
             let mut side = Vec::new();
             bk.source_side(&mut side);
             prop_assert!((net.cut_capacity(&side) - f).abs() <= 1e-9 * (1.0 + f));
@@ -1347,7 +1348,7 @@ pub(crate) mod tests {
                                             s1 in 0usize..1000, t1 in 0usize..1000,
                                             s2 in 0usize..1000, t2 in 0usize..1000) {
             // Residuals of one cut warm-start another (other seeds): the cut found has
-            // Dinic's value, and when it is unique it is the cut of a cold solve.
+            // the oracle's value, and when it is unique it is the cut of a cold solve.
             let net = random_network(seed, n, n * dens, int);
             let pick = |s: usize, t: usize| {
                 let (s, mut t) = (s % n, t % n);
@@ -1363,7 +1364,7 @@ pub(crate) mod tests {
             let mut side = Vec::new();
             bk.source_side(&mut side);
             prop_assert!(side[s2] && !side[t2]);
-            let (d, _) = Dinic::new().min_cut(&net, s2, t2).unwrap();
+            let (d, _) = flow_oracle::min_cut(&net, s2, t2).unwrap();
             let mut c = 0.0;
             for i in 0..n {
                 if side[i] {
@@ -1372,7 +1373,7 @@ pub(crate) mod tests {
                     }
                 }
             }
-            prop_assert!((c - d).abs() <= 1e-9 * d.abs().max(1.0), "warm cut {} vs Dinic {}", c, d);
+            prop_assert!((c - d).abs() <= 1e-9 * d.abs().max(1.0), "warm cut {} vs oracle {}", c, d);
             let unique = bk.min_cut_is_unique(&net);
             let mut cold = BkSolver::new();
             cold.min_cut(&net, s2, t2).unwrap();
@@ -1392,7 +1393,7 @@ pub(crate) mod tests {
             if s == t { t = (t + 1) % n; }
             let mut bk = BkSolver::new();
             let f = bk.min_cut(&net, s, t).unwrap();
-            let (d, dside) = Dinic::new().min_cut(&net, s, t).unwrap();
+            let (d, dside) = flow_oracle::min_cut(&net, s, t).unwrap();
             prop_assert_eq!(f, d);
             prop_assert!(bk.is_source_side(s));
             prop_assert!(!bk.is_source_side(t));

@@ -1,7 +1,8 @@
 //! VISTA stereo obstacle detection: fovea graph, max-flow, partition, obstacles, tracker.
 
-pub mod dinic;
 pub mod eval;
+#[cfg(test)]
+mod flow_oracle;
 pub mod fovea;
 pub mod graph;
 pub mod ground;

@@ -1,21 +1,25 @@
 //! Voronoi roadmap planner (Voronoi diagram / Delaunay triangulation, paper's APP (i)).
 //!
 //! Sites are points sampled on every obstacle boundary and on the workspace boundary. The
-//! Delaunay triangulation of the sites (Bowyer–Watson) gives the Voronoi diagram as its
+//! Delaunay triangulation of the sites (`spade`: robust predicates, O(n log n)) gives the
+//! Voronoi diagram as its
 //! dual: Voronoi vertices are triangle circumcentres, Voronoi edges join the circumcentres
 //! of triangles that share an edge. Edges whose two sites belong to the same object are
 //! dropped (they approximate the object's medial axis, not the space between objects),
 //! the rest are kept when both ends and the segment are free: that approximates the
 //! generalised Voronoi diagram, the maximum-clearance roadmap. Start and goal connect to
-//! their nearest visible roadmap vertices; Dijkstra finds the shortest roadmap route.
+//! their nearest visible roadmap vertices; Dijkstra (`pathfinding`) finds the shortest
+//! roadmap route.
 
 use super::app::{PathPlanner, PlanProblem};
 use super::v2;
 use super::MatrixError;
+use ordered_float::OrderedFloat;
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
+use spade::{DelaunayTriangulation, HasPosition, Point2, Triangulation};
 use std::cmp::Ordering;
-use std::collections::{BinaryHeap, HashMap};
+use std::collections::HashMap;
 
 #[derive(Clone, Copy, Debug)]
 pub struct VoronoiPlanner {
@@ -42,92 +46,45 @@ pub struct Triangle {
     pub r2: f64,
 }
 
-fn circum(p: [[f64; 2]; 3]) -> Option<([f64; 2], f64)> {
-    let [a, b, c] = p;
-    let d = 2.0 * (a[0] * (b[1] - c[1]) + b[0] * (c[1] - a[1]) + c[0] * (a[1] - b[1]));
-    if d.abs() < 1e-300 {
-        return None;
-    }
-    let a2 = a[0] * a[0] + a[1] * a[1];
-    let b2 = b[0] * b[0] + b[1] * b[1];
-    let c2 = c[0] * c[0] + c[1] * c[1];
-    let ux = (a2 * (b[1] - c[1]) + b2 * (c[1] - a[1]) + c2 * (a[1] - b[1])) / d;
-    let uy = (a2 * (c[0] - b[0]) + b2 * (a[0] - c[0]) + c2 * (b[0] - a[0])) / d;
-    let r2 = (a[0] - ux).powi(2) + (a[1] - uy).powi(2);
-    Some(([ux, uy], r2))
+/// A triangulation site: its position and its index in the caller's list.
+#[derive(Clone, Copy, Debug)]
+struct Site {
+    p: Point2<f64>,
+    i: usize,
 }
 
-/// Bowyer–Watson Delaunay triangulation of `pts` (no three collinear after jitter).
-/// Returns triangles over indices into `pts`.
+impl HasPosition for Site {
+    type Scalar = f64;
+    fn position(&self) -> Point2<f64> {
+        self.p
+    }
+}
+
+/// Delaunay triangulation of `pts` (`spade`); triangles over indices into `pts`, each
+/// with its circumcircle. Empty for fewer than 3 points, all-collinear points, or a
+/// non-finite coordinate. Of coincident points one is kept.
 pub fn delaunay(pts: &[[f64; 2]]) -> Vec<Triangle> {
-    if pts.len() < 3 {
+    let sites: Vec<Site> = pts
+        .iter()
+        .enumerate()
+        .map(|(i, p)| Site {
+            p: Point2::new(p[0], p[1]),
+            i,
+        })
+        .collect();
+    let Ok(t) = DelaunayTriangulation::<Site>::bulk_load(sites) else {
         return vec![];
-    }
-    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
-    for p in pts {
-        for k in 0..2 {
-            lo[k] = lo[k].min(p[k]);
-            hi[k] = hi[k].max(p[k]);
-        }
-    }
-    let span = (hi[0] - lo[0]).max(hi[1] - lo[1]).max(1.0);
-    let mid = [(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0];
-    let n = pts.len();
-    let mut all: Vec<[f64; 2]> = pts.to_vec();
-    all.push([mid[0] - 20.0 * span, mid[1] - span]);
-    all.push([mid[0], mid[1] + 20.0 * span]);
-    all.push([mid[0] + 20.0 * span, mid[1] - span]);
-    let mk = |v: [usize; 3], all: &[[f64; 2]]| {
-        circum([all[v[0]], all[v[1]], all[v[2]]]).map(|(cc, r2)| Triangle { v, cc, r2 })
     };
-    let mut tris = vec![mk([n, n + 1, n + 2], &all).expect("super triangle")];
-    let mut edges: HashMap<(usize, usize), u32> = HashMap::new();
-    for i in 0..n {
-        let p = all[i];
-        let mut bad = Vec::new();
-        tris.retain(|t| {
-            let d2 = (p[0] - t.cc[0]).powi(2) + (p[1] - t.cc[1]).powi(2);
-            if d2 < t.r2 {
-                bad.push(*t);
-                false
-            } else {
-                true
+    t.inner_faces()
+        .map(|f| {
+            let (cc, r2) = f.circumcircle();
+            Triangle {
+                v: f.vertices().map(|v| v.data().i),
+                cc: [cc.x, cc.y],
+                r2,
             }
-        });
-        edges.clear();
-        for t in &bad {
-            for k in 0..3 {
-                let (a, b) = (t.v[k], t.v[(k + 1) % 3]);
-                *edges.entry((a.min(b), a.max(b))).or_insert(0) += 1;
-            }
-        }
-        for t in &bad {
-            for k in 0..3 {
-                let (a, b) = (t.v[k], t.v[(k + 1) % 3]);
-                if edges[&(a.min(b), a.max(b))] == 1 {
-                    if let Some(nt) = mk([a, b, i], &all) {
-                        tris.push(nt);
-                    }
-                }
-            }
-        }
-    }
-    tris.retain(|t| t.v.iter().all(|&v| v < n));
-    tris
-}
-
-#[derive(PartialEq)]
-struct Node(f64, usize);
-impl Eq for Node {}
-impl PartialOrd for Node {
-    fn partial_cmp(&self, o: &Self) -> Option<Ordering> {
-        Some(self.cmp(o))
-    }
-}
-impl Ord for Node {
-    fn cmp(&self, o: &Self) -> Ordering {
-        o.0.partial_cmp(&self.0).unwrap_or(Ordering::Equal)
-    }
+        })
+        .collect()
 }
 
 /// The roadmap: vertices and weighted undirected edges.
@@ -148,40 +105,15 @@ impl Roadmap {
         self.adj[a].push((b, w));
         self.adj[b].push((a, w));
     }
+    /// Shortest route `s` → `g` over the roadmap (`pathfinding`'s Dijkstra).
     fn dijkstra(&self, s: usize, g: usize) -> Option<Vec<usize>> {
-        let n = self.vertices.len();
-        let mut dist = vec![f64::INFINITY; n];
-        let mut prev = vec![usize::MAX; n];
-        let mut heap = BinaryHeap::new();
-        dist[s] = 0.0;
-        heap.push(Node(0.0, s));
-        while let Some(Node(d, u)) = heap.pop() {
-            if u == g {
-                break;
-            }
-            if d > dist[u] {
-                continue;
-            }
-            for &(v, w) in &self.adj[u] {
-                let nd = d + w;
-                if nd < dist[v] {
-                    dist[v] = nd;
-                    prev[v] = u;
-                    heap.push(Node(nd, v));
-                }
-            }
-        }
-        if !dist[g].is_finite() {
-            return None;
-        }
-        let mut out = vec![g];
-        let mut u = g;
-        while u != s {
-            u = prev[u];
-            out.push(u);
-        }
-        out.reverse();
-        Some(out)
+        let next = |&u: &usize| {
+            self.adj[u]
+                .iter()
+                .map(|&(v, w)| (v, OrderedFloat(w)))
+                .collect::<Vec<_>>()
+        };
+        pathfinding::directed::dijkstra::dijkstra(&s, next, |&u| u == g).map(|(route, _)| route)
     }
 }
 

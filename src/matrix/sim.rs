@@ -30,6 +30,7 @@ use super::app::{AppConfig, PlannerKind, Workspace};
 use super::atg::{AtgConfig, Trajectory};
 use super::{v2, wrap_angle, MatrixError, ObstacleConstraint, SafetyRegion};
 use crate::draw::{self, Axes, Canvas};
+use crate::output::{csv_text, Fixed};
 use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, StandardNormal};
 use rand_pcg::Pcg64;
@@ -383,314 +384,379 @@ impl SimConfig {
 
 /// Runs the closed loop on `scn` with obstacles from `source`.
 pub fn run(scn: &Scenario, source: &mut dyn ObstacleSource) -> Result<SimResult, MatrixError> {
+    let mut l = Loop::new(scn)?;
     let cfg = &scn.config;
-    cfg.validate()?;
-    for (i, o) in scn.obstacles.iter().enumerate() {
-        o.validate(i)?;
-    }
-    if !(scn.start.p.iter().all(|v| v.is_finite())
-        && scn.start.heading.is_finite()
-        && scn.start.speed.is_finite())
-    {
-        return Err(MatrixError::InvalidConfig {
-            field: "start",
-            reason: format!("{:?} is not finite", scn.start),
-        });
-    }
-    let mut adp = Adp::new(cfg.limits)?;
-    let mut adm = Adm::new(scn.mission, cfg.adm, &scn.start)?;
-    let app_cfg = AppConfig {
-        margin: cfg.app.margin + cfg.tracking_allowance,
-        ..cfg.app
-    };
-    let truth_margin: Vec<SafetyRegion> = scn
-        .obstacles
-        .iter()
-        .map(|o| o.safety_region(cfg.app.margin, 0.0))
-        .collect();
-    let mut true_limits = cfg.limits;
-    let mut pose = scn.start;
-    let mut vz = 0.0;
-    let mut known: BTreeMap<u32, ObstacleConstraint> = BTreeMap::new();
-    let mut traj: Option<(Trajectory, f64)> = None; // (trajectory, start time)
-    let mut rows = Vec::new();
-    let mut events = Vec::new();
-    let mut plans: Vec<PlanRecord> = Vec::new();
-    let mut next_sense = 0.0;
-    let mut last_cmd = [0.0; 2];
-    let mut last_ach = [0.0; 2];
-    let mut limits_changed = false;
-    let mut aborted: Option<String> = None;
-    let mut sensor_abort: Option<String> = None;
-    let mut failed = false;
-    let mut outcome = Outcome::Timeout;
     let steps = (cfg.t_max / cfg.dt).ceil() as usize;
-    let mut plan_seed = cfg.seed;
-    let mut regions: Vec<SafetyRegion> = Vec::new();
+    let mut outcome = Outcome::Timeout;
     for k in 0..=steps {
         let t = k as f64 * cfg.dt;
-        // injected failure (the vehicle's truth; ADP must find out)
-        if let Some(f) = cfg.failure {
-            if !failed && t >= f.t {
-                failed = true;
-                true_limits.turn_rate_max = f.turn_rate.min(true_limits.turn_rate_max);
-                events.push(Event {
-                    t,
-                    kind: "failure",
-                    detail: format!(
-                        "rudder locked: true turn rate limit {:.3} rad/s",
-                        true_limits.turn_rate_max
-                    ),
-                    latency_ms: None,
-                    p: pose.p,
-                });
-            }
+        l.inject_failure(t);
+        if t + 1e-9 >= l.next_sense {
+            l.next_sense += cfg.sense_period;
+            l.sense(t, source);
         }
-        // sensing
-        if t + 1e-9 >= next_sense {
-            next_sense += cfg.sense_period;
-            let mut changed = false;
-            let sensed = match source.sense(&pose, t) {
-                Ok(v) => v,
-                Err(e) => {
-                    events.push(Event {
-                        t,
-                        kind: "sensor-failure",
-                        detail: format!("{} failed: {e}", source.name()),
-                        latency_ms: None,
-                        p: pose.p,
-                    });
-                    if aborted.is_none() && sensor_abort.is_none() {
-                        sensor_abort = Some(format!(
-                            "sensor failure ({}): {e}; no obstacle information",
-                            source.name()
-                        ));
-                    }
-                    Vec::new()
-                }
-            };
-            for (i, o) in sensed.into_iter().enumerate() {
-                if let Err(e) = o.validate(i) {
-                    events.push(Event {
-                        t,
-                        kind: "bad-obstacle",
-                        detail: e.to_string(),
-                        latency_ms: None,
-                        p: pose.p,
-                    });
-                    continue;
-                }
-                if !known.contains_key(&o.id) {
-                    events.push(Event {
-                        t,
-                        kind: "popup",
-                        detail: format!(
-                            "obstacle {} sensed at ({:.1}, {:.1}), semi-axes ({:.1}, {:.1}, {:.1})",
-                            o.id, o.centre[0], o.centre[1], o.axes[0], o.axes[1], o.axes[2]
-                        ),
-                        latency_ms: None,
-                        p: pose.p,
-                    });
-                }
-                known.insert(o.id, o);
-                changed = true;
-            }
-            if changed {
-                regions = known
-                    .values()
-                    .map(|o| o.safety_region(app_cfg.margin, app_cfg.n_sigma))
-                    .collect();
-            }
-        }
-        // ADP
-        for u in adp.observe(last_cmd, last_ach) {
-            limits_changed = true;
-            events.push(Event {
-                t,
-                kind: "adp",
-                detail: format!("{} lowered {:.3} -> {:.3}", u.channel.field(), u.old, u.new),
-                latency_ms: None,
-                p: pose.p,
-            });
-        }
-        let limits = *adp.limits();
-        // ADM
-        if aborted.is_none() {
-            if let Some((tr, t0)) = &traj {
-                adm.update_progress(tr, t - t0);
-            }
-            if let Some(r) = sensor_abort.take() {
-                aborted = Some(r);
-            } else if adm.route_done() {
-                if let Some((tr, t0)) = &traj {
-                    if t - t0 >= tr.duration() && pose.speed < 0.2 {
-                        outcome = Outcome::Completed;
-                        events.push(Event {
-                            t,
-                            kind: "complete",
-                            detail: "mission completed".into(),
-                            latency_ms: None,
-                            p: pose.p,
-                        });
-                        break;
-                    }
-                }
-            } else {
-                let off_track = traj.as_ref().map_or(0.0, |(tr, t0)| {
-                    v2::dist(v2::xy(tr.sample(t - t0).p), v2::xy(pose.p))
-                });
-                let dec = adm.decide(
-                    traj.as_ref().map(|(tr, t0)| (tr, t - t0)),
-                    &regions,
-                    &limits,
-                    limits_changed,
-                    off_track,
-                );
-                limits_changed = false;
-                let mut reason = None;
-                match dec {
-                    Decision::Continue => {}
-                    Decision::Replan(r) => reason = Some(("replan", r)),
-                    Decision::Retask { radius, reason: r } => {
-                        let old = match adm.mission {
-                            Mission::Loiter { radius, .. } => radius,
-                            _ => 0.0,
-                        };
-                        adm.retask(radius, &pose);
-                        events.push(Event {
-                            t,
-                            kind: "retask",
-                            detail: format!("{r}: circle radius {old:.0} -> {radius:.0} m"),
-                            latency_ms: None,
-                            p: pose.p,
-                        });
-                        reason = Some(("replan", format!("re-tasked to radius {radius:.0} m")));
-                    }
-                    Decision::Abort(r) => aborted = Some(r),
-                }
-                if let Some((kind, why)) = reason {
-                    let obstacles: Vec<ObstacleConstraint> = known.values().copied().collect();
-                    plan_seed = plan_seed.wrapping_add(1);
-                    let clock = Instant::now();
-                    let res = adm.plan(&pose, &obstacles, &limits, &app_cfg, &cfg.atg, plan_seed);
-                    let ms = clock.elapsed().as_secs_f64() * 1e3;
-                    match res {
-                        Ok((plan, tr)) => {
-                            let kind = if traj.is_none() { "plan" } else { kind };
-                            events.push(Event {
-                                t,
-                                kind,
-                                detail: format!(
-                                    "{why}; {} waypoints, {} detour(s) ({}), {:.0} m, {:.1} s",
-                                    plan.waypoints.len(),
-                                    plan.detours,
-                                    plan.planner,
-                                    tr.length(),
-                                    tr.duration()
-                                ),
-                                latency_ms: Some(ms),
-                                p: pose.p,
-                            });
-                            plans.push(PlanRecord {
-                                t,
-                                reason: why,
-                                traj: tr.clone(),
-                                braking: false,
-                            });
-                            traj = Some((tr, t));
-                        }
-                        Err(e) => aborted = Some(format!("{why}: no feasible plan: {e}")),
-                    }
-                }
-            }
-            if let Some(r) = &aborted {
-                events.push(Event {
-                    t,
-                    kind: "abort",
-                    detail: r.clone(),
-                    latency_ms: None,
-                    p: pose.p,
-                });
-                if let Some((tr, t0)) = &traj {
-                    match tr.braking_from(t - t0, &limits, &cfg.atg) {
-                        Ok(br) => {
-                            if let Some((id, s)) = br.first_conflict(0.0, &regions) {
-                                events.push(Event {
-                                    t,
-                                    kind: "warning",
-                                    detail: format!(
-                                        "braking path meets obstacle {id} at s = {s:.1} m"
-                                    ),
-                                    latency_ms: None,
-                                    p: pose.p,
-                                });
-                            }
-                            plans.push(PlanRecord {
-                                t,
-                                reason: "abort: brake to hover".into(),
-                                traj: br.clone(),
-                                braking: true,
-                            });
-                            traj = Some((br, t));
-                        }
-                        Err(e) => events.push(Event {
-                            t,
-                            kind: "abort",
-                            detail: format!("braking trajectory failed: {e}"),
-                            latency_ms: None,
-                            p: pose.p,
-                        }),
-                    }
-                }
-            }
-        } else if pose.speed < 0.05
-            && traj
-                .as_ref()
-                .map_or(true, |(tr, t0)| t - t0 >= tr.duration())
-        {
-            outcome = Outcome::Aborted(aborted.clone().unwrap_or_default());
+        l.observe_adp(t);
+        let limits = *l.adp.limits();
+        if let Some(o) = l.supervise(t, &limits) {
+            outcome = o;
             break;
         }
-        // control: track the reference (hover in place without one)
-        let (cmd, reference) = match &traj {
+        l.step_vehicle(t, &limits);
+    }
+    if outcome == Outcome::Timeout {
+        if let Some(r) = l.aborted.take() {
+            outcome = Outcome::Aborted(r);
+        }
+    }
+    Ok(SimResult {
+        rows: l.rows,
+        events: l.events,
+        plans: l.plans,
+        outcome,
+        source: source.name(),
+        known: l.known.into_values().collect(),
+        final_mission: l.adm.mission,
+    })
+}
+
+/// The closed loop's state between steps of [`run`].
+struct Loop<'a> {
+    cfg: &'a SimConfig,
+    adp: Adp,
+    adm: Adm,
+    /// The APP settings with the tracking allowance added to the margin.
+    app_cfg: AppConfig,
+    /// True obstacles grown by the margin (for the margin ratio).
+    truth_margin: Vec<SafetyRegion>,
+    /// What the vehicle can really do (lowered by an injected failure).
+    true_limits: AdpLimits,
+    pose: Pose,
+    vz: f64,
+    known: BTreeMap<u32, ObstacleConstraint>,
+    /// The trajectory in force and its start time.
+    traj: Option<(Trajectory, f64)>,
+    rows: Vec<SimRow>,
+    events: Vec<Event>,
+    plans: Vec<PlanRecord>,
+    next_sense: f64,
+    last_cmd: [f64; 2],
+    last_ach: [f64; 2],
+    limits_changed: bool,
+    aborted: Option<String>,
+    sensor_abort: Option<String>,
+    failed: bool,
+    plan_seed: u64,
+    regions: Vec<SafetyRegion>,
+}
+
+impl<'a> Loop<'a> {
+    fn new(scn: &'a Scenario) -> Result<Self, MatrixError> {
+        let cfg = &scn.config;
+        cfg.validate()?;
+        for (i, o) in scn.obstacles.iter().enumerate() {
+            o.validate(i)?;
+        }
+        if !(scn.start.p.iter().all(|v| v.is_finite())
+            && scn.start.heading.is_finite()
+            && scn.start.speed.is_finite())
+        {
+            return Err(MatrixError::InvalidConfig {
+                field: "start",
+                reason: format!("{:?} is not finite", scn.start),
+            });
+        }
+        Ok(Self {
+            cfg,
+            adp: Adp::new(cfg.limits)?,
+            adm: Adm::new(scn.mission, cfg.adm, &scn.start)?,
+            app_cfg: AppConfig {
+                margin: cfg.app.margin + cfg.tracking_allowance,
+                ..cfg.app
+            },
+            truth_margin: scn
+                .obstacles
+                .iter()
+                .map(|o| o.safety_region(cfg.app.margin, 0.0))
+                .collect(),
+            true_limits: cfg.limits,
+            pose: scn.start,
+            vz: 0.0,
+            known: BTreeMap::new(),
+            traj: None,
+            rows: Vec::new(),
+            events: Vec::new(),
+            plans: Vec::new(),
+            next_sense: 0.0,
+            last_cmd: [0.0; 2],
+            last_ach: [0.0; 2],
+            limits_changed: false,
+            aborted: None,
+            sensor_abort: None,
+            failed: false,
+            plan_seed: cfg.seed,
+            regions: Vec::new(),
+        })
+    }
+
+    fn event(&mut self, t: f64, kind: &'static str, detail: String, latency_ms: Option<f64>) {
+        self.events.push(Event {
+            t,
+            kind,
+            detail,
+            latency_ms,
+            p: self.pose.p,
+        });
+    }
+
+    /// The injected failure (the vehicle's truth; ADP must find out).
+    fn inject_failure(&mut self, t: f64) {
+        if let Some(f) = self.cfg.failure {
+            if !self.failed && t >= f.t {
+                self.failed = true;
+                self.true_limits.turn_rate_max = f.turn_rate.min(self.true_limits.turn_rate_max);
+                let detail = format!(
+                    "rudder locked: true turn rate limit {:.3} rad/s",
+                    self.true_limits.turn_rate_max
+                );
+                self.event(t, "failure", detail, None);
+            }
+        }
+    }
+
+    /// One sensing step: new and updated obstacles, their safety regions.
+    fn sense(&mut self, t: f64, source: &mut dyn ObstacleSource) {
+        let mut changed = false;
+        let sensed = match source.sense(&self.pose, t) {
+            Ok(v) => v,
+            Err(e) => {
+                self.event(
+                    t,
+                    "sensor-failure",
+                    format!("{} failed: {e}", source.name()),
+                    None,
+                );
+                if self.aborted.is_none() && self.sensor_abort.is_none() {
+                    self.sensor_abort = Some(format!(
+                        "sensor failure ({}): {e}; no obstacle information",
+                        source.name()
+                    ));
+                }
+                Vec::new()
+            }
+        };
+        for (i, o) in sensed.into_iter().enumerate() {
+            if let Err(e) = o.validate(i) {
+                self.event(t, "bad-obstacle", e.to_string(), None);
+                continue;
+            }
+            if !self.known.contains_key(&o.id) {
+                let detail = format!(
+                    "obstacle {} sensed at ({:.1}, {:.1}), semi-axes ({:.1}, {:.1}, {:.1})",
+                    o.id, o.centre[0], o.centre[1], o.axes[0], o.axes[1], o.axes[2]
+                );
+                self.event(t, "popup", detail, None);
+            }
+            self.known.insert(o.id, o);
+            changed = true;
+        }
+        if changed {
+            self.regions = self
+                .known
+                .values()
+                .map(|o| o.safety_region(self.app_cfg.margin, self.app_cfg.n_sigma))
+                .collect();
+        }
+    }
+
+    /// ADP: lowered limits from commanded vs achieved rates.
+    fn observe_adp(&mut self, t: f64) {
+        for u in self.adp.observe(self.last_cmd, self.last_ach) {
+            self.limits_changed = true;
+            let detail = format!("{} lowered {:.3} -> {:.3}", u.channel.field(), u.old, u.new);
+            self.event(t, "adp", detail, None);
+        }
+    }
+
+    /// ADM: progress, completion, decisions, planning and the abort; `Some` ends the run.
+    fn supervise(&mut self, t: f64, limits: &AdpLimits) -> Option<Outcome> {
+        if self.aborted.is_some() {
+            let stopped = self.pose.speed < 0.05
+                && self
+                    .traj
+                    .as_ref()
+                    .map_or(true, |(tr, t0)| t - t0 >= tr.duration());
+            return stopped.then(|| Outcome::Aborted(self.aborted.clone().unwrap_or_default()));
+        }
+        if let Some((tr, t0)) = &self.traj {
+            self.adm.update_progress(tr, t - t0);
+        }
+        if let Some(r) = self.sensor_abort.take() {
+            self.aborted = Some(r);
+        } else if self.adm.route_done() {
+            let done = self
+                .traj
+                .as_ref()
+                .is_some_and(|(tr, t0)| t - t0 >= tr.duration() && self.pose.speed < 0.2);
+            if done {
+                self.event(t, "complete", "mission completed".into(), None);
+                return Some(Outcome::Completed);
+            }
+        } else {
+            self.decide(t, limits);
+        }
+        if let Some(r) = self.aborted.clone() {
+            self.event(t, "abort", r, None);
+            self.brake(t, limits);
+        }
+        None
+    }
+
+    /// One ADM decision and the (re-)plan it asks for.
+    fn decide(&mut self, t: f64, limits: &AdpLimits) {
+        let pose = self.pose;
+        let off_track = self.traj.as_ref().map_or(0.0, |(tr, t0)| {
+            v2::dist(v2::xy(tr.sample(t - t0).p), v2::xy(pose.p))
+        });
+        let dec = self.adm.decide(
+            self.traj.as_ref().map(|(tr, t0)| (tr, t - t0)),
+            &self.regions,
+            limits,
+            self.limits_changed,
+            off_track,
+        );
+        self.limits_changed = false;
+        let reason = match dec {
+            Decision::Continue => None,
+            Decision::Replan(r) => Some(("replan", r)),
+            Decision::Retask { radius, reason: r } => {
+                let old = match self.adm.mission {
+                    Mission::Loiter { radius, .. } => radius,
+                    _ => 0.0,
+                };
+                self.adm.retask(radius, &pose);
+                let detail = format!("{r}: circle radius {old:.0} -> {radius:.0} m");
+                self.event(t, "retask", detail, None);
+                Some(("replan", format!("re-tasked to radius {radius:.0} m")))
+            }
+            Decision::Abort(r) => {
+                self.aborted = Some(r);
+                None
+            }
+        };
+        if let Some((kind, why)) = reason {
+            self.plan(t, kind, why, limits);
+        }
+    }
+
+    /// APP + ATG from the current pose; the plan goes in force (or the mission aborts).
+    fn plan(&mut self, t: f64, kind: &'static str, why: String, limits: &AdpLimits) {
+        let obstacles: Vec<ObstacleConstraint> = self.known.values().copied().collect();
+        self.plan_seed = self.plan_seed.wrapping_add(1);
+        let clock = Instant::now();
+        let res = self.adm.plan(
+            &self.pose,
+            &obstacles,
+            limits,
+            &self.app_cfg,
+            &self.cfg.atg,
+            self.plan_seed,
+        );
+        let ms = clock.elapsed().as_secs_f64() * 1e3;
+        match res {
+            Ok((plan, tr)) => {
+                let kind = if self.traj.is_none() { "plan" } else { kind };
+                let detail = format!(
+                    "{why}; {} waypoints, {} detour(s) ({}), {:.0} m, {:.1} s",
+                    plan.waypoints.len(),
+                    plan.detours,
+                    plan.planner,
+                    tr.length(),
+                    tr.duration()
+                );
+                self.event(t, kind, detail, Some(ms));
+                self.plans.push(PlanRecord {
+                    t,
+                    reason: why,
+                    traj: tr.clone(),
+                    braking: false,
+                });
+                self.traj = Some((tr, t));
+            }
+            Err(e) => self.aborted = Some(format!("{why}: no feasible plan: {e}")),
+        }
+    }
+
+    /// After an abort: brake to hover along the trajectory in force.
+    fn brake(&mut self, t: f64, limits: &AdpLimits) {
+        let Some(braking) = self
+            .traj
+            .as_ref()
+            .map(|(tr, t0)| tr.braking_from(t - t0, limits, &self.cfg.atg))
+        else {
+            return;
+        };
+        match braking {
+            Ok(br) => {
+                if let Some((id, s)) = br.first_conflict(0.0, &self.regions) {
+                    let detail = format!("braking path meets obstacle {id} at s = {s:.1} m");
+                    self.event(t, "warning", detail, None);
+                }
+                self.plans.push(PlanRecord {
+                    t,
+                    reason: "abort: brake to hover".into(),
+                    traj: br.clone(),
+                    braking: true,
+                });
+                self.traj = Some((br, t));
+            }
+            Err(e) => {
+                let detail = format!("braking trajectory failed: {e}");
+                self.event(t, "abort", detail, None);
+            }
+        }
+    }
+
+    /// Control (track the reference; hover in place without one), the row, and the
+    /// integration over one step (exact for constant commands over dt).
+    fn step_vehicle(&mut self, t: f64, limits: &AdpLimits) {
+        let (pose, tl, dt) = (self.pose, self.true_limits, self.cfg.dt);
+        let (cmd, reference) = match &self.traj {
             Some((tr, t0)) => {
                 let r = tr.sample(t - t0);
-                (track(&pose, &r, &limits), r.p)
+                (track(&pose, &r, limits), r.p)
             }
-            None => ([-pose.speed / cfg.dt, 0.0, 0.0], pose.p),
+            None => ([-pose.speed / dt, 0.0, 0.0], pose.p),
         };
         let a = cmd[0]
             .clamp(-limits.a_max, limits.a_max)
-            .clamp(-true_limits.a_max, true_limits.a_max);
+            .clamp(-tl.a_max, tl.a_max);
         let om_cmd = cmd[1].clamp(-limits.turn_rate_max, limits.turn_rate_max);
         let vz_cmd = cmd[2].clamp(-limits.climb_rate_max, limits.climb_rate_max);
-        let om = om_cmd.clamp(-true_limits.turn_rate_max, true_limits.turn_rate_max);
-        let vz_new = vz_cmd.clamp(-true_limits.climb_rate_max, true_limits.climb_rate_max);
-        last_cmd = [om_cmd, vz_cmd];
-        last_ach = [om, vz_new];
-        let margin_ratio = truth_margin
+        let om = om_cmd.clamp(-tl.turn_rate_max, tl.turn_rate_max);
+        let vz_new = vz_cmd.clamp(-tl.climb_rate_max, tl.climb_rate_max);
+        self.last_cmd = [om_cmd, vz_cmd];
+        self.last_ach = [om, vz_new];
+        let margin_ratio = self
+            .truth_margin
             .iter()
             .map(|r| r.scaled_radius(pose.p))
             .fold(f64::INFINITY, f64::min);
-        let err = v2::dist(v2::xy(pose.p), v2::xy(reference));
-        rows.push(SimRow {
+        self.rows.push(SimRow {
             t,
             p: pose.p,
             heading: pose.heading,
             speed: pose.speed,
             turn_rate: om,
-            climb_rate: vz,
+            climb_rate: self.vz,
             reference,
-            tracking_error: err,
+            tracking_error: v2::dist(v2::xy(pose.p), v2::xy(reference)),
             adp_turn_rate_max: limits.turn_rate_max,
-            true_turn_rate_max: true_limits.turn_rate_max,
-            plan_id: plans.len(),
+            true_turn_rate_max: tl.turn_rate_max,
+            plan_id: self.plans.len(),
             margin_ratio,
         });
-        // integrate (exact for constant commands over dt)
-        let dt = cfg.dt;
         let v0 = pose.speed;
-        let v1 = (v0 + a * dt).clamp(0.0, true_limits.v_max);
+        let v1 = (v0 + a * dt).clamp(0.0, tl.v_max);
         let vm = 0.5 * (v0 + v1);
         let h_mid = pose.heading + 0.5 * om * dt;
         let chord = if (om * dt).abs() > 1e-9 {
@@ -698,27 +764,14 @@ pub fn run(scn: &Scenario, source: &mut dyn ObstacleSource) -> Result<SimResult,
         } else {
             vm * dt
         };
-        pose.p[0] += chord * h_mid.cos();
-        pose.p[1] += chord * h_mid.sin();
-        pose.p[2] += 0.5 * (vz + vz_new) * dt;
-        vz = vz_new;
-        pose.heading = wrap_angle(pose.heading + om * dt);
-        pose.speed = v1;
+        let p = &mut self.pose;
+        p.p[0] += chord * h_mid.cos();
+        p.p[1] += chord * h_mid.sin();
+        p.p[2] += 0.5 * (self.vz + vz_new) * dt;
+        self.vz = vz_new;
+        p.heading = wrap_angle(p.heading + om * dt);
+        p.speed = v1;
     }
-    if outcome == Outcome::Timeout {
-        if let Some(r) = aborted {
-            outcome = Outcome::Aborted(r);
-        }
-    }
-    Ok(SimResult {
-        rows,
-        events,
-        plans,
-        outcome,
-        source: source.name(),
-        known: known.into_values().collect(),
-        final_mission: adm.mission,
-    })
 }
 
 /// Kanayama tracking law; returns [tangential accel, turn rate, climb rate].
@@ -877,36 +930,54 @@ pub fn run_ground_truth(scn: &Scenario) -> Result<SimResult, MatrixError> {
 pub const TRAJECTORY_COLUMNS: &str = "t,x,y,z,heading,speed,turn_rate,climb_rate,ref_x,ref_y,ref_z,tracking_error,adp_turn_rate_max,true_turn_rate_max,plan_id,margin_ratio";
 
 pub fn write_trajectory_csv(path: &Path, rows: &[SimRow]) -> Result<(), MatrixError> {
-    Ok(crate::output::write_with(path, |f| {
-        write_trajectory_rows(f, rows)
-    })?)
+    Ok(crate::output::write_bytes(
+        path,
+        trajectory_text(rows).as_bytes(),
+    )?)
 }
 
-fn write_trajectory_rows(f: &mut impl Write, rows: &[SimRow]) -> std::io::Result<()> {
-    writeln!(f, "{TRAJECTORY_COLUMNS}")?;
-    for r in rows {
-        writeln!(
-            f,
-            "{:.3},{:.3},{:.3},{:.3},{:.5},{:.4},{:.5},{:.4},{:.3},{:.3},{:.3},{:.4},{:.5},{:.5},{},{:.4}",
-            r.t,
-            r.p[0],
-            r.p[1],
-            r.p[2],
-            r.heading,
-            r.speed,
-            r.turn_rate,
-            r.climb_rate,
-            r.reference[0],
-            r.reference[1],
-            r.reference[2],
-            r.tracking_error,
-            r.adp_turn_rate_max,
-            r.true_turn_rate_max,
-            r.plan_id,
-            r.margin_ratio.min(999.0)
-        )?;
-    }
-    Ok(())
+/// One row of the MATRIX `trajectory.csv` (columns [`TRAJECTORY_COLUMNS`]).
+#[derive(serde::Serialize, Default)]
+struct TrajectoryCsvRow {
+    t: Fixed<3>,
+    x: Fixed<3>,
+    y: Fixed<3>,
+    z: Fixed<3>,
+    heading: Fixed<5>,
+    speed: Fixed<4>,
+    turn_rate: Fixed<5>,
+    climb_rate: Fixed<4>,
+    ref_x: Fixed<3>,
+    ref_y: Fixed<3>,
+    ref_z: Fixed<3>,
+    tracking_error: Fixed<4>,
+    adp_turn_rate_max: Fixed<5>,
+    true_turn_rate_max: Fixed<5>,
+    plan_id: usize,
+    /// Capped at 999 (far from every obstacle).
+    margin_ratio: Fixed<4>,
+}
+
+/// The trajectory table (`csv` crate, header from [`TrajectoryCsvRow`]).
+fn trajectory_text(rows: &[SimRow]) -> String {
+    csv_text(rows.iter().map(|r| TrajectoryCsvRow {
+        t: Fixed(r.t),
+        x: Fixed(r.p[0]),
+        y: Fixed(r.p[1]),
+        z: Fixed(r.p[2]),
+        heading: Fixed(r.heading),
+        speed: Fixed(r.speed),
+        turn_rate: Fixed(r.turn_rate),
+        climb_rate: Fixed(r.climb_rate),
+        ref_x: Fixed(r.reference[0]),
+        ref_y: Fixed(r.reference[1]),
+        ref_z: Fixed(r.reference[2]),
+        tracking_error: Fixed(r.tracking_error),
+        adp_turn_rate_max: Fixed(r.adp_turn_rate_max),
+        true_turn_rate_max: Fixed(r.true_turn_rate_max),
+        plan_id: r.plan_id,
+        margin_ratio: Fixed(r.margin_ratio.min(999.0)),
+    }))
 }
 
 pub fn write_events_csv(path: &Path, events: &[Event]) -> Result<(), MatrixError> {
@@ -1189,6 +1260,15 @@ pub fn bench_timings(reps: usize) -> Vec<BenchTiming> {
 mod tests {
     use super::*;
     use crate::matrix::atg::measure;
+
+    #[test]
+    fn trajectory_header_is_the_row_types_fields() {
+        assert_eq!(
+            crate::output::csv_header::<TrajectoryCsvRow>(),
+            TRAJECTORY_COLUMNS
+        );
+        assert_eq!(trajectory_text(&[]), format!("{TRAJECTORY_COLUMNS}\n"));
+    }
 
     #[test]
     fn story_runs_end_to_end() {

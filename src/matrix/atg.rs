@@ -361,12 +361,30 @@ fn build_geometry(
 ) -> Result<Geometry, MatrixError> {
     let n = wps.len();
     let p: Vec<[f64; 2]> = wps.iter().map(|w| v2::xy(w.p)).collect();
-    let seg: Vec<f64> = p.windows(2).map(|w| v2::dist(w[0], w[1])).collect();
-    let ell: Vec<_> = regions.iter().map(|r| r.ellipse()).collect();
-    // curvature that lets a corner be flown at v_max
-    let kappa_fast = (RESERVE * limits.turn_rate_max / limits.v_max)
-        .min(RESERVE * A_H * A_LAT * limits.a_max / (limits.v_max * limits.v_max));
-    let mut ds_corner = vec![0.0; n];
+    let turn = turn_angles(&p)?;
+    let ds_corner = corner_cuts(wps, &p, &turn, limits, regions)?;
+    let (pieces, waypoint_s) = chain_pieces(&p, &ds_corner);
+    let mut starts = Vec::with_capacity(pieces.len());
+    let mut acc = 0.0;
+    for pc in &pieces {
+        starts.push(acc);
+        acc += pc.len();
+    }
+    let zknots = (0..n).map(|i| (waypoint_s[i], wps[i].p[2])).collect();
+    let ktab = pieces.iter().map(curvature_table).collect();
+    Ok(Geometry {
+        pieces,
+        starts,
+        length: acc,
+        zknots,
+        waypoint_s,
+        ktab,
+    })
+}
+
+/// The turn angle at every inner waypoint (0 at the ends); a reversal is an error.
+fn turn_angles(p: &[[f64; 2]]) -> Result<Vec<f64>, MatrixError> {
+    let n = p.len();
     let mut turn = vec![0.0; n];
     for i in 1..n - 1 {
         let u_in = unit(v2::sub(p[i], p[i - 1]));
@@ -380,6 +398,26 @@ fn build_geometry(
         }
         turn[i] = gamma;
     }
+    Ok(turn)
+}
+
+/// How far before and after each inner waypoint its corner is cut (0: no rounding): as
+/// far as flying the corner at v_max allows, within half of each adjacent segment (all
+/// of the first and last), shrunk until the corner triangle is clear of the regions.
+fn corner_cuts(
+    wps: &[Waypoint],
+    p: &[[f64; 2]],
+    turn: &[f64],
+    limits: &AdpLimits,
+    regions: &[SafetyRegion],
+) -> Result<Vec<f64>, MatrixError> {
+    let n = wps.len();
+    let seg: Vec<f64> = p.windows(2).map(|w| v2::dist(w[0], w[1])).collect();
+    let ell: Vec<_> = regions.iter().map(|r| r.ellipse()).collect();
+    // curvature that lets a corner be flown at v_max
+    let kappa_fast = (RESERVE * limits.turn_rate_max / limits.v_max)
+        .min(RESERVE * A_H * A_LAT * limits.a_max / (limits.v_max * limits.v_max));
+    let mut ds_corner = vec![0.0; n];
     for i in 1..n - 1 {
         if turn[i] < 1e-4 {
             continue;
@@ -417,6 +455,13 @@ fn build_geometry(
         }
         ds_corner[i] = d;
     }
+    Ok(ds_corner)
+}
+
+/// Lines between the corners and two Bézier halves per rounded corner; the arc length at
+/// each waypoint (a rounded corner's midpoint).
+fn chain_pieces(p: &[[f64; 2]], ds_corner: &[f64]) -> (Vec<Piece>, Vec<f64>) {
+    let n = p.len();
     let mut pieces = Vec::new();
     let mut waypoint_s = vec![0.0; n];
     let mut cur = p[0];
@@ -448,39 +493,27 @@ fn build_geometry(
             waypoint_s[i] = s_acc;
         }
     }
-    let mut starts = Vec::with_capacity(pieces.len());
-    let mut acc = 0.0;
-    for pc in &pieces {
-        starts.push(acc);
-        acc += pc.len();
-    }
-    let zknots = (0..n).map(|i| (waypoint_s[i], wps[i].p[2])).collect();
-    let ktab = pieces
-        .iter()
-        .map(|pc| match pc {
-            Piece::Line { .. } => Vec::new(),
-            Piece::Bezier { p, .. } => {
-                let mut out = Vec::with_capacity(KTAB + 1);
-                let mut prev = p[0];
-                let mut s = 0.0;
-                for k in 0..=KTAB {
-                    let (q, d1, d2) = bez_eval(p, k as f64 / KTAB as f64);
-                    s += v2::dist(prev, q);
-                    prev = q;
-                    out.push((s, bez_kappa(d1, d2).abs()));
-                }
-                out
+    (pieces, waypoint_s)
+}
+
+/// A Bézier piece's `(arc length, |curvature|)` table at `KTAB + 1` parameters (empty for
+/// a line).
+fn curvature_table(pc: &Piece) -> Vec<(f64, f64)> {
+    match pc {
+        Piece::Line { .. } => Vec::new(),
+        Piece::Bezier { p, .. } => {
+            let mut out = Vec::with_capacity(KTAB + 1);
+            let mut prev = p[0];
+            let mut s = 0.0;
+            for k in 0..=KTAB {
+                let (q, d1, d2) = bez_eval(p, k as f64 / KTAB as f64);
+                s += v2::dist(prev, q);
+                prev = q;
+                out.push((s, bez_kappa(d1, d2).abs()));
             }
-        })
-        .collect();
-    Ok(Geometry {
-        pieces,
-        starts,
-        length: acc,
-        zknots,
-        waypoint_s,
-        ktab,
-    })
+            out
+        }
+    }
 }
 
 /// Per-cell limits of the profile.

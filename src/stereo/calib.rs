@@ -706,3 +706,72 @@ pub fn to_toml(c: &Calibration) -> String {
 pub fn memory_path() -> PathBuf {
     PathBuf::from("(calibration)")
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn good() -> String {
+        let cam = Camera {
+            fx: 300.0,
+            fy: 300.0,
+            cx: 79.5,
+            cy: 59.5,
+            dist: [0.0; 5],
+        };
+        to_toml(&Calibration {
+            width: 160,
+            height: 120,
+            left: cam.clone(),
+            right: cam,
+            R: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+            T: [-0.1, 0.0, 0.0],
+        })
+    }
+
+    /// The field a TOML error names, for `text`.
+    fn field_of(text: &str) -> String {
+        match Calibration::from_toml(text, Path::new("c.toml")) {
+            Err(StereoError::Calib { field, .. }) => field,
+            other => panic!("expected a field error, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn toml_errors_name_the_dotted_field() {
+        let g = good();
+        assert!(Calibration::from_toml(&g, Path::new("c.toml")).is_ok());
+        // missing key inside a table, wrong type, wrong length, missing table
+        let right_cy = g.rfind("cy = ").unwrap();
+        let mut no_cy = g.clone();
+        no_cy.replace_range(right_cy..right_cy + "cy = 59.5\n".len(), "");
+        assert_eq!(field_of(&no_cy), "right.cy");
+        assert_eq!(
+            field_of(&g.replacen("fx = 300.0", "fx = \"a\"", 1)),
+            "left.fx"
+        );
+        assert_eq!(
+            field_of(&g.replacen("T = [-0.1, 0.0, 0.0]", "T = [-0.1, 0.0]", 1)),
+            "stereo.T"
+        );
+        assert_eq!(
+            field_of(&g.replacen("image_size = [160, 120]", "image_size = [160]", 1)),
+            "image_size"
+        );
+        let no_stereo = &g[..g.find("[stereo]").unwrap()];
+        assert_eq!(field_of(no_stereo), "stereo");
+        // values: a zero focal length, a distortion list of 6
+        assert_eq!(
+            field_of(&g.replacen("fx = 300.0", "fx = 0.0", 1)),
+            "left.fx"
+        );
+        assert_eq!(
+            field_of(&g.replacen(
+                "dist = [0.0, 0.0, 0.0, 0.0, 0.0]",
+                "dist = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]",
+                1
+            )),
+            "left.dist"
+        );
+    }
+}

@@ -207,53 +207,98 @@ impl HealthReport {
 
 /// Runs every check over the frames of a run (in order).
 pub fn assess(frames: &[HealthFrame], map: &MapParams, p: &HealthParams) -> HealthReport {
-    let mut events: Vec<HealthEvent> = Vec::new();
-    let note = |kind: usize, ev: HealthEvent, events: &mut Vec<HealthEvent>| {
-        // keep the first event of each kind, and the first divergence of each kind
-        let dup = events
-            .iter()
-            .any(|e| e.reason.starts_with(KINDS[kind]) && e.state >= ev.state);
-        if !dup {
-            events.push(ev);
-        }
-    };
-    let (mut max_nis, mut max_d2) = (0.0f64, 0.0f64);
-    let (mut rejected, mut updates) = (0usize, 0usize);
-    let jump_deg = chi2_quantile(p.jump_prob, 3.0);
-    let (mut blind, mut blind_lp) = (0usize, 0.0f64);
-    let mut travelled = 0.0f64;
+    let mut m = Monitor::new(map, p);
     for (k, f) in frames.iter().enumerate() {
-        if k > 0 {
-            let g = &frames[k - 1];
+        let prev = k.checked_sub(1).map(|j| &frames[j]);
+        if let Some(g) = prev {
             let step = (f.vehicle[0] - g.vehicle[0]).hypot(f.vehicle[1] - g.vehicle[1]);
             if step.is_finite() {
-                travelled += step;
+                m.travelled += step;
             }
         }
+        m.map_lost(f);
+        m.rejected += f.rejected;
+        m.updates += f.updates;
+        m.windowed_nis(frames, k);
+        if let Some(g) = prev {
+            m.pose_step(g, f);
+        }
+        m.covariance(f, k + 1 == frames.len());
+        m.refused(f);
+    }
+    m.report()
+}
+
+/// The running state of [`assess`]: the events found so far and the running sums.
+struct Monitor<'a> {
+    map: &'a MapParams,
+    p: &'a HealthParams,
+    events: Vec<HealthEvent>,
+    max_nis: f64,
+    max_d2: f64,
+    rejected: usize,
+    updates: usize,
+    /// χ²₃ quantile of `jump_prob`.
+    jump_deg: f64,
+    /// Frames in the current run of "returns and targets in view but no update", and the
+    /// log-probability of that run under the sensor model.
+    blind: usize,
+    blind_lp: f64,
+    travelled: f64,
+}
+
+impl<'a> Monitor<'a> {
+    fn new(map: &'a MapParams, p: &'a HealthParams) -> Self {
+        Self {
+            map,
+            p,
+            events: Vec::new(),
+            max_nis: 0.0,
+            max_d2: 0.0,
+            rejected: 0,
+            updates: 0,
+            jump_deg: chi2_quantile(p.jump_prob, 3.0),
+            blind: 0,
+            blind_lp: 0.0,
+            travelled: 0.0,
+        }
+    }
+
+    /// Keeps the first event of each kind, and the first divergence of each kind.
+    fn note(&mut self, kind: usize, frame: usize, state: HealthState, reason: String) {
+        let dup = self
+            .events
+            .iter()
+            .any(|e| e.reason.starts_with(KINDS[kind]) && e.state >= state);
+        if !dup {
+            self.events.push(HealthEvent {
+                frame,
+                state,
+                reason,
+            });
+        }
+    }
+
+    fn map_lost(&mut self, f: &HealthFrame) {
         if f.returns > 0 && f.in_view > 0 && f.updates == 0 {
-            blind += 1;
-            blind_lp += f.miss_all_prob.max(1e-300).ln();
+            self.blind += 1;
+            self.blind_lp += f.miss_all_prob.max(1e-300).ln();
         } else if f.updates > 0 {
-            blind = 0;
-            blind_lp = 0.0;
+            self.blind = 0;
+            self.blind_lp = 0.0;
         }
-        if blind > 0 && blind_lp < p.lost_prob.ln() {
-            note(
-                4,
-                HealthEvent {
-                    frame: f.index,
-                    state: HealthState::Degraded,
-                    reason: format!(
-                        "{}: {blind} frames with returns and {} targets in view but no map update (probability {:.1e})",
-                        KINDS[4], f.in_view, blind_lp.exp()
-                    ),
-                },
-                &mut events,
+        if self.blind > 0 && self.blind_lp < self.p.lost_prob.ln() {
+            let reason = format!(
+                "{}: {} frames with returns and {} targets in view but no map update (probability {:.1e})",
+                KINDS[4], self.blind, f.in_view, self.blind_lp.exp()
             );
+            self.note(4, f.index, HealthState::Degraded, reason);
         }
-        rejected += f.rejected;
-        updates += f.updates;
-        // windowed NIS
+    }
+
+    fn windowed_nis(&mut self, frames: &[HealthFrame], k: usize) {
+        let p = self.p;
+        let f = &frames[k];
         let w0 = (k + 1).saturating_sub(p.window);
         let (mut s, mut dof) = (0.0, 0usize);
         for g in &frames[w0..=k] {
@@ -262,150 +307,116 @@ pub fn assess(frames: &[HealthFrame], map: &MapParams, p: &HealthParams) -> Heal
                 dof += d;
             }
         }
-        if dof >= 4 {
-            let mean = s / dof as f64;
-            max_nis = max_nis.max(mean);
-            let bound = chi2_quantile(p.nis_prob, dof as f64);
-            if mean > p.nis_diverged {
-                note(
-                    0,
-                    HealthEvent {
-                        frame: f.index,
-                        state: HealthState::Diverged,
-                        reason: format!(
-                            "{}: mean {mean:.2} per dof over frames {}..={} (limit {})",
-                            KINDS[0], frames[w0].index, f.index, p.nis_diverged
-                        ),
-                    },
-                    &mut events,
-                );
-            } else if s > bound {
-                note(
-                    0,
-                    HealthEvent {
-                        frame: f.index,
-                        state: HealthState::Degraded,
-                        reason: format!(
-                            "{}: {s:.1} over {dof} dof in frames {}..={} (χ² {} bound {bound:.1})",
-                            KINDS[0], frames[w0].index, f.index, p.nis_prob
-                        ),
-                    },
-                    &mut events,
-                );
-            }
+        if dof < 4 {
+            return;
         }
-        // pose step against the motion model
-        if k > 0 {
-            let g = &frames[k - 1];
-            if let Some((d2, dpsi)) = pose_step(g, f, map) {
-                max_d2 = max_d2.max(d2);
-                let big_turn = dpsi.abs() > p.heading_diverged;
-                if d2 > p.jump_diverged || (big_turn && d2 > jump_deg) {
-                    note(
-                        1,
-                        HealthEvent {
-                            frame: f.index,
-                            state: HealthState::Diverged,
-                            reason: format!(
-                                "{}: d² {d2:.1}, heading step {:.1}° that the motion model does not explain",
-                                KINDS[1],
-                                dpsi.to_degrees()
-                            ),
-                        },
-                        &mut events,
-                    );
-                } else if d2 > jump_deg {
-                    note(
-                        1,
-                        HealthEvent {
-                            frame: f.index,
-                            state: HealthState::Degraded,
-                            reason: format!(
-                                "{}: d² {d2:.1} > χ²₃({}) = {jump_deg:.1}, heading step {:.2}°",
-                                KINDS[1],
-                                p.jump_prob,
-                                dpsi.to_degrees()
-                            ),
-                        },
-                        &mut events,
-                    );
-                }
-            }
+        let mean = s / dof as f64;
+        self.max_nis = self.max_nis.max(mean);
+        let bound = chi2_quantile(p.nis_prob, dof as f64);
+        if mean > p.nis_diverged {
+            let reason = format!(
+                "{}: mean {mean:.2} per dof over frames {}..={} (limit {})",
+                KINDS[0], frames[w0].index, f.index, p.nis_diverged
+            );
+            self.note(0, f.index, HealthState::Diverged, reason);
+        } else if s > bound {
+            let reason = format!(
+                "{}: {s:.1} over {dof} dof in frames {}..={} (χ² {} bound {bound:.1})",
+                KINDS[0], frames[w0].index, f.index, p.nis_prob
+            );
+            self.note(0, f.index, HealthState::Degraded, reason);
         }
-        // covariance growth
+    }
+
+    /// Pose step of `f` against the motion model's prediction from `g`.
+    fn pose_step(&mut self, g: &HealthFrame, f: &HealthFrame) {
+        let p = self.p;
+        let Some((d2, dpsi)) = pose_step(g, f, self.map) else {
+            return;
+        };
+        self.max_d2 = self.max_d2.max(d2);
+        let big_turn = dpsi.abs() > p.heading_diverged;
+        if d2 > p.jump_diverged || (big_turn && d2 > self.jump_deg) {
+            let reason = format!(
+                "{}: d² {d2:.1}, heading step {:.1}° that the motion model does not explain",
+                KINDS[1],
+                dpsi.to_degrees()
+            );
+            self.note(1, f.index, HealthState::Diverged, reason);
+        } else if d2 > self.jump_deg {
+            let reason = format!(
+                "{}: d² {d2:.1} > χ²₃({}) = {:.1}, heading step {:.2}°",
+                KINDS[1],
+                p.jump_prob,
+                self.jump_deg,
+                dpsi.to_degrees()
+            );
+            self.note(1, f.index, HealthState::Degraded, reason);
+        }
+    }
+
+    /// Covariance growth at every frame, and the drift budget at the last one.
+    fn covariance(&mut self, f: &HealthFrame, last: bool) {
+        let p = self.p;
         let sxy = (f.P_vv[(0, 0)] + f.P_vv[(1, 1)]).max(0.0).sqrt();
         let spsi = f.P_vv[(2, 2)].max(0.0).sqrt();
         if sxy > p.max_sigma_xy || spsi > p.max_sigma_psi || !sxy.is_finite() {
-            note(
-                2,
-                HealthEvent {
-                    frame: f.index,
-                    state: HealthState::Degraded,
-                    reason: format!(
-                        "{}: position 1σ {sxy:.3} m (limit {}), heading 1σ {:.2}° (limit {:.2}°)",
-                        KINDS[2],
-                        p.max_sigma_xy,
-                        spsi.to_degrees(),
-                        p.max_sigma_psi.to_degrees()
-                    ),
-                },
-                &mut events,
+            let reason = format!(
+                "{}: position 1σ {sxy:.3} m (limit {}), heading 1σ {:.2}° (limit {:.2}°)",
+                KINDS[2],
+                p.max_sigma_xy,
+                spsi.to_degrees(),
+                p.max_sigma_psi.to_degrees()
             );
+            self.note(2, f.index, HealthState::Degraded, reason);
         }
-        if k + 1 == frames.len()
-            && travelled > 0.0
-            && sxy > p.drift_floor
-            && sxy > p.max_drift_fraction * travelled
+        let travelled = self.travelled;
+        if last && travelled > 0.0 && sxy > p.drift_floor && sxy > p.max_drift_fraction * travelled
         {
-            note(
-                5,
-                HealthEvent {
-                    frame: f.index,
-                    state: HealthState::Degraded,
-                    reason: format!(
-                        "{}: final position 1σ {sxy:.3} m is {:.1} % of the {travelled:.2} m travelled (limit {:.1} %)",
-                        KINDS[5],
-                        100.0 * sxy / travelled,
-                        100.0 * p.max_drift_fraction
-                    ),
-                },
-                &mut events,
+            let reason = format!(
+                "{}: final position 1σ {sxy:.3} m is {:.1} % of the {travelled:.2} m travelled (limit {:.1} %)",
+                KINDS[5],
+                100.0 * sxy / travelled,
+                100.0 * p.max_drift_fraction
             );
-        }
-        if rejected >= 3 && rejected as f64 > p.max_rejected_fraction * updates.max(1) as f64 {
-            note(
-                3,
-                HealthEvent {
-                    frame: f.index,
-                    state: HealthState::Degraded,
-                    reason: format!(
-                        "{}: {rejected} of {} labelled map updates refused by the gate",
-                        KINDS[3],
-                        updates + rejected
-                    ),
-                },
-                &mut events,
-            );
+            self.note(5, f.index, HealthState::Degraded, reason);
         }
     }
-    let state = events
-        .iter()
-        .map(|e| e.state)
-        .max()
-        .unwrap_or(HealthState::Ok);
-    let first = events
-        .iter()
-        .filter(|e| e.state == state)
-        .min_by_key(|e| e.frame);
-    HealthReport {
-        state,
-        frame: first.map(|e| e.frame),
-        reason: first.map(|e| e.reason.clone()),
-        events,
-        max_window_nis: max_nis,
-        max_pose_step_d2: max_d2,
-        rejected_updates: rejected,
-        updates,
+
+    fn refused(&mut self, f: &HealthFrame) {
+        let (rejected, updates) = (self.rejected, self.updates);
+        if rejected >= 3 && rejected as f64 > self.p.max_rejected_fraction * updates.max(1) as f64 {
+            let reason = format!(
+                "{}: {rejected} of {} labelled map updates refused by the gate",
+                KINDS[3],
+                updates + rejected
+            );
+            self.note(3, f.index, HealthState::Degraded, reason);
+        }
+    }
+
+    fn report(self) -> HealthReport {
+        let state = self
+            .events
+            .iter()
+            .map(|e| e.state)
+            .max()
+            .unwrap_or(HealthState::Ok);
+        let first = self
+            .events
+            .iter()
+            .filter(|e| e.state == state)
+            .min_by_key(|e| e.frame);
+        HealthReport {
+            state,
+            frame: first.map(|e| e.frame),
+            reason: first.map(|e| e.reason.clone()),
+            max_window_nis: self.max_nis,
+            max_pose_step_d2: self.max_d2,
+            rejected_updates: self.rejected,
+            updates: self.updates,
+            events: self.events,
+        }
     }
 }
 

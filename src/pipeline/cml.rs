@@ -162,6 +162,10 @@ pub struct CmlParams {
     /// a track confirmed inside it is merged into that target: no duplicate targets from
     /// echoes whose position moves with aspect (`None`: off).
     pub new_track_exclusion: Option<f64>,
+    /// 1σ (m/s) of the vehicle's sideways velocity (`lateral_velocity_sigma` of
+    /// sequence.toml): each frame then carries the non-holonomic pseudo-measurement "lateral
+    /// velocity 0 ± σ" (`None`: off, the constant-velocity model alone).
+    pub lateral_velocity_sigma: Option<f64>,
 }
 
 impl CmlParams {
@@ -213,6 +217,7 @@ impl Default for CmlParams {
             health: HealthParams::default(),
             jcbb: None,
             new_track_exclusion: None,
+            lateral_velocity_sigma: None,
         }
     }
 }
@@ -294,6 +299,9 @@ impl CmlParams {
             // Pose defines the map frame; the velocity is left to the filter (prior 0 ± σ).
             self.v0[..3].copy_from_slice(&v[..3]);
         }
+        if let Some(v) = s.lateral_velocity_sigma {
+            self.lateral_velocity_sigma = Some(pos(v, "lateral_velocity_sigma")?);
+        }
         if let Some(v) = s.v0_sigma {
             if v.iter().all(|x| x.is_finite() && *x > 0.0) {
                 self.v0_sigma = v;
@@ -349,6 +357,7 @@ impl CmlParams {
         for (v, k) in [
             (self.clutter_per_frame, "clutter_per_frame"),
             (self.new_targets_per_frame, "new_targets_per_frame"),
+            (self.lateral_velocity_sigma, "lateral_velocity_sigma"),
         ] {
             if let Some(v) = v {
                 if !(v.is_finite() && v > 0.0) {
@@ -832,6 +841,23 @@ struct Backend {
     health: HealthParams,
     map_params: MapParams,
     p_d: f64,
+    lateral_velocity_sigma: Option<f64>,
+}
+
+/// Forward-velocity variance ((m/s)²) of the lateral-velocity pseudo-measurement: no
+/// information on the speed (σ 10 m/s against vehicles of a few m/s at most).
+const NO_SPEED_INFORMATION: f64 = 100.0;
+
+/// The non-holonomic pseudo-measurement: vehicle-frame velocity (·, 0) with the lateral
+/// component known to `sigma` and the forward one unknown.
+fn lateral_constraint(sigma: f64) -> crate::slam::DeadReckoning {
+    crate::slam::DeadReckoning {
+        velocity: Some((
+            nalgebra::Vector2::zeros(),
+            nalgebra::Matrix2::new(NO_SPEED_INFORMATION, 0.0, 0.0, sigma * sigma),
+        )),
+        heading: None,
+    }
 }
 
 impl Backend {
@@ -897,6 +923,7 @@ impl Backend {
             health: p.health,
             map_params: p.map,
             p_d: p.tracker.p_d,
+            lateral_velocity_sigma: p.lateral_velocity_sigma,
         })
     }
 
@@ -910,6 +937,7 @@ impl Backend {
         let mut of = ObservationFrame::new(f.t, f.obs.clone());
         of.fov = f.fov;
         of.odometry = f.odometry;
+        of.dead_reckoning = self.lateral_velocity_sigma.map(lateral_constraint);
         if f.obs.is_empty() {
             self.empty += 1;
         }
@@ -987,106 +1015,11 @@ impl Backend {
         self.committed.sort_by_key(|c| c.frame);
         self.committed.dedup_by_key(|c| c.frame);
         let map = self.assoc.map().clone();
-        // The trajectory reports the committed estimate of each frame (final decisions), so
-        // its last row, the summary and map.json agree whatever the N-scan window.
-        let mut rejected = Vec::new();
-        for c in &self.committed {
-            let Some(f) = self.frames.get_mut(c.frame as usize) else {
-                continue;
-            };
-            f.state = c.vehicle;
-            f.P_vv = c.P_vv;
-            for (r, row) in f.pose_cov.iter_mut().enumerate() {
-                for (k, v) in row.iter_mut().enumerate() {
-                    *v = c.P_vv[(r, k)];
-                }
-            }
-            f.targets = c.targets;
-            f.rejected = c.rejected.len();
-            f.pose_nees = f.truth_pose.and_then(|tp| {
-                let e = nalgebra::Vector3::new(
-                    c.vehicle[0] - tp[0],
-                    c.vehicle[1] - tp[1],
-                    wrap_pi(c.vehicle[2] - tp[2]),
-                );
-                let P = c.P_vv.fixed_view::<3, 3>(0, 0).into_owned();
-                P.cholesky().map(|ch| e.dot(&ch.solve(&e)))
-            });
-            for r in &c.rejected {
-                rejected.push((c.frame as usize, r.obs, r.target, r.nis));
-            }
-        }
-        let mut per_frame: Vec<Vec<(f64, usize)>> = vec![Vec::new(); n];
-        for i in &self.innovations {
-            if let Some(v) = per_frame.get_mut(i.frame) {
-                v.push((i.nis, i.dof));
-            }
-        }
-        let hf: Vec<HealthFrame> = self
-            .frames
-            .iter()
-            .zip(per_frame)
-            .map(|(f, nis)| HealthFrame {
-                index: f.index,
-                t: f.t,
-                vehicle: f.state,
-                P_vv: f.P_vv,
-                odometry: f.odometry,
-                updates: nis.len(),
-                nis,
-                rejected: f.rejected,
-                returns: f.obs.len(),
-                in_view: f.in_view,
-                miss_all_prob: (1.0 - self.p_d).max(0.0).powi(f.in_view as i32),
-            })
-            .collect();
-        let health = health::assess(&hf, &self.map_params, &self.health);
+        let rejected = self.apply_committed();
+        let health = health::assess(&self.health_frames(), &self.map_params, &self.health);
         let score = score(&self.frames, &self.committed, &self.confirmed);
         let (map_nees, ospa, map_score) = match (&self.truth, &score) {
-            (Some(t), Some(s)) => {
-                let last = self.frames.last();
-                let nees = last.and_then(|f| f.truth_pose).and_then(|tp| {
-                    let pairs: Vec<(TargetId, [f64; 2])> = s
-                        .id_to_truth
-                        .iter()
-                        .filter_map(|&(id, ti)| t.targets.get(ti).map(|tt| (id, [tt.x, tt.y])))
-                        .collect();
-                    metrics::map_nees(&map, [tp[0], tp[1]], &pairs)
-                });
-                let est: Vec<[f64; 2]> = map.targets().map(|e| [e.x[0], e.x[1]]).collect();
-                let mut seen = vec![0usize; t.targets.len()];
-                for f in &self.frames {
-                    for ti in f.truth_labels.iter().flatten() {
-                        if let Some(c) = seen.get_mut(*ti) {
-                            *c += 1;
-                        }
-                    }
-                }
-                // Truth = targets with at least 2 true returns (the others were never seen).
-                let tru: Vec<[f64; 2]> = t
-                    .targets
-                    .iter()
-                    .zip(&seen)
-                    .filter(|(_, &n)| n >= 2)
-                    .map(|(tt, _)| [tt.x, tt.y])
-                    .collect();
-                let all: Vec<[f64; 2]> = t.targets.iter().map(|tt| [tt.x, tt.y]).collect();
-                let matched = metrics::match_within(&est, &all, 0.5);
-                let mut ms = MapScore {
-                    gospa: metrics::gospa(&est, &tru, 1.0, 2.0),
-                    spurious: est.len() - matched.iter().filter(|m| m.is_some()).count(),
-                    ..Default::default()
-                };
-                for (ti, &k) in seen.iter().enumerate() {
-                    if k >= 5 {
-                        ms.targets_seen5 += 1;
-                        if matched.contains(&Some(ti)) {
-                            ms.mapped_within_0_5m += 1;
-                        }
-                    }
-                }
-                (nees, Some(metrics::ospa(&est, &tru, 1.0, 2.0).0), Some(ms))
-            }
+            (Some(t), Some(s)) => map_scores(&self.frames, &map, t, s),
             _ => (None, None, None),
         };
         let _ = p;
@@ -1115,6 +1048,119 @@ impl Backend {
             images: Vec::new(),
         })
     }
+
+    /// The trajectory reports the committed estimate of each frame (final decisions), so
+    /// its last row, the summary and map.json agree whatever the N-scan window. Returns the
+    /// labelled updates the gate refused: (frame, observation, target, NIS).
+    fn apply_committed(&mut self) -> Vec<(usize, usize, TargetId, f64)> {
+        let mut rejected = Vec::new();
+        for c in &self.committed {
+            let Some(f) = self.frames.get_mut(c.frame as usize) else {
+                continue;
+            };
+            f.state = c.vehicle;
+            f.P_vv = c.P_vv;
+            for (r, row) in f.pose_cov.iter_mut().enumerate() {
+                for (k, v) in row.iter_mut().enumerate() {
+                    *v = c.P_vv[(r, k)];
+                }
+            }
+            f.targets = c.targets;
+            f.rejected = c.rejected.len();
+            f.pose_nees = f.truth_pose.and_then(|tp| {
+                let e = nalgebra::Vector3::new(
+                    c.vehicle[0] - tp[0],
+                    c.vehicle[1] - tp[1],
+                    wrap_pi(c.vehicle[2] - tp[2]),
+                );
+                let P = c.P_vv.fixed_view::<3, 3>(0, 0).into_owned();
+                P.cholesky().map(|ch| e.dot(&ch.solve(&e)))
+            });
+            for r in &c.rejected {
+                rejected.push((c.frame as usize, r.obs, r.target, r.nis));
+            }
+        }
+        rejected
+    }
+
+    /// What the health monitor sees of each frame.
+    fn health_frames(&self) -> Vec<HealthFrame> {
+        let mut per_frame: Vec<Vec<(f64, usize)>> = vec![Vec::new(); self.frames.len()];
+        for i in &self.innovations {
+            if let Some(v) = per_frame.get_mut(i.frame) {
+                v.push((i.nis, i.dof));
+            }
+        }
+        self.frames
+            .iter()
+            .zip(per_frame)
+            .map(|(f, nis)| HealthFrame {
+                index: f.index,
+                t: f.t,
+                vehicle: f.state,
+                P_vv: f.P_vv,
+                odometry: f.odometry,
+                updates: nis.len(),
+                nis,
+                rejected: f.rejected,
+                returns: f.obs.len(),
+                in_view: f.in_view,
+                miss_all_prob: (1.0 - self.p_d).max(0.0).powi(f.in_view as i32),
+            })
+            .collect()
+    }
+}
+
+/// Map-level scores against the truth: final map NEES, OSPA and [`MapScore`].
+#[allow(clippy::type_complexity)]
+fn map_scores(
+    frames: &[FrameRecord],
+    map: &StochasticMap,
+    t: &Truth,
+    s: &AssocScore,
+) -> (Option<(f64, usize)>, Option<f64>, Option<MapScore>) {
+    let last = frames.last();
+    let nees = last.and_then(|f| f.truth_pose).and_then(|tp| {
+        let pairs: Vec<(TargetId, [f64; 2])> = s
+            .id_to_truth
+            .iter()
+            .filter_map(|&(id, ti)| t.targets.get(ti).map(|tt| (id, [tt.x, tt.y])))
+            .collect();
+        metrics::map_nees(map, [tp[0], tp[1]], &pairs)
+    });
+    let est: Vec<[f64; 2]> = map.targets().map(|e| [e.x[0], e.x[1]]).collect();
+    let mut seen = vec![0usize; t.targets.len()];
+    for f in frames {
+        for ti in f.truth_labels.iter().flatten() {
+            if let Some(c) = seen.get_mut(*ti) {
+                *c += 1;
+            }
+        }
+    }
+    // Truth = targets with at least 2 true returns (the others were never seen).
+    let tru: Vec<[f64; 2]> = t
+        .targets
+        .iter()
+        .zip(&seen)
+        .filter(|(_, &n)| n >= 2)
+        .map(|(tt, _)| [tt.x, tt.y])
+        .collect();
+    let all: Vec<[f64; 2]> = t.targets.iter().map(|tt| [tt.x, tt.y]).collect();
+    let matched = metrics::match_within(&est, &all, 0.5);
+    let mut ms = MapScore {
+        gospa: metrics::gospa(&est, &tru, 1.0, 2.0),
+        spurious: est.len() - matched.iter().filter(|m| m.is_some()).count(),
+        ..Default::default()
+    };
+    for (ti, &k) in seen.iter().enumerate() {
+        if k >= 5 {
+            ms.targets_seen5 += 1;
+            if matched.contains(&Some(ti)) {
+                ms.mapped_within_0_5m += 1;
+            }
+        }
+    }
+    (nees, Some(metrics::ospa(&est, &tru, 1.0, 2.0).0), Some(ms))
 }
 
 /// Committed labels of every frame, with confirmed tracks resolved to their map target.

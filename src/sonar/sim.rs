@@ -512,6 +512,12 @@ pub struct SequenceSettings {
     /// start at 0) and the 1σ of its prior.
     pub v0: Option<[f64; 6]>,
     pub v0_sigma: Option<[f64; 6]>,
+    /// 1σ (m/s) of the vehicle's sideways velocity, for a vehicle that moves along its
+    /// heading (no sideslip). When set, every frame carries the pseudo-measurement "lateral
+    /// velocity 0 ± σ", which ties the heading to the direction of motion (heading
+    /// information while only one target is in view).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lateral_velocity_sigma: Option<f64>,
 }
 
 impl SequenceSettings {
@@ -555,6 +561,8 @@ impl SequenceSettings {
                 (2.0 * cfg.v0[3].hypot(cfg.v0[4])).max(0.02),
                 (2.0 * cfg.v0[5].abs()).max(0.005),
             ]),
+            // the simulator's vehicle accelerates in x and y independently (it slips)
+            lateral_velocity_sigma: None,
         }
     }
 

@@ -583,7 +583,7 @@ const FRAC_PI_2_F: f64 = PI / 2.0;
 
 /// Writes the sequence to `dir`: frames, `truth.json` and a `sequence.toml` with what a user
 /// would state about this sensor and vehicle (noise from the sensor resolution, the
-/// vehicle's acceleration bound, the initial pose), plus `extra` lines (e.g. a detection
+/// vehicle's acceleration bound, the initial pose, that it does not slip sideways), plus `extra` lines (e.g. a detection
 /// mode). Returns the rendered sequence.
 pub fn write(c: &IndepConfig, dir: &Path, extra: &str) -> IndepSequence {
     let seq = simulate(c);
@@ -610,7 +610,8 @@ pub fn write(c: &IndepConfig, dir: &Path, extra: &str) -> IndepSequence {
          sigma_range = {sr}\nsigma_bearing = {sb}\nsigma_floor = 0.02\n\
          sigma_acc = [{a}, {a}, {ay}]\np_d = {pd}\nclutter_per_frame = {cl}\n\
          v0 = [{x0}, {y0}, {psi0}, 0.0, 0.0, 0.0]\n\
-         v0_sigma = [0.001, 0.001, 0.0001, {vs}, {vs}, {ys}]\n{extra}\n",
+         v0_sigma = [0.001, 0.001, 0.0001, {vs}, {vs}, {ys}]\n\
+         lateral_velocity_sigma = {lat}\n{extra}\n",
         seed = c.seed,
         median = 3,
         sr = (0.5 * c.pulse_bins * p.dr()).max(p.dr()),
@@ -624,6 +625,8 @@ pub fn write(c: &IndepConfig, dir: &Path, extra: &str) -> IndepSequence {
         psi0 = m0[2],
         vs = 2.0 * v0,
         ys = (2.0 * c.yaw_rate).max(0.005),
+        // the vehicle moves along its heading: sideways velocity within 20 % of its speed
+        lat = 0.2 * c.speed,
     );
     std::fs::write(dir.join("sequence.toml"), text).expect("write sequence.toml");
     seq

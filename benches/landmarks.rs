@@ -2,8 +2,11 @@
 //! in ≤ 2 s): `vigil sim landmarks` world, seed 1, exactly 150 landmarks, 7,000 odometry
 //! steps with a scan at every step (frames only where there are sightings, ~7,000 frames,
 //! ~5–7 sightings each), settings `LandmarkRunParams::for_world` (MHT, N-scan 3, K 10,
-//! JCBB on). Times association + map (the CSV reading is timed separately) for the MHT,
-//! the GNN, the plain nearest-neighbour EKF and the EKF with the true associations.
+//! local-submap EKF, loop closure on, JCBB off). Times association + map (the CSV reading
+//! is timed separately) for the MHT, the GNN, the plain nearest-neighbour EKF and the EKF
+//! with the true associations, wall and thread CPU time. Then the per-frame step of the
+//! MHT and GNN with a 200-target map (`vigil::track::scenario::bench_timings`, 20 targets
+//! in view, 20 clutter returns; target ≤ 5 ms).
 //!
 //! `cargo bench --bench landmarks` (release). Prints the median of `VIGIL_BENCH_REPS`
 //! (default 3) runs per estimator.
@@ -60,21 +63,30 @@ fn main() {
         LandmarkEstimator::Known,
     ] {
         let mut ts = Vec::new();
+        let mut cs = Vec::new();
         let mut last = None;
         for _ in 0..reps {
             let r = run_and_score(&w, est, &p).expect("run");
             ts.push(r.seconds);
+            cs.push(r.cpu_seconds);
             last = Some(r);
         }
         let r = last.expect("one run");
         let m = median(ts);
         println!(
-            "landmarks/{est:?}: {m:.3} s for {} frames ({:.3} ms/frame), association {:.4}, {} map targets, final error {:.2} m",
+            "landmarks/{est:?}: {m:.3} s wall, {:.3} s CPU for {} frames ({:.3} ms/frame), association {:.4}, {} map targets, final error {:.2} m",
+            median(cs),
             r.frames,
             1e3 * m / r.frames as f64,
             r.accuracy,
             r.map_targets,
             r.final_error
+        );
+    }
+    for t in vigil::track::scenario::bench_timings(30) {
+        println!(
+            "{}/{}: {:.3} ms per frame (median, {}), target ≤ 5 ms",
+            t.stage, t.size, t.ms, t.params
         );
     }
     let _ = std::fs::remove_dir_all(&dir);

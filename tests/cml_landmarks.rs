@@ -17,6 +17,48 @@ use vigil::track::landmark_sim::{
     common_rmse, run_and_score, LandmarkEstimator, LandmarkRunParams, LandmarkScore,
     LandmarkSimConfig, LandmarkWorld,
 };
+use vigil::track::mht::ScoreConfirmation;
+
+fn env_f64(k: &str) -> Option<f64> {
+    std::env::var(k).ok().and_then(|v| v.parse().ok())
+}
+
+/// `LandmarkRunParams::for_world` with the exploration knobs of this suite applied
+/// (unset: the library's settings, which the suite's numbers use): `VIGIL_LM_GATE`
+/// (gate probability), `VIGIL_LM_DENSE=1` (dense EKF instead of the local submap),
+/// `VIGIL_LM_MARGIN` (submap hysteresis, m), `VIGIL_LM_JCBB=1` (JCBB, 2,000 nodes per
+/// frame), `VIGIL_LM_QS` / `VIGIL_LM_QG` (odometry inflation σ_s, σ_g), `VIGIL_LM_NOEXCL=1`
+/// (no new-track exclusion), `VIGIL_LM_NOLOOP=1` (no loop closure), `VIGIL_LM_SCORE=1`
+/// (LLR confirmation, Wald α = 1e-4, β = 0.1, 10 frames, instead of 2-of-3).
+fn params_for(cfg: &LandmarkSimConfig) -> LandmarkRunParams {
+    let mut p = LandmarkRunParams::for_world(cfg);
+    if let Some(g) = env_f64("VIGIL_LM_GATE") {
+        p.tracker.gate_probability = g;
+    }
+    if std::env::var("VIGIL_LM_DENSE").is_ok() {
+        p.map.local_submap = None;
+    }
+    if let (Some(m), Some(ls)) = (env_f64("VIGIL_LM_MARGIN"), p.map.local_submap.as_mut()) {
+        ls.margin = m;
+    }
+    if std::env::var("VIGIL_LM_JCBB").is_ok() {
+        p.jcbb = Some(2000);
+    }
+    p.odometry_inflation = (
+        env_f64("VIGIL_LM_QS").unwrap_or(p.odometry_inflation.0),
+        env_f64("VIGIL_LM_QG").unwrap_or(p.odometry_inflation.1),
+    );
+    if std::env::var("VIGIL_LM_NOEXCL").is_ok() {
+        p.new_track_exclusion = None;
+    }
+    if std::env::var("VIGIL_LM_NOLOOP").is_ok() {
+        p.loop_closure = None;
+    }
+    if std::env::var("VIGIL_LM_SCORE").is_ok() {
+        p.score_confirmation = Some(ScoreConfirmation::wald(1e-4, 0.1, 10).unwrap());
+    }
+    p
+}
 
 struct SeedResult {
     seed: u64,
@@ -42,7 +84,7 @@ fn run_seed(seed: u64, default_steps: usize) -> SeedResult {
         ..LandmarkSimConfig::default()
     };
     let w = LandmarkWorld::generate(&cfg).unwrap();
-    let p = LandmarkRunParams::for_world(&cfg);
+    let p = params_for(&cfg);
     let run = |e: LandmarkEstimator| {
         let r = run_and_score(&w, e, &p).unwrap();
         eprintln!(

@@ -1667,6 +1667,104 @@ impl StochasticMap {
         Ok(())
     }
 
+    /// Fuses target pairs known to be one landmark (loop closure): for every
+    /// `(keep, drop)` the linear constraint `x_keep − x_drop = 0` with noise `var` per
+    /// axis, all in one stacked update over the joint state (the correction reaches the
+    /// vehicle and every correlated target; exact, the constraint is linear), then the
+    /// `drop` targets are removed. `keep` keeps its features. On an input error (unknown
+    /// or repeated id, `var` not > 0) the map is unchanged.
+    pub fn merge_targets(
+        &mut self,
+        pairs: &[(TargetId, TargetId)],
+        var: f64,
+    ) -> Result<(), SlamError> {
+        if pairs.is_empty() {
+            return Ok(());
+        }
+        if !(var.is_finite() && var > 0.0) {
+            return Err(SlamError::InvalidParameter {
+                name: "merge_targets: var".into(),
+                value: var,
+            });
+        }
+        let mut ks: Vec<usize> = Vec::with_capacity(2 * pairs.len());
+        for &(a, b) in pairs {
+            for id in [a, b] {
+                let k = self.index_of(id).ok_or(SlamError::UnknownTarget(id))?;
+                if ks.contains(&k) {
+                    return Err(SlamError::InvalidParameter {
+                        name: format!("merge_targets: target {id} named twice"),
+                        value: id as f64,
+                    });
+                }
+                ks.push(k);
+            }
+        }
+        if ks.iter().any(|&k| !self.is_active(k)) {
+            self.fold(&ks);
+        }
+        let m = 2 * pairs.len();
+        let mut nu = DVector::zeros(m);
+        let R = DMatrix::from_diagonal_element(m, m, var);
+        let cols: Vec<(usize, usize)> = ks
+            .chunks(2)
+            .map(|c| (Self::col_of(c[0]), Self::col_of(c[1])))
+            .collect();
+        for (b, &(ck, cd)) in cols.iter().enumerate() {
+            for r in 0..2 {
+                nu[2 * b + r] = self.x[cd + r] - self.x[ck + r];
+            }
+        }
+        if let Some(l) = &self.local {
+            let mut rows = Vec::with_capacity(m);
+            for &(ck, cd) in &cols {
+                for r in 0..2 {
+                    rows.push(SRow::new(&[(l.pos[ck + r], 1.0), (l.pos[cd + r], -1.0)]));
+                }
+            }
+            self.local_update(&rows, &nu, &R, "merge")?;
+        } else {
+            let mut H = DMatrix::zeros(m, self.dim());
+            for (b, &(ck, cd)) in cols.iter().enumerate() {
+                for r in 0..2 {
+                    H[(2 * b + r, ck + r)] = 1.0;
+                    H[(2 * b + r, cd + r)] = -1.0;
+                }
+            }
+            self.joint_update_dense(&H, &nu, &R, "merge")?;
+        }
+        let drop: Vec<TargetId> = pairs.iter().map(|p| p.1).collect();
+        self.remove_many(&drop)
+    }
+
+    /// Remove several targets at once (one materialisation of the covariance).
+    pub fn remove_many(&mut self, ids: &[TargetId]) -> Result<(), SlamError> {
+        let mut ks = Vec::with_capacity(ids.len());
+        for &id in ids {
+            ks.push(self.index_of(id).ok_or(SlamError::UnknownTarget(id))?);
+        }
+        ks.sort_unstable();
+        ks.dedup();
+        if let Some(l) = self.local.take() {
+            self.P = l.materialize(self.dim());
+        }
+        for &k in ks.iter().rev() {
+            let c = Self::col_of(k);
+            let x = std::mem::replace(&mut self.x, DVector::zeros(0));
+            self.x = x.remove_rows(c, 2);
+            let P = std::mem::replace(&mut self.P, DMatrix::zeros(0, 0));
+            self.P = P.remove_rows(c, 2).remove_columns(c, 2);
+            self.ids.remove(k);
+            self.features.remove(k);
+            self.first.remove(k);
+        }
+        if self.params.local_submap.is_some() {
+            let P = std::mem::replace(&mut self.P, DMatrix::zeros(0, 0));
+            self.init_local(P, &[]);
+        }
+        Ok(())
+    }
+
     /// Overwrite the joint covariance (tests and tools). Must be `dim × dim`.
     pub fn set_covariance(&mut self, P: DMatrix<f64>) -> Result<(), SlamError> {
         if P.nrows() != self.dim() || P.ncols() != self.dim() {
@@ -2152,6 +2250,75 @@ mod tests {
         assert_eq!(
             b.augment(&obs(1.0, 1.0)).unwrap(),
             a.clone().augment(&obs(1.0, 1.0)).unwrap()
+        );
+    }
+
+    /// Loop-closure fusion: a landmark mapped twice (second time after odometry drift) is
+    /// fused into the first; the duplicate is removed, the two estimates coincide before
+    /// removal (constraint σ 1 mm), the vehicle moves by about the drift, and the dense and
+    /// the local-submap filters agree. Bad input leaves the map unchanged.
+    #[test]
+    fn merge_targets_fuses_a_duplicate_and_corrects_the_vehicle() {
+        let x0 = Vector6::zeros();
+        let P0 = Matrix6::from_diagonal(&Vector6::new(1e-4, 1e-4, 1e-5, 1e-4, 1e-4, 1e-6));
+        let dense = MapParams {
+            full_pd_check_max_dim: 0,
+            ..MapParams::default()
+        };
+        let local = MapParams {
+            local_submap: Some(LocalSubmap {
+                reach: 6.0,
+                margin: 2.0,
+            }),
+            ..dense
+        };
+        let q = Matrix3::from_diagonal(&nalgebra::Vector3::new(5e-3, 5e-3, 1e-6));
+        let mut out = Vec::new();
+        for p in [dense, local] {
+            let mut m = StochasticMap::new(p, x0, P0).unwrap();
+            let a = m.augment(&obs(3.0, 1.0)).unwrap(); // landmark at (3, 1)
+            let far = m.augment(&obs(2.0, -1.0)).unwrap();
+            // drive 20 m out and back; the odometry over-reports the way out by 5 %
+            for k in 0..40 {
+                let dx = if k < 20 { 1.05 } else { -1.0 };
+                let odo = Odometry {
+                    dx,
+                    dy: 0.0,
+                    dpsi: 0.0,
+                    Q: q,
+                };
+                m.predict_odometry(&odo).unwrap();
+            }
+            // truly back at the start: the landmark is seen at (3, 1) again, mapped anew
+            let b = m.augment(&obs(3.0, 1.0)).unwrap();
+            let before = m.vehicle();
+            assert!(m.merge_targets(&[(a, a)], 1e-6).is_err());
+            assert!(m.merge_targets(&[(a, 99)], 1e-6).is_err());
+            assert!(m.merge_targets(&[(a, b)], 0.0).is_err());
+            assert_eq!(m.n_targets(), 3, "unchanged on error");
+            assert_eq!(m.vehicle(), before);
+            m.merge_targets(&[(a, b)], 1e-6).unwrap();
+            assert_eq!(m.ids(), &[a, far]);
+            let v = m.vehicle();
+            // the vehicle believed itself 1 m out (the duplicate 1 m off): the fusion
+            // pulls it back to the first landmark's frame
+            assert!((before[0] - 1.0).abs() < 1e-9, "drift {}", before[0]);
+            assert!(v[0].abs() < 0.2, "vehicle x {}", v[0]);
+            let t = m.target(a).unwrap();
+            assert!(
+                (t.x[0] - 3.0).abs() < 0.1 && (t.x[1] - 1.0).abs() < 0.1,
+                "{t:?}"
+            );
+            m.check_positive_definite().unwrap();
+            out.push((m.state().clone(), m.covariance().into_owned()));
+        }
+        assert!(
+            (&out[0].0 - &out[1].0).amax() < 1e-9,
+            "dense vs local state"
+        );
+        assert!(
+            (&out[0].1 - &out[1].1).amax() < 1e-9,
+            "dense vs local covariance"
         );
     }
 

@@ -39,6 +39,20 @@ impl Gnn {
         self.engine.set_new_track_exclusion(Some(probability));
         self
     }
+
+    /// Score-based confirmation (see
+    /// [`Mht::with_score_confirmation`](super::Mht::with_score_confirmation)).
+    pub fn with_score_confirmation(mut self, s: super::mht::ScoreConfirmation) -> Self {
+        self.engine.set_score_confirmation(Some(s));
+        self
+    }
+
+    /// Loop closure by map matching (see
+    /// [`Mht::with_loop_closure`](super::Mht::with_loop_closure)).
+    pub fn with_loop_closure(mut self, p: super::loop_closure::LoopClosureParams) -> Self {
+        self.engine.set_loop_closure(Some(p));
+        self
+    }
 }
 
 impl Associator for Gnn {

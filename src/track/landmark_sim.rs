@@ -201,6 +201,255 @@ fn step_pose(p: [f64; 3], v: f64, w: f64, dt: f64) -> ([f64; 3], [f64; 3]) {
     )
 }
 
+type SimRng = rand_pcg::Pcg64;
+
+/// The noise model of a seed (see the module docs).
+fn draw_noise(cfg: &LandmarkSimConfig, rng: &mut SimRng) -> LandmarkNoise {
+    let sign = |rng: &mut SimRng| if rng.gen_bool(0.5) { 1.0 } else { -1.0 };
+    LandmarkNoise {
+        odo_scale: 1.0 + sign(rng) * rng.gen_range(0.01..0.03),
+        gyro_bias: sign(rng) * rng.gen_range(0.1f64..0.3).to_radians(),
+        sigma_dist_rel: rng.gen_range(0.01..0.03),
+        sigma_lateral: rng.gen_range(0.002..0.005),
+        sigma_turn: rng.gen_range(0.001..0.003),
+        slip_prob: 0.005,
+        reported_q_factor: rng.gen_range(0.9..1.6),
+        sigma_range: rng.gen_range(0.05..0.2),
+        sigma_bearing: rng.gen_range(0.5f64..1.5).to_radians(),
+        p_d_near: rng.gen_range(0.90..0.98),
+        p_d_far: rng.gen_range(0.60..0.80),
+        clutter: cfg.clutter.unwrap_or_else(|| rng.gen_range(0.3..2.0)),
+        speed: rng.gen_range(2.0..3.0),
+    }
+}
+
+/// The route (a loop of 10 waypoints around the centre, jittered per lap) driven with
+/// pure pursuit: the true poses (world frame) and the true local motion of every step.
+fn drive(
+    cfg: &LandmarkSimConfig,
+    noise: &LandmarkNoise,
+    rng: &mut SimRng,
+) -> (Vec<[f64; 3]>, Vec<[f64; 3]>) {
+    let nw = 10;
+    let base: Vec<[f64; 2]> = (0..nw)
+        .map(|k| {
+            let a = (k as f64 + rng.gen_range(-0.3..0.3)) / nw as f64 * std::f64::consts::TAU;
+            let r = rng.gen_range(50.0..110.0);
+            [r * a.cos(), r * a.sin()]
+        })
+        .collect();
+    let jit = Normal::new(0.0, 8.0).expect("σ > 0");
+    let r0 = [base[nw - 1][0], base[nw - 1][1]];
+    let mut pose = [r0[0], r0[1], (base[0][1] - r0[1]).atan2(base[0][0] - r0[0])];
+    let mut poses = Vec::with_capacity(cfg.steps + 1);
+    let mut truth_steps = Vec::with_capacity(cfg.steps);
+    poses.push(pose);
+    let mut wp = 0usize;
+    let mut lap_pts = base.clone();
+    let w_max = 0.5;
+    for _ in 0..cfg.steps {
+        let target = lap_pts[wp];
+        let (ex, ey) = (target[0] - pose[0], target[1] - pose[1]);
+        if ex.hypot(ey) < 6.0 {
+            wp += 1;
+            if wp == nw {
+                wp = 0;
+                lap_pts = base
+                    .iter()
+                    .map(|p| [p[0] + jit.sample(rng), p[1] + jit.sample(rng)])
+                    .collect();
+            }
+        }
+        let target = lap_pts[wp];
+        let err = wrap_angle((target[1] - pose[1]).atan2(target[0] - pose[0]) - pose[2]);
+        let w = (1.2 * err).clamp(-w_max, w_max);
+        let v = noise.speed * (1.0 - 0.6 * w.abs() / w_max);
+        let (np, d) = step_pose(pose, v, w, cfg.dt);
+        pose = np;
+        poses.push(pose);
+        truth_steps.push(d);
+    }
+    (poses, truth_steps)
+}
+
+/// Landmarks within 28 m of the route (and ≥ 3 m from it), ≥ 2 m apart, with radii.
+fn place_landmarks(
+    cfg: &LandmarkSimConfig,
+    poses: &[[f64; 3]],
+    rng: &mut SimRng,
+) -> (Vec<[f64; 2]>, Vec<f64>) {
+    let n_lm = cfg.landmarks.unwrap_or_else(|| rng.gen_range(150..=200));
+    let route: Vec<[f64; 2]> = poses.iter().step_by(10).map(|p| [p[0], p[1]]).collect();
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for p in &route {
+        x0 = x0.min(p[0]);
+        x1 = x1.max(p[0]);
+        y0 = y0.min(p[1]);
+        y1 = y1.max(p[1]);
+    }
+    let pad = 30.0;
+    let mut landmarks: Vec<[f64; 2]> = Vec::with_capacity(n_lm);
+    let mut tries = 0usize;
+    while landmarks.len() < n_lm && tries < 2_000_000 {
+        tries += 1;
+        let c = [
+            rng.gen_range(x0 - pad..x1 + pad),
+            rng.gen_range(y0 - pad..y1 + pad),
+        ];
+        let d = route
+            .iter()
+            .map(|p| (p[0] - c[0]).hypot(p[1] - c[1]))
+            .fold(f64::MAX, f64::min);
+        if !(3.0..=28.0).contains(&d) {
+            continue;
+        }
+        if landmarks
+            .iter()
+            .any(|l| (l[0] - c[0]).hypot(l[1] - c[1]) < 2.0)
+        {
+            continue;
+        }
+        landmarks.push(c);
+    }
+    let radii: Vec<f64> = (0..landmarks.len())
+        .map(|_| rng.gen_range(0.1..0.4))
+        .collect();
+    (landmarks, radii)
+}
+
+/// The measured odometry of every step (scale error, gyro bias, Student-t noise, slips)
+/// with the covariance written to the CSV.
+fn measure_odometry(
+    cfg: &LandmarkSimConfig,
+    noise: &LandmarkNoise,
+    truth_steps: &[[f64; 3]],
+    rng: &mut SimRng,
+) -> Vec<Odometry> {
+    let q = noise.reported_q_factor;
+    let mut odometry = Vec::with_capacity(cfg.steps);
+    for d in truth_steps {
+        let dist = d[0].hypot(d[1]);
+        let slip = if rng.gen_bool(noise.slip_prob) {
+            6.0
+        } else {
+            1.0
+        };
+        let sd = noise.sigma_dist_rel * dist + 1e-4;
+        let dx = d[0] * noise.odo_scale + slip * sd * student(rng, 3.0);
+        let dy = d[1] * noise.odo_scale + slip * noise.sigma_lateral * student(rng, 3.0);
+        let dpsi = d[2] + noise.gyro_bias * cfg.dt + slip * noise.sigma_turn * student(rng, 3.0);
+        odometry.push(Odometry {
+            dx,
+            dy,
+            dpsi,
+            Q: Matrix3::from_diagonal(&nalgebra::Vector3::new(
+                q * sd * sd,
+                q * noise.sigma_lateral.powi(2),
+                q * noise.sigma_turn.powi(2),
+            )),
+        });
+    }
+    odometry
+}
+
+/// One scan from pose `p`: visible, unoccluded, detected landmarks with noise, then
+/// clutter, in random order.
+#[allow(clippy::too_many_arguments)]
+fn scan_once(
+    cfg: &LandmarkSimConfig,
+    noise: &LandmarkNoise,
+    p: [f64; 3],
+    landmarks: &[[f64; 2]],
+    radii: &[f64],
+    pois: Option<&Poisson<f64>>,
+    vis: &mut Vec<(f64, f64, usize)>,
+    rng: &mut SimRng,
+) -> Vec<Sighting> {
+    let half = 0.5 * cfg.span;
+    let (s, c) = p[2].sin_cos();
+    vis.clear();
+    for (i, l) in landmarks.iter().enumerate() {
+        let (dx, dy) = (l[0] - p[0], l[1] - p[1]);
+        if dx.abs() > cfg.range_max + 1.0 || dy.abs() > cfg.range_max + 1.0 {
+            continue;
+        }
+        let (hx, hy) = (c * dx + s * dy, -s * dx + c * dy);
+        let r = hx.hypot(hy);
+        let b = hy.atan2(hx);
+        if r <= cfg.range_max && r > 0.5 && b.abs() <= half {
+            vis.push((r, b, i));
+        }
+    }
+    vis.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut out = Vec::new();
+    for (q_i, &(r, b, i)) in vis.iter().enumerate() {
+        let hidden = vis[..q_i]
+            .iter()
+            .any(|&(rn, bn, n)| wrap_angle(b - bn).abs() < radii[n] / rn);
+        if hidden {
+            continue;
+        }
+        let pd = noise.p_d_near + (noise.p_d_far - noise.p_d_near) * (r / cfg.range_max);
+        if !rng.gen_bool(pd.clamp(0.0, 1.0)) {
+            continue;
+        }
+        out.push(Sighting {
+            range: (r + noise.sigma_range * student(rng, 4.0)).max(0.0),
+            bearing: wrap_angle(b + noise.sigma_bearing * student(rng, 4.0)),
+            target: Some(i),
+        });
+    }
+    let nc = pois.map_or(0, |p| p.sample(rng) as usize);
+    for _ in 0..nc {
+        let r = (1.0 + (cfg.range_max.powi(2) - 1.0) * rng.gen::<f64>()).sqrt();
+        out.push(Sighting {
+            range: r,
+            bearing: rng.gen_range(-half..half),
+            target: None,
+        });
+    }
+    // ids removed: random order
+    for a in (1..out.len()).rev() {
+        out.swap(a, rng.gen_range(0..=a));
+    }
+    out
+}
+
+/// Every `scan_every`-th step's scan, kept where it has sightings.
+#[allow(clippy::type_complexity)]
+fn scan_all(
+    cfg: &LandmarkSimConfig,
+    noise: &LandmarkNoise,
+    poses: &[[f64; 3]],
+    landmarks: &[[f64; 2]],
+    radii: &[f64],
+    rng: &mut SimRng,
+) -> Result<Vec<(usize, Vec<Sighting>)>, String> {
+    let pois = if noise.clutter > 0.0 {
+        Some(Poisson::new(noise.clutter).map_err(|e| e.to_string())?)
+    } else {
+        None
+    };
+    let mut scans = Vec::new();
+    let mut vis: Vec<(f64, f64, usize)> = Vec::new();
+    for k in (cfg.scan_every..=cfg.steps).step_by(cfg.scan_every) {
+        let out = scan_once(
+            cfg,
+            noise,
+            poses[k],
+            landmarks,
+            radii,
+            pois.as_ref(),
+            &mut vis,
+            rng,
+        );
+        if !out.is_empty() {
+            scans.push((k, out));
+        }
+    }
+    Ok(scans)
+}
+
 impl LandmarkWorld {
     /// Generates the world and its log (deterministic in `cfg.seed`).
     pub fn generate(cfg: &LandmarkSimConfig) -> Result<Self, String> {
@@ -208,103 +457,9 @@ impl LandmarkWorld {
         let mut rng = rand_pcg::Pcg64::seed_from_u64(
             0x1a2d_3a4c ^ cfg.seed.wrapping_mul(0x9e37_79b9_7f4a_7c15),
         );
-        let sign = |rng: &mut rand_pcg::Pcg64| if rng.gen_bool(0.5) { 1.0 } else { -1.0 };
-        let noise = LandmarkNoise {
-            odo_scale: 1.0 + sign(&mut rng) * rng.gen_range(0.01..0.03),
-            gyro_bias: sign(&mut rng) * rng.gen_range(0.1f64..0.3).to_radians(),
-            sigma_dist_rel: rng.gen_range(0.01..0.03),
-            sigma_lateral: rng.gen_range(0.002..0.005),
-            sigma_turn: rng.gen_range(0.001..0.003),
-            slip_prob: 0.005,
-            reported_q_factor: rng.gen_range(0.9..1.6),
-            sigma_range: rng.gen_range(0.05..0.2),
-            sigma_bearing: rng.gen_range(0.5f64..1.5).to_radians(),
-            p_d_near: rng.gen_range(0.90..0.98),
-            p_d_far: rng.gen_range(0.60..0.80),
-            clutter: cfg.clutter.unwrap_or_else(|| rng.gen_range(0.3..2.0)),
-            speed: rng.gen_range(2.0..3.0),
-        };
-        // route: a loop of waypoints around the centre
-        let nw = 10;
-        let mut base: Vec<[f64; 2]> = (0..nw)
-            .map(|k| {
-                let a = (k as f64 + rng.gen_range(-0.3..0.3)) / nw as f64 * std::f64::consts::TAU;
-                let r = rng.gen_range(50.0..110.0);
-                [r * a.cos(), r * a.sin()]
-            })
-            .collect();
-        base.rotate_left(0);
-        let jit = Normal::new(0.0, 8.0).expect("σ > 0");
-        // drive
-        let start_dir = (base[0][1] - 0.0).atan2(base[0][0] - 0.0);
-        let r0 = [base[nw - 1][0], base[nw - 1][1]];
-        let mut pose = [r0[0], r0[1], (base[0][1] - r0[1]).atan2(base[0][0] - r0[0])];
-        let _ = start_dir;
-        let mut poses = Vec::with_capacity(cfg.steps + 1);
-        let mut truth_steps = Vec::with_capacity(cfg.steps);
-        poses.push(pose);
-        let mut wp = 0usize;
-        let mut lap_pts = base.clone();
-        let w_max = 0.5;
-        for _ in 0..cfg.steps {
-            let target = lap_pts[wp];
-            let (ex, ey) = (target[0] - pose[0], target[1] - pose[1]);
-            if ex.hypot(ey) < 6.0 {
-                wp += 1;
-                if wp == nw {
-                    wp = 0;
-                    lap_pts = base
-                        .iter()
-                        .map(|p| [p[0] + jit.sample(&mut rng), p[1] + jit.sample(&mut rng)])
-                        .collect();
-                }
-            }
-            let target = lap_pts[wp];
-            let err = wrap_angle((target[1] - pose[1]).atan2(target[0] - pose[0]) - pose[2]);
-            let w = (1.2 * err).clamp(-w_max, w_max);
-            let v = noise.speed * (1.0 - 0.6 * w.abs() / w_max);
-            let (np, d) = step_pose(pose, v, w, cfg.dt);
-            pose = np;
-            poses.push(pose);
-            truth_steps.push(d);
-        }
-        // landmarks within 28 m of the route (and ≥ 3 m from it), ≥ 2 m apart
-        let n_lm = cfg.landmarks.unwrap_or_else(|| rng.gen_range(150..=200));
-        let route: Vec<[f64; 2]> = poses.iter().step_by(10).map(|p| [p[0], p[1]]).collect();
-        let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-        for p in &route {
-            x0 = x0.min(p[0]);
-            x1 = x1.max(p[0]);
-            y0 = y0.min(p[1]);
-            y1 = y1.max(p[1]);
-        }
-        let pad = 30.0;
-        let mut landmarks: Vec<[f64; 2]> = Vec::with_capacity(n_lm);
-        let mut tries = 0usize;
-        while landmarks.len() < n_lm && tries < 2_000_000 {
-            tries += 1;
-            let c = [
-                rng.gen_range(x0 - pad..x1 + pad),
-                rng.gen_range(y0 - pad..y1 + pad),
-            ];
-            let d = route
-                .iter()
-                .map(|p| (p[0] - c[0]).hypot(p[1] - c[1]))
-                .fold(f64::MAX, f64::min);
-            if !(3.0..=28.0).contains(&d) {
-                continue;
-            }
-            if landmarks
-                .iter()
-                .any(|l| (l[0] - c[0]).hypot(l[1] - c[1]) < 2.0)
-            {
-                continue;
-            }
-            landmarks.push(c);
-        }
-        let radii: Vec<f64> = (0..landmarks.len())
-            .map(|_| rng.gen_range(0.1..0.4))
-            .collect();
+        let noise = draw_noise(cfg, &mut rng);
+        let (mut poses, truth_steps) = drive(cfg, &noise, &mut rng);
+        let (mut landmarks, radii) = place_landmarks(cfg, &poses, &mut rng);
         // the map frame is the start pose: the vehicle starts at (0, 0) heading 0, so the
         // default `v0` of `vigil cml run` is the true start
         let s0 = poses[0];
@@ -320,93 +475,8 @@ impl LandmarkWorld {
         for l in landmarks.iter_mut() {
             *l = to_start(l[0], l[1]);
         }
-        // odometry
-        let q = noise.reported_q_factor;
-        let mut odometry = Vec::with_capacity(cfg.steps);
-        for d in &truth_steps {
-            let dist = d[0].hypot(d[1]);
-            let slip = if rng.gen_bool(noise.slip_prob) {
-                6.0
-            } else {
-                1.0
-            };
-            let sd = noise.sigma_dist_rel * dist + 1e-4;
-            let dx = d[0] * noise.odo_scale + slip * sd * student(&mut rng, 3.0);
-            let dy = d[1] * noise.odo_scale + slip * noise.sigma_lateral * student(&mut rng, 3.0);
-            let dpsi =
-                d[2] + noise.gyro_bias * cfg.dt + slip * noise.sigma_turn * student(&mut rng, 3.0);
-            odometry.push(Odometry {
-                dx,
-                dy,
-                dpsi,
-                Q: Matrix3::from_diagonal(&nalgebra::Vector3::new(
-                    q * sd * sd,
-                    q * noise.sigma_lateral.powi(2),
-                    q * noise.sigma_turn.powi(2),
-                )),
-            });
-        }
-        // scans
-        let half = 0.5 * cfg.span;
-        let pois = if noise.clutter > 0.0 {
-            Some(Poisson::new(noise.clutter).map_err(|e| e.to_string())?)
-        } else {
-            None
-        };
-        let mut scans = Vec::new();
-        let mut vis: Vec<(f64, f64, usize)> = Vec::new();
-        for k in (cfg.scan_every..=cfg.steps).step_by(cfg.scan_every) {
-            let p = poses[k];
-            let (s, c) = p[2].sin_cos();
-            vis.clear();
-            for (i, l) in landmarks.iter().enumerate() {
-                let (dx, dy) = (l[0] - p[0], l[1] - p[1]);
-                if dx.abs() > cfg.range_max + 1.0 || dy.abs() > cfg.range_max + 1.0 {
-                    continue;
-                }
-                let (hx, hy) = (c * dx + s * dy, -s * dx + c * dy);
-                let r = hx.hypot(hy);
-                let b = hy.atan2(hx);
-                if r <= cfg.range_max && r > 0.5 && b.abs() <= half {
-                    vis.push((r, b, i));
-                }
-            }
-            vis.sort_by(|a, b| a.0.total_cmp(&b.0));
-            let mut out = Vec::new();
-            for (q_i, &(r, b, i)) in vis.iter().enumerate() {
-                let hidden = vis[..q_i]
-                    .iter()
-                    .any(|&(rn, bn, n)| wrap_angle(b - bn).abs() < radii[n] / rn);
-                if hidden {
-                    continue;
-                }
-                let pd = noise.p_d_near + (noise.p_d_far - noise.p_d_near) * (r / cfg.range_max);
-                if !rng.gen_bool(pd.clamp(0.0, 1.0)) {
-                    continue;
-                }
-                out.push(Sighting {
-                    range: (r + noise.sigma_range * student(&mut rng, 4.0)).max(0.0),
-                    bearing: wrap_angle(b + noise.sigma_bearing * student(&mut rng, 4.0)),
-                    target: Some(i),
-                });
-            }
-            let nc = pois.as_ref().map_or(0, |p| p.sample(&mut rng) as usize);
-            for _ in 0..nc {
-                let r = (1.0 + (cfg.range_max.powi(2) - 1.0) * rng.gen::<f64>()).sqrt();
-                out.push(Sighting {
-                    range: r,
-                    bearing: rng.gen_range(-half..half),
-                    target: None,
-                });
-            }
-            // ids removed: random order
-            for a in (1..out.len()).rev() {
-                out.swap(a, rng.gen_range(0..=a));
-            }
-            if !out.is_empty() {
-                scans.push((k, out));
-            }
-        }
+        let odometry = measure_odometry(cfg, &noise, &truth_steps, &mut rng);
+        let scans = scan_all(cfg, &noise, &poses, &landmarks, &radii, &mut rng)?;
         Ok(LandmarkWorld {
             config: cfg.clone(),
             noise,
@@ -664,11 +734,8 @@ pub fn thread_cpu_seconds() -> Option<f64> {
     Some((ut + st) / 100.0)
 }
 
-fn env_f64(k: &str) -> Option<f64> {
-    std::env::var(k).ok().and_then(|v| v.parse().ok())
-}
-
-/// Settings of a scored run.
+/// Settings of a scored run (a typed configuration: nothing here reads the environment;
+/// the acceptance test maps its `VIGIL_LM_*` exploration knobs onto these fields).
 #[derive(Debug, Clone, PartialEq)]
 pub struct LandmarkRunParams {
     pub tracker: super::TrackerParams,
@@ -682,9 +749,13 @@ pub struct LandmarkRunParams {
     pub new_track_exclusion: Option<f64>,
     /// `(σ_s, σ_g)`: every odometry step's covariance is inflated by
     /// `diag((σ_s d)², (σ_s d)², (σ_g Δt)²)` for every estimator (the CSV variances leave
-    /// out the scale error and the gyro bias, and a filter that trusts them is
-    /// over-confident by ~10× and cannot close the loop); `(0, 0)`: the CSV's.
+    /// out the scale error and the gyro bias); `(0, 0)`: the CSV's.
     pub odometry_inflation: (f64, f64),
+    /// Loop closure by map matching for MHT / GNN (`None`: off). See
+    /// [`super::loop_closure`].
+    pub loop_closure: Option<super::loop_closure::LoopClosureParams>,
+    /// Score-based (LLR) confirmation for MHT / GNN instead of M-of-N (`None`: M-of-N).
+    pub score_confirmation: Option<super::mht::ScoreConfirmation>,
 }
 
 impl LandmarkRunParams {
@@ -692,8 +763,10 @@ impl LandmarkRunParams {
     /// field of view, P_D 0.8, 1 clutter and 0.05 new landmarks per scan over the sector,
     /// 2-of-3 confirmation, N-scan 3, no deletion (occluded trunks are "missed" often),
     /// position-only observations, gate 0.9999 (heavy-tailed sightings), no new tracks
-    /// inside the 0.999999 region of a landmark, JCBB off (it lowered the association on
-    /// the tuning seeds; `VIGIL_LM_JCBB=1` turns it on with 2,000 nodes per frame).
+    /// inside the 0.999999 region of a landmark, the local-submap EKF (updates touch the
+    /// vehicle and the landmarks within sensor range + 5 m plus 7σ, 15 m hysteresis), JCBB
+    /// off (it lowered the association on the tuning seeds), loop closure on (default
+    /// [`LoopClosureParams`](super::loop_closure::LoopClosureParams)).
     pub fn for_world(cfg: &LandmarkSimConfig) -> Self {
         let fov = crate::slam::FieldOfView::sector(0.0, cfg.range_max, cfg.span);
         let tracker = super::TrackerParams {
@@ -705,7 +778,7 @@ impl LandmarkRunParams {
             max_hypotheses: 10,
             confirm_m: 2,
             confirm_n: 3,
-            gate_probability: env_f64("VIGIL_LM_GATE").unwrap_or(0.9999),
+            gate_probability: 0.9999,
             ..super::TrackerParams::default()
         }
         .with_counts(1.0, 0.05, fov.area());
@@ -713,34 +786,18 @@ impl LandmarkRunParams {
             tracker,
             map: crate::slam::MapParams {
                 full_pd_check_max_dim: 0,
-                // the local-submap EKF: updates touch the vehicle and the landmarks within
-                // reach (sensor range + 5 m, plus 7σ), 15 m hysteresis; `VIGIL_LM_DENSE=1`
-                // runs the dense EKF (the same filter up to rounding, for timing)
-                local_submap: if std::env::var("VIGIL_LM_DENSE").is_ok() {
-                    None
-                } else {
-                    Some(crate::slam::ekf::LocalSubmap {
-                        reach: cfg.range_max + 5.0,
-                        margin: env_f64("VIGIL_LM_MARGIN").unwrap_or(15.0),
-                    })
-                },
+                local_submap: Some(crate::slam::ekf::LocalSubmap {
+                    reach: cfg.range_max + 5.0,
+                    margin: 15.0,
+                }),
                 ..Default::default()
             },
-            jcbb: if std::env::var("VIGIL_LM_JCBB").is_ok() {
-                Some(2000)
-            } else {
-                None
-            },
+            jcbb: None,
             v0_sigma: [1e-3, 1e-3, 1e-4],
-            odometry_inflation: (
-                env_f64("VIGIL_LM_QS").unwrap_or(0.0),
-                env_f64("VIGIL_LM_QG").unwrap_or(0.0),
-            ),
-            new_track_exclusion: if std::env::var("VIGIL_LM_NOEXCL").is_ok() {
-                None
-            } else {
-                Some(0.999999)
-            },
+            odometry_inflation: (0.0, 0.0),
+            new_track_exclusion: Some(0.999999),
+            loop_closure: Some(super::loop_closure::LoopClosureParams::default()),
+            score_confirmation: None,
         }
     }
 }
@@ -788,17 +845,139 @@ pub struct LandmarkScore {
     pub landmark_estimates: Vec<Option<[f64; 2]>>,
 }
 
-/// Runs `est` on `world` with `p` and scores it strictly against the truth.
-pub fn run_and_score(
-    world: &LandmarkWorld,
+/// What a run leaves for scoring: per frame the resolved map target of every observation
+/// and the pose after the frame, the final map, and the timings.
+struct RunTrace {
+    final_ids: Vec<Vec<Option<crate::slam::TargetId>>>,
+    poses: Vec<[f64; 3]>,
+    map: crate::slam::StochasticMap,
+    seconds: f64,
+    cpu_seconds: f64,
+}
+
+/// The associator `est` (not `Known`) with the settings `p`.
+fn make_associator(
+    map: crate::slam::StochasticMap,
     est: LandmarkEstimator,
     p: &LandmarkRunParams,
-) -> Result<LandmarkScore, super::TrackError> {
-    use super::{Association, Associator, Gnn, Mht, NearestNeighbour, TrackKey};
-    use crate::slam::{StochasticMap, TargetId};
-    use nalgebra::{Matrix6, Vector6};
+) -> Result<Box<dyn super::Associator>, super::TrackError> {
+    use super::{Gnn, Mht, NearestNeighbour};
+    Ok(match est {
+        LandmarkEstimator::Mht => {
+            let mut m = Mht::new(map, p.tracker)?;
+            if let Some(n) = p.jcbb {
+                m = m.with_jcbb(n);
+            }
+            if let Some(e) = p.new_track_exclusion {
+                m = m.with_new_track_exclusion(e);
+            }
+            if let Some(s) = p.score_confirmation {
+                m = m.with_score_confirmation(s);
+            }
+            if let Some(l) = p.loop_closure {
+                m = m.with_loop_closure(l);
+            }
+            Box::new(m)
+        }
+        LandmarkEstimator::Gnn => {
+            let mut g = Gnn::new(map, p.tracker)?;
+            if let Some(n) = p.jcbb {
+                g = g.with_jcbb(n);
+            }
+            if let Some(e) = p.new_track_exclusion {
+                g = g.with_new_track_exclusion(e);
+            }
+            if let Some(s) = p.score_confirmation {
+                g = g.with_score_confirmation(s);
+            }
+            if let Some(l) = p.loop_closure {
+                g = g.with_loop_closure(l);
+            }
+            Box::new(g)
+        }
+        _ => Box::new(
+            NearestNeighbour::new(
+                map,
+                p.tracker,
+                crate::pipeline::cml::NN_NEW_LANDMARK_PROBABILITY,
+            )?
+            .with_confirmation(p.tracker.confirm_m, p.tracker.confirm_n),
+        ),
+    })
+}
+
+/// Runs an associator over `frames`: the final map target of every observation (through
+/// confirmations and loop-closure merges) and the pose after every frame.
+#[allow(clippy::type_complexity)]
+fn run_associator(
+    mut a: Box<dyn super::Associator>,
+    frames: &[ObservationFrame],
+) -> Result<
+    (
+        Vec<Vec<Option<crate::slam::TargetId>>>,
+        Vec<[f64; 3]>,
+        crate::slam::StochasticMap,
+    ),
+    super::TrackError,
+> {
+    use super::{Association, FrameOutcome, TrackKey};
+    use crate::slam::TargetId;
     use std::collections::HashMap;
-    let (frames, labels) = world.frames_inflated(p.odometry_inflation.0, p.odometry_inflation.1);
+    let mut committed: HashMap<u64, Vec<Association>> = HashMap::new();
+    let mut keys: HashMap<TrackKey, TargetId> = HashMap::new();
+    let mut alias: HashMap<TargetId, TargetId> = HashMap::new();
+    let mut poses = Vec::with_capacity(frames.len());
+    let mut take = |out: FrameOutcome| {
+        keys.extend(out.confirmed.iter().copied());
+        alias.extend(out.merged.iter().copied());
+        for c in out.committed {
+            committed.insert(c.frame, c.labels);
+        }
+    };
+    for f in frames {
+        take(a.step(f)?);
+        let (pp, _) = a.map().pose();
+        poses.push([pp[0], pp[1], pp[2]]);
+    }
+    take(a.flush()?);
+    let resolve = |mut id: TargetId| {
+        // merges chain (a kept target may be merged later); bounded by the map size
+        for _ in 0..=alias.len() {
+            match alias.get(&id) {
+                Some(&k) => id = k,
+                None => break,
+            }
+        }
+        id
+    };
+    let mut final_ids = Vec::with_capacity(frames.len());
+    for (k, f) in frames.iter().enumerate() {
+        let l = committed.get(&(k as u64));
+        final_ids.push(
+            (0..f.observations.len())
+                .map(|j| match l.and_then(|l| l.get(j)) {
+                    Some(Association::Target(id)) => Some(resolve(*id)),
+                    Some(Association::NewTarget(q)) | Some(Association::Tentative(q)) => {
+                        keys.get(q).map(|id| resolve(*id))
+                    }
+                    _ => None,
+                })
+                .collect(),
+        );
+    }
+    Ok((final_ids, poses, a.map().clone()))
+}
+
+/// Runs `est` on `world` with `p` (timed).
+fn run_estimator(
+    world: &LandmarkWorld,
+    frames: &[ObservationFrame],
+    labels: &[Vec<Option<usize>>],
+    est: LandmarkEstimator,
+    p: &LandmarkRunParams,
+) -> Result<RunTrace, super::TrackError> {
+    use crate::slam::StochasticMap;
+    use nalgebra::{Matrix6, Vector6};
     let v0 = world.v0();
     let mut sig = [1e-3; 6];
     sig[..3].copy_from_slice(&p.v0_sigma);
@@ -806,107 +985,48 @@ pub fn run_and_score(
     let map = StochasticMap::new(p.map, Vector6::from_column_slice(&v0), P0)?;
     let t0 = std::time::Instant::now();
     let c0 = thread_cpu_seconds();
-    // per-frame resolved labels (map target id per observation) and pose after the frame
-    let mut final_ids: Vec<Vec<Option<TargetId>>> = Vec::with_capacity(frames.len());
-    let mut poses: Vec<[f64; 3]> = Vec::with_capacity(frames.len());
-    let final_map: StochasticMap;
-    if est == LandmarkEstimator::Known {
-        let r = super::nn::run_known_associations(map, &frames, &labels)?;
-        for l in &labels {
-            final_ids.push(
+    let (final_ids, poses, map) = if est == LandmarkEstimator::Known {
+        let r = super::nn::run_known_associations(map, frames, labels)?;
+        let ids = labels
+            .iter()
+            .map(|l| {
                 l.iter()
                     .map(|t| t.and_then(|t| r.id_of.get(&t).copied()))
-                    .collect(),
-            );
-        }
-        poses = r.poses;
-        final_map = r.map;
+                    .collect()
+            })
+            .collect();
+        (ids, r.poses, r.map)
     } else {
-        let mut a: Box<dyn Associator> = match est {
-            LandmarkEstimator::Mht => {
-                let mut m = Mht::new(map, p.tracker)?;
-                if let Some(n) = p.jcbb {
-                    m = m.with_jcbb(n);
-                }
-                if let Some(e) = p.new_track_exclusion {
-                    m = m.with_new_track_exclusion(e);
-                }
-                Box::new(m)
-            }
-            LandmarkEstimator::Gnn => {
-                let mut g = Gnn::new(map, p.tracker)?;
-                if let Some(n) = p.jcbb {
-                    g = g.with_jcbb(n);
-                }
-                if let Some(e) = p.new_track_exclusion {
-                    g = g.with_new_track_exclusion(e);
-                }
-                Box::new(g)
-            }
-            _ => Box::new(
-                NearestNeighbour::new(
-                    map,
-                    p.tracker,
-                    crate::pipeline::cml::NN_NEW_LANDMARK_PROBABILITY,
-                )?
-                .with_confirmation(p.tracker.confirm_m, p.tracker.confirm_n),
-            ),
-        };
-        let mut committed: HashMap<u64, Vec<Association>> = HashMap::new();
-        let mut keys: HashMap<TrackKey, TargetId> = HashMap::new();
-        for f in &frames {
-            let out = a.step(f)?;
-            keys.extend(out.confirmed.iter().copied());
-            for c in out.committed {
-                committed.insert(c.frame, c.labels);
-            }
-            let (pp, _) = a.map().pose();
-            poses.push([pp[0], pp[1], pp[2]]);
-        }
-        let out = a.flush()?;
-        keys.extend(out.confirmed.iter().copied());
-        for c in out.committed {
-            committed.insert(c.frame, c.labels);
-        }
-        for (k, f) in frames.iter().enumerate() {
-            let l = committed.get(&(k as u64));
-            final_ids.push(
-                (0..f.observations.len())
-                    .map(|j| match l.and_then(|l| l.get(j)) {
-                        Some(Association::Target(id)) => Some(*id),
-                        Some(Association::NewTarget(q)) | Some(Association::Tentative(q)) => {
-                            keys.get(q).copied()
-                        }
-                        _ => None,
-                    })
-                    .collect(),
-            );
-        }
-        final_map = a.map().clone();
-    }
+        run_associator(make_associator(map, est, p)?, frames)?
+    };
     let seconds = t0.elapsed().as_secs_f64();
     let cpu_seconds = match (c0, thread_cpu_seconds()) {
         (Some(a), Some(b)) => b - a,
         _ => f64::NAN,
     };
-    // one-to-one representatives
-    let mut counts: HashMap<(TargetId, usize), usize> = HashMap::new();
-    let mut s = LandmarkScore {
-        estimator: format!("{est:?}").to_lowercase(),
-        frames: frames.len(),
+    Ok(RunTrace {
+        final_ids,
+        poses,
+        map,
         seconds,
         cpu_seconds,
-        ..Default::default()
-    };
-    let mut seen = vec![false; world.landmarks.len()];
-    for (ids, tl) in final_ids.iter().zip(&labels) {
+    })
+}
+
+/// One-to-one representatives: per true landmark the map target with most of its
+/// returns, greedily, each map target standing for at most one landmark.
+fn representatives(
+    tr: &RunTrace,
+    labels: &[Vec<Option<usize>>],
+) -> std::collections::HashMap<usize, crate::slam::TargetId> {
+    use crate::slam::TargetId;
+    use std::collections::HashMap;
+    let mut counts: HashMap<(TargetId, usize), usize> = HashMap::new();
+    for (ids, tl) in tr.final_ids.iter().zip(labels) {
         for (id, t) in ids.iter().zip(tl) {
-            if let Some(t) = t {
-                seen[*t] = true;
-                if let Some(id) = id {
-                    if final_map.index_of(*id).is_some() {
-                        *counts.entry((*id, *t)).or_default() += 1;
-                    }
+            if let (Some(t), Some(id)) = (t, id) {
+                if tr.map.index_of(*id).is_some() {
+                    *counts.entry((*id, *t)).or_default() += 1;
                 }
             }
         }
@@ -921,14 +1041,24 @@ pub fn run_and_score(
             taken.insert(id);
         }
     }
-    for (ids, tl) in final_ids.iter().zip(&labels) {
+    rep
+}
+
+/// The association counts of `s` (true returns correct / wrong, clutter rejected).
+fn score_returns(
+    s: &mut LandmarkScore,
+    tr: &RunTrace,
+    labels: &[Vec<Option<usize>>],
+    rep: &std::collections::HashMap<usize, crate::slam::TargetId>,
+) {
+    for (ids, tl) in tr.final_ids.iter().zip(labels) {
         for (id, t) in ids.iter().zip(tl) {
             match t {
                 Some(t) => {
                     s.true_returns += 1;
                     if id.is_some() && rep.get(t) == id.as_ref() {
                         s.correct += 1;
-                    } else if id.is_some_and(|id| final_map.index_of(id).is_some()) {
+                    } else if id.is_some_and(|id| tr.map.index_of(id).is_some()) {
                         s.wrong_target += 1;
                     } else {
                         s.wrong_none += 1;
@@ -936,7 +1066,7 @@ pub fn run_and_score(
                 }
                 None => {
                     s.clutter_returns += 1;
-                    if id.map_or(true, |id| final_map.index_of(id).is_none()) {
+                    if id.map_or(true, |id| tr.map.index_of(id).is_none()) {
                         s.clutter_rejected += 1;
                     }
                 }
@@ -948,14 +1078,37 @@ pub fn run_and_score(
     } else {
         1.0
     };
+}
+
+/// Runs `est` on `world` with `p` and scores it strictly against the truth.
+pub fn run_and_score(
+    world: &LandmarkWorld,
+    est: LandmarkEstimator,
+    p: &LandmarkRunParams,
+) -> Result<LandmarkScore, super::TrackError> {
+    let (frames, labels) = world.frames_inflated(p.odometry_inflation.0, p.odometry_inflation.1);
+    let tr = run_estimator(world, &frames, &labels, est, p)?;
+    let mut s = LandmarkScore {
+        estimator: format!("{est:?}").to_lowercase(),
+        frames: frames.len(),
+        seconds: tr.seconds,
+        cpu_seconds: tr.cpu_seconds,
+        ..Default::default()
+    };
+    let rep = representatives(&tr, &labels);
+    score_returns(&mut s, &tr, &labels, &rep);
+    let mut seen = vec![false; world.landmarks.len()];
+    for t in labels.iter().flatten().flatten() {
+        seen[*t] = true;
+    }
     s.seen_landmarks = seen.iter().filter(|x| **x).count();
-    s.map_targets = final_map.n_targets();
+    s.map_targets = tr.map.n_targets();
     s.mapped_landmarks = rep.len();
     s.spurious = s.map_targets - s.mapped_landmarks;
     s.landmark_estimates = (0..world.landmarks.len())
         .map(|t| {
             rep.get(&t)
-                .and_then(|id| final_map.target(*id))
+                .and_then(|id| tr.map.target(*id))
                 .map(|e| [e.x[0], e.x[1]])
         })
         .collect();
@@ -975,7 +1128,7 @@ pub fn run_and_score(
     let dr = world.dead_reckoning();
     for (k, (step, _)) in world.scans.iter().enumerate() {
         let tp = world.poses[*step];
-        let e = (poses[k][0] - tp[0]).hypot(poses[k][1] - tp[1]);
+        let e = (tr.poses[k][0] - tp[0]).hypot(tr.poses[k][1] - tp[1]);
         s.max_error = s.max_error.max(e);
         if k + 1 == world.scans.len() {
             s.final_error = e;

@@ -43,6 +43,7 @@
 #![allow(non_snake_case)]
 
 use super::gate::Gate;
+use super::loop_closure::{LoopCloser, LoopClosureParams};
 use super::murty::{murty, CostMatrix};
 use super::{
     Association, Associator, CommittedFrame, Diagnostics, FrameOutcome, Rejection, TrackError,
@@ -68,6 +69,84 @@ struct Track {
     /// The same counted over committed frames only.
     c_hits: usize,
     c_age: usize,
+    /// Track score (log-likelihood ratio, Reid) along this hypothesis, over committed
+    /// frames, and the increments of the frames not yet committed (oldest first); only
+    /// kept with [`ScoreConfirmation`].
+    llr: f64,
+    c_llr: f64,
+    /// Highest score so far (along this hypothesis / over committed frames).
+    peak: f64,
+    c_peak: f64,
+    pending: VecDeque<f64>,
+}
+
+/// Score-based (sequential log-likelihood-ratio) track confirmation, the rule of modern
+/// MHT (Reid 1979; Blackman & Popoli 1999, §6.2) in place of M-of-N: a tentative track's
+/// score starts at `ln(β_NT / β_FT)`, gains `ln(P_D N(ν; 0, S) / β_FT)` per detection and
+/// `ln(1 − P_D)` per in-view miss; over committed frames it is confirmed (on a detection)
+/// once the score reaches `confirm_llr`, and dropped when it falls `|delete_llr|` below
+/// its highest value so far (the score-drop rule: the birth score is negative in clutter,
+/// so an absolute lower threshold would drop every track at birth) or when the track is
+/// `max_age` committed frames old unconfirmed. Wald's thresholds for false-confirmation
+/// probability α and false-deletion probability β are `ln((1 − β)/α)` and `ln(β/(1 − α))`
+/// ([`ScoreConfirmation::wald`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ScoreConfirmation {
+    pub confirm_llr: f64,
+    pub delete_llr: f64,
+    pub max_age: usize,
+}
+
+impl ScoreConfirmation {
+    /// Wald's SPRT thresholds for false-confirmation probability `alpha` and
+    /// false-deletion probability `beta`, with `max_age` committed frames.
+    pub fn wald(alpha: f64, beta: f64, max_age: usize) -> Result<Self, TrackError> {
+        for (name, v) in [("score.alpha", alpha), ("score.beta", beta)] {
+            if !(v > 0.0 && v < 0.5) {
+                return Err(TrackError::InvalidParameter {
+                    name: name.into(),
+                    value: v,
+                });
+            }
+        }
+        if max_age == 0 {
+            return Err(TrackError::InvalidParameter {
+                name: "score.max_age".into(),
+                value: 0.0,
+            });
+        }
+        Ok(ScoreConfirmation {
+            confirm_llr: ((1.0 - beta) / alpha).ln(),
+            delete_llr: (beta / (1.0 - alpha)).ln(),
+            max_age,
+        })
+    }
+
+    /// Score increment of a detection with gate log-likelihood `ll` (`None` cannot occur
+    /// for an assigned pair; treated as 0).
+    fn hit_increment(&self, e: &Engine, ll: Option<f64>, z: &Observation) -> f64 {
+        e.params.p_d.ln() + ll.unwrap_or(0.0) - e.log_beta(e.params.beta_ft, z)
+    }
+
+    /// Score increment of a miss (in view: `ln(1 − P_D)`, else 0).
+    fn miss_increment(&self, e: &Engine, in_view: bool) -> f64 {
+        if in_view {
+            (1.0 - e.params.p_d).max(1e-9).ln()
+        } else {
+            0.0
+        }
+    }
+}
+
+impl Track {
+    fn with_birth_score(mut self, s: Option<f64>) -> Self {
+        if let Some(s) = s {
+            self.llr = s;
+            self.peak = s;
+            self.pending.push_back(s);
+        }
+        self
+    }
 }
 
 /// One hypothesis of a cluster.
@@ -137,6 +216,14 @@ pub(crate) struct Engine {
     /// χ² quantile (2 dof) inside which a track being confirmed is taken for a duplicate of
     /// a confirmed target and merged into it (`None`: off). See [`Mht::with_duplicate_merge`].
     merge_gamma: Option<f64>,
+    /// Score-based confirmation (`None`: M-of-N). See [`Mht::with_score_confirmation`].
+    score: Option<ScoreConfirmation>,
+    /// Loop closure by map matching (`None`: off). See [`Mht::with_loop_closure`].
+    closer: Option<LoopCloser>,
+    /// A commit merged targets (the window must be replayed).
+    changed_by_merge: bool,
+    /// Merges `(removed, kept)` since the last frame outcome.
+    merged: Vec<(TargetId, TargetId)>,
 }
 
 /// Reid's MHT (see the module docs).
@@ -183,6 +270,20 @@ impl Mht {
         self.engine.set_duplicate_merge(Some(probability));
         self
     }
+
+    /// Confirm and drop tentative tracks by their score (log-likelihood ratio) instead of
+    /// M-of-N (see [`ScoreConfirmation`]).
+    pub fn with_score_confirmation(mut self, s: ScoreConfirmation) -> Self {
+        self.engine.set_score_confirmation(Some(s));
+        self
+    }
+
+    /// Close loops by matching the recently confirmed landmarks against the old map (see
+    /// [`super::loop_closure`]); matched duplicates are fused into the old landmarks.
+    pub fn with_loop_closure(mut self, p: LoopClosureParams) -> Self {
+        self.engine.set_loop_closure(Some(p));
+        self
+    }
 }
 
 impl Associator for Mht {
@@ -226,6 +327,42 @@ struct Cand {
 
 /// A cluster of this frame: observation indices, confirmed candidates, earlier clusters.
 type Group = (Vec<usize>, Vec<usize>, Vec<usize>);
+
+/// Gates of one frame, shared by its clusters.
+struct FrameGates {
+    /// Position and feature noise per observation.
+    obs_R: Vec<(Matrix2<f64>, Vector2<f64>)>,
+    /// Confirmed targets near the frame.
+    cands: Vec<Cand>,
+    /// Per observation: `(candidate, log-likelihood, innovation)` inside the gate.
+    conf_gate: Vec<Vec<(usize, f64, Innovation)>>,
+    /// Per observation: live clusters with a track inside its gate.
+    clus_links: Vec<Vec<usize>>,
+    /// Per observation: may not start a track (new-track exclusion).
+    no_new: Vec<bool>,
+}
+
+/// What the children of a cluster's parents are formed from.
+struct ChildContext<'a> {
+    k: u64,
+    obs: &'a [Observation],
+    fov: &'a Option<FieldOfView>,
+    g: &'a FrameGates,
+    g_obs: &'a [usize],
+    g_cands: &'a [usize],
+}
+
+/// The cost matrix of one parent and what its children need of it.
+struct ParentCosts {
+    C: CostMatrix,
+    cols: Vec<Col>,
+    /// Log-score of the all-missed assignment (in-view miss terms).
+    baseline: f64,
+    /// Per tentative track of the parent: predicted in view.
+    track_view: Vec<bool>,
+    /// `[row][track]`: gate log-likelihood of the pair (`None` outside the gate).
+    track_ll: Vec<Vec<Option<f64>>>,
+}
 
 /// Union–find.
 struct Dsu(Vec<usize>);
@@ -297,7 +434,27 @@ impl Engine {
             jcbb_nodes: None,
             new_exclusion_gamma: None,
             merge_gamma: None,
+            score: None,
+            closer: None,
+            changed_by_merge: false,
+            merged: Vec::new(),
         })
+    }
+
+    pub(crate) fn set_score_confirmation(&mut self, s: Option<ScoreConfirmation>) {
+        self.score = s;
+    }
+
+    pub(crate) fn set_loop_closure(&mut self, p: Option<LoopClosureParams>) {
+        self.closer = p.map(LoopCloser::new);
+    }
+
+    /// Whether a tentative track leaves this hypothesis (it can no longer be confirmed).
+    fn drop_in_hypothesis(&self, t: &Track) -> bool {
+        match &self.score {
+            None => t.age >= self.params.confirm_n && t.hits < self.params.confirm_m,
+            Some(s) => t.llr < t.peak + s.delete_llr,
+        }
     }
 
     pub(crate) fn set_jcbb(&mut self, max_nodes: Option<usize>) {
@@ -448,7 +605,17 @@ impl Engine {
             age: 1,
             c_hits: 0,
             c_age: 0,
+            llr: 0.0,
+            c_llr: 0.0,
+            peak: 0.0,
+            c_peak: f64::NEG_INFINITY,
+            pending: VecDeque::new(),
         }
+        .with_birth_score(
+            self.score.map(|_| {
+                self.log_beta(self.params.beta_nt, z) - self.log_beta(self.params.beta_ft, z)
+            }),
+        )
     }
 
     /// KF update of a tentative track with observation `z` (vehicle uncertainty treated as
@@ -552,6 +719,75 @@ impl Engine {
     }
 
     pub(crate) fn step(&mut self, frame_in: &ObservationFrame) -> Result<FrameOutcome, TrackError> {
+        let (frame, dt) = self.begin_frame(frame_in)?;
+        let k = self.frame_count - 1;
+        let fov = frame.fov.or(self.params.fov);
+        let mut diag = Diagnostics::default();
+        let obs = &frame.observations;
+        let m = obs.len();
+
+        // 2. gates of this frame's observations against the map and the live clusters
+        let g = self.gate_frame(obs, &fov, &mut diag);
+        // 3. clusters of this frame
+        let groups = self.form_groups(m, &g);
+        diag.clusters = groups.len();
+        // 4.–5. hypotheses of each cluster
+        let mut old: Vec<Option<Cluster>> = std::mem::take(&mut self.clusters)
+            .into_iter()
+            .map(Some)
+            .collect();
+        let mut new_clusters: Vec<Cluster> = Vec::with_capacity(groups.len());
+        let mut labels = vec![Association::FalseAlarm; m];
+        for group in &groups {
+            let cl = self.extend_group(k, obs, &fov, &g, group, &mut old, &mut diag);
+            for &(j, a) in cl.hyps[0].hist.back().expect("frame labels") {
+                labels[j as usize] = a;
+            }
+            new_clusters.push(cl);
+        }
+        self.clusters = new_clusters;
+
+        // 6. record the frame in the window
+        let in_view: Vec<TargetId> = g.cands.iter().filter(|c| c.in_view).map(|c| c.id).collect();
+        self.window.push_back(WindowFrame {
+            index: k,
+            frame,
+            dt,
+            settled: vec![None; m],
+            in_view,
+        });
+
+        // 7. current map, 8. commit frames that leave the window
+        let mut innovations = self.advance_current(&mut diag)?;
+        let (committed, confirmed, deleted) = self.commit_window(&mut diag, &mut innovations)?;
+        self.dissolve();
+
+        diag.hypotheses = self.clusters.iter().map(|c| c.hyps.len()).sum();
+        diag.tentative_tracks = self
+            .clusters
+            .iter()
+            .flat_map(|c| &c.hyps)
+            .map(|h| h.tracks.len())
+            .sum();
+        Ok(FrameOutcome {
+            frame: k,
+            labels,
+            committed,
+            confirmed,
+            deleted,
+            innovations,
+            merged: std::mem::take(&mut self.merged),
+            diagnostics: diag,
+        })
+    }
+
+    /// Step 0–1 of a frame: checks, feature stripping, the snapshot of the map before the
+    /// frame (for replays and the committed map), the prediction of the current map.
+    /// Returns the (stripped) frame and its `dt`.
+    fn begin_frame(
+        &mut self,
+        frame_in: &ObservationFrame,
+    ) -> Result<(ObservationFrame, f64), TrackError> {
         frame_in.validate()?;
         let k = self.frame_count;
         if let Some(prev) = self.last_t {
@@ -569,10 +805,6 @@ impl Engine {
             strip_features(frame_in)
         };
         let dt = self.last_t.map_or(0.0, |p| frame.t - p);
-        let fov = frame.fov.or(self.params.fov);
-        let mut diag = Diagnostics::default();
-
-        // 0. snapshot of the map before this frame (for replays and the committed map)
         if self.params.n_scan > 0 {
             let snap = match self.spare.pop() {
                 Some(mut m) => {
@@ -583,14 +815,6 @@ impl Engine {
             };
             self.snaps.push_back(snap);
         }
-        // 1. predict the current map to the frame time
-        let wf_probe = WindowFrame {
-            index: k,
-            frame: frame.clone(),
-            dt,
-            settled: Vec::new(),
-            in_view: Vec::new(),
-        };
         if let Some(odo) = &frame.odometry {
             self.current.predict_odometry(odo)?;
         } else {
@@ -601,15 +825,19 @@ impl Engine {
         }
         self.last_t = Some(frame.t);
         self.frame_count += 1;
-        let obs = &frame.observations;
-        let m = obs.len();
+        Ok((frame, dt))
+    }
 
-        // 2. confirmed-target predictions and gates. The field of view only says which
-        //    targets were expected to be detected (miss terms, deletion); any target that
-        //    gates with a return is a candidate, in view or not (a sighting beyond the
-        //    nominal range still matches its target).
-        let obs_R: Vec<(Matrix2<f64>, Vector2<f64>)> =
-            obs.iter().map(|z| self.current.obs_R(z)).collect();
+    /// Confirmed-target predictions near the frame. The field of view only says which
+    /// targets were expected to be detected (miss terms, deletion); any target that gates
+    /// with a return is a candidate, in view or not (a sighting beyond the nominal range
+    /// still matches its target).
+    fn candidates(
+        &self,
+        obs: &[Observation],
+        obs_R: &[(Matrix2<f64>, Vector2<f64>)],
+        fov: &Option<FieldOfView>,
+    ) -> Vec<Cand> {
         let g4 = self.gate.gamma(4);
         let mut cands: Vec<Cand> = Vec::new();
         for q in 0..self.current.n_targets() {
@@ -617,10 +845,10 @@ impl Engine {
                 continue; // outside the local submap: out of reach (slam::LocalSubmap)
             }
             let (h, A) = self.current.predict_obs(q);
-            let in_view = in_fov(&fov, &h);
+            let in_view = in_fov(fov, &h);
             let trA = A.trace();
             let near = in_view
-                || obs.iter().zip(&obs_R).any(|(z, R)| {
+                || obs.iter().zip(obs_R).any(|(z, R)| {
                     (z.x - h[0]).powi(2) + (z.y - h[1]).powi(2) <= g4 * (trA + R.0.trace())
                 });
             if near {
@@ -635,9 +863,24 @@ impl Engine {
                 });
             }
         }
+        cands
+    }
+
+    /// Step 2: gate pairs observation × confirmed target and observation × live cluster,
+    /// the new-track exclusion, and the JCBB cut.
+    fn gate_frame(
+        &self,
+        obs: &[Observation],
+        fov: &Option<FieldOfView>,
+        diag: &mut Diagnostics,
+    ) -> FrameGates {
+        let m = obs.len();
+        let obs_R: Vec<(Matrix2<f64>, Vector2<f64>)> =
+            obs.iter().map(|z| self.current.obs_R(z)).collect();
+        let cands = self.candidates(obs, &obs_R, fov);
         diag.targets_in_view = cands.iter().filter(|c| c.in_view).count();
         // gate pairs obs × confirmed: (ll, innovation)
-        let mut conf_gate: Vec<Vec<(usize, f64, Innovation)>> = vec![Vec::new(); m]; // per obs: (cand, ll, inn)
+        let mut conf_gate: Vec<Vec<(usize, f64, Innovation)>> = vec![Vec::new(); m];
         for (j, z) in obs.iter().enumerate() {
             for (ci, c) in cands.iter().enumerate() {
                 let inn = self.pair_innovation(&c.h, &c.A, &c.f, &c.Pf, z, &obs_R[j]);
@@ -647,7 +890,6 @@ impl Engine {
             }
         }
         // obs × live clusters (any track of any hypothesis)
-        let nc = self.clusters.len();
         let mut clus_links: Vec<Vec<usize>> = vec![Vec::new(); m];
         for (ci, c) in self.clusters.iter().enumerate() {
             for h in &c.hyps {
@@ -665,8 +907,28 @@ impl Engine {
                 }
             }
         }
-        // observations too close to a confirmed target to start a track
-        let no_new: Vec<bool> = match self.new_exclusion_gamma {
+        let no_new = self.excluded_from_birth(obs, &obs_R, &cands);
+        if let Some(nodes) = self.jcbb_nodes {
+            self.jcbb_filter(obs, &cands, &mut conf_gate, nodes);
+        }
+        diag.gate_pairs = conf_gate.iter().map(|v| v.len()).sum();
+        FrameGates {
+            obs_R,
+            cands,
+            conf_gate,
+            clus_links,
+            no_new,
+        }
+    }
+
+    /// Observations too close to a confirmed target to start a track.
+    fn excluded_from_birth(
+        &self,
+        obs: &[Observation],
+        obs_R: &[(Matrix2<f64>, Vector2<f64>)],
+        cands: &[Cand],
+    ) -> Vec<bool> {
+        match self.new_exclusion_gamma {
             Some(g) => obs
                 .iter()
                 .enumerate()
@@ -683,21 +945,21 @@ impl Engine {
                     })
                 })
                 .collect(),
-            None => vec![false; m],
-        };
-        if let Some(nodes) = self.jcbb_nodes {
-            self.jcbb_filter(obs, &cands, &mut conf_gate, nodes);
+            None => vec![false; obs.len()],
         }
-        diag.gate_pairs = conf_gate.iter().map(|v| v.len()).sum();
+    }
 
-        // 3. clusters of this frame: union-find over obs (0..m), cands (m..m+nq), clusters
-        let nq = cands.len();
+    /// Step 3: clusters of this frame, by union–find over the observations (`0..m`), the
+    /// confirmed candidates (`m..m+nq`) and the live clusters.
+    fn form_groups(&self, m: usize, g: &FrameGates) -> Vec<Group> {
+        let nq = g.cands.len();
+        let nc = self.clusters.len();
         let mut dsu = Dsu::new(m + nq + nc);
         for j in 0..m {
-            for &(ci, _, _) in &conf_gate[j] {
+            for &(ci, _, _) in &g.conf_gate[j] {
                 dsu.union(j, m + ci);
             }
-            for &c in &clus_links[j] {
+            for &c in &g.clus_links[j] {
                 dsu.union(j, m + nq + c);
             }
         }
@@ -707,8 +969,8 @@ impl Engine {
         }
         for ci in 0..nq {
             let r = dsu.find(m + ci);
-            if let Some(g) = groups.get_mut(&r) {
-                g.1.push(ci);
+            if let Some(gr) = groups.get_mut(&r) {
+                gr.1.push(ci);
             }
         }
         for c in 0..nc {
@@ -721,240 +983,311 @@ impl Engine {
                 g.2.first().copied().unwrap_or(usize::MAX),
             )
         });
-        diag.clusters = groups.len();
+        groups
+    }
 
+    /// Step 4: the parents of a cluster, the product of the merged clusters' hypotheses
+    /// (supercluster), truncated to `max_hypotheses`.
+    fn parents_of(&self, g_clus: &[usize], old: &mut [Option<Cluster>]) -> Vec<Hyp> {
         let K = self.params.max_hypotheses;
-        let wlen = self.window.len();
-        let old_clusters = std::mem::take(&mut self.clusters);
-        let mut old: Vec<Option<Cluster>> = old_clusters.into_iter().map(Some).collect();
-        let mut new_clusters: Vec<Cluster> = Vec::with_capacity(groups.len());
+        let mut parents: Vec<Hyp> = vec![Hyp {
+            log_p: 0.0,
+            tracks: Vec::new(),
+            hist: (0..self.window.len()).map(|_| Vec::new()).collect(),
+        }];
+        for &c in g_clus {
+            let cl = old[c].take().expect("cluster used once");
+            let mut prod = Vec::with_capacity(parents.len() * cl.hyps.len());
+            for a in &parents {
+                for b in &cl.hyps {
+                    let mut h = a.clone();
+                    h.log_p += b.log_p;
+                    h.tracks.extend(b.tracks.iter().cloned());
+                    for (w, v) in b.hist.iter().enumerate() {
+                        h.hist[w].extend_from_slice(v);
+                    }
+                    prod.push(h);
+                }
+            }
+            prod.sort_by(|x, y| y.log_p.total_cmp(&x.log_p));
+            prod.truncate(K);
+            parents = prod;
+        }
+        parents
+    }
+
+    /// Steps 4–5 for one cluster of this frame: parents, children by k-best assignment
+    /// per parent, ranking, truncation and ratio pruning.
+    #[allow(clippy::too_many_arguments)]
+    fn extend_group(
+        &self,
+        k: u64,
+        obs: &[Observation],
+        fov: &Option<FieldOfView>,
+        g: &FrameGates,
+        group: &Group,
+        old: &mut [Option<Cluster>],
+        diag: &mut Diagnostics,
+    ) -> Cluster {
+        let (g_obs, g_cands, g_clus) = group;
+        if g_clus.len() + g_cands.len() >= 2 {
+            diag.superclusters += 1;
+        }
+        let K = self.params.max_hypotheses;
+        let mut parents = self.parents_of(g_clus, old);
+        let mut children: Vec<(Hyp, f64)> = Vec::new();
+        for parent in &parents {
+            let ctx = ChildContext {
+                k,
+                obs,
+                fov,
+                g,
+                g_obs,
+                g_cands,
+            };
+            self.children_of(&ctx, parent, &mut children);
+        }
+        diag.max_cluster_candidates = diag.max_cluster_candidates.max(children.len());
+        children.sort_by(|x, y| y.0.log_p.total_cmp(&x.0.log_p));
+        children.truncate(K);
+        if children.is_empty() {
+            // cannot happen (the all-false-alarm assignment is always feasible), but keep
+            // the cluster alive with its best parent rather than panic
+            let mut p = parents.swap_remove(0);
+            p.hist.push_back(
+                g_obs
+                    .iter()
+                    .map(|&j| (j as u32, Association::FalseAlarm))
+                    .collect(),
+            );
+            children.push((p, 0.0));
+        }
+        let best = children[0].0.log_p;
+        let thr = if self.min_ratio > 0.0 {
+            self.min_ratio.ln()
+        } else {
+            f64::NEG_INFINITY
+        };
+        let mut hyps: Vec<Hyp> = Vec::with_capacity(children.len());
+        for (mut h, _) in children {
+            h.log_p -= best;
+            if h.log_p >= thr || hyps.is_empty() {
+                hyps.push(h);
+            }
+        }
+        diag.best_log_score += best - parents.first().map_or(0.0, |p| p.log_p);
+        Cluster { hyps }
+    }
+
+    /// The cost matrix of one parent of a cluster (see the module docs): columns `cols`
+    /// (confirmed candidates, then the parent's tentative tracks), then new and false
+    /// alarm. Returns it with the columns, the all-missed baseline log-score and the
+    /// in-view flags and gate log-likelihoods `ll[row][track]` of the tentative tracks.
+    fn cost_matrix(&self, ctx: &ChildContext<'_>, parent: &Hyp) -> ParentCosts {
         let ln_pd = self.params.p_d.ln();
         // P_D = 1 is allowed: a miss is then (nearly) impossible rather than −∞
         let ln_miss = (1.0 - self.params.p_d).max(1e-9).ln();
-        let mut labels = vec![Association::FalseAlarm; m];
-
-        for (g_obs, g_cands, g_clus) in &groups {
-            // 4. parents: product of the merged clusters' hypotheses (supercluster)
-            if g_clus.len() + g_cands.len() >= 2 {
-                diag.superclusters += 1;
-            }
-            let mut parents: Vec<Hyp> = vec![Hyp {
-                log_p: 0.0,
-                tracks: Vec::new(),
-                hist: (0..wlen).map(|_| Vec::new()).collect(),
-            }];
-            for &c in g_clus {
-                let cl = old[c].take().expect("cluster used once");
-                let mut prod = Vec::with_capacity(parents.len() * cl.hyps.len());
-                for a in &parents {
-                    for b in &cl.hyps {
-                        let mut h = a.clone();
-                        h.log_p += b.log_p;
-                        h.tracks.extend(b.tracks.iter().cloned());
-                        for (w, v) in b.hist.iter().enumerate() {
-                            h.hist[w].extend_from_slice(v);
-                        }
-                        prod.push(h);
+        let (obs, g, g_obs) = (ctx.obs, ctx.g, ctx.g_obs);
+        let mg = g_obs.len();
+        let base_conf: f64 =
+            ctx.g_cands.iter().filter(|&&c| g.cands[c].in_view).count() as f64 * ln_miss;
+        let mut cols: Vec<Col> = ctx.g_cands.iter().map(|&c| Col::Confirmed(c)).collect();
+        cols.extend((0..parent.tracks.len()).map(Col::Tentative));
+        let T = cols.len();
+        let track_pred: Vec<(Vector2<f64>, Matrix2<f64>)> =
+            parent.tracks.iter().map(|t| self.track_pred(t)).collect();
+        let track_view: Vec<bool> = track_pred.iter().map(|(h, _)| in_fov(ctx.fov, h)).collect();
+        let baseline = base_conf + track_view.iter().filter(|&&v| v).count() as f64 * ln_miss;
+        let mut track_ll = vec![vec![None; parent.tracks.len()]; mg];
+        let mut C = CostMatrix::forbidden(mg, T + 2 * mg);
+        for (r, &j) in g_obs.iter().enumerate() {
+            let z = &obs[j];
+            for (ci, col) in cols.iter().enumerate() {
+                let (ll, view) = match *col {
+                    Col::Confirmed(c) => match g.conf_gate[j].iter().find(|e| e.0 == c) {
+                        Some(e) => (Some(e.1), g.cands[c].in_view),
+                        None => (None, false),
+                    },
+                    Col::Tentative(ti) => {
+                        let t = &parent.tracks[ti];
+                        let (hp, A) = &track_pred[ti];
+                        let inn = self.pair_innovation(hp, A, &t.f, &t.Pf, z, &g.obs_R[j]);
+                        let ll = self.gated(&inn).map(|g| g.0);
+                        track_ll[r][ti] = ll;
+                        (ll, track_view[ti])
                     }
-                }
-                prod.sort_by(|x, y| y.log_p.total_cmp(&x.log_p));
-                prod.truncate(K);
-                parents = prod;
-            }
-            // 5. children by k-best assignment per parent
-            let mg = g_obs.len();
-            let base_conf: f64 =
-                g_cands.iter().filter(|&&c| cands[c].in_view).count() as f64 * ln_miss;
-            let mut children: Vec<(Hyp, f64)> = Vec::new();
-            for parent in &parents {
-                let mut cols: Vec<Col> = g_cands.iter().map(|&c| Col::Confirmed(c)).collect();
-                cols.extend((0..parent.tracks.len()).map(Col::Tentative));
-                let T = cols.len();
-                let track_pred: Vec<(Vector2<f64>, Matrix2<f64>)> =
-                    parent.tracks.iter().map(|t| self.track_pred(t)).collect();
-                let track_view: Vec<bool> =
-                    track_pred.iter().map(|(h, _)| in_fov(&fov, h)).collect();
-                let baseline =
-                    base_conf + track_view.iter().filter(|&&v| v).count() as f64 * ln_miss;
-                let mut C = CostMatrix::forbidden(mg, T + 2 * mg);
-                for (r, &j) in g_obs.iter().enumerate() {
-                    let z = &obs[j];
-                    for (ci, col) in cols.iter().enumerate() {
-                        let (ll, view) = match *col {
-                            Col::Confirmed(c) => match conf_gate[j].iter().find(|e| e.0 == c) {
-                                Some(e) => (Some(e.1), cands[c].in_view),
-                                None => (None, false),
-                            },
-                            Col::Tentative(ti) => {
-                                let t = &parent.tracks[ti];
-                                let (hp, A) = &track_pred[ti];
-                                let inn = self.pair_innovation(hp, A, &t.f, &t.Pf, z, &obs_R[j]);
-                                (self.gated(&inn).map(|g| g.0), track_view[ti])
-                            }
-                        };
-                        if let Some(ll) = ll {
-                            let score = ln_pd + ll - if view { ln_miss } else { 0.0 };
-                            C.set(r, ci, -score);
-                        }
-                    }
-                    if no_new[j] {
-                        C.set(r, T + mg + r, -self.log_beta(self.params.beta_ft, z));
-                    } else if self.mode == Mode::Gnn || self.params.n_scan == 0 {
-                        // GNN track initiation: every unassigned return starts a tentative
-                        // track (M-of-N confirmation removes clutter). Also the MHT with
-                        // N = 0: without a window the "new target" branch of a lone return
-                        // would be pruned at once whenever β_FT > β_NT, and no target
-                        // could ever be born.
-                        C.set(
-                            r,
-                            T + r,
-                            -self.log_beta(self.params.beta_nt + self.params.beta_ft, z),
-                        );
-                    } else {
-                        C.set(r, T + r, -self.log_beta(self.params.beta_nt, z));
-                        C.set(r, T + mg + r, -self.log_beta(self.params.beta_ft, z));
-                    }
-                }
-                for (cost, a) in murty(&C, K) {
-                    let mut child = parent.clone();
-                    child.log_p = parent.log_p + baseline - cost;
-                    let mut hit = vec![false; parent.tracks.len()];
-                    let mut hl = Vec::with_capacity(mg);
-                    let mut born = Vec::new();
-                    for (r, &col) in a.iter().enumerate() {
-                        let j = g_obs[r];
-                        let lab = if col < T {
-                            match cols[col] {
-                                Col::Confirmed(c) => Association::Target(cands[c].id),
-                                Col::Tentative(ti) => {
-                                    hit[ti] = true;
-                                    self.update_track(&mut child.tracks[ti], &obs[j]);
-                                    Association::Tentative(parent.tracks[ti].key)
-                                }
-                            }
-                        } else if col < T + mg {
-                            let key = TrackKey {
-                                frame: k,
-                                obs: j as u32,
-                            };
-                            born.push(self.new_track(key, &obs[j]));
-                            Association::NewTarget(key)
-                        } else {
-                            Association::FalseAlarm
-                        };
-                        hl.push((j as u32, lab));
-                    }
-                    for (ti, t) in child.tracks.iter_mut().enumerate() {
-                        t.age += 1;
-                        if hit[ti] {
-                            t.hits += 1;
-                        }
-                    }
-                    let (cm, cn) = (self.params.confirm_m, self.params.confirm_n);
-                    child.tracks.retain(|t| !(t.age >= cn && t.hits < cm));
-                    child.tracks.extend(born);
-                    child.hist.push_back(hl);
-                    children.push((child, cost));
+                };
+                if let Some(ll) = ll {
+                    let score = ln_pd + ll - if view { ln_miss } else { 0.0 };
+                    C.set(r, ci, -score);
                 }
             }
-            diag.max_cluster_candidates = diag.max_cluster_candidates.max(children.len());
-            children.sort_by(|x, y| y.0.log_p.total_cmp(&x.0.log_p));
-            children.truncate(K);
-            if children.is_empty() {
-                // cannot happen (the all-false-alarm assignment is always feasible), but
-                // keep the cluster alive with its best parent rather than panic
-                let mut p = parents.swap_remove(0);
-                p.hist.push_back(
-                    g_obs
-                        .iter()
-                        .map(|&j| (j as u32, Association::FalseAlarm))
-                        .collect(),
-                );
-                children.push((p, 0.0));
-            }
-            let best = children[0].0.log_p;
-            let thr = if self.min_ratio > 0.0 {
-                self.min_ratio.ln()
-            } else {
-                f64::NEG_INFINITY
-            };
-            let mut hyps: Vec<Hyp> = Vec::with_capacity(children.len());
-            for (mut h, _) in children {
-                h.log_p -= best;
-                if h.log_p >= thr || hyps.is_empty() {
-                    hyps.push(h);
-                }
-            }
-            diag.best_log_score += best - parents.first().map_or(0.0, |p| p.log_p);
-            for &(j, a) in hyps[0].hist.back().expect("frame labels") {
-                labels[j as usize] = a;
-            }
-            new_clusters.push(Cluster { hyps });
+            self.set_birth_costs(&mut C, r, T, mg, g.no_new[j], z);
         }
-        self.clusters = new_clusters;
+        ParentCosts {
+            C,
+            cols,
+            baseline,
+            track_view,
+            track_ll,
+        }
+    }
 
-        // 6. record the frame in the window
-        let in_view: Vec<TargetId> = cands.iter().filter(|c| c.in_view).map(|c| c.id).collect();
-        self.window.push_back(WindowFrame {
-            settled: vec![None; m],
-            in_view,
-            ..wf_probe
-        });
-
-        // 7. current map: incremental while the best path agrees with what was applied,
-        //    else replay from the snapshot before the first frame that differs
-        let first_diff = (0..self.applied.len()).find(|&w| self.best_labels(w) != self.applied[w]);
-        let mut innovations = if let Some(w) = first_diff {
-            diag.replayed = true;
-            self.replay_from(w)?
+    /// The new-target and false-alarm entries of row `r` (columns `T + r`, `T + mg + r`).
+    fn set_birth_costs(
+        &self,
+        C: &mut CostMatrix,
+        r: usize,
+        T: usize,
+        mg: usize,
+        no_new: bool,
+        z: &Observation,
+    ) {
+        if no_new {
+            C.set(r, T + mg + r, -self.log_beta(self.params.beta_ft, z));
+        } else if self.mode == Mode::Gnn || self.params.n_scan == 0 {
+            // GNN track initiation: every unassigned return starts a tentative track
+            // (M-of-N confirmation removes clutter). Also the MHT with N = 0: without a
+            // window the "new target" branch of a lone return would be pruned at once
+            // whenever β_FT > β_NT, and no target could ever be born.
+            C.set(
+                r,
+                T + r,
+                -self.log_beta(self.params.beta_nt + self.params.beta_ft, z),
+            );
         } else {
-            let w = self.window.len() - 1;
-            let l = self.best_labels(w);
-            // the prediction was already applied in step 1: only the target updates here
-            let mut wf = self.window[w].clone();
-            wf.dt = 0.0;
-            wf.frame.odometry = None;
-            wf.frame.dead_reckoning = None;
-            let (inn, rej) =
-                Self::apply_frame(&mut self.current, &wf, &l, &self.key_to_target, &self.gate)?;
-            self.applied.push(l);
-            self.applied_rej.push(rej);
-            inn
-        };
+            C.set(r, T + r, -self.log_beta(self.params.beta_nt, z));
+            C.set(r, T + mg + r, -self.log_beta(self.params.beta_ft, z));
+        }
+    }
 
-        // 8. commit frames that leave the window
+    /// Step 5 for one parent: its `max_hypotheses` best children (Murty), appended to
+    /// `children` with their assignment costs.
+    fn children_of(&self, ctx: &ChildContext<'_>, parent: &Hyp, children: &mut Vec<(Hyp, f64)>) {
+        let pc = self.cost_matrix(ctx, parent);
+        for (cost, a) in murty(&pc.C, self.params.max_hypotheses) {
+            let child = self.child_from(ctx, parent, &pc, cost, &a);
+            children.push((child, cost));
+        }
+    }
+
+    /// The child of `parent` under assignment `a` (one column per row of the cluster).
+    fn child_from(
+        &self,
+        ctx: &ChildContext<'_>,
+        parent: &Hyp,
+        pc: &ParentCosts,
+        cost: f64,
+        a: &[usize],
+    ) -> Hyp {
+        let (obs, g_obs) = (ctx.obs, ctx.g_obs);
+        let T = pc.cols.len();
+        let mg = g_obs.len();
+        let mut child = parent.clone();
+        child.log_p = parent.log_p + pc.baseline - cost;
+        let mut hit: Vec<Option<usize>> = vec![None; parent.tracks.len()];
+        let mut hl = Vec::with_capacity(mg);
+        let mut born = Vec::new();
+        for (r, &col) in a.iter().enumerate() {
+            let j = g_obs[r];
+            let lab = if col < T {
+                match pc.cols[col] {
+                    Col::Confirmed(c) => Association::Target(ctx.g.cands[c].id),
+                    Col::Tentative(ti) => {
+                        hit[ti] = Some(r);
+                        self.update_track(&mut child.tracks[ti], &obs[j]);
+                        Association::Tentative(parent.tracks[ti].key)
+                    }
+                }
+            } else if col < T + mg {
+                let key = TrackKey {
+                    frame: ctx.k,
+                    obs: j as u32,
+                };
+                born.push(self.new_track(key, &obs[j]));
+                Association::NewTarget(key)
+            } else {
+                Association::FalseAlarm
+            };
+            hl.push((j as u32, lab));
+        }
+        for (ti, t) in child.tracks.iter_mut().enumerate() {
+            t.age += 1;
+            if hit[ti].is_some() {
+                t.hits += 1;
+            }
+            if let Some(s) = &self.score {
+                let inc = match hit[ti] {
+                    Some(r) => s.hit_increment(self, pc.track_ll[r][ti], &obs[g_obs[r]]),
+                    None => s.miss_increment(self, pc.track_view[ti]),
+                };
+                t.llr += inc;
+                t.peak = t.peak.max(t.llr);
+                t.pending.push_back(inc);
+            }
+        }
+        child.tracks.retain(|t| !self.drop_in_hypothesis(t));
+        child.tracks.extend(born);
+        child.hist.push_back(hl);
+        child
+    }
+
+    /// Step 7: the current map, incremental while the best path agrees with what was
+    /// applied, else replayed from the snapshot before the first frame that differs.
+    fn advance_current(
+        &mut self,
+        diag: &mut Diagnostics,
+    ) -> Result<Vec<(usize, TargetId, Innovation)>, TrackError> {
+        let first_diff = (0..self.applied.len()).find(|&w| self.best_labels(w) != self.applied[w]);
+        if let Some(w) = first_diff {
+            diag.replayed = true;
+            return self.replay_from(w);
+        }
+        let w = self.window.len() - 1;
+        let l = self.best_labels(w);
+        // the prediction was already applied in step 1: only the target updates here
+        let mut wf = self.window[w].clone();
+        wf.dt = 0.0;
+        wf.frame.odometry = None;
+        wf.frame.dead_reckoning = None;
+        let (inn, rej) =
+            Self::apply_frame(&mut self.current, &wf, &l, &self.key_to_target, &self.gate)?;
+        self.applied.push(l);
+        self.applied_rej.push(rej);
+        Ok(inn)
+    }
+
+    /// Step 8: commit the frames that leave the window (replaying the window when a commit
+    /// confirmed, merged or deleted a target).
+    #[allow(clippy::type_complexity)]
+    fn commit_window(
+        &mut self,
+        diag: &mut Diagnostics,
+        innovations: &mut Vec<(usize, TargetId, Innovation)>,
+    ) -> Result<
+        (
+            Vec<CommittedFrame>,
+            Vec<(TrackKey, TargetId)>,
+            Vec<TargetId>,
+        ),
+        TrackError,
+    > {
         let mut committed = Vec::new();
         let mut confirmed = Vec::new();
         let mut deleted = Vec::new();
         while self.window.len() > self.params.n_scan {
             let (cf, conf, del) = self.commit_oldest()?;
-            let changed = !conf.is_empty() || !del.is_empty();
+            let changed = !conf.is_empty() || !del.is_empty() || self.changed_by_merge;
+            self.changed_by_merge = false;
             committed.push(cf);
             confirmed.extend(conf);
             deleted.extend(del);
             if changed && !self.window.is_empty() {
                 diag.replayed = true;
-                innovations = self.replay_from(0)?;
+                *innovations = self.replay_from(0)?;
             }
         }
-        self.dissolve();
-
-        diag.hypotheses = self.clusters.iter().map(|c| c.hyps.len()).sum();
-        diag.tentative_tracks = self
-            .clusters
-            .iter()
-            .flat_map(|c| &c.hyps)
-            .map(|h| h.tracks.len())
-            .sum();
-        Ok(FrameOutcome {
-            frame: k,
-            labels,
-            committed,
-            confirmed,
-            deleted,
-            innovations,
-            diagnostics: diag,
-        })
+        Ok((committed, confirmed, deleted))
     }
 
     /// Rebuild the current map from the snapshot before window frame `w`, re-applying
@@ -984,14 +1317,63 @@ impl Engine {
         Ok(last)
     }
 
-    /// N-scan commitment of the oldest window frame. Confirmations and deletions are
-    /// applied to the map state right after that frame (the next snapshot, or the current
-    /// map when it was the last window frame); the caller replays if anything changed.
+    /// N-scan commitment of the oldest window frame. Confirmations, merges and deletions
+    /// are applied to the map state right after that frame (the next snapshot, or the
+    /// current map when it was the last window frame); the caller replays if anything
+    /// changed.
     #[allow(clippy::type_complexity)]
     fn commit_oldest(
         &mut self,
     ) -> Result<(CommittedFrame, Vec<(TrackKey, TargetId)>, Vec<TargetId>), TrackError> {
-        // prune hypotheses that disagree with the best on the oldest frame
+        let (labels, wf, rejected) = self.pop_oldest();
+        let (confirmed, mut final_labels) = self.confirm_tracks(&wf, &labels)?;
+        for l in &mut final_labels {
+            if let Association::Tentative(q) | Association::NewTarget(q) = l {
+                if let Some(id) = self.key_to_target.get(q) {
+                    *l = Association::Target(*id);
+                }
+            }
+        }
+        // a pair the gate refused did not update the map: it is not a return of that target
+        for r in &rejected {
+            if let Some(l) = final_labels.get_mut(r.obs) {
+                *l = Association::FalseAlarm;
+            }
+        }
+        if self.closer.is_some() {
+            self.close_loops(wf.index, &mut final_labels)?;
+        }
+        let deleted = self.delete_missed(&wf, &final_labels)?;
+        let post = self.post_map();
+        let v = post.vehicle();
+        Ok((
+            CommittedFrame {
+                frame: wf.index,
+                t: wf.frame.t,
+                labels: final_labels,
+                rejected,
+                vehicle: [v[0], v[1], v[2], v[3], v[4], v[5]],
+                P_vv: post.P_vv(),
+                targets: post.n_targets(),
+            },
+            confirmed,
+            deleted,
+        ))
+    }
+
+    /// The map right after the oldest window frame (after it was popped: the next
+    /// snapshot, or the current map when the window is empty).
+    fn post_map(&mut self) -> &mut StochasticMap {
+        if self.window.is_empty() {
+            &mut self.current
+        } else {
+            &mut self.snaps[0]
+        }
+    }
+
+    /// Prunes the hypotheses that disagree with the best on the oldest frame and pops that
+    /// frame (its best labels, the frame, and the gate's rejections when it was applied).
+    fn pop_oldest(&mut self) -> (Vec<Association>, WindowFrame, Vec<Rejection>) {
         for c in &mut self.clusters {
             let best = c.hyps[0].hist[0].clone();
             c.hyps.retain(|h| h.hist[0] == best);
@@ -1016,22 +1398,27 @@ impl Engine {
         } else {
             self.applied_rej.remove(0)
         };
-        // the map right after the committed frame
-        let post: &mut StochasticMap = if self.window.is_empty() {
-            &mut self.current
-        } else {
-            &mut self.snaps[0]
-        };
-        // tentative tracks: committed detections / ages, confirmation, deletion
+        (labels, wf, rejected)
+    }
+
+    /// Committed detections and ages of the tentative tracks over frame `wf_index`: per
+    /// cluster, the tracks to confirm (with the observation that confirms them) and the
+    /// tracks to drop.
+    #[allow(clippy::type_complexity)]
+    fn count_committed(
+        &mut self,
+        wf_index: u64,
+        labels: &[Association],
+    ) -> Vec<(Vec<(TrackKey, usize)>, Vec<TrackKey>)> {
         let (cm, cn) = (self.params.confirm_m, self.params.confirm_n);
-        let mut confirmed = Vec::new();
-        let mut final_labels = labels.clone();
+        let score = self.score;
+        let mut plan = Vec::with_capacity(self.clusters.len());
         for cl in self.clusters.iter_mut() {
             let mut to_confirm: Vec<(TrackKey, usize)> = Vec::new();
             let mut to_drop: Vec<TrackKey> = Vec::new();
             for h in &mut cl.hyps {
                 for t in &mut h.tracks {
-                    if t.key.frame > wf.index {
+                    if t.key.frame > wf_index {
                         continue;
                     }
                     t.c_age += 1;
@@ -1039,98 +1426,193 @@ impl Engine {
                     if det.is_some() {
                         t.c_hits += 1;
                     }
+                    let (confirm, drop) = match &score {
+                        None => (
+                            t.c_hits >= cm && t.c_age <= cn,
+                            t.c_age >= cn && t.c_hits < cm,
+                        ),
+                        Some(s) => {
+                            t.c_llr += t.pending.pop_front().unwrap_or(0.0);
+                            t.c_peak = t.c_peak.max(t.c_llr);
+                            (
+                                t.c_llr >= s.confirm_llr,
+                                t.c_llr < t.c_peak + s.delete_llr || t.c_age >= s.max_age,
+                            )
+                        }
+                    };
                     if let Some(j) = det {
-                        if t.c_hits >= cm
-                            && t.c_age <= cn
-                            && !to_confirm.iter().any(|e| e.0 == t.key)
-                        {
+                        if confirm && !to_confirm.iter().any(|e| e.0 == t.key) {
                             to_confirm.push((t.key, j));
                         }
                     }
-                    if t.c_age >= cn && t.c_hits < cm && !to_drop.contains(&t.key) {
+                    if drop && !to_drop.contains(&t.key) {
                         to_drop.push(t.key);
                     }
                 }
             }
+            plan.push((to_confirm, to_drop));
+        }
+        plan
+    }
+
+    /// Confirms the tentative tracks whose committed detections reached the rule in frame
+    /// `wf` (augmenting the map after that frame, or merging into a confirmed target it
+    /// duplicates) and drops the tracks that cannot. Returns the confirmations and the
+    /// frame's labels with the confirming detections relabelled.
+    #[allow(clippy::type_complexity)]
+    fn confirm_tracks(
+        &mut self,
+        wf: &WindowFrame,
+        labels: &[Association],
+    ) -> Result<(Vec<(TrackKey, TargetId)>, Vec<Association>), TrackError> {
+        let plan = self.count_committed(wf.index, labels);
+        let mut confirmed = Vec::new();
+        let mut final_labels = labels.to_vec();
+        for (ci, (to_confirm, mut to_drop)) in plan.into_iter().enumerate() {
             for (key, j) in to_confirm {
-                let z = wf.frame.observations[j];
-                let dup = self.merge_gamma.and_then(|g| {
-                    let zp = Observation {
-                        size: None,
-                        phi1: None,
-                        ..z
-                    };
-                    post.ids()
-                        .iter()
-                        .filter_map(|&id| {
-                            let d2 = post.innovation(id, &zp).ok()?.d2()?;
-                            (d2 < g).then_some((d2, id))
-                        })
-                        .min_by(|a, b| a.0.total_cmp(&b.0))
-                        .map(|(_, id)| id)
-                });
-                let id = match dup {
-                    Some(id) => id,
-                    None => post.augment(&z)?,
-                };
+                let id = self.confirm_one(&wf.frame.observations[j])?;
                 self.key_to_target.insert(key, id);
                 self.miss_counts.insert(id, 0);
+                if let Some(c) = &mut self.closer {
+                    c.born(id, wf.index);
+                }
                 confirmed.push((key, id));
                 final_labels[j] = Association::Target(id);
                 to_drop.push(key);
             }
-            for h in &mut cl.hyps {
+            for h in &mut self.clusters[ci].hyps {
                 h.tracks.retain(|t| !to_drop.contains(&t.key));
             }
         }
-        for l in &mut final_labels {
-            if let Association::Tentative(q) | Association::NewTarget(q) = l {
-                if let Some(id) = self.key_to_target.get(q) {
-                    *l = Association::Target(*id);
-                }
-            }
-        }
-        // a pair the gate refused did not update the map: it is not a return of that target
-        for r in &rejected {
-            if let Some(l) = final_labels.get_mut(r.obs) {
-                *l = Association::FalseAlarm;
-            }
-        }
-        // confirmed-target deletion after consecutive in-view misses
+        Ok((confirmed, final_labels))
+    }
+
+    /// The map target a track confirmed by observation `z` becomes: a confirmed target it
+    /// duplicates (see [`Mht::with_duplicate_merge`]) or a new one.
+    fn confirm_one(&mut self, z: &Observation) -> Result<TargetId, TrackError> {
+        let merge_gamma = self.merge_gamma;
+        let post = self.post_map();
+        let dup = merge_gamma.and_then(|g| {
+            let zp = Observation {
+                size: None,
+                phi1: None,
+                ..*z
+            };
+            post.ids()
+                .iter()
+                .filter_map(|&id| {
+                    let d2 = post.innovation(id, &zp).ok()?.d2()?;
+                    (d2 < g).then_some((d2, id))
+                })
+                .min_by(|a, b| a.0.total_cmp(&b.0))
+                .map(|(_, id)| id)
+        });
+        Ok(match dup {
+            Some(id) => id,
+            None => post.augment(z)?,
+        })
+    }
+
+    /// Confirmed-target deletion after `delete_misses` consecutive in-view misses.
+    fn delete_missed(
+        &mut self,
+        wf: &WindowFrame,
+        final_labels: &[Association],
+    ) -> Result<Vec<TargetId>, TrackError> {
         let mut deleted = Vec::new();
-        if self.params.delete_misses > 0 {
-            for id in &wf.in_view {
-                if post.index_of(*id).is_none() {
-                    continue;
-                }
-                let seen = final_labels.contains(&Association::Target(*id));
-                let c = self.miss_counts.entry(*id).or_insert(0);
-                if seen {
-                    *c = 0;
-                } else {
-                    *c += 1;
-                    if *c >= self.params.delete_misses {
-                        post.remove(*id)?;
-                        self.miss_counts.remove(id);
-                        deleted.push(*id);
-                    }
+        if self.params.delete_misses == 0 {
+            return Ok(deleted);
+        }
+        let dm = self.params.delete_misses;
+        for id in &wf.in_view {
+            if self.post_map().index_of(*id).is_none() {
+                continue;
+            }
+            let seen = final_labels.contains(&Association::Target(*id));
+            let c = self.miss_counts.entry(*id).or_insert(0);
+            if seen {
+                *c = 0;
+            } else {
+                *c += 1;
+                if *c >= dm {
+                    self.miss_counts.remove(id);
+                    self.post_map().remove(*id)?;
+                    deleted.push(*id);
                 }
             }
         }
-        let v = post.vehicle();
-        Ok((
-            CommittedFrame {
-                frame: wf.index,
-                t: wf.frame.t,
-                labels: final_labels,
-                rejected,
-                vehicle: [v[0], v[1], v[2], v[3], v[4], v[5]],
-                P_vv: post.P_vv(),
-                targets: post.n_targets(),
-            },
-            confirmed,
-            deleted,
-        ))
+        Ok(deleted)
+    }
+
+    /// Loop closure after committing frame `frame` (labels `final_labels`): when the closer finds the recently confirmed landmarks to be
+    /// duplicates of old ones, fuses them in the map after that frame and relabels every
+    /// reference to a removed target (the caller replays the window).
+    fn close_loops(
+        &mut self,
+        frame: u64,
+        final_labels: &mut [Association],
+    ) -> Result<(), TrackError> {
+        let Some(mut closer) = self.closer.take() else {
+            return Ok(());
+        };
+        let found = closer.find(self.post_map(), frame);
+        let res = match found {
+            Some(pairs) => self.apply_merges(&mut closer, &pairs, final_labels),
+            None => Ok(()),
+        };
+        self.closer = Some(closer);
+        res
+    }
+
+    /// Fuses `(kept, removed)` pairs in the map after the committed frame and relabels.
+    fn apply_merges(
+        &mut self,
+        closer: &mut LoopCloser,
+        pairs: &[(TargetId, TargetId)],
+        final_labels: &mut [Association],
+    ) -> Result<(), TrackError> {
+        let var = closer.params().merge_sigma.powi(2);
+        self.post_map().merge_targets(pairs, var)?;
+        let alias: HashMap<TargetId, TargetId> = pairs.iter().map(|&(k, d)| (d, k)).collect();
+        let map_id = |id: &mut TargetId| {
+            if let Some(k) = alias.get(id) {
+                *id = *k;
+            }
+        };
+        let relabel = |a: &mut Association| {
+            if let Association::Target(id) = a {
+                if let Some(k) = alias.get(id) {
+                    *id = *k;
+                }
+            }
+        };
+        final_labels.iter_mut().for_each(relabel);
+        for v in self.key_to_target.values_mut() {
+            map_id(v);
+        }
+        for c in &mut self.clusters {
+            for h in &mut c.hyps {
+                for fr in &mut h.hist {
+                    fr.iter_mut().for_each(|(_, a)| relabel(a));
+                }
+            }
+        }
+        for wf in &mut self.window {
+            wf.settled.iter_mut().flatten().for_each(relabel);
+            wf.in_view.iter_mut().for_each(map_id);
+            wf.in_view.dedup();
+        }
+        for &(k, d) in pairs {
+            let m = self.miss_counts.remove(&d);
+            if let Some(m) = m {
+                let e = self.miss_counts.entry(k).or_insert(m);
+                *e = (*e).min(m);
+            }
+            closer.merged(k, d);
+            self.merged.push((d, k));
+        }
+        self.changed_by_merge = true;
+        Ok(())
     }
 
     /// Clusters left with one hypothesis: labels become settled, tracks become singleton
@@ -1168,11 +1650,13 @@ impl Engine {
             confirmed: Vec::new(),
             deleted: Vec::new(),
             innovations: Vec::new(),
+            merged: Vec::new(),
             diagnostics: Diagnostics::default(),
         };
         while !self.window.is_empty() {
             let (cf, conf, del) = self.commit_oldest()?;
-            let changed = !conf.is_empty() || !del.is_empty();
+            let changed = !conf.is_empty() || !del.is_empty() || self.changed_by_merge;
+            self.changed_by_merge = false;
             out.committed.push(cf);
             out.confirmed.extend(conf);
             out.deleted.extend(del);
@@ -1184,6 +1668,7 @@ impl Engine {
         }
         self.applied.clear();
         self.applied_rej.clear();
+        out.merged = std::mem::take(&mut self.merged);
         Ok(out)
     }
 }
@@ -1623,6 +2108,83 @@ pub(crate) mod tests {
         let st = run(&mut mht, &mut sim, 15, 1.0);
         assert_eq!(st.map_targets, 2, "{st:?}");
         assert_eq!(st.found, 2, "{st:?}");
+    }
+
+    /// Score-based (LLR) confirmation: on the clutter scenario of
+    /// `near_targets_with_clutter_and_misses` it builds the same map; a higher confirmation
+    /// threshold confirms later, and an unreachable one never.
+    #[test]
+    fn score_confirmation_builds_the_map_and_its_threshold_acts() {
+        let targets = vec![
+            [4.0, 1.0],
+            [4.4, 1.0],
+            [5.0, -1.5],
+            [6.0, 0.5],
+            [7.0, -2.0],
+            [3.0, -0.5],
+        ];
+        let make = || {
+            let mut sim = Sim::new(5, targets.clone(), v0());
+            sim.p_d = 0.9;
+            sim.clutter = 3;
+            sim
+        };
+        let sim0 = make();
+        let params = TrackerParams {
+            fov: Some(sim0.fov),
+            ..TrackerParams::default()
+        }
+        .with_counts(3.0, 0.05, sim0.fov.area());
+        let wald = ScoreConfirmation::wald(1e-3, 0.05, 8).unwrap();
+        assert!((wald.confirm_llr - (0.95f64 / 1e-3).ln()).abs() < 1e-12);
+        assert!((wald.delete_llr - (0.05f64 / 0.999).ln()).abs() < 1e-12);
+        assert!(ScoreConfirmation::wald(0.0, 0.1, 8).is_err());
+        assert!(ScoreConfirmation::wald(1e-3, 0.1, 0).is_err());
+        // first frame at which a target is confirmed, and the run's statistics
+        let first_confirmation = |s: ScoreConfirmation| {
+            let mut sim = make();
+            let mut mht = Mht::new(sim.map(), params)
+                .unwrap()
+                .with_score_confirmation(s);
+            let mut first = None;
+            for k in 0..40 {
+                if k > 0 {
+                    sim.advance(0.5);
+                }
+                let (f, _) = sim.frame();
+                let out = mht.step(&f).unwrap();
+                if first.is_none() && !out.confirmed.is_empty() {
+                    first = Some(k);
+                }
+            }
+            first
+        };
+        let mut sim = make();
+        let mut mht = Mht::new(sim.map(), params)
+            .unwrap()
+            .with_score_confirmation(wald);
+        let st = run(&mut mht, &mut sim, 40, 0.5);
+        eprintln!("score confirmation: {st:?}");
+        let acc = st.correct as f64 / st.true_returns as f64;
+        assert!(acc >= 0.95, "association {acc}: {st:?}");
+        assert_eq!(st.found, 6, "{st:?}");
+        assert!(st.false_targets <= 1, "{st:?}");
+        let low = first_confirmation(ScoreConfirmation {
+            confirm_llr: 2.0,
+            ..wald
+        })
+        .expect("confirms");
+        let high = first_confirmation(ScoreConfirmation {
+            confirm_llr: 25.0,
+            ..wald
+        })
+        .expect("confirms");
+        assert!(high > low, "threshold 25 confirms at {high}, 2 at {low}");
+        let never = first_confirmation(ScoreConfirmation {
+            confirm_llr: 1e9,
+            ..wald
+        });
+        assert_eq!(never, None);
     }
 
     #[test]

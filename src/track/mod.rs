@@ -48,6 +48,7 @@ pub mod gate;
 pub mod gnn;
 pub mod jcbb;
 pub mod landmark_sim;
+pub mod loop_closure;
 pub mod metrics;
 pub mod mht;
 pub mod murty;
@@ -182,6 +183,9 @@ pub struct FrameOutcome {
     /// Prior innovations of this frame's observations against map targets, as used in the
     /// current-map update: `(observation index, target, innovation)`. NIS = `ν S⁻¹ ν`.
     pub innovations: Vec<(usize, TargetId, Innovation)>,
+    /// Map targets fused into others in this step (loop closure), `(removed, kept)`:
+    /// labels of earlier frames that name `removed` now stand for `kept`.
+    pub merged: Vec<(TargetId, TargetId)>,
     pub diagnostics: Diagnostics,
 }
 

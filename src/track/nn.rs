@@ -86,14 +86,9 @@ impl NearestNeighbour {
         self.confirm = (m > 1).then_some((m, n.max(m)));
         self
     }
-}
 
-impl Associator for NearestNeighbour {
-    fn name(&self) -> &'static str {
-        "nn"
-    }
-
-    fn step(&mut self, frame: &ObservationFrame) -> Result<FrameOutcome, TrackError> {
+    /// Checks the frame time and predicts the map to it; returns the frame's index.
+    fn begin_frame(&mut self, frame: &ObservationFrame) -> Result<u64, TrackError> {
         frame.validate()?;
         let k = self.frame;
         if let Some(prev) = self.last_t {
@@ -116,18 +111,15 @@ impl Associator for NearestNeighbour {
         }
         self.last_t = Some(frame.t);
         self.frame += 1;
-        let obs: Vec<Observation> = frame
-            .observations
-            .iter()
-            .map(|o| Observation {
-                size: None,
-                phi1: None,
-                ..*o
-            })
-            .collect();
+        Ok(k)
+    }
+
+    /// The nearest landmark (index, Mahalanobis d²) per observation against the prior
+    /// map, and the number of pairs inside the gate.
+    #[allow(clippy::type_complexity)]
+    fn nearest(&self, obs: &[Observation]) -> (Vec<Option<(usize, f64)>>, usize) {
         let gamma = self.gate.gamma(2);
         let n = self.map.n_targets();
-        // nearest landmark per observation (prior map)
         let mut best: Vec<Option<(usize, f64)>> = vec![None; obs.len()];
         let mut pairs_gated = 0;
         for (j, z) in obs.iter().enumerate() {
@@ -149,8 +141,19 @@ impl Associator for NearestNeighbour {
                 }
             }
         }
-        let mut labels = vec![Association::FalseAlarm; obs.len()];
-        // closest observation keeps a landmark picked twice
+        (best, pairs_gated)
+    }
+
+    /// The stacked update with every gated nearest pair (the closest observation keeps a
+    /// landmark picked twice); labels them and returns the innovations.
+    #[allow(clippy::type_complexity)]
+    fn update_nearest(
+        &mut self,
+        obs: &[Observation],
+        best: &[Option<(usize, f64)>],
+        labels: &mut [Association],
+    ) -> Result<Vec<(usize, TargetId, crate::slam::Innovation)>, TrackError> {
+        let gamma = self.gate.gamma(2);
         let mut owner: HashMap<usize, usize> = HashMap::new();
         for (j, b) in best.iter().enumerate() {
             if let Some((q, d2)) = *b {
@@ -176,76 +179,119 @@ impl Associator for NearestNeighbour {
             labels[*j] = Association::Target(*id);
             innovations.push((*j, *id, inn));
         }
+        Ok(innovations)
+    }
+
+    /// M-of-N birth: observations beyond every landmark's new-landmark threshold extend
+    /// the nearest tentative landmark inside its gate (entering the map on its `m`-th
+    /// return) or start one; tentative landmarks that cannot reach `m` returns in `n`
+    /// frames are forgotten.
+    #[allow(clippy::too_many_arguments)]
+    fn extend_tentative(
+        &mut self,
+        k: u64,
+        obs: &[Observation],
+        best: &[Option<(usize, f64)>],
+        (cm, cn): (usize, usize),
+        labels: &mut [Association],
+        confirmed: &mut Vec<(TrackKey, TargetId)>,
+    ) -> Result<(), TrackError> {
+        let gamma = self.gate.gamma(2);
+        let mut hit = vec![false; self.tentative.len()];
+        let mut born = Vec::new();
+        let mut done = Vec::new();
+        for (j, b) in best.iter().enumerate() {
+            if !b.map_or(true, |b| b.1 > self.new_gamma) {
+                continue;
+            }
+            let (g, Pg) = self.map.to_world(&obs[j]);
+            let near = self
+                .tentative
+                .iter()
+                .enumerate()
+                .filter(|(t, _)| !hit[*t])
+                .filter_map(|(t, tr)| {
+                    let e = g - tr.p;
+                    let S = Pg + tr.P;
+                    let d2 = e.dot(&S.cholesky()?.solve(&e));
+                    (d2 < gamma).then_some((t, d2))
+                })
+                .min_by(|a, b| a.1.total_cmp(&b.1));
+            match near {
+                Some((t, _)) => {
+                    hit[t] = true;
+                    let tr = &mut self.tentative[t];
+                    let S = Pg + tr.P;
+                    if let Some(Si) = S.try_inverse() {
+                        let K = tr.P * Si;
+                        tr.p += K * (g - tr.p);
+                        tr.P = (nalgebra::Matrix2::identity() - K) * tr.P;
+                        tr.P = 0.5 * (tr.P + tr.P.transpose());
+                    }
+                    tr.hits += 1;
+                    if tr.hits >= cm {
+                        let key = tr.key;
+                        let id = self.map.augment(&obs[j])?;
+                        confirmed.push((key, id));
+                        labels[j] = Association::Target(id);
+                        done.push(t);
+                    } else {
+                        labels[j] = Association::Tentative(tr.key);
+                    }
+                }
+                None => {
+                    let key = TrackKey {
+                        frame: k,
+                        obs: j as u32,
+                    };
+                    born.push(Tentative {
+                        key,
+                        p: g,
+                        P: Pg,
+                        hits: 1,
+                        age: 0,
+                    });
+                    labels[j] = Association::NewTarget(key);
+                }
+            }
+        }
+        let mut t = 0;
+        self.tentative.retain(|_| {
+            let keep = !done.contains(&t);
+            t += 1;
+            keep
+        });
+        for tr in &mut self.tentative {
+            tr.age += 1;
+        }
+        self.tentative.retain(|tr| !(tr.age >= cn && tr.hits < cm));
+        self.tentative.extend(born);
+        Ok(())
+    }
+}
+
+impl Associator for NearestNeighbour {
+    fn name(&self) -> &'static str {
+        "nn"
+    }
+
+    fn step(&mut self, frame: &ObservationFrame) -> Result<FrameOutcome, TrackError> {
+        let k = self.begin_frame(frame)?;
+        let obs: Vec<Observation> = frame
+            .observations
+            .iter()
+            .map(|o| Observation {
+                size: None,
+                phi1: None,
+                ..*o
+            })
+            .collect();
+        let (best, pairs_gated) = self.nearest(&obs);
+        let mut labels = vec![Association::FalseAlarm; obs.len()];
+        let innovations = self.update_nearest(&obs, &best, &mut labels)?;
         let mut confirmed = Vec::new();
         if let Some((cm, cn)) = self.confirm {
-            let mut hit = vec![false; self.tentative.len()];
-            let mut born = Vec::new();
-            let mut done = Vec::new();
-            for (j, b) in best.iter().enumerate() {
-                if !b.map_or(true, |b| b.1 > self.new_gamma) {
-                    continue;
-                }
-                let (g, Pg) = self.map.to_world(&obs[j]);
-                let near = self
-                    .tentative
-                    .iter()
-                    .enumerate()
-                    .filter(|(t, _)| !hit[*t])
-                    .filter_map(|(t, tr)| {
-                        let e = g - tr.p;
-                        let S = Pg + tr.P;
-                        let d2 = e.dot(&S.cholesky()?.solve(&e));
-                        (d2 < gamma).then_some((t, d2))
-                    })
-                    .min_by(|a, b| a.1.total_cmp(&b.1));
-                match near {
-                    Some((t, _)) => {
-                        hit[t] = true;
-                        let tr = &mut self.tentative[t];
-                        let S = Pg + tr.P;
-                        if let Some(Si) = S.try_inverse() {
-                            let K = tr.P * Si;
-                            tr.p += K * (g - tr.p);
-                            tr.P = (nalgebra::Matrix2::identity() - K) * tr.P;
-                            tr.P = 0.5 * (tr.P + tr.P.transpose());
-                        }
-                        tr.hits += 1;
-                        if tr.hits >= cm {
-                            let id = self.map.augment(&obs[j])?;
-                            confirmed.push((tr.key, id));
-                            labels[j] = Association::Target(id);
-                            done.push(t);
-                        } else {
-                            labels[j] = Association::Tentative(tr.key);
-                        }
-                    }
-                    None => {
-                        let key = TrackKey {
-                            frame: k,
-                            obs: j as u32,
-                        };
-                        born.push(Tentative {
-                            key,
-                            p: g,
-                            P: Pg,
-                            hits: 1,
-                            age: 0,
-                        });
-                        labels[j] = Association::NewTarget(key);
-                    }
-                }
-            }
-            let mut t = 0;
-            self.tentative.retain(|_| {
-                let keep = !done.contains(&t);
-                t += 1;
-                keep
-            });
-            for tr in &mut self.tentative {
-                tr.age += 1;
-            }
-            self.tentative.retain(|tr| !(tr.age >= cn && tr.hits < cm));
-            self.tentative.extend(born);
+            self.extend_tentative(k, &obs, &best, (cm, cn), &mut labels, &mut confirmed)?;
         }
         for (j, b) in best.iter().enumerate() {
             if self.confirm.is_none() && b.map_or(true, |b| b.1 > self.new_gamma) {
@@ -279,6 +325,7 @@ impl Associator for NearestNeighbour {
             confirmed,
             deleted: Vec::new(),
             innovations,
+            merged: Vec::new(),
             diagnostics,
         })
     }
@@ -291,6 +338,7 @@ impl Associator for NearestNeighbour {
             confirmed: Vec::new(),
             deleted: Vec::new(),
             innovations: Vec::new(),
+            merged: Vec::new(),
             diagnostics: Diagnostics::default(),
         })
     }

@@ -1,0 +1,498 @@
+//! Loop closure by map matching for landmark SLAM (issue 10, item 8).
+//!
+//! After a long drift the vehicle returns to a mapped area with a pose error larger than
+//! the landmark gates (and, when the filter is over-confident, larger than the gates say),
+//! so every landmark is mapped a second time. Individual gates cannot fix this; the
+//! geometry of the map can: the landmarks confirmed *recently* ("young") were mapped from
+//! nearly the same pose, so their relative layout is accurate even when their absolute
+//! position has drifted, and if they are duplicates of landmarks mapped long ago ("old")
+//! one rigid motion maps the young layout onto the old one.
+//!
+//! The closer searches that motion RANSAC-style with pair-distance invariance: for the
+//! longest young pairs, every old pair of the same length (within `tolerance`) gives two
+//! candidate motions (both orientations); each is scored by the young landmarks that land
+//! within `tolerance` of a distinct old one (greedy one-to-one, a grid over the old
+//! landmarks). The best motion is accepted when it has at least `min_inliers` inliers and
+//! `min_inlier_fraction` of the young set, the second-best *different* motion has at most
+//! `max_second_ratio` of its inliers (no ambiguity), and its rotation is at most
+//! `max_rotation`. The inlier pairs `(old, young)` are then fused in the EKF with the
+//! linear constraint `x_old − x_young = 0` (one stacked update over the whole correlated
+//! map, [`StochasticMap::merge_targets`]) and the young duplicates are removed: the
+//! correction reaches the vehicle and every landmark through the cross-covariances.
+//!
+//! A joint-compatibility test with the filter's covariance ([`super::jcbb`]) cannot make
+//! this decision when the covariance is itself the problem (unmodelled odometry bias):
+//! the geometric test does not use it.
+#![allow(non_snake_case)]
+
+use crate::slam::{StochasticMap, TargetId};
+use std::collections::HashMap;
+
+/// Settings of the loop closer (see the module docs).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct LoopClosureParams {
+    /// Landmarks confirmed within this many committed frames are young.
+    pub young_frames: u64,
+    /// Landmarks confirmed at least this many frames before the oldest young one are old.
+    pub old_gap_frames: u64,
+    /// Least young landmarks for a search.
+    pub min_young: usize,
+    /// Least inliers, and least fraction of the young set, of an accepted motion.
+    pub min_inliers: usize,
+    pub min_inlier_fraction: f64,
+    /// Inlier distance (m) and pair-length tolerance.
+    pub tolerance: f64,
+    /// Old landmarks farther than this (m) from every young one are not candidates.
+    pub search_radius: f64,
+    /// Largest rotation (rad) of an accepted motion.
+    pub max_rotation: f64,
+    /// The second-best distinct motion may have at most this fraction of the best's
+    /// inliers.
+    pub max_second_ratio: f64,
+    /// Young pairs tried (the longest first).
+    pub seed_pairs: usize,
+    /// Search at most every this many committed frames (and only after a confirmation).
+    pub check_every: u64,
+    /// 1σ (m) of the fusion constraint.
+    pub merge_sigma: f64,
+}
+
+impl Default for LoopClosureParams {
+    fn default() -> Self {
+        LoopClosureParams {
+            young_frames: 300,
+            old_gap_frames: 600,
+            min_young: 6,
+            min_inliers: 5,
+            min_inlier_fraction: 0.4,
+            tolerance: 0.8,
+            search_radius: 60.0,
+            max_rotation: 0.5,
+            max_second_ratio: 0.6,
+            seed_pairs: 30,
+            check_every: 10,
+            merge_sigma: 0.05,
+        }
+    }
+}
+
+impl LoopClosureParams {
+    /// Checks ranges; the error names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        let pos = [
+            ("tolerance", self.tolerance),
+            ("search_radius", self.search_radius),
+            ("max_rotation", self.max_rotation),
+            ("merge_sigma", self.merge_sigma),
+        ];
+        for (name, v) in pos {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("loop_closure.{name} = {v} (expected > 0)"));
+            }
+        }
+        for (name, v) in [
+            ("min_inlier_fraction", self.min_inlier_fraction),
+            ("max_second_ratio", self.max_second_ratio),
+        ] {
+            if !(0.0..=1.0).contains(&v) {
+                return Err(format!("loop_closure.{name} = {v} (expected 0..=1)"));
+            }
+        }
+        if self.min_inliers < 3 || self.min_young < self.min_inliers {
+            return Err(format!(
+                "loop_closure.min_inliers = {} (expected 3 ≤ min_inliers ≤ min_young = {})",
+                self.min_inliers, self.min_young
+            ));
+        }
+        if self.young_frames == 0 || self.check_every == 0 || self.seed_pairs == 0 {
+            return Err(
+                "loop_closure: young_frames, check_every and seed_pairs must be ≥ 1".into(),
+            );
+        }
+        Ok(())
+    }
+}
+
+/// A rigid motion `p ↦ R(θ) p + t` and its inliers `(old index, young index)`.
+#[derive(Debug, Clone)]
+struct Motion {
+    theta: f64,
+    t: [f64; 2],
+    inliers: Vec<(usize, usize)>,
+    sse: f64,
+}
+
+/// Bookkeeping and search of the loop closer (see the module docs).
+#[derive(Debug, Clone)]
+pub struct LoopCloser {
+    params: LoopClosureParams,
+    born: HashMap<TargetId, u64>,
+    last_check: Option<u64>,
+    births_since_check: usize,
+    /// Searches run and closures accepted.
+    pub searches: usize,
+    pub closures: usize,
+}
+
+fn rot(theta: f64, p: [f64; 2]) -> [f64; 2] {
+    let (s, c) = theta.sin_cos();
+    [c * p[0] - s * p[1], s * p[0] + c * p[1]]
+}
+
+impl LoopCloser {
+    pub fn new(params: LoopClosureParams) -> Self {
+        LoopCloser {
+            params,
+            born: HashMap::new(),
+            last_check: None,
+            births_since_check: 0,
+            searches: 0,
+            closures: 0,
+        }
+    }
+
+    pub fn params(&self) -> &LoopClosureParams {
+        &self.params
+    }
+
+    /// Target `id` was confirmed in committed frame `frame` (a track merged into an
+    /// existing target keeps that target's birth).
+    pub fn born(&mut self, id: TargetId, frame: u64) {
+        self.born.entry(id).or_insert(frame);
+        self.births_since_check += 1;
+    }
+
+    /// `removed` was fused into `kept`.
+    pub fn merged(&mut self, _kept: TargetId, removed: TargetId) {
+        self.born.remove(&removed);
+    }
+
+    /// Young and old landmark positions `(id, [x, y])` of `map` at committed frame `frame`.
+    #[allow(clippy::type_complexity)]
+    fn split(
+        &self,
+        map: &StochasticMap,
+        frame: u64,
+    ) -> (Vec<(TargetId, [f64; 2])>, Vec<(TargetId, [f64; 2])>) {
+        let p = &self.params;
+        let young_from = frame.saturating_sub(p.young_frames);
+        let old_before = young_from.saturating_sub(p.old_gap_frames);
+        let (mut young, mut old) = (Vec::new(), Vec::new());
+        for (k, &id) in map.ids().iter().enumerate() {
+            let e = map.target_at(k);
+            let xy = [e.x[0], e.x[1]];
+            match self.born.get(&id) {
+                Some(&b) if b >= young_from => young.push((id, xy)),
+                Some(&b) if b < old_before => old.push((id, xy)),
+                None => old.push((id, xy)),
+                _ => {}
+            }
+        }
+        (young, old)
+    }
+
+    /// The fusion pairs `(kept old, removed young)` of a loop closure at committed frame
+    /// `frame`, or `None` (not due, too few landmarks, no unambiguous motion).
+    pub fn find(&mut self, map: &StochasticMap, frame: u64) -> Option<Vec<(TargetId, TargetId)>> {
+        let p = self.params;
+        if self.births_since_check == 0
+            || self.last_check.is_some_and(|c| frame < c + p.check_every)
+        {
+            return None;
+        }
+        let (young, old) = self.split(map, frame);
+        if young.len() < p.min_young {
+            return None;
+        }
+        self.last_check = Some(frame);
+        self.births_since_check = 0;
+        let r2 = p.search_radius * p.search_radius;
+        let old: Vec<(TargetId, [f64; 2])> = old
+            .into_iter()
+            .filter(|(_, o)| {
+                young
+                    .iter()
+                    .any(|(_, y)| (o[0] - y[0]).powi(2) + (o[1] - y[1]).powi(2) <= r2)
+            })
+            .collect();
+        if old.len() < p.min_inliers {
+            return None;
+        }
+        self.searches += 1;
+        let ys: Vec<[f64; 2]> = young.iter().map(|y| y.1).collect();
+        let os: Vec<[f64; 2]> = old.iter().map(|o| o.1).collect();
+        let (best, second) = search(&p, &ys, &os)?;
+        let need = p
+            .min_inliers
+            .max((p.min_inlier_fraction * ys.len() as f64).ceil() as usize);
+        if best.inliers.len() < need
+            || second as f64 > p.max_second_ratio * best.inliers.len() as f64
+            || best.theta.abs() > p.max_rotation
+        {
+            return None;
+        }
+        self.closures += 1;
+        Some(
+            best.inliers
+                .iter()
+                .map(|&(o, y)| (old[o].0, young[y].0))
+                .collect(),
+        )
+    }
+}
+
+/// Grid over points (cells of `cell` m).
+struct Grid {
+    cell: f64,
+    cells: HashMap<(i64, i64), Vec<usize>>,
+}
+
+impl Grid {
+    fn new(pts: &[[f64; 2]], cell: f64) -> Self {
+        let mut cells: HashMap<(i64, i64), Vec<usize>> = HashMap::new();
+        for (i, p) in pts.iter().enumerate() {
+            cells
+                .entry(((p[0] / cell).floor() as i64, (p[1] / cell).floor() as i64))
+                .or_default()
+                .push(i);
+        }
+        Grid { cell, cells }
+    }
+
+    /// Points within `r ≤ cell` of `q`, with squared distances.
+    fn near(&self, pts: &[[f64; 2]], q: [f64; 2], r: f64, out: &mut Vec<(f64, usize)>) {
+        let (cx, cy) = (
+            (q[0] / self.cell).floor() as i64,
+            (q[1] / self.cell).floor() as i64,
+        );
+        for dx in -1..=1 {
+            for dy in -1..=1 {
+                if let Some(v) = self.cells.get(&(cx + dx, cy + dy)) {
+                    for &i in v {
+                        let d2 = (pts[i][0] - q[0]).powi(2) + (pts[i][1] - q[1]).powi(2);
+                        if d2 <= r * r {
+                            out.push((d2, i));
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Inliers of motion `(theta, t)`: young points within `tol` of a distinct old point,
+/// greedy by distance.
+fn score(
+    theta: f64,
+    t: [f64; 2],
+    ys: &[[f64; 2]],
+    os: &[[f64; 2]],
+    grid: &Grid,
+    tol: f64,
+) -> Motion {
+    let mut cand: Vec<(f64, usize, usize)> = Vec::new();
+    let mut near = Vec::new();
+    for (yi, y) in ys.iter().enumerate() {
+        let q = rot(theta, *y);
+        near.clear();
+        grid.near(os, [q[0] + t[0], q[1] + t[1]], tol, &mut near);
+        cand.extend(near.iter().map(|&(d2, oi)| (d2, oi, yi)));
+    }
+    cand.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let (mut uo, mut uy) = (vec![false; os.len()], vec![false; ys.len()]);
+    let mut inliers = Vec::new();
+    let mut sse = 0.0;
+    for (d2, oi, yi) in cand {
+        if !uo[oi] && !uy[yi] {
+            uo[oi] = true;
+            uy[yi] = true;
+            inliers.push((oi, yi));
+            sse += d2;
+        }
+    }
+    Motion {
+        theta,
+        t,
+        inliers,
+        sse,
+    }
+}
+
+/// Least-squares rigid motion (2-D Procrustes) of young onto old over `pairs`.
+fn refit(pairs: &[(usize, usize)], ys: &[[f64; 2]], os: &[[f64; 2]]) -> (f64, [f64; 2]) {
+    let n = pairs.len() as f64;
+    let (mut my, mut mo) = ([0.0; 2], [0.0; 2]);
+    for &(o, y) in pairs {
+        for a in 0..2 {
+            my[a] += ys[y][a] / n;
+            mo[a] += os[o][a] / n;
+        }
+    }
+    let (mut sc, mut ss) = (0.0, 0.0);
+    for &(o, y) in pairs {
+        let (a, b) = (
+            [ys[y][0] - my[0], ys[y][1] - my[1]],
+            [os[o][0] - mo[0], os[o][1] - mo[1]],
+        );
+        sc += a[0] * b[0] + a[1] * b[1];
+        ss += a[0] * b[1] - a[1] * b[0];
+    }
+    let theta = ss.atan2(sc);
+    let r = rot(theta, my);
+    (theta, [mo[0] - r[0], mo[1] - r[1]])
+}
+
+/// The best motion and the inlier count of the best motion that differs from it (its
+/// translation at the young centroid more than `2 tol` away).
+fn search(p: &LoopClosureParams, ys: &[[f64; 2]], os: &[[f64; 2]]) -> Option<(Motion, usize)> {
+    let tol = p.tolerance;
+    let grid = Grid::new(os, tol.max(0.1));
+    let dist = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).hypot(a[1] - b[1]);
+    // young pairs, longest first
+    let mut ypairs: Vec<(f64, usize, usize)> = Vec::new();
+    for a in 0..ys.len() {
+        for b in a + 1..ys.len() {
+            let d = dist(ys[a], ys[b]);
+            if d > 4.0 * tol {
+                ypairs.push((d, a, b));
+            }
+        }
+    }
+    ypairs.sort_by(|x, y| y.0.total_cmp(&x.0).then((x.1, x.2).cmp(&(y.1, y.2))));
+    ypairs.truncate(p.seed_pairs);
+    let mut opairs: Vec<(f64, usize, usize)> = Vec::new();
+    for a in 0..os.len() {
+        for b in a + 1..os.len() {
+            opairs.push((dist(os[a], os[b]), a, b));
+        }
+    }
+    opairs.sort_by(|x, y| x.0.total_cmp(&y.0).then((x.1, x.2).cmp(&(y.1, y.2))));
+    let n = ys.len() as f64;
+    let cy = [
+        ys.iter().map(|y| y[0]).sum::<f64>() / n,
+        ys.iter().map(|y| y[1]).sum::<f64>() / n,
+    ];
+    let apply = |m: &Motion| {
+        let r = rot(m.theta, cy);
+        [r[0] + m.t[0], r[1] + m.t[1]]
+    };
+    let mut motions: Vec<Motion> = Vec::new();
+    for &(d, ya, yb) in &ypairs {
+        let lo = opairs.partition_point(|e| e.0 < d - tol);
+        for &(_, oa, ob) in opairs[lo..].iter().take_while(|e| e.0 <= d + tol) {
+            for (o1, o2) in [(oa, ob), (ob, oa)] {
+                let vy = [ys[yb][0] - ys[ya][0], ys[yb][1] - ys[ya][1]];
+                let vo = [os[o2][0] - os[o1][0], os[o2][1] - os[o1][1]];
+                let theta = vo[1].atan2(vo[0]) - vy[1].atan2(vy[0]);
+                let theta = crate::slam::wrap_angle(theta);
+                if theta.abs() > p.max_rotation {
+                    continue;
+                }
+                let r = rot(theta, ys[ya]);
+                let t = [os[o1][0] - r[0], os[o1][1] - r[1]];
+                let m = score(theta, t, ys, os, &grid, tol);
+                if m.inliers.len() >= 3 {
+                    motions.push(m);
+                }
+            }
+        }
+    }
+    // refine each distinct candidate once (the best first)
+    motions.sort_by(|a, b| {
+        b.inliers
+            .len()
+            .cmp(&a.inliers.len())
+            .then(a.sse.total_cmp(&b.sse))
+    });
+    let first = motions.first()?.clone();
+    let (theta, t) = refit(&first.inliers, ys, os);
+    let mut best = score(theta, t, ys, os, &grid, tol);
+    if best.inliers.len() < first.inliers.len() {
+        best = first;
+    }
+    let c0 = apply(&best);
+    let second = motions
+        .iter()
+        .filter(|m| dist(apply(m), c0) > 2.0 * tol)
+        .map(|m| m.inliers.len())
+        .max()
+        .unwrap_or(0);
+    Some((best, second))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn layout() -> Vec<[f64; 2]> {
+        // a deterministic scatter, ≥ 2 m apart
+        let mut v: Vec<[f64; 2]> = Vec::new();
+        let mut s = 12345u64;
+        while v.len() < 40 {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let x = (s >> 11) as f64 / (1u64 << 53) as f64 * 80.0;
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let y = (s >> 11) as f64 / (1u64 << 53) as f64 * 60.0;
+            if v.iter().all(|p| (p[0] - x).hypot(p[1] - y) >= 2.0) {
+                v.push([x, y]);
+            }
+        }
+        v
+    }
+
+    #[test]
+    fn search_recovers_a_drifted_copy_and_refuses_an_unrelated_layout() {
+        let os = layout();
+        let p = LoopClosureParams::default();
+        // young: 12 of the old landmarks, rotated 8° and moved 17 m (drift), with 0.2 m noise
+        let (th, t) = (8f64.to_radians(), [17.0, -9.0]);
+        let ys: Vec<[f64; 2]> = (0..12)
+            .map(|i| {
+                let o = os[3 * i];
+                let q = rot(-th, [o[0] - t[0], o[1] - t[1]]);
+                [
+                    q[0] + 0.2 * ((i % 3) as f64 - 1.0),
+                    q[1] + 0.15 * ((i % 2) as f64 - 0.5),
+                ]
+            })
+            .collect();
+        let (m, second) = search(&p, &ys, &os).expect("a motion");
+        assert_eq!(m.inliers.len(), 12, "{m:?}");
+        for &(o, y) in &m.inliers {
+            assert_eq!(o, 3 * y, "pair {o} ↔ {y}");
+        }
+        assert!((m.theta - th).abs() < 0.02, "θ {}", m.theta);
+        assert!(second < 6, "ambiguity {second}");
+        // an unrelated layout: no motion with enough inliers
+        let other: Vec<[f64; 2]> = layout()
+            .iter()
+            .take(12)
+            .map(|p| [p[1] * 1.3 + 200.0, -p[0] * 0.7])
+            .collect();
+        let r = search(&p, &other, &os);
+        assert!(
+            r.as_ref()
+                .map_or(true, |(m, _)| m.inliers.len() < p.min_inliers),
+            "{r:?}"
+        );
+    }
+
+    #[test]
+    fn params_are_validated() {
+        assert!(LoopClosureParams::default().validate().is_ok());
+        let bad = LoopClosureParams {
+            tolerance: f64::NAN,
+            ..Default::default()
+        };
+        assert!(bad.validate().unwrap_err().contains("tolerance"));
+        let bad = LoopClosureParams {
+            min_inliers: 2,
+            ..Default::default()
+        };
+        assert!(bad.validate().unwrap_err().contains("min_inliers"));
+    }
+}

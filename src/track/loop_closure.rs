@@ -70,7 +70,7 @@ impl Default for LoopClosureParams {
             max_rotation: 0.5,
             max_second_ratio: 0.6,
             seed_pairs: 30,
-            check_every: 10,
+            check_every: 20,
             merge_sigma: 0.05,
         }
     }
@@ -178,9 +178,12 @@ impl LoopCloser {
         let young_from = frame.saturating_sub(p.young_frames);
         let old_before = young_from.saturating_sub(p.old_gap_frames);
         let (mut young, mut old) = (Vec::new(), Vec::new());
+        // positions straight from the state (the estimate's covariance is not needed, and
+        // in local-submap mode it costs O(|A₀|²) per inactive target)
+        let x = map.state();
         for (k, &id) in map.ids().iter().enumerate() {
-            let e = map.target_at(k);
-            let xy = [e.x[0], e.x[1]];
+            let c = crate::slam::VEHICLE_DIM + crate::slam::TARGET_JOINT_DIM * k;
+            let xy = [x[c], x[c + 1]];
             match self.born.get(&id) {
                 Some(&b) if b >= young_from => young.push((id, xy)),
                 Some(&b) if b < old_before => old.push((id, xy)),

@@ -7,8 +7,9 @@
 //! ≤ 1.2 × the known-association EKF's (over the landmarks both mapped); final pose error
 //! ≤ 1/5 of dead reckoning's; association MHT ≥ GNN ≥ NN.
 //!
-//! Seeds: 1–4 were used while choosing the settings of `LandmarkRunParams::for_world`;
-//! seeds 5–20 were held out (never looked at before the settings were fixed).
+//! Seeds: 1–4 were used while choosing the settings of `LandmarkRunParams::for_world`
+//! (the loop-closure settings were checked on seeds 1 and 2 only); seeds 5–20 were held
+//! out (seed 7 is run by `cargo test` on 1,500 steps, before any loop closure).
 //! `cargo test` runs seeds 1 and 7 (one tuned, one held out); `VIGIL_FULL_SUITE=1` runs
 //! all 20 and prints medians and the worst 10 %.
 
@@ -245,11 +246,16 @@ fn report(rs: &[SeedResult]) {
 }
 
 /// `cargo test`: seeds 1 (tuned) and 7 (held out) on 1,500-step worlds (~350 m, the first
-/// part of the loop). Asserted: association ≥ 95 % strict and final error ≤ DR / 5 (the
-/// targets); the landmark RMSE ratio ≤ 2.5 and MHT ≥ GNN − 0.01 ≥ NN − 0.01 — weaker than
-/// the targets (1.2 and a strict order): the ratio is met on these two (0.52, 1.10) but
-/// the order is MISSED on seed 7 (MHT 0.9832 < GNN 0.9844 < NN 0.9879; README numbers).
-/// The bounds checked are the ones met, so a regression still fails.
+/// part of the loop, before any loop closure). Asserted: association ≥ 95 % strict and
+/// final error ≤ DR / 5 (the targets); the landmark RMSE ratio ≤ 2.5 and
+/// MHT ≥ GNN − 0.01 ≥ NN − 0.01 — weaker than the targets (1.2 and a strict order): the
+/// ratio is met on these two (0.52, 1.10) but the order is MISSED on seed 7 (MHT 0.9832 <
+/// GNN 0.9844 < NN 0.9879). The bounds checked are the ones met, so a regression fails.
+///
+/// On full 7,000-step worlds (`VIGIL_LM_STEPS=7000 VIGIL_LM_SEEDS=1,2`), with loop
+/// closure: seed 1 MHT 0.9853 (0.643 without), GNN 0.9320, NN 0.6381, final 2.31 m vs DR
+/// 112.9 m, RMSE ratio 3.43 (MISSED, ≤ 1.2); seed 2 MHT 0.9830, GNN 0.9705, NN 0.9858
+/// (order MISSED), final 0.16 m vs DR 137.2 m, RMSE ratio 1.52 (MISSED).
 #[test]
 fn landmark_world_subset_association_and_pose_targets() {
     let seeds: Vec<u64> = match std::env::var("VIGIL_LM_SEEDS") {

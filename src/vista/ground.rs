@@ -352,47 +352,29 @@ pub fn separate(
     let max_label = labels.iter().copied().max().unwrap_or(0);
     let ground = max_label + 1;
     let mut next = ground + 1;
-    // Per region: valid and ground sectors.
-    let mut stats: std::collections::BTreeMap<u32, (usize, usize)> = Default::default();
-    for (s, &l) in labels.iter().enumerate() {
-        let e = stats.entry(l).or_default();
-        if classes[s] != SectorClass::Unknown {
-            e.0 += 1;
-        }
-        if classes[s] == SectorClass::Ground {
-            e.1 += 1;
-        }
-    }
+    let stats = ground_counts(labels, classes);
     let is_ground_region = |l: u32| {
         let (v, g) = stats.get(&l).copied().unwrap_or((0, 0));
         v > 0 && g as f64 >= p.ground_fraction * v as f64
     };
     let orig: Vec<u32> = labels.to_vec();
-    // The nearest ground in view (largest plane disparity over the grid): an object
-    // nearer than that stands on ground out of view only if it is anchored.
-    let d_ground_max = (0..n)
-        .filter(|&s| grid.areas[s] > 0.0)
-        .map(|s| plane.disparity_at(grid.centres[s][0] as f64, grid.centres[s][1] as f64))
-        .fold(f64::NEG_INFINITY, f64::max);
-    // Median valid disparity per region.
-    let mut per: std::collections::BTreeMap<u32, Vec<f64>> = Default::default();
-    for (s, &l) in orig.iter().enumerate() {
-        let d = disparity[s] as f64;
-        if d.is_finite() && d >= 0.0 {
-            per.entry(l).or_default().push(d);
-        }
-    }
-    let region_median: std::collections::BTreeMap<u32, f64> = per
-        .into_iter()
-        .map(|(l, mut v)| {
-            v.sort_by(|a, b| a.total_cmp(b));
-            (l, v[v.len() / 2])
-        })
-        .collect();
+    let ctx = SeparateCtx {
+        orig: &orig,
+        classes,
+        disparity,
+        grid,
+        // The nearest ground in view (largest plane disparity over the grid): an object
+        // nearer than that stands on ground out of view only if it is anchored.
+        d_ground_max: (0..n)
+            .filter(|&s| grid.areas[s] > 0.0)
+            .map(|s| plane.disparity_at(grid.centres[s][0] as f64, grid.centres[s][1] as f64))
+            .fold(f64::NEG_INFINITY, f64::max),
+        region_median: region_medians(&orig, disparity),
+        is_ground_region: &is_ground_region,
+        p,
+    };
     // Above-ground sectors of ground regions: components.
     let mut seen = vec![false; n];
-    let mut nb = Vec::with_capacity(4);
-    let mut stack = Vec::new();
     for s0 in 0..n {
         let l = orig[s0];
         if !is_ground_region(l) {
@@ -410,61 +392,127 @@ pub fn separate(
         if seen[s0] {
             continue;
         }
-        // Flood the component of above-ground sectors of region `l`.
-        let mut comp = Vec::new();
-        seen[s0] = true;
-        stack.push(s0);
-        while let Some(q) = stack.pop() {
-            comp.push(q);
-            grid.neighbours(q, &mut nb);
-            for &r in &nb {
-                if !seen[r] && orig[r] == l && classes[r] == SectorClass::Above {
-                    seen[r] = true;
-                    stack.push(r);
-                }
-            }
-        }
-        let mut d: Vec<f64> = comp.iter().map(|&q| disparity[q] as f64).collect();
-        d.sort_by(|a, b| a.total_cmp(b));
-        let med = d[d.len() / 2];
-        let t = tol(med, p.sector_tol_px, p.sector_tol_rel);
-        let inl = d.iter().filter(|x| (*x - med).abs() <= t).count();
-        // Standing on the ground (a ground neighbour at its range: the foot) or part of
-        // a neighbouring obstacle region at its range (the pole's upper part).
-        let anchored = comp.iter().any(|&q| {
-            grid.neighbours(q, &mut nb);
-            nb.iter().any(|&r| {
-                let dr = disparity[r] as f64;
-                let near = dr.is_finite() && (dr - med).abs() <= t;
-                let other = orig[r] != l && !is_ground_region(orig[r]);
-                let region_near = other
-                    && region_median
-                        .get(&orig[r])
-                        .is_some_and(|m| (m - med).abs() <= t);
-                (classes[r] == SectorClass::Ground && near) || region_near
-            })
-        });
-        if comp.len() < p.min_component
-            || (inl as f64) < p.component_inliers * d.len() as f64
-            || !(anchored || med <= d_ground_max)
-        {
-            for &q in &comp {
-                labels[q] = ground;
-                res.ground_sectors += 1;
-            }
-        } else {
+        let comp = ctx.above_component(s0, &mut seen);
+        if ctx.stands_apart(&comp, l) {
             for &q in &comp {
                 labels[q] = next;
             }
             res.split_sectors += comp.len();
             res.split_regions += 1;
             next += 1;
+        } else {
+            for &q in &comp {
+                labels[q] = ground;
+                res.ground_sectors += 1;
+            }
         }
     }
     if res.ground_sectors > 0 {
         res.ground_label = Some(ground);
     }
     res
+}
+
+/// Per region: (sectors with a valid disparity, ground sectors).
+fn ground_counts(
+    labels: &[u32],
+    classes: &[SectorClass],
+) -> std::collections::BTreeMap<u32, (usize, usize)> {
+    let mut stats: std::collections::BTreeMap<u32, (usize, usize)> = Default::default();
+    for (s, &l) in labels.iter().enumerate() {
+        let e = stats.entry(l).or_default();
+        if classes[s] != SectorClass::Unknown {
+            e.0 += 1;
+        }
+        if classes[s] == SectorClass::Ground {
+            e.1 += 1;
+        }
+    }
+    stats
+}
+
+/// Median valid disparity per region (the upper median).
+fn region_medians(labels: &[u32], disparity: &[f32]) -> std::collections::BTreeMap<u32, f64> {
+    let mut per: std::collections::BTreeMap<u32, Vec<f64>> = Default::default();
+    for (s, &l) in labels.iter().enumerate() {
+        let d = disparity[s] as f64;
+        if d.is_finite() && d >= 0.0 {
+            per.entry(l).or_default().push(d);
+        }
+    }
+    per.into_iter()
+        .map(|(l, mut v)| {
+            v.sort_by(|a, b| a.total_cmp(b));
+            (l, v[v.len() / 2])
+        })
+        .collect()
+}
+
+/// What [`separate`] decides an above-ground component with.
+struct SeparateCtx<'a> {
+    /// The labels before the separation.
+    orig: &'a [u32],
+    classes: &'a [SectorClass],
+    disparity: &'a [f32],
+    grid: &'a SectorGrid,
+    d_ground_max: f64,
+    region_median: std::collections::BTreeMap<u32, f64>,
+    is_ground_region: &'a dyn Fn(u32) -> bool,
+    p: &'a GroundParams,
+}
+
+impl SeparateCtx<'_> {
+    /// The connected above-ground sectors of `s0`'s region that hold `s0`.
+    fn above_component(&self, s0: usize, seen: &mut [bool]) -> Vec<usize> {
+        let l = self.orig[s0];
+        let mut nb = Vec::with_capacity(4);
+        let mut comp = Vec::new();
+        let mut stack = vec![s0];
+        seen[s0] = true;
+        while let Some(q) = stack.pop() {
+            comp.push(q);
+            self.grid.neighbours(q, &mut nb);
+            for &r in &nb {
+                if !seen[r] && self.orig[r] == l && self.classes[r] == SectorClass::Above {
+                    seen[r] = true;
+                    stack.push(r);
+                }
+            }
+        }
+        comp
+    }
+
+    /// Whether an above-ground component of ground region `l` becomes a region of its
+    /// own: large enough, mostly at one range, and standing on visible ground, joining a
+    /// region at its range, or no nearer than the nearest ground in view.
+    fn stands_apart(&self, comp: &[usize], l: u32) -> bool {
+        let p = self.p;
+        let mut d: Vec<f64> = comp.iter().map(|&q| self.disparity[q] as f64).collect();
+        d.sort_by(|a, b| a.total_cmp(b));
+        let med = d[d.len() / 2];
+        let t = tol(med, p.sector_tol_px, p.sector_tol_rel);
+        let inl = d.iter().filter(|x| (*x - med).abs() <= t).count();
+        // Standing on the ground (a ground neighbour at its range: the foot) or part of
+        // a neighbouring obstacle region at its range (the pole's upper part).
+        let mut nb = Vec::with_capacity(4);
+        let anchored = comp.iter().any(|&q| {
+            self.grid.neighbours(q, &mut nb);
+            nb.iter().any(|&r| {
+                let dr = self.disparity[r] as f64;
+                let near = dr.is_finite() && (dr - med).abs() <= t;
+                let other = self.orig[r] != l && !(self.is_ground_region)(self.orig[r]);
+                let region_near = other
+                    && self
+                        .region_median
+                        .get(&self.orig[r])
+                        .is_some_and(|m| (m - med).abs() <= t);
+                (self.classes[r] == SectorClass::Ground && near) || region_near
+            })
+        });
+        comp.len() >= p.min_component
+            && (inl as f64) >= p.component_inliers * d.len() as f64
+            && (anchored || med <= self.d_ground_max)
+    }
 }
 
 #[cfg(test)]

@@ -603,9 +603,46 @@ fn region_stats_with(
     params: &ObstacleParams,
     intensity_labels: &[u32],
 ) -> Result<Vec<RegionStats>, ObstacleError> {
+    check_frame(frame)?;
     let grid = frame.grid;
-    grid.check()?;
     let n = grid.len();
+    let labels = sorted_labels(frame.labels);
+    let idx = |l: u32| labels.binary_search(&l).unwrap_or(0);
+    let mut acc = region_moments(frame, &labels);
+    let depth = band_depth(
+        grid,
+        frame.labels,
+        params.boundary_band,
+        |p, q| frame.labels[q] != frame.labels[p],
+    );
+    let mean_i = mean_intensity_of(frame, intensity_labels);
+    for (p, &dp) in depth.iter().enumerate() {
+        if dp == u32::MAX || grid.areas[p] <= 0.0 {
+            continue;
+        }
+        let ip = frame.intensity[p] as f64;
+        let mi = mean_i(p);
+        if !(ip.is_finite() && (ip - mi).abs() <= params.max_intensity_dev) {
+            continue;
+        }
+        let a = &mut acc[idx(frame.labels[p])];
+        a.boundary += 1;
+        let d = frame.disparity[p] as f64;
+        if d.is_finite() && d >= 0.0 {
+            a.d.push(d);
+        }
+    }
+    Ok(acc
+        .into_iter()
+        .enumerate()
+        .map(|(li, a)| a.into_stats(labels[li], n, params))
+        .collect())
+}
+
+/// Errors unless the frame's per-sector arrays match its grid.
+fn check_frame(frame: &SegmentedFrame<'_>) -> Result<(), ObstacleError> {
+    frame.grid.check()?;
+    let n = frame.grid.len();
     for (what, len) in [
         ("labels", frame.labels.len()),
         ("intensity", frame.intensity.len()),
@@ -619,28 +656,40 @@ fn region_stats_with(
             });
         }
     }
-    let mut labels: Vec<u32> = frame.labels.to_vec();
-    labels.sort_unstable();
-    labels.dedup();
-    let idx = |l: u32| labels.binary_search(&l).unwrap_or(0);
-    let k = labels.len();
-    #[derive(Default, Clone)]
-    struct Acc {
-        sectors: usize,
-        boundary: usize,
-        d: Vec<f64>,
-        w: f64,
-        i: f64,
-        u: f64,
-        v: f64,
-        uu: f64,
-        uv: f64,
-        vv: f64,
-    }
-    let mut acc = vec![Acc::default(); k];
-    let mut nb = Vec::with_capacity(4);
-    for p in 0..n {
-        let a = &mut acc[idx(frame.labels[p])];
+    Ok(())
+}
+
+/// The distinct labels, ascending.
+fn sorted_labels(labels: &[u32]) -> Vec<u32> {
+    let mut l = labels.to_vec();
+    l.sort_unstable();
+    l.dedup();
+    l
+}
+
+/// Per-region accumulator of [`region_stats_with`].
+#[derive(Default, Clone)]
+struct RegionAcc {
+    sectors: usize,
+    boundary: usize,
+    /// Valid boundary disparities.
+    d: Vec<f64>,
+    w: f64,
+    i: f64,
+    u: f64,
+    v: f64,
+    uu: f64,
+    uv: f64,
+    vv: f64,
+}
+
+/// Sector counts and area-weighted intensity and image moments per region (`labels`:
+/// the sorted distinct labels).
+fn region_moments(frame: &SegmentedFrame<'_>, labels: &[u32]) -> Vec<RegionAcc> {
+    let grid = frame.grid;
+    let mut acc = vec![RegionAcc::default(); labels.len()];
+    for p in 0..grid.len() {
+        let a = &mut acc[labels.binary_search(&frame.labels[p]).unwrap_or(0)];
         a.sectors += 1;
         let w = grid.areas[p] as f64;
         if w > 0.0 {
@@ -658,99 +707,106 @@ fn region_stats_with(
             a.vv += w * v * v;
         }
     }
-    // Boundary band: multi-source BFS inside each region from the sectors that touch
-    // another label, up to `boundary_band` hops.
+    acc
+}
+
+/// Hop distance of each sector from the sectors `seed(p, q)` marks (`p` with a neighbour
+/// `q`), by a multi-source BFS inside each label up to `band` hops (`u32::MAX` beyond).
+fn band_depth(
+    grid: &SectorGrid,
+    labels: &[u32],
+    band: usize,
+    seed: impl Fn(usize, usize) -> bool,
+) -> Vec<u32> {
+    let n = grid.len();
     let mut depth = vec![u32::MAX; n];
     let mut queue = std::collections::VecDeque::new();
+    let mut nb = Vec::with_capacity(4);
     for (p, dp) in depth.iter_mut().enumerate() {
         grid.neighbours(p, &mut nb);
-        if nb.iter().any(|&q| frame.labels[q] != frame.labels[p]) {
+        if nb.iter().any(|&q| seed(p, q)) {
             *dp = 0;
             queue.push_back(p);
         }
     }
-    let band = params.boundary_band.max(1) as u32;
+    let band = band.max(1) as u32;
     while let Some(p) = queue.pop_front() {
         if depth[p] + 1 >= band {
             continue;
         }
         grid.neighbours(p, &mut nb);
         for &q in &nb {
-            if frame.labels[q] == frame.labels[p] && depth[q] == u32::MAX {
+            if labels[q] == labels[p] && depth[q] == u32::MAX {
                 depth[q] = depth[p] + 1;
                 queue.push_back(q);
             }
         }
     }
-    // Area-weighted mean intensity per region of `intensity_labels` (for the
-    // mis-segmentation test below).
-    let mut ilabels: Vec<u32> = intensity_labels.to_vec();
-    ilabels.sort_unstable();
-    ilabels.dedup();
-    let iidx = |l: u32| ilabels.binary_search(&l).unwrap_or(0);
+    depth
+}
+
+/// The area-weighted mean intensity of the region of `intensity_labels` holding each
+/// sector (for the band's mis-segmentation test).
+fn mean_intensity_of<'a>(
+    frame: &SegmentedFrame<'_>,
+    intensity_labels: &'a [u32],
+) -> impl Fn(usize) -> f64 + 'a {
+    let grid = frame.grid;
+    let ilabels = sorted_labels(intensity_labels);
     let mut isum = vec![(0.0f64, 0.0f64); ilabels.len()];
-    for p in 0..n {
+    for p in 0..grid.len() {
         let (w, ip) = (grid.areas[p] as f64, frame.intensity[p] as f64);
         if w > 0.0 && ip.is_finite() {
-            let e = &mut isum[iidx(intensity_labels[p])];
+            let e = &mut isum[ilabels.binary_search(&intensity_labels[p]).unwrap_or(0)];
             e.0 += w * ip;
             e.1 += w;
         }
     }
     let mean_i: Vec<f64> = isum.iter().map(|(s, w)| s / w.max(1e-12)).collect();
-    for (p, &dp) in depth.iter().enumerate() {
-        if dp == u32::MAX || grid.areas[p] <= 0.0 {
-            continue;
-        }
-        let li = idx(frame.labels[p]);
-        let ip = frame.intensity[p] as f64;
-        let mi = mean_i[iidx(intensity_labels[p])];
-        if !(ip.is_finite() && (ip - mi).abs() <= params.max_intensity_dev) {
-            continue;
-        }
-        let a = &mut acc[li];
-        a.boundary += 1;
-        let d = frame.disparity[p] as f64;
-        if d.is_finite() && d >= 0.0 {
-            a.d.push(d);
-        }
+    move |p| mean_i[ilabels.binary_search(&intensity_labels[p]).unwrap_or(0)]
+}
+
+/// Median of the values, and mean, variance and count of the inliers within
+/// `max(3·1.4826·MAD, 0.5)` of it (NaN and 0 when there are none).
+fn robust_stats(mut d: Vec<f64>) -> (f64, f64, f64, usize) {
+    if d.is_empty() {
+        return (f64::NAN, f64::NAN, f64::NAN, 0);
     }
-    let mut out = Vec::with_capacity(k);
-    for (li, a) in acc.into_iter().enumerate() {
-        let mut d = a.d;
-        let nv = d.len();
-        let (med, mean, var, ni) = if nv == 0 {
-            (f64::NAN, f64::NAN, f64::NAN, 0)
-        } else {
-            d.sort_by(|x, y| x.total_cmp(y));
-            let med = median_sorted(&d);
-            let mut dev: Vec<f64> = d.iter().map(|x| (x - med).abs()).collect();
-            dev.sort_by(|x, y| x.total_cmp(y));
-            let mad = median_sorted(&dev);
-            let tol = (3.0 * 1.4826 * mad).max(0.5);
-            let inl: Vec<f64> = d
-                .iter()
-                .copied()
-                .filter(|x| (x - med).abs() <= tol)
-                .collect();
-            let ni = inl.len();
-            let mean = inl.iter().sum::<f64>() / ni.max(1) as f64;
-            let var = inl.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / ni.max(1) as f64;
-            (med, mean, var, ni)
-        };
-        let w = a.w.max(1e-12);
-        let (u, v) = (a.u / w, a.v / w);
+    d.sort_by(|x, y| x.total_cmp(y));
+    let med = median_sorted(&d);
+    let mut dev: Vec<f64> = d.iter().map(|x| (x - med).abs()).collect();
+    dev.sort_by(|x, y| x.total_cmp(y));
+    let mad = median_sorted(&dev);
+    let tol = (3.0 * 1.4826 * mad).max(0.5);
+    let inl: Vec<f64> = d
+        .iter()
+        .copied()
+        .filter(|x| (x - med).abs() <= tol)
+        .collect();
+    let ni = inl.len();
+    let mean = inl.iter().sum::<f64>() / ni.max(1) as f64;
+    let var = inl.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / ni.max(1) as f64;
+    (med, mean, var, ni)
+}
+
+impl RegionAcc {
+    /// The region's statistics and verdict (`n`: sectors in the grid).
+    fn into_stats(self, label: u32, n: usize, params: &ObstacleParams) -> RegionStats {
+        let nv = self.d.len();
+        let (med, mean, var, ni) = robust_stats(self.d);
+        let w = self.w.max(1e-12);
+        let (u, v) = (self.u / w, self.v / w);
         let cov_uv = [
-            [a.uu / w - u * u, a.uv / w - u * v],
-            [a.uv / w - u * v, a.vv / w - v * v],
+            [self.uu / w - u * u, self.uv / w - u * v],
+            [self.uv / w - u * v, self.vv / w - v * v],
         ];
         let thickness = 4.0 * crate::draw::cov_axes(cov_uv).1;
-        let verdict = if (a.sectors as f64) > params.max_region_fraction * n as f64 {
+        let verdict = if (self.sectors as f64) > params.max_region_fraction * n as f64 {
             Verdict::TooLarge
         } else if thickness < params.min_thickness_px {
             Verdict::TooThin
         } else if ni < params.min_boundary_valid
-            || (nv as f64) < params.min_valid_fraction * a.boundary as f64
+            || (nv as f64) < params.min_valid_fraction * self.boundary as f64
             || (ni as f64) < params.min_inlier_fraction * nv as f64
         {
             Verdict::FewBoundary
@@ -761,24 +817,23 @@ fn region_stats_with(
         } else {
             Verdict::Measurement
         };
-        out.push(RegionStats {
-            label: labels[li],
-            sectors: a.sectors,
-            boundary: a.boundary,
+        RegionStats {
+            label,
+            sectors: self.sectors,
+            boundary: self.boundary,
             boundary_valid: nv,
             boundary_inliers: ni,
             d_median: med,
             d_mean: mean,
             d_var: var,
-            intensity: a.i / w,
+            intensity: self.i / w,
             u,
             v,
             cov_uv,
-            area: a.w,
+            area: self.w,
             verdict,
-        });
+        }
     }
-    Ok(out)
 }
 
 fn median_sorted(d: &[f64]) -> f64 {
@@ -1021,33 +1076,9 @@ fn supports(
 ) -> bool {
     const MERGE_EVIDENCE: usize = 3;
     let grid = frame.grid;
-    let n = grid.len();
-    let band = params.boundary_band.max(1) as u32;
-    let mut depth = vec![u32::MAX; n];
-    let mut queue = std::collections::VecDeque::new();
-    let mut nb = Vec::with_capacity(4);
-    for (p, dp) in depth.iter_mut().enumerate() {
-        if frame.labels[p] != x {
-            continue;
-        }
-        grid.neighbours(p, &mut nb);
-        if nb.iter().any(|&q| ys.contains(&frame.labels[q])) {
-            *dp = 0;
-            queue.push_back(p);
-        }
-    }
-    while let Some(p) = queue.pop_front() {
-        if depth[p] + 1 >= band {
-            continue;
-        }
-        grid.neighbours(p, &mut nb);
-        for &q in &nb {
-            if frame.labels[q] == x && depth[q] == u32::MAX {
-                depth[q] = depth[p] + 1;
-                queue.push_back(q);
-            }
-        }
-    }
+    let depth = band_depth(grid, frame.labels, params.boundary_band, |p, q| {
+        frame.labels[p] == x && ys.contains(&frame.labels[q])
+    });
     let mut away = 0usize;
     let mut d: Vec<f64> = Vec::new();
     for (p, &dp) in depth.iter().enumerate() {
@@ -1081,23 +1112,66 @@ fn merge_adjacent(
     regions: &[RegionStats],
     params: &ObstacleParams,
 ) -> Result<Option<Vec<RegionStats>>, ObstacleError> {
-    let idx = |l: u32| regions.binary_search_by_key(&l, |r| r.label).ok();
+    let candidates = merge_candidates(frame, regions, params);
+    let (accepted, background) = judge_candidates(frame, regions, &candidates, params);
     let k = regions.len();
     let mut parent: Vec<usize> = (0..k).collect();
-    fn find(p: &mut [usize], mut i: usize) -> usize {
-        while p[i] != i {
-            p[i] = p[p[i]];
-            i = p[i];
+    let mut any = false;
+    for &(a, b) in &accepted {
+        if background.contains(&a) || background.contains(&b) {
+            continue;
         }
-        i
+        let (ra, rb) = (uf_find(&mut parent, a), uf_find(&mut parent, b));
+        if ra != rb {
+            parent[rb] = ra;
+            any = true;
+        }
     }
+    if !any {
+        if background.is_empty() {
+            return Ok(None);
+        }
+        let mut out = regions.to_vec();
+        for &i in &background {
+            out[i].verdict = Verdict::Background;
+        }
+        return Ok(Some(out));
+    }
+    let root_of: Vec<u32> = (0..k)
+        .map(|i| regions[uf_find(&mut parent, i)].label)
+        .collect();
+    apply_merge(frame, regions, &root_of, &background, params).map(Some)
+}
+
+/// Union-find root with path halving.
+fn uf_find(p: &mut [usize], mut i: usize) -> usize {
+    while p[i] != i {
+        p[i] = p[p[i]];
+        i = p[i];
+    }
+    i
+}
+
+/// Index of the region labelled `l` in `regions` (sorted by label).
+fn region_index(regions: &[RegionStats], l: u32) -> Option<usize> {
+    regions.binary_search_by_key(&l, |r| r.label).ok()
+}
+
+/// Pairs `(a, b)`, `a < b`, of touching regions (indices into `regions`) that may merge:
+/// `a` passed, `b` passed or is thinner than the block, their boundary disparities within
+/// `max(merge_tol, 0.15·d)`.
+fn merge_candidates(
+    frame: &SegmentedFrame<'_>,
+    regions: &[RegionStats],
+    params: &ObstacleParams,
+) -> std::collections::BTreeSet<(usize, usize)> {
     let ok = |r: &RegionStats| r.verdict == Verdict::Measurement && r.d_median.is_finite();
     let mut nb = Vec::with_capacity(4);
-    let mut any = false;
     let grid = frame.grid;
     let mut candidates = std::collections::BTreeSet::new();
     for pidx in 0..grid.len() {
-        let (Some(a), lp) = (idx(frame.labels[pidx]), frame.labels[pidx]) else {
+        let lp = frame.labels[pidx];
+        let Some(a) = region_index(regions, lp) else {
             continue;
         };
         if !ok(&regions[a]) {
@@ -1109,7 +1183,9 @@ fn merge_adjacent(
             if lq == lp {
                 continue;
             }
-            let Some(b) = idx(lq) else { continue };
+            let Some(b) = region_index(regions, lq) else {
+                continue;
+            };
             // A region thinner than the block (the lower part of a pole split off the
             // ground, one side of a sign) may join a passing neighbour; the merged
             // region is tested again below.
@@ -1123,6 +1199,19 @@ fn merge_adjacent(
             }
         }
     }
+    candidates
+}
+
+/// Splits the candidate pairs into the accepted merges (each region carries the other's
+/// disparity, [`supports`]) and the set of passing regions that are background: the one
+/// of a rejected pair that does not carry the shared disparity (the larger when neither
+/// does).
+fn judge_candidates(
+    frame: &SegmentedFrame<'_>,
+    regions: &[RegionStats],
+    candidates: &std::collections::BTreeSet<(usize, usize)>,
+    params: &ObstacleParams,
+) -> (Vec<(usize, usize)>, std::collections::BTreeSet<usize>) {
     // Regions of a disparity compatible with `d` (other than `not`): the surfaces that
     // may have fattened into a neighbour.
     let like = |d: f64, not: usize| -> Vec<u32> {
@@ -1139,7 +1228,7 @@ fn merge_adjacent(
     };
     let mut accepted = Vec::new();
     let mut background = std::collections::BTreeSet::new();
-    for &(a, b) in &candidates {
+    for &(a, b) in candidates {
         let (la, lb) = (regions[a].label, regions[b].label);
         let (da, db) = (regions[a].d_median, regions[b].d_median);
         let sa = supports(frame, la, &like(db, a), db, params);
@@ -1160,31 +1249,25 @@ fn merge_adjacent(
             background.insert(bg);
         }
     }
-    for &(a, b) in &accepted {
-        if background.contains(&a) || background.contains(&b) {
-            continue;
-        }
-        let (ra, rb) = (find(&mut parent, a), find(&mut parent, b));
-        if ra != rb {
-            parent[rb] = ra;
-            any = true;
-        }
-    }
-    if !any {
-        if background.is_empty() {
-            return Ok(None);
-        }
-        let mut out = regions.to_vec();
-        for &i in &background {
-            out[i].verdict = Verdict::Background;
-        }
-        return Ok(Some(out));
-    }
+    (accepted, background)
+}
+
+/// Relabels every region with the label of its merge root (`root_of`, per region index)
+/// and tests the merged regions again; a merge that fails the boundary tests is undone
+/// (its parts keep their own verdicts); regions in `background` are marked so.
+fn apply_merge(
+    frame: &SegmentedFrame<'_>,
+    regions: &[RegionStats],
+    root_of: &[u32],
+    background: &std::collections::BTreeSet<usize>,
+    params: &ObstacleParams,
+) -> Result<Vec<RegionStats>, ObstacleError> {
+    let k = regions.len();
     let labels: Vec<u32> = frame
         .labels
         .iter()
-        .map(|&l| match idx(l) {
-            Some(i) => regions[find(&mut parent, i)].label,
+        .map(|&l| match region_index(regions, l) {
+            Some(i) => root_of[i],
             None => l,
         })
         .collect();
@@ -1193,10 +1276,6 @@ fn merge_adjacent(
         ..*frame
     };
     let merged_stats = region_stats_with(&merged, params, frame.labels)?;
-    // A merge that fails the boundary tests is undone: its parts keep their own verdicts.
-    let root_of: Vec<u32> = (0..k)
-        .map(|i| regions[find(&mut parent, i)].label)
-        .collect();
     let mut out = Vec::with_capacity(k);
     for mut m in merged_stats {
         let parts: Vec<usize> = (0..k).filter(|&i| root_of[i] == m.label).collect();
@@ -1216,7 +1295,7 @@ fn merge_adjacent(
         }
     }
     out.sort_by_key(|r| r.label);
-    Ok(Some(out))
+    Ok(out)
 }
 
 /// Runs boundary statistics, the edge-consistency check, the merge of adjacent

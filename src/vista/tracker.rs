@@ -277,107 +277,23 @@ impl Tracker {
         };
         self.last_t = Some(t);
         self.last_position = Some(pose.position);
-        // Predict.
-        let mut Q = M6::zeros();
-        for i in 0..3 {
-            Q[(i, i)] = p.q_pos * dt;
-            Q[(3 + i, 3 + i)] = p.q_axes * dt;
-        }
-        for tr in self.tracks.iter_mut() {
-            tr.P += Q;
-            tr.assigned = None;
-            tr.age += 1;
-        }
-        // Candidate pairs.
+        self.predict(dt);
         let ok: Vec<bool> = measurements.iter().map(valid).collect();
-        let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
-        for (ti, tr) in self.tracks.iter().enumerate() {
-            for (mi, m) in measurements.iter().enumerate() {
-                if !ok[mi] {
-                    continue;
-                }
-                let dI = m.intensity - tr.intensity;
-                if dI.abs() > p.max_intensity_diff {
-                    continue;
-                }
-                let S = tr.P + meas_cov(m, &p);
-                let nu = meas_vec(m) - tr.x;
-                let Spp: Matrix3<f64> = S.fixed_view::<3, 3>(0, 0).into_owned();
-                let Some(Spp_inv) = Spp.try_inverse() else {
-                    continue;
-                };
-                let nup = Vector3::new(nu[0], nu[1], nu[2]);
-                let d2 = (nup.transpose() * Spp_inv * nup)[(0, 0)];
-                if !(d2.is_finite() && d2 <= p.gate) {
-                    continue;
-                }
-                let Some(S_inv) = S.try_inverse() else {
-                    continue;
-                };
-                let cost = (nu.transpose() * S_inv * nu)[(0, 0)]
-                    + p.w_intensity * (dI / p.sigma_intensity).powi(2);
-                if cost.is_finite() {
-                    pairs.push((cost, ti, mi));
-                }
-            }
-        }
-        pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
-        let mut meas_used = vec![false; measurements.len()];
+        let pairs = self.candidate_pairs(measurements, &ok);
+        let meas_used = self.assign(&pairs, measurements.len());
         let mut report = StepReport {
             measurement_track: vec![None; measurements.len()],
             ..StepReport::default()
         };
-        for &(_, ti, mi) in &pairs {
-            if meas_used[mi] || self.tracks[ti].assigned.is_some() {
-                continue;
-            }
-            meas_used[mi] = true;
-            self.tracks[ti].assigned = Some(mi);
-        }
         // Update.
         for tr in self.tracks.iter_mut() {
             match tr.assigned {
                 Some(mi) => {
-                    let m = &measurements[mi];
-                    let R = meas_cov(m, &p);
-                    let S = tr.P + R;
-                    let S_inv = S.try_inverse().ok_or(ObstacleError::NotPositiveDefinite {
-                        id: tr.id,
-                        what: "innovation covariance".into(),
-                    })?;
-                    let K = tr.P * S_inv;
-                    let nu = meas_vec(m) - tr.x;
-                    let IK = M6::identity() - K;
-                    let P = IK * tr.P * IK.transpose() + K * R * K.transpose();
-                    let P = (P + P.transpose()) * 0.5;
-                    if P.cholesky().is_none() {
-                        return Err(ObstacleError::NotPositiveDefinite {
-                            id: tr.id,
-                            what: "updated state covariance".into(),
-                        });
-                    }
-                    tr.x += K * nu;
-                    for i in 3..6 {
-                        tr.x[i] = tr.x[i].max(0.0);
-                    }
-                    tr.P = P;
-                    tr.intensity = 0.7 * tr.intensity + 0.3 * m.intensity;
-                    tr.confidence = p.lambda * tr.confidence + (1.0 - p.lambda);
-                    tr.hits += 1;
-                    tr.misses_in_a_row = 0;
+                    tr.update(&measurements[mi], &p)?;
                     report.assigned += 1;
                     report.measurement_track[mi] = Some(tr.id);
                 }
-                None => {
-                    tr.confidence *= p.lambda;
-                    tr.misses += 1;
-                    tr.misses_in_a_row += 1;
-                    let r = (tr.position() - pose.centre()).norm();
-                    let g = (p.coast_sigma_rel * r).powi(2);
-                    for i in 0..3 {
-                        tr.P[(i, i)] += g;
-                    }
-                }
+                None => tr.coast(pose, &p),
             }
             if tr.confidence >= p.promote {
                 tr.confirmed = true;
@@ -391,7 +307,67 @@ impl Tracker {
             (coasting || tr.confidence >= p.delete) && volumes.tracking.contains(s, l, h)
         });
         report.destroyed = before - self.tracks.len();
-        // Spawn.
+        self.spawn(measurements, &ok, &meas_used, &mut report);
+        Ok(report)
+    }
+
+    /// Prediction over `dt` seconds (static obstacles: the state stays, the covariance
+    /// grows by `Q·dt`); clears last frame's assignments.
+    fn predict(&mut self, dt: f64) {
+        let p = self.params;
+        let mut Q = M6::zeros();
+        for i in 0..3 {
+            Q[(i, i)] = p.q_pos * dt;
+            Q[(3 + i, 3 + i)] = p.q_axes * dt;
+        }
+        for tr in self.tracks.iter_mut() {
+            tr.P += Q;
+            tr.assigned = None;
+            tr.age += 1;
+        }
+    }
+
+    /// Gated (track, measurement) pairs with their assignment cost `(cost, ti, mi)`,
+    /// sorted by ascending cost (`ok`: which measurements are valid).
+    fn candidate_pairs(&self, measurements: &[Ellipsoid], ok: &[bool]) -> Vec<(f64, usize, usize)> {
+        let p = self.params;
+        let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
+        for (ti, tr) in self.tracks.iter().enumerate() {
+            for (mi, m) in measurements.iter().enumerate() {
+                if !ok[mi] {
+                    continue;
+                }
+                if let Some(cost) = pair_cost(tr, m, &p) {
+                    pairs.push((cost, ti, mi));
+                }
+            }
+        }
+        pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
+        pairs
+    }
+
+    /// Greedy assignment by ascending cost; returns which measurements were used.
+    fn assign(&mut self, pairs: &[(f64, usize, usize)], n_meas: usize) -> Vec<bool> {
+        let mut meas_used = vec![false; n_meas];
+        for &(_, ti, mi) in pairs {
+            if meas_used[mi] || self.tracks[ti].assigned.is_some() {
+                continue;
+            }
+            meas_used[mi] = true;
+            self.tracks[ti].assigned = Some(mi);
+        }
+        meas_used
+    }
+
+    /// A new track for every valid measurement left unassigned.
+    fn spawn(
+        &mut self,
+        measurements: &[Ellipsoid],
+        ok: &[bool],
+        meas_used: &[bool],
+        report: &mut StepReport,
+    ) {
+        let p = self.params;
         for (mi, m) in measurements.iter().enumerate() {
             if meas_used[mi] || !ok[mi] {
                 continue;
@@ -419,7 +395,75 @@ impl Tracker {
             report.spawned += 1;
             report.measurement_track[mi] = Some(id);
         }
-        Ok(report)
+    }
+}
+
+/// The assignment cost of measurement `m` for track `tr` (`νᵀS⁻¹ν` plus the intensity
+/// term), or `None` outside the gate (centre χ² or intensity difference).
+fn pair_cost(tr: &Track, m: &Ellipsoid, p: &TrackerParams) -> Option<f64> {
+    let dI = m.intensity - tr.intensity;
+    if dI.abs() > p.max_intensity_diff {
+        return None;
+    }
+    let S = tr.P + meas_cov(m, p);
+    let nu = meas_vec(m) - tr.x;
+    let Spp: Matrix3<f64> = S.fixed_view::<3, 3>(0, 0).into_owned();
+    let Spp_inv = Spp.try_inverse()?;
+    let nup = Vector3::new(nu[0], nu[1], nu[2]);
+    let d2 = (nup.transpose() * Spp_inv * nup)[(0, 0)];
+    if !(d2.is_finite() && d2 <= p.gate) {
+        return None;
+    }
+    let S_inv = S.try_inverse()?;
+    let cost =
+        (nu.transpose() * S_inv * nu)[(0, 0)] + p.w_intensity * (dI / p.sigma_intensity).powi(2);
+    cost.is_finite().then_some(cost)
+}
+
+impl Track {
+    /// The Kalman update with measurement `m` (Joseph form, symmetrised) and the hit
+    /// bookkeeping.
+    fn update(&mut self, m: &Ellipsoid, p: &TrackerParams) -> Result<(), ObstacleError> {
+        let R = meas_cov(m, p);
+        let S = self.P + R;
+        let S_inv = S.try_inverse().ok_or(ObstacleError::NotPositiveDefinite {
+            id: self.id,
+            what: "innovation covariance".into(),
+        })?;
+        let K = self.P * S_inv;
+        let nu = meas_vec(m) - self.x;
+        let IK = M6::identity() - K;
+        let P = IK * self.P * IK.transpose() + K * R * K.transpose();
+        let P = (P + P.transpose()) * 0.5;
+        if P.cholesky().is_none() {
+            return Err(ObstacleError::NotPositiveDefinite {
+                id: self.id,
+                what: "updated state covariance".into(),
+            });
+        }
+        self.x += K * nu;
+        for i in 3..6 {
+            self.x[i] = self.x[i].max(0.0);
+        }
+        self.P = P;
+        self.intensity = 0.7 * self.intensity + 0.3 * m.intensity;
+        self.confidence = p.lambda * self.confidence + (1.0 - p.lambda);
+        self.hits += 1;
+        self.misses_in_a_row = 0;
+        Ok(())
+    }
+
+    /// A missed frame: confidence decays and the centre variance grows by
+    /// `(coast_sigma_rel · range)²` per coordinate.
+    fn coast(&mut self, pose: &CameraPose, p: &TrackerParams) {
+        self.confidence *= p.lambda;
+        self.misses += 1;
+        self.misses_in_a_row += 1;
+        let r = (self.position() - pose.centre()).norm();
+        let g = (p.coast_sigma_rel * r).powi(2);
+        for i in 0..3 {
+            self.P[(i, i)] += g;
+        }
     }
 }
 

@@ -425,6 +425,260 @@ fn v3(p: DVec3) -> Vec3 {
     p.as_vec3()
 }
 
+/// The lighting of a flight on heading `psi` (radians).
+fn flight_lighting(params: &FlightParams, rng: &mut rand_pcg::Pcg64, psi: f64) -> Lighting {
+    // The sun is behind the UAV (within ±50° of its back), so the obstacle's face is
+    // lit as in the paper's daylight flights.
+    let sun_az: f64 = psi + std::f64::consts::PI + rng.gen_range(-50f64..50.0).to_radians();
+    let sun_el: f64 = rng.gen_range(25f64..60.0).to_radians();
+    let sun = DVec3::new(
+        sun_az.sin() * sun_el.cos(),
+        sun_az.cos() * sun_el.cos(),
+        sun_el.sin(),
+    );
+    let b = params.brightness as f32;
+    Lighting {
+        sun: v3(sun),
+        sun_strength: rng.gen_range(0.45..0.7),
+        ambient: rng.gen_range(0.3..0.45),
+        exposure: 255.0 * b,
+        sky_horizon: rng.gen_range(110.0..140.0) * b,
+        sky_zenith: rng.gen_range(85.0..115.0) * b,
+        clouds: rng.gen_range(3.0..10.0) * b,
+        haze: 1500.0,
+    }
+}
+
+/// The obstacle at the origin, its panel facing the UAV approaching along `fwd` (box
+/// local x along `yaw`); returns the panel's corners (none without an obstacle).
+fn add_obstacle(
+    bld: &mut Builder,
+    params: &FlightParams,
+    fwd: DVec3,
+    right: DVec3,
+    yaw: f32,
+) -> Vec<DVec3> {
+    let mut target_corners = Vec::new();
+    let pole_r = (0.75 * INCH / 2.0) as f32;
+    let thick = 0.5 * INCH;
+    match params.obstacle {
+        ObstacleKind::Sign | ObstacleKind::Pole => {
+            let (w, h, albedo, contrast) = if params.obstacle == ObstacleKind::Sign {
+                (40.0 * INCH, 30.0 * INCH, 0.9, 0.03)
+            } else {
+                (20.0 * INCH, 90.0 * INCH, 0.07, 0.15)
+            };
+            let c = DVec3::new(0.0, 0.0, SIGN_CENTRE_Z);
+            // Fixed material seeds, so the rest of the scene is the same with and
+            // without the obstacle.
+            let panel_mat = Material {
+                albedo,
+                contrast,
+                scale: 0.2,
+                seed: 0x0b57_0001,
+            };
+            let pole_mat = Material {
+                albedo: 0.45,
+                contrast: 0.2,
+                scale: 0.1,
+                seed: 0x0b57_0002,
+            };
+            // Panel: box local x = flight direction (thickness), y = lateral (width).
+            let panel = Object {
+                shape: Shape::Box {
+                    c: v3(c),
+                    h: Vec3::new((thick / 2.0) as f32, (w / 2.0) as f32, (h / 2.0) as f32),
+                    yaw,
+                },
+                mat: panel_mat,
+            };
+            let pole_top = if params.obstacle == ObstacleKind::Sign {
+                21.0 * FOOT
+            } else {
+                c.z - h / 2.0
+            };
+            let pole = Object {
+                shape: Shape::Cylinder {
+                    base: v3(c - DVec3::new(0.0, 0.0, c.z) + fwd * (thick / 2.0 + 0.02)),
+                    axis: Vec3::Z,
+                    r: pole_r,
+                    len: pole_top as f32,
+                },
+                mat: pole_mat,
+            };
+            let kind = params.obstacle.name();
+            bld.add(kind, true, c, [w, h, thick], vec![panel, pole]);
+            for (sl, sz) in [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)] {
+                target_corners.push(
+                    c + right * (sl * w / 2.0) + DVec3::Z * (sz * h / 2.0)
+                        - fwd * (thick / 2.0),
+                );
+            }
+        }
+        ObstacleKind::None => {}
+    }
+    target_corners
+}
+
+/// Clutter beside the corridor, in flight coordinates (s along, l lateral).
+fn add_clutter(
+    bld: &mut Builder,
+    rng: &mut rand_pcg::Pcg64,
+    params: &FlightParams,
+    fwd: DVec3,
+    right: DVec3,
+) {
+    let at = |s: f64, l: f64, z: f64| fwd * s + right * l + DVec3::Z * z;
+    let s_min = -params.start_range + 20.0;
+    let mut placed: Vec<(f64, f64, f64)> = Vec::new(); // (s, l, radius)
+    let mut tries = 0;
+    let mut n = 0;
+    while n < params.clutter && tries < params.clutter * 50 {
+        tries += 1;
+        let s: f64 = rng.gen_range(s_min..110.0);
+        let reach = (0.45 * (s + params.end_range)).clamp(12.0, 55.0);
+        let side = if rng.gen_bool(0.5) { 1.0 } else { -1.0 };
+        let l =
+            side * rng.gen_range(params.corridor_clear + 2.0..params.corridor_clear + reach);
+        let kind = rng.gen_range(0..10);
+        let radius = 3.5;
+        if s.abs() < 8.0 && l.abs() < 8.0 {
+            continue;
+        }
+        if placed
+            .iter()
+            .any(|&(ps, pl, pr)| ((ps - s).powi(2) + (pl - l).powi(2)).sqrt() < pr + radius)
+        {
+            continue;
+        }
+        placed.push((s, l, radius));
+        n += 1;
+        let obj_yaw = rng.gen_range(0.0..std::f32::consts::PI);
+        clutter_object(bld, rng, kind, &at, (s, l), obj_yaw);
+    }
+}
+
+/// One clutter object of `kind` (0–2 bale, 3–4 vehicle, 5–6 box, 7 tarpaulin, else a
+/// tree) at flight coordinates `sl`; `at(s, l, z)` maps them to the world.
+fn clutter_object(
+    bld: &mut Builder,
+    rng: &mut rand_pcg::Pcg64,
+    kind: i32,
+    at: &impl Fn(f64, f64, f64) -> DVec3,
+    (s, l): (f64, f64),
+    obj_yaw: f32,
+) {
+    match kind {
+        0..=2 => {
+            // Round bale lying on its side.
+            let r = rng.gen_range(0.7..0.85);
+            let len = rng.gen_range(1.2..1.6);
+            let (sy, cy) = (obj_yaw as f64).sin_cos();
+            let axis = DVec3::new(cy, sy, 0.0);
+            let c = at(s, l, r);
+            let m = bld.mat(rng.gen_range(0.45..0.6), 0.45, 0.08);
+            bld.add(
+                "bale",
+                false,
+                c,
+                [len, 2.0 * r, 2.0 * r],
+                vec![Object {
+                    shape: Shape::Cylinder {
+                        base: v3(c - axis * (len / 2.0)),
+                        axis: v3(axis),
+                        r: r as f32,
+                        len: len as f32,
+                    },
+                    mat: m,
+                }],
+            );
+        }
+        3..=4 => {
+            // Vehicle: body + cabin.
+            let (lx, ly, lz) = (
+                rng.gen_range(4.0..5.0),
+                rng.gen_range(1.7..2.0),
+                rng.gen_range(0.9..1.2),
+            );
+            let alb = rng.gen_range(0.12..0.75);
+            let m = bld.mat(alb, 0.08, 0.5);
+            let m2 = bld.mat(alb * 0.6, 0.1, 0.3);
+            let c = at(s, l, 0.35 + lz / 2.0);
+            let cab_h = rng.gen_range(0.6..0.9);
+            let cab = c + DVec3::Z * (lz / 2.0 + cab_h / 2.0);
+            bld.add(
+                "vehicle",
+                false,
+                c,
+                [lx, ly, lz + cab_h + 0.35],
+                vec![
+                    Object {
+                        shape: Shape::Box {
+                            c: v3(c),
+                            h: Vec3::new(lx as f32 / 2.0, ly as f32 / 2.0, lz as f32 / 2.0),
+                            yaw: obj_yaw,
+                        },
+                        mat: m,
+                    },
+                    Object {
+                        shape: Shape::Box {
+                            c: v3(cab),
+                            h: Vec3::new(
+                                lx as f32 / 4.0,
+                                ly as f32 / 2.0 * 0.95,
+                                cab_h as f32 / 2.0,
+                            ),
+                            yaw: obj_yaw,
+                        },
+                        mat: m2,
+                    },
+                ],
+            );
+        }
+        5..=6 => {
+            let e = rng.gen_range(0.6..1.6);
+            let c = at(s, l, e);
+            let m = bld.mat(rng.gen_range(0.25..0.7), 0.35, 0.15);
+            bld.add(
+                "box",
+                false,
+                c,
+                [2.0 * e, 2.0 * e, 2.0 * e],
+                vec![Object {
+                    shape: Shape::Box {
+                        c: v3(c),
+                        h: Vec3::splat(e as f32),
+                        yaw: obj_yaw,
+                    },
+                    mat: m,
+                }],
+            );
+        }
+        7 => {
+            // Tarpaulin on the ground.
+            let c = at(s, l, 0.03);
+            let m = bld.mat(rng.gen_range(0.2..0.6), 0.1, 0.6);
+            bld.add(
+                "tarp",
+                false,
+                c,
+                [4.0, 3.0, 0.06],
+                vec![Object {
+                    shape: Shape::Box {
+                        c: v3(c),
+                        h: Vec3::new(2.0, 1.5, 0.03),
+                        yaw: obj_yaw,
+                    },
+                    mat: m,
+                }],
+            );
+        }
+        _ => {
+            tree(bld, rng, at(s, l, 0.0));
+        }
+    }
+}
+
 impl Flight {
     /// Builds the scene and the flight. Deterministic for `params.seed`.
     pub fn new(params: FlightParams) -> Result<Self, SimError> {
@@ -435,27 +689,7 @@ impl Flight {
         let right = DVec3::new(psi.cos(), -psi.sin(), 0.0);
         let yaw = (fwd.y.atan2(fwd.x)) as f32; // box local x along the flight direction
 
-        // Lighting.
-        // The sun is behind the UAV (within ±50° of its back), so the obstacle's face is
-        // lit as in the paper's daylight flights.
-        let sun_az: f64 = psi + std::f64::consts::PI + rng.gen_range(-50f64..50.0).to_radians();
-        let sun_el: f64 = rng.gen_range(25f64..60.0).to_radians();
-        let sun = DVec3::new(
-            sun_az.sin() * sun_el.cos(),
-            sun_az.cos() * sun_el.cos(),
-            sun_el.sin(),
-        );
-        let b = params.brightness as f32;
-        let light = Lighting {
-            sun: v3(sun),
-            sun_strength: rng.gen_range(0.45..0.7),
-            ambient: rng.gen_range(0.3..0.45),
-            exposure: 255.0 * b,
-            sky_horizon: rng.gen_range(110.0..140.0) * b,
-            sky_zenith: rng.gen_range(85.0..115.0) * b,
-            clouds: rng.gen_range(3.0..10.0) * b,
-            haze: 1500.0,
-        };
+        let light = flight_lighting(&params, &mut rng, psi);
         let mut bld = Builder {
             world: World {
                 ground: Ground {
@@ -470,204 +704,10 @@ impl Flight {
         };
 
         // The obstacle at the origin, its panel facing the approaching UAV.
-        let mut target_corners = Vec::new();
-        let pole_r = (0.75 * INCH / 2.0) as f32;
-        let thick = 0.5 * INCH;
-        match params.obstacle {
-            ObstacleKind::Sign | ObstacleKind::Pole => {
-                let (w, h, albedo, contrast) = if params.obstacle == ObstacleKind::Sign {
-                    (40.0 * INCH, 30.0 * INCH, 0.9, 0.03)
-                } else {
-                    (20.0 * INCH, 90.0 * INCH, 0.07, 0.15)
-                };
-                let c = DVec3::new(0.0, 0.0, SIGN_CENTRE_Z);
-                // Fixed material seeds, so the rest of the scene is the same with and
-                // without the obstacle.
-                let panel_mat = Material {
-                    albedo,
-                    contrast,
-                    scale: 0.2,
-                    seed: 0x0b57_0001,
-                };
-                let pole_mat = Material {
-                    albedo: 0.45,
-                    contrast: 0.2,
-                    scale: 0.1,
-                    seed: 0x0b57_0002,
-                };
-                // Panel: box local x = flight direction (thickness), y = lateral (width).
-                let panel = Object {
-                    shape: Shape::Box {
-                        c: v3(c),
-                        h: Vec3::new((thick / 2.0) as f32, (w / 2.0) as f32, (h / 2.0) as f32),
-                        yaw,
-                    },
-                    mat: panel_mat,
-                };
-                let pole_top = if params.obstacle == ObstacleKind::Sign {
-                    21.0 * FOOT
-                } else {
-                    c.z - h / 2.0
-                };
-                let pole = Object {
-                    shape: Shape::Cylinder {
-                        base: v3(c - DVec3::new(0.0, 0.0, c.z) + fwd * (thick / 2.0 + 0.02)),
-                        axis: Vec3::Z,
-                        r: pole_r,
-                        len: pole_top as f32,
-                    },
-                    mat: pole_mat,
-                };
-                let kind = params.obstacle.name();
-                bld.add(kind, true, c, [w, h, thick], vec![panel, pole]);
-                for (sl, sz) in [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)] {
-                    target_corners.push(
-                        c + right * (sl * w / 2.0) + DVec3::Z * (sz * h / 2.0)
-                            - fwd * (thick / 2.0),
-                    );
-                }
-            }
-            ObstacleKind::None => {}
-        }
-
-        // Clutter beside the corridor, in flight coordinates (s along, l lateral).
-        let at = |s: f64, l: f64, z: f64| fwd * s + right * l + DVec3::Z * z;
-        let s_min = -params.start_range + 20.0;
-        let mut placed: Vec<(f64, f64, f64)> = Vec::new(); // (s, l, radius)
-        let mut tries = 0;
-        let mut n = 0;
-        while n < params.clutter && tries < params.clutter * 50 {
-            tries += 1;
-            let s: f64 = rng.gen_range(s_min..110.0);
-            let reach = (0.45 * (s + params.end_range)).clamp(12.0, 55.0);
-            let side = if rng.gen_bool(0.5) { 1.0 } else { -1.0 };
-            let l =
-                side * rng.gen_range(params.corridor_clear + 2.0..params.corridor_clear + reach);
-            let kind = rng.gen_range(0..10);
-            let radius = 3.5;
-            if s.abs() < 8.0 && l.abs() < 8.0 {
-                continue;
-            }
-            if placed
-                .iter()
-                .any(|&(ps, pl, pr)| ((ps - s).powi(2) + (pl - l).powi(2)).sqrt() < pr + radius)
-            {
-                continue;
-            }
-            placed.push((s, l, radius));
-            n += 1;
-            let obj_yaw = rng.gen_range(0.0..std::f32::consts::PI);
-            match kind {
-                0..=2 => {
-                    // Round bale lying on its side.
-                    let r = rng.gen_range(0.7..0.85);
-                    let len = rng.gen_range(1.2..1.6);
-                    let (sy, cy) = (obj_yaw as f64).sin_cos();
-                    let axis = DVec3::new(cy, sy, 0.0);
-                    let c = at(s, l, r);
-                    let m = bld.mat(rng.gen_range(0.45..0.6), 0.45, 0.08);
-                    bld.add(
-                        "bale",
-                        false,
-                        c,
-                        [len, 2.0 * r, 2.0 * r],
-                        vec![Object {
-                            shape: Shape::Cylinder {
-                                base: v3(c - axis * (len / 2.0)),
-                                axis: v3(axis),
-                                r: r as f32,
-                                len: len as f32,
-                            },
-                            mat: m,
-                        }],
-                    );
-                }
-                3..=4 => {
-                    // Vehicle: body + cabin.
-                    let (lx, ly, lz) = (
-                        rng.gen_range(4.0..5.0),
-                        rng.gen_range(1.7..2.0),
-                        rng.gen_range(0.9..1.2),
-                    );
-                    let alb = rng.gen_range(0.12..0.75);
-                    let m = bld.mat(alb, 0.08, 0.5);
-                    let m2 = bld.mat(alb * 0.6, 0.1, 0.3);
-                    let c = at(s, l, 0.35 + lz / 2.0);
-                    let cab_h = rng.gen_range(0.6..0.9);
-                    let cab = c + DVec3::Z * (lz / 2.0 + cab_h / 2.0);
-                    bld.add(
-                        "vehicle",
-                        false,
-                        c,
-                        [lx, ly, lz + cab_h + 0.35],
-                        vec![
-                            Object {
-                                shape: Shape::Box {
-                                    c: v3(c),
-                                    h: Vec3::new(lx as f32 / 2.0, ly as f32 / 2.0, lz as f32 / 2.0),
-                                    yaw: obj_yaw,
-                                },
-                                mat: m,
-                            },
-                            Object {
-                                shape: Shape::Box {
-                                    c: v3(cab),
-                                    h: Vec3::new(
-                                        lx as f32 / 4.0,
-                                        ly as f32 / 2.0 * 0.95,
-                                        cab_h as f32 / 2.0,
-                                    ),
-                                    yaw: obj_yaw,
-                                },
-                                mat: m2,
-                            },
-                        ],
-                    );
-                }
-                5..=6 => {
-                    let e = rng.gen_range(0.6..1.6);
-                    let c = at(s, l, e);
-                    let m = bld.mat(rng.gen_range(0.25..0.7), 0.35, 0.15);
-                    bld.add(
-                        "box",
-                        false,
-                        c,
-                        [2.0 * e, 2.0 * e, 2.0 * e],
-                        vec![Object {
-                            shape: Shape::Box {
-                                c: v3(c),
-                                h: Vec3::splat(e as f32),
-                                yaw: obj_yaw,
-                            },
-                            mat: m,
-                        }],
-                    );
-                }
-                7 => {
-                    // Tarpaulin on the ground.
-                    let c = at(s, l, 0.03);
-                    let m = bld.mat(rng.gen_range(0.2..0.6), 0.1, 0.6);
-                    bld.add(
-                        "tarp",
-                        false,
-                        c,
-                        [4.0, 3.0, 0.06],
-                        vec![Object {
-                            shape: Shape::Box {
-                                c: v3(c),
-                                h: Vec3::new(2.0, 1.5, 0.03),
-                                yaw: obj_yaw,
-                            },
-                            mat: m,
-                        }],
-                    );
-                }
-                _ => {
-                    tree(&mut bld, &mut rng, at(s, l, 0.0));
-                }
-            }
-        }
+        let target_corners = add_obstacle(&mut bld, &params, fwd, right, yaw);
+        add_clutter(&mut bld, &mut rng, &params, fwd, right);
         // Background tree line beyond the obstacle.
+        let at = |s: f64, l: f64, z: f64| fwd * s + right * l + DVec3::Z * z;
         let mut l = -140.0;
         while l < 140.0 {
             let s = rng.gen_range(150.0..230.0);

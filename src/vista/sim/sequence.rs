@@ -283,45 +283,7 @@ pub fn read_poses_with(path: &Path) -> Result<(Vec<(f64, CameraPose)>, PoseConve
     let header = lines.next().unwrap_or("");
     let cols: Vec<&str> = header.split(',').map(str::trim).collect();
     let find = |w: &str| cols.iter().position(|c| *c == w);
-    let present = |set: &[&str]| set.iter().filter(|c| find(c).is_some()).count();
-    let (nh, nm, nq) = (present(&HPR_COLS), present(&MAT_COLS), present(&QUAT_COLS));
-    let used: Vec<(&str, &[&str])> = [
-        ("heading/pitch/roll", &HPR_COLS[..], nh),
-        ("rotation matrix r11…r33", &MAT_COLS[..], nm),
-        ("quaternion qw,qx,qy,qz", &QUAT_COLS[..], nq),
-    ]
-    .into_iter()
-    .filter(|(_, _, n)| *n > 0)
-    .map(|(name, set, _)| (name, set))
-    .collect();
-    if used.len() > 1 {
-        let col = used[1]
-            .1
-            .iter()
-            .find(|c| find(c).is_some())
-            .copied()
-            .unwrap_or("");
-        return Err(perr(
-            format!("column {col}"),
-            format!(
-                "the header mixes rotation conventions ({} and {}); use exactly one",
-                used[0].0, used[1].0
-            ),
-        ));
-    }
-    let (conv, rot_cols): (PoseConvention, &[&str]) = match used.first() {
-        None => {
-            return Err(perr(
-                "(header)".into(),
-                format!(
-                    "no rotation columns in '{header}': give heading_deg,pitch_deg,roll_deg or r11…r33 or qw,qx,qy,qz"
-                ),
-            ))
-        }
-        Some((_, set)) if set.len() == 3 => (PoseConvention::HeadingPitchRoll, *set),
-        Some((_, set)) if set.len() == 9 => (PoseConvention::Matrix, *set),
-        Some((_, set)) => (PoseConvention::Quaternion, *set),
-    };
+    let (conv, rot_cols) = pose_convention(path, header, &cols)?;
     let mut want: Vec<&str> = vec!["t", "x", "y", "z"];
     want.extend_from_slice(rot_cols);
     let mut idx = Vec::with_capacity(want.len());
@@ -366,32 +328,7 @@ pub fn read_poses_with(path: &Path) -> Result<(Vec<(f64, CameraPose)>, PoseConve
         for (i, w) in want.iter().enumerate() {
             v.push(num(idx[i], w)?);
         }
-        let (heading_deg, pitch_deg, roll_deg) = match conv {
-            PoseConvention::HeadingPitchRoll => (v[4], v[5], v[6]),
-            PoseConvention::Matrix | PoseConvention::Quaternion => {
-                let r = if conv == PoseConvention::Matrix {
-                    [
-                        [v[4], v[5], v[6]],
-                        [v[7], v[8], v[9]],
-                        [v[10], v[11], v[12]],
-                    ]
-                } else {
-                    let q = [v[4], v[5], v[6], v[7]];
-                    let n = q.iter().map(|a| a * a).sum::<f64>().sqrt();
-                    if n < 1e-9 {
-                        return Err(perr(
-                            format!("line {lno} columns qw,qx,qy,qz"),
-                            "zero quaternion".into(),
-                        ));
-                    }
-                    matrix_from_quaternion([q[0] / n, q[1] / n, q[2] / n, q[3] / n])
-                };
-                check_rotation(&r)
-                    .map_err(|(c, why)| perr(format!("line {lno} columns {c}"), why))?;
-                hpr_from_matrix(&r)
-                    .map_err(|why| perr(format!("line {lno} columns r13,r23,r33"), why))?
-            }
-        };
+        let (heading_deg, pitch_deg, roll_deg) = pose_angles(path, conv, &v[4..], lno)?;
         out.push((
             v[0],
             CameraPose {
@@ -406,6 +343,90 @@ pub fn read_poses_with(path: &Path) -> Result<(Vec<(f64, CameraPose)>, PoseConve
         return Err(perr("(rows)".into(), "no frames".into()));
     }
     Ok((out, conv))
+}
+
+/// The rotation convention of a pose file's header `cols` and its columns; an error
+/// when the header names none or columns of two.
+fn pose_convention(
+    path: &Path,
+    header: &str,
+    cols: &[&str],
+) -> Result<(PoseConvention, &'static [&'static str]), SimError> {
+    let perr = |field: String, reason: String| SimError::Parse {
+        path: path.into(),
+        field,
+        reason,
+    };
+    let find = |w: &str| cols.iter().position(|c| *c == w);
+    let present = |set: &[&str]| set.iter().filter(|c| find(c).is_some()).count();
+    let (nh, nm, nq) = (present(&HPR_COLS), present(&MAT_COLS), present(&QUAT_COLS));
+    let used: Vec<(&str, &'static [&'static str])> = [
+        ("heading/pitch/roll", &HPR_COLS[..], nh),
+        ("rotation matrix r11…r33", &MAT_COLS[..], nm),
+        ("quaternion qw,qx,qy,qz", &QUAT_COLS[..], nq),
+    ]
+    .into_iter()
+    .filter(|(_, _, n)| *n > 0)
+    .map(|(name, set, _)| (name, set))
+    .collect();
+    if used.len() > 1 {
+        let col = used[1]
+            .1
+            .iter()
+            .find(|c| find(c).is_some())
+            .copied()
+            .unwrap_or("");
+        return Err(perr(
+            format!("column {col}"),
+            format!(
+                "the header mixes rotation conventions ({} and {}); use exactly one",
+                used[0].0, used[1].0
+            ),
+        ));
+    }
+    match used.first() {
+        None => Err(perr(
+            "(header)".into(),
+            format!(
+                "no rotation columns in '{header}': give heading_deg,pitch_deg,roll_deg or r11…r33 or qw,qx,qy,qz"
+            ),
+        )),
+        Some((_, set)) if set.len() == 3 => Ok((PoseConvention::HeadingPitchRoll, *set)),
+        Some((_, set)) if set.len() == 9 => Ok((PoseConvention::Matrix, *set)),
+        Some((_, set)) => Ok((PoseConvention::Quaternion, *set)),
+    }
+}
+
+/// Heading, pitch and roll (degrees) from the rotation columns `r` of line `lno` in
+/// convention `conv` (a matrix or quaternion is checked to be a rotation).
+fn pose_angles(
+    path: &Path,
+    conv: PoseConvention,
+    r: &[f64],
+    lno: usize,
+) -> Result<(f64, f64, f64), SimError> {
+    let perr = |field: String, reason: String| SimError::Parse {
+        path: path.into(),
+        field,
+        reason,
+    };
+    let m = match conv {
+        PoseConvention::HeadingPitchRoll => return Ok((r[0], r[1], r[2])),
+        PoseConvention::Matrix => [[r[0], r[1], r[2]], [r[3], r[4], r[5]], [r[6], r[7], r[8]]],
+        PoseConvention::Quaternion => {
+            let q = [r[0], r[1], r[2], r[3]];
+            let n = q.iter().map(|a| a * a).sum::<f64>().sqrt();
+            if n < 1e-9 {
+                return Err(perr(
+                    format!("line {lno} columns qw,qx,qy,qz"),
+                    "zero quaternion".into(),
+                ));
+            }
+            matrix_from_quaternion([q[0] / n, q[1] / n, q[2] / n, q[3] / n])
+        }
+    };
+    check_rotation(&m).map_err(|(c, why)| perr(format!("line {lno} columns {c}"), why))?;
+    hpr_from_matrix(&m).map_err(|why| perr(format!("line {lno} columns r13,r23,r33"), why))
 }
 
 /// Writes a pose file in the given convention (the rotation of [`CameraPose::R_wc`]).

@@ -66,10 +66,27 @@ fn exec() -> Exec {
     common::gpu().map_or(Exec::Cpu, Exec::Gpu)
 }
 
+/// `VIGIL_SUITE_CACHE=DIR`: rendered flights are kept in DIR and reused by later runs
+/// (the renderings are deterministic; only the pipeline's outputs are rewritten).
+fn cache_dir() -> Option<PathBuf> {
+    std::env::var_os("VIGIL_SUITE_CACHE")
+        .filter(|v| !v.is_empty())
+        .map(PathBuf::from)
+}
+
 fn run_one(spec: &FlightSpec, exec: &Exec, max: Option<usize>) -> FlightResult {
     let scene = Scene::new(spec);
-    let dir = root().join(&spec.name);
-    let w = flight_indep::write_flight(&scene, &dir, max);
+    let cache = cache_dir();
+    let dir = match (&cache, max) {
+        (Some(c), None) => c.join(&spec.name),
+        (Some(c), Some(m)) => c.join(format!("{}_first{m}", spec.name)),
+        (None, _) => root().join(&spec.name),
+    };
+    let w = if cache.is_some() {
+        flight_indep::write_flight_cached(&scene, &dir, max)
+    } else {
+        flight_indep::write_flight(&scene, &dir, max)
+    };
     let seq = Sequence::open(&dir).unwrap_or_else(|e| panic!("{}: {e}", spec.name));
     assert_eq!(seq.len(), w.frames);
     let params = cli_defaults(&seq);
@@ -138,7 +155,9 @@ fn run_one(spec: &FlightSpec, exec: &Exec, max: Option<usize>) -> FlightResult {
         res.wrong_nearest,
         res.ms_per_frame
     );
-    let _ = std::fs::remove_dir_all(&dir);
+    if cache.is_none() {
+        let _ = std::fs::remove_dir_all(&dir);
+    }
     res
 }
 
@@ -604,16 +623,19 @@ fn suite_diagnose() {
     let exec = exec();
     let specs = flight_indep::suite();
     let mut losses: std::collections::BTreeMap<String, usize> = Default::default();
+    let mut scores = Vec::new();
     for i in list
         .split(',')
         .filter_map(|x| x.trim().parse::<usize>().ok())
     {
         let spec = &specs[i];
         let scene = Scene::new(spec);
-        let dir = root().join(format!("diag_{}", spec.name));
-        if !dir.join("poses.csv").exists() {
-            flight_indep::write_flight(&scene, &dir, None);
-        }
+        // Kept for reruns: in VIGIL_SUITE_CACHE (shared with the suite's runs) or in one
+        // folder per user under $TMPDIR.
+        let dir = cache_dir()
+            .unwrap_or_else(|| std::env::temp_dir().join("vigil_vista_diag"))
+            .join(&spec.name);
+        flight_indep::write_flight_cached(&scene, &dir, None);
         let seq = Sequence::open(&dir).unwrap();
         let mut params = cli_defaults(&seq);
         let env = |k: &str| std::env::var(k).ok().and_then(|v| v.parse::<f64>().ok());
@@ -644,6 +666,41 @@ fn suite_diagnose() {
         if let Some(m) = env("VIGIL_DIAG_SPLIT") {
             params.obstacles.split_min_sectors = m as usize;
         }
+        if let Some(m) = env("VIGIL_DIAG_MIN_FILL") {
+            params.obstacles.min_fill = m;
+        }
+        if let Some(m) = env("VIGIL_DIAG_MINREGION") {
+            params.partition.min_region = m as usize;
+        }
+        if let Some(m) = env("VIGIL_DIAG_RECENTRE") {
+            params.focus.recentre_on_tracks = m != 0.0;
+        }
+        if let Some(m) = env("VIGIL_DIAG_RECENTRE_FRACTION") {
+            params.focus.recentre_fraction = m;
+        }
+        if let Some(m) = env("VIGIL_DIAG_MIN_DISPARITY") {
+            params.obstacles.min_disparity = m;
+        }
+        if let Some(m) = env("VIGIL_DIAG_MERGE_TOL") {
+            params.obstacles.merge_tol = m;
+        }
+        if let Some(m) = env("VIGIL_DIAG_VALID_FRACTION") {
+            params.obstacles.min_valid_fraction = m;
+        }
+        if let Some(m) = env("VIGIL_DIAG_GROUND_FRACTION") {
+            params.ground.ground_fraction = m;
+        }
+        if let Some(m) = env("VIGIL_DIAG_FOVEA_SCALE") {
+            // Rings and wedges scaled together (sector-count thresholds left as they are).
+            let g = params.fovea;
+            params.fovea = vigil::vista::fovea::LogPolarGeometry {
+                fovea_radius: g.fovea_radius,
+                ..vigil::vista::fovea::LogPolarGeometry::new(
+                    (g.rings as f64 * m).round() as usize,
+                    (g.wedges as f64 * m).round() as usize,
+                )
+            };
+        }
         let geo = geometry(&seq);
         let ctx = EvalContext {
             geo,
@@ -664,6 +721,7 @@ fn suite_diagnose() {
             scene.offset.1,
             scene.background
         );
+        let mut rows = Vec::new();
         for (k, truth_k) in truth.iter().enumerate().take(seq.len()) {
             let (t, pose) = seq.poses[k];
             let (l, r) = seq.pair(k).unwrap();
@@ -671,6 +729,7 @@ fn suite_diagnose() {
                 .process(&l, &r, &geo, &pose, t, &params, &mut tracker)
                 .unwrap();
             let row = evaluate_frame(k, t, &pose, truth_k, fo.nearest().map(|o| o.position), &ctx);
+            rows.push(row.clone());
             let sn = seen(truth_k, &pose, &ctx);
             let Some(tid) = row.target else {
                 let ms: Vec<String> = fo
@@ -680,11 +739,16 @@ fn suite_diagnose() {
                     .map(|e| {
                         let r = fo.detections.regions.iter().find(|r| r.label == e.label);
                         format!(
-                            "{:.1}m d={:.1} L{} n={} im=({:.0},{:.0}) ax=({:.1},{:.1},{:.1})",
+                            "{:.1}m d={:.1} L{} n={} area={:.0}px² ell=({:.0}x{:.0}) bv={}/{} im=({:.0},{:.0}) ax=({:.1},{:.1},{:.1})",
                             e.range,
                             e.disparity,
                             e.label,
                             r.map_or(0, |r| r.sectors),
+                            r.map_or(0.0, |r| r.area),
+                            e.image[2],
+                            e.image[3],
+                            r.map_or(0, |r| r.boundary_inliers),
+                            r.map_or(0, |r| r.boundary),
                             e.image[0],
                             e.image[1],
                             e.axes[0],
@@ -822,6 +886,15 @@ fn suite_diagnose() {
             *losses
                 .entry(format!("{}:{}", spec.kind.name(), loss))
                 .or_default() += 1;
+            let wrong = fo
+                .nearest()
+                .filter(|_| !row.is_target)
+                .map(|o| wrong_cause(o, tg, &sn, &pose, &geo));
+            if let Some(w) = &wrong {
+                *losses
+                    .entry(format!("{}:wrong:{w}", spec.kind.name()))
+                    .or_default() += 1;
+            }
             println!(
                 "  {k:>2} r={:>5.1} d*={:>5.1} box={:.0}x{:.0} sad {}/{}/{} fov {}/{} [{}] meas={} [{nmeas}] trk={trk:?} conf={} near={:?} {} err={:.2}/{:.2} focus={:?} -> {loss}",
                 tg.range,
@@ -848,7 +921,80 @@ fn suite_diagnose() {
                 row.bound,
                 fo.focus
             );
+            if let Some(w) = wrong {
+                println!("     wrong nearest: {w}");
+            }
         }
+        let sc = vigil::vista::eval::score(&rows, rows.len(), 0);
+        println!(
+            "   score {}: first {:.1} m, within {}/{} ({:.1} %), wrong {}/{}, false alarms {}",
+            spec.name,
+            sc.first_detection_range,
+            sc.within_bound,
+            sc.after_first,
+            100.0 * sc.within_fraction(),
+            sc.wrong_nearest,
+            sc.target_frames,
+            sc.false_alarms
+        );
+        scores.push((spec.kind, sc));
     }
+    let obs: Vec<f64> = scores
+        .iter()
+        .filter(|(k, s)| *k != Kind::Free && s.target_frames > 0)
+        .map(|(_, s)| s.within_fraction())
+        .collect();
+    let (wm, wp) = median_and_p10(&obs);
+    let wrong: usize = scores.iter().map(|(_, s)| s.wrong_nearest).sum();
+    let tf: usize = scores.iter().map(|(_, s)| s.target_frames).sum();
+    let fa_free: usize = scores
+        .iter()
+        .filter(|(k, _)| *k == Kind::Free)
+        .map(|(_, s)| s.false_alarms)
+        .sum();
+    println!(
+        "diag summary: within median {:.1} %, p10 {:.1} %; wrong {wrong}/{tf} ({:.2} %); free-flight alarms {fa_free}",
+        100.0 * wm,
+        100.0 * wp,
+        100.0 * wrong as f64 / tf.max(1) as f64
+    );
     println!("losses: {losses:?}");
+}
+
+/// Why a wrong nearest obstacle `o` is not the frame's target `tg`: `other:<kind>` (it
+/// is another truth obstacle), `ground` (its centre within 1 m of the ground), `post`
+/// (at the target's range, below the target box in the image, within its columns — a
+/// sign's post), `behind` (farther than the target by more than 2·Δr: the background
+/// beyond it), `front` (nearer by more than 2·Δr) or `beside` (at its range, off its
+/// grown box).
+fn wrong_cause(
+    o: &vigil::vista::tracker::ObstacleReport,
+    tg: &vigil::vista::eval::SeenObstacle,
+    seen: &[vigil::vista::eval::SeenObstacle],
+    pose: &vigil::vista::obstacles::CameraPose,
+    geo: &vigil::vista::obstacles::StereoGeometry,
+) -> String {
+    use vigil::vista::eval::match_obstacle;
+    if let Some(m) = match_obstacle(seen, &o.position, pose, geo) {
+        return format!("other:{}", m.kind);
+    }
+    let (_, _, h) = pose.flight_frame(&nalgebra::Vector3::from(o.position));
+    let z = pose.position[2] + h;
+    if z < 1.0 {
+        return "ground".into();
+    }
+    let bound = 2.0 * geo.delta_r(tg.range);
+    let cam = pose.world_to_cam(&nalgebra::Vector3::from(o.position));
+    let (u, v) = geo.project(&cam).unwrap_or((f64::NAN, f64::NAN));
+    let [u0, v0, u1, _] = tg.bbox;
+    let margin = 0.25 * (u1 - u0) + 3.0;
+    if o.range > tg.range + bound {
+        "behind".into()
+    } else if o.range < tg.range - bound {
+        "front".into()
+    } else if v > v0 && u >= u0 - margin && u <= u1 + margin {
+        "post".into()
+    } else {
+        "beside".into()
+    }
 }

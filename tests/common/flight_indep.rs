@@ -1390,3 +1390,34 @@ pub fn write_flight(scene: &Scene, dir: &Path, max: Option<usize>) -> Written {
         render_s: t0.elapsed().as_secs_f64(),
     }
 }
+
+/// As [`write_flight`], but a folder that already holds a complete rendering of the same
+/// flight (its `rendered.txt` names the seed and frame count) is reused as it is
+/// (`render_s` = 0): for reruns of the suite with `VIGIL_SUITE_CACHE`.
+pub fn write_flight_cached(scene: &Scene, dir: &Path, max: Option<usize>) -> Written {
+    let n = max.map_or(scene.frames, |m| m.min(scene.frames));
+    let stamp = dir.join("rendered.txt");
+    if let Ok(s) = std::fs::read_to_string(&stamp) {
+        let mut it = s.split_whitespace();
+        let seed = it.next().and_then(|v| v.parse::<u64>().ok());
+        let frames = it.next().and_then(|v| v.parse::<usize>().ok());
+        let conv = it.next();
+        if seed == Some(scene.spec.seed) && frames == Some(n) {
+            if let Some(conv) = ["hpr", "matrix", "quaternion"]
+                .into_iter()
+                .find(|c| Some(*c) == conv)
+            {
+                return Written {
+                    dir: dir.to_path_buf(),
+                    frames: n,
+                    poses: conv,
+                    render_s: 0.0,
+                };
+            }
+        }
+    }
+    let w = write_flight(scene, dir, max);
+    std::fs::write(&stamp, format!("{} {} {}\n", scene.spec.seed, w.frames, w.poses))
+        .expect("write rendered.txt");
+    w
+}

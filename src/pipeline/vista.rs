@@ -172,7 +172,9 @@ impl Default for VistaParams {
             partition: PartitionParams {
                 k: Some(12),
                 max_cut: None,
-                min_region: 32,
+                // 16 sectors (issue 11): with 32 a sign 30–40 m ahead off the flight line
+                // (10–30 sectors) could only be cut with the background around it.
+                min_region: 16,
                 mode: PartitionMode::Fast,
             },
             obstacles: ObstacleParams::default(),

@@ -26,7 +26,11 @@
 //! intensity edge must vary smoothly). Band sectors whose intensity differs from the
 //! region's mean by more than `max_intensity_dev` are left out: the partition can hand a
 //! region a fringe of background sectors (around a small object in the fovea), and their
-//! disparity is the background's.
+//! disparity is the background's. A region whose sectors fill less than `min_fill` of its
+//! image ellipse (pixel area over `π·a·b`, 2σ semi-axes) is [`Verdict::Scattered`]: with
+//! small partition regions an arc of the tiny sectors around the fovea centre plus a few
+//! far ones can pass the boundary tests on a few mismatched disparities (issue 11: a
+//! confirmed false alarm 13 m ahead on an obstacle-free flight, fill 0.05).
 //!
 //! # Reconstruction **[choice]**
 //! A passing region is summarised by a 3-D ellipsoid in the camera frame:
@@ -375,6 +379,11 @@ pub struct ObstacleParams {
     /// Disparity step (px) that still joins two neighbouring sectors in that split (at
     /// least 10 % of the disparity).
     pub split_tol: f64,
+    /// Smallest fill of a region's image ellipse: its pixel area over `π·a·b` (a, b: the
+    /// 2σ semi-axes of its second moments; about 1 for a solid ellipse or rectangle). A
+    /// region of scattered sectors (an arc of tiny sectors around the fovea centre with a
+    /// few far ones) is not one surface (0 = no test).
+    pub min_fill: f64,
     /// Fraction of a track's semi-axes that may reach into the collision volume for it to
     /// be a collision obstacle (0: its centre must lie inside; 1: any part of its
     /// ellipsoid's bounding box, as the evaluation's truth boxes).
@@ -401,6 +410,7 @@ impl Default for ObstacleParams {
             sigma_seg_rel: 0.25,
             min_depth_axis: 0.25,
             collision_extent: 0.0,
+            min_fill: 0.15,
             split_min_sectors: 8,
             split_min_area_px: 400.0,
             split_tol: 0.5,
@@ -502,6 +512,11 @@ impl ObstacleParams {
             self.collision_extent,
         )?;
         chk(
+            "min_fill",
+            (0.0..=1.0).contains(&self.min_fill),
+            self.min_fill,
+        )?;
+        chk(
             "split_min_area_px",
             self.split_min_area_px >= 0.0 && self.split_min_area_px.is_finite(),
             self.split_min_area_px,
@@ -537,6 +552,8 @@ pub enum Verdict {
     TooLarge,
     /// Region thinner than the matcher's block (its disparity is a neighbour's).
     TooThin,
+    /// Region whose sectors fill less than `min_fill` of its image ellipse.
+    Scattered,
     /// Centroid outside the tracking volume.
     OutsideTracking,
     /// The ground label of the ground stage ([`crate::vista::ground`]).
@@ -609,12 +626,9 @@ fn region_stats_with(
     let labels = sorted_labels(frame.labels);
     let idx = |l: u32| labels.binary_search(&l).unwrap_or(0);
     let mut acc = region_moments(frame, &labels);
-    let depth = band_depth(
-        grid,
-        frame.labels,
-        params.boundary_band,
-        |p, q| frame.labels[q] != frame.labels[p],
-    );
+    let depth = band_depth(grid, frame.labels, params.boundary_band, |p, q| {
+        frame.labels[q] != frame.labels[p]
+    });
     let mean_i = mean_intensity_of(frame, intensity_labels);
     for (p, &dp) in depth.iter().enumerate() {
         if dp == u32::MAX || grid.areas[p] <= 0.0 {
@@ -800,11 +814,15 @@ impl RegionAcc {
             [self.uu / w - u * u, self.uv / w - u * v],
             [self.uv / w - u * v, self.vv / w - v * v],
         ];
-        let thickness = 4.0 * crate::draw::cov_axes(cov_uv).1;
+        let (s1, s2, _) = crate::draw::cov_axes(cov_uv);
+        let thickness = 4.0 * s2;
+        let fill = self.w / (std::f64::consts::PI * (2.0 * s1) * (2.0 * s2)).max(1e-12);
         let verdict = if (self.sectors as f64) > params.max_region_fraction * n as f64 {
             Verdict::TooLarge
         } else if thickness < params.min_thickness_px {
             Verdict::TooThin
+        } else if fill < params.min_fill {
+            Verdict::Scattered
         } else if ni < params.min_boundary_valid
             || (nv as f64) < params.min_valid_fraction * self.boundary as f64
             || (ni as f64) < params.min_inlier_fraction * nv as f64

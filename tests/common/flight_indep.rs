@@ -1417,7 +1417,10 @@ pub fn write_flight_cached(scene: &Scene, dir: &Path, max: Option<usize>) -> Wri
         }
     }
     let w = write_flight(scene, dir, max);
-    std::fs::write(&stamp, format!("{} {} {}\n", scene.spec.seed, w.frames, w.poses))
-        .expect("write rendered.txt");
+    std::fs::write(
+        &stamp,
+        format!("{} {} {}\n", scene.spec.seed, w.frames, w.poses),
+    )
+    .expect("write rendered.txt");
     w
 }

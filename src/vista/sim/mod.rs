@@ -510,8 +510,7 @@ fn add_obstacle(
             bld.add(kind, true, c, [w, h, thick], vec![panel, pole]);
             for (sl, sz) in [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)] {
                 target_corners.push(
-                    c + right * (sl * w / 2.0) + DVec3::Z * (sz * h / 2.0)
-                        - fwd * (thick / 2.0),
+                    c + right * (sl * w / 2.0) + DVec3::Z * (sz * h / 2.0) - fwd * (thick / 2.0),
                 );
             }
         }
@@ -538,8 +537,7 @@ fn add_clutter(
         let s: f64 = rng.gen_range(s_min..110.0);
         let reach = (0.45 * (s + params.end_range)).clamp(12.0, 55.0);
         let side = if rng.gen_bool(0.5) { 1.0 } else { -1.0 };
-        let l =
-            side * rng.gen_range(params.corridor_clear + 2.0..params.corridor_clear + reach);
+        let l = side * rng.gen_range(params.corridor_clear + 2.0..params.corridor_clear + reach);
         let kind = rng.gen_range(0..10);
         let radius = 3.5;
         if s.abs() < 8.0 && l.abs() < 8.0 {

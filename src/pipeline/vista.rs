@@ -172,9 +172,7 @@ impl Default for VistaParams {
             partition: PartitionParams {
                 k: Some(12),
                 max_cut: None,
-                // 16 sectors (issue 11): with 32 a sign 30–40 m ahead off the flight line
-                // (10–30 sectors) could only be cut with the background around it.
-                min_region: 16,
+                min_region: 32,
                 mode: PartitionMode::Fast,
             },
             obstacles: ObstacleParams::default(),
@@ -196,6 +194,15 @@ impl VistaParams {
         let b = ((9.0 * s / 2.0).floor() as u32 * 2 + 1).clamp(5, 31);
         p.sad.texture = (p.sad.texture as f64 * (b * b) as f64 / 81.0).round() as u32;
         p.sad.block = b;
+        // Issue 11: at 640 px a sign 30–40 m ahead off the flight line covers 10–30
+        // sectors, which a 32-sector minimum region cuts only with the background around
+        // it; regions of 16 sectors (21 at 480, 32 at 320 and below, where a sector holds
+        // too few pixels for a reliable disparity), guarded by the fill test.
+        let small = (320.0 / width.max(1) as f64).clamp(0.5, 1.0);
+        p.partition.min_region = (32.0 * small).round() as usize;
+        if width >= 640 {
+            p.obstacles.min_fill = 0.15;
+        }
         p
     }
 }

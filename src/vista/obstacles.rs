@@ -382,7 +382,8 @@ pub struct ObstacleParams {
     /// Smallest fill of a region's image ellipse: its pixel area over `π·a·b` (a, b: the
     /// 2σ semi-axes of its second moments; about 1 for a solid ellipse or rectangle). A
     /// region of scattered sectors (an arc of tiny sectors around the fovea centre with a
-    /// few far ones) is not one surface (0 = no test).
+    /// few far ones) is not one surface (0 = no test; `VistaParams::for_width` sets 0.15
+    /// at 640 px and wider, with its smaller partition regions).
     pub min_fill: f64,
     /// Fraction of a track's semi-axes that may reach into the collision volume for it to
     /// be a collision obstacle (0: its centre must lie inside; 1: any part of its
@@ -410,7 +411,7 @@ impl Default for ObstacleParams {
             sigma_seg_rel: 0.25,
             min_depth_axis: 0.25,
             collision_extent: 0.0,
-            min_fill: 0.15,
+            min_fill: 0.0,
             split_min_sectors: 8,
             split_min_area_px: 400.0,
             split_tol: 0.5,

@@ -29,8 +29,8 @@ struct FrameParams {
 }
 
 const NONE: u32 = 0xffffffffu;
-// `labels` holds (root raster index + 1) for pixels >= low and 0 for background, so a
-// cleared buffer is all background and only foreground pixels are ever written.
+// `labels` holds (root raster index + 1) for pixels >= low; background entries are never
+// read (nor cleared): foreground is decided from the filtered bytes.
 // Component record layout in `comps` (u32 words), after a 4-word header
 // [count, overflow, run count, reduce incomplete]. Mirrors COMP_* and RUN_WORDS in src/gpu/params.rs.
 const COMP_WORDS: u32 = 32u;
@@ -146,6 +146,8 @@ fn seed(root: u32) {
         atomicStore(&info[root], ((id + 1u) << 1u) | 1u);
         let base = COMP_HEADER + id * COMP_WORDS;
         atomicStore(&comps[base], root);
+        // Empty run list: the host clears only the header of `comps`.
+        atomicStore(&comps[base + COMP_HEAD], 0u);
     } else {
         atomicStore(&comps[1], 1u);
     }

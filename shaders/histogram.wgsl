@@ -6,6 +6,9 @@
 //     low_b <= high_b; the labelling passes then see low = 1 (threshold_init masks pixels
 //     below their band's low to 0) and high = 256 (seeds come from threshold_seed).
 // Levels: band b at hist[HIST_BAND_LEVELS + 2b ..]; the labelling levels at hist[256], hist[257].
+// Named hole `word` (src/gpu/kernels/template.rs): as written, the pass reads the filtered
+// word; the fused median + histogram pass (src/gpu/kernels/median.rs, `fused_source`)
+// computes it with median.wgsl's `median_word`, stores it, and counts it (same dispatch).
 // CPU twin: src/cpu/histogram.rs. Prepended: frontend_common.wgsl.
 
 // Rows per workgroup; mirrors HIST_ROWS in src/gpu/kernels/frontend.rs.
@@ -37,7 +40,7 @@ fn histogram(@builtin(global_invocation_id) gid: vec3<u32>,
         }
         let valid = min(P.width - wx * 4u, 4u);
         for (var y = y0; y < y1; y++) {
-            let word = filt[y * P.stride + wx];
+            let word = filt[y * P.stride + wx]; // @word
             for (var p = 0u; p < valid; p++) {
                 let v = (word >> (8u * p)) & 0xffu;
                 if rows {

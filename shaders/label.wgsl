@@ -4,7 +4,9 @@
 // one that appends every run of a kept component to that component's linked list (two
 // atomics per run), and one invocation per component that sums its list in registers.
 // Labels are stored as index + 1 (0 = background, see frontend_common.wgsl); foreground is
-// read from the filtered bytes, so background pixels never touch an atomic.
+// read from the filtered bytes, so background pixels never touch an atomic. The per-segment
+// passes walk their segment a word (4 pixels) at a time and skip a word with no pixel >= low
+// whole (one load and compare instead of four): the same results, pixel for pixel.
 // CPU twin: src/cpu/label.rs. Prepended: frontend_common.wgsl.
 
 fn union_sets(a0: u32, b0: u32) {
@@ -54,39 +56,47 @@ fn label_merge(@builtin(global_invocation_id) gid: vec3<u32>) {
     let low = atomicLoad(&hist[HIST_LOW]);
     let y = i32(s.x);
     var prev_fg = false;
-    for (var x = s.y; x < s.z; x++) {
-        let xi = i32(x);
-        let fg = filt_at(x, s.x) >= low;
-        // Up to three neighbours to join, collected first so union_sets is inlined once.
-        var t = vec3<u32>(NONE, NONE, NONE);
-        let i = s.x * P.width + x;
-        if fg {
-            let n_fg = is_fg(xi, y - 1, low);
-            if !prev_fg {
-                if is_fg(xi - 1, y, low) {
-                    t.x = i - 1u;
-                }
-                if n_fg {
-                    // NW and NE, when foreground, touch N: same run above (or joined to it).
-                    t.y = i - P.width;
-                } else {
-                    if is_fg(xi - 1, y - 1, low) {
-                        t.y = i - P.width - 1u;
-                    }
-                    if is_fg(xi + 1, y - 1, low) {
-                        t.z = i - P.width + 1u;
-                    }
-                }
-            } else if !n_fg && is_fg(xi + 1, y - 1, low) {
-                t.z = i - P.width + 1u;
-            }
+    // Word by word: a word with no pixel >= low ends the run and is skipped whole.
+    for (var wx = s.y / 4u; wx * 4u < s.z; wx++) {
+        let word = filt[s.x * P.stride + wx];
+        if !any_ge(word, low) {
+            prev_fg = false;
+            continue;
         }
-        for (var k = 0u; k < 3u; k++) {
-            if t[k] != NONE {
-                union_sets(i, t[k]);
+        for (var x = wx * 4u; x < min(wx * 4u + 4u, s.z); x++) {
+            let xi = i32(x);
+            let fg = ((word >> ((x & 3u) * 8u)) & 0xffu) >= low;
+            // Up to three neighbours to join, collected first so union_sets is inlined once.
+            var t = vec3<u32>(NONE, NONE, NONE);
+            let i = s.x * P.width + x;
+            if fg {
+                let n_fg = is_fg(xi, y - 1, low);
+                if !prev_fg {
+                    if is_fg(xi - 1, y, low) {
+                        t.x = i - 1u;
+                    }
+                    if n_fg {
+                        // NW and NE, when foreground, touch N: same run above (or joined to it).
+                        t.y = i - P.width;
+                    } else {
+                        if is_fg(xi - 1, y - 1, low) {
+                            t.y = i - P.width - 1u;
+                        }
+                        if is_fg(xi + 1, y - 1, low) {
+                            t.z = i - P.width + 1u;
+                        }
+                    }
+                } else if !n_fg && is_fg(xi + 1, y - 1, low) {
+                    t.z = i - P.width + 1u;
+                }
             }
+            for (var k = 0u; k < 3u; k++) {
+                if t[k] != NONE {
+                    union_sets(i, t[k]);
+                }
+            }
+            prev_fg = fg;
         }
-        prev_fg = fg;
     }
 }
 
@@ -102,22 +112,34 @@ fn label_compress(@builtin(global_invocation_id) gid: vec3<u32>) {
     let high = atomicLoad(&hist[HIST_HIGH]);
     var root = NONE;
     var seeded = false;
-    for (var x = s.y; x < s.z; x++) {
-        let i = s.x * P.width + x;
-        let v = filt_at(x, s.x);
-        if v >= low {
-            if root == NONE {
-                root = find_root(i);
-                seeded = false;
-            }
-            roots[i] = root + 1u;
-            seeded = seeded || v >= high;
-        } else {
+    for (var wx = s.y / 4u; wx * 4u < s.z; wx++) {
+        let word = filt[s.x * P.stride + wx];
+        if !any_ge(word, low) {
+            // No pixel >= low: the run (if any) ends here.
             if seeded {
                 seed(root);
             }
             root = NONE;
             seeded = false;
+            continue;
+        }
+        for (var x = wx * 4u; x < min(wx * 4u + 4u, s.z); x++) {
+            let i = s.x * P.width + x;
+            let v = (word >> ((x & 3u) * 8u)) & 0xffu;
+            if v >= low {
+                if root == NONE {
+                    root = find_root(i);
+                    seeded = false;
+                }
+                roots[i] = root + 1u;
+                seeded = seeded || v >= high;
+            } else {
+                if seeded {
+                    seed(root);
+                }
+                root = NONE;
+                seeded = false;
+            }
         }
     }
     if seeded {
@@ -166,29 +188,40 @@ fn label_stats(@builtin(global_invocation_id) gid: vec3<u32>) {
     var svd = 0u;
     var svdd = 0u;
     var max_i = 0u;
-    for (var x = s.y; x < s.z; x++) {
-        let v = filt_at(x, y);
-        if v < low {
+    for (var wx = s.y / 4u; wx * 4u < s.z; wx++) {
+        let word = filt[y * P.stride + wx];
+        if !any_ge(word, low) {
+            // No pixel >= low: the run (if any) ends here.
             if n != 0u {
                 push_run(id1, y, x0, n, sv, svd, svdd, max_i);
                 n = 0u;
             }
             continue;
         }
-        if n == 0u {
-            id1 = atomicLoad(&info[roots[y * P.width + x] - 1u]) >> 1u;
-            x0 = x;
-            sv = 0u;
-            svd = 0u;
-            svdd = 0u;
-            max_i = 0u;
+        for (var x = wx * 4u; x < min(wx * 4u + 4u, s.z); x++) {
+            let v = (word >> ((x & 3u) * 8u)) & 0xffu;
+            if v < low {
+                if n != 0u {
+                    push_run(id1, y, x0, n, sv, svd, svdd, max_i);
+                    n = 0u;
+                }
+                continue;
+            }
+            if n == 0u {
+                id1 = atomicLoad(&info[roots[y * P.width + x] - 1u]) >> 1u;
+                x0 = x;
+                sv = 0u;
+                svd = 0u;
+                svdd = 0u;
+                max_i = 0u;
+            }
+            let d = x - x0;
+            n += 1u;
+            sv += v;
+            svd += v * d;
+            svdd += v * d * d;
+            max_i = max(max_i, v);
         }
-        let d = x - x0;
-        n += 1u;
-        sv += v;
-        svd += v * d;
-        svdd += v * d * d;
-        max_i = max(max_i, v);
     }
     if n != 0u {
         push_run(id1, y, x0, n, sv, svd, svdd, max_i);

@@ -1,5 +1,6 @@
 // vigil.threshold — double threshold with 8-connected hysteresis, resolved through the
-// labelling in label.wgsl. Labels are cleared to 0 (= background) before the passes.
+// labelling in label.wgsl. Only foreground entries of `labels` and `info` are ever read, and
+// threshold_init writes both for every foreground pixel, so neither is cleared.
 // `threshold_init` starts the union-find forest on pixels >= low: each horizontal run of a
 // row segment points at its first pixel. In the range-normalised mode it first masks every
 // pixel below its band's low level to 0 in `filt` (the labelling passes then use low = 1,
@@ -41,15 +42,26 @@ fn threshold_init(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     let low = atomicLoad(&hist[HIST_LOW]);
     var start = NONE;
-    for (var x = s.y; x < s.z; x++) {
-        let i = s.x * P.width + x;
-        if filt_at(x, s.x) >= low {
-            if start == NONE {
-                start = i;
-            }
-            atomicStore(&labels[i], start + 1u);
-        } else {
+    // Word by word; a word with no pixel >= low ends the run and is skipped whole.
+    for (var wx = s.y / 4u; wx * 4u < s.z; wx++) {
+        let word = filt[s.x * P.stride + wx];
+        if !any_ge(word, low) {
             start = NONE;
+            continue;
+        }
+        for (var x = wx * 4u; x < min(wx * 4u + 4u, s.z); x++) {
+            let i = s.x * P.width + x;
+            if ((word >> ((x & 3u) * 8u)) & 0xffu) >= low {
+                if start == NONE {
+                    start = i;
+                }
+                atomicStore(&labels[i], start + 1u);
+                // Any foreground pixel may become a root: its seed word starts at 0 (the
+                // host clears neither `labels` nor `info`; background entries are never read).
+                atomicStore(&info[i], 0u);
+            } else {
+                start = NONE;
+            }
         }
     }
 }
@@ -94,18 +106,25 @@ fn threshold_resolve(@builtin(global_invocation_id) gid: vec3<u32>) {
     let low = atomicLoad(&hist[HIST_LOW]);
     var keep = false;
     var in_run = false;
-    for (var x = s.y; x < s.z; x++) {
-        if filt_at(x, s.x) >= low {
-            let i = s.x * P.width + x;
-            if !in_run {
-                keep = (atomicLoad(&info[roots[i] - 1u]) >> 1u) != 0u;
-                in_run = true;
-            }
-            if !keep {
-                roots[i] = 0u;
-            }
-        } else {
+    for (var wx = s.y / 4u; wx * 4u < s.z; wx++) {
+        let word = filt[s.x * P.stride + wx];
+        if !any_ge(word, low) {
             in_run = false;
+            continue;
+        }
+        for (var x = wx * 4u; x < min(wx * 4u + 4u, s.z); x++) {
+            if ((word >> ((x & 3u) * 8u)) & 0xffu) >= low {
+                let i = s.x * P.width + x;
+                if !in_run {
+                    keep = (atomicLoad(&info[roots[i] - 1u]) >> 1u) != 0u;
+                    in_run = true;
+                }
+                if !keep {
+                    roots[i] = 0u;
+                }
+            } else {
+                in_run = false;
+            }
         }
     }
 }

@@ -66,30 +66,39 @@ fn front_end_matches_cpu_on_random_frames() {
         (201, 99, 7, Level::Absolute(60), Level::Absolute(140)),
         (64, 64, 1, Level::Percentile(50.0), Level::Absolute(200)),
     ];
-    for (seed, &(w, h, k, low, high)) in cases.iter().enumerate() {
-        let img = random_image(w, h, seed as u64 + 10);
-        let p = FrontEndParams {
-            median: k,
-            low,
-            high,
-            max_components: 4096,
-            ..Default::default()
-        };
-        let gpu = fe.run(&img, &p, ALL, Stages::All).unwrap();
-        let cpu = vigil::cpu::frontend::run(&img, &p, ALL).unwrap();
-        assert!(
-            !cpu.components.is_empty(),
-            "case {seed} has no components: a useless case"
-        );
-        assert_eq!(gpu.histogram, cpu.histogram, "histogram case {seed}");
-        assert_eq!(
-            (gpu.low, gpu.high),
-            (cpu.low, cpu.high),
-            "levels case {seed}"
-        );
-        assert_eq!(gpu.labels, cpu.labels, "labels case {seed}");
-        assert_eq!(gpu.components, cpu.components, "components case {seed}");
-        assert_eq!(gpu, cpu, "case {seed}");
+    for fuse in [true, false] {
+        fe.fuse_median_histogram = fuse;
+        for (seed, &(w, h, k, low, high)) in cases.iter().enumerate() {
+            let img = random_image(w, h, seed as u64 + 10);
+            let p = FrontEndParams {
+                median: k,
+                low,
+                high,
+                max_components: 4096,
+                ..Default::default()
+            };
+            let gpu = fe.run(&img, &p, ALL, Stages::All).unwrap();
+            let cpu = vigil::cpu::frontend::run(&img, &p, ALL).unwrap();
+            assert!(
+                !cpu.components.is_empty(),
+                "case {seed} fuse={fuse} has no components: a useless case"
+            );
+            assert_eq!(
+                gpu.histogram, cpu.histogram,
+                "histogram case {seed} fuse={fuse}"
+            );
+            assert_eq!(
+                (gpu.low, gpu.high),
+                (cpu.low, cpu.high),
+                "levels case {seed} fuse={fuse}"
+            );
+            assert_eq!(gpu.labels, cpu.labels, "labels case {seed} fuse={fuse}");
+            assert_eq!(
+                gpu.components, cpu.components,
+                "components case {seed} fuse={fuse}"
+            );
+            assert_eq!(gpu, cpu, "case {seed} fuse={fuse}");
+        }
     }
 }
 
@@ -319,48 +328,63 @@ fn range_levels_match_cpu_on_random_frames() {
         (201, 99, 3, 13, RangeAxis::Columns, 60.0, 1.4, 1.9, 20),
         (37, 23, 1, 64, RangeAxis::Columns, 50.0, 1.2, 1.6, 1),
     ];
-    for (seed, &(w, h, k, bands, axis, noise, lo, hi, floor)) in cases.iter().enumerate() {
-        let img = random_image(w, h, seed as u64 + 40);
-        let p = FrontEndParams {
-            median: k,
-            max_components: 4096,
-            detection: Detection::Range(RangeLevels {
-                bands,
-                noise,
-                low_factor: lo,
-                high_factor: hi,
-                floor,
-                axis,
-            }),
-            ..Default::default()
-        };
-        let gpu = fe.run(&img, &p, ALL, Stages::All).unwrap();
-        let cpu = vigil::cpu::frontend::run(&img, &p, ALL).unwrap();
-        assert!(
-            !cpu.components.is_empty(),
-            "case {seed} has no components: a useless case"
-        );
-        assert!(
-            cpu.band_levels.len() > 1 || bands == 1,
-            "case {seed}: {:?}",
-            cpu.band_levels
-        );
-        assert_eq!(gpu.filtered, cpu.filtered, "filtered case {seed}");
-        assert_eq!(gpu.histogram, cpu.histogram, "histogram case {seed}");
-        assert_eq!(gpu.band_levels, cpu.band_levels, "levels case {seed}");
-        assert_eq!(gpu.labels, cpu.labels, "labels case {seed}");
-        assert_eq!(gpu.components, cpu.components, "components case {seed}");
-        assert_eq!(gpu, cpu, "case {seed}");
-        // The same frame in the global mode right after: no state leaks between modes.
-        let pg = FrontEndParams {
-            detection: Detection::Global,
-            ..p
-        };
-        assert_eq!(
-            fe.run(&img, &pg, ALL, Stages::All).unwrap(),
-            vigil::cpu::frontend::run(&img, &pg, ALL).unwrap(),
-            "global after range, case {seed}"
-        );
+    for fuse in [true, false] {
+        fe.fuse_median_histogram = fuse;
+        for (seed, &(w, h, k, bands, axis, noise, lo, hi, floor)) in cases.iter().enumerate() {
+            let img = random_image(w, h, seed as u64 + 40);
+            let p = FrontEndParams {
+                median: k,
+                max_components: 4096,
+                detection: Detection::Range(RangeLevels {
+                    bands,
+                    noise,
+                    low_factor: lo,
+                    high_factor: hi,
+                    floor,
+                    axis,
+                }),
+                ..Default::default()
+            };
+            let gpu = fe.run(&img, &p, ALL, Stages::All).unwrap();
+            let cpu = vigil::cpu::frontend::run(&img, &p, ALL).unwrap();
+            assert!(
+                !cpu.components.is_empty(),
+                "case {seed} fuse={fuse} has no components: a useless case"
+            );
+            assert!(
+                cpu.band_levels.len() > 1 || bands == 1,
+                "case {seed} fuse={fuse}: {:?}",
+                cpu.band_levels
+            );
+            assert_eq!(
+                gpu.filtered, cpu.filtered,
+                "filtered case {seed} fuse={fuse}"
+            );
+            assert_eq!(
+                gpu.histogram, cpu.histogram,
+                "histogram case {seed} fuse={fuse}"
+            );
+            assert_eq!(
+                gpu.band_levels, cpu.band_levels,
+                "levels case {seed} fuse={fuse}"
+            );
+            assert_eq!(gpu.labels, cpu.labels, "labels case {seed} fuse={fuse}");
+            assert_eq!(
+                gpu.components, cpu.components,
+                "components case {seed} fuse={fuse}"
+            );
+            assert_eq!(gpu, cpu, "case {seed} fuse={fuse}");
+            // The same frame in the global mode right after: no state leaks between modes.
+            let pg = FrontEndParams {
+                detection: Detection::Global,
+                ..p
+            };
+            assert_eq!(
+                fe.run(&img, &pg, ALL, Stages::All).unwrap(),
+                vigil::cpu::frontend::run(&img, &pg, ALL).unwrap(),
+                "global after range, case {seed} fuse={fuse}"
+            );
+        }
     }
 }
 

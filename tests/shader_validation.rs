@@ -14,16 +14,16 @@ fn validate(name: &str, src: &str) -> naga::Module {
 
 /// The exact list of shaders and generated variants vigil builds: a shader or variant
 /// added without being validated here (or dropped) fails this test.
-const EXPECTED: [&str; 17] = [
+const EXPECTED: [&str; 25] = [
     "histogram.wgsl",
     "threshold.wgsl",
     "label.wgsl",
     "median.wgsl (as written)",
     "logpolar.wgsl",
     "rectify.wgsl",
-    "sad.wgsl r=4 nd=32 texture=false lr=true",
-    "sad.wgsl r=1 nd=1 texture=true lr=false",
-    "sad.wgsl r=15 nd=64 texture=true lr=true",
+    "sad.wgsl+sad_match.wgsl r=4 nd=32 texture=false lr=true",
+    "sad.wgsl+sad_match.wgsl r=1 nd=1 texture=true lr=false",
+    "sad.wgsl+sad_match.wgsl r=15 nd=64 texture=true lr=true",
     "median.wgsl k=1",
     "median.wgsl k=3",
     "median.wgsl k=5",
@@ -32,6 +32,14 @@ const EXPECTED: [&str; 17] = [
     "median.wgsl k=11",
     "median.wgsl k=13",
     "median.wgsl k=15",
+    "median.wgsl+histogram.wgsl k=1",
+    "median.wgsl+histogram.wgsl k=3",
+    "median.wgsl+histogram.wgsl k=5",
+    "median.wgsl+histogram.wgsl k=7",
+    "median.wgsl+histogram.wgsl k=9",
+    "median.wgsl+histogram.wgsl k=11",
+    "median.wgsl+histogram.wgsl k=13",
+    "median.wgsl+histogram.wgsl k=15",
 ];
 
 #[test]
@@ -58,6 +66,10 @@ fn front_end_entry_points_exist() {
         (
             "threshold.wgsl",
             &["threshold_init", "threshold_seed", "threshold_resolve"][..],
+        ),
+        (
+            "median.wgsl+histogram.wgsl k=5",
+            &["histogram", "levels", "median"][..],
         ),
         (
             "label.wgsl",
@@ -93,8 +105,13 @@ fn every_wgsl_file_is_covered() {
         if f.ends_with("_common.wgsl") || f == "common.wgsl" {
             continue; // prepended to the others
         }
+        // A name lists the files it is built from: "a.wgsl+b.wgsl variant".
+        let files = |n: &str| -> Vec<String> {
+            let head = n.split(' ').next().unwrap_or("");
+            head.split('+').map(str::to_string).collect()
+        };
         assert!(
-            names.iter().any(|n| n.starts_with(&f)),
+            names.iter().any(|n| files(n).contains(&f)),
             "{f} is not validated by all_sources()"
         );
     }
@@ -116,4 +133,24 @@ fn frame_params_size_matches_wgsl() {
         layouter[ty].size as usize,
         std::mem::size_of::<vigil::gpu::params::FrameParams>()
     );
+}
+
+/// A generated variant fills every named hole of its templates (src/gpu/kernels/template.rs):
+/// no `// @name` line is left in what the driver compiles.
+#[test]
+fn generated_variants_fill_every_named_hole() {
+    use vigil::gpu::kernels::template::holes;
+    let mut generated = 0;
+    for (name, src) in vigil::gpu::kernels::all_sources() {
+        if !name.contains('=') {
+            continue; // a file as written keeps its holes (with their defaults)
+        }
+        generated += 1;
+        assert!(
+            holes(&src).is_empty(),
+            "{name}: unfilled holes {:?}",
+            holes(&src)
+        );
+    }
+    assert!(generated >= 11, "only {generated} generated variants");
 }

@@ -26,20 +26,194 @@ pub enum Stages {
     All,
 }
 
-/// Pass names in chain order; `passes` caches the matching pipelines. `threshold_seed`
-/// runs only with range-normalised levels.
-const PASS_NAMES: [&str; 10] = [
-    "median",
-    "histogram",
-    "levels",
-    "threshold_init",
-    "label_merge",
-    "threshold_seed",
-    "label_compress",
-    "label_stats",
-    "label_reduce",
-    "threshold_resolve",
-];
+/// One pass of the front end. [`Pass::CHAIN`] is the order they are encoded in;
+/// `threshold_seed` runs only with range-normalised levels, `threshold_resolve` only when the
+/// labels are read back.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Pass {
+    Median,
+    /// The median fused with the histogram (the median computed inside the histogram's
+    /// tiles), in place of `Median` + `Histogram` when the whole chain runs.
+    MedianHistogram,
+    Histogram,
+    Levels,
+    ThresholdInit,
+    LabelMerge,
+    ThresholdSeed,
+    LabelCompress,
+    LabelStats,
+    LabelReduce,
+    ThresholdResolve,
+}
+
+/// The shader file a pass's entry point lives in.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Shader {
+    Median,
+    MedianHistogram,
+    Histogram,
+    Threshold,
+    Label,
+}
+
+impl Pass {
+    /// Every pass, in the order they are encoded.
+    pub const CHAIN: [Pass; 11] = [
+        Pass::Median,
+        Pass::MedianHistogram,
+        Pass::Histogram,
+        Pass::Levels,
+        Pass::ThresholdInit,
+        Pass::LabelMerge,
+        Pass::ThresholdSeed,
+        Pass::LabelCompress,
+        Pass::LabelStats,
+        Pass::LabelReduce,
+        Pass::ThresholdResolve,
+    ];
+
+    /// The pass's name in timings.
+    pub fn name(self) -> &'static str {
+        match self {
+            Pass::MedianHistogram => "median+histogram",
+            p => p.entry(),
+        }
+    }
+
+    /// The WGSL entry point.
+    pub fn entry(self) -> &'static str {
+        match self {
+            Pass::Median => "median",
+            Pass::Histogram | Pass::MedianHistogram => "histogram",
+            Pass::Levels => "levels",
+            Pass::ThresholdInit => "threshold_init",
+            Pass::LabelMerge => "label_merge",
+            Pass::ThresholdSeed => "threshold_seed",
+            Pass::LabelCompress => "label_compress",
+            Pass::LabelStats => "label_stats",
+            Pass::LabelReduce => "label_reduce",
+            Pass::ThresholdResolve => "threshold_resolve",
+        }
+    }
+
+    fn shader(self) -> Shader {
+        match self {
+            Pass::Median => Shader::Median,
+            Pass::MedianHistogram => Shader::MedianHistogram,
+            Pass::Histogram | Pass::Levels => Shader::Histogram,
+            Pass::ThresholdInit | Pass::ThresholdSeed | Pass::ThresholdResolve => Shader::Threshold,
+            Pass::LabelMerge | Pass::LabelCompress | Pass::LabelStats | Pass::LabelReduce => {
+                Shader::Label
+            }
+        }
+    }
+
+    /// Workgroups to dispatch for a frame of geometry `g`.
+    fn workgroups(self, g: &Geometry) -> (u32, u32) {
+        match self {
+            // One word of 4 pixels per invocation.
+            Pass::Median => (g.words_x, g.height),
+            // Rows axis: `band_chunks` workgroups of HIST_ROWS rows per band.
+            Pass::Histogram | Pass::MedianHistogram if g.band_axis == 0 => {
+                (g.words_x, g.bands * g.band_chunks)
+            }
+            Pass::Histogram | Pass::MedianHistogram => (g.words_x, g.height.div_ceil(HIST_ROWS)),
+            // One invocation per band.
+            Pass::Levels => (g.bands.div_ceil(WG), 1),
+            // One invocation per component.
+            Pass::LabelReduce => (g.max_components.div_ceil(WG), 1),
+            // Labelling passes: one invocation per row segment of SEG_WORDS words.
+            Pass::ThresholdInit
+            | Pass::LabelMerge
+            | Pass::ThresholdSeed
+            | Pass::LabelCompress
+            | Pass::LabelStats
+            | Pass::ThresholdResolve => (g.segments.div_ceil(WG), 1),
+        }
+    }
+
+    /// The passes of one frame, in encoding order.
+    fn chain(stages: Stages, range: bool, labels: bool, fuse: bool) -> Vec<Pass> {
+        Pass::CHAIN
+            .into_iter()
+            .filter(|&p| match p {
+                Pass::Median => stages == Stages::MedianOnly || !fuse,
+                _ if stages == Stages::MedianOnly => false,
+                Pass::MedianHistogram => fuse,
+                Pass::Histogram => !fuse,
+                Pass::ThresholdSeed => range,
+                Pass::ThresholdResolve => labels,
+                _ => true,
+            })
+            .collect()
+    }
+}
+
+/// What sets the dispatch sizes of one frame.
+struct Geometry {
+    /// Packed words per row, in workgroups of WG.
+    words_x: u32,
+    height: u32,
+    bands: u32,
+    band_axis: u32,
+    band_chunks: u32,
+    max_components: u32,
+    /// Row segments of the labelling passes.
+    segments: u32,
+}
+
+/// Where each read-back part lies in the staging buffer (bytes), and how much is read.
+struct StagingLayout {
+    comps: u64,
+    comps_bytes: u64,
+    hist: u64,
+    hist_words: usize,
+    filt: Option<u64>,
+    filt_bytes: u64,
+    labels: Option<u64>,
+    label_bytes: u64,
+    len: u64,
+}
+
+impl StagingLayout {
+    /// comps, hist, filtered words, labels: only what was asked for.
+    fn new(w: usize, h: usize, p: &FrontEndParams, bands: usize, rb: Readback, all: bool) -> Self {
+        let comps_bytes = ((COMP_HEADER + COMP_WORDS * p.max_components as usize) * 4) as u64;
+        // Band 0's bins and the levels always; the other bands' bins when there are several.
+        let hist_words = if bands > 1 {
+            band_bins_at(bands - 1) + 256
+        } else {
+            HIST_BAND_LEVELS + 2
+        }
+        .min(HIST_WORDS);
+        let filt_bytes = (stride_words(w) * h * 4) as u64;
+        let label_bytes = (w * h * 4) as u64;
+        let mut off = if all {
+            comps_bytes + (hist_words * 4) as u64
+        } else {
+            0
+        };
+        let mut place = |want: bool, bytes: u64| {
+            want.then(|| {
+                off += bytes;
+                off - bytes
+            })
+        };
+        let filt = place(rb.filtered || !all, filt_bytes);
+        let labels = place(rb.labels && all, label_bytes);
+        Self {
+            comps: 0,
+            comps_bytes,
+            hist: comps_bytes,
+            hist_words,
+            filt,
+            filt_bytes,
+            labels,
+            label_bytes,
+            len: off,
+        }
+    }
+}
 
 struct Buffers {
     width: usize,
@@ -49,8 +223,8 @@ struct Buffers {
     src: wgpu::Buffer,
     filt: wgpu::Buffer,
     hist: wgpu::Buffer,
-    labels: wgpu::Buffer,
-    info: wgpu::Buffer,
+    _labels: wgpu::Buffer,
+    _info: wgpu::Buffer,
     comps: wgpu::Buffer,
     roots: wgpu::Buffer,
     _runs: wgpu::Buffer,
@@ -66,10 +240,13 @@ pub struct GpuFrontEnd {
     bufs: Option<Buffers>,
     packed: Vec<u32>,
     timing: Option<Timing>,
-    /// The pipelines of every pass for one median window, in `PASS_NAMES` order.
+    /// The pipelines of every pass for one median window, in [`Pass::CHAIN`] order.
     passes: Option<(u32, Vec<Arc<wgpu::ComputePipeline>>)>,
     /// GPU time of each pass of the last frame (ms), when timing is enabled.
     pub last_pass_ms: Vec<(&'static str, f64)>,
+    /// Runs the median inside the histogram pass ([`Pass::MedianHistogram`]); off: the two
+    /// separate passes. Both give identical results (tests/gpu_vs_cpu.rs runs both).
+    pub fuse_median_histogram: bool,
 }
 
 /// Timestamp queries around every pass (adapters with `TIMESTAMP_QUERY`).
@@ -105,6 +282,7 @@ impl GpuFrontEnd {
             timing: None,
             passes: None,
             last_pass_ms: Vec::new(),
+            fuse_median_histogram: true,
         }
     }
 
@@ -212,8 +390,8 @@ impl GpuFrontEnd {
             src,
             filt,
             hist,
-            labels,
-            info,
+            _labels: labels,
+            _info: info,
             comps: comps_buf,
             roots,
             _runs: runs,
@@ -224,54 +402,47 @@ impl GpuFrontEnd {
         Ok(())
     }
 
-    /// Runs one frame. Parameters must already be validated.
-    pub fn run(
-        &mut self,
-        img: &Gray8,
-        p: &FrontEndParams,
-        rb: Readback,
-        stages: Stages,
-    ) -> Result<FrontEndOutput, GpuError> {
-        let (w, h) = (img.width, img.height);
-        self.ensure_buffers(w, h, p.max_components as usize)?;
-        let k = p.median;
-        if self.passes.as_ref().map(|(pk, _)| *pk) != Some(k) {
-            let hs = || with_common(HISTOGRAM_WGSL);
-            let ts = || with_common(THRESHOLD_WGSL);
-            let ls = || with_common(LABEL_WGSL);
-            let all = vec![
-                self.pipeline(&format!("vigil.median.k{k}"), "median", || {
-                    median::source(k)
-                }),
-                self.pipeline("vigil.histogram", "histogram", hs),
-                self.pipeline("vigil.histogram", "levels", hs),
-                self.pipeline("vigil.threshold", "threshold_init", ts),
-                self.pipeline("vigil.label", "label_merge", ls),
-                self.pipeline("vigil.threshold", "threshold_seed", ts),
-                self.pipeline("vigil.label", "label_compress", ls),
-                self.pipeline("vigil.label", "label_stats", ls),
-                self.pipeline("vigil.label", "label_reduce", ls),
-                self.pipeline("vigil.threshold", "threshold_resolve", ts),
-            ];
-            self.passes = Some((k, all));
+    /// The pipelines of every pass for median window `k`, in [`Pass::CHAIN`] order (built
+    /// once per window through the [`Gpu`] cache).
+    fn ensure_pipelines(&mut self, k: u32) {
+        if self.passes.as_ref().map(|(pk, _)| *pk) == Some(k) {
+            return;
         }
-        let n_passes = match stages {
-            Stages::MedianOnly => 1,
-            Stages::All if rb.labels => PASS_NAMES.len(),
-            Stages::All => PASS_NAMES.len() - 1,
-        };
-        let range = matches!(p.detection, Detection::Range(_));
-        let (passes, names): (Vec<&Arc<wgpu::ComputePipeline>>, Vec<&'static str>) = self
-            .passes
-            .as_ref()
-            .expect("built above")
-            .1
+        let all = Pass::CHAIN
             .iter()
-            .zip(PASS_NAMES)
-            .take(n_passes)
-            .filter(|(_, n)| range || *n != "threshold_seed")
-            .unzip();
-        let b = self.bufs.as_ref().expect("ensured");
+            .map(|&pass| {
+                let e = pass.entry();
+                match pass.shader() {
+                    Shader::Median => {
+                        self.pipeline(&format!("vigil.median.k{k}"), e, || median::source(k))
+                    }
+                    Shader::MedianHistogram => {
+                        self.pipeline(&format!("vigil.median_histogram.k{k}"), e, || {
+                            median::fused_source(k)
+                        })
+                    }
+                    Shader::Histogram => {
+                        self.pipeline("vigil.histogram", e, || with_common(HISTOGRAM_WGSL))
+                    }
+                    Shader::Threshold => {
+                        self.pipeline("vigil.threshold", e, || with_common(THRESHOLD_WGSL))
+                    }
+                    Shader::Label => self.pipeline("vigil.label", e, || with_common(LABEL_WGSL)),
+                }
+            })
+            .collect();
+        self.passes = Some((k, all));
+    }
+
+    fn pipeline_of(&self, pass: Pass) -> &wgpu::ComputePipeline {
+        // CHAIN lists the variants in declaration order.
+        &self.passes.as_ref().expect("ensure_pipelines ran").1[pass as usize]
+    }
+
+    /// Packs and uploads the frame and its parameter block; returns the dispatch geometry.
+    fn upload(&mut self, img: &Gray8, p: &FrontEndParams) -> Geometry {
+        let (w, h) = (img.width, img.height);
+        let k = p.median;
         let src_stride = pack_padded(
             w,
             h,
@@ -316,53 +487,45 @@ impl GpuFrontEnd {
             level_floor,
             pad: [0; 5],
         };
+        let b = self.bufs.as_ref().expect("ensured");
         let q = &self.gpu.queue;
         q.write_buffer(&b.params, 0, bytemuck::bytes_of(&fp));
         q.write_buffer(&b.src, 0, bytemuck::cast_slice(&self.packed));
+        Geometry {
+            words_x: (stride_words(w) as u32).div_ceil(WG),
+            height: h as u32,
+            bands: bands as u32,
+            band_axis,
+            band_chunks,
+            max_components: p.max_components,
+            segments: (stride_words(w).div_ceil(SEG_WORDS) * h) as u32,
+        }
+    }
 
+    /// Records the clears, the passes (timestamped when timing is on) and the copies into
+    /// the staging buffer.
+    fn encode(&self, passes: &[Pass], g: &Geometry, st: &StagingLayout) -> wgpu::CommandBuffer {
+        let b = self.bufs.as_ref().expect("ensured");
         let mut enc = self
             .gpu
             .device
             .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                 label: Some("vigil.frontend"),
             });
-        enc.clear_buffer(&b.hist, 0, None);
-        enc.clear_buffer(&b.info, 0, None);
-        enc.clear_buffer(&b.labels, 0, None);
-        if rb.labels {
-            enc.clear_buffer(&b.roots, 0, None);
+        let all = passes.len() > 1;
+        if all {
+            // `labels` and `info` are written by threshold_init for every foreground pixel
+            // (the only entries read); component records are initialised by `seed`.
+            enc.clear_buffer(&b.hist, 0, None);
+            if st.labels.is_some() {
+                enc.clear_buffer(&b.roots, 0, None);
+            }
+            enc.clear_buffer(&b.comps, 0, Some((COMP_HEADER * 4) as u64));
         }
-        enc.clear_buffer(&b.comps, 0, None);
-        let gx = (stride_words(w) as u32).div_ceil(WG);
-        let comps_bytes = ((COMP_HEADER + COMP_WORDS * p.max_components as usize) * 4) as u64;
-        // Band 0's bins and the levels always; the other bands' bins when there are several.
-        let hist_words = if bands > 1 {
-            band_bins_at(bands - 1) + 256
-        } else {
-            HIST_BAND_LEVELS + 2
-        };
-        let hist_bytes = (hist_words.min(HIST_WORDS) * 4) as u64;
-        let words_bytes = (stride_words(w) * h * 4) as u64;
-        let label_bytes = (w * h * 4) as u64;
-        // Staging layout: comps, hist, filtered words, labels (only what was asked for).
-        let all = stages != Stages::MedianOnly;
-        let (o_comps, o_hist) = (0u64, comps_bytes);
-        let mut off = if all { comps_bytes + hist_bytes } else { 0 };
-        let o_filt = (rb.filtered || !all).then(|| {
-            let at = off;
-            off += words_bytes;
-            at
-        });
-        let o_labels = (rb.labels && all).then(|| {
-            let at = off;
-            off += label_bytes;
-            at
-        });
-        debug_assert!(off <= b.staging_len);
         // The filtered image is copied out before threshold_init (which masks it in the
         // range mode): after `levels`, or after `median` when only the median runs.
-        let filt_after = if all { "levels" } else { "median" };
-        for (i, pl) in passes.iter().enumerate() {
+        let filt_after = if all { Pass::Levels } else { Pass::Median };
+        for (i, &pass) in passes.iter().enumerate() {
             let tw = self
                 .timing
                 .as_ref()
@@ -371,76 +534,86 @@ impl GpuFrontEnd {
                     beginning_of_pass_write_index: Some(2 * i as u32),
                     end_of_pass_write_index: Some(2 * i as u32 + 1),
                 });
-            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                label: Some(names[i]),
+            let mut cp = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some(pass.entry()),
                 timestamp_writes: tw,
             });
-            pass.set_pipeline(pl);
-            pass.set_bind_group(0, &b.bind, &[]);
-            match names[i] {
-                // One word of 4 pixels per invocation.
-                "median" => pass.dispatch_workgroups(gx, h as u32, 1),
-                "histogram" if band_axis == 0 => {
-                    pass.dispatch_workgroups(gx, bands as u32 * band_chunks, 1)
-                }
-                "histogram" => pass.dispatch_workgroups(gx, (h as u32).div_ceil(HIST_ROWS), 1),
-                // One invocation per band.
-                "levels" => pass.dispatch_workgroups((bands as u32).div_ceil(WG), 1, 1),
-                // One invocation per component.
-                "label_reduce" => pass.dispatch_workgroups(p.max_components.div_ceil(WG), 1, 1),
-                // Labelling passes: one invocation per row segment of SEG_WORDS words.
-                _ => {
-                    let segs = (stride_words(w).div_ceil(SEG_WORDS) * h) as u32;
-                    pass.dispatch_workgroups(segs.div_ceil(WG), 1, 1);
-                }
-            }
-            drop(pass);
-            if names[i] == filt_after {
-                if let Some(o) = o_filt {
-                    enc.copy_buffer_to_buffer(&b.filt, 0, &b.staging, o, words_bytes);
-                }
+            cp.set_pipeline(self.pipeline_of(pass));
+            cp.set_bind_group(0, &b.bind, &[]);
+            let (x, y) = pass.workgroups(g);
+            cp.dispatch_workgroups(x, y, 1);
+            drop(cp);
+            if let (true, Some(o)) = (pass == filt_after, st.filt) {
+                enc.copy_buffer_to_buffer(&b.filt, 0, &b.staging, o, st.filt_bytes);
             }
         }
         if all {
-            enc.copy_buffer_to_buffer(&b.comps, 0, &b.staging, o_comps, comps_bytes);
-            enc.copy_buffer_to_buffer(&b.hist, 0, &b.staging, o_hist, hist_bytes);
+            enc.copy_buffer_to_buffer(&b.comps, 0, &b.staging, st.comps, st.comps_bytes);
+            let hist_bytes = (st.hist_words * 4) as u64;
+            enc.copy_buffer_to_buffer(&b.hist, 0, &b.staging, st.hist, hist_bytes);
         }
-        if let Some(o) = o_labels {
-            enc.copy_buffer_to_buffer(&b.roots, 0, &b.staging, o, label_bytes);
+        if let Some(o) = st.labels {
+            enc.copy_buffer_to_buffer(&b.roots, 0, &b.staging, o, st.label_bytes);
         }
-        let n_ts = 2 * passes.len() as u32;
         if let Some(t) = &self.timing {
+            let n_ts = 2 * passes.len() as u32;
             enc.resolve_query_set(&t.set, 0..n_ts, &t.resolve, 0);
             enc.copy_buffer_to_buffer(&t.resolve, 0, &t.read, 0, n_ts as u64 * 8);
         }
-        q.submit(Some(enc.finish()));
-        let bytes = self.gpu.read_buffer(&b.staging, off.max(4))?;
-        if let Some(t) = &self.timing {
-            let ts = self.gpu.read_buffer(&t.read, n_ts as u64 * 8)?;
-            let ts: &[u64] = bytemuck::cast_slice(&ts);
-            let period = self.gpu.queue.get_timestamp_period() as f64;
-            self.last_pass_ms = (0..passes.len())
-                .map(|i| {
-                    (
-                        names[i],
-                        ts[2 * i + 1].saturating_sub(ts[2 * i]) as f64 * period * 1e-6,
-                    )
-                })
-                .collect();
-        }
+        enc.finish()
+    }
+
+    /// Reads the pass timestamps of the frame just run into [`Self::last_pass_ms`].
+    fn read_timing(&mut self, passes: &[Pass]) -> Result<(), GpuError> {
+        let Some(t) = &self.timing else {
+            return Ok(());
+        };
+        let ts = self.gpu.read_buffer(&t.read, passes.len() as u64 * 16)?;
+        let ts: &[u64] = bytemuck::cast_slice(&ts);
+        let period = self.gpu.queue.get_timestamp_period() as f64;
+        self.last_pass_ms = passes
+            .iter()
+            .enumerate()
+            .map(|(i, p)| {
+                let ticks = ts[2 * i + 1].saturating_sub(ts[2 * i]);
+                (p.name(), ticks as f64 * period * 1e-6)
+            })
+            .collect();
+        Ok(())
+    }
+
+    /// Runs one frame. Parameters must already be validated.
+    pub fn run(
+        &mut self,
+        img: &Gray8,
+        p: &FrontEndParams,
+        rb: Readback,
+        stages: Stages,
+    ) -> Result<FrontEndOutput, GpuError> {
+        let (w, h) = (img.width, img.height);
+        self.ensure_buffers(w, h, p.max_components as usize)?;
+        self.ensure_pipelines(p.median);
+        let range = matches!(p.detection, Detection::Range(_));
+        let passes = Pass::chain(stages, range, rb.labels, self.fuse_median_histogram);
+        let g = self.upload(img, p);
+        let all = stages == Stages::All;
+        let st = StagingLayout::new(w, h, p, g.bands as usize, rb, all);
+        let b = self.bufs.as_ref().expect("ensured");
+        debug_assert!(st.len <= b.staging_len);
+        let cmd = self.encode(&passes, &g, &st);
+        self.gpu.queue.submit(Some(cmd));
+        let bytes = self.gpu.read_buffer(&b.staging, st.len.max(4))?;
+        self.read_timing(&passes)?;
         let words: &[u32] = bytemuck::cast_slice(&bytes);
-        let filtered = match o_filt {
+        let filtered = match st.filt {
             Some(o) => {
                 let s = (o / 4) as usize;
-                Some(Gray8::from_vec(
-                    w,
-                    h,
-                    unpack_rows(w, h, &words[s..s + stride_words(w) * h]),
-                )?)
+                let packed = &words[s..s + stride_words(w) * h];
+                Some(Gray8::from_vec(w, h, unpack_rows(w, h, packed))?)
             }
             None => None,
         };
-        if stages == Stages::MedianOnly {
+        if !all {
             return Ok(FrontEndOutput {
                 width: w,
                 height: h,
@@ -454,44 +627,84 @@ impl GpuFrontEnd {
                 labels: None,
             });
         }
-        let c = &words[(o_comps / 4) as usize..];
+        let c = &words[(st.comps / 4) as usize..];
         if c[3] != 0 {
             // A component's run list was longer than the driver's loop limit (label.wgsl):
             // this frame is recomputed by the CPU twin, which gives the identical result.
-            return crate::cpu::frontend::run(img, p, rb).map_err(|e| GpuError::Param {
-                field: "front end parameters",
-                reason: e.to_string(),
-            });
+            return cpu_frame(img, p, rb);
         }
         if c[0] > p.max_components {
-            // More seeded components than the cap: the first pass kept whichever won the
-            // atomics. Recount with room for all of them (the count is exact), then keep the
-            // smallest roots as the CPU twin does; where that buffer would exceed a device
-            // limit, the CPU twin computes the frame (identical result).
-            let mut all = *p;
-            all.max_components = c[0];
-            let need = ((COMP_HEADER + COMP_WORDS * c[0] as usize) * 4) as u64;
-            if self.gpu.check_binding("component buffer", need).is_err() {
-                return crate::cpu::frontend::run(img, p, rb).map_err(|e| GpuError::Param {
-                    field: "front end parameters",
-                    reason: e.to_string(),
-                });
-            }
-            let mut out = self.run(img, &all, rb, stages)?;
-            out.overflow = crate::cpu::label::keep_smallest_roots(
-                &mut out.components,
-                out.labels.as_mut(),
-                p.max_components as usize,
-            );
-            return Ok(out);
+            return self.rerun_uncapped(img, p, rb, c[0]);
         }
-        let count = c[0] as usize;
-        let overflow = false;
-        let mut comps = Vec::with_capacity(count);
-        let u64_at = |r: &[u32], i: usize| r[i] as u64 | ((r[i + 1] as u64) << 32);
-        for id in 0..count {
+        let components = read_components(c);
+        let hw = &words[(st.hist / 4) as usize..(st.hist / 4) as usize + st.hist_words];
+        let (band_levels, histogram) = read_levels(hw, g.bands as usize);
+        let (low, high) = band_levels
+            .iter()
+            .fold((255u8, 255u8), |a, &(l, hi)| (a.0.min(l), a.1.min(hi)));
+        // Stored as root + 1 (0 = background); returned as root (u32::MAX = background).
+        let labels = st.labels.map(|o| {
+            words[(o / 4) as usize..(o / 4) as usize + w * h]
+                .iter()
+                .map(|&l| l.wrapping_sub(1))
+                .collect()
+        });
+        Ok(FrontEndOutput {
+            width: w,
+            height: h,
+            low,
+            high,
+            band_levels,
+            histogram,
+            components,
+            overflow: false,
+            filtered,
+            labels,
+        })
+    }
+
+    /// More seeded components (`count`) than the cap: the first pass kept whichever won the
+    /// atomics. Recount with room for all of them (the count is exact), then keep the
+    /// smallest roots as the CPU twin does; where that buffer would exceed a device limit,
+    /// the CPU twin computes the frame (identical result).
+    fn rerun_uncapped(
+        &mut self,
+        img: &Gray8,
+        p: &FrontEndParams,
+        rb: Readback,
+        count: u32,
+    ) -> Result<FrontEndOutput, GpuError> {
+        let mut all = *p;
+        all.max_components = count;
+        let need = ((COMP_HEADER + COMP_WORDS * count as usize) * 4) as u64;
+        if self.gpu.check_binding("component buffer", need).is_err() {
+            return cpu_frame(img, p, rb);
+        }
+        let mut out = self.run(img, &all, rb, Stages::All)?;
+        out.overflow = crate::cpu::label::keep_smallest_roots(
+            &mut out.components,
+            out.labels.as_mut(),
+            p.max_components as usize,
+        );
+        Ok(out)
+    }
+}
+
+/// The CPU twin's result for a frame the GPU cannot finish exactly (identical output).
+fn cpu_frame(img: &Gray8, p: &FrontEndParams, rb: Readback) -> Result<FrontEndOutput, GpuError> {
+    crate::cpu::frontend::run(img, p, rb).map_err(|e| GpuError::Param {
+        field: "front end parameters",
+        reason: e.to_string(),
+    })
+}
+
+/// The component records of the `comps` read-back (header first), sorted by root.
+fn read_components(c: &[u32]) -> Vec<Component> {
+    let u64_at = |r: &[u32], i: usize| r[i] as u64 | ((r[i + 1] as u64) << 32);
+    let mut comps: Vec<Component> = (0..c[0] as usize)
+        .map(|id| {
             let r = &c[COMP_HEADER + id * COMP_WORDS..COMP_HEADER + (id + 1) * COMP_WORDS];
-            comps.push(Component {
+            Component {
                 root: r[0],
                 area: r[1] as u64,
                 sx: u64_at(r, 2),
@@ -510,46 +723,30 @@ impl GpuFrontEnd {
                 max_x: r[26],
                 max_y: r[27],
                 max_i: r[28],
-            });
-        }
-        comps.sort_by_key(|c| c.root);
-        let hw = &words[(o_hist / 4) as usize..(o_hist / 4) as usize + hist_words];
-        let band_levels: Vec<(u8, u8)> = (0..bands)
-            .map(|k| {
-                (
-                    hw[HIST_BAND_LEVELS + 2 * k] as u8,
-                    hw[HIST_BAND_LEVELS + 2 * k + 1] as u8,
-                )
-            })
-            .collect();
-        let mut histogram = vec![0u32; 256];
-        for k in 0..bands {
-            let at = band_bins_at(k);
-            for (t, &c) in histogram.iter_mut().zip(&hw[at..at + 256]) {
-                *t += c;
             }
-        }
-        let (low, high) = band_levels
-            .iter()
-            .fold((255u8, 255u8), |a, &(l, hi)| (a.0.min(l), a.1.min(hi)));
-        // Stored as root + 1 (0 = background); returned as root (u32::MAX = background).
-        let labels = o_labels.map(|o| {
-            words[(o / 4) as usize..(o / 4) as usize + w * h]
-                .iter()
-                .map(|&l| l.wrapping_sub(1))
-                .collect()
-        });
-        Ok(FrontEndOutput {
-            width: w,
-            height: h,
-            low,
-            high,
-            band_levels,
-            histogram,
-            components: comps,
-            overflow,
-            filtered,
-            labels,
         })
+        .collect();
+    comps.sort_by_key(|c| c.root);
+    comps
+}
+
+/// Per-band (low, high) levels and the image histogram (sum of the band histograms) of the
+/// `hist` read-back.
+fn read_levels(hw: &[u32], bands: usize) -> (Vec<(u8, u8)>, Vec<u32>) {
+    let band_levels = (0..bands)
+        .map(|k| {
+            (
+                hw[HIST_BAND_LEVELS + 2 * k] as u8,
+                hw[HIST_BAND_LEVELS + 2 * k + 1] as u8,
+            )
+        })
+        .collect();
+    let mut histogram = vec![0u32; 256];
+    for k in 0..bands {
+        let at = band_bins_at(k);
+        for (t, &c) in histogram.iter_mut().zip(&hw[at..at + 256]) {
+            *t += c;
+        }
     }
+    (band_levels, histogram)
 }

@@ -11,6 +11,27 @@ pub fn window_words(k: u32) -> u32 {
 
 /// WGSL source of the median kernel for window `k` (odd, 1..=15), common part included.
 pub fn source(k: u32) -> String {
+    super::with_common(&median_part(k))
+}
+
+/// The fused median + histogram pass for window `k`: histogram.wgsl's `histogram` entry
+/// (same dispatch, same bins) with each word computed by `median_word`, stored to `filt`
+/// and counted, so the filtered image is not read back from memory. Entry points:
+/// `histogram` (the fused pass), `levels`, `median`.
+pub fn fused_source(k: u32) -> String {
+    let hist = super::template::fill(
+        "histogram.wgsl",
+        super::HISTOGRAM_WGSL,
+        &[(
+            "word",
+            "            let word = median_word(y * P.src_stride + wx);\n            filt[y * P.stride + wx] = word;",
+        )],
+    );
+    super::with_common(&format!("{}\n{hist}", median_part(k)))
+}
+
+/// median.wgsl with its holes filled for window `k` (common part not included).
+fn median_part(k: u32) -> String {
     let ku = k as usize;
     let wc = ku + 3;
     let nw = window_words(k) as usize;
@@ -78,8 +99,9 @@ pub fn source(k: u32) -> String {
         };
         let _ = writeln!(c, "    out |= {med} << {}u;", p * 8);
     }
-    let body = super::MEDIAN_WGSL
-        .replace("const K: u32 = 3u; // @K", &format!("const K: u32 = {k}u;"))
-        .replace("    // @body\n", &c);
-    super::with_common(&body)
+    super::template::fill(
+        "median.wgsl",
+        super::MEDIAN_WGSL,
+        &[("k", &format!("const K: u32 = {k}u;")), ("body", &c)],
+    )
 }

@@ -6,6 +6,7 @@ pub mod logpolar;
 pub mod median;
 pub mod rectify;
 pub mod sad;
+pub mod template;
 
 /// shaders/frontend_common.wgsl: bindings and helpers shared by the front-end kernels.
 pub const FRONTEND_COMMON: &str = include_str!("../../../shaders/frontend_common.wgsl");
@@ -40,11 +41,15 @@ pub fn all_sources() -> Vec<(String, String)> {
         (1, 1, true, false),
         (15, 64, true, true),
     ] {
-        let name = format!("sad.wgsl r={r} nd={nd} texture={t} lr={lr}");
+        let name = format!("sad.wgsl+sad_match.wgsl r={r} nd={nd} texture={t} lr={lr}");
         v.push((name, sad::source(r, nd, t, lr)));
     }
     for k in (1..=15).step_by(2) {
         v.push((format!("median.wgsl k={k}"), median::source(k)));
+    }
+    for k in (1..=15).step_by(2) {
+        let name = format!("median.wgsl+histogram.wgsl k={k}");
+        v.push((name, median::fused_source(k)));
     }
     v
 }

@@ -53,185 +53,223 @@ pub fn run_width(num_disp: u32) -> u32 {
     (512 / num_disp.max(1)).clamp(2, 8)
 }
 
+/// shaders/sad_match.wgsl: the match kernel's template (named holes, see
+/// [`super::template`]), appended to shaders/sad.wgsl at its `match` hole.
+pub const SAD_MATCH_WGSL: &str = include_str!("../../../shaders/sad_match.wgsl");
+
 /// Shader source: shaders/sad.wgsl with the match kernel generated for `radius`,
 /// `num_disp`, texture sums and right view on or off (see [`match_kernel`]).
 pub fn source(radius: u32, num_disp: u32, tex: bool, lr: bool) -> String {
-    super::SAD_WGSL.replace(
-        "// @match",
-        &match_kernel(run_width(num_disp), radius, num_disp, tex, lr),
-    )
+    let m = match_kernel(run_width(num_disp), radius, num_disp, tex, lr);
+    super::template::fill("sad.wgsl", super::SAD_WGSL, &[("match", &m)])
+}
+
+/// One unrolled line per item, at the indentation of the template's loop bodies.
+fn lines(items: impl IntoIterator<Item = String>, indent: usize) -> String {
+    let pad = " ".repeat(indent);
+    items.into_iter().map(|l| format!("{pad}{l}\n")).collect()
+}
+
+/// `p0 + p1 + … + p{b-1}`: the first horizontal block sum.
+fn block_sum(p: &str, b: u32) -> String {
+    (0..b)
+        .map(|c| format!("{p}{c}"))
+        .collect::<Vec<_>>()
+        .join(" + ")
+}
+
+/// Loads of the `nc` window columns of the entering row (and the leaving row).
+fn window_loads(nc: u32, tex: bool, streaming: bool) -> String {
+    let mut v = Vec::new();
+    for c in 0..nc {
+        v.push(format!("let ln{c} = pre_at(0u, xs - R + {c}, e);"));
+        v.push(format!(
+            "var rn{c} = pre_at(1u, xs - R + {c} - P.min_disp, e);"
+        ));
+        if streaming {
+            v.push(format!("let lo{c} = pre_at(0u, xs - R + {c}, eo);"));
+            v.push(format!(
+                "var ro{c} = pre_at(1u, xs - R + {c} - P.min_disp, eo);"
+            ));
+        }
+        if tex {
+            v.push(format!("let tn{c} = pre_at(2u, xs - R + {c}, e);"));
+            if streaming {
+                v.push(format!("let to{c} = pre_at(2u, xs - R + {c}, eo);"));
+            }
+        }
+    }
+    lines(v, 8)
+}
+
+/// Texture box sums `tb{i}`: a horizontal running sum over the window columns.
+fn texture_sums(s: u32, b: u32, tex: bool, streaming: bool) -> String {
+    if !tex {
+        return String::new();
+    }
+    let mut v = vec![format!("var th = {};", block_sum("tn", b))];
+    if streaming {
+        v.push(format!("var tho = {};", block_sum("to", b)));
+    }
+    for i in 0..s {
+        if i > 0 {
+            v.push(format!("th = th + tn{} - tn{};", i + b - 1, i - 1));
+            if streaming {
+                v.push(format!("tho = tho + to{} - to{};", i + b - 1, i - 1));
+            }
+        }
+        v.push(if streaming {
+            format!("tb{i} = tb{i} + th - select(0u, tho, has_old);")
+        } else {
+            format!("tb{i} = tb{i} + th;")
+        });
+    }
+    lines(v, 8)
+}
+
+/// The per-column state of the streaming minimum (and the right view's window).
+fn min_vars(s: u32, lr: bool) -> String {
+    let mut v = Vec::new();
+    for i in 0..s {
+        if lr {
+            v.push(format!("var rb{i} = INF;"));
+        }
+        v.push(format!(
+            "var c1_{i} = INF; var k1_{i} = 0u; var c2_{i} = INF; var cm{i} = INF; \
+             var cp{i} = INF; var lag{i} = INF; var p1_{i} = INF; var p2_{i} = INF;"
+        ));
+    }
+    lines(v, 8)
+}
+
+/// The streaming-minimum update of output column `i` for cost `c{i}` (exact: c2 = min over
+/// k ∉ [k1 − 1, k1 + 1]), and the right view's minimum of column `i`.
+fn min_update(i: u32, lr: bool) -> Vec<String> {
+    let mut v = vec![
+        format!("let xd{i} = xs + {i} - d;"),
+        format!("let c{i} = select(v{i}, INF, xd{i} < 0 || xd{i} >= w || xs + {i} >= w);"),
+        format!("lag{i} = min(lag{i}, p2_{i});"),
+        format!("let nb{i} = c{i} < c1_{i};"),
+        format!("let adj{i} = k == k1_{i} + 1u;"),
+        format!("c2_{i} = select(select(min(c2_{i}, c{i}), c2_{i}, adj{i}), lag{i}, nb{i});"),
+        format!("cp{i} = select(select(cp{i}, c{i}, adj{i}), INF, nb{i});"),
+        format!("cm{i} = select(cm{i}, p1_{i}, nb{i});"),
+        format!("k1_{i} = select(k1_{i}, k, nb{i});"),
+        format!("c1_{i} = select(c1_{i}, c{i}, nb{i});"),
+        format!("p2_{i} = p1_{i}; p1_{i} = c{i};"),
+    ];
+    if lr {
+        // rb_i <-> right pixel xs + i - d.
+        v.push(format!(
+            "rb{i} = min(rb{i}, select((c{i} << 8u) | k, INF, c{i} == INF));"
+        ));
+    }
+    v
+}
+
+/// Per disparity: |L − R| of the window columns, the horizontal running sums, the vertical
+/// box sums in `bx`, and (streaming) the minimum updates.
+fn costs(s: u32, nc: u32, b: u32, streaming: bool, lr: bool) -> String {
+    let mut v = Vec::new();
+    for c in 0..nc {
+        v.push(format!("let an{c} = absd(ln{c}, rn{c});"));
+        if streaming {
+            v.push(format!("let ao{c} = absd(lo{c}, ro{c});"));
+        }
+    }
+    v.push(format!("var hn = {};", block_sum("an", b)));
+    if streaming {
+        v.push(format!("var ho = {};", block_sum("ao", b)));
+    }
+    for i in 0..s {
+        if i > 0 {
+            v.push(format!("hn = hn + an{} - an{};", i + b - 1, i - 1));
+            if streaming {
+                v.push(format!("ho = ho + ao{} - ao{};", i + b - 1, i - 1));
+            }
+        }
+        if !streaming {
+            v.push(format!("bx[bo + {i}u * ND + k] += hn;"));
+            continue;
+        }
+        v.push(format!(
+            "let v{i} = bx[bo + {i}u * ND + k] + hn - select(0u, ho, has_old);"
+        ));
+        v.push(format!("bx[bo + {i}u * ND + k] = v{i};"));
+        v.extend(min_update(i, lr));
+    }
+    lines(v, 12)
+}
+
+/// Right view: the last column's window minimum is complete for right pixel xs + S − 1 − d.
+fn right_emit(s: u32, lr: bool) -> String {
+    if !lr {
+        return String::new();
+    }
+    let mut v = vec![format!("emit_right(xs + {} - d, y, rb{});", s - 1, s - 1)];
+    v.extend((1..s).rev().map(|i| format!("rb{i} = rb{};", i - 1)));
+    v.push("rb0 = INF;".into());
+    lines(v, 12)
+}
+
+/// The right window columns move one place for the next disparity.
+fn slide(nc: u32, streaming: bool) -> String {
+    let mut v = Vec::new();
+    for c in (1..nc).rev() {
+        v.push(format!("rn{c} = rn{};", c - 1));
+        if streaming {
+            v.push(format!("ro{c} = ro{};", c - 1));
+        }
+    }
+    lines(v, 12)
+}
+
+/// The left view of every output column of row y; the right view's remaining minima.
+fn finish_row(s: u32, tex: bool, lr: bool) -> String {
+    let mut v = Vec::new();
+    for i in 0..s {
+        let t = if tex { format!("tb{i}") } else { "0u".into() };
+        v.push(format!(
+            "finish(xs + {i}, y, c1_{i}, k1_{i}, c2_{i}, cm{i}, cp{i}, {t});"
+        ));
+        if lr && i > 0 {
+            v.push(format!("emit_right(xs + {i} - dend, y, rb{i});"));
+        }
+    }
+    lines(v, 8)
 }
 
 /// Generates the `sad_match` kernel for runs of `s` columns, block radius `r`, `nd`
-/// disparities, with or without the texture sums (`tex`) and the right view (`lr`).
-/// One invocation owns the `s` columns of one run and one strip of rows; it walks the rows
-/// entering the vertical window (`e`; the first 2r only fill the window), and for every
-/// disparity (loop `k`) keeps the `s + 2r` window columns of |L − R| of the entering and
-/// leaving rows in registers (the right-image window slides one pixel per disparity), turns
-/// them into horizontal block sums with a running sum, slides the vertical box sums `bx`
-/// (private memory, `s × nd` words) and updates the per-pixel streaming minimum (best,
-/// second best outside best ± 1, parabola neighbours) and the right view's sliding window of
-/// minima, all in registers. No cost volume is stored anywhere.
+/// disparities, with or without the texture sums (`tex`) and the right view (`lr`): fills
+/// the holes of shaders/sad_match.wgsl (the loop structure and the algorithm are described
+/// there) with the unrolled column lists.
 pub fn match_kernel(s: u32, r: u32, nd: u32, tex: bool, lr: bool) -> String {
     let nc = s + 2 * r;
     let b = 2 * r + 1;
-    let mut o = String::new();
-    let sum = |p: &str| {
-        (0..b)
-            .map(|c| format!("{p}{c}"))
-            .collect::<Vec<_>>()
-            .join(" + ")
-    };
-    macro_rules! l {
-        ($($t:tt)*) => {{ o.push_str(&format!($($t)*)); o.push('\n'); }};
-    }
-    l!("// generated: S = {s} columns per run, R = {r}, ND = {nd}, texture = {tex}, lr = {lr}");
-    l!("const S: u32 = {s}u;");
-    l!("const ND: u32 = {nd}u;");
-    l!("fn absd(a: u32, b: u32) -> u32 {{ return select(b - a, a - b, a > b); }}");
-    l!("// Vertical box sums of the 8 invocations: bx[lane * S * ND + i * ND + k].");
-    l!("var<workgroup> bx: array<u32, 8u * S * ND>;");
-    l!("@compute @workgroup_size(8, 1, 1)");
-    l!("fn sad_match(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(local_invocation_index) lane: u32) {{");
-    l!("    let xs = i32(gid.x * S);");
-    l!("    let w = i32(P.width);");
-    l!("    let y0 = i32(gid.y * P.strip_h);");
-    l!("    if xs >= w || y0 >= i32(P.height) {{ return; }}");
-    l!("    let y1 = min(y0 + i32(P.strip_h), i32(P.height));");
-    l!("    let nd = P.num_disp;");
-    l!("    let bo = lane * S * ND;");
-    l!("    for (var q = 0u; q < S * ND; q++) {{ bx[bo + q] = 0u; }}");
-    for i in 0..s {
-        l!("    var tb{i} = 0u;");
-    }
-    for streaming in [false, true] {
-        if streaming {
-            l!("    for (var e = y0 + {r}; e < y1 + {r}; e++) {{");
-            l!("        let eo = e - {b};");
-            l!("        let has_old = eo >= y0 - {r};");
-            l!("        let y = e - {r};");
-        } else {
-            l!("    for (var e = y0 - {r}; e < y0 + {r}; e++) {{");
-        }
-        for c in 0..nc {
-            l!("        let ln{c} = pre_at(0u, xs - {r} + {c}, e);");
-            l!("        var rn{c} = pre_at(1u, xs - {r} + {c} - P.min_disp, e);");
-            if streaming {
-                l!("        let lo{c} = pre_at(0u, xs - {r} + {c}, eo);");
-                l!("        var ro{c} = pre_at(1u, xs - {r} + {c} - P.min_disp, eo);");
-            }
-            if tex {
-                l!("        let tn{c} = pre_at(2u, xs - {r} + {c}, e);");
-                if streaming {
-                    l!("        let to{c} = pre_at(2u, xs - {r} + {c}, eo);");
-                }
-            }
-        }
-        if tex {
-            l!("        var th = {};", sum("tn"));
-            if streaming {
-                l!("        var tho = {};", sum("to"));
-            }
-            for i in 0..s {
-                if i > 0 {
-                    l!("        th = th + tn{} - tn{};", i + b - 1, i - 1);
-                    if streaming {
-                        l!("        tho = tho + to{} - to{};", i + b - 1, i - 1);
-                    }
-                }
-                if streaming {
-                    l!("        tb{i} = tb{i} + th - select(0u, tho, has_old);");
-                } else {
-                    l!("        tb{i} = tb{i} + th;");
-                }
-            }
-        }
-        if streaming {
-            for i in 0..s {
-                if lr {
-                    l!("        var rb{i} = INF;");
-                }
-                l!("        var c1_{i} = INF; var k1_{i} = 0u; var c2_{i} = INF; var cm{i} = INF; var cp{i} = INF; var lag{i} = INF; var p1_{i} = INF; var p2_{i} = INF;");
-            }
-        }
-        l!("        for (var k = 0u; k < nd; k++) {{");
-        l!("            let d = P.min_disp + i32(k);");
-        for c in 0..nc {
-            l!("            let an{c} = absd(ln{c}, rn{c});");
-            if streaming {
-                l!("            let ao{c} = absd(lo{c}, ro{c});");
-            }
-        }
-        l!("            var hn = {};", sum("an"));
-        if streaming {
-            l!("            var ho = {};", sum("ao"));
-        }
-        for i in 0..s {
-            if i > 0 {
-                l!("            hn = hn + an{} - an{};", i + b - 1, i - 1);
-                if streaming {
-                    l!("            ho = ho + ao{} - ao{};", i + b - 1, i - 1);
-                }
-            }
-            if !streaming {
-                l!("            bx[bo + {i}u * ND + k] += hn;");
-                continue;
-            }
-            l!("            let v{i} = bx[bo + {i}u * ND + k] + hn - select(0u, ho, has_old);");
-            l!("            bx[bo + {i}u * ND + k] = v{i};");
-            l!("            let xd{i} = xs + {i} - d;");
-            l!("            let c{i} = select(v{i}, INF, xd{i} < 0 || xd{i} >= w || xs + {i} >= w);");
-            // Streaming minimum (exact: c2 = min over k ∉ [k1 − 1, k1 + 1]).
-            l!("            lag{i} = min(lag{i}, p2_{i});");
-            l!("            let nb{i} = c{i} < c1_{i};");
-            l!("            let adj{i} = k == k1_{i} + 1u;");
-            l!("            c2_{i} = select(select(min(c2_{i}, c{i}), c2_{i}, adj{i}), lag{i}, nb{i});");
-            l!("            cp{i} = select(select(cp{i}, c{i}, adj{i}), INF, nb{i});");
-            l!("            cm{i} = select(cm{i}, p1_{i}, nb{i});");
-            l!("            k1_{i} = select(k1_{i}, k, nb{i});");
-            l!("            c1_{i} = select(c1_{i}, c{i}, nb{i});");
-            l!("            p2_{i} = p1_{i}; p1_{i} = c{i};");
-            if lr {
-                // rb_i <-> right pixel xs + i - d.
-                l!("            rb{i} = min(rb{i}, select((c{i} << 8u) | k, INF, c{i} == INF));");
-            }
-        }
-        if streaming && lr {
-            l!(
-                "            emit_right(xs + {} - d, y, rb{});",
-                s - 1,
-                s - 1
-            );
-            for i in (1..s).rev() {
-                l!("            rb{i} = rb{};", i - 1);
-            }
-            l!("            rb0 = INF;");
-        }
-        for c in (1..nc).rev() {
-            l!("            rn{c} = rn{};", c - 1);
-            if streaming {
-                l!("            ro{c} = ro{};", c - 1);
-            }
-        }
-        l!("            rn0 = pre_at(1u, xs - {r} - d - 1, e);");
-        if streaming {
-            l!("            ro0 = pre_at(1u, xs - {r} - d - 1, eo);");
-        }
-        l!("        }}");
-        if streaming {
-            l!("        let dend = P.min_disp + i32(nd);");
-            for i in 0..s {
-                let t = if tex { format!("tb{i}") } else { "0u".into() };
-                l!("        finish(xs + {i}, y, c1_{i}, k1_{i}, c2_{i}, cm{i}, cp{i}, {t});");
-                if lr && i > 0 {
-                    l!("        emit_right(xs + {i} - dend, y, rb{i});");
-                }
-            }
-        }
-        l!("    }}");
-    }
-    l!("}}");
-    o
+    let fills = [
+        (
+            "variant",
+            format!("// generated: S = {s} columns per run, R = {r}, ND = {nd}, texture = {tex}, lr = {lr}"),
+        ),
+        ("s", format!("const S: u32 = {s}u;")),
+        ("nd", format!("const ND: u32 = {nd}u;")),
+        ("r", format!("const R: i32 = {r};")),
+        ("b", format!("const B: i32 = {b};")),
+        ("tb_vars", lines((0..s).map(|i| format!("var tb{i} = 0u;")), 4)),
+        ("fill_loads", window_loads(nc, tex, false)),
+        ("fill_texture", texture_sums(s, b, tex, false)),
+        ("fill_costs", costs(s, nc, b, false, lr)),
+        ("fill_slide", slide(nc, false)),
+        ("loads", window_loads(nc, tex, true)),
+        ("texture", texture_sums(s, b, tex, true)),
+        ("min_vars", min_vars(s, lr)),
+        ("costs", costs(s, nc, b, true, lr)),
+        ("right_emit", right_emit(s, lr)),
+        ("slide", slide(nc, true)),
+        ("finish", finish_row(s, tex, lr)),
+    ];
+    let refs: Vec<(&str, &str)> = fills.iter().map(|(n, t)| (*n, t.as_str())).collect();
+    super::template::fill("sad_match.wgsl", SAD_MATCH_WGSL, &refs)
 }
 
 /// Tile width of the CPU twin's cost tile for `num_disp` disparities within `wg_bytes`

@@ -31,7 +31,15 @@ fn bench(c: &mut Criterion) {
                 })
             });
         }
+        // The fused median + histogram pass against the two separate passes.
         let p = FrontEndParams::default();
+        for fuse in [true, false] {
+            fe.fuse_median_histogram = fuse;
+            g.bench_function(
+                format!("gpu front end passes, fused median+histogram={fuse}"),
+                |b| b.iter(|| fe.run(&img, &p, Readback::default(), Stages::All).unwrap()),
+            );
+        }
         let mut fe = FrontEnd::new(&exec);
         g.bench_function("gpu front end (median 5, 97%/99%)", |b| {
             b.iter(|| fe.run(&img, &p, Readback::default()).unwrap())

@@ -8,11 +8,15 @@ dependency of the crate or of its tests.
 Usage::
 
     cargo build --release
-    python3 benches/peers.py [--vigil target/release/vigil] [--rounds 3] [--reps 15] [--json OUT]
+    python3 benches/peers.py [--vigil target/release/vigil] [--baseline OTHER/vigil]
+                             [--rounds 3] [--reps 15] [--json OUT]
 
 Each round runs ``vigil bench --json`` once and then every peer, so vigil and the peers are
 interleaved (vigil, peers, vigil, peers, ...) on the same machine state. The ratio reported
 per stage is the median over rounds of (vigil ms / peer ms) — > 1 means vigil is slower.
+With ``--baseline`` a second binary (say main's, built in another directory) runs in the
+same rounds too (baseline, vigil, peers, ...): the table has before/after columns, and the
+front end's per-pass GPU times of both.
 Peers run in memory with ``cv2.setNumThreads(2)``; vigil's rows include upload and
 read-back where the stage has them (see README "Benchmarks").
 """
@@ -186,63 +190,139 @@ LABELS = {
 }
 
 
+PASS_PREFIX = "sonar."
+
+
+def pass_rows():
+    """The front end's per-pass GPU times (ms) of the last `vigil bench --json` (the rows
+    whose params say "GPU timestamps", plus their sum)."""
+    return {
+        r["stage"][len(PASS_PREFIX):]: r["ms"]
+        for r in LAST_ROWS
+        if r["stage"].startswith(PASS_PREFIX)
+        and ("GPU timestamps" in r.get("params", "") or r["stage"].endswith("passes_total"))
+        and r.get("ms") is not None
+    }
+
+
+class Side:
+    """The per-round samples of one vigil binary."""
+
+    def __init__(self, binary):
+        self.binary = binary
+        self.ratios, self.vig, self.passes = {}, {}, {}
+        self.adapter = "?"
+
+    def sample(self, reps):
+        self.adapter, v = vigil_rows(self.binary, reps)
+        for name, ms in pass_rows().items():
+            self.passes.setdefault(name, []).append(ms)
+        return v
+
+    def add(self, v, p):
+        for key, ms in v.items():
+            if ms is not None:
+                self.vig.setdefault(key, []).append(ms)
+            if ms is not None and key in p:
+                self.ratios.setdefault(key, []).append(ms / p[key])
+
+
+def med(v):
+    return statistics.median(v) if v else None
+
+
+def fmt(x, spec):
+    return format(x, spec) if x is not None else " " * len(format(0.0, spec))
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--vigil", default=os.path.join("target", "release", "vigil"))
+    ap.add_argument(
+        "--baseline",
+        help="a second vigil binary (e.g. main's) run in the same rounds: the table then has before/after columns",
+    )
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--reps", type=int, default=15)
     ap.add_argument("--json", help="write the table as JSON to this file")
     a = ap.parse_args()
-    if not os.path.exists(a.vigil):
-        sys.exit(f"peers.py: no vigil binary at {a.vigil} (cargo build --release)")
-    ratios, vig, peer = {}, {}, {}
-    adapter = "?"
+    for b in [a.vigil] + ([a.baseline] if a.baseline else []):
+        if not os.path.exists(b):
+            sys.exit(f"peers.py: no vigil binary at {b} (cargo build --release)")
+    after = Side(a.vigil)
+    before = Side(a.baseline) if a.baseline else None
+    peer = {}
     for k in range(a.rounds):
-        adapter, v = vigil_rows(a.vigil, a.reps)
+        # Interleaved: (baseline,) vigil, peers in every round, on the same machine state.
+        vb = before.sample(a.reps) if before else None
+        va = after.sample(a.reps)
         p = peers(a.reps)
-        for key, ms in v.items():
-            if ms is not None:
-                vig.setdefault(key, []).append(ms)
-            if ms is not None and key in p:
-                ratios.setdefault(key, []).append(ms / p[key])
+        if before:
+            before.add(vb, p)
+        after.add(va, p)
         for key, ms in p.items():
             peer.setdefault(key, []).append(ms)
         print(f"round {k + 1}/{a.rounds} done", file=sys.stderr)
     load = os.getloadavg()[0]
-    print(f"adapter: {adapter}; rounds: {a.rounds}; reps: {a.reps}; load: {load:.2f}")
-    print(f"{'stage':<36} {'vigil ms':>9} {'peer ms':>9} {'ratio':>6}  peer")
+    sides = [("before", before), ("after", after)] if before else [("vigil", after)]
+    print(f"adapter: {after.adapter}; rounds: {a.rounds}; reps: {a.reps}; load: {load:.2f}")
+    if before:
+        print(f"before: {before.binary}; after: {after.binary}")
+    head = "".join(f" {n + ' ms':>10} {n[:1] + '/peer':>6}" for n, _ in sides)
+    print(f"{'stage':<36}{head} {'peer ms':>9}  peer")
     table = []
     for key, (label, who) in LABELS.items():
-        if key not in ratios:
+        if key not in after.ratios:
             continue
-        row = {
-            "stage": label,
-            "peer": who,
-            "vigil_ms": statistics.median(vig[key]),
-            "peer_ms": statistics.median(peer[key]),
-            "ratio": statistics.median(ratios[key]),
-            "ratio_range": [min(ratios[key]), max(ratios[key])],
-        }
+        row = {"stage": label, "peer": who, "peer_ms": med(peer[key])}
+        line = f"{label:<36}"
+        for n, side in sides:
+            ms, ratio = med(side.vig.get(key)), med(side.ratios.get(key))
+            rr = side.ratios.get(key) or [0.0]
+            row[f"{n}_ms"], row[f"{n}_ratio"] = ms, ratio
+            row[f"{n}_ratio_range"] = [min(rr), max(rr)]
+            line += f" {fmt(ms, '10.2f')} {fmt(ratio, '6.2f')}"
         table.append(row)
-        print(f"{label:<36} {row['vigil_ms']:9.2f} {row['peer_ms']:9.2f} {row['ratio']:6.2f}  {who}")
-    for key, label in (("vista_k12", "whole VISTA frame k=12 D=32"), ("partition_k16", "fast partition k=16 random grid")):
-        if key in vig:
-            ms = statistics.median(vig[key])
-            table.append({"stage": label, "vigil_ms": ms})
-            print(f"{label:<36} {ms:9.2f} {'':>9} {'':>6}  ({1e3 / ms:.1f} Hz)" if key == "vista_k12" else f"{label:<36} {ms:9.2f}")
-    for key, label in (
+        print(f"{line} {row['peer_ms']:9.2f}  {who}")
+    rows_ms = [
+        ("vista_k12", "whole VISTA frame k=12 D=32"),
+        ("partition_k16", "fast partition k=16 random grid"),
         ("frontend_seq", "throughput: sonar front end"),
         ("sad32_seq", "throughput: SAD D=32"),
         ("vista_seq", "throughput: whole VISTA frame k=12"),
-    ):
-        if key in vig:
-            ms = statistics.median(vig[key])
-            table.append({"stage": label, "vigil_ms_per_frame": ms, "frames_per_s": 1e3 / ms})
-            print(f"{label:<36} {ms:9.2f} {'':>9} {'':>6}  ({1e3 / ms:.1f} frames/s over the sequence)")
+    ]
+    for key, label in rows_ms:
+        if key not in after.vig:
+            continue
+        row, line = {"stage": label}, f"{label:<36}"
+        for n, side in sides:
+            ms = med(side.vig.get(key))
+            row[f"{n}_ms"] = ms
+            line += f" {fmt(ms, '10.2f')} {'':>6}"
+        hz = 1e3 / row[f"{sides[-1][0]}_ms"]
+        unit = "frames/s over the sequence" if key.endswith("_seq") else "Hz"
+        table.append(row)
+        print(f"{line} {'':>9}  ({hz:.1f} {unit})" if key in ("vista_k12",) or key.endswith("_seq") else line)
+    names = list(dict.fromkeys([n for _, s in sides for n in s.passes]))
+    if names:
+        print("front-end GPU passes (ms, GPU timestamps, median of rounds):")
+        for name in names:
+            line = f"  {name:<34}"
+            for n, side in sides:
+                line += f" {fmt(med(side.passes.get(name)), '10.2f')} {'':>6}"
+            print(line)
     if a.json:
         with open(a.json, "w") as f:
+            passes = {n: {name: med(v) for name, v in s.passes.items()} for n, s in sides}
             json.dump(
-                {"adapter": adapter, "load": load, "rounds": a.rounds, "rows": table, "vigil_last_round": LAST_ROWS},
+                {
+                    "adapter": after.adapter,
+                    "load": load,
+                    "rounds": a.rounds,
+                    "rows": table,
+                    "passes": passes,
+                    "vigil_last_round": LAST_ROWS,
+                },
                 f,
                 indent=2,
             )

@@ -11,8 +11,10 @@ use crate::frontend::RangeAxis;
 /// Background in the label image returned to callers (stored labels use 0).
 pub const NONE: u32 = u32::MAX;
 
-/// `threshold_init`: every pixel ≥ low gets (first pixel of its run in the row segment) + 1;
-/// the buffer starts cleared (0).
+/// `threshold_init`: every pixel ≥ low gets (first pixel of its run in the row segment) + 1.
+/// Background entries are set to 0 here; the shader leaves them as they are (no pass reads
+/// them, see threshold.wgsl), which changes no output. The shader also walks the segment a
+/// word of 4 pixels at a time, skipping words with no pixel ≥ low: the same runs.
 pub fn threshold_init(width: usize, filtered: &[u8], low: u8, labels: &mut [u32]) {
     labels.fill(0);
     for_each_segment(width, filtered.len() / width.max(1), |y, x0, x1| {

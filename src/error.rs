@@ -8,6 +8,8 @@ use std::path::PathBuf;
 /// The CLI's one-line form of an error chain, as `vigil: error: …` prints it (and the Python
 /// binding raises it): each cause is appended only when its text is not already part of the
 /// line, so `cannot read X: No such file…` is not followed by the same cause again.
+/// (Feature `cli`: the library without it has no `anyhow`.)
+#[cfg(feature = "cli")]
 pub fn error_line(e: &anyhow::Error) -> String {
     let mut line = String::new();
     for cause in e.chain() {

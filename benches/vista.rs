@@ -4,8 +4,8 @@
 //! and the CPU stages (obstacles + tracker) with criterion. `cargo bench --bench vista`.
 
 use criterion::{Criterion, Throughput};
+use vigil::bench::vista_timings;
 use vigil::gpu::Exec;
-use vigil::pipeline::vista::bench_timings;
 
 fn main() {
     let (exec, why) = Exec::auto().expect("exec");
@@ -17,7 +17,7 @@ fn main() {
         .and_then(|s| s.parse().ok())
         .unwrap_or(9);
     println!("device: {}", exec.describe());
-    let ts = bench_timings(&exec, 640, 480, &[4, 8, 12, 16, 24], reps).expect("bench");
+    let ts = vista_timings(&exec, 640, 480, &[4, 8, 12, 16, 24], reps).expect("bench");
     for t in &ts {
         let s = &t.timing;
         println!(

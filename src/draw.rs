@@ -204,17 +204,7 @@ impl Canvas {
     }
 }
 
-/// Semi-axes (1σ) and orientation of a 2×2 covariance.
-pub fn cov_axes(cov: [[f64; 2]; 2]) -> (f64, f64, f64) {
-    let (a, b, d) = (cov[0][0], cov[0][1], cov[1][1]);
-    let tr = a + d;
-    let det = a * d - b * b;
-    let disc = ((tr * tr / 4.0) - det).max(0.0).sqrt();
-    let l1 = (tr / 2.0 + disc).max(0.0);
-    let l2 = (tr / 2.0 - disc).max(0.0);
-    let ang = 0.5 * (2.0 * b).atan2(a - d);
-    (l1.sqrt(), l2.sqrt(), ang)
-}
+pub use crate::geometry::cov_axes;
 
 /// Maps data coordinates to pixels for a simple 2-D plot with margins.
 #[derive(Clone, Copy, Debug)]

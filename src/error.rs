@@ -27,6 +27,7 @@ pub fn error_line(e: &anyhow::Error) -> String {
 
 /// Errors reading, writing or validating images.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum ImageError {
     #[error("{path}: cannot read: {source}")]
     Io {
@@ -57,15 +58,21 @@ pub enum ImageError {
     },
 }
 
-/// Errors from the GPU layer.
+/// Errors from the GPU layer. wgpu's own errors are kept as sources (typed), not flattened
+/// into strings.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum GpuError {
     #[error("no GPU adapter found{0}")]
     NoAdapter(String),
     #[error("requesting the device failed: {0}")]
-    RequestDevice(String),
+    RequestDevice(#[source] wgpu::RequestDeviceError),
     #[error("GPU buffer read-back failed: {0}")]
     Readback(String),
+    #[error("GPU wait failed: {0}")]
+    Poll(#[source] wgpu::PollError),
+    #[error("GPU buffer read-back failed: {0}")]
+    Map(#[source] wgpu::BufferAsyncError),
     #[error("GPU wait timed out after {0:?}")]
     Timeout(std::time::Duration),
     #[error("{what} needs {needed} bytes but the device limit {limit_name} is {limit}")]

@@ -110,7 +110,7 @@ fn large_sectors_and_the_llvmpipe_loop_limit() {
         let big = *t.counts.iter().max().unwrap() as usize;
         let mut fg = Foveator::new(&Exec::Gpu(gpu.clone()));
         let why = fg.cpu_fallback(w, w, &geo).unwrap();
-        let llvmpipe = gpu.info.device_type == "Cpu";
+        let llvmpipe = gpu.info.device_type == wgpu::DeviceType::Cpu;
         let limit = vigil::gpu::kernels::logpolar::LLVMPIPE_MAX_SECTOR;
         assert_eq!(why.is_some(), llvmpipe && big > limit, "{big} px: {why:?}");
         for stat in [Stat::Median, Stat::Mean] {

@@ -667,10 +667,7 @@ fn small_limit_gpu() -> Option<vigil::gpu::Gpu> {
         adapter.get_info().name,
         "from_device lost the adapter name"
     );
-    assert_eq!(
-        g.info.device_type,
-        format!("{:?}", adapter.get_info().device_type)
-    );
+    assert_eq!(g.info.device_type, adapter.get_info().device_type);
     Some(g)
 }
 

@@ -366,7 +366,7 @@ fn bad_input_is_a_clear_error() {
     let mut info = vigil::gpu::GpuInfo {
         name: "test".into(),
         backend: "test".into(),
-        device_type: "test".into(),
+        device_type: wgpu::DeviceType::Other,
         driver: String::new(),
         driver_info: String::new(),
         max_storage_buffer_binding_size: 128 << 20,

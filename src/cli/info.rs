@@ -5,7 +5,7 @@ pub fn run() -> anyhow::Result<()> {
         (vigil::gpu::Exec::Gpu(g), _) => {
             let i = &g.info;
             sayln!("adapter: {}", i.name);
-            sayln!("backend: {} ({})", i.backend, i.device_type);
+            sayln!("backend: {} ({:?})", i.backend, i.device_type);
             sayln!("driver: {} {}", i.driver, i.driver_info);
             sayln!(
                 "max_storage_buffer_binding_size: {}",

@@ -1,10 +1,10 @@
 //! The whole front end on the CPU, stage by stage as the GPU runs it.
 
 use super::{histogram, label, median, threshold};
-use crate::frontend::{
+use crate::image::Gray8;
+use crate::params::frontend::{
     band_layout, Detection, FrontEndOutput, FrontEndParams, ParamError, Readback,
 };
-use crate::image::Gray8;
 
 /// Runs median → histogram → levels → threshold/label → stats on the CPU.
 pub fn run(

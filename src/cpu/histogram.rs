@@ -1,8 +1,8 @@
 //! CPU twin of shaders/histogram.wgsl: histogram and percentile / absolute levels, per range
 //! band in the range-normalised mode.
 
-use crate::frontend::{band_layout, range_encoding, Detection, Level, RangeAxis};
 use crate::image::Gray8;
+use crate::params::frontend::{band_layout, range_encoding, Detection, Level, RangeAxis};
 
 pub fn histogram(img: &Gray8) -> Vec<u32> {
     let mut h = vec![0u32; 256];

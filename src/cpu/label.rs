@@ -3,7 +3,7 @@
 //! and foreground is read from the filtered bytes, as in the shader.
 
 use super::threshold::for_each_segment;
-use crate::frontend::Component;
+use crate::params::frontend::Component;
 
 fn find_root(labels: &[u32], i: u32) -> u32 {
     let mut r = i;

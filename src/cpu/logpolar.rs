@@ -2,7 +2,7 @@
 //! sector with the same disparity code and radix-16 (digit histogram) select, returning the same 4-word records
 //! (see [`crate::gpu::kernels::logpolar`] for the layout).
 
-use crate::gpu::kernels::logpolar::{DISP_LIMIT, DISP_SCALE, MODE_MEAN, RECORD_WORDS};
+use crate::params::logpolar::{DISP_LIMIT, DISP_SCALE, MODE_MEAN, RECORD_WORDS};
 
 /// The shader's `disp_code`: 0 = invalid (negative, NaN, ±inf, ≥ [`DISP_LIMIT`]), else
 /// `round_ties_even(d · 16) + 1` computed from the f32 bits with integer operations

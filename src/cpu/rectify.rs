@@ -2,8 +2,8 @@
 //! [`Rectification`], integer weights, taps outside the source are 0 — the same bytes.
 
 use crate::error::ImageError;
+use crate::geometry::Rectification;
 use crate::image::Gray8;
-use crate::stereo::calib::Rectification;
 
 fn tap(img: &Gray8, x: i32, y: i32) -> u32 {
     if x < 0 || y < 0 || x >= img.width as i32 || y >= img.height as i32 {

@@ -7,7 +7,7 @@
 //! [`sad_match_tiled`] (another loop order, two-pass reduction) and
 //! [`brute_force_index`] (direct block sums) are the oracles it is tested against.
 
-use crate::gpu::kernels::sad::{run_width, SadUniform, INVALID_BITS, RMAX};
+use crate::params::sad::{run_width, SadUniform, INVALID_BITS, RMAX};
 
 const INF: u32 = u32::MAX;
 

@@ -6,7 +6,7 @@
 
 use super::histogram::band_of;
 use super::label::Compressed;
-use crate::frontend::RangeAxis;
+use crate::params::frontend::RangeAxis;
 
 /// Background in the label image returned to callers (stored labels use 0).
 pub const NONE: u32 = u32::MAX;
@@ -32,7 +32,7 @@ pub fn threshold_init(width: usize, filtered: &[u8], low: u8, labels: &mut [u32]
 /// Calls `f(y, x0, x1)` for every row segment of `SEG_WORDS` words, as the shaders'
 /// `segment()` splits the image.
 pub fn for_each_segment(width: usize, height: usize, mut f: impl FnMut(usize, usize, usize)) {
-    let seg_px = crate::gpu::params::SEG_WORDS * 4;
+    let seg_px = crate::params::shader::SEG_WORDS * 4;
     for y in 0..height {
         let mut x0 = 0;
         while x0 < width {

@@ -15,7 +15,10 @@ pub const POLL_TIMEOUT: Duration = Duration::from_secs(60);
 pub struct GpuInfo {
     pub name: String,
     pub backend: String,
-    pub device_type: String,
+    /// The adapter's kind (lavapipe and llvmpipe report [`wgpu::DeviceType::Cpu`]); JSON
+    /// and `Exec::describe` spell it as wgpu's `Debug` does (`Cpu`, `DiscreteGpu`, …).
+    #[serde(serialize_with = "debug_string")]
+    pub device_type: wgpu::DeviceType,
     pub driver: String,
     pub driver_info: String,
     pub max_storage_buffer_binding_size: u64,
@@ -24,6 +27,10 @@ pub struct GpuInfo {
     pub max_compute_invocations_per_workgroup: u32,
     pub max_compute_workgroups_per_dimension: u32,
     pub timestamp_query: bool,
+}
+
+fn debug_string<T: std::fmt::Debug, S: serde::Serializer>(v: &T, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_str(&format!("{v:?}"))
 }
 
 /// A wgpu device and queue plus vigil's pipeline cache.
@@ -107,12 +114,12 @@ impl Gpu {
             memory_hints: wgpu::MemoryHints::Performance,
             trace: wgpu::Trace::Off,
         }))
-        .map_err(|e| GpuError::RequestDevice(e.to_string()))?;
+        .map_err(GpuError::RequestDevice)?;
         let ai = adapter.get_info();
         let info = GpuInfo {
             name: ai.name,
             backend: format!("{:?}", ai.backend),
-            device_type: format!("{:?}", ai.device_type),
+            device_type: ai.device_type,
             driver: ai.driver,
             driver_info: ai.driver_info,
             ..info_from_device(&device)
@@ -277,7 +284,7 @@ impl Gpu {
             .map(|_| ())
             .map_err(|e| match e {
                 wgpu::PollError::Timeout => GpuError::Timeout(POLL_TIMEOUT),
-                other => GpuError::Readback(other.to_string()),
+                other => GpuError::Poll(other),
             })
     }
 
@@ -291,7 +298,7 @@ impl Gpu {
         self.wait()?;
         rx.recv()
             .map_err(|e| GpuError::Readback(e.to_string()))?
-            .map_err(|e| GpuError::Readback(e.to_string()))?;
+            .map_err(GpuError::Map)?;
         let out = {
             let view = slice
                 .get_mapped_range()
@@ -353,7 +360,7 @@ fn info_from_device(device: &wgpu::Device) -> GpuInfo {
     GpuInfo {
         name: ai.name,
         backend: format!("{:?}", ai.backend),
-        device_type: format!("{:?}", ai.device_type),
+        device_type: ai.device_type,
         driver: ai.driver,
         driver_info: ai.driver_info,
         max_storage_buffer_binding_size: l.max_storage_buffer_binding_size,
@@ -405,7 +412,7 @@ impl Exec {
     pub fn describe(&self) -> String {
         match self {
             Exec::Gpu(g) => format!(
-                "{} ({}, {})",
+                "{} ({}, {:?})",
                 g.info.name, g.info.backend, g.info.device_type
             ),
             Exec::Cpu => "CPU reference".into(),

@@ -20,7 +20,7 @@
 use super::adp::AdpLimits;
 use super::app::{plan_route, AppConfig, Plan, PlannerKind, RoutePoint};
 use super::atg::{corner_curvature_coeff, fit, AtgConfig, Trajectory, RESERVE};
-use super::sim::Pose;
+use super::Pose;
 use super::{v2, wrap_angle, MatrixError, ObstacleConstraint, SafetyRegion};
 use std::f64::consts::{PI, TAU};
 

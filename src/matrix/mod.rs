@@ -390,14 +390,16 @@ pub(crate) mod v2 {
     }
 }
 
-/// Wraps an angle to (−π, π].
-pub fn wrap_angle(a: f64) -> f64 {
-    let t = std::f64::consts::TAU;
-    let mut x = (a + std::f64::consts::PI).rem_euclid(t) - std::f64::consts::PI;
-    if x <= -std::f64::consts::PI {
-        x += t;
-    }
-    x
+pub use crate::geometry::wrap_angle;
+
+/// Vehicle pose as the layers see it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Pose {
+    pub p: [f64; 3],
+    /// Heading (rad, from +x, CCW).
+    pub heading: f64,
+    /// Horizontal speed (m/s).
+    pub speed: f64,
 }
 
 #[cfg(test)]

@@ -38,15 +38,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-/// Vehicle pose as the layers see it.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Pose {
-    pub p: [f64; 3],
-    /// Heading (rad, from +x, CCW).
-    pub heading: f64,
-    /// Horizontal speed (m/s).
-    pub speed: f64,
-}
+pub use super::Pose;
 
 /// Where collision obstacle hypotheses come from (ground truth + noise, or VISTA).
 pub trait ObstacleSource {
@@ -1148,41 +1140,6 @@ impl ReplanCase {
             7,
         )
     }
-}
-
-/// One timing of [`bench_timings`].
-#[derive(Clone, Debug)]
-pub struct BenchTiming {
-    pub stage: String,
-    pub size: String,
-    pub params: String,
-    pub ms: f64,
-}
-
-/// Median re-planning latency (APP + ATG, ms) for 10 known obstacles, both planners.
-pub fn bench_timings(reps: usize) -> Vec<BenchTiming> {
-    let mut out = Vec::new();
-    for planner in [PlannerKind::Rrt, PlannerKind::Voronoi] {
-        let case = ReplanCase::new(10, planner);
-        let mut t: Vec<f64> = (0..reps.max(1) + 1)
-            .map(|_| {
-                let c = Instant::now();
-                let r = case.replan();
-                std::hint::black_box(&r);
-                c.elapsed().as_secs_f64() * 1e3
-            })
-            .skip(1)
-            .collect();
-        t.sort_by(|a, b| a.total_cmp(b));
-        let len = case.replan().map(|(_, tr)| tr.length()).unwrap_or(0.0);
-        out.push(BenchTiming {
-            stage: format!("matrix.replan.{}", planner.name()),
-            size: "10 obstacles".into(),
-            params: format!("path {len:.0} m, ds {} m", case.atg.ds),
-            ms: t[t.len() / 2],
-        });
-    }
-    out
 }
 
 #[cfg(test)]

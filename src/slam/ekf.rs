@@ -39,18 +39,7 @@ pub const TARGET_DIM: usize = 4;
 /// Stable target identifier (never reused within one map).
 pub type TargetId = u64;
 
-/// Wrap an angle to `(−π, π]`.
-pub fn wrap_angle(a: f64) -> f64 {
-    use std::f64::consts::PI;
-    if a > -PI && a <= PI {
-        return a;
-    }
-    let mut r = (a + PI).rem_euclid(2.0 * PI) - PI;
-    if r <= -PI {
-        r += 2.0 * PI;
-    }
-    r
-}
+pub use crate::geometry::wrap_angle;
 
 /// Default measurement noise, used when an observation carries no `R`.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]

@@ -16,7 +16,7 @@
 //! describe the visible part. [`BlobOptions::drop_border`] drops them; the CML pipeline keeps
 //! them as truncated detections with inflated noise.
 
-use crate::frontend::Component;
+use crate::params::frontend::Component;
 use crate::sonar::frame::Geometry;
 use serde::Serialize;
 

@@ -384,16 +384,7 @@ fn ground(slant: f64, altitude: f64) -> f64 {
     (slant * slant - altitude * altitude).max(0.0).sqrt()
 }
 
-/// Wraps an angle to (−π, π].
-pub fn wrap_pi(a: f64) -> f64 {
-    let mut a = a % TAU;
-    if a > std::f64::consts::PI {
-        a -= TAU;
-    } else if a <= -std::f64::consts::PI {
-        a += TAU;
-    }
-    a
-}
+pub use crate::geometry::wrap_angle as wrap_pi;
 
 /// The parsed, validated sidecar.
 #[derive(Clone, Debug, PartialEq)]

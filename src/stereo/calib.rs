@@ -60,26 +60,7 @@ pub struct Calibration {
     pub T: [f64; 3],
 }
 
-/// Fixed-point fraction bits of the remap tables (1/32 px, as OpenCV's INTER_BITS).
-pub const MAP_BITS: u32 = 5;
-
-/// The rectification of a calibration: rotations, the common rectified camera and the remap
-/// tables (per output pixel, source x and y in 1/32 px, left then right).
-#[derive(Clone, Debug)]
-pub struct Rectification {
-    pub width: usize,
-    pub height: usize,
-    pub R1: [[f64; 3]; 3],
-    pub R2: [[f64; 3]; 3],
-    /// Rectified focal length (pixels) and principal point, shared by both views.
-    pub f: f64,
-    pub cx: f64,
-    pub cy: f64,
-    /// Baseline |Tx| of the rectified pair, metres.
-    pub baseline: f64,
-    /// `[left x, left y, right x, right y]` tables of `width * height` i32 each.
-    pub maps: [Vec<i32>; 4],
-}
+pub use crate::geometry::{Rectification, MAP_BITS};
 
 fn m3(a: &[[f64; 3]; 3]) -> DMat3 {
     DMat3::from_cols_array_2d(a).transpose()

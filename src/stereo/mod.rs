@@ -20,7 +20,6 @@
 //! ```
 #![allow(non_snake_case)]
 
-pub mod bench;
 pub mod calib;
 pub mod disparity;
 pub mod eval;

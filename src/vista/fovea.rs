@@ -756,93 +756,6 @@ pub fn synthetic_scene(
     )
 }
 
-/// `vigil bench` rows: foveation of a `cfg.width × cfg.height` synthetic scene to 64 × 128
-/// (median and mean; upload + passes + read-back, tables already on the device), the GPU
-/// split upload / kernel / read-back (median of profiled frames, each phase submitted and
-/// waited for separately), and the once-per-geometry table build.
-pub fn logpolar_rows(exec: &Exec, cfg: &crate::bench::BenchConfig) -> Vec<crate::bench::BenchRow> {
-    use crate::bench::{device_name, time_ms, BenchRow};
-    let (w, h) = (cfg.width, cfg.height);
-    let (img, disp) = synthetic_scene(w, h, 12, 1);
-    let geo = LogPolarGeometry::default();
-    let size = format!("{w}x{h}");
-    let dev = device_name(exec);
-    let px = (w * h) as f64;
-    let mut rows = Vec::new();
-    let mut row = |stage: &str, device: &str, params: String, ms: f64| {
-        rows.push(BenchRow {
-            stage: stage.into(),
-            device: device.into(),
-            size: size.clone(),
-            params,
-            ms,
-            throughput: px / (ms * 1e-3),
-            unit: "px/s".into(),
-        })
-    };
-    let mut f = Foveator::new(exec);
-    for stat in [Stat::Median, Stat::Mean] {
-        if f.foveate(&img, &disp, &geo, stat).is_err() {
-            return rows;
-        }
-        let ms = time_ms(cfg.reps, || {
-            let _ = f.foveate(&img, &disp, &geo, stat);
-        });
-        let name = format!("{stat:?}").to_lowercase();
-        row(
-            "stereo.logpolar",
-            &dev,
-            format!("64x128 {name}, upload→records"),
-            ms,
-        );
-    }
-    if exec.gpu().is_some() {
-        let mut t: Vec<LogPolarTiming> = (0..cfg.reps.max(1))
-            .filter_map(|_| f.foveate_profiled(&img, &disp, &geo, Stat::Median).ok()?.1)
-            .collect();
-        if !t.is_empty() {
-            let mid = t.len() / 2;
-            let mut med = |g: fn(&LogPolarTiming) -> f64| {
-                t.sort_by(|a, b| g(a).total_cmp(&g(b)));
-                g(&t[mid])
-            };
-            let (u, k, r) = (
-                med(|t| t.upload_ms),
-                med(|t| t.kernel_ms),
-                med(|t| t.readback_ms),
-            );
-            row(
-                "stereo.logpolar.upload",
-                &dev,
-                "64x128 median, image+disparity".into(),
-                u,
-            );
-            row(
-                "stereo.logpolar.kernel",
-                &dev,
-                "64x128 median, gather+select".into(),
-                k,
-            );
-            row(
-                "stereo.logpolar.readback",
-                &dev,
-                "64x128 median, 8192 records".into(),
-                r,
-            );
-        }
-    }
-    let ms = time_ms(cfg.reps.min(5), || {
-        let _ = LogPolarTables::build(w, h, &geo);
-    });
-    row(
-        "stereo.logpolar.tables",
-        "CPU",
-        "64x128, once per geometry".into(),
-        ms,
-    );
-    rows
-}
-
 fn mode_of(stat: Stat) -> u32 {
     match stat {
         Stat::Median => MODE_MEDIAN,
@@ -898,45 +811,6 @@ mod tests {
         assert_eq!(t.sector_of_pixel[102 * 200 + 99], 1);
         // Beyond R: none.
         assert_eq!(t.sector_of_pixel[100 * 200 + 170], NO_SECTOR);
-    }
-
-    #[test]
-    fn bench_rows_on_the_cpu() {
-        let cfg = crate::bench::BenchConfig {
-            reps: 1,
-            width: 160,
-            height: 120,
-        };
-        let rows = logpolar_rows(&Exec::Cpu, &cfg);
-        let stages: Vec<&str> = rows.iter().map(|r| r.stage.as_str()).collect();
-        assert_eq!(
-            stages,
-            [
-                "stereo.logpolar",
-                "stereo.logpolar",
-                "stereo.logpolar.tables"
-            ]
-        );
-        // Each row is one measurement of this size: a finite time, and a throughput
-        // that is the image's pixels per that time (not a default or a copy).
-        for r in &rows {
-            assert_eq!(r.size, "160x120");
-            assert!(r.ms.is_finite() && r.ms > 0.0, "{}: {} ms", r.stage, r.ms);
-            let px = r.throughput * r.ms * 1e-3;
-            assert!(
-                (px - 160.0 * 120.0).abs() < 1e-6 * px,
-                "{}: {px} px",
-                r.stage
-            );
-            assert_eq!(r.unit, "px/s");
-        }
-        // The rows say what they timed: median, then mean, then the table build.
-        assert!(rows[0].params.contains("median"), "{}", rows[0].params);
-        assert!(rows[1].params.contains("mean"), "{}", rows[1].params);
-        assert_eq!(rows[2].device, "CPU");
-        // Foveating a 160×120 pair on the CPU takes far less than a second; a stuck or
-        // mis-scaled timer (seconds reported as ms) would not.
-        assert!(rows.iter().all(|r| r.ms < 5_000.0));
     }
 
     #[test]

@@ -744,7 +744,7 @@ fn region_stats_with(
             [a.uu / w - u * u, a.uv / w - u * v],
             [a.uv / w - u * v, a.vv / w - v * v],
         ];
-        let thickness = 4.0 * crate::draw::cov_axes(cov_uv).1;
+        let thickness = 4.0 * crate::geometry::cov_axes(cov_uv).1;
         let verdict = if (a.sectors as f64) > params.max_region_fraction * n as f64 {
             Verdict::TooLarge
         } else if thickness < params.min_thickness_px {
@@ -807,7 +807,7 @@ pub fn reconstruct(
     let X = (st.u - geo.cx) * Z / geo.f;
     let Y = (st.v - geo.cy) * Z / geo.f;
     // Image ellipse (semi-axes 2σ, at least half a pixel).
-    let (s1, s2, ang) = crate::draw::cov_axes(st.cov_uv);
+    let (s1, s2, ang) = crate::geometry::cov_axes(st.cov_uv);
     let (a_px, b_px) = ((2.0 * s1).max(0.5), (2.0 * s2).max(0.5));
     // Width/height semi-axes along camera x/y: project the ellipse onto the axes.
     let (sn, cs) = ang.sin_cos();

@@ -7,16 +7,16 @@
 
 use super::{median, with_common, HISTOGRAM_WGSL, LABEL_WGSL, THRESHOLD_WGSL};
 use crate::error::GpuError;
-use crate::frontend::{
-    band_layout, range_encoding, Component, Detection, FrontEndOutput, FrontEndParams, RangeAxis,
-    Readback,
-};
 use crate::gpu::params::{
     band_bins_at, pack_padded, stride_words, unpack_rows, FrameParams, COMP_HEADER, COMP_WORDS,
     HIST_BAND_LEVELS, HIST_WORDS, RUN_WORDS, SEG_WORDS,
 };
 use crate::gpu::Gpu;
 use crate::image::Gray8;
+use crate::params::frontend::{
+    band_layout, range_encoding, Component, Detection, FrontEndOutput, FrontEndParams, RangeAxis,
+    Readback,
+};
 use std::sync::Arc;
 
 /// Which passes to run (benchmarks time stages separately).

@@ -10,6 +10,8 @@
 //! frame buffers (image, disparity, output, staging) are allocated once per image size and
 //! reused. One submit and one read-back per frame.
 
+pub use crate::params::logpolar::{DISP_LIMIT, DISP_SCALE, MODE_MEAN, MODE_MEDIAN, RECORD_WORDS};
+
 use crate::error::GpuError;
 use crate::gpu::context::KernelLayout;
 use crate::gpu::Gpu;
@@ -20,11 +22,6 @@ use std::time::Instant;
 /// shaders/logpolar.wgsl as written (constants at `@consts` replaced by [`source`]).
 pub const LOGPOLAR_WGSL: &str = include_str!("../../../shaders/logpolar.wgsl");
 
-/// Disparity fixed point: codes are `round_even(d · DISP_SCALE) + 1` (1/16 px).
-pub const DISP_SCALE: f32 = 16.0;
-/// Disparities at or above this (2^16 px) are invalid; its f32 bit pattern is the shader's
-/// `DISP_LIMIT_BITS`.
-pub const DISP_LIMIT: f32 = 65536.0;
 /// Invocations per workgroup (one sector each).
 pub const WG: u32 = 64;
 /// Table entries per invocation of the `gather` pass (fewer, fatter workgroups: lavapipe
@@ -32,13 +29,6 @@ pub const WG: u32 = 64;
 pub const GATHER_PER_INVOCATION: u32 = 32;
 /// Largest sector on llvmpipe (see [`GpuLogPolar::sector_limit`]).
 pub const LLVMPIPE_MAX_SECTOR: usize = 8192;
-/// Words per output record.
-pub const RECORD_WORDS: usize = 4;
-
-/// Statistic mode passed to the kernel.
-pub const MODE_MEDIAN: u32 = 0;
-/// Sums (for means) instead of medians.
-pub const MODE_MEAN: u32 = 1;
 
 /// Mirrors `LogPolarParams` in shaders/logpolar.wgsl (4 × u32 = 16 bytes).
 #[repr(C)]
@@ -142,8 +132,9 @@ impl GpuLogPolar {
     /// plus ~300 for the small loops, so sectors above [`LLVMPIPE_MAX_SECTOR`] pixels must
     /// run elsewhere (the [`crate::vista::fovea::Foveator`] uses the CPU twin for them).
     pub fn sector_limit(&self) -> Option<usize> {
-        (self.gpu.info.device_type == "Cpu" || self.gpu.info.name.contains("llvmpipe"))
-            .then_some(LLVMPIPE_MAX_SECTOR)
+        (self.gpu.info.device_type == wgpu::DeviceType::Cpu
+            || self.gpu.info.name.contains("llvmpipe"))
+        .then_some(LLVMPIPE_MAX_SECTOR)
     }
 
     /// The id of the tables currently on the GPU (as given to [`Self::set_tables`]).

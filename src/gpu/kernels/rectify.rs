@@ -4,10 +4,10 @@
 //! never leaves the GPU.
 
 use crate::error::GpuError;
+use crate::geometry::Rectification;
 use crate::gpu::params::{pack_rows, stride_words};
 use crate::gpu::Gpu;
 use crate::image::Gray8;
-use crate::stereo::calib::Rectification;
 use bytemuck::{Pod, Zeroable};
 use std::sync::Arc;
 

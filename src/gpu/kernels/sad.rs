@@ -6,52 +6,9 @@
 use crate::error::GpuError;
 use crate::gpu::params::{pack_rows, stride_words};
 use crate::gpu::{Gpu, GpuInfo};
-use bytemuck::{Pod, Zeroable};
 use std::sync::Arc;
 
-/// Mirrors `SadUniform` in shaders/sad.wgsl (20 × u32 = 80 bytes). The CPU twin
-/// (`crate::cpu::sad`) runs on the same struct.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq, Eq)]
-pub struct SadUniform {
-    pub width: u32,
-    pub height: u32,
-    /// u32 words per packed row.
-    pub stride: u32,
-    /// Words per packed plane (`stride * height`).
-    pub plane: u32,
-    pub num_disp: u32,
-    pub min_disp: i32,
-    /// Block = 2 · radius + 1.
-    pub radius: u32,
-    /// Rows per workgroup strip.
-    pub strip_h: u32,
-    /// Left/right tolerance in pixels; negative = no check.
-    pub lr_tol: i32,
-    /// Largest accepted block SAD; 0 = off.
-    pub sad_max: u32,
-    /// Uniqueness ratio in percent; 0 = off.
-    pub uniqueness: u32,
-    /// Smallest accepted block sum of the texture plane; 0 = off.
-    pub texture: u32,
-    pub subpixel: u32,
-    pub prefilter: u32,
-    pub cap: u32,
-    pub pad: [u32; 5],
-}
-
-/// f32 bits of +inf: the invalid disparity every output keeps.
-pub const INVALID_BITS: u32 = 0x7f80_0000;
-/// Largest block radius the shader's private column-sum array holds (block 31).
-pub const RMAX: u32 = 15;
-/// Workgroup memory budget of the CPU twin's cost tile (bytes), as lavapipe's 32 KiB.
-pub const WG_BUDGET: u32 = 32 * 1024;
-
-/// Columns per invocation of the generated match kernel for `num_disp` disparities: the
-/// private box-sum array (run × disparities) is kept at 512 words or less.
-pub fn run_width(num_disp: u32) -> u32 {
-    (512 / num_disp.max(1)).clamp(2, 8)
-}
+pub use crate::params::sad::{run_width, SadUniform, INVALID_BITS, RMAX, WG_BUDGET};
 
 /// Shader source: shaders/sad.wgsl with the match kernel generated for `radius`,
 /// `num_disp`, texture sums and right view on or off (see [`match_kernel`]).

@@ -1,7 +1,7 @@
 //! Stereo rows of `vigil bench` (and benches/stereo.rs): SAD matching wall time around
 //! upload + submit + read-back on synthetic textured pairs.
 
-use crate::bench::{device_name, time_ms, BenchRow};
+use super::{device_name, time_ms, BenchRow};
 use crate::gpu::Exec;
 use crate::image::Gray8;
 use crate::stereo::{SadParams, StereoMatcher};

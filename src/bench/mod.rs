@@ -4,6 +4,12 @@
 //! all. Times are wall time around submit + read-back (GPU) or the call (CPU), the median of
 //! `reps` runs after one warm-up, so they include upload and read-back where a stage has them.
 
+mod stages;
+mod stereo;
+
+pub use stages::{cml_rows, logpolar_rows, matrix_rows, segment_rows, vista_timings, VistaTiming};
+pub use stereo::synthetic_pair as synthetic_stereo;
+
 use crate::gpu::Exec;
 use std::time::Instant;
 
@@ -256,7 +262,7 @@ pub fn run_all(exec: &Exec, cfg: &BenchConfig) -> Vec<BenchRow> {
     rows.extend(frontend_rows(exec, cfg));
     rows.extend(stereo_rows(exec, cfg.reps));
     rows.extend(cml_rows(cfg.reps));
-    rows.extend(crate::vista::fovea::logpolar_rows(exec, cfg));
+    rows.extend(logpolar_rows(exec, cfg));
     rows.extend(segment_rows(cfg.reps));
     rows.extend(matrix_rows(cfg.reps));
     rows.extend(vista_rows(exec, cfg));
@@ -401,13 +407,12 @@ fn vista_seq_ms(exec: &Exec, cfg: &BenchConfig, n: usize) -> Result<f64, String>
 }
 
 /// VISTA rows: every stage of the whole pipeline on a simulated frame (32 disparities)
-/// at k = 12, and the total for k = 4 … 24, see [`crate::pipeline::vista::bench_timings`].
+/// at k = 12, and the total for k = 4 … 24, see [`vista_timings`].
 pub fn vista_rows(exec: &Exec, cfg: &BenchConfig) -> Vec<BenchRow> {
     let dev = device_name(exec);
     let size = format!("{}x{}", cfg.width, cfg.height);
     let ks = [4, 8, 12, 16, 24];
-    let ts = match crate::pipeline::vista::bench_timings(exec, cfg.width, cfg.height, &ks, cfg.reps)
-    {
+    let ts = match vista_timings(exec, cfg.width, cfg.height, &ks, cfg.reps) {
         Ok(ts) => ts,
         // Reported, not dropped: a missing row would read as "no VISTA stage".
         Err(e) => return vec![failed_row("vista.total", &dev, &size, &e.to_string())],
@@ -449,48 +454,10 @@ pub fn vista_rows(exec: &Exec, cfg: &BenchConfig) -> Vec<BenchRow> {
     rows
 }
 
-/// Segmentation rows (CPU): BK max-flow and fast k-partition on 64×128 graphs, see
-/// [`crate::vista::partition::bench_timings`].
-pub fn segment_rows(reps: usize) -> Vec<BenchRow> {
-    crate::vista::partition::bench_timings(reps)
-        .into_iter()
-        .map(|t| cpu_row(t.stage, t.size, t.params, t.ms, t.per_s, "nodes/s"))
-        .collect()
-}
-
-/// MATRIX rows (CPU): re-planning latency, APP + ATG for 10 known obstacles, see
-/// [`crate::matrix::sim::bench_timings`].
-pub fn matrix_rows(reps: usize) -> Vec<BenchRow> {
-    crate::matrix::sim::bench_timings(reps)
-        .into_iter()
-        .map(|t| {
-            cpu_row(
-                t.stage,
-                t.size,
-                t.params,
-                t.ms,
-                10.0 / (t.ms * 1e-3),
-                "obstacles/s",
-            )
-        })
-        .collect()
-}
-
-/// CML back-end rows: one MHT / GNN frame step with the EKF update (CPU), see
-/// [`crate::track::scenario::bench_timings`].
-pub fn cml_rows(reps: usize) -> Vec<BenchRow> {
-    crate::track::scenario::bench_timings(reps)
-        .into_iter()
-        .map(|t| cpu_row(t.stage, t.size, t.params, t.ms, t.per_s, "returns/s"))
-        .collect()
-}
-
-/// Stereo SAD rows (implemented in [`crate::stereo::bench`]).
+/// Stereo SAD rows (see [`stereo`]).
 pub fn stereo_rows(exec: &Exec, reps: usize) -> Vec<BenchRow> {
-    crate::stereo::bench::rows(exec, reps)
+    stereo::rows(exec, reps)
 }
-
-pub use crate::stereo::bench::synthetic_pair as synthetic_stereo;
 
 /// The table as text.
 pub fn table(rows: &[BenchRow]) -> String {

@@ -1,0 +1,14 @@
+//! Parameter and result types shared by the GPU kernels and their CPU twins (core layer: no
+//! wgpu). Each GPU host module and each stage re-exports the ones it takes, so
+//! `vigil::frontend::FrontEndParams` and `vigil::gpu::kernels::sad::SadUniform` keep working.
+//!
+//! * [`shader`] — `#[repr(C)]` uniform blocks mirrored by WGSL structs, buffer layouts, row
+//!   packing;
+//! * [`frontend`] — the sonar front end: levels, detection, parameters, components, output;
+//! * [`sad`] — SAD block matching's uniform and limits;
+//! * [`logpolar`] — the log-polar record layout.
+
+pub mod frontend;
+pub mod logpolar;
+pub mod sad;
+pub mod shader;

@@ -41,6 +41,7 @@ pub mod frontend;
 pub mod geometry;
 pub mod gpu;
 pub mod image;
+pub mod kalman;
 pub mod matrix;
 pub mod mcap;
 pub mod output;

@@ -1271,19 +1271,18 @@ impl StochasticMap {
             for a in 0..2 {
                 if mask[a] {
                     // scalar update of component a, Joseph form on the 2×2 block
-                    let S = f.Pf[(a, a)] + Rf[a];
-                    if S.is_nan() || S <= 0.0 {
-                        return Err(SlamError::NotPositiveDefinite {
-                            stage: "feature S".into(),
-                        });
-                    }
-                    let Wv = f.Pf.column(a) / S;
-                    let nu_a = zf[a] - f.f[a];
-                    f.f += Wv * nu_a;
-                    let mut IKH = Matrix2::identity();
-                    IKH.set_column(a, &(IKH.column(a) - Wv));
-                    f.Pf = IKH * f.Pf * IKH.transpose() + Wv * Wv.transpose() * Rf[a];
-                    f.Pf = 0.5 * (f.Pf + f.Pf.transpose());
+                    let mut h = nalgebra::RowVector2::zeros();
+                    h[a] = 1.0;
+                    let nu = nalgebra::Vector1::new(zf[a] - f.f[a]);
+                    let r = nalgebra::Matrix1::new(Rf[a]);
+                    let post =
+                        crate::kalman::joseph_update(&f.f, &f.Pf, &nu, &h, &r).map_err(|_| {
+                            SlamError::NotPositiveDefinite {
+                                stage: "feature S".into(),
+                            }
+                        })?;
+                    f.f = post.x;
+                    f.Pf = post.p;
                 }
             }
         }
@@ -1682,19 +1681,14 @@ fn symmetric_inverse(
     S: DMatrix<f64>,
     stage: &str,
 ) -> Result<(DMatrix<f64>, DMatrix<f64>), SlamError> {
-    let S = 0.5 * (&S + S.transpose());
-    if S.iter().any(|v| !v.is_finite()) {
-        return Err(SlamError::NonFinite {
+    crate::kalman::symmetric_inverse(S).map_err(|e| match e {
+        crate::kalman::KalmanError::NonFinite => SlamError::NonFinite {
             field: format!("{stage}: S"),
-        });
-    }
-    let chol = S
-        .clone()
-        .cholesky()
-        .ok_or_else(|| SlamError::NotPositiveDefinite {
+        },
+        _ => SlamError::NotPositiveDefinite {
             stage: format!("{stage}: innovation covariance S"),
-        })?;
-    Ok((S, chol.inverse()))
+        },
+    })
 }
 
 #[cfg(test)]

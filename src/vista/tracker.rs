@@ -307,14 +307,14 @@ impl Tracker {
                     continue;
                 };
                 let nup = Vector3::new(nu[0], nu[1], nu[2]);
-                let d2 = (nup.transpose() * Spp_inv * nup)[(0, 0)];
+                let d2 = crate::kalman::nis(&nup, &Spp_inv);
                 if !(d2.is_finite() && d2 <= p.gate) {
                     continue;
                 }
                 let Some(S_inv) = S.try_inverse() else {
                     continue;
                 };
-                let cost = (nu.transpose() * S_inv * nu)[(0, 0)]
+                let cost = crate::kalman::nis(&nu, &S_inv)
                     + p.w_intensity * (dI / p.sigma_intensity).powi(2);
                 if cost.is_finite() {
                     pairs.push((cost, ti, mi));
@@ -340,23 +340,21 @@ impl Tracker {
                 Some(mi) => {
                     let m = &measurements[mi];
                     let R = meas_cov(m, &p);
-                    let S = tr.P + R;
-                    let S_inv = S.try_inverse().ok_or(ObstacleError::NotPositiveDefinite {
-                        id: tr.id,
-                        what: "innovation covariance".into(),
-                    })?;
-                    let K = tr.P * S_inv;
                     let nu = meas_vec(m) - tr.x;
-                    let IK = M6::identity() - K;
-                    let P = IK * tr.P * IK.transpose() + K * R * K.transpose();
-                    let P = (P + P.transpose()) * 0.5;
+                    // Joseph form with H = I₆ (crate::kalman)
+                    let post = crate::kalman::joseph_update(&tr.x, &tr.P, &nu, &M6::identity(), &R)
+                        .map_err(|_| ObstacleError::NotPositiveDefinite {
+                            id: tr.id,
+                            what: "innovation covariance".into(),
+                        })?;
+                    let P = post.p;
                     if P.cholesky().is_none() {
                         return Err(ObstacleError::NotPositiveDefinite {
                             id: tr.id,
                             what: "updated state covariance".into(),
                         });
                     }
-                    tr.x += K * nu;
+                    tr.x = post.x;
                     for i in 3..6 {
                         tr.x[i] = tr.x[i].max(0.0);
                     }

@@ -306,92 +306,9 @@ fn cml_run(a: CmlRunArgs) -> anyhow::Result<()> {
         None => None,
     };
     plan_outputs(&a)?;
-    let (r, p, backend) = match (&a.sequence, &a.observations) {
-        (Some(_), Some(_)) => unreachable!("checked above"),
-        (Some(_), None) | (None, None) => {
-            anyhow::ensure!(a.odometry.is_none(), "--odometry needs --observations");
-            let (seq, settings, cfg, sp) = match (&log, &a.sequence) {
-                (Some(l), _) => (
-                    l.sequence.clone(),
-                    l.settings.clone(),
-                    l.config.clone(),
-                    l.settings_path.clone().unwrap_or_default(),
-                ),
-                (None, Some(dir)) => {
-                    let (settings, cfg) = load_sequence_config(dir)?;
-                    let sp = dir.join(vigil::sonar::sim::SEQUENCE_SETTINGS);
-                    (Sequence::open(dir)?, settings, cfg, sp)
-                }
-                (None, None) => unreachable!("checked above"),
-            };
-            let p = params_from(
-                &a,
-                settings.as_ref().map(|s| (s, sp.as_path())),
-                Some((&cfg, sp.as_path())),
-            )?;
-            let exec = open_exec()?;
-            let mut fe = FrontEnd::new(&exec);
-            let backend = if fe.on_gpu() { "gpu" } else { "cpu" };
-            let pb = progress(seq.len() as u64, "frames");
-            let fp = p.frontend;
-            let r = run_sequence(
-                &seq,
-                &p,
-                |img| fe.run(img, &fp, Readback::default()),
-                |_| pb.inc(1),
-            )?;
-            pb.finish_and_clear();
-            (r, p, backend)
-        }
-        (None, Some(obs)) => {
-            // sequence.toml beside the observation CSV, when there is one
-            let dir = obs
-                .parent()
-                .filter(|d| !d.as_os_str().is_empty())
-                .unwrap_or(Path::new("."));
-            let (settings, cfg) = load_sequence_config(dir)?;
-            let sp = dir.join(vigil::sonar::sim::SEQUENCE_SETTINGS);
-            let mut p = params_from(
-                &a,
-                settings.as_ref().map(|s| (s, sp.as_path())),
-                Some((&cfg, sp.as_path())),
-            )?;
-            let mut fov = p
-                .fov
-                .unwrap_or(FieldOfView::sector(0.0, 10.0, 90f64.to_radians()));
-            if let Some(v) = a.fov_range {
-                fov.range_max = v;
-            }
-            if let Some(v) = a.fov_span {
-                anyhow::ensure!(
-                    v > 0.0 && v <= 360.0,
-                    "--fov-span {v}: must be in (0, 360] degrees"
-                );
-                fov.half_span = 0.5 * v.to_radians();
-            }
-            if let Some(v) = a.fov_min_range {
-                fov.range_min = v;
-            }
-            anyhow::ensure!(
-                fov.range_min.is_finite()
-                    && fov.range_min >= 0.0
-                    && fov.range_max.is_finite()
-                    && fov.range_max > fov.range_min,
-                "--fov-range/--fov-min-range: need 0 ≤ min < max (got {} .. {})",
-                fov.range_min,
-                fov.range_max
-            );
-            p.fov = Some(fov);
-            let (mut frames, labels) = read_observations_csv(obs, p.use_features)?;
-            if let Some(o) = &a.odometry {
-                read_odometry_csv(o, &mut frames)?;
-            }
-            let truth = a.truth.as_deref().map(Truth::load).transpose()?;
-            let pb = progress(frames.len() as u64, "frames");
-            let r = run_observations(&frames, &labels, truth, &p, |_| pb.inc(1))?;
-            pb.finish_and_clear();
-            (r, p, "none")
-        }
+    let (r, p, backend) = match &a.observations {
+        None => run_frames(&a, log.as_ref())?,
+        Some(obs) => run_observation_file(&a, obs)?,
     };
     let files = write_outputs(&r, &a.out, &p)?;
     let mut summary = summary(&r, backend, &a.out, files.len());
@@ -405,6 +322,108 @@ fn cml_run(a: CmlRunArgs) -> anyhow::Result<()> {
             summary.push("mcap_out_messages", c);
         }
     }
+    warn(&r);
+    summary.emit(a.json.as_deref())?;
+    fail_on(&a, &r)
+}
+
+/// A run over a sequence folder or a robot log's sonar frames: the front end on the GPU
+/// (or the CPU twin), then the back end. Returns the run, its parameters and the backend.
+fn run_frames(
+    a: &CmlRunArgs,
+    log: Option<&vigil::mcap::sonar::SonarLog>,
+) -> anyhow::Result<(CmlResult, CmlParams, &'static str)> {
+    anyhow::ensure!(a.odometry.is_none(), "--odometry needs --observations");
+    let (seq, settings, cfg, sp) = match (log, &a.sequence) {
+        (Some(l), _) => (
+            l.sequence.clone(),
+            l.settings.clone(),
+            l.config.clone(),
+            l.settings_path.clone().unwrap_or_default(),
+        ),
+        (None, Some(dir)) => {
+            let (settings, cfg) = load_sequence_config(dir)?;
+            let sp = dir.join(vigil::sonar::sim::SEQUENCE_SETTINGS);
+            (Sequence::open(dir)?, settings, cfg, sp)
+        }
+        (None, None) => unreachable!("checked above"),
+    };
+    let p = params_from(
+        a,
+        settings.as_ref().map(|s| (s, sp.as_path())),
+        Some((&cfg, sp.as_path())),
+    )?;
+    let exec = open_exec()?;
+    let mut fe = FrontEnd::new(&exec);
+    let backend = if fe.on_gpu() { "gpu" } else { "cpu" };
+    let pb = progress(seq.len() as u64, "frames");
+    let fp = p.frontend;
+    let r = run_sequence(
+        &seq,
+        &p,
+        |img| fe.run(img, &fp, Readback::default()),
+        |_| pb.inc(1),
+    )?;
+    pb.finish_and_clear();
+    Ok((r, p, backend))
+}
+
+/// A run over an observation CSV (no images): the back end alone.
+fn run_observation_file(
+    a: &CmlRunArgs,
+    obs: &Path,
+) -> anyhow::Result<(CmlResult, CmlParams, &'static str)> {
+    // sequence.toml beside the observation CSV, when there is one
+    let dir = obs
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let (settings, cfg) = load_sequence_config(dir)?;
+    let sp = dir.join(vigil::sonar::sim::SEQUENCE_SETTINGS);
+    let mut p = params_from(
+        a,
+        settings.as_ref().map(|s| (s, sp.as_path())),
+        Some((&cfg, sp.as_path())),
+    )?;
+    let mut fov = p
+        .fov
+        .unwrap_or(FieldOfView::sector(0.0, 10.0, 90f64.to_radians()));
+    if let Some(v) = a.fov_range {
+        fov.range_max = v;
+    }
+    if let Some(v) = a.fov_span {
+        anyhow::ensure!(
+            v > 0.0 && v <= 360.0,
+            "--fov-span {v}: must be in (0, 360] degrees"
+        );
+        fov.half_span = 0.5 * v.to_radians();
+    }
+    if let Some(v) = a.fov_min_range {
+        fov.range_min = v;
+    }
+    anyhow::ensure!(
+        fov.range_min.is_finite()
+            && fov.range_min >= 0.0
+            && fov.range_max.is_finite()
+            && fov.range_max > fov.range_min,
+        "--fov-range/--fov-min-range: need 0 ≤ min < max (got {} .. {})",
+        fov.range_min,
+        fov.range_max
+    );
+    p.fov = Some(fov);
+    let (mut frames, labels) = read_observations_csv(obs, p.use_features)?;
+    if let Some(o) = &a.odometry {
+        read_odometry_csv(o, &mut frames)?;
+    }
+    let truth = a.truth.as_deref().map(Truth::load).transpose()?;
+    let pb = progress(frames.len() as u64, "frames");
+    let r = run_observations(&frames, &labels, truth, &p, |_| pb.inc(1))?;
+    pb.finish_and_clear();
+    Ok((r, p, "none"))
+}
+
+/// Prints the run's warnings on stderr: skipped frames, gate refusals, map health.
+fn warn(r: &CmlResult) {
     for s in &r.skipped {
         eprintln!(
             "vigil: skipped frame {} ({}): {}",
@@ -425,7 +444,11 @@ fn cml_run(a: CmlRunArgs) -> anyhow::Result<()> {
         );
     }
     eprintln!("vigil: {}", r.health.line());
-    summary.emit(a.json.as_deref())?;
+}
+
+/// The outcomes that fail the command: skipped frames, and `--strict` with a map that is
+/// not healthy.
+fn fail_on(a: &CmlRunArgs, r: &CmlResult) -> anyhow::Result<()> {
     if !r.skipped.is_empty() {
         anyhow::bail!(
             "{} frame(s) skipped (first: {}); everything else was written to {}",

@@ -172,6 +172,40 @@ fn summarise(mut s: Summary, r: &RunResult) -> Summary {
     s
 }
 
+/// Every output path of `vista run`, checked before any frame is processed: `--out` equal
+/// to or inside the sequence folder, or `--json` naming `obstacles.csv`, a panel or an
+/// input, is refused.
+fn plan_outputs(a: &VistaRunArgs, seq: &Sequence, opts: &RunOptions) -> anyhow::Result<()> {
+    let mut plan = vigil::output::OutputPlan::new();
+    match &a.sequence {
+        Some(d) => plan.input_dir(d, "the sequence folder"),
+        None => plan.input_file(&seq.dir, "--mcap"),
+    };
+    plan.input_file(&seq.calib_path, "the calibration");
+    if let Some(t) = &a.truth {
+        plan.input_file(t, "--truth");
+    }
+    plan.dir(&a.out, "--out")?;
+    for name in ["obstacles.csv", "frames.csv", "eval.csv", "eval.png"] {
+        plan.file_in(&a.out, name, name)?;
+    }
+    let n = opts.max_frames.map_or(seq.len(), |m| m.min(seq.len()));
+    if opts.panel_every > 0 {
+        for k in (0..n).filter(|k| k % opts.panel_every == 0 || k + 1 == n) {
+            let name = format!("fig7_{k:06}.png");
+            plan.file_in(&a.out, &name, &name)?;
+        }
+    }
+    if let Some(j) = &a.json {
+        plan.file(j, "--json")?;
+    }
+    if let Some(m) = &a.mcap.mcap_out {
+        plan.file(m, "--mcap-out")?;
+    }
+    plan.create_dirs()?;
+    Ok(())
+}
+
 fn vista_run(a: VistaRunArgs) -> anyhow::Result<()> {
     let log = match a.mcap.source(a.calib.clone(), a.truth.clone()) {
         Some(src) => Some(vigil::mcap::vista::open(&src)?),
@@ -204,35 +238,7 @@ fn vista_run(a: VistaRunArgs) -> anyhow::Result<()> {
         panel_every: a.panel_every,
         max_frames: a.frames,
     };
-    // Every output path, checked before any frame is processed: `--out` equal to or inside
-    // the sequence folder, or `--json` naming `obstacles.csv`, a panel or an input, is refused.
-    let mut plan = vigil::output::OutputPlan::new();
-    match &a.sequence {
-        Some(d) => plan.input_dir(d, "the sequence folder"),
-        None => plan.input_file(&seq.dir, "--mcap"),
-    };
-    plan.input_file(&seq.calib_path, "the calibration");
-    if let Some(t) = &a.truth {
-        plan.input_file(t, "--truth");
-    }
-    plan.dir(&a.out, "--out")?;
-    for name in ["obstacles.csv", "frames.csv", "eval.csv", "eval.png"] {
-        plan.file_in(&a.out, name, name)?;
-    }
-    let n = opts.max_frames.map_or(seq.len(), |m| m.min(seq.len()));
-    if opts.panel_every > 0 {
-        for k in (0..n).filter(|k| k % opts.panel_every == 0 || k + 1 == n) {
-            let name = format!("fig7_{k:06}.png");
-            plan.file_in(&a.out, &name, &name)?;
-        }
-    }
-    if let Some(j) = &a.json {
-        plan.file(j, "--json")?;
-    }
-    if let Some(m) = &a.mcap.mcap_out {
-        plan.file(m, "--mcap-out")?;
-    }
-    plan.create_dirs()?;
+    plan_outputs(&a, &seq, &opts)?;
     let exec = super::open_exec()?;
     let pb = std::cell::RefCell::new(None::<indicatif::ProgressBar>);
     let progress = |k: usize, n: usize| {

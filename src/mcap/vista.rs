@@ -218,12 +218,22 @@ pub fn pose_at(
 
 /// Reads the log into a VISTA sequence. Errors name the file, the topic, the message and
 /// the field.
-pub fn open(src: &VistaSource) -> Result<VistaLog, McapError> {
-    let f = McapFile::open(&src.mcap)?;
-    let topics = f.topics()?;
+#[allow(clippy::type_complexity)]
+/// The image, odometry and camera-info topics of a VISTA log, checked: the left and right
+/// image kinds and the (left, right) camera-info topics (`None` with a calibration file).
+fn check_topics(
+    f: &McapFile,
+    topics: &[TopicInfo],
+    src: &VistaSource,
+) -> Result<(Kind, Kind, Option<(String, String)>), McapError> {
+    let input = |what: &str, reason: String| McapError::Input {
+        path: f.path.clone(),
+        what: what.into(),
+        reason,
+    };
     let img_kinds = [Kind::Image, Kind::CompressedImage];
-    let lk = f.require(&topics, &src.left_topic, "--left-topic", &img_kinds)?;
-    let rk = f.require(&topics, &src.right_topic, "--right-topic", &img_kinds)?;
+    let lk = f.require(topics, &src.left_topic, "--left-topic", &img_kinds)?;
+    let rk = f.require(topics, &src.right_topic, "--right-topic", &img_kinds)?;
     if src.left_topic == src.right_topic {
         return Err(McapError::Topic {
             path: f.path.clone(),
@@ -231,13 +241,8 @@ pub fn open(src: &VistaSource) -> Result<VistaLog, McapError> {
             reason: "--left-topic and --right-topic name the same topic".into(),
         });
     }
-    let input = |what: &str, reason: String| McapError::Input {
-        path: f.path.clone(),
-        what: what.into(),
-        reason,
-    };
     if let Some(t) = &src.odom_topic {
-        f.require(&topics, t, "--odom-topic", &[Kind::Odometry])?;
+        f.require(topics, t, "--odom-topic", &[Kind::Odometry])?;
         if src.poses.is_some() {
             return Err(input(
                 "--poses",
@@ -271,11 +276,11 @@ pub fn open(src: &VistaSource) -> Result<VistaLog, McapError> {
         let l = src
             .left_info_topic
             .clone()
-            .or_else(|| sibling_info(&topics, &src.left_topic));
+            .or_else(|| sibling_info(topics, &src.left_topic));
         let r = src
             .right_info_topic
             .clone()
-            .or_else(|| sibling_info(&topics, &src.right_topic));
+            .or_else(|| sibling_info(topics, &src.right_topic));
         match (l, r) {
             (Some(l), Some(r)) => {
                 if l == r {
@@ -284,8 +289,8 @@ pub fn open(src: &VistaSource) -> Result<VistaLog, McapError> {
                         format!("both name {l}: each camera needs its own camera info"),
                     ));
                 }
-                f.require(&topics, &l, "--left-info-topic", &[Kind::CameraInfo])?;
-                f.require(&topics, &r, "--right-info-topic", &[Kind::CameraInfo])?;
+                f.require(topics, &l, "--left-info-topic", &[Kind::CameraInfo])?;
+                f.require(topics, &r, "--right-info-topic", &[Kind::CameraInfo])?;
                 Some((l, r))
             }
             _ => {
@@ -304,7 +309,25 @@ pub fn open(src: &VistaSource) -> Result<VistaLog, McapError> {
             }
         }
     };
+    Ok((lk, rk, info_topics))
+}
 
+/// What one pass over a VISTA log's messages collects.
+struct Messages {
+    sides: [Vec<ImageMsg>; 2],
+    odom: Vec<(i64, [f64; 3], [f64; 4])>,
+    world_frame: Option<String>,
+    infos: [Option<CameraInfo>; 2],
+}
+
+/// One pass over the messages: both image topics (sorted by stamp), odometry and the first
+/// camera info of each side.
+fn read_messages(
+    f: &McapFile,
+    src: &VistaSource,
+    (lk, rk): (Kind, Kind),
+    info_topics: &Option<(String, String)>,
+) -> Result<Messages, McapError> {
     // One pass over the messages.
     let mut want: Vec<&str> = vec![&src.left_topic, &src.right_topic];
     if let Some(t) = &src.odom_topic {
@@ -323,7 +346,7 @@ pub fn open(src: &VistaSource) -> Result<VistaLog, McapError> {
         match m.topic {
             0 | 1 => {
                 let kind = if m.topic == 0 { lk } else { rk };
-                let (stamp, frame_id, image) = decode_image(&f, topic, kind, m, src.stamps)?;
+                let (stamp, frame_id, image) = decode_image(f, topic, kind, m, src.stamps)?;
                 sides[m.topic].push(ImageMsg {
                     stamp,
                     index: m.index,
@@ -362,7 +385,37 @@ pub fn open(src: &VistaSource) -> Result<VistaLog, McapError> {
     for s in sides.iter_mut() {
         s.sort_by_key(|m| (m.stamp, m.index));
     }
+    Ok(Messages {
+        sides,
+        odom,
+        world_frame,
+        infos,
+    })
+}
 
+/// Stereo pairs (left/right stamps within the tolerance) and the camera pose of each,
+/// from odometry or a pose file: `(left stamps, right stamps, frames, report, convention)`.
+#[allow(clippy::type_complexity)]
+fn pair_frames(
+    f: &McapFile,
+    src: &VistaSource,
+    sides: &[Vec<ImageMsg>; 2],
+    odom: &[(i64, [f64; 3], [f64; 4])],
+) -> Result<
+    (
+        Vec<i64>,
+        Vec<i64>,
+        Vec<(usize, usize, CameraPose)>,
+        PairReport,
+        PoseConvention,
+    ),
+    McapError,
+> {
+    let input = |what: &str, reason: String| McapError::Input {
+        path: f.path.clone(),
+        what: what.into(),
+        reason,
+    };
     // Pairs.
     let ls: Vec<i64> = sides[0].iter().map(|m| m.stamp).collect();
     let rs: Vec<i64> = sides[1].iter().map(|m| m.stamp).collect();
@@ -392,7 +445,7 @@ pub fn open(src: &VistaSource) -> Result<VistaLog, McapError> {
     let mut pose_convention = PoseConvention::Quaternion;
     if src.odom_topic.is_some() {
         for &(i, j) in &pairs {
-            match pose_at(&odom, ls[i], src.tolerance_ns) {
+            match pose_at(odom, ls[i], src.tolerance_ns) {
                 Some((p, q, interp)) => {
                     let pose = ros::camera_pose(p, q, src.odom_frame).map_err(|(field, why)| {
                         input(
@@ -443,9 +496,25 @@ pub fn open(src: &VistaSource) -> Result<VistaLog, McapError> {
         .map(|&(i, j, _)| (ls[i] - rs[j]).abs())
         .max()
         .unwrap_or(0);
+    Ok((ls, rs, frames, report, pose_convention))
+}
 
+/// The calibration: the file given, else the two camera infos. Returns it with the path
+/// it is named by, and says where it came from in `report`.
+fn calibration_of(
+    f: &McapFile,
+    src: &VistaSource,
+    info_topics: &Option<(String, String)>,
+    infos: &[Option<CameraInfo>; 2],
+    report: &mut PairReport,
+) -> Result<(Calibration, PathBuf), McapError> {
+    let input = |what: &str, reason: String| McapError::Input {
+        path: f.path.clone(),
+        what: what.into(),
+        reason,
+    };
     // Calibration.
-    let (calibration, calib_path) = if let Some(c) = &src.calib {
+    Ok(if let Some(c) = &src.calib {
         let (cal, _, _) = read_calib(c).map_err(|e| input("--calib", e.to_string()))?;
         report.calib_from = c.display().to_string();
         (cal, c.clone())
@@ -471,6 +540,25 @@ pub fn open(src: &VistaSource) -> Result<VistaLog, McapError> {
             .map_err(|e| input("camera info", e.to_string()))?;
         report.calib_from = format!("{lt}, {rt}");
         (cal, p)
+    })
+}
+
+pub fn open(src: &VistaSource) -> Result<VistaLog, McapError> {
+    let f = McapFile::open(&src.mcap)?;
+    let topics = f.topics()?;
+    let (lk, rk, info_topics) = check_topics(&f, &topics, src)?;
+    let Messages {
+        sides,
+        odom,
+        world_frame,
+        infos,
+    } = read_messages(&f, src, (lk, rk), &info_topics)?;
+    let (ls, _rs, frames, mut report, pose_convention) = pair_frames(&f, src, &sides, &odom)?;
+    let (calibration, calib_path) = calibration_of(&f, src, &info_topics, &infos, &mut report)?;
+    let input = |what: &str, reason: String| McapError::Input {
+        path: f.path.clone(),
+        what: what.into(),
+        reason,
     };
     let (calib, rectification) = rectified_geometry(&calibration);
 

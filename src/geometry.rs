@@ -5,6 +5,8 @@
 //! Vector types: glam for f32 image and GPU work (and the calibration's f64 `DMat3`),
 //! nalgebra for estimation ([`crate::kalman`], [`crate::slam`]).
 
+#![warn(missing_docs)]
+
 /// Wraps an angle to `(−π, π]`: the one angle wrap of the crate (`slam::wrap_angle`,
 /// `sonar::frame::wrap_pi` and `matrix::wrap_angle` re-export it). Angles already in range
 /// are returned unchanged, bit for bit.
@@ -40,13 +42,19 @@ pub const MAP_BITS: u32 = 5;
 #[derive(Clone, Debug)]
 #[allow(non_snake_case)]
 pub struct Rectification {
+    /// Image width (pixels), both views.
     pub width: usize,
+    /// Image height (pixels), both views.
     pub height: usize,
+    /// Rotation of the left camera into the rectified frame (rows).
     pub R1: [[f64; 3]; 3],
+    /// Rotation of the right camera into the rectified frame (rows).
     pub R2: [[f64; 3]; 3],
     /// Rectified focal length (pixels) and principal point, shared by both views.
     pub f: f64,
+    /// Rectified principal point x (pixels).
     pub cx: f64,
+    /// Rectified principal point y (pixels).
     pub cy: f64,
     /// Baseline |Tx| of the rectified pair, metres.
     pub baseline: f64,

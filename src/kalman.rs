@@ -27,6 +27,8 @@
 //! assert_eq!(post.nis, nis(&Vector1::new(1.0), &Matrix1::new(0.25)));
 //! ```
 
+#![warn(missing_docs)]
+
 use nalgebra::{DMatrix, SMatrix, SVector};
 
 /// Why a Kalman update could not be computed.

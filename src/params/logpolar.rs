@@ -2,6 +2,8 @@
 //! ([`crate::gpu::kernels::logpolar`], which re-exports them) and its CPU twin
 //! ([`crate::cpu::logpolar`]).
 
+#![warn(missing_docs)]
+
 /// Disparity fixed point: codes are `round_even(d · DISP_SCALE) + 1` (1/16 px).
 pub const DISP_SCALE: f32 = 16.0;
 /// Disparities at or above this (2^16 px) are invalid; its f32 bit pattern is the shader's

@@ -2,6 +2,8 @@
 //! ([`crate::gpu::kernels::sad`], which re-exports them) and its CPU twin
 //! ([`crate::cpu::sad`]).
 
+#![warn(missing_docs)]
+
 use bytemuck::{Pod, Zeroable};
 
 /// Mirrors `SadUniform` in shaders/sad.wgsl (20 × u32 = 80 bytes). The CPU twin
@@ -9,13 +11,17 @@ use bytemuck::{Pod, Zeroable};
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq, Eq)]
 pub struct SadUniform {
+    /// Image width (pixels).
     pub width: u32,
+    /// Image height (pixels).
     pub height: u32,
     /// u32 words per packed row.
     pub stride: u32,
     /// Words per packed plane (`stride * height`).
     pub plane: u32,
+    /// Disparities searched.
     pub num_disp: u32,
+    /// Smallest disparity searched.
     pub min_disp: i32,
     /// Block = 2 · radius + 1.
     pub radius: u32,
@@ -29,9 +35,13 @@ pub struct SadUniform {
     pub uniqueness: u32,
     /// Smallest accepted block sum of the texture plane; 0 = off.
     pub texture: u32,
+    /// 1: parabolic sub-pixel refinement.
     pub subpixel: u32,
+    /// 1: x-Sobel prefilter (clamped to ± `cap`); 0: raw intensities.
     pub prefilter: u32,
+    /// Prefilter clamp.
     pub cap: u32,
+    /// Padding to the WGSL struct size.
     pub pad: [u32; 5],
 }
 

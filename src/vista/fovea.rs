@@ -697,6 +697,7 @@ impl Foveator {
 /// (`2 + 30·y/h` px below the horizon at `h/3`, invalid sky above it), and `obstacles`
 /// rectangles of constant disparity (8 … 40 px) and their own brightness; 5 % of the
 /// pixels are invalid (`NaN`) as a stereo matcher's rejected matches would be.
+#[doc(hidden)] // test and bench fixture
 pub fn synthetic_scene(
     width: usize,
     height: usize,

@@ -457,6 +457,7 @@ impl AffinityGraph {
 
 /// An `h × w` 4-connected grid graph with U(0, 1) edge weights (Pcg64, `seed`; per node
 /// in row-major order: right edge, then down edge). The partition benchmark graph.
+#[doc(hidden)] // test and bench fixture
 pub fn random_grid_graph(seed: u64, h: usize, w: usize) -> WeightedGraph {
     use rand::{Rng, SeedableRng};
     let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
@@ -488,6 +489,7 @@ pub fn random_grid_graph(seed: u64, h: usize, w: usize) -> WeightedGraph {
 /// intensity varying slowly with the wedge) with `blobs` obstacles: patches of rings ×
 /// wedges with their own intensity and a larger disparity; grey-level noise ±4,
 /// disparity noise ±0.2 px, 15 % of sectors without valid disparity (NaN).
+#[doc(hidden)] // test and bench fixture
 pub fn synthetic_sectors(
     rings: usize,
     wedges: usize,

@@ -327,6 +327,7 @@ impl FlowNetworkBuilder {
 /// The benchmark instance: an `h × w` 4-connected grid, node `y * w + x`. In row-major
 /// order each node draws (Pcg64, `seed`) its right n-link, its down n-link (both
 /// symmetric, U(0, 1)), then its source and sink t-links (each U(0, 1)).
+#[doc(hidden)] // test and bench fixture
 pub fn random_grid_network(seed: u64, h: usize, w: usize) -> FlowNetwork {
     use rand::{Rng, SeedableRng};
     let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);

@@ -1,5 +1,6 @@
 //! VISTA stereo obstacle detection: fovea graph, max-flow, partition, obstacles, tracker.
 
+#[doc(hidden)] // the max-flow test oracle, not API
 pub mod dinic;
 pub mod eval;
 pub mod fovea;

@@ -5,7 +5,7 @@
 //! local-submap EKF, loop closure on, JCBB off). Times association + map (the CSV reading
 //! is timed separately) for the MHT, the GNN, the plain nearest-neighbour EKF and the EKF
 //! with the true associations, wall and thread CPU time. Then the per-frame step of the
-//! MHT and GNN with a 200-target map (`vigil::track::scenario::bench_timings`, 20 targets
+//! MHT and GNN with a 200-target map (`vigil::bench::cml_rows`, 20 targets
 //! in view, 20 clutter returns; target ≤ 5 ms).
 //!
 //! `cargo bench --bench landmarks` (release). Prints the median of `VIGIL_BENCH_REPS`
@@ -83,7 +83,7 @@ fn main() {
             r.final_error
         );
     }
-    for t in vigil::track::scenario::bench_timings(30) {
+    for t in vigil::bench::cml_rows(30) {
         println!(
             "{}/{}: {:.3} ms per frame (median, {}), target ≤ 5 ms",
             t.stage, t.size, t.ms, t.params

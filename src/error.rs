@@ -8,6 +8,8 @@ use std::path::PathBuf;
 /// The CLI's one-line form of an error chain, as `vigil: error: …` prints it (and the Python
 /// binding raises it): each cause is appended only when its text is not already part of the
 /// line, so `cannot read X: No such file…` is not followed by the same cause again.
+/// (Feature `cli`: the library without it has no `anyhow`.)
+#[cfg(feature = "cli")]
 pub fn error_line(e: &anyhow::Error) -> String {
     let mut line = String::new();
     for cause in e.chain() {
@@ -25,6 +27,7 @@ pub fn error_line(e: &anyhow::Error) -> String {
 
 /// Errors reading, writing or validating images.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum ImageError {
     #[error("{path}: cannot read: {source}")]
     Io {
@@ -55,15 +58,21 @@ pub enum ImageError {
     },
 }
 
-/// Errors from the GPU layer.
+/// Errors from the GPU layer. wgpu's own errors are kept as sources (typed), not flattened
+/// into strings.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum GpuError {
     #[error("no GPU adapter found{0}")]
     NoAdapter(String),
     #[error("requesting the device failed: {0}")]
-    RequestDevice(String),
+    RequestDevice(#[source] wgpu::RequestDeviceError),
     #[error("GPU buffer read-back failed: {0}")]
     Readback(String),
+    #[error("GPU wait failed: {0}")]
+    Poll(#[source] wgpu::PollError),
+    #[error("GPU buffer read-back failed: {0}")]
+    Map(#[source] wgpu::BufferAsyncError),
     #[error("GPU wait timed out after {0:?}")]
     Timeout(std::time::Duration),
     #[error("{what} needs {needed} bytes but the device limit {limit_name} is {limit}")]

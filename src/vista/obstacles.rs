@@ -815,7 +815,7 @@ impl RegionAcc {
             [self.uu / w - u * u, self.uv / w - u * v],
             [self.uv / w - u * v, self.vv / w - v * v],
         ];
-        let (s1, s2, _) = crate::draw::cov_axes(cov_uv);
+        let (s1, s2, _) = crate::geometry::cov_axes(cov_uv);
         let thickness = 4.0 * s2;
         let fill = self.w / (std::f64::consts::PI * (2.0 * s1) * (2.0 * s2)).max(1e-12);
         let verdict = if (self.sectors as f64) > params.max_region_fraction * n as f64 {
@@ -881,7 +881,7 @@ pub fn reconstruct(
     let X = (st.u - geo.cx) * Z / geo.f;
     let Y = (st.v - geo.cy) * Z / geo.f;
     // Image ellipse (semi-axes 2σ, at least half a pixel).
-    let (s1, s2, ang) = crate::draw::cov_axes(st.cov_uv);
+    let (s1, s2, ang) = crate::geometry::cov_axes(st.cov_uv);
     let (a_px, b_px) = ((2.0 * s1).max(0.5), (2.0 * s2).max(0.5));
     // Width/height semi-axes along camera x/y: project the ellipse onto the axes.
     let (sn, cs) = ang.sin_cos();

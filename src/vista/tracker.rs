@@ -410,13 +410,12 @@ fn pair_cost(tr: &Track, m: &Ellipsoid, p: &TrackerParams) -> Option<f64> {
     let Spp: Matrix3<f64> = S.fixed_view::<3, 3>(0, 0).into_owned();
     let Spp_inv = Spp.try_inverse()?;
     let nup = Vector3::new(nu[0], nu[1], nu[2]);
-    let d2 = (nup.transpose() * Spp_inv * nup)[(0, 0)];
+    let d2 = crate::kalman::nis(&nup, &Spp_inv);
     if !(d2.is_finite() && d2 <= p.gate) {
         return None;
     }
     let S_inv = S.try_inverse()?;
-    let cost =
-        (nu.transpose() * S_inv * nu)[(0, 0)] + p.w_intensity * (dI / p.sigma_intensity).powi(2);
+    let cost = crate::kalman::nis(&nu, &S_inv) + p.w_intensity * (dI / p.sigma_intensity).powi(2);
     cost.is_finite().then_some(cost)
 }
 
@@ -425,23 +424,21 @@ impl Track {
     /// bookkeeping.
     fn update(&mut self, m: &Ellipsoid, p: &TrackerParams) -> Result<(), ObstacleError> {
         let R = meas_cov(m, p);
-        let S = self.P + R;
-        let S_inv = S.try_inverse().ok_or(ObstacleError::NotPositiveDefinite {
-            id: self.id,
-            what: "innovation covariance".into(),
-        })?;
-        let K = self.P * S_inv;
         let nu = meas_vec(m) - self.x;
-        let IK = M6::identity() - K;
-        let P = IK * self.P * IK.transpose() + K * R * K.transpose();
-        let P = (P + P.transpose()) * 0.5;
+        // Joseph form with H = I₆ (crate::kalman)
+        let post = crate::kalman::joseph_update(&self.x, &self.P, &nu, &M6::identity(), &R)
+            .map_err(|_| ObstacleError::NotPositiveDefinite {
+                id: self.id,
+                what: "innovation covariance".into(),
+            })?;
+        let P = post.p;
         if P.cholesky().is_none() {
             return Err(ObstacleError::NotPositiveDefinite {
                 id: self.id,
                 what: "updated state covariance".into(),
             });
         }
-        self.x += K * nu;
+        self.x = post.x;
         for i in 3..6 {
             self.x[i] = self.x[i].max(0.0);
         }

@@ -1,0 +1,133 @@
+//! `#[repr(C)]` parameter blocks shared with the shaders. Each struct names the WGSL struct
+//! it mirrors; `tests/shader_validation.rs` checks that naga sees the same size.
+
+use bytemuck::{Pod, Zeroable};
+
+/// Mirrors `FrameParams` in shaders/frontend_common.wgsl (24 × u32 = 96 bytes).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq, Eq)]
+pub struct FrameParams {
+    pub width: u32,
+    pub height: u32,
+    /// u32 words per row (4 pixels per word; rows padded).
+    pub stride: u32,
+    pub median_k: u32,
+    pub low_mode: u32,
+    pub low_value: u32,
+    pub high_mode: u32,
+    pub high_value: u32,
+    pub max_components: u32,
+    /// u32 words per row of the padded median input (see [`pack_padded`]).
+    pub src_stride: u32,
+    /// Detection levels: 0 = global histogram double threshold (the paper's), 1 = range
+    /// normalised (per range band: noise percentile × factors, see [`crate::frontend::Detection`]).
+    pub detect_mode: u32,
+    /// Range axis of the bands: 0 = rows (polar frames), 1 = columns (side-scan).
+    pub band_axis: u32,
+    /// Number of range bands (1..=MAX_BANDS) and pixels of range per band.
+    pub bands: u32,
+    pub band_size: u32,
+    /// Histogram workgroups per band along the rows (rows axis: ceil(band_size / HIST_ROWS)).
+    pub band_chunks: u32,
+    /// Range mode: noise percentile (parts per million), low/high factors (1/1000), floor.
+    pub noise_ppm: u32,
+    pub low_factor: u32,
+    pub high_factor: u32,
+    pub level_floor: u32,
+    pub pad: [u32; 5],
+}
+
+/// Words in one component record of the `comps` buffer (see label.wgsl).
+pub const COMP_WORDS: usize = 32;
+/// Words of one run record appended by `label_stats` (see label.wgsl).
+pub const RUN_WORDS: usize = 7;
+/// Header words before the first record: `[count, overflow, run count, reduce incomplete]`.
+pub const COMP_HEADER: usize = 4;
+/// Most range bands of the range-normalised detection (mirrors MAX_BANDS in
+/// frontend_common.wgsl).
+pub const MAX_BANDS: usize = 64;
+/// Histogram buffer: band 0's 256 bins, the low and high levels the labelling passes use
+/// (words 256, 257), 2 pad words, per-band (low, high) at `HIST_BAND_LEVELS + 2·b`, then the
+/// 256 bins of bands 1.. at `HIST_BAND_BINS + 256·(b − 1)` (mirrors frontend_common.wgsl).
+pub const HIST_BAND_LEVELS: usize = 260;
+pub const HIST_BAND_BINS: usize = HIST_BAND_LEVELS + 2 * MAX_BANDS;
+pub const HIST_WORDS: usize = HIST_BAND_BINS + 256 * (MAX_BANDS - 1);
+
+/// Word of bin 0 of band `b`'s histogram in the histogram buffer.
+pub fn band_bins_at(b: usize) -> usize {
+    if b == 0 {
+        0
+    } else {
+        HIST_BAND_BINS + 256 * (b - 1)
+    }
+}
+
+/// Words per row segment of the labelling passes (mirrors SEG in frontend_common.wgsl).
+pub const SEG_WORDS: usize = 8;
+
+/// Words per padded row of packed 8-bit pixels.
+pub fn stride_words(width: usize) -> usize {
+    width.div_ceil(4)
+}
+
+/// Packs an 8-bit image into u32 words, 4 pixels per word, rows padded to `stride_words`.
+/// Pad bytes are zero. Reuses `out`.
+pub fn pack_rows(width: usize, height: usize, data: &[u8], out: &mut Vec<u32>) {
+    let s = stride_words(width);
+    out.clear();
+    out.resize(s * height, 0);
+    for y in 0..height {
+        let row = &data[y * width..(y + 1) * width];
+        let dst = &mut out[y * s..(y + 1) * s];
+        for (w, chunk) in dst.iter_mut().zip(row.chunks(4)) {
+            let mut b = [0u8; 4];
+            b[..chunk.len()].copy_from_slice(chunk);
+            *w = u32::from_le_bytes(b);
+        }
+    }
+}
+
+/// Inverse of [`pack_rows`].
+pub fn unpack_rows(width: usize, height: usize, words: &[u32]) -> Vec<u8> {
+    let s = stride_words(width);
+    let mut out = Vec::with_capacity(width * height);
+    for y in 0..height {
+        for x in 0..width {
+            out.push((words[y * s + x / 4] >> ((x % 4) * 8)) as u8);
+        }
+    }
+    out
+}
+
+/// Packs an 8-bit image with `pad` replicated pixels on every side for the median kernel:
+/// `height + 2·pad` rows of `src_stride` words, where `src_stride` covers every window read
+/// by the output words (`stride_words(width) + window_words - 1`). Returns `src_stride`.
+pub fn pack_padded(
+    width: usize,
+    height: usize,
+    data: &[u8],
+    pad: usize,
+    window_words: usize,
+    out: &mut Vec<u32>,
+) -> usize {
+    let src_stride = stride_words(width) + window_words - 1;
+    let pw = src_stride * 4;
+    out.clear();
+    out.resize(src_stride * (height + 2 * pad), 0);
+    let bytes: &mut [u8] = bytemuck::cast_slice_mut(out.as_mut_slice());
+    for (py, dst) in bytes.chunks_exact_mut(pw).enumerate() {
+        let y = py.saturating_sub(pad).min(height - 1);
+        let row = &data[y * width..(y + 1) * width];
+        let (left, rest) = dst.split_at_mut(pad);
+        left.fill(row[0]);
+        let (mid, right) = rest.split_at_mut(width);
+        mid.copy_from_slice(row);
+        right.fill(row[width - 1]);
+    }
+    // The byte view above puts pixel x at bits 8·(x % 4) only on little-endian hosts, the
+    // order the shaders read; see the compile-time check below.
+    src_stride
+}
+
+#[cfg(not(target_endian = "little"))]
+compile_error!("vigil packs 8-bit pixels through a byte view of u32 words: little-endian only");

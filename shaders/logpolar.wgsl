@@ -32,7 +32,7 @@ const WG: u32 = 64u;
 const GATHER_PER_INVOCATION: u32 = 32u;
 // @end
 
-// Mirrors LogPolarParams in src/gpu/kernels/logpolar.rs (4 × u32 = 16 bytes).
+// Mirrors LogPolarParams in src/gpu/kernels/logpolar.rs (8 × u32 = 32 bytes).
 struct LogPolarParams {
     sectors: u32,
     // 0 = median, 1 = mean
@@ -41,12 +41,20 @@ struct LogPolarParams {
     entries: u32,
     // invocations of the gather dispatch (its stride)
     gather_stride: u32,
+    // image width in pixels (used with row_words)
+    width: u32,
+    // u32 words per image row; 0 = rows not padded (pixel p at byte p of the buffer)
+    row_words: u32,
+    pad0: u32,
+    pad1: u32,
 }
 
 @group(0) @binding(0) var<uniform> P: LogPolarParams;
 @group(0) @binding(1) var<storage, read> offsets: array<u32>;
 @group(0) @binding(2) var<storage, read> pixels: array<u32>;
-// 8-bit intensities, 4 per word, pixel p in byte p % 4 of word p / 4 (no row padding).
+// 8-bit intensities, 4 per word: pixel p in byte p % 4 of word p / 4 (no row padding,
+// P.row_words = 0), or rows of P.row_words words (the matcher's packed planes, which a
+// resident frame binds here directly).
 @group(0) @binding(3) var<storage, read> image: array<u32>;
 // f32 disparities as raw bits, one per pixel.
 @group(0) @binding(4) var<storage, read> disp: array<u32>;
@@ -55,7 +63,12 @@ struct LogPolarParams {
 @group(0) @binding(6) var<storage, read_write> vals: array<u32>;
 
 fn intensity_at(p: u32) -> u32 {
-    return (image[p >> 2u] >> ((p & 3u) * 8u)) & 255u;
+    if P.row_words == 0u {
+        return (image[p >> 2u] >> ((p & 3u) * 8u)) & 255u;
+    }
+    let y = p / P.width;
+    let x = p - y * P.width;
+    return (image[y * P.row_words + (x >> 2u)] >> ((x & 3u) * 8u)) & 255u;
 }
 
 fn disp_code(p: u32) -> u32 {

@@ -50,6 +50,10 @@ pub mod stereo;
 pub mod track;
 pub mod vista;
 
+/// The wgpu vigil is built against, for hosts that share their device with vigil
+/// (`examples/host_app.rs`).
+pub use wgpu;
+
 // The Python extension (`pip install .`, feature `python`). It drives the CLI commands
 // themselves (so results and messages are the CLI's): the binary's `cli` module is compiled
 // into the library under this feature, and refers to the library as `vigil::`.

@@ -3,6 +3,7 @@
 
 use crate::error::GpuError;
 use std::collections::HashMap;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
@@ -33,6 +34,27 @@ pub struct Gpu {
     pub info: GpuInfo,
     pipelines: Mutex<HashMap<String, Arc<wgpu::ComputePipeline>>>,
     layouts: Mutex<HashMap<String, Arc<KernelLayout>>>,
+    submits: AtomicU64,
+    readbacks: AtomicU64,
+}
+
+/// How often vigil's own kernels submitted work and read results back through this context
+/// ([`Gpu::submit`], [`Gpu::read_buffer`], [`ReadbackRing::read`]): the VISTA frame path
+/// makes one of each per frame, and a test holds it to that.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct GpuCounters {
+    pub submits: u64,
+    pub readbacks: u64,
+}
+
+impl std::ops::Sub for GpuCounters {
+    type Output = GpuCounters;
+    fn sub(self, o: GpuCounters) -> GpuCounters {
+        GpuCounters {
+            submits: self.submits - o.submits,
+            readbacks: self.readbacks - o.readbacks,
+        }
+    }
 }
 
 /// A bind-group layout and the pipeline layout made from it, shared by a kernel family.
@@ -134,7 +156,34 @@ impl Gpu {
             info,
             pipelines: Mutex::new(HashMap::new()),
             layouts: Mutex::new(HashMap::new()),
+            submits: AtomicU64::new(0),
+            readbacks: AtomicU64::new(0),
         }
+    }
+
+    /// Submits one command buffer (counted in [`Gpu::counters`]).
+    pub fn submit(&self, cmd: wgpu::CommandBuffer) -> wgpu::SubmissionIndex {
+        self.submits.fetch_add(1, Ordering::Relaxed);
+        self.queue.submit(Some(cmd))
+    }
+
+    /// Counts one read-back (for read-backs made outside [`Gpu::read_buffer`]).
+    pub fn note_readback(&self) {
+        self.readbacks.fetch_add(1, Ordering::Relaxed);
+    }
+
+    /// Submits and read-backs so far.
+    pub fn counters(&self) -> GpuCounters {
+        GpuCounters {
+            submits: self.submits.load(Ordering::Relaxed),
+            readbacks: self.readbacks.load(Ordering::Relaxed),
+        }
+    }
+
+    /// A command encoder on this device.
+    pub fn encoder(&self, label: &str) -> wgpu::CommandEncoder {
+        self.device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some(label) })
     }
 
     /// A cached compute pipeline with an automatic layout: `key` names the kernel variant
@@ -269,9 +318,15 @@ impl Gpu {
 
     /// Blocks until all submitted work is done (bounded by [`POLL_TIMEOUT`]).
     pub fn wait(&self) -> Result<(), GpuError> {
+        self.wait_for(None)
+    }
+
+    /// Blocks until the submission `index` is done (all work when `None`), bounded by
+    /// [`POLL_TIMEOUT`]; later submissions may still run.
+    pub fn wait_for(&self, index: Option<wgpu::SubmissionIndex>) -> Result<(), GpuError> {
         self.device
             .poll(wgpu::PollType::Wait {
-                submission_index: None,
+                submission_index: index,
                 timeout: Some(POLL_TIMEOUT),
             })
             .map(|_| ())
@@ -299,6 +354,7 @@ impl Gpu {
             view.to_vec()
         };
         buf.unmap();
+        self.readbacks.fetch_add(1, Ordering::Relaxed);
         Ok(out)
     }
 

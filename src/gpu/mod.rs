@@ -4,8 +4,10 @@
 pub mod context;
 pub mod kernels;
 pub mod params;
+pub mod readback;
 
-pub use context::{Exec, Gpu, GpuInfo};
+pub use context::{Exec, Gpu, GpuCounters, GpuInfo};
+pub use readback::{PassTime, PassTimer, ReadbackRing, Ticket};
 
 /// Frames a GPU stage handed to its CPU twin because they exceed a device limit: counts
 /// them and says so once, on stderr (the front end, the SAD matcher and the foveator share it).

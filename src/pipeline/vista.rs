@@ -13,7 +13,9 @@
 #![allow(non_snake_case)]
 
 use crate::draw::{Axes, Canvas};
-use crate::gpu::Exec;
+use crate::gpu::kernels::logpolar::{GpuLogPolar, MODE_MEAN, MODE_MEDIAN};
+use crate::gpu::params::unpack_rows;
+use crate::gpu::{CpuFallback, Exec, Gpu, PassTime, PassTimer, ReadbackRing};
 use crate::image::{Gray8, GrayF32};
 use crate::stereo::{Disparity, SadParams, StereoError, StereoMatcher};
 use crate::vista::eval::{evaluate_frame, EvalContext};
@@ -25,7 +27,7 @@ use crate::vista::obstacles::{
     StereoGeometry,
 };
 use crate::vista::partition::{PartitionMode, PartitionParams};
-use crate::vista::segment::{SegmentError, SegmentParams, Segmenter};
+use crate::vista::segment::{SegmentError, SegmentParams, Segmentation, Segmenter};
 use crate::vista::sim::sequence::{sim_truth_obstacles, Sequence};
 use crate::vista::sim::{FrameTruth, SimError};
 use crate::vista::tracker::{classify, ObstacleReport, Tracker, TrackerParams};
@@ -239,6 +241,10 @@ impl StageTiming {
 #[derive(Clone, Debug)]
 pub struct FrameOutput {
     pub disparity: Disparity,
+    /// The rectified left view when the pipeline rectifies ([`VistaPipeline::set_rectification`]):
+    /// the image the disparity, the fovea and the panels belong to. `None` when the input
+    /// pair is already rectified (then the input left image is that image).
+    pub rectified_left: Option<Gray8>,
     pub fovea: Fovea,
     /// Region label per sector (after the ground separation).
     pub labels: Vec<u32>,
@@ -259,18 +265,46 @@ pub struct FrameOutput {
 }
 
 impl FrameOutput {
+    /// The left image this frame's disparity and fovea belong to: the rectified view, or
+    /// `input` (the left image given to [`VistaPipeline::process`]) when there is none.
+    pub fn left<'a>(&'a self, input: &'a Gray8) -> &'a Gray8 {
+        self.rectified_left.as_ref().unwrap_or(input)
+    }
+
     /// The nearest collision obstacle.
     pub fn nearest(&self) -> Option<&ObstacleReport> {
         self.obstacles.iter().find(|o| o.nearest)
     }
 }
 
-/// The pipeline's scratch: GPU matcher, segmenter (foveator + partitioner), sector grid.
+/// The pipeline's scratch: GPU matcher, segmenter (foveator + partitioner), the resident
+/// GPU frame path, sector grid.
 pub struct VistaPipeline {
     matcher: StereoMatcher,
     segmenter: Segmenter,
+    resident: Option<Resident>,
+    resident_on: bool,
     tables: Option<Arc<LogPolarTables>>,
     grid: Option<(u64, SectorGrid)>,
+}
+
+/// The resident GPU frame path: the fovea kernel bound to the matcher's buffers, the
+/// read-back ring and the optional pass timer.
+struct Resident {
+    gpu: Arc<Gpu>,
+    logpolar: GpuLogPolar,
+    ring: ReadbackRing,
+    timer: Option<PassTimer>,
+    times: Vec<PassTime>,
+    fallback: CpuFallback,
+}
+
+/// What the front end (stereo + fovea) of one frame produced.
+struct FrontEnd {
+    disparity: Disparity,
+    rectified_left: Option<Gray8>,
+    seg: Segmentation,
+    stereo_ms: f64,
 }
 
 /// The sector grid of log-polar tables: centres in pixel-index coordinates (tables use
@@ -374,12 +408,46 @@ pub fn focus_geometry(
 
 impl VistaPipeline {
     pub fn new(exec: &Exec) -> Self {
+        let resident = exec.gpu().map(|g| Resident {
+            gpu: g.clone(),
+            logpolar: GpuLogPolar::new(g.clone()),
+            ring: ReadbackRing::new(g.clone(), "vigil.vista.frame"),
+            timer: None,
+            times: Vec::new(),
+            fallback: CpuFallback::default(),
+        });
         Self {
             matcher: StereoMatcher::new(exec),
             segmenter: Segmenter::new(exec),
+            resident,
+            resident_on: true,
             tables: None,
             grid: None,
         }
+    }
+
+    /// Runs GPU frames on the resident path (the default: one submit, one read-back) or,
+    /// with `false`, as the matcher and the foveator one after the other (two submits and
+    /// read-backs, the disparity uploaded again), e.g. to compare the two. Same results.
+    pub fn set_resident(&mut self, on: bool) {
+        self.resident_on = on;
+    }
+
+    /// Times every GPU pass of each frame with timestamp queries (read back with the
+    /// frame's results: no extra submit). Returns false when the device cannot (no
+    /// `TIMESTAMP_QUERY`) or runs on the CPU.
+    pub fn time_gpu_passes(&mut self, on: bool) -> bool {
+        let Some(r) = self.resident.as_mut() else {
+            return false;
+        };
+        r.timer = if on { PassTimer::new(&r.gpu, 8) } else { None };
+        r.times.clear();
+        r.timer.is_some()
+    }
+
+    /// The GPU pass times of the last frame (empty unless [`Self::time_gpu_passes`]).
+    pub fn gpu_pass_times(&self) -> &[PassTime] {
+        self.resident.as_ref().map_or(&[], |r| &r.times)
     }
 
     /// Where the GPU stages run.
@@ -415,20 +483,17 @@ impl VistaPipeline {
         let mut tm = StageTiming::default();
         let ms = |s: Instant| s.elapsed().as_secs_f64() * 1e3;
 
-        let s = Instant::now();
-        let disparity = self.matcher.compute(left, right, &params.sad)?;
-        tm.stereo = ms(s);
-
         let (geometry, fovea_centre, focus) =
             focus_geometry(left.width, left.height, geo, pose, t, tracker, params);
-        let dmap = GrayF32::from_vec(disparity.width, disparity.height, disparity.data.clone())?;
         let sp = SegmentParams {
             geometry,
             stat: params.stat,
             affinity: params.affinity,
             partition: params.partition,
         };
-        let seg = self.segmenter.segment(left, &dmap, &sp)?;
+        let front = self.front_end(left, right, &params.sad, &sp)?;
+        let (disparity, rectified_left, seg) = (front.disparity, front.rectified_left, front.seg);
+        tm.stereo = front.stereo_ms;
         tm.fovea = seg.timing.fovea_ms;
         tm.graph = seg.timing.graph_ms;
         tm.partition = seg.timing.partition_ms + seg.timing.stats_ms;
@@ -494,6 +559,7 @@ impl VistaPipeline {
         };
         Ok(FrameOutput {
             disparity,
+            rectified_left,
             fovea,
             k,
             cuts: part.cuts.iter().map(|c| c.value).collect(),
@@ -505,6 +571,152 @@ impl VistaPipeline {
             obstacles,
             timing: tm,
         })
+    }
+}
+
+impl VistaPipeline {
+    /// Stereo and fovea of one frame, then the segmentation: on a GPU one submit and one
+    /// read-back ([`Self::resident_frame`]); on the CPU reference, or for a frame beyond a
+    /// device limit, the matcher and the foveator one after the other. Either way the fovea
+    /// is taken of the left image the disparity belongs to (the rectified one when the
+    /// pipeline rectifies).
+    fn front_end(
+        &mut self,
+        left: &Gray8,
+        right: &Gray8,
+        sad: &SadParams,
+        sp: &SegmentParams,
+    ) -> Result<FrontEnd, VistaError> {
+        let t0 = Instant::now();
+        if let Some(f) = self.resident_frame(left, right, sad, sp)? {
+            return Ok(f);
+        }
+        let (disparity, rectified_left) = self.matcher.compute_with_left(left, right, sad, true)?;
+        let stereo_ms = t0.elapsed().as_secs_f64() * 1e3;
+        let dmap = GrayF32::from_vec(disparity.width, disparity.height, disparity.data.clone())?;
+        let image = rectified_left.as_ref().unwrap_or(left);
+        let seg = self.segmenter.segment(image, &dmap, sp)?;
+        Ok(FrontEnd {
+            disparity,
+            rectified_left,
+            seg,
+            stereo_ms,
+        })
+    }
+
+    /// The resident GPU frame: upload → rectify (when set) → SAD → fovea recorded into one
+    /// encoder, one submit, one read-back of disparity, confidence, fovea records (and the
+    /// rectified left view, and the pass timestamps). The frame buffers never leave the
+    /// GPU in between. `None`: this frame runs on the CPU (no GPU, or a device limit).
+    fn resident_frame(
+        &mut self,
+        left: &Gray8,
+        right: &Gray8,
+        sad: &SadParams,
+        sp: &SegmentParams,
+    ) -> Result<Option<FrontEnd>, VistaError> {
+        let Some(res) = self.resident.as_mut().filter(|_| self.resident_on) else {
+            return Ok(None);
+        };
+        let t0 = Instant::now();
+        let (w, h) = (left.width, left.height);
+        let rect = self.matcher.rectification().is_some();
+        let mut enc = res.gpu.encoder("vigil.vista.frame");
+        if let Some(t) = res.timer.as_mut() {
+            t.reset();
+        }
+        let Some(f) = self
+            .matcher
+            .record(&mut enc, left, right, sad, res.timer.as_mut())?
+        else {
+            return Ok(None);
+        };
+        let fov = self.segmenter.foveator_mut();
+        let tables = fov.tables(w, h, &sp.geometry)?;
+        let mut fovea_gpu = fov.cpu_fallback(w, h, &sp.geometry)?.is_none();
+        if fovea_gpu {
+            let n = w * h;
+            match res
+                .logpolar
+                .set_tables(tables.id, n, &tables.offsets, &tables.pixels)
+            {
+                Err(e) if res.fallback.take(&e, w, h, "the foveation") => fovea_gpu = false,
+                r => r.map_err(FoveaError::from)?,
+            }
+        }
+        let mode = match sp.stat {
+            Stat::Median => MODE_MEDIAN,
+            Stat::Mean => MODE_MEAN,
+        };
+        let gpu_err = |e: crate::error::GpuError| VistaError::Stereo(e.into());
+        if fovea_gpu {
+            res.logpolar
+                .record_resident(
+                    &mut enc,
+                    f.src,
+                    w,
+                    f.stride,
+                    f.disp,
+                    mode,
+                    res.timer.as_mut(),
+                )
+                .map_err(FoveaError::from)?;
+        }
+        let px = (w * h * 4) as u64;
+        let plane = if rect { (f.stride * h * 4) as u64 } else { 0 };
+        let records = match res.logpolar.output() {
+            Some((b, len)) if fovea_gpu => (b, 0, len),
+            _ => (f.disp, 0, 0),
+        };
+        let stamps = match res.timer.as_ref() {
+            Some(t) => t.resolve(&mut enc),
+            None => (f.disp, 0, 0),
+        };
+        let regions = [
+            (f.disp, 0, px),
+            (f.conf, 0, px),
+            (f.src, 0, plane),
+            records,
+            stamps,
+        ];
+        let ticket = res.ring.stage(&mut enc, &regions).map_err(gpu_err)?;
+        let index = res.gpu.submit(enc.finish());
+        res.ring.map(&ticket, index);
+        let out = res.ring.read(ticket).map_err(gpu_err)?;
+        if let Some(t) = res.timer.as_ref() {
+            res.times = t.decode(&out[4]);
+        }
+        let disparity = Disparity {
+            width: w,
+            height: h,
+            data: bytemuck::pod_collect_to_vec(&out[0]),
+            confidence: bytemuck::pod_collect_to_vec(&out[1]),
+        };
+        let rectified_left = rect.then(|| Gray8 {
+            width: w,
+            height: h,
+            data: unpack_rows(w, h, &bytemuck::pod_collect_to_vec::<u8, u32>(&out[2])),
+        });
+        let stereo_ms = t0.elapsed().as_secs_f64() * 1e3;
+        let t1 = Instant::now();
+        let fovea = if fovea_gpu {
+            let words: Vec<u32> = bytemuck::pod_collect_to_vec(&out[3]);
+            Fovea::from_records(&words, &tables, sp.stat)
+        } else {
+            // A sector beyond the adapter's loop limit: the CPU twin, on what was read back.
+            let dmap = GrayF32::from_vec(w, h, disparity.data.clone())?;
+            let image = rectified_left.as_ref().unwrap_or(left);
+            let fov = self.segmenter.foveator_mut();
+            fov.foveate(image, &dmap, &sp.geometry, sp.stat)?
+        };
+        let fovea_ms = t1.elapsed().as_secs_f64() * 1e3;
+        let seg = self.segmenter.segment_fovea(tables, fovea, sp, fovea_ms)?;
+        Ok(Some(FrontEnd {
+            disparity,
+            rectified_left,
+            seg,
+            stereo_ms,
+        }))
     }
 }
 
@@ -857,6 +1069,9 @@ pub fn run_opened(
 /// [`run_opened`], also handing each processed frame's output to `on_frame` (frame index,
 /// output), e.g. to write it into a robot log ([`crate::mcap::foxglove`]); an error from it
 /// stops the run.
+///
+/// Frames are pipelined: a reader thread decodes frame `k + 1` (and `k + 2`) while frame
+/// `k` runs; the frames are processed, written and handed on in order.
 pub fn run_opened_with(
     exec: &Exec,
     seq: &Sequence,
@@ -878,42 +1093,108 @@ pub fn run_opened_with(
     pipe.set_rectification(seq.rectification.clone());
     let mut tracker = Tracker::new(params.tracker)?;
     let n = opts.max_frames.map_or(seq.len(), |m| m.min(seq.len()));
-    let mut csv = String::from(OBSTACLE_CSV_HEADER);
-    csv.push('\n');
-    let mut frames_csv = String::from(
-        "frame,k,regions_measured,obstacles,collision,stereo_ms,fovea_ms,graph_ms,partition_ms,obstacles_ms,tracking_ms,total_ms,skipped\n",
-    );
-    let mut rows = Vec::new();
-    let mut timing = StageTiming::default();
-    let mut first_timing = StageTiming::default();
-    let mut timed = 0usize;
-    let mut processed = 0usize;
-    let mut k_sum = 0usize;
-    let mut alarms = 0usize;
-    let mut skipped = Vec::new();
+    let mut st = RunState::new();
     let d_max = params.sad.num_disp as f32;
-    for k in 0..n {
+    for_each_pair(seq, n, |k, pair| {
         let (t, pose) = seq.poses[k];
-        let (l, r) = match seq.pair(k) {
+        let truth = seq.ground_truth.as_ref().map(|g| &g[k]);
+        let (l, r) = match pair {
             Ok(p) => p,
             Err(e) => {
-                skipped.push(SkippedFrame {
-                    frame: k,
-                    reason: e.to_string(),
-                });
-                frames_csv.push_str(&format!("{k},,,,,,,,,,,,1\n"));
-                if let Some(g) = &seq.ground_truth {
-                    rows.push(evaluate_frame(k, t, &pose, &g[k], None, &ctx));
+                st.skip(k, e.to_string());
+                if let Some(g) = truth {
+                    st.rows.push(evaluate_frame(k, t, &pose, g, None, &ctx));
                 }
                 progress(k, n);
-                continue;
+                return Ok(());
             }
         };
         let fo = pipe.process(&l, &r, &geo, &pose, t, params, &mut tracker)?;
         on_frame(k, &fo)?;
-        csv.push_str(&obstacle_csv_rows(k, &fo.obstacles));
+        st.frame(k, &fo);
+        if let Some(g) = truth {
+            let near = fo.nearest().map(|o| o.position);
+            st.rows.push(evaluate_frame(k, t, &pose, g, near, &ctx));
+        }
+        if opts.panel_every > 0 && (k % opts.panel_every == 0 || k + 1 == n) {
+            if let Some(tables) = pipe.tables() {
+                let panel = figure7_panel(fo.left(&l), &fo, &tables, &pose, &geo, d_max);
+                panel.save_png(&out.join(format!("fig7_{k:06}.png")))?;
+            }
+        }
+        progress(k, n);
+        Ok(())
+    })?;
+    st.finish(seq, out, n, pipe.backend(), params.sad.num_disp)
+}
+
+/// Calls `f` on the pairs of frames `0..n` in order, while a reader thread decodes the
+/// next two ahead. Stops at the first error from `f`.
+fn for_each_pair(
+    seq: &Sequence,
+    n: usize,
+    mut f: impl FnMut(usize, Result<(Gray8, Gray8), SimError>) -> Result<(), VistaError>,
+) -> Result<(), VistaError> {
+    std::thread::scope(|scope| {
+        let (tx, rx) = std::sync::mpsc::sync_channel(2);
+        scope.spawn(move || {
+            for k in 0..n {
+                if tx.send((k, seq.pair(k))).is_err() {
+                    return; // the consumer stopped
+                }
+            }
+        });
+        for (k, pair) in rx {
+            f(k, pair)?;
+        }
+        Ok(())
+    })
+}
+
+/// What [`run_opened_with`] accumulates over a run.
+struct RunState {
+    csv: String,
+    frames_csv: String,
+    rows: Vec<EvalRow>,
+    timing: StageTiming,
+    first_timing: StageTiming,
+    timed: usize,
+    processed: usize,
+    k_sum: usize,
+    alarms: usize,
+    skipped: Vec<SkippedFrame>,
+}
+
+/// Header of `frames.csv`.
+const FRAMES_CSV_HEADER: &str = "frame,k,regions_measured,obstacles,collision,stereo_ms,fovea_ms,graph_ms,partition_ms,obstacles_ms,tracking_ms,total_ms,skipped";
+
+impl RunState {
+    fn new() -> Self {
+        Self {
+            csv: format!("{OBSTACLE_CSV_HEADER}\n"),
+            frames_csv: format!("{FRAMES_CSV_HEADER}\n"),
+            rows: Vec::new(),
+            timing: StageTiming::default(),
+            first_timing: StageTiming::default(),
+            timed: 0,
+            processed: 0,
+            k_sum: 0,
+            alarms: 0,
+            skipped: Vec::new(),
+        }
+    }
+
+    /// Frame `k` could not be read.
+    fn skip(&mut self, k: usize, reason: String) {
+        self.skipped.push(SkippedFrame { frame: k, reason });
+        self.frames_csv.push_str(&format!("{k},,,,,,,,,,,,1\n"));
+    }
+
+    /// Frame `k` was processed.
+    fn frame(&mut self, k: usize, fo: &FrameOutput) {
+        self.csv.push_str(&obstacle_csv_rows(k, &fo.obstacles));
         let tm = fo.timing;
-        frames_csv.push_str(&format!(
+        self.frames_csv.push_str(&format!(
             "{k},{},{},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},0\n",
             fo.k,
             fo.detections.measurements.len(),
@@ -929,99 +1210,104 @@ pub fn run_opened_with(
         ));
         // The first processed frame pays for shader compilation and table uploads: the
         // mean stage times leave it out (unless it is the only one).
-        if processed > 0 {
-            timing.add(&tm);
-            timed += 1;
+        if self.processed > 0 {
+            self.timing.add(&tm);
+            self.timed += 1;
         } else {
-            first_timing = tm;
+            self.first_timing = tm;
         }
-        processed += 1;
-        k_sum += fo.k;
+        self.processed += 1;
+        self.k_sum += fo.k;
         if fo.nearest().is_some() {
-            alarms += 1;
+            self.alarms += 1;
         }
-        if let Some(g) = &seq.ground_truth {
-            rows.push(evaluate_frame(
-                k,
-                t,
-                &pose,
-                &g[k],
-                fo.nearest().map(|o| o.position),
-                &ctx,
-            ));
-        }
-        if opts.panel_every > 0 && (k % opts.panel_every == 0 || k + 1 == n) {
-            if let Some(tables) = pipe.tables() {
-                let panel = figure7_panel(&l, &fo, &tables, &pose, &geo, d_max);
-                panel.save_png(&out.join(format!("fig7_{k:06}.png")))?;
-            }
-        }
-        progress(k, n);
     }
-    let write = |name: &str, text: &str| -> Result<(), VistaError> {
-        let p = out.join(name);
-        crate::output::write_bytes(&p, text.as_bytes())
-            .map_err(|e| io(&p, format!("cannot write: {}", e.reason())))
-    };
-    write("obstacles.csv", &csv)?;
-    write("frames.csv", &frames_csv)?;
-    let timing = if timed > 0 {
-        timing.scale(1.0 / timed as f64);
-        timing
-    } else {
-        first_timing
-    };
-    let score = if seq.ground_truth.is_some() {
-        let mut e = format!("{EVAL_CSV_HEADER}\n");
-        let opt = |v: Option<usize>| v.map_or(String::new(), |v| v.to_string());
-        for r in &rows {
-            let sk = skipped.iter().any(|s: &SkippedFrame| s.frame == r.frame);
-            e.push_str(&format!(
-                "{},{:.4},{:.4},{},{},{:.4},{:.4},{},{},{},{},{},{}\n",
-                r.frame,
-                r.t,
-                r.range,
-                r.detected as u8,
-                r.is_target as u8,
-                r.error,
-                r.bound,
-                r.within as u8,
-                opt(r.target),
-                r.target_kind,
-                opt(r.matched),
-                r.false_alarm as u8,
-                sk as u8
-            ));
-        }
-        write("eval.csv", &e)?;
-        let sc = score(&rows, n, 0);
-        let kind = rows
-            .iter()
-            .find(|r| r.target.is_some())
-            .map_or("OBSTACLE-FREE".to_string(), |r| {
-                r.target_kind.to_uppercase()
-            });
-        let title = format!(
-            "{kind} FLIGHT: {}/{} WITHIN 2DR",
-            sc.within_bound, sc.after_first
-        );
-        plot_eval(&rows, &title).save_png(&out.join("eval.png"))?;
-        Some(sc)
-    } else {
-        None
-    };
-    Ok(RunResult {
-        frames: n,
-        backend: pipe.backend(),
-        timing,
-        mean_k: k_sum as f64 / processed.max(1) as f64,
-        rows,
-        score,
-        alarm_frames: alarms,
-        skipped,
-        disparities: params.sad.num_disp,
-        truth_path: seq.truth_path.clone(),
-    })
+
+    /// Writes `obstacles.csv`, `frames.csv` and, with ground truth, `eval.csv` and
+    /// `eval.png`; returns the run's result.
+    fn finish(
+        mut self,
+        seq: &Sequence,
+        out: &Path,
+        n: usize,
+        backend: String,
+        disparities: u32,
+    ) -> Result<RunResult, VistaError> {
+        write_text(out, "obstacles.csv", &self.csv)?;
+        write_text(out, "frames.csv", &self.frames_csv)?;
+        let timing = if self.timed > 0 {
+            self.timing.scale(1.0 / self.timed as f64);
+            self.timing
+        } else {
+            self.first_timing
+        };
+        let score = match seq.ground_truth {
+            Some(_) => Some(write_eval(out, &self.rows, &self.skipped, n)?),
+            None => None,
+        };
+        Ok(RunResult {
+            frames: n,
+            backend,
+            timing,
+            mean_k: self.k_sum as f64 / self.processed.max(1) as f64,
+            rows: self.rows,
+            score,
+            alarm_frames: self.alarms,
+            skipped: self.skipped,
+            disparities,
+            truth_path: seq.truth_path.clone(),
+        })
+    }
+}
+
+fn write_text(out: &Path, name: &str, text: &str) -> Result<(), VistaError> {
+    let p = out.join(name);
+    crate::output::write_bytes(&p, text.as_bytes())
+        .map_err(|e| io(&p, format!("cannot write: {}", e.reason())))
+}
+
+/// Writes `eval.csv` and `eval.png` for the evaluation rows of a run of `n` frames.
+fn write_eval(
+    out: &Path,
+    rows: &[EvalRow],
+    skipped: &[SkippedFrame],
+    n: usize,
+) -> Result<FlightScore, VistaError> {
+    let mut e = format!("{EVAL_CSV_HEADER}\n");
+    let opt = |v: Option<usize>| v.map_or(String::new(), |v| v.to_string());
+    for r in rows {
+        let sk = skipped.iter().any(|s| s.frame == r.frame);
+        e.push_str(&format!(
+            "{},{:.4},{:.4},{},{},{:.4},{:.4},{},{},{},{},{},{}\n",
+            r.frame,
+            r.t,
+            r.range,
+            r.detected as u8,
+            r.is_target as u8,
+            r.error,
+            r.bound,
+            r.within as u8,
+            opt(r.target),
+            r.target_kind,
+            opt(r.matched),
+            r.false_alarm as u8,
+            sk as u8
+        ));
+    }
+    write_text(out, "eval.csv", &e)?;
+    let sc = score(rows, n, 0);
+    let kind = rows
+        .iter()
+        .find(|r| r.target.is_some())
+        .map_or("OBSTACLE-FREE".to_string(), |r| {
+            r.target_kind.to_uppercase()
+        });
+    let title = format!(
+        "{kind} FLIGHT: {}/{} WITHIN 2DR",
+        sc.within_bound, sc.after_first
+    );
+    plot_eval(rows, &title).save_png(&out.join("eval.png"))?;
+    Ok(sc)
 }
 
 /// One benchmark measurement of the whole pipeline on one frame.

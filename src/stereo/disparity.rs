@@ -4,7 +4,7 @@
 use super::calib::Rectification;
 use super::StereoError;
 use crate::gpu::kernels::rectify::GpuRectify;
-use crate::gpu::kernels::sad::{GpuSad, SadUniform, INVALID_BITS};
+use crate::gpu::kernels::sad::{plan, GpuSad, SadFrame, SadUniform, INVALID_BITS};
 use crate::gpu::params::stride_words;
 use crate::gpu::Exec;
 use crate::image::Gray8;
@@ -206,6 +206,75 @@ impl StereoMatcher {
         right: &Gray8,
         p: &SadParams,
     ) -> Result<Disparity, StereoError> {
+        Ok(self.compute_with_left(left, right, p, false)?.0)
+    }
+
+    /// As [`Self::compute`], also returning the left image the disparity belongs to when a
+    /// rectification is set and `want_left` (the rectified left view; read back with the
+    /// disparity in the same read-back on the GPU). `None` without a rectification: then
+    /// it is `left` itself.
+    pub fn compute_with_left(
+        &mut self,
+        left: &Gray8,
+        right: &Gray8,
+        p: &SadParams,
+        want_left: bool,
+    ) -> Result<(Disparity, Option<Gray8>), StereoError> {
+        self.check(left, right, p)?;
+        let (w, h) = (left.width, left.height);
+        let u = p.uniform(w, h);
+        let want_left = want_left && self.rect.is_some();
+        let cpu = |rect: &Option<Rectification>| -> Result<_, StereoError> {
+            let (l, r) = match rect {
+                None => (left.clone(), right.clone()),
+                Some(rc) => crate::cpu::rectify::rectify_pair(rc, left, right)?,
+            };
+            let o = crate::cpu::sad::sad(&l.data, &r.data, &u);
+            let disp = o.disp.iter().map(|&b| f32::from_bits(b)).collect();
+            Ok((disp, o.conf, want_left.then_some(l)))
+        };
+        let (disp, conf, rect_left) = match self.gpu.as_mut() {
+            Some(g) => {
+                let run = |g: &mut GpuSad, gpu_rect: &mut Option<GpuRectify>| {
+                    let out = match &self.rect {
+                        None => g.run(left, right, &u)?,
+                        Some(r) => {
+                            let gr = ensure_rect(gpu_rect, g, r)?;
+                            gr.upload(left, right)?;
+                            let dst = g.src_buffer(w, h)?.clone();
+                            g.run_with_left(w, h, &u, want_left, |enc| gr.record(enc, &dst, None))?
+                        }
+                    };
+                    let l = out.left.map(|words| Gray8 {
+                        width: w,
+                        height: h,
+                        data: crate::gpu::params::unpack_rows(w, h, &words),
+                    });
+                    Ok::<_, StereoError>((out.disp, out.conf, l))
+                };
+                match run(g, &mut self.gpu_rect) {
+                    // A pair beyond a device limit is matched by the CPU twin (identical
+                    // result); said once per matcher, on stderr.
+                    Err(StereoError::Gpu(e)) if self.fallback.take(&e, w, h, "the SAD matcher") => {
+                        cpu(&self.rect)?
+                    }
+                    r => r?,
+                }
+            }
+            None => cpu(&self.rect)?,
+        };
+        debug_assert_eq!(INVALID_BITS, f32::INFINITY.to_bits());
+        let d = Disparity {
+            width: w,
+            height: h,
+            data: disp,
+            confidence: conf,
+        };
+        Ok((d, rect_left))
+    }
+
+    /// Sizes and parameters of a pair.
+    fn check(&self, left: &Gray8, right: &Gray8, p: &SadParams) -> Result<(), StereoError> {
         if left.width != right.width || left.height != right.height {
             return Err(StereoError::SizeMismatch {
                 lw: left.width,
@@ -225,52 +294,65 @@ impl StereoMatcher {
                 });
             }
         }
-        p.validate(left.width)?;
+        p.validate(left.width)
+    }
+
+    /// Records this pair's GPU work into a caller's encoder, without submitting: the upload
+    /// of the pair (queued on the queue, it lands with the next submit), the rectification
+    /// when one is set, and the matcher's passes (each timed with `timer`). Returns the
+    /// matcher's frame buffers, whose `src` left plane then holds the (rectified) left view
+    /// and `disp` / `conf` the result once the caller's submit is done.
+    ///
+    /// `Ok(None)`: the pair runs on the CPU (the CPU reference [`Exec`], or a pair beyond a
+    /// device limit, said once on stderr); use [`Self::compute`] for it.
+    pub fn record(
+        &mut self,
+        enc: &mut wgpu::CommandEncoder,
+        left: &Gray8,
+        right: &Gray8,
+        p: &SadParams,
+        mut timer: Option<&mut crate::gpu::PassTimer>,
+    ) -> Result<Option<SadFrame<'_>>, StereoError> {
+        self.check(left, right, p)?;
         let (w, h) = (left.width, left.height);
         let u = p.uniform(w, h);
-        let cpu = |rect: &Option<Rectification>| -> Result<(Vec<f32>, Vec<f32>), StereoError> {
-            let (l, r) = match rect {
-                None => (left.clone(), right.clone()),
-                Some(rc) => crate::cpu::rectify::rectify_pair(rc, left, right)?,
-            };
-            let o = crate::cpu::sad::sad(&l.data, &r.data, &u);
-            let disp = o.disp.iter().map(|&b| f32::from_bits(b)).collect();
-            Ok((disp, o.conf))
+        let Some(g) = self.gpu.as_mut() else {
+            return Ok(None);
         };
-        let (disp, conf) = match self.gpu.as_mut() {
-            Some(g) => {
-                let run = |g: &mut GpuSad, gpu_rect: &mut Option<GpuRectify>| {
-                    let out = match &self.rect {
-                        None => g.run(left, right, &u)?,
-                        Some(r) => {
-                            if gpu_rect.is_none() {
-                                *gpu_rect = Some(GpuRectify::new(g.gpu().clone(), r)?);
-                            }
-                            let gr = gpu_rect.as_mut().expect("set");
-                            gr.upload(left, right)?;
-                            let dst = g.src_buffer(w, h)?.clone();
-                            g.run_with(w, h, &u, |enc| gr.record(enc, &dst))?
-                        }
-                    };
-                    Ok::<_, StereoError>((out.disp, out.conf))
-                };
-                match run(g, &mut self.gpu_rect) {
-                    // A pair beyond a device limit is matched by the CPU twin (identical
-                    // result); said once per matcher, on stderr.
-                    Err(StereoError::Gpu(e)) if self.fallback.take(&e, w, h, "the SAD matcher") => {
-                        cpu(&self.rect)?
-                    }
-                    r => r?,
+        if let Err(e) = plan(&g.gpu().info, w, h, u.num_disp) {
+            return match self.fallback.take(&e, w, h, "the SAD matcher") {
+                true => Ok(None),
+                false => Err(e.into()),
+            };
+        }
+        let res = (|| -> Result<(), crate::error::GpuError> {
+            match &self.rect {
+                None => g.upload(left, right)?,
+                Some(r) => {
+                    let gr = ensure_rect(&mut self.gpu_rect, g, r)?;
+                    gr.upload(left, right)?;
+                    let dst = g.src_buffer(w, h)?.clone();
+                    gr.record(enc, &dst, timer.as_deref_mut());
                 }
             }
-            None => cpu(&self.rect)?,
-        };
-        debug_assert_eq!(INVALID_BITS, f32::INFINITY.to_bits());
-        Ok(Disparity {
-            width: w,
-            height: h,
-            data: disp,
-            confidence: conf,
-        })
+            g.record(enc, w, h, &u, timer)
+        })();
+        match res {
+            Ok(()) => Ok(self.gpu.as_ref().and_then(|g| g.frame())),
+            Err(e) if self.fallback.take(&e, w, h, "the SAD matcher") => Ok(None),
+            Err(e) => Err(e.into()),
+        }
     }
+}
+
+/// The GPU rectifier of `r`, made (tables uploaded) on first use.
+fn ensure_rect<'a>(
+    slot: &'a mut Option<GpuRectify>,
+    g: &GpuSad,
+    r: &Rectification,
+) -> Result<&'a mut GpuRectify, crate::error::GpuError> {
+    if slot.is_none() {
+        *slot = Some(GpuRectify::new(g.gpu().clone(), r)?);
+    }
+    Ok(slot.as_mut().expect("set"))
 }

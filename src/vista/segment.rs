@@ -330,15 +330,34 @@ impl Segmenter {
     ) -> Result<Segmentation, SegmentError> {
         let ms = |t: Instant| t.elapsed().as_secs_f64() * 1e3;
         let t0 = Instant::now();
-        let mut fovea = self
+        let fovea = self
             .foveator
             .foveate(image, disparity, &p.geometry, p.stat)?;
         let tables = self
             .foveator
             .tables(image.width, image.height, &p.geometry)?;
+        self.segment_fovea(tables, fovea, p, ms(t0))
+    }
+
+    /// The foveator (its tables, and the foveation of frames whose fovea is computed
+    /// elsewhere, e.g. on a resident GPU frame).
+    pub fn foveator_mut(&mut self) -> &mut Foveator {
+        &mut self.foveator
+    }
+
+    /// [`Self::segment`] from a fovea already computed over `tables` (`fovea_ms`: its time).
+    pub fn segment_fovea(
+        &mut self,
+        tables: Arc<LogPolarTables>,
+        mut fovea: Fovea,
+        p: &SegmentParams,
+        fovea_ms: f64,
+    ) -> Result<Segmentation, SegmentError> {
+        let ms = |t: Instant| t.elapsed().as_secs_f64() * 1e3;
+        let t0 = Instant::now();
         // A fovea moved off the image centre has sectors off the image, sampled at the
         // border pixel: their disparity is not theirs.
-        let (w, h) = (image.width as f64, image.height as f64);
+        let (w, h) = (tables.width as f64, tables.height as f64);
         for (s, d) in fovea.disparity.iter_mut().enumerate() {
             if fovea.counts[s] == 0 {
                 let (x, y) = tables.sector_centre(s);
@@ -347,7 +366,7 @@ impl Segmenter {
                 }
             }
         }
-        let fovea_ms = ms(t0);
+        let fovea_ms = fovea_ms + ms(t0);
         let t1 = Instant::now();
         let graph = AffinityGraph::build(
             fovea.rings,

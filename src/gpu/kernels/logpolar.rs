@@ -7,12 +7,15 @@
 //! the same words).
 //!
 //! Buffers: the tables are uploaded once per geometry ([`GpuLogPolar::set_tables`]); the
-//! frame buffers (image, disparity, output, staging) are allocated once per image size and
-//! reused. One submit and one read-back per frame.
+//! frame buffers (image, disparity, output) are allocated once per image size and reused.
+//! One submit and one read-back per frame ([`GpuLogPolar::run`]), or none of its own:
+//! [`GpuLogPolar::record_resident`] records the passes into a caller's encoder over image
+//! and disparity buffers already on the device (the matcher's), and the caller reads
+//! [`GpuLogPolar::output`] back with its other results.
 
 use crate::error::GpuError;
 use crate::gpu::context::KernelLayout;
-use crate::gpu::Gpu;
+use crate::gpu::{Gpu, Ticket};
 use bytemuck::{Pod, Zeroable};
 use std::sync::Arc;
 use std::time::Instant;
@@ -40,7 +43,7 @@ pub const MODE_MEDIAN: u32 = 0;
 /// Sums (for means) instead of medians.
 pub const MODE_MEAN: u32 = 1;
 
-/// Mirrors `LogPolarParams` in shaders/logpolar.wgsl (4 × u32 = 16 bytes).
+/// Mirrors `LogPolarParams` in shaders/logpolar.wgsl (8 × u32 = 32 bytes).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq, Eq)]
 pub struct LogPolarParams {
@@ -51,6 +54,11 @@ pub struct LogPolarParams {
     pub entries: u32,
     /// Invocations of the `gather` dispatch (the stride between an invocation's entries).
     pub gather_stride: u32,
+    /// Image width (pixels), used with `row_words`.
+    pub width: u32,
+    /// u32 words per image row; 0 = rows not padded.
+    pub row_words: u32,
+    pub pad: [u32; 2],
 }
 
 /// WGSL source with the shared constants emitted from the Rust ones above.
@@ -101,18 +109,28 @@ struct FrameBufs {
     image: wgpu::Buffer,
     disp: wgpu::Buffer,
     out: wgpu::Buffer,
-    staging: wgpu::Buffer,
     bind: wgpu::BindGroup,
     table_id: u64,
 }
 
-/// GPU log-polar kernel. Holds scratch only: pipeline (via the [`Gpu`] cache) and buffers.
+/// A bind group over a caller's image and disparity buffers (resident frames).
+struct ExternalBind {
+    table_id: u64,
+    image: wgpu::Buffer,
+    disp: wgpu::Buffer,
+    bind: wgpu::BindGroup,
+}
+
+/// GPU log-polar kernel. Holds scratch only: pipeline (via the [`Gpu`] cache), buffers and
+/// a read-back ring.
 pub struct GpuLogPolar {
     gpu: Arc<Gpu>,
     layout: Arc<KernelLayout>,
     tables: Option<TableBufs>,
     frame: Option<FrameBufs>,
+    external: Option<ExternalBind>,
     padded: Vec<u8>,
+    ring: crate::gpu::ReadbackRing,
 }
 
 impl GpuLogPolar {
@@ -128,10 +146,12 @@ impl GpuLogPolar {
             &[B::Uniform, ro, ro, ro, ro, rw, rw],
         );
         Self {
+            ring: crate::gpu::ReadbackRing::new(gpu.clone(), "vigil.logpolar"),
             gpu,
             layout,
             tables: None,
             frame: None,
+            external: None,
             padded: Vec::new(),
         }
     }
@@ -244,14 +264,14 @@ impl GpuLogPolar {
         use wgpu::BufferUsages as U;
         let mk = |label: &str, size: u64, usage: wgpu::BufferUsages| g.buffer(label, size, usage);
         // Reuse same-sized frame buffers when only the tables changed.
-        let (params, image, disp, out, staging) = match self.frame.take() {
+        let (params, image, disp, out) = match self.frame.take() {
             Some(f) if f.n_pixels == t.n_pixels && f.sectors == t.sectors => {
-                (f.params, f.image, f.disp, f.out, f.staging)
+                (f.params, f.image, f.disp, f.out)
             }
             _ => {
                 let rec = (t.sectors * RECORD_WORDS * 4) as u64;
                 (
-                    mk("vigil.logpolar.params", 16, U::UNIFORM | U::COPY_DST),
+                    mk("vigil.logpolar.params", 32, U::UNIFORM | U::COPY_DST),
                     mk(
                         "vigil.logpolar.image",
                         t.n_pixels.div_ceil(4) as u64 * 4,
@@ -263,7 +283,6 @@ impl GpuLogPolar {
                         U::STORAGE | U::COPY_DST,
                     ),
                     mk("vigil.logpolar.out", rec, U::STORAGE | U::COPY_SRC),
-                    mk("vigil.logpolar.staging", rec, U::MAP_READ | U::COPY_DST),
                 )
             }
         };
@@ -279,7 +298,6 @@ impl GpuLogPolar {
             image,
             disp,
             out,
-            staging,
             bind,
             table_id: t.id,
         });
@@ -300,14 +318,7 @@ impl GpuLogPolar {
                 ),
             });
         }
-        let entries = self.tables.as_ref().map_or(0, |t| t.entries);
-        let gx = self.gather_groups(entries);
-        let p = LogPolarParams {
-            sectors: f.sectors as u32,
-            mode,
-            entries: entries as u32,
-            gather_stride: gx * WG,
-        };
+        let p = self.params(mode, 0, 0);
         let q = &self.gpu.queue;
         q.write_buffer(&f.params, 0, bytemuck::bytes_of(&p));
         if image.len() % 4 == 0 {
@@ -322,6 +333,23 @@ impl GpuLogPolar {
         Ok(())
     }
 
+    /// The parameter block of a frame of the current tables.
+    fn params(&self, mode: u32, width: u32, row_words: u32) -> LogPolarParams {
+        let (sectors, entries) = self
+            .tables
+            .as_ref()
+            .map_or((0, 0), |t| (t.sectors, t.entries));
+        LogPolarParams {
+            sectors: sectors as u32,
+            mode,
+            entries: entries as u32,
+            gather_stride: self.gather_groups(entries) * WG,
+            width,
+            row_words,
+            pad: [0; 2],
+        }
+    }
+
     /// Workgroups of the gather dispatch over `entries` table entries.
     fn gather_groups(&self, entries: usize) -> u32 {
         (entries as u64)
@@ -330,10 +358,18 @@ impl GpuLogPolar {
     }
 
     fn encode_pass(&self, enc: &mut wgpu::CommandEncoder) {
-        self.encode_passes(enc, true, true);
+        let f = self.frame.as_ref().expect("ensured");
+        self.encode_passes(enc, &f.bind, true, true, None);
     }
 
-    fn encode_passes(&self, enc: &mut wgpu::CommandEncoder, do_gather: bool, do_select: bool) {
+    fn encode_passes(
+        &self,
+        enc: &mut wgpu::CommandEncoder,
+        bind: &wgpu::BindGroup,
+        do_gather: bool,
+        do_select: bool,
+        mut timer: Option<&mut crate::gpu::PassTimer>,
+    ) {
         let f = self.frame.as_ref().expect("ensured");
         let entries = self.tables.as_ref().map_or(0, |t| t.entries);
         let pipe = |entry: &str| {
@@ -347,47 +383,119 @@ impl GpuLogPolar {
         let (gather, select) = (pipe("gather"), pipe("logpolar"));
         let (gx, gy) = (self.gather_groups(entries), 1);
         let sectors_x = (f.sectors as u32).div_ceil(WG).max(1);
-        for (pl, x, y, on) in [
-            (&gather, gx, gy, do_gather),
-            (&select, sectors_x, 1, do_select),
+        for (name, pl, x, y, on) in [
+            ("vigil.logpolar.gather", &gather, gx, gy, do_gather),
+            ("vigil.logpolar.select", &select, sectors_x, 1, do_select),
         ] {
             if !on {
                 continue;
             }
             let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                label: Some("vigil.logpolar"),
-                timestamp_writes: None,
+                label: Some(name),
+                timestamp_writes: crate::gpu::readback::pass_writes(&mut timer, name),
             });
-            pass.set_bind_group(0, &f.bind, &[]);
+            pass.set_bind_group(0, bind, &[]);
             pass.set_pipeline(pl);
             pass.dispatch_workgroups(x, y, 1);
         }
     }
 
-    fn encode_copy(&self, enc: &mut wgpu::CommandEncoder) -> u64 {
-        let f = self.frame.as_ref().expect("ensured");
-        let len = (f.sectors * RECORD_WORDS * 4) as u64;
-        if len > 0 {
-            enc.copy_buffer_to_buffer(&f.out, 0, &f.staging, 0, len);
+    /// Records both passes into `enc` over buffers already on the device: `image` holds the
+    /// 8-bit image packed 4 pixels per word in rows of `row_words` words (`width` pixels
+    /// wide; e.g. a [`crate::gpu::kernels::sad::SadFrame`]'s `src`, whose left plane comes
+    /// first), `disp` one f32 per pixel, row-major (its `disp`). The records land in
+    /// [`Self::output`]; nothing is read back here. The tables must be set and cover the
+    /// image; the parameter block is queued with `queue.write_buffer`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn record_resident(
+        &mut self,
+        enc: &mut wgpu::CommandEncoder,
+        image: &wgpu::Buffer,
+        width: usize,
+        row_words: usize,
+        disp: &wgpu::Buffer,
+        mode: u32,
+        timer: Option<&mut crate::gpu::PassTimer>,
+    ) -> Result<(), GpuError> {
+        self.ensure_frame()?;
+        let t = self.tables.as_ref().expect("ensured");
+        let height = t.n_pixels / width.max(1);
+        if width == 0 || height * width != t.n_pixels || row_words * 4 < width {
+            return Err(GpuError::Param {
+                field: "width",
+                reason: format!(
+                    "{width}-pixel rows of {row_words} words for a table over {} pixels",
+                    t.n_pixels
+                ),
+            });
         }
-        len
+        let need = [
+            ("image", image, (row_words * height * 4) as u64),
+            ("disparity", disp, t.n_pixels as u64 * 4),
+        ];
+        for (what, b, bytes) in need {
+            if b.size() < bytes {
+                return Err(GpuError::Param {
+                    field: "image/disparity",
+                    reason: format!("{what} buffer of {} bytes, {bytes} needed", b.size()),
+                });
+            }
+        }
+        let stale = self
+            .external
+            .as_ref()
+            .is_none_or(|e| e.table_id != t.id || &e.image != image || &e.disp != disp);
+        if stale {
+            let f = self.frame.as_ref().expect("ensured");
+            let bind = self.gpu.bind_buffers(
+                "vigil.logpolar.bind.resident",
+                &self.layout,
+                &[
+                    &f.params, &t.offsets, &t.pixels, image, disp, &f.out, &t.vals,
+                ],
+            );
+            self.external = Some(ExternalBind {
+                table_id: t.id,
+                image: image.clone(),
+                disp: disp.clone(),
+                bind,
+            });
+        }
+        // Unpadded rows read as one run of bytes (the shader's fast path).
+        let rw = if row_words * 4 == width { 0 } else { row_words };
+        let p = self.params(mode, width as u32, rw as u32);
+        let f = self.frame.as_ref().expect("ensured");
+        self.gpu
+            .queue
+            .write_buffer(&f.params, 0, bytemuck::bytes_of(&p));
+        let bind = &self.external.as_ref().expect("set").bind;
+        self.encode_passes(enc, bind, true, true, timer);
+        Ok(())
     }
 
-    fn read(&self, len: u64) -> Result<Vec<u32>, GpuError> {
-        if len == 0 {
-            return Ok(Vec::new());
-        }
+    /// The record buffer and its length in bytes (`RECORD_WORDS` u32 per sector), after
+    /// [`Self::record_resident`].
+    pub fn output(&self) -> Option<(&wgpu::Buffer, u64)> {
+        self.frame
+            .as_ref()
+            .map(|f| (&f.out, (f.sectors * RECORD_WORDS * 4) as u64))
+    }
+
+    fn encode_copy(&mut self, enc: &mut wgpu::CommandEncoder) -> Result<Ticket, GpuError> {
         let f = self.frame.as_ref().expect("ensured");
-        let bytes = self.gpu.read_buffer(&f.staging, len)?;
+        let len = (f.sectors * RECORD_WORDS * 4) as u64;
+        self.ring.stage(enc, &[(&f.out, 0, len)])
+    }
+
+    fn submit_read(&mut self, enc: wgpu::CommandEncoder, t: Ticket) -> Result<Vec<u32>, GpuError> {
+        let idx = self.gpu.submit(enc.finish());
+        self.ring.map(&t, idx);
+        let bytes = self.ring.read(t)?.pop().unwrap_or_default();
         Ok(bytemuck::pod_collect_to_vec(&bytes))
     }
 
     fn encoder(&self) -> wgpu::CommandEncoder {
-        self.gpu
-            .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                label: Some("vigil.logpolar"),
-            })
+        self.gpu.encoder("vigil.logpolar")
     }
 
     /// One frame: upload, one pass, one read-back. Returns `RECORD_WORDS` words per sector.
@@ -401,9 +509,8 @@ impl GpuLogPolar {
         self.upload(image, disparity, mode)?;
         let mut enc = self.encoder();
         self.encode_pass(&mut enc);
-        let len = self.encode_copy(&mut enc);
-        self.gpu.queue.submit(Some(enc.finish()));
-        self.read(len)
+        let t = self.encode_copy(&mut enc)?;
+        self.submit_read(enc, t)
     }
 
     /// As [`Self::run`], with each phase submitted and waited for separately and timed.
@@ -418,20 +525,21 @@ impl GpuLogPolar {
         self.gpu.queue.submit(None);
         self.gpu.wait()?;
         let t1 = Instant::now();
-        let mut enc = self.encoder();
-        self.encode_passes(&mut enc, true, false);
-        self.gpu.queue.submit(Some(enc.finish()));
-        self.gpu.wait()?;
-        let tg = Instant::now();
-        let mut enc = self.encoder();
-        self.encode_passes(&mut enc, false, true);
-        self.gpu.queue.submit(Some(enc.finish()));
-        self.gpu.wait()?;
+        let mut tg = t1;
+        let bind = self.frame.as_ref().expect("ensured").bind.clone();
+        for (g, s) in [(true, false), (false, true)] {
+            let mut enc = self.encoder();
+            self.encode_passes(&mut enc, &bind, g, s, None);
+            self.gpu.submit(enc.finish());
+            self.gpu.wait()?;
+            if g {
+                tg = Instant::now();
+            }
+        }
         let t2 = Instant::now();
         let mut enc = self.encoder();
-        let len = self.encode_copy(&mut enc);
-        self.gpu.queue.submit(Some(enc.finish()));
-        let words = self.read(len)?;
+        let t = self.encode_copy(&mut enc)?;
+        let words = self.submit_read(enc, t)?;
         let t3 = Instant::now();
         let ms = |a: Instant, b: Instant| (b - a).as_secs_f64() * 1e3;
         Ok((
@@ -460,6 +568,6 @@ mod tests {
         );
         assert!(s.contains("const DISP_SCALE: f32 = 16.0;"));
         assert!(s.contains("@workgroup_size(WG, 1, 1)"));
-        assert_eq!(std::mem::size_of::<LogPolarParams>(), 16);
+        assert_eq!(std::mem::size_of::<LogPolarParams>(), 32);
     }
 }

@@ -5,6 +5,7 @@
 
 use crate::error::GpuError;
 use crate::gpu::params::{pack_rows, stride_words};
+use crate::gpu::readback::{pass_writes, PassTimer};
 use crate::gpu::Gpu;
 use crate::image::Gray8;
 use crate::stereo::calib::Rectification;
@@ -98,8 +99,13 @@ impl GpuRectify {
         Ok(())
     }
 
-    /// Records the rectify pass writing both packed planes of `dst`.
-    pub fn record(&mut self, enc: &mut wgpu::CommandEncoder, dst: &wgpu::Buffer) {
+    /// Records the rectify pass writing both packed planes of `dst` (timed with `timer`).
+    pub fn record(
+        &mut self,
+        enc: &mut wgpu::CommandEncoder,
+        dst: &wgpu::Buffer,
+        mut timer: Option<&mut PassTimer>,
+    ) {
         let stale = match &self.bind {
             Some((b, _)) => b != dst,
             None => true,
@@ -121,7 +127,7 @@ impl GpuRectify {
         let (_, bind) = self.bind.as_ref().expect("set");
         let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
             label: Some("vigil.rectify.pass"),
-            timestamp_writes: None,
+            timestamp_writes: pass_writes(&mut timer, "vigil.rectify"),
         });
         pass.set_pipeline(&pl);
         pass.set_bind_group(0, bind, &[]);

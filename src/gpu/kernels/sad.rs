@@ -5,6 +5,7 @@
 
 use crate::error::GpuError;
 use crate::gpu::params::{pack_rows, stride_words};
+use crate::gpu::readback::{pass_writes, PassTimer, ReadbackRing};
 use crate::gpu::{Gpu, GpuInfo};
 use bytemuck::{Pod, Zeroable};
 use std::sync::Arc;
@@ -307,22 +308,45 @@ struct Buffers {
     conf: wgpu::Buffer,
     dint: wgpu::Buffer,
     rbest: wgpu::Buffer,
-    staging: wgpu::Buffer,
     bind: wgpu::BindGroup,
 }
 
-/// The GPU SAD matcher: scratch only (buffers, pipelines through the [`Gpu`] cache).
+/// The GPU SAD matcher: scratch only (buffers, pipelines through the [`Gpu`] cache, a
+/// read-back ring).
+///
+/// Blocking use: [`GpuSad::run`]. Recording into a caller's encoder: [`GpuSad::upload`]
+/// (or write the source planes yourself, e.g. by rectification), [`GpuSad::record`], then
+/// read [`GpuSad::frame`]'s `disp` / `conf` buffers after your submit.
 pub struct GpuSad {
     gpu: Arc<Gpu>,
     layout: Arc<crate::gpu::context::KernelLayout>,
     bufs: Option<Buffers>,
     packed: Vec<u32>,
+    ring: ReadbackRing,
 }
 
 /// What the matcher reads back: disparities (f32, +inf = invalid) and confidences.
 pub struct SadOutput {
     pub disp: Vec<f32>,
     pub conf: Vec<f32>,
+    /// The packed left source plane (rows of `stride_words(width)` words), when asked for
+    /// ([`GpuSad::run_with_left`]): after a rectification pass, the rectified left view.
+    pub left: Option<Vec<u32>>,
+}
+
+/// The matcher's frame buffers on the device (valid after [`GpuSad::record`] has run).
+#[derive(Clone, Copy, Debug)]
+pub struct SadFrame<'a> {
+    pub width: usize,
+    pub height: usize,
+    /// u32 words per packed row of `src`.
+    pub stride: usize,
+    /// Packed 8-bit input planes: left at word 0, right at word `stride · height`.
+    pub src: &'a wgpu::Buffer,
+    /// f32 disparity per pixel, row-major (`f32::INFINITY` bits = invalid).
+    pub disp: &'a wgpu::Buffer,
+    /// f32 confidence per pixel.
+    pub conf: &'a wgpu::Buffer,
 }
 
 impl GpuSad {
@@ -342,6 +366,7 @@ impl GpuSad {
             ],
         );
         Self {
+            ring: ReadbackRing::new(gpu.clone(), "vigil.sad"),
             gpu,
             layout,
             bufs: None,
@@ -357,6 +382,18 @@ impl GpuSad {
     pub fn src_buffer(&mut self, width: usize, height: usize) -> Result<&wgpu::Buffer, GpuError> {
         self.ensure_buffers(width, height)?;
         Ok(&self.bufs.as_ref().expect("ensured").src)
+    }
+
+    /// The frame buffers of the last size used, if any.
+    pub fn frame(&self) -> Option<SadFrame<'_>> {
+        self.bufs.as_ref().map(|b| SadFrame {
+            width: b.width,
+            height: b.height,
+            stride: stride_words(b.width),
+            src: &b.src,
+            disp: &b.disp,
+            conf: &b.conf,
+        })
     }
 
     fn ensure_buffers(&mut self, width: usize, height: usize) -> Result<(), GpuError> {
@@ -380,7 +417,6 @@ impl GpuSad {
         let conf = mk("vigil.sad.conf", px, st);
         let dint = mk("vigil.sad.dint", px, st);
         let rbest = mk("vigil.sad.rbest", px, st);
-        let staging = mk("vigil.sad.staging", px * 2, U::MAP_READ | U::COPY_DST);
         let bind = g.bind_buffers(
             "vigil.sad.bind",
             &self.layout,
@@ -396,38 +432,56 @@ impl GpuSad {
             conf,
             dint,
             rbest,
-            staging,
             bind,
         });
         Ok(())
     }
 
-    /// Uploads the pair (already checked: same size, valid parameters) and matches.
+    /// Queues the pair (same size) for upload into the source planes; it lands with the
+    /// next submit on this queue.
+    pub fn upload(
+        &mut self,
+        left: &crate::image::Gray8,
+        right: &crate::image::Gray8,
+    ) -> Result<(), GpuError> {
+        let (w, h) = (left.width, left.height);
+        if (right.width, right.height) != (w, h) {
+            return Err(GpuError::Param {
+                field: "right",
+                reason: format!(
+                    "{}x{} right image for a {w}x{h} left image",
+                    right.width, right.height
+                ),
+            });
+        }
+        self.ensure_buffers(w, h)?;
+        let plane = (stride_words(w) * h * 4) as u64;
+        let b = self.bufs.as_ref().expect("ensured");
+        pack_rows(w, h, &left.data, &mut self.packed);
+        self.gpu
+            .queue
+            .write_buffer(&b.src, 0, bytemuck::cast_slice(&self.packed));
+        pack_rows(w, h, &right.data, &mut self.packed);
+        self.gpu
+            .queue
+            .write_buffer(&b.src, plane, bytemuck::cast_slice(&self.packed));
+        Ok(())
+    }
+
+    /// Uploads the pair (already checked: same size, valid parameters) and matches: one
+    /// submit, one read-back.
     pub fn run(
         &mut self,
         left: &crate::image::Gray8,
         right: &crate::image::Gray8,
         u: &SadUniform,
     ) -> Result<SadOutput, GpuError> {
-        let (w, h) = (left.width, left.height);
-        self.ensure_buffers(w, h)?;
-        let plane = (stride_words(w) * h * 4) as u64;
-        {
-            let b = self.bufs.as_ref().expect("ensured");
-            pack_rows(w, h, &left.data, &mut self.packed);
-            self.gpu
-                .queue
-                .write_buffer(&b.src, 0, bytemuck::cast_slice(&self.packed));
-            pack_rows(w, h, &right.data, &mut self.packed);
-            self.gpu
-                .queue
-                .write_buffer(&b.src, plane, bytemuck::cast_slice(&self.packed));
-        }
-        self.run_with(w, h, u, |_enc| {})
+        self.upload(left, right)?;
+        self.run_with(left.width, left.height, u, |_enc| {})
     }
 
     /// Matches what is in the source planes after `record` has added its passes (e.g. the
-    /// rectification) to the command encoder.
+    /// rectification) to the command encoder: one submit, one read-back.
     pub fn run_with(
         &mut self,
         w: usize,
@@ -435,7 +489,60 @@ impl GpuSad {
         u: &SadUniform,
         record: impl FnOnce(&mut wgpu::CommandEncoder),
     ) -> Result<SadOutput, GpuError> {
+        self.run_with_left(w, h, u, false, record)
+    }
+
+    /// As [`Self::run_with`], also reading back the left source plane when `left` (in the
+    /// same read-back).
+    pub fn run_with_left(
+        &mut self,
+        w: usize,
+        h: usize,
+        u: &SadUniform,
+        left: bool,
+        record: impl FnOnce(&mut wgpu::CommandEncoder),
+    ) -> Result<SadOutput, GpuError> {
+        let mut enc = self.gpu.encoder("vigil.sad");
+        record(&mut enc);
+        self.record(&mut enc, w, h, u, None)?;
+        let b = self.bufs.as_ref().expect("recorded");
+        let px = (w * h * 4) as u64;
+        let plane = if left {
+            (stride_words(w) * h * 4) as u64
+        } else {
+            0
+        };
+        let regions = [(&b.disp, 0, px), (&b.conf, 0, px), (&b.src, 0, plane)];
+        let t = self.ring.stage(&mut enc, &regions)?;
+        let idx = self.gpu.submit(enc.finish());
+        self.ring.map(&t, idx);
+        let mut out = self.ring.read(t)?.into_iter();
+        let disp = bytemuck::pod_collect_to_vec(&out.next().unwrap_or_default());
+        let conf = bytemuck::pod_collect_to_vec(&out.next().unwrap_or_default());
+        let left = left.then(|| bytemuck::pod_collect_to_vec(&out.next().unwrap_or_default()));
+        Ok(SadOutput { disp, conf, left })
+    }
+
+    /// Records the matcher's passes (prefilter, match, left/right check) for a `w × h`
+    /// frame into `enc`, reading the source planes ([`Self::upload`], or written by an
+    /// earlier pass in `enc`) and writing [`Self::frame`]'s `disp` and `conf`. The
+    /// parameter block is queued with `queue.write_buffer` (it lands with the next submit).
+    /// With a `timer`, each pass is timed.
+    pub fn record(
+        &mut self,
+        enc: &mut wgpu::CommandEncoder,
+        w: usize,
+        h: usize,
+        u: &SadUniform,
+        mut timer: Option<&mut PassTimer>,
+    ) -> Result<(), GpuError> {
         let tw = plan(&self.gpu.info, w, h, u.num_disp)?; // run width
+        if (u.width as usize, u.height as usize) != (w, h) {
+            return Err(GpuError::Param {
+                field: "SadUniform",
+                reason: format!("made for {}x{}, used for {w}x{h}", u.width, u.height),
+            });
+        }
         self.ensure_buffers(w, h)?;
         let (r, nd) = (u.radius, u.num_disp);
         debug_assert_eq!(tw, run_width(nd));
@@ -454,51 +561,43 @@ impl GpuSad {
             .gpu
             .pipeline_with_layout(&key, "sad_match", lay, || source(r, nd, tex, lr));
         let b = self.bufs.as_ref().expect("ensured");
-        let q = &self.gpu.queue;
-        q.write_buffer(&b.params, 0, bytemuck::bytes_of(u));
-        let mut enc = self
-            .gpu
-            .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                label: Some("vigil.sad"),
-            });
-        record(&mut enc);
-        if u.lr_tol >= 0 {
+        self.gpu
+            .queue
+            .write_buffer(&b.params, 0, bytemuck::bytes_of(u));
+        if lr {
             enc.clear_buffer(&b.rbest, 0, None);
         }
-        let dispatch =
-            |enc: &mut wgpu::CommandEncoder, p: &wgpu::ComputePipeline, gx: u32, gy: u32| {
-                let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                    label: Some("vigil.sad.pass"),
-                    timestamp_writes: None,
-                });
-                pass.set_pipeline(p);
-                pass.set_bind_group(0, &b.bind, &[]);
-                pass.dispatch_workgroups(gx, gy, 1);
-            };
+        let mut dispatch = |enc: &mut wgpu::CommandEncoder,
+                            name: &'static str,
+                            p: &wgpu::ComputePipeline,
+                            gx: u32,
+                            gy: u32| {
+            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some(name),
+                timestamp_writes: pass_writes(&mut timer, name),
+            });
+            pass.set_pipeline(p);
+            pass.set_bind_group(0, &b.bind, &[]);
+            pass.dispatch_workgroups(gx, gy, 1);
+        };
+        let gx = (stride_words(w) as u32).div_ceil(64);
+        dispatch(enc, "vigil.sad.prefilter", &pre_p, gx, h as u32);
         dispatch(
-            &mut enc,
-            &pre_p,
-            (stride_words(w) as u32).div_ceil(64),
-            h as u32,
-        );
-        dispatch(
-            &mut enc,
+            enc,
+            "vigil.sad.match",
             &mat_p,
             (w as u32).div_ceil(run_width(nd)).div_ceil(8),
             (h as u32).div_ceil(u.strip_h),
         );
-        if u.lr_tol >= 0 {
-            dispatch(&mut enc, &chk_p, (w as u32).div_ceil(64), h as u32);
+        if lr {
+            dispatch(
+                enc,
+                "vigil.sad.check",
+                &chk_p,
+                (w as u32).div_ceil(64),
+                h as u32,
+            );
         }
-        let px = (w * h * 4) as u64;
-        enc.copy_buffer_to_buffer(&b.disp, 0, &b.staging, 0, px);
-        enc.copy_buffer_to_buffer(&b.conf, 0, &b.staging, px, px);
-        q.submit(Some(enc.finish()));
-        let bytes = self.gpu.read_buffer(&b.staging, px * 2)?;
-        let mut disp: Vec<f32> = bytemuck::pod_collect_to_vec(&bytes[..px as usize]);
-        disp.truncate(w * h);
-        let conf: Vec<f32> = bytemuck::pod_collect_to_vec(&bytes[px as usize..]);
-        Ok(SadOutput { disp, conf })
+        Ok(())
     }
 }

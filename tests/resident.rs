@@ -1,0 +1,243 @@
+//! The resident GPU frame path of VISTA (issue 13): one submit and one read-back per frame
+//! at 640×480, results identical to the CPU reference, and with a calibration that needs
+//! rectification the fovea and the panels take the rectified left image.
+
+mod common;
+
+use vigil::gpu::{Exec, GpuCounters};
+use vigil::image::{Gray8, GrayF32};
+use vigil::pipeline::vista::{FrameOutput, VistaParams, VistaPipeline};
+use vigil::stereo::{Calibration, Rectification};
+use vigil::vista::fovea::Foveator;
+use vigil::vista::obstacles::{CameraPose, StereoGeometry};
+use vigil::vista::sim::{Flight, FlightParams};
+use vigil::vista::tracker::Tracker;
+
+fn flight(w: usize, h: usize, frames: usize) -> Flight {
+    let fp = FlightParams {
+        start_range: 30.0,
+        frames: Some(frames),
+        ..FlightParams::default()
+    }
+    .scaled(w, h);
+    Flight::new(fp).unwrap()
+}
+
+fn geo(f: &Flight) -> StereoGeometry {
+    StereoGeometry {
+        f: f.calib.f,
+        cx: f.calib.cx,
+        cy: f.calib.cy,
+        baseline: f.calib.baseline,
+    }
+}
+
+fn same_output(a: &FrameOutput, b: &FrameOutput, what: &str) {
+    let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert_eq!(
+        bits(&a.disparity.data),
+        bits(&b.disparity.data),
+        "{what}: disparity"
+    );
+    assert_eq!(
+        bits(&a.disparity.confidence),
+        bits(&b.disparity.confidence),
+        "{what}: confidence"
+    );
+    assert_eq!(
+        bits(&a.fovea.intensity),
+        bits(&b.fovea.intensity),
+        "{what}: fovea intensity"
+    );
+    assert_eq!(
+        bits(&a.fovea.disparity),
+        bits(&b.fovea.disparity),
+        "{what}: fovea disparity"
+    );
+    assert_eq!(a.fovea.valid, b.fovea.valid, "{what}: fovea valid counts");
+    assert_eq!(a.labels, b.labels, "{what}: labels");
+    assert_eq!(a.rectified_left, b.rectified_left, "{what}: rectified left");
+    let obs = |o: &FrameOutput| vigil::pipeline::vista::obstacle_csv_rows(0, &o.obstacles);
+    assert_eq!(obs(a), obs(b), "{what}: obstacles");
+}
+
+/// 640×480 frames: every frame after the first is exactly one submit and one read-back
+/// (the first one too: uploads are queue writes), and GPU == CPU on every output.
+#[test]
+fn vista_frame_is_one_submit_and_one_readback() {
+    if common::gpu().is_none() {
+        return;
+    }
+    // A context of its own: the counters must not see the other tests' work.
+    let g = std::sync::Arc::new(vigil::gpu::Gpu::new().unwrap());
+    let f = flight(640, 480, 3);
+    let geo = geo(&f);
+    let params = VistaParams::for_width(640);
+    let exec = Exec::Gpu(g.clone());
+    let mut gp = VistaPipeline::new(&exec);
+    let timed = gp.time_gpu_passes(true);
+    let mut cp = VistaPipeline::new(&Exec::Cpu);
+    // The two-stage path (matcher, then foveator) for comparison.
+    let mut sp = VistaPipeline::new(&exec);
+    sp.set_resident(false);
+    let (mut gt, mut ct, mut st) = (
+        Tracker::new(params.tracker).unwrap(),
+        Tracker::new(params.tracker).unwrap(),
+        Tracker::new(params.tracker).unwrap(),
+    );
+    for k in 0..f.len() {
+        let (l, r) = f.render(k);
+        let tr = f.truth(k);
+        let c0: GpuCounters = g.counters();
+        let go = gp
+            .process(&l, &r, &geo, &tr.pose, tr.t, &params, &mut gt)
+            .unwrap();
+        let d = g.counters() - c0;
+        assert_eq!(
+            d,
+            GpuCounters {
+                submits: 1,
+                readbacks: 1
+            },
+            "frame {k}: submits and read-backs"
+        );
+        let co = cp
+            .process(&l, &r, &geo, &tr.pose, tr.t, &params, &mut ct)
+            .unwrap();
+        same_output(&go, &co, &format!("frame {k}"));
+        assert!(go.rectified_left.is_none());
+        let c1 = g.counters();
+        let so = sp
+            .process(&l, &r, &geo, &tr.pose, tr.t, &params, &mut st)
+            .unwrap();
+        let d2 = g.counters() - c1;
+        assert_eq!(
+            d2,
+            GpuCounters {
+                submits: 2,
+                readbacks: 2
+            },
+            "frame {k}: the two-stage path"
+        );
+        same_output(&go, &so, &format!("frame {k}, two-stage"));
+        let times = gp.gpu_pass_times();
+        if timed {
+            let names: Vec<&str> = times.iter().map(|t| t.pass).collect();
+            assert_eq!(
+                names,
+                [
+                    "vigil.sad.prefilter",
+                    "vigil.sad.match",
+                    "vigil.sad.check",
+                    "vigil.logpolar.gather",
+                    "vigil.logpolar.select"
+                ],
+                "frame {k}"
+            );
+            assert!(times.iter().all(|t| t.ms.is_finite() && t.ms >= 0.0));
+        }
+        eprintln!(
+            "frame {k}: resident stereo+fovea {:.1} ms (total {:.1}); two-stage {:.1} ms (total {:.1}); GPU passes {:?}",
+            go.timing.stereo + go.timing.fovea,
+            go.timing.total,
+            so.timing.stereo + so.timing.fovea,
+            so.timing.total,
+            times
+                .iter()
+                .map(|t| format!("{} {:.2} ms", t.pass, t.ms))
+                .collect::<Vec<_>>()
+        );
+    }
+}
+
+/// A calibration that needs rectification (rotated, distorted cameras), 160×120.
+#[allow(non_snake_case)]
+fn raw_calibration() -> Calibration {
+    let R = glam::DMat3::from_axis_angle(glam::DVec3::new(0.3, -1.0, 0.2).normalize(), 0.03);
+    Calibration {
+        width: 160,
+        height: 120,
+        left: vigil::stereo::Camera {
+            fx: 150.0,
+            fy: 151.0,
+            cx: 78.0,
+            cy: 61.0,
+            dist: [-0.08, 0.01, 0.0005, -0.0003, 0.0],
+        },
+        right: vigil::stereo::Camera {
+            fx: 152.0,
+            fy: 150.0,
+            cx: 81.0,
+            cy: 59.0,
+            dist: [0.03, 0.0, 0.0, 0.0, 0.0],
+        },
+        R: R.transpose().to_cols_array_2d(),
+        T: [-0.2, 0.002, 0.001],
+    }
+}
+
+fn rectified_frame(
+    exec: &Exec,
+    rc: &Rectification,
+    pose: &CameraPose,
+    l: &Gray8,
+    r: &Gray8,
+) -> FrameOutput {
+    let geo = StereoGeometry {
+        f: rc.f,
+        cx: rc.cx,
+        cy: rc.cy,
+        baseline: rc.baseline,
+    };
+    let mut params = VistaParams::for_width(rc.width);
+    params.partition.k = Some(4);
+    params.partition.min_region = 8;
+    let mut pipe = VistaPipeline::new(exec);
+    pipe.set_rectification(Some(rc.clone()));
+    let mut tracker = Tracker::new(params.tracker).unwrap();
+    pipe.process(l, r, &geo, pose, 0.0, &params, &mut tracker)
+        .unwrap()
+}
+
+/// With a calibration that needs rectification, the library path foveates (and
+/// [`FrameOutput::left`] hands the panels) the rectified left image — the one the
+/// disparity belongs to — not the raw one.
+#[test]
+fn rectified_library_path_foveates_the_rectified_left() {
+    let rc = raw_calibration().rectify();
+    let f = flight(160, 120, 1);
+    let (l, r) = f.render(0);
+    let pose = f.truth(0).pose;
+    let (lr, _) = vigil::cpu::rectify::rectify_pair(&rc, &l, &r).unwrap();
+    assert_ne!(lr.data, l.data, "the calibration must change the image");
+    let mut outs = vec![("CPU", rectified_frame(&Exec::Cpu, &rc, &pose, &l, &r))];
+    if let Some(g) = common::gpu() {
+        outs.push(("GPU", rectified_frame(&Exec::Gpu(g), &rc, &pose, &l, &r)));
+    }
+    let params = VistaParams::for_width(160);
+    let mut fov = Foveator::new(&Exec::Cpu);
+    for (what, out) in &outs {
+        assert_eq!(
+            out.rectified_left.as_ref(),
+            Some(&lr),
+            "{what}: rectified left"
+        );
+        assert_eq!(out.left(&l), &lr, "{what}: the panels' left image");
+        let d = GrayF32::from_vec(160, 120, out.disparity.data.clone()).unwrap();
+        let tables = fov.tables(160, 120, &params.fovea).unwrap();
+        assert_eq!(tables.width, 160);
+        let want = fov.foveate(&lr, &d, &params.fovea, params.stat).unwrap();
+        let raw = fov.foveate(&l, &d, &params.fovea, params.stat).unwrap();
+        assert_eq!(
+            out.fovea.intensity, want.intensity,
+            "{what}: fovea of the rectified left"
+        );
+        assert_ne!(
+            out.fovea.intensity, raw.intensity,
+            "{what}: the raw left's fovea differs (else this test shows nothing)"
+        );
+    }
+    if outs.len() == 2 {
+        same_output(&outs[0].1, &outs[1].1, "rectified GPU vs CPU");
+    }
+}

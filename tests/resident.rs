@@ -241,3 +241,56 @@ fn rectified_library_path_foveates_the_rectified_left() {
         same_output(&outs[0].1, &outs[1].1, "rectified GPU vs CPU");
     }
 }
+
+/// The read-back ring: several read-backs in flight, read in any order, slots reused for
+/// smaller and larger read-backs, and one counted read-back each.
+#[test]
+fn readback_ring_reuses_slots_and_reads_in_any_order() {
+    if common::gpu().is_none() {
+        return;
+    }
+    let g = std::sync::Arc::new(vigil::gpu::Gpu::new().unwrap());
+    let mut ring = vigil::gpu::ReadbackRing::new(g.clone(), "test.ring");
+    use vigil::wgpu::BufferUsages as U;
+    for (round, sizes) in [[4096usize, 4, 1000], [16, 5000, 2]].iter().enumerate() {
+        let c0 = g.counters();
+        let mut pending = Vec::new();
+        for (i, &n) in sizes.iter().enumerate() {
+            let data: Vec<u32> = (0..n as u32)
+                .map(|v| v * 7 + (round * 10 + i) as u32)
+                .collect();
+            let src = g.buffer("test.src", n as u64 * 4, U::COPY_SRC | U::COPY_DST);
+            g.queue.write_buffer(&src, 0, bytemuck::cast_slice(&data));
+            let mut enc = g.encoder("test");
+            let t = ring
+                .stage(&mut enc, &[(&src, 0, n as u64 * 4), (&src, 0, 4)])
+                .unwrap();
+            let idx = g.submit(enc.finish());
+            ring.map(&t, idx);
+            pending.push((t, data, src));
+        }
+        // Newest first.
+        while let Some((t, data, _src)) = pending.pop() {
+            let out = ring.read(t).unwrap();
+            assert_eq!(out.len(), 2);
+            assert_eq!(bytemuck::cast_slice::<u8, u32>(&out[0]), &data[..]);
+            assert_eq!(bytemuck::cast_slice::<u8, u32>(&out[1]), &data[..1]);
+        }
+        assert_eq!(
+            g.counters() - c0,
+            GpuCounters {
+                submits: 3,
+                readbacks: 3
+            }
+        );
+        assert_eq!(ring.slots(), 3, "round {round}: slots are reused");
+    }
+    // A region that is not a multiple of 4 bytes is an error, not a panic.
+    let src = g.buffer("test.src", 64, U::COPY_SRC);
+    let mut enc = g.encoder("test");
+    let e = ring
+        .stage(&mut enc, &[(&src, 0, 6)])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("multiples of 4"), "{e}");
+}

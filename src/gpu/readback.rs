@@ -30,6 +30,8 @@ struct Slot {
     rx: Option<Receiver<MapResult>>,
     /// The map result, once seen by [`ReadbackRing::ready`].
     done: Option<MapResult>,
+    /// Bytes mapped (from 0).
+    mapped: u64,
 }
 
 /// A staged read-back: which slot holds it. Read it with [`ReadbackRing::read`].
@@ -117,6 +119,7 @@ impl ReadbackRing {
             index: None,
             rx: None,
             done: None,
+            mapped: 0,
         }
     }
 
@@ -129,8 +132,9 @@ impl ReadbackRing {
                 .map_or(0, |&(o, l)| (o + l).div_ceil(ALIGN) * ALIGN)
         });
         let (tx, rx) = channel();
+        s.mapped = len.max(ALIGN);
         s.buf
-            .slice(..len.max(ALIGN))
+            .slice(..s.mapped)
             .map_async(wgpu::MapMode::Read, move |r| {
                 let _ = tx.send(r);
             });
@@ -173,7 +177,7 @@ impl ReadbackRing {
         let out = {
             let view = s
                 .buf
-                .slice(..)
+                .slice(..s.mapped)
                 .get_mapped_range()
                 .map_err(|e| GpuError::Readback(format!("{e:?}")));
             let view = match view {

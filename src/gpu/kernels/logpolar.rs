@@ -441,10 +441,9 @@ impl GpuLogPolar {
                 });
             }
         }
-        let stale = self
-            .external
-            .as_ref()
-            .is_none_or(|e| e.table_id != t.id || &e.image != image || &e.disp != disp);
+        let stale = self.external.as_ref().map_or(true, |e| {
+            e.table_id != t.id || &e.image != image || &e.disp != disp
+        });
         if stale {
             let f = self.frame.as_ref().expect("ensured");
             let bind = self.gpu.bind_buffers(

@@ -4,6 +4,12 @@
 //! one Kalman filter per obstacle → obstacle hypotheses, collision obstacle hypotheses,
 //! nearest collision obstacle.
 //!
+//! On a GPU a frame is *resident*: upload → rectify (when the pipeline rectifies) → SAD →
+//! fovea are recorded into one command encoder over buffers that stay on the device, with
+//! one submit and one read-back (disparity, confidence, fovea records, and the rectified
+//! left view when there is one); [`Gpu::counters`] counts both, and tests/resident.rs holds
+//! the path to one of each per frame.
+//!
 //! [`VistaPipeline`] holds scratch only (matcher, foveator, partitioner, sector grid);
 //! the tracks ([`Tracker`]) are passed in. [`run_sequence`] is the library side of
 //! `vigil vista run`: it reads a sequence folder ([`crate::vista::sim::sequence`]),
@@ -203,7 +209,12 @@ impl VistaParams {
 /// Wall time of each stage of one frame (ms).
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
 pub struct StageTiming {
+    /// Stereo matching. On the resident GPU path this is the frame's one submit and
+    /// read-back: upload, rectification, SAD *and* the fovea kernels
+    /// ([`VistaPipeline::gpu_pass_times`] splits it per pass).
     pub stereo: f64,
+    /// Foveation; on the resident GPU path only turning the read-back records into the
+    /// fovea (the kernels are in `stereo`).
     pub fovea: f64,
     pub graph: f64,
     pub partition: f64,
@@ -1129,12 +1140,16 @@ pub fn run_opened_with(
 }
 
 /// Calls `f` on the pairs of frames `0..n` in order, while a reader thread decodes the
-/// next two ahead. Stops at the first error from `f`.
+/// next two ahead (`VIGIL_PREFETCH=0`: no reader thread, each pair decoded in turn, for
+/// comparison). Stops at the first error from `f`.
 fn for_each_pair(
     seq: &Sequence,
     n: usize,
     mut f: impl FnMut(usize, Result<(Gray8, Gray8), SimError>) -> Result<(), VistaError>,
 ) -> Result<(), VistaError> {
+    if std::env::var("VIGIL_PREFETCH").is_ok_and(|v| v == "0") {
+        return (0..n).try_for_each(|k| f(k, seq.pair(k)));
+    }
     std::thread::scope(|scope| {
         let (tx, rx) = std::sync::mpsc::sync_channel(2);
         scope.spawn(move || {

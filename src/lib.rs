@@ -140,6 +140,8 @@ mod cli;
 #[cfg(feature = "python")]
 pub mod python;
 
+/// The wgpu vigil is built against, for hosts that share their device with vigil
+/// (`examples/host_app.rs`).
 pub use ::wgpu;
 
 pub use error::{GpuError, ImageError};

@@ -1636,23 +1636,7 @@ impl StochasticMap {
 
     /// Remove a target (its rows and columns).
     pub fn remove(&mut self, id: TargetId) -> Result<(), SlamError> {
-        let k = self.index_of(id).ok_or(SlamError::UnknownTarget(id))?;
-        let c = Self::col_of(k);
-        if let Some(l) = self.local.take() {
-            self.P = l.materialize(self.dim());
-        }
-        let x = std::mem::replace(&mut self.x, DVector::zeros(0));
-        self.x = x.remove_rows(c, 2);
-        let P = std::mem::replace(&mut self.P, DMatrix::zeros(0, 0));
-        self.P = P.remove_rows(c, 2).remove_columns(c, 2);
-        self.ids.remove(k);
-        self.features.remove(k);
-        self.first.remove(k);
-        if self.params.local_submap.is_some() {
-            let P = std::mem::replace(&mut self.P, DMatrix::zeros(0, 0));
-            self.init_local(P, &[]);
-        }
-        Ok(())
+        self.remove_many(&[id])
     }
 
     /// Fuses target pairs known to be one landmark (loop closure): for every

@@ -440,7 +440,8 @@ impl VistaPipeline {
             matcher: StereoMatcher::new(exec),
             segmenter: Segmenter::new(exec),
             resident,
-            resident_on: true,
+            // `VIGIL_RESIDENT=0` starts on the two-stage path (for comparisons, e.g. `vigil bench`).
+            resident_on: std::env::var("VIGIL_RESIDENT").map_or(true, |v| v != "0"),
             tables: None,
             grid: None,
         }

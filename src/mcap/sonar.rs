@@ -101,18 +101,8 @@ fn read_settings(
         Some(toml::Value::Table(t)) => Some(t),
         Some(v) => return Err(bad(format!("[sidecar] must be a table, found {v}"))),
     };
-    let mut cfg = toml::Table::new();
-    for k in ["tracker", "sensor", "health"] {
-        if let Some(v) = table.remove(k) {
-            cfg.insert(k.into(), v);
-        }
-    }
-    let settings: SequenceSettings = toml::Value::Table(table)
-        .try_into()
-        .map_err(|e: toml::de::Error| bad(e.to_string()))?;
-    let config: CmlConfig = toml::Value::Table(cfg)
-        .try_into()
-        .map_err(|e: toml::de::Error| bad(e.to_string()))?;
+    let (settings, config) =
+        crate::pipeline::cml::split_sequence_table(table).map_err(|e| bad(e.to_string()))?;
     Ok((settings, config, sidecar))
 }
 

@@ -642,20 +642,25 @@ pub fn load_sequence_config(dir: &Path) -> Result<(Option<SequenceSettings>, Cml
         path: p.clone(),
         reason: e.trim().replace('\n', " "),
     };
-    let mut table: toml::Table = toml::from_str(&text).map_err(|e| bad(e.to_string()))?;
+    let table: toml::Table = toml::from_str(&text).map_err(|e| bad(e.to_string()))?;
+    let (settings, config) = split_sequence_table(table).map_err(|e| bad(e.to_string()))?;
+    Ok((Some(settings), config))
+}
+
+/// A `sequence.toml` table (or an MCAP sidecar's) as the sequence settings and the
+/// `[tracker]`, `[sensor]`, `[health]` tables.
+pub fn split_sequence_table(
+    mut table: toml::Table,
+) -> Result<(SequenceSettings, CmlConfig), toml::de::Error> {
     let mut cfg = toml::Table::new();
     for k in ["tracker", "sensor", "health"] {
         if let Some(v) = table.remove(k) {
             cfg.insert(k.into(), v);
         }
     }
-    let settings: SequenceSettings = toml::Value::Table(table)
-        .try_into()
-        .map_err(|e: toml::de::Error| bad(e.to_string()))?;
-    let config: CmlConfig = toml::Value::Table(cfg)
-        .try_into()
-        .map_err(|e: toml::de::Error| bad(e.to_string()))?;
-    Ok((Some(settings), config))
+    let settings: SequenceSettings = toml::Value::Table(table).try_into()?;
+    let config: CmlConfig = toml::Value::Table(cfg).try_into()?;
+    Ok((settings, config))
 }
 
 /// Per-stage wall time (s).

@@ -89,13 +89,14 @@ fn run_seed(seed: u64, default_steps: usize) -> SeedResult {
     let run = |e: LandmarkEstimator| {
         let r = run_and_score(&w, e, &p).unwrap();
         eprintln!(
-            "  seed {seed} {e:?}: assoc {:.4}, final {:.2} m (DR {:.1}), RMSE {:.3}, {} targets ({} spurious), {:.2} s wall, {:.2} s CPU",
+            "  seed {seed} {e:?}: assoc {:.4}, final {:.2} m (DR {:.1}), RMSE {:.3}, {} targets ({} spurious), {} loop-closure merges, {:.2} s wall, {:.2} s CPU",
             r.accuracy,
             r.final_error,
             r.dead_reckoning_error,
             r.landmark_rmse,
             r.map_targets,
             r.spurious,
+            r.loop_closure_merges,
             r.seconds,
             r.cpu_seconds
         );

@@ -839,6 +839,9 @@ pub struct LandmarkScore {
     /// CPU time of the same (s, this thread, from `/proc/thread-self/stat` at 10 ms
     /// resolution; NaN where unavailable): independent of the machine's load.
     pub cpu_seconds: f64,
+    /// Map targets removed by loop closure (fused into an older target): 0 when no loop
+    /// was closed. A wrong closure distorts the map, so the count is reported.
+    pub loop_closure_merges: usize,
     /// Per true landmark index: the map position of its representative (for RMSE
     /// comparisons over a common set).
     #[serde(skip)]
@@ -853,6 +856,7 @@ struct RunTrace {
     map: crate::slam::StochasticMap,
     seconds: f64,
     cpu_seconds: f64,
+    loop_closure_merges: usize,
 }
 
 /// The associator `est` (not `Known`) with the settings `p`.
@@ -917,6 +921,7 @@ fn run_associator(
         Vec<Vec<Option<crate::slam::TargetId>>>,
         Vec<[f64; 3]>,
         crate::slam::StochasticMap,
+        usize,
     ),
     super::TrackError,
 > {
@@ -965,7 +970,7 @@ fn run_associator(
                 .collect(),
         );
     }
-    Ok((final_ids, poses, a.map().clone()))
+    Ok((final_ids, poses, a.map().clone(), alias.len()))
 }
 
 /// Runs `est` on `world` with `p` (timed).
@@ -985,7 +990,7 @@ fn run_estimator(
     let map = StochasticMap::new(p.map, Vector6::from_column_slice(&v0), P0)?;
     let t0 = std::time::Instant::now();
     let c0 = thread_cpu_seconds();
-    let (final_ids, poses, map) = if est == LandmarkEstimator::Known {
+    let (final_ids, poses, map, loop_closure_merges) = if est == LandmarkEstimator::Known {
         let r = super::nn::run_known_associations(map, frames, labels)?;
         let ids = labels
             .iter()
@@ -995,7 +1000,7 @@ fn run_estimator(
                     .collect()
             })
             .collect();
-        (ids, r.poses, r.map)
+        (ids, r.poses, r.map, 0)
     } else {
         run_associator(make_associator(map, est, p)?, frames)?
     };
@@ -1010,6 +1015,7 @@ fn run_estimator(
         map,
         seconds,
         cpu_seconds,
+        loop_closure_merges,
     })
 }
 
@@ -1093,6 +1099,7 @@ pub fn run_and_score(
         frames: frames.len(),
         seconds: tr.seconds,
         cpu_seconds: tr.cpu_seconds,
+        loop_closure_merges: tr.loop_closure_merges,
         ..Default::default()
     };
     let rep = representatives(&tr, &labels);

@@ -1,5 +1,8 @@
-//! A small RGB raster canvas for overlays and plots: lines, circles, ellipses, filled
-//! rectangles and a built-in 5×7 bitmap font. No plotting dependency; PNG out.
+//! A small, deterministic RGB raster canvas for overlays on images (detections on the left
+//! image, blobs on sonar frames): lines, circles, ellipses, filled rectangles and a built-in
+//! 5×7 bitmap font; PNG out. Charts with axes are drawn with plotters ([`crate::chart`]);
+//! this canvas stays because overlays must be pixel-exact and dependency-free, and it is
+//! also the raster that [`crate::chart::Figure::to_canvas`] renders into.
 
 use crate::error::ImageError;
 use std::path::Path;
@@ -206,130 +209,6 @@ impl Canvas {
 
 pub use crate::geometry::cov_axes;
 
-/// Maps data coordinates to pixels for a simple 2-D plot with margins.
-#[derive(Clone, Copy, Debug)]
-pub struct Axes {
-    pub x0: f64,
-    pub x1: f64,
-    pub y0: f64,
-    pub y1: f64,
-    pub left: f64,
-    pub top: f64,
-    pub w: f64,
-    pub h: f64,
-}
-
-impl Axes {
-    /// Axes covering `[x0,x1]×[y0,y1]` inside a `width×height` canvas with a 50 px margin.
-    pub fn new(width: usize, height: usize, x0: f64, x1: f64, y0: f64, y1: f64) -> Self {
-        let m = 50.0;
-        let fix = |a: f64, b: f64| {
-            if (b - a).abs() < 1e-12 {
-                (a - 1.0, b + 1.0)
-            } else {
-                (a, b)
-            }
-        };
-        let (x0, x1) = fix(x0, x1);
-        let (y0, y1) = fix(y0, y1);
-        Self {
-            x0,
-            x1,
-            y0,
-            y1,
-            left: m,
-            top: 20.0,
-            w: width as f64 - m - 20.0,
-            h: height as f64 - m - 20.0,
-        }
-    }
-
-    /// Same scale on both axes (maps, top views): widens the shorter range.
-    pub fn equal(mut self) -> Self {
-        let sx = (self.x1 - self.x0) / self.w;
-        let sy = (self.y1 - self.y0) / self.h;
-        if sx > sy {
-            let c = 0.5 * (self.y0 + self.y1);
-            let half = 0.5 * sx * self.h;
-            self.y0 = c - half;
-            self.y1 = c + half;
-        } else {
-            let c = 0.5 * (self.x0 + self.x1);
-            let half = 0.5 * sy * self.w;
-            self.x0 = c - half;
-            self.x1 = c + half;
-        }
-        self
-    }
-
-    pub fn px(&self, x: f64) -> f64 {
-        self.left + (x - self.x0) / (self.x1 - self.x0) * self.w
-    }
-    pub fn py(&self, y: f64) -> f64 {
-        self.top + (self.y1 - y) / (self.y1 - self.y0) * self.h
-    }
-    /// Pixels per data unit along x.
-    pub fn scale(&self) -> f64 {
-        self.w / (self.x1 - self.x0)
-    }
-
-    /// Frame, ticks with numbers, and axis labels.
-    pub fn draw_frame(&self, c: &mut Canvas, xlabel: &str, ylabel: &str, title: &str) {
-        let (l, t, r, b) = (self.left, self.top, self.left + self.w, self.top + self.h);
-        c.rect(l, t, r, b, BLACK);
-        for i in 0..=4 {
-            let fx = self.x0 + (self.x1 - self.x0) * i as f64 / 4.0;
-            let px = self.px(fx);
-            c.line(px, b, px, b + 4.0, BLACK);
-            let s = fmt_tick(fx);
-            c.text(
-                px as i64 - Canvas::text_width(&s, 1) / 2,
-                b as i64 + 7,
-                &s,
-                1,
-                BLACK,
-            );
-            let fy = self.y0 + (self.y1 - self.y0) * i as f64 / 4.0;
-            let py = self.py(fy);
-            c.line(l - 4.0, py, l, py, BLACK);
-            let s = fmt_tick(fy);
-            c.text(
-                l as i64 - 6 - Canvas::text_width(&s, 1),
-                py as i64 - 3,
-                &s,
-                1,
-                BLACK,
-            );
-        }
-        c.text(
-            (l + self.w / 2.0) as i64 - Canvas::text_width(xlabel, 1) / 2,
-            b as i64 + 20,
-            xlabel,
-            1,
-            BLACK,
-        );
-        c.text(4, t as i64 - 12 + 2, ylabel, 1, BLACK);
-        c.text(
-            (l + self.w / 2.0) as i64 - Canvas::text_width(title, 1) / 2,
-            4,
-            title,
-            1,
-            BLACK,
-        );
-    }
-}
-
-fn fmt_tick(v: f64) -> String {
-    if v.abs() >= 100.0 || v == v.round() {
-        format!("{v:.0}")
-    } else if v.abs() >= 1.0 {
-        format!("{v:.1}")
-    } else {
-        format!("{v:.2}")
-    }
-}
-
-/// 5×7 glyph rows (bit 4 = leftmost column). Lower case renders as upper case.
 fn glyph(ch: char) -> [u8; 7] {
     let ch = ch.to_ascii_uppercase();
     match ch {

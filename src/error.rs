@@ -48,6 +48,9 @@ pub enum ImageError {
     },
     #[error(transparent)]
     Output(#[from] crate::output::OutputError),
+    /// A chart could not be drawn (`what`: its title).
+    #[error("{what}: cannot draw the chart ({reason})")]
+    Chart { what: String, reason: String },
     #[error("{what}: sizes differ: {a_w}x{a_h} vs {b_w}x{b_h}")]
     Mismatch {
         what: String,

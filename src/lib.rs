@@ -109,6 +109,7 @@
 
 #[doc(hidden)]
 pub mod bench; // `vigil bench`: app layer, public for benches/ and tests/
+pub mod chart;
 pub mod cpu;
 pub mod draw;
 pub mod error;

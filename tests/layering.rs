@@ -33,6 +33,7 @@ const LAYERS: &[(&str, u8)] = &[
     ("image", CORE),
     ("output", CORE), // atomic writes and output plans: the image codecs use them
     ("draw", CORE),   // the raster canvas: depends on `image` only
+    ("chart", CORE),  // plotters figures: depends on `draw` and `error` only
     ("params", CORE),
     ("geometry", CORE),
     ("kalman", CORE),

@@ -29,7 +29,7 @@ use super::adp::{Adp, AdpLimits};
 use super::app::{AppConfig, PlannerKind, Workspace};
 use super::atg::{AtgConfig, Trajectory};
 use super::{v2, wrap_angle, MatrixError, ObstacleConstraint, SafetyRegion};
-use crate::draw::{self, Axes, Canvas};
+use crate::draw;
 use crate::output::{csv_text, Fixed};
 use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, StandardNormal};
@@ -999,38 +999,43 @@ fn write_event_rows(f: &mut impl Write, events: &[Event]) -> std::io::Result<()>
 /// every fitted plan (thin, palette colours), the flown path (thick blue), planning events
 /// (red rings, numbered), ADP/failure events (magenta squares).
 pub fn plot_top_view(scn: &Scenario, res: &SimResult, path: &Path) -> Result<(), MatrixError> {
+    use crate::chart::{ellipse, Figure, Mark, Panel};
     let b = scn.config.app.bounds;
-    let (w, h) = (900usize, 900usize);
-    let ax = Axes::new(w, h, b.min[0], b.max[0], b.min[1], b.max[1]).equal();
-    let mut c = Canvas::new(w, h, draw::WHITE);
-    let sc = ax.scale();
-    let draw_ell = |c: &mut Canvas, r: &SafetyRegion, col| {
-        c.ellipse(
-            ax.px(r.centre[0]),
-            ax.py(r.centre[1]),
-            r.axes[0] * sc,
-            r.axes[1] * sc,
-            -r.yaw,
-            col,
-        )
-    };
+    let title = format!(
+        "MATRIX {}: {} ({} plans)",
+        scn.name,
+        res.outcome.label(),
+        res.plans.len()
+    );
+    let mut p = Panel::new(
+        &title,
+        "x east (m)",
+        "y north (m)",
+        (b.min[0], b.max[0]),
+        (b.min[1], b.max[1]),
+    );
+    p.equal = true;
+    let ell = |r: &SafetyRegion| ellipse((r.centre[0], r.centre[1]), r.axes[0], r.axes[1], r.yaw);
     for o in &scn.obstacles {
-        draw_ell(&mut c, &o.safety_region(0.0, 0.0), draw::BLACK);
-        draw_ell(
-            &mut c,
-            &o.safety_region(0.0, 0.0).grown(scn.config.app.margin),
-            draw::GRAY,
-        );
+        let r = o.safety_region(0.0, 0.0);
+        p.marks.push(Mark::Outline {
+            points: ell(&r),
+            color: draw::BLACK,
+        });
+        p.marks.push(Mark::Outline {
+            points: ell(&r.grown(scn.config.app.margin)),
+            color: draw::GRAY,
+        });
     }
     for o in &res.known {
-        draw_ell(
-            &mut c,
-            &o.safety_region(
-                scn.config.app.margin + scn.config.tracking_allowance,
-                scn.config.app.n_sigma,
-            ),
-            draw::ORANGE,
+        let r = o.safety_region(
+            scn.config.app.margin + scn.config.tracking_allowance,
+            scn.config.app.n_sigma,
         );
+        p.marks.push(Mark::Outline {
+            points: ell(&r),
+            color: draw::ORANGE,
+        });
     }
     for (i, pr) in res.plans.iter().enumerate() {
         let col = if pr.braking {
@@ -1038,81 +1043,72 @@ pub fn plot_top_view(scn: &Scenario, res: &SimResult, path: &Path) -> Result<(),
         } else {
             draw::palette(i + 2)
         };
-        let pts: Vec<(f64, f64)> = pr
-            .traj
-            .polyline(1.0)
-            .iter()
-            .map(|p| (ax.px(p[0]), ax.py(p[1])))
-            .collect();
-        c.polyline(&pts, col);
-        for wp in &pr.traj.waypoints {
-            c.fill_rect(
-                ax.px(wp.p[0]) as i64 - 1,
-                ax.py(wp.p[1]) as i64 - 1,
-                ax.px(wp.p[0]) as i64 + 1,
-                ax.py(wp.p[1]) as i64 + 1,
-                col,
-            );
-        }
+        let pts = pr.traj.polyline(1.0).iter().map(|q| (q[0], q[1])).collect();
+        p.marks.push(Mark::Line {
+            points: pts,
+            color: col,
+            width: 1,
+            label: (i == 0).then(|| "plans".to_string()),
+        });
+        p.marks.push(Mark::Dots {
+            points: pr.traj.waypoints.iter().map(|w| (w.p[0], w.p[1])).collect(),
+            color: col,
+            radius: 1,
+            label: None,
+        });
     }
-    let flown: Vec<(f64, f64)> = res
-        .rows
-        .iter()
-        .map(|r| (ax.px(r.p[0]), ax.py(r.p[1])))
-        .collect();
-    for d in [-1.0, 0.0, 1.0] {
-        let shifted: Vec<(f64, f64)> = flown.iter().map(|&(x, y)| (x + d, y)).collect();
-        c.polyline(&shifted, draw::BLUE);
-    }
+    p.marks.push(Mark::Line {
+        points: res.rows.iter().map(|r| (r.p[0], r.p[1])).collect(),
+        color: draw::BLUE,
+        width: 3,
+        label: Some("flown".into()),
+    });
     let mut n = 0;
+    let (mut rings, mut squares) = (Vec::new(), Vec::new());
     for ev in &res.events {
-        let (x, y) = (ax.px(ev.p[0]), ax.py(ev.p[1]));
         match ev.kind {
             "plan" | "replan" | "abort" => {
                 n += 1;
-                c.circle(x, y, 6.0, draw::RED);
-                c.text(x as i64 + 7, y as i64 - 10, &n.to_string(), 1, draw::RED);
+                rings.push((ev.p[0], ev.p[1]));
+                p.marks.push(Mark::Text {
+                    at: (ev.p[0], ev.p[1]),
+                    text: n.to_string(),
+                    color: draw::RED,
+                    size: 12,
+                    offset: (7, -16),
+                });
             }
-            "retask" | "adp" | "failure" => {
-                c.rect(x - 5.0, y - 5.0, x + 5.0, y + 5.0, draw::MAGENTA);
-            }
+            "retask" | "adp" | "failure" => squares.push((ev.p[0], ev.p[1])),
             _ => {}
         }
     }
+    p.marks.push(Mark::Rings {
+        points: rings,
+        color: draw::RED,
+        radius: 6,
+    });
+    p.marks.push(Mark::Squares {
+        points: squares,
+        color: draw::MAGENTA,
+        size: 5,
+    });
+    let mut ends = vec![(scn.start.p[0], scn.start.p[1])];
     if let Mission::GoTo { goal } = scn.mission {
-        c.circle(ax.px(goal[0]), ax.py(goal[1]), 5.0, draw::GREEN);
-        c.fill_circle(ax.px(goal[0]), ax.py(goal[1]), 3.0, draw::GREEN);
+        ends.push((goal[0], goal[1]));
     }
-    c.fill_circle(
-        ax.px(scn.start.p[0]),
-        ax.py(scn.start.p[1]),
-        4.0,
-        draw::GREEN,
-    );
-    ax.draw_frame(
-        &mut c,
-        "x east (m)",
-        "y north (m)",
-        &format!(
-            "MATRIX {}: {} ({} plans)",
-            scn.name,
-            res.outcome.label(),
-            res.plans.len()
-        ),
-    );
-    let legend = [
-        ("flown", draw::BLUE),
-        ("plans", draw::palette(2)),
-        ("obstacle / margin", draw::BLACK),
-        ("sensed safety region", draw::ORANGE),
-        ("plan event (n)", draw::RED),
-        ("adp / retask", draw::MAGENTA),
-    ];
-    for (i, (s, col)) in legend.iter().enumerate() {
-        let y = 30 + 12 * i as i64;
-        c.fill_rect(60, y, 68, y + 6, *col);
-        c.text(72, y, s, 1, draw::BLACK);
+    p.marks.push(Mark::Dots {
+        points: ends,
+        color: draw::GREEN,
+        radius: 4,
+        label: Some("start / goal".into()),
+    });
+    p.legend = crate::chart::LegendPosition::UpperLeft;
+    let c = Figure {
+        width: 900,
+        height: 900,
+        panels: vec![p],
     }
+    .to_canvas()?;
     c.save_png(path)?;
     Ok(())
 }

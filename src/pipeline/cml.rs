@@ -15,7 +15,9 @@
 //! filter, naming the file, line and column.
 #![allow(non_snake_case)]
 
-use crate::draw::{self, palette, Axes, Canvas, BLACK, BLUE, GRAY, GREEN, RED, WHITE};
+use crate::chart::{self, Figure, Mark, Panel};
+use crate::draw::{self, palette, Canvas, BLACK, BLUE, GRAY, GREEN, RED};
+use crate::error::ImageError;
 use crate::frontend::{FrontEndOutput, FrontEndParams};
 use crate::image::Gray8;
 use crate::slam::health::{self, HealthFrame, HealthParams, HealthReport};
@@ -1701,14 +1703,15 @@ fn write(path: &Path, text: &str) -> Result<(), CmlError> {
     })
 }
 
-fn save(c: &Canvas, path: &Path) -> Result<(), CmlError> {
-    c.save_png(path).map_err(|e| CmlError::Write {
-        path: path.into(),
-        reason: match e {
-            crate::error::ImageError::Output(o) => o.reason(),
-            other => other.to_string(),
-        },
-    })
+fn save(c: Result<Canvas, ImageError>, path: &Path) -> Result<(), CmlError> {
+    c.and_then(|c| c.save_png(path))
+        .map_err(|e| CmlError::Write {
+            path: path.into(),
+            reason: match e {
+                crate::error::ImageError::Output(o) => o.reason(),
+                other => other.to_string(),
+            },
+        })
 }
 
 /// Every file [`write_outputs`] may write into its folder (for output plans: a `--json`
@@ -1750,21 +1753,21 @@ pub fn write_outputs(
     write(&p, &associations_csv(r))?;
     out.push(p);
     let p = dir.join("map.png");
-    save(&plot_map(r), &p)?;
+    save(plot_map(r), &p)?;
     out.push(p);
     if r.frames.iter().any(|f| f.truth_pose.is_some()) {
         let p = dir.join("error_xy.png");
-        save(&plot_errors(r), &p)?;
+        save(plot_errors(r), &p)?;
         out.push(p);
     }
     if let Some(c) = plot_innovation(r, params.innovation_target) {
         let p = dir.join("innovation.png");
-        save(&c, &p)?;
+        save(c, &p)?;
         out.push(p);
     }
     if !r.images.is_empty() {
         let p = dir.join("mosaic.png");
-        save(&plot_mosaic(r), &p)?;
+        save(plot_mosaic(r), &p)?;
         out.push(p);
     }
     Ok(out)
@@ -1816,140 +1819,117 @@ fn bounds(r: &CmlResult) -> (f64, f64, f64, f64) {
     (b.0 - m, b.1 + m, b.2 - m, b.3 + m)
 }
 
-/// Paints frame `img` (geometry `g`, head pose `pose`) into the canvas through the axes
-/// (inverse mapping: every canvas pixel inside the footprint samples the frame).
-fn paint_frame(
-    c: &mut Canvas,
-    ax: &Axes,
-    g: &Geometry,
-    img: &Gray8,
-    pose: [f64; 3],
-    max_blend: bool,
-) {
-    let (x0, x1) = (ax.left as i64, (ax.left + ax.w) as i64);
-    let (y0, y1) = (ax.top as i64, (ax.top + ax.h) as i64);
-    for cy in y0..y1 {
-        for cx in x0..x1 {
-            let wx = ax.x0 + (cx as f64 + 0.5 - ax.left) / ax.w * (ax.x1 - ax.x0);
-            let wy = ax.y1 - (cy as f64 + 0.5 - ax.top) / ax.h * (ax.y1 - ax.y0);
-            let z = to_head(pose, [wx, wy]);
-            if let Some([px, py]) = g.head_to_pixel(z[0], z[1]) {
-                let v = img.get_clamped(px.round() as i64, py.round() as i64);
-                let i = (cy as usize * c.width + cx as usize) * 3;
-                if i + 2 < c.rgb.len() {
-                    let old = c.rgb[i];
-                    let nv = if max_blend { old.max(v) } else { v };
-                    c.rgb[i..i + 3].copy_from_slice(&[nv, nv, nv]);
-                }
-            }
-        }
-    }
+/// The gray value of frame `img` (geometry `g`, head pose `pose`) at world point
+/// `(wx, wy)`, `None` outside its footprint.
+fn frame_value(g: &Geometry, img: &Gray8, pose: [f64; 3], wx: f64, wy: f64) -> Option<u8> {
+    let z = to_head(pose, [wx, wy]);
+    g.head_to_pixel(z[0], z[1])
+        .map(|[px, py]| img.get_clamped(px.round() as i64, py.round() as i64))
+}
+
+/// A 2σ ellipse of a 2×2 position covariance at `c`, as a polygon.
+fn sigma2(c: (f64, f64), cov: [[f64; 2]; 2]) -> Vec<(f64, f64)> {
+    let (sa, sb, ang) = draw::cov_axes(cov);
+    chart::ellipse(c, 2.0 * sa, 2.0 * sb, ang)
 }
 
 /// Map plot (paper fig. 2/6): the last frame placed by the final pose, estimated (and true)
 /// trajectory, numbered targets with 2σ ellipses, true targets as crosses.
-pub fn plot_map(r: &CmlResult) -> Canvas {
-    let (w, h) = (720, 640);
+pub fn plot_map(r: &CmlResult) -> Result<Canvas, ImageError> {
     let (a, b, c0, d) = bounds(r);
-    let ax = Axes::new(w, h, a, b, c0, d).equal();
-    let mut c = Canvas::new(w, h, WHITE);
+    let title = format!("CML map ({}): targets with 2σ, trajectory", r.associator);
+    let mut p = Panel::new(&title, "x (m)", "y (m)", (a, b), (c0, d));
+    p.equal = true;
     // dark plot area so the sonar frame reads as in the paper
-    c.fill_rect(
-        ax.left as i64,
-        ax.top as i64,
-        (ax.left + ax.w) as i64,
-        (ax.top + ax.h) as i64,
-        [20, 20, 30],
-    );
+    p.background = [20, 20, 30];
     if let Some((_, g, img, _)) = r.images.last() {
         let s = r.map.vehicle();
-        paint_frame(&mut c, &ax, g, img, [s[0], s[1], s[2]], false);
+        let pose = [s[0], s[1], s[2]];
+        p.raster = Some(Box::new(move |x, y| frame_value(g, img, pose, x, y)));
     }
     if r.frames.iter().any(|f| f.truth_pose.is_some()) {
-        let tr: Vec<(f64, f64)> = r
-            .frames
-            .iter()
-            .filter_map(|f| f.truth_pose)
-            .map(|t| (ax.px(t[0]), ax.py(t[1])))
-            .collect();
-        c.polyline(&tr, GREEN);
+        let tr = r.frames.iter().filter_map(|f| f.truth_pose);
+        p.marks.push(Mark::line(
+            tr.map(|t| (t[0], t[1])).collect(),
+            GREEN,
+            "true trajectory",
+        ));
     }
-    let est: Vec<(f64, f64)> = r
-        .frames
-        .iter()
-        .map(|f| (ax.px(f.state[0]), ax.py(f.state[1])))
-        .collect();
-    c.polyline(&est, draw::YELLOW);
+    let est = r.frames.iter().map(|f| (f.state[0], f.state[1])).collect();
+    p.marks
+        .push(Mark::line(est, draw::YELLOW, "estimated trajectory"));
     if let Some(t) = &r.truth {
-        for tt in &t.targets {
-            let (x, y) = (ax.px(tt.x), ax.py(tt.y));
-            c.line(x - 4.0, y, x + 4.0, y, GREEN);
-            c.line(x, y - 4.0, x, y + 4.0, GREEN);
-        }
+        p.marks.push(Mark::Crosses {
+            points: t.targets.iter().map(|tt| (tt.x, tt.y)).collect(),
+            color: GREEN,
+            size: 4,
+            label: Some("true targets".into()),
+        });
     }
     for (k, e) in r.map.targets().enumerate() {
         let cov = [[e.P[(0, 0)], e.P[(0, 1)]], [e.P[(1, 0)], e.P[(1, 1)]]];
-        let (x, y) = (ax.px(e.x[0]), ax.py(e.x[1]));
-        let (sa, sb, ang) = draw::cov_axes(cov);
-        // y axis flips in image space: negate the angle; at least 3 px so it is visible
-        let sc = ax.scale();
-        c.ellipse(
-            x,
-            y,
-            (2.0 * sa * sc).max(3.0),
-            (2.0 * sb * sc).max(3.0),
-            -ang,
-            palette(k),
-        );
-        c.text(
-            x as i64 + 5,
-            y as i64 - 10,
-            &e.id.to_string(),
-            1,
-            palette(k),
-        );
+        let c = (e.x[0], e.x[1]);
+        p.marks.push(Mark::Outline {
+            points: sigma2(c, cov),
+            color: palette(k),
+        });
+        p.marks.push(Mark::Dots {
+            points: vec![c],
+            color: palette(k),
+            radius: 2,
+            label: None,
+        });
+        p.marks.push(Mark::Text {
+            at: c,
+            text: e.id.to_string(),
+            color: palette(k),
+            size: 12,
+            offset: (5, -14),
+        });
     }
     if let Some(f) = r.frames.last() {
-        let (x, y, psi) = (ax.px(f.state[0]), ax.py(f.state[1]), f.state[2]);
-        c.fill_circle(x, y, 3.0, RED);
-        c.line(x, y, x + 15.0 * psi.cos(), y - 15.0 * psi.sin(), RED);
+        let (x, y, psi) = (f.state[0], f.state[1], f.state[2]);
+        let len = 0.04 * (b - a).max(d - c0);
+        p.marks.push(Mark::Dots {
+            points: vec![(x, y)],
+            color: RED,
+            radius: 3,
+            label: Some("vehicle, 2σ".into()),
+        });
+        p.marks.push(Mark::Line {
+            points: vec![(x, y), (x + len * psi.cos(), y + len * psi.sin())],
+            color: RED,
+            width: 2,
+            label: None,
+        });
         let cov = [
             [f.pose_cov[0][0], f.pose_cov[0][1]],
             [f.pose_cov[1][0], f.pose_cov[1][1]],
         ];
-        let (sa, sb, ang) = draw::cov_axes(cov);
-        let sc = ax.scale();
-        c.ellipse(
-            x,
-            y,
-            (2.0 * sa * sc).max(2.0),
-            (2.0 * sb * sc).max(2.0),
-            -ang,
-            RED,
-        );
+        p.marks.push(Mark::Outline {
+            points: sigma2((x, y), cov),
+            color: RED,
+        });
     }
-    ax.draw_frame(
-        &mut c,
-        "x (m)",
-        "y (m)",
-        &format!(
-            "CML map ({}): targets with 2 sigma, trajectory",
-            r.associator
-        ),
-    );
-    c
+    Figure {
+        width: 720,
+        height: 640,
+        panels: vec![p],
+    }
+    .to_canvas()
 }
 
-fn series_plot(
-    title: &str,
-    ylabel: &str,
-    t: &[f64],
-    v: &[f64],
-    sig: &[f64],
-    w: usize,
-    h: usize,
-) -> Canvas {
-    let mut c = Canvas::new(w, h, WHITE);
+/// Plotted series: its legend name, the time axis, values and 1σ.
+struct Series<'s> {
+    name: &'s str,
+    t: &'s [f64],
+    v: &'s [f64],
+    sig: &'s [f64],
+}
+
+/// A time series with its ±1σ band.
+fn series_panel(title: &str, ylabel: &str, s: Series) -> Panel<'static> {
+    let (t, v, sig) = (s.t, s.v, s.sig);
     let lim = v
         .iter()
         .zip(sig)
@@ -1961,54 +1941,38 @@ fn series_plot(
         t.first().copied().unwrap_or(0.0),
         t.last().copied().unwrap_or(1.0),
     );
-    let ax = Axes::new(w, h, t0, t1, -lim, lim);
-    c.line(ax.px(t0), ax.py(0.0), ax.px(t1), ax.py(0.0), GRAY);
-    let up: Vec<(f64, f64)> = t
-        .iter()
-        .zip(sig)
-        .map(|(a, s)| (ax.px(*a), ax.py(*s)))
-        .collect();
-    let dn: Vec<(f64, f64)> = t
-        .iter()
-        .zip(sig)
-        .map(|(a, s)| (ax.px(*a), ax.py(-*s)))
-        .collect();
-    c.polyline(&up, RED);
-    c.polyline(&dn, RED);
-    let line: Vec<(f64, f64)> = t
-        .iter()
-        .zip(v)
-        .map(|(a, b)| (ax.px(*a), ax.py(*b)))
-        .collect();
-    if line.len() > 150 {
-        c.polyline(&line, BLUE);
-    } else {
-        for (x, y) in &line {
-            c.fill_circle(*x, *y, 1.5, BLUE);
-        }
-        c.polyline(&line, BLUE);
+    let mut p = Panel::new(title, "time (s)", ylabel, (t0, t1), (-lim, lim));
+    let pts = |f: &dyn Fn(usize) -> f64| -> Vec<(f64, f64)> {
+        t.iter().enumerate().map(|(i, &a)| (a, f(i))).collect()
+    };
+    p.marks.push(Mark::Line {
+        points: vec![(t0, 0.0), (t1, 0.0)],
+        color: GRAY,
+        width: 1,
+        label: None,
+    });
+    p.marks.push(Mark::line(pts(&|i| sig[i]), RED, "±1σ"));
+    p.marks.push(Mark::Line {
+        points: pts(&|i| -sig[i]),
+        color: RED,
+        width: 2,
+        label: None,
+    });
+    let line = pts(&|i| v[i]);
+    if line.len() <= 150 {
+        p.marks.push(Mark::Dots {
+            points: line.clone(),
+            color: BLUE,
+            radius: 2,
+            label: None,
+        });
     }
-    ax.draw_frame(&mut c, "time (s)", ylabel, title);
-    c
-}
-
-fn stack(a: &Canvas, b: &Canvas) -> Canvas {
-    let mut c = Canvas::new(a.width.max(b.width), a.height + b.height, WHITE);
-    for y in 0..a.height {
-        for x in 0..a.width {
-            c.put(x as i64, y as i64, a.get(x, y));
-        }
-    }
-    for y in 0..b.height {
-        for x in 0..b.width {
-            c.put(x as i64, (y + a.height) as i64, b.get(x, y));
-        }
-    }
-    c
+    p.marks.push(Mark::line(line, BLUE, s.name));
+    p
 }
 
 /// X and Y error against ground truth with ±1σ bounds (paper fig. 3).
-pub fn plot_errors(r: &CmlResult) -> Canvas {
+pub fn plot_errors(r: &CmlResult) -> Result<Canvas, ImageError> {
     let fs: Vec<&FrameRecord> = r.frames.iter().filter(|f| f.truth_pose.is_some()).collect();
     let t: Vec<f64> = fs.iter().map(|f| f.t).collect();
     let mk = |k: usize| -> (Vec<f64>, Vec<f64>) {
@@ -2021,29 +1985,40 @@ pub fn plot_errors(r: &CmlResult) -> Canvas {
     };
     let (ex, sx) = mk(0);
     let (ey, sy) = mk(1);
-    let a = series_plot(
-        "X error (blue) and +-1 sigma (red)",
-        "m",
-        &t,
-        &ex,
-        &sx,
-        720,
-        300,
-    );
-    let b = series_plot(
-        "Y error (blue) and +-1 sigma (red)",
-        "m",
-        &t,
-        &ey,
-        &sy,
-        720,
-        300,
-    );
-    stack(&a, &b)
+    Figure {
+        width: 720,
+        height: 600,
+        panels: vec![
+            series_panel(
+                "X error and ±1σ",
+                "x error (m)",
+                Series {
+                    name: "error",
+                    t: &t,
+                    v: &ex,
+                    sig: &sx,
+                },
+            ),
+            series_panel(
+                "Y error and ±1σ",
+                "y error (m)",
+                Series {
+                    name: "error",
+                    t: &t,
+                    v: &ey,
+                    sig: &sy,
+                },
+            ),
+        ],
+    }
+    .to_canvas()
 }
 
 /// Innovation of one target with ±1σ (paper fig. 5); `None` when no target was updated.
-pub fn plot_innovation(r: &CmlResult, target: Option<TargetId>) -> Option<Canvas> {
+pub fn plot_innovation(
+    r: &CmlResult,
+    target: Option<TargetId>,
+) -> Option<Result<Canvas, ImageError>> {
     let id = target.or_else(|| {
         // default: the target with the most innovations
         let mut n: HashMap<TargetId, usize> = HashMap::new();
@@ -2059,31 +2034,47 @@ pub fn plot_innovation(r: &CmlResult, target: Option<TargetId>) -> Option<Canvas
         return None;
     }
     let t: Vec<f64> = is.iter().map(|i| i.t).collect();
-    let a = series_plot(
-        &format!("target {id}: innovation x (blue), +-1 sigma (red)"),
-        "m",
-        &t,
-        &is.iter().map(|i| i.nu[0]).collect::<Vec<_>>(),
-        &is.iter().map(|i| i.sigma[0]).collect::<Vec<_>>(),
-        720,
-        300,
-    );
-    let b = series_plot(
-        &format!("target {id}: innovation y (blue), +-1 sigma (red)"),
-        "m",
-        &t,
-        &is.iter().map(|i| i.nu[1]).collect::<Vec<_>>(),
-        &is.iter().map(|i| i.sigma[1]).collect::<Vec<_>>(),
-        720,
-        300,
-    );
-    Some(stack(&a, &b))
+    let comp = |k: usize| -> (Vec<f64>, Vec<f64>) {
+        (
+            is.iter().map(|i| i.nu[k]).collect(),
+            is.iter().map(|i| i.sigma[k]).collect(),
+        )
+    };
+    let ((nx, sx), (ny, sy)) = (comp(0), comp(1));
+    Some(
+        Figure {
+            width: 720,
+            height: 600,
+            panels: vec![
+                series_panel(
+                    &format!("target {id}: innovation x and ±1σ"),
+                    "innovation x (m)",
+                    Series {
+                        name: "innovation",
+                        t: &t,
+                        v: &nx,
+                        sig: &sx,
+                    },
+                ),
+                series_panel(
+                    &format!("target {id}: innovation y and ±1σ"),
+                    "innovation y (m)",
+                    Series {
+                        name: "innovation",
+                        t: &t,
+                        v: &ny,
+                        sig: &sy,
+                    },
+                ),
+            ],
+        }
+        .to_canvas(),
+    )
 }
 
 /// Mosaic: the kept frames placed by the filter's pose at each frame (brightest wins), with
 /// the estimated trajectory and the final map targets.
-pub fn plot_mosaic(r: &CmlResult) -> Canvas {
-    let (w, h) = (720, 640);
+pub fn plot_mosaic(r: &CmlResult) -> Result<Canvas, ImageError> {
     let (mut a, mut b, mut c0, mut d) = bounds(r);
     for (_, g, _, pose) in &r.images {
         for (px, py) in [
@@ -2099,38 +2090,36 @@ pub fn plot_mosaic(r: &CmlResult) -> Canvas {
             d = d.max(wpt[1]);
         }
     }
-    let ax = Axes::new(w, h, a, b, c0, d).equal();
-    let mut c = Canvas::new(w, h, WHITE);
-    c.fill_rect(
-        ax.left as i64,
-        ax.top as i64,
-        (ax.left + ax.w) as i64,
-        (ax.top + ax.h) as i64,
-        BLACK,
+    let title = format!(
+        "mosaic of {} frames placed by the estimated poses",
+        r.images.len()
     );
-    for (_, g, img, pose) in &r.images {
-        paint_frame(&mut c, &ax, g, img, *pose, true);
-    }
-    let est: Vec<(f64, f64)> = r
-        .frames
-        .iter()
-        .map(|f| (ax.px(f.state[0]), ax.py(f.state[1])))
-        .collect();
-    c.polyline(&est, draw::YELLOW);
+    let mut p = Panel::new(&title, "x (m)", "y (m)", (a, b), (c0, d));
+    p.equal = true;
+    p.background = BLACK;
+    let images = &r.images;
+    p.raster = Some(Box::new(move |x, y| {
+        images
+            .iter()
+            .filter_map(|(_, g, img, pose)| frame_value(g, img, *pose, x, y))
+            .max()
+    }));
+    let est = r.frames.iter().map(|f| (f.state[0], f.state[1])).collect();
+    p.marks
+        .push(Mark::line(est, draw::YELLOW, "estimated trajectory"));
     for (k, e) in r.map.targets().enumerate() {
-        let (x, y) = (ax.px(e.x[0]), ax.py(e.x[1]));
-        c.circle(x, y, 4.0, palette(k));
+        p.marks.push(Mark::Rings {
+            points: vec![(e.x[0], e.x[1])],
+            color: palette(k),
+            radius: 4,
+        });
     }
-    ax.draw_frame(
-        &mut c,
-        "x (m)",
-        "y (m)",
-        &format!(
-            "mosaic of {} frames placed by the estimated poses",
-            r.images.len()
-        ),
-    );
-    c
+    Figure {
+        width: 720,
+        height: 640,
+        panels: vec![p],
+    }
+    .to_canvas()
 }
 
 /// Default measurement noise (re-exported for the CLI's flags).

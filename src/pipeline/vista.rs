@@ -18,7 +18,7 @@
 
 #![allow(non_snake_case)]
 
-use crate::draw::{Axes, Canvas};
+use crate::draw::Canvas;
 use crate::gpu::kernels::logpolar::{GpuLogPolar, MODE_MEAN, MODE_MEDIAN};
 use crate::gpu::params::unpack_rows;
 use crate::gpu::{CpuFallback, Exec, Gpu, PassTime, PassTimer, ReadbackRing};
@@ -989,66 +989,50 @@ pub fn figure7_panel(
 
 /// The detection-performance plot (figure 7, row 5): e_k (blue) and 2·Δr(r_k) (red)
 /// against the frame index, from the first detection on.
-pub fn plot_eval(rows: &[EvalRow], title: &str) -> Canvas {
-    let mut c = Canvas::new(640, 400, crate::draw::WHITE);
+pub fn plot_eval(rows: &[EvalRow], title: &str) -> Result<Canvas, crate::error::ImageError> {
     let first = rows.iter().position(|r| r.is_target).unwrap_or(rows.len());
     let rs: Vec<&EvalRow> = rows[first..]
         .iter()
         .filter(|r| r.bound.is_finite())
         .collect();
-    if rs.is_empty() {
-        c.text(20, 20, "NO DETECTIONS", 2, crate::draw::RED);
-        return c;
-    }
-    let x0 = rs[0].frame as f64;
-    let x1 = rs[rs.len() - 1].frame as f64;
+    let (x0, x1) = match (rs.first(), rs.last()) {
+        (Some(a), Some(b)) => (a.frame as f64, (b.frame as f64).max(a.frame as f64 + 1.0)),
+        _ => (0.0, 1.0),
+    };
     let ymax = rs
         .iter()
         .flat_map(|r| [r.bound, if r.error.is_finite() { r.error } else { 0.0 }])
         .fold(1.0, f64::max)
         * 1.05;
-    let ax = Axes::new(640, 400, x0, x1.max(x0 + 1.0), 0.0, ymax);
-    ax.draw_frame(&mut c, "FRAME", "ERROR (M)", title);
-    let bound: Vec<(f64, f64)> = rs
-        .iter()
-        .map(|r| (ax.px(r.frame as f64), ax.py(r.bound)))
-        .collect();
-    c.polyline(&bound, crate::draw::RED);
-    let mut seg: Vec<(f64, f64)> = Vec::new();
-    for r in &rs {
-        if r.error.is_finite() {
-            seg.push((ax.px(r.frame as f64), ax.py(r.error)));
-        } else {
-            c.polyline(&seg, crate::draw::BLUE);
-            seg.clear();
-        }
-    }
-    c.polyline(&seg, crate::draw::BLUE);
-    for r in &rs {
-        if r.error.is_finite() {
-            c.fill_circle(
-                ax.px(r.frame as f64),
-                ax.py(r.error),
-                2.0,
-                crate::draw::BLUE,
-            );
-        }
-    }
-    c.text(
-        ax.left as i64 + 8,
-        ax.top as i64 + 6,
-        "E_K",
-        1,
-        crate::draw::BLUE,
-    );
-    c.text(
-        ax.left as i64 + 8,
-        ax.top as i64 + 16,
-        "2 DR(R_K)",
-        1,
+    let title = if rs.is_empty() {
+        format!("{title} (no detections)")
+    } else {
+        title.to_string()
+    };
+    let mut p = crate::chart::Panel::new(&title, "frame", "range error (m)", (x0, x1), (0.0, ymax));
+    let bound = rs.iter().map(|r| (r.frame as f64, r.bound)).collect();
+    p.marks.push(crate::chart::Mark::line(
+        bound,
         crate::draw::RED,
-    );
-    c
+        "2·Δr(r_k)",
+    ));
+    // NaN breaks the error line on frames without a detection
+    let err: Vec<(f64, f64)> = rs.iter().map(|r| (r.frame as f64, r.error)).collect();
+    p.marks.push(crate::chart::Mark::Dots {
+        points: err.clone(),
+        color: crate::draw::BLUE,
+        radius: 2,
+        label: None,
+    });
+    p.marks
+        .push(crate::chart::Mark::line(err, crate::draw::BLUE, "e_k"));
+    p.legend = crate::chart::LegendPosition::UpperLeft;
+    crate::chart::Figure {
+        width: 640,
+        height: 400,
+        panels: vec![p],
+    }
+    .to_canvas()
 }
 
 /// Runs the pipeline over a sequence folder, writing into `out`:
@@ -1324,13 +1308,11 @@ fn write_eval(
     let kind = rows
         .iter()
         .find(|r| r.target.is_some())
-        .map_or("OBSTACLE-FREE".to_string(), |r| {
-            r.target_kind.to_uppercase()
-        });
+        .map_or("obstacle-free".to_string(), |r| r.target_kind.clone());
     let title = format!(
-        "{kind} FLIGHT: {}/{} WITHIN 2DR",
+        "{kind} flight: {}/{} frames within 2·Δr",
         sc.within_bound, sc.after_first
     );
-    plot_eval(rows, &title).save_png(&out.join("eval.png"))?;
+    plot_eval(rows, &title)?.save_png(&out.join("eval.png"))?;
     Ok(sc)
 }

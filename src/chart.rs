@@ -41,45 +41,73 @@ pub type Raster<'a> = Box<dyn Fn(f64, f64) -> Option<u8> + 'a>;
 pub enum Mark {
     /// A polyline; NaN points break it.
     Line {
+        /// Data points.
         points: Vec<(f64, f64)>,
+        /// Colour.
         color: Rgb,
+        /// Stroke width, pixels.
         width: u32,
+        /// Legend entry (none: not in the legend).
         label: Option<String>,
     },
     /// Filled dots of `radius` pixels.
     Dots {
+        /// Data points.
         points: Vec<(f64, f64)>,
+        /// Colour.
         color: Rgb,
+        /// Radius, pixels.
         radius: u32,
+        /// Legend entry (none: not in the legend).
         label: Option<String>,
     },
     /// Ring markers of `radius` pixels.
     Rings {
+        /// Data points.
         points: Vec<(f64, f64)>,
+        /// Colour.
         color: Rgb,
+        /// Radius, pixels.
         radius: u32,
     },
     /// Crosses of half-size `size` pixels.
     Crosses {
+        /// Data points.
         points: Vec<(f64, f64)>,
+        /// Colour.
         color: Rgb,
+        /// Size, pixels (font size for text).
         size: u32,
+        /// Legend entry (none: not in the legend).
         label: Option<String>,
     },
     /// Square markers of half-size `size` pixels.
     Squares {
+        /// Data points.
         points: Vec<(f64, f64)>,
+        /// Colour.
         color: Rgb,
+        /// Half-size, pixels.
         size: i32,
     },
     /// A closed outline (ellipses are given as polygons, see [`ellipse`]).
-    Outline { points: Vec<(f64, f64)>, color: Rgb },
+    Outline {
+        /// Vertices, data coordinates.
+        points: Vec<(f64, f64)>,
+        /// Colour.
+        color: Rgb,
+    },
     /// Text whose left baseline is `dx, dy` pixels from `at`.
     Text {
+        /// Anchor, data coordinates.
         at: (f64, f64),
+        /// The text.
         text: String,
+        /// Colour.
         color: Rgb,
+        /// Size, pixels (font size for text).
         size: u32,
+        /// Pixel offset of the text from the anchor.
         offset: (i32, i32),
     },
 }
@@ -98,8 +126,11 @@ impl Mark {
 
 /// One set of axes.
 pub struct Panel<'a> {
+    /// Caption above the axes.
     pub title: String,
+    /// Axis titles (with units).
     pub x_label: String,
+    /// See `x_label`.
     pub y_label: String,
     /// Data ranges (widened when empty; for `equal`, widened to one scale on both axes).
     pub x: (f64, f64),
@@ -108,7 +139,9 @@ pub struct Panel<'a> {
     pub equal: bool,
     /// The plot area's background.
     pub background: Rgb,
+    /// A gray image under the marks, sampled at each plot-area pixel.
     pub raster: Option<Raster<'a>>,
+    /// What is drawn, in order.
     pub marks: Vec<Mark>,
     /// Where the legend goes (only drawn when a mark has a label).
     pub legend: LegendPosition,
@@ -134,8 +167,11 @@ impl<'a> Panel<'a> {
 
 /// Panels stacked top to bottom in a `width × height` figure.
 pub struct Figure<'a> {
+    /// Size in pixels.
     pub width: u32,
+    /// See `width`.
     pub height: u32,
+    /// The panels, top to bottom, each an equal share of the height.
     pub panels: Vec<Panel<'a>>,
 }
 

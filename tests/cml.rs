@@ -481,6 +481,159 @@ fn tracker_config_from_sequence_toml_and_config_file_with_validation() {
     assert!(o.status.success() && so.contains(" targets=2 "), "{so}");
 }
 
+/// `confirmation = "score"` (Reid's log-likelihood-ratio rule, `ScoreConfirmation`) in
+/// `[tracker]` of sequence.toml and `--config`, overridden by `--confirm`; bad values name
+/// the file and the key.
+#[test]
+fn score_confirmation_key_from_sequence_toml_config_and_flag() {
+    use vigil::pipeline::cml::{CmlConfig, ScoreRule};
+    // parsed and layered: a later table overrides single keys of the rule
+    let c = |t: &str| CmlConfig::parse(t, Path::new("c.toml")).unwrap();
+    let mut p = CmlParams::default();
+    p.apply_config(&c(
+        "[tracker]\nconfirmation = \"score\"\nscore_alpha = 0.01\n",
+    ))
+    .unwrap();
+    assert_eq!(
+        p.score_confirmation,
+        Some(ScoreRule {
+            alpha: 0.01,
+            ..ScoreRule::default()
+        })
+    );
+    p.apply_config(&c("[tracker]\nscore_max_age = 4\n"))
+        .unwrap();
+    let r = p.score_confirmation.unwrap();
+    assert_eq!((r.alpha, r.beta, r.max_age), (0.01, 0.1, 4));
+    let w = r.confirmation().unwrap();
+    assert!((w.confirm_llr - (0.9f64 / 0.01).ln()).abs() < 1e-12);
+    assert!((w.delete_llr - (0.1f64 / 0.99).ln()).abs() < 1e-12);
+    p.apply_config(&c("[tracker]\nconfirmation = \"m-of-n\"\n"))
+        .unwrap();
+    assert_eq!(p.score_confirmation, None);
+    assert_eq!(
+        ScoreRule::parse("score:beta=0.2,max_age=7").unwrap(),
+        ScoreRule {
+            beta: 0.2,
+            max_age: 7,
+            ..ScoreRule::default()
+        }
+    );
+    for bad in [
+        "score:alpha=nan",
+        "score:beta=-1",
+        "score:max_age=0",
+        "score:gamma=1",
+        "scores",
+    ] {
+        assert!(ScoreRule::parse(bad).is_err(), "{bad}");
+    }
+
+    // the CLI: sequence.toml < --config < --confirm
+    let d = tmp("score");
+    let mut cfg = SimConfig::tank(3);
+    cfg.frames = 12;
+    let seq = d.join("seq");
+    write_sequence(&cfg, &seq).unwrap();
+    let st = seq.join("sequence.toml");
+    let base = std::fs::read_to_string(&st).unwrap();
+    let run = |extra: &[&str], out: &str| {
+        let o = d.join(out);
+        let mut a = vec![
+            "cml",
+            "run",
+            seq.to_str().unwrap(),
+            "--out",
+            o.to_str().unwrap(),
+        ];
+        a.extend_from_slice(extra);
+        let o = vigil(&a);
+        (
+            o.status.success(),
+            String::from_utf8_lossy(&o.stdout).to_string(),
+            String::from_utf8_lossy(&o.stderr).to_string(),
+        )
+    };
+    // a score rule whose confirmation threshold (ln(0.9/1e-200) ≈ 460) no 12-frame track
+    // reaches: no targets, where 2-of-3 maps both cylinders
+    std::fs::write(
+        &st,
+        format!("{base}\n[tracker]\nconfirmation = \"score\"\nscore_alpha = 1e-200\n"),
+    )
+    .unwrap();
+    let (ok, so, se) = run(&[], "s1");
+    assert!(ok && so.contains(" targets=0 "), "{so} {se}");
+    let (ok, so, se) = run(&["--confirm", "2/3"], "s2");
+    assert!(ok && so.contains(" targets=2 "), "{so} {se}");
+    // --config with the default score rule (α 0.001, β 0.1) confirms both cylinders …
+    let cf = d.join("c.toml");
+    std::fs::write(&cf, "[tracker]\nscore_alpha = 0.001\n").unwrap();
+    let (ok, so, se) = run(&["--config", cf.to_str().unwrap()], "s3");
+    assert!(ok && so.contains(" targets=2 "), "{so} {se}");
+    // … and the flag's rule overrides it again
+    let (ok, so, se) = run(
+        &[
+            "--config",
+            cf.to_str().unwrap(),
+            "--confirm",
+            "score:alpha=1e-200",
+        ],
+        "s4",
+    );
+    assert!(ok && so.contains(" targets=0 "), "{so} {se}");
+    // validation: the file and the key are named
+    std::fs::write(&st, &base).unwrap();
+    for (text, key) in [
+        (
+            "[tracker]\nconfirmation = \"score\"\nscore_alpha = nan\n",
+            "score_alpha",
+        ),
+        (
+            "[tracker]\nconfirmation = \"score\"\nscore_alpha = 0.5\n",
+            "score_alpha",
+        ),
+        (
+            "[tracker]\nconfirmation = \"score\"\nscore_beta = -0.1\n",
+            "score_beta",
+        ),
+        (
+            "[tracker]\nconfirmation = \"score\"\nscore_max_age = 0\n",
+            "score_max_age",
+        ),
+        (
+            "[tracker]\nconfirmation = \"score\"\nscore_max_age = -3\n",
+            "score_max_age",
+        ),
+        ("[tracker]\nconfirmation = \"sprt\"\n", "confirmation"),
+        ("[tracker]\nscore_beta = 0.2\n", "score_beta"),
+    ] {
+        std::fs::write(&cf, text).unwrap();
+        let (ok, _, err) = run(&["--config", cf.to_str().unwrap()], "s5");
+        assert!(
+            !ok && err.contains("c.toml") && err.contains(key),
+            "{text}: {err}"
+        );
+        // the same table in sequence.toml names sequence.toml
+        std::fs::write(&st, format!("{base}\n{text}")).unwrap();
+        let (ok, _, err) = run(&[], "s6");
+        assert!(
+            !ok && err.contains("sequence.toml") && err.contains(key),
+            "{text}: {err}"
+        );
+        std::fs::write(&st, &base).unwrap();
+    }
+    let (ok, _, err) = run(&["--confirm", "score:beta=0.9"], "s7");
+    assert!(
+        !ok && err.contains("--confirm") && err.contains("score_beta"),
+        "{err}"
+    );
+    let (ok, _, err) = run(&["--confirm", "score", "--associator", "nn"], "s8");
+    assert!(
+        !ok && err.contains("confirmation") && err.contains("nn"),
+        "{err}"
+    );
+}
+
 #[test]
 fn cli_runs_on_bundled_sequence_and_observation_csv() {
     let assets = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/sonar/sim_tank");

@@ -51,7 +51,8 @@ pub struct CmlRunArgs {
     pub config: Option<PathBuf>,
     /// Track management (override the config): probability of detection, expected clutter
     /// and new-target returns per frame, gate probability, M-of-N confirmation ("2/3"),
-    /// deletion after this many consecutive in-view misses (0 = never).
+    /// deletion after this many consecutive in-view misses (0 = never). `--confirm` also
+    /// takes the score rule: `score` or `score:alpha=0.001,beta=0.1,max_age=10`.
     #[arg(long)]
     pub p_d: Option<f64>,
     #[arg(long)]
@@ -210,7 +211,15 @@ pub fn params_from(
         );
         p.tracker.gate_probability = v;
     }
-    if let Some(c) = &a.confirm {
+    if let Some(c) = a
+        .confirm
+        .as_deref()
+        .filter(|c| c.trim().starts_with("score"))
+    {
+        let r = vigil::pipeline::cml::ScoreRule::parse(c)
+            .map_err(|e| anyhow::anyhow!("--confirm {e}"))?;
+        p.score_confirmation = Some(r);
+    } else if let Some(c) = &a.confirm {
         let mn: Vec<usize> = c
             .split('/')
             .map(|x| x.trim().parse::<usize>())
@@ -222,6 +231,7 @@ pub fn params_from(
         );
         p.tracker.confirm_m = mn[0];
         p.tracker.confirm_n = mn[1];
+        p.score_confirmation = None;
     }
     if let Some(n) = a.delete_misses {
         p.tracker.delete_misses = n;

@@ -26,6 +26,7 @@ use crate::slam::{
 use crate::sonar::features::{blob_features, BlobOptions};
 use crate::sonar::frame::{wrap_pi, Geometry, Sequence, SonarError, Truth};
 use crate::sonar::sim::{to_head, SequenceSettings, SimReturn};
+use crate::track::mht::ScoreConfirmation;
 use crate::track::{
     metrics, Association, Associator, CommittedFrame, Gnn, Mht, TrackError, TrackKey, TrackerParams,
 };
@@ -166,6 +167,82 @@ pub struct CmlParams {
     /// sequence.toml): each frame then carries the non-holonomic pseudo-measurement "lateral
     /// velocity 0 ± σ" (`None`: off, the constant-velocity model alone).
     pub lateral_velocity_sigma: Option<f64>,
+    /// Score-based (log-likelihood-ratio) track confirmation in the MHT / GNN
+    /// (`confirmation = "score"` of `[tracker]`; `None`: M-of-N with `tracker.confirm_m`
+    /// of `tracker.confirm_n`).
+    pub score_confirmation: Option<ScoreRule>,
+}
+
+/// Score-based track confirmation of a CML run ([`ScoreConfirmation::wald`]): Wald's
+/// thresholds for the false-confirmation probability `alpha` and the false-deletion
+/// probability `beta`; a track still tentative after `max_age` committed frames is dropped.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct ScoreRule {
+    pub alpha: f64,
+    pub beta: f64,
+    pub max_age: usize,
+}
+
+impl Default for ScoreRule {
+    fn default() -> Self {
+        ScoreRule {
+            alpha: 1e-3,
+            beta: 0.1,
+            max_age: 10,
+        }
+    }
+}
+
+impl ScoreRule {
+    /// The tracker's thresholds; `Err` names the key (`score_alpha`, `score_beta`,
+    /// `score_max_age`) and the value.
+    pub fn confirmation(&self) -> Result<ScoreConfirmation, String> {
+        for (v, k) in [(self.alpha, "score_alpha"), (self.beta, "score_beta")] {
+            if !(v > 0.0 && v < 0.5) {
+                return Err(format!("{k} = {v}: must be in (0, 0.5)"));
+            }
+        }
+        if self.max_age == 0 {
+            return Err("score_max_age = 0: must be ≥ 1".into());
+        }
+        ScoreConfirmation::wald(self.alpha, self.beta, self.max_age).map_err(|e| e.to_string())
+    }
+
+    /// `score` or `score:alpha=A,beta=B,max_age=N` (any subset of the three, the rest at
+    /// their defaults): the `--confirm` flag's score form.
+    pub fn parse(s: &str) -> Result<Self, String> {
+        let s = s.trim();
+        let rest = match s.strip_prefix("score") {
+            Some("") => return Ok(Self::default()),
+            Some(r) => r.strip_prefix(':').ok_or_else(|| {
+                format!("'{s}': expected score or score:alpha=A,beta=B,max_age=N")
+            })?,
+            None => return Err(format!("'{s}': expected score[:alpha=A,beta=B,max_age=N]")),
+        };
+        let mut r = Self::default();
+        for kv in rest.split(',') {
+            let (k, v) = kv
+                .split_once('=')
+                .ok_or_else(|| format!("'{kv}': expected key=value"))?;
+            let (k, v) = (k.trim(), v.trim());
+            let num = |v: &str| {
+                v.parse::<f64>()
+                    .map_err(|_| format!("{k} = '{v}': not a number"))
+            };
+            match k {
+                "alpha" => r.alpha = num(v)?,
+                "beta" => r.beta = num(v)?,
+                "max_age" => {
+                    r.max_age = v
+                        .parse()
+                        .map_err(|_| format!("max_age = '{v}': not a whole number"))?
+                }
+                _ => return Err(format!("unknown key '{k}' (alpha, beta, max_age)")),
+            }
+        }
+        r.confirmation()?;
+        Ok(r)
+    }
 }
 
 impl CmlParams {
@@ -218,6 +295,7 @@ impl Default for CmlParams {
             jcbb: None,
             new_track_exclusion: None,
             lateral_velocity_sigma: None,
+            score_confirmation: None,
         }
     }
 }
@@ -373,6 +451,15 @@ impl CmlParams {
                 return Err(format!("new_track_exclusion = {v}: must be in (0, 1)"));
             }
         }
+        if let Some(r) = &self.score_confirmation {
+            r.confirmation()?;
+            if self.associator == AssociatorKind::Nn {
+                return Err(
+                    "confirmation = \"score\": not available with the nn associator (mht, gnn)"
+                        .into(),
+                );
+            }
+        }
         self.health.validate()
     }
 
@@ -440,9 +527,53 @@ pub struct TrackerConfig {
     /// χ² probability (0, 1) of the region around a confirmed target in which a return
     /// never starts a new track; `0` turns it off.
     pub new_track_exclusion: Option<f64>,
+    /// Track confirmation rule: `"m-of-n"` (`confirm_m` of `confirm_n`, the default) or
+    /// `"score"` (Reid's log-likelihood ratio against Wald's thresholds, MHT and GNN).
+    pub confirmation: Option<String>,
+    /// Score rule: false-confirmation and false-deletion probabilities, both in (0, 0.5)
+    /// (defaults 0.001 and 0.1), and the committed frames after which a still tentative
+    /// track is dropped (default 10). Only with `confirmation = "score"`.
+    pub score_alpha: Option<f64>,
+    pub score_beta: Option<f64>,
+    pub score_max_age: Option<usize>,
 }
 
 impl TrackerConfig {
+    /// `confirmation` and the `score_*` keys.
+    fn apply_confirmation(&self, p: &mut CmlParams) -> Result<(), String> {
+        match self.confirmation.as_deref() {
+            None => {}
+            Some("m-of-n") => p.score_confirmation = None,
+            Some("score") => p.score_confirmation = Some(p.score_confirmation.unwrap_or_default()),
+            Some(o) => {
+                return Err(format!(
+                    "confirmation = {o:?}: must be \"m-of-n\" or \"score\""
+                ))
+            }
+        }
+        let given = [
+            (self.score_alpha.is_some(), "score_alpha"),
+            (self.score_beta.is_some(), "score_beta"),
+            (self.score_max_age.is_some(), "score_max_age"),
+        ];
+        let Some(r) = p.score_confirmation.as_mut() else {
+            if let Some((_, k)) = given.iter().find(|g| g.0) {
+                return Err(format!("{k}: needs confirmation = \"score\""));
+            }
+            return Ok(());
+        };
+        if let Some(v) = self.score_alpha {
+            r.alpha = v;
+        }
+        if let Some(v) = self.score_beta {
+            r.beta = v;
+        }
+        if let Some(v) = self.score_max_age {
+            r.max_age = v;
+        }
+        r.confirmation().map(|_| ())
+    }
+
     fn apply(&self, p: &mut CmlParams) -> Result<(), String> {
         let fin = |v: f64, k: &str| -> Result<f64, String> {
             if v.is_finite() && v > 0.0 {
@@ -516,6 +647,7 @@ impl TrackerConfig {
         if let Some(v) = self.use_features {
             p.use_features = v;
         }
+        self.apply_confirmation(p)?;
         if let Some(v) = self.new_track_exclusion {
             if v == 0.0 {
                 p.new_track_exclusion = None;
@@ -887,11 +1019,20 @@ impl Backend {
         let mut tp = p.resolved_tracker(fov);
         tp.use_features = p.use_features && tp.use_features;
         tp.validate().map_err(|e| CmlError::Param(e.to_string()))?;
+        let score = p
+            .score_confirmation
+            .map(|r| r.confirmation())
+            .transpose()
+            .map_err(CmlError::Param)?;
         let assoc: Box<dyn Associator> = match p.associator {
             AssociatorKind::Mht => {
                 let m = Mht::new(map, tp).map_err(|e| CmlError::Param(e.to_string()))?;
                 let m = match p.new_track_exclusion {
                     Some(e) => m.with_new_track_exclusion(e).with_duplicate_merge(e),
+                    None => m,
+                };
+                let m = match &score {
+                    Some(s) => m.with_score_confirmation(*s),
                     None => m,
                 };
                 Box::new(match p.jcbb {
@@ -903,6 +1044,10 @@ impl Backend {
                 let g = Gnn::new(map, tp).map_err(|e| CmlError::Param(e.to_string()))?;
                 let g = match p.new_track_exclusion {
                     Some(e) => g.with_new_track_exclusion(e),
+                    None => g,
+                };
+                let g = match &score {
+                    Some(s) => g.with_score_confirmation(*s),
                     None => g,
                 };
                 Box::new(match p.jcbb {

@@ -14,15 +14,23 @@
 //!   rad → diverged.
 //! * **Pose covariance growth.** The position 1σ above `max_sigma_xy` m or the heading 1σ
 //!   above `max_sigma_psi` rad at any frame → degraded (the map no longer constrains the
-//!   vehicle). The default heading limit, 5°, is a 2σ bound of 10°: a run whose heading was
-//!   not known to 10° cannot vouch for its map's orientation.
-//! * **Drift budget.** At the last frame, the position 1σ above `max_drift_fraction` × the
-//!   distance travelled (the length of the estimated path) and above `drift_floor` m →
-//!   degraded: the map does not hold
-//!   the vehicle to within twice that fraction of its path at 2σ. These two checks use the
-//!   filter's own covariance; they flag runs that *might* be wrong as well as those that are.
-//!   A filter that is confidently wrong (small covariance, large error) is left to the NIS
-//!   and pose-step checks.
+//!   vehicle). The default heading limit, 6°, is where the filter's own probability of a
+//!   heading error beyond 10° reaches 10 % (10° = 1.67σ): such a run cannot vouch for its
+//!   map's orientation to 10°.
+//! * **Drift budget.** At the last frame, the position 1σ (`√(P_xx + P_yy)`) above
+//!   `max_drift_fraction` × the distance travelled (the length of the estimated path) and
+//!   above `drift_floor` m → degraded. The default, 6.5 %, is where the filter's own
+//!   probability of a final position error beyond 10 % of the path, `exp(−(0.10/0.065)²)`
+//!   for a circular error, reaches 9 %.
+//!
+//!   These two checks use the filter's own covariance; they flag runs that *might* be
+//!   wrong as well as those that are: a run that dead-reckoned for long with no target in
+//!   view and ended 1σ off cannot be told from one that ended 0.3σ off — no return was
+//!   seen that could tell them apart. A filter that is confidently wrong (small
+//!   covariance, large error) is left to the NIS and pose-step checks. (The defaults were
+//!   chosen on the mechanical tuning seeds 0–19 of tests/cml_acceptance.rs, where 5° and
+//!   5 % flagged 6 of 18 good runs; 5.5°–7° with 6–8 % all flag the same 3, each with
+//!   a final 1σ of 10–16 % of its path, and both divergences.)
 //! * **Map lost.** A run of frames with returns and map targets predicted in view but not
 //!   one map update, whose probability under the sensor model (`Π (1 − P_D)^{in view}`)
 //!   falls below `lost_prob` → degraded (the vehicle no longer sees its map where it
@@ -97,8 +105,8 @@ impl Default for HealthParams {
             jump_diverged: 400.0,
             heading_diverged: 0.5,
             max_sigma_xy: 2.0,
-            max_sigma_psi: 5.0 * std::f64::consts::PI / 180.0,
-            max_drift_fraction: 0.05,
+            max_sigma_psi: 6.0 * std::f64::consts::PI / 180.0,
+            max_drift_fraction: 0.065,
             drift_floor: 0.1,
             max_rejected_fraction: 0.05,
             lost_prob: 1e-4,
@@ -520,30 +528,30 @@ mod tests {
     }
 
     #[test]
-    fn heading_not_known_to_10_degrees_at_2_sigma_and_a_blown_drift_budget_are_flagged() {
+    fn heading_not_known_to_10_degrees_and_a_blown_drift_budget_are_flagged() {
         let mp = MapParams::default();
         let hp = HealthParams::default();
-        // heading 1σ 6° at frames 10..15, then back to small: degraded from frame 10
+        // heading 1σ 6.5° at frames 10..15, then back to small: degraded from frame 10
         let mut f = frames(30, None);
         for g in &mut f[10..15] {
-            g.P_vv[(2, 2)] = 6f64.to_radians().powi(2);
+            g.P_vv[(2, 2)] = 6.5f64.to_radians().powi(2);
         }
         let r = assess(&f, &mp, &hp);
         assert_eq!(r.state, HealthState::Degraded, "{r:?}");
         assert_eq!(r.frame, Some(10));
         assert!(r.reason.unwrap().contains("pose covariance"));
-        // 4.5° stays ok
+        // 5.5° stays ok
         let mut f = frames(30, None);
         for g in &mut f[10..15] {
-            g.P_vv[(2, 2)] = 4.5f64.to_radians().powi(2);
+            g.P_vv[(2, 2)] = 5.5f64.to_radians().powi(2);
         }
         assert_eq!(assess(&f, &mp, &hp).state, HealthState::Ok);
-        // final position 1σ 0.2 m after 2.9 m travelled (6.9 % > 5 %): degraded at the
-        // last frame; 0.12 m (4.1 %) is ok; 0.09 m after 0.9 m travelled (10 %) is below
+        // final position 1σ 0.2 m after 2.9 m travelled (6.9 % > 6.5 %): degraded at the
+        // last frame; 0.17 m (5.9 %) is ok; 0.09 m after 0.9 m travelled (10 %) is below
         // the 0.1 m floor
         for (s, n, want) in [
             (0.2, 30, HealthState::Degraded),
-            (0.12, 30, HealthState::Ok),
+            (0.17, 30, HealthState::Ok),
             (0.09, 10, HealthState::Ok),
         ] {
             let mut f = frames(n, None);

@@ -252,15 +252,18 @@ impl CmlParams {
     /// * σ_φ1 = 0.1 (not 0.02): the blob φ1 (a moment invariant) of echoes on Rician
     ///   speckle varies far more, and with 0.02 returns of mapped targets fall outside the
     ///   4-dof gate (independent multibeam suite: strict association 0.73 → 0.94);
-    /// * 10 consecutive in-view misses before deletion (not 5): a pier leg passing at the
-    ///   side of a multibeam is missed for several frames in a row (shadows, the near-face
-    ///   echo leaving the gate), then re-created as a new target;
+    /// * 15 consecutive in-view misses before deletion (not 5): a pier leg passing at the
+    ///   side of a multibeam is missed for many frames in a row (shadows, the near-face
+    ///   echo leaving the gate), and a deleted leg is re-created as a second map target
+    ///   whose returns all count as wrong (independent multibeam suite, tuning seeds 0–19,
+    ///   strict association on committed labels: 10 misses 0.939, 15 0.956, 20–30 and
+    ///   never the same 0.956 with more spurious targets);
     /// * `new_track_exclusion = 0.9999` (with duplicate merge in the MHT): no second map
     ///   target from an echo whose position moves over the target with aspect.
     pub fn for_images() -> Self {
         let mut p = Self::default();
         p.map.noise.sigma_phi1 = 0.1;
-        p.tracker.delete_misses = 10;
+        p.tracker.delete_misses = 15;
         p.new_track_exclusion = Some(0.9999);
         p
     }

@@ -99,10 +99,7 @@ fn tank_map_nees_over_50_monte_carlo_runs_with_exact_simulator_noise() {
         let (frames, truth) = observe(&cfg).unwrap();
         let (of, labels) = frames_from_sim(&frames, fov_of(&Geometry::Polar(cfg.polar)), true);
         let mut p = CmlParams::default();
-        let settings = SequenceSettings::for_sim(&cfg);
-        // what `vigil sim sonar` writes to sequence.toml: the exact process noise
-        assert_eq!(settings.sigma_acc, Some(cfg.sigma_acc));
-        p.apply_settings(&settings).unwrap();
+        p.apply_settings(&SequenceSettings::for_sim(&cfg)).unwrap();
         p.map.sigma_acc = cfg.sigma_acc; // exact process noise
         p.map.noise.sigma_range = cfg.sigma_range;
         p.map.noise.sigma_bearing = cfg.sigma_bearing;

@@ -190,6 +190,59 @@ fn strict_association(r: &CmlResult, resolve_births: bool) -> (f64, usize) {
     )
 }
 
+/// `VIGIL_SUITE_DUMP=DIR`: writes each run's per-frame records (`DIR/NAME_frames.csv`)
+/// and map updates (`DIR/NAME_innov.csv`) for offline study of the health signals.
+fn dump(name: &str, r: &CmlResult) {
+    let Ok(dir) = std::env::var("VIGIL_SUITE_DUMP") else {
+        return;
+    };
+    let dir = PathBuf::from(dir);
+    let _ = std::fs::create_dir_all(&dir);
+    let mut s = String::from("frame,t,x,y,psi,vx,vy,w,pxx,pyy,ppp,pxy,pxp,pyp,tx,ty,tpsi,obs,true_obs,in_view,targets,rejected\n");
+    for f in &r.frames {
+        let tp = f.truth_pose.unwrap_or([f64::NAN; 3]);
+        let c = &f.P_vv;
+        s.push_str(&format!(
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+            f.index,
+            f.t,
+            f.state[0],
+            f.state[1],
+            f.state[2],
+            f.state[3],
+            f.state[4],
+            f.state[5],
+            c[(0, 0)],
+            c[(1, 1)],
+            c[(2, 2)],
+            c[(0, 1)],
+            c[(0, 2)],
+            c[(1, 2)],
+            tp[0],
+            tp[1],
+            tp[2],
+            f.obs.len(),
+            f.truth_labels.iter().flatten().count(),
+            f.in_view,
+            f.targets,
+            f.rejected
+        ));
+    }
+    let _ = std::fs::write(dir.join(format!("{name}_frames.csv")), s);
+    let mut s = String::from("frame,target,nu_x,nu_y,s_x,s_y,nis,dof\n");
+    for i in &r.innovations {
+        s.push_str(&format!(
+            "{},{},{},{},{},{},{},{}\n",
+            i.frame, i.target, i.nu[0], i.nu[1], i.sigma[0], i.sigma[1], i.nis, i.dof
+        ));
+    }
+    let _ = std::fs::write(dir.join(format!("{name}_innov.csv")), s);
+    let _ = std::fs::write(
+        dir.join(format!("{name}_health.txt")),
+        format!("{:#?}\n", r.health),
+    );
+}
+
 fn score(seed: u64, r: &CmlResult, travelled: f64) -> Outcome {
     let truth = r.truth.as_ref().expect("truth");
     let last = r.frames.last().expect("frames");
@@ -265,6 +318,12 @@ fn run_indep(cfg: &IndepConfig, name: &str, extra: &str) -> (CmlResult, f64) {
     let mut p = CmlParams::for_images();
     p.apply_settings(&SequenceSettings::load(&dir).unwrap().unwrap())
         .unwrap();
+    // `VIGIL_SUITE_CONFIG`: a CML config (TOML `[tracker]` / `[sensor]` / `[health]`)
+    // applied on top, for studies of the defaults.
+    if let Ok(text) = std::env::var("VIGIL_SUITE_CONFIG") {
+        let c = vigil::pipeline::cml::CmlConfig::parse(&text, std::path::Path::new("env")).unwrap();
+        p.apply_config(&c).unwrap();
+    }
     let fp = p.frontend;
     let r = run_sequence(
         &seq,
@@ -326,6 +385,7 @@ fn mechanical_alternating_sweeps_final_error_within_5_percent_of_distance() {
     for s in seeds(&[0, 1, 2]) {
         let cfg = IndepConfig::mechanical(s);
         let (r, travelled) = run_indep(&cfg, &format!("mech{s}"), DETECTION);
+        dump(&format!("mech{s}"), &r);
         let o = score(s, &r, travelled);
         println!(
             "mechanical seed {s}: travelled {:.2} m, final error {:.3} m ({:.1} %), heading error {:.2}°, strict association {:.3} ({} returns, {} clutter), map {} targets (mapped {:.2} of {} seen ≥ 5×, spurious {}), health {}",
@@ -402,6 +462,7 @@ fn multibeam_pier_strict_association_mapping_and_spurious_targets() {
     for s in seeds(&[0, 1, 2]) {
         let cfg = IndepConfig::multibeam(s);
         let (r, travelled) = run_indep(&cfg, &format!("mb{s}"), DETECTION);
+        dump(&format!("mb{s}"), &r);
         let o = score(s, &r, travelled);
         println!(
             "multibeam seed {s}: strict association {:.3} (committed labels only {:.3}; {} returns, {} duplicates, {} clutter; vigil's own strict score {:.3}), mapped {:.2} of {} seen ≥ 5×, spurious {}, final error {:.3} m over {:.1} m, health {}",

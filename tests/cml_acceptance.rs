@@ -24,6 +24,12 @@
 //! figure is printed beside it), and the sequences state `lateral_velocity_sigma` (the
 //! vehicle does not slip sideways; 0.2 × its speed, chosen between 0.05, 0.2 and 0.5 on
 //! seeds 0–19). Seeds 20–29 were run once after that, nothing changed after.
+//!
+//! A fourth round (nees), looking at seeds 0–19 only, set the health monitor's heading and
+//! drift limits (6°, 6.5 % of the path) and the image default `delete_misses = 15`; seeds
+//! 20–29 were run once after, nothing changed after. `VIGIL_SUITE_DUMP=DIR` writes each
+//! run's frames and map updates as CSV, `VIGIL_SUITE_CONFIG` applies a CML config (TOML
+//! tables) on top of the defaults (studies only; the suites assert the defaults).
 
 mod common;
 
@@ -516,7 +522,7 @@ fn multibeam_pier_strict_association_mapping_and_spurious_targets() {
         assert!(sm <= 2.0, "median spurious {sm}");
     } else {
         // Regression guards on seeds 0–2 (measured: strict association 0.970, 0.988,
-        // 0.945; mapped 1.00, 1.00, 1.00; spurious 6, 0, 3). The association and mapped
+        // 0.945; mapped 1.00, 1.00, 1.00; spurious 8, 0, 3). The association and mapped
         // guards are the targets.
         assert!(am >= 0.95, "median strict association {am:.3}");
         assert!(mm >= 0.90, "median mapped fraction {mm:.3}");

@@ -211,27 +211,8 @@ pub fn params_from(
         );
         p.tracker.gate_probability = v;
     }
-    if let Some(c) = a
-        .confirm
-        .as_deref()
-        .filter(|c| c.trim().starts_with("score"))
-    {
-        let r = vigil::pipeline::cml::ScoreRule::parse(c)
-            .map_err(|e| anyhow::anyhow!("--confirm {e}"))?;
-        p.score_confirmation = Some(r);
-    } else if let Some(c) = &a.confirm {
-        let mn: Vec<usize> = c
-            .split('/')
-            .map(|x| x.trim().parse::<usize>())
-            .collect::<Result<_, _>>()
-            .map_err(|_| anyhow::anyhow!("--confirm '{c}': expected M/N like 2/3"))?;
-        anyhow::ensure!(
-            mn.len() == 2 && mn[0] >= 1 && mn[0] <= mn[1],
-            "--confirm '{c}': expected M/N with 1 ≤ M ≤ N"
-        );
-        p.tracker.confirm_m = mn[0];
-        p.tracker.confirm_n = mn[1];
-        p.score_confirmation = None;
+    if let Some(c) = &a.confirm {
+        confirm_flag(&mut p, c)?;
     }
     if let Some(n) = a.delete_misses {
         p.tracker.delete_misses = n;
@@ -246,6 +227,30 @@ pub fn params_from(
     p.innovation_target = a.target;
     p.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
     Ok(p)
+}
+
+/// `--confirm`: `M/N` (M-of-N; turns a configured score rule off) or
+/// `score[:alpha=A,beta=B,max_age=N]`.
+fn confirm_flag(p: &mut CmlParams, c: &str) -> anyhow::Result<()> {
+    if c.trim().starts_with("score") {
+        let r = vigil::pipeline::cml::ScoreRule::parse(c)
+            .map_err(|e| anyhow::anyhow!("--confirm {e}"))?;
+        p.score_confirmation = Some(r);
+        return Ok(());
+    }
+    let mn: Vec<usize> = c
+        .split('/')
+        .map(|x| x.trim().parse::<usize>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| anyhow::anyhow!("--confirm '{c}': expected M/N like 2/3"))?;
+    anyhow::ensure!(
+        mn.len() == 2 && mn[0] >= 1 && mn[0] <= mn[1],
+        "--confirm '{c}': expected M/N with 1 ≤ M ≤ N"
+    );
+    p.tracker.confirm_m = mn[0];
+    p.tracker.confirm_n = mn[1];
+    p.score_confirmation = None;
+    Ok(())
 }
 
 /// Checks every output path against the inputs and each other before any work, and

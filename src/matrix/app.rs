@@ -18,11 +18,14 @@ use super::{Ellipse2, MatrixError, ObstacleConstraint, SafetyRegion};
 /// Axis-aligned planning bounds in the horizontal plane.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Workspace {
+    /// Lower corner (x, y) in m.
     pub min: [f64; 2],
+    /// Upper corner (x, y) in m; each coordinate above `min`'s.
     pub max: [f64; 2],
 }
 
 impl Workspace {
+    /// Whether `p` lies in the bounds (edges included).
     pub fn contains(&self, p: [f64; 2]) -> bool {
         p[0] >= self.min[0] && p[0] <= self.max[0] && p[1] >= self.min[1] && p[1] <= self.max[1]
     }
@@ -31,14 +34,18 @@ impl Workspace {
 /// Obstacles (horizontal ellipses) and bounds: the collision predicates planners use.
 #[derive(Clone, Debug)]
 pub struct CollisionWorld {
+    /// The obstacles, as horizontal ellipses (m).
     pub ellipses: Vec<Ellipse2>,
+    /// The planning bounds; points outside are not free.
     pub bounds: Workspace,
 }
 
 impl CollisionWorld {
+    /// Whether `p` is inside the bounds and outside every ellipse.
     pub fn point_free(&self, p: [f64; 2]) -> bool {
         self.bounds.contains(p) && self.ellipses.iter().all(|e| !e.contains(p))
     }
+    /// Whether the segment `p`–`q` stays inside the bounds and misses every ellipse.
     pub fn segment_free(&self, p: [f64; 2], q: [f64; 2]) -> bool {
         self.bounds.contains(p)
             && self.bounds.contains(q)
@@ -53,9 +60,13 @@ impl CollisionWorld {
 /// One planning query: a collision-free polyline from `start` to `goal`.
 #[derive(Clone, Debug)]
 pub struct PlanProblem<'a> {
+    /// Start point (x, y) in m.
     pub start: [f64; 2],
+    /// Goal point (x, y) in m.
     pub goal: [f64; 2],
+    /// Obstacles and bounds the path must avoid.
     pub world: &'a CollisionWorld,
+    /// Seed of the planner's random sampling (a fixed seed gives a fixed path).
     pub seed: u64,
 }
 
@@ -83,24 +94,30 @@ impl PlanProblem<'_> {
 /// A 2-D path planner. Implementations return a polyline whose first point is `start`,
 /// last point is `goal`, and whose segments are all free in `world`.
 pub trait PathPlanner {
+    /// Short name of the planner, as reported in [`Plan::planner`].
     fn name(&self) -> &'static str;
+    /// Plans a free polyline for `problem`; `MatrixError::NoPath` when none is found.
     fn plan(&self, problem: &PlanProblem) -> Result<Vec<[f64; 2]>, MatrixError>;
 }
 
 /// Which planner APP uses.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum PlannerKind {
+    /// RRT-Connect (bidirectional rapidly exploring random trees).
     Rrt,
+    /// Shortest path along the Voronoi diagram of the obstacles.
     Voronoi,
 }
 
 impl PlannerKind {
+    /// The planner's name ("rrt-connect" or "voronoi").
     pub fn name(self) -> &'static str {
         match self {
             PlannerKind::Rrt => "rrt-connect",
             PlannerKind::Voronoi => "voronoi",
         }
     }
+    /// A planner of this kind with its default settings.
     pub fn planner(self) -> Box<dyn PathPlanner> {
         match self {
             PlannerKind::Rrt => Box::new(RrtConnect::default()),
@@ -148,11 +165,15 @@ pub struct AppConfig {
     pub buffer: f64,
     /// Centre uncertainty multiplier for the safety region.
     pub n_sigma: f64,
+    /// The planner used for legs the straight segment cannot fly.
     pub planner: PlannerKind,
+    /// Planning bounds.
     pub bounds: Workspace,
 }
 
 impl AppConfig {
+    /// Checks that the margins are finite and ≥ 0 and the bounds are non-empty (`InvalidConfig`
+    /// naming the field otherwise).
     pub fn validate(&self) -> Result<(), MatrixError> {
         let chk = |field: &'static str, v: f64| {
             if v.is_finite() && v >= 0.0 {
@@ -185,15 +206,21 @@ impl AppConfig {
 /// ones (loiter circle vertices) are skipped when they fall inside a safety region.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RoutePoint {
+    /// Position (x, y, z) in m.
     pub p: [f64; 3],
+    /// Whether the point must be reached (a goal) rather than skipped when blocked.
     pub required: bool,
+    /// Index of the point in the mission route.
     pub index: usize,
 }
 
 /// A waypoint with its safe-set boundary (radius of a disc free of all safety regions).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Waypoint {
+    /// Position (x, y, z) in m.
     pub p: [f64; 3],
+    /// Radius (m) of a disc around the waypoint free of every safety region, at most
+    /// [`SAFE_RADIUS_CAP`].
     pub safe_radius: f64,
     /// Index of the route point this waypoint realises, if any.
     pub route_index: Option<usize>,
@@ -202,7 +229,9 @@ pub struct Waypoint {
 /// APP output.
 #[derive(Clone, Debug)]
 pub struct Plan {
+    /// The waypoints, from the start to the last kept route point.
     pub waypoints: Vec<Waypoint>,
+    /// Name of the planner that produced the detours.
     pub planner: &'static str,
     /// Legs that needed a detour.
     pub detours: usize,
@@ -235,6 +264,82 @@ pub fn plan_route(
     cfg: &AppConfig,
     seed: u64,
 ) -> Result<Plan, MatrixError> {
+    check_inputs(start, lead, route, obstacles, cfg)?;
+    let safety = safety_in_band(start, lead, route, obstacles, cfg);
+    let s2 = v2::xy(start);
+    if !cfg.bounds.contains(s2) {
+        return Err(MatrixError::OutsideWorkspace { point: s2 });
+    }
+    if let Some(s) = safety.iter().find(|s| s.ellipse().contains(s2)) {
+        return Err(MatrixError::StartInObstacle { id: s.id, start });
+    }
+    let (kept, skipped) = keep_reachable(route, &safety, cfg)?;
+    if let Some(l) = lead {
+        let l2 = v2::xy(l);
+        if !(cfg.bounds.contains(l2) && safety.iter().all(|s| !s.ellipse().segment_hits(s2, l2))) {
+            return Err(MatrixError::Infeasible(format!(
+                "lead-in to {l2:?} along the heading is blocked"
+            )));
+        }
+    }
+    // the anchors the planning inflation must keep outside: start, lead-in, kept points
+    let mut anchors: Vec<[f64; 2]> = vec![s2];
+    if let Some(l) = lead {
+        anchors.push(v2::xy(l));
+    }
+    anchors.extend(kept.iter().map(|r| v2::xy(r.p)));
+    let world = CollisionWorld {
+        ellipses: planning_ellipses(&safety, &anchors, cfg.buffer),
+        bounds: cfg.bounds,
+    };
+    // the lead-in must also be free in the planning world (buffer may have shrunk)
+    if let Some(l) = lead {
+        if !world.segment_free(s2, v2::xy(l)) {
+            return Err(MatrixError::Infeasible(format!(
+                "lead-in to {:?} along the heading is blocked",
+                v2::xy(l)
+            )));
+        }
+    }
+    let planner = cfg.planner.planner();
+    let mut pts: Vec<([f64; 3], Option<usize>)> = vec![(start, None)];
+    if let Some(l) = lead {
+        pts.push((l, None));
+    }
+    let detours = fly_legs(&mut pts, &kept, &world, planner.as_ref(), seed)?;
+    let safety_world: Vec<Ellipse2> = safety.iter().map(|s| s.ellipse()).collect();
+    let waypoints = pts
+        .into_iter()
+        .map(|(p, route_index)| {
+            let q = v2::xy(p);
+            let r = safety_world
+                .iter()
+                .map(|e| e.clearance_lb(q))
+                .fold(SAFE_RADIUS_CAP, f64::min);
+            Waypoint {
+                p,
+                safe_radius: r,
+                route_index,
+            }
+        })
+        .collect();
+    Ok(Plan {
+        waypoints,
+        planner: planner.name(),
+        detours,
+        skipped,
+    })
+}
+
+/// `plan_route`'s input checks: the configuration, finite points, a non-empty route and
+/// valid obstacles.
+fn check_inputs(
+    start: [f64; 3],
+    lead: Option<[f64; 3]>,
+    route: &[RoutePoint],
+    obstacles: &[ObstacleConstraint],
+    cfg: &AppConfig,
+) -> Result<(), MatrixError> {
     cfg.validate()?;
     check_point(start, 0, "start")?;
     if let Some(l) = lead {
@@ -249,6 +354,18 @@ pub fn plan_route(
     for (i, o) in obstacles.iter().enumerate() {
         o.validate(i)?;
     }
+    Ok(())
+}
+
+/// The safety regions of the obstacles that overlap the altitude band the start, the
+/// lead-in and the route span.
+fn safety_in_band(
+    start: [f64; 3],
+    lead: Option<[f64; 3]>,
+    route: &[RoutePoint],
+    obstacles: &[ObstacleConstraint],
+    cfg: &AppConfig,
+) -> Vec<SafetyRegion> {
     let zs = route
         .iter()
         .map(|r| r.p[2])
@@ -257,19 +374,21 @@ pub fn plan_route(
     let (z0, z1) = zs.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), z| {
         (a.min(z), b.max(z))
     });
-    let safety: Vec<SafetyRegion> = obstacles
+    obstacles
         .iter()
         .map(|o| o.safety_region(cfg.margin, cfg.n_sigma))
         .filter(|s| s.overlaps_band(z0, z1))
-        .collect();
-    let s2 = v2::xy(start);
-    if !cfg.bounds.contains(s2) {
-        return Err(MatrixError::OutsideWorkspace { point: s2 });
-    }
-    if let Some(s) = safety.iter().find(|s| s.ellipse().contains(s2)) {
-        return Err(MatrixError::StartInObstacle { id: s.id, start });
-    }
-    // route points: required inside → error; optional inside → skipped
+        .collect()
+}
+
+/// Splits the route into the points kept and the indices skipped: a required point
+/// outside the workspace or inside a safety region is an error, an optional one is
+/// skipped. An empty result is `Infeasible`.
+fn keep_reachable(
+    route: &[RoutePoint],
+    safety: &[SafetyRegion],
+    cfg: &AppConfig,
+) -> Result<(Vec<RoutePoint>, Vec<usize>), MatrixError> {
     let mut kept: Vec<RoutePoint> = Vec::with_capacity(route.len());
     let mut skipped = Vec::new();
     for r in route {
@@ -297,26 +416,17 @@ pub fn plan_route(
             "every route point lies inside a safety region".into(),
         ));
     }
-    if let Some(l) = lead {
-        let l2 = v2::xy(l);
-        if !(cfg.bounds.contains(l2) && safety.iter().all(|s| !s.ellipse().segment_hits(s2, l2))) {
-            return Err(MatrixError::Infeasible(format!(
-                "lead-in to {l2:?} along the heading is blocked"
-            )));
-        }
-    }
-    // per-obstacle planning inflation: margin + buffer, shrunk to keep the start, the
-    // lead-in and the kept route points outside (never below the safety region itself)
-    let mut anchors: Vec<[f64; 2]> = vec![s2];
-    if let Some(l) = lead {
-        anchors.push(v2::xy(l));
-    }
-    anchors.extend(kept.iter().map(|r| v2::xy(r.p)));
-    let plan_ellipses: Vec<Ellipse2> = safety
+    Ok((kept, skipped))
+}
+
+/// Per-obstacle planning inflation: each safety region grown by `buffer`, shrunk where
+/// needed to keep every anchor outside (never below the safety region itself).
+fn planning_ellipses(safety: &[SafetyRegion], anchors: &[[f64; 2]], buffer: f64) -> Vec<Ellipse2> {
+    safety
         .iter()
         .map(|s| {
             let e = s.ellipse();
-            let mut g = cfg.buffer;
+            let mut g = buffer;
             // largest g ≤ buffer with every anchor outside (bisection; ρ is monotone in g)
             let ok = |g: f64| {
                 let eg = Ellipse2::new(e.id, e.c, e.a + g, e.b + g, e.yaw);
@@ -336,25 +446,19 @@ pub fn plan_route(
             }
             Ellipse2::new(e.id, e.c, e.a + g, e.b + g, e.yaw)
         })
-        .collect();
-    let world = CollisionWorld {
-        ellipses: plan_ellipses,
-        bounds: cfg.bounds,
-    };
-    // the lead-in must also be free in the planning world (buffer may have shrunk)
-    if let Some(l) = lead {
-        if !world.segment_free(s2, v2::xy(l)) {
-            return Err(MatrixError::Infeasible(format!(
-                "lead-in to {:?} along the heading is blocked",
-                v2::xy(l)
-            )));
-        }
-    }
-    let planner = cfg.planner.planner();
-    let mut pts: Vec<([f64; 3], Option<usize>)> = vec![(start, None)];
-    if let Some(l) = lead {
-        pts.push((l, None));
-    }
+        .collect()
+}
+
+/// Appends the legs to every kept route point to `pts`: the straight segment where it is
+/// free in `world`, else a shortcut-smoothed detour from `planner` (altitude interpolated
+/// along it). Returns the number of detours.
+fn fly_legs(
+    pts: &mut Vec<([f64; 3], Option<usize>)>,
+    kept: &[RoutePoint],
+    world: &CollisionWorld,
+    planner: &dyn PathPlanner,
+    seed: u64,
+) -> Result<usize, MatrixError> {
     let mut detours = 0;
     for (k, r) in kept.iter().enumerate() {
         let a3 = pts.last().unwrap().0;
@@ -368,13 +472,13 @@ pub fn plan_route(
             let prob = PlanProblem {
                 start: a,
                 goal: b,
-                world: &world,
+                world,
                 seed: seed
                     .wrapping_mul(0x9E37_79B9_7F4A_7C15)
                     .wrapping_add(k as u64),
             };
             let raw = planner.plan(&prob)?;
-            let det = shortcut(&raw, &world);
+            let det = shortcut(&raw, world);
             detours += 1;
             let total: f64 = det.windows(2).map(|w| v2::dist(w[0], w[1])).sum();
             let mut acc = 0.0;
@@ -387,28 +491,7 @@ pub fn plan_route(
         }
         pts.push((r.p, Some(r.index)));
     }
-    let safety_world: Vec<Ellipse2> = safety.iter().map(|s| s.ellipse()).collect();
-    let waypoints = pts
-        .into_iter()
-        .map(|(p, route_index)| {
-            let q = v2::xy(p);
-            let r = safety_world
-                .iter()
-                .map(|e| e.clearance_lb(q))
-                .fold(SAFE_RADIUS_CAP, f64::min);
-            Waypoint {
-                p,
-                safe_radius: r,
-                route_index,
-            }
-        })
-        .collect();
-    Ok(Plan {
-        waypoints,
-        planner: planner.name(),
-        detours,
-        skipped,
-    })
+    Ok(detours)
 }
 
 #[cfg(test)]

@@ -11,14 +11,14 @@ use vigil::frontend::{FrontEnd, Readback};
 use vigil::gpu::Exec;
 use vigil::pipeline::cml::stream::CmlStream;
 use vigil::pipeline::cml::{load_sequence_config, CmlParams};
-use vigil::sonar::Sequence;
+use vigil::sonar::SonarSequence;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let dir = std::env::args_os().nth(1).map_or_else(
         || PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets/sonar/sim_tank"),
         PathBuf::from,
     );
-    let seq = Sequence::open(&dir)?;
+    let seq = SonarSequence::open(&dir)?;
     let (settings, cfg) = load_sequence_config(&dir)?;
     let mut params = CmlParams::default();
     if let Some(s) = &settings {

@@ -4,16 +4,27 @@
 use crate::error::ImageError;
 use std::path::Path;
 
+/// An RGB colour, 8 bits per channel.
 pub type Rgb = [u8; 3];
+/// Black.
 pub const BLACK: Rgb = [0, 0, 0];
+/// White.
 pub const WHITE: Rgb = [255, 255, 255];
+/// Red.
 pub const RED: Rgb = [230, 40, 40];
+/// Green.
 pub const GREEN: Rgb = [40, 220, 60];
+/// Blue.
 pub const BLUE: Rgb = [50, 90, 230];
+/// Yellow.
 pub const YELLOW: Rgb = [250, 220, 30];
+/// Cyan.
 pub const CYAN: Rgb = [30, 210, 230];
+/// Magenta.
 pub const MAGENTA: Rgb = [220, 50, 220];
+/// Mid gray.
 pub const GRAY: Rgb = [128, 128, 128];
+/// Orange.
 pub const ORANGE: Rgb = [250, 140, 20];
 
 /// A distinct colour for index `i` (labels, tracks).
@@ -38,12 +49,16 @@ pub fn palette(i: usize) -> Rgb {
 /// RGB canvas, row-major, origin top-left.
 #[derive(Clone, Debug)]
 pub struct Canvas {
+    /// Width (px).
     pub width: usize,
+    /// Height (px).
     pub height: usize,
+    /// Pixels, row-major, 3 bytes (R, G, B) each.
     pub rgb: Vec<u8>,
 }
 
 impl Canvas {
+    /// A `width × height` canvas filled with `bg`.
     pub fn new(width: usize, height: usize, bg: Rgb) -> Self {
         let mut rgb = Vec::with_capacity(width * height * 3);
         for _ in 0..width * height {
@@ -61,6 +76,7 @@ impl Canvas {
         Self { width, height, rgb }
     }
 
+    /// Sets pixel (`x`, `y`) to `c`; points outside the canvas are ignored.
     #[inline]
     pub fn put(&mut self, x: i64, y: i64, c: Rgb) {
         if x >= 0 && y >= 0 && (x as usize) < self.width && (y as usize) < self.height {
@@ -69,6 +85,7 @@ impl Canvas {
         }
     }
 
+    /// Colour of pixel (`x`, `y`) (panics outside the canvas).
     pub fn get(&self, x: usize, y: usize) -> Rgb {
         let i = (y * self.width + x) * 3;
         [self.rgb[i], self.rgb[i + 1], self.rgb[i + 2]]
@@ -119,6 +136,7 @@ impl Canvas {
         self.line(x0, y1, x0, y0, c);
     }
 
+    /// Fills the rectangle with corners (`x0`, `y0`), (`x1`, `y1`), edges included.
     pub fn fill_rect(&mut self, x0: i64, y0: i64, x1: i64, y1: i64, c: Rgb) {
         for y in y0.min(y1)..=y0.max(y1) {
             for x in x0.min(x1)..=x0.max(x1) {
@@ -127,10 +145,12 @@ impl Canvas {
         }
     }
 
+    /// Outlines the circle of radius `r` (px) centred at (`cx`, `cy`).
     pub fn circle(&mut self, cx: f64, cy: f64, r: f64, c: Rgb) {
         self.ellipse(cx, cy, r, r, 0.0, c);
     }
 
+    /// Fills the disc of radius `r` (px) centred at (`cx`, `cy`).
     pub fn fill_circle(&mut self, cx: f64, cy: f64, r: f64, c: Rgb) {
         let ri = r.ceil() as i64;
         for dy in -ri..=ri {
@@ -199,6 +219,7 @@ impl Canvas {
         s.chars().count() as i64 * 6 * size.max(1)
     }
 
+    /// Writes the canvas as an RGB PNG, atomically.
     pub fn save_png(&self, path: &Path) -> Result<(), ImageError> {
         crate::image::save_rgb(path, self.width, self.height, &self.rgb)
     }
@@ -209,13 +230,21 @@ pub use crate::geometry::cov_axes;
 /// Maps data coordinates to pixels for a simple 2-D plot with margins.
 #[derive(Clone, Copy, Debug)]
 pub struct Axes {
+    /// Data x at the left edge of the plot area.
     pub x0: f64,
+    /// Data x at the right edge.
     pub x1: f64,
+    /// Data y at the bottom edge.
     pub y0: f64,
+    /// Data y at the top edge.
     pub y1: f64,
+    /// Left edge of the plot area (px).
     pub left: f64,
+    /// Top edge of the plot area (px).
     pub top: f64,
+    /// Width of the plot area (px).
     pub w: f64,
+    /// Height of the plot area (px).
     pub h: f64,
 }
 
@@ -262,9 +291,11 @@ impl Axes {
         self
     }
 
+    /// Pixel column of data x.
     pub fn px(&self, x: f64) -> f64 {
         self.left + (x - self.x0) / (self.x1 - self.x0) * self.w
     }
+    /// Pixel row of data y (y grows upwards in the data).
     pub fn py(&self, y: f64) -> f64 {
         self.top + (self.y1 - y) / (self.y1 - self.y0) * self.h
     }

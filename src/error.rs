@@ -29,31 +29,58 @@ pub fn error_line(e: &anyhow::Error) -> String {
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum ImageError {
+    /// A file could not be read.
     #[error("{path}: cannot read: {source}")]
     Io {
+        /// The file.
         path: PathBuf,
+        /// The underlying error.
         #[source]
         source: std::io::Error,
     },
+    /// A file is not a readable image.
     #[error("{path}: not a readable image ({reason})")]
-    Decode { path: PathBuf, reason: String },
-    #[error("{path}: cannot write image ({reason})")]
-    Encode { path: PathBuf, reason: String },
-    #[error("{what}: image size {width}x{height} is invalid ({reason})")]
-    Size {
-        what: String,
-        width: usize,
-        height: usize,
+    Decode {
+        /// The file.
+        path: PathBuf,
+        /// What was wrong.
         reason: String,
     },
+    /// An image could not be encoded or written.
+    #[error("{path}: cannot write image ({reason})")]
+    Encode {
+        /// The file.
+        path: PathBuf,
+        /// What was wrong.
+        reason: String,
+    },
+    /// An image size is zero, too large or inconsistent with its data.
+    #[error("{what}: image size {width}x{height} is invalid ({reason})")]
+    Size {
+        /// The image (file or role).
+        what: String,
+        /// Width (px).
+        width: usize,
+        /// Height (px).
+        height: usize,
+        /// What was wrong.
+        reason: String,
+    },
+    /// Writing an output file failed.
     #[error(transparent)]
     Output(#[from] crate::output::OutputError),
+    /// Two images that must have the same size differ.
     #[error("{what}: sizes differ: {a_w}x{a_h} vs {b_w}x{b_h}")]
     Mismatch {
+        /// The images compared.
         what: String,
+        /// Width of the first (px).
         a_w: usize,
+        /// Height of the first (px).
         a_h: usize,
+        /// Width of the second (px).
         b_w: usize,
+        /// Height of the second (px).
         b_h: usize,
     },
 }
@@ -63,27 +90,45 @@ pub enum ImageError {
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum GpuError {
+    /// No adapter could be opened (the text says why, e.g. `VIGIL_FORCE_CPU`).
     #[error("no GPU adapter found{0}")]
     NoAdapter(String),
+    /// The adapter refused the device request.
     #[error("requesting the device failed: {0}")]
     RequestDevice(#[source] wgpu::RequestDeviceError),
+    /// A buffer read-back failed (the message says how).
     #[error("GPU buffer read-back failed: {0}")]
     Readback(String),
+    /// Waiting for the device failed.
     #[error("GPU wait failed: {0}")]
     Poll(#[source] wgpu::PollError),
+    /// Mapping a buffer for read-back failed.
     #[error("GPU buffer read-back failed: {0}")]
     Map(#[source] wgpu::BufferAsyncError),
+    /// A read-back did not complete within the time-out.
     #[error("GPU wait timed out after {0:?}")]
     Timeout(std::time::Duration),
+    /// A buffer would exceed a device limit.
     #[error("{what} needs {needed} bytes but the device limit {limit_name} is {limit}")]
     Limit {
+        /// The buffer or binding.
         what: String,
+        /// Bytes it needs.
         needed: u64,
+        /// The wgpu limit (e.g. `max_storage_buffer_binding_size`).
         limit_name: &'static str,
+        /// The device's value of it (bytes).
         limit: u64,
     },
+    /// A kernel parameter is out of range.
     #[error("invalid kernel parameter {field}: {reason}")]
-    Param { field: &'static str, reason: String },
+    Param {
+        /// The field (key) at fault.
+        field: &'static str,
+        /// What was wrong.
+        reason: String,
+    },
+    /// An image is invalid for the kernel.
     #[error(transparent)]
     Image(#[from] ImageError),
 }

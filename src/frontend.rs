@@ -16,8 +16,10 @@ use crate::image::Gray8;
 /// Errors of one front-end frame.
 #[derive(Debug, thiserror::Error)]
 pub enum FrontEndError {
+    /// The parameters are invalid.
     #[error(transparent)]
     Param(#[from] ParamError),
+    /// A GPU pass or the read-back failed.
     #[error(transparent)]
     Gpu(#[from] crate::error::GpuError),
 }
@@ -30,6 +32,7 @@ pub struct FrontEnd {
 }
 
 impl FrontEnd {
+    /// A front end on `exec` (GPU kernels built on first use).
     pub fn new(exec: &crate::gpu::Exec) -> Self {
         Self {
             gpu: exec

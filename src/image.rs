@@ -9,8 +9,11 @@ pub const MAX_SIDE: usize = 1 << 15;
 /// Row-major gray image with pixel type `T`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Image<T> {
+    /// Width (px).
     pub width: usize,
+    /// Height (px).
     pub height: usize,
+    /// Pixels, row-major, `width × height`.
     pub data: Vec<T>,
 }
 
@@ -52,11 +55,13 @@ impl<T: Copy + Default> Image<T> {
         })
     }
 
+    /// Pixel at column `x`, row `y` (panics outside the image).
     #[inline]
     pub fn get(&self, x: usize, y: usize) -> T {
         self.data[y * self.width + x]
     }
 
+    /// Sets the pixel at column `x`, row `y` (panics outside the image).
     #[inline]
     pub fn set(&mut self, x: usize, y: usize, v: T) {
         self.data[y * self.width + x] = v;
@@ -94,6 +99,7 @@ impl<T: Copy + Default> Image<T> {
         })
     }
 
+    /// `ImageError::Mismatch` naming `what` unless `other` has the same size.
     pub fn same_size<U>(&self, other: &Image<U>, what: &str) -> Result<(), ImageError> {
         if self.width != other.width || self.height != other.height {
             return Err(ImageError::Mismatch {

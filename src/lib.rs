@@ -63,7 +63,7 @@
 //!
 //! # fn main() -> Result<(), Box<dyn std::error::Error>> {
 //! let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/sonar/sim_tank");
-//! let seq = vigil::sonar::Sequence::open(&dir)?;
+//! let seq = vigil::sonar::SonarSequence::open(&dir)?;
 //! let (settings, cfg) = load_sequence_config(&dir)?;
 //! let mut params = CmlParams::default();
 //! if let Some(s) = &settings { params.apply_settings(s)?; }
@@ -106,6 +106,9 @@
 //!
 //! **MATRIX** planning runs closed-loop through `vigil matrix` (see [`matrix`]); its
 //! layers are plain functions of their state.
+
+// Everything public is documented (clippy runs with -D warnings, so a gap fails CI).
+#![warn(missing_docs)]
 
 #[doc(hidden)]
 pub mod bench; // `vigil bench`: app layer, public for benches/ and tests/

@@ -45,20 +45,32 @@ use std::sync::atomic::{AtomicU64, Ordering};
 pub enum OutputError {
     /// Writing, renaming or creating `path` failed.
     #[error("cannot write {}: {reason}", path.display())]
-    Write { path: PathBuf, reason: String },
+    Write {
+        /// The path.
+        path: PathBuf,
+        /// What was wrong.
+        reason: String,
+    },
     /// Two roles name the same path.
     #[error("{} is used both as {first} and as {second}; give each output its own path", path.display())]
     Collision {
+        /// The path.
         path: PathBuf,
+        /// The first role.
         first: String,
+        /// The second role.
         second: String,
     },
     /// An output (file or folder) would land on or inside an input.
     #[error("{} ({what}) would overwrite or land inside the input {} ({input_what}); choose another output path", path.display(), input.display())]
     OverInput {
+        /// The output.
         path: PathBuf,
+        /// Its role.
         what: String,
+        /// The input.
         input: PathBuf,
+        /// The input's role.
         input_what: String,
     },
 }
@@ -96,6 +108,7 @@ pub struct OutputPlan {
 }
 
 impl OutputPlan {
+    /// An empty plan.
     pub fn new() -> Self {
         Self::default()
     }

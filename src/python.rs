@@ -26,7 +26,7 @@ use crate::pipeline::cml::stream::CmlStream;
 use crate::pipeline::cml::{load_sequence_config, write_outputs, CmlError};
 use crate::slam::Odometry;
 use crate::sonar::features::{Blob, BlobOptions, BLOB_CSV_HEADER};
-use crate::sonar::frame::{Frame, FrameMeta, Geometry, Sensor, Sweep, Truth};
+use crate::sonar::frame::{Frame, FrameMeta, Geometry, Sensor, SonarTruth, Sweep};
 use crate::stereo::{StereoError, StereoMatcher};
 use crate::vista::fovea::{FoveaError, Foveator};
 use clap::Parser;
@@ -1129,9 +1129,9 @@ impl PyCml {
         )
         .map_err(py_err)?;
         let truth = match (&truth_path, &seq_dir) {
-            (Some(t), _) => Some(Truth::load(t).map_err(|e| py_err(e.into()))?),
+            (Some(t), _) => Some(SonarTruth::load(t).map_err(|e| py_err(e.into()))?),
             (None, Some(d)) if d.join("truth.json").exists() => {
-                Some(Truth::load(&d.join("truth.json")).map_err(|e| py_err(e.into()))?)
+                Some(SonarTruth::load(&d.join("truth.json")).map_err(|e| py_err(e.into()))?)
             }
             _ => None,
         };

@@ -10,8 +10,8 @@ use vigil::pipeline::cml::{
     ASSOCIATIONS_HEADER, TRAJECTORY_HEADER,
 };
 use vigil::slam::health::HealthState;
-use vigil::sonar::sim::{observe, write_sequence, SequenceSettings, SimConfig};
-use vigil::sonar::{Geometry, Sequence};
+use vigil::sonar::sim::{observe, write_sequence, SequenceSettings, SonarSimConfig};
+use vigil::sonar::{Geometry, SonarSequence};
 use vigil::track::metrics::chi2_interval;
 
 fn tmp(name: &str) -> PathBuf {
@@ -47,11 +47,11 @@ fn median_worst10(v: &[f64], worst_high: bool) -> (f64, f64) {
 }
 
 /// Image-level run: simulator → files → CPU front end → blobs → associator → map.
-fn image_run(cfg: &SimConfig, dir: &Path, assoc: AssociatorKind) -> CmlResult {
+fn image_run(cfg: &SonarSimConfig, dir: &Path, assoc: AssociatorKind) -> CmlResult {
     if !dir.join("truth.json").exists() {
         write_sequence(cfg, dir).unwrap();
     }
-    let seq = Sequence::open(dir).unwrap();
+    let seq = SonarSequence::open(dir).unwrap();
     let mut p = CmlParams::default();
     p.apply_settings(&SequenceSettings::load(dir).unwrap().unwrap())
         .unwrap();
@@ -69,7 +69,7 @@ fn image_run(cfg: &SimConfig, dir: &Path, assoc: AssociatorKind) -> CmlResult {
 #[test]
 fn tank_run_final_position_within_two_sigma_and_healthy() {
     let d = tmp("tank");
-    let r = image_run(&SimConfig::tank(1), &d, AssociatorKind::Mht);
+    let r = image_run(&SonarSimConfig::tank(1), &d, AssociatorKind::Mht);
     let (e, s) = r.final_position_error().unwrap();
     let sc = r.score.clone().unwrap();
     println!(
@@ -95,7 +95,7 @@ fn tank_map_nees_over_50_monte_carlo_runs_with_exact_simulator_noise() {
     let runs = 50;
     let (mut sum, mut sum_std, mut sum_late, mut dof) = (0.0, 0.0, 0.0, 0);
     for k in 0..runs {
-        let cfg = SimConfig::tank(1000 + k as u64);
+        let cfg = SonarSimConfig::tank(1000 + k as u64);
         let (frames, truth) = observe(&cfg).unwrap();
         let (of, labels) = frames_from_sim(&frames, fov_of(&Geometry::Polar(cfg.polar)), true);
         let mut p = CmlParams::default();
@@ -141,7 +141,7 @@ fn tank_map_nees_over_50_monte_carlo_runs_with_exact_simulator_noise() {
 #[test]
 fn field_run_mht_and_gnn_strict_association_at_least_95_percent() {
     let d = tmp("field");
-    let cfg = SimConfig::field(1);
+    let cfg = SonarSimConfig::field(1);
     let mht = image_run(&cfg, &d, AssociatorKind::Mht);
     let gnn = image_run(&cfg, &d, AssociatorKind::Gnn);
     for r in [&mht, &gnn] {
@@ -185,7 +185,7 @@ fn randomised_multibeam_suite_strict_association_and_map() {
     let mut diverged_silently = 0;
     for &seed in &seeds {
         let mut rng = rand_pcg::Pcg64::seed_from_u64(9000 + seed);
-        let mut cfg = SimConfig::field(500 + seed);
+        let mut cfg = SonarSimConfig::field(500 + seed);
         cfg.frames = 100;
         cfg.p_d = rng.gen_range(0.7..0.95);
         cfg.clutter_per_frame = rng.gen_range(0.5..5.0);
@@ -244,7 +244,7 @@ fn randomised_multibeam_suite_strict_association_and_map() {
 /// covariance) is flagged; the clean run is `ok`.
 #[test]
 fn health_flags_wild_odometry_and_passes_the_clean_run() {
-    let cfg = SimConfig::tank(21);
+    let cfg = SonarSimConfig::tank(21);
     let (frames, truth) = observe(&cfg).unwrap();
     let (mut of, labels) = frames_from_sim(&frames, fov_of(&Geometry::Polar(cfg.polar)), true);
     let mut p = CmlParams::default();
@@ -344,7 +344,7 @@ fn n_scan_zero_and_n_scan_beyond_the_run_agree_with_map_json() {
 #[test]
 fn tracker_config_from_sequence_toml_and_config_file_with_validation() {
     let d = tmp("config");
-    let mut cfg = SimConfig::tank(3);
+    let mut cfg = SonarSimConfig::tank(3);
     cfg.frames = 12;
     let seq = d.join("seq");
     write_sequence(&cfg, &seq).unwrap();
@@ -580,7 +580,7 @@ fn cli_runs_on_bundled_sequence_and_observation_csv() {
     assert_eq!(js["assoc_correct"].as_u64().unwrap() as usize, correct);
 
     // Observation CSV written from the simulator's observation level (with truth labels).
-    let cfg = SimConfig::tank(5);
+    let cfg = SonarSimConfig::tank(5);
     let (frames, truth) = observe(&cfg).unwrap();
     let mut csv = String::from("time,x,y,size,phi1,target\n");
     for (t, rets) in &frames {
@@ -632,7 +632,7 @@ fn cli_runs_on_bundled_sequence_and_observation_csv() {
 #[test]
 fn bad_input_is_reported_not_panicked() {
     let d = tmp("bad");
-    let mut cfg = SimConfig::tank(2);
+    let mut cfg = SonarSimConfig::tank(2);
     cfg.frames = 8;
     let seq = d.join("seq");
     write_sequence(&cfg, &seq).unwrap();

@@ -33,7 +33,7 @@ use std::path::PathBuf;
 use vigil::frontend::{Detection, Readback};
 use vigil::pipeline::cml::{run_sequence, CmlParams, CmlResult};
 use vigil::sonar::sim::SequenceSettings;
-use vigil::sonar::Sequence;
+use vigil::sonar::SonarSequence;
 use vigil::track::Association;
 
 fn tmp(name: &str) -> PathBuf {
@@ -260,7 +260,7 @@ fn score(seed: u64, r: &CmlResult, travelled: f64) -> Outcome {
 fn run_indep(cfg: &IndepConfig, name: &str, extra: &str) -> (CmlResult, f64) {
     let dir = tmp(name);
     let seq_sim = sonar_indep::write(cfg, &dir, extra);
-    let seq = Sequence::open(&dir).unwrap();
+    let seq = SonarSequence::open(&dir).unwrap();
     // what `vigil cml run DIR` starts from
     let mut p = CmlParams::for_images();
     p.apply_settings(&SequenceSettings::load(&dir).unwrap().unwrap())
@@ -519,7 +519,7 @@ fn stated_sweep_direction_is_used_by_skew_compensation() {
     let dir = tmp("sweep");
     sonar_indep::write(&cfg, &dir, DETECTION);
     let run = || {
-        let seq = Sequence::open(&dir).unwrap();
+        let seq = SonarSequence::open(&dir).unwrap();
         let mut p = CmlParams::default();
         p.apply_settings(&SequenceSettings::load(&dir).unwrap().unwrap())
             .unwrap();
@@ -716,7 +716,7 @@ fn lateral_velocity_constraint_holds_heading_with_one_target_in_view() {
     let without = {
         let dir = tmp("lat16-off");
         sonar_indep::write(&cfg, &dir, DETECTION);
-        let seq = Sequence::open(&dir).unwrap();
+        let seq = SonarSequence::open(&dir).unwrap();
         let mut p = CmlParams::for_images();
         p.apply_settings(&SequenceSettings::load(&dir).unwrap().unwrap())
             .unwrap();

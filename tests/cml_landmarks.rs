@@ -392,7 +392,7 @@ fn written_files_read_back_as_the_in_memory_frames() {
         assert!((oa.dx - ob.dx).abs() < 1e-4 && (oa.dpsi - ob.dpsi).abs() < 1e-5);
         assert!((oa.Q - ob.Q).amax() < 1e-6 * ob.Q.amax().max(1e-12));
     }
-    let truth = vigil::sonar::Truth::load(&dir.join("truth.json")).unwrap();
+    let truth = vigil::sonar::SonarTruth::load(&dir.join("truth.json")).unwrap();
     assert_eq!(truth.targets.len(), w.landmarks.len());
     assert_eq!(truth.poses.len(), 601);
     let _ = std::fs::remove_dir_all(&dir);

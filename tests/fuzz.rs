@@ -380,7 +380,7 @@ fn fuzz_sonar_truth_json() {
         file: "truth.json",
         seeds: vec![asset("sonar/sim_tank/truth.json")],
         run: Box::new(|p| {
-            let t = vigil::sonar::Truth::load(p).map_err(|e| e.to_string())?;
+            let t = vigil::sonar::SonarTruth::load(p).map_err(|e| e.to_string())?;
             finite_debug("truth.json", &format!("{t:?}"));
             Ok(())
         }),

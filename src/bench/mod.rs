@@ -28,14 +28,18 @@ pub struct BenchRow {
     pub ms: f64,
     /// Items per second (pixels, nodes, targets…) with its unit.
     pub throughput: f64,
+    /// Unit of `throughput` (e.g. "Mpx/s").
     pub unit: String,
 }
 
 /// Benchmark settings.
 #[derive(Clone, Debug)]
 pub struct BenchConfig {
+    /// Timed repetitions per row (the median is reported).
     pub reps: usize,
+    /// Frame width (px).
     pub width: usize,
+    /// Frame height (px).
     pub height: usize,
 }
 

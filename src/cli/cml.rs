@@ -11,7 +11,7 @@ use vigil::pipeline::cml::{
 use vigil::slam::health::HealthState;
 use vigil::slam::FieldOfView;
 use vigil::sonar::sim::SequenceSettings;
-use vigil::sonar::{Sequence, Truth};
+use vigil::sonar::{SonarSequence, SonarTruth};
 
 #[derive(clap::Subcommand, Debug)]
 pub enum CmlCmd {
@@ -344,7 +344,7 @@ fn run_frames(
         (None, Some(dir)) => {
             let (settings, cfg) = load_sequence_config(dir)?;
             let sp = dir.join(vigil::sonar::sim::SEQUENCE_SETTINGS);
-            (Sequence::open(dir)?, settings, cfg, sp)
+            (SonarSequence::open(dir)?, settings, cfg, sp)
         }
         (None, None) => unreachable!("checked above"),
     };
@@ -415,7 +415,7 @@ fn run_observation_file(
     if let Some(o) = &a.odometry {
         read_odometry_csv(o, &mut frames)?;
     }
-    let truth = a.truth.as_deref().map(Truth::load).transpose()?;
+    let truth = a.truth.as_deref().map(SonarTruth::load).transpose()?;
     let pb = progress(frames.len() as u64, "frames");
     let r = run_observations(&frames, &labels, truth, &p, |_| pb.inc(1))?;
     pb.finish_and_clear();
@@ -539,7 +539,7 @@ pub fn summary(r: &CmlResult, backend: &str, out: &Path, files: usize) -> Summar
 /// image-run defaults `vigil cml run DIR` uses.
 pub fn demo(assets: &Path, out: &Path) -> anyhow::Result<String> {
     let dir = assets.join("sonar/sim_tank");
-    let seq = Sequence::open(&dir)?;
+    let seq = SonarSequence::open(&dir)?;
     let (settings, cfg) = load_sequence_config(&dir)?;
     let mut p = CmlParams::for_images();
     if let Some(s) = &settings {

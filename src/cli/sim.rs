@@ -3,7 +3,7 @@
 
 use super::Summary;
 use std::path::PathBuf;
-use vigil::sonar::sim::{write_sequence, SimConfig};
+use vigil::sonar::sim::{write_sequence, SonarSimConfig};
 
 #[derive(clap::Subcommand, Debug)]
 pub enum SimCmd {
@@ -129,10 +129,10 @@ fn landmarks(a: SimLandmarksArgs) -> anyhow::Result<()> {
 }
 
 /// The scenario named on the command line.
-pub fn scenario(name: &str, seed: u64) -> anyhow::Result<SimConfig> {
+pub fn scenario(name: &str, seed: u64) -> anyhow::Result<SonarSimConfig> {
     match name {
-        "tank" => Ok(SimConfig::tank(seed)),
-        "field" => Ok(SimConfig::field(seed)),
+        "tank" => Ok(SonarSimConfig::tank(seed)),
+        "field" => Ok(SonarSimConfig::field(seed)),
         other => anyhow::bail!("--scenario: unknown scenario '{other}' (expected tank or field)"),
     }
 }
@@ -183,7 +183,7 @@ pub const MAX_SIM_BYTES: u64 = 4 << 30;
 
 /// Rejects runs that cannot finish (an allocation abort, hours of rendering) before they
 /// start, with the estimate that was too large.
-fn check_sim_bounds(cfg: &SimConfig) -> anyhow::Result<()> {
+fn check_sim_bounds(cfg: &SonarSimConfig) -> anyhow::Result<()> {
     if cfg.clutter_per_frame > MAX_CLUTTER_PER_FRAME {
         anyhow::bail!(
             "--clutter {}: at most {MAX_CLUTTER_PER_FRAME} clutter returns per frame",

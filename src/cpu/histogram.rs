@@ -4,6 +4,7 @@
 use crate::image::Gray8;
 use crate::params::frontend::{band_layout, range_encoding, Detection, Level, RangeAxis};
 
+/// The 256-bin gray-level histogram of `img`.
 pub fn histogram(img: &Gray8) -> Vec<u32> {
     let mut h = vec![0u32; 256];
     for &v in &img.data {

@@ -64,7 +64,9 @@ pub fn label_merge(width: usize, height: usize, filtered: &[u8], low: u8, labels
 
 /// Result of `label_compress`: the component records (root set, sums zero) and overflow.
 pub struct Compressed {
+    /// One record per component (root set, sums zero), in root order.
     pub comps: Vec<Component>,
+    /// More components existed than the limit.
     pub overflow: bool,
 }
 
@@ -162,12 +164,19 @@ pub fn keep_smallest_roots(
 /// One run record of `label_stats`: row `y`, columns `x0 .. x0+n`, sums relative to `x0`.
 #[derive(Clone, Copy, Debug)]
 pub struct Run {
+    /// Row.
     pub y: u32,
+    /// First column.
     pub x0: u32,
+    /// Pixels in the run.
     pub n: u32,
+    /// Brightest pixel value in the run.
     pub max_i: u32,
+    /// Σ I over the run.
     pub sv: u32,
+    /// Σ I·d, d = x − x0.
     pub svd: u32,
+    /// Σ I·d².
     pub svdd: u32,
     /// Index + 1 of the next run of the same component (0 = end).
     pub next: u32,

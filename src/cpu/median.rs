@@ -6,9 +6,13 @@ use crate::image::Gray8;
 /// `keep_min` / `keep_max` say which result is still read later (pruned network).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Cmp {
+    /// Index receiving the minimum.
     pub a: usize,
+    /// Index receiving the maximum.
     pub b: usize,
+    /// Whether the minimum is read later.
     pub keep_min: bool,
+    /// Whether the maximum is read later.
     pub keep_max: bool,
 }
 

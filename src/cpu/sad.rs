@@ -1,3 +1,5 @@
+// TODO(issue 13): document after the concurrent edits merge
+#![allow(missing_docs)]
 //! CPU twin of shaders/sad.wgsl: the same three passes (prefilter, match, check), the same
 //! border rule (replicate), integer block costs and tie rule (the smallest disparity index
 //! wins), and the same f32 sub-pixel and confidence formulas, so integer disparities equal

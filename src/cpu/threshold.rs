@@ -56,8 +56,11 @@ pub fn threshold_resolve(filtered: &[u8], low: u8, roots: &mut [u32], info: &[u3
 /// Band levels of a range-mode frame as the shaders index them.
 #[derive(Clone, Copy, Debug)]
 pub struct Bands<'a> {
+    /// Which image axis holds range.
     pub axis: RangeAxis,
+    /// Pixels of range per band.
     pub size: usize,
+    /// (low, high) per band, near → far.
     pub levels: &'a [(u8, u8)],
 }
 

@@ -14,19 +14,29 @@ pub const POLL_TIMEOUT: Duration = Duration::from_secs(60);
 /// description).
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct GpuInfo {
+    /// Adapter name (e.g. "llvmpipe (LLVM 17.0.6, 256 bits)").
     pub name: String,
+    /// Graphics API as wgpu's `Debug` spells it (`Vulkan`, …).
     pub backend: String,
     /// The adapter's kind (lavapipe and llvmpipe report [`wgpu::DeviceType::Cpu`]); JSON
     /// and `Exec::describe` spell it as wgpu's `Debug` does (`Cpu`, `DiscreteGpu`, …).
     #[serde(serialize_with = "debug_string")]
     pub device_type: wgpu::DeviceType,
+    /// Driver name.
     pub driver: String,
+    /// Driver version and details.
     pub driver_info: String,
+    /// Largest storage buffer binding (bytes).
     pub max_storage_buffer_binding_size: u64,
+    /// Largest buffer (bytes).
     pub max_buffer_size: u64,
+    /// Workgroup shared memory (bytes).
     pub max_compute_workgroup_storage_size: u32,
+    /// Most invocations per workgroup.
     pub max_compute_invocations_per_workgroup: u32,
+    /// Most workgroups per dispatch dimension.
     pub max_compute_workgroups_per_dimension: u32,
+    /// Whether the device has timestamp queries (GPU pass timings).
     pub timestamp_query: bool,
 }
 
@@ -36,8 +46,11 @@ fn debug_string<T: std::fmt::Debug, S: serde::Serializer>(v: &T, s: S) -> Result
 
 /// A wgpu device and queue plus vigil's pipeline cache.
 pub struct Gpu {
+    /// The device vigil's kernels run on.
     pub device: wgpu::Device,
+    /// Its queue.
     pub queue: wgpu::Queue,
+    /// What is known about the adapter.
     pub info: GpuInfo,
     pipelines: Mutex<HashMap<String, Arc<wgpu::ComputePipeline>>>,
     layouts: Mutex<HashMap<String, Arc<KernelLayout>>>,
@@ -50,7 +63,9 @@ pub struct Gpu {
 /// makes one of each per frame, and a test holds it to that.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
 pub struct GpuCounters {
+    /// Command buffers submitted.
     pub submits: u64,
+    /// Buffers mapped and read back.
     pub readbacks: u64,
 }
 
@@ -66,7 +81,9 @@ impl std::ops::Sub for GpuCounters {
 
 /// A bind-group layout and the pipeline layout made from it, shared by a kernel family.
 pub struct KernelLayout {
+    /// The bind-group layout.
     pub bind_group: wgpu::BindGroupLayout,
+    /// The pipeline layout over it.
     pub pipeline: wgpu::PipelineLayout,
 }
 
@@ -431,7 +448,9 @@ fn info_from_device(device: &wgpu::Device) -> GpuInfo {
 /// Where kernels run: on a GPU, or on the CPU reference kernels (same results).
 #[derive(Clone, Debug)]
 pub enum Exec {
+    /// Kernels run on this GPU context.
     Gpu(Arc<Gpu>),
+    /// The CPU reference kernels run instead (same results).
     Cpu,
 }
 
@@ -457,6 +476,7 @@ impl Exec {
         Exec::Gpu(Arc::new(Gpu::from_device(device, queue)))
     }
 
+    /// The GPU context, or `None` for the CPU reference.
     pub fn gpu(&self) -> Option<&Arc<Gpu>> {
         match self {
             Exec::Gpu(g) => Some(g),

@@ -211,7 +211,9 @@ pub struct PassTimer {
 /// One timed pass: its label and GPU time (ms).
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct PassTime {
+    /// The pass's label.
     pub pass: &'static str,
+    /// GPU time (ms) from the timestamps around it.
     pub ms: f64,
 }
 

@@ -28,17 +28,25 @@ use std::f64::consts::{PI, TAU};
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Mission {
     /// Fly to `goal` and hover there.
-    GoTo { goal: [f64; 3] },
+    GoTo {
+        /// Goal position (x, y, z) in m.
+        goal: [f64; 3],
+    },
     /// Fly `laps` counter-clockwise laps of the circle at `speed` m/s.
     Loiter {
+        /// Centre of the circle (m).
         centre: [f64; 3],
+        /// Radius (m, > 0).
         radius: f64,
+        /// Number of laps (> 0; fractional allowed).
         laps: f64,
+        /// Speed along the circle (m/s).
         speed: f64,
     },
 }
 
 impl Mission {
+    /// Checks the mission's numbers (`InvalidConfig` names the field, e.g. `mission.radius`).
     pub fn validate(&self) -> Result<(), MatrixError> {
         let bad =
             |field: &'static str, reason: String| Err(MatrixError::InvalidConfig { field, reason });
@@ -116,16 +124,27 @@ pub fn required_radius(speed: f64, limits: &AdpLimits, vertices: usize) -> f64 {
 /// What ADM decided this step.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Decision {
+    /// Keep flying the current trajectory.
     Continue,
+    /// Plan a new trajectory (the reason).
     Replan(String),
-    Retask { radius: f64, reason: String },
+    /// Re-task the loiter to a circle of `radius` (m) and plan again.
+    Retask {
+        /// The new loiter radius (m).
+        radius: f64,
+        /// Why the circle could not be held.
+        reason: String,
+    },
+    /// Abort the mission and brake to hover (the reason).
     Abort(String),
 }
 
 /// The decision-making layer: mission, route and progress along it.
 #[derive(Clone, Debug)]
 pub struct Adm {
+    /// The mission as currently tasked.
     pub mission: Mission,
+    /// Decision settings.
     pub cfg: AdmConfig,
     route: Vec<RoutePoint>,
     next: usize,
@@ -199,6 +218,7 @@ fn loiter_route(
 }
 
 impl Adm {
+    /// ADM for `mission` from `pose` (the loiter entry point is chosen from it); validates both.
     pub fn new(mission: Mission, cfg: AdmConfig, pose: &Pose) -> Result<Self, MatrixError> {
         mission.validate()?;
         if cfg.vertices < 3 {
@@ -253,6 +273,7 @@ impl Adm {
         &self.route[self.next.min(self.route.len())..]
     }
 
+    /// The whole route, passed points included.
     pub fn route(&self) -> &[RoutePoint] {
         &self.route
     }

@@ -18,10 +18,15 @@ use super::MatrixError;
 /// * `climb_rate_max`: bound on |dz/dt| (m/s).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct AdpLimits {
+    /// Largest horizontal speed (m/s, > 0).
     pub v_max: f64,
+    /// Smallest horizontal speed (m/s, ≥ 0; 0 for a rotorcraft).
     pub v_min: f64,
+    /// Largest 3-D acceleration magnitude (m/s², gravity excluded).
     pub a_max: f64,
+    /// Largest |dψ/dt| (rad/s).
     pub turn_rate_max: f64,
+    /// Largest |dz/dt| (m/s).
     pub climb_rate_max: f64,
 }
 
@@ -81,11 +86,14 @@ impl AdpLimits {
 /// Which limit a detector watches.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Channel {
+    /// The turn rate (rad/s).
     TurnRate,
+    /// The climb rate (m/s).
     ClimbRate,
 }
 
 impl Channel {
+    /// The [`AdpLimits`] field it bounds ("turn_rate_max" or "climb_rate_max").
     pub fn field(self) -> &'static str {
         match self {
             Channel::TurnRate => "turn_rate_max",
@@ -97,14 +105,18 @@ impl Channel {
 /// A lowered limit reported by the detector.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct AdpUpdate {
+    /// The channel whose limit was lowered.
     pub channel: Channel,
+    /// The limit before (channel units).
     pub old: f64,
+    /// The lowered limit (channel units).
     pub new: f64,
 }
 
 /// On-line saturation detector for one channel.
 #[derive(Clone, Debug)]
 pub struct LimitDetector {
+    /// The channel watched.
     pub channel: Channel,
     /// Consecutive saturated samples needed.
     pub window: usize,
@@ -117,6 +129,7 @@ pub struct LimitDetector {
 }
 
 impl LimitDetector {
+    /// A detector for `channel`: 6 samples, tolerance 0.02, safety factor 0.9.
     pub fn new(channel: Channel) -> Self {
         Self {
             channel,
@@ -169,6 +182,7 @@ pub struct Adp {
 }
 
 impl Adp {
+    /// ADP starting from `limits` (validated), with a detector on the turn and the climb rate.
     pub fn new(limits: AdpLimits) -> Result<Self, MatrixError> {
         limits.validate()?;
         Ok(Self {
@@ -180,6 +194,7 @@ impl Adp {
         })
     }
 
+    /// The limits as currently believed.
     pub fn limits(&self) -> &AdpLimits {
         &self.limits
     }

@@ -51,12 +51,18 @@ fn c3() -> f64 {
 /// One geometric piece of the horizontal path.
 #[derive(Clone, Debug)]
 pub enum Piece {
+    /// A straight segment.
     Line {
+        /// Start (x, y) in m.
         a: [f64; 2],
+        /// End (x, y) in m.
         b: [f64; 2],
+        /// Length (m).
         len: f64,
     },
+    /// A cubic Bézier spiral.
     Bezier {
+        /// The four control points (m).
         p: [[f64; 2]; 4],
         /// cumulative chord length at u = k / (table.len() − 1)
         table: Vec<f64>,
@@ -117,6 +123,7 @@ impl Piece {
         Piece::Bezier { p, table }
     }
 
+    /// Arc length of the piece (m).
     pub fn len(&self) -> f64 {
         match self {
             Piece::Line { len, .. } => *len,
@@ -193,8 +200,10 @@ pub fn corner_curvature_coeff(gamma: f64) -> f64 {
 /// Horizontal geometry plus the altitude profile.
 #[derive(Clone, Debug)]
 pub struct Geometry {
+    /// The horizontal pieces in path order.
     pub pieces: Vec<Piece>,
     starts: Vec<f64>,
+    /// Total horizontal arc length (m).
     pub length: f64,
     /// (s, z) knots: altitude at each waypoint's arc position.
     pub zknots: Vec<(f64, f64)>,
@@ -211,10 +220,15 @@ const KTAB: usize = 1024;
 /// A geometric sample of the path.
 #[derive(Clone, Copy, Debug)]
 pub struct GeomSample {
+    /// Position (x, y, z) in m.
     pub p: [f64; 3],
+    /// Tangent heading (rad, from +x, CCW).
     pub heading: f64,
+    /// Signed horizontal curvature (1/m, + = left turn).
     pub kappa: f64,
+    /// Altitude slope dz/ds.
     pub dz: f64,
+    /// Altitude curvature d²z/ds² (1/m).
     pub ddz: f64,
 }
 
@@ -258,6 +272,7 @@ impl Geometry {
         (k * 1.01, zp, zpp)
     }
 
+    /// The geometry at arc length `s` (m; clamped to the path).
     pub fn sample(&self, s: f64) -> GeomSample {
         let s = s.clamp(0.0, self.length);
         let i = self
@@ -297,22 +312,30 @@ impl Geometry {
 /// State on a trajectory at one time.
 #[derive(Clone, Copy, Debug)]
 pub struct TrajState {
+    /// Time from the trajectory start (s).
     pub t: f64,
+    /// Arc length along the geometry (m).
     pub s: f64,
+    /// Position (x, y, z) in m.
     pub p: [f64; 3],
+    /// Heading (rad, from +x, CCW).
     pub heading: f64,
     /// Horizontal speed (m/s).
     pub speed: f64,
     /// Tangential acceleration (m/s²).
     pub accel: f64,
+    /// Signed horizontal curvature (1/m).
     pub kappa: f64,
+    /// Turn rate ψ̇ = v·κ (rad/s).
     pub turn_rate: f64,
+    /// Climb rate ż (m/s).
     pub climb_rate: f64,
 }
 
 /// A time-parameterised trajectory: geometry plus a speed profile on an arc-length grid.
 #[derive(Clone, Debug)]
 pub struct Trajectory {
+    /// The path (shared with the braking segments cut from it).
     pub geom: Arc<Geometry>,
     /// Input waypoints (with their safe sets).
     pub waypoints: Vec<Waypoint>,
@@ -703,6 +726,7 @@ pub fn fit(
 }
 
 impl Trajectory {
+    /// Duration (s).
     pub fn duration(&self) -> f64 {
         *self.t.last().unwrap()
     }
@@ -710,9 +734,11 @@ impl Trajectory {
     pub fn s_begin(&self) -> f64 {
         self.s[0]
     }
+    /// Arc length at the end (m).
     pub fn s_end(&self) -> f64 {
         *self.s.last().unwrap()
     }
+    /// Arc length flown along it (m).
     pub fn length(&self) -> f64 {
         self.s_end() - self.s_begin()
     }
@@ -854,9 +880,13 @@ impl Trajectory {
 /// (independent of the profile's own bookkeeping): used to check ADP limits.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct MeasuredRates {
+    /// Largest horizontal speed (m/s).
     pub max_speed: f64,
+    /// Largest tangential acceleration magnitude (m/s²).
     pub max_accel: f64,
+    /// Largest |ψ̇| (rad/s).
     pub max_turn_rate: f64,
+    /// Largest |ż| (m/s).
     pub max_climb_rate: f64,
     /// Smallest turn radius v/|ψ̇| seen at speeds above 0.5 m/s.
     pub min_turn_radius: f64,

@@ -38,54 +38,109 @@ use std::path::PathBuf;
 /// Errors of the MATRIX layers. Infeasible missions are errors, never panics.
 #[derive(Debug, thiserror::Error)]
 pub enum MatrixError {
+    /// An ADP limit is not finite or out of its range.
     #[error("ADP limit {field} = {value} is invalid ({reason})")]
     InvalidLimit {
+        /// The limit's name.
         field: &'static str,
+        /// The rejected value.
         value: f64,
+        /// Why it was rejected.
         reason: &'static str,
     },
+    /// An obstacle has a non-finite or out-of-range field.
     #[error("obstacle {index} (id {id}): field {field} is invalid ({reason})")]
     InvalidObstacle {
+        /// Position of the obstacle in the input list.
         index: usize,
+        /// The obstacle's id.
         id: u32,
+        /// The field's name.
         field: &'static str,
+        /// What is wrong with it.
         reason: String,
     },
+    /// A waypoint (or the start or lead-in point) is not finite.
     #[error("waypoint {index}: field {field} is invalid ({reason})")]
     InvalidWaypoint {
+        /// Position of the point in its list.
         index: usize,
+        /// Which point: "start", "lead", "route" or the waypoint field.
         field: &'static str,
+        /// What is wrong with it.
         reason: String,
     },
+    /// Two consecutive waypoints coincide; `index` is the first of them.
     #[error("waypoints {index} and {} coincide (duplicated waypoint)", index + 1)]
-    DuplicateWaypoint { index: usize },
+    DuplicateWaypoint {
+        /// Index of the first of the two.
+        index: usize,
+    },
+    /// A trajectory needs at least two waypoints; holds the count given.
     #[error("a trajectory needs at least 2 waypoints, got {0}")]
     TooFewWaypoints(usize),
+    /// The start lies inside obstacle `id`'s safety region.
     #[error("start {start:?} lies inside the safety margin of obstacle {id}")]
-    StartInObstacle { id: u32, start: [f64; 3] },
+    StartInObstacle {
+        /// The obstacle.
+        id: u32,
+        /// The start (m).
+        start: [f64; 3],
+    },
+    /// A required route point lies inside obstacle `id`'s safety region.
     #[error("goal {goal:?} lies inside the safety margin of obstacle {id}")]
-    GoalInObstacle { id: u32, goal: [f64; 3] },
+    GoalInObstacle {
+        /// The obstacle.
+        id: u32,
+        /// The route point (m).
+        goal: [f64; 3],
+    },
+    /// A point (x, y) lies outside the planning bounds.
     #[error("point {point:?} is outside the workspace")]
-    OutsideWorkspace { point: [f64; 2] },
+    OutsideWorkspace {
+        /// The point (x, y) in m.
+        point: [f64; 2],
+    },
+    /// A planner found no free path.
     #[error("{planner}: no path found ({reason})")]
     NoPath {
+        /// The planner's name.
         planner: &'static str,
+        /// Why no path was found.
         reason: String,
     },
+    /// The mission cannot be planned (the message says why).
     #[error("infeasible: {0}")]
     Infeasible(String),
+    /// The fitted trajectory enters obstacle `id`'s safety region at arc length `s` (m).
     #[error("fitted trajectory enters the safety margin of obstacle {id} at s = {s:.2} m")]
-    CollisionAfterFit { id: u32, s: f64 },
+    CollisionAfterFit {
+        /// The obstacle.
+        id: u32,
+        /// Arc length (m) where the trajectory enters it.
+        s: f64,
+    },
+    /// A configuration field is invalid.
     #[error("config field {field} is invalid ({reason})")]
-    InvalidConfig { field: &'static str, reason: String },
+    InvalidConfig {
+        /// The config key.
+        field: &'static str,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// Writing an output file failed.
     #[error("{path}: cannot write: {source}")]
     Io {
+        /// The file.
         path: PathBuf,
+        /// The I/O error.
         #[source]
         source: std::io::Error,
     },
+    /// Writing an image failed.
     #[error(transparent)]
     Image(#[from] crate::error::ImageError),
+    /// Writing an output file failed.
     #[error(transparent)]
     Output(#[from] crate::output::OutputError),
 }
@@ -101,10 +156,15 @@ pub enum MatrixError {
 /// (Gershgorin row sums). `id` is stable across updates of the same tracked obstacle.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ObstacleConstraint {
+    /// Identity of the tracked obstacle, stable across updates.
     pub id: u32,
+    /// Centre (x, y, z) in m.
     pub centre: [f64; 3],
+    /// Semi-axes along the obstacle's own x, y, z (m, > 0).
     pub axes: [f64; 3],
+    /// Rotation about +z (rad, CCW).
     pub yaw: f64,
+    /// Covariance of the centre estimate (m²), if known.
     pub covariance: Option<[[f64; 3]; 3]>,
 }
 
@@ -193,9 +253,13 @@ impl ObstacleConstraint {
 /// An obstacle ellipsoid already grown by its margin: the set planning keeps out of.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SafetyRegion {
+    /// Identity of the obstacle it grows.
     pub id: u32,
+    /// Centre (x, y, z) in m.
     pub centre: [f64; 3],
+    /// Grown semi-axes (m).
     pub axes: [f64; 3],
+    /// Rotation about +z (rad, CCW).
     pub yaw: f64,
 }
 
@@ -212,6 +276,7 @@ impl SafetyRegion {
             .sqrt()
     }
 
+    /// Whether `p` lies strictly inside the region.
     pub fn contains(&self, p: [f64; 3]) -> bool {
         self.scaled_radius(p) < 1.0
     }
@@ -244,16 +309,22 @@ impl SafetyRegion {
 /// A filled ellipse in the horizontal plane with collision predicates.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Ellipse2 {
+    /// Identity of the obstacle it is the cross-section of.
     pub id: u32,
+    /// Centre (x, y) in m.
     pub c: [f64; 2],
+    /// Semi-axis along the ellipse's own x (m, > 0).
     pub a: f64,
+    /// Semi-axis along the ellipse's own y (m, > 0).
     pub b: f64,
+    /// Rotation of the own x axis from +x (rad, CCW).
     pub yaw: f64,
     cos: f64,
     sin: f64,
 }
 
 impl Ellipse2 {
+    /// An ellipse centred at `c` with semi-axes `a`, `b` rotated by `yaw`.
     pub fn new(id: u32, c: [f64; 2], a: f64, b: f64, yaw: f64) -> Self {
         let (sin, cos) = yaw.sin_cos();
         Self {
@@ -285,6 +356,7 @@ impl Ellipse2 {
         (u[0] * u[0] + u[1] * u[1]).sqrt()
     }
 
+    /// Whether `p` lies strictly inside (`rho(p) < 1`).
     #[inline]
     pub fn contains(&self, p: [f64; 2]) -> bool {
         self.rho(p) < 1.0
@@ -395,6 +467,7 @@ pub use crate::geometry::wrap_angle;
 /// Vehicle pose as the layers see it.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Pose {
+    /// Position (x, y, z) in m.
     pub p: [f64; 3],
     /// Heading (rad, from +x, CCW).
     pub heading: f64,

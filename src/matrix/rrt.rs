@@ -11,10 +11,12 @@ use super::MatrixError;
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 
+/// The RRT-Connect planner (two trees grown towards each other), shortcut-smoothed by APP.
 #[derive(Clone, Copy, Debug)]
 pub struct RrtConnect {
     /// Extension step (m).
     pub step: f64,
+    /// Extension attempts before `NoPath`.
     pub max_iterations: usize,
 }
 

@@ -43,6 +43,7 @@ pub use super::Pose;
 
 /// Where collision obstacle hypotheses come from (ground truth + noise, or VISTA).
 pub trait ObstacleSource {
+    /// Short name of the source, reported as [`SimResult::source`].
     fn name(&self) -> &'static str;
     /// Obstacles sensed from `pose` at time `t` (s), or why the sensor failed this step.
     ///
@@ -55,15 +56,23 @@ pub trait ObstacleSource {
 /// The documented shortcut: true obstacles with range-dependent noise (module docs).
 #[derive(Clone, Debug)]
 pub struct GroundTruthSource {
+    /// The true obstacles.
     pub truth: Vec<ObstacleConstraint>,
+    /// Sensing range (m) from the vehicle to an obstacle's nearest horizontal extent.
     pub range: f64,
+    /// Half field of view about the heading (rad); obstacles within 20 % of `range` are seen at any
+    /// bearing.
     pub fov_half: f64,
+    /// Centre noise σ at zero range (m).
     pub sigma0: f64,
+    /// Centre noise σ added at full range (m; grows with (r / range)²).
     pub sigma1: f64,
     rng: Pcg64,
 }
 
 impl GroundTruthSource {
+    /// A source over `truth` with range `range` (m), a ±100° field of view, σ = 0.2 m + 1.0 m·(r /
+    /// range)², seeded by `seed`.
     pub fn new(truth: Vec<ObstacleConstraint>, range: f64, seed: u64) -> Self {
         Self {
             truth,
@@ -115,14 +124,18 @@ impl ObstacleSource for GroundTruthSource {
 /// An injected failure: from time `t` the true turn rate limit is `turn_rate` (rad/s).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Failure {
+    /// Time the failure starts (s).
     pub t: f64,
+    /// The true turn rate limit from then on (rad/s).
     pub turn_rate: f64,
 }
 
 /// Closed-loop settings.
 #[derive(Clone, Debug)]
-pub struct SimConfig {
+pub struct MatrixSimConfig {
+    /// Control step (s), in (0, [`MAX_DT`]].
     pub dt: f64,
+    /// Simulated time after which the run ends as a timeout (s).
     pub t_max: f64,
     /// Obstacle sensing period (s); VISTA runs at 3–5 Hz.
     pub sense_period: f64,
@@ -130,38 +143,59 @@ pub struct SimConfig {
     pub sensing_range: f64,
     /// Extra inflation for tracking error, added to the margin when planning (m).
     pub tracking_allowance: f64,
+    /// Path planning (APP) settings.
     pub app: AppConfig,
+    /// Trajectory generation (ATG) settings.
     pub atg: AtgConfig,
+    /// Decision (ADM) settings.
     pub adm: AdmConfig,
     /// Nominal (true and initially believed) limits.
     pub limits: AdpLimits,
+    /// An injected loss of turn rate, if any.
     pub failure: Option<Failure>,
+    /// Seed of the planners and the obstacle noise.
     pub seed: u64,
 }
 
 /// A scene: truth obstacles, start pose, mission.
 #[derive(Clone, Debug)]
 pub struct Scenario {
+    /// Scenario name (used in the output and the plots).
     pub name: String,
+    /// The true obstacles.
     pub obstacles: Vec<ObstacleConstraint>,
+    /// The vehicle's start pose.
     pub start: Pose,
+    /// What the vehicle is asked to do.
     pub mission: Mission,
-    pub config: SimConfig,
+    /// Loop settings.
+    pub config: MatrixSimConfig,
 }
 
 /// One logged control step (the trajectory CSV row).
 #[derive(Clone, Copy, Debug)]
 pub struct SimRow {
+    /// Time (s).
     pub t: f64,
+    /// Vehicle position (x, y, z) in m.
     pub p: [f64; 3],
+    /// Heading (rad, from +x, CCW).
     pub heading: f64,
+    /// Horizontal speed (m/s).
     pub speed: f64,
+    /// Achieved turn rate (rad/s).
     pub turn_rate: f64,
+    /// Achieved climb rate (m/s).
     pub climb_rate: f64,
+    /// Reference point of the trajectory being tracked (m).
     pub reference: [f64; 3],
+    /// Horizontal distance from the vehicle to the reference (m).
     pub tracking_error: f64,
+    /// Turn rate limit ADP believes in (rad/s).
     pub adp_turn_rate_max: f64,
+    /// The vehicle's true turn rate limit (rad/s).
     pub true_turn_rate_max: f64,
+    /// Index of the plan in force in [`SimResult::plans`].
     pub plan_id: usize,
     /// Smallest scaled radius to any true obstacle's margin region (< 1: inside).
     pub margin_ratio: f64,
@@ -170,32 +204,44 @@ pub struct SimRow {
 /// An event of the loop.
 #[derive(Clone, Debug)]
 pub struct Event {
+    /// Time of the event (s).
     pub t: f64,
+    /// Event kind: "plan", "replan", "retask", "adp", "abort", "popup", "sensor-failure", …
     pub kind: &'static str,
+    /// Human-readable detail.
     pub detail: String,
     /// APP + ATG wall time (ms) for planning events.
     pub latency_ms: Option<f64>,
+    /// Vehicle position when it happened (m).
     pub p: [f64; 3],
 }
 
 /// A fitted trajectory with the time it was put in force.
 #[derive(Clone, Debug)]
 pub struct PlanRecord {
+    /// Time the plan was put in force (s).
     pub t: f64,
+    /// Why it was planned (the ADM decision).
     pub reason: String,
+    /// The fitted trajectory.
     pub traj: Trajectory,
+    /// Whether it is a braking (stop to hover) trajectory rather than a plan.
     pub braking: bool,
 }
 
 /// How the run ended.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Outcome {
+    /// Every mission goal was reached.
     Completed,
+    /// ADM aborted the mission (the reason).
     Aborted(String),
+    /// `t_max` passed first.
     Timeout,
 }
 
 impl Outcome {
+    /// "completed", "aborted" or "timeout".
     pub fn label(&self) -> &'static str {
         match self {
             Outcome::Completed => "completed",
@@ -208,35 +254,46 @@ impl Outcome {
 /// Everything a run produces.
 #[derive(Clone, Debug)]
 pub struct SimResult {
+    /// One row per control step.
     pub rows: Vec<SimRow>,
+    /// Loop events in time order.
     pub events: Vec<Event>,
+    /// Every trajectory put in force, in order.
     pub plans: Vec<PlanRecord>,
+    /// How the run ended.
     pub outcome: Outcome,
+    /// Name of the obstacle source.
     pub source: &'static str,
     /// Obstacles as last known to MATRIX.
     pub known: Vec<ObstacleConstraint>,
+    /// The mission at the end (after any re-tasking).
     pub final_mission: Mission,
 }
 
 impl SimResult {
+    /// Smallest [`SimRow::margin_ratio`] over the run (< 1: a margin was entered).
     pub fn min_margin_ratio(&self) -> f64 {
         self.rows
             .iter()
             .map(|r| r.margin_ratio)
             .fold(f64::INFINITY, f64::min)
     }
+    /// Wall-clock planning latencies (ms), one per planning event.
     pub fn latencies_ms(&self) -> Vec<f64> {
         self.events.iter().filter_map(|e| e.latency_ms).collect()
     }
+    /// Number of events of `kind`.
     pub fn count(&self, kind: &str) -> usize {
         self.events.iter().filter(|e| e.kind == kind).count()
     }
+    /// Horizontal length flown (m).
     pub fn flown_length(&self) -> f64 {
         self.rows
             .windows(2)
             .map(|w| v2::dist(v2::xy(w[0].p), v2::xy(w[1].p)))
             .sum()
     }
+    /// Simulated duration (s).
     pub fn duration(&self) -> f64 {
         self.rows.last().map_or(0.0, |r| r.t)
     }
@@ -245,20 +302,33 @@ impl SimResult {
 /// Headline numbers of a run (the CLI summary / JSON keys).
 #[derive(Clone, Debug, PartialEq)]
 pub struct SimStats {
+    /// [`Outcome::label`] of the run.
     pub outcome: &'static str,
+    /// Simulated duration (s).
     pub duration_s: f64,
+    /// Horizontal length flown (m).
     pub flown_m: f64,
+    /// Trajectories planned (braking ones excluded).
     pub plans: usize,
+    /// Re-plan events.
     pub replans: usize,
+    /// Re-task events.
     pub retasks: usize,
+    /// ADP limit updates.
     pub adp_updates: usize,
+    /// Abort events.
     pub aborts: usize,
+    /// Pop-up obstacle events.
     pub popups: usize,
     /// Sensing steps whose obstacle source failed (each makes ADM abort).
     pub sensor_failures: usize,
+    /// See [`SimResult::min_margin_ratio`].
     pub min_margin_ratio: f64,
+    /// Largest tracking error (m).
     pub max_tracking_error_m: f64,
+    /// Largest planning latency (ms).
     pub latency_ms_max: f64,
+    /// Mean planning latency (ms; 0 without planning events).
     pub latency_ms_mean: f64,
     /// Fitted trajectories whose sampled rates exceed the limits they were fitted under.
     pub limit_violations: usize,
@@ -267,6 +337,7 @@ pub struct SimStats {
 }
 
 impl SimResult {
+    /// The headline numbers of the run.
     pub fn stats(&self) -> SimStats {
         let lat = self.latencies_ms();
         SimStats {
@@ -322,7 +393,8 @@ const K_PSI: f64 = 0.25;
 const K_V: f64 = 1.5;
 const K_Z: f64 = 1.0;
 
-impl SimConfig {
+impl MatrixSimConfig {
+    /// Checks every field (`InvalidConfig` names it as its config key, e.g. `sim.dt`).
     pub fn validate(&self) -> Result<(), MatrixError> {
         for (f, v) in [
             ("sim.dt", self.dt),
@@ -413,7 +485,7 @@ pub fn run(scn: &Scenario, source: &mut dyn ObstacleSource) -> Result<SimResult,
 
 /// The closed loop's state between steps of [`run`].
 struct Loop<'a> {
-    cfg: &'a SimConfig,
+    cfg: &'a MatrixSimConfig,
     adp: Adp,
     adm: Adm,
     /// The APP settings with the tracking allowance added to the margin.
@@ -789,8 +861,8 @@ fn track(pose: &Pose, r: &super::atg::TrajState, lim: &AdpLimits) -> [f64; 3] {
 }
 
 /// Default loop settings for a workspace.
-pub fn default_config(bounds: Workspace, planner: PlannerKind, seed: u64) -> SimConfig {
-    SimConfig {
+pub fn default_config(bounds: Workspace, planner: PlannerKind, seed: u64) -> MatrixSimConfig {
+    MatrixSimConfig {
         dt: 0.1,
         t_max: 150.0,
         sense_period: 0.25,
@@ -921,6 +993,7 @@ pub fn run_ground_truth(scn: &Scenario) -> Result<SimResult, MatrixError> {
 /// Trajectory CSV columns (see README "MATRIX planning").
 pub const TRAJECTORY_COLUMNS: &str = "t,x,y,z,heading,speed,turn_rate,climb_rate,ref_x,ref_y,ref_z,tracking_error,adp_turn_rate_max,true_turn_rate_max,plan_id,margin_ratio";
 
+/// Writes `trajectory.csv` (one row per control step) atomically.
 pub fn write_trajectory_csv(path: &Path, rows: &[SimRow]) -> Result<(), MatrixError> {
     Ok(crate::output::write_bytes(
         path,
@@ -972,6 +1045,7 @@ fn trajectory_text(rows: &[SimRow]) -> String {
     }))
 }
 
+/// Writes `events.csv` (`t,kind,x,y,latency_ms,detail`) atomically.
 pub fn write_events_csv(path: &Path, events: &[Event]) -> Result<(), MatrixError> {
     Ok(crate::output::write_with(path, |f| {
         write_event_rows(f, events)
@@ -1120,8 +1194,11 @@ pub fn plot_top_view(scn: &Scenario, res: &SimResult, path: &Path) -> Result<(),
 /// Paths written by [`write_outputs`].
 #[derive(Clone, Debug)]
 pub struct OutputFiles {
+    /// `trajectory.csv`.
     pub trajectory_csv: PathBuf,
+    /// `events.csv`.
     pub events_csv: PathBuf,
+    /// `top_view.png`.
     pub plot_png: PathBuf,
 }
 
@@ -1151,15 +1228,22 @@ pub fn write_outputs(
 /// one leg needing a detour.
 #[derive(Clone, Debug)]
 pub struct ReplanCase {
+    /// The decision layer, with the mission to the goal.
     pub adm: Adm,
+    /// Vehicle pose at the start, at full speed towards the goal.
     pub pose: Pose,
+    /// The obstacles, all known, centre σ = 0.3 m.
     pub obstacles: Vec<ObstacleConstraint>,
+    /// Vehicle limits.
     pub limits: AdpLimits,
+    /// Planning settings.
     pub app: AppConfig,
+    /// Trajectory settings.
     pub atg: AtgConfig,
 }
 
 impl ReplanCase {
+    /// The case for the first seed from 40 whose random scene (`k` obstacles) needs a detour.
     pub fn new(k: usize, planner: PlannerKind) -> Self {
         let mut seed = 40;
         loop {

@@ -21,6 +21,8 @@ use spade::{DelaunayTriangulation, HasPosition, Point2, Triangulation};
 use std::cmp::Ordering;
 use std::collections::HashMap;
 
+/// The Voronoi roadmap planner: the Voronoi edges of a Delaunay triangulation of the obstacles'
+/// boundary samples, searched with Dijkstra.
 #[derive(Clone, Copy, Debug)]
 pub struct VoronoiPlanner {
     /// Spacing of the boundary samples (m).
@@ -41,8 +43,11 @@ impl Default for VoronoiPlanner {
 /// A Delaunay triangle: vertex indices and circumcircle.
 #[derive(Clone, Copy, Debug)]
 pub struct Triangle {
+    /// Indices of the three sites.
     pub v: [usize; 3],
+    /// Circumcentre (x, y) in m: a Voronoi vertex.
     pub cc: [f64; 2],
+    /// Squared circumradius (m²).
     pub r2: f64,
 }
 
@@ -90,7 +95,9 @@ pub fn delaunay(pts: &[[f64; 2]]) -> Vec<Triangle> {
 /// The roadmap: vertices and weighted undirected edges.
 #[derive(Clone, Debug, Default)]
 pub struct Roadmap {
+    /// Roadmap vertices (x, y) in m.
     pub vertices: Vec<[f64; 2]>,
+    /// Per vertex: (neighbour, edge length in m).
     pub adj: Vec<Vec<(usize, f64)>>,
 }
 

@@ -26,8 +26,11 @@ use std::fmt;
 /// serialised message, header included) and what was wrong.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct CdrError {
+    /// The field being read (e.g. `header.stamp.sec`).
     pub field: String,
+    /// Byte offset from the start of the message.
     pub offset: usize,
+    /// What was wrong.
     pub reason: String,
 }
 
@@ -176,6 +179,7 @@ impl<'a> CdrReader<'a> {
         Ok(a)
     }
 
+    /// A `uint8`.
     pub fn u8(&mut self, field: &str) -> Result<u8, CdrError> {
         Ok(self.take(1, field)?[0])
     }
@@ -194,14 +198,17 @@ impl<'a> CdrReader<'a> {
         }
     }
 
+    /// A `uint32` (aligned to 4).
     pub fn u32(&mut self, field: &str) -> Result<u32, CdrError> {
         Ok(u32::from_le_bytes(self.prim::<4>(field)?))
     }
 
+    /// An `int32` (aligned to 4).
     pub fn i32(&mut self, field: &str) -> Result<i32, CdrError> {
         Ok(i32::from_le_bytes(self.prim::<4>(field)?))
     }
 
+    /// A `float64` (aligned to 8).
     pub fn f64(&mut self, field: &str) -> Result<f64, CdrError> {
         Ok(f64::from_le_bytes(self.prim::<8>(field)?))
     }
@@ -317,27 +324,33 @@ impl CdrWriter {
         self
     }
 
+    /// Appends a `uint8`.
     pub fn u8(&mut self, v: u8) -> &mut Self {
         self.buf.push(v);
         self
     }
 
+    /// Appends a `bool` (one byte, 0 or 1).
     pub fn bool(&mut self, v: bool) -> &mut Self {
         self.u8(v as u8)
     }
 
+    /// Appends a `uint32` (aligned to 4).
     pub fn u32(&mut self, v: u32) -> &mut Self {
         self.prim(v.to_le_bytes())
     }
 
+    /// Appends an `int32` (aligned to 4).
     pub fn i32(&mut self, v: i32) -> &mut Self {
         self.prim(v.to_le_bytes())
     }
 
+    /// Appends a `float64` (aligned to 8).
     pub fn f64(&mut self, v: f64) -> &mut Self {
         self.prim(v.to_le_bytes())
     }
 
+    /// Appends a string: length with the terminating NUL, the bytes, NUL.
     pub fn string(&mut self, s: &str) -> &mut Self {
         self.u32(s.len() as u32 + 1);
         self.buf.extend_from_slice(s.as_bytes());
@@ -345,12 +358,14 @@ impl CdrWriter {
         self
     }
 
+    /// Appends a `uint8[]` sequence: length, then the bytes.
     pub fn bytes(&mut self, b: &[u8]) -> &mut Self {
         self.u32(b.len() as u32);
         self.buf.extend_from_slice(b);
         self
     }
 
+    /// Appends a `float64[]` sequence: length, then the values.
     pub fn f64_seq(&mut self, v: &[f64]) -> &mut Self {
         self.u32(v.len() as u32);
         for &x in v {
@@ -359,6 +374,7 @@ impl CdrWriter {
         self
     }
 
+    /// Appends a fixed-size `float64[N]` array (no length).
     pub fn f64_array(&mut self, v: &[f64]) -> &mut Self {
         for &x in v {
             self.f64(x);
@@ -366,6 +382,7 @@ impl CdrWriter {
         self
     }
 
+    /// The encoded message, encapsulation header included.
     pub fn finish(&mut self) -> Vec<u8> {
         std::mem::take(&mut self.buf)
     }

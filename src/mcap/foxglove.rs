@@ -23,9 +23,13 @@ use std::io::{Seek, Write};
 /// The Foxglove message types vigil writes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
 pub enum Schema {
+    /// `foxglove.RawImage`: an image.
     RawImage,
+    /// `foxglove.SceneUpdate`: 3-D entities (obstacle boxes, tracks).
     SceneUpdate,
+    /// `foxglove.PoseInFrame`: one pose.
     PoseInFrame,
+    /// `foxglove.PosesInFrame`: a path of poses.
     PosesInFrame,
 }
 
@@ -64,6 +68,7 @@ fn pose_schema(d: &str) -> Value {
 }
 
 impl Schema {
+    /// The Foxglove schema name (e.g. "foxglove.RawImage").
     pub fn name(self) -> &'static str {
         match self {
             Self::RawImage => "foxglove.RawImage",
@@ -318,6 +323,7 @@ pub struct FoxgloveWriter<W: Write + Seek> {
 }
 
 impl<W: Write + Seek> FoxgloveWriter<W> {
+    /// Starts an MCAP file on `w` (the header is written at once).
     pub fn new(w: W) -> ::mcap::McapResult<Self> {
         let opts = ::mcap::WriteOptions::new()
             .library("vigil")

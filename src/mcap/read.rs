@@ -8,33 +8,55 @@ use std::path::{Path, PathBuf};
 /// Errors reading a robot log. Every variant names the file.
 #[derive(Debug, thiserror::Error)]
 pub enum McapError {
+    /// The file could not be read.
     #[error("{path}: cannot read: {reason}")]
-    Io { path: PathBuf, reason: String },
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// What was wrong.
+        reason: String,
+    },
     /// The file itself: not MCAP, truncated, damaged, a chunk compression this build cannot
     /// read.
     #[error("{path}: {reason}")]
-    File { path: PathBuf, reason: String },
+    File {
+        /// The file.
+        path: PathBuf,
+        /// What was wrong.
+        reason: String,
+    },
     /// A topic: missing, of the wrong type or encoding, without messages.
     #[error("{path}: topic {topic}: {reason}")]
     Topic {
+        /// The file.
         path: PathBuf,
+        /// The topic.
         topic: String,
+        /// What was wrong.
         reason: String,
     },
     /// One message: the topic, its index on the topic (from 0), its log time, the field.
     #[error("{path}: topic {topic}, message {index} (log time {log_time} ns): {reason}")]
     Message {
+        /// The file.
         path: PathBuf,
+        /// The topic.
         topic: String,
+        /// Index of the message on its topic (from 0).
         index: usize,
+        /// Its log time (ns since the epoch).
         log_time: u64,
+        /// What was wrong.
         reason: String,
     },
     /// Something given with the log (a flag, a sidecar) that does not fit it.
     #[error("{path}: {what}: {reason}")]
     Input {
+        /// The file.
         path: PathBuf,
+        /// The flag or file.
         what: String,
+        /// What was wrong.
         reason: String,
     },
 }
@@ -42,14 +64,21 @@ pub enum McapError {
 /// One channel of the file, with its message count and log-time span.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct TopicInfo {
+    /// Topic name.
     pub topic: String,
+    /// MCAP channel id.
     pub channel_id: u16,
     /// Schema name (`sensor_msgs/msg/Image`), empty without a schema.
     pub schema: String,
+    /// Schema encoding (`ros2msg`, …).
     pub schema_encoding: String,
+    /// Message encoding (`cdr`, …).
     pub message_encoding: String,
+    /// Messages on the channel.
     pub messages: usize,
+    /// Log time of the first message (ns since the epoch).
     pub first_log_time: Option<u64>,
+    /// Log time of the last message (ns since the epoch).
     pub last_log_time: Option<u64>,
 }
 
@@ -62,6 +91,7 @@ impl TopicInfo {
 
 /// An MCAP file read into memory.
 pub struct McapFile {
+    /// The file read.
     pub path: PathBuf,
     bytes: Vec<u8>,
 }
@@ -72,7 +102,9 @@ pub struct Msg<'m> {
     pub topic: usize,
     /// Index of the message on its topic, from 0.
     pub index: usize,
+    /// MCAP log time (ns since the epoch).
     pub log_time: u64,
+    /// The serialised message.
     pub data: &'m [u8],
 }
 
@@ -269,6 +301,7 @@ pub enum StampSource {
 }
 
 impl StampSource {
+    /// Parses "header" or "log".
     pub fn parse(s: &str) -> Result<Self, String> {
         match s {
             "header" => Ok(Self::Header),
@@ -277,6 +310,7 @@ impl StampSource {
         }
     }
 
+    /// The stamp (ns) this source picks from a message's header stamp and log time.
     pub fn pick(self, header_ns: i64, log_time: u64) -> i64 {
         match self {
             Self::Header => header_ns,

@@ -8,22 +8,31 @@ use crate::image::Gray8;
 use crate::stereo::{Calibration, Camera};
 use crate::vista::obstacles::CameraPose;
 
-/// ROS 2 schema names vigil decodes.
+// ROS 2 schema names vigil decodes.
+/// `sensor_msgs/msg/Image`.
 pub const IMAGE: &str = "sensor_msgs/msg/Image";
+/// `sensor_msgs/msg/CompressedImage`.
 pub const COMPRESSED_IMAGE: &str = "sensor_msgs/msg/CompressedImage";
+/// `sensor_msgs/msg/CameraInfo`.
 pub const CAMERA_INFO: &str = "sensor_msgs/msg/CameraInfo";
+/// `nav_msgs/msg/Odometry`.
 pub const ODOMETRY: &str = "nav_msgs/msg/Odometry";
 
 /// What a schema name is, accepting both `pkg/msg/Type` and the ROS 1 style `pkg/Type`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Kind {
+    /// `sensor_msgs/msg/Image`: raw pixels.
     Image,
+    /// `sensor_msgs/msg/CompressedImage`: a PNG or JPEG.
     CompressedImage,
+    /// `sensor_msgs/msg/CameraInfo`: a camera's calibration.
     CameraInfo,
+    /// `nav_msgs/msg/Odometry`: a pose and twist.
     Odometry,
 }
 
 impl Kind {
+    /// The kind a schema name stands for (`pkg/msg/Type` or `pkg/Type`), or `None`.
     pub fn of_schema(name: &str) -> Option<Self> {
         let n = name.replace("/msg/", "/");
         match n.as_str() {
@@ -35,6 +44,7 @@ impl Kind {
         }
     }
 
+    /// The ROS 2 schema name (`pkg/msg/Type`).
     pub fn schema(self) -> &'static str {
         match self {
             Self::Image => IMAGE,
@@ -61,6 +71,7 @@ impl Kind {
 pub struct Header {
     /// `stamp` in nanoseconds since the epoch (`sec · 10⁹ + nanosec`).
     pub stamp_ns: i64,
+    /// Coordinate frame of the data.
     pub frame_id: String,
 }
 
@@ -90,12 +101,19 @@ fn write_header(w: &mut CdrWriter, h: &Header) {
 /// `sensor_msgs/msg/Image` (the pixel bytes borrowed from the message).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Image<'a> {
+    /// Stamp and frame.
     pub header: Header,
+    /// Rows (px).
     pub height: u32,
+    /// Columns (px).
     pub width: u32,
+    /// Pixel encoding (`mono8`, `rgb8`, … see [`IMAGE_ENCODINGS`]).
     pub encoding: String,
+    /// Non-zero when multi-byte pixels are big-endian.
     pub is_bigendian: u8,
+    /// Bytes per row (≥ width × bytes per pixel).
     pub step: u32,
+    /// The pixel bytes, `height × step`.
     pub data: &'a [u8],
 }
 
@@ -110,6 +128,7 @@ pub const IMAGE_ENCODINGS: [(&str, usize); 6] = [
 ];
 
 impl<'a> Image<'a> {
+    /// Decodes a CDR-encoded message (errors name the field).
     pub fn decode(b: &'a [u8]) -> Result<Self, CdrError> {
         let mut r = CdrReader::new(b)?;
         Ok(Self {
@@ -209,12 +228,16 @@ impl<'a> Image<'a> {
 /// `sensor_msgs/msg/CompressedImage`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct CompressedImage<'a> {
+    /// Stamp and frame.
     pub header: Header,
+    /// Compression format (`png`, `jpeg`, possibly with an encoding prefix).
     pub format: String,
+    /// The compressed bytes.
     pub data: &'a [u8],
 }
 
 impl<'a> CompressedImage<'a> {
+    /// Decodes a CDR-encoded message (errors name the field).
     pub fn decode(b: &'a [u8]) -> Result<Self, CdrError> {
         let mut r = CdrReader::new(b)?;
         Ok(Self {
@@ -224,6 +247,7 @@ impl<'a> CompressedImage<'a> {
         })
     }
 
+    /// Encodes the message as little-endian CDR.
     pub fn encode(&self) -> Vec<u8> {
         let mut w = CdrWriter::le();
         write_header(&mut w, &self.header);
@@ -272,22 +296,34 @@ impl<'a> CompressedImage<'a> {
 /// `sensor_msgs/msg/CameraInfo` (binning and region of interest included, to refuse them).
 #[derive(Clone, Debug, PartialEq)]
 pub struct CameraInfo {
+    /// Stamp and frame.
     pub header: Header,
+    /// Calibrated image rows (px).
     pub height: u32,
+    /// Calibrated image columns (px).
     pub width: u32,
+    /// Distortion model (`plumb_bob`, `rational_polynomial`, …).
     pub distortion_model: String,
+    /// Distortion coefficients of `distortion_model`.
     pub d: Vec<f64>,
+    /// Intrinsic matrix K (row-major, px).
     pub k: [f64; 9],
+    /// Rectification rotation R (row-major).
     pub r: [f64; 9],
+    /// Projection matrix P (3×4 row-major, px); P[0][3] carries −f·baseline on the right camera.
     pub p: [f64; 12],
+    /// Horizontal binning (0 or 1: none).
     pub binning_x: u32,
+    /// Vertical binning (0 or 1: none).
     pub binning_y: u32,
     /// x_offset, y_offset, height, width.
     pub roi: [u32; 4],
+    /// Whether `roi` selects a rectified region.
     pub do_rectify: bool,
 }
 
 impl CameraInfo {
+    /// Decodes a CDR-encoded message (errors name the field).
     pub fn decode(b: &[u8]) -> Result<Self, CdrError> {
         let mut r = CdrReader::new(b)?;
         Ok(Self {
@@ -311,6 +347,7 @@ impl CameraInfo {
         })
     }
 
+    /// Encodes the message as little-endian CDR.
     pub fn encode(&self) -> Vec<u8> {
         let mut w = CdrWriter::le();
         write_header(&mut w, &self.header);
@@ -526,18 +563,26 @@ pub fn stereo_calibration(
 /// `nav_msgs/msg/Odometry` (pose and twist with their covariances).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Odometry {
+    /// Stamp and the frame of the pose.
     pub header: Header,
+    /// Frame of the twist.
     pub child_frame_id: String,
+    /// Position (x, y, z) in m.
     pub position: [f64; 3],
     /// x, y, z, w.
     pub orientation: [f64; 4],
+    /// 6×6 row-major covariance of (x, y, z, roll, pitch, yaw).
     pub pose_covariance: [f64; 36],
+    /// Linear velocity (m/s) in `child_frame_id`.
     pub linear: [f64; 3],
+    /// Angular velocity (rad/s) in `child_frame_id`.
     pub angular: [f64; 3],
+    /// 6×6 row-major covariance of the twist.
     pub twist_covariance: [f64; 36],
 }
 
 impl Odometry {
+    /// Decodes a CDR-encoded message (errors name the field).
     pub fn decode(b: &[u8]) -> Result<Self, CdrError> {
         let mut r = CdrReader::new(b)?;
         Ok(Self {
@@ -552,6 +597,7 @@ impl Odometry {
         })
     }
 
+    /// Encodes the message as little-endian CDR.
     pub fn encode(&self) -> Vec<u8> {
         let mut w = CdrWriter::le();
         write_header(&mut w, &self.header);
@@ -594,6 +640,7 @@ pub enum OdomFrame {
 }
 
 impl OdomFrame {
+    /// Parses "body" or "optical".
     pub fn parse(s: &str) -> Result<Self, String> {
         match s {
             "body" => Ok(Self::Body),

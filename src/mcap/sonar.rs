@@ -1,4 +1,4 @@
-//! A sonar log as a CML [`Sequence`]: one image topic, each message a frame at its stamp,
+//! A sonar log as a CML [`SonarSequence`]: one image topic, each message a frame at its stamp,
 //! with the sidecar-equivalent (sensor, geometry, sweep) given once for the topic, from a
 //! sidecar file or the `[sidecar]` table of a settings file. The result is the same
 //! in-memory sequence the folder form opens, so `vigil cml run --mcap` runs the one
@@ -9,14 +9,16 @@ use super::ros::Kind;
 use crate::image::Gray8;
 use crate::pipeline::cml::CmlConfig;
 use crate::sonar::sim::SequenceSettings;
-use crate::sonar::{FrameMeta, Sequence, Truth};
+use crate::sonar::{FrameMeta, SonarSequence, SonarTruth};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 /// What to read from the log.
 #[derive(Clone, Debug)]
 pub struct SonarSource {
+    /// The MCAP file.
     pub mcap: PathBuf,
+    /// The sonar image topic (`sensor_msgs/msg/Image` or `CompressedImage`).
     pub topic: String,
     /// A frame sidecar (`*.toml`, as in a sequence folder): its `time` and `image` keys
     /// are ignored (the time is the message stamp).
@@ -25,12 +27,14 @@ pub struct SonarSource {
     pub settings: Option<PathBuf>,
     /// Ground truth (`truth.json`).
     pub truth: Option<PathBuf>,
+    /// Which timestamp gives the frame time.
     pub stamps: StampSource,
     /// Frame times in seconds since the epoch (default: since the first frame).
     pub absolute_time: bool,
 }
 
 impl SonarSource {
+    /// Reads `topic` of `mcap` with header stamps and no sidecar, settings or truth.
     pub fn new(mcap: &Path, topic: &str) -> Self {
         Self {
             mcap: mcap.to_path_buf(),
@@ -47,14 +51,18 @@ impl SonarSource {
 /// A sonar log opened as a sequence, with the settings that came with it.
 #[derive(Clone, Debug)]
 pub struct SonarLog {
-    pub sequence: Sequence,
+    /// The frames, with their images held in memory.
+    pub sequence: SonarSequence,
     /// The sequence settings and `[tracker]` / `[sensor]` / `[health]` tables of
     /// `--settings`, and that file.
     pub settings: Option<SequenceSettings>,
+    /// The `[tracker]`, `[sensor]` and `[health]` tables of `--settings` (empty without).
     pub config: CmlConfig,
+    /// The settings file, if one was given.
     pub settings_path: Option<PathBuf>,
     /// Stamp of each frame (ns) and the image's `header.frame_id`.
     pub stamps_ns: Vec<i64>,
+    /// The images' `header.frame_id`.
     pub frame_id: String,
     /// Images whose pixels could not be decoded (the frame is skipped by the run).
     pub undecodable_images: usize,
@@ -201,11 +209,11 @@ pub fn open(src: &SonarSource) -> Result<SonarLog, McapError> {
         stamps_ns.push(stamp);
     }
     let truth = match &src.truth {
-        Some(p) => Some(Truth::load(p).map_err(|e| input("--truth", e.to_string()))?),
+        Some(p) => Some(SonarTruth::load(p).map_err(|e| input("--truth", e.to_string()))?),
         None => None,
     };
     Ok(SonarLog {
-        sequence: Sequence {
+        sequence: SonarSequence {
             dir: f.path.clone(),
             frames,
             truth,

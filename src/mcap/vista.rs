@@ -21,8 +21,11 @@ pub const DEFAULT_TOLERANCE_NS: i64 = 5_000_000;
 /// What to read from the log.
 #[derive(Clone, Debug)]
 pub struct VistaSource {
+    /// The MCAP file.
     pub mcap: PathBuf,
+    /// The left image topic.
     pub left_topic: String,
+    /// The right image topic.
     pub right_topic: String,
     /// `nav_msgs/msg/Odometry` of the left camera; else `poses`.
     pub odom_topic: Option<String>,
@@ -30,22 +33,28 @@ pub struct VistaSource {
     pub poses: Option<PathBuf>,
     /// Camera info topics; default the `camera_info` topic beside each image topic.
     pub left_info_topic: Option<String>,
+    /// The right camera info topic (see `left_info_topic`).
     pub right_info_topic: Option<String>,
     /// A calibration file instead of the camera info topics.
     pub calib: Option<PathBuf>,
+    /// How to read the camera infos: rectified (`P` only), raw (`K`, `D`, `R`, `P`) or auto.
     pub calib_source: CalibSource,
     /// Ground truth: a generic `truth_obstacles.csv` or the simulator's `truth.json`.
     pub truth: Option<PathBuf>,
     /// Largest left/right stamp difference of a pair, and largest distance from a frame to
     /// the odometry when it is outside the odometry's span (ns).
     pub tolerance_ns: i64,
+    /// How the odometry orientation relates to the camera.
     pub odom_frame: OdomFrame,
+    /// Which timestamp orders and pairs the images.
     pub stamps: StampSource,
     /// Frame times in seconds since the epoch (default: since the first pair).
     pub absolute_time: bool,
 }
 
 impl VistaSource {
+    /// Reads the pair `left`/`right` of `mcap` with the defaults: header stamps, a 5 ms tolerance,
+    /// calibration from the camera info topics.
     pub fn new(mcap: &Path, left: &str, right: &str) -> Self {
         Self {
             mcap: mcap.to_path_buf(),
@@ -69,17 +78,21 @@ impl VistaSource {
 /// How the log turned into frames.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
 pub struct PairReport {
+    /// Messages on the left topic.
     pub left_messages: usize,
+    /// Messages on the right topic.
     pub right_messages: usize,
     /// Stereo pairs that became frames.
     pub frames: usize,
     /// Stamps (ns) of left / right images without a partner within the tolerance.
     pub unmatched_left: Vec<i64>,
+    /// Right stamps (ns) without a partner within the tolerance.
     pub unmatched_right: Vec<i64>,
     /// Left stamps (ns) of pairs dropped because no pose covers them.
     pub no_pose: Vec<i64>,
     /// Largest |left − right| stamp difference of a frame (ns).
     pub max_pair_dt_ns: i64,
+    /// Messages on the odometry topic.
     pub odometry_messages: usize,
     /// Frames whose pose was interpolated between two odometry messages (the others fell
     /// on an odometry stamp, or within the tolerance outside the span).
@@ -93,7 +106,9 @@ pub struct PairReport {
 /// A log opened as a sequence.
 #[derive(Clone, Debug)]
 pub struct VistaLog {
+    /// The frames, with their image pairs held in memory.
     pub sequence: Sequence,
+    /// How the log turned into frames.
     pub report: PairReport,
     /// Left stamp of each frame (ns).
     pub stamps_ns: Vec<i64>,
@@ -543,6 +558,8 @@ fn calibration_of(
     })
 }
 
+/// Opens `src` as a VISTA sequence: pairs the images, takes the calibration and poses, reads the
+/// ground truth (errors name the topic or file).
 pub fn open(src: &VistaSource) -> Result<VistaLog, McapError> {
     let f = McapFile::open(&src.mcap)?;
     let topics = f.topics()?;

@@ -53,8 +53,10 @@ impl Level {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum RangeAxis {
+    /// Range along the rows (polar frames, near → far).
     #[default]
     Rows,
+    /// Range along the columns (side-scan).
     Columns,
 }
 
@@ -82,6 +84,7 @@ pub struct RangeLevels {
     pub noise: f64,
     /// Level factors over the band's noise level, 0 < low_factor ≤ high_factor ≤ 50.
     pub low_factor: f64,
+    /// High level over the band's noise level (≥ `low_factor`, ≤ 50).
     pub high_factor: f64,
     /// Smallest level, 1..=255 (keeps black bands from turning every pixel into a return).
     pub floor: u8,
@@ -239,7 +242,9 @@ pub fn range_encoding(r: &RangeLevels) -> (u32, u32, u32, u32) {
 pub struct FrontEndParams {
     /// Median window side, odd, 1 (off) or 3..=15.
     pub median: u32,
+    /// Low hysteresis level: pixels ≥ it join a component touching a high pixel.
     pub low: Level,
+    /// High hysteresis level: a component needs a pixel ≥ it.
     pub high: Level,
     /// Most components kept per frame (the largest by root order beyond this are dropped and
     /// `overflow` is set).
@@ -263,16 +268,31 @@ impl Default for FrontEndParams {
 /// Error for invalid front-end parameters (field named).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ParamError {
+    /// The median window is even or above 15.
     #[error("median window {0} is invalid: it must be odd and between 1 and 15")]
     Median(u32),
+    /// The low level is above the high level.
     #[error("low threshold {low:?} is above high threshold {high:?}")]
-    LowAboveHigh { low: Level, high: Level },
+    LowAboveHigh {
+        /// The low level.
+        low: Level,
+        /// The high level.
+        high: Level,
+    },
+    /// A percentile is not in 0..100.
     #[error("percentile {0} is not a number in 0..100")]
     Percentile(f64),
+    /// `max_components` is 0.
     #[error("max_components must be at least 1")]
     MaxComponents,
+    /// A range-detection setting is out of range.
     #[error("range detection: {field} = {value}")]
-    Detection { field: &'static str, value: String },
+    Detection {
+        /// The setting.
+        field: &'static str,
+        /// The value given.
+        value: String,
+    },
 }
 
 impl FrontEndParams {
@@ -284,6 +304,7 @@ impl FrontEndParams {
         }
     }
 
+    /// Checks the median window, the levels and the detection mode (`ParamError` says which).
     pub fn validate(&self) -> Result<(), ParamError> {
         if self.median % 2 == 0 || self.median > 15 {
             return Err(ParamError::Median(self.median));
@@ -323,22 +344,34 @@ pub struct Component {
     pub area: u64,
     /// Σ x, Σ y, Σ x², Σ y², Σ x·y over the pixels (binary moments).
     pub sx: u64,
+    /// Σ y.
     pub sy: u64,
+    /// Σ x².
     pub sxx: u64,
+    /// Σ y².
     pub syy: u64,
+    /// Σ x·y.
     pub sxy: u64,
     /// Σ I, Σ I·x, Σ I·y, Σ I·x², Σ I·y², Σ I·x·y (intensity-weighted moments; I = filtered
     /// gray value).
     pub si: u64,
+    /// Σ I·x.
     pub six: u64,
+    /// Σ I·y.
     pub siy: u64,
+    /// Σ I·x².
     pub sixx: u64,
+    /// Σ I·y².
     pub siyy: u64,
+    /// Σ I·x·y.
     pub sixy: u64,
     /// Inclusive bounding box.
     pub min_x: u32,
+    /// Top row of the bounding box.
     pub min_y: u32,
+    /// Right column of the bounding box.
     pub max_x: u32,
+    /// Bottom row of the bounding box.
     pub max_y: u32,
     /// Brightest pixel of the component.
     pub max_i: u32,
@@ -357,10 +390,13 @@ impl Component {
 /// Result of one frame through the front end.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FrontEndOutput {
+    /// Frame width (px).
     pub width: usize,
+    /// Frame height (px).
     pub height: usize,
     /// Resolved levels (gray values); in the range mode the lowest of the band levels.
     pub low: u8,
+    /// Resolved high level (gray); in the range mode the lowest of the band levels.
     pub high: u8,
     /// (low, high) of every range band, near → far (one entry in the global mode).
     pub band_levels: Vec<(u8, u8)>,
@@ -394,6 +430,8 @@ impl FrontEndOutput {
 /// What to read back besides the component list.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct Readback {
+    /// Read back the median-filtered image.
     pub filtered: bool,
+    /// Read back the per-pixel labels.
     pub labels: bool,
 }

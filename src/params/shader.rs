@@ -7,15 +7,23 @@ use bytemuck::{Pod, Zeroable};
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq, Eq)]
 pub struct FrameParams {
+    /// Frame width (px).
     pub width: u32,
+    /// Frame height (px).
     pub height: u32,
     /// u32 words per row (4 pixels per word; rows padded).
     pub stride: u32,
+    /// Median window side (odd; 1 = off).
     pub median_k: u32,
+    /// Low level: 0 = absolute gray value, 1 = percentile.
     pub low_mode: u32,
+    /// Low level: gray value, or percentile in parts per million.
     pub low_value: u32,
+    /// High level: 0 = absolute gray value, 1 = percentile.
     pub high_mode: u32,
+    /// High level: gray value, or percentile in parts per million.
     pub high_value: u32,
+    /// Most components kept.
     pub max_components: u32,
     /// u32 words per row of the padded median input (see [`pack_padded`]).
     pub src_stride: u32,
@@ -26,14 +34,19 @@ pub struct FrameParams {
     pub band_axis: u32,
     /// Number of range bands (1..=MAX_BANDS) and pixels of range per band.
     pub bands: u32,
+    /// Pixels of range per band.
     pub band_size: u32,
     /// Histogram workgroups per band along the rows (rows axis: ceil(band_size / HIST_ROWS)).
     pub band_chunks: u32,
     /// Range mode: noise percentile (parts per million), low/high factors (1/1000), floor.
     pub noise_ppm: u32,
+    /// Range mode: low factor (1/1000).
     pub low_factor: u32,
+    /// Range mode: high factor (1/1000).
     pub high_factor: u32,
+    /// Range mode: smallest level (gray).
     pub level_floor: u32,
+    /// Padding to the WGSL struct's size (zero).
     pub pad: [u32; 5],
 }
 
@@ -50,7 +63,9 @@ pub const MAX_BANDS: usize = 64;
 /// (words 256, 257), 2 pad words, per-band (low, high) at `HIST_BAND_LEVELS + 2·b`, then the
 /// 256 bins of bands 1.. at `HIST_BAND_BINS + 256·(b − 1)` (mirrors frontend_common.wgsl).
 pub const HIST_BAND_LEVELS: usize = 260;
+/// Word of bin 0 of band 1's histogram.
 pub const HIST_BAND_BINS: usize = HIST_BAND_LEVELS + 2 * MAX_BANDS;
+/// Words of the whole histogram buffer.
 pub const HIST_WORDS: usize = HIST_BAND_BINS + 256 * (MAX_BANDS - 1);
 
 /// Word of bin 0 of band `b`'s histogram in the histogram buffer.

@@ -24,7 +24,7 @@ use crate::slam::{
     StochasticMap, TargetId,
 };
 use crate::sonar::features::{blob_features, BlobOptions};
-use crate::sonar::frame::{wrap_pi, Geometry, Sequence, SonarError, Truth};
+use crate::sonar::frame::{wrap_pi, Geometry, SonarError, SonarSequence, SonarTruth};
 use crate::sonar::sim::{to_head, SequenceSettings, SimReturn};
 use crate::track::{
     metrics, Association, Associator, CommittedFrame, Gnn, Mht, TrackError, TrackKey, TrackerParams,
@@ -41,39 +41,72 @@ pub type LabelledFrames = (Vec<ObservationFrame>, Vec<Vec<Option<usize>>>);
 /// Errors of the CML pipeline; each names the file (and line / field) at fault.
 #[derive(Debug, thiserror::Error)]
 pub enum CmlError {
+    /// Reading a frame or the sequence failed.
     #[error(transparent)]
     Sonar(#[from] SonarError),
+    /// The front end failed on a frame.
     #[error("{path}: front end failed: {reason}")]
-    FrontEnd { path: PathBuf, reason: String },
-    #[error("{path}:{line}: column `{column}`: {reason}")]
-    Csv {
+    FrontEnd {
+        /// The frame.
         path: PathBuf,
-        line: usize,
-        column: String,
+        /// What was wrong.
         reason: String,
     },
+    /// An observation CSV cell is invalid.
+    #[error("{path}:{line}: column `{column}`: {reason}")]
+    Csv {
+        /// The file.
+        path: PathBuf,
+        /// Line number (1-based).
+        line: usize,
+        /// The column.
+        column: String,
+        /// What was wrong.
+        reason: String,
+    },
+    /// An observation CSV lacks a required column.
     #[error("{path}: missing column `{column}` (header: {header})")]
     MissingColumn {
+        /// The file.
         path: PathBuf,
+        /// The missing column.
         column: &'static str,
+        /// The header line found.
         header: String,
     },
+    /// An input file is invalid.
     #[error("{path}: {reason}")]
-    Input { path: PathBuf, reason: String },
+    Input {
+        /// The file.
+        path: PathBuf,
+        /// What was wrong.
+        reason: String,
+    },
     /// The tracker's message is part of this one and not a separate cause, so a chain
     /// printer (`{:#}`) says it once.
     #[error("frame {frame} (t = {t} s): {error}")]
     Track {
+        /// Frame index.
         frame: usize,
+        /// Frame time (s).
         t: f64,
+        /// The associator's error.
         error: TrackError,
     },
+    /// A parameter is invalid (the message names it).
     #[error("invalid parameter: {0}")]
     Param(String),
+    /// The map failed (a covariance lost positive definiteness).
     #[error(transparent)]
     Map(#[from] SlamError),
+    /// An output could not be written.
     #[error("{path}: cannot write: {reason}")]
-    Write { path: PathBuf, reason: String },
+    Write {
+        /// The file.
+        path: PathBuf,
+        /// What was wrong.
+        reason: String,
+    },
 }
 
 /// χ² probability beyond which the nearest-neighbour baseline starts a new landmark.
@@ -82,13 +115,16 @@ pub const NN_NEW_LANDMARK_PROBABILITY: f64 = 0.9999;
 /// Which associator drives the map.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 pub enum AssociatorKind {
+    /// Reid's multiple hypothesis tracker with N-scan pruning.
     Mht,
+    /// Global nearest neighbour (the best single assignment per frame).
     Gnn,
     /// Plain nearest-neighbour EKF baseline ([`crate::track::NearestNeighbour`]).
     Nn,
 }
 
 impl AssociatorKind {
+    /// Parses "mht", "gnn" or "nn" (any case).
     pub fn parse(s: &str) -> Result<Self, String> {
         match s.to_ascii_lowercase().as_str() {
             "mht" => Ok(Self::Mht),
@@ -99,6 +135,7 @@ impl AssociatorKind {
             )),
         }
     }
+    /// The lower-case name ("mht", "gnn" or "nn").
     pub fn name(self) -> &'static str {
         match self {
             Self::Mht => "mht",
@@ -111,10 +148,15 @@ impl AssociatorKind {
 /// Pipeline parameters.
 #[derive(Clone, Debug, PartialEq)]
 pub struct CmlParams {
+    /// Sonar front end: median, levels, hysteresis and components.
     pub frontend: FrontEndParams,
+    /// Blob extraction from the front end's components.
     pub blobs: BlobOptions,
+    /// Association and track management settings.
     pub tracker: TrackerParams,
+    /// EKF map settings.
     pub map: MapParams,
+    /// Which associator drives the map.
     pub associator: AssociatorKind,
     /// Compensate the sweep skew of mechanically scanned heads with the filter's velocity.
     pub skew: bool,
@@ -122,6 +164,7 @@ pub struct CmlParams {
     pub use_features: bool,
     /// Initial vehicle state [x, y, ψ, ẋ, ẏ, ψ̇] and its 1σ.
     pub v0: [f64; 6],
+    /// 1σ of `v0`, per component (m, rad, m/s, rad/s).
     pub v0_sigma: [f64; 6],
     /// Time (s) at which `v0` holds. Frames from images: default the first frame's
     /// acquisition time (its reference time is half a sweep later for a mechanical head,
@@ -143,6 +186,7 @@ pub struct CmlParams {
     /// Blobs cut by the sector border are kept as *truncated* detections: position-only,
     /// with `R` inflated by `truncated_noise ×` the blob's spatial covariance.
     pub keep_truncated: bool,
+    /// Factor on a truncated blob's spatial covariance added to its `R` (≥ 0).
     pub truncated_noise: f64,
     /// Every blob's `R` is inflated by `extent_noise ×` its spatial covariance: the echo of
     /// an extended target (a cylinder's near face) moves over the target with aspect, by
@@ -151,6 +195,7 @@ pub struct CmlParams {
     /// Expected clutter and new-target returns per frame; when set they give `β_FT`, `β_NT`
     /// over the area of the field of view (`β = λ / V`), else the densities of `tracker`.
     pub clutter_per_frame: Option<f64>,
+    /// Expected new-target returns per frame (see `clutter_per_frame`).
     pub new_targets_per_frame: Option<f64>,
     /// Thresholds of the health monitor.
     pub health: HealthParams,
@@ -421,19 +466,23 @@ pub struct TrackerConfig {
     /// Clutter: expected false returns per frame (over the field of view) or a density per
     /// m² (per m²·feature range with features); give one of the two.
     pub clutter_per_frame: Option<f64>,
+    /// Clutter density (per m², or per m²·feature range with features).
     pub clutter_density: Option<f64>,
     /// New targets: expected per frame, or a density (same units as the clutter density).
     pub new_targets_per_frame: Option<f64>,
+    /// New-target density (same units as `clutter_density`).
     pub new_target_density: Option<f64>,
     /// Gate probability (0, 1).
     pub gate_probability: Option<f64>,
     /// M-of-N confirmation: `confirm_m` detections within the first `confirm_n` frames.
     pub confirm_m: Option<usize>,
+    /// The N of M-of-N confirmation (frames, ≥ 1).
     pub confirm_n: Option<usize>,
     /// Deletion: consecutive in-view misses of a confirmed target (0 = never).
     pub delete_misses: Option<usize>,
     /// N-scan window (0 = decide at once) and K hypotheses per cluster.
     pub n_scan: Option<usize>,
+    /// K: hypotheses kept per cluster (≥ 1).
     pub max_hypotheses: Option<usize>,
     /// Use blob size and φ1 in gating and likelihoods.
     pub use_features: Option<bool>,
@@ -538,14 +587,18 @@ impl TrackerConfig {
 pub struct SensorConfig {
     /// Field of view of `--observations` runs (frames use their own geometry).
     pub range_min: Option<f64>,
+    /// Far range of the field of view (m, > `range_min`).
     pub range_max: Option<f64>,
+    /// Angular span of the field of view (degrees, (0, 360]).
     pub span_deg: Option<f64>,
     /// Margins by which the sector is shrunk for the in-view test.
     pub margin_deg: Option<f64>,
+    /// Range margin (m, ≥ 0); `margin_deg` is the bearing one (degrees).
     pub margin_range: Option<f64>,
     /// Keep blobs cut by the sector border as truncated detections, and the factor on the
     /// blob's spatial covariance added to their `R`.
     pub keep_truncated: Option<bool>,
+    /// Factor (≥ 0) on a truncated blob's spatial covariance added to its `R`.
     pub truncated_noise: Option<f64>,
     /// Factor on every blob's spatial covariance added to its `R` (extended targets).
     pub extent_noise: Option<f64>,
@@ -603,8 +656,11 @@ impl SensorConfig {
 #[derive(Clone, Debug, Default, PartialEq, serde::Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct CmlConfig {
+    /// The `[tracker]` table.
     pub tracker: Option<TrackerConfig>,
+    /// The `[sensor]` table.
     pub sensor: Option<SensorConfig>,
+    /// The `[health]` table.
     pub health: Option<HealthParams>,
 }
 
@@ -665,18 +721,25 @@ pub fn split_sequence_table(
 
 /// Per-stage wall time (s).
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
-pub struct StageTiming {
+pub struct CmlStageTiming {
+    /// Loading and decoding the frames.
     pub load: f64,
+    /// The sonar front end (median to components).
     pub frontend: f64,
+    /// Blob features and observations.
     pub features: f64,
+    /// Association and the map update.
     pub track: f64,
+    /// The whole run.
     pub total: f64,
 }
 
 /// One frame's record.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FrameRecord {
+    /// Position of the frame in the sequence.
     pub index: usize,
+    /// Frame reference time (s).
     pub t: f64,
     /// Observations fed to the associator (head frame, after skew compensation).
     pub obs: Vec<Observation>,
@@ -686,12 +749,17 @@ pub struct FrameRecord {
     pub labels: Vec<Association>,
     /// Vehicle estimate after the frame: [x, y, ψ, ẋ, ẏ, ψ̇] and pose covariance.
     pub state: [f64; 6],
+    /// Covariance of (x, y, ψ) after the frame.
     pub pose_cov: [[f64; 3]; 3],
+    /// True pose (x, y, ψ) at the frame time, with ground truth.
     pub truth_pose: Option<[f64; 3]>,
+    /// NEES of the pose estimate against `truth_pose` (3 dof).
     pub pose_nees: Option<f64>,
     /// Frame follows a gap (or a skipped frame).
     pub gap: bool,
+    /// Hypotheses alive after the frame.
     pub hypotheses: usize,
+    /// Map targets after the frame.
     pub targets: usize,
     /// Odometry that predicted this frame (observation runs).
     pub odometry: Option<Odometry>,
@@ -709,7 +777,9 @@ pub struct FrameRecord {
 pub struct SkippedFrame {
     /// Position in the sequence.
     pub index: usize,
+    /// The frame's file.
     pub path: PathBuf,
+    /// Why it was skipped.
     pub reason: String,
 }
 
@@ -719,6 +789,7 @@ pub struct MapScore {
     /// True targets with at least 5 true returns, and how many of them have their own map
     /// target within 0.5 m (one-to-one matching).
     pub targets_seen5: usize,
+    /// Of those, true targets with their own map target within 0.5 m.
     pub mapped_within_0_5m: usize,
     /// Map targets matched to no true target within 0.5 m.
     pub spurious: usize,
@@ -730,12 +801,17 @@ pub struct MapScore {
 /// Innovation of one observation against a map target.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct InnovationRecord {
+    /// Frame index.
     pub frame: usize,
+    /// Frame time (s).
     pub t: f64,
+    /// The map target.
     pub target: TargetId,
+    /// Innovation (x, y) in m, world frame.
     pub nu: [f64; 2],
     /// 1σ of the innovation (√ of S's diagonal).
     pub sigma: [f64; 2],
+    /// Normalised innovation squared.
     pub nis: f64,
     /// Degrees of freedom of the NIS (2 + features present).
     pub dof: usize,
@@ -750,10 +826,13 @@ pub struct InnovationRecord {
 pub struct AssocScore {
     /// Returns of true targets, and how many got the map target of that true target.
     pub true_returns: usize,
+    /// Of those, returns that went to that true target's map target.
     pub correct: usize,
+    /// `correct / true_returns` (0 without true returns).
     pub accuracy: f64,
     /// Clutter returns, and how many were not put on a confirmed target.
     pub clutter_returns: usize,
+    /// Of those, clutter returns not put on a confirmed target.
     pub clutter_rejected: usize,
     /// Map target id → the true target it stands for (one-to-one).
     pub id_to_truth: Vec<(TargetId, usize)>,
@@ -765,15 +844,25 @@ pub struct AssocScore {
 /// Everything a run produced.
 #[derive(Clone, Debug)]
 pub struct CmlResult {
+    /// Name of the associator that ran ("mht", "gnn", "nn").
     pub associator: &'static str,
+    /// One record per frame used, in order.
     pub frames: Vec<FrameRecord>,
+    /// Final (committed) associations per frame.
     pub committed: Vec<CommittedFrame>,
+    /// Innovations of every labelled observation.
     pub innovations: Vec<InnovationRecord>,
+    /// The final map.
     pub map: StochasticMap,
-    pub timing: StageTiming,
+    /// Wall time per stage.
+    pub timing: CmlStageTiming,
+    /// Frames that follow a gap in time.
     pub gaps: Vec<usize>,
+    /// Frames without observations.
     pub empty_frames: usize,
-    pub truth: Option<Truth>,
+    /// The ground truth, if the run had one.
+    pub truth: Option<SonarTruth>,
+    /// Association accuracy against the ground truth.
     pub score: Option<AssocScore>,
     /// Map-level scores (with ground truth).
     pub map_score: Option<MapScore>,
@@ -831,13 +920,13 @@ struct FrameInput {
     odometry: Option<Odometry>,
 }
 
-/// The back end: associator + records.
-struct Backend {
+/// The association stage (CML's back end): the associator and the per-frame records.
+struct AssociationStage {
     assoc: Box<dyn Associator>,
     frames: Vec<FrameRecord>,
     committed: Vec<CommittedFrame>,
     innovations: Vec<InnovationRecord>,
-    truth: Option<Truth>,
+    truth: Option<SonarTruth>,
     track_s: f64,
     empty: usize,
     /// Tentative track → map target it became.
@@ -865,10 +954,10 @@ fn lateral_constraint(sigma: f64) -> crate::slam::DeadReckoning {
     }
 }
 
-impl Backend {
+impl AssociationStage {
     fn new(
         p: &CmlParams,
-        truth: Option<Truth>,
+        truth: Option<SonarTruth>,
         fov: Option<&FieldOfView>,
         dt0: f64,
     ) -> Result<Self, CmlError> {
@@ -1034,7 +1123,7 @@ impl Backend {
             committed: self.committed,
             innovations: self.innovations,
             map,
-            timing: StageTiming {
+            timing: CmlStageTiming {
                 track: self.track_s,
                 ..Default::default()
             },
@@ -1121,7 +1210,7 @@ impl Backend {
 fn map_scores(
     frames: &[FrameRecord],
     map: &StochasticMap,
-    t: &Truth,
+    t: &SonarTruth,
     s: &AssocScore,
 ) -> (Option<(f64, usize)>, Option<f64>, Option<MapScore>) {
     let last = frames.last();
@@ -1322,7 +1411,7 @@ pub(super) fn frame_observations(
     blobs: &[crate::sonar::Blob],
     m: &crate::sonar::frame::FrameMeta,
     v: &[f64; 6],
-    truth: Option<&Truth>,
+    truth: Option<&SonarTruth>,
     params: &CmlParams,
 ) -> (Vec<Observation>, Vec<Option<usize>>, usize) {
     let g = m.geometry;
@@ -1416,7 +1505,7 @@ fn observation(x: f64, y: f64, size: f64, phi1: f64, use_features: bool) -> Obse
 /// `|img| front_end.run(img, &params.frontend, Readback::default())`), `progress` is called
 /// after each frame with the frame index.
 pub fn run_sequence<E: std::fmt::Display>(
-    seq: &Sequence,
+    seq: &SonarSequence,
     params: &CmlParams,
     mut fe: impl FnMut(&Gray8) -> Result<FrontEndOutput, E>,
     mut progress: impl FnMut(usize),
@@ -1430,9 +1519,9 @@ pub fn run_sequence<E: std::fmt::Display>(
     let dt0 = seq.frames.first().map_or(0.0, |(_, m)| {
         m.time + 0.5 * m.scan_duration - params.start_time.unwrap_or(m.time)
     });
-    let mut be = Backend::new(params, seq.truth.clone(), fov0.as_ref(), dt0)?;
+    let mut stage = AssociationStage::new(params, seq.truth.clone(), fov0.as_ref(), dt0)?;
     let gaps = seq.gaps();
-    let mut timing = StageTiming::default();
+    let mut timing = CmlStageTiming::default();
     let mut images = Vec::new();
     let mut skipped: Vec<SkippedFrame> = Vec::new();
     // Sidecars Sequence::open could not parse: reported as skipped (their index is the
@@ -1485,11 +1574,11 @@ pub fn run_sequence<E: std::fmt::Display>(
         let blobs = blob_features(&out.components, &g, params.blobs);
         let t_ref = m.time + 0.5 * m.scan_duration;
         let (obs, truth_labels, truncated) =
-            frame_observations(&blobs, m, &be.vehicle(), seq.truth.as_ref(), params);
+            frame_observations(&blobs, m, &stage.vehicle(), seq.truth.as_ref(), params);
         timing.features += t2.elapsed().as_secs_f64();
         let after_skip =
             skipped.last().is_some_and(|s| s.index + 1 == i) || after_unreadable.contains(&i);
-        be.step(
+        stage.step(
             FrameInput {
                 truncated,
                 t: t_ref,
@@ -1501,13 +1590,13 @@ pub fn run_sequence<E: std::fmt::Display>(
             gaps.contains(&i) || after_skip,
         )?;
         if i % stride == 0 || i + 1 == seq.len() {
-            let k = be.frames.len() - 1;
-            let s = be.frames[k].state;
+            let k = stage.frames.len() - 1;
+            let s = stage.frames[k].state;
             images.push((k, g, frame.image, [s[0], s[1], s[2]]));
         }
         progress(i);
     }
-    let mut r = be.finish(params)?;
+    let mut r = stage.finish(params)?;
     // plot poses: the committed estimates of the kept frames
     for (k, _, _, pose) in &mut images {
         if let Some(f) = r.frames.get(*k) {
@@ -1531,7 +1620,7 @@ pub fn run_sequence<E: std::fmt::Display>(
 pub fn run_observations(
     frames: &[ObservationFrame],
     truth_labels: &[Vec<Option<usize>>],
-    truth: Option<Truth>,
+    truth: Option<SonarTruth>,
     params: &CmlParams,
     mut progress: impl FnMut(usize),
 ) -> Result<CmlResult, CmlError> {
@@ -1540,7 +1629,7 @@ pub fn run_observations(
     let dt0 = frames
         .first()
         .map_or(0.0, |f| f.t - params.start_time.unwrap_or(f.t));
-    let mut be = Backend::new(params, truth, fov0.as_ref(), dt0)?;
+    let mut stage = AssociationStage::new(params, truth, fov0.as_ref(), dt0)?;
     let mut prev_t: Option<f64> = None;
     let mut dts = Vec::new();
     for (i, f) in frames.iter().enumerate() {
@@ -1568,7 +1657,7 @@ pub fn run_observations(
             .get(i)
             .cloned()
             .unwrap_or_else(|| vec![None; f.observations.len()]);
-        be.step(
+        stage.step(
             FrameInput {
                 truncated: 0,
                 t: f.t,
@@ -1581,7 +1670,7 @@ pub fn run_observations(
         )?;
         progress(i);
     }
-    let mut r = be.finish(params)?;
+    let mut r = stage.finish(params)?;
     r.timing.total = t_all.elapsed().as_secs_f64();
     r.gaps = gaps;
     Ok(r)
@@ -2141,7 +2230,7 @@ pub fn default_noise() -> MeasurementNoise {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sonar::sim::{observe, SimConfig};
+    use crate::sonar::sim::{observe, SonarSimConfig};
     use nalgebra::Matrix3;
 
     fn tmp(name: &str) -> PathBuf {
@@ -2349,7 +2438,7 @@ mod tests {
 
     #[test]
     fn observation_level_tank_run_tracks_both_cylinders() {
-        let cfg = SimConfig::tank(11);
+        let cfg = SonarSimConfig::tank(11);
         let (frames, truth) = observe(&cfg).unwrap();
         let mut p = CmlParams::default();
         p.map.sigma_acc = cfg.sigma_acc;

@@ -684,27 +684,49 @@ fn attach_odometry(
 /// empty without ground truth.
 #[derive(Serialize, Default)]
 pub struct TrajectoryRow {
+    /// Frame index.
     pub frame: usize,
+    /// Frame time (s).
     pub time: Fixed<4>,
+    /// Estimated x (m).
     pub x: Fixed<5>,
+    /// Estimated y (m).
     pub y: Fixed<5>,
+    /// Estimated heading ψ (rad).
     pub psi: Fixed<6>,
+    /// Estimated ẋ (m/s).
     pub vx: Fixed<5>,
+    /// Estimated ẏ (m/s).
     pub vy: Fixed<5>,
+    /// Estimated ψ̇ (rad/s).
     pub psi_rate: Fixed<6>,
+    /// 1σ of x (m).
     pub sigma_x: Fixed<5>,
+    /// 1σ of y (m).
     pub sigma_y: Fixed<5>,
+    /// 1σ of ψ (rad).
     pub sigma_psi: Fixed<6>,
+    /// Observations fed to the associator.
     pub observations: usize,
+    /// Map targets after the frame.
     pub targets: usize,
+    /// Hypotheses alive after the frame.
     pub hypotheses: usize,
+    /// 1 when the frame follows a gap, else 0.
     pub gap: u8,
+    /// True x (m).
     pub true_x: Option<Fixed<5>>,
+    /// True y (m).
     pub true_y: Option<Fixed<5>>,
+    /// True ψ (rad).
     pub true_psi: Option<Fixed<6>>,
+    /// x − true x (m).
     pub err_x: Option<Fixed<5>>,
+    /// y − true y (m).
     pub err_y: Option<Fixed<5>>,
+    /// ψ − true ψ, wrapped to (−π, π] (rad).
     pub err_psi: Option<Fixed<6>>,
+    /// Pose NEES (3 dof), with ground truth.
     pub pose_nees: Option<Fixed<4>>,
 }
 
@@ -746,13 +768,21 @@ pub fn trajectory_csv(r: &CmlResult) -> String {
 /// One row of `innovations.csv`.
 #[derive(Serialize, Default)]
 pub struct InnovationRow {
+    /// Frame index.
     pub frame: usize,
+    /// Frame time (s).
     pub time: Fixed<4>,
+    /// Map target id.
     pub target: u64,
+    /// Innovation x (m).
     pub nu_x: Fixed<5>,
+    /// Innovation y (m).
     pub nu_y: Fixed<5>,
+    /// 1σ of the innovation x (m).
     pub sigma_x: Fixed<5>,
+    /// 1σ of the innovation y (m).
     pub sigma_y: Fixed<5>,
+    /// Normalised innovation squared.
     pub nis: Fixed<4>,
 }
 
@@ -773,13 +803,20 @@ pub fn innovations_csv(r: &CmlResult) -> String {
 /// One row of `associations.csv`.
 #[derive(Serialize, Default)]
 pub struct AssociationRow {
+    /// Frame index.
     pub frame: usize,
+    /// Frame time (s).
     pub time: Fixed<4>,
+    /// Index of the return within the frame (column `return`).
     #[serde(rename = "return")]
     pub return_: usize,
+    /// Head-frame x of the return (m).
     pub x: Fixed<5>,
+    /// Head-frame y of the return (m).
     pub y: Fixed<5>,
+    /// The map target id it went to, or "tentative", "clutter" or "rejected" (refused by the gate).
     pub assigned: String,
+    /// True target index of the return, with ground truth.
     pub truth: Option<usize>,
 }
 

@@ -19,13 +19,13 @@
 //! GPU state.
 
 use super::{
-    blob_features, fov_of, frame_observations, shrink, Backend, CmlError, CmlParams, CmlResult,
-    FrameInput, FrameRecord, SkippedFrame, StageTiming,
+    blob_features, fov_of, frame_observations, shrink, AssociationStage, CmlError, CmlParams,
+    CmlResult, CmlStageTiming, FrameInput, FrameRecord, SkippedFrame,
 };
 use crate::frontend::FrontEndOutput;
 use crate::image::Gray8;
 use crate::slam::{Odometry, StochasticMap};
-use crate::sonar::frame::{FrameMeta, Geometry, Truth};
+use crate::sonar::frame::{FrameMeta, Geometry, SonarTruth};
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -36,13 +36,13 @@ const KEEP_ALL_IMAGES: usize = 200;
 pub struct CmlStream {
     params: CmlParams,
     template: FrameMeta,
-    truth: Option<Truth>,
-    be: Option<Backend>,
+    truth: Option<SonarTruth>,
+    stage: Option<AssociationStage>,
     times: Vec<f64>,
     dts: Vec<f64>,
     gaps: Vec<usize>,
     images: Vec<(usize, Geometry, Gray8, [f64; 3])>,
-    timing: StageTiming,
+    timing: CmlStageTiming,
     started: Option<Instant>,
 }
 
@@ -52,7 +52,7 @@ impl CmlStream {
     pub fn new(
         params: CmlParams,
         template: FrameMeta,
-        truth: Option<Truth>,
+        truth: Option<SonarTruth>,
     ) -> Result<Self, CmlError> {
         params.validate().map_err(CmlError::Param)?;
         params
@@ -63,12 +63,12 @@ impl CmlStream {
             params,
             template,
             truth,
-            be: None,
+            stage: None,
             times: Vec::new(),
             dts: Vec::new(),
             gaps: Vec::new(),
             images: Vec::new(),
-            timing: StageTiming::default(),
+            timing: CmlStageTiming::default(),
             started: None,
         })
     }
@@ -88,6 +88,7 @@ impl CmlStream {
         self.times.len()
     }
 
+    /// Whether no frame was stepped yet.
     pub fn is_empty(&self) -> bool {
         self.times.is_empty()
     }
@@ -99,7 +100,7 @@ impl CmlStream {
 
     /// The current map (the most probable hypothesis; `None` before the first frame).
     pub fn map(&self) -> Option<&StochasticMap> {
-        self.be.as_ref().map(|b| b.assoc.map())
+        self.stage.as_ref().map(|b| b.assoc.map())
     }
 
     /// Frame indices that followed a gap.
@@ -149,9 +150,9 @@ impl CmlStream {
         let mut m = self.template.clone();
         m.time = time;
         let params = &self.params;
-        if self.be.is_none() {
+        if self.stage.is_none() {
             let dt0 = m.time + 0.5 * m.scan_duration - params.start_time.unwrap_or(m.time);
-            self.be = Some(Backend::new(
+            self.stage = Some(AssociationStage::new(
                 params,
                 self.truth.clone(),
                 Some(&fov_of(&g)),
@@ -159,7 +160,7 @@ impl CmlStream {
             )?);
             self.started = Some(t_step);
         }
-        let Some(be) = self.be.as_mut() else {
+        let Some(stage) = self.stage.as_mut() else {
             return Err(bad("the back end did not start".into()));
         };
         // Gap: the interval before this frame is more than 3x the median interval so far.
@@ -181,9 +182,9 @@ impl CmlStream {
         let blobs = blob_features(&out.components, &g, params.blobs);
         let t_ref = m.time + 0.5 * m.scan_duration;
         let (obs, truth_labels, truncated) =
-            frame_observations(&blobs, &m, &be.vehicle(), self.truth.as_ref(), params);
+            frame_observations(&blobs, &m, &stage.vehicle(), self.truth.as_ref(), params);
         self.timing.features += t2.elapsed().as_secs_f64();
-        be.step(
+        stage.step(
             FrameInput {
                 truncated,
                 t: t_ref,
@@ -194,9 +195,9 @@ impl CmlStream {
             },
             gap,
         )?;
-        let k = be.frames.len() - 1;
+        let k = stage.frames.len() - 1;
         if let Some(img) = image {
-            let s = be.frames[k].state;
+            let s = stage.frames[k].state;
             self.images.push((k, g, img, [s[0], s[1], s[2]]));
             if k >= KEEP_ALL_IMAGES && self.images.len() > 2 * KEEP_ALL_IMAGES {
                 let mut n = 0;
@@ -206,7 +207,7 @@ impl CmlStream {
                 });
             }
         }
-        Ok(&be.frames[k])
+        Ok(&stage.frames[k])
     }
 
     /// Adds front-end / load time measured by the caller (for the summary's timing).
@@ -218,13 +219,13 @@ impl CmlStream {
     /// Flushes the associator and returns the run (as [`super::run_sequence`] would);
     /// `skipped` lists frames the caller could not use.
     pub fn finish(self, skipped: Vec<SkippedFrame>) -> Result<CmlResult, CmlError> {
-        let Some(be) = self.be else {
+        let Some(stage) = self.stage else {
             return Err(CmlError::Input {
                 path: PathBuf::from("stream"),
                 reason: "no frame was stepped".into(),
             });
         };
-        let mut r = be.finish(&self.params)?;
+        let mut r = stage.finish(&self.params)?;
         let mut images = self.images;
         for (k, _, _, pose) in &mut images {
             if let Some(f) = r.frames.get(*k) {
@@ -254,7 +255,7 @@ mod tests {
         associations_csv, innovations_csv, load_sequence_config, map_json, run_sequence,
         trajectory_csv,
     };
-    use crate::sonar::Sequence;
+    use crate::sonar::SonarSequence;
     use std::path::Path;
 
     fn params_of(dir: &Path) -> CmlParams {
@@ -271,7 +272,7 @@ mod tests {
     #[test]
     fn stream_matches_run_sequence_on_the_tank_sequence() {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/sonar/sim_tank");
-        let seq = Sequence::open(&dir).unwrap();
+        let seq = SonarSequence::open(&dir).unwrap();
         let p = params_of(&dir);
         let exec = Exec::Cpu;
         let mut fe = FrontEnd::new(&exec);
@@ -304,7 +305,7 @@ mod tests {
     #[test]
     fn stream_refuses_out_of_order_times_and_wrong_sizes() {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/sonar/sim_tank");
-        let seq = Sequence::open(&dir).unwrap();
+        let seq = SonarSequence::open(&dir).unwrap();
         let p = params_of(&dir);
         let mut fe = FrontEnd::new(&Exec::Cpu);
         let f = seq.frame(0).unwrap();

@@ -1,3 +1,5 @@
+// TODO(issue 13): document after the concurrent edits merge
+#![allow(missing_docs)]
 //! Augmented-state EKF (the stochastic map).
 //!
 //! # State layout

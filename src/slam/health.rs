@@ -1,3 +1,5 @@
+// TODO(issue 13): document after the concurrent edits merge
+#![allow(missing_docs)]
 //! Health monitor of a CML run: says when the filter stopped being believable.
 //!
 //! A run is `ok`, `degraded` or `diverged`; the first frame and the reason of the worst state

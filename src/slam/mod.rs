@@ -1,3 +1,5 @@
+// TODO(issue 13): document after the concurrent edits merge
+#![allow(missing_docs)]
 //! The stochastic map: an augmented-state EKF holding the vehicle and every static target
 //! (Smith–Self–Cheeseman; SPEC Part 1.4, paper eqs. 1–10 and 15–23).
 //!

@@ -45,7 +45,9 @@ pub struct Blob {
     pub id: usize,
     /// The component's root (raster index of its first pixel).
     pub root: u32,
+    /// Pixel count.
     pub area_px: u64,
+    /// Footprint area (m²) from the geometry's cell sizes.
     pub area_m2: f64,
     /// Intensity-weighted centroid, index coordinates (column, row).
     pub centroid_px: [f64; 2],
@@ -57,6 +59,7 @@ pub struct Blob {
     pub pos_bin: [f64; 2],
     /// Range (m) and bearing (rad) of `pos`.
     pub range: f64,
+    /// Bearing of `pos` (rad, + = left).
     pub bearing: f64,
     /// Hu φ1 of the binary pixel moments (dimensionless).
     pub phi1_px: f64,
@@ -64,7 +67,9 @@ pub struct Blob {
     pub phi1: f64,
     /// Spatial covariance of the blob's pixels in metres (binary), 2×2.
     pub cov_m: [[f64; 2]; 2],
+    /// Mean filtered gray value over the blob.
     pub mean_intensity: f64,
+    /// Brightest filtered gray value.
     pub max_intensity: u32,
     /// Inclusive bounding box [min_x, min_y, max_x, max_y] (pixels).
     pub bbox: [u32; 4],

@@ -52,7 +52,7 @@
 //!
 //! A folder holding frames (every `*.toml` file in it except `sequence.toml` is a sidecar;
 //! frames are taken in file name order and their times must strictly increase), optionally
-//! `truth.json` (see [`Truth`]) and `sequence.toml` (recommended pipeline settings, see
+//! `truth.json` (see [`SonarTruth`]) and `sequence.toml` (recommended pipeline settings, see
 //! [`crate::sonar::sim::SequenceSettings`]).
 
 use crate::error::ImageError;
@@ -64,56 +64,129 @@ use std::path::{Path, PathBuf};
 /// Errors reading or validating sonar frames and sequences. Every variant names the file.
 #[derive(Debug, thiserror::Error)]
 pub enum SonarError {
+    /// A file could not be read.
     #[error("{path}: cannot read: {source}")]
     Io {
+        /// The file.
         path: PathBuf,
+        /// The underlying error.
         #[source]
         source: std::io::Error,
     },
+    /// A sidecar is not valid TOML or has a field of the wrong type.
     #[error("{path}: not valid TOML or a field of the wrong type: {reason}")]
-    Parse { path: PathBuf, reason: String },
-    #[error("{path}: field `{field}` is missing")]
-    Missing { path: PathBuf, field: &'static str },
-    #[error("{path}: field `{field}`: {reason}")]
-    Field {
+    Parse {
+        /// The file.
         path: PathBuf,
-        field: &'static str,
+        /// What was wrong.
         reason: String,
     },
+    /// A required sidecar field is missing.
+    #[error("{path}: field `{field}` is missing")]
+    Missing {
+        /// The file.
+        path: PathBuf,
+        /// The missing field.
+        field: &'static str,
+    },
+    /// A sidecar field has an invalid value.
+    #[error("{path}: field `{field}`: {reason}")]
+    Field {
+        /// The file.
+        path: PathBuf,
+        /// The field.
+        field: &'static str,
+        /// What was wrong.
+        reason: String,
+    },
+    /// The `sensor` field names no known sensor kind.
     #[error("{path}: field `sensor`: unknown sensor kind '{value}' (expected mechanical, multibeam or sidescan)")]
-    UnknownSensor { path: PathBuf, value: String },
+    UnknownSensor {
+        /// The file.
+        path: PathBuf,
+        /// The value given.
+        value: String,
+    },
     #[error(
         "{path}: field `geometry.kind`: unknown geometry '{value}' (expected polar or sidescan)"
     )]
-    UnknownGeometry { path: PathBuf, value: String },
+    /// The `geometry.kind` field names no known geometry.
+    UnknownGeometry {
+        /// The file.
+        path: PathBuf,
+        /// The value given.
+        value: String,
+    },
+    /// The image size disagrees with the sidecar's geometry.
     #[error("{path}: image {image} is {width}x{height} but the sidecar says {field} = {expected}")]
     SizeMismatch {
+        /// The sidecar.
         path: PathBuf,
+        /// The image.
         image: PathBuf,
+        /// The sidecar field the size contradicts.
         field: &'static str,
+        /// Its value.
         expected: usize,
+        /// The image's width (px).
         width: usize,
+        /// The image's height (px).
         height: usize,
     },
+    /// An image has no sidecar.
     #[error("{path}: no sidecar found (looked for {sidecar})")]
-    NoSidecar { path: PathBuf, sidecar: PathBuf },
+    NoSidecar {
+        /// The image.
+        path: PathBuf,
+        /// The sidecar path looked for.
+        sidecar: PathBuf,
+    },
+    /// A sidecar has no image.
     #[error("{path}: no image found for this sidecar (field `image` unset; tried {tried})")]
-    NoImage { path: PathBuf, tried: String },
+    NoImage {
+        /// The sidecar.
+        path: PathBuf,
+        /// The image paths tried.
+        tried: String,
+    },
+    /// An image could not be decoded.
     #[error(transparent)]
     Image(#[from] ImageError),
+    /// A sequence folder holds no frames.
     #[error("{path}: sequence holds no frames (no *.toml sidecars)")]
-    EmptySequence { path: PathBuf },
+    EmptySequence {
+        /// The folder.
+        path: PathBuf,
+    },
+    /// A frame's time is not after the previous frame's.
     #[error("{path}: field `time`: {time} is not after {prev} of the previous frame {prev_path} (frames must be in time order)")]
     TimeOrder {
+        /// The sidecar.
         path: PathBuf,
+        /// Its time (s).
         time: f64,
+        /// The previous frame's time (s).
         prev: f64,
+        /// The previous frame's sidecar.
         prev_path: PathBuf,
     },
+    /// The ground-truth file is invalid.
     #[error("{path}: ground truth: {reason}")]
-    Truth { path: PathBuf, reason: String },
+    Truth {
+        /// The ground-truth file.
+        path: PathBuf,
+        /// What was wrong.
+        reason: String,
+    },
+    /// The front end failed on a frame.
     #[error("{path}: front end failed: {reason}")]
-    FrontEnd { path: PathBuf, reason: String },
+    FrontEnd {
+        /// The frame.
+        path: PathBuf,
+        /// What was wrong.
+        reason: String,
+    },
+    /// Writing an output file failed.
     #[error(transparent)]
     Output(#[from] crate::output::OutputError),
 }
@@ -135,6 +208,7 @@ pub enum Sensor {
 }
 
 impl Sensor {
+    /// Parses "mechanical", "multibeam" or "sidescan" (any case; also "side-scan"); else `None`.
     pub fn parse(s: &str) -> Option<Self> {
         match s.trim().to_ascii_lowercase().as_str() {
             "mechanical" => Some(Self::Mechanical),
@@ -143,6 +217,7 @@ impl Sensor {
             _ => None,
         }
     }
+    /// The sidecar name ("mechanical", "multibeam", "sidescan").
     pub fn name(self) -> &'static str {
         match self {
             Self::Mechanical => "mechanical",
@@ -156,32 +231,45 @@ impl Sensor {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Side {
+    /// Looks to port (left).
     Port,
+    /// Looks to starboard (right).
     Starboard,
 }
 
 /// Polar sector geometry: rows = range bins near → far, columns = beams across the span.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Polar {
+    /// Range of the near edge of row 0 (m, ≥ 0).
     pub range_min: f64,
+    /// Range of the far edge of the last row (m, > `range_min`).
     pub range_max: f64,
     /// Bearing of the left edge of column 0 (rad, CCW from forward, + = left).
     pub bearing_start: f64,
     /// Bearing of the right edge of the last column.
     pub bearing_end: f64,
+    /// Number of columns (beams).
     pub beams: usize,
+    /// Number of rows (range bins).
     pub range_bins: usize,
 }
 
 /// Rectangular side-scan geometry: rows = pings, columns = slant-range samples.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SideScan {
+    /// Number of columns (slant-range samples).
     pub samples: usize,
+    /// Number of rows (pings).
     pub pings: usize,
+    /// Slant range per sample (m).
     pub sample_spacing: f64,
+    /// Along-track distance between pings (m).
     pub ping_spacing: f64,
+    /// Slant range of sample 0 (m).
     pub range_offset: f64,
+    /// Height of the transducer above the bottom (m).
     pub altitude: f64,
+    /// Which side the channel looks to.
     pub side: Side,
 }
 
@@ -189,7 +277,9 @@ pub struct SideScan {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "lowercase")]
 pub enum Geometry {
+    /// A polar sector (mechanical and multibeam heads).
     Polar(Polar),
+    /// A side-scan channel.
     #[serde(rename = "sidescan")]
     SideScan(SideScan),
 }
@@ -212,6 +302,7 @@ impl Polar {
             range_bins,
         }
     }
+    /// Range step per row (m).
     pub fn dr(&self) -> f64 {
         (self.range_max - self.range_min) / self.range_bins as f64
     }
@@ -219,9 +310,11 @@ impl Polar {
     pub fn dtheta(&self) -> f64 {
         (self.bearing_end - self.bearing_start) / self.beams as f64
     }
+    /// Range (m) of the centre of row `py` (fractional rows allowed).
     pub fn range_of_row(&self, py: f64) -> f64 {
         self.range_min + (py + 0.5) * self.dr()
     }
+    /// Bearing (rad) of the centre of column `px` (fractional columns allowed).
     pub fn bearing_of_col(&self, px: f64) -> f64 {
         self.bearing_start + (px + 0.5) * self.dtheta()
     }
@@ -389,8 +482,11 @@ pub use crate::geometry::wrap_angle as wrap_pi;
 /// The parsed, validated sidecar.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FrameMeta {
+    /// Acquisition time of the frame (s; the sweep start for mechanical heads).
     pub time: f64,
+    /// Sensor kind.
     pub sensor: Sensor,
+    /// Image geometry.
     pub geometry: Geometry,
     /// Image file name, relative to the sidecar's folder.
     pub image: Option<String>,
@@ -420,6 +516,7 @@ impl Sweep {
             _ => None,
         }
     }
+    /// The sidecar name ("left_to_right" or "right_to_left").
     pub fn name(self) -> &'static str {
         match self {
             Self::LeftToRight => "left_to_right",
@@ -775,7 +872,9 @@ impl FrameMeta {
 /// A loaded frame: sidecar + image, sizes checked.
 #[derive(Clone, Debug)]
 pub struct Frame {
+    /// The parsed sidecar.
     pub meta: FrameMeta,
+    /// The sonar image, sized as the geometry says.
     pub image: Gray8,
     /// Sidecar path (or the image path for bare images).
     pub path: PathBuf,
@@ -919,39 +1018,61 @@ impl Frame {
 /// Poses are the sonar head in the world frame (m, rad), one per frame time; targets are
 /// static, `size` is the footprint area in m² and `radius` the physical radius (m).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct Truth {
+// serde keeps the old type name, so parse errors of truth.json read as before the rename.
+#[serde(rename = "Truth")]
+pub struct SonarTruth {
+    /// Sonar head poses, one per frame time (increasing).
     pub poses: Vec<TruthPose>,
+    /// Static targets in the world frame.
     pub targets: Vec<TruthTarget>,
 }
 
+/// The old name of [`SonarTruth`], for `track::landmark_sim` only.
+// TODO(issue 13): switch src/track/landmark_sim.rs to `SonarTruth` after the concurrent
+// edits merge, then remove this alias.
+pub(crate) type Truth = SonarTruth;
+
+/// A true sonar head pose at a frame time (world frame).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TruthPose {
+    /// Frame time (s).
     pub time: f64,
+    /// East (m).
     pub x: f64,
+    /// North (m).
     pub y: f64,
+    /// Heading (rad, CCW from +x).
     pub psi: f64,
 }
 
+/// A static true target (world frame).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TruthTarget {
+    /// Target index.
     pub id: usize,
+    /// East (m).
     pub x: f64,
+    /// North (m).
     pub y: f64,
+    /// Footprint area (m²; 0 when unknown).
     #[serde(default)]
     pub size: f64,
+    /// First invariant moment φ1 of its echo (0 when unknown).
     #[serde(default)]
     pub phi1: f64,
+    /// Physical radius (m; 0 when unknown).
     #[serde(default)]
     pub radius: f64,
 }
 
-impl Truth {
+impl SonarTruth {
+    /// Reads and validates a `truth.json` (times increasing, numbers finite); errors name the file.
     pub fn load(path: &Path) -> Result<Self, SonarError> {
         let text = std::fs::read_to_string(path).map_err(|source| SonarError::Io {
             path: path.into(),
             source,
         })?;
-        let t: Truth = serde_json::from_str(&text).map_err(|e| SonarError::Truth {
+        let t: SonarTruth = serde_json::from_str(&text).map_err(|e| SonarError::Truth {
             path: path.into(),
             reason: e.to_string(),
         })?;
@@ -977,6 +1098,7 @@ impl Truth {
         Ok(t)
     }
 
+    /// Writes the ground truth as pretty JSON, atomically.
     pub fn save(&self, path: &Path) -> Result<(), SonarError> {
         let text = serde_json::to_string_pretty(self).map_err(|e| SonarError::Truth {
             path: path.into(),
@@ -1013,24 +1135,26 @@ impl Truth {
 }
 
 /// A sequence: frames of one folder in file-name order (times strictly increasing) plus
-/// optional ground truth. Images are loaded on demand with [`Sequence::frame`].
+/// optional ground truth. Images are loaded on demand with [`SonarSequence::frame`].
 #[derive(Clone, Debug)]
-pub struct Sequence {
+pub struct SonarSequence {
+    /// The sequence folder.
     pub dir: PathBuf,
     /// Sidecar paths and their parsed metadata, in time order.
     pub frames: Vec<(PathBuf, FrameMeta)>,
-    pub truth: Option<Truth>,
+    /// Ground truth (`truth.json`), if present.
+    pub truth: Option<SonarTruth>,
     /// Sidecars that could not be read or parsed, skipped: (number of readable frames before
     /// it in file-name order, path, error naming the file and the key). A run reports them as
     /// skipped frames; nothing is dropped silently.
     pub unreadable: Vec<(usize, PathBuf, String)>,
     /// Images held in memory (robot logs: [`crate::mcap`]), one per frame: when set,
-    /// [`Sequence::frame`] takes the image from here (the frame's path then only names it);
+    /// [`SonarSequence::frame`] takes the image from here (the frame's path then only names it);
     /// `Err` says why that image could not be decoded.
     pub memory: Option<std::sync::Arc<Vec<Result<Gray8, String>>>>,
 }
 
-impl Sequence {
+impl SonarSequence {
     /// Opens a sequence folder: parses every sidecar, checks time order, reads `truth.json`
     /// if present. A sidecar that cannot be read or parsed (corrupt TOML, a bad key) is kept
     /// in `unreadable` with its error (file and key) and skipped, so one bad file does not
@@ -1080,7 +1204,7 @@ impl Sequence {
         }
         let tp = dir.join("truth.json");
         let truth = if tp.exists() {
-            Some(Truth::load(&tp)?)
+            Some(SonarTruth::load(&tp)?)
         } else {
             None
         };
@@ -1093,10 +1217,12 @@ impl Sequence {
         })
     }
 
+    /// Number of frames.
     pub fn len(&self) -> usize {
         self.frames.len()
     }
 
+    /// Whether the sequence has no frames.
     pub fn is_empty(&self) -> bool {
         self.frames.is_empty()
     }
@@ -1309,7 +1435,7 @@ side = "starboard"
             };
             Frame::save(&m, &img, &d, &format!("f{i:03}")).unwrap();
         }
-        let s = Sequence::open(&d).unwrap();
+        let s = SonarSequence::open(&d).unwrap();
         assert_eq!(s.len(), 4);
         assert_eq!(s.gaps(), vec![3]);
         let f = s.frame(2).unwrap();
@@ -1335,16 +1461,18 @@ side = "starboard"
             ..meta.clone()
         };
         Frame::save(&m, &img, &d, "f004").unwrap();
-        let e = Sequence::open(&d).unwrap_err().to_string();
+        let e = SonarSequence::open(&d).unwrap_err().to_string();
         assert!(e.contains("f004.toml") && e.contains("time order"), "{e}");
         // Empty folder.
-        let e = Sequence::open(&tmpdir("empty")).unwrap_err().to_string();
+        let e = SonarSequence::open(&tmpdir("empty"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("no frames"), "{e}");
     }
 
     #[test]
     fn truth_interpolates_poses() {
-        let t = Truth {
+        let t = SonarTruth {
             poses: vec![
                 TruthPose {
                     time: 0.0,

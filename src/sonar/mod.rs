@@ -11,4 +11,4 @@ pub mod segment;
 pub mod sim;
 
 pub use features::{blob_features, Blob, BlobOptions};
-pub use frame::{Frame, FrameMeta, Geometry, Sensor, Sequence, SonarError, Truth};
+pub use frame::{Frame, FrameMeta, Geometry, Sensor, SonarError, SonarSequence, SonarTruth};

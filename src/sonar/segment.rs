@@ -13,10 +13,13 @@ use std::path::{Path, PathBuf};
 /// One segmented frame.
 #[derive(Clone, Debug)]
 pub struct Segmented {
+    /// The frame as loaded.
     pub frame: Frame,
     /// True when the input was an image without a sidecar (pixel-unit geometry).
     pub bare: bool,
+    /// The front end's output.
     pub output: FrontEndOutput,
+    /// The blobs with their features.
     pub blobs: Vec<Blob>,
 }
 

@@ -21,7 +21,8 @@
 
 use crate::image::Gray8;
 use crate::sonar::frame::{
-    wrap_pi, Frame, FrameMeta, Geometry, Polar, Sensor, SonarError, Truth, TruthPose, TruthTarget,
+    wrap_pi, Frame, FrameMeta, Geometry, Polar, Sensor, SonarError, SonarTruth, TruthPose,
+    TruthTarget,
 };
 use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal, Poisson};
@@ -32,7 +33,9 @@ use std::path::Path;
 /// A static target: a vertical cylinder (leg, pile, tank cylinder) seen as a disc.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SimTarget {
+    /// Centre east (m, world frame).
     pub x: f64,
+    /// Centre north (m, world frame).
     pub y: f64,
     /// Radius (m).
     pub radius: f64,
@@ -42,11 +45,18 @@ pub struct SimTarget {
 
 /// Scenario and sensor parameters.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct SimConfig {
+// serde keeps the old type name, so parse errors read as before the rename.
+#[serde(rename = "SimConfig")]
+pub struct SonarSimConfig {
+    /// Scenario name ("tank", "field", …).
     pub name: String,
+    /// Seed of every random draw (the run is deterministic given it).
     pub seed: u64,
+    /// Sensor kind rendered.
     pub sensor: Sensor,
+    /// Image geometry of every frame.
     pub polar: Polar,
+    /// Number of frames.
     pub frames: usize,
     /// Interval between frames (s); a mechanical head sweeps the sector in this time.
     pub frame_dt: f64,
@@ -54,7 +64,9 @@ pub struct SimConfig {
     pub v0: [f64; 6],
     /// White acceleration σ (m/s², m/s², rad/s²) of the truth motion.
     pub sigma_acc: [f64; 3],
+    /// The static targets.
     pub targets: Vec<SimTarget>,
+    /// Probability of detection of a target in view, (0, 1].
     pub p_d: f64,
     /// Mean number of clutter returns per frame (Poisson).
     pub clutter_per_frame: f64,
@@ -64,14 +76,17 @@ pub struct SimConfig {
     pub gain_exponent: f64,
     /// Two-way beam width (rad): bearing blur of echoes.
     pub beamwidth: f64,
+    /// Multiply echoes by Rayleigh speckle.
     pub speckle: bool,
     /// Observation-level noise: range σ (m), bearing σ (rad), floor σ (m).
     pub sigma_range: f64,
+    /// Bearing σ (rad) of observation-level returns.
     pub sigma_bearing: f64,
+    /// Isotropic floor σ (m) of observation-level returns.
     pub sigma_floor: f64,
 }
 
-impl SimConfig {
+impl SonarSimConfig {
     /// The paper's tank: two cylinders, a mechanically scanned head (675 kHz, 5 m range,
     /// 0.05 m bins, 90° sector in 1° steps), one frame per 2 s, a slow vehicle (≈ 1.3 m
     /// over the run).
@@ -204,7 +219,7 @@ impl SimConfig {
 
 /// Truth vehicle states [x, y, ψ, ẋ, ẏ, ψ̇] at the frame start times 0..=frames (one
 /// extra so a mechanical sweep's last columns can be interpolated).
-pub fn trajectory(cfg: &SimConfig, rng: &mut rand_pcg::Pcg64) -> Vec<[f64; 6]> {
+pub fn trajectory(cfg: &SonarSimConfig, rng: &mut rand_pcg::Pcg64) -> Vec<[f64; 6]> {
     let mut v = cfg.v0;
     let mut out = vec![v];
     let dt = cfg.frame_dt;
@@ -228,7 +243,7 @@ pub fn trajectory(cfg: &SimConfig, rng: &mut rand_pcg::Pcg64) -> Vec<[f64; 6]> {
 
 /// Pose (x, y, ψ) at time `t` on the truth trajectory (constant acceleration within an
 /// interval is approximated by linear interpolation of position and heading).
-fn pose_at(cfg: &SimConfig, traj: &[[f64; 6]], t: f64) -> [f64; 3] {
+fn pose_at(cfg: &SonarSimConfig, traj: &[[f64; 6]], t: f64) -> [f64; 3] {
     let u = (t / cfg.frame_dt).max(0.0);
     let k = (u.floor() as usize).min(traj.len() - 2);
     let f = (u - k as f64).clamp(0.0, 1.0);
@@ -277,7 +292,7 @@ fn unit_rayleigh(rng: &mut rand_pcg::Pcg64) -> f64 {
     (1.0 / (PI / 2.0).sqrt()) * (-2.0 * u.ln()).sqrt()
 }
 
-fn random_clutter(cfg: &SimConfig, rng: &mut rand_pcg::Pcg64) -> Vec<Echo> {
+fn random_clutter(cfg: &SonarSimConfig, rng: &mut rand_pcg::Pcg64) -> Vec<Echo> {
     let n = if cfg.clutter_per_frame > 0.0 {
         Poisson::new(cfg.clutter_per_frame)
             .map(|p| p.sample(rng) as usize)
@@ -307,7 +322,7 @@ fn random_clutter(cfg: &SimConfig, rng: &mut rand_pcg::Pcg64) -> Vec<Echo> {
 
 /// Renders frame `k` (its sidecar metadata, image and what it contains).
 fn render(
-    cfg: &SimConfig,
+    cfg: &SonarSimConfig,
     traj: &[[f64; 6]],
     k: usize,
     rng: &mut rand_pcg::Pcg64,
@@ -402,7 +417,7 @@ fn render(
 
 /// Ground truth of a configuration: poses at the frame reference times (and one per frame
 /// start when the head sweeps), targets with their footprint area and φ1 of a disc.
-fn truth_of(cfg: &SimConfig, traj: &[[f64; 6]]) -> Truth {
+fn truth_of(cfg: &SonarSimConfig, traj: &[[f64; 6]]) -> SonarTruth {
     let mut times: Vec<f64> = (0..=cfg.frames).map(|k| cfg.frame_time(k)).collect();
     if cfg.scan_duration() > 0.0 {
         times.extend((0..cfg.frames).map(|k| cfg.reference_time(k)));
@@ -433,18 +448,20 @@ fn truth_of(cfg: &SimConfig, traj: &[[f64; 6]]) -> Truth {
             radius: t.radius,
         })
         .collect();
-    Truth { poses, targets }
+    SonarTruth { poses, targets }
 }
 
 /// A simulated sequence in memory.
 #[derive(Clone, Debug)]
 pub struct SimSequence {
+    /// Per frame: the sidecar, the rendered image and the truth of its echoes.
     pub frames: Vec<(FrameMeta, Gray8, FrameTruth)>,
-    pub truth: Truth,
+    /// Ground truth of the whole sequence.
+    pub truth: SonarTruth,
 }
 
 /// Renders every frame of `cfg` (seeded, deterministic).
-pub fn simulate(cfg: &SimConfig) -> Result<SimSequence, String> {
+pub fn simulate(cfg: &SonarSimConfig) -> Result<SimSequence, String> {
     cfg.validate()?;
     let mut rng = rand_pcg::Pcg64::seed_from_u64(cfg.seed);
     let traj = trajectory(cfg, &mut rng);
@@ -459,7 +476,7 @@ pub fn simulate(cfg: &SimConfig) -> Result<SimSequence, String> {
 
 /// Writes a simulated sequence to `dir` (`frame_0000.png/.toml`, …, `truth.json`,
 /// `sequence.toml` with the scenario and recommended pipeline settings).
-pub fn write_sequence(cfg: &SimConfig, dir: &Path) -> Result<SimSequence, SonarError> {
+pub fn write_sequence(cfg: &SonarSimConfig, dir: &Path) -> Result<SimSequence, SonarError> {
     let seq = simulate(cfg).map_err(|reason| SonarError::Field {
         path: dir.into(),
         field: "simulator",
@@ -488,29 +505,41 @@ pub const SEQUENCE_SETTINGS: &str = "sequence.toml";
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SequenceSettings {
+    /// Scenario name.
     #[serde(default)]
     pub name: String,
+    /// Median window side (px; odd).
     pub median: Option<u32>,
     /// Gray value or percentile ("97%").
     pub low: Option<String>,
+    /// High hysteresis level: gray value or percentile ("99%").
     pub high: Option<String>,
     /// Detection levels: "global" or "range[:bands=…,noise=…,low=…,high=…,floor=…]"
     /// (see [`crate::frontend::Detection::parse`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub detection: Option<String>,
+    /// Smallest component kept (px).
     pub min_area: Option<u64>,
+    /// Range σ (m) of the map's measurement noise.
     pub sigma_range: Option<f64>,
+    /// Bearing σ (rad) of the map's measurement noise.
     pub sigma_bearing: Option<f64>,
+    /// Isotropic floor σ (m) of the map's measurement noise.
     pub sigma_floor: Option<f64>,
     /// Blob size σ (m²) and φ1 σ of the map's measurement noise.
     pub sigma_size: Option<f64>,
+    /// φ1 σ of the map's measurement noise.
     pub sigma_phi1: Option<f64>,
+    /// White acceleration σ (m/s², m/s², rad/s²) of the motion model.
     pub sigma_acc: Option<[f64; 3]>,
+    /// Probability of detection, (0, 1].
     pub p_d: Option<f64>,
+    /// Expected clutter returns per frame.
     pub clutter_per_frame: Option<f64>,
     /// Initial vehicle state [x, y, ψ, ẋ, ẏ, ψ̇] (the pipeline takes the pose; velocities
     /// start at 0) and the 1σ of its prior.
     pub v0: Option<[f64; 6]>,
+    /// 1σ of the initial state's prior.
     pub v0_sigma: Option<[f64; 6]>,
     /// 1σ (m/s) of the vehicle's sideways velocity, for a vehicle that moves along its
     /// heading (no sideslip). When set, every frame carries the pseudo-measurement "lateral
@@ -521,7 +550,8 @@ pub struct SequenceSettings {
 }
 
 impl SequenceSettings {
-    pub fn for_sim(cfg: &SimConfig) -> Self {
+    /// The settings that suit a simulated sequence of `cfg` (levels and its noise model).
+    pub fn for_sim(cfg: &SonarSimConfig) -> Self {
         Self {
             name: cfg.name.clone(),
             median: Some(if cfg.sensor == Sensor::Mechanical {
@@ -566,6 +596,7 @@ impl SequenceSettings {
         }
     }
 
+    /// The `sequence.toml` text, with a header comment.
     pub fn to_toml(&self) -> String {
         format!(
             "# vigil sequence settings (written by vigil sim sonar): defaults for vigil cml run\n{}",
@@ -604,9 +635,13 @@ pub type SimFrames = Vec<(f64, Vec<SimReturn>)>;
 /// One observation-level return (head frame at the frame's reference time).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SimReturn {
+    /// Head-frame x (m, forward).
     pub x: f64,
+    /// Head-frame y (m, left).
     pub y: f64,
+    /// Blob footprint area (m²).
     pub size: f64,
+    /// First invariant moment φ1 of the blob.
     pub phi1: f64,
     /// True target index, `None` for clutter.
     pub target: Option<usize>,
@@ -616,7 +651,7 @@ pub struct SimReturn {
 /// truth. Targets inside the sector (shrunk by one beam width and 0.2 m of range) are
 /// detected with `P_D`; positions get polar Gaussian noise (σ_r, σ_θ) plus an isotropic
 /// floor; sizes and φ1 get 10 % and 0.01 noise.
-pub fn observe(cfg: &SimConfig) -> Result<(SimFrames, Truth), String> {
+pub fn observe(cfg: &SonarSimConfig) -> Result<(SimFrames, SonarTruth), String> {
     cfg.validate()?;
     let mut rng = rand_pcg::Pcg64::seed_from_u64(cfg.seed);
     let traj = trajectory(cfg, &mut rng);
@@ -671,8 +706,8 @@ pub fn observe(cfg: &SimConfig) -> Result<(SimFrames, Truth), String> {
 mod tests {
     use super::*;
 
-    fn small_tank() -> SimConfig {
-        let mut c = SimConfig::tank(7);
+    fn small_tank() -> SonarSimConfig {
+        let mut c = SonarSimConfig::tank(7);
         c.frames = 4;
         c
     }
@@ -735,7 +770,7 @@ mod tests {
         let d = std::env::temp_dir().join(format!("vigil-sim-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&d);
         write_sequence(&small_tank(), &d).unwrap();
-        let seq = crate::sonar::frame::Sequence::open(&d).unwrap();
+        let seq = crate::sonar::frame::SonarSequence::open(&d).unwrap();
         assert_eq!(seq.len(), 4);
         assert_eq!(seq.frames[1].1.scan_duration, 2.0);
         let t = seq.truth.as_ref().unwrap();
@@ -747,7 +782,7 @@ mod tests {
 
     #[test]
     fn observation_level_noise_matches_config() {
-        let mut cfg = SimConfig::field(3);
+        let mut cfg = SonarSimConfig::field(3);
         cfg.frames = 60;
         cfg.clutter_per_frame = 0.0;
         cfg.p_d = 1.0;

@@ -14,9 +14,13 @@ use std::path::{Path, PathBuf};
 /// One camera's intrinsics and distortion.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Camera {
+    /// Focal length along x (px).
     pub fx: f64,
+    /// Focal length along y (px).
     pub fy: f64,
+    /// Principal point column (px).
     pub cx: f64,
+    /// Principal point row (px).
     pub cy: f64,
     /// k1, k2, p1, p2, k3.
     pub dist: [f64; 5],
@@ -50,9 +54,13 @@ impl Camera {
 /// A stereo calibration as read from a file.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Calibration {
+    /// Image width (px).
     pub width: usize,
+    /// Image height (px).
     pub height: usize,
+    /// The left camera.
     pub left: Camera,
+    /// The right camera.
     pub right: Camera,
     /// Rotation left → right camera (row-major).
     pub R: [[f64; 3]; 3],

@@ -131,13 +131,18 @@ pub const STRIP_H: u32 = 48;
 /// convention), and a confidence in [0, 1] per pixel (0 where invalid).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Disparity {
+    /// Width (px).
     pub width: usize,
+    /// Height (px).
     pub height: usize,
+    /// Disparity per pixel (px, row-major), `f32::INFINITY` where invalid.
     pub data: Vec<f32>,
+    /// Confidence per pixel, in [0, 1] (0 where invalid).
     pub confidence: Vec<f32>,
 }
 
 impl Disparity {
+    /// Disparity at column `x`, row `y` (panics outside the map).
     #[inline]
     pub fn get(&self, x: usize, y: usize) -> f32 {
         self.data[y * self.width + x]
@@ -167,6 +172,7 @@ pub struct StereoMatcher {
 }
 
 impl StereoMatcher {
+    /// A matcher on `exec` (GPU kernels built on first use; no rectification).
     pub fn new(exec: &Exec) -> Self {
         let gpu = exec.gpu().map(|g| GpuSad::new(g.clone()));
         Self {
@@ -189,6 +195,7 @@ impl StereoMatcher {
         self.rect = rect;
     }
 
+    /// The rectification applied before matching, if any.
     pub fn rectification(&self) -> Option<&Rectification> {
         self.rect.as_ref()
     }

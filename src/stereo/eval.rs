@@ -11,12 +11,15 @@ pub struct EvalResult {
     pub pixels: usize,
     /// Of those, pixels where the disparity is valid.
     pub valid: usize,
+    /// Fraction of ground-truth pixels without a valid disparity.
     pub invalid: f64,
     /// Over valid pixels.
     pub bad1: f64,
+    /// Fraction of valid pixels with |d − gt| > 2 px.
     pub bad2: f64,
     /// Invalid counted as bad.
     pub bad1_all: f64,
+    /// Like `bad2`, over all ground-truth pixels (invalid counted as bad).
     pub bad2_all: f64,
     /// Mean |d − gt| over valid pixels.
     pub mae: f64,

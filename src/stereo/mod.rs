@@ -34,33 +34,60 @@ use std::path::PathBuf;
 /// Errors of the stereo subsystem.
 #[derive(Debug, thiserror::Error)]
 pub enum StereoError {
+    /// A file could not be read.
     #[error("{path}: cannot read: {source}")]
     Io {
+        /// The file.
         path: PathBuf,
+        /// The underlying error.
         #[source]
         source: std::io::Error,
     },
+    /// A calibration field is missing or invalid.
     #[error("{path}: field `{field}`: {reason}")]
     Calib {
+        /// The file.
         path: PathBuf,
+        /// The field.
         field: String,
+        /// What was wrong.
         reason: String,
     },
+    /// A file is not in the expected format.
     #[error("{path}: {reason}")]
-    Format { path: PathBuf, reason: String },
+    Format {
+        /// The file.
+        path: PathBuf,
+        /// What was wrong.
+        reason: String,
+    },
+    /// A stereo parameter is out of range.
     #[error("stereo parameter {field}: {reason}")]
-    Param { field: &'static str, reason: String },
+    Param {
+        /// The field (key) at fault.
+        field: &'static str,
+        /// What was wrong.
+        reason: String,
+    },
+    /// The left and right images differ in size.
     #[error("left and right images differ in size: left {lw}x{lh}, right {rw}x{rh}")]
     SizeMismatch {
+        /// Left width (px).
         lw: usize,
+        /// Left height (px).
         lh: usize,
+        /// Right width (px).
         rw: usize,
+        /// Right height (px).
         rh: usize,
     },
+    /// A GPU stage failed.
     #[error(transparent)]
     Gpu(#[from] crate::error::GpuError),
+    /// An image could not be read or is invalid.
     #[error(transparent)]
     Image(#[from] crate::error::ImageError),
+    /// Writing an output file failed.
     #[error(transparent)]
     Output(#[from] crate::output::OutputError),
 }

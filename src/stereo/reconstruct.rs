@@ -9,9 +9,13 @@ use std::path::Path;
 /// The rectified camera: focal length f (pixels), principal point, baseline b (metres).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StereoGeometry {
+    /// Focal length (px).
     pub f: f64,
+    /// Principal point column (px).
     pub cx: f64,
+    /// Principal point row (px).
     pub cy: f64,
+    /// Baseline (m).
     pub baseline: f64,
 }
 
@@ -38,6 +42,7 @@ impl StereoGeometry {
         })
     }
 
+    /// The geometry of a rectification's output camera.
     pub fn from_rectification(r: &Rectification) -> Self {
         Self {
             f: r.f,
@@ -72,7 +77,9 @@ pub fn range_resolution(r: f64, b: f64, f: f64) -> f64 {
 /// A 3-D point with the gray value of its pixel.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Point {
+    /// Position in the left camera frame (m; x right, y down, z forward).
     pub p: [f64; 3],
+    /// Gray value of the pixel.
     pub gray: u8,
 }
 

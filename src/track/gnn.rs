@@ -1,3 +1,5 @@
+// TODO(issue 13): document after the concurrent edits merge
+#![allow(missing_docs)]
 //! Global nearest neighbour: the paper's planned comparison, behind the same
 //! [`Associator`] interface as [`Mht`](super::Mht).
 //!

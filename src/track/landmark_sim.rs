@@ -1,3 +1,5 @@
+// TODO(issue 13): document after the concurrent edits merge
+#![allow(missing_docs)]
 //! Landmark world simulator (`vigil sim landmarks`): a vehicle drives loops through a park
 //! of point landmarks (tree trunks) with wheel odometry and a range–bearing sensor, the
 //! setting of outdoor landmark logs (ids removed).

@@ -1,3 +1,5 @@
+// TODO(issue 13): document after the concurrent edits merge
+#![allow(missing_docs)]
 //! Loop closure by map matching for landmark SLAM (issue 10, item 8).
 //!
 //! After a long drift the vehicle returns to a mapped area with a pose error larger than

@@ -1,3 +1,5 @@
+// TODO(issue 13): document after the concurrent edits merge
+#![allow(missing_docs)]
 //! Reid's Multiple Hypothesis Tracking in the stochastic map (SPEC 1.3, paper §3.2, §4.3).
 //!
 //! # Hypotheses, clusters, superclusters

@@ -1,3 +1,5 @@
+// TODO(issue 13): document after the concurrent edits merge
+#![allow(missing_docs)]
 //! Data association for the stochastic map: Reid's Multiple Hypothesis Tracking
 //! ([`Mht`]) and a global-nearest-neighbour associator ([`Gnn`]) behind one trait,
 //! [`Associator`]; χ² gates ([`gate`]), k-best assignment ([`murty`]) and the evaluation

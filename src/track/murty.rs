@@ -1,3 +1,5 @@
+// TODO(issue 13): document after the concurrent edits merge
+#![allow(missing_docs)]
 //! Optimal and k-best assignment.
 //!
 //! * [`hungarian`] — minimum-cost assignment of every row of an `n × m` cost matrix

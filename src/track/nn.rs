@@ -1,3 +1,5 @@
+// TODO(issue 13): document after the concurrent edits merge
+#![allow(missing_docs)]
 //! Baselines for landmark logs: a plain nearest-neighbour EKF ([`NearestNeighbour`], the
 //! classic individual-compatibility associator) and the same EKF given the true
 //! associations ([`run_known_associations`], the yardstick of the landmark acceptance

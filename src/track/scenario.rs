@@ -1,3 +1,5 @@
+// TODO(issue 13): document after the concurrent edits merge
+#![allow(missing_docs)]
 //! A small seeded observation-level scenario generator for the estimator tests and
 //! benchmarks (not the sonar simulator, which renders images): a vehicle on the filter's
 //! constant-velocity model, static point targets, Gaussian returns with the map's default

@@ -1,3 +1,5 @@
+// TODO(issue 13): document after the concurrent edits merge
+#![allow(missing_docs)]
 //! Scoring VISTA's nearest collision obstacle against ground truth (SPEC 2.5), strictly.
 //!
 //! Ground truth is a list of obstacles per frame ([`TruthObstacle`]: centre, size, yaw

@@ -1,3 +1,5 @@
+// TODO(issue 13): document after the concurrent edits merge
+#![allow(missing_docs)]
 //! Log-polar foveation (SPEC 2.2): an image and its disparity map resampled onto a
 //! `rings × wedges` log-polar grid, each sector represented by the median (or mean) of its
 //! pixels' intensities and of their valid disparities.

@@ -1,3 +1,5 @@
+// TODO(issue 13): document after the concurrent edits merge
+#![allow(missing_docs)]
 //! Ground plane from the disparity map, and the separation of ground sectors from
 //! obstacle regions (issue 11, item 3).
 //!

@@ -1,3 +1,5 @@
+// TODO(issue 13): document after the concurrent edits merge
+#![allow(missing_docs)]
 //! Obstacle detection (SPEC 2.4): boundary statistics per region, the edge-consistency
 //! check, 3-D reconstruction from boundary disparity, a bounding ellipse per region with
 //! its covariance, and the tracking / collision volumes along the flight path.

@@ -1,3 +1,5 @@
+// TODO(issue 13): document after the concurrent edits merge
+#![allow(missing_docs)]
 //! Segmentation of one stereo frame (SPEC 2.2–2.3): log-polar fovea of the image and its
 //! disparity map ([`crate::vista::fovea`]) → affinity graph over the sectors
 //! ([`crate::vista::graph`]) → k-partition by recursive minimum cut

@@ -1,3 +1,5 @@
+// TODO(issue 13): document after the concurrent edits merge
+#![allow(missing_docs)]
 //! Obstacle tracking (SPEC 2.4): one Kalman filter per obstacle in the inertial frame.
 //!
 //! # Filter **[choice]**

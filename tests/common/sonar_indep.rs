@@ -32,7 +32,7 @@ use std::f64::consts::{PI, TAU};
 use std::path::Path;
 use vigil::image::Gray8;
 use vigil::sonar::frame::{
-    Frame, FrameMeta, Geometry, Polar, Sensor, Sweep, Truth, TruthPose, TruthTarget,
+    Frame, FrameMeta, Geometry, Polar, Sensor, SonarTruth, Sweep, TruthPose, TruthTarget,
 };
 
 /// A vertical cylinder.
@@ -359,7 +359,7 @@ pub struct FrameInfo {
 /// A rendered sequence.
 pub struct IndepSequence {
     pub frames: Vec<(FrameMeta, Gray8, FrameInfo)>,
-    pub truth: Truth,
+    pub truth: SonarTruth,
     /// Distance travelled between the first and the last frame's reference times (m).
     pub travelled: f64,
 }
@@ -574,7 +574,7 @@ pub fn simulate(c: &IndepConfig) -> IndepSequence {
     let t_last = (c.frames - 1) as f64 * c.frame_dt + 0.5 * scan;
     IndepSequence {
         frames,
-        truth: Truth { poses, targets },
+        truth: SonarTruth { poses, targets },
         travelled: motion.distance(t_first, t_last),
     }
 }

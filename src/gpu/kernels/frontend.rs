@@ -22,7 +22,9 @@ use std::sync::Arc;
 /// Which passes to run (benchmarks time stages separately).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Stages {
+    /// The median filter alone.
     MedianOnly,
+    /// The whole chain, median to component statistics.
     All,
 }
 
@@ -31,18 +33,29 @@ pub enum Stages {
 /// labels are read back.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Pass {
+    /// Median filter (median.wgsl).
     Median,
     /// The median fused with the histogram (the median computed inside the histogram's
     /// tiles), in place of `Median` + `Histogram` when the whole chain runs.
     MedianHistogram,
+    /// Global and per-band histograms.
     Histogram,
+    /// Resolves the low/high levels from the histograms.
     Levels,
+    /// Starts the union-find forest on pixels ≥ low (range mode: masks pixels below their band's
+    /// low).
     ThresholdInit,
+    /// Unions along the 8-neighbour edges between runs.
     LabelMerge,
+    /// Range mode: seeds runs holding a pixel ≥ their band's high level.
     ThresholdSeed,
+    /// One find per run; seeded runs (a pixel ≥ high) give their component a compact id.
     LabelCompress,
+    /// Per-row runs of each component with their partial sums.
     LabelStats,
+    /// Sums each component's runs into its exact moments.
     LabelReduce,
+    /// Clears the labels of unseeded components (only when the labels are read back).
     ThresholdResolve,
 }
 
@@ -265,6 +278,7 @@ const WG: u32 = 64;
 const HIST_ROWS: u32 = 16;
 
 impl GpuFrontEnd {
+    /// Builds the front-end kernels on `gpu` (buffers are made for the first frame size).
     pub fn new(gpu: Arc<Gpu>) -> Self {
         use wgpu::BufferBindingType as B;
         let (ro, rw) = (

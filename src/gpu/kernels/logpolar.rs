@@ -37,6 +37,7 @@ pub const LLVMPIPE_MAX_SECTOR: usize = 8192;
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq, Eq)]
 pub struct LogPolarParams {
+    /// Number of fovea sectors.
     pub sectors: u32,
     /// [`MODE_MEDIAN`] or [`MODE_MEAN`].
     pub mode: u32,
@@ -48,6 +49,7 @@ pub struct LogPolarParams {
     pub width: u32,
     /// u32 words per image row; 0 = rows not padded.
     pub row_words: u32,
+    /// Padding to the WGSL struct's size (zero).
     pub pad: [u32; 2],
 }
 
@@ -124,6 +126,7 @@ pub struct GpuLogPolar {
 }
 
 impl GpuLogPolar {
+    /// Builds the foveation kernels on `gpu` (buffers are made on the first run).
     pub fn new(gpu: Arc<Gpu>) -> Self {
         use wgpu::BufferBindingType as B;
         let (ro, rw) = (

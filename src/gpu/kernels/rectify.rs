@@ -16,13 +16,19 @@ use std::sync::Arc;
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq, Eq)]
 pub struct RectUniform {
+    /// Image width (px).
     pub width: u32,
+    /// Image height (px).
     pub height: u32,
+    /// u32 words per packed output row.
     pub stride: u32,
+    /// u32 words per packed plane (the right image starts this many words after the left).
     pub plane: u32,
+    /// Padding to the WGSL struct's size (zero).
     pub pad: [u32; 4],
 }
 
+/// The WGSL source of the rectify kernel.
 pub fn source() -> String {
     super::RECTIFY_WGSL.to_string()
 }

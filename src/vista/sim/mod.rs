@@ -53,16 +53,33 @@ pub const FOOT: f64 = 0.3048;
 /// Errors of the simulator and the sequence format.
 #[derive(Debug, thiserror::Error)]
 pub enum SimError {
+    /// A simulator parameter is out of range.
     #[error("invalid simulator parameter {field}: {reason}")]
-    Param { field: &'static str, reason: String },
-    #[error("{path}: {reason}")]
-    Io { path: PathBuf, reason: String },
-    #[error("{path}: field {field}: {reason}")]
-    Parse {
-        path: PathBuf,
-        field: String,
+    Param {
+        /// The parameter.
+        field: &'static str,
+        /// What is wrong with it.
         reason: String,
     },
+    /// A file could not be read or written.
+    #[error("{path}: {reason}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The I/O error.
+        reason: String,
+    },
+    /// A sequence file has an invalid field.
+    #[error("{path}: field {field}: {reason}")]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// The field.
+        field: String,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// An image could not be read or written.
     #[error(transparent)]
     Image(#[from] ImageError),
 }
@@ -71,7 +88,9 @@ pub enum SimError {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum ObstacleKind {
+    /// A 40″ × 30″ white sign panel on top of a 21 ft pole (module docs).
     Sign,
+    /// A 90″ × 20″ black panel, the top of a telephone pole (module docs).
     Pole,
     /// No obstacle: the false-alarm flight.
     None,
@@ -90,6 +109,7 @@ impl std::str::FromStr for ObstacleKind {
 }
 
 impl ObstacleKind {
+    /// The CLI name ("sign", "pole" or "none").
     pub fn name(self) -> &'static str {
         match self {
             Self::Sign => "sign",
@@ -102,6 +122,7 @@ impl ObstacleKind {
 /// Simulator parameters. Defaults give the paper's geometry (see the module docs).
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct FlightParams {
+    /// The obstacle in the flight path.
     pub obstacle: ObstacleKind,
     /// Compass heading of the flight (degrees, 0 = north, 90 = east).
     pub heading_deg: f64,
@@ -130,7 +151,9 @@ pub struct FlightParams {
     pub baseline: f64,
     /// Focal length f (pixels).
     pub focal: f64,
+    /// Image width (px).
     pub width: usize,
+    /// Image height (px).
     pub height: usize,
     /// Clutter objects beside the corridor (the background tree line comes in addition).
     pub clutter: usize,
@@ -290,17 +313,22 @@ impl FlightParams {
 /// Stereo calibration of the rendered pair (rectified, no distortion).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SimCalib {
+    /// Image width (px).
     pub width: usize,
+    /// Image height (px).
     pub height: usize,
     /// Focal length (pixels), same for x and y.
     pub f: f64,
+    /// Principal point column (px).
     pub cx: f64,
+    /// Principal point row (px).
     pub cy: f64,
     /// Baseline (m); the right camera is at +b along the camera x axis.
     pub baseline: f64,
 }
 
 impl SimCalib {
+    /// Baseline × focal length (m·px): disparity d = bf / depth.
     pub fn bf(&self) -> f64 {
         self.baseline * self.f
     }
@@ -313,6 +341,7 @@ impl SimCalib {
 /// One object of the scene, as written to the ground truth.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SceneObject {
+    /// Object index in the scene.
     pub id: usize,
     /// `sign`, `pole`, `bale`, `tree`, `vehicle`, `box`, `tarp`.
     pub kind: String,
@@ -325,12 +354,14 @@ pub struct SceneObject {
     pub size: [f64; 3],
     /// World bounding box (min, max) of everything the object is made of (m).
     pub aabb_min: [f64; 3],
+    /// Upper corner of the world bounding box (m).
     pub aabb_max: [f64; 3],
 }
 
 /// Ground truth of one frame.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct FrameTruth {
+    /// Frame index.
     pub frame: usize,
     /// Time (s) since the first frame.
     pub t: f64,
@@ -343,6 +374,7 @@ pub struct FrameTruth {
 /// The target obstacle as seen in one frame.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct TargetTruth {
+    /// Its [`SceneObject::id`].
     pub id: usize,
     /// Panel centre (world, m).
     pub centre: [f64; 3],
@@ -361,8 +393,11 @@ pub struct TargetTruth {
 /// A simulated flight: parameters, scene, poses. Frames are rendered on demand.
 #[derive(Clone, Debug)]
 pub struct Flight {
+    /// The parameters it was built from.
     pub params: FlightParams,
+    /// Stereo calibration of the rendered pair.
     pub calib: SimCalib,
+    /// Every object of the scene (ground truth).
     pub objects: Vec<SceneObject>,
     world: World,
     /// Corners of the target panel (world), for its image bounding box.
@@ -735,6 +770,7 @@ impl Flight {
         self.params.frame_count()
     }
 
+    /// Whether the flight has no frames.
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }

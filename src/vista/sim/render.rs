@@ -17,10 +17,13 @@ use glam::Vec3;
 /// `[-1, 1]` with two octaves, then Lambert shading.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Material {
+    /// Mean reflectance, in [0, 1].
     pub albedo: f32,
+    /// Texture contrast: relative albedo swing, in [0, 1].
     pub contrast: f32,
     /// Texture feature size (m).
     pub scale: f32,
+    /// Seed of the texture noise.
     pub seed: u32,
 }
 
@@ -29,16 +32,32 @@ pub struct Material {
 pub enum Shape {
     /// Box with centre `c`, half extents `h` in its own frame, rotated by `yaw` (radians,
     /// counter-clockwise about +z).
-    Box { c: Vec3, h: Vec3, yaw: f32 },
+    Box {
+        /// Centre (world frame, m).
+        c: Vec3,
+        /// Half extents along the box's own axes (m).
+        h: Vec3,
+        /// Rotation about +z (rad, CCW).
+        yaw: f32,
+    },
     /// Finite capped cylinder from `base` along the unit `axis` for `len`, radius `r`.
     Cylinder {
+        /// Centre of the base cap (world frame, m).
         base: Vec3,
+        /// Unit direction from the base to the top.
         axis: Vec3,
+        /// Radius (m).
         r: f32,
+        /// Length along `axis` (m).
         len: f32,
     },
     /// Axis-aligned ellipsoid with centre `c` and radii `r`.
-    Ellipsoid { c: Vec3, r: Vec3 },
+    Ellipsoid {
+        /// Centre (world frame, m).
+        c: Vec3,
+        /// Radii along x, y, z (m).
+        r: Vec3,
+    },
 }
 
 impl Shape {
@@ -178,7 +197,9 @@ impl Shape {
 /// A renderable object.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Object {
+    /// Geometry.
     pub shape: Shape,
+    /// Surface appearance.
     pub mat: Material,
 }
 
@@ -195,6 +216,7 @@ pub struct Lighting {
     pub exposure: f32,
     /// Sky gray level at the horizon and at the zenith.
     pub sky_horizon: f32,
+    /// Sky gray level at the zenith.
     pub sky_zenith: f32,
     /// Cloud contrast (gray levels).
     pub clouds: f32,
@@ -205,15 +227,20 @@ pub struct Lighting {
 /// Ground texture.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Ground {
+    /// Mean reflectance of the ground, in [0, 1].
     pub albedo: f32,
+    /// Seed of the ground texture.
     pub seed: u32,
 }
 
 /// Everything the renderer draws.
 #[derive(Clone, Debug, PartialEq)]
 pub struct World {
+    /// The ground plane (z = 0).
     pub ground: Ground,
+    /// Light and atmosphere.
     pub light: Lighting,
+    /// Everything standing on the ground.
     pub objects: Vec<Object>,
 }
 
@@ -221,14 +248,23 @@ pub struct World {
 /// forward), intrinsics, size.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct View {
+    /// Camera centre (world frame, m).
     pub centre: Vec3,
+    /// Camera x axis (world frame, unit).
     pub right: Vec3,
+    /// Camera y axis (world frame, unit).
     pub down: Vec3,
+    /// Camera z axis, the optical axis (world frame, unit).
     pub forward: Vec3,
+    /// Focal length (px).
     pub f: f32,
+    /// Principal point column (px).
     pub cx: f32,
+    /// Principal point row (px).
     pub cy: f32,
+    /// Image width (px).
     pub width: usize,
+    /// Image height (px).
     pub height: usize,
 }
 

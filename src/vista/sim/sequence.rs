@@ -22,9 +22,13 @@ use std::path::{Path, PathBuf};
 /// Ground truth file contents.
 #[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct Truth {
+    /// The simulator parameters of the flight.
     pub params: super::FlightParams,
+    /// The rendered pair's calibration.
     pub calib: SimCalib,
+    /// Every object of the scene.
     pub objects: Vec<SceneObject>,
+    /// Per-frame truth (pose and target).
     pub frames: Vec<FrameTruth>,
 }
 
@@ -477,7 +481,9 @@ pub fn read_truth(path: &Path) -> Result<Truth, SimError> {
 /// What [`write_flight`] wrote.
 #[derive(Clone, Debug)]
 pub struct WriteSummary {
+    /// Stereo pairs written.
     pub frames: usize,
+    /// Bytes written (images and text).
     pub bytes: u64,
     /// Mean render time per stereo pair (ms).
     pub render_ms: f64,
@@ -893,15 +899,19 @@ pub struct OpenOptions {
 /// A sequence folder opened for reading.
 #[derive(Clone, Debug)]
 pub struct Sequence {
+    /// The sequence folder.
     pub dir: PathBuf,
     /// The calibration as read, and the file it came from.
     pub calibration: Calibration,
+    /// The calibration file it was read from.
     pub calib_path: PathBuf,
     /// The rectified geometry the pipeline works in.
     pub calib: SimCalib,
     /// `Some` when the pair still has to be rectified.
     pub rectification: Option<Rectification>,
+    /// Per frame: time (s) and left camera pose.
     pub poses: Vec<(f64, CameraPose)>,
+    /// How `poses.csv` gives the poses.
     pub pose_convention: PoseConvention,
     /// Image pair per frame; `None`: missing (see [`pair_images`]).
     pub images: Vec<Option<(PathBuf, PathBuf)>>,
@@ -909,6 +919,7 @@ pub struct Sequence {
     pub truth: Option<Truth>,
     /// The obstacles to score against, per frame, and the file they came from.
     pub ground_truth: Option<Vec<Vec<TruthObstacle>>>,
+    /// The file `ground_truth` came from.
     pub truth_path: Option<PathBuf>,
     /// Image pairs held in memory (robot logs: [`crate::mcap`]): when set, [`Sequence::pair`]
     /// takes frame `k` from here instead of reading `images` (which then only name the
@@ -978,10 +989,12 @@ impl Sequence {
         })
     }
 
+    /// Number of frames.
     pub fn len(&self) -> usize {
         self.poses.len()
     }
 
+    /// Whether the sequence has no frames.
     pub fn is_empty(&self) -> bool {
         self.poses.is_empty()
     }

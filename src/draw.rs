@@ -7,28 +7,28 @@ use std::path::Path;
 /// An RGB colour, 8 bits per channel.
 pub type Rgb = [u8; 3];
 /// Black.
-pub const BLACK: Rgb = [0, 0, 0];
+pub(crate) const BLACK: Rgb = [0, 0, 0];
 /// White.
-pub const WHITE: Rgb = [255, 255, 255];
+pub(crate) const WHITE: Rgb = [255, 255, 255];
 /// Red.
-pub const RED: Rgb = [230, 40, 40];
+pub(crate) const RED: Rgb = [230, 40, 40];
 /// Green.
-pub const GREEN: Rgb = [40, 220, 60];
+pub(crate) const GREEN: Rgb = [40, 220, 60];
 /// Blue.
-pub const BLUE: Rgb = [50, 90, 230];
+pub(crate) const BLUE: Rgb = [50, 90, 230];
 /// Yellow.
-pub const YELLOW: Rgb = [250, 220, 30];
+pub(crate) const YELLOW: Rgb = [250, 220, 30];
 /// Cyan.
 pub const CYAN: Rgb = [30, 210, 230];
 /// Magenta.
-pub const MAGENTA: Rgb = [220, 50, 220];
+pub(crate) const MAGENTA: Rgb = [220, 50, 220];
 /// Mid gray.
-pub const GRAY: Rgb = [128, 128, 128];
+pub(crate) const GRAY: Rgb = [128, 128, 128];
 /// Orange.
-pub const ORANGE: Rgb = [250, 140, 20];
+pub(crate) const ORANGE: Rgb = [250, 140, 20];
 
 /// A distinct colour for index `i` (labels, tracks).
-pub fn palette(i: usize) -> Rgb {
+pub(crate) fn palette(i: usize) -> Rgb {
     const P: [Rgb; 12] = [
         [230, 25, 75],
         [60, 180, 75],
@@ -68,7 +68,7 @@ impl Canvas {
     }
 
     /// A canvas showing an 8-bit gray image.
-    pub fn from_gray(width: usize, height: usize, gray: &[u8]) -> Self {
+    pub(crate) fn from_gray(width: usize, height: usize, gray: &[u8]) -> Self {
         let mut rgb = Vec::with_capacity(width * height * 3);
         for &g in gray.iter().take(width * height) {
             rgb.extend_from_slice(&[g, g, g]);
@@ -78,7 +78,7 @@ impl Canvas {
 
     /// Sets pixel (`x`, `y`) to `c`; points outside the canvas are ignored.
     #[inline]
-    pub fn put(&mut self, x: i64, y: i64, c: Rgb) {
+    pub(crate) fn put(&mut self, x: i64, y: i64, c: Rgb) {
         if x >= 0 && y >= 0 && (x as usize) < self.width && (y as usize) < self.height {
             let i = (y as usize * self.width + x as usize) * 3;
             self.rgb[i..i + 3].copy_from_slice(&c);
@@ -122,7 +122,7 @@ impl Canvas {
     }
 
     /// Polyline through the points.
-    pub fn polyline(&mut self, pts: &[(f64, f64)], c: Rgb) {
+    pub(crate) fn polyline(&mut self, pts: &[(f64, f64)], c: Rgb) {
         for w in pts.windows(2) {
             self.line(w[0].0, w[0].1, w[1].0, w[1].1, c);
         }
@@ -137,7 +137,7 @@ impl Canvas {
     }
 
     /// Fills the rectangle with corners (`x0`, `y0`), (`x1`, `y1`), edges included.
-    pub fn fill_rect(&mut self, x0: i64, y0: i64, x1: i64, y1: i64, c: Rgb) {
+    pub(crate) fn fill_rect(&mut self, x0: i64, y0: i64, x1: i64, y1: i64, c: Rgb) {
         for y in y0.min(y1)..=y0.max(y1) {
             for x in x0.min(x1)..=x0.max(x1) {
                 self.put(x, y, c);
@@ -146,12 +146,12 @@ impl Canvas {
     }
 
     /// Outlines the circle of radius `r` (px) centred at (`cx`, `cy`).
-    pub fn circle(&mut self, cx: f64, cy: f64, r: f64, c: Rgb) {
+    pub(crate) fn circle(&mut self, cx: f64, cy: f64, r: f64, c: Rgb) {
         self.ellipse(cx, cy, r, r, 0.0, c);
     }
 
     /// Fills the disc of radius `r` (px) centred at (`cx`, `cy`).
-    pub fn fill_circle(&mut self, cx: f64, cy: f64, r: f64, c: Rgb) {
+    pub(crate) fn fill_circle(&mut self, cx: f64, cy: f64, r: f64, c: Rgb) {
         let ri = r.ceil() as i64;
         for dy in -ri..=ri {
             for dx in -ri..=ri {
@@ -215,7 +215,7 @@ impl Canvas {
     }
 
     /// Width in pixels of `s` rendered at `size`.
-    pub fn text_width(s: &str, size: i64) -> i64 {
+    pub(crate) fn text_width(s: &str, size: i64) -> i64 {
         s.chars().count() as i64 * 6 * size.max(1)
     }
 
@@ -229,7 +229,7 @@ pub use crate::geometry::cov_axes;
 
 /// Maps data coordinates to pixels for a simple 2-D plot with margins.
 #[derive(Clone, Copy, Debug)]
-pub struct Axes {
+pub(crate) struct Axes {
     /// Data x at the left edge of the plot area.
     pub x0: f64,
     /// Data x at the right edge.
@@ -305,7 +305,7 @@ impl Axes {
     }
 
     /// Frame, ticks with numbers, and axis labels.
-    pub fn draw_frame(&self, c: &mut Canvas, xlabel: &str, ylabel: &str, title: &str) {
+    pub(crate) fn draw_frame(&self, c: &mut Canvas, xlabel: &str, ylabel: &str, title: &str) {
         let (l, t, r, b) = (self.left, self.top, self.left + self.w, self.top + self.h);
         c.rect(l, t, r, b, BLACK);
         for i in 0..=4 {

@@ -135,7 +135,7 @@ pub enum GpuError {
 
 /// One line for a TOML error: `line N, key `k`: message` (the key whose value is wrong,
 /// taken from the line the parser points at), instead of the parser's multi-line snippet.
-pub fn toml_error(text: &str, e: &toml::de::Error) -> String {
+pub(crate) fn toml_error(text: &str, e: &toml::de::Error) -> String {
     let msg = e.message().trim().to_string();
     let Some(span) = e.span() else {
         return msg;

@@ -4,7 +4,7 @@ use crate::error::ImageError;
 use std::path::Path;
 
 /// Largest side accepted by the loaders (pixels). Larger inputs are an error, not an OOM.
-pub const MAX_SIDE: usize = 1 << 15;
+pub(crate) const MAX_SIDE: usize = 1 << 15;
 
 /// Row-major gray image with pixel type `T`.
 #[derive(Clone, Debug, PartialEq)]
@@ -69,7 +69,7 @@ impl<T: Copy + Default> Image<T> {
 
     /// Pixel with border replication (clamped coordinates).
     #[inline]
-    pub fn get_clamped(&self, x: i64, y: i64) -> T {
+    pub(crate) fn get_clamped(&self, x: i64, y: i64) -> T {
         let xc = x.clamp(0, self.width as i64 - 1) as usize;
         let yc = y.clamp(0, self.height as i64 - 1) as usize;
         self.data[yc * self.width + xc]
@@ -100,7 +100,7 @@ impl<T: Copy + Default> Image<T> {
     }
 
     /// `ImageError::Mismatch` naming `what` unless `other` has the same size.
-    pub fn same_size<U>(&self, other: &Image<U>, what: &str) -> Result<(), ImageError> {
+    pub(crate) fn same_size<U>(&self, other: &Image<U>, what: &str) -> Result<(), ImageError> {
         if self.width != other.width || self.height != other.height {
             return Err(ImageError::Mismatch {
                 what: what.into(),
@@ -139,7 +139,7 @@ impl Gray8 {
     }
 
     /// Decodes an in-memory encoded image; `path` is used in error messages only.
-    pub fn decode(bytes: &[u8], path: &Path) -> Result<Self, ImageError> {
+    pub(crate) fn decode(bytes: &[u8], path: &Path) -> Result<Self, ImageError> {
         if bytes.is_empty() {
             return Err(ImageError::Decode {
                 path: path.into(),
@@ -194,7 +194,12 @@ fn write_png(
 }
 
 /// Saves an RGB8 buffer (`width*height*3`) as PNG.
-pub fn save_rgb(path: &Path, width: usize, height: usize, rgb: &[u8]) -> Result<(), ImageError> {
+pub(crate) fn save_rgb(
+    path: &Path,
+    width: usize,
+    height: usize,
+    rgb: &[u8],
+) -> Result<(), ImageError> {
     let buf =
         image::RgbImage::from_raw(width as u32, height as u32, rgb.to_vec()).ok_or_else(|| {
             ImageError::Encode {
@@ -223,7 +228,7 @@ pub fn save_gray16(
 }
 
 /// Bits per channel of an image file (8, 16 or 32), read from its header.
-pub fn png_bit_depth(path: &Path) -> Result<u32, ImageError> {
+pub(crate) fn png_bit_depth(path: &Path) -> Result<u32, ImageError> {
     let bytes = std::fs::read(path).map_err(|source| ImageError::Io {
         path: path.into(),
         source,
@@ -251,7 +256,7 @@ pub fn png_bit_depth(path: &Path) -> Result<u32, ImageError> {
 }
 
 /// Loads any PNG as 16-bit gray (8-bit inputs are returned unscaled, 0..255).
-pub fn load_gray16(path: &Path) -> Result<Image<u16>, ImageError> {
+pub(crate) fn load_gray16(path: &Path) -> Result<Image<u16>, ImageError> {
     let bytes = std::fs::read(path).map_err(|source| ImageError::Io {
         path: path.into(),
         source,

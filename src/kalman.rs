@@ -46,7 +46,9 @@ pub enum KalmanError {
 
 /// The innovation covariance symmetrised, checked finite and positive definite, and its
 /// inverse (Cholesky).
-pub fn symmetric_inverse(s: DMatrix<f64>) -> Result<(DMatrix<f64>, DMatrix<f64>), KalmanError> {
+pub(crate) fn symmetric_inverse(
+    s: DMatrix<f64>,
+) -> Result<(DMatrix<f64>, DMatrix<f64>), KalmanError> {
     let s = 0.5 * (&s + s.transpose());
     if s.iter().any(|v| !v.is_finite()) {
         return Err(KalmanError::NonFinite);

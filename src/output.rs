@@ -314,7 +314,7 @@ pub fn write_bytes(path: &Path, bytes: &[u8]) -> Result<(), OutputError> {
 }
 
 /// Writes `path` atomically through `f`; an error from `f` leaves no file behind.
-pub fn write_with<F>(path: &Path, f: F) -> Result<(), OutputError>
+pub(crate) fn write_with<F>(path: &Path, f: F) -> Result<(), OutputError>
 where
     F: FnOnce(&mut BufWriter<File>) -> std::io::Result<()>,
 {
@@ -346,7 +346,7 @@ fn csv_writer() -> csv::Writer<Vec<u8>> {
 
 /// The header line (without the line end) of the CSV table of row type `T`: its serde
 /// field names in declaration order.
-pub fn csv_header<T: serde::Serialize + Default>() -> String {
+pub(crate) fn csv_header<T: serde::Serialize + Default>() -> String {
     let mut w = csv_writer();
     // A flat row of numbers, strings and options always serializes.
     w.serialize(T::default())
@@ -359,7 +359,7 @@ pub fn csv_header<T: serde::Serialize + Default>() -> String {
 /// A CSV table: the header from `T`'s field names (also for no rows), then one line per
 /// row. `T` is a flat struct (numbers, strings, options, [`Fixed`]); a nested type is a
 /// programming error caught by the row type's tests.
-pub fn csv_text<T: serde::Serialize + Default>(rows: impl IntoIterator<Item = T>) -> String {
+pub(crate) fn csv_text<T: serde::Serialize + Default>(rows: impl IntoIterator<Item = T>) -> String {
     let mut w = csv_writer();
     let mut any = false;
     for r in rows {

@@ -54,7 +54,7 @@ impl Default for BenchConfig {
 }
 
 /// A row for a stage timed on the CPU.
-pub fn cpu_row(
+pub(crate) fn cpu_row(
     stage: String,
     size: String,
     params: String,
@@ -74,7 +74,7 @@ pub fn cpu_row(
 }
 
 /// Median wall time of `f` over `reps` runs after one warm-up, in ms.
-pub fn time_ms(reps: usize, mut f: impl FnMut()) -> f64 {
+pub(crate) fn time_ms(reps: usize, mut f: impl FnMut()) -> f64 {
     f();
     let mut t: Vec<f64> = (0..reps.max(1))
         .map(|_| {
@@ -122,7 +122,7 @@ pub fn failed_row(stage: &str, device: &str, size: &str, err: &str) -> BenchRow 
 }
 
 /// Device label for rows.
-pub fn device_name(exec: &Exec) -> String {
+pub(crate) fn device_name(exec: &Exec) -> String {
     match exec {
         Exec::Gpu(g) => g.info.name.clone(),
         Exec::Cpu => "CPU".into(),
@@ -163,7 +163,7 @@ pub fn synthetic_sonar(width: usize, height: usize, seed: u64) -> crate::image::
 }
 
 /// Front-end stages: median 5×5 alone and the whole front end (upload → blob list).
-pub fn frontend_rows(exec: &Exec, cfg: &BenchConfig) -> Vec<BenchRow> {
+pub(crate) fn frontend_rows(exec: &Exec, cfg: &BenchConfig) -> Vec<BenchRow> {
     use crate::frontend::{FrontEnd, FrontEndParams, Readback};
     let img = synthetic_sonar(cfg.width, cfg.height, 1);
     let px = (cfg.width * cfg.height) as f64;
@@ -275,7 +275,7 @@ pub fn run_all(exec: &Exec, cfg: &BenchConfig) -> Vec<BenchRow> {
 }
 
 /// Frames in a throughput sequence: 100, or `VIGIL_BENCH_SEQ` (≥ 1) when set.
-pub fn seq_frames() -> usize {
+pub(crate) fn seq_frames() -> usize {
     std::env::var("VIGIL_BENCH_SEQ")
         .ok()
         .and_then(|v| v.parse::<usize>().ok())
@@ -291,7 +291,7 @@ pub fn seq_frames() -> usize {
 /// one tracker). `ms` is
 /// the mean time per frame (total / N). A failing frame ends the sequence and the row
 /// reads `failed`.
-pub fn throughput_rows(exec: &Exec, cfg: &BenchConfig) -> Vec<BenchRow> {
+pub(crate) fn throughput_rows(exec: &Exec, cfg: &BenchConfig) -> Vec<BenchRow> {
     use crate::frontend::{FrontEnd, FrontEndParams, Readback};
     let n = seq_frames();
     let dev = device_name(exec);
@@ -412,7 +412,7 @@ fn vista_seq_ms(exec: &Exec, cfg: &BenchConfig, n: usize) -> Result<f64, String>
 
 /// VISTA rows: every stage of the whole pipeline on a simulated frame (32 disparities)
 /// at k = 12, and the total for k = 4 … 24, see [`vista_timings`].
-pub fn vista_rows(exec: &Exec, cfg: &BenchConfig) -> Vec<BenchRow> {
+pub(crate) fn vista_rows(exec: &Exec, cfg: &BenchConfig) -> Vec<BenchRow> {
     let dev = device_name(exec);
     let size = format!("{}x{}", cfg.width, cfg.height);
     let ks = [4, 8, 12, 16, 24];

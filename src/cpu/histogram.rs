@@ -14,7 +14,7 @@ pub fn histogram(img: &Gray8) -> Vec<u32> {
 }
 
 /// Smallest v with count(<= v) · 1e6 >= ppm · N (64-bit integers, as the shader's mul_wide).
-pub fn percentile_level(hist: &[u32], ppm: u32, n: u32) -> u32 {
+pub(crate) fn percentile_level(hist: &[u32], ppm: u32, n: u32) -> u32 {
     let need = ppm as u64 * n as u64;
     let mut cum = 0u32;
     for (v, &c) in hist.iter().enumerate().take(256) {
@@ -44,7 +44,7 @@ pub fn levels(hist: &[u32], n: u32, low: Level, high: Level) -> (u8, u8) {
 
 /// Band of pixel (x, y) for `bands` bands of `size` pixels along `axis` (`band_of` in
 /// frontend_common.wgsl).
-pub fn band_of(axis: RangeAxis, bands: usize, size: usize, x: usize, y: usize) -> usize {
+pub(crate) fn band_of(axis: RangeAxis, bands: usize, size: usize, x: usize, y: usize) -> usize {
     let r = match axis {
         RangeAxis::Rows => y,
         RangeAxis::Columns => x,
@@ -53,7 +53,7 @@ pub fn band_of(axis: RangeAxis, bands: usize, size: usize, x: usize, y: usize) -
 }
 
 /// The range axis the shaders use for `d` (the global mode is one band of rows).
-pub fn axis_of(d: &Detection) -> RangeAxis {
+pub(crate) fn axis_of(d: &Detection) -> RangeAxis {
     match d {
         Detection::Global => RangeAxis::Rows,
         Detection::Range(r) => r.axis,
@@ -61,7 +61,7 @@ pub fn axis_of(d: &Detection) -> RangeAxis {
 }
 
 /// One 256-bin histogram per band (`histogram` entry point).
-pub fn band_histograms(img: &Gray8, d: &Detection) -> Vec<Vec<u32>> {
+pub(crate) fn band_histograms(img: &Gray8, d: &Detection) -> Vec<Vec<u32>> {
     let (nb, size) = band_layout(d, img.width, img.height);
     let axis = axis_of(d);
     let mut h = vec![vec![0u32; 256]; nb];

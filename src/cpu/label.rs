@@ -140,7 +140,7 @@ pub fn label_compress(
 /// `max` components with the smallest roots (raster order of their first pixel), clears
 /// the labels of the others to background, and returns whether any was dropped. `comps`
 /// must hold every seeded component, sorted by root.
-pub fn keep_smallest_roots(
+pub(crate) fn keep_smallest_roots(
     comps: &mut Vec<Component>,
     labels: Option<&mut Vec<u32>>,
     max: usize,

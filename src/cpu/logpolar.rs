@@ -8,7 +8,7 @@ use crate::params::logpolar::{DISP_LIMIT, DISP_SCALE, MODE_MEAN, RECORD_WORDS};
 /// `round_ties_even(d · 16) + 1` computed from the f32 bits with integer operations
 /// (`-0.0` and subnormals are 0 px).
 #[inline]
-pub fn disp_code(d: f32) -> u32 {
+pub(crate) fn disp_code(d: f32) -> u32 {
     let b = d.to_bits();
     if b == 0x8000_0000 {
         return 1;
@@ -34,7 +34,7 @@ pub fn disp_code(d: f32) -> u32 {
 
 /// Disparity (pixels) of a code > 0.
 #[inline]
-pub fn code_to_disparity(q: u32) -> f32 {
+pub(crate) fn code_to_disparity(q: u32) -> f32 {
     (q - 1) as f32 / DISP_SCALE
 }
 

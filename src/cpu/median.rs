@@ -5,7 +5,7 @@ use crate::image::Gray8;
 /// One compare-exchange of a selection network: afterwards `v[a] = min`, `v[b] = max`;
 /// `keep_min` / `keep_max` say which result is still read later (pruned network).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Cmp {
+pub(crate) struct Cmp {
     /// Index receiving the minimum.
     pub a: usize,
     /// Index receiving the maximum.
@@ -18,7 +18,7 @@ pub struct Cmp {
 
 /// How the median of a K×K window is selected.
 #[derive(Clone, Debug, PartialEq, Eq)]
-pub enum Selection {
+pub(crate) enum Selection {
     /// Batcher odd–even merge network pruned to the comparators the median depends on.
     Network(Vec<Cmp>),
     /// Bitwise radix select: 8 counting passes over the window.
@@ -27,10 +27,10 @@ pub enum Selection {
 
 /// Largest window that uses a network (beyond it the radix select is cheaper and the
 /// generated shader stays small).
-pub const NETWORK_MAX_K: u32 = 9;
+pub(crate) const NETWORK_MAX_K: u32 = 9;
 
 /// The selection for window `k`.
-pub fn selection(k: u32) -> Selection {
+pub(crate) fn selection(k: u32) -> Selection {
     if k <= NETWORK_MAX_K {
         Selection::Network(median_network((k * k) as usize))
     } else {
@@ -41,7 +41,7 @@ pub fn selection(k: u32) -> Selection {
 /// Pruned Batcher odd–even merge network whose output at index `n/2` is the median of `n`
 /// values. Comparators touching the (virtual, +∞) padding up to the next power of two are
 /// dropped; then only comparators on which the median's position depends are kept.
-pub fn median_network(n: usize) -> Vec<Cmp> {
+pub(crate) fn median_network(n: usize) -> Vec<Cmp> {
     if n <= 1 {
         return Vec::new();
     }
@@ -89,7 +89,7 @@ pub fn median_network(n: usize) -> Vec<Cmp> {
 
 /// Runs the selection on `v` (length K², modified in place) and returns the median.
 #[inline]
-pub fn select_median(sel: &Selection, v: &mut [u32]) -> u32 {
+pub(crate) fn select_median(sel: &Selection, v: &mut [u32]) -> u32 {
     let mid = v.len() / 2;
     match sel {
         Selection::Network(net) => {

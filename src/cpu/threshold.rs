@@ -9,7 +9,7 @@ use super::label::Compressed;
 use crate::params::frontend::RangeAxis;
 
 /// Background in the label image returned to callers (stored labels use 0).
-pub const NONE: u32 = u32::MAX;
+pub(crate) const NONE: u32 = u32::MAX;
 
 /// `threshold_init`: every pixel ≥ low gets (first pixel of its run in the row segment) + 1.
 /// Background entries are set to 0 here; the shader leaves them as they are (no pass reads
@@ -33,7 +33,11 @@ pub fn threshold_init(width: usize, filtered: &[u8], low: u8, labels: &mut [u32]
 
 /// Calls `f(y, x0, x1)` for every row segment of `SEG_WORDS` words, as the shaders'
 /// `segment()` splits the image.
-pub fn for_each_segment(width: usize, height: usize, mut f: impl FnMut(usize, usize, usize)) {
+pub(crate) fn for_each_segment(
+    width: usize,
+    height: usize,
+    mut f: impl FnMut(usize, usize, usize),
+) {
     let seg_px = crate::params::shader::SEG_WORDS * 4;
     for y in 0..height {
         let mut x0 = 0;
@@ -71,7 +75,7 @@ impl Bands<'_> {
 }
 
 /// Range mode, first half of `threshold_init`: pixels below their band's low level become 0.
-pub fn threshold_mask(width: usize, filtered: &mut [u8], bands: Bands) {
+pub(crate) fn threshold_mask(width: usize, filtered: &mut [u8], bands: Bands) {
     for (i, v) in filtered.iter_mut().enumerate() {
         if *v < bands.at(i % width, i / width).0 {
             *v = 0;

@@ -8,7 +8,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 /// How long a read-back may wait before it is reported as a time-out.
-pub const POLL_TIMEOUT: Duration = Duration::from_secs(60);
+pub(crate) const POLL_TIMEOUT: Duration = Duration::from_secs(60);
 
 /// What is known about the adapter (also for a wrapped host device: wgpu keeps its adapter
 /// description).
@@ -104,7 +104,7 @@ impl Gpu {
     }
 
     /// As [`Gpu::new`] with an explicit name filter.
-    pub fn with_adapter_filter(filter: Option<&str>) -> Result<Self, GpuError> {
+    pub(crate) fn with_adapter_filter(filter: Option<&str>) -> Result<Self, GpuError> {
         quiet_window_system();
         let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
         desc.backends = wgpu::Backends::VULKAN;
@@ -192,7 +192,7 @@ impl Gpu {
     }
 
     /// Counts one read-back (for read-backs made outside [`Gpu::read_buffer`]).
-    pub fn note_readback(&self) {
+    pub(crate) fn note_readback(&self) {
         self.readbacks.fetch_add(1, Ordering::Relaxed);
     }
 
@@ -223,7 +223,7 @@ impl Gpu {
 
     /// As [`Gpu::pipeline`] with an explicit pipeline layout. The cache key must identify
     /// the layout too (one kernel family uses one layout).
-    pub fn pipeline_with_layout(
+    pub(crate) fn pipeline_with_layout(
         &self,
         key: &str,
         entry: &str,
@@ -285,7 +285,11 @@ impl Gpu {
 
     /// A cached layout whose group-0 entries are buffers bound at 0, 1, 2, … with the
     /// given binding types (uniform / read-only storage / read-write storage).
-    pub fn buffer_layout(&self, key: &str, types: &[wgpu::BufferBindingType]) -> Arc<KernelLayout> {
+    pub(crate) fn buffer_layout(
+        &self,
+        key: &str,
+        types: &[wgpu::BufferBindingType],
+    ) -> Arc<KernelLayout> {
         let entries: Vec<wgpu::BindGroupLayoutEntry> = types
             .iter()
             .enumerate()
@@ -314,7 +318,7 @@ impl Gpu {
     }
 
     /// A bind group binding `buffers[i]` whole at binding `i`.
-    pub fn bind_buffers(
+    pub(crate) fn bind_buffers(
         &self,
         label: &str,
         layout: &KernelLayout,
@@ -341,13 +345,13 @@ impl Gpu {
     }
 
     /// Blocks until all submitted work is done (bounded by [`POLL_TIMEOUT`]).
-    pub fn wait(&self) -> Result<(), GpuError> {
+    pub(crate) fn wait(&self) -> Result<(), GpuError> {
         self.wait_for(None)
     }
 
     /// Blocks until the submission `index` is done (all work when `None`), bounded by
     /// [`POLL_TIMEOUT`]; later submissions may still run.
-    pub fn wait_for(&self, index: Option<wgpu::SubmissionIndex>) -> Result<(), GpuError> {
+    pub(crate) fn wait_for(&self, index: Option<wgpu::SubmissionIndex>) -> Result<(), GpuError> {
         self.device
             .poll(wgpu::PollType::Wait {
                 submission_index: index,
@@ -361,7 +365,7 @@ impl Gpu {
     }
 
     /// Maps `buf` (MAP_READ) and copies out its first `len` bytes.
-    pub fn read_buffer(&self, buf: &wgpu::Buffer, len: u64) -> Result<Vec<u8>, GpuError> {
+    pub(crate) fn read_buffer(&self, buf: &wgpu::Buffer, len: u64) -> Result<Vec<u8>, GpuError> {
         let slice = buf.slice(..len);
         let (tx, rx) = std::sync::mpsc::channel();
         slice.map_async(wgpu::MapMode::Read, move |r| {
@@ -383,7 +387,7 @@ impl Gpu {
     }
 
     /// Checks that a storage binding of `bytes` fits the device.
-    pub fn check_binding(&self, what: &str, bytes: u64) -> Result<(), GpuError> {
+    pub(crate) fn check_binding(&self, what: &str, bytes: u64) -> Result<(), GpuError> {
         if bytes > self.info.max_storage_buffer_binding_size {
             return Err(GpuError::Limit {
                 what: what.into(),

@@ -4,7 +4,7 @@
 pub mod context;
 pub mod kernels;
 pub mod params;
-pub mod readback;
+pub(crate) mod readback;
 
 pub use context::{Exec, Gpu, GpuCounters, GpuInfo};
 pub use readback::{PassTime, PassTimer, ReadbackRing, Ticket};
@@ -12,7 +12,7 @@ pub use readback::{PassTime, PassTimer, ReadbackRing, Ticket};
 /// Frames a GPU stage handed to its CPU twin because they exceed a device limit: counts
 /// them and says so once, on stderr (the front end, the SAD matcher and the foveator share it).
 #[derive(Debug, Default, Clone)]
-pub struct CpuFallback {
+pub(crate) struct CpuFallback {
     said: bool,
     frames: usize,
 }

@@ -248,7 +248,7 @@ impl PassTimer {
     }
 
     /// Starts a new frame (forgets the passes of the last one).
-    pub fn reset(&mut self) {
+    pub(crate) fn reset(&mut self) {
         self.labels.clear();
     }
 
@@ -268,7 +268,7 @@ impl PassTimer {
 
     /// Records the resolve of this frame's queries; returns the region to read back
     /// (buffer, offset, length) for [`ReadbackRing::stage`].
-    pub fn resolve(&self, enc: &mut wgpu::CommandEncoder) -> (&wgpu::Buffer, u64, u64) {
+    pub(crate) fn resolve(&self, enc: &mut wgpu::CommandEncoder) -> (&wgpu::Buffer, u64, u64) {
         let n = self.labels.len() as u32;
         if n > 0 {
             enc.resolve_query_set(&self.set, 0..2 * n, &self.resolve, 0);
@@ -277,7 +277,7 @@ impl PassTimer {
     }
 
     /// The pass times from the read-back bytes of [`Self::resolve`].
-    pub fn decode(&self, bytes: &[u8]) -> Vec<PassTime> {
+    pub(crate) fn decode(&self, bytes: &[u8]) -> Vec<PassTime> {
         let ticks: Vec<u64> = bytes
             .chunks_exact(8)
             .map(|c| u64::from_le_bytes(c.try_into().expect("8 bytes")))
@@ -294,7 +294,7 @@ impl PassTimer {
 }
 
 /// The timestamp writes of the next pass, if a timer is given and has room.
-pub fn pass_writes<'a>(
+pub(crate) fn pass_writes<'a>(
     timer: &'a mut Option<&mut PassTimer>,
     pass: &'static str,
 ) -> Option<wgpu::ComputePassTimestampWrites<'a>> {

@@ -112,7 +112,7 @@ impl Default for AdmConfig {
 
 /// Smallest radius of a loiter circle (polygon of `vertices` waypoints, corners rounded by
 /// ATG) that can be flown at `speed` under `limits`.
-pub fn required_radius(speed: f64, limits: &AdpLimits, vertices: usize) -> f64 {
+pub(crate) fn required_radius(speed: f64, limits: &AdpLimits, vertices: usize) -> f64 {
     let n = vertices.max(3) as f64;
     let v = speed.min(limits.v_max);
     let k_allow = RESERVE * (limits.turn_rate_max / v).min(0.9 * 0.8 * limits.a_max / (v * v));
@@ -123,7 +123,7 @@ pub fn required_radius(speed: f64, limits: &AdpLimits, vertices: usize) -> f64 {
 
 /// What ADM decided this step.
 #[derive(Clone, Debug, PartialEq)]
-pub enum Decision {
+pub(crate) enum Decision {
     /// Keep flying the current trajectory.
     Continue,
     /// Plan a new trajectory (the reason).
@@ -279,7 +279,7 @@ impl Adm {
     }
 
     /// Marks route points the vehicle has passed on `traj` at time `t` (relative).
-    pub fn update_progress(&mut self, traj: &Trajectory, t: f64) {
+    pub(crate) fn update_progress(&mut self, traj: &Trajectory, t: f64) {
         let s = traj.sample(t).s;
         for (w, &ws) in traj.waypoints.iter().zip(traj.waypoint_s()) {
             if let Some(j) = w.route_index {
@@ -291,12 +291,12 @@ impl Adm {
     }
 
     /// All route points passed.
-    pub fn route_done(&self) -> bool {
+    pub(crate) fn route_done(&self) -> bool {
         self.next >= self.route.len()
     }
 
     /// The rules (see the module docs).
-    pub fn decide(
+    pub(crate) fn decide(
         &self,
         traj: Option<(&Trajectory, f64)>,
         regions: &[SafetyRegion],

@@ -85,7 +85,7 @@ impl AdpLimits {
 
 /// Which limit a detector watches.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Channel {
+pub(crate) enum Channel {
     /// The turn rate (rad/s).
     TurnRate,
     /// The climb rate (m/s).
@@ -104,7 +104,7 @@ impl Channel {
 
 /// A lowered limit reported by the detector.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct AdpUpdate {
+pub(crate) struct AdpUpdate {
     /// The channel whose limit was lowered.
     pub channel: Channel,
     /// The limit before (channel units).
@@ -115,7 +115,7 @@ pub struct AdpUpdate {
 
 /// On-line saturation detector for one channel.
 #[derive(Clone, Debug)]
-pub struct LimitDetector {
+pub(crate) struct LimitDetector {
     /// The channel watched.
     pub channel: Channel,
     /// Consecutive saturated samples needed.
@@ -176,7 +176,7 @@ impl LimitDetector {
 
 /// The ADP layer: current limits plus one detector per monitored channel.
 #[derive(Clone, Debug)]
-pub struct Adp {
+pub(crate) struct Adp {
     limits: AdpLimits,
     detectors: Vec<LimitDetector>,
 }

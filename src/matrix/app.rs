@@ -42,11 +42,11 @@ pub struct CollisionWorld {
 
 impl CollisionWorld {
     /// Whether `p` is inside the bounds and outside every ellipse.
-    pub fn point_free(&self, p: [f64; 2]) -> bool {
+    pub(crate) fn point_free(&self, p: [f64; 2]) -> bool {
         self.bounds.contains(p) && self.ellipses.iter().all(|e| !e.contains(p))
     }
     /// Whether the segment `p`–`q` stays inside the bounds and misses every ellipse.
-    pub fn segment_free(&self, p: [f64; 2], q: [f64; 2]) -> bool {
+    pub(crate) fn segment_free(&self, p: [f64; 2], q: [f64; 2]) -> bool {
         self.bounds.contains(p)
             && self.bounds.contains(q)
             && self.ellipses.iter().all(|e| !e.segment_hits(p, q))
@@ -73,7 +73,7 @@ pub struct PlanProblem<'a> {
 impl PlanProblem<'_> {
     /// The checks every planner starts with: start and goal must be free (else
     /// `NoPath` from `planner`); when the straight segment is free it is the answer.
-    pub fn endpoints_or_direct(
+    pub(crate) fn endpoints_or_direct(
         &self,
         planner: &'static str,
     ) -> Result<Option<Vec<[f64; 2]>>, MatrixError> {
@@ -240,7 +240,7 @@ pub struct Plan {
 }
 
 /// Cap on the reported safe-set radius (m).
-pub const SAFE_RADIUS_CAP: f64 = 200.0;
+pub(crate) const SAFE_RADIUS_CAP: f64 = 200.0;
 
 fn check_point(p: [f64; 3], index: usize, field: &'static str) -> Result<(), MatrixError> {
     if p.iter().all(|v| v.is_finite()) {

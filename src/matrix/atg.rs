@@ -29,16 +29,16 @@ use super::{MatrixError, SafetyRegion};
 use std::sync::Arc;
 
 /// Reserve on every limit (the profile uses 97 % of it).
-pub const RESERVE: f64 = 0.97;
+pub(crate) const RESERVE: f64 = 0.97;
 /// Share of `a_max` for horizontal acceleration; lateral gets 0.8 of that.
 const A_H: f64 = 0.9;
 const A_LAT: f64 = 0.8;
 /// Share of `a_max` for vertical acceleration (0.9² + 0.43² < 1).
 const A_Z: f64 = 0.43;
 /// Largest turn at a waypoint (degrees); sharper reversals are infeasible.
-pub const MAX_TURN_DEG: f64 = 175.0;
+pub(crate) const MAX_TURN_DEG: f64 = 175.0;
 /// Waypoints closer than this horizontally are duplicates (m).
-pub const DUP_EPS: f64 = 1e-3;
+pub(crate) const DUP_EPS: f64 = 1e-3;
 
 const C1: f64 = 7.2364;
 fn c2() -> f64 {
@@ -184,7 +184,7 @@ fn corner(w: [f64; 2], u1: [f64; 2], u2: [f64; 2], d: f64) -> [[[f64; 2]; 4]; 2]
 
 /// Peak |curvature| of a corner of turning angle `gamma` (radians) with `d = 1`; a corner
 /// of size `d` peaks at `corner_curvature_coeff(gamma) / d`.
-pub fn corner_curvature_coeff(gamma: f64) -> f64 {
+pub(crate) fn corner_curvature_coeff(gamma: f64) -> f64 {
     let u1 = [-1.0, 0.0];
     let u2 = [gamma.cos(), gamma.sin()];
     let [c, _] = corner([0.0, 0.0], u1, u2, 1.0);
@@ -731,11 +731,11 @@ impl Trajectory {
         *self.t.last().unwrap()
     }
     /// Arc length at the start of this trajectory (non-zero for braking segments).
-    pub fn s_begin(&self) -> f64 {
+    pub(crate) fn s_begin(&self) -> f64 {
         self.s[0]
     }
     /// Arc length at the end (m).
-    pub fn s_end(&self) -> f64 {
+    pub(crate) fn s_end(&self) -> f64 {
         *self.s.last().unwrap()
     }
     /// Arc length flown along it (m).
@@ -793,7 +793,11 @@ impl Trajectory {
     }
 
     /// First grid sample at or after time `t_from` inside a safety region: (id, s).
-    pub fn first_conflict(&self, t_from: f64, regions: &[SafetyRegion]) -> Option<(u32, f64)> {
+    pub(crate) fn first_conflict(
+        &self,
+        t_from: f64,
+        regions: &[SafetyRegion],
+    ) -> Option<(u32, f64)> {
         if regions.is_empty() {
             return None;
         }
@@ -825,7 +829,7 @@ impl Trajectory {
 
     /// The same path from time `t`, braking to a stop as hard as the limits allow
     /// (the documented abort manoeuvre).
-    pub fn braking_from(
+    pub(crate) fn braking_from(
         &self,
         t: f64,
         limits: &AdpLimits,
@@ -863,12 +867,12 @@ impl Trajectory {
     }
 
     /// Arc positions of the input waypoints.
-    pub fn waypoint_s(&self) -> &[f64] {
+    pub(crate) fn waypoint_s(&self) -> &[f64] {
         &self.geom.waypoint_s
     }
 
     /// Horizontal path polyline (for plots), every `step` metres.
-    pub fn polyline(&self, step: f64) -> Vec<[f64; 3]> {
+    pub(crate) fn polyline(&self, step: f64) -> Vec<[f64; 3]> {
         grid(self.s_begin(), self.s_end(), step.max(0.05))
             .into_iter()
             .map(|s| self.geom.sample(s).p)

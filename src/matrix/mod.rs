@@ -228,7 +228,7 @@ impl ObstacleConstraint {
     }
 
     /// Upper bound on the standard deviation of the centre along any direction.
-    pub fn sigma_bound(&self) -> f64 {
+    pub(crate) fn sigma_bound(&self) -> f64 {
         match &self.covariance {
             None => 0.0,
             Some(P) => (0..3)
@@ -265,7 +265,7 @@ pub struct SafetyRegion {
 
 impl SafetyRegion {
     /// Scaled radius of `p`: < 1 inside, 1 on the surface, > 1 outside.
-    pub fn scaled_radius(&self, p: [f64; 3]) -> f64 {
+    pub(crate) fn scaled_radius(&self, p: [f64; 3]) -> f64 {
         let (s, c) = self.yaw.sin_cos();
         let dx = p[0] - self.centre[0];
         let dy = p[1] - self.centre[1];
@@ -351,7 +351,7 @@ impl Ellipse2 {
 
     /// Scaled radius (< 1 inside).
     #[inline]
-    pub fn rho(&self, p: [f64; 2]) -> f64 {
+    pub(crate) fn rho(&self, p: [f64; 2]) -> f64 {
         let u = self.to_unit(p);
         (u[0] * u[0] + u[1] * u[1]).sqrt()
     }
@@ -364,19 +364,19 @@ impl Ellipse2 {
 
     /// Lower bound on the Euclidean distance from an outside point to the ellipse:
     /// `(ρ − 1)·min(a, b)` (support-function argument); 0 inside.
-    pub fn clearance_lb(&self, p: [f64; 2]) -> f64 {
+    pub(crate) fn clearance_lb(&self, p: [f64; 2]) -> f64 {
         ((self.rho(p) - 1.0) * self.a.min(self.b)).max(0.0)
     }
 
     /// Whether the closed segment `p`–`q` meets the (open) ellipse.
-    pub fn segment_hits(&self, p: [f64; 2], q: [f64; 2]) -> bool {
+    pub(crate) fn segment_hits(&self, p: [f64; 2], q: [f64; 2]) -> bool {
         let u = self.to_unit(p);
         let v = self.to_unit(q);
         seg_dist2_origin(u, v) < 1.0
     }
 
     /// Whether the filled triangle `p q r` meets the ellipse.
-    pub fn triangle_hits(&self, p: [f64; 2], q: [f64; 2], r: [f64; 2]) -> bool {
+    pub(crate) fn triangle_hits(&self, p: [f64; 2], q: [f64; 2], r: [f64; 2]) -> bool {
         let (u, v, w) = (self.to_unit(p), self.to_unit(q), self.to_unit(r));
         if seg_dist2_origin(u, v) < 1.0
             || seg_dist2_origin(v, w) < 1.0
@@ -453,7 +453,7 @@ pub(crate) mod v2 {
         a[0] * b[0] + a[1] * b[1]
     }
     #[inline]
-    pub fn lerp(a: [f64; 2], b: [f64; 2], t: f64) -> [f64; 2] {
+    pub(crate) fn lerp(a: [f64; 2], b: [f64; 2], t: f64) -> [f64; 2] {
         [a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t]
     }
     #[inline]

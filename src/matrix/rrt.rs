@@ -13,7 +13,7 @@ use rand_pcg::Pcg64;
 
 /// The RRT-Connect planner (two trees grown towards each other), shortcut-smoothed by APP.
 #[derive(Clone, Copy, Debug)]
-pub struct RrtConnect {
+pub(crate) struct RrtConnect {
     /// Extension step (m).
     pub step: f64,
     /// Extension attempts before `NoPath`.

@@ -279,7 +279,7 @@ impl SimResult {
             .fold(f64::INFINITY, f64::min)
     }
     /// Wall-clock planning latencies (ms), one per planning event.
-    pub fn latencies_ms(&self) -> Vec<f64> {
+    pub(crate) fn latencies_ms(&self) -> Vec<f64> {
         self.events.iter().filter_map(|e| e.latency_ms).collect()
     }
     /// Number of events of `kind`.
@@ -287,7 +287,7 @@ impl SimResult {
         self.events.iter().filter(|e| e.kind == kind).count()
     }
     /// Horizontal length flown (m).
-    pub fn flown_length(&self) -> f64 {
+    pub(crate) fn flown_length(&self) -> f64 {
         self.rows
             .windows(2)
             .map(|w| v2::dist(v2::xy(w[0].p), v2::xy(w[1].p)))
@@ -381,10 +381,10 @@ impl SimResult {
 }
 
 /// Largest simulation step (s).
-pub const MAX_DT: f64 = 1.0;
+pub(crate) const MAX_DT: f64 = 1.0;
 
 /// Most simulation steps one run may take (t_max / dt): ~3 h of flight at dt = 1 ms.
-pub const MAX_STEPS: usize = 10_000_000;
+pub(crate) const MAX_STEPS: usize = 10_000_000;
 
 /// Tracking gains (see the module docs).
 const K_X: f64 = 0.6;
@@ -861,7 +861,11 @@ fn track(pose: &Pose, r: &super::atg::TrajState, lim: &AdpLimits) -> [f64; 3] {
 }
 
 /// Default loop settings for a workspace.
-pub fn default_config(bounds: Workspace, planner: PlannerKind, seed: u64) -> MatrixSimConfig {
+pub(crate) fn default_config(
+    bounds: Workspace,
+    planner: PlannerKind,
+    seed: u64,
+) -> MatrixSimConfig {
     MatrixSimConfig {
         dt: 0.1,
         t_max: 150.0,
@@ -994,7 +998,7 @@ pub fn run_ground_truth(scn: &Scenario) -> Result<SimResult, MatrixError> {
 pub const TRAJECTORY_COLUMNS: &str = "t,x,y,z,heading,speed,turn_rate,climb_rate,ref_x,ref_y,ref_z,tracking_error,adp_turn_rate_max,true_turn_rate_max,plan_id,margin_ratio";
 
 /// Writes `trajectory.csv` (one row per control step) atomically.
-pub fn write_trajectory_csv(path: &Path, rows: &[SimRow]) -> Result<(), MatrixError> {
+pub(crate) fn write_trajectory_csv(path: &Path, rows: &[SimRow]) -> Result<(), MatrixError> {
     Ok(crate::output::write_bytes(
         path,
         trajectory_text(rows).as_bytes(),
@@ -1046,7 +1050,7 @@ fn trajectory_text(rows: &[SimRow]) -> String {
 }
 
 /// Writes `events.csv` (`t,kind,x,y,latency_ms,detail`) atomically.
-pub fn write_events_csv(path: &Path, events: &[Event]) -> Result<(), MatrixError> {
+pub(crate) fn write_events_csv(path: &Path, events: &[Event]) -> Result<(), MatrixError> {
     Ok(crate::output::write_with(path, |f| {
         write_event_rows(f, events)
     })?)
@@ -1072,7 +1076,11 @@ fn write_event_rows(f: &mut impl Write, events: &[Event]) -> std::io::Result<()>
 /// Top view: true obstacles (black) with margins (grey), obstacles as last sensed (orange),
 /// every fitted plan (thin, palette colours), the flown path (thick blue), planning events
 /// (red rings, numbered), ADP/failure events (magenta squares).
-pub fn plot_top_view(scn: &Scenario, res: &SimResult, path: &Path) -> Result<(), MatrixError> {
+pub(crate) fn plot_top_view(
+    scn: &Scenario,
+    res: &SimResult,
+    path: &Path,
+) -> Result<(), MatrixError> {
     let b = scn.config.app.bounds;
     let (w, h) = (900usize, 900usize);
     let ax = Axes::new(w, h, b.min[0], b.max[0], b.min[1], b.max[1]).equal();

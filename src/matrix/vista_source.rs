@@ -29,7 +29,7 @@ use crate::vista::tracker::Tracker;
 use glam::Vec3;
 
 /// Added to VISTA track ids so they never collide with other sources' ids.
-pub const VISTA_ID_OFFSET: u32 = 10_000;
+pub(crate) const VISTA_ID_OFFSET: u32 = 10_000;
 
 /// An [`ObstacleSource`] that renders stereo pairs and runs VISTA.
 pub struct VistaSource {

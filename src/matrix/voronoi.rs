@@ -24,7 +24,7 @@ use std::collections::HashMap;
 /// The Voronoi roadmap planner: the Voronoi edges of a Delaunay triangulation of the obstacles'
 /// boundary samples, searched with Dijkstra.
 #[derive(Clone, Copy, Debug)]
-pub struct VoronoiPlanner {
+pub(crate) struct VoronoiPlanner {
     /// Spacing of the boundary samples (m).
     pub spacing: f64,
     /// Start/goal connect to up to this many visible roadmap vertices.
@@ -68,7 +68,7 @@ impl HasPosition for Site {
 /// Delaunay triangulation of `pts` (`spade`); triangles over indices into `pts`, each
 /// with its circumcircle. Empty for fewer than 3 points, all-collinear points, or a
 /// non-finite coordinate. Of coincident points one is kept.
-pub fn delaunay(pts: &[[f64; 2]]) -> Vec<Triangle> {
+pub(crate) fn delaunay(pts: &[[f64; 2]]) -> Vec<Triangle> {
     let sites: Vec<Site> = pts
         .iter()
         .enumerate()
@@ -94,7 +94,7 @@ pub fn delaunay(pts: &[[f64; 2]]) -> Vec<Triangle> {
 
 /// The roadmap: vertices and weighted undirected edges.
 #[derive(Clone, Debug, Default)]
-pub struct Roadmap {
+pub(crate) struct Roadmap {
     /// Roadmap vertices (x, y) in m.
     pub vertices: Vec<[f64; 2]>,
     /// Per vertex: (neighbour, edge length in m).
@@ -126,7 +126,7 @@ impl Roadmap {
 
 impl VoronoiPlanner {
     /// Builds the roadmap for `prob.world` (exposed for plots and tests).
-    pub fn roadmap(&self, prob: &PlanProblem) -> Roadmap {
+    pub(crate) fn roadmap(&self, prob: &PlanProblem) -> Roadmap {
         let w = prob.world;
         let mut rng = Pcg64::seed_from_u64(prob.seed ^ 0x5EED_F00D);
         let jitter = 1e-6 * (w.bounds.max[0] - w.bounds.min[0]).abs().max(1.0);

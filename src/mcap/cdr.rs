@@ -25,7 +25,7 @@ use std::fmt;
 /// A decoding error: the field being read, the byte offset (from the start of the
 /// serialised message, header included) and what was wrong.
 #[derive(Clone, Debug, PartialEq, Eq)]
-pub struct CdrError {
+pub(crate) struct CdrError {
     /// The field being read (e.g. `header.stamp.sec`).
     pub field: String,
     /// Byte offset from the start of the message.
@@ -47,11 +47,11 @@ impl fmt::Display for CdrError {
 impl std::error::Error for CdrError {}
 
 /// Bytes of the encapsulation header.
-pub const HEADER_LEN: usize = 4;
+pub(crate) const HEADER_LEN: usize = 4;
 
 /// Reads one serialised message front to back.
 #[derive(Clone, Debug)]
-pub struct CdrReader<'a> {
+pub(crate) struct CdrReader<'a> {
     /// The payload after the encapsulation header (alignment origin).
     buf: &'a [u8],
     pos: usize,
@@ -115,6 +115,7 @@ impl<'a> CdrReader<'a> {
     }
 
     /// Whether the payload is little-endian.
+    #[cfg(test)]
     pub fn little_endian(&self) -> bool {
         self.little
     }
@@ -263,13 +264,13 @@ impl<'a> CdrReader<'a> {
     }
 
     /// A `sequence<float64>`.
-    pub fn f64_seq(&mut self, field: &str) -> Result<Vec<f64>, CdrError> {
+    pub(crate) fn f64_seq(&mut self, field: &str) -> Result<Vec<f64>, CdrError> {
         let n = self.len(field, 8)?;
         (0..n).map(|i| self.f64(&format!("{field}[{i}]"))).collect()
     }
 
     /// A `float64[N]` fixed array.
-    pub fn f64_array<const N: usize>(&mut self, field: &str) -> Result<[f64; N], CdrError> {
+    pub(crate) fn f64_array<const N: usize>(&mut self, field: &str) -> Result<[f64; N], CdrError> {
         let mut a = [0.0; N];
         for (i, v) in a.iter_mut().enumerate() {
             *v = self.f64(&format!("{field}[{i}]"))?;
@@ -280,7 +281,7 @@ impl<'a> CdrReader<'a> {
 
 /// Writes CDR (the inverse of [`CdrReader`]), for tests and tools that build ROS 2 logs.
 #[derive(Clone, Debug)]
-pub struct CdrWriter {
+pub(crate) struct CdrWriter {
     buf: Vec<u8>,
     little: bool,
     max_align: usize,
@@ -366,7 +367,7 @@ impl CdrWriter {
     }
 
     /// Appends a `float64[]` sequence: length, then the values.
-    pub fn f64_seq(&mut self, v: &[f64]) -> &mut Self {
+    pub(crate) fn f64_seq(&mut self, v: &[f64]) -> &mut Self {
         self.u32(v.len() as u32);
         for &x in v {
             self.f64(x);
@@ -375,7 +376,7 @@ impl CdrWriter {
     }
 
     /// Appends a fixed-size `float64[N]` array (no length).
-    pub fn f64_array(&mut self, v: &[f64]) -> &mut Self {
+    pub(crate) fn f64_array(&mut self, v: &[f64]) -> &mut Self {
         for &x in v {
             self.f64(x);
         }

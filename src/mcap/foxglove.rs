@@ -79,7 +79,7 @@ impl Schema {
     }
 
     /// The JSON Schema of the fields vigil writes.
-    pub fn json_schema(self) -> Value {
+    pub(crate) fn json_schema(self) -> Value {
         let stamped = |title: &str, desc: &str, mut props: serde_json::Map<String, Value>| {
             props.insert("timestamp".into(), time_schema("Timestamp"));
             props.insert(

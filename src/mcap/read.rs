@@ -97,7 +97,7 @@ pub struct McapFile {
 }
 
 /// One message handed to [`McapFile::for_each`].
-pub struct Msg<'m> {
+pub(crate) struct Msg<'m> {
     /// Which of the requested topics (index into the list given).
     pub topic: usize,
     /// Index of the message on its topic, from 0.
@@ -254,7 +254,7 @@ impl McapFile {
 
     /// Calls `f` for every message of `topics` in file order (log order for a file written
     /// in order). An error from `f` stops the pass.
-    pub fn for_each(
+    pub(crate) fn for_each(
         &self,
         topics: &[&str],
         mut f: impl FnMut(&Msg) -> Result<(), McapError>,
@@ -279,7 +279,12 @@ impl McapFile {
     }
 
     /// An error about message `m` of `topic`.
-    pub fn msg_error(&self, topic: &str, m: &Msg, reason: impl std::fmt::Display) -> McapError {
+    pub(crate) fn msg_error(
+        &self,
+        topic: &str,
+        m: &Msg,
+        reason: impl std::fmt::Display,
+    ) -> McapError {
         McapError::Message {
             path: self.path.clone(),
             topic: topic.to_string(),

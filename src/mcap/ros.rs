@@ -10,13 +10,13 @@ use crate::vista::obstacles::CameraPose;
 
 // ROS 2 schema names vigil decodes.
 /// `sensor_msgs/msg/Image`.
-pub const IMAGE: &str = "sensor_msgs/msg/Image";
+pub(crate) const IMAGE: &str = "sensor_msgs/msg/Image";
 /// `sensor_msgs/msg/CompressedImage`.
-pub const COMPRESSED_IMAGE: &str = "sensor_msgs/msg/CompressedImage";
+pub(crate) const COMPRESSED_IMAGE: &str = "sensor_msgs/msg/CompressedImage";
 /// `sensor_msgs/msg/CameraInfo`.
-pub const CAMERA_INFO: &str = "sensor_msgs/msg/CameraInfo";
+pub(crate) const CAMERA_INFO: &str = "sensor_msgs/msg/CameraInfo";
 /// `nav_msgs/msg/Odometry`.
-pub const ODOMETRY: &str = "nav_msgs/msg/Odometry";
+pub(crate) const ODOMETRY: &str = "nav_msgs/msg/Odometry";
 
 /// What a schema name is, accepting both `pkg/msg/Type` and the ROS 1 style `pkg/Type`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -118,7 +118,7 @@ pub struct Image<'a> {
 }
 
 /// Pixel encodings [`Image::to_gray`] converts, with their bytes per pixel.
-pub const IMAGE_ENCODINGS: [(&str, usize); 6] = [
+pub(crate) const IMAGE_ENCODINGS: [(&str, usize); 6] = [
     ("mono8", 1),
     ("8UC1", 1),
     ("rgb8", 3),
@@ -129,7 +129,7 @@ pub const IMAGE_ENCODINGS: [(&str, usize); 6] = [
 
 impl<'a> Image<'a> {
     /// Decodes a CDR-encoded message (errors name the field).
-    pub fn decode(b: &'a [u8]) -> Result<Self, CdrError> {
+    pub(crate) fn decode(b: &'a [u8]) -> Result<Self, CdrError> {
         let mut r = CdrReader::new(b)?;
         Ok(Self {
             header: header(&mut r)?,
@@ -158,7 +158,7 @@ impl<'a> Image<'a> {
     /// The image as 8-bit gray: `mono8` / `8UC1` as they are, colour through the same luma
     /// conversion as a colour file in a sequence folder ([`Gray8::decode`]). Row padding
     /// (`step` beyond `width · bytes per pixel`) is skipped.
-    pub fn to_gray(&self) -> Result<Gray8, CdrError> {
+    pub(crate) fn to_gray(&self) -> Result<Gray8, CdrError> {
         let err = |field: &str, reason: String| CdrError {
             field: field.into(),
             offset: 0,
@@ -238,7 +238,7 @@ pub struct CompressedImage<'a> {
 
 impl<'a> CompressedImage<'a> {
     /// Decodes a CDR-encoded message (errors name the field).
-    pub fn decode(b: &'a [u8]) -> Result<Self, CdrError> {
+    pub(crate) fn decode(b: &'a [u8]) -> Result<Self, CdrError> {
         let mut r = CdrReader::new(b)?;
         Ok(Self {
             header: header(&mut r)?,
@@ -258,7 +258,7 @@ impl<'a> CompressedImage<'a> {
     /// Decodes a PNG or JPEG payload to gray, as a file of that format in a sequence folder
     /// would be. `format` may be `png` / `jpeg` / `jpg` or the ROS transport form
     /// (`rgb8; jpeg compressed bgr8`); the payload must be of the format named.
-    pub fn to_gray(&self) -> Result<Gray8, CdrError> {
+    pub(crate) fn to_gray(&self) -> Result<Gray8, CdrError> {
         let err = |field: &str, reason: String| CdrError {
             field: field.into(),
             offset: 0,
@@ -324,7 +324,7 @@ pub struct CameraInfo {
 
 impl CameraInfo {
     /// Decodes a CDR-encoded message (errors name the field).
-    pub fn decode(b: &[u8]) -> Result<Self, CdrError> {
+    pub(crate) fn decode(b: &[u8]) -> Result<Self, CdrError> {
         let mut r = CdrReader::new(b)?;
         Ok(Self {
             header: header(&mut r)?,
@@ -445,7 +445,7 @@ impl CameraInfo {
 
     /// Whether this camera is already rectified: no distortion, `R = I`, `K` equal to `P`'s
     /// left 3×3 block.
-    pub fn is_rectified(&self) -> bool {
+    pub(crate) fn is_rectified(&self) -> bool {
         let eye = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
         let pk = [
             self.p[0], self.p[1], self.p[2], self.p[4], self.p[5], self.p[6], self.p[8], self.p[9],
@@ -475,7 +475,7 @@ pub enum CalibSource {
 /// `R = R_rᵀ·R_l`, `T = R_rᵀ·(Tx/f'x, Ty/f'y, 0)`. With [`CalibSource::Rectified`] both
 /// cameras are pinhole `P` cameras with `R = I`. Errors: (field, reason), the field
 /// prefixed `left.` / `right.`.
-pub fn stereo_calibration(
+pub(crate) fn stereo_calibration(
     left: &CameraInfo,
     right: &CameraInfo,
     source: CalibSource,
@@ -583,7 +583,7 @@ pub struct Odometry {
 
 impl Odometry {
     /// Decodes a CDR-encoded message (errors name the field).
-    pub fn decode(b: &[u8]) -> Result<Self, CdrError> {
+    pub(crate) fn decode(b: &[u8]) -> Result<Self, CdrError> {
         let mut r = CdrReader::new(b)?;
         Ok(Self {
             header: header(&mut r)?,
@@ -651,7 +651,7 @@ impl OdomFrame {
 
     /// The world-from-camera rotation (columns right, down, forward) of a world-from-pose
     /// rotation `m` (rows of a 3×3 matrix).
-    pub fn camera_rotation(self, m: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
+    pub(crate) fn camera_rotation(self, m: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
         match self {
             Self::Optical => *m,
             // right = −y_body, down = −z_body, forward = x_body.
@@ -666,7 +666,7 @@ impl OdomFrame {
     }
 
     /// The inverse of [`Self::camera_rotation`].
-    pub fn pose_rotation(self, r: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
+    pub(crate) fn pose_rotation(self, r: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
         match self {
             Self::Optical => *r,
             Self::Body => {
@@ -715,7 +715,7 @@ pub fn camera_pose(
 }
 
 /// The odometry orientation (x, y, z, w) of a camera pose: the inverse of [`camera_pose`].
-pub fn pose_quaternion(p: &CameraPose, frame: OdomFrame) -> [f64; 4] {
+pub(crate) fn pose_quaternion(p: &CameraPose, frame: OdomFrame) -> [f64; 4] {
     let rwc = p.R_wc();
     let mut r = [[0.0; 3]; 3];
     for (i, row) in r.iter_mut().enumerate() {

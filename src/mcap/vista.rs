@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 /// Default `--stamp-tolerance`: 5 ms (a fifth of a frame at 40 Hz).
-pub const DEFAULT_TOLERANCE_NS: i64 = 5_000_000;
+pub(crate) const DEFAULT_TOLERANCE_NS: i64 = 5_000_000;
 
 /// What to read from the log.
 #[derive(Clone, Debug)]
@@ -170,7 +170,7 @@ fn sibling_info(topics: &[TopicInfo], image_topic: &str) -> Option<String> {
 
 /// Pairs left and right stamps: every pair within `tol`, closest first, each image used
 /// once. Returns (left index, right index) sorted by left stamp.
-pub fn pair_stamps(left: &[i64], right: &[i64], tol: i64) -> Vec<(usize, usize)> {
+pub(crate) fn pair_stamps(left: &[i64], right: &[i64], tol: i64) -> Vec<(usize, usize)> {
     let mut rs: Vec<(i64, usize)> = right.iter().copied().zip(0..).collect();
     rs.sort();
     let mut cand: Vec<(i64, usize, usize)> = Vec::new();

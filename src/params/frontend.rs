@@ -212,7 +212,7 @@ impl Detection {
 
 /// Band layout of a `width` × `height` frame: (bands, pixels of range per band). The global
 /// mode is one band of all rows.
-pub fn band_layout(d: &Detection, width: usize, height: usize) -> (usize, usize) {
+pub(crate) fn band_layout(d: &Detection, width: usize, height: usize) -> (usize, usize) {
     match d {
         Detection::Global => (1, height.max(1)),
         Detection::Range(r) => {
@@ -228,7 +228,7 @@ pub fn band_layout(d: &Detection, width: usize, height: usize) -> (usize, usize)
 }
 
 /// Range-mode constants as the shader reads them: (noise ppm, low ‰, high ‰, floor).
-pub fn range_encoding(r: &RangeLevels) -> (u32, u32, u32, u32) {
+pub(crate) fn range_encoding(r: &RangeLevels) -> (u32, u32, u32, u32) {
     (
         (r.noise.clamp(0.0, 100.0) * 10_000.0).round() as u32,
         (r.low_factor * 1000.0).round() as u32,

@@ -51,25 +51,25 @@ pub struct FrameParams {
 }
 
 /// Words in one component record of the `comps` buffer (see label.wgsl).
-pub const COMP_WORDS: usize = 32;
+pub(crate) const COMP_WORDS: usize = 32;
 /// Words of one run record appended by `label_stats` (see label.wgsl).
-pub const RUN_WORDS: usize = 7;
+pub(crate) const RUN_WORDS: usize = 7;
 /// Header words before the first record: `[count, overflow, run count, reduce incomplete]`.
-pub const COMP_HEADER: usize = 4;
+pub(crate) const COMP_HEADER: usize = 4;
 /// Most range bands of the range-normalised detection (mirrors MAX_BANDS in
 /// frontend_common.wgsl).
-pub const MAX_BANDS: usize = 64;
+pub(crate) const MAX_BANDS: usize = 64;
 /// Histogram buffer: band 0's 256 bins, the low and high levels the labelling passes use
 /// (words 256, 257), 2 pad words, per-band (low, high) at `HIST_BAND_LEVELS + 2·b`, then the
 /// 256 bins of bands 1.. at `HIST_BAND_BINS + 256·(b − 1)` (mirrors frontend_common.wgsl).
-pub const HIST_BAND_LEVELS: usize = 260;
+pub(crate) const HIST_BAND_LEVELS: usize = 260;
 /// Word of bin 0 of band 1's histogram.
-pub const HIST_BAND_BINS: usize = HIST_BAND_LEVELS + 2 * MAX_BANDS;
+pub(crate) const HIST_BAND_BINS: usize = HIST_BAND_LEVELS + 2 * MAX_BANDS;
 /// Words of the whole histogram buffer.
-pub const HIST_WORDS: usize = HIST_BAND_BINS + 256 * (MAX_BANDS - 1);
+pub(crate) const HIST_WORDS: usize = HIST_BAND_BINS + 256 * (MAX_BANDS - 1);
 
 /// Word of bin 0 of band `b`'s histogram in the histogram buffer.
-pub fn band_bins_at(b: usize) -> usize {
+pub(crate) fn band_bins_at(b: usize) -> usize {
     if b == 0 {
         0
     } else {
@@ -78,16 +78,16 @@ pub fn band_bins_at(b: usize) -> usize {
 }
 
 /// Words per row segment of the labelling passes (mirrors SEG in frontend_common.wgsl).
-pub const SEG_WORDS: usize = 8;
+pub(crate) const SEG_WORDS: usize = 8;
 
 /// Words per padded row of packed 8-bit pixels.
-pub fn stride_words(width: usize) -> usize {
+pub(crate) fn stride_words(width: usize) -> usize {
     width.div_ceil(4)
 }
 
 /// Packs an 8-bit image into u32 words, 4 pixels per word, rows padded to `stride_words`.
 /// Pad bytes are zero. Reuses `out`.
-pub fn pack_rows(width: usize, height: usize, data: &[u8], out: &mut Vec<u32>) {
+pub(crate) fn pack_rows(width: usize, height: usize, data: &[u8], out: &mut Vec<u32>) {
     let s = stride_words(width);
     out.clear();
     out.resize(s * height, 0);
@@ -103,7 +103,7 @@ pub fn pack_rows(width: usize, height: usize, data: &[u8], out: &mut Vec<u32>) {
 }
 
 /// Inverse of [`pack_rows`].
-pub fn unpack_rows(width: usize, height: usize, words: &[u32]) -> Vec<u8> {
+pub(crate) fn unpack_rows(width: usize, height: usize, words: &[u32]) -> Vec<u8> {
     let s = stride_words(width);
     let mut out = Vec::with_capacity(width * height);
     for y in 0..height {
@@ -117,7 +117,7 @@ pub fn unpack_rows(width: usize, height: usize, words: &[u32]) -> Vec<u8> {
 /// Packs an 8-bit image with `pad` replicated pixels on every side for the median kernel:
 /// `height + 2·pad` rows of `src_stride` words, where `src_stride` covers every window read
 /// by the output words (`stride_words(width) + window_words - 1`). Returns `src_stride`.
-pub fn pack_padded(
+pub(crate) fn pack_padded(
     width: usize,
     height: usize,
     data: &[u8],

@@ -110,7 +110,7 @@ pub enum CmlError {
 }
 
 /// χ² probability beyond which the nearest-neighbour baseline starts a new landmark.
-pub const NN_NEW_LANDMARK_PROBABILITY: f64 = 0.9999;
+pub(crate) const NN_NEW_LANDMARK_PROBABILITY: f64 = 0.9999;
 
 /// Which associator drives the map.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
@@ -423,7 +423,7 @@ impl CmlParams {
 
     /// `tracker` with the densities resolved from the per-frame counts over the area of
     /// `fov` (when counts were given).
-    pub fn resolved_tracker(&self, fov: Option<&FieldOfView>) -> TrackerParams {
+    pub(crate) fn resolved_tracker(&self, fov: Option<&FieldOfView>) -> TrackerParams {
         let mut t = self.tracker;
         if let Some(v) = fov.map(|f| f.area()).filter(|a| *a > 0.0 && a.is_finite()) {
             if let Some(c) = self.clutter_per_frame {
@@ -705,7 +705,7 @@ pub fn load_sequence_config(dir: &Path) -> Result<(Option<SequenceSettings>, Cml
 
 /// A `sequence.toml` table (or an MCAP sidecar's) as the sequence settings and the
 /// `[tracker]`, `[sensor]`, `[health]` tables.
-pub fn split_sequence_table(
+pub(crate) fn split_sequence_table(
     mut table: toml::Table,
 ) -> Result<(SequenceSettings, CmlConfig), toml::de::Error> {
     let mut cfg = toml::Table::new();
@@ -1739,7 +1739,7 @@ struct MapJson {
 
 /// Map as JSON (keys in the README): vehicle state + 6×6 covariance, targets with 4×4
 /// covariances.
-pub fn map_json(r: &CmlResult) -> String {
+pub(crate) fn map_json(r: &CmlResult) -> String {
     let m = &r.map;
     let v = m.vehicle();
     let Pvv = m.P_vv();
@@ -1937,7 +1937,7 @@ fn paint_frame(
 
 /// Map plot (paper fig. 2/6): the last frame placed by the final pose, estimated (and true)
 /// trajectory, numbered targets with 2σ ellipses, true targets as crosses.
-pub fn plot_map(r: &CmlResult) -> Canvas {
+pub(crate) fn plot_map(r: &CmlResult) -> Canvas {
     let (w, h) = (720, 640);
     let (a, b, c0, d) = bounds(r);
     let ax = Axes::new(w, h, a, b, c0, d).equal();
@@ -2097,7 +2097,7 @@ fn stack(a: &Canvas, b: &Canvas) -> Canvas {
 }
 
 /// X and Y error against ground truth with ±1σ bounds (paper fig. 3).
-pub fn plot_errors(r: &CmlResult) -> Canvas {
+pub(crate) fn plot_errors(r: &CmlResult) -> Canvas {
     let fs: Vec<&FrameRecord> = r.frames.iter().filter(|f| f.truth_pose.is_some()).collect();
     let t: Vec<f64> = fs.iter().map(|f| f.t).collect();
     let mk = |k: usize| -> (Vec<f64>, Vec<f64>) {
@@ -2132,7 +2132,7 @@ pub fn plot_errors(r: &CmlResult) -> Canvas {
 }
 
 /// Innovation of one target with ±1σ (paper fig. 5); `None` when no target was updated.
-pub fn plot_innovation(r: &CmlResult, target: Option<TargetId>) -> Option<Canvas> {
+pub(crate) fn plot_innovation(r: &CmlResult, target: Option<TargetId>) -> Option<Canvas> {
     let id = target.or_else(|| {
         // default: the target with the most innovations
         let mut n: HashMap<TargetId, usize> = HashMap::new();
@@ -2171,7 +2171,7 @@ pub fn plot_innovation(r: &CmlResult, target: Option<TargetId>) -> Option<Canvas
 
 /// Mosaic: the kept frames placed by the filter's pose at each frame (brightest wins), with
 /// the estimated trajectory and the final map targets.
-pub fn plot_mosaic(r: &CmlResult) -> Canvas {
+pub(crate) fn plot_mosaic(r: &CmlResult) -> Canvas {
     let (w, h) = (720, 640);
     let (mut a, mut b, mut c0, mut d) = bounds(r);
     for (_, g, _, pose) in &r.images {

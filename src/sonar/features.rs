@@ -88,7 +88,7 @@ fn central_times_n(n: u64, sx: u64, sy: u64, sxx: u64, syy: u64, sxy: u64) -> (f
 }
 
 /// Features of one component; `None` when the component is empty.
-pub fn blob_of(c: &Component, g: &Geometry) -> Option<Blob> {
+pub(crate) fn blob_of(c: &Component, g: &Geometry) -> Option<Blob> {
     if c.area == 0 {
         return None;
     }
@@ -209,7 +209,7 @@ pub fn component_from_pixels(pixels: &[(u32, u32, u8)], width: usize) -> Compone
 pub const BLOB_CSV_HEADER: &str = "id,x_m,y_m,x_bin_m,y_bin_m,range_m,bearing_rad,area_px,area_m2,phi1,phi1_px,mean_intensity,max_intensity,col,row,col_bin,row_bin,bbox_x0,bbox_y0,bbox_x1,bbox_y1,root,truncated";
 
 /// One CSV row for a blob, matching [`BLOB_CSV_HEADER`].
-pub fn blob_csv_row(b: &Blob) -> String {
+pub(crate) fn blob_csv_row(b: &Blob) -> String {
     format!(
         "{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.5},{},{:.6},{:.6},{:.6},{:.2},{},{:.3},{:.3},{:.3},{:.3},{},{},{},{},{},{}",
         b.id,

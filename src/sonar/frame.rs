@@ -192,7 +192,7 @@ pub enum SonarError {
 }
 
 /// Largest magnitude of a sidecar geometry number (metres or radians): 100 km.
-pub const MAX_GEOMETRY_VALUE: f64 = 1e5;
+pub(crate) const MAX_GEOMETRY_VALUE: f64 = 1e5;
 
 /// Sensor kind.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -307,7 +307,7 @@ impl Polar {
         (self.range_max - self.range_min) / self.range_bins as f64
     }
     /// Signed bearing step per column.
-    pub fn dtheta(&self) -> f64 {
+    pub(crate) fn dtheta(&self) -> f64 {
         (self.bearing_end - self.bearing_start) / self.beams as f64
     }
     /// Range (m) of the centre of row `py` (fractional rows allowed).
@@ -384,7 +384,7 @@ impl Geometry {
 
     /// Inverse of [`pixel_to_head`](Self::pixel_to_head): index coordinates of a head-frame
     /// point, `None` when it lies outside the frame's footprint.
-    pub fn head_to_pixel(&self, x: f64, y: f64) -> Option<[f64; 2]> {
+    pub(crate) fn head_to_pixel(&self, x: f64, y: f64) -> Option<[f64; 2]> {
         if !(x.is_finite() && y.is_finite()) {
             return None;
         }
@@ -422,7 +422,7 @@ impl Geometry {
     }
 
     /// Jacobian ∂(x, y)/∂(px, py) of [`pixel_to_head`](Self::pixel_to_head) (m per pixel).
-    pub fn jacobian(&self, px: f64, py: f64) -> [[f64; 2]; 2] {
+    pub(crate) fn jacobian(&self, px: f64, py: f64) -> [[f64; 2]; 2] {
         match self {
             Geometry::Polar(p) => {
                 let r = p.range_of_row(py);
@@ -450,7 +450,7 @@ impl Geometry {
 
     /// Area in m² of the cell of pixel (column `px`, row `py`): r·Δr·|Δθ| for polar
     /// (exactly the annular sector), ping spacing × ground-range width for side-scan.
-    pub fn cell_area(&self, px: f64, py: f64) -> f64 {
+    pub(crate) fn cell_area(&self, px: f64, py: f64) -> f64 {
         match self {
             Geometry::Polar(p) => p.range_of_row(py) * p.dr() * p.dtheta().abs(),
             Geometry::SideScan(s) => {
@@ -462,7 +462,7 @@ impl Geometry {
     }
 
     /// Largest range seen by the frame (m).
-    pub fn max_range(&self) -> f64 {
+    pub(crate) fn max_range(&self) -> f64 {
         match self {
             Geometry::Polar(p) => p.range_max,
             Geometry::SideScan(s) => ground(
@@ -883,7 +883,7 @@ pub struct Frame {
 }
 
 /// True for `*.toml` files other than the sequence settings `sequence.toml`.
-pub fn is_sidecar_path(p: &Path) -> bool {
+pub(crate) fn is_sidecar_path(p: &Path) -> bool {
     p.extension().and_then(|e| e.to_str()) == Some("toml")
         && p.file_name().and_then(|n| n.to_str()) != Some("sequence.toml")
 }

@@ -116,7 +116,7 @@ pub fn blobs(
 }
 
 /// Writes the blob CSV (header [`BLOB_CSV_HEADER`], one row per blob).
-pub fn write_csv(path: &Path, blobs: &[Blob]) -> Result<(), SonarError> {
+pub(crate) fn write_csv(path: &Path, blobs: &[Blob]) -> Result<(), SonarError> {
     let mut s = String::with_capacity(64 + blobs.len() * 160);
     s.push_str(BLOB_CSV_HEADER);
     s.push('\n');

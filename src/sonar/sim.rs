@@ -207,12 +207,12 @@ impl SonarSimConfig {
     }
 
     /// Frame acquisition start times.
-    pub fn frame_time(&self, k: usize) -> f64 {
+    pub(crate) fn frame_time(&self, k: usize) -> f64 {
         k as f64 * self.frame_dt
     }
 
     /// Reference time of frame `k`: the middle of the sweep for mechanical heads.
-    pub fn reference_time(&self, k: usize) -> f64 {
+    pub(crate) fn reference_time(&self, k: usize) -> f64 {
         self.frame_time(k) + 0.5 * self.scan_duration()
     }
 }

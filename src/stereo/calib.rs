@@ -187,7 +187,7 @@ impl Calibration {
     /// Parses the vigil TOML format (see README "Stereo"): serde derive over
     /// [`TomlCalibration`]; a missing key or a value of the wrong type or length is an
     /// error naming the dotted field (`right.cy`, `stereo.R`) and its line.
-    pub fn from_toml(text: &str, path: &Path) -> Result<Self, StereoError> {
+    pub(crate) fn from_toml(text: &str, path: &Path) -> Result<Self, StereoError> {
         let err = |field: &str, reason: String| StereoError::Calib {
             path: path.to_path_buf(),
             field: field.to_string(),

@@ -125,7 +125,7 @@ impl SadParams {
 }
 
 /// Rows per workgroup strip of the match kernel (results do not depend on it).
-pub const STRIP_H: u32 = 48;
+pub(crate) const STRIP_H: u32 = 48;
 
 /// A disparity map of the left view: f32 pixels, `f32::INFINITY` = invalid (the PFM
 /// convention), and a confidence in [0, 1] per pixel (0 where invalid).
@@ -220,7 +220,7 @@ impl StereoMatcher {
     /// rectification is set and `want_left` (the rectified left view; read back with the
     /// disparity in the same read-back on the GPU). `None` without a rectification: then
     /// it is `left` itself.
-    pub fn compute_with_left(
+    pub(crate) fn compute_with_left(
         &mut self,
         left: &Gray8,
         right: &Gray8,

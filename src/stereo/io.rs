@@ -96,7 +96,7 @@ pub fn read_pfm(path: &Path) -> Result<(usize, usize, Vec<f32>), StereoError> {
 
 /// Writes a 16-bit PNG: round(16·d) clamped to 1..=65535 for valid d, 0 for invalid.
 /// Negative disparities cannot be stored (use PFM).
-pub fn write_png16(path: &Path, d: &Disparity) -> Result<(), StereoError> {
+pub(crate) fn write_png16(path: &Path, d: &Disparity) -> Result<(), StereoError> {
     if let Some(v) = d.data.iter().find(|v| v.is_finite() && **v < 0.0) {
         return Err(StereoError::Format {
             path: path.to_path_buf(),

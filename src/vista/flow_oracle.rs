@@ -74,7 +74,11 @@ pub fn maxflow(net: &FlowNetwork) -> f64 {
 
 /// Minimum `s`–`t` cut (infinite t-links on `s` and `t`; the network's own terminal
 /// capacities are ignored): the flow and the source side (`n` entries).
-pub fn min_cut(net: &FlowNetwork, s: usize, t: usize) -> Result<(f64, Vec<bool>), GraphError> {
+pub(crate) fn min_cut(
+    net: &FlowNetwork,
+    s: usize,
+    t: usize,
+) -> Result<(f64, Vec<bool>), GraphError> {
     let n = net.n();
     for (what, x) in [("source", s), ("sink", t)] {
         if x >= n {

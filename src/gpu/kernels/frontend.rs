@@ -32,7 +32,7 @@ pub enum Stages {
 /// `threshold_seed` runs only with range-normalised levels, `threshold_resolve` only when the
 /// labels are read back.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Pass {
+pub(crate) enum Pass {
     /// Median filter (median.wgsl).
     Median,
     /// The median fused with the histogram (the median computed inside the histogram's
@@ -71,7 +71,7 @@ enum Shader {
 
 impl Pass {
     /// Every pass, in the order they are encoded.
-    pub const CHAIN: [Pass; 11] = [
+    pub(crate) const CHAIN: [Pass; 11] = [
         Pass::Median,
         Pass::MedianHistogram,
         Pass::Histogram,
@@ -304,7 +304,7 @@ impl GpuFrontEnd {
 
     /// Records the GPU time of every pass in [`Self::last_pass_ms`] (one extra read-back
     /// per frame). Returns false when the adapter has no timestamp queries.
-    pub fn enable_timing(&mut self) -> bool {
+    pub(crate) fn enable_timing(&mut self) -> bool {
         if !self.gpu.info.timestamp_query {
             return false;
         }

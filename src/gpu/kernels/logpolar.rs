@@ -23,13 +23,13 @@ use std::sync::Arc;
 use std::time::Instant;
 
 /// shaders/logpolar.wgsl as written (constants at `@consts` replaced by [`source`]).
-pub const LOGPOLAR_WGSL: &str = include_str!("../../../shaders/logpolar.wgsl");
+pub(crate) const LOGPOLAR_WGSL: &str = include_str!("../../../shaders/logpolar.wgsl");
 
 /// Invocations per workgroup (one sector each).
-pub const WG: u32 = 64;
+pub(crate) const WG: u32 = 64;
 /// Table entries per invocation of the `gather` pass (fewer, fatter workgroups: lavapipe
 /// pays per workgroup).
-pub const GATHER_PER_INVOCATION: u32 = 32;
+pub(crate) const GATHER_PER_INVOCATION: u32 = 32;
 /// Largest sector on llvmpipe (see [`GpuLogPolar::sector_limit`]).
 pub const LLVMPIPE_MAX_SECTOR: usize = 8192;
 
@@ -154,7 +154,7 @@ impl GpuLogPolar {
     /// total (its loop limiter); one sector costs up to `(1 + 6 passes) · n` iterations
     /// plus ~300 for the small loops, so sectors above [`LLVMPIPE_MAX_SECTOR`] pixels must
     /// run elsewhere (the [`crate::vista::fovea::Foveator`] uses the CPU twin for them).
-    pub fn sector_limit(&self) -> Option<usize> {
+    pub(crate) fn sector_limit(&self) -> Option<usize> {
         (self.gpu.info.device_type == wgpu::DeviceType::Cpu
             || self.gpu.info.name.contains("llvmpipe"))
         .then_some(LLVMPIPE_MAX_SECTOR)
@@ -168,7 +168,7 @@ impl GpuLogPolar {
     /// Uploads a sector → pixel table for images of `n_pixels` pixels. `offsets` has
     /// `sectors + 1` entries (non-decreasing, last = `pixels.len()`), every pixel index is
     /// `< n_pixels`. `id` names the table; uploading the same id again is a no-op.
-    pub fn set_tables(
+    pub(crate) fn set_tables(
         &mut self,
         id: u64,
         n_pixels: usize,
@@ -401,7 +401,7 @@ impl GpuLogPolar {
     /// [`Self::output`]; nothing is read back here. The tables must be set and cover the
     /// image; the parameter block is queued with `queue.write_buffer`.
     #[allow(clippy::too_many_arguments)]
-    pub fn record_resident(
+    pub(crate) fn record_resident(
         &mut self,
         enc: &mut wgpu::CommandEncoder,
         image: &wgpu::Buffer,
@@ -507,7 +507,7 @@ impl GpuLogPolar {
     }
 
     /// As [`Self::run`], with each phase submitted and waited for separately and timed.
-    pub fn run_profiled(
+    pub(crate) fn run_profiled(
         &mut self,
         image: &[u8],
         disparity: &[f32],

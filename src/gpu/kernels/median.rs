@@ -5,7 +5,7 @@ use crate::cpu::median::{selection, Selection};
 use std::fmt::Write;
 
 /// u32 words per padded window row for window `k` (4 outputs share K+3 columns).
-pub fn window_words(k: u32) -> u32 {
+pub(crate) fn window_words(k: u32) -> u32 {
     (k + 3).div_ceil(4)
 }
 
@@ -18,7 +18,7 @@ pub fn source(k: u32) -> String {
 /// (same dispatch, same bins) with each word computed by `median_word`, stored to `filt`
 /// and counted, so the filtered image is not read back from memory. Entry points:
 /// `histogram` (the fused pass), `levels`, `median`.
-pub fn fused_source(k: u32) -> String {
+pub(crate) fn fused_source(k: u32) -> String {
     let hist = super::template::fill(
         "histogram.wgsl",
         super::HISTOGRAM_WGSL,

@@ -9,19 +9,19 @@ pub mod sad;
 pub mod template;
 
 /// shaders/frontend_common.wgsl: bindings and helpers shared by the front-end kernels.
-pub const FRONTEND_COMMON: &str = include_str!("../../../shaders/frontend_common.wgsl");
+pub(crate) const FRONTEND_COMMON: &str = include_str!("../../../shaders/frontend_common.wgsl");
 /// shaders/median.wgsl: the median filter (a template; see `median::fused_source`).
-pub const MEDIAN_WGSL: &str = include_str!("../../../shaders/median.wgsl");
+pub(crate) const MEDIAN_WGSL: &str = include_str!("../../../shaders/median.wgsl");
 /// shaders/histogram.wgsl: the global and per-band histograms and levels.
 pub const HISTOGRAM_WGSL: &str = include_str!("../../../shaders/histogram.wgsl");
 /// shaders/threshold.wgsl: the double threshold.
-pub const THRESHOLD_WGSL: &str = include_str!("../../../shaders/threshold.wgsl");
+pub(crate) const THRESHOLD_WGSL: &str = include_str!("../../../shaders/threshold.wgsl");
 /// shaders/label.wgsl: hysteresis labelling and component statistics.
-pub const LABEL_WGSL: &str = include_str!("../../../shaders/label.wgsl");
+pub(crate) const LABEL_WGSL: &str = include_str!("../../../shaders/label.wgsl");
 /// shaders/sad.wgsl: SAD block matching (a template; see `sad`).
-pub const SAD_WGSL: &str = include_str!("../../../shaders/sad.wgsl");
+pub(crate) const SAD_WGSL: &str = include_str!("../../../shaders/sad.wgsl");
 /// shaders/rectify.wgsl: stereo rectification by remap tables.
-pub const RECTIFY_WGSL: &str = include_str!("../../../shaders/rectify.wgsl");
+pub(crate) const RECTIFY_WGSL: &str = include_str!("../../../shaders/rectify.wgsl");
 
 /// The full source of a front-end kernel file (common part prepended).
 pub fn with_common(body: &str) -> String {

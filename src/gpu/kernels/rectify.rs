@@ -15,7 +15,7 @@ use std::sync::Arc;
 /// Mirrors `RectUniform` in shaders/rectify.wgsl (8 × u32 = 32 bytes).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq, Eq)]
-pub struct RectUniform {
+pub(crate) struct RectUniform {
     /// Image width (px).
     pub width: u32,
     /// Image height (px).
@@ -34,7 +34,7 @@ pub fn source() -> String {
 }
 
 /// GPU rectifier for one calibration: remap tables and the raw-input buffer.
-pub struct GpuRectify {
+pub(crate) struct GpuRectify {
     gpu: Arc<Gpu>,
     layout: Arc<crate::gpu::context::KernelLayout>,
     width: usize,

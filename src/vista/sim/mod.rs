@@ -46,9 +46,9 @@ use render::{Ground, Lighting, Material, Object, Shape, View, World};
 use std::path::PathBuf;
 
 /// Metres per inch.
-pub const INCH: f64 = 0.0254;
+pub(crate) const INCH: f64 = 0.0254;
 /// Metres per foot.
-pub const FOOT: f64 = 0.3048;
+pub(crate) const FOOT: f64 = 0.3048;
 
 /// Errors of the simulator and the sequence format.
 #[derive(Debug, thiserror::Error)]
@@ -190,7 +190,7 @@ impl Default for FlightParams {
 }
 
 /// Height of the sign panel centre above ground (m): 21 ft pole minus half the panel.
-pub const SIGN_CENTRE_Z: f64 = 21.0 * FOOT - 15.0 * INCH;
+pub(crate) const SIGN_CENTRE_Z: f64 = 21.0 * FOOT - 15.0 * INCH;
 
 impl FlightParams {
     /// The same flight at `width × height`: f scales with the width and b inversely, so
@@ -215,7 +215,7 @@ impl FlightParams {
     }
 
     /// Number of frames of the flight.
-    pub fn frame_count(&self) -> usize {
+    pub(crate) fn frame_count(&self) -> usize {
         match self.frames {
             Some(n) => n,
             None => {
@@ -859,7 +859,7 @@ impl Flight {
     }
 
     /// Renders camera `cam` (0 = left, 1 = right) of frame `k`.
-    pub fn render_view(&self, k: usize, cam: u64) -> Gray8 {
+    pub(crate) fn render_view(&self, k: usize, cam: u64) -> Gray8 {
         let pose = self.pose(k);
         let dx = if cam == 0 { 0.0 } else { self.calib.baseline };
         let view = self.view(&pose, dx);

@@ -62,7 +62,7 @@ pub enum Shape {
 
 impl Shape {
     /// World axis-aligned bounding box (min, max).
-    pub fn aabb(&self) -> (Vec3, Vec3) {
+    pub(crate) fn aabb(&self) -> (Vec3, Vec3) {
         match *self {
             Shape::Box { c, h, yaw } => {
                 let (s, co) = yaw.sin_cos();
@@ -85,7 +85,7 @@ impl Shape {
     }
 
     /// Nearest hit `t > t_min` of the ray `o + t·d` with the surface normal there.
-    pub fn intersect(&self, o: Vec3, d: Vec3, t_min: f32) -> Option<(f32, Vec3)> {
+    pub(crate) fn intersect(&self, o: Vec3, d: Vec3, t_min: f32) -> Option<(f32, Vec3)> {
         match *self {
             Shape::Box { c, h, yaw } => {
                 let (s, co) = yaw.sin_cos();
@@ -310,7 +310,7 @@ fn table() -> &'static [f32] {
 
 /// 2-D value noise in `[-1, 1]` (lattice values from a table; `seed` shifts the lattice).
 #[inline]
-pub fn noise2(x: f32, y: f32, seed: u32) -> f32 {
+pub(crate) fn noise2(x: f32, y: f32, seed: u32) -> f32 {
     noise2_t(table(), x, y, seed)
 }
 
@@ -337,7 +337,7 @@ fn noise2_t(t: &[f32], x: f32, y: f32, seed: u32) -> f32 {
 
 /// 3-D value noise in `[-1, 1]`.
 #[inline]
-pub fn noise3(p: Vec3, seed: u32) -> f32 {
+pub(crate) fn noise3(p: Vec3, seed: u32) -> f32 {
     let f = p.floor();
     let (ix, iy, iz) = (f.x as i32, f.y as i32, f.z as i32);
     let (tx, ty, tz) = (smooth(p.x - f.x), smooth(p.y - f.y), smooth(p.z - f.z));

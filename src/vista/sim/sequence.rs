@@ -71,13 +71,13 @@ pub fn calibration(c: &SimCalib) -> Calibration {
 }
 
 /// Writes `calib.toml` in the stereo subsystem's TOML format.
-pub fn write_calib(path: &Path, c: &SimCalib) -> Result<(), SimError> {
+pub(crate) fn write_calib(path: &Path, c: &SimCalib) -> Result<(), SimError> {
     write(path, &crate::stereo::calib::to_toml(&calibration(c)))
 }
 
 /// Whether a calibration describes an already rectified, distortion-free pair (then no
 /// rectification pass is needed): equal intrinsics, zero distortion, `R = I`, `T ∥ x`.
-pub fn is_rectified(c: &Calibration) -> bool {
+pub(crate) fn is_rectified(c: &Calibration) -> bool {
     let eye = c.R.iter().enumerate().all(|(i, row)| {
         row.iter()
             .enumerate()
@@ -105,7 +105,7 @@ pub fn read_calib(path: &Path) -> Result<(Calibration, SimCalib, Option<Rectific
 
 /// The rectified geometry of a calibration ([`read_calib`] without the file): for a
 /// rectified pair the left camera itself, otherwise the Bouguet rectification.
-pub fn rectified_geometry(c: &Calibration) -> (SimCalib, Option<Rectification>) {
+pub(crate) fn rectified_geometry(c: &Calibration) -> (SimCalib, Option<Rectification>) {
     if is_rectified(c) {
         let g = SimCalib {
             width: c.width,
@@ -131,7 +131,7 @@ pub fn rectified_geometry(c: &Calibration) -> (SimCalib, Option<Rectification>) 
 }
 
 /// Writes `poses.csv`.
-pub fn write_poses(path: &Path, poses: &[(f64, CameraPose)]) -> Result<(), SimError> {
+pub(crate) fn write_poses(path: &Path, poses: &[(f64, CameraPose)]) -> Result<(), SimError> {
     let mut s = String::from("frame,t,x,y,z,heading_deg,pitch_deg,roll_deg\n");
     for (k, (t, p)) in poses.iter().enumerate() {
         s.push_str(&format!(
@@ -163,7 +163,7 @@ const QUAT_COLS: [&str; 4] = ["qw", "qx", "qy", "qz"];
 /// Heading/pitch/roll of a world-from-camera rotation `R` (columns: camera right, down,
 /// forward in the world frame), the inverse of [`CameraPose::R_wc`]. Errors when the
 /// forward axis is within 0.5° of vertical (the heading is undefined there).
-pub fn hpr_from_matrix(r: &[[f64; 3]; 3]) -> Result<(f64, f64, f64), String> {
+pub(crate) fn hpr_from_matrix(r: &[[f64; 3]; 3]) -> Result<(f64, f64, f64), String> {
     let fwd = [r[0][2], r[1][2], r[2][2]];
     let right = [r[0][0], r[1][0], r[2][0]];
     if fwd[2].abs() > (89.5f64).to_radians().sin() {
@@ -192,7 +192,7 @@ pub fn hpr_from_matrix(r: &[[f64; 3]; 3]) -> Result<(f64, f64, f64), String> {
 }
 
 /// The world-from-camera rotation of a unit quaternion `(w, x, y, z)`.
-pub fn matrix_from_quaternion(q: [f64; 4]) -> [[f64; 3]; 3] {
+pub(crate) fn matrix_from_quaternion(q: [f64; 4]) -> [[f64; 3]; 3] {
     let [w, x, y, z] = q;
     [
         [
@@ -276,7 +276,9 @@ pub fn read_poses(path: &Path) -> Result<Vec<(f64, CameraPose)>, SimError> {
 }
 
 /// [`read_poses`], also returning the convention the file uses.
-pub fn read_poses_with(path: &Path) -> Result<(Vec<(f64, CameraPose)>, PoseConvention), SimError> {
+pub(crate) fn read_poses_with(
+    path: &Path,
+) -> Result<(Vec<(f64, CameraPose)>, PoseConvention), SimError> {
     let text = std::fs::read_to_string(path).map_err(|e| io(path, format!("cannot read: {e}")))?;
     let perr = |field: String, reason: String| SimError::Parse {
         path: path.into(),
@@ -564,10 +566,10 @@ pub fn write_flight(
 }
 
 /// Name of the generic truth file a sequence folder may hold (see [`read_truth_csv`]).
-pub const GENERIC_TRUTH: &str = "truth_obstacles.csv";
+pub(crate) const GENERIC_TRUTH: &str = "truth_obstacles.csv";
 
 /// Header of the generic truth file.
-pub const GENERIC_TRUTH_HEADER: &str = "frame,id,kind,x,y,z,size_x,size_y,size_z,yaw_deg";
+pub(crate) const GENERIC_TRUTH_HEADER: &str = "frame,id,kind,x,y,z,size_x,size_y,size_z,yaw_deg";
 
 /// Reads a generic truth file for a sequence of `frames` frames: the obstacles of every
 /// frame, in the world frame of the poses.
@@ -580,7 +582,10 @@ pub const GENERIC_TRUTH_HEADER: &str = "frame,id,kind,x,y,z,size_x,size_y,size_z
 /// `*` (or a file without the column) is a static obstacle present in every frame;
 /// otherwise the row gives the obstacle in that frame only (moving obstacles: one row per
 /// frame). An id may not be both static and per frame.
-pub fn read_truth_csv(path: &Path, frames: usize) -> Result<Vec<Vec<TruthObstacle>>, SimError> {
+pub(crate) fn read_truth_csv(
+    path: &Path,
+    frames: usize,
+) -> Result<Vec<Vec<TruthObstacle>>, SimError> {
     let text = std::fs::read_to_string(path).map_err(|e| io(path, format!("cannot read: {e}")))?;
     let perr = |field: String, reason: String| SimError::Parse {
         path: path.into(),
@@ -748,7 +753,7 @@ pub fn sim_truth_obstacles(ft: &FrameTruth, objects: &[SceneObject]) -> Vec<Trut
 
 /// Image files of a folder (png, pgm, ppm, pnm, jpg, jpeg, bmp, tif, tiff), in natural
 /// order (digit runs compared by value, so `img_9` < `img_10`).
-pub fn list_images(dir: &Path) -> Result<Vec<PathBuf>, SimError> {
+pub(crate) fn list_images(dir: &Path) -> Result<Vec<PathBuf>, SimError> {
     let rd = std::fs::read_dir(dir).map_err(|e| io(dir, format!("cannot list images: {e}")))?;
     let mut v = Vec::new();
     for e in rd {
@@ -780,7 +785,7 @@ fn file_name(p: &Path) -> String {
 }
 
 /// Compares names with digit runs by value (then by length, so `01` < `1` is stable).
-pub fn natural_cmp(a: &str, b: &str) -> std::cmp::Ordering {
+pub(crate) fn natural_cmp(a: &str, b: &str) -> std::cmp::Ordering {
     fn runs(s: &str) -> Vec<(bool, String)> {
         let mut v: Vec<(bool, String)> = Vec::new();
         for c in s.chars() {
@@ -838,7 +843,7 @@ fn name_number(p: &Path) -> Option<u64> {
 /// indices (`0 … n−1`, as vigil writes them), frame `k` is the pair numbered `k` and a
 /// pose row without a pair is a *missing frame* (`None`, skipped by `vista run`);
 /// otherwise there must be exactly one pair per pose row.
-pub fn pair_images(
+pub(crate) fn pair_images(
     left_dir: &Path,
     right_dir: &Path,
     n: usize,

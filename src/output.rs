@@ -339,9 +339,46 @@ impl<const N: usize> serde::Serialize for Fixed<N> {
 /// The CSV writer every table of vigil goes through (`csv` crate: `\n` line ends, fields
 /// quoted only where needed).
 fn csv_writer() -> csv::Writer<Vec<u8>> {
+    csv_writer_quoting(csv::QuoteStyle::Necessary)
+}
+
+fn csv_writer_quoting(style: csv::QuoteStyle) -> csv::Writer<Vec<u8>> {
     csv::WriterBuilder::new()
         .terminator(csv::Terminator::Any(b'\n'))
+        .quote_style(style)
         .from_writer(Vec::new())
+}
+
+/// A free-text CSV field that its file format always writes inside double quotes, with
+/// every `"` in it turned into `'` (the `detail` column of the MATRIX `events.csv`). Only
+/// for tables written with [`csv_text_verbatim`], which leaves the quotes as they are.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Quoted(pub String);
+
+impl serde::Serialize for Quoted {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_str(&format_args!("\"{}\"", self.0.replace('"', "'")))
+    }
+}
+
+/// Like [`csv_text`], but the writer quotes and escapes nothing: for row types whose fields
+/// are numbers, fixed tokens and [`Quoted`] text, so that no field holds a bare separator
+/// or quote and the bytes are those of the file format.
+pub fn csv_text_verbatim<T: serde::Serialize + Default>(
+    rows: impl IntoIterator<Item = T>,
+) -> String {
+    let mut w = csv_writer_quoting(csv::QuoteStyle::Never);
+    let mut any = false;
+    for r in rows {
+        w.serialize(r)
+            .expect("a CSV row type is a flat struct (checked by its tests)");
+        any = true;
+    }
+    if !any {
+        return csv_header::<T>() + "\n";
+    }
+    let b = w.into_inner().unwrap_or_default();
+    String::from_utf8(b).unwrap_or_default()
 }
 
 /// The header line (without the line end) of the CSV table of row type `T`: its serde
@@ -384,6 +421,33 @@ mod tests {
         t: Fixed<3>,
         name: String,
         nees: Option<Fixed<2>>,
+    }
+
+    #[derive(serde::Serialize, Default)]
+    struct Event {
+        t: Fixed<2>,
+        latency_ms: Option<Fixed<3>>,
+        detail: Quoted,
+    }
+
+    #[test]
+    fn verbatim_tables_always_quote_free_text_and_nothing_else() {
+        let rows = [
+            Event {
+                t: Fixed(1.0),
+                latency_ms: Some(Fixed(2.5)),
+                detail: Quoted("a, \"b\"".into()),
+            },
+            Event::default(),
+        ];
+        assert_eq!(
+            csv_text_verbatim(rows),
+            "t,latency_ms,detail\n1.00,2.500,\"a, 'b'\"\n0.00,,\"\"\n"
+        );
+        assert_eq!(
+            csv_text_verbatim(Vec::<Event>::new()),
+            "t,latency_ms,detail\n"
+        );
     }
 
     #[test]

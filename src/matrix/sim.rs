@@ -30,12 +30,11 @@ use super::app::{AppConfig, PlannerKind, Workspace};
 use super::atg::{AtgConfig, Trajectory};
 use super::{v2, wrap_angle, MatrixError, ObstacleConstraint, SafetyRegion};
 use crate::draw::{self, Axes, Canvas};
-use crate::output::{csv_text, Fixed};
+use crate::output::{csv_text, csv_text_verbatim, Fixed, Quoted};
 use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, StandardNormal};
 use rand_pcg::Pcg64;
 use std::collections::BTreeMap;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -1051,26 +1050,33 @@ fn trajectory_text(rows: &[SimRow]) -> String {
 
 /// Writes `events.csv` (`t,kind,x,y,latency_ms,detail`) atomically.
 pub(crate) fn write_events_csv(path: &Path, events: &[Event]) -> Result<(), MatrixError> {
-    Ok(crate::output::write_with(path, |f| {
-        write_event_rows(f, events)
-    })?)
+    Ok(crate::output::write_bytes(
+        path,
+        events_text(events).as_bytes(),
+    )?)
 }
 
-fn write_event_rows(f: &mut impl Write, events: &[Event]) -> std::io::Result<()> {
-    writeln!(f, "t,kind,x,y,latency_ms,detail")?;
-    for ev in events {
-        writeln!(
-            f,
-            "{:.2},{},{:.2},{:.2},{},\"{}\"",
-            ev.t,
-            ev.kind,
-            ev.p[0],
-            ev.p[1],
-            ev.latency_ms.map(|m| format!("{m:.3}")).unwrap_or_default(),
-            ev.detail.replace('"', "'")
-        )?;
-    }
-    Ok(())
+/// One row of the MATRIX `events.csv`; `detail` is always quoted (`"` in it become `'`).
+#[derive(serde::Serialize, Default)]
+struct EventCsvRow {
+    t: Fixed<2>,
+    kind: &'static str,
+    x: Fixed<2>,
+    y: Fixed<2>,
+    latency_ms: Option<Fixed<3>>,
+    detail: Quoted,
+}
+
+/// The events table (`csv` crate, header from [`EventCsvRow`]; fields written verbatim).
+fn events_text(events: &[Event]) -> String {
+    csv_text_verbatim(events.iter().map(|ev| EventCsvRow {
+        t: Fixed(ev.t),
+        kind: ev.kind,
+        x: Fixed(ev.p[0]),
+        y: Fixed(ev.p[1]),
+        latency_ms: ev.latency_ms.map(Fixed),
+        detail: Quoted(ev.detail.clone()),
+    }))
 }
 
 /// Top view: true obstacles (black) with margins (grey), obstacles as last sensed (orange),

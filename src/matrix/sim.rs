@@ -1082,11 +1082,7 @@ fn events_text(events: &[Event]) -> String {
 /// Top view: true obstacles (black) with margins (grey), obstacles as last sensed (orange),
 /// every fitted plan (thin, palette colours), the flown path (thick blue), planning events
 /// (red rings, numbered), ADP/failure events (magenta squares).
-pub(crate) fn plot_top_view(
-    scn: &Scenario,
-    res: &SimResult,
-    path: &Path,
-) -> Result<(), MatrixError> {
+fn plot_top_view(scn: &Scenario, res: &SimResult, path: &Path) -> Result<(), MatrixError> {
     let b = scn.config.app.bounds;
     let (w, h) = (900usize, 900usize);
     let ax = Axes::new(w, h, b.min[0], b.max[0], b.min[1], b.max[1]).equal();

@@ -134,6 +134,7 @@ pub struct Panel<'a> {
     pub y_label: String,
     /// Data ranges (widened when empty; for `equal`, widened to one scale on both axes).
     pub x: (f64, f64),
+    /// See `x`.
     pub y: (f64, f64),
     /// Same scale on both axes (maps, top views).
     pub equal: bool,

@@ -7,20 +7,31 @@
 use crate::error::ImageError;
 use std::path::Path;
 
+/// An RGB colour, 8 bits per channel.
 pub type Rgb = [u8; 3];
-pub const BLACK: Rgb = [0, 0, 0];
-pub const WHITE: Rgb = [255, 255, 255];
-pub const RED: Rgb = [230, 40, 40];
-pub const GREEN: Rgb = [40, 220, 60];
-pub const BLUE: Rgb = [50, 90, 230];
-pub const YELLOW: Rgb = [250, 220, 30];
+/// Black.
+pub(crate) const BLACK: Rgb = [0, 0, 0];
+/// White.
+pub(crate) const WHITE: Rgb = [255, 255, 255];
+/// Red.
+pub(crate) const RED: Rgb = [230, 40, 40];
+/// Green.
+pub(crate) const GREEN: Rgb = [40, 220, 60];
+/// Blue.
+pub(crate) const BLUE: Rgb = [50, 90, 230];
+/// Yellow.
+pub(crate) const YELLOW: Rgb = [250, 220, 30];
+/// Cyan.
 pub const CYAN: Rgb = [30, 210, 230];
-pub const MAGENTA: Rgb = [220, 50, 220];
-pub const GRAY: Rgb = [128, 128, 128];
-pub const ORANGE: Rgb = [250, 140, 20];
+/// Magenta.
+pub(crate) const MAGENTA: Rgb = [220, 50, 220];
+/// Mid gray.
+pub(crate) const GRAY: Rgb = [128, 128, 128];
+/// Orange.
+pub(crate) const ORANGE: Rgb = [250, 140, 20];
 
 /// A distinct colour for index `i` (labels, tracks).
-pub fn palette(i: usize) -> Rgb {
+pub(crate) fn palette(i: usize) -> Rgb {
     const P: [Rgb; 12] = [
         [230, 25, 75],
         [60, 180, 75],
@@ -41,12 +52,16 @@ pub fn palette(i: usize) -> Rgb {
 /// RGB canvas, row-major, origin top-left.
 #[derive(Clone, Debug)]
 pub struct Canvas {
+    /// Width (px).
     pub width: usize,
+    /// Height (px).
     pub height: usize,
+    /// Pixels, row-major, 3 bytes (R, G, B) each.
     pub rgb: Vec<u8>,
 }
 
 impl Canvas {
+    /// A `width × height` canvas filled with `bg`.
     pub fn new(width: usize, height: usize, bg: Rgb) -> Self {
         let mut rgb = Vec::with_capacity(width * height * 3);
         for _ in 0..width * height {
@@ -56,7 +71,7 @@ impl Canvas {
     }
 
     /// A canvas showing an 8-bit gray image.
-    pub fn from_gray(width: usize, height: usize, gray: &[u8]) -> Self {
+    pub(crate) fn from_gray(width: usize, height: usize, gray: &[u8]) -> Self {
         let mut rgb = Vec::with_capacity(width * height * 3);
         for &g in gray.iter().take(width * height) {
             rgb.extend_from_slice(&[g, g, g]);
@@ -64,14 +79,16 @@ impl Canvas {
         Self { width, height, rgb }
     }
 
+    /// Sets pixel (`x`, `y`) to `c`; points outside the canvas are ignored.
     #[inline]
-    pub fn put(&mut self, x: i64, y: i64, c: Rgb) {
+    pub(crate) fn put(&mut self, x: i64, y: i64, c: Rgb) {
         if x >= 0 && y >= 0 && (x as usize) < self.width && (y as usize) < self.height {
             let i = (y as usize * self.width + x as usize) * 3;
             self.rgb[i..i + 3].copy_from_slice(&c);
         }
     }
 
+    /// Colour of pixel (`x`, `y`) (panics outside the canvas).
     pub fn get(&self, x: usize, y: usize) -> Rgb {
         let i = (y * self.width + x) * 3;
         [self.rgb[i], self.rgb[i + 1], self.rgb[i + 2]]
@@ -108,7 +125,7 @@ impl Canvas {
     }
 
     /// Polyline through the points.
-    pub fn polyline(&mut self, pts: &[(f64, f64)], c: Rgb) {
+    pub(crate) fn polyline(&mut self, pts: &[(f64, f64)], c: Rgb) {
         for w in pts.windows(2) {
             self.line(w[0].0, w[0].1, w[1].0, w[1].1, c);
         }
@@ -122,7 +139,8 @@ impl Canvas {
         self.line(x0, y1, x0, y0, c);
     }
 
-    pub fn fill_rect(&mut self, x0: i64, y0: i64, x1: i64, y1: i64, c: Rgb) {
+    /// Fills the rectangle with corners (`x0`, `y0`), (`x1`, `y1`), edges included.
+    pub(crate) fn fill_rect(&mut self, x0: i64, y0: i64, x1: i64, y1: i64, c: Rgb) {
         for y in y0.min(y1)..=y0.max(y1) {
             for x in x0.min(x1)..=x0.max(x1) {
                 self.put(x, y, c);
@@ -130,10 +148,12 @@ impl Canvas {
         }
     }
 
+    /// Outlines the circle of radius `r` (px) centred at (`cx`, `cy`).
     pub fn circle(&mut self, cx: f64, cy: f64, r: f64, c: Rgb) {
         self.ellipse(cx, cy, r, r, 0.0, c);
     }
 
+    /// Fills the disc of radius `r` (px) centred at (`cx`, `cy`).
     pub fn fill_circle(&mut self, cx: f64, cy: f64, r: f64, c: Rgb) {
         let ri = r.ceil() as i64;
         for dy in -ri..=ri {
@@ -198,10 +218,11 @@ impl Canvas {
     }
 
     /// Width in pixels of `s` rendered at `size`.
-    pub fn text_width(s: &str, size: i64) -> i64 {
+    pub(crate) fn text_width(s: &str, size: i64) -> i64 {
         s.chars().count() as i64 * 6 * size.max(1)
     }
 
+    /// Writes the canvas as an RGB PNG, atomically.
     pub fn save_png(&self, path: &Path) -> Result<(), ImageError> {
         crate::image::save_rgb(path, self.width, self.height, &self.rgb)
     }

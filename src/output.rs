@@ -45,20 +45,32 @@ use std::sync::atomic::{AtomicU64, Ordering};
 pub enum OutputError {
     /// Writing, renaming or creating `path` failed.
     #[error("cannot write {}: {reason}", path.display())]
-    Write { path: PathBuf, reason: String },
+    Write {
+        /// The path.
+        path: PathBuf,
+        /// What was wrong.
+        reason: String,
+    },
     /// Two roles name the same path.
     #[error("{} is used both as {first} and as {second}; give each output its own path", path.display())]
     Collision {
+        /// The path.
         path: PathBuf,
+        /// The first role.
         first: String,
+        /// The second role.
         second: String,
     },
     /// An output (file or folder) would land on or inside an input.
     #[error("{} ({what}) would overwrite or land inside the input {} ({input_what}); choose another output path", path.display(), input.display())]
     OverInput {
+        /// The output.
         path: PathBuf,
+        /// Its role.
         what: String,
+        /// The input.
         input: PathBuf,
+        /// The input's role.
         input_what: String,
     },
 }
@@ -96,6 +108,7 @@ pub struct OutputPlan {
 }
 
 impl OutputPlan {
+    /// An empty plan.
     pub fn new() -> Self {
         Self::default()
     }
@@ -301,7 +314,7 @@ pub fn write_bytes(path: &Path, bytes: &[u8]) -> Result<(), OutputError> {
 }
 
 /// Writes `path` atomically through `f`; an error from `f` leaves no file behind.
-pub fn write_with<F>(path: &Path, f: F) -> Result<(), OutputError>
+pub(crate) fn write_with<F>(path: &Path, f: F) -> Result<(), OutputError>
 where
     F: FnOnce(&mut BufWriter<File>) -> std::io::Result<()>,
 {
@@ -326,14 +339,51 @@ impl<const N: usize> serde::Serialize for Fixed<N> {
 /// The CSV writer every table of vigil goes through (`csv` crate: `\n` line ends, fields
 /// quoted only where needed).
 fn csv_writer() -> csv::Writer<Vec<u8>> {
+    csv_writer_quoting(csv::QuoteStyle::Necessary)
+}
+
+fn csv_writer_quoting(style: csv::QuoteStyle) -> csv::Writer<Vec<u8>> {
     csv::WriterBuilder::new()
         .terminator(csv::Terminator::Any(b'\n'))
+        .quote_style(style)
         .from_writer(Vec::new())
+}
+
+/// A free-text CSV field that its file format always writes inside double quotes, with
+/// every `"` in it turned into `'` (the `detail` column of the MATRIX `events.csv`). Only
+/// for tables written with [`csv_text_verbatim`], which leaves the quotes as they are.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Quoted(pub String);
+
+impl serde::Serialize for Quoted {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_str(&format_args!("\"{}\"", self.0.replace('"', "'")))
+    }
+}
+
+/// Like [`csv_text`], but the writer quotes and escapes nothing: for row types whose fields
+/// are numbers, fixed tokens and [`Quoted`] text, so that no field holds a bare separator
+/// or quote and the bytes are those of the file format.
+pub fn csv_text_verbatim<T: serde::Serialize + Default>(
+    rows: impl IntoIterator<Item = T>,
+) -> String {
+    let mut w = csv_writer_quoting(csv::QuoteStyle::Never);
+    let mut any = false;
+    for r in rows {
+        w.serialize(r)
+            .expect("a CSV row type is a flat struct (checked by its tests)");
+        any = true;
+    }
+    if !any {
+        return csv_header::<T>() + "\n";
+    }
+    let b = w.into_inner().unwrap_or_default();
+    String::from_utf8(b).unwrap_or_default()
 }
 
 /// The header line (without the line end) of the CSV table of row type `T`: its serde
 /// field names in declaration order.
-pub fn csv_header<T: serde::Serialize + Default>() -> String {
+pub(crate) fn csv_header<T: serde::Serialize + Default>() -> String {
     let mut w = csv_writer();
     // A flat row of numbers, strings and options always serializes.
     w.serialize(T::default())
@@ -346,7 +396,7 @@ pub fn csv_header<T: serde::Serialize + Default>() -> String {
 /// A CSV table: the header from `T`'s field names (also for no rows), then one line per
 /// row. `T` is a flat struct (numbers, strings, options, [`Fixed`]); a nested type is a
 /// programming error caught by the row type's tests.
-pub fn csv_text<T: serde::Serialize + Default>(rows: impl IntoIterator<Item = T>) -> String {
+pub(crate) fn csv_text<T: serde::Serialize + Default>(rows: impl IntoIterator<Item = T>) -> String {
     let mut w = csv_writer();
     let mut any = false;
     for r in rows {
@@ -371,6 +421,33 @@ mod tests {
         t: Fixed<3>,
         name: String,
         nees: Option<Fixed<2>>,
+    }
+
+    #[derive(serde::Serialize, Default)]
+    struct Event {
+        t: Fixed<2>,
+        latency_ms: Option<Fixed<3>>,
+        detail: Quoted,
+    }
+
+    #[test]
+    fn verbatim_tables_always_quote_free_text_and_nothing_else() {
+        let rows = [
+            Event {
+                t: Fixed(1.0),
+                latency_ms: Some(Fixed(2.5)),
+                detail: Quoted("a, \"b\"".into()),
+            },
+            Event::default(),
+        ];
+        assert_eq!(
+            csv_text_verbatim(rows),
+            "t,latency_ms,detail\n1.00,2.500,\"a, 'b'\"\n0.00,,\"\"\n"
+        );
+        assert_eq!(
+            csv_text_verbatim(Vec::<Event>::new()),
+            "t,latency_ms,detail\n"
+        );
     }
 
     #[test]

@@ -8,25 +8,35 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 /// How long a read-back may wait before it is reported as a time-out.
-pub const POLL_TIMEOUT: Duration = Duration::from_secs(60);
+pub(crate) const POLL_TIMEOUT: Duration = Duration::from_secs(60);
 
 /// What is known about the adapter (also for a wrapped host device: wgpu keeps its adapter
 /// description).
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct GpuInfo {
+    /// Adapter name (e.g. "llvmpipe (LLVM 17.0.6, 256 bits)").
     pub name: String,
+    /// Graphics API as wgpu's `Debug` spells it (`Vulkan`, …).
     pub backend: String,
     /// The adapter's kind (lavapipe and llvmpipe report [`wgpu::DeviceType::Cpu`]); JSON
     /// and `Exec::describe` spell it as wgpu's `Debug` does (`Cpu`, `DiscreteGpu`, …).
     #[serde(serialize_with = "debug_string")]
     pub device_type: wgpu::DeviceType,
+    /// Driver name.
     pub driver: String,
+    /// Driver version and details.
     pub driver_info: String,
+    /// Largest storage buffer binding (bytes).
     pub max_storage_buffer_binding_size: u64,
+    /// Largest buffer (bytes).
     pub max_buffer_size: u64,
+    /// Workgroup shared memory (bytes).
     pub max_compute_workgroup_storage_size: u32,
+    /// Most invocations per workgroup.
     pub max_compute_invocations_per_workgroup: u32,
+    /// Most workgroups per dispatch dimension.
     pub max_compute_workgroups_per_dimension: u32,
+    /// Whether the device has timestamp queries (GPU pass timings).
     pub timestamp_query: bool,
 }
 
@@ -36,8 +46,11 @@ fn debug_string<T: std::fmt::Debug, S: serde::Serializer>(v: &T, s: S) -> Result
 
 /// A wgpu device and queue plus vigil's pipeline cache.
 pub struct Gpu {
+    /// The device vigil's kernels run on.
     pub device: wgpu::Device,
+    /// Its queue.
     pub queue: wgpu::Queue,
+    /// What is known about the adapter.
     pub info: GpuInfo,
     pipelines: Mutex<HashMap<String, Arc<wgpu::ComputePipeline>>>,
     layouts: Mutex<HashMap<String, Arc<KernelLayout>>>,
@@ -50,7 +63,9 @@ pub struct Gpu {
 /// makes one of each per frame, and a test holds it to that.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
 pub struct GpuCounters {
+    /// Command buffers submitted.
     pub submits: u64,
+    /// Buffers mapped and read back.
     pub readbacks: u64,
 }
 
@@ -66,7 +81,9 @@ impl std::ops::Sub for GpuCounters {
 
 /// A bind-group layout and the pipeline layout made from it, shared by a kernel family.
 pub struct KernelLayout {
+    /// The bind-group layout.
     pub bind_group: wgpu::BindGroupLayout,
+    /// The pipeline layout over it.
     pub pipeline: wgpu::PipelineLayout,
 }
 
@@ -87,7 +104,7 @@ impl Gpu {
     }
 
     /// As [`Gpu::new`] with an explicit name filter.
-    pub fn with_adapter_filter(filter: Option<&str>) -> Result<Self, GpuError> {
+    pub(crate) fn with_adapter_filter(filter: Option<&str>) -> Result<Self, GpuError> {
         quiet_window_system();
         let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
         desc.backends = wgpu::Backends::VULKAN;
@@ -175,7 +192,7 @@ impl Gpu {
     }
 
     /// Counts one read-back (for read-backs made outside [`Gpu::read_buffer`]).
-    pub fn note_readback(&self) {
+    pub(crate) fn note_readback(&self) {
         self.readbacks.fetch_add(1, Ordering::Relaxed);
     }
 
@@ -206,7 +223,7 @@ impl Gpu {
 
     /// As [`Gpu::pipeline`] with an explicit pipeline layout. The cache key must identify
     /// the layout too (one kernel family uses one layout).
-    pub fn pipeline_with_layout(
+    pub(crate) fn pipeline_with_layout(
         &self,
         key: &str,
         entry: &str,
@@ -268,7 +285,11 @@ impl Gpu {
 
     /// A cached layout whose group-0 entries are buffers bound at 0, 1, 2, … with the
     /// given binding types (uniform / read-only storage / read-write storage).
-    pub fn buffer_layout(&self, key: &str, types: &[wgpu::BufferBindingType]) -> Arc<KernelLayout> {
+    pub(crate) fn buffer_layout(
+        &self,
+        key: &str,
+        types: &[wgpu::BufferBindingType],
+    ) -> Arc<KernelLayout> {
         let entries: Vec<wgpu::BindGroupLayoutEntry> = types
             .iter()
             .enumerate()
@@ -297,7 +318,7 @@ impl Gpu {
     }
 
     /// A bind group binding `buffers[i]` whole at binding `i`.
-    pub fn bind_buffers(
+    pub(crate) fn bind_buffers(
         &self,
         label: &str,
         layout: &KernelLayout,
@@ -324,13 +345,13 @@ impl Gpu {
     }
 
     /// Blocks until all submitted work is done (bounded by [`POLL_TIMEOUT`]).
-    pub fn wait(&self) -> Result<(), GpuError> {
+    pub(crate) fn wait(&self) -> Result<(), GpuError> {
         self.wait_for(None)
     }
 
     /// Blocks until the submission `index` is done (all work when `None`), bounded by
     /// [`POLL_TIMEOUT`]; later submissions may still run.
-    pub fn wait_for(&self, index: Option<wgpu::SubmissionIndex>) -> Result<(), GpuError> {
+    pub(crate) fn wait_for(&self, index: Option<wgpu::SubmissionIndex>) -> Result<(), GpuError> {
         self.device
             .poll(wgpu::PollType::Wait {
                 submission_index: index,
@@ -344,7 +365,7 @@ impl Gpu {
     }
 
     /// Maps `buf` (MAP_READ) and copies out its first `len` bytes.
-    pub fn read_buffer(&self, buf: &wgpu::Buffer, len: u64) -> Result<Vec<u8>, GpuError> {
+    pub(crate) fn read_buffer(&self, buf: &wgpu::Buffer, len: u64) -> Result<Vec<u8>, GpuError> {
         let slice = buf.slice(..len);
         let (tx, rx) = std::sync::mpsc::channel();
         slice.map_async(wgpu::MapMode::Read, move |r| {
@@ -366,7 +387,7 @@ impl Gpu {
     }
 
     /// Checks that a storage binding of `bytes` fits the device.
-    pub fn check_binding(&self, what: &str, bytes: u64) -> Result<(), GpuError> {
+    pub(crate) fn check_binding(&self, what: &str, bytes: u64) -> Result<(), GpuError> {
         if bytes > self.info.max_storage_buffer_binding_size {
             return Err(GpuError::Limit {
                 what: what.into(),
@@ -431,7 +452,9 @@ fn info_from_device(device: &wgpu::Device) -> GpuInfo {
 /// Where kernels run: on a GPU, or on the CPU reference kernels (same results).
 #[derive(Clone, Debug)]
 pub enum Exec {
+    /// Kernels run on this GPU context.
     Gpu(Arc<Gpu>),
+    /// The CPU reference kernels run instead (same results).
     Cpu,
 }
 
@@ -457,6 +480,7 @@ impl Exec {
         Exec::Gpu(Arc::new(Gpu::from_device(device, queue)))
     }
 
+    /// The GPU context, or `None` for the CPU reference.
     pub fn gpu(&self) -> Option<&Arc<Gpu>> {
         match self {
             Exec::Gpu(g) => Some(g),

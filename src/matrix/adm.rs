@@ -28,17 +28,25 @@ use std::f64::consts::{PI, TAU};
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Mission {
     /// Fly to `goal` and hover there.
-    GoTo { goal: [f64; 3] },
+    GoTo {
+        /// Goal position (x, y, z) in m.
+        goal: [f64; 3],
+    },
     /// Fly `laps` counter-clockwise laps of the circle at `speed` m/s.
     Loiter {
+        /// Centre of the circle (m).
         centre: [f64; 3],
+        /// Radius (m, > 0).
         radius: f64,
+        /// Number of laps (> 0; fractional allowed).
         laps: f64,
+        /// Speed along the circle (m/s).
         speed: f64,
     },
 }
 
 impl Mission {
+    /// Checks the mission's numbers (`InvalidConfig` names the field, e.g. `mission.radius`).
     pub fn validate(&self) -> Result<(), MatrixError> {
         let bad =
             |field: &'static str, reason: String| Err(MatrixError::InvalidConfig { field, reason });
@@ -104,7 +112,7 @@ impl Default for AdmConfig {
 
 /// Smallest radius of a loiter circle (polygon of `vertices` waypoints, corners rounded by
 /// ATG) that can be flown at `speed` under `limits`.
-pub fn required_radius(speed: f64, limits: &AdpLimits, vertices: usize) -> f64 {
+pub(crate) fn required_radius(speed: f64, limits: &AdpLimits, vertices: usize) -> f64 {
     let n = vertices.max(3) as f64;
     let v = speed.min(limits.v_max);
     let k_allow = RESERVE * (limits.turn_rate_max / v).min(0.9 * 0.8 * limits.a_max / (v * v));
@@ -115,17 +123,28 @@ pub fn required_radius(speed: f64, limits: &AdpLimits, vertices: usize) -> f64 {
 
 /// What ADM decided this step.
 #[derive(Clone, Debug, PartialEq)]
-pub enum Decision {
+pub(crate) enum Decision {
+    /// Keep flying the current trajectory.
     Continue,
+    /// Plan a new trajectory (the reason).
     Replan(String),
-    Retask { radius: f64, reason: String },
+    /// Re-task the loiter to a circle of `radius` (m) and plan again.
+    Retask {
+        /// The new loiter radius (m).
+        radius: f64,
+        /// Why the circle could not be held.
+        reason: String,
+    },
+    /// Abort the mission and brake to hover (the reason).
     Abort(String),
 }
 
 /// The decision-making layer: mission, route and progress along it.
 #[derive(Clone, Debug)]
 pub struct Adm {
+    /// The mission as currently tasked.
     pub mission: Mission,
+    /// Decision settings.
     pub cfg: AdmConfig,
     route: Vec<RoutePoint>,
     next: usize,
@@ -199,6 +218,7 @@ fn loiter_route(
 }
 
 impl Adm {
+    /// ADM for `mission` from `pose` (the loiter entry point is chosen from it); validates both.
     pub fn new(mission: Mission, cfg: AdmConfig, pose: &Pose) -> Result<Self, MatrixError> {
         mission.validate()?;
         if cfg.vertices < 3 {
@@ -253,12 +273,13 @@ impl Adm {
         &self.route[self.next.min(self.route.len())..]
     }
 
+    /// The whole route, passed points included.
     pub fn route(&self) -> &[RoutePoint] {
         &self.route
     }
 
     /// Marks route points the vehicle has passed on `traj` at time `t` (relative).
-    pub fn update_progress(&mut self, traj: &Trajectory, t: f64) {
+    pub(crate) fn update_progress(&mut self, traj: &Trajectory, t: f64) {
         let s = traj.sample(t).s;
         for (w, &ws) in traj.waypoints.iter().zip(traj.waypoint_s()) {
             if let Some(j) = w.route_index {
@@ -270,12 +291,12 @@ impl Adm {
     }
 
     /// All route points passed.
-    pub fn route_done(&self) -> bool {
+    pub(crate) fn route_done(&self) -> bool {
         self.next >= self.route.len()
     }
 
     /// The rules (see the module docs).
-    pub fn decide(
+    pub(crate) fn decide(
         &self,
         traj: Option<(&Trajectory, f64)>,
         regions: &[SafetyRegion],

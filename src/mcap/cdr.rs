@@ -25,9 +25,12 @@ use std::fmt;
 /// A decoding error: the field being read, the byte offset (from the start of the
 /// serialised message, header included) and what was wrong.
 #[derive(Clone, Debug, PartialEq, Eq)]
-pub struct CdrError {
+pub(crate) struct CdrError {
+    /// The field being read (e.g. `header.stamp.sec`).
     pub field: String,
+    /// Byte offset from the start of the message.
     pub offset: usize,
+    /// What was wrong.
     pub reason: String,
 }
 
@@ -44,11 +47,11 @@ impl fmt::Display for CdrError {
 impl std::error::Error for CdrError {}
 
 /// Bytes of the encapsulation header.
-pub const HEADER_LEN: usize = 4;
+pub(crate) const HEADER_LEN: usize = 4;
 
 /// Reads one serialised message front to back.
 #[derive(Clone, Debug)]
-pub struct CdrReader<'a> {
+pub(crate) struct CdrReader<'a> {
     /// The payload after the encapsulation header (alignment origin).
     buf: &'a [u8],
     pos: usize,
@@ -112,6 +115,7 @@ impl<'a> CdrReader<'a> {
     }
 
     /// Whether the payload is little-endian.
+    #[cfg(test)]
     pub fn little_endian(&self) -> bool {
         self.little
     }
@@ -176,6 +180,7 @@ impl<'a> CdrReader<'a> {
         Ok(a)
     }
 
+    /// A `uint8`.
     pub fn u8(&mut self, field: &str) -> Result<u8, CdrError> {
         Ok(self.take(1, field)?[0])
     }
@@ -194,14 +199,17 @@ impl<'a> CdrReader<'a> {
         }
     }
 
+    /// A `uint32` (aligned to 4).
     pub fn u32(&mut self, field: &str) -> Result<u32, CdrError> {
         Ok(u32::from_le_bytes(self.prim::<4>(field)?))
     }
 
+    /// An `int32` (aligned to 4).
     pub fn i32(&mut self, field: &str) -> Result<i32, CdrError> {
         Ok(i32::from_le_bytes(self.prim::<4>(field)?))
     }
 
+    /// A `float64` (aligned to 8).
     pub fn f64(&mut self, field: &str) -> Result<f64, CdrError> {
         Ok(f64::from_le_bytes(self.prim::<8>(field)?))
     }
@@ -256,13 +264,13 @@ impl<'a> CdrReader<'a> {
     }
 
     /// A `sequence<float64>`.
-    pub fn f64_seq(&mut self, field: &str) -> Result<Vec<f64>, CdrError> {
+    pub(crate) fn f64_seq(&mut self, field: &str) -> Result<Vec<f64>, CdrError> {
         let n = self.len(field, 8)?;
         (0..n).map(|i| self.f64(&format!("{field}[{i}]"))).collect()
     }
 
     /// A `float64[N]` fixed array.
-    pub fn f64_array<const N: usize>(&mut self, field: &str) -> Result<[f64; N], CdrError> {
+    pub(crate) fn f64_array<const N: usize>(&mut self, field: &str) -> Result<[f64; N], CdrError> {
         let mut a = [0.0; N];
         for (i, v) in a.iter_mut().enumerate() {
             *v = self.f64(&format!("{field}[{i}]"))?;
@@ -273,7 +281,7 @@ impl<'a> CdrReader<'a> {
 
 /// Writes CDR (the inverse of [`CdrReader`]), for tests and tools that build ROS 2 logs.
 #[derive(Clone, Debug)]
-pub struct CdrWriter {
+pub(crate) struct CdrWriter {
     buf: Vec<u8>,
     little: bool,
     max_align: usize,
@@ -317,27 +325,33 @@ impl CdrWriter {
         self
     }
 
+    /// Appends a `uint8`.
     pub fn u8(&mut self, v: u8) -> &mut Self {
         self.buf.push(v);
         self
     }
 
+    /// Appends a `bool` (one byte, 0 or 1).
     pub fn bool(&mut self, v: bool) -> &mut Self {
         self.u8(v as u8)
     }
 
+    /// Appends a `uint32` (aligned to 4).
     pub fn u32(&mut self, v: u32) -> &mut Self {
         self.prim(v.to_le_bytes())
     }
 
+    /// Appends an `int32` (aligned to 4).
     pub fn i32(&mut self, v: i32) -> &mut Self {
         self.prim(v.to_le_bytes())
     }
 
+    /// Appends a `float64` (aligned to 8).
     pub fn f64(&mut self, v: f64) -> &mut Self {
         self.prim(v.to_le_bytes())
     }
 
+    /// Appends a string: length with the terminating NUL, the bytes, NUL.
     pub fn string(&mut self, s: &str) -> &mut Self {
         self.u32(s.len() as u32 + 1);
         self.buf.extend_from_slice(s.as_bytes());
@@ -345,13 +359,15 @@ impl CdrWriter {
         self
     }
 
+    /// Appends a `uint8[]` sequence: length, then the bytes.
     pub fn bytes(&mut self, b: &[u8]) -> &mut Self {
         self.u32(b.len() as u32);
         self.buf.extend_from_slice(b);
         self
     }
 
-    pub fn f64_seq(&mut self, v: &[f64]) -> &mut Self {
+    /// Appends a `float64[]` sequence: length, then the values.
+    pub(crate) fn f64_seq(&mut self, v: &[f64]) -> &mut Self {
         self.u32(v.len() as u32);
         for &x in v {
             self.f64(x);
@@ -359,13 +375,15 @@ impl CdrWriter {
         self
     }
 
-    pub fn f64_array(&mut self, v: &[f64]) -> &mut Self {
+    /// Appends a fixed-size `float64[N]` array (no length).
+    pub(crate) fn f64_array(&mut self, v: &[f64]) -> &mut Self {
         for &x in v {
             self.f64(x);
         }
         self
     }
 
+    /// The encoded message, encapsulation header included.
     pub fn finish(&mut self) -> Vec<u8> {
         std::mem::take(&mut self.buf)
     }

@@ -45,7 +45,9 @@ pub struct Blob {
     pub id: usize,
     /// The component's root (raster index of its first pixel).
     pub root: u32,
+    /// Pixel count.
     pub area_px: u64,
+    /// Footprint area (m²) from the geometry's cell sizes.
     pub area_m2: f64,
     /// Intensity-weighted centroid, index coordinates (column, row).
     pub centroid_px: [f64; 2],
@@ -57,6 +59,7 @@ pub struct Blob {
     pub pos_bin: [f64; 2],
     /// Range (m) and bearing (rad) of `pos`.
     pub range: f64,
+    /// Bearing of `pos` (rad, + = left).
     pub bearing: f64,
     /// Hu φ1 of the binary pixel moments (dimensionless).
     pub phi1_px: f64,
@@ -64,7 +67,9 @@ pub struct Blob {
     pub phi1: f64,
     /// Spatial covariance of the blob's pixels in metres (binary), 2×2.
     pub cov_m: [[f64; 2]; 2],
+    /// Mean filtered gray value over the blob.
     pub mean_intensity: f64,
+    /// Brightest filtered gray value.
     pub max_intensity: u32,
     /// Inclusive bounding box [min_x, min_y, max_x, max_y] (pixels).
     pub bbox: [u32; 4],
@@ -83,7 +88,7 @@ fn central_times_n(n: u64, sx: u64, sy: u64, sxx: u64, syy: u64, sxy: u64) -> (f
 }
 
 /// Features of one component; `None` when the component is empty.
-pub fn blob_of(c: &Component, g: &Geometry) -> Option<Blob> {
+pub(crate) fn blob_of(c: &Component, g: &Geometry) -> Option<Blob> {
     if c.area == 0 {
         return None;
     }
@@ -204,7 +209,7 @@ pub fn component_from_pixels(pixels: &[(u32, u32, u8)], width: usize) -> Compone
 pub const BLOB_CSV_HEADER: &str = "id,x_m,y_m,x_bin_m,y_bin_m,range_m,bearing_rad,area_px,area_m2,phi1,phi1_px,mean_intensity,max_intensity,col,row,col_bin,row_bin,bbox_x0,bbox_y0,bbox_x1,bbox_y1,root,truncated";
 
 /// One CSV row for a blob, matching [`BLOB_CSV_HEADER`].
-pub fn blob_csv_row(b: &Blob) -> String {
+pub(crate) fn blob_csv_row(b: &Blob) -> String {
     format!(
         "{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.5},{},{:.6},{:.6},{:.6},{:.2},{},{:.3},{:.3},{:.3},{:.3},{},{},{},{},{},{}",
         b.id,

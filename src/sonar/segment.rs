@@ -13,10 +13,13 @@ use std::path::{Path, PathBuf};
 /// One segmented frame.
 #[derive(Clone, Debug)]
 pub struct Segmented {
+    /// The frame as loaded.
     pub frame: Frame,
     /// True when the input was an image without a sidecar (pixel-unit geometry).
     pub bare: bool,
+    /// The front end's output.
     pub output: FrontEndOutput,
+    /// The blobs with their features.
     pub blobs: Vec<Blob>,
 }
 
@@ -113,7 +116,7 @@ pub fn blobs(
 }
 
 /// Writes the blob CSV (header [`BLOB_CSV_HEADER`], one row per blob).
-pub fn write_csv(path: &Path, blobs: &[Blob]) -> Result<(), SonarError> {
+pub(crate) fn write_csv(path: &Path, blobs: &[Blob]) -> Result<(), SonarError> {
     let mut s = String::with_capacity(64 + blobs.len() * 160);
     s.push_str(BLOB_CSV_HEADER);
     s.push('\n');

@@ -125,19 +125,24 @@ impl SadParams {
 }
 
 /// Rows per workgroup strip of the match kernel (results do not depend on it).
-pub const STRIP_H: u32 = 48;
+pub(crate) const STRIP_H: u32 = 48;
 
 /// A disparity map of the left view: f32 pixels, `f32::INFINITY` = invalid (the PFM
 /// convention), and a confidence in [0, 1] per pixel (0 where invalid).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Disparity {
+    /// Width (px).
     pub width: usize,
+    /// Height (px).
     pub height: usize,
+    /// Disparity per pixel (px, row-major), `f32::INFINITY` where invalid.
     pub data: Vec<f32>,
+    /// Confidence per pixel, in [0, 1] (0 where invalid).
     pub confidence: Vec<f32>,
 }
 
 impl Disparity {
+    /// Disparity at column `x`, row `y` (panics outside the map).
     #[inline]
     pub fn get(&self, x: usize, y: usize) -> f32 {
         self.data[y * self.width + x]
@@ -167,6 +172,7 @@ pub struct StereoMatcher {
 }
 
 impl StereoMatcher {
+    /// A matcher on `exec` (GPU kernels built on first use; no rectification).
     pub fn new(exec: &Exec) -> Self {
         let gpu = exec.gpu().map(|g| GpuSad::new(g.clone()));
         Self {
@@ -189,6 +195,7 @@ impl StereoMatcher {
         self.rect = rect;
     }
 
+    /// The rectification applied before matching, if any.
     pub fn rectification(&self) -> Option<&Rectification> {
         self.rect.as_ref()
     }
@@ -213,7 +220,7 @@ impl StereoMatcher {
     /// rectification is set and `want_left` (the rectified left view; read back with the
     /// disparity in the same read-back on the GPU). `None` without a rectification: then
     /// it is `left` itself.
-    pub fn compute_with_left(
+    pub(crate) fn compute_with_left(
         &mut self,
         left: &Gray8,
         right: &Gray8,

@@ -15,20 +15,26 @@ use std::sync::Arc;
 /// Mirrors `RectUniform` in shaders/rectify.wgsl (8 × u32 = 32 bytes).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq, Eq)]
-pub struct RectUniform {
+pub(crate) struct RectUniform {
+    /// Image width (px).
     pub width: u32,
+    /// Image height (px).
     pub height: u32,
+    /// u32 words per packed output row.
     pub stride: u32,
+    /// u32 words per packed plane (the right image starts this many words after the left).
     pub plane: u32,
+    /// Padding to the WGSL struct's size (zero).
     pub pad: [u32; 4],
 }
 
+/// The WGSL source of the rectify kernel.
 pub fn source() -> String {
     super::RECTIFY_WGSL.to_string()
 }
 
 /// GPU rectifier for one calibration: remap tables and the raw-input buffer.
-pub struct GpuRectify {
+pub(crate) struct GpuRectify {
     gpu: Arc<Gpu>,
     layout: Arc<crate::gpu::context::KernelLayout>,
     width: usize,

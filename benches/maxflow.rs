@@ -12,6 +12,13 @@
 //!   removal, k = 16 on small grids.
 //!
 //! Throughput is in nodes.
+//!
+//! `VIGIL_PARTITION_PROBE=REPS[:THREADS[:grid|logpolar[:noreuse]]] cargo bench --bench maxflow` skips
+//! criterion and runs the k = 16 fast partition of the 64×128 random grid (or log-polar
+//! scene) REPS times: per-run wall times, their median, the pass breakdown of the last
+//! run ([`Partitioner::pass_stats`]) and a fingerprint of the partition (labels and cut
+//! records) to compare builds; `noreuse` turns the derived sweeps off
+//! ([`Partitioner::set_sweep_reuse`]). Small enough for `valgrind --tool=callgrind`.
 
 use criterion::{black_box, criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use std::time::Duration;
@@ -111,9 +118,86 @@ fn config() -> Criterion {
         .measurement_time(Duration::from_secs(2))
 }
 
+/// FNV-1a over the labels and the cut records (value bits, s, t, sizes).
+fn fingerprint(p: &vigil::vista::partition::Partition) -> u64 {
+    let mut h = 0xcbf2_9ce4_8422_2325u64;
+    let mut eat = |x: u64| {
+        for b in x.to_le_bytes() {
+            h = (h ^ b as u64).wrapping_mul(0x100_0000_01b3);
+        }
+    };
+    p.labels.iter().for_each(|&l| eat(l as u64));
+    for c in &p.cuts {
+        for x in [
+            c.value.to_bits(),
+            c.s as u64,
+            c.t as u64,
+            c.sizes.0 as u64,
+            c.sizes.1 as u64,
+        ] {
+            eat(x);
+        }
+    }
+    h
+}
+
+fn probe(spec: &str) {
+    let mut it = spec.split(':');
+    let reps: usize = it.next().and_then(|r| r.parse().ok()).unwrap_or(5);
+    let threads: usize = it.next().and_then(|r| r.parse().ok()).unwrap_or(1);
+    let graph = match it.next().unwrap_or("grid") {
+        "logpolar" => {
+            let (i, d) = synthetic_sectors(64, 128, 12, 3);
+            AffinityGraph::build(64, 128, &i, &d, &AffinityParams::default())
+                .unwrap()
+                .graph
+        }
+        _ => random_grid_graph(1, 64, 128),
+    };
+    let mut p = Partitioner::new();
+    p.set_threads(threads);
+    if it.next() == Some("noreuse") {
+        p.set_sweep_reuse(false);
+    }
+    let mut times = Vec::new();
+    let mut last = None;
+    for _ in 0..reps.max(1) {
+        let t0 = std::time::Instant::now();
+        let out = p.run(&graph, &fast(16)).unwrap();
+        times.push(t0.elapsed().as_secs_f64() * 1e3);
+        last = Some(out);
+    }
+    let last = last.expect("at least one run");
+    let mut sorted = times.clone();
+    sorted.sort_by(f64::total_cmp);
+    println!("times_ms {times:.2?}");
+    println!("median_ms {:.3}", sorted[sorted.len() / 2]);
+    println!("fingerprint {:016x}", fingerprint(&last));
+    println!(
+        "cut sizes {:?}",
+        last.cuts.iter().map(|c| c.sizes).collect::<Vec<_>>()
+    );
+    println!("warm (used, fallbacks) {:?}", p.warm_counts());
+    let st = p.pass_stats();
+    println!(
+        "candidates {} zero_cost {} dijkstra full (runs, settled) {:?} derived {:?}",
+        st.candidates, st.zero_cost, st.dijkstra_full, st.dijkstra_reused
+    );
+    println!("bk solves (nodes, warm) {:?}", st.solves);
+    println!("ms {:?}", st.ms);
+}
+
 criterion_group! {
     name = benches;
     config = config();
     targets = maxflow, partition
 }
-criterion_main!(benches);
+
+fn main() {
+    if let Ok(spec) = std::env::var("VIGIL_PARTITION_PROBE") {
+        probe(&spec);
+        return;
+    }
+    benches();
+    Criterion::default().configure_from_args().final_summary();
+}

@@ -45,6 +45,13 @@
 //!   the cut is solved again from zero flow, so the partitions are those of cold solves
 //!   (tested against [`Partitioner::set_warm_start`]`(false)`). On the random grid,
 //!   where each cut slices a small piece off a ~8000-node region, this halves the time.
+//! * Derived sweeps: the child keeping the source seed `s` starts its sweep from `s`,
+//!   as its parent's did, so (keeping ≥ half of a parent of ≥ 256 nodes) it keeps the
+//!   parent's distance for every node whose shortest-path chain stays inside it and
+//!   sweeps only the rest — the parent's shortest-path subtrees below the removed
+//!   nodes — from them (`dijkstra_derived`): the same distances and
+//!   settle order as a full sweep (tested against full sweeps, and against
+//!   `set_warm_start(false)`, which also turns this off).
 //! * A candidate's value is the weight of the region's edges crossing its cut, summed in
 //!   node order (not the solver's flow sum, which differs in the last bits between a
 //!   warm and a cold solve).
@@ -391,7 +398,8 @@ pub struct Partitioner {
     edge_ids: Vec<u32>,
     /// `edge_ids` for the network-builder thread.
     edge_ids_copy: Vec<u32>,
-    /// Warm starts off (every cut solved from zero flow, as before).
+    /// Warm starts off (every cut solved from zero flow and every sweep run in full, as
+    /// before).
     cold: bool,
     /// Warm starts whose cut was not unique, solved again from zero flow.
     fallbacks: usize,
@@ -399,6 +407,69 @@ pub struct Partitioner {
     warm_used: usize,
     /// Threads (None: `VIGIL_PARTITION_THREADS`, see [`parallel_threads`]).
     threads: Option<usize>,
+    /// Work and time per pass of the last fast run.
+    stats: PassStats,
+    /// Dijkstra predecessor (local id) of each settled node of the last sweep.
+    pred: Vec<u32>,
+    /// `dist` and `pred` of the full sweep from a (kept beside `order_a`).
+    dist_a: Vec<f64>,
+    pred_a: Vec<u32>,
+    /// A relaxation of the last sweep did not increase the distance (rounding absorbed
+    /// the edge length): its order may then differ from `(distance, node)` order, and
+    /// the sweep is neither kept nor derived.
+    absorbed: bool,
+    /// Distance from the source seed `a` (and the predecessor, global id) of each node
+    /// in the last sweep of the region holding it, for [`Split::sweep`].
+    gdist: Vec<f64>,
+    gpred: Vec<u32>,
+    /// Scratch of the derived sweep: nodes whose distance was kept, in order.
+    kept: Vec<u32>,
+    /// The last full sweep from a had no absorbed relaxation (it may be kept).
+    sweep_ok: bool,
+    /// Derived sweeps off (bench A/B; see [`Partitioner::set_sweep_reuse`]).
+    no_reuse: bool,
+    /// Scratch of [`build_region_network`]: the region's edges (local ids, weight).
+    region_edges: Vec<(u32, u32, f64)>,
+}
+
+/// Work and wall time per pass of the last fast-mode [`Partitioner::run`]
+/// ([`Partitioner::pass_stats`]), for the bench's breakdown.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct PassStats {
+    /// Candidate splits computed (regions of at least `2 · min_region` nodes examined).
+    pub candidates: usize,
+    /// Candidates that were zero-cost splits (components; no sweep, no max-flow).
+    pub zero_cost: usize,
+    /// Full Dijkstra sweeps run and the nodes they settled.
+    pub dijkstra_full: (usize, usize),
+    /// Sweeps derived from the parent's sweep (kept distances) and the nodes they had to
+    /// settle again.
+    pub dijkstra_reused: (usize, usize),
+    /// Boykov–Kolmogorov solves: region nodes and whether warm-started, in order.
+    pub solves: Vec<(usize, bool)>,
+    /// Milliseconds in the component test, the sweeps (incl. seed balls), building the
+    /// flow networks, the max-flow solves (incl. the uniqueness test) and the rest of
+    /// the cut bookkeeping (value, sides, kept flow).
+    pub ms: PassMs,
+}
+
+/// Milliseconds per pass (see [`PassStats::ms`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PassMs {
+    /// Zero-cost component test.
+    pub components: f64,
+    /// Dijkstra sweeps and seed balls.
+    pub sweeps: f64,
+    /// Region flow networks (with two threads: the wait for the builder).
+    pub network: f64,
+    /// Max-flow solves and the uniqueness test.
+    pub flow: f64,
+    /// Cut value, sides, kept flow.
+    pub rest: f64,
+}
+
+fn ms_since(t: std::time::Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
 }
 
 /// Regions of at least this many nodes keep the flow of their candidate cut, and their
@@ -437,26 +508,26 @@ fn parallel_threads() -> usize {
 /// The flow network of a region's induced subgraph (local ids from `local`, each
 /// undirected edge once, in the order of `nodes` and their adjacency), and the graph
 /// edge of each network edge in `edge_ids` (see [`REVERSED`]).
+///
+/// One walk over the adjacency collects the edges into `edges` (scratch); the network
+/// is filled from that list (the same edges in the same order as walking the adjacency
+/// again, so the same arcs).
 fn build_region_network(
     net: &mut FlowNetwork,
     edge_ids: &mut Vec<u32>,
+    edges: &mut Vec<(u32, u32, f64)>,
     g: &WeightedGraph,
     nodes: &[u32],
     local: &[u32],
 ) {
-    let edges = nodes.iter().enumerate().flat_map(move |(li, &x)| {
-        g.neighbours(x as usize).iter().filter_map(move |ad| {
-            let lj = local[ad.node as usize];
-            (lj != NONE && (li as u32) < lj).then_some((li as u32, lj, ad.w))
-        })
-    });
-    net.rebuild_undirected(nodes.len(), edges);
+    edges.clear();
     edge_ids.clear();
     let ge = g.edges();
     for (li, &x) in nodes.iter().enumerate() {
         for ad in g.neighbours(x as usize) {
             let lj = local[ad.node as usize];
             if lj != NONE && (li as u32) < lj {
+                edges.push((li as u32, lj, ad.w));
                 let rev = if ge[ad.edge as usize].u == x {
                     0
                 } else {
@@ -466,6 +537,7 @@ fn build_region_network(
             }
         }
     }
+    net.rebuild_undirected(nodes.len(), edges.iter().copied());
 }
 
 /// Indexed 4-ary min-heap of nodes keyed by `(distance bits, node)` as one `u128`
@@ -564,7 +636,16 @@ struct Split {
     side_a: Vec<u32>,
     /// The cut's flow, for regions of at least [`WARM_MIN_NODES`] nodes.
     flow: Option<Box<WarmFlow>>,
+    /// The region's full sweep from `s` (settled nodes, global ids, in order; distances
+    /// and predecessors in `Partitioner::gdist` / `gpred`), for regions of at least
+    /// [`REUSE_MIN_NODES`] nodes: the source-side child, which starts its own sweep
+    /// from `s`, derives it from this one.
+    sweep: Option<Vec<u32>>,
 }
+
+/// Regions of at least this many nodes keep their sweep from the source seed for the
+/// source-side child (see [`Partitioner::dijkstra_derived`]).
+const REUSE_MIN_NODES: usize = 256;
 
 fn validate(g: &WeightedGraph, p: &PartitionParams) -> Result<(), GraphError> {
     let n = g.n();
@@ -643,8 +724,10 @@ impl Partitioner {
 
     /// Warm starts on (the default) or off. On, a region's candidate cut starts from
     /// the maximum flow of its parent's cut (regions of ≥ 1024 nodes; the cut is kept
-    /// only when it is the unique minimum cut, else solved again from zero flow), so the
-    /// partitions are those of cold solves; off, every cut starts from zero flow.
+    /// only when it is the unique minimum cut, else solved again from zero flow), and
+    /// the source-side child derives its first sweep from its parent's (regions of
+    /// ≥ 256 nodes; the same distances and order), so the partitions are those of cold
+    /// solves; off, every cut starts from zero flow and every sweep runs in full.
     pub fn set_warm_start(&mut self, on: bool) {
         self.cold = !on;
     }
@@ -659,6 +742,18 @@ impl Partitioner {
     /// Warm-started cuts taken and warm starts solved again (cut not unique) so far.
     pub fn warm_counts(&self) -> (usize, usize) {
         (self.warm_used, self.fallbacks)
+    }
+
+    /// Derived sweeps on (the default) or off, warm-started cuts unchanged: for the
+    /// bench's same-run A/B (the partitions do not depend on it).
+    #[doc(hidden)]
+    pub fn set_sweep_reuse(&mut self, on: bool) {
+        self.no_reuse = !on;
+    }
+
+    /// Work and time per pass of the last fast-mode run.
+    pub fn pass_stats(&self) -> &PassStats {
+        &self.stats
     }
 
     /// Partition `g` according to `params`.
@@ -782,9 +877,14 @@ impl Partitioner {
     fn fast(&mut self, g: &WeightedGraph, p: &PartitionParams) -> Partition {
         let n = g.n();
         let min_region = p.min_region.max(1);
+        self.stats = PassStats::default();
         self.zero_eps = 1e-12 * g.edges().iter().map(|e| e.w).fold(0.0, f64::max);
         self.local.clear();
         self.local.resize(n, NONE);
+        self.gdist.clear();
+        self.gdist.resize(n, f64::INFINITY);
+        self.gpred.clear();
+        self.gpred.resize(n, NONE);
         if !self.cold {
             self.gflow.clear();
             self.gflow.resize(g.edges().len(), 0.0);
@@ -820,6 +920,7 @@ impl Partitioner {
             }
             let mut split = cand[r].take().expect("chosen candidate exists");
             let flow = split.flow.take();
+            let sweep = split.sweep.take();
             // Side A = split.side_a; side B = the rest of region r.
             let nodes = std::mem::take(&mut regions[r]);
             for &x in &split.side_a {
@@ -859,12 +960,15 @@ impl Partitioner {
             cand[r] = if done {
                 None
             } else {
-                self.candidate(g, &a, min_region, Some(split.s), fa)
+                // The child keeping the source seed starts its sweep where the parent's
+                // did: it derives it when it keeps at least half of the parent.
+                let sweep = sweep.as_deref().filter(|_| 2 * a.len() >= nodes.len());
+                self.candidate(g, &a, min_region, Some((split.s, sweep)), fa)
             };
             let cb = if done {
                 None
             } else {
-                self.candidate(g, &b, min_region, Some(split.t), fb)
+                self.candidate(g, &b, min_region, Some((split.t, None)), fb)
             };
             regions[r] = a;
             cand.push(cb);
@@ -887,7 +991,7 @@ impl Partitioner {
         g: &WeightedGraph,
         nodes: &[u32],
         min_region: usize,
-        start: Option<u32>,
+        start: Option<(u32, Option<&[u32]>)>,
         warm: Option<(&WarmFlow, bool)>,
     ) -> Option<Split> {
         let nr = nodes.len();
@@ -897,8 +1001,11 @@ impl Partitioner {
         for (li, &x) in nodes.iter().enumerate() {
             self.local[x as usize] = li as u32;
         }
-        let start = start.map(|x| self.local[x as usize]).filter(|&l| l != NONE);
+        let start = start
+            .map(|(x, prev)| (self.local[x as usize], prev))
+            .filter(|&(l, _)| l != NONE);
         let warm = warm.filter(|_| !self.cold && nr >= WARM_MIN_NODES);
+        self.stats.candidates += 1;
         let out = self.candidate_inner(g, nodes, min_region, start, warm);
         for &x in nodes {
             self.local[x as usize] = NONE;
@@ -911,12 +1018,16 @@ impl Partitioner {
         g: &WeightedGraph,
         nodes: &[u32],
         min_region: usize,
-        start: Option<u32>,
+        start: Option<(u32, Option<&[u32]>)>,
         warm: Option<(&WarmFlow, bool)>,
     ) -> Option<Split> {
         let nr = nodes.len();
         // 1. Components over non-negligible edges (zero-cost split).
-        if let Some(side) = self.zero_cost_split(g, nodes, min_region) {
+        let t0 = std::time::Instant::now();
+        let zero = self.zero_cost_split(g, nodes, min_region);
+        self.stats.ms.components += ms_since(t0);
+        if let Some(side) = zero {
+            self.stats.zero_cost += 1;
             return Some(side);
         }
         // The region's flow network does not depend on the seeds: on a large region it
@@ -929,20 +1040,27 @@ impl Partitioner {
         let mut net = std::mem::take(&mut self.net);
         let mut ids = std::mem::take(&mut self.edge_ids_copy);
         let mut local = std::mem::take(&mut self.local_copy);
+        let mut edges = std::mem::take(&mut self.region_edges);
         local.clear();
         local.extend_from_slice(&self.local);
         let (out, net, local, ids) = std::thread::scope(|sc| {
             let h = sc.spawn(move || {
-                build_region_network(&mut net, &mut ids, g, nodes, &local);
-                (net, local, ids)
+                build_region_network(&mut net, &mut ids, &mut edges, g, nodes, &local);
+                (net, local, (ids, edges))
             });
             // The sweeps only; the cut waits for the network.
+            let t0 = std::time::Instant::now();
             let pre = self.sweeps(g, nodes, min_region, start);
+            self.stats.ms.sweeps += ms_since(t0);
+            let t0 = std::time::Instant::now();
             let (net, local, ids) = h.join().expect("network builder thread");
+            self.stats.ms.network += ms_since(t0);
             (pre, net, local, ids)
         });
+        let (ids, edges) = ids;
         self.net = net;
         self.local_copy = local;
+        self.region_edges = edges;
         self.edge_ids_copy = std::mem::replace(&mut self.edge_ids, ids);
         let (a, b) = out?;
         self.cut_between_balls(g, nodes, min_region, a, b, warm)
@@ -955,11 +1073,23 @@ impl Partitioner {
         g: &WeightedGraph,
         nodes: &[u32],
         min_region: usize,
-        start: Option<u32>,
+        start: Option<(u32, Option<&[u32]>)>,
         warm: Option<(&WarmFlow, bool)>,
     ) -> Option<Split> {
-        let (a, b) = self.sweeps(g, nodes, min_region, start)?;
-        build_region_network(&mut self.net, &mut self.edge_ids, g, nodes, &self.local);
+        let t0 = std::time::Instant::now();
+        let ab = self.sweeps(g, nodes, min_region, start);
+        self.stats.ms.sweeps += ms_since(t0);
+        let (a, b) = ab?;
+        let t0 = std::time::Instant::now();
+        build_region_network(
+            &mut self.net,
+            &mut self.edge_ids,
+            &mut self.region_edges,
+            g,
+            nodes,
+            &self.local,
+        );
+        self.stats.ms.network += ms_since(t0);
         self.cut_between_balls(g, nodes, min_region, a, b, warm)
     }
 
@@ -971,20 +1101,30 @@ impl Partitioner {
         g: &WeightedGraph,
         nodes: &[u32],
         min_region: usize,
-        start: Option<u32>,
+        start: Option<(u32, Option<&[u32]>)>,
     ) -> Option<(u32, u32)> {
         let nr = nodes.len();
         // 2. Double sweep for the farthest pair (a, b): the last settled node of a
         //    Dijkstra run is a farthest one (ties: highest index). A child region
-        //    starts from the endpoint it inherited (already peripheral): one sweep.
+        //    starts from the endpoint it inherited (already peripheral): one sweep,
+        //    derived from the parent's when the parent swept from the same node.
         let a = match start {
-            Some(a) => a,
+            Some((a, Some(prev))) => {
+                self.dijkstra_derived(g, nodes, a, prev);
+                a
+            }
+            Some((a, None)) => {
+                self.dijkstra(g, nodes, a, false, usize::MAX);
+                a
+            }
             None => {
                 self.dijkstra(g, nodes, 0, false, usize::MAX);
-                *self.order.last().expect("the source is settled")
+                let a = *self.order.last().expect("the source is settled");
+                self.dijkstra(g, nodes, a, false, usize::MAX);
+                a
             }
         };
-        self.dijkstra(g, nodes, a, false, usize::MAX);
+        self.sweep_ok = !self.absorbed;
         let b = *self.order.last().expect("the source is settled");
         if a == b {
             return None;
@@ -1001,6 +1141,8 @@ impl Partitioner {
             return None; // a's component holds at most min_region nodes
         }
         std::mem::swap(&mut self.order, &mut self.order_a);
+        std::mem::swap(&mut self.dist, &mut self.dist_a);
+        std::mem::swap(&mut self.pred, &mut self.pred_a);
         // Seed ball of b avoiding a's ball, topped up with the nodes farthest from a.
         self.dijkstra(g, nodes, b, true, min_region);
         self.seeds_t.clear();
@@ -1040,6 +1182,7 @@ impl Partitioner {
         warm: Option<(&WarmFlow, bool)>,
     ) -> Option<Split> {
         let nr = nodes.len();
+        let t0 = std::time::Instant::now();
         let mut solved = false;
         if let Some((_, reverse)) = warm {
             self.warm_residuals(reverse);
@@ -1047,6 +1190,7 @@ impl Partitioner {
                 .min_cut_sets_warm(&self.net, &self.seeds_s, &self.seeds_t, &self.w_rcap)
                 .expect("seed sets are non-empty, disjoint and in range");
             solved = self.bk.min_cut_is_unique(&self.net);
+            self.stats.solves.push((nr, true));
             if solved {
                 self.warm_used += 1;
             } else {
@@ -1057,7 +1201,10 @@ impl Partitioner {
             self.bk
                 .min_cut_sets(&self.net, &self.seeds_s, &self.seeds_t)
                 .expect("seed sets are non-empty, disjoint and in range");
+            self.stats.solves.push((nr, false));
         }
+        self.stats.ms.flow += ms_since(t0);
+        let t0 = std::time::Instant::now();
         self.bk.source_side(&mut self.side);
         let na = self.side.iter().filter(|&&x| x).count();
         if na < min_region || nr - na < min_region {
@@ -1087,13 +1234,29 @@ impl Partitioner {
             }
             Box::new(WarmFlow)
         });
+        let sweep = (!self.cold && !self.no_reuse && nr >= REUSE_MIN_NODES && self.sweep_ok)
+            .then(|| self.keep_sweep(nodes));
+        self.stats.ms.rest += ms_since(t0);
         Some(Split {
             value,
             s: nodes[a as usize],
             t: nodes[b as usize],
             side_a,
             flow,
+            sweep,
         })
+    }
+
+    /// The sweep from a (`order_a`, `dist_a`, `pred_a`) in global ids, for
+    /// [`Split::sweep`]: distances and predecessors into `gdist` / `gpred`.
+    fn keep_sweep(&mut self, nodes: &[u32]) -> Vec<u32> {
+        for &li in &self.order_a {
+            let x = nodes[li as usize] as usize;
+            let p = self.pred_a[li as usize];
+            self.gdist[x] = self.dist_a[li as usize];
+            self.gpred[x] = if p == NONE { NONE } else { nodes[p as usize] };
+        }
+        self.order_a.iter().map(|&li| nodes[li as usize]).collect()
     }
 
     /// Residuals of `self.net` from the parent's flow kept in `gflow` (reversed when
@@ -1186,7 +1349,128 @@ impl Partitioner {
             t: nodes[first_other as usize],
             side_a: a_nodes.iter().map(|&li| nodes[li as usize]).collect(),
             flow: None,
+            sweep: None,
         })
+    }
+
+    /// The full sweep from `src` (as [`Self::dijkstra`] with no limit), derived from the
+    /// parent region's sweep from the same node: `prev` holds its settled nodes in order
+    /// (global ids; distances and predecessors in `gdist` / `gpred`).
+    ///
+    /// A node whose parent-sweep predecessor chain stays inside this region keeps its
+    /// distance: that path is still here, and no path can be shorter in a subgraph
+    /// (float sums along a path only grow, so the sweep's distances are the minimum
+    /// over paths of the left-to-right float sums, in any subgraph too). The others
+    /// (those whose chain left, i.e. the parent's shortest-path subtrees hanging below
+    /// the removed nodes) are swept again from the kept ones, with the same arithmetic.
+    /// The settled nodes are then merged in `(distance, node)` order — the order a full
+    /// sweep settles them in when no relaxation is absorbed by rounding; if one is
+    /// (here or in the parent's sweep, which is then not kept), the full sweep is run.
+    fn dijkstra_derived(&mut self, g: &WeightedGraph, nodes: &[u32], src: u32, prev: &[u32]) {
+        let nr = nodes.len();
+        self.dist.clear();
+        self.dist.resize(nr, f64::INFINITY);
+        self.settled.clear();
+        self.settled.resize(nr, false);
+        self.pred.clear();
+        self.pred.resize(nr, NONE);
+        self.absorbed = false;
+        self.heap.reset(nr);
+        self.kept.clear();
+        self.order.clear();
+        // 1. Kept: the predecessor is kept (prev is in settle order, so it came first).
+        for &x in prev {
+            let lx = self.local[x as usize];
+            if lx == NONE {
+                continue;
+            }
+            let p = self.gpred[x as usize];
+            let lp = if p == NONE {
+                NONE
+            } else {
+                self.local[p as usize]
+            };
+            let keep = if p == NONE {
+                lx == src
+            } else {
+                lp != NONE && self.settled[lp as usize]
+            };
+            if keep {
+                self.settled[lx as usize] = true;
+                self.dist[lx as usize] = self.gdist[x as usize];
+                self.pred[lx as usize] = lp;
+                self.kept.push(lx);
+            } else {
+                self.order.push(lx);
+            }
+        }
+        if self.kept.first() != Some(&src) {
+            // Not the sweep of this source (cannot happen): sweep in full.
+            return self.dijkstra(g, nodes, src, false, usize::MAX);
+        }
+        // 2. The others: labels from their kept neighbours, then Dijkstra among them.
+        for k in 0..self.order.len() {
+            let v = self.order[k] as usize;
+            for ad in g.neighbours(nodes[v] as usize) {
+                let lj = self.local[ad.node as usize];
+                if lj == NONE || ad.w <= 0.0 || !self.settled[lj as usize] {
+                    continue;
+                }
+                let d = self.dist[lj as usize];
+                let nd = d + 1.0 / ad.w.max(1e-12);
+                self.absorbed |= nd <= d;
+                if nd < self.dist[v] {
+                    self.dist[v] = nd;
+                    self.pred[v] = lj;
+                }
+            }
+            if self.dist[v] < f64::INFINITY {
+                self.heap.push_or_decrease(self.dist[v], v as u32);
+            }
+        }
+        self.order.clear();
+        while let Some((d, node)) = self.heap.pop() {
+            let u = node as usize;
+            self.settled[u] = true;
+            self.order.push(node);
+            for ad in g.neighbours(nodes[u] as usize) {
+                let lj = self.local[ad.node as usize];
+                if lj == NONE || ad.w <= 0.0 || self.settled[lj as usize] {
+                    continue;
+                }
+                let v = lj as usize;
+                let nd = d + 1.0 / ad.w.max(1e-12);
+                self.absorbed |= nd <= d;
+                if nd < self.dist[v] {
+                    self.dist[v] = nd;
+                    self.pred[v] = node;
+                    self.heap.push_or_decrease(nd, lj);
+                }
+            }
+        }
+        self.stats.dijkstra_reused.0 += 1;
+        self.stats.dijkstra_reused.1 += self.order.len();
+        if self.absorbed {
+            return self.dijkstra(g, nodes, src, false, usize::MAX);
+        }
+        // 3. Merge by (distance, node).
+        let mut merged = std::mem::take(&mut self.order_a);
+        merged.clear();
+        let (mut i, mut j) = (0, 0);
+        let key = |d: &[f64], x: u32| NodeHeap::key(d[x as usize], x);
+        while i < self.kept.len() && j < self.order.len() {
+            let (x, y) = (self.kept[i], self.order[j]);
+            if key(&self.dist, x) < key(&self.dist, y) {
+                merged.push(x);
+                i += 1;
+            } else {
+                merged.push(y);
+                j += 1;
+            }
+        }
+        merged.extend_from_slice(&self.kept[i..]);
+        merged.extend_from_slice(&self.order[j..]);
+        self.order_a = std::mem::replace(&mut self.order, merged);
     }
 
     /// Dijkstra over the region (local indices) from `src` with ℓ(e) = 1 / w (edges with
@@ -1200,6 +1484,9 @@ impl Partitioner {
         self.settled.clear();
         self.settled.resize(nr, false);
         self.order.clear();
+        self.pred.clear();
+        self.pred.resize(nr, NONE);
+        self.absorbed = false;
         self.heap.reset(nr);
         self.dist[src as usize] = 0.0;
         self.heap.push_or_decrease(0.0, src);
@@ -1220,11 +1507,17 @@ impl Partitioner {
                     continue;
                 }
                 let nd = d + 1.0 / ad.w.max(1e-12);
+                self.absorbed |= nd <= d;
                 if nd < self.dist[v] {
                     self.dist[v] = nd;
+                    self.pred[v] = node;
                     self.heap.push_or_decrease(nd, lj);
                 }
             }
+        }
+        if limit == usize::MAX {
+            self.stats.dijkstra_full.0 += 1;
+            self.stats.dijkstra_full.1 += self.order.len();
         }
     }
 }
@@ -1488,7 +1781,7 @@ mod tests {
                     .graph,
             );
         }
-        let mut used = 0;
+        let (mut used, mut derived) = (0, 0);
         for (gi, g) in graphs.iter().enumerate() {
             for k in [6, 12] {
                 let p = PartitionParams {
@@ -1501,6 +1794,7 @@ mod tests {
                 cold.set_warm_start(false);
                 let want = cold.run(g, &p).unwrap();
                 assert_eq!(cold.warm_counts(), (0, 0));
+                assert_eq!(cold.pass_stats().dijkstra_reused.0, 0);
                 for threads in [1, 2] {
                     let mut warm = Partitioner::new();
                     warm.set_threads(threads);
@@ -1512,10 +1806,99 @@ mod tests {
                     assert_eq!(got.cuts, want.cuts, "graph {gi} k {k} threads {threads}");
                     assert_eq!(got.stop, want.stop);
                     used += warm.warm_counts().0;
+                    derived += warm.pass_stats().dijkstra_reused.0;
                 }
             }
         }
         assert!(used > 0, "no cut was warm-started");
+        assert!(derived > 0, "no sweep was derived");
+    }
+
+    /// Settle order and distances of the last sweep (settled nodes only).
+    fn sweep_of(p: &Partitioner) -> Vec<(u32, u64)> {
+        p.order
+            .iter()
+            .map(|&x| (x, p.dist[x as usize].to_bits()))
+            .collect()
+    }
+
+    #[test]
+    fn derived_sweeps_equal_full_sweeps() {
+        // Real weights (random grids) and small-integer weights (many equal distances),
+        // children made by removing a random blob and a few scattered nodes, three
+        // generations deep (each derived from the previous derived sweep).
+        use crate::vista::graph::random_grid_graph;
+        let (mut checked, mut recomputed, mut total) = (0, 0, 0);
+        for seed in 0..24u64 {
+            let g = if seed % 2 == 0 {
+                random_grid_graph(seed, 16, 24)
+            } else {
+                random_graph(seed, 300, 700)
+            };
+            let n = g.n();
+            let mut rng = Pcg64::seed_from_u64(seed);
+            let mut p = Partitioner::new();
+            p.local = vec![NONE; n];
+            p.gdist = vec![f64::INFINITY; n];
+            p.gpred = vec![NONE; n];
+            let mut nodes: Vec<u32> = (0..n as u32).collect();
+            let a = rng.gen_range(0..n) as u32;
+            let mut prev: Option<Vec<u32>> = None;
+            for _generation in 0..3 {
+                for (li, &x) in nodes.iter().enumerate() {
+                    p.local[x as usize] = li as u32;
+                }
+                let la = p.local[a as usize];
+                p.dijkstra(&g, &nodes, la, false, usize::MAX);
+                let full = sweep_of(&p);
+                let clean = !p.absorbed;
+                if let Some(prev) = &prev {
+                    p.dijkstra_derived(&g, &nodes, la, prev);
+                    assert_eq!(sweep_of(&p), full, "seed {seed}");
+                    checked += 1;
+                    recomputed += p.stats.dijkstra_reused.1;
+                    total += full.len();
+                    p.stats = PassStats::default();
+                }
+                assert!(clean, "seed {seed}: no absorption with these weights");
+                std::mem::swap(&mut p.order, &mut p.order_a);
+                std::mem::swap(&mut p.dist, &mut p.dist_a);
+                std::mem::swap(&mut p.pred, &mut p.pred_a);
+                prev = Some(p.keep_sweep(&nodes));
+                for &x in &nodes {
+                    p.local[x as usize] = NONE;
+                }
+                // The child: remove a breadth-first blob around a random node and a few
+                // scattered nodes (never a).
+                let mut gone = vec![false; n];
+                let c = nodes[rng.gen_range(0..nodes.len())];
+                let want = rng.gen_range(1..nodes.len() / 4 + 2);
+                let mut queue = std::collections::VecDeque::from([c]);
+                let mut taken = 0;
+                let inside: std::collections::HashSet<u32> = nodes.iter().copied().collect();
+                while let Some(x) = queue.pop_front() {
+                    if taken >= want || gone[x as usize] || x == a {
+                        continue;
+                    }
+                    gone[x as usize] = true;
+                    taken += 1;
+                    for ad in g.neighbours(x as usize) {
+                        if inside.contains(&ad.node) && !gone[ad.node as usize] {
+                            queue.push_back(ad.node);
+                        }
+                    }
+                }
+                for _ in 0..3 {
+                    let x = nodes[rng.gen_range(0..nodes.len())];
+                    gone[x as usize] = x != a;
+                }
+                nodes.retain(|&x| !gone[x as usize]);
+            }
+        }
+        assert_eq!(checked, 48);
+        // The point of it: most distances are kept.
+        assert!(recomputed < total, "{recomputed} of {total} settled again");
+        println!("derived sweeps: {recomputed} of {total} nodes settled again");
     }
 
     #[test]

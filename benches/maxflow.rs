@@ -20,7 +20,7 @@
 //! records) to compare builds; `noreuse` turns the derived sweeps off
 //! ([`Partitioner::set_sweep_reuse`]). Small enough for `valgrind --tool=callgrind`.
 
-use criterion::{black_box, criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
+use criterion::{black_box, criterion_group, BenchmarkId, Criterion, Throughput};
 use std::time::Duration;
 use vigil::vista::graph::{random_grid_graph, synthetic_sectors, AffinityGraph, AffinityParams};
 use vigil::vista::maxflow::{random_grid_network, BkSolver};

@@ -15,6 +15,17 @@ fn main() {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(15);
+    if let Ok(list) = std::env::var("VIGIL_SAD_AB") {
+        // Same-run comparison of match-kernel shapes, e.g. VIGIL_SAD_AB=v1,pwum.
+        let shapes: Vec<String> = list.split(',').map(|s| s.trim().to_string()).collect();
+        for r in vigil::bench::sad_ab_rows(&exec, reps, &shapes) {
+            println!(
+                "{:<30} {:>9.3} ms  {:<10} {}",
+                r.stage, r.ms, r.size, r.params
+            );
+        }
+        return;
+    }
     if exec.gpu().is_some() {
         for r in vigil::bench::stereo_rows(&exec, reps) {
             println!(

@@ -113,8 +113,12 @@ fn sad_prefilter(@builtin(global_invocation_id) gid: vec3<u32>) {
     pre[2u * P.plane + i] = outt;
 }
 
+// Right-view keys (cost << 8 | index) are below KEY_LIMIT (cost ≤ 31² · 255 < 2^18); a
+// larger one (INF, or an excluded cost's key) is not emitted.
+const KEY_LIMIT: u32 = 0x04000000u;
+
 fn emit_right(xr: i32, y: i32, rb: u32) {
-    if rb != INF && xr >= 0 && xr < i32(P.width) {
+    if rb < KEY_LIMIT && xr >= 0 && xr < i32(P.width) {
         atomicMax(&rbest[u32(y) * P.width + u32(xr)], INF - rb);
     }
 }

@@ -14,7 +14,7 @@ fn validate(name: &str, src: &str) -> naga::Module {
 
 /// The exact list of shaders and generated variants vigil builds: a shader or variant
 /// added without being validated here (or dropped) fails this test.
-const EXPECTED: [&str; 25] = [
+const EXPECTED: [&str; 29] = [
     "histogram.wgsl",
     "threshold.wgsl",
     "label.wgsl",
@@ -24,6 +24,10 @@ const EXPECTED: [&str; 25] = [
     "sad.wgsl+sad_match.wgsl r=4 nd=32 texture=false lr=true",
     "sad.wgsl+sad_match.wgsl r=1 nd=1 texture=true lr=false",
     "sad.wgsl+sad_match.wgsl r=15 nd=64 texture=true lr=true",
+    "sad.wgsl+sad_match.wgsl r=4 nd=32 texture=true lr=true shape=v1",
+    "sad.wgsl+sad_match.wgsl r=4 nd=32 texture=true lr=true shape=pwumc",
+    "sad.wgsl+sad_match.wgsl r=4 nd=31 texture=true lr=true shape=pwumc",
+    "sad.wgsl+sad_match.wgsl r=2 nd=33 texture=true lr=true shape=pwmc",
     "median.wgsl k=1",
     "median.wgsl k=3",
     "median.wgsl k=5",

@@ -184,6 +184,67 @@ fn gpu_equals_cpu_on_random_pairs() {
 }
 
 #[test]
+fn every_match_shape_equals_cpu() {
+    // The match kernel's code shapes (`VIGIL_SAD_KERNEL`) give the CPU twin's bits, on a
+    // prefiltered case with an odd disparity count (SWAR's last pair half used) and on
+    // raw intensities with the largest block SWAR takes (r = 7: sums up to 61 200).
+    let Some(g) = common::gpu() else { return };
+    let cases = [
+        (
+            97,
+            41,
+            5,
+            SadParams {
+                num_disp: 17,
+                min_disp: -1,
+                block: 5,
+                texture: 30,
+                ..Default::default()
+            },
+        ),
+        (
+            70,
+            36,
+            4,
+            SadParams {
+                num_disp: 12,
+                block: 15,
+                prefilter_cap: None,
+                ..Default::default()
+            },
+        ),
+    ];
+    for (i, (w, h, s, p)) in cases.iter().enumerate() {
+        let (l, r) = noise_pair(*w, *h, *s, 40 + i as u64);
+        p.validate(*w).unwrap();
+        let u = p.uniform(*w, *h);
+        let c = csad::sad(&l.data, &r.data, &u);
+        let cdisp: Vec<f32> = c.disp.iter().map(|&b| f32::from_bits(b)).collect();
+        let mut first: Option<(Vec<f32>, Vec<f32>)> = None;
+        for shape in ["v1", "pwumxc", "pmx", "wc"] {
+            let mut sad = GpuSad::new(g.clone());
+            sad.set_variant(gsad::MatchVariant::parse(shape).unwrap());
+            let gout = sad.run(&l, &r, &u).unwrap();
+            assert_same(&gout.disp, &cdisp, &format!("case {i} shape {shape}"));
+            assert_same(
+                &gout.conf,
+                &c.conf,
+                &format!("case {i} shape {shape} confidence"),
+            );
+            // Every shape gives the first kernel's (v1) bits exactly.
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            match &first {
+                None => first = Some((gout.disp, gout.conf)),
+                Some((d, f)) => {
+                    assert_eq!(bits(&gout.disp), bits(d), "case {i} shape {shape} vs v1");
+                    assert_eq!(bits(&gout.conf), bits(f), "case {i} shape {shape} vs v1");
+                }
+            }
+        }
+    }
+}
+
+#[test]
 fn gpu_equals_cpu_on_aloe_crop_and_recovers_shift() {
     let (l, r, _) = aloe();
     let (l, r) = (
@@ -382,8 +443,11 @@ fn bad_input_is_a_clear_error() {
         e.to_string().contains("max_storage_buffer_binding_size"),
         "{e}"
     );
+    // The default match shape keeps its box sums in private memory; the first shape
+    // (workgroup box sums) names the workgroup limit it would exceed.
     info.max_compute_workgroup_storage_size = 8192;
-    let e = gsad::plan(&info, 640, 480, 64).unwrap_err();
+    assert!(gsad::plan(&info, 640, 480, 64).is_ok());
+    let e = gsad::plan_variant(&info, 640, 480, 64, gsad::MatchVariant::V1).unwrap_err();
     assert!(
         e.to_string().contains("max_compute_workgroup_storage_size"),
         "{e}"

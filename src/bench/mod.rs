@@ -8,6 +8,7 @@ mod stages;
 mod stereo;
 
 pub use stages::{cml_rows, logpolar_rows, matrix_rows, segment_rows, vista_timings, VistaTiming};
+pub use stereo::ab_rows as sad_ab_rows;
 pub use stereo::synthetic_pair as synthetic_stereo;
 
 use crate::gpu::Exec;

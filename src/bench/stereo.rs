@@ -79,3 +79,106 @@ pub fn rows(exec: &Exec, reps: usize) -> Vec<BenchRow> {
     }
     out
 }
+
+/// Same-run comparison of match-kernel shapes (`VIGIL_SAD_AB=v1,pwmxc,…`, see
+/// [`crate::gpu::kernels::sad::MatchVariant::parse`]): 640×480, D = 32 and 64 (or the
+/// list in `VIGIL_SAD_AB_ND`), 9×9, L/R check, the bench pair. Repetitions are interleaved (shape 1, shape 2, …, shape 1, …);
+/// each row is the median GPU time (timestamp queries) of one pass of one shape. The
+/// disparities of every shape must equal the first shape's bit for bit, else the row
+/// fails.
+pub fn ab_rows(exec: &Exec, reps: usize, shapes: &[String]) -> Vec<BenchRow> {
+    use crate::gpu::kernels::sad::{GpuSad, MatchVariant};
+    use crate::gpu::{PassTimer, ReadbackRing};
+    let dev = device_name(exec);
+    let Some(g) = exec.gpu() else {
+        return Vec::new();
+    };
+    let mut out = Vec::new();
+    let (w, h) = (640usize, 480usize);
+    let (l, r) = synthetic_pair(w, h, 6, 1);
+    let nds: Vec<u32> = match std::env::var("VIGIL_SAD_AB_ND") {
+        Ok(v) => v.split(',').filter_map(|s| s.parse().ok()).collect(),
+        Err(_) => vec![32, 64],
+    };
+    for nd in nds {
+        let p = SadParams {
+            num_disp: nd,
+            block: 9,
+            ..Default::default()
+        };
+        let u = p.uniform(w, h);
+        // (shape name, matcher, GPU times per pass, disparity bits of the last run)
+        type Run = (String, GpuSad, Vec<Vec<f64>>, Option<Vec<u32>>);
+        let mut runs: Vec<Run> = Vec::new();
+        for s in shapes {
+            let Some(v) = MatchVariant::parse(s) else {
+                eprintln!("VIGIL_SAD_AB: `{s}` is not a shape name");
+                continue;
+            };
+            let mut m = GpuSad::new(g.clone());
+            m.set_variant(v);
+            runs.push((s.clone(), m, vec![Vec::new(); 3], None));
+        }
+        let Some(mut timer) = PassTimer::new(g, 4) else {
+            return Vec::new();
+        };
+        let mut ring = ReadbackRing::new(g.clone(), "vigil.bench.sad_ab");
+        for rep in 0..reps + 1 {
+            for (_, m, times, disp) in runs.iter_mut() {
+                let res = (|| -> Result<(), crate::error::GpuError> {
+                    m.upload(&l, &r)?;
+                    let mut enc = g.encoder("vigil.bench.sad_ab");
+                    timer.reset();
+                    m.record(&mut enc, w, h, &u, Some(&mut timer))?;
+                    let f = m.frame().expect("recorded");
+                    let px = (w * h * 4) as u64;
+                    let region = timer.resolve(&mut enc);
+                    let t = ring.stage(&mut enc, &[region, (f.disp, 0, px)])?;
+                    let idx = g.submit(enc.finish());
+                    ring.map(&t, idx);
+                    let got = ring.read(t)?;
+                    if rep > 0 {
+                        for (i, pt) in timer.decode(&got[0]).iter().enumerate().take(3) {
+                            times[i].push(pt.ms);
+                        }
+                    }
+                    *disp = Some(bytemuck::pod_collect_to_vec(&got[1]));
+                    Ok(())
+                })();
+                if let Err(e) = res {
+                    eprintln!("VIGIL_SAD_AB: {e}");
+                    // A read-back that failed keeps its staging slot mapped: start afresh.
+                    ring = ReadbackRing::new(g.clone(), "vigil.bench.sad_ab");
+                    let _ = g.wait();
+                }
+            }
+        }
+        let first = runs.first().and_then(|r| r.3.clone());
+        for (name, _, times, disp) in runs.iter_mut() {
+            let same = disp.is_some() && *disp == first;
+            for (i, pass) in ["prefilter", "match", "check"].iter().enumerate() {
+                let t = &mut times[i];
+                t.sort_by(|a, b| a.total_cmp(b));
+                let ms = if !t.is_empty() {
+                    t[t.len() / 2]
+                } else {
+                    f64::NAN
+                };
+                out.push(BenchRow {
+                    stage: format!("stereo.sad.{pass}[{name}]"),
+                    device: dev.clone(),
+                    size: format!("{w}x{h}"),
+                    params: format!(
+                        "nd={nd} block=9 lr_tol=1, GPU timestamps, {} shapes interleaved{}",
+                        shapes.len(),
+                        if same { "" } else { ", OUTPUT DIFFERS" }
+                    ),
+                    ms,
+                    throughput: (w * h) as f64 * nd as f64 / (ms * 1e-3),
+                    unit: "px·d/s".into(),
+                });
+            }
+        }
+    }
+    out
+}

@@ -3,7 +3,8 @@
 //! wins), and the same f32 sub-pixel and confidence formulas, so integer disparities equal
 //! the GPU's exactly. [`sad_match`] follows the generated kernel (`match_kernel` in
 //! src/gpu/kernels/sad.rs) loop for loop: runs of S columns × strips, entering/leaving rows,
-//! per-disparity window sums, `bx`, the streaming minimum and the right-view window.
+//! per-disparity window sums (two disparities per u32 where [`swar_fits`], as the kernel's
+//! SWAR shape), `bx`, the streaming minimum and the right-view window.
 //! [`sad_match_tiled`] (another loop order, two-pass reduction) and
 //! [`brute_force_index`] (direct block sums) are the oracles it is tested against.
 
@@ -88,6 +89,15 @@ pub fn sad(left: &[u8], right: &[u8], p: &SadUniform) -> MatchOut {
     o
 }
 
+/// True when a block sum of 8-bit differences plus one more row sum fits in 16 bits, so
+/// two disparities' sums share a u32 (SWAR) without a carry between the halves:
+/// (b² + b) · 255 ≤ 65535 for the block side b = 2r + 1, i.e. r ≤ 7. The match kernel and
+/// [`sad_match`] pack disparity pairs exactly then.
+pub fn swar_fits(radius: u32) -> bool {
+    let b = 2 * radius + 1;
+    (b * b + b) * 255 <= 65535
+}
+
 /// Streaming minimum of one pixel over the disparities in increasing order (the shader's
 /// registers `c1_i k1_i c2_i cm_i cp_i lag_i p1_i p2_i`).
 #[derive(Clone, Copy)]
@@ -153,6 +163,8 @@ pub fn sad_match(pl: &Planes, p: &SadUniform, s: u32) -> MatchOut {
     let (b, nc) = (2 * r + 1, s + 2 * r);
     let tex = p.texture > 0;
     let lr = p.lr_tol >= 0;
+    let swar = swar_fits(p.radius);
+    let (step, nw) = if swar { (2, nd.div_ceil(2)) } else { (1, nd) };
     let at_l = |x: i32, y: i32| at(&pl.left, p, x, y);
     let at_r = |x: i32, y: i32| at(&pl.right, p, x, y);
     let at_t = |x: i32, y: i32| at(&pl.tex, p, x, y);
@@ -168,18 +180,13 @@ pub fn sad_match(pl: &Planes, p: &SadUniform, s: u32) -> MatchOut {
         }
         hs
     };
-    let emit = |rbest: &mut Vec<u32>, xr: i32, y: i32, rb: u32| {
-        if rb != INF && xr >= 0 && xr < w {
-            let e = &mut rbest[(y * w + xr) as usize];
-            *e = (*e).max(INF - rb);
-        }
-    };
+    let emit = |rbest: &mut Vec<u32>, xr: i32, y: i32, rb: u32| emit_right(rbest, p, xr, y, rb);
     for gy in 0..(h as u32).div_ceil(p.strip_h) as i32 {
         for gx in 0..(w as u32).div_ceil(s as u32) as i32 {
             let xs = gx * s;
             let y0 = gy * p.strip_h as i32;
             let y1 = (y0 + p.strip_h as i32).min(h);
-            let mut bx = vec![0u32; (s as u32 * nd) as usize];
+            let mut bx = vec![0u32; (s as u32 * nw) as usize];
             let mut tb = vec![0u32; s as usize];
             for e in y0 - r..y1 + r {
                 let streaming = e >= y0 + r;
@@ -199,42 +206,37 @@ pub fn sad_match(pl: &Planes, p: &SadUniform, s: u32) -> MatchOut {
                 let lo: Vec<u32> = (0..nc).map(|c| at_l(col(c), eo)).collect();
                 let mut st = vec![Stream::NEW; s as usize];
                 let mut rb = vec![INF; s as usize];
-                for k in 0..nd {
+                // SWAR: the pair of disparities k, k + 1 in the two 16-bit halves of a word.
+                for k in (0..nd).step_by(step as usize) {
                     let d = p.min_disp + k as i32;
-                    // The right window at this disparity: R(x_c − d).
-                    let an: Vec<u32> = (0..nc)
-                        .map(|c| ln[c as usize].abs_diff(at_r(col(c) - d, e)))
-                        .collect();
-                    let hn = hsum(&an);
-                    let ho = if streaming {
-                        let ao: Vec<u32> = (0..nc)
-                            .map(|c| lo[c as usize].abs_diff(at_r(col(c) - d, eo)))
-                            .collect();
-                        hsum(&ao)
-                    } else {
-                        vec![0; s as usize]
+                    // The right window at this disparity: R(x_c − d) (and R(x_c − d − 1)).
+                    let pack = |lw: &[u32], y: i32| -> Vec<u32> {
+                        (0..nc)
+                            .map(|c| {
+                                let l = lw[c as usize];
+                                let a = l.abs_diff(at_r(col(c) - d, y));
+                                match swar {
+                                    true => a | l.abs_diff(at_r(col(c) - d - 1, y)) << 16,
+                                    false => a,
+                                }
+                            })
+                            .collect()
                     };
+                    let hn = hsum(&pack(&ln, e));
+                    let ho = match streaming {
+                        true => hsum(&pack(&lo, eo)),
+                        false => vec![0; s as usize],
+                    };
+                    let mut vs = vec![0u32; s as usize];
                     for i in 0..s as usize {
-                        let q = i * nd as usize + k as usize;
-                        let v = bx[q] + hn[i] - if has_old { ho[i] } else { 0 };
-                        bx[q] = v;
-                        if !streaming {
-                            continue;
-                        }
-                        let x = xs + i as i32;
-                        let xd = x - d;
-                        let c = if xd < 0 || xd >= w || x >= w { INF } else { v };
-                        st[i].push(c, k);
-                        if lr && c != INF {
-                            rb[i] = rb[i].min((c << 8) | k);
-                        }
+                        let q = i * nw as usize + (k / step) as usize;
+                        vs[i] = bx[q] + hn[i] - if has_old { ho[i] } else { 0 };
+                        bx[q] = vs[i];
                     }
-                    if streaming && lr {
-                        // rb[i] <-> right pixel xs + i − d; the last one is finished.
-                        emit(&mut out.rbest, xs + s - 1 - d, y, rb[s as usize - 1]);
-                        rb.rotate_right(1);
-                        rb[0] = INF;
+                    if !streaming {
+                        continue;
                     }
+                    step_minima(&mut out.rbest, &mut st, &mut rb, &vs, k, xs, y, p);
                 }
                 if streaming {
                     let dend = p.min_disp + nd as i32;
@@ -257,6 +259,59 @@ pub fn sad_match(pl: &Planes, p: &SadUniform, s: u32) -> MatchOut {
         }
     }
     out
+}
+
+/// The shader's `emit_right`: merges a right-view key into `rbest` (inverted, max).
+fn emit_right(rbest: &mut [u32], p: &SadUniform, xr: i32, y: i32, rb: u32) {
+    let w = p.width as i32;
+    if rb != INF && xr >= 0 && xr < w {
+        let e = &mut rbest[(y * w + xr) as usize];
+        *e = (*e).max(INF - rb);
+    }
+}
+
+/// The streaming-minimum updates of one step of [`sad_match`] at disparity index `k` — with
+/// SWAR the pair k, k + 1 from the two halves of the box sums `vs` of the run's columns
+/// xs … — and the right view's window (`rb`) with its emits, in the kernel's order.
+#[allow(clippy::too_many_arguments)]
+fn step_minima(
+    rbest: &mut [u32],
+    st: &mut [Stream],
+    rb: &mut [u32],
+    vs: &[u32],
+    k0: u32,
+    xs: i32,
+    y: i32,
+    p: &SadUniform,
+) {
+    let w = p.width as i32;
+    let swar = swar_fits(p.radius);
+    let step = if swar { 2 } else { 1 };
+    let s = vs.len();
+    for j in 0..step.min(p.num_disp - k0) {
+        let k = k0 + j;
+        let d = p.min_disp + k as i32;
+        for i in 0..s {
+            let v = if swar {
+                (vs[i] >> (16 * j)) & 0xffff
+            } else {
+                vs[i]
+            };
+            let x = xs + i as i32;
+            let xd = x - d;
+            let c = if xd < 0 || xd >= w || x >= w { INF } else { v };
+            st[i].push(c, k);
+            if p.lr_tol >= 0 && c != INF {
+                rb[i] = rb[i].min((c << 8) | k);
+            }
+        }
+        if p.lr_tol >= 0 {
+            // rb[i] <-> right pixel xs + i − d; the last one is finished.
+            emit_right(rbest, p, xs + s as i32 - 1 - d, y, rb[s - 1]);
+            rb.rotate_right(1);
+            rb[0] = INF;
+        }
+    }
 }
 
 /// The shader's `finish`: validity, parabola, confidence from the streaming minimum.

@@ -44,6 +44,19 @@ pub fn all_sources() -> Vec<(String, String)> {
         let name = format!("sad.wgsl+sad_match.wgsl r={r} nd={nd} texture={t} lr={lr}");
         v.push((name, sad::source(r, nd, t, lr)));
     }
+    // The other match-kernel shapes (`VIGIL_SAD_KERNEL`): the first kernel, unrolled
+    // loops with and without SWAR pairs, an odd disparity count for SWAR's last pair.
+    for (r, nd, shape) in [
+        (4, 32, "v1"),
+        (4, 32, "pwumc"),
+        (4, 31, "pwumc"),
+        (2, 33, "pwmc"),
+    ] {
+        let m = sad::MatchVariant::parse(shape).expect("shape name");
+        let name =
+            format!("sad.wgsl+sad_match.wgsl r={r} nd={nd} texture=true lr=true shape={shape}");
+        v.push((name, sad::source_variant(r, nd, true, true, m)));
+    }
     for k in (1..=15).step_by(2) {
         v.push((format!("median.wgsl k={k}"), median::source(k)));
     }

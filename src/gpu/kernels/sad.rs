@@ -15,10 +15,139 @@ pub use crate::params::sad::{run_width, SadUniform, INVALID_BITS, RMAX, WG_BUDGE
 /// [`super::template`]), appended to shaders/sad.wgsl at its `match` hole.
 pub const SAD_MATCH_WGSL: &str = include_str!("../../../shaders/sad_match.wgsl");
 
+/// The code shape of the generated match kernel. Every shape computes the same integers in
+/// the same order (the outputs are byte-identical); they differ in speed only.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct MatchVariant {
+    /// The vertical box sums in a private array of each invocation (registers and stack),
+    /// not in workgroup memory.
+    pub private_bx: bool,
+    /// SWAR: two disparities' 16-bit sums per u32 (window sums, box sums), where a block
+    /// sum fits in 16 bits ([`swar_fits`]); the minimum updates unpack them.
+    pub swar: bool,
+    /// The disparity loop unrolled (num_disp ≤ [`UNROLL_MAX`], SWAR pairs only: the code
+    /// grows with steps × window columns, and so does the driver's compile time), so every
+    /// box sum has a constant index.
+    pub unroll: bool,
+    /// |a − b| as max − min (else as a select of the two differences).
+    pub maxmin: bool,
+    /// Runs of twice [`run_width`] columns (at most 16): fewer overlapping window columns
+    /// and right-view merges per pixel, more box sums per invocation.
+    pub wide: bool,
+    /// The cost mask as one unsigned compare against a per-column bound, right-view keys
+    /// without a select (an excluded cost's key is ≥ `KEY_LIMIT`, never emitted).
+    pub cheap: bool,
+}
+
+/// Most disparities whose loop [`MatchVariant::unroll`] unrolls (code size).
+pub const UNROLL_MAX: u32 = 32;
+
+pub use crate::cpu::sad::swar_fits;
+
+impl MatchVariant {
+    /// The shape of the first generated kernel (workgroup box sums, one disparity a step).
+    pub const V1: MatchVariant = MatchVariant {
+        private_bx: false,
+        swar: false,
+        unroll: false,
+        maxmin: false,
+        wide: false,
+        cheap: false,
+    };
+    /// The shape vigil uses (measured fastest on lavapipe: private box sums, SWAR pairs,
+    /// unrolled up to [`UNROLL_MAX`] disparities, max − min, wide runs, the cheap mask; same-run comparisons: `VIGIL_SAD_AB` in
+    /// benches/stereo.rs).
+    pub const DEFAULT: MatchVariant = MatchVariant {
+        private_bx: true,
+        swar: true,
+        unroll: true,
+        maxmin: true,
+        wide: true,
+        cheap: true,
+    };
+
+    /// Parses a shape name: `v1`, or letters `p` (private box sums), `w` (SWAR), `u`
+    /// (unrolled), `m` (max − min).
+    pub fn parse(s: &str) -> Option<MatchVariant> {
+        if s == "v1" {
+            return Some(Self::V1);
+        }
+        let mut v = Self::V1;
+        for ch in s.chars() {
+            match ch {
+                'p' => v.private_bx = true,
+                'w' => v.swar = true,
+                'u' => v.unroll = true,
+                'm' => v.maxmin = true,
+                'x' => v.wide = true,
+                'c' => v.cheap = true,
+                _ => return None,
+            }
+        }
+        Some(v)
+    }
+
+    /// The shape name ([`Self::parse`] reads it back).
+    pub fn name(&self) -> String {
+        let mut s = String::new();
+        for (on, ch) in [
+            (self.private_bx, 'p'),
+            (self.swar, 'w'),
+            (self.unroll, 'u'),
+            (self.maxmin, 'm'),
+            (self.wide, 'x'),
+            (self.cheap, 'c'),
+        ] {
+            if on {
+                s.push(ch);
+            }
+        }
+        if s.is_empty() {
+            s.push_str("v1");
+        }
+        s
+    }
+
+    /// `VIGIL_SAD_KERNEL` (a shape name, for same-binary comparisons), else [`Self::DEFAULT`].
+    pub fn from_env() -> MatchVariant {
+        std::env::var("VIGIL_SAD_KERNEL")
+            .ok()
+            .and_then(|s| Self::parse(s.trim()))
+            .unwrap_or(Self::DEFAULT)
+    }
+
+    /// Columns per run (invocation) for `num_disp` disparities.
+    pub fn run(&self, num_disp: u32) -> u32 {
+        let s = run_width(num_disp);
+        if self.wide {
+            (2 * s).clamp(s, 16)
+        } else {
+            s
+        }
+    }
+
+    /// What this shape becomes for a block radius and disparity count: SWAR only where the
+    /// sums fit in 16 bits, unrolling only up to [`UNROLL_MAX`] disparities.
+    pub fn effective(self, radius: u32, num_disp: u32) -> MatchVariant {
+        MatchVariant {
+            swar: self.swar && swar_fits(radius),
+            // Unrolled only with SWAR pairs (r ≤ 7): ≤ 16 steps of ≤ 30 window columns.
+            unroll: self.unroll && num_disp <= UNROLL_MAX && self.swar && swar_fits(radius),
+            ..self
+        }
+    }
+}
+
 /// Shader source: shaders/sad.wgsl with the match kernel generated for `radius`,
-/// `num_disp`, texture sums and right view on or off (see [`match_kernel`]).
+/// `num_disp`, texture sums and right view on or off (see [`match_kernel`]), in the default
+/// shape.
 pub fn source(radius: u32, num_disp: u32, tex: bool, lr: bool) -> String {
-    let m = match_kernel(run_width(num_disp), radius, num_disp, tex, lr);
+    source_variant(radius, num_disp, tex, lr, MatchVariant::DEFAULT)
+}
+
+/// As [`source`], in the shape `v`.
+pub fn source_variant(radius: u32, num_disp: u32, tex: bool, lr: bool, v: MatchVariant) -> String {
+    let m = match_kernel(v.run(num_disp), radius, num_disp, tex, lr, v);
     super::template::fill("sad.wgsl", super::SAD_WGSL, &[("match", &m)])
 }
 
@@ -100,86 +229,237 @@ fn min_vars(s: u32, lr: bool) -> String {
     lines(v, 8)
 }
 
-/// The streaming-minimum update of output column `i` for cost `c{i}` (exact: c2 = min over
-/// k ∉ [k1 − 1, k1 + 1]), and the right view's minimum of column `i`.
-fn min_update(i: u32, lr: bool) -> Vec<String> {
+/// The streaming-minimum update of output column `i` for the box sum `val` at disparity
+/// index `k` (an expression), disparity `d` (exact: c2 = min over k ∉ [k1 − 1, k1 + 1]),
+/// and the right view's minimum of column `i`. `sf` keeps the names of a second disparity
+/// in the same block apart.
+fn min_update(i: u32, lr: bool, cheap: bool, sf: &str, k: &str, d: &str, val: &str) -> Vec<String> {
+    let (c, nb, adj, xd) = (
+        format!("c{i}{sf}"),
+        format!("nb{i}{sf}"),
+        format!("adj{i}{sf}"),
+        format!("xd{i}{sf}"),
+    );
     let mut v = vec![
-        format!("let xd{i} = xs + {i} - d;"),
-        format!("let c{i} = select(v{i}, INF, xd{i} < 0 || xd{i} >= w || xs + {i} >= w);"),
+        format!("let {xd} = xs + {i} - {d};"),
+        if cheap {
+            // bw{i} = w, or 0 past the image's last column: one unsigned compare.
+            format!("let {c} = select({val}, INF, u32({xd}) >= bw{i});")
+        } else {
+            format!("let {c} = select({val}, INF, {xd} < 0 || {xd} >= w || xs + {i} >= w);")
+        },
         format!("lag{i} = min(lag{i}, p2_{i});"),
-        format!("let nb{i} = c{i} < c1_{i};"),
-        format!("let adj{i} = k == k1_{i} + 1u;"),
-        format!("c2_{i} = select(select(min(c2_{i}, c{i}), c2_{i}, adj{i}), lag{i}, nb{i});"),
-        format!("cp{i} = select(select(cp{i}, c{i}, adj{i}), INF, nb{i});"),
-        format!("cm{i} = select(cm{i}, p1_{i}, nb{i});"),
-        format!("k1_{i} = select(k1_{i}, k, nb{i});"),
-        format!("c1_{i} = select(c1_{i}, c{i}, nb{i});"),
-        format!("p2_{i} = p1_{i}; p1_{i} = c{i};"),
+        format!("let {nb} = {c} < c1_{i};"),
+        format!("let {adj} = {k} == k1_{i} + 1u;"),
+        format!("c2_{i} = select(select(min(c2_{i}, {c}), c2_{i}, {adj}), lag{i}, {nb});"),
+        format!("cp{i} = select(select(cp{i}, {c}, {adj}), INF, {nb});"),
+        format!("cm{i} = select(cm{i}, p1_{i}, {nb});"),
+        format!("k1_{i} = select(k1_{i}, {k}, {nb});"),
+        format!("c1_{i} = select(c1_{i}, {c}, {nb});"),
+        format!("p2_{i} = p1_{i}; p1_{i} = {c};"),
     ];
     if lr {
         // rb_i <-> right pixel xs + i - d.
-        v.push(format!(
-            "rb{i} = min(rb{i}, select((c{i} << 8u) | k, INF, c{i} == INF));"
-        ));
+        v.push(if cheap {
+            // An excluded cost gives a key ≥ KEY_LIMIT, which emit_right skips.
+            format!("rb{i} = min(rb{i}, ({c} << 8u) | {k});")
+        } else {
+            format!("rb{i} = min(rb{i}, select(({c} << 8u) | {k}, INF, {c} == INF));")
+        });
     }
     v
 }
 
-/// Per disparity: |L − R| of the window columns, the horizontal running sums, the vertical
-/// box sums in `bx`, and (streaming) the minimum updates.
-fn costs(s: u32, nc: u32, b: u32, streaming: bool, lr: bool) -> String {
-    let mut v = Vec::new();
-    for c in 0..nc {
-        v.push(format!("let an{c} = absd(ln{c}, rn{c});"));
-        if streaming {
-            v.push(format!("let ao{c} = absd(lo{c}, ro{c});"));
-        }
-    }
-    v.push(format!("var hn = {};", block_sum("an", b)));
-    if streaming {
-        v.push(format!("var ho = {};", block_sum("ao", b)));
-    }
-    for i in 0..s {
-        if i > 0 {
-            v.push(format!("hn = hn + an{} - an{};", i + b - 1, i - 1));
-            if streaming {
-                v.push(format!("ho = ho + ao{} - ao{};", i + b - 1, i - 1));
-            }
-        }
-        if !streaming {
-            v.push(format!("bx[bo + {i}u * ND + k] += hn;"));
-            continue;
-        }
-        v.push(format!(
-            "let v{i} = bx[bo + {i}u * ND + k] + hn - select(0u, ho, has_old);"
-        ));
-        v.push(format!("bx[bo + {i}u * ND + k] = v{i};"));
-        v.extend(min_update(i, lr));
-    }
-    lines(v, 12)
-}
-
-/// Right view: the last column's window minimum is complete for right pixel xs + S − 1 − d.
-fn right_emit(s: u32, lr: bool) -> String {
+/// Right view after disparity `d`: the last column's window minimum is complete for right
+/// pixel xs + S − 1 − d; the others shift.
+fn right_emit(s: u32, lr: bool, d: &str) -> Vec<String> {
     if !lr {
-        return String::new();
+        return Vec::new();
     }
-    let mut v = vec![format!("emit_right(xs + {} - d, y, rb{});", s - 1, s - 1)];
+    let mut v = vec![format!("emit_right(xs + {} - {d}, y, rb{});", s - 1, s - 1)];
     v.extend((1..s).rev().map(|i| format!("rb{i} = rb{};", i - 1)));
     v.push("rb0 = INF;".into());
-    lines(v, 12)
+    v
 }
 
-/// The right window columns move one place for the next disparity.
-fn slide(nc: u32, streaming: bool) -> String {
-    let mut v = Vec::new();
-    for c in (1..nc).rev() {
-        v.push(format!("rn{c} = rn{};", c - 1));
-        if streaming {
-            v.push(format!("ro{c} = ro{};", c - 1));
+/// The generator of one match kernel (see [`match_kernel`]).
+struct Gen {
+    s: u32,
+    nd: u32,
+    nc: u32,
+    b: u32,
+    lr: bool,
+    v: MatchVariant,
+}
+
+impl Gen {
+    /// Words of `bx` per output column.
+    fn nw(&self) -> u32 {
+        if self.v.swar {
+            self.nd.div_ceil(2)
+        } else {
+            self.nd
         }
     }
-    lines(v, 12)
+
+    /// `bx` index of output column `i` at the current disparity (`k` constant when
+    /// unrolled).
+    fn bx_at(&self, i: u32, k: Option<u32>) -> String {
+        match (k, self.v.swar) {
+            (Some(k), true) => format!("bo + {}u", i * self.nw() + k / 2),
+            (Some(k), false) => format!("bo + {}u", i * self.nw() + k),
+            (None, true) => format!("bo + {i}u * NW + (k >> 1u)"),
+            (None, false) => format!("bo + {i}u * NW + k"),
+        }
+    }
+
+    /// The window differences of one row (`l`/`r`: left and right window names, `x`: the
+    /// right pixel one step beyond the window for SWAR's second disparity) into `a{c}`,
+    /// and their running horizontal sums, pushed as `h` (one per output column, named
+    /// `{h}{i}`).
+    fn row_sums(&self, v: &mut Vec<String>, l: &str, r: &str, a: &str, h: &str) {
+        for c in 0..self.nc {
+            let lo = format!("absd({l}{c}, {r}{c})");
+            if self.v.swar {
+                let prev = if c == 0 {
+                    format!("{r}x")
+                } else {
+                    format!("{r}{}", c - 1)
+                };
+                v.push(format!(
+                    "let {a}{c} = {lo} | (absd({l}{c}, {prev}) << 16u);"
+                ));
+            } else {
+                v.push(format!("let {a}{c} = {lo};"));
+            }
+        }
+        v.push(format!("var {h} = {};", block_sum(a, self.b)));
+        for i in 0..self.s {
+            if i > 0 {
+                v.push(format!("{h} = {h} + {a}{} - {a}{};", i + self.b - 1, i - 1));
+            }
+            v.push(format!("let {h}{i} = {h};"));
+        }
+    }
+
+    /// The body for one disparity (or, SWAR, one pair) of the fill (`streaming` false) or
+    /// streaming phase; `k` is constant when unrolled.
+    fn step(&self, streaming: bool, k: Option<u32>) -> Vec<String> {
+        let mut v = Vec::new();
+        let sw = self.v.swar;
+        if sw {
+            v.push("let rnx = pre_at(1u, xs - R - d - 1, e);".into());
+            if streaming {
+                v.push("let rox = pre_at(1u, xs - R - d - 1, eo);".into());
+            }
+        }
+        self.row_sums(&mut v, "ln", "rn", "an", "hn");
+        if streaming {
+            self.row_sums(&mut v, "lo", "ro", "ao", "ho");
+        }
+        for i in 0..self.s {
+            let at = self.bx_at(i, k);
+            if !streaming {
+                v.push(format!("bx[{at}] += hn{i};"));
+                continue;
+            }
+            v.push(format!(
+                "let v{i} = bx[{at}] + hn{i} - select(0u, ho{i}, has_old);"
+            ));
+            v.push(format!("bx[{at}] = v{i};"));
+        }
+        if streaming {
+            let lo_mask = if sw { " & 0xffffu" } else { "" };
+            for i in 0..self.s {
+                v.push(format!("let u{i} = v{i}{lo_mask};"));
+                v.extend(min_update(
+                    i,
+                    self.lr,
+                    self.v.cheap,
+                    "",
+                    "k",
+                    "d",
+                    &format!("u{i}"),
+                ));
+            }
+            v.extend(right_emit(self.s, self.lr, "d"));
+            // SWAR: the second disparity of the pair, when it is searched.
+            let second = match k {
+                Some(k) => (k + 1 < self.nd).then(|| (String::new(), String::new())),
+                None => Some(("if k + 1u < nd {".to_string(), "}".to_string())),
+            };
+            if let (true, Some((open, close))) = (sw, second) {
+                if !open.is_empty() {
+                    v.push(open);
+                }
+                for i in 0..self.s {
+                    v.push(format!("let u{i}h = v{i} >> 16u;"));
+                    v.extend(min_update(
+                        i,
+                        self.lr,
+                        self.v.cheap,
+                        "h",
+                        "(k + 1u)",
+                        "(d + 1)",
+                        &format!("u{i}h"),
+                    ));
+                }
+                v.extend(right_emit(self.s, self.lr, "(d + 1)"));
+                if !close.is_empty() {
+                    v.push(close);
+                }
+            }
+        }
+        // The right windows slide for the next step (not after the last unrolled one).
+        let last = k.is_some_and(|k| k + if sw { 2 } else { 1 } >= self.nd);
+        if !last {
+            let step = if sw { 2 } else { 1 };
+            for c in (step..self.nc).rev() {
+                v.push(format!("rn{c} = rn{};", c - step));
+                if streaming {
+                    v.push(format!("ro{c} = ro{};", c - step));
+                }
+            }
+            if sw {
+                v.push("rn1 = rnx;".into());
+                if streaming {
+                    v.push("ro1 = rox;".into());
+                }
+            }
+            v.push(format!("rn0 = pre_at(1u, xs - R - d - {step}, e);"));
+            if streaming {
+                v.push(format!("ro0 = pre_at(1u, xs - R - d - {step}, eo);"));
+            }
+        }
+        v
+    }
+
+    /// The disparity loop of the fill or streaming phase: a loop, or unrolled.
+    fn kloop(&self, streaming: bool) -> String {
+        let ks = if self.v.swar { 2 } else { 1 };
+        let mut out = String::new();
+        if self.v.unroll {
+            for k in (0..self.nd).step_by(ks as usize) {
+                out.push_str(&lines(
+                    [format!("{{ let k = {k}u; let d = P.min_disp + {k};")],
+                    8,
+                ));
+                out.push_str(&lines(self.step(streaming, Some(k)), 12));
+                out.push_str(&lines(["}".to_string()], 8));
+            }
+        } else {
+            out.push_str(&lines(
+                [
+                    format!("for (var k = 0u; k < nd; k += {ks}u) {{"),
+                    "    let d = P.min_disp + i32(k);".into(),
+                ],
+                8,
+            ));
+            out.push_str(&lines(self.step(streaming, None), 12));
+            out.push_str(&lines(["}".to_string()], 8));
+        }
+        out
+    }
 }
 
 /// The left view of every output column of row y; the right view's remaining minima.
@@ -198,32 +478,79 @@ fn finish_row(s: u32, tex: bool, lr: bool) -> String {
 }
 
 /// Generates the `sad_match` kernel for runs of `s` columns, block radius `r`, `nd`
-/// disparities, with or without the texture sums (`tex`) and the right view (`lr`): fills
-/// the holes of shaders/sad_match.wgsl (the loop structure and the algorithm are described
-/// there) with the unrolled column lists.
-pub fn match_kernel(s: u32, r: u32, nd: u32, tex: bool, lr: bool) -> String {
+/// disparities, with or without the texture sums (`tex`) and the right view (`lr`), in
+/// the shape `v` (made [`MatchVariant::effective`] here): fills the holes of
+/// shaders/sad_match.wgsl (the loop structure and the algorithm are described there) with
+/// the unrolled column lists and the disparity loops.
+pub fn match_kernel(s: u32, r: u32, nd: u32, tex: bool, lr: bool, v: MatchVariant) -> String {
+    let v = v.effective(r, nd);
     let nc = s + 2 * r;
     let b = 2 * r + 1;
+    let g = Gen {
+        s,
+        nd,
+        nc,
+        b,
+        lr,
+        v,
+    };
+    let nw = g.nw();
+    let absd = if v.maxmin {
+        "fn absd(a: u32, b: u32) -> u32 { return max(a, b) - min(a, b); }"
+    } else {
+        "fn absd(a: u32, b: u32) -> u32 { return select(b - a, a - b, a > b); }"
+    };
+    let (shared, private, base, clear) = if v.private_bx {
+        (
+            String::new(),
+            "    var bx: array<u32, S * NW>;".to_string(),
+            "    let bo = 0u;".to_string(),
+            String::new(),
+        )
+    } else {
+        (
+            "var<workgroup> bx: array<u32, 8u * S * NW>;".to_string(),
+            String::new(),
+            "    let bo = lane * S * NW;".to_string(),
+            "    for (var q = 0u; q < S * NW; q++) { bx[bo + q] = 0u; }".to_string(),
+        )
+    };
     let fills = [
         (
             "variant",
-            format!("// generated: S = {s} columns per run, R = {r}, ND = {nd}, texture = {tex}, lr = {lr}"),
+            format!(
+                "// generated: S = {s} columns per run, R = {r}, ND = {nd}, texture = {tex}, \
+                 lr = {lr}, shape = {}",
+                v.name()
+            ),
         ),
         ("s", format!("const S: u32 = {s}u;")),
         ("nd", format!("const ND: u32 = {nd}u;")),
+        ("nw", format!("const NW: u32 = {nw}u;")),
         ("r", format!("const R: i32 = {r};")),
         ("b", format!("const B: i32 = {b};")),
-        ("tb_vars", lines((0..s).map(|i| format!("var tb{i} = 0u;")), 4)),
+        ("absd", absd.to_string()),
+        ("bx_shared", shared),
+        ("bx_private", private),
+        ("bx_base", base),
+        ("bx_clear", clear),
+        ("tb_vars", {
+            let mut t = lines((0..s).map(|i| format!("var tb{i} = 0u;")), 4);
+            if v.cheap {
+                t += &lines(
+                    (0..s).map(|i| format!("let bw{i} = select(u32(w), 0u, xs + {i} >= w);")),
+                    4,
+                );
+            }
+            t
+        }),
         ("fill_loads", window_loads(nc, tex, false)),
         ("fill_texture", texture_sums(s, b, tex, false)),
-        ("fill_costs", costs(s, nc, b, false, lr)),
-        ("fill_slide", slide(nc, false)),
+        ("fill_kloop", g.kloop(false)),
         ("loads", window_loads(nc, tex, true)),
         ("texture", texture_sums(s, b, tex, true)),
         ("min_vars", min_vars(s, lr)),
-        ("costs", costs(s, nc, b, true, lr)),
-        ("right_emit", right_emit(s, lr)),
-        ("slide", slide(nc, true)),
+        ("kloop", g.kloop(true)),
         ("finish", finish_row(s, tex, lr)),
     ];
     let refs: Vec<(&str, &str)> = fills.iter().map(|(n, t)| (*n, t.as_str())).collect();
@@ -247,16 +574,42 @@ pub fn tile_width(num_disp: u32, wg_bytes: u32) -> Result<u32, GpuError> {
     Ok(tw)
 }
 
-/// Workgroup memory of the match kernel for `num_disp` disparities (bytes): the vertical box
-/// sums of 8 invocations × run width × disparities.
+/// Workgroup memory of the match kernel for `num_disp` disparities in the default shape
+/// (bytes): see [`workgroup_bytes_variant`].
 pub fn workgroup_bytes(num_disp: u32) -> u32 {
-    8 * run_width(num_disp) * num_disp * 4
+    workgroup_bytes_variant(num_disp, MatchVariant::DEFAULT)
+}
+
+/// Workgroup memory of the match kernel in the shape `v` (bytes): the vertical box sums of
+/// 8 invocations × run width × words per column when they live there, else none.
+pub fn workgroup_bytes_variant(num_disp: u32, v: MatchVariant) -> u32 {
+    if v.private_bx {
+        return 0;
+    }
+    let words = if v.swar {
+        num_disp.div_ceil(2)
+    } else {
+        num_disp
+    };
+    8 * v.run(num_disp) * words * 4
 }
 
 /// Checks a frame against the device limits (storage binding size, workgroup memory,
-/// dispatch size) and returns the run width.
+/// dispatch size) for the default shape and returns the run width.
 pub fn plan(info: &GpuInfo, width: usize, height: usize, num_disp: u32) -> Result<u32, GpuError> {
-    let wg = workgroup_bytes(num_disp);
+    plan_variant(info, width, height, num_disp, MatchVariant::DEFAULT)
+}
+
+/// As [`plan`], for the shape `v` (its run width). SWAR's word count is the worst case
+/// (no SWAR): the block size is not known here.
+pub fn plan_variant(
+    info: &GpuInfo,
+    width: usize,
+    height: usize,
+    num_disp: u32,
+    v: MatchVariant,
+) -> Result<u32, GpuError> {
+    let wg = workgroup_bytes_variant(num_disp, MatchVariant { swar: false, ..v });
     if wg > info.max_compute_workgroup_storage_size {
         return Err(GpuError::Limit {
             what: format!("SAD box sums for {num_disp} disparities"),
@@ -277,7 +630,7 @@ pub fn plan(info: &GpuInfo, width: usize, height: usize, num_disp: u32) -> Resul
             });
         }
     }
-    let s = run_width(num_disp) as u64;
+    let s = v.run(num_disp) as u64;
     let gx = (width as u64).div_ceil(s).div_ceil(8);
     let gy = (height as u64).div_ceil(16);
     let lim = info.max_compute_workgroups_per_dimension as u64;
@@ -318,6 +671,7 @@ pub struct GpuSad {
     bufs: Option<Buffers>,
     packed: Vec<u32>,
     ring: ReadbackRing,
+    variant: MatchVariant,
 }
 
 /// What the matcher reads back: disparities (f32, +inf = invalid) and confidences.
@@ -366,7 +720,19 @@ impl GpuSad {
             layout,
             bufs: None,
             packed: Vec::new(),
+            variant: MatchVariant::from_env(),
         }
+    }
+
+    /// The shape of the match kernel ([`MatchVariant::from_env`] at first; outputs do not
+    /// depend on it).
+    pub fn variant(&self) -> MatchVariant {
+        self.variant
+    }
+
+    /// Uses the shape `v` for the next frames (same-binary speed comparisons).
+    pub fn set_variant(&mut self, v: MatchVariant) {
+        self.variant = v;
     }
 
     pub fn gpu(&self) -> &Arc<Gpu> {
@@ -531,7 +897,8 @@ impl GpuSad {
         u: &SadUniform,
         mut timer: Option<&mut PassTimer>,
     ) -> Result<(), GpuError> {
-        let tw = plan(&self.gpu.info, w, h, u.num_disp)?; // run width
+        let v = self.variant.effective(u.radius, u.num_disp);
+        let tw = plan_variant(&self.gpu.info, w, h, u.num_disp, v)?; // run width
         if (u.width as usize, u.height as usize) != (w, h) {
             return Err(GpuError::Param {
                 field: "SadUniform",
@@ -540,9 +907,14 @@ impl GpuSad {
         }
         self.ensure_buffers(w, h)?;
         let (r, nd) = (u.radius, u.num_disp);
-        debug_assert_eq!(tw, run_width(nd));
+        debug_assert_eq!(tw, v.run(nd));
         let (tex, lr) = (u.texture > 0, u.lr_tol >= 0);
-        let key = format!("vigil.sad.r{r}.nd{nd}.t{}.lr{}", tex as u8, lr as u8);
+        let key = format!(
+            "vigil.sad.r{r}.nd{nd}.t{}.lr{}.{}",
+            tex as u8,
+            lr as u8,
+            v.name()
+        );
         let lay = Some(&self.layout.pipeline);
         let pre_p = self
             .gpu
@@ -554,7 +926,7 @@ impl GpuSad {
             .pipeline_with_layout("vigil.sad", "sad_check", lay, || source(1, 1, false, false));
         let mat_p = self
             .gpu
-            .pipeline_with_layout(&key, "sad_match", lay, || source(r, nd, tex, lr));
+            .pipeline_with_layout(&key, "sad_match", lay, || source_variant(r, nd, tex, lr, v));
         let b = self.bufs.as_ref().expect("ensured");
         self.gpu
             .queue
@@ -581,7 +953,7 @@ impl GpuSad {
             enc,
             "vigil.sad.match",
             &mat_p,
-            (w as u32).div_ceil(run_width(nd)).div_ceil(8),
+            (w as u32).div_ceil(v.run(nd)).div_ceil(8),
             (h as u32).div_ceil(u.strip_h),
         );
         if lr {

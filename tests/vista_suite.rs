@@ -657,6 +657,18 @@ fn suite_diagnose() {
         if let Some(g) = env("VIGIL_DIAG_SPLIT_TOL") {
             params.obstacles.split_tol = g;
         }
+        if let Some(g) = env("VIGIL_DIAG_EXTENT_V") {
+            params.obstacles.collision_extent_vertical = g;
+        }
+        if let Some(g) = env("VIGIL_DIAG_NEARER") {
+            params.tracker.nearer_tentative = g;
+        }
+        if let Some(g) = env("VIGIL_DIAG_LAMBDA") {
+            params.tracker.lambda = g;
+        }
+        if let Some(g) = env("VIGIL_DIAG_COAST") {
+            params.tracker.coast_frames = g as usize;
+        }
         if let Some(g) = env("VIGIL_DIAG_GATE") {
             params.tracker.gate = g;
         }

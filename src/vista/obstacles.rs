@@ -389,6 +389,11 @@ pub struct ObstacleParams {
     /// be a collision obstacle (0: its centre must lie inside; 1: any part of its
     /// ellipsoid's bounding box, as the evaluation's truth boxes).
     pub collision_extent: f64,
+    /// The same fraction for the vertical semi-axis alone (the larger of the two counts):
+    /// a ground-standing pole or mast is measured on the part of it in view, whose centre
+    /// can lie below the volume while its top reaches into it (issue 11). 0 = off.
+    #[serde(default)]
+    pub collision_extent_vertical: f64,
     pub tracking: Volume,
     pub collision: Volume,
 }
@@ -411,6 +416,7 @@ impl Default for ObstacleParams {
             sigma_seg_rel: 0.25,
             min_depth_axis: 0.25,
             collision_extent: 0.0,
+            collision_extent_vertical: 0.0,
             min_fill: 0.0,
             split_min_sectors: 8,
             split_min_area_px: 400.0,
@@ -511,6 +517,11 @@ impl ObstacleParams {
             "collision_extent",
             (0.0..=1.0).contains(&self.collision_extent),
             self.collision_extent,
+        )?;
+        chk(
+            "collision_extent_vertical",
+            (0.0..=1.0).contains(&self.collision_extent_vertical),
+            self.collision_extent_vertical,
         )?;
         chk(
             "min_fill",
@@ -1883,6 +1894,26 @@ mod tests {
         };
         let e = crate::vista::tracker::collision_extent(&[1.0, 2.0, 3.0], &p);
         assert_eq!(e, [1.5, 0.5, 1.0]);
+        // The vertical fraction alone: only the height semi-axis counts.
+        let p = ObstacleParams {
+            collision_extent_vertical: 0.5,
+            ..ObstacleParams::default()
+        };
+        let e = crate::vista::tracker::collision_extent(&[1.0, 2.0, 3.0], &p);
+        assert_eq!(e, [0.0, 0.0, 1.0]);
+        let p = ObstacleParams {
+            collision_extent: 0.25,
+            collision_extent_vertical: 0.5,
+            ..ObstacleParams::default()
+        };
+        let e = crate::vista::tracker::collision_extent(&[1.0, 2.0, 3.0], &p);
+        assert_eq!(e, [0.75, 0.25, 1.0]);
+        assert!(ObstacleParams {
+            collision_extent_vertical: 1.5,
+            ..ObstacleParams::default()
+        }
+        .validate()
+        .is_err());
     }
 
     #[test]

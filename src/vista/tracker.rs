@@ -69,6 +69,11 @@ pub struct TrackerParams {
     pub coast_frames: usize,
     /// Centre σ added per missed frame, relative to the track's range.
     pub coast_sigma_rel: f64,
+    /// Nearer-candidate rule of [`classify`] (0 = off): while a confirmed collision
+    /// obstacle is reported, an unconfirmed track measured this frame inside the collision
+    /// volume at less than this fraction of its range is reported as the nearest instead.
+    #[serde(default)]
+    pub nearer_tentative: f64,
 }
 
 impl Default for TrackerParams {
@@ -87,13 +92,14 @@ impl Default for TrackerParams {
             delete: 0.1,
             coast_frames: 3,
             coast_sigma_rel: 0.02,
+            nearer_tentative: 0.0,
         }
     }
 }
 
 impl TrackerParams {
     pub fn validate(&self) -> Result<(), ObstacleError> {
-        let checks: [(&'static str, f64, bool); 12] = [
+        let checks: [(&'static str, f64, bool); 13] = [
             ("q_pos", self.q_pos, self.q_pos >= 0.0),
             ("q_axes", self.q_axes, self.q_axes >= 0.0),
             ("axes_rel", self.axes_rel, self.axes_rel >= 0.0),
@@ -129,6 +135,11 @@ impl TrackerParams {
                 "coast_sigma_rel",
                 self.coast_sigma_rel,
                 (0.0..1.0).contains(&self.coast_sigma_rel),
+            ),
+            (
+                "nearer_tentative",
+                self.nearer_tentative,
+                (0.0..=1.0).contains(&self.nearer_tentative),
             ),
         ];
         for (field, v, ok) in checks {
@@ -489,11 +500,47 @@ pub struct ObstacleReport {
 /// (camera x, y, z) that count for the collision test ([`ObstacleParams::collision_extent`]).
 pub fn collision_extent(axes: &[f64; 3], params: &ObstacleParams) -> [f64; 3] {
     let f = params.collision_extent;
-    [f * axes[2], f * axes[0], f * axes[1]]
+    let fv = f.max(params.collision_extent_vertical);
+    [f * axes[2], f * axes[0], fv * axes[1]]
+}
+
+/// The report of track `tr` from `pose` (nearest flag unset).
+fn report(tr: &Track, pose: &CameraPose, params: &ObstacleParams) -> ObstacleReport {
+    let pw = tr.position();
+    let (s, l, h) = pose.flight_frame(&pw);
+    let C = tr.cov_position();
+    let mut cov = [[0.0; 3]; 3];
+    for (i, row) in cov.iter_mut().enumerate() {
+        for (j, c) in row.iter_mut().enumerate() {
+            *c = C[(i, j)];
+        }
+    }
+    ObstacleReport {
+        id: tr.id,
+        position: [pw.x, pw.y, pw.z],
+        axes: tr.axes(),
+        cov,
+        range: (pw - pose.centre()).norm(),
+        confidence: tr.confidence,
+        collision: params
+            .collision
+            .reaches(s, l, h, collision_extent(&tr.axes(), params)),
+        nearest: false,
+        measured: tr.assigned.is_some(),
+        misses_in_a_row: tr.misses_in_a_row,
+    }
 }
 
 /// Obstacle hypotheses (confirmed tracks) of the current frame, with the collision and
 /// nearest flags; sorted by range.
+///
+/// **Nearer candidate [choice]** (issue 11; [`TrackerParams::nearer_tentative`] > 0):
+/// once a confirmed collision obstacle is reported, an unconfirmed track measured this
+/// frame inside the collision volume and nearer than `nearer_tentative` times its range
+/// is a nearer threat seen but not yet confirmed (a small obstacle off the flight line
+/// in front of a large one behind it). The nearest such track is then added to the
+/// reports as the nearest collision obstacle. Without a confirmed collision obstacle
+/// nothing changes, so an unconfirmed track never raises an alarm by itself.
 pub fn classify(
     tracker: &Tracker,
     pose: &CameraPose,
@@ -501,35 +548,31 @@ pub fn classify(
 ) -> Vec<ObstacleReport> {
     let mut out: Vec<ObstacleReport> = tracker
         .hypotheses()
-        .map(|tr| {
-            let pw = tr.position();
-            let (s, l, h) = pose.flight_frame(&pw);
-            let C = tr.cov_position();
-            let mut cov = [[0.0; 3]; 3];
-            for (i, row) in cov.iter_mut().enumerate() {
-                for (j, c) in row.iter_mut().enumerate() {
-                    *c = C[(i, j)];
-                }
-            }
-            ObstacleReport {
-                id: tr.id,
-                position: [pw.x, pw.y, pw.z],
-                axes: tr.axes(),
-                cov,
-                range: (pw - pose.centre()).norm(),
-                confidence: tr.confidence,
-                collision: params
-                    .collision
-                    .reaches(s, l, h, collision_extent(&tr.axes(), params)),
-                nearest: false,
-                measured: tr.assigned.is_some(),
-                misses_in_a_row: tr.misses_in_a_row,
-            }
-        })
+        .map(|tr| report(tr, pose, params))
         .collect();
     out.sort_by(|a, b| a.range.total_cmp(&b.range));
-    if let Some(o) = out.iter_mut().find(|o| o.collision) {
-        o.nearest = true;
+    let Some(ni) = out.iter().position(|o| o.collision) else {
+        return out;
+    };
+    let ratio = tracker.params.nearer_tentative;
+    let nearer = (ratio > 0.0)
+        .then(|| {
+            tracker
+                .tracks
+                .iter()
+                .filter(|tr| !tr.confirmed && tr.assigned.is_some())
+                .map(|tr| report(tr, pose, params))
+                .filter(|o| o.collision && o.range < ratio * out[ni].range)
+                .min_by(|a, b| a.range.total_cmp(&b.range))
+        })
+        .flatten();
+    match nearer {
+        Some(mut o) => {
+            o.nearest = true;
+            let at = out.partition_point(|q| q.range < o.range);
+            out.insert(at, o);
+        }
+        None => out[ni].nearest = true,
     }
     out
 }
@@ -723,6 +766,57 @@ mod tests {
             assert!(n < 20);
         }
         assert!(n > p.coast_frames, "dropped after {n} misses");
+    }
+
+    #[test]
+    fn nearer_unconfirmed_track_is_reported_only_beside_a_confirmed_alarm() {
+        let vol = ObstacleParams::default();
+        let p = TrackerParams {
+            nearer_tentative: 0.85,
+            ..TrackerParams::default()
+        };
+        let far = meas([1.0, 0.0, 6.0], [0.2, 2.0, 0.2], 120.0);
+        let near = meas([-1.0, -20.0, 6.0], [0.2, 1.0, 0.2], 200.0);
+        let beside = meas([12.0, -20.0, 6.0], [0.2, 1.0, 0.2], 200.0);
+        // Alone, an unconfirmed track raises nothing.
+        let mut tr = Tracker::new(p).unwrap();
+        tr.step(0.0, &pose(-45.0), &[near.clone()], &vol).unwrap();
+        assert!(classify(&tr, &pose(-45.0), &vol).is_empty());
+        // A confirmed obstacle 45 m ahead, then a nearer one appears at 25 m.
+        let mut tr = Tracker::new(p).unwrap();
+        for k in 0..2 {
+            tr.step(0.2 * k as f64, &pose(-45.0), &[far.clone()], &vol)
+                .unwrap();
+        }
+        let obs = classify(&tr, &pose(-45.0), &vol);
+        assert_eq!(obs.iter().filter(|o| o.nearest).count(), 1);
+        tr.step(
+            0.4,
+            &pose(-45.0),
+            &[far.clone(), near.clone(), beside],
+            &vol,
+        )
+        .unwrap();
+        let obs = classify(&tr, &pose(-45.0), &vol);
+        let n: Vec<_> = obs.iter().filter(|o| o.nearest).collect();
+        assert_eq!(n.len(), 1);
+        assert!((n[0].range - 25.0).abs() < 0.5, "{:?}", n[0]);
+        assert!(n[0].measured && n[0].collision);
+        // Sorted by range; the confirmed far one is still reported, not nearest.
+        assert!(obs.windows(2).all(|w| w[0].range <= w[1].range));
+        assert!(obs
+            .iter()
+            .any(|o| !o.nearest && (o.range - 45.0).abs() < 1.0));
+        // Off: the confirmed obstacle stays the nearest.
+        tr.params.nearer_tentative = 0.0;
+        let obs = classify(&tr, &pose(-45.0), &vol);
+        assert_eq!(obs.len(), 1);
+        assert!(obs[0].nearest && (obs[0].range - 45.0).abs() < 1.0);
+        // Not measured this frame: not reported either.
+        tr.params.nearer_tentative = 0.85;
+        tr.step(0.6, &pose(-45.0), &[far], &vol).unwrap();
+        let obs = classify(&tr, &pose(-45.0), &vol);
+        assert!(obs.iter().find(|o| o.nearest).unwrap().range > 40.0);
     }
 
     #[test]

@@ -210,13 +210,6 @@ impl VistaParams {
         p.partition.min_region = (32.0 * small).round() as usize;
         if width >= 640 {
             p.obstacles.min_fill = 0.15;
-            // Issue 11, chosen on the suite's tuning half: a ground-standing pole is
-            // measured on its part in view, so half its vertical semi-axis counts in the
-            // collision test; a nearer unconfirmed track in the volume (under 0.7 of the
-            // confirmed nearest's range) is reported as the nearest, not the obstacle
-            // behind it. At 320 px both stay off (vigil's own flights, tests/vista.rs).
-            p.obstacles.collision_extent_vertical = 0.5;
-            p.tracker.nearer_tentative = 0.7;
         }
         p
     }

@@ -780,13 +780,19 @@ mod tests {
         let beside = meas([12.0, -20.0, 6.0], [0.2, 1.0, 0.2], 200.0);
         // Alone, an unconfirmed track raises nothing.
         let mut tr = Tracker::new(p).unwrap();
-        tr.step(0.0, &pose(-45.0), &[near.clone()], &vol).unwrap();
+        tr.step(0.0, &pose(-45.0), std::slice::from_ref(&near), &vol)
+            .unwrap();
         assert!(classify(&tr, &pose(-45.0), &vol).is_empty());
         // A confirmed obstacle 45 m ahead, then a nearer one appears at 25 m.
         let mut tr = Tracker::new(p).unwrap();
         for k in 0..2 {
-            tr.step(0.2 * k as f64, &pose(-45.0), &[far.clone()], &vol)
-                .unwrap();
+            tr.step(
+                0.2 * k as f64,
+                &pose(-45.0),
+                std::slice::from_ref(&far),
+                &vol,
+            )
+            .unwrap();
         }
         let obs = classify(&tr, &pose(-45.0), &vol);
         assert_eq!(obs.iter().filter(|o| o.nearest).count(), 1);

@@ -854,6 +854,23 @@ impl StochasticMap {
         }
     }
 
+    /// Moves the vehicle pose estimate to `pose` `[x, y, ψ]` (the mean only; the
+    /// covariance and the landmarks are kept): a pose fix found outside the filter (the
+    /// re-localisation after an odometry outlier, [`crate::track::loop_closure::Relocaliser`]),
+    /// to be followed by a [`predict_odometry`](Self::predict_odometry) of a zero motion with
+    /// the fix's uncertainty.
+    pub fn set_vehicle_pose(&mut self, pose: [f64; 3]) -> Result<(), SlamError> {
+        if pose.iter().any(|v| !v.is_finite()) {
+            return Err(SlamError::NonFinite {
+                field: "set_vehicle_pose: pose".into(),
+            });
+        }
+        self.x[0] = pose[0];
+        self.x[1] = pose[1];
+        self.x[2] = wrap_angle(pose[2]);
+        Ok(())
+    }
+
     /// Vehicle pose `[x, y, ψ]` and its 3×3 covariance.
     pub fn pose(&self) -> (nalgebra::Vector3<f64>, Matrix3<f64>) {
         (self.x.fixed_rows::<3>(0).into_owned(), self.pose_cov())

@@ -842,6 +842,12 @@ pub struct LandmarkScore {
     /// Map targets removed by loop closure (fused into an older target): 0 when no loop
     /// was closed. A wrong closure distorts the map, so the count is reported.
     pub loop_closure_merges: usize,
+    /// Of those, merges whose two targets stood for different landmarks (the majority
+    /// landmark of the removed target's own returns differs from the kept target's).
+    pub loop_closure_wrong_merges: usize,
+    /// Pose `[x, y, ψ]` after every frame.
+    #[serde(skip)]
+    pub poses: Vec<[f64; 3]>,
     /// Per true landmark index: the map position of its representative (for RMSE
     /// comparisons over a common set).
     #[serde(skip)]
@@ -857,6 +863,10 @@ struct RunTrace {
     seconds: f64,
     cpu_seconds: f64,
     loop_closure_merges: usize,
+    /// Loop-closure merges `(removed, kept)` and the unresolved target of every
+    /// observation (for judging the merges).
+    merges: Vec<(crate::slam::TargetId, crate::slam::TargetId)>,
+    raw_ids: Vec<Vec<Option<crate::slam::TargetId>>>,
 }
 
 /// The associator `est` (not `Known`) with the settings `p`.
@@ -910,31 +920,33 @@ fn make_associator(
     })
 }
 
-/// Runs an associator over `frames`: the final map target of every observation (through
-/// confirmations and loop-closure merges) and the pose after every frame.
-#[allow(clippy::type_complexity)]
+/// What [`run_associator`] returns: per frame the final map target of every observation
+/// (through confirmations and loop-closure merges) and the target it was first given
+/// (`raw_ids`, before merges), the pose after every frame, the final map and the
+/// loop-closure merges `(removed, kept)`.
+struct AssocRun {
+    final_ids: Vec<Vec<Option<crate::slam::TargetId>>>,
+    raw_ids: Vec<Vec<Option<crate::slam::TargetId>>>,
+    poses: Vec<[f64; 3]>,
+    map: crate::slam::StochasticMap,
+    merges: Vec<(crate::slam::TargetId, crate::slam::TargetId)>,
+}
+
+/// Runs an associator over `frames` (see [`AssocRun`]).
 fn run_associator(
     mut a: Box<dyn super::Associator>,
     frames: &[ObservationFrame],
-) -> Result<
-    (
-        Vec<Vec<Option<crate::slam::TargetId>>>,
-        Vec<[f64; 3]>,
-        crate::slam::StochasticMap,
-        usize,
-    ),
-    super::TrackError,
-> {
+) -> Result<AssocRun, super::TrackError> {
     use super::{Association, FrameOutcome, TrackKey};
     use crate::slam::TargetId;
     use std::collections::HashMap;
     let mut committed: HashMap<u64, Vec<Association>> = HashMap::new();
     let mut keys: HashMap<TrackKey, TargetId> = HashMap::new();
-    let mut alias: HashMap<TargetId, TargetId> = HashMap::new();
+    let mut merges: Vec<(TargetId, TargetId)> = Vec::new();
     let mut poses = Vec::with_capacity(frames.len());
     let mut take = |out: FrameOutcome| {
         keys.extend(out.confirmed.iter().copied());
-        alias.extend(out.merged.iter().copied());
+        merges.extend(out.merged.iter().copied());
         for c in out.committed {
             committed.insert(c.frame, c.labels);
         }
@@ -945,6 +957,7 @@ fn run_associator(
         poses.push([pp[0], pp[1], pp[2]]);
     }
     take(a.flush()?);
+    let alias: HashMap<TargetId, TargetId> = merges.iter().copied().collect();
     let resolve = |mut id: TargetId| {
         // merges chain (a kept target may be merged later); bounded by the map size
         for _ in 0..=alias.len() {
@@ -955,22 +968,65 @@ fn run_associator(
         }
         id
     };
-    let mut final_ids = Vec::with_capacity(frames.len());
+    let mut raw_ids = Vec::with_capacity(frames.len());
     for (k, f) in frames.iter().enumerate() {
         let l = committed.get(&(k as u64));
-        final_ids.push(
+        raw_ids.push(
             (0..f.observations.len())
                 .map(|j| match l.and_then(|l| l.get(j)) {
-                    Some(Association::Target(id)) => Some(resolve(*id)),
+                    Some(Association::Target(id)) => Some(*id),
                     Some(Association::NewTarget(q)) | Some(Association::Tentative(q)) => {
-                        keys.get(q).map(|id| resolve(*id))
+                        keys.get(q).copied()
                     }
                     _ => None,
                 })
-                .collect(),
+                .collect::<Vec<_>>(),
         );
     }
-    Ok((final_ids, poses, a.map().clone(), alias.len()))
+    let final_ids = raw_ids
+        .iter()
+        .map(|v| v.iter().map(|id| id.map(resolve)).collect())
+        .collect();
+    Ok(AssocRun {
+        final_ids,
+        raw_ids,
+        poses,
+        map: a.map().clone(),
+        merges,
+    })
+}
+
+/// Loop-closure merges `(removed, kept)` whose targets stood for different landmarks: the
+/// majority landmark of the removed target's returns (under its own id) differs from that
+/// of the kept target's.
+fn wrong_merges(
+    merges: &[(crate::slam::TargetId, crate::slam::TargetId)],
+    raw_ids: &[Vec<Option<crate::slam::TargetId>>],
+    labels: &[Vec<Option<usize>>],
+) -> usize {
+    use std::collections::HashMap;
+    let mut counts: HashMap<crate::slam::TargetId, HashMap<Option<usize>, usize>> = HashMap::new();
+    for (ids, tl) in raw_ids.iter().zip(labels) {
+        for (id, t) in ids.iter().zip(tl) {
+            if let Some(id) = id {
+                *counts.entry(*id).or_default().entry(*t).or_default() += 1;
+            }
+        }
+    }
+    let major = |id: &crate::slam::TargetId| {
+        counts.get(id).and_then(|c| {
+            c.iter()
+                .max_by(|a, b| a.1.cmp(b.1).then(b.0.cmp(a.0)))
+                .map(|(t, _)| *t)
+        })
+    };
+    merges
+        .iter()
+        .filter(|(d, k)| {
+            let (a, b) = (major(d), major(k));
+            a.is_none() || a != b
+        })
+        .count()
 }
 
 /// Runs `est` on `world` with `p` (timed).
@@ -990,7 +1046,7 @@ fn run_estimator(
     let map = StochasticMap::new(p.map, Vector6::from_column_slice(&v0), P0)?;
     let t0 = std::time::Instant::now();
     let c0 = thread_cpu_seconds();
-    let (final_ids, poses, map, loop_closure_merges) = if est == LandmarkEstimator::Known {
+    let run = if est == LandmarkEstimator::Known {
         let r = super::nn::run_known_associations(map, frames, labels)?;
         let ids = labels
             .iter()
@@ -999,8 +1055,14 @@ fn run_estimator(
                     .map(|t| t.and_then(|t| r.id_of.get(&t).copied()))
                     .collect()
             })
-            .collect();
-        (ids, r.poses, r.map, 0)
+            .collect::<Vec<Vec<_>>>();
+        AssocRun {
+            raw_ids: ids.clone(),
+            final_ids: ids,
+            poses: r.poses,
+            map: r.map,
+            merges: Vec::new(),
+        }
     } else {
         run_associator(make_associator(map, est, p)?, frames)?
     };
@@ -1010,12 +1072,14 @@ fn run_estimator(
         _ => f64::NAN,
     };
     Ok(RunTrace {
-        final_ids,
-        poses,
-        map,
+        final_ids: run.final_ids,
+        poses: run.poses,
+        map: run.map,
         seconds,
         cpu_seconds,
-        loop_closure_merges,
+        loop_closure_merges: run.merges.len(),
+        merges: run.merges,
+        raw_ids: run.raw_ids,
     })
 }
 
@@ -1100,6 +1164,8 @@ pub fn run_and_score(
         seconds: tr.seconds,
         cpu_seconds: tr.cpu_seconds,
         loop_closure_merges: tr.loop_closure_merges,
+        loop_closure_wrong_merges: wrong_merges(&tr.merges, &tr.raw_ids, &labels),
+        poses: tr.poses.clone(),
         ..Default::default()
     };
     let rep = representatives(&tr, &labels);

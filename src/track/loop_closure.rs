@@ -225,6 +225,7 @@ impl LoopCloser {
         let ys: Vec<[f64; 2]> = young.iter().map(|y| y.1).collect();
         let os: Vec<[f64; 2]> = old.iter().map(|o| o.1).collect();
         let (best, second) = search(&p, &ys, &os)?;
+        let second = second.map_or(0, |m| m.inliers.len());
         let need = p
             .min_inliers
             .max((p.min_inlier_fraction * ys.len() as f64).ceil() as usize);
@@ -242,6 +243,197 @@ impl LoopCloser {
                 .collect(),
         )
     }
+}
+
+/// Re-localisation after an odometry outlier (issue 10, item 8).
+///
+/// Odometry has heavy tails (a wheel slip, a gyro glitch): one step can turn the heading
+/// estimate by tens of degrees while its covariance says a fraction of one. The map is then
+/// seen rotated, no return gates with its landmark, and the tracker maps the area anew (or
+/// a clutter return that happens to gate locks the wrong pose in). The relocaliser watches
+/// the share of returns that gate with a confirmed landmark: when it collapses (at most
+/// `lost_fraction` of at least 3 returns, with at least `min_in_view` landmarks expected in
+/// view) right after a well-localised frame (at least `good_fraction`), the vehicle is
+/// *lost*. For up to `max_frames` frames the returns are stacked in the world frame at the
+/// predicted poses (the odometry between them is good, so they share one rigid error) and
+/// matched against the confirmed landmarks near the vehicle with the loop closer's search
+/// (pair-distance RANSAC, no covariance used). A motion is accepted when it matches at
+/// least `min_inliers` distinct landmarks and at least `min_returns` and
+/// `min_return_fraction` of the stacked returns (many to one), the identity (no
+/// correction) matches at most `max_identity_fraction` of them, the best different motion
+/// at most the loop closer's `max_second_ratio` of the best's, and its rotation and vehicle
+/// shift are within `max_rotation` and `max_shift`. The vehicle pose is then moved
+/// by the motion and its covariance inflated by `fix_sigma` (the odometry of the frame is
+/// corrected so that replays agree).
+#[derive(Debug, Clone)]
+pub struct Relocaliser {
+    pub params: RelocalisationParams,
+    search: LoopClosureParams,
+    was_good: bool,
+    lost: Option<(u64, Vec<[f64; 2]>)>,
+    /// Lost episodes and accepted corrections.
+    pub episodes: usize,
+    pub corrections: usize,
+}
+
+/// Settings of the [`Relocaliser`].
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct RelocalisationParams {
+    pub min_in_view: usize,
+    pub lost_fraction: f64,
+    pub good_fraction: f64,
+    pub max_frames: u64,
+    /// Least distinct landmarks matched, least stacked returns matched (count and
+    /// fraction), largest fraction matched without correction.
+    pub min_inliers: usize,
+    pub min_returns: usize,
+    pub min_return_fraction: f64,
+    pub max_identity_fraction: f64,
+    /// Largest vehicle shift (m) and rotation (rad) of an accepted fix.
+    pub max_shift: f64,
+    pub max_rotation: f64,
+    /// 1σ of the fix: position (m), heading (rad).
+    pub fix_sigma: [f64; 2],
+    /// Landmarks within this distance (m) of the vehicle are matched.
+    pub reach: f64,
+}
+
+impl Default for RelocalisationParams {
+    fn default() -> Self {
+        RelocalisationParams {
+            min_in_view: 5,
+            lost_fraction: 0.34,
+            good_fraction: 0.5,
+            max_frames: 15,
+            min_inliers: 4,
+            min_returns: 10,
+            min_return_fraction: 0.4,
+            max_identity_fraction: 0.3,
+            max_shift: 5.0,
+            max_rotation: 0.6,
+            fix_sigma: [0.3, 0.01],
+            reach: 45.0,
+        }
+    }
+}
+
+/// What the relocaliser makes of one frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum RelocStep {
+    /// Nothing to do.
+    Fine,
+    /// Lost: stack this frame's returns and search.
+    Search,
+}
+
+impl Relocaliser {
+    /// A relocaliser using the loop closer's search settings `search` (tolerance, seed
+    /// pairs, ambiguity ratio).
+    pub fn new(params: RelocalisationParams, search: LoopClosureParams) -> Self {
+        Relocaliser {
+            params,
+            // the stacked returns hold clutter and repeats: try many seed pairs (searches
+            // run only while lost)
+            search: LoopClosureParams {
+                max_rotation: params.max_rotation,
+                seed_pairs: search.seed_pairs.max(300),
+                ..search
+            },
+            was_good: false,
+            lost: None,
+            episodes: 0,
+            corrections: 0,
+        }
+    }
+
+    /// Frame `frame` gated `gated` of its `n_obs` returns with a confirmed landmark, with
+    /// `in_view` landmarks expected in view.
+    pub fn note(&mut self, frame: u64, n_obs: usize, gated: usize, in_view: usize) -> RelocStep {
+        let p = self.params;
+        let frac = if n_obs > 0 {
+            gated as f64 / n_obs as f64
+        } else {
+            1.0
+        };
+        let good = in_view >= p.min_in_view && n_obs >= 2 && frac >= p.good_fraction;
+        if let Some((since, _)) = &self.lost {
+            if good || frame >= since + p.max_frames {
+                self.lost = None;
+            }
+        } else if self.was_good && in_view >= p.min_in_view && n_obs >= 3 && frac <= p.lost_fraction
+        {
+            self.lost = Some((frame, Vec::new()));
+            self.episodes += 1;
+        }
+        self.was_good = good;
+        if self.lost.is_some() {
+            RelocStep::Search
+        } else {
+            RelocStep::Fine
+        }
+    }
+
+    /// Adds the frame's returns (world frame, at the predicted pose) and searches a fix
+    /// against the confirmed landmarks `map_pts` near `vehicle` (`[x, y]`). Returns the
+    /// motion `(θ, t)` (world frame: `p ↦ R(θ) p + t`) when accepted.
+    pub fn search_fix(
+        &mut self,
+        returns: &[[f64; 2]],
+        map_pts: &[[f64; 2]],
+        vehicle: [f64; 2],
+    ) -> Option<(f64, [f64; 2])> {
+        let p = self.params;
+        let (_, pts) = self.lost.as_mut()?;
+        pts.extend_from_slice(returns);
+        if pts.len() < p.min_inliers || map_pts.len() < p.min_inliers {
+            return None;
+        }
+        let (best, second) = search(&self.search, pts, map_pts)?;
+        let grid = Grid::new(map_pts, self.search.tolerance.max(0.1));
+        let hits = |theta: f64, t: [f64; 2]| {
+            returns_near(theta, t, pts, map_pts, &grid, self.search.tolerance)
+        };
+        let (h_best, h_ident) = (hits(best.theta, best.t), hits(0.0, [0.0, 0.0]));
+        let h_second = second.map_or(0, |m| hits(m.theta, m.t));
+        let n = pts.len() as f64;
+        let moved = rot(best.theta, vehicle);
+        let shift = (moved[0] + best.t[0] - vehicle[0]).hypot(moved[1] + best.t[1] - vehicle[1]);
+        if best.inliers.len() < p.min_inliers
+            || h_best < p.min_returns
+            || (h_best as f64) < p.min_return_fraction * n
+            || h_ident as f64 > p.max_identity_fraction * n
+            || h_second as f64 > self.search.max_second_ratio * h_best as f64
+            || best.theta.abs() > p.max_rotation
+            || shift > p.max_shift
+        {
+            return None;
+        }
+        self.lost = None;
+        self.was_good = true;
+        self.corrections += 1;
+        Some((best.theta, best.t))
+    }
+}
+
+/// Returns `pts` that land within `tol` of some map point under `(theta, t)` (many to
+/// one: the stacked returns repeat their landmarks).
+fn returns_near(
+    theta: f64,
+    t: [f64; 2],
+    pts: &[[f64; 2]],
+    map_pts: &[[f64; 2]],
+    grid: &Grid,
+    tol: f64,
+) -> usize {
+    let mut near = Vec::new();
+    pts.iter()
+        .filter(|y| {
+            let q = rot(theta, **y);
+            near.clear();
+            grid.near(map_pts, [q[0] + t[0], q[1] + t[1]], tol, &mut near);
+            !near.is_empty()
+        })
+        .count()
 }
 
 /// Grid over points (cells of `cell` m).
@@ -345,9 +537,13 @@ fn refit(pairs: &[(usize, usize)], ys: &[[f64; 2]], os: &[[f64; 2]]) -> (f64, [f
     (theta, [mo[0] - r[0], mo[1] - r[1]])
 }
 
-/// The best motion and the inlier count of the best motion that differs from it (its
-/// translation at the young centroid more than `2 tol` away).
-fn search(p: &LoopClosureParams, ys: &[[f64; 2]], os: &[[f64; 2]]) -> Option<(Motion, usize)> {
+/// The best motion and the best motion that differs from it (its translation at the young
+/// centroid more than `2 tol` away).
+fn search(
+    p: &LoopClosureParams,
+    ys: &[[f64; 2]],
+    os: &[[f64; 2]],
+) -> Option<(Motion, Option<Motion>)> {
     let tol = p.tolerance;
     let grid = Grid::new(os, tol.max(0.1));
     let dist = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).hypot(a[1] - b[1]);
@@ -417,9 +613,8 @@ fn search(p: &LoopClosureParams, ys: &[[f64; 2]], os: &[[f64; 2]]) -> Option<(Mo
     let second = motions
         .iter()
         .filter(|m| dist(apply(m), c0) > 2.0 * tol)
-        .map(|m| m.inliers.len())
-        .max()
-        .unwrap_or(0);
+        .max_by_key(|m| m.inliers.len())
+        .cloned();
     Some((best, second))
 }
 
@@ -469,6 +664,7 @@ mod tests {
             assert_eq!(o, 3 * y, "pair {o} ↔ {y}");
         }
         assert!((m.theta - th).abs() < 0.02, "θ {}", m.theta);
+        let second = second.map_or(0, |m| m.inliers.len());
         assert!(second < 6, "ambiguity {second}");
         // an unrelated layout: no motion with enough inliers
         let other: Vec<[f64; 2]> = layout()

@@ -43,7 +43,9 @@
 #![allow(non_snake_case)]
 
 use super::gate::Gate;
-use super::loop_closure::{LoopCloser, LoopClosureParams};
+use super::loop_closure::{
+    LoopCloser, LoopClosureParams, RelocStep, RelocalisationParams, Relocaliser,
+};
 use super::murty::{murty, CostMatrix};
 use super::{
     Association, Associator, CommittedFrame, Diagnostics, FrameOutcome, Rejection, TrackError,
@@ -220,6 +222,11 @@ pub(crate) struct Engine {
     score: Option<ScoreConfirmation>,
     /// Loop closure by map matching (`None`: off). See [`Mht::with_loop_closure`].
     closer: Option<LoopCloser>,
+    /// Re-localisation after odometry outliers (on with loop closure). See
+    /// [`Relocaliser`].
+    reloc: Option<Relocaliser>,
+    /// Vehicle pose before the latest frame's prediction.
+    pre_pose: [f64; 3],
     /// A commit merged targets (the window must be replayed).
     changed_by_merge: bool,
     /// Merges `(removed, kept)` since the last frame outcome.
@@ -436,6 +443,8 @@ impl Engine {
             merge_gamma: None,
             score: None,
             closer: None,
+            reloc: None,
+            pre_pose: [0.0; 3],
             changed_by_merge: false,
             merged: Vec::new(),
         })
@@ -447,6 +456,7 @@ impl Engine {
 
     pub(crate) fn set_loop_closure(&mut self, p: Option<LoopClosureParams>) {
         self.closer = p.map(LoopCloser::new);
+        self.reloc = p.map(|p| Relocaliser::new(RelocalisationParams::default(), p));
     }
 
     /// Whether a tentative track leaves this hypothesis (it can no longer be confirmed).
@@ -719,15 +729,19 @@ impl Engine {
     }
 
     pub(crate) fn step(&mut self, frame_in: &ObservationFrame) -> Result<FrameOutcome, TrackError> {
-        let (frame, dt) = self.begin_frame(frame_in)?;
+        let (mut frame, dt) = self.begin_frame(frame_in)?;
         let k = self.frame_count - 1;
         let fov = frame.fov.or(self.params.fov);
         let mut diag = Diagnostics::default();
-        let obs = &frame.observations;
-        let m = obs.len();
 
         // 2. gates of this frame's observations against the map and the live clusters
-        let g = self.gate_frame(obs, &fov, &mut diag);
+        // (again after a re-localisation)
+        let mut g = self.gate_frame(&frame.observations, &fov, &mut diag);
+        if self.relocalise(k, &mut frame, &g)? {
+            g = self.gate_frame(&frame.observations, &fov, &mut diag);
+        }
+        let obs = &frame.observations;
+        let m = obs.len();
         // 3. clusters of this frame
         let groups = self.form_groups(m, &g);
         diag.clusters = groups.len();
@@ -805,6 +819,8 @@ impl Engine {
             strip_features(frame_in)
         };
         let dt = self.last_t.map_or(0.0, |p| frame.t - p);
+        let v = self.current.vehicle();
+        self.pre_pose = [v[0], v[1], v[2]];
         if self.params.n_scan > 0 {
             let snap = match self.spare.pop() {
                 Some(mut m) => {
@@ -826,6 +842,73 @@ impl Engine {
         self.last_t = Some(frame.t);
         self.frame_count += 1;
         Ok((frame, dt))
+    }
+
+    /// Re-localisation of frame `k` after its gating `g` (see [`Relocaliser`]): when a fix
+    /// is accepted the current map's vehicle pose is moved and its covariance inflated, and
+    /// the frame's odometry is replaced by the corrected one (so replays agree). Returns
+    /// whether the pose was fixed (the frame must be gated again).
+    fn relocalise(
+        &mut self,
+        k: u64,
+        frame: &mut ObservationFrame,
+        g: &FrameGates,
+    ) -> Result<bool, TrackError> {
+        let (Some(rl), Some(odo)) = (self.reloc.as_mut(), frame.odometry) else {
+            return Ok(false);
+        };
+        let gated = g.conf_gate.iter().filter(|v| !v.is_empty()).count();
+        let in_view = g.cands.iter().filter(|c| c.in_view).count();
+        if rl.note(k, frame.observations.len(), gated, in_view) == RelocStep::Fine {
+            return Ok(false);
+        }
+        let v = self.current.vehicle();
+        let (s, c) = v[2].sin_cos();
+        let returns: Vec<[f64; 2]> = frame
+            .observations
+            .iter()
+            .map(|z| [v[0] + c * z.x - s * z.y, v[1] + s * z.x + c * z.y])
+            .collect();
+        let r2 = rl.params.reach.powi(2);
+        let x = self.current.state();
+        let map_pts: Vec<[f64; 2]> = (0..self.current.n_targets())
+            .filter(|&q| self.current.is_active(q))
+            .map(|q| {
+                let col = crate::slam::VEHICLE_DIM + crate::slam::TARGET_JOINT_DIM * q;
+                [x[col], x[col + 1]]
+            })
+            .filter(|p| (p[0] - v[0]).powi(2) + (p[1] - v[1]).powi(2) <= r2)
+            .collect();
+        let Some((theta, t)) = rl.search_fix(&returns, &map_pts, [v[0], v[1]]) else {
+            return Ok(false);
+        };
+        let [sp, sh] = rl.params.fix_sigma;
+        let (st, ct) = theta.sin_cos();
+        let fixed = [
+            ct * v[0] - st * v[1] + t[0],
+            st * v[0] + ct * v[1] + t[1],
+            v[2] + theta,
+        ];
+        self.current.set_vehicle_pose(fixed)?;
+        let fix = crate::slam::Odometry {
+            dx: 0.0,
+            dy: 0.0,
+            dpsi: 0.0,
+            Q: nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::new(sp * sp, sp * sp, sh * sh)),
+        };
+        self.current.predict_odometry(&fix)?;
+        // the frame's odometry: from the pose before the frame to the fixed pose
+        let p0 = self.pre_pose;
+        let (s0, c0) = p0[2].sin_cos();
+        let (ddx, ddy) = (fixed[0] - p0[0], fixed[1] - p0[1]);
+        let corrected = crate::slam::Odometry {
+            dx: c0 * ddx + s0 * ddy,
+            dy: -s0 * ddx + c0 * ddy,
+            dpsi: odo.dpsi + theta,
+            Q: odo.Q,
+        };
+        frame.odometry = Some(super::odometry::compose(&corrected, &fix));
+        Ok(true)
     }
 
     /// Confirmed-target predictions near the frame. The field of view only says which

@@ -253,10 +253,11 @@ fn report(rs: &[SeedResult]) {
 /// ratio is met on these two (0.52, 1.10) but the order is MISSED on seed 7 (MHT 0.9832 <
 /// GNN 0.9844 < NN 0.9879). The bounds checked are the ones met, so a regression fails.
 ///
-/// On full 7,000-step worlds (`VIGIL_LM_STEPS=7000 VIGIL_LM_SEEDS=1,2`), with loop
-/// closure: seed 1 MHT 0.9853 (0.643 without), GNN 0.9320, NN 0.6381, final 2.31 m vs DR
-/// 112.9 m, RMSE ratio 3.43 (MISSED, ≤ 1.2); seed 2 MHT 0.9830, GNN 0.9705, NN 0.9858
-/// (order MISSED), final 0.16 m vs DR 137.2 m, RMSE ratio 1.52 (MISSED).
+/// On full 7,000-step worlds (`VIGIL_LM_STEPS=7000 VIGIL_LM_SEEDS=1,2`, release), with
+/// loop closure and re-localisation: seed 1 MHT 0.9902, GNN 0.9320, NN 0.6381, final
+/// 0.82 m vs DR 112.9 m, RMSE ratio 1.14 (met; 3.43 before re-localisation: a 19° one-step
+/// gyro outlier at step 4208); seed 2 MHT 0.9830, GNN 0.9705, NN 0.9858 (order MISSED),
+/// final 0.16 m vs DR 137.2 m, RMSE ratio 1.52 (MISSED).
 #[test]
 fn landmark_world_subset_association_and_pose_targets() {
     let seeds: Vec<u64> = match std::env::var("VIGIL_LM_SEEDS") {

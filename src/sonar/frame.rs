@@ -1027,11 +1027,6 @@ pub struct SonarTruth {
     pub targets: Vec<TruthTarget>,
 }
 
-/// The old name of [`SonarTruth`], for `track::landmark_sim` only.
-// TODO(issue 13): switch src/track/landmark_sim.rs to `SonarTruth` after the concurrent
-// edits merge, then remove this alias.
-pub(crate) type Truth = SonarTruth;
-
 /// A true sonar head pose at a frame time (world frame).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TruthPose {

@@ -31,7 +31,7 @@
 #![allow(non_snake_case)]
 
 use crate::slam::{wrap_angle, Observation, ObservationFrame, Odometry};
-use crate::sonar::frame::{Truth, TruthPose, TruthTarget};
+use crate::sonar::frame::{SonarTruth, TruthPose, TruthTarget};
 use crate::track::odometry::{compose, identity};
 use nalgebra::{Matrix2, Matrix3, Matrix4};
 use rand::{Rng, SeedableRng};
@@ -550,8 +550,8 @@ impl LandmarkWorld {
     }
 
     /// Ground truth in the `truth.json` format (a pose per step, landmarks with radius).
-    pub fn truth(&self) -> Truth {
-        Truth {
+    pub fn truth(&self) -> SonarTruth {
+        SonarTruth {
             poses: self
                 .poses
                 .iter()

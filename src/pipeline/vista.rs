@@ -1,5 +1,3 @@
-// TODO(issue 13): document after the concurrent edits merge
-#![allow(missing_docs)]
 //! The VISTA pipeline (SPEC Part 2): rectified stereo pair → SAD disparity (GPU) →
 //! log-polar fovea of intensity and disparity (GPU) → affinity graph → k-partition by
 //! recursive minimum cut → boundary statistics, edge-consistency check, 3-D ellipsoids →
@@ -48,22 +46,35 @@ use std::time::Instant;
 /// a separate cause, so a chain printer says it once.
 #[derive(Debug, thiserror::Error)]
 pub enum VistaError {
+    /// Stereo matching failed.
     #[error("stereo: {0}")]
     Stereo(StereoError),
+    /// Foveation (log-polar resampling) failed.
     #[error("foveation: {0}")]
     Fovea(FoveaError),
+    /// Building the affinity graph failed.
     #[error("segmentation: {0}")]
     Graph(GraphError),
+    /// Partitioning the graph failed.
     #[error("segmentation: {0}")]
     Segment(SegmentError),
+    /// The obstacle stage or the tracker failed.
     #[error("obstacles: {0}")]
     Obstacle(ObstacleError),
+    /// Reading the sequence (calibration, poses, ground truth) failed.
     #[error(transparent)]
     Sequence(#[from] SimError),
+    /// Reading or writing an image failed.
     #[error(transparent)]
     Image(#[from] crate::error::ImageError),
+    /// Writing an output file failed.
     #[error("{path}: {reason}")]
-    Io { path: PathBuf, reason: String },
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The underlying error's message.
+        reason: String,
+    },
 }
 
 impl From<StereoError> for VistaError {
@@ -99,12 +110,19 @@ impl From<ObstacleError> for VistaError {
 /// Every parameter of the pipeline.
 #[derive(Clone, Debug, PartialEq)]
 pub struct VistaParams {
+    /// SAD stereo matcher (disparity range, block, checks).
     pub sad: SadParams,
+    /// Log-polar fovea layout (rings, wedges, radii, centre).
     pub fovea: LogPolarGeometry,
+    /// Per-sector statistic of intensity and disparity.
     pub stat: Stat,
+    /// Affinity graph over the sectors.
     pub affinity: AffinityParams,
+    /// Graph partition into regions (k, minimum region, mode).
     pub partition: PartitionParams,
+    /// Obstacle stage: boundary tests, reconstruction, volumes.
     pub obstacles: ObstacleParams,
+    /// Obstacle tracker.
     pub tracker: TrackerParams,
     /// Ground plane and ground/obstacle separation ([`crate::vista::ground`]).
     pub ground: GroundParams,
@@ -124,10 +142,15 @@ pub struct VistaParams {
 /// and no area.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct FocusParams {
+    /// Centre the fovea on the projection of the camera velocity.
     pub follow_velocity: bool,
+    /// Re-centre on the nearest confirmed collision track when it is far off.
     pub recentre_on_tracks: bool,
+    /// Distance, as a fraction of the outer radius, beyond which the track wins.
     pub recentre_fraction: f64,
+    /// Rounding step of the centre (pixels; values below 1 count as 1).
     pub quantum_px: f64,
+    /// Shifts from the image centre up to this distance keep the image centre (pixels).
     pub min_shift_px: f64,
     /// Slowest speed whose direction is trusted (m/s).
     pub min_speed: f64,
@@ -227,12 +250,17 @@ pub struct StageTiming {
     /// Foveation; on the resident GPU path only turning the read-back records into the
     /// fovea (the kernels are in `stereo`).
     pub fovea: f64,
+    /// Building the affinity graph.
     pub graph: f64,
+    /// Graph partition and region statistics.
     pub partition: f64,
+    /// Obstacle stage (boundary tests, reconstruction).
     pub obstacles: f64,
+    /// Tracker step and classification.
     pub tracking: f64,
     /// Ground plane fit and ground/obstacle separation.
     pub ground: f64,
+    /// The whole frame.
     pub total: f64,
 }
 
@@ -262,11 +290,13 @@ impl StageTiming {
 /// Everything one frame produced.
 #[derive(Clone, Debug)]
 pub struct FrameOutput {
+    /// Disparity map of the left image (pixels).
     pub disparity: Disparity,
     /// The rectified left view when the pipeline rectifies ([`VistaPipeline::set_rectification`]):
     /// the image the disparity, the fovea and the panels belong to. `None` when the input
     /// pair is already rectified (then the input left image is that image).
     pub rectified_left: Option<Gray8>,
+    /// Foveated intensity and disparity per sector.
     pub fovea: Fovea,
     /// Region label per sector (after the ground separation).
     pub labels: Vec<u32>,
@@ -274,15 +304,18 @@ pub struct FrameOutput {
     pub ground: GroundResult,
     /// Fovea centre (continuous image coordinates) and why it is there.
     pub fovea_centre: (f64, f64),
+    /// Why the fovea centre is where it is.
     pub focus: FocusSource,
     /// Number of regions k.
     pub k: usize,
     /// Values of the cuts the partition made, in order.
     pub cuts: Vec<f64>,
+    /// The obstacle stage's result: region statistics and measurements.
     pub detections: Detections,
     /// Obstacle hypotheses after tracking (sorted by range, with the collision and nearest
     /// flags).
     pub obstacles: Vec<ObstacleReport>,
+    /// Wall time of each stage (ms).
     pub timing: StageTiming,
 }
 
@@ -429,6 +462,8 @@ pub fn focus_geometry(
 }
 
 impl VistaPipeline {
+    /// A pipeline on `exec`'s backend (GPU, with the resident path unless
+    /// `VIGIL_RESIDENT=0`, or CPU).
     pub fn new(exec: &Exec) -> Self {
         let resident = exec.gpu().map(|g| Resident {
             gpu: g.clone(),
@@ -817,13 +852,17 @@ impl Default for RunOptions {
 /// What [`run_sequence`] did.
 #[derive(Clone, Debug)]
 pub struct RunResult {
+    /// Frames in the run (the sequence, capped by `max_frames`).
     pub frames: usize,
+    /// The stereo matcher's backend, as named by it.
     pub backend: String,
     /// Mean stage times (ms), the first (warm-up) frame left out when there are more.
     pub timing: StageTiming,
+    /// Mean number of regions k per processed frame.
     pub mean_k: f64,
     /// Evaluation rows (empty without ground truth).
     pub rows: Vec<EvalRow>,
+    /// The flight's score (`None` without ground truth).
     pub score: Option<FlightScore>,
     /// Frames with a nearest collision obstacle.
     pub alarm_frames: usize,
@@ -838,7 +877,9 @@ pub struct RunResult {
 /// A frame [`run_opened`] skipped, and why.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct SkippedFrame {
+    /// Frame index in the sequence.
     pub frame: usize,
+    /// Why it could not be read.
     pub reason: String,
 }
 

@@ -1,5 +1,3 @@
-// TODO(issue 13): document after the concurrent edits merge
-#![allow(missing_docs)]
 //! Obstacle detection (SPEC 2.4): boundary statistics per region, the edge-consistency
 //! check, 3-D reconstruction from boundary disparity, a bounding ellipse per region with
 //! its covariance, and the tracking / collision volumes along the flight path.
@@ -62,18 +60,38 @@ use nalgebra::{Matrix3, Vector3};
 /// Errors of the obstacle stage and the tracker.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ObstacleError {
+    /// An input array does not have the length its grid implies.
     #[error("{what}: length {got}, expected {expected}")]
     Length {
+        /// Which array (e.g. `"labels"`, `"sector areas"`).
         what: &'static str,
+        /// Its length.
         got: usize,
+        /// The length expected (usually `rings * wedges`).
         expected: usize,
     },
+    /// A parameter (or input such as the time) is out of range or not finite.
     #[error("invalid parameter {field}: {reason}")]
-    Param { field: &'static str, reason: String },
+    Param {
+        /// The parameter's name.
+        field: &'static str,
+        /// What is wrong with its value.
+        reason: String,
+    },
+    /// A camera pose field is NaN or infinite.
     #[error("camera pose field {field} is not finite")]
-    Pose { field: &'static str },
+    Pose {
+        /// The field (`"x"`, `"y"`, `"z"`, `"heading_deg"`, …).
+        field: &'static str,
+    },
+    /// A Kalman update of a track lost positive definiteness.
     #[error("track {id}: covariance is not positive definite ({what})")]
-    NotPositiveDefinite { id: u64, what: String },
+    NotPositiveDefinite {
+        /// The track's id.
+        id: u64,
+        /// Which covariance (innovation or updated state).
+        what: String,
+    },
 }
 
 /// Left camera pose in the inertial frame (x east, y north, z up). Camera frame: x right,
@@ -81,9 +99,13 @@ pub enum ObstacleError {
 /// positive, roll right wing down positive.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct CameraPose {
+    /// Camera centre `[x, y, z]` in the inertial frame (m).
     pub position: [f64; 3],
+    /// Compass heading (degrees, 0 = north, 90 = east).
     pub heading_deg: f64,
+    /// Pitch (degrees, nose up positive).
     pub pitch_deg: f64,
+    /// Roll (degrees, right wing down positive).
     pub roll_deg: f64,
 }
 
@@ -132,14 +154,17 @@ impl CameraPose {
         Matrix3::from_columns(&[Vector3::from(r), Vector3::from(d), Vector3::from(f)])
     }
 
+    /// Camera centre in the inertial frame (m).
     pub fn centre(&self) -> Vector3<f64> {
         Vector3::from(self.position)
     }
 
+    /// A camera-frame point (m) in the inertial frame.
     pub fn cam_to_world(&self, pc: &Vector3<f64>) -> Vector3<f64> {
         self.R_wc() * pc + self.centre()
     }
 
+    /// An inertial-frame point (m) in the camera frame.
     pub fn world_to_cam(&self, pw: &Vector3<f64>) -> Vector3<f64> {
         self.R_wc().transpose() * (pw - self.centre())
     }
@@ -158,13 +183,16 @@ impl CameraPose {
 pub struct StereoGeometry {
     /// Focal length (pixels).
     pub f: f64,
+    /// Principal point, column (pixels).
     pub cx: f64,
+    /// Principal point, row (pixels).
     pub cy: f64,
     /// Baseline (m).
     pub baseline: f64,
 }
 
 impl StereoGeometry {
+    /// Baseline times focal length `b·f` (m·px): range = `bf / disparity`.
     pub fn bf(&self) -> f64 {
         self.f * self.baseline
     }
@@ -203,7 +231,9 @@ impl StereoGeometry {
 /// Log-polar sector layout: image centroid and pixel area of each sector.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SectorGrid {
+    /// Number of rings (radial direction).
     pub rings: usize,
+    /// Number of wedges per ring (angular direction; they wrap).
     pub wedges: usize,
     /// Sector centroid `(u, v)` in left-image pixels, `rings * wedges` long.
     pub centres: Vec<[f32; 2]>,
@@ -212,9 +242,11 @@ pub struct SectorGrid {
 }
 
 impl SectorGrid {
+    /// Number of sectors, `rings * wedges`.
     pub fn len(&self) -> usize {
         self.rings * self.wedges
     }
+    /// Whether the grid has no sector.
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
@@ -264,6 +296,7 @@ impl SectorGrid {
 /// One foveated, segmented frame: what the obstacle stage consumes.
 #[derive(Clone, Copy, Debug)]
 pub struct SegmentedFrame<'a> {
+    /// The sector layout; the per-sector slices are `grid.len()` long.
     pub grid: &'a SectorGrid,
     /// Region label per sector.
     pub labels: &'a [u32],
@@ -276,14 +309,17 @@ pub struct SegmentedFrame<'a> {
 /// A flight-frame box (see the module docs).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Volume {
-    /// Along-track range `[s_min, s_max]` (m).
+    /// Along-track range `[s_min, s_max]` (m): near end.
     pub s_min: f64,
+    /// Far end of the along-track range (m).
     pub s_max: f64,
-    /// Lateral half-width at `s = 0` (m) and its growth per metre of `s`.
+    /// Lateral half-width at `s = 0` (m).
     pub half_width: f64,
+    /// Growth of the lateral half-width per metre of `s` (m/m; 0 = box).
     pub spread: f64,
-    /// Vertical extent relative to the camera (m): `[h_min, h_max]`.
+    /// Vertical extent relative to the camera (m): `[h_min, h_max]`; lower end.
     pub h_min: f64,
+    /// Upper end of the vertical extent (m).
     pub h_max: f64,
 }
 
@@ -396,7 +432,10 @@ pub struct ObstacleParams {
     /// can lie below the volume while its top reaches into it (issue 11). 0 = off.
     #[serde(default)]
     pub collision_extent_vertical: f64,
+    /// Regions whose centroid lies inside are measurements for the tracker; tracks that
+    /// leave it are destroyed.
     pub tracking: Volume,
+    /// Confirmed tracks reaching into it are collision obstacles.
     pub collision: Volume,
 }
 
@@ -444,6 +483,8 @@ impl Default for ObstacleParams {
 }
 
 impl ObstacleParams {
+    /// Checks the fractions, thresholds and both volumes are in range; the error names
+    /// the field.
     pub fn validate(&self) -> Result<(), ObstacleError> {
         let chk = |field: &'static str, ok: bool, v: f64| {
             if ok {
@@ -580,30 +621,42 @@ pub enum Verdict {
 /// Boundary statistics of one region.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct RegionStats {
+    /// The region's label.
     pub label: u32,
+    /// Sectors carrying the label.
     pub sectors: usize,
+    /// Boundary-band sectors used (inside the image, intensity within
+    /// `max_intensity_dev` of the region's mean).
     pub boundary: usize,
+    /// Of those, the sectors with a valid (finite, ≥ 0) disparity.
     pub boundary_valid: usize,
     /// Valid boundary disparities within the inlier band around the median.
     pub boundary_inliers: usize,
     /// Median of the valid boundary disparities; mean and variance of the inliers (NaN
     /// when none).
     pub d_median: f64,
+    /// Mean of the inlier boundary disparities (px; NaN when none).
     pub d_mean: f64,
+    /// Variance of the inlier boundary disparities (px²; NaN when none).
     pub d_var: f64,
     /// Area-weighted mean intensity over the whole region.
     pub intensity: f64,
-    /// Area-weighted image centroid and second moments (pixels).
+    /// Area-weighted image centroid, column (pixels).
     pub u: f64,
+    /// Area-weighted image centroid, row (pixels).
     pub v: f64,
+    /// Area-weighted central second moments of `(u, v)` (px²).
     pub cov_uv: [[f64; 2]; 2],
+    /// Pixel area of the region (sum of its sector areas, px²).
     pub area: f64,
+    /// What became of the region.
     pub verdict: Verdict,
 }
 
 /// A reconstructed region: the measurement the tracker consumes.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct Ellipsoid {
+    /// Label of the region it reconstructs.
     pub label: u32,
     /// Centre in the inertial frame (m).
     pub centre: [f64; 3],
@@ -611,9 +664,11 @@ pub struct Ellipsoid {
     pub cov: [[f64; 3]; 3],
     /// Semi-axes (m): width (camera x), height (camera y), depth (camera z).
     pub axes: [f64; 3],
-    /// Range from the camera (m) and the boundary disparity used (px).
+    /// Range of the centre from the camera (m).
     pub range: f64,
+    /// The boundary disparity the range comes from (px).
     pub disparity: f64,
+    /// Area-weighted mean intensity of the region (gray levels).
     pub intensity: f64,
     /// Image ellipse: centre, semi-axes (pixels) and angle (radians).
     pub image: [f64; 5],

@@ -1,5 +1,3 @@
-// TODO(issue 13): document after the concurrent edits merge
-#![allow(missing_docs)]
 //! Obstacle tracking (SPEC 2.4): one Kalman filter per obstacle in the inertial frame.
 //!
 //! # Filter **[choice]**
@@ -51,13 +49,16 @@ pub struct TrackerParams {
     pub q_pos: f64,
     /// Semi-axis random-walk intensity (m²/s).
     pub q_axes: f64,
-    /// Measurement σ of a semi-axis: `axes_rel·a + axes_abs` (m).
+    /// Measurement σ of a semi-axis `a` is `axes_rel·a + axes_abs` (m); this is the
+    /// relative part (dimensionless, ≥ 0).
     pub axes_rel: f64,
+    /// Absolute part of the semi-axis measurement σ (m, > 0).
     pub axes_abs: f64,
     /// χ² gate on the centre innovation (3 degrees of freedom).
     pub gate: f64,
-    /// Intensity σ (gray levels) and weight in the assignment cost.
+    /// Intensity σ in the assignment cost (gray levels, > 0).
     pub sigma_intensity: f64,
+    /// Weight of the intensity term in the assignment cost (≥ 0).
     pub w_intensity: f64,
     /// Largest intensity difference for a candidate pair (gray levels).
     pub max_intensity_diff: f64,
@@ -100,6 +101,8 @@ impl Default for TrackerParams {
 }
 
 impl TrackerParams {
+    /// Checks every field is finite and in range (`lambda` in (0, 1), `promote` in
+    /// (0, 1], `delete` in [0, promote), σ's positive, …); the error names the field.
     pub fn validate(&self) -> Result<(), ObstacleError> {
         let checks: [(&'static str, f64, bool); 13] = [
             ("q_pos", self.q_pos, self.q_pos >= 0.0),
@@ -159,14 +162,21 @@ impl TrackerParams {
 /// One tracked obstacle.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Track {
+    /// Unique id, assigned in spawn order from 0.
     pub id: u64,
     /// `[p_x, p_y, p_z, a_w, a_h, a_d]` (inertial frame, m).
     pub x: V6,
+    /// State covariance of `x` (m²).
     pub P: M6,
+    /// Mean intensity, smoothed over the hits (`0.7·old + 0.3·new`, gray levels).
     pub intensity: f64,
+    /// Exponentially weighted hit rate in [0, 1] (see the module's life cycle).
     pub confidence: f64,
+    /// An obstacle hypothesis: confidence reached `promote` once (never reset).
     pub confirmed: bool,
+    /// Frames with an assigned measurement, spawn included.
     pub hits: usize,
+    /// Frames without an assigned measurement.
     pub misses: usize,
     /// Consecutive misses up to this frame (0 when measured).
     pub misses_in_a_row: usize,
@@ -177,9 +187,11 @@ pub struct Track {
 }
 
 impl Track {
+    /// Centre (inertial frame, m).
     pub fn position(&self) -> Vector3<f64> {
         Vector3::new(self.x[0], self.x[1], self.x[2])
     }
+    /// Semi-axes `[w, h, d]` (m).
     pub fn axes(&self) -> [f64; 3] {
         [self.x[3], self.x[4], self.x[5]]
     }
@@ -192,8 +204,11 @@ impl Track {
 /// What one step did.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct StepReport {
+    /// Tracks updated with a measurement.
     pub assigned: usize,
+    /// Tracks spawned from unassigned measurements.
     pub spawned: usize,
+    /// Tracks destroyed (low confidence or out of the tracking volume).
     pub destroyed: usize,
     /// Track id per measurement (`None`: none — cannot happen after spawning, kept for
     /// measurements rejected as invalid).
@@ -203,7 +218,9 @@ pub struct StepReport {
 /// The tracks: persistent state passed into the pipeline each frame.
 #[derive(Clone, Debug, Default)]
 pub struct Tracker {
+    /// The parameters (validated by [`Tracker::new`]).
     pub params: TrackerParams,
+    /// Live tracks, confirmed or not, in spawn order.
     pub tracks: Vec<Track>,
     next_id: u64,
     last_t: Option<f64>,
@@ -241,6 +258,7 @@ fn valid(e: &Ellipsoid) -> bool {
 }
 
 impl Tracker {
+    /// An empty tracker; fails when `params` do not validate.
     pub fn new(params: TrackerParams) -> Result<Self, ObstacleError> {
         params.validate()?;
         Ok(Self {
@@ -480,13 +498,17 @@ impl Track {
 /// One obstacle hypothesis as reported per frame.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct ObstacleReport {
+    /// The track's id ([`Track::id`]).
     pub id: u64,
-    /// Centre (inertial frame, m), semi-axes (m), centre covariance (m²).
+    /// Centre (inertial frame, m).
     pub position: [f64; 3],
+    /// Semi-axes `[w, h, d]` (m).
     pub axes: [f64; 3],
+    /// Centre covariance (inertial frame, m²).
     pub cov: [[f64; 3]; 3],
     /// Range from the camera (m).
     pub range: f64,
+    /// The track's confidence in [0, 1].
     pub confidence: f64,
     /// Inside the collision volume.
     pub collision: bool,

@@ -1,5 +1,3 @@
-// TODO(issue 13): document after the concurrent edits merge
-#![allow(missing_docs)]
 //! CPU twin of shaders/sad.wgsl: the same three passes (prefilter, match, check), the same
 //! border rule (replicate), integer block costs and tie rule (the smallest disparity index
 //! wins), and the same f32 sub-pixel and confidence formulas, so integer disparities equal
@@ -16,8 +14,13 @@ const INF: u32 = u32::MAX;
 
 /// The prefiltered planes: matched left, matched right, texture (one byte per pixel).
 pub struct Planes {
+    /// Left plane, row-major: x-Sobel clamped to ± `cap` and offset by `cap` (0..=2·cap)
+    /// with the prefilter on; the raw left intensities with it off.
     pub left: Vec<u8>,
+    /// Right plane, row-major, as `left`.
     pub right: Vec<u8>,
+    /// Texture plane, row-major: |x-Sobel| of the left image, clamped to `cap` with the
+    /// prefilter on, to 255 with it off.
     pub tex: Vec<u8>,
 }
 
@@ -75,8 +78,13 @@ fn lane_ad(pl: &Planes, p: &SadUniform, tex: bool, d: i32, x: i32, y: i32) -> u3
 
 /// Per-pixel outputs of the match: f32 bits of the disparity, confidence, integer index.
 pub struct MatchOut {
+    /// Row-major f32 bits of the disparity (px, `min_disp + index`, plus the sub-pixel
+    /// offset); [`INVALID_BITS`] (+inf) where rejected.
     pub disp: Vec<u32>,
+    /// Confidence `(c₂ − c₁) / c₂` of the best cost c₁ against the best one not adjacent
+    /// to it, c₂ (0..=1; 1 without a second cost, 0 where rejected).
     pub conf: Vec<f32>,
+    /// Integer disparity index `0..num_disp` of the best cost (`u32::MAX` where rejected).
     pub dint: Vec<u32>,
     /// Right view keys `INF − (cost << 8 | index)` (0 = none), as the shader's `rbest`.
     pub rbest: Vec<u32>,

@@ -1,5 +1,3 @@
-// TODO(issue 13): document after the concurrent edits merge
-#![allow(missing_docs)]
 //! Scoring VISTA's nearest collision obstacle against ground truth (SPEC 2.5), strictly.
 //!
 //! Ground truth is a list of obstacles per frame ([`TruthObstacle`]: centre, size, yaw
@@ -35,6 +33,7 @@ use nalgebra::Vector3;
 /// One ground-truth obstacle in the inertial frame.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct TruthObstacle {
+    /// Obstacle id (as in [`EvalRow::target`] and [`FirstDetection::id`]).
     pub id: usize,
     /// Free text: `sign`, `pole`, `mast`, `tower`, `tree`, `wall`, `building`, …
     pub kind: String,
@@ -83,19 +82,26 @@ impl TruthObstacle {
 /// What the scorer needs to know about the camera and the volume.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct EvalContext {
+    /// Stereo camera geometry (intrinsics and baseline) used to project the truth.
     pub geo: StereoGeometry,
+    /// Image width (px).
     pub width: usize,
+    /// Image height (px).
     pub height: usize,
+    /// The collision volume, in the flight frame.
     pub collision: Volume,
 }
 
 /// An obstacle as seen in one frame.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SeenObstacle {
+    /// Id of the truth obstacle.
     pub id: usize,
+    /// Kind of the truth obstacle (free text).
     pub kind: String,
     /// Visible centre (world, m).
     pub centre: [f64; 3],
+    /// Distance from the camera centre to the visible centre (m).
     pub range: f64,
     /// Image box of the visible part (u0, v0, u1, v1), pixels.
     pub bbox: [f64; 4],
@@ -179,7 +185,9 @@ pub fn match_obstacle<'a>(
 /// Evaluation of one frame.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct EvalRow {
+    /// Frame index.
     pub frame: usize,
+    /// Frame time (s).
     pub t: f64,
     /// Id of the true nearest collision obstacle (`None`: none visible this frame).
     pub target: Option<usize>,
@@ -250,7 +258,9 @@ pub fn evaluate_frame(
 /// First correct detection of one truth obstacle.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct FirstDetection {
+    /// Id of the truth obstacle.
     pub id: usize,
+    /// Kind of the truth obstacle (free text).
     pub kind: String,
     /// Frame of the first correct detection (`None`: never).
     pub frame: Option<usize>,
@@ -263,6 +273,7 @@ pub struct FirstDetection {
 /// Summary of an evaluated flight.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
 pub struct FlightScore {
+    /// Frames run.
     pub frames: usize,
     /// Frames with a true nearest collision obstacle in view.
     pub target_frames: usize,
@@ -284,9 +295,12 @@ pub struct FlightScore {
     pub wrong_nearest: usize,
     /// Per truth obstacle: the first correct detection.
     pub detections: Vec<FirstDetection>,
-    /// Error and bound at the frame closest to 50 ft (15.24 m), from the first detection.
+    /// Range of the frame closest to 50 ft (15.24 m), from the first detection on (m;
+    /// NaN when none).
     pub range_50ft: f64,
+    /// Error e_k at that frame (m; NaN when none).
     pub error_50ft: f64,
+    /// Bound 2·Δr(r_k) at that frame (m; NaN when none).
     pub bound_50ft: f64,
     /// Mean error over the last quarter of the correct frames after first detection (m).
     pub mean_error_late: f64,

@@ -1,5 +1,3 @@
-// TODO(issue 13): document after the concurrent edits merge
-#![allow(missing_docs)]
 //! Log-polar foveation (SPEC 2.2): an image and its disparity map resampled onto a
 //! `rings × wedges` log-polar grid, each sector represented by the median (or mean) of its
 //! pixels' intensities and of their valid disparities.
@@ -94,14 +92,20 @@ pub const NO_SECTOR: u32 = u32::MAX;
 /// Errors of the foveation.
 #[derive(Debug, thiserror::Error)]
 pub enum FoveaError {
+    /// A geometry parameter is out of range for the image.
     #[error("log-polar geometry: {field} = {value}: {reason}")]
     Geometry {
+        /// The offending [`LogPolarGeometry`] field.
         field: &'static str,
+        /// Its value.
         value: f64,
+        /// Why it was rejected.
         reason: String,
     },
+    /// The image or disparity map is invalid (e.g. sizes differ).
     #[error(transparent)]
     Image(#[from] ImageError),
+    /// The GPU kernel failed.
     #[error(transparent)]
     Gpu(#[from] GpuError),
 }
@@ -233,9 +237,13 @@ impl Default for LogPolarGeometry {
 /// Sector ↔ pixel tables of one (image size, geometry). See the module docs.
 #[derive(Clone, Debug, PartialEq)]
 pub struct LogPolarTables {
+    /// Image width (px).
     pub width: usize,
+    /// Image height (px).
     pub height: usize,
+    /// Number of rings.
     pub rings: usize,
+    /// Number of wedges.
     pub wedges: usize,
     /// Resolved centre `(x, y)`.
     pub centre: (f64, f64),
@@ -408,8 +416,11 @@ pub enum Stat {
 /// The foveated image: one value per sector, ring-major (`ring · wedges + wedge`).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Fovea {
+    /// Number of rings.
     pub rings: usize,
+    /// Number of wedges.
     pub wedges: usize,
+    /// The statistic each sector value is.
     pub stat: Stat,
     /// Sector intensity (grey levels).
     pub intensity: Vec<f32>,
@@ -539,6 +550,7 @@ pub struct Foveator {
 }
 
 impl Foveator {
+    /// A foveator running on `exec` (GPU kernel, or the CPU twin without a GPU).
     pub fn new(exec: &Exec) -> Self {
         Self {
             exec: exec.clone(),

@@ -1,5 +1,3 @@
-// TODO(issue 13): document after the concurrent edits merge
-#![allow(missing_docs)]
 //! Affinity graph over a log-polar grid, and the undirected weighted graph that the
 //! segmentation (max-flow in [`crate::vista::maxflow`], k-partition in
 //! [`crate::vista::partition`]) works on.

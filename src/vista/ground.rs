@@ -1,5 +1,3 @@
-// TODO(issue 13): document after the concurrent edits merge
-#![allow(missing_docs)]
 //! Ground plane from the disparity map, and the separation of ground sectors from
 //! obstacle regions (issue 11, item 3).
 //!
@@ -59,11 +57,16 @@ pub struct GroundParams {
     pub enabled: bool,
     /// Subsample step (px); 0 = `max(2, width / 80)`.
     pub step: usize,
+    /// RANSAC iterations (random point triples tried).
     pub iterations: usize,
     /// Inlier tolerance of a sample point: `max(tol_px, tol_rel·d)` (px).
     pub tol_px: f64,
+    /// Relative part of the sample-point tolerance (fraction of the disparity `d`).
     pub tol_rel: f64,
+    /// Smallest number of inliers that accepts a plane.
     pub min_inliers: usize,
+    /// Smallest fraction of the valid sample points, as inliers, that accepts a plane
+    /// (0..1).
     pub min_inlier_fraction: f64,
     /// Largest angle between the plane normal and the inertial vertical (degrees).
     pub max_tilt_deg: f64,
@@ -71,6 +74,7 @@ pub struct GroundParams {
     pub min_height: f64,
     /// Tolerance of a sector: `max(sector_tol_px, sector_tol_rel·d)` (px).
     pub sector_tol_px: f64,
+    /// Relative part of the sector tolerance (fraction of the disparity `d`).
     pub sector_tol_rel: f64,
     /// Fraction of a region's valid sectors that makes it a ground region.
     pub ground_fraction: f64,
@@ -80,6 +84,7 @@ pub struct GroundParams {
     /// sector_tol_rel·d̃)` of its median d̃ for it to be split off (a standing object is
     /// at one range; scattered mismatches are not).
     pub component_inliers: f64,
+    /// Seed of the RANSAC sampling (the fit is deterministic for a given seed).
     pub seed: u64,
 }
 
@@ -109,10 +114,15 @@ impl Default for GroundParams {
 /// coordinates of the left image).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct GroundPlane {
+    /// Disparity gradient along u (px of disparity per px).
     pub a: f64,
+    /// Disparity gradient along v (px of disparity per px).
     pub beta: f64,
+    /// Disparity at the principal point `(c_x, c_y)` (px).
     pub c: f64,
+    /// Principal point x, c_x (px).
     pub cx: f64,
+    /// Principal point y, c_y (px).
     pub cy: f64,
     /// Unit normal in the camera frame (towards the ground).
     pub normal_cam: [f64; 3],
@@ -120,8 +130,9 @@ pub struct GroundPlane {
     pub height: f64,
     /// Angle between the normal and the inertial vertical (degrees).
     pub tilt_deg: f64,
-    /// Inliers of the refined plane and valid sample points.
+    /// Sample points within tolerance of the refined plane.
     pub inliers: usize,
+    /// Valid sample points.
     pub samples: usize,
 }
 
@@ -182,11 +193,13 @@ pub enum SectorClass {
 /// What the ground stage did on one frame.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
 pub struct GroundResult {
+    /// The fitted plane (`None`: no ground found, or the ground model is disabled).
     pub plane: Option<GroundPlane>,
     /// Label given to the ground sectors (`None`: no plane, labels unchanged).
     pub ground_label: Option<u32>,
-    /// Sectors relabelled as ground, and above-ground sectors split off ground regions.
+    /// Sectors relabelled as ground.
     pub ground_sectors: usize,
+    /// Above-ground sectors split off ground regions.
     pub split_sectors: usize,
     /// New regions split off ground regions.
     pub split_regions: usize,

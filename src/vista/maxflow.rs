@@ -1,5 +1,3 @@
-// TODO(issue 13): document after the concurrent edits merge
-#![allow(missing_docs)]
 //! Boykov–Kolmogorov max-flow / min-cut.
 //!
 //! Written from the paper: Y. Boykov and V. Kolmogorov, "An experimental comparison of

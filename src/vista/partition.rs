@@ -1,5 +1,3 @@
-// TODO(issue 13): document after the concurrent edits merge
-#![allow(missing_docs)]
 //! k-partition of an affinity graph by recursive minimum cut (Wu & Leahy 1993).
 //!
 //! Wu–Leahy: among all partitions into `k` parts, choose one that minimises the largest

@@ -1,5 +1,3 @@
-// TODO(issue 13): document after the concurrent edits merge
-#![allow(missing_docs)]
 //! Segmentation of one stereo frame (SPEC 2.2–2.3): log-polar fovea of the image and its
 //! disparity map ([`crate::vista::fovea`]) → affinity graph over the sectors
 //! ([`crate::vista::graph`]) → k-partition by recursive minimum cut
@@ -35,12 +33,20 @@ use std::time::Instant;
 /// Errors of the segmentation.
 #[derive(Debug, thiserror::Error)]
 pub enum SegmentError {
+    /// The foveation failed (bad geometry or image sizes).
     #[error("foveation: {0}")]
     Fovea(FoveaError),
+    /// The affinity graph or its partition failed (bad parameters or fovea).
     #[error("segmentation graph: {0}")]
     Graph(GraphError),
+    /// An output file could not be written.
     #[error("{path}: cannot write: {reason}")]
-    Write { path: PathBuf, reason: String },
+    Write {
+        /// The file that could not be written.
+        path: PathBuf,
+        /// The I/O error, as text.
+        reason: String,
+    },
 }
 
 impl From<FoveaError> for SegmentError {
@@ -58,9 +64,13 @@ impl From<GraphError> for SegmentError {
 /// Everything that shapes a segmentation.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SegmentParams {
+    /// The log-polar grid the frame is foveated onto.
     pub geometry: LogPolarGeometry,
+    /// How each sector pools the intensity and disparity of its pixels.
     pub stat: Stat,
+    /// Affinity (edge weight) of neighbouring sectors.
     pub affinity: AffinityParams,
+    /// How the affinity graph is cut into regions.
     pub partition: PartitionParams,
 }
 
@@ -90,39 +100,63 @@ impl Default for SegmentParams {
 /// One row of the region table (see the module docs for the columns).
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct RegionRow {
+    /// Region id, `0..k`, numbered by smallest sector index.
     pub region: u32,
+    /// Sectors in the region.
     pub sectors: usize,
+    /// Image pixels mapped to those sectors.
     pub pixels: u64,
+    /// Mean of the sector intensities (grey levels).
     pub mean_intensity: f64,
+    /// Sectors with a valid disparity.
     pub disparity_sectors: usize,
+    /// Mean of the valid sector disparities (px; NaN when none).
     pub disparity_mean: f64,
+    /// Population standard deviation of the valid sector disparities (px; NaN when none).
     pub disparity_std: f64,
+    /// Lower median of the valid sector disparities (px; NaN when none).
     pub disparity_median: f64,
+    /// Smallest valid sector disparity (px; NaN when none).
     pub disparity_min: f64,
+    /// Largest valid sector disparity (px; NaN when none).
     pub disparity_max: f64,
+    /// Centroid x of the region's pixels in the image (px; of its sector centres when it has no pixels).
     pub centroid_x: f64,
+    /// Centroid y of the region's pixels in the image (px; of its sector centres when it has no pixels).
     pub centroid_y: f64,
+    /// Innermost ring of the region.
     pub ring_min: usize,
+    /// Outermost ring of the region.
     pub ring_max: usize,
+    /// Total affinity of the graph edges leaving the region.
     pub boundary_weight: f64,
 }
 
 /// Wall time of each stage (ms).
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
 pub struct SegmentTiming {
+    /// Foveation (ms).
     pub fovea_ms: f64,
+    /// Building the affinity graph (ms).
     pub graph_ms: f64,
+    /// Partitioning the graph (ms).
     pub partition_ms: f64,
+    /// Region statistics (ms).
     pub stats_ms: f64,
 }
 
 /// A segmented frame.
 #[derive(Clone, Debug)]
 pub struct Segmentation {
+    /// The log-polar tables the frame was foveated with.
     pub tables: Arc<LogPolarTables>,
+    /// The foveated image and disparity.
     pub fovea: Fovea,
+    /// The partition of the sectors into regions.
     pub partition: Partition,
+    /// Per-region statistics, in region order.
     pub regions: Vec<RegionRow>,
+    /// Wall time of each stage.
     pub timing: SegmentTiming,
 }
 
@@ -310,6 +344,7 @@ pub struct Segmenter {
 }
 
 impl Segmenter {
+    /// A segmenter whose foveation runs on `exec` (GPU, or the CPU twin).
     pub fn new(exec: &Exec) -> Self {
         Self {
             foveator: Foveator::new(exec),

@@ -1,5 +1,3 @@
-// TODO(issue 13): document after the concurrent edits merge
-#![allow(missing_docs)]
 //! `vigil.sad`: SAD block matching on the GPU (shaders/sad.wgsl). Three passes — prefilter,
 //! match (generated, see [`match_kernel`]: running sums in registers and workgroup memory,
 //! no cost volume anywhere), left/right check — in one command buffer with one read-back. Buffers are allocated once per frame
@@ -678,7 +676,10 @@ pub struct GpuSad {
 
 /// What the matcher reads back: disparities (f32, +inf = invalid) and confidences.
 pub struct SadOutput {
+    /// Disparity per pixel, row-major (px; `f32::INFINITY` = invalid).
     pub disp: Vec<f32>,
+    /// Confidence per pixel, row-major (0..=1; 0 where invalid), as the CPU twin's
+    /// `MatchOut::conf`.
     pub conf: Vec<f32>,
     /// The packed left source plane (rows of `stride_words(width)` words), when asked for
     /// ([`GpuSad::run_with_left`]): after a rectification pass, the rectified left view.
@@ -688,7 +689,9 @@ pub struct SadOutput {
 /// The matcher's frame buffers on the device (valid after [`GpuSad::record`] has run).
 #[derive(Clone, Copy, Debug)]
 pub struct SadFrame<'a> {
+    /// Image width (px).
     pub width: usize,
+    /// Image height (px).
     pub height: usize,
     /// u32 words per packed row of `src`.
     pub stride: usize,
@@ -701,6 +704,8 @@ pub struct SadFrame<'a> {
 }
 
 impl GpuSad {
+    /// A matcher on `gpu`; buffers are allocated on the first frame, the match kernel's
+    /// shape comes from [`MatchVariant::from_env`].
     pub fn new(gpu: Arc<Gpu>) -> Self {
         use wgpu::BufferBindingType as B;
         let rw = B::Storage { read_only: false };
@@ -737,6 +742,7 @@ impl GpuSad {
         self.variant = v;
     }
 
+    /// The GPU this matcher runs on.
     pub fn gpu(&self) -> &Arc<Gpu> {
         &self.gpu
     }

@@ -1,5 +1,3 @@
-// TODO(issue 13): document after the concurrent edits merge
-#![allow(missing_docs)]
 //! Augmented-state EKF (the stochastic map).
 //!
 //! # State layout
@@ -161,13 +159,19 @@ impl Default for MapParams {
 /// displacement `(dx, dy)` (m) and heading change `dψ` (rad), with covariance `Q` (3×3).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Odometry {
+    /// Forward displacement (m, vehicle frame at the earlier frame).
     pub dx: f64,
+    /// Leftward displacement (m, same frame).
     pub dy: f64,
+    /// Heading change (rad, positive to the left).
     pub dpsi: f64,
+    /// Covariance of `(dx, dy, dψ)` (3×3, m² and rad²).
     pub Q: Matrix3<f64>,
 }
 
 impl Odometry {
+    /// Errors with [`SlamError::NonFinite`] if any component or covariance entry is not
+    /// finite.
     pub fn validate(&self) -> Result<(), SlamError> {
         if !(self.dx.is_finite() && self.dy.is_finite() && self.dpsi.is_finite()) {
             return Err(SlamError::NonFinite {
@@ -194,6 +198,7 @@ pub struct DeadReckoning {
 }
 
 impl DeadReckoning {
+    /// Errors with [`SlamError::NonFinite`] if any value present is not finite.
     pub fn validate(&self) -> Result<(), SlamError> {
         if let Some((v, R)) = &self.velocity {
             if v.iter().chain(R.iter()).any(|a| !a.is_finite()) {
@@ -224,8 +229,11 @@ struct Features {
 /// position–feature block is zero, see the module docs).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TargetEstimate {
+    /// The target's id in the map.
     pub id: TargetId,
+    /// Estimate `[x, y, s, φ1]` (world m, m², dimensionless).
     pub x: Vector4<f64>,
+    /// Marginal covariance of `x` (4×4).
     pub P: Matrix4<f64>,
 }
 
@@ -810,6 +818,7 @@ impl StochasticMap {
         self.check_diag(stage)
     }
 
+    /// The map's parameters.
     pub fn params(&self) -> &MapParams {
         &self.params
     }

@@ -1,5 +1,3 @@
-// TODO(issue 13): document after the concurrent edits merge
-#![allow(missing_docs)]
 //! Health monitor of a CML run: says when the filter stopped being believable.
 //!
 //! A run is `ok`, `degraded` or `diverged`; the first frame and the reason of the worst state
@@ -50,12 +48,18 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum HealthState {
+    /// No check fired: the filter is believable.
     Ok,
+    /// A soft check fired (NIS or pose step above its bound, large covariance or drift,
+    /// map lost, refused updates): the estimate is usable with care.
     Degraded,
+    /// A hard check fired (windowed NIS, pose step or heading step far out): the estimate
+    /// is not to be trusted.
     Diverged,
 }
 
 impl HealthState {
+    /// Lower-case name, as serialised (`ok`, `degraded`, `diverged`).
     pub fn name(self) -> &'static str {
         match self {
             HealthState::Ok => "ok",
@@ -83,6 +87,7 @@ pub struct HealthParams {
     pub heading_diverged: f64,
     /// Position 1σ (m) and heading 1σ (rad) above which the run is degraded.
     pub max_sigma_xy: f64,
+    /// Heading 1σ (rad) above which the run is degraded.
     pub max_sigma_psi: f64,
     /// Final position 1σ, as a fraction of the distance travelled, above which the run is
     /// degraded.
@@ -162,10 +167,13 @@ impl HealthParams {
 /// What the monitor sees of one frame.
 #[derive(Clone, Debug, PartialEq)]
 pub struct HealthFrame {
+    /// Frame index (0-based), used in the events.
     pub index: usize,
+    /// Frame time (s).
     pub t: f64,
     /// Committed vehicle state and covariance after the frame.
     pub vehicle: [f64; 6],
+    /// Vehicle covariance (6×6, same order as `vehicle`).
     pub P_vv: Matrix6<f64>,
     /// Odometry that predicted this frame (else constant velocity over the time step).
     pub odometry: Option<Odometry>,
@@ -173,35 +181,46 @@ pub struct HealthFrame {
     pub nis: Vec<(f64, usize)>,
     /// Map updates of this frame, and how many of them the gate refused.
     pub updates: usize,
+    /// Map updates of this frame that the gate refused.
     pub rejected: usize,
     /// Returns of the frame, map targets predicted in the field of view, and the
     /// probability that all of them are missed (`(1 − P_D)^{in_view}`).
     pub returns: usize,
+    /// Map targets predicted in the field of view.
     pub in_view: usize,
+    /// Probability (0–1) that every in-view target is missed.
     pub miss_all_prob: f64,
 }
 
 /// One finding.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct HealthEvent {
+    /// Frame index at which the check fired.
     pub frame: usize,
+    /// State this finding implies.
     pub state: HealthState,
+    /// Human-readable reason (check name and figures).
     pub reason: String,
 }
 
 /// Result of the monitor.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct HealthReport {
+    /// Overall state: the worst of the events (`Ok` when none).
     pub state: HealthState,
     /// First frame at which the final state was reached, and why.
     pub frame: Option<usize>,
+    /// Reason of that first event (`None` when `Ok`).
     pub reason: Option<String>,
     /// First event of each check (NIS, pose step, covariance, refused updates).
     pub events: Vec<HealthEvent>,
     /// Largest windowed mean NIS per dof and largest pose-step d² seen.
     pub max_window_nis: f64,
+    /// Largest pose-step `d²` seen (3 dof).
     pub max_pose_step_d2: f64,
+    /// Refused map updates over the run.
     pub rejected_updates: usize,
+    /// Map updates over the run.
     pub updates: usize,
 }
 

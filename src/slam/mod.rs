@@ -1,5 +1,3 @@
-// TODO(issue 13): document after the concurrent edits merge
-#![allow(missing_docs)]
 //! The stochastic map: an augmented-state EKF holding the vehicle and every static target
 //! (Smith–Self–Cheeseman; SPEC Part 1.4, paper eqs. 1–10 and 15–23).
 //!
@@ -31,16 +29,27 @@ use nalgebra::Matrix4;
 pub enum SlamError {
     /// A non-finite number (NaN or ±∞) was offered to the filter; nothing was changed.
     #[error("non-finite value in {field}")]
-    NonFinite { field: String },
+    NonFinite {
+        /// Name of the offending input.
+        field: String,
+    },
     /// A covariance (P, S or R) is not positive definite after / before a step.
     #[error("covariance not positive definite ({stage})")]
-    NotPositiveDefinite { stage: String },
+    NotPositiveDefinite {
+        /// Which step and matrix failed.
+        stage: String,
+    },
     /// The target id is not (or no longer) in the map.
     #[error("unknown target id {0}")]
     UnknownTarget(TargetId),
     /// A parameter is out of range (name, value).
     #[error("invalid parameter {name} = {value}")]
-    InvalidParameter { name: String, value: f64 },
+    InvalidParameter {
+        /// Name of the parameter.
+        name: String,
+        /// The rejected value.
+        value: f64,
+    },
 }
 
 /// One return in the vehicle frame: x forward, y to the left (metres).
@@ -52,10 +61,15 @@ pub enum SlamError {
 /// map's [`MeasurementNoise`] gives it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Observation {
+    /// Forward position (m, vehicle frame).
     pub x: f64,
+    /// Leftward position (m, vehicle frame).
     pub y: f64,
+    /// Blob area (m²), if measured.
     pub size: Option<f64>,
+    /// First Hu invariant moment (dimensionless), if measured.
     pub phi1: Option<f64>,
+    /// Covariance over `(x, y, size, phi1)`; `None`: the map's [`MeasurementNoise`].
     pub R: Option<Matrix4<f64>>,
 }
 
@@ -126,6 +140,7 @@ impl Observation {
 pub struct FieldOfView {
     /// Minimum and maximum range (m).
     pub range_min: f64,
+    /// Maximum range (m).
     pub range_max: f64,
     /// Bearing of the sector centre (rad, 0 = straight ahead, positive to the left).
     pub bearing_centre: f64,
@@ -165,6 +180,7 @@ pub struct ObservationFrame {
     /// Frame time (s). Must not decrease from frame to frame; gaps are allowed (the
     /// prediction simply covers the longer interval).
     pub t: f64,
+    /// The returns of the frame, in no particular order.
     pub observations: Vec<Observation>,
     /// Field of view of this frame; `None` falls back to the associator's default, and if
     /// that is `None` too every target counts as in view.

@@ -1,5 +1,3 @@
-// TODO(issue 13): document after the concurrent edits merge
-#![allow(missing_docs)]
 //! χ² validation gates (eq. 14): an observation may come from a target only if
 //! `d² = νᵀ S⁻¹ ν ≤ γ`, with `γ` the χ² quantile of the gate probability for the
 //! observation's dimension.
@@ -33,6 +31,7 @@ impl Gate {
         }
     }
 
+    /// The gate probability the thresholds were computed for.
     pub fn probability(&self) -> f64 {
         self.probability
     }

@@ -1,5 +1,3 @@
-// TODO(issue 13): document after the concurrent edits merge
-#![allow(missing_docs)]
 //! Global nearest neighbour: the paper's planned comparison, behind the same
 //! [`Associator`] interface as [`Mht`](super::Mht).
 //!
@@ -22,6 +20,8 @@ pub struct Gnn {
 }
 
 impl Gnn {
+    /// A GNN associator on `map`; `params.max_hypotheses` and `params.n_scan` are
+    /// overridden (1 and 0). Errors on an out-of-range parameter.
     pub fn new(map: StochasticMap, params: TrackerParams) -> Result<Self, TrackError> {
         Ok(Gnn {
             engine: Engine::new(map, params, Mode::Gnn)?,

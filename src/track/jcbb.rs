@@ -1,5 +1,3 @@
-// TODO(issue 13): document after the concurrent edits merge
-#![allow(missing_docs)]
 //! Joint compatibility branch and bound (Neira & Tardós 2001) for the stochastic map.
 //!
 //! Individual χ² gates test each observation–landmark pair on its own. After a long drift

@@ -1,5 +1,3 @@
-// TODO(issue 13): document after the concurrent edits merge
-#![allow(missing_docs)]
 //! Landmark world simulator (`vigil sim landmarks`): a vehicle drives loops through a park
 //! of point landmarks (tree trunks) with wheel odometry and a range–bearing sensor, the
 //! setting of outdoor landmark logs (ids removed).
@@ -42,6 +40,7 @@ use std::path::{Path, PathBuf};
 /// Simulator settings (the noise model is drawn from the seed, see the module docs).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct LandmarkSimConfig {
+    /// Seed of the world: landmarks, route and noise model are all drawn from it.
     pub seed: u64,
     /// Odometry steps.
     pub steps: usize,
@@ -51,6 +50,7 @@ pub struct LandmarkSimConfig {
     pub landmarks: Option<usize>,
     /// Sensor range (m) and span (rad, centred ahead).
     pub range_max: f64,
+    /// Sensor span (rad), centred on the vehicle heading.
     pub span: f64,
     /// A scan every this many odometry steps.
     pub scan_every: usize,
@@ -118,7 +118,9 @@ pub struct LandmarkNoise {
     /// White odometry noise 1σ: per metre travelled (fraction), lateral (m/step), turn
     /// (rad/step); Student-t ν = 3 scaled to these σ.
     pub sigma_dist_rel: f64,
+    /// Lateral odometry noise 1σ (m per step).
     pub sigma_lateral: f64,
+    /// Turn odometry noise 1σ (rad per step).
     pub sigma_turn: f64,
     /// Probability of a slip step (6× noise).
     pub slip_prob: f64,
@@ -126,9 +128,11 @@ pub struct LandmarkNoise {
     pub reported_q_factor: f64,
     /// Range / bearing noise 1σ (m, rad), Student-t ν = 4.
     pub sigma_range: f64,
+    /// Bearing noise 1σ (rad).
     pub sigma_bearing: f64,
     /// Detection probability at zero range and at `range_max`.
     pub p_d_near: f64,
+    /// Detection probability at `range_max` (falls linearly from `p_d_near`).
     pub p_d_far: f64,
     /// Mean clutter sightings per scan.
     pub clutter: f64,
@@ -139,7 +143,9 @@ pub struct LandmarkNoise {
 /// One sighting (sensor frame).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Sighting {
+    /// Range from the sensor (m).
     pub range: f64,
+    /// Bearing in the sensor frame (rad, 0 straight ahead, positive to the left).
     pub bearing: f64,
     /// True landmark index (`None`: clutter).
     pub target: Option<usize>,
@@ -148,10 +154,13 @@ pub struct Sighting {
 /// A generated landmark world with its log.
 #[derive(Debug, Clone)]
 pub struct LandmarkWorld {
+    /// The settings the world was generated with.
     pub config: LandmarkSimConfig,
+    /// The noise model drawn for the seed.
     pub noise: LandmarkNoise,
     /// Landmark positions (world) and trunk radii.
     pub landmarks: Vec<[f64; 2]>,
+    /// Trunk radius (m) of each landmark, same order as `landmarks`.
     pub radii: Vec<f64>,
     /// True pose at step k (time k·dt), k = 0..=steps.
     pub poses: Vec<[f64; 3]>,
@@ -165,12 +174,19 @@ pub struct LandmarkWorld {
 /// Summary figures of a world.
 #[derive(Debug, Clone, Serialize)]
 pub struct LandmarkSimSummary {
+    /// Number of landmarks in the world.
     pub landmarks: usize,
+    /// Landmarks with at least one sighting.
     pub landmarks_seen: usize,
+    /// Odometry steps.
     pub steps: usize,
+    /// Scans with at least one sighting (observation frames).
     pub frames: usize,
+    /// All sightings, clutter included.
     pub sightings: usize,
+    /// Clutter sightings.
     pub clutter_sightings: usize,
+    /// Distance driven (m, sum of true pose steps).
     pub distance_m: f64,
     /// Dead reckoning (measured odometry composed from the true start) at the end.
     pub dead_reckoning_final_error_m: f64,
@@ -604,6 +620,7 @@ impl LandmarkWorld {
         [p[0], p[1], p[2], 0.0, 0.0, 0.0]
     }
 
+    /// Summary figures: counts of landmarks, frames and sightings, distance driven and the dead-reckoning errors.
     pub fn summary(&self) -> LandmarkSimSummary {
         let dr = self.dead_reckoning();
         let err = |k: usize| (dr[k][0] - self.poses[k][0]).hypot(dr[k][1] - self.poses[k][1]);
@@ -716,7 +733,9 @@ impl LandmarkWorld {
 /// Which estimator to score on a landmark world.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 pub enum LandmarkEstimator {
+    /// Reid's Multiple Hypothesis Tracking ([`super::mht`]).
     Mht,
+    /// Global nearest neighbour ([`super::gnn`]).
     Gnn,
     /// Plain nearest-neighbour EKF.
     Nn,
@@ -740,7 +759,9 @@ pub fn thread_cpu_seconds() -> Option<f64> {
 /// the acceptance test maps its `VIGIL_LM_*` exploration knobs onto these fields).
 #[derive(Debug, Clone, PartialEq)]
 pub struct LandmarkRunParams {
+    /// Tracker (association) settings.
     pub tracker: super::TrackerParams,
+    /// Stochastic-map (EKF) settings.
     pub map: crate::slam::MapParams,
     /// JCBB node budget per frame for MHT / GNN (`None`: off).
     pub jcbb: Option<usize>,
@@ -807,25 +828,33 @@ impl LandmarkRunParams {
 /// Strict scores of one run on a landmark world.
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
 pub struct LandmarkScore {
+    /// Estimator name, lower case (`mht`, `gnn`, `nn`, …).
     pub estimator: String,
+    /// Observation frames processed.
     pub frames: usize,
     /// Sightings of true landmarks, and how many went to the one map target that stands
     /// for their landmark (one-to-one: the map target with most of that landmark's returns,
     /// matched greedily so a map target stands for at most one landmark and must be in the
     /// final map). Duplicates, clutter labels and unconfirmed tracks count as wrong.
     pub true_returns: usize,
+    /// Correct true returns (see above).
     pub correct: usize,
+    /// `correct / true_returns` (0 when there are none).
     pub accuracy: f64,
+    /// Clutter sightings among the scored returns.
     pub clutter_returns: usize,
     /// Clutter sightings not put on a map target.
     pub clutter_rejected: usize,
     /// Wrong true returns by kind: on another map target standing for no landmark or for
     /// another one (duplicates, mix-ups), or on none (clutter label, unconfirmed track).
     pub wrong_target: usize,
+    /// Wrong true returns on no map target.
     pub wrong_none: usize,
     /// Final map targets, those standing for a landmark, and the others (spurious).
     pub map_targets: usize,
+    /// Final map targets standing for a landmark.
     pub mapped_landmarks: usize,
+    /// Final map targets standing for none (spurious).
     pub spurious: usize,
     /// Landmarks with at least one sighting.
     pub seen_landmarks: usize,
@@ -833,6 +862,7 @@ pub struct LandmarkScore {
     pub landmark_rmse: f64,
     /// Final position error (m) at the last frame, and dead reckoning's at the same time.
     pub final_error: f64,
+    /// Dead reckoning's position error (m) at the same time.
     pub dead_reckoning_error: f64,
     /// Largest position error over the frames.
     pub max_error: f64,

@@ -1,5 +1,3 @@
-// TODO(issue 13): document after the concurrent edits merge
-#![allow(missing_docs)]
 //! Loop closure by map matching for landmark SLAM (issue 10, item 8).
 //!
 //! After a long drift the vehicle returns to a mapped area with a pose error larger than
@@ -41,6 +39,7 @@ pub struct LoopClosureParams {
     pub min_young: usize,
     /// Least inliers, and least fraction of the young set, of an accepted motion.
     pub min_inliers: usize,
+    /// Least fraction (0–1) of the young landmarks that must be inliers.
     pub min_inlier_fraction: f64,
     /// Inlier distance (m) and pair-length tolerance.
     pub tolerance: f64,
@@ -133,6 +132,7 @@ pub struct LoopCloser {
     births_since_check: usize,
     /// Searches run and closures accepted.
     pub searches: usize,
+    /// Closures accepted.
     pub closures: usize,
 }
 
@@ -142,6 +142,7 @@ fn rot(theta: f64, p: [f64; 2]) -> [f64; 2] {
 }
 
 impl LoopCloser {
+    /// A loop closer with no landmarks recorded yet.
     pub fn new(params: LoopClosureParams) -> Self {
         LoopCloser {
             params,
@@ -153,6 +154,7 @@ impl LoopCloser {
         }
     }
 
+    /// The settings it was made with.
     pub fn params(&self) -> &LoopClosureParams {
         &self.params
     }
@@ -269,30 +271,40 @@ impl LoopCloser {
 /// corrected so that replays agree).
 #[derive(Debug, Clone)]
 pub struct Relocaliser {
+    /// Its settings.
     pub params: RelocalisationParams,
     search: LoopClosureParams,
     was_good: bool,
     lost: Option<(u64, Vec<[f64; 2]>)>,
     /// Lost episodes and accepted corrections.
     pub episodes: usize,
+    /// Accepted corrections.
     pub corrections: usize,
 }
 
 /// Settings of the [`Relocaliser`].
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct RelocalisationParams {
+    /// Least confirmed landmarks expected in view for a frame to count as lost or good.
     pub min_in_view: usize,
+    /// A frame is lost when at most this fraction (0–1) of its returns (≥ 3) gate with a confirmed landmark.
     pub lost_fraction: f64,
+    /// A frame is well localised when at least this fraction (0–1) of its returns (≥ 2) gate.
     pub good_fraction: f64,
+    /// A lost episode ends after this many frames (or at the next good frame).
     pub max_frames: u64,
     /// Least distinct landmarks matched, least stacked returns matched (count and
     /// fraction), largest fraction matched without correction.
     pub min_inliers: usize,
+    /// Least stacked returns matched.
     pub min_returns: usize,
+    /// Least fraction (0–1) of the stacked returns matched.
     pub min_return_fraction: f64,
+    /// Largest fraction (0–1) of the stacked returns the identity (no correction) may match.
     pub max_identity_fraction: f64,
     /// Largest vehicle shift (m) and rotation (rad) of an accepted fix.
     pub max_shift: f64,
+    /// Largest rotation (rad) of an accepted fix.
     pub max_rotation: f64,
     /// 1σ of the fix: position (m), heading (rad).
     pub fix_sigma: [f64; 2],

@@ -1,5 +1,3 @@
-// TODO(issue 13): document after the concurrent edits merge
-#![allow(missing_docs)]
 //! Consistency and accuracy metrics: NEES, NIS, OSPA, and χ² acceptance intervals.
 #![allow(non_snake_case)]
 

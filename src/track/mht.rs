@@ -1,5 +1,3 @@
-// TODO(issue 13): document after the concurrent edits merge
-#![allow(missing_docs)]
 //! Reid's Multiple Hypothesis Tracking in the stochastic map (SPEC 1.3, paper §3.2, §4.3).
 //!
 //! # Hypotheses, clusters, superclusters
@@ -96,8 +94,12 @@ struct Track {
 /// ([`ScoreConfirmation::wald`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ScoreConfirmation {
+    /// Confirmation threshold on the track score (log-likelihood ratio, nats).
     pub confirm_llr: f64,
+    /// Deletion threshold: a track is dropped once its score falls `|delete_llr|` nats
+    /// below its highest value so far (negative, as Wald's `ln(β/(1 − α))`).
     pub delete_llr: f64,
+    /// Unconfirmed tracks are dropped at this age (committed frames).
     pub max_age: usize,
 }
 

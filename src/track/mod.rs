@@ -1,5 +1,3 @@
-// TODO(issue 13): document after the concurrent edits merge
-#![allow(missing_docs)]
 //! Data association for the stochastic map: Reid's Multiple Hypothesis Tracking
 //! ([`Mht`]) and a global-nearest-neighbour associator ([`Gnn`]) behind one trait,
 //! [`Associator`]; χ² gates ([`gate`]), k-best assignment ([`murty`]) and the evaluation
@@ -74,10 +72,22 @@ pub enum TrackError {
     Map(SlamError),
     /// Frame times must not decrease.
     #[error("frame {frame}: time {t} s is before the previous frame's {previous} s")]
-    TimeOrder { frame: u64, t: f64, previous: f64 },
+    TimeOrder {
+        /// Index of the offending frame.
+        frame: u64,
+        /// Its time (s).
+        t: f64,
+        /// The previous frame's time (s).
+        previous: f64,
+    },
     /// A parameter is out of range.
     #[error("invalid tracker parameter {name} = {value}")]
-    InvalidParameter { name: String, value: f64 },
+    InvalidParameter {
+        /// Name of the parameter.
+        name: String,
+        /// The rejected value.
+        value: f64,
+    },
 }
 
 impl From<SlamError> for TrackError {
@@ -91,7 +101,9 @@ impl From<SlamError> for TrackError {
 /// to the same track).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub struct TrackKey {
+    /// Frame index (0-based) of the observation that started the track.
     pub frame: u64,
+    /// Observation index within that frame.
     pub obs: u32,
 }
 
@@ -125,7 +137,9 @@ pub struct CommittedFrame {
     /// Vehicle state `[x, y, ψ, ẋ, ẏ, ψ̇]` and covariance right after this frame, with the
     /// final decisions through this frame (the committed map), and its target count.
     pub vehicle: [f64; 6],
+    /// Vehicle covariance (6×6, same order as `vehicle`).
     pub P_vv: nalgebra::Matrix6<f64>,
+    /// Number of targets in the committed map.
     pub targets: usize,
 }
 
@@ -188,6 +202,7 @@ pub struct FrameOutcome {
     /// Map targets fused into others in this step (loop closure), `(removed, kept)`:
     /// labels of earlier frames that name `removed` now stand for `kept`.
     pub merged: Vec<(TargetId, TargetId)>,
+    /// Per-frame counters of this step.
     pub diagnostics: Diagnostics,
 }
 
@@ -211,6 +226,7 @@ pub struct TrackerParams {
     /// Confirmation: `confirm_m` detections within the first `confirm_n` frames of a
     /// tentative track.
     pub confirm_m: usize,
+    /// Window (frames) of the M-of-N confirmation, see `confirm_m`.
     pub confirm_n: usize,
     /// Delete a confirmed target after this many consecutive in-view misses (0 = never).
     pub delete_misses: usize,

@@ -1,5 +1,3 @@
-// TODO(issue 13): document after the concurrent edits merge
-#![allow(missing_docs)]
 //! Optimal and k-best assignment.
 //!
 //! * [`hungarian`] — minimum-cost assignment of every row of an `n × m` cost matrix
@@ -16,8 +14,11 @@ use std::collections::BinaryHeap;
 /// Row-major dense cost matrix.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CostMatrix {
+    /// Number of rows.
     pub rows: usize,
+    /// Number of columns.
     pub cols: usize,
+    /// Entries, row-major (`rows × cols`); `+∞` marks a forbidden pair.
     pub data: Vec<f64>,
 }
 
@@ -31,6 +32,7 @@ impl CostMatrix {
         }
     }
 
+    /// From a slice of rows of equal length. Panics on a ragged matrix.
     pub fn from_rows(rows: &[Vec<f64>]) -> Self {
         let cols = rows.first().map_or(0, |r| r.len());
         let mut data = Vec::with_capacity(rows.len() * cols);
@@ -45,11 +47,13 @@ impl CostMatrix {
         }
     }
 
+    /// Cost of row `i`, column `j`.
     #[inline]
     pub fn get(&self, i: usize, j: usize) -> f64 {
         self.data[i * self.cols + j]
     }
 
+    /// Sets the cost of row `i`, column `j`.
     #[inline]
     pub fn set(&mut self, i: usize, j: usize, v: f64) {
         self.data[i * self.cols + j] = v;

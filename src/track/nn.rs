@@ -1,5 +1,3 @@
-// TODO(issue 13): document after the concurrent edits merge
-#![allow(missing_docs)]
 //! Baselines for landmark logs: a plain nearest-neighbour EKF ([`NearestNeighbour`], the
 //! classic individual-compatibility associator) and the same EKF given the true
 //! associations ([`run_known_associations`], the yardstick of the landmark acceptance
@@ -359,6 +357,7 @@ impl Associator for NearestNeighbour {
 /// Result of [`run_known_associations`].
 #[derive(Debug, Clone)]
 pub struct KnownRun {
+    /// The stochastic map after the last frame.
     pub map: StochasticMap,
     /// True landmark index → map target.
     pub id_of: HashMap<usize, TargetId>,

@@ -1,5 +1,3 @@
-// TODO(issue 13): document after the concurrent edits merge
-#![allow(missing_docs)]
 //! Odometry algebra for landmark logs: composing relative motions `a ⊕ b` with their 3×3
 //! covariances (first order), splitting one motion at an intermediate time (constant twist
 //! over the interval), and range–bearing ↔ x–y covariance conversion.

@@ -1,5 +1,3 @@
-// TODO(issue 13): document after the concurrent edits merge
-#![allow(missing_docs)]
 //! A small seeded observation-level scenario generator for the estimator tests and
 //! benchmarks (not the sonar simulator, which renders images): a vehicle on the filter's
 //! constant-velocity model, static point targets, Gaussian returns with the map's default
@@ -14,13 +12,21 @@ use rand_distr::{Distribution, Normal};
 
 /// Scenario state (truth).
 pub struct Sim {
+    /// Seeded generator of all noise, detections and clutter.
     pub rng: rand_pcg::Pcg64,
+    /// True vehicle state `[x, y, ψ, ẋ, ẏ, ψ̇]` (m, rad, m/s, rad/s).
     pub v: Vector6<f64>,
+    /// True target positions (world, m).
     pub targets: Vec<[f64; 2]>,
+    /// Map parameters: motion noise for the truth and observation noise for the returns.
     pub params: MapParams,
+    /// Field of view (vehicle frame) of the returns and of the clutter.
     pub fov: FieldOfView,
+    /// Probability of detection of a target in view (0–1).
     pub p_d: f64,
+    /// Clutter returns per frame (uniform in range and bearing over the field of view).
     pub clutter: usize,
+    /// Current time (s).
     pub t: f64,
 }
 

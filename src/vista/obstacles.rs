@@ -620,7 +620,7 @@ pub enum Verdict {
 
 /// Boundary statistics of one region.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
-pub struct RegionStats {
+pub struct BoundaryStats {
     /// The region's label.
     pub label: u32,
     /// Sectors carrying the label.
@@ -678,7 +678,7 @@ pub struct Ellipsoid {
 pub fn region_stats(
     frame: &SegmentedFrame<'_>,
     params: &ObstacleParams,
-) -> Result<Vec<RegionStats>, ObstacleError> {
+) -> Result<Vec<BoundaryStats>, ObstacleError> {
     region_stats_with(frame, params, frame.labels)
 }
 
@@ -688,7 +688,7 @@ fn region_stats_with(
     frame: &SegmentedFrame<'_>,
     params: &ObstacleParams,
     intensity_labels: &[u32],
-) -> Result<Vec<RegionStats>, ObstacleError> {
+) -> Result<Vec<BoundaryStats>, ObstacleError> {
     check_frame(frame)?;
     let grid = frame.grid;
     let n = grid.len();
@@ -874,7 +874,7 @@ fn robust_stats(mut d: Vec<f64>) -> (f64, f64, f64, usize) {
 
 impl RegionAcc {
     /// The region's statistics and verdict (`n`: sectors in the grid).
-    fn into_stats(self, label: u32, n: usize, params: &ObstacleParams) -> RegionStats {
+    fn into_stats(self, label: u32, n: usize, params: &ObstacleParams) -> BoundaryStats {
         let nv = self.d.len();
         let (med, mean, var, ni) = robust_stats(self.d);
         let w = self.w.max(1e-12);
@@ -904,7 +904,7 @@ impl RegionAcc {
         } else {
             Verdict::Measurement
         };
-        RegionStats {
+        BoundaryStats {
             label,
             sectors: self.sectors,
             boundary: self.boundary,
@@ -935,7 +935,7 @@ fn median_sorted(d: &[f64]) -> f64 {
 /// Reconstructs a region that passed the boundary tests as an ellipsoid in the inertial
 /// frame. Returns `None` when the reconstruction is degenerate.
 pub fn reconstruct(
-    st: &RegionStats,
+    st: &BoundaryStats,
     geo: &StereoGeometry,
     pose: &CameraPose,
     params: &ObstacleParams,
@@ -1023,7 +1023,7 @@ pub fn reconstruct(
 #[derive(Clone, Debug, Default)]
 pub struct Detections {
     /// Boundary statistics of every region (with its verdict).
-    pub regions: Vec<RegionStats>,
+    pub regions: Vec<BoundaryStats>,
     /// Reconstructed regions inside the tracking volume: the tracker's measurements.
     pub measurements: Vec<Ellipsoid>,
     /// The labelling after the split of edge-inconsistent regions into their
@@ -1042,7 +1042,7 @@ pub struct Detections {
 /// with the largest part. Returns the new labelling, or `None` when nothing split.
 fn split_by_disparity(
     frame: &SegmentedFrame<'_>,
-    regions: &[RegionStats],
+    regions: &[BoundaryStats],
     params: &ObstacleParams,
 ) -> Option<Vec<u32>> {
     let grid = frame.grid;
@@ -1196,9 +1196,9 @@ fn supports(
 /// boundary tests is split back into its parts.
 fn merge_adjacent(
     frame: &SegmentedFrame<'_>,
-    regions: &[RegionStats],
+    regions: &[BoundaryStats],
     params: &ObstacleParams,
-) -> Result<Option<Vec<RegionStats>>, ObstacleError> {
+) -> Result<Option<Vec<BoundaryStats>>, ObstacleError> {
     let candidates = merge_candidates(frame, regions, params);
     let (accepted, background) = judge_candidates(frame, regions, &candidates, params);
     let k = regions.len();
@@ -1240,7 +1240,7 @@ fn uf_find(p: &mut [usize], mut i: usize) -> usize {
 }
 
 /// Index of the region labelled `l` in `regions` (sorted by label).
-fn region_index(regions: &[RegionStats], l: u32) -> Option<usize> {
+fn region_index(regions: &[BoundaryStats], l: u32) -> Option<usize> {
     regions.binary_search_by_key(&l, |r| r.label).ok()
 }
 
@@ -1249,10 +1249,10 @@ fn region_index(regions: &[RegionStats], l: u32) -> Option<usize> {
 /// `max(merge_tol, 0.15·d)`.
 fn merge_candidates(
     frame: &SegmentedFrame<'_>,
-    regions: &[RegionStats],
+    regions: &[BoundaryStats],
     params: &ObstacleParams,
 ) -> std::collections::BTreeSet<(usize, usize)> {
-    let ok = |r: &RegionStats| r.verdict == Verdict::Measurement && r.d_median.is_finite();
+    let ok = |r: &BoundaryStats| r.verdict == Verdict::Measurement && r.d_median.is_finite();
     let mut nb = Vec::with_capacity(4);
     let grid = frame.grid;
     let mut candidates = std::collections::BTreeSet::new();
@@ -1295,7 +1295,7 @@ fn merge_candidates(
 /// does).
 fn judge_candidates(
     frame: &SegmentedFrame<'_>,
-    regions: &[RegionStats],
+    regions: &[BoundaryStats],
     candidates: &std::collections::BTreeSet<(usize, usize)>,
     params: &ObstacleParams,
 ) -> (Vec<(usize, usize)>, std::collections::BTreeSet<usize>) {
@@ -1344,11 +1344,11 @@ fn judge_candidates(
 /// (its parts keep their own verdicts); regions in `background` are marked so.
 fn apply_merge(
     frame: &SegmentedFrame<'_>,
-    regions: &[RegionStats],
+    regions: &[BoundaryStats],
     root_of: &[u32],
     background: &std::collections::BTreeSet<usize>,
     params: &ObstacleParams,
-) -> Result<Vec<RegionStats>, ObstacleError> {
+) -> Result<Vec<BoundaryStats>, ObstacleError> {
     let k = regions.len();
     let labels: Vec<u32> = frame
         .labels
@@ -1915,7 +1915,7 @@ mod tests {
         let part = near[0].label;
         assert_eq!(l.iter().filter(|&&x| x == part).count(), 12 * 12);
         // The far part is a region of its own and consistent now too.
-        let far: Vec<&RegionStats> = det
+        let far: Vec<&BoundaryStats> = det
             .regions
             .iter()
             .filter(|r| (r.d_median - 2.0).abs() < 1e-9)

@@ -1526,7 +1526,7 @@ impl Partitioner {
 /// intensity/disparity statistics (`stats[r]` describes region `r` of
 /// `partition.labels`).
 #[derive(Debug, Clone)]
-pub struct Segmentation {
+pub struct GridSegmentation {
     /// The affinity graph.
     pub graph: AffinityGraph,
     /// The partition.
@@ -1557,11 +1557,11 @@ pub fn segment(
     disparity: &[f32],
     affinity: &AffinityParams,
     params: &PartitionParams,
-) -> Result<Segmentation, GraphError> {
+) -> Result<GridSegmentation, GraphError> {
     let graph = AffinityGraph::build(rings, wedges, intensity, disparity, affinity)?;
     let partition = partition(&graph.graph, params)?;
     let stats = region_stats(&partition.labels, intensity, disparity)?;
-    Ok(Segmentation {
+    Ok(GridSegmentation {
         graph,
         partition,
         stats,

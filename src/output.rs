@@ -367,18 +367,7 @@ impl serde::Serialize for Quoted {
 pub fn csv_text_verbatim<T: serde::Serialize + Default>(
     rows: impl IntoIterator<Item = T>,
 ) -> String {
-    let mut w = csv_writer_quoting(csv::QuoteStyle::Never);
-    let mut any = false;
-    for r in rows {
-        w.serialize(r)
-            .expect("a CSV row type is a flat struct (checked by its tests)");
-        any = true;
-    }
-    if !any {
-        return csv_header::<T>() + "\n";
-    }
-    let b = w.into_inner().unwrap_or_default();
-    String::from_utf8(b).unwrap_or_default()
+    write_rows(csv_writer_quoting(csv::QuoteStyle::Never), rows)
 }
 
 /// The header line (without the line end) of the CSV table of row type `T`: its serde
@@ -397,7 +386,14 @@ pub(crate) fn csv_header<T: serde::Serialize + Default>() -> String {
 /// row. `T` is a flat struct (numbers, strings, options, [`Fixed`]); a nested type is a
 /// programming error caught by the row type's tests.
 pub(crate) fn csv_text<T: serde::Serialize + Default>(rows: impl IntoIterator<Item = T>) -> String {
-    let mut w = csv_writer();
+    write_rows(csv_writer(), rows)
+}
+
+/// Serializes `rows` with `w` (the header from `T`'s field names, also for no rows).
+fn write_rows<T: serde::Serialize + Default>(
+    mut w: csv::Writer<Vec<u8>>,
+    rows: impl IntoIterator<Item = T>,
+) -> String {
     let mut any = false;
     for r in rows {
         w.serialize(r)

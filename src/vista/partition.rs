@@ -1353,6 +1353,16 @@ impl Partitioner {
         })
     }
 
+    /// Resets the sweep scratch (distances, settled flags, predecessors) for `nr` nodes.
+    fn clear_sweep(&mut self, nr: usize) {
+        self.dist.clear();
+        self.dist.resize(nr, f64::INFINITY);
+        self.settled.clear();
+        self.settled.resize(nr, false);
+        self.pred.clear();
+        self.pred.resize(nr, NONE);
+    }
+
     /// The full sweep from `src` (as [`Self::dijkstra`] with no limit), derived from the
     /// parent region's sweep from the same node: `prev` holds its settled nodes in order
     /// (global ids; distances and predecessors in `gdist` / `gpred`).
@@ -1368,12 +1378,7 @@ impl Partitioner {
     /// (here or in the parent's sweep, which is then not kept), the full sweep is run.
     fn dijkstra_derived(&mut self, g: &WeightedGraph, nodes: &[u32], src: u32, prev: &[u32]) {
         let nr = nodes.len();
-        self.dist.clear();
-        self.dist.resize(nr, f64::INFINITY);
-        self.settled.clear();
-        self.settled.resize(nr, false);
-        self.pred.clear();
-        self.pred.resize(nr, NONE);
+        self.clear_sweep(nr);
         self.absorbed = false;
         self.heap.reset(nr);
         self.kept.clear();
@@ -1479,13 +1484,8 @@ impl Partitioner {
     /// `limit` nodes.
     fn dijkstra(&mut self, g: &WeightedGraph, nodes: &[u32], src: u32, avoid: bool, limit: usize) {
         let nr = nodes.len();
-        self.dist.clear();
-        self.dist.resize(nr, f64::INFINITY);
-        self.settled.clear();
-        self.settled.resize(nr, false);
+        self.clear_sweep(nr);
         self.order.clear();
-        self.pred.clear();
-        self.pred.resize(nr, NONE);
         self.absorbed = false;
         self.heap.reset(nr);
         self.dist[src as usize] = 0.0;

@@ -1353,6 +1353,30 @@ impl Partitioner {
         })
     }
 
+    /// Relaxes the arcs of graph node `around` (local id `node`, settled at distance `d`):
+    /// unsettled neighbours in the region (outside the ball when `avoid`) get shorter
+    /// distances through it. Notes when rounding absorbed an arc length (`absorbed`).
+    #[inline]
+    fn relax(&mut self, g: &WeightedGraph, around: usize, node: u32, d: f64, avoid: bool) {
+        for ad in g.neighbours(around) {
+            let lj = self.local[ad.node as usize];
+            if lj == NONE || ad.w <= 0.0 {
+                continue;
+            }
+            let v = lj as usize;
+            if self.settled[v] || (avoid && self.in_ball[v]) {
+                continue;
+            }
+            let nd = d + 1.0 / ad.w.max(1e-12);
+            self.absorbed |= nd <= d;
+            if nd < self.dist[v] {
+                self.dist[v] = nd;
+                self.pred[v] = node;
+                self.heap.push_or_decrease(nd, lj);
+            }
+        }
+    }
+
     /// Resets the sweep scratch (distances, settled flags, predecessors) for `nr` nodes.
     fn clear_sweep(&mut self, nr: usize) {
         self.dist.clear();
@@ -1438,20 +1462,7 @@ impl Partitioner {
             let u = node as usize;
             self.settled[u] = true;
             self.order.push(node);
-            for ad in g.neighbours(nodes[u] as usize) {
-                let lj = self.local[ad.node as usize];
-                if lj == NONE || ad.w <= 0.0 || self.settled[lj as usize] {
-                    continue;
-                }
-                let v = lj as usize;
-                let nd = d + 1.0 / ad.w.max(1e-12);
-                self.absorbed |= nd <= d;
-                if nd < self.dist[v] {
-                    self.dist[v] = nd;
-                    self.pred[v] = node;
-                    self.heap.push_or_decrease(nd, lj);
-                }
-            }
+            self.relax(g, nodes[u] as usize, node, d, false);
         }
         self.stats.dijkstra_reused.0 += 1;
         self.stats.dijkstra_reused.1 += self.order.len();
@@ -1497,23 +1508,7 @@ impl Partitioner {
             if self.order.len() >= limit {
                 break;
             }
-            for ad in g.neighbours(nodes[u] as usize) {
-                let lj = self.local[ad.node as usize];
-                if lj == NONE || ad.w <= 0.0 {
-                    continue;
-                }
-                let v = lj as usize;
-                if self.settled[v] || (avoid && self.in_ball[v]) {
-                    continue;
-                }
-                let nd = d + 1.0 / ad.w.max(1e-12);
-                self.absorbed |= nd <= d;
-                if nd < self.dist[v] {
-                    self.dist[v] = nd;
-                    self.pred[v] = node;
-                    self.heap.push_or_decrease(nd, lj);
-                }
-            }
+            self.relax(g, nodes[u] as usize, node, d, avoid);
         }
         if limit == usize::MAX {
             self.stats.dijkstra_full.0 += 1;

@@ -89,7 +89,7 @@ fn run_seed(seed: u64, default_steps: usize) -> SeedResult {
     let run = |e: LandmarkEstimator| {
         let r = run_and_score(&w, e, &p).unwrap();
         eprintln!(
-            "  seed {seed} {e:?}: assoc {:.4}, final {:.2} m (DR {:.1}), RMSE {:.3}, {} targets ({} spurious), {} loop-closure merges, {:.2} s wall, {:.2} s CPU",
+            "  seed {seed} {e:?}: assoc {:.4}, final {:.2} m (DR {:.1}), RMSE {:.3}, {} targets ({} spurious), {} loop-closure merges, {} re-localisations, {:.2} s wall, {:.2} s CPU",
             r.accuracy,
             r.final_error,
             r.dead_reckoning_error,
@@ -97,6 +97,7 @@ fn run_seed(seed: u64, default_steps: usize) -> SeedResult {
             r.map_targets,
             r.spurious,
             r.loop_closure_merges,
+            r.relocalisations,
             r.seconds,
             r.cpu_seconds
         );

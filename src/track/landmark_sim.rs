@@ -874,6 +874,9 @@ pub struct LandmarkScore {
     /// Map targets removed by loop closure (fused into an older target): 0 when no loop
     /// was closed. A wrong closure distorts the map, so the count is reported.
     pub loop_closure_merges: usize,
+    /// Frames whose vehicle pose a re-localisation moved (after an odometry outlier): a
+    /// pose jump the motion model did not make, reported so it never passes unseen.
+    pub relocalisations: usize,
     /// Of those, merges whose two targets stood for different landmarks (the majority
     /// landmark of the removed target's own returns differs from the kept target's).
     pub loop_closure_wrong_merges: usize,
@@ -895,6 +898,7 @@ struct RunTrace {
     seconds: f64,
     cpu_seconds: f64,
     loop_closure_merges: usize,
+    relocalisations: usize,
     /// Loop-closure merges `(removed, kept)` and the unresolved target of every
     /// observation (for judging the merges).
     merges: Vec<(crate::slam::TargetId, crate::slam::TargetId)>,
@@ -962,6 +966,8 @@ struct AssocRun {
     poses: Vec<[f64; 3]>,
     map: crate::slam::StochasticMap,
     merges: Vec<(crate::slam::TargetId, crate::slam::TargetId)>,
+    /// Frames whose pose a re-localisation moved.
+    relocalisations: usize,
 }
 
 /// Runs an associator over `frames` (see [`AssocRun`]).
@@ -975,8 +981,10 @@ fn run_associator(
     let mut committed: HashMap<u64, Vec<Association>> = HashMap::new();
     let mut keys: HashMap<TrackKey, TargetId> = HashMap::new();
     let mut merges: Vec<(TargetId, TargetId)> = Vec::new();
+    let mut relocalisations = 0;
     let mut poses = Vec::with_capacity(frames.len());
     let mut take = |out: FrameOutcome| {
+        relocalisations += out.diagnostics.relocalised as usize;
         keys.extend(out.confirmed.iter().copied());
         merges.extend(out.merged.iter().copied());
         for c in out.committed {
@@ -1025,6 +1033,7 @@ fn run_associator(
         poses,
         map: a.map().clone(),
         merges,
+        relocalisations,
     })
 }
 
@@ -1094,6 +1103,7 @@ fn run_estimator(
             poses: r.poses,
             map: r.map,
             merges: Vec::new(),
+            relocalisations: 0,
         }
     } else {
         run_associator(make_associator(map, est, p)?, frames)?
@@ -1110,6 +1120,7 @@ fn run_estimator(
         seconds,
         cpu_seconds,
         loop_closure_merges: run.merges.len(),
+        relocalisations: run.relocalisations,
         merges: run.merges,
         raw_ids: run.raw_ids,
     })
@@ -1196,6 +1207,7 @@ pub fn run_and_score(
         seconds: tr.seconds,
         cpu_seconds: tr.cpu_seconds,
         loop_closure_merges: tr.loop_closure_merges,
+        relocalisations: tr.relocalisations,
         loop_closure_wrong_merges: wrong_merges(&tr.merges, &tr.raw_ids, &labels),
         poses: tr.poses.clone(),
         ..Default::default()

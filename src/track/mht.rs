@@ -743,6 +743,7 @@ impl Engine {
         let mut g = self.gate_frame(&frame.observations, &fov, &mut diag);
         if self.relocalise(k, &mut frame, &g)? {
             g = self.gate_frame(&frame.observations, &fov, &mut diag);
+            diag.relocalised = true;
         }
         let obs = &frame.observations;
         let m = obs.len();

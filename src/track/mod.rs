@@ -176,6 +176,9 @@ pub struct Diagnostics {
     pub tentative_tracks: usize,
     /// Whether the current map was replayed from the committed map this frame.
     pub replayed: bool,
+    /// Whether the vehicle pose was moved by a re-localisation this frame (a jump the
+    /// motion model did not make; see `track::loop_closure::Relocaliser`).
+    pub relocalised: bool,
     /// Sum over clusters of the best hypothesis's log-probability relative to the
     /// cluster's all-clutter hypothesis (eq. 13 in log space, normalised).
     pub best_log_score: f64,

@@ -109,11 +109,15 @@ impl MatchVariant {
     }
 
     /// `VIGIL_SAD_KERNEL` (a shape name, for same-binary comparisons), else [`Self::DEFAULT`].
+    /// A name that is not a shape is said on stderr (the default is used), never silently.
     pub fn from_env() -> MatchVariant {
-        std::env::var("VIGIL_SAD_KERNEL")
-            .ok()
-            .and_then(|s| Self::parse(s.trim()))
-            .unwrap_or(Self::DEFAULT)
+        let Ok(v) = std::env::var("VIGIL_SAD_KERNEL") else {
+            return Self::DEFAULT;
+        };
+        Self::parse(v.trim()).unwrap_or_else(|| {
+            eprintln!("vigil: VIGIL_SAD_KERNEL='{v}' is not a SAD kernel shape; using the default");
+            Self::DEFAULT
+        })
     }
 
     /// Columns per run (invocation) for `num_disp` disparities.

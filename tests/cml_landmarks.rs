@@ -7,11 +7,13 @@
 //! ≤ 1.2 × the known-association EKF's (over the landmarks both mapped); final pose error
 //! ≤ 1/5 of dead reckoning's; association MHT ≥ GNN ≥ NN.
 //!
-//! Seeds: 1–4 were used while choosing the settings of `LandmarkRunParams::for_world`
-//! (the loop-closure settings were checked on seeds 1 and 2 only); seeds 5–20 were held
-//! out (seed 7 is run by `cargo test` on 1,500 steps, before any loop closure).
-//! `cargo test` runs seeds 1 and 7 (one tuned, one held out); `VIGIL_FULL_SUITE=1` runs
-//! all 20 and prints medians and the worst 10 %.
+//! Seeds: 1–20 are the tuning set. Seeds 1–4 were used first; the first run of all 20
+//! (session of 2026-12-15) found two divergences (seeds 10 and 13: a 19° gyro glitch
+//! on a frame with no landmark in sight, and a near-hard loop-closure fusion) and the
+//! settings changed against all 20 after it (odometry screen, fusion σ 0.3 m, odometry
+//! inflation). Seeds 21–30 are held out: never looked at while choosing settings.
+//! `cargo test` runs seeds 1 and 7 on 1,500 steps; `VIGIL_FULL_SUITE=1` runs all 30
+//! and prints medians and the worst 10 % of the tuning and held-out sets apart.
 
 use vigil::pipeline::cml::{read_observations_csv, read_odometry_csv};
 use vigil::track::landmark_sim::{
@@ -89,7 +91,7 @@ fn run_seed(seed: u64, default_steps: usize) -> SeedResult {
     let run = |e: LandmarkEstimator| {
         let r = run_and_score(&w, e, &p).unwrap();
         eprintln!(
-            "  seed {seed} {e:?}: assoc {:.4}, final {:.2} m (DR {:.1}), RMSE {:.3}, {} targets ({} spurious), {} loop-closure merges, {} re-localisations, {:.2} s wall, {:.2} s CPU",
+            "  seed {seed} {e:?}: assoc {:.4}, final {:.2} m (DR {:.1}), RMSE {:.3}, {} targets ({} spurious), {} loop-closure merges, {} re-localisations, {} odometry outliers, {:.2} s wall, {:.2} s CPU",
             r.accuracy,
             r.final_error,
             r.dead_reckoning_error,
@@ -98,6 +100,7 @@ fn run_seed(seed: u64, default_steps: usize) -> SeedResult {
             r.spurious,
             r.loop_closure_merges,
             r.relocalisations,
+            r.odometry_outliers,
             r.seconds,
             r.cpu_seconds
         );
@@ -247,18 +250,13 @@ fn report(rs: &[SeedResult]) {
     }
 }
 
-/// `cargo test`: seeds 1 (tuned) and 7 (held out) on 1,500-step worlds (~350 m, the first
-/// part of the loop, before any loop closure). Asserted: association ≥ 95 % strict and
-/// final error ≤ DR / 5 (the targets); the landmark RMSE ratio ≤ 2.5 and
+/// `cargo test`: seeds 1 and 7 (both tuning seeds) on 1,500-step worlds (~350 m, the
+/// first part of the loop, before any loop closure). Asserted: association ≥ 95 % strict
+/// and final error ≤ DR / 5 (the targets); the landmark RMSE ratio ≤ 2.5 and
 /// MHT ≥ GNN − 0.01 ≥ NN − 0.01 — weaker than the targets (1.2 and a strict order): the
-/// ratio is met on these two (0.52, 1.10) but the order is MISSED on seed 7 (MHT 0.9832 <
-/// GNN 0.9844 < NN 0.9879). The bounds checked are the ones met, so a regression fails.
-///
-/// On full 7,000-step worlds (`VIGIL_LM_STEPS=7000 VIGIL_LM_SEEDS=1,2`, release), with
-/// loop closure and re-localisation: seed 1 MHT 0.9902, GNN 0.9320, NN 0.6381, final
-/// 0.82 m vs DR 112.9 m, RMSE ratio 1.14 (met; 3.43 before re-localisation: a 19° one-step
-/// gyro outlier at step 4208); seed 2 MHT 0.9830, GNN 0.9705, NN 0.9858 (order MISSED),
-/// final 0.16 m vs DR 137.2 m, RMSE ratio 1.52 (MISSED).
+/// ratio is met on these two (0.71, 1.16) but the order is MISSED on seed 7 (MHT 0.9835 <
+/// GNN 0.9850 < NN 0.9883). The bounds checked are the ones met, so a regression fails.
+/// The full 7,000-step figures are the full suite's (README "Landmark logs").
 #[test]
 fn landmark_world_subset_association_and_pose_targets() {
     let seeds: Vec<u64> = match std::env::var("VIGIL_LM_SEEDS") {
@@ -275,18 +273,23 @@ fn landmark_world_subset_association_and_pose_targets() {
     );
 }
 
-/// The full suite (`VIGIL_FULL_SUITE=1`): 20 seeds of 7,000 steps; prints every seed,
-/// medians and the worst 10 %, and fails listing every seed that misses a target
-/// (including RMSE ratio > 1.2).
+/// The full suite (`VIGIL_FULL_SUITE=1`): seeds 1–20 (tuning) and 21–30 (held out) of
+/// 7,000 steps; prints every seed, medians and the worst 10 % of each set, and fails
+/// listing every seed that misses a target (including RMSE ratio > 1.2).
 #[test]
 fn landmark_world_full_suite() {
     if !std::env::var("VIGIL_FULL_SUITE").is_ok_and(|v| v == "1") {
         eprintln!("landmark_world_full_suite: set VIGIL_FULL_SUITE=1 to run the 20 seeds");
         return;
     }
-    let rs: Vec<SeedResult> = (1..=20).map(|s| run_seed(s, 7000)).collect();
-    report(&rs);
-    let fails = check(&rs, 1.2, 0.0);
+    let tuning: Vec<SeedResult> = (1..=20).map(|s| run_seed(s, 7000)).collect();
+    let held_out: Vec<SeedResult> = (21..=30).map(|s| run_seed(s, 7000)).collect();
+    eprintln!("tuning set (seeds 1–20):");
+    report(&tuning);
+    eprintln!("held-out set (seeds 21–30):");
+    report(&held_out);
+    let mut fails = check(&tuning, 1.2, 0.0);
+    fails.extend(check(&held_out, 1.2, 0.0));
     assert!(
         fails.is_empty(),
         "landmark acceptance misses:\n{}",
@@ -398,4 +401,150 @@ fn written_files_read_back_as_the_in_memory_frames() {
     assert_eq!(truth.targets.len(), w.landmarks.len());
     assert_eq!(truth.poses.len(), 601);
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `vigil cml run --observations … --odometry …` on a landmark log with a one-step gyro
+/// glitch (seed 10, 1,200 steps: ~19° at t = 60.2 s):
+/// with the settings of `LandmarkRunParams::for_world` as a `[tracker]` table the run
+/// reports the replaced turn (summary key `odometry_outliers`, a stderr line naming the
+/// frame) and ends within 1 m; with `odometry_screen = false` nothing is replaced. (On
+/// this log the re-localiser also recovers the glitch without the screen; on the
+/// 7,000-step world of the same seed, a 19° glitch on a frame whose only sighting was
+/// clutter, it did not, and the map diverged by 49 m.)
+#[test]
+fn cli_landmark_log_reports_and_survives_an_odometry_glitch() {
+    let cfg = LandmarkSimConfig {
+        seed: 10,
+        steps: 1200,
+        ..LandmarkSimConfig::default()
+    };
+    let w = LandmarkWorld::generate(&cfg).unwrap();
+    let dir = std::env::temp_dir().join(format!("vigil-lm-cli-{}", std::process::id()));
+    w.write(&dir).unwrap();
+    // the settings of `LandmarkRunParams::for_world` as a `[tracker]` table
+    let table = "[tracker]\np_d = 0.8\nclutter_per_frame = 1.0\nnew_targets_per_frame = 0.05\n\
+                 gate_probability = 0.9999\nconfirm_m = 2\nconfirm_n = 3\ndelete_misses = 0\n\
+                 n_scan = 3\nmax_hypotheses = 10\nuse_features = false\n\
+                 new_track_exclusion = 0.999999\nloop_closure = true\n";
+    let on_cfg = dir.join("on.toml");
+    std::fs::write(&on_cfg, table).unwrap();
+    let off = dir.join("off.toml");
+    std::fs::write(&off, format!("{table}odometry_screen = false\n")).unwrap();
+    let run = |name: &str, extra: &[&str]| {
+        let json = dir.join(format!("{name}.json"));
+        let mut args: Vec<String> = [
+            "cml",
+            "run",
+            "--observations",
+            dir.join("observations.csv").to_str().unwrap(),
+            "--odometry",
+            dir.join("odometry.csv").to_str().unwrap(),
+            "--truth",
+            dir.join("truth.json").to_str().unwrap(),
+            "--fov-range",
+            "30",
+            "--fov-span",
+            "180",
+            "--out",
+            dir.join(name).to_str().unwrap(),
+            "--json",
+            json.to_str().unwrap(),
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        args.extend(extra.iter().map(|s| s.to_string()));
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_vigil"))
+            .args(&args)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&o.stderr).into_owned();
+        assert!(o.status.success(), "{name}: {stderr}");
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        let err = v["final_err_x"]
+            .as_f64()
+            .unwrap()
+            .hypot(v["final_err_y"].as_f64().unwrap());
+        (v, err, stderr)
+    };
+    let (on, err_on, stderr_on) = run("on", &["--config", on_cfg.to_str().unwrap()]);
+    let (off_v, err_off, _) = run("off", &["--config", off.to_str().unwrap()]);
+    eprintln!(
+        "screen on: final error {err_on:.2} m, {} outliers, {} relocalisations, {} merges; \
+         off: {err_off:.2} m",
+        on["odometry_outliers"], on["relocalisations"], on["loop_closure_merges"]
+    );
+    assert!(on["odometry_outliers"].as_u64().unwrap() >= 1, "{on}");
+    assert!(stderr_on.contains("odometry turn replaced"), "{stderr_on}");
+    assert_eq!(off_v["odometry_outliers"].as_u64(), Some(0));
+    assert!(on["relocalisations"].is_u64() && on["loop_closure_merges"].is_u64());
+    // the frames the CLI read, screened by the library: one flagged frame, at the glitch
+    let (mut frames, _) = read_observations_csv(&dir.join("observations.csv"), false).unwrap();
+    read_odometry_csv(&dir.join("odometry.csv"), &mut frames).unwrap();
+    let flagged = vigil::track::odometry::OdometryScreen::default().apply(&mut frames);
+    // the glitch: the odometry step whose turn is furthest from the true one
+    let turn_err = |k: usize| {
+        let truth = vigil::slam::wrap_angle(w.poses[k + 1][2] - w.poses[k][2]);
+        vigil::slam::wrap_angle(w.odometry[k].dpsi - truth).abs()
+    };
+    let worst = (0..w.odometry.len())
+        .max_by(|a, b| turn_err(*a).total_cmp(&turn_err(*b)))
+        .unwrap();
+    let t_glitch = w.time(worst + 1);
+    eprintln!(
+        "flagged frames {flagged:?} at t = {:?} s; glitch {:.1}° at {t_glitch} s",
+        flagged.iter().map(|&k| frames[k].t).collect::<Vec<_>>(),
+        turn_err(worst).to_degrees()
+    );
+    assert!(turn_err(worst) > 0.2, "the world has its glitch");
+    assert!(flagged
+        .iter()
+        .any(|&k| frames[k].t >= t_glitch - 1e-6 && frames[k].t < t_glitch + 0.15));
+    let listed = flagged
+        .iter()
+        .map(|k| k.to_string())
+        .collect::<Vec<_>>()
+        .join(", ");
+    assert!(
+        stderr_on.contains(&format!("frames {listed}")),
+        "{listed}: {stderr_on}"
+    );
+    assert!(err_on < 1.0, "screen on {err_on:.2} m (off {err_off:.2} m)");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn odometry_and_loop_closure_keys_are_validated() {
+    use vigil::pipeline::cml::{AssociatorKind, CmlConfig, CmlParams};
+    let apply = |text: &str| {
+        let c = CmlConfig::parse(text, std::path::Path::new("cfg.toml")).unwrap();
+        let mut p = CmlParams::default();
+        p.apply_config(&c).and_then(|_| p.validate()).map(|_| p)
+    };
+    let p = apply("[tracker]\nloop_closure = true\nmax_yaw_accel = 3.0\n").unwrap();
+    assert!(p.loop_closure.is_some());
+    assert_eq!(p.odometry_screen.unwrap().max_yaw_accel, 3.0);
+    let e = apply("[tracker]\nmax_yaw_accel = -1.0\n").unwrap_err();
+    assert!(e.contains("[tracker] max_yaw_accel = -1"), "{e}");
+    let e = apply("[tracker]\nodometry_screen = false\nmax_yaw_accel = 2.0\n").unwrap_err();
+    assert!(
+        e.contains("max_yaw_accel: needs odometry_screen = true"),
+        "{e}"
+    );
+    assert!(apply("[tracker]\nodometry_screen = false\n")
+        .unwrap()
+        .odometry_screen
+        .is_none());
+    let c = CmlConfig::parse(
+        "[tracker]\nloop_closure = true\n",
+        std::path::Path::new("c"),
+    )
+    .unwrap();
+    let mut p = CmlParams {
+        associator: AssociatorKind::Nn,
+        ..CmlParams::default()
+    };
+    p.apply_config(&c).unwrap();
+    assert!(p.validate().unwrap_err().contains("loop_closure"));
 }

@@ -65,6 +65,11 @@ pub struct CmlRunArgs {
     pub confirm: Option<String>,
     #[arg(long)]
     pub delete_misses: Option<usize>,
+    /// Loop closure by map matching, and re-localisation after an odometry outlier (MHT
+    /// and GNN; for landmark logs with long drift). Same as `loop_closure = true` in
+    /// `[tracker]`.
+    #[arg(long)]
+    pub loop_closure: bool,
     /// Exit non-zero unless the health monitor says ok.
     #[arg(long)]
     pub strict: bool,
@@ -216,6 +221,9 @@ pub fn params_from(
     }
     if let Some(n) = a.delete_misses {
         p.tracker.delete_misses = n;
+    }
+    if a.loop_closure {
+        p.loop_closure = Some(vigil::track::loop_closure::LoopClosureParams::default());
     }
     if let Some(n) = a.n_scan {
         p.tracker.n_scan = n;
@@ -458,6 +466,31 @@ fn warn(r: &CmlResult) {
             r.rejected.len()
         );
     }
+    let frames = |v: &[usize]| {
+        let shown: Vec<String> = v.iter().take(10).map(|f| f.to_string()).collect();
+        let more = if v.len() > 10 { ", …" } else { "" };
+        format!("{}{more}", shown.join(", "))
+    };
+    if !r.odometry_outliers.is_empty() {
+        eprintln!(
+            "vigil: odometry turn replaced on {} frame(s) (an implausible yaw acceleration): frames {}",
+            r.odometry_outliers.len(),
+            frames(&r.odometry_outliers)
+        );
+    }
+    if !r.relocalised.is_empty() {
+        eprintln!(
+            "vigil: vehicle pose re-localised on {} frame(s) (a jump the odometry did not make): frames {}",
+            r.relocalised.len(),
+            frames(&r.relocalised)
+        );
+    }
+    if r.loop_closure_merges > 0 {
+        eprintln!(
+            "vigil: loop closure fused {} duplicate map target(s) into older ones",
+            r.loop_closure_merges
+        );
+    }
     eprintln!("vigil: {}", r.health.line());
 }
 
@@ -513,6 +546,9 @@ pub fn summary(r: &CmlResult, backend: &str, out: &Path, files: usize) -> Summar
     }
     s.push("rejected_updates", r.rejected.len());
     s.push("truncated_detections", r.truncated);
+    s.push("odometry_outliers", r.odometry_outliers.len());
+    s.push("loop_closure_merges", r.loop_closure_merges);
+    s.push("relocalisations", r.relocalised.len());
     if let Some(sc) = &r.score {
         s.push("assoc_accuracy", sc.accuracy);
         s.push("assoc_correct", sc.correct);

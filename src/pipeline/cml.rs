@@ -218,6 +218,14 @@ pub struct CmlParams {
     /// (`confirmation = "score"` of `[tracker]`; `None`: M-of-N with `tracker.confirm_m`
     /// of `tracker.confirm_n`).
     pub score_confirmation: Option<ScoreRule>,
+    /// Loop closure by map matching and re-localisation after an odometry outlier in the
+    /// MHT / GNN (`loop_closure = true` of `[tracker]`, `--loop-closure`; `None`: off).
+    /// See [`crate::track::loop_closure`].
+    pub loop_closure: Option<crate::track::loop_closure::LoopClosureParams>,
+    /// Screening of the odometry's turn against the vehicle's yaw dynamics before the
+    /// associator (`odometry_screen`, `max_yaw_accel` of `[tracker]`; default on: it
+    /// acts only on frames with odometry). See [`crate::track::odometry::OdometryScreen`].
+    pub odometry_screen: Option<crate::track::odometry::OdometryScreen>,
 }
 
 /// Score-based track confirmation of a CML run ([`ScoreConfirmation::wald`]): Wald's
@@ -349,6 +357,8 @@ impl Default for CmlParams {
             new_track_exclusion: None,
             lateral_velocity_sigma: None,
             score_confirmation: None,
+            loop_closure: None,
+            odometry_screen: Some(crate::track::odometry::OdometryScreen::default()),
         }
     }
 }
@@ -464,6 +474,15 @@ impl CmlParams {
         self.tracker
             .validate()
             .map_err(|e| format!("tracker: {e}"))?;
+        if self.loop_closure.is_some() && self.associator == AssociatorKind::Nn {
+            return Err("loop_closure: needs the mht or gnn associator (not nn)".into());
+        }
+        if let Some(l) = &self.loop_closure {
+            l.validate()?;
+        }
+        if let Some(o) = &self.odometry_screen {
+            o.validate()?;
+        }
         let n = &self.map.noise;
         for (v, k) in [
             (n.sigma_range, "sigma_range"),
@@ -595,9 +614,36 @@ pub struct TrackerConfig {
     pub score_beta: Option<f64>,
     /// See `score_alpha`.
     pub score_max_age: Option<usize>,
+    /// Loop closure by map matching and re-localisation after an odometry outlier (MHT
+    /// and GNN; default false).
+    pub loop_closure: Option<bool>,
+    /// Screening of implausible odometry turns (default true; acts only on odometry).
+    pub odometry_screen: Option<bool>,
+    /// The screen's largest plausible yaw acceleration (rad/s², > 0; default 6).
+    pub max_yaw_accel: Option<f64>,
 }
 
 impl TrackerConfig {
+    /// `loop_closure`, `odometry_screen` and `max_yaw_accel`.
+    fn apply_odometry(&self, p: &mut CmlParams) -> Result<(), String> {
+        if let Some(v) = self.loop_closure {
+            p.loop_closure = v.then(crate::track::loop_closure::LoopClosureParams::default);
+        }
+        if let Some(v) = self.odometry_screen {
+            p.odometry_screen = v.then(crate::track::odometry::OdometryScreen::default);
+        }
+        if let Some(v) = self.max_yaw_accel {
+            let s = p
+                .odometry_screen
+                .as_mut()
+                .ok_or_else(|| "max_yaw_accel: needs odometry_screen = true".to_string())?;
+            s.max_yaw_accel = v;
+            s.validate()
+                .map_err(|_| format!("max_yaw_accel = {v}: must be a finite number > 0"))?;
+        }
+        Ok(())
+    }
+
     /// `confirmation` and the `score_*` keys.
     fn apply_confirmation(&self, p: &mut CmlParams) -> Result<(), String> {
         match self.confirmation.as_deref() {
@@ -707,6 +753,7 @@ impl TrackerConfig {
             p.use_features = v;
         }
         self.apply_confirmation(p)?;
+        self.apply_odometry(p)?;
         if let Some(v) = self.new_track_exclusion {
             if v == 0.0 {
                 p.new_track_exclusion = None;
@@ -1023,6 +1070,13 @@ pub struct CmlResult {
     pub truncated: usize,
     /// Tentative track → the map target it became.
     pub confirmed_keys: HashMap<TrackKey, TargetId>,
+    /// Targets removed by loop closure (fused into an older target).
+    pub loop_closure_merges: usize,
+    /// Frames whose vehicle pose a re-localisation moved (a pose jump the motion model
+    /// did not make, after an odometry outlier).
+    pub relocalised: Vec<usize>,
+    /// Frames whose odometry turn the screen replaced (an implausible yaw acceleration).
+    pub odometry_outliers: Vec<usize>,
     /// Frames kept for plots (index, geometry, image, pose used to place it).
     pub images: Vec<(usize, Geometry, Gray8, [f64; 3])>,
 }
@@ -1078,6 +1132,10 @@ struct AssociationStage {
     map_params: MapParams,
     p_d: f64,
     lateral_velocity_sigma: Option<f64>,
+    /// Loop-closure merges `removed → kept` (committed labels are resolved through them).
+    aliases: HashMap<TargetId, TargetId>,
+    /// Frames whose pose a re-localisation moved.
+    relocalised: Vec<usize>,
 }
 
 /// Forward-velocity variance ((m/s)²) of the lateral-velocity pseudo-measurement: no
@@ -1134,6 +1192,10 @@ impl AssociationStage {
                     Some(s) => m.with_score_confirmation(*s),
                     None => m,
                 };
+                let m = match p.loop_closure {
+                    Some(l) => m.with_loop_closure(l),
+                    None => m,
+                };
                 Box::new(match p.jcbb {
                     Some(n) => m.with_jcbb(n),
                     None => m,
@@ -1147,6 +1209,10 @@ impl AssociationStage {
                 };
                 let g = match &score {
                     Some(s) => g.with_score_confirmation(*s),
+                    None => g,
+                };
+                let g = match p.loop_closure {
+                    Some(l) => g.with_loop_closure(l),
                     None => g,
                 };
                 Box::new(match p.jcbb {
@@ -1173,6 +1239,8 @@ impl AssociationStage {
             map_params: p.map,
             p_d: p.tracker.p_d,
             lateral_velocity_sigma: p.lateral_velocity_sigma,
+            aliases: HashMap::new(),
+            relocalised: Vec::new(),
         })
     }
 
@@ -1200,6 +1268,10 @@ impl AssociationStage {
         self.track_s += t0.elapsed().as_secs_f64();
         self.committed.extend(out.committed.iter().cloned());
         self.confirmed.extend(out.confirmed.iter().copied());
+        self.aliases.extend(out.merged.iter().copied());
+        if out.diagnostics.relocalised {
+            self.relocalised.push(index);
+        }
         for (_, id, inn) in &out.innovations {
             if let Some(nis) = inn.d2() {
                 self.innovations.push(InnovationRecord {
@@ -1261,8 +1333,10 @@ impl AssociationStage {
         self.track_s += t0.elapsed().as_secs_f64();
         self.committed.extend(out.committed);
         self.confirmed.extend(out.confirmed.iter().copied());
+        self.aliases.extend(out.merged.iter().copied());
         self.committed.sort_by_key(|c| c.frame);
         self.committed.dedup_by_key(|c| c.frame);
+        self.resolve_merges();
         let map = self.assoc.map().clone();
         let rejected = self.apply_committed();
         let health = health::assess(&self.health_frames(), &self.map_params, &self.health);
@@ -1295,7 +1369,38 @@ impl AssociationStage {
             map_nees,
             ospa,
             images: Vec::new(),
+            loop_closure_merges: self.aliases.len(),
+            relocalised: self.relocalised,
+            odometry_outliers: Vec::new(),
         })
+    }
+
+    /// Committed labels and confirmed keys naming a target that loop closure fused into
+    /// another are resolved to the kept target (merges chain; bounded by their number).
+    fn resolve_merges(&mut self) {
+        if self.aliases.is_empty() {
+            return;
+        }
+        let aliases = &self.aliases;
+        let resolve = |mut id: TargetId| {
+            for _ in 0..=aliases.len() {
+                match aliases.get(&id) {
+                    Some(&k) => id = k,
+                    None => break,
+                }
+            }
+            id
+        };
+        for c in &mut self.committed {
+            for a in &mut c.labels {
+                if let Association::Target(id) = a {
+                    *id = resolve(*id);
+                }
+            }
+        }
+        for v in self.confirmed.values_mut() {
+            *v = resolve(*v);
+        }
     }
 
     /// The trajectory reports the committed estimate of each frame (final decisions), so
@@ -1785,6 +1890,15 @@ pub fn run_observations(
         .first()
         .map_or(0.0, |f| f.t - params.start_time.unwrap_or(f.t));
     let mut stage = AssociationStage::new(params, truth, fov0.as_ref(), dt0)?;
+    let mut screened;
+    let (frames, odometry_outliers) = match &params.odometry_screen {
+        Some(sc) => {
+            screened = frames.to_vec();
+            let out = sc.apply(&mut screened);
+            (&screened[..], out)
+        }
+        None => (frames, Vec::new()),
+    };
     let mut prev_t: Option<f64> = None;
     let mut dts = Vec::new();
     for (i, f) in frames.iter().enumerate() {
@@ -1828,6 +1942,7 @@ pub fn run_observations(
     let mut r = stage.finish(params)?;
     r.timing.total = t_all.elapsed().as_secs_f64();
     r.gaps = gaps;
+    r.odometry_outliers = odometry_outliers;
     Ok(r)
 }
 

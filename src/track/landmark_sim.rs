@@ -779,6 +779,9 @@ pub struct LandmarkRunParams {
     pub loop_closure: Option<super::loop_closure::LoopClosureParams>,
     /// Score-based (LLR) confirmation for MHT / GNN instead of M-of-N (`None`: M-of-N).
     pub score_confirmation: Option<super::mht::ScoreConfirmation>,
+    /// Odometry screening before every estimator, the known-association EKF included
+    /// (`None`: off). See [`super::odometry::OdometryScreen`].
+    pub odometry_screen: Option<super::odometry::OdometryScreen>,
 }
 
 impl LandmarkRunParams {
@@ -789,7 +792,11 @@ impl LandmarkRunParams {
     /// inside the 0.999999 region of a landmark, the local-submap EKF (updates touch the
     /// vehicle and the landmarks within sensor range + 5 m plus 7σ, 15 m hysteresis), JCBB
     /// off (it lowered the association on the tuning seeds), loop closure on (default
-    /// [`LoopClosureParams`](super::loop_closure::LoopClosureParams)).
+    /// [`LoopClosureParams`](super::loop_closure::LoopClosureParams)), odometry
+    /// inflation σ_s = 2 % of the distance and σ_g = 0.004 rad/s (the CSV's variances
+    /// leave out the wheel-scale error and gyro bias; on tuning seeds 1–20 this cut the
+    /// median RMSE ratio from 1.36 to 1.06), and the odometry screen
+    /// ([`OdometryScreen`](super::odometry::OdometryScreen)) on.
     pub fn for_world(cfg: &LandmarkSimConfig) -> Self {
         let fov = crate::slam::FieldOfView::sector(0.0, cfg.range_max, cfg.span);
         let tracker = super::TrackerParams {
@@ -817,10 +824,11 @@ impl LandmarkRunParams {
             },
             jcbb: None,
             v0_sigma: [1e-3, 1e-3, 1e-4],
-            odometry_inflation: (0.0, 0.0),
+            odometry_inflation: (0.02, 0.004),
             new_track_exclusion: Some(0.999999),
             loop_closure: Some(super::loop_closure::LoopClosureParams::default()),
             score_confirmation: None,
+            odometry_screen: Some(super::odometry::OdometryScreen::default()),
         }
     }
 }
@@ -877,6 +885,9 @@ pub struct LandmarkScore {
     /// Frames whose vehicle pose a re-localisation moved (after an odometry outlier): a
     /// pose jump the motion model did not make, reported so it never passes unseen.
     pub relocalisations: usize,
+    /// Frames whose odometry turn the screen replaced (an implausible yaw acceleration,
+    /// [`super::odometry::OdometryScreen`]).
+    pub odometry_outliers: usize,
     /// Of those, merges whose two targets stood for different landmarks (the majority
     /// landmark of the removed target's own returns differs from the kept target's).
     pub loop_closure_wrong_merges: usize,
@@ -1199,7 +1210,11 @@ pub fn run_and_score(
     est: LandmarkEstimator,
     p: &LandmarkRunParams,
 ) -> Result<LandmarkScore, super::TrackError> {
-    let (frames, labels) = world.frames_inflated(p.odometry_inflation.0, p.odometry_inflation.1);
+    let (mut frames, labels) =
+        world.frames_inflated(p.odometry_inflation.0, p.odometry_inflation.1);
+    let odometry_outliers = p
+        .odometry_screen
+        .map_or(0, |sc| sc.apply(&mut frames).len());
     let tr = run_estimator(world, &frames, &labels, est, p)?;
     let mut s = LandmarkScore {
         estimator: format!("{est:?}").to_lowercase(),
@@ -1208,6 +1223,7 @@ pub fn run_and_score(
         cpu_seconds: tr.cpu_seconds,
         loop_closure_merges: tr.loop_closure_merges,
         relocalisations: tr.relocalisations,
+        odometry_outliers,
         loop_closure_wrong_merges: wrong_merges(&tr.merges, &tr.raw_ids, &labels),
         poses: tr.poses.clone(),
         ..Default::default()

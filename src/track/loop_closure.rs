@@ -54,7 +54,10 @@ pub struct LoopClosureParams {
     pub seed_pairs: usize,
     /// Search at most every this many committed frames (and only after a confirmation).
     pub check_every: u64,
-    /// 1σ (m) of the fusion constraint.
+    /// 1σ (m) of the fusion constraint. The pair is one landmark, but its two estimates
+    /// carry the drift the covariance leaves out (unmodelled odometry bias): a near-hard
+    /// constraint (0.05 m) turned a correct 5° closure into a 27° heading jump on a tuning
+    /// world, so the default is 0.3 m.
     pub merge_sigma: f64,
 }
 
@@ -72,7 +75,7 @@ impl Default for LoopClosureParams {
             max_second_ratio: 0.6,
             seed_pairs: 30,
             check_every: 20,
-            merge_sigma: 0.05,
+            merge_sigma: 0.3,
         }
     }
 }
@@ -369,7 +372,11 @@ impl Relocaliser {
         } else {
             1.0
         };
-        let good = in_view >= p.min_in_view && n_obs >= 2 && frac >= p.good_fraction;
+        // a frame with too few returns or landmarks in view says nothing either way: it
+        // neither ends a good run nor starts a lost episode (an odometry outlier often
+        // falls on such a frame, and the next frame must still be seen as lost)
+        let evidence = in_view >= p.min_in_view && n_obs >= 2;
+        let good = evidence && frac >= p.good_fraction;
         if let Some((since, _)) = &self.lost {
             if good || frame >= since + p.max_frames {
                 self.lost = None;
@@ -379,7 +386,9 @@ impl Relocaliser {
             self.lost = Some((frame, Vec::new()));
             self.episodes += 1;
         }
-        self.was_good = good;
+        if evidence {
+            self.was_good = good;
+        }
         if self.lost.is_some() {
             RelocStep::Search
         } else {

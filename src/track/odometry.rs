@@ -109,6 +109,81 @@ pub fn xy_cov_to_polar(x: f64, y: f64, R: &Matrix2<f64>) -> Option<Matrix2<f64>>
     Some(Ji * R * Ji.transpose())
 }
 
+/// Screening of the odometry's turn against the vehicle's yaw dynamics (issue 10): a
+/// gyro glitch or a wheel slip can turn one odometry step by tens of degrees while its
+/// covariance says a fraction of one; the map is then seen rotated and re-mapped. A
+/// frame's turn `dψ_k` over `Δt_k` is compared with the turn the previous frame's rate
+/// predicts, `r_{k−1} Δt_k`: a difference beyond
+/// `k_sigma · √(Q_ψψ,k + (Δt_k/Δt_{k−1})² Q_ψψ,k−1) + max_yaw_accel · Δt_k²` is a turn no
+/// vehicle with that yaw acceleration makes. The frame's turn is then replaced by the
+/// predicted one and its variance raised by `(max_yaw_accel · Δt_k²)²` (what the rate can
+/// have changed by): the odometry's rotation is treated as a failed measurement and the
+/// landmarks correct the rest. The translation is kept.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct OdometryScreen {
+    /// Largest plausible yaw acceleration (rad/s²).
+    pub max_yaw_accel: f64,
+    /// Allowance in odometry σ on top of it.
+    pub k_sigma: f64,
+}
+
+impl Default for OdometryScreen {
+    /// 6 rad/s² (a turn-rate change of 0.6 rad/s within 0.1 s: sharper than a car's
+    /// steering; the landmark simulator's pure-pursuit steering reaches 5 rad/s² at a
+    /// waypoint switch) and 5 σ.
+    fn default() -> Self {
+        OdometryScreen {
+            max_yaw_accel: 6.0,
+            k_sigma: 5.0,
+        }
+    }
+}
+
+impl OdometryScreen {
+    /// Checks the settings; the error names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        for (name, v) in [
+            ("max_yaw_accel", self.max_yaw_accel),
+            ("k_sigma", self.k_sigma),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("odometry_screen.{name} = {v} (expected > 0)"));
+            }
+        }
+        Ok(())
+    }
+
+    /// Screens the odometry of `frames` in place (frames without odometry, or after one
+    /// without, are not judged); returns the indices of the frames whose turn was replaced.
+    pub fn apply(&self, frames: &mut [crate::slam::ObservationFrame]) -> Vec<usize> {
+        let mut flagged = Vec::new();
+        // (rate, variance of the previous frame's turn, its Δt)
+        let mut prev: Option<(f64, f64, f64)> = None;
+        let mut t_prev: Option<f64> = None;
+        for (k, f) in frames.iter_mut().enumerate() {
+            let dt = t_prev.map(|t| f.t - t);
+            t_prev = Some(f.t);
+            let (Some(dt), Some(o)) = (dt.filter(|d| *d > 0.0), f.odometry.as_mut()) else {
+                prev = None;
+                continue;
+            };
+            let q = o.Q[(2, 2)].max(0.0);
+            if let Some((r, q_prev, dt_prev)) = prev {
+                let pred = r * dt;
+                let room = self.max_yaw_accel * dt * dt;
+                let bound = self.k_sigma * (q + (dt / dt_prev).powi(2) * q_prev).sqrt() + room;
+                if wrap_angle(o.dpsi - pred).abs() > bound {
+                    o.dpsi = pred;
+                    o.Q[(2, 2)] = q + room * room;
+                    flagged.push(k);
+                }
+            }
+            prev = Some((o.dpsi / dt, o.Q[(2, 2)], dt));
+        }
+        flagged
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -213,5 +288,66 @@ mod tests {
         assert!((x.hypot(y) - 12.0).abs() < 1e-12);
         let back = xy_cov_to_polar(x, y, &R).unwrap();
         assert!((back - D).amax() < 1e-12);
+    }
+
+    #[test]
+    fn odometry_screen_replaces_only_an_implausible_turn() {
+        use crate::slam::ObservationFrame;
+        let step = |dpsi: f64| Odometry {
+            dx: 0.2,
+            dy: 0.0,
+            dpsi,
+            Q: Matrix3::from_diagonal(&nalgebra::Vector3::new(1e-4, 1e-4, 1e-6)),
+        };
+        // a turn that builds up at 5 rad/s² (0.05 rad more per 0.1 s step: allowed), then
+        // one step with a 0.33 rad glitch
+        let turns = [0.0, 0.05, 0.10, 0.10, 0.10 + 0.33, 0.10, 0.05];
+        let mut frames: Vec<ObservationFrame> = turns
+            .iter()
+            .enumerate()
+            .map(|(k, &w)| {
+                let mut f = ObservationFrame::new(0.1 * k as f64, Vec::new());
+                f.odometry = Some(step(w));
+                f
+            })
+            .collect();
+        let s = OdometryScreen::default();
+        assert_eq!(s.apply(&mut frames), vec![4]);
+        let o = frames[4].odometry.unwrap();
+        assert!((o.dpsi - 0.10).abs() < 1e-12, "{}", o.dpsi);
+        assert!(
+            o.Q[(2, 2)] > 0.05f64.powi(2),
+            "variance raised: {}",
+            o.Q[(2, 2)]
+        );
+        assert_eq!(frames[4].odometry.unwrap().dx, 0.2, "translation kept");
+        // the next frame is judged against the replaced turn, and passes
+        assert!((frames[5].odometry.unwrap().dpsi - 0.10).abs() < 1e-12);
+        // a stricter acceleration flags the build-up too (frame 2: the first with a rate
+        // before it); bad settings are refused
+        let strict = OdometryScreen {
+            max_yaw_accel: 1.0,
+            k_sigma: 3.0,
+        };
+        let mut again: Vec<ObservationFrame> = turns
+            .iter()
+            .enumerate()
+            .map(|(k, &w)| {
+                let mut f = ObservationFrame::new(0.1 * k as f64, Vec::new());
+                f.odometry = Some(step(w));
+                f
+            })
+            .collect();
+        assert!(
+            strict.apply(&mut again).contains(&2),
+            "the build-up from 0.05 to 0.10 rad"
+        );
+        assert!(OdometryScreen {
+            max_yaw_accel: f64::NAN,
+            ..s
+        }
+        .validate()
+        .unwrap_err()
+        .contains("max_yaw_accel"));
     }
 }

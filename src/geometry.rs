@@ -2,8 +2,9 @@
 //! wrapping, the axes of a 2×2 covariance, and a stereo pair's rectification (rotations,
 //! rectified camera, remap tables) as the CPU twin and the GPU kernel both take it.
 //!
-//! Vector types: glam for f32 image and GPU work (and the calibration's f64 `DMat3`),
-//! nalgebra for estimation ([`crate::kalman`], [`crate::slam`]).
+//! Vector types: glam for f32 image and GPU work (and the calibration's f64 `DMat3`, and
+//! MATRIX's planar `DVec2` points), nalgebra for estimation ([`crate::kalman`],
+//! [`crate::slam`]).
 
 #![warn(missing_docs)]
 

@@ -144,6 +144,8 @@ mod cli;
 #[cfg(feature = "python")]
 pub mod python;
 
+/// The glam vigil's geometry types come from (`matrix` points are `glam::DVec2`).
+pub use ::glam;
 /// The wgpu vigil is built against, for hosts that share their device with vigil
 /// (`examples/host_app.rs`).
 pub use ::wgpu;

@@ -1,6 +1,7 @@
 //! MATRIX acceptance tests (issue 7): random pop-up scenes, ADP limits on every fitted
 //! trajectory, the flight-test story, bad input, the CLI.
 
+use vigil::glam::DVec2;
 use vigil::matrix::adm::Mission;
 use vigil::matrix::adp::AdpLimits;
 use vigil::matrix::app::{PlannerKind, Waypoint};
@@ -26,9 +27,9 @@ fn feasible(scn: &Scenario, grow: f64) -> bool {
         .filter(|s| s.overlaps_band(z0, z1))
         .map(|s| s.ellipse())
         .collect();
-    let nx = (b.max[0] - b.min[0]) as usize + 1;
-    let ny = (b.max[1] - b.min[1]) as usize + 1;
-    let cell = |i: usize, j: usize| [b.min[0] + i as f64, b.min[1] + j as f64];
+    let nx = (b.max.x - b.min.x) as usize + 1;
+    let ny = (b.max.y - b.min.y) as usize + 1;
+    let cell = |i: usize, j: usize| DVec2::new(b.min.x + i as f64, b.min.y + j as f64);
     let free: Vec<bool> = (0..nx * ny)
         .map(|k| {
             let p = cell(k % nx, k / nx);
@@ -37,8 +38,8 @@ fn feasible(scn: &Scenario, grow: f64) -> bool {
         .collect();
     let idx = |p: [f64; 3]| {
         (
-            (p[0] - b.min[0]).round() as usize,
-            (p[1] - b.min[1]).round() as usize,
+            (p[0] - b.min.x).round() as usize,
+            (p[1] - b.min.y).round() as usize,
         )
     };
     let (si, sj) = idx(scn.start.p);

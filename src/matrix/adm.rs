@@ -21,7 +21,8 @@ use super::adp::AdpLimits;
 use super::app::{plan_route, AppConfig, Plan, PlannerKind, RoutePoint};
 use super::atg::{corner_curvature_coeff, fit, AtgConfig, Trajectory, RESERVE};
 use super::Pose;
-use super::{v2, wrap_angle, MatrixError, ObstacleConstraint, SafetyRegion};
+use super::{wrap_angle, xy, MatrixError, ObstacleConstraint, SafetyRegion};
+use glam::DVec2;
 use std::f64::consts::{PI, TAU};
 
 /// The mission ADM pursues.
@@ -158,22 +159,22 @@ fn loiter_route(
     n: usize,
     pose: &Pose,
 ) -> Vec<RoutePoint> {
-    let c = v2::xy(centre);
-    let p = v2::xy(pose.p);
-    let rel = v2::sub(p, c);
-    let dist = v2::norm(rel);
+    let c = xy(centre);
+    let p = xy(pose.p);
+    let rel = p - c;
+    let dist = rel.length();
     let step = TAU / n as f64;
     let theta_entry = if dist > radius * 1.05 {
         // CCW tangent point from the outside
-        let phi = rel[1].atan2(rel[0]);
+        let phi = rel.y.atan2(rel.x);
         let alpha = (radius / dist).acos();
         let cands = [phi + alpha, phi - alpha];
         let mut best = cands[0];
         let mut best_dot = f64::NEG_INFINITY;
         for th in cands {
-            let tpt = [c[0] + radius * th.cos(), c[1] + radius * th.sin()];
-            let dir = [-(th.sin()), th.cos()];
-            let d = v2::dot(v2::sub(tpt, p), dir);
+            let tpt = DVec2::new(c.x + radius * th.cos(), c.y + radius * th.sin());
+            let dir = DVec2::new(-(th.sin()), th.cos());
+            let d = (tpt - p).dot(dir);
             if d > best_dot {
                 best_dot = d;
                 best = th;
@@ -184,15 +185,15 @@ fn loiter_route(
         // inside (or on) the circle: the vertex needing the least turn from the heading
         let mut best = 0.0;
         let mut best_score = f64::INFINITY;
-        let base = rel[1].atan2(rel[0]);
+        let base = rel.y.atan2(rel.x);
         for k in 1..n {
             let th = base + k as f64 * step;
-            let q = [c[0] + radius * th.cos(), c[1] + radius * th.sin()];
-            let d = v2::sub(q, p);
-            if v2::norm(d) < 0.3 * radius {
+            let q = DVec2::new(c.x + radius * th.cos(), c.y + radius * th.sin());
+            let d = q - p;
+            if d.length() < 0.3 * radius {
                 continue;
             }
-            let turn = wrap_angle(d[1].atan2(d[0]) - pose.heading).abs();
+            let turn = wrap_angle(d.y.atan2(d.x) - pose.heading).abs();
             if turn < best_score {
                 best_score = turn;
                 best = th;
@@ -477,8 +478,8 @@ mod tests {
             n_sigma: 3.0,
             planner: PlannerKind::Rrt,
             bounds: Workspace {
-                min: [-200.0, -200.0],
-                max: [200.0, 200.0],
+                min: DVec2::splat(-200.0),
+                max: DVec2::splat(200.0),
             },
         }
     }

@@ -11,23 +11,23 @@
 //! that is free of every safety region (a lower bound on the distance to the nearest one).
 
 use super::rrt::RrtConnect;
-use super::v2;
 use super::voronoi::VoronoiPlanner;
-use super::{Ellipse2, MatrixError, ObstacleConstraint, SafetyRegion};
+use super::{xy, Ellipse2, MatrixError, ObstacleConstraint, SafetyRegion};
+use glam::DVec2;
 
 /// Axis-aligned planning bounds in the horizontal plane.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Workspace {
     /// Lower corner (x, y) in m.
-    pub min: [f64; 2],
+    pub min: DVec2,
     /// Upper corner (x, y) in m; each coordinate above `min`'s.
-    pub max: [f64; 2],
+    pub max: DVec2,
 }
 
 impl Workspace {
     /// Whether `p` lies in the bounds (edges included).
-    pub fn contains(&self, p: [f64; 2]) -> bool {
-        p[0] >= self.min[0] && p[0] <= self.max[0] && p[1] >= self.min[1] && p[1] <= self.max[1]
+    pub fn contains(&self, p: DVec2) -> bool {
+        p.x >= self.min.x && p.x <= self.max.x && p.y >= self.min.y && p.y <= self.max.y
     }
 }
 
@@ -42,17 +42,17 @@ pub struct CollisionWorld {
 
 impl CollisionWorld {
     /// Whether `p` is inside the bounds and outside every ellipse.
-    pub(crate) fn point_free(&self, p: [f64; 2]) -> bool {
+    pub(crate) fn point_free(&self, p: DVec2) -> bool {
         self.bounds.contains(p) && self.ellipses.iter().all(|e| !e.contains(p))
     }
     /// Whether the segment `p`–`q` stays inside the bounds and misses every ellipse.
-    pub(crate) fn segment_free(&self, p: [f64; 2], q: [f64; 2]) -> bool {
+    pub(crate) fn segment_free(&self, p: DVec2, q: DVec2) -> bool {
         self.bounds.contains(p)
             && self.bounds.contains(q)
             && self.ellipses.iter().all(|e| !e.segment_hits(p, q))
     }
     /// First ellipse that contains `p`.
-    pub fn inside(&self, p: [f64; 2]) -> Option<&Ellipse2> {
+    pub fn inside(&self, p: DVec2) -> Option<&Ellipse2> {
         self.ellipses.iter().find(|e| e.contains(p))
     }
 }
@@ -61,9 +61,9 @@ impl CollisionWorld {
 #[derive(Clone, Debug)]
 pub struct PlanProblem<'a> {
     /// Start point (x, y) in m.
-    pub start: [f64; 2],
+    pub start: DVec2,
     /// Goal point (x, y) in m.
-    pub goal: [f64; 2],
+    pub goal: DVec2,
     /// Obstacles and bounds the path must avoid.
     pub world: &'a CollisionWorld,
     /// Seed of the planner's random sampling (a fixed seed gives a fixed path).
@@ -76,13 +76,16 @@ impl PlanProblem<'_> {
     pub(crate) fn endpoints_or_direct(
         &self,
         planner: &'static str,
-    ) -> Result<Option<Vec<[f64; 2]>>, MatrixError> {
+    ) -> Result<Option<Vec<DVec2>>, MatrixError> {
         let fail = |reason: String| MatrixError::NoPath { planner, reason };
         if !self.world.point_free(self.start) {
-            return Err(fail(format!("start {:?} is not free", self.start)));
+            return Err(fail(format!(
+                "start {:?} is not free",
+                self.start.to_array()
+            )));
         }
         if !self.world.point_free(self.goal) {
-            return Err(fail(format!("goal {:?} is not free", self.goal)));
+            return Err(fail(format!("goal {:?} is not free", self.goal.to_array())));
         }
         if self.world.segment_free(self.start, self.goal) {
             return Ok(Some(vec![self.start, self.goal]));
@@ -97,7 +100,7 @@ pub trait PathPlanner {
     /// Short name of the planner, as reported in [`Plan::planner`].
     fn name(&self) -> &'static str;
     /// Plans a free polyline for `problem`; `MatrixError::NoPath` when none is found.
-    fn plan(&self, problem: &PlanProblem) -> Result<Vec<[f64; 2]>, MatrixError>;
+    fn plan(&self, problem: &PlanProblem) -> Result<Vec<DVec2>, MatrixError>;
 }
 
 /// Which planner APP uses.
@@ -139,7 +142,7 @@ impl std::str::FromStr for PlannerKind {
 
 /// Greedy shortcut smoothing: from each kept point jump to the farthest later point that
 /// is visible. Keeps the endpoints; the result's segments are free if the input's are.
-pub fn shortcut(path: &[[f64; 2]], world: &CollisionWorld) -> Vec<[f64; 2]> {
+pub fn shortcut(path: &[DVec2], world: &CollisionWorld) -> Vec<DVec2> {
     if path.len() <= 2 {
         return path.to_vec();
     }
@@ -189,10 +192,7 @@ impl AppConfig {
         chk("buffer", self.buffer)?;
         chk("n_sigma", self.n_sigma)?;
         let b = self.bounds;
-        if !(b.min.iter().chain(b.max.iter()).all(|v| v.is_finite())
-            && b.min[0] < b.max[0]
-            && b.min[1] < b.max[1])
-        {
+        if !(b.min.is_finite() && b.max.is_finite() && b.min.x < b.max.x && b.min.y < b.max.y) {
             return Err(MatrixError::InvalidConfig {
                 field: "bounds",
                 reason: format!("{b:?} is empty or not finite"),
@@ -266,7 +266,7 @@ pub fn plan_route(
 ) -> Result<Plan, MatrixError> {
     check_inputs(start, lead, route, obstacles, cfg)?;
     let safety = safety_in_band(start, lead, route, obstacles, cfg);
-    let s2 = v2::xy(start);
+    let s2 = xy(start);
     if !cfg.bounds.contains(s2) {
         return Err(MatrixError::OutsideWorkspace { point: s2 });
     }
@@ -275,29 +275,30 @@ pub fn plan_route(
     }
     let (kept, skipped) = keep_reachable(route, &safety, cfg)?;
     if let Some(l) = lead {
-        let l2 = v2::xy(l);
+        let l2 = xy(l);
         if !(cfg.bounds.contains(l2) && safety.iter().all(|s| !s.ellipse().segment_hits(s2, l2))) {
             return Err(MatrixError::Infeasible(format!(
-                "lead-in to {l2:?} along the heading is blocked"
+                "lead-in to {:?} along the heading is blocked",
+                l2.to_array()
             )));
         }
     }
     // the anchors the planning inflation must keep outside: start, lead-in, kept points
-    let mut anchors: Vec<[f64; 2]> = vec![s2];
+    let mut anchors: Vec<DVec2> = vec![s2];
     if let Some(l) = lead {
-        anchors.push(v2::xy(l));
+        anchors.push(xy(l));
     }
-    anchors.extend(kept.iter().map(|r| v2::xy(r.p)));
+    anchors.extend(kept.iter().map(|r| xy(r.p)));
     let world = CollisionWorld {
         ellipses: planning_ellipses(&safety, &anchors, cfg.buffer),
         bounds: cfg.bounds,
     };
     // the lead-in must also be free in the planning world (buffer may have shrunk)
     if let Some(l) = lead {
-        if !world.segment_free(s2, v2::xy(l)) {
+        if !world.segment_free(s2, xy(l)) {
             return Err(MatrixError::Infeasible(format!(
                 "lead-in to {:?} along the heading is blocked",
-                v2::xy(l)
+                xy(l).to_array()
             )));
         }
     }
@@ -311,7 +312,7 @@ pub fn plan_route(
     let waypoints = pts
         .into_iter()
         .map(|(p, route_index)| {
-            let q = v2::xy(p);
+            let q = xy(p);
             let r = safety_world
                 .iter()
                 .map(|e| e.clearance_lb(q))
@@ -392,7 +393,7 @@ fn keep_reachable(
     let mut kept: Vec<RoutePoint> = Vec::with_capacity(route.len());
     let mut skipped = Vec::new();
     for r in route {
-        let p = v2::xy(r.p);
+        let p = xy(r.p);
         let inside = safety.iter().find(|s| s.ellipse().contains(p));
         if !cfg.bounds.contains(p) {
             if r.required {
@@ -421,7 +422,7 @@ fn keep_reachable(
 
 /// Per-obstacle planning inflation: each safety region grown by `buffer`, shrunk where
 /// needed to keep every anchor outside (never below the safety region itself).
-fn planning_ellipses(safety: &[SafetyRegion], anchors: &[[f64; 2]], buffer: f64) -> Vec<Ellipse2> {
+fn planning_ellipses(safety: &[SafetyRegion], anchors: &[DVec2], buffer: f64) -> Vec<Ellipse2> {
     safety
         .iter()
         .map(|s| {
@@ -462,8 +463,8 @@ fn fly_legs(
     let mut detours = 0;
     for (k, r) in kept.iter().enumerate() {
         let a3 = pts.last().unwrap().0;
-        let (a, b) = (v2::xy(a3), v2::xy(r.p));
-        if v2::dist(a, b) < 1e-6 {
+        let (a, b) = (xy(a3), xy(r.p));
+        if a.distance(b) < 1e-6 {
             // coincides with the previous point: keep one
             pts.last_mut().unwrap().1 = Some(r.index);
             continue;
@@ -480,13 +481,13 @@ fn fly_legs(
             let raw = planner.plan(&prob)?;
             let det = shortcut(&raw, world);
             detours += 1;
-            let total: f64 = det.windows(2).map(|w| v2::dist(w[0], w[1])).sum();
+            let total: f64 = det.windows(2).map(|w| w[0].distance(w[1])).sum();
             let mut acc = 0.0;
             for w in det.windows(2).take(det.len().saturating_sub(2)) {
-                acc += v2::dist(w[0], w[1]);
+                acc += w[0].distance(w[1]);
                 let f = if total > 0.0 { acc / total } else { 1.0 };
                 let q = w[1];
-                pts.push(([q[0], q[1], a3[2] + (r.p[2] - a3[2]) * f], None));
+                pts.push(([q.x, q.y, a3[2] + (r.p[2] - a3[2]) * f], None));
             }
         }
         pts.push((r.p, Some(r.index)));
@@ -505,8 +506,8 @@ mod tests {
             n_sigma: 3.0,
             planner: kind,
             bounds: Workspace {
-                min: [-100.0, -100.0],
-                max: [100.0, 100.0],
+                min: DVec2::splat(-100.0),
+                max: DVec2::splat(100.0),
             },
         }
     }
@@ -523,7 +524,7 @@ mod tests {
             for o in obs {
                 let e = o.safety_region(margin, 3.0).ellipse();
                 assert!(
-                    !e.segment_hits(v2::xy(w[0].p), v2::xy(w[1].p)),
+                    !e.segment_hits(xy(w[0].p), xy(w[1].p)),
                     "segment {w:?} hits {}",
                     o.id
                 );
@@ -534,9 +535,7 @@ mod tests {
             for o in obs {
                 let e = o.safety_region(margin, 3.0).ellipse();
                 // safe disc really free (sampled)
-                for q in
-                    Ellipse2::new(0, v2::xy(w.p), w.safe_radius, w.safe_radius, 0.0).boundary(64)
-                {
+                for q in Ellipse2::new(0, xy(w.p), w.safe_radius, w.safe_radius, 0.0).boundary(64) {
                     assert!(!e.contains(q));
                 }
             }
@@ -634,13 +633,13 @@ mod tests {
     #[test]
     fn shortcut_keeps_free_segments() {
         let world = CollisionWorld {
-            ellipses: vec![Ellipse2::new(0, [0.0, 0.0], 5.0, 5.0, 0.0)],
+            ellipses: vec![Ellipse2::new(0, DVec2::ZERO, 5.0, 5.0, 0.0)],
             bounds: cfg(PlannerKind::Rrt).bounds,
         };
-        let path: Vec<[f64; 2]> = (0..=20)
+        let path: Vec<DVec2> = (0..=20)
             .map(|k| {
                 let a = std::f64::consts::PI * (1.0 - k as f64 / 20.0);
-                [10.0 * a.cos(), 10.0 * a.sin()]
+                DVec2::new(10.0 * a.cos(), 10.0 * a.sin())
             })
             .collect();
         let s = shortcut(&path, &world);

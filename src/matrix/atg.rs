@@ -24,8 +24,8 @@
 
 use super::adp::AdpLimits;
 use super::app::Waypoint;
-use super::v2;
-use super::{MatrixError, SafetyRegion};
+use super::{xy, MatrixError, SafetyRegion};
+use glam::DVec2;
 use std::sync::Arc;
 
 /// Reserve on every limit (the profile uses 97 % of it).
@@ -54,16 +54,16 @@ pub enum Piece {
     /// A straight segment.
     Line {
         /// Start (x, y) in m.
-        a: [f64; 2],
+        a: DVec2,
         /// End (x, y) in m.
-        b: [f64; 2],
+        b: DVec2,
         /// Length (m).
         len: f64,
     },
     /// A cubic Bézier spiral.
     Bezier {
         /// The four control points (m).
-        p: [[f64; 2]; 4],
+        p: [DVec2; 4],
         /// cumulative chord length at u = k / (table.len() − 1)
         table: Vec<f64>,
     },
@@ -71,46 +71,33 @@ pub enum Piece {
 
 const BEZ_TABLE: usize = 96;
 
-fn bez_eval(p: &[[f64; 2]; 4], u: f64) -> ([f64; 2], [f64; 2], [f64; 2]) {
+fn bez_eval(p: &[DVec2; 4], u: f64) -> (DVec2, DVec2, DVec2) {
     let w = 1.0 - u;
-    let pos = [
-        w * w * w * p[0][0]
-            + 3.0 * w * w * u * p[1][0]
-            + 3.0 * w * u * u * p[2][0]
-            + u * u * u * p[3][0],
-        w * w * w * p[0][1]
-            + 3.0 * w * w * u * p[1][1]
-            + 3.0 * w * u * u * p[2][1]
-            + u * u * u * p[3][1],
-    ];
-    let mut d1 = [0.0; 2];
-    let mut d2 = [0.0; 2];
-    for k in 0..2 {
-        d1[k] = 3.0
-            * (w * w * (p[1][k] - p[0][k])
-                + 2.0 * w * u * (p[2][k] - p[1][k])
-                + u * u * (p[3][k] - p[2][k]));
-        d2[k] = 6.0
-            * (w * (p[2][k] - 2.0 * p[1][k] + p[0][k]) + u * (p[3][k] - 2.0 * p[2][k] + p[1][k]));
-    }
+    let pos = p[0] * (w * w * w)
+        + p[1] * (3.0 * w * w * u)
+        + p[2] * (3.0 * w * u * u)
+        + p[3] * (u * u * u);
+    let d1 =
+        ((p[1] - p[0]) * (w * w) + (p[2] - p[1]) * (2.0 * w * u) + (p[3] - p[2]) * (u * u)) * 3.0;
+    let d2 = ((p[2] - p[1] * 2.0 + p[0]) * w + (p[3] - p[2] * 2.0 + p[1]) * u) * 6.0;
     (pos, d1, d2)
 }
 
-fn simpson(p: &[[f64; 2]; 4], u0: f64, u1: f64) -> f64 {
-    let sp = |u: f64| v2::norm(bez_eval(p, u).1);
+fn simpson(p: &[DVec2; 4], u0: f64, u1: f64) -> f64 {
+    let sp = |u: f64| bez_eval(p, u).1.length();
     (u1 - u0) / 6.0 * (sp(u0) + 4.0 * sp(0.5 * (u0 + u1)) + sp(u1))
 }
 
-fn bez_kappa(d1: [f64; 2], d2: [f64; 2]) -> f64 {
-    let n = v2::norm(d1);
+fn bez_kappa(d1: DVec2, d2: DVec2) -> f64 {
+    let n = d1.length();
     if n < 1e-12 {
         return 0.0;
     }
-    (d1[0] * d2[1] - d1[1] * d2[0]) / (n * n * n)
+    d1.perp_dot(d2) / (n * n * n)
 }
 
 impl Piece {
-    fn bezier(p: [[f64; 2]; 4]) -> Self {
+    fn bezier(p: [DVec2; 4]) -> Self {
         // arc length at the knots by Simpson's rule on |B'(u)| (smooth s ↔ u map)
         let mut table = Vec::with_capacity(BEZ_TABLE + 1);
         let mut acc = 0.0;
@@ -132,7 +119,7 @@ impl Piece {
     }
 
     /// Position, heading and signed curvature at arc length `s` from the piece start.
-    pub fn eval(&self, s: f64) -> ([f64; 2], f64, f64) {
+    pub fn eval(&self, s: f64) -> (DVec2, f64, f64) {
         match self {
             Piece::Line { a, b, len } => {
                 let f = if *len > 0.0 {
@@ -140,8 +127,8 @@ impl Piece {
                 } else {
                     0.0
                 };
-                let d = v2::sub(*b, *a);
-                (v2::lerp(*a, *b, f), d[1].atan2(d[0]), 0.0)
+                let d = *b - *a;
+                (*a + d * f, d.y.atan2(d.x), 0.0)
             }
             Piece::Bezier { p, table } => {
                 let s = s.clamp(0.0, *table.last().unwrap());
@@ -154,14 +141,14 @@ impl Piece {
                 // Newton on L(u) = s with Simpson sub-integrals: arc-length exact to O(h⁵)
                 for _ in 0..3 {
                     let l = table[k] + simpson(p, uk, u);
-                    let sp = v2::norm(bez_eval(p, u).1);
+                    let sp = bez_eval(p, u).1.length();
                     if sp < 1e-12 {
                         break;
                     }
                     u = (u - (l - s) / sp).clamp(uk, uk + h);
                 }
                 let (pos, d1, d2) = bez_eval(p, u);
-                (pos, d1[1].atan2(d1[0]), bez_kappa(d1, d2))
+                (pos, d1.y.atan2(d1.x), bez_kappa(d1, d2))
             }
         }
     }
@@ -169,25 +156,25 @@ impl Piece {
 
 /// The corner pair of Bézier spirals at waypoint `w` with unit vectors `u1` (back along
 /// the incoming segment) and `u2` (along the outgoing one), size `d`.
-fn corner(w: [f64; 2], u1: [f64; 2], u2: [f64; 2], d: f64) -> [[[f64; 2]; 4]; 2] {
+fn corner(w: DVec2, u1: DVec2, u2: DVec2, d: f64) -> [[DVec2; 4]; 2] {
     let h = c3() * d;
     let g = c2() * c3() * d;
-    let b0 = v2::add(w, v2::scale(u1, d));
-    let b1 = v2::sub(b0, v2::scale(u1, g));
-    let b2 = v2::sub(b1, v2::scale(u1, h));
-    let e0 = v2::add(w, v2::scale(u2, d));
-    let e1 = v2::sub(e0, v2::scale(u2, g));
-    let e2 = v2::sub(e1, v2::scale(u2, h));
-    let b3 = v2::lerp(b2, e2, 0.5);
+    let b0 = w + u1 * d;
+    let b1 = b0 - u1 * g;
+    let b2 = b1 - u1 * h;
+    let e0 = w + u2 * d;
+    let e1 = e0 - u2 * g;
+    let e2 = e1 - u2 * h;
+    let b3 = b2 + (e2 - b2) * 0.5;
     [[b0, b1, b2, b3], [b3, e2, e1, e0]]
 }
 
 /// Peak |curvature| of a corner of turning angle `gamma` (radians) with `d = 1`; a corner
 /// of size `d` peaks at `corner_curvature_coeff(gamma) / d`.
 pub(crate) fn corner_curvature_coeff(gamma: f64) -> f64 {
-    let u1 = [-1.0, 0.0];
-    let u2 = [gamma.cos(), gamma.sin()];
-    let [c, _] = corner([0.0, 0.0], u1, u2, 1.0);
+    let u1 = DVec2::NEG_X;
+    let u2 = DVec2::new(gamma.cos(), gamma.sin());
+    let [c, _] = corner(DVec2::ZERO, u1, u2, 1.0);
     (0..=200)
         .map(|k| {
             let (_, d1, d2) = bez_eval(&c, k as f64 / 200.0);
@@ -283,7 +270,7 @@ impl Geometry {
         let (q, heading, kappa) = self.pieces[i].eval(s - self.starts[i]);
         let (z, dz, ddz) = self.z_at(s);
         GeomSample {
-            p: [q[0], q[1], z],
+            p: [q.x, q.y, z],
             heading,
             kappa,
             dz,
@@ -372,10 +359,6 @@ impl Default for AtgConfig {
     }
 }
 
-fn unit(a: [f64; 2]) -> [f64; 2] {
-    v2::scale(a, 1.0 / v2::norm(a))
-}
-
 /// Builds the rounded geometry. `regions` are the safety regions the corners must avoid.
 fn build_geometry(
     wps: &[Waypoint],
@@ -383,7 +366,7 @@ fn build_geometry(
     regions: &[SafetyRegion],
 ) -> Result<Geometry, MatrixError> {
     let n = wps.len();
-    let p: Vec<[f64; 2]> = wps.iter().map(|w| v2::xy(w.p)).collect();
+    let p: Vec<DVec2> = wps.iter().map(|w| xy(w.p)).collect();
     let turn = turn_angles(&p)?;
     let ds_corner = corner_cuts(wps, &p, &turn, limits, regions)?;
     let (pieces, waypoint_s) = chain_pieces(&p, &ds_corner);
@@ -406,13 +389,13 @@ fn build_geometry(
 }
 
 /// The turn angle at every inner waypoint (0 at the ends); a reversal is an error.
-fn turn_angles(p: &[[f64; 2]]) -> Result<Vec<f64>, MatrixError> {
+fn turn_angles(p: &[DVec2]) -> Result<Vec<f64>, MatrixError> {
     let n = p.len();
     let mut turn = vec![0.0; n];
     for i in 1..n - 1 {
-        let u_in = unit(v2::sub(p[i], p[i - 1]));
-        let u_out = unit(v2::sub(p[i + 1], p[i]));
-        let gamma = v2::dot(u_in, u_out).clamp(-1.0, 1.0).acos();
+        let u_in = (p[i] - p[i - 1]).normalize();
+        let u_out = (p[i + 1] - p[i]).normalize();
+        let gamma = u_in.dot(u_out).clamp(-1.0, 1.0).acos();
         if gamma.to_degrees() > MAX_TURN_DEG {
             return Err(MatrixError::Infeasible(format!(
                 "waypoint {i} reverses direction ({:.1}° turn > {MAX_TURN_DEG}°)",
@@ -429,13 +412,13 @@ fn turn_angles(p: &[[f64; 2]]) -> Result<Vec<f64>, MatrixError> {
 /// of the first and last), shrunk until the corner triangle is clear of the regions.
 fn corner_cuts(
     wps: &[Waypoint],
-    p: &[[f64; 2]],
+    p: &[DVec2],
     turn: &[f64],
     limits: &AdpLimits,
     regions: &[SafetyRegion],
 ) -> Result<Vec<f64>, MatrixError> {
     let n = wps.len();
-    let seg: Vec<f64> = p.windows(2).map(|w| v2::dist(w[0], w[1])).collect();
+    let seg: Vec<f64> = p.windows(2).map(|w| w[0].distance(w[1])).collect();
     let ell: Vec<_> = regions.iter().map(|r| r.ellipse()).collect();
     // curvature that lets a corner be flown at v_max
     let kappa_fast = (RESERVE * limits.turn_rate_max / limits.v_max)
@@ -449,12 +432,12 @@ fn corner_cuts(
         let cap_out = if i == n - 2 { seg[i] } else { 0.5 * seg[i] };
         let coeff = corner_curvature_coeff(turn[i]);
         let mut d = (coeff / kappa_fast).min(cap_in).min(cap_out) * 0.999;
-        let u1 = unit(v2::sub(p[i - 1], p[i]));
-        let u2 = unit(v2::sub(p[i + 1], p[i]));
+        let u1 = (p[i - 1] - p[i]).normalize();
+        let u2 = (p[i + 1] - p[i]).normalize();
         let mut tries = 0;
         while d > wps[i].safe_radius {
-            let b0 = v2::add(p[i], v2::scale(u1, d));
-            let e0 = v2::add(p[i], v2::scale(u2, d));
+            let b0 = p[i] + u1 * d;
+            let e0 = p[i] + u2 * d;
             if ell.iter().all(|e| !e.triangle_hits(p[i], b0, e0)) {
                 break;
             }
@@ -483,14 +466,14 @@ fn corner_cuts(
 
 /// Lines between the corners and two Bézier halves per rounded corner; the arc length at
 /// each waypoint (a rounded corner's midpoint).
-fn chain_pieces(p: &[[f64; 2]], ds_corner: &[f64]) -> (Vec<Piece>, Vec<f64>) {
+fn chain_pieces(p: &[DVec2], ds_corner: &[f64]) -> (Vec<Piece>, Vec<f64>) {
     let n = p.len();
     let mut pieces = Vec::new();
     let mut waypoint_s = vec![0.0; n];
     let mut cur = p[0];
     let mut s_acc = 0.0;
-    let push_line = |pieces: &mut Vec<Piece>, a: [f64; 2], b: [f64; 2], s_acc: &mut f64| {
-        let len = v2::dist(a, b);
+    let push_line = |pieces: &mut Vec<Piece>, a: DVec2, b: DVec2, s_acc: &mut f64| {
+        let len = a.distance(b);
         if len > 1e-9 {
             pieces.push(Piece::Line { a, b, len });
             *s_acc += len;
@@ -498,8 +481,8 @@ fn chain_pieces(p: &[[f64; 2]], ds_corner: &[f64]) -> (Vec<Piece>, Vec<f64>) {
     };
     for i in 1..n {
         if i < n - 1 && ds_corner[i] > 0.0 {
-            let u1 = unit(v2::sub(p[i - 1], p[i]));
-            let u2 = unit(v2::sub(p[i + 1], p[i]));
+            let u1 = (p[i - 1] - p[i]).normalize();
+            let u2 = (p[i + 1] - p[i]).normalize();
             let [c1, c2] = corner(p[i], u1, u2, ds_corner[i]);
             push_line(&mut pieces, cur, c1[0], &mut s_acc);
             let b1 = Piece::bezier(c1);
@@ -530,7 +513,7 @@ fn curvature_table(pc: &Piece) -> Vec<(f64, f64)> {
             let mut s = 0.0;
             for k in 0..=KTAB {
                 let (q, d1, d2) = bez_eval(p, k as f64 / KTAB as f64);
-                s += v2::dist(prev, q);
+                s += prev.distance(q);
                 prev = q;
                 out.push((s, bez_kappa(d1, d2).abs()));
             }
@@ -673,7 +656,7 @@ fn validate_waypoints(wps: &[Waypoint]) -> Result<(), MatrixError> {
         }
     }
     for (i, w) in wps.windows(2).enumerate() {
-        if v2::dist(v2::xy(w[0].p), v2::xy(w[1].p)) < DUP_EPS {
+        if xy(w[0].p).distance(xy(w[1].p)) < DUP_EPS {
             return Err(MatrixError::DuplicateWaypoint { index: i });
         }
     }
@@ -990,7 +973,12 @@ mod tests {
     fn corner_is_g2_and_peak_curvature_scales() {
         let g = 1.2;
         let k1 = corner_curvature_coeff(g);
-        let [a, b] = corner([0.0, 0.0], [-1.0, 0.0], [g.cos(), g.sin()], 10.0);
+        let [a, b] = corner(
+            DVec2::ZERO,
+            DVec2::NEG_X,
+            DVec2::new(g.cos(), g.sin()),
+            10.0,
+        );
         let pa = Piece::bezier(a);
         let pb = Piece::bezier(b);
         let (_, h0, k0) = pa.eval(0.0);
@@ -1041,7 +1029,7 @@ mod tests {
                 .unwrap_or_else(|e| panic!("{lim:?}: {e}"));
             assert!(m.max_speed > 0.5 * lim.v_max, "reaches speed: {m:?}");
             let end = tr.sample(tr.duration());
-            assert!(v2::dist(v2::xy(end.p), [45.0, 120.0]) < 1e-6 && end.speed < 1e-9);
+            assert!(xy(end.p).distance(DVec2::new(45.0, 120.0)) < 1e-6 && end.speed < 1e-9);
             assert!((end.p[2] - 30.0).abs() < 1e-9);
         }
     }
@@ -1088,7 +1076,7 @@ mod tests {
             wp(50.0, 0.0, 20.0),
             wp(50.0, 60.0, 20.0),
         ];
-        wps[1].safe_radius = reg.ellipse().clearance_lb([50.0, 0.0]);
+        wps[1].safe_radius = reg.ellipse().clearance_lb(DVec2::new(50.0, 0.0));
         let tr = fit(
             &wps,
             &AdpLimits::default(),

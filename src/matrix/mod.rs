@@ -33,6 +33,7 @@ pub mod sim;
 pub mod vista_source;
 pub mod voronoi;
 
+use glam::DVec2;
 use std::path::PathBuf;
 
 /// Errors of the MATRIX layers. Infeasible missions are errors, never panics.
@@ -96,10 +97,10 @@ pub enum MatrixError {
         goal: [f64; 3],
     },
     /// A point (x, y) lies outside the planning bounds.
-    #[error("point {point:?} is outside the workspace")]
+    #[error("point {:?} is outside the workspace", point.to_array())]
     OutsideWorkspace {
         /// The point (x, y) in m.
-        point: [f64; 2],
+        point: DVec2,
     },
     /// A planner found no free path.
     #[error("{planner}: no path found ({reason})")]
@@ -290,7 +291,7 @@ impl SafetyRegion {
     pub fn ellipse(&self) -> Ellipse2 {
         Ellipse2::new(
             self.id,
-            [self.centre[0], self.centre[1]],
+            DVec2::new(self.centre[0], self.centre[1]),
             self.axes[0],
             self.axes[1],
             self.yaw,
@@ -312,7 +313,7 @@ pub struct Ellipse2 {
     /// Identity of the obstacle it is the cross-section of.
     pub id: u32,
     /// Centre (x, y) in m.
-    pub c: [f64; 2],
+    pub c: DVec2,
     /// Semi-axis along the ellipse's own x (m, > 0).
     pub a: f64,
     /// Semi-axis along the ellipse's own y (m, > 0).
@@ -325,7 +326,7 @@ pub struct Ellipse2 {
 
 impl Ellipse2 {
     /// An ellipse centred at `c` with semi-axes `a`, `b` rotated by `yaw`.
-    pub fn new(id: u32, c: [f64; 2], a: f64, b: f64, yaw: f64) -> Self {
+    pub fn new(id: u32, c: DVec2, a: f64, b: f64, yaw: f64) -> Self {
         let (sin, cos) = yaw.sin_cos();
         Self {
             id,
@@ -340,43 +341,41 @@ impl Ellipse2 {
 
     /// `p` in the ellipse's unit-circle coordinates.
     #[inline]
-    pub fn to_unit(&self, p: [f64; 2]) -> [f64; 2] {
-        let dx = p[0] - self.c[0];
-        let dy = p[1] - self.c[1];
-        [
-            (self.cos * dx + self.sin * dy) / self.a,
-            (-self.sin * dx + self.cos * dy) / self.b,
-        ]
+    pub fn to_unit(&self, p: DVec2) -> DVec2 {
+        let d = p - self.c;
+        DVec2::new(
+            (self.cos * d.x + self.sin * d.y) / self.a,
+            (-self.sin * d.x + self.cos * d.y) / self.b,
+        )
     }
 
     /// Scaled radius (< 1 inside).
     #[inline]
-    pub(crate) fn rho(&self, p: [f64; 2]) -> f64 {
-        let u = self.to_unit(p);
-        (u[0] * u[0] + u[1] * u[1]).sqrt()
+    pub(crate) fn rho(&self, p: DVec2) -> f64 {
+        self.to_unit(p).length()
     }
 
     /// Whether `p` lies strictly inside (`rho(p) < 1`).
     #[inline]
-    pub fn contains(&self, p: [f64; 2]) -> bool {
+    pub fn contains(&self, p: DVec2) -> bool {
         self.rho(p) < 1.0
     }
 
     /// Lower bound on the Euclidean distance from an outside point to the ellipse:
     /// `(ρ − 1)·min(a, b)` (support-function argument); 0 inside.
-    pub(crate) fn clearance_lb(&self, p: [f64; 2]) -> f64 {
+    pub(crate) fn clearance_lb(&self, p: DVec2) -> f64 {
         ((self.rho(p) - 1.0) * self.a.min(self.b)).max(0.0)
     }
 
     /// Whether the closed segment `p`–`q` meets the (open) ellipse.
-    pub(crate) fn segment_hits(&self, p: [f64; 2], q: [f64; 2]) -> bool {
+    pub(crate) fn segment_hits(&self, p: DVec2, q: DVec2) -> bool {
         let u = self.to_unit(p);
         let v = self.to_unit(q);
         seg_dist2_origin(u, v) < 1.0
     }
 
     /// Whether the filled triangle `p q r` meets the ellipse.
-    pub(crate) fn triangle_hits(&self, p: [f64; 2], q: [f64; 2], r: [f64; 2]) -> bool {
+    pub(crate) fn triangle_hits(&self, p: DVec2, q: DVec2, r: DVec2) -> bool {
         let (u, v, w) = (self.to_unit(p), self.to_unit(q), self.to_unit(r));
         if seg_dist2_origin(u, v) < 1.0
             || seg_dist2_origin(v, w) < 1.0
@@ -385,81 +384,45 @@ impl Ellipse2 {
             return true;
         }
         // origin inside the triangle?
-        let s1 = cross(u, v);
-        let s2 = cross(v, w);
-        let s3 = cross(w, u);
+        let s1 = u.perp_dot(v);
+        let s2 = v.perp_dot(w);
+        let s3 = w.perp_dot(u);
         (s1 >= 0.0 && s2 >= 0.0 && s3 >= 0.0) || (s1 <= 0.0 && s2 <= 0.0 && s3 <= 0.0)
     }
 
     /// `n` points on the boundary (used by the Voronoi planner and the plots).
-    pub fn boundary(&self, n: usize) -> Vec<[f64; 2]> {
+    pub fn boundary(&self, n: usize) -> Vec<DVec2> {
         (0..n)
             .map(|i| {
                 let t = i as f64 / n as f64 * std::f64::consts::TAU;
                 let (x, y) = (self.a * t.cos(), self.b * t.sin());
-                [
-                    self.c[0] + self.cos * x - self.sin * y,
-                    self.c[1] + self.sin * x + self.cos * y,
-                ]
+                DVec2::new(
+                    self.c.x + self.cos * x - self.sin * y,
+                    self.c.y + self.sin * x + self.cos * y,
+                )
             })
             .collect()
     }
 }
 
-#[inline]
-fn cross(a: [f64; 2], b: [f64; 2]) -> f64 {
-    a[0] * b[1] - a[1] * b[0]
-}
-
 /// Squared distance from the origin to the segment `u`–`v`.
 #[inline]
-fn seg_dist2_origin(u: [f64; 2], v: [f64; 2]) -> f64 {
-    let d = [v[0] - u[0], v[1] - u[1]];
-    let dd = d[0] * d[0] + d[1] * d[1];
+fn seg_dist2_origin(u: DVec2, v: DVec2) -> f64 {
+    let d = v - u;
+    let dd = d.length_squared();
     let t = if dd > 0.0 {
-        (-(u[0] * d[0] + u[1] * d[1]) / dd).clamp(0.0, 1.0)
+        (-u.dot(d) / dd).clamp(0.0, 1.0)
     } else {
         0.0
     };
-    let x = u[0] + t * d[0];
-    let y = u[1] + t * d[1];
-    x * x + y * y
+    (u + d * t).length_squared()
 }
 
-/// 2-D helpers shared by the layers.
-pub(crate) mod v2 {
-    #[inline]
-    pub fn sub(a: [f64; 2], b: [f64; 2]) -> [f64; 2] {
-        [a[0] - b[0], a[1] - b[1]]
-    }
-    #[inline]
-    pub fn add(a: [f64; 2], b: [f64; 2]) -> [f64; 2] {
-        [a[0] + b[0], a[1] + b[1]]
-    }
-    #[inline]
-    pub fn scale(a: [f64; 2], k: f64) -> [f64; 2] {
-        [a[0] * k, a[1] * k]
-    }
-    #[inline]
-    pub fn norm(a: [f64; 2]) -> f64 {
-        (a[0] * a[0] + a[1] * a[1]).sqrt()
-    }
-    #[inline]
-    pub fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
-        norm(sub(a, b))
-    }
-    #[inline]
-    pub fn dot(a: [f64; 2], b: [f64; 2]) -> f64 {
-        a[0] * b[0] + a[1] * b[1]
-    }
-    #[inline]
-    pub(crate) fn lerp(a: [f64; 2], b: [f64; 2], t: f64) -> [f64; 2] {
-        [a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t]
-    }
-    #[inline]
-    pub fn xy(p: [f64; 3]) -> [f64; 2] {
-        [p[0], p[1]]
-    }
+/// The horizontal part (x, y) of a point (x, y, z): planning is 2.5-D, positions stay
+/// `[f64; 3]` and the planners work on `glam::DVec2`.
+#[inline]
+pub(crate) fn xy(p: [f64; 3]) -> DVec2 {
+    glam::DVec3::from(p).truncate()
 }
 
 pub use crate::geometry::wrap_angle;
@@ -478,22 +441,23 @@ pub struct Pose {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use glam::dvec2;
 
     #[test]
     fn ellipse_predicates() {
-        let e = Ellipse2::new(0, [10.0, 0.0], 4.0, 2.0, 0.5);
-        assert!(e.contains([10.0, 0.0]));
-        assert!(!e.contains([20.0, 0.0]));
-        assert!(e.segment_hits([0.0, 0.0], [20.0, 0.0]));
-        assert!(!e.segment_hits([0.0, 6.0], [20.0, 6.0]));
-        assert!(e.triangle_hits([0.0, -20.0], [0.0, 20.0], [30.0, 0.0]));
-        assert!(!e.triangle_hits([0.0, 10.0], [5.0, 10.0], [0.0, 15.0]));
+        let e = Ellipse2::new(0, dvec2(10.0, 0.0), 4.0, 2.0, 0.5);
+        assert!(e.contains(dvec2(10.0, 0.0)));
+        assert!(!e.contains(dvec2(20.0, 0.0)));
+        assert!(e.segment_hits(dvec2(0.0, 0.0), dvec2(20.0, 0.0)));
+        assert!(!e.segment_hits(dvec2(0.0, 6.0), dvec2(20.0, 6.0)));
+        assert!(e.triangle_hits(dvec2(0.0, -20.0), dvec2(0.0, 20.0), dvec2(30.0, 0.0)));
+        assert!(!e.triangle_hits(dvec2(0.0, 10.0), dvec2(5.0, 10.0), dvec2(0.0, 15.0)));
         // the clearance lower bound never exceeds the true distance (brute force)
         let pts = e.boundary(4000);
-        for q in [[20.0, 3.0], [10.0, 9.0], [3.0, -4.0], [14.5, 2.0]] {
+        for q in [[20.0, 3.0], [10.0, 9.0], [3.0, -4.0], [14.5, 2.0]].map(DVec2::from) {
             let d = pts
                 .iter()
-                .map(|p| v2::dist(*p, q))
+                .map(|p| p.distance(q))
                 .fold(f64::INFINITY, f64::min);
             assert!(
                 e.clearance_lb(q) <= d + 1e-6,

@@ -6,8 +6,8 @@
 //! path is shortcut-smoothed by the caller ([`super::app::shortcut`]).
 
 use super::app::{PathPlanner, PlanProblem};
-use super::v2;
 use super::MatrixError;
+use glam::DVec2;
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 
@@ -30,22 +30,22 @@ impl Default for RrtConnect {
 }
 
 struct Tree {
-    pts: Vec<[f64; 2]>,
+    pts: Vec<DVec2>,
     parent: Vec<usize>,
 }
 
 impl Tree {
-    fn new(root: [f64; 2]) -> Self {
+    fn new(root: DVec2) -> Self {
         Self {
             pts: vec![root],
             parent: vec![usize::MAX],
         }
     }
-    fn nearest(&self, q: [f64; 2]) -> usize {
+    fn nearest(&self, q: DVec2) -> usize {
         let mut best = 0;
         let mut bd = f64::INFINITY;
         for (i, p) in self.pts.iter().enumerate() {
-            let d = (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2);
+            let d = p.distance_squared(q);
             if d < bd {
                 bd = d;
                 best = i;
@@ -53,12 +53,12 @@ impl Tree {
         }
         best
     }
-    fn push(&mut self, p: [f64; 2], parent: usize) -> usize {
+    fn push(&mut self, p: DVec2, parent: usize) -> usize {
         self.pts.push(p);
         self.parent.push(parent);
         self.pts.len() - 1
     }
-    fn branch(&self, mut i: usize) -> Vec<[f64; 2]> {
+    fn branch(&self, mut i: usize) -> Vec<DVec2> {
         let mut out = vec![];
         while i != usize::MAX {
             out.push(self.pts[i]);
@@ -75,14 +75,14 @@ enum Ext {
 }
 
 impl RrtConnect {
-    fn extend(&self, t: &mut Tree, q: [f64; 2], prob: &PlanProblem) -> Ext {
+    fn extend(&self, t: &mut Tree, q: DVec2, prob: &PlanProblem) -> Ext {
         let n = t.nearest(q);
         let p = t.pts[n];
-        let d = v2::dist(p, q);
+        let d = p.distance(q);
         let (new, reached) = if d <= self.step {
             (q, true)
         } else {
-            (v2::lerp(p, q, self.step / d), false)
+            (p + (q - p) * (self.step / d), false)
         };
         if !prob.world.segment_free(p, new) {
             return Ext::Trapped;
@@ -95,7 +95,7 @@ impl RrtConnect {
         }
     }
 
-    fn connect(&self, t: &mut Tree, q: [f64; 2], prob: &PlanProblem) -> Ext {
+    fn connect(&self, t: &mut Tree, q: DVec2, prob: &PlanProblem) -> Ext {
         loop {
             match self.extend(t, q, prob) {
                 Ext::Advanced(_) => continue,
@@ -110,7 +110,7 @@ impl PathPlanner for RrtConnect {
         "rrt-connect"
     }
 
-    fn plan(&self, prob: &PlanProblem) -> Result<Vec<[f64; 2]>, MatrixError> {
+    fn plan(&self, prob: &PlanProblem) -> Result<Vec<DVec2>, MatrixError> {
         let w = prob.world;
         let fail = |reason: String| MatrixError::NoPath {
             planner: "rrt-connect",
@@ -128,7 +128,7 @@ impl PathPlanner for RrtConnect {
         let mut a_is_start = true;
         let (lo, hi) = (w.bounds.min, w.bounds.max);
         for _ in 0..self.max_iterations {
-            let q = [rng.gen_range(lo[0]..hi[0]), rng.gen_range(lo[1]..hi[1])];
+            let q = DVec2::new(rng.gen_range(lo.x..hi.x), rng.gen_range(lo.y..hi.y));
             if let Ext::Advanced(i) | Ext::Reached(i) = self.extend(&mut a, q, prob) {
                 let qn = a.pts[i];
                 if let Ext::Reached(j) = self.connect(&mut b, qn, prob) {
@@ -158,23 +158,24 @@ mod tests {
     use super::super::app::{CollisionWorld, Workspace};
     use super::super::Ellipse2;
     use super::*;
+    use glam::dvec2;
 
     #[test]
     fn finds_a_free_path_through_a_gap() {
         // a wall with one gap at y ∈ (−5, 5)
         let world = CollisionWorld {
             ellipses: vec![
-                Ellipse2::new(0, [0.0, 30.0], 3.0, 25.0, 0.0),
-                Ellipse2::new(1, [0.0, -30.0], 3.0, 25.0, 0.0),
+                Ellipse2::new(0, dvec2(0.0, 30.0), 3.0, 25.0, 0.0),
+                Ellipse2::new(1, dvec2(0.0, -30.0), 3.0, 25.0, 0.0),
             ],
             bounds: Workspace {
-                min: [-50.0, -50.0],
-                max: [50.0, 50.0],
+                min: dvec2(-50.0, -50.0),
+                max: dvec2(50.0, 50.0),
             },
         };
         let prob = PlanProblem {
-            start: [-40.0, 40.0],
-            goal: [40.0, -40.0],
+            start: dvec2(-40.0, 40.0),
+            goal: dvec2(40.0, -40.0),
             world: &world,
             seed: 3,
         };

@@ -28,9 +28,10 @@ use super::adm::{Adm, AdmConfig, Decision, Mission};
 use super::adp::{Adp, AdpLimits};
 use super::app::{AppConfig, PlannerKind, Workspace};
 use super::atg::{AtgConfig, Trajectory};
-use super::{v2, wrap_angle, MatrixError, ObstacleConstraint, SafetyRegion};
+use super::{wrap_angle, xy, MatrixError, ObstacleConstraint, SafetyRegion};
 use crate::draw;
 use crate::output::{csv_text, csv_text_verbatim, Fixed, Quoted};
+use glam::DVec2;
 use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, StandardNormal};
 use rand_pcg::Pcg64;
@@ -92,9 +93,9 @@ impl ObstacleSource for GroundTruthSource {
     fn sense(&mut self, pose: &Pose, _t: f64) -> Result<Vec<ObstacleConstraint>, String> {
         let mut out = Vec::new();
         for o in &self.truth {
-            let d = v2::sub([o.centre[0], o.centre[1]], v2::xy(pose.p));
-            let r = (v2::norm(d) - o.axes[0].max(o.axes[1])).max(0.0);
-            let bearing = wrap_angle(d[1].atan2(d[0]) - pose.heading).abs();
+            let d = xy(o.centre) - xy(pose.p);
+            let r = (d.length() - o.axes[0].max(o.axes[1])).max(0.0);
+            let bearing = wrap_angle(d.y.atan2(d.x) - pose.heading).abs();
             if r > self.range || (bearing > self.fov_half && r > 0.2 * self.range) {
                 continue;
             }
@@ -289,7 +290,7 @@ impl SimResult {
     pub(crate) fn flown_length(&self) -> f64 {
         self.rows
             .windows(2)
-            .map(|w| v2::dist(v2::xy(w[0].p), v2::xy(w[1].p)))
+            .map(|w| xy(w[0].p).distance(xy(w[1].p)))
             .sum()
     }
     /// Simulated duration (s).
@@ -677,9 +678,10 @@ impl<'a> Loop<'a> {
     /// One ADM decision and the (re-)plan it asks for.
     fn decide(&mut self, t: f64, limits: &AdpLimits) {
         let pose = self.pose;
-        let off_track = self.traj.as_ref().map_or(0.0, |(tr, t0)| {
-            v2::dist(v2::xy(tr.sample(t - t0).p), v2::xy(pose.p))
-        });
+        let off_track = self
+            .traj
+            .as_ref()
+            .map_or(0.0, |(tr, t0)| xy(tr.sample(t - t0).p).distance(xy(pose.p)));
         let dec = self.adm.decide(
             self.traj.as_ref().map(|(tr, t0)| (tr, t - t0)),
             &self.regions,
@@ -812,7 +814,7 @@ impl<'a> Loop<'a> {
             turn_rate: om,
             climb_rate: self.vz,
             reference,
-            tracking_error: v2::dist(v2::xy(pose.p), v2::xy(reference)),
+            tracking_error: xy(pose.p).distance(xy(reference)),
             adp_turn_rate_max: limits.turn_rate_max,
             true_turn_rate_max: tl.turn_rate_max,
             plan_id: self.plans.len(),
@@ -890,8 +892,8 @@ pub(crate) fn default_config(
 /// rudder lock that lowers the turn rate, ADP detection, re-task to a larger circle.
 pub fn story_scenario(planner: PlannerKind) -> Scenario {
     let bounds = Workspace {
-        min: [-200.0, -200.0],
-        max: [200.0, 200.0],
+        min: DVec2::splat(-200.0),
+        max: DVec2::splat(200.0),
     };
     let mut config = default_config(bounds, planner, 2004);
     config.dt = 0.05;
@@ -934,8 +936,8 @@ pub fn story_scenario(planner: PlannerKind) -> Scenario {
 pub fn random_scenario(seed: u64, k: usize, planner: PlannerKind) -> Scenario {
     let mut rng = Pcg64::seed_from_u64(seed);
     let bounds = Workspace {
-        min: [-150.0, -150.0],
-        max: [150.0, 150.0],
+        min: DVec2::splat(-150.0),
+        max: DVec2::splat(150.0),
     };
     let mut config = default_config(bounds, planner, seed);
     config.t_max = 150.0;
@@ -965,7 +967,7 @@ pub fn random_scenario(seed: u64, k: usize, planner: PlannerKind) -> Scenario {
             covariance: None,
         };
         let e = o.safety_region(config.app.margin + 12.0, 0.0).ellipse();
-        if e.contains(v2::xy(start)) || e.contains(v2::xy(goal)) {
+        if e.contains(xy(start)) || e.contains(xy(goal)) {
             continue;
         }
         obstacles.push(o);
@@ -1095,8 +1097,8 @@ fn plot_top_view(scn: &Scenario, res: &SimResult, path: &Path) -> Result<(), Mat
         &title,
         "x east (m)",
         "y north (m)",
-        (b.min[0], b.max[0]),
-        (b.min[1], b.max[1]),
+        (b.min.x, b.max.x),
+        (b.min.y, b.max.y),
     );
     p.equal = true;
     let ell = |r: &SafetyRegion| ellipse((r.centre[0], r.centre[1]), r.axes[0], r.axes[1], r.yaw);

@@ -12,8 +12,8 @@
 //! roadmap route.
 
 use super::app::{PathPlanner, PlanProblem};
-use super::v2;
 use super::MatrixError;
+use glam::DVec2;
 use ordered_float::OrderedFloat;
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
@@ -46,7 +46,7 @@ pub struct Triangle {
     /// Indices of the three sites.
     pub v: [usize; 3],
     /// Circumcentre (x, y) in m: a Voronoi vertex.
-    pub cc: [f64; 2],
+    pub cc: DVec2,
     /// Squared circumradius (m²).
     pub r2: f64,
 }
@@ -68,12 +68,12 @@ impl HasPosition for Site {
 /// Delaunay triangulation of `pts` (`spade`); triangles over indices into `pts`, each
 /// with its circumcircle. Empty for fewer than 3 points, all-collinear points, or a
 /// non-finite coordinate. Of coincident points one is kept.
-pub(crate) fn delaunay(pts: &[[f64; 2]]) -> Vec<Triangle> {
+pub(crate) fn delaunay(pts: &[DVec2]) -> Vec<Triangle> {
     let sites: Vec<Site> = pts
         .iter()
         .enumerate()
         .map(|(i, p)| Site {
-            p: Point2::new(p[0], p[1]),
+            p: Point2::new(p.x, p.y),
             i,
         })
         .collect();
@@ -85,7 +85,7 @@ pub(crate) fn delaunay(pts: &[[f64; 2]]) -> Vec<Triangle> {
             let (cc, r2) = f.circumcircle();
             Triangle {
                 v: f.vertices().map(|v| v.data().i),
-                cc: [cc.x, cc.y],
+                cc: DVec2::new(cc.x, cc.y),
                 r2,
             }
         })
@@ -96,19 +96,19 @@ pub(crate) fn delaunay(pts: &[[f64; 2]]) -> Vec<Triangle> {
 #[derive(Clone, Debug, Default)]
 pub(crate) struct Roadmap {
     /// Roadmap vertices (x, y) in m.
-    pub vertices: Vec<[f64; 2]>,
+    pub vertices: Vec<DVec2>,
     /// Per vertex: (neighbour, edge length in m).
     pub adj: Vec<Vec<(usize, f64)>>,
 }
 
 impl Roadmap {
-    fn add_vertex(&mut self, p: [f64; 2]) -> usize {
+    fn add_vertex(&mut self, p: DVec2) -> usize {
         self.vertices.push(p);
         self.adj.push(vec![]);
         self.vertices.len() - 1
     }
     fn add_edge(&mut self, a: usize, b: usize) {
-        let w = v2::dist(self.vertices[a], self.vertices[b]);
+        let w = self.vertices[a].distance(self.vertices[b]);
         self.adj[a].push((b, w));
         self.adj[b].push((a, w));
     }
@@ -129,8 +129,8 @@ impl VoronoiPlanner {
     pub(crate) fn roadmap(&self, prob: &PlanProblem) -> Roadmap {
         let w = prob.world;
         let mut rng = Pcg64::seed_from_u64(prob.seed ^ 0x5EED_F00D);
-        let jitter = 1e-6 * (w.bounds.max[0] - w.bounds.min[0]).abs().max(1.0);
-        let mut sites: Vec<[f64; 2]> = Vec::new();
+        let jitter = 1e-6 * (w.bounds.max.x - w.bounds.min.x).abs().max(1.0);
+        let mut sites: Vec<DVec2> = Vec::new();
         let mut owner: Vec<usize> = Vec::new(); // object index; usize::MAX = workspace boundary
         for (k, e) in w.ellipses.iter().enumerate() {
             let per = std::f64::consts::TAU * ((e.a * e.a + e.b * e.b) / 2.0).sqrt();
@@ -144,25 +144,25 @@ impl VoronoiPlanner {
         }
         let (lo, hi) = (w.bounds.min, w.bounds.max);
         let bs = 2.5 * self.spacing;
-        let nx = (((hi[0] - lo[0]) / bs).ceil() as usize).max(2);
-        let ny = (((hi[1] - lo[1]) / bs).ceil() as usize).max(2);
+        let nx = (((hi.x - lo.x) / bs).ceil() as usize).max(2);
+        let ny = (((hi.y - lo.y) / bs).ceil() as usize).max(2);
         for i in 0..nx {
-            let x = lo[0] + (hi[0] - lo[0]) * i as f64 / nx as f64;
-            let x2 = hi[0] - (hi[0] - lo[0]) * i as f64 / nx as f64;
-            sites.push([x, lo[1]]);
-            sites.push([x2, hi[1]]);
+            let x = lo.x + (hi.x - lo.x) * i as f64 / nx as f64;
+            let x2 = hi.x - (hi.x - lo.x) * i as f64 / nx as f64;
+            sites.push(DVec2::new(x, lo.y));
+            sites.push(DVec2::new(x2, hi.y));
             owner.extend([usize::MAX, usize::MAX]);
         }
         for j in 0..ny {
-            let y = lo[1] + (hi[1] - lo[1]) * j as f64 / ny as f64;
-            let y2 = hi[1] - (hi[1] - lo[1]) * j as f64 / ny as f64;
-            sites.push([hi[0], y]);
-            sites.push([lo[0], y2]);
+            let y = lo.y + (hi.y - lo.y) * j as f64 / ny as f64;
+            let y2 = hi.y - (hi.y - lo.y) * j as f64 / ny as f64;
+            sites.push(DVec2::new(hi.x, y));
+            sites.push(DVec2::new(lo.x, y2));
             owner.extend([usize::MAX, usize::MAX]);
         }
         for s in sites.iter_mut() {
-            s[0] += rng.gen_range(-jitter..jitter);
-            s[1] += rng.gen_range(-jitter..jitter);
+            s.x += rng.gen_range(-jitter..jitter);
+            s.y += rng.gen_range(-jitter..jitter);
         }
         let tris = delaunay(&sites);
         let mut rm = Roadmap::default();
@@ -201,7 +201,7 @@ impl PathPlanner for VoronoiPlanner {
         "voronoi"
     }
 
-    fn plan(&self, prob: &PlanProblem) -> Result<Vec<[f64; 2]>, MatrixError> {
+    fn plan(&self, prob: &PlanProblem) -> Result<Vec<DVec2>, MatrixError> {
         let w = prob.world;
         let fail = |reason: String| MatrixError::NoPath {
             planner: "voronoi",
@@ -221,8 +221,9 @@ impl PathPlanner for VoronoiPlanner {
             let p = rm.vertices[q];
             let mut order: Vec<usize> = (0..nv).collect();
             order.sort_by(|&i, &j| {
-                v2::dist(rm.vertices[i], p)
-                    .partial_cmp(&v2::dist(rm.vertices[j], p))
+                rm.vertices[i]
+                    .distance(p)
+                    .partial_cmp(&rm.vertices[j].distance(p))
                     .unwrap_or(Ordering::Equal)
             });
             let mut linked = 0;
@@ -236,7 +237,7 @@ impl PathPlanner for VoronoiPlanner {
                 }
             }
             if linked == 0 {
-                return Err(fail(format!("{:?} sees no roadmap vertex", p)));
+                return Err(fail(format!("{:?} sees no roadmap vertex", p.to_array())));
             }
         }
         let route = rm
@@ -251,12 +252,13 @@ mod tests {
     use super::super::app::{CollisionWorld, Workspace};
     use super::super::Ellipse2;
     use super::*;
+    use glam::dvec2;
 
     #[test]
     fn delaunay_is_empty_circle() {
         let mut rng = Pcg64::seed_from_u64(1);
-        let pts: Vec<[f64; 2]> = (0..150)
-            .map(|_| [rng.gen_range(0.0..100.0), rng.gen_range(0.0..100.0)])
+        let pts: Vec<DVec2> = (0..150)
+            .map(|_| dvec2(rng.gen_range(0.0..100.0), rng.gen_range(0.0..100.0)))
             .collect();
         let tris = delaunay(&pts);
         // Euler: a triangulation of n points with h hull points has 2n − 2 − h triangles
@@ -266,7 +268,7 @@ mod tests {
                 if t.v.contains(&i) {
                     continue;
                 }
-                let d2 = (p[0] - t.cc[0]).powi(2) + (p[1] - t.cc[1]).powi(2);
+                let d2 = p.distance_squared(t.cc);
                 assert!(d2 >= t.r2 * (1.0 - 1e-9), "point {i} inside circumcircle");
             }
         }
@@ -276,17 +278,17 @@ mod tests {
     fn roadmap_path_keeps_clearance() {
         let world = CollisionWorld {
             ellipses: vec![
-                Ellipse2::new(0, [0.0, 0.0], 10.0, 10.0, 0.0),
-                Ellipse2::new(1, [25.0, 15.0], 6.0, 12.0, 0.3),
+                Ellipse2::new(0, dvec2(0.0, 0.0), 10.0, 10.0, 0.0),
+                Ellipse2::new(1, dvec2(25.0, 15.0), 6.0, 12.0, 0.3),
             ],
             bounds: Workspace {
-                min: [-50.0, -50.0],
-                max: [50.0, 50.0],
+                min: dvec2(-50.0, -50.0),
+                max: dvec2(50.0, 50.0),
             },
         };
         let prob = PlanProblem {
-            start: [-40.0, 0.0],
-            goal: [45.0, 10.0],
+            start: dvec2(-40.0, 0.0),
+            goal: dvec2(45.0, 10.0),
             world: &world,
             seed: 0,
         };

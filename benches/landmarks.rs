@@ -12,7 +12,7 @@
 //! (default 3) runs per estimator.
 
 use std::time::Instant;
-use vigil::pipeline::cml::{read_observations_csv, read_odometry_csv};
+use vigil::app::cml_io::{read_observations_csv, read_odometry_csv};
 use vigil::track::landmark_sim::{
     run_and_score, LandmarkEstimator, LandmarkRunParams, LandmarkSimConfig, LandmarkWorld,
 };

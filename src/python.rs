@@ -18,12 +18,13 @@
 //! `vigil: error: …` line without its prefix. The GIL is released (`Python::detach`) while
 //! vigil works.
 
+use crate::app::cml_io::write_outputs;
 use crate::error::{error_line, GpuError};
 use crate::frontend::{FrontEnd, FrontEndError, FrontEndParams, Readback};
 use crate::gpu::Exec;
 use crate::image::{Gray8, GrayF32};
 use crate::pipeline::cml::stream::CmlStream;
-use crate::pipeline::cml::{load_sequence_config, write_outputs, CmlError};
+use crate::pipeline::cml::{load_sequence_config, CmlError};
 use crate::slam::Odometry;
 use crate::sonar::features::{Blob, BlobOptions, BLOB_CSV_HEADER};
 use crate::sonar::frame::{Frame, FrameMeta, Geometry, Sensor, SonarTruth, Sweep};
@@ -1219,7 +1220,7 @@ impl PyCml {
                     Some(d) => {
                         let mut plan = crate::output::OutputPlan::new();
                         plan.dir(d, "out_dir")?;
-                        for name in crate::pipeline::cml::OUTPUT_FILES {
+                        for name in crate::app::cml_io::OUTPUT_FILES {
                             plan.file_in(d, name, name)?;
                         }
                         plan.create_dirs()?;

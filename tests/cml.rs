@@ -4,10 +4,10 @@
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
+use vigil::app::cml_io::{frames_from_sim, ASSOCIATIONS_HEADER, TRAJECTORY_HEADER};
 use vigil::frontend::Readback;
 use vigil::pipeline::cml::{
-    fov_of, frames_from_sim, run_observations, run_sequence, AssociatorKind, CmlParams, CmlResult,
-    ASSOCIATIONS_HEADER, TRAJECTORY_HEADER,
+    fov_of, run_observations, run_sequence, AssociatorKind, CmlParams, CmlResult,
 };
 use vigil::slam::health::HealthState;
 use vigil::sonar::sim::{observe, write_sequence, SequenceSettings, SonarSimConfig};

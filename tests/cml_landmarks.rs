@@ -13,7 +13,7 @@
 //! `cargo test` runs seeds 1 and 7 (one tuned, one held out); `VIGIL_FULL_SUITE=1` runs
 //! all 20 and prints medians and the worst 10 %.
 
-use vigil::pipeline::cml::{read_observations_csv, read_odometry_csv};
+use vigil::app::cml_io::{read_observations_csv, read_odometry_csv};
 use vigil::track::landmark_sim::{
     common_rmse, run_and_score, LandmarkEstimator, LandmarkRunParams, LandmarkScore,
     LandmarkSimConfig, LandmarkWorld,

@@ -541,7 +541,7 @@ fn fuzz_observation_csv() {
         seeds: vec![OBS_SEED.into(), OBS_SEED2.into()],
         run: Box::new(|p| {
             let (frames, labels) =
-                vigil::pipeline::cml::read_observations_csv(p, true).map_err(|e| e.to_string())?;
+                vigil::app::cml_io::read_observations_csv(p, true).map_err(|e| e.to_string())?;
             assert_eq!(frames.len(), labels.len());
             finite_debug("observations", &format!("{frames:?}"));
             Ok(())
@@ -555,7 +555,7 @@ fn fuzz_odometry_csv() {
     std::fs::create_dir_all(&dir).unwrap();
     let obs = dir.join("obs.csv");
     std::fs::write(&obs, OBS_SEED).unwrap();
-    let (frames, _) = vigil::pipeline::cml::read_observations_csv(&obs, true).unwrap();
+    let (frames, _) = vigil::app::cml_io::read_observations_csv(&obs, true).unwrap();
     std::fs::remove_dir_all(&dir).ok();
     fuzz(Target {
         name: "odometry_csv",
@@ -566,8 +566,7 @@ fn fuzz_odometry_csv() {
         ],
         run: Box::new(move |p| {
             let mut f = frames.clone();
-            let st =
-                vigil::pipeline::cml::read_odometry_csv(p, &mut f).map_err(|e| e.to_string())?;
+            let st = vigil::app::cml_io::read_odometry_csv(p, &mut f).map_err(|e| e.to_string())?;
             // Each frame takes at most one (composed) odometry: duplicate times are rejected
             // by the reader (issue 12 item 6), so more attached than frames is a defect. The
             // cases that showed it are in tests/fuzz/odometry_csv.

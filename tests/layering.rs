@@ -7,7 +7,7 @@
 //! | 0 | core | no wgpu: parameter/result types shared by the GPU kernels and their CPU twins ([`params`]), the CPU twins, geometry, the Kalman core, images, atomic file writes, the raster canvas, and the estimators (MHT/GNN/JCBB, the EKF map, the VISTA tracker, partition, max-flow, MATRIX) |
 //! | 1 | gpu | `src/gpu`: the context, one host module per kernel |
 //! | 2 | pipeline | `src/pipeline`, and the stages that choose GPU or CPU on an `Exec` (`frontend`, `stereo::disparity`, `vista::fovea`, `vista::segment`) |
-//! | 3 | app | the CLI, the Python binding, `vigil bench`, robot-log formats (`mcap`), the simulators |
+//! | 3 | app | the CLI, the Python binding, `app` (the pipelines' file I/O and plots), `vigil bench`, robot-log formats (`mcap`), the simulators |
 //!
 //! The map is [`LAYERS`] below (longest prefix wins; every module in `src/` must be in it,
 //! so a new module has to be placed). `#[cfg(test)]` modules are not scanned: a unit test
@@ -54,6 +54,7 @@ const LAYERS: &[(&str, u8)] = &[
     ("vista::segment", PIPELINE),
     // app
     ("lib", APP), // the crate root re-exports from every layer
+    ("app", APP), // the pipelines' batch I/O: output files, CSV, plots, simulator glue
     ("main", APP),
     ("cli", APP),
     ("python", APP),
@@ -70,20 +71,12 @@ const LAYERS: &[(&str, u8)] = &[
 ];
 
 /// `(from, to, why)`: edges from a lower to a higher layer still allowed. Must shrink.
-const EXCEPTIONS: &[(&str, &str, &str)] = &[
-    (
-        "pipeline::cml",
-        "sonar::sim",
-        "the CML batch runner reads the simulator's sequence settings and truth \
-         (to_head/to_world, SequenceSettings); goes when pipeline/cml.rs loses its I/O",
-    ),
-    (
-        "pipeline::vista",
-        "vista::sim",
-        "the VISTA batch runner scores against simulated truth (FrameTruth, \
+const EXCEPTIONS: &[(&str, &str, &str)] = &[(
+    "pipeline::vista",
+    "vista::sim",
+    "the VISTA batch runner scores against simulated truth (FrameTruth, \
          sim_truth_obstacles); goes when pipeline/vista.rs loses its I/O",
-    ),
-];
+)];
 
 fn layer_of(module: &str) -> Option<(&'static str, u8)> {
     LAYERS

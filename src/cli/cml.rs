@@ -3,10 +3,11 @@
 
 use super::{open_exec, progress, Summary};
 use std::path::{Path, PathBuf};
+use vigil::app::cml_io::{read_observations_csv, read_odometry_csv, write_outputs};
 use vigil::frontend::{FrontEnd, Level, Readback};
 use vigil::pipeline::cml::{
-    load_sequence_config, read_observations_csv, read_odometry_csv, run_observations, run_sequence,
-    write_outputs, AssociatorKind, CmlConfig, CmlParams, CmlResult,
+    load_sequence_config, run_observations, run_sequence, AssociatorKind, CmlConfig, CmlParams,
+    CmlResult,
 };
 use vigil::slam::health::HealthState;
 use vigil::slam::FieldOfView;
@@ -255,7 +256,7 @@ fn confirm_flag(p: &mut CmlParams, c: &str) -> anyhow::Result<()> {
 
 /// Checks every output path against the inputs and each other before any work, and
 /// creates the output folder: `--out` equal to or inside the sequence folder, or `--json`
-/// naming `map.json` (any of [`vigil::pipeline::cml::OUTPUT_FILES`]) or an input, is refused.
+/// naming `map.json` (any of [`vigil::app::cml_io::OUTPUT_FILES`]) or an input, is refused.
 fn plan_outputs(a: &CmlRunArgs) -> anyhow::Result<()> {
     let mut plan = vigil::output::OutputPlan::new();
     if let Some(d) = &a.sequence {
@@ -295,7 +296,7 @@ fn plan_outputs(a: &CmlRunArgs) -> anyhow::Result<()> {
         );
     }
     plan.dir(&a.out, "--out")?;
-    for name in vigil::pipeline::cml::OUTPUT_FILES {
+    for name in vigil::app::cml_io::OUTPUT_FILES {
         plan.file_in(&a.out, name, name)?;
     }
     if let Some(j) = &a.json {

@@ -53,7 +53,7 @@
 //! A folder holding frames (every `*.toml` file in it except `sequence.toml` is a sidecar;
 //! frames are taken in file name order and their times must strictly increase), optionally
 //! `truth.json` (see [`SonarTruth`]) and `sequence.toml` (recommended pipeline settings, see
-//! [`crate::sonar::sim::SequenceSettings`]).
+//! [`crate::sonar::settings::SequenceSettings`]).
 
 use crate::error::ImageError;
 use crate::image::Gray8;
@@ -478,6 +478,19 @@ fn ground(slant: f64, altitude: f64) -> f64 {
 }
 
 pub use crate::geometry::wrap_angle as wrap_pi;
+
+/// World point → head frame of pose (x, y, ψ).
+pub fn to_head(pose: [f64; 3], p: [f64; 2]) -> [f64; 2] {
+    let (s, c) = pose[2].sin_cos();
+    let (dx, dy) = (p[0] - pose[0], p[1] - pose[1]);
+    [c * dx + s * dy, -s * dx + c * dy]
+}
+
+/// Head frame → world.
+pub fn to_world(pose: [f64; 3], z: [f64; 2]) -> [f64; 2] {
+    let (s, c) = pose[2].sin_cos();
+    [pose[0] + c * z[0] - s * z[1], pose[1] + s * z[0] + c * z[1]]
+}
 
 /// The parsed, validated sidecar.
 #[derive(Clone, Debug, PartialEq)]

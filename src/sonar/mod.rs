@@ -8,6 +8,7 @@
 pub mod features;
 pub mod frame;
 pub mod segment;
+pub mod settings;
 pub mod sim;
 
 pub use features::{blob_features, Blob, BlobOptions};

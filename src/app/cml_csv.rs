@@ -9,8 +9,8 @@
 //! unknown columns, and treat a missing column or an empty field as absent. Every error
 //! names the file, the line and the column.
 
-use super::{CmlError, CmlResult, LabelledFrames};
 use crate::output::{csv_text, Fixed};
+use crate::pipeline::cml::{CmlError, CmlResult, LabelledFrames};
 use crate::slam::{Observation, ObservationFrame, Odometry};
 use crate::sonar::frame::wrap_pi;
 use crate::track::{Association, CommittedFrame};

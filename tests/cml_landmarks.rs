@@ -15,7 +15,7 @@
 //! `cargo test` runs seeds 1 and 7 on 1,500 steps; `VIGIL_FULL_SUITE=1` runs all 30
 //! and prints medians and the worst 10 % of the tuning and held-out sets apart.
 
-use vigil::pipeline::cml::{read_observations_csv, read_odometry_csv};
+use vigil::app::cml_io::{read_observations_csv, read_odometry_csv};
 use vigil::track::landmark_sim::{
     common_rmse, run_and_score, LandmarkEstimator, LandmarkRunParams, LandmarkScore,
     LandmarkSimConfig, LandmarkWorld,

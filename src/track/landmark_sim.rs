@@ -19,7 +19,7 @@
 //!   (ν = 4) with σ_r 0.05–0.2 m, σ_θ 0.5–1.5° (drawn per seed; the CSV states σ², not the
 //!   heavy tails), and Poisson clutter 0.3–2 per scan uniform over the sector.
 //! * Frames exist only where there are sightings; the odometry rows between them are
-//!   composed by the reader ([`crate::pipeline::cml::read_odometry_csv`]).
+//!   composed by the reader ([`crate::app::cml_io::read_odometry_csv`]).
 //!
 //! Files ([`LandmarkWorld::write`]): `observations.csv`
 //! (`time,range,bearing,r_rr,r_bb,target`), `odometry.csv`

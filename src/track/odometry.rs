@@ -302,15 +302,18 @@ mod tests {
         // a turn that builds up at 5 rad/s² (0.05 rad more per 0.1 s step: allowed), then
         // one step with a 0.33 rad glitch
         let turns = [0.0, 0.05, 0.10, 0.10, 0.10 + 0.33, 0.10, 0.05];
-        let mut frames: Vec<ObservationFrame> = turns
-            .iter()
-            .enumerate()
-            .map(|(k, &w)| {
-                let mut f = ObservationFrame::new(0.1 * k as f64, Vec::new());
-                f.odometry = Some(step(w));
-                f
-            })
-            .collect();
+        let log = || -> Vec<ObservationFrame> {
+            turns
+                .iter()
+                .enumerate()
+                .map(|(k, &w)| {
+                    let mut f = ObservationFrame::new(0.1 * k as f64, Vec::new());
+                    f.odometry = Some(step(w));
+                    f
+                })
+                .collect()
+        };
+        let mut frames = log();
         let s = OdometryScreen::default();
         assert_eq!(s.apply(&mut frames), vec![4]);
         let o = frames[4].odometry.unwrap();
@@ -329,15 +332,7 @@ mod tests {
             max_yaw_accel: 1.0,
             k_sigma: 3.0,
         };
-        let mut again: Vec<ObservationFrame> = turns
-            .iter()
-            .enumerate()
-            .map(|(k, &w)| {
-                let mut f = ObservationFrame::new(0.1 * k as f64, Vec::new());
-                f.odometry = Some(step(w));
-                f
-            })
-            .collect();
+        let mut again = log();
         assert!(
             strict.apply(&mut again).contains(&2),
             "the build-up from 0.05 to 0.10 rad"

@@ -18,6 +18,12 @@
 //                  Right-view minima are merged across runs with an atomic max on an
 //                  inverted key.
 //   sad_check      one invocation per pixel: left/right consistency within lr_tol.
+//   sad_fill       (fill_gap > 0) one invocation per row: a run of invalid pixels between
+//                  two valid (L/R-consistent) pixels whose integer disparities agree within
+//                  fill_tol, at most fill_gap long and at most fill_rel × their disparity,
+//                  takes the smaller of the two disparities (confidence stays 0). A
+//                  textureless surface seen between its two textured edges (a plain sign
+//                  panel) gets the edges' disparity instead of none.
 //
 // Mirrors `SadUniform` in src/gpu/kernels/sad.rs (20 × u32 = 80 bytes; a test checks).
 struct SadUniform {
@@ -36,11 +42,11 @@ struct SadUniform {
     subpixel: u32,      // 1: parabola fit
     prefilter: u32,     // 1: x-Sobel with cap
     cap: u32,           // prefilter cap (1..63)
+    fill_gap: u32,      // sad_fill: longest invalid run filled (px); 0: off
+    fill_tol: u32,      // largest index difference of the two supports
+    fill_rel: u32,      // run ≤ fill_rel · (smaller support disparity)
     pad0: u32,
     pad1: u32,
-    pad2: u32,
-    pad3: u32,
-    pad4: u32,
 }
 
 const INF: u32 = 0xffffffffu;
@@ -188,5 +194,36 @@ fn sad_check(@builtin(global_invocation_id) gid: vec3<u32>) {
         disp[o] = INVALID_BITS;
         conf[o] = 0.0;
         dint[o] = INF;
+    }
+}
+
+// Scanline fill of one row (see the header). Reads `dint` (never written here) to find the
+// supports, so the runs are those of the matcher's output, not of earlier fills.
+@compute @workgroup_size(64, 1, 1)
+fn sad_fill(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let y = gid.x;
+    if y >= P.height || P.fill_gap == 0u {
+        return;
+    }
+    let row = y * P.width;
+    var last = -1;
+    for (var x = 0; x < i32(P.width); x++) {
+        let k = dint[row + u32(x)];
+        if k == INF {
+            continue;
+        }
+        let gap = x - last - 1;
+        if last >= 0 && gap > 0 && u32(gap) <= P.fill_gap {
+            let kl = dint[row + u32(last)];
+            let d = P.min_disp + i32(min(kl, k));
+            if u32(abs(i32(kl) - i32(k))) <= P.fill_tol && d > 0
+                && u32(gap) <= P.fill_rel * u32(d) {
+                let v = min(bitcast<f32>(disp[row + u32(last)]), bitcast<f32>(disp[row + u32(x)]));
+                for (var j = last + 1; j < x; j++) {
+                    disp[row + u32(j)] = bitcast<u32>(v);
+                }
+            }
+        }
+        last = x;
     }
 }

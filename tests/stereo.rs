@@ -301,6 +301,124 @@ fn aloe_accuracy_no_worse_than_recorded() {
     }
 }
 
+/// A plain panel at disparity `s`: the noise pair with a flat rectangle at columns
+/// `x0..x1` of the left view and `x0 − s..x1 − s` of the right view.
+fn panel_pair(w: usize, h: usize, s: usize, x0: usize, x1: usize, seed: u64) -> (Gray8, Gray8) {
+    let (mut l, mut r) = noise_pair(w, h, s, seed);
+    for y in h / 4..3 * h / 4 {
+        for x in x0..x1 {
+            l.set(x, y, 140);
+            r.set(x - s, y, 140);
+        }
+    }
+    (l, r)
+}
+
+#[test]
+fn scanline_fill_fills_a_plain_panel_and_gpu_equals_cpu() {
+    use vigil::stereo::FillParams;
+    let (w, h, s) = (120, 40, 6);
+    let (l, r) = panel_pair(w, h, s, 40, 80, 21);
+    let base = SadParams {
+        num_disp: 16,
+        block: 5,
+        texture: 60,
+        ..Default::default()
+    };
+    let fill = SadParams {
+        fill: Some(FillParams {
+            max_gap: 60,
+            tol: 1,
+            rel: 8,
+        }),
+        ..base.clone()
+    };
+    let mut m = StereoMatcher::new(&Exec::Cpu);
+    let d0 = m.compute(&l, &r, &base).unwrap();
+    let d1 = m.compute(&l, &r, &fill).unwrap();
+    let (y, x) = (h / 2, 60);
+    assert!(d0.get(x, y).is_infinite(), "the flat interior has no match");
+    assert!(
+        (d1.get(x, y) - s as f32).abs() <= 1.0,
+        "filled with the edges' disparity: {}",
+        d1.get(x, y)
+    );
+    assert_eq!(
+        d1.confidence[y * w + x],
+        0.0,
+        "a filled pixel keeps confidence 0"
+    );
+    // Pixels valid before keep their value; a run longer than max_gap, or than rel × d,
+    // stays invalid.
+    for (a, b) in d0.data.iter().zip(&d1.data) {
+        assert!(a.is_infinite() || a == b);
+    }
+    for tight in [
+        FillParams {
+            max_gap: 10,
+            tol: 1,
+            rel: 8,
+        },
+        FillParams {
+            max_gap: 60,
+            tol: 1,
+            rel: 1,
+        },
+    ] {
+        let p = SadParams {
+            fill: Some(tight),
+            ..base.clone()
+        };
+        assert!(
+            m.compute(&l, &r, &p).unwrap().get(x, y).is_infinite(),
+            "{tight:?}"
+        );
+    }
+    // A zero gap is refused.
+    let bad = SadParams {
+        fill: Some(FillParams {
+            max_gap: 0,
+            tol: 1,
+            rel: 8,
+        }),
+        ..base.clone()
+    };
+    assert!(bad.validate(w).is_err());
+    let Some(g) = common::gpu() else { return };
+    let mut sad = GpuSad::new(g);
+    for (i, p) in [
+        fill.clone(),
+        SadParams {
+            lr_tol: None,
+            subpixel: false,
+            min_disp: -2,
+            ..fill.clone()
+        },
+        SadParams {
+            fill: Some(FillParams {
+                max_gap: 119,
+                tol: 0,
+                rel: 40,
+            }),
+            uniqueness: 0,
+            ..fill.clone()
+        },
+    ]
+    .iter()
+    .enumerate()
+    {
+        let u = p.uniform(w, h);
+        let gout = sad.run(&l, &r, &u).unwrap();
+        let c = csad::sad(&l.data, &r.data, &u);
+        let cdisp: Vec<f32> = c.disp.iter().map(|&b| f32::from_bits(b)).collect();
+        if !p.subpixel {
+            assert_eq!(gout.disp, cdisp, "fill case {i}");
+        }
+        assert_same(&gout.disp, &cdisp, &format!("fill case {i}"));
+        assert_same(&gout.conf, &c.conf, &format!("fill case {i} confidence"));
+    }
+}
+
 #[test]
 fn thresholds_invalidate_what_they_should() {
     // Right half of the left image is flat: no texture there.

@@ -623,6 +623,7 @@ fn suite_diagnose() {
     let exec = exec();
     let specs = flight_indep::suite();
     let mut losses: std::collections::BTreeMap<String, usize> = Default::default();
+    let mut sad_stats: std::collections::BTreeMap<String, Vec<f64>> = Default::default();
     let mut scores = Vec::new();
     for i in list
         .split(',')
@@ -677,6 +678,12 @@ fn suite_diagnose() {
         }
         if let Some(m) = env("VIGIL_DIAG_SPLIT") {
             params.obstacles.split_min_sectors = m as usize;
+        }
+        if let Some(m) = env("VIGIL_DIAG_SPLIT_FAR") {
+            params.obstacles.split_far = m != 0.0;
+        }
+        if let Some(m) = env("VIGIL_DIAG_FILL") {
+            params.sad.fill = (m != 0.0).then(|| VistaParams::panel_fill(seq.calib.width));
         }
         if let Some(m) = env("VIGIL_DIAG_MIN_FILL") {
             params.obstacles.min_fill = m;
@@ -734,6 +741,11 @@ fn suite_diagnose() {
             scene.background
         );
         let mut rows = Vec::new();
+        let mut sad_checks = std::env::var("VIGIL_DIAG_SADCHECKS").ok().map(|_| {
+            let mut m = vigil::stereo::StereoMatcher::new(&exec);
+            m.set_rectification(seq.rectification.clone());
+            m
+        });
         for (k, truth_k) in truth.iter().enumerate().take(seq.len()) {
             let (t, pose) = seq.poses[k];
             let (l, r) = seq.pair(k).unwrap();
@@ -801,6 +813,29 @@ fn suite_diagnose() {
                         }
                     }
                 }
+            }
+            // VIGIL_DIAG_SADCHECKS=1: which check of the matcher removes the box's pixels.
+            if let Some(m) = sad_checks.as_mut() {
+                let box_px = [u0, v0, u1, v1];
+                let line = sad_check_line(m, &l, &r, &params.sad, &box_px, d_true, tol);
+                let key = format!(
+                    "{}:{:02}m",
+                    spec.kind.name(),
+                    (tg.range / 10.0).floor() * 10.0
+                );
+                let e = sad_stats
+                    .entry(key)
+                    .or_insert_with(|| vec![0.0; line.len() + 1]);
+                e[0] += 1.0;
+                for (a, b) in e[1..].iter_mut().zip(&line) {
+                    *a += b;
+                }
+                let txt: Vec<String> = SAD_VARIANTS
+                    .iter()
+                    .zip(line.chunks(2))
+                    .map(|(n, c)| format!("{n} {:.0}/{:.0}", 100.0 * c[1], 100.0 * c[0]))
+                    .collect();
+                println!("     sad checks (near/valid %): {}", txt.join(", "));
             }
             // Fovea sectors in the box.
             let tables = pipe.tables().unwrap();
@@ -971,6 +1006,81 @@ fn suite_diagnose() {
         100.0 * wrong as f64 / tf.max(1) as f64
     );
     println!("losses: {losses:?}");
+    for (k, v) in &sad_stats {
+        let n = v[0];
+        let txt: Vec<String> = SAD_VARIANTS
+            .iter()
+            .zip(v[1..].chunks(2))
+            .map(|(name, c)| format!("{name} {:.0}/{:.0}", 100.0 * c[1] / n, 100.0 * c[0] / n))
+            .collect();
+        println!(
+            "sad checks {k} ({n} frames, mean near/valid % of box pixels): {}",
+            txt.join(", ")
+        );
+    }
+}
+
+/// Matcher variants of the SAD-check attribution: the defaults, each check off alone,
+/// all three off, and a 5×5 block (texture scaled with the area).
+const SAD_VARIANTS: [&str; 7] = [
+    "default",
+    "no-texture",
+    "no-unique",
+    "no-lr",
+    "none",
+    "block5",
+    "no-fill",
+];
+
+/// For each of [`SAD_VARIANTS`]: the fraction of the box's pixels with a valid disparity
+/// and the fraction within `tol` of `d_true` (pairs, in that order).
+fn sad_check_line(
+    m: &mut vigil::stereo::StereoMatcher,
+    l: &vigil::image::Gray8,
+    r: &vigil::image::Gray8,
+    base: &vigil::stereo::SadParams,
+    bx: &[f64; 4],
+    d_true: f64,
+    tol: f64,
+) -> Vec<f64> {
+    let mut out = Vec::new();
+    for v in 0..SAD_VARIANTS.len() {
+        let mut p = base.clone();
+        match v {
+            1 => p.texture = 0,
+            2 => p.uniqueness = 0,
+            3 => p.lr_tol = None,
+            4 => {
+                p.texture = 0;
+                p.uniqueness = 0;
+                p.lr_tol = None;
+            }
+            5 => {
+                p.texture = (p.texture as f64 * 25.0 / (p.block * p.block) as f64).round() as u32;
+                p.block = 5;
+            }
+            6 => p.fill = None,
+            _ => {}
+        }
+        let d = m.compute(l, r, &p).unwrap();
+        let (mut n, mut valid, mut near) = (0usize, 0usize, 0usize);
+        let [u0, v0, u1, v1] = *bx;
+        for y in (v0.ceil().max(0.0) as usize)..=(v1.floor().min(d.height as f64 - 1.0) as usize) {
+            for x in (u0.ceil().max(0.0) as usize)..=(u1.floor().min(d.width as f64 - 1.0) as usize)
+            {
+                n += 1;
+                let q = d.data[y * d.width + x] as f64;
+                if q.is_finite() {
+                    valid += 1;
+                    near += ((q - d_true).abs() <= tol) as usize;
+                }
+            }
+        }
+        let n = n.max(1) as f64;
+        out.push(valid as f64 / n);
+        out.push(near as f64 / n);
+    }
+    out
 }
 
 /// Why a wrong nearest obstacle `o` is not the frame's target `tg`: `other:<kind>` (it

@@ -113,6 +113,7 @@ pub fn params(a: &DisparityArgs) -> SadParams {
         texture: a.texture,
         prefilter_cap: (a.prefilter_cap > 0).then_some(a.prefilter_cap),
         subpixel: a.subpixel,
+        fill: None,
     }
 }
 

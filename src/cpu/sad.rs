@@ -90,12 +90,13 @@ pub struct MatchOut {
     pub rbest: Vec<u32>,
 }
 
-/// The three passes as the GPU runs them: `sad_prefilter`, `sad_match` (runs of
-/// [`run_width`] columns), `sad_check`.
+/// The passes as the GPU runs them: `sad_prefilter`, `sad_match` (runs of
+/// [`run_width`] columns), `sad_check`, `sad_fill`.
 pub fn sad(left: &[u8], right: &[u8], p: &SadUniform) -> MatchOut {
     let pl = prefilter(left, right, p);
     let mut o = sad_match(&pl, p, run_width(p.num_disp));
     sad_check(&mut o, p);
+    sad_fill(&mut o, p);
     o
 }
 
@@ -539,6 +540,45 @@ pub fn sad_check(o: &mut MatchOut, p: &SadUniform) {
                 o.conf[i] = 0.0;
                 o.dint[i] = INF;
             }
+        }
+    }
+}
+
+/// `sad_fill` (off when `fill_gap` is 0): per row, a run of invalid pixels between two
+/// valid ones whose integer indices differ by at most `fill_tol`, at most `fill_gap` long
+/// and at most `fill_rel` × the smaller support's disparity, takes the smaller of the two
+/// supports' disparities. `dint` and `conf` are left as they are (invalid, 0), so the
+/// supports are always the matcher's own pixels.
+pub fn sad_fill(o: &mut MatchOut, p: &SadUniform) {
+    if p.fill_gap == 0 {
+        return;
+    }
+    let w = p.width as usize;
+    for y in 0..p.height as usize {
+        let row = y * w;
+        let mut last: Option<usize> = None;
+        for x in 0..w {
+            let k = o.dint[row + x];
+            if k == INF {
+                continue;
+            }
+            if let Some(l) = last {
+                let gap = (x - l - 1) as u32;
+                let kl = o.dint[row + l];
+                let d = p.min_disp + kl.min(k) as i32;
+                if gap > 0
+                    && gap <= p.fill_gap
+                    && kl.abs_diff(k) <= p.fill_tol
+                    && d > 0
+                    && gap <= p.fill_rel * d as u32
+                {
+                    let v = f32::from_bits(o.disp[row + l]).min(f32::from_bits(o.disp[row + x]));
+                    for j in l + 1..x {
+                        o.disp[row + j] = v.to_bits();
+                    }
+                }
+            }
+            last = Some(x);
         }
     }
 }

@@ -41,8 +41,16 @@ pub struct SadUniform {
     pub prefilter: u32,
     /// Prefilter clamp.
     pub cap: u32,
+    /// Scanline fill (`sad_fill`): largest run of invalid pixels filled between two
+    /// supporting valid pixels (px); 0 = off.
+    pub fill_gap: u32,
+    /// Largest difference of the two supports' integer disparity indices.
+    pub fill_tol: u32,
+    /// The run may also be at most `fill_rel` × the supports' (smaller) disparity (px):
+    /// a bound on its metric width, `gap · b / d ≤ fill_rel · b`.
+    pub fill_rel: u32,
     /// Padding to the WGSL struct size.
-    pub pad: [u32; 5],
+    pub pad: [u32; 2],
 }
 
 /// f32 bits of +inf: the invalid disparity every output keeps.

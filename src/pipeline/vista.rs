@@ -23,7 +23,7 @@ use crate::gpu::kernels::logpolar::{GpuLogPolar, MODE_MEAN, MODE_MEDIAN};
 use crate::gpu::params::unpack_rows;
 use crate::gpu::{CpuFallback, Exec, Gpu, PassTime, PassTimer, ReadbackRing};
 use crate::image::{Gray8, GrayF32};
-use crate::stereo::{Disparity, SadParams, StereoError, StereoMatcher};
+use crate::stereo::{Disparity, FillParams, SadParams, StereoError, StereoMatcher};
 use crate::vista::eval::{evaluate_frame, EvalContext};
 use crate::vista::fovea::{Fovea, FoveaError, LogPolarGeometry, LogPolarTables, Stat};
 use crate::vista::graph::{AffinityParams, GraphError};
@@ -237,6 +237,19 @@ impl VistaParams {
             p.obstacles.min_fill = 0.15;
         }
         p
+    }
+
+    /// The scanline fill measured for plain sign panels (issue 11; README "SAD stage"):
+    /// runs up to a quarter of the width and up to 8 × the disparity (8 baselines wide)
+    /// between supports within 1 px. **Not on by default**: on the tuning sign flights it
+    /// raised the panel pixels near the truth but made other obstacles collision tracks
+    /// first (wrong nearest 15 → 35 of 70 frames).
+    pub fn panel_fill(width: usize) -> FillParams {
+        FillParams {
+            max_gap: (width / 4).max(1) as u32,
+            tol: 1,
+            rel: 8,
+        }
     }
 }
 

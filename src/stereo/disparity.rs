@@ -32,6 +32,27 @@ pub struct SadParams {
     pub prefilter_cap: Option<u32>,
     /// Parabola sub-pixel fit.
     pub subpixel: bool,
+    /// Scanline fill of textureless runs between agreeing supports; `None` = off.
+    pub fill: Option<FillParams>,
+}
+
+/// Scanline fill after the checks (`sad_fill` in shaders/sad.wgsl, CPU twin
+/// `crate::cpu::sad::sad_fill`). A run of invalid pixels in a row whose two ends are valid
+/// (after the left/right check, so L/R-consistent) with integer disparities within `tol`
+/// of each other takes the smaller (farther) of the two disparities, when the run is at
+/// most `max_gap` pixels and at most `rel` × that disparity long (a bound on its metric
+/// width: `gap · b / d ≤ rel · b`). Filled pixels keep confidence 0. This is what a
+/// textureless surface seen between its own two textured edges needs (a plain sign
+/// panel: only its vertical edges carry x-gradient); a run between two surfaces at
+/// different ranges, or reaching the image border, stays invalid.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct FillParams {
+    /// Longest run filled (px), ≥ 1.
+    pub max_gap: u32,
+    /// Largest index difference of the two ends (px).
+    pub tol: u32,
+    /// Longest run as a multiple of the ends' disparity.
+    pub rel: u32,
 }
 
 impl Default for SadParams {
@@ -46,6 +67,7 @@ impl Default for SadParams {
             texture: 0,
             prefilter_cap: Some(31),
             subpixel: true,
+            fill: None,
         }
     }
 }
@@ -92,6 +114,17 @@ impl SadParams {
         if self.uniqueness > 1000 {
             return bad("uniqueness", format!("{}% is above 1000%", self.uniqueness));
         }
+        if let Some(f) = self.fill {
+            if f.max_gap == 0 || f.max_gap as usize >= width || f.rel == 0 {
+                return bad(
+                    "fill",
+                    format!(
+                        "max_gap {} must be between 1 and the width ({width}) and rel {} at least 1",
+                        f.max_gap, f.rel
+                    ),
+                );
+            }
+        }
         if let Some(t) = self.lr_tol {
             if t > 255 {
                 return bad("lr_tol", format!("{t} is above 255"));
@@ -119,7 +152,10 @@ impl SadParams {
             subpixel: self.subpixel as u32,
             prefilter: self.prefilter_cap.is_some() as u32,
             cap: self.prefilter_cap.unwrap_or(31),
-            pad: [0; 5],
+            fill_gap: self.fill.map_or(0, |f| f.max_gap),
+            fill_tol: self.fill.map_or(0, |f| f.tol),
+            fill_rel: self.fill.map_or(0, |f| f.rel),
+            pad: [0; 2],
         }
     }
 }

@@ -27,7 +27,7 @@ pub mod io;
 pub mod reconstruct;
 
 pub use calib::{Calibration, Camera, Rectification};
-pub use disparity::{Disparity, SadParams, StereoMatcher};
+pub use disparity::{Disparity, FillParams, SadParams, StereoMatcher};
 
 use std::path::PathBuf;
 

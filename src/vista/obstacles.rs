@@ -417,6 +417,11 @@ pub struct ObstacleParams {
     /// Disparity step (px) that still joins two neighbouring sectors in that split (at
     /// least 10 % of the disparity).
     pub split_tol: f64,
+    /// Also split regions that pass the boundary tests by disparity: their boundary can
+    /// be the background around an obstacle the partition put inside them (a plain sign
+    /// panel of the same brightness as the building behind it). Off by default.
+    #[serde(default)]
+    pub split_far: bool,
     /// Smallest fill of a region's image ellipse: its pixel area over `π·a·b` (a, b: the
     /// 2σ semi-axes of its second moments; about 1 for a solid ellipse or rectangle). A
     /// region of scattered sectors (an arc of tiny sectors around the fovea centre with a
@@ -462,6 +467,7 @@ impl Default for ObstacleParams {
             split_min_sectors: 8,
             split_min_area_px: 400.0,
             split_tol: 0.5,
+            split_far: false,
             tracking: Volume {
                 s_min: 2.0,
                 s_max: 80.0,
@@ -1049,7 +1055,14 @@ fn split_by_disparity(
     let n = grid.len();
     let split: Vec<u32> = regions
         .iter()
-        .filter(|r| matches!(r.verdict, Verdict::EdgeInconsistent | Verdict::TooLarge))
+        .filter(|r| {
+            matches!(r.verdict, Verdict::EdgeInconsistent | Verdict::TooLarge)
+                || (params.split_far
+                    && matches!(
+                        r.verdict,
+                        Verdict::Measurement | Verdict::TooFar | Verdict::OutsideTracking
+                    ))
+        })
         .map(|r| r.label)
         .collect();
     if split.is_empty() {
@@ -1930,6 +1943,50 @@ mod tests {
             ..p1()
         };
         assert!(detect(&f, &geo(), &pose(), &tiny).unwrap().labels.is_none());
+    }
+
+    /// A near panel (8 px) inside a region whose boundary is all far (2 px): the boundary
+    /// tests pass on the far edge, so only `split_far` splits the panel out.
+    #[test]
+    fn enclosed_near_part_splits_only_with_split_far() {
+        let (rings, wedges) = (16, 32);
+        let g = lattice(rings, wedges);
+        let n = rings * wedges;
+        let mut labels = vec![0u32; n];
+        let mut disp = vec![f32::NAN; n];
+        for r in 2..14 {
+            for w in 4..28 {
+                labels[r * wedges + w] = 1;
+                let inner = (6..10).contains(&r) && (12..20).contains(&w);
+                disp[r * wedges + w] = if inner { 8.0 } else { 2.0 };
+            }
+        }
+        let inten = vec![100.0f32; n];
+        let f = SegmentedFrame {
+            grid: &g,
+            labels: &labels,
+            intensity: &inten,
+            disparity: &disp,
+        };
+        let det = detect(&f, &geo(), &pose(), &p1()).unwrap();
+        assert!(det.labels.is_none(), "{:?}", det.regions);
+        assert!(det
+            .measurements
+            .iter()
+            .all(|e| (e.disparity - 8.0).abs() > 1.0));
+        let far = ObstacleParams {
+            split_far: true,
+            ..p1()
+        };
+        let det = detect(&f, &geo(), &pose(), &far).unwrap();
+        let l = det.labels.as_ref().expect("split");
+        let near: Vec<&Ellipsoid> = det
+            .measurements
+            .iter()
+            .filter(|e| (e.disparity - 8.0).abs() < 1e-9)
+            .collect();
+        assert_eq!(near.len(), 1, "{:?}", det.regions);
+        assert_eq!(l.iter().filter(|&&x| x == near[0].label).count(), 4 * 8);
     }
 
     #[test]

@@ -939,6 +939,10 @@ impl GpuSad {
         let mat_p = self
             .gpu
             .pipeline_with_layout(&key, "sad_match", lay, || source_variant(r, nd, tex, lr, v));
+        let fill_p = (u.fill_gap > 0).then(|| {
+            self.gpu
+                .pipeline_with_layout("vigil.sad", "sad_fill", lay, || source(1, 1, false, false))
+        });
         let b = self.bufs.as_ref().expect("ensured");
         self.gpu
             .queue
@@ -976,6 +980,9 @@ impl GpuSad {
                 (w as u32).div_ceil(64),
                 h as u32,
             );
+        }
+        if let Some(p) = &fill_p {
+            dispatch(enc, "vigil.sad.fill", p, (h as u32).div_ceil(64), 1);
         }
         Ok(())
     }

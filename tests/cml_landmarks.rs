@@ -32,7 +32,8 @@ fn env_f64(k: &str) -> Option<f64> {
 /// `VIGIL_LM_MARGIN` (submap hysteresis, m), `VIGIL_LM_JCBB=1` (JCBB, 2,000 nodes per
 /// frame), `VIGIL_LM_QS` / `VIGIL_LM_QG` (odometry inflation σ_s, σ_g), `VIGIL_LM_NOEXCL=1`
 /// (no new-track exclusion), `VIGIL_LM_NOLOOP=1` (no loop closure), `VIGIL_LM_SCORE=1`
-/// (LLR confirmation, Wald α = 1e-4, β = 0.1, 10 frames, instead of 2-of-3).
+/// (LLR confirmation, Wald α = 1e-4, β = 0.1, 10 frames, instead of 2-of-3),
+/// `VIGIL_LM_DUP` (duplicate merge probability for MHT and GNN).
 fn params_for(cfg: &LandmarkSimConfig) -> LandmarkRunParams {
     let mut p = LandmarkRunParams::for_world(cfg);
     if let Some(g) = env_f64("VIGIL_LM_GATE") {
@@ -56,6 +57,9 @@ fn params_for(cfg: &LandmarkSimConfig) -> LandmarkRunParams {
     }
     if std::env::var("VIGIL_LM_NOLOOP").is_ok() {
         p.loop_closure = None;
+    }
+    if let Some(d) = env_f64("VIGIL_LM_DUP") {
+        p.duplicate_merge = Some(d);
     }
     if std::env::var("VIGIL_LM_SCORE").is_ok() {
         p.score_confirmation = Some(ScoreConfirmation::wald(1e-4, 0.1, 10).unwrap());

@@ -42,6 +42,13 @@ impl Gnn {
         self
     }
 
+    /// A tentative track confirmed on a confirmed target becomes that target (see
+    /// [`Mht::with_duplicate_merge`](super::Mht::with_duplicate_merge)).
+    pub fn with_duplicate_merge(mut self, probability: f64) -> Self {
+        self.engine.set_duplicate_merge(Some(probability));
+        self
+    }
+
     /// Score-based confirmation (see
     /// [`Mht::with_score_confirmation`](super::Mht::with_score_confirmation)).
     pub fn with_score_confirmation(mut self, s: super::mht::ScoreConfirmation) -> Self {

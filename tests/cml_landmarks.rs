@@ -75,6 +75,9 @@ struct SeedResult {
     known: LandmarkScore,
     /// MHT RMSE / known RMSE over the common set.
     rmse_ratio: f64,
+    /// The same after removing each map's best rigid motion onto the truth (diagnostic
+    /// only, not the target: it leaves out the map's global rotation and shift).
+    aligned_ratio: f64,
     common: usize,
     distance: f64,
 }
@@ -116,10 +119,12 @@ fn run_seed(seed: u64, default_steps: usize) -> SeedResult {
     let nn = run(LandmarkEstimator::Nn);
     let (rm, common) = common_rmse(&w, &mht, &known);
     let (rk, _) = common_rmse(&w, &known, &mht);
+    let aligned_ratio = aligned_rmse(&w, &mht, &known) / aligned_rmse(&w, &known, &mht);
     let s = w.summary();
     let r = SeedResult {
         seed,
         rmse_ratio: rm / rk,
+        aligned_ratio,
         common,
         distance: s.distance_m,
         mht,
@@ -129,7 +134,7 @@ fn run_seed(seed: u64, default_steps: usize) -> SeedResult {
     };
     eprintln!(
         "seed {:2}: {} lm, {} frames, {:.0} m, DR {:.1} m | assoc MHT {:.4} GNN {:.4} NN {:.4} | \
-         final MHT {:.2} m GNN {:.2} NN {:.2} known {:.2} | RMSE MHT {:.3} known {:.3} (ratio {:.3} over {}) | \
+         final MHT {:.2} m GNN {:.2} NN {:.2} known {:.2} | RMSE MHT {:.3} known {:.3} (ratio {:.3} over {}, aligned {:.3}) | \
          mapped {}/{} spurious {} | wrong MHT target/none {}/{} GNN {}/{} NN {}/{} | {:.2} s MHT, {:.2} s known",
         seed,
         w.landmarks.len(),
@@ -147,6 +152,7 @@ fn run_seed(seed: u64, default_steps: usize) -> SeedResult {
         r.known.landmark_rmse,
         r.rmse_ratio,
         r.common,
+        r.aligned_ratio,
         r.mht.mapped_landmarks,
         r.mht.seen_landmarks,
         r.mht.spurious,
@@ -160,6 +166,43 @@ fn run_seed(seed: u64, default_steps: usize) -> SeedResult {
         r.known.seconds
     );
     r
+}
+
+/// RMSE (m) of `a`'s landmark estimates over the landmarks both `a` and `b` mapped, after
+/// the rigid motion (rotation and shift, least squares) that best maps them onto the true
+/// landmarks: the map's shape error without its global pose error.
+fn aligned_rmse(w: &LandmarkWorld, a: &LandmarkScore, b: &LandmarkScore) -> f64 {
+    let pairs: Vec<([f64; 2], [f64; 2])> = a
+        .landmark_estimates
+        .iter()
+        .zip(&b.landmark_estimates)
+        .enumerate()
+        .filter_map(|(t, (ea, eb))| eb.and(*ea).map(|e| (e, w.landmarks[t])))
+        .collect();
+    let n = pairs.len() as f64;
+    if pairs.is_empty() {
+        return f64::NAN;
+    }
+    let mean = |f: &dyn Fn(&([f64; 2], [f64; 2])) -> f64| pairs.iter().map(f).sum::<f64>() / n;
+    let (ex, ey) = (mean(&|p| p.0[0]), mean(&|p| p.0[1]));
+    let (tx, ty) = (mean(&|p| p.1[0]), mean(&|p| p.1[1]));
+    // 2-D Procrustes: θ = atan2(Σ e × t, Σ e · t) over the centred pairs
+    let (mut sc, mut ss) = (0.0, 0.0);
+    for (e, t) in &pairs {
+        let (a0, a1, b0, b1) = (e[0] - ex, e[1] - ey, t[0] - tx, t[1] - ty);
+        sc += a0 * b0 + a1 * b1;
+        ss += a0 * b1 - a1 * b0;
+    }
+    let (s, c) = ss.atan2(sc).sin_cos();
+    let se: f64 = pairs
+        .iter()
+        .map(|(e, t)| {
+            let (a0, a1) = (e[0] - ex, e[1] - ey);
+            let (x, y) = (c * a0 - s * a1 + tx, s * a0 + c * a1 + ty);
+            (x - t[0]).powi(2) + (y - t[1]).powi(2)
+        })
+        .sum();
+    (se / n).sqrt()
 }
 
 /// Median and the value at the worst-10 % boundary (the 90th percentile of "badness").
@@ -221,11 +264,16 @@ fn report(rs: &[SeedResult]) {
     let col =
         |f: &dyn Fn(&SeedResult) -> f64, hib: bool| med_worst(rs.iter().map(f).collect(), hib);
     type Metric = Box<dyn Fn(&SeedResult) -> f64>;
-    let rows: [(&str, Metric, bool); 12] = [
+    let rows: [(&str, Metric, bool); 13] = [
         ("assoc MHT", Box::new(|r| r.mht.accuracy), true),
         ("assoc GNN", Box::new(|r| r.gnn.accuracy), true),
         ("assoc NN", Box::new(|r| r.nn.accuracy), true),
         ("RMSE ratio MHT/known", Box::new(|r| r.rmse_ratio), false),
+        (
+            "aligned RMSE ratio (diag.)",
+            Box::new(|r| r.aligned_ratio),
+            false,
+        ),
         ("RMSE MHT (m)", Box::new(|r| r.mht.landmark_rmse), false),
         ("final err MHT (m)", Box::new(|r| r.mht.final_error), false),
         (

@@ -1882,24 +1882,29 @@ mod tests {
         assert!(detect(&f, &geo(), &p, &p1()).is_err());
     }
 
-    /// A region the partition drew over a near surface (8 px) and the tree line behind
-    /// it (2 px), next to the sky: edge-inconsistent as one region; split by disparity,
-    /// the near part is measured on its own at its own disparity.
-    #[test]
-    fn inconsistent_region_splits_into_its_ranges() {
+    /// A 16 × 32 lattice with region 1 over rings 2..14 × wedges 4..28 at disparity
+    /// `d(ring, wedge)`, the rest unlabelled without disparity, flat intensity.
+    fn block_region(d: impl Fn(usize, usize) -> f32) -> (SectorGrid, Vec<u32>, Vec<f32>, Vec<f32>) {
         let (rings, wedges) = (16, 32);
-        let g = lattice(rings, wedges);
         let n = rings * wedges;
         let mut labels = vec![0u32; n];
         let mut disp = vec![f32::NAN; n];
         for r in 2..14 {
             for w in 4..28 {
                 labels[r * wedges + w] = 1;
-                // Equal boundary shares: the median falls between the two ranges.
-                disp[r * wedges + w] = if w < 16 { 8.0 } else { 2.0 };
+                disp[r * wedges + w] = d(r, w);
             }
         }
-        let inten = vec![100.0f32; n];
+        (lattice(rings, wedges), labels, disp, vec![100.0f32; n])
+    }
+
+    /// A region the partition drew over a near surface (8 px) and the tree line behind
+    /// it (2 px), next to the sky: edge-inconsistent as one region; split by disparity,
+    /// the near part is measured on its own at its own disparity.
+    #[test]
+    fn inconsistent_region_splits_into_its_ranges() {
+        // Equal boundary shares: the median falls between the two ranges.
+        let (g, labels, disp, inten) = block_region(|_, w| if w < 16 { 8.0 } else { 2.0 });
         let f = SegmentedFrame {
             grid: &g,
             labels: &labels,
@@ -1949,19 +1954,14 @@ mod tests {
     /// tests pass on the far edge, so only `split_far` splits the panel out.
     #[test]
     fn enclosed_near_part_splits_only_with_split_far() {
-        let (rings, wedges) = (16, 32);
-        let g = lattice(rings, wedges);
-        let n = rings * wedges;
-        let mut labels = vec![0u32; n];
-        let mut disp = vec![f32::NAN; n];
-        for r in 2..14 {
-            for w in 4..28 {
-                labels[r * wedges + w] = 1;
-                let inner = (6..10).contains(&r) && (12..20).contains(&w);
-                disp[r * wedges + w] = if inner { 8.0 } else { 2.0 };
+        let (g, labels, disp, inten) = block_region(|r, w| {
+            let inner = (6..10).contains(&r) && (12..20).contains(&w);
+            if inner {
+                8.0
+            } else {
+                2.0
             }
-        }
-        let inten = vec![100.0f32; n];
+        });
         let f = SegmentedFrame {
             grid: &g,
             labels: &labels,

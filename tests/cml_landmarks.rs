@@ -172,7 +172,8 @@ fn run_seed(seed: u64, default_steps: usize) -> SeedResult {
 /// the rigid motion (rotation and shift, least squares) that best maps them onto the true
 /// landmarks: the map's shape error without its global pose error.
 fn aligned_rmse(w: &LandmarkWorld, a: &LandmarkScore, b: &LandmarkScore) -> f64 {
-    let pairs: Vec<([f64; 2], [f64; 2])> = a
+    type Pair = ([f64; 2], [f64; 2]);
+    let pairs: Vec<Pair> = a
         .landmark_estimates
         .iter()
         .zip(&b.landmark_estimates)
@@ -183,7 +184,7 @@ fn aligned_rmse(w: &LandmarkWorld, a: &LandmarkScore, b: &LandmarkScore) -> f64 
     if pairs.is_empty() {
         return f64::NAN;
     }
-    let mean = |f: &dyn Fn(&([f64; 2], [f64; 2])) -> f64| pairs.iter().map(f).sum::<f64>() / n;
+    let mean = |f: &dyn Fn(&Pair) -> f64| pairs.iter().map(f).sum::<f64>() / n;
     let (ex, ey) = (mean(&|p| p.0[0]), mean(&|p| p.0[1]));
     let (tx, ty) = (mean(&|p| p.1[0]), mean(&|p| p.1[1]));
     // 2-D Procrustes: θ = atan2(Σ e × t, Σ e · t) over the centred pairs

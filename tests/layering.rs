@@ -71,12 +71,7 @@ const LAYERS: &[(&str, u8)] = &[
 ];
 
 /// `(from, to, why)`: edges from a lower to a higher layer still allowed. Must shrink.
-const EXCEPTIONS: &[(&str, &str, &str)] = &[(
-    "pipeline::vista",
-    "vista::sim",
-    "the VISTA batch runner scores against simulated truth (FrameTruth, \
-         sim_truth_obstacles); goes when pipeline/vista.rs loses its I/O",
-)];
+const EXCEPTIONS: &[(&str, &str, &str)] = &[];
 
 fn layer_of(module: &str) -> Option<(&'static str, u8)> {
     LAYERS

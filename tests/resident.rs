@@ -57,7 +57,7 @@ fn same_output(a: &FrameOutput, b: &FrameOutput, what: &str) {
     assert_eq!(a.fovea.valid, b.fovea.valid, "{what}: fovea valid counts");
     assert_eq!(a.labels, b.labels, "{what}: labels");
     assert_eq!(a.rectified_left, b.rectified_left, "{what}: rectified left");
-    let obs = |o: &FrameOutput| vigil::pipeline::vista::obstacle_csv_rows(0, &o.obstacles);
+    let obs = |o: &FrameOutput| vigil::app::vista_io::obstacle_csv_rows(0, &o.obstacles);
     assert_eq!(obs(a), obs(b), "{what}: obstacles");
 }
 

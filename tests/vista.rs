@@ -1,7 +1,8 @@
 //! VISTA end to end on simulated flights (SPEC 2.4–2.5).
 
+use vigil::app::vista_io::{evaluate, score, FlightScore};
 use vigil::gpu::Exec;
-use vigil::pipeline::vista::{evaluate, score, FlightScore, VistaParams, VistaPipeline};
+use vigil::pipeline::vista::{VistaParams, VistaPipeline};
 use vigil::vista::obstacles::StereoGeometry;
 use vigil::vista::sim::{Flight, FlightParams, ObstacleKind};
 use vigil::vista::tracker::Tracker;
@@ -47,7 +48,7 @@ fn fly(p: FlightParams, exec: &Exec, verbose: bool) -> FlightScore {
             );
             let tables = pipe.tables().unwrap();
             let panel =
-                vigil::pipeline::vista::figure7_panel(&l, &out, &tables, &truth.pose, &geo, 32.0);
+                vigil::app::vista_io::figure7_panel(&l, &out, &tables, &truth.pose, &geo, 32.0);
             panel
                 .save_png(&std::env::temp_dir().join(format!("vista_fig7_{k}.png")))
                 .unwrap();
@@ -192,7 +193,7 @@ fn obstacle_free_flight_has_no_alarm() {
 /// `vigil vista run` on the bundled flight: the files it writes and the evaluation.
 #[test]
 fn run_sequence_on_bundled_flight() {
-    use vigil::pipeline::vista::{run_sequence, RunOptions, OBSTACLE_CSV_HEADER};
+    use vigil::app::vista_io::{run_sequence, RunOptions, OBSTACLE_CSV_HEADER};
     let seq = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/vista/flight_sign");
     let out = std::env::temp_dir().join(format!("vigil_vista_run_{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);

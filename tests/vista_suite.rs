@@ -13,10 +13,9 @@ mod common;
 
 use common::flight_indep::{self, FlightSpec, Kind, Scene};
 use std::path::{Path, PathBuf};
+use vigil::app::vista_io::{run_opened, RunOptions, RunResult};
 use vigil::gpu::Exec;
-use vigil::pipeline::vista::{
-    disparities_for, run_opened, RunOptions, RunResult, VistaParams, DEFAULT_MIN_RANGE,
-};
+use vigil::pipeline::vista::{disparities_for, VistaParams, DEFAULT_MIN_RANGE};
 use vigil::vista::eval::median_and_p10;
 use vigil::vista::sim::sequence::Sequence;
 
@@ -613,7 +612,8 @@ fn vista_run_skips_bad_frames_and_reports_inputs() {
 /// off by more than 2·Δr) or `ok`. Rendered flights are kept in `$TMPDIR` for reruns.
 #[test]
 fn suite_diagnose() {
-    use vigil::pipeline::vista::{geometry, VistaPipeline};
+    use vigil::app::vista_io::geometry;
+    use vigil::pipeline::vista::VistaPipeline;
     use vigil::vista::eval::{evaluate_frame, match_obstacle, seen, EvalContext};
     use vigil::vista::tracker::Tracker;
     let Ok(list) = std::env::var("VIGIL_SUITE_DIAG") else {

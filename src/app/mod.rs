@@ -3,3 +3,4 @@
 //! The command line itself is `src/cli` (feature `cli`).
 
 pub mod cml_io;
+pub mod vista_io;

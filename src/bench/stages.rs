@@ -5,6 +5,7 @@
 //! [`time_ms`] except where a stage needs its own warm-up (the CML frame steps).
 
 use super::{cpu_row, device_name, time_ms, BenchConfig, BenchRow};
+use crate::app::vista_io::VistaRunError;
 use crate::gpu::kernels::logpolar::LogPolarTiming;
 use crate::gpu::Exec;
 use crate::pipeline::vista::{StageTiming, VistaError, VistaParams, VistaPipeline};
@@ -35,7 +36,7 @@ pub fn vista_timings(
     height: usize,
     ks: &[usize],
     reps: usize,
-) -> Result<Vec<VistaTiming>, VistaError> {
+) -> Result<Vec<VistaTiming>, VistaRunError> {
     use crate::vista::sim::{Flight, FlightParams};
     let fp = FlightParams {
         start_range: 25.0,
@@ -60,7 +61,7 @@ pub fn vista_timings(
         let mut runs: Vec<StageTiming> = Vec::new();
         let mut last = None;
         for i in 0..=reps.max(1) {
-            let mut tracker = Tracker::new(p.tracker)?;
+            let mut tracker = Tracker::new(p.tracker).map_err(VistaError::from)?;
             let fo = pipe.process(&l, &r, &geo, &truth.pose, 0.0, &p, &mut tracker)?;
             if i > 0 {
                 runs.push(fo.timing);

@@ -1,13 +1,13 @@
 //! `vigil vista run` (the VISTA pipeline over a stereo sequence) and `vigil sim stereo`
 //! (the stereo flight simulator). Parsing and printing only; the work is in
-//! `vigil::pipeline::vista` and `vigil::vista::sim`.
+//! `vigil::pipeline::vista`, `vigil::app::vista_io` and `vigil::vista::sim`.
 
 use super::Summary;
 use std::path::{Path, PathBuf};
-use vigil::pipeline::vista::{
-    disparities_for, run_opened, run_opened_with as run_with, run_sequence, RunOptions, RunResult,
-    VistaParams, DEFAULT_MIN_RANGE,
+use vigil::app::vista_io::{
+    run_opened, run_opened_with as run_with, run_sequence, RunOptions, RunResult,
 };
+use vigil::pipeline::vista::{disparities_for, VistaParams, DEFAULT_MIN_RANGE};
 use vigil::vista::sim::sequence::{write_flight, OpenOptions, Sequence};
 use vigil::vista::sim::{Flight, FlightParams, ObstacleKind};
 
@@ -251,7 +251,7 @@ fn vista_run(a: VistaRunArgs) -> anyhow::Result<()> {
         (Some(path), Some(log)) => {
             let mut out = super::mcap::FoxOut::create(path)?;
             let mut w = out.writer()?;
-            let werr = |e: ::mcap::McapError| vigil::pipeline::vista::VistaError::Io {
+            let werr = |e: ::mcap::McapError| vigil::app::vista_io::VistaRunError::Io {
                 path: path.clone(),
                 reason: format!("cannot write MCAP: {e}"),
             };

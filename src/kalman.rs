@@ -12,7 +12,7 @@
 //! For a scalar measurement (`M = 1`) the gain divides by `S` and the noise term is
 //! `K Kᵀ · r`, the arithmetic of a scalar filter. The EKF map's joint update over the whole
 //! state uses the same Joseph form rearranged for large, sparse `H` (`P += E Wᵀ + W Eᵀ`,
-//! `E = ½ W S − C`, in [`crate::slam`]) and shares [`symmetric_inverse`] with it.
+//! `E = ½ W S − C`, in [`crate::slam`]) and shares `symmetric_inverse` with it.
 //!
 //! ```
 //! use nalgebra::{Matrix2, RowVector2, Vector1, Vector2, Matrix1};

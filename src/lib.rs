@@ -23,7 +23,7 @@
 //! | **core** (no wgpu) | [`params`], [`geometry`], [`kalman`], [`cpu`], [`image`], [`error`], [`output`], [`draw`], [`slam`], [`track`], [`sonar`] (frames, features), [`stereo`] (calibration, I/O, evaluation), [`vista`] (graph, max-flow, partition, obstacles, tracker, ground), [`matrix`] (ADM, ADP, APP, ATG) | parameter and result types shared by the GPU kernels and their CPU twins; the CPU twins; geometry and the Kalman core; the estimators, each with a `step`-style API |
 //! | **gpu** | [`gpu`] | the context ([`gpu::Gpu`], [`gpu::Exec`]) and one host module per WGSL kernel |
 //! | **pipeline** | [`pipeline`], [`frontend`], `stereo::disparity`, `vista::fovea`, `vista::segment` | stage order and scratch; each stage runs on the GPU or the CPU twin of an [`Exec`] |
-//! | **app** | `cli` (the binary, feature `cli`), [`app`] (the pipelines' file I/O and plots: [`app::cml_io`]), [`bench`], [`mcap`], the simulators (`sonar::sim`, `vista::sim`, `matrix::sim`, `track::scenario`, `track::landmark_sim`, `matrix::vista_source`), the Python binding (feature `python`) | command line, robot-log formats, `vigil bench`, scenario generators |
+//! | **app** | `cli` (the binary, feature `cli`), [`app`] (the pipelines' file I/O and plots: [`app::cml_io`]), [`bench`](mod@bench), [`mcap`], the simulators (`sonar::sim`, `vista::sim`, `matrix::sim`, `track::scenario`, `track::landmark_sim`, `matrix::vista_source`), the Python binding (feature `python`) | command line, robot-log formats, `vigil bench`, scenario generators |
 //!
 //! The feature `cli` (default) carries the app layer's dependencies (clap, indicatif,
 //! anyhow): `cargo build --no-default-features --lib` builds the library without them.

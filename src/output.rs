@@ -11,7 +11,7 @@
 //!
 //!    Paths are compared after making them absolute, removing `.`/`..` and resolving the
 //!    symbolic links of the part that exists, so `out/../a.pfm` and `./a.pfm` collide.
-//! 2. **Write** — through [`write_bytes`], [`write_with`] or an [`AtomicFile`]: the data goes
+//! 2. **Write** — through [`write_bytes`], `write_with` or an [`AtomicFile`]: the data goes
 //!    to a temporary file in the same folder (`.NAME.vigil-tmp.PID.N`) that is renamed over
 //!    `NAME` only once everything was written and flushed. A failed write (disk full, a closed
 //!    device, a permission error) removes the temporary file and leaves any earlier `NAME`
@@ -361,7 +361,7 @@ impl serde::Serialize for Quoted {
     }
 }
 
-/// Like [`csv_text`], but the writer quotes and escapes nothing: for row types whose fields
+/// Like `csv_text`, but the writer quotes and escapes nothing: for row types whose fields
 /// are numbers, fixed tokens and [`Quoted`] text, so that no field holds a bare separator
 /// or quote and the bytes are those of the file format.
 pub fn csv_text_verbatim<T: serde::Serialize + Default>(

@@ -88,7 +88,7 @@ pub(crate) fn time_ms(reps: usize, mut f: impl FnMut()) -> f64 {
     t[t.len() / 2]
 }
 
-/// As [`time_ms`] for a fallible stage: the first error ends the timing and is returned
+/// As `time_ms` for a fallible stage: the first error ends the timing and is returned
 /// (a failing call returns at once, and timing it would report a fake 0 ms).
 pub fn time_ms_try<E: std::fmt::Display>(
     reps: usize,
@@ -459,7 +459,7 @@ pub(crate) fn vista_rows(exec: &Exec, cfg: &BenchConfig) -> Vec<BenchRow> {
     rows
 }
 
-/// Stereo SAD rows (see [`stereo`]).
+/// Stereo SAD rows (see `stereo`).
 pub fn stereo_rows(exec: &Exec, reps: usize) -> Vec<BenchRow> {
     stereo::rows(exec, reps)
 }

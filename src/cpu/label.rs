@@ -90,7 +90,7 @@ pub(crate) fn seed(root: u32, info: &mut [u32], c: &mut Compressed, max: usize) 
     }
 }
 
-/// `label_compress`: one find per run, roots[i] = root + 1; a run holding a pixel ≥ high
+/// `label_compress`: one find per run, roots\[i\] = root + 1; a run holding a pixel ≥ high
 /// seeds its component, whose first seed gives it the next compact id.
 #[allow(clippy::too_many_arguments)]
 pub fn label_compress(

@@ -59,7 +59,7 @@ pub struct Gpu {
 }
 
 /// How often vigil's own kernels submitted work and read results back through this context
-/// ([`Gpu::submit`], [`Gpu::read_buffer`], [`ReadbackRing::read`]): the VISTA frame path
+/// ([`Gpu::submit`], `Gpu::read_buffer`, `ReadbackRing::read`): the VISTA frame path
 /// makes one of each per frame, and a test holds it to that.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
 pub struct GpuCounters {

@@ -1,8 +1,8 @@
 //! ADM: autonomous decision making.
 //!
-//! Rules, in order (evaluated every control step by [`Adm::decide`]):
+//! Rules, in order (evaluated every control step by `Adm::decide`):
 //! 1. **Re-task** — the ADP limits dropped and the loiter circle can no longer be flown at
-//!    the mission speed (its required radius, [`required_radius`], exceeds the current one):
+//!    the mission speed (its required radius, `required_radius`, exceeds the current one):
 //!    move to the smallest larger circle that can (rounded up to `radius_step`). If that
 //!    circle does not fit in `max_radius`, **abort**.
 //! 2. **Re-plan** — the limits changed otherwise (the trajectory must be refitted), there is
@@ -14,7 +14,7 @@
 //! pose through the remaining route, trying in turn the configured planner, a second seed,
 //! the other planner and finally no planning buffer. If all fail the mission is
 //! **aborted**: the documented abort manoeuvre is to brake to a hover along the current
-//! trajectory ([`super::atg::Trajectory::braking_from`]); a start inside a safety region
+//! trajectory (`super::atg::Trajectory::braking_from`); a start inside a safety region
 //! aborts at once.
 
 use super::adp::AdpLimits;

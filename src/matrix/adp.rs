@@ -1,7 +1,7 @@
 //! ADP: achievable dynamic performance.
 //!
 //! [`AdpLimits`] is the measure passed up to ADM/APP/ATG: what the vehicle can still do.
-//! [`LimitDetector`] is the on-line estimate (the paper's "limit detection system" that
+//! `LimitDetector` is the on-line estimate (the paper's "limit detection system" that
 //! identified the rudder position limits of the GT-Max): it watches one channel's
 //! commanded and achieved values, and when the achieved value stays below the command
 //! (saturation) for `window` consecutive samples it estimates the new limit as the largest

@@ -220,7 +220,7 @@ pub struct Waypoint {
     /// Position (x, y, z) in m.
     pub p: [f64; 3],
     /// Radius (m) of a disc around the waypoint free of every safety region, at most
-    /// [`SAFE_RADIUS_CAP`].
+    /// `SAFE_RADIUS_CAP`.
     pub safe_radius: f64,
     /// Index of the route point this waypoint realises, if any.
     pub route_index: Option<usize>,

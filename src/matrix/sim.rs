@@ -133,7 +133,7 @@ pub struct Failure {
 /// Closed-loop settings.
 #[derive(Clone, Debug)]
 pub struct MatrixSimConfig {
-    /// Control step (s), in (0, [`MAX_DT`]].
+    /// Control step (s), in (0, `MAX_DT`].
     pub dt: f64,
     /// Simulated time after which the run ends as a timeout (s).
     pub t_max: f64,

@@ -8,7 +8,7 @@
 //! the camera frame) and the centre covariance. MATRIX takes the centre and the covariance
 //! as they are, the depth as the semi-axis along the line of sight (`yaw` = its bearing),
 //! the width across it and the height as the vertical semi-axis; ids are VISTA track ids
-//! offset by [`VISTA_ID_OFFSET`]. As in the paper, only *collision* obstacle hypotheses
+//! offset by `VISTA_ID_OFFSET`. As in the paper, only *collision* obstacle hypotheses
 //! (inside VISTA's collision volume ahead of the vehicle) are handed over by default, and
 //! MATRIX remembers them once seen. Only hypotheses within `max_range` (default 35 m) are
 //! handed over: VISTA's range error grows as r²/(b·f) (20 m at 50 m), and a hypothesis that

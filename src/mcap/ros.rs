@@ -107,7 +107,7 @@ pub struct Image<'a> {
     pub height: u32,
     /// Columns (px).
     pub width: u32,
-    /// Pixel encoding (`mono8`, `rgb8`, … see [`IMAGE_ENCODINGS`]).
+    /// Pixel encoding (`mono8`, `rgb8`, … see `IMAGE_ENCODINGS`).
     pub encoding: String,
     /// Non-zero when multi-byte pixels are big-endian.
     pub is_bigendian: u8,
@@ -310,7 +310,7 @@ pub struct CameraInfo {
     pub k: [f64; 9],
     /// Rectification rotation R (row-major).
     pub r: [f64; 9],
-    /// Projection matrix P (3×4 row-major, px); P[0][3] carries −f·baseline on the right camera.
+    /// Projection matrix P (3×4 row-major, px); `P[0][3]` carries −f·baseline on the right camera.
     pub p: [f64; 12],
     /// Horizontal binning (0 or 1: none).
     pub binning_x: u32,
@@ -459,7 +459,7 @@ impl CameraInfo {
 /// from the raw cameras (`K`, `D`, `R` and the baseline in `P`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum CalibSource {
-    /// `P` when both cameras are already rectified ([`CameraInfo::is_rectified`]), else raw.
+    /// `P` when both cameras are already rectified (`CameraInfo::is_rectified`), else raw.
     #[default]
     Auto,
     /// The images are rectified (ROS `image_rect`): only `P` counts.

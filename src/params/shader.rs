@@ -25,7 +25,7 @@ pub struct FrameParams {
     pub high_value: u32,
     /// Most components kept.
     pub max_components: u32,
-    /// u32 words per row of the padded median input (see [`pack_padded`]).
+    /// u32 words per row of the padded median input (see `pack_padded`).
     pub src_stride: u32,
     /// Detection levels: 0 = global histogram double threshold (the paper's), 1 = range
     /// normalised (per range band: noise percentile × factors, see [`crate::frontend::Detection`]).

@@ -1,10 +1,10 @@
-//! Streaming CML: the per-frame part of [`super::run_sequence`] as a step API, for hosts that
+//! Streaming CML: the per-frame part of [`run_sequence`](crate::pipeline::cml::run_sequence) as a step API, for hosts that
 //! receive sonar frames one at a time (the Python `vigil.Cml`, a robot process).
 //!
 //! A stream is built from the run parameters and a frame *template* (the sidecar metadata:
-//! geometry, sweep, scan duration) that every frame shares; each [`CmlStream::step`] gets the
+//! geometry, sweep, scan duration) that every frame shares; each [`CmlStream::step`](crate::pipeline::cml::stream::CmlStream::step) gets the
 //! front-end output of one image, its time (the sidecar `time` of that frame) and optional
-//! odometry. [`CmlStream::finish`] flushes the associator and gives the same [`CmlResult`] as
+//! odometry. [`CmlStream::finish`](crate::pipeline::cml::stream::CmlStream::finish) flushes the associator and gives the same [`CmlResult`] as
 //! `run_sequence` over those frames (same map, trajectory, innovations, associations; a test
 //! checks it on a simulated sequence), with two documented differences:
 //!

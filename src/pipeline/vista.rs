@@ -112,7 +112,7 @@ pub struct VistaParams {
     pub focus: FocusParams,
 }
 
-/// Where the fovea looks (issue 11, item 2). **[choice]** The paper aligns the fovea
+/// Where the fovea looks (issue 11, item 2). **\[choice\]** The paper aligns the fovea
 /// with the heading: the centre is the projection of the camera's velocity (from the
 /// last two poses) into the left image, which differs from the image centre under
 /// pitch, crab or a climb. When the nearest confirmed collision track projects more than
@@ -781,7 +781,7 @@ impl VistaPipeline {
 /// for the sub-pixel fit and the L/R check; never below the paper's 32, at most 256 and
 /// below the image width.
 ///
-/// **[choice]** `r_min` is not the collision volume's near end (2 m): with b·f = 252 m·px
+/// **\[choice\]** `r_min` is not the collision volume's near end (2 m): with b·f = 252 m·px
 /// that gives 130 disparities, whose search leaves the left 130 columns of every frame
 /// without disparity and costs 4× the matching time; on vigil's own flights (b·f = 127,
 /// 68 disparities) it turned 100 % within 2·Δr into misses and false alarms (README).

@@ -10,7 +10,7 @@
 //! directly (`h = s_i`, `h = φ1_i`), do not depend on the vehicle, and are initialised from
 //! the observation alone (`G_v` has zero feature rows). With an `R` that has no
 //! position–feature cross terms (the front end produces none; cross terms given in an
-//! [`Observation`](super::Observation)'s `R` are dropped), their cross-covariance with the
+//! [`Observation`]'s `R` are dropped), their cross-covariance with the
 //! vehicle and the other targets is zero at augmentation and stays zero under every
 //! prediction and update. Keeping them in `P` would only add exact zeros: the decoupled
 //! form is the same filter, with `P` of size `6 + 2N` instead of `6 + 4N` (4× less memory,

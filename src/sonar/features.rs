@@ -205,7 +205,7 @@ pub fn component_from_pixels(pixels: &[(u32, u32, u8)], width: usize) -> Compone
     c
 }
 
-/// CSV header of [`blob_csv_row`] (documented in the README, "vigil sonar segment").
+/// CSV header of `blob_csv_row` (documented in the README, "vigil sonar segment").
 pub const BLOB_CSV_HEADER: &str = "id,x_m,y_m,x_bin_m,y_bin_m,range_m,bearing_rad,area_px,area_m2,phi1,phi1_px,mean_intensity,max_intensity,col,row,col_bin,row_bin,bbox_x0,bbox_y0,bbox_x1,bbox_y1,root,truncated";
 
 /// One CSV row for a blob, matching [`BLOB_CSV_HEADER`].

@@ -2,7 +2,7 @@
 //!
 //! Ground truth is a list of obstacles per frame ([`TruthObstacle`]: centre, size, yaw
 //! and kind, in the inertial frame), from vigil's simulator (`truth.json`, the target
-//! panel) or from a generic truth file ([`crate::vista::sim::sequence::read_truth_csv`]).
+//! panel) or from a generic truth file (`crate::vista::sim::sequence::read_truth_csv`).
 //!
 //! # Rules (each has a unit test below)
 //! * **Visible centre.** An obstacle's reference point `p` is the centre of the part of

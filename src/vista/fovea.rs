@@ -16,7 +16,7 @@
 //! wedge = ⌊wedges · θ / 2π⌋,  θ ∈ [0, 2π)
 //! sector = ring · wedges + wedge                     (ring-major, as the affinity graph)
 //! ```
-//! **[choice]** Ring 0 is the fovea disc, split into the wedges like every ring (a pie);
+//! **\[choice\]** Ring 0 is the fovea disc, split into the wedges like every ring (a pie);
 //! rings `1 … rings−1` grow geometrically by `q = (R/ρ₀)^(1/(rings−1))`, ring `k ≥ 1`
 //! spanning `[ρ₀ q^(k−1), ρ₀ q^k)`. Wedge 0 starts on the +x axis; on screen (y down)
 //! wedges run clockwise. Near the centre a sector can be smaller than a pixel and hold no

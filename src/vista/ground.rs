@@ -10,12 +10,12 @@
 //! ```
 //! a plane in `(u, v, d)`. Conversely a fitted `(a, β, c)` gives `n ∝ (a, β, c/f)` and
 //! `H = b / |(a, β, c/f)|`. Pitch and roll tilt that plane; they do not change its form,
-//! so the fit needs no attitude. **[choice]** The attitude from the pose is used only to
+//! so the fit needs no attitude. **\[choice\]** The attitude from the pose is used only to
 //! *check* a candidate: rotated into the inertial frame its normal must be within
 //! `max_tilt_deg` of straight down, which rejects walls, the far tree line (a plane of
 //! constant disparity has a forward normal) and planes through clutter.
 //!
-//! # Fit **[choice]**
+//! # Fit **\[choice\]**
 //! RANSAC over a regular subsample of the valid disparities (`step` px apart, so about
 //! 80 × 60 points whatever the image size): `iterations` random triples (seeded,
 //! deterministic), each checked for a downward normal and `H ≥ min_height`, scored by

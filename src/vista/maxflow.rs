@@ -9,7 +9,7 @@
 //! tree whose origin is a terminal, or frees it. The paper's algorithm ends when no
 //! active node is left; the S tree is then the source side of a minimum cut.
 //!
-//! **[beyond]** Early termination: a tree without active nodes is already closed in the
+//! **\[beyond\]** Early termination: a tree without active nodes is already closed in the
 //! residual network (no residual arc leaves S / enters T, every t-link with residual
 //! capacity is inside its tree), so the flow is maximal and that tree is one side of a
 //! minimum cut. The solver stops as soon as either tree has no active node. This
@@ -487,7 +487,7 @@ impl BkSolver {
         Ok(self.flow)
     }
 
-    /// **[beyond]** Warm start (the Kohli–Torr reparametrisation): the minimum cut
+    /// **\[beyond\]** Warm start (the Kohli–Torr reparametrisation): the minimum cut
     /// separating `sources` from `sinks`, as [`Self::min_cut_sets`], starting from an
     /// existing flow given by its residual arc capacities `rcap` (one per arc of `net`,
     /// each in `[0, cap(a) + cap(sister a)]` with `rcap(a) + rcap(sister a) = cap(a) +

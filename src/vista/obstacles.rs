@@ -12,7 +12,7 @@
 //! A region's *boundary sectors* are its sectors within `boundary_band` neighbour hops of
 //! a sector of another label (band 1 = the sectors touching another region). Only their
 //! disparities are used: the interior of a low-contrast region has unreliable stereo and
-//! is ignored. **[choice]** The band is measured in sector hops, so in the log-polar grid
+//! is ignored. **\[choice\]** The band is measured in sector hops, so in the log-polar grid
 //! its width is proportional to the radius; a band of a few hops catches the intensity
 //! edge even when the matcher's left/right check empties the outermost ring. Per region:
 //! count of boundary sectors, count with a valid disparity, their median, mean and
@@ -32,7 +32,7 @@
 //! far ones can pass the boundary tests on a few mismatched disparities (issue 11: a
 //! confirmed false alarm 13 m ahead on an obstacle-free flight, fill 0.05).
 //!
-//! # Reconstruction **[choice]**
+//! # Reconstruction **\[choice\]**
 //! A passing region is summarised by a 3-D ellipsoid in the camera frame:
 //! * image ellipse from the area-weighted second moments of the region's sectors
 //!   (semi-axes `2σ`, the bounding ellipse of a uniform ellipse);

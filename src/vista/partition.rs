@@ -36,7 +36,7 @@
 //! below `min_region` is skipped (it can never become admissible later, as parts only
 //! shrink) and the next lightest is tried.
 //!
-//! # Speed **[beyond]**
+//! # Speed **\[beyond\]**
 //! * Warm-started cuts (Kohli–Torr): a region of ≥ 1024 nodes keeps the maximum flow of
 //!   its candidate cut (per graph edge); a child that keeps ≥ 7/8 of it starts its own
 //!   cut from that flow (reversed on the sink side), with the flow's imbalances as

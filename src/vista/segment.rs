@@ -172,7 +172,7 @@ impl Segmentation {
         self.tables.inverse(&self.partition.labels, NO_REGION)
     }
 
-    /// The region map coloured with [`crate::draw::palette`] (black outside the grid),
+    /// The region map coloured with `crate::draw::palette` (black outside the grid),
     /// RGB8, image size.
     pub fn region_map_rgb(&self) -> Vec<u8> {
         let mut rgb = Vec::with_capacity(self.tables.width * self.tables.height * 3);

@@ -1,6 +1,6 @@
 //! Obstacle tracking (SPEC 2.4): one Kalman filter per obstacle in the inertial frame.
 //!
-//! # Filter **[choice]**
+//! # Filter **\[choice\]**
 //! Obstacles are static in the inertial frame, so each track is a random walk over its
 //! bounding ellipsoid: state `x = [p_x, p_y, p_z, a_w, a_h, a_d]` (centre in metres,
 //! semi-axes width / height / depth in metres), `F = I₆`,
@@ -26,7 +26,7 @@
 //! only after more than `coast_frames` consecutive misses, so a confirmed obstacle
 //! survives `coast_frames` missed frames on its prediction whatever its confidence.
 //!
-//! # Coasting **[choice]**
+//! # Coasting **\[choice\]**
 //! Obstacles are static, so the prediction of a missed track is its last state; what a
 //! miss loses is the evidence that the state is still right (pose drift, a region that
 //! comes back with a different extent). Each miss therefore adds
@@ -558,7 +558,7 @@ fn report(tr: &Track, pose: &CameraPose, params: &ObstacleParams) -> ObstacleRep
 /// Obstacle hypotheses (confirmed tracks) of the current frame, with the collision and
 /// nearest flags; sorted by range.
 ///
-/// **Nearer candidate [choice]** (issue 11; [`TrackerParams::nearer_tentative`] > 0):
+/// **Nearer candidate \[choice\]** (issue 11; [`TrackerParams::nearer_tentative`] > 0):
 /// once a confirmed collision obstacle is reported, an unconfirmed track measured this
 /// frame inside the collision volume and nearer than `nearer_tentative` times its range
 /// is a nearer threat seen but not yet confirmed (a small obstacle off the flight line

@@ -257,7 +257,7 @@ pub struct GpuFrontEnd {
     passes: Option<(u32, Vec<Arc<wgpu::ComputePipeline>>)>,
     /// GPU time of each pass of the last frame (ms), when timing is enabled.
     pub last_pass_ms: Vec<(&'static str, f64)>,
-    /// Runs the median inside the histogram pass ([`Pass::MedianHistogram`]); off (the
+    /// Runs the median inside the histogram pass (`Pass::MedianHistogram`); off (the
     /// default): the two separate passes. Both give identical results (tests/gpu_vs_cpu.rs
     /// runs both). Off until a quiet-machine A/B shows it pays: two loaded runs disagreed
     /// (fused 11.05 vs 18.32 ms separate; 12.14 vs 5.25 ms), see `benches/kernels.rs`.

@@ -6,10 +6,10 @@
 //! (layout in the shader header and [`crate::cpu::logpolar`], its CPU twin, which returns
 //! the same words).
 //!
-//! Buffers: the tables are uploaded once per geometry ([`GpuLogPolar::set_tables`]); the
+//! Buffers: the tables are uploaded once per geometry (`GpuLogPolar::set_tables`); the
 //! frame buffers (image, disparity, output) are allocated once per image size and reused.
 //! One submit and one read-back per frame ([`GpuLogPolar::run`]), or none of its own:
-//! [`GpuLogPolar::record_resident`] records the passes into a caller's encoder over image
+//! `GpuLogPolar::record_resident` records the passes into a caller's encoder over image
 //! and disparity buffers already on the device (the matcher's), and the caller reads
 //! [`GpuLogPolar::output`] back with its other results.
 
@@ -30,7 +30,7 @@ pub(crate) const WG: u32 = 64;
 /// Table entries per invocation of the `gather` pass (fewer, fatter workgroups: lavapipe
 /// pays per workgroup).
 pub(crate) const GATHER_PER_INVOCATION: u32 = 32;
-/// Largest sector on llvmpipe (see [`GpuLogPolar::sector_limit`]).
+/// Largest sector on llvmpipe (see `GpuLogPolar::sector_limit`).
 pub const LLVMPIPE_MAX_SECTOR: usize = 8192;
 
 /// Mirrors `LogPolarParams` in shaders/logpolar.wgsl (8 × u32 = 32 bytes).
@@ -160,7 +160,7 @@ impl GpuLogPolar {
         .then_some(LLVMPIPE_MAX_SECTOR)
     }
 
-    /// The id of the tables currently on the GPU (as given to [`Self::set_tables`]).
+    /// The id of the tables currently on the GPU (as given to `Self::set_tables`).
     pub fn table_id(&self) -> Option<u64> {
         self.tables.as_ref().map(|t| t.id)
     }
@@ -467,7 +467,7 @@ impl GpuLogPolar {
     }
 
     /// The record buffer and its length in bytes (`RECORD_WORDS` u32 per sector), after
-    /// [`Self::record_resident`].
+    /// `Self::record_resident`.
     pub fn output(&self) -> Option<(&wgpu::Buffer, u64)> {
         self.frame
             .as_ref()

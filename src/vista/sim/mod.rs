@@ -19,7 +19,7 @@
 //!
 //! The default altitude is that centre height: the UAV is on a collision course.
 //!
-//! # Stereo geometry **[choice]**
+//! # Stereo geometry **\[choice\]**
 //! Range resolution is Δr(r) = r²/(b·f). The paper reports ±6 ft at 50 ft, i.e.
 //! Δr(15.24 m) = 1.83 m for one pixel of disparity, so b·f = 15.24²/1.83 ≈ 127 m·px.
 //! The defaults are 640×480, f = 635 px (53.5° horizontal field of view) and

@@ -918,7 +918,7 @@ pub struct Sequence {
     pub poses: Vec<(f64, CameraPose)>,
     /// How `poses.csv` gives the poses.
     pub pose_convention: PoseConvention,
-    /// Image pair per frame; `None`: missing (see [`pair_images`]).
+    /// Image pair per frame; `None`: missing (see `pair_images`).
     pub images: Vec<Option<(PathBuf, PathBuf)>>,
     /// The simulator's ground truth (`truth.json`), when read.
     pub truth: Option<Truth>,

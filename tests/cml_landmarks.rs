@@ -478,7 +478,8 @@ fn cli_landmark_log_reports_and_survives_an_odometry_glitch() {
     let table = "[tracker]\np_d = 0.8\nclutter_per_frame = 1.0\nnew_targets_per_frame = 0.05\n\
                  gate_probability = 0.9999\nconfirm_m = 2\nconfirm_n = 3\ndelete_misses = 0\n\
                  n_scan = 3\nmax_hypotheses = 10\nuse_features = false\n\
-                 new_track_exclusion = 0.999999\nloop_closure = true\n";
+                 new_track_exclusion = 0.999999\nloop_closure = true\n\
+                 local_submap_reach = 35.0\n";
     let on_cfg = dir.join("on.toml");
     std::fs::write(&on_cfg, table).unwrap();
     let off = dir.join("off.toml");
@@ -578,6 +579,10 @@ fn odometry_and_loop_closure_keys_are_validated() {
     let p = apply("[tracker]\nloop_closure = true\nmax_yaw_accel = 3.0\n").unwrap();
     assert!(p.loop_closure.is_some());
     assert_eq!(p.odometry_screen.unwrap().max_yaw_accel, 3.0);
+    let p = apply("[tracker]\nlocal_submap_reach = 35.0\n").unwrap();
+    assert_eq!(p.map.local_submap.unwrap().reach, 35.0);
+    let e = apply("[tracker]\nlocal_submap_reach = nan\n").unwrap_err();
+    assert!(e.contains("[tracker] local_submap_reach = NaN"), "{e}");
     let e = apply("[tracker]\nmax_yaw_accel = -1.0\n").unwrap_err();
     assert!(e.contains("[tracker] max_yaw_accel = -1"), "{e}");
     let e = apply("[tracker]\nodometry_screen = false\nmax_yaw_accel = 2.0\n").unwrap_err();

@@ -620,16 +620,31 @@ pub struct TrackerConfig {
     pub odometry_screen: Option<bool>,
     /// The screen's largest plausible yaw acceleration (rad/s², > 0; default 6).
     pub max_yaw_accel: Option<f64>,
+    /// Local-submap EKF (exact; [`crate::slam::ekf::LocalSubmap`]): updates touch the
+    /// vehicle and the targets that may be within this distance (m; the sensor range
+    /// + 5 m suits landmark logs), 15 m hysteresis; 0 = off (the default, dense).
+    pub local_submap_reach: Option<f64>,
 }
 
 impl TrackerConfig {
-    /// `loop_closure`, `odometry_screen` and `max_yaw_accel`.
+    /// `loop_closure`, `odometry_screen`, `max_yaw_accel` and `local_submap_reach`.
     fn apply_odometry(&self, p: &mut CmlParams) -> Result<(), String> {
         if let Some(v) = self.loop_closure {
             p.loop_closure = v.then(crate::track::loop_closure::LoopClosureParams::default);
         }
         if let Some(v) = self.odometry_screen {
             p.odometry_screen = v.then(crate::track::odometry::OdometryScreen::default);
+        }
+        if let Some(v) = self.local_submap_reach {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!(
+                    "local_submap_reach = {v}: must be a finite number ≥ 0 (0 = off)"
+                ));
+            }
+            p.map.local_submap = (v > 0.0).then_some(crate::slam::ekf::LocalSubmap {
+                reach: v,
+                margin: 15.0,
+            });
         }
         if let Some(v) = self.max_yaw_accel {
             let s = p

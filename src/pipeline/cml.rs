@@ -29,7 +29,7 @@ use crate::sonar::frame::{to_head, wrap_pi, Geometry, SonarError, SonarSequence,
 use crate::sonar::settings::SequenceSettings;
 use crate::track::mht::ScoreConfirmation;
 use crate::track::{
-    metrics, Association, Associator, CommittedFrame, Gnn, Mht, TrackError, TrackKey, TrackerParams,
+    metrics, Association, Associator, CommittedFrame, TrackError, TrackKey, TrackerParams,
 };
 use nalgebra::{Matrix6, Vector6};
 use serde::Serialize;
@@ -1195,48 +1195,24 @@ impl AssociationStage {
             .map(|r| r.confirmation())
             .transpose()
             .map_err(CmlError::Param)?;
+        let opts = crate::track::AssociatorOptions {
+            jcbb: p.jcbb,
+            new_track_exclusion: p.new_track_exclusion,
+            // the MHT merges a track confirmed inside the exclusion region into its target
+            duplicate_merge: match p.associator {
+                AssociatorKind::Mht => p.new_track_exclusion,
+                _ => None,
+            },
+            score_confirmation: score,
+            loop_closure: p.loop_closure,
+        };
+        let param = |e: TrackError| CmlError::Param(e.to_string());
         let assoc: Box<dyn Associator> = match p.associator {
-            AssociatorKind::Mht => {
-                let m = Mht::new(map, tp).map_err(|e| CmlError::Param(e.to_string()))?;
-                let m = match p.new_track_exclusion {
-                    Some(e) => m.with_new_track_exclusion(e).with_duplicate_merge(e),
-                    None => m,
-                };
-                let m = match &score {
-                    Some(s) => m.with_score_confirmation(*s),
-                    None => m,
-                };
-                let m = match p.loop_closure {
-                    Some(l) => m.with_loop_closure(l),
-                    None => m,
-                };
-                Box::new(match p.jcbb {
-                    Some(n) => m.with_jcbb(n),
-                    None => m,
-                })
-            }
-            AssociatorKind::Gnn => {
-                let g = Gnn::new(map, tp).map_err(|e| CmlError::Param(e.to_string()))?;
-                let g = match p.new_track_exclusion {
-                    Some(e) => g.with_new_track_exclusion(e),
-                    None => g,
-                };
-                let g = match &score {
-                    Some(s) => g.with_score_confirmation(*s),
-                    None => g,
-                };
-                let g = match p.loop_closure {
-                    Some(l) => g.with_loop_closure(l),
-                    None => g,
-                };
-                Box::new(match p.jcbb {
-                    Some(n) => g.with_jcbb(n),
-                    None => g,
-                })
-            }
+            AssociatorKind::Mht => Box::new(opts.mht(map, tp).map_err(param)?),
+            AssociatorKind::Gnn => Box::new(opts.gnn(map, tp).map_err(param)?),
             AssociatorKind::Nn => Box::new(
                 crate::track::NearestNeighbour::new(map, tp, NN_NEW_LANDMARK_PROBABILITY)
-                    .map_err(|e| CmlError::Param(e.to_string()))?,
+                    .map_err(param)?,
             ),
         };
         Ok(Self {
@@ -1390,30 +1366,21 @@ impl AssociationStage {
     }
 
     /// Committed labels and confirmed keys naming a target that loop closure fused into
-    /// another are resolved to the kept target (merges chain; bounded by their number).
+    /// another are resolved to the kept target.
     fn resolve_merges(&mut self) {
+        use crate::track::resolve_merged;
         if self.aliases.is_empty() {
             return;
         }
-        let aliases = &self.aliases;
-        let resolve = |mut id: TargetId| {
-            for _ in 0..=aliases.len() {
-                match aliases.get(&id) {
-                    Some(&k) => id = k,
-                    None => break,
-                }
-            }
-            id
-        };
         for c in &mut self.committed {
             for a in &mut c.labels {
                 if let Association::Target(id) = a {
-                    *id = resolve(*id);
+                    *id = resolve_merged(&self.aliases, *id);
                 }
             }
         }
         for v in self.confirmed.values_mut() {
-            *v = resolve(*v);
+            *v = resolve_merged(&self.aliases, *v);
         }
     }
 
@@ -1906,12 +1873,12 @@ pub fn run_observations(
     let mut stage = AssociationStage::new(params, truth, fov0.as_ref(), dt0)?;
     let mut screened;
     let (frames, odometry_outliers) = match &params.odometry_screen {
-        Some(sc) => {
+        Some(sc) if frames.iter().any(|f| f.odometry.is_some()) => {
             screened = frames.to_vec();
             let out = sc.apply(&mut screened);
             (&screened[..], out)
         }
-        None => (frames, Vec::new()),
+        _ => (frames, Vec::new()),
     };
     let mut prev_t: Option<f64> = None;
     let mut dts = Vec::new();

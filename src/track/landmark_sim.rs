@@ -928,48 +928,18 @@ fn make_associator(
     est: LandmarkEstimator,
     p: &LandmarkRunParams,
 ) -> Result<Box<dyn super::Associator>, super::TrackError> {
-    use super::{Gnn, Mht, NearestNeighbour};
+    let opts = super::AssociatorOptions {
+        jcbb: p.jcbb,
+        new_track_exclusion: p.new_track_exclusion,
+        duplicate_merge: p.duplicate_merge,
+        score_confirmation: p.score_confirmation,
+        loop_closure: p.loop_closure,
+    };
     Ok(match est {
-        LandmarkEstimator::Mht => {
-            let mut m = Mht::new(map, p.tracker)?;
-            if let Some(n) = p.jcbb {
-                m = m.with_jcbb(n);
-            }
-            if let Some(e) = p.new_track_exclusion {
-                m = m.with_new_track_exclusion(e);
-            }
-            if let Some(e) = p.duplicate_merge {
-                m = m.with_duplicate_merge(e);
-            }
-            if let Some(s) = p.score_confirmation {
-                m = m.with_score_confirmation(s);
-            }
-            if let Some(l) = p.loop_closure {
-                m = m.with_loop_closure(l);
-            }
-            Box::new(m)
-        }
-        LandmarkEstimator::Gnn => {
-            let mut g = Gnn::new(map, p.tracker)?;
-            if let Some(n) = p.jcbb {
-                g = g.with_jcbb(n);
-            }
-            if let Some(e) = p.new_track_exclusion {
-                g = g.with_new_track_exclusion(e);
-            }
-            if let Some(e) = p.duplicate_merge {
-                g = g.with_duplicate_merge(e);
-            }
-            if let Some(s) = p.score_confirmation {
-                g = g.with_score_confirmation(s);
-            }
-            if let Some(l) = p.loop_closure {
-                g = g.with_loop_closure(l);
-            }
-            Box::new(g)
-        }
+        LandmarkEstimator::Mht => Box::new(opts.mht(map, p.tracker)?),
+        LandmarkEstimator::Gnn => Box::new(opts.gnn(map, p.tracker)?),
         _ => Box::new(
-            NearestNeighbour::new(
+            super::NearestNeighbour::new(
                 map,
                 p.tracker,
                 crate::pipeline::cml::NN_NEW_LANDMARK_PROBABILITY,
@@ -1021,16 +991,7 @@ fn run_associator(
     }
     take(a.flush()?);
     let alias: HashMap<TargetId, TargetId> = merges.iter().copied().collect();
-    let resolve = |mut id: TargetId| {
-        // merges chain (a kept target may be merged later); bounded by the map size
-        for _ in 0..=alias.len() {
-            match alias.get(&id) {
-                Some(&k) => id = k,
-                None => break,
-            }
-        }
-        id
-    };
+    let resolve = |id: TargetId| super::resolve_merged(&alias, id);
     let mut raw_ids = Vec::with_capacity(frames.len());
     for (k, f) in frames.iter().enumerate() {
         let l = committed.get(&(k as u64));

@@ -381,8 +381,7 @@ impl Relocaliser {
             if good || frame >= since + p.max_frames {
                 self.lost = None;
             }
-        } else if self.was_good && in_view >= p.min_in_view && n_obs >= 3 && frac <= p.lost_fraction
-        {
+        } else if self.was_good && evidence && n_obs >= 3 && frac <= p.lost_fraction {
             self.lost = Some((frame, Vec::new()));
             self.episodes += 1;
         }

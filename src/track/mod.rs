@@ -323,3 +323,78 @@ pub trait Associator {
     /// Parameters in use.
     fn params(&self) -> &TrackerParams;
 }
+
+/// The optional behaviours of the MHT and GNN, set in one place for every caller (the CML
+/// pipeline and the landmark runs): each `None` leaves the associator's default (off).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct AssociatorOptions {
+    /// JCBB node budget per frame ([`Mht::with_jcbb`]).
+    pub jcbb: Option<usize>,
+    /// New-track exclusion probability ([`Mht::with_new_track_exclusion`]).
+    pub new_track_exclusion: Option<f64>,
+    /// Duplicate-merge probability ([`Mht::with_duplicate_merge`]).
+    pub duplicate_merge: Option<f64>,
+    /// Score-based confirmation ([`Mht::with_score_confirmation`]).
+    pub score_confirmation: Option<mht::ScoreConfirmation>,
+    /// Loop closure and re-localisation ([`Mht::with_loop_closure`]).
+    pub loop_closure: Option<loop_closure::LoopClosureParams>,
+}
+
+impl AssociatorOptions {
+    /// An MHT on `map` with `params` and these options.
+    pub fn mht(&self, map: StochasticMap, params: TrackerParams) -> Result<Mht, TrackError> {
+        let mut m = Mht::new(map, params)?;
+        if let Some(e) = self.new_track_exclusion {
+            m = m.with_new_track_exclusion(e);
+        }
+        if let Some(e) = self.duplicate_merge {
+            m = m.with_duplicate_merge(e);
+        }
+        if let Some(s) = self.score_confirmation {
+            m = m.with_score_confirmation(s);
+        }
+        if let Some(l) = self.loop_closure {
+            m = m.with_loop_closure(l);
+        }
+        if let Some(n) = self.jcbb {
+            m = m.with_jcbb(n);
+        }
+        Ok(m)
+    }
+
+    /// A GNN on `map` with `params` and these options.
+    pub fn gnn(&self, map: StochasticMap, params: TrackerParams) -> Result<Gnn, TrackError> {
+        let mut g = Gnn::new(map, params)?;
+        if let Some(e) = self.new_track_exclusion {
+            g = g.with_new_track_exclusion(e);
+        }
+        if let Some(e) = self.duplicate_merge {
+            g = g.with_duplicate_merge(e);
+        }
+        if let Some(s) = self.score_confirmation {
+            g = g.with_score_confirmation(s);
+        }
+        if let Some(l) = self.loop_closure {
+            g = g.with_loop_closure(l);
+        }
+        if let Some(n) = self.jcbb {
+            g = g.with_jcbb(n);
+        }
+        Ok(g)
+    }
+}
+
+/// The target `id` stands for after loop-closure merges `removed → kept` (merges chain: a
+/// kept target may be merged later; bounded by the number of merges).
+pub fn resolve_merged(
+    aliases: &std::collections::HashMap<TargetId, TargetId>,
+    mut id: TargetId,
+) -> TargetId {
+    for _ in 0..=aliases.len() {
+        match aliases.get(&id) {
+            Some(&k) => id = k,
+            None => break,
+        }
+    }
+    id
+}

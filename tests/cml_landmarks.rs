@@ -460,7 +460,9 @@ fn written_files_read_back_as_the_in_memory_frames() {
 /// glitch (seed 10, 1,200 steps: ~19° at t = 60.2 s):
 /// with the settings of `LandmarkRunParams::for_world` as a `[tracker]` table the run
 /// reports the replaced turn (summary key `odometry_outliers`, a stderr line naming the
-/// frame) and ends within 1 m; with `odometry_screen = false` nothing is replaced. (On
+/// frame) and ends within 1 m; with `odometry_screen = false` nothing is replaced; with a
+/// screen tighter than the vehicle's real steering the run is `degraded` and `--strict`
+/// fails it. (On
 /// this log the re-localiser also recovers the glitch without the screen; on the
 /// 7,000-step world of the same seed, a 19° glitch on a frame whose only sighting was
 /// clutter, it did not, and the map diverged by 49 m.)
@@ -565,6 +567,40 @@ fn cli_landmark_log_reports_and_survives_an_odometry_glitch() {
         "{listed}: {stderr_on}"
     );
     assert!(err_on < 1.0, "screen on {err_on:.2} m (off {err_off:.2} m)");
+    // A vehicle that turns harder than the screen assumes (here: the screen set to
+    // 0.5 rad/s² against the simulator's steering of up to 5 rad/s²) must not pass as
+    // normal: the run says `degraded` with the reason, and `--strict` fails it.
+    let tight = dir.join("tight.toml");
+    std::fs::write(&tight, format!("{table}max_yaw_accel = 0.5\n")).unwrap();
+    let (t, _, stderr_t) = run("tight", &["--config", tight.to_str().unwrap()]);
+    eprintln!(
+        "max_yaw_accel 0.5: {} outliers, health {} ({})",
+        t["odometry_outliers"], t["health"], t["health_reason"]
+    );
+    assert!(t["odometry_outliers"].as_u64().unwrap() > 12, "{t}");
+    assert_ne!(t["health"], "ok", "{t}");
+    assert!(stderr_t.contains("odometry turn replaced on"), "{stderr_t}");
+    let strict = std::process::Command::new(env!("CARGO_BIN_EXE_vigil"))
+        .args([
+            "cml",
+            "run",
+            "--observations",
+            dir.join("observations.csv").to_str().unwrap(),
+            "--odometry",
+            dir.join("odometry.csv").to_str().unwrap(),
+            "--fov-range",
+            "30",
+            "--fov-span",
+            "180",
+            "--config",
+            tight.to_str().unwrap(),
+            "--strict",
+            "--out",
+            dir.join("strict").to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(!strict.status.success(), "--strict fails a degraded run");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -605,4 +641,52 @@ fn odometry_and_loop_closure_keys_are_validated() {
     };
     p.apply_config(&c).unwrap();
     assert!(p.validate().unwrap_err().contains("loop_closure"));
+}
+
+/// Odometry that keeps breaking the screen's yaw-acceleration bound (a turn of ±0.3 rad
+/// alternating every 0.1 s frame, no sightings to disagree with it) is not reported as
+/// a normal run: the screen's health event makes it `degraded` and names the setting.
+#[test]
+fn a_screen_that_keeps_firing_degrades_the_run() {
+    use vigil::pipeline::cml::{run_observations, CmlParams};
+    use vigil::slam::{ObservationFrame, Odometry};
+    let frames: Vec<ObservationFrame> = (0..100)
+        .map(|k| {
+            let mut f = ObservationFrame::new(0.1 * (k + 1) as f64, Vec::new());
+            f.odometry = Some(Odometry {
+                dx: 0.2,
+                dy: 0.0,
+                dpsi: if k % 2 == 0 { 0.3 } else { -0.3 },
+                Q: nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::new(1e-4, 1e-4, 1e-6)),
+            });
+            f
+        })
+        .collect();
+    let p = CmlParams::default();
+    let r = run_observations(&frames, &[], None, &p, |_| {}).unwrap();
+    // every other frame: a replaced turn becomes the rate the next one is judged by
+    assert!(r.odometry_outliers.len() >= 45, "{:?}", r.odometry_outliers);
+    assert_eq!(r.health.state.name(), "degraded", "{:?}", r.health);
+    assert!(
+        r.health
+            .reason
+            .as_deref()
+            .unwrap_or("")
+            .contains("max_yaw_accel = 6"),
+        "{:?}",
+        r.health
+    );
+    // without the screen nothing is replaced and nothing is said about it
+    let off = CmlParams {
+        odometry_screen: None,
+        ..CmlParams::default()
+    };
+    let r = run_observations(&frames, &[], None, &off, |_| {}).unwrap();
+    assert!(r.odometry_outliers.is_empty());
+    assert!(!r
+        .health
+        .reason
+        .as_deref()
+        .unwrap_or("")
+        .contains("odometry screen"));
 }

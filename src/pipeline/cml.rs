@@ -1924,7 +1924,44 @@ pub fn run_observations(
     r.timing.total = t_all.elapsed().as_secs_f64();
     r.gaps = gaps;
     r.odometry_outliers = odometry_outliers;
+    if let Some(sc) = &params.odometry_screen {
+        screen_health(&mut r, sc, frames.len());
+    }
     Ok(r)
+}
+
+/// The odometry screen replaces a rare glitch; replacing more than 1 % of the turns (and
+/// more than 3) says the vehicle turns harder than `max_yaw_accel` or the odometry is
+/// broken: a health event, and the run is reported `degraded` from the first replaced
+/// turn (a `diverged` run stays so; the stderr line of the replaced turns is printed
+/// either way).
+fn screen_health(r: &mut CmlResult, sc: &crate::track::odometry::OdometryScreen, n_frames: usize) {
+    use crate::slam::health::{HealthEvent, HealthState};
+    let n = r.odometry_outliers.len();
+    let Some(&first) = r.odometry_outliers.first() else {
+        return;
+    };
+    if n <= 3 || 100 * n <= n_frames {
+        return;
+    }
+    let reason = format!(
+        "the odometry screen replaced the turn on {n} of {n_frames} frames (> 1 %): the \
+         vehicle turns harder than max_yaw_accel = {} rad/s², or the odometry is broken",
+        sc.max_yaw_accel
+    );
+    r.health.events.push(HealthEvent {
+        frame: first,
+        state: HealthState::Degraded,
+        reason: reason.clone(),
+    });
+    // the report names the first event of its final state
+    let h = &mut r.health;
+    let earlier = h.state == HealthState::Degraded && h.frame.map_or(true, |f| first < f);
+    if h.state == HealthState::Ok || earlier {
+        h.state = HealthState::Degraded;
+        h.frame = Some(first);
+        h.reason = Some(reason);
+    }
 }
 
 fn gaps_of(dts: &[f64]) -> Vec<usize> {

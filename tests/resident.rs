@@ -59,6 +59,30 @@ fn same_output(a: &FrameOutput, b: &FrameOutput, what: &str) {
     assert_eq!(a.rectified_left, b.rectified_left, "{what}: rectified left");
     let obs = |o: &FrameOutput| vigil::app::vista_io::obstacle_csv_rows(0, &o.obstacles);
     assert_eq!(obs(a), obs(b), "{what}: obstacles");
+    assert_eq!(
+        a.extra.is_some(),
+        b.extra.is_some(),
+        "{what}: extra fovea present"
+    );
+    if let (Some(x), Some(y)) = (&a.extra, &b.extra) {
+        assert_eq!(x.centre, y.centre, "{what}: extra fovea centre");
+        assert_eq!(
+            bits(&x.fovea.intensity),
+            bits(&y.fovea.intensity),
+            "{what}: extra fovea intensity"
+        );
+        assert_eq!(
+            bits(&x.fovea.disparity),
+            bits(&y.fovea.disparity),
+            "{what}: extra fovea disparity"
+        );
+        assert_eq!(x.labels, y.labels, "{what}: extra fovea labels");
+        assert_eq!((x.kept, x.replaced), (y.kept, y.replaced), "{what}: merge");
+    }
+    assert_eq!(
+        a.detections.measurements, b.detections.measurements,
+        "{what}: the tracker's measurements"
+    );
 }
 
 /// 640×480 frames: every frame after the first is exactly one submit and one read-back
@@ -148,6 +172,81 @@ fn vista_frame_is_one_submit_and_one_readback() {
                 .collect::<Vec<_>>()
         );
     }
+}
+
+/// With the extra fovea (issue 11) on a sign 2.5 m above the flight line: once its track
+/// is a confirmed collision obstacle the extra fovea is recorded into the same encoder
+/// (still one submit and one read-back per frame), and every output, the extra fovea's
+/// included, equals the CPU reference's.
+#[test]
+fn extra_fovea_stays_one_submit_and_matches_the_cpu() {
+    if common::gpu().is_none() {
+        return;
+    }
+    let g = std::sync::Arc::new(vigil::gpu::Gpu::new().unwrap());
+    let fp = FlightParams {
+        start_range: 24.0,
+        end_range: 12.0,
+        frames: Some(8),
+        altitude: 3.5,
+        ..FlightParams::default()
+    }
+    .scaled(640, 480);
+    let f = Flight::new(fp).unwrap();
+    let geo = geo(&f);
+    let mut params = VistaParams::for_width(640);
+    params.focus.extra_fovea = true;
+    let exec = Exec::Gpu(g.clone());
+    let mut gp = VistaPipeline::new(&exec);
+    let mut cp = VistaPipeline::new(&Exec::Cpu);
+    let (mut gt, mut ct) = (
+        Tracker::new(params.tracker).unwrap(),
+        Tracker::new(params.tracker).unwrap(),
+    );
+    let mut with_extra = 0;
+    for k in 0..f.len() {
+        let (l, r) = f.render(k);
+        let tr = f.truth(k);
+        let c0: GpuCounters = g.counters();
+        let go = gp
+            .process(&l, &r, &geo, &tr.pose, tr.t, &params, &mut gt)
+            .unwrap();
+        let d = g.counters() - c0;
+        assert_eq!(
+            d,
+            GpuCounters {
+                submits: 1,
+                readbacks: 1
+            },
+            "frame {k}: submits and read-backs"
+        );
+        let co = cp
+            .process(&l, &r, &geo, &tr.pose, tr.t, &params, &mut ct)
+            .unwrap();
+        same_output(&go, &co, &format!("extra fovea, frame {k}"));
+        if let Some(x) = &go.extra {
+            with_extra += 1;
+            // The main fovea stays on the flight line; the extra one is on the sign, above it.
+            assert!(
+                x.centre.1 < go.fovea_centre.1 - 40.0,
+                "frame {k}: {:?}",
+                x.centre
+            );
+        }
+        eprintln!(
+            "frame {k}: focus {:?} {:?}, obstacles {:?}, extra {:?}, extra stages {:.2} ms, total {:.1} ms",
+            go.focus,
+            go.fovea_centre,
+            go.obstacles.iter().map(|o| (o.position, o.confidence, o.collision)).collect::<Vec<_>>(),
+            go.extra.as_ref().map(|x| (x.centre, x.kept, x.replaced)),
+            go.timing.extra,
+            go.timing.total
+        );
+    }
+    assert!(
+        with_extra >= 2,
+        "the extra fovea ran on {with_extra} of 5 frames"
+    );
 }
 
 /// A calibration that needs rectification (rotated, distorted cameras), 160×120.

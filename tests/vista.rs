@@ -827,10 +827,11 @@ fn focus_and_ground_cost_at_640x480() {
     // Interleaved: each frame goes through the four configurations in turn, so they
     // see the same machine load.
     let configs = [
-        ("off", false, false),
-        ("ground", false, true),
-        ("focus", true, false),
-        ("both", true, true),
+        ("off", false, false, false),
+        ("ground", false, true, false),
+        ("focus", true, false, false),
+        ("both", true, true, false),
+        ("extra", true, true, true),
     ];
     struct Run {
         p: VistaParams,
@@ -839,15 +840,19 @@ fn focus_and_ground_cost_at_640x480() {
         tot: Vec<f64>,
         gr: Vec<f64>,
         fv: Vec<f64>,
+        ex: Vec<f64>,
         planes: usize,
         moved: usize,
+        recentred: usize,
+        extra: usize,
     }
     let mut runs: Vec<Run> = configs
         .iter()
-        .map(|&(_, focus, ground)| {
+        .map(|&(_, focus, ground, extra)| {
             let mut p = base.clone();
             p.focus.follow_velocity = focus;
             p.focus.recentre_on_tracks = focus;
+            p.focus.extra_fovea = extra;
             p.ground.enabled = ground;
             let tracker = Tracker::new(p.tracker).unwrap();
             Run {
@@ -857,8 +862,11 @@ fn focus_and_ground_cost_at_640x480() {
                 tot: Vec::new(),
                 gr: Vec::new(),
                 fv: Vec::new(),
+                ex: Vec::new(),
                 planes: 0,
                 moved: 0,
+                recentred: 0,
+                extra: 0,
             }
         })
         .collect();
@@ -881,7 +889,10 @@ fn focus_and_ground_cost_at_640x480() {
                 run.tot.push(out.timing.total);
                 run.gr.push(out.timing.ground);
                 run.fv.push(out.timing.fovea);
+                run.ex.push(out.timing.extra);
             }
+            run.recentred += (out.focus == FocusSource::Track) as usize;
+            run.extra += out.extra.is_some() as usize;
             run.planes += out.ground.plane.is_some() as usize;
             run.moved += (out.focus != FocusSource::ImageCentre) as usize;
             if verbose() {
@@ -898,10 +909,30 @@ fn focus_and_ground_cost_at_640x480() {
         v[v.len() / 2]
     };
     let mut rows = Vec::new();
-    for (run, &(name, focus, ground)) in runs.iter().zip(configs.iter()) {
+    for (run, &(name, focus, ground, extra)) in runs.iter().zip(configs.iter()) {
         let (t, g, f) = (med(&run.tot), med(&run.gr), med(&run.fv));
         let (planes, moved) = (run.planes, run.moved);
-        println!("cost {name}: total {t:.1} ms, ground {g:.2} ms, fovea {f:.2} ms, planes {planes}, fovea moved {moved}");
+        let x = med(&run.ex);
+        println!(
+            "cost {name}: total {t:.1} ms, ground {g:.2} ms, fovea {f:.2} ms, extra {x:.2} ms, planes {planes}, fovea moved {moved}, re-centred {}, extra fovea {}",
+            run.recentred, run.extra
+        );
+        if extra {
+            // The extra fovea takes the place of the re-centring: the main fovea stays on
+            // the velocity point, and a fovea is added on the frames that re-centred.
+            assert_eq!(
+                run.recentred, 0,
+                "{name}: re-centred with the extra fovea on"
+            );
+            assert!(
+                run.extra >= runs[3].recentred.min(1),
+                "{name}: {} extra foveas, {} re-centrings without",
+                run.extra,
+                runs[3].recentred
+            );
+        } else {
+            assert_eq!(run.extra, 0, "{name}: an extra fovea while off");
+        }
         if ground {
             assert!(
                 planes >= frames.len() - 1,

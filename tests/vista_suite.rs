@@ -694,6 +694,12 @@ fn suite_diagnose() {
         if let Some(m) = env("VIGIL_DIAG_RECENTRE") {
             params.focus.recentre_on_tracks = m != 0.0;
         }
+        if let Some(m) = env("VIGIL_DIAG_EXTRA") {
+            params.focus.extra_fovea = m != 0.0;
+        }
+        if let Some(m) = env("VIGIL_DIAG_EXTRA_KEEP") {
+            params.focus.extra_keep_fraction = m;
+        }
         if let Some(m) = env("VIGIL_DIAG_RECENTRE_FRACTION") {
             params.focus.recentre_fraction = m;
         }

@@ -106,6 +106,8 @@ pub struct RunResult {
     pub score: Option<FlightScore>,
     /// Frames with a nearest collision obstacle.
     pub alarm_frames: usize,
+    /// Frames with an extra fovea (`--focus extra`).
+    pub extra_fovea_frames: usize,
     /// Frames that could not be read (missing, corrupt, resized), in order.
     pub skipped: Vec<SkippedFrame>,
     /// Disparities searched.
@@ -454,11 +456,13 @@ struct RunState {
     processed: usize,
     k_sum: usize,
     alarms: usize,
+    /// Frames with an extra fovea.
+    extra_frames: usize,
     skipped: Vec<SkippedFrame>,
 }
 
 /// Header of `frames.csv`.
-const FRAMES_CSV_HEADER: &str = "frame,k,regions_measured,obstacles,collision,stereo_ms,fovea_ms,graph_ms,partition_ms,obstacles_ms,tracking_ms,total_ms,skipped";
+const FRAMES_CSV_HEADER: &str = "frame,k,regions_measured,obstacles,collision,stereo_ms,fovea_ms,graph_ms,partition_ms,obstacles_ms,tracking_ms,total_ms,skipped,extra_fovea,extra_ms";
 
 impl RunState {
     fn new() -> Self {
@@ -472,6 +476,7 @@ impl RunState {
             processed: 0,
             k_sum: 0,
             alarms: 0,
+            extra_frames: 0,
             skipped: Vec::new(),
         }
     }
@@ -479,7 +484,7 @@ impl RunState {
     /// Frame `k` could not be read.
     fn skip(&mut self, k: usize, reason: String) {
         self.skipped.push(SkippedFrame { frame: k, reason });
-        self.frames_csv.push_str(&format!("{k},,,,,,,,,,,,1\n"));
+        self.frames_csv.push_str(&format!("{k},,,,,,,,,,,,1,,\n"));
     }
 
     /// Frame `k` was processed.
@@ -487,7 +492,7 @@ impl RunState {
         self.csv.push_str(&obstacle_csv_rows(k, &fo.obstacles));
         let tm = fo.timing;
         self.frames_csv.push_str(&format!(
-            "{k},{},{},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},0\n",
+            "{k},{},{},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},0,{},{:.3}\n",
             fo.k,
             fo.detections.measurements.len(),
             fo.obstacles.len(),
@@ -498,8 +503,11 @@ impl RunState {
             tm.partition,
             tm.obstacles,
             tm.tracking,
-            tm.total
+            tm.total,
+            fo.extra.is_some() as u8,
+            tm.extra
         ));
+        self.extra_frames += fo.extra.is_some() as usize;
         // The first processed frame pays for shader compilation and table uploads: the
         // mean stage times leave it out (unless it is the only one).
         if self.processed > 0 {
@@ -545,6 +553,7 @@ impl RunState {
             rows: self.rows,
             score,
             alarm_frames: self.alarms,
+            extra_fovea_frames: self.extra_frames,
             skipped: self.skipped,
             disparities,
             truth_path: seq.truth_path.clone(),

@@ -81,6 +81,7 @@ pub fn vista_timings(
             obstacles: med(|t| t.obstacles),
             tracking: med(|t| t.tracking),
             ground: med(|t| t.ground),
+            extra: med(|t| t.extra),
             total: med(|t| t.total),
         };
         let (regions, measurements) = last.unwrap_or((0, 0));

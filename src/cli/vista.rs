@@ -14,7 +14,7 @@ use vigil::vista::sim::{Flight, FlightParams, ObstacleKind};
 #[derive(clap::Subcommand, Debug)]
 pub enum VistaCmd {
     /// Run the VISTA pipeline over a stereo sequence folder (as `vigil sim stereo` writes).
-    Run(VistaRunArgs),
+    Run(Box<VistaRunArgs>),
 }
 
 #[derive(clap::Args, Debug)]
@@ -55,6 +55,11 @@ pub struct VistaRunArgs {
     /// Tracking volume: how far ahead (m).
     #[arg(long)]
     pub tracking_range: Option<f64>,
+    /// Where the fovea looks: `recentre` (the velocity point, re-centred on a collision
+    /// track off it; the default), `extra` (the velocity point, plus an extra fovea at
+    /// that track), `velocity` (the velocity point only) or `centre` (the image centre).
+    #[arg(long, value_enum, default_value_t = FocusMode::Recentre)]
+    pub focus: FocusMode,
     /// Write a figure-7 panel every N frames (0 = none).
     #[arg(long, default_value_t = 1)]
     pub panel_every: usize,
@@ -69,9 +74,46 @@ pub struct VistaRunArgs {
     pub mcap: super::mcap::VistaMcapArgs,
 }
 
+/// `vista run --focus`: where the fovea looks ([`vigil::pipeline::vista::FocusParams`]).
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FocusMode {
+    /// The velocity point, re-centred on a collision track off it.
+    Recentre,
+    /// The velocity point, and an extra fovea at a collision track off it.
+    Extra,
+    /// The velocity point only.
+    Velocity,
+    /// The image centre.
+    Centre,
+}
+
+impl FocusMode {
+    /// Sets `p` for this mode (the other focus values are left as they are).
+    pub fn apply(self, p: &mut vigil::pipeline::vista::FocusParams) {
+        let (vel, tracks, extra) = match self {
+            FocusMode::Recentre => (true, true, false),
+            FocusMode::Extra => (true, true, true),
+            FocusMode::Velocity => (true, false, false),
+            FocusMode::Centre => (false, false, false),
+        };
+        p.follow_velocity = vel;
+        p.recentre_on_tracks = tracks;
+        p.extra_fovea = extra;
+    }
+
+    fn name(self) -> &'static str {
+        match self {
+            FocusMode::Recentre => "recentre",
+            FocusMode::Extra => "extra",
+            FocusMode::Velocity => "velocity",
+            FocusMode::Centre => "centre",
+        }
+    }
+}
+
 pub fn run(cmd: VistaCmd) -> anyhow::Result<()> {
     match cmd {
-        VistaCmd::Run(a) => vista_run(a),
+        VistaCmd::Run(a) => vista_run(*a),
     }
 }
 
@@ -167,6 +209,8 @@ fn summarise(mut s: Summary, r: &RunResult) -> Summary {
     s.push("obstacles_ms", t.obstacles);
     s.push("tracking_ms", t.tracking);
     s.push("ground_ms", t.ground);
+    s.push("extra_fovea_frames", r.extra_fovea_frames);
+    s.push("extra_ms", t.extra);
     s.push("total_ms", t.total);
     s.push("hz", 1e3 / t.total.max(1e-9));
     s
@@ -222,7 +266,7 @@ fn vista_run(a: VistaRunArgs) -> anyhow::Result<()> {
         )?,
         (None, None) => anyhow::bail!("give a sequence folder or --mcap FILE"),
     };
-    let (params, d_from) = params_with(
+    let (mut params, d_from) = params_with(
         &seq,
         a.k,
         a.disparities,
@@ -234,6 +278,7 @@ fn vista_run(a: VistaRunArgs) -> anyhow::Result<()> {
             a.min_range,
         ],
     )?;
+    a.focus.apply(&mut params.focus);
     let opts = RunOptions {
         panel_every: a.panel_every,
         max_frames: a.frames,
@@ -271,6 +316,7 @@ fn vista_run(a: VistaRunArgs) -> anyhow::Result<()> {
     }
     let mut s = summarise(Summary::new("vista run"), &r);
     s.push("disparities_from", d_from);
+    s.push("focus", a.focus.name());
     s.push("calib", seq.calib_path.display().to_string());
     s.push("poses", format!("{:?}", seq.pose_convention));
     if let Some(l) = &log {

@@ -122,6 +122,15 @@ pub struct VistaParams {
 /// within `min_shift_px` of the image centre the image centre is kept. The outer radius
 /// stays the image centre's inscribed radius; sectors off the image carry no disparity
 /// and no area.
+///
+/// With `extra_fovea` the main fovea stays on the velocity point and a second fovea of
+/// the same geometry is centred on that track instead (issue 11, item 2): the obstacle
+/// off the flight line keeps full resolution *and* the flight line keeps its own, so an
+/// unconfirmed obstacle ahead is not lost to the re-centring. Its regions are segmented
+/// and measured on their own; a measurement whose image centre lies within
+/// `extra_keep_fraction · R` of the extra centre comes from the extra fovea, and main
+/// measurements there, or overlapping a kept one, are dropped (no duplicate measurement
+/// of one obstacle: [`ExtraFovea`] counts what was kept and replaced).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct FocusParams {
     /// Centre the fovea on the projection of the camera velocity.
@@ -136,6 +145,11 @@ pub struct FocusParams {
     pub min_shift_px: f64,
     /// Slowest speed whose direction is trusted (m/s).
     pub min_speed: f64,
+    /// A second fovea at the track instead of re-centring the main one.
+    pub extra_fovea: bool,
+    /// Radius, as a fraction of the outer radius, inside which the extra fovea's
+    /// measurements replace the main fovea's.
+    pub extra_keep_fraction: f64,
 }
 
 impl Default for FocusParams {
@@ -147,6 +161,8 @@ impl Default for FocusParams {
             quantum_px: 4.0,
             min_shift_px: 2.0,
             min_speed: 0.5,
+            extra_fovea: false,
+            extra_keep_fraction: 0.5,
         }
     }
 }
@@ -255,6 +271,9 @@ pub struct StageTiming {
     pub tracking: f64,
     /// Ground plane fit and ground/obstacle separation.
     pub ground: f64,
+    /// The extra fovea's CPU stages (graph, partition, ground separation, obstacles,
+    /// merge; its GPU kernels are in `stereo` on the resident path).
+    pub extra: f64,
     /// The whole frame.
     pub total: f64,
 }
@@ -269,6 +288,7 @@ impl StageTiming {
         self.obstacles += o.obstacles;
         self.tracking += o.tracking;
         self.ground += o.ground;
+        self.extra += o.extra;
         self.total += o.total;
     }
     /// Multiplies every stage time by `s` (a sum into a mean).
@@ -280,6 +300,7 @@ impl StageTiming {
         self.obstacles *= s;
         self.tracking *= s;
         self.ground *= s;
+        self.extra *= s;
         self.total *= s;
     }
 }
@@ -303,6 +324,8 @@ pub struct FrameOutput {
     pub fovea_centre: (f64, f64),
     /// Why the fovea centre is where it is.
     pub focus: FocusSource,
+    /// The extra fovea at a collision track ([`FocusParams::extra_fovea`]).
+    pub extra: Option<ExtraFovea>,
     /// Number of regions k.
     pub k: usize,
     /// Values of the cuts the partition made, in order.
@@ -338,6 +361,7 @@ pub struct VistaPipeline {
     resident_on: bool,
     tables: Option<Arc<LogPolarTables>>,
     grid: Option<(u64, SectorGrid)>,
+    grid_extra: Option<(u64, SectorGrid)>,
 }
 
 /// The resident GPU frame path: the fovea kernel bound to the matcher's buffers, the
@@ -345,6 +369,8 @@ pub struct VistaPipeline {
 struct Resident {
     gpu: Arc<Gpu>,
     logpolar: GpuLogPolar,
+    /// The extra fovea's kernel (its own tables and output).
+    logpolar_extra: GpuLogPolar,
     ring: ReadbackRing,
     timer: Option<PassTimer>,
     times: Vec<PassTime>,
@@ -356,6 +382,8 @@ struct FrontEnd {
     disparity: Disparity,
     rectified_left: Option<Gray8>,
     seg: Segmentation,
+    /// The extra fovea's segmentation.
+    extra: Option<Segmentation>,
     stereo_ms: f64,
 }
 
@@ -385,9 +413,23 @@ pub fn sector_grid(t: &LogPolarTables) -> SectorGrid {
     }
 }
 
+/// Where a frame's foveas go ([`focus_plan`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FocusPlan {
+    /// The main fovea's geometry.
+    pub geometry: LogPolarGeometry,
+    /// Its centre (continuous image coordinates).
+    pub centre: (f64, f64),
+    /// Why it is there.
+    pub source: FocusSource,
+    /// The extra fovea at a collision track off the main centre (geometry and centre),
+    /// with [`FocusParams::extra_fovea`].
+    pub extra: Option<(LogPolarGeometry, (f64, f64))>,
+}
+
 /// The fovea geometry of a frame (see [`FocusParams`]): the velocity point, or the
 /// nearest confirmed collision track when it lies off it. Returns the geometry, its
-/// centre (continuous image coordinates) and why.
+/// centre (continuous image coordinates) and why. The main fovea of [`focus_plan`].
 pub fn focus_geometry(
     width: usize,
     height: usize,
@@ -397,11 +439,79 @@ pub fn focus_geometry(
     tracker: &Tracker,
     params: &VistaParams,
 ) -> (LogPolarGeometry, (f64, f64), FocusSource) {
-    let mut g = params.fovea;
+    let p = focus_plan(width, height, geo, pose, t, tracker, params);
+    (p.geometry, p.centre, p.source)
+}
+
+/// The projection of the camera velocity (continuous image coordinates), when it is
+/// trusted ([`FocusParams::min_speed`], pointing ahead).
+fn velocity_point(
+    geo: &StereoGeometry,
+    pose: &CameraPose,
+    t: f64,
+    tracker: &Tracker,
+    fp: &FocusParams,
+) -> Option<(f64, f64)> {
+    let v = tracker.velocity(t, pose)?;
+    let vc = pose.R_wc().transpose() * v;
+    (v.norm() >= fp.min_speed && vc.z > 0.2 * v.norm()).then(|| {
+        (
+            geo.f * vc.x / vc.z + geo.cx + 0.5,
+            geo.f * vc.y / vc.z + geo.cy + 0.5,
+        )
+    })
+}
+
+/// The projection of the nearest confirmed collision track (continuous image
+/// coordinates).
+fn nearest_track_point(
+    geo: &StereoGeometry,
+    pose: &CameraPose,
+    tracker: &Tracker,
+    params: &VistaParams,
+) -> Option<(f64, f64)> {
+    let mut best: Option<(f64, (f64, f64))> = None;
+    for tr in tracker.hypotheses() {
+        let pw = tr.position();
+        let (s, l, hh) = pose.flight_frame(&pw);
+        let ext = crate::vista::tracker::collision_extent(&tr.axes(), &params.obstacles);
+        if !params.obstacles.collision.reaches(s, l, hh, ext) {
+            continue;
+        }
+        if let Some((u, v)) = geo.project(&pose.world_to_cam(&pw)) {
+            let r = (pw - pose.centre()).norm();
+            if best.map_or(true, |(br, _)| r < br) {
+                best = Some((r, (u + 0.5, v + 0.5)));
+            }
+        }
+    }
+    best.map(|(_, c)| c)
+}
+
+/// Both foveas of a frame (see [`FocusParams`]): the main one as [`focus_geometry`]
+/// places it and, with [`FocusParams::extra_fovea`], an extra one at the nearest
+/// confirmed collision track when that lies off the main centre (the main fovea then
+/// stays on the velocity point).
+pub fn focus_plan(
+    width: usize,
+    height: usize,
+    geo: &StereoGeometry,
+    pose: &CameraPose,
+    t: f64,
+    tracker: &Tracker,
+    params: &VistaParams,
+) -> FocusPlan {
+    let g = params.fovea;
     let (w, h) = (width as f64, height as f64);
     let c0 = g.centre.unwrap_or((w / 2.0, h / 2.0));
+    let centred = FocusPlan {
+        geometry: g,
+        centre: c0,
+        source: FocusSource::ImageCentre,
+        extra: None,
+    };
     if g.centre.is_some() {
-        return (g, c0, FocusSource::ImageCentre);
+        return centred;
     }
     let r_out = g
         .max_radius
@@ -410,52 +520,58 @@ pub fn focus_geometry(
     let dist = |a: (f64, f64), b: (f64, f64)| (a.0 - b.0).hypot(a.1 - b.1);
     let (mut c, mut src) = (c0, FocusSource::ImageCentre);
     if fp.follow_velocity {
-        if let Some(v) = tracker.velocity(t, pose) {
-            let vc = pose.R_wc().transpose() * v;
-            if v.norm() >= fp.min_speed && vc.z > 0.2 * v.norm() {
-                c = (
-                    geo.f * vc.x / vc.z + geo.cx + 0.5,
-                    geo.f * vc.y / vc.z + geo.cy + 0.5,
-                );
-                src = FocusSource::Velocity;
-            }
+        if let Some(vc) = velocity_point(geo, pose, t, tracker, fp) {
+            (c, src) = (vc, FocusSource::Velocity);
         }
     }
+    let mut extra = None;
     if fp.recentre_on_tracks {
-        let mut best: Option<(f64, (f64, f64))> = None;
-        for tr in tracker.hypotheses() {
-            let pw = tr.position();
-            let (s, l, hh) = pose.flight_frame(&pw);
-            let ext = crate::vista::tracker::collision_extent(&tr.axes(), &params.obstacles);
-            if !params.obstacles.collision.reaches(s, l, hh, ext) {
-                continue;
-            }
-            if let Some((u, v)) = geo.project(&pose.world_to_cam(&pw)) {
-                let r = (pw - pose.centre()).norm();
-                if best.map_or(true, |(br, _)| r < br) {
-                    best = Some((r, (u + 0.5, v + 0.5)));
+        if let Some(tc) = nearest_track_point(geo, pose, tracker, params) {
+            if dist(tc, c) > fp.recentre_fraction * r_out {
+                if fp.extra_fovea {
+                    extra = place(g, tc, c0, r_out, w, h, fp);
+                } else {
+                    (c, src) = (tc, FocusSource::Track);
                 }
             }
         }
-        if let Some((_, tc)) = best {
-            if dist(tc, c) > fp.recentre_fraction * r_out {
-                c = tc;
-                src = FocusSource::Track;
-            }
-        }
     }
-    if src == FocusSource::ImageCentre {
-        return (g, c0, src);
+    let main = match src {
+        FocusSource::ImageCentre => None,
+        _ => place(g, c, c0, r_out, w, h, fp),
+    };
+    match main {
+        Some((geometry, centre)) => FocusPlan {
+            geometry,
+            centre,
+            source: src,
+            extra,
+        },
+        None => FocusPlan { extra, ..centred },
     }
+}
+
+/// The geometry `g` moved to `c` (rounded to [`FocusParams::quantum_px`], inside the
+/// image, outer radius `r_out`); `None` when that is the image centre `c0` (within
+/// [`FocusParams::min_shift_px`]) or not finite.
+fn place(
+    mut g: LogPolarGeometry,
+    c: (f64, f64),
+    c0: (f64, f64),
+    r_out: f64,
+    w: f64,
+    h: f64,
+    fp: &FocusParams,
+) -> Option<(LogPolarGeometry, (f64, f64))> {
     let q = fp.quantum_px.max(1.0);
-    c = ((c.0 / q).round() * q, (c.1 / q).round() * q);
-    c = (c.0.clamp(1.0, w - 1.0), c.1.clamp(1.0, h - 1.0));
-    if !(c.0.is_finite() && c.1.is_finite()) || dist(c, c0) <= fp.min_shift_px {
-        return (g, c0, FocusSource::ImageCentre);
+    let c = ((c.0 / q).round() * q, (c.1 / q).round() * q);
+    let c = (c.0.clamp(1.0, w - 1.0), c.1.clamp(1.0, h - 1.0));
+    if !(c.0.is_finite() && c.1.is_finite()) || (c.0 - c0.0).hypot(c.1 - c0.1) <= fp.min_shift_px {
+        return None;
     }
     g.centre = Some(c);
     g.max_radius = Some(r_out);
-    (g, c, src)
+    Some((g, c))
 }
 
 impl VistaPipeline {
@@ -465,6 +581,7 @@ impl VistaPipeline {
         let resident = exec.gpu().map(|g| Resident {
             gpu: g.clone(),
             logpolar: GpuLogPolar::new(g.clone()),
+            logpolar_extra: GpuLogPolar::new(g.clone()),
             ring: ReadbackRing::new(g.clone(), "vigil.vista.frame"),
             timer: None,
             times: Vec::new(),
@@ -478,6 +595,7 @@ impl VistaPipeline {
             resident_on: std::env::var("VIGIL_RESIDENT").map_or(true, |v| v != "0"),
             tables: None,
             grid: None,
+            grid_extra: None,
         }
     }
 
@@ -495,7 +613,7 @@ impl VistaPipeline {
         let Some(r) = self.resident.as_mut() else {
             return false;
         };
-        r.timer = if on { PassTimer::new(&r.gpu, 8) } else { None };
+        r.timer = if on { PassTimer::new(&r.gpu, 12) } else { None };
         r.times.clear();
         r.timer.is_some()
     }
@@ -538,55 +656,142 @@ impl VistaPipeline {
         let mut tm = StageTiming::default();
         let ms = |s: Instant| s.elapsed().as_secs_f64() * 1e3;
 
-        let (geometry, fovea_centre, focus) =
-            focus_geometry(left.width, left.height, geo, pose, t, tracker, params);
-        let sp = SegmentParams {
+        let plan = focus_plan(left.width, left.height, geo, pose, t, tracker, params);
+        let seg_params = |geometry| SegmentParams {
             geometry,
             stat: params.stat,
             affinity: params.affinity,
             partition: params.partition,
         };
-        let front = self.front_end(left, right, &params.sad, &sp)?;
+        let sp = seg_params(plan.geometry);
+        let sp_extra = plan.extra.map(|(g, _)| seg_params(g));
+        let front = self.front_end(left, right, &params.sad, &sp, sp_extra.as_ref())?;
         let (disparity, rectified_left, seg) = (front.disparity, front.rectified_left, front.seg);
         tm.stereo = front.stereo_ms;
         tm.fovea = seg.timing.fovea_ms;
         tm.graph = seg.timing.graph_ms;
         tm.partition = seg.timing.partition_ms + seg.timing.stats_ms;
-        let part = seg.partition;
-        let fovea = seg.fovea;
-        let tables = seg.tables;
 
         let s = Instant::now();
-        if self.grid.as_ref().map(|(id, _)| *id) != Some(tables.id) {
-            self.grid = Some((tables.id, sector_grid(&tables)));
-        }
-        self.tables = Some(tables);
-        let grid = &self.grid.as_ref().expect("grid set above").1;
-        let t_obst = ms(s);
-
-        let s = Instant::now();
-        let mut labels = part.labels;
-        let mut ground_res = GroundResult::default();
-        if let Some(plane) = ground::fit(
+        let plane = ground::fit(
             &disparity.data,
             disparity.width,
             disparity.height,
             geo,
             pose,
             &params.ground,
-        ) {
-            let cls = ground::classify(&plane, grid, &fovea.disparity, &params.ground);
+        );
+        tm.ground = ms(s);
+        let cuts = seg.partition.cuts.clone();
+        let main = self.measure(seg, false, plane.as_ref(), geo, pose, params)?;
+        tm.ground += main.ground_ms;
+        tm.obstacles = main.obstacles_ms;
+        self.tables = Some(main.tables.clone());
+        let mut detections = main.detections;
+
+        let s = Instant::now();
+        let mut seg_ms = 0.0;
+        let extra = match (front.extra, plan.extra) {
+            (Some(xs), Some((_, centre))) => {
+                let t = &xs.timing;
+                seg_ms = t.fovea_ms + t.graph_ms + t.partition_ms + t.stats_ms;
+                let x = self.measure(xs, true, plane.as_ref(), geo, pose, params)?;
+                let r_keep = params.focus.extra_keep_fraction
+                    * plan.geometry.max_radius.unwrap_or_else(|| {
+                        let (w, h) = (left.width as f64, left.height as f64);
+                        (w / 2.0).min(h / 2.0)
+                    });
+                let (measurements, kept, replaced) = merge_extra(
+                    &detections.measurements,
+                    &x.detections.measurements,
+                    centre,
+                    r_keep,
+                );
+                detections.measurements = measurements;
+                Some(ExtraFovea {
+                    centre,
+                    fovea: x.fovea,
+                    labels: x.labels,
+                    detections: x.detections,
+                    kept,
+                    replaced,
+                })
+            }
+            _ => None,
+        };
+        tm.extra = ms(s) + seg_ms;
+
+        let s = Instant::now();
+        tracker.step(t, pose, &detections.measurements, &params.obstacles)?;
+        let obstacles = classify(tracker, pose, &params.obstacles);
+        tm.tracking = ms(s);
+        tm.total = ms(t_all);
+        let k = {
+            let mut l = main.labels.clone();
+            l.sort_unstable();
+            l.dedup();
+            l.len()
+        };
+        let mut ground_res = main.ground;
+        ground_res.plane = plane;
+        Ok(FrameOutput {
+            disparity,
+            rectified_left,
+            fovea: main.fovea,
+            k,
+            cuts: cuts.iter().map(|c| c.value).collect(),
+            labels: main.labels,
+            ground: ground_res,
+            fovea_centre: plan.centre,
+            focus: plan.source,
+            extra,
+            detections,
+            obstacles,
+            timing: tm,
+        })
+    }
+
+    /// The ground separation and the obstacle stage on one fovea's segmentation (`extra`:
+    /// the extra fovea, whose sector grid is cached apart from the main one's).
+    fn measure(
+        &mut self,
+        seg: Segmentation,
+        extra: bool,
+        plane: Option<&ground::GroundPlane>,
+        geo: &StereoGeometry,
+        pose: &CameraPose,
+        params: &VistaParams,
+    ) -> Result<Measured, VistaError> {
+        let ms = |s: Instant| s.elapsed().as_secs_f64() * 1e3;
+        let s = Instant::now();
+        let tables = seg.tables;
+        let slot = if extra {
+            &mut self.grid_extra
+        } else {
+            &mut self.grid
+        };
+        if slot.as_ref().map(|(id, _)| *id) != Some(tables.id) {
+            *slot = Some((tables.id, sector_grid(&tables)));
+        }
+        let grid = &slot.as_ref().expect("grid set above").1;
+        let t_grid = ms(s);
+
+        let s = Instant::now();
+        let mut labels = seg.partition.labels;
+        let fovea = seg.fovea;
+        let mut ground_res = GroundResult::default();
+        if let Some(plane) = plane {
+            let cls = ground::classify(plane, grid, &fovea.disparity, &params.ground);
             ground_res = ground::separate(
                 &mut labels,
                 &cls,
                 &fovea.disparity,
                 grid,
-                &plane,
+                plane,
                 &params.ground,
             );
-            ground_res.plane = Some(plane);
         }
-        tm.ground = ms(s);
+        let ground_ms = ms(s);
 
         let s = Instant::now();
         let frame = SegmentedFrame {
@@ -599,34 +804,77 @@ impl VistaPipeline {
         op.min_thickness_px = op.min_thickness_px.max(params.sad.block as f64);
         let detections =
             obstacles::detect_with_ground(&frame, geo, pose, &op, ground_res.ground_label)?;
-        tm.obstacles = t_obst + ms(s);
-
-        let s = Instant::now();
-        tracker.step(t, pose, &detections.measurements, &params.obstacles)?;
-        let obstacles = classify(tracker, pose, &params.obstacles);
-        tm.tracking = ms(s);
-        tm.total = ms(t_all);
-        let k = {
-            let mut l = labels.clone();
-            l.sort_unstable();
-            l.dedup();
-            l.len()
-        };
-        Ok(FrameOutput {
-            disparity,
-            rectified_left,
+        Ok(Measured {
+            tables,
             fovea,
-            k,
-            cuts: part.cuts.iter().map(|c| c.value).collect(),
             labels,
             ground: ground_res,
-            fovea_centre,
-            focus,
             detections,
-            obstacles,
-            timing: tm,
+            ground_ms,
+            obstacles_ms: t_grid + ms(s),
         })
     }
+}
+
+/// What [`VistaPipeline::measure`] made of one fovea.
+struct Measured {
+    tables: Arc<LogPolarTables>,
+    fovea: Fovea,
+    labels: Vec<u32>,
+    ground: GroundResult,
+    detections: Detections,
+    ground_ms: f64,
+    obstacles_ms: f64,
+}
+
+/// The extra fovea of a frame ([`FocusParams::extra_fovea`]): where it was, its fovea and
+/// labels, what it measured, and how its measurements entered the tracker's.
+#[derive(Clone, Debug)]
+pub struct ExtraFovea {
+    /// Centre (continuous image coordinates): the nearest confirmed collision track.
+    pub centre: (f64, f64),
+    /// Foveated intensity and disparity per sector.
+    pub fovea: Fovea,
+    /// Region label per sector (after the ground separation).
+    pub labels: Vec<u32>,
+    /// Its own obstacle stage (regions and measurements, in its labels).
+    pub detections: Detections,
+    /// Its measurements passed to the tracker.
+    pub kept: usize,
+    /// Main-fovea measurements dropped for them.
+    pub replaced: usize,
+}
+
+/// The tracker's measurements with an extra fovea at `centre`: the extra fovea's
+/// measurements whose image centre lies within `r_keep` of it, and the main fovea's
+/// others, less those whose image ellipse holds a kept one's centre or whose centre a
+/// kept one's ellipse holds (the same obstacle seen twice). Returns the list, how many
+/// came from the extra fovea and how many main ones were dropped.
+pub fn merge_extra(
+    main: &[obstacles::Ellipsoid],
+    extra: &[obstacles::Ellipsoid],
+    centre: (f64, f64),
+    r_keep: f64,
+) -> (Vec<obstacles::Ellipsoid>, usize, usize) {
+    let near =
+        |m: &obstacles::Ellipsoid| (m.image[0] - centre.0).hypot(m.image[1] - centre.1) <= r_keep;
+    let kept: Vec<&obstacles::Ellipsoid> = extra.iter().filter(|m| near(m)).collect();
+    let overlaps = |a: &obstacles::Ellipsoid, b: &obstacles::Ellipsoid| {
+        let d = (a.image[0] - b.image[0]).hypot(a.image[1] - b.image[1]);
+        d <= a.image[2].max(a.image[3]) || d <= b.image[2].max(b.image[3])
+    };
+    let mut out: Vec<obstacles::Ellipsoid> = Vec::with_capacity(main.len() + kept.len());
+    let mut replaced = 0;
+    for m in main {
+        if near(m) || kept.iter().any(|k| overlaps(m, k)) {
+            replaced += 1;
+        } else {
+            out.push(m.clone());
+        }
+    }
+    let n_kept = kept.len();
+    out.extend(kept.into_iter().cloned());
+    (out, n_kept, replaced)
 }
 
 impl VistaPipeline {
@@ -641,9 +889,10 @@ impl VistaPipeline {
         right: &Gray8,
         sad: &SadParams,
         sp: &SegmentParams,
+        extra: Option<&SegmentParams>,
     ) -> Result<FrontEnd, VistaError> {
         let t0 = Instant::now();
-        if let Some(f) = self.resident_frame(left, right, sad, sp)? {
+        if let Some(f) = self.resident_frame(left, right, sad, sp, extra)? {
             return Ok(f);
         }
         let (disparity, rectified_left) = self.matcher.compute_with_left(left, right, sad, true)?;
@@ -651,24 +900,31 @@ impl VistaPipeline {
         let dmap = GrayF32::from_vec(disparity.width, disparity.height, disparity.data.clone())?;
         let image = rectified_left.as_ref().unwrap_or(left);
         let seg = self.segmenter.segment(image, &dmap, sp)?;
+        let extra = match extra {
+            Some(x) => Some(self.segmenter.segment(image, &dmap, x)?),
+            None => None,
+        };
         Ok(FrontEnd {
             disparity,
             rectified_left,
             seg,
+            extra,
             stereo_ms,
         })
     }
 
-    /// The resident GPU frame: upload → rectify (when set) → SAD → fovea recorded into one
-    /// encoder, one submit, one read-back of disparity, confidence, fovea records (and the
-    /// rectified left view, and the pass timestamps). The frame buffers never leave the
-    /// GPU in between. `None`: this frame runs on the CPU (no GPU, or a device limit).
+    /// The resident GPU frame: upload → rectify (when set) → SAD → fovea (and the extra
+    /// fovea) recorded into one encoder, one submit, one read-back of disparity,
+    /// confidence, fovea records (and the rectified left view, and the pass timestamps).
+    /// The frame buffers never leave the GPU in between. `None`: this frame runs on the
+    /// CPU (no GPU, or a device limit).
     fn resident_frame(
         &mut self,
         left: &Gray8,
         right: &Gray8,
         sad: &SadParams,
         sp: &SegmentParams,
+        extra: Option<&SegmentParams>,
     ) -> Result<Option<FrontEnd>, VistaError> {
         let Some(res) = self.resident.as_mut().filter(|_| self.resident_on) else {
             return Ok(None);
@@ -687,42 +943,42 @@ impl VistaPipeline {
             return Ok(None);
         };
         let fov = self.segmenter.foveator_mut();
-        let tables = fov.tables(w, h, &sp.geometry)?;
-        let mut fovea_gpu = fov.cpu_fallback(w, h, &sp.geometry)?.is_none();
-        if fovea_gpu {
-            let n = w * h;
-            match res
-                .logpolar
-                .set_tables(tables.id, n, &tables.offsets, &tables.pixels)
-            {
-                Err(e) if res.fallback.take(&e, w, h, "the foveation") => fovea_gpu = false,
-                r => r.map_err(FoveaError::from)?,
-            }
-        }
-        let mode = match sp.stat {
-            Stat::Median => MODE_MEDIAN,
-            Stat::Mean => MODE_MEAN,
+        let main = record_fovea(
+            &mut res.logpolar,
+            fov,
+            &mut enc,
+            &f,
+            (w, h),
+            sp,
+            res.timer.as_mut(),
+            &mut res.fallback,
+        )?;
+        let extra_rec = match extra {
+            Some(x) => Some(record_fovea(
+                &mut res.logpolar_extra,
+                fov,
+                &mut enc,
+                &f,
+                (w, h),
+                x,
+                res.timer.as_mut(),
+                &mut res.fallback,
+            )?),
+            None => None,
         };
         let gpu_err = |e: crate::error::GpuError| VistaError::Stereo(e.into());
-        if fovea_gpu {
-            res.logpolar
-                .record_resident(
-                    &mut enc,
-                    f.src,
-                    w,
-                    f.stride,
-                    f.disp,
-                    mode,
-                    res.timer.as_mut(),
-                )
-                .map_err(FoveaError::from)?;
-        }
         let px = (w * h * 4) as u64;
         let plane = if rect { (f.stride * h * 4) as u64 } else { 0 };
-        let records = match res.logpolar.output() {
-            Some((b, len)) if fovea_gpu => (b, 0, len),
-            _ => (f.disp, 0, 0),
-        };
+        fn records<'a>(
+            lp: &'a GpuLogPolar,
+            on: bool,
+            none: &'a wgpu::Buffer,
+        ) -> (&'a wgpu::Buffer, u64, u64) {
+            match lp.output() {
+                Some((b, len)) if on => (b, 0, len),
+                _ => (none, 0, 0),
+            }
+        }
         let stamps = match res.timer.as_ref() {
             Some(t) => t.resolve(&mut enc),
             None => (f.disp, 0, 0),
@@ -731,8 +987,13 @@ impl VistaPipeline {
             (f.disp, 0, px),
             (f.conf, 0, px),
             (f.src, 0, plane),
-            records,
+            records(&res.logpolar, main.1, f.disp),
             stamps,
+            records(
+                &res.logpolar_extra,
+                extra_rec.as_ref().is_some_and(|r| r.1),
+                f.disp,
+            ),
         ];
         let ticket = res.ring.stage(&mut enc, &regions).map_err(gpu_err)?;
         let index = res.gpu.submit(enc.finish());
@@ -753,26 +1014,77 @@ impl VistaPipeline {
             data: unpack_rows(w, h, &bytemuck::pod_collect_to_vec::<u8, u32>(&out[2])),
         });
         let stereo_ms = t0.elapsed().as_secs_f64() * 1e3;
-        let t1 = Instant::now();
-        let fovea = if fovea_gpu {
-            let words: Vec<u32> = bytemuck::pod_collect_to_vec(&out[3]);
-            Fovea::from_records(&words, &tables, sp.stat)
-        } else {
-            // A sector beyond the adapter's loop limit: the CPU twin, on what was read back.
-            let dmap = GrayF32::from_vec(w, h, disparity.data.clone())?;
-            let image = rectified_left.as_ref().unwrap_or(left);
-            let fov = self.segmenter.foveator_mut();
-            fov.foveate(image, &dmap, &sp.geometry, sp.stat)?
+        let image = rectified_left.as_ref().unwrap_or(left);
+        let seg = self.decode_fovea(main, &out[3], image, &disparity, sp)?;
+        let extra = match (extra_rec, extra) {
+            (Some(r), Some(x)) => Some(self.decode_fovea(r, &out[5], image, &disparity, x)?),
+            _ => None,
         };
-        let fovea_ms = t1.elapsed().as_secs_f64() * 1e3;
-        let seg = self.segmenter.segment_fovea(tables, fovea, sp, fovea_ms)?;
         Ok(Some(FrontEnd {
             disparity,
             rectified_left,
             seg,
+            extra,
             stereo_ms,
         }))
     }
+
+    /// A resident fovea's segmentation from its read-back records (`on_gpu`), or from the
+    /// CPU twin on the read-back disparity (a sector beyond the adapter's loop limit).
+    fn decode_fovea(
+        &mut self,
+        (tables, on_gpu): (Arc<LogPolarTables>, bool),
+        records: &[u8],
+        image: &Gray8,
+        disparity: &Disparity,
+        sp: &SegmentParams,
+    ) -> Result<Segmentation, VistaError> {
+        let t1 = Instant::now();
+        let fovea = if on_gpu {
+            let words: Vec<u32> = bytemuck::pod_collect_to_vec(records);
+            Fovea::from_records(&words, &tables, sp.stat)
+        } else {
+            let dmap =
+                GrayF32::from_vec(disparity.width, disparity.height, disparity.data.clone())?;
+            let fov = self.segmenter.foveator_mut();
+            fov.foveate(image, &dmap, &sp.geometry, sp.stat)?
+        };
+        let fovea_ms = t1.elapsed().as_secs_f64() * 1e3;
+        Ok(self.segmenter.segment_fovea(tables, fovea, sp, fovea_ms)?)
+    }
+}
+
+/// Records one resident fovea (its tables uploaded to `lp` when new) after the matcher's
+/// passes; returns its tables and whether it runs on the GPU (false: a sector beyond the
+/// adapter's loop limit, foveated by the CPU twin after the read-back).
+#[allow(clippy::too_many_arguments)]
+fn record_fovea(
+    lp: &mut GpuLogPolar,
+    fov: &mut crate::vista::fovea::Foveator,
+    enc: &mut wgpu::CommandEncoder,
+    f: &crate::gpu::kernels::sad::SadFrame<'_>,
+    (w, h): (usize, usize),
+    sp: &SegmentParams,
+    timer: Option<&mut PassTimer>,
+    fallback: &mut CpuFallback,
+) -> Result<(Arc<LogPolarTables>, bool), VistaError> {
+    let tables = fov.tables(w, h, &sp.geometry)?;
+    let mut on_gpu = fov.cpu_fallback(w, h, &sp.geometry)?.is_none();
+    if on_gpu {
+        match lp.set_tables(tables.id, w * h, &tables.offsets, &tables.pixels) {
+            Err(e) if fallback.take(&e, w, h, "the foveation") => on_gpu = false,
+            r => r.map_err(FoveaError::from)?,
+        }
+    }
+    if on_gpu {
+        let mode = match sp.stat {
+            Stat::Median => MODE_MEDIAN,
+            Stat::Mean => MODE_MEAN,
+        };
+        lp.record_resident(enc, f.src, w, f.stride, f.disp, mode, timer)
+            .map_err(FoveaError::from)?;
+    }
+    Ok((tables, on_gpu))
 }
 
 /// The disparity range for a calibration: `max(32, ⌈b·f / r_min⌉ + margin)`, where
@@ -797,3 +1109,47 @@ pub const DEFAULT_MIN_RANGE: f64 = 8.0;
 
 /// Disparities added above `⌈b·f / r_min⌉` by [`disparities_for`].
 pub const DISPARITY_MARGIN: u32 = 4;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::vista::obstacles::Ellipsoid;
+
+    fn m(label: u32, u: f64, v: f64, a: f64) -> Ellipsoid {
+        Ellipsoid {
+            label,
+            centre: [0.0; 3],
+            cov: [[0.0; 3]; 3],
+            axes: [1.0; 3],
+            range: 20.0,
+            disparity: 6.0,
+            intensity: 100.0,
+            image: [u, v, a, a, 0.0],
+        }
+    }
+
+    /// Inside the keep radius the extra fovea's measurements replace the main ones; a main
+    /// measurement outside it is dropped only when it is the same obstacle (its ellipse
+    /// holds a kept centre); everything else is kept once.
+    #[test]
+    fn merge_extra_keeps_one_measurement_per_obstacle() {
+        let c = (400.0, 100.0);
+        let main = [
+            m(1, 402.0, 103.0, 10.0), // the track's obstacle, coarse: replaced
+            m(2, 460.0, 100.0, 40.0), // outside the radius, but holds the kept centre
+            m(3, 200.0, 300.0, 20.0), // elsewhere: kept
+        ];
+        let extra = [
+            m(7, 401.0, 101.0, 12.0), // kept
+            m(8, 400.0, 200.0, 5.0),  // beyond the keep radius: left to the main fovea
+        ];
+        let (out, kept, replaced) = merge_extra(&main, &extra, c, 50.0);
+        let labels: Vec<u32> = out.iter().map(|e| e.label).collect();
+        assert_eq!(labels, [3, 7]);
+        assert_eq!((kept, replaced), (1, 2));
+        // Without extra measurements near the track nothing of the main list is lost.
+        let (out, kept, replaced) = merge_extra(&main, &extra[1..], (100.0, 400.0), 50.0);
+        assert_eq!(out.len(), 3);
+        assert_eq!((kept, replaced), (0, 0));
+    }
+}

@@ -462,7 +462,7 @@ struct RunState {
 }
 
 /// Header of `frames.csv`.
-const FRAMES_CSV_HEADER: &str = "frame,k,regions_measured,obstacles,collision,stereo_ms,fovea_ms,graph_ms,partition_ms,obstacles_ms,tracking_ms,total_ms,skipped,extra_fovea,extra_ms";
+const FRAMES_CSV_HEADER: &str = "frame,k,regions_measured,obstacles,collision,stereo_ms,fovea_ms,graph_ms,partition_ms,obstacles_ms,tracking_ms,total_ms,extra_fovea,extra_ms,skipped";
 
 impl RunState {
     fn new() -> Self {
@@ -484,7 +484,7 @@ impl RunState {
     /// Frame `k` could not be read.
     fn skip(&mut self, k: usize, reason: String) {
         self.skipped.push(SkippedFrame { frame: k, reason });
-        self.frames_csv.push_str(&format!("{k},,,,,,,,,,,,1,,\n"));
+        self.frames_csv.push_str(&format!("{k},,,,,,,,,,,,,,1\n"));
     }
 
     /// Frame `k` was processed.
@@ -492,7 +492,7 @@ impl RunState {
         self.csv.push_str(&obstacle_csv_rows(k, &fo.obstacles));
         let tm = fo.timing;
         self.frames_csv.push_str(&format!(
-            "{k},{},{},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},0,{},{:.3}\n",
+            "{k},{},{},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{},{:.3},0\n",
             fo.k,
             fo.detections.measurements.len(),
             fo.obstacles.len(),

@@ -75,7 +75,8 @@ impl HealthState {
 pub struct HealthParams {
     /// Frames in the NIS window.
     pub window: usize,
-    /// χ² probability of the windowed NIS bound.
+    /// χ² probability of the windowed NIS bound over the whole run: each window is
+    /// tested at `1 − (1 − nis_prob) / n`, n = the non-overlapping windows so far.
     pub nis_prob: f64,
     /// Mean NIS per degree of freedom over the window that counts as divergence.
     pub nis_diverged: f64,
@@ -98,7 +99,8 @@ pub struct HealthParams {
     /// Fraction of refused map updates above which the run is degraded.
     pub max_rejected_fraction: f64,
     /// Probability of a run of frames in which every in-view target was missed below
-    /// which the map counts as lost.
+    /// which the map counts as lost (over the whole run: divided by the number of
+    /// `window`-frame stretches so far, as `nis_prob`'s complement).
     pub lost_prob: f64,
 }
 
@@ -245,7 +247,7 @@ pub fn assess(frames: &[HealthFrame], map: &MapParams, p: &HealthParams) -> Heal
                 m.travelled += step;
             }
         }
-        m.map_lost(f);
+        m.map_lost(f, k);
         m.rejected += f.rejected;
         m.updates += f.updates;
         m.windowed_nis(frames, k);
@@ -308,7 +310,7 @@ impl<'a> Monitor<'a> {
         }
     }
 
-    fn map_lost(&mut self, f: &HealthFrame) {
+    fn map_lost(&mut self, f: &HealthFrame, k: usize) {
         if f.returns > 0 && f.in_view > 0 && f.updates == 0 {
             self.blind += 1;
             self.blind_lp += f.miss_all_prob.max(1e-300).ln();
@@ -316,7 +318,10 @@ impl<'a> Monitor<'a> {
             self.blind = 0;
             self.blind_lp = 0.0;
         }
-        if self.blind > 0 && self.blind_lp < self.p.lost_prob.ln() {
+        // Corrected like the windowed NIS for the stretches of `window` frames tested so
+        // far, so a long run's chance of a false "map lost" stays about `lost_prob`.
+        let windows = ((k + 1) / self.p.window.max(1)).max(1) as f64;
+        if self.blind > 0 && self.blind_lp < (self.p.lost_prob / windows).ln() {
             let reason = format!(
                 "{}: {} frames with returns and {} targets in view but no map update (probability {:.1e})",
                 KINDS[4], self.blind, f.in_view, self.blind_lp.exp()
@@ -341,7 +346,12 @@ impl<'a> Monitor<'a> {
         }
         let mean = s / dof as f64;
         self.max_nis = self.max_nis.max(mean);
-        let bound = chi2_quantile(p.nis_prob, dof as f64);
+        // Corrected for the number of windows tested so far (Bonferroni over the
+        // non-overlapping windows), so the run-wide chance of a false flag stays about
+        // 1 − nis_prob however long the run: at a fixed per-window 0.999 a consistent
+        // filter over 7,000 frames exceeds it somewhere almost surely.
+        let windows = ((k + 1) / p.window.max(1)).max(1) as f64;
+        let bound = chi2_quantile(1.0 - (1.0 - p.nis_prob) / windows, dof as f64);
         if mean > p.nis_diverged {
             let reason = format!(
                 "{}: mean {mean:.2} per dof over frames {}..={} (limit {})",
@@ -350,7 +360,7 @@ impl<'a> Monitor<'a> {
             self.note(0, f.index, HealthState::Diverged, reason);
         } else if s > bound {
             let reason = format!(
-                "{}: {s:.1} over {dof} dof in frames {}..={} (χ² {} bound {bound:.1})",
+                "{}: {s:.1} over {dof} dof in frames {}..={} (χ² bound {bound:.1}: {} over the run's {windows} windows so far)",
                 KINDS[0], frames[w0].index, f.index, p.nis_prob
             );
             self.note(0, f.index, HealthState::Degraded, reason);
@@ -546,6 +556,53 @@ mod tests {
         // 0.1 per frame: below 1e-4 at the 5th blind frame
         assert_eq!(r.frame, Some(14));
         assert!(r.reason.unwrap().contains("map lost"));
+    }
+
+    /// A long consistent run (NIS drawn from χ²₂, 20 sightings a frame) is not flagged,
+    /// although its 10-frame windows exceed the uncorrected per-window 0.999 bound many
+    /// times (the false flag the run-wide correction removes); a filter over-confident by
+    /// 30 % from frame 3,000 on is flagged there.
+    #[test]
+    fn windowed_nis_holds_its_false_alarm_rate_over_a_long_run() {
+        use rand::SeedableRng;
+        use rand_distr::{ChiSquared, Distribution};
+        let mp = MapParams::default();
+        let hp = HealthParams::default();
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(7);
+        let chi = ChiSquared::new(2.0).unwrap();
+        let mut f = frames(7000, None);
+        for g in &mut f {
+            g.nis = (0..20).map(|_| (chi.sample(&mut rng), 2)).collect();
+        }
+        // Per-window 0.999 without the correction: exceeded somewhere (the old false flag).
+        let plain = chi2_quantile(hp.nis_prob, 400.0);
+        let exceed = (9..f.len())
+            .filter(|&k| {
+                f[k - 9..=k]
+                    .iter()
+                    .flat_map(|g| &g.nis)
+                    .map(|n| n.0)
+                    .sum::<f64>()
+                    > plain
+            })
+            .count();
+        assert!(
+            exceed > 0,
+            "no window over the plain bound: the test shows nothing"
+        );
+        let r = assess(&f, &mp, &hp);
+        assert!(
+            !r.events.iter().any(|e| e.reason.contains("NIS")),
+            "{exceed} windows over the plain bound; {r:?}"
+        );
+        for g in &mut f[3000..] {
+            for n in &mut g.nis {
+                n.0 *= 1.3;
+            }
+        }
+        let r = assess(&f, &mp, &hp);
+        let e = r.events.iter().find(|e| e.reason.contains("NIS"));
+        assert!(e.is_some_and(|e| (3000..3100).contains(&e.frame)), "{r:?}");
     }
 
     #[test]

@@ -25,6 +25,10 @@ pub fn run() -> anyhow::Result<()> {
                 i.max_compute_workgroups_per_dimension
             );
             sayln!("timestamp_query: {}", i.timestamp_query);
+            match g.pipeline_cache() {
+                Some((p, n)) => sayln!("pipeline_cache: {} ({n} bytes read)", p.display()),
+                None => sayln!("pipeline_cache: none"),
+            }
         }
         (vigil::gpu::Exec::Cpu, why) => {
             sayln!("adapter: CPU reference");

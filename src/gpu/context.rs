@@ -56,6 +56,124 @@ pub struct Gpu {
     layouts: Mutex<HashMap<String, Arc<KernelLayout>>>,
     submits: AtomicU64,
     readbacks: AtomicU64,
+    disk: Option<DiskCache>,
+}
+
+/// The compiled pipelines kept on disk between runs (wgpu's `PipelineCache`, Vulkan):
+/// read when the device is made, written back when it is dropped after new pipelines
+/// were compiled. A cache file that does not check out (another adapter or driver, a
+/// torn or corrupted write) is ignored, never fed to the driver.
+struct DiskCache {
+    cache: wgpu::PipelineCache,
+    path: std::path::PathBuf,
+    /// New pipelines since the file was read.
+    dirty: std::sync::atomic::AtomicBool,
+    /// Bytes read from the file (0: none, or it was ignored).
+    loaded: usize,
+}
+
+/// Where the on-disk pipeline cache lives: `VIGIL_CACHE_DIR`, else
+/// `$XDG_CACHE_HOME/vigil`, else `$HOME/.cache/vigil`; `None` when `VIGIL_PIPELINE_CACHE=0`
+/// or no directory is known.
+pub fn pipeline_cache_dir() -> Option<std::path::PathBuf> {
+    if std::env::var("VIGIL_PIPELINE_CACHE").is_ok_and(|v| v == "0") {
+        return None;
+    }
+    let env = |k: &str| std::env::var_os(k).filter(|v| !v.is_empty());
+    env("VIGIL_CACHE_DIR")
+        .map(std::path::PathBuf::from)
+        .or_else(|| env("XDG_CACHE_HOME").map(|d| std::path::PathBuf::from(d).join("vigil")))
+        .or_else(|| env("HOME").map(|d| std::path::PathBuf::from(d).join(".cache/vigil")))
+}
+
+/// FNV-1a, 64 bits: the cache file's check of its payload.
+fn fnv1a(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| {
+        (h ^ b as u64).wrapping_mul(0x0100_0000_01b3)
+    })
+}
+
+/// Magic of vigil's pipeline cache files (then the payload's length and FNV-1a, LE u64s).
+const CACHE_MAGIC: &[u8; 8] = b"vigilPC1";
+
+/// The payload of a cache file, when its header and check agree.
+fn read_cache_file(path: &std::path::Path) -> Option<Vec<u8>> {
+    let bytes = std::fs::read(path).ok()?;
+    let (head, payload) = bytes.split_at_checked(24)?;
+    let word = |i: usize| u64::from_le_bytes(head[i..i + 8].try_into().expect("8 bytes"));
+    (&head[..8] == CACHE_MAGIC && word(8) == payload.len() as u64 && word(16) == fnv1a(payload))
+        .then(|| payload.to_vec())
+}
+
+/// Writes a cache file whole or not at all (a temporary file renamed over it).
+fn write_cache_file(path: &std::path::Path, payload: &[u8]) -> std::io::Result<()> {
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir)?;
+    }
+    let mut out = Vec::with_capacity(payload.len() + 24);
+    out.extend_from_slice(CACHE_MAGIC);
+    out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
+    out.extend_from_slice(&fnv1a(payload).to_le_bytes());
+    out.extend_from_slice(payload);
+    static WRITES: AtomicU64 = AtomicU64::new(0);
+    let n = WRITES.fetch_add(1, Ordering::Relaxed);
+    let tmp = path.with_extension(format!("tmp{}.{n}", std::process::id()));
+    std::fs::write(&tmp, &out)?;
+    std::fs::rename(&tmp, path)
+}
+
+impl DiskCache {
+    /// Opens the cache of `adapter` on `device` (which has `PIPELINE_CACHE`).
+    fn open(
+        device: &wgpu::Device,
+        adapter: &wgpu::AdapterInfo,
+        dir: std::path::PathBuf,
+    ) -> Option<Self> {
+        let path = dir.join(wgpu::util::pipeline_cache_key(adapter)?);
+        let data = read_cache_file(&path);
+        // SAFETY: `data` is only ever what `PipelineCache::get_data` returned on an adapter
+        // with the same `pipeline_cache_key` (the file name), written whole by
+        // `write_cache_file` and checked by its length and hash before use; wgpu checks its
+        // own header (wgpu version, backend, adapter) and `fallback` makes a rejected blob
+        // an empty cache, not an error.
+        let cache = unsafe {
+            device.create_pipeline_cache(&wgpu::PipelineCacheDescriptor {
+                label: Some("vigil.pipeline_cache"),
+                data: data.as_deref(),
+                fallback: true,
+            })
+        };
+        Some(Self {
+            cache,
+            path,
+            dirty: std::sync::atomic::AtomicBool::new(false),
+            loaded: data.map_or(0, |d| d.len()),
+        })
+    }
+
+    /// Writes the cache back when new pipelines were compiled (errors: one stderr line; a
+    /// cache is never worth failing a run for).
+    fn save(&self) {
+        if !self.dirty.swap(false, Ordering::Relaxed) {
+            return;
+        }
+        if let Some(data) = self.cache.get_data() {
+            if let Err(e) = write_cache_file(&self.path, &data) {
+                eprintln!(
+                    "vigil: pipeline cache not saved to {}: {e}",
+                    self.path.display()
+                );
+            }
+        }
+    }
+}
+
+impl Drop for Gpu {
+    fn drop(&mut self) {
+        if let Some(d) = &self.disk {
+            d.save();
+        }
+    }
 }
 
 /// How often vigil's own kernels submitted work and read results back through this context
@@ -105,6 +223,15 @@ impl Gpu {
 
     /// As [`Gpu::new`] with an explicit name filter.
     pub(crate) fn with_adapter_filter(filter: Option<&str>) -> Result<Self, GpuError> {
+        Self::with_options(filter, pipeline_cache_dir())
+    }
+
+    /// As [`Gpu::new`] with an explicit name filter and pipeline cache folder (`None`: no
+    /// on-disk cache).
+    pub(crate) fn with_options(
+        filter: Option<&str>,
+        cache_dir: Option<std::path::PathBuf>,
+    ) -> Result<Self, GpuError> {
         quiet_window_system();
         let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
         desc.backends = wgpu::Backends::VULKAN;
@@ -142,7 +269,12 @@ impl Gpu {
             }
         };
         let alimits = adapter.limits();
-        let features = adapter.features() & wgpu::Features::TIMESTAMP_QUERY;
+        let wanted = if cache_dir.is_some() {
+            wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::PIPELINE_CACHE
+        } else {
+            wgpu::Features::TIMESTAMP_QUERY
+        };
+        let features = adapter.features() & wanted;
         // Ask for exactly what the adapter offers (lavapipe: 128 MiB storage bindings).
         let limits = alimits;
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
@@ -155,6 +287,10 @@ impl Gpu {
         }))
         .map_err(GpuError::RequestDevice)?;
         let ai = adapter.get_info();
+        let disk = features
+            .contains(wgpu::Features::PIPELINE_CACHE)
+            .then(|| DiskCache::open(&device, &ai, cache_dir?))
+            .flatten();
         let info = GpuInfo {
             name: ai.name,
             backend: format!("{:?}", ai.backend),
@@ -163,7 +299,24 @@ impl Gpu {
             driver_info: ai.driver_info,
             ..info_from_device(&device)
         };
-        Ok(Self::assemble(device, queue, info))
+        let mut gpu = Self::assemble(device, queue, info);
+        gpu.disk = disk;
+        Ok(gpu)
+    }
+
+    /// The on-disk pipeline cache: its file and the bytes read from it at start-up
+    /// (`None`: no cache, e.g. a host device, `VIGIL_PIPELINE_CACHE=0` or an adapter
+    /// without `PIPELINE_CACHE`).
+    pub fn pipeline_cache(&self) -> Option<(&std::path::Path, usize)> {
+        self.disk.as_ref().map(|d| (d.path.as_path(), d.loaded))
+    }
+
+    /// Writes the on-disk pipeline cache now if new pipelines were compiled (it is also
+    /// written when the context is dropped).
+    pub fn save_pipeline_cache(&self) {
+        if let Some(d) = &self.disk {
+            d.save();
+        }
     }
 
     /// Wraps a Device + Queue created by a host application. vigil uses only the limits and
@@ -182,6 +335,7 @@ impl Gpu {
             layouts: Mutex::new(HashMap::new()),
             submits: AtomicU64::new(0),
             readbacks: AtomicU64::new(0),
+            disk: None,
         }
     }
 
@@ -249,9 +403,12 @@ impl Gpu {
                     module: &module,
                     entry_point: Some(entry),
                     compilation_options: Default::default(),
-                    cache: None,
+                    cache: self.disk.as_ref().map(|d| &d.cache),
                 }),
         );
+        if let Some(d) = &self.disk {
+            d.dirty.store(true, Ordering::Relaxed);
+        }
         cache.insert(full_key, p.clone());
         p
     }
@@ -505,4 +662,77 @@ pub fn require_gpu() -> bool {
     std::env::var("VIGIL_REQUIRE_GPU")
         .map(|v| v == "1")
         .unwrap_or(false)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tmp(name: &str) -> std::path::PathBuf {
+        let d = std::env::temp_dir().join(format!("vigil_pc_{name}_{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        d
+    }
+
+    /// A cache file is read back only whole and unchanged: a flipped payload byte, a
+    /// truncation, another magic or a missing file give nothing.
+    #[test]
+    fn cache_file_is_used_only_when_it_checks_out() {
+        let d = tmp("file");
+        let p = d.join("key");
+        let payload: Vec<u8> = (0..1000u32).map(|i| (i * 7 % 251) as u8).collect();
+        write_cache_file(&p, &payload).unwrap();
+        assert_eq!(read_cache_file(&p).as_deref(), Some(&payload[..]));
+        let good = std::fs::read(&p).unwrap();
+        let mut bad = good.clone();
+        bad[500] ^= 1;
+        std::fs::write(&p, &bad).unwrap();
+        assert_eq!(read_cache_file(&p), None, "corrupted payload");
+        std::fs::write(&p, &good[..good.len() - 1]).unwrap();
+        assert_eq!(read_cache_file(&p), None, "truncated");
+        let mut magic = good.clone();
+        magic[0] = b'x';
+        std::fs::write(&p, &magic).unwrap();
+        assert_eq!(read_cache_file(&p), None, "magic");
+        assert_eq!(read_cache_file(&d.join("none")), None, "missing");
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    /// On a device with `PIPELINE_CACHE` (every Vulkan adapter) a context that compiled a
+    /// pipeline writes the cache when dropped, and the next context on that folder reads
+    /// it; a context without a folder has no cache.
+    #[test]
+    fn pipeline_cache_is_written_and_read_by_the_next_context() {
+        let d = tmp("gpu");
+        let Ok(g) = Gpu::with_options(None, Some(d.clone())) else {
+            assert!(
+                std::env::var("VIGIL_REQUIRE_GPU").map_or(true, |v| v != "1"),
+                "VIGIL_REQUIRE_GPU=1 and no adapter"
+            );
+            return;
+        };
+        let (path, loaded) = g.pipeline_cache().expect("Vulkan has PIPELINE_CACHE");
+        let path = path.to_path_buf();
+        assert_eq!(loaded, 0, "a new folder");
+        g.pipeline("vigil.test.cache", "main", || {
+            "@group(0) @binding(0) var<storage, read_write> a: array<u32>;\n\
+             @compute @workgroup_size(1) fn main() { a[0] = 1u; }"
+                .to_string()
+        });
+        drop(g);
+        assert!(
+            read_cache_file(&path).is_some(),
+            "{} written",
+            path.display()
+        );
+        let g = Gpu::with_options(None, Some(d.clone())).unwrap();
+        let (_, loaded) = g.pipeline_cache().unwrap();
+        assert!(loaded > 0, "the next context read {loaded} bytes");
+        drop(g);
+        assert!(Gpu::with_options(None, None)
+            .unwrap()
+            .pipeline_cache()
+            .is_none());
+        let _ = std::fs::remove_dir_all(&d);
+    }
 }

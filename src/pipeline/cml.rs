@@ -1150,6 +1150,9 @@ struct AssociationStage {
     aliases: HashMap<TargetId, TargetId>,
     /// Frames whose pose a re-localisation moved.
     relocalised: Vec<usize>,
+    /// Frames whose pose a loop closure or a re-localisation corrected (the step's own
+    /// and the frames it committed).
+    merge_frames: std::collections::HashSet<usize>,
 }
 
 /// Forward-velocity variance ((m/s)²) of the lateral-velocity pseudo-measurement: no
@@ -1231,6 +1234,7 @@ impl AssociationStage {
             lateral_velocity_sigma: p.lateral_velocity_sigma,
             aliases: HashMap::new(),
             relocalised: Vec::new(),
+            merge_frames: Default::default(),
         })
     }
 
@@ -1259,6 +1263,14 @@ impl AssociationStage {
         self.committed.extend(out.committed.iter().cloned());
         self.confirmed.extend(out.confirmed.iter().copied());
         self.aliases.extend(out.merged.iter().copied());
+        // A loop closure or re-localisation corrects the pose at this frame and at the
+        // frames this step commits (the committed map takes the correction as it commits
+        // them, n-scan frames behind).
+        if !out.merged.is_empty() || out.diagnostics.relocalised {
+            self.merge_frames.insert(index);
+            self.merge_frames
+                .extend(out.committed.iter().map(|c| c.frame as usize));
+        }
         if out.diagnostics.relocalised {
             self.relocalised.push(index);
         }
@@ -1441,6 +1453,7 @@ impl AssociationStage {
                 returns: f.obs.len(),
                 in_view: f.in_view,
                 miss_all_prob: (1.0 - self.p_d).max(0.0).powi(f.in_view as i32),
+                map_corrected: self.merge_frames.contains(&f.index),
             })
             .collect()
     }

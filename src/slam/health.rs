@@ -192,6 +192,11 @@ pub struct HealthFrame {
     pub in_view: usize,
     /// Probability (0–1) that every in-view target is missed.
     pub miss_all_prob: f64,
+    /// The map corrected the pose at this frame (a loop closure fused targets, or a
+    /// re-localisation moved the vehicle): a pose step here is the correction, not a
+    /// jump, so the pose-step check does not judge it, and a frame without map updates
+    /// here is not counted as blind by the map-lost check.
+    pub map_corrected: bool,
 }
 
 /// One finding.
@@ -251,7 +256,7 @@ pub fn assess(frames: &[HealthFrame], map: &MapParams, p: &HealthParams) -> Heal
         m.rejected += f.rejected;
         m.updates += f.updates;
         m.windowed_nis(frames, k);
-        if let Some(g) = prev {
+        if let Some(g) = prev.filter(|_| !f.map_corrected) {
             m.pose_step(g, f);
         }
         m.covariance(f, k + 1 == frames.len());
@@ -311,7 +316,9 @@ impl<'a> Monitor<'a> {
     }
 
     fn map_lost(&mut self, f: &HealthFrame, k: usize) {
-        if f.returns > 0 && f.in_view > 0 && f.updates == 0 {
+        // A frame whose returns corrected the map (loop closure, re-localisation) is
+        // not a blind frame: its sightings went into the correction.
+        if f.returns > 0 && f.in_view > 0 && f.updates == 0 && !f.map_corrected {
             self.blind += 1;
             self.blind_lp += f.miss_all_prob.max(1e-300).ln();
         } else if f.updates > 0 {
@@ -512,6 +519,7 @@ mod tests {
                     returns: 2,
                     in_view: 1,
                     miss_all_prob: 0.1,
+                    map_corrected: false,
                 }
             })
             .collect()
@@ -527,6 +535,12 @@ mod tests {
         assert_eq!(r.state, HealthState::Diverged, "{r:?}");
         assert_eq!(r.frame, Some(12));
         assert!(r.line().contains("diverged from frame 12"), "{}", r.line());
+        // The same step made by a loop closure or a re-localisation is the map's
+        // correction, not a jump.
+        let mut f = frames(30, Some(12));
+        f[12].map_corrected = true;
+        let r = assess(&f, &mp, &hp);
+        assert_eq!(r.state, HealthState::Ok, "{r:?}");
     }
 
     #[test]

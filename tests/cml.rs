@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use vigil::app::cml_io::{frames_from_sim, ASSOCIATIONS_HEADER, TRAJECTORY_HEADER};
+use vigil::app::cml_io::{frames_from_sim, ASSOCIATIONS_HEADER, OUTPUT_FILES, TRAJECTORY_HEADER};
 use vigil::frontend::Readback;
 use vigil::pipeline::cml::{
     fov_of, run_observations, run_sequence, AssociatorKind, CmlParams, CmlResult,
@@ -651,16 +651,8 @@ fn cli_runs_on_bundled_sequence_and_observation_csv() {
         "{}",
         String::from_utf8_lossy(&o.stderr)
     );
-    for f in [
-        "map.json",
-        "trajectory.csv",
-        "innovations.csv",
-        "associations.csv",
-        "map.png",
-        "error_xy.png",
-        "innovation.png",
-        "mosaic.png",
-    ] {
+    // every output file the app layer declares (with ground truth and frames: all of them)
+    for f in OUTPUT_FILES {
         assert!(out.join(f).exists(), "{f} missing");
     }
     // --strict: a run the monitor calls degraded (here: an absurdly tight covariance limit)

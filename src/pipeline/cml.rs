@@ -25,9 +25,10 @@ use crate::slam::{
     StochasticMap, TargetId,
 };
 use crate::sonar::features::{blob_features, BlobOptions};
-use crate::sonar::frame::{to_head, wrap_pi, Geometry, SonarError, SonarSequence, SonarTruth};
+use crate::sonar::frame::{to_head, Geometry, SonarError, SonarSequence, SonarTruth};
 use crate::sonar::settings::SequenceSettings;
 use crate::track::mht::ScoreConfirmation;
+use crate::track::scoring::{committed_pose_nees, score_run, ScoredFrame};
 use crate::track::{
     metrics, Association, Associator, CommittedFrame, TrackError, TrackKey, TrackerParams,
 };
@@ -986,20 +987,7 @@ pub struct SkippedFrame {
     pub reason: String,
 }
 
-/// Map-level scores against the true targets.
-#[derive(Clone, Debug, Default, PartialEq, Serialize)]
-pub struct MapScore {
-    /// True targets with at least 5 true returns, and how many of them have their own map
-    /// target within 0.5 m (one-to-one matching).
-    pub targets_seen5: usize,
-    /// Of those, true targets with their own map target within 0.5 m.
-    pub mapped_within_0_5m: usize,
-    /// Map targets matched to no true target within 0.5 m.
-    pub spurious: usize,
-    /// GOSPA (c = 1 m, p = 2, α = 2) of the final map against the true targets with ≥ 2
-    /// true returns.
-    pub gospa: f64,
-}
+pub use crate::track::scoring::{AssocScore, MapScore};
 
 /// Innovation of one observation against a map target.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
@@ -1018,30 +1006,6 @@ pub struct InnovationRecord {
     pub nis: f64,
     /// Degrees of freedom of the NIS (2 + features present).
     pub dof: usize,
-}
-
-/// Association accuracy against ground truth (final, committed labels), strict: each true
-/// target is stood for by at most one map target (the one-to-one matching of map targets
-/// to true targets that maximises the returns they share); a return of a true target is
-/// correct iff it went to that map target. Returns that went to a duplicate, to another
-/// target, to clutter or to a track that was never confirmed are wrong.
-#[derive(Clone, Debug, Default, PartialEq, Serialize)]
-pub struct AssocScore {
-    /// Returns of true targets, and how many got the map target of that true target.
-    pub true_returns: usize,
-    /// Of those, returns that went to that true target's map target.
-    pub correct: usize,
-    /// `correct / true_returns` (0 without true returns).
-    pub accuracy: f64,
-    /// Clutter returns, and how many were not put on a confirmed target.
-    pub clutter_returns: usize,
-    /// Of those, clutter returns not put on a confirmed target.
-    pub clutter_rejected: usize,
-    /// Map target id → the true target it stands for (one-to-one).
-    pub id_to_truth: Vec<(TargetId, usize)>,
-    /// Returns of true targets that went to a map target standing for another true target
-    /// or for none (duplicates).
-    pub to_wrong_target: usize,
 }
 
 /// Everything a run produced.
@@ -1330,11 +1294,24 @@ impl AssociationStage {
         let map = self.assoc.map().clone();
         let rejected = self.apply_committed();
         let health = health::assess(&self.health_frames(), &self.map_params, &self.health);
-        let score = score(&self.frames, &self.committed, &self.confirmed);
-        let (map_nees, ospa, map_score) = match (&self.truth, &score) {
-            (Some(t), Some(s)) => map_scores(&self.frames, &map, t, s),
-            _ => (None, None, None),
-        };
+        let scored: Vec<ScoredFrame<'_>> = self
+            .frames
+            .iter()
+            .map(|f| ScoredFrame {
+                index: f.index,
+                labels: &f.labels,
+                truth_labels: &f.truth_labels,
+                truth_pose: f.truth_pose,
+            })
+            .collect();
+        let scores = score_run(
+            &scored,
+            &self.committed,
+            &self.confirmed,
+            &map,
+            self.truth.as_ref(),
+        );
+        drop(scored);
         let _ = p;
         Ok(CmlResult {
             associator: self.assoc.name(),
@@ -1349,15 +1326,15 @@ impl AssociationStage {
             gaps: Vec::new(),
             empty_frames: self.empty,
             truth: self.truth,
-            score,
-            map_score,
+            score: scores.score,
+            map_score: scores.map_score,
             health,
             skipped: Vec::new(),
             rejected,
             truncated: self.truncated,
             confirmed_keys: self.confirmed,
-            map_nees,
-            ospa,
+            map_nees: scores.map_nees,
+            ospa: scores.ospa,
             images: Vec::new(),
             loop_closure_merges: self.aliases.len(),
             relocalised: self.relocalised,
@@ -1402,15 +1379,9 @@ impl AssociationStage {
             }
             f.targets = c.targets;
             f.rejected = c.rejected.len();
-            f.pose_nees = f.truth_pose.and_then(|tp| {
-                let e = nalgebra::Vector3::new(
-                    c.vehicle[0] - tp[0],
-                    c.vehicle[1] - tp[1],
-                    wrap_pi(c.vehicle[2] - tp[2]),
-                );
-                let P = c.P_vv.fixed_view::<3, 3>(0, 0).into_owned();
-                P.cholesky().map(|ch| e.dot(&ch.solve(&e)))
-            });
+            f.pose_nees = f
+                .truth_pose
+                .and_then(|tp| committed_pose_nees(&c.vehicle, &c.P_vv, tp));
             for r in &c.rejected {
                 rejected.push((c.frame as usize, r.obs, r.target, r.nis));
             }
@@ -1444,170 +1415,6 @@ impl AssociationStage {
             })
             .collect()
     }
-}
-
-/// Map-level scores against the truth: final map NEES, OSPA and [`MapScore`].
-#[allow(clippy::type_complexity)]
-fn map_scores(
-    frames: &[FrameRecord],
-    map: &StochasticMap,
-    t: &SonarTruth,
-    s: &AssocScore,
-) -> (Option<(f64, usize)>, Option<f64>, Option<MapScore>) {
-    let last = frames.last();
-    let nees = last.and_then(|f| f.truth_pose).and_then(|tp| {
-        let pairs: Vec<(TargetId, [f64; 2])> = s
-            .id_to_truth
-            .iter()
-            .filter_map(|&(id, ti)| t.targets.get(ti).map(|tt| (id, [tt.x, tt.y])))
-            .collect();
-        metrics::map_nees(map, [tp[0], tp[1]], &pairs)
-    });
-    let est: Vec<[f64; 2]> = map.targets().map(|e| [e.x[0], e.x[1]]).collect();
-    let mut seen = vec![0usize; t.targets.len()];
-    for f in frames {
-        for ti in f.truth_labels.iter().flatten() {
-            if let Some(c) = seen.get_mut(*ti) {
-                *c += 1;
-            }
-        }
-    }
-    // Truth = targets with at least 2 true returns (the others were never seen).
-    let tru: Vec<[f64; 2]> = t
-        .targets
-        .iter()
-        .zip(&seen)
-        .filter(|(_, &n)| n >= 2)
-        .map(|(tt, _)| [tt.x, tt.y])
-        .collect();
-    let all: Vec<[f64; 2]> = t.targets.iter().map(|tt| [tt.x, tt.y]).collect();
-    let matched = metrics::match_within(&est, &all, 0.5);
-    let mut ms = MapScore {
-        gospa: metrics::gospa(&est, &tru, 1.0, 2.0),
-        spurious: est.len() - matched.iter().filter(|m| m.is_some()).count(),
-        ..Default::default()
-    };
-    for (ti, &k) in seen.iter().enumerate() {
-        if k >= 5 {
-            ms.targets_seen5 += 1;
-            if matched.contains(&Some(ti)) {
-                ms.mapped_within_0_5m += 1;
-            }
-        }
-    }
-    (nees, Some(metrics::ospa(&est, &tru, 1.0, 2.0).0), Some(ms))
-}
-
-/// Committed labels of every frame, with confirmed tracks resolved to their map target.
-fn final_labels(
-    frames: &[FrameRecord],
-    committed: &[CommittedFrame],
-    confirmed: &HashMap<TrackKey, TargetId>,
-) -> Vec<Vec<Association>> {
-    let by_frame: HashMap<u64, &CommittedFrame> = committed.iter().map(|c| (c.frame, c)).collect();
-    frames
-        .iter()
-        .map(|f| {
-            by_frame
-                .get(&(f.index as u64))
-                .map(|c| c.labels.clone())
-                .unwrap_or_else(|| f.labels.clone())
-                .into_iter()
-                .map(|l| match l {
-                    Association::NewTarget(k) | Association::Tentative(k) => confirmed
-                        .get(&k)
-                        .map(|&id| Association::Target(id))
-                        .unwrap_or(l),
-                    other => other,
-                })
-                .collect()
-        })
-        .collect()
-}
-
-/// Strict association accuracy from the committed labels (needs per-observation truth
-/// labels); see [`AssocScore`].
-///
-/// A return labelled as the start (or a tentative detection) of a track that was later
-/// confirmed counts as a return of the target that track became: "new target" is the right
-/// origin for a target's first return.
-fn score(
-    frames: &[FrameRecord],
-    committed: &[CommittedFrame],
-    confirmed: &HashMap<TrackKey, TargetId>,
-) -> Option<AssocScore> {
-    if frames
-        .iter()
-        .all(|f| f.truth_labels.iter().all(|l| l.is_none()))
-    {
-        return None;
-    }
-    let labels = final_labels(frames, committed, confirmed);
-    let mut votes: HashMap<(TargetId, usize), usize> = HashMap::new();
-    for (f, ls) in frames.iter().zip(&labels) {
-        for (l, t) in ls.iter().zip(&f.truth_labels) {
-            if let (Association::Target(id), Some(ti)) = (l, t) {
-                *votes.entry((*id, *ti)).or_default() += 1;
-            }
-        }
-    }
-    // One-to-one: map targets × true targets, maximising the shared returns.
-    let mut ids: Vec<TargetId> = votes.keys().map(|k| k.0).collect();
-    ids.sort();
-    ids.dedup();
-    let mut tis: Vec<usize> = votes.keys().map(|k| k.1).collect();
-    tis.sort();
-    tis.dedup();
-    let mut rep: HashMap<TargetId, usize> = HashMap::new();
-    if !ids.is_empty() {
-        let (r, c) = (ids.len(), tis.len() + ids.len());
-        let mut C = crate::track::murty::CostMatrix::forbidden(r, c);
-        for (a, id) in ids.iter().enumerate() {
-            for (b, ti) in tis.iter().enumerate() {
-                C.set(a, b, -(votes.get(&(*id, *ti)).copied().unwrap_or(0) as f64));
-            }
-            C.set(a, tis.len() + a, 0.0);
-        }
-        if let Some((_, cols)) = crate::track::murty::hungarian(&C) {
-            for (a, &b) in cols.iter().enumerate() {
-                if b < tis.len() && votes.get(&(ids[a], tis[b])).copied().unwrap_or(0) > 0 {
-                    rep.insert(ids[a], tis[b]);
-                }
-            }
-        }
-    }
-    let mut s = AssocScore::default();
-    for (f, ls) in frames.iter().zip(&labels) {
-        for (l, t) in ls.iter().zip(&f.truth_labels) {
-            match t {
-                Some(ti) => {
-                    s.true_returns += 1;
-                    if let Association::Target(id) = l {
-                        if rep.get(id) == Some(ti) {
-                            s.correct += 1;
-                        } else {
-                            s.to_wrong_target += 1;
-                        }
-                    }
-                }
-                None => {
-                    s.clutter_returns += 1;
-                    if !matches!(l, Association::Target(_)) {
-                        s.clutter_rejected += 1;
-                    }
-                }
-            }
-        }
-    }
-    s.accuracy = if s.true_returns > 0 {
-        s.correct as f64 / s.true_returns as f64
-    } else {
-        1.0
-    };
-    let mut ids: Vec<(TargetId, usize)> = rep.into_iter().collect();
-    ids.sort();
-    s.id_to_truth = ids;
-    Some(s)
 }
 
 /// Field of view of a frame geometry (a polar sector; side-scan: a box approximated by its

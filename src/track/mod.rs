@@ -55,6 +55,7 @@ pub mod murty;
 pub mod nn;
 pub mod odometry;
 pub mod scenario;
+pub mod scoring;
 
 pub use gate::Gate;
 pub use gnn::Gnn;

@@ -923,3 +923,94 @@ fn bad_input_is_reported_not_panicked() {
         );
     }
 }
+
+/// `vigil cml run`'s overlap (frame n + 1's front end submitted on the GPU before frame n's
+/// CPU stages) gives the run of one frame after the other, file for file, on the bundled
+/// tank sequence with one frame corrupted (a skip read ahead must land in order); and the
+/// `VIGIL_OVERLAP` switch of the CLI changes no output byte.
+#[test]
+fn overlapped_front_end_gives_identical_runs() {
+    use vigil::app::cml_io::write_outputs;
+    use vigil::frontend::{FrontEnd, SequenceFrontEnd};
+    use vigil::pipeline::cml::{load_sequence_config, run_sequence_with};
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/sonar/sim_tank");
+    let dir = tmp("overlap_seq");
+    for e in std::fs::read_dir(&src).unwrap() {
+        let e = e.unwrap().path();
+        std::fs::copy(&e, dir.join(e.file_name().unwrap())).unwrap();
+    }
+    std::fs::write(dir.join("frame_0005.png"), b"not a png").unwrap();
+    let seq = SonarSequence::open(&dir).unwrap();
+    let (settings, cfg) = load_sequence_config(&dir).unwrap();
+    let mut p = CmlParams::for_images();
+    p.apply_settings(settings.as_ref().unwrap()).unwrap();
+    p.apply_config(&cfg).unwrap();
+    // VIGIL_REQUIRE_GPU=1: an error here without an adapter
+    let (exec, why) = vigil::gpu::Exec::auto().unwrap();
+    if exec.gpu().is_none() {
+        eprintln!("overlap: no GPU ({why:?}): the CPU front end only");
+    }
+    let mut fe = FrontEnd::new(&exec);
+    let fp = p.frontend;
+    let want = run_sequence(
+        &seq,
+        &p,
+        |img| fe.run(img, &fp, Readback::default()),
+        |_| {},
+    )
+    .unwrap();
+    assert_eq!(want.skipped.len(), 1);
+    assert_eq!(want.skipped[0].index, 5);
+    let want_dir = tmp("overlap_want");
+    write_outputs(&want, &want_dir, &p).unwrap();
+    for overlap in [true, false] {
+        let mut fe = FrontEnd::new(&exec);
+        let mut s = SequenceFrontEnd {
+            fe: &mut fe,
+            params: fp,
+            rb: Readback::default(),
+            per_geometry: false,
+        };
+        let mut seen = Vec::new();
+        let got = run_sequence_with(&seq, &p, &mut s, overlap, |i| seen.push(i)).unwrap();
+        assert_eq!(
+            seen,
+            (0..seq.len()).collect::<Vec<_>>(),
+            "progress in order"
+        );
+        let got_dir = tmp(&format!("overlap_got_{overlap}"));
+        write_outputs(&got, &got_dir, &p).unwrap();
+        for f in OUTPUT_FILES {
+            let a = std::fs::read(got_dir.join(f)).unwrap();
+            assert!(
+                a == std::fs::read(want_dir.join(f)).unwrap(),
+                "{f}, overlap {overlap}"
+            );
+        }
+        assert_eq!(got.skipped, want.skipped);
+        assert_eq!(got.gaps, want.gaps);
+        assert_eq!(got.score, want.score);
+        assert_eq!(got.images.len(), want.images.len());
+        for (a, b) in got.images.iter().zip(&want.images) {
+            assert_eq!((a.0, &a.2, a.3), (b.0, &b.2, b.3));
+        }
+    }
+    // the CLI, VIGIL_OVERLAP=0 against the default (on): every output file identical
+    let run = |overlap: &str, out: &Path| {
+        let o = Command::new(env!("CARGO_BIN_EXE_vigil"))
+            .args(["cml", "run", src.to_str().unwrap(), "--out"])
+            .arg(out)
+            .env("VIGIL_OVERLAP", overlap)
+            .env("VIGIL_PROGRESS", "0")
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    };
+    let (on, off) = (tmp("overlap_on"), tmp("overlap_off"));
+    run("1", &on);
+    run("0", &off);
+    for f in OUTPUT_FILES {
+        let a = std::fs::read(on.join(f)).unwrap();
+        assert!(a == std::fs::read(off.join(f)).unwrap(), "{f}");
+    }
+}

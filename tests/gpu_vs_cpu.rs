@@ -537,3 +537,70 @@ fn range_levels_hysteresis_matches_a_flood_fill() {
         assert_eq!(si, direct, "seed {seed}");
     }
 }
+
+/// Frames in flight (frame i + 1 submitted before frame i is collected, as the sequence
+/// runners overlap them) give the CPU twin's output exactly, including the frames the
+/// collect step completes by a fallback: a component longer than the driver's loop limit
+/// (CPU twin), more components than the cap (uncapped re-run, while the next frame is in
+/// flight), and frame sizes that change between frames in flight (buffers remade).
+#[test]
+fn frames_in_flight_match_the_cpu_twin_with_fallbacks() {
+    let Some(g) = common::gpu() else { return };
+    // the comb of component_longer_than_the_driver_loop_limit_is_exact
+    let (w, h) = (640, 201);
+    let mut comb = Gray8::new(w, h).unwrap();
+    for y in 0..h {
+        for x in 0..w {
+            if y == h - 2 || (x % 2 == 1 && y >= 1 && x < w - 1) {
+                comb.set(x, y, 200);
+            }
+        }
+    }
+    let absolute = FrontEndParams {
+        median: 1,
+        low: Level::Absolute(180),
+        high: Level::Absolute(250),
+        max_components: 1024,
+        ..Default::default()
+    };
+    let comb_p = FrontEndParams {
+        low: Level::Absolute(100),
+        high: Level::Absolute(150),
+        max_components: 16,
+        ..absolute
+    };
+    let default = FrontEndParams::default();
+    let frames: Vec<(Gray8, FrontEndParams, &str)> = vec![
+        (random_image(320, 240, 1), default, "synthetic 320×240"),
+        (noise(641, 479, 77), absolute, "over the cap"),
+        (
+            random_image(320, 240, 2),
+            default,
+            "synthetic after the overflow",
+        ),
+        (comb, comb_p, "loop limit"),
+        (random_image(200, 150, 3), default, "smaller frame"),
+        (noise(641, 479, 78), absolute, "over the cap, last"),
+    ];
+    let mut fe = GpuFrontEnd::new(g);
+    for rb in [ALL, Readback::default()] {
+        let mut next = Some(
+            fe.submit(&frames[0].0, &frames[0].1, rb, Stages::All)
+                .unwrap(),
+        );
+        for (i, (img, p, what)) in frames.iter().enumerate() {
+            let cur = next.take().unwrap();
+            if let Some((n, np, _)) = frames.get(i + 1) {
+                next = Some(fe.submit(n, np, rb, Stages::All).unwrap());
+            }
+            let got = fe.collect(cur).unwrap();
+            let cpu = vigil::cpu::frontend::run(img, p, rb).unwrap();
+            assert_eq!(got, cpu, "frame {i} ({what}), labels {}", rb.labels);
+        }
+    }
+    assert!(
+        vigil::cpu::frontend::run(&frames[1].0, &frames[1].1, ALL)
+            .unwrap()
+            .overflow
+    );
+}

@@ -461,3 +461,64 @@ fn segment_cli_range_detection_on_real_crop() {
     );
     assert!(hi - lo > 30, "band levels barely vary: {lv:?}");
 }
+
+/// `vigil sonar segment` over a folder overlaps frame i + 1's front end with frame i's
+/// blobs, CSV and overlay; `VIGIL_OVERLAP=0` runs them one after the other. Every output
+/// byte is the same, with a corrupt frame in the folder (reported in order, exit 1).
+#[test]
+fn segment_folder_overlap_changes_no_output() {
+    let src = assets().join("sim_tank");
+    let dir = tmp("overlap_in");
+    for e in std::fs::read_dir(&src).unwrap() {
+        let e = e.unwrap().path();
+        std::fs::copy(&e, dir.join(e.file_name().unwrap())).unwrap();
+    }
+    std::fs::write(dir.join("frame_0003.png"), b"not a png").unwrap();
+    let run = |overlap: &str| {
+        let out = tmp(&format!("overlap_out{overlap}"));
+        let js = out.join("s.json");
+        let o = Command::new(env!("CARGO_BIN_EXE_vigil"))
+            .args(["sonar", "segment", dir.to_str().unwrap(), "--out"])
+            .arg(out.join("o"))
+            .arg("--json")
+            .arg(&js)
+            .env("VIGIL_OVERLAP", overlap)
+            .env("VIGIL_PROGRESS", "0")
+            .output()
+            .unwrap();
+        assert_eq!(
+            o.status.code(),
+            Some(1),
+            "{}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        let s: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&js).unwrap()).unwrap();
+        assert_eq!(
+            (s["ok"].as_u64(), s["failed"].as_u64()),
+            (Some(15), Some(1))
+        );
+        if vigil::gpu::context::require_gpu() {
+            assert_eq!(s["backend"], "gpu");
+        }
+        let mut files: Vec<(String, Vec<u8>)> = std::fs::read_dir(out.join("o"))
+            .unwrap()
+            .map(|e| {
+                let p = e.unwrap().path();
+                let name = p.file_name().unwrap().to_string_lossy().into_owned();
+                (name, std::fs::read(&p).unwrap())
+            })
+            .collect();
+        files.sort();
+        (files, s["errors"].clone())
+    };
+    let (on, on_err) = run("1");
+    let (off, off_err) = run("0");
+    assert_eq!(on.len(), 30, "15 CSVs and 15 overlays");
+    assert!(on == off, "outputs differ with the overlap on and off");
+    assert_eq!(on_err, off_err);
+    assert!(
+        on_err[0].as_str().unwrap().contains("frame_0003"),
+        "{on_err}"
+    );
+}

@@ -293,7 +293,7 @@ pub(crate) fn seq_frames() -> usize {
 /// the mean time per frame (total / N). A failing frame ends the sequence and the row
 /// reads `failed`.
 pub(crate) fn throughput_rows(exec: &Exec, cfg: &BenchConfig) -> Vec<BenchRow> {
-    use crate::frontend::{FrontEnd, FrontEndParams, Readback};
+    use crate::frontend::{FrontEnd, FrontEndParams};
     let n = seq_frames();
     let dev = device_name(exec);
     let size = format!("{}x{}", cfg.width, cfg.height);
@@ -326,14 +326,15 @@ pub(crate) fn throughput_rows(exec: &Exec, cfg: &BenchConfig) -> Vec<BenchRow> {
         .collect();
     let p = FrontEndParams::default();
     let mut fe = FrontEnd::new(exec);
-    let t = timed(&mut |i| {
-        fe.run(&frames[i], &p, Readback::default())
-            .map(|_| ())
-            .map_err(|e| e.to_string())
-    });
+    let overlap = crate::frontend::overlap_enabled();
+    let t = frontend_seq_ms(&mut fe, &frames, &p, overlap).map_err(|e| e.to_string());
     row(
         "sonar.frontend.seq",
-        format!("{n} frames, median k={}, upload→blob list", p.median),
+        format!(
+            "{n} frames, median k={}, upload→blob list, overlap {}",
+            p.median,
+            if overlap { "on" } else { "off" }
+        ),
         t,
     );
     drop(frames);
@@ -366,6 +367,36 @@ pub(crate) fn throughput_rows(exec: &Exec, cfg: &BenchConfig) -> Vec<BenchRow> {
         t,
     );
     rows
+}
+
+/// The sonar front end over `frames` back to back (after a warm-up frame); with `overlap`,
+/// frame i + 1 is submitted before frame i is collected (two frames in flight).
+fn frontend_seq_ms(
+    fe: &mut crate::frontend::FrontEnd,
+    frames: &[crate::image::Gray8],
+    p: &crate::frontend::FrontEndParams,
+    overlap: bool,
+) -> Result<f64, crate::frontend::FrontEndError> {
+    let rb = crate::frontend::Readback::default();
+    if let Some(f) = frames.first() {
+        fe.run(f, p, rb)?; // warm-up (pipelines, buffers)
+    }
+    let s = Instant::now();
+    if overlap {
+        let mut next = frames.first().map(|f| fe.submit(f, p, rb)).transpose()?;
+        for i in 0..frames.len() {
+            let cur = next.take().expect("submitted");
+            if let Some(f) = frames.get(i + 1) {
+                next = Some(fe.submit(f, p, rb)?);
+            }
+            fe.collect(cur)?;
+        }
+    } else {
+        for f in frames {
+            fe.run(f, p, rb)?;
+        }
+    }
+    Ok(s.elapsed().as_secs_f64() * 1e3)
 }
 
 fn vista_seq_ms(exec: &Exec, cfg: &BenchConfig, n: usize) -> Result<f64, String> {

@@ -4,10 +4,10 @@
 use super::{open_exec, progress, Summary};
 use std::path::{Path, PathBuf};
 use vigil::app::cml_io::{read_observations_csv, read_odometry_csv, write_outputs};
-use vigil::frontend::{FrontEnd, Level, Readback};
+use vigil::frontend::{overlap_enabled, FrontEnd, Level, Readback, SequenceFrontEnd};
 use vigil::pipeline::cml::{
-    load_sequence_config, run_observations, run_sequence, AssociatorKind, CmlConfig, CmlParams,
-    CmlResult,
+    load_sequence_config, run_observations, run_sequence_with, AssociatorKind, CmlConfig,
+    CmlParams, CmlResult,
 };
 use vigil::slam::health::HealthState;
 use vigil::slam::FieldOfView;
@@ -381,13 +381,15 @@ fn run_frames(
     let mut fe = FrontEnd::new(&exec);
     let backend = if fe.on_gpu() { "gpu" } else { "cpu" };
     let pb = progress(seq.len() as u64, "frames");
-    let fp = p.frontend;
-    let r = run_sequence(
-        &seq,
-        &p,
-        |img| fe.run(img, &fp, Readback::default()),
-        |_| pb.inc(1),
-    )?;
+    // frame n + 1's front end runs on the GPU during frame n's CPU stages (VIGIL_OVERLAP=0:
+    // one after the other; identical results)
+    let mut src = SequenceFrontEnd {
+        fe: &mut fe,
+        params: p.frontend,
+        rb: Readback::default(),
+        per_geometry: false,
+    };
+    let r = run_sequence_with(&seq, &p, &mut src, overlap_enabled(), |_| pb.inc(1))?;
     pb.finish_and_clear();
     Ok((r, p, backend))
 }
@@ -602,13 +604,13 @@ pub fn demo(assets: &Path, out: &Path) -> anyhow::Result<String> {
         .map_err(|e| anyhow::anyhow!("sequence.toml: {e}"))?;
     let exec = open_exec()?;
     let mut fe = FrontEnd::new(&exec);
-    let fp = p.frontend;
-    let r = run_sequence(
-        &seq,
-        &p,
-        |img| fe.run(img, &fp, Readback::default()),
-        |_| {},
-    )?;
+    let mut src = SequenceFrontEnd {
+        fe: &mut fe,
+        params: p.frontend,
+        rb: Readback::default(),
+        per_geometry: false,
+    };
+    let r = run_sequence_with(&seq, &p, &mut src, overlap_enabled(), |_| {})?;
     write_outputs(&r, out, &p)?;
     let (e, sig) = r
         .final_position_error()

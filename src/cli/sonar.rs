@@ -5,8 +5,12 @@
 use super::{open_exec, progress, Summary};
 use std::collections::HashSet;
 use std::path::PathBuf;
-use vigil::frontend::{Detection, FrontEnd, FrontEndParams, Level, Readback};
-use vigil::sonar::segment::{expand_inputs, segment_file, write_outputs};
+use vigil::frontend::{
+    Detection, FrameSource, FrontEnd, FrontEndError, FrontEndParams, Level, PendingFrame, Readback,
+    SequenceFrontEnd,
+};
+use vigil::sonar::frame::{Frame, SonarError};
+use vigil::sonar::segment::{expand_inputs, segment_file, segment_loaded, write_outputs};
 use vigil::sonar::BlobOptions;
 
 #[derive(clap::Subcommand, Debug)]
@@ -70,47 +74,7 @@ fn segment(a: SegmentArgs) -> anyhow::Result<()> {
     if inputs.is_empty() {
         anyhow::bail!("no frames found in the inputs");
     }
-    // Output names (deduplicated stems) and every path, checked before any frame is read.
-    let mut plan = vigil::output::OutputPlan::new();
-    for p in &a.inputs {
-        if p.is_dir() {
-            plan.input_dir(p, "input folder");
-        }
-    }
-    for p in &inputs {
-        plan.input_file(p, "input frame");
-    }
-    plan.dir(&a.out, "--out")?;
-    let mut stems = HashSet::new();
-    let mut names = Vec::with_capacity(inputs.len());
-    for p in &inputs {
-        let base = p
-            .file_stem()
-            .and_then(|s| s.to_str())
-            .unwrap_or("frame")
-            .to_string();
-        let mut stem = base.clone();
-        let mut k = 2;
-        while !stems.insert(stem.clone()) {
-            stem = format!("{base}_{k}");
-            k += 1;
-        }
-        plan.file_in(
-            &a.out,
-            &format!("{stem}.csv"),
-            &format!("blob CSV of {}", p.display()),
-        )?;
-        plan.file_in(
-            &a.out,
-            &format!("{stem}_overlay.png"),
-            &format!("overlay of {}", p.display()),
-        )?;
-        names.push(stem);
-    }
-    if let Some(j) = &a.json {
-        plan.file(j, "--json")?;
-    }
-    plan.create_dirs()?;
+    let names = plan_outputs(&a, &inputs)?;
     let exec = open_exec()?;
     let mut fe = FrontEnd::new(&exec);
     let opts = BlobOptions {
@@ -126,8 +90,29 @@ fn segment(a: SegmentArgs) -> anyhow::Result<()> {
     let mut failures: Vec<String> = Vec::new();
     let mut overflowed: Vec<String> = Vec::new();
     let t0 = std::time::Instant::now();
-    for (p, stem) in inputs.iter().zip(&names) {
-        let r = segment_file(p, opts, |img, g| fe.run(img, &params.for_geometry(g), rb))
+    let overlap = vigil::frontend::overlap_enabled();
+    let mut src = SequenceFrontEnd {
+        fe: &mut fe,
+        params,
+        rb,
+        per_geometry: true,
+    };
+    let mut ahead = None;
+    for (i, (p, stem)) in inputs.iter().zip(&names).enumerate() {
+        // frame i + 1 is read and submitted before frame i's blobs, CSV and overlay are
+        // made (VIGIL_OVERLAP=0: one after the other; identical outputs)
+        let cur = match ahead.take() {
+            Some(c) => c,
+            None => submit_file(p, &mut src),
+        };
+        if overlap && i + 1 < inputs.len() {
+            ahead = Some(submit_file(&inputs[i + 1], &mut src));
+        }
+        let r = cur
+            .and_then(|(frame, bare, pending)| {
+                let output = pending.and_then(|pd| src.collect(pd));
+                segment_loaded(p, frame, bare, output, opts)
+            })
             .and_then(|s| write_outputs(&s, &a.out, stem).map(|_| s));
         match r {
             Ok(s) => {
@@ -165,7 +150,7 @@ fn segment(a: SegmentArgs) -> anyhow::Result<()> {
         .field("overflow", !overflowed.is_empty())
         .field("overflow_frames", &overflowed)
         .field("max_components", params.max_components)
-        .field("backend", if fe.on_gpu() { "gpu" } else { "cpu" })
+        .field("backend", if src.fe.on_gpu() { "gpu" } else { "cpu" })
         .field("ms_per_frame", 1000.0 * secs / inputs.len() as f64)
         .field("out", a.out.display().to_string())
         .field("errors", &failures)
@@ -174,6 +159,64 @@ fn segment(a: SegmentArgs) -> anyhow::Result<()> {
         anyhow::bail!("{} of {} frame(s) failed", failures.len(), inputs.len());
     }
     Ok(())
+}
+
+/// Output names (deduplicated stems) and every path, checked (and the folders made) before
+/// any frame is read.
+fn plan_outputs(a: &SegmentArgs, inputs: &[PathBuf]) -> anyhow::Result<Vec<String>> {
+    let mut plan = vigil::output::OutputPlan::new();
+    for p in &a.inputs {
+        if p.is_dir() {
+            plan.input_dir(p, "input folder");
+        }
+    }
+    for p in inputs {
+        plan.input_file(p, "input frame");
+    }
+    plan.dir(&a.out, "--out")?;
+    let mut stems = HashSet::new();
+    let mut names = Vec::with_capacity(inputs.len());
+    for p in inputs {
+        let base = p
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .unwrap_or("frame")
+            .to_string();
+        let mut stem = base.clone();
+        let mut k = 2;
+        while !stems.insert(stem.clone()) {
+            stem = format!("{base}_{k}");
+            k += 1;
+        }
+        plan.file_in(
+            &a.out,
+            &format!("{stem}.csv"),
+            &format!("blob CSV of {}", p.display()),
+        )?;
+        plan.file_in(
+            &a.out,
+            &format!("{stem}_overlay.png"),
+            &format!("overlay of {}", p.display()),
+        )?;
+        names.push(stem);
+    }
+    if let Some(j) = &a.json {
+        plan.file(j, "--json")?;
+    }
+    plan.create_dirs()?;
+    Ok(names)
+}
+
+/// Loads a frame (sidecar, image with sidecar, or bare image) and submits it to the front
+/// end; a front end failure is kept for the collect step.
+#[allow(clippy::type_complexity)]
+fn submit_file(
+    path: &std::path::Path,
+    src: &mut SequenceFrontEnd<'_>,
+) -> Result<(Frame, bool, Result<PendingFrame, FrontEndError>), SonarError> {
+    let (frame, bare) = Frame::load_or_bare(path)?;
+    let pending = src.submit(&frame.image, &frame.meta.geometry);
+    Ok((frame, bare, pending))
 }
 
 /// Demo step: `sonar segment` on the bundled real side-scan crop.

@@ -59,7 +59,7 @@ pub struct Gpu {
 }
 
 /// How often vigil's own kernels submitted work and read results back through this context
-/// ([`Gpu::submit`], `Gpu::read_buffer`, `ReadbackRing::read`): the VISTA frame path
+/// ([`Gpu::submit`], `ReadbackRing::read`): the VISTA frame path
 /// makes one of each per frame, and a test holds it to that.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
 pub struct GpuCounters {
@@ -191,7 +191,7 @@ impl Gpu {
         self.queue.submit(Some(cmd))
     }
 
-    /// Counts one read-back (for read-backs made outside [`Gpu::read_buffer`]).
+    /// Counts one read-back ([`crate::gpu::ReadbackRing::read`]).
     pub(crate) fn note_readback(&self) {
         self.readbacks.fetch_add(1, Ordering::Relaxed);
     }
@@ -362,28 +362,6 @@ impl Gpu {
                 wgpu::PollError::Timeout => GpuError::Timeout(POLL_TIMEOUT),
                 other => GpuError::Poll(other),
             })
-    }
-
-    /// Maps `buf` (MAP_READ) and copies out its first `len` bytes.
-    pub(crate) fn read_buffer(&self, buf: &wgpu::Buffer, len: u64) -> Result<Vec<u8>, GpuError> {
-        let slice = buf.slice(..len);
-        let (tx, rx) = std::sync::mpsc::channel();
-        slice.map_async(wgpu::MapMode::Read, move |r| {
-            let _ = tx.send(r);
-        });
-        self.wait()?;
-        rx.recv()
-            .map_err(|e| GpuError::Readback(e.to_string()))?
-            .map_err(GpuError::Map)?;
-        let out = {
-            let view = slice
-                .get_mapped_range()
-                .map_err(|e| GpuError::Readback(format!("{e:?}")))?;
-            view.to_vec()
-        };
-        buf.unmap();
-        self.readbacks.fetch_add(1, Ordering::Relaxed);
-        Ok(out)
     }
 
     /// Checks that a storage binding of `bytes` fits the device.

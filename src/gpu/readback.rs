@@ -41,6 +41,18 @@ pub struct Ticket {
     slot: usize,
 }
 
+/// A slot taken by [`ReadbackRing::reserve`]: copy region `i` into `buffer` at
+/// `offsets[i]`.
+#[must_use = "a reserved read-back keeps its slot until it is read"]
+pub struct Reserved {
+    /// Read it with [`ReadbackRing::read`] (after [`ReadbackRing::map`]).
+    pub ticket: Ticket,
+    /// The slot's staging buffer.
+    pub buffer: wgpu::Buffer,
+    /// Byte offset of each region in `buffer`.
+    pub offsets: Vec<u64>,
+}
+
 /// Staging buffers for read-backs, reused round-robin (see the module docs).
 pub struct ReadbackRing {
     gpu: Arc<Gpu>,
@@ -70,13 +82,36 @@ impl ReadbackRing {
         enc: &mut wgpu::CommandEncoder,
         regions: &[(&wgpu::Buffer, u64, u64)],
     ) -> Result<Ticket, GpuError> {
-        let mut layout = Vec::with_capacity(regions.len());
-        let mut total = 0u64;
         for &(_, off, len) in regions {
             if off % 4 != 0 || len % 4 != 0 {
                 return Err(GpuError::Param {
                     field: "read-back region",
                     reason: format!("offset {off} and length {len} must be multiples of 4"),
+                });
+            }
+        }
+        let lens: Vec<u64> = regions.iter().map(|r| r.2).collect();
+        let slot = self.reserve(&lens)?;
+        for (&(src, off, len), &dst) in regions.iter().zip(&slot.offsets) {
+            if len > 0 {
+                enc.copy_buffer_to_buffer(src, off, &slot.buffer, dst, len);
+            }
+        }
+        Ok(slot.ticket)
+    }
+
+    /// Takes a free slot with room for regions of `lens` bytes (multiples of 4), back to
+    /// back, for a caller that records its own copies into it (e.g. one region copied
+    /// between two passes): [`Reserved::buffer`] at [`Reserved::offsets`]. Then
+    /// [`Self::map`] after the submit and [`Self::read`], as for [`Self::stage`].
+    pub fn reserve(&mut self, lens: &[u64]) -> Result<Reserved, GpuError> {
+        let mut layout = Vec::with_capacity(lens.len());
+        let mut total = 0u64;
+        for &len in lens {
+            if len % 4 != 0 {
+                return Err(GpuError::Param {
+                    field: "read-back region",
+                    reason: format!("length {len} must be a multiple of 4"),
                 });
             }
             layout.push((total, len));
@@ -94,16 +129,16 @@ impl ReadbackRing {
             self.slots[slot] = self.make_slot(total);
         }
         let s = &mut self.slots[slot];
-        for (&(src, off, len), &(dst, _)) in regions.iter().zip(&layout) {
-            if len > 0 {
-                enc.copy_buffer_to_buffer(src, off, &s.buf, dst, len);
-            }
-        }
+        let offsets = layout.iter().map(|&(o, _)| o).collect();
         s.regions = Some(layout);
         s.index = None;
         s.rx = None;
         s.done = None;
-        Ok(Ticket { slot })
+        Ok(Reserved {
+            ticket: Ticket { slot },
+            buffer: s.buf.clone(),
+            offsets,
+        })
     }
 
     fn make_slot(&self, size: u64) -> Slot {

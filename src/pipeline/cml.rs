@@ -5,7 +5,9 @@
 //!
 //! Two entry points feed the same back end:
 //! - [`run_sequence`]: a folder of vigil sonar frames; the caller passes its front end (GPU
-//!   or CPU) as a closure, so this module holds no GPU state.
+//!   or CPU) as a closure, so this module holds no GPU state. [`run_sequence_with`] takes a
+//!   [`FrameSource`] instead and can overlap the front end of frame n + 1 (on the GPU)
+//!   with the CPU stages of frame n.
 //! - [`run_observations`]: observation frames from another front end, read from CSV with
 //!   [`crate::app::cml_io::read_observations_csv`] /
 //!   [`crate::app::cml_io::read_odometry_csv`].
@@ -17,7 +19,7 @@
 //! filter, naming the file, line and column.
 #![allow(non_snake_case)]
 
-use crate::frontend::{FrontEndOutput, FrontEndParams};
+use crate::frontend::{FrameSource, FrontEndOutput, FrontEndParams, Immediate};
 use crate::image::Gray8;
 use crate::slam::health::{self, HealthFrame, HealthParams, HealthReport};
 use crate::slam::{
@@ -1551,11 +1553,87 @@ pub(crate) fn observation(x: f64, y: f64, size: f64, phi1: f64, use_features: bo
 
 /// Runs the pipeline over a sequence folder. `fe` is the front end (e.g.
 /// `|img| front_end.run(img, &params.frontend, Readback::default())`), `progress` is called
-/// after each frame with the frame index.
+/// after each frame with the frame index. Each frame's front end runs before its CPU stages
+/// and after those of the frame before; [`run_sequence_with`] overlaps them.
 pub fn run_sequence<E: std::fmt::Display>(
     seq: &SonarSequence,
     params: &CmlParams,
-    mut fe: impl FnMut(&Gray8) -> Result<FrontEndOutput, E>,
+    fe: impl FnMut(&Gray8) -> Result<FrontEndOutput, E>,
+    progress: impl FnMut(usize),
+) -> Result<CmlResult, CmlError> {
+    run_sequence_with(seq, params, &mut Immediate(fe), false, progress)
+}
+
+/// A frame read and handed to the front end, or why it cannot be used.
+enum Prepared<P> {
+    Skipped(SkippedFrame),
+    Submitted(crate::sonar::frame::Frame, P),
+}
+
+/// Reads frame `i` and submits it to the front end (load and submit times into `timing`).
+fn prepare<F: FrameSource>(
+    seq: &SonarSequence,
+    i: usize,
+    fe: &mut F,
+    timing: &mut CmlStageTiming,
+) -> Prepared<F::Pending> {
+    let t0 = Instant::now();
+    let frame = match seq.frame(i) {
+        Ok(f) => f,
+        Err(e) => {
+            return Prepared::Skipped(SkippedFrame {
+                index: i,
+                path: seq.frames[i].0.clone(),
+                reason: e.to_string(),
+            })
+        }
+    };
+    timing.load += t0.elapsed().as_secs_f64();
+    let t1 = Instant::now();
+    let r = fe.submit(&frame.image, &frame.meta.geometry);
+    timing.frontend += t1.elapsed().as_secs_f64();
+    match r {
+        Ok(p) => Prepared::Submitted(frame, p),
+        Err(e) => Prepared::Skipped(front_end_failed(i, &frame, e)),
+    }
+}
+
+fn front_end_failed(
+    i: usize,
+    frame: &crate::sonar::frame::Frame,
+    e: impl std::fmt::Display,
+) -> SkippedFrame {
+    SkippedFrame {
+        index: i,
+        path: frame.path.clone(),
+        reason: format!("front end failed: {e}"),
+    }
+}
+
+/// Sidecars `SonarSequence::open` could not parse: reported as skipped (their index is the
+/// position they would have had); the frame after each counts as a gap.
+fn unreadable_of(seq: &SonarSequence) -> (Vec<SkippedFrame>, std::collections::HashSet<usize>) {
+    let mut after_unreadable = std::collections::HashSet::new();
+    let mut unreadable = Vec::new();
+    for (i, path, reason) in &seq.unreadable {
+        unreadable.push(SkippedFrame {
+            index: *i,
+            path: path.clone(),
+            reason: format!("unreadable sidecar: {reason}"),
+        });
+        after_unreadable.insert(*i);
+    }
+    (unreadable, after_unreadable)
+}
+
+/// [`run_sequence`] on a [`FrameSource`]. With `overlap`, frame i + 1 is read and submitted
+/// before frame i is collected, so its GPU work runs while the CPU stages of frame i
+/// (features, association, map update) do; the result is identical either way.
+pub fn run_sequence_with<F: FrameSource>(
+    seq: &SonarSequence,
+    params: &CmlParams,
+    fe: &mut F,
+    overlap: bool,
     mut progress: impl FnMut(usize),
 ) -> Result<CmlResult, CmlError> {
     let t_all = Instant::now();
@@ -1572,45 +1650,32 @@ pub fn run_sequence<E: std::fmt::Display>(
     let mut timing = CmlStageTiming::default();
     let mut images = Vec::new();
     let mut skipped: Vec<SkippedFrame> = Vec::new();
-    // Sidecars Sequence::open could not parse: reported as skipped (their index is the
-    // position they would have had), and the frame after each counts as a gap.
-    let mut after_unreadable = std::collections::HashSet::new();
-    let mut unreadable = Vec::new();
-    for (i, path, reason) in &seq.unreadable {
-        unreadable.push(SkippedFrame {
-            index: *i,
-            path: path.clone(),
-            reason: format!("unreadable sidecar: {reason}"),
-        });
-        after_unreadable.insert(*i);
-    }
+    let (unreadable, after_unreadable) = unreadable_of(seq);
     let stride = seq.len().div_ceil(200).max(1);
+    let mut ahead = None;
     for i in 0..seq.len() {
-        let t0 = Instant::now();
         // A frame that cannot be read, or whose front end fails, is skipped: the next frame
         // predicts across it as a gap, and the run reports it (exit 1 in the CLI).
-        let frame = match seq.frame(i) {
-            Ok(f) => f,
-            Err(e) => {
-                skipped.push(SkippedFrame {
-                    index: i,
-                    path: seq.frames[i].0.clone(),
-                    reason: e.to_string(),
-                });
+        let cur = match ahead.take() {
+            Some(p) => p,
+            None => prepare(seq, i, fe, &mut timing),
+        };
+        if overlap && i + 1 < seq.len() {
+            ahead = Some(prepare(seq, i + 1, fe, &mut timing));
+        }
+        let (frame, pending) = match cur {
+            Prepared::Submitted(f, p) => (f, p),
+            Prepared::Skipped(s) => {
+                skipped.push(s);
                 progress(i);
                 continue;
             }
         };
-        timing.load += t0.elapsed().as_secs_f64();
         let t1 = Instant::now();
-        let out = match fe(&frame.image) {
+        let out = match fe.collect(pending) {
             Ok(o) => o,
             Err(e) => {
-                skipped.push(SkippedFrame {
-                    index: i,
-                    path: frame.path.clone(),
-                    reason: format!("front end failed: {e}"),
-                });
+                skipped.push(front_end_failed(i, &frame, e));
                 progress(i);
                 continue;
             }
@@ -1626,7 +1691,7 @@ pub fn run_sequence<E: std::fmt::Display>(
         timing.features += t2.elapsed().as_secs_f64();
         let after_skip =
             skipped.last().is_some_and(|s| s.index + 1 == i) || after_unreadable.contains(&i);
-        stage.step(
+        let stepped = stage.step(
             FrameInput {
                 truncated,
                 t: t_ref,
@@ -1636,7 +1701,14 @@ pub fn run_sequence<E: std::fmt::Display>(
                 odometry: None,
             },
             gaps.contains(&i) || after_skip,
-        )?;
+        );
+        if let Err(e) = stepped {
+            // the frame read ahead is collected, so the front end keeps no slot for it
+            if let Some(Prepared::Submitted(_, p)) = ahead.take() {
+                let _ = fe.collect(p);
+            }
+            return Err(e);
+        }
         if i % stride == 0 || i + 1 == seq.len() {
             let k = stage.frames.len() - 1;
             let s = stage.frames[k].state;

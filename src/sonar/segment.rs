@@ -33,7 +33,21 @@ pub fn segment_file<E: std::fmt::Display>(
     mut fe: impl FnMut(&Gray8, &Geometry) -> Result<FrontEndOutput, E>,
 ) -> Result<Segmented, SonarError> {
     let (frame, bare) = Frame::load_or_bare(path)?;
-    let output = fe(&frame.image, &frame.meta.geometry).map_err(|e| SonarError::FrontEnd {
+    let output = fe(&frame.image, &frame.meta.geometry);
+    segment_loaded(path, frame, bare, output, opts)
+}
+
+/// The part of [`segment_file`] after the front end: a frame loaded from `path` (with
+/// [`Frame::load_or_bare`]) and its front-end result (run by the caller, e.g. submitted
+/// ahead while the frame before was written) to its blobs.
+pub fn segment_loaded<E: std::fmt::Display>(
+    path: &Path,
+    frame: Frame,
+    bare: bool,
+    output: Result<FrontEndOutput, E>,
+    opts: BlobOptions,
+) -> Result<Segmented, SonarError> {
+    let output = output.map_err(|e| SonarError::FrontEnd {
         path: path.into(),
         reason: e.to_string(),
     })?;

@@ -11,7 +11,8 @@ use crate::gpu::params::{
     band_bins_at, pack_padded, stride_words, unpack_rows, FrameParams, COMP_HEADER, COMP_WORDS,
     HIST_BAND_LEVELS, HIST_WORDS, RUN_WORDS, SEG_WORDS,
 };
-use crate::gpu::Gpu;
+use crate::gpu::readback::{Reserved, Ticket};
+use crate::gpu::{Gpu, ReadbackRing};
 use crate::image::Gray8;
 use crate::params::frontend::{
     band_layout, range_encoding, Component, Detection, FrontEndOutput, FrontEndParams, RangeAxis,
@@ -175,22 +176,31 @@ struct Geometry {
     segments: u32,
 }
 
-/// Where each read-back part lies in the staging buffer (bytes), and how much is read.
+/// The read-back regions of one frame, in the order they are staged into a ring slot:
+/// comps and hist (whole chain), the filtered words and the labels (when asked for), the
+/// pass timestamps (when timing). Each `Option` is the region's index.
 struct StagingLayout {
-    comps: u64,
-    comps_bytes: u64,
-    hist: u64,
+    comps: Option<usize>,
+    hist: Option<usize>,
     hist_words: usize,
-    filt: Option<u64>,
-    filt_bytes: u64,
-    labels: Option<u64>,
-    label_bytes: u64,
-    len: u64,
+    filt: Option<usize>,
+    labels: Option<usize>,
+    timestamps: Option<usize>,
+    lens: Vec<u64>,
 }
 
 impl StagingLayout {
-    /// comps, hist, filtered words, labels: only what was asked for.
-    fn new(w: usize, h: usize, p: &FrontEndParams, bands: usize, rb: Readback, all: bool) -> Self {
+    /// comps, hist, filtered words, labels, timestamps (`ts_bytes` > 0): only what was asked
+    /// for.
+    fn new(
+        w: usize,
+        h: usize,
+        p: &FrontEndParams,
+        bands: usize,
+        rb: Readback,
+        all: bool,
+        ts_bytes: u64,
+    ) -> Self {
         let comps_bytes = ((COMP_HEADER + COMP_WORDS * p.max_components as usize) * 4) as u64;
         // Band 0's bins and the levels always; the other bands' bins when there are several.
         let hist_words = if bands > 1 {
@@ -201,31 +211,60 @@ impl StagingLayout {
         .min(HIST_WORDS);
         let filt_bytes = (stride_words(w) * h * 4) as u64;
         let label_bytes = (w * h * 4) as u64;
-        let mut off = if all {
-            comps_bytes + (hist_words * 4) as u64
-        } else {
-            0
-        };
+        let mut lens = Vec::new();
         let mut place = |want: bool, bytes: u64| {
             want.then(|| {
-                off += bytes;
-                off - bytes
+                lens.push(bytes);
+                lens.len() - 1
             })
         };
+        let comps = place(all, comps_bytes);
+        let hist = place(all, (hist_words * 4) as u64);
         let filt = place(rb.filtered || !all, filt_bytes);
         let labels = place(rb.labels && all, label_bytes);
+        let timestamps = place(ts_bytes > 0, ts_bytes);
         Self {
-            comps: 0,
-            comps_bytes,
-            hist: comps_bytes,
+            comps,
+            hist,
             hist_words,
             filt,
-            filt_bytes,
             labels,
-            label_bytes,
-            len: off,
+            timestamps,
+            lens,
         }
     }
+}
+
+/// One region of a read-back as words (copied only if the bytes are not 4-aligned).
+fn words_of(bytes: &[u8]) -> std::borrow::Cow<'_, [u32]> {
+    match bytemuck::try_cast_slice(bytes) {
+        Ok(w) => std::borrow::Cow::Borrowed(w),
+        Err(_) => std::borrow::Cow::Owned(bytemuck::pod_collect_to_vec(bytes)),
+    }
+}
+
+impl Pending {
+    /// The frame it was submitted with (its copy moves out).
+    pub(crate) fn take_image(&mut self) -> Gray8 {
+        self.img.take().expect("submit keeps the frame")
+    }
+}
+
+/// A frame submitted by [`GpuFrontEnd::submit`]: its read-back is staged in a ring slot.
+/// Finish it with [`GpuFrontEnd::collect`] (frames may be collected in any order; each
+/// holds its slot until then).
+#[must_use = "a submitted frame holds its read-back slot until it is collected"]
+pub struct Pending {
+    ticket: Ticket,
+    /// The frame (for the CPU-twin fallbacks of the collect step); `None` inside `run`,
+    /// which still holds it.
+    img: Option<Gray8>,
+    params: FrontEndParams,
+    rb: Readback,
+    stages: Stages,
+    passes: Vec<Pass>,
+    bands: usize,
+    st: StagingLayout,
 }
 
 struct Buffers {
@@ -241,8 +280,6 @@ struct Buffers {
     comps: wgpu::Buffer,
     roots: wgpu::Buffer,
     _runs: wgpu::Buffer,
-    staging: wgpu::Buffer,
-    staging_len: u64,
     bind: wgpu::BindGroup,
 }
 
@@ -251,6 +288,8 @@ pub struct GpuFrontEnd {
     gpu: Arc<Gpu>,
     layout: Arc<crate::gpu::context::KernelLayout>,
     bufs: Option<Buffers>,
+    /// Staging slots of the frames in flight (one per frame submitted and not collected).
+    ring: ReadbackRing,
     packed: Vec<u32>,
     timing: Option<Timing>,
     /// The pipelines of every pass for one median window, in [`Pass::CHAIN`] order.
@@ -264,11 +303,11 @@ pub struct GpuFrontEnd {
     pub fuse_median_histogram: bool,
 }
 
-/// Timestamp queries around every pass (adapters with `TIMESTAMP_QUERY`).
+/// Timestamp queries around every pass (adapters with `TIMESTAMP_QUERY`), read back with
+/// the frame's results.
 struct Timing {
     set: wgpu::QuerySet,
     resolve: wgpu::Buffer,
-    read: wgpu::Buffer,
 }
 
 const MAX_PASSES: u32 = 16;
@@ -291,6 +330,7 @@ impl GpuFrontEnd {
             &[B::Uniform, ro, rw, rw, rw, rw, rw, rw, rw],
         );
         Self {
+            ring: ReadbackRing::new(gpu.clone(), "vigil.frontend"),
             gpu,
             layout,
             bufs: None,
@@ -302,8 +342,8 @@ impl GpuFrontEnd {
         }
     }
 
-    /// Records the GPU time of every pass in [`Self::last_pass_ms`] (one extra read-back
-    /// per frame). Returns false when the adapter has no timestamp queries.
+    /// Records the GPU time of every pass in [`Self::last_pass_ms`] (read back with the
+    /// frame's results). Returns false when the adapter has no timestamp queries.
     pub(crate) fn enable_timing(&mut self) -> bool {
         if !self.gpu.info.timestamp_query {
             return false;
@@ -321,12 +361,6 @@ impl GpuFrontEnd {
                     label: Some("vigil.frontend.timestamps.resolve"),
                     size: bytes,
                     usage: wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
-                    mapped_at_creation: false,
-                }),
-                read: d.create_buffer(&wgpu::BufferDescriptor {
-                    label: Some("vigil.frontend.timestamps.read"),
-                    size: bytes,
-                    usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
                     mapped_at_creation: false,
                 }),
             });
@@ -384,13 +418,6 @@ impl GpuFrontEnd {
         let runs = mk("vigil.frontend.runs", run_bytes, U::STORAGE);
         let info = mk("vigil.frontend.info", pixels, st);
         let comps_buf = mk("vigil.frontend.comps", comps, st);
-        // Staging holds comps + hist + (optionally) filtered words + labels.
-        let staging_len = comps + (HIST_WORDS * 4) as u64 + words + pixels;
-        let staging = mk(
-            "vigil.frontend.staging",
-            staging_len,
-            U::MAP_READ | U::COPY_DST,
-        );
         let bind = g.bind_buffers(
             "vigil.frontend.bind",
             &self.layout,
@@ -411,8 +438,6 @@ impl GpuFrontEnd {
             comps: comps_buf,
             roots,
             _runs: runs,
-            staging,
-            staging_len,
             bind,
         });
         Ok(())
@@ -519,8 +544,14 @@ impl GpuFrontEnd {
     }
 
     /// Records the clears, the passes (timestamped when timing is on) and the copies into
-    /// the staging buffer.
-    fn encode(&self, passes: &[Pass], g: &Geometry, st: &StagingLayout) -> wgpu::CommandBuffer {
+    /// the ring slot `out` (regions as `st` lays them out).
+    fn encode(
+        &self,
+        passes: &[Pass],
+        g: &Geometry,
+        st: &StagingLayout,
+        out: &Reserved,
+    ) -> wgpu::CommandBuffer {
         let b = self.bufs.as_ref().expect("ensured");
         let mut enc = self
             .gpu
@@ -538,6 +569,11 @@ impl GpuFrontEnd {
             }
             enc.clear_buffer(&b.comps, 0, Some((COMP_HEADER * 4) as u64));
         }
+        let copy = |enc: &mut wgpu::CommandEncoder, region: Option<usize>, src: &wgpu::Buffer| {
+            if let Some(k) = region {
+                enc.copy_buffer_to_buffer(src, 0, &out.buffer, out.offsets[k], st.lens[k]);
+            }
+        };
         // The filtered image is copied out before threshold_init (which masks it in the
         // range mode): after `levels`, or after `median` when only the median runs.
         let filt_after = if all { Pass::Levels } else { Pass::Median };
@@ -559,46 +595,41 @@ impl GpuFrontEnd {
             let (x, y) = pass.workgroups(g);
             cp.dispatch_workgroups(x, y, 1);
             drop(cp);
-            if let (true, Some(o)) = (pass == filt_after, st.filt) {
-                enc.copy_buffer_to_buffer(&b.filt, 0, &b.staging, o, st.filt_bytes);
+            if pass == filt_after {
+                copy(&mut enc, st.filt, &b.filt);
             }
         }
-        if all {
-            enc.copy_buffer_to_buffer(&b.comps, 0, &b.staging, st.comps, st.comps_bytes);
-            let hist_bytes = (st.hist_words * 4) as u64;
-            enc.copy_buffer_to_buffer(&b.hist, 0, &b.staging, st.hist, hist_bytes);
-        }
-        if let Some(o) = st.labels {
-            enc.copy_buffer_to_buffer(&b.roots, 0, &b.staging, o, st.label_bytes);
-        }
+        copy(&mut enc, st.comps, &b.comps);
+        copy(&mut enc, st.hist, &b.hist);
+        copy(&mut enc, st.labels, &b.roots);
         if let Some(t) = &self.timing {
             let n_ts = 2 * passes.len() as u32;
             enc.resolve_query_set(&t.set, 0..n_ts, &t.resolve, 0);
-            enc.copy_buffer_to_buffer(&t.resolve, 0, &t.read, 0, n_ts as u64 * 8);
+            copy(&mut enc, st.timestamps, &t.resolve);
         }
         enc.finish()
     }
 
-    /// Reads the pass timestamps of the frame just run into [`Self::last_pass_ms`].
-    fn read_timing(&mut self, passes: &[Pass]) -> Result<(), GpuError> {
-        let Some(t) = &self.timing else {
-            return Ok(());
-        };
-        let ts = self.gpu.read_buffer(&t.read, passes.len() as u64 * 16)?;
-        let ts: &[u64] = bytemuck::cast_slice(&ts);
+    /// The pass timestamps of a collected frame into [`Self::last_pass_ms`].
+    fn read_timing(&mut self, passes: &[Pass], bytes: &[u8]) {
+        let ts: Vec<u64> = bytes
+            .chunks_exact(8)
+            .map(|c| u64::from_le_bytes(c.try_into().expect("8 bytes")))
+            .collect();
         let period = self.gpu.queue.get_timestamp_period() as f64;
         self.last_pass_ms = passes
             .iter()
             .enumerate()
+            .filter(|(i, _)| 2 * i + 1 < ts.len())
             .map(|(i, p)| {
                 let ticks = ts[2 * i + 1].saturating_sub(ts[2 * i]);
                 (p.name(), ticks as f64 * period * 1e-6)
             })
             .collect();
-        Ok(())
     }
 
-    /// Runs one frame. Parameters must already be validated.
+    /// Runs one frame: [`Self::submit`] then [`Self::collect`]. Parameters must already be
+    /// validated.
     pub fn run(
         &mut self,
         img: &Gray8,
@@ -606,6 +637,50 @@ impl GpuFrontEnd {
         rb: Readback,
         stages: Stages,
     ) -> Result<FrontEndOutput, GpuError> {
+        let pending = self.start(img, p, rb, stages, false)?;
+        self.finish(pending, img)
+    }
+
+    /// Starts one frame: uploads it, encodes its passes, submits them and stages the
+    /// read-back into a free ring slot; returns without waiting for the GPU. Several frames
+    /// may be in flight; collect each with [`Self::collect`]. The result is the same as
+    /// [`Self::run`]'s, whatever runs in between. Parameters must already be validated.
+    pub fn submit(
+        &mut self,
+        img: &Gray8,
+        p: &FrontEndParams,
+        rb: Readback,
+        stages: Stages,
+    ) -> Result<Pending, GpuError> {
+        self.start(img, p, rb, stages, true)
+    }
+
+    /// Waits for a submitted frame (only its own submission) and decodes it; a frame the
+    /// GPU cannot finish exactly (loop limit, component overflow) is completed here by the
+    /// CPU twin or an uncapped re-run, as in [`Self::run`].
+    pub fn collect(&mut self, mut pending: Pending) -> Result<FrontEndOutput, GpuError> {
+        let img = pending.take_image();
+        self.finish(pending, &img)
+    }
+
+    /// [`Self::collect`] with the frame given (taken from the pending frame before, with
+    /// [`Pending::take_image`]).
+    pub(crate) fn collect_with(
+        &mut self,
+        pending: Pending,
+        img: &Gray8,
+    ) -> Result<FrontEndOutput, GpuError> {
+        self.finish(pending, img)
+    }
+
+    fn start(
+        &mut self,
+        img: &Gray8,
+        p: &FrontEndParams,
+        rb: Readback,
+        stages: Stages,
+        keep_image: bool,
+    ) -> Result<Pending, GpuError> {
         let (w, h) = (img.width, img.height);
         self.ensure_buffers(w, h, p.max_components as usize)?;
         self.ensure_pipelines(p.median);
@@ -613,23 +688,43 @@ impl GpuFrontEnd {
         let passes = Pass::chain(stages, range, rb.labels, self.fuse_median_histogram);
         let g = self.upload(img, p);
         let all = stages == Stages::All;
-        let st = StagingLayout::new(w, h, p, g.bands as usize, rb, all);
-        let b = self.bufs.as_ref().expect("ensured");
-        debug_assert!(st.len <= b.staging_len);
-        let cmd = self.encode(&passes, &g, &st);
-        self.gpu.queue.submit(Some(cmd));
-        let bytes = self.gpu.read_buffer(&b.staging, st.len.max(4))?;
-        self.read_timing(&passes)?;
-        let words: &[u32] = bytemuck::cast_slice(&bytes);
+        let ts_bytes = self.timing.as_ref().map_or(0, |_| passes.len() as u64 * 16);
+        let st = StagingLayout::new(w, h, p, g.bands as usize, rb, all, ts_bytes);
+        let out = self.ring.reserve(&st.lens)?;
+        let cmd = self.encode(&passes, &g, &st, &out);
+        let index = self.gpu.submit(cmd);
+        self.ring.map(&out.ticket, index);
+        Ok(Pending {
+            ticket: out.ticket,
+            img: keep_image.then(|| img.clone()),
+            params: *p,
+            rb,
+            stages,
+            passes,
+            bands: g.bands as usize,
+            st,
+        })
+    }
+
+    /// Reads a submitted frame's regions and decodes them (`img`: the frame, for the
+    /// fallbacks).
+    fn finish(&mut self, pd: Pending, img: &Gray8) -> Result<FrontEndOutput, GpuError> {
+        let (w, h) = (img.width, img.height);
+        let (p, rb, st) = (&pd.params, pd.rb, &pd.st);
+        let regions = self.ring.read(pd.ticket)?;
+        if let Some(k) = st.timestamps {
+            self.read_timing(&pd.passes, &regions[k]);
+        }
         let filtered = match st.filt {
-            Some(o) => {
-                let s = (o / 4) as usize;
-                let packed = &words[s..s + stride_words(w) * h];
+            Some(k) => {
+                let packed = words_of(&regions[k]);
+                let packed = &packed[..stride_words(w) * h];
                 Some(Gray8::from_vec(w, h, unpack_rows(w, h, packed))?)
             }
             None => None,
         };
-        if !all {
+        let (Some(ci), Some(hi)) = (st.comps, st.hist) else {
+            debug_assert!(pd.stages == Stages::MedianOnly);
             return Ok(FrontEndOutput {
                 width: w,
                 height: h,
@@ -642,8 +737,8 @@ impl GpuFrontEnd {
                 filtered,
                 labels: None,
             });
-        }
-        let c = &words[(st.comps / 4) as usize..];
+        };
+        let c = words_of(&regions[ci]);
         if c[3] != 0 {
             // A component's run list was longer than the driver's loop limit (label.wgsl):
             // this frame is recomputed by the CPU twin, which gives the identical result.
@@ -652,15 +747,15 @@ impl GpuFrontEnd {
         if c[0] > p.max_components {
             return self.rerun_uncapped(img, p, rb, c[0]);
         }
-        let components = read_components(c);
-        let hw = &words[(st.hist / 4) as usize..(st.hist / 4) as usize + st.hist_words];
-        let (band_levels, histogram) = read_levels(hw, g.bands as usize);
+        let components = read_components(&c);
+        let hw = words_of(&regions[hi]);
+        let (band_levels, histogram) = read_levels(&hw[..st.hist_words], pd.bands);
         let (low, high) = band_levels
             .iter()
             .fold((255u8, 255u8), |a, &(l, hi)| (a.0.min(l), a.1.min(hi)));
         // Stored as root + 1 (0 = background); returned as root (u32::MAX = background).
-        let labels = st.labels.map(|o| {
-            words[(o / 4) as usize..(o / 4) as usize + w * h]
+        let labels = st.labels.map(|k| {
+            words_of(&regions[k])[..w * h]
                 .iter()
                 .map(|&l| l.wrapping_sub(1))
                 .collect()

@@ -287,7 +287,7 @@ pub(crate) fn seq_frames() -> usize {
 /// Throughput rows (`*.seq`): frames/s over a sequence of [`seq_frames`] distinct
 /// frames (prepared before the clock starts), run back to back through one reused
 /// pipeline, beside the latency rows (median of single calls). Sonar front end
-/// (synthetic sonar frames, seeds 1…N), SAD D = 32 (synthetic pairs, seeds 1…N) and the
+/// (synthetic sonar frames, seeds 1…N; two frames in flight unless `VIGIL_OVERLAP=0`), SAD D = 32 (synthetic pairs, seeds 1…N) and the
 /// whole VISTA frame at k = 12 (a simulated approach from 60 m to 20 m in N frames,
 /// one tracker). `ms` is
 /// the mean time per frame (total / N). A failing frame ends the sequence and the row

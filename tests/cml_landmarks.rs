@@ -20,6 +20,7 @@ use vigil::track::landmark_sim::{
     common_rmse, run_and_score, LandmarkEstimator, LandmarkRunParams, LandmarkScore,
     LandmarkSimConfig, LandmarkWorld,
 };
+use vigil::track::loop_closure::PreAlign;
 use vigil::track::mht::ScoreConfirmation;
 
 fn env_f64(k: &str) -> Option<f64> {
@@ -57,6 +58,19 @@ fn params_for(cfg: &LandmarkSimConfig) -> LandmarkRunParams {
     }
     if std::env::var("VIGIL_LM_NOLOOP").is_ok() {
         p.loop_closure = None;
+    }
+    if let (Ok(m), Some(lc)) = (std::env::var("VIGIL_LM_PREALIGN"), p.loop_closure.as_mut()) {
+        lc.pre_align = match m.as_str() {
+            "off" => PreAlign::Off,
+            "young" => PreAlign::Young,
+            "interpolate" => PreAlign::Interpolate,
+            _ => panic!("VIGIL_LM_PREALIGN = {m} (expected off, young or interpolate)"),
+        };
+    }
+    if let Some(s) = env_f64("VIGIL_LM_MERGE_SIGMA") {
+        if let Some(lc) = p.loop_closure.as_mut() {
+            lc.merge_sigma = s;
+        }
     }
     if let Some(d) = env_f64("VIGIL_LM_DUP") {
         p.duplicate_merge = Some(d);

@@ -616,6 +616,10 @@ pub struct TrackerConfig {
     /// Loop closure by map matching and re-localisation after an odometry outlier (MHT
     /// and GNN; default false).
     pub loop_closure: Option<bool>,
+    /// What a loop closure moves by its matched rigid motion before fusing the pairs:
+    /// `"interpolate"` (the default), `"young"` or `"off"`
+    /// ([`crate::track::loop_closure::PreAlign`]). Needs `loop_closure = true`.
+    pub loop_closure_pre_align: Option<String>,
     /// Screening of implausible odometry turns (default true; acts only on odometry).
     pub odometry_screen: Option<bool>,
     /// The screen's largest plausible yaw acceleration (rad/s², > 0; default 6).
@@ -627,10 +631,27 @@ pub struct TrackerConfig {
 }
 
 impl TrackerConfig {
-    /// `loop_closure`, `odometry_screen`, `max_yaw_accel` and `local_submap_reach`.
+    /// `loop_closure`, `loop_closure_pre_align`, `odometry_screen`, `max_yaw_accel` and
+    /// `local_submap_reach`.
     fn apply_odometry(&self, p: &mut CmlParams) -> Result<(), String> {
         if let Some(v) = self.loop_closure {
             p.loop_closure = v.then(crate::track::loop_closure::LoopClosureParams::default);
+        }
+        if let Some(v) = &self.loop_closure_pre_align {
+            use crate::track::loop_closure::PreAlign;
+            let l = p.loop_closure.as_mut().ok_or_else(|| {
+                "loop_closure_pre_align: needs loop_closure = true".to_string()
+            })?;
+            l.pre_align = match v.as_str() {
+                "off" => PreAlign::Off,
+                "young" => PreAlign::Young,
+                "interpolate" => PreAlign::Interpolate,
+                _ => {
+                    return Err(format!(
+                        "loop_closure_pre_align = \"{v}\": expected \"off\", \"young\" or \"interpolate\""
+                    ))
+                }
+            };
         }
         if let Some(v) = self.odometry_screen {
             p.odometry_screen = v.then(crate::track::odometry::OdometryScreen::default);

@@ -882,6 +882,22 @@ impl StochasticMap {
         Ok(())
     }
 
+    /// Moves target `id`'s position estimate to `xy` (the mean only; the covariance is
+    /// kept): a loop closure's rigid pre-alignment
+    /// ([`crate::track::loop_closure::PreAlign`]).
+    pub fn set_target_position(&mut self, id: TargetId, xy: [f64; 2]) -> Result<(), SlamError> {
+        let k = self.index_of(id).ok_or(SlamError::UnknownTarget(id))?;
+        if xy.iter().any(|v| !v.is_finite()) {
+            return Err(SlamError::NonFinite {
+                field: "set_target_position: xy".into(),
+            });
+        }
+        let c = Self::col_of(k);
+        self.x[c] = xy[0];
+        self.x[c + 1] = xy[1];
+        Ok(())
+    }
+
     /// Vehicle pose `[x, y, ψ]` and its 3×3 covariance.
     pub fn pose(&self) -> (nalgebra::Vector3<f64>, Matrix3<f64>) {
         (self.x.fixed_rows::<3>(0).into_owned(), self.pose_cov())

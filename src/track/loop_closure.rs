@@ -16,7 +16,8 @@
 //! `min_inlier_fraction` of the young set, the second-best *different* motion has at most
 //! `max_second_ratio` of its inliers (no ambiguity), and its rotation is at most
 //! `max_rotation`. The inlier pairs `(old, young)` are then fused in the EKF with the
-//! linear constraint `x_old − x_young = 0` (one stacked update over the whole correlated
+//! linear constraint `x_old − x_young = 0`, after moving the young part of the map by the
+//! matched motion ([`PreAlign`]; one stacked update over the whole correlated
 //! map, [`StochasticMap::merge_targets`]) and the young duplicates are removed: the
 //! correction reaches the vehicle and every landmark through the cross-covariances.
 //!
@@ -59,6 +60,41 @@ pub struct LoopClosureParams {
     /// constraint (0.05 m) turned a correct 5° closure into a 27° heading jump on a tuning
     /// world, so the default is 0.3 m.
     pub merge_sigma: f64,
+    /// How the young part of the map is moved onto the old before the fusion (see
+    /// [`PreAlign`]).
+    pub pre_align: PreAlign,
+}
+
+/// What a closure moves by the matched rigid motion before fusing its pairs.
+///
+/// The pairs differ by the drift the covariance leaves out (metres, while the filter's
+/// pose σ says decimetres), so the fusion `x_old − x_young = 0 ± merge_sigma` moves the
+/// map by a fraction of the residual and the duplicate's removal discards the rest: the
+/// vehicle stays metres off, the part of the loop mapped late keeps its drift, and the
+/// next visits close the same loop again (tuning seed 11: four closures in a row at one
+/// place, 4–4.5 m each, the vehicle moved 0.1–0.3 m by each). Moving the young part by
+/// the matched motion (least squares over the pairs) first leaves the fusion a residual of
+/// decimetres. Only the means move (the covariance is kept; the rotation is at most
+/// `max_rotation`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub enum PreAlign {
+    /// Nothing: the pairs are fused as they are.
+    Off,
+    /// The vehicle and the landmarks born since the first young partner.
+    Young,
+    /// The vehicle and the landmarks born since the first young partner fully, those born
+    /// since the vehicle last saw the old partners (the median of their last sightings) by
+    /// the fraction of that interval their birth lies in: a drift that grows in time (as a
+    /// gyro bias's heading error does) from the last time the vehicle was anchored to the
+    /// old map. The default. On tuning seeds 3, 6, 7, 11, 15, 17 the RMSE ratio to the
+    /// known-association EKF went from ≤ 1.2 / 1.58 / 2.78 / 9.16 / 4.92 / 2.05 (off) to
+    /// 0.72 / 1.03 / 1.24 / 3.47 / 8.31 / 1.00; [`Young`](Self::Young) gave 0.72 / 1.16 /
+    /// 1.78 / 8.73 / 4.08 / 3.28, and interpolating from the old partners' *birth* 4.53
+    /// (seed 3: a 3° heading glitch just before the closure spread over 3,500 frames of
+    /// well-localised map) / 0.42 / 1.23 / 3.09 / 8.70 / 0.99. Seed 15 is worse than off:
+    /// its drift came mostly in the last 300 frames, so the interpolation moved an
+    /// outbound leg that was right by metres, and the next lap followed it.
+    Interpolate,
 }
 
 impl Default for LoopClosureParams {
@@ -76,6 +112,7 @@ impl Default for LoopClosureParams {
             seed_pairs: 30,
             check_every: 20,
             merge_sigma: 0.3,
+            pre_align: PreAlign::Interpolate,
         }
     }
 }
@@ -117,6 +154,53 @@ impl LoopClosureParams {
     }
 }
 
+/// A rigid motion `p ↦ R(θ) (p − from) + to` (a rotation about `from`, then `from` moved
+/// to `to`), applied in part: the fraction `α` of it is `p ↦ R(αθ) (p − from) + from +
+/// α (to − from)`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RigidMotion {
+    /// Rotation (rad).
+    pub theta: f64,
+    /// Pivot (the centroid of the moved points).
+    pub from: [f64; 2],
+    /// Where the pivot goes (the centroid of their partners).
+    pub to: [f64; 2],
+}
+
+impl RigidMotion {
+    /// The least-squares motion taking `from[i]` onto `to[i]` (2-D Procrustes).
+    pub fn fit(from: &[[f64; 2]], to: &[[f64; 2]]) -> Self {
+        let n = from.len().max(1) as f64;
+        let (mut cf, mut ct) = ([0.0; 2], [0.0; 2]);
+        for (f, t) in from.iter().zip(to) {
+            for a in 0..2 {
+                cf[a] += f[a] / n;
+                ct[a] += t[a] / n;
+            }
+        }
+        let (mut sc, mut ss) = (0.0, 0.0);
+        for (f, t) in from.iter().zip(to) {
+            let (a, b) = ([f[0] - cf[0], f[1] - cf[1]], [t[0] - ct[0], t[1] - ct[1]]);
+            sc += a[0] * b[0] + a[1] * b[1];
+            ss += a[0] * b[1] - a[1] * b[0];
+        }
+        RigidMotion {
+            theta: ss.atan2(sc),
+            from: cf,
+            to: ct,
+        }
+    }
+
+    /// `p` moved by the fraction `alpha` of the motion.
+    pub fn apply(&self, p: [f64; 2], alpha: f64) -> [f64; 2] {
+        let r = rot(alpha * self.theta, [p[0] - self.from[0], p[1] - self.from[1]]);
+        [
+            r[0] + self.from[0] + alpha * (self.to[0] - self.from[0]),
+            r[1] + self.from[1] + alpha * (self.to[1] - self.from[1]),
+        ]
+    }
+}
+
 /// A rigid motion `p ↦ R(θ) p + t` and its inliers `(old index, young index)`.
 #[derive(Debug, Clone)]
 struct Motion {
@@ -131,6 +215,8 @@ struct Motion {
 pub struct LoopCloser {
     params: LoopClosureParams,
     born: HashMap<TargetId, u64>,
+    /// The last committed frame that associated a return with each target.
+    seen: HashMap<TargetId, u64>,
     last_check: Option<u64>,
     births_since_check: usize,
     /// Searches run and closures accepted.
@@ -150,6 +236,7 @@ impl LoopCloser {
         LoopCloser {
             params,
             born: HashMap::new(),
+            seen: HashMap::new(),
             last_check: None,
             births_since_check: 0,
             searches: 0,
@@ -169,9 +256,86 @@ impl LoopCloser {
         self.births_since_check += 1;
     }
 
+    /// The pre-alignment of a closure at committed frame `frame` with the fusion pairs
+    /// `(old, young)`: the rigid motion fitted (least squares) from the young positions onto
+    /// their old partners' and, per target to move, the fraction (0–1] of it to apply
+    /// (the vehicle always moves fully). Empty when [`PreAlign::Off`].
+    pub fn pre_align(
+        &self,
+        map: &StochasticMap,
+        frame: u64,
+        pairs: &[(TargetId, TargetId)],
+    ) -> Option<(RigidMotion, Vec<(TargetId, f64)>)> {
+        let mode = self.params.pre_align;
+        if mode == PreAlign::Off || pairs.is_empty() {
+            return None;
+        }
+        let x = map.state();
+        let xy = |id: TargetId| {
+            map.index_of(id).map(|k| {
+                let c = crate::slam::VEHICLE_DIM + crate::slam::TARGET_JOINT_DIM * k;
+                [x[c], x[c + 1]]
+            })
+        };
+        let mut os = Vec::with_capacity(pairs.len());
+        let mut ys = Vec::with_capacity(pairs.len());
+        for &(o, y) in pairs {
+            os.push(xy(o)?);
+            ys.push(xy(y)?);
+        }
+        let motion = RigidMotion::fit(&ys, &os);
+        let young_from = frame.saturating_sub(self.params.young_frames);
+        // the drift began when the vehicle last saw the old partners (the median of their
+        // last sightings) and is whole in the first young partner
+        let t_young = pairs
+            .iter()
+            .filter_map(|(_, y)| self.born.get(y).copied())
+            .min()
+            .unwrap_or(young_from)
+            .max(young_from);
+        let mut last: Vec<u64> = pairs
+            .iter()
+            .filter_map(|(o, _)| self.seen.get(o).or(self.born.get(o)).copied())
+            .collect();
+        last.sort_unstable();
+        let t_old = last.get(last.len() / 2).copied().unwrap_or(0).min(t_young);
+        let mut moves = Vec::new();
+        for &id in map.ids() {
+            let Some(&b) = self.born.get(&id) else {
+                continue;
+            };
+            let a = if mode == PreAlign::Young {
+                if b >= t_young {
+                    1.0
+                } else {
+                    0.0
+                }
+            } else if b >= t_young {
+                1.0
+            } else if b > t_old {
+                (b - t_old) as f64 / (t_young - t_old) as f64
+            } else {
+                0.0
+            };
+            if a > 0.0 {
+                moves.push((id, a));
+            }
+        }
+        Some((motion, moves))
+    }
+
+    /// Committed frame `frame` associated a return with target `id`.
+    pub fn observed(&mut self, id: TargetId, frame: u64) {
+        let e = self.seen.entry(id).or_insert(frame);
+        *e = (*e).max(frame);
+    }
+
     /// `removed` was fused into `kept`.
-    pub fn merged(&mut self, _kept: TargetId, removed: TargetId) {
+    pub fn merged(&mut self, kept: TargetId, removed: TargetId) {
         self.born.remove(&removed);
+        if let Some(s) = self.seen.remove(&removed) {
+            self.observed(kept, s);
+        }
     }
 
     /// Young and old landmark positions `(id, [x, y])` of `map` at committed frame `frame`.
@@ -700,6 +864,78 @@ mod tests {
                 .map_or(true, |(m, _)| m.inliers.len() < p.min_inliers),
             "{r:?}"
         );
+    }
+
+    #[test]
+    fn rigid_motion_fits_and_applies_in_part() {
+        let (th, t) = (0.07, [3.0, -2.0]);
+        let from = layout()[..8].to_vec();
+        let to: Vec<[f64; 2]> = from
+            .iter()
+            .map(|&p| {
+                let r = rot(th, p);
+                [r[0] + t[0], r[1] + t[1]]
+            })
+            .collect();
+        let m = RigidMotion::fit(&from, &to);
+        assert!((m.theta - th).abs() < 1e-12, "θ {}", m.theta);
+        for (f, g) in from.iter().zip(&to) {
+            let q = m.apply(*f, 1.0);
+            assert!((q[0] - g[0]).hypot(q[1] - g[1]) < 1e-9, "{q:?} vs {g:?}");
+            assert_eq!(m.apply(*f, 0.0), *f);
+        }
+        // half the motion: half the rotation about the pivot, half the pivot's shift
+        let h = m.apply(m.from, 0.5);
+        let mid = [0.5 * (m.from[0] + m.to[0]), 0.5 * (m.from[1] + m.to[1])];
+        assert!((h[0] - mid[0]).hypot(h[1] - mid[1]) < 1e-12);
+    }
+
+    #[test]
+    fn pre_align_moves_young_fully_and_the_middle_by_birth() {
+        use nalgebra::{Matrix6, Vector6};
+        let p = crate::slam::MapParams::default();
+        let mut map =
+            StochasticMap::new(p, Vector6::zeros(), Matrix6::identity() * 1e-4).unwrap();
+        let mut ids = Vec::new();
+        for i in 0..3 {
+            let z = crate::slam::Observation::xy(5.0 + i as f64, 1.0);
+            ids.push(map.augment(&z).unwrap());
+        }
+        let params = LoopClosureParams::default();
+        let mut c = LoopCloser::new(params);
+        let frame = 2000;
+        let young_from = frame - params.young_frames;
+        // the old partner born at 100 and last seen at 300, the young one born after
+        // young_from: the drift runs from 300 to the young birth
+        let t_young = young_from + 10;
+        c.born(ids[0], 100);
+        c.observed(ids[0], 300);
+        c.born(ids[1], 300 + (t_young - 300) / 4);
+        c.born(ids[2], t_young);
+        let pairs = [(ids[0], ids[2])];
+        let (_, moves) = c.pre_align(&map, frame, &pairs).expect("a plan");
+        let a = |id| moves.iter().find(|m| m.0 == id).map(|m| m.1);
+        assert_eq!(a(ids[0]), None);
+        assert!((a(ids[1]).unwrap() - 0.25).abs() < 1e-3, "{moves:?}");
+        assert_eq!(a(ids[2]), Some(1.0));
+        // seen again just before the young birth: nothing between moves
+        c.observed(ids[0], t_young - 1);
+        let (_, moves) = c.pre_align(&map, frame, &pairs).expect("a plan");
+        assert_eq!(moves, vec![(ids[2], 1.0)]);
+        let mut c = LoopCloser::new(LoopClosureParams {
+            pre_align: PreAlign::Young,
+            ..params
+        });
+        c.born(ids[0], 100);
+        c.born(ids[1], 1000);
+        c.born(ids[2], young_from + 10);
+        assert_eq!(c.pre_align(&map, frame, &pairs).unwrap().1, vec![(ids[2], 1.0)]);
+        let mut c = LoopCloser::new(LoopClosureParams {
+            pre_align: PreAlign::Off,
+            ..params
+        });
+        c.born(ids[2], young_from + 10);
+        assert!(c.pre_align(&map, frame, &pairs).is_none());
     }
 
     #[test]

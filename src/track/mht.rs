@@ -44,7 +44,7 @@
 
 use super::gate::Gate;
 use super::loop_closure::{
-    LoopCloser, LoopClosureParams, RelocStep, RelocalisationParams, Relocaliser,
+    LoopCloser, LoopClosureParams, RelocStep, RigidMotion, RelocalisationParams, Relocaliser,
 };
 use super::murty::{murty, CostMatrix};
 use super::{
@@ -1643,13 +1643,37 @@ impl Engine {
         let Some(mut closer) = self.closer.take() else {
             return Ok(());
         };
+        for a in final_labels.iter() {
+            if let Association::Target(id) = a {
+                closer.observed(*id, frame);
+            }
+        }
         let found = closer.find(self.post_map(), frame);
         let res = match found {
-            Some(pairs) => self.apply_merges(&mut closer, &pairs, final_labels),
+            Some(pairs) => {
+                if let Some((m, moves)) = closer.pre_align(self.post_map(), frame, &pairs) {
+                    self.pre_align(&m, &moves)?;
+                }
+                self.apply_merges(&mut closer, &pairs, final_labels)
+            }
             None => Ok(()),
         };
         self.closer = Some(closer);
         res
+    }
+
+    /// Moves the vehicle and the targets `moves` (with the fraction of the motion each
+    /// gets) by the loop closure's rigid motion `m` (means only).
+    fn pre_align(&mut self, m: &RigidMotion, moves: &[(TargetId, f64)]) -> Result<(), TrackError> {
+        let map = self.post_map();
+        for &(id, a) in moves {
+            let Some(e) = map.target(id) else { continue };
+            map.set_target_position(id, m.apply([e.x[0], e.x[1]], a))?;
+        }
+        let (v, _) = map.pose();
+        let p = m.apply([v[0], v[1]], 1.0);
+        map.set_vehicle_pose([p[0], p[1], v[2] + m.theta])?;
+        Ok(())
     }
 
     /// Fuses `(kept, removed)` pairs in the map after the committed frame and relabels.

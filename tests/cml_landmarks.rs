@@ -34,7 +34,9 @@ fn env_f64(k: &str) -> Option<f64> {
 /// frame), `VIGIL_LM_QS` / `VIGIL_LM_QG` (odometry inflation σ_s, σ_g), `VIGIL_LM_NOEXCL=1`
 /// (no new-track exclusion), `VIGIL_LM_NOLOOP=1` (no loop closure), `VIGIL_LM_SCORE=1`
 /// (LLR confirmation, Wald α = 1e-4, β = 0.1, 10 frames, instead of 2-of-3),
-/// `VIGIL_LM_DUP` (duplicate merge probability for MHT and GNN).
+/// `VIGIL_LM_DUP` (duplicate merge probability for MHT and GNN), `VIGIL_LM_PREALIGN`
+/// (`off`, `young` or `interpolate`: the loop closure's pre-alignment) and
+/// `VIGIL_LM_MERGE_SIGMA` (the loop-closure fusion σ, m).
 fn params_for(cfg: &LandmarkSimConfig) -> LandmarkRunParams {
     let mut p = LandmarkRunParams::for_world(cfg);
     if let Some(g) = env_f64("VIGIL_LM_GATE") {
@@ -644,6 +646,18 @@ fn odometry_and_loop_closure_keys_are_validated() {
         .unwrap()
         .odometry_screen
         .is_none());
+    let lc = |p: CmlParams| p.loop_closure.unwrap().pre_align;
+    assert_eq!(
+        lc(apply("[tracker]\nloop_closure = true\n").unwrap()),
+        PreAlign::Interpolate
+    );
+    let t = "[tracker]\nloop_closure = true\nloop_closure_pre_align = \"young\"\n";
+    assert_eq!(lc(apply(t).unwrap()), PreAlign::Young);
+    let t = "[tracker]\nloop_closure = true\nloop_closure_pre_align = \"sideways\"\n";
+    let e = apply(t).unwrap_err();
+    assert!(e.contains("loop_closure_pre_align = \"sideways\""), "{e}");
+    let e = apply("[tracker]\nloop_closure_pre_align = \"off\"\n").unwrap_err();
+    assert!(e.contains("needs loop_closure = true"), "{e}");
     let c = CmlConfig::parse(
         "[tracker]\nloop_closure = true\n",
         std::path::Path::new("c"),

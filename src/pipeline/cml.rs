@@ -639,9 +639,10 @@ impl TrackerConfig {
         }
         if let Some(v) = &self.loop_closure_pre_align {
             use crate::track::loop_closure::PreAlign;
-            let l = p.loop_closure.as_mut().ok_or_else(|| {
-                "loop_closure_pre_align: needs loop_closure = true".to_string()
-            })?;
+            let l = p
+                .loop_closure
+                .as_mut()
+                .ok_or_else(|| "loop_closure_pre_align: needs loop_closure = true".to_string())?;
             l.pre_align = match v.as_str() {
                 "off" => PreAlign::Off,
                 "young" => PreAlign::Young,

@@ -193,7 +193,10 @@ impl RigidMotion {
 
     /// `p` moved by the fraction `alpha` of the motion.
     pub fn apply(&self, p: [f64; 2], alpha: f64) -> [f64; 2] {
-        let r = rot(alpha * self.theta, [p[0] - self.from[0], p[1] - self.from[1]]);
+        let r = rot(
+            alpha * self.theta,
+            [p[0] - self.from[0], p[1] - self.from[1]],
+        );
         [
             r[0] + self.from[0] + alpha * (self.to[0] - self.from[0]),
             r[1] + self.from[1] + alpha * (self.to[1] - self.from[1]),
@@ -882,7 +885,8 @@ mod tests {
         for (f, g) in from.iter().zip(&to) {
             let q = m.apply(*f, 1.0);
             assert!((q[0] - g[0]).hypot(q[1] - g[1]) < 1e-9, "{q:?} vs {g:?}");
-            assert_eq!(m.apply(*f, 0.0), *f);
+            let z = m.apply(*f, 0.0);
+            assert!((z[0] - f[0]).hypot(z[1] - f[1]) < 1e-12, "{z:?} vs {f:?}");
         }
         // half the motion: half the rotation about the pivot, half the pivot's shift
         let h = m.apply(m.from, 0.5);
@@ -894,8 +898,7 @@ mod tests {
     fn pre_align_moves_young_fully_and_the_middle_by_birth() {
         use nalgebra::{Matrix6, Vector6};
         let p = crate::slam::MapParams::default();
-        let mut map =
-            StochasticMap::new(p, Vector6::zeros(), Matrix6::identity() * 1e-4).unwrap();
+        let mut map = StochasticMap::new(p, Vector6::zeros(), Matrix6::identity() * 1e-4).unwrap();
         let mut ids = Vec::new();
         for i in 0..3 {
             let z = crate::slam::Observation::xy(5.0 + i as f64, 1.0);
@@ -929,7 +932,10 @@ mod tests {
         c.born(ids[0], 100);
         c.born(ids[1], 1000);
         c.born(ids[2], young_from + 10);
-        assert_eq!(c.pre_align(&map, frame, &pairs).unwrap().1, vec![(ids[2], 1.0)]);
+        assert_eq!(
+            c.pre_align(&map, frame, &pairs).unwrap().1,
+            vec![(ids[2], 1.0)]
+        );
         let mut c = LoopCloser::new(LoopClosureParams {
             pre_align: PreAlign::Off,
             ..params

@@ -44,7 +44,7 @@
 
 use super::gate::Gate;
 use super::loop_closure::{
-    LoopCloser, LoopClosureParams, RelocStep, RigidMotion, RelocalisationParams, Relocaliser,
+    LoopCloser, LoopClosureParams, RelocStep, RelocalisationParams, Relocaliser, RigidMotion,
 };
 use super::murty::{murty, CostMatrix};
 use super::{

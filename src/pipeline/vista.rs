@@ -1136,7 +1136,7 @@ mod tests {
         let c = (400.0, 100.0);
         let main = [
             m(1, 402.0, 103.0, 10.0), // the track's obstacle, coarse: replaced
-            m(2, 460.0, 100.0, 40.0), // outside the radius, but holds the kept centre
+            m(2, 460.0, 100.0, 70.0), // outside the radius, but holds the kept centre
             m(3, 200.0, 300.0, 20.0), // elsewhere: kept
         ];
         let extra = [

@@ -718,3 +718,70 @@ fn a_screen_that_keeps_firing_degrades_the_run() {
         .unwrap_or("")
         .contains("odometry screen"));
 }
+
+/// A loop closure's correction is not a divergence: `vigil cml run` on the 7,000-step
+/// world of seed 7 (the suite's settings, loop closure on) fuses duplicate landmarks
+/// (the committed pose steps there by d² ≈ 85,000 against the motion model) and ends
+/// within 1 m of the truth; the health monitor must not call that run `diverged` nor
+/// blame a pose step. (Before `HealthFrame::map_corrected` this run was reported
+/// `diverged` from frame 2387.)
+#[test]
+fn cli_loop_closure_correction_is_not_reported_as_a_divergence() {
+    let cfg = LandmarkSimConfig {
+        seed: 7,
+        ..LandmarkSimConfig::default()
+    };
+    let w = LandmarkWorld::generate(&cfg).unwrap();
+    let dir = std::env::temp_dir().join(format!("vigil-lm-lc-{}", std::process::id()));
+    w.write(&dir).unwrap();
+    let table = "[tracker]\np_d = 0.8\nclutter_per_frame = 1.0\nnew_targets_per_frame = 0.05\n\
+                 gate_probability = 0.9999\nconfirm_m = 2\nconfirm_n = 3\ndelete_misses = 0\n\
+                 n_scan = 3\nmax_hypotheses = 10\nuse_features = false\n\
+                 new_track_exclusion = 0.999999\nloop_closure = true\n\
+                 local_submap_reach = 35.0\n";
+    let cfg_path = dir.join("lm.toml");
+    std::fs::write(&cfg_path, table).unwrap();
+    let json = dir.join("run.json");
+    let p = |f: &str| dir.join(f).to_str().unwrap().to_string();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_vigil"))
+        .args(["cml", "run", "--observations", &p("observations.csv")])
+        .args([
+            "--odometry",
+            &p("odometry.csv"),
+            "--truth",
+            &p("truth.json"),
+        ])
+        .args(["--fov-range", "30", "--fov-span", "180", "--no-features"])
+        .args([
+            "--config",
+            &p("lm.toml"),
+            "--out",
+            &p("out"),
+            "--json",
+            &p("run.json"),
+        ])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert!(o.status.success(), "{stderr}");
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let merges = v["loop_closure_merges"].as_u64().unwrap();
+    assert!(
+        merges > 0,
+        "no loop closure on this world: the test shows nothing ({v})"
+    );
+    let err = v["final_err_x"]
+        .as_f64()
+        .unwrap()
+        .hypot(v["final_err_y"].as_f64().unwrap());
+    assert!(err < 1.0, "final error {err} m");
+    assert_ne!(v["health"], "diverged", "{}", v["health_reason"]);
+    let reason = v["health_reason"].as_str().unwrap_or("");
+    assert!(!reason.contains("pose step"), "{reason}");
+    eprintln!(
+        "seed 7: {merges} merges, final error {err:.2} m, health {} ({reason})",
+        v["health"]
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -95,7 +95,7 @@ impl FrontEnd {
             return done(crate::cpu::frontend::run(img, params, rb)?);
         };
         match g.submit(img, params, rb, Stages::All) {
-            Ok(p) => Ok(PendingFrame(Pending::Gpu(p, *params, rb))),
+            Ok(p) => Ok(PendingFrame(Pending::Gpu(Box::new(p), *params, rb))),
             Err(e)
                 if self
                     .fallback
@@ -113,7 +113,7 @@ impl FrontEnd {
     pub fn collect(&mut self, frame: PendingFrame) -> Result<FrontEndOutput, FrontEndError> {
         let (mut p, params, rb) = match frame.0 {
             Pending::Done(o) => return Ok(o),
-            Pending::Gpu(p, params, rb) => (p, params, rb),
+            Pending::Gpu(p, params, rb) => (*p, params, rb),
         };
         let img = p.take_image();
         let g = self
@@ -146,7 +146,7 @@ pub struct PendingFrame(Pending);
 enum Pending {
     /// On the GPU, with the parameters for a CPU-twin fallback.
     Gpu(
-        crate::gpu::kernels::frontend::Pending,
+        Box<crate::gpu::kernels::frontend::Pending>,
         FrontEndParams,
         Readback,
     ),

@@ -384,6 +384,35 @@ fn readback_ring_reuses_slots_and_reads_in_any_order() {
         );
         assert_eq!(ring.slots(), 3, "round {round}: slots are reused");
     }
+    // Tickets dropped unread (mapped or never mapped) give their slots back: 20 abandoned
+    // frames do not grow the ring beyond what was in flight at once.
+    let src = g.buffer("test.src", 256, U::COPY_SRC | U::COPY_DST);
+    for i in 0..20 {
+        let mut enc = g.encoder("test");
+        let t = ring.stage(&mut enc, &[(&src, 0, 256)]).unwrap();
+        let idx = g.submit(enc.finish());
+        if i % 2 == 0 {
+            ring.map(&t, idx);
+        }
+        drop(t);
+        g.device
+            .poll(vigil::wgpu::PollType::wait_indefinitely())
+            .unwrap();
+    }
+    assert!(
+        ring.slots() <= 4,
+        "{} slots after 20 abandoned read-backs",
+        ring.slots()
+    );
+    // And a read after them still reads the right bytes.
+    let data: Vec<u32> = (0..64).collect();
+    g.queue.write_buffer(&src, 0, bytemuck::cast_slice(&data));
+    let mut enc = g.encoder("test");
+    let t = ring.stage(&mut enc, &[(&src, 0, 256)]).unwrap();
+    let idx = g.submit(enc.finish());
+    ring.map(&t, idx);
+    let out = ring.read(t).unwrap();
+    assert_eq!(bytemuck::cast_slice::<u8, u32>(&out[0]), &data[..]);
     // A region that is not a multiple of 4 bytes is an error, not a panic.
     let src = g.buffer("test.src", 64, U::COPY_SRC);
     let mut enc = g.encoder("test");

@@ -13,6 +13,7 @@
 
 use crate::error::GpuError;
 use crate::gpu::Gpu;
+use std::sync::atomic::{AtomicBool, Ordering as AtomicOrdering};
 use std::sync::mpsc::{channel, Receiver};
 use std::sync::Arc;
 
@@ -32,13 +33,38 @@ struct Slot {
     done: Option<MapResult>,
     /// Bytes mapped (from 0).
     mapped: u64,
+    /// Set when the slot's [`Ticket`] is dropped unread: the slot is reclaimed once the GPU
+    /// is done with it.
+    abandoned: Arc<AtomicBool>,
 }
 
-/// A staged read-back: which slot holds it. Read it with [`ReadbackRing::read`].
-#[derive(Debug, PartialEq, Eq)]
-#[must_use = "a staged read-back keeps its slot until it is read"]
+/// A staged read-back: which slot holds it. Read it with [`ReadbackRing::read`]. A ticket
+/// dropped unread gives its slot back to the ring once the GPU is done with it (the next
+/// [`ReadbackRing::stage`] or [`ReadbackRing::reserve`] reclaims it), so a host that
+/// abandons a frame does not grow the ring.
+#[derive(Debug)]
+#[must_use = "a staged read-back keeps its slot until it is read or dropped"]
 pub struct Ticket {
     slot: usize,
+    abandoned: Arc<AtomicBool>,
+    /// False once [`ReadbackRing::read`] consumed it.
+    live: bool,
+}
+
+impl PartialEq for Ticket {
+    fn eq(&self, other: &Self) -> bool {
+        self.slot == other.slot
+    }
+}
+
+impl Eq for Ticket {}
+
+impl Drop for Ticket {
+    fn drop(&mut self) {
+        if self.live {
+            self.abandoned.store(true, AtomicOrdering::Release);
+        }
+    }
 }
 
 /// A slot taken by [`ReadbackRing::reserve`]: copy region `i` into `buffer` at
@@ -118,6 +144,7 @@ impl ReadbackRing {
             total += len.div_ceil(ALIGN) * ALIGN;
         }
         let total = total.max(ALIGN);
+        self.reclaim();
         let slot = match self.slots.iter().position(|s| s.regions.is_none()) {
             Some(i) => i,
             None => {
@@ -134,8 +161,13 @@ impl ReadbackRing {
         s.index = None;
         s.rx = None;
         s.done = None;
+        s.abandoned = Arc::new(AtomicBool::new(false));
         Ok(Reserved {
-            ticket: Ticket { slot },
+            ticket: Ticket {
+                slot,
+                abandoned: s.abandoned.clone(),
+                live: true,
+            },
             buffer: s.buf.clone(),
             offsets,
         })
@@ -155,6 +187,45 @@ impl ReadbackRing {
             rx: None,
             done: None,
             mapped: 0,
+            abandoned: Arc::new(AtomicBool::new(false)),
+        }
+    }
+
+    /// Frees the slots whose tickets were dropped unread and that the GPU is done with:
+    /// never mapped (a later submission orders after their copies), or mapped and the map
+    /// complete (then unmapped). A map still in flight keeps its slot until a later call.
+    fn reclaim(&mut self) {
+        if !self
+            .slots
+            .iter()
+            .any(|s| s.regions.is_some() && s.abandoned.load(AtomicOrdering::Acquire))
+        {
+            return;
+        }
+        let _ = self.gpu.device.poll(wgpu::PollType::Poll);
+        for s in &mut self.slots {
+            if s.regions.is_none() || !s.abandoned.load(AtomicOrdering::Acquire) {
+                continue;
+            }
+            if s.rx.is_none() {
+                // Never mapped: nothing of the GPU's holds it.
+                s.regions = None;
+                s.index = None;
+                continue;
+            }
+            if s.done.is_none() {
+                s.done = s.rx.as_ref().and_then(|rx| rx.try_recv().ok());
+            }
+            if let Some(r) = &s.done {
+                // Unmap only what was mapped (a failed map left the buffer unmapped).
+                if r.is_ok() {
+                    s.buf.unmap();
+                }
+                s.regions = None;
+                s.index = None;
+                s.rx = None;
+                s.done = None;
+            }
         }
     }
 
@@ -191,7 +262,8 @@ impl ReadbackRing {
 
     /// Waits for the submission of `t` (only that one) and copies out its regions, in the
     /// order they were staged; the slot is free again afterwards.
-    pub fn read(&mut self, t: Ticket) -> Result<Vec<Vec<u8>>, GpuError> {
+    pub fn read(&mut self, mut t: Ticket) -> Result<Vec<Vec<u8>>, GpuError> {
+        t.live = false;
         let s = &mut self.slots[t.slot];
         let (Some(rx), Some(index)) = (s.rx.take(), s.index.take()) else {
             s.regions = None;

@@ -658,6 +658,25 @@ fn odometry_and_loop_closure_keys_are_validated() {
     assert!(e.contains("loop_closure_pre_align = \"sideways\""), "{e}");
     let e = apply("[tracker]\nloop_closure_pre_align = \"off\"\n").unwrap_err();
     assert!(e.contains("needs loop_closure = true"), "{e}");
+    let t = "[tracker]\nloop_closure = true\nloop_closure_merge_sigma = 0.1\n";
+    assert_eq!(
+        apply(t).unwrap().loop_closure.unwrap().merge_sigma,
+        0.1,
+        "the key reaches the closer"
+    );
+    for bad in ["0.0", "-0.3", "nan", "inf"] {
+        let t = format!("[tracker]\nloop_closure = true\nloop_closure_merge_sigma = {bad}\n");
+        let e = apply(&t).unwrap_err();
+        assert!(
+            e.contains("[tracker] loop_closure_merge_sigma = "),
+            "{bad}: {e}"
+        );
+    }
+    let e = apply("[tracker]\nloop_closure_merge_sigma = 0.2\n").unwrap_err();
+    assert!(
+        e.contains("loop_closure_merge_sigma: needs loop_closure = true"),
+        "{e}"
+    );
     let c = CmlConfig::parse(
         "[tracker]\nloop_closure = true\n",
         std::path::Path::new("c"),

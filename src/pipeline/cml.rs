@@ -623,6 +623,10 @@ pub struct TrackerConfig {
     /// `"interpolate"` (the default), `"young"` or `"off"`
     /// ([`crate::track::loop_closure::PreAlign`]). Needs `loop_closure = true`.
     pub loop_closure_pre_align: Option<String>,
+    /// σ (m, > 0; default 0.3) of a loop closure's fusion `x_old − x_young = 0 ± σ`
+    /// ([`crate::track::loop_closure::LoopClosureParams::merge_sigma`]). Needs
+    /// `loop_closure = true`.
+    pub loop_closure_merge_sigma: Option<f64>,
     /// Screening of implausible odometry turns (default true; acts only on odometry).
     pub odometry_screen: Option<bool>,
     /// The screen's largest plausible yaw acceleration (rad/s², > 0; default 6).
@@ -634,8 +638,8 @@ pub struct TrackerConfig {
 }
 
 impl TrackerConfig {
-    /// `loop_closure`, `loop_closure_pre_align`, `odometry_screen`, `max_yaw_accel` and
-    /// `local_submap_reach`.
+    /// `loop_closure`, `loop_closure_pre_align`, `loop_closure_merge_sigma`,
+    /// `odometry_screen`, `max_yaw_accel` and `local_submap_reach`.
     fn apply_odometry(&self, p: &mut CmlParams) -> Result<(), String> {
         if let Some(v) = self.loop_closure {
             p.loop_closure = v.then(crate::track::loop_closure::LoopClosureParams::default);
@@ -656,6 +660,18 @@ impl TrackerConfig {
                     ))
                 }
             };
+        }
+        if let Some(v) = self.loop_closure_merge_sigma {
+            let l = p
+                .loop_closure
+                .as_mut()
+                .ok_or_else(|| "loop_closure_merge_sigma: needs loop_closure = true".to_string())?;
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!(
+                    "loop_closure_merge_sigma = {v}: must be a finite number > 0 (m)"
+                ));
+            }
+            l.merge_sigma = v;
         }
         if let Some(v) = self.odometry_screen {
             p.odometry_screen = v.then(crate::track::odometry::OdometryScreen::default);

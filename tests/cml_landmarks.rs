@@ -472,6 +472,15 @@ fn written_files_read_back_as_the_in_memory_frames() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// The settings of `LandmarkRunParams::for_world` as a `[tracker]` table (README, Landmark
+/// logs), for the CLI tests.
+const SUITE_TABLE: &str =
+    "[tracker]\np_d = 0.8\nclutter_per_frame = 1.0\nnew_targets_per_frame = 0.05\n\
+     gate_probability = 0.9999\nconfirm_m = 2\nconfirm_n = 3\ndelete_misses = 0\n\
+     n_scan = 3\nmax_hypotheses = 10\nuse_features = false\n\
+     new_track_exclusion = 0.999999\nloop_closure = true\n\
+     local_submap_reach = 35.0\n";
+
 /// `vigil cml run --observations … --odometry …` on a landmark log with a one-step gyro
 /// glitch (seed 10, 1,200 steps: ~19° at t = 60.2 s):
 /// with the settings of `LandmarkRunParams::for_world` as a `[tracker]` table the run
@@ -492,12 +501,7 @@ fn cli_landmark_log_reports_and_survives_an_odometry_glitch() {
     let w = LandmarkWorld::generate(&cfg).unwrap();
     let dir = std::env::temp_dir().join(format!("vigil-lm-cli-{}", std::process::id()));
     w.write(&dir).unwrap();
-    // the settings of `LandmarkRunParams::for_world` as a `[tracker]` table
-    let table = "[tracker]\np_d = 0.8\nclutter_per_frame = 1.0\nnew_targets_per_frame = 0.05\n\
-                 gate_probability = 0.9999\nconfirm_m = 2\nconfirm_n = 3\ndelete_misses = 0\n\
-                 n_scan = 3\nmax_hypotheses = 10\nuse_features = false\n\
-                 new_track_exclusion = 0.999999\nloop_closure = true\n\
-                 local_submap_reach = 35.0\n";
+    let table = SUITE_TABLE;
     let on_cfg = dir.join("on.toml");
     std::fs::write(&on_cfg, table).unwrap();
     let off = dir.join("off.toml");
@@ -753,11 +757,7 @@ fn cli_loop_closure_correction_is_not_reported_as_a_divergence() {
     let w = LandmarkWorld::generate(&cfg).unwrap();
     let dir = std::env::temp_dir().join(format!("vigil-lm-lc-{}", std::process::id()));
     w.write(&dir).unwrap();
-    let table = "[tracker]\np_d = 0.8\nclutter_per_frame = 1.0\nnew_targets_per_frame = 0.05\n\
-                 gate_probability = 0.9999\nconfirm_m = 2\nconfirm_n = 3\ndelete_misses = 0\n\
-                 n_scan = 3\nmax_hypotheses = 10\nuse_features = false\n\
-                 new_track_exclusion = 0.999999\nloop_closure = true\n\
-                 local_submap_reach = 35.0\n";
+    let table = SUITE_TABLE;
     let cfg_path = dir.join("lm.toml");
     std::fs::write(&cfg_path, table).unwrap();
     let json = dir.join("run.json");

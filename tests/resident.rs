@@ -85,6 +85,35 @@ fn same_output(a: &FrameOutput, b: &FrameOutput, what: &str) {
     );
 }
 
+/// One frame through the resident GPU pipeline (asserting exactly one submit and one
+/// read-back) and through the CPU reference, with every output compared; returns the GPU's.
+#[allow(clippy::too_many_arguments)]
+fn resident_frame_matches_cpu(
+    g: &vigil::gpu::Gpu,
+    (gp, gt): (&mut VistaPipeline, &mut Tracker),
+    (cp, ct): (&mut VistaPipeline, &mut Tracker),
+    l: &Gray8,
+    r: &Gray8,
+    geo: &StereoGeometry,
+    tr: &vigil::vista::sim::FrameTruth,
+    params: &VistaParams,
+    what: &str,
+) -> FrameOutput {
+    let c0: GpuCounters = g.counters();
+    let go = gp.process(l, r, geo, &tr.pose, tr.t, params, gt).unwrap();
+    assert_eq!(
+        g.counters() - c0,
+        GpuCounters {
+            submits: 1,
+            readbacks: 1
+        },
+        "{what}: submits and read-backs"
+    );
+    let co = cp.process(l, r, geo, &tr.pose, tr.t, params, ct).unwrap();
+    same_output(&go, &co, what);
+    go
+}
+
 /// 640×480 frames: every frame after the first is exactly one submit and one read-back
 /// (the first one too: uploads are queue writes), and GPU == CPU on every output.
 #[test]
@@ -112,23 +141,17 @@ fn vista_frame_is_one_submit_and_one_readback() {
     for k in 0..f.len() {
         let (l, r) = f.render(k);
         let tr = f.truth(k);
-        let c0: GpuCounters = g.counters();
-        let go = gp
-            .process(&l, &r, &geo, &tr.pose, tr.t, &params, &mut gt)
-            .unwrap();
-        let d = g.counters() - c0;
-        assert_eq!(
-            d,
-            GpuCounters {
-                submits: 1,
-                readbacks: 1
-            },
-            "frame {k}: submits and read-backs"
+        let go = resident_frame_matches_cpu(
+            &g,
+            (&mut gp, &mut gt),
+            (&mut cp, &mut ct),
+            &l,
+            &r,
+            &geo,
+            &tr,
+            &params,
+            &format!("frame {k}"),
         );
-        let co = cp
-            .process(&l, &r, &geo, &tr.pose, tr.t, &params, &mut ct)
-            .unwrap();
-        same_output(&go, &co, &format!("frame {k}"));
         assert!(go.rectified_left.is_none());
         let c1 = g.counters();
         let so = sp
@@ -207,23 +230,17 @@ fn extra_fovea_stays_one_submit_and_matches_the_cpu() {
     for k in 0..f.len() {
         let (l, r) = f.render(k);
         let tr = f.truth(k);
-        let c0: GpuCounters = g.counters();
-        let go = gp
-            .process(&l, &r, &geo, &tr.pose, tr.t, &params, &mut gt)
-            .unwrap();
-        let d = g.counters() - c0;
-        assert_eq!(
-            d,
-            GpuCounters {
-                submits: 1,
-                readbacks: 1
-            },
-            "frame {k}: submits and read-backs"
+        let go = resident_frame_matches_cpu(
+            &g,
+            (&mut gp, &mut gt),
+            (&mut cp, &mut ct),
+            &l,
+            &r,
+            &geo,
+            &tr,
+            &params,
+            &format!("extra fovea, frame {k}"),
         );
-        let co = cp
-            .process(&l, &r, &geo, &tr.pose, tr.t, &params, &mut ct)
-            .unwrap();
-        same_output(&go, &co, &format!("extra fovea, frame {k}"));
         if let Some(x) = &go.extra {
             with_extra += 1;
             // The main fovea stays on the flight line; the extra one is on the sign, above it.

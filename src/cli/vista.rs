@@ -100,15 +100,6 @@ impl FocusMode {
         p.recentre_on_tracks = tracks;
         p.extra_fovea = extra;
     }
-
-    fn name(self) -> &'static str {
-        match self {
-            FocusMode::Recentre => "recentre",
-            FocusMode::Extra => "extra",
-            FocusMode::Velocity => "velocity",
-            FocusMode::Centre => "centre",
-        }
-    }
 }
 
 pub fn run(cmd: VistaCmd) -> anyhow::Result<()> {
@@ -316,7 +307,8 @@ fn vista_run(a: VistaRunArgs) -> anyhow::Result<()> {
     }
     let mut s = summarise(Summary::new("vista run"), &r);
     s.push("disparities_from", d_from);
-    s.push("focus", a.focus.name());
+    let focus = clap::ValueEnum::to_possible_value(&a.focus).map(|v| v.get_name().to_string());
+    s.push("focus", focus.unwrap_or_default());
     s.push("calib", seq.calib_path.display().to_string());
     s.push("poses", format!("{:?}", seq.pose_convention));
     if let Some(l) = &log {

@@ -682,7 +682,7 @@ impl VistaPipeline {
             &params.ground,
         );
         tm.ground = ms(s);
-        let cuts = seg.partition.cuts.clone();
+        let cuts: Vec<f64> = seg.partition.cuts.iter().map(|c| c.value).collect();
         let main = self.measure(seg, false, plane.as_ref(), geo, pose, params)?;
         tm.ground += main.ground_ms;
         tm.obstacles = main.obstacles_ms;
@@ -692,15 +692,13 @@ impl VistaPipeline {
         let s = Instant::now();
         let mut seg_ms = 0.0;
         let extra = match (front.extra, plan.extra) {
-            (Some(xs), Some((_, centre))) => {
+            (Some(xs), Some((xg, centre))) => {
                 let t = &xs.timing;
                 seg_ms = t.fovea_ms + t.graph_ms + t.partition_ms + t.stats_ms;
                 let x = self.measure(xs, true, plane.as_ref(), geo, pose, params)?;
-                let r_keep = params.focus.extra_keep_fraction
-                    * plan.geometry.max_radius.unwrap_or_else(|| {
-                        let (w, h) = (left.width as f64, left.height as f64);
-                        (w / 2.0).min(h / 2.0)
-                    });
+                // `place` gives the extra fovea the main one's outer radius R.
+                let r_out = xg.max_radius.unwrap_or(0.0);
+                let r_keep = params.focus.extra_keep_fraction * r_out;
                 let (measurements, kept, replaced) = merge_extra(
                     &detections.measurements,
                     &x.detections.measurements,
@@ -739,7 +737,7 @@ impl VistaPipeline {
             rectified_left,
             fovea: main.fovea,
             k,
-            cuts: cuts.iter().map(|c| c.value).collect(),
+            cuts,
             labels: main.labels,
             ground: ground_res,
             fovea_centre: plan.centre,

@@ -325,16 +325,22 @@ impl<'a> Monitor<'a> {
             self.blind = 0;
             self.blind_lp = 0.0;
         }
-        // Corrected like the windowed NIS for the stretches of `window` frames tested so
-        // far, so a long run's chance of a false "map lost" stays about `lost_prob`.
-        let windows = ((k + 1) / self.p.window.max(1)).max(1) as f64;
-        if self.blind > 0 && self.blind_lp < (self.p.lost_prob / windows).ln() {
+        // Corrected like the windowed NIS, so a long run's chance of a false "map lost"
+        // stays about `lost_prob`.
+        if self.blind > 0 && self.blind_lp < (self.p.lost_prob / self.windows(k)).ln() {
             let reason = format!(
                 "{}: {} frames with returns and {} targets in view but no map update (probability {:.1e})",
                 KINDS[4], self.blind, f.in_view, self.blind_lp.exp()
             );
             self.note(4, f.index, HealthState::Degraded, reason);
         }
+    }
+
+    /// Non-overlapping `window`-frame stretches in frames 0..=k (at least 1): the
+    /// Bonferroni divisor of the run-wide checks (at a fixed per-window 0.999 a consistent
+    /// filter over 7,000 frames exceeds the bound somewhere almost surely).
+    fn windows(&self, k: usize) -> f64 {
+        ((k + 1) / self.p.window.max(1)).max(1) as f64
     }
 
     fn windowed_nis(&mut self, frames: &[HealthFrame], k: usize) {
@@ -353,11 +359,9 @@ impl<'a> Monitor<'a> {
         }
         let mean = s / dof as f64;
         self.max_nis = self.max_nis.max(mean);
-        // Corrected for the number of windows tested so far (Bonferroni over the
-        // non-overlapping windows), so the run-wide chance of a false flag stays about
-        // 1 − nis_prob however long the run: at a fixed per-window 0.999 a consistent
-        // filter over 7,000 frames exceeds it somewhere almost surely.
-        let windows = ((k + 1) / p.window.max(1)).max(1) as f64;
+        // Corrected for the number of windows tested so far, so the run-wide chance of
+        // a false flag stays about 1 − nis_prob however long the run.
+        let windows = self.windows(k);
         let bound = chi2_quantile(1.0 - (1.0 - p.nis_prob) / windows, dof as f64);
         if mean > p.nis_diverged {
             let reason = format!(

@@ -798,6 +798,17 @@ fn cli_loop_closure_correction_is_not_reported_as_a_divergence() {
     assert_ne!(v["health"], "diverged", "{}", v["health_reason"]);
     let reason = v["health_reason"].as_str().unwrap_or("");
     assert!(!reason.contains("pose step"), "{reason}");
+    // The corrections are not silent: counted, with their size, in the summary and on
+    // stderr.
+    assert!(v["health_map_corrections"].as_u64().unwrap() > 0, "{v}");
+    assert!(
+        v["health_max_corrected_step_d2"].as_f64().unwrap() > 400.0,
+        "{v}"
+    );
+    assert!(
+        stderr.contains("not judged by the pose-step check"),
+        "{stderr}"
+    );
     eprintln!(
         "seed 7: {merges} merges, final error {err:.2} m, health {} ({reason})",
         v["health"]

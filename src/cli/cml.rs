@@ -494,6 +494,12 @@ fn warn(r: &CmlResult) {
             r.loop_closure_merges
         );
     }
+    if r.health.map_corrections > 0 {
+        eprintln!(
+            "vigil: health: {} frame(s) whose pose a loop closure or re-localisation corrected were not judged by the pose-step check (largest step d² {:.1})",
+            r.health.map_corrections, r.health.max_corrected_step_d2
+        );
+    }
     eprintln!("vigil: {}", r.health.line());
 }
 
@@ -537,6 +543,11 @@ pub fn summary(r: &CmlResult, backend: &str, out: &Path, files: usize) -> Summar
     if let Some(why) = &r.health.reason {
         s.push("health_reason", why.clone());
     }
+    s.push("health_map_corrections", r.health.map_corrections);
+    s.push(
+        "health_max_corrected_step_d2",
+        r.health.max_corrected_step_d2,
+    );
     s.push("skipped_frames", r.skipped.len());
     if !r.skipped.is_empty() {
         s.push(

@@ -229,6 +229,12 @@ pub struct HealthReport {
     pub rejected_updates: usize,
     /// Map updates over the run.
     pub updates: usize,
+    /// Frames whose pose a loop closure or re-localisation corrected
+    /// ([`HealthFrame::map_corrected`]): the pose-step check does not judge them, so they
+    /// are counted here, with the largest such step, for the summary to show.
+    pub map_corrections: usize,
+    /// Largest pose-step `d²` of those frames (0 when none).
+    pub max_corrected_step_d2: f64,
 }
 
 impl HealthReport {
@@ -256,8 +262,12 @@ pub fn assess(frames: &[HealthFrame], map: &MapParams, p: &HealthParams) -> Heal
         m.rejected += f.rejected;
         m.updates += f.updates;
         m.windowed_nis(frames, k);
-        if let Some(g) = prev.filter(|_| !f.map_corrected) {
-            m.pose_step(g, f);
+        if let Some(g) = prev {
+            if f.map_corrected {
+                m.corrected_step(g, f);
+            } else {
+                m.pose_step(g, f);
+            }
         }
         m.covariance(f, k + 1 == frames.len());
         m.refused(f);
@@ -281,6 +291,9 @@ struct Monitor<'a> {
     blind: usize,
     blind_lp: f64,
     travelled: f64,
+    /// Map-corrected frames, and their largest pose step.
+    corrections: usize,
+    max_corrected_d2: f64,
 }
 
 impl<'a> Monitor<'a> {
@@ -297,6 +310,8 @@ impl<'a> Monitor<'a> {
             blind: 0,
             blind_lp: 0.0,
             travelled: 0.0,
+            corrections: 0,
+            max_corrected_d2: 0.0,
         }
     }
 
@@ -375,6 +390,14 @@ impl<'a> Monitor<'a> {
                 KINDS[0], frames[w0].index, f.index, p.nis_prob
             );
             self.note(0, f.index, HealthState::Degraded, reason);
+        }
+    }
+
+    /// A map-corrected frame: its pose step is the correction, recorded, not judged.
+    fn corrected_step(&mut self, g: &HealthFrame, f: &HealthFrame) {
+        self.corrections += 1;
+        if let Some((d2, _)) = pose_step(g, f, self.map) {
+            self.max_corrected_d2 = self.max_corrected_d2.max(d2);
         }
     }
 
@@ -465,6 +488,8 @@ impl<'a> Monitor<'a> {
             max_pose_step_d2: self.max_d2,
             rejected_updates: self.rejected,
             updates: self.updates,
+            map_corrections: self.corrections,
+            max_corrected_step_d2: self.max_corrected_d2,
             events: self.events,
         }
     }
@@ -545,6 +570,9 @@ mod tests {
         f[12].map_corrected = true;
         let r = assess(&f, &mp, &hp);
         assert_eq!(r.state, HealthState::Ok, "{r:?}");
+        // ... but the report says a correction was made, and how big.
+        assert_eq!(r.map_corrections, 1);
+        assert!(r.max_corrected_step_d2 > hp.jump_diverged, "{r:?}");
     }
 
     #[test]

@@ -421,3 +421,88 @@ fn app_dependencies_are_behind_the_cli_feature() {
         "`python` drives the CLI: it must imply `cli`"
     );
 }
+
+/// `1.87.0` → `(1, 87, 0)`.
+fn version_triple(v: &str) -> (u64, u64, u64) {
+    let mut it = v.split('.').map(|p| p.parse::<u64>().unwrap_or(0));
+    let mut n = || it.next().unwrap_or(0);
+    (n(), n(), n())
+}
+
+/// `rust-version` in Cargo.toml is a promise: no crate the build resolves (normal, build
+/// and dev dependencies for this host, through `Cargo.lock`) may declare a newer one. The
+/// code itself is held to it by clippy's `incompatible_msrv` lint, which reads the same
+/// field. The graph comes from `cargo metadata --offline` (the registry is local once the
+/// crate has been built).
+#[test]
+fn declared_rust_version_covers_every_locked_dependency() {
+    let manifest = Path::new(env!("CARGO_MANIFEST_DIR")).join("Cargo.toml");
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let host = std::process::Command::new(std::env::var("RUSTC").unwrap_or("rustc".into()))
+        .arg("-vV")
+        .output()
+        .expect("rustc -vV");
+    let host = String::from_utf8_lossy(&host.stdout)
+        .lines()
+        .find_map(|l| l.strip_prefix("host: ").map(str::to_string))
+        .expect("rustc -vV names the host");
+    let out = std::process::Command::new(cargo)
+        .args(["metadata", "--format-version", "1", "--offline", "--locked"])
+        .args(["--filter-platform", &host, "--manifest-path"])
+        .arg(&manifest)
+        .output()
+        .expect("cargo metadata runs");
+    assert!(
+        out.status.success(),
+        "cargo metadata: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let m: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let root = m["resolve"]["root"].as_str().unwrap().to_string();
+    let packages: std::collections::HashMap<&str, &serde_json::Value> = m["packages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| (p["id"].as_str().unwrap(), p))
+        .collect();
+    let ours = packages[root.as_str()]["rust_version"]
+        .as_str()
+        .expect("Cargo.toml declares rust-version");
+    let nodes: std::collections::HashMap<&str, &serde_json::Value> = m["resolve"]["nodes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|n| (n["id"].as_str().unwrap(), n))
+        .collect();
+    // walk the graph: dev edges only from the root
+    let mut seen: BTreeSet<&str> = BTreeSet::new();
+    let mut stack = vec![root.as_str()];
+    while let Some(id) = stack.pop() {
+        if !seen.insert(id) {
+            continue;
+        }
+        for d in nodes[id]["deps"].as_array().unwrap() {
+            let kinds = d["dep_kinds"].as_array().unwrap();
+            let follow = kinds
+                .iter()
+                .any(|k| k["kind"].is_null() || k["kind"] == "build" || id == root);
+            if follow {
+                stack.push(d["pkg"].as_str().unwrap());
+            }
+        }
+    }
+    assert!(seen.len() > 50, "only {} crates resolved", seen.len());
+    let newer: Vec<String> = seen
+        .iter()
+        .filter_map(|id| {
+            let p = packages[id];
+            let rv = p["rust_version"].as_str()?;
+            (version_triple(rv) > version_triple(ours))
+                .then(|| format!("{} {} needs {rv}", p["name"], p["version"]))
+        })
+        .collect();
+    assert!(
+        newer.is_empty(),
+        "Cargo.toml says rust-version = {ours}, but: {newer:?}"
+    );
+}

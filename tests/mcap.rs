@@ -125,7 +125,7 @@ fn mono8(ns: i64, g: &Gray8, pad: usize) -> Vec<u8> {
     let mut data = Vec::with_capacity(step * g.height);
     for row in g.data.chunks(g.width) {
         data.extend_from_slice(row);
-        data.extend(std::iter::repeat(0xAB).take(pad));
+        data.extend(std::iter::repeat_n(0xAB, pad));
     }
     Image {
         header: hdr(ns, "left_camera"),
@@ -514,7 +514,7 @@ fn every_image_encoding_decodes_as_the_folder_form_would() {
                     data.extend_from_slice(&p);
                 }
             }
-            data.extend(std::iter::repeat(7).take(pad));
+            data.extend(std::iter::repeat_n(7, pad));
         }
         Image {
             header: hdr(ns, "cam"),

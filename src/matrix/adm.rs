@@ -442,7 +442,7 @@ impl Adm {
                         }
                         let better = best
                             .as_ref()
-                            .map_or(true, |(_, b)| b.sample(0.0).speed < tr.sample(0.0).speed);
+                            .is_none_or(|(_, b)| b.sample(0.0).speed < tr.sample(0.0).speed);
                         if better {
                             best = Some((plan, tr));
                         }

@@ -648,7 +648,7 @@ impl<'a> Loop<'a> {
                 && self
                     .traj
                     .as_ref()
-                    .map_or(true, |(tr, t0)| t - t0 >= tr.duration());
+                    .is_none_or(|(tr, t0)| t - t0 >= tr.duration());
             return stopped.then(|| Outcome::Aborted(self.aborted.clone().unwrap_or_default()));
         }
         if let Some((tr, t0)) = &self.traj {

@@ -311,7 +311,7 @@ impl CdrWriter {
 
     fn align(&mut self, size: usize) {
         let a = size.min(self.max_align);
-        while (self.buf.len() - HEADER_LEN) % a != 0 {
+        while !(self.buf.len() - HEADER_LEN).is_multiple_of(a) {
             self.buf.push(0);
         }
     }

@@ -306,7 +306,7 @@ impl FrontEndParams {
 
     /// Checks the median window, the levels and the detection mode (`ParamError` says which).
     pub fn validate(&self) -> Result<(), ParamError> {
-        if self.median % 2 == 0 || self.median > 15 {
+        if self.median.is_multiple_of(2) || self.median > 15 {
             return Err(ParamError::Median(self.median));
         }
         for l in [self.low, self.high] {

@@ -1886,7 +1886,7 @@ fn screen_health(r: &mut CmlResult, sc: &crate::track::odometry::OdometryScreen,
     });
     // the report names the first event of its final state
     let h = &mut r.health;
-    let earlier = h.state == HealthState::Degraded && h.frame.map_or(true, |f| first < f);
+    let earlier = h.state == HealthState::Degraded && h.frame.is_none_or(|f| first < f);
     if h.state == HealthState::Ok || earlier {
         h.state = HealthState::Degraded;
         h.frame = Some(first);

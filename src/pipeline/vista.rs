@@ -480,7 +480,7 @@ fn nearest_track_point(
         }
         if let Some((u, v)) = geo.project(&pose.world_to_cam(&pw)) {
             let r = (pw - pose.centre()).norm();
-            if best.map_or(true, |(br, _)| r < br) {
+            if best.is_none_or(|(br, _)| r < br) {
                 best = Some((r, (u + 0.5, v + 0.5)));
             }
         }

@@ -76,7 +76,7 @@ impl SadParams {
     /// Checks the parameters against an image of `width` columns.
     pub fn validate(&self, width: usize) -> Result<(), StereoError> {
         let bad = |field: &'static str, reason: String| Err(StereoError::Param { field, reason });
-        if self.block % 2 == 0 || !(3..=31).contains(&self.block) {
+        if self.block.is_multiple_of(2) || !(3..=31).contains(&self.block) {
             return bad(
                 "block",
                 format!("{} must be odd and between 3 and 31", self.block),

@@ -1163,7 +1163,7 @@ fn score_returns(
                 }
                 None => {
                     s.clutter_returns += 1;
-                    if id.map_or(true, |id| tr.map.index_of(id).is_none()) {
+                    if id.is_none_or(|id| tr.map.index_of(id).is_none()) {
                         s.clutter_rejected += 1;
                     }
                 }

@@ -864,7 +864,7 @@ mod tests {
         let r = search(&p, &other, &os);
         assert!(
             r.as_ref()
-                .map_or(true, |(m, _)| m.inliers.len() < p.min_inliers),
+                .is_none_or(|(m, _)| m.inliers.len() < p.min_inliers),
             "{r:?}"
         );
     }

@@ -412,7 +412,7 @@ fn strip_features(frame: &ObservationFrame) -> ObservationFrame {
 }
 
 fn in_fov(fov: &Option<FieldOfView>, z: &Vector2<f64>) -> bool {
-    fov.as_ref().map_or(true, |f| f.contains(z[0], z[1]))
+    fov.as_ref().is_none_or(|f| f.contains(z[0], z[1]))
 }
 
 impl Engine {

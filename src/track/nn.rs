@@ -135,7 +135,7 @@ impl NearestNeighbour {
                     if d2 < gamma {
                         pairs_gated += 1;
                     }
-                    if best[j].map_or(true, |b| d2 < b.1) {
+                    if best[j].is_none_or(|b| d2 < b.1) {
                         best[j] = Some((q, d2));
                     }
                 }
@@ -201,7 +201,7 @@ impl NearestNeighbour {
         let mut born = Vec::new();
         let mut done = Vec::new();
         for (j, b) in best.iter().enumerate() {
-            if !b.map_or(true, |b| b.1 > self.new_gamma) {
+            if !b.is_none_or(|b| b.1 > self.new_gamma) {
                 continue;
             }
             let (g, Pg) = self.map.to_world(&obs[j]);
@@ -294,7 +294,7 @@ impl Associator for NearestNeighbour {
             self.extend_tentative(k, &obs, &best, (cm, cn), &mut labels, &mut confirmed)?;
         }
         for (j, b) in best.iter().enumerate() {
-            if self.confirm.is_none() && b.map_or(true, |b| b.1 > self.new_gamma) {
+            if self.confirm.is_none() && b.is_none_or(|b| b.1 > self.new_gamma) {
                 let id = self.map.augment(&obs[j])?;
                 let key = TrackKey {
                     frame: k,

@@ -165,7 +165,7 @@ impl LogPolarGeometry {
         if self
             .rings
             .checked_mul(self.wedges)
-            .map_or(true, |s| s > MAX_SECTORS)
+            .is_none_or(|s| s > MAX_SECTORS)
         {
             return Err(geo_err(
                 "rings * wedges",

@@ -287,7 +287,7 @@ pub fn fit(
             continue;
         }
         let c = count(s.x, s.y, s.z);
-        if best.map_or(true, |(bc, _)| c > bc) {
+        if best.is_none_or(|(bc, _)| c > bc) {
             best = Some((c, [s.x, s.y, s.z]));
         }
     }

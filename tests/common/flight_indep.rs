@@ -137,7 +137,7 @@ impl Prim {
                 // Top cap.
                 if d.z.abs() > 1e-12 {
                     let t = (base.z + h - o.z) / d.z;
-                    if t > 1e-4 && best.map_or(true, |b| t < b.0) {
+                    if t > 1e-4 && best.is_none_or(|b| t < b.0) {
                         let p = o + d * t;
                         let (dx, dy) = (p.x - base.x, p.y - base.y);
                         if dx * dx + dy * dy <= r * r {

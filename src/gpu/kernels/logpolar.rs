@@ -315,7 +315,7 @@ impl GpuLogPolar {
         let p = self.params(mode, 0, 0);
         let q = &self.gpu.queue;
         q.write_buffer(&f.params, 0, bytemuck::bytes_of(&p));
-        if image.len() % 4 == 0 {
+        if image.len().is_multiple_of(4) {
             q.write_buffer(&f.image, 0, image);
         } else {
             self.padded.clear();
@@ -435,9 +435,10 @@ impl GpuLogPolar {
                 });
             }
         }
-        let stale = self.external.as_ref().map_or(true, |e| {
-            e.table_id != t.id || &e.image != image || &e.disp != disp
-        });
+        let stale = self
+            .external
+            .as_ref()
+            .is_none_or(|e| e.table_id != t.id || &e.image != image || &e.disp != disp);
         if stale {
             let f = self.frame.as_ref().expect("ensured");
             let bind = self.gpu.bind_buffers(

@@ -160,7 +160,7 @@ impl Shape {
                 if da.abs() > 1e-12 {
                     for (plane, sg) in [(0.0f32, -1.0f32), (len, 1.0)] {
                         let t = (plane - oa) / da;
-                        if t > t_min && best.map_or(true, |(bt, _)| t < bt) {
+                        if t > t_min && best.is_none_or(|(bt, _)| t < bt) {
                             let q = opp + dpp * t;
                             if q.dot(q) <= r * r {
                                 best = Some((t, axis * sg));

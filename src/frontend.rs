@@ -22,6 +22,7 @@ use crate::sonar::frame::Geometry;
 
 /// Errors of one front-end frame.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum FrontEndError {
     /// The parameters are invalid.
     #[error(transparent)]

@@ -42,6 +42,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 /// Errors planning or writing output files.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum OutputError {
     /// Writing, renaming or creating `path` failed.
     #[error("cannot write {}: {reason}", path.display())]

@@ -506,3 +506,35 @@ fn declared_rust_version_covers_every_locked_dependency() {
         "Cargo.toml says rust-version = {ours}, but: {newer:?}"
     );
 }
+
+/// Every public error enum is `#[non_exhaustive]` (issue 13: a new variant must not break
+/// a caller's `match`). The attribute must sit among the enum's own attributes.
+#[test]
+fn public_error_enums_are_non_exhaustive() {
+    let mut files = Vec::new();
+    rust_files(&src_dir(), &mut files);
+    let mut found = 0;
+    let mut missing = Vec::new();
+    for f in &files {
+        let text = std::fs::read_to_string(f).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        for (i, l) in lines.iter().enumerate() {
+            let Some(rest) = l.strip_prefix("pub enum ") else {
+                continue;
+            };
+            let name: String = rest.chars().take_while(|c| is_ident(*c)).collect();
+            if !name.ends_with("Error") {
+                continue;
+            }
+            found += 1;
+            let attrs = lines[..i].iter().rev().take_while(|a| {
+                a.trim_start().starts_with("#[") || a.trim_start().starts_with("///")
+            });
+            if !attrs.into_iter().any(|a| a.trim() == "#[non_exhaustive]") {
+                missing.push(format!("{}: {name}", f.display()));
+            }
+        }
+    }
+    assert!(found >= 15, "only {found} public error enums found");
+    assert!(missing.is_empty(), "not #[non_exhaustive]: {missing:?}");
+}

@@ -23,6 +23,7 @@ pub use crate::vista::eval::{score, EvalRow, FlightScore};
 /// Errors of a batch run: the pipeline's, the sequence's, and those of the output files.
 /// Each message is the underlying one, unchanged.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum VistaRunError {
     /// A stage of the pipeline failed.
     #[error(transparent)]

@@ -38,6 +38,7 @@ use std::path::PathBuf;
 
 /// Errors of the MATRIX layers. Infeasible missions are errors, never panics.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum MatrixError {
     /// An ADP limit is not finite or out of its range.
     #[error("ADP limit {field} = {value} is invalid ({reason})")]

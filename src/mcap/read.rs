@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 
 /// Errors reading a robot log. Every variant names the file.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum McapError {
     /// The file could not be read.
     #[error("{path}: cannot read: {reason}")]

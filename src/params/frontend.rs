@@ -267,6 +267,7 @@ impl Default for FrontEndParams {
 
 /// Error for invalid front-end parameters (field named).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
 pub enum ParamError {
     /// The median window is even or above 15.
     #[error("median window {0} is invalid: it must be odd and between 1 and 15")]

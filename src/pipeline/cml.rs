@@ -45,6 +45,7 @@ pub type LabelledFrames = (Vec<ObservationFrame>, Vec<Vec<Option<usize>>>);
 
 /// Errors of the CML pipeline; each names the file (and line / field) at fault.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum CmlError {
     /// Reading a frame or the sequence failed.
     #[error(transparent)]

@@ -38,6 +38,7 @@ use std::time::Instant;
 /// Errors of the VISTA pipeline. A stage's message is part of this one (`stereo: …`), not
 /// a separate cause, so a chain printer says it once.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum VistaError {
     /// Stereo matching failed.
     #[error("stereo: {0}")]

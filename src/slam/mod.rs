@@ -26,6 +26,7 @@ use nalgebra::Matrix4;
 
 /// Errors of the stochastic map.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
 pub enum SlamError {
     /// A non-finite number (NaN or ±∞) was offered to the filter; nothing was changed.
     #[error("non-finite value in {field}")]

@@ -63,6 +63,7 @@ use std::path::{Path, PathBuf};
 
 /// Errors reading or validating sonar frames and sequences. Every variant names the file.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum SonarError {
     /// A file could not be read.
     #[error("{path}: cannot read: {source}")]

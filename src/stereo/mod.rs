@@ -33,6 +33,7 @@ use std::path::PathBuf;
 
 /// Errors of the stereo subsystem.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum StereoError {
     /// A file could not be read.
     #[error("{path}: cannot read: {source}")]

@@ -66,6 +66,7 @@ use crate::slam::{FieldOfView, Innovation, ObservationFrame, SlamError, Stochast
 
 /// Errors of the trackers.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
 pub enum TrackError {
     /// The map rejected a step (non-finite input, covariance not PD, …). The map's message
     /// is part of this one, not a separate cause (no `source`), so it is printed once.

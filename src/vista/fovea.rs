@@ -91,6 +91,7 @@ pub const NO_SECTOR: u32 = u32::MAX;
 
 /// Errors of the foveation.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum FoveaError {
     /// A geometry parameter is out of range for the image.
     #[error("log-polar geometry: {field} = {value}: {reason}")]

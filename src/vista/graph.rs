@@ -34,6 +34,7 @@ use thiserror::Error;
 
 /// Errors of the affinity graph, max-flow and partition code.
 #[derive(Debug, Clone, PartialEq, Error)]
+#[non_exhaustive]
 pub enum GraphError {
     /// A graph (or grid) with no nodes.
     #[error("empty graph: {what}")]

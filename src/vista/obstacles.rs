@@ -59,6 +59,7 @@ use nalgebra::{Matrix3, Vector3};
 
 /// Errors of the obstacle stage and the tracker.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
 pub enum ObstacleError {
     /// An input array does not have the length its grid implies.
     #[error("{what}: length {got}, expected {expected}")]

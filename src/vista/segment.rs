@@ -32,6 +32,7 @@ use std::time::Instant;
 
 /// Errors of the segmentation.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum SegmentError {
     /// The foveation failed (bad geometry or image sizes).
     #[error("foveation: {0}")]

@@ -52,6 +52,7 @@ pub(crate) const FOOT: f64 = 0.3048;
 
 /// Errors of the simulator and the sequence format.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum SimError {
     /// A simulator parameter is out of range.
     #[error("invalid simulator parameter {field}: {reason}")]

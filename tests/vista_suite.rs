@@ -961,7 +961,13 @@ fn suite_diagnose() {
                 sect.len(),
                 lab_desc.join("; "),
                 meas.map_or("-".into(), |e| format!("{:.1}m", e.range)),
-                conf.map_or("-".into(), |o| format!("{:.1}m c{}", o.range, o.collision as u8)),
+                conf.map_or("-".into(), |o| {
+                    let (s_, l_, h_) = pose.flight_frame(&nalgebra::Vector3::from(o.position));
+                    format!(
+                        "{:.1}m c{} @(s{s_:.1},l{l_:.1},h{h_:.1}) ax=({:.1},{:.1},{:.1})",
+                        o.range, o.collision as u8, o.axes[0], o.axes[1], o.axes[2]
+                    )
+                }),
                 row.matched,
                 fo.nearest().map_or(String::new(), |o| {
                     let (s_, l_, h_) = pose.flight_frame(&nalgebra::Vector3::from(o.position));

@@ -58,7 +58,8 @@
 //!
 //! ```
 //! use vigil::frontend::{FrontEnd, Readback};
-//! use vigil::pipeline::cml::{load_sequence_config, CmlParams};
+//! use vigil::app::cml_io::load_sequence_config;
+//! use vigil::pipeline::cml::CmlParams;
 //! use vigil::{CmlStream, Exec};
 //!
 //! # fn main() -> Result<(), Box<dyn std::error::Error>> {

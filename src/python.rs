@@ -18,13 +18,14 @@
 //! `vigil: error: …` line without its prefix. The GIL is released (`Python::detach`) while
 //! vigil works.
 
+use crate::app::cml_io::load_sequence_config;
 use crate::app::cml_io::write_outputs;
 use crate::error::{error_line, GpuError};
 use crate::frontend::{FrontEnd, FrontEndError, FrontEndParams, Readback};
 use crate::gpu::Exec;
 use crate::image::{Gray8, GrayF32};
+use crate::params::cml::CmlError;
 use crate::pipeline::cml::stream::CmlStream;
-use crate::pipeline::cml::{load_sequence_config, CmlError};
 use crate::slam::Odometry;
 use crate::sonar::features::{Blob, BlobOptions, BLOB_CSV_HEADER};
 use crate::sonar::frame::{Frame, FrameMeta, Geometry, Sensor, SonarTruth, Sweep};
@@ -993,7 +994,7 @@ fn map_dict(
 }
 
 /// A frame record as a dict (the trajectory CSV's quantities plus the observations).
-fn record_json(r: &crate::pipeline::cml::FrameRecord) -> serde_json::Value {
+fn record_json(r: &crate::params::cml_result::FrameRecord) -> serde_json::Value {
     use crate::track::Association;
     let labels: Vec<serde_json::Value> = r
         .labels

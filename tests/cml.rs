@@ -930,9 +930,9 @@ fn bad_input_is_reported_not_panicked() {
 /// `VIGIL_OVERLAP` switch of the CLI changes no output byte.
 #[test]
 fn overlapped_front_end_gives_identical_runs() {
-    use vigil::app::cml_io::write_outputs;
+    use vigil::app::cml_io::{load_sequence_config, write_outputs};
     use vigil::frontend::{FrontEnd, SequenceFrontEnd};
-    use vigil::pipeline::cml::{load_sequence_config, run_sequence_with};
+    use vigil::pipeline::cml::run_sequence_with;
     let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/sonar/sim_tank");
     let dir = tmp("overlap_seq");
     for e in std::fs::read_dir(&src).unwrap() {

@@ -10,7 +10,8 @@
 //! names the file, the line and the column.
 
 use crate::output::{csv_text, Fixed};
-use crate::pipeline::cml::{CmlError, CmlResult, LabelledFrames};
+use crate::params::cml::CmlError;
+use crate::params::cml_result::{CmlResult, LabelledFrames};
 use crate::slam::{Observation, ObservationFrame, Odometry};
 use crate::sonar::frame::wrap_pi;
 use crate::track::{Association, CommittedFrame};

@@ -1,8 +1,11 @@
 //! Batch I/O of the CML pipeline (app layer): the output files of a run
 //! ([`write_outputs`]: `map.json`, the CSV tables, the plots), the CSV readers of
 //! observation and odometry logs (`cml_csv.rs`), and the glue from the sonar simulator's
-//! observation-level frames ([`frames_from_sim`]). [`crate::pipeline::cml`] holds the
-//! stage order only; everything here reads or writes files, draws, or knows the simulator.
+//! observation-level frames ([`frames_from_sim`]), and the readers of the configuration
+//! files (`CmlConfig::load` for `--config FILE`, [`load_sequence_config`] for a sequence's
+//! `sequence.toml`; their decoding and validation are [`crate::params::cml`]'s).
+//! [`crate::pipeline::cml`] holds the stage order only; everything here reads or writes
+//! files, draws, or knows the simulator.
 
 #![allow(non_snake_case)]
 
@@ -10,11 +13,12 @@ use crate::chart::{self, Figure, Mark, Panel};
 use crate::draw::{self, palette, Canvas, BLACK, BLUE, GRAY, GREEN, RED};
 use crate::error::ImageError;
 use crate::image::Gray8;
-use crate::pipeline::cml::{
-    observation, CmlError, CmlParams, CmlResult, FrameRecord, InnovationRecord, LabelledFrames,
-};
+use crate::params::cml::{parse_sequence_config, CmlConfig, CmlError, CmlParams};
+use crate::params::cml_result::{CmlResult, FrameRecord, InnovationRecord, LabelledFrames};
+use crate::pipeline::cml::observation;
 use crate::slam::{FieldOfView, ObservationFrame, TargetId};
 use crate::sonar::frame::{to_head, to_world, Geometry};
+use crate::sonar::settings::SequenceSettings;
 use crate::sonar::sim::SimReturn;
 use serde::Serialize;
 use std::collections::HashMap;
@@ -39,6 +43,35 @@ pub fn frames_from_sim(
         labels.push(rets.iter().map(|r| r.target).collect());
     }
     (out, labels)
+}
+
+// ------------------------------------------------------------------ configuration files
+
+impl CmlConfig {
+    /// Reads `--config FILE`; errors name the file (and, from [`CmlConfig::parse`], the
+    /// line and the key).
+    pub fn load(path: &Path) -> Result<Self, CmlError> {
+        let text = std::fs::read_to_string(path).map_err(|e| CmlError::Input {
+            path: path.into(),
+            reason: format!("cannot read: {e}"),
+        })?;
+        Self::parse(&text, path)
+    }
+}
+
+/// Reads `dir/sequence.toml` when present: the sequence settings and the `[tracker]`,
+/// `[sensor]`, `[health]` tables; errors name the file and the key.
+pub fn load_sequence_config(dir: &Path) -> Result<(Option<SequenceSettings>, CmlConfig), CmlError> {
+    let p = dir.join(crate::sonar::settings::SEQUENCE_SETTINGS);
+    if !p.exists() {
+        return Ok((None, CmlConfig::default()));
+    }
+    let text = std::fs::read_to_string(&p).map_err(|e| CmlError::Input {
+        path: p.clone(),
+        reason: format!("cannot read: {e}"),
+    })?;
+    let (settings, config) = parse_sequence_config(&text, &p)?;
+    Ok((Some(settings), config))
 }
 
 // ---------------------------------------------------------------------------- outputs

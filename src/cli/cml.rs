@@ -3,12 +3,13 @@
 
 use super::{open_exec, progress, Summary};
 use std::path::{Path, PathBuf};
-use vigil::app::cml_io::{read_observations_csv, read_odometry_csv, write_outputs};
-use vigil::frontend::{overlap_enabled, FrontEnd, Level, Readback, SequenceFrontEnd};
-use vigil::pipeline::cml::{
-    load_sequence_config, run_observations, run_sequence_with, AssociatorKind, CmlConfig,
-    CmlParams, CmlResult,
+use vigil::app::cml_io::{
+    load_sequence_config, read_observations_csv, read_odometry_csv, write_outputs,
 };
+use vigil::frontend::{overlap_enabled, FrontEnd, Level, Readback, SequenceFrontEnd};
+use vigil::params::cml::{AssociatorKind, CmlConfig, CmlParams, ScoreRule};
+use vigil::params::cml_result::CmlResult;
+use vigil::pipeline::cml::{run_observations, run_sequence_with};
 use vigil::slam::health::HealthState;
 use vigil::slam::FieldOfView;
 use vigil::sonar::sim::SequenceSettings;
@@ -242,8 +243,7 @@ pub fn params_from(
 /// `score[:alpha=A,beta=B,max_age=N]`.
 fn confirm_flag(p: &mut CmlParams, c: &str) -> anyhow::Result<()> {
     if c.trim().starts_with("score") {
-        let r = vigil::pipeline::cml::ScoreRule::parse(c)
-            .map_err(|e| anyhow::anyhow!("--confirm {e}"))?;
+        let r = ScoreRule::parse(c).map_err(|e| anyhow::anyhow!("--confirm {e}"))?;
         p.score_confirmation = Some(r);
         return Ok(());
     }

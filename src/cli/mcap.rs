@@ -330,7 +330,7 @@ impl CmlMcapArgs {
 pub fn write_cml(
     path: &Path,
     log: &sonar::SonarLog,
-    r: &vigil::pipeline::cml::CmlResult,
+    r: &vigil::params::cml_result::CmlResult,
 ) -> anyhow::Result<std::collections::BTreeMap<String, u32>> {
     let mut out = FoxOut::create(path)?;
     let counts = {

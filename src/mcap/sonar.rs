@@ -7,7 +7,7 @@
 use super::read::{seconds, McapError, McapFile, StampSource};
 use super::ros::Kind;
 use crate::image::Gray8;
-use crate::pipeline::cml::CmlConfig;
+use crate::params::cml::CmlConfig;
 use crate::sonar::sim::SequenceSettings;
 use crate::sonar::{FrameMeta, SonarSequence, SonarTruth};
 use std::path::{Path, PathBuf};
@@ -110,7 +110,7 @@ fn read_settings(
         Some(v) => return Err(bad(format!("[sidecar] must be a table, found {v}"))),
     };
     let (settings, config) =
-        crate::pipeline::cml::split_sequence_table(table).map_err(|e| bad(e.to_string()))?;
+        crate::params::cml::split_sequence_table(table).map_err(|e| bad(e.to_string()))?;
     Ok((settings, config, sidecar))
 }
 

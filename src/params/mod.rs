@@ -6,8 +6,13 @@
 //!   packing;
 //! * [`frontend`] — the sonar front end: levels, detection, parameters, components, output;
 //! * [`sad`] — SAD block matching's uniform and limits;
-//! * [`logpolar`] — the log-polar record layout.
+//! * [`logpolar`] — the log-polar record layout;
+//! * [`cml`] — the CML pipeline's parameters, configuration tables (TOML decoding and
+//!   validation) and error type;
+//! * [`cml_result`] — what a CML run produces (per-frame records, innovations, the result).
 
+pub mod cml;
+pub mod cml_result;
 pub mod frontend;
 pub mod logpolar;
 pub mod sad;

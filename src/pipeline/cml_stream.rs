@@ -249,10 +249,11 @@ impl CmlStream {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::app::cml_io::load_sequence_config;
     use crate::app::cml_io::{associations_csv, innovations_csv, map_json, trajectory_csv};
     use crate::frontend::{FrontEnd, Readback};
     use crate::gpu::Exec;
-    use crate::pipeline::cml::{load_sequence_config, run_sequence};
+    use crate::pipeline::cml::run_sequence;
     use crate::sonar::SonarSequence;
     use std::path::Path;
 

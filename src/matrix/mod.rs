@@ -9,8 +9,8 @@
 //! * [`adp`]: the vehicle's current limits ([`adp::AdpLimits`]) and an on-line limit
 //!   detector that lowers them when a channel saturates (the paper's rudder lock).
 //! * [`app`]: path planning. Two planners behind [`app::PathPlanner`]: RRT-Connect with
-//!   shortcut smoothing ([`rrt`]) and a Voronoi roadmap from a Delaunay triangulation of
-//!   obstacle boundary samples ([`voronoi`]). Output: waypoints with safe-set radii.
+//!   shortcut smoothing (`rrt.rs`) and a Voronoi roadmap from a Delaunay triangulation of
+//!   obstacle boundary samples (`voronoi.rs`). Output: waypoints with safe-set radii.
 //! * [`atg`]: a time-parameterised G2 trajectory through the waypoints (lines joined by
 //!   pairs of cubic Bézier spirals) with a time-optimal speed profile under the ADP limits,
 //!   checked against the obstacles after fitting.
@@ -28,10 +28,10 @@ pub mod adm;
 pub mod adp;
 pub mod app;
 pub mod atg;
-pub mod rrt;
+pub(crate) mod rrt; // behind `app::PathPlanner`
 pub mod sim;
 pub mod vista_source;
-pub mod voronoi;
+pub(crate) mod voronoi; // behind `app::PathPlanner`
 
 use glam::DVec2;
 use std::path::PathBuf;

@@ -40,15 +40,13 @@ impl Default for VoronoiPlanner {
     }
 }
 
-/// A Delaunay triangle: vertex indices and circumcircle.
+/// A Delaunay triangle: vertex indices and circumcentre.
 #[derive(Clone, Copy, Debug)]
-pub struct Triangle {
+pub(crate) struct Triangle {
     /// Indices of the three sites.
     pub v: [usize; 3],
     /// Circumcentre (x, y) in m: a Voronoi vertex.
     pub cc: DVec2,
-    /// Squared circumradius (m²).
-    pub r2: f64,
 }
 
 /// A triangulation site: its position and its index in the caller's list.
@@ -82,11 +80,10 @@ pub(crate) fn delaunay(pts: &[DVec2]) -> Vec<Triangle> {
     };
     t.inner_faces()
         .map(|f| {
-            let (cc, r2) = f.circumcircle();
+            let (cc, _) = f.circumcircle();
             Triangle {
                 v: f.vertices().map(|v| v.data().i),
                 cc: DVec2::new(cc.x, cc.y),
-                r2,
             }
         })
         .collect()
@@ -264,12 +261,21 @@ mod tests {
         // Euler: a triangulation of n points with h hull points has 2n − 2 − h triangles
         assert!(tris.len() > 2 * pts.len() - 2 - 40 && tris.len() <= 2 * pts.len() - 5);
         for t in &tris {
+            // `cc` is the circumcentre: the three vertices are equidistant from it
+            let r2 = pts[t.v[0]].distance_squared(t.cc);
+            for &v in &t.v[1..] {
+                let d2 = pts[v].distance_squared(t.cc);
+                assert!(
+                    (d2 - r2).abs() <= 1e-9 * r2.max(1.0),
+                    "{t:?}: not the circumcentre"
+                );
+            }
             for (i, p) in pts.iter().enumerate() {
                 if t.v.contains(&i) {
                     continue;
                 }
                 let d2 = p.distance_squared(t.cc);
-                assert!(d2 >= t.r2 * (1.0 - 1e-9), "point {i} inside circumcircle");
+                assert!(d2 >= r2 * (1.0 - 1e-9), "point {i} inside circumcircle");
             }
         }
     }

@@ -1,4 +1,4 @@
-//! The ROS 2 messages vigil reads from robot logs, decoded from CDR ([`super::cdr`]):
+//! The ROS 2 messages vigil reads from robot logs, decoded from CDR (`cdr.rs`):
 //! `sensor_msgs/msg/Image`, `sensor_msgs/msg/CompressedImage`, `sensor_msgs/msg/CameraInfo`
 //! and `nav_msgs/msg/Odometry`, plus the conversions to vigil's types (gray images, stereo
 //! calibration, camera poses). Errors name the field.

@@ -3,8 +3,8 @@
 
 pub mod frontend;
 pub mod logpolar;
-pub mod median;
-pub mod rectify;
+pub(crate) mod median; // a part of the front end's kernels
+pub(crate) mod rectify; // driven by `stereo::disparity`
 pub mod sad;
 pub mod template;
 

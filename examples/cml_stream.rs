@@ -7,9 +7,9 @@
 //! `cargo run --release --example cml_stream [SEQUENCE_DIR]`
 
 use std::path::PathBuf;
-use vigil::app::cml_io::load_sequence_config;
 use vigil::frontend::{FrontEnd, Readback};
 use vigil::gpu::Exec;
+use vigil::load_sequence_config;
 use vigil::pipeline::cml::stream::CmlStream;
 use vigil::pipeline::cml::CmlParams;
 use vigil::sonar::SonarSequence;

@@ -58,7 +58,7 @@
 //!
 //! ```
 //! use vigil::frontend::{FrontEnd, Readback};
-//! use vigil::app::cml_io::load_sequence_config;
+//! use vigil::load_sequence_config;
 //! use vigil::pipeline::cml::CmlParams;
 //! use vigil::{CmlStream, Exec};
 //!
@@ -152,6 +152,9 @@ pub use ::glam;
 /// (`examples/host_app.rs`).
 pub use ::wgpu;
 
+/// Reads a sonar sequence's `sequence.toml` (settings and the `[tracker]`/`[sensor]`
+/// tables), for streaming it through [`CmlStream`] (app layer: file I/O).
+pub use app::cml_io::load_sequence_config;
 pub use error::{GpuError, ImageError};
 pub use frontend::{Component, FrontEnd, FrontEndOutput, FrontEndParams};
 pub use gpu::{Exec, Gpu, GpuInfo};

@@ -667,6 +667,9 @@ fn suite_diagnose() {
         if let Some(g) = env("VIGIL_DIAG_LAMBDA") {
             params.tracker.lambda = g;
         }
+        if let Some(g) = env("VIGIL_DIAG_ABSORB") {
+            params.tracker.absorb_gated = g != 0.0;
+        }
         if let Some(g) = env("VIGIL_DIAG_COAST") {
             params.tracker.coast_frames = g as usize;
         }

@@ -77,6 +77,13 @@ pub struct TrackerParams {
     /// volume at less than this fraction of its range is reported as the nearest instead.
     #[serde(default)]
     pub nearer_tentative: f64,
+    /// Extended obstacles (issue 11): a measurement left over after the assignment that
+    /// falls in the gate of a track already assigned this frame is another part of that
+    /// obstacle (a tower or wall cut into several regions), not a new one. With this on
+    /// it is merged into the track's measurement (the union of their camera-frame boxes)
+    /// instead of spawning a track of its own. Off by default.
+    #[serde(default)]
+    pub absorb_gated: bool,
 }
 
 impl Default for TrackerParams {
@@ -96,6 +103,7 @@ impl Default for TrackerParams {
             coast_frames: 3,
             coast_sigma_rel: 0.02,
             nearer_tentative: 0.0,
+            absorb_gated: false,
         }
     }
 }
@@ -250,6 +258,44 @@ fn meas_cov(e: &Ellipsoid, p: &TrackerParams) -> M6 {
     R
 }
 
+/// One measurement of an obstacle seen as several parts (`parts[0]` the assigned one):
+/// the union of their boxes in the camera frame of `pose` (semi-axes along camera x, y,
+/// z, as [`Ellipsoid::axes`]), the centre covariance, intensity and disparity averaged
+/// with weights = image ellipse areas (1 each where an area is not positive).
+fn union_of(parts: &[&Ellipsoid], pose: &CameraPose) -> Ellipsoid {
+    let (c0, R) = (pose.centre(), pose.R_wc());
+    let mut lo = Vector3::repeat(f64::INFINITY);
+    let mut hi = Vector3::repeat(f64::NEG_INFINITY);
+    let (mut wsum, mut cov, mut inten, mut disp) = (0.0, [[0.0; 3]; 3], 0.0, 0.0);
+    for m in parts {
+        let pc = R.transpose() * (Vector3::from(m.centre) - c0);
+        for i in 0..3 {
+            lo[i] = lo[i].min(pc[i] - m.axes[i]);
+            hi[i] = hi[i].max(pc[i] + m.axes[i]);
+        }
+        let a = m.image[2] * m.image[3];
+        let w = if a.is_finite() && a > 0.0 { a } else { 1.0 };
+        wsum += w;
+        for (i, row) in cov.iter_mut().enumerate() {
+            for (j, c) in row.iter_mut().enumerate() {
+                *c += w * m.cov[i][j];
+            }
+        }
+        inten += w * m.intensity;
+        disp += w * m.disparity;
+    }
+    let pw = c0 + R * ((lo + hi) / 2.0);
+    let half = (hi - lo) / 2.0;
+    let mut out = parts[0].clone();
+    out.centre = [pw.x, pw.y, pw.z];
+    out.axes = [half.x, half.y, half.z];
+    out.range = (pw - c0).norm();
+    out.cov = cov.map(|row| row.map(|c| c / wsum));
+    out.intensity = inten / wsum;
+    out.disparity = disp / wsum;
+    out
+}
+
 fn valid(e: &Ellipsoid) -> bool {
     e.centre.iter().all(|v| v.is_finite())
         && e.axes.iter().all(|v| v.is_finite() && *v >= 0.0)
@@ -311,14 +357,28 @@ impl Tracker {
         self.predict(dt);
         let ok: Vec<bool> = measurements.iter().map(valid).collect();
         let pairs = self.candidate_pairs(measurements, &ok);
-        let meas_used = self.assign(&pairs, measurements.len());
+        let mut meas_used = self.assign(&pairs, measurements.len());
         let mut report = StepReport {
             measurement_track: vec![None; measurements.len()],
             ..StepReport::default()
         };
+        let parts = if p.absorb_gated {
+            self.absorb(&pairs, &mut meas_used)
+        } else {
+            vec![Vec::new(); self.tracks.len()]
+        };
         // Update.
-        for tr in self.tracks.iter_mut() {
+        for (tr, extra) in self.tracks.iter_mut().zip(&parts) {
             match tr.assigned {
+                Some(mi) if !extra.is_empty() => {
+                    let mut all: Vec<&Ellipsoid> = vec![&measurements[mi]];
+                    all.extend(extra.iter().map(|&j| &measurements[j]));
+                    tr.update(&union_of(&all, pose), &p)?;
+                    report.assigned += 1;
+                    for j in std::iter::once(mi).chain(extra.iter().copied()) {
+                        report.measurement_track[j] = Some(tr.id);
+                    }
+                }
                 Some(mi) => {
                     tr.update(&measurements[mi], &p)?;
                     report.assigned += 1;
@@ -388,6 +448,21 @@ impl Tracker {
             self.tracks[ti].assigned = Some(mi);
         }
         meas_used
+    }
+
+    /// [`TrackerParams::absorb_gated`]: per track (in track order), the measurements left
+    /// unassigned that lie in its gate while it holds one of its own (each goes to the
+    /// track of its lowest-cost pair); they are marked used.
+    fn absorb(&self, pairs: &[(f64, usize, usize)], meas_used: &mut [bool]) -> Vec<Vec<usize>> {
+        let mut parts = vec![Vec::new(); self.tracks.len()];
+        for &(_, ti, mi) in pairs {
+            if meas_used[mi] || self.tracks[ti].assigned.is_none() {
+                continue;
+            }
+            meas_used[mi] = true;
+            parts[ti].push(mi);
+        }
+        parts
     }
 
     /// A new track for every valid measurement left unassigned.
@@ -631,6 +706,63 @@ mod tests {
             intensity,
             image: [0.0; 5],
         }
+    }
+
+    /// A wall seen whole for three frames, then cut into two parts side by side: with
+    /// `absorb_gated` the second part joins the track (one track, its box widened to the
+    /// union, its centre held); without, it spawns a duplicate track.
+    #[test]
+    fn a_second_part_in_the_gate_is_absorbed_not_spawned() {
+        let vol = ObstacleParams::default();
+        let sig = [0.4, 1.0, 0.4];
+        let run = |absorb: bool| {
+            let mut tr = Tracker::new(TrackerParams {
+                absorb_gated: absorb,
+                ..TrackerParams::default()
+            })
+            .unwrap();
+            for k in 0..3 {
+                let m = meas([0.0, 0.0, 6.0], sig, 120.0);
+                tr.step(k as f64 * 0.2, &pose(-30.0 + k as f64), &[m], &vol)
+                    .unwrap();
+            }
+            let parts = [
+                meas([-0.6, 0.0, 6.0], sig, 120.0),
+                meas([0.6, 0.0, 6.0], sig, 120.0),
+            ];
+            let rep = tr.step(0.6, &pose(-27.0), &parts, &vol).unwrap();
+            (tr, rep)
+        };
+        let (tr, rep) = run(false);
+        let w_plain = tr.tracks[0].x[3];
+        assert_eq!(
+            tr.tracks.len(),
+            2,
+            "without absorbing, the second part spawns"
+        );
+        assert_eq!(rep.spawned, 1);
+        let (tr, rep) = run(true);
+        assert_eq!(tr.tracks.len(), 1, "the second part joins the track");
+        assert_eq!(rep.spawned, 0);
+        let id = tr.tracks[0].id;
+        assert_eq!(rep.measurement_track, vec![Some(id), Some(id)]);
+        let t = &tr.tracks[0];
+        // union of the two boxes: x ∈ [−1.1, 1.1], so the width semi-axis grows (the part
+        // alone keeps it at its 0.5)
+        assert!(t.x[0].abs() < 0.05, "centre x {}", t.x[0]);
+        assert!(
+            t.x[3] > w_plain + 0.05 && w_plain < 0.55,
+            "width semi-axis {} vs {w_plain}",
+            t.x[3]
+        );
+        // the union helper itself
+        let parts = [
+            meas([-0.6, 0.0, 6.0], sig, 120.0),
+            meas([0.6, 0.0, 6.0], sig, 120.0),
+        ];
+        let u = union_of(&[&parts[0], &parts[1]], &pose(-27.0));
+        assert!((u.centre[0]).abs() < 1e-12 && (u.axes[0] - 1.1).abs() < 1e-12);
+        assert!((u.axes[1] - 0.4).abs() < 1e-12 && (u.range - 27.0).abs() < 1e-9);
     }
 
     #[test]

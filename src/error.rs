@@ -113,6 +113,9 @@ pub enum GpuError {
     /// Mapping a buffer for read-back failed.
     #[error("GPU buffer read-back failed: {0}")]
     Map(#[source] wgpu::BufferAsyncError),
+    /// A mapped buffer's range could not be viewed.
+    #[error("GPU buffer read-back failed: {0}")]
+    MapRange(#[source] wgpu::MapRangeError),
     /// A read-back did not complete within the time-out.
     #[error("GPU wait timed out after {0:?}")]
     Timeout(std::time::Duration),

@@ -280,13 +280,13 @@ impl ReadbackRing {
                 rx.recv().map_err(|e| GpuError::Readback(e.to_string()))?
             }
         };
-        got.map_err(|e| GpuError::Readback(e.to_string()))?;
+        got.map_err(GpuError::Map)?;
         let out = {
             let view = s
                 .buf
                 .slice(..s.mapped)
                 .get_mapped_range()
-                .map_err(|e| GpuError::Readback(format!("{e:?}")));
+                .map_err(GpuError::MapRange);
             let view = match view {
                 Ok(v) => v,
                 Err(e) => {

@@ -594,8 +594,19 @@ impl Engine {
     }
 
     fn new_track(&self, key: TrackKey, z: &Observation) -> Track {
-        let (p, Pp) = self.current.to_world(z);
-        let (_, Rf) = self.current.obs_R(z);
+        let (p, mut Pp) = self.current.to_world(z);
+        let (Rxy, Rf) = self.current.obs_R(z);
+        if self.mode == Mode::Gnn {
+            // GNN: the track's own error is the return's noise, rotated into the world
+            // frame. `to_world` adds the vehicle's pose covariance, which `track_pred`
+            // adds again at every prediction: counted twice, it grows the track's gate
+            // with the drift, and the GNN, whose unexplained returns always feed or start
+            // tracks (no clutter alternative), confirms clutter in proportion.
+            let (s, c) = self.current.vehicle()[2].sin_cos();
+            let G = Matrix2::new(c, -s, s, c);
+            let P = G * Rxy * G.transpose();
+            Pp = 0.5 * (P + P.transpose());
+        }
         let mask = z.feature_mask();
         let prior = self.current.params().feature_prior_var;
         let zf = [z.size.unwrap_or(0.0), z.phi1.unwrap_or(0.0)];
@@ -1196,6 +1207,12 @@ impl Engine {
                         Some(e) => (Some(e.1), g.cands[c].in_view),
                         None => (None, false),
                     },
+                    // GNN: a return inside a confirmed target's new-track exclusion
+                    // region is that target's or clutter, so it does not feed a tentative
+                    // track either (as it may not start one); else a track born just
+                    // outside the region takes the landmark's next returns and is
+                    // confirmed as its duplicate
+                    Col::Tentative(_) if self.mode == Mode::Gnn && g.no_new[j] => (None, false),
                     Col::Tentative(ti) => {
                         let t = &parent.tracks[ti];
                         let (hp, A) = &track_pred[ti];

@@ -324,7 +324,8 @@ fn report(rs: &[SeedResult]) {
 /// and final error ≤ DR / 5 (the targets); the landmark RMSE ratio ≤ 2.5 and
 /// MHT ≥ GNN − 0.01 ≥ NN − 0.01 — weaker than the targets (1.2 and a strict order): the
 /// ratio is met on these two (0.71, 1.16) but the order is MISSED on seed 7 (MHT 0.9835 <
-/// GNN 0.9850 < NN 0.9883). The bounds checked are the ones met, so a regression fails.
+/// GNN 0.9869 < NN 0.9883; seed 1: 0.9890 = 0.9890 > 0.9887). The bounds checked are the
+/// ones met, so a regression fails.
 /// The full 7,000-step figures are the full suite's (README "Landmark logs").
 #[test]
 fn landmark_world_subset_association_and_pose_targets() {

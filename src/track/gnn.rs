@@ -19,7 +19,7 @@
 //!   its duplicate.
 //!
 //! On the landmark worlds' tuning seeds 1–20 (7,000 steps) the two took the GNN's strict
-//! association from median 0.9728 to 0.9880 and its duplicate targets from 23–77 to 5–12
+//! association from median 0.9728 to 0.9881 and its duplicate targets from 23–77 to 4–6
 //! per seed (seeds 1, 3, 8, 16).
 
 use super::mht::{Engine, Mode};

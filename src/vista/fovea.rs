@@ -271,6 +271,20 @@ static NEXT_TABLE_ID: AtomicU64 = AtomicU64::new(1);
 
 impl LogPolarTables {
     /// Builds the tables for a `width × height` image.
+    ///
+    /// Every pixel gets exactly the sector of the per-pixel formula in the module docs,
+    /// evaluated in `f64` as written there (`hypot`, `ln`, `atan2`); three things avoid
+    /// most of those calls without changing a bit of the result (checked against the
+    /// direct loop, `build_reference`, in the tests):
+    /// * each row is scanned only over the x-range that can lie inside `R` (found with a
+    ///   margin of 1e-9·R, far above `hypot`'s rounding error);
+    /// * when `2·c_x` (or `2·c_y`) is an integer, `|dx|` (`|dy|`) repeats mirrored about
+    ///   the centre and `hypot` is sign-symmetric, so the ring of the mirrored pixel is
+    ///   copied (a quadrant's rings for the integer centres of the re-centred fovea);
+    /// * along a row the true angle `atan2(dy, dx)` is monotone in `dx`: when the
+    ///   computed angles at both ends of a run, widened by 1e-12 rad (thousands of times
+    ///   `atan2`'s error), fall into the same wedge, every pixel between them does too;
+    ///   otherwise the run is bisected, so no pixel costs more than one `atan2`.
     pub fn build(width: usize, height: usize, g: &LogPolarGeometry) -> Result<Self, FoveaError> {
         let (cx, cy, rho0, rmax) = g.resolve(width, height)?;
         let (rings, wedges) = (g.rings, g.wedges);
@@ -281,55 +295,22 @@ impl LogPolarTables {
         } else {
             1.0
         };
+        let grid = Grid {
+            width,
+            height,
+            cx,
+            cy,
+            rho0,
+            rmax,
+            rings,
+            wedges,
+            log_span,
+        };
         let mut sector_of_pixel = vec![NO_SECTOR; width * height];
-        let mut counts = vec![0u32; sectors];
-        for y in 0..height {
-            let dy = y as f64 + 0.5 - cy;
-            for x in 0..width {
-                let dx = x as f64 + 0.5 - cx;
-                let r = dx.hypot(dy);
-                let ring = if r < rho0 {
-                    0
-                } else if r < rmax && rings > 1 {
-                    let k = ((rings - 1) as f64 * (r / rho0).ln() / log_span).floor() as usize;
-                    1 + k.min(rings - 2)
-                } else {
-                    continue;
-                };
-                let mut t = dy.atan2(dx) / TAU;
-                if t < 0.0 {
-                    t += 1.0;
-                }
-                let wedge = ((t * wedges as f64).floor() as usize).min(wedges - 1);
-                let s = ring * wedges + wedge;
-                sector_of_pixel[y * width + x] = s as u32;
-                counts[s] += 1;
-            }
-        }
-        if let Some(&big) = counts.iter().max() {
-            if big as usize > MAX_SECTOR_PIXELS {
-                return Err(geo_err(
-                    "rings * wedges",
-                    sectors as f64,
-                    format!("a sector holds {big} pixels (at most {MAX_SECTOR_PIXELS}); use more sectors"),
-                ));
-            }
-        }
-        let mut offsets = Vec::with_capacity(sectors + 1);
-        offsets.push(0u32);
-        let mut total = 0u32;
-        for &c in &counts {
-            total += c.max(1);
-            offsets.push(total);
-        }
-        let mut pixels = vec![0u32; total as usize];
-        let mut fill: Vec<u32> = offsets[..sectors].to_vec();
-        for (p, &s) in sector_of_pixel.iter().enumerate() {
-            if s != NO_SECTOR {
-                pixels[fill[s as usize] as usize] = p as u32;
-                fill[s as usize] += 1;
-            }
-        }
+        let spans = grid.ring_pass(&mut sector_of_pixel);
+        let counts = grid.sector_pass(&mut sector_of_pixel, &spans);
+        check_sector_sizes(&counts, sectors)?;
+        let (offsets, pixels) = csr(&sector_of_pixel, &counts, &spans, width);
         let mut t = Self {
             width,
             height,
@@ -345,15 +326,21 @@ impl LogPolarTables {
             counts,
             id: NEXT_TABLE_ID.fetch_add(1, Ordering::Relaxed),
         };
-        for s in 0..sectors {
-            if t.counts[s] == 0 {
-                let (x, y) = t.sector_centre(s);
+        t.sample_empty_sectors();
+        Ok(t)
+    }
+
+    /// Points each empty sector's one pixel at the pixel nearest its centre point.
+    fn sample_empty_sectors(&mut self) {
+        let (width, height) = (self.width, self.height);
+        for s in 0..self.sectors() {
+            if self.counts[s] == 0 {
+                let (x, y) = self.sector_centre(s);
                 let px = (x.floor().max(0.0) as usize).min(width - 1);
                 let py = (y.floor().max(0.0) as usize).min(height - 1);
-                t.pixels[t.offsets[s] as usize] = (py * width + px) as u32;
+                self.pixels[self.offsets[s] as usize] = (py * width + px) as u32;
             }
         }
-        Ok(t)
     }
 
     /// Number of sectors.
@@ -402,6 +389,212 @@ impl LogPolarTables {
             })
             .collect()
     }
+}
+
+/// Resolved geometry of one table build (see [`LogPolarTables::build`]).
+struct Grid {
+    width: usize,
+    height: usize,
+    cx: f64,
+    cy: f64,
+    rho0: f64,
+    rmax: f64,
+    rings: usize,
+    wedges: usize,
+    log_span: f64,
+}
+
+/// Margin (rad) around two computed angles that covers `atan2`'s error at both ends.
+const ANGLE_MARGIN: f64 = 1e-12;
+
+impl Grid {
+    /// Ring of the pixel at offset `(dx, dy)` from the centre, [`NO_SECTOR`] for none:
+    /// the module docs' formula, exactly as the tables have always evaluated it.
+    #[inline]
+    fn ring(&self, dx: f64, dy: f64) -> u32 {
+        let r = dx.hypot(dy);
+        if r < self.rho0 {
+            0
+        } else if r < self.rmax && self.rings > 1 {
+            // `v as usize` is `v.floor() as usize` for every f64 (the cast truncates and
+            // saturates negatives and NaN to 0) without a libm `floor` call.
+            let k = ((self.rings - 1) as f64 * (r / self.rho0).ln() / self.log_span) as usize;
+            (1 + k.min(self.rings - 2)) as u32
+        } else {
+            NO_SECTOR
+        }
+    }
+
+    /// `(t < 0 before wrapping, wedge)` of the angle `a = atan2(dy, dx)`; the wedge as the
+    /// module docs' formula. Both parts are non-decreasing in `a` within one sign of `t`.
+    #[inline]
+    fn wedge(&self, a: f64) -> (bool, u32) {
+        let t = a / TAU;
+        let negative = t < 0.0;
+        let t = if negative { t + 1.0 } else { t };
+        let w = ((t * self.wedges as f64) as usize).min(self.wedges - 1);
+        (negative, w as u32)
+    }
+
+    fn dx(&self, x: usize) -> f64 {
+        x as f64 + 0.5 - self.cx
+    }
+
+    fn dy(&self, y: usize) -> f64 {
+        y as f64 + 0.5 - self.cy
+    }
+
+    /// `[x0, x1)` of row `y` holding every pixel with `hypot(dx, dy) < R` (and a few
+    /// just outside): the chord of radius `R (1 + 1e-9)` widened by a pixel each side.
+    fn row_span(&self, y: usize) -> (usize, usize) {
+        let dy = self.dy(y);
+        let m = self.rmax * (1.0 + 1e-9);
+        if dy.abs() >= m {
+            return (0, 0);
+        }
+        let half = (m * m - dy * dy).max(0.0).sqrt();
+        let lo = (self.cx - 0.5 - half).floor() - 1.0;
+        let hi = (self.cx - 0.5 + half).ceil() + 2.0;
+        let x0 = lo.max(0.0) as usize;
+        let x1 = (hi.max(0.0) as usize).min(self.width);
+        (x0.min(x1), x1)
+    }
+
+    /// `2c − 1` when `2c` is an integer: the index whose pixel mirrors `i` is that − `i`.
+    fn mirror(c: f64) -> Option<i64> {
+        let c2 = 2.0 * c;
+        (c2.fract() == 0.0 && c2.abs() < 1e15).then(|| c2 as i64 - 1)
+    }
+
+    /// Writes each pixel's ring into `sop` (row spans only, mirrored rows and columns
+    /// copied) and returns the row spans.
+    fn ring_pass(&self, sop: &mut [u32]) -> Vec<(usize, usize)> {
+        let w = self.width;
+        let (mx, my) = (Self::mirror(self.cx), Self::mirror(self.cy));
+        let mut spans = Vec::with_capacity(self.height);
+        for y in 0..self.height {
+            let (x0, x1) = self.row_span(y);
+            spans.push((x0, x1));
+            let twin = my
+                .map(|m| m - y as i64)
+                .filter(|&yp| yp >= 0 && yp < y as i64);
+            if let Some(yp) = twin {
+                // |dy| equal, so the same spans and rings; outside the span both stay none.
+                let yp = yp as usize;
+                sop.copy_within(yp * w + x0..yp * w + x1, y * w + x0);
+                continue;
+            }
+            let dy = self.dy(y);
+            let row = &mut sop[y * w..(y + 1) * w];
+            for x in x0..x1 {
+                let xp = mx
+                    .map(|m| m - x as i64)
+                    .filter(|&xp| xp >= x0 as i64 && xp < x as i64);
+                row[x] = match xp {
+                    Some(xp) => row[xp as usize],
+                    None => self.ring(self.dx(x), dy),
+                };
+            }
+        }
+        spans
+    }
+
+    /// Turns the rings in `sop` into sectors (adding each pixel's wedge) and returns the
+    /// pixel count of each sector.
+    fn sector_pass(&self, sop: &mut [u32], spans: &[(usize, usize)]) -> Vec<u32> {
+        let w = self.width;
+        let mut counts = vec![0u32; self.rings * self.wedges];
+        let mut wedge = vec![0u32; w];
+        for (y, &(x0, x1)) in spans.iter().enumerate() {
+            if x0 == x1 {
+                continue;
+            }
+            self.wedge_row(y, x0, x1, &mut wedge);
+            let row = &mut sop[y * w + x0..y * w + x1];
+            for (p, &wd) in row.iter_mut().zip(&wedge[x0..x1]) {
+                if *p != NO_SECTOR {
+                    *p = *p * self.wedges as u32 + wd;
+                    counts[*p as usize] += 1;
+                }
+            }
+        }
+        counts
+    }
+
+    /// The wedge of every pixel `x0..x1` of row `y` into `out[x0..x1]`.
+    fn wedge_row(&self, y: usize, x0: usize, x1: usize, out: &mut [u32]) {
+        let dy = self.dy(y);
+        let angle = |x: usize| dy.atan2(self.dx(x));
+        let (a, b) = (x0, x1 - 1);
+        let (aa, ab) = (angle(a), angle(b));
+        out[a] = self.wedge(aa).1;
+        out[b] = self.wedge(ab).1;
+        self.wedge_run(&angle, (a, aa), (b, ab), out);
+    }
+
+    /// Fills `out` strictly between `a` and `b`, whose angles are known (see `build`).
+    fn wedge_run(
+        &self,
+        angle: &dyn Fn(usize) -> f64,
+        (a, aa): (usize, f64),
+        (b, ab): (usize, f64),
+        out: &mut [u32],
+    ) {
+        if b <= a + 1 {
+            return;
+        }
+        let lo = self.wedge(aa.min(ab) - ANGLE_MARGIN);
+        if lo == self.wedge(aa.max(ab) + ANGLE_MARGIN) {
+            out[a + 1..b].fill(lo.1);
+            return;
+        }
+        let m = a + (b - a) / 2;
+        let am = angle(m);
+        out[m] = self.wedge(am).1;
+        self.wedge_run(angle, (a, aa), (m, am), out);
+        self.wedge_run(angle, (m, am), (b, ab), out);
+    }
+}
+
+/// Fails when a sector holds more than [`MAX_SECTOR_PIXELS`] pixels.
+fn check_sector_sizes(counts: &[u32], sectors: usize) -> Result<(), FoveaError> {
+    if let Some(&big) = counts.iter().max() {
+        if big as usize > MAX_SECTOR_PIXELS {
+            return Err(geo_err(
+                "rings * wedges",
+                sectors as f64,
+                format!(
+                    "a sector holds {big} pixels (at most {MAX_SECTOR_PIXELS}); use more sectors"
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// CSR `(offsets, pixels)` of the sector map, pixels in raster order, one slot for each
+/// empty sector (filled by the caller). Only the row spans hold sectors.
+fn csr(sop: &[u32], counts: &[u32], spans: &[(usize, usize)], w: usize) -> (Vec<u32>, Vec<u32>) {
+    let sectors = counts.len();
+    let mut offsets = Vec::with_capacity(sectors + 1);
+    offsets.push(0u32);
+    let mut total = 0u32;
+    for &c in counts {
+        total += c.max(1);
+        offsets.push(total);
+    }
+    let mut pixels = vec![0u32; total as usize];
+    let mut fill: Vec<u32> = offsets[..sectors].to_vec();
+    for (y, &(x0, x1)) in spans.iter().enumerate() {
+        for p in y * w + x0..y * w + x1 {
+            let s = sop[p];
+            if s != NO_SECTOR {
+                pixels[fill[s as usize] as usize] = p as u32;
+                fill[s as usize] += 1;
+            }
+        }
+    }
+    (offsets, pixels)
 }
 
 /// Which statistic represents a sector.
@@ -782,6 +975,171 @@ fn mode_of(stat: Stat) -> u32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The direct per-pixel loop the tables were first built with (one `hypot`, `ln` and
+    /// `atan2` per pixel, one pass over the whole image for the CSR lists): the oracle
+    /// of [`LogPolarTables::build`]'s shortcuts.
+    fn build_reference(
+        width: usize,
+        height: usize,
+        g: &LogPolarGeometry,
+    ) -> Result<LogPolarTables, FoveaError> {
+        let (cx, cy, rho0, rmax) = g.resolve(width, height)?;
+        let (rings, wedges) = (g.rings, g.wedges);
+        let sectors = rings * wedges;
+        let log_span = (rmax / rho0).ln();
+        let ring_ratio = if rings > 1 {
+            (log_span / (rings - 1) as f64).exp()
+        } else {
+            1.0
+        };
+        let mut sector_of_pixel = vec![NO_SECTOR; width * height];
+        let mut counts = vec![0u32; sectors];
+        for y in 0..height {
+            let dy = y as f64 + 0.5 - cy;
+            for x in 0..width {
+                let dx = x as f64 + 0.5 - cx;
+                let r = dx.hypot(dy);
+                let ring = if r < rho0 {
+                    0
+                } else if r < rmax && rings > 1 {
+                    let k = ((rings - 1) as f64 * (r / rho0).ln() / log_span).floor() as usize;
+                    1 + k.min(rings - 2)
+                } else {
+                    continue;
+                };
+                let mut t = dy.atan2(dx) / TAU;
+                if t < 0.0 {
+                    t += 1.0;
+                }
+                let wedge = ((t * wedges as f64).floor() as usize).min(wedges - 1);
+                let s = ring * wedges + wedge;
+                sector_of_pixel[y * width + x] = s as u32;
+                counts[s] += 1;
+            }
+        }
+        check_sector_sizes(&counts, sectors)?;
+        let mut offsets = vec![0u32];
+        let mut total = 0u32;
+        for &c in &counts {
+            total += c.max(1);
+            offsets.push(total);
+        }
+        let mut pixels = vec![0u32; total as usize];
+        let mut fill: Vec<u32> = offsets[..sectors].to_vec();
+        for (p, &s) in sector_of_pixel.iter().enumerate() {
+            if s != NO_SECTOR {
+                pixels[fill[s as usize] as usize] = p as u32;
+                fill[s as usize] += 1;
+            }
+        }
+        let mut t = LogPolarTables {
+            width,
+            height,
+            rings,
+            wedges,
+            centre: (cx, cy),
+            fovea_radius: rho0,
+            max_radius: rmax,
+            ring_ratio,
+            sector_of_pixel,
+            offsets,
+            pixels,
+            counts,
+            id: 0,
+        };
+        for s in 0..sectors {
+            if t.counts[s] == 0 {
+                let (x, y) = t.sector_centre(s);
+                let px = (x.floor().max(0.0) as usize).min(width - 1);
+                let py = (y.floor().max(0.0) as usize).min(height - 1);
+                t.pixels[t.offsets[s] as usize] = (py * width + px) as u32;
+            }
+        }
+        Ok(t)
+    }
+
+    /// `build` and `build_reference` agree on every field but `id` (or both fail alike);
+    /// returns whether the geometry was valid.
+    fn assert_same_as_reference(w: usize, h: usize, g: &LogPolarGeometry) -> bool {
+        match (LogPolarTables::build(w, h, g), build_reference(w, h, g)) {
+            (Ok(fast), Ok(slow)) => {
+                let fast = LogPolarTables { id: 0, ..fast };
+                if fast != slow {
+                    let bad =
+                        (0..w * h).find(|&p| fast.sector_of_pixel[p] != slow.sector_of_pixel[p]);
+                    panic!("{w}x{h} {g:?}: tables differ (first pixel {bad:?})");
+                }
+                true
+            }
+            (Err(a), Err(b)) => {
+                assert_eq!(a.to_string(), b.to_string(), "{w}x{h} {g:?}");
+                false
+            }
+            (a, b) => panic!(
+                "{w}x{h} {g:?}: build {:?} vs reference {:?}",
+                a.is_ok(),
+                b.is_ok()
+            ),
+        }
+    }
+
+    #[test]
+    fn fast_build_equals_the_direct_loop() {
+        use rand::{Rng, SeedableRng};
+        let d = LogPolarGeometry::default();
+        // The cases the pipeline builds: centred 640x480 and 320x240, and the fovea
+        // re-centred on a 4 px lattice with R = 240 (centres near all four edges).
+        let mut fixed = vec![(640, 480, d), (320, 240, d), (641, 479, d)];
+        for c in [
+            (400.0, 180.0),
+            (4.0, 240.0),
+            (636.0, 8.0),
+            (320.0, 476.0),
+            (1.0, 1.0),
+        ] {
+            let g = LogPolarGeometry {
+                centre: Some(c),
+                max_radius: Some(240.0),
+                ..d
+            };
+            fixed.push((640, 480, g));
+        }
+        let off = LogPolarGeometry {
+            centre: Some((400.3, 180.7)),
+            max_radius: Some(240.0),
+            ..d
+        };
+        fixed.push((640, 480, off));
+        for (w, h, g) in &fixed {
+            assert!(assert_same_as_reference(*w, *h, g), "{w}x{h} {g:?} invalid");
+        }
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(14);
+        let mut valid = 0;
+        for i in 0..600 {
+            let (w, h) = (rng.gen_range(1..=90usize), rng.gen_range(1..=70usize));
+            let (fw, fh) = (w as f64, h as f64);
+            let q = |rng: &mut rand_pcg::Pcg64, side: f64| match rng.gen_range(0..4) {
+                0 => rng.gen_range(0..=side as usize) as f64,
+                1 => rng.gen_range(0..side as usize) as f64 + 0.5,
+                2 => rng.gen_range(0.0..=side),
+                // near an edge
+                _ => [0.0, 1.0, 2.5, side - 2.0, side - 0.5, side][rng.gen_range(0..6)],
+            };
+            let centre = (i % 5 != 0).then(|| (q(&mut rng, fw), q(&mut rng, fh)));
+            let (cx, cy) = centre.unwrap_or((fw / 2.0, fh / 2.0));
+            let far = cx.max(fw - cx).hypot(cy.max(fh - cy));
+            let g = LogPolarGeometry {
+                rings: [1, 2, rng.gen_range(1..40)][rng.gen_range(0..3)],
+                wedges: [1, 2, 3, 8, rng.gen_range(1..70)][rng.gen_range(0..5)],
+                fovea_radius: rng.gen_range(0.2..0.5 * far.max(0.5)),
+                centre: centre.filter(|c| c.0.max(c.1) >= 0.0),
+                max_radius: (i % 3 != 0).then(|| rng.gen_range(0.4..=1.0) * far),
+            };
+            valid += assert_same_as_reference(w, h, &g) as usize;
+        }
+        assert!(valid > 300, "only {valid} valid random geometries");
+    }
 
     #[test]
     fn every_pixel_inside_r_has_one_sector_and_lists_agree() {

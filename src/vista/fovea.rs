@@ -284,7 +284,8 @@ impl LogPolarTables {
     /// * along a row the true angle `atan2(dy, dx)` is monotone in `dx`: when the
     ///   computed angles at both ends of a run, widened by 1e-12 rad (thousands of times
     ///   `atan2`'s error), fall into the same wedge, every pixel between them does too;
-    ///   otherwise the run is bisected, so no pixel costs more than one `atan2`.
+    ///   otherwise the run is bisected, so no pixel costs more than one `atan2`. The runs
+    ///   start between the pixels either side of each boundary ray's guessed crossing.
     pub fn build(width: usize, height: usize, g: &LogPolarGeometry) -> Result<Self, FoveaError> {
         let (cx, cy, rho0, rmax) = g.resolve(width, height)?;
         let (rings, wedges) = (g.rings, g.wedges);
@@ -505,11 +506,16 @@ impl Grid {
         let w = self.width;
         let mut counts = vec![0u32; self.rings * self.wedges];
         let mut wedge = vec![0u32; w];
+        // Directions of the wedge boundaries, to guess where they cross each row.
+        let rays: Vec<(f64, f64)> = (0..self.wedges)
+            .map(|k| (k as f64 * TAU / self.wedges as f64).sin_cos())
+            .collect();
+        let mut probes = Vec::new();
         for (y, &(x0, x1)) in spans.iter().enumerate() {
             if x0 == x1 {
                 continue;
             }
-            self.wedge_row(y, x0, x1, &mut wedge);
+            self.wedge_row(y, (x0, x1), &rays, &mut probes, &mut wedge);
             let row = &mut sop[y * w + x0..y * w + x1];
             for (p, &wd) in row.iter_mut().zip(&wedge[x0..x1]) {
                 if *p != NO_SECTOR {
@@ -521,15 +527,43 @@ impl Grid {
         counts
     }
 
-    /// The wedge of every pixel `x0..x1` of row `y` into `out[x0..x1]`.
-    fn wedge_row(&self, y: usize, x0: usize, x1: usize, out: &mut [u32]) {
+    /// The wedge of every pixel `x0..x1` of row `y` into `out[x0..x1]`. The pixels either
+    /// side of where each boundary ray `rays[k] = (sin, cos)` crosses the row are
+    /// evaluated first (a guess only: each run between them is still checked, and
+    /// bisected where the check fails).
+    fn wedge_row(
+        &self,
+        y: usize,
+        (x0, x1): (usize, usize),
+        rays: &[(f64, f64)],
+        probes: &mut Vec<(usize, f64)>,
+        out: &mut [u32],
+    ) {
         let dy = self.dy(y);
         let angle = |x: usize| dy.atan2(self.dx(x));
-        let (a, b) = (x0, x1 - 1);
-        let (aa, ab) = (angle(a), angle(b));
-        out[a] = self.wedge(aa).1;
-        out[b] = self.wedge(ab).1;
-        self.wedge_run(&angle, (a, aa), (b, ab), out);
+        let last = x1 - 1;
+        probes.clear();
+        probes.push((x0, 0.0));
+        for &(sin, cos) in rays {
+            if sin * dy > 0.0 {
+                let xc = self.cx - 0.5 + dy * cos / sin;
+                if xc > x0 as f64 && xc < last as f64 {
+                    let p = xc as usize;
+                    probes.push((p, 0.0));
+                    probes.push((p + 1, 0.0));
+                }
+            }
+        }
+        probes.push((last, 0.0));
+        probes.sort_unstable_by_key(|p| p.0);
+        probes.dedup_by_key(|p| p.0);
+        for p in probes.iter_mut() {
+            p.1 = angle(p.0);
+            out[p.0] = self.wedge(p.1).1;
+        }
+        for pair in probes.windows(2) {
+            self.wedge_run(&angle, pair[0], pair[1], out);
+        }
     }
 
     /// Fills `out` strictly between `a` and `b`, whose angles are known (see `build`).

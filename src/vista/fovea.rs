@@ -273,7 +273,7 @@ impl LogPolarTables {
     /// Builds the tables for a `width × height` image.
     ///
     /// Every pixel gets exactly the sector of the per-pixel formula in the module docs,
-    /// evaluated in `f64` as written there (`hypot`, `ln`, `atan2`); three things avoid
+    /// evaluated in `f64` as written there (`hypot`, `ln`, `atan2`); these shortcuts avoid
     /// most of those calls without changing a bit of the result (checked against the
     /// direct loop, `build_reference`, in the tests):
     /// * each row is scanned only over the x-range that can lie inside `R` (found with a
@@ -281,11 +281,13 @@ impl LogPolarTables {
     /// * when `2·c_x` (or `2·c_y`) is an integer, `|dx|` (`|dy|`) repeats mirrored about
     ///   the centre and `hypot` is sign-symmetric, so the ring of the mirrored pixel is
     ///   copied (a quadrant's rings for the integer centres of the re-centred fovea);
-    /// * along a row the true angle `atan2(dy, dx)` is monotone in `dx`: when the
-    ///   computed angles at both ends of a run, widened by 1e-12 rad (thousands of times
-    ///   `atan2`'s error), fall into the same wedge, every pixel between them does too;
-    ///   otherwise the run is bisected, so no pixel costs more than one `atan2`. The runs
-    ///   start between the pixels either side of each boundary ray's guessed crossing.
+    /// * runs: along a row the true angle `atan2(dy, dx)` is monotone in `dx`, and the
+    ///   true radius on each side of the centre column. When the computed values at both
+    ///   ends of a run, widened by 1e-12 (rad, or relative for radii and their `ln`:
+    ///   thousands of times libm's error), give one wedge (ring), so does every pixel
+    ///   between; otherwise the run is bisected, so no pixel costs more than one call.
+    ///   The runs start either side of each boundary ray's (circle's) guessed crossing.
+    ///   Wedges are never mirrored: `atan2` is not exactly symmetric after the wrap.
     pub fn build(width: usize, height: usize, g: &LogPolarGeometry) -> Result<Self, FoveaError> {
         let (cx, cy, rho0, rmax) = g.resolve(width, height)?;
         let (rings, wedges) = (g.rings, g.wedges);
@@ -409,11 +411,11 @@ struct Grid {
 const ANGLE_MARGIN: f64 = 1e-12;
 
 impl Grid {
-    /// Ring of the pixel at offset `(dx, dy)` from the centre, [`NO_SECTOR`] for none:
-    /// the module docs' formula, exactly as the tables have always evaluated it.
+    /// Ring of a pixel at computed distance `r = hypot(dx, dy)` from the centre,
+    /// [`NO_SECTOR`] for none: the module docs' formula, exactly as the tables have always
+    /// evaluated it.
     #[inline]
-    fn ring(&self, dx: f64, dy: f64) -> u32 {
-        let r = dx.hypot(dy);
+    fn ring_of_radius(&self, r: f64) -> u32 {
         if r < self.rho0 {
             0
         } else if r < self.rmax && self.rings > 1 {
@@ -424,6 +426,27 @@ impl Grid {
         } else {
             NO_SECTOR
         }
+    }
+
+    /// The one ring [`Grid::ring_of_radius`] gives every computed radius in `[lo, hi]`,
+    /// if it is one: each step is monotone but `ln`, whose values are widened by 1e-12.
+    fn ring_of_range(&self, lo: f64, hi: f64) -> Option<u32> {
+        if hi < self.rho0 {
+            return Some(0);
+        }
+        if lo >= self.rmax || (self.rings == 1 && lo >= self.rho0) {
+            return Some(NO_SECTOR);
+        }
+        if !(lo >= self.rho0 && hi < self.rmax) {
+            return None;
+        }
+        let ring = |l: f64| {
+            let k = ((self.rings - 1) as f64 * l / self.log_span) as usize;
+            1 + k.min(self.rings - 2)
+        };
+        let (l0, l1) = ((lo / self.rho0).ln(), (hi / self.rho0).ln());
+        let a = ring(l0 - 1e-12 * l0.abs().max(1.0));
+        (a == ring(l1 + 1e-12 * l1.abs().max(1.0))).then_some(a as u32)
     }
 
     /// `(t < 0 before wrapping, wedge)` of the angle `a = atan2(dy, dx)`; the wedge as the
@@ -473,6 +496,16 @@ impl Grid {
         let w = self.width;
         let (mx, my) = (Self::mirror(self.cx), Self::mirror(self.cy));
         let mut spans = Vec::with_capacity(self.height);
+        // Ring boundary radii, to guess where they cross each row.
+        let radii: Vec<f64> = if self.rings > 1 {
+            let step = self.log_span / (self.rings - 1) as f64;
+            (0..self.rings)
+                .map(|k| self.rho0 * (k as f64 * step).exp())
+                .collect()
+        } else {
+            vec![self.rho0]
+        };
+        let mut probes = Vec::new();
         for y in 0..self.height {
             let (x0, x1) = self.row_span(y);
             spans.push((x0, x1));
@@ -485,19 +518,88 @@ impl Grid {
                 sop.copy_within(yp * w + x0..yp * w + x1, y * w + x0);
                 continue;
             }
-            let dy = self.dy(y);
             let row = &mut sop[y * w..(y + 1) * w];
-            for x in x0..x1 {
-                let xp = mx
-                    .map(|m| m - x as i64)
-                    .filter(|&xp| xp >= x0 as i64 && xp < x as i64);
-                row[x] = match xp {
-                    Some(xp) => row[xp as usize],
-                    None => self.ring(self.dx(x), dy),
-                };
-            }
+            self.ring_row(y, (x0, x1), mx, &radii, &mut probes, row);
         }
         spans
+    }
+
+    /// The rings of row `y`'s pixels `x0..x1` into `row`: pixels whose mirror about the
+    /// centre column (`mx`, see [`Grid::mirror`]) lies left of them in the span are
+    /// copied, the others computed in runs on each side of the centre.
+    fn ring_row(
+        &self,
+        y: usize,
+        (x0, x1): (usize, usize),
+        mx: Option<i64>,
+        radii: &[f64],
+        probes: &mut Vec<(usize, f64)>,
+        row: &mut [u32],
+    ) {
+        // x copies x' = m − x when x0 ≤ x' < x, i.e. for x in (m/2, m − x0].
+        let (copy0, copy1) = match mx {
+            Some(m) => {
+                let a = (m.div_euclid(2) + 1).clamp(x0 as i64, x1 as i64) as usize;
+                let b = (m - x0 as i64 + 1).clamp(a as i64, x1 as i64) as usize;
+                (a, b)
+            }
+            None => (x1, x1),
+        };
+        let dy = self.dy(y);
+        // |dx| is monotone on each side of the centre column.
+        let split = ((self.cx - 0.5).ceil().max(0.0) as usize).clamp(x0, copy0);
+        self.ring_range(dy, (x0, split), radii, probes, row);
+        self.ring_range(dy, (split, copy0), radii, probes, row);
+        let split = ((self.cx - 0.5).ceil().max(0.0) as usize).clamp(copy1, x1);
+        self.ring_range(dy, (copy1, split), radii, probes, row);
+        self.ring_range(dy, (split, x1), radii, probes, row);
+        let m = mx.unwrap_or(0);
+        for x in copy0..copy1 {
+            row[x] = row[(m - x as i64) as usize];
+        }
+    }
+
+    /// Rings of pixels `xa..xb` of a row at `dy`, all on one side of the centre column:
+    /// `hypot` is monotone there, so a run whose two end radii, widened by 1e-12
+    /// relative, give one ring (see [`Grid::ring_of_range`]) is filled without more
+    /// calls. The runs start either side of each boundary circle's guessed crossing.
+    fn ring_range(
+        &self,
+        dy: f64,
+        (xa, xb): (usize, usize),
+        radii: &[f64],
+        probes: &mut Vec<(usize, f64)>,
+        row: &mut [u32],
+    ) {
+        if xa >= xb {
+            return;
+        }
+        let last = xb - 1;
+        probes.clear();
+        probes.push((xa, 0.0));
+        for &r in radii {
+            if r > dy.abs() {
+                let half = (r * r - dy * dy).sqrt();
+                for xc in [self.cx - 0.5 - half, self.cx - 0.5 + half] {
+                    if xc > xa as f64 && xc < last as f64 {
+                        probes.push((xc as usize, 0.0));
+                        probes.push((xc as usize + 1, 0.0));
+                    }
+                }
+            }
+        }
+        probes.push((last, 0.0));
+        let radius = |x: usize| self.dx(x).hypot(dy);
+        fill_runs(
+            probes,
+            &radius,
+            &|r| self.ring_of_radius(r),
+            &|ra, rb| {
+                let widen = 1e-12 * ra.max(rb);
+                self.ring_of_range(ra.min(rb) - widen, ra.max(rb) + widen)
+            },
+            row,
+        );
     }
 
     /// Turns the rings in `sop` into sectors (adding each pixel's wedge) and returns the
@@ -555,39 +657,61 @@ impl Grid {
             }
         }
         probes.push((last, 0.0));
-        probes.sort_unstable_by_key(|p| p.0);
-        probes.dedup_by_key(|p| p.0);
-        for p in probes.iter_mut() {
-            p.1 = angle(p.0);
-            out[p.0] = self.wedge(p.1).1;
-        }
-        for pair in probes.windows(2) {
-            self.wedge_run(&angle, pair[0], pair[1], out);
-        }
+        fill_runs(
+            probes,
+            &angle,
+            &|a| self.wedge(a).1,
+            &|aa, ab| {
+                let lo = self.wedge(aa.min(ab) - ANGLE_MARGIN);
+                (lo == self.wedge(aa.max(ab) + ANGLE_MARGIN)).then_some(lo.1)
+            },
+            out,
+        );
     }
+}
 
-    /// Fills `out` strictly between `a` and `b`, whose angles are known (see `build`).
-    fn wedge_run(
-        &self,
-        angle: &dyn Fn(usize) -> f64,
-        (a, aa): (usize, f64),
-        (b, ab): (usize, f64),
-        out: &mut [u32],
-    ) {
-        if b <= a + 1 {
-            return;
-        }
-        let lo = self.wedge(aa.min(ab) - ANGLE_MARGIN);
-        if lo == self.wedge(aa.max(ab) + ANGLE_MARGIN) {
-            out[a + 1..b].fill(lo.1);
-            return;
-        }
-        let m = a + (b - a) / 2;
-        let am = angle(m);
-        out[m] = self.wedge(am).1;
-        self.wedge_run(angle, (a, aa), (m, am), out);
-        self.wedge_run(angle, (m, am), (b, ab), out);
+/// Evaluates `f` at the pixels `probes` (sorted and deduplicated here), stores `value` of
+/// each, then fills the runs between consecutive probes: with `uniform(f(a), f(b))` when
+/// that is `Some`, otherwise by bisection. No pixel is evaluated twice.
+fn fill_runs(
+    probes: &mut Vec<(usize, f64)>,
+    f: &impl Fn(usize) -> f64,
+    value: &impl Fn(f64) -> u32,
+    uniform: &impl Fn(f64, f64) -> Option<u32>,
+    out: &mut [u32],
+) {
+    probes.sort_unstable_by_key(|p| p.0);
+    probes.dedup_by_key(|p| p.0);
+    for p in probes.iter_mut() {
+        p.1 = f(p.0);
+        out[p.0] = value(p.1);
     }
+    for pair in probes.windows(2) {
+        fill_run(f, value, uniform, pair[0], pair[1], out);
+    }
+}
+
+/// [`fill_runs`] strictly between `a` and `b`, whose values are known.
+fn fill_run(
+    f: &impl Fn(usize) -> f64,
+    value: &impl Fn(f64) -> u32,
+    uniform: &impl Fn(f64, f64) -> Option<u32>,
+    (a, fa): (usize, f64),
+    (b, fb): (usize, f64),
+    out: &mut [u32],
+) {
+    if b <= a + 1 {
+        return;
+    }
+    if let Some(v) = uniform(fa, fb) {
+        out[a + 1..b].fill(v);
+        return;
+    }
+    let m = a + (b - a) / 2;
+    let fm = f(m);
+    out[m] = value(fm);
+    fill_run(f, value, uniform, (a, fa), (m, fm), out);
+    fill_run(f, value, uniform, (m, fm), (b, fb), out);
 }
 
 /// Fails when a sector holds more than [`MAX_SECTOR_PIXELS`] pixels.

@@ -574,21 +574,19 @@ impl Grid {
         if xa >= xb {
             return;
         }
-        let last = xb - 1;
         probes.clear();
         probes.push((xa, 0.0));
-        for &r in radii {
+        // Crossings in increasing x: outward on the right side, inward on the left.
+        let left = self.dx(xa) < 0.0;
+        for k in 0..radii.len() {
+            let r = radii[if left { radii.len() - 1 - k } else { k }];
             if r > dy.abs() {
                 let half = (r * r - dy * dy).sqrt();
-                for xc in [self.cx - 0.5 - half, self.cx - 0.5 + half] {
-                    if xc > xa as f64 && xc < last as f64 {
-                        probes.push((xc as usize, 0.0));
-                        probes.push((xc as usize + 1, 0.0));
-                    }
-                }
+                let xc = self.cx - 0.5 + if left { -half } else { half };
+                push_probe(probes, xc, xb);
             }
         }
-        probes.push((last, 0.0));
+        push_probe(probes, (xb - 1) as f64, xb);
         let radius = |x: usize| self.dx(x).hypot(dy);
         fill_runs(
             probes,
@@ -643,20 +641,18 @@ impl Grid {
     ) {
         let dy = self.dy(y);
         let angle = |x: usize| dy.atan2(self.dx(x));
-        let last = x1 - 1;
         probes.clear();
         probes.push((x0, 0.0));
-        for &(sin, cos) in rays {
+        // Crossings in increasing x: the rays in decreasing angle below the centre
+        // (dy > 0), increasing above.
+        let n = rays.len();
+        for k in 0..n {
+            let (sin, cos) = rays[if dy > 0.0 { n - 1 - k } else { k }];
             if sin * dy > 0.0 {
-                let xc = self.cx - 0.5 + dy * cos / sin;
-                if xc > x0 as f64 && xc < last as f64 {
-                    let p = xc as usize;
-                    probes.push((p, 0.0));
-                    probes.push((p + 1, 0.0));
-                }
+                push_probe(probes, self.cx - 0.5 + dy * cos / sin, x1);
             }
         }
-        probes.push((last, 0.0));
+        push_probe(probes, (x1 - 1) as f64, x1);
         fill_runs(
             probes,
             &angle,
@@ -670,9 +666,22 @@ impl Grid {
     }
 }
 
-/// Evaluates `f` at the pixels `probes` (sorted and deduplicated here), stores `value` of
-/// each, then fills the runs between consecutive probes: with `uniform(f(a), f(b))` when
-/// that is `Some`, otherwise by bisection. No pixel is evaluated twice.
+/// Appends the pixels `⌊x⌋` and `⌊x⌋ + 1` below `end` to `probes`, those beyond the last
+/// probe only, so `probes` stays strictly increasing whatever the guess `x`.
+fn push_probe(probes: &mut Vec<(usize, f64)>, x: f64, end: usize) {
+    if !(x >= 0.0 && x < end as f64) {
+        return;
+    }
+    for p in [x as usize, x as usize + 1] {
+        if p < end && probes.last().is_none_or(|q| p > q.0) {
+            probes.push((p, 0.0));
+        }
+    }
+}
+
+/// Evaluates `f` at the pixels `probes` (strictly increasing), stores `value` of each,
+/// then fills the runs between consecutive probes: with `uniform(f(a), f(b))` when that
+/// is `Some`, otherwise by bisection. No pixel is evaluated twice.
 fn fill_runs(
     probes: &mut Vec<(usize, f64)>,
     f: &impl Fn(usize) -> f64,
@@ -680,8 +689,6 @@ fn fill_runs(
     uniform: &impl Fn(f64, f64) -> Option<u32>,
     out: &mut [u32],
 ) {
-    probes.sort_unstable_by_key(|p| p.0);
-    probes.dedup_by_key(|p| p.0);
     for p in probes.iter_mut() {
         p.1 = f(p.0);
         out[p.0] = value(p.1);

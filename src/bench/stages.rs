@@ -308,6 +308,25 @@ pub fn logpolar_rows(exec: &Exec, cfg: &BenchConfig) -> Vec<BenchRow> {
         "64x128, once per geometry".into(),
         ms,
     );
+    // The fovea as `vigil vista run` re-centres it: centre on the 4 px lattice at
+    // (5/8 w, 3/8 h), R kept at the centred inscribed radius.
+    let lattice = |v: usize| ((v as f64 / 4.0).round() * 4.0).max(1.0);
+    let moved = LogPolarGeometry {
+        centre: Some((lattice(w * 5 / 8), lattice(h * 3 / 8))),
+        max_radius: Some(w.min(h) as f64 / 2.0),
+        ..geo
+    };
+    if LogPolarTables::build(w, h, &moved).is_ok() {
+        let ms = time_ms(cfg.reps.min(5), || {
+            let _ = LogPolarTables::build(w, h, &moved);
+        });
+        row(
+            "stereo.logpolar.tables",
+            "CPU",
+            "64x128 re-centred (5/8 w, 3/8 h), R = centred R".into(),
+            ms,
+        );
+    }
     rows
 }
 
@@ -329,6 +348,7 @@ mod tests {
             [
                 "stereo.logpolar",
                 "stereo.logpolar",
+                "stereo.logpolar.tables",
                 "stereo.logpolar.tables"
             ]
         );
@@ -345,10 +365,11 @@ mod tests {
             );
             assert_eq!(r.unit, "px/s");
         }
-        // The rows say what they timed: median, then mean, then the table build.
+        // The rows say what they timed: median, then mean, then the two table builds.
         assert!(rows[0].params.contains("median"), "{}", rows[0].params);
         assert!(rows[1].params.contains("mean"), "{}", rows[1].params);
         assert_eq!(rows[2].device, "CPU");
+        assert!(rows[3].params.contains("re-centred"), "{}", rows[3].params);
         // Foveating a 160×120 pair on the CPU takes far less than a second; a stuck or
         // mis-scaled timer (seconds reported as ms) would not.
         assert!(rows.iter().all(|r| r.ms < 5_000.0));

@@ -683,7 +683,7 @@ fn push_probe(probes: &mut Vec<(usize, f64)>, x: f64, end: usize) {
 /// then fills the runs between consecutive probes: with `uniform(f(a), f(b))` when that
 /// is `Some`, otherwise by bisection. No pixel is evaluated twice.
 fn fill_runs(
-    probes: &mut Vec<(usize, f64)>,
+    probes: &mut [(usize, f64)],
     f: &impl Fn(usize) -> f64,
     value: &impl Fn(f64) -> u32,
     uniform: &impl Fn(f64, f64) -> Option<u32>,
@@ -751,8 +751,8 @@ fn csr(sop: &[u32], counts: &[u32], spans: &[(usize, usize)], w: usize) -> (Vec<
     let mut pixels = vec![0u32; total as usize];
     let mut fill: Vec<u32> = offsets[..sectors].to_vec();
     for (y, &(x0, x1)) in spans.iter().enumerate() {
-        for p in y * w + x0..y * w + x1 {
-            let s = sop[p];
+        let start = y * w + x0;
+        for (p, &s) in (start..).zip(&sop[start..y * w + x1]) {
             if s != NO_SECTOR {
                 pixels[fill[s as usize] as usize] = p as u32;
                 fill[s as usize] += 1;

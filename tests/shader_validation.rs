@@ -121,24 +121,6 @@ fn every_wgsl_file_is_covered() {
     }
 }
 
-#[test]
-fn frame_params_size_matches_wgsl() {
-    let src = vigil::gpu::kernels::with_common(vigil::gpu::kernels::HISTOGRAM_WGSL);
-    let module = validate("histogram", &src);
-    let ty = module
-        .types
-        .iter()
-        .find(|(_, t)| t.name.as_deref() == Some("FrameParams"))
-        .map(|(h, _)| h)
-        .expect("FrameParams in WGSL");
-    let mut layouter = naga::proc::Layouter::default();
-    layouter.update(module.to_ctx()).unwrap();
-    assert_eq!(
-        layouter[ty].size as usize,
-        std::mem::size_of::<vigil::gpu::params::FrameParams>()
-    );
-}
-
 /// A generated variant fills every named hole of its templates (src/gpu/kernels/template.rs):
 /// no `// @name` line is left in what the driver compiles.
 #[test]
@@ -157,4 +139,40 @@ fn generated_variants_fill_every_named_hole() {
         );
     }
     assert!(generated >= 11, "only {generated} generated variants");
+}
+
+/// Every uniform block of every shader (plain files and generated variants) has the size of
+/// the Rust struct the host uploads into it (naga's WGSL layout against `size_of`), and
+/// every `var<uniform>` type is one vigil mirrors.
+#[test]
+fn every_uniform_block_matches_its_rust_struct() {
+    let layouts = vigil::gpu::kernels::uniform_layouts();
+    let mut checked = std::collections::BTreeSet::new();
+    for (name, src) in vigil::gpu::kernels::all_sources() {
+        let module = validate(&name, &src);
+        let mut layouter = naga::proc::Layouter::default();
+        layouter.update(module.to_ctx()).unwrap();
+        for (_, gv) in module.global_variables.iter() {
+            if gv.space != naga::AddressSpace::Uniform {
+                continue;
+            }
+            let ty = &module.types[gv.ty];
+            let tname = ty.name.clone().unwrap_or_default();
+            let Some(&(_, rust)) = layouts.iter().find(|(n, _)| *n == tname) else {
+                panic!("{name}: uniform `{tname}` has no Rust mirror in uniform_layouts()");
+            };
+            assert_eq!(
+                layouter[gv.ty].size as usize, rust,
+                "{name}: WGSL {tname} is {} bytes, the Rust struct {rust}",
+                layouter[gv.ty].size
+            );
+            checked.insert(tname);
+        }
+    }
+    let listed: std::collections::BTreeSet<String> =
+        layouts.iter().map(|(n, _)| n.to_string()).collect();
+    assert_eq!(
+        checked, listed,
+        "every listed uniform is used by some shader"
+    );
 }

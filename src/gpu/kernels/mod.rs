@@ -28,6 +28,27 @@ pub fn with_common(body: &str) -> String {
     format!("{FRONTEND_COMMON}\n{body}")
 }
 
+/// Every uniform block the host uploads: `(WGSL struct name, size_of the Rust struct that
+/// mirrors it)`. tests/shader_validation.rs checks each against naga's layout of every
+/// shader that declares it, and that every `var<uniform>` of every shader is listed.
+pub fn uniform_layouts() -> Vec<(&'static str, usize)> {
+    vec![
+        (
+            "FrameParams",
+            std::mem::size_of::<crate::params::shader::FrameParams>(),
+        ),
+        (
+            "SadUniform",
+            std::mem::size_of::<crate::params::sad::SadUniform>(),
+        ),
+        (
+            "LogPolarParams",
+            std::mem::size_of::<logpolar::LogPolarParams>(),
+        ),
+        ("RectUniform", std::mem::size_of::<rectify::RectUniform>()),
+    ]
+}
+
 /// Every shader vigil builds, with the name it is validated under: the plain files and every
 /// generated variant. Used by tests/shader_validation.rs.
 pub fn all_sources() -> Vec<(String, String)> {

@@ -36,9 +36,14 @@ fn env_f64(k: &str) -> Option<f64> {
 /// (LLR confirmation, Wald α = 1e-4, β = 0.1, 10 frames, instead of 2-of-3),
 /// `VIGIL_LM_DUP` (duplicate merge probability for MHT and GNN), `VIGIL_LM_PREALIGN`
 /// (`off`, `young` or `interpolate`: the loop closure's pre-alignment) and
-/// `VIGIL_LM_MERGE_SIGMA` (the loop-closure fusion σ, m).
+/// `VIGIL_LM_MERGE_SIGMA` (the loop-closure fusion σ, m) and `VIGIL_LM_FOV_MARGIN` (m off
+/// the far end of the tracker's field of view: a target predicted there is not counted as
+/// missed; sightings are still matched).
 fn params_for(cfg: &LandmarkSimConfig) -> LandmarkRunParams {
     let mut p = LandmarkRunParams::for_world(cfg);
+    if let (Some(m), Some(f)) = (env_f64("VIGIL_LM_FOV_MARGIN"), p.tracker.fov.as_mut()) {
+        f.range_max -= m;
+    }
     if let Some(g) = env_f64("VIGIL_LM_GATE") {
         p.tracker.gate_probability = g;
     }

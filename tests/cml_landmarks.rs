@@ -38,11 +38,18 @@ fn env_f64(k: &str) -> Option<f64> {
 /// (`off`, `young` or `interpolate`: the loop closure's pre-alignment) and
 /// `VIGIL_LM_MERGE_SIGMA` (the loop-closure fusion σ, m) and `VIGIL_LM_FOV_MARGIN` (m off
 /// the far end of the tracker's field of view: a target predicted there is not counted as
-/// missed; sightings are still matched).
+/// missed; sightings are still matched), `VIGIL_LM_NSCAN` (the MHT's N-scan depth) and
+/// `VIGIL_LM_PD` (P_D of every associator).
 fn params_for(cfg: &LandmarkSimConfig) -> LandmarkRunParams {
     let mut p = LandmarkRunParams::for_world(cfg);
     if let (Some(m), Some(f)) = (env_f64("VIGIL_LM_FOV_MARGIN"), p.tracker.fov.as_mut()) {
         f.range_max -= m;
+    }
+    if let Some(n) = env_f64("VIGIL_LM_NSCAN") {
+        p.tracker.n_scan = n as usize;
+    }
+    if let Some(g) = env_f64("VIGIL_LM_PD") {
+        p.tracker.p_d = g;
     }
     if let Some(g) = env_f64("VIGIL_LM_GATE") {
         p.tracker.gate_probability = g;

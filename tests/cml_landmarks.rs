@@ -828,3 +828,47 @@ fn cli_loop_closure_correction_is_not_reported_as_a_divergence() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `[sensor] sighting_noise_scale` reaches every sighting of an `--observations` run (the
+/// rows' stated covariances are multiplied by its square: the mean NIS falls) and is
+/// validated with the key named.
+#[test]
+fn sighting_noise_scale_scales_every_sighting_and_is_validated() {
+    use vigil::pipeline::cml::{run_observations, CmlConfig, CmlParams};
+    let apply = |text: &str| {
+        let c = CmlConfig::parse(text, std::path::Path::new("cfg.toml")).unwrap();
+        let mut p = CmlParams {
+            fov: Some(vigil::slam::FieldOfView::sector(
+                0.0,
+                30.0,
+                std::f64::consts::PI,
+            )),
+            use_features: false,
+            ..CmlParams::default()
+        };
+        p.apply_config(&c).and_then(|_| p.validate()).map(|_| p)
+    };
+    for bad in ["0.0", "-1.0", "nan", "inf"] {
+        let e = apply(&format!("[sensor]\nsighting_noise_scale = {bad}\n")).unwrap_err();
+        assert!(e.contains("sighting_noise_scale = "), "{bad}: {e}");
+    }
+    let w = LandmarkWorld::generate(&LandmarkSimConfig {
+        seed: 4,
+        steps: 600,
+        ..LandmarkSimConfig::default()
+    })
+    .unwrap();
+    let (frames, labels) = w.frames();
+    let nis = |scale: f64| {
+        let p = apply(&format!(
+            "{SUITE_TABLE}[sensor]\nsighting_noise_scale = {scale}\n"
+        ))
+        .unwrap();
+        assert_eq!(p.sighting_noise_scale, scale);
+        let r = run_observations(&frames, &labels, None, &p, |_| {}).unwrap();
+        r.mean_nis().expect("updates").0
+    };
+    let (n1, n2) = (nis(1.0), nis(2.0));
+    assert!(n1 > 0.5, "mean NIS as stated {n1}");
+    assert!(n2 < 0.6 * n1, "σ × 2: mean NIS {n2} against {n1} as stated");
+}

@@ -174,6 +174,11 @@ pub struct CmlParams {
     /// an extended target (a cylinder's near face) moves over the target with aspect, by
     /// about the blob's extent.
     pub extent_noise: f64,
+    /// Factor (> 0) on the 1σ of every sighting of an `--observations` run: a row's stated
+    /// covariance is multiplied by its square, and so is the range/bearing noise model of
+    /// rows without one (1 = as stated). For logs whose stated covariance is optimistic,
+    /// which the health monitor's windowed NIS reports; frames from images do not use it.
+    pub sighting_noise_scale: f64,
     /// Expected clutter and new-target returns per frame; when set they give `β_FT`, `β_NT`
     /// over the area of the field of view (`β = λ / V`), else the densities of `tracker`.
     pub clutter_per_frame: Option<f64>,
@@ -329,6 +334,7 @@ impl Default for CmlParams {
             keep_truncated: true,
             truncated_noise: 4.0,
             extent_noise: 0.0,
+            sighting_noise_scale: 1.0,
             clutter_per_frame: None,
             new_targets_per_frame: None,
             health: HealthParams::default(),
@@ -479,6 +485,12 @@ impl CmlParams {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(format!("{k} = {v}: must be a finite number ≥ 0"));
             }
+        }
+        let s = self.sighting_noise_scale;
+        if !(s.is_finite() && s > 0.0) {
+            return Err(format!(
+                "sighting_noise_scale = {s}: must be a finite number > 0"
+            ));
         }
         for (v, k) in [
             (self.clutter_per_frame, "clutter_per_frame"),
@@ -820,6 +832,8 @@ pub struct SensorConfig {
     pub truncated_noise: Option<f64>,
     /// Factor on every blob's spatial covariance added to its `R` (extended targets).
     pub extent_noise: Option<f64>,
+    /// Factor (> 0) on the 1σ of every sighting of an `--observations` run.
+    pub sighting_noise_scale: Option<f64>,
 }
 
 impl SensorConfig {
@@ -864,6 +878,14 @@ impl SensorConfig {
         }
         if let Some(v) = self.extent_noise {
             p.extent_noise = nonneg(v, "extent_noise")?;
+        }
+        if let Some(v) = self.sighting_noise_scale {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!(
+                    "sighting_noise_scale = {v}: must be a finite number > 0"
+                ));
+            }
+            p.sighting_noise_scale = v;
         }
         Ok(())
     }

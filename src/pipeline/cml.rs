@@ -690,6 +690,22 @@ pub fn run_observations(
     mut progress: impl FnMut(usize),
 ) -> Result<CmlResult, CmlError> {
     let t_all = Instant::now();
+    let scaled;
+    let params = match params.sighting_noise_scale {
+        s if s != 1.0 => {
+            let mut p = params.clone();
+            let n = &mut p.map.noise;
+            n.sigma_range *= s;
+            n.sigma_bearing *= s;
+            n.sigma_floor *= s;
+            n.sigma_size *= s;
+            n.sigma_phi1 *= s;
+            scaled = p;
+            &scaled
+        }
+        _ => params,
+    };
+    let s2 = params.sighting_noise_scale.powi(2);
     let fov0 = frames.first().and_then(|f| f.fov).or(params.fov);
     let dt0 = frames
         .first()
@@ -735,7 +751,14 @@ pub fn run_observations(
             FrameInput {
                 truncated: 0,
                 t: f.t,
-                obs: f.observations.clone(),
+                obs: f
+                    .observations
+                    .iter()
+                    .map(|o| Observation {
+                        R: o.R.map(|r| r * s2),
+                        ..o.clone()
+                    })
+                    .collect(),
                 truth_labels: labels,
                 fov: f.fov.or(params.fov).map(|v| shrink(v, params.fov_margin)),
                 odometry: f.odometry,

@@ -756,7 +756,7 @@ pub fn run_observations(
                     .iter()
                     .map(|o| Observation {
                         R: o.R.map(|r| r * s2),
-                        ..o.clone()
+                        ..*o
                     })
                     .collect(),
                 truth_labels: labels,

@@ -2316,6 +2316,94 @@ pub(crate) mod tests {
         assert_eq!(never, None);
     }
 
+    /// The GNN's tentative track carries the return's own noise only (the pose covariance
+    /// is added at every prediction, so counting it at birth too grew its gate with the
+    /// drift); the MHT's keeps `to_world`'s (pose + return), as measured best for it.
+    #[test]
+    fn gnn_tentative_track_covariance_leaves_out_the_pose() {
+        let mut P0 = Matrix6::from_diagonal(&Vector6::new(1e-6, 1e-6, 1e-8, 1e-4, 1e-4, 1e-6));
+        // a drifted vehicle: 1 m in position, 5° in heading
+        P0[(0, 0)] = 1.0;
+        P0[(1, 1)] = 1.0;
+        P0[(2, 2)] = 5f64.to_radians().powi(2);
+        let v = Vector6::new(0.0, 0.0, 0.3, 0.0, 0.0, 0.0);
+        let map = StochasticMap::new(MapParams::default(), v, P0).unwrap();
+        let z = Observation::xy(6.0, 1.0);
+        let key = TrackKey { frame: 0, obs: 0 };
+        let g = Engine::new(map.clone(), TrackerParams::default(), Mode::Gnn).unwrap();
+        let m = Engine::new(map, TrackerParams::default(), Mode::Mht).unwrap();
+        let (tg, tm) = (g.new_track(key, &z), m.new_track(key, &z));
+        assert!((tg.p - tm.p).norm() < 1e-12, "same position");
+        // GNN: R rotated by the heading, nothing more
+        let (Rxy, _) = g.current.obs_R(&z);
+        let (sn, c) = 0.3f64.sin_cos();
+        let G = Matrix2::new(c, -sn, sn, c);
+        let want = G * Rxy * G.transpose();
+        assert!((tg.Pp - want).norm() < 1e-12, "{} vs {want}", tg.Pp);
+        // MHT: the pose's share is in (metres here, against the return's decimetres)
+        assert!(
+            tm.Pp.trace() > tg.Pp.trace() + 1.0,
+            "{} vs {}",
+            tm.Pp,
+            tg.Pp
+        );
+    }
+
+    /// GNN: a return inside a confirmed target's new-track exclusion region neither starts
+    /// nor feeds a tentative track (it is the target's or clutter); without the rule a
+    /// tentative track born just outside the region took it.
+    #[test]
+    fn gnn_excluded_return_does_not_feed_a_tentative_track() {
+        let sim = Sim::new(1, vec![[5.0, 0.0]], v0());
+        let frame = |t: f64, obs: Vec<Observation>| ObservationFrame::new(t, obs);
+        let params = TrackerParams {
+            confirm_m: 3,
+            confirm_n: 3,
+            gate_probability: 0.9999,
+            ..TrackerParams::default()
+        };
+        let mut gnn = Gnn::new(sim.map(), params)
+            .unwrap()
+            .with_new_track_exclusion(0.999999);
+        let mut keys: HashMap<TrackKey, TargetId> = HashMap::new();
+        let mut committed = Vec::new();
+        // the landmark at (5, 0) is confirmed over 4 frames (the vehicle stands still)
+        for k in 0..4 {
+            let out = gnn
+                .step(&frame(k as f64 * 0.1, vec![Observation::xy(5.0, 0.0)]))
+                .unwrap();
+            keys.extend(out.confirmed.iter().copied());
+            committed.extend(out.committed);
+        }
+        assert_eq!(gnn.map().n_targets(), 1);
+        let lm = gnn.map().targets().next().unwrap().id;
+        // a return 0.4 m off (outside the region, ≈ 0.3 m) starts a tentative track; the
+        // next one, 0.25 m from the landmark and 0.15 m from that track, lies in both the
+        // region and the track's gate
+        let t = 0.4;
+        let out = gnn
+            .step(&frame(
+                t,
+                vec![Observation::xy(5.0, 0.0), Observation::xy(5.0, 0.4)],
+            ))
+            .unwrap();
+        committed.extend(out.committed);
+        let out = gnn
+            .step(&frame(t + 0.1, vec![Observation::xy(5.0, 0.25)]))
+            .unwrap();
+        committed.extend(out.committed);
+        committed.extend(gnn.flush().unwrap().committed);
+        let last = committed
+            .iter()
+            .find(|c| c.frame == 5)
+            .expect("frame 5 committed");
+        match last.labels[0] {
+            Association::Target(id) => assert_eq!(id, lm),
+            Association::FalseAlarm => {}
+            ref other => panic!("excluded return fed {other:?}"),
+        }
+    }
+
     #[test]
     fn gnn_builds_the_same_clean_map() {
         let mut sim = Sim::new(1, vec![[4.0, 1.0], [5.0, -1.5]], v0());

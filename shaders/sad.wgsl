@@ -4,7 +4,8 @@
 // border rule — replicate — and tie rule: the smallest disparity index wins).
 //
 // Passes (one command buffer):
-//   sad_prefilter  one invocation per packed word (4 pixels): writes the matched planes
+//   sad_prefilter  one invocation per packed word (4 pixels; 3 word loads per row and
+//                  plane, `row6`): writes the matched planes
 //                  (x-Sobel clamped to ±cap, offset by cap — or the raw pixels) and the
 //                  texture plane T = min(|x-Sobel of left|, cap or 255).
 //   sad_match      shaders/sad_match.wgsl, filled by src/gpu/kernels/sad.rs: one invocation per
@@ -66,23 +67,46 @@ const INVALID_BITS: u32 = 0x7f800000u; // +inf as f32
 // Right view: INF - (cost << 8 | index), merged with atomicMax (0 = nothing yet).
 @group(0) @binding(6) var<storage, read_write> rbest: array<atomic<u32>>;
 
-fn src_at(p: u32, x: i32, y: i32) -> u32 {
-    let xc = u32(clamp(x, 0, i32(P.width) - 1));
-    let yc = u32(clamp(y, 0, i32(P.height) - 1));
-    return (src[p * P.plane + yc * P.stride + (xc >> 2u)] >> ((xc & 3u) * 8u)) & 0xffu;
-}
-
 fn pre_at(p: u32, x: i32, y: i32) -> u32 {
     let xc = u32(clamp(x, 0, i32(P.width) - 1));
     let yc = u32(clamp(y, 0, i32(P.height) - 1));
     return (pre[p * P.plane + yc * P.stride + (xc >> 2u)] >> ((xc & 3u) * 8u)) & 0xffu;
 }
 
-fn sobel_x(p: u32, x: i32, y: i32) -> i32 {
-    let a = i32(src_at(p, x + 1, y - 1)) - i32(src_at(p, x - 1, y - 1));
-    let b = i32(src_at(p, x + 1, y)) - i32(src_at(p, x - 1, y));
-    let c = i32(src_at(p, x + 1, y + 1)) - i32(src_at(p, x - 1, y + 1));
-    return a + 2 * b + c;
+// Pixel (x, y) of source plane p, clamped to the image (the border is replicated).
+fn src_at(p: u32, x: i32, y: i32) -> u32 {
+    let xc = u32(clamp(x, 0, i32(P.width) - 1));
+    let yc = u32(clamp(y, 0, i32(P.height) - 1));
+    return (src[p * P.plane + yc * P.stride + (xc >> 2u)] >> ((xc & 3u) * 8u)) & 0xffu;
+}
+
+// The 6 pixels x0 − 1 … x0 + 4 of row y of plane p (as `src_at`): inside the image from
+// the 3 packed words that hold them (3 loads in place of 12), at the borders one by one.
+struct Six {
+    a: u32, b: u32, c: u32, d: u32, e: u32, f: u32,
+}
+
+fn row6(p: u32, x0: i32, y: i32) -> Six {
+    let wx = u32(x0) >> 2u;
+    if wx > 0u && x0 + 4 < i32(P.width) {
+        let base = p * P.plane + u32(clamp(y, 0, i32(P.height) - 1)) * P.stride + wx;
+        let wl = src[base - 1u];
+        let wm = src[base];
+        let wr = src[base + 1u];
+        return Six(wl >> 24u, wm & 0xffu, (wm >> 8u) & 0xffu, (wm >> 16u) & 0xffu, wm >> 24u,
+            wr & 0xffu);
+    }
+    return Six(src_at(p, x0 - 1, y), src_at(p, x0, y), src_at(p, x0 + 1, y),
+        src_at(p, x0 + 2, y), src_at(p, x0 + 3, y), src_at(p, x0 + 4, y));
+}
+
+// x-Sobel of the 4 pixels x0 … x0 + 3 from rows y − 1 (u), y (m), y + 1 (l).
+fn sobel4(u: Six, m: Six, l: Six) -> vec4<i32> {
+    return vec4<i32>(
+        (i32(u.c) - i32(u.a)) + 2 * (i32(m.c) - i32(m.a)) + (i32(l.c) - i32(l.a)),
+        (i32(u.d) - i32(u.b)) + 2 * (i32(m.d) - i32(m.b)) + (i32(l.d) - i32(l.b)),
+        (i32(u.e) - i32(u.c)) + 2 * (i32(m.e) - i32(m.c)) + (i32(l.e) - i32(l.c)),
+        (i32(u.f) - i32(u.d)) + 2 * (i32(m.f) - i32(m.d)) + (i32(l.f) - i32(l.d)));
 }
 
 @compute @workgroup_size(64, 1, 1)
@@ -94,29 +118,35 @@ fn sad_prefilter(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     let cap = i32(P.cap);
     let tcap = select(255, cap, P.prefilter == 1u);
+    let x0 = i32(wx * 4u);
+    let lm = row6(0u, x0, y);
+    let sl = sobel4(row6(0u, x0, y - 1), lm, row6(0u, x0, y + 1));
+    // pixels at or beyond the width stay 0 (as the per-pixel loop that stopped there)
+    let n = clamp(i32(P.width) - x0, 0, 4);
+    let keep = vec4<bool>(n > 0, n > 1, n > 2, n > 3);
+    let sh = vec4<u32>(0u, 8u, 16u, 24u);
+    let tv = select(vec4<u32>(0u), vec4<u32>(min(abs(sl), vec4<i32>(tcap))), keep) << sh;
     var out0 = 0u;
     var out1 = 0u;
-    var outt = 0u;
-    for (var k = 0u; k < 4u; k++) {
-        let x = i32(wx * 4u + k);
-        if x >= i32(P.width) {
-            break;
-        }
-        let sl = sobel_x(0u, x, y);
-        outt |= u32(min(abs(sl), tcap)) << (8u * k);
-        if P.prefilter == 1u {
-            let sr = sobel_x(1u, x, y);
-            out0 |= u32(clamp(sl, -cap, cap) + cap) << (8u * k);
-            out1 |= u32(clamp(sr, -cap, cap) + cap) << (8u * k);
-        } else {
-            out0 |= src_at(0u, x, y) << (8u * k);
-            out1 |= src_at(1u, x, y) << (8u * k);
-        }
+    if P.prefilter == 1u {
+        let sr = sobel4(row6(1u, x0, y - 1), row6(1u, x0, y), row6(1u, x0, y + 1));
+        let c0 = vec4<u32>(clamp(sl, vec4<i32>(-cap), vec4<i32>(cap)) + cap);
+        let c1 = vec4<u32>(clamp(sr, vec4<i32>(-cap), vec4<i32>(cap)) + cap);
+        let v0 = select(vec4<u32>(0u), c0, keep) << sh;
+        let v1 = select(vec4<u32>(0u), c1, keep) << sh;
+        out0 = v0.x | v0.y | v0.z | v0.w;
+        out1 = v1.x | v1.y | v1.z | v1.w;
+    } else {
+        let rm = row6(1u, x0, y);
+        let v0 = select(vec4<u32>(0u), vec4<u32>(lm.b, lm.c, lm.d, lm.e), keep) << sh;
+        let v1 = select(vec4<u32>(0u), vec4<u32>(rm.b, rm.c, rm.d, rm.e), keep) << sh;
+        out0 = v0.x | v0.y | v0.z | v0.w;
+        out1 = v1.x | v1.y | v1.z | v1.w;
     }
     let i = gid.y * P.stride + wx;
     pre[i] = out0;
     pre[P.plane + i] = out1;
-    pre[2u * P.plane + i] = outt;
+    pre[2u * P.plane + i] = tv.x | tv.y | tv.z | tv.w;
 }
 
 // Right-view keys (cost << 8 | index) are below KEY_LIMIT (cost ≤ 31² · 255 < 2^18); a

@@ -142,6 +142,19 @@ fn gpu_equals_cpu_on_random_pairs() {
             },
         ),
         (
+            // raw intensities on a width that ends inside a packed word
+            77,
+            33,
+            4,
+            SadParams {
+                num_disp: 12,
+                block: 5,
+                prefilter_cap: None,
+                texture: 30,
+                ..Default::default()
+            },
+        ),
+        (
             64,
             50,
             4,

@@ -830,8 +830,8 @@ fn cli_loop_closure_correction_is_not_reported_as_a_divergence() {
 }
 
 /// `[sensor] sighting_noise_scale` reaches every sighting of an `--observations` run (the
-/// rows' stated covariances are multiplied by its square: the mean NIS falls) and is
-/// validated with the key named.
+/// rows' stated covariances are multiplied by its square: the mean NIS falls), is
+/// validated with the key named, and is refused by runs from sonar images.
 #[test]
 fn sighting_noise_scale_scales_every_sighting_and_is_validated() {
     use vigil::pipeline::cml::{run_observations, CmlConfig, CmlParams};
@@ -868,6 +868,14 @@ fn sighting_noise_scale_scales_every_sighting_and_is_validated() {
         let r = run_observations(&frames, &labels, None, &p, |_| {}).unwrap();
         r.mean_nis().expect("updates").0
     };
+    // a run from sonar images refuses it rather than ignoring it
+    let p = apply("[sensor]\nsighting_noise_scale = 2.0\n").unwrap();
+    let e = p.check_for_images().unwrap_err();
+    assert!(
+        e.contains("sighting_noise_scale = 2: applies to --observations runs only"),
+        "{e}"
+    );
+    assert!(apply("").unwrap().check_for_images().is_ok());
     let (n1, n2) = (nis(1.0), nis(2.0));
     assert!(n1 > 0.5, "mean NIS as stated {n1}");
     assert!(n2 < 0.6 * n1, "σ × 2: mean NIS {n2} against {n1} as stated");

@@ -452,6 +452,19 @@ impl CmlParams {
     }
 
     /// Checks the whole parameter set (after every source was applied); `Err` names the key.
+    /// The settings that only `--observations` runs use are at their defaults: a run from
+    /// sonar images refuses them (naming the key) instead of ignoring them.
+    pub fn check_for_images(&self) -> Result<(), String> {
+        if self.sighting_noise_scale != 1.0 {
+            return Err(format!(
+                "[sensor] sighting_noise_scale = {}: applies to --observations runs only \
+                 (frames from images compute each blob's R)",
+                self.sighting_noise_scale
+            ));
+        }
+        Ok(())
+    }
+
     pub fn validate(&self) -> Result<(), String> {
         self.tracker
             .validate()

@@ -586,6 +586,7 @@ pub fn run_sequence_with<F: FrameSource>(
         .frontend
         .validate()
         .map_err(|e| CmlError::Param(e.to_string()))?;
+    params.check_for_images().map_err(CmlError::Param)?;
     let fov0 = seq.frames.first().map(|(_, m)| fov_of(&m.geometry));
     let dt0 = seq.frames.first().map_or(0.0, |(_, m)| {
         m.time + 0.5 * m.scan_duration - params.start_time.unwrap_or(m.time)

@@ -55,6 +55,7 @@ impl CmlStream {
         truth: Option<SonarTruth>,
     ) -> Result<Self, CmlError> {
         params.validate().map_err(CmlError::Param)?;
+        params.check_for_images().map_err(CmlError::Param)?;
         params
             .frontend
             .validate()

@@ -451,7 +451,6 @@ impl CmlParams {
         Ok(())
     }
 
-    /// Checks the whole parameter set (after every source was applied); `Err` names the key.
     /// The settings that only `--observations` runs use are at their defaults: a run from
     /// sonar images refuses them (naming the key) instead of ignoring them.
     pub fn check_for_images(&self) -> Result<(), String> {
@@ -465,6 +464,7 @@ impl CmlParams {
         Ok(())
     }
 
+    /// Checks the whole parameter set (after every source was applied); `Err` names the key.
     pub fn validate(&self) -> Result<(), String> {
         self.tracker
             .validate()

@@ -261,7 +261,8 @@ fn meas_cov(e: &Ellipsoid, p: &TrackerParams) -> M6 {
 /// One measurement of an obstacle seen as several parts (`parts[0]` the assigned one):
 /// the union of their boxes in the camera frame of `pose` (semi-axes along camera x, y,
 /// z, as [`Ellipsoid::axes`]), the centre covariance, intensity and disparity averaged
-/// with weights = image ellipse areas (1 each where an area is not positive).
+/// with weights = image ellipse areas (1 each where an area is not positive); label and
+/// image ellipse stay those of `parts[0]` (the tracker reads neither).
 fn union_of(parts: &[&Ellipsoid], pose: &CameraPose) -> Ellipsoid {
     let (c0, R) = (pose.centre(), pose.R_wc());
     let mut lo = Vector3::repeat(f64::INFINITY);
@@ -362,27 +363,26 @@ impl Tracker {
             measurement_track: vec![None; measurements.len()],
             ..StepReport::default()
         };
-        let parts = if p.absorb_gated {
-            self.absorb(&pairs, &mut meas_used)
-        } else {
-            vec![Vec::new(); self.tracks.len()]
-        };
-        // Update.
-        for (tr, extra) in self.tracks.iter_mut().zip(&parts) {
+        let parts = p.absorb_gated.then(|| self.absorb(&pairs, &mut meas_used));
+        // Update (an absorbed part joins its track's measurement).
+        for (ti, tr) in self.tracks.iter_mut().enumerate() {
+            let extra: &[usize] = parts.as_ref().map_or(&[], |v| &v[ti]);
             match tr.assigned {
-                Some(mi) if !extra.is_empty() => {
-                    let mut all: Vec<&Ellipsoid> = vec![&measurements[mi]];
-                    all.extend(extra.iter().map(|&j| &measurements[j]));
-                    tr.update(&union_of(&all, pose), &p)?;
+                Some(mi) => {
+                    let mine = || std::iter::once(mi).chain(extra.iter().copied());
+                    let merged;
+                    let m = if extra.is_empty() {
+                        &measurements[mi]
+                    } else {
+                        let all: Vec<&Ellipsoid> = mine().map(|j| &measurements[j]).collect();
+                        merged = union_of(&all, pose);
+                        &merged
+                    };
+                    tr.update(m, &p)?;
                     report.assigned += 1;
-                    for j in std::iter::once(mi).chain(extra.iter().copied()) {
+                    for j in mine() {
                         report.measurement_track[j] = Some(tr.id);
                     }
-                }
-                Some(mi) => {
-                    tr.update(&measurements[mi], &p)?;
-                    report.assigned += 1;
-                    report.measurement_track[mi] = Some(tr.id);
                 }
                 None => tr.coast(pose, &p),
             }

@@ -32,6 +32,14 @@ fn geo(f: &Flight) -> StereoGeometry {
     }
 }
 
+/// Two foveas bit for bit: sector intensities, disparities and valid counts.
+fn same_fovea(a: &vigil::vista::fovea::Fovea, b: &vigil::vista::fovea::Fovea, what: &str) {
+    let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&a.intensity), bits(&b.intensity), "{what} intensity");
+    assert_eq!(bits(&a.disparity), bits(&b.disparity), "{what} disparity");
+    assert_eq!(a.valid, b.valid, "{what} valid counts");
+}
+
 fn same_output(a: &FrameOutput, b: &FrameOutput, what: &str) {
     let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
     assert_eq!(
@@ -44,17 +52,7 @@ fn same_output(a: &FrameOutput, b: &FrameOutput, what: &str) {
         bits(&b.disparity.confidence),
         "{what}: confidence"
     );
-    assert_eq!(
-        bits(&a.fovea.intensity),
-        bits(&b.fovea.intensity),
-        "{what}: fovea intensity"
-    );
-    assert_eq!(
-        bits(&a.fovea.disparity),
-        bits(&b.fovea.disparity),
-        "{what}: fovea disparity"
-    );
-    assert_eq!(a.fovea.valid, b.fovea.valid, "{what}: fovea valid counts");
+    same_fovea(&a.fovea, &b.fovea, &format!("{what}: fovea"));
     assert_eq!(a.labels, b.labels, "{what}: labels");
     assert_eq!(a.rectified_left, b.rectified_left, "{what}: rectified left");
     let obs = |o: &FrameOutput| vigil::app::vista_io::obstacle_csv_rows(0, &o.obstacles);
@@ -66,16 +64,7 @@ fn same_output(a: &FrameOutput, b: &FrameOutput, what: &str) {
     );
     if let (Some(x), Some(y)) = (&a.extra, &b.extra) {
         assert_eq!(x.centre, y.centre, "{what}: extra fovea centre");
-        assert_eq!(
-            bits(&x.fovea.intensity),
-            bits(&y.fovea.intensity),
-            "{what}: extra fovea intensity"
-        );
-        assert_eq!(
-            bits(&x.fovea.disparity),
-            bits(&y.fovea.disparity),
-            "{what}: extra fovea disparity"
-        );
+        same_fovea(&x.fovea, &y.fovea, &format!("{what}: extra fovea"));
         assert_eq!(x.labels, y.labels, "{what}: extra fovea labels");
         assert_eq!((x.kept, x.replaced), (y.kept, y.replaced), "{what}: merge");
     }

@@ -564,6 +564,18 @@ fn cli_landmark_log_reports_and_survives_an_odometry_glitch() {
          off: {err_off:.2} m",
         on["odometry_outliers"], on["relocalisations"], on["loop_closure_merges"]
     );
+    // a scaled sighting noise is said in the summary and on stderr (absent when 1)
+    let scaled = dir.join("scaled.toml");
+    std::fs::write(
+        &scaled,
+        format!("{table}[sensor]\nsighting_noise_scale = 1.5\n"),
+    )
+    .unwrap();
+    let (sv, _, stderr_s) = run("scaled", &["--config", scaled.to_str().unwrap()]);
+    assert_eq!(sv["sighting_noise_scale"].as_f64(), Some(1.5), "{sv}");
+    assert!(stderr_s.contains("sighting_noise_scale"), "{stderr_s}");
+    assert!(on.get("sighting_noise_scale").is_none(), "{on}");
+    assert!(!stderr_on.contains("sighting_noise_scale"));
     assert!(on["odometry_outliers"].as_u64().unwrap() >= 1, "{on}");
     assert!(stderr_on.contains("odometry turn replaced"), "{stderr_on}");
     assert_eq!(off_v["odometry_outliers"].as_u64(), Some(0));

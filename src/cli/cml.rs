@@ -500,6 +500,13 @@ fn warn(r: &CmlResult) {
             r.health.map_corrections, r.health.max_corrected_step_d2
         );
     }
+    if r.sighting_noise_scale != 1.0 {
+        eprintln!(
+            "vigil: sightings' 1σ scaled by {} ([sensor] sighting_noise_scale): NIS and health \
+             are judged on the scaled noise",
+            r.sighting_noise_scale
+        );
+    }
     eprintln!("vigil: {}", r.health.line());
 }
 
@@ -542,6 +549,9 @@ pub fn summary(r: &CmlResult, backend: &str, out: &Path, files: usize) -> Summar
     }
     if let Some(why) = &r.health.reason {
         s.push("health_reason", why.clone());
+    }
+    if r.sighting_noise_scale != 1.0 {
+        s.push("sighting_noise_scale", r.sighting_noise_scale);
     }
     s.push("health_map_corrections", r.health.map_corrections);
     s.push(

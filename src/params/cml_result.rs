@@ -152,6 +152,10 @@ pub struct CmlResult {
     pub odometry_outliers: Vec<usize>,
     /// Frames kept for plots (index, geometry, image, pose used to place it).
     pub images: Vec<(usize, Geometry, Gray8, [f64; 3])>,
+    /// [`CmlParams::sighting_noise_scale`](crate::params::cml::CmlParams) the run used
+    /// (1 = the sightings' covariances as stated): its NIS and health are judged on the
+    /// scaled noise, so the summary says so.
+    pub sighting_noise_scale: f64,
 }
 
 impl CmlResult {

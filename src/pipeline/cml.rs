@@ -290,7 +290,6 @@ impl AssociationStage {
             self.truth.as_ref(),
         );
         drop(scored);
-        let _ = p;
         Ok(CmlResult {
             associator: self.assoc.name(),
             frames: self.frames,
@@ -317,6 +316,7 @@ impl AssociationStage {
             loop_closure_merges: self.aliases.len(),
             relocalised: self.relocalised,
             odometry_outliers: Vec::new(),
+            sighting_noise_scale: p.sighting_noise_scale,
         })
     }
 

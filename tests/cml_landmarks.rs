@@ -48,6 +48,15 @@ fn params_for(cfg: &LandmarkSimConfig) -> LandmarkRunParams {
     if let Some(n) = env_f64("VIGIL_LM_NSCAN") {
         p.tracker.n_scan = n as usize;
     }
+    if let Ok(v) = std::env::var("VIGIL_LM_BIAS") {
+        let f: Vec<f64> = v.split(',').filter_map(|x| x.trim().parse().ok()).collect();
+        p.map.odometry_bias = Some(vigil::slam::ekf::OdometryBias {
+            scale_sigma: f[0],
+            gyro_sigma: f[1],
+            scale_walk: f.get(2).copied().unwrap_or(0.0),
+            gyro_walk: f.get(3).copied().unwrap_or(0.0),
+        });
+    }
     if let Some(g) = env_f64("VIGIL_LM_PD") {
         p.tracker.p_d = g;
     }
@@ -891,4 +900,86 @@ fn sighting_noise_scale_scales_every_sighting_and_is_validated() {
     let (n1, n2) = (nis(1.0), nis(2.0));
     assert!(n1 > 0.5, "mean NIS as stated {n1}");
     assert!(n2 < 0.6 * n1, "σ × 2: mean NIS {n2} against {n1} as stated");
+}
+
+/// `[tracker] odometry_bias` (the EKF's wheel-scale and gyro-bias states): its settings need
+/// it and are validated with the key named, runs from images refuse it, and on a landmark
+/// world (seed 4, 1,200 steps; the simulator's scale error and gyro bias are not in the
+/// odometry's covariance) the run's final estimates lie within 3σ of the simulator's
+/// values, with the gyro bias's sign right.
+#[test]
+fn odometry_bias_is_configured_validated_and_estimated() {
+    use vigil::pipeline::cml::{run_observations, CmlConfig, CmlParams};
+    use vigil::slam::ekf::{GYRO_STATE, SCALE_STATE};
+    let apply = |text: &str| {
+        let c = CmlConfig::parse(text, std::path::Path::new("cfg.toml")).unwrap();
+        let mut p = CmlParams {
+            fov: Some(vigil::slam::FieldOfView::sector(
+                0.0,
+                30.0,
+                std::f64::consts::PI,
+            )),
+            use_features: false,
+            ..CmlParams::default()
+        };
+        p.apply_config(&c).and_then(|_| p.validate()).map(|_| p)
+    };
+    let e = apply("[tracker]\nodometry_scale_sigma = 0.02\n").unwrap_err();
+    assert!(
+        e.contains("odometry_scale_sigma: needs odometry_bias = true"),
+        "{e}"
+    );
+    for (key, bad) in [
+        ("odometry_scale_sigma", "0.0"),
+        ("gyro_bias_sigma", "-1.0"),
+        ("odometry_scale_walk", "nan"),
+        ("gyro_bias_walk", "-0.5"),
+    ] {
+        let e = apply(&format!("[tracker]\nodometry_bias = true\n{key} = {bad}\n")).unwrap_err();
+        assert!(
+            e.contains(&format!("[tracker] {key} = ")),
+            "{key} = {bad}: {e}"
+        );
+    }
+    let p = apply("[tracker]\nodometry_bias = true\ngyro_bias_walk = 0.0\n").unwrap();
+    assert_eq!(
+        p.map.odometry_bias,
+        Some(vigil::slam::ekf::OdometryBias::DEFAULT)
+    );
+    let e = p.check_for_images().unwrap_err();
+    assert!(
+        e.contains("odometry_bias = true: applies to --observations"),
+        "{e}"
+    );
+    let w = LandmarkWorld::generate(&LandmarkSimConfig {
+        seed: 4,
+        steps: 1200,
+        ..LandmarkSimConfig::default()
+    })
+    .unwrap();
+    let (frames, labels) = w.frames();
+    let p = apply(&format!("{SUITE_TABLE}odometry_bias = true\n")).unwrap();
+    let r = run_observations(&frames, &labels, None, &p, |_| {}).unwrap();
+    let (x, pv) = (r.map.vehicle(), r.map.P_vv());
+    let s_true = 1.0 / w.noise.odo_scale - 1.0;
+    let b_true = w.noise.gyro_bias;
+    let (ss, sb) = (
+        pv[(SCALE_STATE, SCALE_STATE)].sqrt(),
+        pv[(GYRO_STATE, GYRO_STATE)].sqrt(),
+    );
+    eprintln!(
+        "scale error {:.4} ± {ss:.4} (sim {s_true:.4}), gyro bias {:.5} ± {sb:.5} rad/s (sim {b_true:.5})",
+        x[SCALE_STATE], x[GYRO_STATE]
+    );
+    assert!((x[SCALE_STATE] - s_true).abs() < 3.0 * ss, "scale");
+    assert!((x[GYRO_STATE] - b_true).abs() < 3.0 * sb, "gyro");
+    assert!(
+        x[GYRO_STATE] * b_true > 0.0 && sb < 0.5 * b_true.abs(),
+        "gyro sign / σ"
+    );
+    // without odometry in a frame the run is refused (the vehicle could not move)
+    let mut bare = frames.clone();
+    bare[5].odometry = None;
+    let e = run_observations(&bare, &labels, None, &p, |_| {}).unwrap_err();
+    assert!(e.to_string().contains("frame 5 has none"), "{e}");
 }

@@ -500,6 +500,15 @@ fn warn(r: &CmlResult) {
             r.health.map_corrections, r.health.max_corrected_step_d2
         );
     }
+    if let Some(b) = odometry_bias_estimate(r) {
+        eprintln!(
+            "vigil: odometry bias estimated: wheel scale error {:+.2} % ± {:.2} %, gyro bias {:+.3} ± {:.3} °/s",
+            100.0 * b[0],
+            100.0 * b[1],
+            b[2].to_degrees(),
+            b[3].to_degrees()
+        );
+    }
     if r.sighting_noise_scale != 1.0 {
         eprintln!(
             "vigil: sightings' 1σ scaled by {} ([sensor] sighting_noise_scale): NIS and health \
@@ -527,6 +536,20 @@ fn fail_on(a: &CmlRunArgs, r: &CmlResult) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The final estimates of a run with `[tracker] odometry_bias = true`: wheel-scale error,
+/// its 1σ, gyro bias (rad/s), its 1σ.
+fn odometry_bias_estimate(r: &CmlResult) -> Option<[f64; 4]> {
+    use vigil::slam::ekf::{GYRO_STATE, SCALE_STATE};
+    r.map.params().odometry_bias?;
+    let (x, p) = (r.map.vehicle(), r.map.P_vv());
+    Some([
+        x[SCALE_STATE],
+        p[(SCALE_STATE, SCALE_STATE)].max(0.0).sqrt(),
+        x[GYRO_STATE],
+        p[(GYRO_STATE, GYRO_STATE)].max(0.0).sqrt(),
+    ])
+}
+
 /// The summary line / JSON of a run (keys documented in the README).
 pub fn summary(r: &CmlResult, backend: &str, out: &Path, files: usize) -> Summary {
     let n = r.frames.len().max(1) as f64;
@@ -552,6 +575,12 @@ pub fn summary(r: &CmlResult, backend: &str, out: &Path, files: usize) -> Summar
     }
     if r.sighting_noise_scale != 1.0 {
         s.push("sighting_noise_scale", r.sighting_noise_scale);
+    }
+    if let Some(b) = odometry_bias_estimate(r) {
+        s.push("odometry_scale_error", b[0]);
+        s.push("odometry_scale_error_sigma", b[1]);
+        s.push("gyro_bias", b[2]);
+        s.push("gyro_bias_sigma", b[3]);
     }
     s.push("health_map_corrections", r.health.map_corrections);
     s.push(

@@ -461,6 +461,14 @@ impl CmlParams {
                 self.sighting_noise_scale
             ));
         }
+        if self.map.odometry_bias.is_some() {
+            return Err(
+                "[tracker] odometry_bias = true: applies to --observations runs with \
+                 --odometry only (runs from images use the constant-velocity model, whose \
+                 velocity states the bias estimation takes)"
+                    .into(),
+            );
+        }
         Ok(())
     }
 
@@ -634,9 +642,57 @@ pub struct TrackerConfig {
     /// vehicle and the targets that may be within this distance (m; the sensor range
     /// + 5 m suits landmark logs), 15 m hysteresis; 0 = off (the default, dense).
     pub local_submap_reach: Option<f64>,
+    /// Odometry bias estimation ([`crate::slam::ekf::OdometryBias`]; `--observations`
+    /// runs with odometry only; default false): the EKF estimates the wheel-scale error
+    /// and the gyro bias that the odometry's covariance leaves out.
+    pub odometry_bias: Option<bool>,
+    /// Prior 1σ of the wheel-scale error (> 0, unitless; default 0.03). Needs
+    /// `odometry_bias = true`.
+    pub odometry_scale_sigma: Option<f64>,
+    /// Prior 1σ of the gyro bias (rad/s, > 0; default 0.005 ≈ 0.29 °/s). Needs
+    /// `odometry_bias = true`.
+    pub gyro_bias_sigma: Option<f64>,
+    /// Random walk of the scale error (1σ per √s, ≥ 0; default 0). Needs
+    /// `odometry_bias = true`.
+    pub odometry_scale_walk: Option<f64>,
+    /// Random walk of the gyro bias (rad/s per √s, ≥ 0; default 0). Needs
+    /// `odometry_bias = true`.
+    pub gyro_bias_walk: Option<f64>,
 }
 
 impl TrackerConfig {
+    /// `odometry_bias` and its four settings.
+    fn apply_odometry_bias(&self, p: &mut CmlParams) -> Result<(), String> {
+        if let Some(v) = self.odometry_bias {
+            p.map.odometry_bias = v.then_some(crate::slam::ekf::OdometryBias::DEFAULT);
+        }
+        let keys = [
+            ("odometry_scale_sigma", self.odometry_scale_sigma, true),
+            ("gyro_bias_sigma", self.gyro_bias_sigma, true),
+            ("odometry_scale_walk", self.odometry_scale_walk, false),
+            ("gyro_bias_walk", self.gyro_bias_walk, false),
+        ];
+        for (k, (name, v, strict)) in keys.into_iter().enumerate() {
+            let Some(v) = v else { continue };
+            let b = p
+                .map
+                .odometry_bias
+                .as_mut()
+                .ok_or_else(|| format!("{name}: needs odometry_bias = true"))?;
+            if !(v.is_finite() && (v > 0.0 || (!strict && v == 0.0))) {
+                let want = if strict { "> 0" } else { "≥ 0" };
+                return Err(format!("{name} = {v}: must be a finite number {want}"));
+            }
+            match k {
+                0 => b.scale_sigma = v,
+                1 => b.gyro_sigma = v,
+                2 => b.scale_walk = v,
+                _ => b.gyro_walk = v,
+            }
+        }
+        Ok(())
+    }
+
     /// `loop_closure`, `loop_closure_pre_align`, `loop_closure_merge_sigma`,
     /// `odometry_screen`, `max_yaw_accel` and `local_submap_reach`.
     fn apply_odometry(&self, p: &mut CmlParams) -> Result<(), String> {
@@ -686,6 +742,7 @@ impl TrackerConfig {
                 margin: 15.0,
             });
         }
+        self.apply_odometry_bias(p)?;
         if let Some(v) = self.max_yaw_accel {
             let s = p
                 .odometry_screen

@@ -707,6 +707,17 @@ pub fn run_observations(
         _ => params,
     };
     let s2 = params.sighting_noise_scale.powi(2);
+    if params.map.odometry_bias.is_some() {
+        // the bias states take the constant-velocity model's velocity slots: a frame
+        // without odometry would not move the vehicle
+        if let Some(i) = frames.iter().skip(1).position(|f| f.odometry.is_none()) {
+            return Err(CmlError::Param(format!(
+                "[tracker] odometry_bias = true needs odometry for every frame; frame {} has \
+                 none (give --odometry)",
+                i + 1
+            )));
+        }
+    }
     let fov0 = frames.first().and_then(|f| f.fov).or(params.fov);
     let dt0 = frames
         .first()

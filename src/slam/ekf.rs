@@ -118,6 +118,94 @@ pub struct MapParams {
     /// [`LocalSubmap`].
     #[serde(default)]
     pub local_submap: Option<LocalSubmap>,
+    /// Odometry bias estimation (`None`: off, the odometry is taken as unbiased). See
+    /// [`OdometryBias`].
+    #[serde(default)]
+    pub odometry_bias: Option<OdometryBias>,
+}
+
+/// Odometry bias states (issue 10, item 9): wheel odometry has a scale error and a gyro a
+/// bias that its stated covariance leaves out, so a filter that takes it as white noise
+/// drifts by more than its covariance says, and becomes over-confident (gates too small at
+/// a revisit, NIS and pose-step flags). With bias estimation, vehicle states 3 and 5 (the
+/// velocity slots of the constant-velocity model, which an odometry prediction does not use)
+/// hold the **wheel-scale error** `s` (the true displacement is `(1 + s)` times the measured)
+/// and the **gyro bias** `b` (rad/s, the true turn is the measured minus `b · Δt`); state 4
+/// is unused (0). [`StochasticMap::predict_odometry_over`] propagates them with their
+/// Jacobians, and landmark updates estimate them through the cross-covariances.
+/// A map with bias estimation starts with `s = b = 0` and the prior variances below
+/// (whatever `x_v0` and `P_v0` say for states 3–5), and [`StochasticMap::predict`] (the
+/// constant-velocity model, used when a frame has no odometry) only adds the random walks.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct OdometryBias {
+    /// Prior 1σ of the scale error (unitless, e.g. 0.03 for 3 %).
+    pub scale_sigma: f64,
+    /// Prior 1σ of the gyro bias (rad/s).
+    pub gyro_sigma: f64,
+    /// Random walk of the scale error (1σ per √s).
+    pub scale_walk: f64,
+    /// Random walk of the gyro bias (rad/s per √s).
+    pub gyro_walk: f64,
+}
+
+impl OdometryBias {
+    /// The defaults of `[tracker] odometry_bias = true`: 3 % scale and 0.005 rad/s
+    /// (≈ 0.29 °/s) gyro-bias priors, no random walk.
+    pub const DEFAULT: OdometryBias = OdometryBias {
+        scale_sigma: 0.03,
+        gyro_sigma: 0.005,
+        scale_walk: 0.0,
+        gyro_walk: 0.0,
+    };
+
+    /// Checks every field (finite, ≥ 0; the priors > 0); the error names it.
+    pub fn validate(&self) -> Result<(), SlamError> {
+        for (name, v, strict) in [
+            ("odometry_bias.scale_sigma", self.scale_sigma, true),
+            ("odometry_bias.gyro_sigma", self.gyro_sigma, true),
+            ("odometry_bias.scale_walk", self.scale_walk, false),
+            ("odometry_bias.gyro_walk", self.gyro_walk, false),
+        ] {
+            if !(v.is_finite() && (v > 0.0 || (!strict && v == 0.0))) {
+                return Err(SlamError::InvalidParameter {
+                    name: name.into(),
+                    value: v,
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// State index of the wheel-scale error with [`OdometryBias`].
+pub const SCALE_STATE: usize = 3;
+/// State index of the gyro bias with [`OdometryBias`].
+pub const GYRO_STATE: usize = 5;
+
+/// `m ← (I + E) m` on the vehicle rows (`E` given as `(row, col, value)`, vehicle indices).
+fn vehicle_rows_apply(m: &mut DMatrix<f64>, e: &[(usize, usize, f64)]) {
+    for j in 0..m.ncols() {
+        let mut v = [0.0; VEHICLE_DIM];
+        for (a, va) in v.iter_mut().enumerate() {
+            *va = m[(a, j)];
+        }
+        for &(a, b, w) in e {
+            m[(a, j)] += w * v[b];
+        }
+    }
+}
+
+/// `m ← m (I + E)ᵀ` on the vehicle columns.
+fn vehicle_cols_apply(m: &mut DMatrix<f64>, e: &[(usize, usize, f64)]) {
+    for i in 0..m.nrows() {
+        let mut v = [0.0; VEHICLE_DIM];
+        for (a, va) in v.iter_mut().enumerate() {
+            *va = m[(i, a)];
+        }
+        for &(a, b, w) in e {
+            m[(i, a)] += w * v[b];
+        }
+    }
 }
 
 /// Settings of the local-submap (compressed) EKF (Guivant & Nebot 2001): updates touch only
@@ -151,6 +239,7 @@ impl Default for MapParams {
             full_pd_check_max_dim: 64,
             first_estimates_jacobian: false,
             local_submap: None,
+            odometry_bias: None,
         }
     }
 }
@@ -550,6 +639,19 @@ impl StochasticMap {
         x[2] = wrap_angle(x[2]);
         let mut P = DMatrix::zeros(VEHICLE_DIM, VEHICLE_DIM);
         P.copy_from(&Ps);
+        if let Some(b) = &params.odometry_bias {
+            b.validate()?;
+            for a in 3..VEHICLE_DIM {
+                x[a] = 0.0;
+                for c in 0..VEHICLE_DIM {
+                    P[(a, c)] = 0.0;
+                    P[(c, a)] = 0.0;
+                }
+            }
+            P[(SCALE_STATE, SCALE_STATE)] = b.scale_sigma.powi(2);
+            P[(4, 4)] = 1.0;
+            P[(GYRO_STATE, GYRO_STATE)] = b.gyro_sigma.powi(2);
+        }
         if let Some(ls) = &params.local_submap {
             for (name, v) in [
                 ("local_submap.reach", ls.reach),
@@ -1110,6 +1212,11 @@ impl StochasticMap {
         if dt == 0.0 {
             return Ok(());
         }
+        if self.params.odometry_bias.is_some() {
+            // states 3–5 are the odometry's biases, not velocities: no motion
+            self.add_bias_walk(dt);
+            return self.check_diag("predict");
+        }
         let n = self.dim();
         // x_v ← F x_v
         for a in 0..3 {
@@ -1231,6 +1338,94 @@ impl StochasticMap {
             for b in 0..3 {
                 self.P[(a, b)] += Qw[(a, b)];
             }
+        }
+        self.check_diag("predict_odometry")
+    }
+
+    /// The bias random walks of [`OdometryBias`] over `dt` seconds (none without it).
+    fn add_bias_walk(&mut self, dt: f64) {
+        let Some(b) = self.params.odometry_bias else {
+            return;
+        };
+        let q = [
+            (SCALE_STATE, b.scale_walk.powi(2) * dt),
+            (GYRO_STATE, b.gyro_walk.powi(2) * dt),
+        ];
+        match &mut self.local {
+            Some(l) => {
+                for (a, v) in q {
+                    l.Paa[(a, a)] += v;
+                }
+            }
+            None => {
+                for (a, v) in q {
+                    self.P[(a, a)] += v;
+                }
+            }
+        }
+    }
+
+    /// Odometry prediction over an interval of `dt` seconds: without [`OdometryBias`] the
+    /// same as [`predict_odometry`](Self::predict_odometry) (`dt` unused); with it, the
+    /// pose moves by the bias-corrected odometry `((1 + s) dx, (1 + s) dy, dψ − b dt)`, the
+    /// covariance by its Jacobian in the pose and the biases (`∂(x, y)/∂s = R(ψ) (dx, dy)`,
+    /// `∂ψ/∂b = −dt`) and the odometry noise (`(1 + s) R(ψ)` on the displacement), plus the
+    /// bias random walks. First order in the interval: the gyro bias's effect on the
+    /// heading *inside* a composed interval is left out of the displacement.
+    pub fn predict_odometry_over(&mut self, odo: &Odometry, dt: f64) -> Result<(), SlamError> {
+        if self.params.odometry_bias.is_none() {
+            return self.predict_odometry(odo);
+        }
+        odo.validate()?;
+        if !(dt.is_finite() && dt >= 0.0) {
+            return Err(SlamError::InvalidParameter {
+                name: "dt".into(),
+                value: dt,
+            });
+        }
+        let psi = self.x[2];
+        let (s, c) = psi.sin_cos();
+        let k = 1.0 + self.x[SCALE_STATE];
+        let ux = c * odo.dx - s * odo.dy;
+        let uy = s * odo.dx + c * odo.dy;
+        let (wx, wy) = (k * ux, k * uy);
+        self.x[0] += wx;
+        self.x[1] += wy;
+        self.x[2] = wrap_angle(psi + odo.dpsi - self.x[GYRO_STATE] * dt);
+        // J = I + E over the vehicle states (rows 0, 1 from the old rows 2 and 3, row 2 from 5)
+        let e = [
+            (0, 2, -wy),
+            (0, SCALE_STATE, ux),
+            (1, 2, wx),
+            (1, SCALE_STATE, uy),
+            (2, GYRO_STATE, -dt),
+        ];
+        let Ju = Matrix3::new(k * c, -k * s, 0.0, k * s, k * c, 0.0, 0.0, 0.0, 1.0);
+        let Qw = Ju * (0.5 * (odo.Q + odo.Q.transpose())) * Ju.transpose();
+        match &mut self.local {
+            Some(l) => {
+                vehicle_rows_apply(&mut l.Paa, &e);
+                vehicle_cols_apply(&mut l.Paa, &e);
+                vehicle_rows_apply(&mut l.phi, &e);
+                for a in 0..3 {
+                    for b in 0..3 {
+                        l.Paa[(a, b)] += Qw[(a, b)];
+                    }
+                }
+            }
+            None => {
+                vehicle_rows_apply(&mut self.P, &e);
+                vehicle_cols_apply(&mut self.P, &e);
+                for a in 0..3 {
+                    for b in 0..3 {
+                        self.P[(a, b)] += Qw[(a, b)];
+                    }
+                }
+            }
+        }
+        self.add_bias_walk(dt);
+        if self.local.is_some() {
+            self.refold_if_needed();
         }
         self.check_diag("predict_odometry")
     }
@@ -2194,6 +2389,187 @@ mod tests {
             StochasticMap::new(MapParams::default(), x0, Matrix6::identity() * 0.1).unwrap();
         m.predict(1.0).unwrap();
         assert!(close(m.vehicle()[2], -PI + 0.09, 1e-9));
+    }
+
+    fn bias_params(local: bool) -> MapParams {
+        MapParams {
+            odometry_bias: Some(OdometryBias {
+                scale_sigma: 0.03,
+                gyro_sigma: 0.005,
+                scale_walk: 1e-4,
+                gyro_walk: 2e-5,
+            }),
+            local_submap: local.then_some(LocalSubmap {
+                reach: 1e3,
+                margin: 0.0,
+            }),
+            ..Default::default()
+        }
+    }
+
+    /// The bias-aware odometry model, written independently of the filter: the state after
+    /// `pose ⊕ ((1 + s) dx, (1 + s) dy, dψ − b dt)` for odometry `u = (dx, dy, dψ)`.
+    fn biased_motion(x: &DVector<f64>, u: [f64; 3], dt: f64) -> DVector<f64> {
+        let mut y = x.clone();
+        let (s, c) = x[2].sin_cos();
+        let k = 1.0 + x[SCALE_STATE];
+        y[0] += k * (c * u[0] - s * u[1]);
+        y[1] += k * (s * u[0] + c * u[1]);
+        y[2] = x[2] + u[2] - x[GYRO_STATE] * dt;
+        y
+    }
+
+    /// With bias estimation, the odometry prediction's mean is the bias-corrected motion and
+    /// its covariance `J P Jᵀ + J_u Q J_uᵀ + walks`, with `J` and `J_u` the model's Jacobians
+    /// by central differences (the filter's are analytic), on a map with two targets and a
+    /// dense, correlated covariance; the local-submap EKF gives the same.
+    #[test]
+    fn odometry_bias_prediction_matches_the_models_jacobians() {
+        for local in [false, true] {
+            let x0 = Vector6::new(1.0, 2.0, 0.3, 7.0, 7.0, 7.0);
+            let mut m = StochasticMap::new(bias_params(local), x0, Matrix6::identity()).unwrap();
+            // the bias states start at 0 with the priors, whatever x_v0 / P_v0 say
+            assert_eq!([m.x[3], m.x[4], m.x[5]], [0.0, 0.0, 0.0]);
+            assert_eq!(m.P_vv()[(SCALE_STATE, SCALE_STATE)], 0.03f64.powi(2));
+            assert_eq!(m.P_vv()[(GYRO_STATE, GYRO_STATE)], 0.005f64.powi(2));
+            assert_eq!(m.P_vv()[(0, SCALE_STATE)], 0.0);
+            m.augment(&obs(3.0, 1.0)).unwrap();
+            m.augment(&obs(-2.0, 4.0)).unwrap();
+            let n = m.dim();
+            let A = DMatrix::from_fn(n, n, |i, j| ((i * 7 + j * 3) % 11) as f64 * 0.01 - 0.05);
+            let P0 = &A * A.transpose() + DMatrix::identity(n, n) * 1e-3;
+            m.set_covariance(P0.clone()).unwrap();
+            let mut x = m.state().clone();
+            x[SCALE_STATE] = 0.02;
+            x[GYRO_STATE] = -0.004;
+            m.x = x.clone();
+            let (u, dt) = ([1.0, 0.3, 0.1], 0.7);
+            let Q = Matrix3::new(2e-3, 1e-4, 0.0, 1e-4, 1e-3, 2e-5, 0.0, 2e-5, 5e-4);
+            let odo = Odometry {
+                dx: u[0],
+                dy: u[1],
+                dpsi: u[2],
+                Q,
+            };
+            m.predict_odometry_over(&odo, dt).unwrap();
+            let want_x = biased_motion(&x, u, dt);
+            assert!((m.state() - &want_x).abs().max() < 1e-12, "local {local}");
+            let h = 1e-6;
+            let J = DMatrix::from_fn(n, n, |i, j| {
+                let (mut a, mut b) = (x.clone(), x.clone());
+                a[j] += h;
+                b[j] -= h;
+                (biased_motion(&a, u, dt)[i] - biased_motion(&b, u, dt)[i]) / (2.0 * h)
+            });
+            let Ju = Matrix3::from_fn(|i, j| {
+                let (mut a, mut b) = (u, u);
+                a[j] += h;
+                b[j] -= h;
+                (biased_motion(&x, a, dt)[i] - biased_motion(&x, b, dt)[i]) / (2.0 * h)
+            });
+            let mut want = &J * &P0 * J.transpose();
+            let add = Ju * Q * Ju.transpose();
+            for a in 0..3 {
+                for b in 0..3 {
+                    want[(a, b)] += add[(a, b)];
+                }
+            }
+            want[(SCALE_STATE, SCALE_STATE)] += 1e-8 * dt;
+            want[(GYRO_STATE, GYRO_STATE)] += 4e-10 * dt;
+            let got = m.covariance().into_owned();
+            assert!(
+                (&got - &want).abs().max() < 1e-9,
+                "local {local}: {}",
+                (&got - &want).abs().max()
+            );
+            // without odometry the vehicle does not move (states 3–5 are biases): walks only
+            let before = m.state().clone();
+            m.predict(2.0).unwrap();
+            assert_eq!(m.state(), &before);
+            let after = m.covariance().into_owned();
+            assert!(
+                (after[(GYRO_STATE, GYRO_STATE)] - got[(GYRO_STATE, GYRO_STATE)] - 8e-10).abs()
+                    < 1e-15
+            );
+            assert_eq!(after[(0, 0)], got[(0, 0)]);
+        }
+    }
+
+    /// A vehicle circling a ring of landmarks with a wheel odometry that under-reports by
+    /// 2.5 % and a gyro biased by 0.2 °/s (noise-free otherwise): the filter with bias states
+    /// recovers both within 3σ and 10 % of their size, and after 60 s of dead reckoning
+    /// (no landmarks) it is much closer to the truth than the filter without them.
+    #[test]
+    fn odometry_bias_is_estimated_from_landmarks() {
+        let (s_true, b_true, dt) = (0.025, 0.2f64.to_radians(), 0.5);
+        let lms: Vec<[f64; 2]> = (0..12)
+            .map(|k| {
+                let a = k as f64 * std::f64::consts::TAU / 12.0;
+                [16.0 * a.cos(), 16.0 * a.sin()]
+            })
+            .collect();
+        let run = |params: MapParams| -> (StochasticMap, f64) {
+            let x0 = Vector6::new(10.0, 0.0, std::f64::consts::FRAC_PI_2, 0.0, 0.0, 0.0);
+            let P0 = Matrix6::from_diagonal(&Vector6::new(1e-6, 1e-6, 1e-8, 1e-6, 1e-6, 1e-6));
+            let mut m = StochasticMap::new(params, x0, P0).unwrap();
+            let mut truth = [10.0, 0.0, std::f64::consts::FRAC_PI_2];
+            let mut ids: Vec<Option<TargetId>> = vec![None; lms.len()];
+            let R = Matrix4::from_diagonal(&nalgebra::Vector4::new(1e-4, 1e-4, 1.0, 1.0));
+            for step in 0..600 {
+                // true motion: 1 m forward, a turn that keeps a 10 m circle
+                let (dx, dpsi) = (1.0, 0.1);
+                let (sn, cs) = truth[2].sin_cos();
+                truth = [truth[0] + cs * dx, truth[1] + sn * dx, truth[2] + dpsi];
+                let odo = Odometry {
+                    dx: dx / (1.0 + s_true),
+                    dy: 0.0,
+                    dpsi: dpsi + b_true * dt,
+                    Q: Matrix3::from_diagonal(&nalgebra::Vector3::new(1e-4, 1e-4, 1e-6)),
+                };
+                m.predict_odometry_over(&odo, dt).unwrap();
+                if step >= 480 {
+                    continue; // the last 60 s: dead reckoning
+                }
+                let (sn, cs) = truth[2].sin_cos();
+                for (k, l) in lms.iter().enumerate() {
+                    let (ex, ey) = (l[0] - truth[0], l[1] - truth[1]);
+                    let z = Observation::xy(cs * ex + sn * ey, -sn * ex + cs * ey).with_R(R);
+                    if z.x.hypot(z.y) > 12.0 {
+                        continue;
+                    }
+                    match ids[k] {
+                        Some(id) => {
+                            m.update(id, &z).unwrap();
+                        }
+                        None => ids[k] = Some(m.augment(&z).unwrap()),
+                    }
+                }
+            }
+            let v = m.vehicle();
+            (m, (v[0] - truth[0]).hypot(v[1] - truth[1]))
+        };
+        let (m, err_bias) = run(bias_params(false));
+        let (x, P) = (m.vehicle(), m.P_vv());
+        let (es, eb) = (x[SCALE_STATE] - s_true, x[GYRO_STATE] - b_true);
+        let (ss, sb) = (
+            P[(SCALE_STATE, SCALE_STATE)].sqrt(),
+            P[(GYRO_STATE, GYRO_STATE)].sqrt(),
+        );
+        assert!(
+            es.abs() < 3.0 * ss.max(1e-4) && es.abs() < 0.1 * s_true,
+            "scale {} ± {ss}",
+            x[SCALE_STATE]
+        );
+        assert!(
+            eb.abs() < 3.0 * sb.max(1e-6) && eb.abs() < 0.1 * b_true,
+            "gyro {} ± {sb}",
+            x[GYRO_STATE]
+        );
+        let (_, err_plain) = run(MapParams::default());
+        assert!(
+            err_bias < 0.2 * err_plain,
+            "after dead reckoning: {err_bias} m with bias states, {err_plain} m without"
+        );
     }
 
     #[test]

@@ -510,7 +510,7 @@ fn pose_step(a: &HealthFrame, b: &HealthFrame, map: &MapParams) -> Option<(f64, 
     let P0 = 0.5 * (a.P_vv + a.P_vv.transpose());
     let mut m = StochasticMap::new(*map, x0, P0).ok()?;
     match &b.odometry {
-        Some(o) => m.predict_odometry(o).ok()?,
+        Some(o) => m.predict_odometry_over(o, (b.t - a.t).max(0.0)).ok()?,
         None => m.predict((b.t - a.t).max(0.0)).ok()?,
     }
     let (xp, Pp) = m.pose();

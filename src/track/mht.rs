@@ -682,7 +682,7 @@ impl Engine {
         gate: &Gate,
     ) -> Result<(Vec<(usize, TargetId, Innovation)>, Vec<Rejection>), TrackError> {
         if let Some(odo) = &wf.frame.odometry {
-            map.predict_odometry(odo)?;
+            map.predict_odometry_over(odo, wf.dt)?;
         } else {
             map.predict(wf.dt)?;
         }
@@ -848,7 +848,7 @@ impl Engine {
             self.snaps.push_back(snap);
         }
         if let Some(odo) = &frame.odometry {
-            self.current.predict_odometry(odo)?;
+            self.current.predict_odometry_over(odo, dt)?;
         } else {
             self.current.predict(dt)?;
         }

@@ -102,7 +102,7 @@ impl NearestNeighbour {
         }
         let dt = self.last_t.map_or(0.0, |p| frame.t - p);
         if let Some(odo) = &frame.odometry {
-            self.map.predict_odometry(odo)?;
+            self.map.predict_odometry_over(odo, dt)?;
         } else {
             self.map.predict(dt)?;
         }
@@ -389,7 +389,7 @@ pub fn run_known_associations(
         }
         last_t = Some(f.t);
         if let Some(o) = &f.odometry {
-            map.predict_odometry(o)?;
+            map.predict_odometry_over(o, dt)?;
         } else {
             map.predict(dt)?;
         }

@@ -585,6 +585,32 @@ fn cli_landmark_log_reports_and_survives_an_odometry_glitch() {
     assert!(stderr_s.contains("sighting_noise_scale"), "{stderr_s}");
     assert!(on.get("sighting_noise_scale").is_none(), "{on}");
     assert!(!stderr_on.contains("sighting_noise_scale"));
+    // odometry bias states: four summary keys and a stderr line (absent when off), and the
+    // estimates within 3σ of the simulator's scale error and gyro bias
+    let biased = dir.join("bias.toml");
+    std::fs::write(&biased, format!("{table}odometry_bias = true\n")).unwrap();
+    let (bv, _, stderr_b) = run("bias", &["--config", biased.to_str().unwrap()]);
+    let key = |k: &str| {
+        bv[k]
+            .as_f64()
+            .unwrap_or_else(|| panic!("{k} missing: {bv}"))
+    };
+    let s_true = 1.0 / w.noise.odo_scale - 1.0;
+    assert!(
+        (key("odometry_scale_error") - s_true).abs() < 3.0 * key("odometry_scale_error_sigma"),
+        "{bv} (simulator {s_true})"
+    );
+    assert!(
+        (key("gyro_bias") - w.noise.gyro_bias).abs() < 3.0 * key("gyro_bias_sigma"),
+        "{bv} (simulator {})",
+        w.noise.gyro_bias
+    );
+    assert!(
+        stderr_b.contains("vigil: odometry bias estimated: wheel scale error"),
+        "{stderr_b}"
+    );
+    assert!(on.get("odometry_scale_error").is_none() && on.get("gyro_bias").is_none());
+    assert!(!stderr_on.contains("odometry bias"));
     assert!(on["odometry_outliers"].as_u64().unwrap() >= 1, "{on}");
     assert!(stderr_on.contains("odometry turn replaced"), "{stderr_on}");
     assert_eq!(off_v["odometry_outliers"].as_u64(), Some(0));

@@ -876,25 +876,29 @@ fn cli_loop_closure_correction_is_not_reported_as_a_divergence() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// The parameters of an `--observations` run (field of view 30 m over 180°, no features)
+/// after the configuration `text` (file `cfg.toml`) and validation: `Err` names the key.
+fn apply(text: &str) -> Result<vigil::pipeline::cml::CmlParams, String> {
+    use vigil::pipeline::cml::{CmlConfig, CmlParams};
+    let c = CmlConfig::parse(text, std::path::Path::new("cfg.toml")).unwrap();
+    let mut p = CmlParams {
+        fov: Some(vigil::slam::FieldOfView::sector(
+            0.0,
+            30.0,
+            std::f64::consts::PI,
+        )),
+        use_features: false,
+        ..CmlParams::default()
+    };
+    p.apply_config(&c).and_then(|_| p.validate()).map(|_| p)
+}
+
 /// `[sensor] sighting_noise_scale` reaches every sighting of an `--observations` run (the
 /// rows' stated covariances are multiplied by its square: the mean NIS falls), is
 /// validated with the key named, and is refused by runs from sonar images.
 #[test]
 fn sighting_noise_scale_scales_every_sighting_and_is_validated() {
-    use vigil::pipeline::cml::{run_observations, CmlConfig, CmlParams};
-    let apply = |text: &str| {
-        let c = CmlConfig::parse(text, std::path::Path::new("cfg.toml")).unwrap();
-        let mut p = CmlParams {
-            fov: Some(vigil::slam::FieldOfView::sector(
-                0.0,
-                30.0,
-                std::f64::consts::PI,
-            )),
-            use_features: false,
-            ..CmlParams::default()
-        };
-        p.apply_config(&c).and_then(|_| p.validate()).map(|_| p)
-    };
+    use vigil::pipeline::cml::run_observations;
     for bad in ["0.0", "-1.0", "nan", "inf"] {
         let e = apply(&format!("[sensor]\nsighting_noise_scale = {bad}\n")).unwrap_err();
         assert!(e.contains("sighting_noise_scale = "), "{bad}: {e}");
@@ -935,21 +939,8 @@ fn sighting_noise_scale_scales_every_sighting_and_is_validated() {
 /// values, with the gyro bias's sign right.
 #[test]
 fn odometry_bias_is_configured_validated_and_estimated() {
-    use vigil::pipeline::cml::{run_observations, CmlConfig, CmlParams};
+    use vigil::pipeline::cml::run_observations;
     use vigil::slam::ekf::{GYRO_STATE, SCALE_STATE};
-    let apply = |text: &str| {
-        let c = CmlConfig::parse(text, std::path::Path::new("cfg.toml")).unwrap();
-        let mut p = CmlParams {
-            fov: Some(vigil::slam::FieldOfView::sector(
-                0.0,
-                30.0,
-                std::f64::consts::PI,
-            )),
-            use_features: false,
-            ..CmlParams::default()
-        };
-        p.apply_config(&c).and_then(|_| p.validate()).map(|_| p)
-    };
     let e = apply("[tracker]\nodometry_scale_sigma = 0.02\n").unwrap_err();
     assert!(
         e.contains("odometry_scale_sigma: needs odometry_bias = true"),

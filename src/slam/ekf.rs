@@ -1282,64 +1282,11 @@ impl StochasticMap {
 
     /// Odometry prediction: pose ← pose ⊕ (dx, dy, dψ) with Jacobians `J_v` (pose) and
     /// `J_u` (odometry): `P_pp ← J_v P_pp J_vᵀ + J_u Q J_uᵀ`, `P_p: ← J_v P_p:`. Velocity
-    /// states are left unchanged.
+    /// states are left unchanged. With [`OdometryBias`], the same as
+    /// [`predict_odometry_over`](Self::predict_odometry_over) over a zero interval (the
+    /// scale error applies, the gyro bias has no time to act).
     pub fn predict_odometry(&mut self, odo: &Odometry) -> Result<(), SlamError> {
-        odo.validate()?;
-        let psi = self.x[2];
-        let (s, c) = psi.sin_cos();
-        let wx = c * odo.dx - s * odo.dy;
-        let wy = s * odo.dx + c * odo.dy;
-        let Jv = Matrix3::new(1.0, 0.0, -wy, 0.0, 1.0, wx, 0.0, 0.0, 1.0);
-        let Ju = Matrix3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0);
-        self.x[0] += wx;
-        self.x[1] += wy;
-        self.x[2] = wrap_angle(psi + odo.dpsi);
-        if let Some(l) = &mut self.local {
-            let na = l.idx.len();
-            for j in 0..na {
-                let p2 = l.Paa[(2, j)];
-                l.Paa[(0, j)] += -wy * p2;
-                l.Paa[(1, j)] += wx * p2;
-            }
-            for i in 0..na {
-                let p2 = l.Paa[(i, 2)];
-                l.Paa[(i, 0)] += -wy * p2;
-                l.Paa[(i, 1)] += wx * p2;
-            }
-            for j in 0..l.phi.ncols() {
-                let p2 = l.phi[(2, j)];
-                l.phi[(0, j)] += -wy * p2;
-                l.phi[(1, j)] += wx * p2;
-            }
-            let Qw = Ju * (0.5 * (odo.Q + odo.Q.transpose())) * Ju.transpose();
-            for a in 0..3 {
-                for b in 0..3 {
-                    l.Paa[(a, b)] += Qw[(a, b)];
-                }
-            }
-            self.refold_if_needed();
-            return self.check_diag("predict_odometry");
-        }
-        let n = self.dim();
-        // rows 0..3: P_p: ← J_v P_p: (J_v only mixes ψ into x, y)
-        for j in 0..n {
-            let p2 = self.P[(2, j)];
-            self.P[(0, j)] += -wy * p2;
-            self.P[(1, j)] += wx * p2;
-        }
-        for i in 0..n {
-            let p2 = self.P[(i, 2)];
-            self.P[(i, 0)] += -wy * p2;
-            self.P[(i, 1)] += wx * p2;
-        }
-        let _ = Jv;
-        let Qw = Ju * (0.5 * (odo.Q + odo.Q.transpose())) * Ju.transpose();
-        for a in 0..3 {
-            for b in 0..3 {
-                self.P[(a, b)] += Qw[(a, b)];
-            }
-        }
-        self.check_diag("predict_odometry")
+        self.predict_odometry_over(odo, 0.0)
     }
 
     /// The bias random walks of [`OdometryBias`] over `dt` seconds (none without it).
@@ -1373,9 +1320,6 @@ impl StochasticMap {
     /// bias random walks. First order in the interval: the gyro bias's effect on the
     /// heading *inside* a composed interval is left out of the displacement.
     pub fn predict_odometry_over(&mut self, odo: &Odometry, dt: f64) -> Result<(), SlamError> {
-        if self.params.odometry_bias.is_none() {
-            return self.predict_odometry(odo);
-        }
         odo.validate()?;
         if !(dt.is_finite() && dt >= 0.0) {
             return Err(SlamError::InvalidParameter {
@@ -1383,50 +1327,45 @@ impl StochasticMap {
                 value: dt,
             });
         }
+        let bias = self.params.odometry_bias.is_some();
         let psi = self.x[2];
         let (s, c) = psi.sin_cos();
-        let k = 1.0 + self.x[SCALE_STATE];
+        let k = if bias { 1.0 + self.x[SCALE_STATE] } else { 1.0 };
         let ux = c * odo.dx - s * odo.dy;
         let uy = s * odo.dx + c * odo.dy;
         let (wx, wy) = (k * ux, k * uy);
+        let turn = if bias { self.x[GYRO_STATE] * dt } else { 0.0 };
         self.x[0] += wx;
         self.x[1] += wy;
-        self.x[2] = wrap_angle(psi + odo.dpsi - self.x[GYRO_STATE] * dt);
-        // J = I + E over the vehicle states (rows 0, 1 from the old rows 2 and 3, row 2 from 5)
-        let e = [
+        self.x[2] = wrap_angle(psi + odo.dpsi - turn);
+        // J = I + E over the vehicle states: ψ mixes into x, y; with bias states, s into
+        // x, y and b into ψ (every entry reads the old rows, see `vehicle_rows_apply`)
+        let all = [
             (0, 2, -wy),
-            (0, SCALE_STATE, ux),
             (1, 2, wx),
+            (0, SCALE_STATE, ux),
             (1, SCALE_STATE, uy),
             (2, GYRO_STATE, -dt),
         ];
+        let e = if bias { &all[..] } else { &all[..2] };
         let Ju = Matrix3::new(k * c, -k * s, 0.0, k * s, k * c, 0.0, 0.0, 0.0, 1.0);
         let Qw = Ju * (0.5 * (odo.Q + odo.Q.transpose())) * Ju.transpose();
-        match &mut self.local {
+        let Pvv = match &mut self.local {
             Some(l) => {
-                vehicle_rows_apply(&mut l.Paa, &e);
-                vehicle_cols_apply(&mut l.Paa, &e);
-                vehicle_rows_apply(&mut l.phi, &e);
-                for a in 0..3 {
-                    for b in 0..3 {
-                        l.Paa[(a, b)] += Qw[(a, b)];
-                    }
-                }
+                vehicle_rows_apply(&mut l.phi, e);
+                &mut l.Paa
             }
-            None => {
-                vehicle_rows_apply(&mut self.P, &e);
-                vehicle_cols_apply(&mut self.P, &e);
-                for a in 0..3 {
-                    for b in 0..3 {
-                        self.P[(a, b)] += Qw[(a, b)];
-                    }
-                }
+            None => &mut self.P,
+        };
+        vehicle_rows_apply(Pvv, e);
+        vehicle_cols_apply(Pvv, e);
+        for a in 0..3 {
+            for b in 0..3 {
+                Pvv[(a, b)] += Qw[(a, b)];
             }
         }
         self.add_bias_walk(dt);
-        if self.local.is_some() {
-            self.refold_if_needed();
-        }
+        self.refold_if_needed();
         self.check_diag("predict_odometry")
     }
 

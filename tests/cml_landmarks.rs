@@ -936,7 +936,7 @@ fn sighting_noise_scale_scales_every_sighting_and_is_validated() {
 /// it and are validated with the key named, runs from images refuse it, and on a landmark
 /// world (seed 4, 1,200 steps; the simulator's scale error and gyro bias are not in the
 /// odometry's covariance) the run's final estimates lie within 3σ of the simulator's
-/// values, with the gyro bias's sign right.
+/// values, with the gyro bias's sign right; an odometry 30 % long degrades the run's health.
 #[test]
 fn odometry_bias_is_configured_validated_and_estimated() {
     use vigil::pipeline::cml::run_observations;
@@ -961,7 +961,10 @@ fn odometry_bias_is_configured_validated_and_estimated() {
     let p = apply("[tracker]\nodometry_bias = true\ngyro_bias_walk = 0.0\n").unwrap();
     assert_eq!(
         p.map.odometry_bias,
-        Some(vigil::slam::ekf::OdometryBias::DEFAULT)
+        Some(vigil::slam::ekf::OdometryBias {
+            gyro_walk: 0.0,
+            ..vigil::slam::ekf::OdometryBias::DEFAULT
+        })
     );
     let e = p.check_for_images().unwrap_err();
     assert!(
@@ -999,4 +1002,26 @@ fn odometry_bias_is_configured_validated_and_estimated() {
     bare[5].odometry = None;
     let e = run_observations(&bare, &labels, None, &p, |_| {}).unwrap_err();
     assert!(e.to_string().contains("frame 5 has none"), "{e}");
+    // an odometry 30 % long (wrong units, a broken encoder) is not a bias the prior allows:
+    // the run says so in its health instead of reporting a −23 % "scale error" as normal
+    assert!(!r
+        .health
+        .events
+        .iter()
+        .any(|e| e.reason.contains("odometry scale")));
+    let mut long = frames.clone();
+    for f in &mut long {
+        if let Some(o) = &mut f.odometry {
+            o.dx *= 1.3;
+            o.dy *= 1.3;
+        }
+    }
+    let r = run_observations(&long, &labels, None, &p, |_| {}).unwrap();
+    assert_ne!(r.health.state, vigil::slam::health::HealthState::Ok);
+    let ev = r
+        .health
+        .events
+        .iter()
+        .find(|e| e.reason.contains("odometry scale error estimate"));
+    assert!(ev.is_some(), "{:?}", r.health);
 }

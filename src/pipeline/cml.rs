@@ -786,7 +786,58 @@ pub fn run_observations(
     if let Some(sc) = &params.odometry_screen {
         screen_health(&mut r, sc, frames.len());
     }
+    if let Some(b) = &params.map.odometry_bias {
+        bias_health(&mut r, b);
+    }
     Ok(r)
+}
+
+/// Odometry bias estimates beyond 5× their prior 1σ (by default a 15 % scale error or
+/// 1.4 °/s of gyro bias) are not a bias the prior allows: wrong units, a broken wheel
+/// encoder, or a model the states do not fit. A health event, and the run is reported
+/// `degraded` from the first frame past the bound.
+fn bias_health(r: &mut CmlResult, b: &crate::slam::ekf::OdometryBias) {
+    use crate::slam::ekf::{GYRO_STATE, SCALE_STATE};
+    let checks = [
+        (
+            SCALE_STATE,
+            b.scale_sigma,
+            "odometry_scale_sigma",
+            "scale error",
+        ),
+        (GYRO_STATE, b.gyro_sigma, "gyro_bias_sigma", "gyro bias"),
+    ];
+    for (state, sigma, key, what) in checks {
+        let bound = 5.0 * sigma;
+        if let Some(f) = r.frames.iter().find(|f| f.state[state].abs() > bound) {
+            let reason = format!(
+                "odometry {what} estimate {:.4} beyond 5× its prior 1σ ({key} = {sigma}) at \
+                 frame {}: wrong odometry units, a broken encoder or gyro, or a bias the \
+                 model does not fit",
+                f.state[state], f.index
+            );
+            let frame = f.index;
+            degrade(r, frame, reason);
+        }
+    }
+}
+
+/// Adds a `degraded` health event at `frame`; the report names the first event of its
+/// final state (a `diverged` run stays so).
+fn degrade(r: &mut CmlResult, frame: usize, reason: String) {
+    use crate::slam::health::{HealthEvent, HealthState};
+    r.health.events.push(HealthEvent {
+        frame,
+        state: HealthState::Degraded,
+        reason: reason.clone(),
+    });
+    let h = &mut r.health;
+    let earlier = h.state == HealthState::Degraded && h.frame.is_none_or(|f| frame < f);
+    if h.state == HealthState::Ok || earlier {
+        h.state = HealthState::Degraded;
+        h.frame = Some(frame);
+        h.reason = Some(reason);
+    }
 }
 
 /// The odometry screen replaces a rare glitch; replacing more than 1 % of the turns (and
@@ -795,7 +846,6 @@ pub fn run_observations(
 /// turn (a `diverged` run stays so; the stderr line of the replaced turns is printed
 /// either way).
 fn screen_health(r: &mut CmlResult, sc: &crate::track::odometry::OdometryScreen, n_frames: usize) {
-    use crate::slam::health::{HealthEvent, HealthState};
     let n = r.odometry_outliers.len();
     let Some(&first) = r.odometry_outliers.first() else {
         return;
@@ -808,19 +858,7 @@ fn screen_health(r: &mut CmlResult, sc: &crate::track::odometry::OdometryScreen,
          vehicle turns harder than max_yaw_accel = {} rad/s², or the odometry is broken",
         sc.max_yaw_accel
     );
-    r.health.events.push(HealthEvent {
-        frame: first,
-        state: HealthState::Degraded,
-        reason: reason.clone(),
-    });
-    // the report names the first event of its final state
-    let h = &mut r.health;
-    let earlier = h.state == HealthState::Degraded && h.frame.is_none_or(|f| first < f);
-    if h.state == HealthState::Ok || earlier {
-        h.state = HealthState::Degraded;
-        h.frame = Some(first);
-        h.reason = Some(reason);
-    }
+    degrade(r, first, reason);
 }
 
 fn gaps_of(dts: &[f64]) -> Vec<usize> {

@@ -150,12 +150,18 @@ pub struct OdometryBias {
 
 impl OdometryBias {
     /// The defaults of `[tracker] odometry_bias = true`: 3 % scale and 0.005 rad/s
-    /// (≈ 0.29 °/s) gyro-bias priors, no random walk.
+    /// (≈ 0.29 °/s) gyro-bias priors, random walks of 1e-4 per √s on both (≈ 0.3 % and
+    /// 0.15 °/s over 10 minutes). Without a walk the states take the bias as constant and
+    /// become certain of a stale value when it changes (a gyro bias stepping from 0.2 to
+    /// −0.15 °/s was estimated as −0.01 ± 0.005 °/s, 30σ off; see the
+    /// `a_changing_gyro_bias_needs_the_random_walk` test); on the 30 CLI landmark worlds,
+    /// whose biases are constant, the walks cost nothing (health ok 15 → 16, final error
+    /// median 0.50 → 0.48 m).
     pub const DEFAULT: OdometryBias = OdometryBias {
         scale_sigma: 0.03,
         gyro_sigma: 0.005,
-        scale_walk: 0.0,
-        gyro_walk: 0.0,
+        scale_walk: 1e-4,
+        gyro_walk: 1e-4,
     };
 
     /// Checks every field (finite, ≥ 0; the priors > 0); the error names it.
@@ -2434,59 +2440,72 @@ mod tests {
         }
     }
 
-    /// A vehicle circling a ring of landmarks with a wheel odometry that under-reports by
-    /// 2.5 % and a gyro biased by 0.2 °/s (noise-free otherwise): the filter with bias states
-    /// recovers both within 3σ and 10 % of their size, and after 60 s of dead reckoning
-    /// (no landmarks) it is much closer to the truth than the filter without them.
-    #[test]
-    fn odometry_bias_is_estimated_from_landmarks() {
-        let (s_true, b_true, dt) = (0.025, 0.2f64.to_radians(), 0.5);
+    /// A vehicle circling (10 m radius, 1 m per 0.5 s step) inside a ring of 12 landmarks
+    /// (16 m radius, seen within 12 m, noise-free sightings) for 600 steps, with a wheel
+    /// odometry that under-reports by `s_true` and a gyro biased by `b_of(step)` rad/s
+    /// (otherwise noise-free); no sightings from step `dr_from` on (dead reckoning). The
+    /// final map and the final position error.
+    fn ring_run(
+        params: MapParams,
+        s_true: f64,
+        b_of: &dyn Fn(usize) -> f64,
+        dr_from: usize,
+    ) -> (StochasticMap, f64) {
+        let dt = 0.5;
         let lms: Vec<[f64; 2]> = (0..12)
             .map(|k| {
                 let a = k as f64 * std::f64::consts::TAU / 12.0;
                 [16.0 * a.cos(), 16.0 * a.sin()]
             })
             .collect();
-        let run = |params: MapParams| -> (StochasticMap, f64) {
-            let x0 = Vector6::new(10.0, 0.0, std::f64::consts::FRAC_PI_2, 0.0, 0.0, 0.0);
-            let P0 = Matrix6::from_diagonal(&Vector6::new(1e-6, 1e-6, 1e-8, 1e-6, 1e-6, 1e-6));
-            let mut m = StochasticMap::new(params, x0, P0).unwrap();
-            let mut truth = [10.0, 0.0, std::f64::consts::FRAC_PI_2];
-            let mut ids: Vec<Option<TargetId>> = vec![None; lms.len()];
-            let R = Matrix4::from_diagonal(&nalgebra::Vector4::new(1e-4, 1e-4, 1.0, 1.0));
-            for step in 0..600 {
-                // true motion: 1 m forward, a turn that keeps a 10 m circle
-                let (dx, dpsi) = (1.0, 0.1);
-                let (sn, cs) = truth[2].sin_cos();
-                truth = [truth[0] + cs * dx, truth[1] + sn * dx, truth[2] + dpsi];
-                let odo = Odometry {
-                    dx: dx / (1.0 + s_true),
-                    dy: 0.0,
-                    dpsi: dpsi + b_true * dt,
-                    Q: Matrix3::from_diagonal(&nalgebra::Vector3::new(1e-4, 1e-4, 1e-6)),
-                };
-                m.predict_odometry_over(&odo, dt).unwrap();
-                if step >= 480 {
-                    continue; // the last 60 s: dead reckoning
+        let x0 = Vector6::new(10.0, 0.0, std::f64::consts::FRAC_PI_2, 0.0, 0.0, 0.0);
+        let P0 = Matrix6::from_diagonal(&Vector6::new(1e-6, 1e-6, 1e-8, 1e-6, 1e-6, 1e-6));
+        let mut m = StochasticMap::new(params, x0, P0).unwrap();
+        let mut truth = [10.0, 0.0, std::f64::consts::FRAC_PI_2];
+        let mut ids: Vec<Option<TargetId>> = vec![None; lms.len()];
+        let R = Matrix4::from_diagonal(&nalgebra::Vector4::new(1e-4, 1e-4, 1.0, 1.0));
+        for step in 0..600 {
+            // true motion: 1 m forward, a turn that keeps a 10 m circle
+            let (dx, dpsi) = (1.0, 0.1);
+            let (sn, cs) = truth[2].sin_cos();
+            truth = [truth[0] + cs * dx, truth[1] + sn * dx, truth[2] + dpsi];
+            let odo = Odometry {
+                dx: dx / (1.0 + s_true),
+                dy: 0.0,
+                dpsi: dpsi + b_of(step) * dt,
+                Q: Matrix3::from_diagonal(&nalgebra::Vector3::new(1e-4, 1e-4, 1e-6)),
+            };
+            m.predict_odometry_over(&odo, dt).unwrap();
+            if step >= dr_from {
+                continue;
+            }
+            let (sn, cs) = truth[2].sin_cos();
+            for (k, l) in lms.iter().enumerate() {
+                let (ex, ey) = (l[0] - truth[0], l[1] - truth[1]);
+                let z = Observation::xy(cs * ex + sn * ey, -sn * ex + cs * ey).with_R(R);
+                if z.x.hypot(z.y) > 12.0 {
+                    continue;
                 }
-                let (sn, cs) = truth[2].sin_cos();
-                for (k, l) in lms.iter().enumerate() {
-                    let (ex, ey) = (l[0] - truth[0], l[1] - truth[1]);
-                    let z = Observation::xy(cs * ex + sn * ey, -sn * ex + cs * ey).with_R(R);
-                    if z.x.hypot(z.y) > 12.0 {
-                        continue;
+                match ids[k] {
+                    Some(id) => {
+                        m.update(id, &z).unwrap();
                     }
-                    match ids[k] {
-                        Some(id) => {
-                            m.update(id, &z).unwrap();
-                        }
-                        None => ids[k] = Some(m.augment(&z).unwrap()),
-                    }
+                    None => ids[k] = Some(m.augment(&z).unwrap()),
                 }
             }
-            let v = m.vehicle();
-            (m, (v[0] - truth[0]).hypot(v[1] - truth[1]))
-        };
+        }
+        let v = m.vehicle();
+        (m, (v[0] - truth[0]).hypot(v[1] - truth[1]))
+    }
+
+    /// The ring of [`ring_run`] with a 2.5 % under-reporting odometry and a 0.2 °/s gyro
+    /// bias: the filter with bias states recovers both within 3σ and 10 % of their size,
+    /// and after the last 60 s of dead reckoning (no landmarks) it is much closer to the
+    /// truth than the filter without them.
+    #[test]
+    fn odometry_bias_is_estimated_from_landmarks() {
+        let (s_true, b_true) = (0.025, 0.2f64.to_radians());
+        let run = |params: MapParams| ring_run(params, s_true, &|_| b_true, 480);
         let (m, err_bias) = run(bias_params(false));
         let (x, P) = (m.vehicle(), m.P_vv());
         let (es, eb) = (x[SCALE_STATE] - s_true, x[GYRO_STATE] - b_true);
@@ -2509,6 +2528,39 @@ mod tests {
             err_bias < 0.2 * err_plain,
             "after dead reckoning: {err_bias} m with bias states, {err_plain} m without"
         );
+    }
+
+    /// A gyro bias that does not hold still (the simulators' and the states' assumption
+    /// is a constant): 0.2 °/s for the first 120 s, then −0.15 °/s. With a random walk
+    /// the estimate follows; without one it stays between the two values and says it is
+    /// certain.
+    #[test]
+    fn a_changing_gyro_bias_needs_the_random_walk() {
+        let b = |k: usize| if k < 240 { 0.2f64 } else { -0.15 }.to_radians();
+        let run = |walk: f64| {
+            let p = MapParams {
+                odometry_bias: Some(OdometryBias {
+                    gyro_walk: walk,
+                    ..OdometryBias::DEFAULT
+                }),
+                ..Default::default()
+            };
+            let (m, _) = ring_run(p, 0.025, &b, 600);
+            let (x, P) = (m.vehicle(), m.P_vv());
+            let (e, s) = (x[GYRO_STATE] - b(599), P[(GYRO_STATE, GYRO_STATE)].sqrt());
+            eprintln!(
+                "gyro walk {walk}: error {e:.6} ± {s:.6} rad/s (true {:.6})",
+                b(599)
+            );
+            (e.abs(), s)
+        };
+        let (e, s) = run(OdometryBias::DEFAULT.gyro_walk);
+        assert!(
+            e < 3.0 * s && e < 0.15 * b(599).abs(),
+            "default walk: {e} ± {s}"
+        );
+        let (e, s) = run(0.0);
+        assert!(e > 10.0 * s && e > 0.5 * b(599).abs(), "no walk: {e} ± {s}");
     }
 
     #[test]

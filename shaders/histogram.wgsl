@@ -11,10 +11,16 @@
 // computes it with median.wgsl's `median_word`, stores it, and counts it (same dispatch).
 // CPU twin: src/cpu/histogram.rs. Prepended: frontend_common.wgsl.
 
-// Rows per workgroup; mirrors HIST_ROWS in src/gpu/kernels/frontend.rs.
-const HIST_ROWS: u32 = 16u;
+// Rows per workgroup; mirrors HIST_ROWS in src/gpu/kernels/frontend.rs. Large, so that each
+// invocation's flush of its 256 counts is paid over many pixels.
+const HIST_ROWS: u32 = 256u;
 
 var<workgroup> local_hist: array<atomic<u32>, 256>;
+
+// One pixel of value v into an invocation's packed counts (see `histogram`).
+fn count_pixel(ph: ptr<function, array<u32, 128>>, v: u32) {
+    (*ph)[v >> 1u] += 1u << ((v & 1u) * 16u);
+}
 
 // Rows axis (and the global mode, one band): workgroup (x, y) covers 64 words of HIST_ROWS
 // rows inside band y / band_chunks, so it flushes one local histogram. Columns axis: the
@@ -39,14 +45,36 @@ fn histogram(@builtin(global_invocation_id) gid: vec3<u32>,
             y1 = min(min(y0 + HIST_ROWS, start + P.band_size), P.height);
         }
         let valid = min(P.width - wx * 4u, 4u);
+        // Rows axis: this invocation's own counts (no atomics per pixel), two 16-bit counts
+        // per word (bin v in word v / 2, half v % 2; at most 4 * HIST_ROWS < 65536 each),
+        // flushed into the workgroup's bins once at the end.
+        var ph: array<u32, 128>;
         for (var y = y0; y < y1; y++) {
             let word = filt[y * P.stride + wx]; // @word
-            for (var p = 0u; p < valid; p++) {
-                let v = (word >> (8u * p)) & 0xffu;
-                if rows {
-                    atomicAdd(&local_hist[v], 1u);
-                } else {
-                    atomicAdd(&hist[band_bins_at(band_of(wx * 4u + p, y)) + v], 1u);
+            if rows && valid == 4u {
+                count_pixel(&ph, word & 0xffu);
+                count_pixel(&ph, (word >> 8u) & 0xffu);
+                count_pixel(&ph, (word >> 16u) & 0xffu);
+                count_pixel(&ph, word >> 24u);
+            } else {
+                for (var p = 0u; p < valid; p++) {
+                    let v = (word >> (8u * p)) & 0xffu;
+                    if rows {
+                        count_pixel(&ph, v);
+                    } else {
+                        atomicAdd(&hist[band_bins_at(band_of(wx * 4u + p, y)) + v], 1u);
+                    }
+                }
+            }
+        }
+        if rows {
+            for (var b = 0u; b < 128u; b++) {
+                let c = ph[b];
+                if (c & 0xffffu) != 0u {
+                    atomicAdd(&local_hist[2u * b], c & 0xffffu);
+                }
+                if (c >> 16u) != 0u {
+                    atomicAdd(&local_hist[2u * b + 1u], c >> 16u);
                 }
             }
         }

@@ -65,6 +65,16 @@ fn front_end_matches_cpu_on_random_frames() {
         ),
         (201, 99, 7, Level::Absolute(60), Level::Absolute(140)),
         (64, 64, 1, Level::Percentile(50.0), Level::Absolute(200)),
+        // Taller than two histogram workgroups (HIST_ROWS = 256 rows), with a partial last
+        // word: workgroups' partial histograms are merged, and the last word counted per
+        // pixel.
+        (
+            203,
+            530,
+            5,
+            Level::Percentile(97.0),
+            Level::Percentile(99.0),
+        ),
     ];
     for fuse in [true, false] {
         fe.fuse_median_histogram = fuse;
@@ -327,6 +337,8 @@ fn range_levels_match_cpu_on_random_frames() {
         (90, 100, 5, 64, RangeAxis::Rows, 50.0, 2.0, 3.0, 12),
         (201, 99, 3, 13, RangeAxis::Columns, 60.0, 1.4, 1.9, 20),
         (37, 23, 1, 64, RangeAxis::Columns, 50.0, 1.2, 1.6, 1),
+        // Bands of 300 rows: two histogram workgroups per band, the second one partial.
+        (150, 600, 3, 2, RangeAxis::Rows, 50.0, 1.5, 2.2, 8),
     ];
     for fuse in [true, false] {
         fe.fuse_median_histogram = fuse;

@@ -296,10 +296,11 @@ pub struct GpuFrontEnd {
     passes: Option<(u32, Vec<Arc<wgpu::ComputePipeline>>)>,
     /// GPU time of each pass of the last frame (ms), when timing is enabled.
     pub last_pass_ms: Vec<(&'static str, f64)>,
-    /// Runs the median inside the histogram pass (`Pass::MedianHistogram`); off (the
-    /// default): the two separate passes. Both give identical results (tests/gpu_vs_cpu.rs
-    /// runs both). Off until a quiet-machine A/B shows it pays: two loaded runs disagreed
-    /// (fused 11.05 vs 18.32 ms separate; 12.14 vs 5.25 ms), see `benches/kernels.rs`.
+    /// Runs the median inside the histogram pass (`Pass::MedianHistogram`, the default);
+    /// off: the two separate passes. Both give identical results (tests/gpu_vs_cpu.rs runs
+    /// both). On since the histogram counts per invocation: GPU timestamps at 640×480 on
+    /// lavapipe (quiet 2-core VM, 4 runs of `vigil bench`) gave 0.97–1.00 ms fused against
+    /// 1.14–1.19 ms for the median and histogram passes; `benches/kernels.rs` has the A/B.
     pub fuse_median_histogram: bool,
 }
 
@@ -314,7 +315,7 @@ const MAX_PASSES: u32 = 16;
 
 const WG: u32 = 64;
 /// Rows per histogram workgroup; mirrors HIST_ROWS in shaders/histogram.wgsl.
-const HIST_ROWS: u32 = 16;
+const HIST_ROWS: u32 = 256;
 
 impl GpuFrontEnd {
     /// Builds the front-end kernels on `gpu` (buffers are made for the first frame size).
@@ -338,7 +339,7 @@ impl GpuFrontEnd {
             timing: None,
             passes: None,
             last_pass_ms: Vec::new(),
-            fuse_median_histogram: false,
+            fuse_median_histogram: true,
         }
     }
 

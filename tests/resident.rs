@@ -374,12 +374,25 @@ fn readback_ring_reuses_slots_and_reads_in_any_order() {
             ring.map(&t, idx);
             pending.push((t, data, src));
         }
-        // Newest first.
+        // Newest first; every other one decoded in place (`read_with`).
         while let Some((t, data, _src)) = pending.pop() {
-            let out = ring.read(t).unwrap();
-            assert_eq!(out.len(), 2);
-            assert_eq!(bytemuck::cast_slice::<u8, u32>(&out[0]), &data[..]);
-            assert_eq!(bytemuck::cast_slice::<u8, u32>(&out[1]), &data[..1]);
+            if pending.len() % 2 == 0 {
+                let out = ring.read(t).unwrap();
+                assert_eq!(out.len(), 2);
+                assert_eq!(bytemuck::cast_slice::<u8, u32>(&out[0]), &data[..]);
+                assert_eq!(bytemuck::cast_slice::<u8, u32>(&out[1]), &data[..1]);
+            } else {
+                let (n, a, b) = ring
+                    .read_with(t, |out| {
+                        (
+                            out.len(),
+                            vigil::gpu::to_vec_of::<u32>(out[0]),
+                            vigil::gpu::to_vec_of::<u32>(out[1]),
+                        )
+                    })
+                    .unwrap();
+                assert_eq!((n, &a[..], &b[..]), (2, &data[..], &data[..1]));
+            }
         }
         assert_eq!(
             g.counters() - c0,

@@ -7,7 +7,7 @@ pub mod params;
 pub(crate) mod readback;
 
 pub use context::{Exec, Gpu, GpuCounters, GpuInfo};
-pub use readback::{PassTime, PassTimer, ReadbackRing, Reserved, Ticket};
+pub use readback::{to_vec_of, PassTime, PassTimer, ReadbackRing, Reserved, Ticket};
 
 /// Frames a GPU stage handed to its CPU twin because they exceed a device limit: counts
 /// them and says so once, on stderr (the front end, the SAD matcher and the foveator share it).

@@ -262,7 +262,18 @@ impl ReadbackRing {
 
     /// Waits for the submission of `t` (only that one) and copies out its regions, in the
     /// order they were staged; the slot is free again afterwards.
-    pub fn read(&mut self, mut t: Ticket) -> Result<Vec<Vec<u8>>, GpuError> {
+    pub fn read(&mut self, t: Ticket) -> Result<Vec<Vec<u8>>, GpuError> {
+        self.read_with(t, |regions| regions.iter().map(|r| r.to_vec()).collect())
+    }
+
+    /// As [`Self::read`], but hands the mapped regions (in the order they were staged) to
+    /// `f` instead of copying them out, so a caller that decodes them (e.g. into typed
+    /// vectors with [`to_vec_of`]) copies each byte once.
+    pub fn read_with<R>(
+        &mut self,
+        mut t: Ticket,
+        f: impl FnOnce(&[&[u8]]) -> R,
+    ) -> Result<R, GpuError> {
         t.live = false;
         let s = &mut self.slots[t.slot];
         let (Some(rx), Some(index)) = (s.rx.take(), s.index.take()) else {
@@ -294,10 +305,11 @@ impl ReadbackRing {
                     return Err(e);
                 }
             };
-            regions
+            let parts: Vec<&[u8]> = regions
                 .iter()
-                .map(|&(o, l)| view[o as usize..(o + l) as usize].to_vec())
-                .collect()
+                .map(|&(o, l)| &view[o as usize..(o + l) as usize])
+                .collect();
+            f(&parts)
         };
         s.buf.unmap();
         self.gpu.note_readback();
@@ -406,4 +418,35 @@ pub(crate) fn pass_writes<'a>(
     pass: &'static str,
 ) -> Option<wgpu::ComputePassTimestampWrites<'a>> {
     timer.as_deref_mut().and_then(|t| t.writes(pass))
+}
+
+/// `bytes` as a vector of `T`: one copy when `bytes` is aligned for `T` (a mapped read-back
+/// region is), else the element-wise copy. A trailing partial element is dropped.
+pub fn to_vec_of<T: bytemuck::Pod>(bytes: &[u8]) -> Vec<T> {
+    let n = bytes.len() / std::mem::size_of::<T>() * std::mem::size_of::<T>();
+    match bytemuck::try_cast_slice::<u8, T>(&bytes[..n]) {
+        Ok(v) => v.to_vec(),
+        Err(_) => bytemuck::pod_collect_to_vec(&bytes[..n]),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::to_vec_of;
+
+    #[test]
+    fn to_vec_of_decodes_aligned_and_unaligned_bytes_alike() {
+        let words: Vec<u32> = (0..257u32).map(|v| v.wrapping_mul(0x9e37_79b9)).collect();
+        let bytes: Vec<u8> = bytemuck::cast_slice(&words).to_vec();
+        assert_eq!(to_vec_of::<u32>(&bytes), words);
+        // The same bytes one byte off alignment (the element-wise path), with a trailing
+        // partial element that is dropped.
+        let mut shifted = vec![0u8];
+        shifted.extend_from_slice(&bytes);
+        shifted.push(7);
+        assert_eq!(to_vec_of::<u32>(&shifted[1..]), words);
+        let f: Vec<f32> = to_vec_of(&bytes[..8]);
+        assert_eq!(f.len(), 2);
+        assert_eq!(f[0].to_bits(), words[0]);
+    }
 }

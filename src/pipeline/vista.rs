@@ -19,6 +19,7 @@
 
 use crate::gpu::kernels::logpolar::{GpuLogPolar, MODE_MEAN, MODE_MEDIAN};
 use crate::gpu::params::unpack_rows;
+use crate::gpu::readback::to_vec_of;
 use crate::gpu::{CpuFallback, Exec, Gpu, PassTime, PassTimer, ReadbackRing};
 use crate::image::{Gray8, GrayF32};
 use crate::stereo::{Disparity, FillParams, SadParams, StereoError, StereoMatcher};
@@ -997,20 +998,36 @@ impl VistaPipeline {
         let ticket = res.ring.stage(&mut enc, &regions).map_err(gpu_err)?;
         let index = res.gpu.submit(enc.finish());
         res.ring.map(&ticket, index);
-        let out = res.ring.read(ticket).map_err(gpu_err)?;
+        // The disparity planes and the rectified left view are decoded straight from the
+        // mapped staging buffer (one copy); the small regions are copied out.
+        let (data, confidence, rect_words, out) = res
+            .ring
+            .read_with(ticket, |out| {
+                (
+                    to_vec_of::<f32>(out[0]),
+                    to_vec_of::<f32>(out[1]),
+                    rect.then(|| to_vec_of::<u32>(out[2])),
+                    // (indices kept: the first three stay empty here)
+                    out.iter()
+                        .enumerate()
+                        .map(|(i, r)| if i < 3 { Vec::new() } else { r.to_vec() })
+                        .collect::<Vec<_>>(),
+                )
+            })
+            .map_err(gpu_err)?;
         if let Some(t) = res.timer.as_ref() {
             res.times = t.decode(&out[4]);
         }
         let disparity = Disparity {
             width: w,
             height: h,
-            data: bytemuck::pod_collect_to_vec(&out[0]),
-            confidence: bytemuck::pod_collect_to_vec(&out[1]),
+            data,
+            confidence,
         };
-        let rectified_left = rect.then(|| Gray8 {
+        let rectified_left = rect_words.map(|words| Gray8 {
             width: w,
             height: h,
-            data: unpack_rows(w, h, &bytemuck::pod_collect_to_vec::<u8, u32>(&out[2])),
+            data: unpack_rows(w, h, &words),
         });
         let stereo_ms = t0.elapsed().as_secs_f64() * 1e3;
         let image = rectified_left.as_ref().unwrap_or(left);

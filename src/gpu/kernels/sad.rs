@@ -5,7 +5,7 @@
 
 use crate::error::GpuError;
 use crate::gpu::params::{pack_rows, stride_words};
-use crate::gpu::readback::{pass_writes, PassTimer, ReadbackRing};
+use crate::gpu::readback::{pass_writes, to_vec_of, PassTimer, ReadbackRing};
 use crate::gpu::{Gpu, GpuInfo};
 use std::sync::Arc;
 
@@ -889,11 +889,12 @@ impl GpuSad {
         let t = self.ring.stage(&mut enc, &regions)?;
         let idx = self.gpu.submit(enc.finish());
         self.ring.map(&t, idx);
-        let mut out = self.ring.read(t)?.into_iter();
-        let disp = bytemuck::pod_collect_to_vec(&out.next().unwrap_or_default());
-        let conf = bytemuck::pod_collect_to_vec(&out.next().unwrap_or_default());
-        let left = left.then(|| bytemuck::pod_collect_to_vec(&out.next().unwrap_or_default()));
-        Ok(SadOutput { disp, conf, left })
+        // Decoded straight from the mapped staging buffer: each byte is copied once.
+        self.ring.read_with(t, |out| SadOutput {
+            disp: to_vec_of(out[0]),
+            conf: to_vec_of(out[1]),
+            left: left.then(|| to_vec_of(out[2])),
+        })
     }
 
     /// Records the matcher's passes (prefilter, match, left/right check) for a `w × h`

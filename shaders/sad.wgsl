@@ -4,7 +4,7 @@
 // border rule — replicate — and tie rule: the smallest disparity index wins).
 //
 // Passes (one command buffer):
-//   sad_prefilter  one invocation per packed word (4 pixels; 3 word loads per row and
+//   sad_prefilter  one invocation per packed word (4 pixels; 4 word loads per row and
 //                  plane, `row6`): writes the matched planes
 //                  (x-Sobel clamped to ±cap, offset by cap — or the raw pixels) and the
 //                  texture plane T = min(|x-Sobel of left|, cap or 255).
@@ -73,31 +73,30 @@ fn pre_at(p: u32, x: i32, y: i32) -> u32 {
     return (pre[p * P.plane + yc * P.stride + (xc >> 2u)] >> ((xc & 3u) * 8u)) & 0xffu;
 }
 
-// Pixel (x, y) of source plane p, clamped to the image (the border is replicated).
-fn src_at(p: u32, x: i32, y: i32) -> u32 {
-    let xc = u32(clamp(x, 0, i32(P.width) - 1));
-    let yc = u32(clamp(y, 0, i32(P.height) - 1));
-    return (src[p * P.plane + yc * P.stride + (xc >> 2u)] >> ((xc & 3u) * 8u)) & 0xffu;
-}
-
-// The 6 pixels x0 − 1 … x0 + 4 of row y of plane p (as `src_at`): inside the image from
-// the 3 packed words that hold them (3 loads in place of 12), at the borders one by one.
+// The 6 pixels x0 − 1 … x0 + 4 (x0 = 4 · word) of row y of source plane p, clamped to the
+// image (the border replicated): from the 3 packed words that hold them and the row's last
+// pixel, with selects at the borders and no branch (lavapipe runs both sides of a branch
+// whose lanes disagree, so a per-pixel border path cost every invocation 6 more loads).
 struct Six {
     a: u32, b: u32, c: u32, d: u32, e: u32, f: u32,
 }
 
 fn row6(p: u32, x0: i32, y: i32) -> Six {
     let wx = u32(x0) >> 2u;
-    if wx > 0u && x0 + 4 < i32(P.width) {
-        let base = p * P.plane + u32(clamp(y, 0, i32(P.height) - 1)) * P.stride + wx;
-        let wl = src[base - 1u];
-        let wm = src[base];
-        let wr = src[base + 1u];
-        return Six(wl >> 24u, wm & 0xffu, (wm >> 8u) & 0xffu, (wm >> 16u) & 0xffu, wm >> 24u,
-            wr & 0xffu);
-    }
-    return Six(src_at(p, x0 - 1, y), src_at(p, x0, y), src_at(p, x0 + 1, y),
-        src_at(p, x0 + 2, y), src_at(p, x0 + 3, y), src_at(p, x0 + 4, y));
+    let row = p * P.plane + u32(clamp(y, 0, i32(P.height) - 1)) * P.stride;
+    let wl = src[row + max(wx, 1u) - 1u];
+    let wm = src[row + wx];
+    let wr = src[row + min(wx + 1u, P.stride - 1u)];
+    let last = P.width - 1u;
+    let vl = (src[row + (last >> 2u)] >> ((last & 3u) * 8u)) & 0xffu;
+    let xl = u32(x0);
+    return Six(
+        select(wl >> 24u, wm & 0xffu, wx == 0u),
+        wm & 0xffu,
+        select((wm >> 8u) & 0xffu, vl, xl + 1u > last),
+        select((wm >> 16u) & 0xffu, vl, xl + 2u > last),
+        select(wm >> 24u, vl, xl + 3u > last),
+        select(wr & 0xffu, vl, xl + 4u > last));
 }
 
 // x-Sobel of the 4 pixels x0 … x0 + 3 from rows y − 1 (u), y (m), y + 1 (l).

@@ -196,6 +196,72 @@ fn gpu_equals_cpu_on_random_pairs() {
     }
 }
 
+/// The prefilter's three planes, read back from the GPU, equal the CPU twin's byte for
+/// byte: widths 1–9 (words with 1–4 pixels, a single word, the left border in the last
+/// word), multiples of 4 (the last word full) and not, x-Sobel at two caps and raw.
+#[test]
+fn prefilter_planes_equal_cpu_at_every_border() {
+    let Some(g) = common::gpu() else { return };
+    let mut sad = GpuSad::new(g.clone());
+    let mut ring = vigil::gpu::ReadbackRing::new(g.clone(), "test.prefilter");
+    let mut cases = 0;
+    for (i, &(w, h)) in [
+        (1, 3),
+        (2, 5),
+        (3, 4),
+        (4, 6),
+        (5, 2),
+        (6, 7),
+        (7, 1),
+        (8, 9),
+        (9, 4),
+        (16, 8),
+        (97, 13),
+        (640, 12),
+    ]
+    .iter()
+    .enumerate()
+    {
+        let (l, r) = noise_pair(w, h, 1, 70 + i as u64);
+        for cap in [Some(31), Some(9), None] {
+            let p = SadParams {
+                num_disp: 4,
+                block: 3,
+                prefilter_cap: cap,
+                ..Default::default()
+            };
+            let u = p.uniform(w, h);
+            sad.upload(&l, &r).unwrap();
+            let mut enc = g.encoder("test.prefilter");
+            sad.record(&mut enc, w, h, &u, None).unwrap();
+            let f = sad.frame().unwrap();
+            let words = (f.stride * h * 3 * 4) as u64;
+            let t = ring.stage(&mut enc, &[(f.pre, 0, words)]).unwrap();
+            let idx = g.submit(enc.finish());
+            ring.map(&t, idx);
+            let packed: Vec<u32> = ring
+                .read_with(t, |out| vigil::gpu::to_vec_of(out[0]))
+                .unwrap();
+            let stride = f.stride;
+            let plane = |k: usize| -> Vec<u8> {
+                (0..w * h)
+                    .map(|i| {
+                        let (x, y) = (i % w, i / w);
+                        (packed[(k * h + y) * stride + x / 4] >> (8 * (x % 4))) as u8
+                    })
+                    .collect()
+            };
+            let cpu = csad::prefilter(&l.data, &r.data, &u);
+            let what = format!("{w}x{h} prefilter_cap={cap:?}");
+            assert_eq!(plane(0), cpu.left, "left plane, {what}");
+            assert_eq!(plane(1), cpu.right, "right plane, {what}");
+            assert_eq!(plane(2), cpu.tex, "texture plane, {what}");
+            cases += 1;
+        }
+    }
+    assert_eq!(cases, 36);
+}
+
 #[test]
 fn every_match_shape_equals_cpu() {
     // The match kernel's code shapes (`VIGIL_SAD_KERNEL`) give the CPU twin's bits, on a

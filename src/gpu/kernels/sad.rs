@@ -705,6 +705,10 @@ pub struct SadFrame<'a> {
     pub disp: &'a wgpu::Buffer,
     /// f32 confidence per pixel.
     pub conf: &'a wgpu::Buffer,
+    /// The prefilter's packed 8-bit planes (rows of `stride` words, planes of
+    /// `stride · height` words): matched left, matched right, texture
+    /// ([`crate::cpu::sad::prefilter`] is its CPU twin).
+    pub pre: &'a wgpu::Buffer,
 }
 
 impl GpuSad {
@@ -766,6 +770,7 @@ impl GpuSad {
             src: &b.src,
             disp: &b.disp,
             conf: &b.conf,
+            pre: &b.pre,
         })
     }
 

@@ -158,6 +158,20 @@ fn emit_right(xr: i32, y: i32, rb: u32) {
     }
 }
 
+// As emit_right, but the atomic only where the key beats what is there (a plain load
+// first). Same result; on lavapipe an atomic max is a compare-exchange loop per lane and a
+// lane whose key loses skips it. Used by the kernels whose disparity loop is not unrolled
+// (many disparities, most keys losing): 640×480 D = 128 35.6 → 29.4 ms, D = 64 about the
+// same; with D = 32 (unrolled) it was 1 ms slower.
+fn emit_right_guarded(xr: i32, y: i32, rb: u32) {
+    if rb < KEY_LIMIT && xr >= 0 && xr < i32(P.width) {
+        let i = u32(y) * P.width + u32(xr);
+        if INF - rb > atomicLoad(&rbest[i]) {
+            atomicMax(&rbest[i], INF - rb);
+        }
+    }
+}
+
 // The left view of pixel (x, y) from its streaming minimum: best cost c1 at index k1,
 // second best c2 outside k1 ± 1, the parabola neighbours cm = C(k1 − 1), cp = C(k1 + 1),
 // and the texture sum.

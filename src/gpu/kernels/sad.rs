@@ -276,11 +276,11 @@ fn min_update(i: u32, lr: bool, cheap: bool, sf: &str, k: &str, d: &str, val: &s
 
 /// Right view after disparity `d`: the last column's window minimum is complete for right
 /// pixel xs + S − 1 − d; the others shift.
-fn right_emit(s: u32, lr: bool, d: &str) -> Vec<String> {
+fn right_emit(s: u32, lr: bool, d: &str, emit: &str) -> Vec<String> {
     if !lr {
         return Vec::new();
     }
-    let mut v = vec![format!("emit_right(xs + {} - {d}, y, rb{});", s - 1, s - 1)];
+    let mut v = vec![format!("{emit}(xs + {} - {d}, y, rb{});", s - 1, s - 1)];
     v.extend((1..s).rev().map(|i| format!("rb{i} = rb{};", i - 1)));
     v.push("rb0 = INF;".into());
     v
@@ -297,6 +297,16 @@ struct Gen {
 }
 
 impl Gen {
+    /// The right view's merge: `emit_right_guarded` (a load before the atomic) where the
+    /// disparity loop is not unrolled, else `emit_right` (see shaders/sad.wgsl).
+    fn emit(&self) -> &'static str {
+        if self.v.unroll {
+            "emit_right"
+        } else {
+            "emit_right_guarded"
+        }
+    }
+
     /// Words of `bx` per output column.
     fn nw(&self) -> u32 {
         if self.v.swar {
@@ -386,7 +396,7 @@ impl Gen {
                     &format!("u{i}"),
                 ));
             }
-            v.extend(right_emit(self.s, self.lr, "d"));
+            v.extend(right_emit(self.s, self.lr, "d", self.emit()));
             // SWAR: the second disparity of the pair, when it is searched.
             let second = match k {
                 Some(k) => (k + 1 < self.nd).then(|| (String::new(), String::new())),
@@ -408,7 +418,7 @@ impl Gen {
                         &format!("u{i}h"),
                     ));
                 }
-                v.extend(right_emit(self.s, self.lr, "(d + 1)"));
+                v.extend(right_emit(self.s, self.lr, "(d + 1)", self.emit()));
                 if !close.is_empty() {
                     v.push(close);
                 }
@@ -467,7 +477,7 @@ impl Gen {
 }
 
 /// The left view of every output column of row y; the right view's remaining minima.
-fn finish_row(s: u32, tex: bool, lr: bool) -> String {
+fn finish_row(s: u32, tex: bool, lr: bool, emit: &str) -> String {
     let mut v = Vec::new();
     for i in 0..s {
         let t = if tex { format!("tb{i}") } else { "0u".into() };
@@ -475,7 +485,7 @@ fn finish_row(s: u32, tex: bool, lr: bool) -> String {
             "finish(xs + {i}, y, c1_{i}, k1_{i}, c2_{i}, cm{i}, cp{i}, {t});"
         ));
         if lr && i > 0 {
-            v.push(format!("emit_right(xs + {i} - dend, y, rb{i});"));
+            v.push(format!("{emit}(xs + {i} - dend, y, rb{i});"));
         }
     }
     lines(v, 8)
@@ -555,7 +565,7 @@ pub fn match_kernel(s: u32, r: u32, nd: u32, tex: bool, lr: bool, v: MatchVarian
         ("texture", texture_sums(s, b, tex, true)),
         ("min_vars", min_vars(s, lr)),
         ("kloop", g.kloop(true)),
-        ("finish", finish_row(s, tex, lr)),
+        ("finish", finish_row(s, tex, lr, g.emit())),
     ];
     let refs: Vec<(&str, &str)> = fills.iter().map(|(n, t)| (*n, t.as_str())).collect();
     super::template::fill("sad_match.wgsl", SAD_MATCH_WGSL, &refs)

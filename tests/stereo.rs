@@ -262,6 +262,32 @@ fn prefilter_planes_equal_cpu_at_every_border() {
     assert_eq!(cases, 36);
 }
 
+/// A single pair's matcher (`for_one_pair`, the CLI's) keeps the disparity loop a loop and
+/// gives the default matcher's output bit for bit (D = 32: the default unrolls it).
+#[test]
+fn one_pair_matcher_equals_the_default() {
+    let Some(g) = common::gpu() else { return };
+    let exec = Exec::Gpu(g);
+    let (l, r, _) = aloe();
+    let p = SadParams {
+        num_disp: 32,
+        ..Default::default()
+    };
+    let mut a = StereoMatcher::new(&exec);
+    let mut b = StereoMatcher::new(&exec).for_one_pair();
+    if std::env::var_os("VIGIL_SAD_KERNEL").is_none() {
+        assert_eq!(a.kernel_shape().as_deref(), Some("pwumxc"));
+        assert_eq!(b.kernel_shape().as_deref(), Some("pwmxc"));
+    }
+    let (da, db) = (
+        a.compute(&l, &r, &p).unwrap(),
+        b.compute(&l, &r, &p).unwrap(),
+    );
+    let bits = |d: &[f32]| d.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&da.data), bits(&db.data));
+    assert_eq!(bits(&da.confidence), bits(&db.confidence));
+}
+
 #[test]
 fn every_match_shape_equals_cpu() {
     // The match kernel's code shapes (`VIGIL_SAD_KERNEL`) give the CPU twin's bits, on a

@@ -175,7 +175,7 @@ pub fn run(a: SegmentArgs) -> anyhow::Result<()> {
         }
         (None, Some(rp)) => {
             let right = Gray8::load(rp)?;
-            let mut m = StereoMatcher::new(&exec);
+            let mut m = StereoMatcher::new(&exec).for_one_pair();
             let p = SadParams {
                 num_disp: a.max_disp,
                 block: a.block,
@@ -231,7 +231,7 @@ pub fn demo(assets: &Path, out: &Path) -> anyhow::Result<String> {
     let left = Gray8::load(dir.join("aloe_left.png"))?;
     let right = Gray8::load(dir.join("aloe_right.png"))?;
     let exec = super::open_exec()?;
-    let mut m = StereoMatcher::new(&exec);
+    let mut m = StereoMatcher::new(&exec).for_one_pair();
     let d = m.compute(&left, &right, &SadParams::default())?;
     let disparity = GrayF32::from_vec(d.width, d.height, d.data)?;
     let mut seg = Segmenter::new(&exec);

@@ -165,7 +165,7 @@ fn disparity(a: DisparityArgs) -> anyhow::Result<()> {
         anyhow::bail!("--ply needs --calib, or --focal and --baseline");
     }
     let exec = super::open_exec()?;
-    let mut m = StereoMatcher::new(&exec);
+    let mut m = StereoMatcher::new(&exec).for_one_pair();
     m.set_rectification(rect);
     let t = std::time::Instant::now();
     let d = m.compute(&left, &right, &p)?;
@@ -226,7 +226,7 @@ pub fn demo(assets: &Path, out: &Path) -> anyhow::Result<String> {
     let left = Gray8::load(dir.join("aloe_left.png"))?;
     let right = Gray8::load(dir.join("aloe_right.png"))?;
     let exec = super::open_exec()?;
-    let mut m = StereoMatcher::new(&exec);
+    let mut m = StereoMatcher::new(&exec).for_one_pair();
     let p = SadParams::default();
     let d = m.compute(&left, &right, &p)?;
     io::save(&out.join("aloe_disparity.pfm"), &d)?;

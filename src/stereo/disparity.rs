@@ -220,6 +220,23 @@ impl StereoMatcher {
         }
     }
 
+    /// For a single pair: the match kernel whose disparity loop is not unrolled
+    /// ([`crate::gpu::kernels::sad::MatchVariant::ONE_PAIR`]; same output, ~0.95 s less
+    /// LLVM compile on lavapipe at D ≤ 32), unless `VIGIL_SAD_KERNEL` names a shape.
+    pub fn for_one_pair(mut self) -> Self {
+        if std::env::var_os("VIGIL_SAD_KERNEL").is_none() {
+            if let Some(g) = self.gpu.as_mut() {
+                g.set_variant(crate::gpu::kernels::sad::MatchVariant::ONE_PAIR);
+            }
+        }
+        self
+    }
+
+    /// The GPU match kernel's shape name (`None` on the CPU reference).
+    pub fn kernel_shape(&self) -> Option<String> {
+        self.gpu.as_ref().map(|g| g.variant().name())
+    }
+
     /// Pairs that exceeded a device limit and were matched by the CPU twin instead.
     pub fn cpu_fallback_frames(&self) -> usize {
         self.fallback.frames()

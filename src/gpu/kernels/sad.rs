@@ -108,6 +108,16 @@ impl MatchVariant {
         s
     }
 
+    /// The shape for one pair matched once ([`crate::stereo::StereoMatcher::for_one_pair`]):
+    /// [`Self::DEFAULT`] with the disparity loop kept a loop. The unrolled kernel (D ≤ 32)
+    /// is about 0.45 ms faster per 640×480 frame on lavapipe but costs about 0.95 s of
+    /// LLVM compile in every process (Mesa's shader cache did not keep it: `vigil stereo
+    /// disparity` on the Aloe pair, D = 32, 1.05 s against 0.11 s); same output.
+    pub const ONE_PAIR: MatchVariant = MatchVariant {
+        unroll: false,
+        ..Self::DEFAULT
+    };
+
     /// `VIGIL_SAD_KERNEL` (a shape name, for same-binary comparisons), else [`Self::DEFAULT`].
     /// A name that is not a shape is said on stderr (the default is used), never silently.
     pub fn from_env() -> MatchVariant {

@@ -121,11 +121,19 @@ fn find_root(i: u32) -> u32 {
 // Mirrors SEG_WORDS in src/gpu/params.rs.
 const SEG: u32 = 8u;
 
+// Rows of a segment band: invocations g .. g + SEG_ROWS − 1 (one SIMD group on lavapipe)
+// take the same columns of SEG_ROWS consecutive rows, so a group skips a background word
+// only when all of them do, which is likelier down a blob than along a row. Mirrors
+// SEG_ROWS in src/gpu/params.rs.
+const SEG_ROWS: u32 = 8u;
+
 // (y, x0, x1) of segment g; y >= P.height when g is past the end.
 fn segment(g: u32) -> vec3<u32> {
     let per_row = (P.stride + SEG - 1u) / SEG;
-    let y = g / per_row;
-    let x0 = (g % per_row) * SEG * 4u;
+    let band = g / (per_row * SEG_ROWS);
+    let r = g % (per_row * SEG_ROWS);
+    let y = band * SEG_ROWS + r % SEG_ROWS;
+    let x0 = (r / SEG_ROWS) * SEG * 4u;
     return vec3<u32>(y, x0, min(x0 + SEG * 4u, P.width));
 }
 

@@ -115,19 +115,23 @@ fn front_end_matches_cpu_on_random_frames() {
 #[test]
 fn dense_noise_labels_match() {
     // Half the pixels foreground: long, tangled components stress the lock-free union.
+    // 201×99: the last band of 8 rows of segments reaches past the dispatch's rounding
+    // to 64 invocations, so a band left out would lose foreground.
     let Some(g) = common::gpu() else { return };
     let mut fe = GpuFrontEnd::new(g);
-    let img = noise(131, 77, 99);
-    let p = FrontEndParams {
-        median: 1,
-        low: Level::Absolute(128),
-        high: Level::Absolute(250),
-        max_components: 4096,
-        ..Default::default()
-    };
-    let gpu = fe.run(&img, &p, ALL, Stages::All).unwrap();
-    let cpu = vigil::cpu::frontend::run(&img, &p, ALL).unwrap();
-    assert_eq!(gpu, cpu);
+    for (w, h, seed) in [(131, 77, 99), (201, 99, 98)] {
+        let img = noise(w, h, seed);
+        let p = FrontEndParams {
+            median: 1,
+            low: Level::Absolute(128),
+            high: Level::Absolute(250),
+            max_components: 4096,
+            ..Default::default()
+        };
+        let gpu = fe.run(&img, &p, ALL, Stages::All).unwrap();
+        let cpu = vigil::cpu::frontend::run(&img, &p, ALL).unwrap();
+        assert_eq!(gpu, cpu, "{w}x{h}");
+    }
 }
 
 #[test]

@@ -9,7 +9,7 @@ use super::{median, with_common, HISTOGRAM_WGSL, LABEL_WGSL, THRESHOLD_WGSL};
 use crate::error::GpuError;
 use crate::gpu::params::{
     band_bins_at, pack_padded, stride_words, unpack_rows, FrameParams, COMP_HEADER, COMP_WORDS,
-    HIST_BAND_LEVELS, HIST_WORDS, RUN_WORDS, SEG_WORDS,
+    HIST_BAND_LEVELS, HIST_WORDS, RUN_WORDS, SEG_ROWS, SEG_WORDS,
 };
 use crate::gpu::readback::{Reserved, Ticket};
 use crate::gpu::{Gpu, ReadbackRing};
@@ -540,7 +540,7 @@ impl GpuFrontEnd {
             band_axis,
             band_chunks,
             max_components: p.max_components,
-            segments: (stride_words(w).div_ceil(SEG_WORDS) * h) as u32,
+            segments: (stride_words(w).div_ceil(SEG_WORDS) * h.next_multiple_of(SEG_ROWS)) as u32,
         }
     }
 

@@ -805,17 +805,18 @@ fn without_json<'py>(flags: Option<&Bound<'py, PyDict>>) -> PyResult<Option<Boun
 
 /// `vigil.cml_run(seq_dir, out_dir, **config)`: `vigil cml run SEQ --out OUT` with the
 /// keyword arguments as flags (`p_d=0.9`, `associator="gnn"`, `config="cml.toml"`, …);
-/// returns the summary (the `--json` object).
+/// returns the summary (the `--json` object). `seq_dir = None` with `observations=…`
+/// (and `odometry=…`, `truth=…`) runs a landmark log, as the CLI without a sequence.
 #[pyfunction]
 #[pyo3(signature = (seq_dir, out_dir, *, gpu = None, **config))]
 fn cml_run(
     py: Python<'_>,
-    seq_dir: PathBuf,
+    seq_dir: Option<PathBuf>,
     out_dir: PathBuf,
     gpu: Option<Py<PyGpu>>,
     config: Option<&Bound<'_, PyDict>>,
 ) -> PyResult<Py<PyAny>> {
-    let (argv, uj) = run_argv("vigil cml", &seq_dir, &out_dir, config)?;
+    let (argv, uj) = run_argv("vigil cml", seq_dir.as_deref(), &out_dir, config)?;
     let g = gpu_or_default(py, gpu)?;
     run_command(py, g.get(), argv, uj, |argv| {
         #[derive(Parser)]
@@ -833,17 +834,13 @@ fn cml_run(
 /// caller's own `--json FILE`, if any), as `cml_run` and `vista_run` pass them to the CLI.
 fn run_argv(
     prog: &str,
-    seq_dir: &Path,
+    seq_dir: Option<&Path>,
     out_dir: &Path,
     config: Option<&Bound<'_, PyDict>>,
 ) -> PyResult<(Vec<String>, Option<PathBuf>)> {
-    let mut argv = vec![
-        s(prog),
-        s("run"),
-        path_str(seq_dir),
-        s("--out"),
-        path_str(out_dir),
-    ];
+    let mut argv = vec![s(prog), s("run")];
+    argv.extend(seq_dir.map(path_str));
+    argv.extend([s("--out"), path_str(out_dir)]);
     argv.extend(flags_of(
         without_json(config)?.as_ref(),
         &["out", "sequence"],
@@ -869,7 +866,7 @@ fn vista_run(
     gpu: Option<Py<PyGpu>>,
     config: Option<&Bound<'_, PyDict>>,
 ) -> PyResult<Py<PyAny>> {
-    let (argv, uj) = run_argv("vigil vista", &seq_dir, &out_dir, config)?;
+    let (argv, uj) = run_argv("vigil vista", Some(&seq_dir), &out_dir, config)?;
     let g = gpu_or_default(py, gpu)?;
     run_command(py, g.get(), argv, uj, |argv| {
         #[derive(Parser)]

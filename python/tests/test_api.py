@@ -170,6 +170,32 @@ def test_cml_run_matches_cli_bytes(tmp_path):
     assert_same_tree(tmp_path / "cli2", tmp_path / "py2")
 
 
+def test_cml_run_of_a_landmark_log_matches_cli_bytes(tmp_path):
+    # A landmark log (no sequence folder) with the odometry bias states on, through the
+    # config file as the CLI reads it.
+    world = tmp_path / "world"
+    cli("sim", "landmarks", "--out", world, "--seed", 4, "--steps", 600)
+    cfg = tmp_path / "bias.toml"
+    cfg.write_text("[tracker]\nodometry_bias = true\n")
+    log = dict(observations=world / "observations.csv", odometry=world / "odometry.csv",
+               truth=world / "truth.json", fov_range=30, fov_span=180, config=cfg)
+    flags = []
+    for k, v in log.items():
+        flags += ["--" + k.replace("_", "-"), v]
+    cli("cml", "run", "--out", tmp_path / "cli", "--json", tmp_path / "cli.json", *flags)
+    s = vigil.cml_run(None, tmp_path / "py", **log)
+    assert_same_tree(tmp_path / "cli", tmp_path / "py")
+    _same_summary(s, tmp_path / "cli.json")
+    assert s["frames"] > 100
+    for k in ("odometry_scale_error", "odometry_scale_error_sigma", "gyro_bias", "gyro_bias_sigma"):
+        assert k in s, k
+    # a bias setting without the states is refused, naming the key
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[tracker]\nodometry_scale_sigma = 0.02\n")
+    with pytest.raises(ValueError, match="odometry_scale_sigma"):
+        vigil.cml_run(None, tmp_path / "bad", **{**log, "config": bad})
+
+
 def test_vista_run_matches_cli_bytes(tmp_path):
     seq = ASSETS / "vista/flight_sign"
     cli("vista", "run", seq, "--out", tmp_path / "cli", "--panel-every", 2, "--json", tmp_path / "cli.json")

@@ -161,9 +161,12 @@ def fovea(
 
 
 def cml_run(
-    seq_dir: PathType, out_dir: PathType, *, gpu: Optional[Gpu] = None, **config: Any
+    seq_dir: Optional[PathType], out_dir: PathType, *, gpu: Optional[Gpu] = None, **config: Any
 ) -> Dict[str, Any]:
     """``vigil cml run SEQ --out OUT`` with ``config`` as flags; returns the summary.
+
+    ``seq_dir=None`` with ``observations=``, ``odometry=`` (and ``truth=``) runs a landmark
+    log, as ``vigil cml run --observations ...`` without a sequence folder.
 
     The summary is the ``--json`` object (``frames``, ``targets``, ``health``, ...). The
     outputs (map.json, trajectory.csv, plots, ...) are the CLI's bytes. A run that the CLI

@@ -38,8 +38,9 @@ fn env_f64(k: &str) -> Option<f64> {
 /// (`off`, `young` or `interpolate`: the loop closure's pre-alignment) and
 /// `VIGIL_LM_MERGE_SIGMA` (the loop-closure fusion σ, m) and `VIGIL_LM_FOV_MARGIN` (m off
 /// the far end of the tracker's field of view: a target predicted there is not counted as
-/// missed; sightings are still matched), `VIGIL_LM_NSCAN` (the MHT's N-scan depth) and
-/// `VIGIL_LM_PD` (P_D of every associator).
+/// missed; sightings are still matched), `VIGIL_LM_NSCAN` (the MHT's N-scan depth),
+/// `VIGIL_LM_PD` (P_D of every associator) and `VIGIL_LM_NT` (new targets per frame of
+/// every associator; clutter stays 1 per frame).
 fn params_for(cfg: &LandmarkSimConfig) -> LandmarkRunParams {
     let mut p = LandmarkRunParams::for_world(cfg);
     if let (Some(m), Some(f)) = (env_f64("VIGIL_LM_FOV_MARGIN"), p.tracker.fov.as_mut()) {
@@ -59,6 +60,9 @@ fn params_for(cfg: &LandmarkSimConfig) -> LandmarkRunParams {
     }
     if let Some(g) = env_f64("VIGIL_LM_PD") {
         p.tracker.p_d = g;
+    }
+    if let (Some(nt), Some(f)) = (env_f64("VIGIL_LM_NT"), p.tracker.fov) {
+        p.tracker = p.tracker.with_counts(1.0, nt, f.area());
     }
     if let Some(g) = env_f64("VIGIL_LM_GATE") {
         p.tracker.gate_probability = g;

@@ -39,8 +39,9 @@ fn env_f64(k: &str) -> Option<f64> {
 /// `VIGIL_LM_MERGE_SIGMA` (the loop-closure fusion σ, m) and `VIGIL_LM_FOV_MARGIN` (m off
 /// the far end of the tracker's field of view: a target predicted there is not counted as
 /// missed; sightings are still matched), `VIGIL_LM_NSCAN` (the MHT's N-scan depth),
-/// `VIGIL_LM_PD` (P_D of every associator) and `VIGIL_LM_NT` (new targets per frame of
-/// every associator; clutter stays 1 per frame).
+/// `VIGIL_LM_PD` (P_D of every associator), `VIGIL_LM_NT` (new targets per frame of
+/// every associator; clutter stays 1 per frame) and `VIGIL_LM_CONFIRM_N` (the N of the
+/// M-of-N confirmation).
 fn params_for(cfg: &LandmarkSimConfig) -> LandmarkRunParams {
     let mut p = LandmarkRunParams::for_world(cfg);
     if let (Some(m), Some(f)) = (env_f64("VIGIL_LM_FOV_MARGIN"), p.tracker.fov.as_mut()) {
@@ -60,6 +61,9 @@ fn params_for(cfg: &LandmarkSimConfig) -> LandmarkRunParams {
     }
     if let Some(g) = env_f64("VIGIL_LM_PD") {
         p.tracker.p_d = g;
+    }
+    if let Some(n) = env_f64("VIGIL_LM_CONFIRM_N") {
+        p.tracker.confirm_n = n as usize;
     }
     if let (Some(nt), Some(f)) = (env_f64("VIGIL_LM_NT"), p.tracker.fov) {
         p.tracker = p.tracker.with_counts(1.0, nt, f.area());

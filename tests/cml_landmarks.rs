@@ -40,8 +40,8 @@ fn env_f64(k: &str) -> Option<f64> {
 /// the far end of the tracker's field of view: a target predicted there is not counted as
 /// missed; sightings are still matched), `VIGIL_LM_NSCAN` (the MHT's N-scan depth),
 /// `VIGIL_LM_PD` (P_D of every associator), `VIGIL_LM_NT` (new targets per frame of
-/// every associator; clutter stays 1 per frame) and `VIGIL_LM_CONFIRM_N` (the N of the
-/// M-of-N confirmation).
+/// every associator; clutter stays 1 per frame), `VIGIL_LM_CONFIRM_N` (the N of the
+/// M-of-N confirmation) and `VIGIL_LM_PD_FAR=near,far` (P_D falling linearly in range).
 fn params_for(cfg: &LandmarkSimConfig) -> LandmarkRunParams {
     let mut p = LandmarkRunParams::for_world(cfg);
     if let (Some(m), Some(f)) = (env_f64("VIGIL_LM_FOV_MARGIN"), p.tracker.fov.as_mut()) {
@@ -61,6 +61,14 @@ fn params_for(cfg: &LandmarkSimConfig) -> LandmarkRunParams {
     }
     if let Some(g) = env_f64("VIGIL_LM_PD") {
         p.tracker.p_d = g;
+    }
+    if let Ok(v) = std::env::var("VIGIL_LM_PD_FAR") {
+        // "near,far": P_D at the vehicle and at the far end of the field of view
+        let v: Vec<f64> = v.split(',').filter_map(|x| x.trim().parse().ok()).collect();
+        if let [near, far] = v[..] {
+            p.tracker.p_d = near;
+            p.tracker.p_d_far = Some(far);
+        }
     }
     if let Some(n) = env_f64("VIGIL_LM_CONFIRM_N") {
         p.tracker.confirm_n = n as usize;
@@ -1032,4 +1040,44 @@ fn odometry_bias_is_configured_validated_and_estimated() {
         .iter()
         .find(|e| e.reason.contains("odometry scale error estimate"));
     assert!(ev.is_some(), "{:?}", r.health);
+}
+
+/// `[tracker] p_d_far` (P_D falling linearly in range to the far end of the field of view)
+/// is read and validated with its key named, and reaches the tracker: on a landmark world
+/// (seed 4, 1,200 steps) a steep fall (0.8 → 0.3) changes the MHT's decisions (its map and
+/// its committed labels differ from the constant-P_D run's).
+#[test]
+fn p_d_far_is_configured_validated_and_used() {
+    use vigil::pipeline::cml::run_observations;
+    let p = apply("[tracker]\np_d_far = 0.5\n").unwrap();
+    assert_eq!(p.tracker.p_d_far, Some(0.5));
+    for bad in ["0.0", "1.5", "nan"] {
+        let e = apply(&format!("[tracker]\np_d_far = {bad}\n")).unwrap_err();
+        assert!(e.contains("p_d_far"), "{bad}: {e}");
+    }
+    let w = LandmarkWorld::generate(&LandmarkSimConfig {
+        seed: 4,
+        steps: 1200,
+        ..LandmarkSimConfig::default()
+    })
+    .unwrap();
+    let (frames, labels) = w.frames();
+    let run = |extra: &str| {
+        let p = apply(&format!("{SUITE_TABLE}{extra}")).unwrap();
+        run_observations(&frames, &labels, None, &p, |_| {}).unwrap()
+    };
+    let (flat, ramp) = (run(""), run("p_d_far = 0.3\n"));
+    let targets = |r: &vigil::pipeline::cml::CmlResult| r.map.ids().len();
+    let pose = |r: &vigil::pipeline::cml::CmlResult| r.map.vehicle();
+    eprintln!(
+        "targets {} vs {}, pose {:?} vs {:?}",
+        targets(&flat),
+        targets(&ramp),
+        pose(&flat),
+        pose(&ramp)
+    );
+    assert!(
+        targets(&flat) != targets(&ramp) || pose(&flat) != pose(&ramp),
+        "p_d_far changed nothing"
+    );
 }

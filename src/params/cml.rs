@@ -586,6 +586,9 @@ fn check_fov(f: &FieldOfView) -> Result<(), String> {
 pub struct TrackerConfig {
     /// Probability of detection of a target in the field of view, (0, 1].
     pub p_d: Option<f64>,
+    /// P_D at the far end of the field of view, (0, 1]: P_D falls linearly in range from
+    /// `p_d` at the vehicle to this (the tracker's `p_d_far`). Unset: `p_d` everywhere.
+    pub p_d_far: Option<f64>,
     /// Clutter: expected false returns per frame (over the field of view) or a density per
     /// m² (per m²·feature range with features); give one of the two.
     pub clutter_per_frame: Option<f64>,
@@ -803,6 +806,12 @@ impl TrackerConfig {
                 return Err(format!("p_d = {v}: must be in (0, 1]"));
             }
             p.tracker.p_d = v;
+        }
+        if let Some(v) = self.p_d_far {
+            if !(v > 0.0 && v <= 1.0) {
+                return Err(format!("p_d_far = {v}: must be in (0, 1]"));
+            }
+            p.tracker.p_d_far = Some(v);
         }
         if self.clutter_per_frame.is_some() && self.clutter_density.is_some() {
             return Err("clutter_per_frame and clutter_density: give one of the two".into());

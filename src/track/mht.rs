@@ -130,14 +130,15 @@ impl ScoreConfirmation {
 
     /// Score increment of a detection with gate log-likelihood `ll` (`None` cannot occur
     /// for an assigned pair; treated as 0).
-    fn hit_increment(&self, e: &Engine, ll: Option<f64>, z: &Observation) -> f64 {
-        e.params.p_d.ln() + ll.unwrap_or(0.0) - e.log_beta(e.params.beta_ft, z)
+    fn hit_increment(&self, e: &Engine, ll: Option<f64>, z: &Observation, p_d: f64) -> f64 {
+        p_d.ln() + ll.unwrap_or(0.0) - e.log_beta(e.params.beta_ft, z)
     }
 
-    /// Score increment of a miss (in view: `ln(1 − P_D)`, else 0).
-    fn miss_increment(&self, e: &Engine, in_view: bool) -> f64 {
+    /// Score increment of a miss of a track whose P_D is `p_d` (in view: `ln(1 − P_D)`,
+    /// else 0).
+    fn miss_increment(&self, in_view: bool, p_d: f64) -> f64 {
         if in_view {
-            (1.0 - e.params.p_d).max(1e-9).ln()
+            (1.0 - p_d).max(1e-9).ln()
         } else {
             0.0
         }
@@ -371,6 +372,8 @@ struct ParentCosts {
     baseline: f64,
     /// Per tentative track of the parent: predicted in view.
     track_view: Vec<bool>,
+    /// Per tentative track of the parent: P_D at its predicted position.
+    track_pd: Vec<f64>,
     /// `[row][track]`: gate log-likelihood of the pair (`None` outside the gate).
     track_ll: Vec<Vec<Option<f64>>>,
 }
@@ -1183,25 +1186,53 @@ impl Engine {
     /// alarm. Returns it with the columns, the all-missed baseline log-score and the
     /// in-view flags and gate log-likelihoods `ll[row][track]` of the tentative tracks.
     fn cost_matrix(&self, ctx: &ChildContext<'_>, parent: &Hyp) -> ParentCosts {
-        let ln_pd = self.params.p_d.ln();
+        // ln P_D and ln(1 − P_D) of a target predicted at h (P_D may fall with range);
         // P_D = 1 is allowed: a miss is then (nearly) impossible rather than −∞
-        let ln_miss = (1.0 - self.params.p_d).max(1e-9).ln();
+        let pd = |h: &Vector2<f64>| self.params.p_d_at(h, ctx.fov.as_ref());
+        let ln_pd = |h: &Vector2<f64>| pd(h).ln();
+        let ln_miss = |h: &Vector2<f64>| (1.0 - pd(h)).max(1e-9).ln();
         let (obs, g, g_obs) = (ctx.obs, ctx.g, ctx.g_obs);
         let mg = g_obs.len();
-        let base_conf: f64 =
-            ctx.g_cands.iter().filter(|&&c| g.cands[c].in_view).count() as f64 * ln_miss;
+        // Sums of the in-view miss terms; with a constant P_D as count × ln(1 − P_D), the
+        // arithmetic of the constant-P_D tracker (bit-identical results).
+        let flat = self.params.p_d_far.is_none();
+        let miss_sum = |hs: &mut dyn Iterator<Item = Vector2<f64>>| -> f64 {
+            if flat {
+                hs.count() as f64 * (1.0 - self.params.p_d).max(1e-9).ln()
+            } else {
+                hs.map(|h| ln_miss(&h)).sum()
+            }
+        };
+        let base_conf = miss_sum(
+            &mut ctx
+                .g_cands
+                .iter()
+                .filter(|&&c| g.cands[c].in_view)
+                .map(|&c| g.cands[c].h),
+        );
         let mut cols: Vec<Col> = ctx.g_cands.iter().map(|&c| Col::Confirmed(c)).collect();
         cols.extend((0..parent.tracks.len()).map(Col::Tentative));
         let T = cols.len();
         let track_pred: Vec<(Vector2<f64>, Matrix2<f64>)> =
             parent.tracks.iter().map(|t| self.track_pred(t)).collect();
         let track_view: Vec<bool> = track_pred.iter().map(|(h, _)| in_fov(ctx.fov, h)).collect();
-        let baseline = base_conf + track_view.iter().filter(|&&v| v).count() as f64 * ln_miss;
+        let baseline = base_conf
+            + miss_sum(
+                &mut track_pred
+                    .iter()
+                    .zip(&track_view)
+                    .filter(|(_, &v)| v)
+                    .map(|((h, _), _)| *h),
+            );
         let mut track_ll = vec![vec![None; parent.tracks.len()]; mg];
         let mut C = CostMatrix::forbidden(mg, T + 2 * mg);
         for (r, &j) in g_obs.iter().enumerate() {
             let z = &obs[j];
             for (ci, col) in cols.iter().enumerate() {
+                let h = match *col {
+                    Col::Confirmed(c) => g.cands[c].h,
+                    Col::Tentative(ti) => track_pred[ti].0,
+                };
                 let (ll, view) = match *col {
                     Col::Confirmed(c) => match g.conf_gate[j].iter().find(|e| e.0 == c) {
                         Some(e) => (Some(e.1), g.cands[c].in_view),
@@ -1223,7 +1254,7 @@ impl Engine {
                     }
                 };
                 if let Some(ll) = ll {
-                    let score = ln_pd + ll - if view { ln_miss } else { 0.0 };
+                    let score = ln_pd(&h) + ll - if view { ln_miss(&h) } else { 0.0 };
                     C.set(r, ci, -score);
                 }
             }
@@ -1234,6 +1265,7 @@ impl Engine {
             cols,
             baseline,
             track_view,
+            track_pd: track_pred.iter().map(|(h, _)| pd(h)).collect(),
             track_ll,
         }
     }
@@ -1323,8 +1355,10 @@ impl Engine {
             }
             if let Some(s) = &self.score {
                 let inc = match hit[ti] {
-                    Some(r) => s.hit_increment(self, pc.track_ll[r][ti], &obs[g_obs[r]]),
-                    None => s.miss_increment(self, pc.track_view[ti]),
+                    Some(r) => {
+                        s.hit_increment(self, pc.track_ll[r][ti], &obs[g_obs[r]], pc.track_pd[ti])
+                    }
+                    None => s.miss_increment(pc.track_view[ti], pc.track_pd[ti]),
                 };
                 t.llr += inc;
                 t.peak = t.peak.max(t.llr);

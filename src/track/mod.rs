@@ -242,6 +242,12 @@ pub struct TrackerParams {
     pub feature_range: [f64; 2],
     /// Use size and φ1 (when present) in gating and likelihoods.
     pub use_features: bool,
+    /// P_D at the far end of the field of view (`fov.range_max`): the probability of
+    /// detection falls linearly in range from `p_d` at the vehicle to this value (as a
+    /// real sensor's does); `None`: `p_d` everywhere. Needs a field of view (the frame's or
+    /// `fov`).
+    #[serde(default)]
+    pub p_d_far: Option<f64>,
 }
 
 impl Default for TrackerParams {
@@ -259,6 +265,7 @@ impl Default for TrackerParams {
             fov: None,
             feature_range: [2.0, 1.0],
             use_features: true,
+            p_d_far: None,
         }
     }
 }
@@ -272,6 +279,19 @@ impl TrackerParams {
         self
     }
 
+    /// P_D of a target predicted at `z` (sensor frame, m) in the field of view `fov` (the
+    /// frame's, else `self.fov`): `p_d`, or with `p_d_far`, linear in range from `p_d` at 0
+    /// to `p_d_far` at `range_max`.
+    pub fn p_d_at(&self, z: &nalgebra::Vector2<f64>, fov: Option<&FieldOfView>) -> f64 {
+        match (self.p_d_far, fov.or(self.fov.as_ref())) {
+            (Some(far), Some(f)) if f.range_max > 0.0 => {
+                let t = (z.norm() / f.range_max).clamp(0.0, 1.0);
+                self.p_d + (far - self.p_d) * t
+            }
+            _ => self.p_d,
+        }
+    }
+
     /// Check ranges; names the offending field.
     pub fn validate(&self) -> Result<(), TrackError> {
         let bad = |name: &str, value: f64| {
@@ -282,6 +302,11 @@ impl TrackerParams {
         };
         if !(self.p_d > 0.0 && self.p_d <= 1.0) {
             return bad("p_d", self.p_d);
+        }
+        if let Some(v) = self.p_d_far {
+            if !(v > 0.0 && v <= 1.0) {
+                return bad("p_d_far", v);
+            }
         }
         if !(self.beta_ft > 0.0 && self.beta_ft.is_finite()) {
             return bad("beta_ft", self.beta_ft);
@@ -399,4 +424,46 @@ pub fn resolve_merged(
         }
     }
     id
+}
+
+#[cfg(test)]
+mod p_d_tests {
+    use super::TrackerParams;
+    use crate::slam::FieldOfView;
+    use nalgebra::Vector2;
+
+    /// `p_d_far` makes P_D fall linearly in range to the far end of the field of view
+    /// (clamped beyond it); without it, or without a field of view, P_D is `p_d`.
+    #[test]
+    fn p_d_falls_linearly_with_range_to_p_d_far() {
+        let fov = FieldOfView::sector(0.0, 30.0, 180.0);
+        let p = TrackerParams {
+            p_d: 0.9,
+            p_d_far: Some(0.6),
+            fov: Some(fov),
+            ..Default::default()
+        };
+        let at = |x: f64, y: f64| p.p_d_at(&Vector2::new(x, y), None);
+        assert!((at(0.0, 0.0) - 0.9).abs() < 1e-12);
+        assert!((at(15.0, 0.0) - 0.75).abs() < 1e-12);
+        assert!((at(0.0, -30.0) - 0.6).abs() < 1e-12);
+        assert!((at(40.0, 0.0) - 0.6).abs() < 1e-12);
+        let flat = TrackerParams { p_d_far: None, ..p };
+        assert_eq!(flat.p_d_at(&Vector2::new(20.0, 0.0), None), 0.9);
+        let no_fov = TrackerParams { fov: None, ..p };
+        assert_eq!(no_fov.p_d_at(&Vector2::new(20.0, 0.0), None), 0.9);
+        // the frame's field of view wins over the parameters'
+        let near = FieldOfView::sector(0.0, 20.0, 180.0);
+        assert!((no_fov.p_d_at(&Vector2::new(10.0, 0.0), Some(&near)) - 0.75).abs() < 1e-12);
+        assert!((p.p_d_at(&Vector2::new(10.0, 0.0), Some(&near)) - 0.75).abs() < 1e-12);
+        assert!(p.validate().is_ok());
+        for bad in [0.0, 1.5, f64::NAN] {
+            let e = TrackerParams {
+                p_d_far: Some(bad),
+                ..p
+            }
+            .validate();
+            assert!(format!("{e:?}").contains("p_d_far"), "{bad}: {e:?}");
+        }
+    }
 }

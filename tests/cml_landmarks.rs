@@ -909,6 +909,16 @@ fn apply(text: &str) -> Result<vigil::pipeline::cml::CmlParams, String> {
     p.apply_config(&c).and_then(|_| p.validate()).map(|_| p)
 }
 
+/// The landmark world of seed 4 over `steps` odometry steps (the config tests' world).
+fn seed4_world(steps: usize) -> LandmarkWorld {
+    LandmarkWorld::generate(&LandmarkSimConfig {
+        seed: 4,
+        steps,
+        ..LandmarkSimConfig::default()
+    })
+    .unwrap()
+}
+
 /// `[sensor] sighting_noise_scale` reaches every sighting of an `--observations` run (the
 /// rows' stated covariances are multiplied by its square: the mean NIS falls), is
 /// validated with the key named, and is refused by runs from sonar images.
@@ -919,12 +929,7 @@ fn sighting_noise_scale_scales_every_sighting_and_is_validated() {
         let e = apply(&format!("[sensor]\nsighting_noise_scale = {bad}\n")).unwrap_err();
         assert!(e.contains("sighting_noise_scale = "), "{bad}: {e}");
     }
-    let w = LandmarkWorld::generate(&LandmarkSimConfig {
-        seed: 4,
-        steps: 600,
-        ..LandmarkSimConfig::default()
-    })
-    .unwrap();
+    let w = seed4_world(600);
     let (frames, labels) = w.frames();
     let nis = |scale: f64| {
         let p = apply(&format!(
@@ -987,12 +992,7 @@ fn odometry_bias_is_configured_validated_and_estimated() {
         e.contains("odometry_bias = true: applies to --observations"),
         "{e}"
     );
-    let w = LandmarkWorld::generate(&LandmarkSimConfig {
-        seed: 4,
-        steps: 1200,
-        ..LandmarkSimConfig::default()
-    })
-    .unwrap();
+    let w = seed4_world(1200);
     let (frames, labels) = w.frames();
     let p = apply(&format!("{SUITE_TABLE}odometry_bias = true\n")).unwrap();
     let r = run_observations(&frames, &labels, None, &p, |_| {}).unwrap();
@@ -1044,8 +1044,8 @@ fn odometry_bias_is_configured_validated_and_estimated() {
 
 /// `[tracker] p_d_far` (P_D falling linearly in range to the far end of the field of view)
 /// is read and validated with its key named, and reaches the tracker: on a landmark world
-/// (seed 4, 1,200 steps) a steep fall (0.8 → 0.3) changes the MHT's decisions (its map and
-/// its committed labels differ from the constant-P_D run's).
+/// (seed 4, 1,200 steps) a steep fall (0.8 → 0.3) changes the MHT's decisions (its map's
+/// target count or its final pose differs from the constant-P_D run's).
 #[test]
 fn p_d_far_is_configured_validated_and_used() {
     use vigil::pipeline::cml::run_observations;
@@ -1055,12 +1055,7 @@ fn p_d_far_is_configured_validated_and_used() {
         let e = apply(&format!("[tracker]\np_d_far = {bad}\n")).unwrap_err();
         assert!(e.contains("p_d_far"), "{bad}: {e}");
     }
-    let w = LandmarkWorld::generate(&LandmarkSimConfig {
-        seed: 4,
-        steps: 1200,
-        ..LandmarkSimConfig::default()
-    })
-    .unwrap();
+    let w = seed4_world(1200);
     let (frames, labels) = w.frames();
     let run = |extra: &str| {
         let p = apply(&format!("{SUITE_TABLE}{extra}")).unwrap();

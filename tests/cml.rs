@@ -386,6 +386,16 @@ fn tracker_config_from_sequence_toml_and_config_file_with_validation() {
         ("[tracker]\np_d = nan\n", "p_d"),
         ("[tracker]\np_d_far = 0.0\n", "p_d_far"),
         ("[tracker]\np_d_far = nan\n", "p_d_far"),
+        ("[tracker]\nview_probability = 1\n", "view_probability"),
+        ("[tracker]\nrevisit_frames = -5\n", "revisit_frames"),
+        (
+            "[tracker]\nn_scan = 0\nrevisit_frames = 50\n",
+            "revisit_frames",
+        ),
+        (
+            "[tracker]\nn_scan = 0\nconfirm_early = true\n",
+            "confirm_early",
+        ),
         ("[tracker]\nclutter_per_frame = -1.0\n", "clutter_per_frame"),
         ("[tracker]\ngate_probability = 1.0\n", "gate_probability"),
         ("[tracker]\nconfirm_m = 4\nconfirm_n = 3\n", "confirm_m"),

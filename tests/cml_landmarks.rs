@@ -41,7 +41,9 @@ fn env_f64(k: &str) -> Option<f64> {
 /// missed; sightings are still matched), `VIGIL_LM_NSCAN` (the MHT's N-scan depth),
 /// `VIGIL_LM_PD` (P_D of every associator), `VIGIL_LM_NT` (new targets per frame of
 /// every associator; clutter stays 1 per frame), `VIGIL_LM_CONFIRM_N` (the N of the
-/// M-of-N confirmation) and `VIGIL_LM_PD_FAR=near,far` (P_D falling linearly in range).
+/// M-of-N confirmation), `VIGIL_LM_PD_FAR=near,far` (P_D falling linearly in range),
+/// `VIGIL_LM_VIEWP=1` (the tracker's `view_probability`), `VIGIL_LM_REVISIT=N` (its
+/// `revisit_frames`, 0 = off) and `VIGIL_LM_EARLY=0|1` (its `confirm_early`).
 fn params_for(cfg: &LandmarkSimConfig) -> LandmarkRunParams {
     let mut p = LandmarkRunParams::for_world(cfg);
     if let (Some(m), Some(f)) = (env_f64("VIGIL_LM_FOV_MARGIN"), p.tracker.fov.as_mut()) {
@@ -69,6 +71,18 @@ fn params_for(cfg: &LandmarkSimConfig) -> LandmarkRunParams {
             p.tracker.p_d = near;
             p.tracker.p_d_far = Some(far);
         }
+    }
+    if let Some(n) = std::env::var("VIGIL_LM_REVISIT")
+        .ok()
+        .and_then(|v| v.parse::<usize>().ok())
+    {
+        p.tracker.revisit_frames = n;
+    }
+    if let Ok(v) = std::env::var("VIGIL_LM_EARLY") {
+        p.tracker.confirm_early = v != "0";
+    }
+    if std::env::var("VIGIL_LM_VIEWP").is_ok() {
+        p.tracker.view_probability = true;
     }
     if let Some(n) = env_f64("VIGIL_LM_CONFIRM_N") {
         p.tracker.confirm_n = n as usize;
@@ -517,7 +531,7 @@ const SUITE_TABLE: &str =
      gate_probability = 0.9999\nconfirm_m = 2\nconfirm_n = 3\ndelete_misses = 0\n\
      n_scan = 3\nmax_hypotheses = 10\nuse_features = false\n\
      new_track_exclusion = 0.999999\nloop_closure = true\n\
-     local_submap_reach = 35.0\n";
+     local_submap_reach = 35.0\nrevisit_frames = 50\nconfirm_early = true\n";
 
 /// `vigil cml run --observations … --odometry …` on a landmark log with a one-step gyro
 /// glitch (seed 10, 1,200 steps: ~19° at t = 60.2 s):
@@ -1075,4 +1089,49 @@ fn p_d_far_is_configured_validated_and_used() {
         targets(&flat) != targets(&ramp) || pose(&flat) != pose(&ramp),
         "p_d_far changed nothing"
     );
+}
+
+/// `[tracker] view_probability`, `revisit_frames` and `confirm_early` are read (the suite
+/// table gives `LandmarkRunParams::for_world`'s values), and each changes a landmark run.
+#[test]
+fn view_probability_revisit_and_early_confirmation_keys_are_read_and_used() {
+    use vigil::pipeline::cml::run_observations;
+    let p = apply(SUITE_TABLE).unwrap();
+    let w = LandmarkWorld::generate(&LandmarkSimConfig {
+        seed: 4,
+        ..LandmarkSimConfig::default()
+    })
+    .unwrap();
+    let world = LandmarkRunParams::for_world(&w.config).tracker;
+    assert_eq!(p.tracker.revisit_frames, world.revisit_frames);
+    assert_eq!(p.tracker.confirm_early, world.confirm_early);
+    assert_eq!(p.tracker.view_probability, world.view_probability);
+    assert!(
+        !p.tracker.view_probability && p.tracker.revisit_frames == 50 && p.tracker.confirm_early
+    );
+    // long enough for revisits after 50 frames away
+    let w = seed4_world(3000);
+    let (frames, labels) = w.frames();
+    // the suite table with `extra`'s key replaced
+    let run = |extra: &str| {
+        let k = extra.split('=').next().unwrap().trim();
+        let table: String = SUITE_TABLE
+            .lines()
+            .filter(|l| l.split('=').next().unwrap().trim() != k)
+            .map(|l| format!("{l}\n"))
+            .collect();
+        let p = apply(&format!("{table}{extra}")).unwrap();
+        run_observations(&frames, &labels, None, &p, |_| {}).unwrap()
+    };
+    let key = |r: &vigil::pipeline::cml::CmlResult| (r.map.ids().len(), r.map.vehicle());
+    let base = key(&run(""));
+    for extra in [
+        "view_probability = true\n",
+        "revisit_frames = 0\n",
+        "confirm_early = false\n",
+    ] {
+        let k = key(&run(extra));
+        eprintln!("{extra:?}: {k:?} vs {base:?}");
+        assert!(k != base, "{extra:?} changed nothing");
+    }
 }

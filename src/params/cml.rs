@@ -589,6 +589,17 @@ pub struct TrackerConfig {
     /// P_D at the far end of the field of view, (0, 1]: P_D falls linearly in range from
     /// `p_d` at the vehicle to this (the tracker's `p_d_far`). Unset: `p_d` everywhere.
     pub p_d_far: Option<f64>,
+    /// Weight P_D in the miss terms by the probability that the target lies inside the
+    /// field of view given its predicted covariance (the tracker's `view_probability`).
+    /// Default false.
+    pub view_probability: Option<bool>,
+    /// Revisit corroboration: a return of a confirmed target not updated for this many
+    /// frames is fused only with a second consistent return in the N-scan window (the
+    /// tracker's `revisit_frames`; 0 = off, the default; needs `n_scan` ≥ 1).
+    pub revisit_frames: Option<usize>,
+    /// M-of-N confirmation at the track's first detection when the N-scan window already
+    /// holds the rest (the tracker's `confirm_early`; default false; needs `n_scan` ≥ 1).
+    pub confirm_early: Option<bool>,
     /// Clutter: expected false returns per frame (over the field of view) or a density per
     /// m² (per m²·feature range with features); give one of the two.
     pub clutter_per_frame: Option<f64>,
@@ -813,6 +824,15 @@ impl TrackerConfig {
             }
             p.tracker.p_d_far = Some(v);
         }
+        if let Some(v) = self.view_probability {
+            p.tracker.view_probability = v;
+        }
+        if let Some(v) = self.revisit_frames {
+            p.tracker.revisit_frames = v;
+        }
+        if let Some(v) = self.confirm_early {
+            p.tracker.confirm_early = v;
+        }
         if self.clutter_per_frame.is_some() && self.clutter_density.is_some() {
             return Err("clutter_per_frame and clutter_density: give one of the two".into());
         }
@@ -884,6 +904,16 @@ impl TrackerConfig {
                     "new_track_exclusion = {v}: must be in (0, 1), or 0 for off"
                 ));
             }
+        }
+        // both look at the N-scan window
+        if p.tracker.n_scan == 0 && p.tracker.revisit_frames > 0 {
+            return Err(format!(
+                "revisit_frames = {}: needs n_scan ≥ 1 (the corroborating return is sought in the N-scan window)",
+                p.tracker.revisit_frames
+            ));
+        }
+        if p.tracker.n_scan == 0 && p.tracker.confirm_early {
+            return Err("confirm_early = true: needs n_scan ≥ 1".into());
         }
         Ok(())
     }

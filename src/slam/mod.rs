@@ -169,6 +169,46 @@ impl FieldOfView {
         wrap_angle(y.atan2(x) - self.bearing_centre).abs() <= self.half_span
     }
 
+    /// Probability that a point distributed as N(`z`, `A`) (vehicle frame, m; `A` its 2×2
+    /// covariance) lies inside the sector. Range and bearing are treated as independent
+    /// Gaussians from the linearisation at `z`: `σ_r² = u_rᵀ A u_r`, `σ_θ² = u_tᵀ A u_t / r²`
+    /// (`u_r`, `u_t` the radial and tangential unit vectors), so the result is
+    /// `[Φ((r_max − r)/σ_r) − Φ((r_min − r)/σ_r)] · [Φ((α − θ)/σ_θ) − Φ((−α − θ)/σ_θ)]`
+    /// with `α` the half span (the bearing factor is 1 for a full circle). With a zero
+    /// variance a factor is the indicator of [`contains`](Self::contains)'s test.
+    pub fn probability_inside(
+        &self,
+        z: &nalgebra::Vector2<f64>,
+        A: &nalgebra::Matrix2<f64>,
+    ) -> f64 {
+        let r = z.norm();
+        if r < 1e-9 {
+            return if self.range_min <= 0.0 { 1.0 } else { 0.0 };
+        }
+        let ur = z / r;
+        let ut = nalgebra::Vector2::new(-ur[1], ur[0]);
+        let sr = (ur.dot(&(A * ur))).max(0.0).sqrt();
+        let sb = (ut.dot(&(A * ut))).max(0.0).sqrt() / r;
+        // P(lo ≤ X ≤ hi) for X ~ N(m, s²)
+        let band = |lo: f64, hi: f64, m: f64, s: f64| -> f64 {
+            if s <= 0.0 || !s.is_finite() {
+                return if m >= lo && m <= hi { 1.0 } else { 0.0 };
+            }
+            let cdf = |x: f64| {
+                0.5 * statrs::function::erf::erfc(-(x - m) / (s * std::f64::consts::SQRT_2))
+            };
+            (cdf(hi) - cdf(lo)).clamp(0.0, 1.0)
+        };
+        let p_r = band(self.range_min, self.range_max, r, sr);
+        let p_b = if self.half_span >= std::f64::consts::PI {
+            1.0
+        } else {
+            let th = wrap_angle(z[1].atan2(z[0]) - self.bearing_centre);
+            band(-self.half_span, self.half_span, th, sb)
+        };
+        p_r * p_b
+    }
+
     /// Area of the sector (m²): the surveillance volume `V` for position-only densities.
     pub fn area(&self) -> f64 {
         self.half_span * (self.range_max.powi(2) - self.range_min.powi(2))

@@ -814,6 +814,8 @@ impl LandmarkRunParams {
             confirm_m: 2,
             confirm_n: 3,
             gate_probability: 0.9999,
+            revisit_frames: 50,
+            confirm_early: true,
             ..super::TrackerParams::default()
         }
         .with_counts(1.0, 0.05, fov.area());

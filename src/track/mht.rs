@@ -181,6 +181,10 @@ struct WindowFrame {
     settled: Vec<Option<Association>>,
     /// Confirmed targets predicted in the field of view at this frame.
     in_view: Vec<TargetId>,
+    /// World position of every observation and its isotropic variance (`tr R / 2`), from
+    /// the current map when the frame was stepped: the corroboration test of revisits
+    /// ([`TrackerParams::revisit_frames`]).
+    world: Vec<([f64; 2], f64)>,
 }
 
 /// Which behaviour the shared engine has.
@@ -214,6 +218,11 @@ pub(crate) struct Engine {
     applied: Vec<Vec<Association>>,
     /// Pairs the gate refused when each window frame was (last) applied.
     applied_rej: Vec<Vec<Rejection>>,
+    /// Observations held back from the map (uncorroborated revisits) when each window
+    /// frame was (last) applied.
+    applied_held: Vec<Vec<usize>>,
+    /// Committed frame of each target's latest fused return (revisit test).
+    last_fused: HashMap<TargetId, u64>,
     /// Joint-compatibility (JCBB) check of the confirmed-target pairs: node budget per
     /// frame (`None`: off). See [`super::jcbb`].
     jcbb_nodes: Option<usize>,
@@ -374,6 +383,9 @@ struct ParentCosts {
     track_view: Vec<bool>,
     /// Per tentative track of the parent: P_D at its predicted position.
     track_pd: Vec<f64>,
+    /// Per tentative track of the parent: P_D of its miss term
+    /// ([`TrackerParams::p_d_miss`]).
+    track_pd_miss: Vec<f64>,
     /// `[row][track]`: gate log-likelihood of the pair (`None` outside the gate).
     track_ll: Vec<Vec<Option<f64>>>,
 }
@@ -445,6 +457,8 @@ impl Engine {
             miss_counts: HashMap::new(),
             applied: Vec::new(),
             applied_rej: Vec::new(),
+            applied_held: Vec::new(),
+            last_fused: HashMap::new(),
             jcbb_nodes: None,
             new_exclusion_gamma: None,
             merge_gamma: None,
@@ -782,12 +796,26 @@ impl Engine {
 
         // 6. record the frame in the window
         let in_view: Vec<TargetId> = g.cands.iter().filter(|c| c.in_view).map(|c| c.id).collect();
+        let world = if self.params.revisit_frames > 0 {
+            frame
+                .observations
+                .iter()
+                .zip(&g.obs_R)
+                .map(|(z, R)| {
+                    let (p, _) = self.current.to_world(z);
+                    ([p[0], p[1]], 0.5 * R.0.trace())
+                })
+                .collect()
+        } else {
+            Vec::new()
+        };
         self.window.push_back(WindowFrame {
             index: k,
             frame,
             dt,
             settled: vec![None; m],
             in_view,
+            world,
         });
 
         // 7. current map, 8. commit frames that leave the window
@@ -1190,52 +1218,60 @@ impl Engine {
         // P_D = 1 is allowed: a miss is then (nearly) impossible rather than −∞
         let pd = |h: &Vector2<f64>| self.params.p_d_at(h, ctx.fov.as_ref());
         let ln_pd = |h: &Vector2<f64>| pd(h).ln();
-        let ln_miss = |h: &Vector2<f64>| (1.0 - pd(h)).max(1e-9).ln();
+        // the miss term's P_D: times P(inside the field of view) with view_probability,
+        // and then every target near the frame has one (its weight is 0 far outside)
+        let soft = self.params.view_probability;
+        let pd_miss =
+            |h: &Vector2<f64>, A: &Matrix2<f64>| self.params.p_d_miss(h, A, ctx.fov.as_ref());
+        let ln_miss = |h: &Vector2<f64>, A: &Matrix2<f64>| (1.0 - pd_miss(h, A)).max(1e-9).ln();
         let (obs, g, g_obs) = (ctx.obs, ctx.g, ctx.g_obs);
         let mg = g_obs.len();
         // Sums of the in-view miss terms; with a constant P_D as count × ln(1 − P_D), the
         // arithmetic of the constant-P_D tracker (bit-identical results).
-        let flat = self.params.p_d_far.is_none();
-        let miss_sum = |hs: &mut dyn Iterator<Item = Vector2<f64>>| -> f64 {
+        let flat = self.params.p_d_far.is_none() && !soft;
+        let miss_sum = |hs: &mut dyn Iterator<Item = (Vector2<f64>, Matrix2<f64>)>| -> f64 {
             if flat {
                 hs.count() as f64 * (1.0 - self.params.p_d).max(1e-9).ln()
             } else {
-                hs.map(|h| ln_miss(&h)).sum()
+                hs.map(|(h, A)| ln_miss(&h, &A)).sum()
             }
         };
         let base_conf = miss_sum(
             &mut ctx
                 .g_cands
                 .iter()
-                .filter(|&&c| g.cands[c].in_view)
-                .map(|&c| g.cands[c].h),
+                .filter(|&&c| soft || g.cands[c].in_view)
+                .map(|&c| (g.cands[c].h, g.cands[c].A)),
         );
         let mut cols: Vec<Col> = ctx.g_cands.iter().map(|&c| Col::Confirmed(c)).collect();
         cols.extend((0..parent.tracks.len()).map(Col::Tentative));
         let T = cols.len();
         let track_pred: Vec<(Vector2<f64>, Matrix2<f64>)> =
             parent.tracks.iter().map(|t| self.track_pred(t)).collect();
-        let track_view: Vec<bool> = track_pred.iter().map(|(h, _)| in_fov(ctx.fov, h)).collect();
+        let track_view: Vec<bool> = track_pred
+            .iter()
+            .map(|(h, _)| soft || in_fov(ctx.fov, h))
+            .collect();
         let baseline = base_conf
             + miss_sum(
                 &mut track_pred
                     .iter()
                     .zip(&track_view)
                     .filter(|(_, &v)| v)
-                    .map(|((h, _), _)| *h),
+                    .map(|(hA, _)| *hA),
             );
         let mut track_ll = vec![vec![None; parent.tracks.len()]; mg];
         let mut C = CostMatrix::forbidden(mg, T + 2 * mg);
         for (r, &j) in g_obs.iter().enumerate() {
             let z = &obs[j];
             for (ci, col) in cols.iter().enumerate() {
-                let h = match *col {
-                    Col::Confirmed(c) => g.cands[c].h,
-                    Col::Tentative(ti) => track_pred[ti].0,
+                let (h, A) = match *col {
+                    Col::Confirmed(c) => (g.cands[c].h, g.cands[c].A),
+                    Col::Tentative(ti) => track_pred[ti],
                 };
                 let (ll, view) = match *col {
                     Col::Confirmed(c) => match g.conf_gate[j].iter().find(|e| e.0 == c) {
-                        Some(e) => (Some(e.1), g.cands[c].in_view),
+                        Some(e) => (Some(e.1), soft || g.cands[c].in_view),
                         None => (None, false),
                     },
                     // GNN: a return inside a confirmed target's new-track exclusion
@@ -1254,7 +1290,7 @@ impl Engine {
                     }
                 };
                 if let Some(ll) = ll {
-                    let score = ln_pd(&h) + ll - if view { ln_miss(&h) } else { 0.0 };
+                    let score = ln_pd(&h) + ll - if view { ln_miss(&h, &A) } else { 0.0 };
                     C.set(r, ci, -score);
                 }
             }
@@ -1266,6 +1302,7 @@ impl Engine {
             baseline,
             track_view,
             track_pd: track_pred.iter().map(|(h, _)| pd(h)).collect(),
+            track_pd_miss: track_pred.iter().map(|(h, A)| pd_miss(h, A)).collect(),
             track_ll,
         }
     }
@@ -1358,7 +1395,7 @@ impl Engine {
                     Some(r) => {
                         s.hit_increment(self, pc.track_ll[r][ti], &obs[g_obs[r]], pc.track_pd[ti])
                     }
-                    None => s.miss_increment(pc.track_view[ti], pc.track_pd[ti]),
+                    None => s.miss_increment(pc.track_view[ti], pc.track_pd_miss[ti]),
                 };
                 t.llr += inc;
                 t.peak = t.peak.max(t.llr);
@@ -1371,13 +1408,79 @@ impl Engine {
         child
     }
 
+    /// `labels` with the observations `held` made false alarms (not fused).
+    fn without(labels: &[Association], held: &[usize]) -> Vec<Association> {
+        let mut l = labels.to_vec();
+        for &j in held {
+            l[j] = Association::FalseAlarm;
+        }
+        l
+    }
+
+    /// Per window frame, the observations whose pairing with a confirmed target is held
+    /// back from the map ([`TrackerParams::revisit_frames`]): the target's latest fused
+    /// return (committed, or earlier in the window along the best path) is at least
+    /// `revisit_frames` frames old, and no return of the same target in another window
+    /// frame lies within the 99 % χ² (2 dof) of their noise of it in the world frame.
+    /// A single clutter return in a stale target's wide gate is then not fused (on tuning
+    /// seed 15 one moved the vehicle 2.7 m and made the true returns a duplicate), while
+    /// two consistent returns re-acquire the target.
+    fn held_revisits(&self) -> Vec<Vec<usize>> {
+        let n = self.window.len();
+        let s = self.params.revisit_frames as u64;
+        let mut out = vec![Vec::new(); n];
+        if s == 0 || self.params.n_scan == 0 {
+            return out;
+        }
+        let labels: Vec<Vec<Association>> = (0..n).map(|w| self.best_labels(w)).collect();
+        let id_of = |a: &Association| match a {
+            Association::Target(id) => Some(*id),
+            Association::Tentative(k) | Association::NewTarget(k) => {
+                self.key_to_target.get(k).copied()
+            }
+            Association::FalseAlarm => None,
+        };
+        const CHI2_2_99: f64 = 9.21;
+        let close = |(a, va): ([f64; 2], f64), (b, vb): ([f64; 2], f64)| {
+            let d2 = (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2);
+            d2 <= CHI2_2_99 * (va + vb)
+        };
+        let consistent = |v: usize, j: usize, u: usize, i: usize| {
+            close(self.window[v].world[j], self.window[u].world[i])
+        };
+        let mut last: HashMap<TargetId, u64> = HashMap::new();
+        for v in 0..n {
+            let index = self.window[v].index;
+            for (j, a) in labels[v].iter().enumerate() {
+                let Some(id) = id_of(a) else { continue };
+                let prev = last.get(&id).or(self.last_fused.get(&id)).copied();
+                if prev.is_some_and(|p| index.saturating_sub(p) >= s) {
+                    let corroborated = (0..n).filter(|&u| u != v).any(|u| {
+                        labels[u]
+                            .iter()
+                            .enumerate()
+                            .any(|(i, b)| id_of(b) == Some(id) && consistent(v, j, u, i))
+                    });
+                    if !corroborated {
+                        out[v].push(j);
+                        continue;
+                    }
+                }
+                last.insert(id, index);
+            }
+        }
+        out
+    }
+
     /// Step 7: the current map, incremental while the best path agrees with what was
     /// applied, else replayed from the snapshot before the first frame that differs.
     fn advance_current(
         &mut self,
         diag: &mut Diagnostics,
     ) -> Result<Vec<(usize, TargetId, Innovation)>, TrackError> {
-        let first_diff = (0..self.applied.len()).find(|&w| self.best_labels(w) != self.applied[w]);
+        let held = self.held_revisits();
+        let first_diff = (0..self.applied.len())
+            .find(|&w| self.best_labels(w) != self.applied[w] || held[w] != self.applied_held[w]);
         if let Some(w) = first_diff {
             diag.replayed = true;
             return self.replay_from(w);
@@ -1389,10 +1492,12 @@ impl Engine {
         wf.dt = 0.0;
         wf.frame.odometry = None;
         wf.frame.dead_reckoning = None;
+        let lm = Self::without(&l, &held[w]);
         let (inn, rej) =
-            Self::apply_frame(&mut self.current, &wf, &l, &self.key_to_target, &self.gate)?;
+            Self::apply_frame(&mut self.current, &wf, &lm, &self.key_to_target, &self.gate)?;
         self.applied.push(l);
         self.applied_rej.push(rej);
+        self.applied_held.push(held[w].clone());
         Ok(inn)
     }
 
@@ -1436,8 +1541,10 @@ impl Engine {
         self.current.clone_from(&self.snaps[w]);
         self.applied.truncate(w);
         self.applied_rej.truncate(w);
+        self.applied_held.truncate(w);
+        let held = self.held_revisits();
         let mut last = Vec::new();
-        for v in w..self.window.len() {
+        for (v, hv) in held.into_iter().enumerate().skip(w) {
             if v > w {
                 self.snaps[v].clone_from(&self.current);
             }
@@ -1445,13 +1552,14 @@ impl Engine {
             let (inn, rej) = Self::apply_frame(
                 &mut self.current,
                 &self.window[v],
-                &l,
+                &Self::without(&l, &hv),
                 &self.key_to_target,
                 &self.gate,
             )?;
             last = inn;
             self.applied.push(l);
             self.applied_rej.push(rej);
+            self.applied_held.push(hv);
         }
         Ok(last)
     }
@@ -1464,7 +1572,7 @@ impl Engine {
     fn commit_oldest(
         &mut self,
     ) -> Result<(CommittedFrame, Vec<(TrackKey, TargetId)>, Vec<TargetId>), TrackError> {
-        let (labels, wf, rejected) = self.pop_oldest();
+        let (labels, wf, rejected, held) = self.pop_oldest();
         let (confirmed, mut final_labels) = self.confirm_tracks(&wf, &labels)?;
         for l in &mut final_labels {
             if let Association::Tentative(q) | Association::NewTarget(q) = l {
@@ -1479,10 +1587,28 @@ impl Engine {
                 *l = Association::FalseAlarm;
             }
         }
+        // an uncorroborated revisit was not fused either
+        let held: Vec<(usize, TargetId)> = held
+            .iter()
+            .filter_map(|&j| match final_labels.get(j) {
+                Some(Association::Target(id)) => Some((j, *id)),
+                _ => None,
+            })
+            .collect();
+        for &(j, _) in &held {
+            final_labels[j] = Association::FalseAlarm;
+        }
+        if self.params.revisit_frames > 0 {
+            for l in &final_labels {
+                if let Association::Target(id) = l {
+                    self.last_fused.insert(*id, wf.index);
+                }
+            }
+        }
         if self.closer.is_some() {
             self.close_loops(wf.index, &mut final_labels)?;
         }
-        let deleted = self.delete_missed(&wf, &final_labels)?;
+        let deleted = self.delete_missed(&wf, &final_labels, &held)?;
         let post = self.post_map();
         let v = post.vehicle();
         Ok((
@@ -1491,6 +1617,7 @@ impl Engine {
                 t: wf.frame.t,
                 labels: final_labels,
                 rejected,
+                held,
                 vehicle: [v[0], v[1], v[2], v[3], v[4], v[5]],
                 P_vv: post.P_vv(),
                 targets: post.n_targets(),
@@ -1512,7 +1639,7 @@ impl Engine {
 
     /// Prunes the hypotheses that disagree with the best on the oldest frame and pops that
     /// frame (its best labels, the frame, and the gate's rejections when it was applied).
-    fn pop_oldest(&mut self) -> (Vec<Association>, WindowFrame, Vec<Rejection>) {
+    fn pop_oldest(&mut self) -> (Vec<Association>, WindowFrame, Vec<Rejection>, Vec<usize>) {
         for c in &mut self.clusters {
             let best = c.hyps[0].hist[0].clone();
             c.hyps.retain(|h| h.hist[0] == best);
@@ -1537,7 +1664,12 @@ impl Engine {
         } else {
             self.applied_rej.remove(0)
         };
-        (labels, wf, rejected)
+        let held = if self.applied_held.is_empty() {
+            Vec::new()
+        } else {
+            self.applied_held.remove(0)
+        };
+        (labels, wf, rejected, held)
     }
 
     /// Committed detections and ages of the tentative tracks over frame `wf_index`: per
@@ -1551,11 +1683,14 @@ impl Engine {
     ) -> Vec<(Vec<(TrackKey, usize)>, Vec<TrackKey>)> {
         let (cm, cn) = (self.params.confirm_m, self.params.confirm_n);
         let score = self.score;
+        let early = self.params.confirm_early && score.is_none();
+        let idx: Vec<u64> = self.window.iter().map(|w| w.index).collect();
         let mut plan = Vec::with_capacity(self.clusters.len());
         for cl in self.clusters.iter_mut() {
             let mut to_confirm: Vec<(TrackKey, usize)> = Vec::new();
             let mut to_drop: Vec<TrackKey> = Vec::new();
-            for h in &mut cl.hyps {
+            for (hi, h) in cl.hyps.iter_mut().enumerate() {
+                let hist = &h.hist;
                 for t in &mut h.tracks {
                     if t.key.frame > wf_index {
                         continue;
@@ -1565,9 +1700,24 @@ impl Engine {
                     if det.is_some() {
                         t.c_hits += 1;
                     }
+                    // early: the best hypothesis's later window frames already hold the
+                    // detections the rule needs
+                    let ahead = if early && hi == 0 && det.is_some() {
+                        let key = t.key;
+                        (0..hist.len().min(idx.len()))
+                            .filter(|&w| idx[w] < key.frame + cn as u64)
+                            .filter(|&w| {
+                                hist[w].iter().any(|(_, a)| {
+                                    matches!(a, Association::Tentative(q) | Association::NewTarget(q) if *q == key)
+                                })
+                            })
+                            .count()
+                    } else {
+                        0
+                    };
                     let (confirm, drop) = match &score {
                         None => (
-                            t.c_hits >= cm && t.c_age <= cn,
+                            t.c_hits + ahead >= cm && t.c_age <= cn,
                             t.c_age >= cn && t.c_hits < cm,
                         ),
                         Some(s) => {
@@ -1652,11 +1802,13 @@ impl Engine {
         })
     }
 
-    /// Confirmed-target deletion after `delete_misses` consecutive in-view misses.
+    /// Confirmed-target deletion after `delete_misses` consecutive in-view misses (a
+    /// held revisit is a detection, not a miss).
     fn delete_missed(
         &mut self,
         wf: &WindowFrame,
         final_labels: &[Association],
+        held: &[(usize, TargetId)],
     ) -> Result<Vec<TargetId>, TrackError> {
         let mut deleted = Vec::new();
         if self.params.delete_misses == 0 {
@@ -1667,7 +1819,8 @@ impl Engine {
             if self.post_map().index_of(*id).is_none() {
                 continue;
             }
-            let seen = final_labels.contains(&Association::Target(*id));
+            let seen =
+                final_labels.contains(&Association::Target(*id)) || held.iter().any(|h| h.1 == *id);
             let c = self.miss_counts.entry(*id).or_insert(0);
             if seen {
                 *c = 0;
@@ -1831,6 +1984,7 @@ impl Engine {
         }
         self.applied.clear();
         self.applied_rej.clear();
+        self.applied_held.clear();
         out.merged = std::mem::take(&mut self.merged);
         Ok(out)
     }
@@ -2237,6 +2391,7 @@ pub(crate) mod tests {
             dt: 0.0,
             settled: vec![None, None],
             in_view: vec![id],
+            world: Vec::new(),
         };
         let gate = Gate::new(0.99);
         let before = map.clone();
@@ -2448,5 +2603,143 @@ pub(crate) mod tests {
         assert_eq!(gnn.params().n_scan, 0);
         assert_eq!(gnn.params().max_hypotheses, 1);
         let _ = Matrix6::<f64>::identity();
+    }
+
+    /// A static vehicle that sees one landmark at (5, 0) on frames 0–2 (so it is
+    /// confirmed), then nothing until `returns` (frame, x, y); returns the committed frames
+    /// and the MHT after the flush.
+    fn revisit_run(
+        revisit_frames: usize,
+        returns: &[(usize, f64, f64)],
+    ) -> (Vec<CommittedFrame>, Mht) {
+        let map = StochasticMap::new(
+            MapParams::default(),
+            Vector6::zeros(),
+            Matrix6::identity() * 1e-6,
+        )
+        .unwrap();
+        let params = TrackerParams {
+            delete_misses: 0,
+            revisit_frames,
+            ..TrackerParams::default()
+        };
+        let mut mht = Mht::new(map, params).unwrap();
+        let mut committed = Vec::new();
+        for k in 0..80 {
+            let mut obs = Vec::new();
+            if k < 3 {
+                obs.push(Observation::xy(5.0, 0.0));
+            }
+            for &(f, x, y) in returns {
+                if f == k {
+                    obs.push(Observation::xy(x, y));
+                }
+            }
+            committed.extend(
+                mht.step(&ObservationFrame::new(0.1 * k as f64, obs))
+                    .unwrap()
+                    .committed,
+            );
+        }
+        committed.extend(mht.flush().unwrap().committed);
+        (committed, mht)
+    }
+
+    /// `revisit_frames`: after 57 frames unseen, a single return in the landmark's gate is
+    /// held back (reported in `held`, a false alarm, the map untouched); two consistent
+    /// returns in the window re-acquire it; with the rule off the single return is fused.
+    #[test]
+    fn a_lone_return_of_a_stale_target_is_held_two_consistent_ones_are_fused() {
+        let x_of = |m: &Mht| m.map().targets().next().unwrap().x[0];
+        let (base, m0) = revisit_run(20, &[]);
+        assert_eq!(m0.map().n_targets(), 1);
+        let x0 = x_of(&m0);
+        assert!(base.iter().all(|c| c.held.is_empty()));
+        // off: fused
+        let (c, m) = revisit_run(0, &[(60, 5.15, 0.0)]);
+        assert!(
+            matches!(c[60].labels[0], Association::Target(_)),
+            "{:?}",
+            c[60].labels
+        );
+        assert!(c[60].held.is_empty());
+        assert!(x_of(&m) > x0 + 1e-3, "{} vs {x0}", x_of(&m));
+        // on: one return is held
+        let (c, m) = revisit_run(20, &[(60, 5.15, 0.0)]);
+        assert_eq!(c[60].labels[0], Association::FalseAlarm);
+        assert_eq!(c[60].held.len(), 1, "{:?}", c[60]);
+        assert_eq!(c[60].held[0].0, 0);
+        assert_eq!(x_of(&m), x0);
+        // on, and a second consistent return two frames later: both fused
+        let (c, m) = revisit_run(20, &[(60, 5.15, 0.0), (62, 5.16, 0.01)]);
+        for f in [60, 62] {
+            assert!(
+                matches!(c[f].labels[0], Association::Target(_)),
+                "{f}: {:?}",
+                c[f]
+            );
+            assert!(c[f].held.is_empty());
+        }
+        assert!(x_of(&m) > x0 + 1e-3);
+        // a second return in the gate but inconsistent with the first: neither is fused
+        let (c, m) = revisit_run(20, &[(60, 5.15, 0.0), (62, 4.85, 0.0)]);
+        let held: usize = c.iter().map(|c| c.held.len()).sum();
+        assert_eq!(held, 2, "{:?} {:?}", c[60], c[62]);
+        assert_eq!(x_of(&m), x0);
+        // a recent target is not stale: a single return is fused
+        let (c, _) = revisit_run(20, &[(10, 5.15, 0.0)]);
+        assert!(matches!(c[10].labels[0], Association::Target(_)));
+    }
+
+    /// `confirm_early`: the landmark starts from its first return and every return reaches
+    /// the map; without it the map starts from the second and the first is lost.
+    #[test]
+    fn early_confirmation_fuses_the_first_detection() {
+        let run = |early: bool| {
+            let map = StochasticMap::new(
+                MapParams::default(),
+                Vector6::zeros(),
+                Matrix6::identity() * 1e-6,
+            )
+            .unwrap();
+            let params = TrackerParams {
+                delete_misses: 0,
+                confirm_early: early,
+                ..TrackerParams::default()
+            };
+            let mut mht = Mht::new(map, params).unwrap();
+            let mut committed = Vec::new();
+            for k in 0..8 {
+                let obs = match k {
+                    0 => vec![Observation::xy(5.0, 0.0)],
+                    1 | 2 => vec![Observation::xy(5.1, 0.0)],
+                    _ => Vec::new(),
+                };
+                committed.extend(
+                    mht.step(&ObservationFrame::new(0.1 * k as f64, obs))
+                        .unwrap()
+                        .committed,
+                );
+            }
+            committed.extend(mht.flush().unwrap().committed);
+            let x = mht.map().targets().next().unwrap().x[0];
+            (committed, x)
+        };
+        // three returns (5.0, 5.1, 5.1) from one place: early, their fusion (≈ 5.067);
+        // late, the two at 5.1
+        let (c, x) = run(true);
+        assert!(
+            matches!(c[0].labels[0], Association::Target(_)),
+            "{:?}",
+            c[0]
+        );
+        assert!((x - 5.0667).abs() < 0.01, "{x}");
+        let (c, x) = run(false);
+        assert!(
+            !matches!(c[0].labels[0], Association::Target(_)),
+            "{:?}",
+            c[0]
+        );
+        assert!((x - 5.1).abs() < 0.005, "{x}");
     }
 }

@@ -136,6 +136,10 @@ pub struct CommittedFrame {
     /// Map updates of this frame that the gate refused when the frame was applied to the
     /// map for the last time (replay after a confirmation, deletion or branch switch).
     pub rejected: Vec<Rejection>,
+    /// Revisits held back from the map `(observation, target)`: returns labelled with a
+    /// target not updated for [`TrackerParams::revisit_frames`] frames that no second
+    /// consistent return corroborated within the N-scan window (reported as `FalseAlarm`).
+    pub held: Vec<(usize, TargetId)>,
     /// Vehicle state `[x, y, ψ, ẋ, ẏ, ψ̇]` and covariance right after this frame, with the
     /// final decisions through this frame (the committed map), and its target count.
     pub vehicle: [f64; 6],
@@ -248,6 +252,32 @@ pub struct TrackerParams {
     /// `fov`).
     #[serde(default)]
     pub p_d_far: Option<f64>,
+    /// Weight P_D by the probability that the target lies inside the field of view, given
+    /// the covariance of its predicted position ([`FieldOfView::probability_inside`]): a
+    /// target predicted near the sector's edge may truly be outside it when the pose is
+    /// uncertain, so its miss is weaker evidence. Acts on the miss terms only (a return
+    /// that matched the target shows it was in view), for confirmed targets and tentative
+    /// tracks alike; every target near the frame then carries a miss term, its weight
+    /// falling to 0 outside the sector. Off: a target is in view iff its predicted
+    /// position is.
+    #[serde(default)]
+    pub view_probability: bool,
+    /// Revisit corroboration (MHT, `n_scan` ≥ 1; 0 = off): a return labelled with a
+    /// confirmed target whose latest fused return is at least this many frames old is
+    /// fused only when another return of that target in the N-scan window lies within the
+    /// 99 % χ² of their noise of it (world frame). After a long absence the target's gate
+    /// is wide and the filter may be over-confident, so a single clutter return inside it
+    /// can pull the vehicle by metres; two consistent returns re-acquire it. An
+    /// uncorroborated pairing is reported in [`CommittedFrame::held`] and as a false alarm.
+    #[serde(default)]
+    pub revisit_frames: usize,
+    /// M-of-N confirmation at the track's first committed detection when the best
+    /// hypothesis's later window frames already hold the rest (MHT with `n_scan` ≥ 1):
+    /// the map target then starts from its first return, with the vehicle pose of that
+    /// frame, and every detection is fused. Off: it starts from the `M`-th detection and
+    /// the earlier ones never reach the map.
+    #[serde(default)]
+    pub confirm_early: bool,
 }
 
 impl Default for TrackerParams {
@@ -266,6 +296,9 @@ impl Default for TrackerParams {
             feature_range: [2.0, 1.0],
             use_features: true,
             p_d_far: None,
+            view_probability: false,
+            revisit_frames: 0,
+            confirm_early: false,
         }
     }
 }
@@ -292,6 +325,23 @@ impl TrackerParams {
         }
     }
 
+    /// P_D for the miss term of a target predicted at `z` with position covariance `A`:
+    /// [`p_d_at`](Self::p_d_at), times the probability of lying inside the field of view
+    /// with [`view_probability`](Self::view_probability) (1 without a field of view).
+    pub fn p_d_miss(
+        &self,
+        z: &nalgebra::Vector2<f64>,
+        A: &nalgebra::Matrix2<f64>,
+        fov: Option<&FieldOfView>,
+    ) -> f64 {
+        let fov = fov.or(self.fov.as_ref());
+        let p = self.p_d_at(z, fov);
+        match (self.view_probability, fov) {
+            (true, Some(f)) => p * f.probability_inside(z, A),
+            _ => p,
+        }
+    }
+
     /// Check ranges; names the offending field.
     pub fn validate(&self) -> Result<(), TrackError> {
         let bad = |name: &str, value: f64| {
@@ -307,6 +357,13 @@ impl TrackerParams {
             if !(v > 0.0 && v <= 1.0) {
                 return bad("p_d_far", v);
             }
+        }
+        if self.n_scan == 0 && self.revisit_frames > 0 {
+            // corroboration looks for the second return in the N-scan window
+            return bad("revisit_frames", self.revisit_frames as f64);
+        }
+        if self.n_scan == 0 && self.confirm_early {
+            return bad("confirm_early", 1.0);
         }
         if !(self.beta_ft > 0.0 && self.beta_ft.is_finite()) {
             return bad("beta_ft", self.beta_ft);
@@ -465,5 +522,66 @@ mod p_d_tests {
             .validate();
             assert!(format!("{e:?}").contains("p_d_far"), "{bad}: {e:?}");
         }
+    }
+
+    /// `FieldOfView::probability_inside` against the closed forms, and `p_d_miss`: P_D
+    /// times that probability with `view_probability`, P_D alone without.
+    #[test]
+    fn view_probability_weights_the_miss_p_d_by_the_chance_of_being_in_view() {
+        use nalgebra::Matrix2;
+        let half = std::f64::consts::FRAC_PI_4;
+        let fov = FieldOfView::sector(2.0, 30.0, 2.0 * half);
+        let tiny = Matrix2::identity() * 1e-12;
+        // deep inside, and outside, with a negligible covariance: the indicator
+        assert!((fov.probability_inside(&Vector2::new(15.0, 0.0), &tiny) - 1.0).abs() < 1e-9);
+        assert!(fov.probability_inside(&Vector2::new(31.0, 0.0), &tiny) < 1e-9);
+        assert!(fov.probability_inside(&Vector2::new(0.5, 0.0), &tiny) < 1e-9);
+        assert_eq!(
+            fov.probability_inside(&Vector2::new(15.0, 0.0), &Matrix2::zeros()),
+            1.0
+        );
+        assert_eq!(
+            fov.probability_inside(&Vector2::new(40.0, 0.0), &Matrix2::zeros()),
+            0.0
+        );
+        // on the far edge: one half; 1σ inside: Φ(1); the range σ is the radial one only
+        let A = Matrix2::new(4.0, 0.0, 0.0, 100.0); // σ_x = 2 (radial here), σ_y = 10
+        let phi1 = 0.841_344_746_068_542_9;
+        // bearing factor at range r: σ_θ = 10 / r rad against ±π/4
+        let pb = |r: f64| {
+            let sb = 10.0 / r;
+            1.0 - statrs::function::erf::erfc(half / sb / std::f64::consts::SQRT_2)
+        };
+        let p = fov.probability_inside(&Vector2::new(30.0, 0.0), &A);
+        assert!((p - 0.5 * pb(30.0)).abs() < 1e-6, "{p}");
+        let p = fov.probability_inside(&Vector2::new(28.0, 0.0), &A);
+        assert!(
+            (p - phi1 * pb(28.0)).abs() < 1e-6,
+            "{p} vs {}",
+            phi1 * pb(28.0)
+        );
+        // on the bearing edge with a small covariance: one half
+        let on_edge = Vector2::new(15.0 * half.cos(), 15.0 * half.sin());
+        let small = Matrix2::identity() * 1e-4;
+        assert!((fov.probability_inside(&on_edge, &small) - 0.5).abs() < 1e-3);
+        // a full circle has no bearing factor
+        let all = FieldOfView::sector(0.0, 30.0, 2.0 * std::f64::consts::PI);
+        let behind = Vector2::new(-15.0, 0.0);
+        assert!((all.probability_inside(&behind, &A) - 1.0).abs() < 1e-9);
+        // p_d_miss
+        let mut tp = TrackerParams {
+            p_d: 0.8,
+            fov: Some(fov),
+            ..Default::default()
+        };
+        let z = Vector2::new(30.0, 0.0);
+        assert_eq!(tp.p_d_miss(&z, &A, None), 0.8);
+        tp.view_probability = true;
+        assert!((tp.p_d_miss(&z, &A, None) - 0.8 * 0.5 * pb(30.0)).abs() < 1e-6);
+        // the frame's field of view first; none at all: P_D
+        let wide = FieldOfView::sector(0.0, 100.0, 2.0 * half);
+        assert!((tp.p_d_miss(&z, &A, Some(&wide)) - 0.8 * pb(30.0)).abs() < 1e-6);
+        tp.fov = None;
+        assert_eq!(tp.p_d_miss(&z, &A, None), 0.8);
     }
 }

@@ -318,6 +318,7 @@ impl Associator for NearestNeighbour {
                 t: frame.t,
                 labels,
                 rejected: Vec::new(),
+                held: Vec::new(),
                 vehicle: [v[0], v[1], v[2], v[3], v[4], v[5]],
                 P_vv: self.map.P_vv(),
                 targets: self.map.n_targets(),

@@ -615,6 +615,13 @@ fn cli_landmark_log_reports_and_survives_an_odometry_glitch() {
     assert!(stderr_s.contains("sighting_noise_scale"), "{stderr_s}");
     assert!(on.get("sighting_noise_scale").is_none(), "{on}");
     assert!(!stderr_on.contains("sighting_noise_scale"));
+    // held revisits are a summary key, and said on stderr when there are any
+    let held = on["held_revisits"].as_u64().expect("held_revisits");
+    assert_eq!(
+        held > 0,
+        stderr_on.contains("held back"),
+        "{held}: {stderr_on}"
+    );
     // odometry bias states: four summary keys and a stderr line (absent when off), and the
     // estimates within 3σ of the simulator's scale error and gyro bias
     let biased = dir.join("bias.toml");
@@ -1092,7 +1099,8 @@ fn p_d_far_is_configured_validated_and_used() {
 }
 
 /// `[tracker] view_probability`, `revisit_frames` and `confirm_early` are read (the suite
-/// table gives `LandmarkRunParams::for_world`'s values), and each changes a landmark run.
+/// table gives `LandmarkRunParams::for_world`'s values), and each changes a landmark run;
+/// held revisits are counted (`CmlResult::held_revisits`) only with the rule on.
 #[test]
 fn view_probability_revisit_and_early_confirmation_keys_are_read_and_used() {
     use vigil::pipeline::cml::run_observations;
@@ -1124,7 +1132,13 @@ fn view_probability_revisit_and_early_confirmation_keys_are_read_and_used() {
         run_observations(&frames, &labels, None, &p, |_| {}).unwrap()
     };
     let key = |r: &vigil::pipeline::cml::CmlResult| (r.map.ids().len(), r.map.vehicle());
-    let base = key(&run(""));
+    let r0 = run("");
+    let base = key(&r0);
+    // held revisits are counted (summary key held_revisits), and only with the rule on
+    let held = r0.held_revisits();
+    assert!(held > 0, "no revisit held on a 3,000-step world");
+    assert_eq!(run("revisit_frames = 0\n").held_revisits(), 0);
+    eprintln!("held revisits: {held}");
     for extra in [
         "view_probability = true\n",
         "revisit_frames = 0\n",

@@ -469,6 +469,12 @@ fn warn(r: &CmlResult) {
             r.rejected.len()
         );
     }
+    let held = r.held_revisits();
+    if held > 0 {
+        eprintln!(
+            "vigil: {held} return(s) of long-unseen targets held back without a second consistent return ([tracker] revisit_frames; labelled clutter)"
+        );
+    }
     let frames = |v: &[usize]| {
         let shown: Vec<String> = v.iter().take(10).map(|f| f.to_string()).collect();
         let more = if v.len() > 10 { ", …" } else { "" };
@@ -598,6 +604,7 @@ pub fn summary(r: &CmlResult, backend: &str, out: &Path, files: usize) -> Summar
         );
     }
     s.push("rejected_updates", r.rejected.len());
+    s.push("held_revisits", r.held_revisits());
     s.push("truncated_detections", r.truncated);
     s.push("odometry_outliers", r.odometry_outliers.len());
     s.push("loop_closure_merges", r.loop_closure_merges);

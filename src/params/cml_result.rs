@@ -159,6 +159,13 @@ pub struct CmlResult {
 }
 
 impl CmlResult {
+    /// Returns of long-unseen targets held back from the map for lack of a second
+    /// consistent return ([`crate::track::TrackerParams::revisit_frames`],
+    /// [`crate::track::CommittedFrame::held`]).
+    pub fn held_revisits(&self) -> usize {
+        self.committed.iter().map(|c| c.held.len()).sum()
+    }
+
     /// Final position error (m) and the filter's 1σ of x and y.
     pub fn final_position_error(&self) -> Option<([f64; 2], [f64; 2])> {
         let f = self.frames.last()?;

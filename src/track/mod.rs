@@ -39,9 +39,16 @@
 //! confirmed: the committed map is augmented with that frame's observation (the vehicle
 //! state of the committed map is exactly the one of that frame, so `G_v`, `G_z` are
 //! evaluated at the right point) and the window is replayed so its later detections update
-//! it. Tracks that cannot reach `M` detections are dropped. A confirmed target that is in
-//! the field of view but undetected in `delete_misses` consecutive committed frames is
-//! removed from the map.
+//! it. Tracks that cannot reach `M` detections are dropped. With
+//! [`TrackerParams::confirm_early`] a track is confirmed already when its first detection is
+//! committed, if the best hypothesis's later window frames hold the rest of the `M`, so its
+//! first return reaches the map too. A confirmed target that is in the field of view but
+//! undetected in `delete_misses` consecutive committed frames is removed from the map.
+//!
+//! Revisits: with [`TrackerParams::revisit_frames`] a return labelled with a target that no
+//! fused return has updated for that many frames is kept out of the map (replays included)
+//! until another return of the target in the window corroborates it; uncorroborated, it is
+//! committed as a false alarm and listed in [`CommittedFrame::held`].
 #![allow(non_snake_case)]
 
 pub mod gate;

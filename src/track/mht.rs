@@ -426,6 +426,29 @@ fn strip_features(frame: &ObservationFrame) -> ObservationFrame {
     f
 }
 
+/// The map target a label stands for: its target, or the target its track became
+/// (`resolve`: confirmed track keys); `None` for a false alarm or an unconfirmed track.
+fn target_of(l: &Association, resolve: &HashMap<TrackKey, TargetId>) -> Option<TargetId> {
+    match l {
+        Association::Target(id) => Some(*id),
+        Association::Tentative(k) | Association::NewTarget(k) => resolve.get(k).copied(),
+        Association::FalseAlarm => None,
+    }
+}
+
+/// Whether a label is a detection of tentative track `key`.
+fn is_track(l: &Association, key: TrackKey) -> bool {
+    matches!(l, Association::Tentative(q) | Association::NewTarget(q) if *q == key)
+}
+
+/// World positions of vehicle-frame observations seen from pose `v` (`[x, y, ψ, …]`).
+fn world_xy(v: &[f64], obs: &[Observation]) -> Vec<[f64; 2]> {
+    let (s, c) = v[2].sin_cos();
+    obs.iter()
+        .map(|z| [v[0] + c * z.x - s * z.y, v[1] + s * z.x + c * z.y])
+        .collect()
+}
+
 fn in_fov(fov: &Option<FieldOfView>, z: &Vector2<f64>) -> bool {
     fov.as_ref().is_none_or(|f| f.contains(z[0], z[1]))
 }
@@ -710,12 +733,7 @@ impl Engine {
         let mut idx = Vec::new();
         let mut rejected = Vec::new();
         for (j, l) in labels.iter().enumerate() {
-            let id = match l {
-                Association::Target(id) => Some(*id),
-                Association::Tentative(k) | Association::NewTarget(k) => resolve.get(k).copied(),
-                Association::FalseAlarm => None,
-            };
-            if let Some(id) = id {
+            if let Some(id) = target_of(l, resolve) {
                 if map.index_of(id).is_some() && !pairs.iter().any(|(i, _)| *i == id) {
                     let z = wf.frame.observations[j];
                     let inn = map.innovation(id, &z)?;
@@ -797,14 +815,10 @@ impl Engine {
         // 6. record the frame in the window
         let in_view: Vec<TargetId> = g.cands.iter().filter(|c| c.in_view).map(|c| c.id).collect();
         let world = if self.params.revisit_frames > 0 {
-            frame
-                .observations
-                .iter()
+            world_xy(self.current.vehicle().as_slice(), &frame.observations)
+                .into_iter()
                 .zip(&g.obs_R)
-                .map(|(z, R)| {
-                    let (p, _) = self.current.to_world(z);
-                    ([p[0], p[1]], 0.5 * R.0.trace())
-                })
+                .map(|(p, R)| (p, 0.5 * R.0.trace()))
                 .collect()
         } else {
             Vec::new()
@@ -910,12 +924,7 @@ impl Engine {
             return Ok(false);
         }
         let v = self.current.vehicle();
-        let (s, c) = v[2].sin_cos();
-        let returns: Vec<[f64; 2]> = frame
-            .observations
-            .iter()
-            .map(|z| [v[0] + c * z.x - s * z.y, v[1] + s * z.x + c * z.y])
-            .collect();
+        let returns = world_xy(v.as_slice(), &frame.observations);
         let r2 = rl.params.reach.powi(2);
         let x = self.current.state();
         let map_pts: Vec<[f64; 2]> = (0..self.current.n_targets())
@@ -1417,7 +1426,7 @@ impl Engine {
         l
     }
 
-    /// Per window frame, the observations whose pairing with a confirmed target is held
+    /// Per window frame (`labels`: its best-path labels), the observations whose pairing with a confirmed target is held
     /// back from the map ([`TrackerParams::revisit_frames`]): the target's latest fused
     /// return (committed, or earlier in the window along the best path) is at least
     /// `revisit_frames` frames old, and no return of the same target in another window
@@ -1425,21 +1434,14 @@ impl Engine {
     /// A single clutter return in a stale target's wide gate is then not fused (on tuning
     /// seed 15 one moved the vehicle 2.7 m and made the true returns a duplicate), while
     /// two consistent returns re-acquire the target.
-    fn held_revisits(&self) -> Vec<Vec<usize>> {
+    fn held_revisits(&self, labels: &[Vec<Association>]) -> Vec<Vec<usize>> {
         let n = self.window.len();
         let s = self.params.revisit_frames as u64;
         let mut out = vec![Vec::new(); n];
         if s == 0 || self.params.n_scan == 0 {
             return out;
         }
-        let labels: Vec<Vec<Association>> = (0..n).map(|w| self.best_labels(w)).collect();
-        let id_of = |a: &Association| match a {
-            Association::Target(id) => Some(*id),
-            Association::Tentative(k) | Association::NewTarget(k) => {
-                self.key_to_target.get(k).copied()
-            }
-            Association::FalseAlarm => None,
-        };
+        let id_of = |a: &Association| target_of(a, &self.key_to_target);
         const CHI2_2_99: f64 = 9.21;
         let close = |(a, va): ([f64; 2], f64), (b, vb): ([f64; 2], f64)| {
             let d2 = (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2);
@@ -1478,15 +1480,16 @@ impl Engine {
         &mut self,
         diag: &mut Diagnostics,
     ) -> Result<Vec<(usize, TargetId, Innovation)>, TrackError> {
-        let held = self.held_revisits();
+        let mut labels = self.window_labels();
+        let held = self.held_revisits(&labels);
         let first_diff = (0..self.applied.len())
-            .find(|&w| self.best_labels(w) != self.applied[w] || held[w] != self.applied_held[w]);
+            .find(|&w| labels[w] != self.applied[w] || held[w] != self.applied_held[w]);
         if let Some(w) = first_diff {
             diag.replayed = true;
-            return self.replay_from(w);
+            return self.replay_with(w, labels, held);
         }
         let w = self.window.len() - 1;
-        let l = self.best_labels(w);
+        let l = labels.swap_remove(w);
         // the prediction was already applied in step 1: only the target updates here
         let mut wf = self.window[w].clone();
         wf.dt = 0.0;
@@ -1538,17 +1541,35 @@ impl Engine {
     /// frames `w..` with the best path's labels (and refreshing the later snapshots).
     /// Returns the innovations of the last frame.
     fn replay_from(&mut self, w: usize) -> Result<Vec<(usize, TargetId, Innovation)>, TrackError> {
+        let labels = self.window_labels();
+        let held = self.held_revisits(&labels);
+        self.replay_with(w, labels, held)
+    }
+
+    /// The best path's labels of every window frame.
+    fn window_labels(&self) -> Vec<Vec<Association>> {
+        (0..self.window.len())
+            .map(|w| self.best_labels(w))
+            .collect()
+    }
+
+    /// [`replay_from`](Self::replay_from) with the window's labels and held revisits
+    /// already computed.
+    fn replay_with(
+        &mut self,
+        w: usize,
+        labels: Vec<Vec<Association>>,
+        held: Vec<Vec<usize>>,
+    ) -> Result<Vec<(usize, TargetId, Innovation)>, TrackError> {
         self.current.clone_from(&self.snaps[w]);
         self.applied.truncate(w);
         self.applied_rej.truncate(w);
         self.applied_held.truncate(w);
-        let held = self.held_revisits();
         let mut last = Vec::new();
-        for (v, hv) in held.into_iter().enumerate().skip(w) {
+        for (v, (l, hv)) in labels.into_iter().zip(held).enumerate().skip(w) {
             if v > w {
                 self.snaps[v].clone_from(&self.current);
             }
-            let l = self.best_labels(v);
             let (inn, rej) = Self::apply_frame(
                 &mut self.current,
                 &self.window[v],
@@ -1696,7 +1717,7 @@ impl Engine {
                         continue;
                     }
                     t.c_age += 1;
-                    let det = labels.iter().position(|l| matches!(l, Association::Tentative(q) | Association::NewTarget(q) if *q == t.key));
+                    let det = labels.iter().position(|l| is_track(l, t.key));
                     if det.is_some() {
                         t.c_hits += 1;
                     }
@@ -1706,11 +1727,7 @@ impl Engine {
                         let key = t.key;
                         (0..hist.len().min(idx.len()))
                             .filter(|&w| idx[w] < key.frame + cn as u64)
-                            .filter(|&w| {
-                                hist[w].iter().any(|(_, a)| {
-                                    matches!(a, Association::Tentative(q) | Association::NewTarget(q) if *q == key)
-                                })
-                            })
+                            .filter(|&w| hist[w].iter().any(|(_, a)| is_track(a, key)))
                             .count()
                     } else {
                         0
@@ -2605,12 +2622,13 @@ pub(crate) mod tests {
         let _ = Matrix6::<f64>::identity();
     }
 
-    /// A static vehicle that sees one landmark at (5, 0) on frames 0–2 (so it is
-    /// confirmed), then nothing until `returns` (frame, x, y); returns the committed frames
-    /// and the MHT after the flush.
-    fn revisit_run(
-        revisit_frames: usize,
-        returns: &[(usize, f64, f64)],
+    /// A static vehicle (pose σ 1 mm) with an MHT of `params` over `frames` frames 0.1 s
+    /// apart, frame `k` holding the returns `returns(k)`; returns the committed frames and
+    /// the MHT after the flush.
+    fn static_run(
+        params: TrackerParams,
+        frames: usize,
+        returns: impl Fn(usize) -> Vec<Observation>,
     ) -> (Vec<CommittedFrame>, Mht) {
         let map = StochasticMap::new(
             MapParams::default(),
@@ -2618,14 +2636,28 @@ pub(crate) mod tests {
             Matrix6::identity() * 1e-6,
         )
         .unwrap();
+        let mut mht = Mht::new(map, params).unwrap();
+        let mut committed = Vec::new();
+        for k in 0..frames {
+            let f = ObservationFrame::new(0.1 * k as f64, returns(k));
+            committed.extend(mht.step(&f).unwrap().committed);
+        }
+        committed.extend(mht.flush().unwrap().committed);
+        (committed, mht)
+    }
+
+    /// One landmark at (5, 0) seen on frames 0–2 (so it is confirmed), then nothing until
+    /// `returns` (frame, x, y), over 80 frames.
+    fn revisit_run(
+        revisit_frames: usize,
+        returns: &[(usize, f64, f64)],
+    ) -> (Vec<CommittedFrame>, Mht) {
         let params = TrackerParams {
             delete_misses: 0,
             revisit_frames,
             ..TrackerParams::default()
         };
-        let mut mht = Mht::new(map, params).unwrap();
-        let mut committed = Vec::new();
-        for k in 0..80 {
+        static_run(params, 80, |k| {
             let mut obs = Vec::new();
             if k < 3 {
                 obs.push(Observation::xy(5.0, 0.0));
@@ -2635,14 +2667,8 @@ pub(crate) mod tests {
                     obs.push(Observation::xy(x, y));
                 }
             }
-            committed.extend(
-                mht.step(&ObservationFrame::new(0.1 * k as f64, obs))
-                    .unwrap()
-                    .committed,
-            );
-        }
-        committed.extend(mht.flush().unwrap().committed);
-        (committed, mht)
+            obs
+        })
     }
 
     /// `revisit_frames`: after 57 frames unseen, a single return in the landmark's gate is
@@ -2696,32 +2722,16 @@ pub(crate) mod tests {
     #[test]
     fn early_confirmation_fuses_the_first_detection() {
         let run = |early: bool| {
-            let map = StochasticMap::new(
-                MapParams::default(),
-                Vector6::zeros(),
-                Matrix6::identity() * 1e-6,
-            )
-            .unwrap();
             let params = TrackerParams {
                 delete_misses: 0,
                 confirm_early: early,
                 ..TrackerParams::default()
             };
-            let mut mht = Mht::new(map, params).unwrap();
-            let mut committed = Vec::new();
-            for k in 0..8 {
-                let obs = match k {
-                    0 => vec![Observation::xy(5.0, 0.0)],
-                    1 | 2 => vec![Observation::xy(5.1, 0.0)],
-                    _ => Vec::new(),
-                };
-                committed.extend(
-                    mht.step(&ObservationFrame::new(0.1 * k as f64, obs))
-                        .unwrap()
-                        .committed,
-                );
-            }
-            committed.extend(mht.flush().unwrap().committed);
+            let (committed, mht) = static_run(params, 8, |k| match k {
+                0 => vec![Observation::xy(5.0, 0.0)],
+                1 | 2 => vec![Observation::xy(5.1, 0.0)],
+                _ => Vec::new(),
+            });
             let x = mht.map().targets().next().unwrap().x[0];
             (committed, x)
         };

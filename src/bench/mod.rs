@@ -204,6 +204,39 @@ pub(crate) fn frontend_rows(exec: &Exec, cfg: &BenchConfig) -> Vec<BenchRow> {
         };
         row("sonar.median", format!("k={k}, upload+read-back"), ms);
     }
+    // The median pass alone (GPU timestamps): what the upload, submit and read-back add to
+    // the k = 5 row above is the difference.
+    if let Exec::Gpu(g) = exec {
+        let mut fe = crate::gpu::kernels::frontend::GpuFrontEnd::new(g.clone());
+        if fe.enable_timing() {
+            let p = FrontEndParams {
+                median: 5,
+                ..Default::default()
+            };
+            let stages = crate::gpu::kernels::frontend::Stages::MedianOnly;
+            let mut v = Vec::new();
+            for _ in 0..cfg.reps.max(1) + 1 {
+                if fe.run(&img, &p, Readback::default(), stages).is_err() {
+                    break;
+                }
+                v.extend(
+                    fe.last_pass_ms
+                        .iter()
+                        .filter(|(n, _)| *n == "median")
+                        .map(|x| x.1),
+                );
+            }
+            if !v.is_empty() {
+                v.remove(0);
+            }
+            v.sort_by(|a, b| a.total_cmp(b));
+            let ms = v
+                .get(v.len() / 2)
+                .copied()
+                .ok_or_else(|| "no median pass timestamps".to_string());
+            row("sonar.median.kernel", "GPU timestamps, k=5".into(), ms);
+        }
+    }
     let p = FrontEndParams::default();
     let mut fe = FrontEnd::new(exec);
     let ms = time_ms_try(cfg.reps, || {

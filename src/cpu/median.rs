@@ -2,120 +2,263 @@
 
 use crate::image::Gray8;
 
-/// One compare-exchange of a selection network: afterwards `v[a] = min`, `v[b] = max`;
-/// `keep_min` / `keep_max` say which result is still read later (pruned network).
+/// One step of a [`WordProgram`]: register `inputs + i` (step `i`) is the minimum (`max`
+/// false) or the maximum of the two earlier registers `a` and `b`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub(crate) struct Cmp {
-    /// Index receiving the minimum.
-    pub a: usize,
-    /// Index receiving the maximum.
-    pub b: usize,
-    /// Whether the minimum is read later.
-    pub keep_min: bool,
-    /// Whether the maximum is read later.
-    pub keep_max: bool,
+pub(crate) struct Op {
+    /// Whether the step keeps the maximum (else the minimum).
+    pub max: bool,
+    /// First operand register.
+    pub a: u32,
+    /// Second operand register.
+    pub b: u32,
 }
 
-/// How the median of a K×K window is selected.
+/// The straight-line min/max program of one output word: from the K×(K+3) window of the
+/// word (register `row · (K+3) + column`), the medians of its 4 pixels (pixel `p` reads
+/// columns `p … p+K−1`). Both the GPU kernel (one `let` per step) and the CPU twin run it.
+///
+/// How it is built (`word_program`): every column of K is sorted once and shared by the
+/// 4 pixels; columns are merged (Batcher's odd–even merge) in pairs starting at odd
+/// columns, pairs into the blocks the pixels share, and each pixel's block with its last
+/// column; every merged list is cut to the ranks that can still be the median (forgetful
+/// selection: an element of a sorted list of `m` window values at index `i` has window
+/// rank in `[i, i + N − m]`, so ranks wholly below or above the median are dropped and the
+/// target rank moves down by the number dropped below); equal steps are computed once
+/// and steps no output reads are removed. 5×5: 334 steps per word, against 808 for four
+/// pruned 25-input Batcher networks (3×3: 80 vs 160; 7×7: 788 vs 2,360; 9×9: 1,524 vs
+/// 5,296).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub(crate) struct WordProgram {
+    /// Window side K.
+    pub k: usize,
+    /// The steps, in order.
+    pub ops: Vec<Op>,
+    /// The registers holding the medians of pixels 0…3.
+    pub out: [u32; 4],
+}
+
+impl WordProgram {
+    /// Number of input registers (the K×(K+3) window).
+    pub fn inputs(&self) -> usize {
+        self.k * (self.k + 3)
+    }
+
+    /// Runs the program on `regs` (the window in its first `inputs()` entries; resized to
+    /// hold every step) and returns the 4 medians.
+    #[inline]
+    pub fn run(&self, regs: &mut Vec<u32>) -> [u32; 4] {
+        let n = self.inputs();
+        regs.truncate(n);
+        for op in &self.ops {
+            let (x, y) = (regs[op.a as usize], regs[op.b as usize]);
+            regs.push(if op.max { x.max(y) } else { x.min(y) });
+        }
+        self.out.map(|r| regs[r as usize])
+    }
+}
+
+/// How the medians of a word's K×K windows are selected.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub(crate) enum Selection {
-    /// Batcher odd–even merge network pruned to the comparators the median depends on.
-    Network(Vec<Cmp>),
-    /// Bitwise radix select: 8 counting passes over the window.
+    /// A shared min/max program (see [`WordProgram`]).
+    Program(WordProgram),
+    /// Bitwise radix select per pixel: 8 counting passes over the window.
     Radix,
 }
 
-/// Largest window that uses a network (beyond it the radix select is cheaper and the
+/// Largest window that uses a program (beyond it the radix select is cheaper and the
 /// generated shader stays small).
 pub(crate) const NETWORK_MAX_K: u32 = 9;
 
 /// The selection for window `k`.
 pub(crate) fn selection(k: u32) -> Selection {
     if k <= NETWORK_MAX_K {
-        Selection::Network(median_network((k * k) as usize))
+        Selection::Program(word_program(k as usize))
     } else {
         Selection::Radix
     }
 }
 
-/// Pruned Batcher odd–even merge network whose output at index `n/2` is the median of `n`
-/// values. Comparators touching the (virtual, +∞) padding up to the next power of two are
-/// dropped; then only comparators on which the median's position depends are kept.
-pub(crate) fn median_network(n: usize) -> Vec<Cmp> {
-    if n <= 1 {
-        return Vec::new();
-    }
-    let size = n.next_power_of_two();
-    let mut full = Vec::new();
-    let mut p = 1;
-    while p < size {
-        let mut k = p;
-        while k >= 1 {
-            let mut j = k % p;
-            while j + k < size {
-                for i in 0..k.min(size - j - k) {
-                    if (i + j) / (2 * p) == (i + j + k) / (2 * p) {
-                        let (a, b) = (i + j, i + j + k);
-                        if b < n {
-                            full.push((a, b));
-                        }
-                    }
-                }
-                j += 2 * k;
-            }
-            k /= 2;
-        }
-        p *= 2;
-    }
-    let mut needed = vec![false; n];
-    needed[n / 2] = true;
-    let mut out = Vec::new();
-    for &(a, b) in full.iter().rev() {
-        let (na, nb) = (needed[a], needed[b]);
-        if na || nb {
-            out.push(Cmp {
-                a,
-                b,
-                keep_min: na,
-                keep_max: nb,
-            });
-            needed[a] = true;
-            needed[b] = true;
-        }
-    }
-    out.reverse();
-    out
+/// Builds a [`WordProgram`] with hash-consed steps.
+struct Builder {
+    inputs: u32,
+    ops: Vec<Op>,
+    memo: std::collections::HashMap<(bool, u32, u32), u32>,
 }
 
-/// Runs the selection on `v` (length K², modified in place) and returns the median.
-#[inline]
-pub(crate) fn select_median(sel: &Selection, v: &mut [u32]) -> u32 {
-    let mid = v.len() / 2;
-    match sel {
-        Selection::Network(net) => {
-            for c in net {
-                let (x, y) = (v[c.a], v[c.b]);
-                if c.keep_min {
-                    v[c.a] = x.min(y);
-                }
-                if c.keep_max {
-                    v[c.b] = x.max(y);
-                }
-            }
-            v[mid]
+impl Builder {
+    fn op(&mut self, max: bool, a: u32, b: u32) -> u32 {
+        let (a, b) = (a.min(b), a.max(b));
+        let next = self.inputs + self.ops.len() as u32;
+        *self.memo.entry((max, a, b)).or_insert_with(|| {
+            self.ops.push(Op { max, a, b });
+            next
+        })
+    }
+
+    fn exchange(&mut self, a: u32, b: u32) -> (u32, u32) {
+        (self.op(false, a, b), self.op(true, a, b))
+    }
+
+    /// Batcher's odd–even merge of two sorted lists of any lengths.
+    fn merge(&mut self, a: &[u32], b: &[u32]) -> Vec<u32> {
+        if a.is_empty() {
+            return b.to_vec();
         }
-        Selection::Radix => {
-            let mut prefix = 0u32;
-            for bit in (0..8).rev() {
-                let cand = prefix | (1 << bit);
-                let c = v.iter().filter(|&&x| x < cand).count() as u32;
-                if c <= mid as u32 {
-                    prefix = cand;
-                }
-            }
-            prefix
+        if b.is_empty() {
+            return a.to_vec();
+        }
+        if a.len() == 1 && b.len() == 1 {
+            let (lo, hi) = self.exchange(a[0], b[0]);
+            return vec![lo, hi];
+        }
+        let even = |s: &[u32]| s.iter().copied().step_by(2).collect::<Vec<_>>();
+        let odd = |s: &[u32]| s.iter().copied().skip(1).step_by(2).collect::<Vec<_>>();
+        let e = self.merge(&even(a), &even(b));
+        let o = self.merge(&odd(a), &odd(b));
+        let mut out = Vec::with_capacity(a.len() + b.len());
+        out.push(e[0]);
+        let mut i = 0;
+        while i < o.len() && i + 1 < e.len() {
+            let (lo, hi) = self.exchange(o[i], e[i + 1]);
+            out.push(lo);
+            out.push(hi);
+            i += 1;
+        }
+        out.extend_from_slice(&o[i..]);
+        out.extend_from_slice(&e[(i + 1).min(e.len())..]);
+        out
+    }
+
+    /// Odd–even merge sort.
+    fn sort(&mut self, v: &[u32]) -> Vec<u32> {
+        if v.len() <= 1 {
+            return v.to_vec();
+        }
+        let (l, r) = v.split_at(v.len() / 2);
+        let (l, r) = (self.sort(l), self.sort(r));
+        self.merge(&l, &r)
+    }
+}
+
+/// Where the columns `a..b` of a word's window are split for merging: an odd-length run
+/// loses the column at its even end (so each pixel's window is a shared even block plus
+/// one column), an even-length run loses the pair farther from the word's centre (so the
+/// blocks of neighbouring pixels share their middle), a pair splits in two.
+fn split(a: usize, b: usize, wc: usize) -> usize {
+    let len = b - a;
+    if len % 2 == 1 {
+        return if a.is_multiple_of(2) { a + 1 } else { b - 1 };
+    }
+    if len == 2 {
+        return a + 1;
+    }
+    let c = (wc as f64 - 1.0) / 2.0;
+    if (a as f64 - c).abs() > ((b - 1) as f64 - c).abs() {
+        a + 2
+    } else {
+        b - 2
+    }
+}
+
+/// The word program for window `k` (odd, ≥ 1): see [`WordProgram`].
+pub(crate) fn word_program(k: usize) -> WordProgram {
+    let wc = k + 3;
+    let n = k * k;
+    let mid = n / 2;
+    let mut bld = Builder {
+        inputs: (k * wc) as u32,
+        ops: Vec::new(),
+        memo: std::collections::HashMap::new(),
+    };
+    // Memo over column runs: (the run's candidate list, sorted; how many of the run's
+    // values below it were dropped).
+    let mut runs: std::collections::HashMap<(usize, usize), (Vec<u32>, usize)> =
+        std::collections::HashMap::new();
+    fn run(
+        a: usize,
+        b: usize,
+        k: usize,
+        wc: usize,
+        mid: usize,
+        bld: &mut Builder,
+        runs: &mut std::collections::HashMap<(usize, usize), (Vec<u32>, usize)>,
+    ) -> (Vec<u32>, usize) {
+        if let Some(r) = runs.get(&(a, b)) {
+            return r.clone();
+        }
+        let (list, below) = if b - a == 1 {
+            let col: Vec<u32> = (0..k).map(|r| (r * wc + a) as u32).collect();
+            (bld.sort(&col), 0)
+        } else {
+            let s = split(a, b, wc);
+            let (l, dl) = run(a, s, k, wc, mid, bld, runs);
+            let (r, dr) = run(s, b, k, wc, mid, bld, runs);
+            (bld.merge(&l, &r), dl + dr)
+        };
+        // Window values outside this run, and the median's rank among what is left.
+        let rest = k * k - k * (b - a);
+        let rank = mid - below;
+        let lo = rank.saturating_sub(rest);
+        let hi = rank.min(list.len() - 1);
+        let out = (list[lo..=hi].to_vec(), below + lo);
+        runs.insert((a, b), out.clone());
+        out
+    }
+    let mut out = [0u32; 4];
+    for (p, o) in out.iter_mut().enumerate() {
+        let (list, _) = run(p, p + k, k, wc, mid, &mut bld, &mut runs);
+        debug_assert_eq!(list.len(), 1);
+        *o = list[0];
+    }
+    // Drop the steps no output reads, and renumber.
+    let inputs = bld.inputs;
+    let mut needed = vec![false; inputs as usize + bld.ops.len()];
+    for &o in &out {
+        needed[o as usize] = true;
+    }
+    for (i, op) in bld.ops.iter().enumerate().rev() {
+        if needed[inputs as usize + i] {
+            needed[op.a as usize] = true;
+            needed[op.b as usize] = true;
         }
     }
+    let mut map: Vec<u32> = (0..inputs).collect();
+    let mut ops = Vec::new();
+    for (i, op) in bld.ops.iter().enumerate() {
+        if needed[inputs as usize + i] {
+            map.push(inputs + ops.len() as u32);
+            ops.push(Op {
+                max: op.max,
+                a: map[op.a as usize],
+                b: map[op.b as usize],
+            });
+        } else {
+            map.push(u32::MAX);
+        }
+    }
+    WordProgram {
+        k,
+        ops,
+        out: out.map(|o| map[o as usize]),
+    }
+}
+
+/// Radix select of the median of `v` (the bitwise search both twins run beyond
+/// [`NETWORK_MAX_K`]).
+#[inline]
+pub(crate) fn radix_median(v: &[u32]) -> u32 {
+    let mid = v.len() / 2;
+    let mut prefix = 0u32;
+    for bit in (0..8).rev() {
+        let cand = prefix | (1 << bit);
+        let c = v.iter().filter(|&&x| x < cand).count() as u32;
+        if c <= mid as u32 {
+            prefix = cand;
+        }
+    }
+    prefix
 }
 
 /// Median filter with an odd `k`×`k` window (1 = copy), border replicate — the loop of
@@ -129,6 +272,7 @@ pub fn median(img: &Gray8, k: u32) -> Gray8 {
     let mut out = Gray8::new(w, h).expect("same size as a valid image");
     let mut win = vec![0u32; k * wc];
     let mut v = vec![0u32; k * k];
+    let mut regs = Vec::new();
     for y in 0..h {
         for wx in 0..w.div_ceil(4) {
             let x0 = (wx * 4) as i64 - r as i64;
@@ -139,17 +283,26 @@ pub fn median(img: &Gray8, k: u32) -> Gray8 {
                     win[dy * wc + dx] = img.data[yy * w + xx] as u32;
                 }
             }
-            for p in 0..4 {
-                let x = wx * 4 + p;
-                if x >= w {
-                    break;
+            let meds = match &sel {
+                Selection::Program(prog) => {
+                    regs.clear();
+                    regs.extend_from_slice(&win);
+                    prog.run(&mut regs)
                 }
-                for dy in 0..k {
-                    for dx in 0..k {
-                        v[dy * k + dx] = win[dy * wc + dx + p];
+                Selection::Radix => std::array::from_fn(|p| {
+                    for dy in 0..k {
+                        for dx in 0..k {
+                            v[dy * k + dx] = win[dy * wc + dx + p];
+                        }
                     }
+                    radix_median(&v)
+                }),
+            };
+            for (p, &m) in meds.iter().enumerate() {
+                let x = wx * 4 + p;
+                if x < w {
+                    out.data[y * w + x] = m as u8;
                 }
-                out.data[y * w + x] = select_median(&sel, &mut v) as u8;
             }
         }
     }
@@ -161,29 +314,79 @@ mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
 
+    /// The 4 medians of a K×(K+3) window, by sorting.
+    fn sorted_medians(win: &[u32], k: usize) -> [u32; 4] {
+        let wc = k + 3;
+        std::array::from_fn(|p| {
+            let mut v: Vec<u32> = (0..k * k).map(|i| win[(i / k) * wc + i % k + p]).collect();
+            v.sort_unstable();
+            v[k * k / 2]
+        })
+    }
+
     #[test]
     fn selection_matches_sorting_for_every_window() {
         let mut rng = rand_pcg::Pcg64::seed_from_u64(7);
-        for k in (1..=15u32).step_by(2) {
-            let sel = selection(k);
-            for trial in 0..200 {
-                let n = (k * k) as usize;
-                // Few distinct values in some trials to exercise ties.
-                let range = if trial % 2 == 0 { 256 } else { 4 };
-                let vals: Vec<u32> = (0..n).map(|_| rng.gen_range(0..range)).collect();
-                let mut sorted = vals.clone();
-                sorted.sort_unstable();
-                let mut v = vals.clone();
-                assert_eq!(select_median(&sel, &mut v), sorted[n / 2], "k={k} {vals:?}");
+        let mut regs = Vec::new();
+        for k in (1..=15usize).step_by(2) {
+            let sel = selection(k as u32);
+            let trials = if k <= NETWORK_MAX_K as usize {
+                4000
+            } else {
+                200
+            };
+            for trial in 0..trials {
+                let n = k * (k + 3);
+                // Few distinct values, or 0/1 only, in some trials to exercise ties.
+                let range = [256, 4, 2][trial % 3];
+                let win: Vec<u32> = (0..n).map(|_| rng.gen_range(0..range)).collect();
+                let got = match &sel {
+                    Selection::Program(prog) => {
+                        regs.clear();
+                        regs.extend_from_slice(&win);
+                        prog.run(&mut regs)
+                    }
+                    Selection::Radix => std::array::from_fn(|p| {
+                        let v: Vec<u32> = (0..k * k)
+                            .map(|i| win[(i / k) * (k + 3) + i % k + p])
+                            .collect();
+                        radix_median(&v)
+                    }),
+                };
+                assert_eq!(got, sorted_medians(&win, k), "k={k} {win:?}");
             }
         }
     }
 
     #[test]
-    fn network_is_pruned() {
-        // A full Batcher sort of 32 has 191 comparators; the 25-input median needs far fewer.
-        let n = median_network(25).len();
-        assert!(n < 191 && n > 20, "{n} comparators");
+    fn word_program_shares_and_prunes() {
+        // Four pruned 25-input Batcher networks take 808 min/max steps per word (3×3: 160,
+        // 7×7: 2,360, 9×9: 5,296); the shared program needs at most half.
+        for (k, four_networks, at_most) in
+            [(3, 160, 80), (5, 808, 334), (7, 2360, 788), (9, 5296, 1524)]
+        {
+            let prog = word_program(k);
+            assert!(prog.ops.len() <= at_most, "k={k}: {} steps", prog.ops.len());
+            assert!(prog.ops.len() * 2 <= four_networks, "k={k}");
+            // Every step is read (by a later step or as an output).
+            let n = prog.inputs() as u32;
+            let mut read = vec![false; prog.ops.len()];
+            for op in &prog.ops {
+                for r in [op.a, op.b] {
+                    if r >= n {
+                        read[(r - n) as usize] = true;
+                    }
+                }
+            }
+            for o in prog.out {
+                if o >= n {
+                    read[(o - n) as usize] = true;
+                }
+            }
+            assert!(read.iter().all(|&r| r), "k={k}: dead steps");
+        }
+        assert_eq!(word_program(1).ops.len(), 0);
+        assert_eq!(word_program(1).out, [0, 1, 2, 3]);
     }
 
     #[test]

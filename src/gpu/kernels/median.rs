@@ -1,5 +1,6 @@
-//! `vigil.median`: generates shaders/median.wgsl for a window size from the selection table
-//! in [`crate::cpu::median`], so the GPU and CPU run the same comparisons.
+//! `vigil.median`: generates shaders/median.wgsl for a window size from the selection
+//! ([`crate::cpu::median`]: a shared min/max word program, or the radix select), so the
+//! GPU and CPU run the same comparisons.
 
 use crate::cpu::median::{selection, Selection};
 use std::fmt::Write;
@@ -54,29 +55,32 @@ fn median_part(k: u32) -> String {
             );
         }
     }
-    let sel = selection(k);
-    for p in 0..4 {
-        // v[i] for pixel p = byte (row i / K, column i % K + p).
-        let mut cur: Vec<String> = (0..ku * ku)
-            .map(|i| format!("b{}_{}", i / ku, i % ku + p))
-            .collect();
-        let med = match &sel {
-            Selection::Network(net) => {
-                for (n, cmp) in net.iter().enumerate() {
-                    let (a, b) = (cur[cmp.a].clone(), cur[cmp.b].clone());
-                    if cmp.keep_min {
-                        let _ = writeln!(c, "    let m{p}_{n} = min({a}, {b});");
-                        cur[cmp.a] = format!("m{p}_{n}");
-                    }
-                    if cmp.keep_max {
-                        let _ = writeln!(c, "    let x{p}_{n} = max({a}, {b});");
-                        cur[cmp.b] = format!("x{p}_{n}");
-                    }
+    match selection(k) {
+        Selection::Program(prog) => {
+            // One `let` per step; register i < K·(K+3) is byte b{row}_{column}.
+            let name = |r: u32| {
+                let r = r as usize;
+                if r < ku * wc {
+                    format!("b{}_{}", r / wc, r % wc)
+                } else {
+                    format!("s{}", r - ku * wc)
                 }
-                cur[ku * ku / 2].clone()
+            };
+            for (i, op) in prog.ops.iter().enumerate() {
+                let f = if op.max { "max" } else { "min" };
+                let _ = writeln!(c, "    let s{i} = {f}({}, {});", name(op.a), name(op.b));
             }
-            Selection::Radix => {
-                let mid = ku * ku / 2;
+            for (p, &o) in prog.out.iter().enumerate() {
+                let _ = writeln!(c, "    out |= {} << {}u;", name(o), p * 8);
+            }
+        }
+        Selection::Radix => {
+            let mid = ku * ku / 2;
+            for p in 0..4 {
+                // v[i] for pixel p = byte (row i / K, column i % K + p).
+                let cur: Vec<String> = (0..ku * ku)
+                    .map(|i| format!("b{}_{}", i / ku, i % ku + p))
+                    .collect();
                 let _ = writeln!(c, "    var pre{p} = 0u;");
                 for bit in (0..8).rev() {
                     let _ = writeln!(c, "    {{\n        let cand = pre{p} | {}u;", 1u32 << bit);
@@ -94,10 +98,9 @@ fn median_part(k: u32) -> String {
                         sum.join(" + ")
                     );
                 }
-                format!("pre{p}")
+                let _ = writeln!(c, "    out |= pre{p} << {}u;", p * 8);
             }
-        };
-        let _ = writeln!(c, "    out |= {med} << {}u;", p * 8);
+        }
     }
     super::template::fill(
         "median.wgsl",

@@ -119,7 +119,7 @@ fn find_root(i: u32) -> u32 {
 // Row segments: the labelling passes give each invocation SEG words (4·SEG pixels) of one
 // row and walk them left to right, so a horizontal run of foreground pixels is handled once.
 // Mirrors SEG_WORDS in src/gpu/params.rs.
-const SEG: u32 = 8u;
+const SEG: u32 = 16u;
 
 // Rows of a segment band: invocations g .. g + SEG_ROWS − 1 (one SIMD group on lavapipe)
 // take the same columns of SEG_ROWS consecutive rows, so a group skips a background word
@@ -140,6 +140,17 @@ fn segment(g: u32) -> vec3<u32> {
 // True if any of the 4 packed bytes is >= t.
 fn any_ge(word: u32, t: u32) -> bool {
     return ((word & 0xffu) >= t) || (((word >> 8u) & 0xffu) >= t) || (((word >> 16u) & 0xffu) >= t) || ((word >> 24u) >= t);
+}
+
+// Bit p set where byte p of `word` is >= t.
+fn ge_mask(word: u32, t: u32) -> u32 {
+    return select(0u, 1u, (word & 0xffu) >= t) | select(0u, 2u, ((word >> 8u) & 0xffu) >= t)
+        | select(0u, 4u, ((word >> 16u) & 0xffu) >= t) | select(0u, 8u, (word >> 24u) >= t);
+}
+
+// Bits of the pixels of word wx that lie before x1 (the segment's end, ≤ the width).
+fn segment_bits(wx: u32, x1: u32) -> u32 {
+    return (1u << min(x1 - wx * 4u, 4u)) - 1u;
 }
 
 // Gives component `root` its compact id when it is seeded for the first time: the first

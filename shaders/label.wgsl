@@ -6,7 +6,11 @@
 // Labels are stored as index + 1 (0 = background, see frontend_common.wgsl); foreground is
 // read from the filtered bytes, so background pixels never touch an atomic. The per-segment
 // passes walk their segment a word (4 pixels) at a time and skip a word with no pixel >= low
-// whole (one load and compare instead of four): the same results, pixel for pixel.
+// whole (one load and compare instead of four); in the other words they visit, by bit, only
+// the pixels that have work (a 4-bit mask and countTrailingZeros: the foreground pixels, or
+// in label_merge the pixels with a union to make, found from 6-pixel masks of the row and
+// the row above), because lavapipe runs every iteration of a per-pixel loop that any lane
+// of its SIMD group needs: the same results, pixel for pixel.
 // CPU twin: src/cpu/label.rs. Prepended: frontend_common.wgsl.
 
 fn union_sets(a0: u32, b0: u32) {
@@ -34,12 +38,19 @@ fn union_sets(a0: u32, b0: u32) {
     }
 }
 
-// Branch-free: the load is clamped inside the image and masked by `inside`.
-fn is_fg(x: i32, y: i32, low: u32) -> bool {
-    let inside = x >= 0 && y >= 0 && x < i32(P.width) && y < i32(P.height);
-    let xc = u32(clamp(x, 0, i32(P.width) - 1));
-    let yc = u32(clamp(y, 0, i32(P.height) - 1));
-    return inside && filt_at(xc, yc) >= low;
+// Foreground of pixels x0 − 1 … x0 + 4 of row y (x0 = 4·wx): bit j for pixel x0 − 1 + j;
+// pixels outside the image are background. Three word loads (clamped inside the row and
+// masked, no branch) instead of a clamped byte load per neighbour and pixel.
+fn fg_bits6(wx: u32, y: u32, low: u32) -> u32 {
+    let at = y * P.stride + wx;
+    let has_l = wx > 0u;
+    let has_r = wx + 1u < P.stride;
+    let l = (ge_mask(filt[at - select(0u, 1u, has_l)], low) >> 3u) & select(0u, 1u, has_l);
+    let r = ge_mask(filt[at + select(0u, 1u, has_r)], low) & select(0u, 1u, has_r);
+    let m = l | (ge_mask(filt[at], low) << 1u) | (r << 5u);
+    // Bit j is inside the image iff x0 − 1 + j < width (x0 < width for every word).
+    let inside = (1u << min(P.width + 1u - wx * 4u, 6u)) - 1u;
+    return m & inside;
 }
 
 // Unions along the 8-neighbour edges that runs need: a run's first pixel joins its W
@@ -47,6 +58,8 @@ fn is_fg(x: i32, y: i32, low: u32) -> bool {
 // joins NE only where N is background (otherwise NE is in the run above that an earlier
 // pixel already joined). Pixels of a run above that are adjacent are always connected,
 // within a segment by threshold_init and across segments by that row's own W union.
+// The neighbours' foreground comes from one 6-pixel mask per word of this row and of the
+// row above (`fg_bits6`).
 @compute @workgroup_size(64, 1, 1)
 fn label_merge(@builtin(global_invocation_id) gid: vec3<u32>) {
     let s = segment(gid.x);
@@ -54,49 +67,60 @@ fn label_merge(@builtin(global_invocation_id) gid: vec3<u32>) {
         return;
     }
     let low = atomicLoad(&hist[HIST_LOW]);
-    let y = i32(s.x);
+    let y = s.x;
     var prev_fg = false;
     // Word by word: a word with no pixel >= low ends the run and is skipped whole.
     for (var wx = s.y / 4u; wx * 4u < s.z; wx++) {
-        let word = filt[s.x * P.stride + wx];
+        let word = filt[y * P.stride + wx];
         if !any_ge(word, low) {
             prev_fg = false;
             continue;
         }
-        for (var x = wx * 4u; x < min(wx * 4u + 4u, s.z); x++) {
-            let xi = i32(x);
-            let fg = ((word >> ((x & 3u) * 8u)) & 0xffu) >= low;
+        let cur = fg_bits6(wx, y, low);
+        let up = select(0u, fg_bits6(wx, max(y, 1u) - 1u, low), y > 0u);
+        // Per pixel p of the word (bit p): foreground, and its W, N, NW, NE neighbours.
+        let f = (cur >> 1u) & 0xfu;
+        let w = cur & 0xfu;
+        let n = (up >> 1u) & 0xfu;
+        let nw = up & 0xfu;
+        let ne = (up >> 2u) & 0xfu;
+        // A run starts where the previous pixel of the segment is not foreground.
+        let prev = ((f << 1u) | select(0u, 1u, prev_fg)) & 0xfu;
+        let start = f & ~prev;
+        // Pixels with a union to make: only those are visited (usually 0–2 of 4).
+        var todo = (start & (w | n | nw)) | (f & ~n & ne);
+        let x0 = wx * 4u;
+        loop {
+            if todo == 0u {
+                break;
+            }
+            let p = countTrailingZeros(todo);
+            todo &= todo - 1u;
+            let bit = 1u << p;
+            let i = y * P.width + x0 + p;
             // Up to three neighbours to join, collected first so union_sets is inlined once.
             var t = vec3<u32>(NONE, NONE, NONE);
-            let i = s.x * P.width + x;
-            if fg {
-                let n_fg = is_fg(xi, y - 1, low);
-                if !prev_fg {
-                    if is_fg(xi - 1, y, low) {
-                        t.x = i - 1u;
-                    }
-                    if n_fg {
-                        // NW and NE, when foreground, touch N: same run above (or joined to it).
-                        t.y = i - P.width;
-                    } else {
-                        if is_fg(xi - 1, y - 1, low) {
-                            t.y = i - P.width - 1u;
-                        }
-                        if is_fg(xi + 1, y - 1, low) {
-                            t.z = i - P.width + 1u;
-                        }
-                    }
-                } else if !n_fg && is_fg(xi + 1, y - 1, low) {
-                    t.z = i - P.width + 1u;
+            if (start & bit) != 0u {
+                if (w & bit) != 0u {
+                    t.x = i - 1u;
                 }
+                if (n & bit) != 0u {
+                    // NW and NE, when foreground, touch N: same run above (or joined to it).
+                    t.y = i - P.width;
+                } else if (nw & bit) != 0u {
+                    t.y = i - P.width - 1u;
+                }
+            }
+            if (n & bit) == 0u && (ne & bit) != 0u {
+                t.z = i - P.width + 1u;
             }
             for (var k = 0u; k < 3u; k++) {
                 if t[k] != NONE {
                     union_sets(i, t[k]);
                 }
             }
-            prev_fg = fg;
         }
+        prev_fg = (f & 8u) != 0u;
     }
 }
 
@@ -112,6 +136,7 @@ fn label_compress(@builtin(global_invocation_id) gid: vec3<u32>) {
     let high = atomicLoad(&hist[HIST_HIGH]);
     var root = NONE;
     var seeded = false;
+    var prev_fg = false;
     for (var wx = s.y / 4u; wx * 4u < s.z; wx++) {
         let word = filt[s.x * P.stride + wx];
         if !any_ge(word, low) {
@@ -121,26 +146,33 @@ fn label_compress(@builtin(global_invocation_id) gid: vec3<u32>) {
             }
             root = NONE;
             seeded = false;
+            prev_fg = false;
             continue;
         }
-        for (var x = wx * 4u; x < min(wx * 4u + 4u, s.z); x++) {
-            let i = s.x * P.width + x;
-            let v = (word >> ((x & 3u) * 8u)) & 0xffu;
-            if v >= low {
-                if root == NONE {
-                    root = find_root(i);
-                    seeded = false;
-                }
-                roots[i] = root + 1u;
-                seeded = seeded || v >= high;
-            } else {
+        // Foreground pixels of the word inside the segment, visited by bit.
+        let f = ge_mask(word, low) & segment_bits(wx, s.z);
+        let hi = ge_mask(word, high);
+        let starts = f & ~(((f << 1u) | select(0u, 1u, prev_fg)) & 0xfu);
+        var todo = f;
+        loop {
+            if todo == 0u {
+                break;
+            }
+            let p = countTrailingZeros(todo);
+            todo &= todo - 1u;
+            let i = s.x * P.width + wx * 4u + p;
+            if ((starts >> p) & 1u) != 0u {
+                // A new run: the previous one (if any) ended at a background pixel.
                 if seeded {
                     seed(root);
                 }
-                root = NONE;
+                root = find_root(i);
                 seeded = false;
             }
+            roots[i] = root + 1u;
+            seeded = seeded || ((hi >> p) & 1u) != 0u;
         }
+        prev_fg = (f & 8u) != 0u;
     }
     if seeded {
         seed(root);
@@ -188,6 +220,7 @@ fn label_stats(@builtin(global_invocation_id) gid: vec3<u32>) {
     var svd = 0u;
     var svdd = 0u;
     var max_i = 0u;
+    var prev_fg = false;
     for (var wx = s.y / 4u; wx * 4u < s.z; wx++) {
         let word = filt[y * P.stride + wx];
         if !any_ge(word, low) {
@@ -196,20 +229,29 @@ fn label_stats(@builtin(global_invocation_id) gid: vec3<u32>) {
                 push_run(id1, y, x0, n, sv, svd, svdd, max_i);
                 n = 0u;
             }
+            prev_fg = false;
             continue;
         }
-        for (var x = wx * 4u; x < min(wx * 4u + 4u, s.z); x++) {
-            let v = (word >> ((x & 3u) * 8u)) & 0xffu;
-            if v < low {
+        // Foreground pixels of the word inside the segment, visited by bit.
+        let f = ge_mask(word, low) & segment_bits(wx, s.z);
+        let starts = f & ~(((f << 1u) | select(0u, 1u, prev_fg)) & 0xfu);
+        var todo = f;
+        loop {
+            if todo == 0u {
+                break;
+            }
+            let p = countTrailingZeros(todo);
+            todo &= todo - 1u;
+            let x = wx * 4u + p;
+            let v = (word >> (p * 8u)) & 0xffu;
+            if ((starts >> p) & 1u) != 0u {
+                // A new run: the previous one (if any) ended at a background pixel.
                 if n != 0u {
                     push_run(id1, y, x0, n, sv, svd, svdd, max_i);
-                    n = 0u;
                 }
-                continue;
-            }
-            if n == 0u {
                 id1 = atomicLoad(&info[roots[y * P.width + x] - 1u]) >> 1u;
                 x0 = x;
+                n = 0u;
                 sv = 0u;
                 svd = 0u;
                 svdd = 0u;
@@ -222,6 +264,7 @@ fn label_stats(@builtin(global_invocation_id) gid: vec3<u32>) {
             svdd += v * d * d;
             max_i = max(max_i, v);
         }
+        prev_fg = (f & 8u) != 0u;
     }
     if n != 0u {
         push_run(id1, y, x0, n, sv, svd, svdd, max_i);

@@ -42,27 +42,34 @@ fn threshold_init(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     let low = atomicLoad(&hist[HIST_LOW]);
     var start = NONE;
-    // Word by word; a word with no pixel >= low ends the run and is skipped whole.
+    var prev_fg = false;
+    // Word by word; a word with no pixel >= low ends the run and is skipped whole; in the
+    // others only the foreground pixels are visited (by bit).
     for (var wx = s.y / 4u; wx * 4u < s.z; wx++) {
         let word = filt[s.x * P.stride + wx];
         if !any_ge(word, low) {
-            start = NONE;
+            prev_fg = false;
             continue;
         }
-        for (var x = wx * 4u; x < min(wx * 4u + 4u, s.z); x++) {
-            let i = s.x * P.width + x;
-            if ((word >> ((x & 3u) * 8u)) & 0xffu) >= low {
-                if start == NONE {
-                    start = i;
-                }
-                atomicStore(&labels[i], start + 1u);
-                // Any foreground pixel may become a root: its seed word starts at 0 (the
-                // host clears neither `labels` nor `info`; background entries are never read).
-                atomicStore(&info[i], 0u);
-            } else {
-                start = NONE;
+        let f = ge_mask(word, low) & segment_bits(wx, s.z);
+        let starts = f & ~(((f << 1u) | select(0u, 1u, prev_fg)) & 0xfu);
+        var todo = f;
+        loop {
+            if todo == 0u {
+                break;
             }
+            let p = countTrailingZeros(todo);
+            todo &= todo - 1u;
+            let i = s.x * P.width + wx * 4u + p;
+            if ((starts >> p) & 1u) != 0u {
+                start = i;
+            }
+            atomicStore(&labels[i], start + 1u);
+            // Any foreground pixel may become a root: its seed word starts at 0 (the
+            // host clears neither `labels` nor `info`; background entries are never read).
+            atomicStore(&info[i], 0u);
         }
+        prev_fg = (f & 8u) != 0u;
     }
 }
 

@@ -22,7 +22,9 @@ fn union_sets(labels: &mut [u32], a: u32, b: u32) {
 }
 
 /// `label_merge`: per row segment, a run's first pixel joins W (previous segment), NW, N,
-/// NE; a later pixel joins NE only where N is background.
+/// NE; a later pixel joins NE only where N is background. (The shader finds the same
+/// edges from per-word foreground masks and visits only the pixels that have one; union
+/// order does not change the roots, each component's smallest index.)
 pub fn label_merge(width: usize, height: usize, filtered: &[u8], low: u8, labels: &mut [u32]) {
     let fg = |x: i64, y: i64| {
         x >= 0

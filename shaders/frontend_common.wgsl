@@ -137,6 +137,13 @@ fn segment(g: u32) -> vec3<u32> {
     return vec3<u32>(y, x0, min(x0 + SEG * 4u, P.width));
 }
 
+// Where segment g's word mask lives in `runs`: after the largest run list (ceil(w/2) runs
+// per row). Bit k set = word k of the segment holds a pixel >= low (threshold_init writes
+// it; label_merge, label_compress and label_stats visit only those words).
+fn segmask_at(g: u32) -> u32 {
+    return (P.width + 1u) / 2u * P.height * RUN_WORDS + g;
+}
+
 // True if any of the 4 packed bytes is >= t.
 fn any_ge(word: u32, t: u32) -> bool {
     return ((word & 0xffu) >= t) || (((word >> 8u) & 0xffu) >= t) || (((word >> 16u) & 0xffu) >= t) || ((word >> 24u) >= t);

@@ -69,13 +69,19 @@ fn label_merge(@builtin(global_invocation_id) gid: vec3<u32>) {
     let low = atomicLoad(&hist[HIST_LOW]);
     let y = s.x;
     var prev_fg = false;
-    // Word by word: a word with no pixel >= low ends the run and is skipped whole.
-    for (var wx = s.y / 4u; wx * 4u < s.z; wx++) {
-        let word = filt[y * P.stride + wx];
-        if !any_ge(word, low) {
-            prev_fg = false;
-            continue;
+    // Only the words with a pixel >= low (the segment's mask); a gap ends the run.
+    var words = runs[segmask_at(gid.x)];
+    var last = NONE;
+    loop {
+        if words == 0u {
+            break;
         }
+        let wx = s.y / 4u + countTrailingZeros(words);
+        words &= words - 1u;
+        if last == NONE || last + 1u != wx {
+            prev_fg = false;
+        }
+        last = wx;
         let cur = fg_bits6(wx, y, low);
         let up = select(0u, fg_bits6(wx, max(y, 1u) - 1u, low), y > 0u);
         // Per pixel p of the word (bit p): foreground, and its W, N, NW, NE neighbours.
@@ -137,18 +143,20 @@ fn label_compress(@builtin(global_invocation_id) gid: vec3<u32>) {
     var root = NONE;
     var seeded = false;
     var prev_fg = false;
-    for (var wx = s.y / 4u; wx * 4u < s.z; wx++) {
-        let word = filt[s.x * P.stride + wx];
-        if !any_ge(word, low) {
-            // No pixel >= low: the run (if any) ends here.
-            if seeded {
-                seed(root);
-            }
-            root = NONE;
-            seeded = false;
-            prev_fg = false;
-            continue;
+    // Only the words with a pixel >= low (the segment's mask); a gap ends the run.
+    var words = runs[segmask_at(gid.x)];
+    var last = NONE;
+    loop {
+        if words == 0u {
+            break;
         }
+        let wx = s.y / 4u + countTrailingZeros(words);
+        words &= words - 1u;
+        if last == NONE || last + 1u != wx {
+            prev_fg = false;
+        }
+        last = wx;
+        let word = filt[s.x * P.stride + wx];
         // Foreground pixels of the word inside the segment, visited by bit.
         let f = ge_mask(word, low) & segment_bits(wx, s.z);
         let hi = ge_mask(word, high);
@@ -221,17 +229,20 @@ fn label_stats(@builtin(global_invocation_id) gid: vec3<u32>) {
     var svdd = 0u;
     var max_i = 0u;
     var prev_fg = false;
-    for (var wx = s.y / 4u; wx * 4u < s.z; wx++) {
-        let word = filt[y * P.stride + wx];
-        if !any_ge(word, low) {
-            // No pixel >= low: the run (if any) ends here.
-            if n != 0u {
-                push_run(id1, y, x0, n, sv, svd, svdd, max_i);
-                n = 0u;
-            }
-            prev_fg = false;
-            continue;
+    // Only the words with a pixel >= low (the segment's mask); a gap ends the run.
+    var words = runs[segmask_at(gid.x)];
+    var last = NONE;
+    loop {
+        if words == 0u {
+            break;
         }
+        let wx = s.y / 4u + countTrailingZeros(words);
+        words &= words - 1u;
+        if last == NONE || last + 1u != wx {
+            prev_fg = false;
+        }
+        last = wx;
+        let word = filt[y * P.stride + wx];
         // Foreground pixels of the word inside the segment, visited by bit.
         let f = ge_mask(word, low) & segment_bits(wx, s.z);
         let starts = f & ~(((f << 1u) | select(0u, 1u, prev_fg)) & 0xfu);

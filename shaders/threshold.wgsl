@@ -43,14 +43,17 @@ fn threshold_init(@builtin(global_invocation_id) gid: vec3<u32>) {
     let low = atomicLoad(&hist[HIST_LOW]);
     var start = NONE;
     var prev_fg = false;
+    var mask = 0u;
     // Word by word; a word with no pixel >= low ends the run and is skipped whole; in the
-    // others only the foreground pixels are visited (by bit).
+    // others only the foreground pixels are visited (by bit). The segment's mask of words
+    // with foreground is kept for the labelling passes.
     for (var wx = s.y / 4u; wx * 4u < s.z; wx++) {
         let word = filt[s.x * P.stride + wx];
         if !any_ge(word, low) {
             prev_fg = false;
             continue;
         }
+        mask |= 1u << (wx - s.y / 4u);
         let f = ge_mask(word, low) & segment_bits(wx, s.z);
         let starts = f & ~(((f << 1u) | select(0u, 1u, prev_fg)) & 0xfu);
         var todo = f;
@@ -71,6 +74,7 @@ fn threshold_init(@builtin(global_invocation_id) gid: vec3<u32>) {
         }
         prev_fg = (f & 8u) != 0u;
     }
+    runs[segmask_at(gid.x)] = mask;
 }
 
 // Range mode, after label_merge: a run (of the masked image, pixels >= 1) holding a pixel

@@ -413,8 +413,11 @@ impl GpuFrontEnd {
         let hist = mk("vigil.frontend.hist", (HIST_WORDS * 4) as u64, st);
         let labels = mk("vigil.frontend.labels", pixels, st);
         let roots = mk("vigil.frontend.roots", pixels, st);
-        // At most ceil(w/2) runs per row.
-        let run_bytes = (width.div_ceil(2) * height * RUN_WORDS * 4) as u64;
+        // At most ceil(w/2) runs per row; after them one word per labelling segment: the
+        // mask of its words holding a pixel >= low (written by threshold_init, read by the
+        // labelling passes; see `segmask_at` in frontend_common.wgsl).
+        let run_bytes =
+            ((width.div_ceil(2) * height * RUN_WORDS + segment_count(width, height)) * 4) as u64;
         self.gpu.check_binding("run list buffer", run_bytes)?;
         let runs = mk("vigil.frontend.runs", run_bytes, U::STORAGE);
         let info = mk("vigil.frontend.info", pixels, st);
@@ -540,7 +543,7 @@ impl GpuFrontEnd {
             band_axis,
             band_chunks,
             max_components: p.max_components,
-            segments: (stride_words(w).div_ceil(SEG_WORDS) * h.next_multiple_of(SEG_ROWS)) as u32,
+            segments: segment_count(w, h) as u32,
         }
     }
 
@@ -861,4 +864,10 @@ fn read_levels(hw: &[u32], bands: usize) -> (Vec<(u8, u8)>, Vec<u32>) {
         }
     }
     (band_levels, histogram)
+}
+
+/// Labelling segments dispatched for a `width`×`height` frame (SEG_WORDS words of one row
+/// each, rows rounded up to whole segment bands), as `segment` in frontend_common.wgsl.
+pub(crate) fn segment_count(width: usize, height: usize) -> usize {
+    stride_words(width).div_ceil(SEG_WORDS) * height.next_multiple_of(SEG_ROWS)
 }

@@ -202,7 +202,8 @@ fn run_seed(seed: u64, default_steps: usize) -> SeedResult {
     eprintln!(
         "seed {:2}: {} lm, {} frames, {:.0} m, DR {:.1} m | assoc MHT {:.4} GNN {:.4} NN {:.4} | \
          final MHT {:.2} m GNN {:.2} NN {:.2} known {:.2} | RMSE MHT {:.3} known {:.3} (ratio {:.3} over {}, aligned {:.3}) | \
-         mapped {}/{} spurious {} | wrong MHT target/none {}/{} GNN {}/{} NN {}/{} | {:.2} s MHT, {:.2} s known",
+         mapped {}/{} spurious {} | wrong MHT target/none {}/{} GNN {}/{} NN {}/{} | \
+         none before mapped / while mapped / lost target MHT {}/{}/{} GNN {}/{}/{} | {:.2} s MHT, {:.2} s known",
         seed,
         w.landmarks.len(),
         r.mht.frames,
@@ -229,6 +230,12 @@ fn run_seed(seed: u64, default_steps: usize) -> SeedResult {
         r.gnn.wrong_none,
         r.nn.wrong_target,
         r.nn.wrong_none,
+        r.mht.none_before_mapped,
+        r.mht.none_while_mapped,
+        r.mht.none_lost_target,
+        r.gnn.none_before_mapped,
+        r.gnn.none_while_mapped,
+        r.gnn.none_lost_target,
         r.mht.seconds,
         r.known.seconds
     );

@@ -866,6 +866,15 @@ pub struct LandmarkScore {
     pub wrong_target: usize,
     /// Wrong true returns on no map target.
     pub wrong_none: usize,
+    /// Of `wrong_none`: returns left unassigned before their landmark's map target first
+    /// took a return (first sightings, tentative tracks that never confirmed).
+    pub none_before_mapped: usize,
+    /// Of `wrong_none`: returns left unassigned after their landmark's map target took
+    /// its first return (missed re-acquisitions, held revisits, returns outside the gate).
+    pub none_while_mapped: usize,
+    /// Of `wrong_none`: returns on a target that is not in the final map (deleted or
+    /// merged away).
+    pub none_lost_target: usize,
     /// Final map targets, those standing for a landmark, and the others (spurious).
     pub map_targets: usize,
     /// Final map targets standing for a landmark.
@@ -1150,7 +1159,14 @@ fn score_returns(
     labels: &[Vec<Option<usize>>],
     rep: &std::collections::HashMap<usize, crate::slam::TargetId>,
 ) {
-    for (ids, tl) in tr.final_ids.iter().zip(labels) {
+    // The frame at which each map target took its first return.
+    let mut first: std::collections::HashMap<crate::slam::TargetId, usize> = Default::default();
+    for (f, ids) in tr.final_ids.iter().enumerate() {
+        for id in ids.iter().flatten() {
+            first.entry(*id).or_insert(f);
+        }
+    }
+    for (f, (ids, tl)) in tr.final_ids.iter().zip(labels).enumerate() {
         for (id, t) in ids.iter().zip(tl) {
             match t {
                 Some(t) => {
@@ -1161,6 +1177,17 @@ fn score_returns(
                         s.wrong_target += 1;
                     } else {
                         s.wrong_none += 1;
+                        if id.is_some() {
+                            s.none_lost_target += 1;
+                        } else if rep
+                            .get(t)
+                            .and_then(|r| first.get(r))
+                            .is_some_and(|&f0| f0 < f)
+                        {
+                            s.none_while_mapped += 1;
+                        } else {
+                            s.none_before_mapped += 1;
+                        }
                     }
                 }
                 None => {

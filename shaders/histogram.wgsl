@@ -6,20 +6,45 @@
 //     low_b <= high_b; the labelling passes then see low = 1 (threshold_init masks pixels
 //     below their band's low to 0) and high = 256 (seeds come from threshold_seed).
 // Levels: band b at hist[HIST_BAND_LEVELS + 2b ..]; the labelling levels at hist[256], hist[257].
-// Named hole `word` (src/gpu/kernels/template.rs): as written, the pass reads the filtered
-// word; the fused median + histogram pass (src/gpu/kernels/median.rs, `fused_source`)
-// computes it with median.wgsl's `median_word`, stores it, and counts it (same dispatch).
+// Named holes `step` and `words` (src/gpu/kernels/template.rs): as written, the pass reads
+// one filtered word per step; the fused median + histogram pass (src/gpu/kernels/median.rs,
+// `fused_source`) computes two rows' words per step with median.wgsl's `median_words`,
+// stores them, and counts them (same dispatch).
 // CPU twin: src/cpu/histogram.rs. Prepended: frontend_common.wgsl.
 
 // Rows per workgroup; mirrors HIST_ROWS in src/gpu/kernels/frontend.rs. Large, so that each
 // invocation's flush of its 256 counts is paid over many pixels.
 const HIST_ROWS: u32 = 256u;
+// Rows per loop step: 1 as written (the `words` line reads one filtered word); the fused
+// median + histogram pass computes 2 rows' words per step (median.wgsl's `median_words`).
+const ROWS_PER_STEP: u32 = 1u; // @step
 
 var<workgroup> local_hist: array<atomic<u32>, 256>;
 
 // One pixel of value v into an invocation's packed counts (see `histogram`).
 fn count_pixel(ph: ptr<function, array<u32, 128>>, v: u32) {
     (*ph)[v >> 1u] += 1u << ((v & 1u) * 16u);
+}
+
+// The 4 pixels of word wx of row y (`valid` of them inside the image): rows axis into the
+// invocation's packed counts, columns axis straight into their band's global bins.
+fn count_word(ph: ptr<function, array<u32, 128>>, word: u32, wx: u32, y: u32, rows: bool,
+              band: u32, valid: u32) {
+    if rows && valid == 4u {
+        count_pixel(ph, word & 0xffu);
+        count_pixel(ph, (word >> 8u) & 0xffu);
+        count_pixel(ph, (word >> 16u) & 0xffu);
+        count_pixel(ph, word >> 24u);
+    } else {
+        for (var p = 0u; p < valid; p++) {
+            let v = (word >> (8u * p)) & 0xffu;
+            if rows {
+                count_pixel(ph, v);
+            } else {
+                atomicAdd(&hist[band_bins_at(band_of(wx * 4u + p, y)) + v], 1u);
+            }
+        }
+    }
 }
 
 // Rows axis (and the global mode, one band): workgroup (x, y) covers 64 words of HIST_ROWS
@@ -49,22 +74,11 @@ fn histogram(@builtin(global_invocation_id) gid: vec3<u32>,
         // per word (bin v in word v / 2, half v % 2; at most 4 * HIST_ROWS < 65536 each),
         // flushed into the workgroup's bins once at the end.
         var ph: array<u32, 128>;
-        for (var y = y0; y < y1; y++) {
-            let word = filt[y * P.stride + wx]; // @word
-            if rows && valid == 4u {
-                count_pixel(&ph, word & 0xffu);
-                count_pixel(&ph, (word >> 8u) & 0xffu);
-                count_pixel(&ph, (word >> 16u) & 0xffu);
-                count_pixel(&ph, word >> 24u);
-            } else {
-                for (var p = 0u; p < valid; p++) {
-                    let v = (word >> (8u * p)) & 0xffu;
-                    if rows {
-                        count_pixel(&ph, v);
-                    } else {
-                        atomicAdd(&hist[band_bins_at(band_of(wx * 4u + p, y)) + v], 1u);
-                    }
-                }
+        for (var y = y0; y < y1; y += ROWS_PER_STEP) {
+            let words = vec2<u32>(filt[y * P.stride + wx], 0u); // @words
+            count_word(&ph, words.x, wx, y, rows, band, valid);
+            if ROWS_PER_STEP == 2u && y + 1u < y1 {
+                count_word(&ph, words.y, wx, y + 1u, rows, band, valid);
             }
         }
         if rows {

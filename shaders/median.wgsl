@@ -8,24 +8,30 @@
 // CPU twin (src/cpu/median.rs) runs: for K ≤ 9 one min/max program for the word's 4 pixels
 // (columns sorted once and shared, merged in shared blocks, cut to the ranks that can
 // still be the median), beyond it a bitwise radix select per pixel; written in SSA form so
-// the driver keeps every value in registers. `median_word` is also the pixel source of the fused median + histogram pass
-// (histogram.wgsl's `word` hole). Prepended: frontend_common.wgsl.
+// the driver keeps every value in registers. `median_words` is also the pixel source of the fused median + histogram pass
+// (histogram.wgsl's `words` hole). Prepended: frontend_common.wgsl.
 
 const K: u32 = 3u; // @k
 
-// The 4 filtered pixels of the output word whose window starts at padded word `base`.
-fn median_word(base: u32) -> u32 {
-    var out = 0u;
+// The filtered words of rows y and y + 1 (4 pixels each; x and y of the result) whose
+// windows start at padded word `base` (row y's; row y + 1's is one padded row below).
+fn median_words(base: u32) -> vec2<u32> {
+    var out = vec2<u32>(0u, 0u);
     // @body
     return out;
 }
 
+// One invocation per word of two rows (MEDIAN_ROWS in src/cpu/median.rs).
 @compute @workgroup_size(64, 1, 1)
 fn median(@builtin(global_invocation_id) gid: vec3<u32>) {
     let wx = gid.x;
-    let y = gid.y;
+    let y = gid.y * 2u;
     if wx >= P.stride || y >= P.height {
         return;
     }
-    filt[y * P.stride + wx] = median_word(y * P.src_stride + wx);
+    let words = median_words(y * P.src_stride + wx);
+    filt[y * P.stride + wx] = words.x;
+    if y + 1u < P.height {
+        filt[(y + 1u) * P.stride + wx] = words.y;
+    }
 }

@@ -14,49 +14,59 @@ pub(crate) struct Op {
     pub b: u32,
 }
 
-/// The straight-line min/max program of one output word: from the K×(K+3) window of the
-/// word (register `row · (K+3) + column`), the medians of its 4 pixels (pixel `p` reads
-/// columns `p … p+K−1`). Both the GPU kernel (one `let` per step) and the CPU twin run it.
+/// The straight-line min/max program of [`MEDIAN_ROWS`] output words, one above the other:
+/// from their (K+rows−1)×(K+3) window (register `row · (K+3) + column`), the medians of
+/// the 4 pixels of each (output row `r`, pixel `p` reads window rows `r … r+K−1`, columns
+/// `p … p+K−1`; output `4r + p`). Both the GPU kernel (one `let` per step) and the CPU
+/// twin run it.
 ///
-/// How it is built (`word_program`): every column of K is sorted once and shared by the
-/// 4 pixels; columns are merged (Batcher's odd–even merge) in pairs starting at odd
+/// How it is built (`word_program`): the K−rows+1 window rows every output row reads are
+/// sorted once per column and shared, each output row's column is that list merged with
+/// its own rows; every column is shared by the 4 pixels; columns are merged (Batcher's odd–even merge) in pairs starting at odd
 /// columns, pairs into the blocks the pixels share, and each pixel's block with its last
 /// column; every merged list is cut to the ranks that can still be the median (forgetful
 /// selection: an element of a sorted list of `m` window values at index `i` has window
 /// rank in `[i, i + N − m]`, so ranks wholly below or above the median are dropped and the
 /// target rank moves down by the number dropped below); equal steps are computed once
-/// and steps no output reads are removed. 5×5: 334 steps per word, against 808 for four
-/// pruned 25-input Batcher networks (3×3: 80 vs 160; 7×7: 788 vs 2,360; 9×9: 1,524 vs
-/// 5,296).
+/// and steps no output reads are removed. 5×5, one row: 334 steps per word, against 808
+/// for four pruned 25-input Batcher networks (3×3: 80 vs 160; 7×7: 788 vs 2,360; 9×9:
+/// 1,524 vs 5,296); two rows: 588 steps per two words.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub(crate) struct WordProgram {
     /// Window side K.
     pub k: usize,
+    /// Output words (rows) per program.
+    pub rows: usize,
     /// The steps, in order.
     pub ops: Vec<Op>,
-    /// The registers holding the medians of pixels 0…3.
-    pub out: [u32; 4],
+    /// The registers holding the medians, output `4 · row + pixel`.
+    pub out: Vec<u32>,
 }
 
 impl WordProgram {
-    /// Number of input registers (the K×(K+3) window).
+    /// Number of input registers (the (K+rows−1)×(K+3) window).
     pub fn inputs(&self) -> usize {
-        self.k * (self.k + 3)
+        (self.k + self.rows - 1) * (self.k + 3)
     }
 
     /// Runs the program on `regs` (the window in its first `inputs()` entries; resized to
-    /// hold every step) and returns the 4 medians.
+    /// hold every step) and writes the `4 · rows` medians into `out`.
     #[inline]
-    pub fn run(&self, regs: &mut Vec<u32>) -> [u32; 4] {
+    pub fn run(&self, regs: &mut Vec<u32>, out: &mut [u32]) {
         let n = self.inputs();
         regs.truncate(n);
         for op in &self.ops {
             let (x, y) = (regs[op.a as usize], regs[op.b as usize]);
             regs.push(if op.max { x.max(y) } else { x.min(y) });
         }
-        self.out.map(|r| regs[r as usize])
+        for (o, &r) in out.iter_mut().zip(&self.out) {
+            *o = regs[r as usize];
+        }
     }
 }
+
+/// Output words (rows) per median invocation, GPU and CPU twin alike.
+pub(crate) const MEDIAN_ROWS: usize = 2;
 
 /// How the medians of a word's K×K windows are selected.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -74,7 +84,7 @@ pub(crate) const NETWORK_MAX_K: u32 = 9;
 /// The selection for window `k`.
 pub(crate) fn selection(k: u32) -> Selection {
     if k <= NETWORK_MAX_K {
-        Selection::Program(word_program(k as usize))
+        Selection::Program(word_program(k as usize, MEDIAN_ROWS))
     } else {
         Selection::Radix
     }
@@ -162,55 +172,43 @@ fn split(a: usize, b: usize, wc: usize) -> usize {
     }
 }
 
-/// The word program for window `k` (odd, ≥ 1): see [`WordProgram`].
-pub(crate) fn word_program(k: usize) -> WordProgram {
+/// The word program for window `k` (odd, ≥ 1) over `rows` output rows: see
+/// [`WordProgram`].
+pub(crate) fn word_program(k: usize, rows: usize) -> WordProgram {
     let wc = k + 3;
     let n = k * k;
     let mid = n / 2;
     let mut bld = Builder {
-        inputs: (k * wc) as u32,
+        inputs: ((k + rows - 1) * wc) as u32,
         ops: Vec::new(),
         memo: std::collections::HashMap::new(),
     };
-    // Memo over column runs: (the run's candidate list, sorted; how many of the run's
-    // values below it were dropped).
-    let mut runs: std::collections::HashMap<(usize, usize), (Vec<u32>, usize)> =
-        std::collections::HashMap::new();
-    fn run(
-        a: usize,
-        b: usize,
-        k: usize,
-        wc: usize,
-        mid: usize,
-        bld: &mut Builder,
-        runs: &mut std::collections::HashMap<(usize, usize), (Vec<u32>, usize)>,
-    ) -> (Vec<u32>, usize) {
-        if let Some(r) = runs.get(&(a, b)) {
-            return r.clone();
-        }
-        let (list, below) = if b - a == 1 {
-            let col: Vec<u32> = (0..k).map(|r| (r * wc + a) as u32).collect();
-            (bld.sort(&col), 0)
-        } else {
-            let s = split(a, b, wc);
-            let (l, dl) = run(a, s, k, wc, mid, bld, runs);
-            let (r, dr) = run(s, b, k, wc, mid, bld, runs);
-            (bld.merge(&l, &r), dl + dr)
+    // The window rows every output row reads (rows−1 … K−1), sorted once per column.
+    let shared: Vec<Vec<u32>> = (0..wc)
+        .map(|c| {
+            let col: Vec<u32> = (rows - 1..k).map(|r| (r * wc + c) as u32).collect();
+            bld.sort(&col)
+        })
+        .collect();
+    let mut out = Vec::with_capacity(4 * rows);
+    for y in 0..rows {
+        // Memo over this output row's column runs: (the run's candidate list, sorted; how
+        // many of the run's values below it were dropped).
+        let mut runs: std::collections::HashMap<(usize, usize), (Vec<u32>, usize)> =
+            std::collections::HashMap::new();
+        let ctx = RunCtx {
+            k,
+            wc,
+            mid,
+            y,
+            rows,
+            shared: &shared,
         };
-        // Window values outside this run, and the median's rank among what is left.
-        let rest = k * k - k * (b - a);
-        let rank = mid - below;
-        let lo = rank.saturating_sub(rest);
-        let hi = rank.min(list.len() - 1);
-        let out = (list[lo..=hi].to_vec(), below + lo);
-        runs.insert((a, b), out.clone());
-        out
-    }
-    let mut out = [0u32; 4];
-    for (p, o) in out.iter_mut().enumerate() {
-        let (list, _) = run(p, p + k, k, wc, mid, &mut bld, &mut runs);
-        debug_assert_eq!(list.len(), 1);
-        *o = list[0];
+        for p in 0..4 {
+            let (list, _) = ctx.run(p, p + k, &mut bld, &mut runs);
+            debug_assert_eq!(list.len(), 1);
+            out.push(list[0]);
+        }
     }
     // Drop the steps no output reads, and renumber.
     let inputs = bld.inputs;
@@ -240,8 +238,60 @@ pub(crate) fn word_program(k: usize) -> WordProgram {
     }
     WordProgram {
         k,
+        rows,
         ops,
-        out: out.map(|o| map[o as usize]),
+        out: out.iter().map(|&o| map[o as usize]).collect(),
+    }
+}
+
+/// What one output row's column runs are built from (see [`word_program`]).
+struct RunCtx<'a> {
+    k: usize,
+    wc: usize,
+    mid: usize,
+    /// Output row.
+    y: usize,
+    rows: usize,
+    /// Per column, the sorted window rows every output row reads.
+    shared: &'a [Vec<u32>],
+}
+
+impl RunCtx<'_> {
+    /// The candidate list of columns `a..b` for this output row, and how many of the run's
+    /// values below it were dropped.
+    fn run(
+        &self,
+        a: usize,
+        b: usize,
+        bld: &mut Builder,
+        runs: &mut std::collections::HashMap<(usize, usize), (Vec<u32>, usize)>,
+    ) -> (Vec<u32>, usize) {
+        let (k, wc) = (self.k, self.wc);
+        if let Some(r) = runs.get(&(a, b)) {
+            return r.clone();
+        }
+        let (list, below) = if b - a == 1 {
+            // The shared rows merged with this output row's own (rows y … y+K−1 outside
+            // rows−1 … K−1).
+            let mut col = self.shared[a].clone();
+            for r in (self.y..self.y + k).filter(|&r| r + 1 < self.rows || r >= k) {
+                col = bld.merge(&col, &[(r * wc + a) as u32]);
+            }
+            (col, 0)
+        } else {
+            let s = split(a, b, wc);
+            let (l, dl) = self.run(a, s, bld, runs);
+            let (r, dr) = self.run(s, b, bld, runs);
+            (bld.merge(&l, &r), dl + dr)
+        };
+        // Window values outside this run, and the median's rank among what is left.
+        let rest = k * k - k * (b - a);
+        let rank = self.mid - below;
+        let lo = rank.saturating_sub(rest);
+        let hi = rank.min(list.len() - 1);
+        let out = (list[lo..=hi].to_vec(), below + lo);
+        runs.insert((a, b), out.clone());
+        out
     }
 }
 
@@ -262,46 +312,53 @@ pub(crate) fn radix_median(v: &[u32]) -> u32 {
 }
 
 /// Median filter with an odd `k`×`k` window (1 = copy), border replicate — the loop of
-/// shaders/median.wgsl: one "word" of 4 output pixels shares a K×(K+3) window.
+/// shaders/median.wgsl: one invocation makes [`MEDIAN_ROWS`] words of 4 output pixels, one
+/// above the other, from their shared (K+rows−1)×(K+3) window.
 pub fn median(img: &Gray8, k: u32) -> Gray8 {
     let (w, h) = (img.width, img.height);
     let k = k as usize;
     let r = k / 2;
     let wc = k + 3;
+    let rows = MEDIAN_ROWS;
+    let wr = k + rows - 1;
     let sel = selection(k as u32);
     let mut out = Gray8::new(w, h).expect("same size as a valid image");
-    let mut win = vec![0u32; k * wc];
+    let mut win = vec![0u32; wr * wc];
     let mut v = vec![0u32; k * k];
     let mut regs = Vec::new();
-    for y in 0..h {
+    let mut meds = vec![0u32; 4 * rows];
+    for y in (0..h).step_by(rows) {
         for wx in 0..w.div_ceil(4) {
             let x0 = (wx * 4) as i64 - r as i64;
-            for dy in 0..k {
+            for dy in 0..wr {
                 let yy = (y as i64 + dy as i64 - r as i64).clamp(0, h as i64 - 1) as usize;
                 for dx in 0..wc {
                     let xx = (x0 + dx as i64).clamp(0, w as i64 - 1) as usize;
                     win[dy * wc + dx] = img.data[yy * w + xx] as u32;
                 }
             }
-            let meds = match &sel {
+            match &sel {
                 Selection::Program(prog) => {
                     regs.clear();
                     regs.extend_from_slice(&win);
-                    prog.run(&mut regs)
+                    prog.run(&mut regs, &mut meds);
                 }
-                Selection::Radix => std::array::from_fn(|p| {
-                    for dy in 0..k {
-                        for dx in 0..k {
-                            v[dy * k + dx] = win[dy * wc + dx + p];
+                Selection::Radix => {
+                    for (o, m) in meds.iter_mut().enumerate() {
+                        let (row, p) = (o / 4, o % 4);
+                        for dy in 0..k {
+                            for dx in 0..k {
+                                v[dy * k + dx] = win[(row + dy) * wc + dx + p];
+                            }
                         }
+                        *m = radix_median(&v);
                     }
-                    radix_median(&v)
-                }),
-            };
-            for (p, &m) in meds.iter().enumerate() {
-                let x = wx * 4 + p;
-                if x < w {
-                    out.data[y * w + x] = m as u8;
+                }
+            }
+            for (o, &m) in meds.iter().enumerate() {
+                let (yy, x) = (y + o / 4, wx * 4 + o % 4);
+                if x < w && yy < h {
+                    out.data[yy * w + x] = m as u8;
                 }
             }
         }
@@ -314,14 +371,19 @@ mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
 
-    /// The 4 medians of a K×(K+3) window, by sorting.
-    fn sorted_medians(win: &[u32], k: usize) -> [u32; 4] {
+    /// The medians of a (K+rows−1)×(K+3) window, output `4 · row + pixel`, by sorting.
+    fn sorted_medians(win: &[u32], k: usize, rows: usize) -> Vec<u32> {
         let wc = k + 3;
-        std::array::from_fn(|p| {
-            let mut v: Vec<u32> = (0..k * k).map(|i| win[(i / k) * wc + i % k + p]).collect();
-            v.sort_unstable();
-            v[k * k / 2]
-        })
+        (0..4 * rows)
+            .map(|o| {
+                let (row, p) = (o / 4, o % 4);
+                let mut v: Vec<u32> = (0..k * k)
+                    .map(|i| win[(row + i / k) * wc + i % k + p])
+                    .collect();
+                v.sort_unstable();
+                v[k * k / 2]
+            })
+            .collect()
     }
 
     #[test]
@@ -336,24 +398,41 @@ mod tests {
                 200
             };
             for trial in 0..trials {
-                let n = k * (k + 3);
+                let n = (k + MEDIAN_ROWS - 1) * (k + 3);
                 // Few distinct values, or 0/1 only, in some trials to exercise ties.
                 let range = [256, 4, 2][trial % 3];
                 let win: Vec<u32> = (0..n).map(|_| rng.gen_range(0..range)).collect();
-                let got = match &sel {
+                let mut got = vec![0u32; 4 * MEDIAN_ROWS];
+                match &sel {
                     Selection::Program(prog) => {
                         regs.clear();
                         regs.extend_from_slice(&win);
-                        prog.run(&mut regs)
+                        prog.run(&mut regs, &mut got);
                     }
-                    Selection::Radix => std::array::from_fn(|p| {
-                        let v: Vec<u32> = (0..k * k)
-                            .map(|i| win[(i / k) * (k + 3) + i % k + p])
-                            .collect();
-                        radix_median(&v)
-                    }),
-                };
-                assert_eq!(got, sorted_medians(&win, k), "k={k} {win:?}");
+                    Selection::Radix => {
+                        for (o, g) in got.iter_mut().enumerate() {
+                            let (row, p) = (o / 4, o % 4);
+                            let v: Vec<u32> = (0..k * k)
+                                .map(|i| win[(row + i / k) * (k + 3) + i % k + p])
+                                .collect();
+                            *g = radix_median(&v);
+                        }
+                    }
+                }
+                assert_eq!(got, sorted_medians(&win, k, MEDIAN_ROWS), "k={k} {win:?}");
+            }
+        }
+        // One-row programs too (the shared-row sort then covers whole columns).
+        for k in [1usize, 3, 5, 7, 9] {
+            let prog = word_program(k, 1);
+            for trial in 0..2000 {
+                let range = [256, 4, 2][trial % 3];
+                let win: Vec<u32> = (0..k * (k + 3)).map(|_| rng.gen_range(0..range)).collect();
+                let mut got = vec![0u32; 4];
+                regs.clear();
+                regs.extend_from_slice(&win);
+                prog.run(&mut regs, &mut got);
+                assert_eq!(got, sorted_medians(&win, k, 1), "k={k} {win:?}");
             }
         }
     }
@@ -361,32 +440,42 @@ mod tests {
     #[test]
     fn word_program_shares_and_prunes() {
         // Four pruned 25-input Batcher networks take 808 min/max steps per word (3×3: 160,
-        // 7×7: 2,360, 9×9: 5,296); the shared program needs at most half.
-        for (k, four_networks, at_most) in
-            [(3, 160, 80), (5, 808, 334), (7, 2360, 788), (9, 5296, 1524)]
-        {
-            let prog = word_program(k);
-            assert!(prog.ops.len() <= at_most, "k={k}: {} steps", prog.ops.len());
-            assert!(prog.ops.len() * 2 <= four_networks, "k={k}");
-            // Every step is read (by a later step or as an output).
-            let n = prog.inputs() as u32;
-            let mut read = vec![false; prog.ops.len()];
-            for op in &prog.ops {
-                for r in [op.a, op.b] {
-                    if r >= n {
-                        read[(r - n) as usize] = true;
+        // 7×7: 2,360, 9×9: 5,296); the shared program needs at most half, and two rows
+        // share their columns' common rows.
+        for (k, four_networks, one_row, two_rows) in [
+            (3, 160, 80, 148),
+            (5, 808, 334, 588),
+            (7, 2360, 788, 1416),
+            (9, 5296, 1524, 2768),
+        ] {
+            let p1 = word_program(k, 1);
+            let p2 = word_program(k, 2);
+            assert!(p1.ops.len() <= one_row, "k={k}: {} steps", p1.ops.len());
+            assert!(p1.ops.len() * 2 <= four_networks, "k={k}");
+            assert!(p2.ops.len() <= two_rows, "k={k}: {} steps", p2.ops.len());
+            assert!(p2.ops.len() < 2 * p1.ops.len(), "k={k}");
+            for prog in [p1, p2] {
+                // Every step is read (by a later step or as an output).
+                let n = prog.inputs() as u32;
+                let mut read = vec![false; prog.ops.len()];
+                for op in &prog.ops {
+                    for r in [op.a, op.b] {
+                        if r >= n {
+                            read[(r - n) as usize] = true;
+                        }
                     }
                 }
-            }
-            for o in prog.out {
-                if o >= n {
-                    read[(o - n) as usize] = true;
+                for &o in &prog.out {
+                    if o >= n {
+                        read[(o - n) as usize] = true;
+                    }
                 }
+                assert!(read.iter().all(|&r| r), "k={k}: dead steps");
             }
-            assert!(read.iter().all(|&r| r), "k={k}: dead steps");
         }
-        assert_eq!(word_program(1).ops.len(), 0);
-        assert_eq!(word_program(1).out, [0, 1, 2, 3]);
+        assert_eq!(word_program(1, 1).ops.len(), 0);
+        assert_eq!(word_program(1, 1).out, [0, 1, 2, 3]);
+        assert_eq!(word_program(1, 2).out, [0, 1, 2, 3, 4, 5, 6, 7]);
     }
 
     #[test]

@@ -126,7 +126,8 @@ impl Pass {
     fn workgroups(self, g: &Geometry) -> (u32, u32) {
         match self {
             // One word of 4 pixels per invocation.
-            Pass::Median => (g.words_x, g.height),
+            // Two rows per invocation (median.wgsl, `MEDIAN_ROWS`).
+            Pass::Median => (g.words_x, g.height.div_ceil(2)),
             // Rows axis: `band_chunks` workgroups of HIST_ROWS rows per band.
             Pass::Histogram | Pass::MedianHistogram if g.band_axis == 0 => {
                 (g.words_x, g.bands * g.band_chunks)
@@ -392,9 +393,10 @@ impl GpuFrontEnd {
             }
         }
         let words = (stride_words(width) * height) as u64 * 4;
-        // Padded median input for the largest window (R = 7).
+        // Padded median input for the largest window (R = 7), plus the row the second row of
+        // the last word pair reads when the height is odd (its result is not stored).
         let src_words =
-            ((stride_words(width) + median::window_words(15) as usize) * (height + 14)) as u64 * 4;
+            ((stride_words(width) + median::window_words(15) as usize) * (height + 15)) as u64 * 4;
         let pixels = (width * height) as u64 * 4;
         let comps = ((COMP_HEADER + COMP_WORDS * max_components) * 4) as u64;
         self.gpu.check_binding("per-pixel label buffer", pixels)?;

@@ -2,8 +2,11 @@
 //! ([`crate::cpu::median`]: a shared min/max word program, or the radix select), so the
 //! GPU and CPU run the same comparisons.
 
-use crate::cpu::median::{selection, Selection};
+use crate::cpu::median::{selection, Selection, MEDIAN_ROWS};
 use std::fmt::Write;
+
+// median.wgsl returns the MEDIAN_ROWS words of an invocation as a vec2.
+const _: () = assert!(MEDIAN_ROWS == 2);
 
 /// u32 words per padded window row for window `k` (4 outputs share K+3 columns).
 pub(crate) fn window_words(k: u32) -> u32 {
@@ -23,10 +26,13 @@ pub(crate) fn fused_source(k: u32) -> String {
     let hist = super::template::fill(
         "histogram.wgsl",
         super::HISTOGRAM_WGSL,
-        &[(
-            "word",
-            "            let word = median_word(y * P.src_stride + wx);\n            filt[y * P.stride + wx] = word;",
-        )],
+        &[
+            ("step", "const ROWS_PER_STEP: u32 = 2u;"),
+            (
+                "words",
+                "            let words = median_words(y * P.src_stride + wx);\n            filt[y * P.stride + wx] = words.x;\n            if y + 1u < y1 {\n                filt[(y + 1u) * P.stride + wx] = words.y;\n            }",
+            ),
+        ],
     );
     super::with_common(&format!("{}\n{hist}", median_part(k)))
 }
@@ -37,8 +43,9 @@ fn median_part(k: u32) -> String {
     let wc = ku + 3;
     let nw = window_words(k) as usize;
     let mut c = String::new();
-    // Loads: words of each padded row, then the K+3 bytes of the row.
-    for r in 0..ku {
+    let rows = MEDIAN_ROWS;
+    // Loads: words of each padded row of the K+rows−1, then the K+3 bytes of the row.
+    for r in 0..ku + rows - 1 {
         for j in 0..nw {
             let _ = writeln!(
                 c,
@@ -57,30 +64,39 @@ fn median_part(k: u32) -> String {
     }
     match selection(k) {
         Selection::Program(prog) => {
-            // One `let` per step; register i < K·(K+3) is byte b{row}_{column}.
+            // One `let` per step; register i < (K+rows−1)·(K+3) is byte b{row}_{column}.
+            let n_in = prog.inputs();
             let name = |r: u32| {
                 let r = r as usize;
-                if r < ku * wc {
+                if r < n_in {
                     format!("b{}_{}", r / wc, r % wc)
                 } else {
-                    format!("s{}", r - ku * wc)
+                    format!("s{}", r - n_in)
                 }
             };
             for (i, op) in prog.ops.iter().enumerate() {
                 let f = if op.max { "max" } else { "min" };
                 let _ = writeln!(c, "    let s{i} = {f}({}, {});", name(op.a), name(op.b));
             }
-            for (p, &o) in prog.out.iter().enumerate() {
-                let _ = writeln!(c, "    out |= {} << {}u;", name(o), p * 8);
+            for (o, &reg) in prog.out.iter().enumerate() {
+                let _ = writeln!(
+                    c,
+                    "    out.{} |= {} << {}u;",
+                    ["x", "y"][o / 4],
+                    name(reg),
+                    (o % 4) * 8
+                );
             }
         }
         Selection::Radix => {
             let mid = ku * ku / 2;
-            for p in 0..4 {
-                // v[i] for pixel p = byte (row i / K, column i % K + p).
+            for o in 0..4 * rows {
+                let (row, p) = (o / 4, o % 4);
+                // v[i] for output row `row`, pixel p = byte (row + i / K, column i % K + p).
                 let cur: Vec<String> = (0..ku * ku)
-                    .map(|i| format!("b{}_{}", i / ku, i % ku + p))
+                    .map(|i| format!("b{}_{}", row + i / ku, i % ku + p))
                     .collect();
+                let p = o;
                 let _ = writeln!(c, "    var pre{p} = 0u;");
                 for bit in (0..8).rev() {
                     let _ = writeln!(c, "    {{\n        let cand = pre{p} | {}u;", 1u32 << bit);
@@ -98,7 +114,12 @@ fn median_part(k: u32) -> String {
                         sum.join(" + ")
                     );
                 }
-                let _ = writeln!(c, "    out |= pre{p} << {}u;", p * 8);
+                let _ = writeln!(
+                    c,
+                    "    out.{} |= pre{p} << {}u;",
+                    ["x", "y"][row],
+                    (o % 4) * 8
+                );
             }
         }
     }

@@ -160,6 +160,28 @@ fn segment_bits(wx: u32, x1: u32) -> u32 {
     return (1u << min(x1 - wx * 4u, 4u)) - 1u;
 }
 
+// Index of the lowest set bit of *bits (not 0), cleared from it.
+fn pop_bit(bits: ptr<function, u32>) -> u32 {
+    let p = countTrailingZeros(*bits);
+    *bits &= *bits - 1u;
+    return p;
+}
+
+// Pixels of a word's 4-bit foreground mask f that start a run: the pixel before is not
+// foreground (`prev_fg`: the previous word's last pixel, when that word directly precedes).
+fn run_starts(f: u32, prev_fg: bool) -> u32 {
+    return f & ~(((f << 1u) | select(0u, 1u, prev_fg)) & 0xfu);
+}
+
+// The next word of a segment's word mask (bit k = word w0 + k; not 0), cleared from
+// *words, and 1 in y when it directly follows the word before (*last; NONE at first).
+fn next_word(words: ptr<function, u32>, last: ptr<function, u32>, w0: u32) -> vec2<u32> {
+    let wx = w0 + pop_bit(words);
+    let follows = *last != NONE && *last + 1u == wx;
+    *last = wx;
+    return vec2<u32>(wx, select(0u, 1u, follows));
+}
+
 // Gives component `root` its compact id when it is seeded for the first time: the first
 // atomicOr on info[root] sees 0 and appends the component record; later seeds see 1.
 fn seed(root: u32) {

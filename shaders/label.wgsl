@@ -76,12 +76,9 @@ fn label_merge(@builtin(global_invocation_id) gid: vec3<u32>) {
         if words == 0u {
             break;
         }
-        let wx = s.y / 4u + countTrailingZeros(words);
-        words &= words - 1u;
-        if last == NONE || last + 1u != wx {
-            prev_fg = false;
-        }
-        last = wx;
+        let next = next_word(&words, &last, s.y / 4u);
+        let wx = next.x;
+        prev_fg = prev_fg && next.y == 1u;
         let cur = fg_bits6(wx, y, low);
         let up = select(0u, fg_bits6(wx, max(y, 1u) - 1u, low), y > 0u);
         // Per pixel p of the word (bit p): foreground, and its W, N, NW, NE neighbours.
@@ -91,8 +88,7 @@ fn label_merge(@builtin(global_invocation_id) gid: vec3<u32>) {
         let nw = up & 0xfu;
         let ne = (up >> 2u) & 0xfu;
         // A run starts where the previous pixel of the segment is not foreground.
-        let prev = ((f << 1u) | select(0u, 1u, prev_fg)) & 0xfu;
-        let start = f & ~prev;
+        let start = run_starts(f, prev_fg);
         // Pixels with a union to make: only those are visited (usually 0–2 of 4).
         var todo = (start & (w | n | nw)) | (f & ~n & ne);
         let x0 = wx * 4u;
@@ -100,8 +96,7 @@ fn label_merge(@builtin(global_invocation_id) gid: vec3<u32>) {
             if todo == 0u {
                 break;
             }
-            let p = countTrailingZeros(todo);
-            todo &= todo - 1u;
+            let p = pop_bit(&todo);
             let bit = 1u << p;
             let i = y * P.width + x0 + p;
             // Up to three neighbours to join, collected first so union_sets is inlined once.
@@ -150,24 +145,20 @@ fn label_compress(@builtin(global_invocation_id) gid: vec3<u32>) {
         if words == 0u {
             break;
         }
-        let wx = s.y / 4u + countTrailingZeros(words);
-        words &= words - 1u;
-        if last == NONE || last + 1u != wx {
-            prev_fg = false;
-        }
-        last = wx;
+        let next = next_word(&words, &last, s.y / 4u);
+        let wx = next.x;
+        prev_fg = prev_fg && next.y == 1u;
         let word = filt[s.x * P.stride + wx];
         // Foreground pixels of the word inside the segment, visited by bit.
         let f = ge_mask(word, low) & segment_bits(wx, s.z);
         let hi = ge_mask(word, high);
-        let starts = f & ~(((f << 1u) | select(0u, 1u, prev_fg)) & 0xfu);
+        let starts = run_starts(f, prev_fg);
         var todo = f;
         loop {
             if todo == 0u {
                 break;
             }
-            let p = countTrailingZeros(todo);
-            todo &= todo - 1u;
+            let p = pop_bit(&todo);
             let i = s.x * P.width + wx * 4u + p;
             if ((starts >> p) & 1u) != 0u {
                 // A new run: the previous one (if any) ended at a background pixel.
@@ -236,23 +227,19 @@ fn label_stats(@builtin(global_invocation_id) gid: vec3<u32>) {
         if words == 0u {
             break;
         }
-        let wx = s.y / 4u + countTrailingZeros(words);
-        words &= words - 1u;
-        if last == NONE || last + 1u != wx {
-            prev_fg = false;
-        }
-        last = wx;
+        let next = next_word(&words, &last, s.y / 4u);
+        let wx = next.x;
+        prev_fg = prev_fg && next.y == 1u;
         let word = filt[y * P.stride + wx];
         // Foreground pixels of the word inside the segment, visited by bit.
         let f = ge_mask(word, low) & segment_bits(wx, s.z);
-        let starts = f & ~(((f << 1u) | select(0u, 1u, prev_fg)) & 0xfu);
+        let starts = run_starts(f, prev_fg);
         var todo = f;
         loop {
             if todo == 0u {
                 break;
             }
-            let p = countTrailingZeros(todo);
-            todo &= todo - 1u;
+            let p = pop_bit(&todo);
             let x = wx * 4u + p;
             let v = (word >> (p * 8u)) & 0xffu;
             if ((starts >> p) & 1u) != 0u {

@@ -55,14 +55,13 @@ fn threshold_init(@builtin(global_invocation_id) gid: vec3<u32>) {
         }
         mask |= 1u << (wx - s.y / 4u);
         let f = ge_mask(word, low) & segment_bits(wx, s.z);
-        let starts = f & ~(((f << 1u) | select(0u, 1u, prev_fg)) & 0xfu);
+        let starts = run_starts(f, prev_fg);
         var todo = f;
         loop {
             if todo == 0u {
                 break;
             }
-            let p = countTrailingZeros(todo);
-            todo &= todo - 1u;
+            let p = pop_bit(&todo);
             let i = s.x * P.width + wx * 4u + p;
             if ((starts >> p) & 1u) != 0u {
                 start = i;

@@ -312,7 +312,7 @@ pub(crate) fn radix_median(v: &[u32]) -> u32 {
 }
 
 /// Median filter with an odd `k`×`k` window (1 = copy), border replicate — the loop of
-/// shaders/median.wgsl: one invocation makes [`MEDIAN_ROWS`] words of 4 output pixels, one
+/// shaders/median.wgsl: one invocation makes `MEDIAN_ROWS` (2) words of 4 output pixels, one
 /// above the other, from their shared (K+rows−1)×(K+3) window.
 pub fn median(img: &Gray8, k: u32) -> Gray8 {
     let (w, h) = (img.width, img.height);

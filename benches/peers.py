@@ -15,7 +15,8 @@ Each round runs ``vigil bench --json`` once and then every peer, so vigil and th
 interleaved (vigil, peers, vigil, peers, ...) on the same machine state. The ratio reported
 per stage is the median over rounds of (vigil ms / peer ms) — > 1 means vigil is slower.
 With ``--baseline`` a second binary (say main's, built in another directory) runs in the
-same rounds too (baseline, vigil, peers, ...): the table has before/after columns, and the
+same rounds too (baseline, vigil, peers, ...; the two binaries swap places every other
+round): the table has before/after columns, and the
 front end's per-pass GPU times of both.
 Peers run in memory with ``cv2.setNumThreads(2)``; vigil's rows include upload and
 read-back where the stage has them (see README "Benchmarks").
@@ -253,9 +254,14 @@ def main():
     before = Side(a.baseline) if a.baseline else None
     peer = {}
     for k in range(a.rounds):
-        # Interleaved: (baseline,) vigil, peers in every round, on the same machine state.
-        vb = before.sample(a.reps) if before else None
-        va = after.sample(a.reps)
+        # Interleaved: (baseline,) vigil, peers in every round, on the same machine state;
+        # the two binaries swap places every other round, so neither always runs second.
+        if before and k % 2 == 1:
+            va = after.sample(a.reps)
+            vb = before.sample(a.reps)
+        else:
+            vb = before.sample(a.reps) if before else None
+            va = after.sample(a.reps)
         p = peers(a.reps)
         if before:
             before.add(vb, p)

@@ -105,14 +105,15 @@ pub(crate) fn pack_rows(width: usize, height: usize, data: &[u8], out: &mut Vec<
     }
 }
 
-/// Inverse of [`pack_rows`].
+/// Inverse of [`pack_rows`]: each row's first `width` bytes of its words (pixel x at bits
+/// 8·(x % 4) is byte x of the row on little-endian hosts, the only ones vigil builds for),
+/// one slice copy per row.
 pub(crate) fn unpack_rows(width: usize, height: usize, words: &[u32]) -> Vec<u8> {
-    let s = stride_words(width);
+    let s = stride_words(width) * 4;
+    let bytes: &[u8] = bytemuck::cast_slice(words);
     let mut out = Vec::with_capacity(width * height);
     for y in 0..height {
-        for x in 0..width {
-            out.push((words[y * s + x / 4] >> ((x % 4) * 8)) as u8);
-        }
+        out.extend_from_slice(&bytes[y * s..y * s + width]);
     }
     out
 }
@@ -149,3 +150,34 @@ pub(crate) fn pack_padded(
 
 #[cfg(not(target_endian = "little"))]
 compile_error!("vigil packs 8-bit pixels through a byte view of u32 words: little-endian only");
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Unpacking by row slices gives the pixels the shaders' bit layout holds (pixel x at
+    /// bits 8·(x % 4) of word x / 4), and undoes `pack_rows`, at every width's padding.
+    #[test]
+    fn unpack_rows_reads_the_shader_layout_and_inverts_pack_rows() {
+        for width in 1..=11usize {
+            let height = 3;
+            let data: Vec<u8> = (0..width * height).map(|i| (i * 37 + 11) as u8).collect();
+            let mut words = Vec::new();
+            pack_rows(width, height, &data, &mut words);
+            // Padding bytes set, as a shader writing whole words leaves them.
+            let s = stride_words(width);
+            for y in 0..height {
+                for x in width..s * 4 {
+                    words[y * s + x / 4] |= 0xa5 << ((x % 4) * 8);
+                }
+            }
+            let by_bits: Vec<u8> = (0..height)
+                .flat_map(|y| (0..width).map(move |x| (y, x)))
+                .map(|(y, x)| (words[y * s + x / 4] >> ((x % 4) * 8)) as u8)
+                .collect();
+            let out = unpack_rows(width, height, &words);
+            assert_eq!(out, by_bits, "width {width}");
+            assert_eq!(out, data, "width {width}");
+        }
+    }
+}

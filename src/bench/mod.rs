@@ -163,6 +163,46 @@ pub fn synthetic_sonar(width: usize, height: usize, seed: u64) -> crate::image::
     img
 }
 
+/// Median GPU time of every front-end pass over `reps` timed runs after one warm-up
+/// (timestamp queries), in pass order; `None` when the adapter has no timestamps.
+fn pass_medians(
+    g: &std::sync::Arc<crate::gpu::Gpu>,
+    img: &crate::image::Gray8,
+    p: &crate::frontend::FrontEndParams,
+    stages: crate::gpu::kernels::frontend::Stages,
+    reps: usize,
+) -> Option<Vec<(&'static str, f64)>> {
+    use crate::frontend::Readback;
+    let mut fe = crate::gpu::kernels::frontend::GpuFrontEnd::new(g.clone());
+    if !fe.enable_timing() {
+        return None;
+    }
+    let mut per_pass: Vec<(&'static str, Vec<f64>)> = Vec::new();
+    for rep in 0..reps.max(1) + 1 {
+        if fe.run(img, p, Readback::default(), stages).is_err() {
+            break;
+        }
+        if rep == 0 {
+            continue;
+        }
+        for (i, (name, ms)) in fe.last_pass_ms.iter().enumerate() {
+            if per_pass.len() <= i {
+                per_pass.push((name, Vec::new()));
+            }
+            per_pass[i].1.push(*ms);
+        }
+    }
+    Some(
+        per_pass
+            .into_iter()
+            .map(|(name, mut v)| {
+                v.sort_by(|a, b| a.total_cmp(b));
+                (name, v[v.len() / 2])
+            })
+            .collect(),
+    )
+}
+
 /// Front-end stages: median 5×5 alone and the whole front end (upload → blob list).
 pub(crate) fn frontend_rows(exec: &Exec, cfg: &BenchConfig) -> Vec<BenchRow> {
     use crate::frontend::{FrontEnd, FrontEndParams, Readback};
@@ -207,32 +247,16 @@ pub(crate) fn frontend_rows(exec: &Exec, cfg: &BenchConfig) -> Vec<BenchRow> {
     // The median pass alone (GPU timestamps): what the upload, submit and read-back add to
     // the k = 5 row above is the difference.
     if let Exec::Gpu(g) = exec {
-        let mut fe = crate::gpu::kernels::frontend::GpuFrontEnd::new(g.clone());
-        if fe.enable_timing() {
-            let p = FrontEndParams {
-                median: 5,
-                ..Default::default()
-            };
-            let stages = crate::gpu::kernels::frontend::Stages::MedianOnly;
-            let mut v = Vec::new();
-            for _ in 0..cfg.reps.max(1) + 1 {
-                if fe.run(&img, &p, Readback::default(), stages).is_err() {
-                    break;
-                }
-                v.extend(
-                    fe.last_pass_ms
-                        .iter()
-                        .filter(|(n, _)| *n == "median")
-                        .map(|x| x.1),
-                );
-            }
-            if !v.is_empty() {
-                v.remove(0);
-            }
-            v.sort_by(|a, b| a.total_cmp(b));
-            let ms = v
-                .get(v.len() / 2)
-                .copied()
+        let p = FrontEndParams {
+            median: 5,
+            ..Default::default()
+        };
+        let stages = crate::gpu::kernels::frontend::Stages::MedianOnly;
+        if let Some(passes) = pass_medians(g, &img, &p, stages, cfg.reps) {
+            let ms = passes
+                .iter()
+                .find(|(n, _)| *n == "median")
+                .map(|x| x.1)
                 .ok_or_else(|| "no median pass timestamps".to_string());
             row("sonar.median.kernel", "GPU timestamps, k=5".into(), ms);
         }
@@ -249,32 +273,10 @@ pub(crate) fn frontend_rows(exec: &Exec, cfg: &BenchConfig) -> Vec<BenchRow> {
     );
     // Per-pass GPU time from timestamp queries, where the adapter has them.
     if let Exec::Gpu(g) = exec {
-        let mut fe = crate::gpu::kernels::frontend::GpuFrontEnd::new(g.clone());
-        if fe.enable_timing() {
-            let mut per_pass: Vec<(&'static str, Vec<f64>)> = Vec::new();
-            for _ in 0..cfg.reps.max(1) + 1 {
-                if fe
-                    .run(
-                        &img,
-                        &p,
-                        Readback::default(),
-                        crate::gpu::kernels::frontend::Stages::All,
-                    )
-                    .is_err()
-                {
-                    break;
-                }
-                for (i, (name, ms)) in fe.last_pass_ms.iter().enumerate() {
-                    if per_pass.len() <= i {
-                        per_pass.push((name, Vec::new()));
-                    }
-                    per_pass[i].1.push(*ms);
-                }
-            }
+        let stages = crate::gpu::kernels::frontend::Stages::All;
+        if let Some(per_pass) = pass_medians(g, &img, &p, stages, cfg.reps) {
             let mut total = 0.0;
-            for (name, mut v) in per_pass {
-                v.sort_by(|a, b| a.total_cmp(b));
-                let ms = v[v.len() / 2];
+            for (name, ms) in per_pass {
                 total += ms;
                 row(
                     &format!("sonar.{name}"),

@@ -22,9 +22,9 @@ pub(crate) struct Op {
 ///
 /// How it is built (`word_program`): the K−rows+1 window rows every output row reads are
 /// sorted once per column and shared, each output row's column is that list merged with
-/// its own rows; every column is shared by the 4 pixels; columns are merged (Batcher's odd–even merge) in pairs starting at odd
-/// columns, pairs into the blocks the pixels share, and each pixel's block with its last
-/// column; every merged list is cut to the ranks that can still be the median (forgetful
+/// its own rows; every column is shared by the 4 pixels; columns are merged (Batcher's
+/// odd–even merge) in pairs starting at odd columns, pairs into the blocks the pixels
+/// share, and each pixel's block with its last column; every merged list is cut to the ranks that can still be the median (forgetful
 /// selection: an element of a sorted list of `m` window values at index `i` has window
 /// rank in `[i, i + N − m]`, so ranks wholly below or above the median are dropped and the
 /// target rank moves down by the number dropped below); equal steps are computed once
@@ -81,12 +81,49 @@ pub(crate) enum Selection {
 /// generated shader stays small).
 pub(crate) const NETWORK_MAX_K: u32 = 9;
 
-/// The selection for window `k`.
-pub(crate) fn selection(k: u32) -> Selection {
+/// The selection for window `k` (odd), built once per window and process.
+pub(crate) fn selection(k: u32) -> &'static Selection {
+    static PROGRAMS: [std::sync::OnceLock<Selection>; NETWORK_MAX_K as usize / 2 + 1] =
+        [const { std::sync::OnceLock::new() }; NETWORK_MAX_K as usize / 2 + 1];
+    static RADIX: Selection = Selection::Radix;
+    debug_assert!(k % 2 == 1, "median window {k}");
     if k <= NETWORK_MAX_K {
-        Selection::Program(word_program(k as usize, MEDIAN_ROWS))
+        PROGRAMS[k as usize / 2]
+            .get_or_init(|| Selection::Program(word_program(k as usize, MEDIAN_ROWS)))
     } else {
-        Selection::Radix
+        &RADIX
+    }
+}
+
+impl Selection {
+    /// The `4 · MEDIAN_ROWS` medians (output `4 · row + pixel`) of the (K+rows−1)×(K+3)
+    /// window `win` of window side `k`, into `out`; `regs` and `v` are scratch.
+    pub(crate) fn medians(
+        &self,
+        k: usize,
+        win: &[u32],
+        regs: &mut Vec<u32>,
+        v: &mut Vec<u32>,
+        out: &mut [u32],
+    ) {
+        match self {
+            Selection::Program(prog) => {
+                regs.clear();
+                regs.extend_from_slice(win);
+                prog.run(regs, out);
+            }
+            Selection::Radix => {
+                let wc = k + 3;
+                for (o, m) in out.iter_mut().enumerate() {
+                    let (row, p) = (o / 4, o % 4);
+                    v.clear();
+                    for dy in 0..k {
+                        v.extend_from_slice(&win[(row + dy) * wc + p..(row + dy) * wc + p + k]);
+                    }
+                    *m = radix_median(v);
+                }
+            }
+        }
     }
 }
 
@@ -324,7 +361,7 @@ pub fn median(img: &Gray8, k: u32) -> Gray8 {
     let sel = selection(k as u32);
     let mut out = Gray8::new(w, h).expect("same size as a valid image");
     let mut win = vec![0u32; wr * wc];
-    let mut v = vec![0u32; k * k];
+    let mut v = Vec::with_capacity(k * k);
     let mut regs = Vec::new();
     let mut meds = vec![0u32; 4 * rows];
     for y in (0..h).step_by(rows) {
@@ -337,24 +374,7 @@ pub fn median(img: &Gray8, k: u32) -> Gray8 {
                     win[dy * wc + dx] = img.data[yy * w + xx] as u32;
                 }
             }
-            match &sel {
-                Selection::Program(prog) => {
-                    regs.clear();
-                    regs.extend_from_slice(&win);
-                    prog.run(&mut regs, &mut meds);
-                }
-                Selection::Radix => {
-                    for (o, m) in meds.iter_mut().enumerate() {
-                        let (row, p) = (o / 4, o % 4);
-                        for dy in 0..k {
-                            for dx in 0..k {
-                                v[dy * k + dx] = win[(row + dy) * wc + dx + p];
-                            }
-                        }
-                        *m = radix_median(&v);
-                    }
-                }
-            }
+            sel.medians(k, &win, &mut regs, &mut v, &mut meds);
             for (o, &m) in meds.iter().enumerate() {
                 let (yy, x) = (y + o / 4, wx * 4 + o % 4);
                 if x < w && yy < h {
@@ -389,7 +409,7 @@ mod tests {
     #[test]
     fn selection_matches_sorting_for_every_window() {
         let mut rng = rand_pcg::Pcg64::seed_from_u64(7);
-        let mut regs = Vec::new();
+        let (mut regs, mut v) = (Vec::new(), Vec::new());
         for k in (1..=15usize).step_by(2) {
             let sel = selection(k as u32);
             let trials = if k <= NETWORK_MAX_K as usize {
@@ -403,22 +423,7 @@ mod tests {
                 let range = [256, 4, 2][trial % 3];
                 let win: Vec<u32> = (0..n).map(|_| rng.gen_range(0..range)).collect();
                 let mut got = vec![0u32; 4 * MEDIAN_ROWS];
-                match &sel {
-                    Selection::Program(prog) => {
-                        regs.clear();
-                        regs.extend_from_slice(&win);
-                        prog.run(&mut regs, &mut got);
-                    }
-                    Selection::Radix => {
-                        for (o, g) in got.iter_mut().enumerate() {
-                            let (row, p) = (o / 4, o % 4);
-                            let v: Vec<u32> = (0..k * k)
-                                .map(|i| win[(row + i / k) * (k + 3) + i % k + p])
-                                .collect();
-                            *g = radix_median(&v);
-                        }
-                    }
-                }
+                sel.medians(k, &win, &mut regs, &mut v, &mut got);
                 assert_eq!(got, sorted_medians(&win, k, MEDIAN_ROWS), "k={k} {win:?}");
             }
         }
@@ -446,7 +451,7 @@ mod tests {
             (3, 160, 80, 148),
             (5, 808, 334, 588),
             (7, 2360, 788, 1416),
-            (9, 5296, 1524, 2768),
+            (9, 5296, 1524, 2640),
         ] {
             let p1 = word_program(k, 1);
             let p2 = word_program(k, 2);

@@ -125,8 +125,8 @@ impl Pass {
     /// Workgroups to dispatch for a frame of geometry `g`.
     fn workgroups(self, g: &Geometry) -> (u32, u32) {
         match self {
-            // One word of 4 pixels per invocation.
-            // Two rows per invocation (median.wgsl, `MEDIAN_ROWS`).
+            // One word of 4 pixels in each of two rows per invocation (median.wgsl,
+            // `MEDIAN_ROWS`).
             Pass::Median => (g.words_x, g.height.div_ceil(2)),
             // Rows axis: `band_chunks` workgroups of HIST_ROWS rows per band.
             Pass::Histogram | Pass::MedianHistogram if g.band_axis == 0 => {

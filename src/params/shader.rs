@@ -79,6 +79,8 @@ pub(crate) fn band_bins_at(b: usize) -> usize {
 
 /// Words per row segment of the labelling passes (mirrors SEG in frontend_common.wgsl).
 pub(crate) const SEG_WORDS: usize = 16;
+// threshold_init keeps one bit per segment word in a u32 (`segmask_at`).
+const _: () = assert!(SEG_WORDS <= 32);
 /// Rows of a segment band (consecutive labelling invocations take the same columns of this
 /// many rows); mirrors SEG_ROWS in shaders/frontend_common.wgsl.
 pub(crate) const SEG_ROWS: usize = 8;

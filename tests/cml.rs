@@ -389,6 +389,14 @@ fn tracker_config_from_sequence_toml_and_config_file_with_validation() {
         ("[tracker]\nview_probability = 1\n", "view_probability"),
         ("[tracker]\nrevisit_frames = -5\n", "revisit_frames"),
         (
+            "[tracker]\nundetected_density = -0.1\n",
+            "undetected_density",
+        ),
+        (
+            "[tracker]\nundetected_density = inf\n",
+            "undetected_density",
+        ),
+        (
             "[tracker]\nn_scan = 0\nrevisit_frames = 50\n",
             "revisit_frames",
         ),

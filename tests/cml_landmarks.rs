@@ -43,7 +43,13 @@ fn env_f64(k: &str) -> Option<f64> {
 /// every associator; clutter stays 1 per frame), `VIGIL_LM_CONFIRM_N` (the N of the
 /// M-of-N confirmation), `VIGIL_LM_PD_FAR=near,far` (P_D falling linearly in range),
 /// `VIGIL_LM_VIEWP=1` (the tracker's `view_probability`), `VIGIL_LM_REVISIT=N` (its
-/// `revisit_frames`, 0 = off) and `VIGIL_LM_EARLY=0|1` (its `confirm_early`).
+/// `revisit_frames`, 0 = off), `VIGIL_LM_EARLY=0|1` (its `confirm_early`),
+/// `VIGIL_LM_UNDET` (its `undetected_density`, per m²) and `VIGIL_LM_K` (its
+/// `max_hypotheses`). Diagnostics printed per seed: `VIGIL_LM_POSEDIFF=1` (every 500
+/// frames the MHT's pose minus the known-association EKF's, and each one's error against
+/// the truth) and `VIGIL_LM_THIN=q` (the known-association EKF's RMSE ratio to itself
+/// when a fraction q of its true returns is dropped, three draws: the spread of the RMSE
+/// ratio a near-perfect associator would still show).
 fn params_for(cfg: &LandmarkSimConfig) -> LandmarkRunParams {
     let mut p = LandmarkRunParams::for_world(cfg);
     if let (Some(m), Some(f)) = (env_f64("VIGIL_LM_FOV_MARGIN"), p.tracker.fov.as_mut()) {
@@ -51,6 +57,12 @@ fn params_for(cfg: &LandmarkSimConfig) -> LandmarkRunParams {
     }
     if let Some(n) = env_f64("VIGIL_LM_NSCAN") {
         p.tracker.n_scan = n as usize;
+    }
+    if let Some(r) = env_f64("VIGIL_LM_UNDET") {
+        p.tracker.undetected_density = r;
+    }
+    if let Some(n) = env_f64("VIGIL_LM_K") {
+        p.tracker.max_hypotheses = n as usize;
     }
     if let Ok(v) = std::env::var("VIGIL_LM_BIAS") {
         let f: Vec<f64> = v.split(',').filter_map(|x| x.trim().parse().ok()).collect();
@@ -184,6 +196,40 @@ fn run_seed(seed: u64, default_steps: usize) -> SeedResult {
     let mht = run(LandmarkEstimator::Mht);
     let gnn = run(LandmarkEstimator::Gnn);
     let nn = run(LandmarkEstimator::Nn);
+    if std::env::var("VIGIL_LM_POSEDIFF").is_ok() {
+        let mut line = String::new();
+        for f in (0..mht.poses.len()).step_by(500) {
+            if let (Some(a), Some(b)) = (mht.poses.get(f), known.poses.get(f)) {
+                let tp = w.poses[w.scans[f].0];
+                line += &format!(
+                    " {f}:{:.2}m/{:.2}° M{:.2}/{:.2}° K{:.2}/{:.2}°",
+                    (a[0] - b[0]).hypot(a[1] - b[1]),
+                    (a[2] - b[2]).to_degrees(),
+                    (a[0] - tp[0]).hypot(a[1] - tp[1]),
+                    (a[2] - tp[2]).to_degrees(),
+                    (b[0] - tp[0]).hypot(b[1] - tp[1]),
+                    (b[2] - tp[2]).to_degrees(),
+                );
+            }
+        }
+        eprintln!("POSEDIFF seed {seed} MHT−known:{line}");
+    }
+    if let Some(q) = env_f64("VIGIL_LM_THIN") {
+        let mut line = String::new();
+        for k in 0..3u64 {
+            let t = vigil::track::landmark_sim::run_and_score_thinned(
+                &w,
+                LandmarkEstimator::Known,
+                &p,
+                Some((q, 1000 + k)),
+            )
+            .unwrap();
+            let (a, _) = common_rmse(&w, &t, &known);
+            let (b, _) = common_rmse(&w, &known, &t);
+            line += &format!(" {:.3}", a / b);
+        }
+        eprintln!("THIN seed {seed} known-thinned/known RMSE ratio:{line}");
+    }
     let (rm, common) = common_rmse(&w, &mht, &known);
     let (rk, _) = common_rmse(&w, &known, &mht);
     let aligned_ratio = aligned_rmse(&w, &mht, &known) / aligned_rmse(&w, &known, &mht);
@@ -1105,8 +1151,9 @@ fn p_d_far_is_configured_validated_and_used() {
     );
 }
 
-/// `[tracker] view_probability`, `revisit_frames` and `confirm_early` are read (the suite
-/// table gives `LandmarkRunParams::for_world`'s values), and each changes a landmark run;
+/// `[tracker] view_probability`, `revisit_frames`, `confirm_early` and
+/// `undetected_density` are read (the suite table gives `LandmarkRunParams::for_world`'s
+/// values), and each changes a landmark run;
 /// held revisits are counted (`CmlResult::held_revisits`) only with the rule on.
 #[test]
 fn view_probability_revisit_and_early_confirmation_keys_are_read_and_used() {
@@ -1150,9 +1197,31 @@ fn view_probability_revisit_and_early_confirmation_keys_are_read_and_used() {
         "view_probability = true\n",
         "revisit_frames = 0\n",
         "confirm_early = false\n",
+        "undetected_density = 0.005\n",
     ] {
         let k = key(&run(extra));
         eprintln!("{extra:?}: {k:?} vs {base:?}");
         assert!(k != base, "{extra:?} changed nothing");
     }
+}
+
+/// `run_and_score_thinned` (the `VIGIL_LM_THIN` diagnostic): no thinning is
+/// `run_and_score`; thinning drops about that fraction of the true sightings, keeps every
+/// clutter sighting, and is reproducible from its seed.
+#[test]
+fn thinned_reference_drops_true_sightings_only() {
+    use vigil::track::landmark_sim::run_and_score_thinned;
+    let w = seed4_world(400);
+    let p = LandmarkRunParams::for_world(&w.config);
+    let full = run_and_score(&w, LandmarkEstimator::Known, &p).unwrap();
+    let same = run_and_score_thinned(&w, LandmarkEstimator::Known, &p, None).unwrap();
+    assert_eq!(full.true_returns, same.true_returns);
+    assert_eq!(full.landmark_rmse, same.landmark_rmse);
+    let half = run_and_score_thinned(&w, LandmarkEstimator::Known, &p, Some((0.5, 7))).unwrap();
+    let again = run_and_score_thinned(&w, LandmarkEstimator::Known, &p, Some((0.5, 7))).unwrap();
+    let kept = half.true_returns as f64 / full.true_returns as f64;
+    assert!((0.45..0.55).contains(&kept), "kept {kept}");
+    assert_eq!(half.clutter_returns, full.clutter_returns);
+    assert_eq!(half.landmark_rmse, again.landmark_rmse);
+    assert!(half.landmark_rmse != full.landmark_rmse);
 }

@@ -600,6 +600,10 @@ pub struct TrackerConfig {
     /// M-of-N confirmation at the track's first detection when the N-scan window already
     /// holds the rest (the tracker's `confirm_early`; default false; needs `n_scan` ≥ 1).
     pub confirm_early: Option<bool>,
+    /// Density of landmarks not yet detected (per m²; per m²·feature range with features)
+    /// where the sensor has not looked: the PMBM undetected-target intensity (the
+    /// tracker's `undetected_density`; default 0 = off; ≥ 0, finite).
+    pub undetected_density: Option<f64>,
     /// Clutter: expected false returns per frame (over the field of view) or a density per
     /// m² (per m²·feature range with features); give one of the two.
     pub clutter_per_frame: Option<f64>,
@@ -832,6 +836,14 @@ impl TrackerConfig {
         }
         if let Some(v) = self.confirm_early {
             p.tracker.confirm_early = v;
+        }
+        if let Some(v) = self.undetected_density {
+            if !(v >= 0.0 && v.is_finite()) {
+                return Err(format!(
+                    "undetected_density = {v}: must be a finite number ≥ 0"
+                ));
+            }
+            p.tracker.undetected_density = v;
         }
         if self.clutter_per_frame.is_some() && self.clutter_density.is_some() {
             return Err("clutter_per_frame and clutter_density: give one of the two".into());

@@ -1212,8 +1212,34 @@ pub fn run_and_score(
     est: LandmarkEstimator,
     p: &LandmarkRunParams,
 ) -> Result<LandmarkScore, super::TrackError> {
-    let (mut frames, labels) =
+    run_and_score_thinned(world, est, p, None)
+}
+
+/// [`run_and_score`] with each true sighting dropped independently with probability
+/// `thin.0` (seeded by `thin.1`) before the run: with [`LandmarkEstimator::Known`], how
+/// far the reference EKF's own landmark RMSE moves when it loses a few returns — the
+/// spread of the RMSE ratio that no associator can avoid.
+pub fn run_and_score_thinned(
+    world: &LandmarkWorld,
+    est: LandmarkEstimator,
+    p: &LandmarkRunParams,
+    thin: Option<(f64, u64)>,
+) -> Result<LandmarkScore, super::TrackError> {
+    let (mut frames, mut labels) =
         world.frames_inflated(p.odometry_inflation.0, p.odometry_inflation.1);
+    if let Some((q, seed)) = thin {
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
+        for (f, l) in frames.iter_mut().zip(labels.iter_mut()) {
+            let keep: Vec<bool> = l
+                .iter()
+                .map(|t| t.is_none() || rng.gen::<f64>() >= q)
+                .collect();
+            let mut k = keep.iter();
+            f.observations.retain(|_| *k.next().unwrap());
+            let mut k = keep.iter();
+            l.retain(|_| *k.next().unwrap());
+        }
+    }
     let odometry_outliers = p
         .odometry_screen
         .map_or(0, |sc| sc.apply(&mut frames).len());

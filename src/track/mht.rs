@@ -245,6 +245,11 @@ pub(crate) struct Engine {
     changed_by_merge: bool,
     /// Merges `(removed, kept)` since the last frame outcome.
     merged: Vec<(TargetId, TargetId)>,
+    /// Vehicle pose and field of view of the latest frames, newest last
+    /// ([`TrackerParams::undetected_density`]).
+    looked: VecDeque<([f64; 3], Option<FieldOfView>)>,
+    /// Frames older than `looked` holds, per world cell (see [`super::coverage`]).
+    coverage: super::coverage::Coverage,
 }
 
 /// Reid's MHT (see the module docs).
@@ -361,6 +366,9 @@ struct FrameGates {
     clus_links: Vec<Vec<usize>>,
     /// Per observation: may not start a track (new-track exclusion).
     no_new: Vec<bool>,
+    /// Per observation: the new-target density `β_NT` (with the undetected-landmark
+    /// intensity where the sensor has not looked, [`TrackerParams::undetected_density`]).
+    beta_new: Vec<f64>,
 }
 
 /// What the children of a cluster's parents are formed from.
@@ -491,6 +499,8 @@ impl Engine {
             pre_pose: [0.0; 3],
             changed_by_merge: false,
             merged: Vec::new(),
+            looked: VecDeque::new(),
+            coverage: Default::default(),
         })
     }
 
@@ -837,6 +847,17 @@ impl Engine {
         let (committed, confirmed, deleted) = self.commit_window(&mut diag, &mut innovations)?;
         self.dissolve();
 
+        if self.params.undetected_density > 0.0 {
+            let v = self.current.vehicle();
+            self.looked.push_back(([v[0], v[1], v[2]], fov));
+            if self.looked.len() > super::UNDETECTED_FRAMES {
+                if let Some((pose, Some(f))) = self.looked.pop_front() {
+                    let params = &self.params;
+                    self.coverage
+                        .add(pose, &f, |r| params.p_d_at(&Vector2::new(r, 0.0), Some(&f)));
+                }
+            }
+        }
         diag.hypotheses = self.clusters.iter().map(|c| c.hyps.len()).sum();
         diag.tentative_tracks = self
             .clusters
@@ -1047,6 +1068,7 @@ impl Engine {
             }
         }
         let no_new = self.excluded_from_birth(obs, &obs_R, &cands);
+        let beta_new = self.birth_densities(obs, fov);
         if let Some(nodes) = self.jcbb_nodes {
             self.jcbb_filter(obs, &cands, &mut conf_gate, nodes);
         }
@@ -1057,7 +1079,38 @@ impl Engine {
             conf_gate,
             clus_links,
             no_new,
+            beta_new,
         }
+    }
+
+    /// Per observation, the new-target density: `β_NT`, plus with
+    /// [`TrackerParams::undetected_density`] `P_D ρ Π (1 − P_D,i)` over the remembered
+    /// frames `i` whose field of view held the return's world position (mean pose).
+    fn birth_densities(&self, obs: &[Observation], fov: &Option<FieldOfView>) -> Vec<f64> {
+        let rho = self.params.undetected_density;
+        let base = self.params.beta_nt;
+        if rho <= 0.0 {
+            return vec![base; obs.len()];
+        }
+        let v = self.current.vehicle();
+        let world = world_xy(v.as_slice(), obs);
+        obs.iter()
+            .zip(&world)
+            .map(|(z, w)| {
+                let mut u = rho
+                    * self.params.p_d_at(&Vector2::new(z.x, z.y), fov.as_ref())
+                    * self.coverage.log_miss(w[0], w[1]).exp();
+                for (pose, f) in &self.looked {
+                    let (s, c) = pose[2].sin_cos();
+                    let (dx, dy) = (w[0] - pose[0], w[1] - pose[1]);
+                    let x = Vector2::new(c * dx + s * dy, -s * dx + c * dy);
+                    if in_fov(f, &x) {
+                        u *= 1.0 - self.params.p_d_at(&x, f.as_ref());
+                    }
+                }
+                base + u
+            })
+            .collect()
     }
 
     /// Observations too close to a confirmed target to start a track.
@@ -1303,7 +1356,7 @@ impl Engine {
                     C.set(r, ci, -score);
                 }
             }
-            self.set_birth_costs(&mut C, r, T, mg, g.no_new[j], z);
+            self.set_birth_costs(&mut C, r, T, mg, g, j, z);
         }
         ParentCosts {
             C,
@@ -1316,16 +1369,21 @@ impl Engine {
         }
     }
 
-    /// The new-target and false-alarm entries of row `r` (columns `T + r`, `T + mg + r`).
+    /// The new-target and false-alarm entries of row `r` (columns `T + r`, `T + mg + r`)
+    /// for observation `j` of the frame (`g`: its new-track exclusion and new-target
+    /// density).
+    #[allow(clippy::too_many_arguments)]
     fn set_birth_costs(
         &self,
         C: &mut CostMatrix,
         r: usize,
         T: usize,
         mg: usize,
-        no_new: bool,
+        g: &FrameGates,
+        j: usize,
         z: &Observation,
     ) {
+        let (no_new, beta_nt) = (g.no_new[j], g.beta_new[j]);
         if no_new {
             C.set(r, T + mg + r, -self.log_beta(self.params.beta_ft, z));
         } else if self.mode == Mode::Gnn || self.params.n_scan == 0 {
@@ -1333,13 +1391,9 @@ impl Engine {
             // (M-of-N confirmation removes clutter). Also the MHT with N = 0: without a
             // window the "new target" branch of a lone return would be pruned at once
             // whenever β_FT > β_NT, and no target could ever be born.
-            C.set(
-                r,
-                T + r,
-                -self.log_beta(self.params.beta_nt + self.params.beta_ft, z),
-            );
+            C.set(r, T + r, -self.log_beta(beta_nt + self.params.beta_ft, z));
         } else {
-            C.set(r, T + r, -self.log_beta(self.params.beta_nt, z));
+            C.set(r, T + r, -self.log_beta(beta_nt, z));
             C.set(r, T + mg + r, -self.log_beta(self.params.beta_ft, z));
         }
     }
@@ -2715,6 +2769,64 @@ pub(crate) mod tests {
         // a recent target is not stale: a single return is fused
         let (c, _) = revisit_run(20, &[(10, 5.15, 0.0)]);
         assert!(matches!(c[10].labels[0], Association::Target(_)));
+    }
+
+    /// `undetected_density`: `looks` empty frames see out to 10 m, then `blind` frames out
+    /// to 3 m, then the field of view reaches 20 m and a return at 5 m (looked at `looks`
+    /// times) and one at 15 m (never looked at) arrive; returns the best hypothesis's
+    /// labels of that frame.
+    fn undetected_run(density: f64, looks: usize, blind: usize) -> Vec<Association> {
+        let map = StochasticMap::new(
+            MapParams::default(),
+            Vector6::zeros(),
+            Matrix6::identity() * 1e-6,
+        )
+        .unwrap();
+        let params = TrackerParams {
+            undetected_density: density,
+            ..TrackerParams::default()
+        };
+        let mut mht = Mht::new(map, params).unwrap();
+        let half = FieldOfView::sector(0.0, 1.0, std::f64::consts::PI);
+        for k in 0..looks + blind {
+            let mut f = ObservationFrame::new(0.1 * k as f64, Vec::new());
+            f.fov = Some(FieldOfView {
+                range_max: if k < looks { 10.0 } else { 3.0 },
+                ..half
+            });
+            mht.step(&f).unwrap();
+        }
+        let mut f = ObservationFrame::new(
+            0.1 * (looks + blind) as f64,
+            vec![Observation::xy(5.0, 0.0), Observation::xy(15.0, 0.0)],
+        );
+        f.fov = Some(FieldOfView {
+            range_max: 20.0,
+            ..half
+        });
+        mht.step(&f).unwrap().labels
+    }
+
+    /// With the undetected-landmark intensity a lone return where the sensor has not
+    /// looked starts a track in the best hypothesis and one where it has looked is
+    /// clutter: after 1 look at P_D 0.9 a tenth of the intensity is left, still above the
+    /// clutter density; after 3, not — also when those looks are more than
+    /// `UNDETECTED_FRAMES` old and live in the coverage grid. Off, both are clutter
+    /// (β_FT 0.05 > β_NT 0.01).
+    #[test]
+    fn undetected_intensity_births_where_the_sensor_has_not_looked() {
+        let new = |l: &Association| matches!(l, Association::NewTarget(_));
+        let off = undetected_run(0.0, 30, 0);
+        assert!(off.iter().all(|l| *l == Association::FalseAlarm), "{off:?}");
+        for (looks, blind) in [(3, 0), (30, 0), (3, 40)] {
+            let on = undetected_run(0.5, looks, blind);
+            assert_eq!(on[0], Association::FalseAlarm, "{looks} {blind}: {on:?}");
+            assert!(new(&on[1]), "{looks} {blind}: {on:?}");
+        }
+        for (looks, blind) in [(1, 0), (0, 0), (1, 40)] {
+            let on = undetected_run(0.5, looks, blind);
+            assert!(new(&on[0]) && new(&on[1]), "{looks} {blind}: {on:?}");
+        }
     }
 
     /// `confirm_early`: the landmark starts from its first return and every return reaches

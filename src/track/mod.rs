@@ -51,6 +51,7 @@
 //! committed as a false alarm and listed in [`CommittedFrame::held`].
 #![allow(non_snake_case)]
 
+pub mod coverage;
 pub mod gate;
 pub mod gnn;
 pub mod jcbb;
@@ -285,7 +286,20 @@ pub struct TrackerParams {
     /// the earlier ones never reach the map.
     #[serde(default)]
     pub confirm_early: bool,
+    /// Density of landmarks not yet detected (per m², per m²·feature range with features)
+    /// where the sensor has not looked lately; 0 = off. A return's new-target density is
+    /// then `β_NT + P_D ρ Π (1 − P_D,i)` over the last [`UNDETECTED_FRAMES`] frames whose
+    /// field of view held its position: the Poisson intensity of undetected targets of
+    /// PMBM filters. Where the field of view has just swept in (the far edge, as the
+    /// vehicle advances) a lone first return is then more likely a new landmark than
+    /// clutter; where the sensor has looked for a few frames it falls back to `β_NT`.
+    #[serde(default)]
+    pub undetected_density: f64,
 }
+
+/// Frames of pose history behind [`TrackerParams::undetected_density`]: at P_D 0.5 a
+/// position looked at for all of them keeps 2⁻²⁰ of the density.
+pub const UNDETECTED_FRAMES: usize = 20;
 
 impl Default for TrackerParams {
     fn default() -> Self {
@@ -306,6 +320,7 @@ impl Default for TrackerParams {
             view_probability: false,
             revisit_frames: 0,
             confirm_early: false,
+            undetected_density: 0.0,
         }
     }
 }
@@ -377,6 +392,9 @@ impl TrackerParams {
         }
         if !(self.beta_nt > 0.0 && self.beta_nt.is_finite()) {
             return bad("beta_nt", self.beta_nt);
+        }
+        if !(self.undetected_density >= 0.0 && self.undetected_density.is_finite()) {
+            return bad("undetected_density", self.undetected_density);
         }
         if !(self.gate_probability > 0.0 && self.gate_probability < 1.0) {
             return bad("gate_probability", self.gate_probability);

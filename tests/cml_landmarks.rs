@@ -177,7 +177,7 @@ fn run_seed(seed: u64, default_steps: usize) -> SeedResult {
     let run = |e: LandmarkEstimator| {
         let r = run_and_score(&w, e, &p).unwrap();
         eprintln!(
-            "  seed {seed} {e:?}: assoc {:.4}, final {:.2} m (DR {:.1}), RMSE {:.3}, {} targets ({} spurious), {} loop-closure merges, {} re-localisations, {} odometry outliers, {:.2} s wall, {:.2} s CPU",
+            "  seed {seed} {e:?}: assoc {:.4}, final {:.2} m (DR {:.1}), RMSE {:.3}, {} targets ({} spurious), {} loop-closure merges ({} joining two landmarks), {} re-localisations, {} odometry outliers, {:.2} s wall, {:.2} s CPU",
             r.accuracy,
             r.final_error,
             r.dead_reckoning_error,
@@ -185,6 +185,7 @@ fn run_seed(seed: u64, default_steps: usize) -> SeedResult {
             r.map_targets,
             r.spurious,
             r.loop_closure_merges,
+            r.loop_closure_wrong_merges,
             r.relocalisations,
             r.odometry_outliers,
             r.seconds,
@@ -196,9 +197,15 @@ fn run_seed(seed: u64, default_steps: usize) -> SeedResult {
     let mht = run(LandmarkEstimator::Mht);
     let gnn = run(LandmarkEstimator::Gnn);
     let nn = run(LandmarkEstimator::Nn);
-    if std::env::var("VIGIL_LM_POSEDIFF").is_ok() {
+    if let Ok(v) = std::env::var("VIGIL_LM_POSEDIFF") {
+        // "1": every 500 frames; "from,to,step": those frames
+        let v: Vec<usize> = v.split(',').filter_map(|x| x.trim().parse().ok()).collect();
+        let (a, b, st) = match v[..] {
+            [a, b, st] => (a, b.min(mht.poses.len()), st.max(1)),
+            _ => (0, mht.poses.len(), 500),
+        };
         let mut line = String::new();
-        for f in (0..mht.poses.len()).step_by(500) {
+        for f in (a..b).step_by(st) {
             if let (Some(a), Some(b)) = (mht.poses.get(f), known.poses.get(f)) {
                 let tp = w.poses[w.scans[f].0];
                 line += &format!(

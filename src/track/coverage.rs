@@ -15,19 +15,15 @@ use crate::slam::FieldOfView;
 /// Cell size (m) of the coverage grid.
 pub const COVERAGE_CELL: f64 = 1.0;
 
-/// Cells added around the grid when it grows.
-const GROW_MARGIN: i64 = 64;
+/// Cells per side of a tile: the grid is stored as the tiles the field of view touched,
+/// so its memory follows the area seen (16 KiB per 64 m × 64 m), not the bounding box of
+/// the trajectory.
+const TILE: i64 = 64;
 
 /// `Σ ln(1 − P_D)` per world cell over the frames added (0 = never looked at).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Coverage {
-    /// Cell index of `data[0]` (x, y).
-    x0: i64,
-    y0: i64,
-    /// Grid size in cells.
-    w: usize,
-    h: usize,
-    data: Vec<f32>,
+    tiles: std::collections::HashMap<(i64, i64), Box<[f32]>>,
 }
 
 fn cell_of(v: f64) -> i64 {
@@ -37,11 +33,16 @@ fn cell_of(v: f64) -> i64 {
 impl Coverage {
     /// `Σ ln(1 − P_D)` at the world point `(x, y)` (0 where nothing was added).
     pub fn log_miss(&self, x: f64, y: f64) -> f64 {
-        let (cx, cy) = (cell_of(x) - self.x0, cell_of(y) - self.y0);
-        if cx < 0 || cy < 0 || cx >= self.w as i64 || cy >= self.h as i64 {
-            return 0.0;
-        }
-        self.data[cy as usize * self.w + cx as usize] as f64
+        let (cx, cy) = (cell_of(x), cell_of(y));
+        let key = (cx.div_euclid(TILE), cy.div_euclid(TILE));
+        self.tiles.get(&key).map_or(0.0, |t| {
+            t[(cy.rem_euclid(TILE) * TILE + cx.rem_euclid(TILE)) as usize] as f64
+        })
+    }
+
+    /// Tiles held (each `TILE`² cells of 4 bytes).
+    pub fn tiles(&self) -> usize {
+        self.tiles.len()
     }
 
     /// Adds a frame seen from the world pose `pose` (`[x, y, ψ]`) with field of view
@@ -59,7 +60,6 @@ impl Coverage {
             cell_of(pose[0] + r_max) + 1,
             cell_of(pose[1] + r_max) + 1,
         );
-        self.cover(bx0, by0, bx1, by1);
         let (s, c) = pose[2].sin_cos();
         // the sector's centre direction in the vehicle frame; inside iff the angle to it
         // is ≤ the half span, i.e. cos ≥ cos(half span) (cos falls monotonically on [0, π])
@@ -67,69 +67,43 @@ impl Coverage {
         let full = fov.half_span >= std::f64::consts::PI;
         let cos_half = fov.half_span.cos();
         let (r2_min, r2_max) = (fov.range_min.max(0.0).powi(2), r_max * r_max);
-        for cy in by0..=by1 {
+        let inside = |cx: i64, cy: i64| -> Option<f64> {
+            let wx = (cx as f64 + 0.5) * COVERAGE_CELL - pose[0];
             let wy = (cy as f64 + 0.5) * COVERAGE_CELL - pose[1];
-            let row = (cy - self.y0) as usize * self.w;
-            for cx in bx0..=bx1 {
-                let wx = (cx as f64 + 0.5) * COVERAGE_CELL - pose[0];
-                let x = c * wx + s * wy;
-                let y = -s * wx + c * wy;
-                let r2 = x * x + y * y;
-                if r2 < r2_min || r2 > r2_max {
+            let x = c * wx + s * wy;
+            let y = -s * wx + c * wy;
+            let r2 = x * x + y * y;
+            if r2 < r2_min || r2 > r2_max {
+                return None;
+            }
+            let r = r2.sqrt();
+            (full || x * cb + y * sb >= cos_half * r).then_some(r)
+        };
+        let mut cells: Vec<(usize, f32)> = Vec::new();
+        for ty in by0.div_euclid(TILE)..=by1.div_euclid(TILE) {
+            for tx in bx0.div_euclid(TILE)..=bx1.div_euclid(TILE) {
+                let (x0, y0) = (tx * TILE, ty * TILE);
+                cells.clear();
+                for cy in by0.max(y0)..=by1.min(y0 + TILE - 1) {
+                    for cx in bx0.max(x0)..=bx1.min(x0 + TILE - 1) {
+                        if let Some(r) = inside(cx, cy) {
+                            let lm = (1.0 - p_d(r)).max(1e-9).ln() as f32;
+                            cells.push((((cy - y0) * TILE + cx - x0) as usize, lm));
+                        }
+                    }
+                }
+                if cells.is_empty() {
                     continue;
                 }
-                let r = r2.sqrt();
-                if !full && x * cb + y * sb < cos_half * r {
-                    continue;
+                let t = self
+                    .tiles
+                    .entry((tx, ty))
+                    .or_insert_with(|| vec![0.0f32; (TILE * TILE) as usize].into());
+                for &(i, lm) in &cells {
+                    t[i] += lm;
                 }
-                let lm = (1.0 - p_d(r)).max(1e-9).ln();
-                self.data[row + (cx - self.x0) as usize] += lm as f32;
             }
         }
-    }
-
-    /// Grows the grid to hold the cells `[x0, x1] × [y0, y1]`.
-    fn cover(&mut self, x0: i64, y0: i64, x1: i64, y1: i64) {
-        let (ox1, oy1) = (self.x0 + self.w as i64 - 1, self.y0 + self.h as i64 - 1);
-        if self.w > 0 && x0 >= self.x0 && y0 >= self.y0 && x1 <= ox1 && y1 <= oy1 {
-            return;
-        }
-        let (nx0, ny0, nx1, ny1) = if self.w == 0 {
-            (
-                x0 - GROW_MARGIN,
-                y0 - GROW_MARGIN,
-                x1 + GROW_MARGIN,
-                y1 + GROW_MARGIN,
-            )
-        } else {
-            (
-                if x0 < self.x0 {
-                    x0 - GROW_MARGIN
-                } else {
-                    self.x0
-                },
-                if y0 < self.y0 {
-                    y0 - GROW_MARGIN
-                } else {
-                    self.y0
-                },
-                if x1 > ox1 { x1 + GROW_MARGIN } else { ox1 },
-                if y1 > oy1 { y1 + GROW_MARGIN } else { oy1 },
-            )
-        };
-        let (nw, nh) = ((nx1 - nx0 + 1) as usize, (ny1 - ny0 + 1) as usize);
-        let mut data = vec![0.0f32; nw * nh];
-        for y in 0..self.h {
-            let dst = (y as i64 + self.y0 - ny0) as usize * nw + (self.x0 - nx0) as usize;
-            data[dst..dst + self.w].copy_from_slice(&self.data[y * self.w..(y + 1) * self.w]);
-        }
-        *self = Coverage {
-            x0: nx0,
-            y0: ny0,
-            w: nw,
-            h: nh,
-            data,
-        };
     }
 }
 
@@ -137,8 +111,9 @@ impl Coverage {
 mod tests {
     use super::*;
 
-    /// The grid agrees with `FieldOfView::contains` cell by cell, keeps what it held when
-    /// it grows, and reads 0 where nothing was added.
+    /// The grid agrees with `FieldOfView::contains` cell by cell across tiles (poses far
+    /// apart, negative coordinates), keeps what earlier frames added, holds only the tiles
+    /// the field of view touched, and reads 0 where nothing was added.
     #[test]
     fn coverage_matches_the_field_of_view_and_survives_growth() {
         let fovs = [
@@ -184,6 +159,9 @@ mod tests {
                 }
             }
             assert_eq!(g.log_miss(1e4, -1e4), 0.0);
+            // 3 poses, a sector of ≤ 30 m: at most 3 × 2 × 2 tiles of 64 m, nowhere
+            // near the trajectory's bounding box (200 m × 110 m)
+            assert!(g.tiles() <= 12, "{} tiles", g.tiles());
         }
     }
 }

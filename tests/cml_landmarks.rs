@@ -206,16 +206,24 @@ fn run_seed(seed: u64, default_steps: usize) -> SeedResult {
         };
         let mut line = String::new();
         for f in (a..b).step_by(st) {
-            if let (Some(a), Some(b)) = (mht.poses.get(f), known.poses.get(f)) {
+            if let (Some(a), Some(b), Some(g)) =
+                (mht.poses.get(f), known.poses.get(f), gnn.poses.get(f))
+            {
                 let tp = w.poses[w.scans[f].0];
+                let err = |p: &[f64; 3]| {
+                    format!(
+                        "{:.2}/{:.2}°",
+                        (p[0] - tp[0]).hypot(p[1] - tp[1]),
+                        (p[2] - tp[2]).to_degrees()
+                    )
+                };
                 line += &format!(
-                    " {f}:{:.2}m/{:.2}° M{:.2}/{:.2}° K{:.2}/{:.2}°",
+                    " {f}:{:.2}m/{:.2}° M{} K{} G{}",
                     (a[0] - b[0]).hypot(a[1] - b[1]),
                     (a[2] - b[2]).to_degrees(),
-                    (a[0] - tp[0]).hypot(a[1] - tp[1]),
-                    (a[2] - tp[2]).to_degrees(),
-                    (b[0] - tp[0]).hypot(b[1] - tp[1]),
-                    (b[2] - tp[2]).to_degrees(),
+                    err(a),
+                    err(b),
+                    err(g),
                 );
             }
         }

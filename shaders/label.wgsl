@@ -125,6 +125,33 @@ fn label_merge(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
 }
 
+// The next word of a segment row's word mask (`next_word`) as label_compress and
+// label_stats walk it: its index, its filtered pixels, its foreground bits inside the
+// segment (pixels >= low) and those that start a run. *prev_fg (whether the pixel before
+// the word is foreground) is read and then set to the word's last pixel.
+struct FgWord {
+    wx: u32,
+    word: u32,
+    f: u32,
+    starts: u32,
+}
+
+fn next_fg_word(
+    words: ptr<function, u32>,
+    last: ptr<function, u32>,
+    prev_fg: ptr<function, bool>,
+    s: vec3<u32>,
+    low: u32,
+) -> FgWord {
+    let next = next_word(words, last, s.y / 4u);
+    let wx = next.x;
+    let word = filt[s.x * P.stride + wx];
+    let f = ge_mask(word, low) & segment_bits(wx, s.z);
+    let starts = run_starts(f, *prev_fg && next.y == 1u);
+    *prev_fg = (f & 8u) != 0u;
+    return FgWord(wx, word, f, starts);
+}
+
 // One find per run: roots[i] = root + 1 for every foreground pixel; a run holding a pixel
 // >= high seeds its component (the hysteresis decision) and gives it a compact id.
 @compute @workgroup_size(64, 1, 1)
@@ -145,15 +172,11 @@ fn label_compress(@builtin(global_invocation_id) gid: vec3<u32>) {
         if words == 0u {
             break;
         }
-        let next = next_word(&words, &last, s.y / 4u);
-        let wx = next.x;
-        prev_fg = prev_fg && next.y == 1u;
-        let word = filt[s.x * P.stride + wx];
-        // Foreground pixels of the word inside the segment, visited by bit.
-        let f = ge_mask(word, low) & segment_bits(wx, s.z);
-        let hi = ge_mask(word, high);
-        let starts = run_starts(f, prev_fg);
-        var todo = f;
+        let fw = next_fg_word(&words, &last, &prev_fg, s, low);
+        let wx = fw.wx;
+        let starts = fw.starts;
+        let hi = ge_mask(fw.word, high);
+        var todo = fw.f;
         loop {
             if todo == 0u {
                 break;
@@ -171,7 +194,6 @@ fn label_compress(@builtin(global_invocation_id) gid: vec3<u32>) {
             roots[i] = root + 1u;
             seeded = seeded || ((hi >> p) & 1u) != 0u;
         }
-        prev_fg = (f & 8u) != 0u;
     }
     if seeded {
         seed(root);
@@ -227,14 +249,11 @@ fn label_stats(@builtin(global_invocation_id) gid: vec3<u32>) {
         if words == 0u {
             break;
         }
-        let next = next_word(&words, &last, s.y / 4u);
-        let wx = next.x;
-        prev_fg = prev_fg && next.y == 1u;
-        let word = filt[y * P.stride + wx];
-        // Foreground pixels of the word inside the segment, visited by bit.
-        let f = ge_mask(word, low) & segment_bits(wx, s.z);
-        let starts = run_starts(f, prev_fg);
-        var todo = f;
+        let fw = next_fg_word(&words, &last, &prev_fg, s, low);
+        let wx = fw.wx;
+        let word = fw.word;
+        let starts = fw.starts;
+        var todo = fw.f;
         loop {
             if todo == 0u {
                 break;
@@ -262,7 +281,6 @@ fn label_stats(@builtin(global_invocation_id) gid: vec3<u32>) {
             svdd += v * d * d;
             max_i = max(max_i, v);
         }
-        prev_fg = (f & 8u) != 0u;
     }
     if n != 0u {
         push_run(id1, y, x0, n, sv, svd, svdd, max_i);

@@ -293,6 +293,8 @@ pub struct TrackerParams {
     /// PMBM filters. Where the field of view has just swept in (the far edge, as the
     /// vehicle advances) a lone first return is then more likely a new landmark than
     /// clutter; where the sensor has looked for a few frames it falls back to `β_NT`.
+    /// Without a field of view every frame looks everywhere, so the intensity is spent
+    /// after the first few frames.
     #[serde(default)]
     pub undetected_density: f64,
 }

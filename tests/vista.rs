@@ -827,11 +827,12 @@ fn focus_and_ground_cost_at_640x480() {
     // Interleaved: each frame goes through the four configurations in turn, so they
     // see the same machine load.
     let configs = [
-        ("off", false, false, false),
-        ("ground", false, true, false),
-        ("focus", true, false, false),
-        ("both", true, true, false),
-        ("extra", true, true, true),
+        ("off", false, false, false, false),
+        ("ground", false, true, false, false),
+        ("focus", true, false, false, false),
+        ("both", true, true, false, false),
+        ("extra", true, true, true, false),
+        ("attend", true, true, false, true),
     ];
     struct Run {
         p: VistaParams,
@@ -845,14 +846,16 @@ fn focus_and_ground_cost_at_640x480() {
         moved: usize,
         recentred: usize,
         extra: usize,
+        candidate: usize,
     }
     let mut runs: Vec<Run> = configs
         .iter()
-        .map(|&(_, focus, ground, extra)| {
+        .map(|&(_, focus, ground, extra, attend)| {
             let mut p = base.clone();
             p.focus.follow_velocity = focus;
             p.focus.recentre_on_tracks = focus;
             p.focus.extra_fovea = extra;
+            p.focus.attend = attend;
             p.ground.enabled = ground;
             let tracker = Tracker::new(p.tracker).unwrap();
             Run {
@@ -867,6 +870,7 @@ fn focus_and_ground_cost_at_640x480() {
                 moved: 0,
                 recentred: 0,
                 extra: 0,
+                candidate: 0,
             }
         })
         .collect();
@@ -893,6 +897,10 @@ fn focus_and_ground_cost_at_640x480() {
             }
             run.recentred += (out.focus == FocusSource::Track) as usize;
             run.extra += out.extra.is_some() as usize;
+            run.candidate +=
+                out.extra
+                    .as_ref()
+                    .is_some_and(|x| x.source == FocusSource::Candidate) as usize;
             run.planes += out.ground.plane.is_some() as usize;
             run.moved += (out.focus != FocusSource::ImageCentre) as usize;
             if verbose() {
@@ -909,14 +917,27 @@ fn focus_and_ground_cost_at_640x480() {
         v[v.len() / 2]
     };
     let mut rows = Vec::new();
-    for (run, &(name, focus, ground, extra)) in runs.iter().zip(configs.iter()) {
+    for (run, &(name, focus, ground, extra, attend)) in runs.iter().zip(configs.iter()) {
         let (t, g, f) = (med(&run.tot), med(&run.gr), med(&run.fv));
         let (planes, moved) = (run.planes, run.moved);
         let x = med(&run.ex);
         println!(
-            "cost {name}: total {t:.1} ms, ground {g:.2} ms, fovea {f:.2} ms, extra {x:.2} ms, planes {planes}, fovea moved {moved}, re-centred {}, extra fovea {}",
-            run.recentred, run.extra
+            "cost {name}: total {t:.1} ms, ground {g:.2} ms, fovea {f:.2} ms, extra {x:.2} ms, planes {planes}, fovea moved {moved}, re-centred {}, extra fovea {} (at a candidate {})",
+            run.recentred, run.extra, run.candidate
         );
+        if attend {
+            // At candidates, and only on frames the main fovea is not on a track.
+            assert_eq!(run.candidate, run.extra, "{name}");
+            assert!(
+                run.extra + run.recentred <= frames.len(),
+                "{name}: {} extra foveas and {} re-centrings in {} frames",
+                run.extra,
+                run.recentred,
+                frames.len()
+            );
+        } else {
+            assert_eq!(run.candidate, 0, "{name}: a candidate fovea while off");
+        }
         if extra {
             // The extra fovea takes the place of the re-centring: the main fovea stays on
             // the velocity point, and a fovea is added on the frames that re-centred.
@@ -930,7 +951,7 @@ fn focus_and_ground_cost_at_640x480() {
                 run.extra,
                 runs[3].recentred
             );
-        } else {
+        } else if !attend {
             assert_eq!(run.extra, 0, "{name}: an extra fovea while off");
         }
         if ground {

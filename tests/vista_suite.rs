@@ -700,6 +700,21 @@ fn suite_diagnose() {
         if let Some(m) = env("VIGIL_DIAG_EXTRA") {
             params.focus.extra_fovea = m != 0.0;
         }
+        if let Some(m) = env("VIGIL_DIAG_ATTEND") {
+            params.focus.attend = m != 0.0;
+        }
+        if let Some(m) = env("VIGIL_DIAG_ATTEND_CELLS") {
+            params.attention.min_cells = m as usize;
+        }
+        if let Some(m) = env("VIGIL_DIAG_ATTEND_TRACKING") {
+            params.focus.attend_while_tracking = m != 0.0;
+        }
+        if let Some(m) = env("VIGIL_DIAG_ATTEND_AREA") {
+            params.attention.min_area_m2 = m;
+        }
+        if let Some(m) = env("VIGIL_DIAG_ATTEND_FRACTION") {
+            params.attention.min_cell_fraction = m;
+        }
         if let Some(m) = env("VIGIL_DIAG_EXTRA_KEEP") {
             params.focus.extra_keep_fraction = m;
         }
@@ -764,6 +779,33 @@ fn suite_diagnose() {
             let row = evaluate_frame(k, t, &pose, truth_k, fo.nearest().map(|o| o.position), &ctx);
             rows.push(row.clone());
             let sn = seen(truth_k, &pose, &ctx);
+            if std::env::var("VIGIL_DIAG_CANDIDATES").is_ok() {
+                // This frame's candidates (the extra fovea of the next frame looks at the
+                // first one off the main centre), each with the truth obstacle it is on.
+                let cands = vigil::vista::attention::candidates(
+                    &fo.disparity,
+                    fo.ground.plane.as_ref(),
+                    &geo,
+                    &pose,
+                    &params.obstacles.collision,
+                    &params.attention,
+                );
+                let desc: Vec<String> = cands
+                    .iter()
+                    .take(4)
+                    .map(|c| {
+                        let pw = nalgebra::Vector3::from(c.world);
+                        let (s_, l_, h_) = pose.flight_frame(&pw);
+                        let on = match_obstacle(&sn, &c.world, &pose, &geo)
+                            .map_or("-".to_string(), |o| format!("{}#{}", o.kind, o.id));
+                        format!(
+                            "({:.0},{:.0}) s{s_:.1},l{l_:.1},h{h_:.1} c{} n{} {on}",
+                            c.pixel.0, c.pixel.1, c.cells, c.samples
+                        )
+                    })
+                    .collect();
+                println!("     candidates {}: {}", cands.len(), desc.join(" | "));
+            }
             let Some(tid) = row.target else {
                 let ms: Vec<String> = fo
                     .detections
@@ -884,6 +926,71 @@ fn suite_diagnose() {
                     },
                 )
                 .collect();
+            // The extra fovea's regions on the box (its own sector layout).
+            if let Some(x) = fo.extra.as_ref() {
+                let r_out = params
+                    .fovea
+                    .max_radius
+                    .unwrap_or((seq.calib.width.min(seq.calib.height) / 2) as f64);
+                let xg = vigil::vista::fovea::LogPolarGeometry {
+                    centre: Some(x.centre),
+                    max_radius: Some(r_out),
+                    ..params.fovea
+                };
+                let xt = vigil::vista::fovea::LogPolarTables::build(
+                    seq.calib.width,
+                    seq.calib.height,
+                    &xg,
+                )
+                .unwrap();
+                let xl = x.detections.labels.as_ref().unwrap_or(&x.labels);
+                let mut lab: std::collections::BTreeMap<u32, usize> = Default::default();
+                for (s, &label) in xl.iter().enumerate().take(xt.sectors()) {
+                    let (sx, sy) = xt.sector_centre(s);
+                    let (sx, sy) = (sx - 0.5, sy - 0.5);
+                    if sx >= u0 && sx <= u1 && sy >= v0 && sy <= v1 {
+                        *lab.entry(label).or_default() += 1;
+                    }
+                }
+                let mut labs: Vec<(u32, usize)> = lab.into_iter().collect();
+                labs.sort_by_key(|x| std::cmp::Reverse(x.1));
+                let desc: Vec<String> = labs
+                    .iter()
+                    .take(3)
+                    .map(
+                        |&(lb, n)| match x.detections.regions.iter().find(|r| r.label == lb) {
+                            Some(r) => format!(
+                                "L{lb}:{n}/{}s {:?} d={:.1} bv={}/{} var={:.2}",
+                                r.sectors,
+                                r.verdict,
+                                r.d_median,
+                                r.boundary_valid,
+                                r.boundary,
+                                r.d_var
+                            ),
+                            None => format!("L{lb}:{n} merged/ground"),
+                        },
+                    )
+                    .collect();
+                let xm: Vec<String> = x
+                    .detections
+                    .measurements
+                    .iter()
+                    .map(|e| {
+                        let on = match_obstacle(&sn, &e.centre, &pose, &geo)
+                            .map_or("-".to_string(), |o| format!("{}#{}", o.kind, o.id));
+                        format!("{:.1}m {on}", e.range)
+                    })
+                    .collect();
+                println!(
+                    "     extra {:?}@({:.0},{:.0}) box sectors [{}] meas [{}]",
+                    x.source,
+                    x.centre.0,
+                    x.centre.1,
+                    desc.join("; "),
+                    xm.join(", ")
+                );
+            }
             let meas =
                 fo.detections.measurements.iter().find(|e| {
                     match_obstacle(&sn, &e.centre, &pose, &geo).map(|o| o.id) == Some(tid)
@@ -952,7 +1059,7 @@ fn suite_diagnose() {
                     .or_default() += 1;
             }
             println!(
-                "  {k:>2} r={:>5.1} d*={:>5.1} box={:.0}x{:.0} sad {}/{}/{} fov {}/{} [{}] meas={} [{nmeas}] trk={trk:?} conf={} near={:?} {} err={:.2}/{:.2} focus={:?} -> {loss}",
+                "  {k:>2} r={:>5.1} d*={:>5.1} box={:.0}x{:.0} sad {}/{}/{} fov {}/{} [{}] meas={} [{nmeas}] trk={trk:?} conf={} near={:?} {} err={:.2}/{:.2} truth@({}) focus={:?}{} -> {loss}",
                 tg.range,
                 d_true,
                 u1 - u0,
@@ -963,7 +1070,15 @@ fn suite_diagnose() {
                 sgood,
                 sect.len(),
                 lab_desc.join("; "),
-                meas.map_or("-".into(), |e| format!("{:.1}m", e.range)),
+                meas.map_or("-".into(), |e| {
+                    let c = nalgebra::Vector3::from(e.centre);
+                    let (s_, l_, h_) = pose.flight_frame(&c);
+                    format!(
+                        "{:.1}m@(s{s_:.1},l{l_:.1},h{h_:.1})e{:.2}",
+                        e.range,
+                        (c - nalgebra::Vector3::from(tg.centre)).norm()
+                    )
+                }),
                 conf.map_or("-".into(), |o| {
                     let (s_, l_, h_) = pose.flight_frame(&nalgebra::Vector3::from(o.position));
                     format!(
@@ -981,7 +1096,15 @@ fn suite_diagnose() {
                 }),
                 row.error,
                 row.bound,
-                fo.focus
+                {
+                    let (s_, l_, h_) = pose.flight_frame(&nalgebra::Vector3::from(tg.centre));
+                    format!("s{s_:.1},l{l_:.1},h{h_:.1}")
+                },
+                fo.focus,
+                fo.extra.as_ref().map_or(String::new(), |x| format!(
+                    "+{:?}@({:.0},{:.0})k{}r{}",
+                    x.source, x.centre.0, x.centre.1, x.kept, x.replaced
+                ))
             );
             if let Some(w) = wrong {
                 println!("     wrong nearest: {w}");

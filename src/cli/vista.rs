@@ -81,6 +81,9 @@ pub enum FocusMode {
     Recentre,
     /// The velocity point, and an extra fovea at a collision track off it.
     Extra,
+    /// As `recentre`, and until a collision track exists an extra fovea at the nearest
+    /// candidate obstacle of the previous frame's disparity (`vigil::vista::attention`).
+    Attend,
     /// The velocity point only.
     Velocity,
     /// The image centre.
@@ -91,7 +94,7 @@ impl FocusMode {
     /// Sets `p` for this mode (the other focus values are left as they are).
     pub fn apply(self, p: &mut vigil::pipeline::vista::FocusParams) {
         let (vel, tracks, extra) = match self {
-            FocusMode::Recentre => (true, true, false),
+            FocusMode::Recentre | FocusMode::Attend => (true, true, false),
             FocusMode::Extra => (true, true, true),
             FocusMode::Velocity => (true, false, false),
             FocusMode::Centre => (false, false, false),
@@ -99,6 +102,7 @@ impl FocusMode {
         p.follow_velocity = vel;
         p.recentre_on_tracks = tracks;
         p.extra_fovea = extra;
+        p.attend = self == FocusMode::Attend;
     }
 }
 

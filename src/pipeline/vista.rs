@@ -23,6 +23,7 @@ use crate::gpu::readback::to_vec_of;
 use crate::gpu::{CpuFallback, Exec, Gpu, PassTime, PassTimer, ReadbackRing};
 use crate::image::{Gray8, GrayF32};
 use crate::stereo::{Disparity, FillParams, SadParams, StereoError, StereoMatcher};
+use crate::vista::attention::{self, AttentionParams};
 use crate::vista::fovea::{Fovea, FoveaError, LogPolarGeometry, LogPolarTables, Stat};
 use crate::vista::graph::{AffinityParams, GraphError};
 use crate::vista::ground::{self, GroundParams, GroundResult};
@@ -33,6 +34,7 @@ use crate::vista::obstacles::{
 use crate::vista::partition::{PartitionMode, PartitionParams};
 use crate::vista::segment::{SegmentError, SegmentParams, Segmentation, Segmenter};
 use crate::vista::tracker::{classify, ObstacleReport, Tracker, TrackerParams};
+use nalgebra::Vector3;
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -112,6 +114,8 @@ pub struct VistaParams {
     pub ground: GroundParams,
     /// Where the fovea is centred ([`FocusParams`]).
     pub focus: FocusParams,
+    /// Candidate obstacles for the extra fovea ([`FocusParams::attend`]).
+    pub attention: AttentionParams,
 }
 
 /// Where the fovea looks (issue 11, item 2). **\[choice\]** The paper aligns the fovea
@@ -152,6 +156,15 @@ pub struct FocusParams {
     /// Radius, as a fraction of the outer radius, inside which the extra fovea's
     /// measurements replace the main fovea's.
     pub extra_keep_fraction: f64,
+    /// With no extra fovea at a track, one at the nearest candidate obstacle of the
+    /// previous frame's disparity ([`crate::vista::attention`]) that projects more than
+    /// `recentre_fraction · R` from the main centre.
+    #[serde(default)]
+    pub attend: bool,
+    /// Attend also while the main fovea is re-centred on a confirmed collision track
+    /// (otherwise only until one exists).
+    #[serde(default)]
+    pub attend_while_tracking: bool,
 }
 
 impl Default for FocusParams {
@@ -165,6 +178,8 @@ impl Default for FocusParams {
             min_speed: 0.5,
             extra_fovea: false,
             extra_keep_fraction: 0.5,
+            attend: false,
+            attend_while_tracking: false,
         }
     }
 }
@@ -180,6 +195,8 @@ pub enum FocusSource {
     Velocity,
     /// A confirmed collision track off the velocity point.
     Track,
+    /// A candidate obstacle of the previous frame's disparity (extra fovea only).
+    Candidate,
 }
 
 impl Default for VistaParams {
@@ -212,6 +229,7 @@ impl Default for VistaParams {
             tracker: TrackerParams::default(),
             ground: GroundParams::default(),
             focus: FocusParams::default(),
+            attention: AttentionParams::default(),
         }
     }
 }
@@ -364,6 +382,8 @@ pub struct VistaPipeline {
     tables: Option<Arc<LogPolarTables>>,
     grid: Option<(u64, SectorGrid)>,
     grid_extra: Option<(u64, SectorGrid)>,
+    /// The last frame's candidate obstacles (world points, nearest first).
+    attention: Vec<[f64; 3]>,
 }
 
 /// The resident GPU frame path: the fovea kernel bound to the matcher's buffers, the
@@ -425,8 +445,10 @@ pub struct FocusPlan {
     /// Why it is there.
     pub source: FocusSource,
     /// The extra fovea at a collision track off the main centre (geometry and centre),
-    /// with [`FocusParams::extra_fovea`].
+    /// with [`FocusParams::extra_fovea`], or at a candidate ([`FocusParams::attend`]).
     pub extra: Option<(LogPolarGeometry, (f64, f64))>,
+    /// What the extra fovea is on ([`FocusSource::Track`] or [`FocusSource::Candidate`]).
+    pub extra_source: FocusSource,
 }
 
 /// The fovea geometry of a frame (see [`FocusParams`]): the velocity point, or the
@@ -441,7 +463,7 @@ pub fn focus_geometry(
     tracker: &Tracker,
     params: &VistaParams,
 ) -> (LogPolarGeometry, (f64, f64), FocusSource) {
-    let p = focus_plan(width, height, geo, pose, t, tracker, params);
+    let p = focus_plan(width, height, geo, pose, t, tracker, params, &[]);
     (p.geometry, p.centre, p.source)
 }
 
@@ -493,7 +515,9 @@ fn nearest_track_point(
 /// Both foveas of a frame (see [`FocusParams`]): the main one as [`focus_geometry`]
 /// places it and, with [`FocusParams::extra_fovea`], an extra one at the nearest
 /// confirmed collision track when that lies off the main centre (the main fovea then
-/// stays on the velocity point).
+/// stays on the velocity point); otherwise, with [`FocusParams::attend`], at the first of
+/// `candidates` (world points, nearest first) that projects off the main centre.
+#[allow(clippy::too_many_arguments)]
 pub fn focus_plan(
     width: usize,
     height: usize,
@@ -502,6 +526,7 @@ pub fn focus_plan(
     t: f64,
     tracker: &Tracker,
     params: &VistaParams,
+    candidates: &[[f64; 3]],
 ) -> FocusPlan {
     let g = params.fovea;
     let (w, h) = (width as f64, height as f64);
@@ -511,6 +536,7 @@ pub fn focus_plan(
         centre: c0,
         source: FocusSource::ImageCentre,
         extra: None,
+        extra_source: FocusSource::ImageCentre,
     };
     if g.centre.is_some() {
         return centred;
@@ -531,7 +557,7 @@ pub fn focus_plan(
         if let Some(tc) = nearest_track_point(geo, pose, tracker, params) {
             if dist(tc, c) > fp.recentre_fraction * r_out {
                 if fp.extra_fovea {
-                    extra = place(g, tc, c0, r_out, w, h, fp);
+                    extra = place_extra(g, tc, r_out, w, h, fp).map(|e| (e, FocusSource::Track));
                 } else {
                     (c, src) = (tc, FocusSource::Track);
                 }
@@ -542,14 +568,34 @@ pub fn focus_plan(
         FocusSource::ImageCentre => None,
         _ => place(g, c, c0, r_out, w, h, fp),
     };
+    let main_centre = main.map_or(c0, |(_, mc)| mc);
+    if extra.is_none() && fp.attend && (fp.attend_while_tracking || src != FocusSource::Track) {
+        extra = candidates
+            .iter()
+            .filter_map(|pw| geo.project(&pose.world_to_cam(&Vector3::from(*pw))))
+            .map(|(u, v)| (u + 0.5, v + 0.5))
+            .filter(|&(u, v)| u >= 0.0 && v >= 0.0 && u <= w && v <= h)
+            .find(|&cc| dist(cc, main_centre) > fp.recentre_fraction * r_out)
+            .and_then(|cc| place_extra(g, cc, r_out, w, h, fp))
+            .map(|e| (e, FocusSource::Candidate));
+    }
+    let (extra, extra_source) = match extra {
+        Some((e, why)) => (Some(e), why),
+        None => (None, FocusSource::ImageCentre),
+    };
     match main {
         Some((geometry, centre)) => FocusPlan {
             geometry,
             centre,
             source: src,
             extra,
+            extra_source,
         },
-        None => FocusPlan { extra, ..centred },
+        None => FocusPlan {
+            extra,
+            extra_source,
+            ..centred
+        },
     }
 }
 
@@ -569,6 +615,27 @@ fn place(
     let c = ((c.0 / q).round() * q, (c.1 / q).round() * q);
     let c = (c.0.clamp(1.0, w - 1.0), c.1.clamp(1.0, h - 1.0));
     if !(c.0.is_finite() && c.1.is_finite()) || (c.0 - c0.0).hypot(c.1 - c0.1) <= fp.min_shift_px {
+        return None;
+    }
+    g.centre = Some(c);
+    g.max_radius = Some(r_out);
+    Some((g, c))
+}
+
+/// [`place`] for an extra fovea: the image centre is a centre like any other (the main
+/// fovea is elsewhere).
+fn place_extra(
+    mut g: LogPolarGeometry,
+    c: (f64, f64),
+    r_out: f64,
+    w: f64,
+    h: f64,
+    fp: &FocusParams,
+) -> Option<(LogPolarGeometry, (f64, f64))> {
+    let q = fp.quantum_px.max(1.0);
+    let c = ((c.0 / q).round() * q, (c.1 / q).round() * q);
+    let c = (c.0.clamp(1.0, w - 1.0), c.1.clamp(1.0, h - 1.0));
+    if !(c.0.is_finite() && c.1.is_finite()) {
         return None;
     }
     g.centre = Some(c);
@@ -598,6 +665,7 @@ impl VistaPipeline {
             tables: None,
             grid: None,
             grid_extra: None,
+            attention: Vec::new(),
         }
     }
 
@@ -658,7 +726,16 @@ impl VistaPipeline {
         let mut tm = StageTiming::default();
         let ms = |s: Instant| s.elapsed().as_secs_f64() * 1e3;
 
-        let plan = focus_plan(left.width, left.height, geo, pose, t, tracker, params);
+        let plan = focus_plan(
+            left.width,
+            left.height,
+            geo,
+            pose,
+            t,
+            tracker,
+            params,
+            &self.attention,
+        );
         let seg_params = |geometry| SegmentParams {
             geometry,
             stat: params.stat,
@@ -701,15 +778,19 @@ impl VistaPipeline {
                 // `place` gives the extra fovea the main one's outer radius R.
                 let r_out = xg.max_radius.unwrap_or(0.0);
                 let r_keep = params.focus.extra_keep_fraction * r_out;
-                let (measurements, kept, replaced) = merge_extra(
+                // At a candidate the main fovea may hold the obstacles there at its own
+                // resolution: only those a kept measurement overlaps are replaced.
+                let (measurements, kept, replaced) = merge_extra_with(
                     &detections.measurements,
                     &x.detections.measurements,
                     centre,
                     r_keep,
+                    plan.extra_source != FocusSource::Candidate,
                 );
                 detections.measurements = measurements;
                 Some(ExtraFovea {
                     centre,
+                    source: plan.extra_source,
                     fovea: x.fovea,
                     labels: x.labels,
                     detections: x.detections,
@@ -720,6 +801,24 @@ impl VistaPipeline {
             _ => None,
         };
         tm.extra = ms(s) + seg_ms;
+
+        let s = Instant::now();
+        self.attention = if params.focus.attend {
+            attention::candidates(
+                &disparity,
+                plane.as_ref(),
+                geo,
+                pose,
+                &params.obstacles.collision,
+                &params.attention,
+            )
+            .iter()
+            .map(|c| c.world)
+            .collect()
+        } else {
+            Vec::new()
+        };
+        tm.extra += ms(s);
 
         let s = Instant::now();
         tracker.step(t, pose, &detections.measurements, &params.obstacles)?;
@@ -831,8 +930,11 @@ struct Measured {
 /// labels, what it measured, and how its measurements entered the tracker's.
 #[derive(Clone, Debug)]
 pub struct ExtraFovea {
-    /// Centre (continuous image coordinates): the nearest confirmed collision track.
+    /// Centre (continuous image coordinates): the nearest confirmed collision track, or a
+    /// candidate of the previous frame.
     pub centre: (f64, f64),
+    /// What it is on ([`FocusSource::Track`] or [`FocusSource::Candidate`]).
+    pub source: FocusSource,
     /// Foveated intensity and disparity per sector.
     pub fovea: Fovea,
     /// Region label per sector (after the ground separation).
@@ -856,13 +958,37 @@ pub fn merge_extra(
     centre: (f64, f64),
     r_keep: f64,
 ) -> (Vec<obstacles::Ellipsoid>, usize, usize) {
+    merge_extra_with(main, extra, centre, r_keep, true)
+}
+
+/// [`merge_extra`]; with `drop_near` false (the extra fovea at a candidate) the main
+/// fovea's measurements all stay and the extra one only adds those within `r_keep`
+/// that overlap none of them: what the main fovea resolved keeps its measurement.
+pub fn merge_extra_with(
+    main: &[obstacles::Ellipsoid],
+    extra: &[obstacles::Ellipsoid],
+    centre: (f64, f64),
+    r_keep: f64,
+    drop_near: bool,
+) -> (Vec<obstacles::Ellipsoid>, usize, usize) {
     let near =
         |m: &obstacles::Ellipsoid| (m.image[0] - centre.0).hypot(m.image[1] - centre.1) <= r_keep;
-    let kept: Vec<&obstacles::Ellipsoid> = extra.iter().filter(|m| near(m)).collect();
     let overlaps = |a: &obstacles::Ellipsoid, b: &obstacles::Ellipsoid| {
         let d = (a.image[0] - b.image[0]).hypot(a.image[1] - b.image[1]);
         d <= a.image[2].max(a.image[3]) || d <= b.image[2].max(b.image[3])
     };
+    if !drop_near {
+        let added: Vec<obstacles::Ellipsoid> = extra
+            .iter()
+            .filter(|m| near(m) && !main.iter().any(|k| overlaps(m, k)))
+            .cloned()
+            .collect();
+        let n = added.len();
+        let mut out = main.to_vec();
+        out.extend(added);
+        return (out, n, 0);
+    }
+    let kept: Vec<&obstacles::Ellipsoid> = extra.iter().filter(|m| near(m)).collect();
     let mut out: Vec<obstacles::Ellipsoid> = Vec::with_capacity(main.len() + kept.len());
     let mut replaced = 0;
     for m in main {
@@ -1167,5 +1293,103 @@ mod tests {
         let (out, kept, replaced) = merge_extra(&main, &extra[1..], (100.0, 400.0), 50.0);
         assert_eq!(out.len(), 3);
         assert_eq!((kept, replaced), (0, 0));
+    }
+
+    /// At a candidate the main fovea's measurements all stay; the extra fovea only adds
+    /// what lies within the keep radius and overlaps none of them.
+    #[test]
+    fn merge_at_a_candidate_only_adds_what_the_main_fovea_missed() {
+        let c = (400.0, 100.0);
+        let main = [m(1, 402.0, 103.0, 10.0), m(3, 200.0, 300.0, 20.0)];
+        let extra = [
+            m(7, 401.0, 101.0, 12.0), // the same obstacle as main 1: not added
+            m(8, 430.0, 110.0, 5.0),  // new, inside the radius: added
+            m(9, 400.0, 200.0, 5.0),  // beyond the radius: not added
+        ];
+        let (out, kept, replaced) = merge_extra_with(&main, &extra, c, 50.0, false);
+        let labels: Vec<u32> = out.iter().map(|e| e.label).collect();
+        assert_eq!(labels, [1, 3, 8]);
+        assert_eq!((kept, replaced), (1, 0));
+    }
+
+    fn level_pose(y: f64) -> CameraPose {
+        CameraPose {
+            position: [0.0, y, 5.0],
+            heading_deg: 0.0,
+            pitch_deg: 0.0,
+            roll_deg: 0.0,
+        }
+    }
+
+    /// The extra fovea at a candidate: placed on the first candidate that projects off
+    /// the main centre (nearer ones on the centre are skipped), only with `attend`, and
+    /// not while the main fovea is re-centred on a confirmed collision track unless
+    /// `attend_while_tracking`.
+    #[test]
+    fn attention_places_the_extra_fovea_on_a_candidate_off_the_main_centre() {
+        let geo = StereoGeometry {
+            f: 800.0,
+            cx: 319.5,
+            cy: 239.5,
+            baseline: 0.3,
+        };
+        let mut params = VistaParams::for_width(640);
+        let mut tracker = Tracker::new(params.tracker).unwrap();
+        // Level flight north at 4 m/s: the velocity point is the image centre.
+        let pose = level_pose(4.0);
+        // On the centre (20 m ahead), then 2.5 m right of it 30 m ahead: 67 px off.
+        let cands = [[0.0, 24.0, 5.0], [2.5, 34.0, 5.0]];
+        let plan = focus_plan(640, 480, &geo, &pose, 1.0, &tracker, &params, &cands);
+        assert!(plan.extra.is_none(), "attend is off by default");
+        params.focus.attend = true;
+        let plan = focus_plan(640, 480, &geo, &pose, 1.0, &tracker, &params, &cands);
+        let (g, c) = plan
+            .extra
+            .expect("an extra fovea at the off-centre candidate");
+        assert_eq!(plan.extra_source, FocusSource::Candidate);
+        let u = 800.0 * 2.5 / 30.0 + 319.5 + 0.5;
+        assert!(
+            (c.0 - u).abs() <= 2.0 && (c.1 - 240.0).abs() <= 2.0,
+            "{c:?} vs {u}"
+        );
+        assert_eq!(g.centre, Some(c));
+        assert_eq!(
+            plan.geometry.centre.map(|_| ()),
+            None,
+            "main fovea stays centred"
+        );
+        // Only the centred candidate: nothing to add.
+        let plan = focus_plan(640, 480, &geo, &pose, 1.0, &tracker, &params, &cands[..1]);
+        assert!(plan.extra.is_none());
+        // A confirmed collision track off the centre: the main fovea is re-centred on
+        // it and the candidate waits, unless attend_while_tracking.
+        let m = crate::vista::obstacles::Ellipsoid {
+            label: 1,
+            centre: [-2.0, 24.0, 5.0],
+            cov: [[0.01, 0.0, 0.0], [0.0, 0.01, 0.0], [0.0, 0.0, 0.01]],
+            axes: [0.5; 3],
+            range: 20.0,
+            disparity: 12.0,
+            intensity: 100.0,
+            image: [240.0, 240.0, 10.0, 10.0, 0.0],
+        };
+        for k in 0..3 {
+            tracker
+                .step(
+                    1.0 + k as f64,
+                    &level_pose(4.0),
+                    std::slice::from_ref(&m),
+                    &params.obstacles,
+                )
+                .unwrap();
+        }
+        assert!(tracker.hypotheses().count() == 1);
+        let plan = focus_plan(640, 480, &geo, &pose, 4.0, &tracker, &params, &cands);
+        assert_eq!(plan.source, FocusSource::Track);
+        assert!(plan.extra.is_none(), "{plan:?}");
+        params.focus.attend_while_tracking = true;
+        let plan = focus_plan(640, 480, &geo, &pose, 4.0, &tracker, &params, &cands);
+        assert_eq!(plan.source, FocusSource::Track);
+        assert_eq!(plan.extra_source, FocusSource::Candidate);
     }
 }

@@ -1,5 +1,6 @@
 //! VISTA stereo obstacle detection: fovea graph, max-flow, partition, obstacles, tracker.
 
+pub mod attention;
 pub mod eval;
 #[cfg(test)]
 mod flow_oracle;

@@ -5,8 +5,8 @@
 //!
 //! `cargo test` runs a small fixed subset (3 flights). `VIGIL_FULL_SUITE=1` runs all 48
 //! flights plus vigil's own five simulated flights and checks every acceptance target;
-//! `VIGIL_SUITE_FLIGHTS=a,b,…` picks flights by index; `VIGIL_SUITE_HALF=tuning|held_out`
-//! one half. The report (per flight and distributions) is printed and written as JSON to
+//! `VIGIL_SUITE_FLIGHTS=a,b,…` picks flights by index (48–73: the fresh flights,
+//! `flight_indep::fresh`); `VIGIL_SUITE_HALF=tuning|held_out|fresh` one part. The report (per flight and distributions) is printed and written as JSON to
 //! `$TMPDIR/vigil_vista_suite-<pid>/report.json`.
 
 mod common;
@@ -31,6 +31,7 @@ struct FlightResult {
     name: String,
     kind: String,
     held_out: bool,
+    fresh: bool,
     frames: usize,
     bf: f64,
     disparities: u32,
@@ -111,6 +112,7 @@ fn run_one(spec: &FlightSpec, exec: &Exec, max: Option<usize>) -> FlightResult {
         name: spec.name.clone(),
         kind: spec.kind.name().into(),
         held_out: spec.held_out,
+        fresh: spec.fresh,
         frames: r.frames,
         bf: seq.calib.bf(),
         disparities: r.disparities,
@@ -319,6 +321,21 @@ const SUBSET: [usize; 2] = [0, 36];
 
 #[test]
 fn suite_is_randomised_as_specified() {
+    // The fresh flights follow the suite's 48 with their own names and seeds.
+    let all = flight_indep::all_flights();
+    assert_eq!(all.len(), 74);
+    let mut names: Vec<&str> = all.iter().map(|s| s.name.as_str()).collect();
+    let mut seeds: Vec<u64> = all.iter().map(|s| s.seed).collect();
+    names.sort_unstable();
+    names.dedup();
+    seeds.sort_unstable();
+    seeds.dedup();
+    assert_eq!((names.len(), seeds.len()), (74, 74));
+    for (i, s) in all.iter().enumerate() {
+        assert!(s.name.starts_with(&format!("{i:02}_")), "{}", s.name);
+        assert_eq!(s.fresh, i >= 48, "{}", s.name);
+        assert!(!s.fresh || s.held_out, "{}", s.name);
+    }
     let specs = flight_indep::suite();
     assert!(specs.iter().filter(|s| s.kind != Kind::Free).count() >= 30);
     assert!(specs.iter().filter(|s| s.kind == Kind::Free).count() >= 10);
@@ -403,7 +420,7 @@ fn full_suite() {
         return;
     }
     let exec = exec();
-    let specs = flight_indep::suite();
+    let specs = flight_indep::all_flights();
     let pick: Option<Vec<usize>> = std::env::var("VIGIL_SUITE_FLIGHTS")
         .ok()
         .map(|v| v.split(',').filter_map(|x| x.trim().parse().ok()).collect());
@@ -416,8 +433,10 @@ fn full_suite() {
     .into_iter()
     .filter(|s| match half.as_deref() {
         Some("tuning") => !s.held_out,
-        Some("held_out") => s.held_out,
-        _ => true,
+        Some("held_out") => s.held_out && !s.fresh,
+        Some("fresh") => s.fresh,
+        // The acceptance suite: flights 0–47 (the fresh ones only when named).
+        _ => !s.fresh || pick.is_some(),
     })
     .collect();
     let own = if half.is_none() {
@@ -428,14 +447,22 @@ fn full_suite() {
     let rs: Vec<FlightResult> = chosen.iter().map(|s| run_one(s, &exec, None)).collect();
     let all = summarise(&rs);
     let tuning: Vec<FlightResult> = rs.iter().filter(|r| !r.held_out).cloned().collect();
-    let held: Vec<FlightResult> = rs.iter().filter(|r| r.held_out).cloned().collect();
-    let (st, sh) = (summarise(&tuning), summarise(&held));
+    let held: Vec<FlightResult> = rs
+        .iter()
+        .filter(|r| r.held_out && !r.fresh)
+        .cloned()
+        .collect();
+    let fresh: Vec<FlightResult> = rs.iter().filter(|r| r.fresh).cloned().collect();
+    let (st, sh, sf) = (summarise(&tuning), summarise(&held), summarise(&fresh));
     print_summary("tuning half", &st);
     print_summary("held-out half", &sh);
+    if !fresh.is_empty() {
+        print_summary("fresh flights", &sf);
+    }
     print_summary("all", &all);
     write_report(
         &root().join("report.json"),
-        &serde_json::json!({"flights": rs, "summary": all, "tuning": st, "held_out": sh, "own": own}),
+        &serde_json::json!({"flights": rs, "summary": all, "tuning": st, "held_out": sh, "fresh": sf, "own": own}),
     );
     let mut missed = Vec::new();
     let mut check = |name: &str, ok: bool, v: String| {
@@ -621,7 +648,7 @@ fn suite_diagnose() {
         return;
     };
     let exec = exec();
-    let specs = flight_indep::suite();
+    let specs = flight_indep::all_flights();
     let mut losses: std::collections::BTreeMap<String, usize> = Default::default();
     let mut sad_stats: std::collections::BTreeMap<String, Vec<f64>> = Default::default();
     let mut scores = Vec::new();

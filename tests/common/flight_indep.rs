@@ -345,6 +345,8 @@ pub struct FlightSpec {
     pub kind: Kind,
     /// Held out of all tuning (see [`suite`]).
     pub held_out: bool,
+    /// One of the fresh flights ([`fresh`]).
+    pub fresh: bool,
 }
 
 /// A truth obstacle as written (world frame).
@@ -423,8 +425,49 @@ pub fn suite() -> Vec<FlightSpec> {
             seed: 0x1DE9_0000 + i as u64 * 7919,
             kind,
             held_out: i % 2 == 1,
+            fresh: false,
         })
         .collect()
+}
+
+/// 26 more flights, indices 48–73 (6 signs, 4 poles, 3 masts, 2 towers, 3 trees, 2
+/// walls, 6 obstacle-free), from other seeds, added when the odd half of [`suite`] had
+/// been looked at for several choices (README, "Attention"). They are run to confirm a
+/// change already chosen on the tuning half, never to choose between settings; every
+/// look is listed in the README.
+pub fn fresh() -> Vec<FlightSpec> {
+    let mut kinds = Vec::new();
+    for (k, n) in [
+        (Kind::Sign, 6),
+        (Kind::Pole, 4),
+        (Kind::Mast, 3),
+        (Kind::Tower, 2),
+        (Kind::Tree, 3),
+        (Kind::Wall, 2),
+        (Kind::Free, 6),
+    ] {
+        for _ in 0..n {
+            kinds.push(k);
+        }
+    }
+    kinds
+        .into_iter()
+        .enumerate()
+        .map(|(i, kind)| FlightSpec {
+            name: format!("{:02}_{}", 48 + i, kind.name()),
+            seed: 0x0F2E_5400 + i as u64 * 104_729,
+            kind,
+            held_out: true,
+            fresh: true,
+        })
+        .collect()
+}
+
+/// [`suite`] followed by [`fresh`]: index `i` is flight `i` of either.
+pub fn all_flights() -> Vec<FlightSpec> {
+    let mut v = suite();
+    v.extend(fresh());
+    v
 }
 
 struct Build<'a> {

@@ -727,6 +727,15 @@ fn suite_diagnose() {
         if let Some(m) = env("VIGIL_DIAG_EXTRA") {
             params.focus.extra_fovea = m != 0.0;
         }
+        if let Some(m) = env("VIGIL_DIAG_SIGMA_I") {
+            params.affinity.sigma_i = m;
+        }
+        if let Some(m) = env("VIGIL_DIAG_SIGMA_D") {
+            params.affinity.sigma_d = m;
+        }
+        if let Some(m) = env("VIGIL_DIAG_MISSING") {
+            params.affinity.missing_disparity = m;
+        }
         if let Some(m) = env("VIGIL_DIAG_ATTEND") {
             params.focus.attend = m != 0.0;
         }

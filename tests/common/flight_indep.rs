@@ -401,7 +401,9 @@ struct CamModel {
 
 /// The suite: 36 obstacle flights (10 signs, 8 poles, 5 masts, 4 towers, 5 trees, 4 walls)
 /// and 12 obstacle-free ones. Flights whose index is odd are the held-out half: they
-/// were never looked at while choosing any parameter (renderer or pipeline).
+/// were never used to choose a parameter (renderer or pipeline), but have been run to
+/// confirm or reject changes chosen on the even half (README); [`fresh`] has flights
+/// that have not.
 pub fn suite() -> Vec<FlightSpec> {
     let mut kinds = Vec::new();
     for (k, n) in [

@@ -403,7 +403,7 @@ struct CamModel {
 /// and 12 obstacle-free ones. Flights whose index is odd are the held-out half: they
 /// were never used to choose a parameter (renderer or pipeline), but have been run to
 /// confirm or reject changes chosen on the even half (README); [`fresh`] has flights
-/// that have not.
+/// looked at far less (each look is listed in the README).
 pub fn suite() -> Vec<FlightSpec> {
     let mut kinds = Vec::new();
     for (k, n) in [

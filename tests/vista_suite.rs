@@ -736,6 +736,9 @@ fn suite_diagnose() {
         if let Some(m) = env("VIGIL_DIAG_MISSING") {
             params.affinity.missing_disparity = m;
         }
+        if let Some(m) = env("VIGIL_DIAG_CAND_MEAS") {
+            params.attention.measure = m != 0.0;
+        }
         if let Some(m) = env("VIGIL_DIAG_ATTEND") {
             params.focus.attend = m != 0.0;
         }
@@ -820,6 +823,7 @@ fn suite_diagnose() {
                 // first one off the main centre), each with the truth obstacle it is on.
                 let cands = vigil::vista::attention::candidates(
                     &fo.disparity,
+                    None,
                     fo.ground.plane.as_ref(),
                     &geo,
                     &pose,

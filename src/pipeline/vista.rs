@@ -253,6 +253,9 @@ impl VistaParams {
         p.partition.min_region = (32.0 * small).round() as usize;
         if width >= 640 {
             p.obstacles.min_fill = 0.15;
+            // Issue 11: where the segmentation measures nothing, the disparity's candidate
+            // obstacles are measurements (README, "Candidate measurements").
+            p.attention.measure = true;
         }
         p
     }
@@ -803,18 +806,26 @@ impl VistaPipeline {
         tm.extra = ms(s) + seg_ms;
 
         let s = Instant::now();
-        self.attention = if params.focus.attend {
+        let cands = if params.focus.attend || params.attention.measure {
+            let left_img = rectified_left.as_ref().unwrap_or(left);
             attention::candidates(
                 &disparity,
+                Some(left_img),
                 plane.as_ref(),
                 geo,
                 pose,
                 &params.obstacles.collision,
                 &params.attention,
             )
-            .iter()
-            .map(|c| c.world)
-            .collect()
+        } else {
+            Vec::new()
+        };
+        if params.attention.measure {
+            let added = candidate_measurements(&detections.measurements, &cands, geo, pose, params);
+            detections.measurements.extend(added);
+        }
+        self.attention = if params.focus.attend {
+            cands.iter().map(|c| c.world).collect()
         } else {
             Vec::new()
         };
@@ -959,6 +970,35 @@ pub fn merge_extra(
     r_keep: f64,
 ) -> (Vec<obstacles::Ellipsoid>, usize, usize) {
     merge_extra_with(main, extra, centre, r_keep, true)
+}
+
+/// [`crate::vista::attention::AttentionParams::measure`]: the candidates as measurements,
+/// those whose image centre no measurement's ellipse holds and whose ellipse holds no
+/// measurement's centre (what the segmentation measured keeps its measurement). Labels
+/// count down from `u32::MAX` (no region has them).
+pub fn candidate_measurements(
+    measured: &[obstacles::Ellipsoid],
+    cands: &[attention::Candidate],
+    geo: &StereoGeometry,
+    pose: &CameraPose,
+    params: &VistaParams,
+) -> Vec<obstacles::Ellipsoid> {
+    let overlaps = |a: &obstacles::Ellipsoid, b: &obstacles::Ellipsoid| {
+        let d = (a.image[0] - b.image[0]).hypot(a.image[1] - b.image[1]);
+        d <= a.image[2].max(a.image[3]) || d <= b.image[2].max(b.image[3])
+    };
+    let mut out: Vec<obstacles::Ellipsoid> = Vec::new();
+    for (i, c) in cands.iter().enumerate() {
+        let Some(e) = attention::measurement(c, u32::MAX - i as u32, geo, pose, &params.obstacles)
+        else {
+            continue;
+        };
+        if measured.iter().chain(out.iter()).any(|m| overlaps(m, &e)) {
+            continue;
+        }
+        out.push(e);
+    }
+    out
 }
 
 /// [`merge_extra`]; with `drop_near` false (the extra fovea at a candidate) the main
@@ -1310,6 +1350,50 @@ mod tests {
         let labels: Vec<u32> = out.iter().map(|e| e.label).collect();
         assert_eq!(labels, [1, 3, 8]);
         assert_eq!((kept, replaced), (1, 0));
+    }
+
+    /// Candidate measurements go only where the segmentation measured nothing: one that
+    /// overlaps a region's measurement, or an earlier candidate's, is left out.
+    #[test]
+    fn candidate_measurements_fill_in_where_the_segmentation_measured_nothing() {
+        let geo = StereoGeometry {
+            f: 800.0,
+            cx: 319.5,
+            cy: 239.5,
+            baseline: 0.3,
+        };
+        let params = VistaParams::for_width(640);
+        assert!(params.attention.measure, "on at 640 px");
+        assert!(
+            !VistaParams::for_width(320).attention.measure,
+            "off at 320 px"
+        );
+        let pose = level_pose(0.0);
+        let cand = |u: f64, v: f64, d: f64| attention::Candidate {
+            pixel: (u, v),
+            disparity: d,
+            world: [0.0; 3],
+            cells: 4,
+            samples: 64,
+            cov_uv: [[30.0, 0.0], [0.0, 30.0]],
+            d_var: 0.01,
+            intensity: 100.0,
+        };
+        let region = m(1, 400.0, 240.0, 20.0);
+        let cands = [
+            cand(405.0, 242.0, 8.0), // on the region's measurement: left out
+            cand(200.0, 300.0, 10.0),
+            cand(203.0, 301.0, 9.0), // on the previous candidate: left out
+        ];
+        let out =
+            candidate_measurements(std::slice::from_ref(&region), &cands, &geo, &pose, &params);
+        assert_eq!(out.len(), 1, "{out:?}");
+        assert_eq!(out[0].label, u32::MAX - 1);
+        assert!(
+            (out[0].range - 0.3 * 800.0 / 10.0).abs() < 0.5,
+            "{}",
+            out[0].range
+        );
     }
 
     fn level_pose(y: f64) -> CameraPose {

@@ -28,10 +28,11 @@
 //! Candidates are returned nearest first (largest disparity). Their world points, not
 //! their pixels, are kept for the next frame, so the camera's motion is accounted for.
 
+use crate::image::Gray8;
 use crate::stereo::Disparity;
 use crate::vista::ground::GroundPlane;
-use crate::vista::obstacles::{CameraPose, StereoGeometry, Volume};
-use nalgebra::Vector3;
+use crate::vista::obstacles::{CameraPose, Ellipsoid, ObstacleParams, StereoGeometry, Volume};
+use nalgebra::{Matrix3, Vector3};
 
 /// Attention parameters (see the module docs).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -57,6 +58,9 @@ pub struct AttentionParams {
     pub ground_tol_px: f64,
     /// Ground test, relative part.
     pub ground_tol_rel: f64,
+    /// Also hand the candidates to the tracker as measurements where the segmentation
+    /// measured nothing (`pipeline::vista::candidate_measurements`). Off by default.
+    pub measure: bool,
 }
 
 impl Default for AttentionParams {
@@ -72,6 +76,7 @@ impl Default for AttentionParams {
             min_disparity: 1.0,
             ground_tol_px: 0.6,
             ground_tol_rel: 0.08,
+            measure: false,
         }
     }
 }
@@ -89,11 +94,19 @@ pub struct Candidate {
     pub cells: usize,
     /// Samples inside the volume in the blob.
     pub samples: usize,
+    /// Covariance of the samples' pixel coordinates (px²).
+    pub cov_uv: [[f64; 2]; 2],
+    /// Variance of the samples' disparities (px²).
+    pub d_var: f64,
+    /// Mean intensity of the blob's cells (every sample, in the volume or not), NaN
+    /// without an image.
+    pub intensity: f64,
 }
 
 /// The candidates of one frame, nearest first (see the module docs).
 pub fn candidates(
     disp: &Disparity,
+    image: Option<&Gray8>,
     plane: Option<&GroundPlane>,
     geo: &StereoGeometry,
     pose: &CameraPose,
@@ -111,16 +124,22 @@ pub fn candidates(
     let rot = pose.R_wc();
     let c0 = pose.centre();
     let (sh, ch_) = pose.heading_deg.to_radians().sin_cos();
-    // Per cell: samples looked at, samples inside, Σd, Σu, Σv.
+    // Per cell: samples looked at, samples inside, Σd, Σu, Σv, Σd², Σu², Σv², Σuv, and
+    // Σ intensity over every sample.
     let mut seen = vec![0u32; cw * ch];
     let mut inside = vec![0u32; cw * ch];
-    let mut sum = vec![[0.0f64; 3]; cw * ch];
+    let mut sum = vec![[0.0f64; 8]; cw * ch];
+    let mut isum = vec![0.0f64; cw * ch];
+    let img = image.filter(|g| g.width == w && g.height == h);
     for v in (0..h).step_by(step) {
         let row = &disp.data[v * w..(v + 1) * w];
         let cy = v / cell;
         for u in (0..w).step_by(step) {
             let ci = cy * cw + u / cell;
             seen[ci] += 1;
+            if let Some(g) = img {
+                isum[ci] += g.data[v * w + u] as f64;
+            }
             let d = row[u] as f64;
             if !(d.is_finite() && d >= p.min_disparity) {
                 continue;
@@ -141,9 +160,14 @@ pub fn candidates(
             if volume.contains(s, l, hh) {
                 inside[ci] += 1;
                 let a = &mut sum[ci];
+                let (uf, vf) = (u as f64, v as f64);
                 a[0] += d;
-                a[1] += u as f64;
-                a[2] += v as f64;
+                a[1] += uf;
+                a[2] += vf;
+                a[3] += d * d;
+                a[4] += uf * uf;
+                a[5] += vf * vf;
+                a[6] += uf * vf;
             }
         }
     }
@@ -163,13 +187,17 @@ pub fn candidates(
         let id = start;
         comp[start] = id;
         stack.push(start);
-        let (mut cells, mut n, mut sd, mut su, mut sv) = (0usize, 0u64, 0.0, 0.0, 0.0);
+        let (mut cells, mut n) = (0usize, 0u64);
+        let mut acc = [0.0f64; 8];
+        let (mut n_all, mut i_all) = (0u64, 0.0f64);
         while let Some(i) = stack.pop() {
             cells += 1;
             n += inside[i] as u64;
-            sd += sum[i][0];
-            su += sum[i][1];
-            sv += sum[i][2];
+            for (a, b) in acc.iter_mut().zip(sum[i].iter()) {
+                *a += b;
+            }
+            n_all += seen[i] as u64;
+            i_all += isum[i];
             let (x, y) = ((i % cw) as isize, (i / cw) as isize);
             let di = mean_d(i);
             for dy in -1..=1isize {
@@ -198,23 +226,111 @@ pub fn candidates(
         if cells < p.min_cells.max(1) {
             continue;
         }
-        let (d, u, v) = (sd / n as f64, su / n as f64, sv / n as f64);
+        let nf = n as f64;
+        let (d, u, v) = (acc[0] / nf, acc[1] / nf, acc[2] / nf);
         let z = bf / d;
         if (n * (step * step) as u64) as f64 * (z / geo.f).powi(2) < p.min_area_m2 {
             continue;
         }
         let pc = Vector3::new((u - geo.cx) * z / geo.f, (v - geo.cy) * z / geo.f, z);
         let pw = rot * pc + c0;
+        let var = |sq: f64, m: f64| (sq / nf - m * m).max(0.0);
+        let cuv = acc[6] / nf - u * v;
         out.push(Candidate {
             pixel: (u, v),
             disparity: d,
             world: [pw.x, pw.y, pw.z],
             cells,
             samples: n as usize,
+            cov_uv: [[var(acc[4], u), cuv], [cuv, var(acc[5], v)]],
+            d_var: var(acc[3], d),
+            intensity: if img.is_some() && n_all > 0 {
+                i_all / n_all as f64
+            } else {
+                f64::NAN
+            },
         });
     }
     out.sort_by(|a, b| b.disparity.total_cmp(&a.disparity));
     out
+}
+
+/// A candidate as a tracker measurement, reconstructed as
+/// [`crate::vista::obstacles::reconstruct`] does a region: the image ellipse from the
+/// samples' pixel covariance (semi-axes 2σ), the centre at the mean disparity, the
+/// semi-axes from the ellipse at that range and the disparity spread, and the centre
+/// covariance from σ_u, σ_v (at least `sigma_seg_rel` of the ellipse's extents) and
+/// σ_d² = var/n + `sigma_quant`². `label` is what the measurement is called (no region has
+/// it). `None` without an intensity or when degenerate.
+pub fn measurement(
+    c: &Candidate,
+    label: u32,
+    geo: &StereoGeometry,
+    pose: &CameraPose,
+    params: &ObstacleParams,
+) -> Option<Ellipsoid> {
+    let d = c.disparity;
+    if !(d.is_finite() && d > 0.0 && c.intensity.is_finite() && c.samples > 0) {
+        return None;
+    }
+    let bf = geo.bf();
+    let z = bf / d;
+    let (x, y) = (
+        (c.pixel.0 - geo.cx) * z / geo.f,
+        (c.pixel.1 - geo.cy) * z / geo.f,
+    );
+    let (s1, s2, ang) = crate::geometry::cov_axes(c.cov_uv);
+    let (a_px, b_px) = ((2.0 * s1).max(0.5), (2.0 * s2).max(0.5));
+    let (sn, cs) = ang.sin_cos();
+    let half_u = ((a_px * cs).powi(2) + (b_px * sn).powi(2)).sqrt();
+    let half_v = ((a_px * sn).powi(2) + (b_px * cs).powi(2)).sqrt();
+    let sd = c.d_var.sqrt();
+    let z_near = bf / (d + sd);
+    let z_far = if d - sd > 0.05 {
+        bf / (d - sd)
+    } else {
+        z * 2.0
+    };
+    let depth = (0.5 * (z_far - z_near)).max(params.min_depth_axis);
+    let axes = [half_u * z / geo.f, half_v * z / geo.f, depth];
+    let var_d = c.d_var / c.samples as f64 + params.sigma_quant.powi(2);
+    let sig_u = params.sigma_uv.max(params.sigma_seg_rel * half_u);
+    let sig_v = params.sigma_uv.max(params.sigma_seg_rel * half_v);
+    let j = Matrix3::new(
+        z / geo.f,
+        0.0,
+        -x / d,
+        0.0,
+        z / geo.f,
+        -y / d,
+        0.0,
+        0.0,
+        -z / d,
+    );
+    let s = Matrix3::from_diagonal(&Vector3::new(sig_u * sig_u, sig_v * sig_v, var_d));
+    let rot = pose.R_wc();
+    let cw = rot * (j * s * j.transpose()) * rot.transpose();
+    let cw = (cw + cw.transpose()) * 0.5;
+    let pw = pose.cam_to_world(&Vector3::new(x, y, z));
+    if !(pw.iter().all(|v| v.is_finite()) && cw.iter().all(|v| v.is_finite())) {
+        return None;
+    }
+    let mut out = [[0.0; 3]; 3];
+    for (i, row) in out.iter_mut().enumerate() {
+        for (k, e) in row.iter_mut().enumerate() {
+            *e = cw[(i, k)];
+        }
+    }
+    Some(Ellipsoid {
+        label,
+        centre: [pw.x, pw.y, pw.z],
+        cov: out,
+        axes,
+        range: (pw - pose.centre()).norm(),
+        disparity: d,
+        intensity: c.intensity,
+        image: [c.pixel.0, c.pixel.1, a_px, b_px, ang],
+    })
 }
 
 #[cfg(test)]
@@ -279,6 +395,7 @@ mod tests {
         let c = candidates(
             &m,
             None,
+            None,
             &g,
             &pose(),
             &volume(),
@@ -294,8 +411,55 @@ mod tests {
         // Heading 90° (east) moves the same obstacle to +x.
         let mut p = pose();
         p.heading_deg = 90.0;
-        let c = candidates(&m, None, &g, &p, &volume(), &AttentionParams::default());
+        let c = candidates(
+            &m,
+            None,
+            None,
+            &g,
+            &p,
+            &volume(),
+            &AttentionParams::default(),
+        );
         assert!((c[0].world[0] - 20.0).abs() < 1e-6, "{:?}", c[0].world);
+    }
+
+    /// A candidate as a measurement: centre at its disparity, semi-axes from its pixel
+    /// spread at that range, the covariance of a region's reconstruction; no intensity
+    /// (no image) means no measurement.
+    #[test]
+    fn a_candidate_becomes_a_measurement_like_a_region() {
+        let g = geo();
+        let mut m = map(320, 240);
+        paint(&mut m, 180, 100, 204, 124, 6.0);
+        let img = crate::image::Gray8::from_vec(320, 240, vec![90u8; 320 * 240]).unwrap();
+        let pose = pose();
+        let p = AttentionParams::default();
+        let c = candidates(&m, Some(&img), None, &g, &pose, &volume(), &p);
+        assert_eq!(c.len(), 1, "{c:?}");
+        assert!((c[0].intensity - 90.0).abs() < 1e-9);
+        assert!(c[0].d_var < 1e-9 && c[0].cov_uv[0][0] > 10.0 && c[0].cov_uv[1][1] > 10.0);
+        let op = ObstacleParams::default();
+        let e = measurement(&c[0], 7, &g, &pose, &op).expect("a measurement");
+        assert_eq!(e.label, 7);
+        assert_eq!(e.centre, c[0].world);
+        assert!(
+            (e.range - (20.0f64.powi(2) + e.centre[0].powi(2) + 0.45f64.powi(2)).sqrt()).abs()
+                < 0.2
+        );
+        // A 24 px square at 20 m (f = 400): 1.2 m across, semi-axes 2σ of a uniform
+        // spread (24/√12 px) ≈ 0.69 m.
+        assert!(
+            (e.axes[0] - 0.69).abs() < 0.05 && (e.axes[1] - 0.69).abs() < 0.05,
+            "{:?}",
+            e.axes
+        );
+        // The range variance is that of a quantised disparity: σ_Z = Z²/(b·f)·σ_q.
+        let sz = 20.0 * 20.0 / 120.0 * op.sigma_quant;
+        assert!((e.cov[1][1].sqrt() - sz).abs() < 0.05 * sz, "{:?}", e.cov);
+        assert!(e.cov[0][0] > 0.0 && e.cov[2][2] > 0.0);
+        // Without an image there is no intensity for the tracker's gate.
+        let c = candidates(&m, None, None, &g, &pose, &volume(), &p);
+        assert!(measurement(&c[0], 7, &g, &pose, &op).is_none());
     }
 
     #[test]
@@ -331,15 +495,15 @@ mod tests {
             }
         }
         let p = AttentionParams::default();
-        let c = candidates(&m, Some(&plane), &g, &pose(), &volume(), &p);
+        let c = candidates(&m, None, Some(&plane), &g, &pose(), &volume(), &p);
         assert!(c.is_empty(), "{c:?}");
         // The ground itself lies 5 m below the camera, outside the volume; with the plane
         // test off (a huge tolerance would hide everything) a box on it is still the only
         // candidate, and with the plane the same.
         paint(&mut m, 150, 100, 170, 125, 6.0);
-        let c = candidates(&m, Some(&plane), &g, &pose(), &volume(), &p);
+        let c = candidates(&m, None, Some(&plane), &g, &pose(), &volume(), &p);
         assert_eq!(c.len(), 1, "{c:?}");
-        let c2 = candidates(&m, None, &g, &pose(), &volume(), &p);
+        let c2 = candidates(&m, None, None, &g, &pose(), &volume(), &p);
         assert_eq!(c2.len(), 1, "{c2:?}");
         // A ground patch that rises into the volume (camera 2 m up): the plane test
         // removes it, nothing else does.
@@ -356,8 +520,8 @@ mod tests {
             height: 2.0,
             ..plane
         };
-        assert!(!candidates(&m2, None, &g, &low, &volume(), &p).is_empty());
-        assert!(candidates(&m2, Some(&plane2), &g, &low, &volume(), &p).is_empty());
+        assert!(!candidates(&m2, None, None, &g, &low, &volume(), &p).is_empty());
+        assert!(candidates(&m2, None, Some(&plane2), &g, &low, &volume(), &p).is_empty());
         assert!((c[0].disparity - 6.0).abs() < 1e-9);
     }
 }

@@ -7,9 +7,13 @@
 //! re-centre on. This module finds *candidates* in the full-resolution disparity of a
 //! frame: pixels whose 3-D point lies inside the collision volume and off the ground
 //! plane, binned into cells, joined into connected blobs of consistent disparity. The
-//! pipeline centres an extra fovea on the nearest candidate the main fovea does not
-//! already resolve, in the next frame (the disparity of a frame is read back with its
-//! fovea, after the foveas were placed).
+//! pipeline uses them twice:
+//! * as measurements ([`AttentionParams::measure`], on at 640 px and wider): where the
+//!   segmentation measured nothing, a candidate is reconstructed like a region
+//!   ([`measurement`]) and handed to the tracker with the regions' measurements;
+//! * with `FocusParams::attend` (off), to centre an extra fovea on the nearest candidate the
+//!   main fovea does not already resolve, in the next frame (the disparity of a frame is
+//!   read back with its fovea, after the foveas were placed).
 //!
 //! # Steps
 //! 1. Every `step`-th pixel in both directions with a valid disparity `d ≥ min_disparity`

@@ -28,6 +28,7 @@ fn cli_defaults(seq: &Sequence) -> VistaParams {
 
 #[derive(Debug, Clone, serde::Serialize)]
 struct FlightResult {
+    candidates: usize,
     name: String,
     kind: String,
     held_out: bool,
@@ -103,6 +104,19 @@ fn run_one(spec: &FlightSpec, exec: &Exec, max: Option<usize>) -> FlightResult {
         r.skipped
     );
     let sc = r.score.clone().expect("the flight has a truth file");
+    // frames.csv's `candidates` column adds up to the summary's candidate_measurements.
+    let frames_csv = std::fs::read_to_string(dir.join("out").join("frames.csv")).unwrap();
+    let mut lines = frames_csv.lines();
+    let col = lines
+        .next()
+        .unwrap()
+        .split(',')
+        .position(|c| c == "candidates")
+        .expect("frames.csv has a candidates column");
+    let from_csv: usize = lines
+        .filter_map(|l| l.split(',').nth(col).and_then(|v| v.parse::<usize>().ok()))
+        .sum();
+    assert_eq!(from_csv, r.candidate_measurements, "{}", spec.name);
     let primary = sc
         .detections
         .iter()
@@ -131,6 +145,7 @@ fn run_one(spec: &FlightSpec, exec: &Exec, max: Option<usize>) -> FlightResult {
         wrong_nearest: sc.wrong_nearest,
         ms_per_frame: r.timing.total,
         ground_ms: r.timing.ground,
+        candidates: r.candidate_measurements,
         render_s: w.render_s,
     };
     println!(
@@ -408,6 +423,10 @@ fn independent_suite_subset() {
     let sign = rs.iter().find(|r| r.kind == "sign").unwrap();
     assert_eq!(sign.target_frames, 8, "{sign:?}");
     assert_eq!(sign.frames, 8);
+    // At 640 px the disparity's candidates are measurements: the sign 40 → 25 m ahead
+    // gives some where the fovea's regions missed it, the obstacle-free flight none.
+    assert!(sign.candidates > 0, "{sign:?}");
+    assert_eq!(free.candidates, 0, "{free:?}");
 }
 
 #[test]

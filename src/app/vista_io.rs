@@ -109,6 +109,9 @@ pub struct RunResult {
     pub alarm_frames: usize,
     /// Frames with an extra fovea (`--focus extra`).
     pub extra_fovea_frames: usize,
+    /// Measurements from the disparity's candidate obstacles, over the run (at 640 px and
+    /// wider; `frames.csv` column `candidates`).
+    pub candidate_measurements: usize,
     /// Frames that could not be read (missing, corrupt, resized), in order.
     pub skipped: Vec<SkippedFrame>,
     /// Disparities searched.
@@ -459,11 +462,13 @@ struct RunState {
     alarms: usize,
     /// Frames with an extra fovea.
     extra_frames: usize,
+    /// Candidate measurements.
+    candidates: usize,
     skipped: Vec<SkippedFrame>,
 }
 
 /// Header of `frames.csv`.
-const FRAMES_CSV_HEADER: &str = "frame,k,regions_measured,obstacles,collision,stereo_ms,fovea_ms,graph_ms,partition_ms,obstacles_ms,tracking_ms,total_ms,extra_fovea,extra_ms,skipped";
+const FRAMES_CSV_HEADER: &str = "frame,k,regions_measured,obstacles,collision,stereo_ms,fovea_ms,graph_ms,partition_ms,obstacles_ms,tracking_ms,total_ms,extra_fovea,extra_ms,candidates,skipped";
 
 impl RunState {
     fn new() -> Self {
@@ -478,6 +483,7 @@ impl RunState {
             k_sum: 0,
             alarms: 0,
             extra_frames: 0,
+            candidates: 0,
             skipped: Vec::new(),
         }
     }
@@ -485,7 +491,7 @@ impl RunState {
     /// Frame `k` could not be read.
     fn skip(&mut self, k: usize, reason: String) {
         self.skipped.push(SkippedFrame { frame: k, reason });
-        self.frames_csv.push_str(&format!("{k},,,,,,,,,,,,,,1\n"));
+        self.frames_csv.push_str(&format!("{k},,,,,,,,,,,,,,,1\n"));
     }
 
     /// Frame `k` was processed.
@@ -493,7 +499,7 @@ impl RunState {
         self.csv.push_str(&obstacle_csv_rows(k, &fo.obstacles));
         let tm = fo.timing;
         self.frames_csv.push_str(&format!(
-            "{k},{},{},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{},{:.3},0\n",
+            "{k},{},{},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{},{:.3},{},0\n",
             fo.k,
             fo.detections.measurements.len(),
             fo.obstacles.len(),
@@ -506,9 +512,11 @@ impl RunState {
             tm.tracking,
             tm.total,
             fo.extra.is_some() as u8,
-            tm.extra
+            tm.extra,
+            fo.candidate_measurements
         ));
         self.extra_frames += fo.extra.is_some() as usize;
+        self.candidates += fo.candidate_measurements;
         // The first processed frame pays for shader compilation and table uploads: the
         // mean stage times leave it out (unless it is the only one).
         if self.processed > 0 {
@@ -555,6 +563,7 @@ impl RunState {
             score,
             alarm_frames: self.alarms,
             extra_fovea_frames: self.extra_frames,
+            candidate_measurements: self.candidates,
             skipped: self.skipped,
             disparities,
             truth_path: seq.truth_path.clone(),

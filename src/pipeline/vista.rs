@@ -349,6 +349,10 @@ pub struct FrameOutput {
     pub focus: FocusSource,
     /// The extra fovea at a collision track ([`FocusParams::extra_fovea`]).
     pub extra: Option<ExtraFovea>,
+    /// Measurements from the disparity's candidate obstacles
+    /// ([`crate::vista::attention::AttentionParams::measure`]); they are the last ones of
+    /// `detections.measurements`.
+    pub candidate_measurements: usize,
     /// Number of regions k.
     pub k: usize,
     /// Values of the cuts the partition made, in order.
@@ -820,8 +824,10 @@ impl VistaPipeline {
         } else {
             Vec::new()
         };
+        let mut n_candidates = 0;
         if params.attention.measure {
             let added = candidate_measurements(&detections.measurements, &cands, geo, pose, params);
+            n_candidates = added.len();
             detections.measurements.extend(added);
         }
         self.attention = if params.focus.attend {
@@ -855,6 +861,7 @@ impl VistaPipeline {
             fovea_centre: plan.centre,
             focus: plan.source,
             extra,
+            candidate_measurements: n_candidates,
             detections,
             obstacles,
             timing: tm,

@@ -610,7 +610,7 @@ pub fn focus_plan(
 /// image, outer radius `r_out`); `None` when that is the image centre `c0` (within
 /// [`FocusParams::min_shift_px`]) or not finite.
 fn place(
-    mut g: LogPolarGeometry,
+    g: LogPolarGeometry,
     c: (f64, f64),
     c0: (f64, f64),
     r_out: f64,
@@ -618,15 +618,8 @@ fn place(
     h: f64,
     fp: &FocusParams,
 ) -> Option<(LogPolarGeometry, (f64, f64))> {
-    let q = fp.quantum_px.max(1.0);
-    let c = ((c.0 / q).round() * q, (c.1 / q).round() * q);
-    let c = (c.0.clamp(1.0, w - 1.0), c.1.clamp(1.0, h - 1.0));
-    if !(c.0.is_finite() && c.1.is_finite()) || (c.0 - c0.0).hypot(c.1 - c0.1) <= fp.min_shift_px {
-        return None;
-    }
-    g.centre = Some(c);
-    g.max_radius = Some(r_out);
-    Some((g, c))
+    place_extra(g, c, r_out, w, h, fp)
+        .filter(|&(_, c)| (c.0 - c0.0).hypot(c.1 - c0.1) > fp.min_shift_px)
 }
 
 /// [`place`] for an extra fovea: the image centre is a centre like any other (the main
@@ -979,6 +972,13 @@ pub fn merge_extra(
     merge_extra_with(main, extra, centre, r_keep, true)
 }
 
+/// Two measurements of one obstacle: either image centre lies within the other's larger
+/// image semi-axis.
+fn overlaps(a: &obstacles::Ellipsoid, b: &obstacles::Ellipsoid) -> bool {
+    let d = (a.image[0] - b.image[0]).hypot(a.image[1] - b.image[1]);
+    d <= a.image[2].max(a.image[3]) || d <= b.image[2].max(b.image[3])
+}
+
 /// [`crate::vista::attention::AttentionParams::measure`]: the candidates as measurements,
 /// those whose image centre no measurement's ellipse holds and whose ellipse holds no
 /// measurement's centre (what the segmentation measured keeps its measurement). Labels
@@ -990,10 +990,6 @@ pub fn candidate_measurements(
     pose: &CameraPose,
     params: &VistaParams,
 ) -> Vec<obstacles::Ellipsoid> {
-    let overlaps = |a: &obstacles::Ellipsoid, b: &obstacles::Ellipsoid| {
-        let d = (a.image[0] - b.image[0]).hypot(a.image[1] - b.image[1]);
-        d <= a.image[2].max(a.image[3]) || d <= b.image[2].max(b.image[3])
-    };
     let mut out: Vec<obstacles::Ellipsoid> = Vec::new();
     for (i, c) in cands.iter().enumerate() {
         let Some(e) = attention::measurement(c, u32::MAX - i as u32, geo, pose, &params.obstacles)
@@ -1020,10 +1016,6 @@ pub fn merge_extra_with(
 ) -> (Vec<obstacles::Ellipsoid>, usize, usize) {
     let near =
         |m: &obstacles::Ellipsoid| (m.image[0] - centre.0).hypot(m.image[1] - centre.1) <= r_keep;
-    let overlaps = |a: &obstacles::Ellipsoid, b: &obstacles::Ellipsoid| {
-        let d = (a.image[0] - b.image[0]).hypot(a.image[1] - b.image[1]);
-        d <= a.image[2].max(a.image[3]) || d <= b.image[2].max(b.image[3])
-    };
     if !drop_near {
         let added: Vec<obstacles::Ellipsoid> = extra
             .iter()

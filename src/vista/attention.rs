@@ -35,8 +35,10 @@
 use crate::image::Gray8;
 use crate::stereo::Disparity;
 use crate::vista::ground::GroundPlane;
-use crate::vista::obstacles::{CameraPose, Ellipsoid, ObstacleParams, StereoGeometry, Volume};
-use nalgebra::{Matrix3, Vector3};
+use crate::vista::obstacles::{
+    blob_ellipsoid, CameraPose, Ellipsoid, ImageBlob, ObstacleParams, StereoGeometry, Volume,
+};
+use nalgebra::Vector3;
 
 /// Attention parameters (see the module docs).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -273,68 +275,20 @@ pub fn measurement(
     pose: &CameraPose,
     params: &ObstacleParams,
 ) -> Option<Ellipsoid> {
-    let d = c.disparity;
-    if !(d.is_finite() && d > 0.0 && c.intensity.is_finite() && c.samples > 0) {
+    if !(c.intensity.is_finite() && c.samples > 0 && c.d_var.is_finite()) {
         return None;
     }
-    let bf = geo.bf();
-    let z = bf / d;
-    let (x, y) = (
-        (c.pixel.0 - geo.cx) * z / geo.f,
-        (c.pixel.1 - geo.cy) * z / geo.f,
-    );
-    let (s1, s2, ang) = crate::geometry::cov_axes(c.cov_uv);
-    let (a_px, b_px) = ((2.0 * s1).max(0.5), (2.0 * s2).max(0.5));
-    let (sn, cs) = ang.sin_cos();
-    let half_u = ((a_px * cs).powi(2) + (b_px * sn).powi(2)).sqrt();
-    let half_v = ((a_px * sn).powi(2) + (b_px * cs).powi(2)).sqrt();
-    let sd = c.d_var.sqrt();
-    let z_near = bf / (d + sd);
-    let z_far = if d - sd > 0.05 {
-        bf / (d - sd)
-    } else {
-        z * 2.0
-    };
-    let depth = (0.5 * (z_far - z_near)).max(params.min_depth_axis);
-    let axes = [half_u * z / geo.f, half_v * z / geo.f, depth];
-    let var_d = c.d_var / c.samples as f64 + params.sigma_quant.powi(2);
-    let sig_u = params.sigma_uv.max(params.sigma_seg_rel * half_u);
-    let sig_v = params.sigma_uv.max(params.sigma_seg_rel * half_v);
-    let j = Matrix3::new(
-        z / geo.f,
-        0.0,
-        -x / d,
-        0.0,
-        z / geo.f,
-        -y / d,
-        0.0,
-        0.0,
-        -z / d,
-    );
-    let s = Matrix3::from_diagonal(&Vector3::new(sig_u * sig_u, sig_v * sig_v, var_d));
-    let rot = pose.R_wc();
-    let cw = rot * (j * s * j.transpose()) * rot.transpose();
-    let cw = (cw + cw.transpose()) * 0.5;
-    let pw = pose.cam_to_world(&Vector3::new(x, y, z));
-    if !(pw.iter().all(|v| v.is_finite()) && cw.iter().all(|v| v.is_finite())) {
-        return None;
-    }
-    let mut out = [[0.0; 3]; 3];
-    for (i, row) in out.iter_mut().enumerate() {
-        for (k, e) in row.iter_mut().enumerate() {
-            *e = cw[(i, k)];
-        }
-    }
-    Some(Ellipsoid {
+    let blob = ImageBlob {
         label,
-        centre: [pw.x, pw.y, pw.z],
-        cov: out,
-        axes,
-        range: (pw - pose.centre()).norm(),
-        disparity: d,
+        centre: c.pixel,
+        cov_uv: c.cov_uv,
+        disparity: c.disparity,
+        d_var: c.d_var,
+        n: c.samples as f64,
+        sigma_uv: params.sigma_uv,
         intensity: c.intensity,
-        image: [c.pixel.0, c.pixel.1, a_px, b_px, ang],
-    })
+    };
+    blob_ellipsoid(&blob, geo, pose, params)
 }
 
 #[cfg(test)]

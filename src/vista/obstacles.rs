@@ -947,26 +947,73 @@ pub fn reconstruct(
     pose: &CameraPose,
     params: &ObstacleParams,
 ) -> Option<Ellipsoid> {
-    let d = st.d_median;
-    if !(d.is_finite() && d > 0.0 && st.area > 0.0) {
+    if st.area.is_nan() || st.area <= 0.0 {
+        return None;
+    }
+    let n = st.boundary_inliers.max(1) as f64;
+    let d_var = if st.d_var.is_finite() { st.d_var } else { 0.0 };
+    let sig_uv = params.sigma_uv.max((st.area / n).sqrt() * 0.25);
+    let blob = ImageBlob {
+        label: st.label,
+        centre: (st.u, st.v),
+        cov_uv: st.cov_uv,
+        disparity: st.d_median,
+        d_var,
+        n,
+        sigma_uv: sig_uv,
+        intensity: st.intensity,
+    };
+    blob_ellipsoid(&blob, geo, pose, params)
+}
+
+/// What [`blob_ellipsoid`] reconstructs: an image region (or a disparity blob,
+/// `vista::attention`) by its pixel moments and disparity statistics.
+pub(crate) struct ImageBlob {
+    /// The label the ellipsoid carries.
+    pub label: u32,
+    /// Centroid (pixel-index coordinates).
+    pub centre: (f64, f64),
+    /// Pixel covariance (px²).
+    pub cov_uv: [[f64; 2]; 2],
+    /// Disparity of the centre (px).
+    pub disparity: f64,
+    /// Variance of the disparities it comes from (px², finite).
+    pub d_var: f64,
+    /// How many disparities that variance is over.
+    pub n: f64,
+    /// Floor of the centroid's σ along u and v (px).
+    pub sigma_uv: f64,
+    /// Mean intensity (gray levels).
+    pub intensity: f64,
+}
+
+/// The ellipsoid of an image blob: centre `Z = b·f/d` on its centroid; semi-axes from its
+/// 2σ image ellipse at that range and the disparity spread (at least `min_depth_axis`);
+/// centre covariance from σ_u, σ_v (at least `sigma_seg_rel` of the ellipse's extents)
+/// and σ_d² = var/n + `sigma_quant`², propagated through (u, v, d) ↦ (X, Y, Z). `None` when
+/// degenerate.
+pub(crate) fn blob_ellipsoid(
+    b: &ImageBlob,
+    geo: &StereoGeometry,
+    pose: &CameraPose,
+    params: &ObstacleParams,
+) -> Option<Ellipsoid> {
+    let d = b.disparity;
+    if !(d.is_finite() && d > 0.0) {
         return None;
     }
     let bf = geo.bf();
     let Z = bf / d;
-    let X = (st.u - geo.cx) * Z / geo.f;
-    let Y = (st.v - geo.cy) * Z / geo.f;
+    let X = (b.centre.0 - geo.cx) * Z / geo.f;
+    let Y = (b.centre.1 - geo.cy) * Z / geo.f;
     // Image ellipse (semi-axes 2σ, at least half a pixel).
-    let (s1, s2, ang) = crate::geometry::cov_axes(st.cov_uv);
+    let (s1, s2, ang) = crate::geometry::cov_axes(b.cov_uv);
     let (a_px, b_px) = ((2.0 * s1).max(0.5), (2.0 * s2).max(0.5));
     // Width/height semi-axes along camera x/y: project the ellipse onto the axes.
     let (sn, cs) = ang.sin_cos();
     let half_u = ((a_px * cs).powi(2) + (b_px * sn).powi(2)).sqrt();
     let half_v = ((a_px * sn).powi(2) + (b_px * cs).powi(2)).sqrt();
-    let sd = if st.d_var.is_finite() {
-        st.d_var.sqrt()
-    } else {
-        0.0
-    };
+    let sd = b.d_var.sqrt();
     let z_near = bf / (d + sd);
     let z_far = if d - sd > 0.05 {
         bf / (d - sd)
@@ -976,13 +1023,7 @@ pub fn reconstruct(
     let depth = (0.5 * (z_far - z_near)).max(params.min_depth_axis);
     let axes = [half_u * Z / geo.f, half_v * Z / geo.f, depth];
     // Covariance of the centre.
-    let n = st.boundary_inliers.max(1) as f64;
-    let var_d = if st.d_var.is_finite() {
-        st.d_var / n
-    } else {
-        0.0
-    } + params.sigma_quant.powi(2);
-    let sig_uv = params.sigma_uv.max((st.area / n).sqrt() * 0.25);
+    let var_d = b.d_var / b.n.max(1.0) + params.sigma_quant.powi(2);
     let J = Matrix3::new(
         Z / geo.f,
         0.0,
@@ -997,8 +1038,8 @@ pub fn reconstruct(
     // Segmentation uncertainty: which part of an object a region covers changes from
     // frame to frame (a pole cut at another height), so the centroid is uncertain by a
     // fraction of the region's extent along each image axis.
-    let sig_u = sig_uv.max(params.sigma_seg_rel * half_u);
-    let sig_v = sig_uv.max(params.sigma_seg_rel * half_v);
+    let sig_u = b.sigma_uv.max(params.sigma_seg_rel * half_u);
+    let sig_v = b.sigma_uv.max(params.sigma_seg_rel * half_v);
     let S = Matrix3::from_diagonal(&Vector3::new(sig_u * sig_u, sig_v * sig_v, var_d));
     let C_cam = J * S * J.transpose();
     let R = pose.R_wc();
@@ -1015,14 +1056,14 @@ pub fn reconstruct(
         }
     }
     Some(Ellipsoid {
-        label: st.label,
+        label: b.label,
         centre: [pw.x, pw.y, pw.z],
         cov,
         axes,
         range: (pw - pose.centre()).norm(),
         disparity: d,
-        intensity: st.intensity,
-        image: [st.u, st.v, a_px, b_px, ang],
+        intensity: b.intensity,
+        image: [b.centre.0, b.centre.1, a_px, b_px, ang],
     })
 }
 

@@ -405,29 +405,40 @@ struct CamModel {
 /// confirm or reject changes chosen on the even half (README); [`fresh`] has flights
 /// looked at far less (each look is listed in the README).
 pub fn suite() -> Vec<FlightSpec> {
-    let mut kinds = Vec::new();
-    for (k, n) in [
-        (Kind::Sign, 10),
-        (Kind::Pole, 8),
-        (Kind::Mast, 5),
-        (Kind::Tower, 4),
-        (Kind::Tree, 5),
-        (Kind::Wall, 4),
-        (Kind::Free, 12),
-    ] {
-        for _ in 0..n {
-            kinds.push(k);
-        }
-    }
-    kinds
-        .into_iter()
+    flights(
+        &[
+            (Kind::Sign, 10),
+            (Kind::Pole, 8),
+            (Kind::Mast, 5),
+            (Kind::Tower, 4),
+            (Kind::Tree, 5),
+            (Kind::Wall, 4),
+            (Kind::Free, 12),
+        ],
+        0,
+        (0x1DE9_0000, 7919),
+        false,
+    )
+}
+
+/// Flights of the given kinds in order, named from index `first`, seeded `base + i·step`;
+/// `fresh` marks [`fresh`] flights (all held out), otherwise the odd ones are held out.
+fn flights(
+    counts: &[(Kind, usize)],
+    first: usize,
+    (base, step): (u64, u64),
+    fresh: bool,
+) -> Vec<FlightSpec> {
+    counts
+        .iter()
+        .flat_map(|&(k, n)| std::iter::repeat_n(k, n))
         .enumerate()
         .map(|(i, kind)| FlightSpec {
-            name: format!("{:02}_{}", i, kind.name()),
-            seed: 0x1DE9_0000 + i as u64 * 7919,
+            name: format!("{:02}_{}", first + i, kind.name()),
+            seed: base + i as u64 * step,
             kind,
-            held_out: i % 2 == 1,
-            fresh: false,
+            held_out: fresh || i % 2 == 1,
+            fresh,
         })
         .collect()
 }
@@ -438,31 +449,20 @@ pub fn suite() -> Vec<FlightSpec> {
 /// change already chosen on the tuning half, never to choose between settings; every
 /// look is listed in the README.
 pub fn fresh() -> Vec<FlightSpec> {
-    let mut kinds = Vec::new();
-    for (k, n) in [
-        (Kind::Sign, 6),
-        (Kind::Pole, 4),
-        (Kind::Mast, 3),
-        (Kind::Tower, 2),
-        (Kind::Tree, 3),
-        (Kind::Wall, 2),
-        (Kind::Free, 6),
-    ] {
-        for _ in 0..n {
-            kinds.push(k);
-        }
-    }
-    kinds
-        .into_iter()
-        .enumerate()
-        .map(|(i, kind)| FlightSpec {
-            name: format!("{:02}_{}", 48 + i, kind.name()),
-            seed: 0x0F2E_5400 + i as u64 * 104_729,
-            kind,
-            held_out: true,
-            fresh: true,
-        })
-        .collect()
+    flights(
+        &[
+            (Kind::Sign, 6),
+            (Kind::Pole, 4),
+            (Kind::Mast, 3),
+            (Kind::Tower, 2),
+            (Kind::Tree, 3),
+            (Kind::Wall, 2),
+            (Kind::Free, 6),
+        ],
+        48,
+        (0x0F2E_5400, 104_729),
+        true,
+    )
 }
 
 /// [`suite`] followed by [`fresh`]: index `i` is flight `i` of either.

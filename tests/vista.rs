@@ -148,7 +148,10 @@ fn check_flight(p: FlightParams) {
     );
     assert!(s.first_detection.is_some(), "never detected: {s:?}");
     assert_eq!(s.nearest_correct, s.after_first, "{s:?}");
-    assert!(s.within_fraction() >= 0.9, "{s:?}");
+    // Issue 11's target for vigil's own flights: every frame from the first detection on
+    // is within 2·Δr (flight 5 had 10 of 11 until the 0.1 m² measurement floor removed
+    // the 4.4 m weak-texture patch it was first "detected" on).
+    assert_eq!(s.within_bound, s.after_first, "{s:?}");
 }
 
 #[test]

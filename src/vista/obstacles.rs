@@ -429,6 +429,18 @@ pub struct ObstacleParams {
     /// few far ones) is not one surface (0 = no test; `VistaParams::for_width` sets 0.15
     /// at 640 px and wider, with its smaller partition regions).
     pub min_fill: f64,
+    /// Smallest cross-section `π·w·h` (m², w and h the measurement's lateral and vertical
+    /// semi-axes) of a region measurement ([`Verdict::TooSmall`]; 0 = no test). Block
+    /// matching gives a weakly textured patch a block or two across (the horizon, the sky
+    /// near the fovea centre) a consistent but arbitrary disparity; where that disparity
+    /// is large the patch becomes an obstacle of a few centimetres a few metres ahead,
+    /// which two such patches in successive frames can confirm. In pixels the floor grows
+    /// with the disparity squared, so far obstacles (a few pixels across) are not touched.
+    /// Default 0.1 m² (a 32 cm square; the thinnest obstacles measured in the acceptance
+    /// suite, a 6 cm sign post over its 2 m, are 0.14 m²). A parameter file without the
+    /// key gets the default, not 0.
+    #[serde(default = "default_min_area_m2")]
+    pub min_area_m2: f64,
     /// Fraction of a track's semi-axes that may reach into the collision volume for it to
     /// be a collision obstacle (0: its centre must lie inside; 1: any part of its
     /// ellipsoid's bounding box, as the evaluation's truth boxes).
@@ -443,6 +455,10 @@ pub struct ObstacleParams {
     pub tracking: Volume,
     /// Confirmed tracks reaching into it are collision obstacles.
     pub collision: Volume,
+}
+
+fn default_min_area_m2() -> f64 {
+    0.1
 }
 
 impl Default for ObstacleParams {
@@ -465,6 +481,7 @@ impl Default for ObstacleParams {
             collision_extent: 0.0,
             collision_extent_vertical: 0.0,
             min_fill: 0.0,
+            min_area_m2: default_min_area_m2(),
             split_min_sectors: 8,
             split_min_area_px: 400.0,
             split_tol: 0.5,
@@ -522,6 +539,11 @@ impl ObstacleParams {
             "merge_tol",
             self.merge_tol >= 0.0 && self.merge_tol.is_finite(),
             self.merge_tol,
+        )?;
+        chk(
+            "min_area_m2",
+            self.min_area_m2 >= 0.0 && self.min_area_m2.is_finite(),
+            self.min_area_m2,
         )?;
         chk(
             "min_thickness_px",
@@ -616,6 +638,10 @@ pub enum Verdict {
     TooThin,
     /// Region whose sectors fill less than `min_fill` of its image ellipse.
     Scattered,
+    /// Reconstructed region whose ellipse (`π·w·h` of its semi-axes) is smaller than
+    /// `min_area_m2`: near the camera a patch of weak texture a block or two across takes
+    /// an arbitrary large disparity, which makes it a tiny near object.
+    TooSmall,
     /// Centroid outside the tracking volume.
     OutsideTracking,
     /// The ground label of the ground stage ([`crate::vista::ground`]).
@@ -1512,7 +1538,9 @@ pub fn detect_with_ground(
         match reconstruct(st, geo, pose, params) {
             Some(e) => {
                 let (s, l, h) = pose.flight_frame(&Vector3::from(e.centre));
-                if params.tracking.contains(s, l, h) {
+                if std::f64::consts::PI * e.axes[0] * e.axes[1] < params.min_area_m2 {
+                    st.verdict = Verdict::TooSmall;
+                } else if params.tracking.contains(s, l, h) {
                     measurements.push(e);
                 } else {
                     st.verdict = Verdict::OutsideTracking;
@@ -1871,6 +1899,54 @@ mod tests {
             region_stats(&f, &loose).unwrap()[1].verdict,
             Verdict::Measurement
         );
+    }
+
+    #[test]
+    fn a_block_sized_patch_near_the_camera_is_too_small() {
+        // The 32 × 24 px block at 8 px of disparity (15.9 m: 0.8 × 0.6 m) is measured; the
+        // same pixels at 30 px (4.2 m: 21 × 16 cm, a weak-texture patch's arbitrary
+        // disparity) are below the 0.1 m² floor, and measured again with the floor off.
+        let run = |d: f32, min_area_m2: f64| {
+            let (g, labels, inten, disp) = frame_with_block(d, 0.0);
+            let f = SegmentedFrame {
+                grid: &g,
+                labels: &labels,
+                intensity: &inten,
+                disparity: &disp,
+            };
+            let p = ObstacleParams {
+                min_area_m2,
+                ..p1()
+            };
+            detect(&f, &geo(), &pose(), &p).unwrap()
+        };
+        assert_eq!(ObstacleParams::default().min_area_m2, 0.1);
+        let far = run(8.0, 0.1);
+        assert_eq!(far.measurements.len(), 1);
+        let a = far.measurements[0].axes;
+        assert!(std::f64::consts::PI * a[0] * a[1] > 0.2, "{a:?}");
+        let near = run(30.0, 0.1);
+        assert!(near.measurements.is_empty());
+        assert_eq!(near.regions[1].verdict, Verdict::TooSmall);
+        let off = run(30.0, 0.0);
+        assert_eq!(off.measurements.len(), 1);
+        assert_eq!(off.regions[1].verdict, Verdict::Measurement);
+        let a = off.measurements[0].axes;
+        assert!(std::f64::consts::PI * a[0] * a[1] < 0.1, "{a:?}");
+        // A parameter file without the key gets the default floor, not 0.
+        let mut v = serde_json::to_value(ObstacleParams::default()).unwrap();
+        v.as_object_mut().unwrap().remove("min_area_m2");
+        let back: ObstacleParams = serde_json::from_value(v).unwrap();
+        assert_eq!(back.min_area_m2, 0.1);
+        let bad = ObstacleParams {
+            min_area_m2: f64::NAN,
+            ..ObstacleParams::default()
+        };
+        assert!(bad
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("min_area_m2"));
     }
 
     #[test]

@@ -9,10 +9,16 @@
 //!   its box that lies in the camera's field of view (the whole box when it is fully in
 //!   view: then `p` is the paper's obstacle centre). An obstacle with no part in view is
 //!   *not visible*. Its range is `r_k = |p − p_k|`, its bound `2·Δr(r_k)`.
+//! * **Obstacles of several boxes.** Truth rows with the same id are the boxes of one
+//!   obstacle (a sign's panel and the post that holds it). Each box is seen, matched and
+//!   tested against the volume on its own; a report matched to any of them is that
+//!   obstacle, and its error is measured to the nearest of the obstacle's visible boxes
+//!   (`p`, `r_k` and the bound are that box's).
 //! * **True nearest collision obstacle** (`target`): of the visible obstacles whose box
 //!   reaches into the collision volume (any part), the one with the smallest range.
 //! * **Match.** A reported obstacle is matched to the truth obstacle whose image box
-//!   (the projection of its visible part, grown by half its larger side, at least 3 px)
+//!   (the projection of its visible part, grown on each side by half its own extent
+//!   along that image axis, at least 3 px)
 //!   contains the projection of the reported centre; when several do, the one whose range
 //!   is closest to the reported range.
 //! * **Correct** (`is_target`): the reported nearest collision obstacle is matched to the
@@ -163,6 +169,17 @@ pub fn seen(
     out
 }
 
+/// How far (px, along u and v) beyond a seen box a reported centre still matches it:
+/// `GROWTH` of the box's own extent along that axis, at least 3 px — a tall pole's or
+/// post's box is not widened by its height.
+pub fn match_margins(bbox: &[f64; 4]) -> (f64, f64) {
+    let [u0, v0, u1, v1] = *bbox;
+    ((GROWTH * (u1 - u0)).max(3.0), (GROWTH * (v1 - v0)).max(3.0))
+}
+
+/// Growth of a seen box for matching, as a fraction of its extent along each axis.
+const GROWTH: f64 = 0.5;
+
 /// The seen obstacle a reported centre belongs to (see the module docs), if any.
 pub fn match_obstacle<'a>(
     seen: &'a [SeenObstacle],
@@ -176,8 +193,8 @@ pub fn match_obstacle<'a>(
     seen.iter()
         .filter(|o| {
             let [u0, v0, u1, v1] = o.bbox;
-            let m = (0.5 * (u1 - u0).max(v1 - v0)).max(3.0);
-            u >= u0 - m && u <= u1 + m && v >= v0 - m && v <= v1 + m
+            let (mu, mv) = match_margins(&o.bbox);
+            u >= u0 - mu && u <= u1 + mu && v >= v0 - mv && v <= v1 + mv
         })
         .min_by(|a, b| (a.range - r).abs().total_cmp(&(b.range - r).abs()))
 }
@@ -231,14 +248,24 @@ pub fn evaluate_frame(
         (Some(a), Some(b)) => a.id == b.id,
         _ => false,
     };
-    let (range, bound) = match target {
+    let (mut range, mut bound) = match target {
         Some(o) => (o.range, 2.0 * ctx.geo.delta_r(o.range)),
         None => (f64::NAN, f64::NAN),
     };
-    let error = match (target, nearest) {
-        (Some(o), Some(n)) if is_target => (Vector3::from(o.centre) - Vector3::from(n)).norm(),
-        _ => f64::NAN,
-    };
+    let mut error = f64::NAN;
+    if let (Some(t), Some(n), true) = (target, nearest, is_target) {
+        // The nearest of the target's visible boxes (one, unless the obstacle has parts).
+        let d = |o: &SeenObstacle| (Vector3::from(o.centre) - Vector3::from(n)).norm();
+        if let Some(o) = seen
+            .iter()
+            .filter(|o| o.id == t.id)
+            .min_by(|a, b| d(a).total_cmp(&d(b)))
+        {
+            error = d(o);
+            range = o.range;
+            bound = 2.0 * ctx.geo.delta_r(o.range);
+        }
+    }
     EvalRow {
         frame,
         t,
@@ -487,6 +514,43 @@ mod tests {
         // Nothing reported: no alarm, not within.
         let r = evaluate_frame(0, 0.0, &pose(0.0), &obs, None, &c);
         assert!(!r.detected && !r.within && !r.false_alarm && r.error.is_nan());
+    }
+
+    #[test]
+    fn an_obstacle_of_two_boxes_is_one_obstacle() {
+        // A sign at 20 m: its panel 1.5 m above the flight line and the 10 cm post under
+        // it, one obstacle (id 1); a wall 6 m behind it (id 2).
+        let obs = [
+            obst(1, "sign", [0.0, 20.0, 6.5], [1.2, 0.04, 0.8]),
+            obst(1, "sign", [0.0, 20.06, 3.45], [0.1, 0.1, 6.9]),
+            obst(2, "wall", [0.0, 26.0, 2.0], [8.0, 0.3, 4.0]),
+        ];
+        let c = ctx();
+        let p = pose(0.0);
+        // The post's visible centre: the part of it in view.
+        let post = seen(&obs, &p, &c)
+            .into_iter()
+            .find(|o| o.id == 1 && o.bbox[3] - o.bbox[1] > 100.0)
+            .unwrap();
+        // A report on the post, 2.7 m below the panel: the sign, measured to the post.
+        let on_post = [post.centre[0], post.centre[1] - 0.3, post.centre[2]];
+        let r = evaluate_frame(0, 0.0, &p, &obs, Some(on_post), &c);
+        assert_eq!((r.target, r.matched), (Some(1), Some(1)));
+        assert!(r.is_target && r.within && !r.false_alarm, "{r:?}");
+        assert!((r.error - 0.3).abs() < 1e-9, "{r:?}");
+        assert!((r.range - post.range).abs() < 1e-9);
+        // A report on the panel: the sign, measured to the panel.
+        let r = evaluate_frame(0, 0.0, &p, &obs, Some([0.0, 19.6, 6.5]), &c);
+        assert!(r.is_target && r.within, "{r:?}");
+        assert!((r.error - 0.4).abs() < 1e-9, "{r:?}");
+        // The wall behind is still another obstacle.
+        let r = evaluate_frame(0, 0.0, &p, &obs, Some([3.0, 26.0, 2.0]), &c);
+        assert_eq!(r.matched, Some(2));
+        assert!(!r.is_target && r.false_alarm);
+        // On the post's line of sight but 5 m short of it: the sign, not within.
+        let short = [post.centre[0], post.centre[1] - 5.0, post.centre[2]];
+        let r = evaluate_frame(0, 0.0, &p, &obs, Some(short), &c);
+        assert!(r.is_target && !r.within, "{r:?}");
     }
 
     #[test]

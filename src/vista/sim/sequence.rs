@@ -581,7 +581,10 @@ pub(crate) const GENERIC_TRUTH_HEADER: &str = "frame,id,kind,x,y,z,size_x,size_y
 /// east, default 0), `kind` free text (`sign`, `pole`, …). A row whose `frame` is empty or
 /// `*` (or a file without the column) is a static obstacle present in every frame;
 /// otherwise the row gives the obstacle in that frame only (moving obstacles: one row per
-/// frame). An id may not be both static and per frame.
+/// frame). Several rows with one id (all static, or all in one frame) are the boxes of
+/// one obstacle — a sign's panel and its post — and must share its kind; the evaluation
+/// counts a report on any of them as that obstacle (`vigil::vista::eval`). An id may not
+/// be both static and per frame.
 pub(crate) fn read_truth_csv(
     path: &Path,
     frames: usize,
@@ -666,13 +669,28 @@ pub(crate) fn read_truth_csv(
             yaw_deg,
         };
         let fr = fcol.map(get).unwrap_or("");
+        // A box of an obstacle already given must carry its kind.
+        let kind_of = |v: &[TruthObstacle]| v.iter().find(|o| o.id == id).map(|o| o.kind.clone());
+        let same_kind = |k: Option<String>| -> Result<(), SimError> {
+            match k {
+                Some(k) if k != ob.kind => Err(perr(
+                    format!("line {lno} column kind"),
+                    format!(
+                        "obstacle {id} is a {k} (rows with one id are boxes of one obstacle), got '{}'",
+                        ob.kind
+                    ),
+                )),
+                _ => Ok(()),
+            }
+        };
         if fr.is_empty() || fr == "*" {
-            if moving.contains(&id) || statics.contains(&id) {
+            if moving.contains(&id) {
                 return Err(perr(
                     format!("line {lno} column id"),
-                    format!("obstacle {id} is already given (a static obstacle has one row)"),
+                    format!("obstacle {id} is given per frame above; here it is static"),
                 ));
             }
+            same_kind(out.first().and_then(|f| kind_of(f)))?;
             statics.push(id);
             for fo in out.iter_mut() {
                 fo.push(ob.clone());
@@ -690,12 +708,13 @@ pub(crate) fn read_truth_csv(
                     format!("frame {k} but the sequence has {frames} frames"),
                 ));
             }
-            if statics.contains(&id) || out[k].iter().any(|o| o.id == id) {
+            if statics.contains(&id) {
                 return Err(perr(
                     format!("line {lno} column id"),
-                    format!("obstacle {id} is already given for frame {k}"),
+                    format!("obstacle {id} is static above; here it is given for frame {k}"),
                 ));
             }
+            same_kind(kind_of(&out[k]))?;
             moving.push(id);
             out[k].push(ob);
         }
@@ -1288,6 +1307,28 @@ mod tests {
             2,
         );
         assert!(e.contains("line 3 column id"), "{e}");
+        // Boxes of one obstacle: rows with one id, static or in one frame, of one kind.
+        std::fs::write(
+            &p,
+            format!("{h}1,sign,0,30,6,1.2,0.04,0.8,*\n1,sign,0,30.06,3,0.1,0.1,6,*\n2,tree,5,20,3,2,2,6,1\n2,tree,5,20,8,4,4,4,1\n"),
+        )
+        .unwrap();
+        let g = read_truth_csv(&p, 2).unwrap();
+        assert_eq!(g[0].iter().filter(|o| o.id == 1).count(), 2);
+        assert_eq!(g[1].iter().filter(|o| o.id == 2).count(), 2);
+        let e = err(
+            &format!("{h}1,sign,0,30,6,1.2,0.04,0.8,*\n1,pole,0,30,3,0.1,0.1,6,*\n"),
+            2,
+        );
+        assert!(
+            e.contains("line 3 column kind") && e.contains("is a sign"),
+            "{e}"
+        );
+        let e = err(
+            &format!("{h}2,tree,5,20,3,2,2,6,1\n2,pole,5,20,8,4,4,4,1\n"),
+            2,
+        );
+        assert!(e.contains("line 3 column kind"), "{e}");
         let e = err("id,kind,x,y,z\n", 2);
         assert!(e.contains("column size_x"), "{e}");
         let _ = std::fs::remove_dir_all(&d);

@@ -1283,7 +1283,7 @@ fn sad_check_line(
 /// Why a wrong nearest obstacle `o` is not the frame's target `tg`: `other:<kind>` (it
 /// is another truth obstacle), `ground` (its centre within 1 m of the ground), `post`
 /// (at the target's range, below the target box in the image, within its columns — a
-/// sign's post), `behind` (farther than the target by more than 2·Δr: the background
+/// sign's post, when the truth leaves it out: `VIGIL_SUITE_NO_POST=1`), `behind` (farther than the target by more than 2·Δr: the background
 /// beyond it), `front` (nearer by more than 2·Δr) or `beside` (at its range, off its
 /// grown box).
 fn wrong_cause(

@@ -498,7 +498,11 @@ impl Build<'_> {
         self.fwd * s + self.right * l + DVec3::Z * z
     }
     fn truth(&mut self, kind: &str, centre: DVec3, size: DVec3, yaw: f64) {
-        let id = self.truth.len() + 1;
+        let id = self.truth.iter().map(|t| t.id).max().unwrap_or(0) + 1;
+        self.truth_box(id, kind, centre, size, yaw);
+    }
+    /// Another box of obstacle `id` (a sign's post).
+    fn truth_box(&mut self, id: usize, kind: &str, centre: DVec3, size: DVec3, yaw: f64) {
         self.truth.push(TruthBox {
             id,
             kind: kind.into(),
@@ -562,8 +566,21 @@ impl Build<'_> {
                     },
                     mat: postm,
                 });
-                // The post (6–12 cm, thinner than any matcher block) is not scored.
                 self.truth("sign", c, DVec3::new(w, 0.04, h), yaw);
+                // The post that holds the panel is part of the sign: a second box of the
+                // same obstacle (a report on it is the sign; `vigil::vista::eval`).
+                // `VIGIL_SUITE_NO_POST=1` leaves it out (the truth of rounds ≤ 12).
+                let id = self.truth.last().unwrap().id;
+                let ph = z + h / 2.0;
+                if std::env::var_os("VIGIL_SUITE_NO_POST").is_none() {
+                    self.truth_box(
+                        id,
+                        "sign",
+                        g + back + DVec3::Z * (ph / 2.0),
+                        DVec3::new(2.0 * post_r, 2.0 * post_r, ph),
+                        0.0,
+                    );
+                }
             }
             Kind::Pole => {
                 let r = self.rng.gen_range(0.12..0.22);
@@ -1442,6 +1459,10 @@ pub fn write_flight(scene: &Scene, dir: &Path, max: Option<usize>) -> Written {
 pub fn write_flight_cached(scene: &Scene, dir: &Path, max: Option<usize>) -> Written {
     let n = max.map_or(scene.frames, |m| m.min(scene.frames));
     let stamp = dir.join("rendered.txt");
+    // The truth is rewritten every time (cheap; the images are what the cache saves).
+    if dir.join("truth_obstacles.csv").exists() {
+        std::fs::write(dir.join("truth_obstacles.csv"), scene.truth_csv()).expect("write truth");
+    }
     if let Ok(s) = std::fs::read_to_string(&stamp) {
         let mut it = s.split_whitespace();
         let seed = it.next().and_then(|v| v.parse::<u64>().ok());

@@ -980,9 +980,11 @@ fn overlaps(a: &obstacles::Ellipsoid, b: &obstacles::Ellipsoid) -> bool {
 }
 
 /// [`crate::vista::attention::AttentionParams::measure`]: the candidates as measurements,
-/// those whose image centre no measurement's ellipse holds and whose ellipse holds no
-/// measurement's centre (what the segmentation measured keeps its measurement). Labels
-/// count down from `u32::MAX` (no region has them).
+/// except those that a measurement at their disparity (within the candidates' own
+/// joining tolerance, max(`tol_px`, `tol_rel`·d)) overlaps — its ellipse holds the
+/// candidate's image centre or the candidate's ellipse holds its centre: what the
+/// segmentation measured keeps its measurement. Labels count down from `u32::MAX` (no
+/// region has them).
 pub fn candidate_measurements(
     measured: &[obstacles::Ellipsoid],
     cands: &[attention::Candidate],
@@ -996,7 +998,15 @@ pub fn candidate_measurements(
         else {
             continue;
         };
-        if measured.iter().chain(out.iter()).any(|m| overlaps(m, &e)) {
+        // Overlapping in the image *and* at its disparity: a candidate that a farther (or
+        // nearer) measured region's ellipse covers is another obstacle — a pole 34 m
+        // ahead in front of a tree line measured at 57 m.
+        let a = &params.attention;
+        let same = |m: &obstacles::Ellipsoid| {
+            overlaps(m, &e)
+                && (m.disparity - e.disparity).abs() <= (a.tol_rel * e.disparity).max(a.tol_px)
+        };
+        if measured.iter().chain(out.iter()).any(same) {
             continue;
         }
         out.push(e);
@@ -1380,19 +1390,24 @@ mod tests {
         };
         let region = m(1, 400.0, 240.0, 20.0);
         let cands = [
-            cand(405.0, 242.0, 8.0), // on the region's measurement: left out
+            cand(405.0, 242.0, 6.5), // on the region's measurement (6 px): left out
             cand(200.0, 300.0, 10.0),
             cand(203.0, 301.0, 9.0), // on the previous candidate: left out
+            // Inside the region's ellipse but at twice its disparity: an obstacle in
+            // front of what the region measured, kept.
+            cand(398.0, 238.0, 12.0),
         ];
         let out =
             candidate_measurements(std::slice::from_ref(&region), &cands, &geo, &pose, &params);
-        assert_eq!(out.len(), 1, "{out:?}");
+        assert_eq!(out.len(), 2, "{out:?}");
         assert_eq!(out[0].label, u32::MAX - 1);
         assert!(
             (out[0].range - 0.3 * 800.0 / 10.0).abs() < 0.5,
             "{}",
             out[0].range
         );
+        assert_eq!(out[1].label, u32::MAX - 3);
+        assert!((out[1].range - 0.3 * 800.0 / 12.0).abs() < 0.5);
     }
 
     fn level_pose(y: f64) -> CameraPose {

@@ -313,14 +313,17 @@ mod tests {
         }
     }
 
+    /// The default collision volume (60 m ahead, ±3 m).
     fn volume() -> Volume {
-        Volume {
-            s_min: 2.0,
-            s_max: 60.0,
-            half_width: 3.0,
-            spread: 0.0,
-            h_min: -3.0,
-            h_max: 3.0,
+        ObstacleParams::default().collision
+    }
+
+    /// Rows `v0..240` of columns `u0..u1` set to the ground disparity `beta·(v − 120)`.
+    fn ramp(m: &mut Disparity, v0: usize, u0: usize, u1: usize, beta: f64) {
+        for v in v0..240 {
+            for u in u0..u1 {
+                m.data[v * 320 + u] = (beta * (v as f64 - 120.0)) as f32;
+            }
         }
     }
 
@@ -425,11 +428,7 @@ mod tests {
         let g = geo();
         let mut m = map(320, 240);
         // Below the horizon: a plane g(v) = 0.06·(v − 120) (camera 5 m up: b/h = 0.06).
-        for v in 121..240 {
-            for u in 0..320 {
-                m.data[v * 320 + u] = (0.06 * (v as f64 - 120.0)) as f32;
-            }
-        }
+        ramp(&mut m, 121, 0, 320, 0.06);
         let plane = GroundPlane {
             a: 0.0,
             beta: 0.06,
@@ -468,11 +467,7 @@ mod tests {
         let mut low = pose();
         low.position[2] = 2.0;
         let mut m2 = map(320, 240);
-        for v in 140..240 {
-            for u in 100..220 {
-                m2.data[v * 320 + u] = (0.15 * (v as f64 - 120.0)) as f32;
-            }
-        }
+        ramp(&mut m2, 140, 100, 220, 0.15);
         let plane2 = GroundPlane {
             beta: 0.15,
             height: 2.0,

@@ -172,7 +172,7 @@ pub fn seen(
 /// How far (px, along u and v) beyond a seen box a reported centre still matches it:
 /// `GROWTH` of the box's own extent along that axis, at least 3 px — a tall pole's or
 /// post's box is not widened by its height.
-pub fn match_margins(bbox: &[f64; 4]) -> (f64, f64) {
+fn match_margins(bbox: &[f64; 4]) -> (f64, f64) {
     let [u0, v0, u1, v1] = *bbox;
     ((GROWTH * (u1 - u0)).max(3.0), (GROWTH * (v1 - v0)).max(3.0))
 }

@@ -1459,10 +1459,6 @@ pub fn write_flight(scene: &Scene, dir: &Path, max: Option<usize>) -> Written {
 pub fn write_flight_cached(scene: &Scene, dir: &Path, max: Option<usize>) -> Written {
     let n = max.map_or(scene.frames, |m| m.min(scene.frames));
     let stamp = dir.join("rendered.txt");
-    // The truth is rewritten every time (cheap; the images are what the cache saves).
-    if dir.join("truth_obstacles.csv").exists() {
-        std::fs::write(dir.join("truth_obstacles.csv"), scene.truth_csv()).expect("write truth");
-    }
     if let Ok(s) = std::fs::read_to_string(&stamp) {
         let mut it = s.split_whitespace();
         let seed = it.next().and_then(|v| v.parse::<u64>().ok());
@@ -1473,6 +1469,10 @@ pub fn write_flight_cached(scene: &Scene, dir: &Path, max: Option<usize>) -> Wri
                 .into_iter()
                 .find(|c| Some(*c) == conv)
             {
+                // The images are what the cache saves; the truth (cheap) is rewritten, so
+                // a change to it, or `VIGIL_SUITE_NO_POST`, takes effect.
+                std::fs::write(dir.join("truth_obstacles.csv"), scene.truth_csv())
+                    .expect("write truth");
                 return Written {
                     dir: dir.to_path_buf(),
                     frames: n,

@@ -256,6 +256,11 @@ impl VistaParams {
             // Issue 11: where the segmentation measures nothing, the disparity's candidate
             // obstacles are measurements (README, "Candidate measurements").
             p.attention.measure = true;
+            // Issue 11: a track not measured this frame whose image window the disparity
+            // sees through is destroyed (`vista::tracker`, "Free space"). Not below 640
+            // px: there a thin pole 2–3 px wide has its disparity on under 3 % of its
+            // track's window, as little as the ghosts the test removes at 640 (README).
+            p.tracker.seen_through = 0.05;
         }
         p
     }
@@ -353,6 +358,9 @@ pub struct FrameOutput {
     /// ([`crate::vista::attention::AttentionParams::measure`]); they are the last ones of
     /// `detections.measurements`.
     pub candidate_measurements: usize,
+    /// Ids of the tracks destroyed by the free-space test this frame
+    /// ([`crate::vista::tracker::TrackerParams::seen_through`]).
+    pub seen_through: Vec<u64>,
     /// Number of regions k.
     pub k: usize,
     /// Values of the cuts the partition made, in order.
@@ -832,6 +840,13 @@ impl VistaPipeline {
 
         let s = Instant::now();
         tracker.step(t, pose, &detections.measurements, &params.obstacles)?;
+        let seen_through = tracker.drop_seen_through(
+            &disparity.data,
+            disparity.width,
+            disparity.height,
+            geo,
+            pose,
+        );
         let obstacles = classify(tracker, pose, &params.obstacles);
         tm.tracking = ms(s);
         tm.total = ms(t_all);
@@ -855,6 +870,7 @@ impl VistaPipeline {
             focus: plan.source,
             extra,
             candidate_measurements: n_candidates,
+            seen_through,
             detections,
             obstacles,
             timing: tm,
@@ -1377,6 +1393,8 @@ mod tests {
             !VistaParams::for_width(320).attention.measure,
             "off at 320 px"
         );
+        assert_eq!(params.tracker.seen_through, 0.05);
+        assert_eq!(VistaParams::for_width(320).tracker.seen_through, 0.0);
         let pose = level_pose(0.0);
         let cand = |u: f64, v: f64, d: f64| attention::Candidate {
             pixel: (u, v),

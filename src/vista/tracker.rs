@@ -33,10 +33,24 @@
 //! `(coast_sigma_rel · r)²` (r: the track's range) to the variance of each centre
 //! coordinate, which widens the gate the track is re-acquired in. `misses_in_a_row`
 //! is reported per frame with the confidence ([`ObstacleReport`]).
+//!
+//! # Free space **\[choice\]** (issue 11)
+//! A missed track is a prediction that something is still there; the frame's disparity
+//! map can say it is not. [`Tracker::drop_seen_through`] (the pipeline calls it after each
+//! [`Tracker::step`] when [`TrackerParams::seen_through`] > 0) looks at the image window of
+//! every track not measured this frame: its centre's projection ± its width and height
+//! semi-axes (at least ±2 px), every 2nd pixel. When the window holds at least 12 samples
+//! inside the image and fewer than `seen_through` of them carry a disparity at or in front
+//! of the track (`d ≥ d_track − max(1 px, 0.15·d_track)`), the camera sees through the
+//! place — a farther surface, or no texture at all — and the track is destroyed. A nearer
+//! surface (an occluder) supports it; so do an obstacle's own edges, which hold valid
+//! disparity even when its face has no texture. Measured tracks are never judged.
 
 #![allow(non_snake_case)]
 
-use crate::vista::obstacles::{CameraPose, Ellipsoid, ObstacleError, ObstacleParams};
+use crate::vista::obstacles::{
+    CameraPose, Ellipsoid, ObstacleError, ObstacleParams, StereoGeometry,
+};
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 
 type V6 = SVector<f64, 6>;
@@ -84,6 +98,13 @@ pub struct TrackerParams {
     /// instead of spawning a track of its own. Off by default.
     #[serde(default)]
     pub absorb_gated: bool,
+    /// Free-space test of the tracks not measured this frame (module docs, *Free space*):
+    /// the largest fraction of a track's image window at or in front of its range for
+    /// which the disparity map is taken to see through it; 0 = off (the default, and
+    /// what a parameter file without the key gets). `VistaParams::for_width` sets 0.05
+    /// at 640 px and wider.
+    #[serde(default)]
+    pub seen_through: f64,
 }
 
 impl Default for TrackerParams {
@@ -104,6 +125,7 @@ impl Default for TrackerParams {
             coast_sigma_rel: 0.02,
             nearer_tentative: 0.0,
             absorb_gated: false,
+            seen_through: 0.0,
         }
     }
 }
@@ -112,7 +134,7 @@ impl TrackerParams {
     /// Checks every field is finite and in range (`lambda` in (0, 1), `promote` in
     /// (0, 1], `delete` in [0, promote), σ's positive, …); the error names the field.
     pub fn validate(&self) -> Result<(), ObstacleError> {
-        let checks: [(&'static str, f64, bool); 13] = [
+        let checks: [(&'static str, f64, bool); 14] = [
             ("q_pos", self.q_pos, self.q_pos >= 0.0),
             ("q_axes", self.q_axes, self.q_axes >= 0.0),
             ("axes_rel", self.axes_rel, self.axes_rel >= 0.0),
@@ -153,6 +175,11 @@ impl TrackerParams {
                 "nearer_tentative",
                 self.nearer_tentative,
                 (0.0..=1.0).contains(&self.nearer_tentative),
+            ),
+            (
+                "seen_through",
+                self.seen_through,
+                (0.0..=1.0).contains(&self.seen_through),
             ),
         ];
         for (field, v, ok) in checks {
@@ -402,6 +429,33 @@ impl Tracker {
         Ok(report)
     }
 
+    /// The free-space test ([`TrackerParams::seen_through`], module docs): destroys every
+    /// track not measured in the last [`Tracker::step`] whose image window the disparity
+    /// map (`disparity`, row-major `width × height`, non-finite or ≤ 0 where invalid) sees
+    /// through, and returns their ids. Nothing happens when `seen_through` is 0.
+    pub fn drop_seen_through(
+        &mut self,
+        disparity: &[f32],
+        width: usize,
+        height: usize,
+        geo: &StereoGeometry,
+        pose: &CameraPose,
+    ) -> Vec<u64> {
+        let support = self.params.seen_through;
+        if support <= 0.0 || width == 0 || height == 0 || disparity.len() < width * height {
+            return Vec::new();
+        }
+        let gone: Vec<u64> = self
+            .tracks
+            .iter()
+            .filter(|tr| tr.assigned.is_none())
+            .filter(|tr| seen_through(tr, disparity, width, height, geo, pose, support))
+            .map(|tr| tr.id)
+            .collect();
+        self.tracks.retain(|tr| !gone.contains(&tr.id));
+        gone
+    }
+
     /// Prediction over `dt` seconds (static obstacles: the state stays, the covariance
     /// grows by `Q·dt`); clears last frame's assignments.
     fn predict(&mut self, dt: f64) {
@@ -502,6 +556,49 @@ impl Tracker {
             report.measurement_track[mi] = Some(id);
         }
     }
+}
+
+/// Whether the disparity map sees through track `tr` (module docs, *Free space*).
+fn seen_through(
+    tr: &Track,
+    disparity: &[f32],
+    width: usize,
+    height: usize,
+    geo: &StereoGeometry,
+    pose: &CameraPose,
+    support: f64,
+) -> bool {
+    const STEP: usize = 2;
+    const MIN_SAMPLES: usize = 12;
+    let pc = pose.world_to_cam(&tr.position());
+    let Some((u, v)) = geo.project(&pc) else {
+        return false;
+    };
+    let (w, h) = (width as f64, height as f64);
+    if !(u >= 0.0 && v >= 0.0 && u < w && v < h) {
+        return false;
+    }
+    let d_track = geo.bf() / pc.z;
+    let floor = d_track - (0.15 * d_track).max(1.0);
+    let ax = tr.axes();
+    let ru = (ax[0] * geo.f / pc.z).max(2.0);
+    let rv = (ax[1] * geo.f / pc.z).max(2.0);
+    let (u0, u1) = ((u - ru).max(0.0) as usize, (u + ru).min(w - 1.0) as usize);
+    let (v0, v1) = ((v - rv).max(0.0) as usize, (v + rv).min(h - 1.0) as usize);
+    let (mut samples, mut front) = (0usize, 0usize);
+    for y in (v0..=v1).step_by(STEP) {
+        for &d in disparity[y * width + u0..=y * width + u1]
+            .iter()
+            .step_by(STEP)
+        {
+            samples += 1;
+            let d = d as f64;
+            if d.is_finite() && d > 0.0 && d >= floor {
+                front += 1;
+            }
+        }
+    }
+    samples >= MIN_SAMPLES && (front as f64) < support * samples as f64
 }
 
 /// The assignment cost of measurement `m` for track `tr` (`νᵀS⁻¹ν` plus the intensity
@@ -763,6 +860,91 @@ mod tests {
         let u = union_of(&[&parts[0], &parts[1]], &pose(-27.0));
         assert!((u.centre[0]).abs() < 1e-12 && (u.axes[0] - 1.1).abs() < 1e-12);
         assert!((u.axes[1] - 0.4).abs() < 1e-12 && (u.range - 27.0).abs() < 1e-9);
+    }
+
+    /// The free-space test: a coasting track whose window the disparity map sees through
+    /// (a farther surface, or no valid disparity at all) is destroyed; its own disparity,
+    /// a nearer occluder or its textured edges keep it; a measured track, a track outside
+    /// the image and `seen_through = 0` are never judged.
+    #[test]
+    fn a_coasting_track_the_disparity_sees_through_is_dropped() {
+        let vol = ObstacleParams::default();
+        let geo = StereoGeometry {
+            f: 500.0,
+            cx: 320.0,
+            cy: 240.0,
+            baseline: 0.5,
+        };
+        let (w, h) = (640usize, 480usize);
+        let sig = [0.3, 0.3, 0.5];
+        let mut tr = Tracker::new(TrackerParams {
+            seen_through: 0.05,
+            ..TrackerParams::default()
+        })
+        .unwrap();
+        for k in 0..3 {
+            let m = meas([0.0, 0.0, 6.0], sig, 120.0);
+            tr.step(k as f64 * 0.2, &pose(-30.0 + k as f64), &[m], &vol)
+                .unwrap();
+        }
+        assert!(tr.tracks[0].confirmed);
+        let measured = tr.clone();
+        // Frame 4: nothing measured, the track coasts 27 m ahead (disparity 250/27 = 9.26).
+        let p4 = pose(-27.0);
+        tr.step(0.6, &p4, &[], &vol).unwrap();
+        assert!(tr.tracks[0].assigned.is_none());
+        let d_track = geo.bf() / 27.0;
+        let fill = |d: f32| vec![d; w * h];
+        let gone = |map: &[f32], t: &Tracker| t.clone().drop_seen_through(map, w, h, &geo, &p4);
+        // A farther surface, or no texture: seen through.
+        let id = tr.tracks[0].id;
+        assert_eq!(gone(&fill((geo.bf() / 60.0) as f32), &tr), vec![id]);
+        assert_eq!(gone(&fill(f32::INFINITY), &tr), vec![id]);
+        // Its own disparity, a little short of it (within max(1 px, 15 %)), or a nearer
+        // occluder: kept.
+        assert!(gone(&fill(d_track as f32), &tr).is_empty());
+        assert!(gone(&fill((0.9 * d_track) as f32), &tr).is_empty());
+        assert!(gone(&fill((geo.bf() / 10.0) as f32), &tr).is_empty());
+        // A plain face with textured edges: its columns at the window's border carry its
+        // disparity, the rest is invalid; well over 5 % of the samples: kept.
+        let mut edges = fill(f32::INFINITY);
+        let ru = (tr.tracks[0].axes()[0] * geo.f / 27.0).max(2.0);
+        for y in 0..h {
+            for x in [320.0 - ru, 320.0 + ru] {
+                for dx in 0..3 {
+                    edges[y * w + (x as usize + dx).min(w - 1)] = d_track as f32;
+                }
+            }
+        }
+        assert!(gone(&edges, &tr).is_empty());
+        // The track removed from the tracker itself.
+        let mut t2 = tr.clone();
+        t2.drop_seen_through(&fill(f32::INFINITY), w, h, &geo, &p4);
+        assert!(t2.tracks.is_empty());
+        // Measured in the last step: not judged.
+        assert!(measured.tracks[0].assigned.is_some());
+        assert!(gone(&fill(f32::INFINITY), &measured).is_empty());
+        // Off, or behind the camera / outside the image: not judged.
+        let mut off = tr.clone();
+        off.params.seen_through = 0.0;
+        assert!(gone(&fill(f32::INFINITY), &off).is_empty());
+        let side = CameraPose {
+            heading_deg: 90.0,
+            ..p4
+        };
+        assert!(tr
+            .clone()
+            .drop_seen_through(&fill(f32::INFINITY), w, h, &geo, &side)
+            .is_empty());
+        // Invalid settings are refused, the field named.
+        let bad = TrackerParams {
+            seen_through: 1.5,
+            ..TrackerParams::default()
+        };
+        match Tracker::new(bad) {
+            Err(ObstacleError::Param { field, .. }) => assert_eq!(field, "seen_through"),
+            other => panic!("{other:?}"),
+        }
     }
 
     #[test]

@@ -104,19 +104,33 @@ fn run_one(spec: &FlightSpec, exec: &Exec, max: Option<usize>) -> FlightResult {
         r.skipped
     );
     let sc = r.score.clone().expect("the flight has a truth file");
-    // frames.csv's `candidates` column adds up to the summary's candidate_measurements.
+    // frames.csv's `candidates` and `seen_through` columns add up to the summary's
+    // candidate_measurements and seen_through_tracks.
     let frames_csv = std::fs::read_to_string(dir.join("out").join("frames.csv")).unwrap();
-    let mut lines = frames_csv.lines();
-    let col = lines
-        .next()
-        .unwrap()
-        .split(',')
-        .position(|c| c == "candidates")
-        .expect("frames.csv has a candidates column");
-    let from_csv: usize = lines
-        .filter_map(|l| l.split(',').nth(col).and_then(|v| v.parse::<usize>().ok()))
-        .sum();
-    assert_eq!(from_csv, r.candidate_measurements, "{}", spec.name);
+    let column_sum = |name: &str| -> usize {
+        let mut lines = frames_csv.lines();
+        let col = lines
+            .next()
+            .unwrap()
+            .split(',')
+            .position(|c| c == name)
+            .unwrap_or_else(|| panic!("frames.csv has a {name} column"));
+        lines
+            .filter_map(|l| l.split(',').nth(col).and_then(|v| v.parse::<usize>().ok()))
+            .sum()
+    };
+    assert_eq!(
+        column_sum("candidates"),
+        r.candidate_measurements,
+        "{}",
+        spec.name
+    );
+    assert_eq!(
+        column_sum("seen_through"),
+        r.seen_through_tracks,
+        "{}",
+        spec.name
+    );
     let primary = sc
         .detections
         .iter()

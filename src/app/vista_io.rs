@@ -112,6 +112,9 @@ pub struct RunResult {
     /// Measurements from the disparity's candidate obstacles, over the run (at 640 px and
     /// wider; `frames.csv` column `candidates`).
     pub candidate_measurements: usize,
+    /// Tracks destroyed by the free-space test over the run (at 640 px and wider;
+    /// `frames.csv` column `seen_through`; `vista::tracker`, "Free space").
+    pub seen_through_tracks: usize,
     /// Frames that could not be read (missing, corrupt, resized), in order.
     pub skipped: Vec<SkippedFrame>,
     /// Disparities searched.
@@ -464,11 +467,13 @@ struct RunState {
     extra_frames: usize,
     /// Candidate measurements.
     candidates: usize,
+    /// Tracks the free-space test destroyed.
+    seen_through: usize,
     skipped: Vec<SkippedFrame>,
 }
 
 /// Header of `frames.csv`.
-const FRAMES_CSV_HEADER: &str = "frame,k,regions_measured,obstacles,collision,stereo_ms,fovea_ms,graph_ms,partition_ms,obstacles_ms,tracking_ms,total_ms,extra_fovea,extra_ms,candidates,skipped";
+const FRAMES_CSV_HEADER: &str = "frame,k,regions_measured,obstacles,collision,stereo_ms,fovea_ms,graph_ms,partition_ms,obstacles_ms,tracking_ms,total_ms,extra_fovea,extra_ms,candidates,seen_through,skipped";
 
 impl RunState {
     fn new() -> Self {
@@ -484,6 +489,7 @@ impl RunState {
             alarms: 0,
             extra_frames: 0,
             candidates: 0,
+            seen_through: 0,
             skipped: Vec::new(),
         }
     }
@@ -491,7 +497,7 @@ impl RunState {
     /// Frame `k` could not be read.
     fn skip(&mut self, k: usize, reason: String) {
         self.skipped.push(SkippedFrame { frame: k, reason });
-        self.frames_csv.push_str(&format!("{k},,,,,,,,,,,,,,,1\n"));
+        self.frames_csv.push_str(&format!("{k},,,,,,,,,,,,,,,,1\n"));
     }
 
     /// Frame `k` was processed.
@@ -499,7 +505,7 @@ impl RunState {
         self.csv.push_str(&obstacle_csv_rows(k, &fo.obstacles));
         let tm = fo.timing;
         self.frames_csv.push_str(&format!(
-            "{k},{},{},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{},{:.3},{},0\n",
+            "{k},{},{},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{},{:.3},{},{},0\n",
             fo.k,
             fo.detections.measurements.len(),
             fo.obstacles.len(),
@@ -513,10 +519,12 @@ impl RunState {
             tm.total,
             fo.extra.is_some() as u8,
             tm.extra,
-            fo.candidate_measurements
+            fo.candidate_measurements,
+            fo.seen_through.len()
         ));
         self.extra_frames += fo.extra.is_some() as usize;
         self.candidates += fo.candidate_measurements;
+        self.seen_through += fo.seen_through.len();
         // The first processed frame pays for shader compilation and table uploads: the
         // mean stage times leave it out (unless it is the only one).
         if self.processed > 0 {
@@ -564,6 +572,7 @@ impl RunState {
             alarm_frames: self.alarms,
             extra_fovea_frames: self.extra_frames,
             candidate_measurements: self.candidates,
+            seen_through_tracks: self.seen_through,
             skipped: self.skipped,
             disparities,
             truth_path: seq.truth_path.clone(),

@@ -206,6 +206,7 @@ fn summarise(mut s: Summary, r: &RunResult) -> Summary {
     s.push("ground_ms", t.ground);
     s.push("extra_fovea_frames", r.extra_fovea_frames);
     s.push("candidate_measurements", r.candidate_measurements);
+    s.push("seen_through_tracks", r.seen_through_tracks);
     s.push("extra_ms", t.extra);
     s.push("total_ms", t.total);
     s.push("hz", 1e3 / t.total.max(1e-9));

@@ -447,8 +447,11 @@ pub struct ObstacleParams {
     pub collision_extent: f64,
     /// The same fraction for the vertical semi-axis alone (the larger of the two counts):
     /// a ground-standing pole or mast is measured on the part of it in view, whose centre
-    /// can lie below the volume while its top reaches into it (issue 11). 0 = off.
-    #[serde(default)]
+    /// can lie below the volume while its top reaches into it (issue 11). Default 1 (a
+    /// track whose box reaches the volume's height band is a collision obstacle, the rule
+    /// the evaluation applies to the truth boxes); 0 = the centre's height must lie in the
+    /// band. A parameter file without the key gets the default, not 0.
+    #[serde(default = "default_collision_extent_vertical")]
     pub collision_extent_vertical: f64,
     /// Regions whose centroid lies inside are measurements for the tracker; tracks that
     /// leave it are destroyed.
@@ -459,6 +462,10 @@ pub struct ObstacleParams {
 
 fn default_min_area_m2() -> f64 {
     0.1
+}
+
+fn default_collision_extent_vertical() -> f64 {
+    1.0
 }
 
 impl Default for ObstacleParams {
@@ -479,7 +486,7 @@ impl Default for ObstacleParams {
             sigma_seg_rel: 0.25,
             min_depth_axis: 0.25,
             collision_extent: 0.0,
-            collision_extent_vertical: 0.0,
+            collision_extent_vertical: default_collision_extent_vertical(),
             min_fill: 0.0,
             min_area_m2: default_min_area_m2(),
             split_min_sectors: 8,
@@ -2122,10 +2129,15 @@ mod tests {
         assert!(!v.reaches(20.0, 0.0, -3.5, [0.0, 0.0, f64::NAN]));
         let p = ObstacleParams {
             collision_extent: 0.5,
+            collision_extent_vertical: 0.0,
             ..ObstacleParams::default()
         };
         let e = crate::vista::tracker::collision_extent(&[1.0, 2.0, 3.0], &p);
         assert_eq!(e, [1.5, 0.5, 1.0]);
+        // The default: the whole vertical semi-axis, nothing along or across.
+        let e =
+            crate::vista::tracker::collision_extent(&[1.0, 2.0, 3.0], &ObstacleParams::default());
+        assert_eq!(e, [0.0, 0.0, 2.0]);
         // The vertical fraction alone: only the height semi-axis counts.
         let p = ObstacleParams {
             collision_extent_vertical: 0.5,

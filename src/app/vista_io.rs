@@ -497,7 +497,9 @@ impl RunState {
     /// Frame `k` could not be read.
     fn skip(&mut self, k: usize, reason: String) {
         self.skipped.push(SkippedFrame { frame: k, reason });
-        self.frames_csv.push_str(&format!("{k},,,,,,,,,,,,,,,,1\n"));
+        // every column but the frame's empty, `skipped` = 1 (the header is the one list)
+        let empty = ",".repeat(FRAMES_CSV_HEADER.matches(',').count());
+        self.frames_csv.push_str(&format!("{k}{empty}1\n"));
     }
 
     /// Frame `k` was processed.
@@ -626,4 +628,25 @@ fn write_eval(
     );
     plot_eval(rows, &title)?.save_png(&out.join("eval.png"))?;
     Ok(sc)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A skipped frame's `frames.csv` row has every column of the header, all empty but
+    /// the frame and `skipped` = 1.
+    #[test]
+    fn a_skipped_frame_row_has_every_column() {
+        let mut st = RunState::new();
+        st.skip(3, "missing".into());
+        let header: Vec<&str> = FRAMES_CSV_HEADER.split(',').collect();
+        let row: Vec<&str> = st.frames_csv.lines().last().unwrap().split(',').collect();
+        assert_eq!(row.len(), header.len(), "{row:?}");
+        assert_eq!(row[0], "3");
+        assert_eq!(*row.last().unwrap(), "1");
+        assert_eq!(*header.last().unwrap(), "skipped");
+        assert!(row[1..row.len() - 1].iter().all(|c| c.is_empty()));
+        assert_eq!(st.skipped.len(), 1);
+    }
 }

@@ -846,7 +846,7 @@ impl VistaPipeline {
             disparity.height,
             geo,
             pose,
-        );
+        )?;
         let obstacles = classify(tracker, pose, &params.obstacles);
         tm.tracking = ms(s);
         tm.total = ms(t_all);

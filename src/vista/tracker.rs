@@ -432,7 +432,8 @@ impl Tracker {
     /// The free-space test ([`TrackerParams::seen_through`], module docs): destroys every
     /// track not measured in the last [`Tracker::step`] whose image window the disparity
     /// map (`disparity`, row-major `width × height`, non-finite or ≤ 0 where invalid) sees
-    /// through, and returns their ids. Nothing happens when `seen_through` is 0.
+    /// through, and returns their ids. Nothing happens when `seen_through` is 0; a map
+    /// whose length is not `width × height` is an error naming `disparity`.
     pub fn drop_seen_through(
         &mut self,
         disparity: &[f32],
@@ -440,20 +441,26 @@ impl Tracker {
         height: usize,
         geo: &StereoGeometry,
         pose: &CameraPose,
-    ) -> Vec<u64> {
-        let support = self.params.seen_through;
-        if support <= 0.0 || width == 0 || height == 0 || disparity.len() < width * height {
-            return Vec::new();
+    ) -> Result<Vec<u64>, ObstacleError> {
+        if disparity.len() != width * height {
+            return Err(ObstacleError::Param {
+                field: "disparity",
+                reason: format!("{} values for a {width} × {height} map", disparity.len()),
+            });
         }
-        let gone: Vec<u64> = self
-            .tracks
-            .iter()
-            .filter(|tr| tr.assigned.is_none())
-            .filter(|tr| seen_through(tr, disparity, width, height, geo, pose, support))
-            .map(|tr| tr.id)
-            .collect();
-        self.tracks.retain(|tr| !gone.contains(&tr.id));
-        gone
+        let support = self.params.seen_through;
+        let mut gone = Vec::new();
+        if support > 0.0 {
+            self.tracks.retain(|tr| {
+                let drop = tr.assigned.is_none()
+                    && seen_through(tr, disparity, width, height, geo, pose, support);
+                if drop {
+                    gone.push(tr.id);
+                }
+                !drop
+            });
+        }
+        Ok(gone)
     }
 
     /// Prediction over `dt` seconds (static obstacles: the state stays, the covariance
@@ -570,6 +577,10 @@ fn seen_through(
 ) -> bool {
     const STEP: usize = 2;
     const MIN_SAMPLES: usize = 12;
+    // "at or in front of the track": within max(1 px, 15 %) of its disparity, the
+    // candidates' joining tolerance (`AttentionParams` defaults)
+    const TOL_PX: f64 = 1.0;
+    const TOL_REL: f64 = 0.15;
     let pc = pose.world_to_cam(&tr.position());
     let Some((u, v)) = geo.project(&pc) else {
         return false;
@@ -579,7 +590,7 @@ fn seen_through(
         return false;
     }
     let d_track = geo.bf() / pc.z;
-    let floor = d_track - (0.15 * d_track).max(1.0);
+    let floor = d_track - (TOL_REL * d_track).max(TOL_PX);
     let ax = tr.axes();
     let ru = (ax[0] * geo.f / pc.z).max(2.0);
     let rv = (ax[1] * geo.f / pc.z).max(2.0);
@@ -788,6 +799,19 @@ mod tests {
         }
     }
 
+    /// A tracker with `params` after three frames measuring one obstacle at (0, 0, 6)
+    /// from 30, 29 and 28 m (σ `sig`): its track is confirmed and was measured last.
+    fn three_hits(params: TrackerParams, sig: [f64; 3]) -> Tracker {
+        let vol = ObstacleParams::default();
+        let mut tr = Tracker::new(params).unwrap();
+        for k in 0..3 {
+            let m = meas([0.0, 0.0, 6.0], sig, 120.0);
+            tr.step(k as f64 * 0.2, &pose(-30.0 + k as f64), &[m], &vol)
+                .unwrap();
+        }
+        tr
+    }
+
     fn meas(c: [f64; 3], sigma: [f64; 3], intensity: f64) -> Ellipsoid {
         let mut cov = [[0.0; 3]; 3];
         for i in 0..3 {
@@ -813,16 +837,11 @@ mod tests {
         let vol = ObstacleParams::default();
         let sig = [0.4, 1.0, 0.4];
         let run = |absorb: bool| {
-            let mut tr = Tracker::new(TrackerParams {
+            let params = TrackerParams {
                 absorb_gated: absorb,
                 ..TrackerParams::default()
-            })
-            .unwrap();
-            for k in 0..3 {
-                let m = meas([0.0, 0.0, 6.0], sig, 120.0);
-                tr.step(k as f64 * 0.2, &pose(-30.0 + k as f64), &[m], &vol)
-                    .unwrap();
-            }
+            };
+            let mut tr = three_hits(params, sig);
             let parts = [
                 meas([-0.6, 0.0, 6.0], sig, 120.0),
                 meas([0.6, 0.0, 6.0], sig, 120.0),
@@ -877,16 +896,11 @@ mod tests {
         };
         let (w, h) = (640usize, 480usize);
         let sig = [0.3, 0.3, 0.5];
-        let mut tr = Tracker::new(TrackerParams {
+        let params = TrackerParams {
             seen_through: 0.05,
             ..TrackerParams::default()
-        })
-        .unwrap();
-        for k in 0..3 {
-            let m = meas([0.0, 0.0, 6.0], sig, 120.0);
-            tr.step(k as f64 * 0.2, &pose(-30.0 + k as f64), &[m], &vol)
-                .unwrap();
-        }
+        };
+        let mut tr = three_hits(params, sig);
         assert!(tr.tracks[0].confirmed);
         let measured = tr.clone();
         // Frame 4: nothing measured, the track coasts 27 m ahead (disparity 250/27 = 9.26).
@@ -895,7 +909,8 @@ mod tests {
         assert!(tr.tracks[0].assigned.is_none());
         let d_track = geo.bf() / 27.0;
         let fill = |d: f32| vec![d; w * h];
-        let gone = |map: &[f32], t: &Tracker| t.clone().drop_seen_through(map, w, h, &geo, &p4);
+        let gone =
+            |map: &[f32], t: &Tracker| t.clone().drop_seen_through(map, w, h, &geo, &p4).unwrap();
         // A farther surface, or no texture: seen through.
         let id = tr.tracks[0].id;
         assert_eq!(gone(&fill((geo.bf() / 60.0) as f32), &tr), vec![id]);
@@ -919,8 +934,16 @@ mod tests {
         assert!(gone(&edges, &tr).is_empty());
         // The track removed from the tracker itself.
         let mut t2 = tr.clone();
-        t2.drop_seen_through(&fill(f32::INFINITY), w, h, &geo, &p4);
+        t2.drop_seen_through(&fill(f32::INFINITY), w, h, &geo, &p4)
+            .unwrap();
         assert!(t2.tracks.is_empty());
+        // A map of the wrong size is an error, and nothing is dropped.
+        let mut t3 = tr.clone();
+        match t3.drop_seen_through(&fill(f32::INFINITY)[1..], w, h, &geo, &p4) {
+            Err(ObstacleError::Param { field, .. }) => assert_eq!(field, "disparity"),
+            other => panic!("{other:?}"),
+        }
+        assert_eq!(t3.tracks.len(), 1);
         // Measured in the last step: not judged.
         assert!(measured.tracks[0].assigned.is_some());
         assert!(gone(&fill(f32::INFINITY), &measured).is_empty());
@@ -935,6 +958,7 @@ mod tests {
         assert!(tr
             .clone()
             .drop_seen_through(&fill(f32::INFINITY), w, h, &geo, &side)
+            .unwrap()
             .is_empty());
         // Invalid settings are refused, the field named.
         let bad = TrackerParams {

@@ -33,7 +33,7 @@ use crate::vista::obstacles::{
 };
 use crate::vista::partition::{PartitionMode, PartitionParams};
 use crate::vista::segment::{SegmentError, SegmentParams, Segmentation, Segmenter};
-use crate::vista::tracker::{classify, ObstacleReport, Tracker, TrackerParams};
+use crate::vista::tracker::{classify_frame, ObstacleReport, Tracker, TrackerParams};
 use nalgebra::Vector3;
 use std::sync::Arc;
 use std::time::Instant;
@@ -361,6 +361,10 @@ pub struct FrameOutput {
     /// Ids of the tracks destroyed by the free-space test this frame
     /// ([`crate::vista::tracker::TrackerParams::seen_through`]).
     pub seen_through: Vec<u64>,
+    /// The unconfirmed track that withheld this frame's nearest flag
+    /// ([`crate::vista::tracker::TrackerParams::withhold_nearer`]); `None` when it was
+    /// not withheld.
+    pub nearest_withheld: Option<ObstacleReport>,
     /// Number of regions k.
     pub k: usize,
     /// Values of the cuts the partition made, in order.
@@ -847,7 +851,7 @@ impl VistaPipeline {
             geo,
             pose,
         )?;
-        let obstacles = classify(tracker, pose, &params.obstacles);
+        let classified = classify_frame(tracker, pose, &params.obstacles);
         tm.tracking = ms(s);
         tm.total = ms(t_all);
         let k = {
@@ -871,8 +875,9 @@ impl VistaPipeline {
             extra,
             candidate_measurements: n_candidates,
             seen_through,
+            nearest_withheld: classified.withheld_by,
             detections,
-            obstacles,
+            obstacles: classified.reports,
             timing: tm,
         })
     }

@@ -45,6 +45,20 @@
 //! place — a farther surface, or no texture at all — and the track is destroyed. A nearer
 //! surface (an occluder) supports it; so do an obstacle's own edges, which hold valid
 //! disparity even when its face has no texture. Measured tracks are never judged.
+//!
+//! # Nearest withheld **\[choice\]** (issue 11)
+//! A track is confirmed only after a few frames, and an obstacle seen late (a sign in
+//! front of a tower, a tower cut into several short-lived regions) stays unconfirmed
+//! while a farther obstacle behind or beside it already is. Reporting that farther one as
+//! *the nearest* collision obstacle would then be wrong. [`classify_frame`] therefore
+//! withholds the nearest flag while an unconfirmed track, measured this frame and on at
+//! least `withhold_hits` frames in all, lies inside the collision volume at less than
+//! `withhold_nearer` times the range of the nearest confirmed collision obstacle (0.85:
+//! nearer by more than the 15 % disparity tolerance used throughout VISTA). The confirmed
+//! obstacles are still reported, collision flags included; only *which one is nearest*
+//! waits. The withholding track is returned ([`Classified::withheld_by`]) and the run
+//! counts those frames (`frames.csv` column `nearest_withheld`). A candidate with a
+//! single hit does not withhold: one-frame regions are too often speckle.
 
 #![allow(non_snake_case)]
 
@@ -105,6 +119,24 @@ pub struct TrackerParams {
     /// at 640 px and wider.
     #[serde(default)]
     pub seen_through: f64,
+    /// Withheld nearest (module docs, *Nearest withheld*): no confirmed obstacle is
+    /// reported as the nearest while an unconfirmed track measured this frame inside the
+    /// collision volume, with at least [`Self::withhold_hits`] hits, is nearer than this
+    /// fraction of its range; 0 = off. Default 0.85 (also for a parameter file without
+    /// the key).
+    #[serde(default = "default_withhold_nearer")]
+    pub withhold_nearer: f64,
+    /// Hits an unconfirmed track needs before it withholds the nearest (≥ 1; default 2).
+    #[serde(default = "default_withhold_hits")]
+    pub withhold_hits: usize,
+}
+
+fn default_withhold_nearer() -> f64 {
+    0.85
+}
+
+fn default_withhold_hits() -> usize {
+    2
 }
 
 impl Default for TrackerParams {
@@ -126,6 +158,8 @@ impl Default for TrackerParams {
             nearer_tentative: 0.0,
             absorb_gated: false,
             seen_through: 0.0,
+            withhold_nearer: default_withhold_nearer(),
+            withhold_hits: default_withhold_hits(),
         }
     }
 }
@@ -134,7 +168,7 @@ impl TrackerParams {
     /// Checks every field is finite and in range (`lambda` in (0, 1), `promote` in
     /// (0, 1], `delete` in [0, promote), σ's positive, …); the error names the field.
     pub fn validate(&self) -> Result<(), ObstacleError> {
-        let checks: [(&'static str, f64, bool); 14] = [
+        let checks: [(&'static str, f64, bool); 16] = [
             ("q_pos", self.q_pos, self.q_pos >= 0.0),
             ("q_axes", self.q_axes, self.q_axes >= 0.0),
             ("axes_rel", self.axes_rel, self.axes_rel >= 0.0),
@@ -180,6 +214,16 @@ impl TrackerParams {
                 "seen_through",
                 self.seen_through,
                 (0.0..=1.0).contains(&self.seen_through),
+            ),
+            (
+                "withhold_nearer",
+                self.withhold_nearer,
+                (0.0..=1.0).contains(&self.withhold_nearer),
+            ),
+            (
+                "withhold_hits",
+                self.withhold_hits as f64,
+                self.withhold_hits >= 1,
             ),
         ];
         for (field, v, ok) in checks {
@@ -739,7 +783,29 @@ fn report(tr: &Track, pose: &CameraPose, params: &ObstacleParams) -> ObstacleRep
 }
 
 /// Obstacle hypotheses (confirmed tracks) of the current frame, with the collision and
-/// nearest flags; sorted by range.
+/// nearest flags; sorted by range. The reports of [`classify_frame`].
+pub fn classify(
+    tracker: &Tracker,
+    pose: &CameraPose,
+    params: &ObstacleParams,
+) -> Vec<ObstacleReport> {
+    classify_frame(tracker, pose, params).reports
+}
+
+/// What [`classify_frame`] returns.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Classified {
+    /// Obstacle hypotheses (confirmed tracks), sorted by range, with the collision and
+    /// nearest flags.
+    pub reports: Vec<ObstacleReport>,
+    /// The unconfirmed track that withheld the nearest flag this frame (module docs,
+    /// *Nearest withheld*); `None` when the nearest was not withheld.
+    pub withheld_by: Option<ObstacleReport>,
+}
+
+/// Obstacle hypotheses (confirmed tracks) of the current frame, with the collision and
+/// nearest flags; sorted by range. The nearest flag may be withheld (module docs,
+/// *Nearest withheld*).
 ///
 /// **Nearer candidate \[choice\]** (issue 11; [`TrackerParams::nearer_tentative`] > 0):
 /// once a confirmed collision obstacle is reported, an unconfirmed track measured this
@@ -748,18 +814,17 @@ fn report(tr: &Track, pose: &CameraPose, params: &ObstacleParams) -> ObstacleRep
 /// in front of a large one behind it). The nearest such track is then added to the
 /// reports as the nearest collision obstacle. Without a confirmed collision obstacle
 /// nothing changes, so an unconfirmed track never raises an alarm by itself.
-pub fn classify(
-    tracker: &Tracker,
-    pose: &CameraPose,
-    params: &ObstacleParams,
-) -> Vec<ObstacleReport> {
+pub fn classify_frame(tracker: &Tracker, pose: &CameraPose, params: &ObstacleParams) -> Classified {
     let mut out: Vec<ObstacleReport> = tracker
         .hypotheses()
         .map(|tr| report(tr, pose, params))
         .collect();
     out.sort_by(|a, b| a.range.total_cmp(&b.range));
     let Some(ni) = out.iter().position(|o| o.collision) else {
-        return out;
+        return Classified {
+            reports: out,
+            withheld_by: None,
+        };
     };
     let ratio = tracker.params.nearer_tentative;
     let nearer = (ratio > 0.0)
@@ -773,15 +838,31 @@ pub fn classify(
                 .min_by(|a, b| a.range.total_cmp(&b.range))
         })
         .flatten();
+    let p = &tracker.params;
+    let withheld_by = (nearer.is_none() && p.withhold_nearer > 0.0)
+        .then(|| {
+            tracker
+                .tracks
+                .iter()
+                .filter(|tr| !tr.confirmed && tr.assigned.is_some() && tr.hits >= p.withhold_hits)
+                .map(|tr| report(tr, pose, params))
+                .filter(|o| o.collision && o.range < p.withhold_nearer * out[ni].range)
+                .min_by(|a, b| a.range.total_cmp(&b.range))
+        })
+        .flatten();
     match nearer {
         Some(mut o) => {
             o.nearest = true;
             let at = out.partition_point(|q| q.range < o.range);
             out.insert(at, o);
         }
+        None if withheld_by.is_some() => {}
         None => out[ni].nearest = true,
     }
-    out
+    Classified {
+        reports: out,
+        withheld_by,
+    }
 }
 
 #[cfg(test)]
@@ -1185,6 +1266,120 @@ mod tests {
         tr.step(0.6, &pose(-45.0), &[far], &vol).unwrap();
         let obs = classify(&tr, &pose(-45.0), &vol);
         assert!(obs.iter().find(|o| o.nearest).unwrap().range > 40.0);
+    }
+
+    #[test]
+    fn the_nearest_is_withheld_while_a_nearer_candidate_is_unconfirmed() {
+        let vol = ObstacleParams::default();
+        let p = TrackerParams::default();
+        assert_eq!((p.withhold_nearer, p.withhold_hits), (0.85, 2));
+        let far = meas([1.0, 0.0, 6.0], [0.2, 2.0, 0.2], 120.0);
+        let near = meas([-1.0, -20.0, 6.0], [0.2, 1.0, 0.2], 200.0);
+        let beside = meas([12.0, -20.0, 6.0], [0.2, 1.0, 0.2], 200.0);
+        let at = pose(-45.0);
+        // The far obstacle is confirmed on its second hit (0.4, then 0.64 ≥ promote); a
+        // candidate `c` is spawned on the third frame, missed, then measured again: two
+        // hits, confidence 0.4·0.6·0.6 + 0.4 = 0.544, still unconfirmed.
+        let run = |p: TrackerParams, c: &Ellipsoid| {
+            let mut tr = Tracker::new(p).unwrap();
+            let frames = [
+                vec![far.clone()],
+                vec![far.clone()],
+                vec![far.clone(), c.clone()],
+                vec![far.clone()],
+                vec![far.clone(), c.clone()],
+            ];
+            let mut out = Vec::new();
+            for (k, f) in frames.iter().enumerate() {
+                tr.step(0.2 * k as f64, &at, f, &vol).unwrap();
+                out.push(classify_frame(&tr, &at, &vol));
+            }
+            (tr, out)
+        };
+        let nearest = |c: &Classified| c.reports.iter().find(|o| o.nearest).map(|o| o.range);
+        let (tr, out) = run(p, &near);
+        let cand = tr.tracks.iter().find(|t| t.id != 0).unwrap();
+        assert_eq!((cand.hits, cand.confirmed), (2, false));
+        // One hit: the far obstacle is the nearest.
+        assert!(nearest(&out[2]).is_some_and(|r| (r - 46.0).abs() < 1.0));
+        assert_eq!(out[2].withheld_by, None);
+        // Two hits, measured this frame, 25 m against 46 m: the nearest is withheld. The
+        // far obstacle is still reported as a collision obstacle, and the withholding
+        // track is named.
+        let last = &out[4];
+        assert_eq!(nearest(last), None);
+        assert_eq!(last.reports.len(), 1);
+        assert!(last.reports[0].collision && !last.reports[0].nearest);
+        let w = last.withheld_by.as_ref().unwrap();
+        assert_eq!(w.id, cand.id);
+        assert!(
+            (w.range - 25.0).abs() < 0.5 && w.collision && w.measured,
+            "{w:?}"
+        );
+        assert_eq!(classify(&tr, &at, &vol), last.reports);
+        // Off, a candidate nearer than 0.5 × 46 m demanded, or three hits demanded: the
+        // far obstacle is the nearest again.
+        for q in [
+            TrackerParams {
+                withhold_nearer: 0.0,
+                ..p
+            },
+            TrackerParams {
+                withhold_nearer: 0.5,
+                ..p
+            },
+            TrackerParams {
+                withhold_hits: 3,
+                ..p
+            },
+        ] {
+            let (_, out) = run(q, &near);
+            assert!(nearest(&out[4]).is_some_and(|r| r > 45.0), "{q:?}");
+            assert_eq!(out[4].withheld_by, None);
+        }
+        // A candidate outside the collision volume withholds nothing.
+        let (_, out) = run(p, &beside);
+        assert!(nearest(&out[4]).is_some_and(|r| r > 45.0));
+        // Not measured this frame: withholds nothing.
+        let mut tr = tr;
+        tr.step(1.0, &at, std::slice::from_ref(&far), &vol).unwrap();
+        assert!(nearest(&classify_frame(&tr, &at, &vol)).is_some_and(|r| r > 45.0));
+        // Bad values are refused with the field named; a file without the keys gets the
+        // defaults.
+        for (q, field) in [
+            (
+                TrackerParams {
+                    withhold_nearer: 1.5,
+                    ..p
+                },
+                "withhold_nearer",
+            ),
+            (
+                TrackerParams {
+                    withhold_nearer: f64::NAN,
+                    ..p
+                },
+                "withhold_nearer",
+            ),
+            (
+                TrackerParams {
+                    withhold_hits: 0,
+                    ..p
+                },
+                "withhold_hits",
+            ),
+        ] {
+            match Tracker::new(q) {
+                Err(ObstacleError::Param { field: f, .. }) => assert_eq!(f, field),
+                other => panic!("{field}: {other:?}"),
+            }
+        }
+        let mut v = serde_json::to_value(p).unwrap();
+        let m = v.as_object_mut().unwrap();
+        m.remove("withhold_nearer");
+        m.remove("withhold_hits");
+        let back: TrackerParams = serde_json::from_value(v).unwrap();
+        assert_eq!(back, p);
     }
 
     #[test]

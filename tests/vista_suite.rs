@@ -50,6 +50,8 @@ struct FlightResult {
     within_fraction: f64,
     false_alarms: usize,
     wrong_nearest: usize,
+    /// Frames whose nearest was withheld (a nearer unconfirmed track was measured).
+    nearest_withheld: usize,
     ms_per_frame: f64,
     /// Mean ground-model time per frame (fit + separation), ms.
     ground_ms: f64,
@@ -104,8 +106,9 @@ fn run_one(spec: &FlightSpec, exec: &Exec, max: Option<usize>) -> FlightResult {
         r.skipped
     );
     let sc = r.score.clone().expect("the flight has a truth file");
-    // frames.csv's `candidates` and `seen_through` columns add up to the summary's
-    // candidate_measurements and seen_through_tracks.
+    // frames.csv's `candidates`, `seen_through` and `nearest_withheld` columns add up to
+    // the summary's candidate_measurements, seen_through_tracks and
+    // nearest_withheld_frames.
     let frames_csv = std::fs::read_to_string(dir.join("out").join("frames.csv")).unwrap();
     let column_sum = |name: &str| -> usize {
         let mut lines = frames_csv.lines();
@@ -128,6 +131,12 @@ fn run_one(spec: &FlightSpec, exec: &Exec, max: Option<usize>) -> FlightResult {
     assert_eq!(
         column_sum("seen_through"),
         r.seen_through_tracks,
+        "{}",
+        spec.name
+    );
+    assert_eq!(
+        column_sum("nearest_withheld"),
+        r.nearest_withheld_frames,
         "{}",
         spec.name
     );
@@ -157,13 +166,14 @@ fn run_one(spec: &FlightSpec, exec: &Exec, max: Option<usize>) -> FlightResult {
         within_fraction: sc.within_fraction(),
         false_alarms: sc.false_alarms,
         wrong_nearest: sc.wrong_nearest,
+        nearest_withheld: r.nearest_withheld_frames,
         ms_per_frame: r.timing.total,
         ground_ms: r.timing.ground,
         candidates: r.candidate_measurements,
         render_s: w.render_s,
     };
     println!(
-        "{:<10} {:>3}{} fr={:>2} bf={:>5.0} D={:>3} off=({:+.1},{:+.1}) n={} bg={:<9} poses={:<10} tgt={:>2} first={:>5.1} m primary={:>5.1} m within {:>2}/{:<2} ({:>5.1} %) FA={} wrong={} {:.0} ms/frame",
+        "{:<10} {:>3}{} fr={:>2} bf={:>5.0} D={:>3} off=({:+.1},{:+.1}) n={} bg={:<9} poses={:<10} tgt={:>2} first={:>5.1} m primary={:>5.1} m within {:>2}/{:<2} ({:>5.1} %) FA={} wrong={} withheld={} {:.0} ms/frame",
         res.name,
         "",
         if res.held_out { "H" } else { "T" },
@@ -183,6 +193,7 @@ fn run_one(spec: &FlightSpec, exec: &Exec, max: Option<usize>) -> FlightResult {
         100.0 * res.within_fraction,
         res.false_alarms,
         res.wrong_nearest,
+        res.nearest_withheld,
         res.ms_per_frame
     );
     if cache.is_none() {
@@ -206,6 +217,8 @@ struct Summary {
     target_frames: usize,
     wrong_nearest: usize,
     wrong_nearest_fraction: f64,
+    /// Frames whose nearest was withheld, over the flights.
+    nearest_withheld: usize,
     ms_per_frame_median: f64,
     ground_ms_median: f64,
 }
@@ -249,6 +262,7 @@ fn summarise(rs: &[FlightResult]) -> Summary {
         target_frames,
         wrong_nearest: wrong,
         wrong_nearest_fraction: wrong as f64 / target_frames.max(1) as f64,
+        nearest_withheld: rs.iter().map(|r| r.nearest_withheld).sum(),
         ms_per_frame_median: median_and_p10(&rs.iter().map(|r| r.ms_per_frame).collect::<Vec<_>>())
             .0,
         ground_ms_median: median_and_p10(&rs.iter().map(|r| r.ground_ms).collect::<Vec<_>>()).0,
@@ -257,7 +271,7 @@ fn summarise(rs: &[FlightResult]) -> Summary {
 
 fn print_summary(label: &str, s: &Summary) {
     println!(
-        "[{label}] {} flights ({} scored obstacle flights): within 2Δr median {:.1} %, worst 10 % {:.1} %; first correct detection median: sign {:.1} m, pole {:.1} m; by kind {:?}; obstacle-free: {} flights, {} frames, {} false alarms; wrong nearest {}/{} target frames ({:.2} %); median {:.0} ms/frame (ground model {:.1} ms)",
+        "[{label}] {} flights ({} scored obstacle flights): within 2Δr median {:.1} %, worst 10 % {:.1} %; first correct detection median: sign {:.1} m, pole {:.1} m; by kind {:?}; obstacle-free: {} flights, {} frames, {} false alarms; wrong nearest {}/{} target frames ({:.2} %); nearest withheld on {} frames; median {:.0} ms/frame (ground model {:.1} ms)",
         s.flights,
         s.obstacle_flights_scored,
         100.0 * s.within_median,
@@ -271,6 +285,7 @@ fn print_summary(label: &str, s: &Summary) {
         s.wrong_nearest,
         s.target_frames,
         100.0 * s.wrong_nearest_fraction,
+        s.nearest_withheld,
         s.ms_per_frame_median,
         s.ground_ms_median
     );

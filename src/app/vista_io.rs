@@ -115,6 +115,10 @@ pub struct RunResult {
     /// Tracks destroyed by the free-space test over the run (at 640 px and wider;
     /// `frames.csv` column `seen_through`; `vista::tracker`, "Free space").
     pub seen_through_tracks: usize,
+    /// Frames whose nearest collision obstacle was withheld because a nearer unconfirmed
+    /// track was measured (`frames.csv` column `nearest_withheld`; `vista::tracker`,
+    /// "Nearest withheld").
+    pub nearest_withheld_frames: usize,
     /// Frames that could not be read (missing, corrupt, resized), in order.
     pub skipped: Vec<SkippedFrame>,
     /// Disparities searched.
@@ -469,11 +473,13 @@ struct RunState {
     candidates: usize,
     /// Tracks the free-space test destroyed.
     seen_through: usize,
+    /// Frames whose nearest was withheld.
+    withheld: usize,
     skipped: Vec<SkippedFrame>,
 }
 
 /// Header of `frames.csv`.
-const FRAMES_CSV_HEADER: &str = "frame,k,regions_measured,obstacles,collision,stereo_ms,fovea_ms,graph_ms,partition_ms,obstacles_ms,tracking_ms,total_ms,extra_fovea,extra_ms,candidates,seen_through,skipped";
+const FRAMES_CSV_HEADER: &str = "frame,k,regions_measured,obstacles,collision,stereo_ms,fovea_ms,graph_ms,partition_ms,obstacles_ms,tracking_ms,total_ms,extra_fovea,extra_ms,candidates,seen_through,nearest_withheld,skipped";
 
 impl RunState {
     fn new() -> Self {
@@ -490,6 +496,7 @@ impl RunState {
             extra_frames: 0,
             candidates: 0,
             seen_through: 0,
+            withheld: 0,
             skipped: Vec::new(),
         }
     }
@@ -507,7 +514,7 @@ impl RunState {
         self.csv.push_str(&obstacle_csv_rows(k, &fo.obstacles));
         let tm = fo.timing;
         self.frames_csv.push_str(&format!(
-            "{k},{},{},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{},{:.3},{},{},0\n",
+            "{k},{},{},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{},{:.3},{},{},{},0\n",
             fo.k,
             fo.detections.measurements.len(),
             fo.obstacles.len(),
@@ -522,11 +529,13 @@ impl RunState {
             fo.extra.is_some() as u8,
             tm.extra,
             fo.candidate_measurements,
-            fo.seen_through.len()
+            fo.seen_through.len(),
+            fo.nearest_withheld.is_some() as u8
         ));
         self.extra_frames += fo.extra.is_some() as usize;
         self.candidates += fo.candidate_measurements;
         self.seen_through += fo.seen_through.len();
+        self.withheld += fo.nearest_withheld.is_some() as usize;
         // The first processed frame pays for shader compilation and table uploads: the
         // mean stage times leave it out (unless it is the only one).
         if self.processed > 0 {
@@ -575,6 +584,7 @@ impl RunState {
             extra_fovea_frames: self.extra_frames,
             candidate_measurements: self.candidates,
             seen_through_tracks: self.seen_through,
+            nearest_withheld_frames: self.withheld,
             skipped: self.skipped,
             disparities,
             truth_path: seq.truth_path.clone(),

@@ -6,7 +6,8 @@
 //! `cargo test` runs a small fixed subset (3 flights). `VIGIL_FULL_SUITE=1` runs all 48
 //! flights plus vigil's own five simulated flights and checks every acceptance target;
 //! `VIGIL_SUITE_FLIGHTS=a,b,…` picks flights by index (48–73: the fresh flights,
-//! `flight_indep::fresh`); `VIGIL_SUITE_HALF=tuning|held_out|fresh` one part. The report (per flight and distributions) is printed and written as JSON to
+//! `flight_indep::fresh`; 74–109: the untouched flights, `flight_indep::untouched`, run
+//! once per landing after its settings are chosen); `VIGIL_SUITE_HALF=tuning|held_out|fresh|untouched` one part. The report (per flight and distributions) is printed and written as JSON to
 //! `$TMPDIR/vigil_vista_suite-<pid>/report.json`.
 
 mod common;
@@ -33,6 +34,7 @@ struct FlightResult {
     kind: String,
     held_out: bool,
     fresh: bool,
+    untouched: bool,
     frames: usize,
     bf: f64,
     disparities: u32,
@@ -150,6 +152,7 @@ fn run_one(spec: &FlightSpec, exec: &Exec, max: Option<usize>) -> FlightResult {
         kind: spec.kind.name().into(),
         held_out: spec.held_out,
         fresh: spec.fresh,
+        untouched: spec.untouched,
         frames: r.frames,
         bf: seq.calib.bf(),
         disparities: r.disparities,
@@ -365,20 +368,22 @@ const SUBSET: [usize; 2] = [0, 36];
 
 #[test]
 fn suite_is_randomised_as_specified() {
-    // The fresh flights follow the suite's 48 with their own names and seeds.
+    // The fresh and the untouched flights follow the suite's 48 with their own names and
+    // seeds.
     let all = flight_indep::all_flights();
-    assert_eq!(all.len(), 74);
+    assert_eq!(all.len(), 110);
     let mut names: Vec<&str> = all.iter().map(|s| s.name.as_str()).collect();
     let mut seeds: Vec<u64> = all.iter().map(|s| s.seed).collect();
     names.sort_unstable();
     names.dedup();
     seeds.sort_unstable();
     seeds.dedup();
-    assert_eq!((names.len(), seeds.len()), (74, 74));
+    assert_eq!((names.len(), seeds.len()), (110, 110));
     for (i, s) in all.iter().enumerate() {
         assert!(s.name.starts_with(&format!("{i:02}_")), "{}", s.name);
-        assert_eq!(s.fresh, i >= 48, "{}", s.name);
-        assert!(!s.fresh || s.held_out, "{}", s.name);
+        assert_eq!(s.fresh, (48..74).contains(&i), "{}", s.name);
+        assert_eq!(s.untouched, i >= 74, "{}", s.name);
+        assert!(!(s.fresh || s.untouched) || s.held_out, "{}", s.name);
     }
     let specs = flight_indep::suite();
     assert!(specs.iter().filter(|s| s.kind != Kind::Free).count() >= 30);
@@ -481,10 +486,11 @@ fn full_suite() {
     .into_iter()
     .filter(|s| match half.as_deref() {
         Some("tuning") => !s.held_out,
-        Some("held_out") => s.held_out && !s.fresh,
+        Some("held_out") => s.held_out && !s.fresh && !s.untouched,
         Some("fresh") => s.fresh,
-        // The acceptance suite: flights 0–47 (the fresh ones only when named).
-        _ => !s.fresh || pick.is_some(),
+        Some("untouched") => s.untouched,
+        // The acceptance suite: flights 0–47 (the fresh and untouched ones only when named).
+        _ => !(s.fresh || s.untouched) || pick.is_some(),
     })
     .collect();
     let own = if half.is_none() {
@@ -497,20 +503,25 @@ fn full_suite() {
     let tuning: Vec<FlightResult> = rs.iter().filter(|r| !r.held_out).cloned().collect();
     let held: Vec<FlightResult> = rs
         .iter()
-        .filter(|r| r.held_out && !r.fresh)
+        .filter(|r| r.held_out && !r.fresh && !r.untouched)
         .cloned()
         .collect();
     let fresh: Vec<FlightResult> = rs.iter().filter(|r| r.fresh).cloned().collect();
+    let untouched: Vec<FlightResult> = rs.iter().filter(|r| r.untouched).cloned().collect();
     let (st, sh, sf) = (summarise(&tuning), summarise(&held), summarise(&fresh));
+    let su = summarise(&untouched);
     print_summary("tuning half", &st);
     print_summary("held-out half", &sh);
     if !fresh.is_empty() {
         print_summary("fresh flights", &sf);
     }
+    if !untouched.is_empty() {
+        print_summary("untouched flights", &su);
+    }
     print_summary("all", &all);
     write_report(
         &root().join("report.json"),
-        &serde_json::json!({"flights": rs, "summary": all, "tuning": st, "held_out": sh, "fresh": sf, "own": own}),
+        &serde_json::json!({"flights": rs, "summary": all, "tuning": st, "held_out": sh, "fresh": sf, "untouched": su, "own": own}),
     );
     let mut missed = Vec::new();
     let mut check = |name: &str, ok: bool, v: String| {

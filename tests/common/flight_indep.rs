@@ -347,6 +347,8 @@ pub struct FlightSpec {
     pub held_out: bool,
     /// One of the fresh flights ([`fresh`]).
     pub fresh: bool,
+    /// One of the untouched flights ([`untouched`]).
+    pub untouched: bool,
 }
 
 /// A truth obstacle as written (world frame).
@@ -417,17 +419,17 @@ pub fn suite() -> Vec<FlightSpec> {
         ],
         0,
         (0x1DE9_0000, 7919),
-        false,
+        Set::Suite,
     )
 }
 
 /// Flights of the given kinds in order, named from index `first`, seeded `base + i·step`;
-/// `fresh` marks [`fresh`] flights (all held out), otherwise the odd ones are held out.
+/// flights of [`fresh`] and [`untouched`] are all held out; of [`suite`], the odd ones.
 fn flights(
     counts: &[(Kind, usize)],
     first: usize,
     (base, step): (u64, u64),
-    fresh: bool,
+    set: Set,
 ) -> Vec<FlightSpec> {
     counts
         .iter()
@@ -437,8 +439,9 @@ fn flights(
             name: format!("{:02}_{}", first + i, kind.name()),
             seed: base + i as u64 * step,
             kind,
-            held_out: fresh || i % 2 == 1,
-            fresh,
+            held_out: set != Set::Suite || i % 2 == 1,
+            fresh: set == Set::Fresh,
+            untouched: set == Set::Untouched,
         })
         .collect()
 }
@@ -461,14 +464,45 @@ pub fn fresh() -> Vec<FlightSpec> {
         ],
         48,
         (0x0F2E_5400, 104_729),
-        true,
+        Set::Fresh,
     )
 }
 
-/// [`suite`] followed by [`fresh`]: index `i` is flight `i` of either.
+/// Which part of the flights a spec belongs to.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Set {
+    Suite,
+    Fresh,
+    Untouched,
+}
+
+/// 36 more flights, indices 74–109 (8 signs, 6 poles, 4 masts, 4 towers, 4 trees, 4
+/// walls, 6 obstacle-free), from other seeds, added in round 15 when [`fresh`] had been
+/// looked at sixteen times. They are run once per landing, after every setting of that
+/// landing is chosen, and never to choose one (README, "Round 15"); the renderer was not
+/// changed for them.
+pub fn untouched() -> Vec<FlightSpec> {
+    flights(
+        &[
+            (Kind::Sign, 8),
+            (Kind::Pole, 6),
+            (Kind::Mast, 4),
+            (Kind::Tower, 4),
+            (Kind::Tree, 4),
+            (Kind::Wall, 4),
+            (Kind::Free, 6),
+        ],
+        74,
+        (0x5EA1_7700, 15_485_863),
+        Set::Untouched,
+    )
+}
+
+/// [`suite`], [`fresh`] and [`untouched`] in that order: index `i` is flight `i` of one.
 pub fn all_flights() -> Vec<FlightSpec> {
     let mut v = suite();
     v.extend(fresh());
+    v.extend(untouched());
     v
 }
 

@@ -33,7 +33,9 @@ use crate::vista::obstacles::{
 };
 use crate::vista::partition::{PartitionMode, PartitionParams};
 use crate::vista::segment::{SegmentError, SegmentParams, Segmentation, Segmenter};
-use crate::vista::tracker::{classify_frame, ObstacleReport, Tracker, TrackerParams};
+use crate::vista::tracker::{
+    classify_frame, visible_centre, ObstacleReport, Tracker, TrackerParams,
+};
 use nalgebra::Vector3;
 use std::sync::Arc;
 use std::time::Instant;
@@ -261,6 +263,10 @@ impl VistaParams {
             // px: there a thin pole 2–3 px wide has its disparity on under 3 % of its
             // track's window, as little as the ghosts the test removes at 640 (README).
             p.tracker.seen_through = 0.05;
+            // Issue 11: a report within 20 m is placed at the centre of what the disparity
+            // shows of it (`vista::tracker`, "Visible extent"). Not below 640 px, where
+            // vigil's own flights and the golden outputs were measured without it.
+            p.tracker.extent_support = 0.25;
         }
         p
     }
@@ -851,7 +857,28 @@ impl VistaPipeline {
             geo,
             pose,
         )?;
-        let classified = classify_frame(tracker, pose, &params.obstacles);
+        let mut classified = classify_frame(tracker, pose, &params.obstacles);
+        let tp = &tracker.params;
+        if tp.extent_support > 0.0 {
+            for o in classified
+                .reports
+                .iter_mut()
+                .filter(|o| o.range <= tp.extent_range)
+            {
+                if let Some(p) = visible_centre(
+                    o,
+                    &disparity.data,
+                    disparity.width,
+                    disparity.height,
+                    geo,
+                    pose,
+                    plane.as_ref(),
+                    tp,
+                ) {
+                    o.position = p;
+                }
+            }
+        }
         tm.tracking = ms(s);
         tm.total = ms(t_all);
         let k = {
@@ -1400,6 +1427,8 @@ mod tests {
         );
         assert_eq!(params.tracker.seen_through, 0.05);
         assert_eq!(VistaParams::for_width(320).tracker.seen_through, 0.0);
+        assert_eq!(params.tracker.extent_support, 0.25);
+        assert_eq!(VistaParams::for_width(320).tracker.extent_support, 0.0);
         let pose = level_pose(0.0);
         let cand = |u: f64, v: f64, d: f64| attention::Candidate {
             pixel: (u, v),

@@ -59,6 +59,24 @@
 //! waits. The withholding track is returned ([`Classified::withheld_by`]) and the run
 //! counts those frames (`frames.csv` column `nearest_withheld`). A candidate with a
 //! single hit does not withhold: one-frame regions are too often speckle.
+//!
+//! # Visible extent **\[choice\]** (issue 11)
+//! A track's centre is the centre of what its measurements covered, and a measurement is
+//! one region: at close range a pole, mast, tower or wall fills the image and the region
+//! is a part of it (the lower pole, a tower's top), while the obstacle's visible centre —
+//! what the evaluation scores, and what a planner wants — is the middle of everything of
+//! it in view. [`visible_centre`] grows the report's projected box (its centre ± its
+//! width and height semi-axes, at least ±2 px) over the frame's full-resolution
+//! disparity: rows above and below while at least `extent_support` of the box's columns
+//! hold the report's disparity (within max(1 px, 15 %)), stepping over runs of up to
+//! `extent_gap` of the box's height without support (a lattice, a textureless band);
+//! then columns left and right over the rows found, the same way. Samples the ground
+//! plane explains (within the same tolerance) are no support, and the scan down stops at
+//! the row where the ground is at the report's disparity (the obstacle's foot). The
+//! report's position becomes the point at the track's depth behind the rectangle's
+//! centre; its range, collision and nearest flags are the track's. Only reports within
+//! `extent_range` are moved: farther out 2·Δr is metres, the region is the whole obstacle,
+//! and a sign's post or the ground at its range would pull the centre off it.
 
 #![allow(non_snake_case)]
 
@@ -129,6 +147,29 @@ pub struct TrackerParams {
     /// Hits an unconfirmed track needs before it withholds the nearest (≥ 1; default 2).
     #[serde(default = "default_withhold_hits")]
     pub withhold_hits: usize,
+    /// Visible extent (module docs, *Visible extent*): the least fraction of a row's
+    /// (column's) samples at the report's disparity for the row (column) to belong to the
+    /// obstacle; 0 = off (the default, and what a parameter file without the key gets).
+    /// `VistaParams::for_width` sets 0.25 at 640 px and wider.
+    #[serde(default)]
+    pub extent_support: f64,
+    /// Visible extent: the longest run of rows (columns) without support that the scan
+    /// steps over, as a fraction of the report's box along that axis (≥ 0; at least
+    /// 2 px). Default 0.3.
+    #[serde(default = "default_extent_gap")]
+    pub extent_gap: f64,
+    /// Visible extent: reports farther than this (m) keep their track's centre. Default
+    /// 20 m.
+    #[serde(default = "default_extent_range")]
+    pub extent_range: f64,
+}
+
+fn default_extent_gap() -> f64 {
+    0.3
+}
+
+fn default_extent_range() -> f64 {
+    20.0
 }
 
 fn default_withhold_nearer() -> f64 {
@@ -160,6 +201,9 @@ impl Default for TrackerParams {
             seen_through: 0.0,
             withhold_nearer: default_withhold_nearer(),
             withhold_hits: default_withhold_hits(),
+            extent_support: 0.0,
+            extent_gap: default_extent_gap(),
+            extent_range: default_extent_range(),
         }
     }
 }
@@ -168,7 +212,7 @@ impl TrackerParams {
     /// Checks every field is finite and in range (`lambda` in (0, 1), `promote` in
     /// (0, 1], `delete` in [0, promote), σ's positive, …); the error names the field.
     pub fn validate(&self) -> Result<(), ObstacleError> {
-        let checks: [(&'static str, f64, bool); 16] = [
+        let checks: [(&'static str, f64, bool); 19] = [
             ("q_pos", self.q_pos, self.q_pos >= 0.0),
             ("q_axes", self.q_axes, self.q_axes >= 0.0),
             ("axes_rel", self.axes_rel, self.axes_rel >= 0.0),
@@ -225,6 +269,13 @@ impl TrackerParams {
                 self.withhold_hits as f64,
                 self.withhold_hits >= 1,
             ),
+            (
+                "extent_support",
+                self.extent_support,
+                (0.0..=1.0).contains(&self.extent_support),
+            ),
+            ("extent_gap", self.extent_gap, self.extent_gap >= 0.0),
+            ("extent_range", self.extent_range, self.extent_range >= 0.0),
         ];
         for (field, v, ok) in checks {
             if !(ok && v.is_finite()) {
@@ -609,6 +660,13 @@ impl Tracker {
     }
 }
 
+/// A disparity is "at" a track's disparity `d` within max([`DISPARITY_TOL_PX`],
+/// [`DISPARITY_TOL_REL`]·d): the candidates' joining tolerance (`AttentionParams`
+/// defaults), used by the free-space test and the visible extent.
+const DISPARITY_TOL_PX: f64 = 1.0;
+/// See [`DISPARITY_TOL_PX`].
+const DISPARITY_TOL_REL: f64 = 0.15;
+
 /// Whether the disparity map sees through track `tr` (module docs, *Free space*).
 fn seen_through(
     tr: &Track,
@@ -621,10 +679,9 @@ fn seen_through(
 ) -> bool {
     const STEP: usize = 2;
     const MIN_SAMPLES: usize = 12;
-    // "at or in front of the track": within max(1 px, 15 %) of its disparity, the
-    // candidates' joining tolerance (`AttentionParams` defaults)
-    const TOL_PX: f64 = 1.0;
-    const TOL_REL: f64 = 0.15;
+    // "at or in front of the track": within the disparity tolerance of its disparity
+    const TOL_PX: f64 = DISPARITY_TOL_PX;
+    const TOL_REL: f64 = DISPARITY_TOL_REL;
     let pc = pose.world_to_cam(&tr.position());
     let Some((u, v)) = geo.project(&pc) else {
         return false;
@@ -654,6 +711,119 @@ fn seen_through(
         }
     }
     samples >= MIN_SAMPLES && (front as f64) < support * samples as f64
+}
+
+/// Visible centre of a reported obstacle (module docs, *Visible extent*): the point at
+/// the report's depth behind the centre of the image rectangle that the disparity map
+/// fills at the report's disparity, grown from the report's projected box. `None` when
+/// the report's centre does not project into the image or the map has the wrong size.
+#[allow(clippy::too_many_arguments)]
+pub fn visible_centre(
+    o: &ObstacleReport,
+    disparity: &[f32],
+    width: usize,
+    height: usize,
+    geo: &StereoGeometry,
+    pose: &CameraPose,
+    ground: Option<&crate::vista::ground::GroundPlane>,
+    p: &TrackerParams,
+) -> Option<[f64; 3]> {
+    let (support, gap) = (p.extent_support, p.extent_gap);
+    let pc = pose.world_to_cam(&Vector3::from(o.position));
+    let (u, v) = geo.project(&pc)?;
+    let (w, h) = (width as f64, height as f64);
+    if !(u >= 0.0 && v >= 0.0 && u < w && v < h) || disparity.len() != width * height {
+        return None;
+    }
+    let d0 = geo.bf() / pc.z;
+    let tol = (DISPARITY_TOL_REL * d0).max(DISPARITY_TOL_PX);
+    let ru = (o.axes[0] * geo.f / pc.z).max(2.0);
+    let rv = (o.axes[1] * geo.f / pc.z).max(2.0);
+    let hit = |x: usize, y: usize| {
+        let d = disparity[y * width + x] as f64;
+        if !(d.is_finite() && d > 0.0 && (d - d0).abs() <= tol) {
+            return false;
+        }
+        match ground {
+            Some(g) => (d - g.disparity_at(x as f64, y as f64)).abs() > tol,
+            None => true,
+        }
+    };
+    let clamp_u = |x: f64| x.clamp(0.0, w - 1.0) as usize;
+    let clamp_v = |y: f64| y.clamp(0.0, h - 1.0) as usize;
+    // the pixels whose centres lie in the box (pixel-index coordinates)
+    let (mut u0, mut u1) = (clamp_u((u - ru).ceil()), clamp_u((u + ru).floor()));
+    let (mut v0, mut v1) = (clamp_v((v - rv).ceil()), clamp_v((v + rv).floor()));
+    let row_ok = |y: usize, u0: usize, u1: usize| {
+        let n = u1 - u0 + 1;
+        let k = (u0..=u1).filter(|&x| hit(x, y)).count();
+        k as f64 >= support * n as f64 && k > 0
+    };
+    let col_ok = |x: usize, v0: usize, v1: usize| {
+        let n = v1 - v0 + 1;
+        let k = (v0..=v1).filter(|&y| hit(x, y)).count();
+        k as f64 >= support * n as f64 && k > 0
+    };
+    // Rows: up, then down, stepping over gaps of up to `gap` of the box's height.
+    let gv = ((gap * 2.0 * rv).round() as usize).max(2);
+    let mut miss = 0;
+    let mut y = v0;
+    while y > 0 && miss <= gv {
+        y -= 1;
+        if row_ok(y, u0, u1) {
+            v0 = y;
+            miss = 0;
+        } else {
+            miss += 1;
+        }
+    }
+    // Nothing standing at this range shows below the row where the ground is at its
+    // disparity (the foot of the obstacle).
+    let foot = ground
+        .filter(|g| g.beta > 1e-9)
+        .map(|g| g.cy + (d0 - g.c - g.a * (u - g.cx)) / g.beta)
+        .map_or(height - 1, |f| f.clamp(v1 as f64, h - 1.0) as usize);
+    let (mut miss, mut y) = (0, v1);
+    while y < foot && miss <= gv {
+        y += 1;
+        if row_ok(y, u0, u1) {
+            v1 = y;
+            miss = 0;
+        } else {
+            miss += 1;
+        }
+    }
+    // Columns over the rows found.
+    let gu = ((gap * 2.0 * ru).round() as usize).max(2);
+    let (mut miss, mut x) = (0, u0);
+    while x > 0 && miss <= gu {
+        x -= 1;
+        if col_ok(x, v0, v1) {
+            u0 = x;
+            miss = 0;
+        } else {
+            miss += 1;
+        }
+    }
+    let (mut miss, mut x) = (0, u1);
+    while x + 1 < width && miss <= gu {
+        x += 1;
+        if col_ok(x, v0, v1) {
+            u1 = x;
+            miss = 0;
+        } else {
+            miss += 1;
+        }
+    }
+    let uc = 0.5 * (u0 + u1) as f64;
+    let vc = 0.5 * (v0 + v1) as f64;
+    let q = Vector3::new(
+        (uc - geo.cx) * pc.z / geo.f,
+        (vc - geo.cy) * pc.z / geo.f,
+        pc.z,
+    );
+    let pw = pose.cam_to_world(&q);
+    Some([pw.x, pw.y, pw.z])
 }
 
 /// The assignment cost of measurement `m` for track `tr` (`νᵀS⁻¹ν` plus the intensity
@@ -727,7 +897,9 @@ impl Track {
 pub struct ObstacleReport {
     /// The track's id ([`Track::id`]).
     pub id: u64,
-    /// Centre (inertial frame, m).
+    /// Centre (inertial frame, m): the track's, or within
+    /// [`TrackerParams::extent_range`] the visible centre the pipeline puts there (module
+    /// docs, *Visible extent*).
     pub position: [f64; 3],
     /// Semi-axes `[w, h, d]` (m).
     pub axes: [f64; 3],
@@ -1380,6 +1552,140 @@ mod tests {
         m.remove("withhold_hits");
         let back: TrackerParams = serde_json::from_value(v).unwrap();
         assert_eq!(back, p);
+    }
+
+    #[test]
+    fn a_report_on_part_of_a_tall_obstacle_moves_to_its_visible_centre() {
+        use crate::vista::ground::GroundPlane;
+        let (w, h) = (320usize, 240usize);
+        let geo = StereoGeometry {
+            f: 400.0,
+            cx: 159.5,
+            cy: 119.5,
+            baseline: 0.5,
+        };
+        let at = pose(0.0);
+        // A pole 20 px wide (columns 150–169) at 10 m (disparity 20) over every row, in
+        // front of a background at 40 m (disparity 5).
+        let pole = |x: usize| (150..=169).contains(&x);
+        let mut disp: Vec<f32> = (0..w * h)
+            .map(|i| if pole(i % w) { 20.0 } else { 5.0 })
+            .collect();
+        let p = TrackerParams {
+            extent_support: 0.25,
+            ..TrackerParams::default()
+        };
+        // The track covers the pole's top: centre at row 60, ±20 rows, ±10 columns.
+        let report_at = |u: f64, v: f64| {
+            let pc = Vector3::new(
+                (u - geo.cx) * 10.0 / geo.f,
+                (v - geo.cy) * 10.0 / geo.f,
+                10.0,
+            );
+            let pw = at.cam_to_world(&pc);
+            ObstacleReport {
+                id: 0,
+                position: [pw.x, pw.y, pw.z],
+                axes: [0.25, 0.5, 0.3],
+                cov: [[0.0; 3]; 3],
+                range: 10.0,
+                confidence: 1.0,
+                collision: true,
+                nearest: true,
+                measured: true,
+                misses_in_a_row: 0,
+            }
+        };
+        let o = report_at(159.5, 60.0);
+        let centre = |disp: &[f32], g: Option<&GroundPlane>, o: &ObstacleReport| {
+            let q = visible_centre(o, disp, w, h, &geo, &at, g, &p).unwrap();
+            let pc = at.world_to_cam(&Vector3::from(q));
+            let (u, v) = geo.project(&pc).unwrap();
+            assert!((pc.z - 10.0).abs() < 1e-9, "depth kept: {}", pc.z);
+            (u, v)
+        };
+        // Every row of the pole is in view: the visible centre is the image's middle row.
+        let (u, v) = centre(&disp, None, &o);
+        assert!(
+            (u - 159.5).abs() < 1e-9 && (v - 119.5).abs() < 1e-9,
+            "({u}, {v})"
+        );
+        // A 4-row band without disparity (12 rows allowed: 0.3 of the 40-row box) is
+        // stepped over; a 30-row band is not, so the pole ends above it (rows 0–129).
+        for y in 100..104 {
+            for x in 150..170 {
+                disp[y * w + x] = f32::NAN;
+            }
+        }
+        assert!((centre(&disp, None, &o).1 - 119.5).abs() < 1e-9);
+        for y in 130..160 {
+            for x in 150..170 {
+                disp[y * w + x] = f32::NAN;
+            }
+        }
+        assert!((centre(&disp, None, &o).1 - 64.5).abs() < 1e-9);
+        for y in 130..160 {
+            for x in 150..170 {
+                disp[y * w + x] = 20.0;
+            }
+        }
+        // A ground plane at the pole's disparity at row 219.5: its samples are no support
+        // and the scan down stops at the pole's foot, so the centre rises.
+        let g = GroundPlane {
+            a: 0.0,
+            beta: 0.2,
+            c: 0.0,
+            cx: geo.cx,
+            cy: geo.cy,
+            normal_cam: [0.0, 1.0, 0.0],
+            height: 2.0,
+            tilt_deg: 0.0,
+            inliers: 0,
+            samples: 0,
+        };
+        let (_, vg) = centre(&disp, Some(&g), &o);
+        assert!(vg > 95.0 && vg < 111.0, "{vg}");
+        // Beside the pole (only background at its disparity) a report keeps its centre.
+        let o2 = report_at(60.0, 60.0);
+        let (u2, v2) = centre(&disp, None, &o2);
+        assert!(
+            (u2 - 60.0).abs() < 1.0 && (v2 - 60.0).abs() < 1.0,
+            "({u2}, {v2})"
+        );
+        // Outside the image or a map of the wrong size: nothing.
+        assert!(
+            visible_centre(&report_at(-50.0, 60.0), &disp, w, h, &geo, &at, None, &p).is_none()
+        );
+        assert!(visible_centre(&o, &disp[1..], w, h, &geo, &at, None, &p).is_none());
+        // Bad values are refused with the field named.
+        for (q, field) in [
+            (
+                TrackerParams {
+                    extent_support: 1.5,
+                    ..p
+                },
+                "extent_support",
+            ),
+            (
+                TrackerParams {
+                    extent_gap: -1.0,
+                    ..p
+                },
+                "extent_gap",
+            ),
+            (
+                TrackerParams {
+                    extent_range: f64::NAN,
+                    ..p
+                },
+                "extent_range",
+            ),
+        ] {
+            match Tracker::new(q) {
+                Err(ObstacleError::Param { field: f, .. }) => assert_eq!(f, field),
+                other => panic!("{field}: {other:?}"),
+            }
+        }
     }
 
     #[test]

@@ -7,7 +7,7 @@
 //! flights plus vigil's own five simulated flights and checks every acceptance target;
 //! `VIGIL_SUITE_FLIGHTS=a,b,…` picks flights by index (48–73: the fresh flights,
 //! `flight_indep::fresh`; 74–109: the untouched flights, `flight_indep::untouched`, run
-//! once per landing after its settings are chosen); `VIGIL_SUITE_HALF=tuning|held_out|fresh|untouched` one part. The report (per flight and distributions) is printed and written as JSON to
+//! after a landing's settings are chosen); `VIGIL_SUITE_HALF=tuning|held_out|fresh|untouched` one part. The report (per flight and distributions) is printed and written as JSON to
 //! `$TMPDIR/vigil_vista_suite-<pid>/report.json`.
 
 mod common;

@@ -478,7 +478,7 @@ enum Set {
 
 /// 36 more flights, indices 74–109 (8 signs, 6 poles, 4 masts, 4 towers, 4 trees, 4
 /// walls, 6 obstacle-free), from other seeds, added in round 15 when [`fresh`] had been
-/// looked at sixteen times. They are run once per landing, after every setting of that
+/// looked at sixteen times. They are run after every setting of a
 /// landing is chosen, and never to choose one (README, "Round 15"); the renderer was not
 /// changed for them.
 pub fn untouched() -> Vec<FlightSpec> {

@@ -667,6 +667,44 @@ const DISPARITY_TOL_PX: f64 = 1.0;
 /// See [`DISPARITY_TOL_PX`].
 const DISPARITY_TOL_REL: f64 = 0.15;
 
+/// The image window of a box centred at `centre` (inertial frame) with width and height
+/// semi-axes `axes[0..2]`: its centre's projection `(u, v)`, its disparity and its
+/// half-extents in pixels (at least 2). `None` when the centre does not project into the
+/// `width × height` image.
+fn image_window(
+    centre: &Vector3<f64>,
+    axes: &[f64; 3],
+    width: usize,
+    height: usize,
+    geo: &StereoGeometry,
+    pose: &CameraPose,
+) -> Option<Window> {
+    let pc = pose.world_to_cam(centre);
+    let (u, v) = geo.project(&pc)?;
+    if !(u >= 0.0 && v >= 0.0 && u < width as f64 && v < height as f64) {
+        return None;
+    }
+    Some(Window {
+        u,
+        v,
+        z: pc.z,
+        d: geo.bf() / pc.z,
+        ru: (axes[0] * geo.f / pc.z).max(2.0),
+        rv: (axes[1] * geo.f / pc.z).max(2.0),
+    })
+}
+
+/// See [`image_window`].
+struct Window {
+    u: f64,
+    v: f64,
+    /// Camera-frame depth of the centre (m).
+    z: f64,
+    d: f64,
+    ru: f64,
+    rv: f64,
+}
+
 /// Whether the disparity map sees through track `tr` (module docs, *Free space*).
 fn seen_through(
     tr: &Track,
@@ -679,22 +717,15 @@ fn seen_through(
 ) -> bool {
     const STEP: usize = 2;
     const MIN_SAMPLES: usize = 12;
-    // "at or in front of the track": within the disparity tolerance of its disparity
-    const TOL_PX: f64 = DISPARITY_TOL_PX;
-    const TOL_REL: f64 = DISPARITY_TOL_REL;
-    let pc = pose.world_to_cam(&tr.position());
-    let Some((u, v)) = geo.project(&pc) else {
+    let Some(Window {
+        u, v, d, ru, rv, ..
+    }) = image_window(&tr.position(), &tr.axes(), width, height, geo, pose)
+    else {
         return false;
     };
     let (w, h) = (width as f64, height as f64);
-    if !(u >= 0.0 && v >= 0.0 && u < w && v < h) {
-        return false;
-    }
-    let d_track = geo.bf() / pc.z;
-    let floor = d_track - (TOL_REL * d_track).max(TOL_PX);
-    let ax = tr.axes();
-    let ru = (ax[0] * geo.f / pc.z).max(2.0);
-    let rv = (ax[1] * geo.f / pc.z).max(2.0);
+    // "at or in front of the track": within the disparity tolerance of its disparity
+    let floor = d - (DISPARITY_TOL_REL * d).max(DISPARITY_TOL_PX);
     let (u0, u1) = ((u - ru).max(0.0) as usize, (u + ru).min(w - 1.0) as usize);
     let (v0, v1) = ((v - rv).max(0.0) as usize, (v + rv).min(h - 1.0) as usize);
     let (mut samples, mut front) = (0usize, 0usize);
@@ -729,16 +760,26 @@ pub fn visible_centre(
     p: &TrackerParams,
 ) -> Option<[f64; 3]> {
     let (support, gap) = (p.extent_support, p.extent_gap);
-    let pc = pose.world_to_cam(&Vector3::from(o.position));
-    let (u, v) = geo.project(&pc)?;
-    let (w, h) = (width as f64, height as f64);
-    if !(u >= 0.0 && v >= 0.0 && u < w && v < h) || disparity.len() != width * height {
+    if disparity.len() != width * height {
         return None;
     }
-    let d0 = geo.bf() / pc.z;
+    let Window {
+        u,
+        v,
+        z,
+        d: d0,
+        ru,
+        rv,
+    } = image_window(
+        &Vector3::from(o.position),
+        &o.axes,
+        width,
+        height,
+        geo,
+        pose,
+    )?;
+    let (w, h) = (width as f64, height as f64);
     let tol = (DISPARITY_TOL_REL * d0).max(DISPARITY_TOL_PX);
-    let ru = (o.axes[0] * geo.f / pc.z).max(2.0);
-    let rv = (o.axes[1] * geo.f / pc.z).max(2.0);
     let hit = |x: usize, y: usize| {
         let d = disparity[y * width + x] as f64;
         if !(d.is_finite() && d > 0.0 && (d - d0).abs() <= tol) {
@@ -749,81 +790,51 @@ pub fn visible_centre(
             None => true,
         }
     };
+    // enough of a line's samples (at least one) at the report's disparity
+    let enough = |k: usize, n: usize| k > 0 && k as f64 >= support * n as f64;
     let clamp_u = |x: f64| x.clamp(0.0, w - 1.0) as usize;
     let clamp_v = |y: f64| y.clamp(0.0, h - 1.0) as usize;
     // the pixels whose centres lie in the box (pixel-index coordinates)
     let (mut u0, mut u1) = (clamp_u((u - ru).ceil()), clamp_u((u + ru).floor()));
     let (mut v0, mut v1) = (clamp_v((v - rv).ceil()), clamp_v((v + rv).floor()));
-    let row_ok = |y: usize, u0: usize, u1: usize| {
-        let n = u1 - u0 + 1;
-        let k = (u0..=u1).filter(|&x| hit(x, y)).count();
-        k as f64 >= support * n as f64 && k > 0
-    };
-    let col_ok = |x: usize, v0: usize, v1: usize| {
-        let n = v1 - v0 + 1;
-        let k = (v0..=v1).filter(|&y| hit(x, y)).count();
-        k as f64 >= support * n as f64 && k > 0
-    };
-    // Rows: up, then down, stepping over gaps of up to `gap` of the box's height.
+    // Rows, up then down (not below the foot: nothing standing at this range shows
+    // below the row where the ground is at its disparity), stepping over gaps of up to
+    // `gap` of the box's height.
+    let row_ok = |y: usize| enough((u0..=u1).filter(|&x| hit(x, y)).count(), u1 - u0 + 1);
     let gv = ((gap * 2.0 * rv).round() as usize).max(2);
-    let mut miss = 0;
-    let mut y = v0;
-    while y > 0 && miss <= gv {
-        y -= 1;
-        if row_ok(y, u0, u1) {
-            v0 = y;
-            miss = 0;
-        } else {
-            miss += 1;
-        }
-    }
-    // Nothing standing at this range shows below the row where the ground is at its
-    // disparity (the foot of the obstacle).
     let foot = ground
         .filter(|g| g.beta > 1e-9)
         .map(|g| g.cy + (d0 - g.c - g.a * (u - g.cx)) / g.beta)
         .map_or(height - 1, |f| f.clamp(v1 as f64, h - 1.0) as usize);
-    let (mut miss, mut y) = (0, v1);
-    while y < foot && miss <= gv {
-        y += 1;
-        if row_ok(y, u0, u1) {
-            v1 = y;
-            miss = 0;
-        } else {
-            miss += 1;
-        }
-    }
-    // Columns over the rows found.
+    v0 = grow(v0, 0, gv, row_ok);
+    v1 = grow(v1, foot, gv, row_ok);
+    // Columns over the rows found, the same way.
+    let col_ok = |x: usize| enough((v0..=v1).filter(|&y| hit(x, y)).count(), v1 - v0 + 1);
     let gu = ((gap * 2.0 * ru).round() as usize).max(2);
-    let (mut miss, mut x) = (0, u0);
-    while x > 0 && miss <= gu {
-        x -= 1;
-        if col_ok(x, v0, v1) {
-            u0 = x;
-            miss = 0;
-        } else {
-            miss += 1;
-        }
-    }
-    let (mut miss, mut x) = (0, u1);
-    while x + 1 < width && miss <= gu {
-        x += 1;
-        if col_ok(x, v0, v1) {
-            u1 = x;
-            miss = 0;
-        } else {
-            miss += 1;
-        }
-    }
+    u0 = grow(u0, 0, gu, col_ok);
+    u1 = grow(u1, width - 1, gu, col_ok);
     let uc = 0.5 * (u0 + u1) as f64;
     let vc = 0.5 * (v0 + v1) as f64;
-    let q = Vector3::new(
-        (uc - geo.cx) * pc.z / geo.f,
-        (vc - geo.cy) * pc.z / geo.f,
-        pc.z,
-    );
+    let q = Vector3::new((uc - geo.cx) * z / geo.f, (vc - geo.cy) * z / geo.f, z);
     let pw = pose.cam_to_world(&q);
     Some([pw.x, pw.y, pw.z])
+}
+
+/// Grows an edge of [`visible_centre`]'s rectangle from line `from` one line at a time
+/// towards `limit` (either side) while `ok` holds, stepping over runs of at most `gap`
+/// lines where it does not; returns the last line where it held (`from` if none).
+fn grow(from: usize, limit: usize, gap: usize, ok: impl Fn(usize) -> bool) -> usize {
+    let (mut edge, mut line, mut miss) = (from, from, 0);
+    while line != limit && miss <= gap {
+        line = if limit > from { line + 1 } else { line - 1 };
+        if ok(line) {
+            edge = line;
+            miss = 0;
+        } else {
+            miss += 1;
+        }
+    }
+    edge
 }
 
 /// The assignment cost of measurement `m` for track `tr` (`νᵀS⁻¹ν` plus the intensity
@@ -998,29 +1009,24 @@ pub fn classify_frame(tracker: &Tracker, pose: &CameraPose, params: &ObstaclePar
             withheld_by: None,
         };
     };
-    let ratio = tracker.params.nearer_tentative;
-    let nearer = (ratio > 0.0)
-        .then(|| {
-            tracker
-                .tracks
-                .iter()
-                .filter(|tr| !tr.confirmed && tr.assigned.is_some())
-                .map(|tr| report(tr, pose, params))
-                .filter(|o| o.collision && o.range < ratio * out[ni].range)
-                .min_by(|a, b| a.range.total_cmp(&b.range))
-        })
-        .flatten();
+    // The nearest unconfirmed track measured this frame, with at least `min_hits` hits,
+    // inside the collision volume at less than `ratio` of the nearest confirmed one's
+    // range (0 = the rule is off).
+    let nearer_unconfirmed = |ratio: f64, min_hits: usize| {
+        tracker
+            .tracks
+            .iter()
+            .filter(|tr| ratio > 0.0 && !tr.confirmed && tr.assigned.is_some())
+            .filter(|tr| tr.hits >= min_hits)
+            .map(|tr| report(tr, pose, params))
+            .filter(|o| o.collision && o.range < ratio * out[ni].range)
+            .min_by(|a, b| a.range.total_cmp(&b.range))
+    };
     let p = &tracker.params;
-    let withheld_by = (nearer.is_none() && p.withhold_nearer > 0.0)
-        .then(|| {
-            tracker
-                .tracks
-                .iter()
-                .filter(|tr| !tr.confirmed && tr.assigned.is_some() && tr.hits >= p.withhold_hits)
-                .map(|tr| report(tr, pose, params))
-                .filter(|o| o.collision && o.range < p.withhold_nearer * out[ni].range)
-                .min_by(|a, b| a.range.total_cmp(&b.range))
-        })
+    let nearer = nearer_unconfirmed(p.nearer_tentative, 1);
+    let withheld_by = nearer
+        .is_none()
+        .then(|| nearer_unconfirmed(p.withhold_nearer, p.withhold_hits))
         .flatten();
     match nearer {
         Some(mut o) => {

@@ -6,8 +6,10 @@
 //! `cargo test` runs a small fixed subset (3 flights). `VIGIL_FULL_SUITE=1` runs all 48
 //! flights plus vigil's own five simulated flights and checks every acceptance target;
 //! `VIGIL_SUITE_FLIGHTS=a,b,…` picks flights by index (48–73: the fresh flights,
-//! `flight_indep::fresh`; 74–109: the untouched flights, `flight_indep::untouched`, run
-//! after a landing's settings are chosen); `VIGIL_SUITE_HALF=tuning|held_out|fresh|untouched` one part. The report (per flight and distributions) is printed and written as JSON to
+//! `flight_indep::fresh`; 74–109: the untouched flights, `flight_indep::untouched`, tuning
+//! data since round 16; 110–145: the sealed flights, `flight_indep::sealed`, run only after
+//! a landing's settings are chosen); `VIGIL_SUITE_HALF=tuning|held_out|fresh|untouched|sealed`
+//! one part. The report (per flight and distributions) is printed and written as JSON to
 //! `$TMPDIR/vigil_vista_suite-<pid>/report.json`.
 
 mod common;
@@ -35,6 +37,7 @@ struct FlightResult {
     held_out: bool,
     fresh: bool,
     untouched: bool,
+    sealed: bool,
     frames: usize,
     bf: f64,
     disparities: u32,
@@ -153,6 +156,7 @@ fn run_one(spec: &FlightSpec, exec: &Exec, max: Option<usize>) -> FlightResult {
         held_out: spec.held_out,
         fresh: spec.fresh,
         untouched: spec.untouched,
+        sealed: spec.sealed,
         frames: r.frames,
         bf: seq.calib.bf(),
         disparities: r.disparities,
@@ -368,22 +372,33 @@ const SUBSET: [usize; 2] = [0, 36];
 
 #[test]
 fn suite_is_randomised_as_specified() {
-    // The fresh and the untouched flights follow the suite's 48 with their own names and
-    // seeds.
+    // The fresh, untouched and sealed flights follow the suite's 48 with their own names
+    // and seeds.
     let all = flight_indep::all_flights();
-    assert_eq!(all.len(), 110);
+    assert_eq!(all.len(), 146);
     let mut names: Vec<&str> = all.iter().map(|s| s.name.as_str()).collect();
     let mut seeds: Vec<u64> = all.iter().map(|s| s.seed).collect();
     names.sort_unstable();
     names.dedup();
     seeds.sort_unstable();
     seeds.dedup();
-    assert_eq!((names.len(), seeds.len()), (110, 110));
+    assert_eq!((names.len(), seeds.len()), (146, 146));
     for (i, s) in all.iter().enumerate() {
         assert!(s.name.starts_with(&format!("{i:02}_")), "{}", s.name);
         assert_eq!(s.fresh, (48..74).contains(&i), "{}", s.name);
-        assert_eq!(s.untouched, i >= 74, "{}", s.name);
-        assert!(!(s.fresh || s.untouched) || s.held_out, "{}", s.name);
+        assert_eq!(s.untouched, (74..110).contains(&i), "{}", s.name);
+        assert_eq!(s.sealed, i >= 110, "{}", s.name);
+        let extra = s.fresh || s.untouched || s.sealed;
+        assert!(!extra || s.held_out, "{}", s.name);
+        assert_eq!(
+            [s.fresh, s.untouched, s.sealed]
+                .iter()
+                .filter(|&&b| b)
+                .count(),
+            usize::from(extra),
+            "{}",
+            s.name
+        );
     }
     let specs = flight_indep::suite();
     assert!(specs.iter().filter(|s| s.kind != Kind::Free).count() >= 30);
@@ -486,11 +501,12 @@ fn full_suite() {
     .into_iter()
     .filter(|s| match half.as_deref() {
         Some("tuning") => !s.held_out,
-        Some("held_out") => s.held_out && !s.fresh && !s.untouched,
+        Some("held_out") => s.held_out && !s.fresh && !s.untouched && !s.sealed,
         Some("fresh") => s.fresh,
         Some("untouched") => s.untouched,
-        // The acceptance suite: flights 0–47 (the fresh and untouched ones only when named).
-        _ => !(s.fresh || s.untouched) || pick.is_some(),
+        Some("sealed") => s.sealed,
+        // The acceptance suite: flights 0–47 (the others only when named).
+        _ => !(s.fresh || s.untouched || s.sealed) || pick.is_some(),
     })
     .collect();
     let own = if half.is_none() {
@@ -503,13 +519,15 @@ fn full_suite() {
     let tuning: Vec<FlightResult> = rs.iter().filter(|r| !r.held_out).cloned().collect();
     let held: Vec<FlightResult> = rs
         .iter()
-        .filter(|r| r.held_out && !r.fresh && !r.untouched)
+        .filter(|r| r.held_out && !r.fresh && !r.untouched && !r.sealed)
         .cloned()
         .collect();
     let fresh: Vec<FlightResult> = rs.iter().filter(|r| r.fresh).cloned().collect();
     let untouched: Vec<FlightResult> = rs.iter().filter(|r| r.untouched).cloned().collect();
     let (st, sh, sf) = (summarise(&tuning), summarise(&held), summarise(&fresh));
     let su = summarise(&untouched);
+    let sealed: Vec<FlightResult> = rs.iter().filter(|r| r.sealed).cloned().collect();
+    let ss = summarise(&sealed);
     print_summary("tuning half", &st);
     print_summary("held-out half", &sh);
     if !fresh.is_empty() {
@@ -518,10 +536,13 @@ fn full_suite() {
     if !untouched.is_empty() {
         print_summary("untouched flights", &su);
     }
+    if !sealed.is_empty() {
+        print_summary("sealed flights", &ss);
+    }
     print_summary("all", &all);
     write_report(
         &root().join("report.json"),
-        &serde_json::json!({"flights": rs, "summary": all, "tuning": st, "held_out": sh, "fresh": sf, "untouched": su, "own": own}),
+        &serde_json::json!({"flights": rs, "summary": all, "tuning": st, "held_out": sh, "fresh": sf, "untouched": su, "sealed": ss, "own": own}),
     );
     let mut missed = Vec::new();
     let mut check = |name: &str, ok: bool, v: String| {
@@ -746,6 +767,18 @@ fn suite_diagnose() {
         }
         if let Some(g) = env("VIGIL_DIAG_EXTENT_V") {
             params.obstacles.collision_extent_vertical = g;
+        }
+        if let Some(g) = env("VIGIL_DIAG_EXTENT_DEPTH") {
+            params.tracker.extent_depth = g != 0.0;
+        }
+        if let Some(g) = env("VIGIL_DIAG_EXTENT_TRANSPARENT") {
+            params.tracker.extent_transparent = g != 0.0;
+        }
+        if let Some(g) = env("VIGIL_DIAG_EXTENT_RANGE") {
+            params.tracker.extent_range = g;
+        }
+        if let Some(g) = env("VIGIL_DIAG_EXTENT_SUPPORT") {
+            params.tracker.extent_support = g;
         }
         if let Some(g) = env("VIGIL_DIAG_NEARER") {
             params.tracker.nearer_tentative = g;

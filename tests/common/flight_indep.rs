@@ -349,6 +349,8 @@ pub struct FlightSpec {
     pub fresh: bool,
     /// One of the untouched flights ([`untouched`]).
     pub untouched: bool,
+    /// One of the sealed flights ([`sealed`]).
+    pub sealed: bool,
 }
 
 /// A truth obstacle as written (world frame).
@@ -442,6 +444,7 @@ fn flights(
             held_out: set != Set::Suite || i % 2 == 1,
             fresh: set == Set::Fresh,
             untouched: set == Set::Untouched,
+            sealed: set == Set::Sealed,
         })
         .collect()
 }
@@ -474,13 +477,15 @@ enum Set {
     Suite,
     Fresh,
     Untouched,
+    Sealed,
 }
 
 /// 36 more flights, indices 74–109 (8 signs, 6 poles, 4 masts, 4 towers, 4 trees, 4
 /// walls, 6 obstacle-free), from other seeds, added in round 15 when [`fresh`] had been
-/// looked at sixteen times. They are run after every setting of a
-/// landing is chosen, and never to choose one (README, "Round 15"); the renderer was not
-/// changed for them.
+/// looked at sixteen times; the renderer was not changed for them. They were run twice
+/// in round 15, after that landing's settings were chosen; in round 16 their misses
+/// were examined frame by frame, so from then on they are tuning data like [`fresh`],
+/// and [`sealed`] stands for unseen flights.
 pub fn untouched() -> Vec<FlightSpec> {
     flights(
         &[
@@ -498,11 +503,34 @@ pub fn untouched() -> Vec<FlightSpec> {
     )
 }
 
-/// [`suite`], [`fresh`] and [`untouched`] in that order: index `i` is flight `i` of one.
+/// 36 more flights, indices 110–145 (the same kinds and counts as [`untouched`]), from
+/// other seeds, added in round 16 before any of them was rendered. They are run only
+/// after every setting of a landing is chosen, never to choose one, and never examined
+/// frame by frame; every run is listed in the README ("Round 16").
+pub fn sealed() -> Vec<FlightSpec> {
+    flights(
+        &[
+            (Kind::Sign, 8),
+            (Kind::Pole, 6),
+            (Kind::Mast, 4),
+            (Kind::Tower, 4),
+            (Kind::Tree, 4),
+            (Kind::Wall, 4),
+            (Kind::Free, 6),
+        ],
+        110,
+        (0x2B7D_4E00, 32_452_843),
+        Set::Sealed,
+    )
+}
+
+/// [`suite`], [`fresh`], [`untouched`] and [`sealed`] in that order: index `i` is flight
+/// `i` of one.
 pub fn all_flights() -> Vec<FlightSpec> {
     let mut v = suite();
     v.extend(fresh());
     v.extend(untouched());
+    v.extend(sealed());
     v
 }
 

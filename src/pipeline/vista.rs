@@ -267,6 +267,8 @@ impl VistaParams {
             // shows of it (`vista::tracker`, "Visible extent"). Not below 640 px, where
             // vigil's own flights and the golden outputs were measured without it.
             p.tracker.extent_support = 0.25;
+            p.tracker.extent_transparent = true;
+            p.tracker.extent_depth = true;
         }
         p
     }
@@ -1429,6 +1431,9 @@ mod tests {
         assert_eq!(VistaParams::for_width(320).tracker.seen_through, 0.0);
         assert_eq!(params.tracker.extent_support, 0.25);
         assert_eq!(VistaParams::for_width(320).tracker.extent_support, 0.0);
+        assert!(params.tracker.extent_transparent && params.tracker.extent_depth);
+        let small = VistaParams::for_width(320).tracker;
+        assert!(!small.extent_transparent && !small.extent_depth);
         let pose = level_pose(0.0);
         let cand = |u: f64, v: f64, d: f64| attention::Candidate {
             pixel: (u, v),

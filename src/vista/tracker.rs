@@ -77,6 +77,23 @@
 //! centre; its range, collision and nearest flags are the track's. Only reports within
 //! `extent_range` are moved: farther out 2·Δr is metres, the region is the whole obstacle,
 //! and a sign's post or the ground at its range would pull the centre off it.
+//!
+//! With `extent_transparent` (round 16) a line without enough support is stepped over
+//! whatever its length when it is *framed* — it holds support in its first and its last
+//! quarter — and fewer than `extent_support` of its samples carry another disparity: the
+//! textureless face of a wall between its textured edges. Sky (no support at all) and a
+//! post below a panel (support in the middle only) are not framed; only a line with
+//! support moves an edge of the rectangle.
+//!
+//! # Visible depth **\[choice\]** (issue 11, round 16)
+//! The track's depth is the depth of what its regions covered, the front of a tree's
+//! crown or of a tower, while the visible centre lies behind it. With `extent_depth`, the
+//! report's depth becomes the mean of the median depths of its rectangle's two side
+//! bands (an eighth of its width each), over samples from its disparity back to a depth
+//! as deep as the rectangle is wide: at the silhouette of a round body (sphere, cylinder)
+//! the surface is at the body's centre depth, and for a plane at an angle the mean of its
+//! two ends is its middle. A flat face keeps its depth. The result is kept between the
+//! track's depth and that plus half the rectangle's width.
 
 #![allow(non_snake_case)]
 
@@ -162,6 +179,18 @@ pub struct TrackerParams {
     /// 20 m.
     #[serde(default = "default_extent_range")]
     pub extent_range: f64,
+    /// Visible extent, depth (module docs, *Visible depth*): the report's depth becomes
+    /// the mean of the depths at the two side edges of its rectangle. Off by default and
+    /// for a parameter file without the key; `VistaParams::for_width` turns it on at
+    /// 640 px and wider.
+    #[serde(default)]
+    pub extent_depth: bool,
+    /// Visible extent: a row (column) with too little support but fewer samples of
+    /// another disparity than `extent_support` of it (a textureless face, sky) is stepped
+    /// over whatever its length. Off by default and for a parameter file without the
+    /// key.
+    #[serde(default)]
+    pub extent_transparent: bool,
 }
 
 fn default_extent_gap() -> f64 {
@@ -204,6 +233,8 @@ impl Default for TrackerParams {
             extent_support: 0.0,
             extent_gap: default_extent_gap(),
             extent_range: default_extent_range(),
+            extent_depth: false,
+            extent_transparent: false,
         }
     }
 }
@@ -759,6 +790,45 @@ pub fn visible_centre(
     ground: Option<&crate::vista::ground::GroundPlane>,
     p: &TrackerParams,
 ) -> Option<[f64; 3]> {
+    visible_rect(o, disparity, width, height, geo, pose, ground, p).map(|r| r.centre(geo, pose))
+}
+
+/// The image rectangle [`visible_centre`] grows for a report, with the report's depth.
+#[derive(Clone, Copy, Debug)]
+struct VisibleRect {
+    /// First and last column (pixel indices).
+    u: (usize, usize),
+    /// First and last row.
+    v: (usize, usize),
+    /// Camera-frame depth of the report (m; the side depth when
+    /// [`TrackerParams::extent_depth`] is on).
+    z: f64,
+}
+
+impl VisibleRect {
+    /// The point at depth `z` behind the rectangle's centre (inertial frame).
+    fn centre(&self, geo: &StereoGeometry, pose: &CameraPose) -> [f64; 3] {
+        let uc = 0.5 * (self.u.0 + self.u.1) as f64;
+        let vc = 0.5 * (self.v.0 + self.v.1) as f64;
+        let z = self.z;
+        let q = Vector3::new((uc - geo.cx) * z / geo.f, (vc - geo.cy) * z / geo.f, z);
+        let pw = pose.cam_to_world(&q);
+        [pw.x, pw.y, pw.z]
+    }
+}
+
+/// [`visible_centre`]'s rectangle (`None` as there).
+#[allow(clippy::too_many_arguments)]
+fn visible_rect(
+    o: &ObstacleReport,
+    disparity: &[f32],
+    width: usize,
+    height: usize,
+    geo: &StereoGeometry,
+    pose: &CameraPose,
+    ground: Option<&crate::vista::ground::GroundPlane>,
+    p: &TrackerParams,
+) -> Option<VisibleRect> {
     let (support, gap) = (p.extent_support, p.extent_gap);
     if disparity.len() != width * height {
         return None;
@@ -780,18 +850,46 @@ pub fn visible_centre(
     )?;
     let (w, h) = (width as f64, height as f64);
     let tol = (DISPARITY_TOL_REL * d0).max(DISPARITY_TOL_PX);
+    // a sample the ground plane explains
+    let hit_ground = |x: usize, y: usize, d: f64| {
+        ground.is_some_and(|g| (d - g.disparity_at(x as f64, y as f64)).abs() <= tol)
+    };
     let hit = |x: usize, y: usize| {
         let d = disparity[y * width + x] as f64;
-        if !(d.is_finite() && d > 0.0 && (d - d0).abs() <= tol) {
-            return false;
-        }
-        match ground {
-            Some(g) => (d - g.disparity_at(x as f64, y as f64)).abs() > tol,
-            None => true,
-        }
+        d.is_finite() && d > 0.0 && (d - d0).abs() <= tol && !hit_ground(x, y, d)
+    };
+    // a valid sample of another disparity than the report's, the ground left out
+    let other = |x: usize, y: usize| {
+        let d = disparity[y * width + x] as f64;
+        d.is_finite() && d > 0.0 && (d - d0).abs() > tol && !hit_ground(x, y, d)
     };
     // enough of a line's samples (at least one) at the report's disparity
     let enough = |k: usize, n: usize| k > 0 && k as f64 >= support * n as f64;
+    // A line's state from its samples in order: support, or transparent when it holds
+    // too few samples of another disparity and is framed (samples at the report's
+    // disparity in its first and its last quarter: a face between its edges, not a post
+    // below a panel).
+    let state = |line: &mut dyn Iterator<Item = (bool, bool)>| {
+        let (mut n, mut hits, mut others) = (0usize, 0usize, 0usize);
+        let (mut first, mut last) = (usize::MAX, 0usize);
+        for (i, (hit, oth)) in line.enumerate() {
+            n += 1;
+            if hit {
+                hits += 1;
+                first = first.min(i);
+                last = i;
+            }
+            others += usize::from(oth);
+        }
+        let framed = hits > 0 && 4 * first < n && 4 * last >= 3 * n;
+        if enough(hits, n) {
+            Line::Support
+        } else if p.extent_transparent && framed && (others as f64) < support * n as f64 {
+            Line::Transparent
+        } else {
+            Line::Miss
+        }
+    };
     let clamp_u = |x: f64| x.clamp(0.0, w - 1.0) as usize;
     let clamp_v = |y: f64| y.clamp(0.0, h - 1.0) as usize;
     // the pixels whose centres lie in the box (pixel-index coordinates)
@@ -800,7 +898,7 @@ pub fn visible_centre(
     // Rows, up then down (not below the foot: nothing standing at this range shows
     // below the row where the ground is at its disparity), stepping over gaps of up to
     // `gap` of the box's height.
-    let row_ok = |y: usize| enough((u0..=u1).filter(|&x| hit(x, y)).count(), u1 - u0 + 1);
+    let row_ok = |y: usize| state(&mut (u0..=u1).map(|x| (hit(x, y), other(x, y))));
     let gv = ((gap * 2.0 * rv).round() as usize).max(2);
     let foot = ground
         .filter(|g| g.beta > 1e-9)
@@ -809,29 +907,107 @@ pub fn visible_centre(
     v0 = grow(v0, 0, gv, row_ok);
     v1 = grow(v1, foot, gv, row_ok);
     // Columns over the rows found, the same way.
-    let col_ok = |x: usize| enough((v0..=v1).filter(|&y| hit(x, y)).count(), v1 - v0 + 1);
+    let col_ok = |x: usize| state(&mut (v0..=v1).map(|y| (hit(x, y), other(x, y))));
     let gu = ((gap * 2.0 * ru).round() as usize).max(2);
     u0 = grow(u0, 0, gu, col_ok);
     u1 = grow(u1, width - 1, gu, col_ok);
-    let uc = 0.5 * (u0 + u1) as f64;
-    let vc = 0.5 * (v0 + v1) as f64;
-    let q = Vector3::new((uc - geo.cx) * z / geo.f, (vc - geo.cy) * z / geo.f, z);
-    let pw = pose.cam_to_world(&q);
-    Some([pw.x, pw.y, pw.z])
+    let z = if p.extent_depth {
+        side_depth(
+            disparity,
+            width,
+            (u0, u1),
+            (v0, v1),
+            z,
+            d0,
+            geo,
+            &hit_ground,
+        )
+        .unwrap_or(z)
+    } else {
+        z
+    };
+    Some(VisibleRect {
+        u: (u0, u1),
+        v: (v0, v1),
+        z,
+    })
+}
+
+/// The depth of a report's centre from the side edges of its rectangle (module docs,
+/// *Visible depth*): the mean of the median depths of the two edge bands (an eighth of
+/// the rectangle's width each, at least 2 columns), over the samples from the report's
+/// disparity (within the tolerance) back to a depth as deep as the rectangle is wide,
+/// the ground plane's samples left out. Kept between `z` and `z` plus half the
+/// rectangle's width. `None` when the rectangle is under 5 columns wide or an edge has
+/// too few samples (8, and a tenth of its band).
+#[allow(clippy::too_many_arguments)]
+fn side_depth(
+    disparity: &[f32],
+    width: usize,
+    (u0, u1): (usize, usize),
+    (v0, v1): (usize, usize),
+    z: f64,
+    d0: f64,
+    geo: &StereoGeometry,
+    on_ground: &impl Fn(usize, usize, f64) -> bool,
+) -> Option<f64> {
+    let cols = u1 - u0 + 1;
+    if cols < 5 || z <= 0.0 {
+        return None;
+    }
+    let bf = geo.bf();
+    let metric_width = cols as f64 * z / geo.f;
+    let d_hi = d0 + (DISPARITY_TOL_REL * d0).max(DISPARITY_TOL_PX);
+    let d_lo = (bf / (z + metric_width)).min(d0 - (DISPARITY_TOL_REL * d0).max(DISPARITY_TOL_PX));
+    let band = (cols / 8).max(2);
+    let edge = |xs: std::ops::RangeInclusive<usize>| -> Option<f64> {
+        let n = (xs.end() - xs.start() + 1) * (v1 - v0 + 1);
+        let mut depths: Vec<f64> = Vec::new();
+        for y in v0..=v1 {
+            for x in xs.clone() {
+                let d = disparity[y * width + x] as f64;
+                if d.is_finite() && d > 0.0 && d >= d_lo && d <= d_hi && !on_ground(x, y, d) {
+                    depths.push(bf / d);
+                }
+            }
+        }
+        if depths.len() < 8 || (depths.len() as f64) < 0.1 * n as f64 {
+            return None;
+        }
+        let m = depths.len() / 2;
+        Some(*depths.select_nth_unstable_by(m, f64::total_cmp).1)
+    };
+    let left = edge(u0..=u0 + band - 1)?;
+    let right = edge(u1 + 1 - band..=u1)?;
+    Some((0.5 * (left + right)).clamp(z, z + 0.5 * metric_width))
+}
+
+/// What one row (column) of [`visible_centre`]'s scan holds.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Line {
+    /// Enough samples at the report's disparity.
+    Support,
+    /// Too few, and too few of another disparity to say it is not the obstacle.
+    Transparent,
+    /// Neither.
+    Miss,
 }
 
 /// Grows an edge of [`visible_centre`]'s rectangle from line `from` one line at a time
-/// towards `limit` (either side) while `ok` holds, stepping over runs of at most `gap`
-/// lines where it does not; returns the last line where it held (`from` if none).
-fn grow(from: usize, limit: usize, gap: usize, ok: impl Fn(usize) -> bool) -> usize {
+/// towards `limit` (either side) while lines hold support, stepping over runs of at most
+/// `gap` missed lines (transparent ones do not count); returns the last line with
+/// support (`from` if none).
+fn grow(from: usize, limit: usize, gap: usize, state: impl Fn(usize) -> Line) -> usize {
     let (mut edge, mut line, mut miss) = (from, from, 0);
     while line != limit && miss <= gap {
         line = if limit > from { line + 1 } else { line - 1 };
-        if ok(line) {
-            edge = line;
-            miss = 0;
-        } else {
-            miss += 1;
+        match state(line) {
+            Line::Support => {
+                edge = line;
+                miss = 0;
+            }
+            Line::Transparent => {}
+            Line::Miss => miss += 1,
         }
     }
     edge
@@ -1558,6 +1734,158 @@ mod tests {
         m.remove("withhold_hits");
         let back: TrackerParams = serde_json::from_value(v).unwrap();
         assert_eq!(back, p);
+    }
+
+    #[test]
+    fn a_textureless_face_is_spanned_between_its_edges_and_a_round_body_is_placed_behind_its_front()
+    {
+        let (w, h) = (320usize, 240usize);
+        let geo = StereoGeometry {
+            f: 400.0,
+            cx: 159.5,
+            cy: 119.5,
+            baseline: 0.5,
+        };
+        let at = pose(0.0);
+        let report_at = |u: f64, v: f64, z: f64| {
+            let pc = Vector3::new((u - geo.cx) * z / geo.f, (v - geo.cy) * z / geo.f, z);
+            let pw = at.cam_to_world(&pc);
+            ObstacleReport {
+                id: 0,
+                position: [pw.x, pw.y, pw.z],
+                axes: [0.25, 0.5, 0.3],
+                cov: [[0.0; 3]; 3],
+                range: z,
+                confidence: 1.0,
+                collision: true,
+                nearest: true,
+                measured: true,
+                misses_in_a_row: 0,
+            }
+        };
+        let off = TrackerParams {
+            extent_support: 0.25,
+            ..TrackerParams::default()
+        };
+        let on = TrackerParams {
+            extent_transparent: true,
+            extent_depth: true,
+            ..off
+        };
+        let centre = |disp: &[f32], o: &ObstacleReport, p: &TrackerParams| {
+            let q = visible_centre(o, disp, w, h, &geo, &at, None, p).unwrap();
+            let pc = at.world_to_cam(&Vector3::from(q));
+            let (u, v) = geo.project(&pc).unwrap();
+            (u, v, pc.z)
+        };
+        // A wall at 10 m (disparity 20), columns 60–259 and rows 40–199, textured only
+        // along its border (20 columns at the sides, 8 rows at the top and bottom); no disparity inside; background at 40 m (disparity 5).
+        let wall = |inside: f32| -> Vec<f32> {
+            (0..w * h)
+                .map(|i| {
+                    let (x, y) = (i % w, i / w);
+                    if !((60..=259).contains(&x) && (40..=199).contains(&y)) {
+                        5.0
+                    } else if x <= 79 || x >= 240 || y <= 47 || y >= 192 {
+                        20.0
+                    } else {
+                        inside
+                    }
+                })
+                .collect()
+        };
+        let disp = wall(f32::NAN);
+        // The report sits on the wall's left edge (±10 columns, ±20 rows).
+        let o = report_at(70.0, 120.0, 10.0);
+        // Without transparency the rectangle ends where the edge's support does.
+        let (u, v, z) = centre(&disp, &o, &off);
+        assert!(
+            (u - 70.0).abs() < 1e-9 && (v - 119.5).abs() < 1e-9,
+            "({u}, {v})"
+        );
+        assert!((z - 10.0).abs() < 1e-9);
+        // With it the interior columns (support only at the top and bottom edges, nothing
+        // else) are stepped over up to the right edge: the wall's middle, depth kept
+        // (a flat face: both side edges at 10 m).
+        let (u, v, z) = centre(&disp, &o, &on);
+        assert!(
+            (u - 159.5).abs() < 1e-9 && (v - 119.5).abs() < 1e-9,
+            "({u}, {v})"
+        );
+        assert!((z - 10.0).abs() < 1e-9, "{z}");
+        // A farther surface seen through the middle is not the wall: no stepping.
+        let (u, _, _) = centre(&wall(12.0), &o, &on);
+        assert!((u - 70.0).abs() < 1e-9, "{u}");
+        // Without the right edge no line past the left one has support: the rectangle
+        // ends there.
+        let mut open_right = disp.clone();
+        for y in 40..=199 {
+            for x in 240..=259 {
+                open_right[y * w + x] = 5.0;
+            }
+        }
+        let (u, _, _) = centre(&open_right, &o, &on);
+        assert!((u - 70.0).abs() < 1e-9, "{u}");
+        // Support in the middle of a line only (a post below a panel) does not frame it.
+        let mut post = vec![5.0f32; w * h];
+        for y in 0..h {
+            for x in 150..=169 {
+                post[y * w + x] = 20.0;
+            }
+        }
+        for y in 20..=60 {
+            for x in 100..=219 {
+                post[y * w + x] = 20.0;
+            }
+        }
+        for y in 61..h {
+            for x in (100..=219).filter(|x| !(150..=169).contains(x)) {
+                post[y * w + x] = f32::NAN;
+            }
+        }
+        let panel = TrackerParams {
+            extent_depth: false,
+            ..on
+        };
+        let mut o_panel = report_at(159.5, 40.0, 10.0);
+        o_panel.axes = [1.5, 0.5, 0.1];
+        let (_, v, _) = centre(&post, &o_panel, &panel);
+        assert!((v - 40.0).abs() < 1e-9, "{v}");
+        // A round body: a cylinder of radius 1.5 m whose axis is 11.5 m away, columns
+        // 100–219 (edges at 11.5 m, front at 10 m); the track's depth is 10.5 m. The side
+        // edges put the centre behind that, at most half the width (1.6 m) further.
+        let bf = geo.f * geo.baseline;
+        let mut round = vec![5.0f32; w * h];
+        for y in 0..h {
+            for x in 100..=219 {
+                let xm = (x as f64 - geo.cx) * 10.5 / geo.f;
+                let zc = 11.5 - (1.5f64 * 1.5 - xm * xm).max(0.0).sqrt();
+                round[y * w + x] = (bf / zc) as f32;
+            }
+        }
+        let o_round = report_at(159.5, 119.5, 10.5);
+        let (u, _, z) = centre(&round, &o_round, &on);
+        assert!((u - 159.5).abs() < 1e-9, "{u}");
+        assert!(z > 10.7 && z < 11.6, "{z}");
+        let (_, _, z_off) = centre(&round, &o_round, &off);
+        assert!((z_off - 10.5).abs() < 1e-9);
+        // A plane at an angle (9 m at its left edge, 11 m at its right): the mean of the
+        // side edges is its middle, the track's depth.
+        let mut slant = vec![5.0f32; w * h];
+        for y in 0..h {
+            for x in 100..=219 {
+                let zc = 9.0 + 2.0 * (x - 100) as f64 / 119.0;
+                slant[y * w + x] = (bf / zc) as f32;
+            }
+        }
+        let (_, _, z) = centre(&slant, &report_at(159.5, 119.5, 10.0), &on);
+        assert!((z - 10.0).abs() < 0.15, "{z}");
+        // A parameter file without the keys gets them off.
+        let mut v = serde_json::to_value(on).unwrap();
+        let m = v.as_object_mut().unwrap();
+        assert!(m.remove("extent_transparent").is_some() && m.remove("extent_depth").is_some());
+        let back: TrackerParams = serde_json::from_value(v).unwrap();
+        assert_eq!(back, off);
     }
 
     #[test]

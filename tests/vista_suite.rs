@@ -801,6 +801,9 @@ fn suite_diagnose() {
         if let Some(m) = env("VIGIL_DIAG_SPLIT") {
             params.obstacles.split_min_sectors = m as usize;
         }
+        if let Some(m) = env("VIGIL_DIAG_SPLIT_FAR_RANGE") {
+            params.obstacles.split_far_range = m;
+        }
         if let Some(m) = env("VIGIL_DIAG_SPLIT_FAR") {
             params.obstacles.split_far = m != 0.0;
         }

@@ -267,8 +267,14 @@ impl VistaParams {
             // shows of it (`vista::tracker`, "Visible extent"). Not below 640 px, where
             // vigil's own flights and the golden outputs were measured without it.
             p.tracker.extent_support = 0.25;
+            // Round 16: textureless faces between their edges, and depth from the side
+            // edges (same section).
             p.tracker.extent_transparent = true;
             p.tracker.extent_depth = true;
+            // Round 16: regions from 30 m on that pass the boundary tests are split by
+            // disparity too (a tree against the tree line is one region with it; README).
+            p.obstacles.split_far = true;
+            p.obstacles.split_far_range = 30.0;
         }
         p
     }
@@ -1434,6 +1440,8 @@ mod tests {
         assert!(params.tracker.extent_transparent && params.tracker.extent_depth);
         let small = VistaParams::for_width(320).tracker;
         assert!(!small.extent_transparent && !small.extent_depth);
+        assert!(params.obstacles.split_far && params.obstacles.split_far_range == 30.0);
+        assert!(!VistaParams::for_width(320).obstacles.split_far);
         let pose = level_pose(0.0);
         let cand = |u: f64, v: f64, d: f64| attention::Candidate {
             pixel: (u, v),

@@ -423,6 +423,11 @@ pub struct ObstacleParams {
     /// panel of the same brightness as the building behind it). Off by default.
     #[serde(default)]
     pub split_far: bool,
+    /// With `split_far`: only regions at least this far (m, from their median
+    /// disparity) are split; 0 = every range (the default, and what a parameter file
+    /// without the key gets).
+    #[serde(default)]
+    pub split_far_range: f64,
     /// Smallest fill of a region's image ellipse: its pixel area over `π·a·b` (a, b: the
     /// 2σ semi-axes of its second moments; about 1 for a solid ellipse or rectangle). A
     /// region of scattered sectors (an arc of tiny sectors around the fovea centre with a
@@ -493,6 +498,7 @@ impl Default for ObstacleParams {
             split_min_area_px: 400.0,
             split_tol: 0.5,
             split_far: false,
+            split_far_range: 0.0,
             tracking: Volume {
                 s_min: 2.0,
                 s_max: 80.0,
@@ -616,6 +622,11 @@ impl ObstacleParams {
             "split_tol",
             self.split_tol >= 0.0 && self.split_tol.is_finite(),
             self.split_tol,
+        )?;
+        chk(
+            "split_far_range",
+            self.split_far_range >= 0.0 && self.split_far_range.is_finite(),
+            self.split_far_range,
         )?;
         chk(
             "min_depth_axis",
@@ -1125,6 +1136,7 @@ fn split_by_disparity(
     frame: &SegmentedFrame<'_>,
     regions: &[BoundaryStats],
     params: &ObstacleParams,
+    bf: f64,
 ) -> Option<Vec<u32>> {
     let grid = frame.grid;
     let n = grid.len();
@@ -1136,7 +1148,8 @@ fn split_by_disparity(
                     && matches!(
                         r.verdict,
                         Verdict::Measurement | Verdict::TooFar | Verdict::OutsideTracking
-                    ))
+                    )
+                    && (params.split_far_range <= 0.0 || bf >= params.split_far_range * r.d_median))
         })
         .map(|r| r.label)
         .collect();
@@ -1506,7 +1519,7 @@ pub fn detect_with_ground(
     // Regions that fail the edge-consistency test because the partition joined surfaces
     // at different ranges are split into their disparity-consistent parts and tested again.
     let split_labels = if params.split_min_sectors > 0 {
-        split_by_disparity(frame, &regions, params)
+        split_by_disparity(frame, &regions, params, geo.bf())
     } else {
         None
     };
@@ -2112,6 +2125,24 @@ mod tests {
             .collect();
         assert_eq!(near.len(), 1, "{:?}", det.regions);
         assert_eq!(l.iter().filter(|&&x| x == near[0].label).count(), 4 * 8);
+        // `split_far_range`: the region's median disparity is 2 px, 63.5 m (b·f = 127 m·px):
+        // split from 30 m on, not when only regions beyond 70 m are.
+        for (range, splits) in [(30.0, true), (63.0, true), (70.0, false)] {
+            let q = ObstacleParams {
+                split_far_range: range,
+                ..far
+            };
+            let det = detect(&f, &geo(), &pose(), &q).unwrap();
+            assert_eq!(det.labels.is_some(), splits, "{range} m");
+        }
+        let bad = ObstacleParams {
+            split_far_range: -1.0,
+            ..far
+        };
+        match detect(&f, &geo(), &pose(), &bad) {
+            Err(ObstacleError::Param { field, .. }) => assert_eq!(field, "split_far_range"),
+            other => panic!("{other:?}"),
+        }
     }
 
     #[test]

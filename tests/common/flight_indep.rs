@@ -563,7 +563,7 @@ impl Build<'_> {
         let id = self.truth.iter().map(|t| t.id).max().unwrap_or(0) + 1;
         self.truth_box(id, kind, centre, size, yaw);
     }
-    /// Another box of obstacle `id` (a sign's post).
+    /// Another box of obstacle `id` (a sign's post, a pole's cross-arm).
     fn truth_box(&mut self, id: usize, kind: &str, centre: DVec3, size: DVec3, yaw: f64) {
         self.truth.push(TruthBox {
             id,
@@ -661,6 +661,7 @@ impl Build<'_> {
                     prim: Prim::VCyl { base: g, r, h },
                     mat: m,
                 });
+                let mut arm = None;
                 if self.rng.gen_bool(0.5) {
                     // Cross-arm.
                     let am = self.mat(
@@ -670,14 +671,16 @@ impl Build<'_> {
                             contrast: 0.3,
                         },
                     );
+                    let (c, yaw) = (g + DVec3::Z * (h - 0.4), self.yaw_across());
                     self.parts.push(Part {
                         prim: Prim::YBox {
-                            c: g + DVec3::Z * (h - 0.4),
+                            c,
                             e: DVec3::new(1.1, 0.06, 0.06),
-                            yaw: self.yaw_across(),
+                            yaw,
                         },
                         mat: am,
                     });
+                    arm = Some((c, yaw));
                 }
                 self.truth(
                     "pole",
@@ -685,6 +688,14 @@ impl Build<'_> {
                     DVec3::new(2.0 * r, 2.0 * r, h),
                     0.0,
                 );
+                // The cross-arm is part of the pole: a second box of the same obstacle (as
+                // a sign's post; since round 16). `VIGIL_SUITE_NO_ARM=1` leaves it out.
+                if let Some((c, yaw)) =
+                    arm.filter(|_| std::env::var_os("VIGIL_SUITE_NO_ARM").is_none())
+                {
+                    let id = self.truth.last().unwrap().id;
+                    self.truth_box(id, "pole", c, DVec3::new(2.2, 0.12, 0.12), yaw);
+                }
             }
             Kind::Mast => {
                 let r = self.rng.gen_range(0.06..0.12);

@@ -790,45 +790,6 @@ pub fn visible_centre(
     ground: Option<&crate::vista::ground::GroundPlane>,
     p: &TrackerParams,
 ) -> Option<[f64; 3]> {
-    visible_rect(o, disparity, width, height, geo, pose, ground, p).map(|r| r.centre(geo, pose))
-}
-
-/// The image rectangle [`visible_centre`] grows for a report, with the report's depth.
-#[derive(Clone, Copy, Debug)]
-struct VisibleRect {
-    /// First and last column (pixel indices).
-    u: (usize, usize),
-    /// First and last row.
-    v: (usize, usize),
-    /// Camera-frame depth of the report (m; the side depth when
-    /// [`TrackerParams::extent_depth`] is on).
-    z: f64,
-}
-
-impl VisibleRect {
-    /// The point at depth `z` behind the rectangle's centre (inertial frame).
-    fn centre(&self, geo: &StereoGeometry, pose: &CameraPose) -> [f64; 3] {
-        let uc = 0.5 * (self.u.0 + self.u.1) as f64;
-        let vc = 0.5 * (self.v.0 + self.v.1) as f64;
-        let z = self.z;
-        let q = Vector3::new((uc - geo.cx) * z / geo.f, (vc - geo.cy) * z / geo.f, z);
-        let pw = pose.cam_to_world(&q);
-        [pw.x, pw.y, pw.z]
-    }
-}
-
-/// [`visible_centre`]'s rectangle (`None` as there).
-#[allow(clippy::too_many_arguments)]
-fn visible_rect(
-    o: &ObstacleReport,
-    disparity: &[f32],
-    width: usize,
-    height: usize,
-    geo: &StereoGeometry,
-    pose: &CameraPose,
-    ground: Option<&crate::vista::ground::GroundPlane>,
-    p: &TrackerParams,
-) -> Option<VisibleRect> {
     let (support, gap) = (p.extent_support, p.extent_gap);
     if disparity.len() != width * height {
         return None;
@@ -926,11 +887,11 @@ fn visible_rect(
     } else {
         z
     };
-    Some(VisibleRect {
-        u: (u0, u1),
-        v: (v0, v1),
-        z,
-    })
+    let uc = 0.5 * (u0 + u1) as f64;
+    let vc = 0.5 * (v0 + v1) as f64;
+    let q = Vector3::new((uc - geo.cx) * z / geo.f, (vc - geo.cy) * z / geo.f, z);
+    let pw = pose.cam_to_world(&q);
+    Some([pw.x, pw.y, pw.z])
 }
 
 /// The depth of a report's centre from the side edges of its rectangle (module docs,
@@ -1736,33 +1697,47 @@ mod tests {
         assert_eq!(back, p);
     }
 
-    #[test]
-    fn a_textureless_face_is_spanned_between_its_edges_and_a_round_body_is_placed_behind_its_front()
-    {
-        let (w, h) = (320usize, 240usize);
-        let geo = StereoGeometry {
+    /// The camera of the visible-extent tests: 320×240, f = 400 px, b = 0.5 m.
+    fn extent_geo() -> StereoGeometry {
+        StereoGeometry {
             f: 400.0,
             cx: 159.5,
             cy: 119.5,
             baseline: 0.5,
-        };
+        }
+    }
+
+    /// A confirmed collision report whose centre projects to `(u, v)` at depth `z`.
+    fn report_in_image(
+        geo: &StereoGeometry,
+        at: &CameraPose,
+        u: f64,
+        v: f64,
+        z: f64,
+    ) -> ObstacleReport {
+        let pc = Vector3::new((u - geo.cx) * z / geo.f, (v - geo.cy) * z / geo.f, z);
+        let pw = at.cam_to_world(&pc);
+        ObstacleReport {
+            id: 0,
+            position: [pw.x, pw.y, pw.z],
+            axes: [0.25, 0.5, 0.3],
+            cov: [[0.0; 3]; 3],
+            range: z,
+            confidence: 1.0,
+            collision: true,
+            nearest: true,
+            measured: true,
+            misses_in_a_row: 0,
+        }
+    }
+
+    #[test]
+    fn a_textureless_face_is_spanned_between_its_edges_and_a_round_body_is_placed_behind_its_front()
+    {
+        let (w, h) = (320usize, 240usize);
+        let geo = extent_geo();
         let at = pose(0.0);
-        let report_at = |u: f64, v: f64, z: f64| {
-            let pc = Vector3::new((u - geo.cx) * z / geo.f, (v - geo.cy) * z / geo.f, z);
-            let pw = at.cam_to_world(&pc);
-            ObstacleReport {
-                id: 0,
-                position: [pw.x, pw.y, pw.z],
-                axes: [0.25, 0.5, 0.3],
-                cov: [[0.0; 3]; 3],
-                range: z,
-                confidence: 1.0,
-                collision: true,
-                nearest: true,
-                measured: true,
-                misses_in_a_row: 0,
-            }
-        };
+        let report_at = |u: f64, v: f64, z: f64| report_in_image(&geo, &at, u, v, z);
         let off = TrackerParams {
             extent_support: 0.25,
             ..TrackerParams::default()
@@ -1892,12 +1867,7 @@ mod tests {
     fn a_report_on_part_of_a_tall_obstacle_moves_to_its_visible_centre() {
         use crate::vista::ground::GroundPlane;
         let (w, h) = (320usize, 240usize);
-        let geo = StereoGeometry {
-            f: 400.0,
-            cx: 159.5,
-            cy: 119.5,
-            baseline: 0.5,
-        };
+        let geo = extent_geo();
         let at = pose(0.0);
         // A pole 20 px wide (columns 150–169) at 10 m (disparity 20) over every row, in
         // front of a background at 40 m (disparity 5).
@@ -1910,26 +1880,7 @@ mod tests {
             ..TrackerParams::default()
         };
         // The track covers the pole's top: centre at row 60, ±20 rows, ±10 columns.
-        let report_at = |u: f64, v: f64| {
-            let pc = Vector3::new(
-                (u - geo.cx) * 10.0 / geo.f,
-                (v - geo.cy) * 10.0 / geo.f,
-                10.0,
-            );
-            let pw = at.cam_to_world(&pc);
-            ObstacleReport {
-                id: 0,
-                position: [pw.x, pw.y, pw.z],
-                axes: [0.25, 0.5, 0.3],
-                cov: [[0.0; 3]; 3],
-                range: 10.0,
-                confidence: 1.0,
-                collision: true,
-                nearest: true,
-                measured: true,
-                misses_in_a_row: 0,
-            }
-        };
+        let report_at = |u: f64, v: f64| report_in_image(&geo, &at, u, v, 10.0);
         let o = report_at(159.5, 60.0);
         let centre = |disp: &[f32], g: Option<&GroundPlane>, o: &ObstacleReport| {
             let q = visible_centre(o, disp, w, h, &geo, &at, g, &p).unwrap();

@@ -480,6 +480,17 @@ enum Set {
     Sealed,
 }
 
+/// The kinds and counts of [`untouched`] and [`sealed`].
+const LATER_COUNTS: [(Kind, usize); 7] = [
+    (Kind::Sign, 8),
+    (Kind::Pole, 6),
+    (Kind::Mast, 4),
+    (Kind::Tower, 4),
+    (Kind::Tree, 4),
+    (Kind::Wall, 4),
+    (Kind::Free, 6),
+];
+
 /// 36 more flights, indices 74–109 (8 signs, 6 poles, 4 masts, 4 towers, 4 trees, 4
 /// walls, 6 obstacle-free), from other seeds, added in round 15 when [`fresh`] had been
 /// looked at sixteen times; the renderer was not changed for them. They were run twice
@@ -487,20 +498,7 @@ enum Set {
 /// were examined frame by frame, so from then on they are tuning data like [`fresh`],
 /// and [`sealed`] stands for unseen flights.
 pub fn untouched() -> Vec<FlightSpec> {
-    flights(
-        &[
-            (Kind::Sign, 8),
-            (Kind::Pole, 6),
-            (Kind::Mast, 4),
-            (Kind::Tower, 4),
-            (Kind::Tree, 4),
-            (Kind::Wall, 4),
-            (Kind::Free, 6),
-        ],
-        74,
-        (0x5EA1_7700, 15_485_863),
-        Set::Untouched,
-    )
+    flights(&LATER_COUNTS, 74, (0x5EA1_7700, 15_485_863), Set::Untouched)
 }
 
 /// 36 more flights, indices 110–145 (the same kinds and counts as [`untouched`]), from
@@ -508,20 +506,7 @@ pub fn untouched() -> Vec<FlightSpec> {
 /// after every setting of a landing is chosen, never to choose one, and never examined
 /// frame by frame; every run is listed in the README ("Round 16").
 pub fn sealed() -> Vec<FlightSpec> {
-    flights(
-        &[
-            (Kind::Sign, 8),
-            (Kind::Pole, 6),
-            (Kind::Mast, 4),
-            (Kind::Tower, 4),
-            (Kind::Tree, 4),
-            (Kind::Wall, 4),
-            (Kind::Free, 6),
-        ],
-        110,
-        (0x2B7D_4E00, 32_452_843),
-        Set::Sealed,
-    )
+    flights(&LATER_COUNTS, 110, (0x2B7D_4E00, 32_452_843), Set::Sealed)
 }
 
 /// [`suite`], [`fresh`], [`untouched`] and [`sealed`] in that order: index `i` is flight

@@ -88,7 +88,7 @@
 //! # Visible depth **\[choice\]** (issue 11, round 16)
 //! The track's depth is the depth of what its regions covered, the front of a tree's
 //! crown or of a tower, while the visible centre lies behind it. With `extent_depth`, the
-//! report's depth becomes the mean of the median depths of its rectangle's two side
+//! report's depth becomes the mean of the 90th-percentile depths of its rectangle's two side
 //! bands (an eighth of its width each), over samples from its disparity back to a depth
 //! as deep as the rectangle is wide: at the silhouette of a round body (sphere, cylinder)
 //! the surface is at the body's centre depth, and for a plane at an angle the mean of its
@@ -894,8 +894,12 @@ pub fn visible_centre(
     Some([pw.x, pw.y, pw.z])
 }
 
+/// The quantile of a side band's depths that [`side_depth`] takes (round 16: 0.5 and 0.75
+/// were measured too, README).
+const SIDE_DEPTH_QUANTILE: f64 = 0.9;
+
 /// The depth of a report's centre from the side edges of its rectangle (module docs,
-/// *Visible depth*): the mean of the median depths of the two edge bands (an eighth of
+/// *Visible depth*): the mean of the 90th-percentile depths of the two edge bands (an eighth of
 /// the rectangle's width each, at least 2 columns), over the samples from the report's
 /// disparity (within the tolerance) back to a depth as deep as the rectangle is wide,
 /// the ground plane's samples left out. Kept between `z` and `z` plus half the
@@ -935,7 +939,8 @@ fn side_depth(
         if depths.len() < 8 || (depths.len() as f64) < 0.1 * n as f64 {
             return None;
         }
-        let m = depths.len() / 2;
+        // the band's far samples: the silhouette, not the surface turning towards the camera
+        let m = ((SIDE_DEPTH_QUANTILE * depths.len() as f64) as usize).min(depths.len() - 1);
         Some(*depths.select_nth_unstable_by(m, f64::total_cmp).1)
     };
     let left = edge(u0..=u0 + band - 1)?;

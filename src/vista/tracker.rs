@@ -180,15 +180,17 @@ pub struct TrackerParams {
     #[serde(default = "default_extent_range")]
     pub extent_range: f64,
     /// Visible extent, depth (module docs, *Visible depth*): the report's depth becomes
-    /// the mean of the depths at the two side edges of its rectangle. Off by default and
+    /// the mean of the far (90th-percentile) depths at the two side edges of its
+    /// rectangle. Off by default and
     /// for a parameter file without the key; `VistaParams::for_width` turns it on at
     /// 640 px and wider.
     #[serde(default)]
     pub extent_depth: bool,
-    /// Visible extent: a row (column) with too little support but fewer samples of
-    /// another disparity than `extent_support` of it (a textureless face, sky) is stepped
-    /// over whatever its length. Off by default and for a parameter file without the
-    /// key.
+    /// Visible extent: a row (column) with too little support, framed by support in its
+    /// first and last quarter and with fewer samples of another disparity than
+    /// `extent_support` of it (a textureless face between its edges), is stepped over
+    /// whatever its length (module docs). Off by default and for a parameter file without
+    /// the key.
     #[serde(default)]
     pub extent_transparent: bool,
 }
@@ -698,6 +700,11 @@ const DISPARITY_TOL_PX: f64 = 1.0;
 /// See [`DISPARITY_TOL_PX`].
 const DISPARITY_TOL_REL: f64 = 0.15;
 
+/// The disparity tolerance at disparity `d`: max(1 px, 15 %).
+fn disparity_tol(d: f64) -> f64 {
+    (DISPARITY_TOL_REL * d).max(DISPARITY_TOL_PX)
+}
+
 /// The image window of a box centred at `centre` (inertial frame) with width and height
 /// semi-axes `axes[0..2]`: its centre's projection `(u, v)`, its disparity and its
 /// half-extents in pixels (at least 2). `None` when the centre does not project into the
@@ -756,7 +763,7 @@ fn seen_through(
     };
     let (w, h) = (width as f64, height as f64);
     // "at or in front of the track": within the disparity tolerance of its disparity
-    let floor = d - (DISPARITY_TOL_REL * d).max(DISPARITY_TOL_PX);
+    let floor = d - disparity_tol(d);
     let (u0, u1) = ((u - ru).max(0.0) as usize, (u + ru).min(w - 1.0) as usize);
     let (v0, v1) = ((v - rv).max(0.0) as usize, (v + rv).min(h - 1.0) as usize);
     let (mut samples, mut front) = (0usize, 0usize);
@@ -810,19 +817,20 @@ pub fn visible_centre(
         pose,
     )?;
     let (w, h) = (width as f64, height as f64);
-    let tol = (DISPARITY_TOL_REL * d0).max(DISPARITY_TOL_PX);
+    let tol = disparity_tol(d0);
     // a sample the ground plane explains
     let hit_ground = |x: usize, y: usize, d: f64| {
         ground.is_some_and(|g| (d - g.disparity_at(x as f64, y as f64)).abs() <= tol)
     };
-    let hit = |x: usize, y: usize| {
+    // (at the report's disparity, at another one); a sample without a disparity, or one
+    // the ground plane explains, is neither
+    let sample = |x: usize, y: usize| {
         let d = disparity[y * width + x] as f64;
-        d.is_finite() && d > 0.0 && (d - d0).abs() <= tol && !hit_ground(x, y, d)
-    };
-    // a valid sample of another disparity than the report's, the ground left out
-    let other = |x: usize, y: usize| {
-        let d = disparity[y * width + x] as f64;
-        d.is_finite() && d > 0.0 && (d - d0).abs() > tol && !hit_ground(x, y, d)
+        if !(d.is_finite() && d > 0.0) || hit_ground(x, y, d) {
+            return (false, false);
+        }
+        let near = (d - d0).abs() <= tol;
+        (near, !near)
     };
     // enough of a line's samples (at least one) at the report's disparity
     let enough = |k: usize, n: usize| k > 0 && k as f64 >= support * n as f64;
@@ -859,7 +867,7 @@ pub fn visible_centre(
     // Rows, up then down (not below the foot: nothing standing at this range shows
     // below the row where the ground is at its disparity), stepping over gaps of up to
     // `gap` of the box's height.
-    let row_ok = |y: usize| state(&mut (u0..=u1).map(|x| (hit(x, y), other(x, y))));
+    let row_ok = |y: usize| state(&mut (u0..=u1).map(|x| sample(x, y)));
     let gv = ((gap * 2.0 * rv).round() as usize).max(2);
     let foot = ground
         .filter(|g| g.beta > 1e-9)
@@ -868,7 +876,7 @@ pub fn visible_centre(
     v0 = grow(v0, 0, gv, row_ok);
     v1 = grow(v1, foot, gv, row_ok);
     // Columns over the rows found, the same way.
-    let col_ok = |x: usize| state(&mut (v0..=v1).map(|y| (hit(x, y), other(x, y))));
+    let col_ok = |x: usize| state(&mut (v0..=v1).map(|y| sample(x, y)));
     let gu = ((gap * 2.0 * ru).round() as usize).max(2);
     u0 = grow(u0, 0, gu, col_ok);
     u1 = grow(u1, width - 1, gu, col_ok);
@@ -922,8 +930,8 @@ fn side_depth(
     }
     let bf = geo.bf();
     let metric_width = cols as f64 * z / geo.f;
-    let d_hi = d0 + (DISPARITY_TOL_REL * d0).max(DISPARITY_TOL_PX);
-    let d_lo = (bf / (z + metric_width)).min(d0 - (DISPARITY_TOL_REL * d0).max(DISPARITY_TOL_PX));
+    let d_hi = d0 + disparity_tol(d0);
+    let d_lo = (bf / (z + metric_width)).min(d0 - disparity_tol(d0));
     let band = (cols / 8).max(2);
     let edge = |xs: std::ops::RangeInclusive<usize>| -> Option<f64> {
         let n = (xs.end() - xs.start() + 1) * (v1 - v0 + 1);

@@ -489,10 +489,16 @@ fn full_suite() {
     }
     let exec = exec();
     let specs = flight_indep::all_flights();
+    // A selection that names nothing real is refused: a typo must not run (and pass)
+    // another set than the one asked for.
     let pick: Option<Vec<usize>> = std::env::var("VIGIL_SUITE_FLIGHTS")
         .ok()
-        .map(|v| v.split(',').filter_map(|x| x.trim().parse().ok()).collect());
+        .map(|v| flight_list("VIGIL_SUITE_FLIGHTS", &v, specs.len()));
     let half = std::env::var("VIGIL_SUITE_HALF").ok();
+    const HALVES: [&str; 5] = ["tuning", "held_out", "fresh", "untouched", "sealed"];
+    if let Some(h) = half.as_deref().filter(|h| !HALVES.contains(h)) {
+        panic!("VIGIL_SUITE_HALF: {h:?} is not one of {HALVES:?}");
+    }
     // VIGIL_SUITE_FLIGHTS runs the listed flights in the listed order.
     let chosen: Vec<&FlightSpec> = match &pick {
         Some(p) => p.iter().filter_map(|&i| specs.get(i)).collect::<Vec<_>>(),
@@ -509,6 +515,7 @@ fn full_suite() {
         _ => !(s.fresh || s.untouched || s.sealed) || pick.is_some(),
     })
     .collect();
+    assert!(!chosen.is_empty(), "no flight selected");
     let own = if half.is_none() {
         own_flights(&exec)
     } else {
@@ -708,6 +715,17 @@ fn vista_run_skips_bad_frames_and_reports_inputs() {
     let _ = std::fs::remove_dir_all(&d);
 }
 
+/// The flight indices of a comma-separated list in variable `var`; an entry that is not
+/// an index below `n` is refused with its name (a typo must not run another set).
+fn flight_list(var: &str, list: &str, n: usize) -> Vec<usize> {
+    list.split(',')
+        .map(|x| match x.trim().parse::<usize>() {
+            Ok(i) if i < n => i,
+            _ => panic!("{var}: {x:?} is not a flight index (0–{})", n - 1),
+        })
+        .collect()
+}
+
 /// Per-frame diagnosis of where the chain loses the target (`VIGIL_SUITE_DIAG=a,b,…`
 /// flight indices; nothing runs without it). For the frame's target it prints the
 /// stage at which it is first lost: `sad` (under 30 % of its box's pixels carry a
@@ -732,10 +750,7 @@ fn suite_diagnose() {
     let mut losses: std::collections::BTreeMap<String, usize> = Default::default();
     let mut sad_stats: std::collections::BTreeMap<String, Vec<f64>> = Default::default();
     let mut scores = Vec::new();
-    for i in list
-        .split(',')
-        .filter_map(|x| x.trim().parse::<usize>().ok())
-    {
+    for i in flight_list("VIGIL_SUITE_DIAG", &list, specs.len()) {
         let spec = &specs[i];
         let scene = Scene::new(spec);
         // Kept for reruns: in VIGIL_SUITE_CACHE (shared with the suite's runs) or in one

@@ -7,9 +7,10 @@
 //! flights plus vigil's own five simulated flights and checks every acceptance target;
 //! `VIGIL_SUITE_FLIGHTS=a,b,…` picks flights by index (48–73: the fresh flights,
 //! `flight_indep::fresh`; 74–109: the untouched flights, `flight_indep::untouched`, tuning
-//! data since round 16; 110–145: the sealed flights, `flight_indep::sealed`, run only after
-//! a landing's settings are chosen); `VIGIL_SUITE_HALF=tuning|held_out|fresh|untouched|sealed`
-//! one part. The report (per flight and distributions) is printed and written as JSON to
+//! data since round 16; 110–145: the sealed flights, `flight_indep::sealed`, tuning data
+//! since round 17; 146–181: the second sealed flights, `flight_indep::sealed2`, run only
+//! after a landing's settings are chosen);
+//! `VIGIL_SUITE_HALF=tuning|held_out|fresh|untouched|sealed|sealed2` one part. The report (per flight and distributions) is printed and written as JSON to
 //! `$TMPDIR/vigil_vista_suite-<pid>/report.json`.
 
 mod common;
@@ -38,6 +39,7 @@ struct FlightResult {
     fresh: bool,
     untouched: bool,
     sealed: bool,
+    sealed2: bool,
     frames: usize,
     bf: f64,
     disparities: u32,
@@ -157,6 +159,7 @@ fn run_one(spec: &FlightSpec, exec: &Exec, max: Option<usize>) -> FlightResult {
         fresh: spec.fresh,
         untouched: spec.untouched,
         sealed: spec.sealed,
+        sealed2: spec.sealed2,
         frames: r.frames,
         bf: seq.calib.bf(),
         disparities: r.disparities,
@@ -375,23 +378,24 @@ fn suite_is_randomised_as_specified() {
     // The fresh, untouched and sealed flights follow the suite's 48 with their own names
     // and seeds.
     let all = flight_indep::all_flights();
-    assert_eq!(all.len(), 146);
+    assert_eq!(all.len(), 182);
     let mut names: Vec<&str> = all.iter().map(|s| s.name.as_str()).collect();
     let mut seeds: Vec<u64> = all.iter().map(|s| s.seed).collect();
     names.sort_unstable();
     names.dedup();
     seeds.sort_unstable();
     seeds.dedup();
-    assert_eq!((names.len(), seeds.len()), (146, 146));
+    assert_eq!((names.len(), seeds.len()), (182, 182));
     for (i, s) in all.iter().enumerate() {
         assert!(s.name.starts_with(&format!("{i:02}_")), "{}", s.name);
         assert_eq!(s.fresh, (48..74).contains(&i), "{}", s.name);
         assert_eq!(s.untouched, (74..110).contains(&i), "{}", s.name);
-        assert_eq!(s.sealed, i >= 110, "{}", s.name);
-        let extra = s.fresh || s.untouched || s.sealed;
+        assert_eq!(s.sealed, (110..146).contains(&i), "{}", s.name);
+        assert_eq!(s.sealed2, i >= 146, "{}", s.name);
+        let extra = s.fresh || s.untouched || s.sealed || s.sealed2;
         assert!(!extra || s.held_out, "{}", s.name);
         assert_eq!(
-            [s.fresh, s.untouched, s.sealed]
+            [s.fresh, s.untouched, s.sealed, s.sealed2]
                 .iter()
                 .filter(|&&b| b)
                 .count(),
@@ -495,7 +499,14 @@ fn full_suite() {
         .ok()
         .map(|v| flight_list("VIGIL_SUITE_FLIGHTS", &v, specs.len()));
     let half = std::env::var("VIGIL_SUITE_HALF").ok();
-    const HALVES: [&str; 5] = ["tuning", "held_out", "fresh", "untouched", "sealed"];
+    const HALVES: [&str; 6] = [
+        "tuning",
+        "held_out",
+        "fresh",
+        "untouched",
+        "sealed",
+        "sealed2",
+    ];
     if let Some(h) = half.as_deref().filter(|h| !HALVES.contains(h)) {
         panic!("VIGIL_SUITE_HALF: {h:?} is not one of {HALVES:?}");
     }
@@ -507,12 +518,13 @@ fn full_suite() {
     .into_iter()
     .filter(|s| match half.as_deref() {
         Some("tuning") => !s.held_out,
-        Some("held_out") => s.held_out && !s.fresh && !s.untouched && !s.sealed,
+        Some("held_out") => s.held_out && !s.fresh && !s.untouched && !s.sealed && !s.sealed2,
         Some("fresh") => s.fresh,
         Some("untouched") => s.untouched,
         Some("sealed") => s.sealed,
+        Some("sealed2") => s.sealed2,
         // The acceptance suite: flights 0–47 (the others only when named).
-        _ => !(s.fresh || s.untouched || s.sealed) || pick.is_some(),
+        _ => !(s.fresh || s.untouched || s.sealed || s.sealed2) || pick.is_some(),
     })
     .collect();
     assert!(!chosen.is_empty(), "no flight selected");
@@ -526,7 +538,7 @@ fn full_suite() {
     let tuning: Vec<FlightResult> = rs.iter().filter(|r| !r.held_out).cloned().collect();
     let held: Vec<FlightResult> = rs
         .iter()
-        .filter(|r| r.held_out && !r.fresh && !r.untouched && !r.sealed)
+        .filter(|r| r.held_out && !r.fresh && !r.untouched && !r.sealed && !r.sealed2)
         .cloned()
         .collect();
     let fresh: Vec<FlightResult> = rs.iter().filter(|r| r.fresh).cloned().collect();
@@ -535,6 +547,8 @@ fn full_suite() {
     let su = summarise(&untouched);
     let sealed: Vec<FlightResult> = rs.iter().filter(|r| r.sealed).cloned().collect();
     let ss = summarise(&sealed);
+    let sealed2: Vec<FlightResult> = rs.iter().filter(|r| r.sealed2).cloned().collect();
+    let ss2 = summarise(&sealed2);
     print_summary("tuning half", &st);
     print_summary("held-out half", &sh);
     if !fresh.is_empty() {
@@ -546,10 +560,13 @@ fn full_suite() {
     if !sealed.is_empty() {
         print_summary("sealed flights", &ss);
     }
+    if !sealed2.is_empty() {
+        print_summary("second sealed flights", &ss2);
+    }
     print_summary("all", &all);
     write_report(
         &root().join("report.json"),
-        &serde_json::json!({"flights": rs, "summary": all, "tuning": st, "held_out": sh, "fresh": sf, "untouched": su, "sealed": ss, "own": own}),
+        &serde_json::json!({"flights": rs, "summary": all, "tuning": st, "held_out": sh, "fresh": sf, "untouched": su, "sealed": ss, "sealed2": ss2, "own": own}),
     );
     let mut missed = Vec::new();
     let mut check = |name: &str, ok: bool, v: String| {

@@ -351,6 +351,8 @@ pub struct FlightSpec {
     pub untouched: bool,
     /// One of the sealed flights ([`sealed`]).
     pub sealed: bool,
+    /// One of the second sealed set ([`sealed2`]).
+    pub sealed2: bool,
 }
 
 /// A truth obstacle as written (world frame).
@@ -445,6 +447,7 @@ fn flights(
             fresh: set == Set::Fresh,
             untouched: set == Set::Untouched,
             sealed: set == Set::Sealed,
+            sealed2: set == Set::Sealed2,
         })
         .collect()
 }
@@ -478,9 +481,10 @@ enum Set {
     Fresh,
     Untouched,
     Sealed,
+    Sealed2,
 }
 
-/// The kinds and counts of [`untouched`] and [`sealed`].
+/// The kinds and counts of [`untouched`], [`sealed`] and [`sealed2`].
 const LATER_COUNTS: [(Kind, usize); 7] = [
     (Kind::Sign, 8),
     (Kind::Pole, 6),
@@ -502,20 +506,30 @@ pub fn untouched() -> Vec<FlightSpec> {
 }
 
 /// 36 more flights, indices 110–145 (the same kinds and counts as [`untouched`]), from
-/// other seeds, added in round 16 before any of them was rendered. They are run only
-/// after every setting of a landing is chosen, never to choose one, and never examined
-/// frame by frame; every run is listed in the README ("Round 16").
+/// other seeds, added in round 16 before any of them was rendered. In round 16 they were
+/// run five times, after that landing's settings were chosen, and only their per-flight
+/// scores were read. In round 17 their misses were examined frame by frame, so from then
+/// on they are tuning data, and [`sealed2`] stands for unseen flights.
 pub fn sealed() -> Vec<FlightSpec> {
     flights(&LATER_COUNTS, 110, (0x2B7D_4E00, 32_452_843), Set::Sealed)
 }
 
-/// [`suite`], [`fresh`], [`untouched`] and [`sealed`] in that order: index `i` is flight
-/// `i` of one.
+/// 36 more flights, indices 146–181 (the same kinds and counts as [`untouched`]), from
+/// other seeds, added in round 17 before any of them was rendered. They are run only
+/// after every setting of a landing is chosen, never to choose one, and never examined
+/// frame by frame; every run is listed in the README ("Round 17").
+pub fn sealed2() -> Vec<FlightSpec> {
+    flights(&LATER_COUNTS, 146, (0x61C3_9A00, 49_979_687), Set::Sealed2)
+}
+
+/// [`suite`], [`fresh`], [`untouched`], [`sealed`] and [`sealed2`] in that order: index
+/// `i` is flight `i` of one.
 pub fn all_flights() -> Vec<FlightSpec> {
     let mut v = suite();
     v.extend(fresh());
     v.extend(untouched());
     v.extend(sealed());
+    v.extend(sealed2());
     v
 }
 

@@ -1254,10 +1254,11 @@ fn suite_diagnose() {
                     )
                 }),
                 row.matched,
-                fo.nearest().map_or(String::new(), |o| {
+                fo.nearest().or(fo.nearest_withheld.as_ref()).map_or(String::new(), |o| {
                     let (s_, l_, h_) = pose.flight_frame(&nalgebra::Vector3::from(o.position));
                     format!(
-                        "nearest@(s{s_:.1},l{l_:.1},h{h_:.1}) ax=({:.1},{:.1},{:.1}) c={:.2} m{}",
+                        "{}@(s{s_:.1},l{l_:.1},h{h_:.1}) ax=({:.1},{:.1},{:.1}) c={:.2} m{}",
+                        if o.nearest { "nearest" } else { "withheld_by" },
                         o.axes[0], o.axes[1], o.axes[2], o.confidence, o.misses_in_a_row
                     )
                 }),

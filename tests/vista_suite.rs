@@ -800,6 +800,9 @@ fn suite_diagnose() {
         if let Some(g) = env("VIGIL_DIAG_EXTENT_V") {
             params.obstacles.collision_extent_vertical = g;
         }
+        if let Some(g) = env("VIGIL_DIAG_EXTENT_UNION") {
+            params.tracker.extent_union = g != 0.0;
+        }
         if let Some(g) = env("VIGIL_DIAG_EXTENT_DEPTH") {
             params.tracker.extent_depth = g != 0.0;
         }

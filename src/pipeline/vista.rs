@@ -34,7 +34,7 @@ use crate::vista::obstacles::{
 use crate::vista::partition::{PartitionMode, PartitionParams};
 use crate::vista::segment::{SegmentError, SegmentParams, Segmentation, Segmenter};
 use crate::vista::tracker::{
-    classify_frame, visible_centre, ObstacleReport, Tracker, TrackerParams,
+    classify_frame, visible_centres, ObstacleReport, Tracker, TrackerParams,
 };
 use nalgebra::Vector3;
 use std::sync::Arc;
@@ -271,6 +271,9 @@ impl VistaParams {
             // edges (same section).
             p.tracker.extent_transparent = true;
             p.tracker.extent_depth = true;
+            // Round 17: reports on parts of one vertical structure take the centre of
+            // their rectangles' union (same section).
+            p.tracker.extent_union = true;
             // Round 16: regions from 30 m on that pass the boundary tests are split by
             // disparity too (a tree against the tree line is one region with it; README).
             p.obstacles.split_far = true;
@@ -868,22 +871,26 @@ impl VistaPipeline {
         let mut classified = classify_frame(tracker, pose, &params.obstacles);
         let tp = &tracker.params;
         if tp.extent_support > 0.0 {
-            for o in classified
-                .reports
-                .iter_mut()
-                .filter(|o| o.range <= tp.extent_range)
-            {
-                if let Some(p) = visible_centre(
-                    o,
-                    &disparity.data,
-                    disparity.width,
-                    disparity.height,
-                    geo,
-                    pose,
-                    plane.as_ref(),
-                    tp,
-                ) {
-                    o.position = p;
+            let near: Vec<usize> = (0..classified.reports.len())
+                .filter(|&i| classified.reports[i].range <= tp.extent_range)
+                .collect();
+            let sel: Vec<ObstacleReport> = near
+                .iter()
+                .map(|&i| classified.reports[i].clone())
+                .collect();
+            let centres = visible_centres(
+                &sel,
+                &disparity.data,
+                disparity.width,
+                disparity.height,
+                geo,
+                pose,
+                plane.as_ref(),
+                tp,
+            );
+            for (&i, c) in near.iter().zip(centres) {
+                if let Some(p) = c {
+                    classified.reports[i].position = p;
                 }
             }
         }
@@ -1437,9 +1444,13 @@ mod tests {
         assert_eq!(VistaParams::for_width(320).tracker.seen_through, 0.0);
         assert_eq!(params.tracker.extent_support, 0.25);
         assert_eq!(VistaParams::for_width(320).tracker.extent_support, 0.0);
-        assert!(params.tracker.extent_transparent && params.tracker.extent_depth);
+        assert!(
+            params.tracker.extent_transparent
+                && params.tracker.extent_depth
+                && params.tracker.extent_union
+        );
         let small = VistaParams::for_width(320).tracker;
-        assert!(!small.extent_transparent && !small.extent_depth);
+        assert!(!small.extent_transparent && !small.extent_depth && !small.extent_union);
         assert!(params.obstacles.split_far && params.obstacles.split_far_range == 30.0);
         assert!(!VistaParams::for_width(320).obstacles.split_far);
         let pose = level_pose(0.0);

@@ -94,6 +94,18 @@
 //! the surface is at the body's centre depth, and for a plane at an angle the mean of its
 //! two ends is its middle. A flat face keeps its depth. The result is kept between the
 //! track's depth and that plus half the rectangle's width.
+//!
+//! # Parts of one structure **\[choice\]** (issue 11, round 17)
+//! Close up, a mast or tower is cut into several tracks (its foot, its top), and under
+//! camera roll its image is slanted, so each part's rectangle covers only its own end:
+//! the report on the foot sat 1–2.5 m too low, the one on the top as much too high. With
+//! `extent_union` ([`visible_centres`]), reports whose rectangles overlap or touch
+//! (2 px), whose disparities agree (max(1 px, 15 %) of the larger) and whose centres lie
+//! within the narrower one's lateral semi-axis of each other across the flight line (a
+//! vertical structure stands at one place there, whatever the roll) are parts of one
+//! structure, joined transitively; each takes the centre of their rectangles' union, at
+//! its own depth (or the union's side depth). Obstacles side by side at one range are
+//! apart across the flight line and stay separate.
 
 #![allow(non_snake_case)]
 
@@ -193,6 +205,12 @@ pub struct TrackerParams {
     /// the key.
     #[serde(default)]
     pub extent_transparent: bool,
+    /// Visible extent: reports at one disparity whose rectangles overlap or touch are
+    /// parts of one obstacle (a mast or tower cut into several tracks close up) and each
+    /// takes the centre of their union (module docs, *Visible extent*). Off by default
+    /// and for a parameter file without the key.
+    #[serde(default)]
+    pub extent_union: bool,
 }
 
 fn default_extent_gap() -> f64 {
@@ -237,6 +255,7 @@ impl Default for TrackerParams {
             extent_range: default_extent_range(),
             extent_depth: false,
             extent_transparent: false,
+            extent_union: false,
         }
     }
 }
@@ -797,6 +816,37 @@ pub fn visible_centre(
     ground: Option<&crate::vista::ground::GroundPlane>,
     p: &TrackerParams,
 ) -> Option<[f64; 3]> {
+    let r = visible_rect(o, disparity, width, height, geo, pose, ground, p)?;
+    Some(rect_centre(&r, disparity, width, geo, pose, ground, p))
+}
+
+/// The image rectangle of a report's visible extent ([`visible_rect`]), inclusive pixel
+/// ranges, with the report's depth and disparity.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct VisibleRect {
+    /// Columns `u0..=u1`.
+    pub u: (usize, usize),
+    /// Rows `v0..=v1`.
+    pub v: (usize, usize),
+    /// The report's depth (camera z, m).
+    pub z: f64,
+    /// The report's disparity (px).
+    pub d: f64,
+}
+
+/// The rectangle of [`visible_centre`]: the report's projected box grown over the
+/// disparity map (module docs, *Visible extent*). `None` as for [`visible_centre`].
+#[allow(clippy::too_many_arguments)]
+pub fn visible_rect(
+    o: &ObstacleReport,
+    disparity: &[f32],
+    width: usize,
+    height: usize,
+    geo: &StereoGeometry,
+    pose: &CameraPose,
+    ground: Option<&crate::vista::ground::GroundPlane>,
+    p: &TrackerParams,
+) -> Option<VisibleRect> {
     let (support, gap) = (p.extent_support, p.extent_gap);
     if disparity.len() != width * height {
         return None;
@@ -880,26 +930,116 @@ pub fn visible_centre(
     let gu = ((gap * 2.0 * ru).round() as usize).max(2);
     u0 = grow(u0, 0, gu, col_ok);
     u1 = grow(u1, width - 1, gu, col_ok);
-    let z = if p.extent_depth {
-        side_depth(
-            disparity,
-            width,
-            (u0, u1),
-            (v0, v1),
-            z,
-            d0,
-            geo,
-            &hit_ground,
-        )
-        .unwrap_or(z)
-    } else {
-        z
+    Some(VisibleRect {
+        u: (u0, u1),
+        v: (v0, v1),
+        z,
+        d: d0,
+    })
+}
+
+/// The point [`visible_centre`] reports for rectangle `r`: at the report's depth (or,
+/// with [`TrackerParams::extent_depth`], the depth of the rectangle's side edges) behind
+/// its centre.
+fn rect_centre(
+    r: &VisibleRect,
+    disparity: &[f32],
+    width: usize,
+    geo: &StereoGeometry,
+    pose: &CameraPose,
+    ground: Option<&crate::vista::ground::GroundPlane>,
+    p: &TrackerParams,
+) -> [f64; 3] {
+    let tol = disparity_tol(r.d);
+    let hit_ground = |x: usize, y: usize, d: f64| {
+        ground.is_some_and(|g| (d - g.disparity_at(x as f64, y as f64)).abs() <= tol)
     };
-    let uc = 0.5 * (u0 + u1) as f64;
-    let vc = 0.5 * (v0 + v1) as f64;
+    let z = if p.extent_depth {
+        side_depth(disparity, width, r.u, r.v, r.z, r.d, geo, &hit_ground).unwrap_or(r.z)
+    } else {
+        r.z
+    };
+    let uc = 0.5 * (r.u.0 + r.u.1) as f64;
+    let vc = 0.5 * (r.v.0 + r.v.1) as f64;
     let q = Vector3::new((uc - geo.cx) * z / geo.f, (vc - geo.cy) * z / geo.f, z);
     let pw = pose.cam_to_world(&q);
-    Some([pw.x, pw.y, pw.z])
+    [pw.x, pw.y, pw.z]
+}
+
+/// The visible centres of a frame's reports ([`visible_centre`], `None` where it gives
+/// none). With [`TrackerParams::extent_union`] the rectangles of reports at one
+/// disparity (within max(1 px, 15 %) of the larger) that overlap or touch (2 px) are
+/// parts of one obstacle: each of them gets the centre of their union (module docs,
+/// *Visible extent*).
+#[allow(clippy::too_many_arguments)]
+pub fn visible_centres(
+    reports: &[ObstacleReport],
+    disparity: &[f32],
+    width: usize,
+    height: usize,
+    geo: &StereoGeometry,
+    pose: &CameraPose,
+    ground: Option<&crate::vista::ground::GroundPlane>,
+    p: &TrackerParams,
+) -> Vec<Option<[f64; 3]>> {
+    let rects: Vec<Option<VisibleRect>> = reports
+        .iter()
+        .map(|o| visible_rect(o, disparity, width, height, geo, pose, ground, p))
+        .collect();
+    // connected parts: rectangles at one disparity that overlap or touch
+    const TOUCH: usize = 2;
+    let joins = |a: &VisibleRect, b: &VisibleRect| {
+        let near = |(a0, a1): (usize, usize), (b0, b1): (usize, usize)| {
+            a0 <= b1 + TOUCH && b0 <= a1 + TOUCH
+        };
+        (a.d - b.d).abs() <= disparity_tol(a.d.max(b.d)) && near(a.u, b.u) && near(a.v, b.v)
+    };
+    // parts of one vertical structure stand at one place across the flight line, however
+    // the camera rolls: their centres lie within the narrower one's width of each other
+    let lateral: Vec<f64> = reports
+        .iter()
+        .map(|o| pose.flight_frame(&Vector3::from(o.position)).1)
+        .collect();
+    let stacked = |i: usize, j: usize| {
+        (lateral[i] - lateral[j]).abs() <= reports[i].axes[0].min(reports[j].axes[0])
+    };
+    let mut part: Vec<usize> = (0..rects.len()).collect();
+    if p.extent_union {
+        // grow each part until no rectangle outside it joins one inside (n ≤ a few tens)
+        let mut changed = true;
+        while changed {
+            changed = false;
+            for i in 0..rects.len() {
+                for j in 0..rects.len() {
+                    if let (Some(a), Some(b)) = (&rects[i], &rects[j]) {
+                        if part[i] != part[j] && joins(a, b) && stacked(i, j) {
+                            let (lo, hi) = (part[i].min(part[j]), part[i].max(part[j]));
+                            part.iter_mut().filter(|q| **q == hi).for_each(|q| *q = lo);
+                            changed = true;
+                        }
+                    }
+                }
+            }
+        }
+    }
+    rects
+        .iter()
+        .enumerate()
+        .map(|(i, r)| {
+            let r = r.as_ref()?;
+            let mut u = r.u;
+            let mut v = r.v;
+            for b in (0..rects.len())
+                .filter(|&j| part[j] == part[i])
+                .filter_map(|j| rects[j].as_ref())
+            {
+                u = (u.0.min(b.u.0), u.1.max(b.u.1));
+                v = (v.0.min(b.v.0), v.1.max(b.v.1));
+            }
+            let joined = VisibleRect { u, v, ..*r };
+            Some(rect_centre(&joined, disparity, width, geo, pose, ground, p))
+        })
+        .collect()
 }
 
 /// The quantile of a side band's depths that [`side_depth`] takes (round 16: 0.5 and 0.75
@@ -1874,6 +2014,119 @@ mod tests {
         assert!(m.remove("extent_transparent").is_some() && m.remove("extent_depth").is_some());
         let back: TrackerParams = serde_json::from_value(v).unwrap();
         assert_eq!(back, off);
+    }
+
+    #[test]
+    fn parts_of_one_obstacle_take_the_centre_of_their_union() {
+        let (w, h) = (320usize, 240usize);
+        let geo = extent_geo();
+        // The camera rolled by 10°: a vertical mast 10 m ahead (disparity 20) images as a
+        // slanted band 20 px wide, so a track on its top and one on its foot each cover
+        // only their end of it; a surface at 20 m (disparity 10) lies left of the band,
+        // and the background is at 40 m (disparity 5).
+        let at = CameraPose {
+            roll_deg: 10.0,
+            ..pose(0.0)
+        };
+        let axis = at.cam_to_world(&Vector3::new(0.0, 0.0, 10.0));
+        let image_of = |t: f64| {
+            geo.project(&at.world_to_cam(&(axis + Vector3::new(0.0, 0.0, t))))
+                .unwrap()
+        };
+        // the band's centre column on each row
+        let centre_col: Vec<f64> = (0..h)
+            .map(|y| {
+                let (mut lo, mut hi) = (-20.0, 20.0);
+                for _ in 0..60 {
+                    let mid = 0.5 * (lo + hi);
+                    // image rows grow downwards as the height grows upwards
+                    if image_of(mid).1 > y as f64 {
+                        lo = mid;
+                    } else {
+                        hi = mid;
+                    }
+                }
+                image_of(0.5 * (lo + hi)).0
+            })
+            .collect();
+        let disp: Vec<f32> = (0..w * h)
+            .map(|i| {
+                let (x, y) = ((i % w) as f64, i / w);
+                if (x - centre_col[y]).abs() < 10.0 {
+                    20.0
+                } else if x < centre_col[y] - 10.0 && x >= centre_col[y] - 30.0 {
+                    10.0
+                } else {
+                    5.0
+                }
+            })
+            .collect();
+        let mut p = TrackerParams {
+            extent_support: 0.25,
+            ..TrackerParams::default()
+        };
+        let on_mast = |v: f64| report_in_image(&geo, &at, centre_col[v as usize], v, 10.0);
+        let (mut upper, mut lower) = (on_mast(60.0), on_mast(180.0));
+        (upper.id, lower.id) = (1, 2);
+        let beside = report_in_image(&geo, &at, centre_col[120] - 20.0, 120.0, 20.0);
+        let reports = [upper.clone(), lower.clone(), beside];
+        let rows = |p: &TrackerParams| -> Vec<f64> {
+            visible_centres(&reports, &disp, w, h, &geo, &at, None, p)
+                .into_iter()
+                .map(|q| {
+                    let pc = at.world_to_cam(&Vector3::from(q.unwrap()));
+                    geo.project(&pc).unwrap().1
+                })
+                .collect()
+        };
+        // Alone, each end's rectangle stops where the band leaves its columns.
+        let own = rows(&p);
+        assert!(own[0] < 100.0 && own[1] > 140.0, "{own:?}");
+        for (o, v) in reports.iter().zip(&own) {
+            let q = visible_centre(o, &disp, w, h, &geo, &at, None, &p).unwrap();
+            let pc = at.world_to_cam(&Vector3::from(q));
+            assert!(
+                (geo.project(&pc).unwrap().1 - v).abs() < 1e-9,
+                "the same as alone"
+            );
+        }
+        // With the union the two ends (one disparity, touching rectangles, one place
+        // across the flight line) both take the middle of the whole band; the surface
+        // beside them, at another disparity, keeps its own centre.
+        p.extent_union = true;
+        let joined = rows(&p);
+        assert!((joined[0] - joined[1]).abs() < 1e-9, "{joined:?}");
+        assert!((joined[0] - 119.5).abs() < 4.0, "{joined:?}");
+        assert!((joined[2] - own[2]).abs() < 1e-9, "{joined:?} {own:?}");
+        // Tracks farther apart across the flight line than the narrower one's lateral
+        // semi-axis are not one structure, however their rectangles lie: the top moved
+        // 0.3 m sideways (semi-axes 0.25 m) stays apart, and joins again when both are
+        // 0.35 m wide.
+        upper.position[0] += 0.3;
+        let alone = |o: &ObstacleReport| visible_centre(o, &disp, w, h, &geo, &at, None, &p);
+        let q = visible_centres(
+            &[upper.clone(), lower.clone()],
+            &disp,
+            w,
+            h,
+            &geo,
+            &at,
+            None,
+            &p,
+        );
+        assert_eq!(q[1], alone(&lower));
+        upper.axes[0] = 0.35;
+        lower.axes[0] = 0.35;
+        let q = visible_centres(&[upper, lower.clone()], &disp, w, h, &geo, &at, None, &p);
+        assert_ne!(q[1], alone(&lower));
+        // A report that does not project gives no centre.
+        lower.position = [f64::NAN; 3];
+        assert!(visible_centres(&[lower], &disp, w, h, &geo, &at, None, &p)[0].is_none());
+        // A parameter file without the key keeps the union off.
+        let mut m = serde_json::to_value(TrackerParams::default()).unwrap();
+        m.as_object_mut().unwrap().remove("extent_union");
+        let back: TrackerParams = serde_json::from_value(m).unwrap();
+        assert!(!back.extent_union);
     }
 
     #[test]

@@ -32,6 +32,9 @@ fn cli_defaults(seq: &Sequence) -> VistaParams {
 
 #[derive(Debug, Clone, serde::Serialize)]
 struct FlightResult {
+    /// One of the sets added after the acceptance suite (`FlightSpec::later`).
+    #[serde(skip)]
+    later: bool,
     candidates: usize,
     name: String,
     kind: String,
@@ -160,6 +163,7 @@ fn run_one(spec: &FlightSpec, exec: &Exec, max: Option<usize>) -> FlightResult {
         untouched: spec.untouched,
         sealed: spec.sealed,
         sealed2: spec.sealed2,
+        later: spec.later(),
         frames: r.frames,
         bf: seq.calib.bf(),
         disparities: r.disparities,
@@ -392,7 +396,7 @@ fn suite_is_randomised_as_specified() {
         assert_eq!(s.untouched, (74..110).contains(&i), "{}", s.name);
         assert_eq!(s.sealed, (110..146).contains(&i), "{}", s.name);
         assert_eq!(s.sealed2, i >= 146, "{}", s.name);
-        let extra = s.fresh || s.untouched || s.sealed || s.sealed2;
+        let extra = s.later();
         assert!(!extra || s.held_out, "{}", s.name);
         assert_eq!(
             [s.fresh, s.untouched, s.sealed, s.sealed2]
@@ -518,13 +522,13 @@ fn full_suite() {
     .into_iter()
     .filter(|s| match half.as_deref() {
         Some("tuning") => !s.held_out,
-        Some("held_out") => s.held_out && !s.fresh && !s.untouched && !s.sealed && !s.sealed2,
+        Some("held_out") => s.held_out && !s.later(),
         Some("fresh") => s.fresh,
         Some("untouched") => s.untouched,
         Some("sealed") => s.sealed,
         Some("sealed2") => s.sealed2,
         // The acceptance suite: flights 0–47 (the others only when named).
-        _ => !(s.fresh || s.untouched || s.sealed || s.sealed2) || pick.is_some(),
+        _ => !s.later() || pick.is_some(),
     })
     .collect();
     assert!(!chosen.is_empty(), "no flight selected");
@@ -538,7 +542,7 @@ fn full_suite() {
     let tuning: Vec<FlightResult> = rs.iter().filter(|r| !r.held_out).cloned().collect();
     let held: Vec<FlightResult> = rs
         .iter()
-        .filter(|r| r.held_out && !r.fresh && !r.untouched && !r.sealed && !r.sealed2)
+        .filter(|r| r.held_out && !r.later)
         .cloned()
         .collect();
     let fresh: Vec<FlightResult> = rs.iter().filter(|r| r.fresh).cloned().collect();

@@ -871,15 +871,9 @@ impl VistaPipeline {
         let mut classified = classify_frame(tracker, pose, &params.obstacles);
         let tp = &tracker.params;
         if tp.extent_support > 0.0 {
-            let near: Vec<usize> = (0..classified.reports.len())
-                .filter(|&i| classified.reports[i].range <= tp.extent_range)
-                .collect();
-            let sel: Vec<ObstacleReport> = near
-                .iter()
-                .map(|&i| classified.reports[i].clone())
-                .collect();
+            // reports beyond `extent_range` get none and keep their track's centre
             let centres = visible_centres(
-                &sel,
+                &classified.reports,
                 &disparity.data,
                 disparity.width,
                 disparity.height,
@@ -888,9 +882,9 @@ impl VistaPipeline {
                 plane.as_ref(),
                 tp,
             );
-            for (&i, c) in near.iter().zip(centres) {
+            for (o, c) in classified.reports.iter_mut().zip(centres) {
                 if let Some(p) = c {
-                    classified.reports[i].position = p;
+                    o.position = p;
                 }
             }
         }

@@ -820,7 +820,16 @@ pub fn visible_centre(
     Some(rect_centre(&r, disparity, width, geo, pose, ground, p))
 }
 
-/// The image rectangle of a report's visible extent ([`visible_rect`]), inclusive pixel
+/// Whether the ground plane explains disparity `d` at pixel `(x, y)` (within `tol`); never
+/// without a plane.
+fn ground_explains(
+    ground: Option<&crate::vista::ground::GroundPlane>,
+    tol: f64,
+) -> impl Fn(usize, usize, f64) -> bool + '_ {
+    move |x, y, d| ground.is_some_and(|g| (d - g.disparity_at(x as f64, y as f64)).abs() <= tol)
+}
+
+/// The image rectangle of a report's visible extent (`visible_rect`), inclusive pixel
 /// ranges, with the report's depth and disparity.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct VisibleRect {
@@ -837,7 +846,7 @@ pub struct VisibleRect {
 /// The rectangle of [`visible_centre`]: the report's projected box grown over the
 /// disparity map (module docs, *Visible extent*). `None` as for [`visible_centre`].
 #[allow(clippy::too_many_arguments)]
-pub fn visible_rect(
+fn visible_rect(
     o: &ObstacleReport,
     disparity: &[f32],
     width: usize,
@@ -868,10 +877,7 @@ pub fn visible_rect(
     )?;
     let (w, h) = (width as f64, height as f64);
     let tol = disparity_tol(d0);
-    // a sample the ground plane explains
-    let hit_ground = |x: usize, y: usize, d: f64| {
-        ground.is_some_and(|g| (d - g.disparity_at(x as f64, y as f64)).abs() <= tol)
-    };
+    let hit_ground = ground_explains(ground, tol);
     // (at the report's disparity, at another one); a sample without a disparity, or one
     // the ground plane explains, is neither
     let sample = |x: usize, y: usize| {
@@ -950,10 +956,7 @@ fn rect_centre(
     ground: Option<&crate::vista::ground::GroundPlane>,
     p: &TrackerParams,
 ) -> [f64; 3] {
-    let tol = disparity_tol(r.d);
-    let hit_ground = |x: usize, y: usize, d: f64| {
-        ground.is_some_and(|g| (d - g.disparity_at(x as f64, y as f64)).abs() <= tol)
-    };
+    let hit_ground = ground_explains(ground, disparity_tol(r.d));
     let z = if p.extent_depth {
         side_depth(disparity, width, r.u, r.v, r.z, r.d, geo, &hit_ground).unwrap_or(r.z)
     } else {
@@ -966,11 +969,13 @@ fn rect_centre(
     [pw.x, pw.y, pw.z]
 }
 
-/// The visible centres of a frame's reports ([`visible_centre`], `None` where it gives
-/// none). With [`TrackerParams::extent_union`] the rectangles of reports at one
-/// disparity (within max(1 px, 15 %) of the larger) that overlap or touch (2 px) are
-/// parts of one obstacle: each of them gets the centre of their union (module docs,
-/// *Visible extent*).
+/// The visible centres of a frame's reports ([`visible_centre`]; `None` where it gives
+/// none and for reports farther than [`TrackerParams::extent_range`], which keep their
+/// track's centre). With [`TrackerParams::extent_union`] reports whose rectangles
+/// overlap or touch (2 px), whose disparities agree (max(1 px, 15 %) of the larger) and
+/// whose centres lie within the narrower one's lateral semi-axis across the flight line
+/// are parts of one structure: each of them gets the centre of their rectangles' union
+/// (module docs, *Parts of one structure*).
 #[allow(clippy::too_many_arguments)]
 pub fn visible_centres(
     reports: &[ObstacleReport],
@@ -984,7 +989,11 @@ pub fn visible_centres(
 ) -> Vec<Option<[f64; 3]>> {
     let rects: Vec<Option<VisibleRect>> = reports
         .iter()
-        .map(|o| visible_rect(o, disparity, width, height, geo, pose, ground, p))
+        .map(|o| {
+            (o.range <= p.extent_range)
+                .then(|| visible_rect(o, disparity, width, height, geo, pose, ground, p))
+                .flatten()
+        })
         .collect();
     // connected parts: rectangles at one disparity that overlap or touch
     const TOUCH: usize = 2;
@@ -2098,6 +2107,13 @@ mod tests {
         assert!((joined[0] - joined[1]).abs() < 1e-9, "{joined:?}");
         assert!((joined[0] - 119.5).abs() < 4.0, "{joined:?}");
         assert!((joined[2] - own[2]).abs() < 1e-9, "{joined:?} {own:?}");
+        // Reports beyond `extent_range` keep their track's centre (none given).
+        let near_only = TrackerParams {
+            extent_range: 15.0,
+            ..p
+        };
+        let q = visible_centres(&reports, &disp, w, h, &geo, &at, None, &near_only);
+        assert!(q[0].is_some() && q[1].is_some() && q[2].is_none());
         // Tracks farther apart across the flight line than the narrower one's lateral
         // semi-axis are not one structure, however their rectangles lie: the top moved
         // 0.3 m sideways (semi-axes 0.25 m) stays apart, and joins again when both are

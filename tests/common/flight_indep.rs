@@ -355,6 +355,14 @@ pub struct FlightSpec {
     pub sealed2: bool,
 }
 
+impl FlightSpec {
+    /// One of the sets added after [`suite`] ([`fresh`], [`untouched`], [`sealed`],
+    /// [`sealed2`]): not in the acceptance run unless named.
+    pub fn later(&self) -> bool {
+        self.fresh || self.untouched || self.sealed || self.sealed2
+    }
+}
+
 /// A truth obstacle as written (world frame).
 #[derive(Clone, Debug)]
 pub struct TruthBox {

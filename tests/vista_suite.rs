@@ -804,6 +804,9 @@ fn suite_diagnose() {
         if let Some(g) = env("VIGIL_DIAG_EXTENT_V") {
             params.obstacles.collision_extent_vertical = g;
         }
+        if let Some(g) = env("VIGIL_DIAG_EXTENT_BRIDGE") {
+            params.tracker.extent_bridge_m = g;
+        }
         if let Some(g) = env("VIGIL_DIAG_EXTENT_UNION") {
             params.tracker.extent_union = g != 0.0;
         }
@@ -950,6 +953,19 @@ fn suite_diagnose() {
                 .process(&l, &r, &geo, &pose, t, &params, &mut tracker)
                 .unwrap();
             let row = evaluate_frame(k, t, &pose, truth_k, fo.nearest().map(|o| o.position), &ctx);
+            if let Ok(dir) = std::env::var("VIGIL_DIAG_DISPARITY_PGM") {
+                // The frame's disparity as an 8-bit PGM (6 grey levels per px, 0 = none).
+                let d = &fo.disparity;
+                let mut pgm = format!("P5\n{} {}\n255\n", d.width, d.height).into_bytes();
+                pgm.extend(d.data.iter().map(|&v| {
+                    if v.is_finite() && v > 0.0 {
+                        (v * 6.0).clamp(1.0, 255.0) as u8
+                    } else {
+                        0
+                    }
+                }));
+                std::fs::write(format!("{dir}/{}_{k:02}.pgm", spec.name), pgm).unwrap();
+            }
             rows.push(row.clone());
             let sn = seen(truth_k, &pose, &ctx);
             if std::env::var("VIGIL_DIAG_CANDIDATES").is_ok() {

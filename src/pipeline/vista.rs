@@ -274,6 +274,9 @@ impl VistaParams {
             // Round 17: reports on parts of one vertical structure take the centre of
             // their rectangles' union (same section).
             p.tracker.extent_union = true;
+            // Round 18: the column scan bridges a quiet face (no disparity of its own, no
+            // other surface) up to 12 m wide to its far edge (same section).
+            p.tracker.extent_bridge_m = 12.0;
             // Round 16: regions from 30 m on that pass the boundary tests are split by
             // disparity too (a tree against the tree line is one region with it; README).
             p.obstacles.split_far = true;
@@ -1442,9 +1445,11 @@ mod tests {
             params.tracker.extent_transparent
                 && params.tracker.extent_depth
                 && params.tracker.extent_union
+                && params.tracker.extent_bridge_m == 12.0
         );
         let small = VistaParams::for_width(320).tracker;
         assert!(!small.extent_transparent && !small.extent_depth && !small.extent_union);
+        assert_eq!(small.extent_bridge_m, 0.0);
         assert!(params.obstacles.split_far && params.obstacles.split_far_range == 30.0);
         assert!(!VistaParams::for_width(320).obstacles.split_far);
         let pose = level_pose(0.0);

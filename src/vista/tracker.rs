@@ -85,6 +85,15 @@
 //! post below a panel (support in the middle only) are not framed; only a line with
 //! support moves an edge of the rectangle.
 //!
+//! A wall's top and bottom are horizontal edges, which carry no disparity, so its face's
+//! columns are not framed and the column scan stopped at the edge a track sat on. With
+//! `extent_bridge_m` (round 18) the column scan, past its gap, goes on over *quiet*
+//! columns (fewer than `extent_support` of their samples at the report's disparity or at
+//! another one: a face with scattered mismatches, or sky) for up to that width at the
+//! report's depth, and moves the edge when it reaches a column with support — the face's
+//! far edge. A column holding another surface (a post in front, a farther face seen
+//! through) ends the bridge, and so does its width; rows are never bridged.
+//!
 //! # Visible depth **\[choice\]** (issue 11, round 16)
 //! The track's depth is the depth of what its regions covered, the front of a tree's
 //! crown or of a tower, while the visible centre lies behind it. With `extent_depth`, the
@@ -211,6 +220,13 @@ pub struct TrackerParams {
     /// and for a parameter file without the key.
     #[serde(default)]
     pub extent_union: bool,
+    /// Visible extent: the widest run of quiet columns (too few samples at the report's
+    /// disparity and too few of another) the column scan steps over to a column with
+    /// support, as a width at the report's depth (m; module docs, *Visible extent*: a
+    /// wall's face between its two edges). 0 = off, the default and for a parameter file
+    /// without the key.
+    #[serde(default)]
+    pub extent_bridge_m: f64,
 }
 
 fn default_extent_gap() -> f64 {
@@ -256,6 +272,7 @@ impl Default for TrackerParams {
             extent_depth: false,
             extent_transparent: false,
             extent_union: false,
+            extent_bridge_m: 0.0,
         }
     }
 }
@@ -264,7 +281,7 @@ impl TrackerParams {
     /// Checks every field is finite and in range (`lambda` in (0, 1), `promote` in
     /// (0, 1], `delete` in [0, promote), σ's positive, …); the error names the field.
     pub fn validate(&self) -> Result<(), ObstacleError> {
-        let checks: [(&'static str, f64, bool); 19] = [
+        let checks: [(&'static str, f64, bool); 20] = [
             ("q_pos", self.q_pos, self.q_pos >= 0.0),
             ("q_axes", self.q_axes, self.q_axes >= 0.0),
             ("axes_rel", self.axes_rel, self.axes_rel >= 0.0),
@@ -328,6 +345,11 @@ impl TrackerParams {
             ),
             ("extent_gap", self.extent_gap, self.extent_gap >= 0.0),
             ("extent_range", self.extent_range, self.extent_range >= 0.0),
+            (
+                "extent_bridge_m",
+                self.extent_bridge_m,
+                self.extent_bridge_m >= 0.0,
+            ),
         ];
         for (field, v, ok) in checks {
             if !(ok && v.is_finite()) {
@@ -907,10 +929,13 @@ fn visible_rect(
             others += usize::from(oth);
         }
         let framed = hits > 0 && 4 * first < n && 4 * last >= 3 * n;
+        let quiet = (others as f64) < support * n as f64;
         if enough(hits, n) {
             Line::Support
-        } else if p.extent_transparent && framed && (others as f64) < support * n as f64 {
+        } else if p.extent_transparent && framed && quiet {
             Line::Transparent
+        } else if quiet {
+            Line::Quiet
         } else {
             Line::Miss
         }
@@ -929,13 +954,14 @@ fn visible_rect(
         .filter(|g| g.beta > 1e-9)
         .map(|g| g.cy + (d0 - g.c - g.a * (u - g.cx)) / g.beta)
         .map_or(height - 1, |f| f.clamp(v1 as f64, h - 1.0) as usize);
-    v0 = grow(v0, 0, gv, row_ok);
-    v1 = grow(v1, foot, gv, row_ok);
+    v0 = grow(v0, 0, gv, 0, row_ok);
+    v1 = grow(v1, foot, gv, 0, row_ok);
     // Columns over the rows found, the same way.
     let col_ok = |x: usize| state(&mut (v0..=v1).map(|y| sample(x, y)));
     let gu = ((gap * 2.0 * ru).round() as usize).max(2);
-    u0 = grow(u0, 0, gu, col_ok);
-    u1 = grow(u1, width - 1, gu, col_ok);
+    let bridge = (p.extent_bridge_m.max(0.0) * geo.f / z).round() as usize;
+    u0 = grow(u0, 0, gu, bridge, col_ok);
+    u1 = grow(u1, width - 1, gu, bridge, col_ok);
     Some(VisibleRect {
         u: (u0, u1),
         v: (v0, v1),
@@ -1112,25 +1138,40 @@ enum Line {
     Support,
     /// Too few, and too few of another disparity to say it is not the obstacle.
     Transparent,
-    /// Neither.
+    /// Too few of either, not framed: stepped over only as part of a bridge.
+    Quiet,
+    /// Too few at the report's disparity, enough of another.
     Miss,
 }
 
 /// Grows an edge of [`visible_centre`]'s rectangle from line `from` one line at a time
 /// towards `limit` (either side) while lines hold support, stepping over runs of at most
 /// `gap` missed lines (transparent ones do not count); returns the last line with
-/// support (`from` if none).
-fn grow(from: usize, limit: usize, gap: usize, state: impl Fn(usize) -> Line) -> usize {
+/// support (`from` if none). Past the gap the scan goes on only over quiet or transparent
+/// lines, up to `bridge` lines from the last support in all (a bridge over a textureless
+/// face to its far edge; 0 = none): a line with another disparity, or the bridge's end,
+/// stops it at the last support.
+fn grow(
+    from: usize,
+    limit: usize,
+    gap: usize,
+    bridge: usize,
+    state: impl Fn(usize) -> Line,
+) -> usize {
     let (mut edge, mut line, mut miss) = (from, from, 0);
-    while line != limit && miss <= gap {
+    while line != limit {
         line = if limit > from { line + 1 } else { line - 1 };
-        match state(line) {
-            Line::Support => {
-                edge = line;
-                miss = 0;
-            }
-            Line::Transparent => {}
-            Line::Miss => miss += 1,
+        let s = state(line);
+        if s == Line::Support {
+            edge = line;
+            miss = 0;
+            continue;
+        }
+        if s != Line::Transparent || miss > gap {
+            miss += 1;
+        }
+        if miss > gap && (miss > bridge || s == Line::Miss) {
+            break;
         }
     }
     edge
@@ -2023,6 +2064,84 @@ mod tests {
         assert!(m.remove("extent_transparent").is_some() && m.remove("extent_depth").is_some());
         let back: TrackerParams = serde_json::from_value(v).unwrap();
         assert_eq!(back, off);
+    }
+
+    #[test]
+    fn a_bridge_spans_a_quiet_face_to_its_far_edge_and_no_farther() {
+        let (w, h) = (320usize, 240usize);
+        let geo = extent_geo();
+        let at = pose(0.0);
+        // A wall 5 m wide at 10 m (disparity 20), columns 60–259, rows 40–199: disparity
+        // on its two side edges only (20 columns each; its top and bottom are horizontal
+        // edges, which carry none), scattered mismatches on its face (every 11th pixel, at
+        // disparity 3: under `extent_support` of any line), sky (no disparity) around it.
+        let wall = |x: usize, y: usize| -> f32 {
+            if !((60..=259).contains(&x) && (40..=199).contains(&y)) {
+                f32::NAN
+            } else if x <= 79 || x >= 240 {
+                20.0
+            } else if (x + y * w).is_multiple_of(11) {
+                3.0
+            } else {
+                f32::NAN
+            }
+        };
+        let disp: Vec<f32> = (0..w * h).map(|i| wall(i % w, i / w)).collect();
+        let o = report_in_image(&geo, &at, 70.0, 120.0, 10.0);
+        let u_of = |disp: &[f32], bridge_m: f64| {
+            let p = TrackerParams {
+                extent_support: 0.25,
+                extent_transparent: true,
+                extent_bridge_m: bridge_m,
+                ..TrackerParams::default()
+            };
+            let q = visible_centre(&o, disp, w, h, &geo, &at, None, &p).unwrap();
+            geo.project(&at.world_to_cam(&Vector3::from(q))).unwrap().0
+        };
+        // Without a bridge the rectangle ends with the left edge's support (its rows
+        // span the wall, so the face's columns are not framed: no top or bottom edge).
+        assert!(
+            (u_of(&disp, 0.0) - 69.5).abs() < 1.0,
+            "{}",
+            u_of(&disp, 0.0)
+        );
+        // A 12 m bridge (480 px at 10 m) reaches the right edge: the wall's middle.
+        assert!(
+            (u_of(&disp, 12.0) - 159.5).abs() < 1e-9,
+            "{}",
+            u_of(&disp, 12.0)
+        );
+        // A bridge narrower than the face (3 m: 120 px of the 160 between the edges)
+        // does not.
+        assert!((u_of(&disp, 3.0) - 69.5).abs() < 1.0);
+        // A band of another disparity across the face (a post in front, 6 columns over
+        // every row) is not quiet: the bridge stops at it.
+        let mut post = disp.clone();
+        for y in 0..h {
+            for x in 150..156 {
+                post[y * w + x] = 30.0;
+            }
+        }
+        assert!((u_of(&post, 12.0) - 69.5).abs() < 1.0);
+        // Without the right edge there is nothing to bridge to: sky is quiet, but the
+        // rectangle only moves to a line with support.
+        let mut open_right = disp.clone();
+        for y in 0..h {
+            for x in 240..=259 {
+                open_right[y * w + x] = f32::NAN;
+            }
+        }
+        assert!((u_of(&open_right, 12.0) - 69.5).abs() < 1.0);
+        // A parameter file without the key has no bridge; a negative width is refused.
+        let mut m = serde_json::to_value(TrackerParams::default()).unwrap();
+        m.as_object_mut().unwrap().remove("extent_bridge_m");
+        let back: TrackerParams = serde_json::from_value(m).unwrap();
+        assert_eq!(back.extent_bridge_m, 0.0);
+        let bad = TrackerParams {
+            extent_bridge_m: -1.0,
+            ..TrackerParams::default()
+        };
+        assert!(Tracker::new(bad).is_err());
     }
 
     #[test]

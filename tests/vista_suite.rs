@@ -8,9 +8,9 @@
 //! `VIGIL_SUITE_FLIGHTS=a,b,…` picks flights by index (48–73: the fresh flights,
 //! `flight_indep::fresh`; 74–109: the untouched flights, `flight_indep::untouched`, tuning
 //! data since round 16; 110–145: the sealed flights, `flight_indep::sealed`, tuning data
-//! since round 17; 146–181: the second sealed flights, `flight_indep::sealed2`, run only
-//! after a landing's settings are chosen);
-//! `VIGIL_SUITE_HALF=tuning|held_out|fresh|untouched|sealed|sealed2` one part. The report (per flight and distributions) is printed and written as JSON to
+//! since round 17; 146–181 and 182–217: the second and third sealed flights,
+//! `flight_indep::sealed2` and `sealed3`, run only after a landing's settings are chosen);
+//! `VIGIL_SUITE_HALF=tuning|held_out|fresh|untouched|sealed|sealed2|sealed3` one part. The report (per flight and distributions) is printed and written as JSON to
 //! `$TMPDIR/vigil_vista_suite-<pid>/report.json`.
 
 mod common;
@@ -43,6 +43,7 @@ struct FlightResult {
     untouched: bool,
     sealed: bool,
     sealed2: bool,
+    sealed3: bool,
     frames: usize,
     bf: f64,
     disparities: u32,
@@ -163,6 +164,7 @@ fn run_one(spec: &FlightSpec, exec: &Exec, max: Option<usize>) -> FlightResult {
         untouched: spec.untouched,
         sealed: spec.sealed,
         sealed2: spec.sealed2,
+        sealed3: spec.sealed3,
         later: spec.later(),
         frames: r.frames,
         bf: seq.calib.bf(),
@@ -382,24 +384,25 @@ fn suite_is_randomised_as_specified() {
     // The fresh, untouched and sealed flights follow the suite's 48 with their own names
     // and seeds.
     let all = flight_indep::all_flights();
-    assert_eq!(all.len(), 182);
+    assert_eq!(all.len(), 218);
     let mut names: Vec<&str> = all.iter().map(|s| s.name.as_str()).collect();
     let mut seeds: Vec<u64> = all.iter().map(|s| s.seed).collect();
     names.sort_unstable();
     names.dedup();
     seeds.sort_unstable();
     seeds.dedup();
-    assert_eq!((names.len(), seeds.len()), (182, 182));
+    assert_eq!((names.len(), seeds.len()), (218, 218));
     for (i, s) in all.iter().enumerate() {
         assert!(s.name.starts_with(&format!("{i:02}_")), "{}", s.name);
         assert_eq!(s.fresh, (48..74).contains(&i), "{}", s.name);
         assert_eq!(s.untouched, (74..110).contains(&i), "{}", s.name);
         assert_eq!(s.sealed, (110..146).contains(&i), "{}", s.name);
-        assert_eq!(s.sealed2, i >= 146, "{}", s.name);
+        assert_eq!(s.sealed2, (146..182).contains(&i), "{}", s.name);
+        assert_eq!(s.sealed3, i >= 182, "{}", s.name);
         let extra = s.later();
         assert!(!extra || s.held_out, "{}", s.name);
         assert_eq!(
-            [s.fresh, s.untouched, s.sealed, s.sealed2]
+            [s.fresh, s.untouched, s.sealed, s.sealed2, s.sealed3]
                 .iter()
                 .filter(|&&b| b)
                 .count(),
@@ -503,13 +506,14 @@ fn full_suite() {
         .ok()
         .map(|v| flight_list("VIGIL_SUITE_FLIGHTS", &v, specs.len()));
     let half = std::env::var("VIGIL_SUITE_HALF").ok();
-    const HALVES: [&str; 6] = [
+    const HALVES: [&str; 7] = [
         "tuning",
         "held_out",
         "fresh",
         "untouched",
         "sealed",
         "sealed2",
+        "sealed3",
     ];
     if let Some(h) = half.as_deref().filter(|h| !HALVES.contains(h)) {
         panic!("VIGIL_SUITE_HALF: {h:?} is not one of {HALVES:?}");
@@ -527,6 +531,7 @@ fn full_suite() {
         Some("untouched") => s.untouched,
         Some("sealed") => s.sealed,
         Some("sealed2") => s.sealed2,
+        Some("sealed3") => s.sealed3,
         // The acceptance suite: flights 0–47 (the others only when named).
         _ => !s.later() || pick.is_some(),
     })
@@ -553,6 +558,8 @@ fn full_suite() {
     let ss = summarise(&sealed);
     let sealed2: Vec<FlightResult> = rs.iter().filter(|r| r.sealed2).cloned().collect();
     let ss2 = summarise(&sealed2);
+    let sealed3: Vec<FlightResult> = rs.iter().filter(|r| r.sealed3).cloned().collect();
+    let ss3 = summarise(&sealed3);
     print_summary("tuning half", &st);
     print_summary("held-out half", &sh);
     if !fresh.is_empty() {
@@ -567,10 +574,13 @@ fn full_suite() {
     if !sealed2.is_empty() {
         print_summary("second sealed flights", &ss2);
     }
+    if !sealed3.is_empty() {
+        print_summary("third sealed flights", &ss3);
+    }
     print_summary("all", &all);
     write_report(
         &root().join("report.json"),
-        &serde_json::json!({"flights": rs, "summary": all, "tuning": st, "held_out": sh, "fresh": sf, "untouched": su, "sealed": ss, "sealed2": ss2, "own": own}),
+        &serde_json::json!({"flights": rs, "summary": all, "tuning": st, "held_out": sh, "fresh": sf, "untouched": su, "sealed": ss, "sealed2": ss2, "sealed3": ss3, "own": own}),
     );
     let mut missed = Vec::new();
     let mut check = |name: &str, ok: bool, v: String| {

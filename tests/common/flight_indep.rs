@@ -353,13 +353,15 @@ pub struct FlightSpec {
     pub sealed: bool,
     /// One of the second sealed set ([`sealed2`]).
     pub sealed2: bool,
+    /// One of the third sealed set ([`sealed3`]).
+    pub sealed3: bool,
 }
 
 impl FlightSpec {
     /// One of the sets added after [`suite`] ([`fresh`], [`untouched`], [`sealed`],
-    /// [`sealed2`]): not in the acceptance run unless named.
+    /// [`sealed2`], [`sealed3`]): not in the acceptance run unless named.
     pub fn later(&self) -> bool {
-        self.fresh || self.untouched || self.sealed || self.sealed2
+        self.fresh || self.untouched || self.sealed || self.sealed2 || self.sealed3
     }
 }
 
@@ -456,6 +458,7 @@ fn flights(
             untouched: set == Set::Untouched,
             sealed: set == Set::Sealed,
             sealed2: set == Set::Sealed2,
+            sealed3: set == Set::Sealed3,
         })
         .collect()
 }
@@ -490,9 +493,10 @@ enum Set {
     Untouched,
     Sealed,
     Sealed2,
+    Sealed3,
 }
 
-/// The kinds and counts of [`untouched`], [`sealed`] and [`sealed2`].
+/// The kinds and counts of [`untouched`], [`sealed`], [`sealed2`] and [`sealed3`].
 const LATER_COUNTS: [(Kind, usize); 7] = [
     (Kind::Sign, 8),
     (Kind::Pole, 6),
@@ -525,19 +529,29 @@ pub fn sealed() -> Vec<FlightSpec> {
 /// 36 more flights, indices 146–181 (the same kinds and counts as [`untouched`]), from
 /// other seeds, added in round 17 before any of them was rendered. They are run only
 /// after every setting of a landing is chosen, never to choose one, and never examined
-/// frame by frame; every run is listed in the README ("Round 17").
+/// frame by frame; every run is listed in the README ("Round 17", "Round 18"). In round
+/// 18 one of them (wall 172) was run once by mistake with a probe setting, so
+/// [`sealed3`] was added.
 pub fn sealed2() -> Vec<FlightSpec> {
     flights(&LATER_COUNTS, 146, (0x61C3_9A00, 49_979_687), Set::Sealed2)
 }
 
-/// [`suite`], [`fresh`], [`untouched`], [`sealed`] and [`sealed2`] in that order: index
-/// `i` is flight `i` of one.
+/// 36 more flights, indices 182–217 (the same kinds and counts as [`untouched`]), from
+/// other seeds, added in round 18 before any of them was rendered, under the rules of
+/// [`sealed2`].
+pub fn sealed3() -> Vec<FlightSpec> {
+    flights(&LATER_COUNTS, 182, (0x3F5A_2C00, 67_867_967), Set::Sealed3)
+}
+
+/// [`suite`], [`fresh`], [`untouched`], [`sealed`], [`sealed2`] and [`sealed3`] in that
+/// order: index `i` is flight `i` of one.
 pub fn all_flights() -> Vec<FlightSpec> {
     let mut v = suite();
     v.extend(fresh());
     v.extend(untouched());
     v.extend(sealed());
     v.extend(sealed2());
+    v.extend(sealed3());
     v
 }
 

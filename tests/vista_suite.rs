@@ -814,6 +814,9 @@ fn suite_diagnose() {
         if let Some(g) = env("VIGIL_DIAG_EXTENT_V") {
             params.obstacles.collision_extent_vertical = g;
         }
+        if let Some(g) = env("VIGIL_DIAG_EXTENT_COLLISION") {
+            params.tracker.extent_collision = g != 0.0;
+        }
         if let Some(g) = env("VIGIL_DIAG_EXTENT_BRIDGE") {
             params.tracker.extent_bridge_m = g;
         }

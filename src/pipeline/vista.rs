@@ -34,7 +34,7 @@ use crate::vista::obstacles::{
 use crate::vista::partition::{PartitionMode, PartitionParams};
 use crate::vista::segment::{SegmentError, SegmentParams, Segmentation, Segmenter};
 use crate::vista::tracker::{
-    classify_frame, visible_centres, ObstacleReport, Tracker, TrackerParams,
+    classify_frame, collision_by_extent, visible_centres, ObstacleReport, Tracker, TrackerParams,
 };
 use nalgebra::Vector3;
 use std::sync::Arc;
@@ -277,6 +277,10 @@ impl VistaParams {
             // Round 18: the column scan bridges a quiet face (no disparity of its own, no
             // other surface) up to 12 m wide to its far edge (same section).
             p.tracker.extent_bridge_m = 12.0;
+            // Round 18: a confirmed report nearer than the nearest collision obstacle whose
+            // visible extent reaches into the volume is the nearest (same module, "Nearest
+            // by visible extent").
+            p.tracker.extent_collision = true;
             // Round 16: regions from 30 m on that pass the boundary tests are split by
             // disparity too (a tree against the tree line is one region with it; README).
             p.obstacles.split_far = true;
@@ -873,6 +877,20 @@ impl VistaPipeline {
         )?;
         let mut classified = classify_frame(tracker, pose, &params.obstacles);
         let tp = &tracker.params;
+        if tp.extent_collision && tp.extent_support > 0.0 {
+            collision_by_extent(
+                &mut classified.reports,
+                classified.withheld_by.is_some(),
+                &disparity.data,
+                disparity.width,
+                disparity.height,
+                geo,
+                pose,
+                plane.as_ref(),
+                tp,
+                &params.obstacles,
+            );
+        }
         if tp.extent_support > 0.0 {
             // reports beyond `extent_range` get none and keep their track's centre
             let centres = visible_centres(
@@ -1446,10 +1464,12 @@ mod tests {
                 && params.tracker.extent_depth
                 && params.tracker.extent_union
                 && params.tracker.extent_bridge_m == 12.0
+                && params.tracker.extent_collision
         );
         let small = VistaParams::for_width(320).tracker;
         assert!(!small.extent_transparent && !small.extent_depth && !small.extent_union);
         assert_eq!(small.extent_bridge_m, 0.0);
+        assert!(!small.extent_collision);
         assert!(params.obstacles.split_far && params.obstacles.split_far_range == 30.0);
         assert!(!VistaParams::for_width(320).obstacles.split_far);
         let pose = level_pose(0.0);

@@ -60,6 +60,19 @@
 //! counts those frames (`frames.csv` column `nearest_withheld`). A candidate with a
 //! single hit does not withhold: one-frame regions are too often speckle.
 //!
+//! # Nearest by visible extent **\[choice\]** (issue 11, round 18)
+//! A track can sit on the part of an obstacle that lies outside the collision volume —
+//! the foot of a sign's post 3 m below its panel, the end of a wall beside the flight
+//! line — while a farther obstacle already is a collision obstacle; that one was then
+//! reported as the nearest. With `extent_collision` ([`collision_by_extent`]) a confirmed
+//! report nearer than the nearest collision obstacle whose visible rectangle (see
+//! *Visible extent*; at any range) *stands* — its top quarter's support not farther than
+//! its bottom quarter's by more than a quarter of the disparity tolerance, which the
+//! ground at that depth fails, as it recedes up the image — and reaches into the volume
+//! becomes a collision obstacle, and the nearest unless the flag is withheld; beyond
+//! `extent_range` it is placed at its rectangle's centre. Without a farther collision
+//! obstacle nothing changes, so the rule never raises an alarm by itself.
+//!
 //! # Visible extent **\[choice\]** (issue 11)
 //! A track's centre is the centre of what its measurements covered, and a measurement is
 //! one region: at close range a pole, mast, tower or wall fills the image and the region
@@ -227,6 +240,12 @@ pub struct TrackerParams {
     /// without the key.
     #[serde(default)]
     pub extent_bridge_m: f64,
+    /// Nearest by visible extent: a confirmed report nearer than the nearest collision
+    /// obstacle whose visible rectangle reaches into the collision volume becomes the
+    /// nearest collision obstacle ([`collision_by_extent`]; module docs). Off by default
+    /// and for a parameter file without the key.
+    #[serde(default)]
+    pub extent_collision: bool,
 }
 
 fn default_extent_gap() -> f64 {
@@ -273,6 +292,7 @@ impl Default for TrackerParams {
             extent_transparent: false,
             extent_union: false,
             extent_bridge_m: 0.0,
+            extent_collision: false,
         }
     }
 }
@@ -1075,6 +1095,114 @@ pub fn visible_centres(
             Some(rect_centre(&joined, disparity, width, geo, pose, ground, p))
         })
         .collect()
+}
+
+/// How much farther (in disparity tolerances) the top quarter of a rectangle's support
+/// may lie than its bottom quarter for [`collision_by_extent`] to count it as standing.
+const STANDING_TOL: f64 = 0.25;
+
+/// Nearest by visible extent (module docs, *Nearest by visible extent*): a confirmed
+/// report outside the collision volume, nearer than the nearest collision obstacle,
+/// whose visible rectangle ([`visible_rect`], at the report's depth) stands (its top
+/// quarter's support not farther than its bottom quarter's by more than a quarter of
+/// the disparity tolerance) and reaches into the volume becomes a collision obstacle; the
+/// nearest of them takes the nearest flag, unless the flag is withheld. Beyond
+/// [`TrackerParams::extent_range`] its position becomes its rectangle's centre (nearer,
+/// [`visible_centres`] places it). Reports must be sorted by range ([`classify_frame`]).
+/// Returns how many reports became collision obstacles.
+#[allow(clippy::too_many_arguments)]
+pub fn collision_by_extent(
+    reports: &mut [ObstacleReport],
+    withheld: bool,
+    disparity: &[f32],
+    width: usize,
+    height: usize,
+    geo: &StereoGeometry,
+    pose: &CameraPose,
+    ground: Option<&crate::vista::ground::GroundPlane>,
+    p: &TrackerParams,
+    vol: &ObstacleParams,
+) -> usize {
+    // only a farther collision obstacle is ever displaced: no alarm is raised by this
+    let Some(nearest) = reports.iter().find(|o| o.collision).map(|o| o.range) else {
+        return 0;
+    };
+    let mut changed = 0;
+    for o in reports
+        .iter_mut()
+        .filter(|o| !o.collision && o.range < nearest)
+    {
+        let Some(r) = visible_rect(o, disparity, width, height, geo, pose, ground, p) else {
+            continue;
+        };
+        if !standing(&r, disparity, width) {
+            continue;
+        }
+        // the rectangle's corners at the report's depth, in the flight frame
+        let corner = |u: usize, v: usize| {
+            let q = Vector3::new(
+                (u as f64 - geo.cx) * r.z / geo.f,
+                (v as f64 - geo.cy) * r.z / geo.f,
+                r.z,
+            );
+            pose.flight_frame(&pose.cam_to_world(&q))
+        };
+        let cs = [
+            corner(r.u.0, r.v.0),
+            corner(r.u.1, r.v.0),
+            corner(r.u.0, r.v.1),
+            corner(r.u.1, r.v.1),
+        ];
+        let lo = |f: fn(&(f64, f64, f64)) -> f64| cs.iter().map(f).fold(f64::INFINITY, f64::min);
+        let hi =
+            |f: fn(&(f64, f64, f64)) -> f64| cs.iter().map(f).fold(f64::NEG_INFINITY, f64::max);
+        let (l0, l1) = (lo(|c| c.1), hi(|c| c.1));
+        let (h0, h1) = (lo(|c| c.2), hi(|c| c.2));
+        let s = cs.iter().map(|c| c.0).sum::<f64>() / 4.0;
+        let (lc, hc) = (0.5 * (l0 + l1), 0.5 * (h0 + h1));
+        if vol
+            .collision
+            .reaches(s, lc, hc, [0.0, 0.5 * (l1 - l0), 0.5 * (h1 - h0)])
+        {
+            o.collision = true;
+            changed += 1;
+            if o.range > p.extent_range {
+                o.position = rect_centre(&r, disparity, width, geo, pose, ground, p);
+            }
+        }
+    }
+    if changed > 0 && !withheld {
+        // the reports are sorted by range: the first collision one is now the nearest
+        let first = reports.iter().position(|o| o.collision);
+        for (i, o) in reports.iter_mut().enumerate() {
+            o.nearest = Some(i) == first;
+        }
+    }
+    changed
+}
+
+/// Whether a visible rectangle stands (see [`collision_by_extent`]): the median support
+/// disparity of its top quarter is not below its bottom quarter's by more than
+/// [`STANDING_TOL`] tolerances. The ground at the report's depth rises in the image as it
+/// recedes, so a rectangle grown over it is farther at its top.
+fn standing(r: &VisibleRect, disparity: &[f32], width: usize) -> bool {
+    let tol = disparity_tol(r.d);
+    let q = ((r.v.1 - r.v.0 + 1) / 4).max(1);
+    let median = |ys: std::ops::RangeInclusive<usize>| -> Option<f64> {
+        let mut v: Vec<f64> = ys
+            .flat_map(|y| (r.u.0..=r.u.1).map(move |x| disparity[y * width + x] as f64))
+            .filter(|d| d.is_finite() && (d - r.d).abs() <= tol)
+            .collect();
+        if v.len() < 8 {
+            return None;
+        }
+        let m = v.len() / 2;
+        Some(*v.select_nth_unstable_by(m, f64::total_cmp).1)
+    };
+    match (median(r.v.0..=r.v.0 + q - 1), median(r.v.1 + 1 - q..=r.v.1)) {
+        (Some(top), Some(bottom)) => top >= bottom - STANDING_TOL * tol,
+        _ => false,
+    }
 }
 
 /// The quantile of a side band's depths that [`side_depth`] takes (round 16: 0.5 and 0.75
@@ -2142,6 +2270,75 @@ mod tests {
             ..TrackerParams::default()
         };
         assert!(Tracker::new(bad).is_err());
+    }
+
+    #[test]
+    fn a_nearer_structure_reaching_into_the_volume_becomes_the_nearest() {
+        let (w, h) = (320usize, 240usize);
+        let geo = extent_geo();
+        let at = pose(0.0);
+        let vol = ObstacleParams::default(); // the band: ±3 m around the flight line
+        let p = TrackerParams {
+            extent_support: 0.25,
+            extent_collision: true,
+            ..TrackerParams::default()
+        };
+        // The nearest collision obstacle so far, 30 m ahead on the flight line; and a
+        // confirmed report 15 m ahead on the foot of a post (4 m below the camera: out of
+        // the band), at disparity 400 · 0.5 / 15 = 13.3.
+        let far = report_in_image(&geo, &at, 159.5, 119.5, 30.0);
+        let mut foot = report_in_image(&geo, &at, 159.5, 119.5 + 400.0 * 4.0 / 15.0, 15.0);
+        (foot.id, foot.collision, foot.nearest) = (2, false, false);
+        let d_post = (400.0 * 0.5 / 15.0) as f32;
+        // The post: columns 150–169 from row `top` down to the image's last row, at
+        // disparity `d(row)`; nothing elsewhere.
+        let post = |top: usize, d: &dyn Fn(usize) -> f32| -> Vec<f32> {
+            (0..w * h)
+                .map(|i| {
+                    let (x, y) = (i % w, i / w);
+                    if (150..=169).contains(&x) && y >= top {
+                        d(y)
+                    } else {
+                        f32::NAN
+                    }
+                })
+                .collect()
+        };
+        let run = |disp: &[f32], withheld: bool, reports: &[ObstacleReport]| {
+            let mut r = reports.to_vec();
+            let n = collision_by_extent(&mut r, withheld, disp, w, h, &geo, &at, None, &p, &vol);
+            (n, r)
+        };
+        let reports = [foot.clone(), far.clone()];
+        // The post rises into the band (to row 80, 1 m above the flight line): the foot's
+        // report is a collision obstacle and the nearest; the far one keeps its collision
+        // flag but not the nearest. Within `extent_range` (20 m) its position stays.
+        let tall = post(80, &|_| d_post);
+        let (n, r) = run(&tall, false, &reports);
+        assert_eq!(n, 1);
+        assert!(r[0].collision && r[0].nearest && r[1].collision && !r[1].nearest);
+        assert_eq!(r[0].position, foot.position);
+        // While the nearest flag is withheld the flags stay where they were.
+        let (n, r) = run(&tall, true, &reports);
+        assert!(n == 1 && r[0].collision && !r[0].nearest && r[1].nearest);
+        // Only the foot at that disparity (rows 213 on: below the band): nothing changes.
+        let (n, r) = run(&post(213, &|_| d_post), false, &reports);
+        assert!(n == 0 && !r[0].collision && r[1].nearest);
+        // The same rows receding upwards as the ground does (13.3 px at the bottom, 12
+        // at row 80: all within the 2 px tolerance, the top 1.3 px farther): it does not
+        // stand, so nothing changes.
+        let ramp = post(80, &|y| d_post * (1.0 - 0.1 * (239 - y) as f32 / 159.0));
+        let (n, _) = run(&ramp, false, &reports);
+        assert_eq!(n, 0);
+        // Without a collision obstacle farther away nothing is raised: no alarm comes
+        // from this rule alone.
+        let (n, r) = run(&tall, false, std::slice::from_ref(&foot));
+        assert!(n == 0 && !r[0].collision && !r[0].nearest);
+        // A parameter file without the key has it off.
+        let mut m = serde_json::to_value(TrackerParams::default()).unwrap();
+        m.as_object_mut().unwrap().remove("extent_collision");
+        let back: TrackerParams = serde_json::from_value(m).unwrap();
+        assert!(!back.extent_collision);
     }
 
     #[test]

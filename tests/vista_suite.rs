@@ -119,7 +119,8 @@ fn run_one(spec: &FlightSpec, exec: &Exec, max: Option<usize>) -> FlightResult {
     let sc = r.score.clone().expect("the flight has a truth file");
     // frames.csv's `candidates`, `seen_through` and `nearest_withheld` columns add up to
     // the summary's candidate_measurements, seen_through_tracks and
-    // nearest_withheld_frames.
+    // nearest_withheld_frames; its frames with `nearest_by_extent` > 0 are
+    // nearest_by_extent_frames.
     let frames_csv = std::fs::read_to_string(dir.join("out").join("frames.csv")).unwrap();
     let column_sum = |name: &str| -> usize {
         let mut lines = frames_csv.lines();
@@ -151,6 +152,26 @@ fn run_one(spec: &FlightSpec, exec: &Exec, max: Option<usize>) -> FlightResult {
         "{}",
         spec.name
     );
+    // nearest_by_extent counts reports per frame; the summary counts frames with any
+    let by_extent_frames = {
+        let mut lines = frames_csv.lines();
+        let col = lines
+            .next()
+            .unwrap()
+            .split(',')
+            .position(|c| c == "nearest_by_extent")
+            .expect("frames.csv has a nearest_by_extent column");
+        lines
+            .filter_map(|l| l.split(',').nth(col).and_then(|v| v.parse::<usize>().ok()))
+            .filter(|&n| n > 0)
+            .count()
+    };
+    assert_eq!(
+        by_extent_frames, r.nearest_by_extent_frames,
+        "{}",
+        spec.name
+    );
+    assert!(column_sum("nearest_by_extent") >= r.nearest_by_extent_frames);
     let primary = sc
         .detections
         .iter()

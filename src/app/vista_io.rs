@@ -119,6 +119,10 @@ pub struct RunResult {
     /// track was measured (`frames.csv` column `nearest_withheld`; `vista::tracker`,
     /// "Nearest withheld").
     pub nearest_withheld_frames: usize,
+    /// Frames on which a nearer report became a collision obstacle by its visible extent
+    /// (`frames.csv` column `nearest_by_extent`, the count per frame; `vista::tracker`,
+    /// "Nearest by visible extent").
+    pub nearest_by_extent_frames: usize,
     /// Frames that could not be read (missing, corrupt, resized), in order.
     pub skipped: Vec<SkippedFrame>,
     /// Disparities searched.
@@ -475,11 +479,12 @@ struct RunState {
     seen_through: usize,
     /// Frames whose nearest was withheld.
     withheld: usize,
+    by_extent: usize,
     skipped: Vec<SkippedFrame>,
 }
 
 /// Header of `frames.csv`.
-const FRAMES_CSV_HEADER: &str = "frame,k,regions_measured,obstacles,collision,stereo_ms,fovea_ms,graph_ms,partition_ms,obstacles_ms,tracking_ms,total_ms,extra_fovea,extra_ms,candidates,seen_through,nearest_withheld,skipped";
+const FRAMES_CSV_HEADER: &str = "frame,k,regions_measured,obstacles,collision,stereo_ms,fovea_ms,graph_ms,partition_ms,obstacles_ms,tracking_ms,total_ms,extra_fovea,extra_ms,candidates,seen_through,nearest_withheld,nearest_by_extent,skipped";
 
 impl RunState {
     fn new() -> Self {
@@ -497,6 +502,7 @@ impl RunState {
             candidates: 0,
             seen_through: 0,
             withheld: 0,
+            by_extent: 0,
             skipped: Vec::new(),
         }
     }
@@ -514,7 +520,7 @@ impl RunState {
         self.csv.push_str(&obstacle_csv_rows(k, &fo.obstacles));
         let tm = fo.timing;
         self.frames_csv.push_str(&format!(
-            "{k},{},{},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{},{:.3},{},{},{},0\n",
+            "{k},{},{},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{},{:.3},{},{},{},{},0\n",
             fo.k,
             fo.detections.measurements.len(),
             fo.obstacles.len(),
@@ -530,12 +536,14 @@ impl RunState {
             tm.extra,
             fo.candidate_measurements,
             fo.seen_through.len(),
-            fo.nearest_withheld.is_some() as u8
+            fo.nearest_withheld.is_some() as u8,
+            fo.nearest_by_extent
         ));
         self.extra_frames += fo.extra.is_some() as usize;
         self.candidates += fo.candidate_measurements;
         self.seen_through += fo.seen_through.len();
         self.withheld += fo.nearest_withheld.is_some() as usize;
+        self.by_extent += (fo.nearest_by_extent > 0) as usize;
         // The first processed frame pays for shader compilation and table uploads: the
         // mean stage times leave it out (unless it is the only one).
         if self.processed > 0 {
@@ -585,6 +593,7 @@ impl RunState {
             candidate_measurements: self.candidates,
             seen_through_tracks: self.seen_through,
             nearest_withheld_frames: self.withheld,
+            nearest_by_extent_frames: self.by_extent,
             skipped: self.skipped,
             disparities,
             truth_path: seq.truth_path.clone(),

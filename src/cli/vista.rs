@@ -208,6 +208,7 @@ fn summarise(mut s: Summary, r: &RunResult) -> Summary {
     s.push("candidate_measurements", r.candidate_measurements);
     s.push("seen_through_tracks", r.seen_through_tracks);
     s.push("nearest_withheld_frames", r.nearest_withheld_frames);
+    s.push("nearest_by_extent_frames", r.nearest_by_extent_frames);
     s.push("extra_ms", t.extra);
     s.push("total_ms", t.total);
     s.push("hz", 1e3 / t.total.max(1e-9));

@@ -389,6 +389,10 @@ pub struct FrameOutput {
     /// ([`crate::vista::tracker::TrackerParams::withhold_nearer`]); `None` when it was
     /// not withheld.
     pub nearest_withheld: Option<ObstacleReport>,
+    /// Reports made collision obstacles this frame by their visible extent
+    /// ([`crate::vista::tracker::TrackerParams::extent_collision`]; the nearest of them
+    /// took the nearest flag unless it was withheld).
+    pub nearest_by_extent: usize,
     /// Number of regions k.
     pub k: usize,
     /// Values of the cuts the partition made, in order.
@@ -877,8 +881,9 @@ impl VistaPipeline {
         )?;
         let mut classified = classify_frame(tracker, pose, &params.obstacles);
         let tp = &tracker.params;
+        let mut by_extent = 0;
         if tp.extent_collision && tp.extent_support > 0.0 {
-            collision_by_extent(
+            by_extent = collision_by_extent(
                 &mut classified.reports,
                 classified.withheld_by.is_some(),
                 &disparity.data,
@@ -933,6 +938,7 @@ impl VistaPipeline {
             candidate_measurements: n_candidates,
             seen_through,
             nearest_withheld: classified.withheld_by,
+            nearest_by_extent: by_extent,
             detections,
             obstacles: classified.reports,
             timing: tm,

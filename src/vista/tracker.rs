@@ -1103,13 +1103,13 @@ const STANDING_TOL: f64 = 0.25;
 
 /// Nearest by visible extent (module docs, *Nearest by visible extent*): a confirmed
 /// report outside the collision volume, nearer than the nearest collision obstacle,
-/// whose visible rectangle ([`visible_rect`], at the report's depth) stands (its top
-/// quarter's support not farther than its bottom quarter's by more than a quarter of
-/// the disparity tolerance) and reaches into the volume becomes a collision obstacle; the
-/// nearest of them takes the nearest flag, unless the flag is withheld. Beyond
-/// [`TrackerParams::extent_range`] its position becomes its rectangle's centre (nearer,
-/// [`visible_centres`] places it). Reports must be sorted by range ([`classify_frame`]).
-/// Returns how many reports became collision obstacles.
+/// whose visible rectangle (as [`visible_centre`] grows it, at the report's depth)
+/// stands (its top quarter's support not farther than its bottom quarter's by more than
+/// a quarter of the disparity tolerance) and reaches into the volume becomes a collision
+/// obstacle; the nearest of them takes the nearest flag, unless the flag is withheld.
+/// Beyond [`TrackerParams::extent_range`] its position becomes its rectangle's centre
+/// (nearer, [`visible_centres`] places it). Reports must be sorted by range
+/// ([`classify_frame`]). Returns how many reports became collision obstacles.
 #[allow(clippy::too_many_arguments)]
 pub fn collision_by_extent(
     reports: &mut [ObstacleReport],

@@ -122,7 +122,7 @@ fn run_one(spec: &FlightSpec, exec: &Exec, max: Option<usize>) -> FlightResult {
     // nearest_withheld_frames; its frames with `nearest_by_extent` > 0 are
     // nearest_by_extent_frames.
     let frames_csv = std::fs::read_to_string(dir.join("out").join("frames.csv")).unwrap();
-    let column_sum = |name: &str| -> usize {
+    let column = |name: &str| -> Vec<usize> {
         let mut lines = frames_csv.lines();
         let col = lines
             .next()
@@ -132,8 +132,9 @@ fn run_one(spec: &FlightSpec, exec: &Exec, max: Option<usize>) -> FlightResult {
             .unwrap_or_else(|| panic!("frames.csv has a {name} column"));
         lines
             .filter_map(|l| l.split(',').nth(col).and_then(|v| v.parse::<usize>().ok()))
-            .sum()
+            .collect()
     };
+    let column_sum = |name: &str| -> usize { column(name).iter().sum() };
     assert_eq!(
         column_sum("candidates"),
         r.candidate_measurements,
@@ -153,25 +154,13 @@ fn run_one(spec: &FlightSpec, exec: &Exec, max: Option<usize>) -> FlightResult {
         spec.name
     );
     // nearest_by_extent counts reports per frame; the summary counts frames with any
-    let by_extent_frames = {
-        let mut lines = frames_csv.lines();
-        let col = lines
-            .next()
-            .unwrap()
-            .split(',')
-            .position(|c| c == "nearest_by_extent")
-            .expect("frames.csv has a nearest_by_extent column");
-        lines
-            .filter_map(|l| l.split(',').nth(col).and_then(|v| v.parse::<usize>().ok()))
-            .filter(|&n| n > 0)
-            .count()
-    };
+    let by_extent = column("nearest_by_extent");
     assert_eq!(
-        by_extent_frames, r.nearest_by_extent_frames,
+        by_extent.iter().filter(|&&n| n > 0).count(),
+        r.nearest_by_extent_frames,
         "{}",
         spec.name
     );
-    assert!(column_sum("nearest_by_extent") >= r.nearest_by_extent_frames);
     let primary = sc
         .detections
         .iter()

@@ -882,21 +882,21 @@ impl VistaPipeline {
         let mut classified = classify_frame(tracker, pose, &params.obstacles);
         let tp = &tracker.params;
         let mut by_extent = 0;
-        if tp.extent_collision && tp.extent_support > 0.0 {
-            by_extent = collision_by_extent(
-                &mut classified.reports,
-                classified.withheld_by.is_some(),
-                &disparity.data,
-                disparity.width,
-                disparity.height,
-                geo,
-                pose,
-                plane.as_ref(),
-                tp,
-                &params.obstacles,
-            );
-        }
         if tp.extent_support > 0.0 {
+            if tp.extent_collision {
+                by_extent = collision_by_extent(
+                    &mut classified.reports,
+                    classified.withheld_by.is_some(),
+                    &disparity.data,
+                    disparity.width,
+                    disparity.height,
+                    geo,
+                    pose,
+                    plane.as_ref(),
+                    tp,
+                    &params.obstacles,
+                );
+            }
             // reports beyond `extent_range` get none and keep their track's centre
             let centres = visible_centres(
                 &classified.reports,

@@ -38,7 +38,6 @@ use crate::vista::ground::GroundPlane;
 use crate::vista::obstacles::{
     blob_ellipsoid, CameraPose, Ellipsoid, ImageBlob, ObstacleParams, StereoGeometry, Volume,
 };
-use nalgebra::Vector3;
 
 /// Attention parameters (see the module docs).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -156,11 +155,7 @@ pub fn candidates(
                 }
             }
             let z = bf / d;
-            let pc = Vector3::new(
-                (u as f64 - geo.cx) * z / geo.f,
-                (v as f64 - geo.cy) * z / geo.f,
-                z,
-            );
+            let pc = geo.back_project(u as f64, v as f64, z);
             let dw = rot * pc;
             let (s, l, hh) = (dw.x * sh + dw.y * ch_, dw.x * ch_ - dw.y * sh, dw.z);
             if volume.contains(s, l, hh) {
@@ -238,7 +233,7 @@ pub fn candidates(
         if (n * (step * step) as u64) as f64 * (z / geo.f).powi(2) < p.min_area_m2 {
             continue;
         }
-        let pc = Vector3::new((u - geo.cx) * z / geo.f, (v - geo.cy) * z / geo.f, z);
+        let pc = geo.back_project(u, v, z);
         let pw = rot * pc + c0;
         let var = |sq: f64, m: f64| (sq / nf - m * m).max(0.0);
         let cuv = acc[6] / nf - u * v;

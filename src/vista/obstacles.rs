@@ -211,6 +211,11 @@ impl StereoGeometry {
             self.f * pc.y / pc.z + self.cy,
         ))
     }
+    /// The camera-frame point at depth `z` behind pixel `(u, v)` (the inverse of
+    /// [`Self::project`]).
+    pub fn back_project(&self, u: f64, v: f64, z: f64) -> Vector3<f64> {
+        Vector3::new((u - self.cx) * z / self.f, (v - self.cy) * z / self.f, z)
+    }
     fn validate(&self) -> Result<(), ObstacleError> {
         for (field, v) in [
             ("f", self.f),

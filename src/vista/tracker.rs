@@ -242,8 +242,9 @@ pub struct TrackerParams {
     pub extent_bridge_m: f64,
     /// Nearest by visible extent: a confirmed report nearer than the nearest collision
     /// obstacle whose visible rectangle reaches into the collision volume becomes the
-    /// nearest collision obstacle ([`collision_by_extent`]; module docs). Off by default
-    /// and for a parameter file without the key.
+    /// nearest collision obstacle ([`collision_by_extent`]; module docs). Needs
+    /// `extent_support` > 0 (the rectangle's scan). Off by default and for a parameter
+    /// file without the key.
     #[serde(default)]
     pub extent_collision: bool,
 }
@@ -1010,8 +1011,7 @@ fn rect_centre(
     };
     let uc = 0.5 * (r.u.0 + r.u.1) as f64;
     let vc = 0.5 * (r.v.0 + r.v.1) as f64;
-    let q = Vector3::new((uc - geo.cx) * z / geo.f, (vc - geo.cy) * z / geo.f, z);
-    let pw = pose.cam_to_world(&q);
+    let pw = pose.cam_to_world(&geo.back_project(uc, vc, z));
     [pw.x, pw.y, pw.z]
 }
 
@@ -1140,12 +1140,7 @@ pub fn collision_by_extent(
         }
         // the rectangle's corners at the report's depth, in the flight frame
         let corner = |u: usize, v: usize| {
-            let q = Vector3::new(
-                (u as f64 - geo.cx) * r.z / geo.f,
-                (v as f64 - geo.cy) * r.z / geo.f,
-                r.z,
-            );
-            pose.flight_frame(&pose.cam_to_world(&q))
+            pose.flight_frame(&pose.cam_to_world(&geo.back_project(u as f64, v as f64, r.z)))
         };
         let cs = [
             corner(r.u.0, r.v.0),
@@ -2029,6 +2024,13 @@ mod tests {
     }
 
     /// The camera of the visible-extent tests: 320×240, f = 400 px, b = 0.5 m.
+    /// The default parameters read back from a parameter file without `key`.
+    fn default_without(key: &str) -> TrackerParams {
+        let mut m = serde_json::to_value(TrackerParams::default()).unwrap();
+        assert!(m.as_object_mut().unwrap().remove(key).is_some(), "{key}");
+        serde_json::from_value(m).unwrap()
+    }
+
     fn extent_geo() -> StereoGeometry {
         StereoGeometry {
             f: 400.0,
@@ -2046,8 +2048,7 @@ mod tests {
         v: f64,
         z: f64,
     ) -> ObstacleReport {
-        let pc = Vector3::new((u - geo.cx) * z / geo.f, (v - geo.cy) * z / geo.f, z);
-        let pw = at.cam_to_world(&pc);
+        let pw = at.cam_to_world(&geo.back_project(u, v, z));
         ObstacleReport {
             id: 0,
             position: [pw.x, pw.y, pw.z],
@@ -2261,9 +2262,7 @@ mod tests {
         }
         assert!((u_of(&open_right, 12.0) - 69.5).abs() < 1.0);
         // A parameter file without the key has no bridge; a negative width is refused.
-        let mut m = serde_json::to_value(TrackerParams::default()).unwrap();
-        m.as_object_mut().unwrap().remove("extent_bridge_m");
-        let back: TrackerParams = serde_json::from_value(m).unwrap();
+        let back = default_without("extent_bridge_m");
         assert_eq!(back.extent_bridge_m, 0.0);
         let bad = TrackerParams {
             extent_bridge_m: -1.0,
@@ -2335,9 +2334,7 @@ mod tests {
         let (n, r) = run(&tall, false, std::slice::from_ref(&foot));
         assert!(n == 0 && !r[0].collision && !r[0].nearest);
         // A parameter file without the key has it off.
-        let mut m = serde_json::to_value(TrackerParams::default()).unwrap();
-        m.as_object_mut().unwrap().remove("extent_collision");
-        let back: TrackerParams = serde_json::from_value(m).unwrap();
+        let back = default_without("extent_collision");
         assert!(!back.extent_collision);
     }
 
@@ -2455,9 +2452,7 @@ mod tests {
         lower.position = [f64::NAN; 3];
         assert!(visible_centres(&[lower], &disp, w, h, &geo, &at, None, &p)[0].is_none());
         // A parameter file without the key keeps the union off.
-        let mut m = serde_json::to_value(TrackerParams::default()).unwrap();
-        m.as_object_mut().unwrap().remove("extent_union");
-        let back: TrackerParams = serde_json::from_value(m).unwrap();
+        let back = default_without("extent_union");
         assert!(!back.extent_union);
     }
 

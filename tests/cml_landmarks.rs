@@ -90,6 +90,12 @@ fn params_for(cfg: &LandmarkSimConfig) -> LandmarkRunParams {
     {
         p.tracker.revisit_frames = n;
     }
+    if let Some(n) = std::env::var("VIGIL_LM_RETRO")
+        .ok()
+        .and_then(|v| v.parse::<usize>().ok())
+    {
+        p.tracker.retro_frames = n;
+    }
     if let Ok(v) = std::env::var("VIGIL_LM_EARLY") {
         p.tracker.confirm_early = v != "0";
     }
@@ -599,7 +605,8 @@ const SUITE_TABLE: &str =
      gate_probability = 0.9999\nconfirm_m = 2\nconfirm_n = 3\ndelete_misses = 0\n\
      n_scan = 3\nmax_hypotheses = 10\nuse_features = false\n\
      new_track_exclusion = 0.999999\nloop_closure = true\n\
-     local_submap_reach = 35.0\nrevisit_frames = 50\nconfirm_early = true\n";
+     local_submap_reach = 35.0\nrevisit_frames = 50\nconfirm_early = true\n\
+     retro_frames = 20\n";
 
 /// `vigil cml run --observations … --odometry …` on a landmark log with a one-step gyro
 /// glitch (seed 10, 1,200 steps: ~19° at t = 60.2 s):
@@ -1166,10 +1173,11 @@ fn p_d_far_is_configured_validated_and_used() {
     );
 }
 
-/// `[tracker] view_probability`, `revisit_frames`, `confirm_early` and
-/// `undetected_density` are read (the suite table gives `LandmarkRunParams::for_world`'s
+/// `[tracker] view_probability`, `revisit_frames`, `confirm_early`, `undetected_density`
+/// and `retro_frames` are read (the suite table gives `LandmarkRunParams::for_world`'s
 /// values), and each changes a landmark run;
-/// held revisits are counted (`CmlResult::held_revisits`) only with the rule on.
+/// held revisits are counted (`CmlResult::held_revisits`) and retrodicted returns
+/// (`CmlResult::retrodicted`) only with their rule on.
 #[test]
 fn view_probability_revisit_and_early_confirmation_keys_are_read_and_used() {
     use vigil::pipeline::cml::run_observations;
@@ -1183,8 +1191,12 @@ fn view_probability_revisit_and_early_confirmation_keys_are_read_and_used() {
     assert_eq!(p.tracker.revisit_frames, world.revisit_frames);
     assert_eq!(p.tracker.confirm_early, world.confirm_early);
     assert_eq!(p.tracker.view_probability, world.view_probability);
+    assert_eq!(p.tracker.retro_frames, world.retro_frames);
     assert!(
-        !p.tracker.view_probability && p.tracker.revisit_frames == 50 && p.tracker.confirm_early
+        !p.tracker.view_probability
+            && p.tracker.revisit_frames == 50
+            && p.tracker.confirm_early
+            && p.tracker.retro_frames == 20
     );
     // long enough for revisits after 50 frames away
     let w = seed4_world(3000);
@@ -1208,11 +1220,34 @@ fn view_probability_revisit_and_early_confirmation_keys_are_read_and_used() {
     assert!(held > 0, "no revisit held on a 3,000-step world");
     assert_eq!(run("revisit_frames = 0\n").held_revisits(), 0);
     eprintln!("held revisits: {held}");
+    // retrodicted returns are counted (summary key retrodicted_returns), only with the
+    // rule on, and each is now labelled with a map target
+    assert!(r0.retrodicted > 0, "no first sighting retrodicted");
+    let relabelled = r0
+        .committed
+        .iter()
+        .flat_map(|c| &c.labels)
+        .filter(|l| matches!(l, vigil::track::Association::Target(_)))
+        .count();
+    let r_off = run("retro_frames = 0\n");
+    assert_eq!(r_off.retrodicted, 0);
+    let targets_off = r_off
+        .committed
+        .iter()
+        .flat_map(|c| &c.labels)
+        .filter(|l| matches!(l, vigil::track::Association::Target(_)))
+        .count();
+    eprintln!(
+        "retrodicted: {}; target labels {relabelled} vs {targets_off} off",
+        r0.retrodicted
+    );
+    assert!(relabelled > targets_off);
     for extra in [
         "view_probability = true\n",
         "revisit_frames = 0\n",
         "confirm_early = false\n",
         "undetected_density = 0.005\n",
+        "retro_frames = 0\n",
     ] {
         let k = key(&run(extra));
         eprintln!("{extra:?}: {k:?} vs {base:?}");

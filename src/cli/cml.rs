@@ -605,6 +605,7 @@ pub fn summary(r: &CmlResult, backend: &str, out: &Path, files: usize) -> Summar
     }
     s.push("rejected_updates", r.rejected.len());
     s.push("held_revisits", r.held_revisits());
+    s.push("retrodicted_returns", r.retrodicted);
     s.push("truncated_detections", r.truncated);
     s.push("odometry_outliers", r.odometry_outliers.len());
     s.push("loop_closure_merges", r.loop_closure_merges);

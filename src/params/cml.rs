@@ -600,6 +600,11 @@ pub struct TrackerConfig {
     /// M-of-N confirmation at the track's first detection when the N-scan window already
     /// holds the rest (the tracker's `confirm_early`; default false; needs `n_scan` ≥ 1).
     pub confirm_early: Option<bool>,
+    /// Retrodiction of first sightings: when a track becomes a new map target, the
+    /// committed false alarms of up to this many frames before its first detection that
+    /// gate with it (re-expressed through the odometry) are fused into it and relabelled
+    /// (the tracker's `retro_frames`; 0 = off, the default).
+    pub retro_frames: Option<usize>,
     /// Density of landmarks not yet detected (per m²; per m²·feature range with features)
     /// where the sensor has not looked: the PMBM undetected-target intensity (the
     /// tracker's `undetected_density`; default 0 = off; ≥ 0, finite).
@@ -836,6 +841,9 @@ impl TrackerConfig {
         }
         if let Some(v) = self.confirm_early {
             p.tracker.confirm_early = v;
+        }
+        if let Some(v) = self.retro_frames {
+            p.tracker.retro_frames = v;
         }
         if let Some(v) = self.undetected_density {
             if !(v >= 0.0 && v.is_finite()) {

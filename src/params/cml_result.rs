@@ -156,6 +156,10 @@ pub struct CmlResult {
     /// (1 = the sightings' covariances as stated): its NIS and health are judged on the
     /// scaled noise, so the summary says so.
     pub sighting_noise_scale: f64,
+    /// Returns first committed as clutter that a target confirmed later took as its
+    /// earlier sightings and fused ([`crate::track::TrackerParams::retro_frames`]); their
+    /// committed labels name that target.
+    pub retrodicted: usize,
 }
 
 impl CmlResult {

@@ -83,6 +83,8 @@ struct AssociationStage {
     /// Frames whose pose a loop closure or a re-localisation corrected (the step's own
     /// and the frames it committed).
     merge_frames: std::collections::HashSet<usize>,
+    /// Committed returns relabelled by retrodiction (see [`CmlResult::retrodicted`]).
+    retrodicted: usize,
 }
 
 /// Forward-velocity variance ((m/s)²) of the lateral-velocity pseudo-measurement: no
@@ -165,12 +167,30 @@ impl AssociationStage {
             aliases: HashMap::new(),
             relocalised: Vec::new(),
             merge_frames: Default::default(),
+            retrodicted: 0,
         })
     }
 
     fn vehicle(&self) -> [f64; 6] {
         let v = self.assoc.map().vehicle();
         [v[0], v[1], v[2], v[3], v[4], v[5]]
+    }
+
+    /// Relabels the committed returns a newly confirmed target took as its earlier
+    /// sightings ([`crate::track::FrameOutcome::retro`]).
+    fn apply_retro(&mut self, retro: &[(u64, usize, crate::slam::TargetId)]) {
+        for &(f, j, id) in retro {
+            if let Some(l) = self
+                .committed
+                .iter_mut()
+                .rev()
+                .find(|c| c.frame == f)
+                .and_then(|c| c.labels.get_mut(j))
+            {
+                *l = crate::track::Association::Target(id);
+                self.retrodicted += 1;
+            }
+        }
     }
 
     fn step(&mut self, f: FrameInput, gap: bool) -> Result<(), CmlError> {
@@ -191,6 +211,7 @@ impl AssociationStage {
         })?;
         self.track_s += t0.elapsed().as_secs_f64();
         self.committed.extend(out.committed.iter().cloned());
+        self.apply_retro(&out.retro);
         self.confirmed.extend(out.confirmed.iter().copied());
         self.aliases.extend(out.merged.iter().copied());
         // A loop closure or re-localisation corrects the pose at this frame and at the
@@ -264,6 +285,7 @@ impl AssociationStage {
         })?;
         self.track_s += t0.elapsed().as_secs_f64();
         self.committed.extend(out.committed);
+        self.apply_retro(&out.retro);
         self.confirmed.extend(out.confirmed.iter().copied());
         self.aliases.extend(out.merged.iter().copied());
         self.committed.sort_by_key(|c| c.frame);
@@ -317,6 +339,7 @@ impl AssociationStage {
             relocalised: self.relocalised,
             odometry_outliers: Vec::new(),
             sighting_noise_scale: p.sighting_noise_scale,
+            retrodicted: self.retrodicted,
         })
     }
 

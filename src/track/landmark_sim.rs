@@ -816,6 +816,7 @@ impl LandmarkRunParams {
             gate_probability: 0.9999,
             revisit_frames: 50,
             confirm_early: true,
+            retro_frames: 20,
             ..super::TrackerParams::default()
         }
         .with_counts(1.0, 0.05, fov.area());
@@ -993,6 +994,11 @@ fn run_associator(
         merges.extend(out.merged.iter().copied());
         for c in out.committed {
             committed.insert(c.frame, c.labels);
+        }
+        for (f, j, id) in out.retro {
+            if let Some(l) = committed.get_mut(&f).and_then(|l| l.get_mut(j)) {
+                *l = Association::Target(id);
+            }
         }
     };
     for f in frames {

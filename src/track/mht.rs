@@ -54,7 +54,7 @@ use super::{
 use crate::slam::{
     FieldOfView, Innovation, Observation, ObservationFrame, StochasticMap, TargetId,
 };
-use nalgebra::{Matrix2, Vector2};
+use nalgebra::{Matrix2, Matrix3, Matrix4, Vector2};
 use std::collections::{HashMap, VecDeque};
 
 /// A tentative track: a possible new target not yet in the map.
@@ -250,6 +250,21 @@ pub(crate) struct Engine {
     looked: VecDeque<([f64; 3], Option<FieldOfView>)>,
     /// Frames older than `looked` holds, per world cell (see [`super::coverage`]).
     coverage: super::coverage::Coverage,
+    /// The latest committed frames' false-alarm returns, newest last
+    /// ([`TrackerParams::retro_frames`]).
+    retro_buf: VecDeque<RetroFrame>,
+    /// Retrodicted returns since the last frame outcome.
+    retro_out: Vec<(u64, usize, TargetId)>,
+}
+
+/// A committed frame as retrodiction needs it: the committed vehicle pose after it, its
+/// odometry step (from the frame before), and its returns labelled false alarm.
+#[derive(Debug, Clone)]
+struct RetroFrame {
+    index: u64,
+    pose: [f64; 3],
+    odo: Option<crate::slam::Odometry>,
+    returns: Vec<(usize, Observation)>,
 }
 
 /// Reid's MHT (see the module docs).
@@ -501,6 +516,8 @@ impl Engine {
             merged: Vec::new(),
             looked: VecDeque::new(),
             coverage: Default::default(),
+            retro_buf: VecDeque::new(),
+            retro_out: Vec::new(),
         })
     }
 
@@ -873,6 +890,7 @@ impl Engine {
             deleted,
             innovations,
             merged: std::mem::take(&mut self.merged),
+            retro: std::mem::take(&mut self.retro_out),
             diagnostics: diag,
         })
     }
@@ -1684,6 +1702,9 @@ impl Engine {
             self.close_loops(wf.index, &mut final_labels)?;
         }
         let deleted = self.delete_missed(&wf, &final_labels, &held)?;
+        if self.params.retro_frames > 0 {
+            self.remember_false_alarms(&wf, &final_labels, &held, &rejected);
+        }
         let post = self.post_map();
         let v = post.vehicle();
         Ok((
@@ -1700,6 +1721,133 @@ impl Engine {
             confirmed,
             deleted,
         ))
+    }
+
+    /// Keeps committed frame `wf`'s plain false alarms (not held revisits, not refused
+    /// pairs) for [`Self::retrodict`], with the committed pose after it.
+    fn remember_false_alarms(
+        &mut self,
+        wf: &WindowFrame,
+        labels: &[Association],
+        held: &[(usize, TargetId)],
+        rejected: &[Rejection],
+    ) {
+        let returns = labels
+            .iter()
+            .enumerate()
+            .filter(|(j, l)| {
+                **l == Association::FalseAlarm
+                    && !held.iter().any(|h| h.0 == *j)
+                    && !rejected.iter().any(|r| r.obs == *j)
+            })
+            .filter_map(|(j, _)| wf.frame.observations.get(j).map(|z| (j, *z)))
+            .collect();
+        let v = self.post_map().vehicle();
+        self.retro_buf.push_back(RetroFrame {
+            index: wf.index,
+            pose: [v[0], v[1], v[2]],
+            odo: wf.frame.odometry,
+            returns,
+        });
+        // a track is confirmed at most `confirm_n` frames after its first detection
+        let keep = self.params.retro_frames + self.params.confirm_n + 1;
+        while self.retro_buf.len() > keep {
+            self.retro_buf.pop_front();
+        }
+    }
+
+    /// Fuses into the new target `id` (confirmed at window frame `wf`, first detected in
+    /// frame `first`) the remembered false alarms of the `retro_frames` frames before
+    /// `first` that gate with it, the nearest per frame (see
+    /// [`TrackerParams::retro_frames`]).
+    fn retrodict(&mut self, id: TargetId, first: u64, wf: &WindowFrame) -> Result<(), TrackError> {
+        let w = self.params.retro_frames as u64;
+        let gamma = self.gate.gamma(2);
+        let post: &StochasticMap = if self.window.is_empty() {
+            &self.current
+        } else {
+            &self.snaps[0]
+        };
+        let v = post.vehicle();
+        // Pose of `wf`'s vehicle frame in the remembered frame's, composed from the
+        // odometry steps in between (newest first), and the sum of their covariances;
+        // `None` without odometry: then the committed poses' difference.
+        let step = |o: &Option<crate::slam::Odometry>| o.as_ref().map(|o| [o.dx, o.dy, o.dpsi]);
+        let compose = |a: [f64; 3], b: [f64; 3]| {
+            let (c, s) = (a[2].cos(), a[2].sin());
+            [
+                a[0] + c * b[0] - s * b[1],
+                a[1] + s * b[0] + c * b[1],
+                a[2] + b[2],
+            ]
+        };
+        let mut rel = step(&wf.frame.odometry);
+        let mut qsum = wf
+            .frame
+            .odometry
+            .as_ref()
+            .map_or_else(Matrix3::zeros, |o| o.Q);
+        let mut picks: Vec<(usize, usize, Observation)> = Vec::new();
+        for (bi, rf) in self.retro_buf.iter().enumerate().rev() {
+            if rf.index >= wf.index {
+                continue;
+            }
+            if rf.index < first && rf.index + w >= first {
+                let t = rel.unwrap_or_else(|| {
+                    // the committed poses' difference, in the remembered frame
+                    let (c, s) = (rf.pose[2].cos(), rf.pose[2].sin());
+                    let (dx, dy) = (v[0] - rf.pose[0], v[1] - rf.pose[1]);
+                    [c * dx + s * dy, -s * dx + c * dy, v[2] - rf.pose[2]]
+                });
+                let (c, s) = (t[2].cos(), t[2].sin());
+                let rot = Matrix2::new(c, s, -s, c);
+                let mut best: Option<(f64, usize, Observation)> = None;
+                for (ri, (_, z)) in rf.returns.iter().enumerate() {
+                    // into `wf`'s vehicle frame
+                    let (dx, dy) = (z.x - t[0], z.y - t[1]);
+                    let (x, y) = (c * dx + s * dy, -s * dx + c * dy);
+                    let (rxy, rf2) = post.obs_R(z);
+                    let infl = 0.5 * (qsum[(0, 0)] + qsum[(1, 1)]) + (x * x + y * y) * qsum[(2, 2)];
+                    let r2 = rot * rxy * rot.transpose() + Matrix2::identity() * infl;
+                    let mut R = Matrix4::zeros();
+                    R.fixed_view_mut::<2, 2>(0, 0).copy_from(&r2);
+                    R[(2, 2)] = rf2[0];
+                    R[(3, 3)] = rf2[1];
+                    let zr = Observation {
+                        x,
+                        y,
+                        size: z.size,
+                        phi1: z.phi1,
+                        R: Some(R),
+                    };
+                    let Some(d2) = post.innovation(id, &zr).ok().and_then(|i| i.d2()) else {
+                        continue;
+                    };
+                    if d2 <= gamma && best.as_ref().is_none_or(|b| d2 < b.0) {
+                        best = Some((d2, ri, zr));
+                    }
+                }
+                if let Some((_, ri, zr)) = best {
+                    picks.push((bi, ri, zr));
+                }
+            }
+            rel = match (step(&rf.odo), rel) {
+                (Some(o), Some(r)) => Some(compose(o, r)),
+                _ => None,
+            };
+            if let Some(o) = &rf.odo {
+                qsum += o.Q;
+            }
+        }
+        for (bi, ri, zr) in picks {
+            let post = self.post_map();
+            if post.update(id, &zr).is_ok() {
+                let rf = &mut self.retro_buf[bi];
+                let (j, _) = rf.returns.remove(ri);
+                self.retro_out.push((rf.index, j, id));
+            }
+        }
+        Ok(())
     }
 
     /// The map right after the oldest window frame (after it was popped: the next
@@ -1830,7 +1978,11 @@ impl Engine {
         let mut final_labels = labels.to_vec();
         for (ci, (to_confirm, mut to_drop)) in plan.into_iter().enumerate() {
             for (key, j) in to_confirm {
+                let n_before = self.post_map().n_targets();
                 let id = self.confirm_one(&wf.frame.observations[j])?;
+                if self.params.retro_frames > 0 && self.post_map().n_targets() > n_before {
+                    self.retrodict(id, key.frame, wf)?;
+                }
                 self.key_to_target.insert(key, id);
                 self.miss_counts.insert(id, 0);
                 if let Some(c) = &mut self.closer {
@@ -2038,6 +2190,7 @@ impl Engine {
             deleted: Vec::new(),
             innovations: Vec::new(),
             merged: Vec::new(),
+            retro: Vec::new(),
             diagnostics: Diagnostics::default(),
         };
         while !self.window.is_empty() {
@@ -2057,6 +2210,7 @@ impl Engine {
         self.applied_rej.clear();
         self.applied_held.clear();
         out.merged = std::mem::take(&mut self.merged);
+        out.retro = std::mem::take(&mut self.retro_out);
         Ok(out)
     }
 }
@@ -2863,5 +3017,112 @@ pub(crate) mod tests {
             c[0]
         );
         assert!((x - 5.1).abs() < 0.005, "{x}");
+    }
+
+    /// `retro_frames`: a landmark's lone first return (frame 0), committed as clutter
+    /// before its next returns (frames 5 and 6) confirm it, is fused into the new target
+    /// and relabelled when it lies within the window before the first detection; a
+    /// clutter return elsewhere is left alone, and so is everything with the rule off or
+    /// a window too short.
+    #[test]
+    fn retrodiction_takes_the_first_sighting_committed_as_clutter() {
+        // the vehicle drives forward `step` m per frame on odometry; the landmark stands
+        // at x = 5 (world) and the returns are in the vehicle frame
+        let run_moving = |retro: usize, step: f64| {
+            let params = TrackerParams {
+                delete_misses: 0,
+                confirm_early: true,
+                retro_frames: retro,
+                ..TrackerParams::default()
+            };
+            let map = StochasticMap::new(
+                MapParams::default(),
+                Vector6::zeros(),
+                Matrix6::identity() * 1e-6,
+            )
+            .unwrap();
+            let mut mht = Mht::new(map, params).unwrap();
+            let mut retro = Vec::new();
+            for k in 0..12 {
+                let ahead = 5.0 + if k >= 5 { 0.2 } else { 0.0 } - step * k as f64;
+                let obs = match k {
+                    0 | 5 | 6 => vec![Observation::xy(ahead, 0.0)],
+                    _ => Vec::new(),
+                };
+                let mut f = ObservationFrame::new(0.1 * k as f64, obs);
+                if k > 0 {
+                    f.odometry = Some(crate::slam::Odometry {
+                        dx: step,
+                        dy: 0.0,
+                        dpsi: 0.0,
+                        Q: nalgebra::Matrix3::identity() * 1e-8,
+                    });
+                }
+                retro.extend(mht.step(&f).unwrap().retro);
+            }
+            retro.extend(mht.flush().unwrap().retro);
+            let x = mht.map().targets().next().unwrap().x[0];
+            (retro, x)
+        };
+        let run = |retro: usize| {
+            // (with early confirmation, as landmark runs have it, both later returns are
+            // fused too)
+            let params = TrackerParams {
+                delete_misses: 0,
+                confirm_early: true,
+                retro_frames: retro,
+                ..TrackerParams::default()
+            };
+            let map = StochasticMap::new(
+                MapParams::default(),
+                Vector6::zeros(),
+                Matrix6::identity() * 1e-6,
+            )
+            .unwrap();
+            let mut mht = Mht::new(map, params).unwrap();
+            let (mut committed, mut retro) = (Vec::new(), Vec::new());
+            for k in 0..12 {
+                let obs = match k {
+                    0 => vec![Observation::xy(5.0, 0.0), Observation::xy(12.0, 8.0)],
+                    5 | 6 => vec![Observation::xy(5.2, 0.0)],
+                    _ => Vec::new(),
+                };
+                let out = mht
+                    .step(&ObservationFrame::new(0.1 * k as f64, obs))
+                    .unwrap();
+                committed.extend(out.committed);
+                retro.extend(out.retro);
+            }
+            let out = mht.flush().unwrap();
+            committed.extend(out.committed);
+            retro.extend(out.retro);
+            let x = mht.map().targets().next().unwrap().x[0];
+            (committed, retro, x, mht.map().n_targets())
+        };
+        // off: frame 0 committed as clutter and never relabelled; the target from 5.2
+        let (c, r, x, n) = run(0);
+        assert_eq!(c[0].labels[0], Association::FalseAlarm, "{:?}", c[0]);
+        assert!(r.is_empty());
+        assert!((x - 5.2).abs() < 0.005, "{x}");
+        assert_eq!(n, 1);
+        // on: the first sighting (frame 0, return 0) joins the target; the clutter return
+        // at (12, 8) does not
+        let (_, r, x, n) = run(10);
+        assert_eq!(n, 1);
+        assert_eq!(r.len(), 1, "{r:?}");
+        assert_eq!((r[0].0, r[0].1), (0, 0));
+        assert!((x - 5.1333).abs() < 0.01, "{x}");
+        // a window of 4 frames before the first detection (frame 5) does not reach frame 0
+        let (_, r, x, _) = run(4);
+        assert!(r.is_empty(), "{r:?}");
+        assert!((x - 5.2).abs() < 0.005, "{x}");
+        // moving 0.3 m per frame, the first return is carried to the confirming frame
+        // through the odometry: the same world positions are fused
+        let (r, x) = run_moving(10, 0.3);
+        assert_eq!(r.len(), 1, "{r:?}");
+        assert!((x - 5.1333).abs() < 0.01, "{x}");
+        let (r, x) = run_moving(0, 0.3);
+        assert!(r.is_empty());
+        assert!((x - 5.2).abs() < 0.005, "{x}");
     }
 }

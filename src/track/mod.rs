@@ -219,6 +219,11 @@ pub struct FrameOutcome {
     /// Map targets fused into others in this step (loop closure), `(removed, kept)`:
     /// labels of earlier frames that name `removed` now stand for `kept`.
     pub merged: Vec<(TargetId, TargetId)>,
+    /// Returns of earlier committed frames, reported there as false alarms, that a target
+    /// confirmed in this step took as its earlier sightings and fused
+    /// ([`TrackerParams::retro_frames`]): `(frame, observation, target)`. Their committed
+    /// label is now `Target(target)`.
+    pub retro: Vec<(u64, usize, TargetId)>,
     /// Per-frame counters of this step.
     pub diagnostics: Diagnostics,
 }
@@ -297,6 +302,16 @@ pub struct TrackerParams {
     /// after the first few frames.
     #[serde(default)]
     pub undetected_density: f64,
+    /// Retrodiction of first sightings (frames; 0 = off): when a track is confirmed as a
+    /// new map target, the false-alarm returns of the committed frames up to this many
+    /// frames before its first detection are re-expressed in the confirming frame's
+    /// vehicle frame (through the committed poses, with the odometry's noise over the
+    /// interval added to their `R`); the nearest one per frame inside the target's gate
+    /// is fused into it and relabelled ([`FrameOutcome::retro`]). A landmark's lone
+    /// first return is likelier clutter than a birth, and when its next return comes
+    /// after that frame is committed the track starts without it.
+    #[serde(default)]
+    pub retro_frames: usize,
 }
 
 /// Frames of pose history behind [`TrackerParams::undetected_density`]: at P_D 0.5 a
@@ -323,6 +338,7 @@ impl Default for TrackerParams {
             revisit_frames: 0,
             confirm_early: false,
             undetected_density: 0.0,
+            retro_frames: 0,
         }
     }
 }

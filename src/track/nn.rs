@@ -327,6 +327,7 @@ impl Associator for NearestNeighbour {
             deleted: Vec::new(),
             innovations,
             merged: Vec::new(),
+            retro: Vec::new(),
             diagnostics,
         })
     }
@@ -340,6 +341,7 @@ impl Associator for NearestNeighbour {
             deleted: Vec::new(),
             innovations: Vec::new(),
             merged: Vec::new(),
+            retro: Vec::new(),
             diagnostics: Diagnostics::default(),
         })
     }

@@ -608,6 +608,11 @@ const SUITE_TABLE: &str =
      local_submap_reach = 35.0\nrevisit_frames = 50\nconfirm_early = true\n\
      retro_frames = 20\n";
 
+/// The suite's odometry inflation (`LandmarkRunParams::odometry_inflation`) as the
+/// `[sensor]` table of a CLI configuration.
+const SUITE_SENSOR: &str =
+    "[sensor]\nodometry_distance_noise = 0.02\nodometry_yaw_rate_noise = 0.004\n";
+
 /// `vigil cml run --observations … --odometry …` on a landmark log with a one-step gyro
 /// glitch (seed 10, 1,200 steps: ~19° at t = 60.2 s):
 /// with the settings of `LandmarkRunParams::for_world` as a `[tracker]` table the run
@@ -630,9 +635,13 @@ fn cli_landmark_log_reports_and_survives_an_odometry_glitch() {
     w.write(&dir).unwrap();
     let table = SUITE_TABLE;
     let on_cfg = dir.join("on.toml");
-    std::fs::write(&on_cfg, table).unwrap();
+    std::fs::write(&on_cfg, format!("{table}{SUITE_SENSOR}")).unwrap();
     let off = dir.join("off.toml");
-    std::fs::write(&off, format!("{table}odometry_screen = false\n")).unwrap();
+    std::fs::write(
+        &off,
+        format!("{table}odometry_screen = false\n{SUITE_SENSOR}"),
+    )
+    .unwrap();
     let run = |name: &str, extra: &[&str]| {
         let json = dir.join(format!("{name}.json"));
         let mut args: Vec<String> = [
@@ -689,6 +698,10 @@ fn cli_landmark_log_reports_and_survives_an_odometry_glitch() {
     assert_eq!(sv["sighting_noise_scale"].as_f64(), Some(1.5), "{sv}");
     assert!(stderr_s.contains("sighting_noise_scale"), "{stderr_s}");
     assert!(on.get("sighting_noise_scale").is_none(), "{on}");
+    // so is the odometry noise of the suite's [sensor] table (absent when 0)
+    assert_eq!(on["odometry_distance_noise"].as_f64(), Some(0.02), "{on}");
+    assert_eq!(on["odometry_yaw_rate_noise"].as_f64(), Some(0.004), "{on}");
+    assert!(sv.get("odometry_distance_noise").is_none(), "{sv}");
     assert!(!stderr_on.contains("sighting_noise_scale"));
     // held revisits are a summary key, and said on stderr when there are any
     let held = on["held_revisits"].as_u64().expect("held_revisits");
@@ -1047,6 +1060,100 @@ fn sighting_noise_scale_scales_every_sighting_and_is_validated() {
     let (n1, n2) = (nis(1.0), nis(2.0));
     assert!(n1 > 0.5, "mean NIS as stated {n1}");
     assert!(n2 < 0.6 * n1, "σ × 2: mean NIS {n2} against {n1} as stated");
+}
+
+/// `[sensor] odometry_distance_noise` / `odometry_yaw_rate_noise` (the suite's
+/// `LandmarkRunParams::odometry_inflation` as configuration): validated with the key named,
+/// refused by runs from sonar images; `inflate_odometry` adds exactly
+/// `diag((σ_s d)², (σ_s d)², (σ_g Δt)²)` to each frame's odometry, which on frames one
+/// simulator step apart is the suite's own `frames_inflated`; a run with them differs, and
+/// on dead reckoning alone its position variance grows (by 4.5 % over 600 steps: the
+/// simulator's stated covariance is the larger part).
+#[test]
+fn odometry_noise_keys_inflate_every_frames_odometry_and_are_validated() {
+    use vigil::pipeline::cml::{inflate_odometry, run_observations};
+    for (key, bad) in [
+        ("odometry_distance_noise", "-0.01"),
+        ("odometry_distance_noise", "nan"),
+        ("odometry_yaw_rate_noise", "inf"),
+        ("odometry_yaw_rate_noise", "-1.0"),
+    ] {
+        let e = apply(&format!("[sensor]\n{key} = {bad}\n")).unwrap_err();
+        assert!(e.contains(&format!("{key} = ")), "{key} {bad}: {e}");
+        assert!(e.starts_with("[sensor]"), "{e}");
+    }
+    let p = apply(SUITE_SENSOR).unwrap();
+    assert_eq!(p.odometry_noise, [0.02, 0.004]);
+    let e = p.check_for_images().unwrap_err();
+    assert!(e.contains("odometry_distance_noise = 0.02"), "{e}");
+    assert_eq!(apply("").unwrap().odometry_noise, [0.0, 0.0]);
+    let w = seed4_world(600);
+    let (frames, labels) = w.frames();
+    // the suite table is the suite's setting
+    let (ss, sg) = LandmarkRunParams::for_world(&w.config).odometry_inflation;
+    assert_eq!(p.odometry_noise, [ss, sg]);
+    let ours = inflate_odometry(&frames, [ss, sg], 0.0);
+    let (suite, _) = w.frames_inflated(ss, sg);
+    let dt = w.config.dt;
+    let (mut one_step, mut checked) = (0, 0);
+    for (k, ((a, b), c)) in ours.iter().zip(&suite).zip(&frames).enumerate() {
+        let (Some(a), Some(c)) = (&a.odometry, &c.odometry) else {
+            assert!(a.odometry.is_none() && c.odometry.is_none());
+            continue;
+        };
+        let d2 = c.dx * c.dx + c.dy * c.dy;
+        let dtk = if k == 0 {
+            0.0
+        } else {
+            frames[k].t - frames[k - 1].t
+        };
+        let mut q = c.Q;
+        q[(0, 0)] += ss * ss * d2;
+        q[(1, 1)] += ss * ss * d2;
+        q[(2, 2)] += (sg * dtk).powi(2);
+        assert!((a.Q - q).amax() < 1e-15, "frame {k}: {} vs {q}", a.Q);
+        assert_eq!((a.dx, a.dy, a.dpsi), (c.dx, c.dy, c.dpsi));
+        checked += 1;
+        if k > 0 && (dtk - dt).abs() < 1e-9 {
+            let bq = b.odometry.as_ref().unwrap().Q;
+            assert!(
+                (a.Q - bq).amax() < 1e-12,
+                "frame {k}: {} vs the suite's {bq}",
+                a.Q
+            );
+            one_step += 1;
+        }
+    }
+    assert!(checked > 500 && one_step > 500, "{checked} {one_step}");
+    let run = |text: &str| {
+        let p = apply(&format!("{SUITE_TABLE}{text}")).unwrap();
+        run_observations(&frames, &labels, None, &p, |_| {}).unwrap()
+    };
+    let stated = run("");
+    let inflated = run(SUITE_SENSOR);
+    assert_eq!(stated.odometry_noise, [0.0, 0.0]);
+    assert_eq!(inflated.odometry_noise, [0.02, 0.004]);
+    assert!(stated.map.vehicle() != inflated.map.vehicle());
+    // on dead reckoning alone (the sightings removed) the pose covariance grows by the
+    // added noise: position variance after 600 steps
+    let blind: Vec<_> = frames
+        .iter()
+        .map(|f| {
+            let mut f = f.clone();
+            f.observations.clear();
+            f
+        })
+        .collect();
+    let none: Vec<Vec<Option<usize>>> = blind.iter().map(|_| Vec::new()).collect();
+    let dr = |text: &str| {
+        let p = apply(&format!("{SUITE_TABLE}{text}")).unwrap();
+        let r = run_observations(&blind, &none, None, &p, |_| {}).unwrap();
+        let pv = r.map.P_vv();
+        pv[(0, 0)] + pv[(1, 1)]
+    };
+    let (vs, vi) = (dr(""), dr(SUITE_SENSOR));
+    eprintln!("dead reckoning, position variance x+y: stated {vs:.3}, inflated {vi:.3} m²");
+    assert!(vi > 1.02 * vs, "{vi} against {vs}");
 }
 
 /// `[tracker] odometry_bias` (the EKF's wheel-scale and gyro-bias states): its settings need

@@ -582,6 +582,10 @@ pub fn summary(r: &CmlResult, backend: &str, out: &Path, files: usize) -> Summar
     if r.sighting_noise_scale != 1.0 {
         s.push("sighting_noise_scale", r.sighting_noise_scale);
     }
+    if r.odometry_noise != [0.0, 0.0] {
+        s.push("odometry_distance_noise", r.odometry_noise[0]);
+        s.push("odometry_yaw_rate_noise", r.odometry_noise[1]);
+    }
     if let Some(b) = odometry_bias_estimate(r) {
         s.push("odometry_scale_error", b[0]);
         s.push("odometry_scale_error_sigma", b[1]);

@@ -179,6 +179,13 @@ pub struct CmlParams {
     /// rows without one (1 = as stated). For logs whose stated covariance is optimistic,
     /// which the health monitor's windowed NIS reports; frames from images do not use it.
     pub sighting_noise_scale: f64,
+    /// `[σ_s, σ_g]` added to every frame's odometry covariance in an `--observations` run:
+    /// `diag((σ_s d)², (σ_s d)², (σ_g Δt)²)`, `d` the frame's composed step length and `Δt`
+    /// the time since the previous frame (`odometry_distance_noise`,
+    /// `odometry_yaw_rate_noise` of `[sensor]`; default `[0, 0]`: the odometry's stated
+    /// covariance). For wheel odometry whose covariance leaves out the wheel-scale error and
+    /// the gyro bias (the landmark suite's `LandmarkRunParams::odometry_inflation`).
+    pub odometry_noise: [f64; 2],
     /// Expected clutter and new-target returns per frame; when set they give `β_FT`, `β_NT`
     /// over the area of the field of view (`β = λ / V`), else the densities of `tracker`.
     pub clutter_per_frame: Option<f64>,
@@ -335,6 +342,7 @@ impl Default for CmlParams {
             truncated_noise: 4.0,
             extent_noise: 0.0,
             sighting_noise_scale: 1.0,
+            odometry_noise: [0.0, 0.0],
             clutter_per_frame: None,
             new_targets_per_frame: None,
             health: HealthParams::default(),
@@ -461,6 +469,14 @@ impl CmlParams {
                 self.sighting_noise_scale
             ));
         }
+        if self.odometry_noise != [0.0, 0.0] {
+            return Err(format!(
+                "[sensor] odometry_distance_noise = {}, odometry_yaw_rate_noise = {}: apply to \
+                 --observations runs with --odometry only (runs from images use the \
+                 constant-velocity model)",
+                self.odometry_noise[0], self.odometry_noise[1]
+            ));
+        }
         if self.map.odometry_bias.is_some() {
             return Err(
                 "[tracker] odometry_bias = true: applies to --observations runs with \
@@ -502,6 +518,8 @@ impl CmlParams {
             (self.fov_margin[1], "margin_range"),
             (self.truncated_noise, "truncated_noise"),
             (self.extent_noise, "extent_noise"),
+            (self.odometry_noise[0], "odometry_distance_noise"),
+            (self.odometry_noise[1], "odometry_yaw_rate_noise"),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(format!("{k} = {v}: must be a finite number ≥ 0"));
@@ -963,6 +981,11 @@ pub struct SensorConfig {
     pub extent_noise: Option<f64>,
     /// Factor (> 0) on the 1σ of every sighting of an `--observations` run.
     pub sighting_noise_scale: Option<f64>,
+    /// σ_s (≥ 0, a fraction of the distance): `(σ_s d)²` added to each frame's odometry
+    /// x and y variances ([`CmlParams::odometry_noise`]).
+    pub odometry_distance_noise: Option<f64>,
+    /// σ_g (rad/s, ≥ 0): `(σ_g Δt)²` added to each frame's odometry heading variance.
+    pub odometry_yaw_rate_noise: Option<f64>,
 }
 
 impl SensorConfig {
@@ -1015,6 +1038,12 @@ impl SensorConfig {
                 ));
             }
             p.sighting_noise_scale = v;
+        }
+        if let Some(v) = self.odometry_distance_noise {
+            p.odometry_noise[0] = nonneg(v, "odometry_distance_noise")?;
+        }
+        if let Some(v) = self.odometry_yaw_rate_noise {
+            p.odometry_noise[1] = nonneg(v, "odometry_yaw_rate_noise")?;
         }
         Ok(())
     }

@@ -156,6 +156,9 @@ pub struct CmlResult {
     /// (1 = the sightings' covariances as stated): its NIS and health are judged on the
     /// scaled noise, so the summary says so.
     pub sighting_noise_scale: f64,
+    /// [`CmlParams::odometry_noise`](crate::params::cml::CmlParams) the run added to its
+    /// odometry covariances (`[0, 0]`: none).
+    pub odometry_noise: [f64; 2],
     /// Returns first committed as clutter that a target confirmed later took as its
     /// earlier sightings and fused ([`crate::track::TrackerParams::retro_frames`]); their
     /// committed labels name that target.

@@ -339,6 +339,7 @@ impl AssociationStage {
             relocalised: self.relocalised,
             odometry_outliers: Vec::new(),
             sighting_noise_scale: p.sighting_noise_scale,
+            odometry_noise: p.odometry_noise,
             retrodicted: self.retrodicted,
         })
     }
@@ -703,6 +704,30 @@ pub fn run_sequence_with<F: FrameSource>(
     Ok(r)
 }
 
+/// `frames` with `diag((σ_s d)², (σ_s d)², (σ_g Δt)²)` added to each frame's odometry
+/// covariance ([`CmlParams::odometry_noise`] = `[σ_s, σ_g]`; `d` the frame's step length,
+/// `Δt` the time since the previous frame, `dt0` for the first).
+pub fn inflate_odometry(
+    frames: &[ObservationFrame],
+    noise: [f64; 2],
+    dt0: f64,
+) -> Vec<ObservationFrame> {
+    let [ss, sg] = noise;
+    let mut out = frames.to_vec();
+    let mut prev_t: Option<f64> = None;
+    for f in &mut out {
+        let dt = prev_t.map_or(dt0, |t| f.t - t).max(0.0);
+        prev_t = Some(f.t);
+        if let Some(o) = &mut f.odometry {
+            let d2 = o.dx * o.dx + o.dy * o.dy;
+            o.Q[(0, 0)] += ss * ss * d2;
+            o.Q[(1, 1)] += ss * ss * d2;
+            o.Q[(2, 2)] += (sg * dt).powi(2);
+        }
+    }
+    out
+}
+
 /// Runs the back end on observation frames (from CSV or another front end). `truth`
 /// enables the error plots and metrics; per-observation truth labels go in `truth_labels`
 /// (same shape as the frames, or empty).
@@ -746,6 +771,13 @@ pub fn run_observations(
         .first()
         .map_or(0.0, |f| f.t - params.start_time.unwrap_or(f.t));
     let mut stage = AssociationStage::new(params, truth, fov0.as_ref(), dt0)?;
+    let inflated;
+    let frames = if params.odometry_noise != [0.0, 0.0] {
+        inflated = inflate_odometry(frames, params.odometry_noise, dt0);
+        &inflated[..]
+    } else {
+        frames
+    };
     let mut screened;
     let (frames, odometry_outliers) = match &params.odometry_screen {
         Some(sc) if frames.iter().any(|f| f.odometry.is_some()) => {

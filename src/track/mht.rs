@@ -3028,7 +3028,9 @@ pub(crate) mod tests {
     fn retrodiction_takes_the_first_sighting_committed_as_clutter() {
         // the vehicle drives forward `step` m per frame on odometry; the landmark stands
         // at x = 5 (world) and the returns are in the vehicle frame
-        let run_moving = |retro: usize, step: f64| {
+        // (with early confirmation, as landmark runs have it, the later returns are fused
+        // too)
+        let new_mht = |retro: usize| {
             let params = TrackerParams {
                 delete_misses: 0,
                 confirm_early: true,
@@ -3041,7 +3043,10 @@ pub(crate) mod tests {
                 Matrix6::identity() * 1e-6,
             )
             .unwrap();
-            let mut mht = Mht::new(map, params).unwrap();
+            Mht::new(map, params).unwrap()
+        };
+        let run_moving = |retro: usize, step: f64| {
+            let mut mht = new_mht(retro);
             let mut retro = Vec::new();
             for k in 0..12 {
                 let ahead = 5.0 + if k >= 5 { 0.2 } else { 0.0 } - step * k as f64;
@@ -3065,21 +3070,7 @@ pub(crate) mod tests {
             (retro, x)
         };
         let run = |retro: usize| {
-            // (with early confirmation, as landmark runs have it, both later returns are
-            // fused too)
-            let params = TrackerParams {
-                delete_misses: 0,
-                confirm_early: true,
-                retro_frames: retro,
-                ..TrackerParams::default()
-            };
-            let map = StochasticMap::new(
-                MapParams::default(),
-                Vector6::zeros(),
-                Matrix6::identity() * 1e-6,
-            )
-            .unwrap();
-            let mut mht = Mht::new(map, params).unwrap();
+            let mut mht = new_mht(retro);
             let (mut committed, mut retro) = (Vec::new(), Vec::new());
             for k in 0..12 {
                 let obs = match k {

@@ -1763,11 +1763,7 @@ impl Engine {
     fn retrodict(&mut self, id: TargetId, first: u64, wf: &WindowFrame) -> Result<(), TrackError> {
         let w = self.params.retro_frames as u64;
         let gamma = self.gate.gamma(2);
-        let post: &StochasticMap = if self.window.is_empty() {
-            &self.current
-        } else {
-            &self.snaps[0]
-        };
+        let post = self.post_map_ref();
         let v = post.vehicle();
         // Pose of `wf`'s vehicle frame in the remembered frame's, composed from the
         // odometry steps in between (newest first), and the sum of their covariances;
@@ -1848,6 +1844,15 @@ impl Engine {
             }
         }
         Ok(())
+    }
+
+    /// [`Self::post_map`], read-only.
+    fn post_map_ref(&self) -> &StochasticMap {
+        if self.window.is_empty() {
+            &self.current
+        } else {
+            &self.snaps[0]
+        }
     }
 
     /// The map right after the oldest window frame (after it was popped: the next

@@ -305,8 +305,9 @@ pub struct TrackerParams {
     /// Retrodiction of first sightings (frames; 0 = off): when a track is confirmed as a
     /// new map target, the false-alarm returns of the committed frames up to this many
     /// frames before its first detection are re-expressed in the confirming frame's
-    /// vehicle frame (through the committed poses, with the odometry's noise over the
-    /// interval added to their `R`); the nearest one per frame inside the target's gate
+    /// vehicle frame by composing the odometry steps in between (the committed poses'
+    /// difference where a frame has no odometry), the steps' summed covariance added to
+    /// their `R` isotropically; the nearest one per frame inside the target's gate
     /// is fused into it and relabelled ([`FrameOutcome::retro`]). A landmark's lone
     /// first return is likelier clutter than a birth, and when its next return comes
     /// after that frame is committed the track starts without it.
